@@ -44,7 +44,7 @@ import casadi as ca
 
 from casroll.geometry import Surface, _inv2
 
-__all__ = ["Contact", "c2_R_c1", "R_psi"]
+__all__ = ["Contact", "R_psi", "c2_R_c1"]
 
 
 def R_psi(psi: ca.SX) -> ca.SX:
@@ -89,9 +89,7 @@ class Contact:
                 raise ValueError(f"Contact: {label} must be a casroll Surface, got {s!r}")
 
     # ------------------------------------------------------------------ symbolic maps
-    def first_order_sym(
-        self, U: ca.SX, V: ca.SX, omega: ca.SX
-    ) -> tuple[ca.SX, ca.SX]:
+    def first_order_sym(self, U: ca.SX, V: ca.SX, omega: ca.SX) -> tuple[ca.SX, ca.SX]:
         """SX expressions ``(Udot, Vz)`` of the first-order kinematics (see module doc)."""
         g1 = self.effector.symbolic(U[0], U[1])
         g2 = self.obj.symbolic(U[2], U[3])
@@ -133,8 +131,11 @@ class Contact:
         U, V, w = self._U, ca.SX.sym("V", 3), ca.SX.sym("omega", 3)
         Ud, Vz = self.first_order_sym(U, V, w)
         return ca.Function(
-            f"{self.name}_first_order", [U, V, w], [Ud, Vz],
-            ["U", "V", "omega"], ["Udot", "Vz"],
+            f"{self.name}_first_order",
+            [U, V, w],
+            [Ud, Vz],
+            ["U", "V", "omega"],
+            ["Udot", "Vz"],
         )
 
     @cached_property
@@ -142,9 +143,7 @@ class Contact:
         """``(U, omega_xy) -> Udot``: pure rolling (V = 0, omega_z = 0)."""
         U, wxy = self._U, ca.SX.sym("omega_xy", 2)
         Ud, _ = self.first_order_sym(U, ca.SX.zeros(3), ca.vertcat(wxy, 0))
-        return ca.Function(
-            f"{self.name}_rolling", [U, wxy], [Ud], ["U", "omega_xy"], ["Udot"]
-        )
+        return ca.Function(f"{self.name}_rolling", [U, wxy], [Ud], ["U", "omega_xy"], ["Udot"])
 
     @cached_property
     def rolling_from_effector(self) -> ca.Function:
@@ -152,8 +151,11 @@ class Contact:
         U, U1d = self._U, ca.SX.sym("U1dot", 2)
         w, Ud = self.rolling_from_effector_sym(U, U1d)
         return ca.Function(
-            f"{self.name}_rolling_from_effector", [U, U1d], [w, Ud],
-            ["U", "U1dot"], ["omega", "Udot"],
+            f"{self.name}_rolling_from_effector",
+            [U, U1d],
+            [w, Ud],
+            ["U", "U1dot"],
+            ["omega", "Udot"],
         )
 
     @cached_property
@@ -168,8 +170,11 @@ class Contact:
         Ud, _ = self.first_order_sym(U, V, w)
         Udd = ca.jtimes(Ud, ca.vertcat(U, V, w), ca.vertcat(Ud, Vd, wd))
         return ca.Function(
-            f"{self.name}_second_order", [U, V, w, Vd, wd], [Udd],
-            ["U", "V", "omega", "Vdot", "omegadot"], ["Uddot"],
+            f"{self.name}_second_order",
+            [U, V, w, Vd, wd],
+            [Udd],
+            ["U", "V", "omega", "Vdot", "omegadot"],
+            ["Uddot"],
         )
 
     @cached_property
@@ -179,8 +184,11 @@ class Contact:
         Ud, _ = self.first_order_sym(U, ca.SX.zeros(3), ca.vertcat(wxy, 0))
         Udd = ca.jtimes(Ud, ca.vertcat(U, wxy), ca.vertcat(Ud, wdxy))
         return ca.Function(
-            f"{self.name}_rolling_second_order", [U, wxy, wdxy], [Udd],
-            ["U", "omega_xy", "omegadot_xy"], ["Uddot"],
+            f"{self.name}_rolling_second_order",
+            [U, wxy, wdxy],
+            [Udd],
+            ["U", "omega_xy", "omegadot_xy"],
+            ["Uddot"],
         )
 
     @cached_property
@@ -191,6 +199,4 @@ class Contact:
         g2 = self.obj.symbolic(U[2], U[3])
         Rp = R_psi(U[4])
         K = Rp @ g1["H"] @ Rp + g2["H"]
-        return ca.Function(
-            f"{self.name}_relative_curvature_det", [U], [ca.det(K)], ["U"], ["det"]
-        )
+        return ca.Function(f"{self.name}_relative_curvature_det", [U], [ca.det(K)], ["U"], ["det"])

@@ -62,10 +62,13 @@ def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
 def _inv2(m: ca.SX) -> ca.SX:
     """Closed-form inverse of a 2x2 SX matrix (keeps expressions small)."""
     det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    return ca.vertcat(
-        ca.horzcat(m[1, 1], -m[0, 1]),
-        ca.horzcat(-m[1, 0], m[0, 0]),
-    ) / det
+    return (
+        ca.vertcat(
+            ca.horzcat(m[1, 1], -m[0, 1]),
+            ca.horzcat(-m[1, 0], m[0, 0]),
+        )
+        / det
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -348,8 +351,9 @@ def Sphere(radius: float) -> Surface:
     u, v = _syms()
     r = float(radius)
     f = ca.vertcat(r * ca.sin(u) * ca.cos(v), r * ca.sin(u) * ca.sin(v), r * ca.cos(u))
-    return Surface(f, u, v, "sphere", domain=((0.0, math.pi), (-math.inf, math.inf)),
-                   params={"radius": r})
+    return Surface(
+        f, u, v, "sphere", domain=((0.0, math.pi), (-math.inf, math.inf)), params={"radius": r}
+    )
 
 
 def Ellipsoid(a: float, b: float, c: float) -> Surface:
@@ -357,8 +361,14 @@ def Ellipsoid(a: float, b: float, c: float) -> Surface:
     _positive("Ellipsoid", a=a, b=b, c=c)
     u, v = _syms()
     f = ca.vertcat(a * ca.sin(u) * ca.cos(v), b * ca.sin(u) * ca.sin(v), c * ca.cos(u))
-    return Surface(f, u, v, "ellipsoid", domain=((0.0, math.pi), (-math.inf, math.inf)),
-                   params={"a": float(a), "b": float(b), "c": float(c)})
+    return Surface(
+        f,
+        u,
+        v,
+        "ellipsoid",
+        domain=((0.0, math.pi), (-math.inf, math.inf)),
+        params={"a": float(a), "b": float(b), "c": float(c)},
+    )
 
 
 def Cylinder(radius: float) -> Surface:
@@ -377,7 +387,7 @@ def Torus(R: float, r: float) -> Surface:
     v swapped, so that ``x_u x x_v`` points out of the body. Requires ``R > r > 0``.
     """
     _positive("Torus", R=R, r=r)
-    if not R > r:
+    if not r < R:
         raise ValueError(f"Torus: need R > r for a ring torus, got R={R}, r={r}")
     u, v = _syms()
     f = ca.vertcat((R + r * ca.cos(v)) * ca.cos(u), (R + r * ca.cos(v)) * ca.sin(u), r * ca.sin(v))

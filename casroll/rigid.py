@@ -1,0 +1,183 @@
+"""Rigid bodies in roll-pitch-yaw coordinates: rotations, angular velocity maps, dynamics.
+
+Orientation ``Phi = [roll, pitch, yaw] = [zeta, theta, phi]`` (paper Sec. IV-A, after
+R. P. Paul): ``R = Rz(phi) Ry(theta) Rx(zeta)``, body-to-world. The world angular velocity
+is ``omega = W(Phi) Phi'`` with::
+
+    W = [[cos th cos ph, -sin ph, 0],
+         [cos th sin ph,  cos ph, 0],
+         [-sin th,        0,      1]]        det W = cos(theta)
+
+so the chart is singular at pitch ``theta = +-pi/2`` (gimbal lock).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = [
+    "PITCH_LIMIT",
+    "RigidBody",
+    "W_inv",
+    "W_rpy",
+    "rot_rpy",
+    "rpy_from_matrix",
+    "skew",
+]
+
+#: |cos(pitch)| below this is reported as the RPY singularity.
+PITCH_LIMIT = 1e-6
+
+
+def skew(w):
+    """Skew-symmetric matrix (3x3) of a 3-vector, ``skew(a) b = a x b``."""
+    return ca.vertcat(
+        ca.horzcat(0, -w[2], w[1]),
+        ca.horzcat(w[2], 0, -w[0]),
+        ca.horzcat(-w[1], w[0], 0),
+    )
+
+
+def rot_rpy(Phi):
+    """Rotation matrix (3x3, body to world) of roll-pitch-yaw angles ``Phi`` [rad]."""
+    cz, sz = ca.cos(Phi[0]), ca.sin(Phi[0])
+    ct, st = ca.cos(Phi[1]), ca.sin(Phi[1])
+    cp, sp = ca.cos(Phi[2]), ca.sin(Phi[2])
+    return ca.vertcat(
+        ca.horzcat(cp * ct, cp * st * sz - sp * cz, cp * st * cz + sp * sz),
+        ca.horzcat(sp * ct, sp * st * sz + cp * cz, sp * st * cz - cp * sz),
+        ca.horzcat(-st, ct * sz, ct * cz),
+    )
+
+
+def W_rpy(Phi):
+    """``W(Phi)`` (3x3) with world angular velocity ``omega = W Phi'``."""
+    ct, st = ca.cos(Phi[1]), ca.sin(Phi[1])
+    cp, sp = ca.cos(Phi[2]), ca.sin(Phi[2])
+    return ca.vertcat(
+        ca.horzcat(ct * cp, -sp, 0),
+        ca.horzcat(ct * sp, cp, 0),
+        ca.horzcat(-st, 0, 1),
+    )
+
+
+def W_inv(Phi):
+    """Closed-form inverse of :func:`W_rpy` (singular at pitch +-pi/2)."""
+    ct, st = ca.cos(Phi[1]), ca.sin(Phi[1])
+    cp, sp = ca.cos(Phi[2]), ca.sin(Phi[2])
+    return ca.vertcat(
+        ca.horzcat(cp / ct, sp / ct, 0),
+        ca.horzcat(-sp, cp, 0),
+        ca.horzcat(cp * st / ct, sp * st / ct, 1),
+    )
+
+
+def rpy_from_matrix(R: np.ndarray, what: str = "body") -> np.ndarray:
+    """Roll-pitch-yaw angles of a rotation matrix; ``ValueError`` at pitch +-pi/2."""
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9):
+        raise ValueError(f"{what}: not a rotation matrix: {R!r}")
+    cth = math.hypot(R[0, 0], R[1, 0])
+    if cth < PITCH_LIMIT:
+        raise ValueError(
+            f"{what}: its orientation has pitch +-pi/2, where roll-pitch-yaw angles are "
+            f"singular (gimbal lock). Rotate the set-up (e.g. put the contacts on the "
+            f"object's +-y sides instead of +-x) or change the contact angle psi."
+        )
+    return np.array(
+        [math.atan2(R[2, 1], R[2, 2]), math.atan2(-R[2, 0], cth), math.atan2(R[1, 0], R[0, 0])]
+    )
+
+
+@dataclass(frozen=True)
+class RigidBody:
+    """Mass properties of a rigid body.
+
+    Parameters
+    ----------
+    mass : float
+        [kg], positive.
+    inertia : array (3, 3)
+        Inertia tensor about the centre of mass, in body axes [kg m^2]; symmetric positive
+        definite.
+    com : array (3,)
+        Centre of mass in the body frame [m] (the body frame origin is the point whose
+        position ``X`` is a coordinate).
+    """
+
+    mass: float
+    inertia: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    com: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mass) and self.mass > 0):
+            raise ValueError(f"RigidBody: mass must be positive, got {self.mass!r}")
+        I = np.asarray(self.inertia, dtype=float)
+        if I.shape != (3, 3) or not np.allclose(I, I.T) or np.linalg.eigvalsh(I).min() <= 0:
+            raise ValueError(
+                f"RigidBody: inertia must be a symmetric positive definite 3x3, got {I!r}"
+            )
+        if np.asarray(self.com, dtype=float).shape != (3,):
+            raise ValueError(f"RigidBody: com must be a 3-vector, got {self.com!r}")
+        object.__setattr__(self, "inertia", tuple(map(tuple, I.tolist())))
+        object.__setattr__(self, "com", tuple(float(c) for c in self.com))
+
+    @staticmethod
+    def solid_sphere(mass: float, radius: float) -> RigidBody:
+        """Homogeneous ball: ``I = 2/5 m r^2``."""
+        i = 0.4 * mass * radius**2
+        return RigidBody(mass, ((i, 0, 0), (0, i, 0), (0, 0, i)))
+
+    @staticmethod
+    def box(mass: float, lx: float, ly: float, lz: float, com=(0.0, 0.0, 0.0)) -> RigidBody:
+        """Homogeneous box of side lengths ``lx, ly, lz`` [m]."""
+        k = mass / 12.0
+        I = ((k * (ly**2 + lz**2), 0, 0), (0, k * (lx**2 + lz**2), 0), (0, 0, k * (lx**2 + ly**2)))
+        return RigidBody(mass, I, com)
+
+    # ---------------------------------------------------------------- energies (SX)
+    def kinetic(self, X, Phi, Xd, Phid):
+        """Kinetic energy [J] as an SX expression of pose and coordinate rates."""
+        R = rot_rpy(Phi)
+        w = W_rpy(Phi) @ Phid
+        c = ca.DM(self.com)
+        vc = Xd + ca.cross(w, R @ c)
+        wb = R.T @ w
+        return 0.5 * self.mass * ca.dot(vc, vc) + 0.5 * ca.dot(wb, ca.DM(self.inertia) @ wb)
+
+    def potential(self, X, Phi, gravity):
+        """Potential energy ``-m g . x_com`` [J] for a gravity vector ``gravity`` [m/s^2]."""
+        xc = X + rot_rpy(Phi) @ ca.DM(self.com)
+        return -self.mass * ca.dot(ca.DM(gravity), xc)
+
+    def lagrange_terms(self, X, Phi, Xd, Phid, gravity):
+        """``(M, V, G)`` with ``M(q) q'' + V(q, q') + G(q)`` the Lagrangian forces (6 each).
+
+        ``q = [X, Phi]``; ``M`` is the 6x6 mass matrix, ``V`` the Coriolis/centrifugal
+        forces, ``G`` the gravity forces (generalised, conjugate to ``q``). The arguments
+        may be any SX expressions: the terms are derived on fresh symbols and inlined.
+        """
+        return self.lagrange_function(tuple(float(g) for g in gravity))(X, Phi, Xd, Phid)
+
+    def lagrange_function(self, gravity: tuple) -> ca.Function:
+        """``(X, Phi, Xd, Phid) -> (M, V, G)`` as a named Function (see lagrange_terms)."""
+        X, Phi = ca.SX.sym("X", 3), ca.SX.sym("Phi", 3)
+        Xd, Phid = ca.SX.sym("Xd", 3), ca.SX.sym("Phid", 3)
+        q = ca.vertcat(X, Phi)
+        qd = ca.vertcat(Xd, Phid)
+        T = self.kinetic(X, Phi, Xd, Phid)
+        p = ca.gradient(T, qd)
+        M = ca.jacobian(p, qd)
+        V = ca.jacobian(p, q) @ qd - ca.gradient(T, q)
+        G = ca.gradient(self.potential(X, Phi, gravity), q)
+        return ca.Function(
+            "rigid_body_lagrange",
+            [X, Phi, Xd, Phid],
+            [M, V, G],
+            ["X", "Phi", "Xd", "Phid"],
+            ["M", "V", "G"],
+        )
