@@ -1,0 +1,374 @@
+"""Input-output linearising control of the two-arm system (paper Sec. VI), with grasp force.
+
+Outputs ``y = h(q, U)`` (10): output I ``[X2, Phi2, U1, U3]`` (contact loci on the
+effectors), output II ``[X2, Phi2, U2, U4]`` (contact loci on the object), or any 10-vector
+of ``(q, U)`` (:class:`Output`). Since ``h`` does not depend on ``nu``, ``Lg h = 0`` and::
+
+    y'' = Lf^2 h(x) + Lg Lf h(x) tau,      D = Lg Lf h  (10 x 12)
+
+Control law
+-----------
+``D`` has two more columns than rows: its 2-D null space moves no output and only changes
+the contact (internal) forces. The law resolves the redundancy in three steps, all in
+closed form (no iterative solver: the law is a plain SX expression and can be compiled):
+
+1. Motion: ``tau0 = D^T (D D^T)^-1 (v - Lf^2 h)`` (minimum norm), with the linear outer loop
+   ``v = yd'' + Kd (yd' - y') + Kp (yd - y)``.
+2. Internal forces: ``lambda(tau) = lambda0 + Lambda (tau - tau0)`` is affine in ``tau``.
+   The internal forces span ``null(grasp map)`` (2-D). Basis: the *squeeze* ``e_s`` (the
+   arms push along the line between the contacts with 1 N, equal and opposite) and the
+   *twist* ``e_t`` (the internal force with the most normal moment at contact 1,
+   orthogonalised against ``e_s``). The twist amount cancels the normal moments in the
+   least-squares sense (least torsion).
+3. The squeeze amount ``s`` is the *smallest* that keeps both contacts in compression with
+   ``fn >= fn_min`` and inside the friction cone ``|Ft| <= mu fn``. Per contact the cone is
+   a quadratic inequality ``a s^2 + b s + c <= 0`` in ``s``, solved exactly: when the
+   squeeze line lies inside the cone (``a < 0``) it holds for all large ``s``; when it
+   lies outside (``a > 0``: contacts below the equator of a ball, say) only on a bounded
+   interval. ``s`` may be negative: the law then squeezes less than the minimum-norm part
+   did -- the least internal force that satisfies the constraints. When the intervals do
+   not intersect no internal force can satisfy both cones; the law then takes the
+   smallest ``s`` above every lower bound and reports ``cone_ok = 0``.
+
+The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
+``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
+
+Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
+``wn = 4 / (zeta ts)``, ``Kp = wn^2``, ``Kd = 2 zeta wn`` (paper: 0.65, 0.5 s).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.rigid import skew
+from casroll.system import NLAM, NTAU, TwoArmSystem
+
+__all__ = [
+    "N_PARAMS",
+    "OUTPUT_I",
+    "OUTPUT_II",
+    "Gains",
+    "Output",
+    "Tracker",
+]
+
+log = logging.getLogger(__name__)
+
+NY = 10
+#: Layout of the law's parameter vector: ``[Kp (10), Kd (10), fn_min, mu]``.
+N_PARAMS = 22
+
+
+@dataclass(frozen=True)
+class Output:
+    """A 10-vector output ``y = h(q, U)``.
+
+    Parameters
+    ----------
+    name : str
+    h : callable
+        ``h(q, U) -> SX (10,)`` for SX ``q`` (18) and ``U`` (10).
+    labels : tuple of str
+        A label (with unit) per component, for plots and reports.
+    """
+
+    name: str
+    h: Callable[[ca.SX, ca.SX], ca.SX]
+    labels: tuple[str, ...]
+
+
+_OBJ = ("x2 [m]", "y2 [m]", "z2 [m]", "roll2 [rad]", "pitch2 [rad]", "yaw2 [rad]")
+
+#: Output I: object pose and the contact points on the effectors (paper eq. 58).
+OUTPUT_I = Output(
+    "I",
+    lambda q, U: ca.vertcat(q[6:12], U[0:2], U[5:7]),
+    (*_OBJ, "u1", "v1", "u3", "v3"),
+)
+#: Output II: object pose and the contact points on the object (paper eq. 59).
+OUTPUT_II = Output(
+    "II",
+    lambda q, U: ca.vertcat(q[6:12], U[2:4], U[7:9]),
+    (*_OBJ, "u2", "v2", "u4", "v4"),
+)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Outer-loop gains ``Kp``, ``Kd`` (10 each) from damping and 2 % settling time."""
+
+    zeta: float = 0.65
+    settling_time: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.zeta > 0 and self.settling_time > 0):
+            raise ValueError(
+                f"Gains: damping and settling time must be positive, got zeta={self.zeta}, "
+                f"settling_time={self.settling_time}"
+            )
+
+    @property
+    def wn(self) -> float:
+        """Natural frequency [rad/s], ``4 / (zeta ts)``."""
+        return 4.0 / (self.zeta * self.settling_time)
+
+    @property
+    def kp(self) -> np.ndarray:
+        return np.full(NY, self.wn**2)
+
+    @property
+    def kd(self) -> np.ndarray:
+        return np.full(NY, 2.0 * self.zeta * self.wn)
+
+    @property
+    def overshoot(self) -> float:
+        """Step overshoot of the designed error dynamics (fraction)."""
+        z = self.zeta
+        return math.exp(-math.pi * z / math.sqrt(1 - z * z)) if z < 1 else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Tracker:
+    """Feedback-linearising tracker of an :class:`Output` for a :class:`TwoArmSystem`.
+
+    Named Functions (``x`` 38, ``yd*`` 10 each, ``params`` 22 = ``[Kp, Kd, fn_min, mu]``):
+
+    * ``output``: ``x -> (y, ydot)``
+    * ``lie``: ``x -> (Lfh[10], LgLfh[10x12], Lf2h[10])``
+    * ``law``: ``(x, yd, yd_dot, yd_ddot, params) -> (tau[12], lambda[8], cone_ok)``
+    * ``closed_loop``: ``(x, yd, yd_dot, yd_ddot, params) -> xdot[38]``
+    """
+
+    system: TwoArmSystem
+    output: Output = OUTPUT_I
+    #: A warning is logged when cond(D) exceeds this.
+    cond_warn: float = 1e6
+    #: A ValueError is raised (in :meth:`check_decoupling`) beyond this.
+    cond_max: float = 1e10
+
+    # ------------------------------------------------------------------ symbolic
+    @cached_property
+    def _expr(self) -> dict[str, ca.SX]:
+        sys_ = self.system
+        s = sys_.sym
+        x, q, U, nu, tau = s["x"], s["q"], s["U"], s["nu"], s["tau"]
+        h = self.output.h(q, U)
+        if h.shape != (NY, 1):
+            raise ValueError(
+                f"output {self.output.name!r}: h(q, U) must be a 10-vector, got {h.shape}"
+            )
+        if ca.depends_on(h, nu):
+            raise ValueError(f"output {self.output.name!r}: h may depend on q and U only")
+        f = sys_.f(x)
+        g3 = sys_.g(x)[28:38, :]
+        Lfh = ca.jtimes(h, x, f)
+        LgLfh = ca.jacobian(Lfh, nu) @ g3
+        Lf2h = ca.jtimes(Lfh, x, f)
+        # Affine contact-force map lambda(tau) = lam_free + Lam tau.
+        lam_fn = sys_.contact_forces
+        lam_tau = lam_fn(x, tau)[0]
+        Lam = ca.jacobian(lam_tau, tau)
+        lam_free = lam_fn(x, ca.SX.zeros(NTAU))[0]
+        return {
+            "h": h,
+            "Lfh": Lfh,
+            "D": LgLfh,
+            "Lf2h": Lf2h,
+            "Lam": Lam,
+            "lam_free": lam_free,
+        }
+
+    def _internal_basis(self, x) -> tuple[ca.SX, ca.SX]:
+        """Squeeze and twist directions (8 each) in lambda coordinates at ``x``."""
+        sys_ = self.system
+        q, U = x[0:18], x[18:28]
+        geo = [sys_._contact_geometry(q, U, k) for k in range(2)]
+        d = geo[1]["p_obj"] - geo[0]["p_obj"]
+        d = d / ca.norm_2(d)
+        # Squeeze: arm 1 pushes the object along +d at contact 1, arm 2 along -d.
+        e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ (-d), 0)
+        # Null space projector of the grasp map (6x8) from the object's Newton-Euler.
+        Gcols = []
+        for k in range(2):
+            C = geo[k]["C_obj"]
+            r = geo[k]["p_obj"] - geo[k]["X2"]
+            Fm = ca.vertcat(C, skew(r) @ C)  # 6x3: force and moment
+            Mz = ca.vertcat(ca.SX.zeros(3, 1), C[:, 2])
+            Gcols += [Fm, Mz]
+        Gm = ca.horzcat(*Gcols)
+        P = ca.SX.eye(NLAM) - Gm.T @ ca.solve(Gm @ Gm.T, Gm)
+        e_t = P @ ca.DM([0, 0, 0, 1, 0, 0, 0, 0])
+        e_t = e_t - ca.dot(e_t, e_s) / ca.dot(e_s, e_s) * e_s
+        e_t = e_t / ca.norm_2(e_t)
+        return e_s, e_t
+
+    @cached_property
+    def _law_expr(self) -> dict[str, ca.SX]:
+        sys_ = self.system
+        s = sys_.sym
+        x, q, U, nu = s["x"], s["q"], s["U"], s["nu"]
+        e = self._expr
+        yd, yd1, yd2 = ca.SX.sym("yd", NY), ca.SX.sym("yd_dot", NY), ca.SX.sym("yd_ddot", NY)
+        p = ca.SX.sym("params", N_PARAMS)
+        kp, kd, fn_min, mu = p[0:10], p[10:20], p[20], p[21]
+        y, y1 = e["h"], e["Lfh"]
+        v = yd2 + kd * (yd1 - y1) + kp * (yd - y)
+        D = e["D"]
+        tau0 = D.T @ ca.solve(D @ D.T, v - e["Lf2h"])
+        lam0 = e["lam_free"] + e["Lam"] @ tau0
+        e_s, e_t = self._internal_basis(x)
+        # Twist: cancel normal moments in the least-squares sense.
+        im = [3, 7]
+        z_t = -(e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (
+            e_t[im[0]] ** 2 + e_t[im[1]] ** 2 + 1e-12
+        )
+        lam_a = lam0 + z_t * e_t
+        lower, upper = [], []
+        for k in range(2):
+            i = 4 * k
+            fa, fb = -lam_a[i + 2], -e_s[i + 2]  # normal (compressive) force
+            ta, tb = lam_a[i : i + 2], e_s[i : i + 2]
+            # fn >= fn_min (fb > 0: the squeeze compresses both contacts).
+            lower.append((fn_min - fa) / fb)
+            # |Ft| <= mu fn  <=>  a s^2 + b s + c <= 0  (with fn >= 0).
+            a = ca.dot(tb, tb) - mu**2 * fb**2
+            b = 2 * (ca.dot(ta, tb) - mu**2 * fa * fb)
+            c = ca.dot(ta, ta) - mu**2 * fa**2
+            disc = b**2 - 4 * a * c
+            sq = ca.sqrt(ca.fmax(disc, 0))
+            r1, r2 = (-b - sq) / (2 * a), (-b + sq) / (2 * a)
+            lin = ca.fabs(a) < 1e-12 * (ca.dot(tb, tb) + mu**2 * fb**2)
+            # a < 0 (squeeze line inside the cone): s >= larger root (any s if disc < 0).
+            # a > 0 (line outside the cone): s in [smaller, larger root] (none if disc < 0).
+            lo = ca.if_else(
+                lin,
+                ca.if_else(b < 0, -c / b, -ca.inf),
+                ca.if_else(disc < 0, -ca.inf, ca.fmax(r1, r2)),
+            )
+            lo = ca.if_else(ca.logic_and(a > 0, ca.logic_not(lin)), ca.fmin(r1, r2), lo)
+            hi = ca.if_else(
+                ca.logic_and(a > 0, ca.logic_not(lin)),
+                ca.if_else(disc < 0, -ca.inf, ca.fmax(r1, r2)),
+                ca.if_else(ca.logic_and(lin, b > 0), -c / b, ca.inf),
+            )
+            lower.append(lo)
+            upper.append(hi)
+        s_sq = ca.fmax(ca.fmax(lower[0], lower[1]), ca.fmax(lower[2], lower[3]))
+        cone_ok = s_sq <= ca.fmin(upper[0], upper[1])
+        lam_int = z_t * e_t + s_sq * e_s
+        # Torques realising the internal force: D tau_e = 0, Lam tau_e = lam_int.
+        C = ca.vertcat(D, e["Lam"])
+        rhs = ca.vertcat(ca.SX.zeros(NY), lam_int)
+        tau_e = ca.solve(C.T @ C, C.T @ rhs)
+        tau = tau0 + tau_e
+        lam = lam0 + lam_int
+        return {
+            "yd": yd,
+            "yd1": yd1,
+            "yd2": yd2,
+            "p": p,
+            "tau": tau,
+            "lam": lam,
+            "cone_ok": cone_ok,
+            "v": v,
+            "x": x,
+            "q": q,
+            "U": U,
+            "nu": nu,
+        }
+
+    # ------------------------------------------------------------------ Functions
+    def _name(self, label: str) -> str:
+        return f"{self.system.name}_out{self.output.name}_{label}"
+
+    @cached_property
+    def output_fn(self) -> ca.Function:
+        """``x -> (y, ydot)``."""
+        x = self.system.sym["x"]
+        e = self._expr
+        return ca.Function(self._name("output"), [x], [e["h"], e["Lfh"]], ["x"], ["y", "ydot"])
+
+    @cached_property
+    def lie(self) -> ca.Function:
+        """``x -> (Lfh, LgLfh, Lf2h)``: Lie derivatives (10, 10x12, 10)."""
+        x = self.system.sym["x"]
+        e = self._expr
+        return ca.Function(
+            self._name("lie"),
+            [x],
+            [e["Lfh"], e["D"], e["Lf2h"]],
+            ["x"],
+            ["Lfh", "LgLfh", "Lf2h"],
+        )
+
+    @cached_property
+    def law(self) -> ca.Function:
+        """``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)``."""
+        L = self._law_expr
+        return ca.Function(
+            self._name("law"),
+            [L["x"], L["yd"], L["yd1"], L["yd2"], L["p"]],
+            [L["tau"], L["lam"], L["cone_ok"]],
+            ["x", "yd", "yd_dot", "yd_ddot", "params"],
+            ["tau", "lambda", "cone_ok"],
+        )
+
+    @cached_property
+    def closed_loop(self) -> ca.Function:
+        """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the closed-loop vector field."""
+        L = self._law_expr
+        xdot = self.system.xdot(L["x"], L["tau"])
+        return ca.Function(
+            self._name("closed_loop"),
+            [L["x"], L["yd"], L["yd1"], L["yd2"], L["p"]],
+            [xdot],
+            ["x", "yd", "yd_dot", "yd_ddot", "params"],
+            ["xdot"],
+        )
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def params(
+        gains: Gains | None = None, fn_min: float = 1.0, mu: float = 0.5, cone_margin: float = 0.9
+    ) -> np.ndarray:
+        """The law's parameter vector ``[Kp (10), Kd (10), fn_min [N], mu_design]``.
+
+        ``mu_design = cone_margin * mu``: the law keeps ``|Ft| <= mu_design fn``, a margin
+        inside the real cone (``cone_margin = 1`` puts the squeeze exactly on it).
+        """
+        gains = gains or Gains()
+        if fn_min < 0 or mu <= 0 or not 0 < cone_margin <= 1:
+            raise ValueError(
+                f"need fn_min >= 0, mu > 0 and 0 < cone_margin <= 1, got fn_min={fn_min}, "
+                f"mu={mu}, cone_margin={cone_margin}"
+            )
+        return np.concatenate([gains.kp, gains.kd, [fn_min, mu * cone_margin]])
+
+    def condition_number(self, x) -> float:
+        """2-norm condition number of the decoupling matrix ``Lg Lf h`` at ``x``."""
+        D = np.array(self.lie(x)[1])
+        sv = np.linalg.svd(D, compute_uv=False)
+        return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+
+    def check_decoupling(self, x, t: float | None = None) -> float:
+        """Condition number of ``Lg Lf h``; warns past ``cond_warn``, raises past ``cond_max``."""
+        c = self.condition_number(x)
+        when = "" if t is None else f" at t = {t:.4g} s"
+        if not c < self.cond_max:
+            raise ValueError(
+                f"decoupling matrix Lg Lf h is rank-deficient{when} (cond = {c:.3g}): output "
+                f"{self.output.name} cannot be controlled here. Typical causes: a contact at "
+                f"a chart singularity (sphere pole: keep u in (0, pi)), or an output that "
+                f"does not determine nu."
+            )
+        if c > self.cond_warn:
+            log.warning("decoupling matrix badly conditioned%s: cond(Lg Lf h) = %.3g", when, c)
+        return c

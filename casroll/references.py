@@ -1,0 +1,161 @@
+"""Reference trajectories for the outputs: quintic (minimum-jerk) moves, steps, samples.
+
+A reference gives ``(y, y', y'')`` (10 each) at a time ``t`` [s], numerically
+(:meth:`at`, vectorised over a time grid by :meth:`sample`) and, for the adaptive
+integrator, symbolically (:meth:`sym`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Quintic", "Sampled"]
+
+
+def _blend(s):
+    """Minimum-jerk blend on [0, 1] and its first two derivatives w.r.t. s."""
+    return (
+        10 * s**3 - 15 * s**4 + 6 * s**5,
+        30 * s**2 - 60 * s**3 + 30 * s**4,
+        60 * s - 180 * s**2 + 120 * s**3,
+    )
+
+
+@dataclass(frozen=True)
+class Quintic:
+    """Each component moves from ``start`` to ``goal`` on ``[t0, t1]`` by a quintic.
+
+    Parameters
+    ----------
+    start, goal : array (n,)
+    t0, t1 : array (n,) or float
+        Start and end time of each component's move [s]; ``t1 == t0`` is a step at ``t0``
+        (``y = goal`` for ``t >= t0``), the classic test of the error dynamics.
+    """
+
+    start: tuple
+    goal: tuple
+    t0: tuple
+    t1: tuple
+
+    @staticmethod
+    def make(start, goal, t0=0.0, t1=0.0) -> Quintic:
+        start = np.asarray(start, float).ravel()
+        goal = np.asarray(goal, float).ravel()
+        n = start.size
+        if goal.size != n:
+            raise ValueError(f"Quintic: start has {n} entries, goal {goal.size}")
+        t0 = np.broadcast_to(np.asarray(t0, float), (n,)).copy()
+        t1 = np.broadcast_to(np.asarray(t1, float), (n,)).copy()
+        if np.any(t1 < t0):
+            raise ValueError("Quintic: every move needs t1 >= t0")
+        return Quintic(tuple(start), tuple(goal), tuple(t0), tuple(t1))
+
+    @property
+    def n(self) -> int:
+        return len(self.start)
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(y, y', y'')`` at time ``t``."""
+        y0, y1 = np.array(self.start), np.array(self.goal)
+        t0, t1 = np.array(self.t0), np.array(self.t1)
+        dur = t1 - t0
+        step = dur <= 0
+        s = np.where(
+            step, (t >= t0).astype(float), np.clip((t - t0) / np.where(step, 1, dur), 0, 1)
+        )
+        b, db, ddb = _blend(s)
+        inside = (~step) & (t > t0) & (t < t1)
+        d = np.where(step, 1.0, dur)
+        y = y0 + (y1 - y0) * np.where(step, s, b)
+        yd = np.where(inside, (y1 - y0) * db / d, 0.0)
+        ydd = np.where(inside, (y1 - y0) * ddb / d**2, 0.0)
+        return y, yd, ydd
+
+    def sample(self, t) -> np.ndarray:
+        """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t))."""
+        return np.stack([np.concatenate(self.at(float(tk))) for tk in np.ravel(t)], axis=1)
+
+    def sym(self, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``(y, y', y'')`` as SX expressions of a time symbol ``t``."""
+        ys, yds, ydds = [], [], []
+        for y0, y1, a, b in zip(self.start, self.goal, self.t0, self.t1, strict=True):
+            if b <= a:
+                ys.append(ca.if_else(t >= a, y1, y0))
+                yds.append(ca.SX(0))
+                ydds.append(ca.SX(0))
+                continue
+            s = ca.fmin(ca.fmax((t - a) / (b - a), 0), 1)
+            bl, db, ddb = _blend(s)
+            inside = ca.logic_and(t > a, t < b)
+            ys.append(y0 + (y1 - y0) * bl)
+            yds.append(ca.if_else(inside, (y1 - y0) * db / (b - a), 0))
+            ydds.append(ca.if_else(inside, (y1 - y0) * ddb / (b - a) ** 2, 0))
+        return ca.vertcat(*ys), ca.vertcat(*yds), ca.vertcat(*ydds)
+
+
+@dataclass(frozen=True, eq=False)
+class Sampled:
+    """A reference given on a time grid (e.g. a plan), with cubic Hermite interpolation.
+
+    Parameters
+    ----------
+    t : array (K,)
+        Increasing times [s].
+    y, yd, ydd : arrays (n, K)
+        Values and first two derivatives. ``y`` and ``yd`` are interpolated by cubic
+        Hermite polynomials (exact for cubics), ``ydd`` linearly. Outside ``[t0, tK]`` the
+        reference holds its end values with zero derivatives.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    yd: np.ndarray
+    ydd: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, float)
+        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError("Sampled: t must be an increasing 1-D grid of 2 or more times")
+        for name in ("y", "yd", "ydd"):
+            a = np.asarray(getattr(self, name), float)
+            if a.ndim != 2 or a.shape[1] != t.size:
+                raise ValueError(f"Sampled: {name} must have shape (n, {t.size}), got {a.shape}")
+
+    @property
+    def n(self) -> int:
+        return np.asarray(self.y).shape[0]
+
+    def at(self, t: float):
+        T = np.asarray(self.t, float)
+        Y, Yd, Ydd = (np.asarray(a, float) for a in (self.y, self.yd, self.ydd))
+        if t <= T[0]:
+            return Y[:, 0], Yd[:, 0] * 0, Ydd[:, 0] * 0
+        if t >= T[-1]:
+            return Y[:, -1], Yd[:, -1] * 0, Ydd[:, -1] * 0
+        k = int(np.searchsorted(T, t) - 1)
+        h = T[k + 1] - T[k]
+        s = (t - T[k]) / h
+        h00, h10, h01, h11 = (
+            2 * s**3 - 3 * s**2 + 1,
+            s**3 - 2 * s**2 + s,
+            -2 * s**3 + 3 * s**2,
+            s**3 - s**2,
+        )
+        y = h00 * Y[:, k] + h10 * h * Yd[:, k] + h01 * Y[:, k + 1] + h11 * h * Yd[:, k + 1]
+        # Derivative of the Hermite value keeps y and yd consistent to the grid's order.
+        d00, d10, d01, d11 = (
+            6 * s**2 - 6 * s,
+            3 * s**2 - 4 * s + 1,
+            -6 * s**2 + 6 * s,
+            3 * s**2 - 2 * s,
+        )
+        yd = (d00 * Y[:, k] + d01 * Y[:, k + 1]) / h + d10 * Yd[:, k] + d11 * Yd[:, k + 1]
+        ydd = (1 - s) * Ydd[:, k] + s * Ydd[:, k + 1]
+        return y, yd, ydd
+
+    def sample(self, t) -> np.ndarray:
+        return np.stack([np.concatenate(self.at(float(tk))) for tk in np.ravel(t)], axis=1)

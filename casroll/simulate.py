@@ -1,0 +1,337 @@
+"""Closed-loop simulation of a :class:`~casroll.control.Tracker`: RK4 and CVODES.
+
+Two integrators:
+
+* ``"rk4"``: fixed-step classical Runge-Kutta of the closed-loop vector field (the law is
+  re-evaluated at every stage with the reference at the stage time, so the error dynamics
+  are those of the continuous loop up to O(h^4)). The steps run in chunks of a CasADi
+  ``mapaccum`` rollout (no Python loop per step); between chunks the state is checked
+  for chart and Euler-angle singularities.
+* ``"cvodes"``: CasADi's adaptive BDF integrator on the same vector field with the
+  reference as an expression of time (Quintic references only).
+
+The result (:class:`SimResult`) holds ``t, x, y, y_ref, tau, lambda`` and the constraint
+residuals on the output grid and is saved atomically to ``.npz``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.references import Quintic
+from casroll.system import NX
+
+__all__ = ["SimResult", "Simulator", "atomic_write"]
+
+log = logging.getLogger(__name__)
+
+#: A contact whose chart regularity measure falls below this stops the simulation.
+CHART_MIN = 1e-3
+PITCH_MIN = 1e-3
+
+
+def atomic_write(path: Path, write) -> None:
+    """Call ``write(tmp_path)`` then move the file into place (never a half-written file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+@dataclass
+class SimResult:
+    """A closed-loop run on the grid ``t`` (K,). Arrays are indexed ``[k, ...]``.
+
+    Attributes
+    ----------
+    t : (K,) [s]
+    x : (K, 38) state ``[q, U, nu]``
+    y, ydot : (K, 10) output and its rate
+    y_ref, ydot_ref, yddot_ref : (K, 10) reference
+    tau : (K, 12) arm generalised forces
+    lam : (K, 8) contact forces of the arms on the object (see ``casroll.forces``)
+    cone_ok : (K,) 1 where the squeeze could satisfy both friction cones
+    residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin)
+    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...)
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    ydot: np.ndarray
+    y_ref: np.ndarray
+    ydot_ref: np.ndarray
+    yddot_ref: np.ndarray
+    tau: np.ndarray
+    lam: np.ndarray
+    cone_ok: np.ndarray
+    residuals: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``y_ref - y`` (K, 10)."""
+        return self.y_ref - self.y
+
+    def max_residuals(self) -> dict[str, float]:
+        return {k: float(np.max(np.abs(v))) for k, v in self.residuals.items()}
+
+    def save(self, path) -> Path:
+        """Write ``.npz`` (arrays and ``meta`` as JSON) atomically; returns the path."""
+        path = Path(path)
+        arrays = {
+            k: getattr(self, k)
+            for k in (
+                "t",
+                "x",
+                "y",
+                "ydot",
+                "y_ref",
+                "ydot_ref",
+                "yddot_ref",
+                "tau",
+                "lam",
+                "cone_ok",
+            )
+        }
+        arrays.update({f"res_{k}": v for k, v in self.residuals.items()})
+        arrays["meta"] = np.array(json.dumps(self.meta))
+
+        def write(tmp):
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+        atomic_write(path, write)
+        return path
+
+    @staticmethod
+    def load(path) -> SimResult:
+        with np.load(path, allow_pickle=False) as d:
+            res = {k[4:]: d[k] for k in d.files if k.startswith("res_")}
+            kw = {k: d[k] for k in d.files if not k.startswith("res_") and k != "meta"}
+            return SimResult(**kw, residuals=res, meta=json.loads(str(d["meta"])))
+
+
+@dataclass(frozen=True, eq=False)
+class Simulator:
+    """Closed-loop simulator for one tracker.
+
+    Parameters
+    ----------
+    tracker : Tracker
+    dt : float
+        RK4 step [s] (also the output grid of the CVODES path).
+    chunk : int
+        RK4 steps per compiled rollout call; singularities are checked between chunks.
+    """
+
+    tracker: Tracker
+    dt: float = 1e-3
+    chunk: int = 100
+
+    def __post_init__(self) -> None:
+        if not self.dt > 0:
+            raise ValueError(f"Simulator: dt must be positive, got {self.dt}")
+
+    @cached_property
+    def rk4_step(self) -> ca.Function:
+        """``(x, r0, r1, r2, params) -> x_next``: one RK4 step of length ``dt``.
+
+        ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (30) at ``t``,
+        ``t + dt/2`` and ``t + dt``.
+        """
+        F = self.tracker.closed_loop
+        x = ca.SX.sym("x", NX)
+        r = [ca.SX.sym(f"r{i}", 3 * NY) for i in range(3)]
+        p = ca.SX.sym("params", N_PARAMS)
+        h = self.dt
+
+        def field_(xx, rr):
+            return F(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
+
+        k1 = field_(x, r[0])
+        k2 = field_(x + h / 2 * k1, r[1])
+        k3 = field_(x + h / 2 * k2, r[1])
+        k4 = field_(x + h * k3, r[2])
+        xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        name = f"{self.tracker._name('rk4_step')}"
+        return ca.Function(name, [x, *r, p], [xn], ["x", "r0", "r1", "r2", "params"], ["x_next"])
+
+    @cached_property
+    def rollout(self) -> ca.Function:
+        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` RK4 steps."""
+        step = self.rk4_step
+        x = ca.MX.sym("x", NX)
+        r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
+        p = ca.MX.sym("params", N_PARAMS)
+        body = ca.Function("body", [x, *r, p], [step(x, *r, p)])
+        acc = body.mapaccum("acc", self.chunk, [0], [0])
+        return acc
+
+    # ------------------------------------------------------------------ running
+    def run(
+        self,
+        x0,
+        reference,
+        T: float,
+        params=None,
+        method: str = "rk4",
+        every: int = 10,
+        check: bool = True,
+    ) -> SimResult:
+        """Simulate ``T`` seconds from ``x0`` tracking ``reference``.
+
+        Parameters
+        ----------
+        x0 : (38,) consistent initial state (checked with ``TwoArmSystem.check_state``).
+        reference : Quintic or Sampled, of dimension 10.
+        T : float, duration [s].
+        params : (22,) law parameters (default ``Tracker.params()``).
+        method : ``"rk4"`` or ``"cvodes"``.
+        every : keep every ``every``-th step in the result (RK4).
+        check : raise ``ValueError`` when a contact nears a chart singularity, an Euler
+            angle nears gimbal lock or the decoupling matrix becomes singular.
+        """
+        tr = self.tracker
+        sys_ = tr.system
+        x0 = np.asarray(x0, float)
+        sys_.check_state(x0, tol=1e-7)
+        if reference.n != NY:
+            raise ValueError(f"reference must have {NY} components, got {reference.n}")
+        p = tr.params() if params is None else np.asarray(params, float)
+        if p.shape != (N_PARAMS,):
+            raise ValueError(f"params must have shape ({N_PARAMS},), got {p.shape}")
+        tic = time.perf_counter()
+        if method == "rk4":
+            t, X = self._run_rk4(x0, reference, T, p, every, check)
+        elif method == "cvodes":
+            t, X = self._run_cvodes(x0, reference, T, p)
+        else:
+            raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
+        wall = time.perf_counter() - tic
+        if check:
+            self._check(X[-1], t[-1])
+        return self._result(t, X, reference, p, method, wall)
+
+    def _check(self, x, t) -> None:
+        sm = self.tracker.system.singularity_measures(x)
+        chart, pitch = np.array(sm[0]).ravel(), np.array(sm[1]).ravel()
+        names = [
+            "U1 (effector 1)",
+            "U2 (object, contact 1)",
+            "U3 (effector 2)",
+            "U4 (object, contact 2)",
+        ]
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"simulation diverged (non-finite state) by t = {t:.4g} s")
+        for i in range(4):
+            if chart[i] < CHART_MIN:
+                raise ValueError(
+                    f"contact coordinates {names[i]} reached a singular point of their chart "
+                    f"at t = {t:.4g} s (regularity {chart[i]:.2g}); e.g. a sphere pole. Keep "
+                    f"the reference away from it or use another chart."
+                )
+        for b, label in enumerate(("effector 1", "object", "effector 2")):
+            if pitch[b] < PITCH_MIN:
+                raise ValueError(
+                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t:.4g} s"
+                )
+        self.tracker.check_decoupling(x, t)
+
+    def _run_rk4(self, x0, ref, T, p, every, check):
+        n_steps = int(round(T / self.dt))
+        if n_steps < 1:
+            raise ValueError(f"T = {T} s is shorter than one step dt = {self.dt} s")
+        h = self.dt
+        ts, xs = [0.0], [x0]
+        x = x0
+        k = 0
+        roll = self.rollout
+        while k < n_steps:
+            t = (k + np.arange(self.chunk)) * h
+            R0, R1, R2 = ref.sample(t), ref.sample(t + h / 2), ref.sample(t + h)
+            Xc = np.array(roll(x, R0, R1, R2, p))
+            m = min(self.chunk, n_steps - k)
+            for j in range(m):
+                if (k + j + 1) % every == 0 or k + j + 1 == n_steps:
+                    ts.append((k + j + 1) * h)
+                    xs.append(Xc[:, j])
+            x = Xc[:, m - 1]
+            k += m
+            if check:
+                self._check(x, k * h)
+        return np.array(ts), np.array(xs)
+
+    def _run_cvodes(self, x0, ref, T, p):
+        if not isinstance(ref, Quintic):
+            raise ValueError("the cvodes path needs a Quintic reference; use method='rk4'")
+        x = ca.SX.sym("x", NX)
+        t = ca.SX.sym("t")
+        yd, yd1, yd2 = ref.sym(t)
+        ode = self.tracker.closed_loop(x, yd, yd1, yd2, p)
+        grid = np.linspace(0, T, int(round(T / (self.dt * 10))) + 1)
+        F = ca.integrator(
+            "closed_loop_cvodes",
+            "cvodes",
+            {"x": x, "t": t, "ode": ode},
+            0.0,
+            grid[1:],
+            {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000},
+        )
+        X = np.array(F(x0=x0)["xf"]).T
+        return grid, np.vstack([x0, X])
+
+    def _result(self, t, X, ref, p, method, wall) -> SimResult:
+        tr = self.tracker
+        K = len(t)
+        R = ref.sample(t)
+        law = tr.law.map(K)
+        out = tr.output_fn.map(K)
+        Y, Yd = (np.array(a).T for a in out(X.T))
+        tau, lam, ok = (np.array(a).T for a in law(X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], p))
+        res = tr.system.residuals.map(K)(X.T)
+        names = tr.system.residuals.name_out()
+        residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
+        meta = {
+            "output": tr.output.name,
+            "labels": list(tr.output.labels),
+            "method": method,
+            "dt": self.dt,
+            "T": float(t[-1]),
+            "wall_time_s": wall,
+            "real_time_factor": float(t[-1]) / wall if wall > 0 else None,
+            "params": p.tolist(),
+            "system": tr.system.name,
+        }
+        return SimResult(
+            t=t,
+            x=X,
+            y=Y,
+            ydot=Yd,
+            y_ref=R[:NY].T,
+            ydot_ref=R[NY : 2 * NY].T,
+            yddot_ref=R[2 * NY :].T,
+            tau=tau,
+            lam=lam,
+            cone_ok=ok.ravel(),
+            residuals=residuals,
+            meta=meta,
+        )

@@ -1,0 +1,107 @@
+"""The paper's two tasks (Sec. VII) as ready-made initial states and references.
+
+Both use the paper's set-up (:func:`casroll.system.paper_system`): the ball's chart has its
+poles on the object's z axis, the contacts sit on the object's +y (contact 1) and -y
+(contact 2) sides, where the flat effectors' roll-pitch-yaw angles stay far from gimbal
+lock, with ``psi1 = pi/2`` and ``psi2 = -pi/2`` (effector 1's u axis along world x, its v
+axis along world z). Gravity is along -z.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from casroll.control import OUTPUT_I, OUTPUT_II, Output
+from casroll.references import Quintic
+from casroll.system import TwoArmSystem
+
+__all__ = ["Task", "centering_task", "grasp_adaptation_task"]
+
+HALF_PI = 0.5 * math.pi
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """A closed-loop task: output, initial state, reference and duration."""
+
+    name: str
+    output: Output
+    x0: np.ndarray
+    reference: Quintic
+    T: float
+    description: str
+
+
+def centering_task(
+    system: TwoArmSystem,
+    offset1=(0.04, -0.03),
+    offset3=(-0.03, 0.04),
+    lift: float = 0.1,
+    T: float = 3.0,
+    move_time: float = 2.0,
+) -> Task:
+    """Centering the contact (paper Figs. 6-8, output I).
+
+    The contacts start ``offset1`` / ``offset3`` [m] away from the effector centres and are
+    driven to them (a step reference: the designed second-order response) while the object
+    rises ``lift`` [m] along a vertical line (a quintic over ``move_time`` s).
+    """
+    X2 = np.array([0.0, 0.0, 0.5])
+    x0 = system.consistent_state(
+        X2,
+        np.zeros(3),
+        [offset1[0], offset1[1], HALF_PI, HALF_PI, HALF_PI],
+        [offset3[0], offset3[1], HALF_PI, -HALF_PI, -HALF_PI],
+    )
+    y0 = np.concatenate([X2, np.zeros(3), offset1, offset3])
+    y1 = np.concatenate([X2 + [0, 0, lift], np.zeros(3), np.zeros(4)])
+    t1 = np.array([move_time] * 6 + [0.0] * 4)
+    ref = Quintic.make(y0, y1, 0.0, t1)
+    return Task(
+        "centering",
+        OUTPUT_I,
+        x0,
+        ref,
+        T,
+        "contacts rolled to the effector centres while the object rises",
+    )
+
+
+def grasp_adaptation_task(
+    system: TwoArmSystem,
+    lower: float = 0.5,
+    shift: float = 0.2,
+    T: float = 3.0,
+    move_time: float = 2.0,
+) -> Task:
+    """Grasp adaptation (paper Figs. 9-11, output II).
+
+    The contacts start on the ball's equator, where friction alone carries the weight
+    (normal force at least ``m g / (2 mu)``), and roll ``lower`` rad down the ball on both
+    sides (a step reference), where the effectors support the ball from below, while the
+    object moves ``shift`` [m] along a horizontal line (quintic over ``move_time`` s).
+    """
+    X2 = np.array([0.0, 0.0, 0.5])
+    x0 = system.consistent_state(
+        X2,
+        np.zeros(3),
+        [0.0, 0.0, HALF_PI, HALF_PI, HALF_PI],
+        [0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI],
+    )
+    y0 = np.concatenate([X2, np.zeros(3), [HALF_PI, HALF_PI, HALF_PI, -HALF_PI]])
+    y1 = np.concatenate(
+        [X2 + [shift, 0, 0], np.zeros(3), [HALF_PI + lower, HALF_PI, HALF_PI + lower, -HALF_PI]]
+    )
+    t1 = np.array([move_time] * 6 + [0.0] * 4)
+    ref = Quintic.make(y0, y1, 0.0, t1)
+    return Task(
+        "grasp_adaptation",
+        OUTPUT_II,
+        x0,
+        ref,
+        T,
+        "contacts rolled below the equator while the object moves sideways",
+    )
