@@ -59,3 +59,60 @@ def implicit_contact_rates(contact, U, V, omega):
     Ud, *_ = np.linalg.lstsq(JU, -Jt.ravel(), rcond=None)
     res = JU @ Ud + Jt.ravel()
     return Ud, res
+
+
+# --------------------------------------------------------------------------------------
+# World-frame rigid-body kinematics of an ellipsoid rolling on the fixed plane z = 0.
+# Uses none of casroll: only the support point of the ellipsoid and rigid-body kinematics.
+
+
+def _sx_skew(w):
+    return ca.vertcat(
+        ca.horzcat(0, -w[2], w[1]),
+        ca.horzcat(w[2], 0, -w[0]),
+        ca.horzcat(-w[1], w[0], 0),
+    )
+
+
+def ellipsoid_lowest_point(axes, R):
+    """Body-frame point of the ellipsoid ``x^2/a^2 + y^2/b^2 + z^2/c^2 = 1`` lowest in world.
+
+    Its outward normal is ``R^T (-e_z)``; ``R`` (3x3 casadi SX or DM) is the body
+    orientation in the world.
+    """
+    D2 = ca.diag(ca.DM([a**2 for a in axes]))
+    d = -ca.reshape(R[2, :], 3, 1)
+    return D2 @ d / ca.sqrt(ca.dot(d, D2 @ d))
+
+
+def ellipsoid_rolling_world_rhs(axes, c, R, omega):
+    """``(c', R')`` for pure rolling without spin on the fixed plane z = 0.
+
+    ``c`` (3) is the body centre and ``R`` (3x3) its orientation in the world, ``omega`` (3)
+    the world angular velocity of the body (``omega_z = 0``: no spin about the normal). The
+    material point at the contact has zero velocity: ``c' + omega x (p - c) = 0``.
+    """
+    r = R @ ellipsoid_lowest_point(axes, R)  # contact point relative to the centre, world
+    return -_sx_skew(omega) @ r, _sx_skew(omega) @ R
+
+
+def ellipsoid_chart_inverse(axes, x):
+    """``(u, v)`` of a body point ``x`` in the chart ``(a su cv, b su sv, c cu)``."""
+    a, b, c = axes
+    return np.arccos(np.clip(x[2] / c, -1, 1)), np.arctan2(x[1] / b, x[0] / a)
+
+
+def ellipsoid_tangent_frame(axes, u, v):
+    """``(e1, e2)`` of the ellipsoid chart, by hand: ``e1 = x_u/|x_u|``, ``e2 = n x e1``."""
+    a, b, c = axes
+    xu = np.array([a * np.cos(u) * np.cos(v), b * np.cos(u) * np.sin(v), -c * np.sin(u)])
+    p = np.array([a * np.sin(u) * np.cos(v), b * np.sin(u) * np.sin(v), c * np.cos(u)])
+    n = p / np.array(axes) ** 2
+    n /= np.linalg.norm(n)
+    e1 = xu / np.linalg.norm(xu)
+    return e1, np.cross(n, e1)
+
+
+def wrap_angle(a):
+    """Angle(s) wrapped to (-pi, pi]."""
+    return np.angle(np.exp(1j * np.asarray(a, float)))
