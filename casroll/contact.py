@@ -42,7 +42,7 @@ from functools import cached_property
 
 import casadi as ca
 
-from casroll.geometry import Surface, _inv2
+from casroll.geometry import Surface, _inv2, check_name
 
 __all__ = ["Contact", "R_psi", "c2_R_c1"]
 
@@ -84,6 +84,7 @@ class Contact:
     name: str = "contact"
 
     def __post_init__(self) -> None:
+        check_name(self.name, "Contact")
         for label, s in (("effector", self.effector), ("obj", self.obj)):
             if not isinstance(s, Surface):
                 raise ValueError(f"Contact: {label} must be a casroll Surface, got {s!r}")

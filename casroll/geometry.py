@@ -17,7 +17,8 @@ Conventions (those of Sarkar, Yun & Kumar 1997, checked numerically in ``tests/`
   upper triangular and ``G = B^T B`` (the paper's footnote: ``G = P P^T`` with
   ``P = B^T``). On an orthogonal chart ``B = diag(|x_u|, |x_v|)``, the paper's formula.
   The tangent velocity of a point moving on the surface, in the contact frame, is
-  ``B [u', v']``.
+  ``B [u', v']``. With ``flip_normal=True`` the frame's ``e2`` is opposite to ``x_v``, so
+  ``B[1, 1] < 0``: still ``G = B^T B``, and the kinematics hold unchanged.
 * Second fundamental form with the paper's sign: ``L_ij = n . x_ij`` (outward ``n``), so a
   convex body has negative ``L`` (sphere: ``L = diag(-rho, -rho sin^2 u)``).
   ``H = B^-T L B^-1`` is the curvature form in the contact frame (minus Montana's ``K``).
@@ -31,6 +32,8 @@ Units: lengths in metres (whatever the chart uses), angles in radians.
 from __future__ import annotations
 
 import math
+import numbers
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -57,6 +60,15 @@ def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
         a[2] * b[0] - a[0] * b[2],
         a[0] * b[1] - a[1] * b[0],
     )
+
+
+def check_name(name: str, what: str) -> None:
+    """Raise ``ValueError`` unless ``name`` can prefix a casadi Function name."""
+    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name)):
+        raise ValueError(
+            f"{what}: name {name!r} is not usable as a Function name; use letters, digits "
+            f"and underscores, starting with a letter (e.g. 'plane_sphere')"
+        )
 
 
 def _inv2(m: ca.SX) -> ca.SX:
@@ -108,6 +120,7 @@ class Surface:
     params: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        check_name(self.name, "Surface")
         for label, s in (("u", self.u), ("v", self.v)):
             if not isinstance(s, ca.SX) or s.numel() != 1 or not s.is_symbolic():
                 raise ValueError(
@@ -130,8 +143,11 @@ class Surface:
                 f"got shape {chart.shape}"
             )
         chart = ca.reshape(chart, 3, 1)
-        allowed = {self.u.name(), self.v.name()}
-        extra = sorted(s.name() for s in ca.symvar(chart) if s.name() not in allowed)
+        extra = sorted(
+            s.name()
+            for s in ca.symvar(chart)
+            if not (ca.is_equal(s, self.u) or ca.is_equal(s, self.v))
+        )
         if extra:
             raise ValueError(
                 f"Surface {self.name!r}: the chart depends on symbols {extra} besides u and v; "
@@ -326,12 +342,13 @@ class Surface:
 
     def __repr__(self) -> str:
         extra = ", ".join(f"{k}={v}" for k, v in self.params.items())
-        return f"{type(self).__name__}({extra})" if extra else f"Surface({self.name!r})"
+        return f"{self.name.capitalize()}({extra})" if extra else f"Surface({self.name!r})"
 
 
 def _positive(name: str, **values: float) -> None:
     for key, val in values.items():
-        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+        ok = isinstance(val, numbers.Real) and not isinstance(val, bool)
+        if not (ok and math.isfinite(float(val)) and float(val) > 0):
             raise ValueError(f"{name}: {key} must be a positive finite number, got {val!r}")
 
 
@@ -360,6 +377,7 @@ def Ellipsoid(a: float, b: float, c: float) -> Surface:
     """Ellipsoid ``(a sin u cos v, b sin u sin v, c cos u)``; not orthogonal when a != b."""
     _positive("Ellipsoid", a=a, b=b, c=c)
     u, v = _syms()
+    a, b, c = float(a), float(b), float(c)
     f = ca.vertcat(a * ca.sin(u) * ca.cos(v), b * ca.sin(u) * ca.sin(v), c * ca.cos(u))
     return Surface(
         f,
@@ -390,5 +408,6 @@ def Torus(R: float, r: float) -> Surface:
     if not r < R:
         raise ValueError(f"Torus: need R > r for a ring torus, got R={R}, r={r}")
     u, v = _syms()
+    R, r = float(R), float(r)
     f = ca.vertcat((R + r * ca.cos(v)) * ca.cos(u), (R + r * ca.cos(v)) * ca.sin(u), r * ca.sin(v))
     return Surface(f, u, v, "torus", params={"R": float(R), "r": float(r)})

@@ -347,10 +347,6 @@ def test_contact_rejects_non_surfaces():
         Contact("plane", Sphere(1.0))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: an invalid name is accepted and fails later inside casadi (contact.py)",
-)
 def test_contact_rejects_a_name_casadi_cannot_use():
     with pytest.raises(ValueError, match=r"name"):
         Contact(Plane(), Sphere(1.0), name="plane-sphere")

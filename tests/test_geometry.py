@@ -261,10 +261,6 @@ def test_surface_rejects_bad_charts():
         Surface(np.array([1.0, 2.0, 3.0]), u, v)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: extra-symbol check compares names, not symbols (geometry.py)",
-)
 def test_surface_rejects_a_foreign_symbol_with_the_same_name():
     u, v = ca.SX.sym("u"), ca.SX.sym("v")
     other_u = ca.SX.sym("u")  # a different symbol that happens to be called "u"
@@ -272,20 +268,12 @@ def test_surface_rejects_a_foreign_symbol_with_the_same_name():
         Surface(ca.vertcat(other_u, v, u), u, v)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: _positive accepts only int/float, not numpy scalars (geometry.py)",
-)
 @pytest.mark.parametrize("radius", [np.float32(0.5), np.int64(2)])
 def test_builtin_surfaces_accept_numpy_scalars(radius):
     q = _num(Sphere(radius), 1.0, 0.5)
     assert_allclose(q["mean"].item(), -1 / float(radius), rtol=1e-6, atol=0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: an invalid name is accepted and fails later inside casadi (geometry.py)",
-)
 def test_surface_rejects_a_name_casadi_cannot_use():
     u, v = ca.SX.sym("u"), ca.SX.sym("v")
     with pytest.raises(ValueError, match=r"name"):
