@@ -15,14 +15,14 @@ import casadi as ca
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
 
-from casroll.geometry import Surface  # noqa: E402
-from casroll.rigid import rot_rpy  # noqa: E402
-from casroll.simulate import atomic_write  # noqa: E402
-from casroll.system import TwoArmSystem  # noqa: E402
+from casroll.geometry import Surface
+from casroll.rigid import rot_rpy
+from casroll.simulate import atomic_write
+from casroll.system import TwoArmSystem
 
 __all__ = ["animate", "surface_grid"]
 
