@@ -2,6 +2,8 @@
 
 from casroll.contact import Contact
 from casroll.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
+from casroll.rigid import RigidBody
+from casroll.system import TwoArmSystem, paper_system
 
 __version__ = "0.1.0"
 
@@ -10,8 +12,11 @@ __all__ = [
     "Cylinder",
     "Ellipsoid",
     "Plane",
+    "RigidBody",
     "Sphere",
     "Surface",
     "Torus",
+    "TwoArmSystem",
     "__version__",
+    "paper_system",
 ]
