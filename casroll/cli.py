@@ -36,7 +36,7 @@ def _out_dir(args, command: str) -> Path:
     if args.out is not None:
         return Path(args.out)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path(tempfile.gettempdir()) / "casroll" / f"{command}-{stamp}"
+    return Path(tempfile.gettempdir()) / "casroll-runs" / f"{command}-{stamp}"
 
 
 def _prepare_out(path: Path) -> Path:

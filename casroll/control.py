@@ -28,7 +28,8 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
    interval. ``s`` may be negative: the law then squeezes less than the minimum-norm part
    did -- the least internal force that satisfies the constraints. When the intervals do
    not intersect no internal force can satisfy both cones; the law then takes the
-   smallest ``s`` above every lower bound and reports ``cone_ok = 0``.
+   least-bad squeeze (the ``s >= `` normal-force bounds that minimises the worst cone
+   violation, by a fixed 40-step golden-section search) and reports ``cone_ok = 0``.
 
 The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
 ``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
@@ -261,8 +262,27 @@ class Tracker:
             )
             lower.append(lo)
             upper.append(hi)
-        s_sq = ca.fmax(ca.fmax(lower[0], lower[1]), ca.fmax(lower[2], lower[3]))
-        cone_ok = s_sq <= ca.fmin(upper[0], upper[1])
+        s_feas = ca.fmax(ca.fmax(lower[0], lower[1]), ca.fmax(lower[2], lower[3]))
+        cone_ok = s_feas <= ca.fmin(upper[0], upper[1])
+        # No internal force satisfies both cones: take the least-bad squeeze instead,
+        # argmin_s max_k (|Ft_k| - mu fn_k) over s >= the normal-force bounds (convex in
+        # s; golden-section search with a fixed number of steps keeps the law closed-form).
+        s_lo = ca.fmax(lower[0], lower[2])
+        scale = ca.norm_2(lam_a) + fn_min + 1.0
+
+        def worst(sv):
+            lam_s = lam_a + sv * e_s
+            return ca.fmax(
+                ca.norm_2(lam_s[0:2]) + mu * lam_s[2], ca.norm_2(lam_s[4:6]) + mu * lam_s[6]
+            )
+
+        a_, b_ = s_lo, s_lo + 10 * scale
+        gr = 0.5 * (math.sqrt(5.0) - 1.0)
+        for _ in range(40):
+            c_, d_ = b_ - gr * (b_ - a_), a_ + gr * (b_ - a_)
+            left = worst(c_) < worst(d_)
+            a_, b_ = ca.if_else(left, a_, c_), ca.if_else(left, d_, b_)
+        s_sq = ca.if_else(cone_ok, s_feas, 0.5 * (a_ + b_))
         lam_int = z_t * e_t + s_sq * e_s
         # Torques realising the internal force: D tau_e = 0, Lam tau_e = lam_int.
         C = ca.vertcat(D, e["Lam"])
