@@ -1,0 +1,300 @@
+"""Closed-loop simulation of the paper's tasks: constraints, grasp forces, zero dynamics,
+integrators, results on disk, error paths, and the figures drawn from a run.
+
+Independent checks: the normal forces of a static grasp against the closed form of a ball
+held by friction (``fn = (m g / 2) cos(beta) / sin(alpha + beta)``), RK4 against CVODES,
+files against what was saved.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from numpy.testing import assert_allclose, assert_array_equal
+
+from casroll.control import Tracker
+from casroll.forces import force_measures
+from casroll.plots import paper_figures, summarize
+from casroll.references import Quintic, Sampled
+from casroll.simulate import SimResult, Simulator
+from casroll.system import paper_system
+from casroll.tasks import centering_task, grasp_adaptation_task
+
+MU = 0.5  # real friction coefficient; the law keeps |Ft| <= 0.9 MU fn
+FN_MIN = 1.0  # default Tracker.params fn_min [N]
+RESIDUAL_NAMES = ("gap", "normal", "psi", "slip", "spin")
+U2_COLS, U4_COLS, U1_COLS, U3_COLS = [20, 21], [25, 26], [18, 19], [23, 24]
+
+
+# ---------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def system():
+    return paper_system()
+
+
+@pytest.fixture(scope="module")
+def centering(system):
+    task = centering_task(system)
+    sim = Simulator(Tracker(system, task.output), dt=1e-3)
+    return task, sim, sim.run(task.x0, task.reference, task.T, every=10)
+
+
+@pytest.fixture(scope="module")
+def grasp(system):
+    task = grasp_adaptation_task(system)
+    sim = Simulator(Tracker(system, task.output), dt=1e-3)
+    return task, sim, sim.run(task.x0, task.reference, task.T, every=10)
+
+
+@pytest.fixture(scope="module", params=["centering", "grasp"])
+def run(request):
+    return request.getfixturevalue(request.param)
+
+
+# ---------------------------------------------------------------------- the tasks
+def test_result_layout(run):
+    task, sim, res = run
+    K = int(round(task.T / (sim.dt * 10))) + 1
+    assert_allclose(res.t, np.linspace(0.0, task.T, K), rtol=0, atol=1e-12)
+    shapes = {"x": 38, "y": 10, "ydot": 10, "y_ref": 10, "tau": 12, "lam": 8}
+    for name, n in shapes.items():
+        assert getattr(res, name).shape == (K, n), name
+    assert res.cone_ok.shape == (K,)
+    assert_array_equal(res.x[0], task.x0)
+    assert res.meta["output"] == task.output.name
+    assert res.meta["method"] == "rk4"
+    assert set(res.residuals) == set(RESIDUAL_NAMES)
+
+
+def test_outputs_reach_the_goal(run):
+    task, _, res = run
+    assert_allclose(res.y[-1], task.reference.goal, rtol=0, atol=1e-9)
+    assert_allclose(res.ydot[-1], 0.0, atol=1e-8)
+
+
+def test_rolling_constraints_hold(run):
+    res = run[2]
+    worst = res.max_residuals()
+    for name in RESIDUAL_NAMES:
+        assert worst[name] <= 1e-9, (name, worst[name])
+
+
+def test_forces_stay_in_compression_and_inside_the_cone(run):
+    res = run[2]
+    fm = force_measures(res.lam, mu=MU)
+    assert np.min(fm["normal"]) >= FN_MIN
+    assert np.min(fm["cone_margin"]) >= 0.0
+    # The law designs for 0.9 mu: the real cone keeps a margin of 0.1 mu fn.
+    assert np.all(fm["tangential"] <= 0.9 * MU * fm["normal"] * (1 + 1e-9))
+    assert np.all(res.cone_ok == 1)
+
+
+@pytest.mark.parametrize(("which", "alpha", "k"), [("centering", 0.0, 0), ("grasp", 0.5, -1)])
+def test_static_grasp_normal_force_closed_form(request, system, which, alpha, k):
+    # At rest, with both contacts alpha below the ball's equator, each arm carries half the
+    # weight and the least squeeze puts the force on the (design) cone:
+    # fn = (m g / 2) cos(beta) / sin(alpha + beta), tan(beta) = 0.9 mu. On the equator
+    # (start of both tasks) that is m g / (2 mu_design): friction alone holds the ball.
+    res = request.getfixturevalue(which)[2]
+    assert_allclose(res.ydot[k], 0.0, atol=1e-8)  # the object is at rest there
+    m, g = system.obj_body.mass, 9.81
+    beta = math.atan(0.9 * MU)
+    fn = force_measures(res.lam[k], mu=MU)["normal"]
+    assert_allclose(fn, m * g / 2 * math.cos(beta) / math.sin(alpha + beta), rtol=1e-6)
+
+
+def test_centering_zero_dynamics_bounded_and_settled(centering):
+    res = centering[2]
+    for cols in (U2_COLS, U4_COLS):
+        U = res.x[:, cols]
+        assert np.all(np.isfinite(U))
+        u = U[:, 0]
+        assert np.min(np.minimum(u, math.pi - u)) > 0.5  # far from the chart poles 0, pi
+        assert np.ptp(U[:, 1]) < 1.0
+        # Rolling is nonholonomic: centred on the effectors, the points on the ball drifted.
+        assert np.max(np.abs(U[-1] - U[0])) > 0.1
+        # ... and settled: their rate over the last 0.1 s is nil.
+        rate = np.abs(U[-1] - U[-11]) / (res.t[-1] - res.t[-11])
+        assert np.max(rate) < 1e-6
+
+
+def test_grasp_zero_dynamics_bounded_and_settled(grasp):
+    res = grasp[2]
+    for cols in (U1_COLS, U3_COLS):
+        U = res.x[:, cols]
+        assert np.all(np.isfinite(U))
+        assert np.max(np.abs(U)) < 0.1  # on the 0.2 x 0.2 m effector plate
+        assert np.max(np.abs(U[-1] - U[0])) > 0.01
+        rate = np.abs(U[-1] - U[-11]) / (res.t[-1] - res.t[-11])
+        assert np.max(rate) < 1e-6
+
+
+def test_cvodes_agrees_with_rk4(centering):
+    task, sim, rk4 = centering
+    cv = sim.run(task.x0, task.reference, task.T, method="cvodes")
+    assert cv.meta["method"] == "cvodes"
+    assert_allclose(cv.t, rk4.t, rtol=0, atol=1e-12)
+    assert np.max(np.abs(cv.x[-1] - rk4.x[-1])) < 1e-6
+    assert_allclose(cv.x, rk4.x, rtol=0, atol=1e-6)
+    assert max(cv.max_residuals().values()) <= 1e-9
+
+
+# ---------------------------------------------------------------------- results on disk
+def test_save_load_round_trip(tmp_path, grasp):
+    res = grasp[2]
+    path = res.save(tmp_path / "sub" / "run.npz")
+    assert path == tmp_path / "sub" / "run.npz"
+    back = SimResult.load(path)
+    for name in ("t", "x", "y", "ydot", "y_ref", "ydot_ref", "yddot_ref", "tau", "lam"):
+        assert_array_equal(getattr(back, name), getattr(res, name))
+    assert_array_equal(back.cone_ok, res.cone_ok)
+    assert set(back.residuals) == set(res.residuals)
+    for name, r in res.residuals.items():
+        assert_array_equal(back.residuals[name], r)
+    assert back.meta == res.meta
+    assert sorted(os.listdir(path.parent)) == ["run.npz"]  # no temporary file left
+
+
+def test_save_is_atomic(tmp_path, monkeypatch, grasp):
+    res = grasp[2]
+    target = tmp_path / "run.npz"
+
+    def boom(fh, **arrays):
+        fh.write(b"PK\x03\x04 half a file")  # a partial write, then failure
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(OSError, match="disk full"):
+        res.save(target)
+    assert not target.exists()
+    assert os.listdir(tmp_path) == []
+    # An existing result is not clobbered by a failed save.
+    monkeypatch.undo()
+    res.save(target)
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(OSError, match="disk full"):
+        res.save(target)
+    assert os.listdir(tmp_path) == ["run.npz"]
+    assert_array_equal(SimResult.load(target).x, res.x)
+
+
+# ---------------------------------------------------------------------- error paths
+def test_inconsistent_initial_state_raises(centering):
+    task, sim, _ = centering
+    x0 = task.x0.copy()
+    x0[2] += 1e-3  # lift effector 1 off the ball by 1 mm
+    with pytest.raises(
+        ValueError, match=r"inconsistent state: effector and object contact points are apart"
+    ):
+        sim.run(x0, task.reference, 0.01)
+    x0 = task.x0.copy()
+    x0[30] = 0.1  # nu holds the independent velocities: any nu is consistent
+    sim.tracker.system.check_state(x0)
+    x0 = task.x0.copy()
+    x0[20] += 0.01  # contact coordinate on the ball no longer where the effector touches
+    with pytest.raises(ValueError, match="inconsistent state"):
+        sim.run(x0, task.reference, 0.01)
+    with pytest.raises(ValueError, match="shape"):
+        sim.run(task.x0[:37], task.reference, 0.01)
+
+
+def test_bad_arguments_raise(centering):
+    task, sim, _ = centering
+    ref9 = Quintic.make(np.zeros(9), np.ones(9))
+    with pytest.raises(ValueError, match="10 components"):
+        sim.run(task.x0, ref9, 0.01)
+    with pytest.raises(ValueError, match="params must have shape"):
+        sim.run(task.x0, task.reference, 0.01, params=np.ones(21))
+    with pytest.raises(ValueError, match="unknown method"):
+        sim.run(task.x0, task.reference, 0.01, method="euler")
+    with pytest.raises(ValueError, match="shorter than one step"):
+        sim.run(task.x0, task.reference, 1e-4)
+    grid = np.array([0.0, 1.0])
+    y = np.array(task.reference.sample(grid)[:10])
+    sampled = Sampled(grid, y, np.zeros_like(y), np.zeros_like(y))
+    with pytest.raises(ValueError, match="needs a Quintic"):
+        sim.run(task.x0, sampled, 0.01, method="cvodes")
+    with pytest.raises(ValueError, match="dt must be positive"):
+        Simulator(sim.tracker, dt=0.0)
+
+
+def test_reference_onto_the_sphere_pole_raises(system, grasp):
+    # Roll contact 1 down to the ball's south pole u2 = pi in 0.5 s (quintic, exact
+    # tracking): the chart of U2 is singular there.
+    task, sim, _ = grasp
+    start = np.array(task.reference.start)
+    goal = start.copy()
+    goal[6] = math.pi
+    t1 = np.where(np.arange(10) == 6, 0.5, 0.0)
+    ref = Quintic.make(start, goal, 0.0, t1)
+    with pytest.raises(ValueError, match=r"U2 \(object, contact 1\) reached a singular point"):
+        sim.run(task.x0, ref, 0.6)
+
+
+def test_step_through_the_pole_is_caught_when_checked_every_step(system):
+    # lower = 1.6 asks for u2 = pi/2 + 1.6 > pi: the step response crosses the pole.
+    task = grasp_adaptation_task(system, lower=1.6, T=0.4)
+    sim = Simulator(Tracker(system, task.output), dt=1e-3, chunk=1)
+    with pytest.raises(ValueError, match=r"singular point of their chart at t = 0\.23"):
+        sim.run(task.x0, task.reference, task.T)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=pytest.fail.Exception,  # "DID NOT RAISE", nothing else
+    reason="library bug: Simulator checks singularities only at chunk ends (every 100 "
+    "steps); a contact crossing the sphere pole inside a chunk goes unnoticed and the run "
+    "returns with the contact normals no longer opposed (residual 'normal' = 2)",
+)
+def test_step_through_the_pole_raises(system):
+    task = grasp_adaptation_task(system, lower=1.6, T=0.4)
+    sim = Simulator(Tracker(system, task.output), dt=1e-3)
+    with pytest.raises(ValueError, match="singular"):
+        sim.run(task.x0, task.reference, task.T)
+
+
+# ---------------------------------------------------------------------- figures
+def test_paper_figures_and_summary(tmp_path, run):
+    task, _, res = run
+    figs = paper_figures(res, tmp_path, mu=MU, prefix=f"{task.name}_")
+    assert set(figs) == {
+        "effector_loci",
+        "object_motion",
+        "object_contacts",
+        "effector_contacts",
+        "forces",
+        "tracking_errors",
+    }
+    for path in figs.values():
+        assert path.parent == tmp_path
+        assert path.name.startswith(task.name)
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(os.listdir(tmp_path)) == sorted(p.name for p in figs.values())
+    s = summarize(res, mu=MU)
+    json.dumps(s)  # JSON-able
+    assert s["max_final_error"] < 1e-9
+    assert s["cone_ok_min"] == 1.0
+    assert min(s["min_normal_force"]) >= FN_MIN
+    assert min(s["min_cone_margin"]) >= 0.0
+    assert set(s["steps"]) == (
+        {"u1", "v1", "u3", "v3"} if task.output.name == "I" else {"u2", "u4"}
+    )
+
+
+def test_figure_write_is_atomic(tmp_path, monkeypatch, centering):
+    res = centering[2]
+
+    def boom(self, fname, **kw):
+        with open(fname, "wb") as fh:
+            fh.write(b"\x89PNG partial")
+        raise RuntimeError("renderer failed")
+
+    monkeypatch.setattr(Figure, "savefig", boom)
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        paper_figures(res, tmp_path)
+    assert os.listdir(tmp_path) == []
