@@ -39,6 +39,8 @@ log = logging.getLogger(__name__)
 #: A contact whose chart regularity measure falls below this stops the simulation.
 CHART_MIN = 1e-3
 PITCH_MIN = 1e-3
+#: A normal residual (sum of the two unit normals) above this means a chart flipped.
+NORMAL_MAX = 1e-3
 
 
 def atomic_write(path: Path, write) -> None:
@@ -49,6 +51,9 @@ def atomic_write(path: Path, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -228,33 +233,57 @@ class Simulator:
             raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
         wall = time.perf_counter() - tic
         if check:
-            self._check(X[-1], t[-1])
+            self._check(X.T, t)
         return self._result(t, X, reference, p, method, wall)
 
-    def _check(self, x, t) -> None:
-        sm = self.tracker.system.singularity_measures(x)
-        chart, pitch = np.array(sm[0]).ravel(), np.array(sm[1]).ravel()
+    def _check(self, X, t) -> None:
+        """Check the states ``X`` (38, K) at times ``t`` (K,) for singularities.
+
+        Every column is checked (a contact can cross a chart pole between two checks),
+        and so is the normal residual: past a pole the chart's normal flips to point into
+        the body, which shows as normals that are no longer opposed.
+        """
+        X = np.asarray(X, float).reshape(NX, -1)
+        t = np.atleast_1d(t)
+        sys_ = self.tracker.system
+        if not np.all(np.isfinite(X)):
+            k = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
+            raise ValueError(f"simulation diverged (non-finite state) by t = {t[k]:.4g} s")
+        K = X.shape[1]
+        sm = sys_.singularity_measures.map(K)(X)
+        chart, pitch = np.array(sm[0]), np.array(sm[1])
+        normal = np.abs(np.array(sys_.residuals.map(K)(X)[1])).max(axis=0)
         names = [
             "U1 (effector 1)",
             "U2 (object, contact 1)",
             "U3 (effector 2)",
             "U4 (object, contact 2)",
         ]
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"simulation diverged (non-finite state) by t = {t:.4g} s")
         for i in range(4):
-            if chart[i] < CHART_MIN:
+            bad = np.nonzero(chart[i] < CHART_MIN)[0]
+            if bad.size:
+                k = bad[0]
                 raise ValueError(
                     f"contact coordinates {names[i]} reached a singular point of their chart "
-                    f"at t = {t:.4g} s (regularity {chart[i]:.2g}); e.g. a sphere pole. Keep "
-                    f"the reference away from it or use another chart."
+                    f"at t = {t[k]:.4g} s (regularity {chart[i, k]:.2g}); e.g. a sphere pole. "
+                    f"Keep the reference away from it or use another chart."
                 )
+        bad = np.nonzero(normal > NORMAL_MAX)[0]
+        if bad.size:
+            raise ValueError(
+                f"contact normals stopped being opposed at t = {t[bad[0]]:.4g} s (residual "
+                f"{normal[bad[0]]:.2g}): a contact passed through a singular point of its "
+                f"chart (e.g. over a sphere pole, where the chart's normal flips). Keep the "
+                f"reference away from it or use another chart."
+            )
         for b, label in enumerate(("effector 1", "object", "effector 2")):
-            if pitch[b] < PITCH_MIN:
+            bad = np.nonzero(pitch[b] < PITCH_MIN)[0]
+            if bad.size:
                 raise ValueError(
-                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t:.4g} s"
+                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at "
+                    f"t = {t[bad[0]]:.4g} s"
                 )
-        self.tracker.check_decoupling(x, t)
+        self.tracker.check_decoupling(X[:, -1], t[-1])
 
     def _run_rk4(self, x0, ref, T, p, every, check):
         n_steps = int(round(T / self.dt))
@@ -275,9 +304,9 @@ class Simulator:
                     ts.append((k + j + 1) * h)
                     xs.append(Xc[:, j])
             x = Xc[:, m - 1]
-            k += m
             if check:
-                self._check(x, k * h)
+                self._check(Xc[:, :m], (k + 1 + np.arange(m)) * h)
+            k += m
         return np.array(ts), np.array(xs)
 
     def _run_cvodes(self, x0, ref, T, p):

@@ -244,13 +244,6 @@ def test_step_through_the_pole_is_caught_when_checked_every_step(system):
         sim.run(task.x0, task.reference, task.T)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=pytest.fail.Exception,  # "DID NOT RAISE", nothing else
-    reason="library bug: Simulator checks singularities only at chunk ends (every 100 "
-    "steps); a contact crossing the sphere pole inside a chunk goes unnoticed and the run "
-    "returns with the contact normals no longer opposed (residual 'normal' = 2)",
-)
 def test_step_through_the_pole_raises(system):
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
     sim = Simulator(Tracker(system, task.output), dt=1e-3)
@@ -298,3 +291,15 @@ def test_figure_write_is_atomic(tmp_path, monkeypatch, centering):
     with pytest.raises(RuntimeError, match="renderer failed"):
         paper_figures(res, tmp_path)
     assert os.listdir(tmp_path) == []
+
+
+def test_atomic_write_gives_the_usual_permissions(tmp_path):
+    import os
+
+    from casroll.simulate import atomic_write
+
+    umask = os.umask(0)
+    os.umask(umask)
+    target = tmp_path / "f.txt"
+    atomic_write(target, lambda tmp: open(tmp, "w").write("x"))
+    assert target.stat().st_mode & 0o777 == 0o666 & ~umask
