@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -294,12 +295,10 @@ def test_figure_write_is_atomic(tmp_path, monkeypatch, centering):
 
 
 def test_atomic_write_gives_the_usual_permissions(tmp_path):
-    import os
-
     from casroll.simulate import atomic_write
 
     umask = os.umask(0)
     os.umask(umask)
     target = tmp_path / "f.txt"
-    atomic_write(target, lambda tmp: open(tmp, "w").write("x"))
+    atomic_write(target, lambda tmp: Path(tmp).write_text("x"))
     assert target.stat().st_mode & 0o777 == 0o666 & ~umask
