@@ -12,14 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll import plots
 from casroll.config import build_system
 from casroll.control import Gains, Tracker
 from casroll.forces import force_measures
 from casroll.progress import Steps
-from casroll.simulate import SimResult, Simulator, atomic_write
+from casroll.simulate import Simulator, atomic_write
 from casroll.tasks import Task, centering_task, grasp_adaptation_task
 
-__all__ = ["TASKS", "make_task", "simulate_task", "step_metrics", "summarize", "write_json"]
+__all__ = ["TASKS", "law_params", "make_task", "simulate_task", "write_json"]
 
 log = logging.getLogger(__name__)
 
@@ -63,43 +64,6 @@ def law_params(cfg: dict) -> np.ndarray:
     )
 
 
-def step_metrics(t: np.ndarray, e: np.ndarray) -> dict[str, float]:
-    """Overshoot (fraction of the initial error) and 2 % settling time [s] of an error
-    signal ``e(t)`` that starts at a step ``e(0) != 0`` and should decay to 0."""
-    e0 = e[0]
-    if e0 == 0:
-        return {"overshoot": 0.0, "settling_time": 0.0}
-    r = e / e0
-    overshoot = float(max(0.0, -r.min()))
-    outside = np.nonzero(np.abs(r) > 0.02)[0]
-    ts = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else float(t[-1])
-    return {"overshoot": overshoot, "settling_time": ts}
-
-
-def summarize(res: SimResult, mu: float, fn_min: float) -> dict:
-    """Key numbers of a run: errors, step metrics, force margins, residuals, timing."""
-    fm = force_measures(res.lam, mu)
-    err = res.error
-    steps = {}
-    for i, label in enumerate(res.meta.get("labels", [])):
-        if abs(err[0, i]) > 1e-9:
-            steps[label] = step_metrics(res.t, err[:, i])
-    return {
-        "final_error_max": float(np.abs(err[-1]).max()),
-        "error_max_after_1s": float(np.abs(err[res.t >= 1.0]).max()) if res.t[-1] >= 1 else None,
-        "step_response": steps,
-        "min_normal_force_N": fm["normal"].min(axis=0).tolist(),
-        "min_cone_margin_N": fm["cone_margin"].min(axis=0).tolist(),
-        "cone_ok_everywhere": bool(np.all(res.cone_ok > 0.5)),
-        "normal_force_above_min": bool(np.all(fm["normal"] >= fn_min - 1e-9)),
-        "inside_friction_cone": bool(np.all(fm["cone_margin"] >= -1e-9)),
-        "max_residuals": res.max_residuals(),
-        "wall_time_s": res.meta.get("wall_time_s"),
-        "real_time_factor": res.meta.get("real_time_factor"),
-        "simulated_time_s": float(res.t[-1]),
-    }
-
-
 def simulate_task(
     cfg: dict,
     name: str,
@@ -132,15 +96,20 @@ def simulate_task(
         )
     res.meta["task"] = name
     data = res.save(out / f"{name}.npz")
-    summary = summarize(res, cfg["control"]["mu"], cfg["control"]["fn_min"])
+    summary = plots.summarize(res, cfg["control"]["mu"])
     summary["task"] = name
     summary["data"] = data.name
+    summary["normal_force_above_min"] = bool(
+        np.all(
+            force_measures(res.lam, cfg["control"]["mu"])["normal"]
+            >= cfg["control"]["fn_min"] - 1e-9
+        )
+    )
     files = []
     if figures:
-        from casroll import plots
-
         with steps(f"{name}: figures"):
-            files += [Path(f).name for f in plots.task_figures(res, out, name)]
+            figs = plots.paper_figures(res, out, cfg["control"]["mu"], prefix=f"{name}_")
+            files += [Path(f).name for f in figs.values()]
     if animation:
         from casroll.animate import animate
 
