@@ -397,8 +397,12 @@ class TwoArmSystem:
 
     @cached_property
     def singularity_measures(self) -> ca.Function:
-        """``x -> m[8]``: chart regularity of the 4 contact points, |cos pitch| of the 3
-        bodies, and min |det(H1~ + H2)| scaled -- all tend to 0 at a singularity."""
+        """``x -> (chart[4], pitch[3], curvature[2])``: all tend to 0 at a singularity.
+
+        ``chart``: regularity (:meth:`Surface.regularity`) at U1, U2, U3, U4; ``pitch``:
+        ``|cos(pitch)|`` of effector 1, the object, effector 2; ``curvature``:
+        ``|det(H1~ + H2)|`` per contact [1/m^2] (0 where the surfaces conform).
+        """
         s = self.sym
         q, U = s["q"], s["U"]
         surfs = [(self.effector1, 0), (self.obj, 2), (self.effector2, 5), (self.obj, 7)]
@@ -431,6 +435,8 @@ class TwoArmSystem:
         X2 = np.asarray(X2, float).reshape(3)
         Phi2 = np.asarray(Phi2, float).reshape(3)
         U = np.concatenate([np.asarray(Uc1, float).reshape(5), np.asarray(Uc2, float).reshape(5)])
+        if abs(np.cos(Phi2[1])) < PITCH_LIMIT:
+            raise ValueError("object: pitch +-pi/2 is the roll-pitch-yaw singularity")
         R2 = np.array(rot_rpy(Phi2))
         poses = []
         for k, eff in enumerate((self.effector1, self.effector2)):
@@ -443,8 +449,6 @@ class TwoArmSystem:
             poses.append((pc - Ra @ se["p"].ravel(), Pa))
         q = np.concatenate([poses[0][0], poses[0][1], X2, Phi2, poses[1][0], poses[1][1]])
         nu = np.zeros(NNU) if nu is None else np.asarray(nu, float).reshape(NNU)
-        if abs(np.cos(Phi2[1])) < PITCH_LIMIT:
-            raise ValueError("object: pitch +-pi/2 is the roll-pitch-yaw singularity")
         return np.concatenate([q, U, nu])
 
     def consistency(self, x) -> dict[str, float]:
