@@ -34,12 +34,30 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
 The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
 ``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
 
+Lean formulation (``Tracker(..., lean=True)``, used by ``casroll.codegen``)
+--------------------------------------------------------------------------
+The same law, evaluated without the expensive intermediate quantities (no
+``Meff^-1``, no ``D``, ``Lambda`` or ``(A A^T)^-1``): 7.9k SX instructions instead of 39k
+for the paper's model (3.2k of them the fallback squeeze of step 3).
+With ``Jh = dh/d(q, U) [S1; S2]`` (the identity for output I) and the feedback-linearised
+``nu'_0 = Jh^-1 (v - Jh' nu)``, the generalised force that realises it is the inverse
+dynamics ``a = M q''_0 + V + G`` at ``q''_0 = S1 nu'_0 + S1' nu`` (Newton-Euler for rigid
+bodies). Every ``tau`` with ``S1^T E tau = S1^T a`` (i.e. ``D tau = v - Lf^2 h``) satisfies
+``E tau = a + A^T lambda`` with the object rows ``A_obj^T lambda = -a_obj``, so ``tau`` is
+a function of ``lambda``: ``tau(lambda) = E_arm^-1 (a + A^T lambda)_arm``. The step-1
+minimum-norm ``tau0`` is then ``tau(lambda0)`` with ``lambda0 = lambda_p + [e_s e_t] c``,
+``lambda_p`` the least-squares solution of the object's 6 equations (6x6 Cholesky) and
+``c`` a 2x2 least-squares problem; steps 2 and 3 are shared with the reference
+formulation. ``closed_loop`` solves ``S1^T M S1 nu' = S1^T (E tau - M S1' nu - V - G)``
+(10x10 Cholesky, one right-hand side). Both formulations agree to round-off.
+
 Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
 ``wn = 4 / (zeta ts)``, ``Kp = wn^2``, ``Kd = 2 zeta wn`` (paper: 0.65, 0.5 s).
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Callable
@@ -49,8 +67,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.rigid import skew
-from casroll.system import NLAM, NTAU, TwoArmSystem
+from casroll.arms import RigidEffector
+from casroll.rigid import RigidBody, W_rpy, rot_rpy, skew
+from casroll.system import NLAM, NTAU, TwoArmSystem, _pose
 
 __all__ = [
     "N_PARAMS",
@@ -154,6 +173,9 @@ class Tracker:
     cond_warn: float = 1e6
     #: A ValueError is raised (in :meth:`check_decoupling`) beyond this.
     cond_max: float = 1e10
+    #: Build ``law`` and ``closed_loop`` from the lean formulation (module docstring):
+    #: the same law to round-off with ~5x fewer SX instructions (for code generation).
+    lean: bool = False
 
     # ------------------------------------------------------------------ symbolic
     @cached_property
@@ -213,6 +235,8 @@ class Tracker:
 
     @cached_property
     def _law_expr(self) -> dict[str, ca.SX]:
+        if self.lean:
+            return self._lean_law_expr()
         sys_ = self.system
         s = sys_.sym
         x, q, U, nu = s["x"], s["q"], s["U"], s["nu"]
@@ -226,6 +250,36 @@ class Tracker:
         tau0 = D.T @ ca.solve(D @ D.T, v - e["Lf2h"])
         lam0 = e["lam_free"] + e["Lam"] @ tau0
         e_s, e_t = self._internal_basis(x)
+        force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
+        lam_int, cone_ok = force["z_t"] * e_t + force["s_sq"] * e_s, force["cone_ok"]
+        # Torques realising the internal force: D tau_e = 0, Lam tau_e = lam_int.
+        C = ca.vertcat(D, e["Lam"])
+        rhs = ca.vertcat(ca.SX.zeros(NY), lam_int)
+        tau_e = ca.solve(C.T @ C, C.T @ rhs)
+        tau = tau0 + tau_e
+        lam = lam0 + lam_int
+        return {
+            "yd": yd,
+            "yd1": yd1,
+            "yd2": yd2,
+            "p": p,
+            "tau": tau,
+            "lam": lam,
+            "cone_ok": cone_ok,
+            "v": v,
+            "x": x,
+            "q": q,
+            "U": U,
+            "nu": nu,
+        }
+
+    def _internal_force(self, lam0, e_s, e_t, fn_min, mu) -> dict:
+        """Steps 2 and 3 on the step-1 forces ``lam0`` (8): twist, then squeeze.
+
+        Returns a dict of SX: the internal force is ``z_t e_t + s_sq e_s``; ``lam_a`` (8)
+        is ``lam0`` plus the twist, ``s_feas`` the squeeze when ``cone_ok``, and
+        ``s_sq = if_else(cone_ok, s_feas, least_bad_squeeze(*fallback))``.
+        """
         # Twist: cancel normal moments in the least-squares sense.
         im = [3, 7]
         z_t = -(e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (
@@ -269,40 +323,137 @@ class Tracker:
         # s; golden-section search with a fixed number of steps keeps the law closed-form).
         s_lo = ca.fmax(lower[0], lower[2])
         scale = ca.norm_2(lam_a) + fn_min + 1.0
+        fallback = [lam_a, e_s, s_lo, scale, mu]
+        s_sq = ca.if_else(cone_ok, s_feas, least_bad_squeeze()(*fallback))
+        return {
+            "z_t": z_t,
+            "lam_a": lam_a,
+            "s_feas": s_feas,
+            "cone_ok": cone_ok,
+            "s_sq": s_sq,
+            "fallback": fallback,
+        }
 
-        def worst(sv):
-            lam_s = lam_a + sv * e_s
-            return ca.fmax(
-                ca.norm_2(lam_s[0:2]) + mu * lam_s[2], ca.norm_2(lam_s[4:6]) + mu * lam_s[6]
+    # ------------------------------------------------------------------ lean formulation
+    def _h(self) -> ca.SX:
+        """The output expression ``h(q, U)`` (10), validated."""
+        s = self.system.sym
+        h = self.output.h(s["q"], s["U"])
+        if h.shape != (NY, 1):
+            raise ValueError(
+                f"output {self.output.name!r}: h(q, U) must be a 10-vector, got {h.shape}"
+            )
+        if ca.depends_on(h, s["nu"]):
+            raise ValueError(f"output {self.output.name!r}: h may depend on q and U only")
+        return h
+
+    def _inverse_dynamics(self, qd, qdd) -> tuple[ca.SX, list]:
+        """``(a[18], Einv)``: generalised forces ``M qdd + V + G`` along ``(q, qd, qdd)``.
+
+        Rigid bodies (the object, :class:`RigidEffector` arms) by Newton-Euler; other arms
+        through their :meth:`OperationalArm.terms`. ``Einv[b]`` maps arm ``b``'s generalised
+        force to its ``tau`` (``None`` for ``J = I``).
+        """
+        sys_ = self.system
+        q = sys_.sym["q"]
+        parts, Einv = [], []
+        for b, arm in ((1, sys_.arm1), (2, None), (3, sys_.arm2)):
+            X, P = _pose(q, b)
+            Xd, Pd = _pose(qd, b)
+            Xdd, Pdd = _pose(qdd, b)
+            if arm is None or isinstance(arm, RigidEffector):
+                body = sys_.obj_body if arm is None else arm.body
+                parts.append(_newton_euler(body, P, Pd, Xdd, Pdd, sys_.gravity))
+                Einv.append(None)
+            else:
+                M, V, G, JT = arm.terms(X, P, Xd, Pd, sys_.gravity)
+                parts.append(M @ ca.vertcat(Xdd, Pdd) + V + G)
+                Einv.append(JT)
+        return ca.vertcat(*parts), [Einv[0], Einv[2]]
+
+    @cached_property
+    def _lean(self) -> dict:
+        """SX of the lean formulation (module docstring); ``tau``, ``lambda`` and the
+        closed-loop ``nu'`` are affine in the squeeze ``s_sq``: ``tau = tau_a + s_sq t_s``,
+        ``lam = lam_a + s_sq e_s``, ``nu' = n_a + s_sq n_s``."""
+        sys_ = self.system
+        s = sys_.sym
+        x, q, U, nu = s["x"], s["q"], s["U"], s["nu"]
+        kin, M, E = sys_._kin, sys_._dyn["M"], sys_._dyn["E"]
+        qdot, Udot, A, S1 = kin["qdot"], kin["Udot"], kin["A"], kin["S1"]
+        yd, yd1, yd2 = ca.SX.sym("yd", NY), ca.SX.sym("yd_dot", NY), ca.SX.sym("yd_ddot", NY)
+        p = ca.SX.sym("params", N_PARAMS)
+        kp, kd, fn_min, mu = p[0:10], p[10:20], p[20], p[21]
+        h = self._h()
+        qU, qUd = ca.vertcat(q, U), ca.vertcat(qdot, Udot)
+        y1 = ca.jtimes(h, qU, qUd)  # = Lfh = Jh nu
+        v = yd2 + kd * (yd1 - y1) + kp * (yd - h)
+        # Step 1: nu' realising y'' = v and the generalised force a of that motion.
+        nud0 = ca.solve(ca.jacobian(y1, nu), v - ca.jtimes(y1, qU, qUd))
+        qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))  # S1 nu' + S1' nu
+        a, Einv = self._inverse_dynamics(qdot, qdd0)
+
+        def arm_tau(f):  # E_arm^-1 f_arm: tau of the arm rows of generalised forces (18 x m)
+            blocks = [f[0:6, :], f[12:18, :]]
+            return ca.vertcat(
+                *[b if Ei is None else ca.solve(Ei, b) for b, Ei in zip(blocks, Einv, strict=True)]
             )
 
-        a_, b_ = s_lo, s_lo + 10 * scale
-        gr = 0.5 * (math.sqrt(5.0) - 1.0)
-        for _ in range(40):
-            c_, d_ = b_ - gr * (b_ - a_), a_ + gr * (b_ - a_)
-            left = worst(c_) < worst(d_)
-            a_, b_ = ca.if_else(left, a_, c_), ca.if_else(left, d_, b_)
-        s_sq = ca.if_else(cone_ok, s_feas, 0.5 * (a_ + b_))
-        lam_int = z_t * e_t + s_sq * e_s
-        # Torques realising the internal force: D tau_e = 0, Lam tau_e = lam_int.
-        C = ca.vertcat(D, e["Lam"])
-        rhs = ca.vertcat(ca.SX.zeros(NY), lam_int)
-        tau_e = ca.solve(C.T @ C, C.T @ rhs)
-        tau = tau0 + tau_e
-        lam = lam0 + lam_int
+        # Object rows: A2^T lam = -a_obj, with null(A2^T) = null(grasp map) = the internal
+        # forces: least-squares lam_p and the twist direction e_t (the projection of the
+        # unit normal moment at contact 1, as in _internal_basis) from one 6x6 Cholesky.
+        A2 = A[:, 6:12]
+        R = ca.chol(_gram(A2))  # R^T R = A2^T A2
+        sol = ca.solve(R, ca.solve(R.T, ca.horzcat(a[6:12], A2[3, :].T)))
+        lam_p = -A2 @ sol[:, 0]
+        e_s, _ = self._internal_basis(x)
+        e_t = ca.DM([0, 0, 0, 1, 0, 0, 0, 0]) - A2 @ sol[:, 1]
+        e_t = e_t - ca.dot(e_t, e_s) / ca.dot(e_s, e_s) * e_s
+        e_t = e_t / ca.norm_2(e_t)
+        Nb = ca.horzcat(e_s, e_t)
+        T = arm_tau(A.T @ Nb)  # 12x2: tau(lam_p + Nb z) = tau_p + T z
+        tau_p = arm_tau(a + A.T @ lam_p)
+        lam0 = lam_p - Nb @ ca.solve(T.T @ T, T.T @ tau_p)  # minimum-norm tau0
+        force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
+        lam_a = force["lam_a"]
+        tau_a, t_s = arm_tau(a + A.T @ lam_a), T[:, 0]
+        # Closed loop: the forward dynamics S1^T M S1 nu' = S1^T (E tau - M S1' nu - V - G),
+        # written as nu' = nud0 + Meff^-1 S1^T (E tau - a) (exact for any tau: the inverse
+        # dynamics a is affine in q'' = S1 nu' + S1' nu).
+        Rm = ca.chol(_gram(S1, M @ S1))  # S1^T M S1
+        rhs = S1.T @ ca.horzcat(E @ tau_a - a, E @ t_s)
+        n = ca.solve(Rm, ca.solve(Rm.T, rhs))
+        return {
+            "ins": [x, yd, yd1, yd2, p],
+            "v": v,
+            "tau_a": tau_a,
+            "t_s": t_s,
+            "lam_a": lam_a,
+            "e_s": e_s,
+            "qdot": qdot,
+            "Udot": Udot,
+            "n_a": nud0 + n[:, 0],
+            "n_s": n[:, 1],
+            **{k: force[k] for k in ("s_feas", "cone_ok", "s_sq", "fallback")},
+        }
+
+    def _lean_law_expr(self) -> dict[str, ca.SX]:
+        L = self._lean
+        x, yd, yd1, yd2, p = L["ins"]
+        s = self.system.sym
         return {
             "yd": yd,
             "yd1": yd1,
             "yd2": yd2,
             "p": p,
-            "tau": tau,
-            "lam": lam,
-            "cone_ok": cone_ok,
-            "v": v,
+            "tau": L["tau_a"] + L["s_sq"] * L["t_s"],
+            "lam": L["lam_a"] + L["s_sq"] * L["e_s"],
+            "cone_ok": L["cone_ok"],
+            "v": L["v"],
             "x": x,
-            "q": q,
-            "U": U,
-            "nu": nu,
+            "q": s["q"],
+            "U": s["U"],
+            "nu": s["nu"],
         }
 
     # ------------------------------------------------------------------ Functions
@@ -345,7 +496,11 @@ class Tracker:
     def closed_loop(self) -> ca.Function:
         """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the closed-loop vector field."""
         L = self._law_expr
-        xdot = self.system.xdot(L["x"], L["tau"])
+        if self.lean:
+            lean = self._lean
+            xdot = ca.vertcat(lean["qdot"], lean["Udot"], lean["n_a"] + lean["s_sq"] * lean["n_s"])
+        else:
+            xdot = self.system.xdot(L["x"], L["tau"])
         return ca.Function(
             self._name("closed_loop"),
             [L["x"], L["yd"], L["yd1"], L["yd2"], L["p"]],
@@ -392,3 +547,71 @@ class Tracker:
         if c > self.cond_warn:
             log.warning("decoupling matrix badly conditioned%s: cond(Lg Lf h) = %.3g", when, c)
         return c
+
+
+def _gram(A: ca.SX, B: ca.SX | None = None) -> ca.SX:
+    """``A^T B`` (``B = A`` by default) when symmetric: each entry computed once."""
+    B = A if B is None else B
+    n = A.shape[1]
+    G = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            G[i, j] = ca.dot(A[:, i], B[:, j])
+            if j > i:
+                G[j, i] = G[i, j]
+    return G
+
+
+@functools.cache
+def least_bad_squeeze() -> ca.Function:
+    """``(lam_a[8], e_s[8], s_lo, scale, mu) -> s``: the squeeze when no ``s`` fits both cones.
+
+    ``argmin_s max_k (|Ft_k| - mu fn_k)`` of ``lam_a + s e_s`` over ``s >= s_lo`` (convex in
+    ``s``) by a golden-section search with a fixed number of steps (40) on
+    ``[s_lo, s_lo + 10 scale]``, which keeps the law closed-form. A separate Function so that
+    generated code can evaluate it only when needed (``casroll.codegen``).
+    """
+    lam_a, e_s = ca.SX.sym("lam_a", NLAM), ca.SX.sym("e_s", NLAM)
+    s_lo, scale, mu = ca.SX.sym("s_lo"), ca.SX.sym("scale"), ca.SX.sym("mu")
+
+    def worst(sv):
+        lam_s = lam_a + sv * e_s
+        return ca.fmax(ca.norm_2(lam_s[0:2]) + mu * lam_s[2], ca.norm_2(lam_s[4:6]) + mu * lam_s[6])
+
+    a_, b_ = s_lo, s_lo + 10 * scale
+    gr = 0.5 * (math.sqrt(5.0) - 1.0)
+    for _ in range(40):
+        c_, d_ = b_ - gr * (b_ - a_), a_ + gr * (b_ - a_)
+        left = worst(c_) < worst(d_)
+        a_, b_ = ca.if_else(left, a_, c_), ca.if_else(left, d_, b_)
+    return ca.Function(
+        "least_bad_squeeze",
+        [lam_a, e_s, s_lo, scale, mu],
+        [0.5 * (a_ + b_)],
+        ["lam_a", "e_s", "s_lo", "scale", "mu"],
+        ["s"],
+    )
+
+
+def _newton_euler(body: RigidBody, P, Pd, Xdd, Pdd, gravity) -> ca.SX:
+    """Generalised force (6) ``M q'' + V + G`` of a rigid body, by Newton-Euler.
+
+    ``q = [X, Phi]`` (frame origin, roll-pitch-yaw); equal to
+    :meth:`RigidBody.lagrange_terms` contracted with ``q''`` but ~3x cheaper: the force on
+    the origin ``F = m (a_com - g)`` and ``W^T`` times the moment about the origin. The
+    arguments may be any SX expressions (derived on fresh symbols, then inlined).
+    """
+    return _newton_euler_fn(body, tuple(float(g) for g in gravity))(P, Pd, Xdd, Pdd)
+
+
+def _newton_euler_fn(body: RigidBody, gravity: tuple) -> ca.Function:
+    P, Pd, Xdd, Pdd = (ca.SX.sym(n, 3) for n in ("Phi", "Phid", "Xdd", "Phidd"))
+    R, W = rot_rpy(P), W_rpy(P)
+    w = W @ Pd
+    wd = W @ Pdd + ca.jtimes(w, P, Pd)
+    wb, wdb = R.T @ w, R.T @ wd  # body axes
+    c, Ib = ca.DM(body.com), ca.DM(body.inertia)
+    acb = R.T @ (Xdd - ca.DM(gravity)) + ca.cross(wdb, c) + ca.cross(wb, ca.cross(wb, c))
+    Fb = body.mass * acb
+    tb = Ib @ wdb + ca.cross(wb, Ib @ wb) + ca.cross(c, Fb)
+    return ca.Function("newton_euler", [P, Pd, Xdd, Pdd], [ca.vertcat(R @ Fb, W.T @ (R @ tb))])
