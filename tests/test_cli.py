@@ -1,0 +1,108 @@
+"""End-to-end tests of the ``casroll`` console script (fresh temporary folders)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from casroll.cli import main
+from casroll.config import ConfigError, load_config
+from casroll.forces import force_measures
+from casroll.simulate import SimResult
+
+
+def test_bad_config_key_is_rejected_and_nothing_is_written(tmp_path, caplog):
+    out = tmp_path / "run"
+    rc = main(["simulate", "centering", "--out", str(out), "--set", "control.muu=0.6", "-q"])
+    assert rc == 2
+    assert not out.exists()
+
+
+def test_bad_config_file_is_rejected_with_a_clear_message(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[control]\nmu = 'lots'\n")
+    with pytest.raises(ConfigError, match=r"control\.mu: expected a value like 0\.5"):
+        load_config(cfg)
+    cfg.write_text("[contrl]\nmu = 0.4\n")
+    with pytest.raises(ConfigError, match=r"unknown section \[contrl\]; valid sections"):
+        load_config(cfg)
+    cfg.write_text("[model]\nobject = 'cube'\n")
+    with pytest.raises(ConfigError, match=r"unknown surface 'cube'"):
+        load_config(cfg)
+    with pytest.raises(ConfigError, match=r"does not exist"):
+        load_config(tmp_path / "missing.toml")
+    out = tmp_path / "run"
+    rc = main(["simulate", "centering", "--config", str(cfg), "--out", str(out), "-q"])
+    assert rc == 2
+    assert not out.exists()
+
+
+def test_overrides_are_typed_and_validated():
+    cfg = load_config(overrides=["control.mu=0.7", "simulate.method=cvodes", "plan.N=10"])
+    assert cfg["control"]["mu"] == 0.7
+    assert cfg["simulate"]["method"] == "cvodes"
+    assert cfg["plan"]["N"] == 10
+    with pytest.raises(ConfigError, match=r"section\.key=value"):
+        load_config(overrides=["mu=0.7"])
+    with pytest.raises(ConfigError, match=r"rk4' or 'cvodes"):
+        load_config(overrides=["simulate.method=euler"])
+    with pytest.raises(ConfigError, match=r"positive"):
+        load_config(overrides=["model.object_mass=-1"])
+
+
+def test_unwritable_results_folder_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    rc = main(["simulate", "centering", "--out", str(blocker / "sub"), "-q"])
+    assert rc == 2
+
+
+@pytest.mark.slow
+def test_simulate_command_writes_data_figures_and_a_summary_that_agree(tmp_path):
+    out = tmp_path / "run"
+    rc = main(
+        [
+            "simulate",
+            "grasp_adaptation",
+            "--out",
+            str(out),
+            "-q",
+            "--set",
+            "simulate.T=1.0",
+            "--set",
+            "control.mu=0.6",
+        ]
+    )
+    assert rc == 0
+    summary = json.loads((out / "grasp_adaptation_summary.json").read_text())
+    for name in summary["files"]:
+        assert (out / name).stat().st_size > 1000
+    assert any(name.endswith("_forces.png") for name in summary["files"])
+    res = SimResult.load(out / summary["data"])
+    assert_allclose(res.t[-1], 1.0, rtol=0, atol=1e-12)
+    fm = force_measures(res.lam, 0.6)
+    assert_allclose(summary["min_normal_force"], fm["normal"].min(axis=0), rtol=1e-12)
+    assert_allclose(summary["min_cone_margin"], fm["cone_margin"].min(axis=0), rtol=1e-12)
+    assert_allclose(summary["max_final_error"], np.abs(res.error[-1]).max(), rtol=1e-12)
+    assert summary["normal_force_above_min"] is True
+    top = json.loads((out / "summary.json").read_text())
+    assert top["config"]["control"]["mu"] == 0.6
+    # Nothing half-written is left behind.
+    assert not list(out.glob(".*"))
+
+
+def test_console_script_help_runs():
+    proc = subprocess.run(
+        [sys.executable, "-m", "casroll.cli", "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0
+    for cmd in ("demo", "simulate", "codegen", "plan", "compare", "bench"):
+        assert cmd in proc.stdout
