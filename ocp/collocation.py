@@ -1,0 +1,525 @@
+"""Direct collocation, generic: collocation points and matrices, and a transcription.
+
+Nothing here knows about arms or contacts. A problem is given by one *point function*,
+explicit or implicit::
+
+    point(x[nx], w[nw], t[1], r[nr], p[np])         -> (xdot[nx], L[1], g[ng], g_end[ne])
+    point(x[nx], xp[nx], w[nw], t[1], r[nr], p[np]) -> (res[nres], L[1], g[ng], g_end[ne])
+
+``x`` the differential states, ``xp`` the time derivative of the state polynomial at the
+point, ``w`` the algebraic variables (controls, forces, ... -- one value per collocation
+point), ``t`` the time [s], ``r`` data attached to each collocation point (e.g. a
+reference sample), ``p`` global parameters; ``xdot`` the ODE right-hand side (the explicit
+form is the implicit one with ``res = xp - xdot``), ``res`` residuals that must vanish
+(fewer than ``nx`` when some states are integrated controls: a double integrator
+``p'' = u`` can be ``res = p' - v`` with ``u = v'`` read off the polynomial),
+``L`` the running cost (integrated by the collocation quadrature) and ``g`` the path
+constraints enforced at every collocation point, ``g_end`` path constraints enforced once
+per interval, at its last collocation point (cheaper, for constraints that are rarely
+active).
+
+Collocation on one interval ``[t0, t0 + h]`` (scaled time ``s`` in ``[0, 1]``)
+------------------------------------------------------------------------------
+The state is the degree-``d`` polynomial through ``s_0 = 0`` and the ``d`` collocation
+points ``s_1 .. s_d`` (Gauss-Legendre: all inside ``(0, 1)``; Radau IIA: ``s_d = 1``),
+``x(s) = sum_j l_j(s) X_j`` with the Lagrange basis ``l_j`` of ``s_0 .. s_d``. Then
+
+* ``C[j, r] = l_j'(s_r)``: ``x'(s_r) = sum_j C[j, r] X_j / h``  (matrix (d+1) x d),
+* ``D[j] = l_j(1)``: the end value ``x(1) = sum_j D[j] X_j``  ((d+1),),
+* ``B[r]``: interpolatory quadrature weights of the collocation points ``(d,)`` (the
+  integrals of the degree ``d - 1`` Lagrange basis through ``s_1 .. s_d``).
+
+Decision-vector layout of :class:`Transcription` (opty-style, column-major)
+---------------------------------------------------------------------------
+With ``N`` intervals and ``d`` points per interval::
+
+    V = [ vec(X)  : nx * (N + 1)  node states, X[:, k] = x(t_k),       k = 0..N
+          vec(Xc) : nx * N d      collocation states, Xc[:, k d + r - 1] = x(t_k + s_r h)
+          vec(W)  : nw * N d      algebraic variables at the same points ]
+
+so ``X[i, k]`` is ``V[i + nx k]``, ``Xc[i, m]`` is ``V[nx (N + 1) + i + nx m]`` and
+``W[i, m]`` is ``V[nx (N + 1 + N d) + i + nw m]``.
+
+Constraint layout: one block of ``n_g_interval = nres d + nx + ng d + ne`` rows per
+interval, interval ``k`` at rows ``k n_g_interval ...``::
+
+    [ defect at point r (nres rows), r = 1..d :  res(x(s_r), sum_j C[j, r] X_j / h) = 0
+      continuity (nx rows)                      :  X[:, k + 1] - sum_j D[j] X_j     = 0
+      path g at point r (ng rows) for r = 1..d
+      g_end at the last point s_d (ne rows) ]
+
+(``X_0 = X[:, k]`` and ``X_j = Xc[:, k d + j - 1]`` for ``j >= 1``). The whole problem is
+one per-interval ``casadi.Function`` mapped over the ``N`` intervals (``Function.map``):
+its size, and the setup time, do not grow with ``N``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["SCHEMES", "Collocation", "Transcription"]
+
+SCHEMES = ("legendre", "radau")
+
+
+def _nonzeros(m: ca.SX) -> ca.SX:
+    """The structural nonzeros of ``m`` as a column (column-major order)."""
+    return m.nz[:] if m.nnz() > 0 else ca.SX(0, 1)
+
+
+@dataclass(frozen=True)
+class Collocation:
+    """Collocation scheme of degree ``degree`` (1..9): Gauss-Legendre or Radau IIA.
+
+    Attributes
+    ----------
+    points : (d,) collocation points ``s_1 .. s_d`` in ``(0, 1]``.
+    tau_root : (d + 1,) ``[0, s_1, .., s_d]``.
+    C : (d + 1, d) derivative matrix, ``B`` (d,) quadrature weights, ``D`` (d + 1,) end
+        weights (see the module docstring).
+    """
+
+    degree: int = 3
+    scheme: str = "radau"
+
+    def __post_init__(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"unknown collocation scheme {self.scheme!r}: use one of {SCHEMES}")
+        if not (isinstance(self.degree, (int, np.integer)) and 1 <= self.degree <= 9):
+            raise ValueError(f"collocation degree must be an integer in 1..9, got {self.degree!r}")
+
+    @property
+    def d(self) -> int:
+        return int(self.degree)
+
+    @cached_property
+    def points(self) -> np.ndarray:
+        return np.array(ca.collocation_points(self.d, self.scheme), dtype=float)
+
+    @cached_property
+    def tau_root(self) -> np.ndarray:
+        return np.concatenate([[0.0], self.points])
+
+    @cached_property
+    def _basis_polys(self) -> list[np.poly1d]:
+        tr = self.tau_root
+        polys = []
+        for j in range(self.d + 1):
+            p = np.poly1d([1.0])
+            for r in range(self.d + 1):
+                if r != j:
+                    p = p * np.poly1d([1.0, -tr[r]]) / (tr[j] - tr[r])
+            polys.append(p)
+        return polys
+
+    @cached_property
+    def C(self) -> np.ndarray:
+        return np.array(
+            [[np.polyder(p)(s) for s in self.points] for p in self._basis_polys], dtype=float
+        )
+
+    @cached_property
+    def D(self) -> np.ndarray:
+        return np.array([p(1.0) for p in self._basis_polys], dtype=float)
+
+    @cached_property
+    def _point_polys(self) -> list[np.poly1d]:
+        pts = self.points
+        polys = []
+        for j in range(self.d):
+            p = np.poly1d([1.0])
+            for r in range(self.d):
+                if r != j:
+                    p = p * np.poly1d([1.0, -pts[r]]) / (pts[j] - pts[r])
+            polys.append(p)
+        return polys
+
+    @cached_property
+    def B(self) -> np.ndarray:
+        # Interpolatory quadrature on the collocation points (the degree d - 1 basis through
+        # s_1 .. s_d). It equals the integral of l_1 .. l_d of the degree-d basis except for
+        # Radau with d = 1, where that basis would put weight 1/2 on s = 0.
+        return np.array([np.polyint(p)(1.0) for p in self._point_polys], dtype=float)
+
+    def basis(self, s, derivative: int = 0) -> np.ndarray:
+        """Lagrange basis ``l_j`` (or its ``derivative``-th derivative w.r.t. ``s``) at ``s``.
+
+        Parameters
+        ----------
+        s : array (m,) of scaled times in ``[0, 1]``.
+
+        Returns
+        -------
+        (m, d + 1) array; ``x(s) = basis(s) @ [X_0, .., X_d]``.
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        return np.stack([np.polyder(p, derivative)(s) for p in self._basis_polys], axis=1)
+
+    def point_basis(self, s, derivative: int = 0) -> np.ndarray:
+        """Basis through the ``d`` collocation points only (degree ``d - 1``): (m, d).
+
+        For quantities that live at the collocation points only (the algebraic ``w``).
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        return np.stack([np.polyder(p, derivative)(s) for p in self._point_polys], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class Transcription:
+    """Direct collocation of a point function over ``N`` uniform intervals.
+
+    Parameters
+    ----------
+    point : casadi.Function
+        Explicit ``(x, w, t, r, p) -> (xdot, L, g[, g_end])`` or implicit
+        ``(x, xp, w, t, r, p) -> (res, L, g[, g_end])`` (see the module docstring);
+        ``nr``, ``np``, ``ng`` or ``ne`` may be 0 and ``g_end`` may be left out.
+    N : int
+        Number of intervals.
+    collocation : Collocation
+    parallelization : str
+        ``Function.map`` parallelization (``"serial"``, ``"thread"`` or ``"openmp"``).
+    no_curvature_end : bool
+        Leave the curvature of the ``g_end`` rows out of the Hessian of the Lagrangian (a
+        Gauss-Newton-type approximation for those rows; their first derivatives stay
+        exact, so a converged point is an exact KKT point).
+    """
+
+    point: ca.Function
+    N: int
+    collocation: Collocation = Collocation()
+    parallelization: str = "serial"
+    no_curvature_end: bool = False
+
+    def __post_init__(self) -> None:
+        if self.point.n_in() not in (5, 6) or self.point.n_out() not in (3, 4):
+            raise ValueError(
+                "point function must be (x, w, t, r, p) -> (xdot, L, g[, g_end]) or "
+                "(x, xp, w, t, r, p) -> (res, L, g[, g_end]); got "
+                f"{self.point.n_in()} inputs and {self.point.n_out()} outputs"
+            )
+        if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
+            raise ValueError(f"number of intervals N must be a positive integer, got {self.N!r}")
+        if self.point.numel_out(1) != 1:
+            raise ValueError("point function: the running cost L must be a scalar")
+        if self.point.n_in() == 5 and self.point.size1_out(0) != self.nx:
+            raise ValueError("explicit point function: xdot must have as many rows as x")
+
+    @cached_property
+    def implicit(self) -> ca.Function:
+        """The point function in implicit form ``(x, xp, w, t, r, p) -> (res, L, g, g_end)``."""
+        P = self.point
+        if P.n_in() == 6:
+            ins = [P.sx_in(i) for i in range(6)]
+            out = P(*ins)
+            res = out[0]
+        else:
+            x, w, t, r, p = (P.sx_in(i) for i in range(5))
+            xp = ca.SX.sym("xp", x.numel())
+            ins = [x, xp, w, t, r, p]
+            out = P(x, w, t, r, p)
+            res = xp - out[0]
+        g_end = out[3] if P.n_out() == 4 else ca.SX(0, 1)
+        return ca.Function(
+            f"{P.name()}_implicit",
+            ins,
+            [res, out[1], out[2], g_end],
+            ["x", "xp", "w", "t", "r", "p"],
+            ["res", "L", "g", "g_end"],
+        )
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def d(self) -> int:
+        return self.collocation.d
+
+    @property
+    def nx(self) -> int:
+        return self.point.size1_in(0)
+
+    @property
+    def nw(self) -> int:
+        return self.implicit.size1_in(2)
+
+    @property
+    def nr(self) -> int:
+        return self.implicit.size1_in(4)
+
+    @property
+    def np_(self) -> int:
+        return self.implicit.size1_in(5)
+
+    @property
+    def nres(self) -> int:
+        return self.implicit.size1_out(0)
+
+    @property
+    def ng(self) -> int:
+        return self.implicit.size1_out(2)
+
+    @property
+    def ne(self) -> int:
+        return self.implicit.size1_out(3)
+
+    @property
+    def n_g_interval(self) -> int:
+        return self.nres * self.d + self.nx + self.ng * self.d + self.ne
+
+    @property
+    def n_var(self) -> int:
+        N, d = self.N, self.d
+        return self.nx * (N + 1) + self.nx * N * d + self.nw * N * d
+
+    @property
+    def n_con(self) -> int:
+        return self.N * self.n_g_interval
+
+    @property
+    def offsets(self) -> dict[str, slice]:
+        """Slices of ``X``, ``Xc`` and ``W`` in the decision vector."""
+        N, d, nx, nw = self.N, self.d, self.nx, self.nw
+        a = nx * (N + 1)
+        b = a + nx * N * d
+        return {"X": slice(0, a), "Xc": slice(a, b), "W": slice(b, b + nw * N * d)}
+
+    # ------------------------------------------------------------------ time grid
+    def t_nodes(self, T: float, t0: float = 0.0) -> np.ndarray:
+        """Node times ``t_k`` (N + 1,) [s]."""
+        return t0 + np.linspace(0.0, T, self.N + 1)
+
+    def t_colloc(self, T: float, t0: float = 0.0) -> np.ndarray:
+        """Collocation times (N d,) in the order of the columns of ``Xc`` and ``W`` [s]."""
+        h = T / self.N
+        tk = self.t_nodes(T, t0)[:-1]
+        return (tk[:, None] + h * self.collocation.points[None, :]).ravel()
+
+    # ------------------------------------------------------------------ packing
+    def unpack(self, V):
+        """``V -> (X (nx, N+1), Xc (nx, N d), W (nw, N d))`` (numpy or casadi)."""
+        o = self.offsets
+        N, d = self.N, self.d
+        if isinstance(V, (ca.MX, ca.SX, ca.DM)):
+            return (
+                ca.reshape(V[o["X"]], self.nx, N + 1),
+                ca.reshape(V[o["Xc"]], self.nx, N * d),
+                ca.reshape(V[o["W"]], self.nw, N * d),
+            )
+        V = np.asarray(V, dtype=float).ravel()
+        return (
+            V[o["X"]].reshape(N + 1, self.nx).T,
+            V[o["Xc"]].reshape(N * d, self.nx).T,
+            V[o["W"]].reshape(N * d, self.nw).T,
+        )
+
+    def pack(self, X, Xc, W) -> np.ndarray:
+        """Inverse of :meth:`unpack` (numpy arrays of the shapes above)."""
+        return np.concatenate([np.asarray(a, dtype=float).T.ravel() for a in (X, Xc, W)])
+
+    # ------------------------------------------------------------------ functions
+    @cached_property
+    def interval(self) -> ca.Function:
+        """``(x0, x1, Xc[nx x d], Wc[nw x d], t0, h, Rc[nr x d], p) -> (g, J)`` of one interval.
+
+        ``g`` (n_g_interval,) is laid out as in the module docstring; ``J`` the interval's
+        cost ``h sum_r B_r L(s_r)``. Built in SX (the point function is inlined ``d`` times).
+        """
+        c = self.collocation
+        d, nx, nw, nr, np_ = self.d, self.nx, self.nw, self.nr, self.np_
+        x0, x1 = ca.SX.sym("x0", nx), ca.SX.sym("x1", nx)
+        Xc, Wc = ca.SX.sym("Xc", nx, d), ca.SX.sym("Wc", nw, d)
+        t0, h = ca.SX.sym("t0"), ca.SX.sym("h")
+        Rc, p = ca.SX.sym("Rc", nr, d), ca.SX.sym("p", np_)
+        Xall = [x0] + [Xc[:, r] for r in range(d)]
+        defects, paths = [], []
+        J = 0
+        for r in range(d):
+            xp = sum(float(c.C[j, r]) * Xall[j] for j in range(d + 1)) / h
+            res, L, g, g_end = self.implicit(
+                Xc[:, r], xp, Wc[:, r], t0 + float(c.points[r]) * h, Rc[:, r], p
+            )
+            defects.append(res)
+            paths.append(g)
+            J = J + float(c.B[r]) * L * h
+        x_end = sum(float(c.D[j]) * Xall[j] for j in range(d + 1))
+        g = ca.vertcat(*defects, x1 - x_end, *paths, g_end)  # g_end of the last point
+        return ca.Function(
+            f"{self.point.name()}_interval",
+            [x0, x1, Xc, Wc, t0, h, Rc, p],
+            [g, J],
+            ["x0", "x1", "Xc", "Wc", "t0", "h", "Rc", "p"],
+            ["g", "J"],
+        )
+
+    @cached_property
+    def mapped(self) -> ca.Function:
+        """:attr:`interval` mapped over the ``N`` intervals (``h`` and ``p`` broadcast)."""
+        return self.interval.map(self.N, self.parallelization)
+
+    # ------------------------------------------------------------------ derivatives
+    @cached_property
+    def _flat(self) -> dict:
+        """The interval function on the stacked interval variables and its derivatives.
+
+        ``zi = [x0; x1; vec(Xc); vec(Wc)]`` (n_zi = 2 nx + nx d + nw d). SX Functions of
+        ``(zi, t0, h, Rc, p)``: ``jac`` -> nonzeros of dg/dzi, ``grad`` -> (J, dJ/dzi),
+        ``hess`` (extra inputs ``lam_f``, ``lam_g``) -> nonzeros of the upper triangle of
+        the Hessian of ``lam_f J + lam_g' g``.
+        """
+        F = self.interval
+        ins = [F.sx_in(i) for i in range(F.n_in())]
+        x0, x1, Xc, Wc, t0, h, Rc, p = ins
+        zi = ca.vertcat(x0, x1, ca.vec(Xc), ca.vec(Wc))
+        g, J = F(*ins)
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+        mask = np.ones(g.numel())
+        if self.no_curvature_end and self.ne:
+            mask[-self.ne :] = 0.0
+        jac = ca.jacobian(g, zi)
+        grad = ca.gradient(J, zi)
+        lag = lam_f * J + ca.dot(ca.DM(mask) * lam_g, g)
+        hess = ca.triu(ca.hessian(lag, zi)[0])
+        args = [zi, t0, h, Rc, p]
+        names = ["zi", "t0", "h", "Rc", "p"]
+        name = self.point.name()
+        return {
+            "jac_sp": jac.sparsity(),
+            "hess_sp": hess.sparsity(),
+            "jac": ca.Function(f"{name}_interval_jac", args, [_nonzeros(jac)], names, ["jac"]),
+            "grad": ca.Function(f"{name}_interval_grad", args, [J, grad], names, ["J", "grad"]),
+            "hess": ca.Function(
+                f"{name}_interval_hess",
+                [*args, lam_f, lam_g],
+                [_nonzeros(hess)],
+                [*names, "lam_f", "lam_g"],
+                ["hess"],
+            ),
+        }
+
+    @cached_property
+    def interval_index(self) -> np.ndarray:
+        """(n_zi, N) int: position in ``V`` of every entry of ``zi`` of every interval."""
+        N, d, nx, nw = self.N, self.d, self.nx, self.nw
+        o = self.offsets
+        k = np.arange(N)[None, :]
+        return np.vstack(
+            [
+                np.arange(nx)[:, None] + nx * k,
+                np.arange(nx)[:, None] + nx * (k + 1),
+                o["Xc"].start + np.arange(nx * d)[:, None] + nx * d * k,
+                o["W"].start + np.arange(nw * d)[:, None] + nw * d * k,
+            ]
+        ).astype(np.int64)
+
+    @staticmethod
+    def _assembly(n_rows: int, n_cols: int, rows, cols) -> tuple[ca.Sparsity, ca.DM]:
+        """Global sparsity and a 0/1 matrix that sums local nonzeros into global ones.
+
+        ``rows[i], cols[i]``: global position of local nonzero ``i`` (duplicates add up).
+        """
+        rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+        key = cols * n_rows + rows  # column-major order of the global nonzeros
+        uniq, inv = np.unique(key, return_inverse=True)
+        sp = ca.Sparsity.triplet(
+            n_rows, n_cols, (uniq % n_rows).tolist(), (uniq // n_rows).tolist()
+        )
+        A = ca.DM(
+            ca.Sparsity.triplet(len(uniq), rows.size, inv.ravel().tolist(), list(range(rows.size))),
+            1.0,
+        )
+        return sp, A
+
+    def derivatives(self, V, T, R=None, p=None, t0: float = 0.0) -> dict:
+        """NLP pieces with derivatives assembled from the per-interval SX derivatives.
+
+        Parameters as :meth:`build`. Returns MX ``g`` (n_con,), ``J``, ``grad`` (n_var,),
+        ``jac`` (n_con x n_var, sparse) and a callable ``hess(lam_f, lam_g)`` giving the
+        upper triangle of the Hessian of the Lagrangian (n_var x n_var, sparse). Each is
+        one mapped per-interval Function plus a constant sparse assembly product, so
+        nothing grows with ``N`` but index vectors. (Letting CasADi differentiate the
+        mapped MX graph instead costs one forward sweep per Jacobian colour, hundreds.)
+        """
+        N, d = self.N, self.d
+        fl = self._flat
+        idx = self.interval_index
+        n_zi = idx.shape[0]
+        Z = ca.reshape(V[idx.T.ravel().tolist()], n_zi, N)
+        h = T / N
+        tk = ca.DM(self.t_nodes(1.0)[:-1]).T * T + t0
+        R = ca.DM.zeros(self.nr, N * d) if R is None else R
+        p = ca.DM.zeros(self.np_, 1) if p is None else p
+        X, Xc, W = self.unpack(V)
+        G, J = self.mapped(X[:, :N], X[:, 1:], Xc, W, tk, h, R, p)
+        par = self.parallelization
+        # Gradient of the cost.
+        _, grads = fl["grad"].map(N, par)(Z, tk, h, R, p)
+        cols = idx.T.ravel()
+        sp_g, A_g = self._assembly(self.n_var, 1, cols, np.zeros_like(cols))
+        grad = ca.densify(ca.MX(sp_g, ca.mtimes(A_g, ca.vec(grads))))
+        # Jacobian of the constraints.
+        jr, jc = (np.array(v) for v in fl["jac_sp"].get_triplet())
+        k = np.repeat(np.arange(N), jr.size)
+        rows = np.tile(jr, N) + k * self.n_g_interval
+        sp_j, A_j = self._assembly(self.n_con, self.n_var, rows, idx[np.tile(jc, N), k])
+        jnz = fl["jac"].map(N, par)(Z, tk, h, R, p)
+        jac = ca.MX(sp_j, ca.mtimes(A_j, ca.vec(jnz)))
+        # Hessian of the Lagrangian (upper triangle).
+        hr, hc = (np.array(v) for v in fl["hess_sp"].get_triplet())
+        k = np.repeat(np.arange(N), hr.size)
+        gr, gc = idx[np.tile(hr, N), k], idx[np.tile(hc, N), k]
+        sp_h, A_h = self._assembly(self.n_var, self.n_var, np.minimum(gr, gc), np.maximum(gr, gc))
+        hmap = fl["hess"].map(N, par)
+
+        def hess(lam_f, lam_g):
+            Lg = ca.reshape(lam_g, self.n_g_interval, N)
+            hnz = hmap(Z, tk, h, R, p, lam_f, Lg)
+            return ca.MX(sp_h, ca.mtimes(A_h, ca.vec(hnz)))
+
+        return {"g": ca.vec(G), "J": ca.sum2(J), "grad": grad, "jac": jac, "hess": hess}
+
+    def build(self, V, T, R=None, p=None, t0: float = 0.0):
+        """Symbolic constraints and cost: ``(g (N n_g_interval,), J)``.
+
+        Parameters
+        ----------
+        V : casadi.MX (n_var,) decision vector.
+        T : float or MX, horizon [s].
+        R : MX or array (nr, N d), point data (default: empty).
+        p : MX or array (np,), parameters (default: empty).
+        """
+        N, d = self.N, self.d
+        X, Xc, W = self.unpack(V)
+        h = T / N
+        tk = ca.DM(self.t_nodes(1.0)[:-1]).T * T + t0
+        R = ca.DM.zeros(self.nr, N * d) if R is None else R
+        p = ca.DM.zeros(self.np_, 1) if p is None else p
+        G, J = self.mapped(X[:, :N], X[:, 1:], Xc, W, tk, h, R, p)
+        return ca.vec(G), ca.sum2(J)
+
+    # ------------------------------------------------------------------ naming
+    def locate(self, i: int) -> dict:
+        """Decode constraint row ``i``: interval, block, row within the block, point.
+
+        Blocks: ``"defect"`` (row of ``res``; the state index for an explicit point
+        function), ``"continuity"`` (state index),
+        ``"path"`` (row of ``g``), ``"end"`` (row of ``g_end``, at the last point).
+        Intervals and points are counted from 0.
+        """
+        if not 0 <= i < self.n_con:
+            raise IndexError(f"constraint index {i} out of range 0..{self.n_con - 1}")
+        k, j = divmod(int(i), self.n_g_interval)
+        nx, d, nres = self.nx, self.d, self.nres
+        if j < nres * d:
+            r, row = divmod(j, nres)
+            return {"interval": k, "block": "defect", "row": row, "point": r}
+        j -= nres * d
+        if j < nx:
+            return {"interval": k, "block": "continuity", "row": j, "point": None}
+        j -= nx
+        if j < self.ng * d:
+            r, row = divmod(j, self.ng)
+            return {"interval": k, "block": "path", "row": row, "point": r}
+        return {"interval": k, "block": "end", "row": j - self.ng * d, "point": d - 1}

@@ -1,0 +1,153 @@
+"""A solved (or last-iterate) plan: arrays on the collocation grid, evaluation, save/load.
+
+Layout (``N`` intervals, ``d`` collocation points each, ``K = N d``)
+----------------------------------------------------------------
+* ``t`` (N + 1,): node times [s]; ``t_colloc`` (K,): collocation times, interval-major.
+* ``X`` (N + 1, 38): node states ``z = [q, U, nu]`` (``casroll.system`` layout);
+  ``Xc`` (K, 38): states at the collocation points.
+* ``a`` (K, 10): accelerations ``nu'``; ``lam`` (K, 8): contact forces of the arms on the
+  object ``[F1x, F1y, F1z, M1z, F2x, F2y, F2z, M2z]`` [N, N m]; ``tau`` (K, 12): the arm
+  generalised forces from inverse dynamics -- all at the collocation points.
+* ``V``, ``lam_x``, ``lam_g``: the raw NLP primal and dual vectors (exact warm starts).
+* ``meta``: JSON-able facts (scheme, degree, N, T, IPOPT status, iterations, times,
+  cost, the problem's description).
+
+Between the points the state is the collocation polynomial of its interval
+(:meth:`Plan.state`); ``a`` is its derivative (:meth:`Plan.accel`) and ``lam`` is
+interpolated by the degree ``d - 1`` polynomial through the collocation points.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ocp.collocation import Collocation
+
+__all__ = ["Plan"]
+
+_ARRAYS = ("t", "t_colloc", "X", "Xc", "a", "lam", "tau", "V", "lam_x", "lam_g")
+
+
+def _atomic_savez(path: Path, arrays: dict) -> None:
+    """Write ``arrays`` to ``path`` (.npz) through a temporary file and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+@dataclass
+class Plan:
+    """Result of :func:`ocp.solve.solve` (see the module docstring for the arrays)."""
+
+    t: np.ndarray
+    t_colloc: np.ndarray
+    X: np.ndarray
+    Xc: np.ndarray
+    a: np.ndarray
+    lam: np.ndarray
+    tau: np.ndarray
+    V: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ facts
+    @property
+    def N(self) -> int:
+        return len(self.t) - 1
+
+    @property
+    def T(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def collocation(self) -> Collocation:
+        return Collocation(int(self.meta["degree"]), str(self.meta["scheme"]))
+
+    @property
+    def success(self) -> bool:
+        return bool(self.meta.get("success", False))
+
+    @property
+    def cost(self) -> float:
+        return float(self.meta.get("cost", np.nan))
+
+    @property
+    def fn(self) -> np.ndarray:
+        """Normal forces (K, 2) [N] at the collocation points."""
+        return -self.lam[:, [2, 6]]
+
+    def cone_margin(self, mu: float | None = None) -> np.ndarray:
+        """``mu fn - |Ft|`` (K, 2) [N] at the collocation points (``mu`` of the problem)."""
+        mu = float(self.meta["problem"]["mu"]) if mu is None else mu
+        ft = np.hypot(self.lam[:, [0, 4]], self.lam[:, [1, 5]])
+        return mu * self.fn - ft
+
+    # ------------------------------------------------------------------ evaluation
+    def _locate(self, t) -> tuple[np.ndarray, np.ndarray, float]:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        h = self.T / self.N
+        k = np.clip(np.floor((t - self.t[0]) / h).astype(int), 0, self.N - 1)
+        s = np.clip((t - self.t[k]) / h, 0.0, 1.0)
+        return k, s, h
+
+    def _nodes(self, k: int) -> np.ndarray:
+        """``[X_k, Xc_k1 .. Xc_kd]`` (d + 1, 38) of interval ``k``."""
+        d = self.collocation.d
+        return np.vstack([self.X[k], self.Xc[k * d : (k + 1) * d]])
+
+    def state(self, t, derivative: int = 0) -> np.ndarray:
+        """State polynomial (or its time derivative) at times ``t``: (len(t), 38)."""
+        c = self.collocation
+        k, s, h = self._locate(t)
+        out = np.empty((k.size, self.X.shape[1]))
+        for i, (kk, ss) in enumerate(zip(k, s, strict=True)):
+            out[i] = (c.basis(ss, derivative) @ self._nodes(kk))[0] / h**derivative
+        return out
+
+    def accel(self, t) -> np.ndarray:
+        """``a = nu'`` (len(t), 10): the derivative of the ``nu`` polynomial."""
+        return self.state(t, 1)[:, 28:38]
+
+    def forces(self, t) -> np.ndarray:
+        """Contact forces (len(t), 8) by the polynomial through the collocation points."""
+        c = self.collocation
+        d = c.d
+        k, s, _ = self._locate(t)
+        out = np.empty((k.size, self.lam.shape[1]))
+        for i, (kk, ss) in enumerate(zip(k, s, strict=True)):
+            out[i] = (c.point_basis(ss) @ self.lam[kk * d : (kk + 1) * d])[0]
+        return out
+
+    # ------------------------------------------------------------------ io
+    def save(self, path) -> Path:
+        """Write the plan to ``path`` (.npz; ``meta`` as a JSON string) atomically."""
+        path = Path(path)
+        arrays = {k: np.asarray(getattr(self, k)) for k in _ARRAYS}
+        arrays["meta"] = np.array(json.dumps(self.meta, allow_nan=True))
+        _atomic_savez(path, arrays)
+        return path
+
+    @staticmethod
+    def load(path) -> Plan:
+        """Read a plan written by :meth:`save`."""
+        with np.load(Path(path), allow_pickle=False) as d:
+            missing = [k for k in (*_ARRAYS, "meta") if k not in d.files]
+            if missing:
+                raise ValueError(f"{path}: not a plan file (missing {missing})")
+            return Plan(**{k: d[k] for k in _ARRAYS}, meta=json.loads(str(d["meta"])))

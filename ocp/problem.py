@@ -1,0 +1,386 @@
+"""What to plan: the grasp-planning problem, apart from how it is transcribed.
+
+A :class:`GraspPlanProblem` says *what* is wanted -- horizon, initial configuration, object
+path or goal, friction, force and torque limits, cost weights -- and nothing about
+collocation (see :mod:`ocp.collocation` and :mod:`ocp.solve`).
+
+Cost (minimised; ``W = m |g|`` the object's weight [N], ``l`` a length scale [m])::
+
+    J = int_0^T [ w_force  sum_k (fn_k / W)^2                 internal (squeeze) force
+                + w_moment sum_k (Mz_k / (W l))^2             normal (twist) moments
+                + sum_i w_accel[i] a_i^2                      regularisation of a = nu'
+                + w_turn ((v2' + v4') / 2)^2 ] dt             turning both contacts together
+
+``fn_k = -F_kz`` is the compressive normal force at contact ``k``. Minimising the squared
+normal forces is the internal-force measure: the load part of the contact forces is fixed by
+the object's motion, so what is left to choose is how hard the arms squeeze. ``v2, v4``
+are the second chart coordinate of the two object contact points; on the default sphere
+chart they are the azimuths about the object's z axis, and turning both by the same angle
+is a flat direction of the force cost when the object is held level.
+
+Constraints: the rolling kinematics, the object's Newton-Euler equations, friction cones
+``mu^2 fn_k^2 - F_kx^2 - F_ky^2 >= 0`` with ``fn_k >= fn_min``, optional torsion cones
+``mu_t^2 fn_k^2 - Mz_k^2 >= 0``, arm force bounds ``|tau_i| <= tau_max[i]``, bounds on
+``U``, the initial configuration, and the goal (an object pose path, or a goal pose at
+``T``; final contact locations on the object free or fixed; at rest at ``T``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casroll.references import Quintic
+from casroll.system import NNU, TwoArmSystem
+
+__all__ = [
+    "DEFAULT_TAU_MAX",
+    "GraspPlanProblem",
+    "PosePath",
+    "Weights",
+    "grasp_adaptation_problem",
+    "static_hold_problem",
+]
+
+HALF_PI = 0.5 * math.pi
+
+#: Default arm force bounds: 100 N on the forces, 20 N m on the RPY generalised torques.
+DEFAULT_TAU_MAX = (100.0,) * 3 + (20.0,) * 3 + (100.0,) * 3 + (20.0,) * 3
+
+
+def _vec(value, n: int, what: str) -> tuple[float, ...]:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} must be finite, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Cost weights (see the module docstring).
+
+    Parameters
+    ----------
+    force : float
+        On ``sum_k (fn_k / W)^2`` [1/s].
+    moment : float
+        On ``sum_k (Mz_k / (W l))^2`` [1/s].
+    accel : float or (10,)
+        On ``a_i^2`` (``a = nu' = [X2'', Phi2'', U1'', U3'']`` in m/s^2 and rad/s^2).
+    turn : float
+        On ``((v2' + v4') / 2)^2`` [s/rad^2].
+    length : float
+        The length scale ``l`` [m] of the moment term.
+    """
+
+    force: float = 1.0
+    moment: float = 1.0
+    accel: tuple = (0.1,) * NNU
+    turn: float = 0.1
+    length: float = 0.1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "accel", _vec(self.accel, NNU, "Weights.accel"))
+        for name in ("force", "moment", "turn"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Weights.{name} must be >= 0, got {getattr(self, name)}")
+        if min(self.accel) < 0 or not self.length > 0:
+            raise ValueError("Weights: accel must be >= 0 and length > 0")
+
+    def as_dict(self) -> dict:
+        return {
+            "force": self.force,
+            "moment": self.moment,
+            "accel": list(self.accel),
+            "turn": self.turn,
+            "length": self.length,
+        }
+
+
+@dataclass(frozen=True)
+class PosePath:
+    """An object pose path ``t -> [X2 (3), Phi2 (3)]`` by quintic moves (min-jerk).
+
+    Each of the 6 components moves from ``start`` to ``goal`` on ``[t0, t1]`` and holds
+    before and after. Calling the path gives the pose (6,) at ``t`` [s].
+    """
+
+    start: tuple
+    goal: tuple
+    t0: float = 0.0
+    t1: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _vec(self.start, 6, "PosePath.start"))
+        object.__setattr__(self, "goal", _vec(self.goal, 6, "PosePath.goal"))
+        if not self.t1 > self.t0:
+            raise ValueError(f"PosePath: need t1 > t0, got t0={self.t0}, t1={self.t1}")
+
+    @property
+    def quintic(self) -> Quintic:
+        return Quintic.make(self.start, self.goal, self.t0, self.t1)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.quintic.at(float(t))[0]
+
+    def derivatives(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(pose, pose', pose'')`` (6 each) at ``t``."""
+        return self.quintic.at(float(t))
+
+    def as_dict(self) -> dict:
+        return {
+            "type": "quintic",
+            "start": list(self.start),
+            "goal": list(self.goal),
+            "t0": self.t0,
+            "t1": self.t1,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class GraspPlanProblem:
+    """A contact-trajectory planning problem for a :class:`TwoArmSystem`.
+
+    Parameters
+    ----------
+    system : TwoArmSystem
+        The model planned with.
+    T : float
+        Horizon [s].
+    N : int
+        Number of (uniform) intervals of the time grid.
+    X2_0, Phi2_0 : (3,)
+        Initial object position [m] and roll-pitch-yaw angles [rad].
+    U0 : (10,)
+        Initial contact coordinates ``[U1, U2, psi1, U3, U4, psi2]`` (``casroll.system``).
+        The initial state is ``system.consistent_state(X2_0, Phi2_0, U0[:5], U0[5:])`` at
+        rest.
+    object_path : callable ``t -> (6,)``, optional
+        Object pose ``[X2, Phi2]`` imposed at every collocation point (e.g. a
+        :class:`PosePath`). Leave it out to plan the object's path too.
+    goal_pose : (6,), optional
+        Object pose at ``T`` (used when there is no ``object_path``).
+    goal_contacts : (4,), optional
+        ``[u2, v2, u4, v4]`` at ``T`` (the contact points on the object); ``None``: free.
+    final_rest : bool
+        Require ``nu(T) = 0``.
+    mu : float
+        Coulomb friction coefficient at both contacts.
+    fn_min : float
+        Least normal force [N].
+    mu_torsion : float, optional
+        Torsional friction coefficient [m] (``|Mz| <= mu_torsion fn``); none by default.
+    tau_max : float or (12,)
+        Bounds ``|tau_i| <= tau_max[i]`` on the arm generalised forces [N, N m].
+    U_lower, U_upper : float or (10,), optional
+        Bounds on the contact coordinates along the whole plan (default: none, except that
+        object contact points on a sphere are kept 0.05 rad away from its chart poles).
+    weights : Weights
+    name : str
+    """
+
+    system: TwoArmSystem
+    T: float
+    N: int = 40
+    X2_0: tuple = (0.0, 0.0, 0.5)
+    Phi2_0: tuple = (0.0, 0.0, 0.0)
+    U0: tuple = (0.0, 0.0, HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI)
+    object_path: Callable[[float], np.ndarray] | None = None
+    goal_pose: tuple | None = None
+    goal_contacts: tuple | None = None
+    final_rest: bool = True
+    mu: float = 0.5
+    fn_min: float = 1.0
+    mu_torsion: float | None = None
+    tau_max: tuple = DEFAULT_TAU_MAX
+    U_lower: tuple | None = None
+    U_upper: tuple | None = None
+    weights: Weights = field(default_factory=Weights)
+    name: str = "grasp_plan"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.T) and self.T > 0):
+            raise ValueError(f"GraspPlanProblem: horizon T must be positive, got {self.T!r}")
+        if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
+            raise ValueError(f"GraspPlanProblem: N must be a positive integer, got {self.N!r}")
+        if not self.mu > 0:
+            raise ValueError(f"GraspPlanProblem: mu must be positive, got {self.mu!r}")
+        if not self.fn_min >= 0:
+            raise ValueError(f"GraspPlanProblem: fn_min must be >= 0, got {self.fn_min!r}")
+        if self.mu_torsion is not None and not self.mu_torsion > 0:
+            raise ValueError("GraspPlanProblem: mu_torsion must be positive (or None)")
+        object.__setattr__(self, "X2_0", _vec(self.X2_0, 3, "X2_0"))
+        object.__setattr__(self, "Phi2_0", _vec(self.Phi2_0, 3, "Phi2_0"))
+        object.__setattr__(self, "U0", _vec(self.U0, 10, "U0"))
+        tm = _vec(self.tau_max, 12, "tau_max")
+        if min(tm) <= 0:
+            raise ValueError(f"GraspPlanProblem: tau_max must be positive, got {tm}")
+        object.__setattr__(self, "tau_max", tm)
+        if self.goal_pose is not None:
+            object.__setattr__(self, "goal_pose", _vec(self.goal_pose, 6, "goal_pose"))
+        if self.goal_contacts is not None:
+            object.__setattr__(self, "goal_contacts", _vec(self.goal_contacts, 4, "goal_contacts"))
+        for name in ("U_lower", "U_upper"):
+            val = getattr(self, name)
+            if val is not None:
+                arr = np.broadcast_to(np.asarray(val, dtype=float), (10,))
+                object.__setattr__(self, name, tuple(float(v) for v in arr))
+        if self.object_path is not None:
+            p0 = np.asarray(self.object_path(0.0), dtype=float).ravel()
+            if p0.shape != (6,):
+                raise ValueError(f"object_path(t) must return 6 values, got shape {p0.shape}")
+            start = np.concatenate([self.X2_0, self.Phi2_0])
+            if np.max(np.abs(p0 - start)) > 1e-9:
+                raise ValueError(
+                    f"object_path(0) = {p0} differs from the initial object pose {start}"
+                )
+        self.initial_state  # noqa: B018  (validates the initial configuration early)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def initial_state(self) -> np.ndarray:
+        """Consistent initial state ``x0`` (38,) at rest."""
+        U = np.asarray(self.U0)
+        return self.system.consistent_state(self.X2_0, self.Phi2_0, U[:5], U[5:])
+
+    @property
+    def weight(self) -> float:
+        """Object weight ``m |g|`` [N]."""
+        return float(self.system.obj_body.mass * np.linalg.norm(self.system.gravity))
+
+    def U_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (10 each) on ``U`` along the plan."""
+        lo = np.full(10, -np.inf) if self.U_lower is None else np.array(self.U_lower)
+        hi = np.full(10, np.inf) if self.U_upper is None else np.array(self.U_upper)
+        if self.system.obj.name == "sphere":
+            for i in (2, 7):  # keep object contacts off the chart poles u = 0, pi
+                lo[i] = max(lo[i], 0.05)
+                hi[i] = min(hi[i], math.pi - 0.05)
+        if np.any(lo > hi):
+            raise ValueError(f"GraspPlanProblem: U bounds are empty: lower {lo} > upper {hi}")
+        return lo, hi
+
+    def path_samples(self, t) -> np.ndarray:
+        """Object path at times ``t`` (K,): array (6, K); zeros without a path."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.object_path is None:
+            return np.zeros((6, t.size))
+        return np.stack([np.asarray(self.object_path(tk), float).ravel() for tk in t], axis=1)
+
+    def describe(self) -> dict:
+        """A JSON-able summary (stored with every plan)."""
+        path = self.object_path
+        if path is None:
+            path_d = None
+        elif hasattr(path, "as_dict"):
+            path_d = path.as_dict()
+        else:
+            path_d = {"type": type(path).__name__}
+        return {
+            "name": self.name,
+            "system": self.system.name,
+            "object_mass": self.system.obj_body.mass,
+            "T": self.T,
+            "N": int(self.N),
+            "X2_0": list(self.X2_0),
+            "Phi2_0": list(self.Phi2_0),
+            "U0": list(self.U0),
+            "object_path": path_d,
+            "goal_pose": None if self.goal_pose is None else list(self.goal_pose),
+            "goal_contacts": None if self.goal_contacts is None else list(self.goal_contacts),
+            "final_rest": self.final_rest,
+            "mu": self.mu,
+            "fn_min": self.fn_min,
+            "mu_torsion": self.mu_torsion,
+            "tau_max": list(self.tau_max),
+            "U_bounds": [list(map(float, b)) for b in self.U_bounds()],
+            "weights": self.weights.as_dict(),
+        }
+
+
+# ---------------------------------------------------------------------- factories
+def _equator_U() -> tuple:
+    """Both contacts on the ball's equator, on the object's +y and -y sides (casroll.tasks)."""
+    return (0.0, 0.0, HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI)
+
+
+def grasp_adaptation_problem(
+    system: TwoArmSystem,
+    shift: float = 0.2,
+    move_time: float = 2.0,
+    T: float = 3.0,
+    N: int = 40,
+    mu: float = 0.5,
+    fn_min: float = 1.0,
+    **kw,
+) -> GraspPlanProblem:
+    """Grasp adaptation: the contacts start on the equator and roll where the squeeze is
+    least while the object moves ``shift`` [m] along world x (a quintic over ``move_time``
+    s, then held until ``T``); final contact locations free, at rest at ``T``."""
+    X2 = np.array([0.0, 0.0, 0.5])
+    start = np.concatenate([X2, np.zeros(3)])
+    path = PosePath(start, start + np.array([shift, 0, 0, 0, 0, 0]), 0.0, move_time)
+    return GraspPlanProblem(
+        system=system,
+        T=T,
+        N=N,
+        X2_0=tuple(X2),
+        U0=_equator_U(),
+        object_path=path,
+        mu=mu,
+        fn_min=fn_min,
+        name=kw.pop("name", "grasp_adaptation"),
+        **kw,
+    )
+
+
+def static_hold_problem(
+    system: TwoArmSystem,
+    T: float = 4.0,
+    N: int = 20,
+    mu: float = 0.5,
+    fn_min: float = 1.0,
+    alpha_max: float | None = None,
+    **kw,
+) -> GraspPlanProblem:
+    """The object held still at ``(0, 0, 0.5)``; contacts start on the equator and may roll.
+
+    ``alpha_max`` [rad], if given, bounds how far below the equator the object contact
+    points may go (``u2, u4 <= pi/2 + alpha_max`` on the sphere chart).
+    """
+    X2 = (0.0, 0.0, 0.5)
+    pose = np.concatenate([X2, np.zeros(3)])
+    upper = None
+    if alpha_max is not None:
+        upper = np.full(10, np.inf)
+        upper[[2, 7]] = HALF_PI + alpha_max
+    return GraspPlanProblem(
+        system=system,
+        T=T,
+        N=N,
+        X2_0=X2,
+        U0=_equator_U(),
+        object_path=_ConstantPose(tuple(pose)),
+        mu=mu,
+        fn_min=fn_min,
+        U_upper=kw.pop("U_upper", None if upper is None else tuple(upper)),
+        name=kw.pop("name", "static_hold"),
+        **kw,
+    )
+
+
+@dataclass(frozen=True)
+class _ConstantPose:
+    pose: tuple
+
+    def __call__(self, t: float) -> np.ndarray:
+        return np.array(self.pose, dtype=float)
+
+    def derivatives(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.array(self.pose, dtype=float), np.zeros(6), np.zeros(6)
+
+    def as_dict(self) -> dict:
+        return {"type": "constant", "pose": list(self.pose)}

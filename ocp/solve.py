@@ -1,0 +1,643 @@
+"""Transcribe a :class:`~ocp.problem.GraspPlanProblem` by direct collocation; solve with IPOPT.
+
+Point function (one collocation point, implicit form of :mod:`ocp.collocation`; ``z`` the
+38 states, ``zp`` the derivative of their collocation polynomial, ``lam`` the 8 contact
+forces, the only algebraic variables)::
+
+    point(z, zp, lam, t, pose_ref (6), p) -> (res (28), L, g, g_end (12))
+
+    a     = zp[28:38]                                 nu' = a, read off the nu polynomial
+    res   = zp[0:28] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
+    g     = [ (M q'' + V + G + A^T lam)[6:12] / W      6   object Newton-Euler      = 0
+              (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
+              [X2, Phi2] - pose_ref                    6   object path (if any)     = 0
+              (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
+    g_end = tau (inverse dynamics)                     12  in [-tau_max, tau_max]
+
+with ``W = m |g|`` and ``q'' = S1 a + S1' nu``; ``g_end`` is enforced at the last
+collocation point of each interval. Decision vector and constraint layout:
+:mod:`ocp.collocation` (``nx = 38``, ``nw = 8``). Making ``a`` the derivative of the ``nu``
+polynomial instead of a variable with a defect ``nu' - a = 0`` removes 10 variables and
+10 constraints per collocation point; the solution is the same.
+
+Simple bounds carry the linear conditions: the initial state
+(``X[:, 0] = x0``), ``fn_k >= fn_min`` (``lam[2], lam[6] <= -fn_min``), the bounds on
+``U`` at every node and collocation point, and the goal at ``T`` (``nu = 0``, object pose,
+object contact points).
+
+NLP parameters ``P = [p (14), vec(pose_ref) (6 N d)]`` with
+``p = [mu, w_force, w_moment, w_turn, w_accel (10)]``: they change without a rebuild.
+
+IPOPT settings (issue #6): ``constr_mult_init_max = 0`` (the default least-squares
+multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order = 5``
+(METIS) and ``mumps_permuting_scaling = 0`` (>10x faster per iteration), and only
+``Solve_Succeeded`` counts: "solved to acceptable level" stopped early at a worse cost, so
+``acceptable_iter`` is set beyond ``max_iter``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.simulate import SimResult
+from casroll.system import NX
+from ocp.collocation import Collocation, Transcription
+from ocp.model import U_OBJECT, PlanningModel
+from ocp.plan import Plan
+from ocp.problem import GraspPlanProblem
+
+__all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
+
+log = logging.getLogger(__name__)
+
+#: Algebraic variables per collocation point: the contact forces lambda (8).
+NW = 8
+N_P = 14
+
+STATE_LABELS = (
+    [
+        f"{name} of {body}"
+        for body in ("effector 1", "the object", "effector 2")
+        for name in ("x", "y", "z", "roll", "pitch", "yaw")
+    ]
+    + [
+        f"{c} (contact {k})"
+        for k, names in (
+            (1, ("u1", "v1", "u2", "v2", "psi1")),
+            (2, ("u3", "v3", "u4", "v4", "psi2")),
+        )
+        for c in names
+    ]
+    + [f"nu[{i}]" for i in range(10)]
+)
+TAU_LABELS = [
+    f"arm {k} {c}"
+    for k in (1, 2)
+    for c in ("force x", "force y", "force z", "torque roll", "torque pitch", "torque yaw")
+]
+POSE_LABELS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+class PlanError(RuntimeError):
+    """The planner failed (infeasible problem, iteration limit, ...).
+
+    Attributes
+    ----------
+    plan : Plan
+        The last iterate (``plan.success`` is False).
+    status : str
+        IPOPT's return status.
+    violations : list of (name, value)
+        The most violated constraints, worst first (value in the constraint's scaled
+        units: see :mod:`ocp.solve`).
+    """
+
+    def __init__(self, message: str, plan: Plan, status: str, violations: list) -> None:
+        super().__init__(message)
+        self.plan = plan
+        self.status = status
+        self.violations = violations
+
+
+class _IterationLog(ca.Callback):
+    """IPOPT iteration callback: logs cost and constraint violation (no stdout)."""
+
+    def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, every: int, level: int) -> None:
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.npar = nx, ng, npar
+        self.lbg, self.ubg = np.asarray(lbg), np.asarray(ubg)
+        self.every, self.level = max(1, every), level
+        self.iter = 0
+        self.construct("plan_iteration_log", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if n == "lam_p":
+            return ca.Sparsity.dense(self.npar)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+        viol = np.max(np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0), initial=0.0)
+        if self.iter % self.every == 0:
+            log.log(
+                self.level,
+                "IPOPT iter %3d  cost %.6g  max violation %.3g",
+                self.iter,
+                float(arg[ca.nlpsol_out().index("f")]),
+                viol,
+            )
+        self.iter += 1
+        return [0]
+
+
+@dataclass(frozen=True, eq=False)
+class GraspPlanner:
+    """Builds the NLP of one problem once and solves it (cold, or warm-started).
+
+    Parameters
+    ----------
+    problem : GraspPlanProblem
+    collocation : Collocation
+        Scheme and degree (default Radau IIA, degree 3).
+    max_iter : int
+    tol : float
+        IPOPT's ``tol``.
+    quiet : bool
+        No progress logging (IPOPT never prints to stdout).
+    log_every : int
+        Log every ``log_every``-th iteration (at INFO; DEBUG for the rest).
+    parallelization : str
+        ``Function.map`` parallelization of the intervals.
+    ipopt_options : dict
+        Extra IPOPT options (``{"max_cpu_time": 60}``, ...), overriding the defaults.
+    torque_curvature : bool
+        Include the second derivatives of the inverse-dynamics torque rows in the Hessian
+        of the Lagrangian. Off by default: they are ~80 % of its cost and vanish whenever
+        no torque bound is active (their multipliers are 0); the gradients stay exact, so
+        a converged plan is an exact KKT point either way.
+
+    Notes
+    -----
+    The torque bounds are enforced once per interval, at its last collocation point (for
+    Radau the interval's end): at every point their 12 dense rows triple the cost of the
+    KKT factorisation. The plan's ``tau`` is evaluated at every collocation point and a
+    warning is logged if a bound is exceeded at a point that was not constrained.
+    """
+
+    problem: GraspPlanProblem
+    collocation: Collocation = field(default_factory=Collocation)
+    max_iter: int = 500
+    tol: float = 1e-8
+    quiet: bool = False
+    log_every: int = 5
+    parallelization: str = "serial"
+    ipopt_options: dict = field(default_factory=dict)
+    torque_curvature: bool = False
+
+    # ------------------------------------------------------------------ model
+    @cached_property
+    def model(self) -> PlanningModel:
+        return PlanningModel(self.problem.system)
+
+    @cached_property
+    def _path_rows(self) -> list[str]:
+        """Names of the rows of the point function's ``g`` (every collocation point)."""
+        pb = self.problem
+        rows = [
+            f"object Newton-Euler ({c})"
+            for c in ("force x", "force y", "force z", "moment roll", "moment pitch", "moment yaw")
+        ]
+        rows += ["friction cone at contact 1", "friction cone at contact 2"]
+        if pb.object_path is not None:
+            rows += [f"object path ({c})" for c in POSE_LABELS]
+        if pb.mu_torsion is not None:
+            rows += ["torsion cone at contact 1", "torsion cone at contact 2"]
+        return rows
+
+    @property
+    def _end_rows(self) -> list[str]:
+        """Names of the rows of ``g_end`` (last collocation point of each interval)."""
+        return [f"torque bound on {lab}" for lab in TAU_LABELS]
+
+    @cached_property
+    def point(self) -> ca.Function:
+        """The point function (see the module docstring)."""
+        pb, m = self.problem, self.model
+        s = m.sym
+        z, lam = s["x"], s["lam"]
+        zp = ca.SX.sym("zp", NX)  # derivative of the state polynomial
+        a = zp[28:38]  # nu' = a: the accelerations are read off the nu polynomial
+        t = ca.SX.sym("t")
+        r = ca.SX.sym("pose_ref", 6)
+        p = ca.SX.sym("p", N_P)
+        mu, w_force, w_moment, w_turn, w_accel = p[0], p[1], p[2], p[3], p[4:14]
+        W = pb.weight
+        ell = pb.weights.length
+        fn = ca.vertcat(-lam[2], -lam[6])
+        ft2 = ca.vertcat(lam[0] ** 2 + lam[1] ** 2, lam[4] ** 2 + lam[5] ** 2)
+        mz = ca.vertcat(lam[3], lam[7])
+        Ud = m.contact_rates(z)
+        turn = 0.5 * (Ud[3] + Ud[8])
+        L = (
+            w_force * ca.sumsqr(fn / W)
+            + w_moment * ca.sumsqr(mz / (W * ell))
+            + ca.dot(w_accel, a**2)
+            + w_turn * turn**2
+        )
+        g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
+        if pb.object_path is not None:
+            g.append(z[6:12] - r)
+        if pb.mu_torsion is not None:
+            g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
+        res = zp[0:28] - m.rates(z, a)[0:28]  # q' = S1 nu, U' = S2 nu
+        return ca.Function(
+            f"{pb.system.name}_plan_point",
+            [z, zp, lam, t, r, p],
+            [res, L, ca.vertcat(*g), m.arm_forces(z, a, lam)],
+            ["z", "zp", "lam", "t", "pose_ref", "p"],
+            ["res", "L", "g", "tau"],
+        )
+
+    @cached_property
+    def transcription(self) -> Transcription:
+        return Transcription(
+            self.point,
+            self.problem.N,
+            self.collocation,
+            self.parallelization,
+            no_curvature_end=not self.torque_curvature,
+        )
+
+    # ------------------------------------------------------------------ NLP
+    @cached_property
+    def _nlp(self) -> dict:
+        """The NLP and its derivative Functions (assembled from per-interval SX ones)."""
+        tr = self.transcription
+        V = ca.MX.sym("V", tr.n_var)
+        P = ca.MX.sym("P", N_P + 6 * tr.N * tr.d)
+        R = ca.reshape(P[N_P:], 6, tr.N * tr.d)
+        d = tr.derivatives(V, self.problem.T, R, P[:N_P])
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
+        fns = {
+            "grad_f": ca.Function(
+                "nlp_grad_f", [V, P], [d["J"], d["grad"]], ["x", "p"], ["f", "grad_f_x"]
+            ),
+            "jac_g": ca.Function(
+                "nlp_jac_g", [V, P], [d["g"], d["jac"]], ["x", "p"], ["g", "jac_g_x"]
+            ),
+            "hess_lag": ca.Function(
+                "nlp_hess_l",
+                [V, P, lam_f, lam_g],
+                [d["hess"](lam_f, lam_g)],
+                ["x", "p", "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            ),
+        }
+        return {"nlp": {"x": V, "p": P, "f": d["J"], "g": d["g"]}, "derivatives": fns}
+
+    def _options(self, warm: bool, callback) -> dict:
+        ip = {
+            "max_iter": self.max_iter,
+            "tol": self.tol,
+            "constr_mult_init_max": 0.0,
+            "mumps_pivot_order": 5,
+            "mumps_permuting_scaling": 0,
+            "acceptable_iter": self.max_iter + 1,
+            "print_level": 0,
+            "sb": "yes",
+        }
+        if warm:
+            ip.update(
+                {
+                    "warm_start_init_point": "yes",
+                    "mu_init": 1e-6,
+                    "warm_start_bound_push": 1e-9,
+                    "warm_start_slack_bound_push": 1e-9,
+                    "warm_start_mult_bound_push": 1e-9,
+                }
+            )
+        ip.update(self.ipopt_options)
+        opts = {"ipopt": ip, "print_time": False, **self._nlp["derivatives"]}
+        if callback is not None:
+            opts["iteration_callback"] = callback
+        return opts
+
+    def _make_solver(self, warm: bool) -> tuple[ca.Function, _IterationLog | None, float]:
+        tic = time.perf_counter()
+        nlp = self._nlp
+        cb = None
+        if not self.quiet:
+            lbg, ubg = self._g_bounds
+            cb = _IterationLog(
+                self.transcription.n_var,
+                len(lbg),
+                nlp["nlp"]["p"].numel(),
+                lbg,
+                ubg,
+                self.log_every,
+                logging.INFO,
+            )
+        S = ca.nlpsol(
+            f"{self.problem.name}_{'warm' if warm else 'cold'}",
+            "ipopt",
+            nlp["nlp"],
+            self._options(warm, cb),
+        )
+        return S, cb, time.perf_counter() - tic
+
+    @cached_property
+    def solver(self) -> tuple[ca.Function, _IterationLog | None, float]:
+        """``(nlpsol, callback, setup time [s])`` for cold starts."""
+        return self._make_solver(False)
+
+    @cached_property
+    def warm_solver(self) -> tuple[ca.Function, _IterationLog | None, float]:
+        """Same NLP with IPOPT's warm-start settings (primal and dual initial point)."""
+        return self._make_solver(True)
+
+    def setup(self) -> float:
+        """Build the model, NLP and cold solver now; returns the setup time [s]."""
+        tic = time.perf_counter()
+        self.solver  # noqa: B018
+        return time.perf_counter() - tic
+
+    # ------------------------------------------------------------------ bounds
+    @cached_property
+    def _g_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        pb, tr = self.problem, self.transcription
+        rows = self._path_rows
+        lo_p, hi_p = np.zeros(len(rows)), np.zeros(len(rows))
+        hi_p[["cone" in name for name in rows]] = np.inf
+        tm = np.asarray(pb.tau_max)
+        lo_i = np.concatenate([np.zeros(tr.nres * tr.d + tr.nx), np.tile(lo_p, tr.d), -tm])
+        hi_i = np.concatenate([np.zeros(tr.nres * tr.d + tr.nx), np.tile(hi_p, tr.d), tm])
+        return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
+
+    def _x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        pb, tr = self.problem, self.transcription
+        N, K = tr.N, tr.N * tr.d
+        lo_z, hi_z = np.full(NX, -np.inf), np.full(NX, np.inf)
+        uL, uH = pb.U_bounds()
+        lo_z[18:28], hi_z[18:28] = uL, uH
+        LX, HX = np.tile(lo_z[:, None], (1, N + 1)), np.tile(hi_z[:, None], (1, N + 1))
+        LXc, HXc = np.tile(lo_z[:, None], (1, K)), np.tile(hi_z[:, None], (1, K))
+        x0 = pb.initial_state
+        LX[:, 0] = HX[:, 0] = x0
+        if pb.final_rest:
+            LX[28:38, N] = HX[28:38, N] = 0.0
+        if pb.object_path is None and pb.goal_pose is not None:
+            LX[6:12, N] = HX[6:12, N] = pb.goal_pose
+        if pb.goal_contacts is not None:
+            idx = [18 + i for i in U_OBJECT]
+            LX[idx, N] = HX[idx, N] = pb.goal_contacts
+        LW, HW = np.full((NW, K), -np.inf), np.full((NW, K), np.inf)
+        HW[2, :] = HW[6, :] = -pb.fn_min  # fn = -Fz >= fn_min
+        return tr.pack(LX, LXc, LW), tr.pack(HX, HXc, HW)
+
+    def parameters(self) -> np.ndarray:
+        """The NLP parameter vector ``P`` (see the module docstring)."""
+        pb, tr = self.problem, self.transcription
+        w = pb.weights
+        p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
+        R = pb.path_samples(tr.t_colloc(pb.T))
+        return np.concatenate([p, R.T.ravel()])
+
+    # ------------------------------------------------------------------ guesses
+    def initial_guess(self) -> np.ndarray:
+        """Default guess: consistent states along the object path (contacts held), zero
+        contact accelerations, equal normal forces ``max(fn_min, W / (2 mu))`` with the
+        tangential forces of a friction-only hold."""
+        pb, tr = self.problem, self.transcription
+        sys_ = pb.system
+        U = np.asarray(pb.U0)
+
+        def states(times):
+            out = np.empty((NX, len(times)))
+            for i, t in enumerate(times):
+                if pb.object_path is None:
+                    pose, vel = np.concatenate([pb.X2_0, pb.Phi2_0]), np.zeros(6)
+                else:
+                    eps = 1e-6
+                    pose = np.asarray(pb.object_path(t), float)
+                    vel = (
+                        np.asarray(pb.object_path(t + eps))
+                        - np.asarray(pb.object_path(max(t - eps, 0.0)))
+                    ) / (t + eps - max(t - eps, 0.0))
+                nu = np.concatenate([vel, np.zeros(4)])
+                out[:, i] = sys_.consistent_state(pose[:3], pose[3:], U[:5], U[5:], nu)
+            return out
+
+        X = states(tr.t_nodes(pb.T))
+        Xc = states(tr.t_colloc(pb.T))
+        K = tr.N * tr.d
+        W = np.zeros((NW, K))
+        fn = max(pb.fn_min, pb.weight / (2 * pb.mu)) * 1.05
+        W[2, :] = W[6, :] = -fn
+        return tr.pack(X, Xc, W)
+
+    def guess_from_plan(self, plan: Plan) -> np.ndarray:
+        """Primal guess by evaluating ``plan`` (any grid) at this grid's points."""
+        pb, tr = self.problem, self.transcription
+        tn, tc = tr.t_nodes(pb.T), tr.t_colloc(pb.T)
+        X = plan.state(np.clip(tn, 0, plan.T)).T
+        Xc = plan.state(np.clip(tc, 0, plan.T)).T
+        return tr.pack(X, Xc, plan.forces(tc).T)
+
+    def guess_from_simulation(self, sim: SimResult) -> np.ndarray:
+        """Primal guess from a simulated trajectory (linear interpolation in time)."""
+        pb, tr = self.problem, self.transcription
+        t = np.asarray(sim.t)
+
+        def interp(arr, times):
+            return np.stack([np.interp(times, t, arr[:, i]) for i in range(arr.shape[1])])
+
+        tn, tc = tr.t_nodes(pb.T), tr.t_colloc(pb.T)
+        X, Xc = interp(sim.x, tn), interp(sim.x, tc)
+        X[:, 0] = pb.initial_state
+        return tr.pack(X, Xc, interp(sim.lam, tc))
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, warm_start: Plan | SimResult | np.ndarray | None = None) -> Plan:
+        """Solve; returns a :class:`Plan` or raises :class:`PlanError` (last iterate kept).
+
+        Parameters
+        ----------
+        warm_start : Plan, SimResult or (n_var,) array, optional
+            A plan of this very NLP (same problem grid, scheme and degree) is used with its
+            multipliers and IPOPT's warm-start settings; any other plan or a simulation is
+            interpolated onto the grid as a primal guess.
+        """
+        tr = self.transcription
+        lbx, ubx = self._x_bounds()
+        lbg, ubg = self._g_bounds
+        P = self.parameters()
+        args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": P}
+        warm = False
+        if warm_start is None:
+            args["x0"] = self.initial_guess()
+            kind = "default guess"
+        elif isinstance(warm_start, Plan):
+            same = (
+                warm_start.V.size == tr.n_var
+                and warm_start.meta.get("scheme") == self.collocation.scheme
+                and int(warm_start.meta.get("degree", -1)) == tr.d
+                and warm_start.N == tr.N
+                and abs(warm_start.T - self.problem.T) < 1e-12
+            )
+            if same:
+                args.update(x0=warm_start.V, lam_x0=warm_start.lam_x, lam_g0=warm_start.lam_g)
+                warm, kind = True, "plan (primal and dual)"
+            else:
+                args["x0"] = self.guess_from_plan(warm_start)
+                kind = "plan (interpolated)"
+        elif isinstance(warm_start, SimResult):
+            args["x0"] = self.guess_from_simulation(warm_start)
+            kind = "simulation (interpolated)"
+        else:
+            args["x0"] = np.asarray(warm_start, float).ravel()
+            kind = "vector"
+        args["x0"] = np.clip(args["x0"], lbx, ubx)
+        S, cb, setup_s = self.warm_solver if warm else self.solver
+        if cb is not None:
+            cb.iter = 0
+        if not self.quiet:
+            log.info(
+                "planning %s: %d variables, %d constraints, %s N=%d d=%d; start: %s",
+                self.problem.name,
+                tr.n_var,
+                tr.n_con,
+                self.collocation.scheme,
+                tr.N,
+                tr.d,
+                kind,
+            )
+        tic = time.perf_counter()
+        sol = S(**args)
+        solve_s = time.perf_counter() - tic
+        st = S.stats()
+        status = st.get("return_status", "unknown")
+        plan = self._plan(sol, status, st, solve_s, setup_s, warm, kind)
+        if status != "Solve_Succeeded":
+            viol = self.violations(np.array(sol["g"]).ravel(), lbg, ubg)
+            worst = viol[0] if viol else ("none", 0.0)
+            msg = (
+                f"planning {self.problem.name!r} failed: IPOPT returned {status} after "
+                f"{plan.meta['iterations']} iterations. Most violated constraint: "
+                f"{worst[0]} (violation {worst[1]:.3g}, scaled units)."
+            )
+            if status == "Solved_To_Acceptable_Level":
+                msg += " (An acceptable point is not the optimum: raise max_iter or tol.)"
+            raise PlanError(msg, plan, status, viol)
+        if not self.quiet:
+            log.info(
+                "planned %s in %.2f s (%d iterations), cost %.6g",
+                self.problem.name,
+                solve_s,
+                plan.meta["iterations"],
+                plan.cost,
+            )
+        return plan
+
+    # ------------------------------------------------------------------ results
+    def violations(self, g, lbg, ubg, top: int = 5) -> list[tuple[str, float]]:
+        """The ``top`` most violated constraints as ``(name, violation)``, worst first."""
+        v = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
+        order = np.argsort(-v)[:top]
+        return [(self.constraint_name(int(i)), float(v[i])) for i in order if v[i] > 0]
+
+    def constraint_name(self, i: int) -> str:
+        """Human name of constraint row ``i``, e.g. 'friction cone at contact 1, interval 12,
+        collocation point 2' (intervals and points counted from 1)."""
+        loc = self.transcription.locate(i)
+        k = loc["interval"] + 1
+        if loc["block"] == "defect":
+            return (
+                f"collocation defect of {STATE_LABELS[loc['row']]}, interval {k}, "
+                f"collocation point {loc['point'] + 1}"
+            )
+        if loc["block"] == "continuity":
+            return f"continuity of {STATE_LABELS[loc['row']]} at the end of interval {k}"
+        rows = self._path_rows if loc["block"] == "path" else self._end_rows
+        return f"{rows[loc['row']]}, interval {k}, collocation point {loc['point'] + 1}"
+
+    def _plan(self, sol, status, st, solve_s, setup_s, warm, kind) -> Plan:
+        pb, tr, m = self.problem, self.transcription, self.model
+        V = np.array(sol["x"]).ravel()
+        X, Xc, Lam = tr.unpack(V)
+        K = tr.N * tr.d
+        A = self.accelerations(X, Xc)
+        tau = np.array(m.arm_forces.map(K)(Xc, A, Lam)).T
+        iters = int(st.get("iter_count", -1))
+        terms = self.cost_terms(Xc, A, Lam)
+        meta = {
+            "scheme": self.collocation.scheme,
+            "degree": tr.d,
+            "N": tr.N,
+            "T": pb.T,
+            "status": status,
+            "success": status == "Solve_Succeeded",
+            "iterations": iters,
+            "solve_time_s": solve_s,
+            "setup_time_s": setup_s,
+            "warm_start": kind,
+            "warm_solver": warm,
+            "cost": float(sol["f"]),
+            "cost_terms": terms,
+            "n_variables": tr.n_var,
+            "n_constraints": tr.n_con,
+            "problem": pb.describe(),
+        }
+        return Plan(
+            t=tr.t_nodes(pb.T),
+            t_colloc=tr.t_colloc(pb.T),
+            X=X.T,
+            Xc=Xc.T,
+            a=A.T,
+            lam=Lam.T,
+            tau=tau,
+            V=V,
+            lam_x=np.array(sol["lam_x"]).ravel(),
+            lam_g=np.array(sol["lam_g"]).ravel(),
+            meta=meta,
+        )
+
+    def accelerations(self, X, Xc) -> np.ndarray:
+        """``a = nu'`` (10, N d) at the collocation points from the ``nu`` polynomials."""
+        tr, c = self.transcription, self.collocation
+        h = self.problem.T / tr.N
+        out = np.empty((10, tr.N * tr.d))
+        for k in range(tr.N):
+            nodes = np.hstack([X[28:38, k : k + 1], Xc[28:38, k * tr.d : (k + 1) * tr.d]])
+            out[:, k * tr.d : (k + 1) * tr.d] = nodes @ c.C / h
+        return out
+
+    def cost_terms(self, Xc, A, Lam) -> dict[str, float]:
+        """Each cost term integrated with the collocation quadrature."""
+        pb, tr = self.problem, self.transcription
+        W, ell, w = pb.weight, pb.weights.length, pb.weights
+        h = pb.T / tr.N
+        q = np.tile(tr.collocation.B, tr.N) * h
+        fn = -Lam[[2, 6]]
+        Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
+        return {
+            "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
+            "moment": float(w.moment * q @ np.sum((Lam[[3, 7]] / (W * ell)) ** 2, axis=0)),
+            "accel": float(q @ (np.asarray(w.accel) @ A**2)),
+            "turn": float(w.turn * q @ (0.5 * (Ud[3] + Ud[8])) ** 2),
+        }
+
+
+def solve(
+    problem: GraspPlanProblem,
+    collocation: Collocation | None = None,
+    warm_start: Plan | SimResult | None = None,
+    **kw,
+) -> Plan:
+    """Plan ``problem`` (see :class:`GraspPlanner` for the keywords)."""
+    planner = GraspPlanner(problem, collocation or Collocation(), **kw)
+    return planner.solve(warm_start)
