@@ -59,28 +59,33 @@ ctypes double buffers (with numpy views), so the hot path converts nothing.
 
 Compile flags (measured)
 ------------------------
-gcc 12.2 on 2 shared vCPUs (Xeon, Cooper Lake; other jobs running: +-15 %). ``law`` = the
-3.8k-instruction core plus the conditional fallback, timed by ``examples/c/bench_law.c``;
-``-fPIC`` always added.
+gcc 12.2 on 2 shared vCPUs (Xeon, Cooper Lake; other jobs running, so +-10 %): compile
+time of ``<model>_control.c`` and, from ``examples/c``, the law's CPU time per call in a
+tight loop (``bench_law``, three runs) and the wall time of the 3 s rollout (``main.c``).
+``-fPIC`` is always added.
 
-========================================================  =======  ===================
-flags                                                     compile  law [ns/call, C]
-========================================================  =======  ===================
-``-O1``                                                   1.5 s    2000-2200
-``-O2``                                                   2.4 s    1850-2300
-``-O3``                                                   2.9 s    2050-2100
-``-O1 -fno-semantic-interposition``                       1.8 s    1770-1850
-``-O2 -fno-semantic-interposition`` (**default**)         2.9 s    1500-1560
-``-O2 -fno-semantic-interposition -march=native``         1.9 s    980-1120 (FMA)
-========================================================  =======  ===================
+==================================================  =======  ==============  ===========
+flags                                               compile  law [ns/call]   rollout 3 s
+==================================================  =======  ==============  ===========
+``-O1``                                             1.5 s    1330-1430       27-30 ms
+``-O2``                                             2.5 s    1280-1570       26-31 ms
+``-O3``                                             2.3 s    1315-1330       28 ms
+``-O1 -fno-semantic-interposition``                 1.5 s    1395-1410       29 ms
+``-O2 -fno-semantic-interposition`` (**default**)   2.4 s    1315-1395       27-28 ms
+``-O3 -fno-semantic-interposition``                 2.5 s    1200-1335       26-29 ms
+``-O2 -fno-semantic-interposition -march=native``   1.9 s    720-730         18 ms
+==================================================  =======  ==============  ===========
 
-With ``-fPIC`` gcc may not inline CasADi's small global helpers (``casadi_sq``,
-``casadi_fmax``: 5 % of the time at ``-O2``) unless ``-fno-semantic-interposition``.
-``-march=native`` contracts ``a*b+c`` into FMAs: 30 % faster but no longer bitwise equal
-to the SX virtual machine, and not portable, so it is opt-in. The system Functions (``f``,
-``g``, ``contact_forces``: 29k instructions, not on the control path) are compiled at
-``-O1`` (-O2 costs 50 % more compile time), each group of Functions in its own process,
-in parallel.
+The optimisation level hardly matters for this straight-line code; the formulation did:
+the reference formulation's law (39k instructions) takes 12.6-13.1 us per call at the
+default flags, after 15 s of compiling. ``-fno-semantic-interposition`` lets gcc inline
+CasADi's small global helpers (``casadi_sq``...) despite ``-fPIC``, which was worth 5-15 %
+on an earlier, larger version of the law. ``-march=native`` contracts ``a*b + c`` into
+FMAs: 45 % faster but no longer bitwise equal to the SX virtual machine and not portable,
+so it is opt-in (``flags=``). ``f``, ``g`` and ``contact_forces`` (29k instructions, not
+on the control path) compile at ``-O1``: 1.7 s per file vs 2.2-2.5 s at ``-O2`` and 0.5 s
+at ``-O0``; the three files compile in parallel (cold build of everything: 7-8 s, of
+which 0.5 s generation).
 """
 
 from __future__ import annotations
@@ -337,26 +342,24 @@ def _sources(functions: dict[str, list[ca.Function]], model: str) -> dict[str, s
     return out
 
 
-def _manifest(model: str, definition: dict, functions: dict, sources: dict) -> dict:
+def _manifest(model: str, definition: dict, functions: dict, src_hash: dict | None) -> dict:
+    """The manifest; ``src_hash`` None leaves out the sources and the hash (to compare)."""
     fn_hash = {F.name(): _sha256(F.serialize()) for g in GROUPS for F in functions[g]}
-    src_hash = {name: _sha256(text) for name, text in sorted(sources.items())}
     body = {
         "format": MANIFEST_FORMAT,
         "model": model,
         "definition": definition,
         "functions": fn_hash,
-        "sources": src_hash,
         "groups": {g: [F.name() for F in functions[g]] for g in GROUPS},
         "codegen_options": CODEGEN_OPTIONS,
         "casadi_version": ca.__version__,
         "casroll_version": casroll.__version__,
     }
-    return {
-        **body,
-        "hash": _sha256(_canonical(body)),
-        "compiler": "cc (or $CC)",
-        "flags": dict(DEFAULT_FLAGS),
-    }
+    build = {"compiler": "cc (or $CC)", "flags": dict(DEFAULT_FLAGS)}
+    if src_hash is None:
+        return {**body, **build}
+    body["sources"] = dict(sorted(src_hash.items()))
+    return {**body, "hash": _sha256(_canonical(body)), **build}
 
 
 def _flatten(d, prefix: str = "") -> dict:
@@ -466,12 +469,21 @@ def generate(
     model = model_name(tracker)
     out = _resolve_out_dir(out_dir, tracker, dt, n_steps)
     functions = controller_functions(tracker, dt, n_steps)
-    sources = _sources(functions, model)
-    manifest = _manifest(model, _definition(tracker, dt, n_steps), functions, sources)
+    definition = _definition(tracker, dt, n_steps)
     old = _read_json(out / "manifest.json")
+    if old is not None and "sources" in old:
+        # The sources are a function of the Functions, the options and the versions: when
+        # none of these changed and the files on disk are intact, skip the C generation.
+        partial = _manifest(model, definition, functions, None)
+        same = {k: v for k, v in old.items() if k not in ("sources", "hash")} == partial
+        if same and all(_file_hash(out / n) == h for n, h in old["sources"].items()):
+            log.info("%s: sources in %s are up to date (hash %s)", model, out, old["hash"][:12])
+            return Generated(out, old, [], time.perf_counter() - tic)
+    sources = _sources(functions, model)
+    src_hash = {name: _sha256(text) for name, text in sources.items()}
+    manifest = _manifest(model, definition, functions, src_hash)
     changed = [] if old is None else _changes(old, manifest)
-    on_disk = {n: _file_hash(out / n) for n in sources}
-    stale = [n for n, h in manifest["sources"].items() if on_disk[n] != h]
+    stale = [n for n, h in src_hash.items() if _file_hash(out / n) != h]
     if old is None:
         log.info("%s: no manifest in %s: generating %d files", model, out, len(sources))
     elif changed:
@@ -970,7 +982,7 @@ def codegen_job(cfg: dict, out: Path | None = None, steps=None) -> dict:
     and any other model to a folder under the system temp dir (never the cwd).
     """
     tracker, dt, n = _cfg_tracker(cfg)
-    flags = cfg.get("codegen", {}).get("flags")
+    flags = cfg.get("codegen", {}).get("flags") or None  # "" -> DEFAULT_FLAGS
     if out is None:
         try:
             _resolve_out_dir(None, tracker, dt, n)
