@@ -350,25 +350,27 @@ class Tracker:
     def _inverse_dynamics(self, qd, qdd) -> tuple[ca.SX, list]:
         """``(a[18], Einv)``: generalised forces ``M qdd + V + G`` along ``(q, qd, qdd)``.
 
-        Rigid bodies (the object, :class:`RigidEffector` arms) by Newton-Euler; other arms
-        through their :meth:`OperationalArm.terms`. ``Einv[b]`` maps arm ``b``'s generalised
-        force to its ``tau`` (``None`` for ``J = I``).
+        ``qd`` must be the motion's ``q'`` (``S1 nu``). Rigid bodies (the object,
+        :class:`RigidEffector` arms) by Newton-Euler; other arms through the system's
+        terms (:meth:`OperationalArm.terms`). ``Einv[b]`` is the ``JinvT`` block of arm
+        ``b``, whose solve maps its generalised force to its ``tau`` (``None``: ``J = I``).
         """
         sys_ = self.system
         q = sys_.sym["q"]
         parts, Einv = [], []
         for b, arm in ((1, sys_.arm1), (2, None), (3, sys_.arm2)):
-            X, P = _pose(q, b)
-            Xd, Pd = _pose(qd, b)
+            _, P = _pose(q, b)
+            _, Pd = _pose(qd, b)
             Xdd, Pdd = _pose(qdd, b)
             if arm is None or isinstance(arm, RigidEffector):
                 body = sys_.obj_body if arm is None else arm.body
                 parts.append(_newton_euler(body, P, Pd, Xdd, Pdd, sys_.gravity))
                 Einv.append(None)
-            else:
-                M, V, G, JT = arm.terms(X, P, Xd, Pd, sys_.gravity)
-                parts.append(M @ ca.vertcat(Xdd, Pdd) + V + G)
-                Einv.append(JT)
+            else:  # the system's own terms (shared with its M, V, G, E)
+                d, k = sys_._dyn, 6 * (b - 1)
+                i = slice(k, k + 6)
+                parts.append(d["M"][i, i] @ ca.vertcat(Xdd, Pdd) + d["V"][i] + d["G"][i])
+                Einv.append(d["E"][i, 0:6] if b == 1 else d["E"][i, 6:12])
         return ca.vertcat(*parts), [Einv[0], Einv[2]]
 
     @cached_property

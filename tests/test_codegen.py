@@ -162,6 +162,33 @@ def test_lean_law_equals_the_reference_law(tracker, law_inputs):
         assert_close(a, b, 1e-5)
 
 
+def test_lean_law_with_a_joint_space_arm_equals_the_reference_law():
+    """The lean formulation's general path (an arm with J != I, through its terms)."""
+    JointArm = pytest.importorskip("casroll.joint_arm").JointArm
+    from casroll.geometry import Plane, Sphere
+    from casroll.rigid import RigidBody
+    from casroll.system import TwoArmSystem
+
+    arms = [
+        JointArm.puma_like((0.0, s * 0.6, 0.3), (0.0, 0.0, -s * math.pi / 2), name=f"j{s + 1}")
+        for s in (1, -1)
+    ]
+    sys_ = TwoArmSystem(
+        Plane(), Sphere(0.1), Plane(), RigidBody.solid_sphere(2.0, 0.1), *arms, name="joint"
+    )
+    ref, lean = Tracker(sys_, OUTPUT_I), Tracker(sys_, OUTPUT_I, lean=True)
+    rng = np.random.default_rng(4)
+    x0 = centering_task(sys_).x0
+    for _ in range(3):
+        x = x0.copy()
+        x[28:] = rng.normal(0, 0.2, 10)
+        y, yd = (np.array(a).ravel() for a in ref.output_fn(x))
+        args = [x, y + 0.01, yd + 0.1, rng.normal(0, 1, 10), ref.params()]
+        for a, b in zip(lean.law(*args), ref.law(*args), strict=True):
+            assert_close(np.array(a), np.array(b), 1e-9)
+        assert_close(np.array(lean.closed_loop(*args)), np.array(ref.closed_loop(*args)), 1e-9)
+
+
 @pytest.mark.parametrize("name", ["f", "g", "contact_forces"])
 def test_compiled_system_functions_equal_the_sx_functions(compiled, tracker, law_inputs, name):
     F = getattr(tracker.system, name)
