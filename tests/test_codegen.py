@@ -50,6 +50,19 @@ def compiled(tmp_path_factory) -> codegen.CompiledModel:
     return codegen.load(out)
 
 
+@pytest.fixture
+def codegen_log(caplog):
+    """``caplog`` of ``casroll.codegen`` at INFO, also when the ``casroll`` logger does not
+    propagate (``casroll.progress.setup_logging``, e.g. run by the CLI tests)."""
+    lg = logging.getLogger("casroll.codegen")
+    level = lg.level
+    lg.addHandler(caplog.handler)
+    lg.setLevel(logging.INFO)
+    yield caplog
+    lg.removeHandler(caplog.handler)
+    lg.setLevel(level)
+
+
 def random_states(system, n: int, seed: int = 0) -> np.ndarray:
     """``n`` consistent states (n, 38): random object poses, contacts near the ball's
     +-y sides, random ``nu``."""
@@ -290,8 +303,8 @@ def test_committed_example_input_matches_the_default_model(tracker):
 
 
 # ---------------------------------------------------------------------- cache
-def test_second_build_is_a_cache_hit(compiled, caplog):
-    caplog.set_level(logging.INFO, logger="casroll.codegen")
+def test_second_build_is_a_cache_hit(compiled, codegen_log):
+    caplog = codegen_log
     lib, hit = codegen.compile_sources(compiled.out_dir)
     assert hit and lib == compiled.library
     assert "cache hit" in caplog.text
@@ -302,11 +315,13 @@ def test_second_build_is_a_cache_hit(compiled, caplog):
 
 
 @pytest.mark.slow
-def test_changed_model_changes_the_hash_logs_the_field_and_rebuilds(compiled, tmp_path, caplog):
+def test_changed_model_changes_the_hash_logs_the_field_and_rebuilds(
+    compiled, tmp_path, codegen_log
+):
+    caplog = codegen_log
     out = tmp_path / "paper_outI"
     shutil.copytree(compiled.out_dir, out)
     heavier = Tracker(paper_system(object_mass=2.5), OUTPUT_I, lean=True)
-    caplog.set_level(logging.INFO, logger="casroll.codegen")
     gen = codegen.generate(heavier, out)
     assert gen.manifest["hash"] != compiled.manifest["hash"]
     assert "definition.obj_body.mass: 2.0 -> 2.5" in caplog.text
@@ -328,16 +343,15 @@ def _inputs_at(tracker):
     return [a[:, None] for a in (x, y, yd, np.zeros(10), tracker.params())]
 
 
-def test_modified_or_truncated_sources_are_detected_and_rewritten(compiled, tmp_path, caplog):
+def test_modified_or_truncated_sources_are_detected_and_rewritten(compiled, tmp_path, codegen_log):
     out = tmp_path / "paper_outI"
     shutil.copytree(compiled.out_dir, out, ignore=shutil.ignore_patterns("build"))
     src = out / "paper_outI_control.c"
     src.write_text(src.read_text()[:1000])  # as if a write had been interrupted
     with pytest.raises(codegen.CodegenError, match=r"do not match manifest\.json"):
         codegen.compile_sources(out)
-    caplog.set_level(logging.INFO, logger="casroll.codegen")
     codegen.generate(out_dir=out)
-    assert "modified on disk" in caplog.text
+    assert "modified on disk" in codegen_log.text
     assert src.read_bytes() == (compiled.out_dir / src.name).read_bytes()
     assert not list(out.glob(".*.c"))  # no temporary files left behind
 
