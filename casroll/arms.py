@@ -31,6 +31,10 @@ class OperationalArm(Protocol):
         """``(M[6x6], V[6], G[6], JinvT[6x6])`` at the effector pose and rates."""
         ...
 
+    def energy(self, X, Phi, Xd, Phid, gravity) -> tuple[ca.SX, ca.SX]:
+        """``(kinetic, potential)`` [J] of the arm at the effector pose and rates."""
+        ...
+
 
 @dataclass(frozen=True)
 class RigidEffector:
@@ -48,3 +52,6 @@ class RigidEffector:
     def terms(self, X, Phi, Xd, Phid, gravity):
         M, V, G = self.body.lagrange_terms(X, Phi, Xd, Phid, gravity)
         return M, V, G, ca.SX.eye(6)
+
+    def energy(self, X, Phi, Xd, Phid, gravity):
+        return self.body.kinetic(X, Phi, Xd, Phid), self.body.potential(X, Phi, gravity)

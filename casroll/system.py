@@ -244,15 +244,15 @@ class TwoArmSystem:
         # Energies (for conservation checks).
         T = 0.0
         Pot = 0.0
-        for b, body in ((1, self.arm1), (2, None), (3, self.arm2)):
+        for b, arm in ((1, self.arm1), (2, None), (3, self.arm2)):
             X, P = _pose(q, b)
             k = 6 * (b - 1)
-            rb = self.obj_body if body is None else getattr(body, "body", None)
-            if rb is None:
-                T = T + 0.5 * ca.dot(qd[k : k + 6], blocks[b - 1][0] @ qd[k : k + 6])
-                continue
-            T = T + rb.kinetic(X, P, qd[k : k + 3], qd[k + 3 : k + 6])
-            Pot = Pot + rb.potential(X, P, self.gravity)
+            if arm is None:
+                Tk = self.obj_body.kinetic(X, P, qd[k : k + 3], qd[k + 3 : k + 6])
+                Pk = self.obj_body.potential(X, P, self.gravity)
+            else:
+                Tk, Pk = arm.energy(X, P, qd[k : k + 3], qd[k + 3 : k + 6], self.gravity)
+            T, Pot = T + Tk, Pot + Pk
         return {
             "M": M,
             "V": V,

@@ -473,15 +473,15 @@ def test_passive_two_arm_system_with_gravity_conserves_energy():
     Unpowered, the two arms and the ball collapse: within ~0.37 s arm 1 is stretched
     (elbow singularity), where operational coordinates end. The check runs over the
     first 0.3 s, by which ~56 J of potential energy have turned kinetic.
-    ``TwoArmSystem.energy`` has no potential for arms without a ``body`` attribute, so the
-    energy is summed here from ``JointArm.energy`` and the object's rigid-body energies.
+    The energy is summed here independently from ``JointArm.energy`` and the object's
+    rigid-body energies, and ``TwoArmSystem.energy`` (which asks each arm) must agree.
     """
     system = _two_arm_system()
     x0 = centering_task(system).x0
     X = _passive(system, x0, 0.3, 7)
     E = np.array([_energy(system, X[:, k]) for k in range(7)])
     E_sys = np.array([[float(e) for e in system.energy(X[:, k])] for k in range(7)])
-    assert_allclose(E_sys[:, 0], E[:, 0], rtol=1e-12, atol=1e-12)  # kinetic agrees
+    assert_allclose(E_sys, E, rtol=1e-12, atol=1e-12)  # kinetic and potential agree
     tot = E.sum(axis=1)
     assert E[:, 0].max() > 10.0
     assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * np.abs(E).max())
