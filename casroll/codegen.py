@@ -816,26 +816,29 @@ class DirectFunction:
         for i, a in enumerate(args):
             if a is None:
                 continue
+            buf = self.in_np[i]
+            if type(a) is np.ndarray and a.ndim == 1 and a.size == buf.size:
+                buf[:] = a  # the common case: a dense vector
+                continue
             nrow, ncol, colind, _ = self.sparsity_in[i]
-            v = np.asarray(a, dtype=float)
-            if colind is None:
-                if v.size != nrow * ncol:
-                    raise ValueError(
-                        f"{self.name}: input {self.name_in[i]!r} needs {nrow}x{ncol} values, "
-                        f"got shape {v.shape}"
-                    )
-                self.in_np[i][:] = v.reshape(-1, order="F") if v.ndim == 2 else v.ravel()
-            else:
+            if colind is not None:
                 raise ValueError(f"{self.name}: sparse input {self.name_in[i]!r} not supported")
+            v = np.asarray(a, dtype=float)
+            if v.size != nrow * ncol:
+                raise ValueError(
+                    f"{self.name}: input {self.name_in[i]!r} needs {nrow}x{ncol} values, "
+                    f"got shape {v.shape}"
+                )
+            buf[:] = v.reshape(-1, order="F") if v.ndim == 2 else v.ravel()
         self.call()
         outs = []
         for buf, (nrow, ncol, colind, row) in zip(self.out_np, self.sparsity_out, strict=True):
             if colind is None:
-                dense = buf.reshape(ncol, nrow).T.copy()
-            else:
-                dense = np.zeros((nrow, ncol))
-                for j in range(ncol):
-                    dense[row[colind[j] : colind[j + 1]], j] = buf[colind[j] : colind[j + 1]]
+                outs.append(buf.copy() if ncol == 1 else buf.reshape(ncol, nrow).T.copy())
+                continue
+            dense = np.zeros((nrow, ncol))
+            for j in range(ncol):
+                dense[row[colind[j] : colind[j + 1]], j] = buf[colind[j] : colind[j + 1]]
             outs.append(dense.ravel() if ncol == 1 else dense)
         return tuple(outs)
 
