@@ -73,7 +73,7 @@ def main() -> None:
     assert warm_cm.cache_hit and not cm.cache_hit
 
     tracker = codegen.default_tracker()
-    ref = Tracker(tracker.system, OUTPUT_I)
+    ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     task = centering_task(tracker.system)
     p = tracker.params()
     r = task.reference.sample([0.0])[:, 0]

@@ -174,6 +174,11 @@ _COMMANDS = {
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
+    saved = {
+        name: (lg.handlers[:], lg.level, lg.propagate)
+        for name in ("casroll", "ocp")
+        for lg in [logging.getLogger(name)]
+    }
     console = setup_logging(args.quiet, args.verbose)
     steps = Steps(console=console, enabled=not args.quiet)
     try:
@@ -185,6 +190,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         log.error("%s", err)
         return 1
+    finally:
+        # Leave logging as it was (main() may be called from Python, e.g. by tests).
+        for name, (handlers, level, propagate) in saved.items():
+            lg = logging.getLogger(name)
+            lg.handlers[:] = handlers
+            lg.setLevel(level)
+            lg.propagate = propagate
 
 
 if __name__ == "__main__":  # pragma: no cover

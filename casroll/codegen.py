@@ -1030,7 +1030,7 @@ def bench_table(cfg: dict, steps=None) -> str:
     task = make_task(tracker.system, "centering", cfg)
     r = task.reference.sample([0.0])[:, 0]
     args = [task.x0, r[:NY], r[NY : 2 * NY], r[2 * NY :], law_params(cfg)]
-    ref = Tracker(tracker.system, OUTPUT_I)
+    ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     ext, d = cm.external("law"), cm.direct("law")
     for buf, a in zip(d.in_np, args, strict=True):
         buf[:] = a

@@ -34,8 +34,8 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
 The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
 ``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
 
-Lean formulation (``Tracker(..., lean=True)``, used by ``casroll.codegen``)
---------------------------------------------------------------------------
+Lean formulation (the default; ``Tracker(..., lean=False)`` builds the reference one)
+-----------------------------------------------------------------------------------
 The same law, evaluated without the expensive intermediate quantities (no
 ``Meff^-1``, no ``D``, ``Lambda`` or ``(A A^T)^-1``): 7.9k SX instructions instead of 39k
 for the paper's model (3.2k of them the fallback squeeze of step 3).
@@ -174,8 +174,9 @@ class Tracker:
     #: A ValueError is raised (in :meth:`check_decoupling`) beyond this.
     cond_max: float = 1e10
     #: Build ``law`` and ``closed_loop`` from the lean formulation (module docstring):
-    #: the same law to round-off with ~5x fewer SX instructions (for code generation).
-    lean: bool = False
+    #: the same law to round-off with ~5x fewer SX instructions (the default; ``False``
+    #: builds the reference formulation, kept as an independent check).
+    lean: bool = True
 
     # ------------------------------------------------------------------ symbolic
     @cached_property

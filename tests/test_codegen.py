@@ -157,7 +157,7 @@ def test_direct_call_equals_casadi_external(compiled, law_inputs):
 def test_lean_law_equals_the_reference_law(tracker, law_inputs):
     """The generated (lean) law is the reference formulation's law to round-off; where
     the squeeze falls back to the golden-section search, to its resolution."""
-    ref = Tracker(tracker.system, OUTPUT_I)
+    ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     n = 200
     args = [a[:, -n:] for a in law_inputs]  # friction as designed: cones feasible
     lean = [np.array(a) for a in tracker.law.map(n)(*args)]
@@ -189,7 +189,7 @@ def test_lean_law_with_a_joint_space_arm_equals_the_reference_law():
     sys_ = TwoArmSystem(
         Plane(), Sphere(0.1), Plane(), RigidBody.solid_sphere(2.0, 0.1), *arms, name="joint"
     )
-    ref, lean = Tracker(sys_, OUTPUT_I), Tracker(sys_, OUTPUT_I, lean=True)
+    ref, lean = Tracker(sys_, OUTPUT_I, lean=False), Tracker(sys_, OUTPUT_I, lean=True)
     rng = np.random.default_rng(4)
     x0 = centering_task(sys_).x0
     for _ in range(3):
