@@ -38,7 +38,10 @@ With ``N`` intervals and ``d`` points per interval::
           vec(W)  : nw * N d      algebraic variables at the same points ]
 
 so ``X[i, k]`` is ``V[i + nx k]``, ``Xc[i, m]`` is ``V[nx (N + 1) + i + nx m]`` and
-``W[i, m]`` is ``V[nx (N + 1 + N d) + i + nw m]``.
+``W[i, m]`` is ``V[nx (N + 1 + N d) + i + nw m]``. For Radau (``s_d = 1``) the node
+states after the first are by default *shared* with the last collocation state of the
+interval before (``X[:, k] = Xc[:, k d - 1]``): ``vec(X)`` then holds ``X[:, 0]`` only
+(replace ``N + 1`` by 1 above) and the continuity rows below are absent.
 
 Constraint layout: one block of ``n_g_interval = nres d + nx + ng d + ne`` rows per
 interval, interval ``k`` at rows ``k n_g_interval ...``::
@@ -187,6 +190,10 @@ class Transcription:
         Leave the curvature of the ``g_end`` rows out of the Hessian of the Lagrangian (a
         Gauss-Newton-type approximation for those rows; their first derivatives stay
         exact, so a converged point is an exact KKT point).
+    share_nodes : bool
+        For Radau (last collocation point = interval end) identify the node state
+        ``X[:, k + 1]`` with the last collocation state of interval ``k`` instead of
+        keeping it as a variable with a continuity constraint (see :attr:`shared`).
     """
 
     point: ca.Function
@@ -194,6 +201,7 @@ class Transcription:
     collocation: Collocation = Collocation()
     parallelization: str = "serial"
     no_curvature_end: bool = False
+    share_nodes: bool = True
 
     def __post_init__(self) -> None:
         if self.point.n_in() not in (5, 6) or self.point.n_out() not in (3, 4):
@@ -266,13 +274,28 @@ class Transcription:
         return self.implicit.size1_out(3)
 
     @property
+    def shared(self) -> bool:
+        """Node states shared with the last collocation point (Radau, ``share_nodes``).
+
+        Then the decision vector holds only ``X[:, 0]`` of the node states
+        (``X[:, k] = Xc[:, k d - 1]`` for ``k >= 1``) and there are no continuity rows.
+        """
+        return self.share_nodes and abs(self.collocation.points[-1] - 1.0) < 1e-14
+
+    @property
+    def n_nodes(self) -> int:
+        """Node states held in the decision vector (1 if :attr:`shared`, else N + 1)."""
+        return 1 if self.shared else self.N + 1
+
+    @property
     def n_g_interval(self) -> int:
-        return self.nres * self.d + self.nx + self.ng * self.d + self.ne
+        cont = 0 if self.shared else self.nx
+        return self.nres * self.d + cont + self.ng * self.d + self.ne
 
     @property
     def n_var(self) -> int:
         N, d = self.N, self.d
-        return self.nx * (N + 1) + self.nx * N * d + self.nw * N * d
+        return self.nx * self.n_nodes + self.nx * N * d + self.nw * N * d
 
     @property
     def n_con(self) -> int:
@@ -282,7 +305,7 @@ class Transcription:
     def offsets(self) -> dict[str, slice]:
         """Slices of ``X``, ``Xc`` and ``W`` in the decision vector."""
         N, d, nx, nw = self.N, self.d, self.nx, self.nw
-        a = nx * (N + 1)
+        a = nx * self.n_nodes
         b = a + nx * N * d
         return {"X": slice(0, a), "Xc": slice(a, b), "W": slice(b, b + nw * N * d)}
 
@@ -301,23 +324,43 @@ class Transcription:
     def unpack(self, V):
         """``V -> (X (nx, N+1), Xc (nx, N d), W (nw, N d))`` (numpy or casadi)."""
         o = self.offsets
-        N, d = self.N, self.d
-        if isinstance(V, (ca.MX, ca.SX, ca.DM)):
-            return (
-                ca.reshape(V[o["X"]], self.nx, N + 1),
-                ca.reshape(V[o["Xc"]], self.nx, N * d),
-                ca.reshape(V[o["W"]], self.nw, N * d),
-            )
-        V = np.asarray(V, dtype=float).ravel()
-        return (
-            V[o["X"]].reshape(N + 1, self.nx).T,
-            V[o["Xc"]].reshape(N * d, self.nx).T,
-            V[o["W"]].reshape(N * d, self.nw).T,
-        )
+        N, d, nx = self.N, self.d, self.nx
+        sym = isinstance(V, (ca.MX, ca.SX, ca.DM))
+        if not sym:
+            V = np.asarray(V, dtype=float).ravel()
+        if sym:
+            X = ca.reshape(V[o["X"]], nx, self.n_nodes)
+            Xc = ca.reshape(V[o["Xc"]], nx, N * d)
+            W = ca.reshape(V[o["W"]], self.nw, N * d)
+            if self.shared:
+                X = ca.horzcat(X, Xc[:, d - 1 :: d])
+            return X, Xc, W
+        X = V[o["X"]].reshape(self.n_nodes, nx).T
+        Xc = V[o["Xc"]].reshape(N * d, nx).T
+        W = V[o["W"]].reshape(N * d, self.nw).T
+        if self.shared:
+            X = np.hstack([X, Xc[:, d - 1 :: d]])
+        return X, Xc, W
 
-    def pack(self, X, Xc, W) -> np.ndarray:
-        """Inverse of :meth:`unpack` (numpy arrays of the shapes above)."""
-        return np.concatenate([np.asarray(a, dtype=float).T.ravel() for a in (X, Xc, W)])
+    def pack(self, X, Xc, W, merge: str = "colloc") -> np.ndarray:
+        """Inverse of :meth:`unpack` (numpy arrays of the shapes above).
+
+        When :attr:`shared`, node ``k >= 1`` and the last collocation point of interval
+        ``k - 1`` are one variable; ``merge`` says how to combine the two given values:
+        ``"colloc"`` keeps the collocation value (guesses), ``"max"`` / ``"min"`` the
+        larger / smaller (lower / upper bounds).
+        """
+        X, Xc, W = (np.array(a, dtype=float) for a in (X, Xc, W))
+        if self.shared:
+            d = self.d
+            if merge == "max":
+                Xc[:, d - 1 :: d] = np.maximum(Xc[:, d - 1 :: d], X[:, 1:])
+            elif merge == "min":
+                Xc[:, d - 1 :: d] = np.minimum(Xc[:, d - 1 :: d], X[:, 1:])
+            elif merge != "colloc":
+                raise ValueError(f"merge must be 'colloc', 'max' or 'min', got {merge!r}")
+            X = X[:, :1]
+        return np.concatenate([a.T.ravel() for a in (X, Xc, W)])
 
     # ------------------------------------------------------------------ functions
     @cached_property
@@ -345,7 +388,8 @@ class Transcription:
             paths.append(g)
             J = J + float(c.B[r]) * L * h
         x_end = sum(float(c.D[j]) * Xall[j] for j in range(d + 1))
-        g = ca.vertcat(*defects, x1 - x_end, *paths, g_end)  # g_end of the last point
+        cont = [] if self.shared else [x1 - x_end]  # shared: x1 is Xc[:, d - 1] itself
+        g = ca.vertcat(*defects, *cont, *paths, g_end)  # g_end of the last point
         return ca.Function(
             f"{self.point.name()}_interval",
             [x0, x1, Xc, Wc, t0, h, Rc, p],
@@ -364,7 +408,8 @@ class Transcription:
     def _flat(self) -> dict:
         """The interval function on the stacked interval variables and its derivatives.
 
-        ``zi = [x0; x1; vec(Xc); vec(Wc)]`` (n_zi = 2 nx + nx d + nw d). SX Functions of
+        ``zi = [x0; x1; vec(Xc); vec(Wc)]`` (n_zi = 2 nx + nx d + nw d; without ``x1``
+        when :attr:`shared`, where ``x1`` does not enter ``g``). SX Functions of
         ``(zi, t0, h, Rc, p)``: ``jac`` -> nonzeros of dg/dzi, ``grad`` -> (J, dJ/dzi),
         ``hess`` (extra inputs ``lam_f``, ``lam_g``) -> nonzeros of the upper triangle of
         the Hessian of ``lam_f J + lam_g' g``.
@@ -372,7 +417,7 @@ class Transcription:
         F = self.interval
         ins = [F.sx_in(i) for i in range(F.n_in())]
         x0, x1, Xc, Wc, t0, h, Rc, p = ins
-        zi = ca.vertcat(x0, x1, ca.vec(Xc), ca.vec(Wc))
+        zi = ca.vertcat(x0, *([] if self.shared else [x1]), ca.vec(Xc), ca.vec(Wc))
         g, J = F(*ins)
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
         mask = np.ones(g.numel())
@@ -405,14 +450,16 @@ class Transcription:
         N, d, nx, nw = self.N, self.d, self.nx, self.nw
         o = self.offsets
         k = np.arange(N)[None, :]
-        return np.vstack(
-            [
-                np.arange(nx)[:, None] + nx * k,
-                np.arange(nx)[:, None] + nx * (k + 1),
-                o["Xc"].start + np.arange(nx * d)[:, None] + nx * d * k,
-                o["W"].start + np.arange(nw * d)[:, None] + nw * d * k,
-            ]
-        ).astype(np.int64)
+        xc = o["Xc"].start + np.arange(nx * d)[:, None] + nx * d * k
+        wc = o["W"].start + np.arange(nw * d)[:, None] + nw * d * k
+        if self.shared:
+            # x0 of interval k is the last collocation state of interval k - 1.
+            x0 = o["Xc"].start + np.arange(nx)[:, None] + nx * (d * k - 1)
+            x0[:, 0] = np.arange(nx)
+            return np.vstack([x0, xc, wc]).astype(np.int64)
+        x0 = np.arange(nx)[:, None] + nx * k
+        x1 = np.arange(nx)[:, None] + nx * (k + 1)
+        return np.vstack([x0, x1, xc, wc]).astype(np.int64)
 
     @staticmethod
     def _assembly(n_rows: int, n_cols: int, rows, cols) -> tuple[ca.Sparsity, ca.DM]:
@@ -516,9 +563,10 @@ class Transcription:
             r, row = divmod(j, nres)
             return {"interval": k, "block": "defect", "row": row, "point": r}
         j -= nres * d
-        if j < nx:
-            return {"interval": k, "block": "continuity", "row": j, "point": None}
-        j -= nx
+        if not self.shared:
+            if j < nx:
+                return {"interval": k, "block": "continuity", "row": j, "point": None}
+            j -= nx
         if j < self.ng * d:
             r, row = divmod(j, self.ng)
             return {"interval": k, "block": "path", "row": row, "point": r}

@@ -13,7 +13,8 @@ Layout (``N`` intervals, ``d`` collocation points each, ``K = N d``)
   cost, the problem's description).
 
 Between the points the state is the collocation polynomial of its interval
-(:meth:`Plan.state`); ``a`` is its derivative (:meth:`Plan.accel`) and ``lam`` is
+(:meth:`Plan.state`; an interval owns its end time, so derivatives are left-continuous);
+``a`` is the derivative of the ``nu`` polynomial (:meth:`Plan.accel`) and ``lam`` is
 interpolated by the degree ``d - 1`` polynomial through the collocation points.
 """
 
@@ -100,25 +101,25 @@ class Plan:
 
     # ------------------------------------------------------------------ evaluation
     def _locate(self, t) -> tuple[np.ndarray, np.ndarray, float]:
+        """Interval ``k`` and scaled time ``s`` of each time; interval ``k`` owns
+        ``(t_k, t_k+1]`` (its end point, a Radau collocation point, included)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         h = self.T / self.N
-        k = np.clip(np.floor((t - self.t[0]) / h).astype(int), 0, self.N - 1)
+        k = np.clip(np.ceil((t - self.t[0]) / h - 1e-9).astype(int) - 1, 0, self.N - 1)
         s = np.clip((t - self.t[k]) / h, 0.0, 1.0)
         return k, s, h
 
-    def _nodes(self, k: int) -> np.ndarray:
-        """``[X_k, Xc_k1 .. Xc_kd]`` (d + 1, 38) of interval ``k``."""
+    def _nodes(self) -> np.ndarray:
+        """``[X_k, Xc_k1 .. Xc_kd]`` of every interval: (N, d + 1, 38)."""
         d = self.collocation.d
-        return np.vstack([self.X[k], self.Xc[k * d : (k + 1) * d]])
+        Xc = self.Xc.reshape(self.N, d, -1)
+        return np.concatenate([self.X[: self.N, None, :], Xc], axis=1)
 
     def state(self, t, derivative: int = 0) -> np.ndarray:
         """State polynomial (or its time derivative) at times ``t``: (len(t), 38)."""
-        c = self.collocation
         k, s, h = self._locate(t)
-        out = np.empty((k.size, self.X.shape[1]))
-        for i, (kk, ss) in enumerate(zip(k, s, strict=True)):
-            out[i] = (c.basis(ss, derivative) @ self._nodes(kk))[0] / h**derivative
-        return out
+        B = self.collocation.basis(s, derivative) / h**derivative  # (m, d + 1)
+        return np.einsum("mj,mjn->mn", B, self._nodes()[k])
 
     def accel(self, t) -> np.ndarray:
         """``a = nu'`` (len(t), 10): the derivative of the ``nu`` polynomial."""
@@ -127,12 +128,9 @@ class Plan:
     def forces(self, t) -> np.ndarray:
         """Contact forces (len(t), 8) by the polynomial through the collocation points."""
         c = self.collocation
-        d = c.d
         k, s, _ = self._locate(t)
-        out = np.empty((k.size, self.lam.shape[1]))
-        for i, (kk, ss) in enumerate(zip(k, s, strict=True)):
-            out[i] = (c.point_basis(ss) @ self.lam[kk * d : (kk + 1) * d])[0]
-        return out
+        lam = self.lam.reshape(self.N, c.d, -1)
+        return np.einsum("mj,mjn->mn", c.point_basis(s), lam[k])
 
     # ------------------------------------------------------------------ io
     def save(self, path) -> Path:

@@ -41,6 +41,7 @@ __all__ = [
     "GraspPlanProblem",
     "PosePath",
     "Weights",
+    "effector_bounds",
     "grasp_adaptation_problem",
     "static_hold_problem",
 ]
@@ -307,6 +308,17 @@ def _equator_U() -> tuple:
     return (0.0, 0.0, HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI)
 
 
+def effector_bounds(half_width: float) -> tuple[tuple, tuple]:
+    """``U_lower, U_upper`` keeping the contacts on flat effectors ``2 half_width`` wide.
+
+    ``U1 = (u1, v1)`` and ``U3 = (u3, v3)`` are plane coordinates [m] on the effectors; the
+    other coordinates are left free.
+    """
+    lo, hi = np.full(10, -np.inf), np.full(10, np.inf)
+    lo[[0, 1, 5, 6]], hi[[0, 1, 5, 6]] = -half_width, half_width
+    return tuple(lo), tuple(hi)
+
+
 def grasp_adaptation_problem(
     system: TwoArmSystem,
     shift: float = 0.2,
@@ -315,14 +327,21 @@ def grasp_adaptation_problem(
     N: int = 40,
     mu: float = 0.5,
     fn_min: float = 1.0,
+    effector_half_width: float | None = 0.1,
     **kw,
 ) -> GraspPlanProblem:
     """Grasp adaptation: the contacts start on the equator and roll where the squeeze is
     least while the object moves ``shift`` [m] along world x (a quintic over ``move_time``
-    s, then held until ``T``); final contact locations free, at rest at ``T``."""
+    s, then held until ``T``); final contact locations free, at rest at ``T``.
+
+    ``effector_half_width`` [m] keeps the contact points on the effector plates (the
+    paper set-up's plates are 0.2 m wide); ``None`` lets them roll anywhere on the planes.
+    """
     X2 = np.array([0.0, 0.0, 0.5])
     start = np.concatenate([X2, np.zeros(3)])
     path = PosePath(start, start + np.array([shift, 0, 0, 0, 0, 0]), 0.0, move_time)
+    if effector_half_width is not None and "U_lower" not in kw and "U_upper" not in kw:
+        kw["U_lower"], kw["U_upper"] = effector_bounds(effector_half_width)
     return GraspPlanProblem(
         system=system,
         T=T,

@@ -12,7 +12,7 @@ forces, the only algebraic variables)::
               (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
               [X2, Phi2] - pose_ref                    6   object path (if any)     = 0
               (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
-    g_end = tau (inverse dynamics)                     12  in [-tau_max, tau_max]
+    g_end = tau / tau_max (inverse dynamics)           12  in [-1, 1]
 
 with ``W = m |g|`` and ``q'' = S1 a + S1' nu``; ``g_end`` is enforced at the last
 collocation point of each interval. Decision vector and constraint layout:
@@ -47,7 +47,16 @@ import numpy as np
 
 from casroll.simulate import SimResult
 from casroll.system import NX
+from ocp import guess
 from ocp.collocation import Collocation, Transcription
+from ocp.diagnostics import (
+    POSE_LABELS,
+    STATE_LABELS,
+    TAU_LABELS,
+    IterationLog,
+    PlanError,
+    violation_unit,
+)
 from ocp.model import U_OBJECT, PlanningModel
 from ocp.plan import Plan
 from ocp.problem import GraspPlanProblem
@@ -58,101 +67,8 @@ log = logging.getLogger(__name__)
 
 #: Algebraic variables per collocation point: the contact forces lambda (8).
 NW = 8
+#: Length of the parameter part p of the NLP parameters.
 N_P = 14
-
-STATE_LABELS = (
-    [
-        f"{name} of {body}"
-        for body in ("effector 1", "the object", "effector 2")
-        for name in ("x", "y", "z", "roll", "pitch", "yaw")
-    ]
-    + [
-        f"{c} (contact {k})"
-        for k, names in (
-            (1, ("u1", "v1", "u2", "v2", "psi1")),
-            (2, ("u3", "v3", "u4", "v4", "psi2")),
-        )
-        for c in names
-    ]
-    + [f"nu[{i}]" for i in range(10)]
-)
-TAU_LABELS = [
-    f"arm {k} {c}"
-    for k in (1, 2)
-    for c in ("force x", "force y", "force z", "torque roll", "torque pitch", "torque yaw")
-]
-POSE_LABELS = ("x", "y", "z", "roll", "pitch", "yaw")
-
-
-class PlanError(RuntimeError):
-    """The planner failed (infeasible problem, iteration limit, ...).
-
-    Attributes
-    ----------
-    plan : Plan
-        The last iterate (``plan.success`` is False).
-    status : str
-        IPOPT's return status.
-    violations : list of (name, value)
-        The most violated constraints, worst first (value in the constraint's scaled
-        units: see :mod:`ocp.solve`).
-    """
-
-    def __init__(self, message: str, plan: Plan, status: str, violations: list) -> None:
-        super().__init__(message)
-        self.plan = plan
-        self.status = status
-        self.violations = violations
-
-
-class _IterationLog(ca.Callback):
-    """IPOPT iteration callback: logs cost and constraint violation (no stdout)."""
-
-    def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, every: int, level: int) -> None:
-        ca.Callback.__init__(self)
-        self.nx, self.ng, self.npar = nx, ng, npar
-        self.lbg, self.ubg = np.asarray(lbg), np.asarray(ubg)
-        self.every, self.level = max(1, every), level
-        self.iter = 0
-        self.construct("plan_iteration_log", {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        n = ca.nlpsol_out(i)
-        if n == "f":
-            return ca.Sparsity.scalar()
-        if n in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx)
-        if n in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng)
-        if n == "lam_p":
-            return ca.Sparsity.dense(self.npar)
-        return ca.Sparsity(0, 0)
-
-    def eval(self, arg):
-        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
-        viol = np.max(np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0), initial=0.0)
-        if self.iter % self.every == 0:
-            log.log(
-                self.level,
-                "IPOPT iter %3d  cost %.6g  max violation %.3g",
-                self.iter,
-                float(arg[ca.nlpsol_out().index("f")]),
-                viol,
-            )
-        self.iter += 1
-        return [0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -258,7 +174,7 @@ class GraspPlanner:
         return ca.Function(
             f"{pb.system.name}_plan_point",
             [z, zp, lam, t, r, p],
-            [res, L, ca.vertcat(*g), m.arm_forces(z, a, lam)],
+            [res, L, ca.vertcat(*g), m.arm_forces(z, a, lam) / ca.DM(pb.tau_max)],
             ["z", "zp", "lam", "t", "pose_ref", "p"],
             ["res", "L", "g", "tau"],
         )
@@ -327,13 +243,13 @@ class GraspPlanner:
             opts["iteration_callback"] = callback
         return opts
 
-    def _make_solver(self, warm: bool) -> tuple[ca.Function, _IterationLog | None, float]:
+    def _make_solver(self, warm: bool) -> tuple[ca.Function, IterationLog | None, float]:
         tic = time.perf_counter()
         nlp = self._nlp
         cb = None
         if not self.quiet:
             lbg, ubg = self._g_bounds
-            cb = _IterationLog(
+            cb = IterationLog(
                 self.transcription.n_var,
                 len(lbg),
                 nlp["nlp"]["p"].numel(),
@@ -351,12 +267,12 @@ class GraspPlanner:
         return S, cb, time.perf_counter() - tic
 
     @cached_property
-    def solver(self) -> tuple[ca.Function, _IterationLog | None, float]:
+    def solver(self) -> tuple[ca.Function, IterationLog | None, float]:
         """``(nlpsol, callback, setup time [s])`` for cold starts."""
         return self._make_solver(False)
 
     @cached_property
-    def warm_solver(self) -> tuple[ca.Function, _IterationLog | None, float]:
+    def warm_solver(self) -> tuple[ca.Function, IterationLog | None, float]:
         """Same NLP with IPOPT's warm-start settings (primal and dual initial point)."""
         return self._make_solver(True)
 
@@ -369,13 +285,14 @@ class GraspPlanner:
     # ------------------------------------------------------------------ bounds
     @cached_property
     def _g_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        pb, tr = self.problem, self.transcription
+        tr = self.transcription
         rows = self._path_rows
         lo_p, hi_p = np.zeros(len(rows)), np.zeros(len(rows))
         hi_p[["cone" in name for name in rows]] = np.inf
-        tm = np.asarray(pb.tau_max)
-        lo_i = np.concatenate([np.zeros(tr.nres * tr.d + tr.nx), np.tile(lo_p, tr.d), -tm])
-        hi_i = np.concatenate([np.zeros(tr.nres * tr.d + tr.nx), np.tile(hi_p, tr.d), tm])
+        tm = np.ones(12)  # g_end = tau / tau_max
+        n_eq = tr.nres * tr.d + (0 if tr.shared else tr.nx)  # defects and continuity
+        lo_i = np.concatenate([np.zeros(n_eq), np.tile(lo_p, tr.d), -tm])
+        hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
         return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
 
     def _x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -397,7 +314,7 @@ class GraspPlanner:
             LX[idx, N] = HX[idx, N] = pb.goal_contacts
         LW, HW = np.full((NW, K), -np.inf), np.full((NW, K), np.inf)
         HW[2, :] = HW[6, :] = -pb.fn_min  # fn = -Fz >= fn_min
-        return tr.pack(LX, LXc, LW), tr.pack(HX, HXc, HW)
+        return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
 
     def parameters(self) -> np.ndarray:
         """The NLP parameter vector ``P`` (see the module docstring)."""
@@ -409,57 +326,8 @@ class GraspPlanner:
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self) -> np.ndarray:
-        """Default guess: consistent states along the object path (contacts held), zero
-        contact accelerations, equal normal forces ``max(fn_min, W / (2 mu))`` with the
-        tangential forces of a friction-only hold."""
-        pb, tr = self.problem, self.transcription
-        sys_ = pb.system
-        U = np.asarray(pb.U0)
-
-        def states(times):
-            out = np.empty((NX, len(times)))
-            for i, t in enumerate(times):
-                if pb.object_path is None:
-                    pose, vel = np.concatenate([pb.X2_0, pb.Phi2_0]), np.zeros(6)
-                else:
-                    eps = 1e-6
-                    pose = np.asarray(pb.object_path(t), float)
-                    vel = (
-                        np.asarray(pb.object_path(t + eps))
-                        - np.asarray(pb.object_path(max(t - eps, 0.0)))
-                    ) / (t + eps - max(t - eps, 0.0))
-                nu = np.concatenate([vel, np.zeros(4)])
-                out[:, i] = sys_.consistent_state(pose[:3], pose[3:], U[:5], U[5:], nu)
-            return out
-
-        X = states(tr.t_nodes(pb.T))
-        Xc = states(tr.t_colloc(pb.T))
-        K = tr.N * tr.d
-        W = np.zeros((NW, K))
-        fn = max(pb.fn_min, pb.weight / (2 * pb.mu)) * 1.05
-        W[2, :] = W[6, :] = -fn
-        return tr.pack(X, Xc, W)
-
-    def guess_from_plan(self, plan: Plan) -> np.ndarray:
-        """Primal guess by evaluating ``plan`` (any grid) at this grid's points."""
-        pb, tr = self.problem, self.transcription
-        tn, tc = tr.t_nodes(pb.T), tr.t_colloc(pb.T)
-        X = plan.state(np.clip(tn, 0, plan.T)).T
-        Xc = plan.state(np.clip(tc, 0, plan.T)).T
-        return tr.pack(X, Xc, plan.forces(tc).T)
-
-    def guess_from_simulation(self, sim: SimResult) -> np.ndarray:
-        """Primal guess from a simulated trajectory (linear interpolation in time)."""
-        pb, tr = self.problem, self.transcription
-        t = np.asarray(sim.t)
-
-        def interp(arr, times):
-            return np.stack([np.interp(times, t, arr[:, i]) for i in range(arr.shape[1])])
-
-        tn, tc = tr.t_nodes(pb.T), tr.t_colloc(pb.T)
-        X, Xc = interp(sim.x, tn), interp(sim.x, tc)
-        X[:, 0] = pb.initial_state
-        return tr.pack(X, Xc, interp(sim.lam, tc))
+        """Default primal guess (:func:`ocp.guess.default_guess`)."""
+        return guess.default_guess(self.problem, self.transcription)
 
     # ------------------------------------------------------------------ solve
     def solve(self, warm_start: Plan | SimResult | np.ndarray | None = None) -> Plan:
@@ -493,10 +361,10 @@ class GraspPlanner:
                 args.update(x0=warm_start.V, lam_x0=warm_start.lam_x, lam_g0=warm_start.lam_g)
                 warm, kind = True, "plan (primal and dual)"
             else:
-                args["x0"] = self.guess_from_plan(warm_start)
+                args["x0"] = guess.from_plan(self.problem, tr, warm_start)
                 kind = "plan (interpolated)"
         elif isinstance(warm_start, SimResult):
-            args["x0"] = self.guess_from_simulation(warm_start)
+            args["x0"] = guess.from_simulation(self.problem, tr, warm_start)
             kind = "simulation (interpolated)"
         else:
             args["x0"] = np.asarray(warm_start, float).ravel()
@@ -523,16 +391,24 @@ class GraspPlanner:
         status = st.get("return_status", "unknown")
         plan = self._plan(sol, status, st, solve_s, setup_s, warm, kind)
         if status != "Solve_Succeeded":
-            viol = self.violations(np.array(sol["g"]).ravel(), lbg, ubg)
+            g_val = np.array(sol["g"]).ravel()
+            viol = self.violations(g_val, lbg, ubg)
             worst = viol[0] if viol else ("none", 0.0)
             msg = (
                 f"planning {self.problem.name!r} failed: IPOPT returned {status} after "
                 f"{plan.meta['iterations']} iterations. Most violated constraint: "
-                f"{worst[0]} (violation {worst[1]:.3g}, scaled units)."
+                f"{worst[0]} (violation {worst[1]:.3g} {violation_unit(worst[0])})."
             )
+            binding = self.binding(g_val, lbg, ubg)
+            if binding:
+                msg += (
+                    " Binding at the last iterate: "
+                    + "; ".join(f"{name} ({n} points)" for name, n in binding)
+                    + "."
+                )
             if status == "Solved_To_Acceptable_Level":
                 msg += " (An acceptable point is not the optimum: raise max_iter or tol.)"
-            raise PlanError(msg, plan, status, viol)
+            raise PlanError(msg, plan, status, viol, binding)
         if not self.quiet:
             log.info(
                 "planned %s in %.2f s (%d iterations), cost %.6g",
@@ -549,6 +425,19 @@ class GraspPlanner:
         v = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
         order = np.argsort(-v)[:top]
         return [(self.constraint_name(int(i)), float(v[i])) for i in order if v[i] > 0]
+
+    def binding(self, g, lbg, ubg, tol: float = 1e-6) -> list[tuple[str, int]]:
+        """Inequality constraints at (or beyond) a bound, grouped by kind: ``(name, count)``.
+
+        Names without the interval and point, most frequent first.
+        """
+        ineq = lbg < ubg
+        at = ineq & ((g <= lbg + tol) | (g >= ubg - tol))
+        counts: dict[str, int] = {}
+        for i in np.flatnonzero(at):
+            name = self.constraint_name(int(i)).split(", interval")[0]
+            counts[name] = counts.get(name, 0) + 1
+        return sorted(counts.items(), key=lambda kv: -kv[1])
 
     def constraint_name(self, i: int) -> str:
         """Human name of constraint row ``i``, e.g. 'friction cone at contact 1, interval 12,
@@ -573,7 +462,20 @@ class GraspPlanner:
         A = self.accelerations(X, Xc)
         tau = np.array(m.arm_forces.map(K)(Xc, A, Lam)).T
         iters = int(st.get("iter_count", -1))
+        if not 0 <= iters <= self.max_iter:  # not set when IPOPT did not start
+            iters = -1
         terms = self.cost_terms(Xc, A, Lam)
+        over = np.abs(tau) > np.asarray(pb.tau_max) * (1 + 1e-6)
+        if np.any(over) and status == "Solve_Succeeded":
+            k, i = np.argwhere(over)[0]
+            log.warning(
+                "plan exceeds the bound on %s between the points where it is enforced "
+                "(|tau| = %.4g > %.4g at t = %.3f s); refine the grid (N)",
+                TAU_LABELS[i],
+                abs(tau[k, i]),
+                pb.tau_max[i],
+                tr.t_colloc(pb.T)[k],
+            )
         meta = {
             "scheme": self.collocation.scheme,
             "degree": tr.d,
@@ -588,6 +490,7 @@ class GraspPlanner:
             "warm_solver": warm,
             "cost": float(sol["f"]),
             "cost_terms": terms,
+            "torque_bounds_ok_all_points": bool(not np.any(over)),
             "n_variables": tr.n_var,
             "n_constraints": tr.n_con,
             "problem": pb.describe(),

@@ -1,0 +1,377 @@
+"""Plan -> track -> compare: execute a plan with the output-II tracker under model error.
+
+1. :func:`plan_reference`: the plan as a :class:`~casroll.references.Sampled` reference
+   for output II, ``y = [X2, Phi2, u2, v2, u4, v4]`` (object pose and the contact points
+   on the object) with ``y'`` and ``y''`` from the collocation polynomials: ``y`` from the
+   state polynomial, ``y' = [nu_obj, (S2 nu)_obj]`` and ``y''`` its derivative along
+   ``(q', U', nu') = (S1 nu, S2 nu, a)`` with ``a`` the derivative of the ``nu`` polynomial.
+2. :class:`ModelErrorLoop`: the *true* system's ``xdot`` driven by the tracker's law built
+   on *another* (the tracker's) model -- e.g. an object mass 10 % off -- integrated by RK4
+   (1 kHz by default) in compiled ``mapaccum`` chunks. The contact forces reported are the
+   true ones, ``true_system.contact_forces(x, tau)``.
+3. :func:`compare`: planned vs tracked contact loci ``U1 .. U4`` (distance on each body's
+   surface [m], and chart coordinates), force margins along the way, as a
+   :class:`Comparison` with a JSON-able summary; :func:`plot_comparison` draws the figures.
+
+Arrays are indexed ``[k, ...]`` over the simulation time grid (like ``SimResult``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.references import Sampled
+from casroll.simulate import SimResult
+from casroll.system import NX, TwoArmSystem
+from ocp.model import PlanningModel
+from ocp.plan import Plan
+
+__all__ = [
+    "LOCI",
+    "Comparison",
+    "ModelErrorLoop",
+    "compare",
+    "perturbed_state",
+    "plan_reference",
+    "plot_comparison",
+]
+
+log = logging.getLogger(__name__)
+
+#: The four contact loci: label, slice of U, which surface ("effector1", "obj", ...).
+LOCI = (
+    ("U1 (effector 1)", slice(0, 2), "effector1"),
+    ("U2 (object, contact 1)", slice(2, 4), "obj"),
+    ("U3 (effector 2)", slice(5, 7), "effector2"),
+    ("U4 (object, contact 2)", slice(7, 9), "obj"),
+)
+
+
+# ---------------------------------------------------------------------- reference
+def plan_reference(plan: Plan, system: TwoArmSystem, dt: float = 1e-3) -> Sampled:
+    """Output-II reference ``(y, y', y'')`` (10 each) sampled every ``dt`` s on ``[0, T]``.
+
+    ``system`` is the model the plan was made with (for ``S2`` and its derivative).
+    """
+    t = np.arange(0.0, plan.T + 0.5 * dt, dt)
+    t[-1] = min(t[-1], plan.T)
+    Z, A = plan.state(t), plan.accel(t)
+    out = PlanningModel(system).output_ii.map(t.size)(Z.T, A.T)
+    y, yd, ydd = (np.array(o) for o in out)
+    return Sampled(t, y, yd, ydd)
+
+
+def perturbed_state(
+    system: TwoArmSystem,
+    plan: Plan,
+    dX2=(0.002, -0.002, 0.001),
+    dPhi2=(0.01, -0.01, 0.01),
+    dU=(0.0, 0.0, 0.02, 0.02, 0.0, 0.0, 0.0, -0.02, -0.02, 0.0),
+) -> np.ndarray:
+    """The plan's initial state moved by small offsets, made consistent again (38,).
+
+    ``dX2`` [m], ``dPhi2`` [rad] and ``dU`` (10) offset the object pose and the contact
+    coordinates; the effector poses follow from ``system.consistent_state`` (at rest).
+    """
+    x0 = plan.X[0]
+    U = x0[18:28] + np.asarray(dU, float)
+    return system.consistent_state(
+        x0[6:9] + np.asarray(dX2, float), x0[9:12] + np.asarray(dPhi2, float), U[:5], U[5:]
+    )
+
+
+# ---------------------------------------------------------------------- closed loop
+@dataclass(frozen=True, eq=False)
+class ModelErrorLoop:
+    """The tracker's law (on its own model) closed around the true system.
+
+    Parameters
+    ----------
+    tracker : Tracker
+        Built on the controller's model (e.g. ``paper_system(object_mass=2.2)``).
+    true_system : TwoArmSystem
+        The plant that is simulated (same state layout).
+    dt : float
+        RK4 step [s].
+    chunk : int
+        Steps per compiled ``mapaccum`` call.
+    """
+
+    tracker: Tracker
+    true_system: TwoArmSystem
+    dt: float = 1e-3
+    chunk: int = 100
+
+    @cached_property
+    def field(self) -> ca.Function:
+        """``(x, yd, yd_dot, yd_ddot, params) -> (xdot, tau)``: true dynamics, model law."""
+        x = ca.SX.sym("x", NX)
+        r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
+        p = ca.SX.sym("params", N_PARAMS)
+        tau = self.tracker.law(x, *r, p)[0]
+        return ca.Function(
+            "model_error_field",
+            [x, *r, p],
+            [self.true_system.xdot(x, tau), tau],
+            ["x", "yd", "yd_dot", "yd_ddot", "params"],
+            ["xdot", "tau"],
+        )
+
+    @cached_property
+    def rollout(self) -> ca.Function:
+        """``(x0, R0, R1, R2 [30 x chunk], params) -> X [38 x chunk]``: ``chunk`` RK4 steps.
+
+        ``R0, R1, R2``: stacked references ``[y; y'; y'']`` at ``t``, ``t + dt/2``, ``t + dt``.
+        """
+        F = self.field
+        x = ca.SX.sym("x", NX)
+        r = [ca.SX.sym(f"r{i}", 3 * NY) for i in range(3)]
+        p = ca.SX.sym("params", N_PARAMS)
+        h = self.dt
+
+        def f(xx, rr):
+            return F(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)[0]
+
+        k1 = f(x, r[0])
+        k2 = f(x + h / 2 * k1, r[1])
+        k3 = f(x + h / 2 * k2, r[1])
+        k4 = f(x + h * k3, r[2])
+        step = ca.Function("model_error_rk4", [x, *r, p], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        return step.mapaccum("model_error_rollout", self.chunk, [0], [0])
+
+    def run(self, x0, reference: Sampled, T: float, params, every: int = 10) -> SimResult:
+        """Simulate ``T`` s from ``x0`` (38,); keep every ``every``-th step.
+
+        Returns a :class:`SimResult` whose ``lam`` are the *true* contact forces and whose
+        ``cone_ok`` is the tracker's own flag (computed on its model).
+        """
+        tr, true = self.tracker, self.true_system
+        true.check_state(np.asarray(x0, float), tol=1e-7)
+        n = int(round(T / self.dt))
+        h = self.dt
+        ts, xs = [0.0], [np.asarray(x0, float)]
+        x = xs[0]
+        k = 0
+        tic = time.perf_counter()
+        while k < n:
+            t = (k + np.arange(self.chunk)) * h
+            R = [reference.sample(t + off) for off in (0.0, h / 2, h)]
+            Xc = np.array(self.rollout(x, *R, params))
+            m = min(self.chunk, n - k)
+            for j in range(m):
+                if (k + j + 1) % every == 0 or k + j + 1 == n:
+                    ts.append((k + j + 1) * h)
+                    xs.append(Xc[:, j])
+            x = Xc[:, m - 1]
+            k += m
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"closed loop diverged (non-finite state) by t = {k * h:.4g} s")
+        wall = time.perf_counter() - tic
+        t, X = np.array(ts), np.array(xs)
+        K = t.size
+        R = reference.sample(t)
+        args = (X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], params)
+        tau = np.array(self.field.map(K)(*args)[1]).T
+        ok = np.array(tr.law.map(K)(*args)[2]).ravel()
+        lam = np.array(true.contact_forces.map(K)(X.T, tau.T)[0]).T
+        Y, Yd = (np.array(a).T for a in tr.output_fn.map(K)(X.T))
+        res = true.residuals.map(K)(X.T)
+        residuals = {
+            nm: np.array(r).T for nm, r in zip(true.residuals.name_out(), res, strict=True)
+        }
+        meta = {
+            "output": tr.output.name,
+            "labels": list(tr.output.labels),
+            "method": "rk4 (true xdot, model law)",
+            "dt": self.dt,
+            "T": float(t[-1]),
+            "wall_time_s": wall,
+            "params": np.asarray(params).tolist(),
+            "true_system": true.name,
+            "true_object_mass": true.obj_body.mass,
+            "model_system": tr.system.name,
+            "model_object_mass": tr.system.obj_body.mass,
+        }
+        return SimResult(
+            t=t,
+            x=X,
+            y=Y,
+            ydot=Yd,
+            y_ref=R[:NY].T,
+            ydot_ref=R[NY : 2 * NY].T,
+            yddot_ref=R[2 * NY :].T,
+            tau=tau,
+            lam=lam,
+            cone_ok=ok,
+            residuals=residuals,
+            meta=meta,
+        )
+
+
+# ---------------------------------------------------------------------- comparison
+def _locus_points(surface, uv: np.ndarray) -> np.ndarray:
+    """Surface points (K, 3) [m] in body coordinates of chart coordinates ``uv`` (K, 2)."""
+    return np.array(surface.point.map(uv.shape[0])(uv[:, 0], uv[:, 1])).T
+
+
+def _fn_margin(lam: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
+    lam = np.asarray(lam, float).reshape(-1, 2, 4)
+    fn = -lam[..., 2]
+    return fn, mu * fn - np.hypot(lam[..., 0], lam[..., 1])
+
+
+@dataclass
+class Comparison:
+    """Planned vs tracked contact loci and force margins on the simulation grid ``t`` (K,).
+
+    Attributes
+    ----------
+    t : (K,) [s]
+    U_plan, U_sim : (K, 10) contact coordinates of the plan and of the simulation.
+    locus_error : dict label -> (K,) distance on the body between planned and tracked
+        contact point [m] (labels of :data:`LOCI`).
+    fn_sim, margin_sim : (K, 2) true normal force [N] and cone margin ``mu fn - |Ft|`` [N].
+    fn_plan, margin_plan : (K, 2) the plan's, interpolated to ``t``.
+    summary : dict of JSON-able numbers (see :func:`compare`).
+    """
+
+    t: np.ndarray
+    U_plan: np.ndarray
+    U_sim: np.ndarray
+    locus_error: dict[str, np.ndarray]
+    fn_sim: np.ndarray
+    margin_sim: np.ndarray
+    fn_plan: np.ndarray
+    margin_plan: np.ndarray
+    summary: dict = field(default_factory=dict)
+
+
+def compare(
+    plan: Plan, sim: SimResult, system: TwoArmSystem, mu: float, fn_min: float
+) -> Comparison:
+    """Contact-locus errors and force margins of ``sim`` against ``plan``.
+
+    Summary keys: per locus ``max_mm`` and ``rms_mm`` (distance on the body surface),
+    ``max_chart`` (largest chart-coordinate error), and overall ``min_fn_N``,
+    ``min_cone_margin_N``, ``fn_ok`` (``fn >= fn_min`` everywhere), ``cone_ok`` (inside
+    the cone ``|Ft| <= mu fn`` everywhere) for the simulation and for the plan.
+    """
+    t = np.asarray(sim.t)
+    U_plan = plan.state(t)[:, 18:28]
+    U_sim = sim.x[:, 18:28]
+    errors, summ = {}, {"loci": {}}
+    for label, sl, surf in LOCI:
+        s = getattr(system, surf)
+        e = np.linalg.norm(_locus_points(s, U_sim[:, sl]) - _locus_points(s, U_plan[:, sl]), axis=1)
+        errors[label] = e
+        summ["loci"][label] = {
+            "max_mm": float(1e3 * e.max()),
+            "rms_mm": float(1e3 * np.sqrt(np.mean(e**2))),
+            "max_chart": float(np.abs(U_sim[:, sl] - U_plan[:, sl]).max()),
+        }
+    fn_s, mg_s = _fn_margin(sim.lam, mu)
+    fn_p, mg_p = _fn_margin(plan.forces(t), mu)
+    fn_pc, mg_pc = _fn_margin(plan.lam, mu)  # at the collocation points themselves
+    summ.update(
+        {
+            "max_locus_error_mm": max(v["max_mm"] for v in summ["loci"].values()),
+            "mu": mu,
+            "fn_min_N": fn_min,
+            "sim": {
+                "min_fn_N": float(fn_s.min()),
+                "min_cone_margin_N": float(mg_s.min()),
+                "fn_ok": bool(fn_s.min() >= fn_min),
+                "cone_ok": bool(mg_s.min() >= 0.0),
+                "tracker_cone_ok_everywhere": bool(np.all(sim.cone_ok > 0.5)),
+                "max_output_error": float(np.abs(sim.error).max()),
+                "max_residuals": sim.max_residuals(),
+            },
+            "plan": {
+                "min_fn_N": float(fn_pc.min()),
+                "min_cone_margin_N": float(mg_pc.min()),
+                "fn_ok": bool(fn_pc.min() >= fn_min - 1e-6),
+                "cone_ok": bool(mg_pc.min() >= -1e-6),
+            },
+        }
+    )
+    return Comparison(t, U_plan, U_sim, errors, fn_s, mg_s, fn_p, mg_p, summ)
+
+
+# ---------------------------------------------------------------------- figures
+def _axis_labels(system: TwoArmSystem, surf: str, sl: slice) -> tuple[str, str]:
+    s = getattr(system, surf)
+    i, j = sl.start, sl.start + 1
+    names = ["u1", "v1", "u2", "v2", "psi1", "u3", "v3", "u4", "v4", "psi2"]
+    unit = "m" if s.name == "plane" else "rad"
+    return f"{names[i]} [{unit}] ({s.name})", f"{names[j]} [{unit}] ({s.name})"
+
+
+def plot_comparison(cmp: Comparison, system: TwoArmSystem, out_dir) -> list[Path]:
+    """Write ``loci.png`` (planned dashed vs tracked solid, per locus), ``locus_error.png``
+    and ``forces.png`` (normal force and cone margin, plan vs simulation) to ``out_dir``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8.5))
+    for ax, (label, sl, surf) in zip(axes.T.ravel(), LOCI, strict=True):
+        ax.plot(cmp.U_plan[:, sl.start], cmp.U_plan[:, sl.start + 1], "--", lw=2, label="planned")
+        ax.plot(cmp.U_sim[:, sl.start], cmp.U_sim[:, sl.start + 1], "-", lw=1.2, label="tracked")
+        ax.plot(cmp.U_plan[0, sl.start], cmp.U_plan[0, sl.start + 1], "ko", ms=4, label="start")
+        xl, yl = _axis_labels(system, surf, sl)
+        ax.set(xlabel=xl, ylabel=yl, title=label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Contact loci: plan (dashed) vs tracked with 10 % mass error (solid)")
+    fig.tight_layout()
+    paths.append(out / "loci.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for label, e in cmp.locus_error.items():
+        ax.plot(cmp.t, 1e3 * e, label=label)
+    ax.set(
+        xlabel="time [s]",
+        ylabel="tracked - planned contact point [mm]",
+        title="Contact-locus error (distance on each body)",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "locus_error.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    fn_min = cmp.summary.get("fn_min_N", 0.0)
+    for k, c in enumerate(("C0", "C1")):
+        axes[0].plot(cmp.t, cmp.fn_plan[:, k], "--", color=c, label=f"contact {k + 1} planned")
+        axes[0].plot(cmp.t, cmp.fn_sim[:, k], "-", color=c, label=f"contact {k + 1} tracked")
+        axes[1].plot(cmp.t, cmp.margin_plan[:, k], "--", color=c, label=f"contact {k + 1} planned")
+        axes[1].plot(cmp.t, cmp.margin_sim[:, k], "-", color=c, label=f"contact {k + 1} tracked")
+    axes[0].axhline(fn_min, color="k", lw=0.8, ls=":", label="fn_min")
+    axes[1].axhline(0.0, color="k", lw=0.8, ls=":", label="cone edge")
+    axes[0].set(ylabel="normal force fn [N]", title="Contact forces (true plant in simulation)")
+    axes[1].set(xlabel="time [s]", ylabel="cone margin mu fn - |Ft| [N]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    paths.append(out / "forces.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
