@@ -51,6 +51,9 @@ interval, interval ``k`` at rows ``k n_g_interval ...``::
       path g at point r (ng rows) for r = 1..d
       g_end at the last point s_d (ne rows) ]
 
+(with ``end_rows`` on a Legendre grid, those rows of ``g`` at ``r = d`` are evaluated at
+the interval end instead: see :class:`Transcription`).
+
 (``X_0 = X[:, k]`` and ``X_j = Xc[:, k d + j - 1]`` for ``j >= 1``). The whole problem is
 one per-interval ``casadi.Function`` mapped over the ``N`` intervals (``Function.map``):
 its size, and the setup time, do not grow with ``N``.
@@ -194,6 +197,15 @@ class Transcription:
         For Radau (last collocation point = interval end) identify the node state
         ``X[:, k + 1]`` with the last collocation state of interval ``k`` instead of
         keeping it as a variable with a continuity constraint (see :attr:`shared`).
+    end_rows : tuple of int
+        Rows of ``g`` that constrain the state alone (a state path: they may depend on
+        ``x``, ``t``, ``r``, ``p`` but not on ``xp`` or ``w``). When the last collocation
+        point is not the interval end (Legendre) they are enforced at the end state
+        ``X[:, k + 1]`` and time ``t_k + h`` instead of at ``s_d``. Imposing a state path
+        at all ``d`` Gauss points leaves the end value an extrapolation whose weight on
+        ``X[:, k]`` is ``l_0(1) = (-1)^d``: the path errors then ring from interval to
+        interval without decay. The data ``r`` of the last point is then sampled at the
+        interval end (:meth:`t_data`).
     """
 
     point: ca.Function
@@ -202,6 +214,7 @@ class Transcription:
     parallelization: str = "serial"
     no_curvature_end: bool = False
     share_nodes: bool = True
+    end_rows: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.point.n_in() not in (5, 6) or self.point.n_out() not in (3, 4):
@@ -216,6 +229,18 @@ class Transcription:
             raise ValueError("point function: the running cost L must be a scalar")
         if self.point.n_in() == 5 and self.point.size1_out(0) != self.nx:
             raise ValueError("explicit point function: xdot must have as many rows as x")
+        if self.end_rows:
+            P = self.implicit
+            ins = [P.sx_in(i) for i in range(6)]
+            g = P(*ins)[2]
+            for row in self.end_rows:
+                if not 0 <= row < g.numel():
+                    raise ValueError(f"end_rows: row {row} is not a row of g ({g.numel()} rows)")
+                if ca.depends_on(g[row], ca.vertcat(ins[1], ins[2])):
+                    raise ValueError(
+                        f"end_rows: row {row} of g depends on xp or w; only state paths "
+                        "(functions of x, t, r, p) can be enforced at the interval end"
+                    )
 
     @cached_property
     def implicit(self) -> ca.Function:
@@ -320,6 +345,20 @@ class Transcription:
         tk = self.t_nodes(T, t0)[:-1]
         return (tk[:, None] + h * self.collocation.points[None, :]).ravel()
 
+    @property
+    def ends_moved(self) -> bool:
+        """Whether :attr:`end_rows` are enforced at the interval end (not at ``s_d``)."""
+        return bool(self.end_rows) and abs(self.collocation.points[-1] - 1.0) > 1e-14
+
+    def t_data(self, T: float, t0: float = 0.0) -> np.ndarray:
+        """Times (N d,) at which the columns of the point data ``R`` are read [s]: the
+        collocation times, except the last point of each interval at the interval end
+        when :attr:`ends_moved`."""
+        t = self.t_colloc(T, t0)
+        if self.ends_moved:
+            t[self.d - 1 :: self.d] = self.t_nodes(T, t0)[1:]
+        return t
+
     # ------------------------------------------------------------------ packing
     def unpack(self, V):
         """``V -> (X (nx, N+1), Xc (nx, N d), W (nw, N d))`` (numpy or casadi)."""
@@ -379,11 +418,15 @@ class Transcription:
         Xall = [x0] + [Xc[:, r] for r in range(d)]
         defects, paths = [], []
         J = 0
+        P = self.implicit
         for r in range(d):
             xp = sum(float(c.C[j, r]) * Xall[j] for j in range(d + 1)) / h
-            res, L, g, g_end = self.implicit(
-                Xc[:, r], xp, Wc[:, r], t0 + float(c.points[r]) * h, Rc[:, r], p
-            )
+            res, L, g, g_end = P(Xc[:, r], xp, Wc[:, r], t0 + float(c.points[r]) * h, Rc[:, r], p)
+            if r == d - 1 and self.ends_moved:
+                # State-path rows at the interval end (x1 = x(t0 + h) by continuity).
+                g_at_end = P(x1, ca.DM.zeros(nx), ca.DM.zeros(nw), t0 + h, Rc[:, r], p)[2]
+                rows = list(self.end_rows)
+                g = ca.vertcat(*[g_at_end[i] if i in rows else g[i] for i in range(g.numel())])
             defects.append(res)
             paths.append(g)
             J = J + float(c.B[r]) * L * h

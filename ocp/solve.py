@@ -10,15 +10,24 @@ forces, the only algebraic variables)::
     res   = zp[0:28] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
     g     = [ (M q'' + V + G + A^T lam)[6:12] / W      6   object Newton-Euler      = 0
               (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
-              [X2, Phi2] - pose_ref                    6   object path (if any)     = 0
+              [X2, Phi2] - pose_ref                    6   object path (if any)     = 0 *
               (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
     g_end = tau / tau_max (inverse dynamics)           12  in [-1, 1]
 
 with ``W = m |g|`` and ``q'' = S1 a + S1' nu``; ``g_end`` is enforced at the last
-collocation point of each interval. Decision vector and constraint layout:
-:mod:`ocp.collocation` (``nx = 38``, ``nw = 8``). Making ``a`` the derivative of the ``nu``
-polynomial instead of a variable with a defect ``nu' - a = 0`` removes 10 variables and
-10 constraints per collocation point; the solution is the same.
+collocation point of each interval. (*) On a Legendre grid the object path is imposed at
+the first ``d - 1`` points and at the interval end instead of the last point
+(``Transcription.end_rows``: otherwise its errors ring from interval to interval).
+
+Decision vector and constraint layout: :mod:`ocp.collocation` (``nx = 38``, ``nw = 8``;
+Radau shares the node states with the last collocation points). Making ``a`` the
+derivative of the ``nu`` polynomial instead of a variable with a defect ``nu' - a = 0``
+removes 10 variables and 10 constraints per collocation point; the solution is the same.
+
+Derivatives: the Jacobian, gradient and Hessian of the Lagrangian are assembled from the
+per-interval SX derivatives (``Transcription.derivatives``) and passed to IPOPT as
+``jac_g``, ``grad_f``, ``hess_lag``; by default the torque rows' curvature is left out of
+the Hessian (see ``GraspPlanner.torque_curvature``).
 
 Simple bounds carry the linear conditions: the initial state
 (``X[:, 0] = x0``), ``fn_k >= fn_min`` (``lam[2], lam[6] <= -fn_min``), the bounds on
@@ -96,6 +105,10 @@ class GraspPlanner:
         of the Lagrangian. Off by default: they are ~80 % of its cost and vanish whenever
         no torque bound is active (their multipliers are 0); the gradients stay exact, so
         a converged plan is an exact KKT point either way.
+    warm_mu_init : float
+        IPOPT's initial barrier parameter for warm starts from a plan of the same NLP
+        (about where a converged cold solve ends: one or two iterations when the problem
+        is unchanged; raise it, e.g. to 1e-4, after larger changes of the parameters).
 
     Notes
     -----
@@ -114,6 +127,7 @@ class GraspPlanner:
     parallelization: str = "serial"
     ipopt_options: dict = field(default_factory=dict)
     torque_curvature: bool = False
+    warm_mu_init: float = 1e-9
 
     # ------------------------------------------------------------------ model
     @cached_property
@@ -187,6 +201,7 @@ class GraspPlanner:
             self.collocation,
             self.parallelization,
             no_curvature_end=not self.torque_curvature,
+            end_rows=tuple(i for i, r in enumerate(self._path_rows) if r.startswith("object path")),
         )
 
     # ------------------------------------------------------------------ NLP
@@ -231,7 +246,7 @@ class GraspPlanner:
             ip.update(
                 {
                     "warm_start_init_point": "yes",
-                    "mu_init": 1e-6,
+                    "mu_init": self.warm_mu_init,
                     "warm_start_bound_push": 1e-9,
                     "warm_start_slack_bound_push": 1e-9,
                     "warm_start_mult_bound_push": 1e-9,
@@ -306,7 +321,10 @@ class GraspPlanner:
         x0 = pb.initial_state
         LX[:, 0] = HX[:, 0] = x0
         if pb.final_rest:
-            LX[28:38, N] = HX[28:38, N] = 0.0
+            # With an object path the object's rates follow from it (a path that ends at
+            # rest stops the object): fixing them too would duplicate those equations.
+            rest = slice(34, 38) if pb.object_path is not None else slice(28, 38)
+            LX[rest, N] = HX[rest, N] = 0.0
         if pb.object_path is None and pb.goal_pose is not None:
             LX[6:12, N] = HX[6:12, N] = pb.goal_pose
         if pb.goal_contacts is not None:
@@ -321,7 +339,7 @@ class GraspPlanner:
         pb, tr = self.problem, self.transcription
         w = pb.weights
         p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
-        R = pb.path_samples(tr.t_colloc(pb.T))
+        R = pb.path_samples(tr.t_data(pb.T))
         return np.concatenate([p, R.T.ravel()])
 
     # ------------------------------------------------------------------ guesses
@@ -451,7 +469,15 @@ class GraspPlanner:
             )
         if loc["block"] == "continuity":
             return f"continuity of {STATE_LABELS[loc['row']]} at the end of interval {k}"
+        tr = self.transcription
         rows = self._path_rows if loc["block"] == "path" else self._end_rows
+        if (
+            loc["block"] == "path"
+            and tr.ends_moved
+            and loc["point"] == tr.d - 1
+            and loc["row"] in tr.end_rows
+        ):
+            return f"{rows[loc['row']]}, at the end of interval {k}"
         return f"{rows[loc['row']]}, interval {k}, collocation point {loc['point'] + 1}"
 
     def _plan(self, sol, status, st, solve_s, setup_s, warm, kind) -> Plan:

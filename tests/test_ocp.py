@@ -249,10 +249,15 @@ def _static_plan(system, **kw) -> Plan:
     return GraspPlanner(pb, Collocation(3, "radau"), quiet=True).solve()
 
 
-def test_planner_finds_static_optimum(system):
+@pytest.fixture(scope="module")
+def static_plan(system) -> Plan:
+    return _static_plan(system)
+
+
+def test_planner_finds_static_optimum(static_plan):
     """Object held still for 4 s, contacts free to roll on the ball from the equator: the
     plan settles at a* = atan(1/mu) below the equator with fn* = W / (2 sqrt(1 + mu^2))."""
-    plan = _static_plan(system)
+    plan = static_plan
     W = plan.meta["problem"]["object_mass"] * 9.81
     a_star, fn_star, _ = _ball_optimum(W, MU)
     alpha_end = plan.X[-1, [20, 25]] - HALF_PI  # u2, u4 below the equator
@@ -295,9 +300,9 @@ def test_plan_save_load_round_trip(system, tmp_path):
         Plan.load(tmp_path / "bad.npz")
 
 
-def test_plan_polynomials_match_the_collocation_values(system):
+def test_plan_polynomials_match_the_collocation_values(static_plan):
     """The stored points lie on the interval polynomials; a is the nu polynomial's rate."""
-    plan = _static_plan(system)
+    plan = static_plan
     assert_allclose(plan.state(plan.t_colloc), plan.Xc, atol=1e-12)
     assert_allclose(plan.state(plan.t), plan.X, atol=1e-9)
     assert_allclose(plan.accel(plan.t_colloc), plan.a, atol=1e-9)
@@ -434,3 +439,40 @@ def test_plan_track_compare_with_model_error(tmp_path):
     assert -6e-3 < e_end[2] < -2e-3
     i1 = np.searchsorted(sim.t, 1.5)
     assert_allclose(sim.error[i1:, 6], e_end[6], atol=2e-3)
+
+
+def test_schemes_and_hessian_options_agree(system):
+    """Radau and Legendre (degree 3, and degree 2) plan the same grasp adaptation; the exact
+    Hessian (with the torque rows' curvature) gives the same plan as the default."""
+    pb = grasp_adaptation_problem(system, N=20)
+    radau = GraspPlanner(pb, Collocation(3, "radau"), quiet=True).solve()
+    legendre = GraspPlanner(pb, Collocation(3, "legendre"), quiet=True).solve()
+    assert_allclose(legendre.cost, radau.cost, rtol=2e-4)
+    assert_allclose(legendre.X[-1, 18:28], radau.X[-1, 18:28], atol=2e-3)
+    # Legendre: the object path holds at the interval ends (end_rows), not only inside.
+    pose = np.stack([pb.object_path(t) for t in legendre.t])
+    assert_allclose(legendre.X[:, 6:12], pose, atol=1e-9)
+    small = static_hold_problem(system, T=1.0, N=5)
+    a = GraspPlanner(small, quiet=True).solve()
+    b = GraspPlanner(small, quiet=True, torque_curvature=True).solve()
+    assert_allclose(b.cost, a.cost, rtol=1e-8)
+    assert_allclose(b.V, a.V, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_example_04_runs(tmp_path):
+    """The tutorial runs end to end (coarser grid) and writes figures and a summary."""
+    import importlib.util
+    import tempfile
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "04_plan_track_compare.py"
+    spec = importlib.util.spec_from_file_location("example04", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert str(mod.DEFAULT_OUT).startswith(tempfile.gettempdir())
+    summary = mod.main(["--out", str(tmp_path), "--N", "20"])
+    for name in ("plan.npz", "tracked.npz", "summary.json", "loci.png", "forces.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(json.dumps(summary))
+    assert summary["comparison"]["sim"]["cone_ok"] and summary["comparison"]["sim"]["fn_ok"]
