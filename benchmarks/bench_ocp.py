@@ -98,8 +98,8 @@ def main(argv=None) -> None:
         )
     print(
         f"\n(median of {args.repeats} solves; casadi {ca.__version__} with IPOPT/MUMPS, "
-        f"{sys.platform}; cpu > wall: MUMPS/BLAS used both cores; wall much larger than "
-        f"usual: the machine was shared)"
+        f"{sys.platform}; cpu > wall: MUMPS/BLAS ran threads on several cores -- on a "
+        f"shared 2-core machine OMP_NUM_THREADS=1 was as fast)"
     )
 
 

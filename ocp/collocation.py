@@ -51,12 +51,15 @@ interval, interval ``k`` at rows ``k n_g_interval ...``::
       path g at point r (ng rows) for r = 1..d
       g_end at the last point s_d (ne rows) ]
 
-(with ``end_rows`` on a Legendre grid, those rows of ``g`` at ``r = d`` are evaluated at
-the interval end instead: see :class:`Transcription`).
+with ``X_0 = X[:, k]`` and ``X_j = Xc[:, k d + j - 1]`` for ``j >= 1`` (with ``end_rows``
+on a Legendre grid, those rows of ``g`` at ``r = d`` are evaluated at the interval end
+instead: see :class:`Transcription`).
 
-(``X_0 = X[:, k]`` and ``X_j = Xc[:, k d + j - 1]`` for ``j >= 1``). The whole problem is
-one per-interval ``casadi.Function`` mapped over the ``N`` intervals (``Function.map``):
-its size, and the setup time, do not grow with ``N``.
+The whole problem is one per-interval ``casadi.Function`` mapped over the ``N`` intervals
+(``Function.map``), and so are its derivatives: :meth:`Transcription.derivatives`
+differentiates the interval once in SX and assembles the sparse NLP Jacobian and Hessian
+from the mapped per-interval nonzeros with constant 0/1 matrices. Their size, and the
+setup time, do not grow with ``N``.
 """
 
 from __future__ import annotations

@@ -35,6 +35,17 @@ __all__ = ["Plan"]
 _ARRAYS = ("t", "t_colloc", "X", "Xc", "a", "lam", "tau", "V", "lam_x", "lam_g")
 
 
+def _finite(obj):
+    """``obj`` with non-finite floats replaced by ``None`` (strict JSON)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def _atomic_savez(path: Path, arrays: dict) -> None:
     """Write ``arrays`` to ``path`` (.npz) through a temporary file and ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -134,10 +145,12 @@ class Plan:
 
     # ------------------------------------------------------------------ io
     def save(self, path) -> Path:
-        """Write the plan to ``path`` (.npz; ``meta`` as a JSON string) atomically."""
+        """Write the plan to ``path`` (.npz; ``meta`` as a strict-JSON string, non-finite
+        numbers as ``null``) atomically: a temporary file in the same folder, then
+        ``os.replace``."""
         path = Path(path)
         arrays = {k: np.asarray(getattr(self, k)) for k in _ARRAYS}
-        arrays["meta"] = np.array(json.dumps(self.meta, allow_nan=True))
+        arrays["meta"] = np.array(json.dumps(_finite(self.meta), allow_nan=False))
         _atomic_savez(path, arrays)
         return path
 

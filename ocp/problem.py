@@ -161,7 +161,10 @@ class GraspPlanProblem:
         rest.
     object_path : callable ``t -> (6,)``, optional
         Object pose ``[X2, Phi2]`` imposed at every collocation point (e.g. a
-        :class:`PosePath`). Leave it out to plan the object's path too.
+        :class:`PosePath`). Leave it out to plan the object's path too -- but then the
+        optimum may well drop the object and catch it (falling needs no squeeze): with
+        the paper set-up, the default weights and a goal 0.2 m away the ball sinks 8 cm
+        on the way, with ``accel`` weights 1e-3 it falls 34 cm.
     goal_pose : (6,), optional
         Object pose at ``T`` (used when there is no ``object_path``).
     goal_contacts : (4,), optional
@@ -297,7 +300,9 @@ class GraspPlanProblem:
             "fn_min": self.fn_min,
             "mu_torsion": self.mu_torsion,
             "tau_max": list(self.tau_max),
-            "U_bounds": [list(map(float, b)) for b in self.U_bounds()],
+            "U_bounds": [
+                [float(v) if np.isfinite(v) else None for v in b] for b in self.U_bounds()
+            ],
             "weights": self.weights.as_dict(),
         }
 

@@ -345,7 +345,7 @@ def test_warm_start_from_plan_and_from_simulation(system):
     assert_allclose(from_sim.cost, cold.cost, rtol=1e-6)
 
 
-def test_infeasible_problem_raises_plan_error_naming_the_constraint(system):
+def test_infeasible_problem_raises_plan_error_naming_the_constraint(system, tmp_path):
     """mu = 0.01 with both contacts pinned to the equator: holding the 2 kg ball needs
     fn >= W / (2 mu) = 981 N, beyond the 100 N arm force bound. IPOPT reports local
     infeasibility; the error names the most violated constraint (the object cannot keep
@@ -364,6 +364,8 @@ def test_infeasible_problem_raises_plan_error_naming_the_constraint(system):
     assert "friction cone at contact 1" in msg and "torque bound on arm" in msg
     assert err.violations[0][0].startswith("object path (z)")
     assert not err.plan.success and err.plan.X.shape == (pb.N + 1, 38)  # last iterate kept
+    back = Plan.load(err.plan.save(tmp_path / "failed.npz"))  # and it can be saved
+    assert back.meta["status"] == "Infeasible_Problem_Detected"
 
 
 def test_constraint_names(system):
