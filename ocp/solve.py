@@ -113,9 +113,10 @@ class GraspPlanner:
     Notes
     -----
     The torque bounds are enforced once per interval, at its last collocation point (for
-    Radau the interval's end): at every point their 12 dense rows triple the cost of the
-    KKT factorisation. The plan's ``tau`` is evaluated at every collocation point and a
-    warning is logged if a bound is exceeded at a point that was not constrained.
+    Radau the interval's end): at every point their 12 dense rows per point nearly double
+    the time per IPOPT iteration (measured on the paper-sized plan). The plan's ``tau``
+    is evaluated at every collocation point and a warning is logged if a bound is
+    exceeded at a point that was not constrained.
     """
 
     problem: GraspPlanProblem
