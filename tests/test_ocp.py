@@ -412,7 +412,8 @@ def test_plan_track_compare_with_model_error(tmp_path):
     model = paper_system(object_mass=2.2, name="model")
     true = paper_system(object_mass=2.0, name="true")
     pb = grasp_adaptation_problem(model, N=40, mu=MU, fn_min=1.0)
-    plan = GraspPlanner(pb, quiet=True).solve()
+    planner = GraspPlanner(pb, quiet=True)
+    plan = planner.solve()
     # The plan: contacts roll below the equator, limited by the 0.1 m plates.
     assert plan.X[-1, 20] - HALF_PI > 0.9
     assert np.abs(plan.X[:, [18, 19, 23, 24]]).max() <= 0.1 + 1e-9
@@ -441,6 +442,10 @@ def test_plan_track_compare_with_model_error(tmp_path):
     assert -6e-3 < e_end[2] < -2e-3
     i1 = np.searchsorted(sim.t, 1.5)
     assert_allclose(sim.error[i1:, 6], e_end[6], atol=2e-3)
+    # The tracked run (a real SimResult of the true plant) warm-starts the planner.
+    again = planner.solve(warm_start=sim)
+    assert again.meta["warm_start"] == "simulation (interpolated)"
+    assert_allclose(again.cost, plan.cost, rtol=1e-6)
 
 
 def test_schemes_and_hessian_options_agree(system):
