@@ -30,7 +30,7 @@ import numpy as np
 
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.references import Quintic
-from casroll.system import NX
+from casroll.system import NX, TwoArmSystem
 
 __all__ = ["SimResult", "Simulator", "atomic_write"]
 
@@ -146,15 +146,43 @@ class Simulator:
         RK4 step [s] (also the output grid of the CVODES path).
     chunk : int
         RK4 steps per compiled rollout call; singularities are checked between chunks.
+    plant : TwoArmSystem, optional
+        The system that is simulated, when it differs from the tracker's model (model
+        error: e.g. the controller believes a 2.2 kg object, the plant has 2.0 kg). The
+        recorded ``lam`` are then the plant's true contact forces and the residuals the
+        plant's; ``cone_ok`` stays the law's own flag. Same state layout required.
     """
 
     tracker: Tracker
     dt: float = 1e-3
     chunk: int = 100
+    plant: TwoArmSystem | None = None
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
             raise ValueError(f"Simulator: dt must be positive, got {self.dt}")
+
+    @property
+    def system(self) -> TwoArmSystem:
+        """The simulated system: the plant, or the tracker's model."""
+        return self.tracker.system if self.plant is None else self.plant
+
+    @cached_property
+    def field(self) -> ca.Function:
+        """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the simulated closed loop."""
+        if self.plant is None:
+            return self.tracker.closed_loop
+        x = ca.SX.sym("x", NX)
+        r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
+        p = ca.SX.sym("params", N_PARAMS)
+        tau = self.tracker.law(x, *r, p)[0]
+        return ca.Function(
+            f"{self.plant.name}_under_{self.tracker._name('law')}",
+            [x, *r, p],
+            [self.plant.xdot(x, tau)],
+            ["x", "yd", "yd_dot", "yd_ddot", "params"],
+            ["xdot"],
+        )
 
     @cached_property
     def rk4_step(self) -> ca.Function:
@@ -163,7 +191,7 @@ class Simulator:
         ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (30) at ``t``,
         ``t + dt/2`` and ``t + dt``.
         """
-        F = self.tracker.closed_loop
+        F = self.field
         x = ca.SX.sym("x", NX)
         r = [ca.SX.sym(f"r{i}", 3 * NY) for i in range(3)]
         p = ca.SX.sym("params", N_PARAMS)
@@ -216,9 +244,8 @@ class Simulator:
             angle nears gimbal lock or the decoupling matrix becomes singular.
         """
         tr = self.tracker
-        sys_ = tr.system
         x0 = np.asarray(x0, float)
-        sys_.check_state(x0, tol=1e-7)
+        self.system.check_state(x0, tol=1e-7)
         if reference.n != NY:
             raise ValueError(f"reference must have {NY} components, got {reference.n}")
         p = tr.params() if params is None else np.asarray(params, float)
@@ -245,7 +272,7 @@ class Simulator:
         """
         X = np.asarray(X, float).reshape(NX, -1)
         t = np.atleast_1d(t)
-        sys_ = self.tracker.system
+        sys_ = self.system
         if not np.all(np.isfinite(X)):
             k = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
             raise ValueError(f"simulation diverged (non-finite state) by t = {t[k]:.4g} s")
@@ -315,7 +342,7 @@ class Simulator:
         x = ca.SX.sym("x", NX)
         t = ca.SX.sym("t")
         yd, yd1, yd2 = ref.sym(t)
-        ode = self.tracker.closed_loop(x, yd, yd1, yd2, p)
+        ode = self.field(x, yd, yd1, yd2, p)
         grid = np.linspace(0, T, int(round(T / (self.dt * 10))) + 1)
         F = ca.integrator(
             "closed_loop_cvodes",
@@ -336,8 +363,11 @@ class Simulator:
         out = tr.output_fn.map(K)
         Y, Yd = (np.array(a).T for a in out(X.T))
         tau, lam, ok = (np.array(a).T for a in law(X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], p))
-        res = tr.system.residuals.map(K)(X.T)
-        names = tr.system.residuals.name_out()
+        plant = self.system
+        if self.plant is not None:  # the true forces, not those the law predicts
+            lam = np.array(plant.contact_forces.map(K)(X.T, tau.T)[0]).T
+        res = plant.residuals.map(K)(X.T)
+        names = plant.residuals.name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
         meta = {
             "output": tr.output.name,
@@ -350,6 +380,12 @@ class Simulator:
             "params": p.tolist(),
             "system": tr.system.name,
         }
+        if self.plant is not None:
+            meta.update(
+                plant=plant.name,
+                plant_object_mass=plant.obj_body.mass,
+                model_object_mass=tr.system.obj_body.mass,
+            )
         return SimResult(
             t=t,
             x=X,

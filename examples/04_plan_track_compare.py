@@ -40,10 +40,10 @@ import tempfile
 from pathlib import Path
 
 from casroll.control import OUTPUT_II, Gains, Tracker
-from casroll.simulate import atomic_write
+from casroll.simulate import Simulator, atomic_write
 from casroll.system import paper_system
 from ocp import Collocation, GraspPlanner, Plan, grasp_adaptation_problem
-from ocp.compare import ModelErrorLoop, compare, perturbed_state, plan_reference, plot_comparison
+from ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
 
 log = logging.getLogger("casroll.examples.04")
 
@@ -127,7 +127,7 @@ def main(argv=None) -> dict:
     tracker = Tracker(model, OUTPUT_II)
     params = Tracker.params(Gains(zeta=0.65, settling_time=0.5), fn_min=FN_MIN, mu=MU)
     x0 = perturbed_state(plant, plan)
-    sim = ModelErrorLoop(tracker, plant, dt=args.dt).run(x0, reference, plan.T, params)
+    sim = Simulator(tracker, dt=args.dt, plant=plant).run(x0, reference, plan.T, params)
     log.info("tracked %.1f s in %.2f s of wall time", sim.t[-1], sim.meta["wall_time_s"])
 
     # Step 7: compare, plot, summarise.

@@ -5,10 +5,10 @@
    on the object) with ``y'`` and ``y''`` from the collocation polynomials: ``y`` from the
    state polynomial, ``y' = [nu_obj, (S2 nu)_obj]`` and ``y''`` its derivative along
    ``(q', U', nu') = (S1 nu, S2 nu, a)`` with ``a`` the derivative of the ``nu`` polynomial.
-2. :class:`ModelErrorLoop`: the *true* system's ``xdot`` driven by the tracker's law built
-   on *another* (the tracker's) model -- e.g. an object mass 10 % off -- integrated by RK4
-   (1 kHz by default) in compiled ``mapaccum`` chunks. The contact forces reported are the
-   true ones, ``true_system.contact_forces(x, tau)``.
+2. Tracking under model error is ``casroll.simulate.Simulator(tracker, plant=true_system)``:
+   the *true* system's ``xdot`` driven by the tracker's law built on *another* (the
+   tracker's) model -- e.g. an object mass 10 % off -- by RK4 (1 kHz by default) in
+   compiled ``mapaccum`` chunks; the contact forces reported are the true ones.
 3. :func:`compare`: planned vs tracked contact loci ``U1 .. U4`` (distance on each body's
    surface [m], and chart coordinates), force margins along the way, as a
    :class:`Comparison` with a JSON-able summary; :func:`plot_comparison` draws the figures.
@@ -19,25 +19,20 @@ Arrays are indexed ``[k, ...]`` over the simulation time grid (like ``SimResult`
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
-from casroll.control import N_PARAMS, NY, Tracker
 from casroll.references import Sampled
 from casroll.simulate import SimResult
-from casroll.system import NX, TwoArmSystem
+from casroll.system import TwoArmSystem
 from ocp.model import PlanningModel
 from ocp.plan import Plan
 
 __all__ = [
     "LOCI",
     "Comparison",
-    "ModelErrorLoop",
     "compare",
     "perturbed_state",
     "plan_reference",
@@ -89,133 +84,6 @@ def perturbed_state(
 
 
 # ---------------------------------------------------------------------- closed loop
-@dataclass(frozen=True, eq=False)
-class ModelErrorLoop:
-    """The tracker's law (on its own model) closed around the true system.
-
-    Parameters
-    ----------
-    tracker : Tracker
-        Built on the controller's model (e.g. ``paper_system(object_mass=2.2)``).
-    true_system : TwoArmSystem
-        The plant that is simulated (same state layout).
-    dt : float
-        RK4 step [s].
-    chunk : int
-        Steps per compiled ``mapaccum`` call.
-    """
-
-    tracker: Tracker
-    true_system: TwoArmSystem
-    dt: float = 1e-3
-    chunk: int = 100
-
-    @cached_property
-    def field(self) -> ca.Function:
-        """``(x, yd, yd_dot, yd_ddot, params) -> (xdot, tau)``: true dynamics, model law."""
-        x = ca.SX.sym("x", NX)
-        r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
-        p = ca.SX.sym("params", N_PARAMS)
-        tau = self.tracker.law(x, *r, p)[0]
-        return ca.Function(
-            "model_error_field",
-            [x, *r, p],
-            [self.true_system.xdot(x, tau), tau],
-            ["x", "yd", "yd_dot", "yd_ddot", "params"],
-            ["xdot", "tau"],
-        )
-
-    @cached_property
-    def rollout(self) -> ca.Function:
-        """``(x0, R0, R1, R2 [30 x chunk], params) -> X [38 x chunk]``: ``chunk`` RK4 steps.
-
-        ``R0, R1, R2``: stacked references ``[y; y'; y'']`` at ``t``, ``t + dt/2``, ``t + dt``.
-        """
-        F = self.field
-        x = ca.SX.sym("x", NX)
-        r = [ca.SX.sym(f"r{i}", 3 * NY) for i in range(3)]
-        p = ca.SX.sym("params", N_PARAMS)
-        h = self.dt
-
-        def f(xx, rr):
-            return F(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)[0]
-
-        k1 = f(x, r[0])
-        k2 = f(x + h / 2 * k1, r[1])
-        k3 = f(x + h / 2 * k2, r[1])
-        k4 = f(x + h * k3, r[2])
-        step = ca.Function("model_error_rk4", [x, *r, p], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-        return step.mapaccum("model_error_rollout", self.chunk, [0], [0])
-
-    def run(self, x0, reference: Sampled, T: float, params, every: int = 10) -> SimResult:
-        """Simulate ``T`` s from ``x0`` (38,); keep every ``every``-th step.
-
-        Returns a :class:`SimResult` whose ``lam`` are the *true* contact forces and whose
-        ``cone_ok`` is the tracker's own flag (computed on its model).
-        """
-        tr, true = self.tracker, self.true_system
-        true.check_state(np.asarray(x0, float), tol=1e-7)
-        n = int(round(T / self.dt))
-        h = self.dt
-        ts, xs = [0.0], [np.asarray(x0, float)]
-        x = xs[0]
-        k = 0
-        tic = time.perf_counter()
-        while k < n:
-            t = (k + np.arange(self.chunk)) * h
-            R = [reference.sample(t + off) for off in (0.0, h / 2, h)]
-            Xc = np.array(self.rollout(x, *R, params))
-            m = min(self.chunk, n - k)
-            for j in range(m):
-                if (k + j + 1) % every == 0 or k + j + 1 == n:
-                    ts.append((k + j + 1) * h)
-                    xs.append(Xc[:, j])
-            x = Xc[:, m - 1]
-            k += m
-            if not np.all(np.isfinite(x)):
-                raise ValueError(f"closed loop diverged (non-finite state) by t = {k * h:.4g} s")
-        wall = time.perf_counter() - tic
-        t, X = np.array(ts), np.array(xs)
-        K = t.size
-        R = reference.sample(t)
-        args = (X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], params)
-        tau = np.array(self.field.map(K)(*args)[1]).T
-        ok = np.array(tr.law.map(K)(*args)[2]).ravel()
-        lam = np.array(true.contact_forces.map(K)(X.T, tau.T)[0]).T
-        Y, Yd = (np.array(a).T for a in tr.output_fn.map(K)(X.T))
-        res = true.residuals.map(K)(X.T)
-        residuals = {
-            nm: np.array(r).T for nm, r in zip(true.residuals.name_out(), res, strict=True)
-        }
-        meta = {
-            "output": tr.output.name,
-            "labels": list(tr.output.labels),
-            "method": "rk4 (true xdot, model law)",
-            "dt": self.dt,
-            "T": float(t[-1]),
-            "wall_time_s": wall,
-            "params": np.asarray(params).tolist(),
-            "true_system": true.name,
-            "true_object_mass": true.obj_body.mass,
-            "model_system": tr.system.name,
-            "model_object_mass": tr.system.obj_body.mass,
-        }
-        return SimResult(
-            t=t,
-            x=X,
-            y=Y,
-            ydot=Yd,
-            y_ref=R[:NY].T,
-            ydot_ref=R[NY : 2 * NY].T,
-            yddot_ref=R[2 * NY :].T,
-            tau=tau,
-            lam=lam,
-            cone_ok=ok,
-            residuals=residuals,
-            meta=meta,
-        )
-
-
 # ---------------------------------------------------------------------- comparison
 def _locus_points(surface, uv: np.ndarray) -> np.ndarray:
     """Surface points (K, 3) [m] in body coordinates of chart coordinates ``uv`` (K, 2)."""

@@ -407,7 +407,8 @@ def test_plan_track_compare_with_model_error(tmp_path):
     keep fn >= fn_min and stay inside the friction cone (mu = 0.5) all along.
     """
     from casroll.control import OUTPUT_II, Tracker
-    from ocp.compare import ModelErrorLoop, compare, perturbed_state, plan_reference
+    from casroll.simulate import Simulator
+    from ocp.compare import compare, perturbed_state, plan_reference
 
     model = paper_system(object_mass=2.2, name="model")
     true = paper_system(object_mass=2.0, name="true")
@@ -422,7 +423,7 @@ def test_plan_track_compare_with_model_error(tmp_path):
     # The reference reproduces the plan's output at the collocation points.
     y_plan = np.hstack([plan.Xc[:, 6:12], plan.Xc[:, [20, 21, 25, 26]]])
     assert_allclose(ref.sample(plan.t_colloc)[:10].T, y_plan, atol=1e-6)
-    sim = ModelErrorLoop(tracker, true, dt=1e-3).run(
+    sim = Simulator(tracker, dt=1e-3, plant=true).run(
         perturbed_state(true, plan), ref, plan.T, tracker.params(fn_min=1.0, mu=MU)
     )
     cmp = compare(plan, sim, true, mu=MU, fn_min=1.0)
