@@ -187,8 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         log.error("%s", err)
         return 2
-    except ValueError as err:
-        log.error("%s", err)
+    except (ValueError, RuntimeError) as err:  # includes ocp.PlanError (a failed solve)
+        log.error("%s: %s", type(err).__name__, err)
         return 1
     finally:
         # Leave logging as it was (main() may be called from Python, e.g. by tests).

@@ -62,7 +62,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "N": 40,
         "degree": 3,
         "scheme": "radau",  # radau | legendre
-        "T": 2.0,  # s
+        "T": 3.0,  # s (the object moves for grasp_adaptation.move_time, then holds)
         "mass_error": 0.1,  # relative error of the tracker's object mass
     },
     "codegen": {
@@ -186,6 +186,10 @@ def _validate(cfg: dict) -> None:
         raise ConfigError(f"plan.scheme must be 'radau' or 'legendre', got {p['scheme']!r}")
     if p["N"] < 2 or not 1 <= p["degree"] <= 9 or p["T"] <= 0:
         raise ConfigError("plan: need N >= 2, 1 <= degree <= 9, T > 0")
+    if p["T"] < cfg["grasp_adaptation"]["move_time"]:
+        raise ConfigError("plan.T must be at least grasp_adaptation.move_time")
+    if not -0.9 < p["mass_error"] < 10:
+        raise ConfigError("plan.mass_error is relative: need -0.9 < mass_error < 10")
     for task, keys in (("centering", ("offset1", "offset3")),):
         for k in keys:
             if len(cfg[task][k]) != 2:

@@ -106,3 +106,44 @@ def test_console_script_help_runs():
     assert proc.returncode == 0
     for cmd in ("demo", "simulate", "codegen", "plan", "compare", "bench"):
         assert cmd in proc.stdout
+
+
+@pytest.mark.slow
+def test_demo_runs_both_tasks_and_the_plan_comparison(tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "--no-animation", "--out", str(out), "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for task in ("centering", "grasp_adaptation"):
+        s = summary[task]
+        for name in s["files"]:
+            assert (out / name).stat().st_size > 1000
+        res = SimResult.load(out / s["data"])
+        fm = force_measures(res.lam, summary["config"]["control"]["mu"])
+        assert_allclose(s["min_normal_force"], fm["normal"].min(axis=0), rtol=1e-12)
+        assert s["max_final_error"] < 1e-8
+        assert s["cone_ok_min"] == 1.0
+        assert max(s["max_residuals"].values()) < 1e-9
+    cmp = summary["plan_track_compare"]
+    assert cmp["sim"]["fn_ok"] and cmp["sim"]["cone_ok"]
+    assert cmp["max_locus_error_mm"] < 8.0
+    for name in cmp["figures"]:
+        assert (out / name).is_file()
+    plan = json.loads((out / "plan_summary.json").read_text())
+    assert plan["status"] == "Solve_Succeeded"
+    assert not list(out.glob(".*"))
+
+
+def test_animation_writes_a_gif(tmp_path):
+    from PIL import Image
+
+    from casroll import paper_system
+    from casroll.animate import animate
+    from casroll.tasks import centering_task
+
+    system = paper_system()
+    x0 = centering_task(system).x0
+    x = np.stack([x0, x0])
+    path = animate(system, np.array([0.0, 1.0]), x, tmp_path / "a", frames=2)
+    with Image.open(path) as im:
+        assert im.format == "GIF"
+        assert im.n_frames == 2
