@@ -38,7 +38,7 @@ from casroll import Contact, Ellipsoid, Plane, Sphere, Torus
 
 log = logging.getLogger("casroll.examples.01")
 
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll_examples" / "01_surfaces_and_contact"
+DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "01_surfaces_and_contact"
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -41,7 +41,7 @@ from casroll.tasks import centering_task
 
 log = logging.getLogger("casroll.examples.02")
 
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll" / "02_centering"
+DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "02_centering"
 MU = 0.5  # real friction coefficient of the contacts (the law designs for 0.9 mu)
 
 

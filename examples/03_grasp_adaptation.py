@@ -41,7 +41,7 @@ from casroll.tasks import grasp_adaptation_task
 
 log = logging.getLogger("casroll.examples.03")
 
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll" / "03_grasp_adaptation"
+DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "03_grasp_adaptation"
 MU = 0.5  # real friction coefficient of the contacts (the law designs for 0.9 mu)
 
 

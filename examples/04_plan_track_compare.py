@@ -47,7 +47,7 @@ from ocp.compare import compare, perturbed_state, plan_reference, plot_compariso
 
 log = logging.getLogger("casroll.examples.04")
 
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll" / "04_plan_track_compare"
+DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "04_plan_track_compare"
 MU = 0.5  # friction coefficient of both contacts
 FN_MIN = 1.0  # least normal force [N]
 

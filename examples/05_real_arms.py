@@ -46,7 +46,7 @@ from casroll.tasks import centering_task
 
 log = logging.getLogger("casroll.examples.05")
 
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll" / "05_real_arms"
+DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "05_real_arms"
 MU = 0.5  # real friction coefficient of the contacts (the law designs for 0.9 mu)
 TABLE_TOP = 0.3  # [m]
 BASE_Y = 0.6  # the bases sit at y = +-0.6 m, the ball starts at (0, 0, 0.5) m
