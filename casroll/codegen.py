@@ -113,7 +113,7 @@ import numpy as np
 
 import casroll
 from casroll.control import N_PARAMS, NY, OUTPUT_I, Tracker, least_bad_squeeze
-from casroll.simulate import atomic_write
+from casroll.simulate import atomic_write, rk4_step_function
 from casroll.system import NX, paper_system
 
 __all__ = [
@@ -257,23 +257,10 @@ def controller_functions(
         tr, "closed_loop", [(L["qdot"], None), (L["Udot"], None), (L["n_a"], L["n_s"])]
     )
     cl = ca.Function(f"{m}_closed_loop", mx, [ca.vertcat(qd, Ud, nud)], _NAMES_IN, ["xdot"])
-    # One RK4 step: the formula of Simulator.rk4_step.
+    # One RK4 step: the formula of Simulator.rk4_step, calling the closed loop (MX).
+    step = rk4_step_function(cl, dt, f"{m}_rk4_step", sym=ca.MX)
     x = ca.MX.sym("x", NX)
-    r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
     p = ca.MX.sym("params", N_PARAMS)
-    h = float(dt)
-
-    def field_(xx, rr):
-        return cl(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
-
-    k1 = field_(x, r[0])
-    k2 = field_(x + h / 2 * k1, r[1])
-    k3 = field_(x + h / 2 * k2, r[1])
-    k4 = field_(x + h * k3, r[2])
-    xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    step = ca.Function(
-        f"{m}_rk4_step", [x, *r, p], [xn], ["x", "r0", "r1", "r2", "params"], ["x_next"]
-    )
     N = int(n_steps)
     acc = step.mapaccum(f"{m}_rk4_steps", N, [0], [0])
     R = [ca.MX.sym(f"R{i}", 3 * NY, N) for i in range(3)]

@@ -31,6 +31,7 @@ from casroll.simulate import SimResult, atomic_write
 
 __all__ = [
     "PAPER_UNITS",
+    "describe",
     "paper_figures",
     "plot_contact_coordinates",
     "plot_effector_loci",
@@ -210,6 +211,24 @@ def summarize(result: SimResult, mu: float = 0.5) -> dict:
         "max_residuals": result.max_residuals(),
         "meta": result.meta,
     }
+
+
+def describe(summary: dict) -> list[str]:
+    """Human-readable lines of a :func:`summarize` dict (step responses, forces, residuals)."""
+    lines = [
+        f"step of {name:<3} {s['start']:+.3f} -> {s['goal']:+.3f}: overshoot "
+        f"{100 * s['overshoot']:.2f} %, peak {s['peak_time']:.3f} s, 2 % settling "
+        f"{s['settling_time']:.3f} s"
+        for name, s in summary["steps"].items()
+    ]
+    fn, cm = summary["min_normal_force"], summary["min_cone_margin"]
+    lines += [
+        f"max |error| at t = {summary['final_time']:.1f} s: {summary['max_final_error']:.2e}",
+        f"min normal force {fn[0]:.2f} N / {fn[1]:.2f} N; min cone margin {cm[0]:.3f} N / "
+        f"{cm[1]:.3f} N; cone_ok {summary['cone_ok_min']:.0f}",
+        "max residuals: " + ", ".join(f"{k} {v:.1e}" for k, v in summary["max_residuals"].items()),
+    ]
+    return lines
 
 
 # ---------------------------------------------------------------------- figures

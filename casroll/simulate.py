@@ -32,7 +32,7 @@ from casroll.control import N_PARAMS, NY, Tracker
 from casroll.references import Quintic
 from casroll.system import NX, TwoArmSystem
 
-__all__ = ["SimResult", "Simulator", "atomic_write"]
+__all__ = ["SimResult", "Simulator", "atomic_write", "rk4_step_function"]
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +51,8 @@ def atomic_write(path: Path, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        with open(tmp, "rb+") as fh:  # on disk before it takes the final name
+            os.fsync(fh.fileno())
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
@@ -59,6 +61,29 @@ def atomic_write(path: Path, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca.Function:
+    """``(x, r0, r1, r2, params) -> x_next``: one classical RK4 step of a closed loop.
+
+    ``field`` is ``(x, yd, yd_dot, yd_ddot, params) -> xdot``; ``r0, r1, r2`` are the
+    stacked references ``[yd; yd'; yd'']`` (30) at ``t``, ``t + dt/2`` and ``t + dt``.
+    ``sym`` is ``casadi.SX`` (expanded) or ``casadi.MX`` (calls ``field``, for codegen).
+    """
+    x = sym.sym("x", NX)
+    r = [sym.sym(f"r{i}", 3 * NY) for i in range(3)]
+    p = sym.sym("params", N_PARAMS)
+    h = float(dt)
+
+    def f(xx, rr):
+        return field(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
+
+    k1 = f(x, r[0])
+    k2 = f(x + h / 2 * k1, r[1])
+    k3 = f(x + h / 2 * k2, r[1])
+    k4 = f(x + h * k3, r[2])
+    xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function(name, [x, *r, p], [xn], ["x", "r0", "r1", "r2", "params"], ["x_next"])
 
 
 @dataclass
@@ -191,22 +216,7 @@ class Simulator:
         ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (30) at ``t``,
         ``t + dt/2`` and ``t + dt``.
         """
-        F = self.field
-        x = ca.SX.sym("x", NX)
-        r = [ca.SX.sym(f"r{i}", 3 * NY) for i in range(3)]
-        p = ca.SX.sym("params", N_PARAMS)
-        h = self.dt
-
-        def field_(xx, rr):
-            return F(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
-
-        k1 = field_(x, r[0])
-        k2 = field_(x + h / 2 * k1, r[1])
-        k3 = field_(x + h / 2 * k2, r[1])
-        k4 = field_(x + h * k3, r[2])
-        xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        name = f"{self.tracker._name('rk4_step')}"
-        return ca.Function(name, [x, *r, p], [xn], ["x", "r0", "r1", "r2", "params"], ["x_next"])
+        return rk4_step_function(self.field, self.dt, self.tracker._name("rk4_step"))
 
     @cached_property
     def rollout(self) -> ca.Function:

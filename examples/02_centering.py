@@ -27,15 +27,15 @@ Units: metres, radians, seconds, newtons.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import tempfile
 from pathlib import Path
 
 from casroll.control import Gains, Tracker
-from casroll.plots import paper_figures, summarize
-from casroll.simulate import Simulator, atomic_write
+from casroll.jobs import write_json
+from casroll.plots import describe, paper_figures, summarize
+from casroll.simulate import Simulator
 from casroll.system import paper_system
 from casroll.tasks import centering_task
 
@@ -96,26 +96,8 @@ def main(argv=None) -> dict:
         "settling_time_envelope": 4.0 / (gains.zeta * gains.wn),
         "wn": gains.wn,
     }
-    for name, s in summary["steps"].items():
-        log.info(
-            "step of %-3s %+.3f -> %+.3f: overshoot %.2f %%, peak %.3f s, 2 %% settling %.3f s",
-            name,
-            s["start"],
-            s["goal"],
-            100 * s["overshoot"],
-            s["peak_time"],
-            s["settling_time"],
-        )
-    log.info("max |error| at t = %.1f s: %.2e", result.t[-1], summary["max_final_error"])
-    log.info(
-        "min normal force %.2f N / %.2f N; min cone margin %.3f N / %.3f N; cone_ok %d",
-        *summary["min_normal_force"],
-        *summary["min_cone_margin"],
-        summary["cone_ok_min"],
-    )
-    log.info(
-        "max residuals: %s", ", ".join(f"{k} {v:.1e}" for k, v in summary["max_residuals"].items())
-    )
+    for line in describe(summary):
+        log.info("%s", line)
 
     # The zero dynamics: the contact points on the ball are not controlled; they move
     # while the effector points are centred and come to rest elsewhere (nonholonomy).
@@ -141,8 +123,7 @@ def main(argv=None) -> dict:
         log.info("figure %-18s %s", name, path)
     npz = result.save(args.out / "centering.npz")
     summary_path = args.out / "centering_summary.json"
-    text = json.dumps(summary, indent=2, allow_nan=True)
-    atomic_write(summary_path, lambda tmp: Path(tmp).write_text(text))
+    write_json(summary_path, summary)
     log.info("run saved to %s, summary to %s", npz, summary_path)
     return summary
 

@@ -21,13 +21,12 @@ interpolated by the degree ``d - 1`` polynomial through the collocation points.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from casroll.simulate import atomic_write
 from ocp.collocation import Collocation
 
 __all__ = ["Plan"]
@@ -44,22 +43,6 @@ def _finite(obj):
     if isinstance(obj, float) and not np.isfinite(obj):
         return None
     return obj
-
-
-def _atomic_savez(path: Path, arrays: dict) -> None:
-    """Write ``arrays`` to ``path`` (.npz) through a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 @dataclass
@@ -151,7 +134,12 @@ class Plan:
         path = Path(path)
         arrays = {k: np.asarray(getattr(self, k)) for k in _ARRAYS}
         arrays["meta"] = np.array(json.dumps(_finite(self.meta), allow_nan=False))
-        _atomic_savez(path, arrays)
+
+        def write(tmp):
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+        atomic_write(path, write)
         return path
 
     @staticmethod
