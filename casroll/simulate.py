@@ -32,7 +32,7 @@ from casroll.control import N_PARAMS, NY, Tracker
 from casroll.references import Quintic
 from casroll.system import NX, TwoArmSystem
 
-__all__ = ["SimResult", "Simulator", "atomic_write", "rk4_step_function"]
+__all__ = ["SimResult", "Simulator", "atomic_write", "rk4_step_function", "save_npz"]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +61,17 @@ def atomic_write(path: Path, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def save_npz(path, arrays: dict[str, np.ndarray]) -> Path:
+    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically; returns the path."""
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+    atomic_write(Path(path), write)
+    return Path(path)
 
 
 def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca.Function:
@@ -144,13 +155,7 @@ class SimResult:
         }
         arrays.update({f"res_{k}": v for k, v in self.residuals.items()})
         arrays["meta"] = np.array(json.dumps(self.meta))
-
-        def write(tmp):
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-
-        atomic_write(path, write)
-        return path
+        return save_npz(path, arrays)
 
     @staticmethod
     def load(path) -> SimResult:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.simulate import atomic_write
+from casroll.simulate import save_npz
 from ocp.collocation import Collocation
 
 __all__ = ["Plan"]
@@ -134,13 +134,7 @@ class Plan:
         path = Path(path)
         arrays = {k: np.asarray(getattr(self, k)) for k in _ARRAYS}
         arrays["meta"] = np.array(json.dumps(_finite(self.meta), allow_nan=False))
-
-        def write(tmp):
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-
-        atomic_write(path, write)
-        return path
+        return save_npz(path, arrays)
 
     @staticmethod
     def load(path) -> Plan:
