@@ -39,6 +39,8 @@ log = logging.getLogger(__name__)
 #: A contact whose chart regularity measure falls below this stops the simulation.
 CHART_MIN = 1e-3
 PITCH_MIN = 1e-3
+#: |sin| of a joint arm's elbow or wrist angle below this stops the simulation.
+ARM_MIN = 2e-2
 #: A normal residual (sum of the two unit normals) above this means a chart flipped.
 NORMAL_MAX = 1e-3
 
@@ -254,7 +256,7 @@ class Simulator:
         T : float, duration [s].
         params : (22,) law parameters (default ``Tracker.params()``).
         method : ``"rk4"`` or ``"cvodes"``.
-        every : keep every ``every``-th step in the result (RK4).
+        every : keep every ``every``-th step (RK4) or output every ``every * dt`` (CVODES).
         check : raise ``ValueError`` when a contact nears a chart singularity, an Euler
             angle nears gimbal lock or the decoupling matrix becomes singular.
         """
@@ -270,7 +272,7 @@ class Simulator:
         if method == "rk4":
             t, X = self._run_rk4(x0, reference, T, p, every, check)
         elif method == "cvodes":
-            t, X = self._run_cvodes(x0, reference, T, p)
+            t, X = self._run_cvodes(x0, reference, T, p, every)
         else:
             raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
         wall = time.perf_counter() - tic
@@ -287,10 +289,28 @@ class Simulator:
         """
         X = np.asarray(X, float).reshape(NX, -1)
         t = np.atleast_1d(t)
+        finite = np.all(np.isfinite(X), axis=0)
+        n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
+        if n_ok:  # name the singularity the motion ran into, if there is one
+            self._check_finite(X[:, :n_ok], t[:n_ok])
+        if n_ok < X.shape[1]:
+            hint = ""
+            if n_ok:  # what the last finite state was close to
+                hint = "".join(self._arm_hints(X[:, n_ok - 1]))
+            raise ValueError(f"simulation diverged (non-finite state) by t = {t[n_ok]:.4g} s{hint}")
+
+    def _arm_hints(self, x):
+        for arm, o, label in ((self.system.arm1, 0, "arm 1"), (self.system.arm2, 12, "arm 2")):
+            measures = getattr(arm, "singularity_measures", None)
+            if measures is not None:
+                reach, sin3, sin5, _ = (float(m) for m in measures(x[o : o + 3], x[o + 3 : o + 6]))
+                yield (
+                    f"; just before, {label} had reach margin {reach:.3g} m, |sin theta3| "
+                    f"{sin3:.3g} (elbow), |sin theta5| {sin5:.3g} (wrist)"
+                )
+
+    def _check_finite(self, X, t) -> None:
         sys_ = self.system
-        if not np.all(np.isfinite(X)):
-            k = int(np.argmax(~np.all(np.isfinite(X), axis=0)))
-            raise ValueError(f"simulation diverged (non-finite state) by t = {t[k]:.4g} s")
         K = X.shape[1]
         sm = sys_.singularity_measures.map(K)(X)
         chart, pitch = np.array(sm[0]), np.array(sm[1])
@@ -318,6 +338,21 @@ class Simulator:
                 f"chart (e.g. over a sphere pole, where the chart's normal flips). Keep the "
                 f"reference away from it or use another chart."
             )
+        for arm, o, label in ((sys_.arm1, 0, "arm 1"), (sys_.arm2, 12, "arm 2")):
+            measures = getattr(arm, "singularity_measures", None)  # e.g. a JointArm
+            if measures is None:
+                continue
+            reach, sin3, sin5, _ = (
+                np.ravel(np.array(m)) for m in measures.map(K)(X[o : o + 3], X[o + 3 : o + 6])
+            )
+            for values, what in (
+                (reach, "is out of reach"),
+                (sin3, "reached its elbow singularity"),
+                (sin5, "reached its wrist singularity"),
+            ):
+                bad = np.nonzero(values < (0.0 if values is reach else ARM_MIN))[0]
+                if bad.size:
+                    raise ValueError(f"{label} {what} at t = {t[bad[0]]:.4g} s")
         for b, label in enumerate(("effector 1", "object", "effector 2")):
             bad = np.nonzero(pitch[b] < PITCH_MIN)[0]
             if bad.size:
@@ -351,14 +386,14 @@ class Simulator:
             k += m
         return np.array(ts), np.array(xs)
 
-    def _run_cvodes(self, x0, ref, T, p):
+    def _run_cvodes(self, x0, ref, T, p, every):
         if not isinstance(ref, Quintic):
             raise ValueError("the cvodes path needs a Quintic reference; use method='rk4'")
         x = ca.SX.sym("x", NX)
         t = ca.SX.sym("t")
         yd, yd1, yd2 = ref.sym(t)
         ode = self.field(x, yd, yd1, yd2, p)
-        grid = np.linspace(0, T, int(round(T / (self.dt * 10))) + 1)
+        grid = np.linspace(0, T, int(round(T / (self.dt * every))) + 1)
         F = ca.integrator(
             "closed_loop_cvodes",
             "cvodes",

@@ -486,3 +486,14 @@ def test_passive_two_arm_system_with_gravity_conserves_energy():
     assert E[:, 0].max() > 10.0
     assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * np.abs(E).max())
     assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * E[:, 0].max())
+
+
+def test_simulator_stops_at_an_arm_singularity(two_arm):
+    """Lifting the ball 0.9 m stretches both arms (reach 0.8 m): the run stops with a
+    message naming the arms' state (here the joint rates blow up just before the elbow
+    straightens, so the message is the divergence with the arms' reach margins)."""
+    system = two_arm[0]
+    task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
+    sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
+    with pytest.raises(ValueError, match=r"arm 2 had reach margin 0\.00\d* m"):
+        sim.run(task.x0, task.reference, task.T)
