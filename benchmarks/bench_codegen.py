@@ -102,7 +102,10 @@ def main() -> None:
     c_results = {}
     for label, flags in (
         ("default flags", codegen.DEFAULT_FLAGS["control"]),
-        ("-march=native (FMA)", codegen.DEFAULT_FLAGS["control"] + " -march=native"),
+        (
+            "-march=native with FMA",
+            codegen.DEFAULT_FLAGS["control"].replace("-ffp-contract=off", ""),
+        ),
     ):
         build = work / ("c_" + re.sub(r"\W+", "_", label))
         subprocess.run(

@@ -71,18 +71,27 @@ flags                                               compile  law [ns/call]   rol
 ``-O2``                                             2.5 s    1280-1570       26-31 ms
 ``-O3``                                             2.3 s    1315-1330       28 ms
 ``-O1 -fno-semantic-interposition``                 1.5 s    1395-1410       29 ms
-``-O2 -fno-semantic-interposition`` (**default**)   2.4 s    1315-1395       27-28 ms
+``-O2 -fno-semantic-interposition``                 2.4 s    1315-1395       27-28 ms
 ``-O3 -fno-semantic-interposition``                 2.5 s    1200-1335       26-29 ms
 ``-O2 -fno-semantic-interposition -march=native``   1.9 s    720-730         18 ms
 ==================================================  =======  ==============  ===========
+
+A later session (same machine kind, noisier: the default above then took 1790-1990 ns)
+measured ``-O2 -fno-semantic-interposition -march=native -ffp-contract=off`` at
+1270-1380 ns, ``-O3`` with the same at 1270-1360 ns and ``-O1`` at 1960-2250 ns:
+``-march=native -ffp-contract=off`` (**the default for the control file now**) lets gcc
+use the host's vector instructions without contracting ``a*b + c`` into FMAs, so the
+compiled law still equals the SX virtual machine to round-off (the tests hold it to
+1e-12) and is ~30 % faster. The library is built on the machine that runs it; for a
+portable build pass ``flags=`` without ``-march=native``.
 
 The optimisation level hardly matters for this straight-line code; the formulation did:
 the reference formulation's law (39k instructions) takes 12.6-13.1 us per call at the
 default flags, after 15 s of compiling. ``-fno-semantic-interposition`` lets gcc inline
 CasADi's small global helpers (``casadi_sq``...) despite ``-fPIC``, which was worth 5-15 %
 on an earlier, larger version of the law. ``-march=native`` contracts ``a*b + c`` into
-FMAs: 45 % faster but no longer bitwise equal to the SX virtual machine and not portable,
-so it is opt-in (``flags=``). ``f``, ``g`` and ``contact_forces`` (29k instructions, not
+FMAs: 45 % faster but no longer bitwise equal to the SX virtual machine, so plain
+``-march=native`` is opt-in (``flags=``). ``f``, ``g`` and ``contact_forces`` (29k instructions, not
 on the control path) compile at ``-O1``: 1.7 s per file vs 2.2-2.5 s at ``-O2`` and 0.5 s
 at ``-O0``; the three files compile in parallel (cold build of everything: 7-8 s, of
 which 0.5 s generation).
@@ -139,7 +148,7 @@ log = logging.getLogger("casroll.codegen")
 
 #: Compile flags per source group (``-fPIC`` is always added); see the module docstring.
 DEFAULT_FLAGS: dict[str, str] = {
-    "control": "-O2 -fno-semantic-interposition",
+    "control": "-O2 -fno-semantic-interposition -march=native -ffp-contract=off",
     "dynamics": "-O1",
     "forces": "-O1",
 }

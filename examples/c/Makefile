@@ -11,7 +11,7 @@
 HERE := $(dir $(abspath $(lastword $(MAKEFILE_LIST))))
 GEN ?= $(abspath $(HERE)../../generated/paper_outI)
 BUILD ?= $(HERE)build
-CFLAGS ?= -O2 -fno-semantic-interposition
+CFLAGS ?= -O2 -fno-semantic-interposition -march=native -ffp-contract=off
 LDLIBS = -lm
 INPUT ?= $(HERE)centering.txt
 
