@@ -1,0 +1,7 @@
+"""``python3 -m casroll ...`` is the ``casroll`` console script."""
+
+import sys
+
+from casroll.cli import main
+
+sys.exit(main())
