@@ -82,7 +82,7 @@ def animate(
 
     X2s = x[:, 6:9]
     centre = X2s.mean(axis=0)
-    span = 0.25 + 0.5 * np.ptp(X2s, axis=0).max()
+    span = 0.17 + 0.5 * np.ptp(X2s, axis=0).max()
     fig = plt.figure(figsize=(6, 5.5))
     ax = fig.add_subplot(projection="3d")
     ax.set_box_aspect((1, 1, 1))
