@@ -209,6 +209,7 @@ def summarize(result: SimResult, mu: float = 0.5) -> dict:
         "min_cone_margin": [float(v) for v in fm["cone_margin"].min(axis=0)],
         "cone_ok_min": float(np.min(result.cone_ok)),
         "max_residuals": result.max_residuals(),
+        "max_cond_decoupling": result.meta.get("max_cond_decoupling"),
         "meta": result.meta,
     }
 

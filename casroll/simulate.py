@@ -419,7 +419,11 @@ class Simulator:
         res = plant.residuals.map(K)(X.T)
         names = plant.residuals.name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
+        D = np.array(tr.lie.map(K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
+        sv = np.linalg.svd(D, compute_uv=False)
+        cond = sv[:, 0] / sv[:, -1]
         meta = {
+            "max_cond_decoupling": float(cond.max()),
             "output": tr.output.name,
             "labels": list(tr.output.labels),
             "method": method,

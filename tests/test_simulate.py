@@ -302,3 +302,11 @@ def test_atomic_write_gives_the_usual_permissions(tmp_path):
     target = tmp_path / "f.txt"
     atomic_write(target, lambda tmp: Path(tmp).write_text("x"))
     assert target.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_result_reports_the_decoupling_condition_number(run):
+    """meta['max_cond_decoupling'] is the largest cond(Lg Lf h) over the recorded states."""
+    _task, sim, res = run
+    want = max(sim.tracker.condition_number(x) for x in res.x)
+    assert_allclose(res.meta["max_cond_decoupling"], want, rtol=1e-9)
+    assert res.meta["max_cond_decoupling"] < 1e4
