@@ -68,7 +68,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import RigidEffector
-from casroll.rigid import RigidBody, W_rpy, rot_rpy, skew
+from casroll.rigid import skew
 from casroll.system import NLAM, NTAU, TwoArmSystem, _pose
 
 __all__ = [
@@ -365,7 +365,7 @@ class Tracker:
             Xdd, Pdd = _pose(qdd, b)
             if arm is None or isinstance(arm, RigidEffector):
                 body = sys_.obj_body if arm is None else arm.body
-                parts.append(_newton_euler(body, P, Pd, Xdd, Pdd, sys_.gravity))
+                parts.append(body.newton_euler(P, Pd, Xdd, Pdd, sys_.gravity))
                 Einv.append(None)
             else:  # the system's own terms (shared with its M, V, G, E)
                 d, k = sys_._dyn, 6 * (b - 1)
@@ -594,27 +594,3 @@ def least_bad_squeeze() -> ca.Function:
         ["lam_a", "e_s", "s_lo", "scale", "mu"],
         ["s"],
     )
-
-
-def _newton_euler(body: RigidBody, P, Pd, Xdd, Pdd, gravity) -> ca.SX:
-    """Generalised force (6) ``M q'' + V + G`` of a rigid body, by Newton-Euler.
-
-    ``q = [X, Phi]`` (frame origin, roll-pitch-yaw); equal to
-    :meth:`RigidBody.lagrange_terms` contracted with ``q''`` but ~3x cheaper: the force on
-    the origin ``F = m (a_com - g)`` and ``W^T`` times the moment about the origin. The
-    arguments may be any SX expressions (derived on fresh symbols, then inlined).
-    """
-    return _newton_euler_fn(body, tuple(float(g) for g in gravity))(P, Pd, Xdd, Pdd)
-
-
-def _newton_euler_fn(body: RigidBody, gravity: tuple) -> ca.Function:
-    P, Pd, Xdd, Pdd = (ca.SX.sym(n, 3) for n in ("Phi", "Phid", "Xdd", "Phidd"))
-    R, W = rot_rpy(P), W_rpy(P)
-    w = W @ Pd
-    wd = W @ Pdd + ca.jtimes(w, P, Pd)
-    wb, wdb = R.T @ w, R.T @ wd  # body axes
-    c, Ib = ca.DM(body.com), ca.DM(body.inertia)
-    acb = R.T @ (Xdd - ca.DM(gravity)) + ca.cross(wdb, c) + ca.cross(wb, ca.cross(wb, c))
-    Fb = body.mass * acb
-    tb = Ib @ wdb + ca.cross(wb, Ib @ wb) + ca.cross(c, Fb)
-    return ca.Function("newton_euler", [P, Pd, Xdd, Pdd], [ca.vertcat(R @ Fb, W.T @ (R @ tb))])

@@ -181,3 +181,32 @@ class RigidBody:
             ["X", "Phi", "Xd", "Phid"],
             ["M", "V", "G"],
         )
+
+    def newton_euler(self, Phi, Phid, Xdd, Phidd, gravity):
+        """Generalised force (6) ``M q'' + V + G`` of the body, by Newton-Euler.
+
+        ``q = [X, Phi]`` (frame origin, roll-pitch-yaw); equal to :meth:`lagrange_terms`
+        contracted with ``q''`` but ~3x cheaper: the force on the origin
+        ``F = m (a_com - g)`` and ``W^T`` times the moment about the origin. The
+        arguments may be any SX expressions (derived on fresh symbols, then inlined).
+        """
+        return self.newton_euler_function(tuple(float(g) for g in gravity))(Phi, Phid, Xdd, Phidd)
+
+    def newton_euler_function(self, gravity: tuple) -> ca.Function:
+        """``(Phi, Phid, Xdd, Phidd) -> Q``: the Function behind :meth:`newton_euler`."""
+        P, Pd, Xdd, Pdd = (ca.SX.sym(n, 3) for n in ("Phi", "Phid", "Xdd", "Phidd"))
+        R, W = rot_rpy(P), W_rpy(P)
+        w = W @ Pd
+        wd = W @ Pdd + ca.jtimes(w, P, Pd)
+        wb, wdb = R.T @ w, R.T @ wd  # body axes
+        c, Ib = ca.DM(self.com), ca.DM(self.inertia)
+        acb = R.T @ (Xdd - ca.DM(gravity)) + ca.cross(wdb, c) + ca.cross(wb, ca.cross(wb, c))
+        Fb = self.mass * acb
+        tb = Ib @ wdb + ca.cross(wb, Ib @ wb) + ca.cross(c, Fb)
+        return ca.Function(
+            "rigid_body_newton_euler",
+            [P, Pd, Xdd, Pdd],
+            [ca.vertcat(R @ Fb, W.T @ (R @ tb))],
+            ["Phi", "Phid", "Xdd", "Phidd"],
+            ["Q"],
+        )
