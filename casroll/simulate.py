@@ -5,8 +5,8 @@ Two integrators:
 * ``"rk4"``: fixed-step classical Runge-Kutta of the closed-loop vector field (the law is
   re-evaluated at every stage with the reference at the stage time, so the error dynamics
   are those of the continuous loop up to O(h^4)). The steps run in chunks of a CasADi
-  ``mapaccum`` rollout (no Python loop per step); between chunks the state is checked
-  for chart and Euler-angle singularities.
+  ``mapaccum`` rollout (no Python loop per step); after each chunk every state it
+  produced is checked for chart, Euler-angle and arm singularities and flipped normals.
 * ``"cvodes"``: CasADi's adaptive BDF integrator on the same vector field with the
   reference as an expression of time (Quintic references only).
 
@@ -177,7 +177,8 @@ class Simulator:
     dt : float
         RK4 step [s] (also the output grid of the CVODES path).
     chunk : int
-        RK4 steps per compiled rollout call; singularities are checked between chunks.
+        RK4 steps per compiled rollout call; after each call every state it produced is
+        checked for singularities.
     plant : TwoArmSystem, optional
         The system that is simulated, when it differs from the tracker's model (model
         error: e.g. the controller believes a 2.2 kg object, the plant has 2.0 kg). The

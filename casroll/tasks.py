@@ -18,9 +18,14 @@ from casroll.control import OUTPUT_I, OUTPUT_II, Output
 from casroll.references import Quintic
 from casroll.system import TwoArmSystem
 
-__all__ = ["Task", "centering_task", "grasp_adaptation_task"]
+__all__ = ["EQUATOR_U", "START_X2", "Task", "centering_task", "grasp_adaptation_task"]
 
 HALF_PI = 0.5 * math.pi
+#: Start position of the object in both tasks (and the planning problems) [m].
+START_X2 = (0.0, 0.0, 0.5)
+#: Contact coordinates ``U`` (10) with both contacts on the ball's equator -- contact 1 on
+#: the object's +y side, contact 2 on its -y side -- at the effectors' chart origins.
+EQUATOR_U = (0.0, 0.0, HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI)
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,12 +54,12 @@ def centering_task(
     driven to them (a step reference: the designed second-order response) while the object
     rises ``lift`` [m] along a vertical line (a quintic over ``move_time`` s).
     """
-    X2 = np.array([0.0, 0.0, 0.5])
+    X2 = np.array(START_X2)
     x0 = system.consistent_state(
         X2,
         np.zeros(3),
-        [offset1[0], offset1[1], HALF_PI, HALF_PI, HALF_PI],
-        [offset3[0], offset3[1], HALF_PI, -HALF_PI, -HALF_PI],
+        [*offset1, *EQUATOR_U[2:5]],
+        [*offset3, *EQUATOR_U[7:10]],
     )
     y0 = np.concatenate([X2, np.zeros(3), offset1, offset3])
     y1 = np.concatenate([X2 + [0, 0, lift], np.zeros(3), np.zeros(4)])
@@ -84,14 +89,14 @@ def grasp_adaptation_task(
     sides (a step reference), where the effectors support the ball from below, while the
     object moves ``shift`` [m] along a horizontal line (quintic over ``move_time`` s).
     """
-    X2 = np.array([0.0, 0.0, 0.5])
+    X2 = np.array(START_X2)
     x0 = system.consistent_state(
         X2,
         np.zeros(3),
-        [0.0, 0.0, HALF_PI, HALF_PI, HALF_PI],
-        [0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI],
+        EQUATOR_U[:5],
+        EQUATOR_U[5:],
     )
-    y0 = np.concatenate([X2, np.zeros(3), [HALF_PI, HALF_PI, HALF_PI, -HALF_PI]])
+    y0 = np.concatenate([X2, np.zeros(3), EQUATOR_U[2:4], EQUATOR_U[7:9]])
     y1 = np.concatenate(
         [X2 + [shift, 0, 0], np.zeros(3), [HALF_PI + lower, HALF_PI, HALF_PI + lower, -HALF_PI]]
     )

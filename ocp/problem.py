@@ -35,6 +35,7 @@ import numpy as np
 
 from casroll.references import Quintic
 from casroll.system import NNU, TwoArmSystem
+from casroll.tasks import EQUATOR_U, START_X2
 
 __all__ = [
     "DEFAULT_TAU_MAX",
@@ -189,9 +190,9 @@ class GraspPlanProblem:
     system: TwoArmSystem
     T: float
     N: int = 40
-    X2_0: tuple = (0.0, 0.0, 0.5)
+    X2_0: tuple = START_X2
     Phi2_0: tuple = (0.0, 0.0, 0.0)
-    U0: tuple = (0.0, 0.0, HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI)
+    U0: tuple = EQUATOR_U
     object_path: Callable[[float], np.ndarray] | None = None
     goal_pose: tuple | None = None
     goal_contacts: tuple | None = None
@@ -308,11 +309,6 @@ class GraspPlanProblem:
 
 
 # ---------------------------------------------------------------------- factories
-def _equator_U() -> tuple:
-    """Both contacts on the ball's equator, on the object's +y and -y sides (casroll.tasks)."""
-    return (0.0, 0.0, HALF_PI, HALF_PI, HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, -HALF_PI)
-
-
 def effector_bounds(half_width: float) -> tuple[tuple, tuple]:
     """``U_lower, U_upper`` keeping the contacts on flat effectors ``2 half_width`` wide.
 
@@ -342,7 +338,7 @@ def grasp_adaptation_problem(
     ``effector_half_width`` [m] keeps the contact points on the effector plates (the
     paper set-up's plates are 0.2 m wide); ``None`` lets them roll anywhere on the planes.
     """
-    X2 = np.array([0.0, 0.0, 0.5])
+    X2 = np.array(START_X2)
     start = np.concatenate([X2, np.zeros(3)])
     path = PosePath(start, start + np.array([shift, 0, 0, 0, 0, 0]), 0.0, move_time)
     if effector_half_width is not None and "U_lower" not in kw and "U_upper" not in kw:
@@ -352,7 +348,7 @@ def grasp_adaptation_problem(
         T=T,
         N=N,
         X2_0=tuple(X2),
-        U0=_equator_U(),
+        U0=EQUATOR_U,
         object_path=path,
         mu=mu,
         fn_min=fn_min,
@@ -375,7 +371,7 @@ def static_hold_problem(
     ``alpha_max`` [rad], if given, bounds how far below the equator the object contact
     points may go (``u2, u4 <= pi/2 + alpha_max`` on the sphere chart).
     """
-    X2 = (0.0, 0.0, 0.5)
+    X2 = START_X2
     pose = np.concatenate([X2, np.zeros(3)])
     upper = None
     if alpha_max is not None:
@@ -386,7 +382,7 @@ def static_hold_problem(
         T=T,
         N=N,
         X2_0=X2,
-        U0=_equator_U(),
+        U0=EQUATOR_U,
         object_path=_ConstantPose(tuple(pose)),
         mu=mu,
         fn_min=fn_min,
