@@ -13,6 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from casroll.defaults import DEFAULTS
 from casroll.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
 from casroll.rigid import RigidBody
 from casroll.system import TwoArmSystem, paper_system
@@ -23,52 +24,6 @@ __all__ = ["DEFAULTS", "ConfigError", "build_system", "load_config", "surface_fr
 class ConfigError(ValueError):
     """A configuration file or override is invalid."""
 
-
-DEFAULTS: dict[str, dict[str, Any]] = {
-    "model": {
-        "object": "sphere",  # sphere | ellipsoid | cylinder | torus
-        "object_size": [0.1],  # sphere [r]; ellipsoid [a, b, c]; cylinder [r]; torus [R, r]
-        "object_mass": 2.0,  # kg
-        "effector": "plane",  # plane | sphere | cylinder | torus
-        "effector_size": [],  # as object_size; empty for the plane
-        "effector_mass": 1.0,  # kg
-        "gravity": [0.0, 0.0, -9.81],  # m/s^2
-    },
-    "control": {
-        "zeta": 0.65,
-        "settling_time": 0.5,  # s (2 %)
-        "fn_min": 1.0,  # N
-        "mu": 0.5,
-        "cone_margin": 0.9,  # the law keeps |Ft| <= cone_margin * mu * fn
-    },
-    "simulate": {
-        "dt": 1e-3,  # s (RK4 step)
-        "T": 3.0,  # s
-        "method": "rk4",  # rk4 | cvodes
-        "every": 10,  # keep every n-th step
-    },
-    "centering": {
-        "offset1": [0.04, -0.03],  # m, initial contact on effector 1
-        "offset3": [-0.03, 0.04],  # m, initial contact on effector 2
-        "lift": 0.1,  # m
-        "move_time": 2.0,  # s
-    },
-    "grasp_adaptation": {
-        "lower": 0.5,  # rad the contacts roll down the ball
-        "shift": 0.2,  # m sideways
-        "move_time": 2.0,  # s
-    },
-    "plan": {
-        "N": 40,
-        "degree": 3,
-        "scheme": "radau",  # radau | legendre
-        "T": 3.0,  # s (the object moves for grasp_adaptation.move_time, then holds)
-        "mass_error": 0.1,  # relative error of the tracker's object mass
-    },
-    "codegen": {
-        "flags": "-O1",
-    },
-}
 
 _SURFACES = {
     "plane": (Plane, 0),

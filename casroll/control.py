@@ -68,6 +68,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import RigidEffector
+from casroll.defaults import DEFAULTS
 from casroll.rigid import skew
 from casroll.system import NLAM, NTAU, TwoArmSystem, _pose
 
@@ -85,6 +86,15 @@ log = logging.getLogger(__name__)
 NY = 10
 #: Layout of the law's parameter vector: ``[Kp (10), Kd (10), fn_min, mu]``.
 N_PARAMS = 22
+
+
+def _finite(v) -> bool:
+    """``v`` is a real number (not a bool) and finite."""
+    return (
+        isinstance(v, (int, float, np.floating, np.integer))
+        and not isinstance(v, bool)
+        and (math.isfinite(v))
+    )
 
 
 @dataclass(frozen=True)
@@ -125,14 +135,14 @@ OUTPUT_II = Output(
 class Gains:
     """Outer-loop gains ``Kp``, ``Kd`` (10 each) from damping and 2 % settling time."""
 
-    zeta: float = 0.65
-    settling_time: float = 0.5
+    zeta: float = DEFAULTS["control"]["zeta"]
+    settling_time: float = DEFAULTS["control"]["settling_time"]
 
     def __post_init__(self) -> None:
-        if not (self.zeta > 0 and self.settling_time > 0):
+        if not all(_finite(v) and v > 0 for v in (self.zeta, self.settling_time)):
             raise ValueError(
-                f"Gains: damping and settling time must be positive, got zeta={self.zeta}, "
-                f"settling_time={self.settling_time}"
+                f"Gains: damping and settling time must be positive finite numbers, got "
+                f"zeta={self.zeta!r}, settling_time={self.settling_time!r}"
             )
 
     @property
@@ -515,19 +525,31 @@ class Tracker:
     # ------------------------------------------------------------------ helpers
     @staticmethod
     def params(
-        gains: Gains | None = None, fn_min: float = 1.0, mu: float = 0.5, cone_margin: float = 0.9
+        gains: Gains | None = None,
+        fn_min: float = DEFAULTS["control"]["fn_min"],
+        mu: float = DEFAULTS["control"]["mu"],
+        cone_margin: float = DEFAULTS["control"]["cone_margin"],
     ) -> np.ndarray:
         """The law's parameter vector ``[Kp (10), Kd (10), fn_min [N], mu_design]``.
 
         ``mu_design = cone_margin * mu``: the law keeps ``|Ft| <= mu_design fn``, a margin
         inside the real cone (``cone_margin = 1`` puts the squeeze exactly on it).
+        ``ValueError`` (naming the parameter and its range) unless ``fn_min`` is finite and
+        ``>= 0``, ``mu`` finite and ``> 0`` and ``0 < cone_margin <= 1``.
         """
-        gains = gains or Gains()
-        if fn_min < 0 or mu <= 0 or not 0 < cone_margin <= 1:
-            raise ValueError(
-                f"need fn_min >= 0, mu > 0 and 0 < cone_margin <= 1, got fn_min={fn_min}, "
-                f"mu={mu}, cone_margin={cone_margin}"
-            )
+        gains = Gains() if gains is None else gains
+        if not isinstance(gains, Gains):
+            raise ValueError(f"gains must be a Gains, got {type(gains).__name__}")
+        for name, v, ok, rng in (
+            ("fn_min", fn_min, lambda v: v >= 0, "a finite number >= 0 [N]"),
+            ("mu", mu, lambda v: v > 0, "a finite number > 0"),
+            ("cone_margin", cone_margin, lambda v: 0 < v <= 1, "a number in (0, 1]"),
+        ):
+            if not (_finite(v) and ok(v)):
+                raise ValueError(
+                    f"Tracker.params: {name} must be {rng}, got {v!r} (need fn_min >= 0, "
+                    f"mu > 0 and 0 < cone_margin <= 1, all finite)"
+                )
         return np.concatenate([gains.kp, gains.kd, [fn_min, mu * cone_margin]])
 
     def condition_number(self, x) -> float:

@@ -5,10 +5,17 @@ Two integrators:
 * ``"rk4"``: fixed-step classical Runge-Kutta of the closed-loop vector field (the law is
   re-evaluated at every stage with the reference at the stage time, so the error dynamics
   are those of the continuous loop up to O(h^4)). The steps run in chunks of a CasADi
-  ``mapaccum`` rollout (no Python loop per step); after each chunk every state it
-  produced is checked for chart, Euler-angle and arm singularities and flipped normals.
+  ``mapaccum`` rollout (no Python loop per step).
 * ``"cvodes"``: CasADi's adaptive BDF integrator on the same vector field with the
   reference as an expression of time (Quintic references only).
+
+Both keep every ``every``-th step and the last one. Around the run,
+:mod:`casroll.checks` validates the input (arguments, law parameters, the initial state,
+the time step against the gains) and checks *every* state the integrator produced --
+each chunk of the rollout, whichever Function made it, and the CVODES states -- for the
+contact residuals (gap, normal, psi, slip, spin against ``Simulator.tolerances``), chart,
+Euler-angle and arm singularities and the squeeze; a failure raises
+:class:`~casroll.checks.SimulationError` naming the time, the value and the likely cause.
 
 The result (:class:`SimResult`) holds ``t, x, y, y_ref, tau, lambda`` and the constraint
 residuals on the output grid and is saved atomically to ``.npz``.
@@ -18,6 +25,8 @@ from __future__ import annotations
 
 import json
 import logging
+import math
+import numbers
 import os
 import tempfile
 import time
@@ -28,21 +37,31 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.checks import (
+    RunChecks,
+    SimulationError,
+    Tolerances,
+    check_initial_error,
+    check_params,
+    check_run_args,
+    rk4_gain_check,
+)
 from casroll.control import N_PARAMS, NY, Tracker
-from casroll.references import Quintic
+from casroll.defaults import DEFAULTS
+from casroll.references import Quintic, Sampled
 from casroll.system import NX, TwoArmSystem
 
-__all__ = ["SimResult", "Simulator", "atomic_write", "rk4_step_function", "save_npz"]
+__all__ = [
+    "SimResult",
+    "SimulationError",
+    "Simulator",
+    "Tolerances",
+    "atomic_write",
+    "rk4_step_function",
+    "save_npz",
+]
 
 log = logging.getLogger(__name__)
-
-#: A contact whose chart regularity measure falls below this stops the simulation.
-CHART_MIN = 1e-3
-PITCH_MIN = 1e-3
-#: |sin| of a joint arm's elbow or wrist angle below this stops the simulation.
-ARM_MIN = 2e-2
-#: A normal residual (sum of the two unit normals) above this means a chart flipped.
-NORMAL_MAX = 1e-3
 
 
 def atomic_write(path: Path, write) -> None:
@@ -74,6 +93,24 @@ def save_npz(path, arrays: dict[str, np.ndarray]) -> Path:
 
     atomic_write(Path(path), write)
     return Path(path)
+
+
+def _check_reference(ref) -> None:
+    """A Quintic or Sampled reference of dimension 10 with finite entries."""
+    if not (hasattr(ref, "sample") and hasattr(ref, "n")):
+        raise ValueError(
+            f"reference must be a casroll.references.Quintic or Sampled, got {type(ref).__name__}"
+        )
+    if ref.n != NY:
+        raise ValueError(f"reference must have {NY} components, got {ref.n}")
+    if isinstance(ref, Quintic):
+        arrays = (ref.start, ref.goal, ref.t0, ref.t1)
+    elif isinstance(ref, Sampled):
+        arrays = (ref.t, ref.y, ref.yd, ref.ydd)
+    else:
+        arrays = ()
+    if not all(np.all(np.isfinite(np.asarray(a, float))) for a in arrays):
+        raise ValueError("reference has non-finite entries (NaN or inf)")
 
 
 def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca.Function:
@@ -177,28 +214,54 @@ class Simulator:
     dt : float
         RK4 step [s] (also the output grid of the CVODES path).
     chunk : int
-        RK4 steps per compiled rollout call; after each call every state it produced is
-        checked for singularities.
+        RK4 steps per rollout call; after each call every state it produced is checked
+        (:class:`~casroll.checks.RunChecks`: contact residuals, singularities, squeeze).
     plant : TwoArmSystem, optional
         The system that is simulated, when it differs from the tracker's model (model
         error: e.g. the controller believes a 2.2 kg object, the plant has 2.0 kg). The
         recorded ``lam`` are then the plant's true contact forces and the residuals the
         plant's; ``cone_ok`` stays the law's own flag. Same state layout required.
+    tolerances : Tolerances
+        Of the run checks (default ``DEFAULTS['checks']``).
     """
 
     tracker: Tracker
-    dt: float = 1e-3
+    dt: float = DEFAULTS["simulate"]["dt"]
     chunk: int = 100
     plant: TwoArmSystem | None = None
+    tolerances: Tolerances = field(default_factory=Tolerances)
 
     def __post_init__(self) -> None:
-        if not self.dt > 0:
-            raise ValueError(f"Simulator: dt must be positive, got {self.dt}")
+        ok = isinstance(self.dt, numbers.Real) and not isinstance(self.dt, bool)
+        if not (ok and math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(
+                f"Simulator: dt must be positive (a finite number > 0 [s]), got {self.dt!r}"
+            )
+        object.__setattr__(self, "dt", float(self.dt))
+        if (
+            isinstance(self.chunk, bool)
+            or not isinstance(self.chunk, numbers.Integral)
+            or self.chunk < 1
+        ):
+            raise ValueError(
+                f"Simulator: chunk must be a positive integer (steps per rollout call), "
+                f"got {self.chunk!r}"
+            )
+        if not isinstance(self.tolerances, Tolerances):
+            raise ValueError(
+                f"Simulator: tolerances must be a casroll.checks.Tolerances, got "
+                f"{type(self.tolerances).__name__}"
+            )
 
     @property
     def system(self) -> TwoArmSystem:
         """The simulated system: the plant, or the tracker's model."""
         return self.tracker.system if self.plant is None else self.plant
+
+    @cached_property
+    def checks(self) -> RunChecks:
+        """The checks run on every state (:class:`~casroll.checks.RunChecks`)."""
+        return RunChecks(self.system, self.tracker, self.tolerances, self.dt)
 
     @cached_property
     def field(self) -> ca.Function:
@@ -244,8 +307,8 @@ class Simulator:
         reference,
         T: float,
         params=None,
-        method: str = "rk4",
-        every: int = 10,
+        method: str = DEFAULTS["simulate"]["method"],
+        every: int = DEFAULTS["simulate"]["every"],
         check: bool = True,
     ) -> SimResult:
         """Simulate ``T`` seconds from ``x0`` tracking ``reference``.
@@ -254,147 +317,93 @@ class Simulator:
         ----------
         x0 : (38,) consistent initial state (checked with ``TwoArmSystem.check_state``).
         reference : Quintic or Sampled, of dimension 10.
-        T : float, duration [s].
-        params : (22,) law parameters (default ``Tracker.params()``).
+        T : float, duration [s], a whole number of steps ``dt``.
+        params : (22,) law parameters (default ``Tracker.params()``), validated.
         method : ``"rk4"`` or ``"cvodes"``.
-        every : keep every ``every``-th step (RK4) or output every ``every * dt`` (CVODES).
-        check : raise ``ValueError`` when a contact nears a chart singularity, an Euler
-            angle nears gimbal lock or the decoupling matrix becomes singular.
+        every : keep every ``every``-th step and the last one (both methods).
+        check : check every state of the run (``casroll.checks``) and raise
+            :class:`~casroll.checks.SimulationError` at the first that fails.
+
+        Raises
+        ------
+        ValueError
+            Bad input, before anything runs: arguments, parameters, an inconsistent or
+            singular initial state, an angle output more than half a turn from its
+            reference, a grasp the squeeze cannot hold, a step RK4 is unstable with.
+        SimulationError
+            A state of the run failed a check (the message names time, value and cause).
         """
         tr = self.tracker
-        x0 = np.asarray(x0, float)
+        n_steps, every = check_run_args(self.dt, T, every, method)
+        T = float(T)
+        _check_reference(reference)
+        try:
+            x0 = np.asarray(x0, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"x0 must be {NX} numbers (a state [q, U, nu]), got {x0!r}") from None
         self.system.check_state(x0, tol=1e-7)
-        if reference.n != NY:
-            raise ValueError(f"reference must have {NY} components, got {reference.n}")
-        p = tr.params() if params is None else np.asarray(params, float)
-        if p.shape != (N_PARAMS,):
-            raise ValueError(f"params must have shape ({N_PARAMS},), got {p.shape}")
+        labels = tuple(tr.output.labels)
+        p = check_params(tr.params() if params is None else params, labels)
+        y0 = np.ravel(np.array(tr.output_fn(x0)[0]))
+        check_initial_error(y0, reference.sample([0.0])[:NY, 0], labels)
+        checks = self.checks
+        checks.reset()
+        checks.check_grasp(x0)
+        checks.rk4_info = (
+            rk4_gain_check(p, self.dt, labels, self.tolerances.rk4_error_warn)
+            if method == "rk4"
+            else None
+        )
         tic = time.perf_counter()
         if method == "rk4":
-            t, X = self._run_rk4(x0, reference, T, p, every, check)
-        elif method == "cvodes":
-            t, X = self._run_cvodes(x0, reference, T, p, every)
+            t, X = self._run_rk4(x0, reference, n_steps, every, p, check)
         else:
-            raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
+            t, X = self._run_cvodes(x0, reference, n_steps, every, p, check)
         wall = time.perf_counter() - tic
+        res = self._result(t, X, reference, p, method, wall)
+        res.meta["tolerances"] = self.tolerances.as_dict()
         if check:
-            self._check(X.T, t)
-        return self._result(t, X, reference, p, method, wall)
+            res.meta["max_residuals"] = dict(checks.max_seen)
+        if checks.rk4_info is not None:
+            res.meta["rk4_error_estimate"] = checks.rk4_info["error"]
+        return res
 
-    def _check(self, X, t) -> None:
-        """Check the states ``X`` (38, K) at times ``t`` (K,) for singularities.
-
-        Every column is checked (a contact can cross a chart pole between two checks),
-        and so is the normal residual: past a pole the chart's normal flips to point into
-        the body, which shows as normals that are no longer opposed.
-        """
-        X = np.asarray(X, float).reshape(NX, -1)
-        t = np.atleast_1d(t)
-        finite = np.all(np.isfinite(X), axis=0)
-        n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
-        if n_ok:  # name the singularity the motion ran into, if there is one
-            self._check_finite(X[:, :n_ok], t[:n_ok])
-        if n_ok < X.shape[1]:
-            hint = ""
-            if n_ok:  # what the last finite state was close to
-                hint = "".join(self._arm_hints(X[:, n_ok - 1]))
-            raise ValueError(f"simulation diverged (non-finite state) by t = {t[n_ok]:.4g} s{hint}")
-
-    def _arm_hints(self, x):
-        for arm, o, label in ((self.system.arm1, 0, "arm 1"), (self.system.arm2, 12, "arm 2")):
-            measures = getattr(arm, "singularity_measures", None)
-            if measures is not None:
-                reach, sin3, sin5, _ = (float(m) for m in measures(x[o : o + 3], x[o + 3 : o + 6]))
-                yield (
-                    f"; just before, {label} had reach margin {reach:.3g} m, |sin theta3| "
-                    f"{sin3:.3g} (elbow), |sin theta5| {sin5:.3g} (wrist)"
-                )
-
-    def _check_finite(self, X, t) -> None:
-        sys_ = self.system
-        K = X.shape[1]
-        sm = sys_.singularity_measures.map(K)(X)
-        chart, pitch = np.array(sm[0]), np.array(sm[1])
-        normal = np.abs(np.array(sys_.residuals.map(K)(X)[1])).max(axis=0)
-        names = [
-            "U1 (effector 1)",
-            "U2 (object, contact 1)",
-            "U3 (effector 2)",
-            "U4 (object, contact 2)",
-        ]
-        for i in range(4):
-            bad = np.nonzero(chart[i] < CHART_MIN)[0]
-            if bad.size:
-                k = bad[0]
-                raise ValueError(
-                    f"contact coordinates {names[i]} reached a singular point of their chart "
-                    f"at t = {t[k]:.4g} s (regularity {chart[i, k]:.2g}); e.g. a sphere pole. "
-                    f"Keep the reference away from it or use another chart."
-                )
-        bad = np.nonzero(normal > NORMAL_MAX)[0]
-        if bad.size:
-            raise ValueError(
-                f"contact normals stopped being opposed at t = {t[bad[0]]:.4g} s (residual "
-                f"{normal[bad[0]]:.2g}): a contact passed through a singular point of its "
-                f"chart (e.g. over a sphere pole, where the chart's normal flips). Keep the "
-                f"reference away from it or use another chart."
-            )
-        for arm, o, label in ((sys_.arm1, 0, "arm 1"), (sys_.arm2, 12, "arm 2")):
-            measures = getattr(arm, "singularity_measures", None)  # e.g. a JointArm
-            if measures is None:
-                continue
-            reach, sin3, sin5, _ = (
-                np.ravel(np.array(m)) for m in measures.map(K)(X[o : o + 3], X[o + 3 : o + 6])
-            )
-            for values, what in (
-                (reach, "is out of reach"),
-                (sin3, "reached its elbow singularity"),
-                (sin5, "reached its wrist singularity"),
-            ):
-                bad = np.nonzero(values < (0.0 if values is reach else ARM_MIN))[0]
-                if bad.size:
-                    raise ValueError(f"{label} {what} at t = {t[bad[0]]:.4g} s")
-        for b, label in enumerate(("effector 1", "object", "effector 2")):
-            bad = np.nonzero(pitch[b] < PITCH_MIN)[0]
-            if bad.size:
-                raise ValueError(
-                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at "
-                    f"t = {t[bad[0]]:.4g} s"
-                )
-        self.tracker.check_decoupling(X[:, -1], t[-1])
-
-    def _run_rk4(self, x0, ref, T, p, every, check):
-        n_steps = int(round(T / self.dt))
-        if n_steps < 1:
-            raise ValueError(f"T = {T} s is shorter than one step dt = {self.dt} s")
+    def _run_rk4(self, x0, ref, n_steps, every, p, check):
         h = self.dt
         ts, xs = [0.0], [x0]
         x = x0
         k = 0
         roll = self.rollout
         while k < n_steps:
+            m = min(self.chunk, n_steps - k)
             t = (k + np.arange(self.chunk)) * h
             R0, R1, R2 = ref.sample(t), ref.sample(t + h / 2), ref.sample(t + h)
+            if not all(np.all(np.isfinite(R[:, :m])) for R in (R0, R1, R2)):
+                raise ValueError(
+                    f"the reference is not finite between t = {t[0]:.4g} s and {t[m - 1] + h:.4g} s"
+                )
             Xc = np.array(roll(x, R0, R1, R2, p))
-            m = min(self.chunk, n_steps - k)
-            for j in range(m):
-                if (k + j + 1) % every == 0 or k + j + 1 == n_steps:
-                    ts.append((k + j + 1) * h)
-                    xs.append(Xc[:, j])
-            x = Xc[:, m - 1]
+            steps = k + 1 + np.arange(m)
             if check:
-                self._check(Xc[:, :m], (k + 1 + np.arange(m)) * h)
+                self.checks.check(Xc[:, :m], steps * h)
+            keep = (steps % every == 0) | (steps == n_steps)
+            ts.extend(steps[keep] * h)
+            xs.extend(Xc[:, :m][:, keep].T)
+            x = Xc[:, m - 1]
             k += m
         return np.array(ts), np.array(xs)
 
-    def _run_cvodes(self, x0, ref, T, p, every):
+    def _run_cvodes(self, x0, ref, n_steps, every, p, check):
         if not isinstance(ref, Quintic):
             raise ValueError("the cvodes path needs a Quintic reference; use method='rk4'")
         x = ca.SX.sym("x", NX)
         t = ca.SX.sym("t")
         yd, yd1, yd2 = ref.sym(t)
         ode = self.field(x, yd, yd1, yd2, p)
-        grid = np.linspace(0, T, int(round(T / (self.dt * every))) + 1)
+        steps = np.arange(every, n_steps + 1, every)
+        if steps.size == 0 or steps[-1] != n_steps:
+            steps = np.append(steps, n_steps)
+        grid = np.concatenate([[0.0], steps * self.dt])  # the RK4 path's output grid
         F = ca.integrator(
             "closed_loop_cvodes",
             "cvodes",
@@ -403,8 +412,16 @@ class Simulator:
             grid[1:],
             {"abstol": 1e-11, "reltol": 1e-11, "max_num_steps": 100000},
         )
-        X = np.array(F(x0=x0)["xf"]).T
-        return grid, np.vstack([x0, X])
+        try:
+            X = np.array(F(x0=x0)["xf"])
+        except RuntimeError as err:
+            raise SimulationError(
+                f"the CVODES integrator failed: {str(err).splitlines()[-1]}; try method='rk4' "
+                f"to locate the failure"
+            ) from None
+        if check:
+            self.checks.check(X, grid[1:])
+        return grid, np.vstack([x0, X.T])
 
     def _result(self, t, X, ref, p, method, wall) -> SimResult:
         tr = self.tracker

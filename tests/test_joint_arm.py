@@ -20,7 +20,7 @@ from casroll.control import OUTPUT_I, Tracker
 from casroll.geometry import Plane, Sphere
 from casroll.joint_arm import JointArm
 from casroll.rigid import RigidBody, rot_rpy
-from casroll.simulate import Simulator
+from casroll.simulate import SimulationError, Simulator
 from casroll.system import NNU, NQ, NTAU, NU, NX, TwoArmSystem
 from casroll.tasks import centering_task
 
@@ -495,5 +495,5 @@ def test_simulator_stops_at_an_arm_singularity(two_arm):
     system = two_arm[0]
     task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
-    with pytest.raises(ValueError, match=r"arm 2 had reach margin 0\.00\d* m"):
+    with pytest.raises(SimulationError, match=r"arm 2 had reach margin 0\.00\d* m"):
         sim.run(task.x0, task.reference, task.T)

@@ -22,7 +22,7 @@ from casroll.control import Tracker
 from casroll.forces import force_measures
 from casroll.plots import paper_figures, summarize
 from casroll.references import Quintic, Sampled
-from casroll.simulate import SimResult, Simulator
+from casroll.simulate import SimResult, SimulationError, Simulator
 from casroll.system import paper_system
 from casroll.tasks import centering_task, grasp_adaptation_task
 
@@ -233,7 +233,7 @@ def test_reference_onto_the_sphere_pole_raises(system, grasp):
     goal[6] = math.pi
     t1 = np.where(np.arange(10) == 6, 0.5, 0.0)
     ref = Quintic.make(start, goal, 0.0, t1)
-    with pytest.raises(ValueError, match=r"U2 \(object, contact 1\) reached a singular point"):
+    with pytest.raises(SimulationError, match=r"U2 \(object, contact 1\) reached a singular point"):
         sim.run(task.x0, ref, 0.6)
 
 
@@ -241,14 +241,14 @@ def test_step_through_the_pole_is_caught_when_checked_every_step(system):
     # lower = 1.6 asks for u2 = pi/2 + 1.6 > pi: the step response crosses the pole.
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
     sim = Simulator(Tracker(system, task.output), dt=1e-3, chunk=1)
-    with pytest.raises(ValueError, match=r"singular point of their chart at t = 0\.23"):
+    with pytest.raises(SimulationError, match=r"singular point of their chart at t = 0\.23"):
         sim.run(task.x0, task.reference, task.T)
 
 
 def test_step_through_the_pole_raises(system):
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
     sim = Simulator(Tracker(system, task.output), dt=1e-3)
-    with pytest.raises(ValueError, match="singular"):
+    with pytest.raises(SimulationError, match="singular"):
         sim.run(task.x0, task.reference, task.T)
 
 

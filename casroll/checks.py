@@ -1,0 +1,554 @@
+"""Checks around a closed-loop run: arguments, law parameters, time step, every state.
+
+Before a run (bad input: ``ValueError`` naming the value and the valid range)
+
+* :func:`check_run_args`: ``dt``, ``T``, ``every``, ``method``.
+* :func:`check_params`: the law's raw parameter vector ``[Kp (10), Kd (10), fn_min, mu]``.
+* :func:`rk4_gain_check`: RK4 on the designed error dynamics ``s^2 + kd s + kp`` of each
+  output: refused when RK4 is unstable on them (``|R(lambda dt)| >= 1``, ``R`` the RK4
+  amplification polynomial; on the negative real axis that is ``|lambda| dt > 2.785``),
+  a warning with the numbers when inaccurate (see :func:`rk4_error`).
+* :func:`check_initial_error`: an angle output (label ``[rad]``, the object's
+  roll-pitch-yaw) more than half a turn from its reference at ``t = 0``.
+* :meth:`RunChecks.check_grasp`: squeezing along the line between the contacts must
+  compress both (an object normal that points into the body fails here).
+
+While running (a failed computation: :class:`SimulationError`)
+
+:meth:`RunChecks.check` takes a chunk of states (38, K), however produced (the RK4
+rollout Function, CVODES, a plant other than the model), evaluates one mapped
+``casadi.Function`` on all of them -- the consistency residuals of
+:attr:`TwoArmSystem.residuals` per contact (gap, normal, psi, slip, spin), the chart
+regularity of the four contact points, the bodies' ``|cos(pitch)|`` and the squeeze's
+compression of each contact -- plus a joint arm's singularity measures, and raises at the
+*earliest* state that fails, naming the time, the quantity, its value, the tolerance and
+the likely cause (time step too large for the gains, a motion too fast for the step, a
+chart singularity, integration drift).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import numbers
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.defaults import DEFAULTS
+from casroll.rigid import W_rpy
+from casroll.system import NX, TwoArmSystem
+
+__all__ = [
+    "CHART_MIN",
+    "PITCH_MIN",
+    "RunChecks",
+    "SimulationError",
+    "Tolerances",
+    "check_initial_error",
+    "check_params",
+    "check_run_args",
+    "rk4_amplification",
+    "rk4_error",
+    "rk4_gain_check",
+]
+
+log = logging.getLogger(__name__)
+
+#: A contact whose chart regularity measure falls below this stops the simulation.
+CHART_MIN = 1e-3
+#: ``|cos(pitch)|`` of a body below this stops the simulation (roll-pitch-yaw singularity).
+PITCH_MIN = 1e-3
+#: |sin| of a joint arm's elbow or wrist angle below this stops the simulation.
+ARM_MIN = 2e-2
+#: A normal residual above this means a chart's normal flipped (a contact crossed a pole).
+NORMAL_FLIP = 1e-3
+#: The squeeze must compress each contact by at least this (N per N of squeeze).
+SQUEEZE_MIN = 1e-3
+
+_CHECKS = DEFAULTS["checks"]
+RESIDUALS = ("gap", "normal", "psi", "slip", "spin")
+_UNITS = {"gap": "m", "normal": "", "psi": "", "slip": "m/s", "spin": "rad/s"}
+_WHAT = {
+    "gap": "distance between the contact points",
+    "normal": "|n_effector + n_object|",
+    "psi": "psi mismatch",
+    "slip": "slip velocity",
+    "spin": "relative spin",
+}
+_CONTACT_POINTS = (
+    "U1 (effector 1)",
+    "U2 (object, contact 1)",
+    "U3 (effector 2)",
+    "U4 (object, contact 2)",
+)
+
+
+class SimulationError(RuntimeError):
+    """A simulation could not be completed correctly (a failed computation, CLI exit 1).
+
+    Raised when a state of the run fails a check: a consistency residual beyond its
+    tolerance, a chart or roll-pitch-yaw singularity, an arm singularity, a squeeze that
+    no longer compresses a contact, a rank-deficient decoupling matrix, a non-finite
+    state, or the integrator failed. The message names the time and the cause.
+    """
+
+
+def _finite_positive(where: str, value, allow_zero: bool = False) -> float:
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    v = float(value) if ok else math.nan
+    if not (ok and math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
+        rng = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{where} must be a finite number {rng}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Tolerances of the run checks (defaults: ``DEFAULTS['checks']``).
+
+    ``gap`` [m], ``normal`` [-], ``psi`` [-], ``slip`` [m/s], ``spin`` [rad/s]: the largest
+    per-contact Euclidean norm of each residual of :attr:`TwoArmSystem.residuals` allowed
+    at any state of the run. ``rk4_error_warn``: the RK4 error estimate on the designed
+    error dynamics (:func:`rk4_error`) above which the run warns.
+    """
+
+    gap: float = _CHECKS["gap"]
+    normal: float = _CHECKS["normal"]
+    psi: float = _CHECKS["psi"]
+    slip: float = _CHECKS["slip"]
+    spin: float = _CHECKS["spin"]
+    rk4_error_warn: float = _CHECKS["rk4_error_warn"]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(
+                self, f.name, _finite_positive(f"tolerance {f.name}", getattr(self, f.name))
+            )
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+# ---------------------------------------------------------------------- arguments
+def check_run_args(dt: float, T, every, method) -> tuple[int, int]:
+    """Validate a run's arguments; returns ``(n_steps, every)``.
+
+    ``T`` must be a positive whole number of steps ``dt`` (to 1e-9 relative), ``every`` a
+    positive integer, ``method`` ``'rk4'`` or ``'cvodes'``.
+    """
+    if method not in ("rk4", "cvodes"):
+        raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
+    T = _finite_positive("T (duration [s])", T)
+    integral = isinstance(every, numbers.Integral) or (
+        isinstance(every, float) and every.is_integer()
+    )
+    if isinstance(every, bool) or not integral or every < 1:
+        raise ValueError(f"every must be a positive integer (keep every n-th step), got {every!r}")
+    every = int(every)
+    steps = T / dt
+    n_steps = round(steps)
+    if n_steps < 1:
+        raise ValueError(
+            f"T = {T:g} s is shorter than one step dt = {dt:g} s; use T >= dt (or a smaller dt)"
+        )
+    if abs(steps - n_steps) > 1e-9 * steps:
+        raise ValueError(
+            f"T = {T:g} s is not a whole number of steps dt = {dt:g} s ({steps:.6g} steps): "
+            f"use e.g. T = {n_steps * dt:.10g} s"
+        )
+    return int(n_steps), every
+
+
+def check_params(p, labels: tuple[str, ...] | None = None) -> np.ndarray:
+    """Validate the law's parameter vector ``[Kp (10), Kd (10), fn_min, mu]``; returns it.
+
+    Every gain must be finite and positive, ``fn_min`` finite and ``>= 0`` [N], ``mu`` (the
+    design friction coefficient, ``cone_margin * mu`` in :meth:`Tracker.params`) finite and
+    positive. ``labels`` names the output components in the messages.
+    """
+    try:
+        arr = np.asarray(p, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"params must be {N_PARAMS} numbers [Kp (10), Kd (10), fn_min, mu], got {p!r}"
+        ) from None
+    if arr.shape != (N_PARAMS,):
+        raise ValueError(
+            f"params must have shape ({N_PARAMS},) = [Kp (10), Kd (10), fn_min, mu], "
+            f"got {arr.shape}"
+        )
+    labels = labels or tuple(f"y[{i}]" for i in range(NY))
+    for name, off in (("Kp", 0), ("Kd", NY)):
+        for i in range(NY):
+            v = arr[off + i]
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(
+                    f"params: {name}[{i}] (gain of {labels[i]}) must be a finite number > 0, "
+                    f"got {v!r}"
+                )
+    if not (math.isfinite(arr[20]) and arr[20] >= 0):
+        raise ValueError(
+            f"params: fn_min (params[20]) must be a finite number >= 0 N, got {arr[20]!r}"
+        )
+    if not (math.isfinite(arr[21]) and arr[21] > 0):
+        raise ValueError(
+            f"params: mu (params[21], the design friction coefficient) must be a finite "
+            f"number > 0, got {arr[21]!r}"
+        )
+    return arr
+
+
+# ---------------------------------------------------------------------- time step
+def rk4_amplification(z):
+    """RK4's amplification factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` (``z = lambda dt``)."""
+    z = np.asarray(z, dtype=complex)
+    return 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+
+
+def _error_poles(kp, kd) -> np.ndarray:
+    """The poles (n, 2) of ``s^2 + kd s + kp`` per component."""
+    kp, kd = np.asarray(kp, float), np.asarray(kd, float)
+    disc = np.sqrt(np.asarray(kd**2 - 4 * kp, dtype=complex))
+    return np.stack([(-kd + disc) / 2, (-kd - disc) / 2], axis=-1)
+
+
+def rk4_error(z) -> np.ndarray:
+    """Relative error of RK4 on the mode ``exp(lambda t)`` over one decay time ``1/|Re lambda|``.
+
+    ``|R(z) exp(-z) - 1|`` per step times the ``1/|Re z|`` steps of one decay time
+    (``z = lambda dt``); about ``|z|^5 / (120 |Re z|)`` for small steps. 3e-10 for the
+    paper's gains at ``dt = 1e-3``.
+    """
+    z = np.asarray(z, dtype=complex)
+    return np.abs(rk4_amplification(z) * np.exp(-z) - 1) / np.abs(z.real)
+
+
+def rk4_gain_check(
+    p, dt: float, labels: tuple[str, ...] | None = None, warn: float | None = None
+) -> dict:
+    """RK4 with step ``dt`` on the designed error dynamics of the gains in ``p``.
+
+    Raises ``ValueError`` when RK4 is unstable on some component (``|R(lambda dt)| >= 1``)
+    with the largest stable step; logs a warning with the numbers when the error estimate
+    :func:`rk4_error` exceeds ``warn`` (default ``DEFAULTS['checks']['rk4_error_warn']``).
+    Returns ``{'lambda_dt', 'amplification', 'error', 'dt_stable', 'dt_accurate'}``
+    of the worst component.
+    """
+    warn = _CHECKS["rk4_error_warn"] if warn is None else warn
+    p = np.asarray(p, float)
+    labels = labels or tuple(f"y[{i}]" for i in range(NY))
+    lam = _error_poles(p[0:NY], p[NY : 2 * NY])  # (10, 2)
+    z = lam * dt
+    amp = np.abs(rk4_amplification(z)).max(axis=1)
+    err = rk4_error(z).max(axis=1)
+    i = int(np.argmax(amp))
+    scale = np.linspace(1e-3, 1.0, 2000)  # largest stable step along the worst mode's ray
+    zz = np.abs(rk4_amplification(np.outer(scale, z[i]))).max(axis=1)
+    dt_stable = dt * float(scale[np.argmax(zz >= 1)]) if np.any(zz >= 1) else dt
+    j = int(np.argmax(err))
+    dt_acc = dt * min(1.0, (warn / err[j]) ** 0.25) if err[j] > 0 else dt
+    info = {
+        "lambda_dt": float(np.abs(z).max()),
+        "amplification": float(amp.max()),
+        "error": float(err.max()),
+        "dt_stable": dt_stable,
+        "dt_accurate": dt_acc,
+    }
+    if amp[i] >= 1:
+        k = i
+        raise ValueError(
+            f"time step dt = {dt:g} s is too large for the gains: RK4 is unstable on the error "
+            f"dynamics of {labels[k]} (kp = {p[k]:.4g}, kd = {p[NY + k]:.4g}: "
+            f"|lambda| dt = {np.abs(z[k]).max():.3g}, |R(lambda dt)| = {amp[k]:.3g} >= 1; "
+            f"RK4 is stable up to |lambda| dt = 2.785 on the real axis). Use dt < "
+            f"{dt_stable:.3g} s (better <= {dt_acc:.2g} s for accuracy) or softer gains "
+            f"(a longer settling time)."
+        )
+    if err[j] > warn:
+        log.warning(
+            "time step dt = %g s is coarse for the gains of %s (kp = %.4g, kd = %.4g, "
+            "|lambda| dt = %.3g): RK4 integrates the designed error dynamics with a relative "
+            "error of %.2g per decay time (> %g); the run may fail its residual checks. "
+            "Use dt <= %.2g s or softer gains.",
+            dt,
+            labels[j],
+            p[j],
+            p[NY + j],
+            float(np.abs(z[j]).max()),
+            err[j],
+            warn,
+            dt_acc,
+        )
+    return info
+
+
+def check_initial_error(y0, yref0, labels: tuple[str, ...]) -> None:
+    """Refuse an angle output (label ending ``[rad]``) more than half a turn off at t = 0.
+
+    Angles that differ by whole turns are the same orientation, but the law tracks the
+    angle itself: it would turn the object the long way round (``k`` turns in about one
+    settling time), a motion no fixed step follows.
+    """
+    e = np.asarray(yref0, float) - np.asarray(y0, float)
+    for i, label in enumerate(labels):
+        if label.endswith("[rad]") and abs(e[i]) > math.pi:
+            turns = e[i] / (2 * math.pi)
+            wrapped = math.remainder(float(y0[i]), 2 * math.pi)
+            raise ValueError(
+                f"the initial state's {label} = {y0[i]:.6g} is {abs(e[i]):.6g} rad "
+                f"({abs(turns):.3g} turns) from the reference's {yref0[i]:.6g}: the law would "
+                f"turn the object the long way round, {abs(turns):.3g} turns in about one "
+                f"settling time. Angles a whole turn apart are the same orientation: wrap the "
+                f"state's angle by whole turns (to {wrapped:.3g} rad) or start the reference "
+                f"at the initial output."
+            )
+
+
+# ---------------------------------------------------------------------- state checks
+def _state_check_function(system: TwoArmSystem) -> ca.Function:
+    """``x -> c`` (19): per-contact residual norms (2 each of gap, normal, psi, slip, spin),
+    chart regularity (4), ``|cos(pitch)|`` of the three bodies (3) and the squeeze's
+    compression of each contact (2)."""
+    x = ca.SX.sym("x", NX)
+    gap, nrm, psi, slip, spin = system.residuals(x)
+    rows = []
+    for r, n in ((gap, 3), (nrm, 3), (psi, 2), (slip, 3)):
+        rows += [ca.norm_2(r[0:n]), ca.norm_2(r[n : 2 * n])]
+    rows += [ca.fabs(spin[0]), ca.fabs(spin[1])]
+    chart, pitch, _ = system.singularity_measures(x)
+    q, U = x[0:18], x[18:28]
+    geo = [system._contact_geometry(q, U, k) for k in range(2)]
+    d = geo[1]["p_obj"] - geo[0]["p_obj"]
+    d = d / ca.norm_2(d)
+    squeeze = [-ca.dot(geo[0]["C_obj"][:, 2], d), ca.dot(geo[1]["C_obj"][:, 2], d)]
+    return ca.Function(
+        f"{system.name}_state_checks",
+        [x],
+        [ca.vertcat(*rows, chart, pitch, *squeeze)],
+        ["x"],
+        ["checks"],
+    )
+
+
+@dataclass(eq=False)
+class RunChecks:
+    """The checks of one simulator on chunks of states (see the module docstring).
+
+    Parameters
+    ----------
+    system : the simulated system (the plant under model error).
+    tracker : the tracker whose decoupling matrix is checked.
+    tolerances : Tolerances.
+    dt : the RK4 step (or output spacing), for the likely-cause diagnosis.
+    """
+
+    system: TwoArmSystem
+    tracker: Tracker
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    dt: float = DEFAULTS["simulate"]["dt"]
+    #: Set by the simulator before a run: the RK4 error estimate (None for CVODES).
+    rk4_info: dict | None = None
+    _maps: dict = field(default_factory=dict, repr=False)
+    #: Largest value of each residual over every state checked since :meth:`reset`.
+    max_seen: dict = field(default_factory=dict)
+
+    @cached_property
+    def function(self) -> ca.Function:
+        """The per-state check Function ``x -> c`` (19)."""
+        return _state_check_function(self.system)
+
+    def _mapped(self, K: int) -> ca.Function:
+        if K not in self._maps:
+            if len(self._maps) > 8:  # chunk lengths vary only at a run's end
+                self._maps.clear()
+            self._maps[K] = self.function.map(K)
+        return self._maps[K]
+
+    def reset(self) -> None:
+        self.max_seen = dict.fromkeys(RESIDUALS, 0.0)
+
+    # ---------------------------------------------------------------- before the run
+    def check_grasp(self, x0) -> None:
+        """Refuse a state where squeezing along the contacts' line fails to compress one."""
+        c = np.ravel(np.array(self.function(np.asarray(x0, float))))
+        for k in range(2):
+            if not c[17 + k] > SQUEEZE_MIN:
+                raise ValueError(
+                    f"at the initial state, pushing the effectors towards each other does not "
+                    f"press on contact {k + 1} (the object's outward normal there makes "
+                    f"{c[17 + k]:+.3g} with the line to the other contact; it must point away "
+                    f"from it): the object surface's normal points into the body (check "
+                    f"flip_normal: n = x_u x x_v / |.| must point out of the object) or both "
+                    f"contacts are on the same side of the object."
+                )
+
+    # ---------------------------------------------------------------- during the run
+    def check(self, X, t) -> None:
+        """Check every column of ``X`` (38, K) at times ``t`` (K,); raise at the first failure."""
+        X = np.asarray(X, float).reshape(NX, -1)
+        t = np.atleast_1d(np.asarray(t, float))
+        finite = np.all(np.isfinite(X), axis=0)
+        n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
+        if n_ok:
+            self._check_finite(X[:, :n_ok], t[:n_ok])
+        if n_ok < X.shape[1]:
+            hint = "".join(self._arm_hints(X[:, n_ok - 1])) if n_ok else ""
+            raise SimulationError(
+                f"simulation diverged (non-finite state) by t = {t[n_ok]:.4g} s{hint}"
+            )
+
+    def _arm_hints(self, x):
+        for arm, o, label in ((self.system.arm1, 0, "arm 1"), (self.system.arm2, 12, "arm 2")):
+            measures = getattr(arm, "singularity_measures", None)
+            if measures is not None:
+                reach, sin3, sin5, _ = (float(m) for m in measures(x[o : o + 3], x[o + 3 : o + 6]))
+                yield (
+                    f"; just before, {label} had reach margin {reach:.3g} m, |sin theta3| "
+                    f"{sin3:.3g} (elbow), |sin theta5| {sin5:.3g} (wrist)"
+                )
+
+    def _arm_failures(self, X, t) -> tuple[int, str] | None:
+        sys_ = self.system
+        K = X.shape[1]
+        first = None
+        for arm, o, label in ((sys_.arm1, 0, "arm 1"), (sys_.arm2, 12, "arm 2")):
+            measures = getattr(arm, "singularity_measures", None)  # e.g. a JointArm
+            if measures is None:
+                continue
+            reach, sin3, sin5, _ = (
+                np.ravel(np.array(m)) for m in measures.map(K)(X[o : o + 3], X[o + 3 : o + 6])
+            )
+            for values, what, lim in (
+                (reach, "is out of reach", 0.0),
+                (sin3, "reached its elbow singularity", ARM_MIN),
+                (sin5, "reached its wrist singularity", ARM_MIN),
+            ):
+                bad = np.nonzero(values < lim)[0]
+                if bad.size and (first is None or bad[0] < first[0]):
+                    first = (int(bad[0]), f"{label} {what} at t = {t[bad[0]]:.4g} s")
+        return first
+
+    def _check_finite(self, X, t) -> None:
+        tol = self.tolerances
+        K = X.shape[1]
+        C = np.array(self._mapped(K)(X)).reshape(-1, K)
+        res = {n: C[2 * i : 2 * i + 2] for i, n in enumerate(RESIDUALS)}
+        chart, pitch, squeeze = C[10:14], C[14:17], C[17:19]
+        for n in RESIDUALS:
+            self.max_seen[n] = max(self.max_seen.get(n, 0.0), float(res[n].max()))
+        bad = {
+            "chart": (chart < CHART_MIN).any(axis=0),
+            "pitch": (pitch < PITCH_MIN).any(axis=0),
+            "squeeze": (squeeze <= SQUEEZE_MIN).any(axis=0),
+            "residual": np.zeros(K, bool),
+        }
+        for n in RESIDUALS:
+            bad["residual"] |= (res[n] > getattr(tol, n)).any(axis=0)
+        arm = self._arm_failures(X, t)
+        firsts = [int(np.argmax(b)) for b in bad.values() if b.any()]
+        if arm is not None:
+            firsts.append(arm[0])
+        if firsts:
+            k = min(firsts)
+            if bad["chart"][k]:
+                i = int(np.argmin(chart[:, k]))
+                raise SimulationError(
+                    f"contact coordinates {_CONTACT_POINTS[i]} reached a singular point of "
+                    f"their chart at t = {t[k]:.4g} s (regularity {chart[i, k]:.2g}); e.g. a "
+                    f"sphere pole. Keep the reference away from it or use another chart."
+                )
+            if res["normal"][:, k].max() > NORMAL_FLIP:
+                raise SimulationError(
+                    f"contact normals stopped being opposed at t = {t[k]:.4g} s (residual "
+                    f"{res['normal'][:, k].max():.2g}): a contact passed through a singular "
+                    f"point of its chart (e.g. over a sphere pole, where the chart's normal "
+                    f"flips). Keep the reference away from it or use another chart."
+                )
+            if arm is not None and arm[0] == k:
+                raise SimulationError(arm[1])
+            if bad["pitch"][k]:
+                b = int(np.argmin(pitch[:, k]))
+                label = ("effector 1", "object", "effector 2")[b]
+                raise SimulationError(
+                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t[k]:.4g} s"
+                )
+            if bad["residual"][k]:
+                raise SimulationError(self._residual_message(X[:, k], t[k], res, k))
+            c = int(np.argmin(squeeze[:, k]))
+            raise SimulationError(
+                f"at t = {t[k]:.4g} s pushing the effectors towards each other stopped "
+                f"pressing on contact {c + 1} (compression {squeeze[c, k]:.3g} per N of "
+                f"squeeze): the contacts rolled to where the law's squeeze cannot hold the "
+                f"object. Keep the contacts on opposite sides of the object."
+            )
+        try:
+            self.tracker.check_decoupling(X[:, -1], t[-1])
+        except ValueError as err:
+            raise SimulationError(str(err)) from None
+
+    def _residual_message(self, x, tk, res, k) -> str:
+        tol = self.tolerances
+        over = {n: res[n][:, k] / getattr(tol, n) for n in RESIDUALS}
+        worst = max(RESIDUALS, key=lambda n: over[n].max())
+        c = int(np.argmax(over[worst]))
+        unit = f" {_UNITS[worst]}" if _UNITS[worst] else ""
+        also = [n for n in RESIDUALS if n != worst and over[n].max() > 1]
+        more = f"; also over tolerance: {', '.join(also)}" if also else ""
+        return (
+            f"contact constraints violated at t = {tk:.4g} s: {worst} ({_WHAT[worst]}) at "
+            f"contact {c + 1} is {res[worst][c, k]:.3g}{unit} > {getattr(tol, worst):g}"
+            f"{unit} (checks.{worst}){more}. Likely cause: {self.likely_cause(x)}."
+        )
+
+    def likely_cause(self, x) -> str:
+        """Why a state drifted off the constraints (best guess from the numbers)."""
+        dt = self.dt
+        info = self.rk4_info
+        if info is not None and info["error"] > self.tolerances.rk4_error_warn:
+            return (
+                f"the time step dt = {dt:g} s is too large for the gains (|lambda| dt = "
+                f"{info['lambda_dt']:.3g}, RK4 error estimate {info['error']:.2g} on the "
+                f"designed error dynamics): use dt <= {info['dt_accurate']:.2g} s or a "
+                f"longer settling time"
+            )
+        causes = []
+        nu = x[28:38]
+        w = np.ravel(np.array(ca.DM(W_rpy(ca.DM(x[9:12])) @ ca.DM(nu[3:6]))))
+        fast = []
+        turn = float(np.linalg.norm(w)) * dt
+        if turn > 0.02:
+            fast.append(
+                f"the object turns {turn:.2g} rad per step (|omega| = {turn / dt:.3g} rad/s)"
+            )
+        roll = float(max(np.linalg.norm(nu[6:8]), np.linalg.norm(nu[8:10]))) * dt
+        if roll > 0.02:
+            fast.append(f"a contact point moves {roll:.2g} chart units per step")
+        if fast:
+            causes.append(
+                f"a motion too fast for the step dt = {dt:g} s: {' and '.join(fast)}, e.g. "
+                f"from an initial state far from the reference or a large step in it; use a "
+                f"smaller dt or a smoother reference"
+            )
+        chart = np.ravel(np.array(self.function(x)))[10:14]
+        i = int(np.argmin(chart))
+        if chart[i] < 0.05:
+            causes.append(
+                f"contact coordinates {_CONTACT_POINTS[i]} are near a singular point of "
+                f"their chart (regularity {chart[i]:.2g})"
+            )
+        if not causes:
+            if info is None:
+                causes.append(
+                    "integration error of the adaptive integrator (tighten its tolerances) "
+                    "or a motion through a badly conditioned state"
+                )
+            else:
+                causes.append(
+                    "integration drift (RK4 does not project the state onto the "
+                    "constraints); use a smaller dt or method='cvodes'"
+                )
+        return "; or ".join(causes)

@@ -1,0 +1,81 @@
+"""The one registry of defaults: every default value of casroll lives here.
+
+The run configuration (:mod:`casroll.config`, which re-exports :data:`DEFAULTS`) starts
+from this table, and the library's signatures read their defaults from it
+(``Simulator(dt=...)``, ``Tracker.params(mu=..., fn_min=...)``, ``Gains()``,
+``paper_system()``, the paper's tasks, the run checks' tolerances), so a default is
+written once. The library reads it when it is imported: treat it as read-only (change a
+run's values through a config file, ``--set`` or the functions' arguments instead).
+
+This module imports nothing from casroll (it sits below every other module).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["DEFAULTS"]
+
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "model": {
+        "object": "sphere",  # sphere | ellipsoid (the paper tasks); also torus via the API
+        "object_size": [0.1],  # sphere [r]; ellipsoid [a, b, c]; cylinder [r]; torus [R, r]
+        "object_mass": 2.0,  # kg, a uniform solid of the object's shape
+        "object_inertia": [],  # kg m^2: [] derives it from the solid; [Ixx, Iyy, Izz] about the COM
+        "effector": "plane",  # plane | cylinder | torus (the paper tasks); also sphere
+        "effector_size": [],  # as object_size; empty for the plane
+        "effector_mass": 1.0,  # kg
+        "effector_inertia": [],  # kg m^2: [] derives it (plane: the plate); [Ixx, Iyy, Izz]
+        "plate_size": [0.2, 0.2, 0.01],  # m, [lx, ly, thickness] of a plane effector's plate
+        "gravity": [0.0, 0.0, -9.81],  # m/s^2
+    },
+    "control": {
+        "zeta": 0.65,
+        "settling_time": 0.5,  # s (2 %)
+        "fn_min": 1.0,  # N
+        "mu": 0.5,
+        "cone_margin": 0.9,  # the law keeps |Ft| <= cone_margin * mu * fn
+    },
+    "simulate": {
+        "dt": 1e-3,  # s (RK4 step)
+        "T": 3.0,  # s
+        "method": "rk4",  # rk4 | cvodes
+        "every": 10,  # keep every n-th step
+    },
+    # Checks made while a simulation runs (casroll.checks): at every state of every chunk,
+    # each residual of TwoArmSystem.residuals (the largest per-contact Euclidean norm)
+    # must stay below its tolerance. A correct run of the paper's tasks at dt = 1e-3 stays
+    # 4-7 orders of magnitude below them (RK4 and CVODES; docs/bad_input_core.md).
+    "checks": {
+        "gap": 1e-6,  # m, distance between the two bodies' contact points
+        "normal": 1e-6,  # |n_effector + n_object| (unitless)
+        "psi": 1e-6,  # mismatch of (cos psi, sin psi) with the frames' angle (unitless)
+        "slip": 1e-4,  # m/s, relative velocity of the two material points
+        "spin": 1e-4,  # rad/s, relative angular velocity about the normal
+        # Before an RK4 run: warn when the designed error dynamics s^2 + kd s + kp,
+        # integrated with the step dt, are off by more than this (relative, over one decay
+        # time of the fastest mode); refuse when RK4 is unstable on them.
+        "rk4_error_warn": 1e-5,
+    },
+    "centering": {
+        "offset1": [0.04, -0.03],  # m, initial contact on effector 1
+        "offset3": [-0.03, 0.04],  # m, initial contact on effector 2
+        "lift": 0.1,  # m
+        "move_time": 2.0,  # s
+    },
+    "grasp_adaptation": {
+        "lower": 0.5,  # rad the contacts roll down the ball
+        "shift": 0.2,  # m sideways
+        "move_time": 2.0,  # s
+    },
+    "plan": {
+        "N": 40,
+        "degree": 3,
+        "scheme": "radau",  # radau | legendre
+        "T": 3.0,  # s (the object moves for grasp_adaptation.move_time, then holds)
+        "mass_error": 0.1,  # relative error of the tracker's object mass
+    },
+    "codegen": {
+        "flags": "-O1",
+    },
+}
