@@ -13,10 +13,16 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from casroll import solids
+from casroll.checks import check_run_args, rk4_gain_check
+from casroll.control import Gains, Tracker
 from casroll.defaults import DEFAULTS
 from casroll.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
 from casroll.rigid import RigidBody
 from casroll.system import TwoArmSystem, paper_system
+from casroll.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
 
 __all__ = ["DEFAULTS", "ConfigError", "build_system", "load_config", "surface_from_config"]
 
@@ -52,6 +58,11 @@ def _check_value(where: str, default: Any, value: Any) -> Any:
         )
         if ok:
             value = [float(v) for v in value]
+            bad = [v for v in value if not math.isfinite(v)]
+            if bad:
+                raise ConfigError(
+                    f"{where}: every entry must be a finite number, got {bad[0]} in {value}"
+                )
     else:  # pragma: no cover - all defaults are of the types above
         ok = True
     if not ok:
@@ -92,13 +103,23 @@ def _parse_override(text: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> dict:
+def load_config(
+    path: str | Path | None = None,
+    overrides: list[str] | None = None,
+    tasks: tuple[str, ...] = TASKS,
+) -> dict:
     """Defaults, updated by a TOML file and then by ``section.key=value`` overrides.
+
+    ``tasks``: the paper tasks the configuration will run (default both, which every CLI
+    job but ``codegen`` runs); the model's object and effector must be ones they can use.
+    Pass ``()`` for a configuration that runs no task.
 
     Raises
     ------
     ConfigError
-        Unreadable file, unknown section or key, wrong type, or an invalid model choice.
+        Unreadable file, unknown section or key, wrong type, a non-finite number (also
+        inside a list), a value out of range, an object or effector the tasks cannot use,
+        mass properties that cannot be derived, a step RK4 is unstable with.
     """
     cfg = copy.deepcopy(DEFAULTS)
     if path is not None:
@@ -113,29 +134,66 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     for text in overrides or []:
         section, key, value = _parse_override(text)
         _merge(cfg, {section: {key: value}}, f"--set {text}")
-    _validate(cfg)
+    _validate(cfg, tuple(tasks))
     return cfg
 
 
-def _validate(cfg: dict) -> None:
+def _need(ok: bool, where: str, what: str, value: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{where} must be {what}, got {value!r}")
+
+
+def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     m = cfg["model"]
     for which in ("object", "effector"):
         surface_from_config(m[which], m[f"{which}_size"], f"model.{which}")
     for key in ("object_mass", "effector_mass"):
-        if m[key] <= 0:
-            raise ConfigError(f"model.{key} must be positive, got {m[key]}")
-    if len(m["gravity"]) != 3:
-        raise ConfigError("model.gravity must have 3 components [m/s^2]")
+        _need(m[key] > 0, f"model.{key}", "positive [kg]", m[key])
+    _need(len(m["gravity"]) == 3, "model.gravity", "3 numbers [m/s^2]", m["gravity"])
+    for key in ("object_inertia", "effector_inertia"):
+        v = sorted(m[key])
+        _need(
+            len(v) in (0, 3) and all(x > 0 for x in v),
+            f"model.{key}",
+            "[] (derived from the solid) or 3 positive principal moments [Ixx, Iyy, Izz] [kg m^2]",
+            m[key],
+        )
+        _need(
+            not v or v[0] + v[1] >= v[2] * (1 - 1e-12),
+            f"model.{key}",
+            "moments a mass distribution can have (the two smaller add up to at least the largest)",
+            m[key],
+        )
+    _need(
+        len(m["plate_size"]) == 3 and all(x > 0 for x in m["plate_size"]),
+        "model.plate_size",
+        "3 positive lengths [lx, ly, thickness] [m]",
+        m["plate_size"],
+    )
+    if tasks:
+        _check_task_surfaces(m, tasks)
+    try:
+        _bodies(cfg, m["object_mass"])
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     c = cfg["control"]
-    if c["zeta"] <= 0 or c["settling_time"] <= 0 or c["mu"] <= 0 or c["fn_min"] < 0:
-        raise ConfigError("control: need zeta > 0, settling_time > 0, mu > 0, fn_min >= 0")
-    if not 0 < c["cone_margin"] <= 1:
-        raise ConfigError("control.cone_margin must be in (0, 1]")
+    _need(c["zeta"] > 0, "control.zeta", "positive", c["zeta"])
+    _need(c["settling_time"] > 0, "control.settling_time", "positive [s]", c["settling_time"])
+    _need(c["mu"] > 0, "control.mu", "positive", c["mu"])
+    _need(c["fn_min"] >= 0, "control.fn_min", ">= 0 [N]", c["fn_min"])
+    _need(0 < c["cone_margin"] <= 1, "control.cone_margin", "in (0, 1]", c["cone_margin"])
+    for key, v in cfg["checks"].items():
+        _need(v > 0, f"checks.{key}", "positive", v)
     s = cfg["simulate"]
-    if s["dt"] <= 0 or s["T"] <= 0 or s["every"] < 1:
-        raise ConfigError("simulate: need dt > 0, T > 0, every >= 1")
-    if s["method"] not in ("rk4", "cvodes"):
-        raise ConfigError(f"simulate.method must be 'rk4' or 'cvodes', got {s['method']!r}")
+    _need(s["dt"] > 0, "simulate.dt", "positive [s]", s["dt"])
+    _need(s["T"] > 0, "simulate.T", "positive [s]", s["T"])
+    try:
+        check_run_args(s["dt"], s["T"], s["every"], s["method"])
+        if s["method"] == "rk4":  # refuse an unstable step now; warn at the run
+            params = Tracker.params(Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"])
+            rk4_gain_check(params, s["dt"], warn=math.inf)
+    except ValueError as err:
+        raise ConfigError(f"simulate: {err}") from None
     p = cfg["plan"]
     if p["scheme"] not in ("radau", "legendre"):
         raise ConfigError(f"plan.scheme must be 'radau' or 'legendre', got {p['scheme']!r}")
@@ -149,6 +207,20 @@ def _validate(cfg: dict) -> None:
         for k in keys:
             if len(cfg[task][k]) != 2:
                 raise ConfigError(f"{task}.{k} must have 2 components [m]")
+    for task in ("centering", "grasp_adaptation"):
+        mt = cfg[task]["move_time"]
+        _need(mt >= 0, f"{task}.move_time", ">= 0 [s]", mt)
+
+
+def _check_task_surfaces(m: dict, tasks: tuple[str, ...]) -> None:
+    names = " and ".join(tasks)
+    for which, usable in (("object", TASK_OBJECTS), ("effector", TASK_EFFECTORS)):
+        if m[which] not in usable:
+            raise ConfigError(
+                f"model.{which} = {m[which]!r} cannot be used by the {names} task"
+                f"{'s' if len(tasks) > 1 else ''}: {TASK_SURFACES_WHY[which]}; usable "
+                f"{which} types: {', '.join(usable)}"
+            )
 
 
 def surface_from_config(kind: str, size: list[float], where: str = "surface") -> Surface:
@@ -166,31 +238,44 @@ def surface_from_config(kind: str, size: list[float], where: str = "surface") ->
         raise ConfigError(f"{where}: {err}") from None
 
 
+def _bodies(cfg: dict, mass: float) -> dict:
+    """The bodies' keyword arguments of :func:`paper_system` for ``cfg['model']``."""
+    m = cfg["model"]
+    out: dict[str, Any] = {"plate": tuple(m["plate_size"])}
+    if m["object_inertia"]:  # explicit; scaled with the mass under a mass error
+        scale = mass / m["object_mass"]
+        out["obj_body"] = RigidBody(mass, np.diag(m["object_inertia"]) * scale)
+    else:
+        obj = surface_from_config(m["object"], m["object_size"], "model.object")
+        out["obj_body"] = solids.object_body(obj, mass)
+    for k in (1, 2):
+        eff = surface_from_config(m["effector"], m["effector_size"], "model.effector")
+        if m["effector_inertia"]:
+            com = (0.0, 0.0, -0.5 * m["plate_size"][2]) if m["effector"] == "plane" else (0, 0, 0)
+            body = RigidBody(m["effector_mass"], np.diag(m["effector_inertia"]), com)
+        else:
+            body = solids.effector_body(eff, m["effector_mass"], out["plate"], f"effector{k}_body")
+        out[f"effector{k}_body"] = body
+    return out
+
+
 def build_system(cfg: dict, object_mass: float | None = None) -> TwoArmSystem:
-    """The two-arm system described by ``cfg['model']`` (object mass may be overridden)."""
+    """The two-arm system described by ``cfg['model']`` (object mass may be overridden).
+
+    Mass properties follow the surfaces (:mod:`casroll.solids`) unless
+    ``model.object_inertia`` / ``model.effector_inertia`` give them (principal moments
+    about the centre of mass: the object frame's origin, an effector's frame origin or,
+    for a plane, the plate's centre ``thickness/2`` behind the face).
+    """
     m = cfg["model"]
     mass = m["object_mass"] if object_mass is None else object_mass
-    obj = surface_from_config(m["object"], m["object_size"], "model.object")
-    eff = surface_from_config(m["effector"], m["effector_size"], "model.effector")
-    if m["object"] == "sphere":
-        body = RigidBody.solid_sphere(mass, m["object_size"][0])
-    else:
-        # Inertia of the bounding ellipsoid of the size values (a documented approximation).
-        a = (list(m["object_size"]) * 3)[:3]
-        body = RigidBody(
-            mass,
-            (
-                (0.2 * mass * (a[1] ** 2 + a[2] ** 2), 0, 0),
-                (0, 0.2 * mass * (a[0] ** 2 + a[2] ** 2), 0),
-                (0, 0, 0.2 * mass * (a[0] ** 2 + a[1] ** 2)),
-            ),
+    try:
+        return paper_system(
+            obj=surface_from_config(m["object"], m["object_size"], "model.object"),
+            effector1=surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+            effector2=surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+            gravity=tuple(m["gravity"]),
+            **_bodies(cfg, mass),
         )
-    return paper_system(
-        obj=obj,
-        obj_body=body,
-        effector1=eff,
-        effector2=surface_from_config(m["effector"], m["effector_size"], "model.effector"),
-        effector_mass=m["effector_mass"],
-        gravity=tuple(m["gravity"]),
-        radius=m["object_size"][0] if m["object"] == "sphere" else 0.1,
-    )
+    except ValueError as err:
+        raise ConfigError(str(err)) from None

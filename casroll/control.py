@@ -30,6 +30,10 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
    not intersect no internal force can satisfy both cones; the law then takes the
    least-bad squeeze (the ``s >= `` normal-force bounds that minimises the worst cone
    violation, by a fixed 40-step golden-section search) and reports ``cone_ok = 0``.
+   ``cone_ok = 1`` is also checked on the forces themselves: both normal forces
+   ``>= fn_min`` and both inside the cone (to 1e-9 relative), so a contact that pulls or
+   slips is never reported "ok" (e.g. NaN parameters, or an object normal that points
+   into the body, which ``Simulator.run`` refuses up front).
 
 The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
 ``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
@@ -328,7 +332,21 @@ class Tracker:
             lower.append(lo)
             upper.append(hi)
         s_feas = ca.fmax(ca.fmax(lower[0], lower[1]), ca.fmax(lower[2], lower[3]))
-        cone_ok = s_feas <= ca.fmin(upper[0], upper[1])
+        # cone_ok: the intervals intersect *and* the forces they give are right: both
+        # contacts push with fn >= fn_min and stay in the cone (to round-off). The second
+        # part guards the interval algebra's assumption that the squeeze compresses both
+        # contacts (fb > 0; false e.g. for an object normal that points into the body)
+        # and NaN parameters: a contact with fn < fn_min is never "ok".
+        lam_f = lam_a + s_feas * e_s
+        tol = 1e-9 * (ca.norm_2(lam_f) + fn_min + 1.0)
+        direct = 1
+        for k in range(2):
+            fn_k = -lam_f[4 * k + 2]
+            ft_k = ca.norm_2(lam_f[4 * k : 4 * k + 2])
+            direct = ca.logic_and(
+                direct, ca.logic_and(fn_k >= fn_min - tol, ft_k <= mu * fn_k + tol)
+            )
+        cone_ok = ca.logic_and(s_feas <= ca.fmin(upper[0], upper[1]), direct)
         # No internal force satisfies both cones: take the least-bad squeeze instead,
         # argmin_s max_k (|Ft_k| - mu fn_k) over s >= the normal-force bounds (convex in
         # s; golden-section search with a fixed number of steps keeps the law closed-form).

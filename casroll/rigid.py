@@ -14,6 +14,7 @@ so the chart is singular at pitch ``theta = +-pi/2`` (gimbal lock).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import casadi as ca
@@ -114,23 +115,65 @@ class RigidBody:
     com: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.mass) and self.mass > 0):
-            raise ValueError(f"RigidBody: mass must be positive, got {self.mass!r}")
-        I = np.asarray(self.inertia, dtype=float)
-        if I.shape != (3, 3) or not np.allclose(I, I.T) or np.linalg.eigvalsh(I).min() <= 0:
+        m = self.mass
+        if isinstance(m, bool) or not (isinstance(m, numbers.Real) and math.isfinite(m) and m > 0):
+            raise ValueError(f"RigidBody: mass must be positive and finite [kg], got {m!r}")
+        object.__setattr__(self, "mass", float(m))
+        try:
+            I = np.asarray(self.inertia, dtype=float)
+            com = np.asarray(self.com, dtype=float)
+        except (TypeError, ValueError):
             raise ValueError(
-                f"RigidBody: inertia must be a symmetric positive definite 3x3, got {I!r}"
+                f"RigidBody: inertia (3x3) and com (3) must be numbers, got {self.inertia!r}, "
+                f"{self.com!r}"
+            ) from None
+        if (
+            I.shape != (3, 3)
+            or not np.all(np.isfinite(I))
+            or not np.allclose(I, I.T)
+            or np.linalg.eigvalsh(I).min() <= 0
+        ):
+            raise ValueError(
+                f"RigidBody: inertia must be a finite symmetric positive definite 3x3 "
+                f"[kg m^2], got {I.tolist()!r}"
             )
-        if np.asarray(self.com, dtype=float).shape != (3,):
-            raise ValueError(f"RigidBody: com must be a 3-vector, got {self.com!r}")
+        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            raise ValueError(f"RigidBody: com must be a finite 3-vector [m], got {self.com!r}")
         object.__setattr__(self, "inertia", tuple(map(tuple, I.tolist())))
-        object.__setattr__(self, "com", tuple(float(c) for c in self.com))
+        object.__setattr__(self, "com", tuple(float(c) for c in com))
 
+    # Uniform-density solids (closed forms; checked against quadrature over the solid in
+    # tests/test_mass_properties.py). Inertia about the centre of mass, in body axes.
     @staticmethod
     def solid_sphere(mass: float, radius: float) -> RigidBody:
-        """Homogeneous ball: ``I = 2/5 m r^2``."""
+        """Homogeneous ball of radius ``r`` centred at the origin: ``I = 2/5 m r^2``."""
         i = 0.4 * mass * radius**2
         return RigidBody(mass, ((i, 0, 0), (0, i, 0), (0, 0, i)))
+
+    @staticmethod
+    def solid_ellipsoid(mass: float, a: float, b: float, c: float) -> RigidBody:
+        """Homogeneous ellipsoid, semi-axes ``a, b, c`` along x, y, z:
+        ``I = m/5 diag(b^2 + c^2, a^2 + c^2, a^2 + b^2)``."""
+        k = 0.2 * mass
+        return RigidBody(
+            mass, ((k * (b**2 + c**2), 0, 0), (0, k * (a**2 + c**2), 0), (0, 0, k * (a**2 + b**2)))
+        )
+
+    @staticmethod
+    def solid_torus(mass: float, R: float, r: float) -> RigidBody:
+        """Homogeneous ring torus about the z axis (tube radius ``r`` at distance ``R``):
+        ``Izz = m (R^2 + 3/4 r^2)``, ``Ixx = Iyy = m (R^2/2 + 5/8 r^2)``."""
+        ia = mass * (R**2 + 0.75 * r**2)
+        ie = mass * (0.5 * R**2 + 0.625 * r**2)
+        return RigidBody(mass, ((ie, 0, 0), (0, ie, 0), (0, 0, ia)))
+
+    @staticmethod
+    def solid_cylinder(mass: float, radius: float, length: float, com=(0.0, 0.0, 0.0)) -> RigidBody:
+        """Homogeneous circular cylinder about the z axis: ``Izz = m r^2 / 2``,
+        ``Ixx = Iyy = m (3 r^2 + L^2) / 12``."""
+        ia = 0.5 * mass * radius**2
+        ie = mass * (3 * radius**2 + length**2) / 12.0
+        return RigidBody(mass, ((ie, 0, 0), (0, ie, 0), (0, 0, ia)), com)
 
     @staticmethod
     def box(mass: float, lx: float, ly: float, lz: float, com=(0.0, 0.0, 0.0)) -> RigidBody:

@@ -52,14 +52,17 @@ Model
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
+from casroll import solids
 from casroll.arms import OperationalArm, RigidEffector
 from casroll.contact import Contact, c2_R_c1
+from casroll.defaults import DEFAULTS
 from casroll.geometry import Plane, Sphere, Surface
 from casroll.rigid import PITCH_LIMIT, RigidBody, W_inv, W_rpy, rot_rpy, rpy_from_matrix
 
@@ -495,33 +498,81 @@ class TwoArmSystem:
 
 
 def paper_system(
-    radius: float = 0.1,
-    object_mass: float = 2.0,
-    effector_mass: float = 1.0,
-    gravity: tuple = (0.0, 0.0, -9.81),
+    radius: float | None = None,
+    object_mass: float | None = None,
+    effector_mass: float | None = None,
+    gravity: tuple = tuple(DEFAULTS["model"]["gravity"]),
     obj: Surface | None = None,
     obj_body: RigidBody | None = None,
     effector1: Surface | None = None,
     effector2: Surface | None = None,
     name: str = "paper",
+    effector1_body: RigidBody | None = None,
+    effector2_body: RigidBody | None = None,
+    plate: tuple[float, float, float] = tuple(DEFAULTS["model"]["plate_size"]),
 ) -> TwoArmSystem:
     """The paper's set-up (Sec. VII): a ball of radius 0.1 m between two flat effectors.
 
     Masses (the paper gives none): the object is a homogeneous 2 kg ball; each effector a
     1 kg plate 0.2 x 0.2 x 0.01 m whose contact face is its frame's z = 0 plane (centre of
-    mass 5 mm behind it). Any surface can replace the defaults.
+    mass 5 mm behind it). Any surface can replace the defaults, and the mass properties
+    follow the surfaces given (:mod:`casroll.solids`): the uniform solid of
+    ``object_mass`` / ``effector_mass`` a built-in sphere, ellipsoid or torus bounds, the
+    plate ``plate`` [m] behind a plane effector. Where no solid is implied (a cylinder, a
+    plane object, a user chart) pass ``obj_body`` / ``effector1_body`` /
+    ``effector2_body``; a mass given with a body must equal the body's.
+
+    Raises
+    ------
+    ValueError
+        ``radius`` together with ``obj``; a mass that contradicts a given body; mass
+        properties that cannot be derived; a sphere/ellipsoid/torus object whose normal
+        points into it; a non-finite gravity vector.
     """
-    obj = obj if obj is not None else Sphere(radius)
+    defaults = DEFAULTS["model"]
+    if radius is not None and obj is not None:
+        raise ValueError(
+            "paper_system: give either radius (a ball of that radius) or obj, not both"
+        )
+    obj = (
+        obj if obj is not None else Sphere(defaults["object_size"][0] if radius is None else radius)
+    )
+    try:
+        g = tuple(float(v) for v in gravity)
+    except (TypeError, ValueError):
+        g = ()
+    if len(g) != 3 or not all(math.isfinite(v) for v in g):
+        raise ValueError(f"paper_system: gravity must be 3 finite numbers [m/s^2], got {gravity!r}")
+    solids.check_object_surface(obj)
     if obj_body is None:
-        obj_body = RigidBody.solid_sphere(object_mass, radius)
-    plate = RigidBody.box(effector_mass, 0.2, 0.2, 0.01, com=(0.0, 0.0, -0.005))
+        obj_body = solids.object_body(
+            obj, defaults["object_mass"] if object_mass is None else object_mass
+        )
+    elif object_mass is not None and object_mass != obj_body.mass:
+        raise ValueError(
+            f"paper_system: object_mass = {object_mass} kg contradicts obj_body.mass = "
+            f"{obj_body.mass} kg; give one of them"
+        )
+    effectors, bodies = [], []
+    for k, (eff, body) in enumerate(((effector1, effector1_body), (effector2, effector2_body))):
+        eff = eff if eff is not None else Plane()
+        if body is None:
+            m = defaults["effector_mass"] if effector_mass is None else effector_mass
+            body = solids.effector_body(eff, m, plate, arg=f"effector{k + 1}_body")
+        elif effector_mass is not None and effector_mass != body.mass:
+            raise ValueError(
+                f"paper_system: effector_mass = {effector_mass} kg contradicts "
+                f"effector{k + 1}_body.mass = {body.mass} kg; give one of them"
+            )
+        effectors.append(eff)
+        bodies.append(body)
     return TwoArmSystem(
-        effector1=effector1 if effector1 is not None else Plane(),
+        effector1=effectors[0],
         obj=obj,
-        effector2=effector2 if effector2 is not None else Plane(),
+        effector2=effectors[1],
         obj_body=obj_body,
-        arm1=RigidEffector(plate),
-        arm2=RigidEffector(plate),
-        gravity=tuple(float(g) for g in gravity),
+        arm1=RigidEffector(bodies[0]),
+        arm2=RigidEffector(bodies[1]),
+        gravity=g,
         name=name,
     )

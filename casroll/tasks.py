@@ -15,10 +15,56 @@ from dataclasses import dataclass
 import numpy as np
 
 from casroll.control import OUTPUT_I, OUTPUT_II, Output
+from casroll.defaults import DEFAULTS
 from casroll.references import Quintic
+from casroll.solids import builtin_kind
 from casroll.system import TwoArmSystem
 
-__all__ = ["EQUATOR_U", "START_X2", "Task", "centering_task", "grasp_adaptation_task"]
+__all__ = [
+    "EQUATOR_U",
+    "START_X2",
+    "TASKS",
+    "TASK_EFFECTORS",
+    "TASK_OBJECTS",
+    "Task",
+    "centering_task",
+    "check_task_surfaces",
+    "grasp_adaptation_task",
+]
+
+#: The paper's tasks.
+TASKS = ("centering", "grasp_adaptation")
+#: Built-in surfaces the tasks can use (both tasks place the contacts alike).
+TASK_OBJECTS = ("sphere", "ellipsoid")
+TASK_EFFECTORS = ("plane", "cylinder", "torus")
+TASK_SURFACES_WHY = {
+    "object": (
+        "the tasks put the contacts at the object chart's (u, v) = (pi/2, +-pi/2), the "
+        "+-y sides of a ball's or ellipsoid's chart (elsewhere on a torus, off a cylinder)"
+    ),
+    "effector": (
+        "the tasks put the contacts at or near the effector chart's (0, 0), a pole of a "
+        "sphere's or ellipsoid's chart"
+    ),
+}
+_C, _G = DEFAULTS["centering"], DEFAULTS["grasp_adaptation"]
+_T = DEFAULTS["simulate"]["T"]
+
+
+def check_task_surfaces(system: TwoArmSystem, task: str) -> None:
+    """Refuse built-in surfaces a paper task cannot use (user charts are not judged here)."""
+    for label, surface, usable, why in (
+        ("object", system.obj, TASK_OBJECTS, TASK_SURFACES_WHY["object"]),
+        ("effector 1", system.effector1, TASK_EFFECTORS, TASK_SURFACES_WHY["effector"]),
+        ("effector 2", system.effector2, TASK_EFFECTORS, TASK_SURFACES_WHY["effector"]),
+    ):
+        kind = builtin_kind(surface)
+        if kind is not None and kind not in usable:
+            raise ValueError(
+                f"the {task} task cannot use a {kind} as the {label}: {why}; usable: "
+                f"{', '.join(usable)} (or build the initial state and reference yourself)"
+            )
+
 
 HALF_PI = 0.5 * math.pi
 #: Start position of the object in both tasks (and the planning problems) [m].
@@ -42,11 +88,11 @@ class Task:
 
 def centering_task(
     system: TwoArmSystem,
-    offset1=(0.04, -0.03),
-    offset3=(-0.03, 0.04),
-    lift: float = 0.1,
-    T: float = 3.0,
-    move_time: float = 2.0,
+    offset1=tuple(_C["offset1"]),
+    offset3=tuple(_C["offset3"]),
+    lift: float = _C["lift"],
+    T: float = _T,
+    move_time: float = _C["move_time"],
 ) -> Task:
     """Centering the contact (paper Figs. 6-8, output I).
 
@@ -54,6 +100,7 @@ def centering_task(
     driven to them (a step reference: the designed second-order response) while the object
     rises ``lift`` [m] along a vertical line (a quintic over ``move_time`` s).
     """
+    check_task_surfaces(system, "centering")
     X2 = np.array(START_X2)
     x0 = system.consistent_state(
         X2,
@@ -77,10 +124,10 @@ def centering_task(
 
 def grasp_adaptation_task(
     system: TwoArmSystem,
-    lower: float = 0.5,
-    shift: float = 0.2,
-    T: float = 3.0,
-    move_time: float = 2.0,
+    lower: float = _G["lower"],
+    shift: float = _G["shift"],
+    T: float = _T,
+    move_time: float = _G["move_time"],
 ) -> Task:
     """Grasp adaptation (paper Figs. 9-11, output II).
 
@@ -89,6 +136,7 @@ def grasp_adaptation_task(
     sides (a step reference), where the effectors support the ball from below, while the
     object moves ``shift`` [m] along a horizontal line (quintic over ``move_time`` s).
     """
+    check_task_surfaces(system, "grasp_adaptation")
     X2 = np.array(START_X2)
     x0 = system.consistent_state(
         X2,
