@@ -145,6 +145,8 @@ def _need(ok: bool, where: str, what: str, value: Any) -> None:
 
 def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     m = cfg["model"]
+    if tasks:
+        _check_task_surfaces(m, tasks)
     for which in ("object", "effector"):
         surface_from_config(m[which], m[f"{which}_size"], f"model.{which}")
     for key in ("object_mass", "effector_mass"):
@@ -170,8 +172,6 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
         "3 positive lengths [lx, ly, thickness] [m]",
         m["plate_size"],
     )
-    if tasks:
-        _check_task_surfaces(m, tasks)
     try:
         _bodies(cfg, m["object_mass"])
     except ValueError as err:
