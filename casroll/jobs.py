@@ -17,7 +17,7 @@ from casroll.config import build_system
 from casroll.control import Gains, Tracker
 from casroll.forces import force_measures
 from casroll.progress import Steps
-from casroll.simulate import Simulator, atomic_write
+from casroll.simulate import Simulator, Tolerances, atomic_write
 from casroll.tasks import Task, centering_task, grasp_adaptation_task
 
 __all__ = ["TASKS", "law_params", "make_task", "simulate_task", "write_json"]
@@ -83,7 +83,7 @@ def simulate_task(
         task = make_task(system, name, cfg)
         tracker = Tracker(system, task.output)
         _ = tracker.closed_loop
-    sim = Simulator(tracker, dt=cfg["simulate"]["dt"])
+    sim = Simulator(tracker, dt=cfg["simulate"]["dt"], tolerances=Tolerances(**cfg["checks"]))
     p = law_params(cfg)
     with steps(f"{name}: closed-loop simulation ({task.T:g} s)"):
         res = sim.run(

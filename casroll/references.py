@@ -76,8 +76,26 @@ class Quintic:
         return y, yd, ydd
 
     def sample(self, t) -> np.ndarray:
-        """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t))."""
-        return np.stack([np.concatenate(self.at(float(tk))) for tk in np.ravel(t)], axis=1)
+        """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t)).
+
+        Vectorised over ``t``: the same elementwise operations as :meth:`at` (so the same
+        values, bit for bit), without a Python loop per time.
+        """
+        tt = np.ravel(np.asarray(t, float))[None, :]  # (1, K)
+        y0, y1 = np.array(self.start)[:, None], np.array(self.goal)[:, None]
+        t0, t1 = np.array(self.t0)[:, None], np.array(self.t1)[:, None]
+        dur = t1 - t0
+        step = dur <= 0
+        s = np.where(
+            step, (tt >= t0).astype(float), np.clip((tt - t0) / np.where(step, 1, dur), 0, 1)
+        )
+        b, db, ddb = _blend(s)
+        inside = (~step) & (tt > t0) & (tt < t1)
+        d = np.where(step, 1.0, dur)
+        y = y0 + (y1 - y0) * np.where(step, s, b)
+        yd = np.where(inside, (y1 - y0) * db / d, 0.0)
+        ydd = np.where(inside, (y1 - y0) * ddb / d**2, 0.0)
+        return np.concatenate([y, yd, ydd], axis=0)
 
     def sym(self, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """``(y, y', y'')`` as SX expressions of a time symbol ``t``."""

@@ -16,7 +16,7 @@ from casroll.config import build_system
 from casroll.control import OUTPUT_II, Tracker
 from casroll.jobs import law_params, write_json
 from casroll.progress import Steps
-from casroll.simulate import Simulator
+from casroll.simulate import Simulator, Tolerances
 from ocp.collocation import Collocation
 from ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
 from ocp.plan import Plan
@@ -102,7 +102,9 @@ def compare_job(cfg: dict, plan_path: Path, out: Path, steps: Steps | None = Non
     with steps("compare: track the plan (model error)"):
         reference = plan_reference(plan, model, dt=dt)
         x0 = perturbed_state(plant, plan)
-        sim = Simulator(tracker, dt=dt, plant=plant).run(x0, reference, plan.T, law_params(cfg))
+        tol = Tolerances(**cfg["checks"])
+        sim = Simulator(tracker, dt=dt, plant=plant, tolerances=tol)
+        sim = sim.run(x0, reference, plan.T, law_params(cfg))
     sim.save(out / "tracked.npz")
     with steps("compare: figures"):
         cmp = compare(plan, sim, plant, mu=c["mu"], fn_min=c["fn_min"])

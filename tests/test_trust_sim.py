@@ -299,3 +299,13 @@ def test_cvodes_and_rk4_share_the_output_grid(centering):
         assert_allclose(a.t, b.t, rtol=0, atol=1e-15)
         assert a.t[-1] == pytest.approx(T, abs=1e-15)
         assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+
+
+def test_vectorised_quintic_sample_is_the_pointwise_reference_bit_for_bit():
+    rng = np.random.default_rng(0)
+    t0 = rng.uniform(0, 1, 10)
+    t1 = np.where(rng.uniform(size=10) < 0.3, t0, t0 + rng.uniform(0.5, 2, 10))  # steps too
+    q = Quintic.make(rng.standard_normal(10), rng.standard_normal(10), t0, t1)
+    t = np.concatenate([rng.uniform(-1, 3, 300), q.t0, q.t1])
+    pointwise = np.stack([np.concatenate(q.at(float(tk))) for tk in t], axis=1)
+    assert np.array_equal(q.sample(t), pointwise)
