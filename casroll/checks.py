@@ -68,6 +68,13 @@ ARM_MIN = 2e-2
 NORMAL_FLIP = 1e-3
 #: The squeeze must compress each contact by at least this (N per N of squeeze).
 SQUEEZE_MIN = 1e-3
+#: A run may store at most this many states (about 1.1 kB each with the derived arrays).
+MAX_SAMPLES = 2_000_000
+#: More steps than this log a warning (a mistake in the units of T or dt?).
+WARN_STEPS = 100_000_000
+#: A body turning, or a contact coordinate moving, more than this per step [rad, chart
+#: units] is named as a likely cause of a residual failure (a motion too fast for dt).
+FAST_STEP = 0.02
 
 _CHECKS = DEFAULTS["checks"]
 RESIDUALS = ("gap", "normal", "psi", "slip", "spin")
@@ -79,6 +86,8 @@ _WHAT = {
     "slip": "slip velocity",
     "spin": "relative spin",
 }
+#: Rows of the state holding U1, U2, U3, U4 (two each).
+_U_ROWS = np.array([18, 19, 20, 21, 23, 24, 25, 26])
 _CONTACT_POINTS = (
     "U1 (effector 1)",
     "U2 (object, contact 1)",
@@ -137,8 +146,9 @@ class Tolerances:
 def check_run_args(dt: float, T, every, method) -> tuple[int, int]:
     """Validate a run's arguments; returns ``(n_steps, every)``.
 
-    ``T`` must be a positive whole number of steps ``dt`` (to 1e-9 relative), ``every`` a
-    positive integer, ``method`` ``'rk4'`` or ``'cvodes'``.
+    ``T`` must be a positive whole number of steps ``dt`` (to 1e-6 relative), ``every`` a
+    positive integer, ``method`` ``'rk4'`` or ``'cvodes'``, and the result no larger than
+    :data:`MAX_SAMPLES` stored states. More than :data:`WARN_STEPS` steps log a warning.
     """
     if method not in ("rk4", "cvodes"):
         raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
@@ -155,12 +165,24 @@ def check_run_args(dt: float, T, every, method) -> tuple[int, int]:
         raise ValueError(
             f"T = {T:g} s is shorter than one step dt = {dt:g} s; use T >= dt (or a smaller dt)"
         )
-    if abs(steps - n_steps) > 1e-9 * steps:
+    if abs(steps - n_steps) > 1e-6 * steps:
         raise ValueError(
             f"T = {T:g} s is not a whole number of steps dt = {dt:g} s ({steps:.6g} steps): "
             f"use e.g. T = {n_steps * dt:.10g} s"
         )
-    return int(n_steps), every
+    n_steps = int(n_steps)
+    samples = -(-n_steps // every) + 1
+    if samples > MAX_SAMPLES:
+        raise ValueError(
+            f"T = {T:g} s at dt = {dt:g} s keeping every {every}-th step would store {samples:.3g} "
+            f"states (about {samples * 1.1e3 / 2**30:.3g} GB): keep fewer (every >= "
+            f"{-(-n_steps // (MAX_SAMPLES - 1))}) or shorten the run"
+        )
+    if n_steps > WARN_STEPS:
+        log.warning(
+            "T = %g s at dt = %g s is %.3g RK4 steps: check the units of T and dt", T, dt, n_steps
+        )
+    return n_steps, every
 
 
 def check_params(p, labels: tuple[str, ...] | None = None) -> np.ndarray:
@@ -287,25 +309,37 @@ def rk4_gain_check(
 
 
 def check_initial_error(y0, yref0, labels: tuple[str, ...]) -> None:
-    """Refuse an angle output (label ending ``[rad]``) more than half a turn off at t = 0.
+    """An angle output (label ending ``[rad]``) a whole turn or more from its reference.
 
     Angles that differ by whole turns are the same orientation, but the law tracks the
-    angle itself: it would turn the object the long way round (``k`` turns in about one
-    settling time), a motion no fixed step follows.
+    angle itself: it would turn the object round ``k`` times in about one settling time,
+    a motion no fixed step follows (the issue's +100 pi yaw). Refused (``ValueError``) at
+    a whole turn or more; more than half a turn logs a warning (the law turns the long
+    way round).
     """
     e = np.asarray(yref0, float) - np.asarray(y0, float)
     for i, label in enumerate(labels):
-        if label.endswith("[rad]") and abs(e[i]) > math.pi:
-            turns = e[i] / (2 * math.pi)
-            wrapped = math.remainder(float(y0[i]), 2 * math.pi)
+        if not label.endswith("[rad]") or abs(e[i]) <= math.pi:
+            continue
+        turns = abs(e[i]) / (2 * math.pi)
+        short = math.remainder(float(e[i]), 2 * math.pi)
+        if turns >= 1 - 1e-9:
+            wrapped = float(y0[i]) + float(e[i]) - short
             raise ValueError(
                 f"the initial state's {label} = {y0[i]:.6g} is {abs(e[i]):.6g} rad "
-                f"({abs(turns):.3g} turns) from the reference's {yref0[i]:.6g}: the law would "
-                f"turn the object the long way round, {abs(turns):.3g} turns in about one "
-                f"settling time. Angles a whole turn apart are the same orientation: wrap the "
-                f"state's angle by whole turns (to {wrapped:.3g} rad) or start the reference "
-                f"at the initial output."
+                f"({turns:.3g} turns) from the reference's {yref0[i]:.6g}: the law would turn "
+                f"the object round {int(turns)} time(s) in about one settling time. Angles a "
+                f"whole turn apart are the same orientation: wrap the state's angle by whole "
+                f"turns (to {wrapped:.6g} rad, {short:+.3g} rad from the reference) or start "
+                f"the reference at the initial output."
             )
+        log.warning(
+            "the initial state's %s is %.4g rad from the reference: the law turns the object "
+            "the long way round (the short way is %.4g rad)",
+            label,
+            e[i],
+            short,
+        )
 
 
 # ---------------------------------------------------------------------- state checks
@@ -361,6 +395,38 @@ class RunChecks:
         """The per-state check Function ``x -> c`` (19)."""
         return _state_check_function(self.system)
 
+    @cached_property
+    def _domains(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (4, 2) of U1, U2, U3, U4 from the surfaces' domains."""
+        sys_ = self.system
+        lo, hi = np.full((4, 2), -np.inf), np.full((4, 2), np.inf)
+        for i, srf in enumerate((sys_.effector1, sys_.obj, sys_.effector2, sys_.obj)):
+            if srf.domain is not None:
+                for j in range(2):
+                    lo[i, j], hi[i, j] = (float(b) for b in srf.domain[j])
+        return lo, hi
+
+    def _outside(self, X) -> np.ndarray:
+        """(4, K) True where a contact point lies outside its surface's domain."""
+        lo, hi = self._domains
+        uv = X[_U_ROWS].reshape(4, 2, -1)
+        return ((uv < lo[:, :, None]) | (uv > hi[:, :, None])).any(axis=1)
+
+    def _domain_message(self, x, i: int, when: str) -> str:
+        u = x[_U_ROWS].reshape(4, 2)[i]
+        srf = (self.system.effector1, self.system.obj, self.system.effector2, self.system.obj)[i]
+        hint = (
+            " (a plane effector's domain is its plate's face: model.plate_size / paper_system's "
+            "plate)"
+            if i in (0, 2) and srf.name == "plane"
+            else ""
+        )
+        return (
+            f"contact coordinates {_CONTACT_POINTS[i]} {when}: (u, v) = ({u[0]:.4g}, "
+            f"{u[1]:.4g}) is outside the domain {srf.domain} of its surface{hint}. Keep the "
+            f"contact on the surface (or give the surface a larger domain)."
+        )
+
     def _mapped(self, K: int) -> ca.Function:
         if K not in self._maps:
             if len(self._maps) > 8:  # chunk lengths vary only at a run's end
@@ -374,17 +440,37 @@ class RunChecks:
     # ---------------------------------------------------------------- before the run
     def check_grasp(self, x0) -> None:
         """Refuse a state where squeezing along the contacts' line fails to compress one."""
-        c = np.ravel(np.array(self.function(np.asarray(x0, float))))
+        x0 = np.asarray(x0, float)
+        outside = self._outside(x0[:, None])[:, 0]
+        if outside.any():
+            raise ValueError(
+                self._domain_message(x0, int(np.argmax(outside)), "at the initial state")
+            )
+        c = np.ravel(np.array(self.function(x0)))
+        q, U = x0[0:18], x0[18:28]
+        p = [np.ravel(np.array(self._contact_point(q, U)[k])) for k in range(2)]
+        if np.linalg.norm(p[1] - p[0]) < 1e-9 * (1 + np.linalg.norm(p[0])):
+            raise ValueError(
+                f"at the initial state both contacts are at the same point of the object "
+                f"({p[0].round(6).tolist()} m): choose contact coordinates on opposite sides"
+            )
         for k in range(2):
             if not c[17 + k] > SQUEEZE_MIN:
                 raise ValueError(
                     f"at the initial state, pushing the effectors towards each other does not "
-                    f"press on contact {k + 1} (the object's outward normal there makes "
-                    f"{c[17 + k]:+.3g} with the line to the other contact; it must point away "
-                    f"from it): the object surface's normal points into the body (check "
-                    f"flip_normal: n = x_u x x_v / |.| must point out of the object) or both "
-                    f"contacts are on the same side of the object."
+                    f"press on contact {k + 1}: the object's outward normal there must point "
+                    f"away from the other contact (cosine {c[17 + k]:+.3g}, must be > 0). "
+                    f"Either the object surface's normal points into the body (check "
+                    f"flip_normal and the chart's domain: n = x_u x x_v / |.| must point out "
+                    f"of the object, e.g. u in (0, pi) on a sphere) or both contacts are on the "
+                    f"same side of the object."
                 )
+
+    @cached_property
+    def _contact_point(self) -> ca.Function:
+        q, U = ca.SX.sym("q", 18), ca.SX.sym("U", 10)
+        geo = [self.system._contact_geometry(q, U, k) for k in range(2)]
+        return ca.Function("contact_points", [q, U], [geo[0]["p_obj"], geo[1]["p_obj"]])
 
     # ---------------------------------------------------------------- during the run
     def check(self, X, t) -> None:
@@ -445,6 +531,7 @@ class RunChecks:
             "pitch": (pitch < PITCH_MIN).any(axis=0),
             "squeeze": (squeeze <= SQUEEZE_MIN).any(axis=0),
             "residual": np.zeros(K, bool),
+            "domain": self._outside(X).any(axis=0),
         }
         for n in RESIDUALS:
             bad["residual"] |= (res[n] > getattr(tol, n)).any(axis=0)
@@ -476,6 +563,9 @@ class RunChecks:
                 raise SimulationError(
                     f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t[k]:.4g} s"
                 )
+            if bad["domain"][k]:
+                i = int(np.argmax(self._outside(X[:, k : k + 1])[:, 0]))
+                raise SimulationError(self._domain_message(X[:, k], i, f"left at t = {t[k]:.4g} s"))
             if bad["residual"][k]:
                 raise SimulationError(self._residual_message(X[:, k], t[k], res, k))
             c = int(np.argmin(squeeze[:, k]))
@@ -504,6 +594,23 @@ class RunChecks:
             f"{unit} (checks.{worst}){more}. Likely cause: {self.likely_cause(x)}."
         )
 
+    def _fast_motion(self, x) -> str:
+        """What moves more than FAST_STEP per step at ``x`` ('' if nothing does)."""
+        sys_, dt = self.system, self.dt
+        q, U, nu = x[0:18], x[18:28], x[28:38]
+        qd = np.array(sys_.S1(q, U)) @ nu
+        Ud = np.array(sys_.S2(q, U)) @ nu
+        worst = []
+        for b, label in enumerate(("effector 1", "the object", "effector 2")):
+            P, Pd = q[6 * b + 3 : 6 * b + 6], qd[6 * b + 3 : 6 * b + 6]
+            w = float(np.linalg.norm(np.array(W_rpy(ca.DM(P))) @ Pd))
+            worst.append((w * dt, f"{label} turns {w * dt:.2g} rad per step ({w:.3g} rad/s)"))
+        for i, label in ((0, "U1"), (2, "U2"), (5, "U3"), (7, "U4")):
+            r = float(np.linalg.norm(Ud[i : i + 2]))
+            worst.append((r * dt, f"contact coordinates {label} move {r * dt:.2g} per step"))
+        worst.sort(key=lambda a: -a[0])
+        return " and ".join(m for v, m in worst[:2] if v > FAST_STEP)
+
     def likely_cause(self, x) -> str:
         """Why a state drifted off the constraints (best guess from the numbers)."""
         dt = self.dt
@@ -516,22 +623,12 @@ class RunChecks:
                 f"longer settling time"
             )
         causes = []
-        nu = x[28:38]
-        w = np.ravel(np.array(ca.DM(W_rpy(ca.DM(x[9:12])) @ ca.DM(nu[3:6]))))
-        fast = []
-        turn = float(np.linalg.norm(w)) * dt
-        if turn > 0.02:
-            fast.append(
-                f"the object turns {turn:.2g} rad per step (|omega| = {turn / dt:.3g} rad/s)"
-            )
-        roll = float(max(np.linalg.norm(nu[6:8]), np.linalg.norm(nu[8:10]))) * dt
-        if roll > 0.02:
-            fast.append(f"a contact point moves {roll:.2g} chart units per step")
+        fast = self._fast_motion(x)
         if fast:
             causes.append(
-                f"a motion too fast for the step dt = {dt:g} s: {' and '.join(fast)}, e.g. "
-                f"from an initial state far from the reference or a large step in it; use a "
-                f"smaller dt or a smoother reference"
+                f"a motion too fast for the step dt = {dt:g} s: {fast}, e.g. from an initial "
+                f"state far from the reference, a large step in it, or a small body rolling "
+                f"far; use a smaller dt or a smoother reference"
             )
         chart = np.ravel(np.array(self.function(x)))[10:14]
         i = int(np.argmin(chart))

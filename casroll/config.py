@@ -207,6 +207,14 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
         for k in keys:
             if len(cfg[task][k]) != 2:
                 raise ConfigError(f"{task}.{k} must have 2 components [m]")
+            half = [0.5 * v for v in m["plate_size"][:2]]
+            if m["effector"] == "plane" and any(
+                abs(o) > h for o, h in zip(cfg[task][k], half, strict=True)
+            ):
+                raise ConfigError(
+                    f"{task}.{k} = {cfg[task][k]} puts the contact off the effector's plate "
+                    f"(model.plate_size {m['plate_size'][:2]} m: |offset| <= {half})"
+                )
     for task in ("centering", "grasp_adaptation"):
         mt = cfg[task]["move_time"]
         _need(mt >= 0, f"{task}.move_time", ">= 0 [s]", mt)

@@ -247,6 +247,15 @@ class Simulator:
                 f"Simulator: chunk must be a positive integer (steps per rollout call), "
                 f"got {self.chunk!r}"
             )
+        if self.plant is not None and not isinstance(self.plant, TwoArmSystem):
+            raise ValueError(
+                f"Simulator: plant must be a TwoArmSystem (the simulated system), got "
+                f"{type(self.plant).__name__}"
+            )
+        if not isinstance(self.tracker, Tracker):
+            raise ValueError(
+                f"Simulator: tracker must be a Tracker, got {type(self.tracker).__name__}"
+            )
         if not isinstance(self.tolerances, Tolerances):
             raise ValueError(
                 f"Simulator: tolerances must be a casroll.checks.Tolerances, got "

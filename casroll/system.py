@@ -52,7 +52,9 @@ Model
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -63,7 +65,7 @@ from casroll import solids
 from casroll.arms import OperationalArm, RigidEffector
 from casroll.contact import Contact, c2_R_c1
 from casroll.defaults import DEFAULTS
-from casroll.geometry import Plane, Sphere, Surface
+from casroll.geometry import Plane, Sphere, Surface, check_name
 from casroll.rigid import PITCH_LIMIT, RigidBody, W_inv, W_rpy, rot_rpy, rpy_from_matrix
 
 __all__ = ["NLAM", "NNU", "NQ", "NTAU", "NU", "NX", "TwoArmSystem", "paper_system"]
@@ -530,6 +532,15 @@ def paper_system(
         points into it; a non-finite gravity vector.
     """
     defaults = DEFAULTS["model"]
+    check_name(name, "paper_system")
+    for label, v in (
+        ("radius", radius),
+        ("object_mass", object_mass),
+        ("effector_mass", effector_mass),
+    ):
+        ok = v is None or (isinstance(v, numbers.Real) and not isinstance(v, bool))
+        if not (ok and (v is None or (math.isfinite(v) and v > 0))):
+            raise ValueError(f"paper_system: {label} must be a finite number > 0, got {v!r}")
     if radius is not None and obj is not None:
         raise ValueError(
             "paper_system: give either radius (a ball of that radius) or obj, not both"
@@ -559,6 +570,10 @@ def paper_system(
         if body is None:
             m = defaults["effector_mass"] if effector_mass is None else effector_mass
             body = solids.effector_body(eff, m, plate, arg=f"effector{k + 1}_body")
+            if solids.builtin_kind(eff) == "plane" and eff.domain is None:
+                # The contact must stay on the plate's face.
+                lx, ly = 0.5 * float(plate[0]), 0.5 * float(plate[1])
+                eff = dataclasses.replace(eff, domain=((-lx, lx), (-ly, ly)))
         elif effector_mass is not None and effector_mass != body.mass:
             raise ValueError(
                 f"paper_system: effector_mass = {effector_mass} kg contradicts "

@@ -45,6 +45,7 @@ from casroll.tasks import centering_task, grasp_adaptation_task
         ("control.fn_min=-1", r"control.fn_min must be >= 0"),
         ("control.cone_margin=1.5", r"control.cone_margin must be in \(0, 1\]"),
         ("grasp_adaptation.move_time=-1", r"grasp_adaptation.move_time must be >= 0"),
+        ("centering.offset1=[0.3, 0.0]", r"puts the contact off the effector's plate"),
     ],
 )
 def test_bad_values_are_rejected_at_validation(override, match):

@@ -62,7 +62,7 @@ def test_inward_object_normal_is_refused_at_build_time_and_before_a_run():
     system = _flipped_ball_system()
     task = centering_task(system)
     sim = Simulator(Tracker(system, task.output))
-    with pytest.raises(ValueError, match=r"does not press on contact 1 .* points into the body"):
+    with pytest.raises(ValueError, match=r"does not press on contact 1: .* points into the body"):
         sim.run(task.x0, task.reference, 0.1)
 
 
