@@ -250,13 +250,18 @@ def rk4_error(z) -> np.ndarray:
 
 
 def rk4_gain_check(
-    p, dt: float, labels: tuple[str, ...] | None = None, warn: float | None = None
+    p,
+    dt: float,
+    labels: tuple[str, ...] | None = None,
+    warn: float | None = None,
+    quiet: bool = False,
 ) -> dict:
     """RK4 with step ``dt`` on the designed error dynamics of the gains in ``p``.
 
     Raises ``ValueError`` when RK4 is unstable on some component (``|R(lambda dt)| >= 1``)
     with the largest stable step; logs a warning with the numbers when the error estimate
-    :func:`rk4_error` exceeds ``warn`` (default ``DEFAULTS['checks']['rk4_error_warn']``).
+    :func:`rk4_error` exceeds ``warn`` (default ``DEFAULTS['checks']['rk4_error_warn']``)
+    unless ``quiet``.
     Returns ``{'lambda_dt', 'amplification', 'error', 'dt_stable', 'dt_accurate'}``
     of the worst component.
     """
@@ -280,24 +285,26 @@ def rk4_gain_check(
         "dt_stable": dt_stable,
         "dt_accurate": dt_acc,
     }
+    uniform = np.all(p[0:NY] == p[0]) and np.all(p[NY : 2 * NY] == p[NY])
     if amp[i] >= 1:
         k = i
+        which = "every output" if uniform else labels[k]
         raise ValueError(
             f"time step dt = {dt:g} s is too large for the gains: RK4 is unstable on the error "
-            f"dynamics of {labels[k]} (kp = {p[k]:.4g}, kd = {p[NY + k]:.4g}: "
+            f"dynamics of {which} (kp = {p[k]:.4g}, kd = {p[NY + k]:.4g}: "
             f"|lambda| dt = {np.abs(z[k]).max():.3g}, |R(lambda dt)| = {amp[k]:.3g} >= 1; "
             f"RK4 is stable up to |lambda| dt = 2.785 on the real axis). Use dt < "
             f"{dt_stable:.3g} s (better <= {dt_acc:.2g} s for accuracy) or softer gains "
             f"(a longer settling time)."
         )
-    if err[j] > warn:
+    if err[j] > warn and not quiet:
         log.warning(
             "time step dt = %g s is coarse for the gains of %s (kp = %.4g, kd = %.4g, "
             "|lambda| dt = %.3g): RK4 integrates the designed error dynamics with a relative "
             "error of %.2g per decay time (> %g); the run may fail its residual checks. "
             "Use dt <= %.2g s or softer gains.",
             dt,
-            labels[j],
+            "every output" if uniform else labels[j],
             p[j],
             p[NY + j],
             float(np.abs(z[j]).max()),

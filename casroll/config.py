@@ -145,6 +145,12 @@ def _need(ok: bool, where: str, what: str, value: Any) -> None:
 
 def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     m = cfg["model"]
+    for which in ("object", "effector"):
+        if m[which] not in _SURFACES:
+            raise ConfigError(
+                f"model.{which}: unknown surface {m[which]!r}; choose one of "
+                f"{', '.join(_SURFACES)}"
+            )
     if tasks:
         _check_task_surfaces(m, tasks)
     for which in ("object", "effector"):
@@ -191,7 +197,7 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
         check_run_args(s["dt"], s["T"], s["every"], s["method"])
         if s["method"] == "rk4":  # refuse an unstable step now; warn at the run
             params = Tracker.params(Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"])
-            rk4_gain_check(params, s["dt"], warn=math.inf)
+            rk4_gain_check(params, s["dt"], warn=cfg["checks"]["rk4_error_warn"], quiet=True)
     except ValueError as err:
         raise ConfigError(f"simulate: {err}") from None
     p = cfg["plan"]

@@ -83,7 +83,7 @@ def test_gains_too_fast_for_the_step_stop_the_run(centering, caplog):
         ),
     ):
         sim.run(task.x0, task.reference, 0.5, params=p, every=1)
-    assert any("coarse for the gains" in r.getMessage() for r in caplog.records)
+    assert any("coarse for the gains of every output" in r.getMessage() for r in caplog.records)
     # The same gains with a step 10x smaller pass every check.
     fine = Simulator(sim.tracker, dt=1e-4)
     res = fine.run(task.x0, task.reference, 0.05, params=p)
@@ -93,7 +93,7 @@ def test_gains_too_fast_for_the_step_stop_the_run(centering, caplog):
 def test_unstable_step_is_refused_before_the_run(centering):
     task, sim = centering
     p = Tracker.params(Gains(0.65, 0.002))  # |lambda| dt = 3.1
-    with pytest.raises(ValueError, match=r"RK4 is unstable on the error dynamics of x2 \[m\]"):
+    with pytest.raises(ValueError, match=r"RK4 is unstable on the error dynamics of every output"):
         sim.run(task.x0, task.reference, 0.1, params=p)
 
 
@@ -309,3 +309,14 @@ def test_vectorised_quintic_sample_is_the_pointwise_reference_bit_for_bit():
     t = np.concatenate([rng.uniform(-1, 3, 300), q.t0, q.t1])
     pointwise = np.stack([np.concatenate(q.at(float(tk))) for tk in t], axis=1)
     assert np.array_equal(q.sample(t), pointwise)
+
+
+def test_unstable_step_names_the_component_with_its_own_gains(centering):
+    task, sim = centering
+    p = Tracker.params()
+    p[7] = 9.467e6  # Kp of v1 only
+    p[17] = 4000.0
+    with pytest.raises(
+        ValueError, match=r"unstable on the error dynamics of v1 \(kp = 9\.467e\+06"
+    ):
+        sim.run(task.x0, task.reference, 0.1, params=p)
