@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 
 from casroll import solids
-from casroll.checks import check_run_args, rk4_gain_check
 from casroll.control import Gains, Tracker
 from casroll.defaults import DEFAULTS
 from casroll.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
+from casroll.preflight import check_run_args, rk4_gain_check
 from casroll.rigid import RigidBody
 from casroll.system import TwoArmSystem, paper_system
 from casroll.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
@@ -148,8 +148,7 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     for which in ("object", "effector"):
         if m[which] not in _SURFACES:
             raise ConfigError(
-                f"model.{which}: unknown surface {m[which]!r}; choose one of "
-                f"{', '.join(_SURFACES)}"
+                f"model.{which}: unknown surface {m[which]!r}; choose one of {', '.join(_SURFACES)}"
             )
     if tasks:
         _check_task_surfaces(m, tasks)

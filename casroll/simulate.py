@@ -10,8 +10,9 @@ Two integrators:
   reference as an expression of time (Quintic references only).
 
 Both keep every ``every``-th step and the last one. Around the run,
-:mod:`casroll.checks` validates the input (arguments, law parameters, the initial state,
-the time step against the gains) and checks *every* state the integrator produced --
+:mod:`casroll.preflight` validates the input (arguments, law parameters, the initial
+state, the time step against the gains) and :mod:`casroll.checks` checks *every* state the
+integrator produced --
 each chunk of the rollout, whichever Function made it, and the CVODES states -- for the
 contact residuals (gap, normal, psi, slip, spin against ``Simulator.tolerances``), chart,
 Euler-angle and arm singularities and the squeeze; a failure raises
@@ -37,17 +38,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.checks import (
-    RunChecks,
-    SimulationError,
-    Tolerances,
-    check_initial_error,
-    check_params,
-    check_run_args,
-    rk4_gain_check,
-)
+from casroll.checks import RunChecks, SimulationError, Tolerances
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.defaults import DEFAULTS
+from casroll.preflight import check_initial_error, check_params, check_run_args, rk4_gain_check
 from casroll.references import Quintic, Sampled
 from casroll.system import NX, TwoArmSystem
 
@@ -375,6 +369,8 @@ class Simulator:
             res.meta["max_residuals"] = dict(checks.max_seen)
         if checks.rk4_info is not None:
             res.meta["rk4_error_estimate"] = checks.rk4_info["error"]
+        if checks.events:
+            res.meta["warnings"] = list(checks.events)
         return res
 
     def _run_rk4(self, x0, ref, n_steps, every, p, check):

@@ -23,24 +23,33 @@ def setup():
     return system, task, Simulator(Tracker(system, task.output))
 
 
-def test_contact_off_the_plate_at_the_start_is_refused(setup):
-    """Used to run (offset 0.3 m on a 0.2 m plate) with the contact in thin air."""
+def test_contact_off_the_plate_at_the_start_warns(setup, caplog):
+    """Used to run silently with the contact 0.3 m out on a 0.2 m plate (the config refuses
+    such an offset; the API warns, as the plane itself stays regular)."""
     system, _, sim = setup
     task = centering_task(system, offset1=(0.3, 0.0))
-    with pytest.raises(
-        ValueError,
-        match=r"U1 \(effector 1\) at the initial state: \(u, v\) = "
-        r"\(0\.3, 0\) is outside the domain \(\(-0\.1, 0\.1\), \(-0\.1, 0\.1\)\)",
-    ):
-        sim.run(task.x0, task.reference, 0.5)
+    with caplog.at_level(logging.WARNING, logger="casroll"):
+        res = sim.run(task.x0, task.reference, 0.05)
+    assert any(
+        "U1 (effector 1) at the initial state: (u, v) = (0.3, 0) is outside the domain "
+        "((-0.1, 0.1), (-0.1, 0.1))" in r.getMessage()
+        for r in caplog.records
+    )
+    assert res.meta["warnings"] == [
+        {"contact": "U1 (effector 1)", "t": 0.0, "event": "left the plate"}
+    ]
 
 
-def test_contact_rolling_off_the_plate_stops_the_run(setup):
+def test_contact_rolling_off_the_plate_warns_with_the_time(setup, caplog):
     """lower = 1.2 rolls the ball 0.12 m along the 0.2 m plate: past its edge at 0.18 s."""
     system = setup[0]
     task = grasp_adaptation_task(system, lower=1.2)
-    with pytest.raises(SimulationError, match=r"U1 \(effector 1\) left at t = 0\.18\d* s"):
-        Simulator(Tracker(system, task.output)).run(task.x0, task.reference, 1.0)
+    with caplog.at_level(logging.WARNING, logger="casroll"):
+        res = Simulator(Tracker(system, task.output)).run(task.x0, task.reference, 0.4)
+    msgs = [r.getMessage() for r in caplog.records if "left at" in r.getMessage()]
+    assert len(msgs) == 2  # once per contact
+    assert "U1 (effector 1) left at t = 0.18" in msgs[0]
+    assert [w["contact"] for w in res.meta["warnings"]] == ["U1 (effector 1)", "U3 (effector 2)"]
 
 
 def test_object_chart_outside_its_domain_is_refused(setup):

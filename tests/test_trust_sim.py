@@ -17,16 +17,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.checks import (
-    SimulationError,
-    Tolerances,
-    check_params,
-    rk4_amplification,
-    rk4_error,
-    rk4_gain_check,
-)
+from casroll.checks import SimulationError, Tolerances
 from casroll.control import Gains, Tracker
 from casroll.defaults import DEFAULTS
+from casroll.preflight import check_params, rk4_amplification, rk4_error, rk4_gain_check
 from casroll.references import Quintic
 from casroll.simulate import Simulator
 from casroll.system import paper_system

@@ -1,0 +1,262 @@
+"""Checks of a run's input, before anything runs (bad input: ``ValueError``).
+
+* :func:`check_run_args`: ``dt``, ``T`` (a whole number of steps), ``every``, ``method``,
+  the size of the result.
+* :func:`check_params`: the law's raw parameter vector ``[Kp (10), Kd (10), fn_min, mu]``
+  (every gain finite and positive, ``fn_min`` finite and ``>= 0``, ``mu`` finite and
+  positive), naming the parameter and its range.
+* :func:`rk4_gain_check`: RK4 on the designed error dynamics ``s^2 + kd s + kp`` of each
+  output: refused when RK4 is unstable on them (``|R(lambda dt)| >= 1``, ``R`` the RK4
+  amplification polynomial; on the negative real axis that is ``|lambda| dt > 2.785``),
+  a warning with the numbers when inaccurate (see :func:`rk4_error`).
+* :func:`check_initial_error`: an angle output (label ``[rad]``, the object's
+  roll-pitch-yaw) a whole turn or more from its reference at ``t = 0`` (half a turn warns).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import numbers
+
+import numpy as np
+
+from casroll.control import N_PARAMS, NY
+from casroll.defaults import DEFAULTS
+
+__all__ = [
+    "MAX_SAMPLES",
+    "WARN_STEPS",
+    "check_initial_error",
+    "check_params",
+    "check_run_args",
+    "finite_positive",
+    "rk4_amplification",
+    "rk4_error",
+    "rk4_gain_check",
+]
+
+log = logging.getLogger(__name__)
+
+_CHECKS = DEFAULTS["checks"]
+#: A run may store at most this many states (about 1.1 kB each with the derived arrays).
+MAX_SAMPLES = 2_000_000
+#: More steps than this log a warning (a mistake in the units of T or dt?).
+WARN_STEPS = 100_000_000
+
+
+def finite_positive(where: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a float if it is a finite real number > 0 (``>= 0``); else ``ValueError``."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    v = float(value) if ok else math.nan
+    if not (ok and math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
+        rng = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{where} must be a finite number {rng}, got {value!r}")
+    return v
+
+
+# ---------------------------------------------------------------------- arguments
+def check_run_args(dt: float, T, every, method) -> tuple[int, int]:
+    """Validate a run's arguments; returns ``(n_steps, every)``.
+
+    ``T`` must be a positive whole number of steps ``dt`` (to 1e-6 relative), ``every`` a
+    positive integer, ``method`` ``'rk4'`` or ``'cvodes'``, and the result no larger than
+    :data:`MAX_SAMPLES` stored states. More than :data:`WARN_STEPS` steps log a warning.
+    """
+    if method not in ("rk4", "cvodes"):
+        raise ValueError(f"unknown method {method!r}: use 'rk4' or 'cvodes'")
+    T = finite_positive("T (duration [s])", T)
+    integral = isinstance(every, numbers.Integral) or (
+        isinstance(every, float) and every.is_integer()
+    )
+    if isinstance(every, bool) or not integral or every < 1:
+        raise ValueError(f"every must be a positive integer (keep every n-th step), got {every!r}")
+    every = int(every)
+    steps = T / dt
+    n_steps = round(steps)
+    if n_steps < 1:
+        raise ValueError(
+            f"T = {T:g} s is shorter than one step dt = {dt:g} s; use T >= dt (or a smaller dt)"
+        )
+    if abs(steps - n_steps) > 1e-6 * steps:
+        raise ValueError(
+            f"T = {T:g} s is not a whole number of steps dt = {dt:g} s ({steps:.6g} steps): "
+            f"use e.g. T = {n_steps * dt:.10g} s"
+        )
+    n_steps = int(n_steps)
+    samples = -(-n_steps // every) + 1
+    if samples > MAX_SAMPLES:
+        raise ValueError(
+            f"T = {T:g} s at dt = {dt:g} s keeping every {every}-th step would store {samples:.3g} "
+            f"states (about {samples * 1.1e3 / 2**30:.3g} GB): keep fewer (every >= "
+            f"{-(-n_steps // (MAX_SAMPLES - 1))}) or shorten the run"
+        )
+    if n_steps > WARN_STEPS:
+        log.warning(
+            "T = %g s at dt = %g s is %.3g RK4 steps: check the units of T and dt", T, dt, n_steps
+        )
+    return n_steps, every
+
+
+def check_params(p, labels: tuple[str, ...] | None = None) -> np.ndarray:
+    """Validate the law's parameter vector ``[Kp (10), Kd (10), fn_min, mu]``; returns it.
+
+    Every gain must be finite and positive, ``fn_min`` finite and ``>= 0`` [N], ``mu`` (the
+    design friction coefficient, ``cone_margin * mu`` in :meth:`Tracker.params`) finite and
+    positive. ``labels`` names the output components in the messages.
+    """
+    try:
+        arr = np.asarray(p, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"params must be {N_PARAMS} numbers [Kp (10), Kd (10), fn_min, mu], got {p!r}"
+        ) from None
+    if arr.shape != (N_PARAMS,):
+        raise ValueError(
+            f"params must have shape ({N_PARAMS},) = [Kp (10), Kd (10), fn_min, mu], "
+            f"got {arr.shape}"
+        )
+    labels = labels or tuple(f"y[{i}]" for i in range(NY))
+    for name, off in (("Kp", 0), ("Kd", NY)):
+        for i in range(NY):
+            v = arr[off + i]
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(
+                    f"params: {name}[{i}] (gain of {labels[i]}) must be a finite number > 0, "
+                    f"got {v!r}"
+                )
+    if not (math.isfinite(arr[20]) and arr[20] >= 0):
+        raise ValueError(
+            f"params: fn_min (params[20]) must be a finite number >= 0 N, got {arr[20]!r}"
+        )
+    if not (math.isfinite(arr[21]) and arr[21] > 0):
+        raise ValueError(
+            f"params: mu (params[21], the design friction coefficient) must be a finite "
+            f"number > 0, got {arr[21]!r}"
+        )
+    return arr
+
+
+# ---------------------------------------------------------------------- time step
+def rk4_amplification(z):
+    """RK4's amplification factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` (``z = lambda dt``)."""
+    z = np.asarray(z, dtype=complex)
+    return 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+
+
+def _error_poles(kp, kd) -> np.ndarray:
+    """The poles (n, 2) of ``s^2 + kd s + kp`` per component."""
+    kp, kd = np.asarray(kp, float), np.asarray(kd, float)
+    disc = np.sqrt(np.asarray(kd**2 - 4 * kp, dtype=complex))
+    return np.stack([(-kd + disc) / 2, (-kd - disc) / 2], axis=-1)
+
+
+def rk4_error(z) -> np.ndarray:
+    """Relative error of RK4 on the mode ``exp(lambda t)`` over one decay time ``1/|Re lambda|``.
+
+    ``|R(z) exp(-z) - 1|`` per step times the ``1/|Re z|`` steps of one decay time
+    (``z = lambda dt``); about ``|z|^5 / (120 |Re z|)`` for small steps. 3e-10 for the
+    paper's gains at ``dt = 1e-3``.
+    """
+    z = np.asarray(z, dtype=complex)
+    return np.abs(rk4_amplification(z) * np.exp(-z) - 1) / np.abs(z.real)
+
+
+def rk4_gain_check(
+    p,
+    dt: float,
+    labels: tuple[str, ...] | None = None,
+    warn: float | None = None,
+    quiet: bool = False,
+) -> dict:
+    """RK4 with step ``dt`` on the designed error dynamics of the gains in ``p``.
+
+    Raises ``ValueError`` when RK4 is unstable on some component (``|R(lambda dt)| >= 1``)
+    with the largest stable step; logs a warning with the numbers when the error estimate
+    :func:`rk4_error` exceeds ``warn`` (default ``DEFAULTS['checks']['rk4_error_warn']``)
+    unless ``quiet``.
+    Returns ``{'lambda_dt', 'amplification', 'error', 'dt_stable', 'dt_accurate'}``
+    of the worst component.
+    """
+    warn = _CHECKS["rk4_error_warn"] if warn is None else warn
+    p = np.asarray(p, float)
+    labels = labels or tuple(f"y[{i}]" for i in range(NY))
+    lam = _error_poles(p[0:NY], p[NY : 2 * NY])  # (10, 2)
+    z = lam * dt
+    amp = np.abs(rk4_amplification(z)).max(axis=1)
+    err = rk4_error(z).max(axis=1)
+    i = int(np.argmax(amp))
+    scale = np.linspace(1e-3, 1.0, 2000)  # largest stable step along the worst mode's ray
+    zz = np.abs(rk4_amplification(np.outer(scale, z[i]))).max(axis=1)
+    dt_stable = dt * float(scale[np.argmax(zz >= 1)]) if np.any(zz >= 1) else dt
+    j = int(np.argmax(err))
+    dt_acc = dt * min(1.0, (warn / err[j]) ** 0.25) if err[j] > 0 else dt
+    info = {
+        "lambda_dt": float(np.abs(z).max()),
+        "amplification": float(amp.max()),
+        "error": float(err.max()),
+        "dt_stable": dt_stable,
+        "dt_accurate": dt_acc,
+    }
+    uniform = np.all(p[0:NY] == p[0]) and np.all(p[NY : 2 * NY] == p[NY])
+    if amp[i] >= 1:
+        k = i
+        which = "every output" if uniform else labels[k]
+        raise ValueError(
+            f"time step dt = {dt:g} s is too large for the gains: RK4 is unstable on the error "
+            f"dynamics of {which} (kp = {p[k]:.4g}, kd = {p[NY + k]:.4g}: "
+            f"|lambda| dt = {np.abs(z[k]).max():.3g}, |R(lambda dt)| = {amp[k]:.3g} >= 1; "
+            f"RK4 is stable up to |lambda| dt = 2.785 on the real axis). Use dt < "
+            f"{dt_stable:.3g} s (better <= {dt_acc:.2g} s for accuracy) or softer gains "
+            f"(a longer settling time)."
+        )
+    if err[j] > warn and not quiet:
+        log.warning(
+            "time step dt = %g s is coarse for the gains of %s (kp = %.4g, kd = %.4g, "
+            "|lambda| dt = %.3g): RK4 integrates the designed error dynamics with a relative "
+            "error of %.2g per decay time (> %g); the run may fail its residual checks. "
+            "Use dt <= %.2g s or softer gains.",
+            dt,
+            "every output" if uniform else labels[j],
+            p[j],
+            p[NY + j],
+            float(np.abs(z[j]).max()),
+            err[j],
+            warn,
+            dt_acc,
+        )
+    return info
+
+
+def check_initial_error(y0, yref0, labels: tuple[str, ...]) -> None:
+    """An angle output (label ending ``[rad]``) a whole turn or more from its reference.
+
+    Angles that differ by whole turns are the same orientation, but the law tracks the
+    angle itself: it would turn the object round ``k`` times in about one settling time,
+    a motion no fixed step follows (the issue's +100 pi yaw). Refused (``ValueError``) at
+    a whole turn or more; more than half a turn logs a warning (the law turns the long
+    way round).
+    """
+    e = np.asarray(yref0, float) - np.asarray(y0, float)
+    for i, label in enumerate(labels):
+        if not label.endswith("[rad]") or abs(e[i]) <= math.pi:
+            continue
+        turns = abs(e[i]) / (2 * math.pi)
+        short = math.remainder(float(e[i]), 2 * math.pi)
+        if turns >= 1 - 1e-9:
+            wrapped = float(y0[i]) + float(e[i]) - short
+            raise ValueError(
+                f"the initial state's {label} = {y0[i]:.6g} is {abs(e[i]):.6g} rad "
+                f"({turns:.3g} turns) from the reference's {yref0[i]:.6g}: the law would turn "
+                f"the object round {int(turns)} time(s) in about one settling time. Angles a "
+                f"whole turn apart are the same orientation: wrap the state's angle by whole "
+                f"turns (to {wrapped:.6g} rad, {short:+.3g} rad from the reference) or start "
+                f"the reference at the initial output."
+            )
+        log.warning(
+            "the initial state's %s is %.4g rad from the reference: the law turns the object "
+            "the long way round (the short way is %.4g rad)",
+            label,
+            e[i],
+            short,
+        )
