@@ -183,10 +183,13 @@ class RunChecks:
         return np.array([builtin_kind(srf) == "plane" for srf in surfaces])
 
     def _outside(self, X) -> np.ndarray:
-        """(4, K) True where a contact point lies outside its surface's domain."""
+        """(4, K) True where a contact point lies outside its surface's domain (a plane's
+        plate: by more than 1e-3 of its width, 0.2 mm on the paper's plate)."""
         lo, hi = self._domains
+        slack = np.where(self._soft[:, None], 1e-3 * np.nan_to_num(hi - lo, posinf=0.0), 0.0)
         uv = X[_U_ROWS].reshape(4, 2, -1)
-        return ((uv < lo[:, :, None]) | (uv > hi[:, :, None])).any(axis=1)
+        lo, hi = (lo - slack)[:, :, None], (hi + slack)[:, :, None]
+        return ((uv < lo) | (uv > hi)).any(axis=1)
 
     def _warn_soft(self, X, t, when: str | None = None) -> None:
         """Log (once per contact and run) a contact past a plane's plate; record it."""
