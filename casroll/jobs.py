@@ -6,7 +6,6 @@ Each job writes into one results folder: ``.npz`` data, a JSON summary, PNG figu
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
@@ -15,9 +14,10 @@ import numpy as np
 from casroll import plots
 from casroll.config import build_system
 from casroll.control import Gains, Tracker
+from casroll.files import write_json
 from casroll.forces import force_measures
 from casroll.progress import Steps
-from casroll.simulate import Simulator, atomic_write
+from casroll.simulate import Simulator
 from casroll.tasks import Task, centering_task, grasp_adaptation_task
 
 __all__ = ["TASKS", "law_params", "make_task", "simulate_task", "write_json"]
@@ -25,16 +25,6 @@ __all__ = ["TASKS", "law_params", "make_task", "simulate_task", "write_json"]
 log = logging.getLogger(__name__)
 
 TASKS = ("centering", "grasp_adaptation")
-
-
-def write_json(path: Path, data: dict) -> Path:
-    """Write ``data`` as indented JSON, atomically."""
-
-    def write(tmp):
-        Path(tmp).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-    atomic_write(Path(path), write)
-    return Path(path)
 
 
 def make_task(system, name: str, cfg: dict) -> Task:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.simulate import save_npz
+from casroll.files import save_npz
 from ocp.collocation import Collocation
 
 __all__ = ["Plan"]
