@@ -10,12 +10,23 @@ Modules, one idea each:
 * :mod:`ocp.diagnostics` -- constraint names, progress logging, :class:`PlanError`;
 * :mod:`ocp.plan` -- the result (:class:`Plan`, save/load);
 * :mod:`ocp.compare` -- plan -> track (with model error) -> compare.
+
+Import it as ``casroll.ocp`` (``import ocp`` works too, with the same modules, but a
+user's own ``ocp.py`` can shadow that generic name: see :mod:`casroll.ocp`). The
+planner's modules import each other relatively, never as ``ocp.<module>``.
 """
 
-from ocp.collocation import Collocation, Transcription
-from ocp.diagnostics import PlanError
-from ocp.plan import Plan
-from ocp.problem import (
+import sys as _sys
+
+if __name__ == "ocp":  # the legacy name: share casroll.ocp's modules (ocp/_alias.py)
+    from casroll.ocp._alias import alias_legacy_name
+
+    alias_legacy_name()
+
+from .collocation import Collocation, Transcription
+from .diagnostics import PlanError
+from .plan import Plan
+from .problem import (
     GraspPlanProblem,
     PosePath,
     Weights,
@@ -23,7 +34,7 @@ from ocp.problem import (
     grasp_adaptation_problem,
     static_hold_problem,
 )
-from ocp.solve import GraspPlanner, solve
+from .solve import GraspPlanner, solve
 
 __all__ = [
     "Collocation",
@@ -39,3 +50,6 @@ __all__ = [
     "solve",
     "static_hold_problem",
 ]
+
+if __name__ == "ocp":
+    _sys.modules["ocp"] = _sys.modules["casroll.ocp"]

@@ -27,8 +27,9 @@ import numpy as np
 from casroll.references import Sampled
 from casroll.simulate import SimResult
 from casroll.system import TwoArmSystem
-from ocp.model import PlanningModel
-from ocp.plan import Plan
+
+from .model import PlanningModel
+from .plan import Plan
 
 __all__ = [
     "LOCI",
@@ -39,7 +40,7 @@ __all__ = [
     "plot_comparison",
 ]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("ocp.compare")  # the same logger under either import name
 
 #: The four contact loci: label, slice of U, which surface ("effector1", "obj", ...).
 LOCI = (

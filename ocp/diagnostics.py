@@ -11,7 +11,7 @@ import logging
 import casadi as ca
 import numpy as np
 
-from ocp.plan import Plan
+from .plan import Plan
 
 __all__ = [
     "POSE_LABELS",

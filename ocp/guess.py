@@ -11,9 +11,10 @@ import numpy as np
 
 from casroll.simulate import SimResult
 from casroll.system import NX
-from ocp.collocation import Transcription
-from ocp.plan import Plan
-from ocp.problem import GraspPlanProblem
+
+from .collocation import Transcription
+from .plan import Plan
+from .problem import GraspPlanProblem
 
 __all__ = ["default_guess", "from_plan", "from_simulation"]
 

@@ -17,15 +17,16 @@ from casroll.control import OUTPUT_II, Tracker
 from casroll.jobs import law_params, write_json
 from casroll.progress import Steps
 from casroll.simulate import Simulator
-from ocp.collocation import Collocation
-from ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
-from ocp.plan import Plan
-from ocp.problem import grasp_adaptation_problem
-from ocp.solve import GraspPlanner
+
+from .collocation import Collocation
+from .compare import compare, perturbed_state, plan_reference, plot_comparison
+from .plan import Plan
+from .problem import grasp_adaptation_problem
+from .solve import GraspPlanner
 
 __all__ = ["compare_job", "plan_job", "plan_track_compare"]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("ocp.jobs")  # the same logger under either import name
 
 
 def _model(cfg: dict):

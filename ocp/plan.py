@@ -10,7 +10,15 @@ Layout (``N`` intervals, ``d`` collocation points each, ``K = N d``)
   generalised forces from inverse dynamics -- all at the collocation points.
 * ``V``, ``lam_x``, ``lam_g``: the raw NLP primal and dual vectors (exact warm starts).
 * ``meta``: JSON-able facts (scheme, degree, N, T, IPOPT status, iterations, times,
-  cost, the problem's description).
+  cost, the problem's description with the planning model's definition and hash:
+  ``meta["problem"]["model"]``, ``meta["problem"]["model_hash"]``, see
+  :mod:`casroll.identity`).
+
+A plan remembers the model it was made for: :meth:`Plan.model_changes` lists how another
+model differs from it and :meth:`Plan.check_model` refuses one that does
+(:class:`PlanModelError`). :meth:`Plan.load` reads only what :meth:`Plan.save` wrote: a
+missing, truncated or foreign file, or arrays of inconsistent shapes, raise
+:class:`~casroll.files.InputError` with a one-line message.
 
 Between the points the state is the collocation polynomial of its interval
 (:meth:`Plan.state`; an interval owns its end time, so derivatives are left-continuous);
@@ -26,12 +34,21 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.files import save_npz
-from ocp.collocation import Collocation
+from casroll.files import InputError, load_npz, save_npz
+from casroll.identity import definition_changes, model_definition, model_hash
 
-__all__ = ["Plan"]
+from .collocation import Collocation
+
+__all__ = ["PLAN_FORMAT", "Plan", "PlanModelError"]
 
 _ARRAYS = ("t", "t_colloc", "X", "Xc", "a", "lam", "tau", "V", "lam_x", "lam_g")
+#: Layout version of plan files (``meta["plan_format"]``; files without it are version 1).
+PLAN_FORMAT = 1
+_HINT = "Make a plan with 'casroll plan'."
+
+
+class PlanModelError(InputError):
+    """A plan is used with a model other than the one it was made for."""
 
 
 def _finite(obj):
@@ -87,6 +104,38 @@ class Plan:
         """Normal forces (K, 2) [N] at the collocation points."""
         return -self.lam[:, [2, 6]]
 
+    @property
+    def model_definition(self) -> dict | None:
+        """Definition of the model the plan was made for (:mod:`casroll.identity`), or
+        ``None`` for plans made before plans recorded it."""
+        return self.meta.get("problem", {}).get("model")
+
+    @property
+    def model_hash(self) -> str | None:
+        return self.meta.get("problem", {}).get("model_hash")
+
+    def model_changes(self, system) -> list[str]:
+        """How ``system`` differs from the plan's model, one line per difference (empty:
+        the same model)."""
+        if self.model_definition is None:
+            return ["the plan records no model (it was made before plans recorded theirs)"]
+        if self.model_hash == model_hash(system):
+            return []
+        changes = definition_changes(
+            self.model_definition, model_definition(system), ("plan", "here")
+        )
+        return changes or ["the model hashes differ"]
+
+    def check_model(self, system, where: str = "this plan") -> None:
+        """Raise :class:`PlanModelError` unless ``system`` is the plan's model."""
+        changes = self.model_changes(system)
+        if changes:
+            raise PlanModelError(
+                f"{where} was made for another model: {'; '.join(changes)}. Plan again with "
+                f"this model, or ask for the model error on purpose "
+                f"('casroll compare --allow-model-mismatch')."
+            )
+
     def cone_margin(self, mu: float | None = None) -> np.ndarray:
         """``mu fn - |Ft|`` (K, 2) [N] at the collocation points (``mu`` of the problem)."""
         mu = float(self.meta["problem"]["mu"]) if mu is None else mu
@@ -133,14 +182,78 @@ class Plan:
         ``os.replace``."""
         path = Path(path)
         arrays = {k: np.asarray(getattr(self, k)) for k in _ARRAYS}
-        arrays["meta"] = np.array(json.dumps(_finite(self.meta), allow_nan=False))
+        meta = {"plan_format": PLAN_FORMAT, **self.meta}
+        arrays["meta"] = np.array(json.dumps(_finite(meta), allow_nan=False))
         return save_npz(path, arrays)
 
     @staticmethod
     def load(path) -> Plan:
-        """Read a plan written by :meth:`save`."""
-        with np.load(Path(path), allow_pickle=False) as d:
-            missing = [k for k in (*_ARRAYS, "meta") if k not in d.files]
-            if missing:
-                raise ValueError(f"{path}: not a plan file (missing {missing})")
-            return Plan(**{k: d[k] for k in _ARRAYS}, meta=json.loads(str(d["meta"])))
+        """Read a plan written by :meth:`save`.
+
+        Raises
+        ------
+        casroll.files.InputError
+            Not a plan file (missing, folder, truncated, damaged, another kind of
+            ``.npz``), a plan of a newer format, or arrays whose shapes do not fit.
+        """
+        p = Path(path)
+        d = load_npz(p, what="plan file", hint=_HINT)
+        if "x" in d and "y_ref" in d:
+            raise InputError(f"{p} is a simulation result (casroll simulate), not a plan. {_HINT}")
+        missing = [k for k in (*_ARRAYS, "meta") if k not in d]
+        if missing:
+            raise InputError(
+                f"{p} is not a plan file: it lacks {', '.join(missing)}"
+                f" (it holds {', '.join(sorted(d)) or 'nothing'}). {_HINT}"
+            )
+        try:
+            meta = json.loads(str(d["meta"]))
+        except ValueError as err:
+            raise InputError(
+                f"{p}: the plan's metadata is not valid JSON ({err}). {_HINT}"
+            ) from None
+        plan = Plan(**{k: d[k] for k in _ARRAYS}, meta=meta)
+        problem = plan._layout_problem()
+        if problem:
+            raise InputError(f"{p} is not a valid plan: {problem}. {_HINT}")
+        plan.meta.pop("plan_format", None)  # a property of the file, not of the plan
+        return plan
+
+    def _layout_problem(self) -> str | None:
+        """What is inconsistent in the arrays and meta (``None``: nothing)."""
+        meta = self.meta
+        if not isinstance(meta, dict):
+            return "its metadata is not a JSON object"
+        fmt = meta.get("plan_format", 1)
+        if not isinstance(fmt, int) or fmt > PLAN_FORMAT:
+            return f"plan format {fmt!r} is newer than this casroll reads ({PLAN_FORMAT})"
+        for key in ("scheme", "degree"):
+            if key not in meta:
+                return f"its metadata lacks {key!r}"
+        try:
+            c = self.collocation
+        except (TypeError, ValueError) as err:
+            return f"bad collocation in its metadata ({err})"
+        if self.t.ndim != 1 or self.t.size < 2:
+            return f"t must be a vector of at least 2 node times, got shape {self.t.shape}"
+        N, K = self.t.size - 1, (self.t.size - 1) * c.d
+        want = {
+            "t_colloc": (K,),
+            "X": (N + 1, 38),
+            "Xc": (K, 38),
+            "a": (K, 10),
+            "lam": (K, 8),
+            "tau": (K, 12),
+        }
+        for k, shape in want.items():
+            got = getattr(self, k).shape
+            if got != shape:
+                return f"{k} has shape {got}, expected {shape} (N = {N}, degree {c.d})"
+        for k in ("V", "lam_x", "lam_g"):
+            if getattr(self, k).ndim != 1:
+                return f"{k} must be a vector"
+        if self.lam_x.size != self.V.size:
+            return "lam_x and V have different sizes"
+        if not (np.all(np.isfinite(self.t)) and np.all(np.diff(self.t) > 0)):
+            return "its node times t are not finite and increasing"
+        return None

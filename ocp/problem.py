@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casroll.identity import model_definition, model_hash
 from casroll.references import Quintic
 from casroll.system import NNU, TwoArmSystem
 from casroll.tasks import EQUATOR_U, START_X2
@@ -288,6 +289,8 @@ class GraspPlanProblem:
             "name": self.name,
             "system": self.system.name,
             "object_mass": self.system.obj_body.mass,
+            "model": model_definition(self.system),
+            "model_hash": model_hash(self.system),
             "T": self.T,
             "N": int(self.N),
             "X2_0": list(self.X2_0),

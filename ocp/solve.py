@@ -56,9 +56,10 @@ import numpy as np
 
 from casroll.simulate import SimResult
 from casroll.system import NX
-from ocp import guess
-from ocp.collocation import Collocation, Transcription
-from ocp.diagnostics import (
+
+from . import guess
+from .collocation import Collocation, Transcription
+from .diagnostics import (
     POSE_LABELS,
     STATE_LABELS,
     TAU_LABELS,
@@ -66,13 +67,13 @@ from ocp.diagnostics import (
     PlanError,
     violation_unit,
 )
-from ocp.model import U_OBJECT, PlanningModel
-from ocp.plan import Plan
-from ocp.problem import GraspPlanProblem
+from .model import U_OBJECT, PlanningModel
+from .plan import Plan
+from .problem import GraspPlanProblem
 
 __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("ocp.solve")  # the same logger under either import name
 
 #: Algebraic variables per collocation point: the contact forces lambda (8).
 NW = 8
