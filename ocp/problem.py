@@ -38,6 +38,8 @@ from casroll.references import Quintic
 from casroll.system import NNU, TwoArmSystem
 from casroll.tasks import EQUATOR_U, START_X2
 
+from .checks import real
+
 __all__ = [
     "DEFAULT_TAU_MAX",
     "GraspPlanProblem",
@@ -49,6 +51,8 @@ __all__ = [
 ]
 
 HALF_PI = 0.5 * math.pi
+#: Names of the contact coordinates U (10), as in ``casroll.system``.
+U_NAMES = ("u1", "v1", "u2", "v2", "psi1", "u3", "v3", "u4", "v4", "psi2")
 
 #: Default arm force bounds: 100 N on the forces, 20 N m on the RPY generalised torques.
 DEFAULT_TAU_MAX = (100.0,) * 3 + (20.0,) * 3 + (100.0,) * 3 + (20.0,) * 3
@@ -88,10 +92,10 @@ class Weights:
     def __post_init__(self) -> None:
         object.__setattr__(self, "accel", _vec(self.accel, NNU, "Weights.accel"))
         for name in ("force", "moment", "turn"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"Weights.{name} must be >= 0, got {getattr(self, name)}")
-        if min(self.accel) < 0 or not self.length > 0:
-            raise ValueError("Weights: accel must be >= 0 and length > 0")
+            real(f"Weights.{name}", getattr(self, name), 0.0)
+        if min(self.accel) < 0:
+            raise ValueError(f"Weights.accel must be >= 0, got {self.accel}")
+        real("Weights.length [m]", self.length, 0.0, open_lo=True)
 
     def as_dict(self) -> dict:
         return {
@@ -208,16 +212,13 @@ class GraspPlanProblem:
     name: str = "grasp_plan"
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.T) and self.T > 0):
-            raise ValueError(f"GraspPlanProblem: horizon T must be positive, got {self.T!r}")
+        real("GraspPlanProblem: horizon T", self.T, 0.0, open_lo=True)
         if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
             raise ValueError(f"GraspPlanProblem: N must be a positive integer, got {self.N!r}")
-        if not self.mu > 0:
-            raise ValueError(f"GraspPlanProblem: mu must be positive, got {self.mu!r}")
-        if not self.fn_min >= 0:
-            raise ValueError(f"GraspPlanProblem: fn_min must be >= 0, got {self.fn_min!r}")
-        if self.mu_torsion is not None and not self.mu_torsion > 0:
-            raise ValueError("GraspPlanProblem: mu_torsion must be positive (or None)")
+        real("GraspPlanProblem: mu", self.mu, 0.0, open_lo=True)
+        real("GraspPlanProblem: fn_min [N]", self.fn_min, 0.0)
+        if self.mu_torsion is not None:
+            real("GraspPlanProblem: mu_torsion (or None)", self.mu_torsion, 0.0, open_lo=True)
         object.__setattr__(self, "X2_0", _vec(self.X2_0, 3, "X2_0"))
         object.__setattr__(self, "Phi2_0", _vec(self.Phi2_0, 3, "Phi2_0"))
         object.__setattr__(self, "U0", _vec(self.U0, 10, "U0"))
@@ -233,7 +234,10 @@ class GraspPlanProblem:
             val = getattr(self, name)
             if val is not None:
                 arr = np.broadcast_to(np.asarray(val, dtype=float), (10,))
+                if np.any(np.isnan(arr)):
+                    raise ValueError(f"GraspPlanProblem: {name} has NaN entries: {val!r}")
                 object.__setattr__(self, name, tuple(float(v) for v in arr))
+        self._check_start_in_bounds()
         if self.object_path is not None:
             p0 = np.asarray(self.object_path(0.0), dtype=float).ravel()
             if p0.shape != (6,):
@@ -244,6 +248,27 @@ class GraspPlanProblem:
                     f"object_path(0) = {p0} differs from the initial object pose {start}"
                 )
         self.initial_state  # noqa: B018  (validates the initial configuration early)
+
+    def _check_start_in_bounds(self) -> None:
+        """The initial contact coordinates must lie inside the planner's own ``U`` bounds.
+
+        An error, not a warning: the start is imposed as an equality at t = 0 while the
+        bounds hold at every other node and collocation point, so a start outside them
+        makes the contacts jump inside within the first interval -- a "solved" plan
+        whose first interval is unphysical, by an amount that depends on N.
+        """
+        lo, hi = self.U_bounds()
+        U0 = np.asarray(self.U0)
+        pole = self.system.obj.name == "sphere"
+        for i in np.flatnonzero((lo - 1e-12 > U0) | (hi + 1e-12 < U0)):
+            at = lo[i] if U0[i] < lo[i] else hi[i]
+            poles = pole and i in (2, 7) and at in (0.05, math.pi - 0.05)
+            raise ValueError(
+                f"GraspPlanProblem: the initial contact coordinate {U_NAMES[i]} = {U0[i]:.6g} "
+                f"is outside the planner's bounds [{lo[i]:.6g}, {hi[i]:.6g}]"
+                f"{' (kept 0.05 rad off the sphere chart poles)' if poles else ''}"
+                f": move the start (U0) inside or widen U_lower/U_upper"
+            )
 
     # ------------------------------------------------------------------ derived
     @property

@@ -57,7 +57,7 @@ import numpy as np
 from casroll.simulate import SimResult
 from casroll.system import NX
 
-from . import guess
+from . import checks, guess
 from .collocation import Collocation, Transcription
 from .diagnostics import (
     POSE_LABELS,
@@ -130,6 +130,9 @@ class GraspPlanner:
     ipopt_options: dict = field(default_factory=dict)
     torque_curvature: bool = False
     warm_mu_init: float = 1e-9
+
+    def __post_init__(self) -> None:
+        checks.check_planner(self)  # bad settings fail here, before IPOPT is called
 
     # ------------------------------------------------------------------ model
     @cached_property
@@ -275,9 +278,8 @@ class GraspPlanner:
                 self.log_every,
                 logging.INFO,
             )
-        S = ca.nlpsol(
+        S = checks.nlpsol(
             f"{self.problem.name}_{'warm' if warm else 'cold'}",
-            "ipopt",
             nlp["nlp"],
             self._options(warm, cb),
         )
@@ -405,7 +407,10 @@ class GraspPlanner:
                 kind,
             )
         tic = time.perf_counter()
-        sol = S(**args)
+        with checks.interrupt_guard() as ctrl_c:
+            sol = S(**args)
+        if ctrl_c.interrupted:  # CasADi turned the KeyboardInterrupt into a failed solve
+            raise KeyboardInterrupt(f"planning {self.problem.name!r} interrupted")
         solve_s = time.perf_counter() - tic
         st = S.stats()
         status = st.get("return_status", "unknown")
