@@ -10,170 +10,409 @@ Subcommands::
     casroll bench                a quick timing table of the controller paths
 
 Common options: ``--config FILE.toml``, ``--set section.key=value`` (repeatable),
-``--out DIR`` (default: a new folder under the system temp dir, never the cwd),
-``-q/--quiet``, ``-v/--verbose``. Exit status 0 on success, 2 on a bad configuration or
-input (nothing is written then), 1 on a failed computation.
+``--out DIR``, ``-q/--quiet``, ``-v/--verbose``.
+
+Results folders (:mod:`casroll.results`): without ``--out`` each run gets a new unique
+folder under ``<tmp>/casroll-runs``; ``--out DIR`` must be new or empty (a folder that
+holds files is refused). ``summary.json`` is written last; until then the folder holds
+the marker ``INCOMPLETE``.
+
+Exit status (:func:`exit_status`, the one place that maps errors to statuses): 0 success;
+2 bad input -- configuration, files, folders, a plan for another model -- and then
+nothing is written; 1 a failed computation (what was finished is kept, marked
+``INCOMPLETE``) or a failed write (disk full: the run's files are removed); 130
+interrupted (Ctrl-C), 143 terminated (SIGTERM), the run's files removed. Errors are one
+line on stderr, ``casroll: error: ...``; ``-v`` adds the traceback.
+
+Adding a subcommand: write ``_cmd_x(ctx) -> dict | None`` (the summary written to
+``summary.json``; ``None`` for commands without a results folder), optionally a
+``prepare`` that reads and checks the inputs before any folder is made, and add a
+:class:`Command` to :data:`COMMANDS`.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
+import json
 import logging
+import os
+import re
+import signal
 import sys
-import tempfile
-import time
+import threading
+import traceback
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from casroll.config import ConfigError, load_config
+from casroll.files import InputError
 from casroll.progress import Steps, setup_logging
+from casroll.results import ResultsFolder, default_base
 
-__all__ = ["main"]
+__all__ = ["COMMANDS", "Command", "Context", "exit_status", "main"]
 
 log = logging.getLogger("casroll.cli")
 
-
-def _out_dir(args, command: str) -> Path:
-    if args.out is not None:
-        return Path(args.out)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return Path(tempfile.gettempdir()) / "casroll-runs" / f"{command}-{stamp}"
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
 
-def _prepare_out(path: Path) -> Path:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as err:
-        raise ConfigError(
-            f"cannot write to the results folder {path}: {err.strerror or err}. "
-            f"Choose another with --out DIR."
-        ) from None
-    return path
+class Terminated(BaseException):
+    """SIGTERM arrived (raised by the CLI's handler, like KeyboardInterrupt for SIGINT)."""
 
 
-def _cmd_simulate(args, cfg, steps) -> int:
-    from casroll.jobs import simulate_task, write_json
+# ====================================================================== commands
+@dataclass
+class Context:
+    """What a command gets: arguments, configuration, progress, its results folder (if
+    any), the inputs its ``prepare`` returned, and ``output``, the line printed on
+    success (default: the results folder)."""
 
-    out = _prepare_out(_out_dir(args, f"simulate-{args.task}"))
-    summary = simulate_task(
-        cfg, args.task, out, steps, figures=not args.no_figures, animation=args.animation
+    args: argparse.Namespace
+    cfg: dict
+    steps: Steps
+    out: Path | None = None
+    inputs: Any = None
+    output: str | None = None
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand.
+
+    ``run(ctx)`` does the work and returns the summary (written as ``summary.json``,
+    last) or ``None``; ``prepare(args, cfg)`` reads and checks the inputs before any
+    results folder exists (raise ``ConfigError``/``InputError`` for bad input);
+    ``arguments(parser)`` adds the command's own options; ``results`` says whether the
+    command gets a results folder (``--out``).
+    """
+
+    name: str
+    help: str
+    run: Callable[[Context], dict | None]
+    arguments: Callable[[argparse.ArgumentParser], None] | None = None
+    prepare: Callable[[argparse.Namespace, dict], Any] | None = None
+    results: bool = True
+    out_help: str = field(default="")
+
+
+def _summary(ctx: Context, **parts) -> dict:
+    return {"config": ctx.cfg, **parts, "timings_s": ctx.steps.timings}
+
+
+def _cmd_simulate(ctx: Context) -> dict:
+    from casroll.jobs import simulate_task
+
+    a = ctx.args
+    s = simulate_task(
+        ctx.cfg, a.task, ctx.out, ctx.steps, figures=not a.no_figures, animation=a.animation
     )
-    write_json(
-        out / "summary.json", {"config": cfg, args.task: summary, "timings_s": steps.timings}
-    )
-    log.info("results in %s", out)
-    print(out)
-    return 0
+    return _summary(ctx, **{a.task: s})
 
 
-def _cmd_demo(args, cfg, steps) -> int:
-    from casroll.jobs import TASKS, simulate_task, write_json
+def _cmd_demo(ctx: Context) -> dict:
+    from casroll.jobs import TASKS, simulate_task
+    from casroll.ocp.jobs import plan_track_compare
 
-    out = _prepare_out(_out_dir(args, "demo"))
-    summary: dict = {"config": cfg}
-    for name in TASKS:
-        summary[name] = simulate_task(
-            cfg, name, out, steps, figures=True, animation=not args.no_animation
+    parts = {
+        name: simulate_task(
+            ctx.cfg, name, ctx.out, ctx.steps, figures=True, animation=not ctx.args.no_animation
         )
-    try:
-        from ocp.jobs import plan_track_compare
-    except ImportError:  # pragma: no cover - ocp ships with casroll
-        log.warning("ocp package not available: skipping the plan -> track comparison")
-    else:
-        summary["plan_track_compare"] = plan_track_compare(cfg, out, steps)
-    summary["timings_s"] = steps.timings
-    write_json(out / "summary.json", summary)
-    log.info("results in %s", out)
-    print(out)
-    return 0
+        for name in TASKS
+    }
+    parts["plan_track_compare"] = plan_track_compare(ctx.cfg, ctx.out, ctx.steps)
+    return _summary(ctx, **parts)
 
 
-def _cmd_codegen(args, cfg, steps) -> int:
+def _cmd_codegen(ctx: Context) -> None:
     from casroll.codegen import codegen_job
 
-    out = Path(args.out) if args.out is not None else None
-    info = codegen_job(cfg, out, steps)
+    out = Path(ctx.args.out) if ctx.args.out is not None else None
+    info = codegen_job(ctx.cfg, out, ctx.steps)
     log.info("%s", info)
-    print(info.get("library", ""))
-    return 0
+    ctx.output = info.get("library", "")
+    return None
 
 
-def _cmd_plan(args, cfg, steps) -> int:
-    from ocp.jobs import plan_job
+def _cmd_plan(ctx: Context) -> dict:
+    from casroll.ocp.jobs import plan_job
 
-    out = _prepare_out(_out_dir(args, "plan"))
-    path = plan_job(cfg, out, steps)
-    print(path)
-    return 0
-
-
-def _cmd_compare(args, cfg, steps) -> int:
-    from ocp.jobs import compare_job
-
-    plan = Path(args.plan)
-    if not plan.is_file():
-        raise ConfigError(f"plan file {plan} does not exist (make one with 'casroll plan')")
-    out = _prepare_out(_out_dir(args, "compare"))
-    compare_job(cfg, plan, out, steps)
-    print(out)
-    return 0
+    path = plan_job(ctx.cfg, ctx.out, ctx.steps)
+    ctx.output = str(path)
+    plan = json.loads((ctx.out / "plan_summary.json").read_text())
+    return _summary(ctx, plan={"file": path.name, **plan})
 
 
-def _cmd_bench(args, cfg, steps) -> int:
+def _prepare_compare(args, cfg) -> Any:
+    from casroll.ocp.jobs import load_plan_for, planning_model
+
+    model = planning_model(cfg)
+    plan, _ = load_plan_for(Path(args.plan), model, args.allow_model_mismatch, warn=False)
+    return plan
+
+
+def _cmd_compare(ctx: Context) -> dict:
+    from casroll.ocp.jobs import compare_job
+
+    s = compare_job(ctx.cfg, ctx.inputs, ctx.out, ctx.steps, ctx.args.allow_model_mismatch)
+    s["plan"] = str(ctx.args.plan)
+    return _summary(ctx, compare=s)
+
+
+def _cmd_bench(ctx: Context) -> None:
     from casroll.codegen import bench_table
 
-    print(bench_table(cfg, steps))
-    return 0
+    ctx.output = bench_table(ctx.cfg, ctx.steps)
+    return None
+
+
+def _args_demo(p):
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF animations")
+
+
+def _args_simulate(p):
+    p.add_argument("task", choices=["centering", "grasp_adaptation"])
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--animation", action="store_true", help="also write a GIF animation")
+
+
+def _args_compare(p):
+    p.add_argument("plan", help="a plan .npz written by 'casroll plan'")
+    p.add_argument(
+        "--allow-model-mismatch",
+        action="store_true",
+        help="track a plan made for another model on purpose (the differences are "
+        "listed in the summary); without it such a plan is refused (exit status 2)",
+    )
+
+
+COMMANDS: list[Command] = [
+    Command("demo", "the main job: both paper tasks + a plan", _cmd_demo, _args_demo),
+    Command("simulate", "simulate one paper task", _cmd_simulate, _args_simulate),
+    Command(
+        "codegen",
+        "generate and compile the controller",
+        _cmd_codegen,
+        results=False,
+        out_help="output folder of the generated code (a cache: reused when it matches)",
+    ),
+    Command("plan", "plan a grasp adaptation (IPOPT)", _cmd_plan),
+    Command(
+        "compare",
+        "track a saved plan and compare",
+        _cmd_compare,
+        _args_compare,
+        prepare=_prepare_compare,
+    ),
+    Command("bench", "timing table of the controller paths", _cmd_bench, results=False),
+]
+
+_EPILOG = f"""\
+results: without --out each run writes to a new folder under {default_base()}
+(printed at the end); --out DIR must be a new or empty folder (one that holds files is
+refused). summary.json is written last; while the run works the folder holds the marker
+file INCOMPLETE.
+
+exit status: 0 done; 2 bad input (configuration, files, folders, a plan for another
+model: nothing is written); 1 failed computation (finished results kept, marked
+INCOMPLETE) or failed write (the run's files removed); 130 interrupted (Ctrl-C) and
+143 terminated (SIGTERM), the run's files removed. Details: docs/bad_input_cli.md.
+"""
 
 
 def _parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    common.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one configuration value",
-    )
-    common.add_argument("--out", metavar="DIR", help="results folder (default: under the temp dir)")
-    common.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
-    common.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     p = argparse.ArgumentParser(
         prog="casroll",
         description="Two-arm manipulation through 3-D rolling contacts (Sarkar, Yun & Kumar).",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", parents=[common], help="the main job: both paper tasks + a plan")
-    d.add_argument("--no-animation", action="store_true", help="skip the GIF animations")
-    s = sub.add_parser("simulate", parents=[common], help="simulate one paper task")
-    s.add_argument("task", choices=["centering", "grasp_adaptation"])
-    s.add_argument("--no-figures", action="store_true")
-    s.add_argument("--animation", action="store_true", help="also write a GIF animation")
-    sub.add_parser("codegen", parents=[common], help="generate and compile the controller")
-    sub.add_parser("plan", parents=[common], help="plan a grasp adaptation (IPOPT)")
-    c = sub.add_parser("compare", parents=[common], help="track a saved plan and compare")
-    c.add_argument("plan", help="a plan .npz written by 'casroll plan'")
-    sub.add_parser("bench", parents=[common], help="timing table of the controller paths")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for cmd in COMMANDS:
+        common = argparse.ArgumentParser(add_help=False)
+        common.add_argument("--config", metavar="FILE", help="TOML configuration file")
+        common.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="SECTION.KEY=VALUE",
+            help="override one configuration value",
+        )
+        common.add_argument(
+            "--out",
+            metavar="DIR",
+            help=cmd.out_help
+            or (
+                "results folder: new or empty (default: a new folder under the temp dir)"
+                if cmd.results
+                else "output folder"
+            ),
+        )
+        common.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+        common.add_argument(
+            "-v", "--verbose", action="store_true", help="debug logging, tracebacks"
+        )
+        sp = sub.add_parser(
+            cmd.name,
+            parents=[common],
+            help=cmd.help,
+            epilog=_EPILOG if cmd.results else None,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        if cmd.arguments is not None:
+            cmd.arguments(sp)
     return p
 
 
-_COMMANDS = {
-    "demo": _cmd_demo,
-    "simulate": _cmd_simulate,
-    "codegen": _cmd_codegen,
-    "plan": _cmd_plan,
-    "compare": _cmd_compare,
-    "bench": _cmd_bench,
-}
+# ====================================================================== errors
+_CASADI_WHERE = re.compile(r"(\.\.\./)?casadi/\S+\.(cpp|hpp):\d+:\s*")
+
+
+def _one_line(text: str, limit: int = 600) -> str:
+    """``text`` on one line: CasADi's source locations dropped, whitespace collapsed."""
+    text = _CASADI_WHERE.sub("", str(text))
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _os_message(err: OSError, folder: Path | None) -> str:
+    what = err.strerror or str(err)
+    where = err.filename if err.filename is not None else folder
+    writing = err.errno in (errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EFBIG)
+    if where is None:
+        return f"{'write' if writing else 'input/output'} error: {what}"
+    return f"cannot {'write' if writing else 'read or write'} {where}: {what}"
+
+
+def exit_status(
+    err: BaseException, signalled: int | None = None, folder: Path | None = None
+) -> tuple[int, str]:
+    """The exit status and one-line message for an exception that ended a run.
+
+    ``signalled`` is the signal the CLI saw during the run (SIGINT, SIGTERM), if any: a
+    library that turned the interruption into some other error (CasADi does) still
+    exits as interrupted. ``folder`` (the results folder) names where a write failed
+    when the error does not say.
+    """
+    if signalled == signal.SIGTERM or isinstance(err, Terminated):
+        return EXIT_TERMINATED, "terminated (SIGTERM)"
+    if signalled == signal.SIGINT or isinstance(err, KeyboardInterrupt):
+        return EXIT_INTERRUPTED, "interrupted (Ctrl-C)"
+    if isinstance(err, (ConfigError, InputError)):
+        return EXIT_BAD_INPUT, _one_line(err)
+    if isinstance(err, OSError):
+        return EXIT_FAILED, _one_line(_os_message(err, folder))
+    if isinstance(err, MemoryError):
+        return EXIT_FAILED, "out of memory (try a smaller problem: simulate.T, plan.N)"
+    if isinstance(err, (ValueError, RuntimeError, ArithmeticError)):  # includes PlanError
+        return EXIT_FAILED, _one_line(err)
+    return EXIT_FAILED, _one_line(
+        f"internal error, please report it: {type(err).__name__}: {err} "
+        f"(run with -v for the traceback)"
+    )
+
+
+@contextlib.contextmanager
+def _signals() -> Iterator[dict]:
+    """Record SIGINT/SIGTERM while a run works (and raise, to stop it) -- in the main
+    thread only; the previous handlers come back afterwards."""
+    seen: dict = {"signal": None}
+    if threading.current_thread() is not threading.main_thread():
+        yield seen
+        return
+
+    def on_int(signum, frame):
+        seen["signal"] = seen["signal"] or signum
+        raise KeyboardInterrupt
+
+    def on_term(signum, frame):
+        seen["signal"] = seen["signal"] or signum
+        raise Terminated
+
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, on_int)
+    signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield seen
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def _no_interrupts() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM off while a failed run cleans up (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in old:
+        signal.signal(s, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+
+def _print_stdout(text: str) -> None:
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:  # e.g. `casroll ... | head -c0`: nobody reads; not an error
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
+def _error(message: str) -> None:
+    print(f"casroll: error: {message}", file=sys.stderr, flush=True)
+
+
+# ====================================================================== main
+def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
+    folder: ResultsFolder | None = None
+    try:
+        cfg = load_config(args.config, args.overrides)
+        inputs = cmd.prepare(args, cfg) if cmd.prepare is not None else None
+        if cmd.results:
+            folder = (
+                ResultsFolder.new(cmd.name)
+                if args.out is None
+                else ResultsFolder.claim(args.out, cmd.name)
+            )
+        ctx = Context(args, cfg, steps, folder.path if folder else None, inputs)
+        summary = cmd.run(ctx)
+        if folder is not None:
+            folder.finish(summary if summary is not None else _summary(ctx))
+            log.info("results in %s", folder.path)
+        output = ctx.output if ctx.output is not None else (str(folder.path) if folder else "")
+    except (Exception, KeyboardInterrupt, Terminated) as err:
+        code, message = exit_status(err, seen["signal"], folder.path if folder else None)
+        with _no_interrupts():
+            if folder is not None:
+                if code == EXIT_FAILED and not isinstance(err, OSError):
+                    folder.mark_failed(message)
+                    message += f" (finished results kept in {folder.path}, marked INCOMPLETE)"
+                else:
+                    folder.discard()
+                    if code != EXIT_BAD_INPUT:
+                        message += f"; removed the unfinished results {folder.path}"
+            if args.verbose and code not in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+                traceback.print_exception(err, file=sys.stderr)
+            _error(message)
+        return code
+    if output:
+        _print_stdout(output)
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
+    cmd = next(c for c in COMMANDS if c.name == args.command)
     saved = {
         name: (lg.handlers[:], lg.level, lg.propagate)
         for name in ("casroll", "ocp")
@@ -182,14 +421,11 @@ def main(argv: list[str] | None = None) -> int:
     console = setup_logging(args.quiet, args.verbose)
     steps = Steps(console=console, enabled=not args.quiet)
     try:
-        cfg = load_config(args.config, args.overrides)
-        return _COMMANDS[args.command](args, cfg, steps)
-    except ConfigError as err:
-        log.error("%s", err)
-        return 2
-    except (ValueError, RuntimeError) as err:  # includes ocp.PlanError (a failed solve)
-        log.error("%s: %s", type(err).__name__, err)
-        return 1
+        with _signals() as seen:
+            return _run(cmd, args, steps, seen)
+    except KeyboardInterrupt:  # between the handlers' install and the run (rare)
+        _error("interrupted (Ctrl-C)")
+        return EXIT_INTERRUPTED
     finally:
         # Leave logging as it was (main() may be called from Python, e.g. by tests).
         for name, (handlers, level, propagate) in saved.items():

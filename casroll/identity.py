@@ -69,8 +69,16 @@ def _flatten(d, prefix: str = "") -> dict:
     return out
 
 
-def _short(v, n: int = 70) -> str:
-    s = v if isinstance(v, str) else json.dumps(v)
+def _rounded(v):
+    if isinstance(v, float):
+        return float(f"{v:.6g}")
+    if isinstance(v, (list, tuple)):
+        return [_rounded(x) for x in v]
+    return v
+
+
+def _short(v, n: int = 80) -> str:
+    s = v if isinstance(v, str) else json.dumps(_rounded(v))
     return s if len(s) <= n else s[: n - 3] + "..."
 
 

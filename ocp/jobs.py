@@ -5,6 +5,14 @@ The configuration is the CLI's (``casroll.config``): ``[plan]`` gives the transc
 model the planner and the tracker believe; ``[grasp_adaptation]`` the object motion
 (``shift`` along x over ``move_time``); ``[control]`` friction, least normal force and
 gains; ``[simulate]`` the RK4 step. The plant that is simulated is the configured model.
+
+A plan is tracked only with the model it was made for (the tracker's, i.e. the configured
+model with its ``mass_error``): :func:`load_plan_for` refuses a plan made for another
+model with :class:`~ocp.plan.PlanModelError` (exit status 2 in the CLI) unless the model
+error is asked for on purpose (``allow_model_mismatch``, ``casroll compare
+--allow-model-mismatch``); the differences are then listed in the summary
+(``model_mismatch``), next to the deliberate tracker-vs-plant difference
+(``model_error``).
 """
 
 from __future__ import annotations
@@ -12,8 +20,12 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import numpy as np
+
 from casroll.config import build_system
 from casroll.control import OUTPUT_II, Tracker
+from casroll.files import InputError
+from casroll.identity import definition_changes, model_definition, model_hash
 from casroll.jobs import law_params, write_json
 from casroll.progress import Steps
 from casroll.simulate import Simulator
@@ -24,15 +36,51 @@ from .plan import Plan
 from .problem import grasp_adaptation_problem
 from .solve import GraspPlanner
 
-__all__ = ["compare_job", "plan_job", "plan_track_compare"]
+__all__ = ["compare_job", "load_plan_for", "plan_job", "plan_track_compare", "planning_model"]
 
 log = logging.getLogger("ocp.jobs")  # the same logger under either import name
 
 
-def _model(cfg: dict):
+def planning_model(cfg: dict):
     """The model the planner and the tracker believe (object mass off by mass_error)."""
     mass = cfg["model"]["object_mass"] * (1.0 + cfg["plan"]["mass_error"])
     return build_system(cfg, object_mass=mass)
+
+
+_model = planning_model  # the former name
+
+
+def load_plan_for(
+    plan: Path | Plan, model, allow_model_mismatch: bool = False, warn: bool = True
+) -> tuple[Plan, list[str]]:
+    """The plan (loaded if a path) checked for tracking with ``model``.
+
+    Returns the plan and how ``model`` differs from the plan's model (empty: none).
+
+    Raises
+    ------
+    casroll.files.InputError
+        Not a readable plan file; a plan that did not converge or holds non-finite
+        values; or (:class:`~ocp.plan.PlanModelError`) a plan made for another model,
+        unless ``allow_model_mismatch``.
+    """
+    where = f"plan {plan}" if not isinstance(plan, Plan) else "the plan"
+    if not isinstance(plan, Plan):
+        plan = Plan.load(plan)
+    if not plan.success:
+        raise InputError(
+            f"{where} did not converge (IPOPT status {plan.meta.get('status', 'unknown')}): "
+            f"it is not a plan to track. Plan again (casroll plan)."
+        )
+    bad = [k for k in ("X", "Xc", "a", "lam", "tau") if not np.all(np.isfinite(getattr(plan, k)))]
+    if bad:
+        raise InputError(f"{where} holds non-finite values (in {', '.join(bad)}). Plan again.")
+    changes = plan.model_changes(model)
+    if changes and not allow_model_mismatch:
+        plan.check_model(model, where)  # raises PlanModelError with the differences
+    if changes and warn:
+        log.warning("tracking a plan made for another model: %s", "; ".join(changes))
+    return plan, changes
 
 
 def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
@@ -81,6 +129,7 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
         | {
             "final_normal_force_N": plan.fn[-1].tolist(),
             "model_object_mass_kg": model.obj_body.mass,
+            "model_hash": model_hash(model),
         },
     )
     log.info(
@@ -89,14 +138,25 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
     return path
 
 
-def compare_job(cfg: dict, plan_path: Path, out: Path, steps: Steps | None = None) -> dict:
+def compare_job(
+    cfg: dict,
+    plan_path: Path | Plan,
+    out: Path,
+    steps: Steps | None = None,
+    allow_model_mismatch: bool = False,
+) -> dict:
     """Track the saved plan on the configured plant with the model-error tracker; write
-    ``tracked.npz``, the comparison figures and ``compare_summary.json``."""
+    ``tracked.npz``, the comparison figures and ``compare_summary.json``.
+
+    ``plan_path`` is a plan file or a loaded :class:`Plan`; it is checked with
+    :func:`load_plan_for` (a plan for another model is refused unless
+    ``allow_model_mismatch``).
+    """
     steps = steps or Steps(enabled=False)
     out = Path(out)
     c = cfg["control"]
-    plan = Plan.load(plan_path)
-    model = _model(cfg)
+    model = planning_model(cfg)
+    plan, mismatch = load_plan_for(plan_path, model, allow_model_mismatch)
     plant = build_system(cfg)
     tracker = Tracker(model, OUTPUT_II)
     dt = cfg["simulate"]["dt"]
@@ -109,11 +169,22 @@ def compare_job(cfg: dict, plan_path: Path, out: Path, steps: Steps | None = Non
         cmp = compare(plan, sim, plant, mu=c["mu"], fn_min=c["fn_min"])
         figures = [p.name for p in plot_comparison(cmp, plant, out)]
     summary = dict(cmp.summary)
+    problem = plan.meta.get("problem", {})
     summary.update(
-        plan=str(plan_path),
+        plan=str(plan_path) if not isinstance(plan_path, Plan) else "(in memory)",
         figures=figures,
         plant_object_mass_kg=plant.obj_body.mass,
         model_object_mass_kg=model.obj_body.mass,
+        plan_model_hash=plan.model_hash,
+        model_hash=model_hash(model),
+        # differences of the plan's model from the tracker's (asked for on purpose)
+        model_mismatch=mismatch,
+        # the deliberate model error: tracker's model vs the simulated plant
+        model_error=definition_changes(
+            model_definition(model), model_definition(plant), ("tracker model", "plant")
+        ),
+        plan_mu=problem.get("mu"),
+        plan_fn_min_N=problem.get("fn_min"),
     )
     write_json(out / "compare_summary.json", summary)
     for label, s in cmp.summary["loci"].items():

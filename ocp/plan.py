@@ -122,7 +122,7 @@ class Plan:
         if self.model_hash == model_hash(system):
             return []
         changes = definition_changes(
-            self.model_definition, model_definition(system), ("plan", "here")
+            self.model_definition, model_definition(system), ("plan", "this model")
         )
         return changes or ["the model hashes differ"]
 
