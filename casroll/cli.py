@@ -252,10 +252,9 @@ def _parser() -> argparse.ArgumentParser:
                 else "output folder"
             ),
         )
-        common.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
-        common.add_argument(
-            "-v", "--verbose", action="store_true", help="debug logging, tracebacks"
-        )
+        talk = common.add_mutually_exclusive_group()
+        talk.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+        talk.add_argument("-v", "--verbose", action="store_true", help="debug logging, tracebacks")
         sp = sub.add_parser(
             cmd.name,
             parents=[common],
@@ -372,6 +371,23 @@ def _error(message: str) -> None:
 
 
 # ====================================================================== main
+def _fail(err: BaseException, args, folder: ResultsFolder | None, seen: dict) -> int:
+    """Report ``err`` (one line), clean up the results folder; returns the exit status."""
+    code, message = exit_status(err, seen["signal"], folder.path if folder else None)
+    if folder is not None:
+        if code == EXIT_FAILED and not isinstance(err, OSError):
+            folder.mark_failed(message)
+            message += f" (finished results kept in {folder.path}, marked INCOMPLETE)"
+        else:
+            folder.discard()
+            if code != EXIT_BAD_INPUT:
+                message += f"; removed the unfinished results {folder.path}"
+    if args.verbose and code not in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        traceback.print_exception(err, file=sys.stderr)
+    _error(message)
+    return code
+
+
 def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
     folder: ResultsFolder | None = None
     try:
@@ -390,20 +406,13 @@ def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
             log.info("results in %s", folder.path)
         output = ctx.output if ctx.output is not None else (str(folder.path) if folder else "")
     except (Exception, KeyboardInterrupt, Terminated) as err:
-        code, message = exit_status(err, seen["signal"], folder.path if folder else None)
-        with _no_interrupts():
-            if folder is not None:
-                if code == EXIT_FAILED and not isinstance(err, OSError):
-                    folder.mark_failed(message)
-                    message += f" (finished results kept in {folder.path}, marked INCOMPLETE)"
-                else:
-                    folder.discard()
-                    if code != EXIT_BAD_INPUT:
-                        message += f"; removed the unfinished results {folder.path}"
-            if args.verbose and code not in (EXIT_INTERRUPTED, EXIT_TERMINATED):
-                traceback.print_exception(err, file=sys.stderr)
-            _error(message)
-        return code
+        while True:  # a second Ctrl-C before the handlers are off must not skip the cleanup
+            try:
+                with _no_interrupts():
+                    return _fail(err, args, folder, seen)
+            except (KeyboardInterrupt, Terminated) as again:
+                sig = signal.SIGTERM if isinstance(again, Terminated) else signal.SIGINT
+                seen["signal"] = seen["signal"] or sig
     if output:
         _print_stdout(output)
     return EXIT_OK

@@ -149,7 +149,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     if path is not None:
         p = Path(path)
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
+            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is harmless
         except FileNotFoundError:
             raise ConfigError(f"config file {p} does not exist") from None
         except IsADirectoryError:

@@ -107,12 +107,19 @@ class ResultsFolder:
             The path is a file, the folder holds files or another run claimed it; or
             (``UnwritableFolderError``) it cannot be made or written to.
         """
+        if not str(path).strip():
+            raise InputError("--out needs a folder name (it was empty).")
         path = Path(path)
         if path.exists() and not path.is_dir():
             raise InputError(f"--out {path} is a file, not a folder. Choose a folder.")
         top = path
         while not top.parent.exists() and top.parent != top:
             top = top.parent
+        if not top.parent.is_dir():
+            raise InputError(
+                f"cannot create the results folder {path}: {top.parent} is a file, not a "
+                f"folder. Choose another with --out DIR."
+            )
         created: Path | None = None
         try:
             if not path.exists():
