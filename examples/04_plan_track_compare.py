@@ -40,10 +40,10 @@ import tempfile
 from pathlib import Path
 
 from casroll.control import OUTPUT_II, Gains, Tracker
+from casroll.ocp import Collocation, GraspPlanner, Plan, grasp_adaptation_problem
+from casroll.ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
 from casroll.simulate import Simulator, atomic_write
 from casroll.system import paper_system
-from ocp import Collocation, GraspPlanner, Plan, grasp_adaptation_problem
-from ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
 
 log = logging.getLogger("casroll.examples.04")
 

@@ -49,10 +49,9 @@ def test_config_that_is_a_folder_or_not_utf8_is_bad_input_and_writes_nothing(tmp
 def plans(tmp_path_factory):
     """A small converged plan for the configured planning model (2.2 kg: the default
     mass_error) and one for the paper's 2.0 kg model."""
-    from casroll.ocp.jobs import planning_model
-
     from casroll import paper_system
     from casroll.ocp import GraspPlanner, static_hold_problem
+    from casroll.ocp.jobs import planning_model
 
     d = tmp_path_factory.mktemp("plans")
     out = {}

@@ -15,11 +15,11 @@ import sys
 
 import numpy as np
 import pytest
-from casroll.ocp.problem import grasp_adaptation_problem
 from cli_run import cli_env, wait_for_line
 
 from casroll import paper_system
 from casroll.ocp import GraspPlanner, GraspPlanProblem, Weights, static_hold_problem
+from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.tasks import EQUATOR_U
 
 
