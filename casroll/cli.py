@@ -39,6 +39,7 @@ import json
 import logging
 import os
 import re
+import shlex
 import signal
 import sys
 import threading
@@ -394,10 +395,11 @@ def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
         cfg = load_config(args.config, args.overrides)
         inputs = cmd.prepare(args, cfg) if cmd.prepare is not None else None
         if cmd.results:
+            line = shlex.join(["casroll", *args.argv])
             folder = (
-                ResultsFolder.new(cmd.name)
+                ResultsFolder.new(cmd.name, command_line=line)
                 if args.out is None
-                else ResultsFolder.claim(args.out, cmd.name)
+                else ResultsFolder.claim(args.out, cmd.name, line)
             )
         ctx = Context(args, cfg, steps, folder.path if folder else None, inputs)
         summary = cmd.run(ctx)
@@ -420,7 +422,9 @@ def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
+    args.argv = argv
     cmd = next(c for c in COMMANDS if c.name == args.command)
     saved = {
         name: (lg.handlers[:], lg.level, lg.propagate)

@@ -15,6 +15,10 @@ from __future__ import annotations
 import importlib.util
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the planner's names (never run)
+    from ocp import *  # noqa: F403
 
 
 def _load() -> None:

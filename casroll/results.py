@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -62,7 +61,7 @@ def _ensure_base(base: Path) -> None:
 def _marker_text(command: str) -> str:
     return (
         "This casroll run has not finished: the results in this folder are incomplete.\n"
-        f"command: {' '.join(sys.argv) or command}\n"
+        f"command: {command}\n"
         f"started: {time.strftime('%Y-%m-%d %H:%M:%S')} (process {os.getpid()})\n"
     )
 
@@ -73,15 +72,18 @@ class ResultsFolder:
 
     ``created`` is the top-most folder this run made (removed on :meth:`discard`), or
     ``None`` when the run was given an existing empty folder (then only its contents go).
+    ``command`` is the subcommand (it names default folders); ``command_line`` the whole
+    command, recorded in the marker.
     """
 
     path: Path
     created: Path | None
     command: str
+    command_line: str = ""
 
     # ------------------------------------------------------------------ make one
     @classmethod
-    def new(cls, command: str, base: Path | None = None) -> ResultsFolder:
+    def new(cls, command: str, base: Path | None = None, command_line: str = "") -> ResultsFolder:
         """A fresh, unique folder ``<base>/<command>-<YYYYmmdd-HHMMSS>-<random>``."""
         base = default_base() if base is None else Path(base)
         _ensure_base(base)
@@ -93,12 +95,12 @@ class ResultsFolder:
                 f"cannot create a results folder in {base}: {err.strerror or err}. "
                 f"Choose a folder with --out DIR."
             ) from None
-        folder = cls(path, path, command)
+        folder = cls(path, path, command, command_line)
         folder._claim()
         return folder
 
     @classmethod
-    def claim(cls, path, command: str) -> ResultsFolder:
+    def claim(cls, path, command: str, command_line: str = "") -> ResultsFolder:
         """The folder given with ``--out``: made if new; if it exists it must be empty.
 
         Raises
@@ -134,7 +136,7 @@ class ResultsFolder:
                 f"cannot create the results folder {path}: {err.strerror or err}. "
                 f"Choose another with --out DIR."
             ) from None
-        folder = cls(path, created, command)
+        folder = cls(path, created, command, command_line)
         if created is None:
             folder._refuse_if_used()
         folder._claim()
@@ -177,7 +179,7 @@ class ResultsFolder:
                 f"Choose another with --out DIR."
             ) from None
         try:
-            os.write(fd, _marker_text(self.command).encode())
+            os.write(fd, _marker_text(self.command_line or self.command).encode())
         finally:
             os.close(fd)
 

@@ -32,6 +32,7 @@ from casroll.simulate import Simulator
 
 from .collocation import Collocation
 from .compare import compare, perturbed_state, plan_reference, plot_comparison
+from .diagnostics import PlanError
 from .plan import Plan
 from .problem import grasp_adaptation_problem
 from .solve import GraspPlanner
@@ -89,7 +90,8 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
     Raises
     ------
     ocp.PlanError
-        If IPOPT does not reach the optimum (the message names the worst constraint).
+        If IPOPT does not reach the optimum (the message names the worst constraint);
+        the last iterate is then written to ``plan_failed.npz``.
     """
     steps = steps or Steps(enabled=False)
     out = Path(out)
@@ -108,7 +110,11 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
     with steps(f"plan: setup (N = {p['N']}, {p['scheme']} degree {p['degree']})"):
         planner.setup()
     with steps("plan: IPOPT"):
-        plan = planner.solve()
+        try:
+            plan = planner.solve()
+        except PlanError as err:  # keep the last iterate for diagnosis (never tracked)
+            err.plan.save(out / "plan_failed.npz")
+            raise
     path = plan.save(out / "plan.npz")
     write_json(
         out / "plan_summary.json",

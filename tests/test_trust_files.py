@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from casroll import Sphere, Surface, paper_system
-from casroll.files import InputError, atomic_write, load_npz, save_npz, write_json
+from casroll.files import (
+    InputError,
+    UnwritableFolderError,
+    atomic_write,
+    load_npz,
+    save_npz,
+    writable_dir,
+    write_json,
+)
 from casroll.identity import definition_changes, model_definition, model_hash
 from casroll.results import MARKER, SUMMARY, ResultsFolder
 
@@ -61,6 +69,13 @@ def test_load_npz_names_what_is_wrong(tmp_path):
         load_npz(good, ["a", "b"])
     with pytest.raises(InputError, match="is a folder"):
         load_npz(tmp_path)
+
+
+def test_writable_dir_names_the_folder_and_the_reason(tmp_path):
+    assert writable_dir(tmp_path / "new" / "sub").is_dir()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(UnwritableFolderError, match=r"cannot write to .*file/x: Not a directory"):
+        writable_dir(tmp_path / "file" / "x", hint="Choose another.")
 
 
 def test_default_run_folders_are_unique_within_one_second(tmp_path):
