@@ -16,6 +16,7 @@ from casroll.config import build_system
 from casroll.control import Gains, Tracker
 from casroll.files import write_json
 from casroll.forces import force_measures
+from casroll.identity import model_definition, model_hash
 from casroll.progress import Steps
 from casroll.simulate import Simulator
 from casroll.tasks import Task, centering_task, grasp_adaptation_task
@@ -85,6 +86,8 @@ def simulate_task(
             every=cfg["simulate"]["every"],
         )
     res.meta["task"] = name
+    res.meta["model"] = model_definition(system)  # what the run was made with
+    res.meta["model_hash"] = model_hash(system)
     data = res.save(out / f"{name}.npz")
     summary = plots.summarize(res, cfg["control"]["mu"])
     summary["task"] = name

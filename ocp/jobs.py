@@ -170,6 +170,12 @@ def compare_job(
         reference = plan_reference(plan, model, dt=dt)
         x0 = perturbed_state(plant, plan)
         sim = Simulator(tracker, dt=dt, plant=plant).run(x0, reference, plan.T, law_params(cfg))
+    sim.meta.update(
+        model=model_definition(plant),  # the simulated plant; the tracker's model below
+        model_hash=model_hash(plant),
+        tracker_model_hash=model_hash(model),
+        plan_model_hash=plan.model_hash,
+    )
     sim.save(out / "tracked.npz")
     with steps("compare: figures"):
         cmp = compare(plan, sim, plant, mu=c["mu"], fn_min=c["fn_min"])

@@ -237,13 +237,17 @@ class Plan:
         if self.t.ndim != 1 or self.t.size < 2:
             return f"t must be a vector of at least 2 node times, got shape {self.t.shape}"
         N, K = self.t.size - 1, (self.t.size - 1) * c.d
+        for k in ("X", "Xc", "a", "lam", "tau"):
+            if getattr(self, k).ndim != 2:
+                return f"{k} must be a 2-D array, got shape {getattr(self, k).shape}"
+        nx = self.X.shape[1]  # 38 for the paper's set-up; other arms have other layouts
         want = {
             "t_colloc": (K,),
-            "X": (N + 1, 38),
-            "Xc": (K, 38),
-            "a": (K, 10),
+            "X": (N + 1, nx),
+            "Xc": (K, nx),
+            "a": (K, self.a.shape[1]),
             "lam": (K, 8),
-            "tau": (K, 12),
+            "tau": (K, self.tau.shape[1]),
         }
         for k, shape in want.items():
             got = getattr(self, k).shape

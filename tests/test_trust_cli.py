@@ -225,6 +225,13 @@ def test_a_complete_run_writes_its_summary_last_and_no_marker(tmp_path):
     assert newest.name == SUMMARY
     summary = json.loads((out / SUMMARY).read_text())
     assert summary["centering"]["data"] == "centering.npz"
+    # the run records the model it was made with
+    from casroll.config import build_system
+    from casroll.identity import model_hash
+    from casroll.simulate import SimResult
+
+    meta = SimResult.load(out / "centering.npz").meta
+    assert meta["model_hash"] == model_hash(build_system(load_config()))
 
 
 def test_killed_and_interrupted_runs_are_marked_or_removed(tmp_path):
