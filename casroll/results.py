@@ -153,7 +153,8 @@ class ResultsFolder:
         if names:
             shown = ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
             what = (
-                "another run is writing to it or was killed in it"
+                f"another run is writing to it, or one failed or was killed in it (see its "
+                f"{MARKER} file)"
                 if MARKER in names
                 else f"it already holds {len(names)} file(s): {shown}"
             )

@@ -253,7 +253,7 @@ def test_killed_and_interrupted_runs_are_marked_or_removed(tmp_path):
     # and a later run will not write into the killed run's folder
     p = run_cli(["simulate", "centering", "--out", killed, *SHORT], tmp_path)
     assert p.returncode == 2
-    assert_clean_error(p.stderr, "was killed in it")
+    assert_clean_error(p.stderr, "failed or was killed in it")
 
 
 def test_a_failed_computation_keeps_finished_results_marked(tmp_path):
