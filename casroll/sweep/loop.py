@@ -1,0 +1,351 @@
+"""The compiled closed loop of a sweep: one C function runs one whole simulation.
+
+``run(x0, R0, R1, R2, noise, params, theta, push, mu_true, hold) -> (x_end, metrics, y_end)``
+
+* ``x0`` (38): initial state; ``R0, R1, R2`` (30 x N): the stacked reference
+  ``[yd; yd'; yd'']`` at ``t_k``, ``t_k + dt/2``, ``t_k + dt`` (as in
+  :func:`casroll.simulate.rk4_step_function`); ``noise`` (38 x N): added to the state the
+  law sees at step ``k`` (measurement noise; the plant integrates the true state);
+  ``params`` (22): the law's parameters; ``theta`` (7): the true object's mass properties
+  (:mod:`casroll.sweep.plant`); ``push`` (8) = ``[F (3), T (3), t_on, t_off]``: a wrench on
+  the object, applied on the steps whose start lies in ``[t_on, t_off)`` (to the step
+  grid); ``mu_true``: the real friction coefficient; ``hold``: the control period in steps
+  (sampled-data variant only).
+* Two variants: ``"continuous"`` re-evaluates the law at every RK4 stage (the loop of
+  :class:`~casroll.simulate.Simulator`); ``"sampled"`` evaluates it every ``hold`` steps at
+  the sample and holds ``tau`` (zero-order hold; the law is skipped in between by a
+  ``Function.conditional``).
+* ``metrics`` (:data:`METRICS`) are running minima / maxima over the steps ``0..N-1`` at the
+  step start, on the *true* plant: contact forces of the plant with the applied ``tau``,
+  the friction-cone margin ``mu_true fn - |Ft|`` per contact, the first time it went
+  negative, the plant's constraint residuals, the chart / pitch regularity and whether the
+  state stayed finite. ``y_end`` is the output at ``t_N``.
+
+The law is the compiled lean law of :mod:`casroll.codegen` (its fallback squeeze only
+evaluated when needed); the plant is :class:`~casroll.sweep.plant.ParametricPlant`, whose
+object mass, inertia and push are inputs: one compilation serves every run of a sweep.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import shlex
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN, atomic_write
+from casroll.sweep.plant import N_THETA, N_WRENCH, ParametricPlant
+from casroll.system import NX
+
+__all__ = ["METRICS", "N_PUSH", "VARIANTS", "ClosedLoop", "cache_dir"]
+
+log = logging.getLogger("casroll.sweep")
+
+N_PUSH = N_WRENCH + 2
+VARIANTS = ("continuous", "sampled")
+
+#: Running metrics: name -> (initial value, "min" | "max" | "first" | "sum").
+METRICS: dict[str, tuple[float, str]] = {
+    "min_cone_margin_1": (np.inf, "min"),
+    "min_cone_margin_2": (np.inf, "min"),
+    "min_normal_force": (np.inf, "min"),
+    "max_normal_force": (-np.inf, "max"),
+    "max_tangential_force": (-np.inf, "max"),
+    "peak_arm_force": (-np.inf, "max"),
+    "peak_arm_torque": (-np.inf, "max"),
+    "t_first_slip": (-1.0, "first"),
+    "t_first_singular": (-1.0, "first"),
+    "t_first_nonfinite": (-1.0, "first"),
+    "min_chart_regularity": (np.inf, "min"),
+    "min_pitch_measure": (np.inf, "min"),
+    "max_res_gap": (-np.inf, "max"),
+    "max_res_normal": (-np.inf, "max"),
+    "max_res_psi": (-np.inf, "max"),
+    "max_res_slip": (-np.inf, "max"),
+    "max_res_spin": (-np.inf, "max"),
+    "n_cone_fallback": (0.0, "sum"),
+}
+_NM = len(METRICS)
+#: Compile flags of the sweep's library (those of the controller file in casroll.codegen).
+FLAGS = "-O2 -fno-semantic-interposition -march=native -ffp-contract=off -fPIC -shared"
+
+
+def cache_dir() -> Path:
+    """The per-user cache of compiled sweep loops (``$XDG_CACHE_HOME/casroll/sweep``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "casroll" / "sweep"
+
+
+def _sha(data: bytes | str) -> str:
+    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """The closed loop ``tracker`` (nominal model) on the parametric true plant.
+
+    Parameters
+    ----------
+    tracker : Tracker
+        The law (its lean formulation is compiled) and the nominal model.
+    dt : float
+        RK4 step [s].
+    n_steps : int
+        Steps per run.
+    variant : ``"continuous"`` or ``"sampled"`` (module docstring).
+    """
+
+    tracker: Tracker
+    dt: float
+    n_steps: int
+    variant: str = "continuous"
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"unknown loop variant {self.variant!r}; use one of {VARIANTS}")
+        if not (self.dt > 0 and self.n_steps >= 1):
+            raise ValueError(f"need dt > 0 and n_steps >= 1, got {self.dt}, {self.n_steps}")
+
+    @property
+    def name(self) -> str:
+        return f"{self.tracker.system.name}_out{self.tracker.output.name}_sweep_{self.variant}"
+
+    @cached_property
+    def plant(self) -> ParametricPlant:
+        return ParametricPlant(self.tracker.system)
+
+    @cached_property
+    def law(self) -> ca.Function:
+        """The compiled form of the lean law (``casroll.codegen``), fallback conditional."""
+        from casroll.codegen import controller_functions
+
+        return controller_functions(self.tracker, self.dt, 1)["control"][0]
+
+    @cached_property
+    def _measures(self) -> ca.Function:
+        """``(x, tau, theta, wrench, mu_true, cone_ok) -> (m (NM,))`` per-step values."""
+        s = self.tracker.system
+        x = ca.SX.sym("x", NX)
+        tau = ca.SX.sym("tau", 12)
+        th = ca.SX.sym("theta", N_THETA)
+        wr = ca.SX.sym("wrench", N_WRENCH)
+        mu = ca.SX.sym("mu_true")
+        lam = self.plant.contact_forces(x, tau, th, wr)
+        fn = ca.vertcat(-lam[2], -lam[6])
+        ft = ca.vertcat(ca.norm_2(lam[0:2]), ca.norm_2(lam[4:6]))
+        margin = mu * fn - ft
+        gap, nrm, psi, slip, spin = s.residuals(x)
+        chart, pitch, _ = s.singularity_measures(x)
+        chart_min, pitch_min = ca.mmin(chart), ca.mmin(pitch)
+        nrm_max = ca.mmax(ca.fabs(nrm))
+        singular = ca.logic_or(
+            ca.logic_or(chart_min < CHART_MIN, pitch_min < PITCH_MIN), nrm_max > NORMAL_MAX
+        )
+        # A state is finite when the sum of its magnitudes is (NaN compares false).
+        finite = ca.sum1(ca.fabs(x)) + ca.sum1(ca.fabs(tau)) < 1e300
+        vals = [
+            margin[0],
+            margin[1],
+            ca.mmin(fn),
+            ca.mmax(fn),
+            ca.mmax(ft),
+            ca.fmax(ca.norm_2(tau[0:3]), ca.norm_2(tau[6:9])),
+            ca.fmax(ca.norm_2(tau[3:6]), ca.norm_2(tau[9:12])),
+            ca.mmin(margin) < 0,  # "first" entries: the event flag
+            singular,
+            ca.logic_not(finite),
+            chart_min,
+            pitch_min,
+            ca.mmax(ca.fabs(gap)),
+            nrm_max,
+            ca.mmax(ca.fabs(psi)),
+            ca.mmax(ca.fabs(slip)),
+            ca.mmax(ca.fabs(spin)),
+            ca.SX(0),  # n_cone_fallback: filled from the law's cone_ok
+        ]
+        return ca.Function(
+            f"{self.name}_measures", [x, tau, th, wr, mu], [ca.vertcat(*vals)],
+            ["x", "tau", "theta", "wrench", "mu_true"], ["m"],
+        )
+
+    def _accumulate(self, m_old, m_new, t, cone_ok):
+        out = []
+        for i, (_name, (_init, rule)) in enumerate(METRICS.items()):
+            a, b = m_old[i], m_new[i]
+            if rule == "min":
+                out.append(ca.fmin(a, b))
+            elif rule == "max":
+                out.append(ca.fmax(a, b))
+            elif rule == "first":
+                out.append(ca.if_else(ca.logic_and(a < 0, b > 0), t, a))
+            else:
+                out.append(a + (1 - cone_ok))
+        return ca.vertcat(*out)
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """One step: ``(acc, r0, r1, r2, noise, params, theta, push, mu_true, hold) -> acc``.
+
+        ``acc = [x (38); k; tau_held (12); metrics]``.
+        """
+        na = NX + 1 + 12 + _NM
+        acc = ca.MX.sym("acc", na)
+        r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
+        n = ca.MX.sym("noise", NX)
+        p = ca.MX.sym("params", N_PARAMS)
+        th = ca.MX.sym("theta", N_THETA)
+        push = ca.MX.sym("push", N_PUSH)
+        mu = ca.MX.sym("mu_true")
+        hold = ca.MX.sym("hold")
+        x, k = acc[0:NX], acc[NX]
+        tau_held, m = acc[NX + 1 : NX + 13], acc[NX + 13 :]
+        h = float(self.dt)
+        t = k * h
+        on = (t >= push[6] - h / 2) * (t < push[7] - h / 2)
+        w = push[0:6] * on
+        law, xdot = self.law, self.plant.xdot
+
+        def u(xx, rr):
+            return law(xx + n, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
+
+        if self.variant == "continuous":
+            tau1, _, ok = u(x, r[0])
+            k1 = xdot(x, tau1, th, w)
+            k2 = xdot(x + h / 2 * k1, u(x + h / 2 * k1, r[1])[0], th, w)
+            k3 = xdot(x + h / 2 * k2, u(x + h / 2 * k2, r[1])[0], th, w)
+            k4 = xdot(x + h * k3, u(x + h * k3, r[2])[0], th, w)
+            tau_applied = tau1
+        else:
+            xs, rs, ps, ts = (ca.SX.sym(nm, d) for nm, d in
+                              (("x", NX), ("r", 3 * NY), ("p", N_PARAMS), ("tau", 12)))
+            keep = ca.Function("hold_tau", [xs, rs, ps, ts], [ts, ca.SX(1)])
+            lo = law(xs, rs[0:NY], rs[NY : 2 * NY], rs[2 * NY :], ps)
+            new = ca.Function("sample_law", [xs, rs, ps, ts], [lo[0], lo[2]])
+            pick = ca.Function.conditional(f"{self.name}_law_or_hold", [keep], new)
+            update = ca.fmod(k, hold) < 0.5
+            tau_applied, ok = pick(update, x + n, r[0], p, tau_held)
+            k1 = xdot(x, tau_applied, th, w)
+            k2 = xdot(x + h / 2 * k1, tau_applied, th, w)
+            k3 = xdot(x + h / 2 * k2, tau_applied, th, w)
+            k4 = xdot(x + h * k3, tau_applied, th, w)
+        xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        mk = self._measures(x, tau_applied, th, w, mu)
+        m_next = self._accumulate(m, mk, t, ok)
+        return ca.Function(
+            f"{self.name}_step",
+            [acc, *r, n, p, th, push, mu, hold],
+            [ca.vertcat(xn, k + 1, tau_applied, m_next)],
+            ["acc", "r0", "r1", "r2", "noise", "params", "theta", "push", "mu_true", "hold"],
+            ["acc_next"],
+        )
+
+    @cached_property
+    def run(self) -> ca.Function:
+        """The whole run (module docstring), a ``mapaccum`` of :attr:`step`."""
+        N = int(self.n_steps)
+        x0 = ca.MX.sym("x0", NX)
+        R = [ca.MX.sym(f"R{i}", 3 * NY, N) for i in range(3)]
+        noise = ca.MX.sym("noise", NX, N)
+        p = ca.MX.sym("params", N_PARAMS)
+        th = ca.MX.sym("theta", N_THETA)
+        push = ca.MX.sym("push", N_PUSH)
+        mu = ca.MX.sym("mu_true")
+        hold = ca.MX.sym("hold")
+        init = ca.DM([v for v, _ in METRICS.values()])
+        acc0 = ca.vertcat(x0, 0, ca.DM.zeros(12), init)
+        acc = self.step.mapaccum(f"{self.name}_steps", N, [0], [0])
+        rep = [ca.repmat(v, 1, N) for v in (p, th, push, mu, hold)]
+        acc_end = acc(acc0, *R, noise, *rep)[:, -1]
+        x_end = acc_end[0:NX]
+        xs = ca.SX.sym("x", NX)
+        y = ca.Function("y_of_x", [xs], [self.tracker.output.h(xs[0:18], xs[18:28])])
+        return ca.Function(
+            f"{self.name}_run",
+            [x0, *R, noise, p, th, push, mu, hold],
+            [x_end, acc_end[NX + 13 :], y(x_end)],
+            ["x0", "R0", "R1", "R2", "noise", "params", "theta", "push", "mu_true", "hold"],
+            ["x_end", "metrics", "y_end"],
+        )
+
+    # ------------------------------------------------------------------ compiling
+    def compile(self, cc: str | None = None) -> Path:
+        """Generate C for :attr:`run`, compile it (cached by content); the library path."""
+        return compile_function(self.run, cc)
+
+
+def compile_function(fn: ca.Function, cc: str | None = None) -> Path:
+    """A shared library holding ``fn`` in the per-user cache, keyed by its content.
+
+    The key hashes the serialized Function, the casadi version, the compiler (path and
+    ``--version``) and the flags; a hit reuses the library. Built in a temporary file and
+    moved into place under a lock, so concurrent sweeps never load a half-written library.
+    """
+    cc = cc or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc or shutil.which(shlex.split(cc)[0]) is None:
+        raise RuntimeError("no C compiler found: install gcc or set CC")
+    cmd = shlex.split(cc)
+    try:
+        version = subprocess.run(
+            [*cmd, "--version"], capture_output=True, text=True, timeout=30, check=False
+        ).stdout.splitlines()[0]
+    except (OSError, IndexError, subprocess.TimeoutExpired):
+        version = "?"
+    key = _sha(
+        json.dumps(
+            {
+                "fn": _sha(fn.serialize()),
+                "casadi": ca.__version__,
+                "cc": shutil.which(cmd[0]),
+                "version": version,
+                "flags": FLAGS,
+            },
+            sort_keys=True,
+        )
+    )[:16]
+    out = cache_dir() / f"{fn.name()}-{key}"
+    lib = out / f"lib{fn.name()}.so"
+    if lib.is_file():
+        log.info("compiled loop: cache hit %s", lib)
+        return lib
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        if lib.is_file():
+            return lib
+        with tempfile.TemporaryDirectory(dir=out) as tmp:
+            cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": True})
+            cg.add(fn)
+            cg.generate(tmp + os.sep)
+            src = Path(tmp) / f"{fn.name()}.c"
+            so = Path(tmp) / lib.name
+
+            def build(target):
+                res = subprocess.run(
+                    [*cmd, *shlex.split(FLAGS), str(src), "-o", str(target), "-lm"],
+                    capture_output=True, text=True, check=False,
+                )
+                if res.returncode != 0:
+                    raise RuntimeError(
+                        f"compiling the sweep's closed loop failed: {res.stderr[-2000:]}"
+                    )
+
+            log.info("compiling the sweep's closed loop %s (once per model)", fn.name())
+            build(so)
+            shutil.copy(src, out / src.name)
+            atomic_write(lib, lambda target: shutil.copy(so, target))
+        with contextlib.suppress(OSError):
+            (out / "key.json").write_text(json.dumps({"key": key, "version": version}) + "\n")
+    return lib
