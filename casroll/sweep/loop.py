@@ -177,8 +177,11 @@ class ClosedLoop:
             ca.SX(0),  # n_cone_fallback: filled from the law's cone_ok
         ]
         return ca.Function(
-            f"{self.name}_measures", [x, tau, th, wr, mu], [ca.vertcat(*vals)],
-            ["x", "tau", "theta", "wrench", "mu_true"], ["m"],
+            f"{self.name}_measures",
+            [x, tau, th, wr, mu],
+            [ca.vertcat(*vals)],
+            ["x", "tau", "theta", "wrench", "mu_true"],
+            ["m"],
         )
 
     def _accumulate(self, m_old, m_new, t, cone_ok):
@@ -229,8 +232,10 @@ class ClosedLoop:
             k4 = xdot(x + h * k3, u(x + h * k3, r[2])[0], th, w)
             tau_applied = tau1
         else:
-            xs, rs, ps, ts = (ca.SX.sym(nm, d) for nm, d in
-                              (("x", NX), ("r", 3 * NY), ("p", N_PARAMS), ("tau", 12)))
+            xs, rs, ps, ts = (
+                ca.SX.sym(nm, d)
+                for nm, d in (("x", NX), ("r", 3 * NY), ("p", N_PARAMS), ("tau", 12))
+            )
             keep = ca.Function("hold_tau", [xs, rs, ps, ts], [ts, ca.SX(1)])
             lo = law(xs, rs[0:NY], rs[NY : 2 * NY], rs[2 * NY :], ps)
             new = ca.Function("sample_law", [xs, rs, ps, ts], [lo[0], lo[2]])
@@ -335,7 +340,9 @@ def compile_function(fn: ca.Function, cc: str | None = None) -> Path:
             def build(target):
                 res = subprocess.run(
                     [*cmd, *shlex.split(FLAGS), str(src), "-o", str(target), "-lm"],
-                    capture_output=True, text=True, check=False,
+                    capture_output=True,
+                    text=True,
+                    check=False,
                 )
                 if res.returncode != 0:
                     raise RuntimeError(

@@ -138,7 +138,9 @@ class ParametricPlant:
         R2 = rot_rpy(q[9:12])
         F, T = wr[0:3], wr[3:6]
         Qw = ca.vertcat(
-            ca.SX.zeros(6), F, W_rpy(q[9:12]).T @ (T + ca.cross(R2 @ ca.DM(s.obj_body.com), F)),
+            ca.SX.zeros(6),
+            F,
+            W_rpy(q[9:12]).T @ (T + ca.cross(R2 @ ca.DM(s.obj_body.com), F)),
             ca.SX.zeros(6),
         )
         rhs = E @ tau + Qw - bias
@@ -148,8 +150,14 @@ class ParametricPlant:
         r = rhs - M @ (S1 @ nud)
         Ra = ca.chol(_gram(A.T))  # Ra^T Ra = A A^T
         lam = ca.solve(Ra, ca.solve(Ra.T, A @ r))
-        return {"x": x, "tau": tau, "theta": th, "wrench": wr, "xdot": ca.vertcat(qd, Ud, nud),
-                "lam": lam}
+        return {
+            "x": x,
+            "tau": tau,
+            "theta": th,
+            "wrench": wr,
+            "xdot": ca.vertcat(qd, Ud, nud),
+            "lam": lam,
+        }
 
     def _fn(self, label: str, out: str) -> ca.Function:
         e = self._expr

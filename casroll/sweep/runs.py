@@ -1,0 +1,306 @@
+"""One run of a sweep: its inputs from the parameter values (driver side) and its
+evaluation on the compiled closed loop (worker side; numpy and ctypes only).
+
+:class:`Setup` builds, once per sweep, the nominal model, the task, the tracker, the
+reference samples and the :class:`~casroll.sweep.loop.ClosedLoop`; ``Setup.inputs(values)``
+maps a run's parameter values to the loop's inputs (:class:`RunInput`). A
+:class:`Context` (picklable: the library path, the reference, the law parameters) is sent
+to every worker once; :func:`evaluate` runs a batch there.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from casroll.control import NY
+from casroll.sweep.loop import METRICS, ClosedLoop
+from casroll.sweep.plant import theta_of
+from casroll.sweep.sampling import noise_seed
+from casroll.sweep.spec import SweepSpec
+from casroll.system import NX
+
+__all__ = ["Context", "RunInput", "Setup", "evaluate"]
+
+log = logging.getLogger("casroll.sweep")
+
+#: Parameter -> index in the contact coordinates U (10) it offsets.
+OFFSETS = {"u1": 0, "v1": 1, "u2": 2, "v2": 3, "u3": 5, "v3": 6, "u4": 7, "v4": 8}
+_POS = [0, 1, 2, 6, 7, 8, 12, 13, 14]
+_ANG = [3, 4, 5, 9, 10, 11, 15, 16, 17]
+
+
+@dataclass(frozen=True)
+class RunInput:
+    """The compiled loop's per-run inputs of run ``index``."""
+
+    index: int
+    x0: np.ndarray
+    theta: np.ndarray
+    push: np.ndarray
+    mu_true: float
+    hold: int
+    noise_std: np.ndarray
+    noise_seed: int
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """What every run of ``spec`` shares (module docstring)."""
+
+    spec: SweepSpec
+    out: Path | None = None  # where a plan is made for task = "plan" without a plan file
+
+    @property
+    def cfg(self) -> dict:
+        return self.spec.config
+
+    @cached_property
+    def variant(self) -> str:
+        rate = self.spec.fixed.get("control_rate", 0.0)
+        return "sampled" if "control_rate" in self.spec.varied or rate > 0 else "continuous"
+
+    @cached_property
+    def model(self):
+        from casroll.config import build_system
+
+        return build_system(self.cfg)
+
+    @cached_property
+    def _task(self) -> tuple:
+        """``(output, x0, reference, T)`` of the nominal task."""
+        from casroll.jobs import make_task
+
+        if self.spec.task != "plan":
+            t = make_task(self.model, self.spec.task, self.cfg)
+            return t.output, t.x0, t.reference, t.T
+        from casroll.control import OUTPUT_II
+        from ocp.compare import plan_reference
+        from ocp.plan import Plan
+
+        path = self.spec.plan
+        if path is None:
+            import copy
+
+            from ocp.jobs import plan_job
+
+            cfg = copy.deepcopy(self.cfg)
+            cfg["plan"]["mass_error"] = 0.0  # the plan of the nominal model
+            out = self.out if self.out is not None else Path.cwd()
+            path = plan_job(cfg, out)
+        plan = Plan.load(path)
+        ref = plan_reference(plan, self.model, dt=self.dt)
+        return OUTPUT_II, np.array(plan.X[0], float), ref, float(plan.T)
+
+    @property
+    def dt(self) -> float:
+        return float(self.cfg["simulate"]["dt"])
+
+    @cached_property
+    def n_steps(self) -> int:
+        T = self._task[3]
+        n = int(round(T / self.dt))
+        if n < 1:
+            raise ValueError(f"T = {T} s is shorter than one step dt = {self.dt} s")
+        return n
+
+    @cached_property
+    def tracker(self):
+        from casroll.control import Tracker
+
+        return Tracker(self.model, self._task[0])
+
+    @cached_property
+    def loop(self) -> ClosedLoop:
+        return ClosedLoop(self.tracker, self.dt, self.n_steps, self.variant)
+
+    @cached_property
+    def law_params(self) -> np.ndarray:
+        from casroll.jobs import law_params
+
+        return law_params(self.cfg)
+
+    def context(self, library: Path, serialized: str | None = None) -> Context:
+        h, N = self.dt, self.n_steps
+        t = np.arange(N) * h
+        ref = self._task[2]
+        R = [np.asarray(ref.sample(t + dt), float) for dt in (0.0, h / 2, h)]
+        y_ref_end = np.asarray(ref.sample(np.array([N * h])), float)[:NY, 0]
+        return Context(
+            key=library.name + str(library.stat().st_mtime_ns),
+            library=str(library),
+            name=self.loop.run.name(),
+            R=tuple(np.ascontiguousarray(r) for r in R),
+            params=np.asarray(self.law_params, float),
+            y_ref_end=y_ref_end,
+            n_steps=N,
+            dt=h,
+            serialized=serialized,
+        )
+
+    def inputs(self, index: int, values: dict[str, float]) -> RunInput:
+        """The loop's inputs for run ``index`` with parameter ``values``.
+
+        Raises ``ValueError`` (e.g. an offset that puts a contact on a chart singularity):
+        the run is then recorded as failed with the message.
+        """
+        v = values
+        x_nom = self._task[1]
+        U = x_nom[18:28].copy()
+        for c, i in OFFSETS.items():
+            U[i] += v[f"offset_{c}"]
+        if any(v[f"offset_{c}"] for c in OFFSETS):
+            x0 = self.model.consistent_state(x_nom[6:9], x_nom[9:12], U[:5], U[5:], x_nom[28:])
+        else:
+            x0 = x_nom
+        theta = theta_of(self.model.obj_body)
+        theta[0] /= 1 + v["mass_error"]
+        theta[1:] /= (1 + v["mass_error"]) * (1 + v["inertia_error"])
+        start = v["push_start"]
+        push = np.array(
+            [
+                *(v[f"push_f{a}"] for a in "xyz"),
+                *(v[f"push_t{a}"] for a in "xyz"),
+                start,
+                start + v["push_duration"],
+            ]
+        )
+        mu_true = self.cfg["control"]["mu"] / (1 + v["mu_error"])
+        rate = v["control_rate"]
+        hold = max(1, int(round(1.0 / (rate * self.dt)))) if rate > 0 else 1
+        std = np.zeros(NX)
+        std[_POS], std[_ANG] = v["noise_position"], v["noise_angle"]
+        std[18:28], std[28:38] = v["noise_contact"], v["noise_velocity"]
+        return RunInput(
+            index,
+            np.asarray(x0, float),
+            theta,
+            push,
+            float(mu_true),
+            hold,
+            std,
+            noise_seed(self.spec.seed, index),
+        )
+
+
+@dataclass(frozen=True)
+class Context:
+    """What a worker needs for every run of a sweep (sent once per worker)."""
+
+    key: str
+    library: str
+    name: str
+    R: tuple
+    params: np.ndarray
+    y_ref_end: np.ndarray
+    n_steps: int
+    dt: float
+    serialized: str | None = None  # the run Function, to compile where the library is missing
+    extra: dict = field(default_factory=dict)
+
+
+_LOADED: dict[tuple, object] = {}
+
+
+def _library(ctx: Context) -> str:
+    if Path(ctx.library).is_file() or ctx.serialized is None:
+        return ctx.library
+    import casadi as ca
+
+    from casroll.sweep.loop import compile_function
+
+    return str(compile_function(ca.Function.deserialize(ctx.serialized)))
+
+
+def _direct(ctx: Context):
+    key = ("direct", ctx.key)
+    if key not in _LOADED:
+        from casroll.codegen import DirectFunction
+
+        d = DirectFunction(_library(ctx), ctx.name)
+        for i in range(3):  # the reference: the same for every run
+            d.in_np[1 + i][:] = ctx.R[i].reshape(-1, order="F")
+        _LOADED[key] = d
+    return _LOADED[key]
+
+
+def _mapped(ctx: Context, batch: int, threads: int):
+    key = ("map", ctx.key, batch, threads)
+    if key not in _LOADED:
+        import casadi as ca
+
+        F = ca.external(ctx.name, _library(ctx))
+        _LOADED[key] = F.map(batch, "thread", threads)
+    return _LOADED[key]
+
+
+def _noise(ctx: Context, r: RunInput) -> np.ndarray:
+    if not np.any(r.noise_std):
+        return np.zeros((NX, ctx.n_steps))
+    rng = np.random.default_rng(r.noise_seed)
+    return r.noise_std[:, None] * rng.standard_normal((NX, ctx.n_steps))
+
+
+def _row(ctx: Context, x_end, metrics, y_end) -> dict:
+    m = dict(zip(METRICS, (float(v) for v in np.ravel(metrics)), strict=True))
+    e = ctx.y_ref_end - np.ravel(y_end)
+    m["final_position_error"] = float(np.linalg.norm(e[0:3]))
+    m["final_angle_error"] = float(np.linalg.norm(e[3:6]))
+    m["final_contact_error"] = float(np.max(np.abs(e[6:10])))
+    m["final_state_finite"] = bool(np.all(np.isfinite(x_end)))
+    return m
+
+
+def evaluate(ctx: Context, batch: list[RunInput], threads: int = 1) -> list[dict]:
+    """Run ``batch`` on the compiled loop; one result dict per run (``index``, metrics or
+    ``error``). ``threads > 1`` evaluates the batch as one ``Function.map`` call with that
+    many threads; otherwise one direct call per run."""
+    out = []
+    if threads > 1 and len(batch) > 1:
+        try:
+            F = _mapped(ctx, len(batch), threads)
+            args = [
+                np.column_stack([r.x0 for r in batch]),
+                *(np.tile(R, (1, len(batch))) for R in ctx.R),
+                np.hstack([_noise(ctx, r) for r in batch]),
+                np.tile(ctx.params[:, None], (1, len(batch))),
+                np.column_stack([r.theta for r in batch]),
+                np.column_stack([r.push for r in batch]),
+                np.array([[r.mu_true for r in batch]]),
+                np.array([[float(r.hold) for r in batch]]),
+            ]
+            xe, me, ye = (np.array(a) for a in F(*args))
+        except Exception as err:  # recorded per run: the sweep goes on
+            return [{"index": r.index, "error": f"{type(err).__name__}: {err}"} for r in batch]
+        for j, r in enumerate(batch):
+            out.append({"index": r.index, **_row(ctx, xe[:, j], me[:, j], ye[:, j])})
+        return out
+    d = _direct(ctx)
+    for r in batch:
+        try:
+            args = [
+                r.x0,
+                None,
+                None,
+                None,
+                _noise(ctx, r),
+                ctx.params,
+                r.theta,
+                r.push,
+                [r.mu_true],
+                [float(r.hold)],
+            ]
+            xe, me, ye = d(*args)
+            out.append({"index": r.index, **_row(ctx, xe, me, ye)})
+        except Exception as err:  # recorded per run: the sweep goes on
+            out.append({"index": r.index, "error": f"{type(err).__name__}: {err}"})
+    return out
+
+
+def finite_or_none(v: float) -> float | None:
+    return v if math.isfinite(v) else None
