@@ -8,6 +8,7 @@ Subcommands::
     casroll plan                 solve the grasp-adaptation plan (IPOPT)
     casroll compare PLAN.npz     track a saved plan with model error, compare loci
     casroll bench                a quick timing table of the controller paths
+    casroll sweep SWEEP.toml     a robustness sweep (local processes, or --dask ADDRESS)
 
 Common options: ``--config FILE.toml``, ``--set section.key=value`` (repeatable),
 ``--out DIR`` (default: a new folder under the system temp dir, never the cwd),
@@ -128,6 +129,33 @@ def _cmd_bench(args, cfg, steps) -> int:
     return 0
 
 
+def _cmd_sweep(args, cfg, steps) -> int:
+    from casroll.sweep.job import sweep_job
+
+    out = _out_dir(args, "sweep")
+    try:
+        sweep_job(
+            args.sweep,
+            out,
+            args.config,
+            args.overrides,
+            args.dask,
+            args.workers,
+            args.run,
+            not args.no_figures,
+            steps.console if steps.enabled else None,
+        )
+    except KeyboardInterrupt:
+        log.error(
+            "interrupted: finished runs are kept in %s; resume with the same command and --out %s",
+            out,
+            out,
+        )
+        return 130
+    print(out)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--config", metavar="FILE", help="TOML configuration file")
@@ -158,6 +186,12 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare", parents=[common], help="track a saved plan and compare")
     c.add_argument("plan", help="a plan .npz written by 'casroll plan'")
     sub.add_parser("bench", parents=[common], help="timing table of the controller paths")
+    w = sub.add_parser("sweep", parents=[common], help="robustness sweep of the closed loop")
+    w.add_argument("sweep", metavar="SWEEP.toml", help="the sweep declaration")
+    w.add_argument("--dask", metavar="ADDRESS", help="tcp://host:8786, or 'local' (LocalCluster)")
+    w.add_argument("--workers", type=int, help="processes (1: serial in this process)")
+    w.add_argument("--run", type=int, metavar="K", help="re-run run K alone (row + trajectory)")
+    w.add_argument("--no-figures", action="store_true")
     return p
 
 
@@ -168,6 +202,7 @@ _COMMANDS = {
     "plan": _cmd_plan,
     "compare": _cmd_compare,
     "bench": _cmd_bench,
+    "sweep": _cmd_sweep,
 }
 
 
@@ -182,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     console = setup_logging(args.quiet, args.verbose)
     steps = Steps(console=console, enabled=not args.quiet)
     try:
-        cfg = load_config(args.config, args.overrides)
+        # a sweep validates its own file, --config and --set (which may name sweep tables)
+        cfg = load_config(args.config, args.overrides) if args.command != "sweep" else {}
         return _COMMANDS[args.command](args, cfg, steps)
     except ConfigError as err:
         log.error("%s", err)

@@ -285,6 +285,36 @@ class ClosedLoop:
             ["x_end", "metrics", "y_end"],
         )
 
+    @cached_property
+    def trace_function(self) -> ca.Function:
+        """As :attr:`run`, returning every step's accumulator ``[x; k; tau; metrics]``."""
+        N = int(self.n_steps)
+        ins = self.run.mx_in()
+        init = ca.DM([v for v, _ in METRICS.values()])
+        acc0 = ca.vertcat(ins[0], 0, ca.DM.zeros(12), init)
+        acc = self.step.mapaccum(f"{self.name}_trace_steps", N, [0], [0])
+        rep = [ca.repmat(v, 1, N) for v in ins[5:]]
+        return ca.Function(f"{self.name}_trace", ins, [acc(acc0, *ins[1:5], *rep)])
+
+    def trace(self, ctx, ri) -> dict[str, np.ndarray]:
+        """One run's trajectory in the CasADi virtual machine (seconds; for inspection):
+        ``t`` (N+1), ``x`` (N+1, 38) and the applied ``tau`` (N, 12) at the step starts."""
+        from casroll.sweep.runs import _noise
+
+        args = [
+            ri.x0,
+            *ctx.R,
+            _noise(ctx, ri),
+            ctx.params,
+            ri.theta,
+            ri.push,
+            ri.mu_true,
+            float(ri.hold),
+        ]
+        A = np.array(self.trace_function(*args))
+        X = np.vstack([ri.x0, A[0:NX].T])
+        return {"t": np.arange(self.n_steps + 1) * self.dt, "x": X, "tau": A[NX + 1 : NX + 13].T}
+
     # ------------------------------------------------------------------ compiling
     def compile(self, cc: str | None = None) -> Path:
         """Generate C for :attr:`run`, compile it (cached by content); the library path."""

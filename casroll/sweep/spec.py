@@ -327,7 +327,7 @@ def _distribution(name: str, table: Any) -> Distribution:
             raise SweepError(f"{where}: lhs needs low < high")
     # The range the draws can take must lie in the parameter's domain.
     for k in ("values", "low", "high"):
-        for v in out[k] if k == "values" else ([out[k]] if k in out else []):
+        for v in out.get(k, []) if k == "values" else ([out[k]] if k in out else []):
             _check_value(f"{where} {k}", name, v)
     if dist == "normal" and "low" not in out:
         p = PARAMETERS[name]

@@ -1,0 +1,72 @@
+"""The ``casroll sweep`` job: read the sweep, run (or resume, or re-run one run), report."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+from casroll.sweep.runner import rerun, run_sweep
+from casroll.sweep.spec import SweepError, load_sweep
+
+__all__ = ["sweep_job"]
+
+log = logging.getLogger("casroll.sweep")
+
+
+def sweep_job(
+    path: str | Path,
+    out: Path,
+    config: str | None = None,
+    overrides: list[str] | None = None,
+    dask: str | None = None,
+    workers: int | None = None,
+    run: int | None = None,
+    figures: bool = True,
+    console=None,
+) -> dict:
+    """Validate everything, then run the sweep into ``out`` (or only run ``run``).
+
+    Raises :class:`SweepError` (exit 2) on bad input before any run starts.
+    """
+    spec = load_sweep(path, config, overrides)
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers must be at least 1, got {workers}")
+    if run is not None:
+        if dask is not None:
+            raise SweepError("--run re-runs one run here; drop --dask")
+        row, trace = rerun(spec, run, out)
+        from casroll.jobs import write_json
+        from casroll.simulate import save_npz
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / f"run-{run}.json", row)
+        files = [out / f"run-{run}.json"]
+        if trace is not None:
+            files.append(save_npz(out / f"run-{run}.npz", trace))
+        log.info("run %d: %s %s", run, row["status"], row["message"])
+        return {"row": row, "files": [str(f) for f in files]}
+    executor = dask if dask is not None else ("serial" if workers == 1 else "processes")
+    res = run_sweep(
+        spec, out, executor=executor, workers=workers, progress=console, figures=figures
+    )
+    s = res.summary
+    lo, hi = s["success_ci95_wilson"]
+    log.info(
+        "%d runs: %d succeed (%.1f %%, 95 %% Wilson %.1f-%.1f %%); %s",
+        s["runs"],
+        s["successes"],
+        100 * s["success_rate"],
+        100 * lo,
+        100 * hi,
+        json.dumps(s["status_counts"]),
+    )
+    for c in s["worst"][:3]:
+        log.info(
+            "worst #%d (%s, margin %.4g N): %s",
+            c["index"],
+            c["status"],
+            c["min_cone_margin"],
+            c["rerun"],
+        )
+    return s
