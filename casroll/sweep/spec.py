@@ -19,7 +19,7 @@ A sweep file holds the sweep's own tables and, optionally, the usual run configu
     push_start = 1.0
 
     [success]                 # what a successful run is (on top of no slip, finite, regular)
-    min_cone_margin = 0.0     # N
+    min_cone_margin = -1e-9   # N (default: round-off below 0 still holds)
     max_final_position_error = 0.05   # m, optional
     max_residual = 1e-6
 
@@ -231,7 +231,7 @@ class SweepSpec:
 
 
 _SUCCESS = {
-    "min_cone_margin": 0.0,
+    "min_cone_margin": -1e-9,  # N; as example 07 (round-off at a cone held exactly)
     "min_normal_force": 0.0,
     "max_final_position_error": math.inf,
     "max_final_angle_error": math.inf,
