@@ -3,7 +3,7 @@
     python3 benchmarks/bench_codegen.py [--quick]
 
 Rows: the control law per call on every path (SX virtual machine called from Python, an
-MX wrapper, ``casadi.external``, the ``ctypes`` direct call, a tight C loop), the law's
+MX wrapper, ``casadi.external``, the ``buffer()`` call, a tight C loop), the law's
 instruction counts, the 3 s closed-loop simulation of the centering task (RK4 at 1 kHz) on
 each path with its real-time factor, and cold/warm build times. Everything is built in a
 temporary directory (the repository is not written). Wall times are the best of several
@@ -83,7 +83,7 @@ def main() -> None:
     mx_in = [ca.MX.sym(n, a.size) for n, a in zip("abcde", law_args, strict=True)]
     mx_law = ca.Function("mx_law", mx_in, tracker.law(*mx_in))
     ext = cm.external("law")
-    direct = cm.direct("law")
+    direct = cm.fast("law")
     for buf, a in zip(direct.in_np, law_args, strict=True):
         buf[:] = a
     law_us = {
@@ -91,8 +91,8 @@ def main() -> None:
         "SX VM, lean formulation": best_time(lambda: tracker.law(*law_args), 200),
         "MX wrapper of the lean SX law": best_time(lambda: mx_law(*law_args), 200),
         "casadi.external (generated C)": best_time(lambda: ext(*law_args), 1000),
-        "ctypes direct, numpy in/out": best_time(lambda: direct(*law_args), 20000),
-        "ctypes direct, call() on buffers": best_time(direct.call, 50000),
+        "buffer(), numpy in/out (fn(*args))": best_time(lambda: direct(*law_args), 20000),
+        "buffer(), call() on the buffers": best_time(direct.call, 50000),
     }
     for name, t in law_us.items():
         rows.append(("law: " + name, f"{1e6 * t:.2f} us/call", ""))
@@ -169,12 +169,12 @@ def main() -> None:
         sim_row(name, time.perf_counter() - tic)
     t = np.arange(N) * dt
     R = [task.reference.sample(t), task.reference.sample(t + dt / 2), task.reference.sample(t + dt)]
-    roll = cm.direct("rollout")
+    roll = cm.fast("rollout")
     roll(task.x0, *R, p)
     cpu = time.process_time()
     wall_best = best_time(roll.call, 1, 5)
     rows_cpu = (time.process_time() - cpu) / 6
-    sim_row("compiled rollout, ctypes direct", wall_best, f"(cpu {rows_cpu * 1e3:.1f} ms)")
+    sim_row("compiled rollout, buffer()", wall_best, f"(cpu {rows_cpu * 1e3:.1f} ms)")
     ext_roll = cm.external("rollout")
     sim_row("compiled rollout, casadi.external", best_time(lambda: ext_roll(task.x0, *R, p), 1, 3))
     for label, s in c_results.items():

@@ -91,7 +91,7 @@ def _cmd_demo(args, cfg, steps) -> int:
 
 
 def _cmd_codegen(args, cfg, steps) -> int:
-    from casroll.codegen import codegen_job
+    from casroll.jobs_codegen import codegen_job
 
     out = Path(args.out) if args.out is not None else None
     info = codegen_job(cfg, out, steps)
@@ -122,7 +122,7 @@ def _cmd_compare(args, cfg, steps) -> int:
 
 
 def _cmd_bench(args, cfg, steps) -> int:
-    from casroll.codegen import bench_table
+    from casroll.jobs_codegen import bench_table
 
     print(bench_table(cfg, steps))
     return 0

@@ -66,7 +66,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "mass_error": 0.1,  # relative error of the tracker's object mass
     },
     "codegen": {
-        "flags": "-O1",
+        "flags": "",  # "" = casroll.codegen.DEFAULT_FLAGS (per source group)
     },
 }
 

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -28,7 +26,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.rollouts import rk4_step_function
 from casroll.control import N_PARAMS, NY, Tracker
+from casroll.files import atomic_write, save_npz
 from casroll.references import Quintic
 from casroll.system import NX, TwoArmSystem
 
@@ -43,60 +43,6 @@ PITCH_MIN = 1e-3
 ARM_MIN = 2e-2
 #: A normal residual (sum of the two unit normals) above this means a chart flipped.
 NORMAL_MAX = 1e-3
-
-
-def atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` then move the file into place (never a half-written file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:  # on disk before it takes the final name
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def save_npz(path, arrays: dict[str, np.ndarray]) -> Path:
-    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically; returns the path."""
-
-    def write(tmp):
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-
-    atomic_write(Path(path), write)
-    return Path(path)
-
-
-def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca.Function:
-    """``(x, r0, r1, r2, params) -> x_next``: one classical RK4 step of a closed loop.
-
-    ``field`` is ``(x, yd, yd_dot, yd_ddot, params) -> xdot``; ``r0, r1, r2`` are the
-    stacked references ``[yd; yd'; yd'']`` (30) at ``t``, ``t + dt/2`` and ``t + dt``.
-    ``sym`` is ``casadi.SX`` (expanded) or ``casadi.MX`` (calls ``field``, for codegen).
-    """
-    x = sym.sym("x", NX)
-    r = [sym.sym(f"r{i}", 3 * NY) for i in range(3)]
-    p = sym.sym("params", N_PARAMS)
-    h = float(dt)
-
-    def f(xx, rr):
-        return field(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
-
-    k1 = f(x, r[0])
-    k2 = f(x + h / 2 * k1, r[1])
-    k3 = f(x + h / 2 * k2, r[1])
-    k4 = f(x + h * k3, r[2])
-    xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function(name, [x, *r, p], [xn], ["x", "r0", "r1", "r2", "params"], ["x_next"])
 
 
 @dataclass

@@ -125,7 +125,8 @@ def test_manifest_records_hashes_versions_options_and_flags(compiled):
     assert set(m["functions"]) == set(compiled.names)
     assert set(m["sources"]) == {f"paper_outI_{g}{e}" for g in codegen.GROUPS for e in (".c", ".h")}
     assert m["codegen_options"] == {"with_header": True}
-    assert m["flags"] == codegen.DEFAULT_FLAGS and m["compiler"]
+    assert "flags" not in m and "compiler" not in m  # those of a build are in its stamp
+    assert compiled.build["flags"] == codegen.DEFAULT_FLAGS and compiled.build["compiler"]
     assert m["definition"]["obj_body"]["mass"] == 2.0
     assert m["definition"]["dt"] == 1e-3 and m["definition"]["n_steps"] == 3000
 
@@ -330,7 +331,9 @@ def test_changed_model_changes_the_hash_logs_the_field_and_rebuilds(
     lib, hit = codegen.compile_sources(out, flags="-O0")  # fast: only the cache is tested
     assert not hit and lib != compiled.library and lib.is_file()
     assert "model_hash" in caplog.text and "flags.control" in caplog.text
-    assert [p.name for p in (out / "build").glob("*.so")] == [lib.name]  # old one removed
+    # Libraries are keyed by content: the other model's stays (a process may be loading it)
+    assert {p.name for p in (out / "build").glob("*.so")} == {lib.name, compiled.library.name}
+    assert codegen.load(out).library == lib  # the latest build of these sources
     sx = heavier.law(*[a[:, 0] for a in _inputs_at(heavier)])
     got = codegen.load(out).external("law")(*[a[:, 0] for a in _inputs_at(heavier)])
     for a, b in zip(got, sx, strict=True):
@@ -361,10 +364,13 @@ def test_load_without_a_build_is_a_clear_error(tmp_path):
         codegen.load(tmp_path)
 
 
-def test_non_default_model_needs_an_explicit_out_dir():
+def test_non_default_model_without_out_dir_goes_to_the_user_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("CASROLL_CACHE", str(tmp_path / "cache"))
     heavier = Tracker(paper_system(object_mass=2.5), OUTPUT_I, lean=True)
-    with pytest.raises(codegen.CodegenError, match="pass out_dir"):
-        codegen.generate(heavier)
+    gen = codegen.generate(heavier)
+    assert gen.out_dir.parent == tmp_path / "cache" / "models"
+    assert gen.out_dir.name.startswith("paper_outI-")
+    assert (gen.out_dir / "manifest.json").is_file()
 
 
 # ---------------------------------------------------------------------- errors
@@ -425,3 +431,43 @@ def test_names(compiled):
     with pytest.raises(KeyError, match="available"):
         compiled.full_name("nope")
     assert os.path.basename(compiled.library).startswith("libpaper_outI_")
+
+
+# ---------------------------------------------------------------------- compile_functions
+def _small_functions():
+    x = ca.SX.sym("x", 3)
+    y = ca.SX.sym("y", 2, 2)
+    F = ca.Function("cf_F", [x], [ca.sin(x) * x[0], ca.sumsqr(x)], ["x"], ["s", "n"])
+    G = ca.Function("cf_G", [x, y], [ca.mtimes(y, x[:2]), ca.sparsify(ca.diag(x))])
+    return F, G
+
+
+def test_compile_functions_equals_the_sx_functions_and_hits_the_cache(tmp_path, codegen_log):
+    F, G = _small_functions()
+    lib = codegen.compile_functions([F, G], "cf_small", cache_dir=tmp_path, flags="-O0")
+    assert (
+        not lib.cache_hit and lib.library.is_file() and lib.build["flags"] == {"functions": "-O0"}
+    )
+    assert stat.S_IMODE(lib.library.stat().st_mode) == 0o755
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        x, y = rng.normal(size=3), rng.normal(size=(2, 2))
+        for got, want in zip(lib.external("cf_F")(x), F(x), strict=True):
+            np.testing.assert_array_equal(np.array(got), np.array(want))
+        fast = lib.fast("cf_G")
+        for got, want in zip(fast(x, y), G(x, y), strict=True):
+            np.testing.assert_array_equal(got.reshape(np.array(want).shape), np.array(want))
+    again = codegen.compile_functions([F, G], "cf_small", cache_dir=tmp_path, flags="-O0")
+    assert again.cache_hit and again.library == lib.library
+    # A flags-only change must rebuild, not hit the cache (issue 16, item 3).
+    other = codegen.compile_functions([F, G], "cf_small", cache_dir=tmp_path, flags="-O1")
+    assert not other.cache_hit and other.library != lib.library
+    assert other.build["flags"] == {"functions": "-O1"}
+    # Another Function (same name, other expression): another cache entry.
+    x = ca.SX.sym("x", 3)
+    F2 = ca.Function("cf_F", [x], [ca.cos(x), ca.sumsqr(x)], ["x"], ["s", "n"])
+    third = codegen.compile_functions([F2, G], "cf_small", cache_dir=tmp_path, flags="-O0")
+    assert not third.cache_hit and third.directory != lib.directory
+    np.testing.assert_array_equal(
+        np.array(third.external("cf_F")(np.ones(3))[0]).ravel(), np.cos(np.ones(3))
+    )
