@@ -28,16 +28,7 @@ object mass, inertia and push are inputs: one compilation serves every run of a 
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
-import hashlib
-import json
 import logging
-import os
-import shlex
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -46,11 +37,11 @@ import casadi as ca
 import numpy as np
 
 from casroll.control import N_PARAMS, NY, Tracker
-from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN, atomic_write
+from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN
 from casroll.sweep.plant import N_THETA, N_WRENCH, ParametricPlant
 from casroll.system import NX
 
-__all__ = ["METRICS", "N_PUSH", "VARIANTS", "ClosedLoop", "cache_dir"]
+__all__ = ["METRICS", "N_PUSH", "VARIANTS", "ClosedLoop", "compile_function"]
 
 log = logging.getLogger("casroll.sweep")
 
@@ -79,18 +70,6 @@ METRICS: dict[str, tuple[float, str]] = {
     "n_cone_fallback": (0.0, "sum"),
 }
 _NM = len(METRICS)
-#: Compile flags of the sweep's library (those of the controller file in casroll.codegen).
-FLAGS = "-O2 -fno-semantic-interposition -march=native -ffp-contract=off -fPIC -shared"
-
-
-def cache_dir() -> Path:
-    """The per-user cache of compiled sweep loops (``$XDG_CACHE_HOME/casroll/sweep``)."""
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "casroll" / "sweep"
-
-
-def _sha(data: bytes | str) -> str:
-    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
 
 
 @dataclass(frozen=True, eq=False)
@@ -322,67 +301,15 @@ class ClosedLoop:
 
 
 def compile_function(fn: ca.Function, cc: str | None = None) -> Path:
-    """A shared library holding ``fn`` in the per-user cache, keyed by its content.
+    """The shared library holding ``fn``: :func:`casroll.codegen.compile_functions` (the
+    per-user cache, keyed by the serialized Function, versions, compiler and flags)."""
+    from casroll.codegen import compile_functions
 
-    The key hashes the serialized Function, the casadi version, the compiler (path and
-    ``--version``) and the flags; a hit reuses the library. Built in a temporary file and
-    moved into place under a lock, so concurrent sweeps never load a half-written library.
-    """
-    cc = cc or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc or shutil.which(shlex.split(cc)[0]) is None:
-        raise RuntimeError("no C compiler found: install gcc or set CC")
-    cmd = shlex.split(cc)
-    try:
-        version = subprocess.run(
-            [*cmd, "--version"], capture_output=True, text=True, timeout=30, check=False
-        ).stdout.splitlines()[0]
-    except (OSError, IndexError, subprocess.TimeoutExpired):
-        version = "?"
-    key = _sha(
-        json.dumps(
-            {
-                "fn": _sha(fn.serialize()),
-                "casadi": ca.__version__,
-                "cc": shutil.which(cmd[0]),
-                "version": version,
-                "flags": FLAGS,
-            },
-            sort_keys=True,
+    lib = compile_functions([fn], fn.name(), cc=cc)
+    if lib.cache_hit:
+        log.info("compiled loop: cache hit %s", lib.library)
+    else:
+        log.info(
+            "compiled the sweep's closed loop %s in %.1f s", fn.name(), sum(lib.timings.values())
         )
-    )[:16]
-    out = cache_dir() / f"{fn.name()}-{key}"
-    lib = out / f"lib{fn.name()}.so"
-    if lib.is_file():
-        log.info("compiled loop: cache hit %s", lib)
-        return lib
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        if lib.is_file():
-            return lib
-        with tempfile.TemporaryDirectory(dir=out) as tmp:
-            cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": True})
-            cg.add(fn)
-            cg.generate(tmp + os.sep)
-            src = Path(tmp) / f"{fn.name()}.c"
-            so = Path(tmp) / lib.name
-
-            def build(target):
-                res = subprocess.run(
-                    [*cmd, *shlex.split(FLAGS), str(src), "-o", str(target), "-lm"],
-                    capture_output=True,
-                    text=True,
-                    check=False,
-                )
-                if res.returncode != 0:
-                    raise RuntimeError(
-                        f"compiling the sweep's closed loop failed: {res.stderr[-2000:]}"
-                    )
-
-            log.info("compiling the sweep's closed loop %s (once per model)", fn.name())
-            build(so)
-            shutil.copy(src, out / src.name)
-            atomic_write(lib, lambda target: shutil.copy(so, target))
-        with contextlib.suppress(OSError):
-            (out / "key.json").write_text(json.dumps({"key": key, "version": version}) + "\n")
-    return lib
+    return Path(lib.library)
