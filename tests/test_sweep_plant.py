@@ -29,9 +29,9 @@ def test_equals_the_system_with_the_same_or_another_body(state):
         RigidBody(1.6, ((0.01, 0.001, 0.0), (0.001, 0.007, 0.0005), (0.0, 0.0005, 0.009))),
     ):
         true = paper_system(obj_body=body)
-        xd, lam = (np.ravel(v) for v in pp.dynamics(x, tau, theta_of(body), np.zeros(6)))
-        np.testing.assert_allclose(xd, np.ravel(true.xdot(x, tau)), atol=1e-10)
-        np.testing.assert_allclose(lam, np.ravel(true.contact_forces(x, tau)[0]), atol=1e-10)
+        xd, lam = (np.array(v).ravel() for v in pp.dynamics(x, tau, theta_of(body), np.zeros(6)))
+        np.testing.assert_allclose(xd, np.array(true.xdot(x, tau)).ravel(), atol=1e-10)
+        np.testing.assert_allclose(lam, np.array(true.contact_forces(x, tau)[0]).ravel(), atol=1e-10)
 
 
 def test_push_obeys_newtons_law_for_the_ball(state):
@@ -42,7 +42,7 @@ def test_push_obeys_newtons_law_for_the_ball(state):
     R2 = np.array(rot_rpy(x[9:12]))
     for F in (np.zeros(3), np.array([3.0, -7.0, 12.0])):
         w = np.concatenate([F, [0.4, -0.2, 0.3]])
-        xd, lam = (np.ravel(v) for v in pp.dynamics(x, tau, th, w))
+        xd, lam = (np.array(v).ravel() for v in pp.dynamics(x, tau, th, w))
         f = np.zeros(3)
         for k, i in ((0, 20), (1, 25)):
             frame = s.obj.evaluate(x[i], x[i + 1])["frame"]
@@ -51,6 +51,6 @@ def test_push_obeys_newtons_law_for_the_ball(state):
             th[0] * xd[28:31], th[0] * np.array(s.gravity) + F + f, atol=1e-9
         )
     # the push changes the motion (it is not silently ignored)
-    a = np.ravel(pp.xdot(x, tau, th, np.zeros(6)))
-    b = np.ravel(pp.xdot(x, tau, th, np.array([0, 0, 0, 0, 0, 0.5])))
+    a = np.array(pp.xdot(x, tau, th, np.zeros(6))).ravel()
+    b = np.array(pp.xdot(x, tau, th, np.array([0, 0, 0, 0, 0, 0.5]))).ravel()
     assert np.abs(a - b).max() > 1e-3
