@@ -31,7 +31,9 @@ def test_equals_the_system_with_the_same_or_another_body(state):
         true = paper_system(obj_body=body)
         xd, lam = (np.array(v).ravel() for v in pp.dynamics(x, tau, theta_of(body), np.zeros(6)))
         np.testing.assert_allclose(xd, np.array(true.xdot(x, tau)).ravel(), atol=1e-10)
-        np.testing.assert_allclose(lam, np.array(true.contact_forces(x, tau)[0]).ravel(), atol=1e-10)
+        np.testing.assert_allclose(
+            lam, np.array(true.contact_forces(x, tau)[0]).ravel(), atol=1e-10
+        )
 
 
 def test_push_obeys_newtons_law_for_the_ball(state):
