@@ -110,7 +110,10 @@ def test_interrupted_sweep_resumes_to_the_same_table(mixed, serial, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_sweep(mixed, out, executor="serial", on_part=stop, figures=False)
     kept = list((out / "parts").glob("part-*.json"))
-    assert kept and not (out / "runs.csv").exists()
+    import json
+
+    n_kept = sum(len(json.loads(p.read_text())["rows"]) for p in kept)
+    assert n_kept == 4 and not (out / "runs.csv").exists()  # 2 batches of 2 were on disk
     res = run_sweep(mixed, out, executor="serial", figures=False)
     assert _csv(res) == _csv(serial)
     other = load_sweep({**MIXED, "sweep": {**MIXED["sweep"], "seed": 12}})
@@ -159,3 +162,50 @@ def test_mass_error_map_reproduces_example_07(tmp_path):
     mod_spec.loader.exec_module(ex07)
     for e in (-0.2, -0.1):
         assert ex07.run_case(e, 0.5)["grasp_holds"] == (verdict[e] == "ok")
+
+
+def test_sampled_data_loop_equals_a_python_zero_order_hold(tmp_path):
+    """control_rate = 100 Hz: the law every 10 steps, tau held, RK4 on the plant; checked
+    against the same recursion written out in Python on the SX Functions."""
+    spec = load_sweep(
+        {
+            "sweep": {"task": "centering", "runs": 2, "seed": 2},
+            "parameters": {"control_rate": {"dist": "choice", "values": [100.0, 250.0]}},
+            "fixed": {"mass_error": 0.1, "push_fx": 5.0, "push_start": 0.2},
+        }
+    )
+    res = run_sweep(spec, tmp_path, executor="serial", figures=False)
+    setup = Setup(spec)
+    assert setup.variant == "sampled"
+    law, plant = setup.tracker.law, setup.loop.plant
+    ctx = setup.context(setup.loop.compile())
+    for row in res.rows:
+        ri = setup.inputs(row["index"], Sampler(spec).values(row["index"]))
+        assert row["hold_steps"] == round(1000 / row["control_rate"])
+        assert row["control_rate_actual"] == pytest.approx(row["control_rate"])
+        x, h = ri.x0.copy(), setup.dt
+        margin = np.inf
+        for k in range(setup.n_steps):
+            t = k * h
+            if k % ri.hold == 0:
+                r = ctx.R[0][:, k]
+                tau = np.array(law(x, r[:10], r[10:20], r[20:], ctx.params)[0]).ravel()
+            w = ri.push[:6] * (ri.push[6] - h / 2 <= t < ri.push[7] - h / 2)
+
+            def f(xx, tau=tau, w=w, th=ri.theta):
+                return np.array(plant.xdot(xx, tau, th, w)).ravel()
+
+            lam = np.array(plant.contact_forces(x, tau, ri.theta, w)).ravel()
+            fm = force_measures(lam, ri.mu_true)
+            margin = min(margin, fm["cone_margin"].min())
+            k1 = f(x)
+            k2 = f(x + h / 2 * k1)
+            k3 = f(x + h / 2 * k2)
+            k4 = f(x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        got = min(row["min_cone_margin_1"], row["min_cone_margin_2"])
+        assert got == pytest.approx(margin, abs=1e-9)
+        yN = np.concatenate([x[6:12], x[18:20], x[23:25]])
+        assert row["final_position_error"] == pytest.approx(
+            np.linalg.norm(ctx.y_ref_end[:3] - yN[:3]), abs=1e-12
+        )

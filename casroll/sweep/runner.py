@@ -118,12 +118,13 @@ class _Serial:
         self.ctx = ctx
 
     def submit(self, batch, threads):
-        f = cf.Future()
-        f.set_result(evaluate(self.ctx, batch, threads))
-        return f
+        return (batch, threads)  # evaluated one by one in as_completed (kept as it goes)
 
     def as_completed(self, futures):
-        yield from futures
+        for batch, threads in futures:
+            f = cf.Future()
+            f.set_result(evaluate(self.ctx, batch, threads))
+            yield f
 
     def close(self):
         pass
