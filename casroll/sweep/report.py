@@ -34,7 +34,9 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z / d * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (max(0.0, c - h), min(1.0, c + h))
+    lo = 0.0 if k == 0 else max(0.0, c - h)  # exact ends (no round-off past the rate)
+    hi = 1.0 if k == n else min(1.0, c + h)
+    return (min(lo, p), max(hi, p))
 
 
 def classify(row: dict, success: dict) -> tuple[str, str]:
@@ -275,7 +277,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
                 [b["rate"] - b["ci95"][0] for b in bins],
                 [b["ci95"][1] - b["rate"] for b in bins],
             ]
-            ax.errorbar(x, y, yerr=err, fmt="o-", capsize=3)
+            ax.errorbar(x, y, yerr=np.clip(err, 0.0, None), fmt="o-", capsize=3)
             ax.set_ylim(-0.05, 1.05)
             ax.set_xlabel(f"{name} [{PARAMETERS[name].unit}]")
             ax.set_ylabel("success rate (95 % Wilson)")
