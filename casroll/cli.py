@@ -7,6 +7,7 @@ Subcommands::
     casroll codegen              generate + compile the controller (reports cache hits)
     casroll plan                 solve the grasp-adaptation plan (IPOPT)
     casroll compare PLAN.npz     track a saved plan with model error, compare loci
+    casroll sweep SWEEP.toml     a robustness sweep (local processes, or --dask ADDRESS)
     casroll bench                a quick timing table of the controller paths
 
 Common options: ``--config FILE.toml``, ``--set section.key=value`` (repeatable),
@@ -88,7 +89,8 @@ class Command:
     last) or ``None``; ``prepare(args, cfg)`` reads and checks the inputs before any
     results folder exists (raise ``ConfigError``/``InputError`` for bad input);
     ``arguments(parser)`` adds the command's own options; ``results`` says whether the
-    command gets a results folder (``--out``).
+    command gets a results folder (``--out``); ``config=False`` leaves ``--config`` and
+    ``--set`` to the command (``ctx.cfg`` is then empty).
     """
 
     name: str
@@ -97,6 +99,7 @@ class Command:
     arguments: Callable[[argparse.ArgumentParser], None] | None = None
     prepare: Callable[[argparse.Namespace, dict], Any] | None = None
     results: bool = True
+    config: bool = True
     out_help: str = field(default="")
 
 
@@ -129,7 +132,7 @@ def _cmd_demo(ctx: Context) -> dict:
 
 
 def _cmd_codegen(ctx: Context) -> None:
-    from casroll.codegen import codegen_job
+    from casroll.jobs_codegen import codegen_job
 
     out = Path(ctx.args.out) if ctx.args.out is not None else None
     info = codegen_job(ctx.cfg, out, ctx.steps)
@@ -164,10 +167,53 @@ def _cmd_compare(ctx: Context) -> dict:
 
 
 def _cmd_bench(ctx: Context) -> None:
-    from casroll.codegen import bench_table
+    from casroll.jobs_codegen import bench_table
 
     ctx.output = bench_table(ctx.cfg, ctx.steps)
     return None
+
+
+def _cmd_sweep(ctx: Context) -> None:
+    """A sweep keeps its own folder: resumable with the same ``--out``; another sweep's
+    folder is refused (``casroll.sweep.store``). Without ``--out``: a new unique folder."""
+    from casroll.sweep.job import sweep_job
+
+    a = ctx.args
+    fresh = a.out is None
+    out = ResultsFolder.fresh_path("sweep") if fresh else Path(a.out)
+    try:
+        sweep_job(
+            a.sweep,
+            out,
+            a.config,
+            a.overrides,
+            a.dask,
+            a.workers,
+            a.run,
+            not a.no_figures,
+            ctx.steps.console if ctx.steps.enabled else None,
+        )
+    except KeyboardInterrupt:
+        if fresh and not any(out.iterdir()):
+            out.rmdir()
+            raise
+        raise KeyboardInterrupt(
+            f"finished runs are kept in {out}; resume with the same command and --out {out}"
+        ) from None
+    except BaseException:
+        if fresh and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # bad input: nothing written
+        raise
+    ctx.output = str(out)
+    return None
+
+
+def _args_sweep(p):
+    p.add_argument("sweep", metavar="SWEEP.toml", help="the sweep declaration")
+    p.add_argument("--dask", metavar="ADDRESS", help="tcp://host:8786, or 'local' (LocalCluster)")
+    p.add_argument("--workers", type=int, help="processes (1: serial in this process)")
+    p.add_argument("--run", type=int, metavar="K", help="re-run run K alone (row + trajectory)")
+    p.add_argument("--no-figures", action="store_true")
 
 
 def _args_demo(p):
@@ -207,6 +253,15 @@ COMMANDS: list[Command] = [
         _cmd_compare,
         _args_compare,
         prepare=_prepare_compare,
+    ),
+    Command(
+        "sweep",
+        "robustness sweep of the closed loop",
+        _cmd_sweep,
+        _args_sweep,
+        results=False,  # its own resumable folder (casroll.sweep.store)
+        config=False,  # validates its own file, --config and --set (sweep tables too)
+        out_help="sweep folder: a new one, or the same sweep's to resume (default: new)",
     ),
     Command("bench", "timing table of the controller paths", _cmd_bench, results=False),
 ]
@@ -301,7 +356,8 @@ def exit_status(
     if signalled == signal.SIGTERM or isinstance(err, Terminated):
         return EXIT_TERMINATED, "terminated (SIGTERM)"
     if signalled == signal.SIGINT or isinstance(err, KeyboardInterrupt):
-        return EXIT_INTERRUPTED, "interrupted (Ctrl-C)"
+        said = _one_line(err) if isinstance(err, KeyboardInterrupt) and err.args else ""
+        return EXIT_INTERRUPTED, "interrupted (Ctrl-C)" + (f": {said}" if said else "")
     if isinstance(err, (ConfigError, InputError)):
         return EXIT_BAD_INPUT, _one_line(err)
     if isinstance(err, OSError):
@@ -392,7 +448,7 @@ def _fail(err: BaseException, args, folder: ResultsFolder | None, seen: dict) ->
 def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
     folder: ResultsFolder | None = None
     try:
-        cfg = load_config(args.config, args.overrides)
+        cfg = load_config(args.config, args.overrides) if cmd.config else {}
         inputs = cmd.prepare(args, cfg) if cmd.prepare is not None else None
         if cmd.results:
             line = shlex.join(["casroll", *args.argv])

@@ -85,19 +85,25 @@ class ResultsFolder:
     @classmethod
     def new(cls, command: str, base: Path | None = None, command_line: str = "") -> ResultsFolder:
         """A fresh, unique folder ``<base>/<command>-<YYYYmmdd-HHMMSS>-<random>``."""
+        path = cls.fresh_path(command, base)
+        folder = cls(path, path, command, command_line)
+        folder._claim()
+        return folder
+
+    @staticmethod
+    def fresh_path(command: str, base: Path | None = None) -> Path:
+        """A new, unique, empty folder (made atomically) for a command that manages its
+        own folder (no marker)."""
         base = default_base() if base is None else Path(base)
         _ensure_base(base)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         try:
-            path = Path(tempfile.mkdtemp(prefix=f"{command}-{stamp}-", dir=base))
+            return Path(tempfile.mkdtemp(prefix=f"{command}-{stamp}-", dir=base))
         except OSError as err:
             raise UnwritableFolderError(
                 f"cannot create a results folder in {base}: {err.strerror or err}. "
                 f"Choose a folder with --out DIR."
             ) from None
-        folder = cls(path, path, command, command_line)
-        folder._claim()
-        return folder
 
     @classmethod
     def claim(cls, path, command: str, command_line: str = "") -> ResultsFolder:
