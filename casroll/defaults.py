@@ -76,6 +76,6 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "mass_error": 0.1,  # relative error of the tracker's object mass
     },
     "codegen": {
-        "flags": "-O1",
+        "flags": "",  # "" = casroll.codegen.DEFAULT_FLAGS (per source group)
     },
 }

@@ -28,8 +28,6 @@ import json
 import logging
 import math
 import numbers
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -39,8 +37,10 @@ import casadi as ca
 import numpy as np
 
 from casroll.checks import RunChecks, SimulationError, Tolerances
+from casroll.codegen.rollouts import rk4_step_function
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.defaults import DEFAULTS
+from casroll.files import atomic_write, save_npz
 from casroll.preflight import check_initial_error, check_params, check_run_args, rk4_gain_check
 from casroll.references import Quintic, Sampled
 from casroll.system import NX, TwoArmSystem
@@ -56,37 +56,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-
-def atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` then move the file into place (never a half-written file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:  # on disk before it takes the final name
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def save_npz(path, arrays: dict[str, np.ndarray]) -> Path:
-    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically; returns the path."""
-
-    def write(tmp):
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-
-    atomic_write(Path(path), write)
-    return Path(path)
 
 
 def _check_reference(ref) -> None:
@@ -105,29 +74,6 @@ def _check_reference(ref) -> None:
         arrays = ()
     if not all(np.all(np.isfinite(np.asarray(a, float))) for a in arrays):
         raise ValueError("reference has non-finite entries (NaN or inf)")
-
-
-def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca.Function:
-    """``(x, r0, r1, r2, params) -> x_next``: one classical RK4 step of a closed loop.
-
-    ``field`` is ``(x, yd, yd_dot, yd_ddot, params) -> xdot``; ``r0, r1, r2`` are the
-    stacked references ``[yd; yd'; yd'']`` (30) at ``t``, ``t + dt/2`` and ``t + dt``.
-    ``sym`` is ``casadi.SX`` (expanded) or ``casadi.MX`` (calls ``field``, for codegen).
-    """
-    x = sym.sym("x", NX)
-    r = [sym.sym(f"r{i}", 3 * NY) for i in range(3)]
-    p = sym.sym("params", N_PARAMS)
-    h = float(dt)
-
-    def f(xx, rr):
-        return field(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
-
-    k1 = f(x, r[0])
-    k2 = f(x + h / 2 * k1, r[1])
-    k3 = f(x + h / 2 * k2, r[1])
-    k4 = f(x + h * k3, r[2])
-    xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function(name, [x, *r, p], [xn], ["x", "r0", "r1", "r2", "params"], ["x_next"])
 
 
 @dataclass

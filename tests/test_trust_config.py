@@ -88,7 +88,7 @@ def test_cli_run_that_fails_its_checks_exits_1(tmp_path, capsys):
     )
     assert rc == 1
     err = " ".join(capsys.readouterr().err.split())
-    assert "SimulationError: contact constraints violated at t = 0.001 s: slip" in err
+    assert "error: contact constraints violated at t = 0.001 s: slip" in err
     assert "Likely cause: the time step dt = 0.001 s is too large for the gains" in err
     assert "Traceback" not in err
     assert not (tmp_path / "run" / "centering.npz").exists()
