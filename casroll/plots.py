@@ -26,8 +26,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from casroll.defaults import DEFAULTS
 from casroll.forces import force_measures
 from casroll.simulate import SimResult, atomic_write
+
+_MU = DEFAULTS["control"]["mu"]  # the real friction coefficient
 
 __all__ = [
     "PAPER_UNITS",
@@ -177,7 +180,7 @@ def step_metrics(t, y, start: float, goal: float, t_step: float = 0.0, band: flo
     return {"overshoot": overshoot, "peak_time": float(t[k_peak]), "settling_time": settling}
 
 
-def summarize(result: SimResult, mu: float = 0.5) -> dict:
+def summarize(result: SimResult, mu: float = _MU) -> dict:
     """JSON-able summary of a run.
 
     Keys: ``final_error`` (output name -> ``y_ref - y`` at the end), ``max_final_error``,
@@ -321,7 +324,7 @@ def plot_contact_coordinates(
     return _save(fig, path)
 
 
-def plot_forces(result: SimResult, path, mu: float = 0.5) -> Path:
+def plot_forces(result: SimResult, path, mu: float = _MU) -> Path:
     """Normal force, friction use and friction-cone margin of both contacts vs time."""
     fm = force_measures(result.lam, mu)
     fn_min, mu_design = _params(result)
@@ -376,7 +379,7 @@ def plot_tracking_errors(result: SimResult, path, units: Mapping[str, str] = PAP
 def paper_figures(
     result: SimResult,
     out_dir,
-    mu: float = 0.5,
+    mu: float = _MU,
     prefix: str = "",
     units: Mapping[str, str] = PAPER_UNITS,
 ) -> dict[str, Path]:

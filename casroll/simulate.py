@@ -36,7 +36,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.checks import RunChecks, SimulationError, Tolerances
+from casroll.checks import ARM_MIN, CHART_MIN, PITCH_MIN, RunChecks, SimulationError, Tolerances
+from casroll.checks import NORMAL_FLIP as NORMAL_MAX
 from casroll.codegen.rollouts import rk4_step_function
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.defaults import DEFAULTS
@@ -56,6 +57,9 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: The singularity thresholds, kept here under their old names (casroll.checks has them).
+_THRESHOLDS = (ARM_MIN, CHART_MIN, NORMAL_MAX, PITCH_MIN)
 
 
 def _check_reference(ref) -> None:

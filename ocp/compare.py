@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll.defaults import DEFAULTS
 from casroll.references import Sampled
 from casroll.simulate import SimResult
 from casroll.system import TwoArmSystem
@@ -52,7 +53,9 @@ LOCI = (
 
 
 # ---------------------------------------------------------------------- reference
-def plan_reference(plan: Plan, system: TwoArmSystem, dt: float = 1e-3) -> Sampled:
+def plan_reference(
+    plan: Plan, system: TwoArmSystem, dt: float = DEFAULTS["simulate"]["dt"]
+) -> Sampled:
     """Output-II reference ``(y, y', y'')`` (10 each) sampled every ``dt`` s on ``[0, T]``.
 
     ``system`` is the model the plan was made with (for ``S2`` and its derivative).

@@ -33,12 +33,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casroll.defaults import DEFAULTS
 from casroll.identity import model_definition, model_hash
 from casroll.references import Quintic
 from casroll.system import NNU, TwoArmSystem
 from casroll.tasks import EQUATOR_U, START_X2
 
 from .checks import real
+
+_C = DEFAULTS["control"]
 
 __all__ = [
     "DEFAULT_TAU_MAX",
@@ -202,8 +205,8 @@ class GraspPlanProblem:
     goal_pose: tuple | None = None
     goal_contacts: tuple | None = None
     final_rest: bool = True
-    mu: float = 0.5
-    fn_min: float = 1.0
+    mu: float = _C["mu"]
+    fn_min: float = _C["fn_min"]
     mu_torsion: float | None = None
     tau_max: tuple = DEFAULT_TAU_MAX
     U_lower: tuple | None = None
@@ -350,12 +353,12 @@ def effector_bounds(half_width: float) -> tuple[tuple, tuple]:
 
 def grasp_adaptation_problem(
     system: TwoArmSystem,
-    shift: float = 0.2,
-    move_time: float = 2.0,
-    T: float = 3.0,
-    N: int = 40,
-    mu: float = 0.5,
-    fn_min: float = 1.0,
+    shift: float = DEFAULTS["grasp_adaptation"]["shift"],
+    move_time: float = DEFAULTS["grasp_adaptation"]["move_time"],
+    T: float = DEFAULTS["plan"]["T"],
+    N: int = DEFAULTS["plan"]["N"],
+    mu: float = _C["mu"],
+    fn_min: float = _C["fn_min"],
     effector_half_width: float | None = 0.1,
     **kw,
 ) -> GraspPlanProblem:
@@ -389,8 +392,8 @@ def static_hold_problem(
     system: TwoArmSystem,
     T: float = 4.0,
     N: int = 20,
-    mu: float = 0.5,
-    fn_min: float = 1.0,
+    mu: float = _C["mu"],
+    fn_min: float = _C["fn_min"],
     alpha_max: float | None = None,
     **kw,
 ) -> GraspPlanProblem:

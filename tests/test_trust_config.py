@@ -119,6 +119,17 @@ def test_one_home_for_the_defaults():
     assert cen["T"].default == s["T"]
     gra = inspect.signature(grasp_adaptation_task).parameters
     assert gra["lower"].default == REGISTRY["grasp_adaptation"]["lower"]
+    # ... and the codegen, the planner and the plots (mu: the real friction coefficient).
+    from casroll import codegen, plots
+    from ocp import compare, problem
+
+    dt_codegen, steps = codegen.DEFAULT_DT, codegen.DEFAULT_STEPS
+    assert (dt_codegen, steps * dt_codegen) == (s["dt"], s["T"])
+    assert inspect.signature(plots.summarize).parameters["mu"].default == c["mu"]
+    assert inspect.signature(compare.plan_reference).parameters["dt"].default == s["dt"]
+    gp = inspect.signature(problem.grasp_adaptation_problem).parameters
+    assert (gp["mu"].default, gp["fn_min"].default) == (c["mu"], c["fn_min"])
+    assert gp["N"].default == REGISTRY["plan"]["N"]
 
 
 def test_coarse_step_warns_at_the_run_not_at_validation(caplog):

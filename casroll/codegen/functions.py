@@ -32,6 +32,7 @@ import casadi as ca
 
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
 from casroll.control import N_PARAMS, OUTPUT_I, Tracker, least_bad_squeeze
+from casroll.defaults import DEFAULTS
 from casroll.system import paper_system
 
 __all__ = [
@@ -51,8 +52,9 @@ __all__ = [
 
 #: The source groups of the controller, in order.
 GROUPS = ("control", "dynamics", "forces")
-#: The committed model: 3 s at 1 kHz.
-DEFAULT_DT, DEFAULT_STEPS = 1e-3, 3000
+#: The committed model: 3 s at 1 kHz (the simulation defaults of casroll.defaults).
+DEFAULT_DT = DEFAULTS["simulate"]["dt"]
+DEFAULT_STEPS = round(DEFAULTS["simulate"]["T"] / DEFAULT_DT)
 #: Input names of the law and the closed loop.
 NAMES_IN = ["x", "yd", "yd_dot", "yd_ddot", "params"]
 _NAMES_IN = NAMES_IN
