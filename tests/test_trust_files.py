@@ -126,7 +126,9 @@ def test_model_hash_follows_the_physics_only(tmp_path):
     a = Surface(ca.vertcat(u, v, 0.1 * u**2), u, v, name="bowl")
     b = Surface(ca.vertcat(u, v, 0.2 * u**2), u, v, name="bowl")
     assert repr(a) == repr(b)
-    sa, sb = paper_system(effector1=a), paper_system(effector1=b)
+    plate = paper_system().arm1.body  # a user chart implies no solid: give its body
+    sa = paper_system(effector1=a, effector1_body=plate)
+    sb = paper_system(effector1=b, effector1_body=plate)
     assert model_hash(sa) != model_hash(sb)
     assert definition_changes(model_definition(sa), model_definition(sb))[0].startswith(
         "effector1.chart"
