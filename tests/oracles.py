@@ -116,3 +116,185 @@ def ellipsoid_tangent_frame(axes, u, v):
 def wrap_angle(a):
     """Angle(s) wrapped to (-pi, pi]."""
     return np.angle(np.exp(1j * np.asarray(a, float)))
+
+
+# --------------------------------------------------------------------------------------
+# Christoffel symbols from finite differences of the metric (no second derivatives of the
+# chart, no G^-1 shortcut): Gamma^k_ij = 1/2 g^kl (d_i g_jl + d_j g_il - d_l g_ij).
+
+#: Five-point central stencils (error O(h^4)) of the first and second derivative.
+D1_5 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
+D2_5 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
+
+
+def christoffel_from_metric(metric, u, v, h=1e-3):
+    """``(Gamma1, Gamma2)`` (2x2 each, ``GammaK[i, j] = Gamma^k_ij``) at ``(u, v)``.
+
+    ``metric(u, v) -> G`` (2x2). Derivatives of ``G`` by five-point central differences.
+    """
+
+    def G(a, b):
+        return np.asarray(metric(a, b), dtype=float).reshape(2, 2)
+
+    steps = (np.arange(5) - 2) * h
+    dG = [
+        sum(c * G(u + s, v) for c, s in zip(D1_5, steps, strict=True)) / h,
+        sum(c * G(u, v + s) for c, s in zip(D1_5, steps, strict=True)) / h,
+    ]
+    Ginv = np.linalg.inv(G(u, v))
+    gam = np.zeros((2, 2, 2))  # gam[k, i, j]
+    for k in range(2):
+        for i in range(2):
+            for j in range(2):
+                gam[k, i, j] = 0.5 * sum(
+                    Ginv[k, m] * (dG[i][j, m] + dG[j][i, m] - dG[m][i, j]) for m in range(2)
+                )
+    return gam[0], gam[1]
+
+
+# --------------------------------------------------------------------------------------
+# Rigid-body motion and Newton-Euler in world coordinates, numpy only (no casroll dynamics,
+# no casroll rotation maps): accelerations by finite differences of sampled poses.
+
+
+def rot_rpy_np(P):
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` for ``P = [roll, pitch, yaw]``."""
+    r, p, y = P
+    Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    Rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def vee(S):
+    """The vector of the antisymmetric part of a 3x3 matrix."""
+    A = 0.5 * (S - S.T)
+    return np.array([A[2, 1], A[0, 2], A[1, 0]])
+
+
+def rpy_torque_map(P):
+    """``W(P)`` with world angular velocity ``W Phi'``, from ``R' R^T`` by hand.
+
+    For ``R = Rz(y) Ry(p) Rx(r)``: ``omega = r' Rz Ry e_x + p' Rz e_y + y' e_z``.
+    """
+    _, p, y = P
+    ex = rot_rpy_np([0.0, p, y]) @ np.array([1.0, 0.0, 0.0])
+    ey = rot_rpy_np([0.0, 0.0, y]) @ np.array([0.0, 1.0, 0.0])
+    return np.column_stack([ex, ey, [0.0, 0.0, 1.0]])
+
+
+def body_motion_fd(X, Phi, h, com=(0.0, 0.0, 0.0)):
+    """World motion of a rigid body at the middle of five samples ``h`` apart.
+
+    ``X`` (5, 3) frame origin, ``Phi`` (5, 3) RPY angles. Returns ``(c, a, R, omega,
+    omegadot)``: centre of mass and its acceleration, orientation, angular velocity and
+    acceleration, from ``R' = [omega] R`` and ``R'' = [omega'] R + [omega]^2 R``.
+    """
+    Rs = [rot_rpy_np(P) for P in Phi]
+    cs = [np.asarray(x) + R @ np.asarray(com) for x, R in zip(X, Rs, strict=True)]
+    a = sum(c * x for c, x in zip(D2_5, cs, strict=True)) / h**2
+    Rd = sum(c * R for c, R in zip(D1_5, Rs, strict=True)) / h
+    Rdd = sum(c * R for c, R in zip(D2_5, Rs, strict=True)) / h**2
+    R = Rs[2]
+    Om = Rd @ R.T
+    omega = vee(Om)
+    Om = 0.5 * (Om - Om.T)
+    omegadot = vee(Rdd @ R.T - Om @ Om)
+    return cs[2], a, R, omega, omegadot
+
+
+def world_contacts(system, x, lam):
+    """Per contact: world point, force of the arm on the object, moment about the normal and
+    the normal (object's outward), from the object's chart and the state (numpy)."""
+    q, U = x[:18], x[18:28]
+    R2 = rot_rpy_np(q[9:12])
+    out = []
+    for k in range(2):
+        so = system.obj.evaluate(U[5 * k + 2], U[5 * k + 3])
+        C = R2 @ so["frame"]
+        pc = q[6:9] + R2 @ so["p"].ravel()
+        out.append((pc, C @ lam[4 * k : 4 * k + 3], lam[4 * k + 3], C[:, 2]))
+    return out
+
+
+def newton_euler_residuals(system, xs, tau, lam, h):
+    """Newton-Euler residuals of the three bodies at the middle of five states ``xs``.
+
+    ``xs`` (5, 38) consecutive states ``h`` apart, ``tau`` (12) and ``lam`` (8) at the middle
+    one. Body motions by finite differences of the poses in ``q`` (:func:`body_motion_fd`),
+    the forces: gravity, the contact forces ``lam`` (and their reaction on the effectors),
+    and the arms' generalised forces ``tau = [f, W^T m]`` at each effector frame origin
+    (``casroll.arms``; only rigid effectors). Returns ``{body: (force_res, moment_res)}``
+    [N, N m] (zero for the true motion) and a force scale.
+    """
+    xs = np.asarray(xs, float)
+    x = xs[2]
+    g = np.asarray(system.gravity, float)
+    contacts = world_contacts(system, x, np.asarray(lam, float))
+    out = {}
+    # The object.
+    body = system.obj_body
+    c, a, R, w, wd = body_motion_fd(xs[:, 6:9], xs[:, 9:12], h, body.com)
+    Iw = R @ np.asarray(body.inertia) @ R.T
+    force = body.mass * g + sum(F for _, F, _, _ in contacts)
+    moment = sum(np.cross(pc - c, F) + Mz * n for pc, F, Mz, n in contacts)
+    out["object"] = (body.mass * a - force, Iw @ wd + np.cross(w, Iw @ w) - moment)
+    # The effectors: the reaction of the contact, gravity and the arm's generalised force.
+    for k, arm in enumerate((system.arm1, system.arm2)):
+        i = 12 * k
+        body = arm.body
+        c, a, R, w, wd = body_motion_fd(xs[:, i : i + 3], xs[:, i + 3 : i + 6], h, body.com)
+        Iw = R @ np.asarray(body.inertia) @ R.T
+        pc, F, Mz, n = contacts[k]
+        f_arm = np.asarray(tau[6 * k : 6 * k + 3], float)
+        m_arm = np.linalg.solve(rpy_torque_map(x[i + 3 : i + 6]).T, tau[6 * k + 3 : 6 * k + 6])
+        force = body.mass * g - F + f_arm
+        moment = np.cross(pc - c, -F) - Mz * n + m_arm + np.cross(x[i : i + 3] - c, f_arm)
+        out[f"effector {k + 1}"] = (body.mass * a - force, Iw @ wd + np.cross(w, Iw @ w) - moment)
+    scale = max(np.abs(lam).max(), np.abs(tau).max(), system.obj_body.mass * np.linalg.norm(g))
+    return out, scale
+
+
+# --------------------------------------------------------------------------------------
+# Internal forces of a two-contact grasp and the law's force choices (numpy and scipy).
+
+
+def grasp_map(system, x):
+    """6x8 map from ``lambda`` to the net force and moment (about the centre of mass) on the
+    object, in world coordinates."""
+    q = np.asarray(x, float)[:18]
+    c = q[6:9] + rot_rpy_np(q[9:12]) @ np.asarray(system.obj_body.com)
+    Gm = np.zeros((6, 8))
+    for j in range(8):
+        e = np.eye(8)[j]
+        for pc, F, Mz, n in world_contacts(system, x, e):
+            Gm[:3, j] += F
+            Gm[3:, j] += np.cross(pc - c, F) + Mz * n
+    return Gm
+
+
+def internal_forces(system, x):
+    """Orthonormal basis (8x2) of the internal forces: ``lambda`` with no net wrench."""
+    from scipy.linalg import null_space
+
+    N = null_space(grasp_map(system, x))
+    assert N.shape == (8, 2), N.shape
+    return N
+
+
+def squeeze_direction(system, x):
+    """Unit internal force with no moment about either normal, oriented to compress."""
+    N = internal_forces(system, x)
+    _, sv, Vt = np.linalg.svd(N[[3, 7], :])
+    assert sv[1] < 1e-10 * sv[0], sv  # the moments of the internal forces span a line
+    s = N @ Vt[1]
+    return s if -s[2] - s[6] > 0 else -s
+
+
+def contact_violations(lam, mu, fn_min):
+    """``(lam.shape[:-1], 4)`` per contact: ``fn_min - fn`` and ``|Ft| - mu fn`` (<= 0: ok)."""
+    lam = np.asarray(lam, float)
+    L = lam.reshape(*lam.shape[:-1], 2, 4)
+    fn = -L[..., 2]
+    ft = np.hypot(L[..., 0], L[..., 1])
+    return np.concatenate([fn_min - fn, ft - mu * fn], axis=-1)

@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from oracles import christoffel_from_metric
 
 from casroll import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
 
@@ -149,12 +150,149 @@ def test_triaxial_ellipsoid_chart_is_not_orthogonal():
     assert abs(q["sqrtG"][0, 1]) > 1e-2
 
 
-def test_torsion_form_is_the_frame_spin_about_the_normal():
+# ---------------------------------------------------------------------- non-orthogonal charts
+# None of the built-in charts has L12 = n . x_uv != 0, and only the ellipsoid is not
+# orthogonal. These charts exercise the off-diagonal metric and second fundamental form.
+
+SADDLE_K = 0.8
+
+
+def saddle(k=SADDLE_K):
+    """The Monge patch ``(u, v, k u v)``: L12 = k / W != 0, the chart is not orthogonal."""
+    u, v = ca.SX.sym("u"), ca.SX.sym("v")
+    return Surface(ca.vertcat(u, v, k * u * v), u, v, "saddle")
+
+
+def reparametrized(surface, name, a, b, c, d):
+    """``surface`` in the chart ``(u, v) -> surface(a u + b v, c u + d v)`` (same body)."""
+    u, v = ca.SX.sym("u"), ca.SX.sym("v")
+    old, new = ca.vertcat(surface.u, surface.v), ca.vertcat(a * u + b * v, c * u + d * v)
+    flip = (a * d - b * c < 0) != surface.flip_normal  # keep the normal outward
+    return Surface(ca.substitute(surface.chart, old, new), u, v, name, flip_normal=flip)
+
+
+def sheared_sphere(rho):
+    """A sphere chart with ``v -> v + 0.7 u``: g12 = 0.7 g22, L12 = -g12 / rho != 0."""
+    return reparametrized(Sphere(rho), "sheared_sphere", 1.0, 0.0, 0.7, 1.0)
+
+
+ROTATION = 0.6
+
+
+def rotated_sphere(rho):
+    """A sphere chart rotated by ``ROTATION`` in the parameter plane (not orthogonal)."""
+    c, s = math.cos(ROTATION), math.sin(ROTATION)
+    return reparametrized(Sphere(rho), "rotated_sphere", c, -s, s, c)
+
+
+def _chart_points(surface, n, seed=RNG_SEED):
+    """Regular points of a test chart (away from the poles of the sphere-like charts)."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    while len(pts) < n:
+        if surface.name == "saddle":
+            pts.append(tuple(rng.uniform(-1.5, 1.5, 2)))
+            continue
+        u, v = rng.uniform(0.3, math.pi - 0.3), rng.uniform(-math.pi, math.pi)
+        if surface.name.startswith("rotated"):  # polar angle of the underlying chart
+            c, s = math.cos(ROTATION), math.sin(ROTATION)
+            if not 0.3 < c * u - s * v < math.pi - 0.3:
+                continue
+        pts.append((u, v))
+    return pts
+
+
+RADII = {"sheared_sphere": 0.4, "rotated_sphere": 1.3}
+CHARTS = {
+    "saddle": saddle(),
+    "sheared_sphere": sheared_sphere(RADII["sheared_sphere"]),
+    "rotated_sphere": rotated_sphere(RADII["rotated_sphere"]),
+    "ellipsoid": Ellipsoid(0.3, 0.5, 0.8),
+    "rotated_ellipsoid": reparametrized(
+        Ellipsoid(0.3, 0.5, 0.8),
+        "rotated_ellipsoid",
+        math.cos(ROTATION),
+        -math.sin(ROTATION),
+        math.sin(ROTATION),
+        math.cos(ROTATION),
+    ),
+    "torus": Torus(0.5, 0.2),
+}
+
+
+@pytest.mark.parametrize("name", ["saddle", "sheared_sphere", "rotated_sphere"])
+def test_test_charts_really_are_non_orthogonal_with_L12(name):
+    for u, v in _chart_points(CHARTS[name], 4):
+        q = _num(CHARTS[name], u, v)
+        g = q["G"]
+        assert abs(g[0, 1]) > 1e-2 * math.sqrt(g[0, 0] * g[1, 1])
+        assert abs(q["L"][0, 1]) > 1e-2 * np.abs(q["L"]).max()
+
+
+@pytest.mark.parametrize("name", sorted(CHARTS))
+def test_christoffel_symbols_are_those_of_the_metric(name):
+    """Gamma^k_ij = 1/2 g^kl (d_i g_jl + d_j g_il - d_l g_ij), the metric differentiated
+    numerically: holds for any chart, orthogonal or not (a G^-1 replaced by the inverse
+    of its diagonal is wrong wherever g12 != 0)."""
+    surface = CHARTS[name]
+    metric = surface.metric
+    for u, v in _chart_points(surface, 5, seed=5):
+        q = _num(surface, u, v)
+        g1, g2 = christoffel_from_metric(lambda a, b: metric(a, b)[0], u, v)
+        scale = max(1.0, np.abs(g1).max(), np.abs(g2).max())
+        assert_allclose(q["Gamma1"], g1, rtol=0, atol=1e-8 * scale)
+        assert_allclose(q["Gamma2"], g2, rtol=0, atol=1e-8 * scale)
+
+
+def test_saddle_matches_the_monge_patch_closed_forms():
+    """z = f(u, v) = k u v: W^2 = 1 + f_u^2 + f_v^2, n = (-f_u, -f_v, 1) / W, L_ij = f_ij / W,
+    K = (f_uu f_vv - f_uv^2) / W^4, mean = ((1 + f_v^2) f_uu - 2 f_u f_v f_uv
+    + (1 + f_u^2) f_vv) / (2 W^3), Gamma^k_ij = f_ij f_k / W^2 (do Carmo, Sec. 3-3)."""
+    k = SADDLE_K
+    surface = CHARTS["saddle"]
+    for u, v in _chart_points(surface, 6):
+        q = _num(surface, u, v)
+        fu, fv = k * v, k * u
+        W = math.sqrt(1 + fu**2 + fv**2)
+        tol = {"rtol": 1e-13, "atol": 1e-14}
+        assert_allclose(q["n"].ravel(), np.array([-fu, -fv, 1.0]) / W, **tol)
+        assert_allclose(q["G"], [[1 + fu**2, fu * fv], [fu * fv, 1 + fv**2]], **tol)
+        assert_allclose(q["L"], [[0.0, k / W], [k / W, 0.0]], **tol)
+        assert_allclose(q["gauss"].item(), -(k**2) / W**4, **tol)
+        assert_allclose(q["mean"].item(), -2 * fu * fv * k / (2 * W**3), **tol)
+        assert_allclose(q["Gamma1"], [[0.0, k * fu / W**2], [k * fu / W**2, 0.0]], **tol)
+        assert_allclose(q["Gamma2"], [[0.0, k * fv / W**2], [k * fv / W**2, 0.0]], **tol)
+        # H = B^-T L B^-1 in the contact frame: its eigenvalues are the principal curvatures.
+        kappa = np.linalg.eigvalsh(q["H"])
+        mean, gauss = q["mean"].item(), q["gauss"].item()
+        root = math.sqrt(mean**2 - gauss)
+        assert_allclose(np.sort(kappa), [mean - root, mean + root], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["sheared_sphere", "rotated_sphere"])
+def test_any_sphere_chart_has_L_equal_to_minus_G_over_rho(name):
+    """On a sphere of radius rho with outward normal p / rho, x_ij . n = -x_i . x_j / rho
+    in every chart (differentiate x . x = rho^2 twice): L = -G / rho, H = -I / rho."""
+    surface = CHARTS[name]
+    rho = RADII[name]
+    for u, v in _chart_points(surface, 5, seed=11):
+        q = _num(surface, u, v)
+        assert_allclose(np.linalg.norm(q["p"]), rho, rtol=1e-14)
+        assert_allclose(q["n"].ravel(), q["p"].ravel() / rho, rtol=0, atol=1e-14)
+        assert_allclose(q["L"], -q["G"] / rho, rtol=0, atol=1e-13 * rho)
+        assert_allclose(q["H"], -np.eye(2) / rho, rtol=0, atol=1e-12 / rho)
+        assert_allclose(q["gauss"].item(), 1 / rho**2, rtol=1e-12)
+        assert_allclose(q["mean"].item(), -1 / rho, rtol=1e-12)
+        assert_allclose(np.linalg.det(q["frame"]), 1.0, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["ellipsoid", "saddle", "sheared_sphere"])
+def test_torsion_form_is_the_frame_spin_about_the_normal(name):
     # T [u', v'] = e2 . d(e1)/dt along a curve, checked by central differences of e1.
-    ell = Ellipsoid(0.3, 0.5, 0.8)
+    ell = CHARTS[name]
     frame = ell.frame
     h = 1e-6
-    for u, v in _points(4, seed=3):
+    for u, v in _chart_points(ell, 4, seed=3):
         for du, dv in ((1.0, 0.0), (0.0, 1.0), (0.7, -1.3)):
             e1p = np.asarray(frame(u + h * du, v + h * dv), dtype=float)[:, 0]
             e1m = np.asarray(frame(u - h * du, v - h * dv), dtype=float)[:, 0]
