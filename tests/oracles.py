@@ -298,3 +298,16 @@ def contact_violations(lam, mu, fn_min):
     fn = -L[..., 2]
     ft = np.hypot(L[..., 0], L[..., 1])
     return np.concatenate([fn_min - fn, ft - mu * fn], axis=-1)
+
+
+def rk4_flow(F, x, h: float, n: int = 8) -> np.ndarray:
+    """``n`` RK4 steps of total length ``h`` (may be negative) of ``x' = F(x)``."""
+    x = np.array(x, float)
+    dt = h / n
+    for _ in range(n):
+        k1 = F(x)
+        k2 = F(x + dt / 2 * k1)
+        k3 = F(x + dt / 2 * k2)
+        k4 = F(x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -12,15 +13,33 @@ from numpy.testing import assert_allclose
 
 from casroll.cli import main
 from casroll.config import ConfigError, load_config
-from casroll.forces import force_measures
 from casroll.simulate import SimResult
 
 
-def test_bad_config_key_is_rejected_and_nothing_is_written(tmp_path, caplog):
+def _run(argv, capsys, monkeypatch):
+    """``(exit status, what was printed on stderr)`` of the CLI, lines unwrapped."""
+    monkeypatch.setenv("COLUMNS", "1000")  # rich wraps log lines at the console width
+    capsys.readouterr()
+    rc = main(argv)
+    return rc, " ".join(capsys.readouterr().err.split())
+
+
+def _margins(lam, mu):
+    """Normal forces and cone margins (K, 2) of lam (K, 8), by hand."""
+    lam = np.asarray(lam).reshape(-1, 2, 4)
+    fn = -lam[..., 2]
+    return fn, mu * fn - np.sqrt(lam[..., 0] ** 2 + lam[..., 1] ** 2)
+
+
+def test_bad_config_key_is_rejected_and_nothing_is_written(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
-    rc = main(["simulate", "centering", "--out", str(out), "--set", "control.muu=0.6", "-q"])
+    argv = ["simulate", "centering", "--out", str(out), "--set", "control.muu=0.6", "-q"]
+    rc, err = _run(argv, capsys, monkeypatch)
     assert rc == 2
     assert not out.exists()
+    # One line that names the bad key and the valid ones (the fix).
+    assert "control.muu" in err and "unknown" in err.lower()
+    assert re.search(r"valid keys.*\bmu\b", err), err
 
 
 def test_bad_config_file_is_rejected_with_a_clear_message(tmp_path):
@@ -55,11 +74,15 @@ def test_overrides_are_typed_and_validated():
         load_config(overrides=["model.object_mass=-1"])
 
 
-def test_unwritable_results_folder_is_a_clear_error(tmp_path):
+def test_unwritable_results_folder_is_a_clear_error(tmp_path, capsys, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("")
-    rc = main(["simulate", "centering", "--out", str(blocker / "sub"), "-q"])
+    argv = ["simulate", "centering", "--out", str(blocker / "sub"), "-q"]
+    rc, err = _run(argv, capsys, monkeypatch)
     assert rc == 2
+    # Says which folder cannot be written and how to choose another.
+    assert str(blocker / "sub") in err and "--out" in err, err
+    assert blocker.read_text() == ""  # nothing written in its place
 
 
 @pytest.mark.slow
@@ -85,9 +108,9 @@ def test_simulate_command_writes_data_figures_and_a_summary_that_agree(tmp_path)
     assert any(name.endswith("_forces.png") for name in summary["files"])
     res = SimResult.load(out / summary["data"])
     assert_allclose(res.t[-1], 1.0, rtol=0, atol=1e-12)
-    fm = force_measures(res.lam, 0.6)
-    assert_allclose(summary["min_normal_force"], fm["normal"].min(axis=0), rtol=1e-12)
-    assert_allclose(summary["min_cone_margin"], fm["cone_margin"].min(axis=0), rtol=1e-12)
+    fn, margin = _margins(res.lam, 0.6)
+    assert_allclose(summary["min_normal_force"], fn.min(axis=0), rtol=1e-12)
+    assert_allclose(summary["min_cone_margin"], margin.min(axis=0), rtol=1e-12)
     assert_allclose(summary["max_final_error"], np.abs(res.error[-1]).max(), rtol=1e-12)
     assert summary["normal_force_above_min"] is True
     top = json.loads((out / "summary.json").read_text())
@@ -118,8 +141,9 @@ def test_demo_runs_both_tasks_and_the_plan_comparison(tmp_path):
         for name in s["files"]:
             assert (out / name).stat().st_size > 1000
         res = SimResult.load(out / s["data"])
-        fm = force_measures(res.lam, summary["config"]["control"]["mu"])
-        assert_allclose(s["min_normal_force"], fm["normal"].min(axis=0), rtol=1e-12)
+        fn, margin = _margins(res.lam, summary["config"]["control"]["mu"])
+        assert_allclose(s["min_normal_force"], fn.min(axis=0), rtol=1e-12)
+        assert_allclose(s["min_cone_margin"], margin.min(axis=0), rtol=1e-12)
         assert s["max_final_error"] < 1e-8
         assert s["cone_ok_min"] == 1.0
         assert max(s["max_residuals"].values()) < 1e-9

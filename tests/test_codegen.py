@@ -177,8 +177,8 @@ def test_lean_law_equals_the_reference_law(tracker, law_inputs):
 
 def test_lean_law_with_a_joint_space_arm_equals_the_reference_law():
     """The lean formulation's general path (an arm with J != I, through its terms)."""
-    JointArm = pytest.importorskip("casroll.joint_arm").JointArm
     from casroll.geometry import Plane, Sphere
+    from casroll.joint_arm import JointArm
     from casroll.rigid import RigidBody
     from casroll.system import TwoArmSystem
 
@@ -267,8 +267,12 @@ def _parse(out: str) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+@pytest.mark.skipif(
+    shutil.which("make") is None and not os.environ.get("CI"),
+    reason="needs make (in CI, where CI is set, a missing make fails the test instead)",
+)
 def test_c_example_builds_runs_and_matches_python(tmp_path, tracker, centering_run):
+    assert shutil.which("make"), "make is not installed: CI must build the C example"
     task, res = centering_run
     inp = tmp_path / "centering.txt"
     inp.write_text(codegen.example_input(task.x0, tracker.params(), task.reference, 1e-3))

@@ -11,6 +11,7 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+from charts import saddle, sheared_sphere
 from numpy.testing import assert_allclose
 from oracles import (
     ellipsoid_chart_inverse,
@@ -29,7 +30,7 @@ TIGHT = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000}
 
 def _coords(surface, rng):
     """A random regular chart point of a built-in surface, away from chart poles."""
-    if surface.name in ("sphere", "ellipsoid"):
+    if surface.name in ("sphere", "ellipsoid", "sheared_sphere"):
         return rng.uniform(0.4, math.pi - 0.4), rng.uniform(-math.pi, math.pi)
     if surface.name == "cylinder":
         return rng.uniform(-math.pi, math.pi), rng.uniform(-1.0, 1.0)
@@ -71,6 +72,9 @@ PAIRS = {
     "sphere/torus": (Sphere(0.15), Torus(0.6, 0.2)),
     "ellipsoid/ellipsoid": (Ellipsoid(0.2, 0.3, 0.4), Ellipsoid(0.5, 0.3, 0.6)),
     "flipped_torus/ellipsoid": (_textbook_torus(0.6, 0.2), Ellipsoid(0.3, 0.4, 0.5)),
+    # Off-diagonal second fundamental form (L12 != 0) and metric, on either side.
+    "sphere/saddle": (Sphere(0.15), saddle()),
+    "saddle/sheared_sphere": (saddle(), sheared_sphere(0.3)),
 }
 
 
@@ -298,7 +302,7 @@ def _wdot(t, m=np):
     return [-0.4 * m.sin(t), 0.45 * m.cos(1.5 * t), -0.14 * m.sin(0.7 * t)]
 
 
-SECOND_ORDER_PAIRS = ["torus/ellipsoid", "plane/sphere", "ellipsoid/ellipsoid"]
+SECOND_ORDER_PAIRS = ["torus/ellipsoid", "plane/sphere", "ellipsoid/ellipsoid", "sphere/saddle"]
 
 
 @pytest.mark.parametrize("pair", SECOND_ORDER_PAIRS)

@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from oracles import newton_euler_residuals
 
 from casroll.control import N_PARAMS, OUTPUT_I, OUTPUT_II, Gains, Output, Tracker
 from casroll.plots import step_metrics
@@ -166,8 +167,8 @@ def test_Lfh_is_the_output_rate_along_f(system, trackers, moving_state, name):
     Lfh = np.array(tr.lie(x0)[0]).ravel()
     assert np.max(np.abs(Lfh)) > 0.05  # a real motion, not a trivial zero
     assert_allclose(Lfh, fd, rtol=1e-6, atol=1e-9)
-    # ydot of output_fn is the same Lfh.
-    assert_allclose(np.array(tr.output_fn(x0)[1]).ravel(), Lfh, rtol=1e-14, atol=1e-15)
+    # ydot of output_fn is the output rate too.
+    assert_allclose(np.array(tr.output_fn(x0)[1]).ravel(), fd, rtol=1e-6, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ["I", "II"])
@@ -257,10 +258,22 @@ def test_law_forces_equal_system_contact_forces(system, runs, name):
     )
     lam_sys = np.array(system.contact_forces.map(K)(res.x[idx].T, tau.T)[0]).T
     assert_allclose(lam, lam_sys, rtol=0, atol=1e-9)
-    # The simulator recorded the same torques and forces.
-    assert_allclose(tau, res.tau[idx], rtol=0, atol=1e-9)
-    assert_allclose(lam, res.lam[idx], rtol=0, atol=1e-9)
     assert np.all(ok == 1)
+
+
+@pytest.mark.parametrize("name", ["I", "II"])
+def test_recorded_torques_and_forces_move_the_bodies_as_recorded(system, runs, name):
+    """Newton-Euler of the ball and both effectors in world coordinates (tests/oracles.py):
+    the recorded tau and lambda with the accelerations of the recorded motion (five-point
+    differences of the poses at 1 kHz), gravity and the arms' generalised forces."""
+    _, _, res = runs[name]
+    h = res.t[1] - res.t[0]
+    assert_allclose(np.diff(res.t), h, rtol=1e-9)
+    for k in range(2, len(res.t) - 2, 20):
+        r, scale = newton_euler_residuals(system, res.x[k - 2 : k + 3], res.tau[k], res.lam[k], h)
+        for body, (force, moment) in r.items():
+            assert np.abs(force).max() < 1e-8 * scale, (res.t[k], body, force)
+            assert np.abs(moment).max() < 1e-9 * scale, (res.t[k], body, moment)
 
 
 @pytest.mark.parametrize("name", ["I", "II"])

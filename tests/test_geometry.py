@@ -12,6 +12,7 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+from charts import ROTATION, SADDLE_K, reparametrized, rotated_sphere, saddle, sheared_sphere
 from numpy.testing import assert_allclose
 from oracles import christoffel_from_metric
 
@@ -153,36 +154,6 @@ def test_triaxial_ellipsoid_chart_is_not_orthogonal():
 # ---------------------------------------------------------------------- non-orthogonal charts
 # None of the built-in charts has L12 = n . x_uv != 0, and only the ellipsoid is not
 # orthogonal. These charts exercise the off-diagonal metric and second fundamental form.
-
-SADDLE_K = 0.8
-
-
-def saddle(k=SADDLE_K):
-    """The Monge patch ``(u, v, k u v)``: L12 = k / W != 0, the chart is not orthogonal."""
-    u, v = ca.SX.sym("u"), ca.SX.sym("v")
-    return Surface(ca.vertcat(u, v, k * u * v), u, v, "saddle")
-
-
-def reparametrized(surface, name, a, b, c, d):
-    """``surface`` in the chart ``(u, v) -> surface(a u + b v, c u + d v)`` (same body)."""
-    u, v = ca.SX.sym("u"), ca.SX.sym("v")
-    old, new = ca.vertcat(surface.u, surface.v), ca.vertcat(a * u + b * v, c * u + d * v)
-    flip = (a * d - b * c < 0) != surface.flip_normal  # keep the normal outward
-    return Surface(ca.substitute(surface.chart, old, new), u, v, name, flip_normal=flip)
-
-
-def sheared_sphere(rho):
-    """A sphere chart with ``v -> v + 0.7 u``: g12 = 0.7 g22, L12 = -g12 / rho != 0."""
-    return reparametrized(Sphere(rho), "sheared_sphere", 1.0, 0.0, 0.7, 1.0)
-
-
-ROTATION = 0.6
-
-
-def rotated_sphere(rho):
-    """A sphere chart rotated by ``ROTATION`` in the parameter plane (not orthogonal)."""
-    c, s = math.cos(ROTATION), math.sin(ROTATION)
-    return reparametrized(Sphere(rho), "rotated_sphere", c, -s, s, c)
 
 
 def _chart_points(surface, n, seed=RNG_SEED):

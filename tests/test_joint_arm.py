@@ -10,6 +10,7 @@ kinematics) are shared, and they are checked separately against hand-computed po
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -20,7 +21,7 @@ from casroll.control import OUTPUT_I, Tracker
 from casroll.geometry import Plane, Sphere
 from casroll.joint_arm import JointArm
 from casroll.rigid import RigidBody, rot_rpy
-from casroll.simulate import Simulator
+from casroll.simulate import ARM_MIN, Simulator
 from casroll.system import NNU, NQ, NTAU, NU, NX, TwoArmSystem
 from casroll.tasks import centering_task
 
@@ -488,12 +489,61 @@ def test_passive_two_arm_system_with_gravity_conserves_energy():
     assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * E[:, 0].max())
 
 
+def _wrist_margin(arm, X, Phi):
+    """Reach margin ``a2 + a3 - |wrist centre - shoulder|`` [m] from the effector pose, by
+    hand: the wrist centre is ``d6`` behind the effector frame along its z axis, the
+    shoulder ``d1`` above the base along the base z axis."""
+    RB = _np(rot_rpy(arm.base_rpy))
+    shoulder = np.asarray(arm.base_position) + RB @ [0.0, 0.0, arm.d1]
+    w = np.asarray(X) - arm.d6 * _np(rot_rpy(Phi))[:, 2]
+    return arm.a2 + arm.a3 - np.linalg.norm(w - shoulder)
+
+
 def test_simulator_stops_at_an_arm_singularity(two_arm):
-    """Lifting the ball 0.9 m stretches both arms (reach 0.8 m): the run stops with a
-    message naming the arms' state (here the joint rates blow up just before the elbow
-    straightens, so the message is the divergence with the arms' reach margins)."""
+    """Lifting the ball 0.9 m stretches the arms (reach a2 + a3 = 0.8 m): the run stops
+    when the first arm straightens, not before and not after.
+
+    Where that is follows from the geometry: once the centering has settled (1 s), the
+    contacts hardly move on the bodies (< 5 um, the rest of the centering step: small next
+    to the margins below) and the grasp rises rigidly with the ball, which
+    follows the reference exactly (output I). So each wrist centre is its position at 1.2 s
+    moved up by the reference's rise, and its reach margin is known in advance along the
+    reference. No state exists past full stretch (margin 0): the simulator must stop at the
+    latest on the first step after it, by its elbow check (|sin theta3| = ARM_MIN, a
+    margin of ~40 um) or because the RK4 step diverges (the joint rates grow as
+    1/sqrt(margin)), which may happen a little earlier, but not before the margin is down
+    to 1 cm.
+    """
     system = two_arm[0]
     task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
-    with pytest.raises(ValueError, match=r"arm 2 had reach margin 0\.00\d* m"):
+    t1 = 1.2
+    settled = sim.run(task.x0, task.reference, t1, every=50)
+    assert np.abs(settled.error[-1, :6]).max() < 1e-9  # the ball follows exactly
+    assert np.abs(settled.error[-1, 6:]).max() < 5e-6  # the contacts have settled [m]
+    dU = settled.x[-1, NQ : NQ + NU] - settled.x[-2, NQ : NQ + NU]  # in the last 50 ms
+    assert np.abs(dU[[2, 3, 7, 8]]).max() * 0.1 < 5e-6  # on the ball (radius 0.1 m) [m]
+    x1 = settled.x[-1]
+    t = np.arange(t1, task.T, 1e-4)
+    rise = task.reference.sample(t)[2] - task.reference.sample([t1])[2, 0]
+    margins = []
+    for arm, o in ((system.arm1, 0), (system.arm2, 12)):
+        X, Phi = x1[o : o + 3], x1[o + 3 : o + 6]
+        margins.append([_wrist_margin(arm, X + [0.0, 0.0, dz], Phi) for dz in rise])
+    margin = np.min(margins, axis=0)
+    arm = system.arm1
+    elbow = (
+        arm.a2
+        + arm.a3
+        - math.sqrt(arm.a2**2 + arm.a3**2 + 2 * arm.a2 * arm.a3 * math.sqrt(1 - ARM_MIN**2))
+    )
+    assert 1e-5 < elbow < 1e-4
+    t_lo = t[np.argmax(margin <= 1e-2)]  # 1.298 s
+    t_elbow = t[np.argmax(margin <= elbow)]
+    t_stretch = t[np.argmax(margin <= 0.0)]  # 1.3154 s
+    assert t1 < t_lo < t_elbow <= t_stretch < task.T
+    with pytest.raises(ValueError, match=r"t = ") as err:
         sim.run(task.x0, task.reference, task.T)
+    t_stop = float(re.findall(r"t = ([-+0-9.eE]+) s", str(err.value))[0])
+    # One step of 1 ms after full stretch, plus the time grid here (0.1 ms).
+    assert t_lo <= t_stop <= t_stretch + sim.dt + 1e-4, (t_lo, t_stop, t_stretch, str(err.value))

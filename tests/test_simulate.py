@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
 from numpy.testing import assert_allclose, assert_array_equal
+from oracles import newton_euler_residuals
 
 from casroll.control import Tracker
 from casroll.forces import force_measures
@@ -237,14 +239,6 @@ def test_reference_onto_the_sphere_pole_raises(system, grasp):
         sim.run(task.x0, ref, 0.6)
 
 
-def test_step_through_the_pole_is_caught_when_checked_every_step(system):
-    # lower = 1.6 asks for u2 = pi/2 + 1.6 > pi: the step response crosses the pole.
-    task = grasp_adaptation_task(system, lower=1.6, T=0.4)
-    sim = Simulator(Tracker(system, task.output), dt=1e-3, chunk=1)
-    with pytest.raises(ValueError, match=r"singular point of their chart at t = 0\.23"):
-        sim.run(task.x0, task.reference, task.T)
-
-
 def test_step_through_the_pole_raises(system):
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
     sim = Simulator(Tracker(system, task.output), dt=1e-3)
@@ -304,9 +298,115 @@ def test_atomic_write_gives_the_usual_permissions(tmp_path):
     assert target.stat().st_mode & 0o777 == 0o666 & ~umask
 
 
-def test_result_reports_the_decoupling_condition_number(run):
-    """meta['max_cond_decoupling'] is the largest cond(Lg Lf h) over the recorded states."""
-    _task, sim, res = run
-    want = max(sim.tracker.condition_number(x) for x in res.x)
-    assert_allclose(res.meta["max_cond_decoupling"], want, rtol=1e-9)
+def test_result_reports_the_decoupling_condition_number(system, run):
+    """meta['max_cond_decoupling'] is the largest cond(Lg Lf h) over the recorded states.
+
+    ``Lg Lf h = dy''/dtau`` computed here without the tracker's Lie derivatives: ``y'' = J
+    nu' + (terms without tau)`` with ``J = dy'/dnu`` from the kinematics (output I: ``y' =
+    nu``; output II: the object rows of ``nu`` and the rows of ``U' = S2 nu`` of u2, v2, u4,
+    v4) and ``dnu'/dtau`` from differences of the system's ``xdot`` (affine in tau).
+    """
+    task, _, res = run
+    conds = []
+    for x in res.x:
+        xd0 = np.array(system.xdot(x, np.zeros(12))).ravel()
+        g3 = np.column_stack(
+            [np.array(system.xdot(x, e)).ravel()[28:38] - xd0[28:38] for e in np.eye(12)]
+        )
+        if task.output.name == "I":
+            J = np.eye(10)
+        else:
+            S2 = np.array(system.S2(x[:18], x[18:28]))
+            J = np.vstack([np.eye(10)[:6], S2[[2, 3, 7, 8]]])
+        conds.append(np.linalg.cond(J @ g3))
+    assert_allclose(res.meta["max_cond_decoupling"], max(conds), rtol=1e-6)
     assert res.meta["max_cond_decoupling"] < 1e4
+
+
+# ---------------------------------------------------------------------- model error
+@pytest.fixture(scope="module")
+def plant_run(system):
+    """Grasp adaptation by a law built for a 2.5 kg ball on the true 2.0 kg plant (every
+    RK4 step recorded)."""
+    model = paper_system(object_mass=2.5, name="model")
+    task = grasp_adaptation_task(model, T=0.5)
+    tracker = Tracker(model, task.output)
+    sim = Simulator(tracker, dt=1e-3, plant=system)
+    return task, sim, sim.run(task.x0, task.reference, task.T, every=1)
+
+
+def test_plant_run_records_the_plants_contact_forces(system, plant_run):
+    """The recorded forces are those of the plant: (1) equal to the plant's own
+    contact_forces at the recorded state and torques; (2) they satisfy Newton-Euler for
+    the plant's three bodies with the accelerations of the recorded motion (five-point
+    differences of the poses, tests/oracles.py); the law's prediction for the 2.5 kg
+    model does not (1.2 N off)."""
+    task, sim, res = plant_run
+    assert res.meta["plant_object_mass"] == 2.0 and res.meta["model_object_mass"] == 2.5
+    K = len(res.t)
+    lam_plant = np.array(system.contact_forces.map(K)(res.x.T, res.tau.T)[0]).T
+    scale = np.abs(res.lam).max()
+    assert_allclose(res.lam, lam_plant, rtol=0, atol=1e-9 * scale)
+    R = task.reference.sample(res.t)
+    p = sim.tracker.params()
+    lam_law = np.array(sim.tracker.law.map(K)(res.x.T, R[:10], R[10:20], R[20:], p)[1]).T
+    assert np.abs(lam_law - res.lam).max() > 0.5  # the model error is visible in the forces
+    h = sim.dt
+    for k in range(2, K - 2, 7):
+        for lam, ok in ((res.lam[k], True), (lam_law[k], False)):
+            r, fscale = newton_euler_residuals(system, res.x[k - 2 : k + 3], res.tau[k], lam, h)
+            worst = max(np.abs(np.concatenate(v)).max() for v in r.values()) / fscale
+            if ok:
+                assert worst < 1e-8, (res.t[k], r)
+            elif k > 50:  # once the ball accelerates, the wrong forces show
+                assert worst > 1e-3, (res.t[k], r)
+
+
+def test_plant_run_follows_the_plant_not_the_model(system, plant_run):
+    """x' of the recorded run is the plant's xdot under the recorded torques (five-point
+    differences), not the model's."""
+    _, sim, res = plant_run
+    model = sim.tracker.system
+    h = sim.dt
+    stencil = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / (12 * h)
+    for k in range(2, len(res.t) - 2, 25):
+        fd = stencil @ res.x[k - 2 : k + 3]
+        xd = np.array(system.xdot(res.x[k], res.tau[k])).ravel()
+        assert_allclose(fd, xd, rtol=0, atol=1e-7 * max(1.0, np.abs(xd).max()))
+        if k > 50:
+            wrong = np.array(model.xdot(res.x[k], res.tau[k])).ravel()
+            assert np.abs(fd - wrong).max() > 1e-2
+
+
+def _reported_time(err: ValueError) -> float:
+    found = re.findall(r"t = ([-+0-9.eE]+) s", str(err))
+    assert found, f"the error does not say when: {err}"
+    return float(found[0])
+
+
+@pytest.fixture(scope="module")
+def pole_crossing(system):
+    """A step response through the ball's pole: lower = 1.6 asks for u2 = pi/2 + 1.6 > pi.
+    Returns (task, tracker, crossing time), the time found on an unchecked run as the
+    moment u2 passes pi (where the sphere chart's v2 is no coordinate)."""
+    task = grasp_adaptation_task(system, lower=1.6, T=0.4)
+    tracker = Tracker(system, task.output)
+    free = Simulator(tracker, dt=1e-3).run(task.x0, task.reference, task.T, every=1, check=False)
+    u2 = free.x[:, 20]
+    i = int(np.argmax(u2 >= math.pi))
+    assert i > 0 and np.all(np.isfinite(free.x[: i + 1]))
+    return task, tracker, float(np.interp(math.pi, u2[i - 1 : i + 1], free.t[i - 1 : i + 1]))
+
+
+@pytest.mark.parametrize("chunk", [1, 100])
+def test_pole_crossed_inside_a_chunk_is_reported_at_its_time(pole_crossing, chunk):
+    """The checked run stops within one step after the crossing, also when the crossing
+    falls in the middle of a chunk of RK4 steps (every state of a chunk is checked)."""
+    task, tracker, t_cross = pole_crossing
+    dt = 1e-3
+    if chunk > 1:
+        assert 10 < (t_cross / dt) % chunk < chunk - 10  # in the middle of a chunk
+    with pytest.raises(ValueError) as err:
+        Simulator(tracker, dt=dt, chunk=chunk).run(task.x0, task.reference, task.T)
+    t_rep = _reported_time(err.value)
+    assert t_cross - 0.5 * dt <= t_rep <= t_cross + dt + 1e-12, (t_rep, t_cross)

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from oracles import D2_5, newton_euler_residuals, rk4_flow
 
 from casroll.geometry import Cylinder, Ellipsoid
 from casroll.rigid import RigidBody, W_rpy, rot_rpy
@@ -233,6 +234,30 @@ def _angular(P, Pd, Pdd, R, I_body):
     wd = _np(_WDOT(P, Pd)) @ Pd + W @ Pdd
     Iw = R @ I_body @ R.T
     return w, wd, Iw @ wd + np.cross(w, Iw @ w)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_contact_forces_qdd_is_the_acceleration_of_the_motion(case, seed):
+    """q'' of contact_forces is the acceleration of the motion x' = xdot(x, tau): five-point
+    differences of q along the flow (RK4, constant tau). This pins down S1' nu, which the
+    Newton-Euler tests below take from q'' and so cannot check. With the accelerations of
+    the motion, the contact forces satisfy Newton-Euler for all three bodies."""
+    sys, x, tau, lam, qdd, _ = _forces_case(case, seed)
+    # The light effectors spin fast (random nu): the h^4 truncation error is ~1e-5 here
+    # (measured to fall 16x per halving of h), the round-off eps / h^2 ~1e-7.
+    h = 2e-4
+
+    def F(z):
+        return _np(sys.xdot(z, tau)).ravel()
+
+    xs = np.array([rk4_flow(F, x, k * h) if k else x for k in (-2, -1, 0, 1, 2)])
+    fd = D2_5 @ xs[:, :NQ] / h**2
+    assert np.abs(qdd).max() > 1.0  # a real acceleration
+    assert_allclose(qdd, fd, rtol=0, atol=1e-7 * np.abs(qdd).max())
+    r, scale = newton_euler_residuals(sys, xs, tau, lam, h)
+    for body, (force, moment) in r.items():
+        assert np.abs(force).max() < 1e-7 * scale, (body, force)
+        assert np.abs(moment).max() < 1e-8 * scale, (body, moment)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
