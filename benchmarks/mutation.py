@@ -15,7 +15,8 @@ Statuses: ``caught`` (a selected test failed: the first failure is named), ``MIS
 selected tests passed), ``NOT APPLIED`` (the code text is not found exactly once: the code
 moved, e.g. in a refactor; update the fault), ``ERROR`` (pytest could not collect or run the
 tests) and ``TIMEOUT``. First the selected tests run on the unpatched copy (the baseline):
-they must pass, else nothing is measured. Prints one table; the exit status is non-zero
+they must pass, else the faults they are for are reported ``NO BASELINE`` (e.g. a test
+file that does not exist yet). Prints one table; the exit status is non-zero
 when any fault is not caught.
 
 Outside the default test run (it takes ~10-30 min on 2 shared cores: each fault rebuilds
@@ -262,12 +263,12 @@ FAULTS = [
         "friction-cone quadratic with mu instead of mu^2 in one term",
     ),
     Fault(
-        "lean-closed-loop-sign",
+        "lean-S1dot-misses-U",
         ("casroll/control.py", "casroll/control/*.py"),
-        '"n_a": nud0 + n[:, 0],',
-        '"n_a": nud0 - n[:, 0],',
+        "qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))",
+        "qdd0 = ca.jtimes(qdot, ca.vertcat(x[0:18], x[28:38]), ca.vertcat(qdot, nud0))",
         ("tests/test_control.py", "-k", "error_dynamics or error_follows"),
-        "lean closed loop: forward-dynamics correction with the wrong sign",
+        "lean law's q''_0 = S1 nu' + S1' nu without the dependence of S1 on U",
     ),
     Fault(
         "lie-Lf2h",
@@ -431,16 +432,16 @@ def run_fault(copy: Path, fault: Fault, timeout: float) -> tuple[str, str, float
     return status, detail, dt
 
 
-def baseline(copy: Path, faults: list[Fault], timeout: float) -> tuple[bool, str]:
-    """The selected tests of every fault pass on the unpatched copy (one pytest per group)."""
-    groups: dict[tuple[str, ...], None] = {}
-    for f in faults:
-        groups.setdefault(f.tests, None)
-    for args in groups:
+def baseline(copy: Path, faults: list[Fault], timeout: float) -> dict[tuple[str, ...], str]:
+    """Run each distinct test selection on the unpatched copy; ``{selection: why}`` of
+    those that do not pass (their faults cannot be measured)."""
+    bad = {}
+    for args in dict.fromkeys(f.tests for f in faults):
         status, detail, _ = run_pytest(copy, args, timeout)
         if status != "passed":
-            return False, f"{' '.join(args)}: {status} ({detail})"
-    return True, ""
+            bad[args] = f"baseline {status}: {detail}"
+            print(f"baseline {' '.join(args)}: {status} {detail}", file=sys.stderr, flush=True)
+    return bad
 
 
 def table(rows: list[tuple[Fault, str, str, float]]) -> str:
@@ -478,13 +479,11 @@ def main(argv: list[str] | None = None) -> int:
     jobs = max(1, args.jobs)
     with tempfile.TemporaryDirectory(prefix="casroll-mutation-") as tmp:
         copies = [copy_repo(REPO, Path(tmp) / f"repo{i}") for i in range(jobs)]
-        if not args.no_baseline:
-            ok, why = baseline(copies[0], faults, args.timeout)
-            if not ok:
-                print(f"baseline failed (unpatched code): {why}", file=sys.stderr)
-                return 2
+        bad = {} if args.no_baseline else baseline(copies[0], faults, args.timeout)
         free = list(copies)
-        rows: dict[str, tuple[Fault, str, str, float]] = {}
+        rows: dict[str, tuple[Fault, str, str, float]] = {
+            f.id: (f, "NO BASELINE", bad[f.tests], 0.0) for f in faults if f.tests in bad
+        }
 
         def work(f: Fault):
             copy = free.pop()
@@ -494,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
                 free.append(copy)
 
         with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
-            for f, st, det, dt in pool.map(work, faults):
+            for f, st, det, dt in pool.map(work, [f for f in faults if f.id not in rows]):
                 rows[f.id] = (f, st, det, dt)
                 print(f"{f.id}: {st} {det}", file=sys.stderr, flush=True)
     ordered = [rows[f.id] for f in faults]

@@ -7,6 +7,8 @@ Montana formulas, and solves for ``Udot``.
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -311,3 +313,105 @@ def rk4_flow(F, x, h: float, n: int = 8) -> np.ndarray:
         k4 = F(x + dt * k3)
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
+
+
+# --------------------------------------------------------------------------------------
+# Tracking error under model error: the linear error dynamics with a disturbance.
+#
+# The law makes y'' = v on its model; on the plant y'' = v + d with the model-mismatch
+# acceleration d = (Lf2h_plant - Lf2h_model) + (D_plant - D_model) tau. With e = y_ref - y
+# and v = y_ref'' + Kd e' + Kp e: e'' + Kd e' + Kp e = -d, so (superposition)
+#     |e(t)| <= |e_hom(t)| + ||g||_1 sup_{s <= t} |d(s)|
+# with g the impulse response of 1 / (s^2 + Kd s + Kp) and e_hom the free response from
+# e(0), e'(0).
+
+
+def pd_free_response(t, e0, e0dot, kp, kd):
+    """Solution of ``e'' + kd e' + kp e = 0`` (underdamped) at times ``t`` (K,) -> (K, n)."""
+    t = np.asarray(t, float)[:, None]
+    a = 0.5 * kd
+    wd = np.sqrt(kp - a * a)
+    c = np.exp(-a * t)
+    return c * (e0 * np.cos(wd * t) + (e0dot + a * e0) / wd * np.sin(wd * t))
+
+
+def pd_impulse_l1(kp, kd, n=200001):
+    """``int_0^inf |g|`` of ``g = exp(-a t) sin(wd t) / wd``, the impulse response."""
+    a = 0.5 * kd
+    wd = math.sqrt(kp - a * a)
+    t = np.linspace(0.0, 40.0 / a, n)
+    g = np.abs(np.exp(-a * t) * np.sin(wd * t) / wd)
+    return float(np.sum(0.5 * (g[1:] + g[:-1]) * np.diff(t)))
+
+
+def model_error_bound(model_tracker, plant, res, kp, kd):
+    """``(d, bound)`` (K, 10): the model-mismatch acceleration along the run ``res`` and
+    the bound on ``|y_ref - y|`` it implies (see above)."""
+    from casroll.control import Tracker
+
+    plant_tracker = Tracker(plant, model_tracker.output)
+    K = len(res.t)
+    _, Dm, Lm = (np.array(a) for a in model_tracker.lie.map(K)(res.x.T))
+    _, Dp, Lp = (np.array(a) for a in plant_tracker.lie.map(K)(res.x.T))
+    dD = (Dp - Dm).reshape(10, K, -1).transpose(1, 0, 2)
+    d = (Lp - Lm).T + np.einsum("kij,kj->ki", dD, res.tau)
+    e0 = res.y_ref[0] - res.y[0]
+    e0d = res.ydot_ref[0] - res.ydot[0]
+    free = np.abs(pd_free_response(res.t - res.t[0], e0, e0d, kp, kd))
+    return d, free + pd_impulse_l1(kp, kd) * np.maximum.accumulate(np.abs(d), axis=0)
+
+
+def _cumtrapz(f, t):
+    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+
+
+def effector_locus_bound(system, t, X_sim, X_plan, k):
+    """Bound (K,) [m] on the distance between tracked and planned contact points on a flat
+    effector (contact ``k`` = 0 or 1), from the rolling kinematics.
+
+    Pure rolling of a plane (``B1 = I``) on the object: ``U1' = R_psi(psi) w`` with
+    ``w = B2 U2'`` the contact-point velocity on the object (``casroll.contact``: equal
+    speeds on both bodies). So ``U1_s - U1_p = dU1(0) + int R(psi_s) w_s - R(psi_p) w_p``,
+    and ``|R(a) - R(b)| = 2 |sin((a - b) / 2)|``: the effector locus error is at most the
+    initial one plus ``int |w_s - w_p| + 2 |sin(dpsi / 2)| |w_p| dt`` -- the drift of these
+    uncontrolled coordinates (zero dynamics) is fed only by the errors of the controlled
+    ones. Evaluated along both motions (trapezoid rule on ``t``); the defect of the rolling
+    relation under that rule (``U1`` against the integral of its rate) is added for each.
+    """
+    assert (system.effector1, system.effector2)[k].name == "plane"
+    o = 18 + 5 * k
+    W, defects = [], []
+    for X in (X_sim, X_plan):
+        w = []
+        for x in X:
+            Ud = np.asarray(system.S2(x[:18], x[18:28])) @ x[28:38]
+            B = np.asarray(system.obj.metric(x[o + 2], x[o + 3])[1])
+            w.append(B @ Ud[5 * k + 2 : 5 * k + 4])
+        w = np.array(w)
+        c, s = np.cos(X[:, o + 4]), np.sin(X[:, o + 4])
+        v = np.column_stack([c * w[:, 0] - s * w[:, 1], -s * w[:, 0] - c * w[:, 1]])
+        rolled = np.column_stack([_cumtrapz(v[:, 0], t), _cumtrapz(v[:, 1], t)])
+        defects.append(np.linalg.norm(X[:, o : o + 2] - X[0, o : o + 2] - rolled, axis=1))
+        W.append(w)
+    dpsi = X_sim[:, o + 4] - X_plan[:, o + 4]
+    rate = np.linalg.norm(W[0] - W[1], axis=1)
+    rate += 2 * np.abs(np.sin(dpsi / 2)) * np.linalg.norm(W[1], axis=1)
+    e0 = np.linalg.norm(X_sim[0, o : o + 2] - X_plan[0, o : o + 2])
+    return e0 + _cumtrapz(rate, t) + defects[0] + defects[1]
+
+
+def locus_error_bounds(plan, sim, model_tracker, plant, kp, kd):
+    """Bounds [mm] on the four contact-locus errors of a plan -> track run (``ocp.compare``
+    labels) on a sphere between flat effectors, and the model-mismatch acceleration ``d``
+    and error bound (K, 10) of :func:`model_error_bound` (output II)."""
+    d, bound = model_error_bound(model_tracker, plant, sim, kp, kd)
+    rho = plant.obj.params["radius"]
+    X_plan = plan.state(sim.t)
+    # On the ball the chord is at most the arc, at most rho |(du, dv)| (metric <= rho^2 I).
+    mm = {
+        "U2 (object, contact 1)": 1e3 * rho * np.hypot(bound[:, 6], bound[:, 7]).max(),
+        "U4 (object, contact 2)": 1e3 * rho * np.hypot(bound[:, 8], bound[:, 9]).max(),
+        "U1 (effector 1)": 1e3 * effector_locus_bound(plant, sim.t, sim.x, X_plan, 0).max(),
+        "U3 (effector 2)": 1e3 * effector_locus_bound(plant, sim.t, sim.x, X_plan, 1).max(),
+    }
+    return mm, d, bound

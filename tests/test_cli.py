@@ -10,10 +10,13 @@ import sys
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from oracles import locus_error_bounds
 
 from casroll.cli import main
-from casroll.config import ConfigError, load_config
+from casroll.config import ConfigError, build_system, load_config
+from casroll.control import OUTPUT_II, Gains, Tracker
 from casroll.simulate import SimResult
+from ocp import Plan
 
 
 def _run(argv, capsys, monkeypatch):
@@ -149,7 +152,24 @@ def test_demo_runs_both_tasks_and_the_plan_comparison(tmp_path):
         assert max(s["max_residuals"].values()) < 1e-9
     cmp = summary["plan_track_compare"]
     assert cmp["sim"]["fn_ok"] and cmp["sim"]["cone_ok"]
-    assert cmp["max_locus_error_mm"] < 8.0
+    # The loci stay within the bounds derived from the error dynamics and the rolling
+    # kinematics (tests/oracles.py; see test_plan_track_compare_with_model_error).
+    cfg = summary["config"]
+    plant = build_system(cfg)
+    model = build_system(
+        cfg, object_mass=cfg["model"]["object_mass"] * (1 + cfg["plan"]["mass_error"])
+    )
+    gains = Gains(cfg["control"]["zeta"], cfg["control"]["settling_time"])
+    bounds, _, _ = locus_error_bounds(
+        Plan.load(out / "plan.npz"),
+        SimResult.load(out / "tracked.npz"),
+        Tracker(model, OUTPUT_II),
+        plant,
+        gains.kp[0],
+        gains.kd[0],
+    )
+    for label, mm in bounds.items():
+        assert cmp["loci"][label]["max_mm"] <= mm < 10.0, (label, cmp["loci"][label], mm)
     for name in cmp["figures"]:
         assert (out / name).is_file()
     plan = json.loads((out / "plan_summary.json").read_text())

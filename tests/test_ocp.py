@@ -401,12 +401,17 @@ def test_plan_track_compare_with_model_error(tmp_path):
     by the output-II law built on that model, simulated on the true 2.0 kg system from a
     perturbed initial state (2 mm, 0.01 rad, 0.02 rad on the object contacts).
 
-    Stated bound (from the run: 5.3 mm on U3 / effector 2, 3.0 mm on U2 / U4 on the ball;
-    the initial perturbation alone is 2.8 mm on the ball): every contact locus stays
-    within 8 mm of the plan, those on the ball within 4 mm, and the true contact forces
-    keep fn >= fn_min and stay inside the friction cone (mu = 0.5) all along.
+    The bounds are derived, not taken from a run (tests/oracles.py): on the ball (the
+    controlled output II) from the linear error dynamics e'' + Kd e' + Kp e = -d driven by
+    the model-mismatch acceleration d (plant and model Lie derivatives along the run), on
+    the effectors (uncontrolled) from the rolling kinematics, which feed their drift only
+    by the errors on the ball. Measured: 2.8 mm on the ball (bound 3.2-3.3 mm), 2.3 / 5.1 mm
+    on the effectors (bounds 5.0 / 5.9 mm). The true contact forces keep fn >= fn_min and
+    stay inside the friction cone (mu = 0.5) all along.
     """
-    from casroll.control import OUTPUT_II, Tracker
+    from oracles import locus_error_bounds
+
+    from casroll.control import OUTPUT_II, Gains, Tracker
     from casroll.simulate import Simulator
     from ocp.compare import compare, perturbed_state, plan_reference
 
@@ -428,19 +433,26 @@ def test_plan_track_compare_with_model_error(tmp_path):
     )
     cmp = compare(plan, sim, true, mu=MU, fn_min=1.0)
     s = cmp.summary
-    assert s["max_locus_error_mm"] < 8.0
-    for label in ("U2 (object, contact 1)", "U4 (object, contact 2)"):
-        assert s["loci"][label]["max_mm"] < 4.0
+    g = Gains()
+    bounds, d, e_bound = locus_error_bounds(plan, sim, tracker, true, g.kp[0], g.kd[0])
+    # The tracking error obeys the linear error dynamics all along ...
+    assert np.all(np.abs(sim.error) <= e_bound + 1e-7)
+    # ... so the loci stay within the derived bounds (none vacuous: all below 1 cm).
+    for label, mm in bounds.items():
+        assert s["loci"][label]["max_mm"] <= mm < 10.0, (label, s["loci"][label], mm)
+    assert s["max_locus_error_mm"] <= max(bounds.values())
     assert s["sim"]["fn_ok"] and s["sim"]["min_fn_N"] >= 1.0
     assert s["sim"]["cone_ok"] and s["sim"]["min_cone_margin_N"] > 0.0
     assert s["plan"]["fn_ok"] and s["plan"]["cone_ok"]
     assert max(s["sim"]["max_residuals"].values()) < 1e-8
     # What is left at the end is the steady offset of a PD outer loop under a 10 % model
-    # error (no integral action): the law compensates 2.2 kg of weight on a 2.0 kg ball,
-    # so the ball rides higher (z error about 4 mm) and the object contacts sit ~0.03 rad
-    # (3 mm) off the plan; both settle within the 0.5 s design settling time.
+    # error (no integral action): at rest e'' = e' = 0, so e = -d / Kp. The law
+    # compensates 2.2 kg of weight on a 2.0 kg ball, so the ball rides higher (z error
+    # -4.3 mm) and the object contacts sit ~0.03 rad (3 mm) off the plan; both settle
+    # within the 0.5 s design settling time.
     e_end = sim.error[-1]
-    assert -6e-3 < e_end[2] < -2e-3
+    assert e_end[2] < -1e-3  # higher, not lower
+    assert_allclose(e_end[[2, 6, 8]], -d[-1, [2, 6, 8]] / g.kp[0], rtol=1e-4)
     i1 = np.searchsorted(sim.t, 1.5)
     assert_allclose(sim.error[i1:, 6], e_end[6], atol=2e-3)
     # The tracked run (a real SimResult of the true plant) warm-starts the planner.
