@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from numpy.testing import assert_allclose, assert_array_equal
 from oracles import newton_euler_residuals
 
-from casroll.control import Tracker
+from casroll.control import Gains, Tracker
 from casroll.forces import force_measures
 from casroll.plots import paper_figures, summarize
 from casroll.references import Quintic, Sampled
@@ -382,6 +382,22 @@ def _reported_time(err: ValueError) -> float:
     found = re.findall(r"t = ([-+0-9.eE]+) s", str(err))
     assert found, f"the error does not say when: {err}"
     return float(found[0])
+
+
+def test_an_unchecked_run_that_diverges_returns_its_states(centering):
+    """check=False: a run that blows up (gains far too high for the 1 ms RK4 step) still
+    returns its result, non-finite states included (it used to fail computing the
+    condition number of the non-finite states: 'SVD did not converge'); checked, it stops
+    at the first step."""
+    task, sim, _ = centering
+    p = Tracker.params(Gains(0.65, 0.002))  # wn = 3000 rad/s: RK4 unstable at dt = 1 ms
+    res = sim.run(task.x0, task.reference, 0.2, params=p, every=1, check=False)
+    finite = np.all(np.isfinite(res.x), axis=1)
+    assert finite[0] and not finite[-1]
+    assert res.meta["max_cond_decoupling"] == math.inf
+    with pytest.raises(ValueError) as err:
+        sim.run(task.x0, task.reference, 0.2, params=p)
+    assert _reported_time(err.value) <= 2e-3
 
 
 @pytest.fixture(scope="module")
