@@ -499,6 +499,7 @@ def _wrist_margin(arm, X, Phi):
     return arm.a2 + arm.a3 - np.linalg.norm(w - shoulder)
 
 
+@pytest.mark.slow
 def test_simulator_stops_at_an_arm_singularity(two_arm):
     """Lifting the ball 0.9 m stretches the arms (reach a2 + a3 = 0.8 m): the run stops
     when the first arm straightens, not before and not after.
