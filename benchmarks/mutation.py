@@ -170,6 +170,14 @@ FAULTS = [
         ("tests/test_geometry.py",),
         "torsion form components swapped",
     ),
+    Fault(
+        "mean-curvature-trace",
+        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        "mean = 0.5 * ca.trace(Ginv @ L)",
+        "mean = 0.5 * (L[0, 0] / g11 + L[1, 1] / g22)",
+        ("tests/test_geometry.py",),
+        "mean curvature from the diagonal only (orthogonal-chart formula)",
+    ),
     # ------------------------------------------------------------ contact
     Fault(
         "contact-spin-sign",
@@ -194,6 +202,14 @@ FAULTS = [
         "Udd = ca.jtimes(Ud, ca.vertcat(U, V, w), ca.vertcat(Ud, wd, Vd))",
         ("tests/test_contact.py",),
         "second-order kinematics with V' and omega' swapped",
+    ),
+    Fault(
+        "rolling-curvature-sign",
+        ("casroll/contact.py",),
+        'w = -(H1t + g2["H"]) @ tang  # = (omega_y, -omega_x)',
+        'w = (H1t + g2["H"]) @ tang  # = (omega_y, -omega_x)',
+        ("tests/test_contact.py",),
+        "rolling parametrised by the effector rate: relative curvature with the wrong sign",
     ),
     # ------------------------------------------------------------ system
     Fault(
@@ -278,6 +294,14 @@ FAULTS = [
         ("tests/test_control.py", "-k", "second_derivative"),
         "Lf^2 h off by 1 %",
     ),
+    Fault(
+        "squeeze-not-internal",
+        ("casroll/control.py", "casroll/control/*.py"),
+        'e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ (-d), 0)',
+        'e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ d, 0)',
+        ("tests/test_internal_forces.py",),
+        "squeeze direction pushes both contacts the same way (not an internal force)",
+    ),
     # ------------------------------------------------------------ simulate
     Fault(
         "rk4-stage",
@@ -302,6 +326,22 @@ FAULTS = [
         "[self.tracker.system.xdot(x, tau)],",
         ("tests/test_simulate.py", "-k", "plant"),
         "Simulator(plant=...) integrates the model instead of the plant",
+    ),
+    Fault(
+        "quintic-acceleration",
+        ("casroll/references.py",),
+        "60 * s - 180 * s**2 + 120 * s**3,",
+        "60 * s - 180 * s**2 + 100 * s**3,",
+        ("tests/test_references.py",),
+        "minimum-jerk reference with a wrong second derivative (feedforward)",
+    ),
+    Fault(
+        "sampled-start-derivatives",
+        ("casroll/references.py",),
+        "if t < T[0]:",
+        "if t <= T[0]:",
+        ("tests/test_references.py",),
+        "sampled reference drops y', y'' at its first sample (a bug found and fixed here)",
     ),
     # ------------------------------------------------------------ forces
     Fault(

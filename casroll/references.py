@@ -132,11 +132,12 @@ class Sampled:
     def at(self, t: float):
         T = np.asarray(self.t, float)
         Y, Yd, Ydd = (np.asarray(a, float) for a in (self.y, self.yd, self.ydd))
-        if t <= T[0]:
+        if t < T[0]:
             return Y[:, 0], Yd[:, 0] * 0, Ydd[:, 0] * 0
-        if t >= T[-1]:
+        if t > T[-1]:
             return Y[:, -1], Yd[:, -1] * 0, Ydd[:, -1] * 0
-        k = int(np.searchsorted(T, t) - 1)
+        # On the grid's end points too (t = T[0] or T[-1]) the samples' own derivatives.
+        k = min(max(int(np.searchsorted(T, t, side="right")) - 1, 0), T.size - 2)
         h = T[k + 1] - T[k]
         s = (t - T[k]) / h
         h00, h10, h01, h11 = (
