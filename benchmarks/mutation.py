@@ -110,8 +110,18 @@ FAULTS = [
         "            ca.horzcat(ca.dot(n, xuv), ca.dot(n, xvv)),",
         "ca.horzcat(ca.dot(n, xuu), -ca.dot(n, xuv)),\n"
         "            ca.horzcat(-ca.dot(n, xuv), ca.dot(n, xvv)),",
-        ("tests/test_geometry.py", "tests/test_contact.py"),
+        ("tests/test_geometry.py",),
         "sign of the off-diagonal second fundamental form L12 flipped",
+    ),
+    Fault(
+        "L12-sign-in-contact",
+        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        "ca.horzcat(ca.dot(n, xuu), ca.dot(n, xuv)),\n"
+        "            ca.horzcat(ca.dot(n, xuv), ca.dot(n, xvv)),",
+        "ca.horzcat(ca.dot(n, xuu), -ca.dot(n, xuv)),\n"
+        "            ca.horzcat(-ca.dot(n, xuv), ca.dot(n, xvv)),",
+        ("tests/test_contact.py",),
+        "the same L12 fault, against the contact tests alone (implicit oracle)",
     ),
     Fault(
         "twist-sign",
