@@ -90,9 +90,12 @@ FAULTS = [
     Fault(
         "codegen-key-without-flags",
         ("casroll/codegen.py", "casroll/codegen/*.py"),
-        "key = _sha256(_canonical(stamp))[:12]",
-        'key = _sha256(_canonical({k: v for k, v in stamp.items() if k != "flags"}))[:12]',
-        ("tests/test_codegen_cache_flags.py",),
+        '"model_hash": manifest["hash"],\n        "flags": flags,\n',
+        '"model_hash": manifest["hash"],\n',
+        (
+            "tests/test_codegen_cache_flags.py",
+            "tests/test_codegen.py::test_compile_functions_equals_the_sx_functions_and_hits_the_cache",
+        ),
         "codegen cache key without the compile flags (a flags-only change hits the cache)",
     ),
     Fault(

@@ -72,7 +72,8 @@ def test_a_flags_only_change_rebuilds_and_the_same_flags_hit_the_cache(sources):
     new = _compiles(calls()[before:])
     assert not hit and new
     assert any("-fno-inline" in c.split() for c in new)
-    # And back to the first flags: compiled again (the cache holds one library).
+    # Back to the first flags: their library is still there (libraries are keyed by
+    # content), so nothing is compiled and it is the one returned.
     before = len(calls())
-    codegen.compile_sources(out, flags="-O1")
-    assert len(_compiles(calls()[before:])) == n_groups
+    lib, hit = codegen.compile_sources(out, flags="-O1")
+    assert calls()[before:] == [] and hit and lib == lib1
