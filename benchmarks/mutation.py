@@ -318,7 +318,7 @@ FAULTS = [
     # ------------------------------------------------------------ simulate
     Fault(
         "rk4-stage",
-        ("casroll/simulate.py", "casroll/simulate/*.py"),
+        ("casroll/simulate.py", "casroll/simulate/*.py", "casroll/codegen/*.py"),
         "k3 = f(x + h / 2 * k2, r[1])",
         "k3 = f(x + h / 2 * k2, r[2])",
         ("tests/test_simulate.py", "-k", "cvodes"),
