@@ -1,6 +1,6 @@
 """Re-plant targeted faults one at a time and check that a physics or maths test catches each.
 
-    python3 benchmarks/mutation.py [--only ID,ID] [--list] [--timeout 900] [--jobs 1]
+    python3 benchmarks/mutation.py [--only ID,ID] [--list] [--check] [--timeout 900] [--jobs 1]
 
 Every fault below is a plausible bug (the eight of issue 16 first, then further ones in
 geometry, contact, system, control, simulate, forces, ocp and codegen), written as a textual
@@ -517,6 +517,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=900.0, help="per pytest run [s]")
     ap.add_argument("--jobs", type=int, default=1, help="faults run in parallel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unpatched run")
+    ap.add_argument(
+        "--check", action="store_true", help="only check that every patch still applies"
+    )
     args = ap.parse_args(argv)
     faults = FAULTS
     if args.only:
@@ -529,6 +532,14 @@ def main(argv: list[str] | None = None) -> int:
         for f in faults:
             print(f"{f.id:28s} {f.files[0]:22s} {f.what}")
         return 0
+    if args.check:
+        bad = 0
+        for f in faults:
+            path, why = locate(REPO, f)
+            where = path.relative_to(REPO) if path else why
+            print(f"{f.id:28s} {'ok' if path else 'NOT APPLIED':12s} {where}")
+            bad += path is None
+        return 1 if bad else 0
     jobs = max(1, args.jobs)
     with tempfile.TemporaryDirectory(prefix="casroll-mutation-") as tmp:
         copies = [copy_repo(REPO, Path(tmp) / f"repo{i}") for i in range(jobs)]
