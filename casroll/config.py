@@ -68,6 +68,22 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "codegen": {
         "flags": "-O1",
     },
+    "crosscheck": {  # MuJoCo replay (casroll crosscheck; docs/crosscheck.md)
+        "T": 0.0,  # s replayed from the start (0: the whole recording)
+        "dt": 1e-4,  # s, MuJoCo time step
+        "time_constant": 5e-4,  # s, contact solref time constant (>= 2 dt)
+        "damping_ratio": 1.0,
+        "impratio": 100.0,
+        "solimp": [0.99, 0.99, 0.001, 0.5, 2.0],
+        "cone": "elliptic",  # elliptic | pyramidal
+        "condim": 4,  # 3 | 4 (soft finger) | 6
+        "torsional": 0.05,  # m, torsional friction (spin moment per newton of fn)
+        "noslip_iterations": 0,
+        "plan_dt": 2e-3,  # s, sampling of a plan's polynomials
+        "target_position": 1e-3,  # m
+        "target_loci": 2e-3,  # m
+        "target_normal_force": 0.05,  # relative
+    },
 }
 
 _SURFACES = {

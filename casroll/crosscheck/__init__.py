@@ -1,0 +1,1 @@
+"""An independent check of casroll in MuJoCo (optional extra ``casroll[mujoco]``)."""

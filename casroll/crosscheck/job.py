@@ -1,0 +1,147 @@
+"""``casroll crosscheck RUN.npz`` (or ``PLAN.npz``): the job behind the CLI command.
+
+Reads the recording, checks that it was made with the configured model, writes the MJCF
+(``crosscheck_scene.xml``), replays it in MuJoCo, and writes ``crosscheck_summary.json``,
+``crosscheck.npz`` (the error series) and two figures into the results folder. A plan is
+checked against the model it was planned with (its recorded object mass).
+
+Raises :class:`CrosscheckError` (exit status 1) *after* writing the report when MuJoCo
+diverged or differs beyond the targets.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from casroll.config import ConfigError, build_system
+from casroll.crosscheck.replay import replay
+from casroll.crosscheck.report import Targets, compare, plot_comparison
+from casroll.crosscheck.scene import ContactSettings
+from casroll.progress import Steps
+from casroll.recording import Recording, check_model, load_recording
+from casroll.simulate import atomic_write, save_npz
+from casroll.system import TwoArmSystem
+
+__all__ = ["CrosscheckError", "crosscheck", "crosscheck_job", "settings_from_config"]
+
+log = logging.getLogger(__name__)
+
+
+class CrosscheckError(RuntimeError):
+    """MuJoCo diverged, or differs from casroll beyond the targets (report written)."""
+
+
+def settings_from_config(cfg: dict) -> tuple[ContactSettings, Targets]:
+    """The replay settings and targets of ``cfg['crosscheck']`` (validated: ConfigError)."""
+    c = cfg["crosscheck"]
+    settings = ContactSettings(
+        dt=c["dt"],
+        time_constant=c["time_constant"],
+        damping_ratio=c["damping_ratio"],
+        impratio=c["impratio"],
+        solimp=tuple(c["solimp"]),
+        cone=c["cone"],
+        condim=c["condim"],
+        friction=cfg["control"]["mu"],
+        torsional=c["torsional"],
+        noslip_iterations=c["noslip_iterations"],
+    )
+    for key in ("T", "plan_dt"):
+        if c[key] < 0 or (key == "plan_dt" and c[key] == 0):
+            raise ConfigError(f"crosscheck.{key} must be positive, got {c[key]}")
+    t = Targets(c["target_position"], c["target_loci"], c["target_normal_force"])
+    if min(t.position, t.loci, t.normal_force) <= 0:
+        raise ConfigError("crosscheck: the targets must be positive")
+    return settings, t
+
+
+def crosscheck(
+    system: TwoArmSystem,
+    rec: Recording,
+    settings: ContactSettings | None = None,
+    targets: Targets | None = None,
+):
+    """Replay ``rec`` in MuJoCo and compare: returns ``(Replay, Comparison)``."""
+    settings = settings or ContactSettings()
+    targets = targets or Targets()
+    rp = replay(system, rec, settings)
+    return rp, compare(system, rec, rp, settings, targets)
+
+
+def _system_for(cfg: dict, rec: Recording) -> TwoArmSystem:
+    mass = rec.object_mass if rec.kind == "plan" else None
+    if mass is not None:
+        log.info("plan: the model it was planned with has a %.6g kg object", mass)
+    return build_system(cfg, object_mass=mass)
+
+
+def prepare(cfg: dict, path: Path) -> tuple[TwoArmSystem, Recording, ContactSettings, Targets]:
+    """Everything checked before a file is written (bad input raises ConfigError)."""
+    settings, targets = settings_from_config(cfg)
+    from casroll.crosscheck.replay import _mujoco
+
+    _mujoco()  # a missing extra is reported before any work
+    rec = load_recording(path, plan_dt=cfg["crosscheck"]["plan_dt"])
+    system = _system_for(cfg, rec)
+    check_model(rec, system)
+    T = cfg["crosscheck"]["T"]
+    if T > 0:
+        rec = rec.head(T)
+    return system, rec, settings, targets
+
+
+def crosscheck_job(
+    cfg: dict, path: Path, out: Path, steps: Steps | None = None, prepared=None
+) -> dict:
+    """Run the cross-check of the recording at ``path``; returns the summary dict."""
+    steps = steps or Steps(enabled=False)
+    out = Path(out)
+    system, rec, settings, targets = prepared or prepare(cfg, Path(path))
+    with steps(
+        f"crosscheck: MuJoCo replay of {rec.T:g} s ({int(round(rec.T / settings.dt))} steps)"
+    ):
+        rp, cmp = crosscheck(system, rec, settings, targets)
+    atomic_write(out / "crosscheck_scene.xml", lambda tmp: Path(tmp).write_text(rp.xml))
+    arrays = {"t": cmp.t, **{k: np.asarray(v) for k, v in cmp.series.items()}}
+    save_npz(out / "crosscheck.npz", arrays)
+    with steps("crosscheck: figures"):
+        figures = [p.name for p in plot_comparison(cmp, rec, out)]
+    summary = dict(cmp.summary)
+    summary["files"] = ["crosscheck_scene.xml", "crosscheck.npz", *figures]
+    text = json.dumps(_finite(summary), indent=2, sort_keys=True, allow_nan=False)
+    atomic_write(out / "crosscheck_summary.json", lambda tmp: Path(tmp).write_text(text + "\n"))
+    for line in summary_lines(summary):
+        log.info("%s", line)
+    if summary["status"] != "agrees":
+        raise CrosscheckError(f"{summary['verdict']} (report in {out})")
+    return summary
+
+
+def _finite(obj):
+    """``obj`` as strict JSON: numpy scalars and arrays as Python, non-finite as None."""
+    if isinstance(obj, dict):
+        return {str(k): _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
+
+
+def summary_lines(summary: dict) -> list[str]:
+    """A short table of the checks for the log."""
+    lines = [summary["verdict"]]
+    for name, c in summary["checks"].items():
+        v = "n/a" if c["value"] is None else f"{c['value']:.4g}"
+        lines.append(f"  {name:<16} {v:>10}  (target {c['target']:g})  {'ok' if c['ok'] else 'NO'}")
+    m = summary["metrics"]
+    lines.append(f"  creep [mm]       {m['creep_mm']}")
+    return lines

@@ -1,0 +1,371 @@
+"""casroll's scene as a MuJoCo model (MJCF): geoms from the surfaces, the same masses.
+
+Bodies (each MuJoCo body frame is the casroll body frame)
+---------------------------------------------------------
+* ``object``: a free joint; the object's mass, centre of mass and inertia
+  (``TwoArmSystem.obj_body``).
+* ``effector1``: three slides (world x, y, z) then three hinges about z, y, x, so that its
+  joint coordinates are casroll's ``[X1, yaw1, pitch1, roll1]`` exactly
+  (``R = Rz(yaw) Ry(pitch) Rx(roll)``). The joints carry a large armature: the replay
+  sets their positions and velocities at every step and their acceleration through
+  ``qfrc_applied`` (a prescribed motion the contact cannot push).
+* ``effector2_carrier`` (the same six prescribed joints, negligible mass) and its child
+  ``effector2``, which has a slide along and a hinge about effector 2's contact normal at
+  its initial contact point: the two directions of the internal forces (squeeze and
+  twist). They are left free and pushed by the recorded arm wrench.
+
+Geoms from surfaces (:func:`geom_for`)
+--------------------------------------
+A built-in surface becomes a MuJoCo primitive only after checking, at points of the
+chart, that it *is* that primitive with an outward normal (a chart that merely carries
+the name is not trusted): ``Sphere`` -> sphere, ``Ellipsoid`` -> ellipsoid, ``Cylinder``
+-> cylinder (finite: long enough for the contact loci), ``Plane`` -> a box whose top face
+is the plane (large enough for the loci). Any other chart (a torus, a user's surface)
+becomes a mesh sampled from the chart over the region its contacts cover, *if* the surface
+is convex there: MuJoCo collides a mesh by its convex hull, so a surface that is not
+convex where it touches cannot be represented and is refused, naming the surface.
+
+Contacts: explicit ``<pair>`` elements between each effector and the object only (all
+other collisions off) with the settings of :class:`ContactSettings`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casroll.config import ConfigError
+from casroll.geometry import Surface
+from casroll.system import TwoArmSystem
+
+__all__ = ["ContactSettings", "Geom", "SceneError", "geom_for", "scene_xml"]
+
+#: Relative tolerance of the primitive checks (implicit equation and normal).
+_PRIM_TOL = 1e-9
+#: Margin around the contact loci for finite geoms and mesh patches [m].
+LOCI_MARGIN = 0.05
+#: Facet size of meshes sampled from a chart [m].
+MESH_STEP = 1e-3
+#: Most vertices in a sampled mesh (MuJoCo hulls it; keep compile time reasonable).
+MESH_MAX_VERTICES = 40000
+
+
+class SceneError(ConfigError):
+    """casroll's scene cannot be written as an MJCF (names the surface and why)."""
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """MuJoCo settings of the replay; see ``docs/crosscheck.md`` for why each is chosen.
+
+    dt : time step [s]; time_constant, damping_ratio : ``solref`` of the contacts [s, -];
+    impratio : ratio of frictional to normal impedance; solimp : ``(dmin, dmax, width,
+    midpoint, power)``; cone : ``"elliptic"`` or ``"pyramidal"``; condim : 3, 4 or 6;
+    friction : Coulomb coefficient; torsional : torsional friction [m] (spin moment per
+    newton of normal force); armature : of the prescribed joints [kg, kg m^2];
+    iterations, tolerance : of the Newton solver; noslip_iterations : MuJoCo's noslip
+    post-processing (0 = off).
+    """
+
+    dt: float = 1e-4
+    time_constant: float = 5e-4
+    damping_ratio: float = 1.0
+    impratio: float = 100.0
+    solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
+    cone: str = "elliptic"
+    condim: int = 4
+    friction: float = 0.5
+    torsional: float = 0.05
+    armature: float = 1e7
+    iterations: int = 100
+    tolerance: float = 1e-12
+    noslip_iterations: int = 0
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, what: str) -> None:
+            if not ok:
+                raise ConfigError(f"crosscheck: {what}")
+
+        need(self.dt > 0 and math.isfinite(self.dt), f"dt must be positive, got {self.dt}")
+        need(
+            self.time_constant >= 2 * self.dt * (1 - 1e-12),
+            f"time_constant ({self.time_constant:g} s) must be at least 2 dt "
+            f"({2 * self.dt:g} s): MuJoCo would silently stiffen-limit it otherwise; lower dt",
+        )
+        need(self.damping_ratio > 0, "damping_ratio must be positive")
+        need(self.impratio >= 1, f"impratio must be >= 1, got {self.impratio}")
+        si = tuple(float(v) for v in self.solimp)
+        need(
+            len(si) in (2, 3, 5) and 0 < si[0] <= si[1] < 1,
+            f"solimp needs 0 < dmin <= dmax < 1 (2, 3 or 5 values), got {list(self.solimp)}",
+        )
+        object.__setattr__(self, "solimp", si)
+        need(self.cone in ("elliptic", "pyramidal"), "cone must be 'elliptic' or 'pyramidal'")
+        need(self.condim in (3, 4, 6), f"condim must be 3, 4 or 6, got {self.condim}")
+        need(self.friction > 0, "friction must be positive")
+        need(self.torsional >= 0, "torsional friction must be >= 0")
+        need(self.armature > 0, "armature must be positive")
+
+    @property
+    def solref(self) -> tuple[float, float]:
+        return (self.time_constant, self.damping_ratio)
+
+
+@dataclass(frozen=True, eq=False)
+class Geom:
+    """A MuJoCo geom in its body's frame: ``kind`` sphere | ellipsoid | cylinder | box |
+    mesh, MJCF ``size`` [m], ``pos`` [m]; ``vertices`` (n, 3) [m] and ``faces`` (m, 3) of a
+    mesh; ``note`` says how the surface was represented."""
+
+    kind: str
+    size: tuple = ()
+    pos: tuple = (0.0, 0.0, 0.0)
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+    note: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------- primitives
+def _samples(surface: Surface, patch, n: int = 7) -> tuple[np.ndarray, np.ndarray]:
+    """Points and unit normals (n*n, 3) of ``surface`` on a grid inside ``patch``."""
+    (u0, u1), (v0, v1) = patch
+    uu, vv = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
+    u, v = uu.ravel(), vv.ravel()
+    p = np.array(surface.point.map(u.size)(u, v)).T
+    nrm = np.array(surface.basis.map(u.size)(u, v)[2]).T
+    return p, nrm
+
+
+def _is(points, normals, implicit_grad, value, scale) -> bool:
+    """``value(p) == 0`` and the normal is the outward gradient at every sample."""
+    ok_surface = np.all(np.abs(value(points)) <= _PRIM_TOL * max(scale, 1.0))
+    g = implicit_grad(points)
+    g = g / np.linalg.norm(g, axis=1, keepdims=True)
+    return bool(ok_surface and np.all(np.abs(g - normals) <= 1e-7))
+
+
+def _primitive(surface: Surface, patch, loci_points) -> Geom | None:
+    name, prm = surface.name, surface.params
+    p, n = _samples(surface, patch)
+    if name == "sphere" and "radius" in prm:
+        r = prm["radius"]
+        if _is(p, n, lambda x: x, lambda x: (x**2).sum(1) / r - r, r):
+            return Geom("sphere", (r,), note=f"sphere geom r = {r:g} m")
+    if name == "ellipsoid" and {"a", "b", "c"} <= prm.keys():
+        ax = np.array([prm["a"], prm["b"], prm["c"]])
+        if _is(p, n, lambda x: x / ax**2, lambda x: ((x / ax) ** 2).sum(1) - 1, 1.0):
+            return Geom("ellipsoid", tuple(ax), note=f"ellipsoid geom {ax.tolist()} m")
+    if name == "cylinder" and "radius" in prm:
+        r = prm["radius"]
+
+        def grad(x):
+            return x * [1.0, 1.0, 0.0]
+
+        if _is(p, n, grad, lambda x: (x[:, :2] ** 2).sum(1) / r - r, r):
+            z = loci_points[:, 2]
+            half = max(0.5 * np.ptp(z) + LOCI_MARGIN, r)
+            mid = 0.5 * (z.max() + z.min())
+            return Geom(
+                "cylinder",
+                (r, half),
+                (0.0, 0.0, mid),
+                note=f"cylinder geom r = {r:g} m, length {2 * half:.3g} m (casroll's is infinite)",
+            )
+
+    def up(x):
+        return np.tile([0.0, 0.0, 1.0], (len(x), 1))
+
+    if name == "plane" and _is(p, n, up, lambda x: x[:, 2], 1.0):
+        xy = loci_points[:, :2]
+        mid = 0.5 * (xy.max(0) + xy.min(0))
+        half = np.maximum(0.5 * np.ptp(xy, axis=0) + LOCI_MARGIN, 0.1)
+        return Geom(
+            "box",
+            (half[0], half[1], 0.005),
+            (mid[0], mid[1], -0.005),
+            note=f"box geom {2 * half[0]:.3g} x {2 * half[1]:.3g} m, top face = the plane",
+        )
+    return None
+
+
+# ---------------------------------------------------------------------- charts -> mesh
+def _mesh(surface: Surface, patch, what: str) -> Geom:
+    """A mesh sampled from the chart over ``patch``, if the surface is convex there."""
+    (u0, u1), (v0, v1) = patch
+    # Chart resolution from the size of the basis vectors at a few points.
+    uu, vv = np.meshgrid(np.linspace(u0, u1, 5), np.linspace(v0, v1, 5), indexing="ij")
+    xu, xv = (np.array(a).T for a in surface.basis.map(25)(uu.ravel(), vv.ravel())[:2])
+    nu = int(np.ceil((u1 - u0) * np.linalg.norm(xu, axis=1).max() / MESH_STEP)) + 1
+    nv = int(np.ceil((v1 - v0) * np.linalg.norm(xv, axis=1).max() / MESH_STEP)) + 1
+    scale = math.sqrt(MESH_MAX_VERTICES / max(nu * nv, 1))
+    if scale < 1:
+        nu, nv = max(3, int(nu * scale)), max(3, int(nv * scale))
+    uu, vv = np.meshgrid(np.linspace(u0, u1, nu), np.linspace(v0, v1, nv), indexing="ij")
+    u, v = uu.ravel(), vv.ravel()
+    L = np.array(surface.second_form.map(u.size)(u, v)[0]).reshape(2, u.size, 2)
+    # Paper's sign: a convex body has L negative definite (L11 < 0 and det L > 0).
+    l11, l12, l22 = L[0, :, 0], L[0, :, 1], L[1, :, 1]
+    bad = ~((l11 < 0) & (l11 * l22 - l12 * l12 > 0))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise SceneError(
+            f"cannot write surface {surface!r} ({what}) as an MJCF: it is not convex where "
+            f"its contacts move (at (u, v) = ({u[i]:.3g}, {v[i]:.3g})), and MuJoCo collides "
+            f"a mesh by its convex hull; use a convex surface there or another simulator"
+        )
+    pts = np.array(surface.point.map(u.size)(u, v)).T
+    idx = np.arange(u.size).reshape(nu, nv)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    faces = np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
+    step = max(np.ptp(pts, axis=0).max() / max(nu, nv), 1e-9)
+    return Geom(
+        "mesh",
+        vertices=pts,
+        faces=faces,
+        note=(
+            f"mesh of {pts.shape[0]} vertices sampled from the chart on u in [{u0:.3g}, "
+            f"{u1:.3g}], v in [{v0:.3g}, {v1:.3g}] (facets ~{1e3 * step:.2g} mm; convex there)"
+        ),
+    )
+
+
+def geom_for(surface: Surface, uv: np.ndarray, what: str) -> Geom:
+    """The MuJoCo geom of ``surface`` for contacts at chart points ``uv`` (K, 2).
+
+    ``what`` names the surface's role in messages (e.g. ``"the object"``).
+
+    Raises
+    ------
+    SceneError
+        The surface is no verified primitive and not convex where its contacts move.
+    """
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    loci = np.array(surface.point.map(uv.shape[0])(uv[:, 0], uv[:, 1])).T
+    lo, hi = uv.min(0), uv.max(0)
+    # Chart margin: LOCI_MARGIN of arc length, from the basis vectors at the loci.
+    xu, xv = (np.array(a).T for a in surface.basis.map(uv.shape[0])(uv[:, 0], uv[:, 1])[:2])
+    mu = LOCI_MARGIN / max(np.linalg.norm(xu, axis=1).min(), 1e-9)
+    mv = LOCI_MARGIN / max(np.linalg.norm(xv, axis=1).min(), 1e-9)
+    du, dv = surface.domain if surface.domain else ((-np.inf, np.inf), (-np.inf, np.inf))
+    patch = (
+        (max(lo[0] - mu, du[0] + 1e-3), min(hi[0] + mu, du[1] - 1e-3)),
+        (max(lo[1] - mv, dv[0] + 1e-3), min(hi[1] + mv, dv[1] - 1e-3)),
+    )
+    # The primitive check looks at the whole patch (a sphere chart only near its loci
+    # would pass a chart that is a sphere only there).
+    prim = _primitive(surface, patch, loci)
+    if prim is not None:
+        return prim
+    return _mesh(surface, patch, what)
+
+
+# ---------------------------------------------------------------------- MJCF
+def _f(values) -> str:
+    return " ".join(f"{float(v):.17g}" for v in np.ravel(values))
+
+
+def _inertial(body) -> str:
+    I = np.asarray(body.inertia, float)
+    full = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+    return f'<inertial pos="{_f(body.com)}" mass="{body.mass!r}" fullinertia="{_f(full)}"/>'
+
+
+def _geom_xml(name: str, g: Geom) -> tuple[str, str]:
+    """``(asset, geom)`` MJCF elements of ``g``."""
+    common = f'name="{name}" contype="0" conaffinity="0" pos="{_f(g.pos)}"'
+    if g.kind == "mesh":
+        asset = (
+            f'<mesh name="{name}_mesh" vertex="{_f(g.vertices)}" '
+            f'face="{" ".join(str(int(i)) for i in np.ravel(g.faces))}"/>'
+        )
+        return asset, f'<geom {common} type="mesh" mesh="{name}_mesh"/>'
+    return "", f'<geom {common} type="{g.kind}" size="{_f(g.size)}"/>'
+
+
+def _prescribed_joints(prefix: str, armature: float) -> str:
+    axes = (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))
+    out = [
+        f'<joint name="{prefix}_{a}" type="slide" axis="{v}" armature="{armature!r}"/>'
+        for a, v in axes
+    ]
+    for a, v in (("yaw", "0 0 1"), ("pitch", "0 1 0"), ("roll", "1 0 0")):
+        out.append(f'<joint name="{prefix}_{a}" type="hinge" axis="{v}" armature="{armature!r}"/>')
+    return "".join(out)
+
+
+def _body_of(arm, label: str):
+    body = getattr(arm, "body", None)
+    if body is None or not hasattr(body, "inertia"):
+        raise SceneError(
+            f"cannot write {label} as an MJCF: its arm ({type(arm).__name__}) is not a rigid "
+            f"effector; the cross-check models effectors as rigid bodies (RigidEffector)"
+        )
+    return body
+
+
+def scene_xml(
+    system: TwoArmSystem,
+    geoms: dict[str, Geom],
+    settings: ContactSettings,
+    free_axis: tuple[np.ndarray, np.ndarray],
+) -> str:
+    """The MJCF of the scene (module docstring).
+
+    ``geoms`` maps ``"object"``, ``"effector1"``, ``"effector2"`` to their :class:`Geom`;
+    ``free_axis = (point, direction)`` is effector 2's free slide/hinge axis in its frame.
+    """
+    b1, b2 = _body_of(system.arm1, "effector 1"), _body_of(system.arm2, "effector 2")
+    assets, xml = {}, {}
+    for name, g in geoms.items():
+        assets[name], xml[name] = _geom_xml(name, g)
+    s = settings
+    point, axis = (np.asarray(a, float) for a in free_axis)
+    axis = axis / np.linalg.norm(axis)
+    solref = f'solref="{_f(s.solref)}" solimp="{_f(s.solimp)}"'
+    fr = f'friction="{_f([s.friction, s.friction, s.torsional, 0.0, 0.0])}"'
+    pairs = "".join(
+        f'<pair name="contact{k}" geom1="effector{k}" geom2="object" condim="{s.condim}" '
+        f"{fr} {solref}/>"
+        for k in (1, 2)
+    )
+    asset = "".join(a for a in assets.values() if a)
+    return f"""<mujoco model="casroll_crosscheck">
+  <compiler angle="radian" inertiafromgeom="false"/>
+  <option timestep="{s.dt!r}" gravity="{_f(system.gravity)}" cone="{s.cone}"
+          impratio="{s.impratio!r}" solver="Newton" iterations="{s.iterations}"
+          tolerance="{s.tolerance!r}" noslip_iterations="{s.noslip_iterations}"
+          integrator="Euler" jacobian="dense">
+    <flag warmstart="enable"/>
+  </option>
+  <size memory="20M"/>
+  <asset>{asset}</asset>
+  <worldbody>
+    <body name="object">
+      <freejoint name="object"/>
+      {_inertial(system.obj_body)}
+      {xml["object"]}
+    </body>
+    <body name="effector1">
+      {_prescribed_joints("effector1", s.armature)}
+      {_inertial(b1)}
+      {xml["effector1"]}
+    </body>
+    <body name="effector2_carrier">
+      {_prescribed_joints("effector2", s.armature)}
+      <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-9 1e-9 1e-9"/>
+      <body name="effector2">
+        <joint name="effector2_normal" type="slide" pos="{_f(point)}" axis="{_f(axis)}"/>
+        <joint name="effector2_twist" type="hinge" pos="{_f(point)}" axis="{_f(axis)}"/>
+        {_inertial(b2)}
+        {xml["effector2"]}
+      </body>
+    </body>
+  </worldbody>
+  <contact>{pairs}</contact>
+</mujoco>
+"""
