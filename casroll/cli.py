@@ -7,6 +7,8 @@ Subcommands::
     casroll codegen              generate + compile the controller (reports cache hits)
     casroll plan                 solve the grasp-adaptation plan (IPOPT)
     casroll compare PLAN.npz     track a saved plan with model error, compare loci
+    casroll crosscheck RUN.npz   replay a run or plan in MuJoCo and compare (casroll[mujoco])
+    casroll export RUN.npz       a run or plan as CSV and JSON (names, units)
     casroll bench                a quick timing table of the controller paths
 
 Common options: ``--config FILE.toml``, ``--set section.key=value`` (repeatable),
@@ -53,13 +55,34 @@ def _prepare_out(path: Path) -> Path:
     return path
 
 
+def _viewer(args, cfg, files) -> None:
+    """``--viewer html``: a 3-D HTML animation beside each recording (casroll[viewer])."""
+    if getattr(args, "viewer", None) is None:
+        return
+    from casroll.config import build_system
+    from casroll.recording import load_recording
+    from casroll.viewer import write_html
+
+    for path in files:
+        write_html(build_system(cfg), load_recording(path), path.with_name(f"{path.stem}_3d"))
+
+
+def _check_viewer(args) -> None:
+    if getattr(args, "viewer", None) is not None:
+        from casroll.viewer import _meshcat
+
+        _meshcat()  # a missing extra is bad input (exit 2), reported before any work
+
+
 def _cmd_simulate(args, cfg, steps) -> int:
     from casroll.jobs import simulate_task, write_json
 
+    _check_viewer(args)
     out = _prepare_out(_out_dir(args, f"simulate-{args.task}"))
     summary = simulate_task(
         cfg, args.task, out, steps, figures=not args.no_figures, animation=args.animation
     )
+    _viewer(args, cfg, [out / f"{args.task}.npz"])
     write_json(
         out / "summary.json", {"config": cfg, args.task: summary, "timings_s": steps.timings}
     )
@@ -71,18 +94,21 @@ def _cmd_simulate(args, cfg, steps) -> int:
 def _cmd_demo(args, cfg, steps) -> int:
     from casroll.jobs import TASKS, simulate_task, write_json
 
+    _check_viewer(args)
     out = _prepare_out(_out_dir(args, "demo"))
     summary: dict = {"config": cfg}
     for name in TASKS:
         summary[name] = simulate_task(
             cfg, name, out, steps, figures=True, animation=not args.no_animation
         )
+    _viewer(args, cfg, [out / f"{name}.npz" for name in TASKS])
     try:
         from ocp.jobs import plan_track_compare
     except ImportError:  # pragma: no cover - ocp ships with casroll
         log.warning("ocp package not available: skipping the plan -> track comparison")
     else:
         summary["plan_track_compare"] = plan_track_compare(cfg, out, steps)
+        _viewer(args, cfg, [out / "tracked.npz"])
     summary["timings_s"] = steps.timings
     write_json(out / "summary.json", summary)
     log.info("results in %s", out)
@@ -115,9 +141,38 @@ def _cmd_compare(args, cfg, steps) -> int:
     plan = Path(args.plan)
     if not plan.is_file():
         raise ConfigError(f"plan file {plan} does not exist (make one with 'casroll plan')")
+    _check_viewer(args)
     out = _prepare_out(_out_dir(args, "compare"))
     compare_job(cfg, plan, out, steps)
+    _viewer(args, cfg, [out / "tracked.npz"])
     print(out)
+    return 0
+
+
+def _cmd_crosscheck(args, cfg, steps) -> int:
+    from casroll.crosscheck.job import crosscheck_job, prepare
+
+    prepared = prepare(cfg, Path(args.recording))  # bad input: exit 2, nothing written
+    out = _prepare_out(_out_dir(args, "crosscheck"))
+    try:
+        crosscheck_job(cfg, Path(args.recording), out, steps, prepared=prepared)
+    finally:
+        print(out)
+    return 0
+
+
+def _cmd_export(args, cfg, steps) -> int:
+    from casroll.config import build_system
+    from casroll.export import export
+    from casroll.recording import check_model, load_recording
+
+    rec = load_recording(args.recording)
+    mass = rec.object_mass if rec.kind == "plan" else None
+    system = build_system(cfg, object_mass=mass)
+    check_model(rec, system)
+    out = _prepare_out(_out_dir(args, "export"))
+    for path in export(system, rec, out):
+        print(path)
     return 0
 
 
@@ -153,10 +208,20 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("task", choices=["centering", "grasp_adaptation"])
     s.add_argument("--no-figures", action="store_true")
     s.add_argument("--animation", action="store_true", help="also write a GIF animation")
+    viewer = {"choices": ["html"], "help": "also write a 3-D HTML animation (casroll[viewer])"}
+    s.add_argument("--viewer", **viewer)
+    d.add_argument("--viewer", **viewer)
     sub.add_parser("codegen", parents=[common], help="generate and compile the controller")
     sub.add_parser("plan", parents=[common], help="plan a grasp adaptation (IPOPT)")
     c = sub.add_parser("compare", parents=[common], help="track a saved plan and compare")
     c.add_argument("plan", help="a plan .npz written by 'casroll plan'")
+    c.add_argument("--viewer", **viewer)
+    x = sub.add_parser(
+        "crosscheck", parents=[common], help="replay a run or plan in MuJoCo and compare"
+    )
+    x.add_argument("recording", help="a run .npz ('casroll simulate') or a plan .npz")
+    e = sub.add_parser("export", parents=[common], help="a run or plan as CSV and JSON")
+    e.add_argument("recording", help="a run .npz ('casroll simulate') or a plan .npz")
     sub.add_parser("bench", parents=[common], help="timing table of the controller paths")
     return p
 
@@ -167,6 +232,8 @@ _COMMANDS = {
     "codegen": _cmd_codegen,
     "plan": _cmd_plan,
     "compare": _cmd_compare,
+    "crosscheck": _cmd_crosscheck,
+    "export": _cmd_export,
     "bench": _cmd_bench,
 }
 

@@ -77,9 +77,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "solimp": [0.99, 0.99, 0.001, 0.5, 2.0],
         "cone": "elliptic",  # elliptic | pyramidal
         "condim": 4,  # 3 | 4 (soft finger) | 6
+        "friction": 0.0,  # MuJoCo's Coulomb friction (0: control.mu, the model's)
         "torsional": 0.05,  # m, torsional friction (spin moment per newton of fn)
         "noslip_iterations": 0,
-        "plan_dt": 2e-3,  # s, sampling of a plan's polynomials
         "target_position": 1e-3,  # m
         "target_loci": 2e-3,  # m
         "target_normal_force": 0.05,  # relative

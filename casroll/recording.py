@@ -5,12 +5,13 @@ read a saved file, never a live simulator or planner. :func:`load_recording` rea
 kind into one :class:`Recording` on a time grid:
 
 * a **run** (:meth:`casroll.simulate.SimResult.save`): its own output grid;
-* a **plan** (``ocp``'s ``Plan.save``): sampled on a uniform grid (``plan_dt``) from the
-  plan's own polynomials -- the degree-``d`` state polynomial of each collocation interval
-  through its start node and its ``d`` collocation points, and the degree ``d - 1``
-  polynomial through the collocation points for the forces and arm inputs. This is the
-  interpolation ``ocp.plan.Plan.state`` / ``Plan.forces`` use, written again here from the
-  file's arrays so that the library does not import the planner (tested against it).
+* a **plan** (``ocp``'s ``Plan.save``): at its own points -- the start node and every
+  collocation point, where the plan's states, arm forces and contact forces satisfy the
+  model (to the NLP's tolerance). The start values of ``tau`` and ``lam`` come from the
+  first interval's degree ``d - 1`` polynomial through its collocation points (as
+  ``ocp.plan.Plan.forces``); :func:`plan_state` evaluates the state polynomials between
+  the points (as ``Plan.state``; both written again here from the file's arrays so that
+  the library does not import the planner, and tested against it).
 
 :func:`check_model` says whether a recording was made with a given model: its states
 must satisfy the model's contact constraints (gap, normals, slip) and its contact forces
@@ -50,8 +51,6 @@ GAP_TOL = 1e-5
 #: Largest difference between the recorded contact forces and those the model's dynamics
 #: give for the recorded states and arm inputs, relative to the object's weight.
 FORCE_TOL = 1e-3
-#: Default sampling step of a plan [s].
-PLAN_DT = 2e-3
 
 
 class RecordingError(ConfigError):
@@ -62,7 +61,9 @@ class RecordingError(ConfigError):
 class Recording:
     """A motion on a time grid (see the module docstring for the arrays).
 
-    ``kind`` is ``"run"`` or ``"plan"``; ``meta`` the file's metadata; ``source`` its path.
+    ``kind`` is ``"run"`` or ``"plan"``; ``meta`` the file's metadata; ``source`` its path;
+    ``exact``: the samples from this index on are the file's own (a plan's start values of
+    ``tau`` and ``lam`` are extrapolated from its first interval, so ``exact = 1``).
     """
 
     kind: str
@@ -72,6 +73,7 @@ class Recording:
     lam: np.ndarray
     meta: dict = field(default_factory=dict)
     source: str = ""
+    exact: int = 0
 
     @property
     def T(self) -> float:
@@ -97,6 +99,7 @@ class Recording:
             self.lam[:n],
             self.meta,
             self.source,
+            self.exact,
         )
 
 
@@ -107,6 +110,8 @@ def _bad(path, what: str) -> RecordingError:
 def _read(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise _bad(path, "no such file (give a run .npz from 'casroll simulate' or a plan .npz)")
+    if not zipfile.is_zipfile(path):
+        raise _bad(path, "not an .npz file (a run from 'casroll simulate' or a plan)")
     try:
         with np.load(path, allow_pickle=False) as d:
             return {k: d[k] for k in d.files}
@@ -114,7 +119,7 @@ def _read(path: Path) -> dict[str, np.ndarray]:
         raise _bad(path, f"not a readable .npz file ({err})") from None
 
 
-def load_recording(path, plan_dt: float = PLAN_DT) -> Recording:
+def load_recording(path) -> Recording:
     """Read a run or a plan file into a :class:`Recording`.
 
     Raises
@@ -130,7 +135,7 @@ def load_recording(path, plan_dt: float = PLAN_DT) -> Recording:
     except json.JSONDecodeError:
         raise _bad(path, "its 'meta' entry is not JSON") from None
     if {"t_colloc", "X", "Xc", "tau", "lam"} <= d.keys():
-        rec = _plan_recording(path, d, meta, plan_dt)
+        rec = _plan_recording(path, d, meta)
     elif {"t", "x", "tau", "lam"} <= d.keys():
         rec = Recording("run", d["t"], d["x"], d["tau"], d["lam"], meta, str(path))
     else:
@@ -163,6 +168,7 @@ def _check_arrays(path, rec: Recording) -> None:
 # ---------------------------------------------------------------------- plans
 def _lagrange(nodes: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Lagrange basis through ``nodes`` (n,) at ``s`` (m,): (m, n)."""
+    s = np.atleast_1d(np.asarray(s, float))
     out = np.ones((s.size, nodes.size))
     for j, sj in enumerate(nodes):
         for r, sr in enumerate(nodes):
@@ -171,7 +177,7 @@ def _lagrange(nodes: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
-def _plan_recording(path, d: dict, meta: dict, plan_dt: float) -> Recording:
+def _plan_recording(path, d: dict, meta: dict) -> Recording:
     t_nodes, t_col = np.asarray(d["t"], float), np.asarray(d["t_colloc"], float)
     N = t_nodes.size - 1
     if N < 1 or t_col.size % N:
@@ -180,28 +186,41 @@ def _plan_recording(path, d: dict, meta: dict, plan_dt: float) -> Recording:
     X, Xc = np.asarray(d["X"], float), np.asarray(d["Xc"], float)
     if X.shape != (N + 1, NX) or Xc.shape != (N * deg, NX):
         raise _bad(path, f"plan states have shapes {X.shape}, {Xc.shape}")
-    if not (plan_dt > 0 and np.isfinite(plan_dt)):
-        raise ValueError(f"plan_dt must be a positive time step [s], got {plan_dt}")
-    T0, T1 = t_nodes[0], t_nodes[-1]
-    n = max(2, int(round((T1 - T0) / plan_dt)) + 1)
-    t = np.linspace(T0, T1, n)
-    h = np.diff(t_nodes)
-    k = np.clip(np.searchsorted(t_nodes, t, side="left") - 1, 0, N - 1)  # owns (t_k, t_k+1]
-    x = np.empty((n, NX))
-    w = {"tau": np.empty((n, NTAU)), "lam": np.empty((n, NLAM))}
-    for i in range(N):
+    tau, lam = np.asarray(d["tau"], float), np.asarray(d["lam"], float)
+    if tau.shape != (N * deg, NTAU) or lam.shape != (N * deg, NLAM):
+        raise _bad(path, f"plan forces have shapes {tau.shape}, {lam.shape}")
+    # The start node, then every collocation point; tau and lam at the start from the
+    # first interval's polynomial through its collocation points.
+    s0 = (t_col[:deg] - t_nodes[0]) / (t_nodes[1] - t_nodes[0])
+    b0 = _lagrange(s0, np.zeros(1))
+    t = np.concatenate([[t_nodes[0]], t_col])
+    x = np.vstack([X[0], Xc])
+    tau0, lam0 = b0 @ tau[:deg], b0 @ lam[:deg]
+    return Recording(
+        "plan", t, x, np.vstack([tau0, tau]), np.vstack([lam0, lam]), meta, str(path), exact=1
+    )
+
+
+def plan_state(path, t) -> np.ndarray:
+    """The plan's state polynomials (``Plan.state``) at times ``t``: (len(t), 38).
+
+    The degree-``d`` polynomial of each interval through its start node and its ``d``
+    collocation points; an interval owns ``(t_k, t_k+1]``.
+    """
+    d = _read(Path(path))
+    t_nodes, t_col = np.asarray(d["t"], float), np.asarray(d["t_colloc"], float)
+    N = t_nodes.size - 1
+    deg = t_col.size // N
+    t = np.atleast_1d(np.asarray(t, float))
+    k = np.clip(np.searchsorted(t_nodes, t, side="left") - 1, 0, N - 1)
+    out = np.empty((t.size, NX))
+    for i in np.unique(k):
         sel = k == i
-        if not sel.any():
-            continue
-        s = (t[sel] - t_nodes[i]) / h[i]
-        sc = (t_col[i * deg : (i + 1) * deg] - t_nodes[i]) / h[i]
-        nodes = np.vstack([X[i], Xc[i * deg : (i + 1) * deg]])
-        x[sel] = _lagrange(np.concatenate([[0.0], sc]), s) @ nodes
-        for name in w:
-            vals = np.asarray(d[name], float)[i * deg : (i + 1) * deg]
-            w[name][sel] = _lagrange(sc, s) @ vals
-    x[0] = X[0]  # the start node itself
-    return Recording("plan", t, x, w["tau"], w["lam"], meta, str(path))
+        h = t_nodes[i + 1] - t_nodes[i]
+        sc = (t_col[i * deg : (i + 1) * deg] - t_nodes[i]) / h
+        nodes = np.vstack([d["X"][i], d["Xc"][i * deg : (i + 1) * deg]])
+        out[sel] = _lagrange(np.concatenate([[0.0], sc]), (t[sel] - t_nodes[i]) / h) @ nodes
+    return out
 
 
 # ---------------------------------------------------------------------- the model
@@ -217,7 +236,7 @@ def model_mismatch(rec: Recording, system: TwoArmSystem) -> str | None:
             return f"its states break this model's contacts ({worst[name]:.3g} {label})"
     lam = np.array(system.contact_forces.map(K)(rec.x.T, rec.tau.T)[0]).T
     weight = system.obj_body.mass * float(np.linalg.norm(system.gravity)) or 1.0
-    err = float(np.abs(lam - rec.lam).max())
+    err = float(np.abs(lam - rec.lam)[rec.exact :].max())
     if err > FORCE_TOL * weight:
         return (
             f"its contact forces do not follow from its states and arm forces under this "

@@ -46,13 +46,12 @@ def settings_from_config(cfg: dict) -> tuple[ContactSettings, Targets]:
         solimp=tuple(c["solimp"]),
         cone=c["cone"],
         condim=c["condim"],
-        friction=cfg["control"]["mu"],
+        friction=c["friction"] if c["friction"] > 0 else cfg["control"]["mu"],
         torsional=c["torsional"],
         noslip_iterations=c["noslip_iterations"],
     )
-    for key in ("T", "plan_dt"):
-        if c[key] < 0 or (key == "plan_dt" and c[key] == 0):
-            raise ConfigError(f"crosscheck.{key} must be positive, got {c[key]}")
+    if c["T"] < 0:
+        raise ConfigError(f"crosscheck.T must be >= 0 (0: the whole recording), got {c['T']}")
     t = Targets(c["target_position"], c["target_loci"], c["target_normal_force"])
     if min(t.position, t.loci, t.normal_force) <= 0:
         raise ConfigError("crosscheck: the targets must be positive")
@@ -85,7 +84,7 @@ def prepare(cfg: dict, path: Path) -> tuple[TwoArmSystem, Recording, ContactSett
     from casroll.crosscheck.replay import _mujoco
 
     _mujoco()  # a missing extra is reported before any work
-    rec = load_recording(path, plan_dt=cfg["crosscheck"]["plan_dt"])
+    rec = load_recording(path)
     system = _system_for(cfg, rec)
     check_model(rec, system)
     T = cfg["crosscheck"]["T"]
@@ -138,7 +137,7 @@ def _finite(obj):
 
 def summary_lines(summary: dict) -> list[str]:
     """A short table of the checks for the log."""
-    lines = [summary["verdict"]]
+    lines = [summary["verdict"], *summary.get("notes", [])]
     for name, c in summary["checks"].items():
         v = "n/a" if c["value"] is None else f"{c['value']:.4g}"
         lines.append(f"  {name:<16} {v:>10}  (target {c['target']:g})  {'ok' if c['ok'] else 'NO'}")

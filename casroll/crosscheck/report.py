@@ -231,9 +231,19 @@ def compare(
         if any(missing):
             bad.append(f"contacts missing in {missing.tolist()} samples")
         verdict = "MuJoCo differs from casroll beyond the targets: " + ", ".join(bad)
+    notes = []
+    if metrics["casroll_cone_use_max"] >= 0.999:
+        notes.append(
+            f"casroll's contact forces use {metrics['casroll_cone_use_max']:.4g} of MuJoCo's "
+            f"friction cone (mu = {mu:g}, torsional {mut:g} m): a contact at the cone's edge "
+            f"slides in MuJoCo; set crosscheck.friction above control.mu to check the rest"
+        )
+    if any(missing):
+        notes.append(f"MuJoCo had no contact in {missing.tolist()} samples where casroll's fn > 0")
     summary = {
         "status": status,
         "verdict": verdict,
+        "notes": notes,
         "targets": {
             "object_position_mm": targets.position * 1e3,
             "contact_loci_mm": targets.loci * 1e3,
