@@ -156,7 +156,7 @@ def compare(
     ft_err = np.where(loaded, ft_err, np.nan)
     mz_err = np.where(loaded, np.abs(lam_mj[:, [3, 7]] - lam[:, [3, 7]]), np.nan)
     loci_obj, loci_eff = np.stack(loci_obj, 1), np.stack(loci_eff, 1)
-    missing = (~rp.found & done[:, None] & (fn > 0)).sum(0)
+    missing = (~rp.found & loaded & (fn > 0)).sum(0)
 
     # casroll's forces inside MuJoCo's elliptic cone? (a contact outside it must slip)
     mu, mut = settings.friction, settings.torsional

@@ -82,6 +82,8 @@ class ContactSettings:
     iterations: int = 100
     tolerance: float = 1e-12
     noslip_iterations: int = 0
+    ccd_tolerance: float = 1e-6
+    ccd_iterations: int = 50
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -168,11 +170,14 @@ def _primitive(surface: Surface, patch, loci_points) -> Geom | None:
             z = loci_points[:, 2]
             half = max(0.5 * np.ptp(z) + LOCI_MARGIN, r)
             mid = 0.5 * (z.max() + z.min())
+            # A capsule: its side is the cylinder where the contacts move, and MuJoCo's
+            # capsule collisions are closed-form (its sphere-cylinder contact drops out).
             return Geom(
-                "cylinder",
+                "capsule",
                 (r, half),
                 (0.0, 0.0, mid),
-                note=f"cylinder geom r = {r:g} m, length {2 * half:.3g} m (casroll's is infinite)",
+                note=f"capsule geom r = {r:g} m, cylindrical part {2 * half:.3g} m long "
+                f"(casroll's cylinder is infinite)",
             )
 
     def up(x):
@@ -339,6 +344,7 @@ def scene_xml(
   <option timestep="{s.dt!r}" gravity="{_f(system.gravity)}" cone="{s.cone}"
           impratio="{s.impratio!r}" solver="Newton" iterations="{s.iterations}"
           tolerance="{s.tolerance!r}" noslip_iterations="{s.noslip_iterations}"
+          ccd_tolerance="{s.ccd_tolerance!r}" ccd_iterations="{s.ccd_iterations}"
           integrator="Euler" jacobian="dense">
     <flag warmstart="enable"/>
   </option>
