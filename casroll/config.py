@@ -74,7 +74,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "time_constant": 5e-4,  # s, contact solref time constant (>= 2 dt)
         "damping_ratio": 1.0,
         "impratio": 100.0,
-        "solimp": [0.99, 0.99, 0.001, 0.5, 2.0],
+        "solimp": [0.9, 0.95, 0.001, 0.5, 2.0],
         "cone": "elliptic",  # elliptic | pyramidal
         "condim": 4,  # 3 | 4 (soft finger) | 6
         "friction": 0.0,  # MuJoCo's Coulomb friction (0: control.mu, the model's)

@@ -56,7 +56,7 @@ def test_surfaces_become_verified_primitives_or_meshes_or_are_refused():
     g = geom_for(cr.Ellipsoid(0.12, 0.1, 0.09), uv, "the object")
     assert g.kind == "ellipsoid" and g.size == (0.12, 0.1, 0.09)
     g = geom_for(cr.Cylinder(0.3), np.array([[0.1, -0.2], [0.2, 0.3]]), "effector 1")
-    assert g.kind == "cylinder" and g.size[0] == 0.3
+    assert g.kind == "capsule" and g.size[0] == 0.3  # its side is the cylinder
     assert g.pos[2] - g.size[1] < -0.2 and g.pos[2] + g.size[1] > 0.3  # covers the loci
     g = geom_for(cr.Plane(), np.array([[-0.3, 0.0], [0.02, 0.01]]), "effector 1")
     assert g.kind == "box" and g.pos[0] - g.size[0] < -0.3 and abs(g.pos[2] + 0.005) < 1e-15

@@ -235,6 +235,22 @@ def replay(
     next_sample = 0
     n = 0
     tic = time.perf_counter()
+    # Load the contacts before the motion starts (settings.settle > 0): MuJoCo begins at
+    # zero penetration and so at zero contact force. Only a recording that starts in
+    # equilibrium (at rest, no acceleration) is held at its first pose under its first arm
+    # wrench (the object free, as after); a step reference does not start in equilibrium.
+    at_rest = max(abs(rec.x[0, 28:]).max(), abs(mot["qdd"][0]).max()) < 1e-9
+    settle_steps = int(np.ceil(settings.settle / dt)) if at_rest else 0
+    for _ in range(settle_steps):
+        data.qpos[qadr] = qj[0]
+        data.qvel[vadr] = 0.0
+        mj.mj_step1(model, data)
+        data.qfrc_applied[vadr] = 0.0
+        R3 = data.xmat[b2].reshape(3, 3)
+        data.xfrc_applied[b2, :3] = wrench[0, :3]
+        data.xfrc_applied[b2, 3:] = torque_origin[0] - np.cross(R3 @ com2, wrench[0, :3])
+        mj.mj_step2(model, data)
+    data.time = t0
     for n in range(n_steps + 1):
         data.qpos[qadr] = qj[n]
         data.qvel[vadr] = qdj[n]
@@ -321,6 +337,7 @@ def replay(
         d["message"] = f"MuJoCo diverged at t = {d['t']:.4g} s: {d['quantity']}{val}"
         log.warning("%s", d["message"])
     meta = {
+        "settled_s": settle_steps * dt,
         "mujoco_version": mj.__version__,
         "steps": int(n if diverged else n_steps) + 1,
         "compile_s": compile_s,

@@ -15,8 +15,10 @@ Quantities (per recorded sample; contact ``k`` = 1, 2)
   (casroll's contacts do not slip: its slip residual is ~1e-11 m/s);
 * effector 2's deviation along and about its normal (its free directions).
 
-Force errors skip the first ``settle`` seconds: MuJoCo starts from zero penetration and
-so from zero contact force; its contacts take a few time constants to load.
+MuJoCo starts from zero penetration and so from zero contact force: a recording that
+starts at rest is first held at its first pose under its first arm wrench while the
+contacts load (``ContactSettings.settle``); otherwise the force errors skip the first ten
+contact time constants.
 """
 
 from __future__ import annotations
@@ -115,7 +117,8 @@ def compare(
     t = rec.t
     K = t.size
     x = rec.x
-    settle = 10 * settings.time_constant if settle is None else settle
+    if settle is None:  # nothing to skip when the contacts were loaded before the start
+        settle = 0.0 if rp.meta.get("settled_s", 0) > 0 else 10 * settings.time_constant
     done = np.all(np.isfinite(rp.obj_pos), axis=1)  # samples MuJoCo reached
     R2 = _rotations(x[:, 9:12])
     pos_err = np.linalg.norm(rp.obj_pos - x[:, 6:9], axis=1)

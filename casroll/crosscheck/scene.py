@@ -66,14 +66,17 @@ class ContactSettings:
     friction : Coulomb coefficient; torsional : torsional friction [m] (spin moment per
     newton of normal force); armature : of the prescribed joints [kg, kg m^2];
     iterations, tolerance : of the Newton solver; noslip_iterations : MuJoCo's noslip
-    post-processing (0 = off).
+    post-processing (0 = off); ccd_tolerance, ccd_iterations : of MuJoCo's convex
+    collision (an ellipsoid's contacts need it tight); settle : seconds the contacts are
+    loaded at the first pose before the motion (only recordings that start in
+    equilibrium; 0 = off, and the force errors skip the first ten time constants).
     """
 
     dt: float = 1e-4
     time_constant: float = 5e-4
     damping_ratio: float = 1.0
     impratio: float = 100.0
-    solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
+    solimp: tuple = (0.9, 0.95, 0.001, 0.5, 2.0)
     cone: str = "elliptic"
     condim: int = 4
     friction: float = 0.5
@@ -82,8 +85,10 @@ class ContactSettings:
     iterations: int = 100
     tolerance: float = 1e-12
     noslip_iterations: int = 0
-    ccd_tolerance: float = 1e-6
-    ccd_iterations: int = 50
+    ccd_tolerance: float = 1e-12
+    ccd_iterations: int = 500
+    warmstart: bool = True
+    settle: float = 0.0
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -109,6 +114,7 @@ class ContactSettings:
         need(self.friction > 0, "friction must be positive")
         need(self.torsional >= 0, "torsional friction must be >= 0")
         need(self.armature > 0, "armature must be positive")
+        need(self.settle >= 0, f"settle must be >= 0 s, got {self.settle}")
 
     @property
     def solref(self) -> tuple[float, float]:
@@ -346,7 +352,7 @@ def scene_xml(
           tolerance="{s.tolerance!r}" noslip_iterations="{s.noslip_iterations}"
           ccd_tolerance="{s.ccd_tolerance!r}" ccd_iterations="{s.ccd_iterations}"
           integrator="Euler" jacobian="dense">
-    <flag warmstart="enable"/>
+    <flag warmstart="{"enable" if s.warmstart else "disable"}"/>
   </option>
   <size memory="20M"/>
   <asset>{asset}</asset>
