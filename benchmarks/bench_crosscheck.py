@@ -7,11 +7,13 @@ largest object-position and contact-loci errors, the largest relative normal-for
 MuJoCo's accumulated creep, the verdict against the targets (1 mm, 2 mm, 5 %), and the
 wall time. Settings rows:
 
-* ``default``    docs/crosscheck.md: elliptic cone, condim 4, impratio 100, solimp 0.99,
-                 tc 5e-4 s, dt 1e-4 s;
+* ``default``    docs/crosscheck.md: elliptic cone, condim 4, impratio 100, solimp
+                 0.9 0.95, tc 5e-4 s, dt 1e-4 s;
 * ``stiff``      tc 1e-4 s, dt 2.5e-5 s (the errors scale with tc);
 * ``impratio 1`` / ``impratio 10``;
-* ``dmax 0.999`` solimp (0.99, 0.999): contacts drop out for single steps;
+* ``solimp 0.99`` solimp (0.99, 0.99): a harder contact (less lag on the paper's
+                 plates, chatter on curved effectors);
+* ``dmax 0.999`` solimp (0.99, 0.999);
 * ``mujoco``     MuJoCo's own defaults (pyramidal cone, condim 3, impratio 1, solimp
                  0.9 0.95, solref 0.02 1, dt 2e-3);
 * ``mu 0.6``     (the plan) MuJoCo's friction 20 % above the plan's design value.
@@ -29,6 +31,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 import casroll as cr
 from casroll.control import Tracker
 from casroll.crosscheck.job import crosscheck
@@ -43,6 +47,7 @@ SETTINGS = {
     "stiff": replace(BASE, dt=2.5e-5, time_constant=1e-4),
     "impratio 1": replace(BASE, impratio=1.0),
     "impratio 10": replace(BASE, impratio=10.0),
+    "solimp 0.99": replace(BASE, solimp=(0.99, 0.99, 0.001, 0.5, 2.0)),
     "dmax 0.999": replace(BASE, solimp=(0.99, 0.999, 0.001, 0.5, 2.0)),
     "mujoco": replace(
         BASE,
@@ -73,6 +78,37 @@ def recordings(folder: Path) -> dict:
     rec = load_recording(plan.save(folder / "plan.npz"))
     check_model(rec, model)
     out["plan"] = (model, rec)
+    # Other surfaces (examples/06_other_surfaces.py): default settings only.
+    a, b, c, m = 0.12, 0.10, 0.09, 2.0
+    body = cr.RigidBody(m, np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * 0.2 * m)
+    others = (
+        (
+            "ellipsoid (GA)",
+            cr.paper_system(obj=cr.Ellipsoid(a, b, c), obj_body=body, name="ellipsoid"),
+            grasp_adaptation_task,
+            {},
+        ),
+        (
+            "cylinder effectors",
+            cr.paper_system(
+                effector1=cr.Cylinder(0.3), effector2=cr.Cylinder(0.3), name="cylinders"
+            ),
+            centering_task,
+            {"offset1": (0.1, -0.03), "offset3": (-0.1, 0.04)},
+        ),
+        (
+            "torus effectors",
+            cr.paper_system(
+                effector1=cr.Torus(0.3, 0.1), effector2=cr.Torus(0.3, 0.1), name="tori"
+            ),
+            centering_task,
+            {"offset1": (0.1, -0.3), "offset3": (-0.1, 0.3)},
+        ),
+    )
+    for label, sys_, make, kw in others:
+        task = make(sys_, **kw)
+        res = Simulator(Tracker(sys_, task.output), dt=1e-3).run(task.x0, task.reference, task.T)
+        out[label] = (sys_, load_recording(res.save(folder / f"{sys_.name}.npz")))
     return out
 
 
@@ -85,7 +121,10 @@ def main(argv=None) -> None:
         recs = recordings(Path(tmp))
         rows = []
         for case, (system, rec) in recs.items():
-            names = ["default"] if args.quick else list(SETTINGS)
+            paper = case in ("centering", "grasp adaptation", "plan")
+            names = ["default"] if args.quick or not paper else list(SETTINGS)
+            if case == "cylinder effectors" and not args.quick:
+                names.append("solimp 0.99")
             cases = [(n, SETTINGS[n]) for n in names]
             if case == "plan":
                 cases.append(("mu 0.6", replace(BASE, friction=0.6)))
@@ -114,15 +153,15 @@ def main(argv=None) -> None:
                     }
                 )
     head = (
-        f"{'recording':<17}{'settings':<13}{'position':>10}{'loci':>10}{'fn err':>9}"
+        f"{'recording':<20}{'settings':<13}{'position':>10}{'loci':>10}{'fn err':>9}"
         f"{'creep':>9}  {'verdict':<22}{'wall':>7}"
     )
     print(head)
-    print(f"{'':<30}{'[mm]':>10}{'[mm]':>10}{'[%]':>9}{'[mm]':>9}  {'':<22}{'[s]':>7}")
+    print(f"{'':<33}{'[mm]':>10}{'[mm]':>10}{'[%]':>9}{'[mm]':>9}  {'':<22}{'[s]':>7}")
     print("-" * len(head))
     for r in rows:
         print(
-            f"{r['recording']:<17}{r['settings']:<13}{r['position_mm']:>10.4f}"
+            f"{r['recording']:<20}{r['settings']:<13}{r['position_mm']:>10.4f}"
             f"{r['loci_mm']:>10.4f}{r['normal_force_pct']:>9.3g}{r['creep_mm']:>9.4f}  "
             f"{r['status']:<22}{r['wall_s']:>7.1f}"
         )
