@@ -45,9 +45,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.files import atomic_write
 from casroll.recording import Recording, effector_motion
 from casroll.rigid import W_rpy, rot_rpy
-from casroll.simulate import atomic_write
 from casroll.system import TwoArmSystem
 
 __all__ = ["Column", "columns", "export", "read_csv"]

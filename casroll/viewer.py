@@ -28,10 +28,10 @@ import numpy as np
 
 from casroll.animate import surface_grid
 from casroll.extras import require
+from casroll.files import atomic_write
 from casroll.geometry import Surface
 from casroll.recording import Recording
 from casroll.rigid import rot_rpy
-from casroll.simulate import atomic_write
 from casroll.system import TwoArmSystem
 
 __all__ = ["scene_commands", "write_html"]

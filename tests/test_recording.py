@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from casroll.files import save_npz
 from casroll.recording import RecordingError, load_recording, plan_state
-from casroll.simulate import save_npz
 from ocp.collocation import Collocation
 from ocp.plan import Plan
 

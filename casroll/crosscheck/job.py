@@ -21,9 +21,9 @@ from casroll.config import ConfigError, build_system
 from casroll.crosscheck.replay import replay
 from casroll.crosscheck.report import Targets, compare, plot_comparison
 from casroll.crosscheck.scene import ContactSettings
+from casroll.files import atomic_write, save_npz
 from casroll.progress import Steps
 from casroll.recording import Recording, check_model, load_recording
-from casroll.simulate import atomic_write, save_npz
 from casroll.system import TwoArmSystem
 
 __all__ = ["CrosscheckError", "crosscheck", "crosscheck_job", "settings_from_config"]

@@ -33,9 +33,9 @@ from matplotlib.figure import Figure
 
 from casroll.crosscheck.replay import Replay
 from casroll.crosscheck.scene import ContactSettings
+from casroll.files import atomic_write
 from casroll.recording import Recording
 from casroll.rigid import rot_rpy
-from casroll.simulate import atomic_write
 from casroll.system import TwoArmSystem
 
 __all__ = ["Comparison", "Targets", "chart_coordinates", "compare", "plot_comparison"]
