@@ -138,9 +138,12 @@ def _finite(obj):
 def summary_lines(summary: dict) -> list[str]:
     """A short table of the checks for the log."""
     lines = [summary["verdict"], *summary.get("notes", [])]
+    units = {"object_position": "mm", "contact_loci": "mm", "normal_force": "relative"}
     for name, c in summary["checks"].items():
         v = "n/a" if c["value"] is None else f"{c['value']:.4g}"
-        lines.append(f"  {name:<16} {v:>10}  (target {c['target']:g})  {'ok' if c['ok'] else 'NO'}")
-    m = summary["metrics"]
-    lines.append(f"  creep [mm]       {m['creep_mm']}")
+        label = f"{name} [{units.get(name, '')}]"
+        ok = "ok" if c["ok"] else "NO"
+        lines.append(f"  {label:<26} {v:>10}  (target {c['target']:g})  {ok}")
+    creep = ", ".join("n/a" if v is None else f"{v:.4g}" for v in summary["metrics"]["creep_mm"])
+    lines.append(f"  {'creep [mm]':<26} {creep}")
     return lines

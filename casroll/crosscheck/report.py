@@ -332,6 +332,8 @@ def plot_comparison(cmp: Comparison, rec: Recording, out: Path, prefix: str = ""
             label=f"spin {k + 1} [mrad]",
         )
     ax[1].axhline(cmp.summary["targets"]["contact_loci_mm"], color="r", lw=0.8, ls="--")
+    for a in ax[:2]:  # a 1 nm floor: exact zeros at t = 0 would stretch the log axis
+        a.set_ylim(bottom=1e-6)
     ax[1].set_title("contact-point loci error")
     ax[1].set_ylabel("[mm]")
     ax[2].set_title("normal forces")
