@@ -68,7 +68,7 @@ def recordings(folder: Path) -> dict:
         task = make(system)
         res = Simulator(Tracker(system, task.output), dt=1e-3).run(task.x0, task.reference, task.T)
         out[name] = (system, load_recording(res.save(folder / f"{task.name}.npz")))
-    from ocp import Collocation, GraspPlanner, grasp_adaptation_problem
+    from casroll.ocp import Collocation, GraspPlanner, grasp_adaptation_problem
 
     model = cr.paper_system(object_mass=2.2)  # as 'casroll plan' (mass_error 0.1)
     problem = grasp_adaptation_problem(model, shift=0.2, move_time=2.0, T=3.0, N=40, mu=0.5)

@@ -7,9 +7,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from casroll.files import save_npz
+from casroll.ocp.collocation import Collocation
+from casroll.ocp.plan import Plan
 from casroll.recording import RecordingError, load_recording, plan_state
-from ocp.collocation import Collocation
-from ocp.plan import Plan
 
 
 @pytest.mark.parametrize("scheme", ["radau", "legendre"])
