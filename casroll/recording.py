@@ -225,7 +225,18 @@ def plan_state(path, t) -> np.ndarray:
 
 # ---------------------------------------------------------------------- the model
 def model_mismatch(rec: Recording, system: TwoArmSystem) -> str | None:
-    """Why ``rec`` was not made with ``system`` (None if it was; see module docstring)."""
+    """Why ``rec`` was not made with ``system`` (None if it was; see module docstring).
+
+    A file that records its model's definition (a plan: ``meta["problem"]["model"]``,
+    :mod:`casroll.identity`) is compared by it first, and the differences are named.
+    """
+    from casroll.identity import definition_changes, model_definition
+
+    recorded = (rec.meta.get("problem") or {}).get("model") or rec.meta.get("model")
+    if isinstance(recorded, dict):
+        changes = definition_changes(recorded, model_definition(system), ("file", "here"))
+        if changes:
+            return "; ".join(changes[:3]) + ("; ..." if len(changes) > 3 else "")
     K = rec.t.size
     res = system.residuals.map(K)(rec.x.T)
     names = system.residuals.name_out()
