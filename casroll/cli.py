@@ -112,9 +112,9 @@ def _summary(ctx: Context, **parts) -> dict:
 def _prepare_viewer(args, cfg) -> None:
     """``--viewer html`` needs casroll[viewer]: a missing extra is bad input (exit 2)."""
     if getattr(args, "viewer", None) is not None:
-        from casroll.viewer import _meshcat
+        from casroll.viewer import require_meshcat
 
-        _meshcat()
+        require_meshcat()
 
 
 def _viewer(ctx: Context, files: list[Path]) -> None:

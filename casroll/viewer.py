@@ -34,7 +34,7 @@ from casroll.recording import Recording
 from casroll.rigid import rot_rpy
 from casroll.system import TwoArmSystem
 
-__all__ = ["scene_commands", "write_html"]
+__all__ = ["require_meshcat", "scene_commands", "write_html"]
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +74,8 @@ _TEMPLATE = """<!DOCTYPE html>
 """
 
 
-def _meshcat():
+def require_meshcat():
+    """meshcat, or :class:`~casroll.extras.MissingExtraError` naming casroll[viewer]."""
     return require("meshcat", "viewer", "the 3-D viewer (--viewer html)")
 
 
@@ -134,7 +135,7 @@ def scene_commands(
     arrow_length: float = 0.15,
 ) -> list[dict]:
     """The meshcat commands (lowered dicts, in order) of the animated scene."""
-    mc = _meshcat()
+    mc = require_meshcat()
     from meshcat import animation, commands
     from meshcat import geometry as g
     from meshcat.path import Path as MPath
@@ -241,7 +242,7 @@ def write_html(
     arrow_length: float = 0.15,
 ) -> Path:
     """Write the animation (module docstring) to ``path`` (.html) atomically."""
-    _meshcat()
+    require_meshcat()
     import umsgpack
     from meshcat.servers.zmqserver import VIEWER_ROOT
 

@@ -190,10 +190,10 @@ def test_a_run_of_another_model_is_refused(run_path, tmp_path):
 
 def test_a_missing_extra_names_the_install_command(run_path, tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco -> ImportError
-    from casroll.crosscheck.replay import _mujoco
+    from casroll.crosscheck.replay import require_mujoco
 
     with pytest.raises(MissingExtraError, match=r"pip install 'casroll\[mujoco\]'"):
-        _mujoco()
+        require_mujoco()
     out = tmp_path / "cc"
     assert main(["crosscheck", str(run_path), "--out", str(out)]) == 2
     assert not out.exists()

@@ -6,6 +6,7 @@ import base64
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -172,3 +173,11 @@ def test_cli_viewer_html_is_written_beside_the_run(tmp_path):
     )
     assert rc == 0
     assert (out / "centering_3d.html").is_file() and (out / "centering.npz").is_file()
+
+
+def test_viewer_without_meshcat_is_bad_input(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "meshcat", None)  # import meshcat -> ImportError
+    out = tmp_path / "sim"
+    rc = main(["simulate", "centering", "--viewer", "html", "--out", str(out), "-q"])
+    assert rc == 2 and not out.exists()  # refused before anything ran or was written
+    assert "install'casroll[viewer]'" in "".join(capsys.readouterr().err.split())

@@ -81,9 +81,9 @@ def _system_for(cfg: dict, rec: Recording) -> TwoArmSystem:
 def prepare(cfg: dict, path: Path) -> tuple[TwoArmSystem, Recording, ContactSettings, Targets]:
     """Everything checked before a file is written (bad input raises ConfigError)."""
     settings, targets = settings_from_config(cfg)
-    from casroll.crosscheck.replay import _mujoco
+    from casroll.crosscheck.replay import require_mujoco
 
-    _mujoco()  # a missing extra is reported before any work
+    require_mujoco()  # a missing extra is reported before any work
     rec = load_recording(path)
     system = _system_for(cfg, rec)
     check_model(rec, system)

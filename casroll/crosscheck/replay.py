@@ -35,7 +35,7 @@ from casroll.recording import Recording, effector_motion
 from casroll.rigid import W_rpy, rot_rpy
 from casroll.system import TwoArmSystem
 
-__all__ = ["DIVERGE_ANGLE", "DIVERGE_POSITION", "Replay", "build_scene", "replay"]
+__all__ = ["DIVERGE_ANGLE", "DIVERGE_POSITION", "Replay", "build_scene", "replay", "require_mujoco"]
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +45,8 @@ DIVERGE_POSITION = 0.02
 DIVERGE_ANGLE = 0.2
 
 
-def _mujoco():
+def require_mujoco():
+    """mujoco, or :class:`~casroll.extras.MissingExtraError` naming casroll[mujoco]."""
     from casroll.extras import require
 
     return require("mujoco", "mujoco", "the MuJoCo cross-check")
@@ -166,7 +167,7 @@ def replay(
     diverge_angle: float = DIVERGE_ANGLE,
 ) -> Replay:
     """Run the recording's motion in MuJoCo (module docstring) and record MuJoCo's side."""
-    mj = _mujoco()
+    mj = require_mujoco()
     xml, geoms, (p_free, n_free) = build_scene(system, rec, settings)
     tic = time.perf_counter()
     model = mj.MjModel.from_xml_string(xml)
