@@ -200,6 +200,13 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     s = cfg["simulate"]
     _need(s["dt"] > 0, "simulate.dt", "positive [s]", s["dt"])
     _need(s["T"] > 0, "simulate.T", "positive [s]", s["T"])
+    if s["compiled"] not in ("auto", "yes", "no"):
+        raise ConfigError(f"simulate.compiled must be 'auto', 'yes' or 'no', got {s['compiled']!r}")
+    if s["control_rate"] < 0:
+        raise ConfigError(
+            f"simulate.control_rate must be 0 (continuous law) or a rate in Hz, "
+            f"got {s['control_rate']}"
+        )
     try:
         check_run_args(s["dt"], s["T"], s["every"], s["method"])
         if s["method"] == "rk4":  # refuse an unstable step now; warn at the run

@@ -41,6 +41,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "T": 3.0,  # s
         "method": "rk4",  # rk4 | cvodes
         "every": 10,  # keep every n-th step
+        "compiled": "auto",  # auto (compiled if a C compiler works) | yes | no (SX VM)
+        "control_rate": 0.0,  # Hz; 0 = continuous law, else sampled-data (zero-order hold)
     },
     # Checks made while a simulation runs (casroll.checks): at every state of every chunk,
     # each residual of TwoArmSystem.residuals (the largest per-contact Euclidean norm)
@@ -77,5 +79,21 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "codegen": {
         "flags": "",  # "" = casroll.codegen.DEFAULT_FLAGS (per source group)
+    },
+    "crosscheck": {  # MuJoCo replay (casroll crosscheck; docs/crosscheck.md)
+        "T": 0.0,  # s replayed from the start (0: the whole recording)
+        "dt": 1e-4,  # s, MuJoCo time step
+        "time_constant": 5e-4,  # s, contact solref time constant (>= 2 dt)
+        "damping_ratio": 1.0,
+        "impratio": 100.0,
+        "solimp": [0.9, 0.95, 0.001, 0.5, 2.0],
+        "cone": "elliptic",  # elliptic | pyramidal
+        "condim": 4,  # 3 | 4 (soft finger) | 6
+        "friction": 0.0,  # MuJoCo's Coulomb friction (0: control.mu, the model's)
+        "torsional": 0.05,  # m, torsional friction (spin moment per newton of fn)
+        "noslip_iterations": 0,
+        "target_position": 1e-3,  # m
+        "target_loci": 2e-3,  # m
+        "target_normal_force": 0.05,  # relative
     },
 }

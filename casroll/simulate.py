@@ -275,7 +275,8 @@ class Simulator:
         method : ``"rk4"`` or ``"cvodes"``.
         every : keep every ``every``-th step and the last one (both methods).
         check : check every state of the run (``casroll.checks``) and raise
-            :class:`~casroll.checks.SimulationError` at the first that fails.
+            :class:`~casroll.checks.SimulationError` at the first that fails. ``False``
+            skips them, and a step RK4 is unstable with then only warns.
 
         Raises
         ------
@@ -302,11 +303,14 @@ class Simulator:
         checks = self.checks
         checks.reset()
         checks.check_grasp(x0)
-        checks.rk4_info = (
-            rk4_gain_check(p, self.dt, labels, self.tolerances.rk4_error_warn)
-            if method == "rk4"
-            else None
-        )
+        checks.rk4_info = None
+        if method == "rk4":
+            try:
+                checks.rk4_info = rk4_gain_check(p, self.dt, labels, self.tolerances.rk4_error_warn)
+            except ValueError as err:
+                if check:
+                    raise
+                log.warning("unchecked run (check=False): %s", err)
         tic = time.perf_counter()
         if method == "rk4":
             t, X = self._run_rk4(x0, reference, n_steps, every, p, check)
@@ -393,8 +397,11 @@ class Simulator:
         names = plant.residuals.name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
         D = np.array(tr.lie.map(K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
-        sv = np.linalg.svd(D, compute_uv=False)
-        cond = sv[:, 0] / sv[:, -1]
+        cond = np.full(K, np.inf)  # a non-finite state (unchecked run that diverged): inf
+        ok = np.all(np.isfinite(D), axis=(1, 2))
+        if ok.any():
+            sv = np.linalg.svd(D[ok], compute_uv=False)
+            cond[ok] = sv[:, 0] / sv[:, -1]
         meta = {
             "max_cond_decoupling": float(cond.max()),
             "output": tr.output.name,
