@@ -36,6 +36,7 @@ import os
 import platform
 import shlex
 import shutil
+import signal
 import subprocess
 import tempfile
 import threading
@@ -205,9 +206,13 @@ def _run_parallel(jobs: list[tuple[list[str], Path]], n_jobs: int, cc: str) -> N
             while pending and len(running) < n_jobs and failed is None:
                 cmd, out = pending.pop(0)
                 log.debug("compiling: %s", shlex.join(cmd))
-                try:
+                try:  # own process group: stopping it stops cc1, as, ld too
                     proc = subprocess.Popen(
-                        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+                        cmd,
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE,
+                        text=True,
+                        process_group=0,
                     )
                 except OSError as err:
                     raise CompilerError(
@@ -216,12 +221,15 @@ def _run_parallel(jobs: list[tuple[list[str], Path]], n_jobs: int, cc: str) -> N
                 running.append((proc, cmd, out))
             if failed is not None and not running:
                 break
-            proc, cmd, out = running.pop(0)
+            proc, cmd, out = running[0]
             _, err = proc.communicate()
+            running.pop(0)
             if proc.returncode != 0:
                 failed = failed or (cmd, err)
     finally:
         for proc, _, _ in running:
+            with contextlib.suppress(OSError):
+                os.killpg(proc.pid, signal.SIGKILL)
             proc.kill()
             proc.wait()
     if failed is not None:
