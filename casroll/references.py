@@ -16,11 +16,16 @@ __all__ = ["Quintic", "Sampled"]
 
 
 def _blend(s):
-    """Minimum-jerk blend on [0, 1] and its first two derivatives w.r.t. s."""
+    """Minimum-jerk blend on [0, 1] and its first two derivatives w.r.t. s.
+
+    ``10 s^3 - 15 s^4 + 6 s^5``, ``30 s^2 - 60 s^3 + 30 s^4``, ``60 s - 180 s^2 + 120 s^3``
+    in Horner form (products instead of powers: the simulator samples it every step).
+    """
+    s2 = s * s
     return (
-        10 * s**3 - 15 * s**4 + 6 * s**5,
-        30 * s**2 - 60 * s**3 + 30 * s**4,
-        60 * s - 180 * s**2 + 120 * s**3,
+        s2 * s * (10 + s * (-15 + 6 * s)),
+        30 * s2 * (1 + s * (-2 + s)),
+        60 * s * (1 + s * (-3 + 2 * s)),
     )
 
 
@@ -76,8 +81,24 @@ class Quintic:
         return y, yd, ydd
 
     def sample(self, t) -> np.ndarray:
-        """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t))."""
-        return np.stack([np.concatenate(self.at(float(tk))) for tk in np.ravel(t)], axis=1)
+        """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t)).
+
+        Vectorised over ``t``; the same values as :meth:`at` at each time.
+        """
+        t = np.ravel(np.asarray(t, float))[None, :]
+        y0, y1, t0, t1 = (np.array(a)[:, None] for a in (self.start, self.goal, self.t0, self.t1))
+        dur = t1 - t0
+        step = dur <= 0
+        s = np.where(
+            step, (t >= t0).astype(float), np.clip((t - t0) / np.where(step, 1, dur), 0, 1)
+        )
+        b, db, ddb = _blend(s)
+        inside = (~step) & (t > t0) & (t < t1)
+        d = np.where(step, 1.0, dur)
+        y = y0 + (y1 - y0) * np.where(step, s, b)
+        yd = np.where(inside, (y1 - y0) * db / d, 0.0)
+        ydd = np.where(inside, (y1 - y0) * ddb / d**2, 0.0)
+        return np.vstack([y, yd, ydd])
 
     def sym(self, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """``(y, y', y'')`` as SX expressions of a time symbol ``t``."""
@@ -158,4 +179,35 @@ class Sampled:
         return y, yd, ydd
 
     def sample(self, t) -> np.ndarray:
-        return np.stack([np.concatenate(self.at(float(tk))) for tk in np.ravel(t)], axis=1)
+        """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t)).
+
+        Vectorised over ``t``; the same values as :meth:`at` at each time.
+        """
+        tt = np.ravel(np.asarray(t, float))
+        T = np.asarray(self.t, float)
+        Y, Yd, Ydd = (np.asarray(a, float) for a in (self.y, self.yd, self.ydd))
+        k = np.clip(np.searchsorted(T, tt) - 1, 0, T.size - 2)
+        h = T[k + 1] - T[k]
+        s = (tt - T[k]) / h
+        h00, h10, h01, h11 = (
+            2 * s**3 - 3 * s**2 + 1,
+            s**3 - 2 * s**2 + s,
+            -2 * s**3 + 3 * s**2,
+            s**3 - s**2,
+        )
+        Y0, Y1, D0, D1 = Y[:, k], Y[:, k + 1], Yd[:, k], Yd[:, k + 1]
+        y = h00 * Y0 + h10 * h * D0 + h01 * Y1 + h11 * h * D1
+        d00, d10, d01, d11 = (
+            6 * s**2 - 6 * s,
+            3 * s**2 - 4 * s + 1,
+            -6 * s**2 + 6 * s,
+            3 * s**2 - 2 * s,
+        )
+        yd = (d00 * Y0 + d01 * Y1) / h + d10 * D0 + d11 * D1
+        ydd = (1 - s) * Ydd[:, k] + s * Ydd[:, k + 1]
+        for mask, j in ((tt <= T[0], 0), (tt >= T[-1], -1)):  # held ends, as in at()
+            if mask.any():
+                y[:, mask] = Y[:, [j]]
+                yd[:, mask] = 0.0
+                ydd[:, mask] = 0.0
+        return np.vstack([y, yd, ydd])

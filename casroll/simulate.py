@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -26,7 +27,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.codegen.rollouts import rk4_step_function
+from casroll.codegen.errors import CodegenError
+from casroll.codegen.functions import forward_dynamics
+from casroll.codegen.loader import DirectFunction
+from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
+from casroll.codegen.simulation import SimulatorSpec, plant_field, simulator_library
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.files import atomic_write, save_npz
 from casroll.references import Quintic
@@ -123,45 +128,76 @@ class Simulator:
     dt : float
         RK4 step [s] (also the output grid of the CVODES path).
     chunk : int
-        RK4 steps per compiled rollout call; after each call every state it produced is
-        checked for singularities.
+        Steps per rollout call; after each call every state it produced is checked for
+        singularities.
     plant : TwoArmSystem, optional
         The system that is simulated, when it differs from the tracker's model (model
         error: e.g. the controller believes a 2.2 kg object, the plant has 2.0 kg). The
         recorded ``lam`` are then the plant's true contact forces and the residuals the
         plant's; ``cone_ok`` stays the law's own flag. Same state layout required.
+    compiled : bool or None
+        Evaluate the rollout and the checks in generated C (:mod:`casroll.codegen.simulation`:
+        generated, compiled and cached by the model's hash in the per-user cache on the
+        first run, a log message says so; loaded at once afterwards). ``None`` (default):
+        compiled when a C compiler works, else the SX virtual machine with a logged
+        warning; ``True``: compiled or an error; ``False``: the SX virtual machine. Both
+        evaluate the same Functions (equal to round-off).
+    control_rate : float or None
+        ``None`` (default): the continuous law, re-evaluated at every RK4 stage.
+        A rate [Hz]: sampled-data control as on a real robot -- the law runs once per
+        control period ``1 / control_rate`` on the state sampled then, its torques are
+        held (zero-order hold) and the plant is integrated over the period by RK4
+        substeps of ``dt`` (the period must be a whole number of ``dt``). Steps, chunks,
+        ``every`` and the output grid are then control periods.
     """
 
     tracker: Tracker
     dt: float = 1e-3
     chunk: int = 100
     plant: TwoArmSystem | None = None
+    compiled: bool | None = None
+    control_rate: float | None = None
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
             raise ValueError(f"Simulator: dt must be positive, got {self.dt}")
+        if not (isinstance(self.chunk, int) and self.chunk >= 1):
+            raise ValueError(f"Simulator: chunk must be a positive integer, got {self.chunk!r}")
+        if self.compiled not in (None, True, False):
+            raise ValueError(
+                f"Simulator: compiled must be None, True or False, got {self.compiled!r}"
+            )
+        if self.control_rate is not None:
+            rate = self.control_rate
+            if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+                raise ValueError(
+                    f"Simulator: control_rate must be a positive rate [Hz], got {rate!r}"
+                )
+            n = (1.0 / rate) / self.dt
+            if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
+                fit = 1 / rate / max(1, round(n))
+                raise ValueError(
+                    f"Simulator: the control period 1/{rate:g} Hz = {1 / rate:.6g} s must be a "
+                    f"whole number of steps dt = {self.dt:g} s (e.g. dt = {fit:.6g})"
+                )
 
     @property
     def system(self) -> TwoArmSystem:
         """The simulated system: the plant, or the tracker's model."""
         return self.tracker.system if self.plant is None else self.plant
 
+    @property
+    def spec(self) -> SimulatorSpec:
+        """Step, chunk and control period of the rollout."""
+        period = None if self.control_rate is None else 1.0 / self.control_rate
+        return SimulatorSpec(float(self.dt), int(self.chunk), period)
+
     @cached_property
     def field(self) -> ca.Function:
         """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the simulated closed loop."""
         if self.plant is None:
             return self.tracker.closed_loop
-        x = ca.SX.sym("x", NX)
-        r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
-        p = ca.SX.sym("params", N_PARAMS)
-        tau = self.tracker.law(x, *r, p)[0]
-        return ca.Function(
-            f"{self.plant.name}_under_{self.tracker._name('law')}",
-            [x, *r, p],
-            [self.plant.xdot(x, tau)],
-            ["x", "yd", "yd_dot", "yd_ddot", "params"],
-            ["xdot"],
-        )
+        return plant_field(self.tracker, self.plant)
 
     @cached_property
     def rk4_step(self) -> ca.Function:
@@ -173,15 +209,93 @@ class Simulator:
         return rk4_step_function(self.field, self.dt, self.tracker._name("rk4_step"))
 
     @cached_property
+    def zoh_step(self) -> ca.Function:
+        """``(x, r, params) -> x_next``: one control period of sampled-data control."""
+        spec = self.spec
+        if spec.control_period is None:
+            raise ValueError("zoh_step needs a control_rate (sampled-data control)")
+        return zoh_step_function(
+            self.tracker.law,
+            forward_dynamics(self.system),
+            spec.control_period,
+            spec.substeps,
+            self.tracker._name("zoh_step"),
+        )
+
+    @cached_property
+    def vm_rollout(self) -> ca.Function:
+        """The rollout in the SX virtual machine: ``(x0, R0, R1, R2, params) -> X`` for
+        ``chunk`` RK4 steps (``(x0, R0, params)`` and control periods when sampled)."""
+        step = self.rk4_step if self.control_rate is None else self.zoh_step
+        return rollout_function(step, self.chunk, "acc")
+
+    @cached_property
+    def _compiled(self):
+        """``(CompiledLibrary, names)`` of the compiled Functions, or None (the SX VM)."""
+        if self.compiled is False:
+            return None
+        try:
+            return simulator_library(self.tracker, self.plant, self.spec)
+        except CodegenError as err:
+            if self.compiled:
+                raise
+            log.warning(
+                "simulating in the SX virtual machine (about 50x slower): the compiled "
+                "simulator is not available (%s)",
+                err,
+            )
+            return None
+
+    @cached_property
+    def functions(self) -> dict[str, ca.Function]:
+        """The Functions a run evaluates, compiled or SX: ``rollout``, ``law``,
+        ``output``, ``lie``, ``residuals``, ``singularity_measures`` (and the plant's
+        ``contact_forces``). Same inputs and outputs either way."""
+        fns = {
+            "law": self.tracker.law,
+            "output": self.tracker.output_fn,
+            "lie": self.tracker.lie,
+            "residuals": self.system.residuals,
+            "singularity_measures": self.system.singularity_measures,
+            "contact_forces": self.system.contact_forces,
+        }
+        if self._compiled is None:
+            return {"rollout": self.vm_rollout, **fns}
+        lib, names = self._compiled
+        return {**fns, **{role: lib.external(n) for role, n in names.items()}}
+
+    @cached_property
+    def _maps(self) -> dict:
+        return {}
+
+    def mapped(self, role: str, n: int):
+        """``functions[role].map(n)`` as a callable returning numpy arrays (2-D, as
+        ``np.array(DM)``), made once per ``(role, n)`` and evaluated through
+        ``Function.buffer()`` (a casadi call from Python costs ~1 ms in conversions)."""
+        key = (role, int(n))
+        if key not in self._maps:
+            self._maps[key] = DirectFunction(self.functions[role].map(int(n))).matrices
+        return self._maps[key]
+
+    @property
+    def uses_compiled_code(self) -> bool:
+        """Whether runs evaluate generated C (False: the SX virtual machine)."""
+        return self._compiled is not None
+
+    @cached_property
     def rollout(self) -> ca.Function:
-        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` RK4 steps."""
-        step = self.rk4_step
-        x = ca.MX.sym("x", NX)
-        r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
-        p = ca.MX.sym("params", N_PARAMS)
-        body = ca.Function("body", [x, *r, p], [step(x, *r, p)])
-        acc = body.mapaccum("acc", self.chunk, [0], [0])
-        return acc
+        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` steps (compiled
+        or SX, see ``compiled``; ``(x0, R0, params)`` for sampled-data control)."""
+        return self.functions["rollout"]
+
+    @cached_property
+    def _rollout_call(self):
+        """The rollout as a callable returning ``X`` (buffer()-based when compiled)."""
+        if self._compiled is None:
+            roll = self.rollout
+            return lambda *args: np.array(roll(*args))
+        fast = DirectFunction(self.rollout)
+        return lambda *args: fast.matrices(*args)[0]
 
     # ------------------------------------------------------------------ running
     def run(
@@ -215,6 +329,11 @@ class Simulator:
         p = tr.params() if params is None else np.asarray(params, float)
         if p.shape != (N_PARAMS,):
             raise ValueError(f"params must have shape ({N_PARAMS},), got {p.shape}")
+        if method == "cvodes" and self.control_rate is not None:
+            raise ValueError("sampled-data control (control_rate) needs method='rk4'")
+        if method == "rk4":
+            _ = self._rollout_call  # compile or load first: not part of the run's time
+        _ = self.functions
         tic = time.perf_counter()
         if method == "rk4":
             t, X = self._run_rk4(x0, reference, T, p, every, check)
@@ -259,9 +378,9 @@ class Simulator:
     def _check_finite(self, X, t) -> None:
         sys_ = self.system
         K = X.shape[1]
-        sm = sys_.singularity_measures.map(K)(X)
+        sm = self.mapped("singularity_measures", K)(X)
         chart, pitch = np.array(sm[0]), np.array(sm[1])
-        normal = np.abs(np.array(sys_.residuals.map(K)(X)[1])).max(axis=0)
+        normal = np.abs(np.array(self.mapped("residuals", K)(X)[1])).max(axis=0)
         names = [
             "U1 (effector 1)",
             "U2 (object, contact 1)",
@@ -310,18 +429,20 @@ class Simulator:
         self.tracker.check_decoupling(X[:, -1], t[-1])
 
     def _run_rk4(self, x0, ref, T, p, every, check):
-        n_steps = int(round(T / self.dt))
+        h = self.spec.step  # dt, or the control period
+        n_steps = int(round(T / h))
         if n_steps < 1:
-            raise ValueError(f"T = {T} s is shorter than one step dt = {self.dt} s")
-        h = self.dt
+            raise ValueError(f"T = {T} s is shorter than one step {h} s")
         ts, xs = [0.0], [x0]
         x = x0
         k = 0
-        roll = self.rollout
+        roll = self._rollout_call
+        stages = (0.0, 0.5, 1.0) if self.control_rate is None else (0.0,)
+        n = self.chunk
         while k < n_steps:
-            t = (k + np.arange(self.chunk)) * h
-            R0, R1, R2 = ref.sample(t), ref.sample(t + h / 2), ref.sample(t + h)
-            Xc = np.array(roll(x, R0, R1, R2, p))
+            t = (k + np.arange(n)) * h
+            R = ref.sample(np.concatenate([t + c * h for c in stages]))  # one call
+            Xc = roll(x, *[R[:, i * n : (i + 1) * n] for i in range(len(stages))], p)
             m = min(self.chunk, n_steps - k)
             for j in range(m):
                 if (k + j + 1) % every == 0 or k + j + 1 == n_steps:
@@ -356,17 +477,18 @@ class Simulator:
         tr = self.tracker
         K = len(t)
         R = ref.sample(t)
-        law = tr.law.map(K)
-        out = tr.output_fn.map(K)
+        fns = self.functions
+        law = self.mapped("law", K)
+        out = self.mapped("output", K)
         Y, Yd = (np.array(a).T for a in out(X.T))
         tau, lam, ok = (np.array(a).T for a in law(X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], p))
         plant = self.system
         if self.plant is not None:  # the true forces, not those the law predicts
-            lam = np.array(plant.contact_forces.map(K)(X.T, tau.T)[0]).T
-        res = plant.residuals.map(K)(X.T)
-        names = plant.residuals.name_out()
+            lam = np.array(self.mapped("contact_forces", K)(X.T, tau.T)[0]).T
+        res = self.mapped("residuals", K)(X.T)
+        names = fns["residuals"].name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-        D = np.array(tr.lie.map(K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
+        D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
         sv = np.linalg.svd(D, compute_uv=False)
         cond = sv[:, 0] / sv[:, -1]
         meta = {
@@ -375,6 +497,8 @@ class Simulator:
             "labels": list(tr.output.labels),
             "method": method,
             "dt": self.dt,
+            "compiled": self.uses_compiled_code if method == "rk4" else False,
+            "control_rate": self.control_rate,
             "T": float(t[-1]),
             "wall_time_s": wall,
             "real_time_factor": float(t[-1]) / wall if wall > 0 else None,

@@ -31,8 +31,8 @@ from __future__ import annotations
 import casadi as ca
 
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
-from casroll.control import N_PARAMS, OUTPUT_I, Tracker, least_bad_squeeze
-from casroll.system import paper_system
+from casroll.control import N_PARAMS, OUTPUT_I, Tracker, _gram, least_bad_squeeze
+from casroll.system import NX, TwoArmSystem, paper_system
 
 __all__ = [
     "DEFAULT_DT",
@@ -43,6 +43,7 @@ __all__ = [
     "cse_copy",
     "cse_function",
     "default_tracker",
+    "forward_dynamics",
     "law_functions",
     "lean_tracker",
     "model_definition",
@@ -134,6 +135,30 @@ def law_functions(tracker: Tracker) -> tuple[ca.Function, ca.Function]:
     )
     cl = ca.Function(f"{m}_closed_loop", mx, [ca.vertcat(qd, Ud, nud)], _NAMES_IN, ["xdot"])
     return law, cl
+
+
+def forward_dynamics(system: TwoArmSystem) -> ca.Function:
+    """``(x, tau) -> xdot``: the system's motion under given torques, lean (``<system>_fd``).
+
+    The same dynamics as :attr:`TwoArmSystem.xdot` (equal to round-off; the tests hold it
+    to 1e-12) evaluated as the lean law's closed loop does: ``nu' = (S1^T M S1)^-1 S1^T
+    (E tau - a0)`` with ``a0 = M S1' nu + V + G`` by Newton-Euler (the inverse dynamics at
+    ``nu' = 0``) and a 10x10 Cholesky factor, instead of an LU solve of ``Meff`` with the
+    Lagrangian terms. The plant of sampled-data control and of model-error runs.
+    """
+    s = system.sym
+    x, tau = s["x"], s["tau"]
+    kin, M, E = system._kin, system._dyn["M"], system._dyn["E"]
+    qdot, Udot, S1 = kin["qdot"], kin["Udot"], kin["S1"]
+    qdd_free = ca.jtimes(
+        qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(NX - qdot.numel() - Udot.numel()))
+    )
+    a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
+    Rm = ca.chol(_gram(S1, M @ S1))  # R^T R = S1^T M S1
+    nud = ca.solve(Rm, ca.solve(Rm.T, S1.T @ (E @ tau - a0)))
+    return cse_function(
+        f"{system.name}_fd", [x, tau], [ca.vertcat(qdot, Udot, nud)], ["x", "tau"], ["xdot"]
+    )
 
 
 def cse_copy(F: ca.Function) -> ca.Function:

@@ -97,6 +97,13 @@ class DirectFunction:
         Returns dense numpy arrays (copies) of shape ``(nrow, ncol)``, or ``(n,)`` for
         column vectors.
         """
+        return self._evaluate(args, squeeze=True)
+
+    def matrices(self, *args) -> tuple[np.ndarray, ...]:
+        """As calling, but every output is 2-D ``(nrow, ncol)`` (as ``np.array(DM)``)."""
+        return self._evaluate(args, squeeze=False)
+
+    def _evaluate(self, args, squeeze: bool) -> tuple[np.ndarray, ...]:
         if len(args) > self.n_in:
             raise ValueError(f"{self.name} takes {self.n_in} inputs, got {len(args)}")
         for i, a in enumerate(args):
@@ -110,6 +117,9 @@ class DirectFunction:
             if colind is not None:
                 raise ValueError(f"{self.name}: sparse input {self.name_in[i]!r} not supported")
             v = np.asarray(a, dtype=float)
+            if v.size == nrow and ncol > 1:  # one column for all, as casadi's map takes it
+                buf.reshape(ncol, nrow)[:] = v.ravel()
+                continue
             if v.size != nrow * ncol:
                 raise ValueError(
                     f"{self.name}: input {self.name_in[i]!r} needs {nrow}x{ncol} values, "
@@ -122,12 +132,15 @@ class DirectFunction:
         outs = []
         for buf, (nrow, ncol, colind, row) in zip(self.out_np, self.sparsity_out, strict=True):
             if colind is None:
-                outs.append(buf.copy() if ncol == 1 else buf.reshape(ncol, nrow).T.copy())
+                if ncol == 1 and squeeze:
+                    outs.append(buf.copy())
+                else:
+                    outs.append(buf.reshape(ncol, nrow).T.copy())
                 continue
             dense = np.zeros((nrow, ncol))
             for j in range(ncol):
                 dense[row[colind[j] : colind[j + 1]], j] = buf[colind[j] : colind[j + 1]]
-            outs.append(dense.ravel() if ncol == 1 else dense)
+            outs.append(dense.ravel() if ncol == 1 and squeeze else dense)
         return tuple(outs)
 
     def close(self) -> None:

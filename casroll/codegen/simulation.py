@@ -1,0 +1,230 @@
+"""The simulator's compiled Functions: a chunked closed-loop rollout and the checks.
+
+:func:`simulator_library` returns, generated, compiled and cached in the per-user cache
+(``<cache>/simulators/sim_<model>-<key>``), the Functions that
+:class:`~casroll.simulate.Simulator` evaluates, with the same inputs and outputs as their
+SX counterparts:
+
+============================  ==========================================================
+``rollout``                   ``(x0, R0[, R1, R2], params) -> X``: ``chunk`` steps; a
+                              continuous law (RK4 on the closed loop, references at the
+                              three stage times) or sampled-data control (the law once
+                              per period, torques held, the plant by RK4 substeps)
+``law``                       the tracker's law (bitwise the lean SX law)
+``output``, ``lie``           the tracker's ``output_fn`` and ``lie``
+``residuals``,                the simulated system's (the plant's) consistency
+``singularity_measures``      residuals and singularity measures
+``contact_forces``            the plant's (model-error runs only)
+============================  ==========================================================
+
+The cache key hashes the serialized SX Functions the compiled ones are made from (the
+tracker's law and closed loop, the plant's dynamics, the checks), the step, chunk and
+control period, and the source of the modules that build the generated set, so a changed
+model or a changed casroll gets a new library and an unchanged one loads at once (no
+Functions are generated on a warm start).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from casroll.codegen.compiler import DEFAULT_FLAGS
+from casroll.codegen.functions import (
+    NAMES_IN,
+    cse_copy,
+    forward_dynamics,
+    law_functions,
+    lean_tracker,
+    model_name,
+)
+from casroll.codegen.library import cached_library
+from casroll.codegen.loader import CompiledLibrary
+from casroll.codegen.manifest import sha256
+from casroll.codegen.paths import cache_root
+from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.system import NX, TwoArmSystem
+
+__all__ = ["SimulatorSpec", "plant_field", "simulator_functions", "simulator_library"]
+
+#: Flags of the two source groups: the rollout on the hot path, the checks (run once per
+#: stored state) at -O1 (half the compile time; they are not where the time goes).
+SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "checks": DEFAULT_FLAGS["dynamics"]}
+_RECIPE = ("functions.py", "rollouts.py", "simulation.py")
+
+
+@dataclass(frozen=True)
+class SimulatorSpec:
+    """What a simulator's rollout is: the step [s], the steps per chunk and, for
+    sampled-data control, the control period [s] (``None``: a continuous law)."""
+
+    dt: float
+    chunk: int
+    control_period: float | None = None
+
+    @property
+    def substeps(self) -> int:
+        """RK4 substeps of ``dt`` per control period (1 for a continuous law)."""
+        if self.control_period is None:
+            return 1
+        return max(1, round(self.control_period / self.dt))
+
+    @property
+    def step(self) -> float:
+        """The length of one rollout step: ``dt`` or the control period."""
+        return self.dt if self.control_period is None else self.control_period
+
+
+def plant_field(tracker: Tracker, plant: TwoArmSystem) -> ca.Function:
+    """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: ``tracker``'s law closed around
+    ``plant`` (the plant's :func:`forward_dynamics` under the law's torques), SX."""
+    x = ca.SX.sym("x", NX)
+    r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
+    p = ca.SX.sym("params", N_PARAMS)
+    tau = tracker.law(x, *r, p)[0]
+    return ca.Function(
+        f"{plant.name}_under_{tracker._name('law')}",
+        [x, *r, p],
+        [forward_dynamics(plant)(x, tau)],
+        NAMES_IN,
+        ["xdot"],
+    )
+
+
+def _name(tracker: Tracker, plant: TwoArmSystem | None) -> str:
+    m = model_name(tracker)
+    return f"sim_{m}" if plant is None else f"sim_{m}_on_{plant.name}"
+
+
+def _uses_plant_dynamics(plant, spec: SimulatorSpec) -> bool:
+    return plant is not None or spec.control_period is not None
+
+
+def simulator_functions(
+    tracker: Tracker,
+    plant: TwoArmSystem | None,
+    spec: SimulatorSpec,
+    fd: ca.Function | None = None,
+) -> dict[str, list[ca.Function]]:
+    """The Functions of :func:`simulator_library`, by source group (``rollout``, ``checks``).
+
+    The law and closed loop are the lean formulation's (``law_functions``: the fallback
+    squeeze evaluated only when needed); the plant's dynamics :func:`forward_dynamics`
+    (``fd``, made if not given).
+    """
+    tr = lean_tracker(tracker)
+    m = model_name(tr)
+    law, cl = law_functions(tr)
+    system = tr.system if plant is None else plant
+    tag = f"{spec.chunk}"
+    if fd is None and _uses_plant_dynamics(plant, spec):
+        fd = forward_dynamics(system)
+    if spec.control_period is None:
+        if plant is None:
+            field = cl
+        else:
+            mx = [
+                ca.MX.sym(n, k) for n, k in zip(NAMES_IN, (NX, NY, NY, NY, N_PARAMS), strict=True)
+            ]
+            field = ca.Function(
+                f"{m}_on_{plant.name}_field", mx, [fd(mx[0], law(*mx)[0])], NAMES_IN, ["xdot"]
+            )
+        step = rk4_step_function(field, spec.dt, f"{m}_sim_step", sym=ca.MX)
+    else:
+        step = zoh_step_function(
+            law, fd, spec.control_period, spec.substeps, f"{m}_zoh_step", ca.MX
+        )
+        tag += "_zoh"
+    rollout = rollout_function(step, spec.chunk, f"{m}_sim_rollout{tag}")
+    checks = [
+        law,
+        cse_copy(tr.output_fn),
+        cse_copy(tr.lie),
+        cse_copy(system.residuals),
+        cse_copy(system.singularity_measures),
+    ]
+    if plant is not None:
+        checks.append(cse_copy(plant.contact_forces))
+    return {"rollout": [rollout], "checks": checks}
+
+
+def _recipe() -> str:
+    here = Path(__file__).resolve().parent
+    return sha256("".join((here / f).read_text() for f in _RECIPE))
+
+
+def simulator_library(
+    tracker: Tracker,
+    plant: TwoArmSystem | None,
+    spec: SimulatorSpec,
+    *,
+    cache_dir: str | Path | None = None,
+    cc: str | None = None,
+    flags: dict[str, str] | None = None,
+) -> tuple[CompiledLibrary, dict[str, str]]:
+    """The compiled simulator Functions (generated on a cold cache), and their names.
+
+    Returns ``(library, names)`` with ``names`` mapping the roles of the module docstring
+    (``rollout``, ``law``, ``output``, ...) to the library's Function names. Raises
+    :class:`~casroll.codegen.errors.CompilerError` when a build is needed and there is
+    no working compiler (the simulator then falls back to the SX virtual machine).
+    """
+    tic = time.perf_counter()
+    tr = lean_tracker(tracker)
+    system = tr.system if plant is None else plant
+    fns = {
+        "law": tr.law,
+        "closed_loop": tr.closed_loop,
+        "output": tr.output_fn,
+        "lie": tr.lie,
+        "residuals": system.residuals,
+        "singularity_measures": system.singularity_measures,
+    }
+    fd = forward_dynamics(system) if _uses_plant_dynamics(plant, spec) else None
+    if fd is not None:
+        fns["plant_dynamics"] = fd
+    if plant is not None:
+        fns["contact_forces"] = plant.contact_forces
+    key = {
+        "recipe": _recipe(),
+        "functions": {k: sha256(F.serialize()) for k, F in fns.items()},
+        "plant": None if plant is None else plant.name,
+        "spec": {"dt": spec.dt, "chunk": spec.chunk, "control_period": spec.control_period},
+    }
+    name = _name(tr, plant)
+    root = Path(cache_dir) if cache_dir is not None else cache_root() / "simulators"
+    mode = (
+        "continuous law"
+        if spec.control_period is None
+        else (f"sampled-data law at {1 / spec.control_period:g} Hz")
+    )
+    lib = cached_library(
+        name,
+        key,
+        lambda: simulator_functions(tr, plant, spec, fd),
+        cache_dir=root,
+        flags=flags or SIM_FLAGS,
+        cc=cc,
+        cold_message=(
+            f"compiling the simulator of {name} ({mode}, first run for this model: "
+            f"about 10 s; cached in {root})"
+        ),
+    )
+    m = model_name(tr)
+    roll = next(iter(lib.manifest["groups"]["rollout"]))
+    names = {
+        "rollout": roll,
+        "law": f"{m}_law",
+        "output": tr.output_fn.name(),
+        "lie": tr.lie.name(),
+        "residuals": system.residuals.name(),
+        "singularity_measures": system.singularity_measures.name(),
+    }
+    if plant is not None:
+        names["contact_forces"] = plant.contact_forces.name()
+    lib.timings["setup_s"] = time.perf_counter() - tic
+    return lib, names
