@@ -46,6 +46,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "T": 3.0,  # s
         "method": "rk4",  # rk4 | cvodes
         "every": 10,  # keep every n-th step
+        "compiled": "auto",  # auto (compiled if a C compiler works) | yes | no (SX VM)
+        "control_rate": 0.0,  # Hz; 0 = continuous law, else sampled-data (zero-order hold)
     },
     "centering": {
         "offset1": [0.04, -0.03],  # m, initial contact on effector 1
@@ -181,6 +183,13 @@ def _validate(cfg: dict) -> None:
         raise ConfigError("simulate: need dt > 0, T > 0, every >= 1")
     if s["method"] not in ("rk4", "cvodes"):
         raise ConfigError(f"simulate.method must be 'rk4' or 'cvodes', got {s['method']!r}")
+    if s["compiled"] not in ("auto", "yes", "no"):
+        raise ConfigError(f"simulate.compiled must be 'auto', 'yes' or 'no', got {s['compiled']!r}")
+    if s["control_rate"] < 0:
+        raise ConfigError(
+            f"simulate.control_rate must be 0 (continuous law) or a rate in Hz, "
+            f"got {s['control_rate']}"
+        )
     p = cfg["plan"]
     if p["scheme"] not in ("radau", "legendre"):
         raise ConfigError(f"plan.scheme must be 'radau' or 'legendre', got {p['scheme']!r}")

@@ -20,7 +20,7 @@ from casroll.progress import Steps
 from casroll.simulate import Simulator, atomic_write
 from casroll.tasks import Task, centering_task, grasp_adaptation_task
 
-__all__ = ["TASKS", "law_params", "make_task", "simulate_task", "write_json"]
+__all__ = ["TASKS", "law_params", "make_task", "simulate_task", "simulator_options", "write_json"]
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +57,14 @@ def make_task(system, name: str, cfg: dict) -> Task:
     raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
 
 
+def simulator_options(cfg: dict) -> dict:
+    """``compiled`` and ``control_rate`` of :class:`Simulator` from ``cfg["simulate"]``."""
+    s = cfg["simulate"]
+    rate = float(s.get("control_rate", 0.0))
+    compiled = {"auto": None, "yes": True, "no": False}[s.get("compiled", "auto")]
+    return {"compiled": compiled, "control_rate": rate if rate > 0 else None}
+
+
 def law_params(cfg: dict) -> np.ndarray:
     c = cfg["control"]
     return Tracker.params(
@@ -83,7 +91,7 @@ def simulate_task(
         task = make_task(system, name, cfg)
         tracker = Tracker(system, task.output)
         _ = tracker.closed_loop
-    sim = Simulator(tracker, dt=cfg["simulate"]["dt"])
+    sim = Simulator(tracker, dt=cfg["simulate"]["dt"], **simulator_options(cfg))
     p = law_params(cfg)
     with steps(f"{name}: closed-loop simulation ({task.T:g} s)"):
         res = sim.run(
