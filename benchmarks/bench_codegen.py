@@ -1,13 +1,16 @@
-"""Benchmark of the generated controller (issue #5): prints one table.
+"""Benchmark of the generated code (issues 5 and 12): prints one table of one run.
 
     python3 benchmarks/bench_codegen.py [--quick]
 
-Rows: the control law per call on every path (SX virtual machine called from Python, an
-MX wrapper, ``casadi.external``, the ``buffer()`` call, a tight C loop), the law's
-instruction counts, the 3 s closed-loop simulation of the centering task (RK4 at 1 kHz) on
-each path with its real-time factor, and cold/warm build times. Everything is built in a
-temporary directory (the repository is not written). Wall times are the best of several
-repeats; the C loop also reports CPU time (the machine may be shared).
+Side by side, the SX virtual machine and the compiled path of: the control law per call
+(from Python through a casadi call and through ``Function.buffer()``; the compiled law
+also in a tight C loop at the default flags and with FMA contraction), the 3 s centering
+task (1 kHz) through ``Simulator.run`` with the continuous law and with sampled-data
+control at 1 kHz, the rollouts alone (no checks), and the builds (the simulator's cold
+build in an empty cache, its warm load, the controller's ``codegen.build``). Everything
+is built in a temporary cache (the user's cache and the repository are not touched).
+Times are the best of several repeats on a machine that may be shared: the C loop also
+reports CPU time.
 """
 
 from __future__ import annotations
@@ -24,11 +27,6 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-
-from casroll import codegen
-from casroll.control import OUTPUT_I, Tracker, least_bad_squeeze
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "c"
 
@@ -57,146 +55,206 @@ def c_numbers(out: str) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="skip the slow reference simulation")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, no reference law")
     args = ap.parse_args()
-    logging.basicConfig(level=logging.WARNING)
     work = Path(tempfile.mkdtemp(prefix="casroll-bench-"))
-    rows: list[tuple[str, str, str]] = []
+    os.environ["CASROLL_CACHE"] = str(work / "cache")  # before casroll reads it
+    logging.basicConfig(level=logging.WARNING)
 
-    # ---------------------------------------------------------------- builds
-    tic = time.perf_counter()
-    cm = codegen.build(codegen.default_tracker(), work / "paper_outI")
-    cold = time.perf_counter() - tic
-    tic = time.perf_counter()
-    warm_cm = codegen.build(codegen.default_tracker(), work / "paper_outI")
-    warm = time.perf_counter() - tic
-    assert warm_cm.cache_hit and not cm.cache_hit
+    from casroll import codegen
+    from casroll.control import OUTPUT_I, Tracker, least_bad_squeeze
+    from casroll.simulate import Simulator
+    from casroll.tasks import centering_task
+
+    reps = 2 if args.quick else 5
+    rows: list[tuple[str, str, str, str]] = []  # what, SX VM, compiled, note
+
+    def us(t):
+        return f"{1e6 * t:.2f} us"
 
     tracker = codegen.default_tracker()
-    ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     task = centering_task(tracker.system)
     p = tracker.params()
     r = task.reference.sample([0.0])[:, 0]
     law_args = [task.x0, r[:10], r[10:20], r[20:], p]
+    T = task.T
 
-    # ---------------------------------------------------------------- the law per call
-    mx_in = [ca.MX.sym(n, a.size) for n, a in zip("abcde", law_args, strict=True)]
-    mx_law = ca.Function("mx_law", mx_in, tracker.law(*mx_in))
+    # ------------------------------------------------------------ builds (cold first)
+    tic = time.perf_counter()
+    sim = Simulator(tracker, compiled=True)
+    _ = sim._rollout_call
+    cold_sim = time.perf_counter() - tic
+    tic = time.perf_counter()
+    warm = Simulator(codegen.default_tracker(), compiled=True)
+    _ = warm._rollout_call
+    warm_sim = time.perf_counter() - tic
+    assert warm._compiled[0].cache_hit and not sim._compiled[0].cache_hit
+    tic = time.perf_counter()
+    zoh = Simulator(tracker, compiled=True, control_rate=1000.0)
+    _ = zoh._rollout_call
+    cold_zoh = time.perf_counter() - tic
+    tic = time.perf_counter()
+    cm = codegen.build(tracker, work / "paper_outI")
+    cold_model = time.perf_counter() - tic
+    tic = time.perf_counter()
+    assert codegen.build(tracker, work / "paper_outI").cache_hit
+    warm_model = time.perf_counter() - tic
+    vm = Simulator(tracker, compiled=False)
+    vm_zoh = Simulator(tracker, compiled=False, control_rate=1000.0)
+
+    # ------------------------------------------------------------ the law per call
     ext = cm.external("law")
-    direct = cm.fast("law")
-    for buf, a in zip(direct.in_np, law_args, strict=True):
-        buf[:] = a
-    law_us = {
-        "SX VM, reference formulation": best_time(lambda: ref.law(*law_args), 50),
-        "SX VM, lean formulation": best_time(lambda: tracker.law(*law_args), 200),
-        "MX wrapper of the lean SX law": best_time(lambda: mx_law(*law_args), 200),
-        "casadi.external (generated C)": best_time(lambda: ext(*law_args), 1000),
-        "buffer(), numpy in/out (fn(*args))": best_time(lambda: direct(*law_args), 20000),
-        "buffer(), call() on the buffers": best_time(direct.call, 50000),
-    }
-    for name, t in law_us.items():
-        rows.append(("law: " + name, f"{1e6 * t:.2f} us/call", ""))
-
+    fast, vm_fast = cm.fast("law"), codegen.DirectFunction(tracker.law)
+    for f in (fast, vm_fast):
+        for buf, a in zip(f.in_np, law_args, strict=True):
+            buf[:] = a
+    rows.append(
+        (
+            "law: casadi call from Python",
+            us(best_time(lambda: tracker.law(*law_args), 200, reps)),
+            us(best_time(lambda: ext(*law_args), 1000, reps)),
+            "SX VM vs casadi.external",
+        )
+    )
+    rows.append(
+        (
+            "law: Function.buffer() call",
+            us(best_time(vm_fast.call, 2000, reps)),
+            us(best_time(fast.call, 50000, reps)),
+            "preallocated numpy buffers",
+        )
+    )
+    if not args.quick:
+        ref = Tracker(tracker.system, OUTPUT_I, lean=False)
+        rows.append(
+            (
+                "law: reference formulation, casadi call",
+                us(best_time(lambda: ref.law(*law_args), 50, reps)),
+                "",
+                f"{ref.law.n_instructions()} SX instructions",
+            )
+        )
     inp = work / "centering.txt"
     inp.write_text(codegen.example_input(task.x0, p, task.reference, codegen.DEFAULT_DT))
-    c_results = {}
-    for label, flags in (
+    c_rollout = {}
+    flag_sets = [
         ("default flags", codegen.DEFAULT_FLAGS["control"]),
-        (
-            "-march=native with FMA",
-            codegen.DEFAULT_FLAGS["control"].replace("-ffp-contract=off", ""),
-        ),
-    ):
+        ("FMA (-ffp-contract=fast)", codegen.DEFAULT_FLAGS["control"].replace("off", "fast")),
+    ]
+    for label, flags in flag_sets:
         build = work / ("c_" + re.sub(r"\W+", "_", label))
         subprocess.run(
             ["make", "-s", "-C", str(EXAMPLE), f"BUILD={build}", f"CFLAGS={flags}", "all"],
             check=True,
             capture_output=True,
         )
-        out = subprocess.run(
-            [str(build / "bench_law"), str(inp), "300000"],
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout
-        v = c_numbers(out)
+        best = None
+        for _ in range(3):
+            out = subprocess.run(
+                [str(build / "bench_law"), str(inp), "300000"],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+            v = c_numbers(out)
+            best = v if best is None or v["cpu_ns_per_call"] < best["cpu_ns_per_call"] else best
         rows.append(
             (
                 f"law: tight C loop, {label}",
-                f"{v['wall_ns_per_call'] / 1e3:.2f} us/call",
-                f"cpu {v['cpu_ns_per_call']:.0f} ns",
+                "",
+                f"{best['cpu_ns_per_call'] / 1e3:.2f} us",
+                f"CPU time (wall {best['wall_ns_per_call'] / 1e3:.2f} us)",
             )
         )
         demo = subprocess.run(
             [str(build / "controller_demo"), str(inp)], check=True, capture_output=True, text=True
         ).stdout
-        c_results[label] = c_numbers(demo)["rollout_wall_s"]
+        c_rollout[label] = c_numbers(demo)["rollout_wall_s"]
 
+    # ------------------------------------------------------------ the 3 s closed loop
+    def run_time(s: Simulator) -> float:
+        return best_time(lambda: s.run(task.x0, task.reference, T, every=10), 1, reps)
+
+    def ms_rt(t: float) -> str:
+        return f"{1e3 * t:.1f} ms ({T / t:.0f}x)"
+
+    rows.append(
+        (
+            "3 s centering: Simulator.run, continuous law",
+            ms_rt(run_time(vm)),
+            ms_rt(run_time(sim)),
+            "RK4 1 ms, every state checked, warm cache",
+        )
+    )
+    rows.append(
+        (
+            "3 s centering: Simulator.run, 1 kHz sampled data",
+            ms_rt(run_time(vm_zoh)),
+            ms_rt(run_time(zoh)),
+            "law once per period, RK4 plant",
+        )
+    )
+
+    def rollout_time(s: Simulator, stages) -> float:
+        h, n = s.spec.step, s.chunk
+        calls = []
+        x = task.x0
+        for k in range(0, int(round(T / h)), n):
+            t = (k + np.arange(n)) * h
+            calls.append([task.reference.sample(t + c * h) for c in stages])
+        roll = s._rollout_call
+
+        def go():
+            for R in calls:
+                roll(x, *R, p)
+
+        return best_time(go, 1, reps)
+
+    rows.append(
+        (
+            "3 s rollout alone, continuous law",
+            ms_rt(rollout_time(vm, (0, 0.5, 1))),
+            ms_rt(rollout_time(sim, (0, 0.5, 1))),
+            "30 chunk calls, references sampled before",
+        )
+    )
+    rows.append(
+        (
+            "3 s rollout alone, 1 kHz sampled data",
+            ms_rt(rollout_time(vm_zoh, (0,))),
+            ms_rt(rollout_time(zoh, (0,))),
+            "30 chunk calls, references sampled before",
+        )
+    )
+    for label, s in c_rollout.items():
+        rows.append((f"3 s rollout, C program, {label}", "", ms_rt(s), "examples/c main.c"))
+
+    # ------------------------------------------------------------ builds and sizes
     L = tracker._lean
     core = ca.Function("core", L["ins"], ca.cse([L["tau_a"], L["t_s"], L["lam_a"], L["s_feas"]]))
     rows += [
-        ("instructions: reference law (SX)", f"{ref.law.n_instructions()}", ""),
-        ("instructions: lean law (SX)", f"{tracker.law.n_instructions()}", "incl. fallback"),
-        ("instructions: compiled law core (cse)", f"{core.n_instructions()}", "always run"),
+        ("build: simulator, cold (empty cache)", "", f"{cold_sim:.1f} s", "generate + compile"),
+        ("build: simulator, warm (new Simulator)", "", f"{warm_sim:.2f} s", "hash + load"),
+        ("build: sampled-data simulator, cold", "", f"{cold_zoh:.1f} s", ""),
+        ("build: codegen.build(), cold / warm", "", f"{cold_model:.1f} / {warm_model:.2f} s", ""),
         (
-            "instructions: least-bad squeeze",
-            f"{least_bad_squeeze().n_instructions()}",
-            "if cone_ok=0",
-        ),
-    ]
-
-    # ---------------------------------------------------------------- 3 s closed loop
-    T, dt = task.T, codegen.DEFAULT_DT
-    N = int(round(T / dt))
-
-    def sim_row(name: str, seconds: float, note: str = "") -> None:
-        rows.append(
-            (
-                f"3 s closed loop: {name}",
-                f"{seconds * 1e3:.1f} ms",
-                f"{T / seconds:.0f}x real time {note}".strip(),
-            )
-        )
-
-    sims = [("Python Simulator, SX VM, lean law", tracker)]
-    if not args.quick:
-        sims.insert(0, ("Python Simulator, SX VM, reference law", ref))
-    for name, tr in sims:
-        sim = Simulator(tr, dt=dt)
-        _ = sim.rollout
-        tic = time.perf_counter()
-        sim.run(task.x0, task.reference, T, every=10)
-        sim_row(name, time.perf_counter() - tic)
-    t = np.arange(N) * dt
-    R = [task.reference.sample(t), task.reference.sample(t + dt / 2), task.reference.sample(t + dt)]
-    roll = cm.fast("rollout")
-    roll(task.x0, *R, p)
-    cpu = time.process_time()
-    wall_best = best_time(roll.call, 1, 5)
-    rows_cpu = (time.process_time() - cpu) / 6
-    sim_row("compiled rollout, buffer()", wall_best, f"(cpu {rows_cpu * 1e3:.1f} ms)")
-    ext_roll = cm.external("rollout")
-    sim_row("compiled rollout, casadi.external", best_time(lambda: ext_roll(task.x0, *R, p), 1, 3))
-    for label, s in c_results.items():
-        sim_row(f"compiled rollout, C program, {label}", s)
-
-    rows += [
-        ("build: cold (generate + compile)", f"{cold:.1f} s", f"{os.cpu_count()} cores"),
-        ("build: warm (cache hit)", f"{warm:.2f} s", "regenerate in memory + compare"),
-        (
-            "load an existing build (codegen.load)",
-            f"{1e3 * best_time(lambda: codegen.load(cm.out_dir), 10):.1f} ms",
+            "instructions: lean law / compiled core / fallback",
             "",
+            f"{tracker.law.n_instructions()} / {core.n_instructions()} / "
+            f"{least_bad_squeeze().n_instructions()}",
+            "fallback only if cone_ok = 0",
         ),
     ]
 
-    w0 = max(len(r[0]) for r in rows)
-    w1 = max(len(r[1]) for r in rows)
-    print(f"{'what':{w0}s}  {'value':>{w1}s}  note")
-    print("-" * (w0 + w1 + 30))
-    for a, b, c in rows:
-        print(f"{a:{w0}s}  {b:>{w1}s}  {c}")
-    print(f"\n(built in {work}; casadi {ca.__version__}, {sys.platform})")
+    w = [max(len(r[i]) for r in rows) for i in range(3)]
+    print(f"{'what':{w[0]}s}  {'SX VM':>{w[1]}s}  {'compiled':>{w[2]}s}  note")
+    print("-" * (sum(w) + 40))
+    for a, b, c, d in rows:
+        print(f"{a:{w[0]}s}  {b:>{w[1]}s}  {c:>{w[2]}s}  {d}")
+    print(
+        f"\n(cache {work}; casadi {ca.__version__}, {sys.platform}, {os.cpu_count()} CPUs,"
+        f" load average {os.getloadavg()[0]:.1f})"
+    )
 
 
 if __name__ == "__main__":

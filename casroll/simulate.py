@@ -31,7 +31,13 @@ from casroll.codegen.errors import CodegenError
 from casroll.codegen.functions import forward_dynamics
 from casroll.codegen.loader import DirectFunction
 from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
-from casroll.codegen.simulation import SimulatorSpec, plant_field, simulator_library
+from casroll.codegen.simulation import (
+    AUTO_COMPILE_MAX_INSTRUCTIONS,
+    SimulatorSpec,
+    field_size,
+    plant_field,
+    simulator_library,
+)
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.files import atomic_write, save_npz
 from casroll.references import Quintic
@@ -139,9 +145,10 @@ class Simulator:
         Evaluate the rollout and the checks in generated C (:mod:`casroll.codegen.simulation`:
         generated, compiled and cached by the model's hash in the per-user cache on the
         first run, a log message says so; loaded at once afterwards). ``None`` (default):
-        compiled when a C compiler works, else the SX virtual machine with a logged
-        warning; ``True``: compiled or an error; ``False``: the SX virtual machine. Both
-        evaluate the same Functions (equal to round-off).
+        compiled when a C compiler works and the model is of a size that compiles in
+        seconds (``AUTO_COMPILE_MAX_INSTRUCTIONS``; the paper's model is), else the SX
+        virtual machine with a logged message; ``True``: compiled or an error; ``False``:
+        the SX virtual machine. Both evaluate the same Functions (equal to round-off).
     control_rate : float or None
         ``None`` (default): the continuous law, re-evaluated at every RK4 stage.
         A rate [Hz]: sampled-data control as on a real robot -- the law runs once per
@@ -234,6 +241,17 @@ class Simulator:
         """``(CompiledLibrary, names)`` of the compiled Functions, or None (the SX VM)."""
         if self.compiled is False:
             return None
+        if self.compiled is None:
+            size = field_size(self.tracker, self.plant, self.spec)
+            if size > AUTO_COMPILE_MAX_INSTRUCTIONS:
+                log.info(
+                    "simulating in the SX virtual machine: the model's closed loop has %d "
+                    "instructions (> %d), too large to compile without being asked; pass "
+                    "compiled=True (simulate.compiled = 'yes') to compile it once",
+                    size,
+                    AUTO_COMPILE_MAX_INSTRUCTIONS,
+                )
+                return None
         try:
             return simulator_library(self.tracker, self.plant, self.spec)
         except CodegenError as err:

@@ -287,9 +287,23 @@ def test_ctrl_c_during_a_compile_removes_the_temporary_files_and_reraises(small,
     build = small / "build"
     assert not [p for p in build.iterdir() if p.name.startswith(".compile-")]
     assert not list(build.rglob("*.o")) and len(list(build.glob("*.so"))) == 1  # the -O0 one
-    for pid in map(int, marker.read_text().split()):  # the compilers were stopped
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
+    pids = [int(p) for p in marker.read_text().split()]
+    deadline = time.monotonic() + 20  # the compilers were stopped (allow a loaded machine)
+    while any(_running(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in pids if _running(p)], [
+        Path(f"/proc/{p}/status").read_text()[:200] for p in pids if _running(p)
+    ]
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie awaiting its parent counts as dead)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    state = next((ln.split()[1] for ln in status.splitlines() if ln.startswith("State:")), "")
+    return state not in ("Z", "X")
 
 
 def test_python_m_casroll_codegen_maps_ctrl_c_to_130(monkeypatch):

@@ -245,6 +245,16 @@ def test_cold_build_says_so_and_a_warm_cache_loads_without_generating(
     assert Simulator(tr, chunk=8, compiled=False).spec != cold.spec
 
 
+def test_a_large_model_is_not_compiled_unasked(tracker, monkeypatch, caplog):
+    import casroll.simulate as simulate
+
+    monkeypatch.setattr(simulate, "AUTO_COMPILE_MAX_INSTRUCTIONS", 1000)
+    with caplog.at_level(logging.INFO, logger="casroll.simulate"):
+        assert not Simulator(tracker, chunk=9).uses_compiled_code
+    assert "too large to compile without being asked" in caplog.text
+    assert "compiled=True" in caplog.text
+
+
 def test_control_rate_is_validated(tracker):
     with pytest.raises(ValueError, match="whole number of steps"):
         Simulator(tracker, dt=1e-3, control_rate=300.0)

@@ -10,10 +10,10 @@ SX counterparts:
                               continuous law (RK4 on the closed loop, references at the
                               three stage times) or sampled-data control (the law once
                               per period, torques held, the plant by RK4 substeps)
-``law``                       the tracker's law (bitwise the lean SX law)
-``output``, ``lie``           the tracker's ``output_fn`` and ``lie``
 ``residuals``,                the simulated system's (the plant's) consistency
-``singularity_measures``      residuals and singularity measures
+``singularity_measures``      residuals and singularity measures (every state)
+``law``                       the tracker's law (bitwise the lean SX law)
+``output``, ``lie``           the tracker's ``output_fn`` and ``lie`` (stored states)
 ``contact_forces``            the plant's (model-error runs only)
 ============================  ==========================================================
 
@@ -49,11 +49,24 @@ from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_st
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.system import NX, TwoArmSystem
 
-__all__ = ["SimulatorSpec", "plant_field", "simulator_functions", "simulator_library"]
+__all__ = [
+    "AUTO_COMPILE_MAX_INSTRUCTIONS",
+    "SimulatorSpec",
+    "field_size",
+    "plant_field",
+    "simulator_functions",
+    "simulator_library",
+]
 
-#: Flags of the two source groups: the rollout on the hot path, the checks (run once per
-#: stored state) at -O1 (half the compile time; they are not where the time goes).
-SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "checks": DEFAULT_FLAGS["dynamics"]}
+#: Flags of the two source groups: ``rollout`` (the rollout and the checks of every state:
+#: residuals, singularity measures) on the hot path; ``results`` (law, output, Lie
+#: derivatives, plant forces: evaluated once per *stored* state) at -O0, which compiles
+#: 4x faster than -O1 and still runs 3x faster than the SX VM.
+SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "results": "-O0"}
+#: ``Simulator(compiled=None)`` compiles on its own only models up to this size (SX
+#: instructions of the simulated vector field): the paper's has 10k, and its cold build
+#: takes ~10 s; a 68k joint-arm model would take minutes, for runs the VM does in seconds.
+AUTO_COMPILE_MAX_INSTRUCTIONS = 40_000
 _RECIPE = ("functions.py", "rollouts.py", "simulation.py")
 
 
@@ -110,7 +123,7 @@ def simulator_functions(
     spec: SimulatorSpec,
     fd: ca.Function | None = None,
 ) -> dict[str, list[ca.Function]]:
-    """The Functions of :func:`simulator_library`, by source group (``rollout``, ``checks``).
+    """The Functions of :func:`simulator_library`, by source group (``rollout``, ``results``).
 
     The law and closed loop are the lean formulation's (``law_functions``: the fallback
     squeeze evaluated only when needed); the plant's dynamics :func:`forward_dynamics`
@@ -140,16 +153,22 @@ def simulator_functions(
         )
         tag += "_zoh"
     rollout = rollout_function(step, spec.chunk, f"{m}_sim_rollout{tag}")
-    checks = [
-        law,
-        cse_copy(tr.output_fn),
-        cse_copy(tr.lie),
-        cse_copy(system.residuals),
-        cse_copy(system.singularity_measures),
-    ]
+    results = [law, cse_copy(tr.output_fn), cse_copy(tr.lie)]
     if plant is not None:
-        checks.append(cse_copy(plant.contact_forces))
-    return {"rollout": [rollout], "checks": checks}
+        results.append(cse_copy(plant.contact_forces))
+    checks = [cse_copy(system.residuals), cse_copy(system.singularity_measures)]
+    return {"rollout": [rollout, *checks], "results": results}
+
+
+def field_size(tracker: Tracker, plant: TwoArmSystem | None, spec: SimulatorSpec) -> int:
+    """SX instructions of what the rollout evaluates per step (the law and the plant's
+    dynamics, or the closed loop): the measure :data:`AUTO_COMPILE_MAX_INSTRUCTIONS`
+    bounds."""
+    tr = lean_tracker(tracker)
+    if plant is None and spec.control_period is None:
+        return tr.closed_loop.n_instructions()
+    system = tr.system if plant is None else plant
+    return tr.law.n_instructions() + system.xdot.n_instructions()
 
 
 def _recipe() -> str:
