@@ -21,6 +21,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from casroll import files
 from casroll.codegen.errors import CodegenError, OutputDirError
 from casroll.codegen.manifest import (
     CODEGEN_OPTIONS,
@@ -71,15 +72,12 @@ def c_sources(groups: Mapping[str, Sequence[ca.Function]], name: str) -> dict[st
 def writable_dir(path: Path) -> Path:
     """``path``, created if needed; :class:`OutputDirError` if it cannot be written."""
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
-            pass
-    except OSError as err:
-        raise OutputDirError(
-            f"cannot write generated code to {path}: {err.strerror or err}. Choose another "
-            f"output directory (out_dir=..., or 'casroll codegen --out DIR')."
-        ) from None
-    return path
+        return files.writable_dir(
+            path,
+            "Choose another output directory (out_dir=..., or 'casroll codegen --out DIR').",
+        )
+    except files.UnwritableFolderError as err:
+        raise OutputDirError(f"generated code: {err}") from None
 
 
 def is_writable(path: Path) -> bool:
