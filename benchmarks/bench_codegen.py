@@ -33,14 +33,21 @@ EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "c"
 
 def best_time(fn, n: int, repeats: int = 5) -> float:
     """Best mean seconds per call of ``fn`` over ``repeats`` runs of ``n`` calls."""
+    return best_times(fn, n, repeats)[0]
+
+
+def best_times(fn, n: int, repeats: int = 5) -> tuple[float, float]:
+    """Best mean wall and CPU seconds per call (the CPU time of a shared machine is the
+    better estimate of a quiet one's wall time)."""
     fn()
-    best = float("inf")
+    wall = cpu = float("inf")
     for _ in range(repeats):
-        tic = time.perf_counter()
+        tic, cpu0 = time.perf_counter(), time.process_time()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - tic) / n)
-    return best
+        wall = min(wall, (time.perf_counter() - tic) / n)
+        cpu = min(cpu, (time.process_time() - cpu0) / n)
+    return wall, cpu
 
 
 def c_numbers(out: str) -> dict[str, float]:
@@ -172,10 +179,14 @@ def main() -> None:
         c_rollout[label] = c_numbers(demo)["rollout_wall_s"]
 
     # ------------------------------------------------------------ the 3 s closed loop
-    def run_time(s: Simulator) -> float:
-        return best_time(lambda: s.run(task.x0, task.reference, T, every=10), 1, reps)
+    def run_time(s: Simulator) -> tuple[float, float]:
+        return best_times(lambda: s.run(task.x0, task.reference, T, every=10), 1, reps)
 
-    def ms_rt(t: float) -> str:
+    def ms_rt(t) -> str:
+        if isinstance(t, tuple):  # (wall, cpu)
+            return (
+                f"{1e3 * t[0]:.1f} ms ({T / t[0]:.0f}x), CPU {1e3 * t[1]:.1f} ms ({T / t[1]:.0f}x)"
+            )
         return f"{1e3 * t:.1f} ms ({T / t:.0f}x)"
 
     rows.append(
@@ -195,7 +206,7 @@ def main() -> None:
         )
     )
 
-    def rollout_time(s: Simulator, stages) -> float:
+    def rollout_time(s: Simulator, stages) -> tuple[float, float]:
         h, n = s.spec.step, s.chunk
         calls = []
         x = task.x0
@@ -208,7 +219,7 @@ def main() -> None:
             for R in calls:
                 roll(x, *R, p)
 
-        return best_time(go, 1, reps)
+        return best_times(go, 1, reps)
 
     rows.append(
         (
