@@ -508,10 +508,10 @@ class Simulator:
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
         D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
         cond = np.full(K, np.inf)  # a non-finite state (unchecked run that diverged): inf
-        ok = np.all(np.isfinite(D), axis=(1, 2))
-        if ok.any():
-            sv = np.linalg.svd(D[ok], compute_uv=False)
-            cond[ok] = sv[:, 0] / sv[:, -1]
+        finite = np.all(np.isfinite(D), axis=(1, 2))
+        if finite.any():
+            sv = np.linalg.svd(D[finite], compute_uv=False)
+            cond[finite] = sv[:, 0] / sv[:, -1]
         meta = {
             "max_cond_decoupling": float(cond.max()),
             "output": tr.output.name,
