@@ -20,12 +20,14 @@ The checks of the input before a run are in :mod:`casroll.preflight`.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.loader import DirectFunction
 from casroll.control import Tracker
 from casroll.defaults import DEFAULTS
 from casroll.preflight import finite_positive
@@ -88,7 +90,9 @@ class Tolerances:
     ``gap`` [m], ``normal`` [-], ``psi`` [-], ``slip`` [m/s], ``spin`` [rad/s]: the largest
     per-contact Euclidean norm of each residual of :attr:`TwoArmSystem.residuals` allowed
     at any state of the run. ``rk4_error_warn``: the RK4 error estimate on the designed
-    error dynamics (:func:`rk4_error`) above which the run warns.
+    error dynamics (:func:`casroll.preflight.rk4_error`) above which the run warns;
+    ``zoh_error_warn``: the same for sampled-data control
+    (:func:`casroll.preflight.zoh_gain_check`).
     """
 
     gap: float = _CHECKS["gap"]
@@ -97,6 +101,7 @@ class Tolerances:
     slip: float = _CHECKS["slip"]
     spin: float = _CHECKS["spin"]
     rk4_error_warn: float = _CHECKS["rk4_error_warn"]
+    zoh_error_warn: float = _CHECKS["zoh_error_warn"]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -109,6 +114,16 @@ class Tolerances:
 
 
 # ---------------------------------------------------------------------- state checks
+def _squeeze_rows(system: TwoArmSystem, x) -> list:
+    """The squeeze's compression of each contact (2): the object's outward normal there
+    against the direction away from the other contact."""
+    q, U = x[0:18], x[18:28]
+    geo = [system._contact_geometry(q, U, k) for k in range(2)]
+    d = geo[1]["p_obj"] - geo[0]["p_obj"]
+    d = d / ca.norm_2(d)
+    return [-ca.dot(geo[0]["C_obj"][:, 2], d), ca.dot(geo[1]["C_obj"][:, 2], d)]
+
+
 def _state_check_function(system: TwoArmSystem) -> ca.Function:
     """``x -> c`` (19): per-contact residual norms (2 each of gap, normal, psi, slip, spin),
     chart regularity (4), ``|cos(pitch)|`` of the three bodies (3) and the squeeze's
@@ -120,18 +135,24 @@ def _state_check_function(system: TwoArmSystem) -> ca.Function:
         rows += [ca.norm_2(r[0:n]), ca.norm_2(r[n : 2 * n])]
     rows += [ca.fabs(spin[0]), ca.fabs(spin[1])]
     chart, pitch, _ = system.singularity_measures(x)
-    q, U = x[0:18], x[18:28]
-    geo = [system._contact_geometry(q, U, k) for k in range(2)]
-    d = geo[1]["p_obj"] - geo[0]["p_obj"]
-    d = d / ca.norm_2(d)
-    squeeze = [-ca.dot(geo[0]["C_obj"][:, 2], d), ca.dot(geo[1]["C_obj"][:, 2], d)]
     return ca.Function(
         f"{system.name}_state_checks",
         [x],
-        [ca.vertcat(*rows, chart, pitch, *squeeze)],
+        [ca.vertcat(*rows, chart, pitch, *_squeeze_rows(system, x))],
         ["x"],
         ["checks"],
     )
+
+
+def _rows_from(res: list, sm: list, squeeze: np.ndarray) -> np.ndarray:
+    """The 19 rows of :func:`_state_check_function` from the outputs of
+    ``TwoArmSystem.residuals`` and ``singularity_measures`` (K columns each)."""
+    gap, nrm, psi, slip, spin = (np.asarray(a, float) for a in res)
+    rows = []
+    for r, n in ((gap, 3), (nrm, 3), (psi, 2), (slip, 3)):
+        rows += [np.linalg.norm(r[0:n], axis=0), np.linalg.norm(r[n : 2 * n], axis=0)]
+    rows += [np.abs(spin[0]), np.abs(spin[1])]
+    return np.vstack([*rows, np.asarray(sm[0], float), np.asarray(sm[1], float), squeeze])
 
 
 @dataclass(eq=False)
@@ -143,13 +164,19 @@ class RunChecks:
     system : the simulated system (the plant under model error).
     tracker : the tracker whose decoupling matrix is checked.
     tolerances : Tolerances.
-    dt : the RK4 step (or output spacing), for the likely-cause diagnosis.
+    dt : the step between two checked states (the RK4 step or the control period), for
+        the likely-cause diagnosis.
+    evaluate : see the attribute.
     """
 
     system: TwoArmSystem
     tracker: Tracker
     tolerances: Tolerances = field(default_factory=Tolerances)
     dt: float = DEFAULTS["simulate"]["dt"]
+    #: ``evaluate(role, K)``: the simulator's mapped ``residuals`` and
+    #: ``singularity_measures`` (compiled or SX, returning numpy arrays); ``None``: this
+    #: object's own SX Function.
+    evaluate: Callable | None = None
     #: Set by the simulator before a run: the RK4 error estimate (None for CVODES).
     rk4_info: dict | None = None
     _maps: dict = field(default_factory=dict, repr=False)
@@ -219,12 +246,30 @@ class RunChecks:
             f"contact on the surface (or give the surface a larger domain)."
         )
 
-    def _mapped(self, K: int) -> ca.Function:
-        if K not in self._maps:
-            if len(self._maps) > 8:  # chunk lengths vary only at a run's end
+    @cached_property
+    def _squeeze_function(self) -> ca.Function:
+        x = ca.SX.sym("x", NX)
+        return ca.Function(
+            f"{self.system.name}_squeeze", [x], [ca.vertcat(*_squeeze_rows(self.system, x))]
+        )
+
+    def _mapped(self, key: str, K: int) -> ca.Function:
+        if (key, K) not in self._maps:
+            if len(self._maps) > 16:  # chunk lengths vary only at a run's end
                 self._maps.clear()
-            self._maps[K] = self.function.map(K)
-        return self._maps[K]
+            fn = self.function if key == "all" else self._squeeze_function
+            self._maps[key, K] = DirectFunction(fn.map(K)).matrices  # buffer(): no conversions
+        return self._maps[key, K]
+
+    def _rows(self, X) -> np.ndarray:
+        """The 19 check rows (19, K) of the states ``X`` (38, K)."""
+        K = X.shape[1]
+        if self.evaluate is None:
+            return self._mapped("all", K)(X)[0].reshape(-1, K)
+        res = self.evaluate("residuals", K)(X)
+        sm = self.evaluate("singularity_measures", K)(X)
+        squeeze = self._mapped("squeeze", K)(X)[0].reshape(2, K)
+        return _rows_from(res, sm, squeeze)
 
     def reset(self) -> None:
         self.max_seen = dict.fromkeys(RESIDUALS, 0.0)
@@ -315,7 +360,7 @@ class RunChecks:
     def _check_finite(self, X, t) -> None:
         tol = self.tolerances
         K = X.shape[1]
-        C = np.array(self._mapped(K)(X)).reshape(-1, K)
+        C = self._rows(X)
         res = {n: C[2 * i : 2 * i + 2] for i, n in enumerate(RESIDUALS)}
         chart, pitch, squeeze = C[10:14], C[14:17], C[17:19]
         for n in RESIDUALS:
@@ -410,13 +455,17 @@ class RunChecks:
         """Why a state drifted off the constraints (best guess from the numbers)."""
         dt = self.dt
         info = self.rk4_info
-        if info is not None and info["error"] > self.tolerances.rk4_error_warn:
-            return (
-                f"the time step dt = {dt:g} s is too large for the gains (|lambda| dt = "
-                f"{info['lambda_dt']:.3g}, RK4 error estimate {info['error']:.2g} on the "
-                f"designed error dynamics): use dt <= {info['dt_accurate']:.2g} s or a "
-                f"longer settling time"
-            )
+        if info is not None:
+            zoh = info.get("step") == "control period"
+            limit = self.tolerances.zoh_error_warn if zoh else self.tolerances.rk4_error_warn
+            if info["error"] > limit:
+                what = "control period" if zoh else "time step dt ="
+                return (
+                    f"the {what} {dt:g} s is too large for the gains (|lambda| dt = "
+                    f"{info['lambda_dt']:.3g}, error estimate {info['error']:.2g} on the "
+                    f"designed error dynamics): use {'a period' if zoh else 'dt'} <= "
+                    f"{info['dt_accurate']:.2g} s or a longer settling time"
+                )
         causes = []
         fast = self._fast_motion(x)
         if fast:

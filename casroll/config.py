@@ -19,7 +19,7 @@ from casroll import solids
 from casroll.control import Gains, Tracker
 from casroll.defaults import DEFAULTS
 from casroll.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
-from casroll.preflight import check_run_args, rk4_gain_check
+from casroll.preflight import check_run_args, rk4_gain_check, zoh_gain_check
 from casroll.rigid import RigidBody
 from casroll.system import TwoArmSystem, paper_system
 from casroll.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
@@ -208,10 +208,21 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
             f"got {s['control_rate']}"
         )
     try:
-        check_run_args(s["dt"], s["T"], s["every"], s["method"])
+        step = 1.0 / s["control_rate"] if s["control_rate"] > 0 else s["dt"]
+        if s["control_rate"] > 0:
+            n = step / s["dt"]
+            if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
+                raise ValueError(
+                    f"the control period 1/{s['control_rate']:g} Hz = {step:.6g} s must be a "
+                    f"whole number of steps dt = {s['dt']:g} s"
+                )
+        check_run_args(step, s["T"], s["every"], s["method"])
         if s["method"] == "rk4":  # refuse an unstable step now; warn at the run
             params = Tracker.params(Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"])
-            rk4_gain_check(params, s["dt"], warn=cfg["checks"]["rk4_error_warn"], quiet=True)
+            if s["control_rate"] > 0:
+                zoh_gain_check(params, 1.0 / s["control_rate"], quiet=True)
+            else:
+                rk4_gain_check(params, s["dt"], quiet=True)
     except ValueError as err:
         raise ConfigError(f"simulate: {err}") from None
     p = cfg["plan"]

@@ -58,6 +58,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         # integrated with the step dt, are off by more than this (relative, over one decay
         # time of the fastest mode); refuse when RK4 is unstable on them.
         "rk4_error_warn": 1e-5,
+        # With sampled-data control (simulate.control_rate): refuse a control period the
+        # held outer loop is unstable with; warn when its poles differ from the
+        # continuous design by more than this per decay time (0.6 % at 1 kHz, paper gains).
+        "zoh_error_warn": 0.05,
     },
     "centering": {
         "offset1": [0.04, -0.03],  # m, initial contact on effector 1

@@ -34,6 +34,8 @@ __all__ = [
     "rk4_amplification",
     "rk4_error",
     "rk4_gain_check",
+    "zoh_gain_check",
+    "zoh_poles",
 ]
 
 log = logging.getLogger(__name__)
@@ -192,6 +194,7 @@ def rk4_gain_check(
     j = int(np.argmax(err))
     dt_acc = dt * min(1.0, (warn / err[j]) ** 0.25) if err[j] > 0 else dt
     info = {
+        "step": "dt",
         "lambda_dt": float(np.abs(z).max()),
         "amplification": float(amp.max()),
         "error": float(err.max()),
@@ -260,3 +263,84 @@ def check_initial_error(y0, yref0, labels: tuple[str, ...]) -> None:
             e[i],
             short,
         )
+
+
+def zoh_poles(kp, kd, period: float) -> np.ndarray:
+    """Poles (n, 2) of the designed error dynamics under sampled-data control: the outer
+    loop's ``v = -kp e - kd e'`` computed at each sample and held for one ``period``,
+    ``e(k+1) = Phi e(k)`` with ``Phi = [[1 - T^2 kp/2, T - T^2 kd/2], [-T kp, 1 - T kd]]``."""
+    kp, kd = np.atleast_1d(np.asarray(kp, float)), np.atleast_1d(np.asarray(kd, float))
+    T = float(period)
+    a, b = 1 - T * T * kp / 2, T - T * T * kd / 2
+    c, d = -T * kp, 1 - T * kd
+    tr, det = a + d, a * d - b * c
+    disc = np.sqrt(np.asarray(tr**2 - 4 * det, dtype=complex))
+    return np.stack([(tr + disc) / 2, (tr - disc) / 2], axis=-1)
+
+
+def zoh_gain_check(
+    p,
+    period: float,
+    labels: tuple[str, ...] | None = None,
+    warn: float | None = None,
+    quiet: bool = False,
+) -> dict:
+    """Sampled-data control with ``period`` [s] on the designed error dynamics of ``p``.
+
+    Refuses (``ValueError``) a period the held outer loop is unstable with (a pole of
+    :func:`zoh_poles` on or outside the unit circle); warns when the poles differ from the
+    continuous design's ``exp(lambda T)`` by more than ``warn`` (default
+    ``DEFAULTS['checks']['zoh_error_warn']``) relative, per decay time. Same dict as
+    :func:`rk4_gain_check`.
+    """
+    warn = _CHECKS["zoh_error_warn"] if warn is None else warn
+    p = np.asarray(p, float)
+    labels = labels or tuple(f"y[{i}]" for i in range(NY))
+    kp, kd = p[0:NY], p[NY : 2 * NY]
+    uniform = np.all(kp == kp[0]) and np.all(kd == kd[0])
+    z = zoh_poles(kp, kd, period)
+    lam = _error_poles(kp, kd)
+    amp = np.abs(z).max(axis=1)
+    err = np.zeros(NY)
+    for i in range(NY):
+        zs = sorted(z[i], key=np.angle)
+        ls = sorted(lam[i], key=np.angle)
+        err[i] = max(
+            abs(zz / np.exp(ll * period) - 1) / abs((ll * period).real)
+            for zz, ll in zip(zs, ls, strict=True)
+        )
+    i, j = int(np.argmax(amp)), int(np.argmax(err))
+    scale = np.linspace(1e-3, 1.0, 2000)
+    stable = [np.abs(zoh_poles(kp[i], kd[i], period * sc)).max() < 1 for sc in scale]
+    dt_stable = period * float(scale[stable.index(False)]) if not all(stable) else period
+    dt_acc = period * min(1.0, warn / err[j]) if err[j] > 0 else period  # error ~ T
+    info = {
+        "step": "control period",
+        "lambda_dt": float(np.abs(lam * period).max()),
+        "amplification": float(amp.max()),
+        "error": float(err.max()),
+        "dt_stable": dt_stable,
+        "dt_accurate": dt_acc,
+    }
+    which = "every output" if uniform else labels[i]
+    if amp[i] >= 1:
+        raise ValueError(
+            f"control period {period:g} s is too long for the gains: the sampled outer loop "
+            f"is unstable on the error dynamics of {which} (kp = {kp[i]:.4g}, kd = "
+            f"{kd[i]:.4g}: |lambda| T = {np.abs(lam[i] * period).max():.3g}, pole modulus "
+            f"{amp[i]:.3g} >= 1). Use a control rate above {1 / dt_stable:.3g} Hz (better "
+            f">= {1 / dt_acc:.2g} Hz) or softer gains."
+        )
+    if err[j] > warn and not quiet:
+        log.warning(
+            "control period %g s is long for the gains of %s (|lambda| T = %.3g): the "
+            "sampled outer loop differs from the continuous design by %.2g per decay time "
+            "(> %g). Use a control rate >= %.2g Hz or softer gains.",
+            period,
+            "every output" if uniform else labels[j],
+            float(np.abs(lam[j] * period).max()),
+            err[j],
+            warn,
+            1 / dt_acc,
+        )
+    return info

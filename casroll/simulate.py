@@ -38,11 +38,27 @@ import numpy as np
 
 from casroll.checks import ARM_MIN, CHART_MIN, PITCH_MIN, RunChecks, SimulationError, Tolerances
 from casroll.checks import NORMAL_FLIP as NORMAL_MAX
-from casroll.codegen.rollouts import rk4_step_function
-from casroll.control import N_PARAMS, NY, Tracker
+from casroll.codegen.errors import CodegenError
+from casroll.codegen.functions import forward_dynamics
+from casroll.codegen.loader import DirectFunction
+from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
+from casroll.codegen.simulation import (
+    AUTO_COMPILE_MAX_INSTRUCTIONS,
+    SimulatorSpec,
+    field_size,
+    plant_field,
+    simulator_library,
+)
+from casroll.control import NY, Tracker
 from casroll.defaults import DEFAULTS
 from casroll.files import atomic_write, save_npz
-from casroll.preflight import check_initial_error, check_params, check_run_args, rk4_gain_check
+from casroll.preflight import (
+    check_initial_error,
+    check_params,
+    check_run_args,
+    rk4_gain_check,
+    zoh_gain_check,
+)
 from casroll.references import Quintic, Sampled
 from casroll.system import NX, TwoArmSystem
 
@@ -58,7 +74,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: The singularity thresholds, kept here under their old names (casroll.checks has them).
+#: The singularity thresholds, importable here under their old names (casroll.checks
+#: has them; the sweep's compiled loop uses them).
 _THRESHOLDS = (ARM_MIN, CHART_MIN, NORMAL_MAX, PITCH_MIN)
 
 
@@ -158,13 +175,28 @@ class Simulator:
     dt : float
         RK4 step [s] (also the output grid of the CVODES path).
     chunk : int
-        RK4 steps per rollout call; after each call every state it produced is checked
+        Steps per rollout call; after each call every state it produced is checked
         (:class:`~casroll.checks.RunChecks`: contact residuals, singularities, squeeze).
     plant : TwoArmSystem, optional
         The system that is simulated, when it differs from the tracker's model (model
         error: e.g. the controller believes a 2.2 kg object, the plant has 2.0 kg). The
         recorded ``lam`` are then the plant's true contact forces and the residuals the
         plant's; ``cone_ok`` stays the law's own flag. Same state layout required.
+    compiled : bool or None
+        Evaluate the rollout and the checks in generated C (:mod:`casroll.codegen.simulation`:
+        generated, compiled and cached by the model's hash in the per-user cache on the
+        first run, a log message says so; loaded at once afterwards). ``None`` (default):
+        compiled when a C compiler works and the model is of a size that compiles in
+        seconds (``AUTO_COMPILE_MAX_INSTRUCTIONS``; the paper's model is), else the SX
+        virtual machine with a logged message; ``True``: compiled or an error; ``False``:
+        the SX virtual machine. Both evaluate the same Functions (equal to round-off).
+    control_rate : float or None
+        ``None`` (default): the continuous law, re-evaluated at every RK4 stage.
+        A rate [Hz]: sampled-data control as on a real robot -- the law runs once per
+        control period ``1 / control_rate`` on the state sampled then, its torques are
+        held (zero-order hold) and the plant is integrated over the period by RK4
+        substeps of ``dt`` (the period must be a whole number of ``dt``). Steps, chunks,
+        ``every`` and the output grid are then control periods.
     tolerances : Tolerances
         Of the run checks (default ``DEFAULTS['checks']``).
     """
@@ -173,6 +205,8 @@ class Simulator:
     dt: float = DEFAULTS["simulate"]["dt"]
     chunk: int = 100
     plant: TwoArmSystem | None = None
+    compiled: bool | None = None
+    control_rate: float | None = None
     tolerances: Tolerances = field(default_factory=Tolerances)
 
     def __post_init__(self) -> None:
@@ -205,6 +239,23 @@ class Simulator:
                 f"Simulator: tolerances must be a casroll.checks.Tolerances, got "
                 f"{type(self.tolerances).__name__}"
             )
+        if self.compiled not in (None, True, False):
+            raise ValueError(
+                f"Simulator: compiled must be None, True or False, got {self.compiled!r}"
+            )
+        if self.control_rate is not None:
+            rate = self.control_rate
+            if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+                raise ValueError(
+                    f"Simulator: control_rate must be a positive rate [Hz], got {rate!r}"
+                )
+            n = (1.0 / rate) / self.dt
+            if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
+                fit = 1 / rate / max(1, round(n))
+                raise ValueError(
+                    f"Simulator: the control period 1/{rate:g} Hz = {1 / rate:.6g} s must be a "
+                    f"whole number of steps dt = {self.dt:g} s (e.g. dt = {fit:.6g})"
+                )
 
     @property
     def system(self) -> TwoArmSystem:
@@ -213,25 +264,24 @@ class Simulator:
 
     @cached_property
     def checks(self) -> RunChecks:
-        """The checks run on every state (:class:`~casroll.checks.RunChecks`)."""
-        return RunChecks(self.system, self.tracker, self.tolerances, self.dt)
+        """The checks run on every state (:class:`~casroll.checks.RunChecks`), evaluating
+        the simulator's own (compiled or SX) residuals and singularity measures."""
+        return RunChecks(
+            self.system, self.tracker, self.tolerances, self.spec.step, evaluate=self.mapped
+        )
+
+    @property
+    def spec(self) -> SimulatorSpec:
+        """Step, chunk and control period of the rollout."""
+        period = None if self.control_rate is None else 1.0 / self.control_rate
+        return SimulatorSpec(float(self.dt), int(self.chunk), period)
 
     @cached_property
     def field(self) -> ca.Function:
         """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the simulated closed loop."""
         if self.plant is None:
             return self.tracker.closed_loop
-        x = ca.SX.sym("x", NX)
-        r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
-        p = ca.SX.sym("params", N_PARAMS)
-        tau = self.tracker.law(x, *r, p)[0]
-        return ca.Function(
-            f"{self.plant.name}_under_{self.tracker._name('law')}",
-            [x, *r, p],
-            [self.plant.xdot(x, tau)],
-            ["x", "yd", "yd_dot", "yd_ddot", "params"],
-            ["xdot"],
-        )
+        return plant_field(self.tracker, self.plant)
 
     @cached_property
     def rk4_step(self) -> ca.Function:
@@ -243,15 +293,104 @@ class Simulator:
         return rk4_step_function(self.field, self.dt, self.tracker._name("rk4_step"))
 
     @cached_property
+    def zoh_step(self) -> ca.Function:
+        """``(x, r, params) -> x_next``: one control period of sampled-data control."""
+        spec = self.spec
+        if spec.control_period is None:
+            raise ValueError("zoh_step needs a control_rate (sampled-data control)")
+        return zoh_step_function(
+            self.tracker.law,
+            forward_dynamics(self.system),
+            spec.control_period,
+            spec.substeps,
+            self.tracker._name("zoh_step"),
+        )
+
+    @cached_property
+    def vm_rollout(self) -> ca.Function:
+        """The rollout in the SX virtual machine: ``(x0, R0, R1, R2, params) -> X`` for
+        ``chunk`` RK4 steps (``(x0, R0, params)`` and control periods when sampled)."""
+        step = self.rk4_step if self.control_rate is None else self.zoh_step
+        return rollout_function(step, self.chunk, "acc")
+
+    @cached_property
+    def _compiled(self):
+        """``(CompiledLibrary, names)`` of the compiled Functions, or None (the SX VM)."""
+        if self.compiled is False:
+            return None
+        if self.compiled is None:
+            size = field_size(self.tracker, self.plant, self.spec)
+            if size > AUTO_COMPILE_MAX_INSTRUCTIONS:
+                log.info(
+                    "simulating in the SX virtual machine: the model's closed loop has %d "
+                    "instructions (> %d), too large to compile without being asked; pass "
+                    "compiled=True (simulate.compiled = 'yes') to compile it once",
+                    size,
+                    AUTO_COMPILE_MAX_INSTRUCTIONS,
+                )
+                return None
+        try:
+            return simulator_library(self.tracker, self.plant, self.spec)
+        except CodegenError as err:
+            if self.compiled:
+                raise
+            log.warning(
+                "simulating in the SX virtual machine (about 50x slower): the compiled "
+                "simulator is not available (%s)",
+                err,
+            )
+            return None
+
+    @cached_property
+    def functions(self) -> dict[str, ca.Function]:
+        """The Functions a run evaluates, compiled or SX: ``rollout``, ``law``,
+        ``output``, ``lie``, ``residuals``, ``singularity_measures`` (and the plant's
+        ``contact_forces``). Same inputs and outputs either way."""
+        fns = {
+            "law": self.tracker.law,
+            "output": self.tracker.output_fn,
+            "lie": self.tracker.lie,
+            "residuals": self.system.residuals,
+            "singularity_measures": self.system.singularity_measures,
+            "contact_forces": self.system.contact_forces,
+        }
+        if self._compiled is None:
+            return {"rollout": self.vm_rollout, **fns}
+        lib, names = self._compiled
+        return {**fns, **{role: lib.external(n) for role, n in names.items()}}
+
+    @cached_property
+    def _maps(self) -> dict:
+        return {}
+
+    def mapped(self, role: str, n: int):
+        """``functions[role].map(n)`` as a callable returning numpy arrays (2-D, as
+        ``np.array(DM)``), made once per ``(role, n)`` and evaluated through
+        ``Function.buffer()`` (a casadi call from Python costs ~1 ms in conversions)."""
+        key = (role, int(n))
+        if key not in self._maps:
+            self._maps[key] = DirectFunction(self.functions[role].map(int(n))).matrices
+        return self._maps[key]
+
+    @property
+    def uses_compiled_code(self) -> bool:
+        """Whether runs evaluate generated C (False: the SX virtual machine)."""
+        return self._compiled is not None
+
+    @cached_property
     def rollout(self) -> ca.Function:
-        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` RK4 steps."""
-        step = self.rk4_step
-        x = ca.MX.sym("x", NX)
-        r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
-        p = ca.MX.sym("params", N_PARAMS)
-        body = ca.Function("body", [x, *r, p], [step(x, *r, p)])
-        acc = body.mapaccum("acc", self.chunk, [0], [0])
-        return acc
+        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` steps (compiled
+        or SX, see ``compiled``; ``(x0, R0, params)`` for sampled-data control)."""
+        return self.functions["rollout"]
+
+    @cached_property
+    def _rollout_call(self):
+        """The rollout as a callable returning ``X`` (buffer()-based when compiled)."""
+        if self._compiled is None:
+            roll = self.rollout
+            return lambda *args: np.array(roll(*args))
+        fast = DirectFunction(self.rollout)
+        return lambda *args: fast.matrices(*args)[0]
 
     # ------------------------------------------------------------------ running
     def run(
@@ -270,25 +409,29 @@ class Simulator:
         ----------
         x0 : (38,) consistent initial state (checked with ``TwoArmSystem.check_state``).
         reference : Quintic or Sampled, of dimension 10.
-        T : float, duration [s], a whole number of steps ``dt``.
+        T : float, duration [s], a whole number of steps (``dt``, or control periods).
         params : (22,) law parameters (default ``Tracker.params()``), validated.
         method : ``"rk4"`` or ``"cvodes"``.
         every : keep every ``every``-th step and the last one (both methods).
         check : check every state of the run (``casroll.checks``) and raise
             :class:`~casroll.checks.SimulationError` at the first that fails. ``False``
-            skips them, and a step RK4 is unstable with then only warns.
+            skips them, and a step the error dynamics are unstable with then only warns.
 
         Raises
         ------
         ValueError
             Bad input, before anything runs: arguments, parameters, an inconsistent or
-            singular initial state, an angle output more than half a turn from its
-            reference, a grasp the squeeze cannot hold, a step RK4 is unstable with.
+            singular initial state, an angle output a whole turn from its reference, a
+            grasp the squeeze cannot hold, a step (or control period) the designed error
+            dynamics are unstable with.
         SimulationError
             A state of the run failed a check (the message names time, value and cause).
         """
         tr = self.tracker
-        n_steps, every = check_run_args(self.dt, T, every, method)
+        if method == "cvodes" and self.control_rate is not None:
+            raise ValueError("sampled-data control (control_rate) needs method='rk4'")
+        h = self.spec.step if method == "rk4" else self.dt  # dt, or the control period
+        n_steps, every = check_run_args(h, T, every, method)
         T = float(T)
         _check_reference(reference)
         try:
@@ -305,12 +448,18 @@ class Simulator:
         checks.check_grasp(x0)
         checks.rk4_info = None
         if method == "rk4":
+            warn = self.tolerances.rk4_error_warn
             try:
-                checks.rk4_info = rk4_gain_check(p, self.dt, labels, self.tolerances.rk4_error_warn)
+                if self.control_rate is None:
+                    checks.rk4_info = rk4_gain_check(p, self.dt, labels, warn)
+                else:
+                    checks.rk4_info = zoh_gain_check(p, self.spec.control_period, labels, warn)
             except ValueError as err:
                 if check:
                     raise
                 log.warning("unchecked run (check=False): %s", err)
+            _ = self._rollout_call  # compile or load first: not part of the run's time
+        _ = self.functions
         tic = time.perf_counter()
         if method == "rk4":
             t, X = self._run_rk4(x0, reference, n_steps, every, p, check)
@@ -328,20 +477,23 @@ class Simulator:
         return res
 
     def _run_rk4(self, x0, ref, n_steps, every, p, check):
-        h = self.dt
+        h = self.spec.step  # dt, or the control period
         ts, xs = [0.0], [x0]
         x = x0
         k = 0
-        roll = self.rollout
+        roll = self._rollout_call
+        stages = (0.0, 0.5, 1.0) if self.control_rate is None else (0.0,)
+        n = self.chunk
         while k < n_steps:
-            m = min(self.chunk, n_steps - k)
-            t = (k + np.arange(self.chunk)) * h
-            R0, R1, R2 = ref.sample(t), ref.sample(t + h / 2), ref.sample(t + h)
-            if not all(np.all(np.isfinite(R[:, :m])) for R in (R0, R1, R2)):
+            m = min(n, n_steps - k)
+            t = (k + np.arange(n)) * h
+            R = ref.sample(np.concatenate([t + c * h for c in stages]))  # one call
+            Rs = [R[:, i * n : (i + 1) * n] for i in range(len(stages))]
+            if not all(np.all(np.isfinite(Ri[:, :m])) for Ri in Rs):
                 raise ValueError(
                     f"the reference is not finite between t = {t[0]:.4g} s and {t[m - 1] + h:.4g} s"
                 )
-            Xc = np.array(roll(x, R0, R1, R2, p))
+            Xc = roll(x, *Rs, p)
             steps = k + 1 + np.arange(m)
             if check:
                 self.checks.check(Xc[:, :m], steps * h)
@@ -386,28 +538,31 @@ class Simulator:
         tr = self.tracker
         K = len(t)
         R = ref.sample(t)
-        law = tr.law.map(K)
-        out = tr.output_fn.map(K)
+        fns = self.functions
+        law = self.mapped("law", K)
+        out = self.mapped("output", K)
         Y, Yd = (np.array(a).T for a in out(X.T))
         tau, lam, ok = (np.array(a).T for a in law(X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], p))
         plant = self.system
         if self.plant is not None:  # the true forces, not those the law predicts
-            lam = np.array(plant.contact_forces.map(K)(X.T, tau.T)[0]).T
-        res = plant.residuals.map(K)(X.T)
-        names = plant.residuals.name_out()
+            lam = np.array(self.mapped("contact_forces", K)(X.T, tau.T)[0]).T
+        res = self.mapped("residuals", K)(X.T)
+        names = fns["residuals"].name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-        D = np.array(tr.lie.map(K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
+        D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
         cond = np.full(K, np.inf)  # a non-finite state (unchecked run that diverged): inf
-        ok = np.all(np.isfinite(D), axis=(1, 2))
-        if ok.any():
-            sv = np.linalg.svd(D[ok], compute_uv=False)
-            cond[ok] = sv[:, 0] / sv[:, -1]
+        finite = np.all(np.isfinite(D), axis=(1, 2))
+        if finite.any():
+            sv = np.linalg.svd(D[finite], compute_uv=False)
+            cond[finite] = sv[:, 0] / sv[:, -1]
         meta = {
             "max_cond_decoupling": float(cond.max()),
             "output": tr.output.name,
             "labels": list(tr.output.labels),
             "method": method,
             "dt": self.dt,
+            "compiled": self.uses_compiled_code if method == "rk4" else False,
+            "control_rate": self.control_rate,
             "T": float(t[-1]),
             "wall_time_s": wall,
             "real_time_factor": float(t[-1]) / wall if wall > 0 else None,

@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -134,29 +133,29 @@ def test_yaw_plus_100_pi_with_a_matching_reference_is_the_nominal_run(centering)
 
 
 def _perturbed(sim, column, chunk_index):
-    """A rollout Function (not the simulator's) that lifts effector 1 by 1e-5 m at one
-    state of one chunk: the checks must catch it whichever Function made the chunk."""
-    roll = sim.rollout
+    """A rollout (not the simulator's own: it wraps it) that lifts effector 1 by 1e-5 m at
+    one state of one chunk: the checks must catch it whichever rollout made the chunk."""
+    roll = sim._rollout_call  # the compiled rollout or the SX one
     calls = {"n": 0}
 
-    def rollout(x, R0, R1, R2, p):
-        X = np.array(roll(x, R0, R1, R2, p))
+    def rollout(x, *args):
+        X = np.array(roll(x, *args))
         if calls["n"] == chunk_index:
             X[2, column] += 1e-5
         calls["n"] += 1
-        return ca.DM(X)
+        return X
 
     return rollout
 
 
 def test_every_state_of_a_chunk_is_checked_whatever_produced_it(centering, monkeypatch):
     task, sim = centering
-    fresh = Simulator(sim.tracker, dt=1e-3)
-    fresh.rollout  # noqa: B018 - build it, then wrap it
-    monkeypatch.setitem(fresh.__dict__, "rollout", _perturbed(fresh, column=3, chunk_index=1))
-    # State 104 is not stored (every = 10) but checked.
-    with pytest.raises(SimulationError, match=r"violated at t = 0\.104 s: gap .* contact 1"):
-        fresh.run(task.x0, task.reference, 0.3, every=10)
+    for compiled in (False, None):  # the SX rollout and (if a compiler works) the C one
+        fresh = Simulator(sim.tracker, dt=1e-3, compiled=compiled)
+        monkeypatch.setitem(fresh.__dict__, "_rollout_call", _perturbed(fresh, 3, 1))
+        # State 104 is not stored (every = 10) but checked.
+        with pytest.raises(SimulationError, match=r"violated at t = 0\.104 s: gap .* contact 1"):
+            fresh.run(task.x0, task.reference, 0.3, every=10)
 
 
 def test_checks_apply_to_cvodes_and_to_a_plant(centering, system):
