@@ -313,3 +313,41 @@ def test_unstable_step_names_the_component_with_its_own_gains(centering):
         ValueError, match=r"unstable on the error dynamics of v1 \(kp = 9\.467e\+06"
     ):
         sim.run(task.x0, task.reference, 0.1, params=p)
+
+
+def test_sampled_data_poles_against_scipy_zoh_discretisation():
+    """zoh_poles against scipy's exact ZOH discretisation of the double integrator with the
+    state feedback v = -kp e - kd e' (an independent formulation)."""
+    from scipy.signal import cont2discrete
+
+    from casroll.preflight import zoh_poles
+
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    for kp, kd, T in ((151.5, 16.0, 1e-3), (1.515e4, 160.0, 1e-2), (1.515e4, 160.0, 2e-2)):
+        Ad, Bd, *_ = cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), T, method="zoh")
+        want = np.sort_complex(np.linalg.eigvals(Ad - Bd @ np.array([[kp, kd]])))
+        got = np.sort_complex(zoh_poles(kp, kd, T)[0])
+        assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_sampled_data_control_rate_against_the_gains(centering, caplog):
+    task, sim = centering
+    fast = Tracker.params(Gains(0.65, 0.05))  # wn = 123 rad/s
+    with pytest.raises(ValueError, match=r"control period 0\.02 s is too long for the gains"):
+        Simulator(sim.tracker, dt=1e-3, control_rate=50.0).run(
+            task.x0, task.reference, 0.1, params=fast
+        )
+    with caplog.at_level(logging.WARNING, logger="casroll"):
+        Simulator(sim.tracker, dt=1e-3, control_rate=100.0).run(
+            task.x0, task.reference, 0.05, params=fast, check=False
+        )
+    assert any("the sampled outer loop differs" in r.getMessage() for r in caplog.records)
+    # The paper's gains at 1 kHz sampled-data control: every check passes, no warning.
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="casroll"):
+        res = Simulator(sim.tracker, dt=1e-3, control_rate=1000.0).run(
+            task.x0, task.reference, task.T
+        )
+    assert not [r for r in caplog.records if "gains" in r.getMessage()]
+    for name, value in res.meta["max_residuals"].items():
+        assert value * 1e4 < TOL[name], (name, value)
