@@ -59,7 +59,10 @@ The whole problem is one per-interval ``casadi.Function`` mapped over the ``N`` 
 (``Function.map``), and so are its derivatives: :meth:`Transcription.derivatives`
 differentiates the interval once in SX and assembles the sparse NLP Jacobian and Hessian
 from the mapped per-interval nonzeros with constant 0/1 matrices. Their size, and the
-setup time, do not grow with ``N``.
+setup time, do not grow with ``N``. The four per-interval Functions
+(:attr:`Transcription.blocks`: ``interval``, ``jac``, ``grad``, ``hess``) are all the NLP
+evaluates; :meth:`Transcription.derivatives` takes replacements of the same signature
+(e.g. their compiled C, :mod:`ocp.compiled`) so that nothing runs in the SX virtual machine.
 """
 
 from __future__ import annotations
@@ -491,6 +494,38 @@ class Transcription:
         }
 
     @cached_property
+    def blocks(self) -> dict[str, ca.Function]:
+        """The per-interval SX Functions that the NLP evaluates, by role.
+
+        ``interval``: ``(x0, x1, Xc, Wc, t0, h, Rc, p) -> (g, J)`` (:attr:`interval`);
+        ``jac``: ``(zi, t0, h, Rc, p) -> nonzeros of dg/dzi``; ``grad``: ``-> (J, dJ/dzi)``;
+        ``hess``: ``(zi, t0, h, Rc, p, lam_f, lam_g) -> nonzeros of the upper triangle of the
+        Hessian of lam_f J + lam_g' g`` (see :attr:`_flat` for ``zi``). Their names are
+        ``<point>_interval[_jac|_grad|_hess]``.
+        """
+        fl = self._flat
+        return {"interval": self.interval, "jac": fl["jac"], "grad": fl["grad"], "hess": fl["hess"]}
+
+    def _check_blocks(self, functions) -> dict[str, ca.Function]:
+        """:attr:`blocks` with the given replacements, checked to have the same signature."""
+        out = dict(self.blocks)
+        for role, F in (functions or {}).items():
+            if role not in out:
+                raise ValueError(f"unknown per-interval function {role!r}: use one of {list(out)}")
+            ref = out[role]
+            same = F.n_in() == ref.n_in() and F.n_out() == ref.n_out()
+            same = same and all(F.sparsity_in(i) == ref.sparsity_in(i) for i in range(F.n_in()))
+            same = same and all(F.sparsity_out(i) == ref.sparsity_out(i) for i in range(F.n_out()))
+            if not same:
+                raise ValueError(
+                    f"replacement of the per-interval function {role!r} ({F.name()}) does not "
+                    f"have the inputs and outputs of {ref.name()}: rebuild it from this "
+                    "transcription's blocks"
+                )
+            out[role] = F
+        return out
+
+    @cached_property
     def interval_index(self) -> np.ndarray:
         """(n_zi, N) int: position in ``V`` of every entry of ``zi`` of every interval."""
         N, d, nx, nw = self.N, self.d, self.nx, self.nw
@@ -525,18 +560,22 @@ class Transcription:
         )
         return sp, A
 
-    def derivatives(self, V, T, R=None, p=None, t0: float = 0.0) -> dict:
+    def derivatives(self, V, T, R=None, p=None, t0: float = 0.0, functions=None) -> dict:
         """NLP pieces with derivatives assembled from the per-interval SX derivatives.
 
-        Parameters as :meth:`build`. Returns MX ``g`` (n_con,), ``J``, ``grad`` (n_var,),
-        ``jac`` (n_con x n_var, sparse) and a callable ``hess(lam_f, lam_g)`` giving the
-        upper triangle of the Hessian of the Lagrangian (n_var x n_var, sparse). Each is
-        one mapped per-interval Function plus a constant sparse assembly product, so
-        nothing grows with ``N`` but index vectors. (Letting CasADi differentiate the
-        mapped MX graph instead costs one forward sweep per Jacobian colour, hundreds.)
+        Parameters as :meth:`build`; ``functions`` optionally replaces some of the
+        per-interval Functions (:attr:`blocks`, by role) by Functions of the same
+        signature, e.g. their compiled C (``casadi.external``). Returns MX ``g``
+        (n_con,), ``J``, ``grad`` (n_var,), ``jac`` (n_con x n_var, sparse) and a callable
+        ``hess(lam_f, lam_g)`` giving the upper triangle of the Hessian of the Lagrangian
+        (n_var x n_var, sparse). Each is one mapped per-interval Function plus a constant
+        sparse assembly product, so nothing grows with ``N`` but index vectors. (Letting
+        CasADi differentiate the mapped MX graph instead costs one forward sweep per
+        Jacobian colour, hundreds.)
         """
         N, d = self.N, self.d
         fl = self._flat
+        F = self._check_blocks(functions)
         idx = self.interval_index
         n_zi = idx.shape[0]
         Z = ca.reshape(V[idx.T.ravel().tolist()], n_zi, N)
@@ -545,10 +584,10 @@ class Transcription:
         R = ca.DM.zeros(self.nr, N * d) if R is None else R
         p = ca.DM.zeros(self.np_, 1) if p is None else p
         X, Xc, W = self.unpack(V)
-        G, J = self.mapped(X[:, :N], X[:, 1:], Xc, W, tk, h, R, p)
         par = self.parallelization
+        G, J = F["interval"].map(N, par)(X[:, :N], X[:, 1:], Xc, W, tk, h, R, p)
         # Gradient of the cost.
-        _, grads = fl["grad"].map(N, par)(Z, tk, h, R, p)
+        _, grads = F["grad"].map(N, par)(Z, tk, h, R, p)
         cols = idx.T.ravel()
         sp_g, A_g = self._assembly(self.n_var, 1, cols, np.zeros_like(cols))
         grad = ca.densify(ca.MX(sp_g, ca.mtimes(A_g, ca.vec(grads))))
@@ -557,14 +596,14 @@ class Transcription:
         k = np.repeat(np.arange(N), jr.size)
         rows = np.tile(jr, N) + k * self.n_g_interval
         sp_j, A_j = self._assembly(self.n_con, self.n_var, rows, idx[np.tile(jc, N), k])
-        jnz = fl["jac"].map(N, par)(Z, tk, h, R, p)
+        jnz = F["jac"].map(N, par)(Z, tk, h, R, p)
         jac = ca.MX(sp_j, ca.mtimes(A_j, ca.vec(jnz)))
         # Hessian of the Lagrangian (upper triangle).
         hr, hc = (np.array(v) for v in fl["hess_sp"].get_triplet())
         k = np.repeat(np.arange(N), hr.size)
         gr, gc = idx[np.tile(hr, N), k], idx[np.tile(hc, N), k]
         sp_h, A_h = self._assembly(self.n_var, self.n_var, np.minimum(gr, gc), np.maximum(gr, gc))
-        hmap = fl["hess"].map(N, par)
+        hmap = F["hess"].map(N, par)
 
         def hess(lam_f, lam_g):
             Lg = ca.reshape(lam_g, self.n_g_interval, N)

@@ -58,6 +58,7 @@ from casroll.simulate import SimResult
 from casroll.system import NX
 from ocp import guess
 from ocp.collocation import Collocation, Transcription
+from ocp.compiled import BlocksCompileError, compile_blocks
 from ocp.diagnostics import (
     POSE_LABELS,
     STATE_LABELS,
@@ -78,6 +79,8 @@ log = logging.getLogger(__name__)
 NW = 8
 #: Length of the parameter part p of the NLP parameters.
 N_P = 14
+#: How the per-interval Functions are evaluated (``GraspPlanner.evaluation``).
+EVALUATIONS = ("compiled", "vm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +112,11 @@ class GraspPlanner:
         IPOPT's initial barrier parameter for warm starts from a plan of the same NLP
         (about where a converged cold solve ends: one or two iterations when the problem
         is unchanged; raise it, e.g. to 1e-4, after larger changes of the parameters).
+    evaluation : str
+        ``"compiled"`` (default): the per-interval Functions run as C compiled once and
+        cached by content hash (:mod:`ocp.compiled`); without a working C compiler the
+        planner logs a warning and falls back to ``"vm"``: the same Functions in CasADi's
+        SX virtual machine (same results to round-off, ~10x slower evaluations).
 
     Notes
     -----
@@ -129,6 +137,11 @@ class GraspPlanner:
     ipopt_options: dict = field(default_factory=dict)
     torque_curvature: bool = False
     warm_mu_init: float = 1e-9
+    evaluation: str = "compiled"
+
+    def __post_init__(self) -> None:
+        if self.evaluation not in EVALUATIONS:
+            raise ValueError(f"evaluation must be one of {EVALUATIONS}, got {self.evaluation!r}")
 
     # ------------------------------------------------------------------ model
     @cached_property
@@ -207,13 +220,46 @@ class GraspPlanner:
 
     # ------------------------------------------------------------------ NLP
     @cached_property
+    def blocks(self) -> dict[str, ca.Function]:
+        """The per-interval Functions the NLP evaluates, by role (compiled or SX).
+
+        ``transcription.blocks`` compiled to C (:func:`ocp.compiled.compile_blocks`) when
+        :attr:`evaluation` is ``"compiled"`` and a compiler works, else the SX Functions
+        themselves; :attr:`evaluation_used` says which.
+        """
+        tr = self.transcription
+        if self.evaluation == "vm":
+            return self._set_used("vm", tr.blocks)
+        try:
+            built = compile_blocks(tr.blocks, quiet=self.quiet)
+        except BlocksCompileError as err:
+            log.warning(
+                "planner: cannot compile the per-interval functions (%s); evaluating them "
+                "in CasADi's SX virtual machine instead (same results, slower)",
+                err,
+            )
+            return self._set_used("vm (no compiled code)", tr.blocks)
+        return self._set_used("compiled", built.functions, built)
+
+    def _set_used(self, mode: str, functions: dict, built=None) -> dict:
+        object.__setattr__(self, "_evaluation_used", mode)
+        object.__setattr__(self, "_compiled", built)
+        return functions
+
+    @property
+    def evaluation_used(self) -> str:
+        """``"compiled"``, ``"vm"`` or ``"vm (no compiled code)"`` (after the build)."""
+        self.blocks  # noqa: B018
+        return self._evaluation_used
+
+    @cached_property
     def _nlp(self) -> dict:
-        """The NLP and its derivative Functions (assembled from per-interval SX ones)."""
+        """The NLP and its derivative Functions (assembled from the per-interval ones)."""
         tr = self.transcription
         V = ca.MX.sym("V", tr.n_var)
         P = ca.MX.sym("P", N_P + 6 * tr.N * tr.d)
         R = ca.reshape(P[N_P:], 6, tr.N * tr.d)
-        d = tr.derivatives(V, self.problem.T, R, P[:N_P])
+        d = tr.derivatives(V, self.problem.T, R, P[:N_P], functions=self.blocks)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
         fns = {
             "grad_f": ca.Function(
@@ -239,6 +285,7 @@ class GraspPlanner:
             "constr_mult_init_max": 0.0,
             "mumps_pivot_order": 5,
             "mumps_permuting_scaling": 0,
+            "mumps_pivtol": 1e-4,
             "acceptable_iter": self.max_iter + 1,
             "print_level": 0,
             "sb": "yes",
@@ -254,7 +301,12 @@ class GraspPlanner:
                 }
             )
         ip.update(self.ipopt_options)
-        opts = {"ipopt": ip, "print_time": False, **self._nlp["derivatives"]}
+        # f, g and the multipliers as IPOPT returns them: CasADi would otherwise evaluate
+        # "nlp_grad" after every solve, by automatic differentiation of the NLP's MX graph
+        # (in the virtual machine, and impossible through the compiled interval Function).
+        no_grad = {"no_nlp_grad": True, "calc_f": False, "calc_g": False}
+        no_grad.update(calc_lam_x=False, calc_lam_p=False)
+        opts = {"ipopt": ip, "print_time": False, **no_grad, **self._nlp["derivatives"]}
         if callback is not None:
             opts["iteration_callback"] = callback
         return opts
@@ -293,9 +345,13 @@ class GraspPlanner:
         return self._make_solver(True)
 
     def setup(self) -> float:
-        """Build the model, NLP and cold solver now; returns the setup time [s]."""
+        """Build the model, the NLP, its compiled functions (or load them from the cache),
+        the cold solver, the bounds and the default guess now; returns the time [s]."""
         tic = time.perf_counter()
         self.solver  # noqa: B018
+        self._x_bounds_base  # noqa: B018
+        self._parameters  # noqa: B018
+        self._default_guess  # noqa: B018
         return time.perf_counter() - tic
 
     # ------------------------------------------------------------------ bounds
@@ -311,7 +367,17 @@ class GraspPlanner:
         hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
         return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
 
-    def _x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def _x_bounds(self, initial_state=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbx, ubx)``; ``initial_state`` (38,) replaces the problem's (fixed) one."""
+        lo, hi = self._x_bounds_base
+        if initial_state is None:
+            return lo, hi
+        lo, hi = lo.copy(), hi.copy()
+        lo[:NX] = hi[:NX] = initial_state  # X[:, 0] leads the decision vector
+        return lo, hi
+
+    @cached_property
+    def _x_bounds_base(self) -> tuple[np.ndarray, np.ndarray]:
         pb, tr = self.problem, self.transcription
         N, K = tr.N, tr.N * tr.d
         lo_z, hi_z = np.full(NX, -np.inf), np.full(NX, np.inf)
@@ -337,6 +403,10 @@ class GraspPlanner:
 
     def parameters(self) -> np.ndarray:
         """The NLP parameter vector ``P`` (see the module docstring)."""
+        return self._parameters.copy()
+
+    @cached_property
+    def _parameters(self) -> np.ndarray:
         pb, tr = self.problem, self.transcription
         w = pb.weights
         p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
@@ -346,6 +416,11 @@ class GraspPlanner:
     # ------------------------------------------------------------------ guesses
     def initial_guess(self) -> np.ndarray:
         """Default primal guess (:func:`ocp.guess.default_guess`)."""
+        return self._default_guess.copy()
+
+    @cached_property
+    def _default_guess(self) -> np.ndarray:
+        # 0.3-0.7 s (162 consistent states from the charts, in Python): built once.
         return guess.default_guess(self.problem, self.transcription)
 
     # ------------------------------------------------------------------ solve
@@ -362,7 +437,7 @@ class GraspPlanner:
         tr = self.transcription
         lbx, ubx = self._x_bounds()
         lbg, ubg = self._g_bounds
-        P = self.parameters()
+        P = self._parameters
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": P}
         warm = False
         if warm_start is None:
@@ -515,6 +590,7 @@ class GraspPlanner:
             "setup_time_s": setup_s,
             "warm_start": kind,
             "warm_solver": warm,
+            "evaluation": self.evaluation_used,
             "cost": float(sol["f"]),
             "cost_terms": terms,
             "torque_bounds_ok_all_points": bool(not np.any(over)),
