@@ -47,6 +47,7 @@ multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order =
 from __future__ import annotations
 
 import logging
+import re
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -54,11 +55,12 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.codegen import CodegenError
 from casroll.simulate import SimResult
 from casroll.system import NX
 from ocp import guess
 from ocp.collocation import Collocation, Transcription
-from ocp.compiled import BlocksCompileError, compile_blocks
+from ocp.compiled import compile_blocks
 from ocp.diagnostics import (
     POSE_LABELS,
     STATE_LABELS,
@@ -230,9 +232,10 @@ class GraspPlanner:
         tr = self.transcription
         if self.evaluation == "vm":
             return self._set_used("vm", tr.blocks)
+        name = re.sub(r"\W", "_", f"{self.problem.system.name}_plan")
         try:
-            built = compile_blocks(tr.blocks, quiet=self.quiet)
-        except BlocksCompileError as err:
+            built = compile_blocks(tr.blocks, name, quiet=self.quiet)
+        except CodegenError as err:
             log.warning(
                 "planner: cannot compile the per-interval functions (%s); evaluating them "
                 "in CasADi's SX virtual machine instead (same results, slower)",
@@ -424,7 +427,11 @@ class GraspPlanner:
         return guess.default_guess(self.problem, self.transcription)
 
     # ------------------------------------------------------------------ solve
-    def solve(self, warm_start: Plan | SimResult | np.ndarray | None = None) -> Plan:
+    def solve(
+        self,
+        warm_start: Plan | SimResult | np.ndarray | None = None,
+        initial_state=None,
+    ) -> Plan:
         """Solve; returns a :class:`Plan` or raises :class:`PlanError` (last iterate kept).
 
         Parameters
@@ -433,9 +440,16 @@ class GraspPlanner:
             A plan of this very NLP (same problem grid, scheme and degree) is used with its
             multipliers and IPOPT's warm-start settings; any other plan or a simulation is
             interpolated onto the grid as a primal guess.
+        initial_state : (38,) array, optional
+            Plan from this consistent state instead of the problem's (its object pose must
+            be the object path's start). Only the bounds of the first node change: the
+            NLP, the compiled functions and the IPOPT instances are reused (see
+            :meth:`replan`).
         """
         tr = self.transcription
-        lbx, ubx = self._x_bounds()
+        if initial_state is not None:
+            initial_state = self._checked_initial_state(initial_state)
+        lbx, ubx = self._x_bounds(initial_state)
         lbg, ubg = self._g_bounds
         P = self._parameters
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": P}
@@ -484,6 +498,7 @@ class GraspPlanner:
         st = S.stats()
         status = st.get("return_status", "unknown")
         plan = self._plan(sol, status, st, solve_s, setup_s, warm, kind)
+        plan.meta["initial_state"] = "problem" if initial_state is None else "given"
         if status != "Solve_Succeeded":
             g_val = np.array(sol["g"]).ravel()
             viol = self.violations(g_val, lbg, ubg)
@@ -512,6 +527,34 @@ class GraspPlanner:
                 plan.cost,
             )
         return plan
+
+    def replan(self, initial_state, previous: Plan) -> Plan:
+        """Re-solve from a new ``initial_state`` (38,), warm-started from ``previous``.
+
+        The receding-horizon use: one planner, its NLP, compiled functions and IPOPT
+        instance built once; each call changes only the first node's bounds and starts
+        from ``previous`` (a plan of this planner: primal and dual warm start). Raise
+        :attr:`warm_mu_init` (e.g. 1e-4) when the state moves far from ``previous``.
+        """
+        return self.solve(warm_start=previous, initial_state=initial_state)
+
+    def _checked_initial_state(self, x0) -> np.ndarray:
+        pb = self.problem
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
+            raise ValueError(
+                f"initial_state must be {NX} finite numbers [q(18), U(10), nu(10)], got "
+                f"shape {x0.shape}"
+            )
+        pb.system.check_state(x0)
+        if pb.object_path is not None:
+            gap = np.max(np.abs(x0[6:12] - np.asarray(pb.object_path(0.0), float).ravel()))
+            if gap > 1e-9:
+                raise ValueError(
+                    f"initial_state: the object pose is {gap:.3g} away from the object "
+                    "path's start: give a state on the path (or a problem with another path)"
+                )
+        return x0
 
     # ------------------------------------------------------------------ results
     def violations(self, g, lbg, ubg, top: int = 5) -> list[tuple[str, float]]:
