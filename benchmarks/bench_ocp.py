@@ -1,31 +1,55 @@
-"""Benchmark of the contact-trajectory planner (issue #6): prints one table.
+"""Benchmark of the contact-trajectory planner (issues #6, #12): prints one table.
 
     python3 benchmarks/bench_ocp.py [--N 40] [--degree 3] [--scheme radau] [--repeats 3]
+                                    [--cold-cache] [--no-vm] [--fatrop-N 10]
 
 The paper-sized plan: grasp adaptation of the paper set-up (2 kg ball, 1 kg plates; the
 contacts roll from the equator while the ball moves 0.2 m in 2 s; T = 3 s), N = 40
-intervals of degree-3 collocation. Rows: setup (model, per-interval SX derivatives,
-NLP, IPOPT instance), cold solve from the default guess, warm solve from the previous
-solution (primal and dual, IPOPT warm-start settings), with IPOPT iterations. Solve times
-are wall clock (the median of ``--repeats`` runs) and CPU time of this process (MUMPS
-and BLAS may use several cores, and the machine may be shared: compare both). Targets
-from the issue: setup <= 15 s, cold solve <= 5 s, warm solve <= 1 s.
+intervals of degree-3 Radau collocation. All rows come from this one run:
+
+* IPOPT, compiled: the per-interval Functions as C from the per-user cache (the
+  default). ``setup`` builds the model, the SX derivatives, the NLP, loads (or compiles)
+  the library, creates the IPOPT instance and the default guess; ``cold`` solves from the
+  default guess; ``warm`` re-solves from the previous plan (primal and dual, IPOPT's warm
+  start settings); ``replan`` re-solves from a moved initial state (both contacts
+  0.02 rad lower on the ball), warm-started from the plan: the receding-horizon use, also
+  at N = 20 (the horizon of issue 13's MPC).
+* IPOPT, VM: the same Functions in CasADi's SX virtual machine (``evaluation="vm"``).
+* fatrop (bundled with CasADi 3.8), on the same NLP with separate node states (its
+  stage structure), through CasADi's fatrop interface: that interface takes no
+  user-supplied derivative Functions, so CasADi differentiates the NLP's MX graph itself
+  (in the VM); its setup and evaluations grow with N, hence a smaller ``--fatrop-N``.
+  Its own time in the Riccati-based linear algebra is printed apart.
+
+Times are wall clock (median of ``--repeats`` solves) and CPU time of this process;
+``eval`` is the CPU time in the NLP's function evaluations (CasADi's solver stats). A
+second table splits a compiled cold and warm solve with IPOPT's timing statistics. A cold
+cache (first run, or ``--cold-cache`` for a fresh temporary cache) adds a row for the
+one-time code generation and compile. Targets (issue #12): setup <= 2 s on a warm cache,
+cold solve <= 1.0 s, warm re-solve <= 0.2 s.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
+import re
 import statistics
 import sys
+import tempfile
 import time
+from dataclasses import replace
+from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from casroll.system import paper_system
 from ocp import Collocation, GraspPlanner, grasp_adaptation_problem
 
-TARGETS = {"setup": 15.0, "cold": 5.0, "warm": 1.0}
+TARGETS = {"setup": 2.0, "cold": 1.0, "warm": 0.2}
 
 
 def timed(fn):
@@ -35,71 +59,274 @@ def timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
+def eval_cpu(S: ca.Function) -> float:
+    """CPU time [s] of the last solve's NLP function evaluations (CasADi's stats)."""
+    st = S.stats()
+    return sum(v for k, v in st.items() if k.startswith("t_proc_nlp"))
+
+
+def solve_rows(label, planner, repeats, rows, replan_x0=None, extra=()):
+    """Rows ``cold``, ``warm`` (and ``replan``) of ``planner``; returns the cold plan."""
+    runs = []
+    for _ in range(repeats):
+        plan, w, c = timed(planner.solve)
+        runs.append((w, c, eval_cpu(planner.solver[0]), plan))
+    rows.append(_row(f"{label}: cold solve", runs, "cold"))
+    planner.warm_solver  # noqa: B018  (a second IPOPT instance: built outside the timing)
+    runs = []
+    for _ in range(repeats):
+        again, w, c = timed(lambda: planner.solve(warm_start=plan))
+        runs.append((w, c, eval_cpu(planner.warm_solver[0]), again))
+    rows.append(_row(f"{label}: warm re-solve", runs, "warm"))
+    if replan_x0 is not None:
+        runs = []
+        for _ in range(repeats):
+            moved, w, c = timed(lambda: planner.replan(replan_x0, plan))
+            runs.append((w, c, eval_cpu(planner.warm_solver[0]), moved))
+        rows.append(_row(f"{label}: replan, new x0", runs, None))
+    for name, pl, x0 in extra:
+        p0 = pl.solve()
+        runs = []
+        for _ in range(repeats):
+            moved, w, c = timed(lambda pl=pl, x0=x0, p0=p0: pl.replan(x0, p0))
+            runs.append((w, c, eval_cpu(pl.warm_solver[0]), moved))
+        rows.append(_row(f"{label}: {name}", runs, None))
+    return plan
+
+
+def _row(name, runs, key):
+    med = statistics.median
+    last = runs[0][3]
+    return {
+        "name": name,
+        "wall": med(r[0] for r in runs),
+        "cpu": med(r[1] for r in runs),
+        "eval": med(r[2] for r in runs),
+        "iter": last.meta["iterations"],
+        "cost": last.cost,
+        "key": key,
+    }
+
+
+def setup_row(name, make, rows, key="setup"):
+    planner, w, c = timed(make)
+    _, w2, c2 = timed(planner.setup)
+    rows.append(
+        {"name": name, "wall": w + w2, "cpu": c + c2, "eval": None, "iter": None, "cost": None}
+        | {"key": key}
+    )
+    return planner
+
+
+@contextlib.contextmanager
+def env(**values):
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update({k: v for k, v in values.items() if v is not None})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def moved_start(problem):
+    """The problem's initial state with both contacts 0.02 rad lower on the ball."""
+    U0 = np.array(problem.U0)
+    U0[[2, 7]] += 0.02
+    return replace(problem, U0=tuple(U0)).initial_state
+
+
+# ---------------------------------------------------------------------- IPOPT breakdown
+_TIMING = {
+    "OverallAlgorithm": "IPOPT total",
+    "ComputeSearchDirection": "  linear solves (MUMPS)",
+    "LinearSystemSymbolicFactorization": "    of which MUMPS analysis",
+    "Function Evaluations": "  function evaluations",
+}
+
+
+def _ipopt_timing(path: Path) -> dict:
+    text = path.read_text()
+    text = text[text.rfind("This is Ipopt") :]
+    out = {}
+    for key in _TIMING:
+        m = re.search(
+            re.escape(key) + r"\.*:\s+([0-9.]+) \(sys:\s+[0-9.]+ wall:\s+([0-9.]+)\)", text
+        )
+        out[key] = (float(m.group(1)), float(m.group(2))) if m else (float("nan"),) * 2
+    out["factorizations"] = text.count("Calling MUMPS-2")
+    return out
+
+
+def breakdown(problem, collocation) -> list[str]:
+    """IPOPT's timing statistics of one compiled cold solve and one warm re-solve."""
+    lines = []
+    with tempfile.TemporaryDirectory() as tmp:
+        log_file = Path(tmp) / "ipopt.out"
+        opts = {"output_file": str(log_file), "file_print_level": 7}
+        opts["print_timing_statistics"] = "yes"
+        pl = GraspPlanner(problem, collocation, quiet=True, ipopt_options=opts)
+        pl.setup()
+        plan, w_cold, _ = timed(pl.solve)
+        cold = _ipopt_timing(log_file)
+        pl.warm_solver  # noqa: B018
+        _, w_warm, _ = timed(lambda: pl.solve(warm_start=plan))
+        warm = _ipopt_timing(log_file)
+    head = f"{'IPOPT timing statistics (compiled)':38s} {'cold cpu/wall [s]':>18s}"
+    head += f" {'warm cpu/wall [s]':>18s}"
+    lines += [head, "-" * len(head)]
+    for key, label in _TIMING.items():
+        a, b = cold[key], warm[key]
+        lines.append(f"{label:38s} {a[0]:8.3f} / {a[1]:6.3f}   {b[0]:8.3f} / {b[1]:6.3f}")
+    lines.append(
+        f"{'  MUMPS numerical factorizations':38s} {cold['factorizations']:>17d}  "
+        f"{warm['factorizations']:>17d}"
+    )
+    out_c = w_cold - cold["OverallAlgorithm"][1]
+    out_w = w_warm - warm["OverallAlgorithm"][1]
+    lines.append(f"{'outside IPOPT (CasADi, Python) wall':38s} {out_c:17.3f}  {out_w:17.3f}")
+    return lines
+
+
+# ---------------------------------------------------------------------- fatrop
+def fatrop_rows(problem, collocation, rows, notes) -> None:
+    """fatrop on the same NLP (stage layout), CasADi's own derivatives; see the docstring."""
+    from ocp.fatrop import FatropPlanner
+
+    fp = setup_row(
+        f"fatrop N={problem.N}: setup",
+        lambda: FatropPlanner(problem, collocation),
+        rows,
+        key=None,
+    )
+    plan, w, c = timed(fp.solve)
+    rows.append(
+        {
+            "name": f"fatrop N={problem.N}: cold solve",
+            "wall": w,
+            "cpu": c,
+            "eval": None,
+            "iter": plan.meta["iterations"],
+            "cost": plan.cost,
+            "key": None,
+        }
+    )
+    st = fp.stats
+    evals = sum(v for k, v in st.items() if k.startswith("eval_") and k.endswith("_time"))
+    notes.append(
+        f"fatrop N={problem.N}: {st.get('compute_sd_time', float('nan')):.2f} s in its own "
+        f"linear algebra (compute_sd_time), {evals:.2f} s in CasADi-generated evaluations; "
+        f"status {plan.meta['status']}"
+    )
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--N", type=int, default=40, help="intervals (default 40)")
     ap.add_argument("--degree", type=int, default=3, help="collocation degree (default 3)")
     ap.add_argument("--scheme", default="radau", choices=["radau", "legendre"])
     ap.add_argument("--repeats", type=int, default=3, help="solves per row (median)")
+    ap.add_argument("--cold-cache", action="store_true", help="also time a cold build")
+    ap.add_argument("--no-vm", action="store_true", help="skip the SX VM rows")
+    ap.add_argument("--fatrop-N", type=int, default=10, help="fatrop's N (0: no fatrop row)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
 
-    rows = []
+    rows, notes = [], []
+    colloc = Collocation(args.degree, args.scheme)
     system = paper_system()
     problem = grasp_adaptation_problem(system, N=args.N)
-    planner, setup_w, setup_c = timed(
-        lambda: GraspPlanner(problem, Collocation(args.degree, args.scheme), quiet=True)
-    )
-    _, w, c = timed(planner.setup)
-    setup_w, setup_c = setup_w + w, setup_c + c
-    rows.append(("setup", setup_w, setup_c, None, None))
+    x0 = moved_start(problem)
 
-    cold = []
-    for _ in range(args.repeats):
-        plan, w, c = timed(planner.solve)
-        cold.append((w, c, plan.meta["iterations"], plan.cost))
-    # The warm solver is a second IPOPT instance (same NLP and derivative Functions):
-    # build it outside the timed warm solves.
-    _, ws_w, ws_c = timed(lambda: planner.warm_solver)
-    warm = []
-    for _ in range(args.repeats):
-        again, w, c = timed(lambda: planner.solve(warm_start=plan))
-        warm.append((w, c, again.meta["iterations"], again.cost))
-    for name, runs in (("cold", cold), ("warm", warm)):
-        rows.append(
-            (
-                f"solve {name}",
-                statistics.median(r[0] for r in runs),
-                statistics.median(r[1] for r in runs),
-                runs[0][2],
-                runs[0][3],
+    if args.cold_cache:
+        with tempfile.TemporaryDirectory() as tmp, env(CASROLL_CACHE=tmp):
+            pl = setup_row(
+                "IPOPT compiled: setup, cold cache",
+                lambda: GraspPlanner(problem, colloc, quiet=True),
+                rows,
+                key=None,
             )
+            notes.append(f"cold cache: {pl._compiled.timings}")
+    planner = setup_row(
+        "IPOPT compiled: setup", lambda: GraspPlanner(problem, colloc, quiet=True), rows
+    )
+    if not planner._compiled.cache_hit:
+        rows[-1]["name"] = "IPOPT compiled: setup, cache miss"
+        rows[-1]["key"] = None
+        planner = setup_row(
+            "IPOPT compiled: setup", lambda: GraspPlanner(problem, colloc, quiet=True), rows
         )
-    rows.append(("warm solver instance", ws_w, ws_c, None, None))
+    p20 = grasp_adaptation_problem(system, N=20)
+    pl20 = GraspPlanner(p20, colloc, quiet=True)
+    pl20.setup()
+    compiled = solve_rows(
+        "IPOPT compiled",
+        planner,
+        args.repeats,
+        rows,
+        replan_x0=x0,
+        extra=[("replan, new x0, N=20", pl20, moved_start(p20))],
+    )
+    ev = planner.evaluation_used
+    vm = None
+    if not args.no_vm:
+        vm_pl = setup_row(
+            "IPOPT VM: setup",
+            lambda: GraspPlanner(problem, colloc, quiet=True, evaluation="vm"),
+            rows,
+            key=None,
+        )
+        vm = solve_rows("IPOPT VM", vm_pl, args.repeats, rows)
+    if args.fatrop_N > 0:
+        fp_problem = grasp_adaptation_problem(system, N=args.fatrop_N)
+        try:
+            fatrop_rows(fp_problem, colloc, rows, notes)
+        except (RuntimeError, ImportError) as err:
+            notes.append(f"fatrop: failed ({str(err).splitlines()[0]})")
+        ip = GraspPlanner(fp_problem, colloc, quiet=True).solve()
+        notes.append(f"IPOPT at N={args.fatrop_N} for fatrop's row: cost {ip.cost:.8g}")
 
     tr = planner.transcription
     print(
         f"grasp adaptation plan: {args.scheme} degree {args.degree}, N = {args.N}, "
-        f"{tr.n_var} variables, {tr.n_con} constraints "
-        f"(per interval: {planner.transcription.interval.n_instructions()} SX instructions, "
-        f"Hessian {tr._flat['hess'].n_instructions()}, Jacobian "
-        f"{tr._flat['jac'].n_instructions()})"
+        f"{tr.n_var} variables, {tr.n_con} constraints; per interval "
+        f"{tr.interval.n_instructions()} SX instructions (Jacobian "
+        f"{tr.blocks['jac'].n_instructions()}, Hessian {tr.blocks['hess'].n_instructions()}); "
+        f"evaluation: {ev}"
     )
-    head = f"{'step':22s} {'wall [s]':>9s} {'cpu [s]':>9s} {'iter':>5s} {'cost':>12s}  target"
+    head = (
+        f"{'step':36s} {'wall [s]':>9s} {'cpu [s]':>9s} {'eval [s]':>9s} {'iter':>5s} "
+        f"{'cost':>12s}  target"
+    )
     print(head)
     print("-" * len(head))
-    for name, w, c, it, cost in rows:
-        key = name.split()[-1] if name.startswith("solve") else name
-        target = TARGETS.get(key)
-        verdict = "" if target is None else f"<= {target:g} s: {'met' if w <= target else 'MISSED'}"
-        print(
-            f"{name:22s} {w:9.3f} {c:9.3f} {'' if it is None else it:>5} "
-            f"{'' if cost is None else f'{cost:.8g}':>12s}  {verdict}"
+    for r in rows:
+        target = TARGETS.get(r["key"]) if r["key"] else None
+        verdict = (
+            ""
+            if target is None
+            else f"<= {target:g} s: {'met' if r['wall'] <= target else 'MISSED'}"
         )
+        e = "" if r["eval"] is None else f"{r['eval']:9.3f}"
+        it = "" if r["iter"] is None else r["iter"]
+        cost = "" if r["cost"] is None else f"{r['cost']:.8g}"
+        times = f"{r['wall']:9.3f} {r['cpu']:9.3f} {e:>9s}"
+        print(f"{r['name']:36s} {times} {it:>5} {cost:>12s}  {verdict}")
+    if vm is not None:
+        rel = abs(compiled.cost - vm.cost) / abs(vm.cost)
+        print(f"\ncompiled vs VM optimum: relative cost difference {rel:.1e} (<= 1e-6 required)")
+    print()
+    for line in breakdown(problem, colloc):
+        print(line)
+    for n in notes:
+        print(n)
     print(
-        f"\n(median of {args.repeats} solves; casadi {ca.__version__} with IPOPT/MUMPS, "
-        f"{sys.platform}; cpu > wall: MUMPS/BLAS ran threads on several cores -- on a "
-        f"shared 2-core machine OMP_NUM_THREADS=1 was as fast)"
+        f"\n(median of {args.repeats} solves; casadi {ca.__version__}, IPOPT with MUMPS, "
+        f"{sys.platform}, {os.cpu_count()} CPUs; cpu > wall: MUMPS/BLAS threads; set "
+        "OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 on a shared machine)"
     )
 
 

@@ -6,6 +6,8 @@ Modules, one idea each:
 * :mod:`ocp.collocation` -- generic direct collocation (points, matrices, transcription);
 * :mod:`ocp.model` -- rolling kinematics, object Newton-Euler, inverse dynamics (SX);
 * :mod:`ocp.solve` -- the NLP and IPOPT (:class:`GraspPlanner`, :func:`solve`);
+* :mod:`ocp.compiled` -- the per-interval Functions as compiled C, cached by content;
+* :mod:`ocp.fatrop` -- the same NLP on fatrop's stage layout (a comparison);
 * :mod:`ocp.guess` -- initial guesses (default, from a plan, from a simulation);
 * :mod:`ocp.diagnostics` -- constraint names, progress logging, :class:`PlanError`;
 * :mod:`ocp.plan` -- the result (:class:`Plan`, save/load);

@@ -42,6 +42,29 @@ multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order =
 (METIS) and ``mumps_permuting_scaling = 0`` (>10x faster per iteration), and only
 ``Solve_Succeeded`` counts: "solved to acceptable level" stopped early at a worse cost, so
 ``acceptable_iter`` is set beyond ``max_iter``.
+
+Evaluation and fixed cost per solve (issue #12, measured with IPOPT's timing statistics
+on the paper-sized plan, N = 40): the four per-interval Functions run as compiled C
+(:mod:`ocp.compiled`; ``evaluation="vm"`` keeps CasADi's SX virtual machine, the
+automatic fallback without a compiler): 0.09 s of function evaluations in a cold solve
+instead of 1.0 s. What remained of a one-iteration warm re-solve's 0.4-0.5 s was
+
+* MUMPS: with the default pivot tolerance 1e-6 the barely regular KKT matrix of a
+  converged point failed the inertia test, so IPOPT raised the tolerance and refactorized
+  (4 factorizations per warm re-solve, 25 for 17 cold iterations); ``mumps_pivtol =
+  1e-4`` factorizes once per iteration (same iterates and optimum). Each factorization
+  costs ~50 ms (about 1.5 M factor entries: the KKT blocks of an interval fill in); the
+  symbolic analysis (METIS ordering) ~80 ms per solve, because CasADi starts IPOPT anew
+  (``OptimizeTNLP``) on every call: it cannot be kept between solves;
+* CasADi's ``nlp_grad`` after every solve (f, g and the multipliers recomputed by
+  automatic differentiation of the NLP's MX graph, in the VM): off, IPOPT's own values
+  are returned (``no_nlp_grad``);
+* Python: the default guess (0.3-0.7 s, 162 consistent states from the charts), bounds
+  and parameters were rebuilt on every solve: now built once (:meth:`GraspPlanner.setup`).
+
+The solver objects are built once per planner (one IPOPT instance for cold starts, one
+with the warm-start options) and reused; :meth:`GraspPlanner.replan` re-solves from a new
+initial state with them (only the bounds of the first node change).
 """
 
 from __future__ import annotations
@@ -119,6 +142,10 @@ class GraspPlanner:
         cached by content hash (:mod:`ocp.compiled`); without a working C compiler the
         planner logs a warning and falls back to ``"vm"``: the same Functions in CasADi's
         SX virtual machine (same results to round-off, ~10x slower evaluations).
+    share_nodes : bool
+        Radau: identify each node state with the interval's last collocation state
+        (default; fewer variables). ``False`` keeps the node states as variables with
+        continuity constraints (the same optimum; the stage layout of :mod:`ocp.fatrop`).
 
     Notes
     -----
@@ -140,6 +167,7 @@ class GraspPlanner:
     torque_curvature: bool = False
     warm_mu_init: float = 1e-9
     evaluation: str = "compiled"
+    share_nodes: bool = True
 
     def __post_init__(self) -> None:
         if self.evaluation not in EVALUATIONS:
@@ -217,6 +245,7 @@ class GraspPlanner:
             self.collocation,
             self.parallelization,
             no_curvature_end=not self.torque_curvature,
+            share_nodes=self.share_nodes,
             end_rows=tuple(i for i, r in enumerate(self._path_rows) if r.startswith("object path")),
         )
 
