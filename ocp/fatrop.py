@@ -88,9 +88,7 @@ class FatropPlanner:
         Vf = ca.MX.sym("V", tr.n_var)
         V = Vf[np.argsort(perm).tolist()]
         P = ca.MX.sym("P", pl._parameters.size)
-        n_p = P.numel() - 6 * tr.N * tr.d
-        R = ca.reshape(P[n_p:], 6, tr.N * tr.d)
-        g, J = tr.build(V, pb.T, R, P[:n_p])
+        g, J = tr.build(V, pb.T, None, P)
         nx, nu = tr.nx, (tr.nx + tr.nw) * tr.d
         opts = {
             "structure_detection": "manual",

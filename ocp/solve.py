@@ -4,20 +4,17 @@ Point function (one collocation point, implicit form of :mod:`ocp.collocation`; 
 38 states, ``zp`` the derivative of their collocation polynomial, ``lam`` the 8 contact
 forces, the only algebraic variables)::
 
-    point(z, zp, lam, t, pose_ref (6), p) -> (res (28), L, g, g_end (12))
+    point(z, zp, lam, t, r (0), p) -> (res (28), L, g, g_end (12))
 
     a     = zp[28:38]                                 nu' = a, read off the nu polynomial
     res   = zp[0:28] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
     g     = [ (M q'' + V + G + A^T lam)[6:12] / W      6   object Newton-Euler      = 0
               (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
-              [X2, Phi2] - pose_ref                    6   object path (if any)     = 0 *
               (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
     g_end = tau / tau_max (inverse dynamics)           12  in [-1, 1]
 
 with ``W = m |g|`` and ``q'' = S1 a + S1' nu``; ``g_end`` is enforced at the last
-collocation point of each interval. (*) On a Legendre grid the object path is imposed at
-the first ``d - 1`` points and at the interval end instead of the last point
-(``Transcription.end_rows``: otherwise its errors ring from interval to interval).
+collocation point of each interval.
 
 Decision vector and constraint layout: :mod:`ocp.collocation` (``nx = 38``, ``nw = 8``;
 Radau shares the node states with the last collocation points). Making ``a`` the
@@ -31,11 +28,17 @@ the Hessian (see ``GraspPlanner.torque_curvature``).
 
 Simple bounds carry the linear conditions: the initial state
 (``X[:, 0] = x0``), ``fn_k >= fn_min`` (``lam[2], lam[6] <= -fn_min``), the bounds on
-``U`` at every node and collocation point, and the goal at ``T`` (``nu = 0``, object pose,
-object contact points).
+``U`` at every node and collocation point, the goal at ``T`` (``nu = 0``, object pose,
+object contact points) and the object path: the object pose ``[X2, Phi2]`` is fixed to
+the path at every collocation point (Radau; the node states are the last points). On a
+Legendre grid it is fixed at the first ``d - 1`` points and at the interval ends instead
+of the last point (a state path at all ``d`` Gauss points leaves the end an extrapolation
+whose errors ring from interval to interval). Fixed variables leave IPOPT's KKT system:
+as equality rows (before issue #12) the path made every MUMPS factorization ~1.8x dearer
+for the same optimum.
 
-NLP parameters ``P = [p (14), vec(pose_ref) (6 N d)]`` with
-``p = [mu, w_force, w_moment, w_turn, w_accel (10)]``: they change without a rebuild.
+NLP parameters ``P = p (14) = [mu, w_force, w_moment, w_turn, w_accel (10)]`` and the
+bounds change without a rebuild.
 
 IPOPT settings (issue #6): ``constr_mult_init_max = 0`` (the default least-squares
 multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order = 5``
@@ -85,7 +88,6 @@ from ocp import guess
 from ocp.collocation import Collocation, Transcription
 from ocp.compiled import compile_blocks
 from ocp.diagnostics import (
-    POSE_LABELS,
     STATE_LABELS,
     TAU_LABELS,
     IterationLog,
@@ -187,8 +189,6 @@ class GraspPlanner:
             for c in ("force x", "force y", "force z", "moment roll", "moment pitch", "moment yaw")
         ]
         rows += ["friction cone at contact 1", "friction cone at contact 2"]
-        if pb.object_path is not None:
-            rows += [f"object path ({c})" for c in POSE_LABELS]
         if pb.mu_torsion is not None:
             rows += ["torsion cone at contact 1", "torsion cone at contact 2"]
         return rows
@@ -207,7 +207,7 @@ class GraspPlanner:
         zp = ca.SX.sym("zp", NX)  # derivative of the state polynomial
         a = zp[28:38]  # nu' = a: the accelerations are read off the nu polynomial
         t = ca.SX.sym("t")
-        r = ca.SX.sym("pose_ref", 6)
+        r = ca.SX.sym("r", 0)  # no point data: the object path is a bound (module docstring)
         p = ca.SX.sym("p", N_P)
         mu, w_force, w_moment, w_turn, w_accel = p[0], p[1], p[2], p[3], p[4:14]
         W = pb.weight
@@ -224,8 +224,6 @@ class GraspPlanner:
             + w_turn * turn**2
         )
         g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
-        if pb.object_path is not None:
-            g.append(z[6:12] - r)
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
         res = zp[0:28] - m.rates(z, a)[0:28]  # q' = S1 nu, U' = S2 nu
@@ -233,7 +231,7 @@ class GraspPlanner:
             f"{pb.system.name}_plan_point",
             [z, zp, lam, t, r, p],
             [res, L, ca.vertcat(*g), m.arm_forces(z, a, lam) / ca.DM(pb.tau_max)],
-            ["z", "zp", "lam", "t", "pose_ref", "p"],
+            ["z", "zp", "lam", "t", "r", "p"],
             ["res", "L", "g", "tau"],
         )
 
@@ -246,7 +244,6 @@ class GraspPlanner:
             self.parallelization,
             no_curvature_end=not self.torque_curvature,
             share_nodes=self.share_nodes,
-            end_rows=tuple(i for i, r in enumerate(self._path_rows) if r.startswith("object path")),
         )
 
     # ------------------------------------------------------------------ NLP
@@ -289,9 +286,8 @@ class GraspPlanner:
         """The NLP and its derivative Functions (assembled from the per-interval ones)."""
         tr = self.transcription
         V = ca.MX.sym("V", tr.n_var)
-        P = ca.MX.sym("P", N_P + 6 * tr.N * tr.d)
-        R = ca.reshape(P[N_P:], 6, tr.N * tr.d)
-        d = tr.derivatives(V, self.problem.T, R, P[:N_P], functions=self.blocks)
+        P = ca.MX.sym("P", N_P)
+        d = tr.derivatives(V, self.problem.T, None, P, functions=self.blocks)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
         fns = {
             "grad_f": ca.Function(
@@ -426,6 +422,18 @@ class GraspPlanner:
             LX[rest, N] = HX[rest, N] = 0.0
         if pb.object_path is None and pb.goal_pose is not None:
             LX[6:12, N] = HX[6:12, N] = pb.goal_pose
+        if pb.object_path is not None:
+            # The path fixes the object pose (module docstring). Radau: at every point (the
+            # nodes are the last points, or follow them by continuity); Legendre: at the
+            # first d - 1 points and at the interval ends.
+            at_end = abs(tr.collocation.points[-1] - 1.0) < 1e-14
+            fixed = np.ones(K, dtype=bool)
+            if not at_end:
+                fixed[tr.d - 1 :: tr.d] = False
+                ends = pb.path_samples(tr.t_nodes(pb.T)[1:])
+                LX[6:12, 1:] = HX[6:12, 1:] = ends
+            pose = pb.path_samples(tr.t_colloc(pb.T)[fixed])
+            LXc[6:12, fixed] = HXc[6:12, fixed] = pose
         if pb.goal_contacts is not None:
             idx = [18 + i for i in U_OBJECT]
             LX[idx, N] = HX[idx, N] = pb.goal_contacts
@@ -439,11 +447,8 @@ class GraspPlanner:
 
     @cached_property
     def _parameters(self) -> np.ndarray:
-        pb, tr = self.problem, self.transcription
-        w = pb.weights
-        p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
-        R = pb.path_samples(tr.t_data(pb.T))
-        return np.concatenate([p, R.T.ravel()])
+        pb, w = self.problem, self.problem.weights
+        return np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self) -> np.ndarray:
@@ -489,6 +494,7 @@ class GraspPlanner:
         elif isinstance(warm_start, Plan):
             same = (
                 warm_start.V.size == tr.n_var
+                and warm_start.lam_g.size == tr.n_con
                 and warm_start.meta.get("scheme") == self.collocation.scheme
                 and int(warm_start.meta.get("degree", -1)) == tr.d
                 and warm_start.N == tr.N

@@ -349,7 +349,8 @@ def test_infeasible_problem_raises_plan_error_naming_the_constraint(system, tmp_
     """mu = 0.01 with both contacts pinned to the equator: holding the 2 kg ball needs
     fn >= W / (2 mu) = 981 N, beyond the 100 N arm force bound. IPOPT reports local
     infeasibility; the error names the most violated constraint (the object cannot keep
-    its path: it slips down) and the binding ones (friction cones, arm force bounds)."""
+    its path: the path fixes its pose, so its vertical rate defect is what breaks -- it
+    would slip down) and the binding ones (friction cones, arm force bounds)."""
     lo, hi = np.full(10, -np.inf), np.full(10, np.inf)
     lo[[2, 3, 7, 8]] = hi[[2, 3, 7, 8]] = [HALF_PI, HALF_PI, HALF_PI, -HALF_PI]
     pb = static_hold_problem(
@@ -360,9 +361,9 @@ def test_infeasible_problem_raises_plan_error_naming_the_constraint(system, tmp_
     err = info.value
     msg = str(err)
     assert err.status == "Infeasible_Problem_Detected"
-    assert "Most violated constraint: object path (z), interval" in msg
+    assert "Most violated constraint: collocation defect of z of the object, interval" in msg
     assert "friction cone at contact 1" in msg and "torque bound on arm" in msg
-    assert err.violations[0][0].startswith("object path (z)")
+    assert err.violations[0][0].startswith("collocation defect of z of the object")
     assert not err.plan.success and err.plan.X.shape == (pb.N + 1, 38)  # last iterate kept
     back = Plan.load(err.plan.save(tmp_path / "failed.npz"))  # and it can be saved
     assert back.meta["status"] == "Infeasible_Problem_Detected"
@@ -372,12 +373,13 @@ def test_constraint_names(system):
     pl = GraspPlanner(grasp_adaptation_problem(system, N=4), quiet=True)
     tr = pl.transcription
     per = tr.n_g_interval
-    # Radau: 28 defect rows x 3 points, then the path rows (8 + 6 object path) x 3, then tau.
+    # Radau: 28 defect rows x 3 points, then the path rows (8) x 3, then tau (the object
+    # path is a bound on the object pose, not a row).
     assert (
         pl.constraint_name(0) == "collocation defect of x of effector 1, interval 1, "
         "collocation point 1"
     )
-    i_cone = 2 * per + 28 * 3 + 1 * 14 + 7  # interval 3, point 2, "friction cone at contact 2"
+    i_cone = 2 * per + 28 * 3 + 1 * 8 + 7  # interval 3, point 2, "friction cone at contact 2"
     assert (
         pl.constraint_name(i_cone) == "friction cone at contact 2, interval 3, collocation point 2"
     )
