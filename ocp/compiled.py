@@ -36,7 +36,7 @@ from casroll.codegen.manifest import function_hashes
 
 __all__ = ["BLOCK_FLAGS", "CompiledBlocks", "compile_blocks"]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("ocp.compiled")  # the same logger under either import name
 
 #: Compile flags of the planner's files (``-fPIC`` is always added). ``-O1``: the
 #: Jacobian and Hessian files (2-3 MB of straight-line C each) compile in 5-8 s of CPU

@@ -27,9 +27,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ocp.collocation import Collocation
-from ocp.plan import Plan
-from ocp.problem import GraspPlanProblem
+from .collocation import Collocation
+from .plan import Plan
+from .problem import GraspPlanProblem
 
 __all__ = ["FatropPlanner"]
 
@@ -50,7 +50,7 @@ class FatropPlanner:
         tol: float = 1e-8,
         max_iter: int = 500,
     ) -> None:
-        from ocp.solve import GraspPlanner
+        from .solve import GraspPlanner  # (ocp.solve does not import this module)
 
         collocation = collocation or Collocation()
         if collocation.scheme != "radau":

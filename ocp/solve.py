@@ -84,23 +84,24 @@ import numpy as np
 from casroll.codegen import CodegenError
 from casroll.simulate import SimResult
 from casroll.system import NX
-from ocp import guess
-from ocp.collocation import Collocation, Transcription
-from ocp.compiled import compile_blocks
-from ocp.diagnostics import (
+
+from . import checks, guess
+from .collocation import Collocation, Transcription
+from .compiled import compile_blocks
+from .diagnostics import (
     STATE_LABELS,
     TAU_LABELS,
     IterationLog,
     PlanError,
     violation_unit,
 )
-from ocp.model import U_OBJECT, PlanningModel
-from ocp.plan import Plan
-from ocp.problem import GraspPlanProblem
+from .model import U_OBJECT, PlanningModel
+from .plan import Plan
+from .problem import GraspPlanProblem
 
 __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("ocp.solve")  # the same logger under either import name
 
 #: Algebraic variables per collocation point: the contact forces lambda (8).
 NW = 8
@@ -172,8 +173,15 @@ class GraspPlanner:
     share_nodes: bool = True
 
     def __post_init__(self) -> None:
+        checks.check_planner(self)  # bad settings fail here, before IPOPT is called
         if self.evaluation not in EVALUATIONS:
-            raise ValueError(f"evaluation must be one of {EVALUATIONS}, got {self.evaluation!r}")
+            raise ValueError(
+                f"GraspPlanner: evaluation must be one of {EVALUATIONS}, got {self.evaluation!r}"
+            )
+        if not isinstance(self.share_nodes, bool):
+            raise ValueError(
+                f"GraspPlanner: share_nodes must be True or False, got {self.share_nodes!r}"
+            )
 
     # ------------------------------------------------------------------ model
     @cached_property
@@ -354,9 +362,8 @@ class GraspPlanner:
                 self.log_every,
                 logging.INFO,
             )
-        S = ca.nlpsol(
+        S = checks.nlpsol(
             f"{self.problem.name}_{'warm' if warm else 'cold'}",
-            "ipopt",
             nlp["nlp"],
             self._options(warm, cb),
         )
@@ -528,7 +535,10 @@ class GraspPlanner:
                 kind,
             )
         tic = time.perf_counter()
-        sol = S(**args)
+        with checks.interrupt_guard() as ctrl_c:
+            sol = S(**args)
+        if ctrl_c.interrupted:  # CasADi turned the KeyboardInterrupt into a failed solve
+            raise KeyboardInterrupt(f"planning {self.problem.name!r} interrupted")
         solve_s = time.perf_counter() - tic
         st = S.stats()
         status = st.get("return_status", "unknown")
