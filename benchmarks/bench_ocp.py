@@ -46,8 +46,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.ocp import Collocation, GraspPlanner, grasp_adaptation_problem
 from casroll.system import paper_system
-from ocp import Collocation, GraspPlanner, grasp_adaptation_problem
 
 TARGETS = {"setup": 2.0, "cold": 1.0, "warm": 0.2}
 
@@ -194,7 +194,7 @@ def breakdown(problem, collocation) -> list[str]:
 # ---------------------------------------------------------------------- fatrop
 def fatrop_rows(problem, collocation, rows, notes) -> None:
     """fatrop on the same NLP (stage layout), CasADi's own derivatives; see the docstring."""
-    from ocp.fatrop import FatropPlanner
+    from casroll.ocp.fatrop import FatropPlanner
 
     fp = setup_row(
         f"fatrop N={problem.N}: setup",
@@ -234,6 +234,7 @@ def main(argv=None) -> None:
     ap.add_argument("--fatrop-N", type=int, default=10, help="fatrop's N (0: no fatrop row)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    load0 = os.getloadavg()[0]
 
     rows, notes = [], []
     colloc = Collocation(args.degree, args.scheme)
@@ -305,11 +306,11 @@ def main(argv=None) -> None:
     print("-" * len(head))
     for r in rows:
         target = TARGETS.get(r["key"]) if r["key"] else None
-        verdict = (
-            ""
-            if target is None
-            else f"<= {target:g} s: {'met' if r['wall'] <= target else 'MISSED'}"
-        )
+        verdict = ""
+        if target is not None:
+            verdict = f"<= {target:g} s: {'met' if r['wall'] <= target else 'MISSED'}"
+            if r["wall"] > target >= r["cpu"]:
+                verdict += " (cpu: met)"
         e = "" if r["eval"] is None else f"{r['eval']:9.3f}"
         it = "" if r["iter"] is None else r["iter"]
         cost = "" if r["cost"] is None else f"{r['cost']:.8g}"
@@ -325,8 +326,10 @@ def main(argv=None) -> None:
         print(n)
     print(
         f"\n(median of {args.repeats} solves; casadi {ca.__version__}, IPOPT with MUMPS, "
-        f"{sys.platform}, {os.cpu_count()} CPUs; cpu > wall: MUMPS/BLAS threads; set "
-        "OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 on a shared machine)"
+        f"{sys.platform}, {os.cpu_count()} CPUs, load average {load0:.1f} at the start and "
+        f"{os.getloadavg()[0]:.1f} at the end: wall > cpu means other processes had the "
+        "CPUs; cpu > wall: MUMPS/BLAS threads, set OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 "
+        "on a shared machine)"
     )
 
 
