@@ -47,23 +47,29 @@ multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order =
 ``acceptable_iter`` is set beyond ``max_iter``.
 
 Evaluation and fixed cost per solve (issue #12, measured with IPOPT's timing statistics
-on the paper-sized plan, N = 40): the four per-interval Functions run as compiled C
-(:mod:`ocp.compiled`; ``evaluation="vm"`` keeps CasADi's SX virtual machine, the
-automatic fallback without a compiler): 0.09 s of function evaluations in a cold solve
-instead of 1.0 s. What remained of a one-iteration warm re-solve's 0.4-0.5 s was
+on the paper-sized plan, N = 40, CPU times on a loaded machine): the four per-interval
+Functions run as compiled C (:mod:`ocp.compiled`; ``evaluation="vm"`` keeps CasADi's SX
+virtual machine, the automatic fallback without a compiler): 0.07-0.09 s of function
+evaluations in a cold solve instead of 1.0-1.1 s. The rest of a one-iteration warm
+re-solve's 0.4-0.5 s was fixed cost:
 
 * MUMPS: with the default pivot tolerance 1e-6 the barely regular KKT matrix of a
   converged point failed the inertia test, so IPOPT raised the tolerance and refactorized
   (4 factorizations per warm re-solve, 25 for 17 cold iterations); ``mumps_pivtol =
-  1e-4`` factorizes once per iteration (same iterates and optimum). Each factorization
-  costs ~50 ms (about 1.5 M factor entries: the KKT blocks of an interval fill in); the
-  symbolic analysis (METIS ordering) ~80 ms per solve, because CasADi starts IPOPT anew
-  (``OptimizeTNLP``) on every call: it cannot be kept between solves;
+  1e-4`` factorizes once per iteration (same iterates and optimum). The object path as
+  equality rows made each factorization ~1.8x dearer (the interval's KKT block fills in);
+  as bounds (above) a factorization takes ~30 ms. The symbolic analysis (METIS) takes
+  ~60 ms per solve because CasADi starts IPOPT anew (``OptimizeTNLP``) on every call: it
+  cannot be kept between solves (AMD analyses in 5 ms but its factorization is dearer by
+  as much);
 * CasADi's ``nlp_grad`` after every solve (f, g and the multipliers recomputed by
   automatic differentiation of the NLP's MX graph, in the VM): off, IPOPT's own values
   are returned (``no_nlp_grad``);
 * Python: the default guess (0.3-0.7 s, 162 consistent states from the charts), bounds
   and parameters were rebuilt on every solve: now built once (:meth:`GraspPlanner.setup`).
+
+Now a cold solve takes 0.75-0.85 s of CPU (MUMPS 0.56, evaluations 0.07) and a warm
+re-solve 0.12-0.15 s (MUMPS analysis 0.06, one factorization, evaluations 0.006).
 
 The solver objects are built once per planner (one IPOPT instance for cold starts, one
 with the warm-start options) and reused; :meth:`GraspPlanner.replan` re-solves from a new
