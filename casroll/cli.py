@@ -7,6 +7,8 @@ Subcommands::
     casroll codegen              generate + compile the controller (reports cache hits)
     casroll plan                 solve the grasp-adaptation plan (IPOPT)
     casroll compare PLAN.npz     track a saved plan with model error, compare loci
+    casroll crosscheck RUN.npz   replay a run or plan in MuJoCo and compare (casroll[mujoco])
+    casroll export RUN.npz       a run or plan as CSV and JSON (names, units)
     casroll sweep SWEEP.toml     a robustness sweep (local processes, or --dask ADDRESS)
     casroll bench                a quick timing table of the controller paths
 
@@ -107,6 +109,26 @@ def _summary(ctx: Context, **parts) -> dict:
     return {"config": ctx.cfg, **parts, "timings_s": ctx.steps.timings}
 
 
+def _prepare_viewer(args, cfg) -> None:
+    """``--viewer html`` needs casroll[viewer]: a missing extra is bad input (exit 2)."""
+    if getattr(args, "viewer", None) is not None:
+        from casroll.viewer import require_meshcat
+
+        require_meshcat()
+
+
+def _viewer(ctx: Context, files: list[Path]) -> None:
+    """``--viewer html``: a 3-D HTML animation beside each recording."""
+    if getattr(ctx.args, "viewer", None) is None:
+        return
+    from casroll.config import build_system
+    from casroll.recording import load_recording
+    from casroll.viewer import write_html
+
+    for path in files:
+        write_html(build_system(ctx.cfg), load_recording(path), path.with_name(f"{path.stem}_3d"))
+
+
 def _cmd_simulate(ctx: Context) -> dict:
     from casroll.jobs import simulate_task
 
@@ -114,6 +136,7 @@ def _cmd_simulate(ctx: Context) -> dict:
     s = simulate_task(
         ctx.cfg, a.task, ctx.out, ctx.steps, figures=not a.no_figures, animation=a.animation
     )
+    _viewer(ctx, [ctx.out / f"{a.task}.npz"])
     return _summary(ctx, **{a.task: s})
 
 
@@ -128,6 +151,7 @@ def _cmd_demo(ctx: Context) -> dict:
         for name in TASKS
     }
     parts["plan_track_compare"] = plan_track_compare(ctx.cfg, ctx.out, ctx.steps)
+    _viewer(ctx, [ctx.out / f"{name}.npz" for name in TASKS] + [ctx.out / "tracked.npz"])
     return _summary(ctx, **parts)
 
 
@@ -153,6 +177,7 @@ def _cmd_plan(ctx: Context) -> dict:
 def _prepare_compare(args, cfg) -> Any:
     from casroll.ocp.jobs import load_plan_for, planning_model
 
+    _prepare_viewer(args, cfg)
     model = planning_model(cfg)
     plan, _ = load_plan_for(Path(args.plan), model, args.allow_model_mismatch, warn=False)
     return plan
@@ -163,7 +188,40 @@ def _cmd_compare(ctx: Context) -> dict:
 
     s = compare_job(ctx.cfg, ctx.inputs, ctx.out, ctx.steps, ctx.args.allow_model_mismatch)
     s["plan"] = str(ctx.args.plan)
+    _viewer(ctx, [ctx.out / "tracked.npz"])
     return _summary(ctx, compare=s)
+
+
+def _prepare_crosscheck(args, cfg) -> Any:
+    from casroll.crosscheck.job import prepare
+
+    return prepare(cfg, Path(args.recording))  # missing extra, bad file, other model: 2
+
+
+def _cmd_crosscheck(ctx: Context) -> dict:
+    """Exit 1 (report kept, marked INCOMPLETE) when MuJoCo diverged or is off target."""
+    from casroll.crosscheck.job import crosscheck_job
+
+    a = ctx.args
+    s = crosscheck_job(ctx.cfg, Path(a.recording), ctx.out, ctx.steps, prepared=ctx.inputs)
+    return _summary(ctx, crosscheck={"status": s["status"], "verdict": s["verdict"]})
+
+
+def _prepare_export(args, cfg) -> Any:
+    from casroll.config import build_system
+    from casroll.recording import check_model, load_recording
+
+    rec = load_recording(args.recording)
+    system = build_system(cfg, object_mass=rec.object_mass if rec.kind == "plan" else None)
+    check_model(rec, system)
+    return system, rec
+
+
+def _cmd_export(ctx: Context) -> dict:
+    from casroll.export import export
+
+    files = export(*ctx.inputs, ctx.out)
+    return _summary(ctx, export={"files": [p.name for p in files]})
 
 
 def _cmd_bench(ctx: Context) -> None:
@@ -216,18 +274,31 @@ def _args_sweep(p):
     p.add_argument("--no-figures", action="store_true")
 
 
+def _args_viewer(p):
+    p.add_argument(
+        "--viewer", choices=["html"], help="also write a 3-D HTML animation (casroll[viewer])"
+    )
+
+
+def _args_recording(p):
+    p.add_argument("recording", help="a run .npz ('casroll simulate') or a plan .npz")
+
+
 def _args_demo(p):
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animations")
+    _args_viewer(p)
 
 
 def _args_simulate(p):
     p.add_argument("task", choices=["centering", "grasp_adaptation"])
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--animation", action="store_true", help="also write a GIF animation")
+    _args_viewer(p)
 
 
 def _args_compare(p):
     p.add_argument("plan", help="a plan .npz written by 'casroll plan'")
+    _args_viewer(p)
     p.add_argument(
         "--allow-model-mismatch",
         action="store_true",
@@ -237,8 +308,20 @@ def _args_compare(p):
 
 
 COMMANDS: list[Command] = [
-    Command("demo", "the main job: both paper tasks + a plan", _cmd_demo, _args_demo),
-    Command("simulate", "simulate one paper task", _cmd_simulate, _args_simulate),
+    Command(
+        "demo",
+        "the main job: both paper tasks + a plan",
+        _cmd_demo,
+        _args_demo,
+        prepare=_prepare_viewer,
+    ),
+    Command(
+        "simulate",
+        "simulate one paper task",
+        _cmd_simulate,
+        _args_simulate,
+        prepare=_prepare_viewer,
+    ),
     Command(
         "codegen",
         "generate and compile the controller",
@@ -253,6 +336,20 @@ COMMANDS: list[Command] = [
         _cmd_compare,
         _args_compare,
         prepare=_prepare_compare,
+    ),
+    Command(
+        "crosscheck",
+        "replay a run or plan in MuJoCo and compare",
+        _cmd_crosscheck,
+        _args_recording,
+        prepare=_prepare_crosscheck,
+    ),
+    Command(
+        "export",
+        "a run or plan as CSV and JSON",
+        _cmd_export,
+        _args_recording,
+        prepare=_prepare_export,
     ),
     Command(
         "sweep",
