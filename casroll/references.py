@@ -206,7 +206,7 @@ class Sampled:
         )
         yd = (d00 * Y0 + d01 * Y1) / h + d10 * D0 + d11 * D1
         ydd = (1 - s) * Ydd[:, k] + s * Ydd[:, k + 1]
-        for mask, j in ((tt <= T[0], 0), (tt >= T[-1], -1)):  # held ends, as in at()
+        for mask, j in ((tt < T[0], 0), (tt > T[-1], -1)):  # held outside, as in at()
             if mask.any():
                 y[:, mask] = Y[:, [j]]
                 yd[:, mask] = 0.0
