@@ -551,7 +551,7 @@ class Simulator:
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
         D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
         cond = np.full(K, np.inf)  # a non-finite state (unchecked run that diverged): inf
-        finite = np.all(np.isfinite(D), axis=(1, 2))
+        finite = np.all(np.isfinite(D), axis=(1, 2))  # (not `ok`: that is the law's cone_ok)
         if finite.any():
             sv = np.linalg.svd(D[finite], compute_uv=False)
             cond[finite] = sv[:, 0] / sv[:, -1]
