@@ -448,12 +448,13 @@ class Simulator:
         checks.check_grasp(x0)
         checks.rk4_info = None
         if method == "rk4":
-            warn = self.tolerances.rk4_error_warn
+            tol = self.tolerances
             try:
                 if self.control_rate is None:
-                    checks.rk4_info = rk4_gain_check(p, self.dt, labels, warn)
+                    checks.rk4_info = rk4_gain_check(p, self.dt, labels, tol.rk4_error_warn)
                 else:
-                    checks.rk4_info = zoh_gain_check(p, self.spec.control_period, labels, warn)
+                    period = self.spec.control_period
+                    checks.rk4_info = zoh_gain_check(p, period, labels, tol.zoh_error_warn)
             except ValueError as err:
                 if check:
                     raise
