@@ -278,6 +278,16 @@ def zoh_poles(kp, kd, period: float) -> np.ndarray:
     return np.stack([(tr + disc) / 2, (tr - disc) / 2], axis=-1)
 
 
+def _zoh_error(kp: float, kd: float, period: float) -> float:
+    """Relative error of the held loop's poles against ``exp(lambda T)``, per decay time."""
+    zs = sorted(zoh_poles(kp, kd, period)[0], key=np.angle)
+    ls = sorted(_error_poles(kp, kd).ravel(), key=np.angle)
+    return max(
+        abs(zz / np.exp(ll * period) - 1) / abs((ll * period).real)
+        for zz, ll in zip(zs, ls, strict=True)
+    )
+
+
 def zoh_gain_check(
     p,
     period: float,
@@ -301,19 +311,17 @@ def zoh_gain_check(
     z = zoh_poles(kp, kd, period)
     lam = _error_poles(kp, kd)
     amp = np.abs(z).max(axis=1)
-    err = np.zeros(NY)
-    for i in range(NY):
-        zs = sorted(z[i], key=np.angle)
-        ls = sorted(lam[i], key=np.angle)
-        err[i] = max(
-            abs(zz / np.exp(ll * period) - 1) / abs((ll * period).real)
-            for zz, ll in zip(zs, ls, strict=True)
-        )
+    err = np.array([_zoh_error(kp[i], kd[i], period) for i in range(NY)])
     i, j = int(np.argmax(amp)), int(np.argmax(err))
     scale = np.linspace(1e-3, 1.0, 2000)
     stable = [np.abs(zoh_poles(kp[i], kd[i], period * sc)).max() < 1 for sc in scale]
     dt_stable = period * float(scale[stable.index(False)]) if not all(stable) else period
-    dt_acc = period * min(1.0, warn / err[j]) if err[j] > 0 else period  # error ~ T
+    dt_acc = period
+    if err[j] > warn:  # the longest period (on a log grid) whose error is below warn
+        for sc in np.geomspace(1.0, 1e-6, 121):
+            if _zoh_error(kp[j], kd[j], period * sc) <= warn:
+                dt_acc = period * float(sc)
+                break
     info = {
         "step": "control period",
         "lambda_dt": float(np.abs(lam * period).max()),
