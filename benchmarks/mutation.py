@@ -341,6 +341,14 @@ FAULTS = [
         "Simulator(plant=...): the compiled rollout integrates the model, not the plant",
     ),
     Fault(
+        "plant-field-uses-model-vm",
+        ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/simulate.py"),
+        "[forward_dynamics(plant)(x, tau)],",
+        "[forward_dynamics(tracker.system)(x, tau)],",
+        ("tests/test_mutation_plant_vm.py",),
+        "Simulator(plant=..., compiled=False) / cvodes: the SX field integrates the model",
+    ),
+    Fault(
         "quintic-acceleration",
         ("casroll/references.py",),
         "60 * s * (1 + s * (-3 + 2 * s)),",
