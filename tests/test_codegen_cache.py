@@ -269,7 +269,12 @@ def _fake_cc(path: Path, marker: Path, sleep: float) -> Path:
 def test_ctrl_c_during_a_compile_removes_the_temporary_files_and_reraises(small, tmp_path):
     marker = tmp_path / "cc-started"
     cc = _fake_cc(tmp_path / "slowcc", marker, 30)
-    code = f"from casroll import codegen; codegen.compile_sources({str(small)!r}, flags='-O2')"
+    # A shell starts background jobs with SIGINT ignored, and Python then keeps it ignored:
+    # install Python's own handler, as in an interactive session where Ctrl-C is pressed.
+    code = (
+        "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        f"from casroll import codegen; codegen.compile_sources({str(small)!r}, flags='-O2')"
+    )
     proc = subprocess.Popen(
         [sys.executable, "-c", code],
         stdout=subprocess.PIPE,
