@@ -132,8 +132,8 @@ def main() -> None:
         ).stdout
         c_results[label] = c_numbers(demo)["rollout_wall_s"]
 
-    L = tracker._lean
-    core = ca.Function("core", L["ins"], ca.cse([L["tau_a"], L["t_s"], L["lam_a"], L["s_feas"]]))
+    L = tracker.lean_terms
+    core = ca.Function("core", L.ins, ca.cse([L.tau_a, L.t_s, L.lam_a, L.s_feas]))
     rows += [
         ("instructions: reference law (SX)", f"{ref.law.n_instructions()}", ""),
         ("instructions: lean law (SX)", f"{tracker.law.n_instructions()}", "incl. fallback"),

@@ -80,7 +80,9 @@ def animate(
         R = np.array(rot_rpy(ca.DM(Phi)))
         return np.einsum("ij,jkl->ikl", R, pts) + X[:, None, None]
 
-    X2s = x[:, 6:9]
+    Lx = system.layout.x
+    X2s = x[:, Lx["X2"]]
+    poses = system.effector_poses.map(x.shape[0])(x[:, Lx["q"]].T)
     centre = X2s.mean(axis=0)
     span = 0.17 + 0.5 * np.ptp(X2s, axis=0).max()
     fig = plt.figure(figsize=(6, 5.5))
@@ -90,15 +92,17 @@ def animate(
     def draw(k):
         ax.cla()
         xk = x[idx[k]]
-        W = world(obj_pts, xk[6:9], xk[9:12])
+        W = world(obj_pts, xk[Lx["X2"]], xk[Lx["Phi2"]])
         ax.plot_wireframe(W[0], W[1], W[2], color="tab:gray", linewidth=0.5)
         for b, (pts, col) in enumerate(zip(effs, ("tab:blue", "tab:orange"), strict=True)):
-            o = 0 if b == 0 else 12
-            E = world(pts, xk[o : o + 3], xk[o + 3 : o + 6])
+            pa = np.array(poses[2 * b])[:, idx[k]]
+            Ra = np.array(poses[2 * b + 1])[:, 3 * idx[k] : 3 * idx[k] + 3]
+            E = np.einsum("ij,jkl->ikl", Ra, pts) + pa[:, None, None]
             ax.plot_surface(E[0], E[1], E[2], color=col, alpha=0.6, linewidth=0)
         for c, col in enumerate(("tab:blue", "tab:orange")):
-            p = np.array(system.obj.point(xk[18 + 2 + 5 * c], xk[18 + 3 + 5 * c])).ravel()
-            pw = np.array(rot_rpy(ca.DM(xk[9:12]))) @ p + xk[6:9]
+            uv = xk[Lx["U2" if c == 0 else "U4"]]
+            p = np.array(system.obj.point(uv[0], uv[1])).ravel()
+            pw = np.array(rot_rpy(ca.DM(xk[Lx["Phi2"]]))) @ p + xk[Lx["X2"]]
             ax.scatter(*pw, color=col, s=25, label=f"contact {c + 1}")
         ax.plot(
             X2s[: idx[k] + 1, 0],

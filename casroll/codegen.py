@@ -121,9 +121,9 @@ import casadi as ca
 import numpy as np
 
 import casroll
-from casroll.control import N_PARAMS, NY, OUTPUT_I, Tracker, least_bad_squeeze
-from casroll.simulate import atomic_write, rk4_step_function
-from casroll.system import NX, paper_system
+from casroll.control import OUTPUT_I, Tracker, least_bad_squeeze
+from casroll.simulate import atomic_write, reference_layout, rk4_step_function
+from casroll.system import paper_system
 
 __all__ = [
     "DEFAULT_FLAGS",
@@ -188,6 +188,11 @@ def default_tracker() -> Tracker:
     return Tracker(paper_system(), OUTPUT_I, lean=True)
 
 
+def default_tracker_layout():
+    """The layout of :func:`default_tracker` (without building its SX)."""
+    return Tracker(paper_system(), OUTPUT_I, lean=True).layout
+
+
 def default_model_dir() -> Path:
     """``generated/paper_outI`` of the repository (the committed sources)."""
     return REPO_GENERATED / "paper_outI"
@@ -215,19 +220,19 @@ def _squeeze_affine(tracker: Tracker, label: str, pairs: list[tuple]) -> tuple[l
     the same order as the SX of ``Tracker(lean=True)``, hence bitwise its values.
     Returns ``(inputs, values, cone_ok)``.
     """
-    m, L = model_name(tracker), tracker._lean
-    ins = L["ins"]
+    m, L = model_name(tracker), tracker.lean_terms
+    ins = L.ins
     flat = [e for pair in pairs for e in pair if e is not None]
-    lam_a, e_s, s_lo, scale, _ = L["fallback"]
+    lam_a, e_s, s_lo, scale, mu_d = L.fallback
     core = _cse_function(
-        f"{m}_{label}_core", ins, [*flat, L["s_feas"], L["cone_ok"], lam_a, e_s, s_lo, scale]
+        f"{m}_{label}_core", ins, [*flat, L.s_feas, L.cone_ok, lam_a, e_s, s_lo, scale, mu_d]
     )
     fallback = ca.Function.conditional(f"{m}_least_bad_squeeze", least_bad_squeeze())
     mx = [ca.MX.sym(n, e.shape[0]) for n, e in zip(_NAMES_IN, ins, strict=True)]
     res = core(*mx)
     k = len(flat)
-    s_feas, ok, lam_a, e_s, s_lo, scale = res[k : k + 6]
-    s_fb = fallback(1 - ok, lam_a, e_s, s_lo, scale, mx[4][N_PARAMS - 1])
+    s_feas, ok, lam_a, e_s, s_lo, scale, mu_d = res[k : k + 7]
+    s_fb = fallback(1 - ok, lam_a, e_s, s_lo, scale, mu_d)
     s_sq = ca.if_else(ok, s_feas, s_fb)
     vals, i = [], 0
     for _base, slope in pairs:
@@ -257,22 +262,21 @@ def controller_functions(
     if not (dt > 0 and int(n_steps) >= 1):
         raise ValueError(f"need dt > 0 and n_steps >= 1, got dt={dt}, n_steps={n_steps}")
     tr = _lean(tracker)
-    m, L = model_name(tr), tr._lean
-    mx, (tau, lam), ok = _squeeze_affine(
-        tr, "law", [(L["tau_a"], L["t_s"]), (L["lam_a"], L["e_s"])]
-    )
+    m, L = model_name(tr), tr.lean_terms
+    mx, (tau, lam), ok = _squeeze_affine(tr, "law", [(L.tau_a, L.t_s), (L.lam_a, L.e_s)])
     law = ca.Function(f"{m}_law", mx, [tau, lam, ok], _NAMES_IN, ["tau", "lambda", "cone_ok"])
     mx, (qd, Ud, nud), _ = _squeeze_affine(
-        tr, "closed_loop", [(L["qdot"], None), (L["Udot"], None), (L["n_a"], L["n_s"])]
+        tr, "closed_loop", [(L.qdot, None), (L.Udot, None), (L.n_a, L.n_s)]
     )
     cl = ca.Function(f"{m}_closed_loop", mx, [ca.vertcat(qd, Ud, nud)], _NAMES_IN, ["xdot"])
     # One RK4 step: the formula of Simulator.rk4_step, calling the closed loop (MX).
     step = rk4_step_function(cl, dt, f"{m}_rk4_step", sym=ca.MX)
-    x = ca.MX.sym("x", NX)
-    p = ca.MX.sym("params", N_PARAMS)
+    lay = tr.layout
+    x = ca.MX.sym("x", lay.nx)
+    p = ca.MX.sym("params", lay.nparams)
     N = int(n_steps)
     acc = step.mapaccum(f"{m}_rk4_steps", N, [0], [0])
-    R = [ca.MX.sym(f"R{i}", 3 * NY, N) for i in range(3)]
+    R = [ca.MX.sym(f"R{i}", 3 * lay.ny, N) for i in range(3)]
     rollout = ca.Function(
         f"{m}_rollout",
         [x, *R, p],
@@ -947,18 +951,27 @@ def example_input(
     reference,
     dt: float = DEFAULT_DT,
     title: str = "",
+    layout=None,
 ) -> str:
     """The input file of ``examples/c`` (``main.c``, ``bench_law.c``): plain numbers.
 
-    ``x0`` (38), ``params`` (22), ``dt`` and one line ``start goal t0 t1`` per output of a
-    :class:`~casroll.references.Quintic` reference (10 lines); ``#`` starts a comment.
+    ``x0`` (nx), ``params`` (nparams), ``dt`` and one line ``start goal t0 t1`` per output
+    of a :class:`~casroll.references.Quintic` reference (ny lines); ``#`` starts a comment.
+    ``layout`` (default: the paper model's, 38 / 23 / 10) gives the sizes and names.
     """
+    lay = default_tracker_layout() if layout is None else layout
     x0, params = np.asarray(x0, float).ravel(), np.asarray(params, float).ravel()
-    if x0.size != NX or params.size != N_PARAMS or reference.n != NY:
-        raise ValueError("example_input: need x0 (38), params (22) and a 10-output reference")
-    lines = [f"# casroll C example input{': ' + title if title else ''}", "# x0 (38)"]
+    if x0.size != lay.nx or params.size != lay.nparams or reference.n != lay.ny:
+        raise ValueError(
+            f"example_input: need x0 ({lay.nx}), params ({lay.nparams}) and a "
+            f"{lay.ny}-output reference"
+        )
+    lines = [f"# casroll C example input{': ' + title if title else ''}", f"# x0 ({lay.nx})"]
     lines += [f"{v:.17g}" for v in x0]
-    lines += ["# params (22): Kp (10), Kd (10), fn_min, mu", *[f"{v:.17g}" for v in params]]
+    lines += [
+        f"# params ({lay.nparams}): {', '.join(lay.params.block_names)}",
+        *[f"{v:.17g}" for v in params],
+    ]
     lines += ["# dt [s]", f"{dt:.17g}", "# reference (quintic), per output: start goal t0 t1"]
     for row in zip(reference.start, reference.goal, reference.t0, reference.t1, strict=True):
         lines.append(" ".join(f"{v:.17g}" for v in row))
@@ -1025,7 +1038,8 @@ def bench_table(cfg: dict, steps=None) -> str:
 
     task = make_task(tracker.system, "centering", cfg)
     r = task.reference.sample([0.0])[:, 0]
-    args = [task.x0, r[:NY], r[NY : 2 * NY], r[2 * NY :], law_params(cfg)]
+    iy, iyd, iydd = reference_layout(tracker.layout)
+    args = [task.x0, r[iy], r[iyd], r[iydd], law_params(cfg)]
     ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     ext, d = cm.external("law"), cm.direct("law")
     for buf, a in zip(d.in_np, args, strict=True):

@@ -1,10 +1,15 @@
 """Input-output linearising control of the two-arm system (paper Sec. VI), with grasp force.
 
-Outputs ``y = h(q, U)`` (10): output I ``[X2, Phi2, U1, U3]`` (contact loci on the
-effectors), output II ``[X2, Phi2, U2, U4]`` (contact loci on the object), or any 10-vector
-of ``(q, U)`` (:class:`Output`). Since ``h`` does not depend on ``nu``, ``Lg h = 0`` and::
+Outputs ``y = h(q, U)`` (as many as independent velocities ``nu``: 10, plus one posture
+output per degree of redundancy of the arms): output I ``[X2, Phi2, U1, U3]`` (contact
+loci on the effectors), output II ``[X2, Phi2, U2, U4]`` (contact loci on the object), or
+any 10-vector of ``(q, U)`` (:class:`Output`); a redundant arm appends its posture outputs
+(:meth:`Arm.posture_output`). Since ``h`` does not depend on ``nu``, ``Lg h = 0`` and::
 
-    y'' = Lf^2 h(x) + Lg Lf h(x) tau,      D = Lg Lf h  (10 x 12)
+    y'' = Lf^2 h(x) + Lg Lf h(x) tau,      D = Lg Lf h  (ny x ntau, 10 x 12 for the paper)
+
+Vectors are named by the tracker's :attr:`Tracker.layout` (:mod:`casroll.layout`), the
+law parameters too: ``params = [Kp (ny), Kd (ny), fn_min, mu, cone_margin]``.
 
 Control law
 -----------
@@ -21,7 +26,8 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
    orthogonalised against ``e_s``). The twist amount cancels the normal moments in the
    least-squares sense (least torsion).
 3. The squeeze amount ``s`` is the *smallest* that keeps both contacts in compression with
-   ``fn >= fn_min`` and inside the friction cone ``|Ft| <= mu fn``. Per contact the cone is
+   ``fn >= fn_min`` and inside the design cone ``|Ft| <= mu_d fn``, ``mu_d = cone_margin
+   mu`` (the design margin: 0.9 by default, a cone inside the real one). Per contact the cone is
    a quadratic inequality ``a s^2 + b s + c <= 0`` in ``s``, solved exactly: when the
    squeeze line lies inside the cone (``a < 0``) it holds for all large ``s``; when it
    lies outside (``a > 0``: contacts below the equator of a ball, say) only on a bounded
@@ -32,7 +38,7 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
    violation, by a fixed 40-step golden-section search) and reports ``cone_ok = 0``.
 
 The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
-``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
+``Lambda tau_e = e`` (an exact least-squares solve, (ny + 8) x ntau).
 
 Lean formulation (the default; ``Tracker(..., lean=False)`` builds the reference one)
 -----------------------------------------------------------------------------------
@@ -49,7 +55,7 @@ minimum-norm ``tau0`` is then ``tau(lambda0)`` with ``lambda0 = lambda_p + [e_s 
 ``lambda_p`` the least-squares solution of the object's 6 equations (6x6 Cholesky) and
 ``c`` a 2x2 least-squares problem; steps 2 and 3 are shared with the reference
 formulation. ``closed_loop`` solves ``S1^T M S1 nu' = S1^T (E tau - M S1' nu - V - G)``
-(10x10 Cholesky, one right-hand side). Both formulations agree to round-off.
+(nnu x nnu Cholesky, one right-hand side). Both formulations agree to round-off.
 
 Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
 ``wn = 4 / (zeta ts)``, ``Kp = wn^2``, ``Kd = 2 zeta wn`` (paper: 0.65, 0.5 s).
@@ -58,6 +64,7 @@ Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
 from __future__ import annotations
 
 import functools
+import inspect
 import logging
 import math
 from collections.abc import Callable
@@ -67,42 +74,55 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.arms import RigidEffector
+from casroll.layout import LAMBDA, Layout
 from casroll.rigid import skew
-from casroll.system import NLAM, NTAU, TwoArmSystem, _pose
+from casroll.system import NNU, TwoArmSystem
 
 __all__ = [
+    "NY",
     "N_PARAMS",
     "OUTPUT_I",
     "OUTPUT_II",
     "Gains",
+    "LeanLaw",
     "Output",
     "Tracker",
 ]
 
 log = logging.getLogger(__name__)
 
-NY = 10
-#: Layout of the law's parameter vector: ``[Kp (10), Kd (10), fn_min, mu]``.
-N_PARAMS = 22
+#: Outputs and law parameters of the paper's set-up (other systems: ``Tracker.layout``).
+NY = NNU
+#: ``[Kp (10), Kd (10), fn_min, mu, cone_margin]`` for the paper's set-up.
+N_PARAMS = 2 * NY + 3
 
 
 @dataclass(frozen=True)
 class Output:
-    """A 10-vector output ``y = h(q, U)``.
+    """A task output ``y = h(q, U)`` (10 components).
 
     Parameters
     ----------
     name : str
     h : callable
-        ``h(q, U) -> SX (10,)`` for SX ``q`` (18) and ``U`` (10).
+        ``h(q, U, layout) -> SX (10,)`` for SX ``q``, ``U`` with the system's layout
+        (:class:`casroll.layout.Layout`; a callable of ``(q, U)`` alone is accepted too,
+        with the paper's indices).
     labels : tuple of str
         A label (with unit) per component, for plots and reports.
     """
 
     name: str
-    h: Callable[[ca.SX, ca.SX], ca.SX]
+    h: Callable[..., ca.SX]
     labels: tuple[str, ...]
+
+    def evaluate(self, q, U, layout: Layout) -> ca.SX:
+        """``h`` at SX ``q``, ``U`` of a system with ``layout``."""
+        try:
+            n = len(inspect.signature(self.h).parameters)
+        except (TypeError, ValueError):  # pragma: no cover - builtins
+            n = 3
+        return self.h(q, U, layout) if n >= 3 else self.h(q, U)
 
 
 _OBJ = ("x2 [m]", "y2 [m]", "z2 [m]", "roll2 [rad]", "pitch2 [rad]", "yaw2 [rad]")
@@ -110,20 +130,20 @@ _OBJ = ("x2 [m]", "y2 [m]", "z2 [m]", "roll2 [rad]", "pitch2 [rad]", "yaw2 [rad]
 #: Output I: object pose and the contact points on the effectors (paper eq. 58).
 OUTPUT_I = Output(
     "I",
-    lambda q, U: ca.vertcat(q[6:12], U[0:2], U[5:7]),
+    lambda q, U, L: ca.vertcat(q[L.q["object"]], U[L.U["U1"]], U[L.U["U3"]]),
     (*_OBJ, "u1", "v1", "u3", "v3"),
 )
 #: Output II: object pose and the contact points on the object (paper eq. 59).
 OUTPUT_II = Output(
     "II",
-    lambda q, U: ca.vertcat(q[6:12], U[2:4], U[7:9]),
+    lambda q, U, L: ca.vertcat(q[L.q["object"]], U[L.U["U2"]], U[L.U["U4"]]),
     (*_OBJ, "u2", "v2", "u4", "v4"),
 )
 
 
 @dataclass(frozen=True)
 class Gains:
-    """Outer-loop gains ``Kp``, ``Kd`` (10 each) from damping and 2 % settling time."""
+    """Outer-loop gains ``Kp``, ``Kd`` (one per output) from damping and 2 % settling time."""
 
     zeta: float = 0.65
     settling_time: float = 0.5
@@ -142,11 +162,16 @@ class Gains:
 
     @property
     def kp(self) -> np.ndarray:
-        return np.full(NY, self.wn**2)
+        """``Kp`` for the paper's 10 outputs (:meth:`vectors` for others)."""
+        return self.vectors(NY)[0]
 
     @property
     def kd(self) -> np.ndarray:
-        return np.full(NY, 2.0 * self.zeta * self.wn)
+        return self.vectors(NY)[1]
+
+    def vectors(self, ny: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(Kp, Kd)`` for ``ny`` outputs."""
+        return np.full(ny, self.wn**2), np.full(ny, 2.0 * self.zeta * self.wn)
 
     @property
     def overshoot(self) -> float:
@@ -155,16 +180,76 @@ class Gains:
         return math.exp(-math.pi * z / math.sqrt(1 - z * z)) if z < 1 else 0.0
 
 
+class _ParamsMethod:
+    """``Tracker.params(...)`` for the paper's 10 outputs, ``tracker.params(...)`` for the
+    tracker's own layout."""
+
+    def __get__(self, obj, owner):
+        ny = NY if obj is None else obj.layout.ny
+
+        def params(
+            gains: Gains | None = None,
+            fn_min: float = 1.0,
+            mu: float = 0.5,
+            cone_margin: float = 0.9,
+        ) -> np.ndarray:
+            """The law's parameter vector ``[Kp (ny), Kd (ny), fn_min [N], mu, cone_margin]``.
+
+            The law keeps ``fn >= fn_min`` and ``|Ft| <= cone_margin mu fn``: a design
+            margin inside the real cone (``cone_margin = 1`` puts the squeeze exactly on
+            it). Names and slices: ``Tracker.layout.params``.
+            """
+            gains = gains or Gains()
+            if not (fn_min >= 0 and mu > 0 and 0 < cone_margin <= 1):
+                raise ValueError(
+                    f"need fn_min >= 0, mu > 0 and 0 < cone_margin <= 1, got fn_min={fn_min}, "
+                    f"mu={mu}, cone_margin={cone_margin}"
+                )
+            kp, kd = gains.vectors(ny)
+            return np.concatenate([kp, kd, [fn_min, mu, cone_margin]])
+
+        return params
+
+
+@dataclass(frozen=True, eq=False)
+class LeanLaw:
+    """SX of the lean formulation (module docstring), in the inputs ``ins = [x, yd,
+    yd_dot, yd_ddot, params]``. ``tau``, ``lambda`` and the closed-loop ``nu'`` are affine in
+    the squeeze ``s_sq``: ``tau = tau_a + s_sq t_s``, ``lam = lam_a + s_sq e_s``,
+    ``nu' = n_a + s_sq n_s``; ``s_sq = if_else(cone_ok, s_feas, least_bad_squeeze(
+    *fallback))`` with ``fallback = [lam_a, e_s, s_lo, scale, mu_d]``."""
+
+    ins: tuple
+    v: ca.SX
+    tau_a: ca.SX
+    t_s: ca.SX
+    lam_a: ca.SX
+    e_s: ca.SX
+    qdot: ca.SX
+    Udot: ca.SX
+    n_a: ca.SX
+    n_s: ca.SX
+    s_feas: ca.SX
+    cone_ok: ca.SX
+    s_sq: ca.SX
+    fallback: tuple
+    mu_d: ca.SX
+
+    def __getitem__(self, key: str):  # the former dict access
+        return getattr(self, key)
+
+
 @dataclass(frozen=True, eq=False)
 class Tracker:
     """Feedback-linearising tracker of an :class:`Output` for a :class:`TwoArmSystem`.
 
-    Named Functions (``x`` 38, ``yd*`` 10 each, ``params`` 22 = ``[Kp, Kd, fn_min, mu]``):
+    Named Functions (sizes from :attr:`layout`; the paper's: ``x`` 38, ``yd*`` 10 each,
+    ``params`` 23 = ``[Kp, Kd, fn_min, mu, cone_margin]``, ``tau`` 12):
 
     * ``output``: ``x -> (y, ydot)``
-    * ``lie``: ``x -> (Lfh[10], LgLfh[10x12], Lf2h[10])``
-    * ``law``: ``(x, yd, yd_dot, yd_ddot, params) -> (tau[12], lambda[8], cone_ok)``
-    * ``closed_loop``: ``(x, yd, yd_dot, yd_ddot, params) -> xdot[38]``
+    * ``lie``: ``x -> (Lfh[ny], LgLfh[ny x ntau], Lf2h[ny])``
+    * ``law``: ``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda[8], cone_ok)``
+    * ``closed_loop``: ``(x, yd, yd_dot, yd_ddot, params) -> xdot``
     """
 
     system: TwoArmSystem
@@ -178,21 +263,53 @@ class Tracker:
     #: builds the reference formulation, kept as an independent check).
     lean: bool = True
 
-    # ------------------------------------------------------------------ symbolic
+    params = _ParamsMethod()
+
+    # ------------------------------------------------------------------ layout
     @cached_property
-    def _expr(self) -> dict[str, ca.SX]:
+    def layout(self) -> Layout:
+        """The system's layout with the outputs (task outputs, then posture) named."""
+        labels = list(self.output.labels)
+        for k, arm in enumerate(self.system.arms):
+            if arm.redundancy:
+                labels += list(arm.posture_labels(k + 1))
+        names = [str(lab).split()[0] for lab in labels]
+        units = [lab.split("[", 1)[1].rstrip("]") if "[" in lab else "" for lab in labels]
+        return self.system.layout.with_outputs(names, units)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Labels of all outputs (task and posture)."""
+        return self.layout.y.labels
+
+    # ------------------------------------------------------------------ symbolic
+    def _h(self) -> ca.SX:
+        """The output expression ``h(q, U)`` (ny): the task outputs, then the posture
+        outputs of redundant arms; validated."""
         sys_ = self.system
-        s = sys_.sym
-        x, q, U, nu, tau = s["x"], s["q"], s["U"], s["nu"], s["tau"]
-        h = self.output.h(q, U)
-        if h.shape != (NY, 1):
+        s, L = sys_.sym, sys_.layout
+        h = self.output.evaluate(s.q, s.U, L)
+        if h.shape != (10, 1):
             raise ValueError(
                 f"output {self.output.name!r}: h(q, U) must be a 10-vector, got {h.shape}"
             )
-        if ca.depends_on(h, nu):
+        if ca.depends_on(h, s.nu):
             raise ValueError(f"output {self.output.name!r}: h may depend on q and U only")
+        extra = [
+            arm.posture_output(sys_.arm_coordinates(s.q, k + 1))
+            for k, arm in enumerate(sys_.arms)
+            if arm.redundancy
+        ]
+        return ca.vertcat(h, *extra)
+
+    @cached_property
+    def _expr(self) -> dict[str, ca.SX]:
+        sys_ = self.system
+        s, L = sys_.sym, sys_.layout
+        x, nu, tau = s.x, s.nu, s.tau
+        h = self._h()
         f = sys_.f(x)
-        g3 = sys_.g(x)[28:38, :]
+        g3 = sys_.g(x)[L.x["nu"], :]
         Lfh = ca.jtimes(h, x, f)
         LgLfh = ca.jacobian(Lfh, nu) @ g3
         Lf2h = ca.jtimes(Lfh, x, f)
@@ -200,7 +317,7 @@ class Tracker:
         lam_fn = sys_.contact_forces
         lam_tau = lam_fn(x, tau)[0]
         Lam = ca.jacobian(lam_tau, tau)
-        lam_free = lam_fn(x, ca.SX.zeros(NTAU))[0]
+        lam_free = lam_fn(x, ca.SX.zeros(L.ntau))[0]
         return {
             "h": h,
             "Lfh": Lfh,
@@ -210,52 +327,60 @@ class Tracker:
             "lam_free": lam_free,
         }
 
-    def _internal_basis(self, x) -> tuple[ca.SX, ca.SX]:
-        """Squeeze and twist directions (8 each) in lambda coordinates at ``x``."""
-        sys_ = self.system
-        q, U = x[0:18], x[18:28]
-        geo = [sys_._contact_geometry(q, U, k) for k in range(2)]
-        d = geo[1]["p_obj"] - geo[0]["p_obj"]
+    def _internal_basis(self) -> tuple[ca.SX, ca.SX]:
+        """Squeeze and twist directions (8 each) in lambda coordinates (SX in ``x``)."""
+        geo = self.system.kinematics.contacts
+        d = geo[1].p_obj - geo[0].p_obj
         d = d / ca.norm_2(d)
         # Squeeze: arm 1 pushes the object along +d at contact 1, arm 2 along -d.
-        e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ (-d), 0)
+        e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ (-d), 0)
         # Null space projector of the grasp map (6x8) from the object's Newton-Euler.
         Gcols = []
         for k in range(2):
-            C = geo[k]["C_obj"]
-            r = geo[k]["p_obj"] - geo[k]["X2"]
+            C = geo[k].C_obj
+            r = geo[k].p_obj - geo[k].X2
             Fm = ca.vertcat(C, skew(r) @ C)  # 6x3: force and moment
             Mz = ca.vertcat(ca.SX.zeros(3, 1), C[:, 2])
             Gcols += [Fm, Mz]
         Gm = ca.horzcat(*Gcols)
-        P = ca.SX.eye(NLAM) - Gm.T @ ca.solve(Gm @ Gm.T, Gm)
-        e_t = P @ ca.DM([0, 0, 0, 1, 0, 0, 0, 0])
+        P = ca.SX.eye(LAMBDA.size) - Gm.T @ ca.solve(Gm @ Gm.T, Gm)
+        e_t = P @ _unit(LAMBDA.index("M1z"))
         e_t = e_t - ca.dot(e_t, e_s) / ca.dot(e_s, e_s) * e_s
         e_t = e_t / ca.norm_2(e_t)
         return e_s, e_t
+
+    def _params_sym(self):
+        """The parameter symbol and its named parts ``(p, kp, kd, fn_min, mu_d)``."""
+        P = self.layout.params
+        p = ca.SX.sym("params", P.size)
+        mu_d = p[P.index("cone_margin")] * p[P.index("mu")]
+        return p, p[P["Kp"]], p[P["Kd"]], p[P.index("fn_min")], mu_d
+
+    def _ref_sym(self):
+        ny = self.layout.ny
+        return ca.SX.sym("yd", ny), ca.SX.sym("yd_dot", ny), ca.SX.sym("yd_ddot", ny)
 
     @cached_property
     def _law_expr(self) -> dict[str, ca.SX]:
         if self.lean:
             return self._lean_law_expr()
         sys_ = self.system
-        s = sys_.sym
-        x, q, U, nu = s["x"], s["q"], s["U"], s["nu"]
+        s, L = sys_.sym, self.layout
+        x = s.x
         e = self._expr
-        yd, yd1, yd2 = ca.SX.sym("yd", NY), ca.SX.sym("yd_dot", NY), ca.SX.sym("yd_ddot", NY)
-        p = ca.SX.sym("params", N_PARAMS)
-        kp, kd, fn_min, mu = p[0:10], p[10:20], p[20], p[21]
+        yd, yd1, yd2 = self._ref_sym()
+        p, kp, kd, fn_min, mu = self._params_sym()
         y, y1 = e["h"], e["Lfh"]
         v = yd2 + kd * (yd1 - y1) + kp * (yd - y)
         D = e["D"]
         tau0 = D.T @ ca.solve(D @ D.T, v - e["Lf2h"])
         lam0 = e["lam_free"] + e["Lam"] @ tau0
-        e_s, e_t = self._internal_basis(x)
+        e_s, e_t = self._internal_basis()
         force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
         lam_int, cone_ok = force["z_t"] * e_t + force["s_sq"] * e_s, force["cone_ok"]
         # Torques realising the internal force: D tau_e = 0, Lam tau_e = lam_int.
         C = ca.vertcat(D, e["Lam"])
-        rhs = ca.vertcat(ca.SX.zeros(NY), lam_int)
+        rhs = ca.vertcat(ca.SX.zeros(L.ny), lam_int)
         tau_e = ca.solve(C.T @ C, C.T @ rhs)
         tau = tau0 + tau_e
         lam = lam0 + lam_int
@@ -269,29 +394,27 @@ class Tracker:
             "cone_ok": cone_ok,
             "v": v,
             "x": x,
-            "q": q,
-            "U": U,
-            "nu": nu,
         }
 
     def _internal_force(self, lam0, e_s, e_t, fn_min, mu) -> dict:
         """Steps 2 and 3 on the step-1 forces ``lam0`` (8): twist, then squeeze.
 
-        Returns a dict of SX: the internal force is ``z_t e_t + s_sq e_s``; ``lam_a`` (8)
-        is ``lam0`` plus the twist, ``s_feas`` the squeeze when ``cone_ok``, and
-        ``s_sq = if_else(cone_ok, s_feas, least_bad_squeeze(*fallback))``.
+        ``mu`` is the design friction coefficient ``cone_margin mu``. Returns a dict of
+        SX: the internal force is ``z_t e_t + s_sq e_s``; ``lam_a`` (8) is ``lam0`` plus the
+        twist, ``s_feas`` the squeeze when ``cone_ok``, and ``s_sq = if_else(cone_ok,
+        s_feas, least_bad_squeeze(*fallback))``.
         """
         # Twist: cancel normal moments in the least-squares sense.
-        im = [3, 7]
+        im = LAMBDA.indices(("M1z", "M2z"))
         z_t = -(e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (
             e_t[im[0]] ** 2 + e_t[im[1]] ** 2 + 1e-12
         )
         lam_a = lam0 + z_t * e_t
         lower, upper = [], []
-        for k in range(2):
-            i = 4 * k
-            fa, fb = -lam_a[i + 2], -e_s[i + 2]  # normal (compressive) force
-            ta, tb = lam_a[i : i + 2], e_s[i : i + 2]
+        for k in (1, 2):
+            it, iz = LAMBDA[f"Ft{k}"], LAMBDA.index(f"F{k}z")
+            fa, fb = -lam_a[iz], -e_s[iz]  # normal (compressive) force
+            ta, tb = lam_a[it], e_s[it]
             # fn >= fn_min (fb > 0: the squeeze compresses both contacts).
             lower.append((fn_min - fa) / fb)
             # |Ft| <= mu fn  <=>  a s^2 + b s + c <= 0  (with fn >= 0).
@@ -324,7 +447,7 @@ class Tracker:
         # s; golden-section search with a fixed number of steps keeps the law closed-form).
         s_lo = ca.fmax(lower[0], lower[2])
         scale = ca.norm_2(lam_a) + fn_min + 1.0
-        fallback = [lam_a, e_s, s_lo, scale, mu]
+        fallback = (lam_a, e_s, s_lo, scale, mu)
         s_sq = ca.if_else(cone_ok, s_feas, least_bad_squeeze()(*fallback))
         return {
             "z_t": z_t,
@@ -336,57 +459,37 @@ class Tracker:
         }
 
     # ------------------------------------------------------------------ lean formulation
-    def _h(self) -> ca.SX:
-        """The output expression ``h(q, U)`` (10), validated."""
-        s = self.system.sym
-        h = self.output.h(s["q"], s["U"])
-        if h.shape != (NY, 1):
-            raise ValueError(
-                f"output {self.output.name!r}: h(q, U) must be a 10-vector, got {h.shape}"
-            )
-        if ca.depends_on(h, s["nu"]):
-            raise ValueError(f"output {self.output.name!r}: h may depend on q and U only")
-        return h
-
     def _inverse_dynamics(self, qd, qdd) -> tuple[ca.SX, list]:
-        """``(a[18], Einv)``: generalised forces ``M qdd + V + G`` along ``(q, qd, qdd)``.
+        """``(a[nq], Einv)``: generalised forces ``M qdd + V + G`` along ``(q, qd, qdd)``.
 
-        ``qd`` must be the motion's ``q'`` (``S1 nu``). Rigid bodies (the object,
-        :class:`RigidEffector` arms) by Newton-Euler; other arms through the system's
-        terms (:meth:`OperationalArm.terms`). ``Einv[b]`` is the ``JinvT`` block of arm
-        ``b``, whose solve maps its generalised force to its ``tau`` (``None``: ``J = I``).
+        ``qd`` must be the motion's ``q'`` (``S1 nu``). Each body by its own inverse
+        dynamics (:meth:`Arm.inverse_dynamics`; the object by Newton-Euler). ``Einv[k]`` is
+        arm ``k``'s input map (``None``: the identity), whose solve maps its generalised
+        force to its ``tau``.
         """
         sys_ = self.system
-        q = sys_.sym["q"]
+        q = sys_.sym.q
+        _, P2 = sys_.object_pose(q)
+        _, P2d = sys_.object_pose(qd)
+        X2dd, P2dd = sys_.object_pose(qdd)
         parts, Einv = [], []
-        for b, arm in ((1, sys_.arm1), (2, None), (3, sys_.arm2)):
-            _, P = _pose(q, b)
-            _, Pd = _pose(qd, b)
-            Xdd, Pdd = _pose(qdd, b)
-            if arm is None or isinstance(arm, RigidEffector):
-                body = sys_.obj_body if arm is None else arm.body
-                parts.append(body.newton_euler(P, Pd, Xdd, Pdd, sys_.gravity))
-                Einv.append(None)
-            else:  # the system's own terms (shared with its M, V, G, E)
-                d, k = sys_._dyn, 6 * (b - 1)
-                i = slice(k, k + 6)
-                parts.append(d["M"][i, i] @ ca.vertcat(Xdd, Pdd) + d["V"][i] + d["G"][i])
-                Einv.append(d["E"][i, 0:6] if b == 1 else d["E"][i, 6:12])
-        return ca.vertcat(*parts), [Einv[0], Einv[2]]
+        for k, arm in ((1, sys_.arm1), (2, sys_.arm2)):
+            th, thd, thdd = (sys_.arm_coordinates(v, k) for v in (q, qd, qdd))
+            parts.append(arm.inverse_dynamics(th, thd, thdd, sys_.gravity))
+            Einv.append(arm.input_map(th))
+        obj = sys_.obj_body.newton_euler(P2, P2d, X2dd, P2dd, sys_.gravity)
+        return ca.vertcat(parts[0], obj, parts[1]), Einv
 
     @cached_property
-    def _lean(self) -> dict:
-        """SX of the lean formulation (module docstring); ``tau``, ``lambda`` and the
-        closed-loop ``nu'`` are affine in the squeeze ``s_sq``: ``tau = tau_a + s_sq t_s``,
-        ``lam = lam_a + s_sq e_s``, ``nu' = n_a + s_sq n_s``."""
+    def lean_terms(self) -> LeanLaw:
+        """SX of the lean formulation (:class:`LeanLaw`)."""
         sys_ = self.system
-        s = sys_.sym
-        x, q, U, nu = s["x"], s["q"], s["U"], s["nu"]
-        kin, M, E = sys_._kin, sys_._dyn["M"], sys_._dyn["E"]
-        qdot, Udot, A, S1 = kin["qdot"], kin["Udot"], kin["A"], kin["S1"]
-        yd, yd1, yd2 = ca.SX.sym("yd", NY), ca.SX.sym("yd_dot", NY), ca.SX.sym("yd_ddot", NY)
-        p = ca.SX.sym("params", N_PARAMS)
-        kp, kd, fn_min, mu = p[0:10], p[10:20], p[20], p[21]
+        s, L = sys_.sym, self.layout
+        x, q, U, nu = s.x, s.q, s.U, s.nu
+        kin, M, E = sys_.kinematics, sys_.dynamics.M, sys_.dynamics.E
+        qdot, Udot, A, S1 = kin.qdot, kin.Udot, kin.A, kin.S1
+        yd, yd1, yd2 = self._ref_sym()
+        p, kp, kd, fn_min, mu = self._params_sym()
         h = self._h()
         qU, qUd = ca.vertcat(q, U), ca.vertcat(qdot, Udot)
         y1 = ca.jtimes(h, qU, qUd)  # = Lfh = Jh nu
@@ -395,9 +498,10 @@ class Tracker:
         nud0 = ca.solve(ca.jacobian(y1, nu), v - ca.jtimes(y1, qU, qUd))
         qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))  # S1 nu' + S1' nu
         a, Einv = self._inverse_dynamics(qdot, qdd0)
+        arm_rows = [L.q["arm1"], L.q["arm2"]]
 
-        def arm_tau(f):  # E_arm^-1 f_arm: tau of the arm rows of generalised forces (18 x m)
-            blocks = [f[0:6, :], f[12:18, :]]
+        def arm_tau(f):  # E_arm^-1 f_arm: tau of the arm rows of generalised forces
+            blocks = [f[r, :] for r in arm_rows]
             return ca.vertcat(
                 *[b if Ei is None else ca.solve(Ei, b) for b, Ei in zip(blocks, Einv, strict=True)]
             )
@@ -405,16 +509,17 @@ class Tracker:
         # Object rows: A2^T lam = -a_obj, with null(A2^T) = null(grasp map) = the internal
         # forces: least-squares lam_p and the twist direction e_t (the projection of the
         # unit normal moment at contact 1, as in _internal_basis) from one 6x6 Cholesky.
-        A2 = A[:, 6:12]
+        obj = L.q["object"]
+        A2 = A[:, obj]
         R = ca.chol(_gram(A2))  # R^T R = A2^T A2
-        sol = ca.solve(R, ca.solve(R.T, ca.horzcat(a[6:12], A2[3, :].T)))
+        sol = ca.solve(R, ca.solve(R.T, ca.horzcat(a[obj], A2[LAMBDA.index("M1z"), :].T)))
         lam_p = -A2 @ sol[:, 0]
-        e_s, _ = self._internal_basis(x)
-        e_t = ca.DM([0, 0, 0, 1, 0, 0, 0, 0]) - A2 @ sol[:, 1]
+        e_s, _ = self._internal_basis()
+        e_t = _unit(LAMBDA.index("M1z")) - A2 @ sol[:, 1]
         e_t = e_t - ca.dot(e_t, e_s) / ca.dot(e_s, e_s) * e_s
         e_t = e_t / ca.norm_2(e_t)
         Nb = ca.horzcat(e_s, e_t)
-        T = arm_tau(A.T @ Nb)  # 12x2: tau(lam_p + Nb z) = tau_p + T z
+        T = arm_tau(A.T @ Nb)  # ntau x 2: tau(lam_p + Nb z) = tau_p + T z
         tau_p = arm_tau(a + A.T @ lam_p)
         lam0 = lam_p - Nb @ ca.solve(T.T @ T, T.T @ tau_p)  # minimum-norm tau0
         force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
@@ -426,37 +531,42 @@ class Tracker:
         Rm = ca.chol(_gram(S1, M @ S1))  # S1^T M S1
         rhs = S1.T @ ca.horzcat(E @ tau_a - a, E @ t_s)
         n = ca.solve(Rm, ca.solve(Rm.T, rhs))
-        return {
-            "ins": [x, yd, yd1, yd2, p],
-            "v": v,
-            "tau_a": tau_a,
-            "t_s": t_s,
-            "lam_a": lam_a,
-            "e_s": e_s,
-            "qdot": qdot,
-            "Udot": Udot,
-            "n_a": nud0 + n[:, 0],
-            "n_s": n[:, 1],
-            **{k: force[k] for k in ("s_feas", "cone_ok", "s_sq", "fallback")},
-        }
+        return LeanLaw(
+            ins=(x, yd, yd1, yd2, p),
+            v=v,
+            tau_a=tau_a,
+            t_s=t_s,
+            lam_a=lam_a,
+            e_s=e_s,
+            qdot=qdot,
+            Udot=Udot,
+            n_a=nud0 + n[:, 0],
+            n_s=n[:, 1],
+            s_feas=force["s_feas"],
+            cone_ok=force["cone_ok"],
+            s_sq=force["s_sq"],
+            fallback=force["fallback"],
+            mu_d=mu,
+        )
+
+    @property
+    def _lean(self) -> LeanLaw:
+        """Deprecated alias of :attr:`lean_terms`."""
+        return self.lean_terms
 
     def _lean_law_expr(self) -> dict[str, ca.SX]:
-        L = self._lean
-        x, yd, yd1, yd2, p = L["ins"]
-        s = self.system.sym
+        L = self.lean_terms
+        x, yd, yd1, yd2, p = L.ins
         return {
             "yd": yd,
             "yd1": yd1,
             "yd2": yd2,
             "p": p,
-            "tau": L["tau_a"] + L["s_sq"] * L["t_s"],
-            "lam": L["lam_a"] + L["s_sq"] * L["e_s"],
-            "cone_ok": L["cone_ok"],
-            "v": L["v"],
+            "tau": L.tau_a + L.s_sq * L.t_s,
+            "lam": L.lam_a + L.s_sq * L.e_s,
+            "cone_ok": L.cone_ok,
+            "v": L.v,
             "x": x,
-            "q": s["q"],
-            "U": s["U"],
-            "nu": s["nu"],
         }
 
     # ------------------------------------------------------------------ Functions
@@ -466,14 +576,14 @@ class Tracker:
     @cached_property
     def output_fn(self) -> ca.Function:
         """``x -> (y, ydot)``."""
-        x = self.system.sym["x"]
+        x = self.system.sym.x
         e = self._expr
         return ca.Function(self._name("output"), [x], [e["h"], e["Lfh"]], ["x"], ["y", "ydot"])
 
     @cached_property
     def lie(self) -> ca.Function:
-        """``x -> (Lfh, LgLfh, Lf2h)``: Lie derivatives (10, 10x12, 10)."""
-        x = self.system.sym["x"]
+        """``x -> (Lfh, LgLfh, Lf2h)``: Lie derivatives (ny, ny x ntau, ny)."""
+        x = self.system.sym.x
         e = self._expr
         return ca.Function(
             self._name("lie"),
@@ -500,8 +610,8 @@ class Tracker:
         """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the closed-loop vector field."""
         L = self._law_expr
         if self.lean:
-            lean = self._lean
-            xdot = ca.vertcat(lean["qdot"], lean["Udot"], lean["n_a"] + lean["s_sq"] * lean["n_s"])
+            lean = self.lean_terms
+            xdot = ca.vertcat(lean.qdot, lean.Udot, lean.n_a + lean.s_sq * lean.n_s)
         else:
             xdot = self.system.xdot(L["x"], L["tau"])
         return ca.Function(
@@ -513,23 +623,6 @@ class Tracker:
         )
 
     # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def params(
-        gains: Gains | None = None, fn_min: float = 1.0, mu: float = 0.5, cone_margin: float = 0.9
-    ) -> np.ndarray:
-        """The law's parameter vector ``[Kp (10), Kd (10), fn_min [N], mu_design]``.
-
-        ``mu_design = cone_margin * mu``: the law keeps ``|Ft| <= mu_design fn``, a margin
-        inside the real cone (``cone_margin = 1`` puts the squeeze exactly on it).
-        """
-        gains = gains or Gains()
-        if fn_min < 0 or mu <= 0 or not 0 < cone_margin <= 1:
-            raise ValueError(
-                f"need fn_min >= 0, mu > 0 and 0 < cone_margin <= 1, got fn_min={fn_min}, "
-                f"mu={mu}, cone_margin={cone_margin}"
-            )
-        return np.concatenate([gains.kp, gains.kd, [fn_min, mu * cone_margin]])
-
     def condition_number(self, x) -> float:
         """2-norm condition number of the decoupling matrix ``Lg Lf h`` at ``x``."""
         D = np.array(self.lie(x)[1])
@@ -550,6 +643,13 @@ class Tracker:
         if c > self.cond_warn:
             log.warning("decoupling matrix badly conditioned%s: cond(Lg Lf h) = %.3g", when, c)
         return c
+
+
+def _unit(i: int) -> ca.DM:
+    """The unit vector ``e_i`` in lambda coordinates (8)."""
+    e = ca.DM.zeros(LAMBDA.size)
+    e[i] = 1.0
+    return e
 
 
 def _gram(A: ca.SX, B: ca.SX | None = None) -> ca.SX:
@@ -574,12 +674,14 @@ def least_bad_squeeze() -> ca.Function:
     ``[s_lo, s_lo + 10 scale]``, which keeps the law closed-form. A separate Function so that
     generated code can evaluate it only when needed (``casroll.codegen``).
     """
-    lam_a, e_s = ca.SX.sym("lam_a", NLAM), ca.SX.sym("e_s", NLAM)
+    lam_a, e_s = ca.SX.sym("lam_a", LAMBDA.size), ca.SX.sym("e_s", LAMBDA.size)
     s_lo, scale, mu = ca.SX.sym("s_lo"), ca.SX.sym("scale"), ca.SX.sym("mu")
+    t1, t2 = LAMBDA["Ft1"], LAMBDA["Ft2"]
+    z1, z2 = LAMBDA.index("F1z"), LAMBDA.index("F2z")
 
     def worst(sv):
         lam_s = lam_a + sv * e_s
-        return ca.fmax(ca.norm_2(lam_s[0:2]) + mu * lam_s[2], ca.norm_2(lam_s[4:6]) + mu * lam_s[6])
+        return ca.fmax(ca.norm_2(lam_s[t1]) + mu * lam_s[z1], ca.norm_2(lam_s[t2]) + mu * lam_s[z2])
 
     a_, b_ = s_lo, s_lo + 10 * scale
     gr = 0.5 * (math.sqrt(5.0) - 1.0)

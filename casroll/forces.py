@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from casroll.layout import LAMBDA
+
 __all__ = ["force_measures"]
 
 
@@ -32,12 +34,13 @@ def force_measures(lam, mu: float, mu_torsion: float | None = None) -> dict[str,
     ``torsion_margin`` = mu_torsion fn - |Mz| [N m].
     """
     lam = np.asarray(lam, dtype=float)
-    if lam.shape[-1] != 8:
-        raise ValueError(f"contact forces must have 8 entries per sample, got shape {lam.shape}")
-    lam = lam.reshape(*lam.shape[:-1], 2, 4)
-    fn = -lam[..., 2]
-    ft = np.hypot(lam[..., 0], lam[..., 1])
-    mz = np.abs(lam[..., 3])
+    if lam.shape[-1] != LAMBDA.size:
+        raise ValueError(
+            f"contact forces must have {LAMBDA.size} entries per sample, got shape {lam.shape}"
+        )
+    fn = -lam[..., LAMBDA.indices(("F1z", "F2z"))]
+    ft = np.stack([np.linalg.norm(lam[..., LAMBDA[f"Ft{k}"]], axis=-1) for k in (1, 2)], axis=-1)
+    mz = np.abs(lam[..., LAMBDA.indices(("M1z", "M2z"))])
     out = {"normal": fn, "tangential": ft, "cone_margin": mu * fn - ft, "moment": mz}
     if mu_torsion is not None:
         out["torsion_margin"] = mu_torsion * fn - mz

@@ -6,10 +6,10 @@ PNG *atomically* (a temporary file in the target folder, then ``os.replace``) an
 the path written. :func:`paper_figures` draws the set that fits the run's output (I or II);
 :func:`summarize` and :func:`step_metrics` give the numbers the figures show.
 
-State layout used here (see ``casroll.system``): ``x = [q (0:18), U (18:28), nu (28:38)]``
-with the object pose ``q[6:12] = [x2, y2, z2, roll2, pitch2, yaw2]`` [m, rad] and the
-contact coordinates ``U1 = U[0:2]`` (effector 1), ``U2 = U[2:4]`` (object, contact 1),
-``U3 = U[5:7]`` (effector 2), ``U4 = U[7:9]`` (object, contact 2).
+Columns are found by name in the result's layout (``SimResult.meta['layout']``, see
+``casroll.layout``): the object pose ``x2, y2, z2, roll2, pitch2, yaw2`` [m, rad] and the
+contact coordinates ``u1, v1`` (effector 1), ``u2, v2`` (object, contact 1), ``u3, v3``
+(effector 2), ``u4, v4`` (object, contact 2); results without a layout have the paper's.
 
 Units of contact coordinates depend on the charts: for the paper's set-up (flat effectors,
 a ball) ``U1, U3`` are metres and ``U2, U4`` radians (:data:`PAPER_UNITS`); pass ``units``
@@ -47,17 +47,8 @@ log = logging.getLogger(__name__)
 #: Units of the contact coordinates in the paper's set-up (planes: m, sphere chart: rad).
 PAPER_UNITS: dict[str, str] = {"U1": "m", "U2": "rad", "U3": "m", "U4": "rad"}
 
-#: Column of each contact coordinate in the state x.
-_U_INDEX = {
-    "u1": 18,
-    "v1": 19,
-    "u2": 20,
-    "v2": 21,
-    "u3": 23,
-    "v3": 24,
-    "u4": 25,
-    "v4": 26,
-}
+#: The contact coordinates that are plotted.
+_U_INDEX = ("u1", "v1", "u2", "v2", "u3", "v3", "u4", "v4")
 _BLOCK = {"U1": ("u1", "v1"), "U2": ("u2", "v2"), "U3": ("u3", "v3"), "U4": ("u4", "v4")}
 _WHERE = {
     "U1": "effector 1",
@@ -66,12 +57,12 @@ _WHERE = {
     "U4": "object, contact 2",
 }
 _POSE = {
-    "x2": (6, "m"),
-    "y2": (7, "m"),
-    "z2": (8, "m"),
-    "roll2": (9, "rad"),
-    "pitch2": (10, "rad"),
-    "yaw2": (11, "rad"),
+    "x2": "m",
+    "y2": "m",
+    "z2": "m",
+    "roll2": "rad",
+    "pitch2": "rad",
+    "yaw2": "rad",
 }
 _DPI = 120
 
@@ -100,16 +91,18 @@ def _reference_of(result: SimResult, name: str) -> np.ndarray | None:
 
 
 def _coordinate(result: SimResult, name: str) -> np.ndarray:
-    if name in _U_INDEX:
-        return result.x[:, _U_INDEX[name]]
-    if name in _POSE:
-        return result.x[:, _POSE[name][0]]
-    raise ValueError(f"unknown coordinate {name!r}; use one of {[*_POSE, *_U_INDEX]}")
+    if name not in _U_INDEX and name not in _POSE:
+        raise ValueError(f"unknown coordinate {name!r}; use one of {[*_POSE, *_U_INDEX]}")
+    if "layout" in result.meta:
+        return result.column("x", name)
+    from casroll.system import paper_system  # results written before layouts were stored
+
+    return result.x[:, paper_system().layout.x.index(name)]
 
 
 def _unit(name: str, units: Mapping[str, str]) -> str:
     if name in _POSE:
-        return _POSE[name][1]
+        return _POSE[name]
     block = "U" + name[1]
     return units.get(block, "chart units")
 
@@ -262,7 +255,7 @@ def plot_object_motion(result: SimResult, path, component: str = "z2") -> Path:
     11a)."""
     if component not in _POSE:
         raise ValueError(f"component must be one of {list(_POSE)}, got {component!r}")
-    unit = _POSE[component][1]
+    unit = _POSE[component]
     y = _coordinate(result, component)
     ref = _reference_of(result, component)
     fig = Figure(figsize=(8, 6), layout="constrained")

@@ -28,9 +28,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.control import N_PARAMS, NY, Tracker
+from casroll.control import Tracker
+from casroll.layout import Layout
 from casroll.references import Quintic
-from casroll.system import NX, TwoArmSystem
+from casroll.system import TwoArmSystem
 
 __all__ = ["SimResult", "Simulator", "atomic_write", "rk4_step_function", "save_npz"]
 
@@ -39,7 +40,8 @@ log = logging.getLogger(__name__)
 #: A contact whose chart regularity measure falls below this stops the simulation.
 CHART_MIN = 1e-3
 PITCH_MIN = 1e-3
-#: |sin| of a joint arm's elbow or wrist angle below this stops the simulation.
+#: An arm's singularity measure (``Arm.singularity_measures``, normalised so that 1 is
+#: well-conditioned) below this stops the simulation.
 ARM_MIN = 2e-2
 #: A normal residual (sum of the two unit normals) above this means a chart flipped.
 NORMAL_MAX = 1e-3
@@ -76,20 +78,31 @@ def save_npz(path, arrays: dict[str, np.ndarray]) -> Path:
     return Path(path)
 
 
-def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca.Function:
+def reference_layout(layout: Layout):
+    """Slices of ``yd``, ``yd'``, ``yd''`` in a stacked reference ``[yd; yd'; yd'']``."""
+    ny = layout.ny
+    return slice(0, ny), slice(ny, 2 * ny), slice(2 * ny, 3 * ny)
+
+
+def rk4_step_function(
+    field: ca.Function, dt: float, name: str, sym=ca.SX, layout: Layout | None = None
+) -> ca.Function:
     """``(x, r0, r1, r2, params) -> x_next``: one classical RK4 step of a closed loop.
 
     ``field`` is ``(x, yd, yd_dot, yd_ddot, params) -> xdot``; ``r0, r1, r2`` are the
-    stacked references ``[yd; yd'; yd'']`` (30) at ``t``, ``t + dt/2`` and ``t + dt``.
+    stacked references ``[yd; yd'; yd'']`` (3 ny) at ``t``, ``t + dt/2`` and ``t + dt``.
     ``sym`` is ``casadi.SX`` (expanded) or ``casadi.MX`` (calls ``field``, for codegen).
+    Sizes come from ``field`` (``layout`` is accepted for clarity, not needed).
     """
-    x = sym.sym("x", NX)
-    r = [sym.sym(f"r{i}", 3 * NY) for i in range(3)]
-    p = sym.sym("params", N_PARAMS)
+    nx, ny, npar = field.size1_in(0), field.size1_in(1), field.size1_in(4)
+    x = sym.sym("x", nx)
+    r = [sym.sym(f"r{i}", 3 * ny) for i in range(3)]
+    p = sym.sym("params", npar)
     h = float(dt)
+    iy, iyd, iydd = slice(0, ny), slice(ny, 2 * ny), slice(2 * ny, 3 * ny)
 
     def f(xx, rr):
-        return field(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
+        return field(xx, rr[iy], rr[iyd], rr[iydd], p)
 
     k1 = f(x, r[0])
     k2 = f(x + h / 2 * k1, r[1])
@@ -106,14 +119,15 @@ class SimResult:
     Attributes
     ----------
     t : (K,) [s]
-    x : (K, 38) state ``[q, U, nu]``
-    y, ydot : (K, 10) output and its rate
-    y_ref, ydot_ref, yddot_ref : (K, 10) reference
-    tau : (K, 12) arm generalised forces
+    x : (K, nx) state ``[q, U, nu]`` (38 for the paper's set-up)
+    y, ydot : (K, ny) output and its rate
+    y_ref, ydot_ref, yddot_ref : (K, ny) reference
+    tau : (K, ntau) the arms' inputs (joint torques, or the free effectors' forces)
     lam : (K, 8) contact forces of the arms on the object (see ``casroll.forces``)
     cone_ok : (K,) 1 where the squeeze could satisfy both friction cones
     residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin)
-    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...)
+    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...); ``layout``
+        names every column (:meth:`casroll.layout.Layout.describe`; :meth:`column`)
     """
 
     t: np.ndarray
@@ -128,6 +142,20 @@ class SimResult:
     cone_ok: np.ndarray
     residuals: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+
+    def column(self, array: str, name: str) -> np.ndarray:
+        """One named column, e.g. ``column("x", "u1")`` or ``column("tau", "tau[x1]")``.
+
+        ``array`` is ``"x"``, ``"y"``, ``"tau"`` or ``"lam"`` (names in ``meta['layout']``).
+        """
+        key = {"lam": "lambda"}.get(array, array)
+        labels = self.meta.get("layout", {}).get(key, {}).get("labels")
+        if labels is None:
+            raise KeyError(f"this result has no layout for {array!r}")
+        names = [lab.split(" [")[0] for lab in labels]
+        if name not in names:
+            raise KeyError(f"no column {name!r} in {array}; columns: {', '.join(names)}")
+        return getattr(self, array)[:, names.index(name)]
 
     @property
     def error(self) -> np.ndarray:
@@ -200,14 +228,25 @@ class Simulator:
         """The simulated system: the plant, or the tracker's model."""
         return self.tracker.system if self.plant is None else self.plant
 
+    @property
+    def layout(self) -> Layout:
+        """The tracker's layout (the plant must share it)."""
+        return self.tracker.layout
+
     @cached_property
     def field(self) -> ca.Function:
         """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the simulated closed loop."""
         if self.plant is None:
             return self.tracker.closed_loop
-        x = ca.SX.sym("x", NX)
-        r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
-        p = ca.SX.sym("params", N_PARAMS)
+        L = self.layout
+        if self.plant.layout.x.names != L.x.names or self.plant.layout.ntau != L.ntau:
+            raise ValueError(
+                "Simulator: the plant's state and input layout differ from the tracker's "
+                "model; model error must keep the same arms and surfaces"
+            )
+        x = ca.SX.sym("x", L.nx)
+        r = [ca.SX.sym(n, L.ny) for n in ("yd", "yd_dot", "yd_ddot")]
+        p = ca.SX.sym("params", L.nparams)
         tau = self.tracker.law(x, *r, p)[0]
         return ca.Function(
             f"{self.plant.name}_under_{self.tracker._name('law')}",
@@ -221,18 +260,19 @@ class Simulator:
     def rk4_step(self) -> ca.Function:
         """``(x, r0, r1, r2, params) -> x_next``: one RK4 step of length ``dt``.
 
-        ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (30) at ``t``,
+        ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (3 ny) at ``t``,
         ``t + dt/2`` and ``t + dt``.
         """
         return rk4_step_function(self.field, self.dt, self.tracker._name("rk4_step"))
 
     @cached_property
     def rollout(self) -> ca.Function:
-        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` RK4 steps."""
+        """``(x0, R0[3 ny x N], R1, R2, params) -> X[nx x N]``: ``chunk`` RK4 steps."""
+        L = self.layout
         step = self.rk4_step
-        x = ca.MX.sym("x", NX)
-        r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
-        p = ca.MX.sym("params", N_PARAMS)
+        x = ca.MX.sym("x", L.nx)
+        r = [ca.MX.sym(f"r{i}", 3 * L.ny) for i in range(3)]
+        p = ca.MX.sym("params", L.nparams)
         body = ca.Function("body", [x, *r, p], [step(x, *r, p)])
         acc = body.mapaccum("acc", self.chunk, [0], [0])
         return acc
@@ -252,23 +292,29 @@ class Simulator:
 
         Parameters
         ----------
-        x0 : (38,) consistent initial state (checked with ``TwoArmSystem.check_state``).
-        reference : Quintic or Sampled, of dimension 10.
+        x0 : (nx,) consistent initial state (checked with ``TwoArmSystem.check_state``).
+        reference : Quintic or Sampled, of dimension ny (``tracker.layout.y``).
         T : float, duration [s].
-        params : (22,) law parameters (default ``Tracker.params()``).
+        params : (nparams,) law parameters (default ``tracker.params()``).
         method : ``"rk4"`` or ``"cvodes"``.
         every : keep every ``every``-th step (RK4) or output every ``every * dt`` (CVODES).
         check : raise ``ValueError`` when a contact nears a chart singularity, an Euler
-            angle nears gimbal lock or the decoupling matrix becomes singular.
+            angle nears gimbal lock, an arm nears a singularity or crosses a joint limit,
+            or the decoupling matrix becomes singular (the message names it and the time).
         """
-        tr = self.tracker
+        tr, L = self.tracker, self.layout
         x0 = np.asarray(x0, float)
         self.system.check_state(x0, tol=1e-7)
-        if reference.n != NY:
-            raise ValueError(f"reference must have {NY} components, got {reference.n}")
+        if reference.n != L.ny:
+            raise ValueError(
+                f"reference must have {L.ny} components ({', '.join(L.y.names)}), got {reference.n}"
+            )
         p = tr.params() if params is None else np.asarray(params, float)
-        if p.shape != (N_PARAMS,):
-            raise ValueError(f"params must have shape ({N_PARAMS},), got {p.shape}")
+        if p.shape != (L.nparams,):
+            raise ValueError(
+                f"params must have shape ({L.nparams},) = [{', '.join(L.params.names)}], "
+                f"got {p.shape}"
+            )
         tic = time.perf_counter()
         if method == "rk4":
             t, X = self._run_rk4(x0, reference, T, p, every, check)
@@ -282,13 +328,13 @@ class Simulator:
         return self._result(t, X, reference, p, method, wall)
 
     def _check(self, X, t) -> None:
-        """Check the states ``X`` (38, K) at times ``t`` (K,) for singularities.
+        """Check the states ``X`` (nx, K) at times ``t`` (K,) for singularities.
 
         Every column is checked (a contact can cross a chart pole between two checks),
         and so is the normal residual: past a pole the chart's normal flips to point into
         the body, which shows as normals that are no longer opposed.
         """
-        X = np.asarray(X, float).reshape(NX, -1)
+        X = np.asarray(X, float).reshape(self.layout.nx, -1)
         t = np.atleast_1d(t)
         finite = np.all(np.isfinite(X), axis=0)
         n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
@@ -301,20 +347,19 @@ class Simulator:
             raise ValueError(f"simulation diverged (non-finite state) by t = {t[n_ok]:.4g} s{hint}")
 
     def _arm_hints(self, x):
-        for arm, o, label in ((self.system.arm1, 0, "arm 1"), (self.system.arm2, 12, "arm 2")):
-            measures = getattr(arm, "singularity_measures", None)
-            if measures is not None:
-                reach, sin3, sin5, _ = (float(m) for m in measures(x[o : o + 3], x[o + 3 : o + 6]))
-                yield (
-                    f"; just before, {label} had reach margin {reach:.3g} m, |sin theta3| "
-                    f"{sin3:.3g} (elbow), |sin theta5| {sin5:.3g} (wrist)"
-                )
+        sys_ = self.system
+        sm = sys_.singularity_measures(x)
+        for k, names in enumerate(sys_.arm_measure_names):
+            values = np.ravel(np.array(sm[3 + k]))
+            text = ", ".join(f"{n} {v:.3g}" for n, v in zip(names, values, strict=True))
+            yield f"; just before, arm {k + 1} had {text}"
 
     def _check_finite(self, X, t) -> None:
         sys_ = self.system
+        Lx = self.layout.x
         K = X.shape[1]
         sm = sys_.singularity_measures.map(K)(X)
-        chart, pitch = np.array(sm[0]), np.array(sm[1])
+        chart, pitch = np.array(sm[0]), np.ravel(np.array(sm[1]))
         normal = np.abs(np.array(sys_.residuals.map(K)(X)[1])).max(axis=0)
         names = [
             "U1 (effector 1)",
@@ -339,28 +384,17 @@ class Simulator:
                 f"chart (e.g. over a sphere pole, where the chart's normal flips). Keep the "
                 f"reference away from it or use another chart."
             )
-        for arm, o, label in ((sys_.arm1, 0, "arm 1"), (sys_.arm2, 12, "arm 2")):
-            measures = getattr(arm, "singularity_measures", None)  # e.g. a JointArm
-            if measures is None:
-                continue
-            reach, sin3, sin5, _ = (
-                np.ravel(np.array(m)) for m in measures.map(K)(X[o : o + 3], X[o + 3 : o + 6])
+        for k, arm in enumerate(sys_.arms):
+            theta = X[Lx[f"arm{k + 1}"], :].T
+            try:
+                arm.check_path(theta, np.array(sm[3 + k]).T, t)
+            except ValueError as err:
+                raise ValueError(f"arm {k + 1}: {err}") from None
+        bad = np.nonzero(pitch < PITCH_MIN)[0]
+        if bad.size:
+            raise ValueError(
+                f"object reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t[bad[0]]:.4g} s"
             )
-            for values, what in (
-                (reach, "is out of reach"),
-                (sin3, "reached its elbow singularity"),
-                (sin5, "reached its wrist singularity"),
-            ):
-                bad = np.nonzero(values < (0.0 if values is reach else ARM_MIN))[0]
-                if bad.size:
-                    raise ValueError(f"{label} {what} at t = {t[bad[0]]:.4g} s")
-        for b, label in enumerate(("effector 1", "object", "effector 2")):
-            bad = np.nonzero(pitch[b] < PITCH_MIN)[0]
-            if bad.size:
-                raise ValueError(
-                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at "
-                    f"t = {t[bad[0]]:.4g} s"
-                )
         self.tracker.check_decoupling(X[:, -1], t[-1])
 
     def _run_rk4(self, x0, ref, T, p, every, check):
@@ -390,7 +424,7 @@ class Simulator:
     def _run_cvodes(self, x0, ref, T, p, every):
         if not isinstance(ref, Quintic):
             raise ValueError("the cvodes path needs a Quintic reference; use method='rk4'")
-        x = ca.SX.sym("x", NX)
+        x = ca.SX.sym("x", self.layout.nx)
         t = ca.SX.sym("t")
         yd, yd1, yd2 = ref.sym(t)
         ode = self.field(x, yd, yd1, yd2, p)
@@ -407,26 +441,34 @@ class Simulator:
         return grid, np.vstack([x0, X])
 
     def _result(self, t, X, ref, p, method, wall) -> SimResult:
-        tr = self.tracker
+        tr, L = self.tracker, self.layout
         K = len(t)
         R = ref.sample(t)
+        iy, iyd, iydd = reference_layout(L)
         law = tr.law.map(K)
         out = tr.output_fn.map(K)
         Y, Yd = (np.array(a).T for a in out(X.T))
-        tau, lam, ok = (np.array(a).T for a in law(X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], p))
+        tau, lam, ok = (np.array(a).T for a in law(X.T, R[iy], R[iyd], R[iydd], p))
         plant = self.system
         if self.plant is not None:  # the true forces, not those the law predicts
             lam = np.array(plant.contact_forces.map(K)(X.T, tau.T)[0]).T
         res = plant.residuals.map(K)(X.T)
         names = plant.residuals.name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-        D = np.array(tr.lie.map(K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
+        D = np.array(tr.lie.map(K)(X.T)[1]).reshape(L.ny, K, -1).transpose(1, 0, 2)
         sv = np.linalg.svd(D, compute_uv=False)
         cond = sv[:, 0] / sv[:, -1]
+        sm = plant.singularity_measures.map(K)(X.T)
+        arms = {}
+        for k, names in enumerate(plant.arm_measure_names):
+            vals = np.array(sm[3 + k])
+            arms[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
         meta = {
             "max_cond_decoupling": float(cond.max()),
+            "min_arm_measures": arms,
             "output": tr.output.name,
-            "labels": list(tr.output.labels),
+            "labels": list(L.y.labels),
+            "layout": L.describe(),
             "method": method,
             "dt": self.dt,
             "T": float(t[-1]),
@@ -446,9 +488,9 @@ class Simulator:
             x=X,
             y=Y,
             ydot=Yd,
-            y_ref=R[:NY].T,
-            ydot_ref=R[NY : 2 * NY].T,
-            yddot_ref=R[2 * NY :].T,
+            y_ref=R[iy].T,
+            ydot_ref=R[iyd].T,
+            yddot_ref=R[iydd].T,
             tau=tau,
             lam=lam,
             cone_ok=ok.ravel(),

@@ -40,6 +40,22 @@ class Task:
     description: str
 
 
+def _with_posture(system: TwoArmSystem, x0, ref: Quintic) -> Quintic:
+    """``ref`` extended by the posture outputs of redundant arms, held at their start."""
+    extra = []
+    L = system.layout
+    for k, arm in enumerate(system.arms):
+        if arm.redundancy:
+            th = x0[L.x[f"arm{k + 1}"]]
+            extra += list(np.ravel(np.array(arm.posture_function(th))))
+    if not extra:
+        return ref
+    n = len(extra)
+    return Quintic.make(
+        [*ref.start, *extra], [*ref.goal, *extra], [*ref.t0, *[0.0] * n], [*ref.t1, *[0.0] * n]
+    )
+
+
 def centering_task(
     system: TwoArmSystem,
     offset1=(0.04, -0.03),
@@ -54,17 +70,15 @@ def centering_task(
     driven to them (a step reference: the designed second-order response) while the object
     rises ``lift`` [m] along a vertical line (a quintic over ``move_time`` s).
     """
+    L = system.layout
     X2 = np.array(START_X2)
-    x0 = system.consistent_state(
-        X2,
-        np.zeros(3),
-        [*offset1, *EQUATOR_U[2:5]],
-        [*offset3, *EQUATOR_U[7:10]],
-    )
+    U = np.array(EQUATOR_U)
+    U[L.U["U1"]], U[L.U["U3"]] = offset1, offset3
+    x0 = system.consistent_state(X2, np.zeros(3), U[L.U["contact1"]], U[L.U["contact2"]])
     y0 = np.concatenate([X2, np.zeros(3), offset1, offset3])
     y1 = np.concatenate([X2 + [0, 0, lift], np.zeros(3), np.zeros(4)])
     t1 = np.array([move_time] * 6 + [0.0] * 4)
-    ref = Quintic.make(y0, y1, 0.0, t1)
+    ref = _with_posture(system, x0, Quintic.make(y0, y1, 0.0, t1))
     return Task(
         "centering",
         OUTPUT_I,
@@ -89,19 +103,16 @@ def grasp_adaptation_task(
     sides (a step reference), where the effectors support the ball from below, while the
     object moves ``shift`` [m] along a horizontal line (quintic over ``move_time`` s).
     """
+    L = system.layout
     X2 = np.array(START_X2)
-    x0 = system.consistent_state(
-        X2,
-        np.zeros(3),
-        EQUATOR_U[:5],
-        EQUATOR_U[5:],
-    )
-    y0 = np.concatenate([X2, np.zeros(3), EQUATOR_U[2:4], EQUATOR_U[7:9]])
-    y1 = np.concatenate(
-        [X2 + [shift, 0, 0], np.zeros(3), [HALF_PI + lower, HALF_PI, HALF_PI + lower, -HALF_PI]]
-    )
+    U = np.array(EQUATOR_U)
+    x0 = system.consistent_state(X2, np.zeros(3), U[L.U["contact1"]], U[L.U["contact2"]])
+    y0 = np.concatenate([X2, np.zeros(3), U[L.U["U2"]], U[L.U["U4"]]])
+    U1 = U.copy()
+    U1[L.U.indices(("u2", "u4"))] += lower
+    y1 = np.concatenate([X2 + [shift, 0, 0], np.zeros(3), U1[L.U["U2"]], U1[L.U["U4"]]])
     t1 = np.array([move_time] * 6 + [0.0] * 4)
-    ref = Quintic.make(y0, y1, 0.0, t1)
+    ref = _with_posture(system, x0, Quintic.make(y0, y1, 0.0, t1))
     return Task(
         "grasp_adaptation",
         OUTPUT_II,

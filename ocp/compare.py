@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll.layout import LAMBDA
 from casroll.references import Sampled
 from casroll.simulate import SimResult
 from casroll.system import TwoArmSystem
@@ -41,12 +42,12 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: The four contact loci: label, slice of U, which surface ("effector1", "obj", ...).
+#: The four contact loci: label, block of U, which surface ("effector1", "obj", ...).
 LOCI = (
-    ("U1 (effector 1)", slice(0, 2), "effector1"),
-    ("U2 (object, contact 1)", slice(2, 4), "obj"),
-    ("U3 (effector 2)", slice(5, 7), "effector2"),
-    ("U4 (object, contact 2)", slice(7, 9), "obj"),
+    ("U1 (effector 1)", "U1", "effector1"),
+    ("U2 (object, contact 1)", "U2", "obj"),
+    ("U3 (effector 2)", "U3", "effector2"),
+    ("U4 (object, contact 2)", "U4", "obj"),
 )
 
 
@@ -76,10 +77,15 @@ def perturbed_state(
     ``dX2`` [m], ``dPhi2`` [rad] and ``dU`` (10) offset the object pose and the contact
     coordinates; the effector poses follow from ``system.consistent_state`` (at rest).
     """
-    x0 = plan.X[0]
-    U = x0[18:28] + np.asarray(dU, float)
+    x0, L = plan.X[0], system.layout
+    Lx = L.x
+    U = x0[Lx["U"]] + np.asarray(dU, float)
     return system.consistent_state(
-        x0[6:9] + np.asarray(dX2, float), x0[9:12] + np.asarray(dPhi2, float), U[:5], U[5:]
+        x0[Lx["X2"]] + np.asarray(dX2, float),
+        x0[Lx["Phi2"]] + np.asarray(dPhi2, float),
+        U[L.U["contact1"]],
+        U[L.U["contact2"]],
+        guess=(x0[Lx["arm1"]], x0[Lx["arm2"]]),
     )
 
 
@@ -91,9 +97,10 @@ def _locus_points(surface, uv: np.ndarray) -> np.ndarray:
 
 
 def _fn_margin(lam: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray]:
-    lam = np.asarray(lam, float).reshape(-1, 2, 4)
-    fn = -lam[..., 2]
-    return fn, mu * fn - np.hypot(lam[..., 0], lam[..., 1])
+    lam = np.asarray(lam, float)
+    fn = -lam[:, LAMBDA.indices(("F1z", "F2z"))]
+    ft = np.stack([np.linalg.norm(lam[:, LAMBDA[f"Ft{k}"]], axis=1) for k in (1, 2)], axis=1)
+    return fn, mu * fn - ft
 
 
 @dataclass
@@ -132,11 +139,12 @@ def compare(
     ``min_cone_margin_N``, ``fn_ok`` (``fn >= fn_min`` everywhere), ``cone_ok`` (inside
     the cone ``|Ft| <= mu fn`` everywhere) for the simulation and for the plan.
     """
-    t = np.asarray(sim.t)
-    U_plan = plan.state(t)[:, 18:28]
-    U_sim = sim.x[:, 18:28]
+    t, L = np.asarray(sim.t), system.layout
+    U_plan = plan.state(t)[:, L.x["U"]]
+    U_sim = sim.x[:, L.x["U"]]
     errors, summ = {}, {"loci": {}}
-    for label, sl, surf in LOCI:
+    for label, block, surf in LOCI:
+        sl = L.U[block]
         s = getattr(system, surf)
         e = np.linalg.norm(_locus_points(s, U_sim[:, sl]) - _locus_points(s, U_plan[:, sl]), axis=1)
         errors[label] = e
@@ -174,12 +182,10 @@ def compare(
 
 
 # ---------------------------------------------------------------------- figures
-def _axis_labels(system: TwoArmSystem, surf: str, sl: slice) -> tuple[str, str]:
+def _axis_labels(system: TwoArmSystem, surf: str, block: str) -> tuple[str, str]:
     s = getattr(system, surf)
-    i, j = sl.start, sl.start + 1
-    names = ["u1", "v1", "u2", "v2", "psi1", "u3", "v3", "u4", "v4", "psi2"]
-    unit = "m" if s.name == "plane" else "rad"
-    return f"{names[i]} [{unit}] ({s.name})", f"{names[j]} [{unit}] ({s.name})"
+    lu, lv = system.layout.U.labels_of(block)
+    return f"{lu} ({s.name})", f"{lv} ({s.name})"
 
 
 def plot_comparison(cmp: Comparison, system: TwoArmSystem, out_dir) -> list[Path]:
@@ -195,11 +201,12 @@ def plot_comparison(cmp: Comparison, system: TwoArmSystem, out_dir) -> list[Path
     paths = []
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 8.5))
-    for ax, (label, sl, surf) in zip(axes.T.ravel(), LOCI, strict=True):
-        ax.plot(cmp.U_plan[:, sl.start], cmp.U_plan[:, sl.start + 1], "--", lw=2, label="planned")
-        ax.plot(cmp.U_sim[:, sl.start], cmp.U_sim[:, sl.start + 1], "-", lw=1.2, label="tracked")
-        ax.plot(cmp.U_plan[0, sl.start], cmp.U_plan[0, sl.start + 1], "ko", ms=4, label="start")
-        xl, yl = _axis_labels(system, surf, sl)
+    for ax, (label, block, surf) in zip(axes.T.ravel(), LOCI, strict=True):
+        iu, iv = system.layout.U.indices(system.layout.U.names_of(block))
+        ax.plot(cmp.U_plan[:, iu], cmp.U_plan[:, iv], "--", lw=2, label="planned")
+        ax.plot(cmp.U_sim[:, iu], cmp.U_sim[:, iv], "-", lw=1.2, label="tracked")
+        ax.plot(cmp.U_plan[0, iu], cmp.U_plan[0, iv], "ko", ms=4, label="start")
+        xl, yl = _axis_labels(system, surf, block)
         ax.set(xlabel=xl, ylabel=yl, title=label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

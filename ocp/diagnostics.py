@@ -11,6 +11,7 @@ import logging
 import casadi as ca
 import numpy as np
 
+from casroll.layout import Layout
 from ocp.plan import Plan
 
 __all__ = [
@@ -19,32 +20,36 @@ __all__ = [
     "TAU_LABELS",
     "IterationLog",
     "PlanError",
+    "state_labels",
+    "tau_labels",
     "violation_unit",
 ]
 
 log = logging.getLogger("ocp.solve")
 
-STATE_LABELS = (
-    [
-        f"{name} of {body}"
-        for body in ("effector 1", "the object", "effector 2")
-        for name in ("x", "y", "z", "roll", "pitch", "yaw")
-    ]
-    + [
-        f"{c} (contact {k})"
-        for k, names in (
-            (1, ("u1", "v1", "u2", "v2", "psi1")),
-            (2, ("u3", "v3", "u4", "v4", "psi2")),
-        )
-        for c in names
-    ]
-    + [f"nu[{i}]" for i in range(10)]
+
+def state_labels(layout: Layout) -> list[str]:
+    """A label per state row (``"x of effector 1"``, ``"u2 (contact 1)"``, ``"nu: x2'"``)."""
+    out = []
+    for name, unit in zip(layout.x.names, layout.x.units, strict=True):
+        out.append(f"{name} [{unit}]" if unit else name)
+    return out
+
+
+def tau_labels(layout: Layout) -> list[str]:
+    """A label per arm input (``"arm 1 tau[x1]"``, ``"arm 2 tau[arm2.shoulder_pan]"``)."""
+    T = layout.tau
+    return [f"arm {1 if i < T.size_of('arm1') else 2} {n}" for i, n in enumerate(T.names)]
+
+
+#: Labels of the paper's set-up (free effectors), for reference.
+_PAPER = Layout.build(
+    (tuple(f"{c}1" for c in ("x", "y", "z", "roll", "pitch", "yaw")), ("m",) * 3 + ("rad",) * 3),
+    (tuple(f"{c}3" for c in ("x", "y", "z", "roll", "pitch", "yaw")), ("m",) * 3 + ("rad",) * 3),
+    ("m", "m", "rad", "rad", "rad") * 2,
 )
-TAU_LABELS = [
-    f"arm {k} {c}"
-    for k in (1, 2)
-    for c in ("force x", "force y", "force z", "torque roll", "torque pitch", "torque yaw")
-]
+STATE_LABELS = state_labels(_PAPER)
+TAU_LABELS = tau_labels(_PAPER)
 POSE_LABELS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 

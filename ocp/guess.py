@@ -1,16 +1,16 @@
 """Initial guesses for the planner's NLP: default, from a plan, from a simulation.
 
 All return the primal decision vector ``V`` of a :class:`~ocp.collocation.Transcription`
-with ``nx = 38`` states ``z = [q, U, nu]`` and ``nw = 8`` contact forces per collocation
-point (layout in :mod:`ocp.collocation`).
+with ``nx`` states ``z = [q, U, nu]`` (``system.layout.x``) and ``nw = 8`` contact forces
+per collocation point (layout in :mod:`ocp.collocation`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from casroll.layout import LAMBDA
 from casroll.simulate import SimResult
-from casroll.system import NX
 from ocp.collocation import Transcription
 from ocp.plan import Plan
 from ocp.problem import GraspPlanProblem
@@ -18,7 +18,7 @@ from ocp.problem import GraspPlanProblem
 __all__ = ["default_guess", "from_plan", "from_simulation"]
 
 #: Contact forces per collocation point.
-NW = 8
+NW = LAMBDA.size
 
 
 def _pose_rate(pb: GraspPlanProblem, t: float, eps: float = 1e-6):
@@ -37,19 +37,27 @@ def default_guess(pb: GraspPlanProblem, tr: Transcription) -> np.ndarray:
     """Consistent states moving with the object path with the contacts held where they
     start (``U`` constant, effectors carried along), and equal pure normal forces
     ``1.05 max(fn_min, W / (2 mu))`` (what a friction-only hold at the equator needs)."""
+    L = pb.system.layout
     U = np.asarray(pb.U0)
+    guess = None
 
     def states(times):
-        out = np.empty((NX, len(times)))
+        nonlocal guess
+        out = np.empty((L.nx, len(times)))
         for i, t in enumerate(times):
             pose, rate = _pose_rate(pb, float(t))
-            nu = np.concatenate([rate, np.zeros(4)])
-            out[:, i] = pb.system.consistent_state(pose[:3], pose[3:], U[:5], U[5:], nu)
+            nu = np.zeros(L.nnu)
+            nu[L.nu["object_d"]] = rate
+            X2, P2 = pose[L.pose["X2"]], pose[L.pose["Phi2"]]
+            out[:, i] = pb.system.consistent_state(
+                X2, P2, U[L.U["contact1"]], U[L.U["contact2"]], nu, guess
+            )
+            guess = (out[L.x["arm1"], i], out[L.x["arm2"], i])  # IK continuation
         return out
 
     X, Xc = states(tr.t_nodes(pb.T)), states(tr.t_colloc(pb.T))
     W = np.zeros((NW, tr.N * tr.d))
-    W[2, :] = W[6, :] = -1.05 * max(pb.fn_min, pb.weight / (2 * pb.mu))
+    W[LAMBDA.indices(("F1z", "F2z")), :] = -1.05 * max(pb.fn_min, pb.weight / (2 * pb.mu))
     return tr.pack(X, Xc, W)
 
 

@@ -5,20 +5,22 @@ and its derivatives are large. The planner instead treats the accelerations ``a 
 the contact forces ``lambda`` as free variables and ties them together with the parts of
 ``M q'' + V + G = E tau - A^T lambda`` (paper eq. 37) that matter:
 
-* the state ``z = [q (18), U (10), nu (10)]`` (38, the layout of ``casroll.system``) moves
-  by the rolling kinematics ``q' = S1(q, U) nu``, ``U' = S2(q, U) nu``, ``nu' = a``;
+* the state ``z = [q, U, nu]`` (the layout of the system, ``system.layout.x``; 38 for the
+  paper's set-up) moves by the rolling kinematics ``q' = S1(q, U) nu``,
+  ``U' = S2(q, U) nu``, ``nu' = a``;
 * ``q'' = S1 a + S1' nu``;
-* object rows 6:12 (no arm acts on the object, ``E[6:12] = 0``): the object's
-  Newton-Euler equations ``(M q'' + V + G + A^T lambda)[6:12] = 0`` (6 equations for the
-  8 entries of ``lambda``; the 2 free directions are the internal force);
-* arm rows 0:6 and 12:18: the arm forces by inverse dynamics,
-  ``tau = E_arm^-1 (M q'' + V + G + A^T lambda)[arm rows]`` -- used only for torque bounds.
+* object rows (block ``object`` of ``q``; no arm acts on the object, ``E_obj = 0``): the
+  object's Newton-Euler equations ``(M q'' + V + G + A^T lambda)_obj = 0`` (6 equations
+  for the 8 entries of ``lambda``; the 2 free directions are the internal force);
+* arm rows (blocks ``arm1``, ``arm2``): the arms' inputs by inverse dynamics,
+  ``tau = E_arm^-1 (M q'' + V + G + A^T lambda)_arm`` -- joint torques for joint-space
+  arms -- used for the torque bounds.
 
 ``lambda = [F1x, F1y, F1z, M1z, F2x, F2y, F2z, M2z]`` are the forces [N] and normal moments
 [N m] of the arms on the object in the object's contact frames (outward normal ``z``), so
 the compressive normal force is ``fn_k = -F_kz``.
 
-All Functions take ``z`` (38), ``a`` (10) and ``lam`` (8).
+All Functions take ``z`` (nx), ``a`` (nnu) and ``lam`` (8).
 """
 
 from __future__ import annotations
@@ -29,68 +31,70 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.system import NLAM, NNU, TwoArmSystem
+from casroll.control import OUTPUT_II, Tracker
+from casroll.layout import LAMBDA, Layout
+from casroll.system import TwoArmSystem
 
-__all__ = ["ARM_ROWS", "OBJECT_ROWS", "PlanningModel"]
-
-#: Rows of q (and of the dynamics) that belong to the object and to the two arms.
-OBJECT_ROWS = list(range(6, 12))
-ARM_ROWS = list(range(0, 6)) + list(range(12, 18))
-
-#: Indices of the output-II components of U (u2, v2, u4, v4) and of the effector loci.
-U_OBJECT = [2, 3, 7, 8]
-U_EFFECTOR = [0, 1, 5, 6]
+__all__ = ["PlanningModel"]
 
 
 @dataclass(frozen=True, eq=False)
 class PlanningModel:
     """Symbolic pieces of the planner for one :class:`~casroll.system.TwoArmSystem`.
 
-    Named Functions (shapes in brackets):
+    Named Functions (shapes in brackets, from :attr:`layout`):
 
-    * ``rates``: ``(z[38], a[10]) -> zdot[38]`` = ``[S1 nu; S2 nu; a]``
+    * ``rates``: ``(z[nx], a[nnu]) -> zdot[nx]`` = ``[S1 nu; S2 nu; a]``
     * ``newton_euler``: ``(z, a, lam[8]) -> r[6]`` object residual [N, generalised N m]
-    * ``arm_forces``: ``(z, a, lam) -> tau[12]`` inverse dynamics of the arms
-    * ``output_ii``: ``(z, a) -> (y[10], yd[10], ydd[10])``: ``y = [X2, Phi2, u2, v2, u4,
-      v4]`` and its first two time derivatives along ``nu`` and ``a``
+    * ``arm_forces``: ``(z, a, lam) -> tau[ntau]`` inverse dynamics of the arms
+    * ``output_ii``: ``(z, a) -> (y, yd, ydd)``: ``y = [X2, Phi2, u2, v2, u4, v4]`` (plus
+      the posture outputs of redundant arms) and its first two time derivatives along
+      ``nu`` and ``a``
     * ``contact_rates``: ``(z) -> Ud[10]`` = ``S2 nu``
     """
 
     system: TwoArmSystem
 
+    @property
+    def layout(self) -> Layout:
+        return self.system.layout
+
     @cached_property
     def sym(self) -> dict[str, ca.SX]:
-        s = self.system.sym
+        s, L = self.system.sym, self.layout
         return {
-            "x": s["x"],
-            "q": s["q"],
-            "U": s["U"],
-            "nu": s["nu"],
-            "a": ca.SX.sym("a", NNU),
-            "lam": ca.SX.sym("lam", NLAM),
+            "x": s.x,
+            "q": s.q,
+            "U": s.U,
+            "nu": s.nu,
+            "a": ca.SX.sym("a", L.nnu),
+            "lam": ca.SX.sym("lam", LAMBDA.size),
         }
 
     @cached_property
     def _expr(self) -> dict[str, ca.SX]:
-        sys_ = self.system
-        kin, dyn = sys_._kin, sys_._dyn
+        sys_, L = self.system, self.layout
+        kin, dyn = sys_.kinematics, sys_.dynamics
         s = self.sym
         z, q, U, nu, a, lam = s["x"], s["q"], s["U"], s["nu"], s["a"], s["lam"]
-        S1, S2 = kin["S1"], kin["S2"]
+        S1, S2 = kin.S1, kin.S2
         zdot = ca.vertcat(S1 @ nu, S2 @ nu, a)
-        qdd = S1 @ a + dyn["S1dnu"]
-        M, V, G, E, A = dyn["M"], dyn["V"], dyn["G"], dyn["E"], kin["A"]
+        qdd = S1 @ a + dyn.S1dnu
+        M, V, G, A = dyn.M, dyn.V, dyn.G, kin.A
         r = M @ qdd + V + G + A.T @ lam
-        ne = r[OBJECT_ROWS]
-        E_arm = E[ARM_ROWS, :]
-        if E_arm.is_constant() and np.allclose(np.array(ca.DM(E_arm)), np.eye(12)):
-            tau = r[ARM_ROWS]
-        else:
-            tau = ca.solve(E_arm, r[ARM_ROWS])
+        ne = r[L.q["object"]]
+        taus = []
+        for k, arm in enumerate(sys_.arms):
+            rk = r[L.q[f"arm{k + 1}"]]
+            Ek = arm.input_map(sys_.arm_coordinates(q, k + 1))
+            taus.append(rk if Ek is None else ca.solve(Ek, rk))
+        tau = ca.vertcat(*taus)
         Ud = S2 @ nu
-        # Output II: y = [q[6:12], U[2:4], U[7:9]]; y' and y'' along (q', U', nu') = zdot.
-        y = ca.vertcat(q[6:12], U[U_OBJECT])
-        yd = ca.vertcat(nu[0:6], Ud[U_OBJECT])
+        # Output II and the posture outputs: y' and y'' along (q', U', nu') = zdot.
+        h = Tracker(sys_, OUTPUT_II)._h()
+        qU, qUd = ca.vertcat(q, U), ca.vertcat(kin.qdot, kin.Udot)
+        y = h
+        yd = ca.jtimes(h, qU, qUd)
         ydd = ca.jtimes(yd, z, zdot)
         return {"zdot": zdot, "ne": ne, "tau": tau, "y": y, "yd": yd, "ydd": ydd, "Ud": Ud}
 
@@ -133,4 +137,4 @@ class PlanningModel:
     def normal_forces(lam) -> np.ndarray:
         """``fn`` (..., 2) [N] from ``lam`` (..., 8)."""
         lam = np.asarray(lam, dtype=float)
-        return -lam[..., [2, 6]]
+        return -lam[..., LAMBDA.indices(("F1z", "F2z"))]

@@ -3,11 +3,13 @@
 Layout (``N`` intervals, ``d`` collocation points each, ``K = N d``)
 ----------------------------------------------------------------
 * ``t`` (N + 1,): node times [s]; ``t_colloc`` (K,): collocation times, interval-major.
-* ``X`` (N + 1, 38): node states ``z = [q, U, nu]`` (``casroll.system`` layout);
-  ``Xc`` (K, 38): states at the collocation points.
-* ``a`` (K, 10): accelerations ``nu'``; ``lam`` (K, 8): contact forces of the arms on the
-  object ``[F1x, F1y, F1z, M1z, F2x, F2y, F2z, M2z]`` [N, N m]; ``tau`` (K, 12): the arm
-  generalised forces from inverse dynamics -- all at the collocation points.
+* ``X`` (N + 1, nx): node states ``z = [q, U, nu]`` (the system's layout, 38 for the
+  paper's set-up, named in ``meta['layout']``); ``Xc`` (K, nx): states at the collocation
+  points.
+* ``a`` (K, nnu): accelerations ``nu'``; ``lam`` (K, 8): contact forces of the arms on the
+  object ``[F1x, F1y, F1z, M1z, F2x, F2y, F2z, M2z]`` [N, N m]; ``tau`` (K, ntau): the arms'
+  inputs (joint torques for joint-space arms) from inverse dynamics -- all at the
+  collocation points.
 * ``V``, ``lam_x``, ``lam_g``: the raw NLP primal and dual vectors (exact warm starts).
 * ``meta``: JSON-able facts (scheme, degree, N, T, IPOPT status, iterations, times,
   cost, the problem's description).
@@ -26,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll.layout import LAMBDA
 from casroll.simulate import save_npz
 from ocp.collocation import Collocation
 
@@ -85,12 +88,14 @@ class Plan:
     @property
     def fn(self) -> np.ndarray:
         """Normal forces (K, 2) [N] at the collocation points."""
-        return -self.lam[:, [2, 6]]
+        return -self.lam[:, LAMBDA.indices(("F1z", "F2z"))]
 
     def cone_margin(self, mu: float | None = None) -> np.ndarray:
         """``mu fn - |Ft|`` (K, 2) [N] at the collocation points (``mu`` of the problem)."""
         mu = float(self.meta["problem"]["mu"]) if mu is None else mu
-        ft = np.hypot(self.lam[:, [0, 4]], self.lam[:, [1, 5]])
+        ft = np.hypot(
+            self.lam[:, LAMBDA.indices(("F1x", "F2x"))], self.lam[:, LAMBDA.indices(("F1y", "F2y"))]
+        )
         return mu * self.fn - ft
 
     # ------------------------------------------------------------------ evaluation
@@ -116,8 +121,21 @@ class Plan:
         return np.einsum("mj,mjn->mn", B, self._nodes()[k])
 
     def accel(self, t) -> np.ndarray:
-        """``a = nu'`` (len(t), 10): the derivative of the ``nu`` polynomial."""
-        return self.state(t, 1)[:, 28:38]
+        """``a = nu'`` (len(t), nnu): the derivative of the ``nu`` polynomial."""
+        return self.state(t, 1)[:, self.block("nu")]
+
+    def block(self, name: str) -> slice:
+        """The slice of a named block of the state (``meta['layout']``; plans written
+        before layouts were stored have the paper's 38-state layout)."""
+        blocks = self.meta.get("layout", {}).get("x", {}).get("blocks")
+        if blocks is None:
+            from casroll.system import paper_system
+
+            return paper_system().layout.x[name]
+        if name not in blocks:
+            raise KeyError(f"the plan's state has no block {name!r}; blocks: {', '.join(blocks)}")
+        i, j = blocks[name]
+        return slice(i, j)
 
     def forces(self, t) -> np.ndarray:
         """Contact forces (len(t), 8) by the polynomial through the collocation points."""

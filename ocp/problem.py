@@ -33,24 +33,47 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casroll.layout import Layout
 from casroll.references import Quintic
 from casroll.system import NNU, TwoArmSystem
 from casroll.tasks import EQUATOR_U, START_X2
 
 __all__ = [
     "DEFAULT_TAU_MAX",
+    "FREE_EFFECTOR_TAU_MAX",
     "GraspPlanProblem",
     "PosePath",
     "Weights",
+    "default_tau_max",
     "effector_bounds",
     "grasp_adaptation_problem",
     "static_hold_problem",
 ]
 
 HALF_PI = 0.5 * math.pi
+#: The contact coordinates' layout (the same in every system).
+_U_LAYOUT = Layout.build(((), ()), ((), ()), ("",) * 10).U
 
-#: Default arm force bounds: 100 N on the forces, 20 N m on the RPY generalised torques.
-DEFAULT_TAU_MAX = (100.0,) * 3 + (20.0,) * 3 + (100.0,) * 3 + (20.0,) * 3
+#: Default bounds for a free effector: 100 N on the forces, 20 N m on the RPY torques.
+FREE_EFFECTOR_TAU_MAX = (100.0,) * 3 + (20.0,) * 3
+#: The paper's set-up (two free effectors).
+DEFAULT_TAU_MAX = FREE_EFFECTOR_TAU_MAX * 2
+
+
+def default_tau_max(system: TwoArmSystem) -> tuple[float, ...]:
+    """The arms' own torque limits (``Arm.torque_limits``: the URDF's joint efforts), or
+    :data:`FREE_EFFECTOR_TAU_MAX` for an arm without any (a free effector)."""
+    out: list[float] = []
+    for arm in system.arms:
+        lim = getattr(arm, "torque_limits", None)
+        if lim is None:
+            if arm.n != len(FREE_EFFECTOR_TAU_MAX):
+                raise ValueError(
+                    f"arm {arm.name!r} has no torque limits; give GraspPlanProblem.tau_max"
+                )
+            lim = FREE_EFFECTOR_TAU_MAX
+        out += [float(v) for v in lim]
+    return tuple(out)
 
 
 def _vec(value, n: int, what: str) -> tuple[float, ...]:
@@ -70,8 +93,9 @@ class Weights:
         On ``sum_k (fn_k / W)^2`` [1/s].
     moment : float
         On ``sum_k (Mz_k / (W l))^2`` [1/s].
-    accel : float or (10,)
-        On ``a_i^2`` (``a = nu' = [X2'', Phi2'', U1'', U3'']`` in m/s^2 and rad/s^2).
+    accel : float or (nnu,)
+        On ``a_i^2`` (``a = nu' = [X2'', Phi2'', U1'', U3'', s'']`` in m/s^2 and rad/s^2);
+        a vector of 10 equal values is extended to the self-motion rates of redundant arms.
     turn : float
         On ``((v2' + v4') / 2)^2`` [s/rad^2].
     length : float
@@ -91,6 +115,15 @@ class Weights:
                 raise ValueError(f"Weights.{name} must be >= 0, got {getattr(self, name)}")
         if min(self.accel) < 0 or not self.length > 0:
             raise ValueError("Weights: accel must be >= 0 and length > 0")
+
+    def accel_for(self, nnu: int) -> np.ndarray:
+        """``accel`` for ``nnu`` independent velocities."""
+        a = np.asarray(self.accel, float)
+        if a.size == nnu:
+            return a
+        if np.all(a == a[0]):
+            return np.full(nnu, a[0])
+        raise ValueError(f"Weights.accel has {a.size} entries, the system {nnu} velocities")
 
     def as_dict(self) -> dict:
         return {
@@ -158,8 +191,8 @@ class GraspPlanProblem:
         Initial object position [m] and roll-pitch-yaw angles [rad].
     U0 : (10,)
         Initial contact coordinates ``[U1, U2, psi1, U3, U4, psi2]`` (``casroll.system``).
-        The initial state is ``system.consistent_state(X2_0, Phi2_0, U0[:5], U0[5:])`` at
-        rest.
+        The initial state is ``system.consistent_state(X2_0, Phi2_0, U0[contact1],
+        U0[contact2])`` at rest.
     object_path : callable ``t -> (6,)``, optional
         Object pose ``[X2, Phi2]`` imposed at every collocation point (e.g. a
         :class:`PosePath`). Leave it out to plan the object's path too -- but then the
@@ -178,8 +211,9 @@ class GraspPlanProblem:
         Least normal force [N].
     mu_torsion : float, optional
         Torsional friction coefficient [m] (``|Mz| <= mu_torsion fn``); none by default.
-    tau_max : float or (12,)
-        Bounds ``|tau_i| <= tau_max[i]`` on the arm generalised forces [N, N m].
+    tau_max : float or (ntau,), optional
+        Bounds ``|tau_i| <= tau_max[i]`` on the arms' inputs [N, N m]; default
+        :func:`default_tau_max` (the joint-torque limits of URDF arms).
     U_lower, U_upper : float or (10,), optional
         Bounds on the contact coordinates along the whole plan (default: none, except that
         object contact points on a sphere are kept 0.05 rad away from its chart poles).
@@ -200,7 +234,7 @@ class GraspPlanProblem:
     mu: float = 0.5
     fn_min: float = 1.0
     mu_torsion: float | None = None
-    tau_max: tuple = DEFAULT_TAU_MAX
+    tau_max: tuple | None = None
     U_lower: tuple | None = None
     U_upper: tuple | None = None
     weights: Weights = field(default_factory=Weights)
@@ -219,8 +253,10 @@ class GraspPlanProblem:
             raise ValueError("GraspPlanProblem: mu_torsion must be positive (or None)")
         object.__setattr__(self, "X2_0", _vec(self.X2_0, 3, "X2_0"))
         object.__setattr__(self, "Phi2_0", _vec(self.Phi2_0, 3, "Phi2_0"))
-        object.__setattr__(self, "U0", _vec(self.U0, 10, "U0"))
-        tm = _vec(self.tau_max, 12, "tau_max")
+        L = self.layout
+        object.__setattr__(self, "U0", _vec(self.U0, L.nU, "U0"))
+        tm = default_tau_max(self.system) if self.tau_max is None else self.tau_max
+        tm = _vec(tm, L.ntau, "tau_max")
         if min(tm) <= 0:
             raise ValueError(f"GraspPlanProblem: tau_max must be positive, got {tm}")
         object.__setattr__(self, "tau_max", tm)
@@ -231,7 +267,7 @@ class GraspPlanProblem:
         for name in ("U_lower", "U_upper"):
             val = getattr(self, name)
             if val is not None:
-                arr = np.broadcast_to(np.asarray(val, dtype=float), (10,))
+                arr = np.broadcast_to(np.asarray(val, dtype=float), (L.nU,))
                 object.__setattr__(self, name, tuple(float(v) for v in arr))
         if self.object_path is not None:
             p0 = np.asarray(self.object_path(0.0), dtype=float).ravel()
@@ -246,10 +282,16 @@ class GraspPlanProblem:
 
     # ------------------------------------------------------------------ derived
     @property
+    def layout(self) -> Layout:
+        return self.system.layout
+
+    @property
     def initial_state(self) -> np.ndarray:
-        """Consistent initial state ``x0`` (38,) at rest."""
-        U = np.asarray(self.U0)
-        return self.system.consistent_state(self.X2_0, self.Phi2_0, U[:5], U[5:])
+        """Consistent initial state ``x0`` (nx,) at rest."""
+        U, L = np.asarray(self.U0), self.layout.U
+        return self.system.consistent_state(
+            self.X2_0, self.Phi2_0, U[L["contact1"]], U[L["contact2"]]
+        )
 
     @property
     def weight(self) -> float:
@@ -258,10 +300,11 @@ class GraspPlanProblem:
 
     def U_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (10 each) on ``U`` along the plan."""
-        lo = np.full(10, -np.inf) if self.U_lower is None else np.array(self.U_lower)
-        hi = np.full(10, np.inf) if self.U_upper is None else np.array(self.U_upper)
+        n = self.layout.nU
+        lo = np.full(n, -np.inf) if self.U_lower is None else np.array(self.U_lower)
+        hi = np.full(n, np.inf) if self.U_upper is None else np.array(self.U_upper)
         if self.system.obj.name == "sphere":
-            for i in (2, 7):  # keep object contacts off the chart poles u = 0, pi
+            for i in self.layout.U.indices(("u2", "u4")):  # off the chart poles u = 0, pi
                 lo[i] = max(lo[i], 0.05)
                 hi[i] = min(hi[i], math.pi - 0.05)
         if np.any(lo > hi):
@@ -315,8 +358,10 @@ def effector_bounds(half_width: float) -> tuple[tuple, tuple]:
     ``U1 = (u1, v1)`` and ``U3 = (u3, v3)`` are plane coordinates [m] on the effectors; the
     other coordinates are left free.
     """
-    lo, hi = np.full(10, -np.inf), np.full(10, np.inf)
-    lo[[0, 1, 5, 6]], hi[[0, 1, 5, 6]] = -half_width, half_width
+    U = _U_LAYOUT
+    lo, hi = np.full(U.size, -np.inf), np.full(U.size, np.inf)
+    idx = U.indices(("u1", "v1", "u3", "v3"))
+    lo[idx], hi[idx] = -half_width, half_width
     return tuple(lo), tuple(hi)
 
 
@@ -375,8 +420,8 @@ def static_hold_problem(
     pose = np.concatenate([X2, np.zeros(3)])
     upper = None
     if alpha_max is not None:
-        upper = np.full(10, np.inf)
-        upper[[2, 7]] = HALF_PI + alpha_max
+        upper = np.full(_U_LAYOUT.size, np.inf)
+        upper[_U_LAYOUT.indices(("u2", "u4"))] = HALF_PI + alpha_max
     return GraspPlanProblem(
         system=system,
         T=T,

@@ -1,14 +1,14 @@
 """Transcribe a :class:`~ocp.problem.GraspPlanProblem` by direct collocation; solve with IPOPT.
 
 Point function (one collocation point, implicit form of :mod:`ocp.collocation`; ``z`` the
-38 states, ``zp`` the derivative of their collocation polynomial, ``lam`` the 8 contact
-forces, the only algebraic variables)::
+nx states (``system.layout.x``: 38 for the paper's set-up), ``zp`` the derivative of their
+collocation polynomial, ``lam`` the 8 contact forces, the only algebraic variables)::
 
-    point(z, zp, lam, t, pose_ref (6), p) -> (res (28), L, g, g_end (12))
+    point(z, zp, lam, t, pose_ref (6), p) -> (res (nq + 10), L, g, g_end (ntau))
 
-    a     = zp[28:38]                                 nu' = a, read off the nu polynomial
-    res   = zp[0:28] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
-    g     = [ (M q'' + V + G + A^T lam)[6:12] / W      6   object Newton-Euler      = 0
+    a     = zp[nu]                                    nu' = a, read off the nu polynomial
+    res   = zp[q, U] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
+    g     = [ (M q'' + V + G + A^T lam)[obj] / W      6   object Newton-Euler      = 0
               (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
               [X2, Phi2] - pose_ref                    6   object path (if any)     = 0 *
               (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
@@ -19,7 +19,7 @@ collocation point of each interval. (*) On a Legendre grid the object path is im
 the first ``d - 1`` points and at the interval end instead of the last point
 (``Transcription.end_rows``: otherwise its errors ring from interval to interval).
 
-Decision vector and constraint layout: :mod:`ocp.collocation` (``nx = 38``, ``nw = 8``;
+Decision vector and constraint layout: :mod:`ocp.collocation` (``nx``, ``nw = 8``;
 Radau shares the node states with the last collocation points). Making ``a`` the
 derivative of the ``nu`` polynomial instead of a variable with a defect ``nu' - a = 0``
 removes 10 variables and 10 constraints per collocation point; the solution is the same.
@@ -34,8 +34,8 @@ Simple bounds carry the linear conditions: the initial state
 ``U`` at every node and collocation point, and the goal at ``T`` (``nu = 0``, object pose,
 object contact points).
 
-NLP parameters ``P = [p (14), vec(pose_ref) (6 N d)]`` with
-``p = [mu, w_force, w_moment, w_turn, w_accel (10)]``: they change without a rebuild.
+NLP parameters ``P = [p (4 + nnu), vec(pose_ref) (6 N d)]`` with
+``p = [mu, w_force, w_moment, w_turn, w_accel (nnu)]``: they change without a rebuild.
 
 IPOPT settings (issue #6): ``constr_mult_init_max = 0`` (the default least-squares
 multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order = 5``
@@ -54,19 +54,19 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.layout import LAMBDA
 from casroll.simulate import SimResult
-from casroll.system import NX
 from ocp import guess
 from ocp.collocation import Collocation, Transcription
 from ocp.diagnostics import (
     POSE_LABELS,
-    STATE_LABELS,
-    TAU_LABELS,
     IterationLog,
     PlanError,
+    state_labels,
+    tau_labels,
     violation_unit,
 )
-from ocp.model import U_OBJECT, PlanningModel
+from ocp.model import PlanningModel
 from ocp.plan import Plan
 from ocp.problem import GraspPlanProblem
 
@@ -75,9 +75,9 @@ __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 log = logging.getLogger(__name__)
 
 #: Algebraic variables per collocation point: the contact forces lambda (8).
-NW = 8
-#: Length of the parameter part p of the NLP parameters.
-N_P = 14
+NW = LAMBDA.size
+#: The fixed head of the parameter part p of the NLP parameters (then w_accel, nnu).
+P_HEAD = ("mu", "w_force", "w_moment", "w_turn")
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,6 +135,16 @@ class GraspPlanner:
     def model(self) -> PlanningModel:
         return PlanningModel(self.problem.system)
 
+    @property
+    def layout(self):
+        """The planned system's layout (:class:`casroll.layout.Layout`)."""
+        return self.problem.system.layout
+
+    @property
+    def n_p(self) -> int:
+        """Length of the parameter part ``p = [mu, w_force, w_moment, w_turn, w_accel]``."""
+        return len(P_HEAD) + self.layout.nnu
+
     @cached_property
     def _path_rows(self) -> list[str]:
         """Names of the rows of the point function's ``g`` (every collocation point)."""
@@ -153,27 +163,28 @@ class GraspPlanner:
     @property
     def _end_rows(self) -> list[str]:
         """Names of the rows of ``g_end`` (last collocation point of each interval)."""
-        return [f"torque bound on {lab}" for lab in TAU_LABELS]
+        return [f"torque bound on {lab}" for lab in tau_labels(self.layout)]
 
     @cached_property
     def point(self) -> ca.Function:
         """The point function (see the module docstring)."""
-        pb, m = self.problem, self.model
+        pb, m, L = self.problem, self.model, self.layout
         s = m.sym
         z, lam = s["x"], s["lam"]
-        zp = ca.SX.sym("zp", NX)  # derivative of the state polynomial
-        a = zp[28:38]  # nu' = a: the accelerations are read off the nu polynomial
+        zp = ca.SX.sym("zp", L.nx)  # derivative of the state polynomial
+        a = zp[L.x["nu"]]  # nu' = a: the accelerations are read off the nu polynomial
         t = ca.SX.sym("t")
-        r = ca.SX.sym("pose_ref", 6)
-        p = ca.SX.sym("p", N_P)
-        mu, w_force, w_moment, w_turn, w_accel = p[0], p[1], p[2], p[3], p[4:14]
+        r = ca.SX.sym("pose_ref", L.q.size_of("object"))
+        p = ca.SX.sym("p", self.n_p)
+        mu, w_force, w_moment, w_turn = (p[i] for i in range(len(P_HEAD)))
+        w_accel = p[len(P_HEAD) :]
         W = pb.weight
         ell = pb.weights.length
-        fn = ca.vertcat(-lam[2], -lam[6])
-        ft2 = ca.vertcat(lam[0] ** 2 + lam[1] ** 2, lam[4] ** 2 + lam[5] ** 2)
-        mz = ca.vertcat(lam[3], lam[7])
+        fn = -lam[LAMBDA.indices(("F1z", "F2z"))]
+        ft2 = ca.vertcat(ca.sumsqr(lam[LAMBDA["Ft1"]]), ca.sumsqr(lam[LAMBDA["Ft2"]]))
+        mz = lam[LAMBDA.indices(("M1z", "M2z"))]
         Ud = m.contact_rates(z)
-        turn = 0.5 * (Ud[3] + Ud[8])
+        turn = 0.5 * (Ud[L.U.index("v2")] + Ud[L.U.index("v4")])
         L = (
             w_force * ca.sumsqr(fn / W)
             + w_moment * ca.sumsqr(mz / (W * ell))
@@ -182,10 +193,11 @@ class GraspPlanner:
         )
         g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
         if pb.object_path is not None:
-            g.append(z[6:12] - r)
+            g.append(z[L.x["object"]] - r)
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
-        res = zp[0:28] - m.rates(z, a)[0:28]  # q' = S1 nu, U' = S2 nu
+        qU = slice(L.x["q"].start, L.x["U"].stop)
+        res = zp[qU] - m.rates(z, a)[qU]  # q' = S1 nu, U' = S2 nu
         return ca.Function(
             f"{pb.system.name}_plan_point",
             [z, zp, lam, t, r, p],
@@ -211,9 +223,10 @@ class GraspPlanner:
         """The NLP and its derivative Functions (assembled from per-interval SX ones)."""
         tr = self.transcription
         V = ca.MX.sym("V", tr.n_var)
-        P = ca.MX.sym("P", N_P + 6 * tr.N * tr.d)
-        R = ca.reshape(P[N_P:], 6, tr.N * tr.d)
-        d = tr.derivatives(V, self.problem.T, R, P[:N_P])
+        n_p, n_pose = self.n_p, self.layout.q.size_of("object")
+        P = ca.MX.sym("P", n_p + n_pose * tr.N * tr.d)
+        R = ca.reshape(P[n_p:], n_pose, tr.N * tr.d)
+        d = tr.derivatives(V, self.problem.T, R, P[:n_p])
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
         fns = {
             "grad_f": ca.Function(
@@ -305,18 +318,18 @@ class GraspPlanner:
         rows = self._path_rows
         lo_p, hi_p = np.zeros(len(rows)), np.zeros(len(rows))
         hi_p[["cone" in name for name in rows]] = np.inf
-        tm = np.ones(12)  # g_end = tau / tau_max
+        tm = np.ones(self.layout.ntau)  # g_end = tau / tau_max
         n_eq = tr.nres * tr.d + (0 if tr.shared else tr.nx)  # defects and continuity
         lo_i = np.concatenate([np.zeros(n_eq), np.tile(lo_p, tr.d), -tm])
         hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
         return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
 
     def _x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        pb, tr = self.problem, self.transcription
+        pb, tr, Lx = self.problem, self.transcription, self.layout.x
         N, K = tr.N, tr.N * tr.d
-        lo_z, hi_z = np.full(NX, -np.inf), np.full(NX, np.inf)
+        lo_z, hi_z = np.full(Lx.size, -np.inf), np.full(Lx.size, np.inf)
         uL, uH = pb.U_bounds()
-        lo_z[18:28], hi_z[18:28] = uL, uH
+        lo_z[Lx["U"]], hi_z[Lx["U"]] = uL, uH
         LX, HX = np.tile(lo_z[:, None], (1, N + 1)), np.tile(hi_z[:, None], (1, N + 1))
         LXc, HXc = np.tile(lo_z[:, None], (1, K)), np.tile(hi_z[:, None], (1, K))
         x0 = pb.initial_state
@@ -324,22 +337,23 @@ class GraspPlanner:
         if pb.final_rest:
             # With an object path the object's rates follow from it (a path that ends at
             # rest stops the object): fixing them too would duplicate those equations.
-            rest = slice(34, 38) if pb.object_path is not None else slice(28, 38)
+            nu = Lx["nu"]
+            rest = slice(Lx["object_d"].stop, nu.stop) if pb.object_path is not None else nu
             LX[rest, N] = HX[rest, N] = 0.0
         if pb.object_path is None and pb.goal_pose is not None:
-            LX[6:12, N] = HX[6:12, N] = pb.goal_pose
+            LX[Lx["object"], N] = HX[Lx["object"], N] = pb.goal_pose
         if pb.goal_contacts is not None:
-            idx = [18 + i for i in U_OBJECT]
+            idx = Lx.indices(("u2", "v2", "u4", "v4"))
             LX[idx, N] = HX[idx, N] = pb.goal_contacts
         LW, HW = np.full((NW, K), -np.inf), np.full((NW, K), np.inf)
-        HW[2, :] = HW[6, :] = -pb.fn_min  # fn = -Fz >= fn_min
+        HW[LAMBDA.indices(("F1z", "F2z")), :] = -pb.fn_min  # fn = -Fz >= fn_min
         return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
 
     def parameters(self) -> np.ndarray:
         """The NLP parameter vector ``P`` (see the module docstring)."""
         pb, tr = self.problem, self.transcription
         w = pb.weights
-        p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
+        p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel_for(self.layout.nnu)])
         R = pb.path_samples(tr.t_data(pb.T))
         return np.concatenate([p, R.T.ravel()])
 
@@ -465,11 +479,13 @@ class GraspPlanner:
         k = loc["interval"] + 1
         if loc["block"] == "defect":
             return (
-                f"collocation defect of {STATE_LABELS[loc['row']]}, interval {k}, "
+                f"collocation defect of {state_labels(self.layout)[loc['row']]}, interval {k}, "
                 f"collocation point {loc['point'] + 1}"
             )
         if loc["block"] == "continuity":
-            return f"continuity of {STATE_LABELS[loc['row']]} at the end of interval {k}"
+            return (
+                f"continuity of {state_labels(self.layout)[loc['row']]} at the end of interval {k}"
+            )
         tr = self.transcription
         rows = self._path_rows if loc["block"] == "path" else self._end_rows
         if (
@@ -498,7 +514,7 @@ class GraspPlanner:
             log.warning(
                 "plan exceeds the bound on %s between the points where it is enforced "
                 "(|tau| = %.4g > %.4g at t = %.3f s); refine the grid (N)",
-                TAU_LABELS[i],
+                tau_labels(self.layout)[i],
                 abs(tau[k, i]),
                 pb.tau_max[i],
                 tr.t_colloc(pb.T)[k],
@@ -521,6 +537,7 @@ class GraspPlanner:
             "n_variables": tr.n_var,
             "n_constraints": tr.n_con,
             "problem": pb.describe(),
+            "layout": self.layout.describe(),
         }
         return Plan(
             t=tr.t_nodes(pb.T),
@@ -537,12 +554,12 @@ class GraspPlanner:
         )
 
     def accelerations(self, X, Xc) -> np.ndarray:
-        """``a = nu'`` (10, N d) at the collocation points from the ``nu`` polynomials."""
-        tr, c = self.transcription, self.collocation
+        """``a = nu'`` (nnu, N d) at the collocation points from the ``nu`` polynomials."""
+        tr, c, nu = self.transcription, self.collocation, self.layout.x["nu"]
         h = self.problem.T / tr.N
-        out = np.empty((10, tr.N * tr.d))
+        out = np.empty((self.layout.nnu, tr.N * tr.d))
         for k in range(tr.N):
-            nodes = np.hstack([X[28:38, k : k + 1], Xc[28:38, k * tr.d : (k + 1) * tr.d]])
+            nodes = np.hstack([X[nu, k : k + 1], Xc[nu, k * tr.d : (k + 1) * tr.d]])
             out[:, k * tr.d : (k + 1) * tr.d] = nodes @ c.C / h
         return out
 
@@ -552,13 +569,15 @@ class GraspPlanner:
         W, ell, w = pb.weight, pb.weights.length, pb.weights
         h = pb.T / tr.N
         q = np.tile(tr.collocation.B, tr.N) * h
-        fn = -Lam[[2, 6]]
+        fn = -Lam[LAMBDA.indices(("F1z", "F2z"))]
+        mz = Lam[LAMBDA.indices(("M1z", "M2z"))]
         Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
+        v2, v4 = self.layout.U.indices(("v2", "v4"))
         return {
             "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
-            "moment": float(w.moment * q @ np.sum((Lam[[3, 7]] / (W * ell)) ** 2, axis=0)),
-            "accel": float(q @ (np.asarray(w.accel) @ A**2)),
-            "turn": float(w.turn * q @ (0.5 * (Ud[3] + Ud[8])) ** 2),
+            "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),
+            "accel": float(q @ (w.accel_for(self.layout.nnu) @ A**2)),
+            "turn": float(w.turn * q @ (0.5 * (Ud[v2] + Ud[v4])) ** 2),
         }
 
 

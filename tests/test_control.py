@@ -101,7 +101,10 @@ def test_params_layout_and_validation():
     assert p.shape == (N_PARAMS,)
     assert_allclose(p[:10], g.kp, rtol=1e-15)
     assert_allclose(p[10:20], g.kd, rtol=1e-15)
-    assert_allclose(p[20:], [2.0, 0.48], rtol=1e-15)
+    P = Tracker(paper_system()).layout.params
+    assert_allclose(p[P["fn_min"]], [2.0], rtol=1e-15)
+    assert_allclose(p[P["mu"]], [0.6], rtol=1e-15)
+    assert_allclose(p[P["cone_margin"]], [0.8], rtol=1e-15)
     for bad in ({"fn_min": -1.0}, {"mu": 0.0}, {"cone_margin": 1.5}, {"cone_margin": 0.0}):
         with pytest.raises(ValueError, match="need fn_min"):
             Tracker.params(**bad)

@@ -393,10 +393,11 @@ def test_singularity_measures_near_pole(case):
     x_pole = sys.consistent_state(X2_0, [0.0, 0.0, 0.0], uc1, case["uc2"])
     ok, pole = sys.singularity_measures(x_ok), sys.singularity_measures(x_pole)
     names = sys.singularity_measures.name_out()
-    assert names == ["chart", "pitch", "curvature"]
+    assert names == ["chart", "pitch", "curvature", "arm1", "arm2"]
     ok = dict(zip(names, (_np(v).ravel() for v in ok), strict=True))
     pole = dict(zip(names, (_np(v).ravel() for v in pole), strict=True))
-    assert ok["chart"].shape == (4,) and ok["pitch"].shape == (3,)
+    assert ok["chart"].shape == (4,) and ok["pitch"].shape == (1,)
+    assert ok["arm1"].shape == (1,) and ok["arm2"].shape == (1,)  # |cos pitch| of each plate
     assert ok["curvature"].shape == (2,)
     assert ok["chart"].min() > 0.1
     assert pole["chart"][1] < 2e-4  # U2 near the pole
@@ -418,7 +419,7 @@ FUNCTIONS = {
     "contact_forces": (["x", "tau"], ["lambda", "qdd"]),
     "energy": (["x"], ["kinetic", "potential"]),
     "residuals": (["x"], ["gap", "normal", "psi", "slip", "spin"]),
-    "singularity_measures": (["x"], ["chart", "pitch", "curvature"]),
+    "singularity_measures": (["x"], ["chart", "pitch", "curvature", "arm1", "arm2"]),
 }
 
 

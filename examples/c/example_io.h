@@ -6,7 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 
-enum { NX = 38, NY = 10, NP = 22, NR = 3 * NY, NIN = NX + NP + 1 + 4 * NY };
+enum { NX = 38, NY = 10, NP = 23, NR = 3 * NY, NIN = NX + NP + 1 + 4 * NY };
 
 /* The input file (casroll.codegen.example_input): x0, params, dt, reference. */
 typedef struct {

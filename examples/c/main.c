@@ -3,7 +3,8 @@
  *   controller_demo INPUT.txt
  *
  * INPUT.txt (written by casroll.codegen.example_input, e.g. centering.txt): the initial
- * state x0 (38), the law's parameters (22), the step dt [s] the code was generated for,
+ * state x0 (38), the law's parameters (23: Kp, Kd, fn_min, mu, cone_margin), the step
+ * dt [s] the code was generated for,
  * and a quintic reference (per output: start goal t0 t1). The program
  *   1. evaluates the control law at x0 with the reference at t = 0,
  *   2. runs the whole closed loop (N RK4 steps, N fixed at generation) with one call of

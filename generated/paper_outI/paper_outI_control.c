@@ -132,7 +132,7 @@ CASADI_SYMBOL_EXPORT int paper_outI_control_casadi_real_size(void) { return (int
 
 static const casadi_int casadi_s0[3] = {38, 1, 1};
 static const casadi_int casadi_s1[3] = {10, 1, 1};
-static const casadi_int casadi_s2[3] = {22, 1, 1};
+static const casadi_int casadi_s2[3] = {23, 1, 1};
 static const casadi_int casadi_s3[3] = {12, 1, 1};
 static const casadi_int casadi_s4[3] = {8, 1, 1};
 static const casadi_int casadi_s5[3] = {1, 1, 1};
@@ -143,7 +143,7 @@ static const casadi_int casadi_s8[3] = {38, 3000, 1};
 static const casadi_real casadi_zeros[90000] = 
   {0.};
 
-/* paper_outI_law_core:(i0[38],i1[10],i2[10],i3[10],i4[22])->(o0[12],o1[12],o2[8],o3[8],o4,o5,o6[8],o7[8],o8,o9) */
+/* paper_outI_law_core:(i0[38],i1[10],i2[10],i3[10],i4[23])->(o0[12],o1[12],o2[8],o3[8],o4,o5,o6[8],o7[8],o8,o9,o10) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -3857,79 +3857,81 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a201=(a202+a131);
   a201=(a201/a010);
   a201=(-a201);
-  a200=arg[4]? arg[4][21] : 0;
-  a200=casadi_sq(a200);
-  a126=(a200*a126);
-  a199=(a087-a126);
-  a198=(a206<a199);
-  a197=casadi_fabs(a199);
+  a200=arg[4]? arg[4][22] : 0;
+  a199=arg[4]? arg[4][21] : 0;
+  a200=(a200*a199);
+  a199=casadi_sq(a200);
+  a126=(a199*a126);
+  a198=(a087-a126);
+  a197=(a206<a198);
+  a196=casadi_fabs(a198);
   a087=(a087+a126);
   a087=(a132*a087);
-  a197=(a197<a087);
-  a087=(!a197);
-  a198=(a198&&a087);
+  a196=(a196<a087);
+  a087=(!a196);
+  a197=(a197&&a087);
   a126=(a168*a170);
-  a196=(a211*a082);
-  a126=(a126+a196);
-  a196=(a200*a131);
-  a196=(a196*a010);
-  a126=(a126-a196);
+  a194=(a211*a082);
+  a126=(a126+a194);
+  a194=(a199*a131);
+  a194=(a194*a010);
+  a126=(a126-a194);
   a126=(2.*a126);
-  a196=casadi_sq(a126);
-  a194=4.;
-  a072=(a194*a199);
-  a187=casadi_sq(a168);
-  a148=casadi_sq(a211);
-  a187=(a187+a148);
-  a148=casadi_sq(a131);
-  a193=(a200*a148);
-  a193=(a187-a193);
-  a072=(a072*a193);
-  a196=(a196-a072);
-  a072=casadi_fmax(a196,a206);
-  a072=sqrt(a072);
-  a192=(a126+a072);
-  a199=(2.*a199);
-  a192=(a192/a199);
+  a194=casadi_sq(a126);
+  a072=4.;
+  a187=(a072*a198);
+  a148=casadi_sq(a168);
+  a193=casadi_sq(a211);
+  a148=(a148+a193);
+  a193=casadi_sq(a131);
+  a192=(a199*a193);
+  a192=(a148-a192);
+  a187=(a187*a192);
+  a194=(a194-a187);
+  a187=casadi_fmax(a194,a206);
+  a187=sqrt(a187);
+  a145=(a126+a187);
+  a198=(2.*a198);
+  a145=(a145/a198);
+  a145=(-a145);
+  a187=(a187-a126);
+  a187=(a187/a198);
+  a198=casadi_fmin(a145,a187);
+  a198=(a197?a198:0);
+  a182=(!a197);
+  a188=(a126<a206);
+  a192=(a192/a126);
   a192=(-a192);
-  a072=(a072-a126);
-  a072=(a072/a199);
-  a199=casadi_fmin(a192,a072);
-  a199=(a198?a199:0);
-  a145=(!a198);
-  a182=(a126<a206);
-  a193=(a193/a126);
-  a193=(-a193);
-  a188=(a182?a193:0);
-  a182=(!a182);
-  a071=-casadi_inf;
-  a182=(a182?a071:0);
-  a188=(a188+a182);
-  a188=(a197?a188:0);
-  a196=(a196<a206);
-  a182=(a196?a071:0);
-  a196=(!a196);
-  a192=casadi_fmax(a192,a072);
-  a196=(a196?a192:0);
-  a182=(a182+a196);
-  a087=(a087?a182:0);
-  a188=(a188+a087);
-  a188=(a145?a188:0);
-  a199=(a199+a188);
-  a199=casadi_fmax(a201,a199);
-  a188=(a202+a107);
-  a188=(a188/a080);
+  a071=(a188?a192:0);
+  a188=(!a188);
+  a190=-casadi_inf;
+  a188=(a188?a190:0);
+  a071=(a071+a188);
+  a071=(a196?a071:0);
+  a194=(a194<a206);
+  a188=(a194?a190:0);
+  a194=(!a194);
+  a145=casadi_fmax(a145,a187);
+  a194=(a194?a145:0);
+  a188=(a188+a194);
+  a087=(a087?a188:0);
+  a071=(a071+a087);
+  a071=(a182?a071:0);
+  a198=(a198+a071);
+  a198=casadi_fmax(a201,a198);
+  a071=(a202+a107);
+  a071=(a071/a080);
   a155=(a155+a038);
-  a144=(a200*a144);
+  a144=(a199*a144);
   a038=(a155-a144);
   a087=(a206<a038);
-  a196=casadi_fabs(a038);
+  a194=casadi_fabs(a038);
   a155=(a155+a144);
   a132=(a132*a155);
-  a196=(a196<a132);
-  a132=(!a196);
+  a194=(a194<a132);
+  a132=(!a194);
   a087=(a087&&a132);
-  a155=(a200*a107);
+  a155=(a199*a107);
   a155=(a155*a080);
   a068=(a018*a068);
   a049=(a176*a049);
@@ -3937,69 +3939,69 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a155=(a155-a068);
   a155=(2.*a155);
   a068=casadi_sq(a155);
-  a194=(a194*a038);
+  a072=(a072*a038);
   a049=casadi_sq(a018);
   a080=casadi_sq(a176);
   a144=(a049+a080);
-  a192=casadi_sq(a107);
-  a200=(a200*a192);
-  a144=(a144-a200);
-  a194=(a194*a144);
-  a068=(a068-a194);
-  a194=casadi_fmax(a068,a206);
-  a194=sqrt(a194);
-  a200=(a155+a194);
+  a145=casadi_sq(a107);
+  a199=(a199*a145);
+  a144=(a144-a199);
+  a072=(a072*a144);
+  a068=(a068-a072);
+  a072=casadi_fmax(a068,a206);
+  a072=sqrt(a072);
+  a199=(a155+a072);
   a038=(2.*a038);
-  a200=(a200/a038);
-  a200=(-a200);
-  a194=(a194-a155);
-  a194=(a194/a038);
-  a038=casadi_fmin(a200,a194);
+  a199=(a199/a038);
+  a199=(-a199);
+  a072=(a072-a155);
+  a072=(a072/a038);
+  a038=casadi_fmin(a199,a072);
   a038=(a087?a038:0);
-  a072=(!a087);
-  a190=(a155<a206);
+  a187=(!a087);
+  a183=(a155<a206);
   a144=(a144/a155);
   a144=(-a144);
-  a183=(a190?a144:0);
-  a190=(!a190);
-  a190=(a190?a071:0);
-  a183=(a183+a190);
-  a183=(a196?a183:0);
+  a181=(a183?a144:0);
+  a183=(!a183);
+  a183=(a183?a190:0);
+  a181=(a181+a183);
+  a181=(a194?a181:0);
   a068=(a068<a206);
-  a071=(a068?a071:0);
+  a190=(a068?a190:0);
   a068=(!a068);
-  a200=casadi_fmax(a200,a194);
-  a068=(a068?a200:0);
-  a071=(a071+a068);
-  a132=(a132?a071:0);
-  a183=(a183+a132);
-  a183=(a072?a183:0);
-  a038=(a038+a183);
-  a038=casadi_fmax(a188,a038);
-  a199=casadi_fmax(a199,a038);
-  if (res[4]!=0) res[4][0]=a199;
-  a198=(a198?a182:0);
+  a199=casadi_fmax(a199,a072);
+  a068=(a068?a199:0);
+  a190=(a190+a068);
+  a132=(a132?a190:0);
+  a181=(a181+a132);
+  a181=(a187?a181:0);
+  a038=(a038+a181);
+  a038=casadi_fmax(a071,a038);
+  a198=casadi_fmax(a198,a038);
+  if (res[4]!=0) res[4][0]=a198;
+  a197=(a197?a188:0);
   a126=(a206<a126);
-  a197=(a197&&a126);
-  a193=(a197?a193:0);
-  a197=(!a197);
-  a126=casadi_inf;
-  a197=(a197?a126:0);
-  a193=(a193+a197);
-  a145=(a145?a193:0);
-  a198=(a198+a145);
-  a087=(a087?a071:0);
-  a155=(a206<a155);
-  a196=(a196&&a155);
-  a144=(a196?a144:0);
+  a196=(a196&&a126);
+  a192=(a196?a192:0);
   a196=(!a196);
+  a126=casadi_inf;
   a196=(a196?a126:0);
-  a144=(a144+a196);
-  a072=(a072?a144:0);
-  a087=(a087+a072);
-  a198=casadi_fmin(a198,a087);
-  a199=(a199<=a198);
-  if (res[5]!=0) res[5][0]=a199;
+  a192=(a192+a196);
+  a182=(a182?a192:0);
+  a197=(a197+a182);
+  a087=(a087?a190:0);
+  a155=(a206<a155);
+  a194=(a194&&a155);
+  a144=(a194?a144:0);
+  a194=(!a194);
+  a194=(a194?a126:0);
+  a144=(a144+a194);
+  a187=(a187?a144:0);
+  a087=(a087+a187);
+  a197=casadi_fmin(a197,a087);
+  a198=(a198<=a197);
+  if (res[5]!=0) res[5][0]=a198;
   if (res[6]!=0) res[6][0]=a168;
   if (res[6]!=0) res[6][1]=a211;
   if (res[6]!=0) res[6][2]=a131;
@@ -4016,20 +4018,21 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[7]!=0) res[7][5]=a204;
   if (res[7]!=0) res[7][6]=a203;
   if (res[7]!=0) res[7][7]=a206;
-  a201=casadi_fmax(a201,a188);
+  a201=casadi_fmax(a201,a071);
   if (res[8]!=0) res[8][0]=a201;
-  a187=(a187+a148);
+  a148=(a148+a193);
   a003=casadi_sq(a003);
-  a187=(a187+a003);
-  a187=(a187+a049);
-  a187=(a187+a080);
-  a187=(a187+a192);
+  a148=(a148+a003);
+  a148=(a148+a049);
+  a148=(a148+a080);
+  a148=(a148+a145);
   a092=casadi_sq(a092);
-  a187=(a187+a092);
-  a187=sqrt(a187);
-  a187=(a187+a202);
-  a187=(a187+a146);
-  if (res[9]!=0) res[9][0]=a187;
+  a148=(a148+a092);
+  a148=sqrt(a148);
+  a148=(a148+a202);
+  a148=(a148+a146);
+  if (res[9]!=0) res[9][0]=a148;
+  if (res[10]!=0) res[10][0]=a200;
   return 0;
 }
 
@@ -6682,7 +6685,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* paper_outI_law:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[22])->(tau[12],lambda[8],cone_ok) */
+/* paper_outI_law:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[23])->(tau[12],lambda[8],cone_ok) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+3, *rr, *w05=w+244, *w06=w+256, *w07=w+268, *w08=w+276, w09, w10, *w11=w+284, *w12=w+292, w13, w14;
@@ -6698,7 +6701,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr03 = arg[3] ? arg[3] : casadi_zeros;
   /* #4: @4 = input[4][0] */
   wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14} = paper_outI_law_core(@0, @1, @2, @3, @4) */
+  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14, @15} = paper_outI_law_core(@0, @1, @2, @3, @4) */
   arg1[0]=wr00;
   arg1[1]=wr01;
   arg1[2]=wr02;
@@ -6714,43 +6717,42 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[7]=w12;
   res1[8]=(&w13);
   res1[9]=(&w14);
+  res1[10]=(&w15);
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
   /* #6: @9 = (@10?@9:0) */
   w09  = (w10?w09:0);
-  /* #7: @15 = (!@10) */
-  w15 = (! w10 );
-  /* #8: @16 = 1 */
-  w16 = 1.;
-  /* #9: @16 = (@16-@10) */
-  w16 -= w10;
-  /* #10: @17 = @4[21] */
-  w17 = wr04[21];
-  /* #11: @18 = paper_outI_least_bad_squeeze(@16, @11, @12, @13, @14, @17) */
-  arg1[0]=(&w16);
+  /* #7: @16 = (!@10) */
+  w16 = (! w10 );
+  /* #8: @17 = 1 */
+  w17 = 1.;
+  /* #9: @17 = (@17-@10) */
+  w17 -= w10;
+  /* #10: @18 = paper_outI_least_bad_squeeze(@17, @11, @12, @13, @14, @15) */
+  arg1[0]=(&w17);
   arg1[1]=w11;
   arg1[2]=w12;
   arg1[3]=(&w13);
   arg1[4]=(&w14);
-  arg1[5]=(&w17);
+  arg1[5]=(&w15);
   res1[0]=(&w18);
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  /* #12: @15 = (@15?@18:0) */
-  w15  = (w15?w18:0);
-  /* #13: @9 = (@9+@15) */
-  w09 += w15;
-  /* #14: @6 = (@9*@6) */
+  /* #11: @16 = (@16?@18:0) */
+  w16  = (w16?w18:0);
+  /* #12: @9 = (@9+@16) */
+  w09 += w16;
+  /* #13: @6 = (@9*@6) */
   for (i=0, rr=w06, cs=w06; i<12; ++i) (*rr++)  = (w09*(*cs++));
-  /* #15: @5 = (@5+@6) */
+  /* #14: @5 = (@5+@6) */
   for (i=0, rr=w05, cs=w06; i<12; ++i) (*rr++) += (*cs++);
-  /* #16: output[0][0] = @5 */
+  /* #15: output[0][0] = @5 */
   casadi_copy(w05, 12, res[0]);
-  /* #17: @8 = (@9*@8) */
+  /* #16: @8 = (@9*@8) */
   for (i=0, rr=w08, cs=w08; i<8; ++i) (*rr++)  = (w09*(*cs++));
-  /* #18: @7 = (@7+@8) */
+  /* #17: @7 = (@7+@8) */
   for (i=0, rr=w07, cs=w08; i<8; ++i) (*rr++) += (*cs++);
-  /* #19: output[1][0] = @7 */
+  /* #18: output[1][0] = @7 */
   casadi_copy(w07, 8, res[1]);
-  /* #20: output[2][0] = @10 */
+  /* #19: output[2][0] = @10 */
   if (res[2]) res[2][0] = w10;
   return 0;
 }
@@ -6824,7 +6826,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_law_sparsity_out(casadi_int i)
 
 CASADI_SYMBOL_EXPORT int paper_outI_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16;
-  if (sz_res) *sz_res = 13;
+  if (sz_res) *sz_res = 14;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 300;
   return 0;
@@ -6832,13 +6834,13 @@ CASADI_SYMBOL_EXPORT int paper_outI_law_work(casadi_int *sz_arg, casadi_int* sz_
 
 CASADI_SYMBOL_EXPORT int paper_outI_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 14*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 300*sizeof(casadi_real);
   return 0;
 }
 
-/* paper_outI_closed_loop_core:(i0[38],i1[10],i2[10],i3[10],i4[22])->(o0[18],o1[10],o2[10],o3[10],o4,o5,o6[8],o7[8],o8,o9) */
+/* paper_outI_closed_loop_core:(i0[38],i1[10],i2[10],i3[10],i4[23])->(o0[18],o1[10],o2[10],o3[10],o4,o5,o6[8],o7[8],o8,o9,o10) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -12843,148 +12845,150 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a179=(a179/a273);
   a179=(-a179);
   a111=0.;
-  a033=arg[4]? arg[4][21] : 0;
-  a033=casadi_sq(a033);
-  a184=(a033*a184);
-  a030=(a178-a184);
-  a317=(a111<a030);
-  a291=casadi_fabs(a030);
+  a033=arg[4]? arg[4][22] : 0;
+  a030=arg[4]? arg[4][21] : 0;
+  a033=(a033*a030);
+  a030=casadi_sq(a033);
+  a184=(a030*a184);
+  a317=(a178-a184);
+  a291=(a111<a317);
+  a343=casadi_fabs(a317);
   a178=(a178+a184);
   a178=(a041*a178);
-  a291=(a291<a178);
-  a178=(!a291);
-  a317=(a317&&a178);
+  a343=(a343<a178);
+  a178=(!a343);
+  a291=(a291&&a178);
   a184=(a306*a082);
-  a343=(a117*a288);
-  a184=(a184+a343);
-  a343=(a033*a238);
-  a343=(a343*a273);
-  a184=(a184-a343);
+  a233=(a117*a288);
+  a184=(a184+a233);
+  a233=(a030*a238);
+  a233=(a233*a273);
+  a184=(a184-a233);
   a184=(2.*a184);
-  a343=casadi_sq(a184);
-  a233=(a341*a030);
-  a274=casadi_sq(a306);
-  a323=casadi_sq(a117);
-  a274=(a274+a323);
-  a323=casadi_sq(a238);
-  a182=(a033*a323);
-  a182=(a274-a182);
-  a233=(a233*a182);
-  a343=(a343-a233);
-  a233=casadi_fmax(a343,a111);
-  a233=sqrt(a233);
-  a290=(a184+a233);
-  a030=(2.*a030);
-  a290=(a290/a030);
+  a233=casadi_sq(a184);
+  a274=(a341*a317);
+  a323=casadi_sq(a306);
+  a182=casadi_sq(a117);
+  a323=(a323+a182);
+  a182=casadi_sq(a238);
+  a290=(a030*a182);
+  a290=(a323-a290);
+  a274=(a274*a290);
+  a233=(a233-a274);
+  a274=casadi_fmax(a233,a111);
+  a274=sqrt(a274);
+  a301=(a184+a274);
+  a317=(2.*a317);
+  a301=(a301/a317);
+  a301=(-a301);
+  a274=(a274-a184);
+  a274=(a274/a317);
+  a317=casadi_fmin(a301,a274);
+  a317=(a291?a317:0);
+  a330=(!a291);
+  a175=(a184<a111);
+  a290=(a290/a184);
   a290=(-a290);
-  a233=(a233-a184);
-  a233=(a233/a030);
-  a030=casadi_fmin(a290,a233);
-  a030=(a317?a030:0);
-  a301=(!a317);
-  a330=(a184<a111);
-  a182=(a182/a184);
-  a182=(-a182);
-  a175=(a330?a182:0);
-  a330=(!a330);
-  a278=-casadi_inf;
-  a330=(a330?a278:0);
-  a175=(a175+a330);
-  a175=(a291?a175:0);
-  a343=(a343<a111);
-  a330=(a343?a278:0);
-  a343=(!a343);
-  a290=casadi_fmax(a290,a233);
-  a343=(a343?a290:0);
-  a330=(a330+a343);
-  a178=(a178?a330:0);
-  a175=(a175+a178);
-  a175=(a301?a175:0);
-  a030=(a030+a175);
-  a030=casadi_fmax(a179,a030);
-  a175=(a283+a235);
-  a175=(a175/a187);
+  a278=(a175?a290:0);
+  a175=(!a175);
+  a007=-casadi_inf;
+  a175=(a175?a007:0);
+  a278=(a278+a175);
+  a278=(a343?a278:0);
+  a233=(a233<a111);
+  a175=(a233?a007:0);
+  a233=(!a233);
+  a301=casadi_fmax(a301,a274);
+  a233=(a233?a301:0);
+  a175=(a175+a233);
+  a178=(a178?a175:0);
+  a278=(a278+a178);
+  a278=(a330?a278:0);
+  a317=(a317+a278);
+  a317=casadi_fmax(a179,a317);
+  a278=(a283+a235);
+  a278=(a278/a187);
   a287=(a287+a271);
-  a314=(a033*a314);
+  a314=(a030*a314);
   a271=(a287-a314);
   a178=(a111<a271);
-  a343=casadi_fabs(a271);
+  a233=casadi_fabs(a271);
   a287=(a287+a314);
   a041=(a041*a287);
-  a343=(a343<a041);
-  a041=(!a343);
+  a233=(a233<a041);
+  a041=(!a233);
   a178=(a178&&a041);
-  a287=(a033*a235);
+  a287=(a030*a235);
   a287=(a287*a187);
   a314=(a229*a316);
-  a290=(a324*a231);
-  a314=(a314+a290);
+  a301=(a324*a231);
+  a314=(a314+a301);
   a287=(a287-a314);
   a287=(2.*a287);
   a314=casadi_sq(a287);
   a341=(a341*a271);
-  a290=casadi_sq(a229);
-  a233=casadi_sq(a324);
-  a007=(a290+a233);
-  a005=casadi_sq(a235);
-  a033=(a033*a005);
-  a007=(a007-a033);
-  a341=(a341*a007);
+  a301=casadi_sq(a229);
+  a274=casadi_sq(a324);
+  a005=(a301+a274);
+  a134=casadi_sq(a235);
+  a030=(a030*a134);
+  a005=(a005-a030);
+  a341=(a341*a005);
   a314=(a314-a341);
   a341=casadi_fmax(a314,a111);
   a341=sqrt(a341);
-  a033=(a287+a341);
+  a030=(a287+a341);
   a271=(2.*a271);
-  a033=(a033/a271);
-  a033=(-a033);
+  a030=(a030/a271);
+  a030=(-a030);
   a341=(a341-a287);
   a341=(a341/a271);
-  a271=casadi_fmin(a033,a341);
+  a271=casadi_fmin(a030,a341);
   a271=(a178?a271:0);
-  a134=(!a178);
-  a267=(a287<a111);
-  a007=(a007/a287);
-  a007=(-a007);
-  a003=(a267?a007:0);
-  a267=(!a267);
-  a267=(a267?a278:0);
-  a003=(a003+a267);
-  a003=(a343?a003:0);
+  a267=(!a178);
+  a003=(a287<a111);
+  a005=(a005/a287);
+  a005=(-a005);
+  a342=(a003?a005:0);
+  a003=(!a003);
+  a003=(a003?a007:0);
+  a342=(a342+a003);
+  a342=(a233?a342:0);
   a314=(a314<a111);
-  a278=(a314?a278:0);
+  a007=(a314?a007:0);
   a314=(!a314);
-  a033=casadi_fmax(a033,a341);
-  a314=(a314?a033:0);
-  a278=(a278+a314);
-  a041=(a041?a278:0);
-  a003=(a003+a041);
-  a003=(a134?a003:0);
-  a271=(a271+a003);
-  a271=casadi_fmax(a175,a271);
-  a030=casadi_fmax(a030,a271);
-  if (res[4]!=0) res[4][0]=a030;
-  a317=(a317?a330:0);
+  a030=casadi_fmax(a030,a341);
+  a314=(a314?a030:0);
+  a007=(a007+a314);
+  a041=(a041?a007:0);
+  a342=(a342+a041);
+  a342=(a267?a342:0);
+  a271=(a271+a342);
+  a271=casadi_fmax(a278,a271);
+  a317=casadi_fmax(a317,a271);
+  if (res[4]!=0) res[4][0]=a317;
+  a291=(a291?a175:0);
   a184=(a111<a184);
-  a291=(a291&&a184);
-  a182=(a291?a182:0);
-  a291=(!a291);
-  a184=casadi_inf;
-  a291=(a291?a184:0);
-  a182=(a182+a291);
-  a301=(a301?a182:0);
-  a317=(a317+a301);
-  a178=(a178?a278:0);
-  a287=(a111<a287);
-  a343=(a343&&a287);
-  a007=(a343?a007:0);
+  a343=(a343&&a184);
+  a290=(a343?a290:0);
   a343=(!a343);
+  a184=casadi_inf;
   a343=(a343?a184:0);
-  a007=(a007+a343);
-  a134=(a134?a007:0);
-  a178=(a178+a134);
-  a317=casadi_fmin(a317,a178);
-  a030=(a030<=a317);
-  if (res[5]!=0) res[5][0]=a030;
+  a290=(a290+a343);
+  a330=(a330?a290:0);
+  a291=(a291+a330);
+  a178=(a178?a007:0);
+  a287=(a111<a287);
+  a233=(a233&&a287);
+  a005=(a233?a005:0);
+  a233=(!a233);
+  a233=(a233?a184:0);
+  a005=(a005+a233);
+  a267=(a267?a005:0);
+  a178=(a178+a267);
+  a291=casadi_fmin(a291,a178);
+  a317=(a317<=a291);
+  if (res[5]!=0) res[5][0]=a317;
   if (res[6]!=0) res[6][0]=a306;
   if (res[6]!=0) res[6][1]=a117;
   if (res[6]!=0) res[6][2]=a238;
@@ -13004,20 +13008,21 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a187=(-a187);
   if (res[7]!=0) res[7][6]=a187;
   if (res[7]!=0) res[7][7]=a111;
-  a179=casadi_fmax(a179,a175);
+  a179=casadi_fmax(a179,a278);
   if (res[8]!=0) res[8][0]=a179;
-  a274=(a274+a323);
+  a323=(a323+a182);
   a073=casadi_sq(a073);
-  a274=(a274+a073);
-  a274=(a274+a290);
-  a274=(a274+a233);
-  a274=(a274+a005);
+  a323=(a323+a073);
+  a323=(a323+a301);
+  a323=(a323+a274);
+  a323=(a323+a134);
   a268=casadi_sq(a268);
-  a274=(a274+a268);
-  a274=sqrt(a274);
-  a274=(a274+a283);
-  a274=(a274+a277);
-  if (res[9]!=0) res[9][0]=a274;
+  a323=(a323+a268);
+  a323=sqrt(a323);
+  a323=(a323+a283);
+  a323=(a323+a277);
+  if (res[9]!=0) res[9][0]=a323;
+  if (res[10]!=0) res[10][0]=a033;
   return 0;
 }
 
@@ -13041,7 +13046,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* paper_outI_closed_loop:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[22])->(xdot[38]) */
+/* paper_outI_closed_loop:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[23])->(xdot[38]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *rr, *w05=w+372, *w06=w+390, *w07=w+400, *w08=w+410, w09, w10, *w11=w+420, *w12=w+428, w13, w14;
@@ -13057,7 +13062,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr03 = arg[3] ? arg[3] : casadi_zeros;
   /* #4: @4 = input[4][0] */
   wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14} = paper_outI_closed_loop_core(@0, @1, @2, @3, @4) */
+  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14, @15} = paper_outI_closed_loop_core(@0, @1, @2, @3, @4) */
   arg1[0]=wr00;
   arg1[1]=wr01;
   arg1[2]=wr02;
@@ -13073,6 +13078,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[7]=w12;
   res1[8]=(&w13);
   res1[9]=(&w14);
+  res1[10]=(&w15);
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w05, 18, res[0]);
@@ -13080,32 +13086,30 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]) casadi_copy(w06, 10, res[0]+18);
   /* #8: @9 = (@10?@9:0) */
   w09  = (w10?w09:0);
-  /* #9: @15 = (!@10) */
-  w15 = (! w10 );
-  /* #10: @16 = 1 */
-  w16 = 1.;
-  /* #11: @16 = (@16-@10) */
-  w16 -= w10;
-  /* #12: @10 = @4[21] */
-  w10 = wr04[21];
-  /* #13: @17 = paper_outI_least_bad_squeeze(@16, @11, @12, @13, @14, @10) */
-  arg1[0]=(&w16);
+  /* #9: @16 = (!@10) */
+  w16 = (! w10 );
+  /* #10: @17 = 1 */
+  w17 = 1.;
+  /* #11: @17 = (@17-@10) */
+  w17 -= w10;
+  /* #12: @10 = paper_outI_least_bad_squeeze(@17, @11, @12, @13, @14, @15) */
+  arg1[0]=(&w17);
   arg1[1]=w11;
   arg1[2]=w12;
   arg1[3]=(&w13);
   arg1[4]=(&w14);
-  arg1[5]=(&w10);
-  res1[0]=(&w17);
+  arg1[5]=(&w15);
+  res1[0]=(&w10);
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  /* #14: @15 = (@15?@17:0) */
-  w15  = (w15?w17:0);
-  /* #15: @9 = (@9+@15) */
-  w09 += w15;
-  /* #16: @8 = (@9*@8) */
+  /* #13: @16 = (@16?@10:0) */
+  w16  = (w16?w10:0);
+  /* #14: @9 = (@9+@16) */
+  w09 += w16;
+  /* #15: @8 = (@9*@8) */
   for (i=0, rr=w08, cs=w08; i<10; ++i) (*rr++)  = (w09*(*cs++));
-  /* #17: @7 = (@7+@8) */
+  /* #16: @7 = (@7+@8) */
   for (i=0, rr=w07, cs=w08; i<10; ++i) (*rr++) += (*cs++);
-  /* #18: output[0][2] = @7 */
+  /* #17: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 10, res[0]+28);
   return 0;
 }
@@ -13175,7 +13179,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_closed_loop_sparsity_out(casad
 
 CASADI_SYMBOL_EXPORT int paper_outI_closed_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16;
-  if (sz_res) *sz_res = 11;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 436;
   return 0;
@@ -13183,16 +13187,16 @@ CASADI_SYMBOL_EXPORT int paper_outI_closed_loop_work(casadi_int *sz_arg, casadi_
 
 CASADI_SYMBOL_EXPORT int paper_outI_closed_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 11*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 436*sizeof(casadi_real);
   return 0;
 }
 
-/* paper_outI_rk4_step:(x[38],r0[30],r1[30],r2[30],params[22])->(x_next[38]) */
+/* paper_outI_rk4_step:(x[38],r0[30],r1[30],r2[30],params[23])->(x_next[38]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *rr, *w00=w+533, w01, *w07=w+571, w08, *w09=w+609, *w10=w+647;
+  casadi_real **res1=res+1, *rr, *w00=w+534, w01, *w07=w+572, w08, *w09=w+610, *w10=w+648;
   const casadi_real **arg1=arg+5, *cr, *cs, *wr00, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -13364,23 +13368,23 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_rk4_step_sparsity_out(casadi_i
 
 CASADI_SYMBOL_EXPORT int paper_outI_rk4_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 21;
-  if (sz_res) *sz_res = 12;
+  if (sz_res) *sz_res = 13;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 685;
+  if (sz_w) *sz_w = 686;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int paper_outI_rk4_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 21*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 685*sizeof(casadi_real);
+  if (sz_w) *sz_w = 686*sizeof(casadi_real);
   return 0;
 }
 
-/* paper_outI_rk4_step_acc10:(x[38],r0[30x10],r1[30x10],r2[30x10],params[22x10])->(x_next[38x10]) */
+/* paper_outI_rk4_step_acc10:(x[38],r0[30x10],r1[30x10],r2[30x10],params[23x10])->(x_next[38x10]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+769, *w5=w+807;
+  casadi_real **res1=res+1, *w0=w+771, *w5=w+809;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -13409,7 +13413,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #9: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+30 : casadi_zeros;
   /* #10: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+22 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+23 : casadi_zeros;
   /* #11: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13427,7 +13431,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #15: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+60 : casadi_zeros;
   /* #16: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+44 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+46 : casadi_zeros;
   /* #17: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13445,7 +13449,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #21: @3 = input[3][3] */
   wr3 = arg[3] ? arg[3]+90 : casadi_zeros;
   /* #22: @4 = input[4][3] */
-  wr4 = arg[4] ? arg[4]+66 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+69 : casadi_zeros;
   /* #23: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13463,7 +13467,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #27: @3 = input[3][4] */
   wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
   /* #28: @4 = input[4][4] */
-  wr4 = arg[4] ? arg[4]+88 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+92 : casadi_zeros;
   /* #29: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13481,7 +13485,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #33: @3 = input[3][5] */
   wr3 = arg[3] ? arg[3]+150 : casadi_zeros;
   /* #34: @4 = input[4][5] */
-  wr4 = arg[4] ? arg[4]+110 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+115 : casadi_zeros;
   /* #35: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13499,7 +13503,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #39: @3 = input[3][6] */
   wr3 = arg[3] ? arg[3]+180 : casadi_zeros;
   /* #40: @4 = input[4][6] */
-  wr4 = arg[4] ? arg[4]+132 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+138 : casadi_zeros;
   /* #41: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13517,7 +13521,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][7] */
   wr3 = arg[3] ? arg[3]+210 : casadi_zeros;
   /* #46: @4 = input[4][7] */
-  wr4 = arg[4] ? arg[4]+154 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+161 : casadi_zeros;
   /* #47: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13535,7 +13539,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #51: @3 = input[3][8] */
   wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
   /* #52: @4 = input[4][8] */
-  wr4 = arg[4] ? arg[4]+176 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+184 : casadi_zeros;
   /* #53: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13553,7 +13557,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #57: @3 = input[3][9] */
   wr3 = arg[3] ? arg[3]+270 : casadi_zeros;
   /* #58: @4 = input[4][9] */
-  wr4 = arg[4] ? arg[4]+198 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+207 : casadi_zeros;
   /* #59: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13567,9 +13571,9 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rk4_step_acc10_acc10:(x[38],r0[30x100],r1[30x100],r2[30x100],params[22x100])->(x_next[38x100]) */
+/* paper_outI_rk4_step_acc10_acc10:(x[38],r0[30x100],r1[30x100],r2[30x100],params[23x100])->(x_next[38x100]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+957, *w5=w+995;
+  casadi_real **res1=res+1, *w0=w+960, *w5=w+998;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -13600,7 +13604,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+300 : casadi_zeros;
   /* #11: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+220 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+230 : casadi_zeros;
   /* #12: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13620,7 +13624,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+600 : casadi_zeros;
   /* #18: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+440 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+460 : casadi_zeros;
   /* #19: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13640,7 +13644,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #24: @3 = input[3][3] */
   wr3 = arg[3] ? arg[3]+900 : casadi_zeros;
   /* #25: @4 = input[4][3] */
-  wr4 = arg[4] ? arg[4]+660 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+690 : casadi_zeros;
   /* #26: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13660,7 +13664,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #31: @3 = input[3][4] */
   wr3 = arg[3] ? arg[3]+1200 : casadi_zeros;
   /* #32: @4 = input[4][4] */
-  wr4 = arg[4] ? arg[4]+880 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+920 : casadi_zeros;
   /* #33: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13680,7 +13684,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #38: @3 = input[3][5] */
   wr3 = arg[3] ? arg[3]+1500 : casadi_zeros;
   /* #39: @4 = input[4][5] */
-  wr4 = arg[4] ? arg[4]+1100 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1150 : casadi_zeros;
   /* #40: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13700,7 +13704,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][6] */
   wr3 = arg[3] ? arg[3]+1800 : casadi_zeros;
   /* #46: @4 = input[4][6] */
-  wr4 = arg[4] ? arg[4]+1320 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1380 : casadi_zeros;
   /* #47: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13720,7 +13724,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #52: @3 = input[3][7] */
   wr3 = arg[3] ? arg[3]+2100 : casadi_zeros;
   /* #53: @4 = input[4][7] */
-  wr4 = arg[4] ? arg[4]+1540 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1610 : casadi_zeros;
   /* #54: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13740,7 +13744,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][8] */
   wr3 = arg[3] ? arg[3]+2400 : casadi_zeros;
   /* #60: @4 = input[4][8] */
-  wr4 = arg[4] ? arg[4]+1760 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1840 : casadi_zeros;
   /* #61: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13760,7 +13764,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #66: @3 = input[3][9] */
   wr3 = arg[3] ? arg[3]+2700 : casadi_zeros;
   /* #67: @4 = input[4][9] */
-  wr4 = arg[4] ? arg[4]+1980 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+2070 : casadi_zeros;
   /* #68: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13774,9 +13778,9 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rk4_step_acc10_acc10_acc10:(x[38],r0[30x1000],r1[30x1000],r2[30x1000],params[22x1000])->(x_next[38x1000]) */
+/* paper_outI_rk4_step_acc10_acc10_acc10:(x[38],r0[30x1000],r1[30x1000],r2[30x1000],params[23x1000])->(x_next[38x1000]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+2495, *w5=w+2533;
+  casadi_real **res1=res+1, *w0=w+2508, *w5=w+2546;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -13807,7 +13811,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+3000 : casadi_zeros;
   /* #11: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+2200 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+2300 : casadi_zeros;
   /* #12: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13827,7 +13831,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+6000 : casadi_zeros;
   /* #18: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+4400 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+4600 : casadi_zeros;
   /* #19: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13847,7 +13851,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #24: @3 = input[3][3] */
   wr3 = arg[3] ? arg[3]+9000 : casadi_zeros;
   /* #25: @4 = input[4][3] */
-  wr4 = arg[4] ? arg[4]+6600 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+6900 : casadi_zeros;
   /* #26: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13867,7 +13871,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #31: @3 = input[3][4] */
   wr3 = arg[3] ? arg[3]+12000 : casadi_zeros;
   /* #32: @4 = input[4][4] */
-  wr4 = arg[4] ? arg[4]+8800 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+9200 : casadi_zeros;
   /* #33: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13887,7 +13891,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #38: @3 = input[3][5] */
   wr3 = arg[3] ? arg[3]+15000 : casadi_zeros;
   /* #39: @4 = input[4][5] */
-  wr4 = arg[4] ? arg[4]+11000 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+11500 : casadi_zeros;
   /* #40: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13907,7 +13911,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][6] */
   wr3 = arg[3] ? arg[3]+18000 : casadi_zeros;
   /* #46: @4 = input[4][6] */
-  wr4 = arg[4] ? arg[4]+13200 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+13800 : casadi_zeros;
   /* #47: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13927,7 +13931,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #52: @3 = input[3][7] */
   wr3 = arg[3] ? arg[3]+21000 : casadi_zeros;
   /* #53: @4 = input[4][7] */
-  wr4 = arg[4] ? arg[4]+15400 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+16100 : casadi_zeros;
   /* #54: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13947,7 +13951,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][8] */
   wr3 = arg[3] ? arg[3]+24000 : casadi_zeros;
   /* #60: @4 = input[4][8] */
-  wr4 = arg[4] ? arg[4]+17600 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+18400 : casadi_zeros;
   /* #61: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13967,7 +13971,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #66: @3 = input[3][9] */
   wr3 = arg[3] ? arg[3]+27000 : casadi_zeros;
   /* #67: @4 = input[4][9] */
-  wr4 = arg[4] ? arg[4]+19800 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+20700 : casadi_zeros;
   /* #68: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13981,9 +13985,9 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rk4_steps:(x[38],r0[30x3000],r1[30x3000],r2[30x3000],params[22x3000])->(x_next[38x3000]) */
+/* paper_outI_rk4_steps:(x[38],r0[30x3000],r1[30x3000],r2[30x3000],params[23x3000])->(x_next[38x3000]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+17533, *w5=w+17571;
+  casadi_real **res1=res+1, *w0=w+17646, *w5=w+17684;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -14014,7 +14018,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+30000 : casadi_zeros;
   /* #11: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+22000 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+23000 : casadi_zeros;
   /* #12: @5 = paper_outI_rk4_step_acc10_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14034,7 +14038,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+60000 : casadi_zeros;
   /* #18: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+44000 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+46000 : casadi_zeros;
   /* #19: @5 = paper_outI_rk4_step_acc10_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14048,10 +14052,10 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rollout:(x0[38],R0[30x3000],R1[30x3000],R2[30x3000],params[22])->(X[38x3000]) */
+/* paper_outI_rollout:(x0[38],R0[30x3000],R1[30x3000],R2[30x3000],params[23])->(X[38x3000]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w5=w+167571, *w6=w+233571;
+  casadi_real **res1=res+1, *w5=w+168684, *w6=w+237684;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -14065,7 +14069,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr4 = arg[4] ? arg[4] : casadi_zeros;
   /* #5: @5 = repmat(@4, 3000) */
   for (i=0;i<3000;++i) {
-    casadi_copy(wr4, 22, w5+ i*22);
+    casadi_copy(wr4, 23, w5+ i*23);
   }
   /* #6: @6 = paper_outI_rk4_steps(@0, @1, @2, @3, @5) */
   arg1[0]=wr0;
@@ -14145,17 +14149,17 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_rollout_sparsity_out(casadi_in
 
 CASADI_SYMBOL_EXPORT int paper_outI_rollout_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 46;
-  if (sz_res) *sz_res = 17;
+  if (sz_res) *sz_res = 18;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 347571;
+  if (sz_w) *sz_w = 351684;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int paper_outI_rollout_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 46*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 17*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 18*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 347571*sizeof(casadi_real);
+  if (sz_w) *sz_w = 351684*sizeof(casadi_real);
   return 0;
 }
 

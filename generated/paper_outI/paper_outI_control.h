@@ -32,7 +32,7 @@ const casadi_int* paper_outI_law_sparsity_out(casadi_int i);
 int paper_outI_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int paper_outI_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define paper_outI_law_SZ_ARG 16
-#define paper_outI_law_SZ_RES 13
+#define paper_outI_law_SZ_RES 14
 #define paper_outI_law_SZ_IW 0
 #define paper_outI_law_SZ_W 300
 int paper_outI_closed_loop(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -50,7 +50,7 @@ const casadi_int* paper_outI_closed_loop_sparsity_out(casadi_int i);
 int paper_outI_closed_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int paper_outI_closed_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define paper_outI_closed_loop_SZ_ARG 16
-#define paper_outI_closed_loop_SZ_RES 11
+#define paper_outI_closed_loop_SZ_RES 12
 #define paper_outI_closed_loop_SZ_IW 0
 #define paper_outI_closed_loop_SZ_W 436
 int paper_outI_rk4_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -68,9 +68,9 @@ const casadi_int* paper_outI_rk4_step_sparsity_out(casadi_int i);
 int paper_outI_rk4_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int paper_outI_rk4_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define paper_outI_rk4_step_SZ_ARG 21
-#define paper_outI_rk4_step_SZ_RES 12
+#define paper_outI_rk4_step_SZ_RES 13
 #define paper_outI_rk4_step_SZ_IW 0
-#define paper_outI_rk4_step_SZ_W 685
+#define paper_outI_rk4_step_SZ_W 686
 int paper_outI_rollout(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int paper_outI_rollout_checkout(void);
 void paper_outI_rollout_release(int mem);
@@ -86,9 +86,9 @@ const casadi_int* paper_outI_rollout_sparsity_out(casadi_int i);
 int paper_outI_rollout_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int paper_outI_rollout_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define paper_outI_rollout_SZ_ARG 46
-#define paper_outI_rollout_SZ_RES 17
+#define paper_outI_rollout_SZ_RES 18
 #define paper_outI_rollout_SZ_IW 0
-#define paper_outI_rollout_SZ_W 347571
+#define paper_outI_rollout_SZ_W 351684
 void paper_outI_control_casadi_version(int* major, int* minor, int* patch);
 int paper_outI_control_casadi_int_size(void);
 int paper_outI_control_casadi_real_size(void);
