@@ -1,9 +1,13 @@
-"""A real 6-DOF revolute arm behind the :class:`~casroll.arms.OperationalArm` interface.
+"""A 6-DOF revolute arm (PUMA-like) in joint space, behind the :class:`~casroll.arms.Arm`
+interface.
 
 :class:`JointArm` is a 6R arm with a spherical wrist (PUMA-like, without shoulder or elbow
-offsets). The two-arm system sees it, like any arm, through the effector pose
-``x = (X, Phi)`` (frame origin [m] and roll-pitch-yaw angles [rad]); its generalised forces
-``tau`` are the six **joint torques** [N m].
+offsets). Its coordinates in the two-arm system are its six **joint angles** ``theta``
+[rad] and its inputs the six **joint torques** [N m] (:class:`~casroll.arms.Arm`: FK of
+link 6, the geometric Jacobian, the joint-space Lagrangian terms, inverse dynamics). Its
+closed-form IK builds initial states (``consistent_state``). The operational-space form
+(effector pose ``x = (X, Phi)`` as coordinates, ``JinvT = J^-T``) is kept as
+:meth:`JointArm.operational_terms`, an independent check of the joint-space terms.
 
 Kinematics (all frames body-to-world rotations; ``Rz``, ``Ry`` elementary rotations)
 ------------------------------------------------------------------------------------
@@ -48,10 +52,12 @@ like :meth:`RigidBody.lagrange_function`) and ``JinvT = J^-T``: the arm obeys
 ``M x'' + V + G = J^-T tau - Q lambda``, i.e. the joint-space equations
 ``M_theta theta'' + C_theta + G_theta = tau - J^T Q lambda`` mapped by ``J^-T``.
 
-Energy of the two-arm system: :attr:`TwoArmSystem.energy` counts an arm without a
-``body`` attribute as ``1/2 q'^T M q'`` -- the right kinetic energy, but no potential.
-Use :meth:`JointArm.energy` for the arm's potential energy. (``JointArm`` deliberately has
-no ``body`` attribute: the system would then count the arm as that one rigid body.)
+Joint space (what the two-arm system uses)
+------------------------------------------
+``M_theta, V, G`` are the Euler-Lagrange terms of ``L(theta, theta') = T - P`` (the links'
+rigid-body energies by FK, derived on fresh symbols and inlined); the effector twist is
+``[v; w] = J_g(theta) theta'`` with ``J_g = [d p_6 / d theta; z_1, y_2, y_3, z_4, y_5,
+z_6]`` (the joint axes in the world); ``coordinate_rates`` solves ``J_g theta' = [v; w]``.
 """
 
 from __future__ import annotations
@@ -63,13 +69,16 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.rigid import PITCH_LIMIT, RigidBody, rot_rpy
+from casroll.arms import ArmLimitError
+from casroll.rigid import PITCH_LIMIT, RigidBody, rot_rpy, rpy_from_matrix
 
-__all__ = ["SINGULAR_TOL", "JointArm"]
+__all__ = ["PATH_MIN", "SINGULAR_TOL", "JointArm"]
 
 #: ``|sin theta3|``, ``|sin theta5|`` or shoulder radius / reach below this is reported
 #: as a singularity by :meth:`JointArm.check_pose`.
 SINGULAR_TOL = 1e-6
+#: Along a simulation, a singularity measure below this stops the run (``check_path``).
+PATH_MIN = 2e-2
 
 
 def _rz(a):
@@ -374,8 +383,8 @@ class JointArm:
         return th
 
     @cached_property
-    def singularity_measures(self) -> ca.Function:
-        """``(X, Phi) -> (reach_margin [m], sin3, sin5, shoulder [m])``.
+    def pose_singularity_measures(self) -> ca.Function:
+        """``(X, Phi) -> (reach_margin [m], sin3, sin5, shoulder [m])`` of an effector pose.
 
         ``reach_margin = a2 + a3 - |w - shoulder|`` (negative: out of reach), ``sin3 =
         |sin theta3|`` (0: elbow singularity), ``sin5 = |sin theta5|`` (0: wrist
@@ -451,7 +460,7 @@ class JointArm:
             ["kinetic", "potential"],
         )
 
-    def energy(self, X, Phi, Xd, Phid, gravity):
+    def operational_energy(self, X, Phi, Xd, Phid, gravity):
         """Kinetic and potential energy [J] of the arm at the operational state.
 
         Parameters
@@ -493,13 +502,139 @@ class JointArm:
             ["M", "V", "G", "JinvT"],
         )
 
-    def terms(self, X, Phi, Xd, Phid, gravity):
+    def operational_terms(self, X, Phi, Xd, Phid, gravity):
         """``(M[6x6], V[6], G[6], JinvT[6x6])`` at the effector pose and rates.
 
-        The :class:`~casroll.arms.OperationalArm` interface; arguments are SX expressions
-        (or numbers), ``gravity`` a 3-vector [m/s^2]. ``tau`` are joint torques [N m].
+        The operational-space form (``M x'' + V + G = J^-T tau - ...`` in ``x = (X,
+        Phi)``); arguments are SX expressions (or numbers), ``gravity`` a 3-vector
+        [m/s^2]. ``tau`` are joint torques [N m].
         """
         return self.lagrange_function(X, Phi, Xd, Phid, _vec3(gravity))
+
+    # ------------------------------------------------------------------ Arm interface
+    n = 6
+    redundancy = 0
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return tuple(f"theta{i + 1}" for i in range(6))
+
+    @property
+    def coordinate_units(self) -> tuple[str, ...]:
+        return ("rad",) * 6
+
+    @property
+    def torque_limits(self) -> None:
+        """No actuator limits are modelled."""
+        return None
+
+    @property
+    def joint_limits(self) -> None:
+        """No joint position limits are modelled."""
+        return None
+
+    def effector_pose(self, theta):
+        """``(p_6 (3), R_6 (3x3))``: the effector frame (link 6) at ``theta``."""
+        return self.link_frames(theta)[-1]
+
+    @cached_property
+    def geometric_jacobian(self) -> ca.Function:
+        """``theta -> J_g (6x6)``: ``[v; w] = J_g theta'``, world velocity of the effector
+        frame origin and angular velocity."""
+        th = self._sym["theta"]
+        frames = self.link_frames(th)
+        Jv = ca.jacobian(frames[-1][0], th)
+        axes = [frames[0][1][:, 2], frames[1][1][:, 1], frames[2][1][:, 1]]
+        axes += [frames[3][1][:, 2], frames[4][1][:, 1], frames[5][1][:, 2]]
+        J = ca.vertcat(Jv, ca.horzcat(*axes))
+        return ca.Function(f"{self.name}_geometric_jacobian", [th], [J], ["theta"], ["J"])
+
+    def effector_twist(self, theta, thetad):
+        J = self.geometric_jacobian(theta)
+        t = J @ thetad
+        return t[0:3], t[3:6]
+
+    def coordinate_rates(self, theta, v, w, s=None):
+        return ca.solve(self.geometric_jacobian(theta), ca.vertcat(v, w))
+
+    @cached_property
+    def joint_lagrange(self) -> ca.Function:
+        """``(theta, thetad, gravity) -> (M, V, G)``: joint-space Euler-Lagrange terms."""
+        s = self._sym
+        th, thd, g = s["theta"], s["thetad"], s["gravity"]
+        T, P = self.joint_energy(th, thd, g)
+        p = ca.gradient(T, thd)
+        M = ca.jacobian(p, thd)
+        V = ca.jtimes(p, th, thd) - ca.gradient(T, th)
+        G = ca.gradient(P, th)
+        return ca.Function(
+            f"{self.name}_joint_lagrange",
+            [th, thd, g],
+            [M, V, G],
+            ["theta", "thetad", "gravity"],
+            ["M", "V", "G"],
+        )
+
+    def terms(self, theta, thetad, gravity):
+        """``(M_theta (6x6), V (6), G (6))`` in joint space (:attr:`joint_lagrange`)."""
+        return self.joint_lagrange(theta, thetad, _vec3(gravity))
+
+    def input_map(self, theta):
+        return None  # joint torques act on the joint coordinates directly
+
+    def inverse_dynamics(self, theta, thetad, thetadd, gravity):
+        M, V, G = self.terms(theta, thetad, gravity)
+        return M @ thetadd + V + G
+
+    def energy(self, theta, thetad, gravity):
+        """``(kinetic, potential)`` [J] at the joint state (:attr:`joint_energy`)."""
+        return self.joint_energy(theta, thetad, _vec3(gravity))
+
+    def inverse_kinematics(self, p, R, guess=None) -> np.ndarray:
+        """Joint angles of the effector frame ``(p, R)`` by the closed form (this arm's
+        branch); ``ArmLimitError`` naming the problem if out of reach or singular."""
+        Phi = rpy_from_matrix(np.asarray(R, float), f"arm {self.name!r}")
+        try:
+            return self.check_pose(np.asarray(p, float).reshape(3), Phi)
+        except ValueError as err:
+            raise ArmLimitError(str(err)) from None
+
+    def singularity_measures(self, theta):
+        """``(|sin theta3|, |sin theta5|, shoulder)`` with ``shoulder`` the wrist centre's
+        distance from the axis of joint 1 over the reach: 0 at the elbow, wrist and
+        shoulder singularities."""
+        frames = self.link_frames(theta)
+        w = frames[3][0]
+        RB = rot_rpy(ca.DM(self.base_rpy))
+        wl = RB.T @ (w - ca.DM(self.base_position))
+        out = ca.vertcat(
+            ca.fabs(ca.sin(theta[2])),
+            ca.fabs(ca.sin(theta[4])),
+            ca.sqrt(wl[0] ** 2 + wl[1] ** 2) / self.reach,
+        )
+        return out, ("|sin theta3| (elbow)", "|sin theta5| (wrist)", "shoulder/reach")
+
+    def check(self, theta, t: float | None = None) -> None:
+        """``ArmLimitError`` if ``theta`` is singular (measures below ``SINGULAR_TOL``)."""
+        m, names = self.singularity_measures(ca.DM(np.asarray(theta, float)))
+        m = np.ravel(np.array(ca.evalf(m)))
+        when = "" if t is None else f" at t = {t:.4g} s"
+        for v, name in zip(m, names, strict=True):
+            if v < SINGULAR_TOL:
+                raise ArmLimitError(f"arm {self.name!r} is singular{when}: {name} = {v:.3g}")
+
+    def check_path(self, theta, measures, t) -> None:
+        """``ArmLimitError`` at the first state whose singularity measure is below
+        :data:`PATH_MIN`, naming the measure (elbow, wrist, shoulder) and the time."""
+        m = np.asarray(measures)
+        _, names = self.singularity_measures(ca.SX.sym("th", 6))
+        bad = np.argwhere(m < PATH_MIN)
+        if bad.size:
+            k, i = bad[np.argmin(bad[:, 0])]
+            raise ArmLimitError(
+                f"arm {self.name!r} reached a singularity at t = {np.atleast_1d(t)[k]:.4g} s: "
+                f"{names[i]} = {m[k, i]:.3g} < {PATH_MIN:g}"
+            )
 
 
 def _vec3(g):

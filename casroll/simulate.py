@@ -376,20 +376,22 @@ class Simulator:
                     f"at t = {t[k]:.4g} s (regularity {chart[i, k]:.2g}); e.g. a sphere pole. "
                     f"Keep the reference away from it or use another chart."
                 )
-        bad = np.nonzero(normal > NORMAL_MAX)[0]
-        if bad.size:
-            raise ValueError(
-                f"contact normals stopped being opposed at t = {t[bad[0]]:.4g} s (residual "
-                f"{normal[bad[0]]:.2g}): a contact passed through a singular point of its "
-                f"chart (e.g. over a sphere pole, where the chart's normal flips). Keep the "
-                f"reference away from it or use another chart."
-            )
         for k, arm in enumerate(sys_.arms):
             theta = X[Lx[f"arm{k + 1}"], :].T
             try:
                 arm.check_path(theta, np.array(sm[3 + k]).T, t)
             except ValueError as err:
                 raise ValueError(f"arm {k + 1}: {err}") from None
+        bad = np.nonzero(normal > NORMAL_MAX)[0]
+        if bad.size:
+            hint = "".join(self._arm_hints(X[:, bad[0]]))
+            raise ValueError(
+                f"contact normals stopped being opposed at t = {t[bad[0]]:.4g} s (residual "
+                f"{normal[bad[0]]:.2g}): a contact passed through a singular point of its "
+                f"chart (e.g. over a sphere pole, where the chart's normal flips), or the "
+                f"integration failed near an arm singularity{hint}. Keep the reference away "
+                f"from it or use another chart."
+            )
         bad = np.nonzero(pitch < PITCH_MIN)[0]
         if bad.size:
             raise ValueError(

@@ -1,4 +1,6 @@
-"""Tests of the 6R arm behind the operational-arm interface (casroll.joint_arm).
+"""Tests of the 6R arm (casroll.joint_arm): kinematics, IK and its operational-space form.
+
+The arm in the two-arm system (joint space) is tested in ``tests/test_joint_space.py``.
 
 The oracles use none of the arm's operational-space code: the joint-space model below is
 built from the link frames with *geometric* Jacobians (world joint axes for the angular
@@ -16,13 +18,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.control import OUTPUT_I, Tracker
-from casroll.geometry import Plane, Sphere
 from casroll.joint_arm import JointArm
 from casroll.rigid import RigidBody, rot_rpy
-from casroll.simulate import Simulator
-from casroll.system import NNU, NQ, NTAU, NU, NX, TwoArmSystem
-from casroll.tasks import centering_task
 
 G0 = (0.0, 0.0, -9.81)
 BRANCHES = [(True, False), (True, True), (False, False), (False, True)]
@@ -190,14 +187,14 @@ def test_operational_mass_matrix_is_J_invT_M_theta_J_inv():
         M_theta = oracle(th, np.zeros(6))[0]
         # The library's joint-space kinetic energy has the oracle's mass matrix.
         assert_allclose(_np(M_hess(th)), M_theta, rtol=0, atol=1e-12)
-        M = _np(arm.terms(X, Phi, xd[:3], xd[3:], G0)[0])
+        M = _np(arm.operational_terms(X, Phi, xd[:3], xd[3:], G0)[0])
         Jinv = np.linalg.inv(J)
         expect = Jinv.T @ M_theta @ Jinv
         assert_allclose(M, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())
         assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
         assert np.linalg.eigvalsh(M).min() > 0
         # And kinetic energy = 1/2 x'^T M x' = 1/2 theta'^T M_theta theta'.
-        kin = float(arm.energy(X, Phi, xd[:3], xd[3:], G0)[0])
+        kin = float(arm.operational_energy(X, Phi, xd[:3], xd[3:], G0)[0])
         thd = np.linalg.solve(J, xd)
         assert_allclose(kin, 0.5 * xd @ M @ xd, rtol=1e-12)
         assert_allclose(kin, 0.5 * thd @ M_theta @ thd, rtol=1e-10)
@@ -213,7 +210,7 @@ def test_operational_equations_are_the_joint_space_equations(elbow_up, wrist_fli
         th, X, Phi, xd, J = _operational_sample(arm, rng)
         xdd = rng.standard_normal(6)
         tau = 20.0 * rng.standard_normal(6)
-        M, V, G, JinvT = (_np(a) for a in arm.terms(X, Phi, xd[:3], xd[3:], G0))
+        M, V, G, JinvT = (_np(a) for a in arm.operational_terms(X, Phi, xd[:3], xd[3:], G0))
         lhs = M @ xdd + V.ravel() + G.ravel() - JinvT @ tau
         thd = np.linalg.solve(J, xd)
         thdd = np.linalg.solve(J, xdd - _np(oracle.jdot(th, thd)).ravel())
@@ -256,7 +253,7 @@ def test_passive_arm_conserves_energy():
     th0 = eq + 0.1 * rng.uniform(-1, 1, 6)
     thd0 = 0.3 * rng.uniform(-1, 1, 6)
     z = ca.SX.sym("z", 12)
-    M, V, G, _ = arm.terms(z[:3], z[3:6], z[6:9], z[9:12], G0)
+    M, V, G, _ = arm.operational_terms(z[:3], z[3:6], z[6:9], z[9:12], G0)
     ode = ca.vertcat(z[6:12], ca.solve(M, -V - G))
     X, Phi = (_np(v).ravel() for v in arm.fk(th0))
     z0 = np.concatenate([X, Phi, _np(arm.jacobian(th0)) @ thd0])
@@ -264,7 +261,9 @@ def test_passive_arm_conserves_energy():
     opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 20000}
     F = ca.integrator("free_arm", "cvodes", {"x": z, "ode": ode}, 0.0, grid[1:], opts)
     Z = np.hstack([z0[:, None], _np(F(x0=z0)["xf"])])
-    E = np.array([[float(e) for e in arm.energy(*np.split(Z[:, k], 4), G0)] for k in range(41)])
+    E = np.array(
+        [[float(e) for e in arm.operational_energy(*np.split(Z[:, k], 4), G0)] for k in range(41)]
+    )
     tot = E.sum(axis=1)
     # A real motion: kinetic energy up to ~0.2 J traded with the potential.
     assert E[:, 0].max() > 0.1 and np.ptp(E[:, 1]) > 0.1
@@ -272,7 +271,7 @@ def test_passive_arm_conserves_energy():
     # Stricter: relative to the energy exchanged, not to the (arbitrary) potential level.
     assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * np.ptp(E[:, 1]))
     # It stayed clear of the singularities (else the check above would be meaningless).
-    sm = arm.singularity_measures.map(41)(Z[:3], Z[3:6])
+    sm = arm.pose_singularity_measures.map(41)(Z[:3], Z[3:6])
     assert min(float(np.min(_np(v))) for v in sm[1:]) > 0.3
 
 
@@ -344,7 +343,7 @@ def test_function_names():
             ["X", "Phi", "Xd", "Phid", "gravity"],
             ["M", "V", "G", "JinvT"],
         ),
-        "singularity_measures": (
+        "pose_singularity_measures": (
             "left_singularity_measures",
             ["X", "Phi"],
             ["reach_margin", "sin3", "sin5", "shoulder"],
@@ -353,147 +352,3 @@ def test_function_names():
     for attr, (name, ins, outs) in expect.items():
         fn = getattr(arm, attr)
         assert (fn.name(), fn.name_in(), fn.name_out()) == (name, ins, outs)
-
-
-# ------------------------------------------------------------------ two arms
-def _two_arm_system(gravity=G0, name="real"):
-    arm1 = JointArm.puma_like((0.0, 0.6, 0.3), (0.0, 0.0, -math.pi / 2), name=f"{name}_arm1")
-    arm2 = JointArm.puma_like((0.0, -0.6, 0.3), (0.0, 0.0, math.pi / 2), name=f"{name}_arm2")
-    return TwoArmSystem(
-        effector1=Plane(),
-        obj=Sphere(0.1),
-        effector2=Plane(),
-        obj_body=RigidBody.solid_sphere(2.0, 0.1),
-        arm1=arm1,
-        arm2=arm2,
-        gravity=gravity,
-        name=name,
-    )
-
-
-@pytest.fixture(scope="module")
-def two_arm():
-    system = _two_arm_system()
-    task = centering_task(system)
-    tracker = Tracker(system, OUTPUT_I)
-    result = Simulator(tracker, dt=1e-3).run(task.x0, task.reference, 1.0, every=50)
-    return system, task, result
-
-
-def _energy(system, x):
-    """Kinetic and potential energy [J] of the two JointArms and the object at x."""
-    q, U, nu = x[:NQ], x[NQ : NQ + NU], x[NQ + NU :]
-    qd = _np(system.S1(q, U)) @ nu
-    E = np.zeros(2)
-    for arm, k in ((system.arm1, 0), (system.arm2, 12)):
-        Xk, Pk, Xdk, Pdk = q[k : k + 3], q[k + 3 : k + 6], qd[k : k + 3], qd[k + 3 : k + 6]
-        E += [float(v) for v in arm.energy(Xk, Pk, Xdk, Pdk, system.gravity)]
-    ob = system.obj_body
-    E += [
-        float(ob.kinetic(q[6:9], q[9:12], qd[6:9], qd[9:12])),
-        float(ob.potential(q[6:9], q[9:12], system.gravity)),
-    ]
-    return E
-
-
-def test_centering_state_is_reachable_and_constrained(two_arm):
-    system, task, result = two_arm
-    x0 = task.x0
-    for arm, k in ((system.arm1, 0), (system.arm2, 12)):
-        th = arm.check_pose(x0[k : k + 3], x0[k + 3 : k + 6], tol=0.1)
-        assert np.all(np.isfinite(th))
-    for x in (x0, result.x[-1]):
-        q, U = x[:NQ], x[NQ : NQ + NU]
-        assert_allclose(_np(system.A(q, U)) @ _np(system.S1(q, U)), 0.0, rtol=0, atol=1e-12)
-
-
-def test_tracker_closes_the_loop_with_joint_torques(two_arm):
-    system, _, result = two_arm
-    assert result.t[-1] == pytest.approx(1.0)
-    for name, value in result.max_residuals().items():
-        assert value <= 1e-9, name
-    assert result.tau.shape == (len(result.t), NTAU)
-    assert np.all(np.isfinite(result.tau))
-    # The contacts are centred as designed (output I tracks its reference).
-    assert np.abs(result.error[-1]).max() < 5e-3
-    # tau are joint torques: each arm's joint-space equation with the contact wrench.
-    oracles = [JointModel(system.arm1), JointModel(system.arm2)]
-    for k in (0, len(result.t) // 2, len(result.t) - 1):
-        x, tau = result.x[k], result.tau[k]
-        lam, qdd = (_np(v).ravel() for v in system.contact_forces(x, tau))
-        q, U, nu = x[:NQ], x[NQ : NQ + NU], x[NQ + NU :]
-        qd = _np(system.S1(q, U)) @ nu
-        R2 = _np(rot_rpy(q[9:12]))
-        for c, (arm, oracle) in enumerate(zip((system.arm1, system.arm2), oracles, strict=True)):
-            b = 12 * c
-            th = _np(arm.ik(q[b : b + 3], q[b + 3 : b + 6])).ravel()
-            J = _np(arm.jacobian(th))
-            thd = np.linalg.solve(J, qd[b : b + 6])
-            thdd = np.linalg.solve(J, qdd[b : b + 6] - _np(oracle.jdot(th, thd)).ravel())
-            Mt, Ct, Gt, Jw = oracle(th, thd)
-            so = system.obj.evaluate(U[5 * c + 2], U[5 * c + 3])
-            C = R2 @ so["frame"]
-            pc = q[6:9] + R2 @ so["p"].ravel()
-            f = -C @ lam[4 * c : 4 * c + 3]  # the object's force on the effector [N]
-            m = np.cross(pc - q[b : b + 3], f) - lam[4 * c + 3] * C[:, 2]  # about X [N m]
-            tau_ext = J[:3].T @ f + Jw.T @ m
-            expect = Mt @ thdd + Ct.ravel() + Gt.ravel() - tau_ext
-            tau_c = tau[6 * c : 6 * c + 6]
-            assert_allclose(tau_c, expect, rtol=0, atol=1e-8 * np.abs(tau_c).max())
-    assert np.abs(result.tau).max() > 1.0  # holding the ball against gravity
-
-
-def _passive(system, x0, T, n):
-    x = ca.SX.sym("x", NX)
-    grid = np.linspace(0.0, T, n)
-    opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 50000}
-    ode = system.xdot(x, ca.DM.zeros(NTAU))
-    F = ca.integrator("passive", "cvodes", {"x": x, "ode": ode}, 0.0, grid[1:], opts)
-    return np.hstack([x0[:, None], _np(F(x0=x0)["xf"])])
-
-
-def test_passive_two_arm_system_without_gravity_conserves_energy():
-    """tau = 0, no gravity, 2 s: system.energy (kinetic 1/2 q'^T M q') is conserved."""
-    system = _two_arm_system(gravity=(0.0, 0.0, 0.0), name="real0")
-    x0 = centering_task(system).x0
-    x0[NQ + NU :] = 0.1 * np.random.default_rng(1).standard_normal(NNU)
-    X = _passive(system, x0, 2.0, 11)
-    E_sys = np.array([[float(e) for e in system.energy(X[:, k])] for k in range(11)])
-    E_own = np.array([_energy(system, X[:, k]) for k in range(11)])
-    assert_allclose(E_sys, E_own, rtol=1e-12, atol=1e-15)
-    T = E_sys[:, 0]
-    assert T[0] > 0.02
-    assert_allclose(T, T[0], rtol=1e-8, atol=0)
-    assert max(max(system.consistency(X[:, k]).values()) for k in range(11)) < 1e-9
-
-
-def test_passive_two_arm_system_with_gravity_conserves_energy():
-    """tau = 0, gravity on: the arms' and the ball's kinetic + potential energy.
-
-    Unpowered, the two arms and the ball collapse: within ~0.37 s arm 1 is stretched
-    (elbow singularity), where operational coordinates end. The check runs over the
-    first 0.3 s, by which ~56 J of potential energy have turned kinetic.
-    The energy is summed here independently from ``JointArm.energy`` and the object's
-    rigid-body energies, and ``TwoArmSystem.energy`` (which asks each arm) must agree.
-    """
-    system = _two_arm_system()
-    x0 = centering_task(system).x0
-    X = _passive(system, x0, 0.3, 7)
-    E = np.array([_energy(system, X[:, k]) for k in range(7)])
-    E_sys = np.array([[float(e) for e in system.energy(X[:, k])] for k in range(7)])
-    assert_allclose(E_sys, E, rtol=1e-12, atol=1e-12)  # kinetic and potential agree
-    tot = E.sum(axis=1)
-    assert E[:, 0].max() > 10.0
-    assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * np.abs(E).max())
-    assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * E[:, 0].max())
-
-
-def test_simulator_stops_at_an_arm_singularity(two_arm):
-    """Lifting the ball 0.9 m stretches both arms (reach 0.8 m): the run stops with a
-    message naming the arms' state (here the joint rates blow up just before the elbow
-    straightens, so the message is the divergence with the arms' reach margins)."""
-    system = two_arm[0]
-    task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
-    sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
-    with pytest.raises(ValueError, match=r"arm 2 had reach margin 0\.00\d* m"):
-        sim.run(task.x0, task.reference, task.T)
