@@ -61,13 +61,13 @@ def test_initial_state_is_the_closed_form_ik(run):
     poses = system.effector_poses(x0[L["q"]])
     for k, arm in enumerate(system.arms):
         th = x0[L[f"arm{k + 1}"]]
-        p, R = (_np(v) for v in arm.fk(th))
+        p, _R = (_np(v) for v in arm.fk(th))
         assert_allclose(p.ravel(), _np(poses[2 * k]).ravel(), atol=1e-14)
     assert max(system.consistency(x0).values()) < 1e-12
 
 
 def test_tracker_closes_the_loop_with_joint_torques(run):
-    system, _, tracker, result = run
+    system, _, _tracker, result = run
     L = system.layout
     for name, value in result.max_residuals().items():
         assert value <= 1e-9, name
