@@ -1,0 +1,100 @@
+"""Ready-made scenes with real arms: the paper's ball and plates held by URDF arms.
+
+* :func:`ur5_pair`: two UR5s (URDF shipped in ``casroll/data/urdf``) facing each other
+  across the ball, each carrying the paper's 1 kg plate on its flange;
+* :func:`puma_pair`: two PUMA-like :class:`~casroll.joint_arm.JointArm`;
+* :func:`panda_ur5`: a 7-DOF Panda on side 1 (redundant) and a UR5 on side 2.
+
+Bases are placed so that both paper tasks (:mod:`casroll.tasks`) are reachable away from
+singularities and joint limits (the smallest manipulability along the runs is reported by
+``SimResult.meta['min_arm_measures']``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from casroll.geometry import Plane, Sphere
+from casroll.joint_arm import JointArm
+from casroll.rigid import RigidBody
+from casroll.system import TwoArmSystem, paper_system
+from casroll.urdf_arm import URDFArm, data_file
+
+__all__ = ["ARMS", "PLATE", "arms_system", "panda_ur5", "puma_pair", "ur5_pair"]
+
+#: The paper's effector plate (1 kg, 0.2 x 0.2 x 0.01 m, face = its frame's z = 0 plane).
+PLATE = RigidBody.box(1.0, 0.2, 0.2, 0.01, com=(0.0, 0.0, -0.005))
+#: The plate's thickness [m]: the effector frame sits this far out along the flange's z.
+PLATE_THICKNESS = 0.01
+
+#: UR5 bases: height [m] (level with the ball) and distance from its vertical line [m].
+UR5_BASE_Z = 0.5
+UR5_BASE_Y = 0.8
+#: A start of the numerical IK near the scene's configurations (elbow up, wrist down).
+UR5_HOME = (0.3, -2.8, -1.4, -1.5, -1.3, -0.2)
+
+
+def ur5(side: int, plate: RigidBody = PLATE, name: str | None = None, **kw) -> URDFArm:
+    """One UR5 of the pair: ``side`` +1 sits at ``y = +UR5_BASE_Y`` (arm 1), -1 at ``-y``."""
+    yaw = -math.pi / 2 if side > 0 else math.pi / 2
+    return URDFArm(
+        data_file("ur5_robot.urdf"),
+        tip="tool0",
+        root="base_link",
+        base_position=(0.0, side * UR5_BASE_Y, UR5_BASE_Z),
+        base_rpy=(0.0, 0.0, yaw + math.pi),
+        payload=plate,
+        effector_xyz=(0.0, 0.0, PLATE_THICKNESS),
+        home=kw.pop("home", UR5_HOME),
+        name=name or ("ur5_1" if side > 0 else "ur5_2"),
+        **kw,
+    )
+
+
+def ur5_pair(name: str = "ur5", gravity=(0.0, 0.0, -9.81), object_mass: float = 2.0):
+    """The paper's ball (2 kg, r = 0.1 m) and plates held by two UR5s facing each other."""
+    return paper_system(
+        object_mass=object_mass, gravity=gravity, name=name, arm1=ur5(+1), arm2=ur5(-1)
+    )
+
+
+def puma_pair(name: str = "puma", gravity=(0.0, 0.0, -9.81), object_mass: float = 2.0):
+    """Two PUMA-like JointArms on a table at z = 0.3 m, bases at y = +-0.6 m."""
+    arm1 = JointArm.puma_like(
+        (0.0, 0.6, 0.3), (0.0, 0.0, -math.pi / 2), wrist_flip=True, name="puma1"
+    )
+    arm2 = JointArm.puma_like(
+        (0.0, -0.6, 0.3), (0.0, 0.0, math.pi / 2), wrist_flip=True, name="puma2"
+    )
+    return paper_system(object_mass=object_mass, gravity=gravity, name=name, arm1=arm1, arm2=arm2)
+
+
+def panda_ur5(name: str = "panda_ur5", gravity=(0.0, 0.0, -9.81), object_mass: float = 2.0):
+    """A Panda (7 joints, one degree of redundancy) on side 1 and a UR5 on side 2."""
+    from casroll.panda import panda
+
+    return paper_system(
+        object_mass=object_mass, gravity=gravity, name=name, arm1=panda(+1), arm2=ur5(-1)
+    )
+
+
+#: ``model.arms`` choices of the configuration (:func:`arms_system`).
+ARMS = ("free", "puma", "ur5", "panda")
+
+
+def arms_system(arms: str, **kw) -> TwoArmSystem:
+    """The system for a ``model.arms`` choice: ``free`` (the paper's effectors), ``puma``,
+    ``ur5`` or ``panda`` (a Panda and a UR5)."""
+    if arms == "ur5":
+        return ur5_pair(**kw)
+    if arms == "puma":
+        return puma_pair(**kw)
+    if arms == "panda":
+        return panda_ur5(**kw)
+    if arms == "free":
+        return paper_system(**kw)
+    raise ValueError(f"unknown arms {arms!r}; choose one of {', '.join(ARMS)}")
+
+
+__all__ += ["PLATE_THICKNESS", "UR5_BASE_Y", "UR5_BASE_Z", "UR5_HOME", "ur5"]
+_ = (Plane, Sphere)  # re-exported surfaces of the scenes
