@@ -228,6 +228,37 @@ class JointArm:
             name=name,
         )
 
+    # ------------------------------------------------------------------ URDF
+    def to_urdf(self, name: str = "joint_arm") -> str:
+        """This arm as a URDF (base link ``base``, links ``link1`` .. ``link6``, revolute
+        joints ``joint1`` .. ``joint6`` without limits; ``link6``'s frame is the effector
+        frame). The base pose is not part of it (give it to the URDF arm)."""
+        axes = ("0 0 1", "0 1 0", "0 1 0", "0 0 1", "0 1 0", "0 0 1")
+        offsets = ((0, 0, 0), (0, 0, self.d1), (0, 0, self.a2), (0, 0, self.a3), (0, 0, 0))
+        offsets += ((0, 0, self.d6),)
+        lines = ['<?xml version="1.0"?>', f'<robot name="{name}">', '  <link name="base"/>']
+        for i, body in enumerate(self.links):
+            I = body.inertia
+            lines += [
+                f'  <link name="link{i + 1}">',
+                "    <inertial>",
+                f'      <origin xyz="{" ".join(map(repr, body.com))}" rpy="0 0 0"/>',
+                f'      <mass value="{body.mass!r}"/>',
+                f'      <inertia ixx="{I[0][0]!r}" ixy="{I[0][1]!r}" ixz="{I[0][2]!r}" '
+                f'iyy="{I[1][1]!r}" iyz="{I[1][2]!r}" izz="{I[2][2]!r}"/>',
+                "    </inertial>",
+                "  </link>",
+                f'  <joint name="joint{i + 1}" type="revolute">',
+                f'    <parent link="{"base" if i == 0 else f"link{i}"}"/>',
+                f'    <child link="link{i + 1}"/>',
+                f'    <origin xyz="{" ".join(map(repr, map(float, offsets[i])))}" rpy="0 0 0"/>',
+                f'    <axis xyz="{axes[i]}"/>',
+                '    <limit lower="-10" upper="10" effort="1000" velocity="10"/>',
+                "  </joint>",
+            ]
+        lines.append("</robot>")
+        return "\n".join(lines) + "\n"
+
     # ------------------------------------------------------------------ geometry
     @property
     def reach(self) -> float:

@@ -339,7 +339,7 @@ class URDFArm:
     def _fns(self) -> dict[str, ca.Function]:
         """adam's Functions with the base fixed (``H = I``, zero base velocity)."""
         m = self._model((0.0, 0.0, 0.0))
-        th, thd = ca.SX.sym("theta", self.n), ca.SX.sym("thetad", self.n)
+        th = ca.SX.sym("theta", self.n)
         H = ca.SX.eye(4)
         frame = self._chain["frame"]
         T = m.forward_kinematics_fun(frame)(H, th)
@@ -449,7 +449,7 @@ class URDFArm:
         by ``G = h(theta, 0)``)."""
         bias = self.bias_function(gravity)
         h = bias(theta, thetad)[0]
-        G = bias(theta, ca.SX.zeros(self.n))[0]
+        G = bias(theta, 0 * thetad)[0]
         return self.mass_matrix(theta), h - G, G
 
     def input_map(self, theta):

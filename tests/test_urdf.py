@@ -1,0 +1,208 @@
+"""URDF arms (casroll.urdf_arm, adam-robotics) and the two-UR5 scene (casroll.scenes).
+
+Independent references: casroll's own joint-space terms of JointArm (written out as a
+URDF), the UR5's published DH parameters, conservation of energy of the passive system,
+the designed linear error dynamics, and hand-made bad inputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+pytest.importorskip("adam.casadi")
+
+from casroll import scenes  # noqa: E402
+from casroll.control import OUTPUT_I, Tracker  # noqa: E402
+from casroll.joint_arm import JointArm  # noqa: E402
+from casroll.simulate import Simulator  # noqa: E402
+from casroll.tasks import centering_task  # noqa: E402
+from casroll.urdf_arm import URDFArm, URDFError, data_file  # noqa: E402
+
+G0 = (0.0, 0.0, -9.81)
+
+
+def _np(v):
+    return np.array(v, dtype=float)
+
+
+# ------------------------------------------------------------------ the URDF path
+def test_puma_written_as_urdf_gives_casroll_joint_space_terms(tmp_path):
+    """JointArm.puma_like() as a URDF: adam's M, J, FK (and bias) equal casroll's own."""
+    ja = JointArm.puma_like((0.1, -0.2, 0.3), (0.2, -0.1, 0.7))
+    f = tmp_path / "puma.urdf"
+    f.write_text(ja.to_urdf())
+    ua = URDFArm(f, "link6", root="base", base_position=ja.base_position, base_rpy=ja.base_rpy)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        th, thd = rng.uniform(-3, 3, 6), rng.normal(size=6)
+        M, V, G = (_np(v) for v in ja.terms(th, thd, G0))
+        Mu, Vu, Gu = (_np(v) for v in ua.terms(th, thd, G0))
+        assert_allclose(Mu, M, rtol=0, atol=1e-12)
+        assert_allclose(_np(ua.jacobian(th)), _np(ja.geometric_jacobian(th)), rtol=0, atol=1e-12)
+        p, R = (_np(ca.evalf(v)) for v in ja.effector_pose(ca.DM(th)))
+        pu, Ru = (_np(v) for v in ua.fk(th))
+        assert_allclose(pu, p, rtol=0, atol=1e-12)
+        assert_allclose(Ru, R, rtol=0, atol=1e-12)
+        assert_allclose(Vu, V, rtol=0, atol=1e-11)
+        assert_allclose(Gu, G, rtol=0, atol=1e-11)
+        Tk, _ = ja.energy(th, thd, G0)
+        Tu, _ = ua.energy(th, thd, G0)
+        assert float(Tu) == pytest.approx(float(Tk), rel=1e-12)
+
+
+def _dh(q):
+    """The UR5's published (standard) DH chain, base -> flange."""
+    d = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
+    a = (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)
+    alpha = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+    T = np.eye(4)
+    for i in range(6):
+        ct, st, ca_, sa = math.cos(q[i]), math.sin(q[i]), math.cos(alpha[i]), math.sin(alpha[i])
+        T = T @ np.array(
+            [
+                [ct, -st * ca_, st * sa, a[i] * ct],
+                [st, ct * ca_, -ct * sa, a[i] * st],
+                [0.0, sa, ca_, d[i]],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+    return T
+
+
+def test_ur5_fk_matches_its_published_dh_parameters():
+    """FK(base_link -> tool0) = Rz(pi) DH(q) to 1e-9 (the URDF writes pi/2 as 1.57079632679)."""
+    arm = URDFArm(data_file("ur5_robot.urdf"), "tool0", name="ur5")
+    Rz = np.diag([-1.0, -1.0, 1.0, 1.0])
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        T = Rz @ _dh(q)
+        p, R = (_np(v) for v in arm.fk(q))
+        assert_allclose(p.ravel(), T[:3, 3], rtol=0, atol=1e-9)
+        assert_allclose(R, T[:3, :3], rtol=0, atol=1e-9)
+    assert arm.torque_limits == (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
+    assert arm.joint_names[2] == "elbow_joint"
+
+
+def test_ur5_jacobian_is_the_derivative_of_fk():
+    arm = scenes.ur5(+1)
+    th = np.array(scenes.UR5_HOME)
+    J = _np(arm.jacobian(th))
+    h = 1e-6
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = h
+        (pp, Rp), (pm, Rm) = ((_np(v) for v in arm.fk(th + s * d)) for s in (1, -1))
+        assert_allclose((pp - pm).ravel() / (2 * h), J[:3, i], atol=1e-8)
+        W = (Rp - Rm) / (2 * h) @ _np(arm.fk(th)[1]).T
+        assert_allclose([W[2, 1], W[0, 2], W[1, 0]], J[3:, i], atol=1e-8)
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_urdf_input_names_the_file_or_frame(tmp_path):
+    ur5 = data_file("ur5_robot.urdf")
+    with pytest.raises(URDFError, match=r"URDF file .*nope\.urdf does not exist"):
+        URDFArm(tmp_path / "nope.urdf", "tool0")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(URDFError, match=r"bad\.urdf is not valid XML"):
+        URDFArm(bad, "a")
+    with pytest.raises(URDFError, match=r"has no link 'tool9'; links: .*tool0"):
+        URDFArm(ur5, "tool9")
+    with pytest.raises(URDFError, match=r"5 revolute joints .*cannot move its effector in 6 DOF"):
+        URDFArm(ur5, "wrist_3_link", root="shoulder_link")
+    with pytest.raises(URDFError, match=r"no shipped URDF 'kuka\.urdf'"):
+        data_file("kuka.urdf")
+    with pytest.raises(URDFError, match=r"joint_limits: no joint 'knee'"):
+        URDFArm(ur5, "tool0", joint_limits={"knee": (0.0, 1.0)})
+
+
+def test_unreachable_initial_state_reports_residual_and_nearest_limit():
+    system = scenes.ur5_pair()
+    with pytest.raises(ValueError, match=r"cannot reach the effector pose .*IK residual "
+                       r"[0-9.e+-]+ m in position, [0-9.e+-]+ rad in orientation; nearest "
+                       r"joint limit: \w+ [0-9.e+-]+ rad from its (lower|upper) limit"):
+        system.consistent_state((0.0, 0.0, 1.9), (0, 0, 0), (0, 0, 1.57, 1.57, 1.57),
+                                (0, 0, 1.57, -1.57, -1.57))
+
+
+# ------------------------------------------------------------------ two UR5s
+@pytest.fixture(scope="module")
+def ur5_run():
+    system = scenes.ur5_pair()
+    task = centering_task(system)
+    tracker = Tracker(system, OUTPUT_I)
+    result = Simulator(tracker, dt=1e-3).run(task.x0, task.reference, 1.0, every=20)
+    return system, task, tracker, result
+
+
+def test_two_ur5s_track_the_centering_task(ur5_run):
+    system, _, tracker, result = ur5_run
+    for name, value in result.max_residuals().items():
+        assert value <= 1e-9, name
+    tau = np.abs(result.tau)
+    limits = np.array(system.arm1.torque_limits + system.arm2.torque_limits)
+    assert np.all(tau.max(axis=0) < limits)
+    m = result.meta["min_arm_measures"]
+    assert min(m["arm1"]["manipulability"], m["arm2"]["manipulability"]) > 0.02
+    assert result.meta["layout"]["tau"]["labels"][0] == "tau[arm1.shoulder_pan_joint] [N m]"
+
+
+def test_ur5_error_dynamics_are_the_designed_linear_ones(ur5_run):
+    """e'' + Kd e' + Kp e = 0 at sampled states of the closed loop (y'' by jtimes)."""
+    system, task, tracker, result = ur5_run
+    P = tracker.layout.params
+    p = tracker.params()
+    kp, kd = p[P["Kp"]], p[P["Kd"]]
+    xs = ca.SX.sym("x", system.layout.nx)
+    y1 = tracker.output_fn(xs)[1]
+    for k in (5, 25, 45):
+        x, t = result.x[k], result.t[k]
+        yd, yd1, yd2 = task.reference.at(t)
+        xdot = tracker.closed_loop(x, yd, yd1, yd2, p)
+        y, yv = (_np(v).ravel() for v in tracker.output_fn(x))
+        y2 = _np(ca.Function("y2", [xs], [ca.jtimes(y1, xs, ca.DM(xdot))])(x)).ravel()
+        assert_allclose((yd2 - y2) + kd * (yd1 - yv) + kp * (yd - y), 0.0, atol=1e-8)
+
+
+def test_joint_limit_crossing_stops_naming_the_joint_and_time():
+    """A wrist joint limited to within 0.05 rad of its start: the run stops at it."""
+    base = scenes.ur5_pair()
+    th0 = centering_task(base).x0[base.layout.x["arm1"]]
+    j = "wrist_1_joint"
+    lim = {j: (th0[3] - 0.05, th0[3] + 0.05)}
+    arm1 = scenes.ur5(+1, joint_limits=lim)
+    system = scenes.paper_system(name="ur5lim", arm1=arm1, arm2=scenes.ur5(-1))
+    task = centering_task(system)
+    sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
+    with pytest.raises(ValueError, match=rf"arm 1: arm 'ur5_1': joint {j} crossed its "
+                       r"(lower|upper) limit [-0-9.]+ rad at t = [0-9.]+ s"):
+        sim.run(task.x0, task.reference, task.T)
+
+
+def _passive(system, x0, T, n):
+    L = system.layout
+    x = ca.SX.sym("x", L.nx)
+    grid = np.linspace(0.0, T, n)
+    opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000}
+    ode = system.xdot(x, ca.DM.zeros(L.ntau))
+    F = ca.integrator("passive", "cvodes", {"x": x, "ode": ode}, 0.0, grid[1:], opts)
+    return np.hstack([x0[:, None], _np(F(x0=x0)["xf"])])
+
+
+def test_passive_two_ur5s_without_gravity_conserve_energy():
+    """tau = 0, no gravity, 5 s from the centering start with small random velocities."""
+    system = scenes.ur5_pair(gravity=(0.0, 0.0, 0.0), name="ur5_free")
+    L = system.layout
+    x0 = centering_task(system).x0
+    x0[L.x["nu"]] = 0.03 * np.random.default_rng(1).standard_normal(L.nnu)
+    X = _passive(system, x0, 5.0, 11)
+    E = np.array([[float(e) for e in system.energy(X[:, k])] for k in range(11)])
+    assert E[:, 0].min() > 1e-3
+    assert_allclose(E[:, 0], E[0, 0], rtol=1e-8, atol=0)
+    assert max(max(system.consistency(X[:, k]).values()) for k in range(11)) <= 1e-9
