@@ -16,12 +16,12 @@ from numpy.testing import assert_allclose
 
 pytest.importorskip("adam.casadi")
 
-from casroll import scenes  # noqa: E402
-from casroll.control import OUTPUT_I, Tracker  # noqa: E402
-from casroll.joint_arm import JointArm  # noqa: E402
-from casroll.simulate import Simulator  # noqa: E402
-from casroll.tasks import centering_task  # noqa: E402
-from casroll.urdf_arm import URDFArm, URDFError, data_file  # noqa: E402
+from casroll import scenes
+from casroll.control import OUTPUT_I, Tracker
+from casroll.joint_arm import JointArm
+from casroll.simulate import Simulator
+from casroll.tasks import centering_task
+from casroll.urdf_arm import URDFArm, URDFError, data_file
 
 G0 = (0.0, 0.0, -9.81)
 
@@ -124,11 +124,15 @@ def test_bad_urdf_input_names_the_file_or_frame(tmp_path):
 
 def test_unreachable_initial_state_reports_residual_and_nearest_limit():
     system = scenes.ur5_pair()
-    with pytest.raises(ValueError, match=r"cannot reach the effector pose .*IK residual "
-                       r"[0-9.e+-]+ m in position, [0-9.e+-]+ rad in orientation; nearest "
-                       r"joint limit: \w+ [0-9.e+-]+ rad from its (lower|upper) limit"):
-        system.consistent_state((0.0, 0.0, 1.9), (0, 0, 0), (0, 0, 1.57, 1.57, 1.57),
-                                (0, 0, 1.57, -1.57, -1.57))
+    with pytest.raises(
+        ValueError,
+        match=r"cannot reach the effector pose .*IK residual "
+        r"[0-9.e+-]+ m in position, [0-9.e+-]+ rad in orientation; nearest "
+        r"joint limit: \w+ [0-9.e+-]+ rad from its (lower|upper) limit",
+    ):
+        system.consistent_state(
+            (0.0, 0.0, 1.9), (0, 0, 0), (0, 0, 1.57, 1.57, 1.57), (0, 0, 1.57, -1.57, -1.57)
+        )
 
 
 # ------------------------------------------------------------------ two UR5s
@@ -142,7 +146,7 @@ def ur5_run():
 
 
 def test_two_ur5s_track_the_centering_task(ur5_run):
-    system, _, tracker, result = ur5_run
+    system, _, _tracker, result = ur5_run
     for name, value in result.max_residuals().items():
         assert value <= 1e-9, name
     tau = np.abs(result.tau)
@@ -180,8 +184,11 @@ def test_joint_limit_crossing_stops_naming_the_joint_and_time():
     system = scenes.paper_system(name="ur5lim", arm1=arm1, arm2=scenes.ur5(-1))
     task = centering_task(system)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
-    with pytest.raises(ValueError, match=rf"arm 1: arm 'ur5_1': joint {j} crossed its "
-                       r"(lower|upper) limit [-0-9.]+ rad at t = [0-9.]+ s"):
+    with pytest.raises(
+        ValueError,
+        match=rf"arm 1: arm 'ur5_1': joint {j} crossed its "
+        r"(lower|upper) limit [-0-9.]+ rad at t = [0-9.]+ s",
+    ):
         sim.run(task.x0, task.reference, task.T)
 
 
