@@ -127,8 +127,10 @@ class ClosedLoop:
         ft = ca.vertcat(ca.norm_2(lam[0:2]), ca.norm_2(lam[4:6]))
         margin = mu * fn - ft
         gap, nrm, psi, slip, spin = s.residuals(x)
-        chart, pitch, _ = s.singularity_measures(x)
-        chart_min, pitch_min = ca.mmin(chart), ca.mmin(pitch)
+        chart, pitch, _, arm1, arm2 = s.singularity_measures(x)
+        # The object's |cos pitch| and the arms' measures (for free effectors their own
+        # |cos pitch|: the three bodies' roll-pitch-yaw singularity, as before).
+        chart_min, pitch_min = ca.mmin(chart), ca.mmin(ca.vertcat(pitch, arm1, arm2))
         nrm_max = ca.mmax(ca.fabs(nrm))
         singular = ca.logic_or(
             ca.logic_or(chart_min < CHART_MIN, pitch_min < PITCH_MIN), nrm_max > NORMAL_MAX
