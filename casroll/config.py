@@ -33,6 +33,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "effector_size": [],  # as object_size; empty for the plane
         "effector_mass": 1.0,  # kg
         "gravity": [0.0, 0.0, -9.81],  # m/s^2
+        "arms": "free",  # free (the paper's effectors) | ur5 | puma | panda (Panda + UR5)
     },
     "control": {
         "zeta": 0.65,
@@ -169,6 +170,10 @@ def _validate(cfg: dict) -> None:
     for key in ("object_mass", "effector_mass"):
         if m[key] <= 0:
             raise ConfigError(f"model.{key} must be positive, got {m[key]}")
+    from casroll.scenes import ARMS
+
+    if m["arms"] not in ARMS:
+        raise ConfigError(f"model.arms must be one of {', '.join(ARMS)}, got {m['arms']!r}")
     if len(m["gravity"]) != 3:
         raise ConfigError("model.gravity must have 3 components [m/s^2]")
     c = cfg["control"]
@@ -230,12 +235,20 @@ def build_system(cfg: dict, object_mass: float | None = None) -> TwoArmSystem:
                 (0, 0, 0.2 * mass * (a[0] ** 2 + a[1] ** 2)),
             ),
         )
-    return paper_system(
-        obj=obj,
-        obj_body=body,
-        effector1=eff,
-        effector2=surface_from_config(m["effector"], m["effector_size"], "model.effector"),
-        effector_mass=m["effector_mass"],
-        gravity=tuple(m["gravity"]),
-        radius=m["object_size"][0] if m["object"] == "sphere" else 0.1,
-    )
+    kw = {
+        "obj": obj,
+        "obj_body": body,
+        "effector1": eff,
+        "effector2": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+        "effector_mass": m["effector_mass"],
+        "gravity": tuple(m["gravity"]),
+        "radius": m["object_size"][0] if m["object"] == "sphere" else 0.1,
+    }
+    if m["arms"] == "free":
+        return paper_system(**kw)
+    from casroll import scenes  # URDF arms need the optional adam-robotics
+
+    try:
+        return scenes.arms_system(m["arms"], **kw)
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ConfigError(f"model.arms = {m['arms']!r}: {err}") from None

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from casroll import plots
+from casroll.arm_report import arm_summary, plot_joint_torques
 from casroll.config import build_system
 from casroll.control import Gains, Tracker
 from casroll.forces import force_measures
@@ -105,11 +106,16 @@ def simulate_task(
             >= cfg["control"]["fn_min"] - 1e-9
         )
     )
+    summary["arms"] = arm_summary(system, res)
     files = []
     if figures:
         with steps(f"{name}: figures"):
             figs = plots.paper_figures(res, out, cfg["control"]["mu"], prefix=f"{name}_")
             files += [Path(f).name for f in figs.values()]
+            if cfg["model"]["arms"] != "free":
+                files.append(
+                    plot_joint_torques(system, res, out / f"{name}_joint_torques.png").name
+                )
     if animation:
         from casroll.animate import animate
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 
-from casroll.geometry import Plane, Sphere
 from casroll.joint_arm import JointArm
 from casroll.rigid import RigidBody
 from casroll.system import TwoArmSystem, paper_system
@@ -22,10 +21,10 @@ from casroll.urdf_arm import URDFArm, data_file
 
 __all__ = ["ARMS", "PLATE", "arms_system", "panda_ur5", "puma_pair", "ur5_pair"]
 
-#: The paper's effector plate (1 kg, 0.2 x 0.2 x 0.01 m, face = its frame's z = 0 plane).
-PLATE = RigidBody.box(1.0, 0.2, 0.2, 0.01, com=(0.0, 0.0, -0.005))
 #: The plate's thickness [m]: the effector frame sits this far out along the flange's z.
 PLATE_THICKNESS = 0.01
+#: The paper's effector plate (1 kg, 0.2 x 0.2 x 0.01 m, face = its frame's z = 0 plane).
+PLATE = RigidBody.box(1.0, 0.2, 0.2, PLATE_THICKNESS, com=(0.0, 0.0, -PLATE_THICKNESS / 2))
 
 #: UR5 bases: height [m] (level with the ball) and distance from its vertical line [m].
 UR5_BASE_Z = 0.5
@@ -51,30 +50,43 @@ def ur5(side: int, plate: RigidBody = PLATE, name: str | None = None, **kw) -> U
     )
 
 
-def ur5_pair(name: str = "ur5", gravity=(0.0, 0.0, -9.81), object_mass: float = 2.0):
-    """The paper's ball (2 kg, r = 0.1 m) and plates held by two UR5s facing each other."""
+def ur5_pair(name: str = "ur5", effector_mass: float = 1.0, **kw) -> TwoArmSystem:
+    """The paper's ball (2 kg, r = 0.1 m) and plates held by two UR5s facing each other.
+
+    Keywords go to :func:`casroll.system.paper_system` (``object_mass``, ``gravity``,
+    surfaces, ...).
+    """
     return paper_system(
-        object_mass=object_mass, gravity=gravity, name=name, arm1=ur5(+1), arm2=ur5(-1)
+        name=name, arm1=ur5(+1, plate(effector_mass)), arm2=ur5(-1, plate(effector_mass)), **kw
     )
 
 
-def puma_pair(name: str = "puma", gravity=(0.0, 0.0, -9.81), object_mass: float = 2.0):
+def plate(mass: float = 1.0) -> RigidBody:
+    """The paper's effector plate of ``mass`` [kg] (0.2 x 0.2 x 0.01 m, face at z = 0)."""
+    return RigidBody.box(mass, 0.2, 0.2, PLATE_THICKNESS, com=(0.0, 0.0, -PLATE_THICKNESS / 2))
+
+
+def puma_pair(name: str = "puma", effector_mass: float = 1.0, **kw) -> TwoArmSystem:
     """Two PUMA-like JointArms on a table at z = 0.3 m, bases at y = +-0.6 m."""
-    arm1 = JointArm.puma_like(
-        (0.0, 0.6, 0.3), (0.0, 0.0, -math.pi / 2), wrist_flip=True, name="puma1"
-    )
-    arm2 = JointArm.puma_like(
-        (0.0, -0.6, 0.3), (0.0, 0.0, math.pi / 2), wrist_flip=True, name="puma2"
-    )
-    return paper_system(object_mass=object_mass, gravity=gravity, name=name, arm1=arm1, arm2=arm2)
+    arms = [
+        JointArm.puma_like(
+            (0.0, s * 0.6, 0.3),
+            (0.0, 0.0, -s * math.pi / 2),
+            wrist_flip=True,
+            effector=plate(effector_mass),
+            name=f"puma{k}",
+        )
+        for k, s in ((1, 1), (2, -1))
+    ]
+    return paper_system(name=name, arm1=arms[0], arm2=arms[1], **kw)
 
 
-def panda_ur5(name: str = "panda_ur5", gravity=(0.0, 0.0, -9.81), object_mass: float = 2.0):
+def panda_ur5(name: str = "panda_ur5", effector_mass: float = 1.0, **kw) -> TwoArmSystem:
     """A Panda (7 joints, one degree of redundancy) on side 1 and a UR5 on side 2."""
     from casroll.panda import panda
 
     return paper_system(
-        object_mass=object_mass, gravity=gravity, name=name, arm1=panda(+1), arm2=ur5(-1)
+        name=name, arm1=panda(+1, plate(effector_mass)), arm2=ur5(-1, plate(effector_mass)), **kw
     )
 
 
@@ -84,7 +96,7 @@ ARMS = ("free", "puma", "ur5", "panda")
 
 def arms_system(arms: str, **kw) -> TwoArmSystem:
     """The system for a ``model.arms`` choice: ``free`` (the paper's effectors), ``puma``,
-    ``ur5`` or ``panda`` (a Panda and a UR5)."""
+    ``ur5`` or ``panda`` (a Panda and a UR5); keywords as :func:`paper_system`."""
     if arms == "ur5":
         return ur5_pair(**kw)
     if arms == "puma":
@@ -96,5 +108,4 @@ def arms_system(arms: str, **kw) -> TwoArmSystem:
     raise ValueError(f"unknown arms {arms!r}; choose one of {', '.join(ARMS)}")
 
 
-__all__ += ["PLATE_THICKNESS", "UR5_BASE_Y", "UR5_BASE_Z", "UR5_HOME", "ur5"]
-_ = (Plane, Sphere)  # re-exported surfaces of the scenes
+__all__ += ["PLATE_THICKNESS", "UR5_BASE_Y", "UR5_BASE_Z", "UR5_HOME", "plate", "ur5"]

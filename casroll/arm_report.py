@@ -1,0 +1,77 @@
+"""What the arms did along a run: joint torques against their limits, singularity measures.
+
+:func:`arm_summary` gives JSON-able numbers per arm (peak ``|tau|`` per joint and its time,
+the URDF effort limits and the peak/limit ratio, the smallest singularity measures) and
+the run's largest condition number of the decoupling matrix; :func:`plot_joint_torques`
+draws each arm's joint torques with their limits (PNG, atomic).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from casroll.files import atomic_write
+from casroll.simulate import SimResult
+from casroll.system import TwoArmSystem
+
+__all__ = ["arm_summary", "plot_joint_torques"]
+
+
+def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
+    """Per arm: ``joints``, ``peak_abs_tau`` [N m or N], ``peak_time_s``, ``torque_limits``
+    (None for a free effector), ``peak_over_limit`` (max ratio), ``within_limits``, and
+    ``min_measures`` (the arm's singularity measures); plus ``max_cond_decoupling``."""
+    L = system.layout
+    K = len(result.t)
+    sm = system.singularity_measures.map(K)(result.x.T)
+    out: dict = {"max_cond_decoupling": result.meta.get("max_cond_decoupling")}
+    for k, arm in enumerate(system.arms):
+        blk = f"arm{k + 1}"
+        tau = np.abs(result.tau[:, L.tau[blk]])
+        lim = getattr(arm, "torque_limits", None)
+        names = system.arm_measure_names[k]
+        meas = np.array(sm[3 + k])
+        info = {
+            "name": arm.name,
+            "joints": list(L.q.names_of(blk)),
+            "peak_abs_tau": tau.max(axis=0).tolist(),
+            "peak_time_s": result.t[tau.argmax(axis=0)].tolist(),
+            "torque_limits": None if lim is None else list(lim),
+            "min_measures": {n: float(meas[i].min()) for i, n in enumerate(names)},
+            "min_measure_time_s": {
+                n: float(result.t[int(meas[i].argmin())]) for i, n in enumerate(names)
+            },
+        }
+        if lim is not None:
+            ratio = tau.max(axis=0) / np.asarray(lim)
+            info["peak_over_limit"] = float(ratio.max())
+            info["within_limits"] = bool(ratio.max() <= 1.0)
+        out[blk] = info
+    return out
+
+
+def plot_joint_torques(system: TwoArmSystem, result: SimResult, path) -> Path:
+    """Each arm's joint torques against time with the URDF limits (dashed); the PNG path."""
+    from matplotlib.figure import Figure
+
+    L = system.layout
+    fig = Figure(figsize=(9, 7), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for k, (ax, arm) in enumerate(zip(axes, system.arms, strict=True)):
+        blk = f"arm{k + 1}"
+        lim = getattr(arm, "torque_limits", None)
+        for j, name in enumerate(L.q.names_of(blk)):
+            (line,) = ax.plot(result.t, result.tau[:, L.tau[blk]][:, j], label=name.split(".")[-1])
+            if lim is not None:
+                for s in (1, -1):
+                    ax.axhline(s * lim[j], color=line.get_color(), ls="--", lw=0.7)
+        ax.set_ylabel("joint torque [N m]")
+        ax.set_title(f"arm {k + 1} ({arm.name})" + ("" if lim is None else ": limits dashed"))
+        ax.grid(True, alpha=0.3)
+        ax.legend(ncol=3, fontsize="small", loc="upper right")
+    axes[-1].set_xlabel("time t [s]")
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+    return path
