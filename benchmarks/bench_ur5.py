@@ -122,7 +122,9 @@ def main(argv=None) -> None:
             ["cc", *flags, "-I", str(cm.out_dir), str(src), str(ctl), "-lm", "-o", str(exe)],
             check=True,
         )
-        out = subprocess.run([str(exe), str(args.calls)], capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            [str(exe), str(args.calls)], capture_output=True, text=True, check=True
+        )
         ns, tau0 = out.stdout.split()
         rows.append((f"law, tight C loop ({' '.join(flags)})", f"{float(ns) / 1e3:.2f} us"))
         rows.append(("compiled law - SX law (max |diff|)", f"{diff:.1e}"))

@@ -168,13 +168,13 @@ class GraspPlanner:
     @cached_property
     def point(self) -> ca.Function:
         """The point function (see the module docstring)."""
-        pb, m, L = self.problem, self.model, self.layout
+        pb, m, lay = self.problem, self.model, self.layout
         s = m.sym
         z, lam = s["x"], s["lam"]
-        zp = ca.SX.sym("zp", L.nx)  # derivative of the state polynomial
-        a = zp[L.x["nu"]]  # nu' = a: the accelerations are read off the nu polynomial
+        zp = ca.SX.sym("zp", lay.nx)  # derivative of the state polynomial
+        a = zp[lay.x["nu"]]  # nu' = a: the accelerations are read off the nu polynomial
         t = ca.SX.sym("t")
-        r = ca.SX.sym("pose_ref", L.q.size_of("object"))
+        r = ca.SX.sym("pose_ref", lay.q.size_of("object"))
         p = ca.SX.sym("p", self.n_p)
         mu, w_force, w_moment, w_turn = (p[i] for i in range(len(P_HEAD)))
         w_accel = p[len(P_HEAD) :]
@@ -184,7 +184,7 @@ class GraspPlanner:
         ft2 = ca.vertcat(ca.sumsqr(lam[LAMBDA["Ft1"]]), ca.sumsqr(lam[LAMBDA["Ft2"]]))
         mz = lam[LAMBDA.indices(("M1z", "M2z"))]
         Ud = m.contact_rates(z)
-        turn = 0.5 * (Ud[L.U.index("v2")] + Ud[L.U.index("v4")])
+        turn = 0.5 * (Ud[lay.U.index("v2")] + Ud[lay.U.index("v4")])
         L = (
             w_force * ca.sumsqr(fn / W)
             + w_moment * ca.sumsqr(mz / (W * ell))
@@ -193,10 +193,10 @@ class GraspPlanner:
         )
         g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
         if pb.object_path is not None:
-            g.append(z[L.x["object"]] - r)
+            g.append(z[lay.x["object"]] - r)
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
-        qU = slice(L.x["q"].start, L.x["U"].stop)
+        qU = slice(lay.x["q"].start, lay.x["U"].stop)
         res = zp[qU] - m.rates(z, a)[qU]  # q' = S1 nu, U' = S2 nu
         return ca.Function(
             f"{pb.system.name}_plan_point",

@@ -213,3 +213,22 @@ def test_passive_two_ur5s_without_gravity_conserve_energy():
     assert E[:, 0].min() > 1e-3
     assert_allclose(E[:, 0], E[0, 0], rtol=1e-8, atol=0)
     assert max(max(system.consistency(X[:, k]).values()) for k in range(11)) <= 1e-9
+
+
+@pytest.mark.slow
+def test_planner_bounds_ur5_joint_torques_and_they_drive_the_forward_dynamics():
+    """The plan's joint torques (inverse dynamics, bounded by the URDF efforts) fed to the
+    forward dynamics xdot(x, tau) reproduce the plan's accelerations nu' = a."""
+    from ocp.problem import grasp_adaptation_problem
+    from ocp.solve import GraspPlanner
+
+    system = scenes.ur5_pair()
+    pb = grasp_adaptation_problem(system, N=10)
+    assert pb.tau_max == system.arm1.torque_limits + system.arm2.torque_limits
+    plan = GraspPlanner(pb, quiet=True).solve()
+    assert plan.success
+    assert np.all(np.abs(plan.tau) <= np.array(pb.tau_max) * (1 + 1e-6))
+    L = system.layout
+    for k in (3, 15, 27):
+        xdot = _np(system.xdot(plan.Xc[k], plan.tau[k])).ravel()
+        assert_allclose(xdot[L.x["nu"]], plan.a[k], rtol=0, atol=1e-5)
