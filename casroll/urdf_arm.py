@@ -542,7 +542,13 @@ class URDFArm:
         p, R = self.fk(th)
         L = self.reach
         err = ca.sumsqr((p - pt) / L) + 0.5 * ca.sumsqr(R - Rt)
-        f = err + 1e-10 * ca.sumsqr(th - ref)  # picks the solution nearest the start
+        if self.redundancy:  # the self-motion: as far from the joint limits as it goes
+            lo, hi = self.lower, self.upper
+            mid = np.where(np.isfinite(lo + hi), 0.5 * (lo + hi), 0.0)
+            rng = np.where(np.isfinite(hi - lo), hi - lo, 2 * math.pi)
+            f = err + 1e-4 * ca.sumsqr((th - ca.DM(mid)) / ca.DM(rng))
+        else:  # picks the solution (the IK branch) nearest the start
+            f = err + 1e-10 * ca.sumsqr(th - ref)
         nlp = {"x": th, "p": ca.vertcat(pt, ca.vec(Rt), ref), "f": f}
         opts = {
             "ipopt": {
