@@ -483,6 +483,15 @@ class URDFArm:
         m = ca.fabs(ca.det(Js)) if self.n == 6 else ca.sqrt(ca.fmax(ca.det(Js @ Js.T), 0))
         return ca.vertcat(m), ("manipulability",)
 
+    def singular_joint(self, theta) -> str:
+        """The joint with the largest share of the Jacobian's least singular direction
+        (the joint motion the effector follows least): ``"elbow_joint (92 %)"``."""
+        J = np.array(self.jacobian(np.asarray(theta, float)))
+        Js = np.vstack([J[0:3] / self.reach, J[3:6]])
+        v = np.linalg.svd(Js)[2][-1] if self.n == 6 else np.linalg.svd(Js)[2][5]
+        k = int(np.argmax(np.abs(v)))
+        return f"{self.joint_names[k]} ({100 * v[k] ** 2 / np.dot(v, v):.0f} %)"
+
     def limit_report(self, theta) -> str:
         """The joint nearest to its limits: ``"elbow_joint 0.12 rad from its upper limit
         3.1416"``."""
@@ -530,7 +539,9 @@ class URDFArm:
             k = sing[0]
             raise ArmLimitError(
                 f"arm {self.name!r} reached a singularity at t = {t[k]:.4g} s: manipulability "
-                f"{m[k]:.3g} < {PATH_MIN:g} (nearest joint limit: {self.limit_report(th[k])})"
+                f"{m[k]:.3g} < {PATH_MIN:g}; the joint motion that moves the effector least is "
+                f"mostly {self.singular_joint(th[k])} (nearest joint limit: "
+                f"{self.limit_report(th[k])})"
             )
 
     # ------------------------------------------------------------------ IK

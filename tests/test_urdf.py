@@ -232,3 +232,13 @@ def test_planner_bounds_ur5_joint_torques_and_they_drive_the_forward_dynamics():
     for k in (3, 15, 27):
         xdot = _np(system.xdot(plan.Xc[k], plan.tau[k])).ravel()
         assert_allclose(xdot[L.x["nu"]], plan.a[k], rtol=0, atol=1e-5)
+
+
+def test_singularity_crossing_stops_naming_the_joint_and_time(ur5_run):
+    """Lifting the ball 0.9 m stretches the UR5s: the run stops at the singularity."""
+    system = ur5_run[0]
+    task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
+    sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
+    with pytest.raises(ValueError, match=r"arm [12]: arm 'ur5_[12]' reached a singularity at "
+                       r"t = [0-9.]+ s: manipulability .* mostly \w+_joint \(\d+ %\)"):
+        sim.run(task.x0, task.reference, task.T)
