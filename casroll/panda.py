@@ -30,16 +30,16 @@ from casroll.urdf_arm import URDFArm, data_file
 __all__ = ["PANDA_BASE_Y", "PANDA_BASE_Z", "PANDA_HOME", "panda"]
 
 #: The Panda's base: distance from the ball's vertical line [m] and height [m].
-PANDA_BASE_Y = 0.7
+PANDA_BASE_Y = 0.5
 PANDA_BASE_Z = 0.5
 #: A start of the numerical IK near the scene's configurations.
-PANDA_HOME = (0.81, 1.45, -0.43, -1.49, -2.31, 1.52, 1.72)
+PANDA_HOME = (-0.18, 1.41, -0.51, -2.03, -1.79, 1.49, 0.4)
 
 
 def panda(side: int, plate: RigidBody, name: str | None = None, **kw) -> URDFArm:
     """A Panda on side ``side`` (+1: ``y = +PANDA_BASE_Y``, arm 1) carrying ``plate`` on
     its flange (the effector frame 1 cm out along the flange axis)."""
-    yaw = -math.pi / 2 if side > 0 else math.pi / 2
+    yaw = 0.0 if side > 0 else math.pi
     return URDFArm(
         data_file("panda.urdf"),
         tip="panda_link8",
@@ -48,6 +48,7 @@ def panda(side: int, plate: RigidBody, name: str | None = None, **kw) -> URDFArm
         base_rpy=(0.0, 0.0, yaw),
         payload=plate,
         effector_xyz=(0.0, 0.0, 0.01),
+        effector_rpy=(0.0, 0.0, math.pi / 2),
         home=kw.pop("home", PANDA_HOME),
         name=name or ("panda_1" if side > 0 else "panda_2"),
         **kw,

@@ -7,6 +7,7 @@ interval 12, collocation point 2"``), so a failed solve can say what went wrong.
 from __future__ import annotations
 
 import logging
+import re
 
 import casadi as ca
 import numpy as np
@@ -28,18 +29,48 @@ __all__ = [
 log = logging.getLogger("ocp.solve")
 
 
+_POSE_NAME = re.compile(r"^(x|y|z|roll|pitch|yaw)([123])$")
+_BODY = {"1": "effector 1", "2": "the object", "3": "effector 2"}
+
+
+def _coordinate_label(name: str) -> str:
+    m = _POSE_NAME.match(name)
+    if m:
+        return f"{m.group(1)} of {_BODY[m.group(2)]}"
+    if name.startswith(("arm1.", "arm2.")):
+        return f"{name[5:]} of arm {name[3]}"
+    return name
+
+
 def state_labels(layout: Layout) -> list[str]:
-    """A label per state row (``"x of effector 1"``, ``"u2 (contact 1)"``, ``"nu: x2'"``)."""
+    """A label per state row: ``"x of effector 1"``, ``"elbow_joint of arm 2"``,
+    ``"u2 (contact 1)"``, ``"nu[0] (x2')"``."""
+    X = layout.x
     out = []
-    for name, unit in zip(layout.x.names, layout.x.units, strict=True):
-        out.append(f"{name} [{unit}]" if unit else name)
+    for i, name in enumerate(X.names):
+        if i < X["q"].stop:
+            out.append(_coordinate_label(name))
+        elif i < X["U"].stop:
+            k = 1 if i < X["contact1"].stop else 2
+            out.append(f"{name} (contact {k})")
+        else:
+            out.append(f"nu[{i - X['nu'].start}] ({name})")
     return out
 
 
 def tau_labels(layout: Layout) -> list[str]:
-    """A label per arm input (``"arm 1 tau[x1]"``, ``"arm 2 tau[arm2.shoulder_pan]"``)."""
-    T = layout.tau
-    return [f"arm {1 if i < T.size_of('arm1') else 2} {n}" for i, n in enumerate(T.names)]
+    """A label per arm input: ``"arm 1 force x"``, ``"arm 1 torque roll"`` (free effector),
+    ``"arm 2 torque of elbow_joint"`` (joint-space arm)."""
+    out = []
+    for blk, k in (("arm1", 1), ("arm2", 2)):
+        for name in layout.q.names_of(blk):
+            m = _POSE_NAME.match(name)
+            if m:
+                c = m.group(1)
+                out.append(f"arm {k} {'force' if c in 'xyz' else 'torque'} {c}")
+            else:
+                out.append(f"arm {k} torque of {_coordinate_label(name)[: -len(' of arm 1')]}")
+    return out
 
 
 #: Labels of the paper's set-up (free effectors), for reference.

@@ -239,6 +239,29 @@ def test_singularity_crossing_stops_naming_the_joint_and_time(ur5_run):
     system = ur5_run[0]
     task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
-    with pytest.raises(ValueError, match=r"arm [12]: arm 'ur5_[12]' reached a singularity at "
-                       r"t = [0-9.]+ s: manipulability .* mostly \w+_joint \(\d+ %\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"arm [12]: arm 'ur5_[12]' reached a singularity at "
+        r"t = [0-9.]+ s: manipulability .* mostly \w+_joint \(\d+ %\)",
+    ):
         sim.run(task.x0, task.reference, task.T)
+
+
+def test_passive_two_ur5s_with_gravity_conserve_energy():
+    """tau = 0 with gravity from the centering start at rest: the unpowered arms and the
+    ball fall (the ball drops ~0.45 m in 0.3 s, ~100 J of potential energy turn kinetic).
+    Kinetic + potential is conserved to 1e-8 of the largest term and the drift stays below
+    1e-9 over the fall; it cannot run 5 s: the falling arms reach a singularity (the
+    hanging configuration of a free UR5 pair is a stretched, singular one)."""
+    system = scenes.ur5_pair(name="ur5_fall")
+    x0 = centering_task(system).x0
+    X = _passive(system, x0, PASSIVE_FALL_T, 7)
+    E = np.array([[float(e) for e in system.energy(X[:, k])] for k in range(7)])
+    tot = E.sum(axis=1)
+    assert E[:, 0].max() > 50.0
+    assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * np.abs(E).max())
+    assert max(max(system.consistency(X[:, k]).values()) for k in range(7)) <= 1e-9
+
+
+#: How long the unpowered UR5 pair falls before the test stops (see the test above).
+PASSIVE_FALL_T = 0.3
