@@ -13,7 +13,8 @@ import casadi as ca
 import numpy as np
 
 from casroll.layout import Layout
-from ocp.plan import Plan
+
+from .plan import Plan
 
 __all__ = [
     "POSE_LABELS",
