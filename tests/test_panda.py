@@ -77,7 +77,7 @@ def test_rolling_maps_are_exact_with_the_extra_velocity(system, run):
 
 
 def test_posture_output_keeps_the_decoupling_matrix_full_rank(system, run):
-    task, tracker, result = run
+    _, tracker, result = run
     assert tracker.layout.ny == 11 and tracker.layout.y.names[-1].startswith("arm1.")
     assert result.meta["max_cond_decoupling"] < 1e4
     D = _np(tracker.lie(result.x[0])[1])
