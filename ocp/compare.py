@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.layout import LAMBDA
+from casroll.layout import LAMBDA, Layout
 from casroll.references import Sampled
 from casroll.simulate import SimResult
 from casroll.system import TwoArmSystem
@@ -43,13 +43,17 @@ __all__ = [
 
 log = logging.getLogger("ocp.compare")  # the same logger under either import name
 
-#: The four contact loci: label, block of U, which surface ("effector1", "obj", ...).
+#: The contact coordinates' layout (the same in every system: ``casroll.layout``).
+_U = Layout.build(((), ()), ((), ()), ("",) * 10).U
+#: The four contact loci: label, slice of U (block ``U1`` .. ``U4`` of the layout), which
+#: surface ("effector1", "obj", ...).
 LOCI = (
-    ("U1 (effector 1)", "U1", "effector1"),
-    ("U2 (object, contact 1)", "U2", "obj"),
-    ("U3 (effector 2)", "U3", "effector2"),
-    ("U4 (object, contact 2)", "U4", "obj"),
+    ("U1 (effector 1)", _U["U1"], "effector1"),
+    ("U2 (object, contact 1)", _U["U2"], "obj"),
+    ("U3 (effector 2)", _U["U3"], "effector2"),
+    ("U4 (object, contact 2)", _U["U4"], "obj"),
 )
+_BLOCKS = ("U1", "U2", "U3", "U4")
 
 
 # ---------------------------------------------------------------------- reference
@@ -144,8 +148,7 @@ def compare(
     U_plan = plan.state(t)[:, L.x["U"]]
     U_sim = sim.x[:, L.x["U"]]
     errors, summ = {}, {"loci": {}}
-    for label, block, surf in LOCI:
-        sl = L.U[block]
+    for label, sl, surf in LOCI:
         s = getattr(system, surf)
         e = np.linalg.norm(_locus_points(s, U_sim[:, sl]) - _locus_points(s, U_plan[:, sl]), axis=1)
         errors[label] = e
@@ -202,7 +205,7 @@ def plot_comparison(cmp: Comparison, system: TwoArmSystem, out_dir) -> list[Path
     paths = []
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 8.5))
-    for ax, (label, block, surf) in zip(axes.T.ravel(), LOCI, strict=True):
+    for ax, (label, _, surf), block in zip(axes.T.ravel(), LOCI, _BLOCKS, strict=True):
         iu, iv = system.layout.U.indices(system.layout.U.names_of(block))
         ax.plot(cmp.U_plan[:, iu], cmp.U_plan[:, iv], "--", lw=2, label="planned")
         ax.plot(cmp.U_sim[:, iu], cmp.U_sim[:, iv], "-", lw=1.2, label="tracked")
