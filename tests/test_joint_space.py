@@ -9,6 +9,7 @@ conservation of the passive system, and the closed-form error dynamics.
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -18,8 +19,8 @@ from test_joint_arm import JointModel
 
 from casroll.control import OUTPUT_I, Tracker
 from casroll.geometry import Plane, Sphere
-from casroll.joint_arm import JointArm
-from casroll.rigid import RigidBody
+from casroll.joint_arm import PATH_MIN, JointArm
+from casroll.rigid import RigidBody, rot_rpy
 from casroll.simulate import Simulator
 from casroll.system import TwoArmSystem
 from casroll.tasks import centering_task
@@ -158,11 +159,57 @@ def test_passive_joint_space_system_conserves_energy():
         assert max(max(system.consistency(X[:, k]).values()) for k in range(7)) < 1e-9
 
 
+def _wrist_margin(arm, w):
+    """Reach margin ``a2 + a3 - |wrist centre - shoulder|`` [m], the shoulder ``d1`` above
+    the base along the base z axis (by hand, not from the arm's measures)."""
+    RB = _np(ca.evalf(rot_rpy(ca.DM(arm.base_rpy))))
+    shoulder = np.asarray(arm.base_position) + RB @ [0.0, 0.0, arm.d1]
+    return arm.a2 + arm.a3 - np.linalg.norm(np.asarray(w) - shoulder)
+
+
+@pytest.mark.slow
 def test_simulator_stops_at_an_arm_singularity(run):
-    """Lifting the ball 0.9 m stretches the arms (reach 0.8 m): the run stops naming the
-    arm, the singularity (elbow) and the time."""
+    """Lifting the ball 0.9 m stretches the arms (reach a2 + a3 = 0.8 m): the run stops
+    when the first arm straightens, not before and not after (ported from the operational
+    test of tests/test_joint_arm.py to joint-space coordinates).
+
+    Once the centering has settled (1.2 s) the grasp rises rigidly with the ball, so each
+    wrist centre (link 4's origin by the arm's link frames at the settled joint angles) is
+    its position then moved up by the reference's rise: its reach margin is known in
+    advance along the reference. The run must stop at the latest one step after full
+    stretch (margin 0), by the elbow measure (|sin theta3| < PATH_MIN, a margin of ~40 um)
+    or a diverging step, and not before the margin is down to 1 cm; the message names the
+    arm and the time.
+    """
     system = run[0]
     task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
-    with pytest.raises(ValueError, match=r"arm [12]: arm 'a[12]' reached a singularity at t = "):
+    t1 = 1.2
+    settled = sim.run(task.x0, task.reference, t1, every=50)
+    assert np.abs(settled.error[-1, :6]).max() < 1e-9
+    assert np.abs(settled.error[-1, 6:]).max() < 5e-6
+    L = system.layout.x
+    x1 = settled.x[-1]
+    t = np.arange(t1, task.T, 1e-4)
+    rise = task.reference.sample(t)[2] - task.reference.sample([t1])[2, 0]
+    margins = []
+    for k, arm in enumerate(system.arms):
+        w = _np(ca.evalf(arm.link_frames(x1[L[f"arm{k + 1}"]])[3][0])).ravel()
+        margins.append([_wrist_margin(arm, w + [0.0, 0.0, dz]) for dz in rise])
+    margin = np.min(margins, axis=0)
+    arm = system.arm1
+    elbow = (
+        arm.a2
+        + arm.a3
+        - math.sqrt(arm.a2**2 + arm.a3**2 + 2 * arm.a2 * arm.a3 * math.sqrt(1 - PATH_MIN**2))
+    )
+    assert 1e-5 < elbow < 1e-4
+    t_lo = t[np.argmax(margin <= 1e-2)]
+    t_stretch = t[np.argmax(margin <= 0.0)]
+    assert t1 < t_lo <= t_stretch < task.T
+    with pytest.raises(ValueError, match=r"t = ") as err:
         sim.run(task.x0, task.reference, task.T)
+    msg = str(err.value)
+    t_stop = float(re.findall(r"t = ([-+0-9.eE]+) s", msg)[0])
+    assert t_lo <= t_stop <= t_stretch + sim.dt + 1e-4, (t_lo, t_stop, t_stretch, msg)
+    assert re.search(r"arm [12]", msg)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["rk4_step_function", "rollout_function"]
+__all__ = ["rk4_step_function", "rollout_function", "zoh_step_function"]
 
 _NAMES_STEP = ["x", "r0", "r1", "r2", "params"]
 
@@ -41,15 +41,51 @@ def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca
     return ca.Function(name, [x, *r, p], [xn], _NAMES_STEP, ["x_next"])
 
 
+def zoh_step_function(
+    law: ca.Function,
+    plant: ca.Function,
+    period: float,
+    substeps: int,
+    name: str,
+    sym=ca.SX,
+) -> ca.Function:
+    """``(x, r, params) -> x_next``: one control period of sampled-data control.
+
+    The law runs once, at the start of the period, on the state and the reference
+    ``r = [yd; yd'; yd'']`` (3 ny) sampled then; its torques are held (zero-order hold)
+    while the plant ``(x, tau) -> xdot`` is integrated over the period by ``substeps``
+    classical RK4 steps of ``period / substeps`` -- a digital controller on a
+    continuous robot.
+    """
+    nx, ny, npar = law.size1_in(0), law.size1_in(1), law.size1_in(4)
+    x = sym.sym("x", nx)
+    r = sym.sym("r", 3 * ny)
+    p = sym.sym("params", npar)
+    n = int(substeps)
+    if not (period > 0 and n >= 1):
+        raise ValueError(f"need period > 0 and substeps >= 1, got {period}, {substeps}")
+    tau = law(x, r[0:ny], r[ny : 2 * ny], r[2 * ny :], p)[0]
+    h = float(period) / n
+    xs = x
+    for _ in range(n):
+        k1 = plant(xs, tau)
+        k2 = plant(xs + h / 2 * k1, tau)
+        k3 = plant(xs + h / 2 * k2, tau)
+        k4 = plant(xs + h * k3, tau)
+        xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function(name, [x, r, p], [xs], ["x", "r", "params"], ["x_next"])
+
+
 def rollout_function(
     step: ca.Function, n_steps: int, name: str, acc_name: str | None = None
 ) -> ca.Function:
     """``(x0, R0, R1, R2 [3 ny x N each], params) -> X[nx x N]``: ``N`` steps of ``step``.
 
-    ``step`` is ``(x, r0, r1, r2, params) -> x_next`` (:func:`rk4_step_function`); column
-    ``k`` of ``Ri`` is its ``ri`` of step ``k`` and column ``k`` of ``X`` the state after
-    it. A ``mapaccum`` named ``acc_name`` (default ``<name>_steps``): one call evaluates
-    all steps (the generated code loops in C).
+    ``step`` is ``(x, r0, r1, r2, params) -> x_next`` (:func:`rk4_step_function`) or
+    ``(x, r, params) -> x_next`` (:func:`zoh_step_function`; the rollout then takes one
+    ``R``); column ``k`` of ``Ri`` is its ``ri`` of step ``k`` and column ``k`` of ``X``
+    the state after it. A ``mapaccum`` named ``acc_name`` (default ``<name>_steps``): one
+    call evaluates all steps (the generated code loops in C).
     """
     N = int(n_steps)
     if N < 1:
@@ -58,11 +94,12 @@ def rollout_function(
     x = ca.MX.sym("x", nx)
     p = ca.MX.sym("params", npar)
     acc = step.mapaccum(acc_name or f"{name}_steps", N, [0], [0])
-    R = [ca.MX.sym(f"R{i}", nr, N) for i in range(3)]
+    n_ref = step.n_in() - 2
+    R = [ca.MX.sym(f"R{i}", nr, N) for i in range(n_ref)]
     return ca.Function(
         name,
         [x, *R, p],
         [acc(x, *R, ca.repmat(p, 1, N))],
-        ["x0", "R0", "R1", "R2", "params"],
+        ["x0", *[f"R{i}" for i in range(n_ref)], "params"],
         ["X"],
     )
