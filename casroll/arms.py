@@ -45,7 +45,14 @@ PATH_PITCH_MIN = 1e-3
 
 
 class ArmLimitError(ValueError):
-    """A configuration violates a joint limit or is (near) singular; the message names it."""
+    """A configuration violates a joint limit or is (near) singular; the message names it.
+
+    ``index``: for a path check, the index of the first offending state (else None).
+    """
+
+    def __init__(self, message: str, index: int | None = None) -> None:
+        super().__init__(message)
+        self.index = index
 
 
 @runtime_checkable
@@ -86,7 +93,7 @@ class Arm(Protocol):
 
     def check(self, theta, t: float | None = None) -> None: ...
 
-    def check_path(self, theta, measures, t) -> None: ...
+    def check_path(self, theta, measures, t, before=None) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -169,14 +176,17 @@ class RigidEffector:
                 f"{self.name}: pitch is +-pi/2, the roll-pitch-yaw singularity{when}"
             )
 
-    def check_path(self, theta, measures, t) -> None:
+    def check_path(self, theta, measures, t, before=None) -> None:
         """``ArmLimitError`` at the first of the states ``theta`` (K, 6) (at times ``t``)
-        whose ``|cos pitch|`` (``measures`` (K, 1)) is below ``PATH_PITCH_MIN``."""
+        whose ``|cos pitch|`` (``measures`` (K, 1)) is below ``PATH_PITCH_MIN`` (``before``,
+        the state preceding them, is not needed: the pitch cannot jump past +-pi/2 without
+        a small ``|cos|`` on the way at a step that resolves the motion)."""
         bad = np.nonzero(np.asarray(measures)[:, 0] < PATH_PITCH_MIN)[0]
         if bad.size:
             raise ArmLimitError(
                 f"{self.name} reached pitch +-pi/2 (roll-pitch-yaw singularity) at "
-                f"t = {np.atleast_1d(t)[bad[0]]:.4g} s"
+                f"t = {np.atleast_1d(t)[bad[0]]:.4g} s",
+                int(bad[0]),
             )
 
     @property

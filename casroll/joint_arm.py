@@ -654,17 +654,31 @@ class JointArm:
             if v < SINGULAR_TOL:
                 raise ArmLimitError(f"arm {self.name!r} is singular{when}: {name} = {v:.3g}")
 
-    def check_path(self, theta, measures, t) -> None:
+    def check_path(self, theta, measures, t, before=None) -> None:
         """``ArmLimitError`` at the first state whose singularity measure is below
-        :data:`PATH_MIN`, naming the measure (elbow, wrist, shoulder) and the time."""
-        m = np.asarray(measures)
+        :data:`PATH_MIN`, or that left the arm's IK branch (``sin theta3``, ``sin theta5``
+        of the other sign: the step jumped across the elbow or wrist singularity), naming
+        the measure (elbow, wrist, shoulder) and the time."""
+        m = np.array(measures, dtype=float)
+        th = np.asarray(theta, float)
         _, names = self.singularity_measures(ca.SX.sym("th", 6))
+        s3, s5 = np.sin(th[:, 2]), np.sin(th[:, 4])
+        off = (s3 < 0) if self.elbow_up else (s3 > 0)
+        m[off, 0] = 0.0  # crossed the elbow singularity
+        off5 = (s5 > 0) if self.wrist_flip else (s5 < 0)
+        m[off5, 1] = 0.0  # crossed the wrist singularity
         bad = np.argwhere(m < PATH_MIN)
         if bad.size:
             k, i = bad[np.argmin(bad[:, 0])]
+            what = (
+                f"{names[i]} = {m[k, i]:.3g} < {PATH_MIN:g}"
+                if m[k, i] > 0
+                else f"crossed it ({names[i]} changed sign within one step)"
+            )
             raise ArmLimitError(
                 f"arm {self.name!r} reached a singularity at t = {np.atleast_1d(t)[k]:.4g} s: "
-                f"{names[i]} = {m[k, i]:.3g} < {PATH_MIN:g}"
+                f"{what}",
+                int(k),
             )
 
 

@@ -395,7 +395,7 @@ class Simulator:
             self._check(X.T, t)
         return self._result(t, X, reference, p, method, wall)
 
-    def _check(self, X, t) -> None:
+    def _check(self, X, t, prev=None) -> None:
         """Check the states ``X`` (nx, K) at times ``t`` (K,) for singularities.
 
         Every column is checked (a contact can cross a chart pole between two checks),
@@ -407,7 +407,7 @@ class Simulator:
         finite = np.all(np.isfinite(X), axis=0)
         n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
         if n_ok:  # name the singularity the motion ran into, if there is one
-            self._check_finite(X[:, :n_ok], t[:n_ok])
+            self._check_finite(X[:, :n_ok], t[:n_ok], prev)
         if n_ok < X.shape[1]:
             hint = ""
             if n_ok:  # what the last finite state was close to
@@ -422,7 +422,7 @@ class Simulator:
             text = ", ".join(f"{n} {v:.3g}" for n, v in zip(names, values, strict=True))
             yield f"; just before, arm {k + 1} had {text}"
 
-    def _check_finite(self, X, t) -> None:
+    def _check_finite(self, X, t, prev=None) -> None:
         sys_ = self.system
         Lx = self.layout.x
         K = X.shape[1]
@@ -444,12 +444,17 @@ class Simulator:
                     f"at t = {t[k]:.4g} s (regularity {chart[i, k]:.2g}); e.g. a sphere pole. "
                     f"Keep the reference away from it or use another chart."
                 )
+        errors = []  # every arm's first offence; the earliest is reported
         for k, arm in enumerate(sys_.arms):
             theta = X[Lx[f"arm{k + 1}"], :].T
             try:
-                arm.check_path(theta, np.array(sm[3 + k]).T, t)
+                before = None if prev is None else prev[Lx[f"arm{k + 1}"]]
+                arm.check_path(theta, np.array(sm[3 + k]).T, t, before)
             except ValueError as err:
-                raise ValueError(f"arm {k + 1}: {err}") from None
+                errors.append((getattr(err, "index", None) or 0, k, err))
+        if errors:
+            _, k, err = min(errors, key=lambda e: (e[0], e[1]))
+            raise ValueError(f"arm {k + 1}: {err}") from None
         bad = np.nonzero(normal > NORMAL_MAX)[0]
         if bad.size:
             hint = "".join(self._arm_hints(X[:, bad[0]]))
@@ -481,6 +486,7 @@ class Simulator:
         while k < n_steps:
             t = (k + np.arange(n)) * h
             R = ref.sample(np.concatenate([t + c * h for c in stages]))  # one call
+            x_prev = x
             Xc = roll(x, *[R[:, i * n : (i + 1) * n] for i in range(len(stages))], p)
             m = min(self.chunk, n_steps - k)
             for j in range(m):
@@ -489,7 +495,7 @@ class Simulator:
                     xs.append(Xc[:, j])
             x = Xc[:, m - 1]
             if check:
-                self._check(Xc[:, :m], (k + 1 + np.arange(m)) * h)
+                self._check(Xc[:, :m], (k + 1 + np.arange(m)) * h, x_prev)
             k += m
         return np.array(ts), np.array(xs)
 

@@ -483,6 +483,12 @@ class URDFArm:
         m = ca.fabs(ca.det(Js)) if self.n == 6 else ca.sqrt(ca.fmax(ca.det(Js @ Js.T), 0))
         return ca.vertcat(m), ("manipulability",)
 
+    def _jac_map(self, n: int) -> ca.Function:
+        key = ("jac_map", n)
+        if key not in self._bias:
+            self._bias[key] = self.jacobian.map(n)
+        return self._bias[key]
+
     def singular_joint(self, theta) -> str:
         """The joint with the largest share of the Jacobian's least singular direction
         (the joint motion the effector follows least): ``"elbow_joint (92 %)"``."""
@@ -518,13 +524,22 @@ class URDFArm:
                 f"arm {self.name!r} is singular{when}: manipulability {m:.3g} < {SINGULAR_MIN:g}"
             )
 
-    def check_path(self, theta, measures, t) -> None:
+    def check_path(self, theta, measures, t, before=None) -> None:
         """``ArmLimitError`` at the first state beyond a joint limit or below
-        :data:`PATH_MIN` manipulability, naming the joint (or the singularity) and time."""
+        :data:`PATH_MIN` manipulability, or where ``det J`` (6 joints) changed sign since
+        the state before (``before``, or the previous one of ``theta``: a step that jumped
+        across a singularity), naming the joint (or the singularity) and the time."""
         th = np.asarray(theta, float)
         t = np.atleast_1d(t)
         out = np.argwhere((th < self.lower) | (th > self.upper))
-        m = np.asarray(measures)[:, 0]
+        m = np.array(measures, dtype=float)[:, 0]
+        if self.n == 6:
+            states = th if before is None else np.vstack([np.asarray(before, float), th])
+            Js = np.array(self._jac_map(states.shape[0])(states.T))  # 6 x 6K, [J_0 .. J_K-1]
+            dets = np.linalg.det(Js.reshape(6, -1, 6).transpose(1, 0, 2))
+            flip = np.nonzero(np.sign(dets[1:]) != np.sign(dets[:-1]))[0]
+            flip = flip + (0 if before is not None else 1)
+            m[flip[flip < m.size]] = 0.0
         sing = np.nonzero(m < PATH_MIN)[0]
         k_lim = out[np.argmin(out[:, 0])] if out.size else None
         if k_lim is not None and (not sing.size or k_lim[0] <= sing[0]):
@@ -533,7 +548,8 @@ class URDFArm:
             lim = self.lower[j] if side == "lower" else self.upper[j]
             raise ArmLimitError(
                 f"arm {self.name!r}: joint {self.joint_names[j]} crossed its {side} limit "
-                f"{lim:.5g} rad at t = {t[k]:.4g} s"
+                f"{lim:.5g} rad at t = {t[k]:.4g} s",
+                int(k),
             )
         if sing.size:
             k = sing[0]
@@ -541,7 +557,8 @@ class URDFArm:
                 f"arm {self.name!r} reached a singularity at t = {t[k]:.4g} s: manipulability "
                 f"{m[k]:.3g} < {PATH_MIN:g}; the joint motion that moves the effector least is "
                 f"mostly {self.singular_joint(th[k])} (nearest joint limit: "
-                f"{self.limit_report(th[k])})"
+                f"{self.limit_report(th[k])})",
+                int(k),
             )
 
     # ------------------------------------------------------------------ IK
