@@ -29,7 +29,8 @@ def test_recorded_cone_ok_follows_statics_of_the_wedge():
     tracker = Tracker(system, task.output)
     mu = 0.5
     p = Tracker.params(mu=mu)
-    mu_design = p[-1]
+    P = tracker.layout.params
+    mu_design = p[P.index("cone_margin")] * p[P.index("mu")]
     assert np.tan(lift) > 1.1 * mu_design  # the statics argument below needs a clear gap
     res = Simulator(tracker, dt=1e-3).run(task.x0, task.reference, task.T, params=p, every=10)
     ok = np.asarray(res.cone_ok).ravel()

@@ -8,8 +8,8 @@ numpy from the object's chart and the state (``tests/oracles.py``), and the law'
 
 * the twist cancels the normal moments as far as the internal forces can (least squares);
 * the squeeze is the smallest that keeps both contacts at ``fn >= fn_min`` and inside the
-  design cone ``|Ft| <= mu_design fn`` (``mu_design = params[21]``, the real ``mu`` times
-  the margin): any less violates one of them (found by a dense scan and a root bracket);
+  design cone ``|Ft| <= mu_design fn`` (``mu_design = cone_margin * mu`` of the named law
+  parameters, the real ``mu`` times the margin): any less violates one of them (found by a dense scan and a root bracket);
 * ``cone_ok = 0`` exactly when no squeeze fits both cones; then the squeeze minimises the
   worst cone violation over the squeezes with ``fn >= fn_min`` (compared with a dense scan).
 """
@@ -50,14 +50,21 @@ def _random_states(system, n, seed):
     return np.array(xs)
 
 
+#: Named law parameters (``casroll.layout``: ``[Kp, Kd, fn_min, mu, cone_margin]``).
+_P = Tracker(paper_system()).layout.params
+I_FN_MIN, I_MU, I_MARGIN = _P.indices(("fn_min", "mu", "cone_margin"))
+
+
 def _law_outputs(tracker, X, mu_design, seed):
     """The law at states X (n, 38) with references near the output; (tau, lam, ok, P)."""
     rng = np.random.default_rng(seed)
     n = X.shape[0]
     Y, Yd = (np.array(a) for a in tracker.output_fn.map(n)(X.T))
     P = np.tile(tracker.params()[:, None], (1, n))
-    P[21] = mu_design
-    P[20] = rng.uniform(0.5, 5.0, n)  # fn_min [N]
+    names = tracker.layout.params
+    P[names.index("mu")] = mu_design  # with cone_margin 1: the law's design cone is mu_design
+    P[names.index("cone_margin")] = 1.0
+    P[names.index("fn_min")] = rng.uniform(0.5, 5.0, n)  # fn_min [N]
     args = [X.T, Y + rng.normal(0, 0.02, Y.shape), Yd + rng.normal(0, 0.2, Yd.shape)]
     args += [rng.normal(0, 2.0, Y.shape), P]
     tau, lam, ok = (np.array(a).T for a in tracker.law.map(n)(*args))
@@ -168,7 +175,7 @@ def test_squeeze_is_the_smallest_that_keeps_both_contacts_in_their_cones(system,
     for x, lk, flag, p in zip(X, lam, ok, P, strict=True):
         if flag != 1:  # no squeeze fits (see test_cone_ok_is_zero_exactly_when_no_squeeze_fits)
             continue
-        fn_min, mu = p[20], p[21]
+        fn_min, mu = p[I_FN_MIN], p[I_MU] * p[I_MARGIN]
         e = squeeze_direction(system, x)
         scale = np.abs(lk).max() + fn_min
         v = contact_violations(lk, mu, fn_min)
@@ -184,7 +191,7 @@ def test_cone_ok_is_zero_exactly_when_no_squeeze_fits(system, feasible, infeasib
     n_bad = 0
     for X, _, lam, ok, P in (feasible, infeasible):
         for x, lk, flag, p in zip(X, lam, ok, P, strict=True):
-            fn_min, mu = p[20], p[21]
+            fn_min, mu = p[I_FN_MIN], p[I_MU] * p[I_MARGIN]
             e = squeeze_direction(system, x)
             scale = np.abs(lk).max() + fn_min
             s = np.linspace(-20 * scale, 20 * scale, 40001)
@@ -203,7 +210,7 @@ def test_fallback_squeeze_minimises_the_worst_cone_violation(system, infeasible)
     for x, lk, flag, p in zip(X, lam, ok, P, strict=True):
         if flag == 1:
             continue
-        fn_min, mu = p[20], p[21]
+        fn_min, mu = p[I_FN_MIN], p[I_MU] * p[I_MARGIN]
         e = squeeze_direction(system, x)
         scale = np.abs(lk).max() + fn_min
         fn = -lk[[2, 6]]

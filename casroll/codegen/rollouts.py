@@ -90,7 +90,7 @@ def rollout_function(
     N = int(n_steps)
     if N < 1:
         raise ValueError(f"a rollout needs n_steps >= 1, got {n_steps}")
-    nx, nr, npar = step.size1_in(0), step.size1_in(1), step.size1_in(4)
+    nx, nr, npar = step.size1_in(0), step.size1_in(1), step.size1_in(step.n_in() - 1)
     x = ca.MX.sym("x", nx)
     p = ca.MX.sym("params", npar)
     acc = step.mapaccum(acc_name or f"{name}_steps", N, [0], [0])
