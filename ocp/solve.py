@@ -1,25 +1,22 @@
 """Transcribe a :class:`~ocp.problem.GraspPlanProblem` by direct collocation; solve with IPOPT.
 
 Point function (one collocation point, implicit form of :mod:`ocp.collocation`; ``z`` the
-nx states (``system.layout.x``: 38 for the paper's set-up), ``zp`` the derivative of their
-collocation polynomial, ``lam`` the 8 contact forces, the only algebraic variables)::
+38 states, ``zp`` the derivative of their collocation polynomial, ``lam`` the 8 contact
+forces, the only algebraic variables)::
 
-    point(z, zp, lam, t, pose_ref (6), p) -> (res (nq + 10), L, g, g_end (ntau))
+    point(z, zp, lam, t, r (0), p) -> (res (28), L, g, g_end (12))
 
     a     = zp[nu]                                    nu' = a, read off the nu polynomial
     res   = zp[q, U] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
     g     = [ (M q'' + V + G + A^T lam)[obj] / W      6   object Newton-Euler      = 0
               (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
-              [X2, Phi2] - pose_ref                    6   object path (if any)     = 0 *
               (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
     g_end = tau / tau_max (inverse dynamics)           12  in [-1, 1]
 
 with ``W = m |g|`` and ``q'' = S1 a + S1' nu``; ``g_end`` is enforced at the last
-collocation point of each interval. (*) On a Legendre grid the object path is imposed at
-the first ``d - 1`` points and at the interval end instead of the last point
-(``Transcription.end_rows``: otherwise its errors ring from interval to interval).
+collocation point of each interval.
 
-Decision vector and constraint layout: :mod:`ocp.collocation` (``nx``, ``nw = 8``;
+Decision vector and constraint layout: :mod:`ocp.collocation` (``nx = 38``, ``nw = 8``;
 Radau shares the node states with the last collocation points). Making ``a`` the
 derivative of the ``nu`` polynomial instead of a variable with a defect ``nu' - a = 0``
 removes 10 variables and 10 constraints per collocation point; the solution is the same.
@@ -31,22 +28,58 @@ the Hessian (see ``GraspPlanner.torque_curvature``).
 
 Simple bounds carry the linear conditions: the initial state
 (``X[:, 0] = x0``), ``fn_k >= fn_min`` (``lam[2], lam[6] <= -fn_min``), the bounds on
-``U`` at every node and collocation point, and the goal at ``T`` (``nu = 0``, object pose,
-object contact points).
+``U`` at every node and collocation point, the goal at ``T`` (``nu = 0``, object pose,
+object contact points) and the object path: the object pose ``[X2, Phi2]`` is fixed to
+the path at every collocation point (Radau; the node states are the last points). On a
+Legendre grid it is fixed at the first ``d - 1`` points and at the interval ends instead
+of the last point (a state path at all ``d`` Gauss points leaves the end an extrapolation
+whose errors ring from interval to interval). Fixed variables leave IPOPT's KKT system:
+as equality rows (before issue #12) the path made every MUMPS factorization ~1.8x dearer
+for the same optimum.
 
-NLP parameters ``P = [p (4 + nnu), vec(pose_ref) (6 N d)]`` with
-``p = [mu, w_force, w_moment, w_turn, w_accel (nnu)]``: they change without a rebuild.
+NLP parameters ``P = p (4 + nnu) = [mu, w_force, w_moment, w_turn, w_accel (nnu)]`` and the
+bounds change without a rebuild.
 
 IPOPT settings (issue #6): ``constr_mult_init_max = 0`` (the default least-squares
 multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order = 5``
 (METIS) and ``mumps_permuting_scaling = 0`` (>10x faster per iteration), and only
 ``Solve_Succeeded`` counts: "solved to acceptable level" stopped early at a worse cost, so
 ``acceptable_iter`` is set beyond ``max_iter``.
+
+Evaluation and fixed cost per solve (issue #12, measured with IPOPT's timing statistics
+on the paper-sized plan, N = 40, CPU times on a loaded machine): the four per-interval
+Functions run as compiled C (:mod:`ocp.compiled`; ``evaluation="vm"`` keeps CasADi's SX
+virtual machine, the automatic fallback without a compiler): 0.07-0.09 s of function
+evaluations in a cold solve instead of 1.0-1.1 s. The rest of a one-iteration warm
+re-solve's 0.4-0.5 s was fixed cost:
+
+* MUMPS: with the default pivot tolerance 1e-6 the barely regular KKT matrix of a
+  converged point failed the inertia test, so IPOPT raised the tolerance and refactorized
+  (4 factorizations per warm re-solve, 25 for 17 cold iterations); ``mumps_pivtol =
+  1e-4`` factorizes once per iteration (same iterates and optimum). The object path as
+  equality rows made each factorization ~1.8x dearer (the interval's KKT block fills in);
+  as bounds (above) a factorization takes ~30 ms. The symbolic analysis (METIS) takes
+  ~60 ms per solve because CasADi starts IPOPT anew (``OptimizeTNLP``) on every call: it
+  cannot be kept between solves (AMD analyses in 5 ms but its factorization is dearer by
+  as much);
+* CasADi's ``nlp_grad`` after every solve (f, g and the multipliers recomputed by
+  automatic differentiation of the NLP's MX graph, in the VM): off, IPOPT's own values
+  are returned (``no_nlp_grad``);
+* Python: the default guess (0.3-0.7 s, 162 consistent states from the charts), bounds
+  and parameters were rebuilt on every solve: now built once (:meth:`GraspPlanner.setup`).
+
+Now a cold solve takes 0.75-0.85 s of CPU (MUMPS 0.56, evaluations 0.07) and a warm
+re-solve 0.12-0.15 s (MUMPS analysis 0.06, one factorization, evaluations 0.006).
+
+The solver objects are built once per planner (one IPOPT instance for cold starts, one
+with the warm-start options) and reused; :meth:`GraspPlanner.replan` re-solves from a new
+initial state with them (only the bounds of the first node change).
 """
 
 from __future__ import annotations
 
 import logging
+import re
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -54,13 +87,14 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.codegen import CodegenError
 from casroll.layout import LAMBDA
 from casroll.simulate import SimResult
 
 from . import checks, guess
 from .collocation import Collocation, Transcription
+from .compiled import compile_blocks
 from .diagnostics import (
-    POSE_LABELS,
     IterationLog,
     PlanError,
     state_labels,
@@ -79,6 +113,8 @@ log = logging.getLogger("ocp.solve")  # the same logger under either import name
 NW = LAMBDA.size
 #: The fixed head of the parameter part p of the NLP parameters (then w_accel, nnu).
 P_HEAD = ("mu", "w_force", "w_moment", "w_turn")
+#: How the per-interval Functions are evaluated (``GraspPlanner.evaluation``).
+EVALUATIONS = ("compiled", "vm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,6 +146,15 @@ class GraspPlanner:
         IPOPT's initial barrier parameter for warm starts from a plan of the same NLP
         (about where a converged cold solve ends: one or two iterations when the problem
         is unchanged; raise it, e.g. to 1e-4, after larger changes of the parameters).
+    evaluation : str
+        ``"compiled"`` (default): the per-interval Functions run as C compiled once and
+        cached by content hash (:mod:`ocp.compiled`); without a working C compiler the
+        planner logs a warning and falls back to ``"vm"``: the same Functions in CasADi's
+        SX virtual machine (same results to round-off, ~10x slower evaluations).
+    share_nodes : bool
+        Radau: identify each node state with the interval's last collocation state
+        (default; fewer variables). ``False`` keeps the node states as variables with
+        continuity constraints (the same optimum; the stage layout of :mod:`ocp.fatrop`).
 
     Notes
     -----
@@ -130,9 +175,19 @@ class GraspPlanner:
     ipopt_options: dict = field(default_factory=dict)
     torque_curvature: bool = False
     warm_mu_init: float = 1e-9
+    evaluation: str = "compiled"
+    share_nodes: bool = True
 
     def __post_init__(self) -> None:
         checks.check_planner(self)  # bad settings fail here, before IPOPT is called
+        if self.evaluation not in EVALUATIONS:
+            raise ValueError(
+                f"GraspPlanner: evaluation must be one of {EVALUATIONS}, got {self.evaluation!r}"
+            )
+        if not isinstance(self.share_nodes, bool):
+            raise ValueError(
+                f"GraspPlanner: share_nodes must be True or False, got {self.share_nodes!r}"
+            )
 
     # ------------------------------------------------------------------ model
     @cached_property
@@ -158,8 +213,6 @@ class GraspPlanner:
             for c in ("force x", "force y", "force z", "moment roll", "moment pitch", "moment yaw")
         ]
         rows += ["friction cone at contact 1", "friction cone at contact 2"]
-        if pb.object_path is not None:
-            rows += [f"object path ({c})" for c in POSE_LABELS]
         if pb.mu_torsion is not None:
             rows += ["torsion cone at contact 1", "torsion cone at contact 2"]
         return rows
@@ -172,13 +225,14 @@ class GraspPlanner:
     @cached_property
     def point(self) -> ca.Function:
         """The point function (see the module docstring)."""
-        pb, m, lay = self.problem, self.model, self.layout
+        pb, m = self.problem, self.model
         s = m.sym
         z, lam = s["x"], s["lam"]
+        lay = self.layout
         zp = ca.SX.sym("zp", lay.nx)  # derivative of the state polynomial
         a = zp[lay.x["nu"]]  # nu' = a: the accelerations are read off the nu polynomial
         t = ca.SX.sym("t")
-        r = ca.SX.sym("pose_ref", lay.q.size_of("object"))
+        r = ca.SX.sym("r", 0)  # no point data: the object path is a bound (module docstring)
         p = ca.SX.sym("p", self.n_p)
         mu, w_force, w_moment, w_turn = (p[i] for i in range(len(P_HEAD)))
         w_accel = p[len(P_HEAD) :]
@@ -196,8 +250,6 @@ class GraspPlanner:
             + w_turn * turn**2
         )
         g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
-        if pb.object_path is not None:
-            g.append(z[lay.x["object"]] - r)
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
         qU = slice(lay.x["q"].start, lay.x["U"].stop)
@@ -206,7 +258,7 @@ class GraspPlanner:
             f"{pb.system.name}_plan_point",
             [z, zp, lam, t, r, p],
             [res, L, ca.vertcat(*g), m.arm_forces(z, a, lam) / ca.DM(pb.tau_max)],
-            ["z", "zp", "lam", "t", "pose_ref", "p"],
+            ["z", "zp", "lam", "t", "r", "p"],
             ["res", "L", "g", "tau"],
         )
 
@@ -218,19 +270,51 @@ class GraspPlanner:
             self.collocation,
             self.parallelization,
             no_curvature_end=not self.torque_curvature,
-            end_rows=tuple(i for i, r in enumerate(self._path_rows) if r.startswith("object path")),
+            share_nodes=self.share_nodes,
         )
 
     # ------------------------------------------------------------------ NLP
     @cached_property
+    def blocks(self) -> dict[str, ca.Function]:
+        """The per-interval Functions the NLP evaluates, by role (compiled or SX).
+
+        ``transcription.blocks`` compiled to C (:func:`ocp.compiled.compile_blocks`) when
+        :attr:`evaluation` is ``"compiled"`` and a compiler works, else the SX Functions
+        themselves; :attr:`evaluation_used` says which.
+        """
+        tr = self.transcription
+        if self.evaluation == "vm":
+            return self._set_used("vm", tr.blocks)
+        name = re.sub(r"\W", "_", f"{self.problem.system.name}_plan")
+        try:
+            built = compile_blocks(tr.blocks, name, quiet=self.quiet)
+        except CodegenError as err:
+            log.warning(
+                "planner: cannot compile the per-interval functions (%s); evaluating them "
+                "in CasADi's SX virtual machine instead (same results, slower)",
+                err,
+            )
+            return self._set_used("vm (no compiled code)", tr.blocks)
+        return self._set_used("compiled", built.functions, built)
+
+    def _set_used(self, mode: str, functions: dict, built=None) -> dict:
+        object.__setattr__(self, "_evaluation_used", mode)
+        object.__setattr__(self, "_compiled", built)
+        return functions
+
+    @property
+    def evaluation_used(self) -> str:
+        """``"compiled"``, ``"vm"`` or ``"vm (no compiled code)"`` (after the build)."""
+        self.blocks  # noqa: B018
+        return self._evaluation_used
+
+    @cached_property
     def _nlp(self) -> dict:
-        """The NLP and its derivative Functions (assembled from per-interval SX ones)."""
+        """The NLP and its derivative Functions (assembled from the per-interval ones)."""
         tr = self.transcription
         V = ca.MX.sym("V", tr.n_var)
-        n_p, n_pose = self.n_p, self.layout.q.size_of("object")
-        P = ca.MX.sym("P", n_p + n_pose * tr.N * tr.d)
-        R = ca.reshape(P[n_p:], n_pose, tr.N * tr.d)
-        d = tr.derivatives(V, self.problem.T, R, P[:n_p])
+        P = ca.MX.sym("P", self.n_p)
+        d = tr.derivatives(V, self.problem.T, None, P, functions=self.blocks)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
         fns = {
             "grad_f": ca.Function(
@@ -256,6 +340,7 @@ class GraspPlanner:
             "constr_mult_init_max": 0.0,
             "mumps_pivot_order": 5,
             "mumps_permuting_scaling": 0,
+            "mumps_pivtol": 1e-4,
             "acceptable_iter": self.max_iter + 1,
             "print_level": 0,
             "sb": "yes",
@@ -271,7 +356,12 @@ class GraspPlanner:
                 }
             )
         ip.update(self.ipopt_options)
-        opts = {"ipopt": ip, "print_time": False, **self._nlp["derivatives"]}
+        # f, g and the multipliers as IPOPT returns them: CasADi would otherwise evaluate
+        # "nlp_grad" after every solve, by automatic differentiation of the NLP's MX graph
+        # (in the virtual machine, and impossible through the compiled interval Function).
+        no_grad = {"no_nlp_grad": True, "calc_f": False, "calc_g": False}
+        no_grad.update(calc_lam_x=False, calc_lam_p=False)
+        opts = {"ipopt": ip, "print_time": False, **no_grad, **self._nlp["derivatives"]}
         if callback is not None:
             opts["iteration_callback"] = callback
         return opts
@@ -309,9 +399,13 @@ class GraspPlanner:
         return self._make_solver(True)
 
     def setup(self) -> float:
-        """Build the model, NLP and cold solver now; returns the setup time [s]."""
+        """Build the model, the NLP, its compiled functions (or load them from the cache),
+        the cold solver, the bounds and the default guess now; returns the time [s]."""
         tic = time.perf_counter()
         self.solver  # noqa: B018
+        self._x_bounds_base  # noqa: B018
+        self._parameters  # noqa: B018
+        self._default_guess  # noqa: B018
         return time.perf_counter() - tic
 
     # ------------------------------------------------------------------ bounds
@@ -327,7 +421,18 @@ class GraspPlanner:
         hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
         return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
 
-    def _x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def _x_bounds(self, initial_state=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbx, ubx)``; ``initial_state`` (38,) replaces the problem's (fixed) one."""
+        lo, hi = self._x_bounds_base
+        if initial_state is None:
+            return lo, hi
+        lo, hi = lo.copy(), hi.copy()
+        nx = self.layout.nx
+        lo[:nx] = hi[:nx] = initial_state  # X[:, 0] leads the decision vector
+        return lo, hi
+
+    @cached_property
+    def _x_bounds_base(self) -> tuple[np.ndarray, np.ndarray]:
         pb, tr, Lx = self.problem, self.transcription, self.layout.x
         N, K = tr.N, tr.N * tr.d
         lo_z, hi_z = np.full(Lx.size, -np.inf), np.full(Lx.size, np.inf)
@@ -345,6 +450,18 @@ class GraspPlanner:
             LX[rest, N] = HX[rest, N] = 0.0
         if pb.object_path is None and pb.goal_pose is not None:
             LX[Lx["object"], N] = HX[Lx["object"], N] = pb.goal_pose
+        if pb.object_path is not None:
+            # The path fixes the object pose (module docstring). Radau: at every point (the
+            # nodes are the last points, or follow them by continuity); Legendre: at the
+            # first d - 1 points and at the interval ends.
+            at_end = abs(tr.collocation.points[-1] - 1.0) < 1e-14
+            fixed = np.ones(K, dtype=bool)
+            if not at_end:
+                fixed[tr.d - 1 :: tr.d] = False
+                ends = pb.path_samples(tr.t_nodes(pb.T)[1:])
+                LX[Lx["object"], 1:] = HX[Lx["object"], 1:] = ends
+            pose = pb.path_samples(tr.t_colloc(pb.T)[fixed])
+            LXc[Lx["object"], fixed] = HXc[Lx["object"], fixed] = pose
         if pb.goal_contacts is not None:
             idx = Lx.indices(("u2", "v2", "u4", "v4"))
             LX[idx, N] = HX[idx, N] = pb.goal_contacts
@@ -354,19 +471,29 @@ class GraspPlanner:
 
     def parameters(self) -> np.ndarray:
         """The NLP parameter vector ``P`` (see the module docstring)."""
-        pb, tr = self.problem, self.transcription
-        w = pb.weights
-        p = np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel_for(self.layout.nnu)])
-        R = pb.path_samples(tr.t_data(pb.T))
-        return np.concatenate([p, R.T.ravel()])
+        return self._parameters.copy()
+
+    @cached_property
+    def _parameters(self) -> np.ndarray:
+        pb, w = self.problem, self.problem.weights
+        return np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel_for(self.layout.nnu)])
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self) -> np.ndarray:
         """Default primal guess (:func:`ocp.guess.default_guess`)."""
+        return self._default_guess.copy()
+
+    @cached_property
+    def _default_guess(self) -> np.ndarray:
+        # 0.3-0.7 s (162 consistent states from the charts, in Python): built once.
         return guess.default_guess(self.problem, self.transcription)
 
     # ------------------------------------------------------------------ solve
-    def solve(self, warm_start: Plan | SimResult | np.ndarray | None = None) -> Plan:
+    def solve(
+        self,
+        warm_start: Plan | SimResult | np.ndarray | None = None,
+        initial_state=None,
+    ) -> Plan:
         """Solve; returns a :class:`Plan` or raises :class:`PlanError` (last iterate kept).
 
         Parameters
@@ -375,11 +502,18 @@ class GraspPlanner:
             A plan of this very NLP (same problem grid, scheme and degree) is used with its
             multipliers and IPOPT's warm-start settings; any other plan or a simulation is
             interpolated onto the grid as a primal guess.
+        initial_state : (38,) array, optional
+            Plan from this consistent state instead of the problem's (its object pose must
+            be the object path's start). Only the bounds of the first node change: the
+            NLP, the compiled functions and the IPOPT instances are reused (see
+            :meth:`replan`).
         """
         tr = self.transcription
-        lbx, ubx = self._x_bounds()
+        if initial_state is not None:
+            initial_state = self._checked_initial_state(initial_state)
+        lbx, ubx = self._x_bounds(initial_state)
         lbg, ubg = self._g_bounds
-        P = self.parameters()
+        P = self._parameters
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": P}
         warm = False
         if warm_start is None:
@@ -388,6 +522,7 @@ class GraspPlanner:
         elif isinstance(warm_start, Plan):
             same = (
                 warm_start.V.size == tr.n_var
+                and warm_start.lam_g.size == tr.n_con
                 and warm_start.meta.get("scheme") == self.collocation.scheme
                 and int(warm_start.meta.get("degree", -1)) == tr.d
                 and warm_start.N == tr.N
@@ -429,6 +564,7 @@ class GraspPlanner:
         st = S.stats()
         status = st.get("return_status", "unknown")
         plan = self._plan(sol, status, st, solve_s, setup_s, warm, kind)
+        plan.meta["initial_state"] = "problem" if initial_state is None else "given"
         if status != "Solve_Succeeded":
             g_val = np.array(sol["g"]).ravel()
             viol = self.violations(g_val, lbg, ubg)
@@ -457,6 +593,36 @@ class GraspPlanner:
                 plan.cost,
             )
         return plan
+
+    def replan(self, initial_state, previous: Plan) -> Plan:
+        """Re-solve from a new ``initial_state`` (38,), warm-started from ``previous``.
+
+        The receding-horizon use: one planner, its NLP, compiled functions and IPOPT
+        instance built once; each call changes only the first node's bounds and starts
+        from ``previous`` (a plan of this planner: primal and dual warm start). Raise
+        :attr:`warm_mu_init` (e.g. 1e-4) when the state moves far from ``previous``.
+        """
+        return self.solve(warm_start=previous, initial_state=initial_state)
+
+    def _checked_initial_state(self, x0) -> np.ndarray:
+        pb = self.problem
+        x0 = np.asarray(x0, dtype=float)
+        L = self.layout
+        if x0.shape != (L.nx,) or not np.all(np.isfinite(x0)):
+            raise ValueError(
+                f"initial_state must be {L.nx} finite numbers [q({L.nq}), U({L.nU}), "
+                f"nu({L.nnu})], got shape {x0.shape}"
+            )
+        pb.system.check_state(x0)
+        if pb.object_path is not None:
+            pose0 = np.asarray(pb.object_path(0.0), float).ravel()
+            gap = np.max(np.abs(x0[L.x["object"]] - pose0))
+            if gap > 1e-9:
+                raise ValueError(
+                    f"initial_state: the object pose is {gap:.3g} away from the object "
+                    "path's start: give a state on the path (or a problem with another path)"
+                )
+        return x0
 
     # ------------------------------------------------------------------ results
     def violations(self, g, lbg, ubg, top: int = 5) -> list[tuple[str, float]]:
@@ -537,6 +703,7 @@ class GraspPlanner:
             "setup_time_s": setup_s,
             "warm_start": kind,
             "warm_solver": warm,
+            "evaluation": self.evaluation_used,
             "cost": float(sol["f"]),
             "cost_terms": terms,
             "torque_bounds_ok_all_points": bool(not np.any(over)),
@@ -561,10 +728,11 @@ class GraspPlanner:
 
     def accelerations(self, X, Xc) -> np.ndarray:
         """``a = nu'`` (nnu, N d) at the collocation points from the ``nu`` polynomials."""
-        tr, c, nu = self.transcription, self.collocation, self.layout.x["nu"]
+        tr, c = self.transcription, self.collocation
         h = self.problem.T / tr.N
         out = np.empty((self.layout.nnu, tr.N * tr.d))
         for k in range(tr.N):
+            nu = self.layout.x["nu"]
             nodes = np.hstack([X[nu, k : k + 1], Xc[nu, k * tr.d : (k + 1) * tr.d]])
             out[:, k * tr.d : (k + 1) * tr.d] = nodes @ c.C / h
         return out
@@ -577,8 +745,8 @@ class GraspPlanner:
         q = np.tile(tr.collocation.B, tr.N) * h
         fn = -Lam[LAMBDA.indices(("F1z", "F2z"))]
         mz = Lam[LAMBDA.indices(("M1z", "M2z"))]
-        Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
         v2, v4 = self.layout.U.indices(("v2", "v4"))
+        Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
         return {
             "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
             "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),

@@ -9,7 +9,8 @@ numpy from the object's chart and the state (``tests/oracles.py``), and the law'
 * the twist cancels the normal moments as far as the internal forces can (least squares);
 * the squeeze is the smallest that keeps both contacts at ``fn >= fn_min`` and inside the
   design cone ``|Ft| <= mu_design fn`` (``mu_design = cone_margin * mu`` of the named law
-  parameters, the real ``mu`` times the margin): any less violates one of them (found by a dense scan and a root bracket);
+  parameters, the real ``mu`` times the margin): any less violates one of them (found by a
+  dense scan and a root bracket);
 * ``cone_ok = 0`` exactly when no squeeze fits both cones; then the squeeze minimises the
   worst cone violation over the squeezes with ``fn >= fn_min`` (compared with a dense scan).
 """
