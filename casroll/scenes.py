@@ -50,15 +50,22 @@ def ur5(side: int, plate: RigidBody = PLATE, name: str | None = None, **kw) -> U
     )
 
 
-def ur5_pair(name: str = "ur5", effector_mass: float = 1.0, **kw) -> TwoArmSystem:
+def _payloads(kw: dict) -> tuple[RigidBody, RigidBody]:
+    """The effectors' bodies (the plates) the arms carry: ``effector1_body`` /
+    ``effector2_body`` of ``kw`` (kept there for :func:`paper_system`), or the paper's
+    plate of ``effector_mass`` (default 1 kg)."""
+    m = kw.get("effector_mass") or 1.0
+    return tuple(kw.get(f"effector{k}_body") or plate(m) for k in (1, 2))
+
+
+def ur5_pair(name: str = "ur5", **kw) -> TwoArmSystem:
     """The paper's ball (2 kg, r = 0.1 m) and plates held by two UR5s facing each other.
 
     Keywords go to :func:`casroll.system.paper_system` (``object_mass``, ``gravity``,
-    surfaces, ...).
+    surfaces, the effector bodies that the arms carry, ...).
     """
-    return paper_system(
-        name=name, arm1=ur5(+1, plate(effector_mass)), arm2=ur5(-1, plate(effector_mass)), **kw
-    )
+    p1, p2 = _payloads(kw)
+    return paper_system(name=name, arm1=ur5(+1, p1), arm2=ur5(-1, p2), **kw)
 
 
 def plate(mass: float = 1.0) -> RigidBody:
@@ -66,14 +73,15 @@ def plate(mass: float = 1.0) -> RigidBody:
     return RigidBody.box(mass, 0.2, 0.2, PLATE_THICKNESS, com=(0.0, 0.0, -PLATE_THICKNESS / 2))
 
 
-def puma_pair(name: str = "puma", effector_mass: float = 1.0, **kw) -> TwoArmSystem:
+def puma_pair(name: str = "puma", **kw) -> TwoArmSystem:
     """Two PUMA-like JointArms on a table at z = 0.3 m, bases at y = +-0.6 m."""
+    payloads = _payloads(kw)
     arms = [
         JointArm.puma_like(
             (0.0, s * 0.6, 0.3),
             (0.0, 0.0, -s * math.pi / 2),
             wrist_flip=True,
-            effector=plate(effector_mass),
+            effector=payloads[k - 1],
             name=f"puma{k}",
         )
         for k, s in ((1, 1), (2, -1))
@@ -81,13 +89,12 @@ def puma_pair(name: str = "puma", effector_mass: float = 1.0, **kw) -> TwoArmSys
     return paper_system(name=name, arm1=arms[0], arm2=arms[1], **kw)
 
 
-def panda_ur5(name: str = "panda_ur5", effector_mass: float = 1.0, **kw) -> TwoArmSystem:
+def panda_ur5(name: str = "panda_ur5", **kw) -> TwoArmSystem:
     """A Panda (7 joints, one degree of redundancy) on side 1 and a UR5 on side 2."""
     from casroll.panda import panda
 
-    return paper_system(
-        name=name, arm1=panda(+1, plate(effector_mass)), arm2=ur5(-1, plate(effector_mass)), **kw
-    )
+    p1, p2 = _payloads(kw)
+    return paper_system(name=name, arm1=panda(+1, p1), arm2=ur5(-1, p2), **kw)
 
 
 #: ``model.arms`` choices of the configuration (:func:`arms_system`).

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll.defaults import DEFAULTS
 from casroll.layout import LAMBDA, Layout
 from casroll.references import Sampled
 from casroll.simulate import SimResult
@@ -57,7 +58,9 @@ _BLOCKS = ("U1", "U2", "U3", "U4")
 
 
 # ---------------------------------------------------------------------- reference
-def plan_reference(plan: Plan, system: TwoArmSystem, dt: float = 1e-3) -> Sampled:
+def plan_reference(
+    plan: Plan, system: TwoArmSystem, dt: float = DEFAULTS["simulate"]["dt"]
+) -> Sampled:
     """Output-II reference ``(y, y', y'')`` (10 each) sampled every ``dt`` s on ``[0, T]``.
 
     ``system`` is the model the plan was made with (for ``S2`` and its derivative).
