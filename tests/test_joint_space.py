@@ -17,6 +17,7 @@ import pytest
 from numpy.testing import assert_allclose
 from test_joint_arm import JointModel
 
+from casroll.checks import SimulationError
 from casroll.control import OUTPUT_I, Tracker
 from casroll.geometry import Plane, Sphere
 from casroll.joint_arm import PATH_MIN, JointArm
@@ -195,7 +196,7 @@ def test_simulator_stops_at_an_arm_singularity(run):
     arm = system.arms[k_arm]
     w = _np(ca.evalf(arm.link_frames(free.x[first, L[f"arm{k_arm + 1}"]])[3][0])).ravel()
     assert _wrist_margin(arm, w) < 1e-2  # really near full stretch
-    with pytest.raises(ValueError, match=r"t = ") as err:
+    with pytest.raises(SimulationError, match=r"t = ") as err:
         sim.run(task.x0, task.reference, task.T)
     msg = str(err.value)
     t_stop = float(re.findall(r"t = ([-+0-9.eE]+) s", msg)[0])

@@ -17,6 +17,7 @@ from numpy.testing import assert_allclose
 pytest.importorskip("adam.casadi")
 
 from casroll import scenes
+from casroll.checks import SimulationError
 from casroll.control import OUTPUT_I, Tracker
 from casroll.joint_arm import JointArm
 from casroll.simulate import Simulator
@@ -185,7 +186,7 @@ def test_joint_limit_crossing_stops_naming_the_joint_and_time():
     task = centering_task(system)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
     with pytest.raises(
-        ValueError,
+        SimulationError,
         match=rf"arm 1: arm 'ur5_1': joint {j} crossed its "
         r"(lower|upper) limit [-0-9.]+ rad at t = [0-9.]+ s",
     ):
@@ -240,7 +241,7 @@ def test_singularity_crossing_stops_naming_the_joint_and_time(ur5_run):
     task = centering_task(system, lift=0.9, T=2.0, move_time=2.0)
     sim = Simulator(Tracker(system, OUTPUT_I), dt=1e-3)
     with pytest.raises(
-        ValueError,
+        SimulationError,
         match=r"arm [12]: arm 'ur5_[12]' reached a singularity at "
         r"t = [0-9.]+ s: manipulability .* mostly \w+_joint \(\d+ %\)",
     ):
