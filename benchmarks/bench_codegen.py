@@ -70,7 +70,7 @@ def main() -> None:
 
     from casroll import codegen
     from casroll.control import OUTPUT_I, Tracker, least_bad_squeeze
-    from casroll.simulate import Simulator
+    from casroll.simulate import Simulator, reference_layout
     from casroll.tasks import centering_task
 
     reps = 2 if args.quick else 5
@@ -83,7 +83,8 @@ def main() -> None:
     task = centering_task(tracker.system)
     p = tracker.params()
     r = task.reference.sample([0.0])[:, 0]
-    law_args = [task.x0, r[:10], r[10:20], r[20:], p]
+    iy, iyd, iydd = reference_layout(tracker.layout)
+    law_args = [task.x0, r[iy], r[iyd], r[iydd], p]
     T = task.T
 
     # ------------------------------------------------------------ builds (cold first)
@@ -241,8 +242,8 @@ def main() -> None:
         rows.append((f"3 s rollout, C program, {label}", "", ms_rt(s), "examples/c main.c"))
 
     # ------------------------------------------------------------ builds and sizes
-    L = tracker._lean
-    core = ca.Function("core", L["ins"], ca.cse([L["tau_a"], L["t_s"], L["lam_a"], L["s_feas"]]))
+    L = tracker.lean_terms
+    core = ca.Function("core", L.ins, ca.cse([L.tau_a, L.t_s, L.lam_a, L.s_feas]))
     rows += [
         ("build: simulator, cold (empty cache)", "", f"{cold_sim:.1f} s", "generate + compile"),
         ("build: simulator, warm (new Simulator)", "", f"{warm_sim:.2f} s", "hash + load"),

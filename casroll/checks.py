@@ -1,6 +1,6 @@
 """Checks on every state of a closed-loop run, and the error a failed run raises.
 
-:meth:`RunChecks.check` takes a chunk of states (38, K), however produced (the RK4
+:meth:`RunChecks.check` takes a chunk of states (nx, K), however produced (the RK4
 rollout Function -- the simulator's or a compiled one --, CVODES, a plant other than the
 model), evaluates one mapped ``casadi.Function`` on all of them -- the consistency
 residuals of :attr:`TwoArmSystem.residuals` per contact (gap, normal, psi, slip, spin),
@@ -30,10 +30,11 @@ import numpy as np
 from casroll.codegen.loader import DirectFunction
 from casroll.control import Tracker
 from casroll.defaults import DEFAULTS
+from casroll.layout import Layout
 from casroll.preflight import finite_positive
 from casroll.rigid import W_rpy
 from casroll.solids import builtin_kind
-from casroll.system import NX, TwoArmSystem
+from casroll.system import TwoArmSystem
 
 __all__ = ["CHART_MIN", "PITCH_MIN", "RunChecks", "SimulationError", "Tolerances"]
 
@@ -63,8 +64,12 @@ _WHAT = {
     "slip": "slip velocity",
     "spin": "relative spin",
 }
-#: Rows of the state holding U1, U2, U3, U4 (two each).
-_U_ROWS = np.array([18, 19, 20, 21, 23, 24, 25, 26])
+#: Rows of U holding U1, U2, U3, U4 (two each); in the state offset by the U block.
+_U_IN_U = np.array(
+    Layout.build(((), ()), ((), ()), ("",) * 10).U.indices(
+        ("u1", "v1", "u2", "v2", "u3", "v3", "u4", "v4")
+    )
+)
 _CONTACT_POINTS = (
     "U1 (effector 1)",
     "U2 (object, contact 1)",
@@ -114,27 +119,35 @@ class Tolerances:
 
 
 # ---------------------------------------------------------------------- state checks
+#: Rows of the state checks: residual norms (10), chart (4), object pitch (1), squeeze (2).
+_CHART = slice(10, 14)
+_PITCH = slice(14, 15)
+_SQUEEZE = 15
+
+
 def _squeeze_rows(system: TwoArmSystem, x) -> list:
     """The squeeze's compression of each contact (2): the object's outward normal there
     against the direction away from the other contact."""
-    q, U = x[0:18], x[18:28]
-    geo = [system._contact_geometry(q, U, k) for k in range(2)]
-    d = geo[1]["p_obj"] - geo[0]["p_obj"]
+    L = system.layout.x
+    q, U = x[L["q"]], x[L["U"]]
+    geo = [system.contact_frames(q, U, k) for k in range(2)]
+    d = geo[1].p_obj - geo[0].p_obj
     d = d / ca.norm_2(d)
-    return [-ca.dot(geo[0]["C_obj"][:, 2], d), ca.dot(geo[1]["C_obj"][:, 2], d)]
+    return [-ca.dot(geo[0].C_obj[:, 2], d), ca.dot(geo[1].C_obj[:, 2], d)]
 
 
 def _state_check_function(system: TwoArmSystem) -> ca.Function:
-    """``x -> c`` (19): per-contact residual norms (2 each of gap, normal, psi, slip, spin),
-    chart regularity (4), ``|cos(pitch)|`` of the three bodies (3) and the squeeze's
-    compression of each contact (2)."""
-    x = ca.SX.sym("x", NX)
+    """``x -> c`` (17): per-contact residual norms (2 each of gap, normal, psi, slip, spin),
+    chart regularity (4), the object's ``|cos(pitch)|`` (1; the arms' own singularities
+    are checked by the arms, ``Arm.check_path``) and the squeeze's compression of each
+    contact (2)."""
+    x = ca.SX.sym("x", system.layout.nx)
     gap, nrm, psi, slip, spin = system.residuals(x)
     rows = []
     for r, n in ((gap, 3), (nrm, 3), (psi, 2), (slip, 3)):
         rows += [ca.norm_2(r[0:n]), ca.norm_2(r[n : 2 * n])]
     rows += [ca.fabs(spin[0]), ca.fabs(spin[1])]
-    chart, pitch, _ = system.singularity_measures(x)
+    chart, pitch, *_ = system.singularity_measures(x)
     return ca.Function(
         f"{system.name}_state_checks",
         [x],
@@ -145,7 +158,7 @@ def _state_check_function(system: TwoArmSystem) -> ca.Function:
 
 
 def _rows_from(res: list, sm: list, squeeze: np.ndarray) -> np.ndarray:
-    """The 19 rows of :func:`_state_check_function` from the outputs of
+    """The 17 rows of :func:`_state_check_function` from the outputs of
     ``TwoArmSystem.residuals`` and ``singularity_measures`` (K columns each)."""
     gap, nrm, psi, slip, spin = (np.asarray(a, float) for a in res)
     rows = []
@@ -214,7 +227,7 @@ class RunChecks:
         plate: by more than 1e-3 of its width, 0.2 mm on the paper's plate)."""
         lo, hi = self._domains
         slack = np.where(self._soft[:, None], 1e-3 * np.nan_to_num(hi - lo, posinf=0.0), 0.0)
-        uv = X[_U_ROWS].reshape(4, 2, -1)
+        uv = X[self.system.layout.x["U"].start + _U_IN_U].reshape(4, 2, -1)
         lo, hi = (lo - slack)[:, :, None], (hi + slack)[:, :, None]
         return ((uv < lo) | (uv > hi)).any(axis=1)
 
@@ -232,7 +245,7 @@ class RunChecks:
             )
 
     def _domain_message(self, x, i: int, when: str) -> str:
-        u = x[_U_ROWS].reshape(4, 2)[i]
+        u = x[self.system.layout.x["U"].start + _U_IN_U].reshape(4, 2)[i]
         srf = (self.system.effector1, self.system.obj, self.system.effector2, self.system.obj)[i]
         hint = (
             " (a plane effector's domain is its plate's face: model.plate_size / paper_system's "
@@ -248,7 +261,7 @@ class RunChecks:
 
     @cached_property
     def _squeeze_function(self) -> ca.Function:
-        x = ca.SX.sym("x", NX)
+        x = ca.SX.sym("x", self.system.layout.nx)
         return ca.Function(
             f"{self.system.name}_squeeze", [x], [ca.vertcat(*_squeeze_rows(self.system, x))]
         )
@@ -262,7 +275,7 @@ class RunChecks:
         return self._maps[key, K]
 
     def _rows(self, X) -> np.ndarray:
-        """The 19 check rows (19, K) of the states ``X`` (38, K)."""
+        """The 17 check rows (17, K) of the states ``X`` (nx, K)."""
         K = X.shape[1]
         if self.evaluate is None:
             return self._mapped("all", K)(X)[0].reshape(-1, K)
@@ -286,7 +299,8 @@ class RunChecks:
                 self._domain_message(x0, int(np.argmax(outside)), "at the initial state")
             )
         c = np.ravel(np.array(self.function(x0)))
-        q, U = x0[0:18], x0[18:28]
+        Lx = self.system.layout.x
+        q, U = x0[Lx["q"]], x0[Lx["U"]]
         p = [np.ravel(np.array(self._contact_point(q, U)[k])) for k in range(2)]
         if np.linalg.norm(p[1] - p[0]) < 1e-9 * (1 + np.linalg.norm(p[0])):
             raise ValueError(
@@ -294,11 +308,11 @@ class RunChecks:
                 f"({p[0].round(6).tolist()} m): choose contact coordinates on opposite sides"
             )
         for k in range(2):
-            if not c[17 + k] > SQUEEZE_MIN:
+            if not c[_SQUEEZE + k] > SQUEEZE_MIN:
                 raise ValueError(
                     f"at the initial state, pushing the effectors towards each other does not "
                     f"press on contact {k + 1}: the object's outward normal there must point "
-                    f"away from the other contact (cosine {c[17 + k]:+.3g}, must be > 0). "
+                    f"away from the other contact (cosine {c[_SQUEEZE + k]:+.3g}, must be > 0). "
                     f"Either the object surface's normal points into the body (check "
                     f"flip_normal and the chart's domain: n = x_u x x_v / |.| must point out "
                     f"of the object, e.g. u in (0, pi) on a sphere) or both contacts are on the "
@@ -307,19 +321,22 @@ class RunChecks:
 
     @cached_property
     def _contact_point(self) -> ca.Function:
-        q, U = ca.SX.sym("q", 18), ca.SX.sym("U", 10)
-        geo = [self.system._contact_geometry(q, U, k) for k in range(2)]
-        return ca.Function("contact_points", [q, U], [geo[0]["p_obj"], geo[1]["p_obj"]])
+        L = self.system.layout
+        q, U = ca.SX.sym("q", L.nq), ca.SX.sym("U", L.nU)
+        geo = [self.system.contact_frames(q, U, k) for k in range(2)]
+        return ca.Function("contact_points", [q, U], [geo[0].p_obj, geo[1].p_obj])
 
     # ---------------------------------------------------------------- during the run
-    def check(self, X, t) -> None:
-        """Check every column of ``X`` (38, K) at times ``t`` (K,); raise at the first failure."""
-        X = np.asarray(X, float).reshape(NX, -1)
+    def check(self, X, t, prev=None) -> None:
+        """Check every column of ``X`` (nx, K) at times ``t`` (K,); raise at the first
+        failure. ``prev``: the state before ``X[:, 0]`` (an arm's step across a singularity
+        is seen against it)."""
+        X = np.asarray(X, float).reshape(self.system.layout.nx, -1)
         t = np.atleast_1d(np.asarray(t, float))
         finite = np.all(np.isfinite(X), axis=0)
         n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
         if n_ok:
-            self._check_finite(X[:, :n_ok], t[:n_ok])
+            self._check_finite(X[:, :n_ok], t[:n_ok], prev)
         if n_ok < X.shape[1]:
             hint = "".join(self._arm_hints(X[:, n_ok - 1])) if n_ok else ""
             raise SimulationError(
@@ -327,42 +344,38 @@ class RunChecks:
             )
 
     def _arm_hints(self, x):
-        for arm, o, label in ((self.system.arm1, 0, "arm 1"), (self.system.arm2, 12, "arm 2")):
-            measures = getattr(arm, "singularity_measures", None)
-            if measures is not None:
-                reach, sin3, sin5, _ = (float(m) for m in measures(x[o : o + 3], x[o + 3 : o + 6]))
-                yield (
-                    f"; just before, {label} had reach margin {reach:.3g} m, |sin theta3| "
-                    f"{sin3:.3g} (elbow), |sin theta5| {sin5:.3g} (wrist)"
-                )
-
-    def _arm_failures(self, X, t) -> tuple[int, str] | None:
         sys_ = self.system
-        K = X.shape[1]
+        sm = sys_.singularity_measures(x)
+        for k, names in enumerate(sys_.arm_measure_names):
+            values = np.ravel(np.array(sm[3 + k]))
+            text = ", ".join(f"{n} {v:.3g}" for n, v in zip(names, values, strict=True))
+            yield f"; just before, arm {k + 1} had {text}"
+
+    def _arm_failures(self, X, t, prev=None) -> tuple[int, str] | None:
+        """The earliest arm failure (:meth:`Arm.check_path`: a singularity, a joint limit,
+        a step across a singularity) as ``(index, message)``, or None."""
+        sys_ = self.system
+        Lx = sys_.layout.x
+        sm = sys_.singularity_measures.map(X.shape[1])(X)
         first = None
-        for arm, o, label in ((sys_.arm1, 0, "arm 1"), (sys_.arm2, 12, "arm 2")):
-            measures = getattr(arm, "singularity_measures", None)  # e.g. a JointArm
-            if measures is None:
-                continue
-            reach, sin3, sin5, _ = (
-                np.ravel(np.array(m)) for m in measures.map(K)(X[o : o + 3], X[o + 3 : o + 6])
-            )
-            for values, what, lim in (
-                (reach, "is out of reach", 0.0),
-                (sin3, "reached its elbow singularity", ARM_MIN),
-                (sin5, "reached its wrist singularity", ARM_MIN),
-            ):
-                bad = np.nonzero(values < lim)[0]
-                if bad.size and (first is None or bad[0] < first[0]):
-                    first = (int(bad[0]), f"{label} {what} at t = {t[bad[0]]:.4g} s")
+        for k, arm in enumerate(sys_.arms):
+            blk = Lx[f"arm{k + 1}"]
+            try:
+                arm.check_path(
+                    X[blk, :].T, np.array(sm[3 + k]).T, t, None if prev is None else prev[blk]
+                )
+            except ValueError as err:
+                i = getattr(err, "index", None) or 0
+                if first is None or i < first[0]:
+                    first = (i, f"arm {k + 1}: {err}")
         return first
 
-    def _check_finite(self, X, t) -> None:
+    def _check_finite(self, X, t, prev=None) -> None:
         tol = self.tolerances
         K = X.shape[1]
         C = self._rows(X)
         res = {n: C[2 * i : 2 * i + 2] for i, n in enumerate(RESIDUALS)}
-        chart, pitch, squeeze = C[10:14], C[14:17], C[17:19]
+        chart, pitch, squeeze = C[_CHART], C[_PITCH], C[_SQUEEZE : _SQUEEZE + 2]
         for n in RESIDUALS:
             self.max_seen[n] = max(self.max_seen.get(n, 0.0), float(res[n].max()))
         bad = {
@@ -375,7 +388,7 @@ class RunChecks:
         for n in RESIDUALS:
             bad["residual"] |= (res[n] > getattr(tol, n)).any(axis=0)
         self._warn_soft(X, t)
-        arm = self._arm_failures(X, t)
+        arm = self._arm_failures(X, t, prev)
         firsts = [int(np.argmax(b)) for b in bad.values() if b.any()]
         if arm is not None:
             firsts.append(arm[0])
@@ -398,10 +411,8 @@ class RunChecks:
             if arm is not None and arm[0] == k:
                 raise SimulationError(arm[1])
             if bad["pitch"][k]:
-                b = int(np.argmin(pitch[:, k]))
-                label = ("effector 1", "object", "effector 2")[b]
                 raise SimulationError(
-                    f"{label} reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t[k]:.4g} s"
+                    f"object reached pitch +-pi/2 (roll-pitch-yaw singularity) at t = {t[k]:.4g} s"
                 )
             if bad["domain"][k]:
                 i = int(np.argmax(self._outside(X[:, k : k + 1])[:, 0] & ~self._soft))
@@ -437,16 +448,23 @@ class RunChecks:
     def _fast_motion(self, x) -> str:
         """What moves more than FAST_STEP per step at ``x`` ('' if nothing does)."""
         sys_, dt = self.system, self.dt
-        q, U, nu = x[0:18], x[18:28], x[28:38]
+        L = sys_.layout
+        q, U, nu = x[L.x["q"]], x[L.x["U"]], x[L.x["nu"]]
         qd = np.array(sys_.S1(q, U)) @ nu
         Ud = np.array(sys_.S2(q, U)) @ nu
         worst = []
-        for b, label in enumerate(("effector 1", "the object", "effector 2")):
-            P, Pd = q[6 * b + 3 : 6 * b + 6], qd[6 * b + 3 : 6 * b + 6]
-            w = float(np.linalg.norm(np.array(W_rpy(ca.DM(P))) @ Pd))
+        bodies = [("effector 1", 1), ("the object", None), ("effector 2", 2)]
+        for label, k in bodies:
+            if k is None:
+                P, Pd = q[L.q["Phi2"]], qd[L.q["Phi2"]]
+                w = float(np.linalg.norm(np.array(W_rpy(ca.DM(P))) @ Pd))
+            else:
+                arm, blk = sys_.arms[k - 1], L.q[f"arm{k}"]
+                wv = arm.effector_twist(ca.DM(q[blk]), ca.DM(qd[blk]))[1]
+                w = float(np.linalg.norm(np.array(ca.evalf(wv))))
             worst.append((w * dt, f"{label} turns {w * dt:.2g} rad per step ({w:.3g} rad/s)"))
-        for i, label in ((0, "U1"), (2, "U2"), (5, "U3"), (7, "U4")):
-            r = float(np.linalg.norm(Ud[i : i + 2]))
+        for label in ("U1", "U2", "U3", "U4"):
+            r = float(np.linalg.norm(Ud[L.U[label]]))
             worst.append((r * dt, f"contact coordinates {label} move {r * dt:.2g} per step"))
         worst.sort(key=lambda a: -a[0])
         return " and ".join(m for v, m in worst[:2] if v > FAST_STEP)
@@ -474,7 +492,7 @@ class RunChecks:
                 f"state far from the reference, a large step in it, or a small body rolling "
                 f"far; use a smaller dt or a smoother reference"
             )
-        chart = np.ravel(np.array(self.function(x)))[10:14]
+        chart = np.ravel(np.array(self.function(x)))[_CHART]
         i = int(np.argmin(chart))
         if chart[i] < 0.05:
             causes.append(

@@ -189,6 +189,10 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
         _bodies(cfg, m["object_mass"])
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    from casroll.scenes import ARMS
+
+    if m["arms"] not in ARMS:
+        raise ConfigError(f"model.arms must be one of {', '.join(ARMS)}, got {m['arms']!r}")
     c = cfg["control"]
     _need(c["zeta"] > 0, "control.zeta", "positive", c["zeta"])
     _need(c["settling_time"] > 0, "control.settling_time", "positive [s]", c["settling_time"])
@@ -308,13 +312,21 @@ def build_system(cfg: dict, object_mass: float | None = None) -> TwoArmSystem:
     """
     m = cfg["model"]
     mass = m["object_mass"] if object_mass is None else object_mass
+    kw = {
+        "obj": surface_from_config(m["object"], m["object_size"], "model.object"),
+        "effector1": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+        "effector2": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+        "gravity": tuple(m["gravity"]),
+    }
     try:
-        return paper_system(
-            obj=surface_from_config(m["object"], m["object_size"], "model.object"),
-            effector1=surface_from_config(m["effector"], m["effector_size"], "model.effector"),
-            effector2=surface_from_config(m["effector"], m["effector_size"], "model.effector"),
-            gravity=tuple(m["gravity"]),
-            **_bodies(cfg, mass),
-        )
+        kw.update(_bodies(cfg, mass))
+        if m["arms"] == "free":
+            return paper_system(**kw)
+        from casroll import scenes  # URDF arms need the optional adam-robotics
+
+        # The effector bodies (the plates) become the arms' payloads.
+        return scenes.arms_system(m["arms"], **kw)
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ConfigError(f"model.arms = {m['arms']!r}: {err}") from None
     except ValueError as err:
         raise ConfigError(str(err)) from None

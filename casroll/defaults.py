@@ -28,6 +28,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "effector_inertia": [],  # kg m^2: [] derives it (plane: the plate); [Ixx, Iyy, Izz]
         "plate_size": [0.2, 0.2, 0.01],  # m, [lx, ly, thickness] of a plane effector's plate
         "gravity": [0.0, 0.0, -9.81],  # m/s^2
+        "arms": "free",  # free (the paper's effectors) | ur5 | puma | panda (Panda + UR5)
     },
     "control": {
         "zeta": 0.65,

@@ -11,8 +11,9 @@ from pathlib import Path
 
 from casroll import codegen
 from casroll.config import ConfigError, build_system
-from casroll.control import NY, OUTPUT_I, Tracker
+from casroll.control import OUTPUT_I, Tracker
 from casroll.jobs import law_params, make_task
+from casroll.simulate import reference_layout
 
 __all__ = ["bench_table", "codegen_flags", "codegen_job", "main"]
 
@@ -76,7 +77,8 @@ def bench_table(cfg: dict, steps=None) -> str:
     cm = codegen.load(info["sources"], flags=codegen_flags(cfg))
     task = make_task(tracker.system, "centering", cfg)
     r = task.reference.sample([0.0])[:, 0]
-    args = [task.x0, r[:NY], r[NY : 2 * NY], r[2 * NY :], law_params(cfg)]
+    iy, iyd, iydd = reference_layout(tracker.layout)
+    args = [task.x0, r[iy], r[iyd], r[iydd], law_params(cfg)]
     ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     ext, d = cm.external("law"), cm.fast("law")
     for buf, a in zip(d.in_np, args, strict=True):

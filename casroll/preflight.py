@@ -21,7 +21,6 @@ import numbers
 
 import numpy as np
 
-from casroll.control import N_PARAMS, NY
 from casroll.defaults import DEFAULTS
 
 __all__ = [
@@ -100,43 +99,53 @@ def check_run_args(dt: float, T, every, method) -> tuple[int, int]:
     return n_steps, every
 
 
-def check_params(p, labels: tuple[str, ...] | None = None) -> np.ndarray:
-    """Validate the law's parameter vector ``[Kp (10), Kd (10), fn_min, mu]``; returns it.
+def check_params(p, labels: tuple[str, ...] | None = None, layout=None) -> np.ndarray:
+    """Validate the law's parameter vector ``[Kp (ny), Kd (ny), fn_min, mu, cone_margin]``
+    (named by ``layout.params``, default the paper tracker's); returns it.
 
-    Every gain must be finite and positive, ``fn_min`` finite and ``>= 0`` [N], ``mu`` (the
-    design friction coefficient, ``cone_margin * mu`` in :meth:`Tracker.params`) finite and
-    positive. ``labels`` names the output components in the messages.
+    Every gain must be finite and positive, ``fn_min`` finite and ``>= 0`` [N], ``mu``
+    finite and positive and ``cone_margin`` in ``(0, 1]`` (the law's design cone is
+    ``cone_margin * mu``). ``labels`` names the output components in the messages.
     """
+    if layout is None:
+        from casroll.control import Tracker
+        from casroll.system import paper_system
+
+        layout = Tracker(paper_system()).layout
+    P = layout.params
+    what = ", ".join(f"{b} ({P.size_of(b)})" if P.size_of(b) > 1 else b for b in P.block_names)
     try:
         arr = np.asarray(p, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(
-            f"params must be {N_PARAMS} numbers [Kp (10), Kd (10), fn_min, mu], got {p!r}"
-        ) from None
-    if arr.shape != (N_PARAMS,):
-        raise ValueError(
-            f"params must have shape ({N_PARAMS},) = [Kp (10), Kd (10), fn_min, mu], "
-            f"got {arr.shape}"
-        )
-    labels = labels or tuple(f"y[{i}]" for i in range(NY))
-    for name, off in (("Kp", 0), ("Kd", NY)):
-        for i in range(NY):
-            v = arr[off + i]
+        raise ValueError(f"params must be {P.size} numbers [{what}], got {p!r}") from None
+    if arr.shape != (P.size,):
+        raise ValueError(f"params must have shape ({P.size},) = [{what}], got {arr.shape}")
+    ny = layout.ny
+    labels = labels or layout.y.labels
+    for name in ("Kp", "Kd"):
+        block = arr[P[name]]
+        for i in range(ny):
+            v = block[i]
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(
                     f"params: {name}[{i}] (gain of {labels[i]}) must be a finite number > 0, "
                     f"got {v!r}"
                 )
-    if not (math.isfinite(arr[20]) and arr[20] >= 0):
-        raise ValueError(
-            f"params: fn_min (params[20]) must be a finite number >= 0 N, got {arr[20]!r}"
-        )
-    if not (math.isfinite(arr[21]) and arr[21] > 0):
-        raise ValueError(
-            f"params: mu (params[21], the design friction coefficient) must be a finite "
-            f"number > 0, got {arr[21]!r}"
-        )
+    for name, ok, rng in (
+        ("fn_min", lambda v: v >= 0, "a finite number >= 0 N"),
+        ("mu", lambda v: v > 0, "a finite number > 0 (the real friction coefficient)"),
+        ("cone_margin", lambda v: 0 < v <= 1, "a number in (0, 1] (the design margin)"),
+    ):
+        v = arr[P.index(name)]
+        if not (math.isfinite(v) and ok(v)):
+            raise ValueError(f"params: {name} (params[{P.index(name)}]) must be {rng}, got {v!r}")
     return arr
+
+
+def _gains(p):
+    """``(Kp, Kd)`` of a parameter vector ``[Kp (ny), Kd (ny), fn_min, mu, cone_margin]``."""
+    ny = (p.size - 3) // 2
+    return p[0:ny], p[ny : 2 * ny]
 
 
 # ---------------------------------------------------------------------- time step
@@ -182,8 +191,9 @@ def rk4_gain_check(
     """
     warn = _CHECKS["rk4_error_warn"] if warn is None else warn
     p = np.asarray(p, float)
-    labels = labels or tuple(f"y[{i}]" for i in range(NY))
-    lam = _error_poles(p[0:NY], p[NY : 2 * NY])  # (10, 2)
+    kp, kd = _gains(p)
+    labels = labels or tuple(f"y[{i}]" for i in range(kp.size))
+    lam = _error_poles(kp, kd)  # (ny, 2)
     z = lam * dt
     amp = np.abs(rk4_amplification(z)).max(axis=1)
     err = rk4_error(z).max(axis=1)
@@ -201,13 +211,13 @@ def rk4_gain_check(
         "dt_stable": dt_stable,
         "dt_accurate": dt_acc,
     }
-    uniform = np.all(p[0:NY] == p[0]) and np.all(p[NY : 2 * NY] == p[NY])
+    uniform = np.all(kp == kp[0]) and np.all(kd == kd[0])
     if amp[i] >= 1:
         k = i
         which = "every output" if uniform else labels[k]
         raise ValueError(
             f"time step dt = {dt:g} s is too large for the gains: RK4 is unstable on the error "
-            f"dynamics of {which} (kp = {p[k]:.4g}, kd = {p[NY + k]:.4g}: "
+            f"dynamics of {which} (kp = {kp[k]:.4g}, kd = {kd[k]:.4g}: "
             f"|lambda| dt = {np.abs(z[k]).max():.3g}, |R(lambda dt)| = {amp[k]:.3g} >= 1; "
             f"RK4 is stable up to |lambda| dt = 2.785 on the real axis). Use dt < "
             f"{dt_stable:.3g} s (better <= {dt_acc:.2g} s for accuracy) or softer gains "
@@ -221,8 +231,8 @@ def rk4_gain_check(
             "Use dt <= %.2g s or softer gains.",
             dt,
             "every output" if uniform else labels[j],
-            p[j],
-            p[NY + j],
+            kp[j],
+            kd[j],
             float(np.abs(z[j]).max()),
             err[j],
             warn,
@@ -305,13 +315,13 @@ def zoh_gain_check(
     """
     warn = _CHECKS["zoh_error_warn"] if warn is None else warn
     p = np.asarray(p, float)
-    labels = labels or tuple(f"y[{i}]" for i in range(NY))
-    kp, kd = p[0:NY], p[NY : 2 * NY]
+    kp, kd = _gains(p)
+    labels = labels or tuple(f"y[{i}]" for i in range(kp.size))
     uniform = np.all(kp == kp[0]) and np.all(kd == kd[0])
     z = zoh_poles(kp, kd, period)
     lam = _error_poles(kp, kd)
     amp = np.abs(z).max(axis=1)
-    err = np.array([_zoh_error(kp[i], kd[i], period) for i in range(NY)])
+    err = np.array([_zoh_error(kp[i], kd[i], period) for i in range(kp.size)])
     i, j = int(np.argmax(amp)), int(np.argmax(err))
     scale = np.linspace(1e-3, 1.0, 2000)
     stable = [np.abs(zoh_poles(kp[i], kd[i], period * sc)).max() < 1 for sc in scale]

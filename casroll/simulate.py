@@ -49,9 +49,10 @@ from casroll.codegen.simulation import (
     plant_field,
     simulator_library,
 )
-from casroll.control import NY, Tracker
+from casroll.control import Tracker
 from casroll.defaults import DEFAULTS
 from casroll.files import atomic_write, save_npz
+from casroll.layout import Layout
 from casroll.preflight import (
     check_initial_error,
     check_params,
@@ -60,7 +61,7 @@ from casroll.preflight import (
     zoh_gain_check,
 )
 from casroll.references import Quintic, Sampled
-from casroll.system import NX, TwoArmSystem
+from casroll.system import TwoArmSystem
 
 __all__ = [
     "SimResult",
@@ -79,14 +80,22 @@ log = logging.getLogger(__name__)
 _THRESHOLDS = (ARM_MIN, CHART_MIN, NORMAL_MAX, PITCH_MIN)
 
 
-def _check_reference(ref) -> None:
-    """A Quintic or Sampled reference of dimension 10 with finite entries."""
+def reference_layout(layout: Layout):
+    """Slices of ``yd``, ``yd'``, ``yd''`` in a stacked reference ``[yd; yd'; yd'']``."""
+    ny = layout.ny
+    return slice(0, ny), slice(ny, 2 * ny), slice(2 * ny, 3 * ny)
+
+
+def _check_reference(ref, layout: Layout) -> None:
+    """A Quintic or Sampled reference of dimension ny with finite entries."""
     if not (hasattr(ref, "sample") and hasattr(ref, "n")):
         raise ValueError(
             f"reference must be a casroll.references.Quintic or Sampled, got {type(ref).__name__}"
         )
-    if ref.n != NY:
-        raise ValueError(f"reference must have {NY} components, got {ref.n}")
+    if ref.n != layout.ny:
+        raise ValueError(
+            f"reference must have {layout.ny} components ({', '.join(layout.y.names)}), got {ref.n}"
+        )
     if isinstance(ref, Quintic):
         arrays = (ref.start, ref.goal, ref.t0, ref.t1)
     elif isinstance(ref, Sampled):
@@ -104,14 +113,15 @@ class SimResult:
     Attributes
     ----------
     t : (K,) [s]
-    x : (K, 38) state ``[q, U, nu]``
-    y, ydot : (K, 10) output and its rate
-    y_ref, ydot_ref, yddot_ref : (K, 10) reference
-    tau : (K, 12) arm generalised forces
+    x : (K, nx) state ``[q, U, nu]`` (38 for the paper's set-up)
+    y, ydot : (K, ny) output and its rate
+    y_ref, ydot_ref, yddot_ref : (K, ny) reference
+    tau : (K, ntau) the arms' inputs (joint torques, or the free effectors' forces)
     lam : (K, 8) contact forces of the arms on the object (see ``casroll.forces``)
     cone_ok : (K,) 1 where the squeeze could satisfy both friction cones
     residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin)
-    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...)
+    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...); ``layout``
+        names every column (:meth:`casroll.layout.Layout.describe`; :meth:`column`)
     """
 
     t: np.ndarray
@@ -126,6 +136,20 @@ class SimResult:
     cone_ok: np.ndarray
     residuals: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+
+    def column(self, array: str, name: str) -> np.ndarray:
+        """One named column, e.g. ``column("x", "u1")`` or ``column("tau", "tau[x1]")``.
+
+        ``array`` is ``"x"``, ``"y"``, ``"tau"`` or ``"lam"`` (names in ``meta['layout']``).
+        """
+        key = {"lam": "lambda"}.get(array, array)
+        labels = self.meta.get("layout", {}).get(key, {}).get("labels")
+        if labels is None:
+            raise KeyError(f"this result has no layout for {array!r}")
+        names = [lab.split(" [")[0] for lab in labels]
+        if name not in names:
+            raise KeyError(f"no column {name!r} in {array}; columns: {', '.join(names)}")
+        return getattr(self, array)[:, names.index(name)]
 
     @property
     def error(self) -> np.ndarray:
@@ -271,6 +295,11 @@ class Simulator:
         )
 
     @property
+    def layout(self) -> Layout:
+        """The tracker's layout (the plant must share it)."""
+        return self.tracker.layout
+
+    @property
     def spec(self) -> SimulatorSpec:
         """Step, chunk and control period of the rollout."""
         period = None if self.control_rate is None else 1.0 / self.control_rate
@@ -287,7 +316,7 @@ class Simulator:
     def rk4_step(self) -> ca.Function:
         """``(x, r0, r1, r2, params) -> x_next``: one RK4 step of length ``dt``.
 
-        ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (30) at ``t``,
+        ``r0, r1, r2`` are the stacked references ``[yd; yd'; yd'']`` (3 ny) at ``t``,
         ``t + dt/2`` and ``t + dt``.
         """
         return rk4_step_function(self.field, self.dt, self.tracker._name("rk4_step"))
@@ -379,7 +408,7 @@ class Simulator:
 
     @cached_property
     def rollout(self) -> ca.Function:
-        """``(x0, R0[30 x N], R1, R2, params) -> X[38 x N]``: ``chunk`` steps (compiled
+        """``(x0, R0[3 ny x N], R1, R2, params) -> X[nx x N]``: ``chunk`` steps (compiled
         or SX, see ``compiled``; ``(x0, R0, params)`` for sampled-data control)."""
         return self.functions["rollout"]
 
@@ -407,10 +436,10 @@ class Simulator:
 
         Parameters
         ----------
-        x0 : (38,) consistent initial state (checked with ``TwoArmSystem.check_state``).
-        reference : Quintic or Sampled, of dimension 10.
+        x0 : (nx,) consistent initial state (checked with ``TwoArmSystem.check_state``).
+        reference : Quintic or Sampled, of dimension ny (``tracker.layout.y``).
         T : float, duration [s], a whole number of steps (``dt``, or control periods).
-        params : (22,) law parameters (default ``Tracker.params()``), validated.
+        params : (nparams,) law parameters (default ``tracker.params()``), validated.
         method : ``"rk4"`` or ``"cvodes"``.
         every : keep every ``every``-th step and the last one (both methods).
         check : check every state of the run (``casroll.checks``) and raise
@@ -433,16 +462,18 @@ class Simulator:
         h = self.spec.step if method == "rk4" else self.dt  # dt, or the control period
         n_steps, every = check_run_args(h, T, every, method)
         T = float(T)
-        _check_reference(reference)
+        _check_reference(reference, tr.layout)
         try:
             x0 = np.asarray(x0, float)
         except (TypeError, ValueError):
-            raise ValueError(f"x0 must be {NX} numbers (a state [q, U, nu]), got {x0!r}") from None
+            raise ValueError(
+                f"x0 must be {tr.layout.nx} numbers (a state [q, U, nu]), got {x0!r}"
+            ) from None
         self.system.check_state(x0, tol=1e-7)
-        labels = tuple(tr.output.labels)
-        p = check_params(tr.params() if params is None else params, labels)
+        labels = tuple(tr.layout.y.labels)
+        p = check_params(tr.params() if params is None else params, labels, tr.layout)
         y0 = np.ravel(np.array(tr.output_fn(x0)[0]))
-        check_initial_error(y0, reference.sample([0.0])[:NY, 0], labels)
+        check_initial_error(y0, reference.sample([0.0])[: tr.layout.ny, 0], labels)
         checks = self.checks
         checks.reset()
         checks.check_grasp(x0)
@@ -497,7 +528,7 @@ class Simulator:
             Xc = roll(x, *Rs, p)
             steps = k + 1 + np.arange(m)
             if check:
-                self.checks.check(Xc[:, :m], steps * h)
+                self.checks.check(Xc[:, :m], steps * h, x)
             keep = (steps % every == 0) | (steps == n_steps)
             ts.extend(steps[keep] * h)
             xs.extend(Xc[:, :m][:, keep].T)
@@ -508,7 +539,7 @@ class Simulator:
     def _run_cvodes(self, x0, ref, n_steps, every, p, check):
         if not isinstance(ref, Quintic):
             raise ValueError("the cvodes path needs a Quintic reference; use method='rk4'")
-        x = ca.SX.sym("x", NX)
+        x = ca.SX.sym("x", self.layout.nx)
         t = ca.SX.sym("t")
         yd, yd1, yd2 = ref.sym(t)
         ode = self.field(x, yd, yd1, yd2, p)
@@ -532,34 +563,42 @@ class Simulator:
                 f"to locate the failure"
             ) from None
         if check:
-            self.checks.check(X, grid[1:])
+            self.checks.check(X, grid[1:], x0)
         return grid, np.vstack([x0, X.T])
 
     def _result(self, t, X, ref, p, method, wall) -> SimResult:
-        tr = self.tracker
+        tr, L = self.tracker, self.layout
         K = len(t)
         R = ref.sample(t)
+        iy, iyd, iydd = reference_layout(L)
         fns = self.functions
         law = self.mapped("law", K)
         out = self.mapped("output", K)
         Y, Yd = (np.array(a).T for a in out(X.T))
-        tau, lam, ok = (np.array(a).T for a in law(X.T, R[:NY], R[NY : 2 * NY], R[2 * NY :], p))
+        tau, lam, ok = (np.array(a).T for a in law(X.T, R[iy], R[iyd], R[iydd], p))
         plant = self.system
         if self.plant is not None:  # the true forces, not those the law predicts
             lam = np.array(self.mapped("contact_forces", K)(X.T, tau.T)[0]).T
         res = self.mapped("residuals", K)(X.T)
         names = fns["residuals"].name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-        D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(NY, K, -1).transpose(1, 0, 2)
+        D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(L.ny, K, -1).transpose(1, 0, 2)
         cond = np.full(K, np.inf)  # a non-finite state (unchecked run that diverged): inf
         finite = np.all(np.isfinite(D), axis=(1, 2))  # (not `ok`: that is the law's cone_ok)
         if finite.any():
             sv = np.linalg.svd(D[finite], compute_uv=False)
             cond[finite] = sv[:, 0] / sv[:, -1]
+        sm = self.mapped("singularity_measures", K)(X.T)
+        arms = {}
+        for k, names in enumerate(plant.arm_measure_names):
+            vals = np.array(sm[3 + k])
+            arms[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
         meta = {
             "max_cond_decoupling": float(cond.max()),
+            "min_arm_measures": arms,
             "output": tr.output.name,
-            "labels": list(tr.output.labels),
+            "labels": list(L.y.labels),
+            "layout": L.describe(),
             "method": method,
             "dt": self.dt,
             "compiled": self.uses_compiled_code if method == "rk4" else False,
@@ -581,9 +620,9 @@ class Simulator:
             x=X,
             y=Y,
             ydot=Yd,
-            y_ref=R[:NY].T,
-            ydot_ref=R[NY : 2 * NY].T,
-            yddot_ref=R[2 * NY :].T,
+            y_ref=R[iy].T,
+            ydot_ref=R[iyd].T,
+            yddot_ref=R[iydd].T,
             tau=tau,
             lam=lam,
             cone_ok=ok.ravel(),

@@ -7,9 +7,12 @@ interval 12, collocation point 2"``), so a failed solve can say what went wrong.
 from __future__ import annotations
 
 import logging
+import re
 
 import casadi as ca
 import numpy as np
+
+from casroll.layout import Layout
 
 from .plan import Plan
 
@@ -19,32 +22,66 @@ __all__ = [
     "TAU_LABELS",
     "IterationLog",
     "PlanError",
+    "state_labels",
+    "tau_labels",
     "violation_unit",
 ]
 
 log = logging.getLogger("ocp.solve")
 
-STATE_LABELS = (
-    [
-        f"{name} of {body}"
-        for body in ("effector 1", "the object", "effector 2")
-        for name in ("x", "y", "z", "roll", "pitch", "yaw")
-    ]
-    + [
-        f"{c} (contact {k})"
-        for k, names in (
-            (1, ("u1", "v1", "u2", "v2", "psi1")),
-            (2, ("u3", "v3", "u4", "v4", "psi2")),
-        )
-        for c in names
-    ]
-    + [f"nu[{i}]" for i in range(10)]
+
+_POSE_NAME = re.compile(r"^(x|y|z|roll|pitch|yaw)([123])$")
+_BODY = {"1": "effector 1", "2": "the object", "3": "effector 2"}
+
+
+def _coordinate_label(name: str) -> str:
+    m = _POSE_NAME.match(name)
+    if m:
+        return f"{m.group(1)} of {_BODY[m.group(2)]}"
+    if name.startswith(("arm1.", "arm2.")):
+        return f"{name[5:]} of arm {name[3]}"
+    return name
+
+
+def state_labels(layout: Layout) -> list[str]:
+    """A label per state row: ``"x of effector 1"``, ``"elbow_joint of arm 2"``,
+    ``"u2 (contact 1)"``, ``"nu[0] (x2')"``."""
+    X = layout.x
+    out = []
+    for i, name in enumerate(X.names):
+        if i < X["q"].stop:
+            out.append(_coordinate_label(name))
+        elif i < X["U"].stop:
+            k = 1 if i < X["contact1"].stop else 2
+            out.append(f"{name} (contact {k})")
+        else:
+            out.append(f"nu[{i - X['nu'].start}] ({name})")
+    return out
+
+
+def tau_labels(layout: Layout) -> list[str]:
+    """A label per arm input: ``"arm 1 force x"``, ``"arm 1 torque roll"`` (free effector),
+    ``"arm 2 torque of elbow_joint"`` (joint-space arm)."""
+    out = []
+    for blk, k in (("arm1", 1), ("arm2", 2)):
+        for name in layout.q.names_of(blk):
+            m = _POSE_NAME.match(name)
+            if m:
+                c = m.group(1)
+                out.append(f"arm {k} {'force' if c in 'xyz' else 'torque'} {c}")
+            else:
+                out.append(f"arm {k} torque of {_coordinate_label(name)[: -len(' of arm 1')]}")
+    return out
+
+
+#: Labels of the paper's set-up (free effectors), for reference.
+_PAPER = Layout.build(
+    (tuple(f"{c}1" for c in ("x", "y", "z", "roll", "pitch", "yaw")), ("m",) * 3 + ("rad",) * 3),
+    (tuple(f"{c}3" for c in ("x", "y", "z", "roll", "pitch", "yaw")), ("m",) * 3 + ("rad",) * 3),
+    ("m", "m", "rad", "rad", "rad") * 2,
 )
-TAU_LABELS = [
-    f"arm {k} {c}"
-    for k in (1, 2)
-    for c in ("force x", "force y", "force z", "torque roll", "torque pitch", "torque yaw")
-]
+STATE_LABELS = state_labels(_PAPER)
+TAU_LABELS = tau_labels(_PAPER)
 POSE_LABELS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 

@@ -6,9 +6,9 @@ forces, the only algebraic variables)::
 
     point(z, zp, lam, t, r (0), p) -> (res (28), L, g, g_end (12))
 
-    a     = zp[28:38]                                 nu' = a, read off the nu polynomial
-    res   = zp[0:28] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
-    g     = [ (M q'' + V + G + A^T lam)[6:12] / W      6   object Newton-Euler      = 0
+    a     = zp[nu]                                    nu' = a, read off the nu polynomial
+    res   = zp[q, U] - [S1 nu; S2 nu]                 rolling kinematics (ocp.model)
+    g     = [ (M q'' + V + G + A^T lam)[obj] / W      6   object Newton-Euler      = 0
               (mu^2 fn_k^2 - |Ft_k|^2) / W^2           2   friction cones          >= 0
               (mu_t^2 fn_k^2 - Mz_k^2) / (W l)^2 ]     2   torsion cones (if any)  >= 0
     g_end = tau / tau_max (inverse dynamics)           12  in [-1, 1]
@@ -37,7 +37,7 @@ whose errors ring from interval to interval). Fixed variables leave IPOPT's KKT 
 as equality rows (before issue #12) the path made every MUMPS factorization ~1.8x dearer
 for the same optimum.
 
-NLP parameters ``P = p (14) = [mu, w_force, w_moment, w_turn, w_accel (10)]`` and the
+NLP parameters ``P = p (4 + nnu) = [mu, w_force, w_moment, w_turn, w_accel (nnu)]`` and the
 bounds change without a rebuild.
 
 IPOPT settings (issue #6): ``constr_mult_init_max = 0`` (the default least-squares
@@ -88,20 +88,20 @@ import casadi as ca
 import numpy as np
 
 from casroll.codegen import CodegenError
+from casroll.layout import LAMBDA
 from casroll.simulate import SimResult
-from casroll.system import NX
 
 from . import checks, guess
 from .collocation import Collocation, Transcription
 from .compiled import compile_blocks
 from .diagnostics import (
-    STATE_LABELS,
-    TAU_LABELS,
     IterationLog,
     PlanError,
+    state_labels,
+    tau_labels,
     violation_unit,
 )
-from .model import U_OBJECT, PlanningModel
+from .model import PlanningModel
 from .plan import Plan
 from .problem import GraspPlanProblem
 
@@ -110,9 +110,9 @@ __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 log = logging.getLogger("ocp.solve")  # the same logger under either import name
 
 #: Algebraic variables per collocation point: the contact forces lambda (8).
-NW = 8
-#: Length of the parameter part p of the NLP parameters.
-N_P = 14
+NW = LAMBDA.size
+#: The fixed head of the parameter part p of the NLP parameters (then w_accel, nnu).
+P_HEAD = ("mu", "w_force", "w_moment", "w_turn")
 #: How the per-interval Functions are evaluated (``GraspPlanner.evaluation``).
 EVALUATIONS = ("compiled", "vm")
 
@@ -194,6 +194,16 @@ class GraspPlanner:
     def model(self) -> PlanningModel:
         return PlanningModel(self.problem.system)
 
+    @property
+    def layout(self):
+        """The planned system's layout (:class:`casroll.layout.Layout`)."""
+        return self.problem.system.layout
+
+    @property
+    def n_p(self) -> int:
+        """Length of the parameter part ``p = [mu, w_force, w_moment, w_turn, w_accel]``."""
+        return len(P_HEAD) + self.layout.nnu
+
     @cached_property
     def _path_rows(self) -> list[str]:
         """Names of the rows of the point function's ``g`` (every collocation point)."""
@@ -210,7 +220,7 @@ class GraspPlanner:
     @property
     def _end_rows(self) -> list[str]:
         """Names of the rows of ``g_end`` (last collocation point of each interval)."""
-        return [f"torque bound on {lab}" for lab in TAU_LABELS]
+        return [f"torque bound on {lab}" for lab in tau_labels(self.layout)]
 
     @cached_property
     def point(self) -> ca.Function:
@@ -218,19 +228,21 @@ class GraspPlanner:
         pb, m = self.problem, self.model
         s = m.sym
         z, lam = s["x"], s["lam"]
-        zp = ca.SX.sym("zp", NX)  # derivative of the state polynomial
-        a = zp[28:38]  # nu' = a: the accelerations are read off the nu polynomial
+        lay = self.layout
+        zp = ca.SX.sym("zp", lay.nx)  # derivative of the state polynomial
+        a = zp[lay.x["nu"]]  # nu' = a: the accelerations are read off the nu polynomial
         t = ca.SX.sym("t")
         r = ca.SX.sym("r", 0)  # no point data: the object path is a bound (module docstring)
-        p = ca.SX.sym("p", N_P)
-        mu, w_force, w_moment, w_turn, w_accel = p[0], p[1], p[2], p[3], p[4:14]
+        p = ca.SX.sym("p", self.n_p)
+        mu, w_force, w_moment, w_turn = (p[i] for i in range(len(P_HEAD)))
+        w_accel = p[len(P_HEAD) :]
         W = pb.weight
         ell = pb.weights.length
-        fn = ca.vertcat(-lam[2], -lam[6])
-        ft2 = ca.vertcat(lam[0] ** 2 + lam[1] ** 2, lam[4] ** 2 + lam[5] ** 2)
-        mz = ca.vertcat(lam[3], lam[7])
+        fn = -lam[LAMBDA.indices(("F1z", "F2z"))]
+        ft2 = ca.vertcat(ca.sumsqr(lam[LAMBDA["Ft1"]]), ca.sumsqr(lam[LAMBDA["Ft2"]]))
+        mz = lam[LAMBDA.indices(("M1z", "M2z"))]
         Ud = m.contact_rates(z)
-        turn = 0.5 * (Ud[3] + Ud[8])
+        turn = 0.5 * (Ud[lay.U.index("v2")] + Ud[lay.U.index("v4")])
         L = (
             w_force * ca.sumsqr(fn / W)
             + w_moment * ca.sumsqr(mz / (W * ell))
@@ -240,7 +252,8 @@ class GraspPlanner:
         g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
-        res = zp[0:28] - m.rates(z, a)[0:28]  # q' = S1 nu, U' = S2 nu
+        qU = slice(lay.x["q"].start, lay.x["U"].stop)
+        res = zp[qU] - m.rates(z, a)[qU]  # q' = S1 nu, U' = S2 nu
         return ca.Function(
             f"{pb.system.name}_plan_point",
             [z, zp, lam, t, r, p],
@@ -300,7 +313,7 @@ class GraspPlanner:
         """The NLP and its derivative Functions (assembled from the per-interval ones)."""
         tr = self.transcription
         V = ca.MX.sym("V", tr.n_var)
-        P = ca.MX.sym("P", N_P)
+        P = ca.MX.sym("P", self.n_p)
         d = tr.derivatives(V, self.problem.T, None, P, functions=self.blocks)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
         fns = {
@@ -402,7 +415,7 @@ class GraspPlanner:
         rows = self._path_rows
         lo_p, hi_p = np.zeros(len(rows)), np.zeros(len(rows))
         hi_p[["cone" in name for name in rows]] = np.inf
-        tm = np.ones(12)  # g_end = tau / tau_max
+        tm = np.ones(self.layout.ntau)  # g_end = tau / tau_max
         n_eq = tr.nres * tr.d + (0 if tr.shared else tr.nx)  # defects and continuity
         lo_i = np.concatenate([np.zeros(n_eq), np.tile(lo_p, tr.d), -tm])
         hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
@@ -414,16 +427,17 @@ class GraspPlanner:
         if initial_state is None:
             return lo, hi
         lo, hi = lo.copy(), hi.copy()
-        lo[:NX] = hi[:NX] = initial_state  # X[:, 0] leads the decision vector
+        nx = self.layout.nx
+        lo[:nx] = hi[:nx] = initial_state  # X[:, 0] leads the decision vector
         return lo, hi
 
     @cached_property
     def _x_bounds_base(self) -> tuple[np.ndarray, np.ndarray]:
-        pb, tr = self.problem, self.transcription
+        pb, tr, Lx = self.problem, self.transcription, self.layout.x
         N, K = tr.N, tr.N * tr.d
-        lo_z, hi_z = np.full(NX, -np.inf), np.full(NX, np.inf)
+        lo_z, hi_z = np.full(Lx.size, -np.inf), np.full(Lx.size, np.inf)
         uL, uH = pb.U_bounds()
-        lo_z[18:28], hi_z[18:28] = uL, uH
+        lo_z[Lx["U"]], hi_z[Lx["U"]] = uL, uH
         LX, HX = np.tile(lo_z[:, None], (1, N + 1)), np.tile(hi_z[:, None], (1, N + 1))
         LXc, HXc = np.tile(lo_z[:, None], (1, K)), np.tile(hi_z[:, None], (1, K))
         x0 = pb.initial_state
@@ -431,10 +445,11 @@ class GraspPlanner:
         if pb.final_rest:
             # With an object path the object's rates follow from it (a path that ends at
             # rest stops the object): fixing them too would duplicate those equations.
-            rest = slice(34, 38) if pb.object_path is not None else slice(28, 38)
+            nu = Lx["nu"]
+            rest = slice(Lx["object_d"].stop, nu.stop) if pb.object_path is not None else nu
             LX[rest, N] = HX[rest, N] = 0.0
         if pb.object_path is None and pb.goal_pose is not None:
-            LX[6:12, N] = HX[6:12, N] = pb.goal_pose
+            LX[Lx["object"], N] = HX[Lx["object"], N] = pb.goal_pose
         if pb.object_path is not None:
             # The path fixes the object pose (module docstring). Radau: at every point (the
             # nodes are the last points, or follow them by continuity); Legendre: at the
@@ -444,14 +459,14 @@ class GraspPlanner:
             if not at_end:
                 fixed[tr.d - 1 :: tr.d] = False
                 ends = pb.path_samples(tr.t_nodes(pb.T)[1:])
-                LX[6:12, 1:] = HX[6:12, 1:] = ends
+                LX[Lx["object"], 1:] = HX[Lx["object"], 1:] = ends
             pose = pb.path_samples(tr.t_colloc(pb.T)[fixed])
-            LXc[6:12, fixed] = HXc[6:12, fixed] = pose
+            LXc[Lx["object"], fixed] = HXc[Lx["object"], fixed] = pose
         if pb.goal_contacts is not None:
-            idx = [18 + i for i in U_OBJECT]
+            idx = Lx.indices(("u2", "v2", "u4", "v4"))
             LX[idx, N] = HX[idx, N] = pb.goal_contacts
         LW, HW = np.full((NW, K), -np.inf), np.full((NW, K), np.inf)
-        HW[2, :] = HW[6, :] = -pb.fn_min  # fn = -Fz >= fn_min
+        HW[LAMBDA.indices(("F1z", "F2z")), :] = -pb.fn_min  # fn = -Fz >= fn_min
         return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
 
     def parameters(self) -> np.ndarray:
@@ -461,7 +476,7 @@ class GraspPlanner:
     @cached_property
     def _parameters(self) -> np.ndarray:
         pb, w = self.problem, self.problem.weights
-        return np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel])
+        return np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel_for(self.layout.nnu)])
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self) -> np.ndarray:
@@ -592,14 +607,16 @@ class GraspPlanner:
     def _checked_initial_state(self, x0) -> np.ndarray:
         pb = self.problem
         x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
+        L = self.layout
+        if x0.shape != (L.nx,) or not np.all(np.isfinite(x0)):
             raise ValueError(
-                f"initial_state must be {NX} finite numbers [q(18), U(10), nu(10)], got "
-                f"shape {x0.shape}"
+                f"initial_state must be {L.nx} finite numbers [q({L.nq}), U({L.nU}), "
+                f"nu({L.nnu})], got shape {x0.shape}"
             )
         pb.system.check_state(x0)
         if pb.object_path is not None:
-            gap = np.max(np.abs(x0[6:12] - np.asarray(pb.object_path(0.0), float).ravel()))
+            pose0 = np.asarray(pb.object_path(0.0), float).ravel()
+            gap = np.max(np.abs(x0[L.x["object"]] - pose0))
             if gap > 1e-9:
                 raise ValueError(
                     f"initial_state: the object pose is {gap:.3g} away from the object "
@@ -634,11 +651,13 @@ class GraspPlanner:
         k = loc["interval"] + 1
         if loc["block"] == "defect":
             return (
-                f"collocation defect of {STATE_LABELS[loc['row']]}, interval {k}, "
+                f"collocation defect of {state_labels(self.layout)[loc['row']]}, interval {k}, "
                 f"collocation point {loc['point'] + 1}"
             )
         if loc["block"] == "continuity":
-            return f"continuity of {STATE_LABELS[loc['row']]} at the end of interval {k}"
+            return (
+                f"continuity of {state_labels(self.layout)[loc['row']]} at the end of interval {k}"
+            )
         tr = self.transcription
         rows = self._path_rows if loc["block"] == "path" else self._end_rows
         if (
@@ -667,7 +686,7 @@ class GraspPlanner:
             log.warning(
                 "plan exceeds the bound on %s between the points where it is enforced "
                 "(|tau| = %.4g > %.4g at t = %.3f s); refine the grid (N)",
-                TAU_LABELS[i],
+                tau_labels(self.layout)[i],
                 abs(tau[k, i]),
                 pb.tau_max[i],
                 tr.t_colloc(pb.T)[k],
@@ -691,6 +710,7 @@ class GraspPlanner:
             "n_variables": tr.n_var,
             "n_constraints": tr.n_con,
             "problem": pb.describe(),
+            "layout": self.layout.describe(),
         }
         return Plan(
             t=tr.t_nodes(pb.T),
@@ -707,12 +727,13 @@ class GraspPlanner:
         )
 
     def accelerations(self, X, Xc) -> np.ndarray:
-        """``a = nu'`` (10, N d) at the collocation points from the ``nu`` polynomials."""
+        """``a = nu'`` (nnu, N d) at the collocation points from the ``nu`` polynomials."""
         tr, c = self.transcription, self.collocation
         h = self.problem.T / tr.N
-        out = np.empty((10, tr.N * tr.d))
+        out = np.empty((self.layout.nnu, tr.N * tr.d))
         for k in range(tr.N):
-            nodes = np.hstack([X[28:38, k : k + 1], Xc[28:38, k * tr.d : (k + 1) * tr.d]])
+            nu = self.layout.x["nu"]
+            nodes = np.hstack([X[nu, k : k + 1], Xc[nu, k * tr.d : (k + 1) * tr.d]])
             out[:, k * tr.d : (k + 1) * tr.d] = nodes @ c.C / h
         return out
 
@@ -722,13 +743,15 @@ class GraspPlanner:
         W, ell, w = pb.weight, pb.weights.length, pb.weights
         h = pb.T / tr.N
         q = np.tile(tr.collocation.B, tr.N) * h
-        fn = -Lam[[2, 6]]
+        fn = -Lam[LAMBDA.indices(("F1z", "F2z"))]
+        mz = Lam[LAMBDA.indices(("M1z", "M2z"))]
+        v2, v4 = self.layout.U.indices(("v2", "v4"))
         Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
         return {
             "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
-            "moment": float(w.moment * q @ np.sum((Lam[[3, 7]] / (W * ell)) ** 2, axis=0)),
-            "accel": float(q @ (np.asarray(w.accel) @ A**2)),
-            "turn": float(w.turn * q @ (0.5 * (Ud[3] + Ud[8])) ** 2),
+            "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),
+            "accel": float(q @ (w.accel_for(self.layout.nnu) @ A**2)),
+            "turn": float(w.turn * q @ (0.5 * (Ud[v2] + Ud[v4])) ** 2),
         }
 
 

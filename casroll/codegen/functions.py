@@ -31,9 +31,9 @@ from __future__ import annotations
 import casadi as ca
 
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
-from casroll.control import N_PARAMS, OUTPUT_I, Tracker, _gram, least_bad_squeeze
+from casroll.control import OUTPUT_I, Tracker, _gram, least_bad_squeeze
 from casroll.defaults import DEFAULTS
-from casroll.system import NX, TwoArmSystem, paper_system
+from casroll.system import TwoArmSystem, paper_system
 
 __all__ = [
     "DEFAULT_DT",
@@ -94,19 +94,19 @@ def _squeeze_affine(tracker: Tracker, label: str, pairs: list[tuple]) -> tuple[l
     the same order as the SX of ``Tracker(lean=True)``, hence bitwise its values.
     Returns ``(inputs, values, cone_ok)``.
     """
-    m, L = model_name(tracker), tracker._lean
-    ins = L["ins"]
+    m, L = model_name(tracker), tracker.lean_terms
+    ins = L.ins
     flat = [e for pair in pairs for e in pair if e is not None]
-    lam_a, e_s, s_lo, scale, _ = L["fallback"]
+    lam_a, e_s, s_lo, scale, mu_d = L.fallback
     core = cse_function(
-        f"{m}_{label}_core", ins, [*flat, L["s_feas"], L["cone_ok"], lam_a, e_s, s_lo, scale]
+        f"{m}_{label}_core", ins, [*flat, L.s_feas, L.cone_ok, lam_a, e_s, s_lo, scale, mu_d]
     )
     fallback = ca.Function.conditional(f"{m}_least_bad_squeeze", least_bad_squeeze())
     mx = [ca.MX.sym(n, e.shape[0]) for n, e in zip(_NAMES_IN, ins, strict=True)]
     res = core(*mx)
     k = len(flat)
-    s_feas, ok, lam_a, e_s, s_lo, scale = res[k : k + 6]
-    s_fb = fallback(1 - ok, lam_a, e_s, s_lo, scale, mx[4][N_PARAMS - 1])
+    s_feas, ok, lam_a, e_s, s_lo, scale, mu_d = res[k : k + 7]
+    s_fb = fallback(1 - ok, lam_a, e_s, s_lo, scale, mu_d)
     s_sq = ca.if_else(ok, s_feas, s_fb)
     vals, i = [], 0
     for _base, slope in pairs:
@@ -127,13 +127,11 @@ def law_functions(tracker: Tracker) -> tuple[ca.Function, ca.Function]:
     ``tracker.law`` and ``tracker.closed_loop`` of the lean formulation.
     """
     tr = lean_tracker(tracker)
-    m, L = model_name(tr), tr._lean
-    mx, (tau, lam), ok = _squeeze_affine(
-        tr, "law", [(L["tau_a"], L["t_s"]), (L["lam_a"], L["e_s"])]
-    )
+    m, L = model_name(tr), tr.lean_terms
+    mx, (tau, lam), ok = _squeeze_affine(tr, "law", [(L.tau_a, L.t_s), (L.lam_a, L.e_s)])
     law = ca.Function(f"{m}_law", mx, [tau, lam, ok], _NAMES_IN, ["tau", "lambda", "cone_ok"])
     mx, (qd, Ud, nud), _ = _squeeze_affine(
-        tr, "closed_loop", [(L["qdot"], None), (L["Udot"], None), (L["n_a"], L["n_s"])]
+        tr, "closed_loop", [(L.qdot, None), (L.Udot, None), (L.n_a, L.n_s)]
     )
     cl = ca.Function(f"{m}_closed_loop", mx, [ca.vertcat(qd, Ud, nud)], _NAMES_IN, ["xdot"])
     return law, cl
@@ -145,16 +143,14 @@ def forward_dynamics(system: TwoArmSystem) -> ca.Function:
     The same dynamics as :attr:`TwoArmSystem.xdot` (equal to round-off; the tests hold it
     to 1e-12) evaluated as the lean law's closed loop does: ``nu' = (S1^T M S1)^-1 S1^T
     (E tau - a0)`` with ``a0 = M S1' nu + V + G`` by Newton-Euler (the inverse dynamics at
-    ``nu' = 0``) and a 10x10 Cholesky factor, instead of an LU solve of ``Meff`` with the
+    ``nu' = 0``) and a nnu x nnu Cholesky factor, instead of an LU solve of ``Meff`` with the
     Lagrangian terms. The plant of sampled-data control and of model-error runs.
     """
     s = system.sym
-    x, tau = s["x"], s["tau"]
-    kin, M, E = system._kin, system._dyn["M"], system._dyn["E"]
-    qdot, Udot, S1 = kin["qdot"], kin["Udot"], kin["S1"]
-    qdd_free = ca.jtimes(
-        qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(NX - qdot.numel() - Udot.numel()))
-    )
+    x, tau = s.x, s.tau
+    kin, M, E = system.kinematics, system.dynamics.M, system.dynamics.E
+    qdot, Udot, S1 = kin.qdot, kin.Udot, kin.S1
+    qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
     a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
     Rm = ca.chol(_gram(S1, M @ S1))  # R^T R = S1^T M S1
     nud = ca.solve(Rm, ca.solve(Rm.T, S1.T @ (E @ tau - a0)))

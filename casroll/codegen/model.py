@@ -37,8 +37,8 @@ from casroll.codegen.loader import CompiledLibrary, load_library
 from casroll.codegen.manifest import canonical, read_stamp, sha256
 from casroll.codegen.paths import REPO_GENERATED, cache_root, source_checkout
 from casroll.codegen.sources import Generated, generate_sources
-from casroll.control import N_PARAMS, NY, Tracker
-from casroll.system import NX
+from casroll.control import OUTPUT_I, Tracker
+from casroll.system import paper_system
 
 __all__ = [
     "CompiledModel",
@@ -191,18 +191,27 @@ def example_input(
     reference,
     dt: float = DEFAULT_DT,
     title: str = "",
+    layout=None,
 ) -> str:
     """The input file of ``examples/c`` (``main.c``, ``bench_law.c``): plain numbers.
 
-    ``x0`` (38), ``params`` (22), ``dt`` and one line ``start goal t0 t1`` per output of a
-    :class:`~casroll.references.Quintic` reference (10 lines); ``#`` starts a comment.
+    ``x0`` (nx), ``params`` (nparams), ``dt`` and one line ``start goal t0 t1`` per output
+    of a :class:`~casroll.references.Quintic` reference (ny lines); ``#`` starts a comment.
+    ``layout`` (default: the paper model's, 38 / 23 / 10) gives the sizes and names.
     """
+    lay = Tracker(paper_system(), OUTPUT_I).layout if layout is None else layout
     x0, params = np.asarray(x0, float).ravel(), np.asarray(params, float).ravel()
-    if x0.size != NX or params.size != N_PARAMS or reference.n != NY:
-        raise ValueError("example_input: need x0 (38), params (22) and a 10-output reference")
-    lines = [f"# casroll C example input{': ' + title if title else ''}", "# x0 (38)"]
+    if x0.size != lay.nx or params.size != lay.nparams or reference.n != lay.ny:
+        raise ValueError(
+            f"example_input: need x0 ({lay.nx}), params ({lay.nparams}) and a "
+            f"{lay.ny}-output reference"
+        )
+    lines = [f"# casroll C example input{': ' + title if title else ''}", f"# x0 ({lay.nx})"]
     lines += [f"{v:.17g}" for v in x0]
-    lines += ["# params (22): Kp (10), Kd (10), fn_min, mu", *[f"{v:.17g}" for v in params]]
+    lines += [
+        f"# params ({lay.nparams}): {', '.join(lay.params.block_names)}",
+        *[f"{v:.17g}" for v in params],
+    ]
     lines += ["# dt [s]", f"{dt:.17g}", "# reference (quintic), per output: start goal t0 t1"]
     for row in zip(reference.start, reference.goal, reference.t0, reference.t1, strict=True):
         lines.append(" ".join(f"{v:.17g}" for v in row))

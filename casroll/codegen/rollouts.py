@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import casadi as ca
 
-from casroll.control import N_PARAMS, NY
-from casroll.system import NX
-
 __all__ = ["rk4_step_function", "rollout_function", "zoh_step_function"]
 
 _NAMES_STEP = ["x", "r0", "r1", "r2", "params"]
@@ -22,16 +19,19 @@ def rk4_step_function(field: ca.Function, dt: float, name: str, sym=ca.SX) -> ca
     """``(x, r0, r1, r2, params) -> x_next``: one classical RK4 step of a closed loop.
 
     ``field`` is ``(x, yd, yd_dot, yd_ddot, params) -> xdot``; ``r0, r1, r2`` are the
-    stacked references ``[yd; yd'; yd'']`` (30) at ``t``, ``t + dt/2`` and ``t + dt``.
+    stacked references ``[yd; yd'; yd'']`` (3 ny) at ``t``, ``t + dt/2`` and ``t + dt``.
     ``sym`` is ``casadi.SX`` (expanded) or ``casadi.MX`` (calls ``field``, for codegen).
+    Sizes (``nx``, ``ny``, ``nparams``: the tracker's layout) come from ``field``.
     """
-    x = sym.sym("x", NX)
-    r = [sym.sym(f"r{i}", 3 * NY) for i in range(3)]
-    p = sym.sym("params", N_PARAMS)
+    nx, ny, npar = field.size1_in(0), field.size1_in(1), field.size1_in(4)
+    x = sym.sym("x", nx)
+    r = [sym.sym(f"r{i}", 3 * ny) for i in range(3)]
+    p = sym.sym("params", npar)
     h = float(dt)
+    iy, iyd, iydd = slice(0, ny), slice(ny, 2 * ny), slice(2 * ny, 3 * ny)
 
     def f(xx, rr):
-        return field(xx, rr[0:NY], rr[NY : 2 * NY], rr[2 * NY :], p)
+        return field(xx, rr[iy], rr[iyd], rr[iydd], p)
 
     k1 = f(x, r[0])
     k2 = f(x + h / 2 * k1, r[1])
@@ -52,18 +52,19 @@ def zoh_step_function(
     """``(x, r, params) -> x_next``: one control period of sampled-data control.
 
     The law runs once, at the start of the period, on the state and the reference
-    ``r = [yd; yd'; yd'']`` (30) sampled then; its torques are held (zero-order hold)
+    ``r = [yd; yd'; yd'']`` (3 ny) sampled then; its torques are held (zero-order hold)
     while the plant ``(x, tau) -> xdot`` is integrated over the period by ``substeps``
     classical RK4 steps of ``period / substeps`` -- a digital controller on a
     continuous robot.
     """
-    x = sym.sym("x", NX)
-    r = sym.sym("r", 3 * NY)
-    p = sym.sym("params", N_PARAMS)
+    nx, ny, npar = law.size1_in(0), law.size1_in(1), law.size1_in(4)
+    x = sym.sym("x", nx)
+    r = sym.sym("r", 3 * ny)
+    p = sym.sym("params", npar)
     n = int(substeps)
     if not (period > 0 and n >= 1):
         raise ValueError(f"need period > 0 and substeps >= 1, got {period}, {substeps}")
-    tau = law(x, r[0:NY], r[NY : 2 * NY], r[2 * NY :], p)[0]
+    tau = law(x, r[0:ny], r[ny : 2 * ny], r[2 * ny :], p)[0]
     h = float(period) / n
     xs = x
     for _ in range(n):
@@ -78,7 +79,7 @@ def zoh_step_function(
 def rollout_function(
     step: ca.Function, n_steps: int, name: str, acc_name: str | None = None
 ) -> ca.Function:
-    """``(x0, R0, R1, R2 [30 x N each], params[22]) -> X[38 x N]``: ``N`` steps of ``step``.
+    """``(x0, R0, R1, R2 [3 ny x N each], params) -> X[nx x N]``: ``N`` steps of ``step``.
 
     ``step`` is ``(x, r0, r1, r2, params) -> x_next`` (:func:`rk4_step_function`) or
     ``(x, r, params) -> x_next`` (:func:`zoh_step_function`; the rollout then takes one
@@ -89,11 +90,12 @@ def rollout_function(
     N = int(n_steps)
     if N < 1:
         raise ValueError(f"a rollout needs n_steps >= 1, got {n_steps}")
-    x = ca.MX.sym("x", NX)
-    p = ca.MX.sym("params", N_PARAMS)
+    nx, nr, npar = step.size1_in(0), step.size1_in(1), step.size1_in(step.n_in() - 1)
+    x = ca.MX.sym("x", nx)
+    p = ca.MX.sym("params", npar)
     acc = step.mapaccum(acc_name or f"{name}_steps", N, [0], [0])
     n_ref = step.n_in() - 2
-    R = [ca.MX.sym(f"R{i}", 3 * NY, N) for i in range(n_ref)]
+    R = [ca.MX.sym(f"R{i}", nr, N) for i in range(n_ref)]
     return ca.Function(
         name,
         [x, *R, p],

@@ -46,8 +46,8 @@ from casroll.codegen.loader import CompiledLibrary
 from casroll.codegen.manifest import sha256
 from casroll.codegen.paths import cache_root
 from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
-from casroll.control import N_PARAMS, NY, Tracker
-from casroll.system import NX, TwoArmSystem
+from casroll.control import Tracker
+from casroll.system import TwoArmSystem
 
 __all__ = [
     "AUTO_COMPILE_MAX_INSTRUCTIONS",
@@ -95,9 +95,15 @@ class SimulatorSpec:
 def plant_field(tracker: Tracker, plant: TwoArmSystem) -> ca.Function:
     """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: ``tracker``'s law closed around
     ``plant`` (the plant's :func:`forward_dynamics` under the law's torques), SX."""
-    x = ca.SX.sym("x", NX)
-    r = [ca.SX.sym(n, NY) for n in ("yd", "yd_dot", "yd_ddot")]
-    p = ca.SX.sym("params", N_PARAMS)
+    L = tracker.layout
+    if plant.layout.x.names != L.x.names or plant.layout.ntau != L.ntau:
+        raise ValueError(
+            "Simulator: the plant's state and input layout differ from the tracker's "
+            "model; model error must keep the same arms and surfaces"
+        )
+    x = ca.SX.sym("x", L.nx)
+    r = [ca.SX.sym(n, L.ny) for n in ("yd", "yd_dot", "yd_ddot")]
+    p = ca.SX.sym("params", L.nparams)
     tau = tracker.law(x, *r, p)[0]
     return ca.Function(
         f"{plant.name}_under_{tracker._name('law')}",
@@ -140,9 +146,9 @@ def simulator_functions(
         if plant is None:
             field = cl
         else:
-            mx = [
-                ca.MX.sym(n, k) for n, k in zip(NAMES_IN, (NX, NY, NY, NY, N_PARAMS), strict=True)
-            ]
+            L = tr.layout
+            sizes = (L.nx, L.ny, L.ny, L.ny, L.nparams)
+            mx = [ca.MX.sym(n, k) for n, k in zip(NAMES_IN, sizes, strict=True)]
             field = ca.Function(
                 f"{m}_on_{plant.name}_field", mx, [fd(mx[0], law(*mx)[0])], NAMES_IN, ["xdot"]
             )

@@ -132,7 +132,7 @@ CASADI_SYMBOL_EXPORT int paper_outI_control_casadi_real_size(void) { return (int
 
 static const casadi_int casadi_s0[3] = {38, 1, 1};
 static const casadi_int casadi_s1[3] = {10, 1, 1};
-static const casadi_int casadi_s2[3] = {22, 1, 1};
+static const casadi_int casadi_s2[3] = {23, 1, 1};
 static const casadi_int casadi_s3[3] = {12, 1, 1};
 static const casadi_int casadi_s4[3] = {8, 1, 1};
 static const casadi_int casadi_s5[3] = {1, 1, 1};
@@ -143,7 +143,7 @@ static const casadi_int casadi_s8[3] = {38, 3000, 1};
 static const casadi_real casadi_zeros[90000] = 
   {0.};
 
-/* paper_outI_law_core:(i0[38],i1[10],i2[10],i3[10],i4[22])->(o0[12],o1[12],o2[8],o3[8],o4,o5,o6[8],o7[8],o8,o9) */
+/* paper_outI_law_core:(i0[38],i1[10],i2[10],i3[10],i4[23])->(o0[12],o1[12],o2[8],o3[8],o4,o5,o6[8],o7[8],o8,o9,o10) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -3857,7 +3857,9 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a201=(a202+a131);
   a201=(a201/a010);
   a201=(-a201);
-  a200=arg[4]? arg[4][21] : 0;
+  a200=arg[4]? arg[4][22] : 0;
+  a199=arg[4]? arg[4][21] : 0;
+  a200=(a200*a199);
   a199=casadi_sq(a200);
   a126=(a199*a126);
   a198=(a087-a126);
@@ -4044,8 +4046,8 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a194=(a194<=a184);
   a068=(a068+a049);
   a068=sqrt(a068);
-  a200=(a200*a198);
-  a087=(a087-a200);
+  a198=(a200*a198);
+  a087=(a087-a198);
   a068=(a068<=a087);
   a194=(a194&&a068);
   a155=(a155&&a194);
@@ -4079,6 +4081,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a148=(a148+a202);
   a148=(a148+a146);
   if (res[9]!=0) res[9][0]=a148;
+  if (res[10]!=0) res[10][0]=a200;
   return 0;
 }
 
@@ -6731,7 +6734,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* paper_outI_law:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[22])->(tau[12],lambda[8],cone_ok) */
+/* paper_outI_law:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[23])->(tau[12],lambda[8],cone_ok) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+3, *rr, *w05=w+244, *w06=w+256, *w07=w+268, *w08=w+276, w09, w10, *w11=w+284, *w12=w+292, w13, w14;
@@ -6747,7 +6750,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr03 = arg[3] ? arg[3] : casadi_zeros;
   /* #4: @4 = input[4][0] */
   wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14} = paper_outI_law_core(@0, @1, @2, @3, @4) */
+  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14, @15} = paper_outI_law_core(@0, @1, @2, @3, @4) */
   arg1[0]=wr00;
   arg1[1]=wr01;
   arg1[2]=wr02;
@@ -6763,43 +6766,42 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[7]=w12;
   res1[8]=(&w13);
   res1[9]=(&w14);
+  res1[10]=(&w15);
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
   /* #6: @9 = (@10?@9:0) */
   w09  = (w10?w09:0);
-  /* #7: @15 = (!@10) */
-  w15 = (! w10 );
-  /* #8: @16 = 1 */
-  w16 = 1.;
-  /* #9: @16 = (@16-@10) */
-  w16 -= w10;
-  /* #10: @17 = @4[21] */
-  w17 = wr04[21];
-  /* #11: @18 = paper_outI_least_bad_squeeze(@16, @11, @12, @13, @14, @17) */
-  arg1[0]=(&w16);
+  /* #7: @16 = (!@10) */
+  w16 = (! w10 );
+  /* #8: @17 = 1 */
+  w17 = 1.;
+  /* #9: @17 = (@17-@10) */
+  w17 -= w10;
+  /* #10: @18 = paper_outI_least_bad_squeeze(@17, @11, @12, @13, @14, @15) */
+  arg1[0]=(&w17);
   arg1[1]=w11;
   arg1[2]=w12;
   arg1[3]=(&w13);
   arg1[4]=(&w14);
-  arg1[5]=(&w17);
+  arg1[5]=(&w15);
   res1[0]=(&w18);
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  /* #12: @15 = (@15?@18:0) */
-  w15  = (w15?w18:0);
-  /* #13: @9 = (@9+@15) */
-  w09 += w15;
-  /* #14: @6 = (@9*@6) */
+  /* #11: @16 = (@16?@18:0) */
+  w16  = (w16?w18:0);
+  /* #12: @9 = (@9+@16) */
+  w09 += w16;
+  /* #13: @6 = (@9*@6) */
   for (i=0, rr=w06, cs=w06; i<12; ++i) (*rr++)  = (w09*(*cs++));
-  /* #15: @5 = (@5+@6) */
+  /* #14: @5 = (@5+@6) */
   for (i=0, rr=w05, cs=w06; i<12; ++i) (*rr++) += (*cs++);
-  /* #16: output[0][0] = @5 */
+  /* #15: output[0][0] = @5 */
   casadi_copy(w05, 12, res[0]);
-  /* #17: @8 = (@9*@8) */
+  /* #16: @8 = (@9*@8) */
   for (i=0, rr=w08, cs=w08; i<8; ++i) (*rr++)  = (w09*(*cs++));
-  /* #18: @7 = (@7+@8) */
+  /* #17: @7 = (@7+@8) */
   for (i=0, rr=w07, cs=w08; i<8; ++i) (*rr++) += (*cs++);
-  /* #19: output[1][0] = @7 */
+  /* #18: output[1][0] = @7 */
   casadi_copy(w07, 8, res[1]);
-  /* #20: output[2][0] = @10 */
+  /* #19: output[2][0] = @10 */
   if (res[2]) res[2][0] = w10;
   return 0;
 }
@@ -6873,7 +6875,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_law_sparsity_out(casadi_int i)
 
 CASADI_SYMBOL_EXPORT int paper_outI_law_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16;
-  if (sz_res) *sz_res = 13;
+  if (sz_res) *sz_res = 14;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 300;
   return 0;
@@ -6881,13 +6883,13 @@ CASADI_SYMBOL_EXPORT int paper_outI_law_work(casadi_int *sz_arg, casadi_int* sz_
 
 CASADI_SYMBOL_EXPORT int paper_outI_law_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 14*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 300*sizeof(casadi_real);
   return 0;
 }
 
-/* paper_outI_closed_loop_core:(i0[38],i1[10],i2[10],i3[10],i4[22])->(o0[18],o1[10],o2[10],o3[10],o4,o5,o6[8],o7[8],o8,o9) */
+/* paper_outI_closed_loop_core:(i0[38],i1[10],i2[10],i3[10],i4[23])->(o0[18],o1[10],o2[10],o3[10],o4,o5,o6[8],o7[8],o8,o9,o10) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -12892,7 +12894,9 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a179=(a179/a273);
   a179=(-a179);
   a111=0.;
-  a033=arg[4]? arg[4][21] : 0;
+  a033=arg[4]? arg[4][22] : 0;
+  a030=arg[4]? arg[4][21] : 0;
+  a033=(a033*a030);
   a030=casadi_sq(a033);
   a184=(a030*a184);
   a317=(a178-a184);
@@ -13078,8 +13082,8 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a233=(a233<=a267);
   a287=(a287+a007);
   a287=sqrt(a287);
-  a033=(a033*a317);
-  a178=(a178-a033);
+  a317=(a033*a317);
+  a178=(a178-a317);
   a287=(a287<=a178);
   a233=(a233&&a287);
   a290=(a290&&a233);
@@ -13116,6 +13120,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a323=(a323+a283);
   a323=(a323+a277);
   if (res[9]!=0) res[9][0]=a323;
+  if (res[10]!=0) res[10][0]=a033;
   return 0;
 }
 
@@ -13139,7 +13144,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* paper_outI_closed_loop:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[22])->(xdot[38]) */
+/* paper_outI_closed_loop:(x[38],yd[10],yd_dot[10],yd_ddot[10],params[23])->(xdot[38]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *rr, *w05=w+372, *w06=w+390, *w07=w+400, *w08=w+410, w09, w10, *w11=w+420, *w12=w+428, w13, w14;
@@ -13155,7 +13160,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr03 = arg[3] ? arg[3] : casadi_zeros;
   /* #4: @4 = input[4][0] */
   wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14} = paper_outI_closed_loop_core(@0, @1, @2, @3, @4) */
+  /* #5: {@5, @6, @7, @8, @9, @10, @11, @12, @13, @14, @15} = paper_outI_closed_loop_core(@0, @1, @2, @3, @4) */
   arg1[0]=wr00;
   arg1[1]=wr01;
   arg1[2]=wr02;
@@ -13171,6 +13176,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[7]=w12;
   res1[8]=(&w13);
   res1[9]=(&w14);
+  res1[10]=(&w15);
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w05, 18, res[0]);
@@ -13178,32 +13184,30 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]) casadi_copy(w06, 10, res[0]+18);
   /* #8: @9 = (@10?@9:0) */
   w09  = (w10?w09:0);
-  /* #9: @15 = (!@10) */
-  w15 = (! w10 );
-  /* #10: @16 = 1 */
-  w16 = 1.;
-  /* #11: @16 = (@16-@10) */
-  w16 -= w10;
-  /* #12: @10 = @4[21] */
-  w10 = wr04[21];
-  /* #13: @17 = paper_outI_least_bad_squeeze(@16, @11, @12, @13, @14, @10) */
-  arg1[0]=(&w16);
+  /* #9: @16 = (!@10) */
+  w16 = (! w10 );
+  /* #10: @17 = 1 */
+  w17 = 1.;
+  /* #11: @17 = (@17-@10) */
+  w17 -= w10;
+  /* #12: @10 = paper_outI_least_bad_squeeze(@17, @11, @12, @13, @14, @15) */
+  arg1[0]=(&w17);
   arg1[1]=w11;
   arg1[2]=w12;
   arg1[3]=(&w13);
   arg1[4]=(&w14);
-  arg1[5]=(&w10);
-  res1[0]=(&w17);
+  arg1[5]=(&w15);
+  res1[0]=(&w10);
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  /* #14: @15 = (@15?@17:0) */
-  w15  = (w15?w17:0);
-  /* #15: @9 = (@9+@15) */
-  w09 += w15;
-  /* #16: @8 = (@9*@8) */
+  /* #13: @16 = (@16?@10:0) */
+  w16  = (w16?w10:0);
+  /* #14: @9 = (@9+@16) */
+  w09 += w16;
+  /* #15: @8 = (@9*@8) */
   for (i=0, rr=w08, cs=w08; i<10; ++i) (*rr++)  = (w09*(*cs++));
-  /* #17: @7 = (@7+@8) */
+  /* #16: @7 = (@7+@8) */
   for (i=0, rr=w07, cs=w08; i<10; ++i) (*rr++) += (*cs++);
-  /* #18: output[0][2] = @7 */
+  /* #17: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 10, res[0]+28);
   return 0;
 }
@@ -13273,7 +13277,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_closed_loop_sparsity_out(casad
 
 CASADI_SYMBOL_EXPORT int paper_outI_closed_loop_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16;
-  if (sz_res) *sz_res = 11;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 436;
   return 0;
@@ -13281,16 +13285,16 @@ CASADI_SYMBOL_EXPORT int paper_outI_closed_loop_work(casadi_int *sz_arg, casadi_
 
 CASADI_SYMBOL_EXPORT int paper_outI_closed_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 11*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 436*sizeof(casadi_real);
   return 0;
 }
 
-/* paper_outI_rk4_step:(x[38],r0[30],r1[30],r2[30],params[22])->(x_next[38]) */
+/* paper_outI_rk4_step:(x[38],r0[30],r1[30],r2[30],params[23])->(x_next[38]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *rr, *w00=w+533, w01, *w07=w+571, w08, *w09=w+609, *w10=w+647;
+  casadi_real **res1=res+1, *rr, *w00=w+534, w01, *w07=w+572, w08, *w09=w+610, *w10=w+648;
   const casadi_real **arg1=arg+5, *cr, *cs, *wr00, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -13462,23 +13466,23 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_rk4_step_sparsity_out(casadi_i
 
 CASADI_SYMBOL_EXPORT int paper_outI_rk4_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 21;
-  if (sz_res) *sz_res = 12;
+  if (sz_res) *sz_res = 13;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 685;
+  if (sz_w) *sz_w = 686;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int paper_outI_rk4_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 21*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 685*sizeof(casadi_real);
+  if (sz_w) *sz_w = 686*sizeof(casadi_real);
   return 0;
 }
 
-/* paper_outI_rk4_step_acc10:(x[38],r0[30x10],r1[30x10],r2[30x10],params[22x10])->(x_next[38x10]) */
+/* paper_outI_rk4_step_acc10:(x[38],r0[30x10],r1[30x10],r2[30x10],params[23x10])->(x_next[38x10]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+769, *w5=w+807;
+  casadi_real **res1=res+1, *w0=w+771, *w5=w+809;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -13507,7 +13511,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #9: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+30 : casadi_zeros;
   /* #10: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+22 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+23 : casadi_zeros;
   /* #11: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13525,7 +13529,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #15: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+60 : casadi_zeros;
   /* #16: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+44 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+46 : casadi_zeros;
   /* #17: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13543,7 +13547,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #21: @3 = input[3][3] */
   wr3 = arg[3] ? arg[3]+90 : casadi_zeros;
   /* #22: @4 = input[4][3] */
-  wr4 = arg[4] ? arg[4]+66 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+69 : casadi_zeros;
   /* #23: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13561,7 +13565,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #27: @3 = input[3][4] */
   wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
   /* #28: @4 = input[4][4] */
-  wr4 = arg[4] ? arg[4]+88 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+92 : casadi_zeros;
   /* #29: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13579,7 +13583,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #33: @3 = input[3][5] */
   wr3 = arg[3] ? arg[3]+150 : casadi_zeros;
   /* #34: @4 = input[4][5] */
-  wr4 = arg[4] ? arg[4]+110 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+115 : casadi_zeros;
   /* #35: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13597,7 +13601,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #39: @3 = input[3][6] */
   wr3 = arg[3] ? arg[3]+180 : casadi_zeros;
   /* #40: @4 = input[4][6] */
-  wr4 = arg[4] ? arg[4]+132 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+138 : casadi_zeros;
   /* #41: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13615,7 +13619,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][7] */
   wr3 = arg[3] ? arg[3]+210 : casadi_zeros;
   /* #46: @4 = input[4][7] */
-  wr4 = arg[4] ? arg[4]+154 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+161 : casadi_zeros;
   /* #47: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13633,7 +13637,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #51: @3 = input[3][8] */
   wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
   /* #52: @4 = input[4][8] */
-  wr4 = arg[4] ? arg[4]+176 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+184 : casadi_zeros;
   /* #53: @5 = paper_outI_rk4_step(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13651,7 +13655,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #57: @3 = input[3][9] */
   wr3 = arg[3] ? arg[3]+270 : casadi_zeros;
   /* #58: @4 = input[4][9] */
-  wr4 = arg[4] ? arg[4]+198 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+207 : casadi_zeros;
   /* #59: @0 = paper_outI_rk4_step(@5, @1, @2, @3, @4) */
   arg1[0]=w5;
   arg1[1]=wr1;
@@ -13665,9 +13669,9 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rk4_step_acc10_acc10:(x[38],r0[30x100],r1[30x100],r2[30x100],params[22x100])->(x_next[38x100]) */
+/* paper_outI_rk4_step_acc10_acc10:(x[38],r0[30x100],r1[30x100],r2[30x100],params[23x100])->(x_next[38x100]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+957, *w5=w+995;
+  casadi_real **res1=res+1, *w0=w+960, *w5=w+998;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -13698,7 +13702,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+300 : casadi_zeros;
   /* #11: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+220 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+230 : casadi_zeros;
   /* #12: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13718,7 +13722,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+600 : casadi_zeros;
   /* #18: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+440 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+460 : casadi_zeros;
   /* #19: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13738,7 +13742,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #24: @3 = input[3][3] */
   wr3 = arg[3] ? arg[3]+900 : casadi_zeros;
   /* #25: @4 = input[4][3] */
-  wr4 = arg[4] ? arg[4]+660 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+690 : casadi_zeros;
   /* #26: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13758,7 +13762,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #31: @3 = input[3][4] */
   wr3 = arg[3] ? arg[3]+1200 : casadi_zeros;
   /* #32: @4 = input[4][4] */
-  wr4 = arg[4] ? arg[4]+880 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+920 : casadi_zeros;
   /* #33: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13778,7 +13782,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #38: @3 = input[3][5] */
   wr3 = arg[3] ? arg[3]+1500 : casadi_zeros;
   /* #39: @4 = input[4][5] */
-  wr4 = arg[4] ? arg[4]+1100 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1150 : casadi_zeros;
   /* #40: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13798,7 +13802,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][6] */
   wr3 = arg[3] ? arg[3]+1800 : casadi_zeros;
   /* #46: @4 = input[4][6] */
-  wr4 = arg[4] ? arg[4]+1320 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1380 : casadi_zeros;
   /* #47: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13818,7 +13822,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #52: @3 = input[3][7] */
   wr3 = arg[3] ? arg[3]+2100 : casadi_zeros;
   /* #53: @4 = input[4][7] */
-  wr4 = arg[4] ? arg[4]+1540 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1610 : casadi_zeros;
   /* #54: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13838,7 +13842,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][8] */
   wr3 = arg[3] ? arg[3]+2400 : casadi_zeros;
   /* #60: @4 = input[4][8] */
-  wr4 = arg[4] ? arg[4]+1760 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+1840 : casadi_zeros;
   /* #61: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13858,7 +13862,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #66: @3 = input[3][9] */
   wr3 = arg[3] ? arg[3]+2700 : casadi_zeros;
   /* #67: @4 = input[4][9] */
-  wr4 = arg[4] ? arg[4]+1980 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+2070 : casadi_zeros;
   /* #68: @5 = paper_outI_rk4_step_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13872,9 +13876,9 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rk4_step_acc10_acc10_acc10:(x[38],r0[30x1000],r1[30x1000],r2[30x1000],params[22x1000])->(x_next[38x1000]) */
+/* paper_outI_rk4_step_acc10_acc10_acc10:(x[38],r0[30x1000],r1[30x1000],r2[30x1000],params[23x1000])->(x_next[38x1000]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+2495, *w5=w+2533;
+  casadi_real **res1=res+1, *w0=w+2508, *w5=w+2546;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -13905,7 +13909,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+3000 : casadi_zeros;
   /* #11: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+2200 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+2300 : casadi_zeros;
   /* #12: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13925,7 +13929,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+6000 : casadi_zeros;
   /* #18: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+4400 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+4600 : casadi_zeros;
   /* #19: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13945,7 +13949,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #24: @3 = input[3][3] */
   wr3 = arg[3] ? arg[3]+9000 : casadi_zeros;
   /* #25: @4 = input[4][3] */
-  wr4 = arg[4] ? arg[4]+6600 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+6900 : casadi_zeros;
   /* #26: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13965,7 +13969,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #31: @3 = input[3][4] */
   wr3 = arg[3] ? arg[3]+12000 : casadi_zeros;
   /* #32: @4 = input[4][4] */
-  wr4 = arg[4] ? arg[4]+8800 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+9200 : casadi_zeros;
   /* #33: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -13985,7 +13989,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #38: @3 = input[3][5] */
   wr3 = arg[3] ? arg[3]+15000 : casadi_zeros;
   /* #39: @4 = input[4][5] */
-  wr4 = arg[4] ? arg[4]+11000 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+11500 : casadi_zeros;
   /* #40: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14005,7 +14009,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #45: @3 = input[3][6] */
   wr3 = arg[3] ? arg[3]+18000 : casadi_zeros;
   /* #46: @4 = input[4][6] */
-  wr4 = arg[4] ? arg[4]+13200 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+13800 : casadi_zeros;
   /* #47: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14025,7 +14029,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #52: @3 = input[3][7] */
   wr3 = arg[3] ? arg[3]+21000 : casadi_zeros;
   /* #53: @4 = input[4][7] */
-  wr4 = arg[4] ? arg[4]+15400 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+16100 : casadi_zeros;
   /* #54: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14045,7 +14049,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #59: @3 = input[3][8] */
   wr3 = arg[3] ? arg[3]+24000 : casadi_zeros;
   /* #60: @4 = input[4][8] */
-  wr4 = arg[4] ? arg[4]+17600 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+18400 : casadi_zeros;
   /* #61: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14065,7 +14069,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #66: @3 = input[3][9] */
   wr3 = arg[3] ? arg[3]+27000 : casadi_zeros;
   /* #67: @4 = input[4][9] */
-  wr4 = arg[4] ? arg[4]+19800 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+20700 : casadi_zeros;
   /* #68: @5 = paper_outI_rk4_step_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14079,9 +14083,9 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rk4_steps:(x[38],r0[30x3000],r1[30x3000],r2[30x3000],params[22x3000])->(x_next[38x3000]) */
+/* paper_outI_rk4_steps:(x[38],r0[30x3000],r1[30x3000],r2[30x3000],params[23x3000])->(x_next[38x3000]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+17533, *w5=w+17571;
+  casadi_real **res1=res+1, *w0=w+17646, *w5=w+17684;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -14112,7 +14116,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #10: @3 = input[3][1] */
   wr3 = arg[3] ? arg[3]+30000 : casadi_zeros;
   /* #11: @4 = input[4][1] */
-  wr4 = arg[4] ? arg[4]+22000 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+23000 : casadi_zeros;
   /* #12: @5 = paper_outI_rk4_step_acc10_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14132,7 +14136,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #17: @3 = input[3][2] */
   wr3 = arg[3] ? arg[3]+60000 : casadi_zeros;
   /* #18: @4 = input[4][2] */
-  wr4 = arg[4] ? arg[4]+44000 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+46000 : casadi_zeros;
   /* #19: @5 = paper_outI_rk4_step_acc10_acc10_acc10(@0, @1, @2, @3, @4) */
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -14146,10 +14150,10 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* paper_outI_rollout:(x0[38],R0[30x3000],R1[30x3000],R2[30x3000],params[22])->(X[38x3000]) */
+/* paper_outI_rollout:(x0[38],R0[30x3000],R1[30x3000],R2[30x3000],params[23])->(X[38x3000]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w5=w+167571, *w6=w+233571;
+  casadi_real **res1=res+1, *w5=w+168684, *w6=w+237684;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -14163,7 +14167,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr4 = arg[4] ? arg[4] : casadi_zeros;
   /* #5: @5 = repmat(@4, 3000) */
   for (i=0;i<3000;++i) {
-    casadi_copy(wr4, 22, w5+ i*22);
+    casadi_copy(wr4, 23, w5+ i*23);
   }
   /* #6: @6 = paper_outI_rk4_steps(@0, @1, @2, @3, @5) */
   arg1[0]=wr0;
@@ -14243,17 +14247,17 @@ CASADI_SYMBOL_EXPORT const casadi_int* paper_outI_rollout_sparsity_out(casadi_in
 
 CASADI_SYMBOL_EXPORT int paper_outI_rollout_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 46;
-  if (sz_res) *sz_res = 17;
+  if (sz_res) *sz_res = 18;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 347571;
+  if (sz_w) *sz_w = 351684;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int paper_outI_rollout_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 46*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 17*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 18*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 347571*sizeof(casadi_real);
+  if (sz_w) *sz_w = 351684*sizeof(casadi_real);
   return 0;
 }
 
