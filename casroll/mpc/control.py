@@ -1,0 +1,336 @@
+"""Sampled-data controllers of the outputs: the paper's tracker (optionally with integral
+action) and the force-aware MPC, both realised by the law.
+
+Every controller is called once per control period with the time and the *measured* state
+and returns the torques to hold over the period (:class:`Command`).
+
+* :class:`TrackerController`: ``tau = law(x, r, r', r'' + Ki xi)`` -- the paper's PD outer
+  loop; with :class:`IntegralAction` the integral term enters as an extra ``yd''``, the
+  law untouched.
+* :class:`MpcController`: each period one QP (:class:`~casroll.mpc.qp.MpcQP`) on the
+  affine force and torque maps re-linearised at the measured state; the first command
+  ``v_0`` is realised by the law (``law(x, y, y', v_0)``: with ``yd = y``, ``yd' = y'`` the
+  outer loop's feedback terms vanish and ``y'' = v_0``). A reference source may be
+  re-planned in the loop (:class:`ReferenceSource`, e.g. :class:`ocp.replan.Replanner`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Protocol
+
+import numpy as np
+
+from casroll.codegen.functions import law_functions
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.mpc.maps import affine_maps
+from casroll.mpc.plant import compiled_or_vm
+from casroll.mpc.qp import MAP_SHAPES, MpcQP
+from casroll.system import NX
+
+__all__ = [
+    "Command",
+    "IntegralAction",
+    "MpcController",
+    "ReferenceSource",
+    "TrackerController",
+    "check_measurement",
+]
+
+log = logging.getLogger(__name__)
+
+
+def check_measurement(t: float, x) -> np.ndarray:
+    """The measured state as a (38,) float array; ValueError if it is not finite."""
+    x = np.asarray(x, float)
+    if x.shape != (NX,):
+        raise ValueError(f"measured state must have shape ({NX},), got {x.shape} at t = {t:.4g} s")
+    bad = ~np.isfinite(x)
+    if bad.any():
+        raise ValueError(
+            f"measured state at t = {t:.4g} s has non-finite entries at indices "
+            f"{np.flatnonzero(bad).tolist()} (x = [q(18), U(10), nu(10)]): check the sensors"
+        )
+    return x
+
+
+@dataclass
+class Command:
+    """One control period's output: the torques and what the controller knows about them."""
+
+    tau: np.ndarray
+    cone_ok: bool
+    v: np.ndarray
+    qp_violated: bool = False
+    qp_failed: bool = False
+    replanned: int = 0  # 1 a new plan taken, -1 a re-plan failed (last good plan kept)
+    solve_s: float = 0.0
+    wall_s: float = 0.0
+
+
+@dataclass
+class IntegralAction:
+    """Integral of the output error with anti-windup.
+
+    ``xi' = r - y``; its term ``Ki xi`` is added to the commanded acceleration. Anti-windup:
+    ``|Ki xi|`` is clamped to ``limit`` per output, and the integral is frozen in periods
+    where the command could not be realised (the law's cone fallback, a violated QP).
+
+    Parameters
+    ----------
+    ki : (10,) integral gains [1/s^3]
+    limit : (10,) largest integral term per output (output acceleration units)
+    """
+
+    ki: np.ndarray
+    limit: np.ndarray
+    xi: np.ndarray = field(default_factory=lambda: np.zeros(NY))
+
+    def __post_init__(self) -> None:
+        self.ki = np.broadcast_to(np.asarray(self.ki, float), (NY,)).copy()
+        self.limit = np.broadcast_to(np.asarray(self.limit, float), (NY,)).copy()
+        if np.any(~np.isfinite(self.ki)) or np.any(self.ki < 0):
+            raise ValueError(f"IntegralAction: ki must be finite and >= 0, got {self.ki}")
+        if np.any(~(self.limit > 0)):
+            raise ValueError(f"IntegralAction: limit must be positive, got {self.limit}")
+        self.xi = np.zeros(NY)
+
+    @staticmethod
+    def from_time(kp, integral_time: float, limit) -> IntegralAction:
+        """``Ki = Kp / Ti`` (stable with the tracker's PD when ``Ki < Kp Kd``)."""
+        if not (math.isfinite(integral_time) and integral_time > 0):
+            raise ValueError(f"integral time must be positive, got {integral_time!r}")
+        return IntegralAction(np.asarray(kp, float) / integral_time, limit)
+
+    def reset(self) -> None:
+        self.xi = np.zeros(NY)
+
+    @property
+    def term(self) -> np.ndarray:
+        return self.ki * self.xi
+
+    def update(self, dt: float, error: np.ndarray, freeze: bool = False) -> None:
+        if freeze:
+            return
+        xi = self.xi + dt * error
+        cap = np.where(self.ki > 0, self.limit / np.where(self.ki > 0, self.ki, 1.0), 0.0)
+        self.xi = np.clip(xi, -cap, cap)
+
+
+class ReferenceSource(Protocol):
+    """What the MPC tracks: the current reference, possibly re-planned in the loop."""
+
+    def update(self, t: float, x_measured: np.ndarray):
+        """Return ``(reference, event)``: a reference with ``sample(times)`` and ``at(t)``
+        and ``event`` 0 (unchanged), 1 (re-planned) or -1 (re-plan failed)."""
+        ...
+
+
+@dataclass
+class _Static:
+    reference: object
+
+    def update(self, t, x):
+        return self.reference, 0
+
+
+def _duration(reference) -> float:
+    t = getattr(reference, "t", None)
+    if t is not None:
+        return float(np.asarray(t)[-1] - np.asarray(t)[0])
+    return math.inf
+
+
+@dataclass(eq=False)
+class _LawFunctions:
+    tracker: Tracker
+    compiled: bool | None = None
+    with_maps: bool = False
+
+    @cached_property
+    def fns(self) -> dict:
+        law, _ = law_functions(self.tracker)
+        out = self.tracker.output_fn
+        fs = [law, out] + ([affine_maps(self.tracker)] if self.with_maps else [])
+        tag = "mpc_law_maps" if self.with_maps else "mpc_law"
+        f = compiled_or_vm(fs, tag, self.compiled)
+        self._names = [F.name() for F in fs]
+        return f
+
+    def law(self, x, yd, yd1, yd2, p):
+        return self.fns[self._names[0]](x, yd, yd1, yd2, p)
+
+    def output(self, x):
+        return self.fns[self._names[1]](x)
+
+    def maps(self, x):
+        return self.fns[self._names[2]](x)
+
+
+@dataclass(eq=False)
+class TrackerController:
+    """The paper's tracker, sampled: ``tau = law(x, r, r', r'' + Ki xi, params)``."""
+
+    tracker: Tracker
+    reference: object
+    params: np.ndarray
+    integral: IntegralAction | None = None
+    compiled: bool | None = None
+
+    def __post_init__(self) -> None:
+        self.params = np.asarray(self.params, float)
+        if self.params.shape != (N_PARAMS,):
+            raise ValueError(f"params must have shape ({N_PARAMS},), got {self.params.shape}")
+        self._f = _LawFunctions(self.tracker, self.compiled)
+
+    def reset(self) -> None:
+        if self.integral is not None:
+            self.integral.reset()
+
+    def current_reference(self, t: float) -> np.ndarray:
+        return self.reference.at(t)[0]
+
+    def __call__(self, t: float, x, dt: float) -> Command:
+        tic = time.perf_counter()
+        x = check_measurement(t, x)
+        r, r1, r2 = self.reference.at(t)
+        extra = self.integral.term if self.integral is not None else 0.0
+        tau, _, ok = self._f.law(x, r, r1, r2 + extra, self.params)
+        ok = bool(ok[0] > 0.5)
+        if self.integral is not None:
+            y = self._f.output(x)[0]
+            self.integral.update(dt, r - y, freeze=not ok)
+        return Command(tau, ok, v=np.full(NY, np.nan), wall_s=time.perf_counter() - tic)
+
+
+@dataclass(eq=False)
+class MpcController:
+    """Force-aware MPC realised by the law (module docstring).
+
+    Parameters
+    ----------
+    tracker : Tracker
+        The controller's model and output (its lean law realises the MPC's command).
+    reference : reference or ReferenceSource
+        A fixed reference (``sample``/``at``) or a source re-planned in the loop.
+    qp : MpcQP
+        The QP (its ``kp, kd`` are the outer loop's; its ``ki`` the integral gain).
+    params : (22,)
+        The law's parameters (its ``fn_min`` and ``mu`` decide the squeeze that realises
+        the command; use the QP's ``mu`` and ``fn_min`` so that a feasible QP certifies it).
+    integral : IntegralAction, optional
+        Must have the QP's ``ki``.
+    """
+
+    tracker: Tracker
+    reference: object
+    qp: MpcQP
+    params: np.ndarray
+    integral: IntegralAction | None = None
+    compiled: bool | None = None
+    infeasible_steps: int = 0
+    failed_steps: int = 0
+
+    def __post_init__(self) -> None:
+        self.params = np.asarray(self.params, float)
+        if self.params.shape != (N_PARAMS,):
+            raise ValueError(f"params must have shape ({N_PARAMS},), got {self.params.shape}")
+        if self.integral is not None and not np.allclose(self.integral.ki, self.qp.ki):
+            raise ValueError("MpcController: the integral action's ki must equal the QP's ki")
+        if self.integral is None and any(self.qp.ki):
+            raise ValueError("MpcController: the QP has ki > 0 but no IntegralAction was given")
+        self.source = self.reference if hasattr(self.reference, "update") else _Static(self.reference)
+        ref0, _ = self.source.update(0.0, None) if isinstance(self.source, _Static) else (None, 0)
+        if ref0 is not None:
+            check_horizon(self.qp, ref0)
+        self._f = _LawFunctions(self.tracker, self.compiled, with_maps=True)
+        self._warm = None
+        self._logged = False
+        self._ref = None
+
+    def reset(self) -> None:
+        self._warm = None
+        self._logged = False
+        self._ref = None
+        self.infeasible_steps = self.failed_steps = 0
+        if self.integral is not None:
+            self.integral.reset()
+        if hasattr(self.source, "reset"):
+            self.source.reset()
+
+    def current_reference(self, t: float) -> np.ndarray:
+        return self._ref.at(t)[0]
+
+    def __call__(self, t: float, x, dt: float) -> Command:
+        tic = time.perf_counter()
+        x = check_measurement(t, x)
+        ref, event = self.source.update(t, x)
+        self._ref = ref
+        y, y1 = self._f.output(x)
+        maps = self._f.maps(x)
+        maps = [m.reshape(sh, order="F") for m, sh in zip(maps, MAP_SHAPES, strict=True)]
+        qp = self.qp
+        R = ref.sample(t + qp.h * np.arange(qp.N))
+        xi = self.integral.xi if self.integral is not None else np.zeros(NY)
+        s_ref = self._warm["x"][NY * qp.n_blocks] if self._warm is not None else 0.0
+        res, warm = qp.solve(qp.data(maps, y, y1, xi, R, s_ref), self._warm)
+        r0 = R[:NY, 0]
+        failed = not res.success
+        if failed:  # keep the loop alive: the tracker's own command (flagged)
+            self.failed_steps += 1
+            v = R[2 * NY :, 0] + np.array(qp.kd) * (R[NY : 2 * NY, 0] - y1)
+            v = v + np.array(qp.kp) * (r0 - y) + np.array(qp.ki) * xi
+            self._warm = None
+            if not self._logged:
+                log.warning(
+                    "MPC QP failed at t = %.4g s (%s): the tracker's command is used for this "
+                    "period (logged once per episode; counted in the result)",
+                    t,
+                    res.status,
+                )
+                self._logged = True
+        else:
+            v = res.v
+            self._warm = warm
+        if res.violated and not failed:
+            self.infeasible_steps += 1
+            if not self._logged:
+                log.warning(
+                    "MPC QP infeasible at t = %.4g s: no command keeps every contact in its "
+                    "cone and the torques in bounds; using the least-violating one (force "
+                    "slack %.3g N, torque slack %.3g of the bound). Logged once per episode; "
+                    "every such period is flagged in the result.",
+                    t,
+                    res.slack_force,
+                    res.slack_torque,
+                )
+                self._logged = True
+        tau, _, ok = self._f.law(x, y, y1, v, self.params)
+        ok = bool(ok[0] > 0.5)
+        if self.integral is not None:
+            self.integral.update(dt, r0 - y, freeze=(not ok) or res.violated or failed)
+        return Command(
+            tau,
+            ok,
+            v=np.asarray(v, float).copy(),
+            qp_violated=bool(res.violated and not failed),
+            qp_failed=failed,
+            replanned=event,
+            solve_s=res.solve_s,
+            wall_s=time.perf_counter() - tic,
+        )
+
+
+def check_horizon(qp: MpcQP, reference) -> None:
+    """ValueError if the MPC horizon ``N h`` is longer than the reference."""
+    dur = _duration(reference)
+    if qp.N * qp.h > dur + 1e-9:
+        raise ValueError(
+            f"MPC horizon N h = {qp.N} x {qp.h:g} s = {qp.N * qp.h:g} s is longer than the "
+            f"plan ({dur:g} s): shorten the horizon (mpc.N, mpc.step) or plan further"
+        )
+

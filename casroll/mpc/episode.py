@@ -1,0 +1,139 @@
+"""One closed-loop episode on the true plant: the controller at its rate, the plant between.
+
+:func:`run_episode` calls a controller (:mod:`casroll.mpc.control`) every ``period`` s with
+the noisy measurement of the true state, holds its torques, records the true contact forces
+and integrates the :class:`~casroll.mpc.plant.TruePlant` (with the push) to the next period.
+:class:`Episode` holds the arrays and :meth:`Episode.summary` the facts of the robustness
+table (slip, smallest cone margin with the TRUE mu, final object error, peak normal force).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casroll.control import NY
+from casroll.forces import force_measures
+from casroll.mpc.plant import MeasurementNoise, Push, TruePlant, noisy
+from casroll.system import NX
+
+__all__ = ["Episode", "run_episode"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Episode:
+    """Arrays of one episode; ``t`` (K + 1,) with the states, the rest per period (K,)."""
+
+    name: str
+    t: np.ndarray
+    x: np.ndarray
+    x_measured: np.ndarray
+    tau: np.ndarray
+    lam: np.ndarray
+    y_ref: np.ndarray
+    cone_ok: np.ndarray
+    qp_violated: np.ndarray
+    qp_failed: np.ndarray
+    replanned: np.ndarray
+    solve_s: np.ndarray
+    wall_s: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def margins(self, mu: float) -> np.ndarray:
+        """``mu fn - |Ft|`` (K, 2) [N] of the true forces."""
+        return force_measures(self.lam, mu)["cone_margin"]
+
+    def summary(self, mu_true: float, goal_position) -> dict:
+        """The row of the robustness table (JSON-able)."""
+        fm = force_measures(self.lam, mu_true)
+        m = fm["cone_margin"]
+        period = float(self.t[1] - self.t[0])
+        slipping = (m < 0).any(axis=1)
+        err = np.asarray(self.x[-1, 6:9]) - np.asarray(goal_position, float)
+        return {
+            "controller": self.name,
+            "slip": bool(slipping.any()),
+            "min_cone_margin_N": float(m.min()),
+            "slip_time_s": float(slipping.sum() * period),
+            "worst_cone_violation_N": float(max(0.0, -m.min())),
+            "min_normal_force_N": float(fm["normal"].min()),
+            "peak_normal_force_N": float(fm["normal"].max()),
+            "final_object_error_mm": float(1e3 * np.linalg.norm(err)),
+            "cone_fallback_periods": int((~self.cone_ok).sum()),
+            "qp_infeasible_periods": int(self.qp_violated.sum()),
+            "qp_failed_periods": int(self.qp_failed.sum()),
+            "replans": int((self.replanned == 1).sum()),
+            "replans_failed": int((self.replanned == -1).sum()),
+            "controller_ms_median": float(1e3 * np.median(self.wall_s)),
+            "controller_ms_max": float(1e3 * self.wall_s.max()),
+        }
+
+
+def run_episode(
+    controller,
+    plant: TruePlant,
+    x0,
+    T: float,
+    *,
+    push: Push | None = None,
+    noise: MeasurementNoise | None = None,
+    name: str = "episode",
+) -> Episode:
+    """Run ``controller`` on ``plant`` for ``T`` s from the true state ``x0``.
+
+    The control period is the plant's ``period``; ``T`` must be a whole number of periods.
+    Raises ValueError if the true state stops being finite (with the time).
+    """
+    period = plant.period
+    n = int(round(T / period))
+    if n < 1 or abs(n * period - T) > 1e-9 * max(1.0, T):
+        raise ValueError(f"episode length T = {T} s must be a whole number of periods ({period} s)")
+    push = push or Push()
+    noise = noise or MeasurementNoise()
+    rng = np.random.default_rng(noise.seed)
+    x = np.asarray(x0, float).copy()
+    plant.system.check_state(x, tol=1e-7)
+    if hasattr(controller, "reset"):
+        controller.reset()
+    X, XM = np.empty((n + 1, NX)), np.empty((n, NX))
+    TAU, LAM, YR = np.empty((n, 12)), np.empty((n, 8)), np.empty((n, NY))
+    ok, viol, fail = np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+    rep, solve, wall = np.zeros(n, int), np.zeros(n), np.zeros(n)
+    X[0] = x
+    tic = time.perf_counter()
+    ref_of = getattr(controller, "current_reference", None)
+    for k in range(n):
+        t = k * period
+        xm = noisy(plant.system, x, noise, rng)
+        cmd = controller(t, xm, period)
+        w = push.wrench(t)
+        LAM[k] = plant.forces(x, cmd.tau, w)
+        x = plant.step(x, cmd.tau, w)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{name}: the true state became non-finite by t = {t + period:.4g} s")
+        X[k + 1], XM[k], TAU[k] = x, xm, cmd.tau
+        ok[k], viol[k], fail[k], rep[k] = cmd.cone_ok, cmd.qp_violated, cmd.qp_failed, cmd.replanned
+        solve[k], wall[k] = cmd.solve_s, cmd.wall_s
+        YR[k] = ref_of(t) if ref_of is not None else np.nan
+    wall_total = time.perf_counter() - tic
+    return Episode(
+        name=name,
+        t=np.arange(n + 1) * period,
+        x=X,
+        x_measured=XM,
+        tau=TAU,
+        lam=LAM,
+        y_ref=YR,
+        cone_ok=ok,
+        qp_violated=viol,
+        qp_failed=fail,
+        replanned=rep,
+        solve_s=solve,
+        wall_s=wall,
+        meta={"period": period, "T": T, "wall_time_s": wall_total},
+    )

@@ -1,0 +1,374 @@
+"""The force-aware MPC quadratic program over a horizon of output double integrators.
+
+Prediction (``N`` steps of ``h`` s, the command held over each step, every output a double
+integrator with the integral of its error)::
+
+    y_{k+1} = y_k + h y'_k + h^2/2 v_k,   y'_{k+1} = y'_k + h v_k,   xi_{k+1} = xi_k + h (r_k - y_k)
+
+Commands (a "closed-loop paradigm" MPC): ``v_k = v_pd,k + delta_k`` with the tracker's outer
+loop ``v_pd,k = r''_k + Kd (r'_k - y'_k) + Kp (r_k - y_k) + Ki xi_k`` along the prediction;
+the QP chooses the corrections ``delta`` (blocked: constant over ``blocks`` of steps, the
+first block one step long) and minimises ``sum_k |delta_k|^2``. Without active constraints
+the optimum is ``delta = 0``: exactly the tracker. The horizon matters where a constraint
+binds, which the QP then anticipates.
+
+Constraints at the first step of every block (or at every step; forces and torques are the law's affine maps
+:func:`casroll.mpc.maps.affine_maps`, frozen at the measured state; ``s_k`` is a squeeze
+the QP shows to exist -- the law then takes the least one inside the exact cone)::
+
+    fn_j >= fn_min - sigma_f                                      normal forces (2)
+    c_m Fx_j + s_m Fy_j <= mu cos(pi/M) fn_j - margin + sigma_f    friction pyramid (M each)
+    +-Mz_j <= mu_t fn_j + sigma_f                                 torsion cones (2 each)
+    +-tau_i <= tau_max_i (1 + sigma_t)                            torque bounds (12 each)
+
+The pyramid is inscribed in the cone ``|Ft| <= mu fn``. ``sigma_f`` [N] and ``sigma_t``
+(fraction of the bounds) are >= 0 slacks with the exact penalty ``rho (sigma_f +
+sigma_t) + sigma_f^2 + sigma_t^2``: zero whenever the hard QP is feasible (``rho`` above
+the multipliers), otherwise the command is the least-violating one. The squeeze variables
+carry a tiny weight ``eps_s (s_k - s_ref)^2`` (``s_ref`` the previous solution) so that
+the QP is strictly convex.
+
+Decision vector ``w = [delta (10 per block), s (per constrained step), sigma_f, sigma_t]``; the data (dense
+``A``, diagonal ``H``) are assembled in numpy and passed to CasADi's ``conic`` interface,
+warm-started with the previous primal and dual solution shifted by one step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.control import NY
+
+__all__ = ["QP_SOLVERS", "MpcQP", "QPResult", "default_blocks"]
+
+#: conic plugins the QP runs with, and their options (benchmarks/bench_mpc.py).
+QP_SOLVERS: dict[str, dict] = {
+    "daqp": {},
+    "qpoases": {"printLevel": "none", "sparse": False},
+    "osqp": {
+        "osqp": {
+            "verbose": False,
+            "eps_abs": 1e-9,
+            "eps_rel": 1e-9,
+            "polish": True,
+            "max_iter": 20000,
+        }
+    },
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False, "max_iter": 500},
+    "proxqp": {"proxqp": {"eps_abs": 1e-10}},
+    "highs": {"highs": {"output_flag": False}},
+    "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
+}
+
+#: Sizes of the affine maps (rows, columns) in MAP_OUTPUTS order.
+MAP_SHAPES = ((8, 1), (8, NY), (8, 1), (12, 1), (12, NY), (12, 1))
+
+
+def default_blocks(N: int) -> tuple[int, ...]:
+    """Block lengths 1, 1, 2, 4, ... summing to ``N`` (the last block takes the rest)."""
+    out, n = [], 1
+    while sum(out) < N:
+        out.append(min(n, N - sum(out)))
+        n = 1 if len(out) < 2 else 2 * n
+    return tuple(out)
+
+
+@dataclass
+class QPResult:
+    """One QP solve: the first command, the squeeze, the slacks, status and time."""
+
+    v: np.ndarray
+    s: float
+    slack_force: float
+    slack_torque: float
+    success: bool
+    status: str
+    solve_s: float
+    w: np.ndarray = field(repr=False)
+
+    @property
+    def violated(self) -> bool:
+        """No command keeps every constraint: this one is the least-violating."""
+        return self.slack_force > 1e-6 or self.slack_torque > 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class MpcQP:
+    """The QP of one MPC configuration (see the module docstring).
+
+    Parameters
+    ----------
+    N : int
+        Horizon steps.
+    h : float
+        Step [s].
+    kp, kd, ki : float or (10,)
+        The tracker's outer-loop gains and the integral gain (0: no integral action).
+    mu : float
+        Friction coefficient of the constraint (the design value).
+    fn_min : float
+        Least normal force [N].
+    margin : float
+        Extra margin inside the pyramid [N].
+    mu_torsion : float or None
+        Torsional friction [m] (``|Mz| <= mu_t fn``); None: no torsion rows.
+    tau_max : (12,)
+        Torque bounds [N, N m].
+    facets : int
+        Sides ``M`` of the friction pyramid (>= 3).
+    blocks : tuple of int, optional
+        Lengths of the correction blocks (sum ``N``, first 1); default
+        :func:`default_blocks`.
+    every_step : bool
+        Constrain the forces and torques at every step of the horizon (default: at the
+        first step of each block, where the command changes).
+    rho : float
+        Exact-penalty weight of the slacks.
+    solver : str
+        A ``conic`` plugin of :data:`QP_SOLVERS`.
+    """
+
+    N: int
+    h: float
+    kp: tuple
+    kd: tuple
+    ki: tuple = 0.0
+    mu: float = 0.45
+    fn_min: float = 1.0
+    margin: float = 0.0
+    mu_torsion: float | None = None
+    tau_max: tuple = (100.0,) * 3 + (20.0,) * 3 + (100.0,) * 3 + (20.0,) * 3
+    facets: int = 8
+    blocks: tuple | None = None
+    every_step: bool = False
+    rho: float = 1e4
+    eps_s: float = 1e-8
+    solver: str = "daqp"
+    solver_options: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
+            raise ValueError(f"MPC horizon N must be a positive integer, got {self.N!r}")
+        if not (math.isfinite(self.h) and self.h > 0):
+            raise ValueError(f"MPC step h must be positive, got {self.h!r}")
+        for name in ("kp", "kd", "ki"):
+            arr = np.broadcast_to(np.asarray(getattr(self, name), float), (NY,))
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ValueError(f"MPC gains {name} must be finite and >= 0, got {arr}")
+            object.__setattr__(self, name, tuple(float(a) for a in arr))
+        tm = np.broadcast_to(np.asarray(self.tau_max, float), (12,))
+        if not np.all(tm > 0):
+            raise ValueError(f"MPC tau_max must be positive, got {tm}")
+        object.__setattr__(self, "tau_max", tuple(float(a) for a in tm))
+        if not (self.mu > 0 and self.fn_min >= 0 and self.margin >= 0):
+            raise ValueError(
+                f"MPC needs mu > 0, fn_min >= 0 and margin >= 0, got mu={self.mu}, "
+                f"fn_min={self.fn_min}, margin={self.margin}"
+            )
+        if self.mu_torsion is not None and not self.mu_torsion > 0:
+            raise ValueError(f"MPC mu_torsion must be positive or None, got {self.mu_torsion}")
+        if not (isinstance(self.facets, (int, np.integer)) and self.facets >= 3):
+            raise ValueError(f"MPC friction pyramid needs >= 3 facets, got {self.facets!r}")
+        blocks = default_blocks(self.N) if self.blocks is None else tuple(self.blocks)
+        if sum(blocks) != self.N or blocks[0] != 1 or min(blocks) < 1:
+            raise ValueError(
+                f"MPC blocks must be positive, start with 1 and sum to N = {self.N}, got {blocks}"
+            )
+        object.__setattr__(self, "blocks", tuple(int(b) for b in blocks))
+        if self.solver not in QP_SOLVERS:
+            raise ValueError(f"unknown QP solver {self.solver!r}; use one of {list(QP_SOLVERS)}")
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n_blocks(self) -> int:
+        return len(self.blocks)
+
+    @cached_property
+    def steps(self) -> np.ndarray:
+        """The constrained steps of the horizon."""
+        if self.every_step:
+            return np.arange(self.N)
+        return np.cumsum((0,) + self.blocks[:-1])
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.steps)
+
+    @property
+    def n_var(self) -> int:
+        return NY * self.n_blocks + self.n_steps + 2
+
+    @cached_property
+    def _rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Force-row weights ``Wl`` (n_f x 8) on lambda and their upper bounds."""
+        cm = math.cos(math.pi / self.facets)
+        rows, ub = [], []
+        for j in range(2):
+            o = 4 * j
+
+            def r(**c):
+                v = np.zeros(8)
+                for i, val in c.items():
+                    v[o + int(i[1])] = val
+                return v
+
+            rows.append(r(i2=1.0))  # Fz = -fn <= -fn_min
+            ub.append(-self.fn_min)
+            for m in range(self.facets):
+                a = 2 * math.pi * (m + 0.5) / self.facets
+                rows.append(r(i0=math.cos(a), i1=math.sin(a), i2=self.mu * cm))
+                ub.append(-self.margin)
+            if self.mu_torsion is not None:
+                for sgn in (1.0, -1.0):
+                    rows.append(r(i3=sgn / self.mu_torsion, i2=1.0))
+                    ub.append(0.0)
+        return np.array(rows), np.array(ub)
+
+    @property
+    def rows_per_step(self) -> int:
+        return self._rows[0].shape[0] + 24
+
+    @property
+    def n_con(self) -> int:
+        return self.n_steps * self.rows_per_step
+
+    @cached_property
+    def _sensitivity(self) -> np.ndarray:
+        """``alpha[k, b]`` (N, n_blocks, 10): d v_k / d delta_b (outputs decoupled)."""
+        N, h = self.N, self.h
+        kp, kd, ki = (np.array(g) for g in (self.kp, self.kd, self.ki))
+        alpha = np.zeros((N, self.n_blocks, NY))
+        start = np.cumsum((0,) + self.blocks[:-1])
+        for b, (s0, L) in enumerate(zip(start, self.blocks, strict=True)):
+            y = y1 = xi = np.zeros(NY)
+            for k in range(N):
+                d = 1.0 if s0 <= k < s0 + L else 0.0
+                v = -kd * y1 - kp * y + ki * xi + d
+                alpha[k, b] = v
+                xi = xi - h * y
+                y, y1 = y + h * y1 + 0.5 * h * h * v, y1 + h * v
+        return alpha
+
+    def free_response(self, y, ydot, xi, R) -> np.ndarray:
+        """``v_free`` (N, 10): the tracker's commands along the prediction (delta = 0)."""
+        kp, kd, ki = (np.array(g) for g in (self.kp, self.kd, self.ki))
+        h = self.h
+        y, y1, xi = (np.array(a, float) for a in (y, ydot, xi))
+        out = np.empty((self.N, NY))
+        for k in range(self.N):
+            r, r1, r2 = R[:NY, k], R[NY : 2 * NY, k], R[2 * NY :, k]
+            v = r2 + kd * (r1 - y1) + kp * (r - y) + ki * xi
+            out[k] = v
+            xi = xi + h * (r - y)
+            y, y1 = y + h * y1 + 0.5 * h * h * v, y1 + h * v
+        return out
+
+    # ------------------------------------------------------------------ data
+    @cached_property
+    def _H(self) -> np.ndarray:
+        d = np.concatenate(
+            [
+                np.repeat(2.0 * np.array(self.blocks, float), NY),
+                np.full(self.n_steps, 2.0 * self.eps_s),
+                [2.0, 2.0],
+            ]
+        )
+        return d
+
+    def data(self, maps, y, ydot, xi, R, s_ref: float = 0.0) -> dict:
+        """The QP data ``(h, g, a, lba, uba, lbx, ubx)`` at the measured state: ``maps``
+        the affine maps (MAP_OUTPUTS order), ``y, y'`` and ``xi`` (10 each), the
+        reference ``R`` (30 x N: ``[r; r'; r'']`` at the step times)."""
+        R = np.asarray(R, float)
+        if R.shape != (3 * NY, self.N):
+            raise ValueError(f"MPC reference must be (30, {self.N}), got {R.shape}")
+        lam_c, Lv, e_s, tau_c, Tv, t_s = (np.asarray(m, float) for m in maps)
+        Wl, ubf = self._rows
+        tmax = np.array(self.tau_max)
+        Cv = np.vstack([Wl @ Lv, Tv / tmax[:, None], -Tv / tmax[:, None]])
+        cs = np.concatenate([Wl @ e_s.ravel(), t_s.ravel() / tmax, -t_s.ravel() / tmax])
+        c0 = np.concatenate([Wl @ lam_c.ravel(), tau_c.ravel() / tmax, -tau_c.ravel() / tmax])
+        ub = np.concatenate([ubf, np.ones(24)])
+        nf = Wl.shape[0]
+        vfree = self.free_response(y, ydot, xi, R)
+        ks = self.steps
+        alpha = self._sensitivity[ks]
+        N, nb, nr = len(ks), self.n_blocks, self.rows_per_step
+        A = np.zeros((N, nr, self.n_var))
+        # d rows_k / d delta_b = Cv diag(alpha[k, b])
+        A[:, :, : NY * nb] = (Cv[None, :, None, :] * alpha[:, None, :, :]).reshape(N, nr, -1)
+        A[np.arange(N), :, NY * nb + np.arange(N)] = cs
+        A[:, :nf, -2] = -1.0
+        A[:, nf:, -1] = -1.0
+        uba = (ub - c0)[None, :] - vfree[ks] @ Cv.T
+        g = np.zeros(self.n_var)
+        g[NY * nb : NY * nb + N] = -2.0 * self.eps_s * s_ref
+        g[-2:] = self.rho
+        lbx = np.full(self.n_var, -np.inf)
+        lbx[-2:] = 0.0
+        return {
+            "h": self._H,
+            "g": g,
+            "a": A.reshape(N * nr, -1),
+            "lba": np.full(N * nr, -np.inf),
+            "uba": uba.ravel(),
+            "lbx": lbx,
+            "ubx": np.full(self.n_var, np.inf),
+            "v_free": vfree,
+        }
+
+    @cached_property
+    def solver_fn(self) -> ca.Function:
+        """The ``casadi.conic`` solver of this QP's sparsity."""
+        H = ca.Sparsity.diag(self.n_var)
+        A = ca.Sparsity.dense(self.n_con, self.n_var)
+        opts = {"error_on_fail": False, **QP_SOLVERS[self.solver], **self.solver_options}
+        return ca.conic(f"mpc_qp_{self.solver}", self.solver, {"h": H, "a": A}, opts)
+
+    def shift(self, warm: dict) -> dict:
+        """The warm start for the next period: squeezes and constraint duals one step on."""
+        N, nr, o = self.n_steps, self.rows_per_step, NY * self.n_blocks
+        x, lx, la = warm["x"].copy(), warm["lam_x"].copy(), warm["lam_a"].copy()
+        for a in (x, lx):
+            a[o : o + N] = np.concatenate([a[o + 1 : o + N], a[o + N - 1 : o + N]])
+        L = la.reshape(N, nr)
+        la = np.vstack([L[1:], L[-1:]]).ravel()
+        return {"x": x, "lam_x": lx, "lam_a": la}
+
+    def solve(self, data: dict, warm: dict | None = None) -> tuple[QPResult, dict]:
+        """Solve with ``data`` (:meth:`data`); ``warm`` is the dict returned last time.
+        Returns ``(result, warm_for_next)``."""
+        args = {k: data[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")}
+        if warm is not None:
+            w = self.shift(warm)
+            args.update(x0=w["x"], lam_x0=w["lam_x"], lam_a0=w["lam_a"])
+        S = self.solver_fn
+        tic = time.perf_counter()
+        sol = S(**args)
+        dt = time.perf_counter() - tic
+        st = S.stats()
+        w = np.array(sol["x"]).ravel()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+        o = NY * self.n_blocks
+        res = QPResult(
+            v=data["v_free"][0] + w[:NY],
+            s=float(w[o]),
+            slack_force=float(w[-2]),
+            slack_torque=float(w[-1]),
+            success=ok,
+            status=str(st.get("return_status", "")),
+            solve_s=dt,
+            w=w,
+        )
+        nxt = {
+            "x": w,
+            "lam_x": np.array(sol["lam_x"]).ravel(),
+            "lam_a": np.array(sol["lam_a"]).ravel(),
+        }
+        return res, nxt

@@ -1,0 +1,264 @@
+"""Receding-horizon re-planning of the grasp plan in the loop (issue 13, item 3).
+
+:class:`Replanner` is a reference source for :class:`casroll.mpc.MpcController` (or any
+controller that asks ``update(t, x_measured) -> (reference, event)``). It starts from an
+offline :class:`~ocp.plan.Plan` of a :class:`~ocp.problem.GraspPlanProblem` with an object
+path, and every ``period`` s (a whole number of control periods) it
+
+1. projects the measured state onto a consistent one (object pose and contact
+   coordinates as measured, effector poses from the contact geometry, velocities as
+   measured: :meth:`TwoArmSystem.consistent_state`);
+2. re-solves the planning problem over a *window* of ``window`` s (``N`` intervals)
+   starting at the measured state: the same constraints (rolling kinematics, the object's
+   Newton-Euler equations, friction and torsion cones, torque and contact bounds) and
+   cost, the object path shifted to the window -- blended from the measured pose back onto
+   the offline path over ``recovery_time`` s by a quintic, so that a push is undone
+   smoothly -- and no rest condition at the window's end;
+3. warm-starts IPOPT from the previous window's primal and dual solution moved on by the
+   re-plan period (whole intervals when ``period`` is a multiple of the interval, else
+   the previous solution as it is);
+4. hands the new output reference (the window plan's output II, sampled every control
+   period, in absolute time) to the controller.
+
+The NLP, its compiled functions and the IPOPT instance are built once
+(:class:`~ocp.solve.GraspPlanner`); each re-plan changes only the first node's bounds and
+the path parameters. A re-plan that fails (IPOPT not converged, an exception) keeps the
+last good plan, logs it (the first failure at WARNING, later ones at INFO) and returns
+``event = -1``; the controller never stops.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from casroll.references import Sampled
+from casroll.system import NX
+from ocp.compare import plan_reference
+from ocp.plan import Plan
+from ocp.problem import GraspPlanProblem
+from ocp.solve import GraspPlanner
+
+__all__ = ["ReplanStats", "Replanner", "check_period"]
+
+log = logging.getLogger(__name__)
+
+
+def check_period(period: float, control_period: float, what: str = "re-plan period") -> int:
+    """The number of control periods in ``period``; ValueError unless it is a whole number."""
+    if not (math.isfinite(period) and period > 0 and control_period > 0):
+        raise ValueError(f"{what} and control period must be positive, got {period}, {control_period}")
+    n = round(period / control_period)
+    if n < 1 or abs(n * control_period - period) > 1e-9 * period:
+        raise ValueError(
+            f"{what} {period:g} s is not a multiple of the control period {control_period:g} s: "
+            f"use e.g. {max(1, n) * control_period:g} s"
+        )
+    return int(n)
+
+
+def _blend(s):
+    s = np.clip(s, 0.0, 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+@dataclass
+class ReplanStats:
+    """Counts and times of the re-plans of one episode."""
+
+    ok: int = 0
+    failed: int = 0
+    solve_s: list = field(default_factory=list)
+    iterations: list = field(default_factory=list)
+    messages: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        s = np.array(self.solve_s) if self.solve_s else np.array([np.nan])
+        return {
+            "replans_ok": self.ok,
+            "replans_failed": self.failed,
+            "replan_ms_median": float(1e3 * np.median(s)),
+            "replan_ms_max": float(1e3 * np.max(s)),
+            "replan_iterations_median": float(np.median(self.iterations)) if self.iterations else None,
+            "first_failure": self.messages[0] if self.messages else None,
+        }
+
+
+@dataclass(eq=False)
+class Replanner:
+    """The offline plan, re-planned in the loop (module docstring).
+
+    Parameters
+    ----------
+    problem : GraspPlanProblem
+        The offline problem (with an ``object_path``); its model, limits and weights.
+    plan : Plan
+        Its offline solution (the reference until the first re-plan).
+    control_period : float
+        The controller's period [s] (the reference is sampled on it).
+    period : float
+        Re-plan period [s]; a whole number of control periods.
+    window : float
+        Length of the re-planned horizon [s].
+    N : int
+        Intervals of the window.
+    recovery_time : float
+        Time over which the window's object path returns from the measured pose to the
+        offline path [s].
+    warm_mu_init : float
+        IPOPT's initial barrier parameter of the warm re-solves.
+    max_iter : int
+        IPOPT iterations per re-plan.
+    """
+
+    problem: GraspPlanProblem
+    plan: Plan
+    control_period: float
+    period: float = 0.1
+    window: float = 1.0
+    N: int = 20
+    recovery_time: float = 0.5
+    warm_mu_init: float = 1e-5
+    max_iter: int = 30
+    stats: ReplanStats = field(default_factory=ReplanStats)
+
+    def __post_init__(self) -> None:
+        if self.problem.object_path is None:
+            raise ValueError("Replanner needs a problem with an object path (e.g. grasp adaptation)")
+        self.every = check_period(self.period, self.control_period)
+        if not (self.window > 0 and self.recovery_time > 0):
+            raise ValueError(
+                f"Replanner: window and recovery time must be positive, got {self.window}, "
+                f"{self.recovery_time}"
+            )
+        if not (isinstance(self.N, (int, np.integer)) and self.N >= 2):
+            raise ValueError(f"Replanner: N must be an integer >= 2, got {self.N!r}")
+        if self.period > self.window:
+            raise ValueError(
+                f"Replanner: the re-plan period {self.period} s is longer than the window "
+                f"{self.window} s"
+            )
+        pb = self.problem
+        self.window_problem = replace(
+            pb, T=self.window, N=int(self.N), final_rest=False, goal_contacts=None,
+            name=f"{pb.name}_window",
+        )
+        self.planner = GraspPlanner(
+            self.window_problem, quiet=True, warm_mu_init=self.warm_mu_init, max_iter=self.max_iter
+        )
+        self._offline = plan_reference(self.plan, pb.system, dt=self.control_period)
+        h = self.window / self.N
+        m = self.period / h
+        self._shift = int(round(m)) if abs(m - round(m)) < 1e-9 else 0
+        self.reset()
+
+    # ------------------------------------------------------------------ set-up
+    def setup(self) -> float:
+        """Build the window NLP and its solvers now (else at the first re-plan) [s]."""
+        tic = time.perf_counter()
+        self.planner.setup()
+        self.planner.warm_solver  # noqa: B018
+        return time.perf_counter() - tic
+
+    def reset(self) -> None:
+        self.reference = self._offline
+        self.last: Plan | None = None
+        self.stats = ReplanStats()
+        self._k = 0
+
+    # ------------------------------------------------------------------ the source
+    def update(self, t: float, x_measured):
+        """``(reference, event)``: re-plans when ``t`` is on the re-plan grid (not at 0)."""
+        k = self._k
+        self._k += 1
+        if k == 0 or k % self.every:
+            return self.reference, 0
+        try:
+            self.reference = self.replan(t, x_measured)
+            return self.reference, 1
+        except Exception as err:  # noqa: BLE001 - a failed re-plan never stops the loop
+            self.stats.failed += 1
+            msg = f"re-plan at t = {t:.3f} s failed ({err}); keeping the last good plan"
+            self.stats.messages.append(msg)
+            (log.warning if self.stats.failed == 1 else log.info)("%s", msg)
+            return self.reference, -1
+
+    def path_samples(self, t_r: float, pose_measured) -> np.ndarray:
+        """The window's object path (6, N d) at its data times: the offline path from
+        ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
+        tr = self.planner.transcription
+        tau = tr.t_data(self.window)
+        path = self.problem.object_path
+        base = np.array([np.asarray(path(t_r + s), float).ravel() for s in tau]).T
+        off = np.asarray(pose_measured, float) - np.asarray(path(t_r), float).ravel()
+        return base + off[:, None] * (1.0 - _blend(tau / self.recovery_time))[None, :]
+
+    def consistent(self, x_measured) -> np.ndarray:
+        """The consistent state nearest the measurement (see the module docstring)."""
+        x = np.asarray(x_measured, float)
+        if x.shape != (NX,) or not np.all(np.isfinite(x)):
+            raise ValueError("re-plan: the measured state must be 38 finite numbers")
+        return self.problem.system.consistent_state(
+            x[6:9], x[9:12], x[18:23], x[23:28], nu=x[28:38]
+        )
+
+    def _warm(self) -> dict | None:
+        prev = self.last
+        if prev is None:
+            return None
+        V, lx, lg = prev.V, prev.lam_x, prev.lam_g
+        m = self._shift
+        if m == 0:
+            return {"x0": V, "lam_x0": lx, "lam_g0": lg}
+        tr = self.planner.transcription
+        out = []
+        for vec in (V, lx):
+            X, Xc, W = tr.unpack(vec)
+            d = tr.d
+            Xc = np.hstack([Xc[:, m * d :], np.repeat(Xc[:, -d:], m, axis=1)])
+            W = np.hstack([W[:, m * d :], np.repeat(W[:, -d:], m, axis=1)])
+            X = np.hstack([X[:, m:], np.repeat(X[:, -1:], m, axis=1)])
+            out.append(tr.pack(X, Xc, W))
+        G = lg.reshape(tr.N, -1)
+        G = np.vstack([G[m:], np.repeat(G[-1:], m, axis=0)])
+        return {"x0": out[0], "lam_x0": out[1], "lam_g0": G.ravel()}
+
+    def replan(self, t: float, x_measured) -> Sampled:
+        """One re-plan from the measured state at time ``t``; returns the new reference
+        (absolute time) or raises (PlanError, ValueError)."""
+        pl = self.planner
+        x0 = self.consistent(x_measured)
+        P = pl.parameters()
+        n_p = P.size - 6 * pl.transcription.N * pl.transcription.d
+        P[n_p:] = self.path_samples(t, x0[6:12]).T.ravel()
+        lbx, ubx = pl._x_bounds(x0)
+        lbg, ubg = pl._g_bounds
+        args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": P}
+        warm = self._warm()
+        if warm is None:
+            S, _, setup_s = pl.solver
+            args["x0"] = np.clip(pl.initial_guess(), lbx, ubx)
+            kind = "default guess"
+        else:
+            S, _, setup_s = pl.warm_solver
+            args.update(warm)
+            args["x0"] = np.clip(args["x0"], lbx, ubx)
+            kind = "previous window (shifted)"
+        tic = time.perf_counter()
+        sol = S(**args)
+        solve_s = time.perf_counter() - tic
+        st = S.stats()
+        status = st.get("return_status", "unknown")
+        plan = pl._plan(sol, status, st, solve_s, setup_s, warm is not None, kind)
+        self.stats.solve_s.append(solve_s)
+        self.stats.iterations.append(plan.meta["iterations"])
+        if status != "Solve_Succeeded":
+            raise RuntimeError(f"IPOPT returned {status} after {plan.meta['iterations']} iterations")
+        self.last = plan
+        self.stats.ok += 1
+        ref = plan_reference(plan, self.problem.system, dt=self.control_period)
+        return Sampled(np.asarray(ref.t) + t, ref.y, ref.yd, ref.ydd)

@@ -1,0 +1,257 @@
+"""The robustness scenario of issue 13: grasp adaptation on the true plant, three ways.
+
+The controller's model has the object's mass ``mass_error`` (-20 %) off, the true friction
+coefficient is ``mu_factor`` (0.9) times the model's, the object is pushed (5 N for 50 ms at
+t = 1 s) and the measurements are noisy (contact coordinates 0.2 mm, object pose 0.5 mm and
+0.5 mrad). The offline plan is made on the model (:func:`ocp.problem.grasp_adaptation_problem`);
+then the true plant (:class:`casroll.mpc.TruePlant`) runs under
+
+* (a) ``tracker``: the paper's tracker on the offline plan;
+* (b) ``tracker+I``: the same with integral action on the outputs;
+* (c) ``mpc+replan``: the force-aware MPC with integral action, re-planning the grasp every
+  ``replan_period`` s from the measured state (:class:`ocp.replan.Replanner`).
+
+:func:`run_scenario` returns the episodes and one summary table (slip yes/no and for how
+long, smallest cone margin of the TRUE forces with the TRUE mu, final object error, peak
+normal force, QP and re-plan counts); :func:`plot_scenario` draws them side by side.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from casroll.control import Gains, Tracker
+from casroll.files import atomic_write
+from casroll.mpc import (
+    IntegralAction,
+    MeasurementNoise,
+    MpcController,
+    MpcQP,
+    Push,
+    TrackerController,
+    TruePlant,
+    run_episode,
+)
+from casroll.system import paper_system
+from ocp.compare import plan_reference
+from ocp.problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
+from ocp.replan import Replanner, check_period
+from ocp.solve import GraspPlanner
+
+__all__ = ["Scenario", "plot_scenario", "run_scenario", "summary_table"]
+
+log = logging.getLogger(__name__)
+
+CONTROLLERS = ("tracker", "tracker+I", "mpc+replan")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Every number of the scenario (defaults: the issue's; ``casroll/config.py [mpc]``)."""
+
+    mass: float = 2.0  # true object mass [kg]
+    mass_error: float = -0.2  # model mass = mass (1 + mass_error)
+    mu_model: float = 0.5
+    mu_factor: float = 0.9  # true mu = mu_factor mu_model
+    push_force: tuple = (0.0, 0.0, -5.0)  # N, world axes
+    push_start: float = 1.0
+    push_duration: float = 0.05
+    noise_contact: float = 0.2e-3  # m
+    noise_position: float = 0.5e-3  # m
+    noise_angle: float = 0.5e-3  # rad
+    seed: int = 1
+    # plan
+    plan_N: int = 40
+    T: float = 3.0
+    shift: float = 0.2
+    move_time: float = 2.0
+    # control
+    control_period: float = 1e-3
+    zeta: float = 0.65
+    settling_time: float = 0.5
+    fn_min: float = 1.0
+    cone_margin: float = 0.9  # the paper tracker's design cone (fraction of mu_model)
+    integral_time: float = 0.5  # Ki = Kp / Ti
+    integral_limit: float = 5.0  # largest |Ki xi| [output acceleration units]
+    # MPC
+    horizon: int = 10
+    step: float = 0.01
+    mpc_cone_margin: float = 0.6  # the MPC's design cone (fraction of mu_model)
+    margin: float = 0.5  # N, inside the MPC's pyramid
+    mu_torsion: float = 0.02  # m
+    facets: int = 8
+    solver: str = "daqp"
+    # re-planning
+    replan: bool = True
+    replan_period: float = 0.1
+    replan_window: float = 1.0
+    replan_N: int = 20
+    recovery_time: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not -1 < self.mass_error:
+            raise ValueError(f"mass_error must be > -1, got {self.mass_error}")
+        if not (self.mass > 0 and self.mu_model > 0 and self.mu_factor > 0):
+            raise ValueError("mass, mu_model and mu_factor must be positive")
+        check_period(self.replan_period, self.control_period)
+        if self.horizon * self.step > self.T:
+            raise ValueError(
+                f"MPC horizon {self.horizon} x {self.step} s is longer than the plan ({self.T} s)"
+            )
+
+    @property
+    def mu_true(self) -> float:
+        return self.mu_factor * self.mu_model
+
+
+@dataclass
+class ScenarioResult:
+    scenario: Scenario
+    episodes: dict
+    rows: list
+    goal: np.ndarray
+    replan: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+
+def run_scenario(sc: Scenario, which=CONTROLLERS, compiled: bool | None = None) -> ScenarioResult:
+    """Plan offline on the model, then run each controller of ``which`` on the true plant."""
+    for w in which:
+        if w not in CONTROLLERS:
+            raise ValueError(f"unknown controller {w!r}; use any of {CONTROLLERS}")
+    tic = time.perf_counter()
+    model = paper_system(object_mass=sc.mass * (1 + sc.mass_error), name="model")
+    true_body = paper_system(object_mass=sc.mass).obj_body
+    problem = grasp_adaptation_problem(
+        model, shift=sc.shift, move_time=sc.move_time, T=sc.T, N=sc.plan_N, mu=sc.mu_model,
+        fn_min=sc.fn_min,
+    )
+    plan = GraspPlanner(problem, quiet=True).solve()
+    timings = {"offline_plan_s": time.perf_counter() - tic}
+    ref = plan_reference(plan, model, dt=sc.control_period)
+    goal = plan.X[-1, 6:9]
+    tracker = Tracker(model, problem_output())
+    gains = Gains(sc.zeta, sc.settling_time)
+    p_paper = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.cone_margin)
+    p_mpc = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.mpc_cone_margin)
+    plant = TruePlant(model, sc.control_period, body=true_body, compiled=compiled)
+    push = Push(sc.push_force, sc.push_start, sc.push_duration)
+    noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
+
+    def integral():
+        return IntegralAction.from_time(gains.kp, sc.integral_time, sc.integral_limit)
+
+    episodes, rows, rp = {}, [], {}
+    for name in which:
+        t0 = time.perf_counter()
+        if name == "tracker":
+            ctrl = TrackerController(tracker, ref, p_paper, compiled=compiled)
+        elif name == "tracker+I":
+            ctrl = TrackerController(tracker, ref, p_paper, integral(), compiled=compiled)
+        else:
+            ia = integral()
+            qp = MpcQP(
+                sc.horizon, sc.step, gains.kp, gains.kd, ia.ki, mu=p_mpc[21], fn_min=sc.fn_min,
+                margin=sc.margin, mu_torsion=sc.mu_torsion, tau_max=DEFAULT_TAU_MAX,
+                facets=sc.facets, solver=sc.solver,
+            )
+            source = ref
+            if sc.replan:
+                source = Replanner(
+                    problem, plan, sc.control_period, sc.replan_period, sc.replan_window,
+                    sc.replan_N, sc.recovery_time,
+                )
+                timings["replan_setup_s"] = source.setup()
+            ctrl = MpcController(tracker, source, qp, p_mpc, ia, compiled=compiled)
+        ep = run_episode(ctrl, plant, plan.X[0], sc.T, push=push, noise=noise, name=name)
+        timings[f"{name}_s"] = time.perf_counter() - t0
+        row = ep.summary(sc.mu_true, goal)
+        if name == "mpc+replan" and sc.replan:
+            rp = source.stats.as_dict()
+            row.update(replans=rp["replans_ok"], replans_failed=rp["replans_failed"])
+        episodes[name] = ep
+        rows.append(row)
+    return ScenarioResult(sc, episodes, rows, goal, rp, timings)
+
+
+def problem_output():
+    from casroll.control import OUTPUT_II
+
+    return OUTPUT_II
+
+
+_COLUMNS = (
+    ("controller", "controller", "{}"),
+    ("slip", "slip", "{}"),
+    ("slip_time_s", "slip time [s]", "{:.3f}"),
+    ("min_cone_margin_N", "min cone margin [N]", "{:+.3f}"),
+    ("final_object_error_mm", "final object error [mm]", "{:.3f}"),
+    ("peak_normal_force_N", "peak normal force [N]", "{:.2f}"),
+    ("min_normal_force_N", "min normal force [N]", "{:.2f}"),
+    ("qp_infeasible_periods", "QP infeasible periods", "{}"),
+    ("replans", "re-plans", "{}"),
+    ("controller_ms_median", "controller [ms/period]", "{:.3f}"),
+)
+
+
+def summary_table(rows: list[dict]) -> str:
+    """The rows as one Markdown table."""
+    head = "| " + " | ".join(c[1] for c in _COLUMNS) + " |"
+    sep = "|" + "---|" * len(_COLUMNS)
+    body = [
+        "| " + " | ".join(fmt.format(r.get(k, "")) for k, _, fmt in _COLUMNS) + " |" for r in rows
+    ]
+    return "\n".join([head, sep, *body])
+
+
+def plot_scenario(res: ScenarioResult, path) -> Path:
+    """One figure: cone margin (true forces, true mu), object position error, normal forces."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sc = res.scenario
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for name, ep in res.episodes.items():
+        t = ep.t[:-1]
+        m = ep.margins(sc.mu_true).min(axis=1)
+        axes[0].plot(t, m, lw=1, label=name)
+        err = 1e3 * np.linalg.norm(ep.x[:-1, 6:9] - ep_ref_position(ep), axis=1)
+        axes[1].plot(t, err, lw=1, label=name)
+        axes[2].plot(t, -ep.lam[:, [2, 6]].min(axis=1) * 0 + -ep.lam[:, 2], lw=1, label=f"{name}")
+    axes[0].axhline(0, color="k", lw=0.8, ls="--")
+    axes[0].set(xlabel="t [s]", ylabel="min_k (mu_true fn_k - |Ft_k|) [N]",
+                title=f"cone margin, true forces, true mu = {sc.mu_true:.3g}")
+    axes[1].set(xlabel="t [s]", ylabel="|X2 - X2_ref| [mm]", title="object position error",
+                yscale="log")
+    axes[2].set(xlabel="t [s]", ylabel="fn_1 [N]", title="normal force, contact 1")
+    for a in axes:
+        a.axvspan(sc.push_start, sc.push_start + sc.push_duration, color="0.85")
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
+def ep_ref_position(ep) -> np.ndarray:
+    """The reference object position the episode's controller tracked (K, 3)."""
+    return ep.y_ref[:, 0:3]
+
+
+def scenario_json(res: ScenarioResult) -> dict:
+    return {
+        "scenario": asdict(res.scenario),
+        "mu_true": res.scenario.mu_true,
+        "goal_position": res.goal.tolist(),
+        "rows": res.rows,
+        "replan": res.replan,
+        "timings": res.timings,
+    }
