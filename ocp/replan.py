@@ -17,8 +17,12 @@ path, and every ``period`` s (a whole number of control periods) it
 3. warm-starts IPOPT from the previous window's primal and dual solution moved on by the
    re-plan period (whole intervals when ``period`` is a multiple of the interval, else
    the previous solution as it is);
-4. hands the new output reference (the window plan's output II, sampled every control
-   period, in absolute time) to the controller.
+4. hands the new output reference to the controller, in absolute time, sampled every
+   control period: the contact outputs (the grasp: where the contacts go on the object)
+   from the window plan, the object pose from the task's offline path. The object keeps
+   a reference that does not move with the measurement, so that the tracker's feedback
+   and integral action still see (and remove) a persistent error; re-anchoring the object
+   reference at the measured pose every period would erase it.
 
 The NLP, its compiled functions and the IPOPT instance are built once
 (:class:`~ocp.solve.GraspPlanner`); each re-plan changes only the first node's bounds and
@@ -112,7 +116,9 @@ class Replanner:
     warm_mu_init : float
         IPOPT's initial barrier parameter of the warm re-solves.
     max_iter : int
-        IPOPT iterations per re-plan.
+        IPOPT iterations per re-plan (more: the re-plan fails, the last plan is kept).
+    tol : float
+        IPOPT's tolerance of the re-plans.
     """
 
     problem: GraspPlanProblem
@@ -124,6 +130,7 @@ class Replanner:
     recovery_time: float = 0.5
     warm_mu_init: float = 1e-5
     max_iter: int = 30
+    tol: float = 1e-6
     stats: ReplanStats = field(default_factory=ReplanStats)
 
     def __post_init__(self) -> None:
@@ -148,7 +155,11 @@ class Replanner:
             name=f"{pb.name}_window",
         )
         self.planner = GraspPlanner(
-            self.window_problem, quiet=True, warm_mu_init=self.warm_mu_init, max_iter=self.max_iter
+            self.window_problem,
+            quiet=True,
+            warm_mu_init=self.warm_mu_init,
+            max_iter=self.max_iter,
+            tol=self.tol,
         )
         self._offline = plan_reference(self.plan, pb.system, dt=self.control_period)
         h = self.window / self.N
@@ -261,4 +272,8 @@ class Replanner:
         self.last = plan
         self.stats.ok += 1
         ref = plan_reference(plan, self.problem.system, dt=self.control_period)
-        return Sampled(np.asarray(ref.t) + t, ref.y, ref.yd, ref.ydd)
+        ta = np.asarray(ref.t) + t
+        off = self._offline.sample(ta)  # the object pose from the task's path
+        y, yd, ydd = (np.array(a, float) for a in (ref.y, ref.yd, ref.ydd))
+        y[0:6], yd[0:6], ydd[0:6] = off[0:6], off[10:16], off[20:26]
+        return Sampled(ta, y, yd, ydd)

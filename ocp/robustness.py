@@ -81,7 +81,7 @@ class Scenario:
     # MPC
     horizon: int = 10
     step: float = 0.01
-    mpc_cone_margin: float = 0.6  # the MPC's design cone (fraction of mu_model)
+    mpc_cone_margin: float = 0.5  # the MPC's design cone (fraction of mu_model)
     margin: float = 0.5  # N, inside the MPC's pyramid
     mu_torsion: float = 0.02  # m
     facets: int = 8

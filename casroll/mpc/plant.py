@@ -183,7 +183,7 @@ def _direct(fn):
 
 def _vm(F: ca.Function):
     def call(*args):
-        return [np.array(o).ravel(order="F") for o in F(*args)]
+        return [np.array(o).ravel(order="F") for o in F.call([np.asarray(a, float) for a in args])]
 
     return call
 
