@@ -9,6 +9,7 @@ Subcommands::
     casroll compare PLAN.npz     track a saved plan with model error, compare loci
     casroll bench                a quick timing table of the controller paths
     casroll sweep SWEEP.toml     a robustness sweep (local processes, or --dask ADDRESS)
+    casroll mpc                  tracker / integral action / MPC + re-planning under model error
 
 Common options: ``--config FILE.toml``, ``--set section.key=value`` (repeatable),
 ``--out DIR`` (default: a new folder under the system temp dir, never the cwd),
@@ -156,6 +157,16 @@ def _cmd_sweep(args, cfg, steps) -> int:
     return 0
 
 
+def _cmd_mpc(args, cfg, steps) -> int:
+    from ocp.jobs_mpc import mpc_job, scenario_from_config
+
+    scenario_from_config(cfg)  # bad input: exit 2 before anything is written
+    out = _prepare_out(_out_dir(args, "mpc"))
+    mpc_job(cfg, out, steps)
+    print(out)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--config", metavar="FILE", help="TOML configuration file")
@@ -192,6 +203,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--workers", type=int, help="processes (1: serial in this process)")
     w.add_argument("--run", type=int, metavar="K", help="re-run run K alone (row + trajectory)")
     w.add_argument("--no-figures", action="store_true")
+    sub.add_parser("mpc", parents=[common], help="robustness scenario: tracker, +I, MPC+re-plan")
     return p
 
 
@@ -203,6 +215,7 @@ _COMMANDS = {
     "compare": _cmd_compare,
     "bench": _cmd_bench,
     "sweep": _cmd_sweep,
+    "mpc": _cmd_mpc,
 }
 
 

@@ -55,7 +55,9 @@ log = logging.getLogger(__name__)
 def check_period(period: float, control_period: float, what: str = "re-plan period") -> int:
     """The number of control periods in ``period``; ValueError unless it is a whole number."""
     if not (math.isfinite(period) and period > 0 and control_period > 0):
-        raise ValueError(f"{what} and control period must be positive, got {period}, {control_period}")
+        raise ValueError(
+            f"{what} and control period must be positive, got {period}, {control_period}"
+        )
     n = round(period / control_period)
     if n < 1 or abs(n * control_period - period) > 1e-9 * period:
         raise ValueError(
@@ -87,7 +89,9 @@ class ReplanStats:
             "replans_failed": self.failed,
             "replan_ms_median": float(1e3 * np.median(s)),
             "replan_ms_max": float(1e3 * np.max(s)),
-            "replan_iterations_median": float(np.median(self.iterations)) if self.iterations else None,
+            "replan_iterations_median": float(np.median(self.iterations))
+            if self.iterations
+            else None,
             "first_failure": self.messages[0] if self.messages else None,
         }
 
@@ -135,7 +139,9 @@ class Replanner:
 
     def __post_init__(self) -> None:
         if self.problem.object_path is None:
-            raise ValueError("Replanner needs a problem with an object path (e.g. grasp adaptation)")
+            raise ValueError(
+                "Replanner needs a problem with an object path (e.g. grasp adaptation)"
+            )
         self.every = check_period(self.period, self.control_period)
         if not (self.window > 0 and self.recovery_time > 0):
             raise ValueError(
@@ -151,7 +157,11 @@ class Replanner:
             )
         pb = self.problem
         self.window_problem = replace(
-            pb, T=self.window, N=int(self.N), final_rest=False, goal_contacts=None,
+            pb,
+            T=self.window,
+            N=int(self.N),
+            final_rest=False,
+            goal_contacts=None,
             name=f"{pb.name}_window",
         )
         self.planner = GraspPlanner(
@@ -191,7 +201,7 @@ class Replanner:
         try:
             self.reference = self.replan(t, x_measured)
             return self.reference, 1
-        except Exception as err:  # noqa: BLE001 - a failed re-plan never stops the loop
+        except Exception as err:
             self.stats.failed += 1
             msg = f"re-plan at t = {t:.3f} s failed ({err}); keeping the last good plan"
             self.stats.messages.append(msg)
@@ -268,7 +278,9 @@ class Replanner:
         self.stats.solve_s.append(solve_s)
         self.stats.iterations.append(plan.meta["iterations"])
         if status != "Solve_Succeeded":
-            raise RuntimeError(f"IPOPT returned {status} after {plan.meta['iterations']} iterations")
+            raise RuntimeError(
+                f"IPOPT returned {status} after {plan.meta['iterations']} iterations"
+            )
         self.last = plan
         self.stats.ok += 1
         ref = plan_reference(plan, self.problem.system, dt=self.control_period)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import time
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -94,7 +95,7 @@ class Scenario:
     recovery_time: float = 0.5
 
     def __post_init__(self) -> None:
-        if not -1 < self.mass_error:
+        if not self.mass_error > -1:
             raise ValueError(f"mass_error must be > -1, got {self.mass_error}")
         if not (self.mass > 0 and self.mu_model > 0 and self.mu_factor > 0):
             raise ValueError("mass, mu_model and mu_factor must be positive")
@@ -119,19 +120,36 @@ class ScenarioResult:
     timings: dict = field(default_factory=dict)
 
 
-def run_scenario(sc: Scenario, which=CONTROLLERS, compiled: bool | None = None) -> ScenarioResult:
-    """Plan offline on the model, then run each controller of ``which`` on the true plant."""
+def run_scenario(
+    sc: Scenario, which=CONTROLLERS, compiled: bool | None = None, make_system=None, steps=None
+) -> ScenarioResult:
+    """Plan offline on the model, then run each controller of ``which`` on the true plant.
+
+    ``make_system(mass, name)`` builds the model and the true system (default: the paper's
+    set-up, :func:`casroll.system.paper_system`); ``steps`` an optional progress reporter
+    (``casroll.progress.Steps``)."""
     for w in which:
         if w not in CONTROLLERS:
             raise ValueError(f"unknown controller {w!r}; use any of {CONTROLLERS}")
     tic = time.perf_counter()
-    model = paper_system(object_mass=sc.mass * (1 + sc.mass_error), name="model")
-    true_body = paper_system(object_mass=sc.mass).obj_body
+    if make_system is None:
+
+        def make_system(mass, name):
+            return paper_system(object_mass=mass, name=name)
+
+    model = make_system(sc.mass * (1 + sc.mass_error), "model")
+    true_body = make_system(sc.mass, "plant").obj_body
     problem = grasp_adaptation_problem(
-        model, shift=sc.shift, move_time=sc.move_time, T=sc.T, N=sc.plan_N, mu=sc.mu_model,
+        model,
+        shift=sc.shift,
+        move_time=sc.move_time,
+        T=sc.T,
+        N=sc.plan_N,
+        mu=sc.mu_model,
         fn_min=sc.fn_min,
     )
-    plan = GraspPlanner(problem, quiet=True).solve()
+    with steps("mpc: offline plan (IPOPT)") if steps is not None else nullcontext():
+        plan = GraspPlanner(problem, quiet=True).solve()
     timings = {"offline_plan_s": time.perf_counter() - tic}
     ref = plan_reference(plan, model, dt=sc.control_period)
     goal = plan.X[-1, 6:9]
@@ -156,19 +174,34 @@ def run_scenario(sc: Scenario, which=CONTROLLERS, compiled: bool | None = None) 
         else:
             ia = integral()
             qp = MpcQP(
-                sc.horizon, sc.step, gains.kp, gains.kd, ia.ki, mu=p_mpc[21], fn_min=sc.fn_min,
-                margin=sc.margin, mu_torsion=sc.mu_torsion, tau_max=DEFAULT_TAU_MAX,
-                facets=sc.facets, solver=sc.solver,
+                sc.horizon,
+                sc.step,
+                gains.kp,
+                gains.kd,
+                ia.ki,
+                mu=p_mpc[21],
+                fn_min=sc.fn_min,
+                margin=sc.margin,
+                mu_torsion=sc.mu_torsion,
+                tau_max=DEFAULT_TAU_MAX,
+                facets=sc.facets,
+                solver=sc.solver,
             )
             source = ref
             if sc.replan:
                 source = Replanner(
-                    problem, plan, sc.control_period, sc.replan_period, sc.replan_window,
-                    sc.replan_N, sc.recovery_time,
+                    problem,
+                    plan,
+                    sc.control_period,
+                    sc.replan_period,
+                    sc.replan_window,
+                    sc.replan_N,
+                    sc.recovery_time,
                 )
                 timings["replan_setup_s"] = source.setup()
             ctrl = MpcController(tracker, source, qp, p_mpc, ia, compiled=compiled)
-        ep = run_episode(ctrl, plant, plan.X[0], sc.T, push=push, noise=noise, name=name)
+        with steps(f"mpc: episode {name}") if steps is not None else nullcontext():
+            ep = run_episode(ctrl, plant, plan.X[0], sc.T, push=push, noise=noise, name=name)
         timings[f"{name}_s"] = time.perf_counter() - t0
         row = ep.summary(sc.mu_true, goal)
         if name == "mpc+replan" and sc.replan:
@@ -226,10 +259,14 @@ def plot_scenario(res: ScenarioResult, path) -> Path:
         axes[1].plot(t, err, lw=1, label=name)
         axes[2].plot(t, -ep.lam[:, [2, 6]].min(axis=1) * 0 + -ep.lam[:, 2], lw=1, label=f"{name}")
     axes[0].axhline(0, color="k", lw=0.8, ls="--")
-    axes[0].set(xlabel="t [s]", ylabel="min_k (mu_true fn_k - |Ft_k|) [N]",
-                title=f"cone margin, true forces, true mu = {sc.mu_true:.3g}")
-    axes[1].set(xlabel="t [s]", ylabel="|X2 - X2_ref| [mm]", title="object position error",
-                yscale="log")
+    axes[0].set(
+        xlabel="t [s]",
+        ylabel="min_k (mu_true fn_k - |Ft_k|) [N]",
+        title=f"cone margin, true forces, true mu = {sc.mu_true:.3g}",
+    )
+    axes[1].set(
+        xlabel="t [s]", ylabel="|X2 - X2_ref| [mm]", title="object position error", yscale="log"
+    )
     axes[2].set(xlabel="t [s]", ylabel="fn_1 [N]", title="normal force, contact 1")
     for a in axes:
         a.axvspan(sc.push_start, sc.push_start + sc.push_duration, color="0.85")

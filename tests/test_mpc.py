@@ -140,7 +140,7 @@ def test_qp_against_scipy(system, grasp, maps_fn, seed):
     qp = MpcQP(5, 0.02, GAINS.kp, GAINS.kd, 0.0, **LIMITS, eps_s=1e-3, rho=100.0)
     maps, y, y1, R = _qp_inputs(system, task, tr, maps_fn, x, qp, scale=30.0, seed=seed)
     d = qp.data(maps, y, y1, np.zeros(10), R)
-    res, warm = qp.solve(d)
+    res, _ = qp.solve(d)
     assert res.success
     H, g, A, ub = np.diag(d["h"]), d["g"], d["a"], d["uba"]
     lb = d["lbx"]
@@ -186,7 +186,10 @@ def test_infeasible_qp_is_least_violating(system, grasp, maps_fn):
     c = np.zeros(qp.n_var)
     c[-2:] = 1.0
     lp = scipy.optimize.linprog(
-        c, A_ub=d["a"], b_ub=d["uba"], bounds=[(lo if np.isfinite(lo) else None, None) for lo in d["lbx"]]
+        c,
+        A_ub=d["a"],
+        b_ub=d["uba"],
+        bounds=[(lo if np.isfinite(lo) else None, None) for lo in d["lbx"]],
     )
     assert lp.status == 0
     assert res.slack_force + res.slack_torque <= lp.fun * (1 + 1e-4) + 1e-7
@@ -277,9 +280,9 @@ def test_bad_inputs(system, grasp):
         check_measurement(0.1, x)
     qp = MpcQP(20, 0.01, GAINS.kp, GAINS.kd)
     short = Sampled(np.array([0.0, 0.1]), np.zeros((10, 2)), np.zeros((10, 2)), np.zeros((10, 2)))
-    with pytest.raises(ValueError, match="horizon .* longer than the plan"):
+    with pytest.raises(ValueError, match=r"horizon .* longer than the plan"):
         check_horizon(qp, short)
-    with pytest.raises(ValueError, match="horizon .* longer than the plan"):
+    with pytest.raises(ValueError, match=r"horizon .* longer than the plan"):
         MpcController(tr, short, qp, Tracker.params(), compiled=False)
     with pytest.raises(ValueError, match="ki > 0 but no IntegralAction"):
         MpcController(tr, task.reference, MpcQP(5, 0.01, 1.0, 1.0, 1.0), Tracker.params())
@@ -305,7 +308,7 @@ def test_nan_measurement_stops_with_message(system, grasp, caplog):
     ctrl = TrackerController(tr, task.reference, Tracker.params(), compiled=False)
     x = task.x0.copy()
     x[30] = np.inf
-    with pytest.raises(ValueError, match="measured state at t = 0.5 s"):
+    with pytest.raises(ValueError, match=r"measured state at t = 0\.5 s"):
         ctrl(0.5, x, 1e-3)
 
 

@@ -243,7 +243,9 @@ class MpcController:
             raise ValueError("MpcController: the integral action's ki must equal the QP's ki")
         if self.integral is None and any(self.qp.ki):
             raise ValueError("MpcController: the QP has ki > 0 but no IntegralAction was given")
-        self.source = self.reference if hasattr(self.reference, "update") else _Static(self.reference)
+        self.source = (
+            self.reference if hasattr(self.reference, "update") else _Static(self.reference)
+        )
         ref0, _ = self.source.update(0.0, None) if isinstance(self.source, _Static) else (None, 0)
         if ref0 is not None:
             check_horizon(self.qp, ref0)
@@ -333,4 +335,3 @@ def check_horizon(qp: MpcQP, reference) -> None:
             f"MPC horizon N h = {qp.N} x {qp.h:g} s = {qp.N * qp.h:g} s is longer than the "
             f"plan ({dur:g} s): shorten the horizon (mpc.N, mpc.step) or plan further"
         )
-

@@ -164,7 +164,7 @@ def compiled_or_vm(functions: list[ca.Function], name: str, compiled: bool | Non
 
             lib = compile_functions(functions, name)
             return {F.name(): _direct(lib.fast(F.name())) for F in functions}
-        except Exception as err:  # noqa: BLE001 - any compiler failure: fall back
+        except Exception as err:
             if compiled:
                 raise
             log.warning("%s: compiling failed (%s); using the SX virtual machine", name, err)
@@ -196,7 +196,12 @@ def noisy(system: TwoArmSystem, x: np.ndarray, noise: MeasurementNoise, rng) -> 
     xm[6:9] += noise.position * rng.standard_normal(3)
     xm[9:12] += noise.angle * rng.standard_normal(3)
     if noise.contact:
-        charts = ((system.effector1, 18), (system.obj, 20), (system.effector2, 23), (system.obj, 25))
+        charts = (
+            (system.effector1, 18),
+            (system.obj, 20),
+            (system.effector2, 23),
+            (system.obj, 25),
+        )
         for srf, i in charts:
             G = np.array(srf.metric(x[i], x[i + 1])[0])
             scale = 1.0 / np.sqrt(np.maximum(np.diag(G), 1e-24))

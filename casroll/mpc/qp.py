@@ -12,9 +12,10 @@ first block one step long) and minimises ``sum_k |delta_k|^2``. Without active c
 the optimum is ``delta = 0``: exactly the tracker. The horizon matters where a constraint
 binds, which the QP then anticipates.
 
-Constraints at the first step of every block (or at every step; forces and torques are the law's affine maps
-:func:`casroll.mpc.maps.affine_maps`, frozen at the measured state; ``s_k`` is a squeeze
-the QP shows to exist -- the law then takes the least one inside the exact cone)::
+Constraints at the first step of every block (or at every step); forces and torques are
+the law's affine maps :func:`casroll.mpc.maps.affine_maps`, frozen at the measured state;
+``s_k`` is a squeeze the QP shows to exist -- the law then takes the least one inside the
+exact cone::
 
     fn_j >= fn_min - sigma_f                                      normal forces (2)
     c_m Fx_j + s_m Fy_j <= mu cos(pi/M) fn_j - margin + sigma_f    friction pyramid (M each)
@@ -28,8 +29,9 @@ the multipliers), otherwise the command is the least-violating one. The squeeze 
 carry a tiny weight ``eps_s (s_k - s_ref)^2`` (``s_ref`` the previous solution) so that
 the QP is strictly convex.
 
-Decision vector ``w = [delta (10 per block), s (per constrained step), sigma_f, sigma_t]``; the data (dense
-``A``, diagonal ``H``) are assembled in numpy and passed to CasADi's ``conic`` interface,
+Decision vector ``w = [delta (10 per block), s (per constrained step), sigma_f,
+sigma_t]``; the data (dense ``A``, diagonal ``H``) are assembled in numpy and passed to
+CasADi's ``conic`` interface,
 warm-started with the previous primal and dual solution shifted by one step.
 """
 
@@ -212,7 +214,7 @@ class MpcQP:
         for j in range(2):
             o = 4 * j
 
-            def r(**c):
+            def r(o=o, **c):
                 v = np.zeros(8)
                 for i, val in c.items():
                     v[o + int(i[1])] = val

@@ -1,0 +1,151 @@
+"""Benchmark of the online loop (issue 13): MPC step, QP solvers, re-planning.
+
+Prints one table: per-call wall and CPU times (median and 90th percentile) of
+
+* the affine force/torque maps and the law (compiled, ``Function.buffer()``);
+* the horizon QP (N = 10 and 20 steps of 10 ms) with each ``conic`` plugin, warm-started,
+  on states and references along a tracked grasp adaptation with constraints binding in
+  part of the calls;
+* one whole MPC control period from Python (output, maps, QP data, QP, law);
+* one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window).
+
+Run: ``python3 benchmarks/bench_mpc.py [--quick]``. Timings on a loaded machine are
+inflated; compare rows within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import numpy as np
+
+from casroll import paper_system
+from casroll.control import Gains, Tracker
+from casroll.mpc import MpcController, MpcQP, TrackerController, TruePlant, run_episode
+from casroll.mpc.qp import MAP_SHAPES
+from ocp.compare import plan_reference
+from ocp.problem import grasp_adaptation_problem
+from ocp.replan import Replanner
+from ocp.solve import GraspPlanner
+
+
+def stats(wall, cpu):
+    w, c = np.array(wall) * 1e3, np.array(cpu) * 1e3
+    cols = (np.median(w), np.percentile(w, 90), np.median(c), np.percentile(c, 90))
+    return "{:8.3f} {:8.3f} | {:8.3f} {:8.3f}".format(*cols)
+
+
+def timed(fn, n):
+    wall, cpu = [], []
+    for _ in range(n):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    rows = []
+    system = paper_system()
+    problem = grasp_adaptation_problem(system, N=40)
+    plan = GraspPlanner(problem, quiet=True).solve()
+    ref = plan_reference(plan, system, dt=1e-3)
+    tr = Tracker(system, problem_output())
+    g = Gains()
+    p = Tracker.params(g, 1.0, 0.5, 0.5)
+    # states along a tracked run (the tracker on the plan, 1 kHz)
+    plant = TruePlant(system, 1e-3)
+    ep = run_episode(TrackerController(tr, ref, p), plant, plan.X[0], 1.0 if args.quick else 2.0)
+    idx = np.linspace(0, len(ep.t) - 2, 40 if args.quick else 120).astype(int)
+    mc = MpcController(tr, ref, MpcQP(10, 0.01, g.kp, g.kd, mu=p[21], fn_min=1.0), p)
+    f = mc._f
+    x = ep.x[idx[5]]
+    n = 200 if args.quick else 1000
+    rows.append(("affine maps (compiled, buffer)", stats(*timed(lambda: f.maps(x), n))))
+    y, y1 = f.output(x)
+    rows.append(("law (compiled, buffer)", stats(*timed(lambda: f.law(x, y, y1, y, p), n))))
+    limits = {"mu": p[21], "fn_min": 5.0, "margin": 0.5, "mu_torsion": 0.02}
+    for N in (10, 20):
+        inputs = []
+        for k in idx:
+            xk = ep.x[k]
+            yk, y1k = f.output(xk)
+            maps = [m.reshape(s, order="F") for m, s in zip(f.maps(xk), MAP_SHAPES, strict=True)]
+            R = ref.sample(ep.t[k] + 0.01 * np.arange(N))
+            inputs.append((maps, yk, y1k, R))
+        for solver in ("daqp", "qpoases", "osqp", "highs"):
+            qp = MpcQP(N, 0.01, g.kp, g.kd, solver=solver, **limits)
+            data = [qp.data(m, a, b, np.zeros(10), R) for m, a, b, R in inputs]
+            warm, wall, cpu, active = None, [], [], 0
+            for d in data:
+                t0, c0 = time.perf_counter(), time.process_time()
+                res, warm = qp.solve(d, warm)
+                wall.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+                active += int(np.any(d["a"] @ res.w > d["uba"] - 1e-7))
+            rows.append(
+                (
+                    f"QP N={N} ({qp.n_var} var, {qp.n_con} rows) {solver}, "
+                    f"{active}/{len(data)} binding",
+                    stats(wall, cpu),
+                )
+            )
+        qp = MpcQP(N, 0.01, g.kp, g.kd, **limits)
+        m0, a0, b0, R0 = inputs[0]
+
+        def assemble(qp=qp, m0=m0, a0=a0, b0=b0, R0=R0):
+            return qp.data(m0, a0, b0, np.zeros(10), R0)
+
+        rows.append((f"QP data assembly N={N} (numpy)", stats(*timed(assemble, n // 4))))
+    # one whole control period
+    mc = MpcController(tr, ref, MpcQP(10, 0.01, g.kp, g.kd, **limits), p)
+    mc.reset()
+    wall, cpu = [], []
+    for k in idx:
+        t0, c0 = time.perf_counter(), time.process_time()
+        mc(ep.t[k], ep.x[k], 1e-3)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    rows.append(("MPC control period N=10 daqp (Python, all in)", stats(wall, cpu)))
+    # re-planning at N = 20
+    rp = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20)
+    rp.setup()
+    rng = np.random.default_rng(0)
+    wall, cpu, its = [], [], []
+    times = np.arange(0.1, 1.0 if args.quick else 2.0, 0.1)
+    for t in times:
+        xm = plan.state([t])[0].copy()
+        xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            rp.replan(t, xm)
+            its.append(rp.last.meta["iterations"])
+        except Exception as err:
+            print("re-plan failed:", err)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    rows.append(
+        (f"re-plan N=20 (IPOPT, warm; median {np.median(its):.0f} iterations)", stats(wall, cpu))
+    )
+    w = max(len(r[0]) for r in rows)
+    print(f"{'path':{w}s} | wall ms: median p90 | CPU ms: median p90")
+    print("-" * (w + 45))
+    for name, s in rows:
+        print(f"{name:{w}s} | {s}")
+
+
+def problem_output():
+    from casroll.control import OUTPUT_II
+
+    return OUTPUT_II
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""The ``casroll mpc`` job: the robustness scenario of issue 13 from the configuration.
+
+``[mpc]`` (``casroll/config.py``) holds the scenario's numbers; the true object mass is
+``model.object_mass``, the model's friction ``control.mu`` (the true one ``mu_factor``
+times it), the gains and the least normal force ``[control]``, the plan's grid ``plan.N``
+and horizon ``plan.T``, the object's motion ``[grasp_adaptation]``. Writes
+``summary.json`` (the table's rows, re-plan statistics, timings), ``summary.md`` (the
+table) and ``mpc_robustness.png`` into the results folder.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import fields
+from pathlib import Path
+
+from casroll.config import ConfigError, build_system
+from casroll.files import atomic_write
+from casroll.jobs import write_json
+from casroll.progress import Steps
+from ocp.robustness import (
+    CONTROLLERS,
+    Scenario,
+    plot_scenario,
+    run_scenario,
+    scenario_json,
+    summary_table,
+)
+
+__all__ = ["mpc_job", "scenario_from_config"]
+
+log = logging.getLogger(__name__)
+
+_RENAME = {"cone_margin": "mpc_cone_margin"}
+
+
+def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
+    """The :class:`Scenario` and the controllers of ``cfg``; ConfigError if invalid."""
+    m, c = cfg["mpc"], cfg["control"]
+    kw = {_RENAME.get(k, k): v for k, v in m.items() if k != "controllers"}
+    kw["push_force"] = tuple(kw["push_force"])
+    kw.update(
+        mass=cfg["model"]["object_mass"],
+        mu_model=c["mu"],
+        zeta=c["zeta"],
+        settling_time=c["settling_time"],
+        fn_min=c["fn_min"],
+        cone_margin=c["cone_margin"],
+        plan_N=cfg["plan"]["N"],
+        T=cfg["plan"]["T"],
+        shift=cfg["grasp_adaptation"]["shift"],
+        move_time=cfg["grasp_adaptation"]["move_time"],
+    )
+    names = {f.name for f in fields(Scenario)}
+    unknown = set(kw) - names
+    if unknown:  # pragma: no cover - DEFAULTS and Scenario are kept in step
+        raise ConfigError(f"[mpc]: keys without a scenario field: {sorted(unknown)}")
+    which = tuple(w.strip() for w in m["controllers"].split(",") if w.strip())
+    bad = [w for w in which if w not in CONTROLLERS]
+    if bad or not which:
+        raise ConfigError(
+            f"mpc.controllers: unknown {bad or 'empty list'}; use a comma-separated subset of "
+            f"{', '.join(CONTROLLERS)}"
+        )
+    if len(m["push_force"]) != 3:
+        raise ConfigError(f"mpc.push_force must have 3 entries [N], got {m['push_force']}")
+    try:
+        sc = Scenario(**kw)
+        from casroll.mpc import MpcQP
+
+        MpcQP(
+            sc.horizon,
+            sc.step,
+            1.0,
+            1.0,
+            mu=sc.mu_model * sc.mpc_cone_margin,
+            fn_min=sc.fn_min,
+            margin=sc.margin,
+            mu_torsion=sc.mu_torsion,
+            facets=sc.facets,
+            solver=sc.solver,
+        )
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"[mpc]: {err}") from None
+    return sc, which
+
+
+def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
+    """Run the scenario of ``cfg``; write the summary, the table and the figure to ``out``."""
+    sc, which = scenario_from_config(cfg)
+
+    def make_system(mass, name):
+        return build_system(cfg, object_mass=mass)
+
+    res = run_scenario(sc, which, make_system=make_system, steps=steps)
+    table = summary_table(res.rows)
+    summary = scenario_json(res)
+    write_json(out / "summary.json", summary)
+    atomic_write(out / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
+    plot_scenario(res, out / "mpc_robustness.png")
+    log.info("robustness scenario (true mu %.3g):\n%s", sc.mu_true, table)
+    return summary
