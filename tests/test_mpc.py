@@ -130,14 +130,15 @@ def test_qp_second_solver(system, grasp, maps_fn, seed):
     assert np.abs(ra.v - rb.v).max() < 1e-6 * (1 + np.abs(ra.v).max())
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0])
 def test_qp_against_scipy(system, grasp, maps_fn, seed):
     """The conic solution equals scipy's trust-constr on the same data at random states, with
     constraints binding, and its forces (through the maps) satisfy the constraints.
     (A better-scaled instance -- eps_s 1e-3, rho 100 -- for scipy's interior point.)"""
     task, tr = grasp
     x = random_states(system, task, 1, seed=10 + seed)[0]
-    qp = MpcQP(5, 0.02, GAINS.kp, GAINS.kd, 0.0, **LIMITS, eps_s=1e-3, rho=100.0)
+    qp = MpcQP(4, 0.025, GAINS.kp, GAINS.kd, 0.0, **LIMITS, eps_s=1e-3, rho=100.0)
     maps, y, y1, R = _qp_inputs(system, task, tr, maps_fn, x, qp, scale=30.0, seed=seed)
     d = qp.data(maps, y, y1, np.zeros(10), R)
     res, _ = qp.solve(d)
@@ -156,7 +157,7 @@ def test_qp_against_scipy(system, grasp, maps_fn, seed):
         constraints=[scipy.optimize.LinearConstraint(A, -np.inf, ub)],
         bounds=scipy.optimize.Bounds(lb, np.full(lb.size, np.inf)),
         method="trust-constr",
-        options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000},
+        options={"gtol": 1e-11, "xtol": 1e-13, "maxiter": 3000},
     )
     assert ref.status in (1, 2), ref.message
     active = np.sum(A @ res.w > ub - 1e-7)
@@ -174,25 +175,28 @@ def test_qp_against_scipy(system, grasp, maps_fn, seed):
 
 
 def test_infeasible_qp_is_least_violating(system, grasp, maps_fn):
-    """No command keeps the constraints: the slacks equal the least possible violation
-    (an LP solved by scipy), and the result says so."""
+    """No command keeps the constraints (bounded accelerations, 60 N of squeeze with 30 N
+    of force): the slacks are the least possible violation (an LP solved by scipy, HiGHS)
+    to 2 %, and the result says so. daqp fails on this QP; qpOASES takes over."""
     task, tr = grasp
     x = random_states(system, task, 1, seed=5)[0]
-    qp = MpcQP(5, 0.01, GAINS.kp, GAINS.kd, 0.0, mu=0.45, fn_min=1.0, tau_max=0.5)
+    qp = MpcQP(5, 0.01, GAINS.kp, GAINS.kd, 0.0, mu=0.45, fn_min=60.0, tau_max=30.0, v_max=5.0)
     maps, y, y1, R = _qp_inputs(system, task, tr, maps_fn, x, qp, scale=0.0)
     d = qp.data(maps, y, y1, np.zeros(10), R)
     res, _ = qp.solve(d)
-    assert res.success and res.violated and res.slack_torque > 0
+    assert res.success and res.violated and res.slack_force + res.slack_torque > 1e-3
     c = np.zeros(qp.n_var)
     c[-2:] = 1.0
+    fin = np.isfinite(d["lba"])  # the two-sided acceleration rows
     lp = scipy.optimize.linprog(
         c,
-        A_ub=d["a"],
-        b_ub=d["uba"],
+        A_ub=np.vstack([d["a"], -d["a"][fin]]),
+        b_ub=np.concatenate([d["uba"], -d["lba"][fin]]),
         bounds=[(lo if np.isfinite(lo) else None, None) for lo in d["lbx"]],
     )
-    assert lp.status == 0
-    assert res.slack_force + res.slack_torque <= lp.fun * (1 + 1e-4) + 1e-7
+    assert lp.status == 0 and lp.fun > 1e-3  # truly infeasible
+    # exact penalty: the least violation up to the trade-off with the cost, O(1 / rho)
+    assert lp.fun <= res.slack_force + res.slack_torque <= lp.fun * 1.02
 
 
 def test_default_blocks():

@@ -130,10 +130,15 @@ class MpcQP:
     every_step : bool
         Constrain the forces and torques at every step of the horizon (default: at the
         first step of each block, where the command changes).
+    v_max : float or (10,), optional
+        Hard bounds ``|v_k| <= v_max`` on the commanded output accelerations.
     rho : float
         Exact-penalty weight of the slacks.
     solver : str
         A ``conic`` plugin of :data:`QP_SOLVERS`.
+    fallback : str or None
+        A second plugin tried (cold) when ``solver`` reports a failure (daqp can fail on
+        badly infeasible QPs where qpOASES does not); None: no second try.
     """
 
     N: int
@@ -149,10 +154,12 @@ class MpcQP:
     facets: int = 8
     blocks: tuple | None = None
     every_step: bool = False
-    rho: float = 1e4
+    v_max: tuple | None = None
+    rho: float = 1e5
     eps_s: float = 1e-8
     solver: str = "daqp"
     solver_options: dict = field(default_factory=dict)
+    fallback: str | None = "qpoases"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
@@ -183,8 +190,14 @@ class MpcQP:
                 f"MPC blocks must be positive, start with 1 and sum to N = {self.N}, got {blocks}"
             )
         object.__setattr__(self, "blocks", tuple(int(b) for b in blocks))
-        if self.solver not in QP_SOLVERS:
-            raise ValueError(f"unknown QP solver {self.solver!r}; use one of {list(QP_SOLVERS)}")
+        if self.v_max is not None:
+            vm = np.broadcast_to(np.asarray(self.v_max, float), (NY,))
+            if not np.all(vm > 0):
+                raise ValueError(f"MPC v_max must be positive, got {vm}")
+            object.__setattr__(self, "v_max", tuple(float(a) for a in vm))
+        for name in (self.solver, self.fallback):
+            if name is not None and name not in QP_SOLVERS:
+                raise ValueError(f"unknown QP solver {name!r}; use one of {list(QP_SOLVERS)}")
 
     # ------------------------------------------------------------------ layout
     @property
@@ -234,7 +247,7 @@ class MpcQP:
 
     @property
     def rows_per_step(self) -> int:
-        return self._rows[0].shape[0] + 24
+        return self._rows[0].shape[0] + 24 + (NY if self.v_max is not None else 0)
 
     @property
     def n_con(self) -> int:
@@ -297,6 +310,12 @@ class MpcQP:
         cs = np.concatenate([Wl @ e_s.ravel(), t_s.ravel() / tmax, -t_s.ravel() / tmax])
         c0 = np.concatenate([Wl @ lam_c.ravel(), tau_c.ravel() / tmax, -tau_c.ravel() / tmax])
         ub = np.concatenate([ubf, np.ones(24)])
+        lb = np.full(ub.size, -np.inf)
+        if self.v_max is not None:
+            vm = np.array(self.v_max)
+            Cv = np.vstack([Cv, np.eye(NY)])
+            cs, c0 = np.concatenate([cs, np.zeros(NY)]), np.concatenate([c0, np.zeros(NY)])
+            ub, lb = np.concatenate([ub, vm]), np.concatenate([lb, -vm])
         nf = Wl.shape[0]
         vfree = self.free_response(y, ydot, xi, R)
         ks = self.steps
@@ -307,8 +326,10 @@ class MpcQP:
         A[:, :, : NY * nb] = (Cv[None, :, None, :] * alpha[:, None, :, :]).reshape(N, nr, -1)
         A[np.arange(N), :, NY * nb + np.arange(N)] = cs
         A[:, :nf, -2] = -1.0
-        A[:, nf:, -1] = -1.0
-        uba = (ub - c0)[None, :] - vfree[ks] @ Cv.T
+        A[:, nf : nf + 24, -1] = -1.0
+        shift = vfree[ks] @ Cv.T
+        uba = (ub - c0)[None, :] - shift
+        lba = (lb - c0)[None, :] - shift
         g = np.zeros(self.n_var)
         g[NY * nb : NY * nb + N] = -2.0 * self.eps_s * s_ref
         g[-2:] = self.rho
@@ -318,7 +339,7 @@ class MpcQP:
             "h": self._H,
             "g": g,
             "a": A.reshape(N * nr, -1),
-            "lba": np.full(N * nr, -np.inf),
+            "lba": lba.ravel(),
             "uba": uba.ravel(),
             "lbx": lbx,
             "ubx": np.full(self.n_var, np.inf),
@@ -328,10 +349,17 @@ class MpcQP:
     @cached_property
     def solver_fn(self) -> ca.Function:
         """The ``casadi.conic`` solver of this QP's sparsity."""
+        return self._conic(self.solver, self.solver_options)
+
+    @cached_property
+    def fallback_fn(self) -> ca.Function | None:
+        return None if self.fallback is None else self._conic(self.fallback, {})
+
+    def _conic(self, name: str, extra: dict) -> ca.Function:
         H = ca.Sparsity.diag(self.n_var)
         A = ca.Sparsity.dense(self.n_con, self.n_var)
-        opts = {"error_on_fail": False, **QP_SOLVERS[self.solver], **self.solver_options}
-        return ca.conic(f"mpc_qp_{self.solver}", self.solver, {"h": H, "a": A}, opts)
+        opts = {"error_on_fail": False, **QP_SOLVERS[name], **extra}
+        return ca.conic(f"mpc_qp_{name}", name, {"h": H, "a": A}, opts)
 
     def shift(self, warm: dict) -> dict:
         """The warm start for the next period: squeezes and constraint duals one step on."""
@@ -353,10 +381,16 @@ class MpcQP:
         S = self.solver_fn
         tic = time.perf_counter()
         sol = S(**args)
-        dt = time.perf_counter() - tic
         st = S.stats()
         w = np.array(sol["x"]).ravel()
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+        if not ok and self.fallback_fn is not None:
+            S = self.fallback_fn
+            sol = S(**{k: args[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")})
+            st = S.stats()
+            w = np.array(sol["x"]).ravel()
+            ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+        dt = time.perf_counter() - tic
         o = NY * self.n_blocks
         res = QPResult(
             v=data["v_free"][0] + w[:NY],
