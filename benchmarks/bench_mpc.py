@@ -16,7 +16,10 @@ inflated; compare rows within one run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
+import sys
 import time
 
 import numpy as np
@@ -47,11 +50,37 @@ def timed(fn, n):
     return wall, cpu
 
 
+@contextlib.contextmanager
+def quiet_stdout():
+    """C libraries' banners (qpOASES prints one) away from the table: fd 1 to /dev/null."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(null)
+        os.close(saved)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    with quiet_stdout():
+        rows = measure(args)
+    w = max(len(r[0]) for r in rows)
+    print(f"{'path':{w}s} | wall ms: median p90 | CPU ms: median p90")
+    print("-" * (w + 45))
+    for name, s in rows:
+        print(f"{name:{w}s} | {s}")
+
+
+def measure(args) -> list:
     rows = []
     system = paper_system()
     problem = grasp_adaptation_problem(system, N=40)
@@ -82,18 +111,18 @@ def main(argv=None) -> None:
             inputs.append((maps, yk, y1k, R))
         for solver in ("daqp", "qpoases", "osqp", "highs"):
             qp = MpcQP(N, 0.01, g.kp, g.kd, solver=solver, **limits)
-            data = [qp.data(m, a, b, np.zeros(10), R) for m, a, b, R in inputs]
+            data = [qp.data(m, a, b, np.zeros(10), R, s_ref=30.0) for m, a, b, R in inputs]
             warm, wall, cpu, active = None, [], [], 0
             for d in data:
                 t0, c0 = time.perf_counter(), time.process_time()
                 res, warm = qp.solve(d, warm)
                 wall.append(time.perf_counter() - t0)
                 cpu.append(time.process_time() - c0)
-                active += int(np.any(d["a"] @ res.w > d["uba"] - 1e-7))
+                active += int(np.abs(res.w[: 10 * qp.n_blocks]).max() > 1e-9)  # delta != 0
             rows.append(
                 (
                     f"QP N={N} ({qp.n_var} var, {qp.n_con} rows) {solver}, "
-                    f"{active}/{len(data)} binding",
+                    f"{active}/{len(data)} changed the command",
                     stats(wall, cpu),
                 )
             )
@@ -128,7 +157,7 @@ def main(argv=None) -> None:
             rp.replan(t, xm)
             its.append(rp.last.meta["iterations"])
         except Exception as err:
-            print("re-plan failed:", err)
+            print("re-plan failed:", err, file=sys.stderr)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     rows.append(

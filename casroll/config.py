@@ -95,7 +95,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "replan_window": 1.0,  # s
         "replan_N": 20,  # intervals of the re-planned window
         "recovery_time": 0.5,  # s, the window's path returns to the task's path
-        "controllers": "tracker,tracker+I,mpc+replan",
+        "controllers": "tracker,tracker+I,mpc+replan",  # + tracker+I@mpc_cone (ablation)
     },
 }
 

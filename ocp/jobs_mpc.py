@@ -19,6 +19,7 @@ from casroll.files import atomic_write
 from casroll.jobs import write_json
 from casroll.progress import Steps
 from ocp.robustness import (
+    ABLATION,
     CONTROLLERS,
     Scenario,
     plot_scenario,
@@ -56,11 +57,11 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
     if unknown:  # pragma: no cover - DEFAULTS and Scenario are kept in step
         raise ConfigError(f"[mpc]: keys without a scenario field: {sorted(unknown)}")
     which = tuple(w.strip() for w in m["controllers"].split(",") if w.strip())
-    bad = [w for w in which if w not in CONTROLLERS]
+    bad = [w for w in which if w not in (*CONTROLLERS, ABLATION)]
     if bad or not which:
         raise ConfigError(
             f"mpc.controllers: unknown {bad or 'empty list'}; use a comma-separated subset of "
-            f"{', '.join(CONTROLLERS)}"
+            f"{', '.join((*CONTROLLERS, ABLATION))}"
         )
     if len(m["push_force"]) != 3:
         raise ConfigError(f"mpc.push_force must have 3 entries [N], got {m['push_force']}")

@@ -44,11 +44,14 @@ from ocp.problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
 from ocp.replan import Replanner, check_period
 from ocp.solve import GraspPlanner
 
-__all__ = ["Scenario", "plot_scenario", "run_scenario", "summary_table"]
+__all__ = ["ABLATION", "CONTROLLERS", "Scenario", "plot_scenario", "run_scenario", "summary_table"]
 
 log = logging.getLogger(__name__)
 
 CONTROLLERS = ("tracker", "tracker+I", "mpc+replan")
+#: An ablation: the tracker with integral action and the MPC's (more conservative) design
+#: cone -- what the squeeze alone buys, without the QP and the re-planning.
+ABLATION = "tracker+I@mpc_cone"
 
 
 @dataclass(frozen=True)
@@ -129,8 +132,8 @@ def run_scenario(
     set-up, :func:`casroll.system.paper_system`); ``steps`` an optional progress reporter
     (``casroll.progress.Steps``)."""
     for w in which:
-        if w not in CONTROLLERS:
-            raise ValueError(f"unknown controller {w!r}; use any of {CONTROLLERS}")
+        if w not in (*CONTROLLERS, ABLATION):
+            raise ValueError(f"unknown controller {w!r}; use any of {(*CONTROLLERS, ABLATION)}")
     tic = time.perf_counter()
     if make_system is None:
 
@@ -171,6 +174,8 @@ def run_scenario(
             ctrl = TrackerController(tracker, ref, p_paper, compiled=compiled)
         elif name == "tracker+I":
             ctrl = TrackerController(tracker, ref, p_paper, integral(), compiled=compiled)
+        elif name == ABLATION:
+            ctrl = TrackerController(tracker, ref, p_mpc, integral(), compiled=compiled)
         else:
             ia = integral()
             qp = MpcQP(
@@ -226,6 +231,7 @@ _COLUMNS = (
     ("final_object_error_mm", "final object error [mm]", "{:.3f}"),
     ("peak_normal_force_N", "peak normal force [N]", "{:.2f}"),
     ("min_normal_force_N", "min normal force [N]", "{:.2f}"),
+    ("qp_binding_periods", "QP binding periods", "{}"),
     ("qp_infeasible_periods", "QP infeasible periods", "{}"),
     ("replans", "re-plans", "{}"),
     ("controller_ms_median", "controller [ms/period]", "{:.3f}"),

@@ -67,6 +67,7 @@ class Command:
     v: np.ndarray
     qp_violated: bool = False
     qp_failed: bool = False
+    qp_binding: bool = False  # the QP changed the tracker's command (a constraint binds)
     replanned: int = 0  # 1 a new plan taken, -1 a re-plan failed (last good plan kept)
     solve_s: float = 0.0
     wall_s: float = 0.0
@@ -321,6 +322,10 @@ class MpcController:
             v=np.asarray(v, float).copy(),
             qp_violated=bool(res.violated and not failed),
             qp_failed=failed,
+            qp_binding=bool(
+                not failed
+                and np.abs(res.w[: NY * qp.n_blocks]).max() > 1e-9 * (1 + np.abs(v).max())
+            ),
             replanned=event,
             solve_s=res.solve_s,
             wall_s=time.perf_counter() - tic,

@@ -39,6 +39,7 @@ class Episode:
     cone_ok: np.ndarray
     qp_violated: np.ndarray
     qp_failed: np.ndarray
+    qp_binding: np.ndarray
     replanned: np.ndarray
     solve_s: np.ndarray
     wall_s: np.ndarray
@@ -67,6 +68,7 @@ class Episode:
             "cone_fallback_periods": int((~self.cone_ok).sum()),
             "qp_infeasible_periods": int(self.qp_violated.sum()),
             "qp_failed_periods": int(self.qp_failed.sum()),
+            "qp_binding_periods": int(self.qp_binding.sum()),
             "replans": int((self.replanned == 1).sum()),
             "replans_failed": int((self.replanned == -1).sum()),
             "controller_ms_median": float(1e3 * np.median(self.wall_s)),
@@ -103,6 +105,7 @@ def run_episode(
     X, XM = np.empty((n + 1, NX)), np.empty((n, NX))
     TAU, LAM, YR = np.empty((n, 12)), np.empty((n, 8)), np.empty((n, NY))
     ok, viol, fail = np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool)
+    bind = np.zeros(n, bool)
     rep, solve, wall = np.zeros(n, int), np.zeros(n), np.zeros(n)
     X[0] = x
     tic = time.perf_counter()
@@ -118,6 +121,7 @@ def run_episode(
             raise ValueError(f"{name}: the true state became non-finite by t = {t + period:.4g} s")
         X[k + 1], XM[k], TAU[k] = x, xm, cmd.tau
         ok[k], viol[k], fail[k], rep[k] = cmd.cone_ok, cmd.qp_violated, cmd.qp_failed, cmd.replanned
+        bind[k] = cmd.qp_binding
         solve[k], wall[k] = cmd.solve_s, cmd.wall_s
         YR[k] = ref_of(t) if ref_of is not None else np.nan
     wall_total = time.perf_counter() - tic
@@ -132,6 +136,7 @@ def run_episode(
         cone_ok=ok,
         qp_violated=viol,
         qp_failed=fail,
+        qp_binding=bind,
         replanned=rep,
         solve_s=solve,
         wall_s=wall,
