@@ -28,10 +28,10 @@ from casroll import paper_system
 from casroll.control import Gains, Tracker
 from casroll.mpc import MpcController, MpcQP, TrackerController, TruePlant, run_episode
 from casroll.mpc.qp import MAP_SHAPES
-from ocp.compare import plan_reference
-from ocp.problem import grasp_adaptation_problem
-from ocp.replan import Replanner
-from ocp.solve import GraspPlanner
+from casroll.ocp.compare import plan_reference
+from casroll.ocp.problem import grasp_adaptation_problem
+from casroll.ocp.replan import Replanner
+from casroll.ocp.solve import GraspPlanner
 
 
 def stats(wall, cpu):

@@ -97,6 +97,22 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "recovery_time": 0.5,  # s, the window's path returns to the task's path
         "controllers": "tracker,tracker+I,mpc+replan",  # + tracker+I@mpc_cone (ablation)
     },
+    "crosscheck": {  # MuJoCo replay (casroll crosscheck; docs/crosscheck.md)
+        "T": 0.0,  # s replayed from the start (0: the whole recording)
+        "dt": 1e-4,  # s, MuJoCo time step
+        "time_constant": 5e-4,  # s, contact solref time constant (>= 2 dt)
+        "damping_ratio": 1.0,
+        "impratio": 100.0,
+        "solimp": [0.9, 0.95, 0.001, 0.5, 2.0],
+        "cone": "elliptic",  # elliptic | pyramidal
+        "condim": 4,  # 3 | 4 (soft finger) | 6
+        "friction": 0.0,  # MuJoCo's Coulomb friction (0: control.mu, the model's)
+        "torsional": 0.05,  # m, torsional friction (spin moment per newton of fn)
+        "noslip_iterations": 0,
+        "target_position": 1e-3,  # m
+        "target_loci": 2e-3,  # m
+        "target_normal_force": 0.05,  # relative
+    },
 }
 
 _SURFACES = {
@@ -178,9 +194,17 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     if path is not None:
         p = Path(path)
         try:
-            data = tomllib.loads(p.read_text())
+            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is harmless
         except FileNotFoundError:
             raise ConfigError(f"config file {p} does not exist") from None
+        except IsADirectoryError:
+            raise ConfigError(f"config file {p} is a folder, not a TOML file") from None
+        except UnicodeDecodeError as err:
+            raise ConfigError(
+                f"config file {p} is not UTF-8 text (byte {err.start}): TOML files are UTF-8"
+            ) from None
+        except OSError as err:
+            raise ConfigError(f"cannot read config file {p}: {err.strerror or err}") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"config file {p} is not valid TOML: {err}") from None
         _merge(cfg, data, str(p))

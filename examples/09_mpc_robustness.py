@@ -30,7 +30,13 @@ from pathlib import Path
 
 from casroll.files import atomic_write
 from casroll.jobs import write_json
-from ocp.robustness import Scenario, plot_scenario, run_scenario, scenario_json, summary_table
+from casroll.ocp.robustness import (
+    Scenario,
+    plot_scenario,
+    run_scenario,
+    scenario_json,
+    summary_table,
+)
 
 log = logging.getLogger("examples.09")
 

@@ -3,9 +3,9 @@
 ``[mpc]`` (``casroll/config.py``) holds the scenario's numbers; the true object mass is
 ``model.object_mass``, the model's friction ``control.mu`` (the true one ``mu_factor``
 times it), the gains and the least normal force ``[control]``, the plan's grid ``plan.N``
-and horizon ``plan.T``, the object's motion ``[grasp_adaptation]``. Writes
-``summary.json`` (the table's rows, re-plan statistics, timings), ``summary.md`` (the
-table) and ``mpc_robustness.png`` into the results folder.
+and horizon ``plan.T``, the object's motion ``[grasp_adaptation]``. Writes ``table.md``
+(the table) and ``mpc_robustness.png`` into the results folder and returns the summary
+(the table's rows, re-plan statistics, timings) that the CLI writes as ``summary.json``.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 from casroll.config import ConfigError, build_system
 from casroll.files import atomic_write
-from casroll.jobs import write_json
 from casroll.progress import Steps
-from ocp.robustness import (
+
+from .robustness import (
     ABLATION,
     CONTROLLERS,
     Scenario,
@@ -87,7 +87,8 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
 
 
 def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
-    """Run the scenario of ``cfg``; write the summary, the table and the figure to ``out``."""
+    """Run the scenario of ``cfg``; write the table and the figure to ``out``; return the
+    summary (JSON-able)."""
     sc, which = scenario_from_config(cfg)
 
     def make_system(mass, name):
@@ -96,8 +97,7 @@ def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
     res = run_scenario(sc, which, make_system=make_system, steps=steps)
     table = summary_table(res.rows)
     summary = scenario_json(res)
-    write_json(out / "summary.json", summary)
-    atomic_write(out / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
+    atomic_write(out / "table.md", lambda tmp: Path(tmp).write_text(table + "\n"))
     plot_scenario(res, out / "mpc_robustness.png")
     log.info("robustness scenario (true mu %.3g):\n%s", sc.mu_true, table)
     return summary

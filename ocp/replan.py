@@ -25,8 +25,8 @@ path, and every ``period`` s (a whole number of control periods) it
    reference at the measured pose every period would erase it.
 
 The NLP, its compiled functions and the IPOPT instance are built once
-(:class:`~ocp.solve.GraspPlanner`); each re-plan changes only the first node's bounds and
-the path parameters. A re-plan that fails (IPOPT not converged, an exception) keeps the
+(:class:`~ocp.solve.GraspPlanner`); each re-plan changes only bounds (the first node and
+the object pose along the window's path). A re-plan that fails (IPOPT not converged, an exception) keeps the
 last good plan, logs it (the first failure at WARNING, later ones at INFO) and returns
 ``event = -1``; the controller never stops.
 """
@@ -42,10 +42,11 @@ import numpy as np
 
 from casroll.references import Sampled
 from casroll.system import NX
-from ocp.compare import plan_reference
-from ocp.plan import Plan
-from ocp.problem import GraspPlanProblem
-from ocp.solve import GraspPlanner
+
+from .compare import plan_reference
+from .plan import Plan
+from .problem import GraspPlanProblem
+from .solve import GraspPlanner
 
 __all__ = ["ReplanStats", "Replanner", "check_period"]
 
@@ -208,15 +209,34 @@ class Replanner:
             (log.warning if self.stats.failed == 1 else log.info)("%s", msg)
             return self.reference, -1
 
-    def path_samples(self, t_r: float, pose_measured) -> np.ndarray:
-        """The window's object path (6, N d) at its data times: the offline path from
-        ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
-        tr = self.planner.transcription
-        tau = tr.t_data(self.window)
+    def path_at(self, t_r: float, pose_measured, tau) -> np.ndarray:
+        """The window's object path (6, len(tau)) at window times ``tau``: the task's path
+        from ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
+        tau = np.asarray(tau, float)
         path = self.problem.object_path
         base = np.array([np.asarray(path(t_r + s), float).ravel() for s in tau]).T
         off = np.asarray(pose_measured, float) - np.asarray(path(t_r), float).ravel()
         return base + off[:, None] * (1.0 - _blend(tau / self.recovery_time))[None, :]
+
+    def bounds(self, t_r: float, x0) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbx, ubx)`` of the window NLP: the initial state ``x0`` and the object pose
+        fixed to the window's path (as the planner fixes it: every Radau point; Legendre:
+        the first ``d - 1`` points and the interval ends)."""
+        pl = self.planner
+        tr = pl.transcription
+        lo, hi = pl._x_bounds(x0)
+        (LX, LXc, LW), (HX, HXc, HW) = tr.unpack(lo), tr.unpack(hi)
+        K = tr.N * tr.d
+        fixed = np.ones(K, dtype=bool)
+        if abs(tr.collocation.points[-1] - 1.0) > 1e-14:
+            fixed[tr.d - 1 :: tr.d] = False
+            ends = self.path_at(t_r, x0[6:12], tr.t_nodes(self.window)[1:])
+            LX[6:12, 1:] = HX[6:12, 1:] = ends
+        pose = self.path_at(t_r, x0[6:12], tr.t_colloc(self.window)[fixed])
+        LXc[6:12, fixed] = HXc[6:12, fixed] = pose
+        if tr.shared:  # node k >= 1 is the last point of interval k - 1: one variable
+            LX[:, 1:], HX[:, 1:] = LXc[:, tr.d - 1 :: tr.d], HXc[:, tr.d - 1 :: tr.d]
+        return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
 
     def consistent(self, x_measured) -> np.ndarray:
         """The consistent state nearest the measurement (see the module docstring)."""
@@ -253,12 +273,9 @@ class Replanner:
         (absolute time) or raises (PlanError, ValueError)."""
         pl = self.planner
         x0 = self.consistent(x_measured)
-        P = pl.parameters()
-        n_p = P.size - 6 * pl.transcription.N * pl.transcription.d
-        P[n_p:] = self.path_samples(t, x0[6:12]).T.ravel()
-        lbx, ubx = pl._x_bounds(x0)
+        lbx, ubx = self.bounds(t, x0)
         lbg, ubg = pl._g_bounds
-        args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": P}
+        args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": pl.parameters()}
         warm = self._warm()
         if warm is None:
             S, _, setup_s = pl.solver

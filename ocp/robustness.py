@@ -39,10 +39,11 @@ from casroll.mpc import (
     run_episode,
 )
 from casroll.system import paper_system
-from ocp.compare import plan_reference
-from ocp.problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
-from ocp.replan import Replanner, check_period
-from ocp.solve import GraspPlanner
+
+from .compare import plan_reference
+from .problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
+from .replan import Replanner, check_period
+from .solve import GraspPlanner
 
 __all__ = ["ABLATION", "CONTROLLERS", "Scenario", "plot_scenario", "run_scenario", "summary_table"]
 

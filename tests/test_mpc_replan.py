@@ -9,9 +9,9 @@ import pytest
 
 from casroll import paper_system
 from casroll.cli import main
-from ocp.problem import grasp_adaptation_problem
-from ocp.replan import Replanner, check_period
-from ocp.solve import GraspPlanner
+from casroll.ocp.problem import grasp_adaptation_problem
+from casroll.ocp.replan import Replanner, check_period
+from casroll.ocp.solve import GraspPlanner
 
 
 def test_check_period():
@@ -114,7 +114,7 @@ def test_cli_mpc_quick_run(tmp_path):
     for s in sets:
         args += ["--set", s]
     assert main(args) == 0
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())["mpc"]
     assert [r["controller"] for r in summary["rows"]] == ["tracker", "tracker+I", "mpc+replan"]
     assert (out / "mpc_robustness.png").stat().st_size > 0
-    assert "| mpc+replan |" in (out / "summary.md").read_text()
+    assert "| mpc+replan |" in (out / "table.md").read_text()
