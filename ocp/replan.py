@@ -26,9 +26,9 @@ path, and every ``period`` s (a whole number of control periods) it
 
 The NLP, its compiled functions and the IPOPT instance are built once
 (:class:`~ocp.solve.GraspPlanner`); each re-plan changes only bounds (the first node and
-the object pose along the window's path). A re-plan that fails (IPOPT not converged, an exception) keeps the
-last good plan, logs it (the first failure at WARNING, later ones at INFO) and returns
-``event = -1``; the controller never stops.
+the object pose along the window's path). A re-plan that fails (IPOPT not converged, an
+exception) keeps the last good plan, logs it (the first failure at WARNING, later ones at
+INFO) and returns ``event = -1``; the controller never stops.
 """
 
 from __future__ import annotations
