@@ -111,7 +111,8 @@ def measure(args) -> list:
             inputs.append((maps, yk, y1k, R))
         for solver in ("daqp", "qpoases", "osqp", "highs"):
             qp = MpcQP(N, 0.01, g.kp, g.kd, solver=solver, **limits)
-            data = [qp.data(m, a, b, np.zeros(10), R, s_ref=30.0) for m, a, b, R in inputs]
+            use = inputs if solver != "osqp" else inputs[:10]  # OSQP: ~0.5 s per call
+            data = [qp.data(m, a, b, np.zeros(10), R, s_ref=30.0) for m, a, b, R in use]
             warm, wall, cpu, active = None, [], [], 0
             for d in data:
                 t0, c0 = time.perf_counter(), time.process_time()

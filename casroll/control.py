@@ -30,6 +30,10 @@ closed form (no iterative solver: the law is a plain SX expression and can be co
    not intersect no internal force can satisfy both cones; the law then takes the
    least-bad squeeze (the ``s >= `` normal-force bounds that minimises the worst cone
    violation, by a fixed 40-step golden-section search) and reports ``cone_ok = 0``.
+   ``cone_ok = 1`` is also checked on the forces themselves: both normal forces
+   ``>= fn_min`` and both inside the cone (to 1e-9 relative), so a contact that pulls or
+   slips is never reported "ok" (e.g. NaN parameters, or an object normal that points
+   into the body, which ``Simulator.run`` refuses up front).
 
 The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
 ``Lambda tau_e = e`` (an exact least-squares solve, 18 x 12).
@@ -68,6 +72,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import RigidEffector
+from casroll.defaults import DEFAULTS
 from casroll.rigid import skew
 from casroll.system import NLAM, NTAU, TwoArmSystem, _pose
 
@@ -85,6 +90,15 @@ log = logging.getLogger(__name__)
 NY = 10
 #: Layout of the law's parameter vector: ``[Kp (10), Kd (10), fn_min, mu]``.
 N_PARAMS = 22
+
+
+def _finite(v) -> bool:
+    """``v`` is a real number (not a bool) and finite."""
+    return (
+        isinstance(v, (int, float, np.floating, np.integer))
+        and not isinstance(v, bool)
+        and (math.isfinite(v))
+    )
 
 
 @dataclass(frozen=True)
@@ -125,14 +139,14 @@ OUTPUT_II = Output(
 class Gains:
     """Outer-loop gains ``Kp``, ``Kd`` (10 each) from damping and 2 % settling time."""
 
-    zeta: float = 0.65
-    settling_time: float = 0.5
+    zeta: float = DEFAULTS["control"]["zeta"]
+    settling_time: float = DEFAULTS["control"]["settling_time"]
 
     def __post_init__(self) -> None:
-        if not (self.zeta > 0 and self.settling_time > 0):
+        if not all(_finite(v) and v > 0 for v in (self.zeta, self.settling_time)):
             raise ValueError(
-                f"Gains: damping and settling time must be positive, got zeta={self.zeta}, "
-                f"settling_time={self.settling_time}"
+                f"Gains: damping and settling time must be positive finite numbers, got "
+                f"zeta={self.zeta!r}, settling_time={self.settling_time!r}"
             )
 
     @property
@@ -318,7 +332,21 @@ class Tracker:
             lower.append(lo)
             upper.append(hi)
         s_feas = ca.fmax(ca.fmax(lower[0], lower[1]), ca.fmax(lower[2], lower[3]))
-        cone_ok = s_feas <= ca.fmin(upper[0], upper[1])
+        # cone_ok: the intervals intersect *and* the forces they give are right: both
+        # contacts push with fn >= fn_min and stay in the cone (to round-off). The second
+        # part guards the interval algebra's assumption that the squeeze compresses both
+        # contacts (fb > 0; false e.g. for an object normal that points into the body)
+        # and NaN parameters: a contact with fn < fn_min is never "ok".
+        lam_f = lam_a + s_feas * e_s
+        tol = 1e-9 * (ca.norm_2(lam_f) + fn_min + 1.0)
+        direct = 1
+        for k in range(2):
+            fn_k = -lam_f[4 * k + 2]
+            ft_k = ca.norm_2(lam_f[4 * k : 4 * k + 2])
+            direct = ca.logic_and(
+                direct, ca.logic_and(fn_k >= fn_min - tol, ft_k <= mu * fn_k + tol)
+            )
+        cone_ok = ca.logic_and(s_feas <= ca.fmin(upper[0], upper[1]), direct)
         # No internal force satisfies both cones: take the least-bad squeeze instead,
         # argmin_s max_k (|Ft_k| - mu fn_k) over s >= the normal-force bounds (convex in
         # s; golden-section search with a fixed number of steps keeps the law closed-form).
@@ -515,19 +543,31 @@ class Tracker:
     # ------------------------------------------------------------------ helpers
     @staticmethod
     def params(
-        gains: Gains | None = None, fn_min: float = 1.0, mu: float = 0.5, cone_margin: float = 0.9
+        gains: Gains | None = None,
+        fn_min: float = DEFAULTS["control"]["fn_min"],
+        mu: float = DEFAULTS["control"]["mu"],
+        cone_margin: float = DEFAULTS["control"]["cone_margin"],
     ) -> np.ndarray:
         """The law's parameter vector ``[Kp (10), Kd (10), fn_min [N], mu_design]``.
 
         ``mu_design = cone_margin * mu``: the law keeps ``|Ft| <= mu_design fn``, a margin
         inside the real cone (``cone_margin = 1`` puts the squeeze exactly on it).
+        ``ValueError`` (naming the parameter and its range) unless ``fn_min`` is finite and
+        ``>= 0``, ``mu`` finite and ``> 0`` and ``0 < cone_margin <= 1``.
         """
-        gains = gains or Gains()
-        if fn_min < 0 or mu <= 0 or not 0 < cone_margin <= 1:
-            raise ValueError(
-                f"need fn_min >= 0, mu > 0 and 0 < cone_margin <= 1, got fn_min={fn_min}, "
-                f"mu={mu}, cone_margin={cone_margin}"
-            )
+        gains = Gains() if gains is None else gains
+        if not isinstance(gains, Gains):
+            raise ValueError(f"gains must be a Gains, got {type(gains).__name__}")
+        for name, v, ok, rng in (
+            ("fn_min", fn_min, lambda v: v >= 0, "a finite number >= 0 [N]"),
+            ("mu", mu, lambda v: v > 0, "a finite number > 0"),
+            ("cone_margin", cone_margin, lambda v: 0 < v <= 1, "a number in (0, 1]"),
+        ):
+            if not (_finite(v) and ok(v)):
+                raise ValueError(
+                    f"Tracker.params: {name} must be {rng}, got {v!r} (need fn_min >= 0, "
+                    f"mu > 0 and 0 < cone_margin <= 1, all finite)"
+                )
         return np.concatenate([gains.kp, gains.kd, [fn_min, mu * cone_margin]])
 
     def condition_number(self, x) -> float:

@@ -18,7 +18,7 @@ from casroll.files import write_json
 from casroll.forces import force_measures
 from casroll.identity import model_definition, model_hash
 from casroll.progress import Steps
-from casroll.simulate import Simulator
+from casroll.simulate import Simulator, Tolerances
 from casroll.tasks import Task, centering_task, grasp_adaptation_task
 
 __all__ = ["TASKS", "law_params", "make_task", "simulate_task", "simulator_options", "write_json"]
@@ -82,7 +82,12 @@ def simulate_task(
         task = make_task(system, name, cfg)
         tracker = Tracker(system, task.output)
         _ = tracker.closed_loop
-    sim = Simulator(tracker, dt=cfg["simulate"]["dt"], **simulator_options(cfg))
+    sim = Simulator(
+        tracker,
+        dt=cfg["simulate"]["dt"],
+        tolerances=Tolerances(**cfg["checks"]),
+        **simulator_options(cfg),
+    )
     p = law_params(cfg)
     with steps(f"{name}: closed-loop simulation ({task.T:g} s)"):
         res = sim.run(

@@ -28,7 +28,7 @@ from casroll.files import InputError
 from casroll.identity import definition_changes, model_definition, model_hash
 from casroll.jobs import law_params, write_json
 from casroll.progress import Steps
-from casroll.simulate import Simulator
+from casroll.simulate import Simulator, Tolerances
 
 from .collocation import Collocation
 from .compare import compare, perturbed_state, plan_reference, plot_comparison
@@ -169,7 +169,9 @@ def compare_job(
     with steps("compare: track the plan (model error)"):
         reference = plan_reference(plan, model, dt=dt)
         x0 = perturbed_state(plant, plan)
-        sim = Simulator(tracker, dt=dt, plant=plant).run(x0, reference, plan.T, law_params(cfg))
+        tol = Tolerances(**cfg["checks"])
+        sim = Simulator(tracker, dt=dt, plant=plant, tolerances=tol)
+        sim = sim.run(x0, reference, plan.T, law_params(cfg))
     sim.meta.update(
         model=model_definition(plant),  # the simulated plant; the tracker's model below
         model_hash=model_hash(plant),

@@ -21,7 +21,7 @@ from casroll.control import OUTPUT_I, Tracker
 from casroll.geometry import Plane, Sphere
 from casroll.joint_arm import JointArm
 from casroll.rigid import RigidBody, rot_rpy
-from casroll.simulate import ARM_MIN, Simulator
+from casroll.simulate import ARM_MIN, SimulationError, Simulator
 from casroll.system import NNU, NQ, NTAU, NU, NX, TwoArmSystem
 from casroll.tasks import centering_task
 
@@ -543,7 +543,7 @@ def test_simulator_stops_at_an_arm_singularity(two_arm):
     t_elbow = t[np.argmax(margin <= elbow)]
     t_stretch = t[np.argmax(margin <= 0.0)]  # 1.3154 s
     assert t1 < t_lo < t_elbow <= t_stretch < task.T
-    with pytest.raises(ValueError, match=r"t = ") as err:
+    with pytest.raises(SimulationError, match=r"t = ") as err:
         sim.run(task.x0, task.reference, task.T)
     t_stop = float(re.findall(r"t = ([-+0-9.eE]+) s", str(err.value))[0])
     # One step of 1 ms after full stretch, plus the time grid here (0.1 ms).

@@ -24,7 +24,7 @@ from casroll.control import Gains, Tracker
 from casroll.forces import force_measures
 from casroll.plots import paper_figures, summarize
 from casroll.references import Quintic, Sampled
-from casroll.simulate import SimResult, Simulator
+from casroll.simulate import SimResult, SimulationError, Simulator
 from casroll.system import paper_system
 from casroll.tasks import centering_task, grasp_adaptation_task
 
@@ -235,14 +235,14 @@ def test_reference_onto_the_sphere_pole_raises(system, grasp):
     goal[6] = math.pi
     t1 = np.where(np.arange(10) == 6, 0.5, 0.0)
     ref = Quintic.make(start, goal, 0.0, t1)
-    with pytest.raises(ValueError, match=r"U2 \(object, contact 1\) reached a singular point"):
+    with pytest.raises(SimulationError, match=r"U2 \(object, contact 1\) reached a singular point"):
         sim.run(task.x0, ref, 0.6)
 
 
 def test_step_through_the_pole_raises(system):
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
     sim = Simulator(Tracker(system, task.output), dt=1e-3)
-    with pytest.raises(ValueError, match="singular"):
+    with pytest.raises(SimulationError, match="singular"):
         sim.run(task.x0, task.reference, task.T)
 
 
@@ -395,9 +395,8 @@ def test_an_unchecked_run_that_diverges_returns_its_states(centering):
     finite = np.all(np.isfinite(res.x), axis=1)
     assert finite[0] and not finite[-1]
     assert res.meta["max_cond_decoupling"] == math.inf
-    with pytest.raises(ValueError) as err:
+    with pytest.raises(ValueError, match="RK4 is unstable"):  # checked: refused up front
         sim.run(task.x0, task.reference, 0.2, params=p)
-    assert _reported_time(err.value) <= 2e-3
 
 
 @pytest.fixture(scope="module")
@@ -422,7 +421,7 @@ def test_pole_crossed_inside_a_chunk_is_reported_at_its_time(pole_crossing, chun
     dt = 1e-3
     if chunk > 1:
         assert 10 < (t_cross / dt) % chunk < chunk - 10  # in the middle of a chunk
-    with pytest.raises(ValueError) as err:
+    with pytest.raises(SimulationError) as err:
         Simulator(tracker, dt=dt, chunk=chunk).run(task.x0, task.reference, task.T)
     t_rep = _reported_time(err.value)
     assert t_cross - 0.5 * dt <= t_rep <= t_cross + dt + 1e-12, (t_rep, t_cross)
