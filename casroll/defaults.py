@@ -100,4 +100,31 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "target_loci": 2e-3,  # m
         "target_normal_force": 0.05,  # relative
     },
+    "mpc": {  # casroll mpc: the robustness scenario (ocp.robustness.Scenario)
+        "mass_error": -0.2,  # the model's object mass = model.object_mass (1 + mass_error)
+        "mu_factor": 0.9,  # true mu = mu_factor * control.mu
+        "push_force": [0.0, 0.0, -5.0],  # N, world axes, through the object's centre
+        "push_start": 1.0,  # s
+        "push_duration": 0.05,  # s
+        "noise_contact": 0.2e-3,  # m, along the surfaces
+        "noise_position": 0.5e-3,  # m, object position
+        "noise_angle": 0.5e-3,  # rad, object angles
+        "seed": 1,
+        "control_period": 1e-3,  # s (the controllers run sampled, torques held)
+        "integral_time": 0.5,  # s, Ki = Kp / integral_time
+        "integral_limit": 5.0,  # largest |Ki xi| (output acceleration units)
+        "horizon": 10,  # MPC steps
+        "step": 0.01,  # s, MPC step
+        "cone_margin": 0.5,  # the MPC's design cone, fraction of control.mu
+        "margin": 0.5,  # N, inside the MPC's friction pyramid
+        "mu_torsion": 0.02,  # m, torsion cone |Mz| <= mu_torsion fn
+        "facets": 8,  # sides of the friction pyramid
+        "solver": "daqp",  # conic plugin: daqp | qpoases | osqp | highs | proxqp | ipqp
+        "replan": True,
+        "replan_period": 0.1,  # s, a whole number of control periods
+        "replan_window": 1.0,  # s
+        "replan_N": 20,  # intervals of the re-planned window
+        "recovery_time": 0.5,  # s, the window's path returns to the task's path
+        "controllers": "tracker,tracker+I,mpc+replan",  # + tracker+I@mpc_cone (ablation)
+    },
 }
