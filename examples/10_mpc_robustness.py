@@ -17,7 +17,7 @@ period over a 0.1 s horizon with friction pyramids, normal-force, torsion and to
 bounds on the law's affine force maps -- with integral action, re-planning the grasp every
 0.1 s from the measured state.
 
-Run: ``python3 examples/09_mpc_robustness.py [--out DIR] [--quick]``; writes a figure, a
+Run: ``python3 examples/10_mpc_robustness.py [--out DIR] [--quick]``; writes a figure, a
 Markdown table and a JSON summary. ``casroll mpc`` is the same job from the command line.
 """
 
