@@ -131,14 +131,15 @@ def check_params(p, labels: tuple[str, ...] | None = None, layout=None) -> np.nd
                     f"params: {name}[{i}] (gain of {labels[i]}) must be a finite number > 0, "
                     f"got {v!r}"
                 )
-    for name, ok, rng in (
-        ("fn_min", lambda v: v >= 0, "a finite number >= 0 N"),
-        ("mu", lambda v: v > 0, "a finite number > 0 (the real friction coefficient)"),
-        ("cone_margin", lambda v: 0 < v <= 1, "a number in (0, 1] (the design margin)"),
+    for name, what, ok, rng in (
+        ("fn_min", "", lambda v: v >= 0, "a finite number >= 0 N"),
+        ("mu", ", the friction coefficient", lambda v: v > 0, "a finite number > 0"),
+        ("cone_margin", ", the design margin", lambda v: 0 < v <= 1, "a number in (0, 1]"),
     ):
-        v = arr[P.index(name)]
+        i = P.index(name)
+        v = arr[i]
         if not (math.isfinite(v) and ok(v)):
-            raise ValueError(f"params: {name} (params[{P.index(name)}]) must be {rng}, got {v!r}")
+            raise ValueError(f"params: {name} (params[{i}]{what}) must be {rng}, got {v!r}")
     return arr
 
 

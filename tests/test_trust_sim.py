@@ -216,7 +216,8 @@ def test_gains_reject_bad_values(zeta, ts):
         (19, math.inf, r"Kd\[9\]"),
         (20, -1.0, r"fn_min \(params\[20\]\) must be a finite number >= 0"),
         (20, math.inf, r"fn_min"),
-        (21, 0.0, r"mu \(params\[21\], the design friction coefficient\) must be"),
+        (21, 0.0, r"mu \(params\[21\], the friction coefficient\) must be"),
+        (22, 1.5, r"cone_margin \(params\[22\], the design margin\) must be a number in"),
         (21, math.nan, r"mu \(params\[21\]"),
     ],
 )
@@ -235,8 +236,8 @@ def test_nan_mu_on_grasp_adaptation_is_refused(grasp):
     p[21] = math.nan
     with pytest.raises(ValueError, match=r"mu \(params\[21\]"):
         sim.run(task.x0, task.reference, 0.1, params=p)
-    with pytest.raises(ValueError, match="params must be 22 numbers"):
-        check_params(["a"] * 22)
+    with pytest.raises(ValueError, match="params must be 23 numbers"):
+        check_params(["a"] * 23)
 
 
 # ---------------------------------------------------------------------- class 9
