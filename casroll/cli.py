@@ -10,6 +10,7 @@ Subcommands::
     casroll crosscheck RUN.npz   replay a run or plan in MuJoCo and compare (casroll[mujoco])
     casroll export RUN.npz       a run or plan as CSV and JSON (names, units)
     casroll sweep SWEEP.toml     a robustness sweep (local processes, or --dask ADDRESS)
+    casroll mpc                  tracker / integral action / MPC + re-planning under model error
     casroll bench                a quick timing table of the controller paths
 
 Common options: ``--config FILE.toml``, ``--set section.key=value`` (repeatable),
@@ -231,6 +232,18 @@ def _cmd_bench(ctx: Context) -> None:
     return None
 
 
+def _prepare_mpc(args, cfg) -> Any:
+    from casroll.ocp.jobs_mpc import scenario_from_config
+
+    return scenario_from_config(cfg)  # ConfigError (exit 2) before any folder exists
+
+
+def _cmd_mpc(ctx: Context) -> dict:
+    from casroll.ocp.jobs_mpc import mpc_job
+
+    return _summary(ctx, mpc=mpc_job(ctx.cfg, ctx.out, ctx.steps))
+
+
 def _cmd_sweep(ctx: Context) -> None:
     """A sweep keeps its own folder: resumable with the same ``--out``; another sweep's
     folder is refused (``casroll.sweep.store``). Without ``--out``: a new unique folder."""
@@ -361,6 +374,12 @@ COMMANDS: list[Command] = [
         out_help="sweep folder: a new one, or the same sweep's to resume (default: new)",
     ),
     Command("bench", "timing table of the controller paths", _cmd_bench, results=False),
+    Command(
+        "mpc",
+        "robustness scenario: tracker, +integral, MPC + re-planning",
+        _cmd_mpc,
+        prepare=_prepare_mpc,
+    ),
 ]
 
 _EPILOG = f"""\
