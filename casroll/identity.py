@@ -58,12 +58,13 @@ def model_hash(system) -> str:
     return definition_hash(model_definition(system))
 
 
-def _flatten(d, prefix: str = "") -> dict:
+def flatten(d, prefix: str = "") -> dict:
+    """``{"a.b": v}`` for a nested dict ``{"a": {"b": v}}`` (keys joined with dots)."""
     out = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
         if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
+            out.update(flatten(v, key + "."))
         else:
             out[key] = v
     return out
@@ -88,7 +89,7 @@ def definition_changes(a: dict, b: dict, names: tuple[str, str] = ("a", "b")) ->
 
     A surface whose ``repr`` differs is reported once (not its chart as well).
     """
-    fa, fb = _flatten(a), _flatten(b)
+    fa, fb = flatten(a), flatten(b)
     lines = []
     for key in sorted(set(fa) | set(fb)):
         va, vb = fa.get(key, "(none)"), fb.get(key, "(none)")

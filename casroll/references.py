@@ -65,19 +65,7 @@ class Quintic:
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(y, y', y'')`` at time ``t``."""
-        y0, y1 = np.array(self.start), np.array(self.goal)
-        t0, t1 = np.array(self.t0), np.array(self.t1)
-        dur = t1 - t0
-        step = dur <= 0
-        s = np.where(
-            step, (t >= t0).astype(float), np.clip((t - t0) / np.where(step, 1, dur), 0, 1)
-        )
-        b, db, ddb = _blend(s)
-        inside = (~step) & (t > t0) & (t < t1)
-        d = np.where(step, 1.0, dur)
-        y = y0 + (y1 - y0) * np.where(step, s, b)
-        yd = np.where(inside, (y1 - y0) * db / d, 0.0)
-        ydd = np.where(inside, (y1 - y0) * ddb / d**2, 0.0)
+        y, yd, ydd = np.split(self.sample([t])[:, 0], 3)
         return y, yd, ydd
 
     def sample(self, t) -> np.ndarray:

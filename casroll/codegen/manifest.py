@@ -23,6 +23,7 @@ import casadi as ca
 
 import casroll
 from casroll.codegen.errors import CodegenError
+from casroll.identity import flatten
 
 __all__ = [
     "CODEGEN_OPTIONS",
@@ -192,20 +193,9 @@ def read_stamp(path: Path) -> dict | None:
     return obj
 
 
-def _flatten(d, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def changes(old: dict, new: dict) -> list[str]:
     """Human-readable ``field: old -> new`` lines (long values shortened)."""
-    a, b = _flatten(old), _flatten(new)
+    a, b = flatten(old), flatten(new)
 
     def short(v):
         s = json.dumps(v) if not isinstance(v, str) else v
