@@ -415,7 +415,8 @@ def _compile(out, manifest, build_dir, lib, spec, cc, per_group, jobs) -> Path:
         n_jobs = max(1, jobs or os.cpu_count() or 1)
         _run_parallel(compile_jobs, n_jobs, shlex.join(cmd))
         linked = tmp / lib.name
-        link = [*cmd, "-shared", "-o", str(linked), *map(str, objects), "-lm"]
+        extra = shlex.split(manifest.get("definition", {}).get("link", ""))  # e.g. a solver's .a
+        link = [*cmd, "-shared", "-o", str(linked), *map(str, objects), *extra, "-lm"]
         _run_parallel([(link, linked)], 1, shlex.join(cmd))
         os.chmod(linked, 0o755)  # loadable by other users, whatever the umask
         with open(linked, "rb+") as fh:

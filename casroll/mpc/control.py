@@ -30,6 +30,7 @@ from casroll.control import N_PARAMS, NY, Tracker
 from casroll.mpc.maps import affine_maps
 from casroll.mpc.plant import compiled_or_vm
 from casroll.mpc.qp import MAP_SHAPES, MpcQP
+from casroll.mpc.step import C_SOLVERS, FastStep
 from casroll.system import NX
 
 __all__ = [
@@ -225,6 +226,14 @@ class MpcController:
         the command; use the QP's ``mu`` and ``fn_min`` so that a feasible QP certifies it).
     integral : IntegralAction, optional
         Must have the QP's ``ki``.
+    compiled : bool, optional
+        The law and maps as compiled C (None: when a compiler works).
+    fast : bool, optional
+        The whole period as one compiled C function (:mod:`casroll.mpc.step`: output,
+        maps, QP data, the QP with daqp or qrqp, the law; called through
+        ``Function.buffer()``); a period whose QP does not pass the step's KKT check is
+        redone on the Python path (with its fallback solver). None (default): when
+        ``compiled`` is not False, the QP's solver generates C and compiling works.
     """
 
     tracker: Tracker
@@ -233,6 +242,7 @@ class MpcController:
     params: np.ndarray
     integral: IntegralAction | None = None
     compiled: bool | None = None
+    fast: bool | None = None
     infeasible_steps: int = 0
     failed_steps: int = 0
 
@@ -254,11 +264,38 @@ class MpcController:
         self._warm = None
         self._logged = False
         self._ref = None
+        self._horizon = self.qp.h * np.arange(self.qp.N)
+        self._xi0 = np.zeros(NY)
+
+    @cached_property
+    def _step(self) -> FastStep | None:
+        """The compiled whole period, or None (the Python path)."""
+        want = self.fast
+        if want is None:
+            want = self.compiled is not False and self.qp.solver in C_SOLVERS
+        if not want:
+            return None
+        if self.qp.solver not in C_SOLVERS:
+            raise ValueError(
+                f"MpcController(fast=True) needs a QP solver that generates C "
+                f"({', '.join(C_SOLVERS)}), got {self.qp.solver!r}"
+            )
+        step = FastStep(self.qp, self.tracker)
+        try:
+            step.function  # noqa: B018 - compile (or load) now
+        except Exception as err:
+            if self.fast:
+                raise
+            log.warning("MPC step: compiling failed (%s); using the Python path", err)
+            return None
+        return step
 
     def reset(self) -> None:
         self._warm = None
         self._logged = False
         self._ref = None
+        if self._step is not None:
+            self._step.reset()
         self.infeasible_steps = self.failed_steps = 0
         if self.integral is not None:
             self.integral.reset()
@@ -273,6 +310,58 @@ class MpcController:
         x = check_measurement(t, x)
         ref, event = self.source.update(t, x)
         self._ref = ref
+        step = self._step
+        if step is not None:
+            R = ref.sample(t + self._horizon)
+            xi = self.integral.xi if self.integral is not None else self._xi0
+            t0 = time.perf_counter()
+            out = step(x, R, xi, self.params)
+            solve_s = time.perf_counter() - t0
+            if out["ok"]:
+                return self._finish(tic, t, dt, out, R, event, solve_s)
+            self._warm = None  # the Python path below, cold
+        return self._python_period(tic, t, x, dt, ref, event)
+
+    def _finish(self, tic, t, dt, out, R, event, solve_s) -> Command:
+        """A period of the compiled step (its QP passed the KKT check)."""
+        w = out["w"]
+        qp = self.qp
+        slack_f, slack_t = float(w[-2]), float(w[-1])
+        violated = slack_f > 1e-6 or slack_t > 1e-6
+        v = out["v"].copy()
+        if violated:
+            self.infeasible_steps += 1
+            self._log_infeasible(t, slack_f, slack_t)
+        ok = bool(out["cone_ok"][0] > 0.5)
+        if self.integral is not None:
+            self.integral.update(dt, R[:NY, 0] - out["y"], freeze=(not ok) or violated)
+        nb = NY * qp.n_blocks
+        return Command(
+            out["tau"].copy(),
+            ok,
+            v=v,
+            qp_violated=violated,
+            qp_binding=bool(np.abs(w[:nb]).max() > 1e-9 * (1 + np.abs(v).max())),
+            replanned=event,
+            solve_s=solve_s,
+            wall_s=time.perf_counter() - tic,
+        )
+
+    def _log_infeasible(self, t, slack_f, slack_t) -> None:
+        if not self._logged:
+            log.warning(
+                "MPC QP infeasible at t = %.4g s: no command keeps every contact in its "
+                "cone and the torques in bounds; using the least-violating one (force "
+                "slack %.3g N, torque slack %.3g of the bound). Logged once per episode; "
+                "every such period is flagged in the result.",
+                t,
+                slack_f,
+                slack_t,
+            )
+            self._logged = True
+
+    def _python_period(self, tic, t, x, dt, ref, event) -> Command:
+        """A period on the Python path: numpy QP data, ``conic`` (with its fallback)."""
         y, y1 = self._f.output(x)
         maps = self._f.maps(x)
         maps = [m.reshape(sh, order="F") for m, sh in zip(maps, MAP_SHAPES, strict=True)]
@@ -301,17 +390,7 @@ class MpcController:
             self._warm = warm
         if res.violated and not failed:
             self.infeasible_steps += 1
-            if not self._logged:
-                log.warning(
-                    "MPC QP infeasible at t = %.4g s: no command keeps every contact in its "
-                    "cone and the torques in bounds; using the least-violating one (force "
-                    "slack %.3g N, torque slack %.3g of the bound). Logged once per episode; "
-                    "every such period is flagged in the result.",
-                    t,
-                    res.slack_force,
-                    res.slack_torque,
-                )
-                self._logged = True
+            self._log_infeasible(t, res.slack_force, res.slack_torque)
         tau, _, ok = self._f.law(x, y, y1, v, self.params)
         ok = bool(ok[0] > 0.5)
         if self.integral is not None:

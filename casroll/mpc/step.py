@@ -1,0 +1,301 @@
+"""One whole MPC control period as one casadi Function -- and as one C function.
+
+:func:`qp_data_function` is :meth:`MpcQP.data` in SX: the measured state (through the
+output and the affine maps), the integral state, the reference over the horizon and the
+previous squeeze give the QP data ``(g, A, lba, uba)`` and the tracker's free response
+``v_free,0``. :func:`step_function` is the whole period in one MX graph::
+
+    x, R, xi, w_prev, lam_x_prev, lam_a_prev, warm, p
+      -> output, affine maps, QP data (SX)          qp_data_function
+      -> the QP (casadi ``conic``, daqp)             warm-started by the shifted previous solution
+      -> v = v_free,0 + delta_0                      the command
+      -> law(x, y, y', v, p)                          tau, lambda, cone_ok
+      -> kkt                                          the QP's KKT residual (a check, below)
+
+daqp and qrqp generate C through CasADi's code generator (qpOASES, HiGHS' and OSQP's C
+needs their libraries; daqp's is bundled with CasADi as ``libdaqpstat.a``, linked
+statically), so :func:`compile_step` compiles the whole period into one shared library
+with :func:`casroll.codegen.compile_functions` (cached by content hash) and calls it
+through ``Function.buffer()`` (no per-call allocation).
+
+The QP's success is not an output of a ``conic`` call inside a graph; the Function
+computes it instead: ``kkt`` is the largest of the relative stationarity residual
+``|H w + g + A' lam_a + lam_x|``, the bound violations of ``A w`` and ``w`` and the
+complementarity products (each multiplier times the distance to its bound, capped at 1).
+:class:`FastStep` takes the solution only when ``kkt <= kkt_tol``; otherwise the caller
+falls back to the Python path (:meth:`MpcQP.solve`, with its qpOASES fallback).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from casroll.codegen.functions import law_functions
+from casroll.control import N_PARAMS, NY, Tracker
+from casroll.mpc.maps import affine_maps
+from casroll.mpc.qp import MpcQP
+from casroll.system import NX
+
+__all__ = [
+    "C_SOLVERS",
+    "STEP_OUTPUTS",
+    "FastStep",
+    "compile_step",
+    "qp_data_function",
+    "step_function",
+]
+
+log = logging.getLogger(__name__)
+
+#: Output names of :func:`step_function`, in order.
+STEP_OUTPUTS = ("tau", "lambda", "cone_ok", "v", "w", "lam_x", "lam_a", "kkt", "v_free0", "y")
+STEP_INPUTS = ("x", "R", "xi", "w_prev", "lam_x_prev", "lam_a_prev", "warm", "p")
+
+#: conic plugins whose solve CasADi generates as C that links here (daqp: CasADi's
+#: bundled static library; qrqp: CasADi's own C). qpOASES, OSQP, HiGHS, proxqp do not.
+C_SOLVERS = ("daqp", "qrqp")
+
+#: Flags of the step's C (daqp's headers from CasADi's include folder).
+STEP_FLAGS = "-O2 -march=native -ffp-contract=off"
+
+
+def _casadi_dir() -> Path:
+    return Path(ca.__file__).resolve().parent
+
+
+def _shift_matrix(qp: MpcQP) -> tuple[np.ndarray, np.ndarray]:
+    """Index maps of :meth:`MpcQP.shift`: ``x_next = x[ix]``, ``lam_a_next = lam_a[ia]``."""
+    N, nr, o = qp.n_steps, qp.rows_per_step, NY * qp.n_blocks
+    ix = np.arange(qp.n_var)
+    ix[o : o + N] = np.concatenate([np.arange(o + 1, o + N), [o + N - 1]])
+    L = np.arange(N * nr).reshape(N, nr)
+    ia = np.vstack([L[1:], L[-1:]]).ravel()
+    return ix, ia
+
+
+def qp_data_function(qp: MpcQP, tracker: Tracker) -> ca.Function:
+    """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
+    the measured state ``x`` (output and affine maps included), in SX."""
+    x = ca.SX.sym("x", NX)
+    R = ca.SX.sym("R", 3 * NY, qp.N)
+    xi = ca.SX.sym("xi", NY)
+    s_ref = ca.SX.sym("s_ref")
+    y, y1 = tracker.output_fn(x)
+    lam_c, Lv, e_s, tau_c, Tv, t_s = affine_maps(tracker)(x)
+    Wl, ubf = qp._rows
+    tmax = np.array(qp.tau_max)
+    Di = ca.DM(np.diag(1.0 / tmax))
+    Wl = ca.DM(Wl)
+    Cv = ca.vertcat(Wl @ Lv, Di @ Tv, -(Di @ Tv))
+    cs = ca.vertcat(Wl @ e_s, Di @ t_s, -(Di @ t_s))
+    c0 = ca.vertcat(Wl @ lam_c, Di @ tau_c, -(Di @ tau_c))
+    ub = np.concatenate([ubf, np.ones(24)])
+    lb = np.full(ub.size, -np.inf)
+    if qp.v_max is not None:
+        vm = np.array(qp.v_max)
+        Cv = ca.vertcat(Cv, ca.DM.eye(NY))
+        cs = ca.vertcat(cs, ca.DM.zeros(NY))
+        c0 = ca.vertcat(c0, ca.DM.zeros(NY))
+        ub, lb = np.concatenate([ub, vm]), np.concatenate([lb, -vm])
+    nf = Wl.shape[0]
+    # the free response (MpcQP.free_response)
+    kp, kd, ki = (ca.DM(np.array(g)) for g in (qp.kp, qp.kd, qp.ki))
+    yk, y1k, xik = y, y1, xi
+    vfree = []
+    for k in range(qp.N):
+        r, r1, r2 = R[:NY, k], R[NY : 2 * NY, k], R[2 * NY :, k]
+        v = r2 + kd * (r1 - y1k) + kp * (r - yk) + ki * xik
+        vfree.append(v)
+        xik = xik + qp.h * (r - yk)
+        yk, y1k = yk + qp.h * y1k + 0.5 * qp.h * qp.h * v, y1k + qp.h * v
+    alpha = qp._sensitivity[qp.steps]
+    nb, ns, nr = qp.n_blocks, qp.n_steps, qp.rows_per_step
+    A_rows, lba, uba = [], [], []
+    for i, k in enumerate(qp.steps):
+        cols = [Cv * ca.repmat(ca.DM(alpha[i, b]).T, nr, 1) for b in range(nb)]
+        S = ca.SX.zeros(nr, ns)
+        S[:, i] = cs
+        sl = np.zeros((nr, 2))
+        sl[:nf, 0] = -1.0
+        sl[nf : nf + 24, 1] = -1.0
+        A_rows.append(ca.horzcat(*cols, S, ca.DM(sl)))
+        shift = Cv @ vfree[int(k)]
+        uba.append(ca.DM(ub) - c0 - shift)
+        lba.append(ca.DM(lb) - c0 - shift)
+    A = ca.densify(ca.vertcat(*A_rows))
+    g = ca.vertcat(ca.SX.zeros(NY * nb), ca.repmat(-2.0 * qp.eps_s * s_ref, ns, 1), qp.rho, qp.rho)
+    outs = [g, A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
+    return ca.Function(
+        f"mpc_qp_data_N{qp.N}",
+        [x, R, xi, s_ref],
+        outs,
+        ["x", "R", "xi", "s_ref"],
+        ["g", "a", "lba", "uba", "v_free0", "y", "ydot"],
+    )
+
+
+def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.Function:
+    """The whole control period (module docstring) as one MX Function, ``solver`` (default
+    ``qp.solver``) the conic plugin inside."""
+    solver = solver or qp.solver
+    x = ca.MX.sym("x", NX)
+    R = ca.MX.sym("R", 3 * NY, qp.N)
+    xi = ca.MX.sym("xi", NY)
+    w_prev = ca.MX.sym("w_prev", qp.n_var)
+    lx_prev = ca.MX.sym("lam_x_prev", qp.n_var)
+    la_prev = ca.MX.sym("lam_a_prev", qp.n_con)
+    warm = ca.MX.sym("warm")
+    p = ca.MX.sym("p", N_PARAMS)
+    ix, ia = _shift_matrix(qp)
+    o = NY * qp.n_blocks
+    s_ref = warm * w_prev[o]
+    g, A, lba, uba, vf0, y, y1 = qp_data_function(qp, tracker)(x, R, xi, s_ref)
+    H = ca.DM(np.diag(qp._H))
+    lbx = np.full(qp.n_var, -np.inf)
+    lbx[-2:] = 0.0
+    ubx = np.full(qp.n_var, np.inf)
+    S = qp._conic(solver, qp.solver_options if solver == qp.solver else {})
+    sol = S(
+        h=H,
+        g=g,
+        a=A,
+        lba=lba,
+        uba=uba,
+        lbx=ca.DM(lbx),
+        ubx=ca.DM(ubx),
+        x0=warm * w_prev[ix.tolist()],
+        lam_x0=warm * lx_prev[ix.tolist()],
+        lam_a0=warm * la_prev[ia.tolist()],
+    )
+    w, lam_x, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
+    v = vf0 + w[:NY]
+    law, _ = law_functions(tracker)
+    tau, lam, ok = law(x, y, y1, v, p)
+    kkt = _kkt(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a)
+    return ca.Function(
+        f"mpc_step_N{qp.N}_{solver}",
+        [x, R, xi, w_prev, lx_prev, la_prev, warm, p],
+        [tau, lam, ok, v, w, lam_x, lam_a, kkt, vf0, y],
+        list(STEP_INPUTS),
+        list(STEP_OUTPUTS),
+    )
+
+
+def _kkt(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
+    """The QP's KKT residual (module docstring), in the graph."""
+    Aw = A @ w
+    stat = H @ w + g + A.T @ lam_a + lam_x
+    scale = 1.0 + ca.norm_inf(g) + ca.norm_inf(A.T @ lam_a)
+    prim = ca.fmax(ca.norm_inf(ca.fmax(lba - Aw, 0)), ca.norm_inf(ca.fmax(Aw - uba, 0)))
+    prim = ca.fmax(prim, ca.norm_inf(ca.fmax(ca.DM(lbx) - w, 0)))
+    one = 1.0
+
+    def comp(lam, lo, hi, z):
+        up = ca.fmax(lam, 0) * ca.fmin(hi - z, one)
+        dn = ca.fmax(-lam, 0) * ca.fmin(z - lo, one)
+        return ca.fmax(ca.norm_inf(up), ca.norm_inf(dn))
+
+    c = ca.fmax(comp(lam_a, lba, uba, Aw), comp(lam_x, ca.DM(lbx), ca.DM(ubx), w))
+    return ca.fmax(ca.fmax(ca.norm_inf(stat) / scale, prim), c / scale)
+
+
+def compile_step(qp: MpcQP, tracker: Tracker, solver: str | None = None):
+    """The step's library (:func:`casroll.codegen.compile_functions`, cached by content),
+    daqp linked statically from CasADi's folder. Returns the ``CompiledLibrary``."""
+    from casroll.codegen import cached_library
+    from casroll.codegen.manifest import function_hashes
+
+    F = step_function(qp, tracker, solver)
+    cdir = _casadi_dir()
+    flags = f"{STEP_FLAGS} -I{cdir / 'include'}"
+    link = _link_flags(solver or qp.solver, cdir)
+    key = {"functions": function_hashes([F]), "link": link}
+    lib = cached_library(
+        f"mpc_step_{solver or qp.solver}",
+        key,
+        lambda: {"functions": [F]},
+        flags=flags,
+        definition={"link": link},  # the manifest's link inputs (the compiler adds them)
+    )
+    return lib, F
+
+
+def _link_flags(solver: str, cdir: Path) -> str:
+    if solver == "daqp":
+        lib = cdir / "libdaqpstat.a"
+        if not lib.is_file():
+            raise FileNotFoundError(f"daqp's static library {lib} is missing: use solver='qrqp'")
+        return str(lib)
+    if solver == "qrqp":
+        return ""
+    raise ValueError(f"the MPC step generates C with daqp or qrqp, not {solver!r}")
+
+
+@dataclass(eq=False)
+class FastStep:
+    """The compiled whole period through ``Function.buffer()``; the previous solution is
+    kept in its own input buffers (no per-call allocation besides the outputs' views).
+
+    ``compiled=False`` runs the same Function in CasADi's virtual machine (slower, for the
+    tests and where no C compiler works).
+    """
+
+    qp: MpcQP
+    tracker: Tracker
+    compiled: bool = True
+    kkt_tol: float = 1e-6
+    library: object = field(default=None, repr=False)
+
+    @cached_property
+    def function(self) -> ca.Function:
+        if self.compiled:
+            lib, _ = compile_step(self.qp, self.tracker)
+            self.library = lib
+            return lib.external(f"mpc_step_N{self.qp.N}_{self.qp.solver}")
+        return step_function(self.qp, self.tracker)
+
+    @cached_property
+    def _buf(self):
+        F = self.function
+        buf, trigger = F.buffer()
+        ins = [np.zeros(F.nnz_in(i)) for i in range(F.n_in())]
+        outs = [np.zeros(F.nnz_out(i)) for i in range(F.n_out())]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(outs):
+            buf.set_res(i, memoryview(a))
+        names = {n: a for n, a in zip(STEP_INPUTS, ins, strict=True)}
+        names.update({n: a for n, a in zip(STEP_OUTPUTS, outs, strict=True)})
+        return buf, trigger, names
+
+    def reset(self) -> None:
+        _, _, b = self._buf
+        b["warm"][0] = 0.0
+
+    def __call__(self, x, R, xi, p) -> dict:
+        """One period: a dict of the outputs (views of the buffers: copy to keep) plus
+        ``ok`` (the QP's KKT residual below ``kkt_tol``). On success the solution is the
+        next call's warm start; otherwise the next call starts cold."""
+        _, trigger, b = self._buf
+        b["x"][:] = x
+        b["R"][:] = np.ravel(R, order="F")
+        b["xi"][:] = xi
+        b["p"][:] = p
+        trigger()
+        kkt = float(b["kkt"][0])
+        ok = math.isfinite(kkt) and kkt <= self.kkt_tol and bool(np.isfinite(b["w"]).all())
+        if ok:
+            b["w_prev"][:] = b["w"]
+            b["lam_x_prev"][:] = b["lam_x"]
+            b["lam_a_prev"][:] = b["lam_a"]
+            b["warm"][0] = 1.0
+        else:
+            b["warm"][0] = 0.0
+        return {**b, "ok": ok}
