@@ -266,6 +266,8 @@ class MpcController:
         self._ref = None
         self._horizon = self.qp.h * np.arange(self.qp.N)
         self._xi0 = np.zeros(NY)
+        self._s_ref = 0.0  # the last accepted squeeze (the QP's regularising term)
+        self.retried_steps = 0
 
     @cached_property
     def _step(self) -> FastStep | None:
@@ -294,6 +296,8 @@ class MpcController:
         self._warm = None
         self._logged = False
         self._ref = None
+        self._s_ref = 0.0
+        self.retried_steps = 0
         if self._step is not None:
             self._step.reset()
         self.infeasible_steps = self.failed_steps = 0
@@ -315,9 +319,11 @@ class MpcController:
             R = ref.sample(t + self._horizon)
             xi = self.integral.xi if self.integral is not None else self._xi0
             t0 = time.perf_counter()
-            out = step(x, R, xi, self.params)
+            out = step(x, R, xi, self.params, self._s_ref)
             solve_s = time.perf_counter() - t0
+            self.retried_steps += int(out["retried"])
             if out["ok"]:
+                self._s_ref = float(out["w"][NY * self.qp.n_blocks])
                 return self._finish(tic, t, dt, out, R, event, solve_s)
             self._warm = None  # the Python path below, cold
         return self._python_period(tic, t, x, dt, ref, event)
@@ -368,8 +374,7 @@ class MpcController:
         qp = self.qp
         R = ref.sample(t + qp.h * np.arange(qp.N))
         xi = self.integral.xi if self.integral is not None else np.zeros(NY)
-        s_ref = self._warm["x"][NY * qp.n_blocks] if self._warm is not None else 0.0
-        res, warm = qp.solve(qp.data(maps, y, y1, xi, R, s_ref), self._warm)
+        res, warm = qp.solve(qp.data(maps, y, y1, xi, R, self._s_ref), self._warm)
         r0 = R[:NY, 0]
         failed = not res.success
         if failed:  # keep the loop alive: the tracker's own command (flagged)
@@ -388,6 +393,7 @@ class MpcController:
         else:
             v = res.v
             self._warm = warm
+            self._s_ref = res.s
         if res.violated and not failed:
             self.infeasible_steps += 1
             self._log_infeasible(t, res.slack_force, res.slack_torque)

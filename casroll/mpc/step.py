@@ -5,7 +5,7 @@ output and the affine maps), the integral state, the reference over the horizon 
 previous squeeze give the QP data ``(g, A, lba, uba)`` and the tracker's free response
 ``v_free,0``. :func:`step_function` is the whole period in one MX graph::
 
-    x, R, xi, w_prev, lam_x_prev, lam_a_prev, warm, p
+    x, R, xi, s_ref, w_prev, lam_x_prev, lam_a_prev, warm, p
       -> output, affine maps, QP data (SX)          qp_data_function
       -> the QP (casadi ``conic``, daqp)             warm-started by the shifted previous solution
       -> v = v_free,0 + delta_0                      the command
@@ -56,7 +56,7 @@ log = logging.getLogger(__name__)
 
 #: Output names of :func:`step_function`, in order.
 STEP_OUTPUTS = ("tau", "lambda", "cone_ok", "v", "w", "lam_x", "lam_a", "kkt", "v_free0", "y")
-STEP_INPUTS = ("x", "R", "xi", "w_prev", "lam_x_prev", "lam_a_prev", "warm", "p")
+STEP_INPUTS = ("x", "R", "xi", "s_ref", "w_prev", "lam_x_prev", "lam_a_prev", "warm", "p")
 
 #: conic plugins whose solve CasADi generates as C that links here (daqp: CasADi's
 #: bundled static library; qrqp: CasADi's own C). qpOASES, OSQP, HiGHS, proxqp do not.
@@ -152,10 +152,9 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
     lx_prev = ca.MX.sym("lam_x_prev", qp.n_var)
     la_prev = ca.MX.sym("lam_a_prev", qp.n_con)
     warm = ca.MX.sym("warm")
+    s_ref = ca.MX.sym("s_ref")
     p = ca.MX.sym("p", N_PARAMS)
     ix, ia = _shift_matrix(qp)
-    o = NY * qp.n_blocks
-    s_ref = warm * w_prev[o]
     g, A, lba, uba, vf0, y, y1 = qp_data_function(qp, tracker)(x, R, xi, s_ref)
     H = ca.DM(np.diag(qp._H))
     lbx = np.full(qp.n_var, -np.inf)
@@ -181,7 +180,7 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
     kkt = _kkt(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a)
     return ca.Function(
         f"mpc_step_N{qp.N}_{solver}",
-        [x, R, xi, w_prev, lx_prev, la_prev, warm, p],
+        [x, R, xi, s_ref, w_prev, lx_prev, la_prev, warm, p],
         [tau, lam, ok, v, w, lam_x, lam_a, kkt, vf0, y],
         list(STEP_INPUTS),
         list(STEP_OUTPUTS),
@@ -278,24 +277,38 @@ class FastStep:
     def reset(self) -> None:
         _, _, b = self._buf
         b["warm"][0] = 0.0
+        b["s_ref"][0] = 0.0
 
-    def __call__(self, x, R, xi, p) -> dict:
+    def __call__(self, x, R, xi, p, s_ref: float | None = None) -> dict:
         """One period: a dict of the outputs (views of the buffers: copy to keep) plus
-        ``ok`` (the QP's KKT residual below ``kkt_tol``). On success the solution is the
+        ``ok`` (the QP's KKT residual below ``kkt_tol``) and ``retried`` (a warm solve
+        failed the check and was redone cold). ``s_ref`` (the squeeze of the regularising
+        term) defaults to the last accepted solution's. On success the solution is the
         next call's warm start; otherwise the next call starts cold."""
         _, trigger, b = self._buf
         b["x"][:] = x
         b["R"][:] = np.ravel(R, order="F")
         b["xi"][:] = xi
         b["p"][:] = p
+        if s_ref is not None:
+            b["s_ref"][0] = s_ref
         trigger()
-        kkt = float(b["kkt"][0])
-        ok = math.isfinite(kkt) and kkt <= self.kkt_tol and bool(np.isfinite(b["w"]).all())
+        ok = self._accept(b)
+        retried = False
+        if not ok and b["warm"][0] > 0:  # a warm start can mislead daqp: once more, cold
+            b["warm"][0] = 0.0
+            trigger()
+            ok, retried = self._accept(b), True
         if ok:
             b["w_prev"][:] = b["w"]
             b["lam_x_prev"][:] = b["lam_x"]
             b["lam_a_prev"][:] = b["lam_a"]
             b["warm"][0] = 1.0
+            b["s_ref"][0] = b["w"][NY * self.qp.n_blocks]
         else:
             b["warm"][0] = 0.0
-        return {**b, "ok": ok}
+        return {**b, "ok": ok, "retried": retried}
+
+    def _accept(self, b) -> bool:
+        kkt = float(b["kkt"][0])
+        return math.isfinite(kkt) and kkt <= self.kkt_tol and bool(np.isfinite(b["w"]).all())
