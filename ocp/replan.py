@@ -48,7 +48,11 @@ from .plan import Plan
 from .problem import GraspPlanProblem
 from .solve import GraspPlanner
 
-__all__ = ["ReplanStats", "Replanner", "check_period"]
+__all__ = ["ACCEPTED", "ReplanStats", "Replanner", "check_period"]
+
+#: IPOPT statuses whose point may be handed over -- after the plan check
+#: (:meth:`Replanner.check`): converged, acceptable, or stopped at the iteration cap.
+ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +83,7 @@ class ReplanStats:
 
     ok: int = 0
     failed: int = 0
+    suboptimal: int = 0  # handed over at the iteration cap / acceptable level, checked
     solve_s: list = field(default_factory=list)
     iterations: list = field(default_factory=list)
     messages: list = field(default_factory=list)
@@ -88,6 +93,7 @@ class ReplanStats:
         return {
             "replans_ok": self.ok,
             "replans_failed": self.failed,
+            "replans_suboptimal": self.suboptimal,
             "replan_ms_median": float(1e3 * np.median(s)),
             "replan_ms_max": float(1e3 * np.max(s)),
             "replan_iterations_median": float(np.median(self.iterations))
@@ -121,9 +127,15 @@ class Replanner:
     warm_mu_init : float
         IPOPT's initial barrier parameter of the warm re-solves.
     max_iter : int
-        IPOPT iterations per re-plan (more: the re-plan fails, the last plan is kept).
+        IPOPT iterations per re-plan. A re-plan that stops at the cap (or at IPOPT's
+        acceptable level) is handed over only if it passes the plan check; otherwise it
+        fails and the last plan is kept.
     tol : float
         IPOPT's tolerance of the re-plans.
+    feas_tol : float
+        The plan check: the largest violation of any row of the window NLP (collocation
+        defects, continuity, friction and torsion cones, torque and contact bounds) and of
+        the variable bounds a plan may have to be handed over.
     """
 
     problem: GraspPlanProblem
@@ -136,6 +148,7 @@ class Replanner:
     warm_mu_init: float = 1e-5
     max_iter: int = 30
     tol: float = 1e-6
+    feas_tol: float = 1e-6
     stats: ReplanStats = field(default_factory=ReplanStats)
 
     def __post_init__(self) -> None:
@@ -247,26 +260,60 @@ class Replanner:
             x[6:9], x[9:12], x[18:23], x[23:28], nu=x[28:38]
         )
 
-    def _warm(self) -> dict | None:
+    def _warm(self, x0: np.ndarray) -> dict | None:
+        """The warm start at re-plan time ``t`` from the measured (consistent) ``x0``: the
+        previous window moved on by the re-plan period (whole intervals, primal and
+        dual; the intervals past its end repeat its last one), the first interval's
+        points moved by the measured offset, fading out along the interval. (The largest
+        defects of this guess are in the repeated tail, ~0.9; the offline plan's states
+        there were no better, ~0.6, for the window's contacts differ from it.)"""
         prev = self.last
         if prev is None:
             return None
         V, lx, lg = prev.V, prev.lam_x, prev.lam_g
         m = self._shift
-        if m == 0:
-            return {"x0": V, "lam_x0": lx, "lam_g0": lg}
         tr = self.planner.transcription
-        out = []
-        for vec in (V, lx):
-            X, Xc, W = tr.unpack(vec)
-            d = tr.d
+        d = tr.d
+        if m == 0:
+            X, Xc, W = tr.unpack(V)
+            lam_x0 = lx
+        else:
+            X, Xc, W = tr.unpack(V)
             Xc = np.hstack([Xc[:, m * d :], np.repeat(Xc[:, -d:], m, axis=1)])
             W = np.hstack([W[:, m * d :], np.repeat(W[:, -d:], m, axis=1)])
             X = np.hstack([X[:, m:], np.repeat(X[:, -1:], m, axis=1)])
-            out.append(tr.pack(X, Xc, W))
-        G = lg.reshape(tr.N, -1)
-        G = np.vstack([G[m:], np.repeat(G[-1:], m, axis=0)])
-        return {"x0": out[0], "lam_x0": out[1], "lam_g0": G.ravel()}
+            LX, LXc, LW = tr.unpack(lx)
+            LXc = np.hstack([LXc[:, m * d :], np.repeat(LXc[:, -d:], m, axis=1)])
+            LW = np.hstack([LW[:, m * d :], np.repeat(LW[:, -d:], m, axis=1)])
+            LX = np.hstack([LX[:, m:], np.repeat(LX[:, -1:], m, axis=1)])
+            lam_x0 = tr.pack(LX, LXc, LW)
+            G = lg.reshape(tr.N, -1)
+            lg = np.vstack([G[m:], np.repeat(G[-1:], m, axis=0)]).ravel()
+        off0 = np.asarray(x0, float) - X[:, 0]
+        fade = 1.0 - np.asarray(self.planner.collocation.points[:d], float)
+        Xc[:, :d] += off0[:, None] * fade[None, :]
+        X[:, 0] = x0
+        if tr.shared:  # node k >= 1 is the last point of interval k - 1
+            X[:, 1:] = Xc[:, d - 1 :: d]
+        return {"x0": tr.pack(X, Xc, W), "lam_x0": lam_x0, "lam_g0": lg}
+
+    def check(self, V, lbx, ubx) -> tuple[str, float] | None:
+        """The plan check of a window solution ``V``: None if every row of the window NLP
+        (collocation defects, continuity, cones, torque and contact bounds) and every
+        variable bound holds to ``feas_tol``, else the worst ``(name, violation)``."""
+        pl = self.planner
+        if not np.all(np.isfinite(V)):
+            return ("a finite solution", math.inf)
+        g = np.array(pl._nlp["derivatives"]["jac_g"](V, pl.parameters())[0]).ravel()
+        lbg, ubg = pl._g_bounds
+        worst = pl.violations(g, lbg, ubg, top=1)
+        xv = np.maximum(lbx - V, 0) + np.maximum(V - ubx, 0)
+        i = int(np.argmax(xv))
+        if xv[i] > self.feas_tol and (not worst or xv[i] > worst[0][1]):
+            return (f"variable bound {i}", float(xv[i]))
+        if worst and worst[0][1] > self.feas_tol:
+            return worst[0]
+        return None
 
     def replan(self, t: float, x_measured) -> Sampled:
         """One re-plan from the measured state at time ``t``; returns the new reference
@@ -276,7 +323,7 @@ class Replanner:
         lbx, ubx = self.bounds(t, x0)
         lbg, ubg = pl._g_bounds
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": pl.parameters()}
-        warm = self._warm()
+        warm = self._warm(x0)
         if warm is None:
             S, _, setup_s = pl.solver
             args["x0"] = np.clip(pl.initial_guess(), lbx, ubx)
@@ -294,10 +341,19 @@ class Replanner:
         plan = pl._plan(sol, status, st, solve_s, setup_s, warm is not None, kind)
         self.stats.solve_s.append(solve_s)
         self.stats.iterations.append(plan.meta["iterations"])
-        if status != "Solve_Succeeded":
+        if status not in ACCEPTED:
             raise RuntimeError(
                 f"IPOPT returned {status} after {plan.meta['iterations']} iterations"
             )
+        worst = self.check(plan.V, lbx, ubx)
+        if worst is not None:
+            raise RuntimeError(
+                f"the re-planned window fails the plan check after {plan.meta['iterations']} "
+                f"iterations ({status}): {worst[0]} violated by {worst[1]:.3g} "
+                f"(> feas_tol {self.feas_tol:g})"
+            )
+        if status != "Solve_Succeeded":
+            self.stats.suboptimal += 1
         self.last = plan
         self.stats.ok += 1
         ref = plan_reference(plan, self.problem.system, dt=self.control_period)
