@@ -6,11 +6,17 @@ Prints one table: per-call wall and CPU times (median and 90th percentile) of
 * the horizon QP (N = 10 and 20 steps of 10 ms) with each ``conic`` plugin, warm-started,
   on states and references along a tracked grasp adaptation with constraints binding in
   part of the calls;
-* one whole MPC control period from Python (output, maps, QP data, QP, law);
-* one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window).
+* one whole MPC control period from Python (output, maps, QP data, QP, law): on the
+  Python path (numpy data, ``conic`` called with numpy arrays) and through the compiled
+  step (:mod:`casroll.mpc.step`: the whole period in C, daqp linked in, called through
+  ``Function.buffer()``), and the compiled step's C call alone;
+* one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window):
+  the whole re-plan and IPOPT's share of it.
 
-Run: ``python3 benchmarks/bench_mpc.py [--quick]``. Timings on a loaded machine are
-inflated; compare rows within one run.
+Run: ``python3 benchmarks/bench_mpc.py [--quick]``. BLAS/OpenMP threads are pinned to one
+(``OMP_NUM_THREADS=1`` unless set: on 2 shared cores MUMPS' threads otherwise spin, wall
+time 3-4x the CPU time). Timings on a loaded machine are inflated; compare rows within
+one run.
 """
 
 from __future__ import annotations
@@ -21,6 +27,9 @@ import logging
 import os
 import sys
 import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
@@ -80,8 +89,16 @@ def main(argv=None) -> None:
         print(f"{name:{w}s} | {s}")
 
 
+class _Rows(list):
+    """The table's rows; each one also goes to stderr as it is measured (progress)."""
+
+    def append(self, row) -> None:
+        print(f"{time.strftime('%H:%M:%S')} {row[0]}: {row[1]}", file=sys.stderr, flush=True)
+        super().append(row)
+
+
 def measure(args) -> list:
-    rows = []
+    rows = _Rows()
     system = paper_system()
     problem = grasp_adaptation_problem(system, N=40)
     plan = GraspPlanner(problem, quiet=True).solve()
@@ -109,7 +126,9 @@ def measure(args) -> list:
             maps = [m.reshape(s, order="F") for m, s in zip(f.maps(xk), MAP_SHAPES, strict=True)]
             R = ref.sample(ep.t[k] + 0.01 * np.arange(N))
             inputs.append((maps, yk, y1k, R))
-        for solver in ("daqp", "qpoases", "osqp", "highs"):
+        # HiGHS left out: on this casadi (3.8.2) its QP ran for minutes on one of these
+        # QPs without returning (spinning on one core); it was 3.7 ms per QP on 3.7.
+        for solver in ("daqp", "qpoases", "osqp"):
             qp = MpcQP(N, 0.01, g.kp, g.kd, solver=solver, **limits)
             use = inputs if solver != "osqp" else inputs[:10]  # OSQP: ~0.5 s per call
             data = [qp.data(m, a, b, np.zeros(10), R, s_ref=30.0) for m, a, b, R in use]
@@ -134,21 +153,39 @@ def measure(args) -> list:
             return qp.data(m0, a0, b0, np.zeros(10), R0)
 
         rows.append((f"QP data assembly N={N} (numpy)", stats(*timed(assemble, n // 4))))
-    # one whole control period
-    mc = MpcController(tr, ref, MpcQP(10, 0.01, g.kp, g.kd, **limits), p)
-    mc.reset()
-    wall, cpu = [], []
-    for k in idx:
-        t0, c0 = time.perf_counter(), time.process_time()
-        mc(ep.t[k], ep.x[k], 1e-3)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    rows.append(("MPC control period N=10 daqp (Python, all in)", stats(wall, cpu)))
+    # one whole control period: the Python path and the compiled step
+    for N in (10, 20):
+        for fast in (False, True):
+            mc = MpcController(tr, ref, MpcQP(N, 0.01, g.kp, g.kd, **limits), p, fast=fast)
+            mc.reset()
+            if fast:
+                mc._step  # noqa: B018 - compile or load before timing
+            wall, cpu, binding = [], [], 0
+            for _ in range(1 if not fast else 5):  # the C path: more samples, same states
+                mc.reset()
+                for k in idx:
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    cmd = mc(ep.t[k], ep.x[k], 1e-3)
+                    wall.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
+                    binding += int(cmd.qp_binding)
+            how = "compiled step (C, buffer)" if fast else "Python path"
+            extra = f", {mc.retried_steps} cold retries" if fast else ""
+            rows.append(
+                (
+                    f"MPC period N={N} daqp, {how}, all in ({binding}/{len(wall)} "
+                    f"QP changed the command{extra})",
+                    stats(wall, cpu),
+                )
+            )
+            if fast:
+                trig = mc._step._buf[1]
+                rows.append((f"  compiled step N={N}: the C call alone", stats(*timed(trig, n))))
     # re-planning at N = 20
     rp = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20)
     rp.setup()
     rng = np.random.default_rng(0)
-    wall, cpu, its = [], [], []
+    wall, cpu, its, failed = [], [], [], 0
     times = np.arange(0.1, 1.0 if args.quick else 2.0, 0.1)
     for t in times:
         xm = plan.state([t])[0].copy()
@@ -158,17 +195,20 @@ def measure(args) -> list:
             rp.replan(t, xm)
             its.append(rp.last.meta["iterations"])
         except Exception as err:
+            failed += 1
             print("re-plan failed:", err, file=sys.stderr)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     rows.append(
-        (f"re-plan N=20 (IPOPT, warm; median {np.median(its):.0f} iterations)", stats(wall, cpu))
+        (
+            f"re-plan N=20 (IPOPT warm, checked; median {np.median(its):.0f} iterations, "
+            f"{failed} failed), all in",
+            stats(wall, cpu),
+        )
     )
-    w = max(len(r[0]) for r in rows)
-    print(f"{'path':{w}s} | wall ms: median p90 | CPU ms: median p90")
-    print("-" * (w + 45))
-    for name, s in rows:
-        print(f"{name:{w}s} | {s}")
+    ipopt = np.array(rp.stats.solve_s)
+    rows.append(("  re-plan N=20: the IPOPT call alone", stats(ipopt, ipopt)))
+    return rows
 
 
 def problem_output():
