@@ -22,7 +22,9 @@ __all__ = ["arm_summary", "plot_joint_torques"]
 def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
     """Per arm: ``joints``, ``peak_abs_tau`` [N m or N], ``peak_time_s``, ``torque_limits``
     (None for a free effector), ``peak_over_limit`` (max ratio), ``within_limits``, and
-    ``min_measures`` (the arm's singularity measures); plus ``max_cond_decoupling``."""
+    ``min_measures`` (the arm's singularity measures), for arms with joint limits
+    ``min_joint_margin`` (per joint, the smallest distance to either limit along the run
+    [rad]) and ``nearest_limit``; plus ``max_cond_decoupling``."""
     L = system.layout
     K = len(result.t)
     sm = system.singularity_measures.map(K)(result.x.T)
@@ -44,6 +46,15 @@ def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
                 n: float(result.t[int(meas[i].argmin())]) for i, n in enumerate(names)
             },
         }
+        lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
+        if lo is not None and hi is not None:  # joint-space arms: distance to the limits
+            th = result.x[:, L.x[blk]]
+            margin = np.minimum(th - np.asarray(lo), np.asarray(hi) - th).min(axis=0)
+            info["min_joint_margin"] = margin.tolist()
+            info["nearest_limit"] = {
+                "joint": info["joints"][int(np.argmin(margin))],
+                "margin": float(margin.min()),
+            }
         if lim is not None:
             ratio = tau.max(axis=0) / np.asarray(lim)
             info["peak_over_limit"] = float(ratio.max())

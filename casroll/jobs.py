@@ -57,9 +57,12 @@ def simulator_options(cfg: dict) -> dict:
     return {"compiled": compiled, "control_rate": rate if rate > 0 else None}
 
 
-def law_params(cfg: dict) -> np.ndarray:
+def law_params(cfg: dict, tracker: Tracker | None = None) -> np.ndarray:
+    """The law's parameters from ``cfg["control"]``, laid out for ``tracker`` (its outputs:
+    11 with a redundant arm's posture output) or for the paper's 10 outputs."""
     c = cfg["control"]
-    return Tracker.params(
+    params = Tracker.params if tracker is None else tracker.params
+    return params(
         Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"], c["cone_margin"]
     )
 
@@ -89,7 +92,7 @@ def simulate_task(
         tolerances=Tolerances(**cfg["checks"]),
         **simulator_options(cfg),
     )
-    p = law_params(cfg)
+    p = law_params(cfg, tracker)
     with steps(f"{name}: closed-loop simulation ({task.T:g} s)"):
         res = sim.run(
             task.x0,

@@ -78,7 +78,7 @@ def bench_table(cfg: dict, steps=None) -> str:
     task = make_task(tracker.system, "centering", cfg)
     r = task.reference.sample([0.0])[:, 0]
     iy, iyd, iydd = reference_layout(tracker.layout)
-    args = [task.x0, r[iy], r[iyd], r[iydd], law_params(cfg)]
+    args = [task.x0, r[iy], r[iyd], r[iydd], law_params(cfg, tracker)]
     ref = Tracker(tracker.system, OUTPUT_I, lean=False)
     ext, d = cm.external("law"), cm.fast("law")
     for buf, a in zip(d.in_np, args, strict=True):

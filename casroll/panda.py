@@ -10,14 +10,27 @@ Redundancy: 7 joints for the 6-DOF effector frame. The self-motion rate ``s`` is
 independent velocity (``nu`` gets a block ``self1``), ``theta' = J^+ [v; w] + n s`` with
 ``n`` the unit vector spanning ``null(J)`` (signed 6x6 minors of ``J``: the generalised
 cross product). The posture output that keeps the decoupling matrix square (11 x 13, rank
-11) is one joint angle, held at its start: the joint with the largest self-motion
-component ``|n_k|`` at the arm's home configuration (:meth:`URDFArm.posture_weights`; for
-this scene ``panda_joint3``, the upper-arm rotation that swings the elbow about the
-shoulder-wrist line). Why this output: ``y_p = theta_k`` is a function of ``q`` only, its
-rate ``theta_k' = (J^+ [v; w])_k + n_k s`` depends on the self-motion through ``n_k``, so
-the 11th row of ``Lg Lf h`` is independent of the other 10 while ``n_k`` stays away from
-0; it pins the elbow's swivel, the Panda's natural redundancy parameter, and it is cheap
-(no symbolic inverse kinematics).
+11) is one joint angle held at its start: ``panda_joint7`` (:data:`PANDA_POSTURE`; its
+self-motion component ``|n_7|`` is about 0.39 here, so the 11th row of ``Lg Lf h`` stays
+independent of the other 10). ``y_p = theta_k`` is a function of ``q`` only and cheap (no
+symbolic inverse kinematics).
+
+Why this start and this output (measured, ``--set model.arms=panda``): the IK branch of
+the former home (``panda_joint5`` at -2.61 rad, 0.29 rad from its limit) with
+``panda_joint1`` held crossed ``panda_joint5``'s lower limit at t = 0.108 s of centering:
+rolling a contact 4 cm across the plate turns the plate about 0.4 rad, and with joint 1
+held the wrist takes it. Over the three IK branches of the start and the seven one-joint
+postures, tracking the free-effector runs' effector paths, the branch of
+:data:`PANDA_HOME` (``panda_joint5`` at +2.39) with ``panda_joint7`` held is the one that
+keeps both tasks inside the limits (worst margins along the runs: 0.40 rad centering,
+0.20 rad grasp adaptation; holding ``panda_joint1`` gives 0.48 / -0.31).
+
+Torques: grasp adaptation peaks at 0.42 of the limits. Centering with the paper's 2 kg ball
+needs 15.8 N m on ``panda_joint6`` at rest (limit 12 N m; 21.7 N m peak): the task ends
+with the contacts above the ball's equator and a squeeze of about 118 N, and the 0.088 m
+offset between joint 6's axis and the flange axis alone turns it into 10.4 N m, whatever
+the posture (holding joints 1, 2 or 3 gives 1.9x the limit too). With a 1 kg ball
+(``--set model.object_mass=1``) the run stays inside every limit (peak 0.93, joint 6).
 """
 
 from __future__ import annotations
@@ -27,13 +40,15 @@ import math
 from casroll.rigid import RigidBody
 from casroll.urdf_arm import URDFArm, data_file
 
-__all__ = ["PANDA_BASE_Y", "PANDA_BASE_Z", "PANDA_HOME", "panda"]
+__all__ = ["PANDA_BASE_Y", "PANDA_BASE_Z", "PANDA_HOME", "PANDA_POSTURE", "panda"]
 
 #: The Panda's base: distance from the ball's vertical line [m] and height [m].
 PANDA_BASE_Y = 0.5
 PANDA_BASE_Z = 0.5
 #: A start of the numerical IK near the scene's configurations.
-PANDA_HOME = (-0.18, 1.41, -0.51, -2.03, -1.79, 1.49, 0.4)
+PANDA_HOME = (0.254, -1.157, -2.42, -2.504, 2.394, 1.814, -0.716)
+#: The posture output's weights: ``panda_joint7`` (the flange rotation) held at its start.
+PANDA_POSTURE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def panda(side: int, plate: RigidBody, name: str | None = None, **kw) -> URDFArm:
@@ -50,6 +65,7 @@ def panda(side: int, plate: RigidBody, name: str | None = None, **kw) -> URDFArm
         effector_xyz=(0.0, 0.0, 0.01),
         effector_rpy=(0.0, 0.0, math.pi / 2),
         home=kw.pop("home", PANDA_HOME),
+        posture=kw.pop("posture", PANDA_POSTURE),
         name=name or ("panda_1" if side > 0 else "panda_2"),
         **kw,
     )

@@ -27,6 +27,7 @@ unreachable pose with its residual and the nearest joint limit.
 
 from __future__ import annotations
 
+import copy
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -228,7 +229,7 @@ class URDFArm:
         for ln in [self.root] + [j.find("child").get("link") for j in chain]:
             out.append(_strip_link(links[ln]))
         for j in chain:
-            out.append(j)
+            out.append(_strip_joint(j))
         eff = f"{self.name}_effector"
         if eff in keep:  # pragma: no cover - name collision
             raise URDFError(f"URDF file {path} already has a link {eff!r}")
@@ -655,6 +656,17 @@ def _strip_link(link: ET.Element) -> ET.Element:
         m = inert.find("mass")
         if m is not None and float(m.get("value", "0")) > 0:
             out.append(inert)
+    return out
+
+
+def _strip_joint(joint: ET.Element) -> ET.Element:
+    """A copy of a URDF joint whose ``<dynamics>`` keeps only the standard ``damping`` and
+    ``friction`` (the Panda's extra ``D``, ``K``, ``mu_coulomb``, ``mu_viscous`` made
+    adam's parser print one warning line per joint and attribute)."""
+    out = copy.deepcopy(joint)
+    for dyn in out.findall("dynamics"):
+        for key in [k for k in dyn.attrib if k not in ("damping", "friction")]:
+            del dyn.attrib[key]
     return out
 
 

@@ -171,7 +171,7 @@ def compare_job(
         x0 = perturbed_state(plant, plan)
         tol = Tolerances(**cfg["checks"])
         sim = Simulator(tracker, dt=dt, plant=plant, tolerances=tol)
-        sim = sim.run(x0, reference, plan.T, law_params(cfg))
+        sim = sim.run(x0, reference, plan.T, law_params(cfg, tracker))
     sim.meta.update(
         model=model_definition(plant),  # the simulated plant; the tracker's model below
         model_hash=model_hash(plant),

@@ -248,21 +248,43 @@ def test_singularity_crossing_stops_naming_the_joint_and_time(ur5_run):
         sim.run(task.x0, task.reference, task.T)
 
 
-def test_passive_two_ur5s_with_gravity_conserve_energy():
-    """tau = 0 with gravity from the centering start at rest: the unpowered arms and the
-    ball fall (the ball drops ~0.45 m in 0.3 s, ~100 J of potential energy turn kinetic).
-    Kinetic + potential is conserved to 1e-8 of the largest term and the drift stays below
-    1e-9 over the fall; it cannot run 5 s: the falling arms reach a singularity (the
-    hanging configuration of a free UR5 pair is a stretched, singular one)."""
-    system = scenes.ur5_pair(name="ur5_fall")
+@pytest.mark.parametrize(("support", "T"), [(0.0, 1.0), (1.0, 2.0)])
+def test_two_ur5s_under_gravity_compensation_conserve_energy(support, T):
+    """Gravity on, arms gravity-compensated: tau = G_arm(theta) + J_z^T F (adam's RNEA
+    gravity torques, plus with ``support = 1`` a vertical force F = m_o g / 2 on each
+    effector through the Jacobian's z row). Both are gradients of potentials
+    (P_arm(theta) and F z_eff(theta)), so their power is d/dt of them and the closed form
+    is ``K + P - P_arm1 - P_arm2 - F (z_eff1 + z_eff2) = const``: without support the arms
+    act weightless and only the ball's weight moves the system (it falls; 1 s before the
+    arms near a singularity, 1.17 s); with support the pair floats (2 s, away from
+    singularities). The check ties adam's gravity torques to the CoM potential and the
+    Jacobian to FK. Constraint drift <= 1e-9 m."""
+    system = scenes.ur5_pair(name="ur5_gc")
+    L, g = system.layout, system.gravity
+    arms = ((1, system.arm1), (2, system.arm2))
+    F_up = support * 0.5 * system.obj_body.mass * float(np.linalg.norm(g))
+    x = ca.SX.sym("x", L.nx)
+    tau, W = [], 0
+    for k, arm in arms:
+        th = x[L.x[f"arm{k}"]]
+        G = arm.terms(th, ca.SX.zeros(arm.n), g)[2]
+        tau.append(G + arm.jacobian(th)[2, :].T * F_up)
+        W += arm.energy(th, ca.SX.zeros(arm.n), g)[1] + F_up * arm.fk(th)[0][2]
+    K, P = system.energy(x)
+    conserved = ca.Function("conserved", [x], [K + P - W, K])
     x0 = centering_task(system).x0
-    X = _passive(system, x0, PASSIVE_FALL_T, 7)
-    E = np.array([[float(e) for e in system.energy(X[:, k])] for k in range(7)])
-    tot = E.sum(axis=1)
-    assert E[:, 0].max() > 50.0
-    assert_allclose(tot, tot[0], rtol=0, atol=1e-8 * np.abs(E).max())
-    assert max(max(system.consistency(X[:, k]).values()) for k in range(7)) <= 1e-9
-
-
-#: How long the unpowered UR5 pair falls before the test stops (see the test above).
-PASSIVE_FALL_T = 0.3
+    x0[L.x["nu"]] = 0.03 * np.random.default_rng(1).standard_normal(L.nnu)
+    n = 11
+    grid = np.linspace(0.0, T, n)
+    opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000}
+    ode = {"x": x, "ode": system.xdot(x, ca.vertcat(*tau))}
+    F = ca.integrator("compensated", "cvodes", ode, 0.0, grid[1:], opts)
+    X = np.hstack([x0[:, None], _np(F(x0=x0)["xf"])])
+    E = np.array([[float(v) for v in conserved(X[:, k])] for k in range(n)])
+    scale = max(abs(float(v)) for v in system.energy(x0))  # the largest energy term [J]
+    assert np.ptp(E[:, 1]) > 1e-3 * E[0, 1]  # the motion is not trivial
+    assert_allclose(E[:, 0], E[0, 0], rtol=0, atol=1e-8 * scale)
+    assert max(max(system.consistency(X[:, k]).values()) for k in range(n)) <= 1e-9
+    for k, arm in arms:  # away from singularities and joint limits all along
+        for j in range(n):
+            arm.check(X[L.x[f"arm{k}"], j])
