@@ -1,7 +1,10 @@
 """Benchmark: the control law of the two-UR5 model (casroll.scenes.ur5_pair, output I).
 
 Prints one table: symbolic build time, SX instructions of the law (SX VM and the compiled
-core), cold code generation + compile time (a fresh cache and folder), the compiled law's
+core), cold code generation + compile time (a fresh cache and folder; wall and the
+compilers' CPU time), with the default flags and with the former ``-O1`` for the
+``dynamics`` and ``forces`` files (before/after), the compiler's CPU time per generated file
+and flag set (one file at a time), the compiled law's
 time per call in a tight C loop (CPU time, the generated C called directly), the ctypes
 path from Python and the SX VM; and the compiled law against the SX law (max difference).
 
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import tempfile
 import time
@@ -55,6 +59,36 @@ int main(int argc, char **argv) {
 """
 
 
+#: The flags of the dynamics and forces files before they moved to -O0 (the "before" row).
+BEFORE = {"dynamics": "-O1", "forces": "-O1"}
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cold_build(tracker, tmp: Path, tag: str, flags=None):
+    """A cold build into a fresh folder and cache: (model, wall [s], compilers' CPU [s])."""
+    os.environ["CASROLL_CACHE"] = str(tmp / f"cache-{tag}")
+    cpu, tic = _child_cpu(), time.perf_counter()
+    cm = codegen.build(tracker, tmp / f"ur5_outI-{tag}", flags=flags)
+    return cm, time.perf_counter() - tic, _child_cpu() - cpu
+
+
+def _file_cpu(cm, flags: str) -> dict[str, float]:
+    """The compiler's CPU time [s] per source group with ``flags`` (one file at a time)."""
+    out = {}
+    for g in cm.manifest["groups"]:
+        src = cm.out_dir / f"{cm.model}_{g}.c"
+        cpu = _child_cpu()
+        subprocess.run(
+            ["cc", *flags.split(), "-fPIC", "-c", str(src), "-o", os.devnull], check=True
+        )
+        out[g] = _child_cpu() - cpu
+    return out
+
+
 def _fmt(v) -> str:
     return ", ".join(f"{float(a):.17g}" for a in np.ravel(v))
 
@@ -72,11 +106,18 @@ def main(argv=None) -> None:
     rows.append(("symbolic model + SX law", f"{time.perf_counter() - tic:.2f} s"))
     rows.append(("law SX instructions (VM)", f"{n_law}"))
     with tempfile.TemporaryDirectory(prefix="casroll-bench-ur5-") as tmp:
-        os.environ["CASROLL_CACHE"] = str(Path(tmp) / "cache")
-        tic = time.perf_counter()
-        cm = codegen.build(tracker, Path(tmp) / "ur5_outI")
-        cold = time.perf_counter() - tic
-        rows.append(("cold generate + compile", f"{cold:.2f} s"))
+        _, wall0, cpu0 = _cold_build(tracker, Path(tmp), "before", flags=BEFORE)
+        rows.append(("cold generate + compile, before (-O1 dynamics, forces)", f"{wall0:.2f} s"))
+        rows.append(("  compilers' CPU time, before", f"{cpu0:.2f} s"))
+        cm, wall1, cpu1 = _cold_build(tracker, Path(tmp), "default")
+        rows.append(("cold generate + compile, default flags", f"{wall1:.2f} s"))
+        rows.append(("  compilers' CPU time, default flags", f"{cpu1:.2f} s"))
+        for g in cm.manifest["groups"]:
+            lines = (cm.out_dir / f"{cm.model}_{g}.c").read_text().count("\n")
+            rows.append((f"  {g}.c: lines", f"{lines}"))
+        for flags in dict.fromkeys([codegen.DEFAULT_FLAGS["control"], "-O1", "-O0"]):
+            for g, t in _file_cpu(cm, flags).items():
+                rows.append((f"  {g}.c: compiler CPU ({flags})", f"{t:.2f} s"))
         L = tracker.layout
         r = task.reference.sample([0.0])[:, 0]
         iy, iyd, iydd = reference_layout(L)

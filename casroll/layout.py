@@ -25,7 +25,8 @@ degrees of redundancy -- 6 and 0 for the paper's free effectors):
            independent velocities; ``self`` the arms' self-motion rates)
 ``x``      ``[q, U, nu]``; every block of ``q``, ``U``, ``nu`` by the same name
 ``tau``    ``[arm1 (n1), arm2 (n3)]``: the arms' inputs (joint torques, or the free
-           effector's generalised forces)
+           effector's generalised forces: blocks ``arm1_force`` (3, N) and
+           ``arm1_torque`` (3, the RPY generalised torque, N m); same for arm2)
 ``lam``    ``[F1x, F1y, F1z, M1z, F2x, F2y, F2z, M2z]``: force and normal moment of each arm
            on the object in the object's contact frame (``Fz < 0`` pushes)
 ``y``      the tracker's outputs (as many as ``nu``)
@@ -42,7 +43,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LAMBDA", "Layout", "Vector", "vector"]
+__all__ = ["LAMBDA", "POSE_UNITS", "Layout", "Vector", "vector"]
+
+#: The units of a pose's coordinates (origin, roll-pitch-yaw): a free effector's.
+POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
 
 
 @dataclass(frozen=True)
@@ -328,13 +332,15 @@ class Layout:
             ],
             groups=[("object_d", "X2d", "Phi2d")],
         )
-        tau = vector(
-            "tau",
-            [
-                ("arm1", tuple(f"tau[{n}]" for n in n1), tuple(_force_unit(u) for u in u1)),
-                ("arm2", tuple(f"tau[{n}]" for n in n3), tuple(_force_unit(u) for u in u3)),
-            ],
-        )
+        tau_parts, tau_groups = [], []
+        for arm, names, units in (("arm1", n1, u1), ("arm2", n3, u3)):
+            tn, tu = tuple(f"tau[{n}]" for n in names), tuple(_force_unit(u) for u in units)
+            if tuple(units) == POSE_UNITS:  # a free effector: force, then RPY torque
+                tau_parts += [(f"{arm}_force", tn[:3], tu[:3]), (f"{arm}_torque", tn[3:], tu[3:])]
+                tau_groups.append((arm, f"{arm}_force", f"{arm}_torque"))
+            else:
+                tau_parts.append((arm, tn, tu))
+        tau = vector("tau", tau_parts, groups=tau_groups)
         lam = LAMBDA
         ny = nu.size
         y = vector("y", [("y", tuple(f"y{i}" for i in range(ny)), ("",) * ny)])

@@ -79,11 +79,13 @@ log = logging.getLogger("casroll.codegen")
 FAST_FLAGS = "-O2 -fno-semantic-interposition -march=native -ffp-contract=off"
 #: Compile flags of the controller's source groups (``-fPIC`` is always added); any other
 #: group gets ``DEFAULT_FLAGS["control"]``. The one source of the default flags: the
-#: config's ``codegen.flags = ""`` means these.
+#: config's ``codegen.flags = ""`` means these. ``f``, ``g`` and ``contact_forces`` are off
+#: the control path: ``-O0`` (two UR5s: 1.0 s CPU per file instead of 6.4 / 4.9 s at
+#: ``-O1``, calls 77 / 123 us instead of 58 / 95 us; ``benchmarks/bench_ur5.py``).
 DEFAULT_FLAGS: dict[str, str] = {
     "control": FAST_FLAGS,
-    "dynamics": "-O1",
-    "forces": "-O1",
+    "dynamics": "-O0",
+    "forces": "-O0",
 }
 
 

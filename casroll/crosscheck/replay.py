@@ -10,7 +10,7 @@ Prescribed joints: before every step their positions and velocities are set to c
 (interpolated by quintic Hermite polynomials through ``q, q', q''`` at the recorded
 samples) and ``qfrc_applied = armature * q''`` gives them casroll's acceleration within the
 step; their large armature keeps the contact from pushing them. The arm wrench of effector
-2 (``tau[6:12]``: the force on the frame origin and the RPY generalised torque, cubic
+2 (``tau`` block ``arm2``: the force on the frame origin and the RPY generalised torque, cubic
 Hermite in time) is applied as a world force and torque at the effector's centre of mass
 (``xfrc_applied``).
 
@@ -126,6 +126,11 @@ def _joint_order(q6: np.ndarray) -> np.ndarray:
     return q6[..., [0, 1, 2, 5, 4, 3]]
 
 
+def _within(inner: slice, outer: slice) -> slice:
+    """``inner`` (a layout slice) relative to the start of ``outer`` (a block holding it)."""
+    return slice(inner.start - outer.start, inner.stop - outer.start)
+
+
 def _rot(phi) -> np.ndarray:
     return np.array(rot_rpy(ca.DM(np.asarray(phi, float))))
 
@@ -143,16 +148,16 @@ def _W_T_inv_times(phi: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 def build_scene(system: TwoArmSystem, rec: Recording, settings: ContactSettings):
     """``(xml, geoms, free_axis)`` of casroll's scene sized for the recording's loci."""
-    x = rec.x
+    x, X = rec.x, system.layout.x
     uv = {
-        "effector1": x[:, 18:20],
-        "object": np.vstack([x[:, 20:22], x[:, 25:27]]),
-        "effector2": x[:, 23:25],
+        "effector1": x[:, X["U1"]],
+        "object": np.vstack([x[:, X["U2"]], x[:, X["U4"]]]),
+        "effector2": x[:, X["U3"]],
     }
     surf = {"effector1": system.effector1, "object": system.obj, "effector2": system.effector2}
     what = {"effector1": "effector 1", "object": "the object", "effector2": "effector 2"}
     geoms: dict[str, Geom] = {k: geom_for(surf[k], uv[k], what[k]) for k in surf}
-    u3 = x[0, 23:25]
+    u3 = x[0, X["U3"]]
     point = np.array(system.effector2.point(*u3)).ravel()
     normal = np.array(system.effector2.basis(*u3)[2]).ravel()
     return scene_xml(system, geoms, settings, (point, normal)), geoms, (point, normal)
@@ -180,10 +185,17 @@ def replay(
     sample_step = np.clip(np.round((rec.t - t0) / dt).astype(int), 0, n_steps)
 
     mot = effector_motion(system, rec)
-    cols = np.r_[0:6, 12:18]
+    L = system.layout
+    Q, X, Tau = L.q, L.x, L.tau
+    # The effectors' poses (q's arm blocks), stacked as tau is (arm1, arm2), so that tau's
+    # blocks index these columns too: a free effector's coordinates and inputs match.
+    cols = np.r_[Q["arm1"], Q["arm2"]]
+    E = Tau
     q, qd, qdd = hermite5(rec.t, mot["q"][:, cols], mot["qd"][:, cols], mot["qdd"][:, cols], ts)
-    wrench = hermite3(rec.t, rec.tau[:, 6:12], ts)
-    torque_origin = _W_T_inv_times(q[:, 9:12], wrench[:, 3:])  # world, about the origin
+    wrench = hermite3(rec.t, rec.tau[:, Tau["arm2"]], ts)  # arm 2's [force, RPY torque]
+    f2, t2 = (_within(Tau[b], Tau["arm2"]) for b in ("arm2_force", "arm2_torque"))
+    # world torque about the origin, from arm 2's RPY generalised torque at its angles
+    torque_origin = _W_T_inv_times(q[:, E["arm2_torque"]], wrench[:, t2])
 
     jid = {n: model.joint(n) for n in ("object", "effector2_normal", "effector2_twist")}
     names = [f"effector{k}_{a}" for k in (1, 2) for a in ("x", "y", "z", "yaw", "pitch", "roll")]
@@ -198,13 +210,13 @@ def replay(
 
     # Initial state: casroll's.
     x0 = rec.x[0]
-    R2 = _rot(x0[9:12])
-    data.qpos[oq : oq + 3] = x0[6:9]
+    R2 = _rot(x0[X["Phi2"]])
+    data.qpos[oq : oq + 3] = x0[X["X2"]]
     quat = np.empty(4)
     mj.mju_mat2Quat(quat, R2.ravel())
     data.qpos[oq + 3 : oq + 7] = quat
-    w2 = np.array(W_rpy(ca.DM(x0[9:12]))).reshape(3, 3) @ mot["qd"][0, 9:12]
-    data.qvel[ov : ov + 3] = mot["qd"][0, 6:9]
+    w2 = np.array(W_rpy(ca.DM(x0[X["Phi2"]]))).reshape(3, 3) @ mot["qd"][0, Q["Phi2"]]
+    data.qvel[ov : ov + 3] = mot["qd"][0, Q["X2"]]
     data.qvel[ov + 3 : ov + 6] = R2.T @ w2
 
     K = rec.t.size
@@ -228,9 +240,10 @@ def replay(
     f6 = np.zeros(6)
     bad_warnings = [mj.mjtWarning.mjWARN_BADQACC, mj.mjtWarning.mjWARN_BADQPOS]
     bad_warnings.append(mj.mjtWarning.mjWARN_BADQVEL)
-    qj = np.hstack([_joint_order(q[:, :6]), _joint_order(q[:, 6:])])
-    qdj = np.hstack([_joint_order(qd[:, :6]), _joint_order(qd[:, 6:])])
-    frc = settings.armature * np.hstack([_joint_order(qdd[:, :6]), _joint_order(qdd[:, 6:])])
+    a1, a2 = E["arm1"], E["arm2"]
+    qj = np.hstack([_joint_order(q[:, a1]), _joint_order(q[:, a2])])
+    qdj = np.hstack([_joint_order(qd[:, a1]), _joint_order(qd[:, a2])])
+    frc = settings.armature * np.hstack([_joint_order(qdd[:, a1]), _joint_order(qdd[:, a2])])
     b2 = bid["effector2"]
     diverged = None
     next_sample = 0
@@ -240,7 +253,7 @@ def replay(
     # zero penetration and so at zero contact force. Only a recording that starts in
     # equilibrium (at rest, no acceleration) is held at its first pose under its first arm
     # wrench (the object free, as after); a step reference does not start in equilibrium.
-    at_rest = max(abs(rec.x[0, 28:]).max(), abs(mot["qdd"][0]).max()) < 1e-9
+    at_rest = max(abs(rec.x[0, X["nu"]]).max(), abs(mot["qdd"][0]).max()) < 1e-9
     settle_steps = int(np.ceil(settings.settle / dt)) if at_rest else 0
     for _ in range(settle_steps):
         data.qpos[qadr] = qj[0]
@@ -248,8 +261,8 @@ def replay(
         mj.mj_step1(model, data)
         data.qfrc_applied[vadr] = 0.0
         R3 = data.xmat[b2].reshape(3, 3)
-        data.xfrc_applied[b2, :3] = wrench[0, :3]
-        data.xfrc_applied[b2, 3:] = torque_origin[0] - np.cross(R3 @ com2, wrench[0, :3])
+        data.xfrc_applied[b2, :3] = wrench[0, f2]
+        data.xfrc_applied[b2, 3:] = torque_origin[0] - np.cross(R3 @ com2, wrench[0, f2])
         mj.mj_step2(model, data)
     data.time = t0
     for n in range(n_steps + 1):
@@ -280,7 +293,7 @@ def replay(
         # Drive: prescribed accelerations and effector 2's arm wrench.
         data.qfrc_applied[vadr] = frc[n]
         R3 = data.xmat[b2].reshape(3, 3)
-        F = wrench[n, :3]
+        F = wrench[n, f2]
         lever = R3 @ com2  # origin -> centre of mass
         data.xfrc_applied[b2, :3] = F
         data.xfrc_applied[b2, 3:] = torque_origin[n] - np.cross(lever, F)
@@ -318,8 +331,8 @@ def replay(
                 out["normal"][j, k] = sign * frame[0]  # effector -> object
                 out["penetration"][j, k] = -float(c.dist)
                 out["found"][j, k] = True
-            pos_err = float(np.linalg.norm(out["obj_pos"][j] - rec.x[j, 6:9]))
-            Rc = _rot(rec.x[j, 9:12])
+            pos_err = float(np.linalg.norm(out["obj_pos"][j] - rec.x[j, X["X2"]]))
+            Rc = _rot(rec.x[j, X["Phi2"]])
             cosang = (np.trace(Rc.T @ out["obj_R"][j]) - 1) / 2
             ang_err = float(np.arccos(np.clip(cosang, -1, 1)))
             for value, limit, what, unit in (

@@ -119,17 +119,18 @@ def compare(
     x = rec.x
     if settle is None:  # nothing to skip when the contacts were loaded before the start
         settle = 0.0 if rp.meta.get("settled_s", 0) > 0 else 10 * settings.time_constant
+    X, Lam = system.layout.x, system.layout.lam
     done = np.all(np.isfinite(rp.obj_pos), axis=1)  # samples MuJoCo reached
-    R2 = _rotations(x[:, 9:12])
-    pos_err = np.linalg.norm(rp.obj_pos - x[:, 6:9], axis=1)
+    R2 = _rotations(x[:, X["Phi2"]])
+    pos_err = np.linalg.norm(rp.obj_pos - x[:, X["X2"]], axis=1)
     cosang = (np.einsum("kij,kij->k", R2, rp.obj_R) - 1) / 2
     ang_err = np.arccos(np.clip(cosang, -1, 1))
 
-    obj_uv = (x[:, 20:22], x[:, 25:27])
-    eff_uv = (x[:, 18:20], x[:, 23:25])
+    obj_uv = (x[:, X["U2"]], x[:, X["U4"]])
+    eff_uv = (x[:, X["U1"]], x[:, X["U3"]])
     effs = (system.effector1, system.effector2)
     loci_obj, loci_eff, uv_mj_obj, uv_mj_eff = [], [], [], []
-    lam_mj = np.zeros((K, 8))
+    lam_mj = np.zeros((K, Lam.size))
     for k in range(2):
         pc_obj = np.array(system.obj.point.map(K)(*obj_uv[k].T)).T
         pc_eff = np.array(effs[k].point.map(K)(*eff_uv[k].T)).T
@@ -148,16 +149,19 @@ def compare(
         )
         F = np.where(rp.found[:, k, None], rp.force[:, k], 0.0)
         M = np.where(rp.found[:, k, None], rp.moment[:, k], 0.0)
-        lam_mj[:, 4 * k : 4 * k + 3] = np.einsum("kij,ki->kj", C, F)
-        lam_mj[:, 4 * k + 3] = np.einsum("ki,ki->k", C[:, :, 2], M)
+        c = k + 1
+        lam_mj[:, Lam.indices((f"F{c}x", f"F{c}y", f"F{c}z"))] = np.einsum("kij,ki->kj", C, F)
+        lam_mj[:, Lam.index(f"M{c}z")] = np.einsum("ki,ki->k", C[:, :, 2], M)
     lam_mj[~done] = np.nan
     lam = rec.lam
-    fn, fn_mj = -lam[:, [2, 6]], -lam_mj[:, [2, 6]]
-    ft_err = np.hypot(lam_mj[:, [0, 4]] - lam[:, [0, 4]], lam_mj[:, [1, 5]] - lam[:, [1, 5]])
+    i_fn, i_mz = Lam.indices(("F1z", "F2z")), Lam.indices(("M1z", "M2z"))
+    i_fx, i_fy = Lam.indices(("F1x", "F2x")), Lam.indices(("F1y", "F2y"))
+    fn, fn_mj = -lam[:, i_fn], -lam_mj[:, i_fn]
+    ft_err = np.hypot(lam_mj[:, i_fx] - lam[:, i_fx], lam_mj[:, i_fy] - lam[:, i_fy])
     loaded = (t - t[0] >= settle)[:, None] & done[:, None]
     fn_err = np.where(loaded, np.abs(fn_mj - fn) / np.maximum(np.abs(fn), 1e-9), np.nan)
     ft_err = np.where(loaded, ft_err, np.nan)
-    mz_err = np.where(loaded, np.abs(lam_mj[:, [3, 7]] - lam[:, [3, 7]]), np.nan)
+    mz_err = np.where(loaded, np.abs(lam_mj[:, i_mz] - lam[:, i_mz]), np.nan)
     loci_obj, loci_eff = np.stack(loci_obj, 1), np.stack(loci_eff, 1)
     missing = (~rp.found & loaded & (fn > 0)).sum(0)
 
@@ -185,6 +189,8 @@ def compare(
         "penetration_m": rp.penetration,
         "uv_mujoco_object": np.stack(uv_mj_obj, 1),
         "uv_mujoco_effector": np.stack(uv_mj_eff, 1),
+        "uv_casroll_object": np.stack(obj_uv, 1),
+        "uv_casroll_effector": np.stack(eff_uv, 1),
     }
     loci_all = np.fmax(_rowmax(loci_obj), _rowmax(loci_eff))
     fn_all = _rowmax(fn_err)
@@ -356,12 +362,11 @@ def plot_comparison(cmp: Comparison, rec: Recording, out: Path, prefix: str = ""
 
     fig = Figure(figsize=(11, 3.8), layout="constrained")
     ax = fig.subplots(1, 4)
-    x = rec.x
     blocks = (
-        ("effector 1 (U1)", x[:, 18:20], s["uv_mujoco_effector"][:, 0]),
-        ("object, contact 1 (U2)", x[:, 20:22], s["uv_mujoco_object"][:, 0]),
-        ("effector 2 (U3)", x[:, 23:25], s["uv_mujoco_effector"][:, 1]),
-        ("object, contact 2 (U4)", x[:, 25:27], s["uv_mujoco_object"][:, 1]),
+        ("effector 1 (U1)", s["uv_casroll_effector"][:, 0], s["uv_mujoco_effector"][:, 0]),
+        ("object, contact 1 (U2)", s["uv_casroll_object"][:, 0], s["uv_mujoco_object"][:, 0]),
+        ("effector 2 (U3)", s["uv_casroll_effector"][:, 1], s["uv_mujoco_effector"][:, 1]),
+        ("object, contact 2 (U4)", s["uv_casroll_object"][:, 1], s["uv_mujoco_object"][:, 1]),
     )
     for a, (title, uv_c, uv_m) in zip(ax, blocks, strict=True):
         a.plot(uv_c[:, 0], uv_c[:, 1], "k--", lw=2, label="casroll")

@@ -123,8 +123,9 @@ class ClosedLoop:
         wr = ca.SX.sym("wrench", N_WRENCH)
         mu = ca.SX.sym("mu_true")
         lam = self.plant.contact_forces(x, tau, th, wr)
-        fn = ca.vertcat(-lam[2], -lam[6])
-        ft = ca.vertcat(ca.norm_2(lam[0:2]), ca.norm_2(lam[4:6]))
+        Lam, Tau = s.layout.lam, s.layout.tau
+        fn = ca.vertcat(-lam[Lam["Fn1"]], -lam[Lam["Fn2"]])
+        ft = ca.vertcat(ca.norm_2(lam[Lam["Ft1"]]), ca.norm_2(lam[Lam["Ft2"]]))
         margin = mu * fn - ft
         gap, nrm, psi, slip, spin = s.residuals(x)
         chart, pitch, _, arm1, arm2 = s.singularity_measures(x)
@@ -143,8 +144,8 @@ class ClosedLoop:
             ca.mmin(fn),
             ca.mmax(fn),
             ca.mmax(ft),
-            ca.fmax(ca.norm_2(tau[0:3]), ca.norm_2(tau[6:9])),
-            ca.fmax(ca.norm_2(tau[3:6]), ca.norm_2(tau[9:12])),
+            ca.fmax(ca.norm_2(tau[Tau["arm1_force"]]), ca.norm_2(tau[Tau["arm2_force"]])),
+            ca.fmax(ca.norm_2(tau[Tau["arm1_torque"]]), ca.norm_2(tau[Tau["arm2_torque"]])),
             ca.mmin(margin) < 0,  # "first" entries: the event flag
             singular,
             ca.logic_not(finite),

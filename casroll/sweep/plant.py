@@ -120,29 +120,30 @@ class ParametricPlant:
         tau = ca.SX.sym("tau", 12)
         th = ca.SX.sym("theta", N_THETA)
         wr = ca.SX.sym("wrench", N_WRENCH)
-        q, U, nu = x[0:18], x[18:28], x[28:38]
+        L = s.layout
+        Q, P = L.q, L.pose  # the object's pose: in q, and on its own (X2, Phi2)
+        q, U, nu = x[L.x["q"]], x[L.x["U"]], x[L.x["nu"]]
         S1, S2 = s.S1(q, U), s.S2(q, U)
         qd, Ud = S1 @ nu, S2 @ nu
         S1dnu = ca.jtimes(S1 @ nu, ca.vertcat(q, U), ca.vertcat(qd, Ud))
         M, V, G, E = s.dynamics_terms(x)
-        obj = slice(6, 12)
+        obj = Q["object"]
         # The object's block of M is the Jacobian of its (affine) Newton-Euler in q''.
         ne = self._object_newton_euler
         qdd_sym = ca.SX.sym("qdd_obj", 6)
-        Mo = ca.jacobian(ne(q[9:12], qd[9:12], qdd_sym[0:3], qdd_sym[3:6], th), qdd_sym)
+        Mo = ca.jacobian(
+            ne(q[Q["Phi2"]], qd[Q["Phi2"]], qdd_sym[P["X2"]], qdd_sym[P["Phi2"]], th), qdd_sym
+        )
         Mo = ca.substitute(Mo, qdd_sym, ca.DM.zeros(6))
         M = ca.SX(M)
         M[obj, obj] = Mo
         bias = M @ S1dnu + V + G  # arm rows as the system has them ...
-        bias[obj] = ne(q[9:12], qd[9:12], S1dnu[6:9], S1dnu[9:12], th)  # ... object's here
-        R2 = rot_rpy(q[9:12])
+        bias[obj] = ne(q[Q["Phi2"]], qd[Q["Phi2"]], S1dnu[Q["X2"]], S1dnu[Q["Phi2"]], th)  # here
+        R2 = rot_rpy(q[Q["Phi2"]])
         F, T = wr[0:3], wr[3:6]
-        Qw = ca.vertcat(
-            ca.SX.zeros(6),
-            F,
-            W_rpy(q[9:12]).T @ (T + ca.cross(R2 @ ca.DM(s.obj_body.com), F)),
-            ca.SX.zeros(6),
-        )
+        Qw = ca.SX.zeros(L.nq)
+        Qw[Q["X2"]] = F
+        Qw[Q["Phi2"]] = W_rpy(q[Q["Phi2"]]).T @ (T + ca.cross(R2 @ ca.DM(s.obj_body.com), F))
         rhs = E @ tau + Qw - bias
         Rm = ca.chol(_gram(S1, M @ S1))  # Rm^T Rm = S1^T M S1
         nud = ca.solve(Rm, ca.solve(Rm.T, S1.T @ rhs))

@@ -18,21 +18,20 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.control import NY
+from casroll.simulate import reference_layout
 from casroll.sweep.loop import METRICS, ClosedLoop
 from casroll.sweep.plant import theta_of
 from casroll.sweep.sampling import noise_seed
 from casroll.sweep.spec import SweepSpec
-from casroll.system import NX
 
 __all__ = ["Context", "RunInput", "Setup", "evaluate"]
 
 log = logging.getLogger("casroll.sweep")
 
-#: Parameter -> index in the contact coordinates U (10) it offsets.
-OFFSETS = {"u1": 0, "v1": 1, "u2": 2, "v2": 3, "u3": 5, "v3": 6, "u4": 7, "v4": 8}
-_POS = [0, 1, 2, 6, 7, 8, 12, 13, 14]
-_ANG = [3, 4, 5, 9, 10, 11, 15, 16, 17]
+#: The contact coordinates (elements of the layout's ``U``) that parameters offset.
+OFFSETS = ("u1", "v1", "u2", "v2", "u3", "v3", "u4", "v4")
+#: The tracking error's parts (``_row``): the outputs' names in the tracker's layout.
+_Y_POSITION, _Y_ANGLE = ("x2", "y2", "z2"), ("roll2", "pitch2", "yaw2")
 
 
 @dataclass(frozen=True)
@@ -123,14 +122,15 @@ class Setup:
     def law_params(self) -> np.ndarray:
         from casroll.jobs import law_params
 
-        return law_params(self.cfg)
+        return law_params(self.cfg, self.tracker)
 
     def context(self, library: Path, serialized: str | None = None) -> Context:
         h, N = self.dt, self.n_steps
         t = np.arange(N) * h
         ref = self._task[2]
         R = [np.asarray(ref.sample(t + dt), float) for dt in (0.0, h / 2, h)]
-        y_ref_end = np.asarray(ref.sample(np.array([N * h])), float)[:NY, 0]
+        iy = reference_layout(self.tracker.layout)[0]
+        y_ref_end = np.asarray(ref.sample(np.array([N * h])), float)[iy, 0]
         return Context(
             key=library.name + str(library.stat().st_mtime_ns),
             library=str(library),
@@ -141,6 +141,7 @@ class Setup:
             n_steps=N,
             dt=h,
             serialized=serialized,
+            extra={"y_blocks": _y_blocks(self.tracker.layout.y)},
         )
 
     def inputs(self, index: int, values: dict[str, float]) -> RunInput:
@@ -151,11 +152,19 @@ class Setup:
         """
         v = values
         x_nom = self._task[1]
-        U = x_nom[18:28].copy()
-        for c, i in OFFSETS.items():
-            U[i] += v[f"offset_{c}"]
+        L = self.model.layout
+        X, Uv = L.x, L.U
+        U = x_nom[X["U"]].copy()
+        for c in OFFSETS:
+            U[Uv.index(c)] += v[f"offset_{c}"]
         if any(v[f"offset_{c}"] for c in OFFSETS):
-            x0 = self.model.consistent_state(x_nom[6:9], x_nom[9:12], U[:5], U[5:], x_nom[28:])
+            x0 = self.model.consistent_state(
+                x_nom[X["X2"]],
+                x_nom[X["Phi2"]],
+                U[Uv["contact1"]],
+                U[Uv["contact2"]],
+                x_nom[X["nu"]],
+            )
         else:
             x0 = x_nom
         theta = theta_of(self.model.obj_body)
@@ -173,9 +182,11 @@ class Setup:
         mu_true = self.cfg["control"]["mu"] / (1 + v["mu_error"])
         rate = v["control_rate"]
         hold = max(1, int(round(1.0 / (rate * self.dt)))) if rate > 0 else 1
-        std = np.zeros(NX)
-        std[_POS], std[_ANG] = v["noise_position"], v["noise_angle"]
-        std[18:28], std[28:38] = v["noise_contact"], v["noise_velocity"]
+        std = np.zeros(L.nx)
+        q_units = np.array(L.q.units)  # lengths and angles of the three bodies' poses
+        std[X["q"]][q_units == "m"] = v["noise_position"]
+        std[X["q"]][q_units == "rad"] = v["noise_angle"]
+        std[X["U"]], std[X["nu"]] = v["noise_contact"], v["noise_velocity"]
         return RunInput(
             index,
             np.asarray(x0, float),
@@ -241,19 +252,28 @@ def _mapped(ctx: Context, batch: int, threads: int):
 
 def _noise(ctx: Context, r: RunInput) -> np.ndarray:
     if not np.any(r.noise_std):
-        return np.zeros((NX, ctx.n_steps))
+        return np.zeros((r.noise_std.size, ctx.n_steps))
     rng = np.random.default_rng(r.noise_seed)
-    return r.noise_std[:, None] * rng.standard_normal((NX, ctx.n_steps))
+    return r.noise_std[:, None] * rng.standard_normal((r.noise_std.size, ctx.n_steps))
 
 
 def _row(ctx: Context, x_end, metrics, y_end) -> dict:
     m = dict(zip(METRICS, (float(v) for v in np.ravel(metrics)), strict=True))
     e = ctx.y_ref_end - np.ravel(y_end)
-    m["final_position_error"] = float(np.linalg.norm(e[0:3]))
-    m["final_angle_error"] = float(np.linalg.norm(e[3:6]))
-    m["final_contact_error"] = float(np.max(np.abs(e[6:10])))
+    b = ctx.extra["y_blocks"]
+    m["final_position_error"] = float(np.linalg.norm(e[b["position"]]))
+    m["final_angle_error"] = float(np.linalg.norm(e[b["angle"]]))
+    m["final_contact_error"] = float(np.max(np.abs(e[b["contact"]])))
     m["final_state_finite"] = bool(np.all(np.isfinite(x_end)))
     return m
+
+
+def _y_blocks(y) -> dict[str, list[int]]:
+    """Indices of the outputs ``y`` (a layout Vector): the object's position, its angles and
+    the rest (the contact coordinates)."""
+    pos, ang = y.indices(_Y_POSITION), y.indices(_Y_ANGLE)
+    rest = [i for i in range(y.size) if i not in pos + ang]
+    return {"position": pos, "angle": ang, "contact": rest}
 
 
 def evaluate(ctx: Context, batch: list[RunInput], threads: int = 1) -> list[dict]:
