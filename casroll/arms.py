@@ -36,9 +36,14 @@ from typing import Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
+from casroll.layout import ARM_POSE
 from casroll.rigid import PITCH_LIMIT, RigidBody, W_inv, W_rpy, rot_rpy, rpy_from_matrix
 
 __all__ = ["PATH_PITCH_MIN", "Arm", "ArmLimitError", "RigidEffector"]
+
+#: The free effector's position and angles in its coordinates (``casroll.layout.ARM_POSE``).
+_X, _PHI = ARM_POSE["X"], ARM_POSE["Phi"]
+_PITCH = ARM_POSE.index("pitch")
 
 #: A free effector whose |cos pitch| falls below this along a simulation stops it.
 PATH_PITCH_MIN = 1e-3
@@ -133,28 +138,29 @@ class RigidEffector:
 
     # ------------------------------------------------------------------ kinematics
     def effector_pose(self, theta):
-        return theta[0:3], rot_rpy(theta[3:6])
+        return theta[_X], rot_rpy(theta[_PHI])
 
     def effector_twist(self, theta, thetad):
-        return thetad[0:3], W_rpy(theta[3:6]) @ thetad[3:6]
+        return thetad[_X], W_rpy(theta[_PHI]) @ thetad[_PHI]
 
     def coordinate_rates(self, theta, v, w, s=None):
-        return ca.vertcat(v, W_inv(theta[3:6]) @ w)
+        return ca.vertcat(v, W_inv(theta[_PHI]) @ w)
 
     # ------------------------------------------------------------------ dynamics
     def terms(self, theta, thetad, gravity):
-        return self.body.lagrange_terms(theta[0:3], theta[3:6], thetad[0:3], thetad[3:6], gravity)
+        return self.body.lagrange_terms(theta[_X], theta[_PHI], thetad[_X], thetad[_PHI], gravity)
 
     def input_map(self, theta):
         return None
 
     def inverse_dynamics(self, theta, thetad, thetadd, gravity):
-        return self.body.newton_euler(theta[3:6], thetad[3:6], thetadd[0:3], thetadd[3:6], gravity)
+        P, Pd = theta[_PHI], thetad[_PHI]
+        return self.body.newton_euler(P, Pd, thetadd[_X], thetadd[_PHI], gravity)
 
     def energy(self, theta, thetad, gravity):
-        X, P = theta[0:3], theta[3:6]
+        X, P = theta[_X], theta[_PHI]
         return (
-            self.body.kinetic(X, P, thetad[0:3], thetad[3:6]),
+            self.body.kinetic(X, P, thetad[_X], thetad[_PHI]),
             self.body.potential(X, P, gravity),
         )
 
@@ -166,11 +172,11 @@ class RigidEffector:
 
     def singularity_measures(self, theta):
         """``(|cos pitch|,)``: 0 at the roll-pitch-yaw singularity."""
-        return ca.vertcat(ca.fabs(ca.cos(theta[4]))), ("|cos pitch|",)
+        return ca.vertcat(ca.fabs(ca.cos(theta[_PITCH]))), ("|cos pitch|",)
 
     def check(self, theta, t: float | None = None) -> None:
         th = np.asarray(theta, float)
-        if abs(np.cos(th[4])) < PITCH_LIMIT:
+        if abs(np.cos(th[_PITCH])) < PITCH_LIMIT:
             when = "" if t is None else f" at t = {t:.4g} s"
             raise ArmLimitError(
                 f"{self.name}: pitch is +-pi/2, the roll-pitch-yaw singularity{when}"

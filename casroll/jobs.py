@@ -62,9 +62,7 @@ def law_params(cfg: dict, tracker: Tracker | None = None) -> np.ndarray:
     11 with a redundant arm's posture output) or for the paper's 10 outputs."""
     c = cfg["control"]
     params = Tracker.params if tracker is None else tracker.params
-    return params(
-        Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"], c["cone_margin"]
-    )
+    return params(Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"], c["cone_margin"])
 
 
 def simulate_task(

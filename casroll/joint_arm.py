@@ -70,6 +70,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import ArmLimitError
+from casroll.layout import TWIST
 from casroll.rigid import PITCH_LIMIT, RigidBody, rot_rpy, rpy_from_matrix
 
 __all__ = ["PATH_MIN", "SINGULAR_TOL", "JointArm"]
@@ -583,7 +584,7 @@ class JointArm:
     def effector_twist(self, theta, thetad):
         J = self.geometric_jacobian(theta)
         t = J @ thetad
-        return t[0:3], t[3:6]
+        return t[TWIST["v"]], t[TWIST["w"]]
 
     def coordinate_rates(self, theta, v, w, s=None):
         return ca.solve(self.geometric_jacobian(theta), ca.vertcat(v, w))

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LAMBDA", "POSE_UNITS", "Layout", "Vector", "vector"]
+__all__ = ["ARM_POSE", "LAMBDA", "POSE_UNITS", "TWIST", "Layout", "Vector", "vector"]
 
 #: The units of a pose's coordinates (origin, roll-pitch-yaw): a free effector's.
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -398,3 +398,16 @@ def _params(y: Vector) -> Vector:
             ("cone_margin", ("cone_margin",), ("",)),
         ],
     )
+
+
+#: A free effector's coordinates (``RigidEffector``): origin ``X`` [m], then roll-pitch-yaw
+#: ``Phi`` [rad].
+ARM_POSE = vector(
+    "pose",
+    [("X", ("x", "y", "z"), ("m",) * 3), ("Phi", ("roll", "pitch", "yaw"), ("rad",) * 3)],
+)
+#: A twist ``[v; w]`` (an arm's ``J theta'``): velocity of the frame origin, angular velocity.
+TWIST = vector(
+    "twist",
+    [("v", ("vx", "vy", "vz"), ("m/s",) * 3), ("w", ("wx", "wy", "wz"), ("rad/s",) * 3)],
+)

@@ -38,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import ArmLimitError
+from casroll.layout import TWIST
 from casroll.rigid import RigidBody, rot_rpy
 
 __all__ = ["IK_TOL", "PATH_MIN", "URDFArm", "URDFError", "data_file"]
@@ -348,7 +349,7 @@ class URDFArm:
         M = m.mass_matrix_fun()(H, th)[6:, 6:]
         RB = ca.DM(self._kindyn[1])
         pB = ca.DM(self.base_position)
-        Jw = ca.vertcat(RB @ J[0:3, :], RB @ J[3:6, :])
+        Jw = ca.vertcat(RB @ J[TWIST["v"], :], RB @ J[TWIST["w"], :])
         fk = ca.Function(
             f"{self.name}_fk", [th], [pB + RB @ T[0:3, 3], RB @ T[0:3, 0:3]], ["theta"], ["p", "R"]
         )
@@ -396,7 +397,7 @@ class URDFArm:
 
     def effector_twist(self, theta, thetad):
         t = self.jacobian(theta) @ thetad
-        return t[0:3], t[3:6]
+        return t[TWIST["v"]], t[TWIST["w"]]
 
     @cached_property
     def _null(self) -> ca.Function:
@@ -480,7 +481,7 @@ class URDFArm:
         """``(manipulability,)``: ``sqrt(det(Js Js^T))`` of the Jacobian with its linear rows
         scaled by ``1 / reach`` (dimensionless; 0 at a singularity)."""
         J = self.jacobian(theta)
-        Js = ca.vertcat(J[0:3, :] / self.reach, J[3:6, :])
+        Js = ca.vertcat(J[TWIST["v"], :] / self.reach, J[TWIST["w"], :])
         m = ca.fabs(ca.det(Js)) if self.n == 6 else ca.sqrt(ca.fmax(ca.det(Js @ Js.T), 0))
         return ca.vertcat(m), ("manipulability",)
 
@@ -494,7 +495,7 @@ class URDFArm:
         """The joint with the largest share of the Jacobian's least singular direction
         (the joint motion the effector follows least): ``"elbow_joint (92 %)"``."""
         J = np.array(self.jacobian(np.asarray(theta, float)))
-        Js = np.vstack([J[0:3] / self.reach, J[3:6]])
+        Js = np.vstack([J[TWIST["v"]] / self.reach, J[TWIST["w"]]])
         v = np.linalg.svd(Js)[2][-1] if self.n == 6 else np.linalg.svd(Js)[2][5]
         k = int(np.argmax(np.abs(v)))
         return f"{self.joint_names[k]} ({100 * v[k] ** 2 / np.dot(v, v):.0f} %)"
