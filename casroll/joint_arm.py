@@ -62,7 +62,6 @@ z_6]`` (the joint axes in the world); ``coordinate_rates`` solves ``J_g theta' =
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -70,8 +69,16 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import ArmLimitError
+from casroll.joint_arm_terms import (
+    check_pose,
+    energy_function,
+    joint_arm_urdf,
+    joint_energy,
+    lagrange_function,
+)
+from casroll.joint_arm_terms import finite as _finite
 from casroll.layout import TWIST
-from casroll.rigid import PITCH_LIMIT, RigidBody, rot_rpy, rpy_from_matrix
+from casroll.rigid import RigidBody, rot_rpy, rpy_from_matrix
 
 __all__ = ["PATH_MIN", "SINGULAR_TOL", "JointArm"]
 
@@ -99,19 +106,6 @@ def _rpy_of(R):
         ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2)),
         ca.atan2(R[1, 0], R[0, 0]),
     )
-
-
-def _unskew(W):
-    return ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
-
-
-def _finite(value, what: str, shape=None) -> np.ndarray:
-    a = np.asarray(value, dtype=float)
-    if shape is not None and a.shape != shape:
-        raise ValueError(f"JointArm: {what} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"JointArm: {what} must be finite, got {value!r}")
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,31 +228,7 @@ class JointArm:
         """This arm as a URDF (base link ``base``, links ``link1`` .. ``link6``, revolute
         joints ``joint1`` .. ``joint6`` without limits; ``link6``'s frame is the effector
         frame). The base pose is not part of it (give it to the URDF arm)."""
-        axes = ("0 0 1", "0 1 0", "0 1 0", "0 0 1", "0 1 0", "0 0 1")
-        offsets = ((0, 0, 0), (0, 0, self.d1), (0, 0, self.a2), (0, 0, self.a3), (0, 0, 0))
-        offsets += ((0, 0, self.d6),)
-        lines = ['<?xml version="1.0"?>', f'<robot name="{name}">', '  <link name="base"/>']
-        for i, body in enumerate(self.links):
-            I = body.inertia
-            lines += [
-                f'  <link name="link{i + 1}">',
-                "    <inertial>",
-                f'      <origin xyz="{" ".join(map(repr, body.com))}" rpy="0 0 0"/>',
-                f'      <mass value="{body.mass!r}"/>',
-                f'      <inertia ixx="{I[0][0]!r}" ixy="{I[0][1]!r}" ixz="{I[0][2]!r}" '
-                f'iyy="{I[1][1]!r}" iyz="{I[1][2]!r}" izz="{I[2][2]!r}"/>',
-                "    </inertial>",
-                "  </link>",
-                f'  <joint name="joint{i + 1}" type="revolute">',
-                f'    <parent link="{"base" if i == 0 else f"link{i}"}"/>',
-                f'    <child link="link{i + 1}"/>',
-                f'    <origin xyz="{" ".join(map(repr, map(float, offsets[i])))}" rpy="0 0 0"/>',
-                f'    <axis xyz="{axes[i]}"/>',
-                '    <limit lower="-10" upper="10" effort="1000" velocity="10"/>',
-                "  </joint>",
-            ]
-        lines.append("</robot>")
-        return "\n".join(lines) + "\n"
+        return joint_arm_urdf(self, name)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -370,49 +340,7 @@ class JointArm:
             Pose out of reach (by how much), too close to the shoulder, at an elbow,
             shoulder or wrist singularity, or at the roll-pitch-yaw singularity.
         """
-        X = _finite(X, "X", (3,))
-        Phi = _finite(Phi, "Phi", (3,))
-        who = f"arm {self.name!r}"
-        if abs(math.cos(Phi[1])) < PITCH_LIMIT:
-            raise ValueError(f"{who}: effector pitch is +-pi/2 (roll-pitch-yaw singularity)")
-        RB = np.array(rot_rpy(ca.DM(self.base_rpy)))
-        Re = np.array(rot_rpy(ca.DM(Phi)))
-        w = X - self.d6 * Re[:, 2]
-        wl = RB.T @ (w - np.asarray(self.base_position)) - np.array([0, 0, self.d1])
-        dist = float(np.linalg.norm(wl))
-        if dist > self.reach:
-            raise ValueError(
-                f"{who}: pose out of reach: the wrist centre {w.round(4).tolist()} m is "
-                f"{dist:.4g} m from the shoulder, {dist - self.reach:.4g} m beyond the reach "
-                f"a2 + a3 = {self.reach:.4g} m. Move the base closer or the pose in."
-            )
-        if dist < abs(self.a2 - self.a3):
-            raise ValueError(
-                f"{who}: pose too close: the wrist centre is {dist:.4g} m from the shoulder, "
-                f"{abs(self.a2 - self.a3) - dist:.4g} m inside the inner limit |a2 - a3| = "
-                f"{abs(self.a2 - self.a3):.4g} m."
-            )
-        th = np.array(self.ik(X, Phi)).ravel()
-        if math.hypot(wl[0], wl[1]) < tol * self.reach:
-            raise ValueError(
-                f"{who}: shoulder singularity: the wrist centre is on the axis of joint 1 "
-                f"(distance {math.hypot(wl[0], wl[1]):.3g} m), theta1 is undetermined."
-            )
-        if abs(math.sin(th[2])) < tol:
-            raise ValueError(
-                f"{who}: elbow singularity: the arm is stretched or folded (theta3 = "
-                f"{th[2]:.6g} rad, wrist centre {dist:.6g} m from the shoulder, "
-                f"reach {self.reach:.6g} m)."
-            )
-        if abs(math.sin(th[4])) < tol:
-            raise ValueError(
-                f"{who}: wrist singularity: theta5 = {th[4]:.3g} rad (axes 4 and 6 aligned), "
-                f"theta4 and theta6 are undetermined. Tilt the effector relative to the "
-                f"forearm."
-            )
-        if not np.all(np.isfinite(th)):  # pragma: no cover - guarded above
-            raise ValueError(f"{who}: inverse kinematics failed at X={X}, Phi={Phi}")
-        return th
+        return check_pose(self, X, Phi, tol)
 
     @cached_property
     def pose_singularity_measures(self) -> ca.Function:
@@ -451,23 +379,7 @@ class JointArm:
         ``skew(w_i) = R_i^T R_i'``), ``potential = -sum_i m_i gravity . c_i`` with the COM
         ``c_i`` [m]; ``gravity`` (3) [m/s^2].
         """
-        s = self._sym
-        th, thd, g = s["theta"], s["thetad"], s["gravity"]
-        T, P = 0.0, 0.0
-        for body, (p, R) in zip(self.links, self.link_frames(th), strict=True):
-            c = p + R @ ca.DM(body.com)
-            v = ca.jtimes(c, th, thd)
-            Rd = ca.reshape(ca.jtimes(ca.vec(R), th, thd), 3, 3)
-            wb = _unskew(R.T @ Rd)
-            T = T + 0.5 * body.mass * ca.dot(v, v) + 0.5 * ca.dot(wb, ca.DM(body.inertia) @ wb)
-            P = P - body.mass * ca.dot(g, c)
-        return ca.Function(
-            f"{self.name}_joint_energy",
-            [th, thd, g],
-            [T, P],
-            ["theta", "thetad", "gravity"],
-            ["kinetic", "potential"],
-        )
+        return joint_energy(self)
 
     # ------------------------------------------------------------------ operational space
     def _operational(self, X, Phi, Xd, Phid, g):
@@ -480,17 +392,7 @@ class JointArm:
     @cached_property
     def energy_function(self) -> ca.Function:
         """``(X, Phi, Xd, Phid, gravity) -> (kinetic [J], potential [J])`` in ``x``."""
-        s = self._sym
-        args = [s[k] for k in ("X", "Phi", "Xd", "Phid", "gravity")]
-        th, thd, _ = self._operational(*args)
-        T, P = self.joint_energy(th, thd, s["gravity"])
-        return ca.Function(
-            f"{self.name}_energy",
-            args,
-            [T, P],
-            ["X", "Phi", "Xd", "Phid", "gravity"],
-            ["kinetic", "potential"],
-        )
+        return energy_function(self)
 
     def operational_energy(self, X, Phi, Xd, Phid, gravity):
         """Kinetic and potential energy [J] of the arm at the operational state.
@@ -515,24 +417,7 @@ class JointArm:
         conjugate to ``X`` / ``Phi``) and ``JinvT = J(IK(x))^-T`` (6x6), so that ``JinvT
         tau`` is the generalised force of the joint torques ``tau`` [N m].
         """
-        s = self._sym
-        X, Phi, Xd, Phid, g = (s[k] for k in ("X", "Phi", "Xd", "Phid", "gravity"))
-        q, qd = ca.vertcat(X, Phi), ca.vertcat(Xd, Phid)
-        th, thd, J = self._operational(X, Phi, Xd, Phid, g)
-        T, P = self.joint_energy(th, thd, g)
-        p = ca.gradient(T, qd)
-        M = ca.jacobian(p, qd)
-        # (dp/dq) q' as one directional derivative (same value, far fewer nodes).
-        V = ca.jtimes(p, q, qd) - ca.gradient(T, q)
-        G = ca.gradient(P, q)
-        JinvT = ca.solve(J.T, ca.SX.eye(6))
-        return ca.Function(
-            f"{self.name}_lagrange",
-            [X, Phi, Xd, Phid, g],
-            [M, V, G, JinvT],
-            ["X", "Phi", "Xd", "Phid", "gravity"],
-            ["M", "V", "G", "JinvT"],
-        )
+        return lagrange_function(self)
 
     def operational_terms(self, X, Phi, Xd, Phid, gravity):
         """``(M[6x6], V[6], G[6], JinvT[6x6])`` at the effector pose and rates.
