@@ -67,12 +67,14 @@ import casadi as ca
 import numpy as np
 
 from casroll import solids
-from casroll.arms import Arm, ArmLimitError, RigidEffector
-from casroll.contact import Contact, c2_R_c1
+from casroll.arms import Arm, RigidEffector
+from casroll.contact import Contact
 from casroll.defaults import DEFAULTS
 from casroll.geometry import Plane, Sphere, Surface, check_name
 from casroll.layout import Layout
-from casroll.rigid import PITCH_LIMIT, RigidBody, W_rpy, rot_rpy
+from casroll.rigid import RigidBody, W_rpy, rot_rpy
+from casroll.states import check_state, consistent_state, residual_function
+from casroll.system_blocks import ContactFrames, Dynamics, Kinematics, Symbols
 
 __all__ = [
     "NLAM",
@@ -97,101 +99,6 @@ _CHART_UNITS = {"plane": ("m", "m"), "cylinder": ("rad", "m")}
 
 def _units(surface: Surface) -> tuple[str, str]:
     return _CHART_UNITS.get(surface.name, ("rad", "rad"))
-
-
-# ====================================================================== public blocks
-@dataclass(frozen=True, eq=False)
-class Symbols:
-    """The system's SX symbols (sizes from the layout).
-
-    ``q`` (nq), ``U`` (10), ``nu`` (nnu), ``x = [q, U, nu]`` (nx), ``tau`` (ntau) and
-    ``qd`` a free nq-vector for ``q'`` (the constraint matrices are its Jacobians).
-    ``sym["x"]`` works too.
-    """
-
-    q: ca.SX
-    U: ca.SX
-    nu: ca.SX
-    x: ca.SX
-    tau: ca.SX
-    qd: ca.SX
-
-    def __getitem__(self, key: str) -> ca.SX:
-        return getattr(self, key)
-
-
-@dataclass(frozen=True, eq=False)
-class ContactFrames:
-    """World quantities at one contact, SX in the system's ``q`` and ``U``.
-
-    Attributes (shapes)
-    -------------------
-    U : (5) this contact's ``[u_eff, v_eff, u_obj, v_obj, psi]``.
-    p_arm, R_arm : (3), (3x3) the effector frame (origin, rotation) by the arm's FK.
-    X2, R2 : (3), (3x3) the object frame.
-    p_obj, C_obj : (3), (3x3) the contact point and contact frame from the object's chart.
-    p_eff, C_eff : (3), (3x3) the same from the effector's chart (equal on a consistent
-        state, opposite normals).
-    """
-
-    U: ca.SX
-    p_arm: ca.SX
-    R_arm: ca.SX
-    X2: ca.SX
-    R2: ca.SX
-    p_obj: ca.SX
-    C_obj: ca.SX
-    p_eff: ca.SX
-    C_eff: ca.SX
-
-
-@dataclass(frozen=True, eq=False)
-class Kinematics:
-    """The kinematic block (SX in ``q, U, nu``; ``A``, ``A3`` are Jacobians in ``qd``).
-
-    Attributes (shapes)
-    -------------------
-    contacts : two :class:`ContactFrames`
-    qdot : (nq) ``S1 nu``; Udot : (10) ``S2 nu``
-    S1 : (nq x nnu); S2 : (10 x nnu)
-    A : (8 x nq) constraint matrix, ``A q' = 0``; A3 : (10 x nq) ``U' = A3 q'``
-    """
-
-    contacts: tuple[ContactFrames, ContactFrames]
-    qdot: ca.SX
-    Udot: ca.SX
-    S1: ca.SX
-    S2: ca.SX
-    A: ca.SX
-    A3: ca.SX
-
-
-@dataclass(frozen=True, eq=False)
-class Dynamics:
-    """The dynamic block along the constrained motion (SX in ``x`` and ``tau``).
-
-    Attributes (shapes)
-    -------------------
-    M : (nq x nq); V, G : (nq); E : (nq x ntau) input map
-    S1dnu : (nq) ``S1' nu``; Meff : (nnu x nnu) ``S1^T M S1``
-    f3 : (nnu); g3 : (nnu x ntau) ``nu' = f3 + g3 tau``; nud : (nnu) that ``nu'``
-    qdd : (nq) ``q''``; lam : (8) contact forces
-    kinetic, potential : scalars [J]
-    """
-
-    M: ca.SX
-    V: ca.SX
-    G: ca.SX
-    E: ca.SX
-    S1dnu: ca.SX
-    Meff: ca.SX
-    f3: ca.SX
-    g3: ca.SX
-    nud: ca.SX
-    qdd: ca.SX
-    lam: ca.SX
-    kinetic: ca.SX
-    potential: ca.SX
 
 
 # ====================================================================== the system
@@ -506,43 +413,7 @@ class TwoArmSystem:
         frame angle, ``slip`` the relative velocity of the two material points [m/s] and
         ``spin`` the relative angular velocity about the normal [rad/s].
         """
-        s = self.sym
-        q, U, nu = s.q, s.U, s.nu
-        qd = self.kinematics.S1 @ nu
-        X2d, P2d = self.object_pose(qd)
-        gap, nrm, psi, slip, spin = [], [], [], [], []
-        for k in range(2):
-            geo = self.contact_frames(q, U, k)
-            Co, Ce = geo.C_obj, geo.C_eff
-            gap.append(geo.p_eff - geo.p_obj)
-            nrm.append(Ce[:, 2] + Co[:, 2])
-            ps = geo.U[4]
-            psi.append(
-                ca.vertcat(
-                    ca.cos(ps) - ca.dot(Ce[:, 0], Co[:, 0]), ca.sin(ps) + ca.dot(Ce[:, 0], Co[:, 1])
-                )
-            )
-            va0, wa = self.arms[k].effector_twist(
-                self.arm_coordinates(q, k + 1), self.arm_coordinates(qd, k + 1)
-            )
-            w2 = W_rpy(self.object_pose(q)[1]) @ P2d
-            va = va0 + ca.cross(wa, geo.p_eff - geo.p_arm)
-            v2 = X2d + ca.cross(w2, geo.p_obj - geo.X2)
-            slip.append(va - v2)
-            spin.append(ca.dot(wa - w2, Co[:, 2]))
-        return self._fn(
-            "residuals",
-            [s.x],
-            [
-                ca.vertcat(*gap),
-                ca.vertcat(*nrm),
-                ca.vertcat(*psi),
-                ca.vertcat(*slip),
-                ca.vertcat(*spin),
-            ],
-            ["x"],
-            ["gap", "normal", "psi", "slip", "spin"],
-        )
+        return residual_function(self)
 
     @cached_property
     def singularity_measures(self) -> ca.Function:
@@ -601,34 +472,7 @@ class TwoArmSystem:
             an arm cannot reach its effector pose (the message names the arm, the IK
             residual and the nearest joint limit) or reaches it at a singularity.
         """
-        L = self.layout
-        X2 = np.asarray(X2, float).reshape(3)
-        Phi2 = np.asarray(Phi2, float).reshape(3)
-        U = np.zeros(L.nU)
-        U[L.U["contact1"]] = np.asarray(Uc1, float).reshape(5)
-        U[L.U["contact2"]] = np.asarray(Uc2, float).reshape(5)
-        if abs(np.cos(Phi2[1])) < PITCH_LIMIT:
-            raise ValueError("object: pitch +-pi/2 is the roll-pitch-yaw singularity")
-        R2 = np.array(rot_rpy(Phi2))
-        thetas = []
-        for k, eff in enumerate((self.effector1, self.effector2)):
-            Uc = U[L.U[f"contact{k + 1}"]]
-            so, se = self.obj.evaluate(Uc[2], Uc[3]), eff.evaluate(Uc[0], Uc[1])
-            pc = X2 + R2 @ so["p"].ravel()
-            Ceff = R2 @ so["frame"] @ np.array(c2_R_c1(Uc[4]))
-            Ra = Ceff @ se["frame"].T
-            pa = pc - Ra @ se["p"].ravel()
-            g = None if guess is None else guess[k]
-            thetas.append(self.arms[k].inverse_kinematics(pa, Ra, g))
-        q = np.zeros(L.nq)
-        q[L.q["arm1"]], q[L.q["X2"]], q[L.q["Phi2"]], q[L.q["arm2"]] = (
-            thetas[0],
-            X2,
-            Phi2,
-            thetas[1],
-        )
-        nu = np.zeros(L.nnu) if nu is None else L.nu.check(nu, "nu")
-        return np.concatenate([q, U, nu])
+        return consistent_state(self, X2, Phi2, Uc1, Uc2, nu, guess)
 
     def consistency(self, x) -> dict[str, float]:
         """Max-abs of each residual of :attr:`residuals` at ``x``."""
@@ -637,49 +481,7 @@ class TwoArmSystem:
 
     def check_state(self, x, tol: float = 1e-8) -> None:
         """Raise ``ValueError`` naming the cause if ``x`` is not a consistent state."""
-        L = self.layout
-        x = np.asarray(x, dtype=float)
-        if x.shape != (L.nx,):
-            raise ValueError(
-                f"state must have shape ({L.nx},) = [q({L.nq}), U({L.nU}), nu({L.nnu})], "
-                f"got {x.shape}"
-            )
-        if not np.all(np.isfinite(x)):
-            raise ValueError("state has non-finite entries")
-        X = L.x
-        q = x[X["q"]]
-        if abs(np.cos(self.object_pose(q)[1][1])) < PITCH_LIMIT:
-            raise ValueError("object: pitch is +-pi/2, the roll-pitch-yaw singularity")
-        for k in range(2):
-            try:
-                self.arms[k].check(self.arm_coordinates(q, k + 1))
-            except ArmLimitError as err:
-                raise ValueError(f"arm {k + 1}: {err}") from None
-        for srf, b in (
-            (self.effector1, "U1"),
-            (self.obj, "U2"),
-            (self.effector2, "U3"),
-            (self.obj, "U4"),
-        ):
-            uv = x[X[b]]
-            try:
-                srf.check_regular(uv[0], uv[1])
-            except ValueError as err:
-                raise ValueError(f"contact coordinates {b}: {err}") from None
-        res = self.consistency(x)
-        what = {
-            "gap": "effector and object contact points are apart [m]",
-            "normal": "contact normals are not opposed",
-            "psi": "psi does not match the angle between the contact frames",
-            "slip": "relative velocity at a contact is not zero [m/s]",
-            "spin": "relative spin about a contact normal is not zero [rad/s]",
-        }
-        bad = {k: v for k, v in res.items() if v > tol}
-        if bad:
-            msg = "; ".join(f"{what[k]} ({v:.3g} > {tol:g})" for k, v in bad.items())
-            raise ValueError(
-                f"inconsistent state: {msg}. Build states with TwoArmSystem.consistent_state."
-            )
+        check_state(self, x, tol)
 
 
 def paper_system(
