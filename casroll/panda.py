@@ -26,11 +26,14 @@ keeps both tasks inside the limits (worst margins along the runs: 0.40 rad cente
 0.20 rad grasp adaptation; holding ``panda_joint1`` gives 0.48 / -0.31).
 
 Torques: grasp adaptation peaks at 0.42 of the limits. Centering with the paper's 2 kg ball
-needs 15.8 N m on ``panda_joint6`` at rest (limit 12 N m; 21.7 N m peak): the task ends
-with the contacts above the ball's equator and a squeeze of about 118 N, and the 0.088 m
-offset between joint 6's axis and the flange axis alone turns it into 10.4 N m, whatever
-the posture (holding joints 1, 2 or 3 gives 1.9x the limit too). With a 1 kg ball
-(``--set model.object_mass=1``) the run stays inside every limit (peak 0.93, joint 6).
+exceeds ``panda_joint6``'s 12 N m (peak 21.7 N m at t = 0.34 s, 15.8 N m at rest): the
+squeeze peaks at 169 N (the contacts' overshoot) and ends at 118 N (the contacts end above
+the ball's equator), and the 0.088 m offset between joint 6's axis and the flange axis
+turns the normal force alone into 0.088 fn about joint 6 (14.9 N m at the peak, 10.4 N m
+at rest) in every posture; only the tangential force's moment can offset part of it, and
+none of the starts and postures tried does (holding joints 1, 2 or 3: 1.9x the limit as
+well). With a 1 kg ball (``--set model.object_mass=1``; peak squeeze 85 N) the run stays
+inside every limit (peak 0.93 of it, joint 6).
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@
 lower limit at t = 0.108 s (home elbow branch, posture = panda_joint1) now passes the
 contacts' step and its overshoot peak (t = 0.34 s) within the joint limits.
 
-With the paper's 2 kg ball the wrist joint 6 needs 15.8 N m at rest (limit 12 N m): the
-squeeze at the end of centering is about 118 N (the contacts end above the ball's equator)
-and the Panda's wrist offset (0.088 m between joint 6's axis and the flange axis) alone
-turns it into 10.4 N m. With a 1 kg ball the whole run stays inside the torque limits.
+With the paper's 2 kg ball the wrist joint 6 needs 21.7 N m (limit 12 N m): the squeeze
+peaks at 169 N and the Panda's wrist offset (0.088 m between joint 6's axis and the flange
+axis) turns the normal force alone into 14.9 N m (casroll.panda). With a 1 kg ball the
+whole run stays inside the torque limits.
 """
 
 from __future__ import annotations
