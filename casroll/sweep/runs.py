@@ -229,14 +229,35 @@ def _direct(ctx: Context):
     return _LOADED[key]
 
 
+#: Inputs of the run Function that are the same for every run of a batch (the reference
+#: R0, R1, R2 and the law parameters): passed once to the map, not repeated per run.
+_SHARED = [1, 2, 3, 5]
+
+
 def _mapped(ctx: Context, batch: int, threads: int):
-    key = ("map", ctx.key, batch, threads)
+    """A :class:`DirectFunction` of the run Function mapped over ``batch`` runs with
+    ``threads`` threads (a thread map of ``threads`` serial maps of ``ceil(batch /
+    threads)`` runs; a short batch is padded with its last run). The shared inputs (the
+    reference, the law parameters) are not repeated and stay in the buffers; everything
+    moves through preallocated numpy buffers (no DM conversion: converting the tiled
+    reference cost more than the runs, ``benchmarks/bench_sweep_batch.py``)."""
+    threads = max(1, min(threads, batch))
+    per = -(-batch // threads)
+    key = ("map", ctx.key, per, threads)
     if key not in _LOADED:
         import casadi as ca
 
+        from casroll.codegen import DirectFunction
+
         F = ca.external(ctx.name, _library(ctx))
-        _LOADED[key] = F.map(batch, "thread", threads)
-    return _LOADED[key]
+        inner = F.map(f"{ctx.name}_serial{per}", "serial", per, _SHARED, [])
+        M = inner.map(f"{ctx.name}_threads{threads}", "thread", threads, _SHARED, [])
+        d = DirectFunction(M)
+        for i in range(3):
+            d.in_np[1 + i][:] = ctx.R[i].reshape(-1, order="F")
+        d.in_np[5][:] = ctx.params
+        _LOADED[key] = d
+    return _LOADED[key], per * threads
 
 
 def _noise(ctx: Context, r: RunInput) -> np.ndarray:
@@ -263,18 +284,21 @@ def evaluate(ctx: Context, batch: list[RunInput], threads: int = 1) -> list[dict
     out = []
     if threads > 1 and len(batch) > 1:
         try:
-            F = _mapped(ctx, len(batch), threads)
-            args = [
-                np.column_stack([r.x0 for r in batch]),
-                *(np.tile(R, (1, len(batch))) for R in ctx.R),
-                np.hstack([_noise(ctx, r) for r in batch]),
-                np.tile(ctx.params[:, None], (1, len(batch))),
-                np.column_stack([r.theta for r in batch]),
-                np.column_stack([r.push for r in batch]),
-                np.array([[r.mu_true for r in batch]]),
-                np.array([[float(r.hold) for r in batch]]),
-            ]
-            xe, me, ye = (np.array(a) for a in F(*args))
+            d, n = _mapped(ctx, len(batch), threads)
+            runs = batch + [batch[-1]] * (n - len(batch))  # padded to the map's size
+            N = ctx.n_steps
+            d.in_np[0][:] = np.concatenate([r.x0 for r in runs])
+            noise = d.in_np[4].reshape(n, N, NX)
+            for j, r in enumerate(runs):
+                noise[j] = _noise(ctx, r).T
+            d.in_np[6][:] = np.concatenate([r.theta for r in runs])
+            d.in_np[7][:] = np.concatenate([r.push for r in runs])
+            d.in_np[8][:] = [r.mu_true for r in runs]
+            d.in_np[9][:] = [float(r.hold) for r in runs]
+            d.call()
+            if d.ret():
+                raise RuntimeError(f"{ctx.name} returned an error status")
+            xe, me, ye = (b.reshape(n, -1).T for b in d.out_np)
         except Exception as err:  # recorded per run: the sweep goes on
             return [{"index": r.index, "error": f"{type(err).__name__}: {err}"} for r in batch]
         for j, r in enumerate(batch):
