@@ -128,7 +128,7 @@ FAULTS = [
     ),
     Fault(
         "twist-sign",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "z_t = -(e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (",
         "z_t = (e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (",
         ("tests/test_internal_forces.py",),
@@ -136,7 +136,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-search-direction",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "left = worst(c_) < worst(d_)",
         "left = worst(c_) > worst(d_)",
         ("tests/test_internal_forces.py",),
@@ -277,7 +277,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-fn-min-bound",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "lower.append((fn_min - fa) / fb)",
         "lower.append((fn_min + fa) / fb)",
         ("tests/test_internal_forces.py",),
@@ -285,7 +285,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-cone-mu",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "c = ca.dot(ta, ta) - mu**2 * fa**2",
         "c = ca.dot(ta, ta) - mu * fa**2",
         ("tests/test_internal_forces.py",),

@@ -31,8 +31,10 @@ from __future__ import annotations
 import casadi as ca
 
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
-from casroll.control import OUTPUT_I, Tracker, _gram, least_bad_squeeze
+from casroll.control import OUTPUT_I, Tracker
 from casroll.defaults import DEFAULTS
+from casroll.squeeze import least_bad_squeeze
+from casroll.symbolic import reduced_solve
 from casroll.system import TwoArmSystem, paper_system
 
 __all__ = [
@@ -152,8 +154,7 @@ def forward_dynamics(system: TwoArmSystem) -> ca.Function:
     qdot, Udot, S1 = kin.qdot, kin.Udot, kin.S1
     qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
     a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
-    Rm = ca.chol(_gram(S1, M @ S1))  # R^T R = S1^T M S1
-    nud = ca.solve(Rm, ca.solve(Rm.T, S1.T @ (E @ tau - a0)))
+    nud = reduced_solve(S1, M, E @ tau - a0)
     return cse_function(
         f"{system.name}_fd", [x, tau], [ca.vertcat(qdot, Udot, nud)], ["x", "tau"], ["xdot"]
     )

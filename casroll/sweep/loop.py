@@ -18,8 +18,10 @@
 * ``metrics`` (:data:`METRICS`) are running minima / maxima over the steps ``0..N-1`` at the
   step start, on the *true* plant: contact forces of the plant with the applied ``tau``,
   the friction-cone margin ``mu_true fn - |Ft|`` per contact, the first time it went
-  negative, the plant's constraint residuals, the chart / pitch regularity and whether the
-  state stayed finite. ``y_end`` is the output at ``t_N``.
+  negative, the plant's constraint residuals (the largest per-contact norm of each, as
+  the run checks of :mod:`casroll.checks` compute them; these also over the final state
+  ``x_N``), the chart / pitch regularity and whether the state stayed finite. ``y_end``
+  is the output at ``t_N``.
 
 The law is the compiled lean law of :mod:`casroll.codegen` (its fallback squeeze only
 evaluated when needed); the plant is :class:`~casroll.sweep.plant.ParametricPlant`, whose
@@ -36,6 +38,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.checks import RESIDUALS, RunChecks
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN
 from casroll.sweep.plant import N_THETA, N_WRENCH, ParametricPlant
@@ -70,6 +73,10 @@ METRICS: dict[str, tuple[float, str]] = {
     "n_cone_fallback": (0.0, "sum"),
 }
 _NM = len(METRICS)
+#: Row of ``max_res_gap`` in the metrics; the five residual maxima follow it in
+#: :data:`casroll.checks.RESIDUALS` order.
+_RES0 = list(METRICS).index("max_res_gap")
+assert [m[8:] for m in list(METRICS)[_RES0 : _RES0 + 5]] == list(RESIDUALS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,12 +133,12 @@ class ClosedLoop:
         fn = ca.vertcat(-lam[2], -lam[6])
         ft = ca.vertcat(ca.norm_2(lam[0:2]), ca.norm_2(lam[4:6]))
         margin = mu * fn - ft
-        gap, nrm, psi, slip, spin = s.residuals(x)
+        res = self._residual_norms(x)  # gap, normal, psi, slip, spin: as the run checks
         chart, pitch, _, arm1, arm2 = s.singularity_measures(x)
         # The object's |cos pitch| and the arms' measures (for free effectors their own
         # |cos pitch|: the three bodies' roll-pitch-yaw singularity, as before).
         chart_min, pitch_min = ca.mmin(chart), ca.mmin(ca.vertcat(pitch, arm1, arm2))
-        nrm_max = ca.mmax(ca.fabs(nrm))
+        nrm_max = res[1]
         singular = ca.logic_or(
             ca.logic_or(chart_min < CHART_MIN, pitch_min < PITCH_MIN), nrm_max > NORMAL_MAX
         )
@@ -150,11 +157,7 @@ class ClosedLoop:
             ca.logic_not(finite),
             chart_min,
             pitch_min,
-            ca.mmax(ca.fabs(gap)),
-            nrm_max,
-            ca.mmax(ca.fabs(psi)),
-            ca.mmax(ca.fabs(slip)),
-            ca.mmax(ca.fabs(spin)),
+            *(res[i] for i in range(len(RESIDUALS))),
             ca.SX(0),  # n_cone_fallback: filled from the law's cone_ok
         ]
         return ca.Function(
@@ -164,6 +167,18 @@ class ClosedLoop:
             ["x", "tau", "theta", "wrench", "mu_true"],
             ["m"],
         )
+
+    @cached_property
+    def _residual_norms(self) -> ca.Function:
+        """``x -> r`` (5): the largest per-contact Euclidean norm of each residual (gap,
+        normal, psi, slip, spin) -- the rows of the run checks' own state Function
+        (:attr:`casroll.checks.RunChecks.function`), the quantities
+        :class:`~casroll.checks.Tolerances` bound."""
+        rows = RunChecks(self.tracker.system, self.tracker).function
+        x = ca.SX.sym("x", NX)
+        c = rows(x)
+        r = [ca.fmax(c[2 * i], c[2 * i + 1]) for i in range(len(RESIDUALS))]
+        return ca.Function(f"{self.name}_residual_norms", [x], [ca.vertcat(*r)], ["x"], ["r"])
 
     def _accumulate(self, m_old, m_new, t, cone_ok):
         out = []
@@ -256,12 +271,19 @@ class ClosedLoop:
         rep = [ca.repmat(v, 1, N) for v in (p, th, push, mu, hold)]
         acc_end = acc(acc0, *R, noise, *rep)[:, -1]
         x_end = acc_end[0:NX]
+        # The residuals of the final state too (the run checks see every state 0..N).
+        m_end = acc_end[NX + 13 :]
+        m_end = ca.vertcat(
+            m_end[:_RES0],
+            ca.fmax(m_end[_RES0 : _RES0 + 5], self._residual_norms(x_end)),
+            m_end[_RES0 + 5 :],
+        )
         xs = ca.SX.sym("x", NX)
         y = ca.Function("y_of_x", [xs], [self.tracker.output_fn(xs)[0]])
         return ca.Function(
             f"{self.name}_run",
             [x0, *R, noise, p, th, push, mu, hold],
-            [x_end, acc_end[NX + 13 :], y(x_end)],
+            [x_end, m_end, y(x_end)],
             ["x0", "R0", "R1", "R2", "noise", "params", "theta", "push", "mu_true", "hold"],
             ["x_end", "metrics", "y_end"],
         )

@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.rigid import RigidBody, W_rpy, rot_rpy
+from casroll.symbolic import gram, reduced_solve, spd_solve
 from casroll.system import NX, TwoArmSystem
 
 __all__ = ["N_THETA", "N_WRENCH", "ParametricPlant", "theta_of"]
@@ -59,19 +60,6 @@ def _inertia(theta) -> ca.SX:
     return ca.vertcat(
         ca.horzcat(i[1], i[4], i[5]), ca.horzcat(i[4], i[2], i[6]), ca.horzcat(i[5], i[6], i[3])
     )
-
-
-def _gram(A, B=None):
-    """``A^T B`` (symmetric: each entry once), as in casroll.control."""
-    B = A if B is None else B
-    n = A.shape[1]
-    G = ca.SX(n, n)
-    for i in range(n):
-        for j in range(i, n):
-            G[i, j] = ca.dot(A[:, i], B[:, j])
-            if j > i:
-                G[j, i] = G[i, j]
-    return G
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,12 +132,9 @@ class ParametricPlant:
             ca.SX.zeros(6),
         )
         rhs = E @ tau + Qw - bias
-        Rm = ca.chol(_gram(S1, M @ S1))  # Rm^T Rm = S1^T M S1
-        nud = ca.solve(Rm, ca.solve(Rm.T, S1.T @ rhs))
+        nud = reduced_solve(S1, M, rhs)  # S1^T M S1 nu' = S1^T rhs
         A = s.A(q, U)
-        r = rhs - M @ (S1 @ nud)
-        Ra = ca.chol(_gram(A.T))  # Ra^T Ra = A A^T
-        lam = ca.solve(Ra, ca.solve(Ra.T, A @ r))
+        lam = spd_solve(gram(A.T), A @ (rhs - M @ (S1 @ nud)))  # (A A^T) lam = A r
         return {
             "x": x,
             "tau": tau,

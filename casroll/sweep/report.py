@@ -6,8 +6,12 @@ kept), ``diverged`` (non-finite state), ``singular`` (a contact reached a chart
 singularity, an Euler angle gimbal lock, or the normals stopped being opposed: the model
 is invalid past that point), ``slip`` (the true plant's least friction-cone margin
 ``mu_true fn - |Ft|`` or normal force fell below ``[success]`` ``min_cone_margin`` /
-``min_normal_force``), ``residual`` (a constraint residual above ``max_residual``),
-``off_target`` (a final error above its bound), else ``ok``. ``success`` is ``ok``.
+``min_normal_force``), ``residual`` (a constraint residual -- the largest per-contact
+norm of the gap, normal, psi, slip or spin residual at any state -- above its tolerance in
+:class:`casroll.checks.Tolerances`, ``[checks]`` of the configuration: where the single-run
+:class:`~casroll.simulate.Simulator` raises ``SimulationError``; ranked above ``slip``
+because the forces of such a run are not trustworthy), ``off_target`` (a final error
+above its bound), else ``ok``. ``success`` is ``ok``.
 """
 
 from __future__ import annotations
@@ -18,12 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll.checks import _UNITS, _WHAT, Tolerances
+from casroll.checks import RESIDUALS as _NAMES
 from casroll.sweep.spec import PARAMETERS, SweepSpec
 
 __all__ = ["classify", "summarize", "wilson", "write_figures"]
 
 Z95 = 1.959963984540054
-RESIDUALS = ("max_res_gap", "max_res_normal", "max_res_psi", "max_res_slip", "max_res_spin")
+RESIDUALS = tuple(f"max_res_{n}" for n in _NAMES)
 
 
 def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -39,8 +45,10 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     return (min(lo, p), max(hi, p))
 
 
-def classify(row: dict, success: dict) -> tuple[str, str]:
-    """``(status, message)`` of a finished run (module docstring)."""
+def classify(row: dict, success: dict, tolerances: Tolerances | None = None) -> tuple[str, str]:
+    """``(status, message)`` of a finished run (module docstring); ``tolerances``: the run
+    checks' (default ``Tolerances()``, i.e. ``DEFAULTS['checks']``)."""
+    tol = Tolerances() if tolerances is None else tolerances
     if row.get("error"):
         return "error", row["error"]
     if row["t_first_nonfinite"] >= 0 or not row["final_state_finite"]:
@@ -50,6 +58,16 @@ def classify(row: dict, success: dict) -> tuple[str, str]:
             f"singular contact chart or orientation at t = {row['t_first_singular']:.4g} s "
             f"(least chart regularity {row['min_chart_regularity']:.3g}, normal residual "
             f"{row['max_res_normal']:.3g})"
+        )
+    over = {n: row[f"max_res_{n}"] / getattr(tol, n) for n in _NAMES}
+    if max(over.values()) > 1:
+        n = max(_NAMES, key=over.__getitem__)
+        unit = f" {_UNITS[n]}" if _UNITS[n] else ""
+        also = [m for m in _NAMES if m != n and over[m] > 1]
+        more = f"; also over tolerance: {', '.join(also)}" if also else ""
+        return "residual", (
+            f"contact constraints violated: {n} ({_WHAT[n]}) reached "
+            f"{row[f'max_res_{n}']:.3g}{unit} > {getattr(tol, n):g}{unit} (checks.{n}){more}"
         )
     margin = min(row["min_cone_margin_1"], row["min_cone_margin_2"])
     if (
@@ -66,9 +84,6 @@ def classify(row: dict, success: dict) -> tuple[str, str]:
             f"friction cone margin {margin:.4g} N at contact {which}{when}; least normal "
             f"force {row['min_normal_force']:.4g} N"
         )
-    worst = max(RESIDUALS, key=lambda k: row[k])
-    if row[worst] > success["max_residual"]:
-        return "residual", f"{worst[8:]} residual {row[worst]:.3g} > {success['max_residual']:g}"
     for k, label in (
         ("final_position_error", "m"),
         ("final_angle_error", "rad"),

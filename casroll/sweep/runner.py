@@ -87,7 +87,7 @@ def _prepare_row(setup: Setup, sampler: Sampler, index: int) -> tuple[dict, RunI
 
 
 def _finish(row: dict, spec: SweepSpec) -> dict:
-    status, msg = classify(row, spec.success)
+    status, msg = classify(row, spec.success, spec.tolerances)
     if "error" in row:
         for k in (*METRICS, "final_position_error", "final_angle_error", "final_contact_error"):
             row.setdefault(k, float("nan"))

@@ -21,7 +21,7 @@ A sweep file holds the sweep's own tables and, optionally, the usual run configu
     [success]                 # what a successful run is (on top of no slip, finite, regular)
     min_cone_margin = -1e-9   # N (default: round-off below 0 still holds)
     max_final_position_error = 0.05   # m, optional
-    max_residual = 1e-6
+    # the residual bounds are the run checks' tolerances: [checks] gap, slip, ...
 
     [execution]               # how, not what: never changes a result
     workers = 2
@@ -42,10 +42,11 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from casroll.checks import Tolerances
 from casroll.config import ConfigError, load_config
 
 __all__ = [
@@ -214,6 +215,14 @@ class SweepSpec:
     source: str = ""
 
     @property
+    def tolerances(self) -> Tolerances:
+        """The run checks' tolerances (``[checks]`` of the run configuration, defaults
+        ``DEFAULTS['checks']``): a run whose residual exceeds one has failed, as the
+        single-run :class:`~casroll.simulate.Simulator` raises there."""
+        names = {f.name for f in fields(Tolerances)}
+        return Tolerances(**{k: v for k, v in self.config["checks"].items() if k in names})
+
+    @property
     def varied(self) -> tuple[str, ...]:
         return tuple(d.name for d in self.parameters)
 
@@ -236,7 +245,6 @@ _SUCCESS = {
     "max_final_position_error": math.inf,
     "max_final_angle_error": math.inf,
     "max_final_contact_error": math.inf,
-    "max_residual": 1e-6,
 }
 _EXECUTION = {"workers": 0, "batch": 8, "threads": 1}
 _REPORT = {"map": [], "worst": 10}
@@ -464,6 +472,12 @@ def load_sweep(
             )
     succ = dict(_SUCCESS)
     for k, v in sweep.get("success", {}).items():
+        if k == "max_residual":
+            raise SweepError(
+                "[success] max_residual: the residual bounds are the run checks' tolerances, "
+                "one per quantity: set them in [checks] (gap, normal, psi, slip, spin; "
+                "defaults in casroll.defaults DEFAULTS['checks'])"
+            )
         _known("[success]", {k: v}, _SUCCESS)
         succ[k] = _num(f"[success] {k}", v) if not (isinstance(v, float) and v == math.inf) else v
     ex = dict(_EXECUTION)
