@@ -41,7 +41,6 @@ def main() -> None:
     ap.add_argument("--skip-serial", action="store_true")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    logging.getLogger("distributed").setLevel(logging.WARNING)
     spec = load_sweep(SWEEP, overrides=[f"sweep.runs={args.runs}"])
     w = args.workers
     tmp = Path(tempfile.mkdtemp(prefix="casroll-bench-sweep-"))

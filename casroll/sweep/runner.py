@@ -151,6 +151,10 @@ class _Processes:
 
 class _Dask:
     def __init__(self, address: str, workers: int):
+        # distributed logs every scheduler, nanny and worker start at INFO, in this process
+        # and in the workers it spawns (its logging is configured when it is imported):
+        # WARNING unless the user set DASK_LOGGING__DISTRIBUTED (or imported it already).
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
         try:
             from distributed import Client, LocalCluster
         except ImportError:
