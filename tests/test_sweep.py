@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from casroll.checks import Tolerances
 from casroll.cli import main
 from casroll.sweep import PARAMETERS, SweepError, load_sweep
 from casroll.sweep.report import classify, wilson
@@ -203,6 +204,13 @@ def test_classification_order():
     assert classify(_metrics(t_first_singular=0.3, min_cone_margin_1=-1), s)[0] == "singular"
     assert classify(_metrics(t_first_nonfinite=0.2, t_first_singular=0.1), s)[0] == "diverged"
     assert classify(_metrics(max_res_slip=1e-3), s)[0] == "residual"
+    # the bounds are the run checks' Tolerances, per quantity (DEFAULTS['checks'])
+    assert classify(_metrics(max_res_slip=5e-5), s)[0] == "ok"  # slip: 1e-4 m/s
+    status, msg = classify(_metrics(max_res_gap=2e-6), s)  # gap: 1e-6 m
+    assert status == "residual" and "gap" in msg and "1e-06 m (checks.gap)" in msg
+    assert classify(_metrics(max_res_gap=2e-6), s, Tolerances(gap=1e-5))[0] == "ok"
+    # a run off its constraints: its forces are not trusted, residual ranks above slip
+    assert classify(_metrics(max_res_gap=2e-6, min_cone_margin_1=-1), s)[0] == "residual"
     assert (
         classify(_metrics(final_position_error=0.1), {**s, "max_final_position_error": 0.01})[0]
         == "off_target"
