@@ -270,8 +270,8 @@ FAULTS = [
     Fault(
         "gains-kd",
         ("casroll/control.py", "casroll/control/*.py"),
-        "return np.full(NY, 2.0 * self.zeta * self.wn)",
-        "return np.full(NY, self.zeta * self.wn)",
+        "np.full(ny, 2.0 * self.zeta * self.wn)",
+        "np.full(ny, self.zeta * self.wn)",
         ("tests/test_control.py",),
         "Kd = zeta wn instead of 2 zeta wn",
     ),
@@ -309,9 +309,9 @@ FAULTS = [
     ),
     Fault(
         "squeeze-not-internal",
-        ("casroll/control.py", "casroll/control/*.py"),
-        'e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ (-d), 0)',
-        'e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ d, 0)',
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        "e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ (-d), 0)",
+        "e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ d, 0)",
         ("tests/test_internal_forces.py",),
         "squeeze direction pushes both contacts the same way (not an internal force)",
     ),
