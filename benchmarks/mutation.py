@@ -128,7 +128,7 @@ FAULTS = [
     ),
     Fault(
         "twist-sign",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "z_t = -(e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (",
         "z_t = (e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (",
         ("tests/test_internal_forces.py",),
@@ -136,7 +136,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-search-direction",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "left = worst(c_) < worst(d_)",
         "left = worst(c_) > worst(d_)",
         ("tests/test_internal_forces.py",),
@@ -270,14 +270,14 @@ FAULTS = [
     Fault(
         "gains-kd",
         ("casroll/control.py", "casroll/control/*.py"),
-        "return np.full(NY, 2.0 * self.zeta * self.wn)",
-        "return np.full(NY, self.zeta * self.wn)",
+        "np.full(ny, 2.0 * self.zeta * self.wn)",
+        "np.full(ny, self.zeta * self.wn)",
         ("tests/test_control.py",),
         "Kd = zeta wn instead of 2 zeta wn",
     ),
     Fault(
         "squeeze-fn-min-bound",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "lower.append((fn_min - fa) / fb)",
         "lower.append((fn_min + fa) / fb)",
         ("tests/test_internal_forces.py",),
@@ -285,7 +285,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-cone-mu",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
         "c = ca.dot(ta, ta) - mu**2 * fa**2",
         "c = ca.dot(ta, ta) - mu * fa**2",
         ("tests/test_internal_forces.py",),
@@ -309,9 +309,9 @@ FAULTS = [
     ),
     Fault(
         "squeeze-not-internal",
-        ("casroll/control.py", "casroll/control/*.py"),
-        'e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ (-d), 0)',
-        'e_s = ca.vertcat(geo[0]["C_obj"].T @ d, 0, geo[1]["C_obj"].T @ d, 0)',
+        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        "e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ (-d), 0)",
+        "e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ d, 0)",
         ("tests/test_internal_forces.py",),
         "squeeze direction pushes both contacts the same way (not an internal force)",
     ),
