@@ -308,7 +308,7 @@ def evaluate(ctx: Context, batch: list[RunInput], threads: int = 1) -> list[dict
             runs = batch + [batch[-1]] * (n - len(batch))  # padded to the map's size
             N = ctx.n_steps
             d.in_np[0][:] = np.concatenate([r.x0 for r in runs])
-            noise = d.in_np[4].reshape(n, N, NX)
+            noise = d.in_np[4].reshape(n, N, runs[0].x0.size)  # (run, step, x)
             for j, r in enumerate(runs):
                 noise[j] = _noise(ctx, r).T
             d.in_np[6][:] = np.concatenate([r.theta for r in runs])
