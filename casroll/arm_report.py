@@ -16,7 +16,7 @@ from casroll.files import atomic_write
 from casroll.simulate import SimResult
 from casroll.system import TwoArmSystem
 
-__all__ = ["arm_summary", "plot_joint_torques"]
+__all__ = ["arm_lines", "arm_summary", "plot_joint_torques"]
 
 
 def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
@@ -60,6 +60,30 @@ def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
             info["peak_over_limit"] = float(ratio.max())
             info["within_limits"] = bool(ratio.max() <= 1.0)
         out[blk] = info
+    return out
+
+
+def arm_lines(summary: dict) -> list[str]:
+    """One line per joint-space arm of an :func:`arm_summary`: its nearest joint limit along
+    the run and its peak torque against the limits (``"arm 1 (panda_1): nearest joint limit
+    panda_joint7 0.403 rad; peak torque 1.81 x the limit (panda_joint6)"``)."""
+    out = []
+    for k in (1, 2):
+        a = summary.get(f"arm{k}") or {}
+        if "nearest_limit" not in a:
+            continue
+        near = a["nearest_limit"]
+        line = (
+            f"arm {k} ({a['name']}): nearest joint limit {near['joint'].split('.')[-1]} "
+            f"{near['margin']:.3g} rad"
+        )
+        if a.get("torque_limits") is not None:
+            j = int(np.argmax(np.asarray(a["peak_abs_tau"]) / np.asarray(a["torque_limits"])))
+            line += (
+                f"; peak torque {a['peak_over_limit']:.2f} x the limit "
+                f"({a['joints'][j].split('.')[-1]})"
+            )
+        out.append(line)
     return out
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from casroll import plots
-from casroll.arm_report import arm_summary, plot_joint_torques
+from casroll.arm_report import arm_lines, arm_summary, plot_joint_torques
 from casroll.config import build_system
 from casroll.control import Gains, Tracker
 from casroll.files import write_json
@@ -114,6 +114,8 @@ def simulate_task(
         )
     )
     summary["arms"] = arm_summary(system, res)
+    for line in arm_lines(summary["arms"]):
+        log.info("%s: %s", name, line)
     files = []
     if figures:
         with steps(f"{name}: figures"):

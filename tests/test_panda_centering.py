@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("adam.casadi")
 
 from casroll import scenes
-from casroll.arm_report import arm_summary
+from casroll.arm_report import arm_lines, arm_summary
 from casroll.control import Tracker
 from casroll.simulate import Simulator
 from casroll.tasks import centering_task
@@ -45,6 +45,9 @@ def test_panda_centering_stays_inside_joint_and_torque_limits(run):
     assert rep["within_limits"] and rep["nearest_limit"]["margin"] == pytest.approx(margin.min())
     for name, value in result.max_residuals().items():
         assert value <= 1e-9, name
+    line = arm_lines(arm_summary(system, result))[0]  # what casroll simulate logs
+    assert line.startswith("arm 1 (panda_1): nearest joint limit panda_joint")
+    assert f"{margin.min():.3g} rad" in line
 
 
 def test_panda_centering_contacts_reach_the_effector_centres(run):
