@@ -228,8 +228,8 @@ FAULTS = [
     Fault(
         "effector-velocity-sign",
         ("casroll/system.py", "casroll/system/*.py"),
-        'Xad = X2d + ca.cross(w2, pc - X2) - ca.cross(wa, pc - geo["Xa"])',
-        'Xad = X2d + ca.cross(w2, pc - X2) + ca.cross(wa, pc - geo["Xa"])',
+        "va = X2d + ca.cross(w2, pc - X2) - ca.cross(wa, pc - geo.p_arm)",
+        "va = X2d + ca.cross(w2, pc - X2) + ca.cross(wa, pc - geo.p_arm)",
         ("tests/test_system.py", "-k", "kinematic"),
         "effector velocity transfer with the wrong sign",
     ),
@@ -376,8 +376,8 @@ FAULTS = [
     Fault(
         "tangential-wrong-component",
         ("casroll/forces.py",),
-        "ft = np.hypot(lam[..., 0], lam[..., 1])",
-        "ft = np.hypot(lam[..., 0], lam[..., 2])",
+        'np.linalg.norm(lam[..., LAMBDA[f"Ft{k}"]], axis=-1)',
+        'np.linalg.norm(lam[..., LAMBDA[f"Ft{k}"].start + np.array([0, 2])], axis=-1)',
         ("tests/test_forces.py",),
         "tangential force from Fx and Fz",
     ),
