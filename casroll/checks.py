@@ -20,6 +20,7 @@ The checks of the input before a run are in :mod:`casroll.preflight`.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from functools import cached_property
@@ -119,10 +120,12 @@ class Tolerances:
 
 
 # ---------------------------------------------------------------------- state checks
-#: Rows of the state checks: residual norms (10), chart (4), object pitch (1), squeeze (2).
+#: Rows of the state checks: residual norms (10), chart (4), object pitch (1), squeeze (2),
+#: then the arms' measures (``_ARMS`` on).
 _CHART = slice(10, 14)
 _PITCH = slice(14, 15)
 _SQUEEZE = 15
+_ARMS = 17
 
 
 def _squeeze_rows(system: TwoArmSystem, x) -> list:
@@ -137,35 +140,21 @@ def _squeeze_rows(system: TwoArmSystem, x) -> list:
 
 
 def _state_check_function(system: TwoArmSystem) -> ca.Function:
-    """``x -> c`` (17): per-contact residual norms (2 each of gap, normal, psi, slip, spin),
-    chart regularity (4), the object's ``|cos(pitch)|`` (1; the arms' own singularities
-    are checked by the arms, ``Arm.check_path``) and the squeeze's compression of each
-    contact (2)."""
+    """``x -> c``: per-contact residual norms (2 each of gap, normal, psi, slip, spin),
+    chart regularity (4), the object's ``|cos(pitch)|`` (1), the squeeze's compression of
+    each contact (2) -- the 17 rows the checks read -- then the arms' own singularity
+    measures (``singularity_measures``' ``arm1`` and ``arm2``, checked by
+    ``Arm.check_path``). One Function, evaluated mapped on every chunk (compiled with the
+    simulator's rollout, or in the SX virtual machine)."""
     x = ca.SX.sym("x", system.layout.nx)
     gap, nrm, psi, slip, spin = system.residuals(x)
     rows = []
     for r, n in ((gap, 3), (nrm, 3), (psi, 2), (slip, 3)):
         rows += [ca.norm_2(r[0:n]), ca.norm_2(r[n : 2 * n])]
     rows += [ca.fabs(spin[0]), ca.fabs(spin[1])]
-    chart, pitch, *_ = system.singularity_measures(x)
-    return ca.Function(
-        f"{system.name}_state_checks",
-        [x],
-        [ca.vertcat(*rows, chart, pitch, *_squeeze_rows(system, x))],
-        ["x"],
-        ["checks"],
-    )
-
-
-def _rows_from(res: list, sm: list, squeeze: np.ndarray) -> np.ndarray:
-    """The 17 rows of :func:`_state_check_function` from the outputs of
-    ``TwoArmSystem.residuals`` and ``singularity_measures`` (K columns each)."""
-    gap, nrm, psi, slip, spin = (np.asarray(a, float) for a in res)
-    rows = []
-    for r, n in ((gap, 3), (nrm, 3), (psi, 2), (slip, 3)):
-        rows += [np.linalg.norm(r[0:n], axis=0), np.linalg.norm(r[n : 2 * n], axis=0)]
-    rows += [np.abs(spin[0]), np.abs(spin[1])]
-    return np.vstack([*rows, np.asarray(sm[0], float), np.asarray(sm[1], float), squeeze])
+    chart, pitch, _, arm1, arm2 = system.singularity_measures(x)
+    out = ca.vertcat(*rows, chart, pitch, *_squeeze_rows(system, x), arm1, arm2)
+    return ca.Function(f"{system.name}_state_checks", [x], [ca.cse(out)], ["x"], ["checks"])
 
 
 @dataclass(eq=False)
@@ -186,9 +175,9 @@ class RunChecks:
     tracker: Tracker
     tolerances: Tolerances = field(default_factory=Tolerances)
     dt: float = DEFAULTS["simulate"]["dt"]
-    #: ``evaluate(role, K)``: the simulator's mapped ``residuals`` and
-    #: ``singularity_measures`` (compiled or SX, returning numpy arrays); ``None``: this
-    #: object's own SX Function.
+    #: ``evaluate(role, K)``: the simulator's ``state_checks`` (:attr:`function`) and
+    #: ``lie`` mapped over ``K`` states (compiled or SX, returning numpy arrays);
+    #: ``None``: this object's own SX Functions.
     evaluate: Callable | None = None
     #: Set by the simulator before a run: the RK4 error estimate (None for CVODES).
     rk4_info: dict | None = None
@@ -200,7 +189,7 @@ class RunChecks:
 
     @cached_property
     def function(self) -> ca.Function:
-        """The per-state check Function ``x -> c`` (19)."""
+        """The per-state check Function ``x -> c`` (:func:`_state_check_function`)."""
         return _state_check_function(self.system)
 
     @cached_property
@@ -222,18 +211,32 @@ class RunChecks:
         surfaces = (sys_.effector1, sys_.obj, sys_.effector2, sys_.obj)
         return np.array([builtin_kind(srf) == "plane" for srf in surfaces])
 
+    @cached_property
+    def _uv_rows(self) -> np.ndarray:
+        """Rows of U1, U2, U3, U4 (u, v each) in the state."""
+        return self.system.layout.x["U"].start + _U_IN_U
+
+    @cached_property
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (4, 2, 1) of the contact coordinates, a plane's plate
+        widened by 1e-3 of its width."""
+        lo, hi = self._domains
+        slack = np.where(self._soft[:, None], 1e-3 * np.nan_to_num(hi - lo, posinf=0.0), 0.0)
+        return (lo - slack)[:, :, None], (hi + slack)[:, :, None]
+
     def _outside(self, X) -> np.ndarray:
         """(4, K) True where a contact point lies outside its surface's domain (a plane's
         plate: by more than 1e-3 of its width, 0.2 mm on the paper's plate)."""
-        lo, hi = self._domains
-        slack = np.where(self._soft[:, None], 1e-3 * np.nan_to_num(hi - lo, posinf=0.0), 0.0)
-        uv = X[self.system.layout.x["U"].start + _U_IN_U].reshape(4, 2, -1)
-        lo, hi = (lo - slack)[:, :, None], (hi + slack)[:, :, None]
+        lo, hi = self._bounds
+        uv = X[self._uv_rows].reshape(4, 2, -1)
         return ((uv < lo) | (uv > hi)).any(axis=1)
 
-    def _warn_soft(self, X, t, when: str | None = None) -> None:
-        """Log (once per contact and run) a contact past a plane's plate; record it."""
-        out = self._outside(X) & self._soft[:, None]
+    def _warn_soft(self, X, t, when: str | None = None, outside=None) -> None:
+        """Log (once per contact and run) a contact past a plane's plate; record it.
+        ``outside``: :meth:`_outside` of ``X`` if already evaluated."""
+        out = (self._outside(X) if outside is None else outside) & self._soft[:, None]
+        if not out.any():
+            return
         for i in np.nonzero(out.any(axis=1))[0]:
             if any(e["contact"] == _CONTACT_POINTS[i] for e in self.events):
                 continue
@@ -245,7 +248,7 @@ class RunChecks:
             )
 
     def _domain_message(self, x, i: int, when: str) -> str:
-        u = x[self.system.layout.x["U"].start + _U_IN_U].reshape(4, 2)[i]
+        u = x[self._uv_rows].reshape(4, 2)[i]
         srf = (self.system.effector1, self.system.obj, self.system.effector2, self.system.obj)[i]
         hint = (
             " (a plane effector's domain is its plate's face: model.plate_size / paper_system's "
@@ -259,30 +262,28 @@ class RunChecks:
             f"contact on the surface (or give the surface a larger domain)."
         )
 
-    @cached_property
-    def _squeeze_function(self) -> ca.Function:
-        x = ca.SX.sym("x", self.system.layout.nx)
-        return ca.Function(
-            f"{self.system.name}_squeeze", [x], [ca.vertcat(*_squeeze_rows(self.system, x))]
-        )
-
-    def _mapped(self, key: str, K: int) -> ca.Function:
-        if (key, K) not in self._maps:
+    def _mapped(self, K: int):
+        if K not in self._maps:
             if len(self._maps) > 16:  # chunk lengths vary only at a run's end
                 self._maps.clear()
-            fn = self.function if key == "all" else self._squeeze_function
-            self._maps[key, K] = DirectFunction(fn.map(K)).matrices  # buffer(): no conversions
-        return self._maps[key, K]
+            # buffer(): no conversions
+            self._maps[K] = DirectFunction(self.function.map(K)).matrices
+        return self._maps[K]
 
     def _rows(self, X) -> np.ndarray:
-        """The 17 check rows (17, K) of the states ``X`` (nx, K)."""
+        """The check rows (17 + the arms' measures, K) of the states ``X`` (nx, K)."""
         K = X.shape[1]
+        fn = self._mapped(K) if self.evaluate is None else self.evaluate("state_checks", K)
+        return fn(X)[0].reshape(-1, K)
+
+    def _condition(self, x) -> float | None:
+        """cond(Lg Lf h) at ``x`` from the simulator's (compiled) ``lie``; None: the
+        tracker evaluates it."""
         if self.evaluate is None:
-            return self._mapped("all", K)(X)[0].reshape(-1, K)
-        res = self.evaluate("residuals", K)(X)
-        sm = self.evaluate("singularity_measures", K)(X)
-        squeeze = self._mapped("squeeze", K)(X)[0].reshape(2, K)
-        return _rows_from(res, sm, squeeze)
+            return None
+        D = self.evaluate("lie", 1)(x)[1]
+        sv = np.linalg.svd(D, compute_uv=False)
+        return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
     def reset(self) -> None:
         self.max_seen = dict.fromkeys(RESIDUALS, 0.0)
@@ -351,44 +352,78 @@ class RunChecks:
             text = ", ".join(f"{n} {v:.3g}" for n, v in zip(names, values, strict=True))
             yield f"; just before, arm {k + 1} had {text}"
 
-    def _arm_failures(self, X, t, prev=None) -> tuple[int, str] | None:
+    @cached_property
+    def _arm_sizes(self) -> tuple[int, int]:
+        return tuple(len(names) for names in self.system.arm_measure_names)
+
+    @cached_property
+    def _arm_blocks(self) -> tuple[slice, slice]:
+        Lx = self.system.layout.x
+        return Lx["arm1"], Lx["arm2"]
+
+    def _arm_failures(self, X, t, prev, C) -> tuple[int, str] | None:
         """The earliest arm failure (:meth:`Arm.check_path`: a singularity, a joint limit,
-        a step across a singularity) as ``(index, message)``, or None."""
-        sys_ = self.system
-        Lx = sys_.layout.x
-        sm = sys_.singularity_measures.map(X.shape[1])(X)
-        first = None
-        for k, arm in enumerate(sys_.arms):
-            blk = Lx[f"arm{k + 1}"]
+        a step across a singularity) as ``(index, message)``, or None. ``C``: the check
+        rows of ``X`` (the arms' measures from row ``_ARMS`` on)."""
+        first, row = None, _ARMS
+        for k, arm in enumerate(self.system.arms):
+            blk = self._arm_blocks[k]
+            n = self._arm_sizes[k]
+            measures, row = C[row : row + n].T, row + n
             try:
-                arm.check_path(
-                    X[blk, :].T, np.array(sm[3 + k]).T, t, None if prev is None else prev[blk]
-                )
+                arm.check_path(X[blk, :].T, measures, t, None if prev is None else prev[blk])
             except ValueError as err:
                 i = getattr(err, "index", None) or 0
                 if first is None or i < first[0]:
                     first = (i, f"arm {k + 1}: {err}")
         return first
 
+    @cached_property
+    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(10, 1) tolerances of the residual rows and (5, 1) minima of chart and pitch."""
+        tol = self.tolerances
+        upper = np.repeat([getattr(tol, n) for n in RESIDUALS], 2)[:, None]
+        lower = np.array([CHART_MIN] * 4 + [PITCH_MIN])[:, None]
+        return upper, lower
+
     def _check_finite(self, X, t, prev=None) -> None:
+        C = self._rows(X)
+        outside = self._outside(X)
+        peaks = C[:10].reshape(5, -1).max(axis=1)  # per residual, both contacts
+        for n, v in zip(RESIDUALS, peaks.tolist(), strict=True):
+            self.max_seen[n] = max(self.max_seen.get(n, 0.0), v)
+        upper, lower = self._limits
+        fine = (
+            not (C[:10] > upper).any()
+            and not (C[10:15] < lower).any()
+            and not (C[_SQUEEZE : _SQUEEZE + 2] <= SQUEEZE_MIN).any()
+            and not outside.any()
+        )
+        if not fine or self._arm_failures(X, t, prev, C) is not None:
+            self._diagnose(X, t, C, outside, prev)  # the earliest failure, named
+        try:
+            self.tracker.check_decoupling(X[:, -1], t[-1], cond=self._condition(X[:, -1]))
+        except ValueError as err:
+            raise SimulationError(str(err)) from None
+
+    def _diagnose(self, X, t, C, outside, prev) -> None:
+        """Raise at the earliest state of ``X`` that fails a check (rows ``C``); only warn
+        for a contact past a plane's plate."""
         tol = self.tolerances
         K = X.shape[1]
-        C = self._rows(X)
         res = {n: C[2 * i : 2 * i + 2] for i, n in enumerate(RESIDUALS)}
         chart, pitch, squeeze = C[_CHART], C[_PITCH], C[_SQUEEZE : _SQUEEZE + 2]
-        for n in RESIDUALS:
-            self.max_seen[n] = max(self.max_seen.get(n, 0.0), float(res[n].max()))
         bad = {
             "chart": (chart < CHART_MIN).any(axis=0),
             "pitch": (pitch < PITCH_MIN).any(axis=0),
             "squeeze": (squeeze <= SQUEEZE_MIN).any(axis=0),
             "residual": np.zeros(K, bool),
-            "domain": (self._outside(X) & ~self._soft[:, None]).any(axis=0),
+            "domain": (outside & ~self._soft[:, None]).any(axis=0),
         }
         for n in RESIDUALS:
             bad["residual"] |= (res[n] > getattr(tol, n)).any(axis=0)
-        self._warn_soft(X, t)
-        arm = self._arm_failures(X, t, prev)
+        self._warn_soft(X, t, outside=outside)
+        arm = self._arm_failures(X, t, prev, C)
         firsts = [int(np.argmax(b)) for b in bad.values() if b.any()]
         if arm is not None:
             firsts.append(arm[0])
@@ -426,10 +461,6 @@ class RunChecks:
                 f"squeeze): the contacts rolled to where the law's squeeze cannot hold the "
                 f"object. Keep the contacts on opposite sides of the object."
             )
-        try:
-            self.tracker.check_decoupling(X[:, -1], t[-1])
-        except ValueError as err:
-            raise SimulationError(str(err)) from None
 
     def _residual_message(self, x, tk, res, k) -> str:
         tol = self.tolerances

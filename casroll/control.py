@@ -666,9 +666,10 @@ class Tracker:
         sv = np.linalg.svd(D, compute_uv=False)
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
-    def check_decoupling(self, x, t: float | None = None) -> float:
-        """Condition number of ``Lg Lf h``; warns past ``cond_warn``, raises past ``cond_max``."""
-        c = self.condition_number(x)
+    def check_decoupling(self, x, t: float | None = None, cond: float | None = None) -> float:
+        """Condition number of ``Lg Lf h``; warns past ``cond_warn``, raises past ``cond_max``.
+        ``cond``: its value at ``x`` if already evaluated (e.g. in compiled code)."""
+        c = self.condition_number(x) if cond is None else float(cond)
         when = "" if t is None else f" at t = {t:.4g} s"
         if not c < self.cond_max:
             raise ValueError(

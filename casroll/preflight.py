@@ -279,9 +279,10 @@ def check_initial_error(y0, yref0, labels: tuple[str, ...]) -> None:
 def zoh_poles(kp, kd, period: float) -> np.ndarray:
     """Poles (n, 2) of the designed error dynamics under sampled-data control: the outer
     loop's ``v = -kp e - kd e'`` computed at each sample and held for one ``period``,
-    ``e(k+1) = Phi e(k)`` with ``Phi = [[1 - T^2 kp/2, T - T^2 kd/2], [-T kp, 1 - T kd]]``."""
+    ``e(k+1) = Phi e(k)`` with ``Phi = [[1 - T^2 kp/2, T - T^2 kd/2], [-T kp, 1 - T kd]]``.
+    ``period`` may also be an array (m,) with one gain pair: poles (m, 2)."""
     kp, kd = np.atleast_1d(np.asarray(kp, float)), np.atleast_1d(np.asarray(kd, float))
-    T = float(period)
+    T = np.asarray(period, float)  # a scalar, or periods (m,) for one (kp, kd)
     a, b = 1 - T * T * kp / 2, T - T * T * kd / 2
     c, d = -T * kp, 1 - T * kd
     tr, det = a + d, a * d - b * c
@@ -325,8 +326,8 @@ def zoh_gain_check(
     err = np.array([_zoh_error(kp[i], kd[i], period) for i in range(kp.size)])
     i, j = int(np.argmax(amp)), int(np.argmax(err))
     scale = np.linspace(1e-3, 1.0, 2000)
-    stable = [np.abs(zoh_poles(kp[i], kd[i], period * sc)).max() < 1 for sc in scale]
-    dt_stable = period * float(scale[stable.index(False)]) if not all(stable) else period
+    stable = np.abs(zoh_poles(kp[i], kd[i], period * scale)).max(axis=-1) < 1
+    dt_stable = period * float(scale[np.argmin(stable)]) if not stable.all() else period
     dt_acc = period
     if err[j] > warn:  # the longest period (on a log grid) whose error is below warn
         for sc in np.geomspace(1.0, 1e-6, 121):

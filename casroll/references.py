@@ -74,7 +74,11 @@ class Quintic:
         Vectorised over ``t``; the same values as :meth:`at` at each time.
         """
         t = np.ravel(np.asarray(t, float))[None, :]
-        y0, y1, t0, t1 = (np.array(a)[:, None] for a in (self.start, self.goal, self.t0, self.t1))
+        y0, y1 = np.array(self.start)[:, None], np.array(self.goal)[:, None]
+        # The blend depends on a component's (t0, t1) only: evaluated once per distinct
+        # pair and spread to the components (the same operations per element).
+        pairs, idx = np.unique(np.column_stack([self.t0, self.t1]), axis=0, return_inverse=True)
+        t0, t1 = pairs[:, :1], pairs[:, 1:]
         dur = t1 - t0
         step = dur <= 0
         s = np.where(
@@ -83,9 +87,11 @@ class Quintic:
         b, db, ddb = _blend(s)
         inside = (~step) & (t > t0) & (t < t1)
         d = np.where(step, 1.0, dur)
-        y = y0 + (y1 - y0) * np.where(step, s, b)
-        yd = np.where(inside, (y1 - y0) * db / d, 0.0)
-        ydd = np.where(inside, (y1 - y0) * ddb / d**2, 0.0)
+        idx = np.ravel(idx)
+        y = y0 + (y1 - y0) * np.where(step, s, b)[idx]
+        d, d2 = d[idx], (d**2)[idx]
+        yd = np.where(inside[idx], (y1 - y0) * db[idx] / d, 0.0)
+        ydd = np.where(inside[idx], (y1 - y0) * ddb[idx] / d2, 0.0)
         return np.vstack([y, yd, ydd])
 
     def sym(self, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:

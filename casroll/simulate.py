@@ -24,14 +24,12 @@ residuals on the output grid and is saved atomically to ``.npz``.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import numbers
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -61,6 +59,7 @@ from casroll.preflight import (
     zoh_gain_check,
 )
 from casroll.references import Quintic, Sampled
+from casroll.simresult import SimResult
 from casroll.system import TwoArmSystem
 
 __all__ = [
@@ -106,87 +105,30 @@ def _check_reference(ref, layout: Layout) -> None:
         raise ValueError("reference has non-finite entries (NaN or inf)")
 
 
-@dataclass
-class SimResult:
-    """A closed-loop run on the grid ``t`` (K,). Arrays are indexed ``[k, ...]``.
+class _ChunkReferences:
+    """The references of a run's rollout chunks, sampled in blocks of many chunks (one
+    vectorised ``sample`` call per block rather than one per chunk)."""
 
-    Attributes
-    ----------
-    t : (K,) [s]
-    x : (K, nx) state ``[q, U, nu]`` (38 for the paper's set-up)
-    y, ydot : (K, ny) output and its rate
-    y_ref, ydot_ref, yddot_ref : (K, ny) reference
-    tau : (K, ntau) the arms' inputs (joint torques, or the free effectors' forces)
-    lam : (K, 8) contact forces of the arms on the object (see ``casroll.forces``)
-    cone_ok : (K,) 1 where the squeeze could satisfy both friction cones
-    residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin)
-    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...); ``layout``
-        names every column (:meth:`casroll.layout.Layout.describe`; :meth:`column`)
-    """
+    BLOCK_STEPS = 10_000
 
-    t: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    ydot: np.ndarray
-    y_ref: np.ndarray
-    ydot_ref: np.ndarray
-    yddot_ref: np.ndarray
-    tau: np.ndarray
-    lam: np.ndarray
-    cone_ok: np.ndarray
-    residuals: dict[str, np.ndarray] = field(default_factory=dict)
-    meta: dict = field(default_factory=dict)
+    def __init__(self, ref, h: float, n: int, stages, n_steps: int) -> None:
+        self.ref, self.h, self.n, self.stages = ref, h, n, stages
+        self.per_block = max(1, self.BLOCK_STEPS // n) * n
+        self.n_steps = n_steps
+        self.start, self.R = -1, None
 
-    def column(self, array: str, name: str) -> np.ndarray:
-        """One named column, e.g. ``column("x", "u1")`` or ``column("tau", "tau[x1]")``.
-
-        ``array`` is ``"x"``, ``"y"``, ``"tau"`` or ``"lam"`` (names in ``meta['layout']``).
-        """
-        key = {"lam": "lambda"}.get(array, array)
-        labels = self.meta.get("layout", {}).get(key, {}).get("labels")
-        if labels is None:
-            raise KeyError(f"this result has no layout for {array!r}")
-        names = [lab.split(" [")[0] for lab in labels]
-        if name not in names:
-            raise KeyError(f"no column {name!r} in {array}; columns: {', '.join(names)}")
-        return getattr(self, array)[:, names.index(name)]
-
-    @property
-    def error(self) -> np.ndarray:
-        """Tracking error ``y_ref - y`` (K, 10)."""
-        return self.y_ref - self.y
-
-    def max_residuals(self) -> dict[str, float]:
-        return {k: float(np.max(np.abs(v))) for k, v in self.residuals.items()}
-
-    def save(self, path) -> Path:
-        """Write ``.npz`` (arrays and ``meta`` as JSON) atomically; returns the path."""
-        path = Path(path)
-        arrays = {
-            k: getattr(self, k)
-            for k in (
-                "t",
-                "x",
-                "y",
-                "ydot",
-                "y_ref",
-                "ydot_ref",
-                "yddot_ref",
-                "tau",
-                "lam",
-                "cone_ok",
-            )
-        }
-        arrays.update({f"res_{k}": v for k, v in self.residuals.items()})
-        arrays["meta"] = np.array(json.dumps(self.meta))
-        return save_npz(path, arrays)
-
-    @staticmethod
-    def load(path) -> SimResult:
-        with np.load(path, allow_pickle=False) as d:
-            res = {k[4:]: d[k] for k in d.files if k.startswith("res_")}
-            kw = {k: d[k] for k in d.files if not k.startswith("res_") and k != "meta"}
-            return SimResult(**kw, residuals=res, meta=json.loads(str(d["meta"])))
+    def chunk(self, k: int) -> list[np.ndarray]:
+        """``[R0, R1, R2]`` (or ``[R0]``) of the chunk starting at step ``k``."""
+        if self.R is None or not (self.start <= k < self.start + self.per_block):
+            self.start = k
+            nb = min(self.per_block, -(-(self.n_steps - k) // self.n) * self.n)
+            t = (k + np.arange(nb)) * self.h
+            self.R = self.ref.sample(np.concatenate([t + c * self.h for c in self.stages]))
+            self.nb = nb
+        i = k - self.start
+        return [
+            self.R[:, s * self.nb + i : s * self.nb + i + self.n] for s in range(len(self.stages))
+        ]
 
 
 @dataclass(frozen=True, eq=False)
@@ -359,7 +301,9 @@ class Simulator:
                 )
                 return None
         try:
-            return simulator_library(self.tracker, self.plant, self.spec)
+            return simulator_library(
+                self.tracker, self.plant, self.spec, checks=self.checks.function
+            )
         except CodegenError as err:
             if self.compiled:
                 raise
@@ -373,8 +317,8 @@ class Simulator:
     @cached_property
     def functions(self) -> dict[str, ca.Function]:
         """The Functions a run evaluates, compiled or SX: ``rollout``, ``law``,
-        ``output``, ``lie``, ``residuals``, ``singularity_measures`` (and the plant's
-        ``contact_forces``). Same inputs and outputs either way."""
+        ``output``, ``lie``, ``residuals``, ``singularity_measures``, ``state_checks``
+        (and the plant's ``contact_forces``). Same inputs and outputs either way."""
         fns = {
             "law": self.tracker.law,
             "output": self.tracker.output_fn,
@@ -382,11 +326,13 @@ class Simulator:
             "residuals": self.system.residuals,
             "singularity_measures": self.system.singularity_measures,
             "contact_forces": self.system.contact_forces,
+            "state_checks": self.checks.function,
         }
         if self._compiled is None:
             return {"rollout": self.vm_rollout, **fns}
         lib, names = self._compiled
-        return {**fns, **{role: lib.external(n) for role, n in names.items()}}
+        compiled = {role: lib.external(n) for role, n in names.items() if "@" not in role}
+        return {**fns, **compiled}
 
     @cached_property
     def _maps(self) -> dict:
@@ -398,7 +344,12 @@ class Simulator:
         ``Function.buffer()`` (a casadi call from Python costs ~1 ms in conversions)."""
         key = (role, int(n))
         if key not in self._maps:
-            self._maps[key] = DirectFunction(self.functions[role].map(int(n))).matrices
+            names = {} if self._compiled is None else self._compiled[1]
+            if f"{role}@{n}" in names:  # mapped in the generated code (a loop in C)
+                fn = self._compiled[0].external(names[f"{role}@{n}"])
+            else:
+                fn = self.functions[role].map(int(n))
+            self._maps[key] = DirectFunction(fn).matrices
         return self._maps[key]
 
     @property
@@ -510,18 +461,17 @@ class Simulator:
 
     def _run_rk4(self, x0, ref, n_steps, every, p, check):
         h = self.spec.step  # dt, or the control period
-        ts, xs = [0.0], [x0]
+        ts, xs = [np.zeros(1)], [x0[None, :]]
         x = x0
-        k = 0
         roll = self._rollout_call
         stages = (0.0, 0.5, 1.0) if self.control_rate is None else (0.0,)
         n = self.chunk
-        while k < n_steps:
+        refs = _ChunkReferences(ref, h, n, stages, n_steps)
+        for k in range(0, n_steps, n):
             m = min(n, n_steps - k)
-            t = (k + np.arange(n)) * h
-            R = ref.sample(np.concatenate([t + c * h for c in stages]))  # one call
-            Rs = [R[:, i * n : (i + 1) * n] for i in range(len(stages))]
+            Rs = refs.chunk(k)
             if not all(np.all(np.isfinite(Ri[:, :m])) for Ri in Rs):
+                t = (k + np.arange(n)) * h
                 raise ValueError(
                     f"the reference is not finite between t = {t[0]:.4g} s and {t[m - 1] + h:.4g} s"
                 )
@@ -530,11 +480,10 @@ class Simulator:
             if check:
                 self.checks.check(Xc[:, :m], steps * h, x)
             keep = (steps % every == 0) | (steps == n_steps)
-            ts.extend(steps[keep] * h)
-            xs.extend(Xc[:, :m][:, keep].T)
+            ts.append(steps[keep] * h)
+            xs.append(Xc[:, :m][:, keep].T)
             x = Xc[:, m - 1]
-            k += m
-        return np.array(ts), np.array(xs)
+        return np.concatenate(ts), np.concatenate(xs)
 
     def _run_cvodes(self, x0, ref, n_steps, every, p, check):
         if not isinstance(ref, Quintic):

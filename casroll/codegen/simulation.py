@@ -59,10 +59,12 @@ __all__ = [
 ]
 
 #: Flags of the two source groups: ``rollout`` (the rollout and the checks of every state:
-#: residuals, singularity measures) on the hot path; ``results`` (law, output, Lie
-#: derivatives, plant forces: evaluated once per *stored* state) at -O0, which compiles
-#: 4x faster than -O1 and still runs 3x faster than the SX VM.
-SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "results": "-O0"}
+#: residuals, singularity measures, the state checks and their map over a chunk) on the
+#: hot path; ``results`` (law, output, Lie derivatives, plant forces: evaluated once per
+#: *stored* state, and the Lie derivatives once per chunk) at -O1: measured on the
+#: paper's model, 1.2 s more compiler CPU than -O0 for 2.5-3x faster law and Lie
+#: evaluations (the result of a 3 s run: 3.5 ms -> 1.1 ms).
+SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "results": "-O1"}
 #: ``Simulator(compiled=None)`` compiles on its own only models up to this size (SX
 #: instructions of the simulated vector field): the paper's has 10k, and its cold build
 #: takes ~10 s; a 68k joint-arm model would take minutes, for runs the VM does in seconds.
@@ -128,12 +130,14 @@ def simulator_functions(
     plant: TwoArmSystem | None,
     spec: SimulatorSpec,
     fd: ca.Function | None = None,
+    checks: ca.Function | None = None,
 ) -> dict[str, list[ca.Function]]:
     """The Functions of :func:`simulator_library`, by source group (``rollout``, ``results``).
 
     The law and closed loop are the lean formulation's (``law_functions``: the fallback
     squeeze evaluated only when needed); the plant's dynamics :func:`forward_dynamics`
-    (``fd``, made if not given).
+    (``fd``, made if not given); ``checks`` (``x -> c``, optional) with its map over a
+    chunk (``<name>_chunk``, a loop in C).
     """
     tr = lean_tracker(tracker)
     m = model_name(tr)
@@ -162,8 +166,15 @@ def simulator_functions(
     results = [law, cse_copy(tr.output_fn), cse_copy(tr.lie)]
     if plant is not None:
         results.append(cse_copy(plant.contact_forces))
-    checks = [cse_copy(system.residuals), cse_copy(system.singularity_measures)]
-    return {"rollout": [rollout, *checks], "results": results}
+    per_state = [cse_copy(system.residuals), cse_copy(system.singularity_measures)]
+    if checks is not None:
+        c = cse_copy(checks)
+        per_state += [c, c.map(_chunk_name(checks, spec), "serial", spec.chunk, [], [])]
+    return {"rollout": [rollout, *per_state], "results": results}
+
+
+def _chunk_name(checks: ca.Function, spec: SimulatorSpec) -> str:
+    return f"{checks.name()}_chunk{spec.chunk}"
 
 
 def field_size(tracker: Tracker, plant: TwoArmSystem | None, spec: SimulatorSpec) -> int:
@@ -190,11 +201,14 @@ def simulator_library(
     cache_dir: str | Path | None = None,
     cc: str | None = None,
     flags: dict[str, str] | None = None,
+    checks: ca.Function | None = None,
 ) -> tuple[CompiledLibrary, dict[str, str]]:
     """The compiled simulator Functions (generated on a cold cache), and their names.
 
     Returns ``(library, names)`` with ``names`` mapping the roles of the module docstring
-    (``rollout``, ``law``, ``output``, ...) to the library's Function names. Raises
+    (``rollout``, ``law``, ``output``, ...) to the library's Function names; with
+    ``checks`` (the per-state check Function ``x -> c`` of :mod:`casroll.checks`) also
+    ``state_checks`` and ``state_checks@<chunk>`` (its map over a chunk). Raises
     :class:`~casroll.codegen.errors.CompilerError` when a build is needed and there is
     no working compiler (the simulator then falls back to the SX virtual machine).
     """
@@ -214,6 +228,8 @@ def simulator_library(
         fns["plant_dynamics"] = fd
     if plant is not None:
         fns["contact_forces"] = plant.contact_forces
+    if checks is not None:
+        fns["state_checks"] = checks
     key = {
         "recipe": _recipe(),
         "functions": {k: sha256(F.serialize()) for k, F in fns.items()},
@@ -230,7 +246,7 @@ def simulator_library(
     lib = cached_library(
         name,
         key,
-        lambda: simulator_functions(tr, plant, spec, fd),
+        lambda: simulator_functions(tr, plant, spec, fd, checks),
         cache_dir=root,
         flags=flags or SIM_FLAGS,
         cc=cc,
@@ -251,5 +267,8 @@ def simulator_library(
     }
     if plant is not None:
         names["contact_forces"] = plant.contact_forces.name()
+    if checks is not None:
+        names["state_checks"] = checks.name()
+        names[f"state_checks@{spec.chunk}"] = _chunk_name(checks, spec)
     lib.timings["setup_s"] = time.perf_counter() - tic
     return lib, names
