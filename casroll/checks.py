@@ -37,7 +37,14 @@ from casroll.rigid import W_rpy
 from casroll.solids import builtin_kind
 from casroll.system import TwoArmSystem
 
-__all__ = ["CHART_MIN", "PITCH_MIN", "RunChecks", "SimulationError", "Tolerances"]
+__all__ = [
+    "CHART_MIN",
+    "PITCH_MIN",
+    "RunChecks",
+    "SimulationError",
+    "Tolerances",
+    "max_condition",
+]
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +164,34 @@ def _state_check_function(system: TwoArmSystem) -> ca.Function:
     return ca.Function(f"{system.name}_state_checks", [x], [ca.cse(out)], ["x"], ["checks"])
 
 
+def max_condition(D) -> float:
+    """``max_k cond_2(D[k])`` of matrices ``D`` (K, m, n); inf if one is non-finite or
+    rank-deficient. The value is that of ``numpy.linalg.svd`` on the maximising matrix:
+    eigenvalues of the Gram matrices bound each condition number cheaply (with a generous
+    bound on their rounding error), and only the matrices whose upper bound reaches the
+    largest lower bound go through the SVD (typically one)."""
+    D = np.asarray(D, float)
+    if D.shape[0] == 0:
+        return -math.inf
+    if not np.all(np.isfinite(D)):
+        return math.inf
+    if D.shape[1] > D.shape[2]:
+        D = D.transpose(0, 2, 1)
+    m, n = D.shape[1:]
+    cand = np.ones(D.shape[0], bool)
+    if D.shape[0] > 2:
+        lam = np.linalg.eigvalsh(D @ D.transpose(0, 2, 1))  # s^2, ascending
+        lo, hi = lam[:, 0], lam[:, -1]
+        err = 100.0 * m * (m + n) * np.finfo(float).eps * np.abs(hi)  # |error of an eigenvalue|
+        with np.errstate(divide="ignore", invalid="ignore"):
+            upper = np.where(lo - err > 0, np.sqrt((hi + err) / (lo - err)), np.inf)
+            lower = np.sqrt(np.maximum(hi - err, 0.0) / (lo + err))
+        cand = ~(upper < np.nanmax(lower))
+    sv = np.linalg.svd(D[cand], compute_uv=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(np.max(sv[:, 0] / sv[:, -1]))
+
+
 @dataclass(eq=False)
 class RunChecks:
     """The checks of one simulator on chunks of states (see the module docstring).
@@ -176,8 +211,8 @@ class RunChecks:
     tolerances: Tolerances = field(default_factory=Tolerances)
     dt: float = DEFAULTS["simulate"]["dt"]
     #: ``evaluate(role, K)``: the simulator's ``state_checks`` (:attr:`function`) and
-    #: ``lie`` mapped over ``K`` states (compiled or SX, returning numpy arrays);
-    #: ``None``: this object's own SX Functions.
+    #: ``decoupling`` (``x -> Lg Lf h``) mapped over ``K`` states (compiled or SX,
+    #: returning numpy arrays); ``None``: this object's own SX Functions.
     evaluate: Callable | None = None
     #: Set by the simulator before a run: the RK4 error estimate (None for CVODES).
     rk4_info: dict | None = None
@@ -277,11 +312,11 @@ class RunChecks:
         return fn(X)[0].reshape(-1, K)
 
     def _condition(self, x) -> float | None:
-        """cond(Lg Lf h) at ``x`` from the simulator's (compiled) ``lie``; None: the
-        tracker evaluates it."""
+        """cond(Lg Lf h) at ``x`` from the simulator's (compiled) ``decoupling``; None:
+        the tracker evaluates it."""
         if self.evaluate is None:
             return None
-        D = self.evaluate("lie", 1)(x)[1]
+        D = self.evaluate("decoupling", 1)(x)[0]
         sv = np.linalg.svd(D, compute_uv=False)
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
@@ -332,7 +367,7 @@ class RunChecks:
         """Check every column of ``X`` (nx, K) at times ``t`` (K,); raise at the first
         failure. ``prev``: the state before ``X[:, 0]`` (an arm's step across a singularity
         is seen against it)."""
-        X = np.asarray(X, float).reshape(self.system.layout.nx, -1)
+        X = np.asarray(X, float).reshape(self._nx, -1)
         t = np.atleast_1d(np.asarray(t, float))
         finite = np.all(np.isfinite(X), axis=0)
         n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
@@ -351,6 +386,10 @@ class RunChecks:
             values = np.ravel(np.array(sm[3 + k]))
             text = ", ".join(f"{n} {v:.3g}" for n, v in zip(names, values, strict=True))
             yield f"; just before, arm {k + 1} had {text}"
+
+    @cached_property
+    def _nx(self) -> int:
+        return self.system.layout.nx
 
     @cached_property
     def _arm_sizes(self) -> tuple[int, int]:

@@ -74,25 +74,29 @@ class Quintic:
         Vectorised over ``t``; the same values as :meth:`at` at each time.
         """
         t = np.ravel(np.asarray(t, float))[None, :]
-        y0, y1 = np.array(self.start)[:, None], np.array(self.goal)[:, None]
+        n = self.n
+        y0, y1 = np.array(self.start), np.array(self.goal)
+        out = np.zeros((3 * n, t.size))
+        out[:n] = y0[:, None]  # a component that does not move: y = start, y' = y'' = 0
+        t0s, t1s = np.array(self.t0), np.array(self.t1)
+        moving = y1 != y0
         # The blend depends on a component's (t0, t1) only: evaluated once per distinct
-        # pair and spread to the components (the same operations per element).
-        pairs, idx = np.unique(np.column_stack([self.t0, self.t1]), axis=0, return_inverse=True)
-        t0, t1 = pairs[:, :1], pairs[:, 1:]
-        dur = t1 - t0
-        step = dur <= 0
-        s = np.where(
-            step, (t >= t0).astype(float), np.clip((t - t0) / np.where(step, 1, dur), 0, 1)
-        )
-        b, db, ddb = _blend(s)
-        inside = (~step) & (t > t0) & (t < t1)
-        d = np.where(step, 1.0, dur)
-        idx = np.ravel(idx)
-        y = y0 + (y1 - y0) * np.where(step, s, b)[idx]
-        d, d2 = d[idx], (d**2)[idx]
-        yd = np.where(inside[idx], (y1 - y0) * db[idx] / d, 0.0)
-        ydd = np.where(inside[idx], (y1 - y0) * ddb[idx] / d2, 0.0)
-        return np.vstack([y, yd, ydd])
+        # pair, for the components that move (the same operations per element as one
+        # expression over all components).
+        for a, b in {(t0s[i], t1s[i]) for i in np.nonzero(moving)[0]}:
+            rows = np.nonzero(moving & (t0s == a) & (t1s == b))[0]
+            dy = (y1[rows] - y0[rows])[:, None]
+            if b - a <= 0:  # a step at a
+                out[rows] = y0[rows, None] + dy * (t >= a).astype(float)
+                continue
+            dur = b - a
+            s = np.clip((t - a) / dur, 0, 1)
+            bl, db, ddb = _blend(s)
+            inside = (t > a) & (t < b)
+            out[rows] = y0[rows, None] + dy * bl
+            out[n + rows] = np.where(inside, dy * db / dur, 0.0)
+            out[2 * n + rows] = np.where(inside, dy * ddb / dur**2, 0.0)
+        return out
 
     def sym(self, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """``(y, y', y'')`` as SX expressions of a time symbol ``t``."""

@@ -34,7 +34,15 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.checks import ARM_MIN, CHART_MIN, PITCH_MIN, RunChecks, SimulationError, Tolerances
+from casroll.checks import (
+    ARM_MIN,
+    CHART_MIN,
+    PITCH_MIN,
+    RunChecks,
+    SimulationError,
+    Tolerances,
+    max_condition,
+)
 from casroll.checks import NORMAL_FLIP as NORMAL_MAX
 from casroll.codegen.errors import CodegenError
 from casroll.codegen.functions import forward_dynamics
@@ -43,6 +51,7 @@ from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_st
 from casroll.codegen.simulation import (
     AUTO_COMPILE_MAX_INSTRUCTIONS,
     SimulatorSpec,
+    decoupling_function,
     field_size,
     plant_field,
     simulator_library,
@@ -125,10 +134,19 @@ class _ChunkReferences:
             t = (k + np.arange(nb)) * self.h
             self.R = self.ref.sample(np.concatenate([t + c * self.h for c in self.stages]))
             self.nb = nb
+            # Steps (of this block) with a non-finite reference at one of their stages.
+            bad = ~np.isfinite(self.R).all(axis=0).reshape(len(self.stages), nb).all(axis=0)
+            self.bad = np.nonzero(bad)[0]
         i = k - self.start
         return [
             self.R[:, s * self.nb + i : s * self.nb + i + self.n] for s in range(len(self.stages))
         ]
+
+    def finite(self, k: int, m: int) -> bool:
+        """Whether the ``m`` steps from step ``k`` (sampled by :meth:`chunk`) have a finite
+        reference at every stage."""
+        i = k - self.start
+        return not np.any((self.bad >= i) & (self.bad < i + m))
 
 
 @dataclass(frozen=True, eq=False)
@@ -323,6 +341,7 @@ class Simulator:
             "law": self.tracker.law,
             "output": self.tracker.output_fn,
             "lie": self.tracker.lie,
+            "decoupling": decoupling_function(self.tracker),
             "residuals": self.system.residuals,
             "singularity_measures": self.system.singularity_measures,
             "contact_forces": self.system.contact_forces,
@@ -470,7 +489,7 @@ class Simulator:
         for k in range(0, n_steps, n):
             m = min(n, n_steps - k)
             Rs = refs.chunk(k)
-            if not all(np.all(np.isfinite(Ri[:, :m])) for Ri in Rs):
+            if not refs.finite(k, m):
                 t = (k + np.arange(n)) * h
                 raise ValueError(
                     f"the reference is not finite between t = {t[0]:.4g} s and {t[m - 1] + h:.4g} s"
@@ -531,19 +550,15 @@ class Simulator:
         res = self.mapped("residuals", K)(X.T)
         names = fns["residuals"].name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-        D = np.array(self.mapped("lie", K)(X.T)[1]).reshape(L.ny, K, -1).transpose(1, 0, 2)
-        cond = np.full(K, np.inf)  # a non-finite state (unchecked run that diverged): inf
-        finite = np.all(np.isfinite(D), axis=(1, 2))  # (not `ok`: that is the law's cone_ok)
-        if finite.any():
-            sv = np.linalg.svd(D[finite], compute_uv=False)
-            cond[finite] = sv[:, 0] / sv[:, -1]
+        D = self.mapped("decoupling", K)(X.T)[0].reshape(L.ny, K, -1).transpose(1, 0, 2)
+        cond = max_condition(D)  # inf at a non-finite state (an unchecked run that diverged)
         sm = self.mapped("singularity_measures", K)(X.T)
         arms = {}
         for k, names in enumerate(plant.arm_measure_names):
             vals = np.array(sm[3 + k])
             arms[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
         meta = {
-            "max_cond_decoupling": float(cond.max()),
+            "max_cond_decoupling": cond,
             "min_arm_measures": arms,
             "output": tr.output.name,
             "labels": list(L.y.labels),

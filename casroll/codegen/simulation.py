@@ -36,6 +36,7 @@ from casroll.codegen.compiler import DEFAULT_FLAGS
 from casroll.codegen.functions import (
     NAMES_IN,
     cse_copy,
+    cse_function,
     forward_dynamics,
     law_functions,
     lean_tracker,
@@ -52,6 +53,7 @@ from casroll.system import TwoArmSystem
 __all__ = [
     "AUTO_COMPILE_MAX_INSTRUCTIONS",
     "SimulatorSpec",
+    "decoupling_function",
     "field_size",
     "plant_field",
     "simulator_functions",
@@ -116,6 +118,13 @@ def plant_field(tracker: Tracker, plant: TwoArmSystem) -> ca.Function:
     )
 
 
+def decoupling_function(tracker: Tracker) -> ca.Function:
+    """``x -> LgLfh``: the decoupling matrix alone (``tracker.lie``'s second output, about
+    2/3 of its instructions), SX after common-subexpression elimination."""
+    x = tracker.lie.sx_in()
+    return cse_function(tracker._name("decoupling"), x, [tracker.lie.call(x)[1]], ["x"], ["LgLfh"])
+
+
 def _name(tracker: Tracker, plant: TwoArmSystem | None) -> str:
     m = model_name(tracker)
     return f"sim_{m}" if plant is None else f"sim_{m}_on_{plant.name}"
@@ -163,7 +172,7 @@ def simulator_functions(
         )
         tag += "_zoh"
     rollout = rollout_function(step, spec.chunk, f"{m}_sim_rollout{tag}")
-    results = [law, cse_copy(tr.output_fn), cse_copy(tr.lie)]
+    results = [law, cse_copy(tr.output_fn), cse_copy(tr.lie), decoupling_function(tr)]
     if plant is not None:
         results.append(cse_copy(plant.contact_forces))
     per_state = [cse_copy(system.residuals), cse_copy(system.singularity_measures)]
@@ -262,6 +271,7 @@ def simulator_library(
         "law": f"{m}_law",
         "output": tr.output_fn.name(),
         "lie": tr.lie.name(),
+        "decoupling": tr._name("decoupling"),
         "residuals": system.residuals.name(),
         "singularity_measures": system.singularity_measures.name(),
     }
