@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from casroll.codegen.plant import twist_terms
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
 from casroll.control import OUTPUT_I, Tracker, _gram, least_bad_squeeze
 from casroll.defaults import DEFAULTS
@@ -144,16 +145,23 @@ def forward_dynamics(system: TwoArmSystem) -> ca.Function:
     to 1e-12) evaluated as the lean law's closed loop does: ``nu' = (S1^T M S1)^-1 S1^T
     (E tau - a0)`` with ``a0 = M S1' nu + V + G`` by Newton-Euler (the inverse dynamics at
     ``nu' = 0``) and a nnu x nnu Cholesky factor, instead of an LU solve of ``Meff`` with the
-    Lagrangian terms. The plant of sampled-data control and of model-error runs.
+    Lagrangian terms; with free effectors ``Meff`` and the right-hand side in twist
+    coordinates (:func:`casroll.codegen.plant.twist_terms`: the same terms, fewer
+    operations). The plant of sampled-data control and of model-error runs.
     """
     s = system.sym
     x, tau = s.x, s.tau
-    kin, M, E = system.kinematics, system.dynamics.M, system.dynamics.E
-    qdot, Udot, S1 = kin.qdot, kin.Udot, kin.S1
-    qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
-    a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
-    Rm = ca.chol(_gram(S1, M @ S1))  # R^T R = S1^T M S1
-    nud = ca.solve(Rm, ca.solve(Rm.T, S1.T @ (E @ tau - a0)))
+    kin = system.kinematics
+    qdot, Udot = kin.qdot, kin.Udot
+    terms = twist_terms(system)  # free effectors: the same terms in twist coordinates
+    if terms is None:
+        M, E, S1 = system.dynamics.M, system.dynamics.E, kin.S1
+        qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
+        a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
+        terms = _gram(S1, M @ S1), S1.T @ (E @ tau - a0)
+    Meff, rhs = terms
+    Rm = ca.chol(Meff)  # R^T R = S1^T M S1
+    nud = ca.solve(Rm, ca.solve(Rm.T, rhs))
     return cse_function(
         f"{system.name}_fd", [x, tau], [ca.vertcat(qdot, Udot, nud)], ["x", "tau"], ["xdot"]
     )
