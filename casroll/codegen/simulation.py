@@ -71,7 +71,7 @@ SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "results": "-O1"}
 #: instructions of the simulated vector field): the paper's has 10k, and its cold build
 #: takes ~10 s; a 68k joint-arm model would take minutes, for runs the VM does in seconds.
 AUTO_COMPILE_MAX_INSTRUCTIONS = 40_000
-_RECIPE = ("functions.py", "rollouts.py", "simulation.py")
+_RECIPE = ("functions.py", "plant.py", "rollouts.py", "simulation.py")
 
 
 @dataclass(frozen=True)
