@@ -145,8 +145,8 @@ FAULTS = [
     Fault(
         "chunk-checks-last-state",
         ("casroll/simulate.py", "casroll/simulate/*.py"),
-        "self.checks.check(Xc[:, :m], steps * h)",
-        "self.checks.check(Xc[:, m - 1 : m], steps[-1:] * h)",
+        "self.checks.check(Xc[:, :m], steps * h, x)",
+        "self.checks.check(Xc[:, m - 1 : m], steps[-1:] * h, Xc[:, m - 2])",
         ("tests/test_simulate.py", "-k", "pole"),
         "singularity check applied only to the last state of each chunk",
     ),
@@ -367,8 +367,8 @@ FAULTS = [
     Fault(
         "cone-ok-is-finite-mask",
         ("casroll/simulate.py", "casroll/simulate/*.py"),
-        "finite = np.all(np.isfinite(D), axis=(1, 2))  # (not `ok`: that is the law's cone_ok)",
-        "finite = ok = np.all(np.isfinite(D), axis=(1, 2))",
+        "cone_ok=ok.ravel(),",
+        "cone_ok=np.isfinite(ok.ravel()).astype(float),",
         ("tests/test_cone_ok_recorded.py",),
         "SimResult.cone_ok records the mask of finite states, not the law's cone_ok",
     ),
