@@ -24,11 +24,12 @@ from casroll import Ellipsoid
 from casroll.checks import max_condition
 from casroll.codegen.functions import forward_dynamics
 from casroll.codegen.plant import twist_terms
-from casroll.control import OUTPUT_I, Gains, Tracker, _gram
+from casroll.control import OUTPUT_I, Gains, Tracker
 from casroll.preflight import zoh_gain_check, zoh_poles
 from casroll.references import Quintic
 from casroll.rigid import RigidBody
 from casroll.simulate import Simulator
+from casroll.symbolic import gram
 from casroll.system import paper_system
 
 
@@ -57,7 +58,7 @@ def _rpy_forward_dynamics(system) -> ca.Function:
     qdot, Udot, S1 = kin.qdot, kin.Udot, kin.S1
     qdd_free = ca.jtimes(qdot, s.x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
     a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)
-    nud = ca.solve(_gram(S1, dyn.M @ S1), S1.T @ (dyn.E @ s.tau - a0))
+    nud = ca.solve(gram(S1, dyn.M @ S1), S1.T @ (dyn.E @ s.tau - a0))
     return ca.Function("rpy_fd", [s.x, s.tau], [ca.vertcat(qdot, Udot, nud)])
 
 

@@ -32,8 +32,10 @@ import casadi as ca
 
 from casroll.codegen.plant import twist_terms
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
-from casroll.control import OUTPUT_I, Tracker, _gram, least_bad_squeeze
+from casroll.control import OUTPUT_I, Tracker
 from casroll.defaults import DEFAULTS
+from casroll.squeeze import least_bad_squeeze
+from casroll.symbolic import reduced_solve, spd_solve
 from casroll.system import TwoArmSystem, paper_system
 
 __all__ = [
@@ -158,10 +160,9 @@ def forward_dynamics(system: TwoArmSystem) -> ca.Function:
         M, E, S1 = system.dynamics.M, system.dynamics.E, kin.S1
         qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
         a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
-        terms = _gram(S1, M @ S1), S1.T @ (E @ tau - a0)
-    Meff, rhs = terms
-    Rm = ca.chol(Meff)  # R^T R = S1^T M S1
-    nud = ca.solve(Rm, ca.solve(Rm.T, rhs))
+        nud = reduced_solve(S1, M, E @ tau - a0)
+    else:
+        nud = spd_solve(*terms)  # Meff nu' = rhs, Meff = S1^T M S1
     return cse_function(
         f"{system.name}_fd", [x, tau], [ca.vertcat(qdot, Udot, nud)], ["x", "tau"], ["xdot"]
     )
