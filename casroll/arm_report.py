@@ -16,13 +16,15 @@ from casroll.files import atomic_write
 from casroll.simulate import SimResult
 from casroll.system import TwoArmSystem
 
-__all__ = ["arm_summary", "plot_joint_torques"]
+__all__ = ["arm_lines", "arm_summary", "plot_joint_torques"]
 
 
 def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
     """Per arm: ``joints``, ``peak_abs_tau`` [N m or N], ``peak_time_s``, ``torque_limits``
     (None for a free effector), ``peak_over_limit`` (max ratio), ``within_limits``, and
-    ``min_measures`` (the arm's singularity measures); plus ``max_cond_decoupling``."""
+    ``min_measures`` (the arm's singularity measures), for arms with joint limits
+    ``min_joint_margin`` (per joint, the smallest distance to either limit along the run
+    [rad]) and ``nearest_limit``; plus ``max_cond_decoupling``."""
     L = system.layout
     K = len(result.t)
     sm = system.singularity_measures.map(K)(result.x.T)
@@ -44,11 +46,44 @@ def arm_summary(system: TwoArmSystem, result: SimResult) -> dict:
                 n: float(result.t[int(meas[i].argmin())]) for i, n in enumerate(names)
             },
         }
+        lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
+        if lo is not None and hi is not None:  # joint-space arms: distance to the limits
+            th = result.x[:, L.x[blk]]
+            margin = np.minimum(th - np.asarray(lo), np.asarray(hi) - th).min(axis=0)
+            info["min_joint_margin"] = margin.tolist()
+            info["nearest_limit"] = {
+                "joint": info["joints"][int(np.argmin(margin))],
+                "margin": float(margin.min()),
+            }
         if lim is not None:
             ratio = tau.max(axis=0) / np.asarray(lim)
             info["peak_over_limit"] = float(ratio.max())
             info["within_limits"] = bool(ratio.max() <= 1.0)
         out[blk] = info
+    return out
+
+
+def arm_lines(summary: dict) -> list[str]:
+    """One line per joint-space arm of an :func:`arm_summary`: its nearest joint limit along
+    the run and its peak torque against the limits (``"arm 1 (panda_1): nearest joint limit
+    panda_joint7 0.403 rad; peak torque 1.81 x the limit (panda_joint6)"``)."""
+    out = []
+    for k in (1, 2):
+        a = summary.get(f"arm{k}") or {}
+        if "nearest_limit" not in a:
+            continue
+        near = a["nearest_limit"]
+        line = (
+            f"arm {k} ({a['name']}): nearest joint limit {near['joint'].split('.')[-1]} "
+            f"{near['margin']:.3g} rad"
+        )
+        if a.get("torque_limits") is not None:
+            j = int(np.argmax(np.asarray(a["peak_abs_tau"]) / np.asarray(a["torque_limits"])))
+            line += (
+                f"; peak torque {a['peak_over_limit']:.2f} x the limit "
+                f"({a['joints'][j].split('.')[-1]})"
+            )
+        out.append(line)
     return out
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from casroll import plots
-from casroll.arm_report import arm_summary, plot_joint_torques
+from casroll.arm_report import arm_lines, arm_summary, plot_joint_torques
 from casroll.config import build_system
 from casroll.control import Gains, Tracker
 from casroll.files import write_json
@@ -57,11 +57,12 @@ def simulator_options(cfg: dict) -> dict:
     return {"compiled": compiled, "control_rate": rate if rate > 0 else None}
 
 
-def law_params(cfg: dict) -> np.ndarray:
+def law_params(cfg: dict, tracker: Tracker | None = None) -> np.ndarray:
+    """The law's parameters from ``cfg["control"]``, laid out for ``tracker`` (its outputs:
+    11 with a redundant arm's posture output) or for the paper's 10 outputs."""
     c = cfg["control"]
-    return Tracker.params(
-        Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"], c["cone_margin"]
-    )
+    params = Tracker.params if tracker is None else tracker.params
+    return params(Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"], c["cone_margin"])
 
 
 def simulate_task(
@@ -89,7 +90,7 @@ def simulate_task(
         tolerances=Tolerances(**cfg["checks"]),
         **simulator_options(cfg),
     )
-    p = law_params(cfg)
+    p = law_params(cfg, tracker)
     with steps(f"{name}: closed-loop simulation ({task.T:g} s)"):
         res = sim.run(
             task.x0,
@@ -113,6 +114,8 @@ def simulate_task(
         )
     )
     summary["arms"] = arm_summary(system, res)
+    for line in arm_lines(summary["arms"]):
+        log.info("%s: %s", name, line)
     files = []
     if figures:
         with steps(f"{name}: figures"):
