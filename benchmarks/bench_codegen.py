@@ -207,14 +207,14 @@ def main() -> None:
         )
     )
 
-    def rollout_time(s: Simulator, stages) -> tuple[float, float]:
+    def rollout_time(s: Simulator, stages, roll=None) -> tuple[float, float]:
         h, n = s.spec.step, s.chunk
         calls = []
         x = task.x0
         for k in range(0, int(round(T / h)), n):
             t = (k + np.arange(n)) * h
             calls.append([task.reference.sample(t + c * h) for c in stages])
-        roll = s._rollout_call
+        roll = roll or s._rollout_call
 
         def go():
             for R in calls:
@@ -238,6 +238,26 @@ def main() -> None:
             "30 chunk calls, references sampled before",
         )
     )
+    # The same rollouts compiled with the previous flags (-O2, the controller's), same run.
+    from casroll.codegen.simulation import ROLLOUT_FLAGS, SIM_FLAGS, simulator_library
+
+    old_flags = {**SIM_FLAGS, "rollout": codegen.DEFAULT_FLAGS["control"]}
+    for label, s, stages in (
+        ("continuous law", sim, (0, 0.5, 1)),
+        ("1 kHz sampled data", zoh, (0,)),
+    ):
+        lib, names = simulator_library(tracker, None, s.spec, flags=old_flags)
+        fast = codegen.DirectFunction(lib.external(names["rollout"]))
+
+        rows.append(
+            (
+                f"3 s rollout alone, {label}, -O2",
+                "",
+                ms_rt(rollout_time(s, stages, lambda *a, f=fast: f.matrices(*a)[0])),
+                f"before: {codegen.DEFAULT_FLAGS['control'].split()[0]}; rows above "
+                f"{ROLLOUT_FLAGS.split()[0]} {ROLLOUT_FLAGS.split()[1]}",
+            )
+        )
     for label, s in c_rollout.items():
         rows.append((f"3 s rollout, C program, {label}", "", ms_rt(s), "examples/c main.c"))
 

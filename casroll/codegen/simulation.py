@@ -52,6 +52,7 @@ from casroll.system import TwoArmSystem
 
 __all__ = [
     "AUTO_COMPILE_MAX_INSTRUCTIONS",
+    "ROLLOUT_FLAGS",
     "SimulatorSpec",
     "decoupling_function",
     "field_size",
@@ -60,13 +61,20 @@ __all__ = [
     "simulator_library",
 ]
 
+#: The rollout group's flags: :data:`~casroll.codegen.compiler.FAST_FLAGS` at ``-O3
+#: -funroll-loops``. Measured on the paper's model (the 3 s sampled-data rollout alone,
+#: interleaved in one process, best of 25, 2 shared vCPUs under load): 9.29-9.50 ms
+#: against 9.76-10.14 ms at ``-O2`` (about 5 % faster), bitwise the same states; 0.6 s
+#: more compiler CPU on a cold build. ``-fno-math-errno`` is *not* bitwise here (states
+#: differ by 7e-15; gain within noise), ``-Os``/``-O1`` are slower.
+ROLLOUT_FLAGS = DEFAULT_FLAGS["control"].replace("-O2", "-O3 -funroll-loops", 1)
 #: Flags of the two source groups: ``rollout`` (the rollout and the checks of every state:
 #: residuals, singularity measures, the state checks and their map over a chunk) on the
 #: hot path; ``results`` (law, output, Lie derivatives, plant forces: evaluated once per
 #: *stored* state, and the Lie derivatives once per chunk) at -O1: measured on the
 #: paper's model, 1.2 s more compiler CPU than -O0 for 2.5-3x faster law and Lie
 #: evaluations (the result of a 3 s run: 3.5 ms -> 1.1 ms).
-SIM_FLAGS = {"rollout": DEFAULT_FLAGS["control"], "results": "-O1"}
+SIM_FLAGS = {"rollout": ROLLOUT_FLAGS, "results": "-O1"}
 #: ``Simulator(compiled=None)`` compiles on its own only models up to this size (SX
 #: instructions of the simulated vector field): the paper's has 10k, and its cold build
 #: takes ~10 s; a 68k joint-arm model would take minutes, for runs the VM does in seconds.
