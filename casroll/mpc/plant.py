@@ -189,21 +189,22 @@ def _vm(F: ca.Function):
 
 
 def noisy(system: TwoArmSystem, x: np.ndarray, noise: MeasurementNoise, rng) -> np.ndarray:
-    """The measurement of the true state ``x`` (38) under ``noise``."""
+    """The measurement of the true state ``x`` (``system.layout.x``) under ``noise``."""
     if not noise.active:
         return x.copy()
     xm = x.copy()
-    xm[6:9] += noise.position * rng.standard_normal(3)
-    xm[9:12] += noise.angle * rng.standard_normal(3)
+    L = system.layout.x
+    xm[L["X2"]] += noise.position * rng.standard_normal(3)
+    xm[L["Phi2"]] += noise.angle * rng.standard_normal(3)
     if noise.contact:
         charts = (
-            (system.effector1, 18),
-            (system.obj, 20),
-            (system.effector2, 23),
-            (system.obj, 25),
+            (system.effector1, L["U1"]),
+            (system.obj, L["U2"]),
+            (system.effector2, L["U3"]),
+            (system.obj, L["U4"]),
         )
-        for srf, i in charts:
-            G = np.array(srf.metric(x[i], x[i + 1])[0])
+        for srf, uv in charts:
+            G = np.array(srf.metric(*x[uv])[0])
             scale = 1.0 / np.sqrt(np.maximum(np.diag(G), 1e-24))
-            xm[i : i + 2] += noise.contact * scale * rng.standard_normal(2)
+            xm[uv] += noise.contact * scale * rng.standard_normal(2)
     return xm
