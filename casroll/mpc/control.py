@@ -376,18 +376,24 @@ class MpcController:
         xi = self.integral.xi if self.integral is not None else np.zeros(NY)
         res, warm = qp.solve(qp.data(maps, y, y1, xi, R, self._s_ref), self._warm)
         r0 = R[:NY, 0]
+        self.retried_steps += int(res.retried)
         failed = not res.success
-        if failed:  # keep the loop alive: the tracker's own command (flagged)
+        usable = bool(np.all(np.isfinite(res.w)))
+        if failed:  # keep the loop alive, flagged: the least-violating try, else the tracker
             self.failed_steps += 1
-            v = R[2 * NY :, 0] + np.array(qp.kd) * (R[NY : 2 * NY, 0] - y1)
-            v = v + np.array(qp.kp) * (r0 - y) + np.array(qp.ki) * xi
+            if usable:
+                v = res.v
+            else:
+                v = R[2 * NY :, 0] + np.array(qp.kd) * (R[NY : 2 * NY, 0] - y1)
+                v = v + np.array(qp.kp) * (r0 - y) + np.array(qp.ki) * xi
             self._warm = None
             if not self._logged:
                 log.warning(
-                    "MPC QP failed at t = %.4g s (%s): the tracker's command is used for this "
-                    "period (logged once per episode; counted in the result)",
+                    "MPC QP failed at t = %.4g s (%s): %s is used for this period (logged "
+                    "once per episode; counted in the result)",
                     t,
                     res.status,
+                    "the least-violating solution" if usable else "the tracker's command",
                 )
                 self._logged = True
         else:

@@ -47,7 +47,11 @@ import numpy as np
 
 from casroll.control import NY
 
-__all__ = ["QP_SOLVERS", "MpcQP", "QPResult", "default_blocks"]
+__all__ = ["KKT_TOL", "QP_SOLVERS", "MpcQP", "QPResult", "default_blocks", "kkt_residual"]
+
+#: Largest KKT residual (:func:`kkt_residual`) a QP solution is taken with, on both the
+#: compiled step (:class:`casroll.mpc.step.FastStep`) and the Python path (:meth:`MpcQP.solve`).
+KKT_TOL = 1e-6
 
 #: conic plugins the QP runs with, and their options (benchmarks/bench_mpc.py).
 QP_SOLVERS: dict[str, dict] = {
@@ -72,6 +76,38 @@ QP_SOLVERS: dict[str, dict] = {
 MAP_SHAPES = ((8, 1), (8, NY), (8, 1), (12, 1), (12, NY), (12, 1))
 
 
+def kkt_residual(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
+    """The KKT residual of a QP solution (:func:`kkt_parts`: the largest of its three)."""
+    stat, prim, comp = kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a)
+    return ca.fmax(ca.fmax(stat, prim), comp)
+
+
+def kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
+    """The parts ``(stationarity, primal, complementarity)`` of the KKT residual of a QP
+    solution ``(w, lam_x, lam_a)`` of
+    ``min 1/2 w'Hw + g'w  s.t.  lba <= A w <= uba, lbx <= w <= ubx`` (casadi ``conic``'s
+    sign convention): the largest of the relative stationarity residual
+    ``|H w + g + A' lam_a + lam_x|``, the bound violations of ``A w`` and ``w`` and the
+    complementarity products (each multiplier times the distance to its bound, capped at 1,
+    relative). Written in casadi operations: it is evaluated in the compiled step's graph (MX)
+    and, through :attr:`MpcQP.kkt_function`, on the Python path -- one definition for both."""
+    Aw = A @ w
+    stat = H @ w + g + A.T @ lam_a + lam_x
+    scale = 1.0 + ca.norm_inf(g) + ca.norm_inf(A.T @ lam_a)
+    prim = ca.fmax(ca.norm_inf(ca.fmax(lba - Aw, 0)), ca.norm_inf(ca.fmax(Aw - uba, 0)))
+    prim = ca.fmax(prim, ca.norm_inf(ca.fmax(lbx - w, 0)))
+    prim = ca.fmax(prim, ca.norm_inf(ca.fmax(w - ubx, 0)))
+    one = 1.0
+
+    def comp(lam, lo, hi, z):
+        up = ca.fmax(lam, 0) * ca.fmin(hi - z, one)
+        dn = ca.fmax(-lam, 0) * ca.fmin(z - lo, one)
+        return ca.fmax(ca.norm_inf(up), ca.norm_inf(dn))
+
+    c = ca.fmax(comp(lam_a, lba, uba, Aw), comp(lam_x, lbx, ubx, w))
+    return ca.norm_inf(stat) / scale, prim, c / scale
+
+
 def default_blocks(N: int) -> tuple[int, ...]:
     """Block lengths 1, 1, 2, 4, ... summing to ``N`` (the last block takes the rest)."""
     out, n = [], 1
@@ -93,6 +129,9 @@ class QPResult:
     status: str
     solve_s: float
     w: np.ndarray = field(repr=False)
+    kkt: float = math.nan
+    primal: float = math.nan
+    retried: bool = False
 
     @property
     def violated(self) -> bool:
@@ -139,6 +178,9 @@ class MpcQP:
     fallback : str or None
         A second plugin tried (cold) when ``solver`` reports a failure (daqp can fail on
         badly infeasible QPs where qpOASES does not); None: no second try.
+    kkt_tol : float
+        Largest KKT residual (:func:`kkt_residual`) a solution is taken with
+        (:meth:`solve`).
     """
 
     N: int
@@ -160,6 +202,7 @@ class MpcQP:
     solver: str = "daqp"
     solver_options: dict = field(default_factory=dict)
     fallback: str | None = "qpoases"
+    kkt_tol: float = KKT_TOL
 
     def __post_init__(self) -> None:
         if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
@@ -195,6 +238,8 @@ class MpcQP:
             if not np.all(vm > 0):
                 raise ValueError(f"MPC v_max must be positive, got {vm}")
             object.__setattr__(self, "v_max", tuple(float(a) for a in vm))
+        if not (math.isfinite(self.kkt_tol) and self.kkt_tol > 0):
+            raise ValueError(f"MPC kkt_tol must be positive and finite, got {self.kkt_tol!r}")
         for name in (self.solver, self.fallback):
             if name is not None and name not in QP_SOLVERS:
                 raise ValueError(f"unknown QP solver {name!r}; use one of {list(QP_SOLVERS)}")
@@ -371,26 +416,71 @@ class MpcQP:
         la = np.vstack([L[1:], L[-1:]]).ravel()
         return {"x": x, "lam_x": lx, "lam_a": la}
 
+    @cached_property
+    def kkt_function(self) -> ca.Function:
+        """:func:`kkt_residual` of this QP's sizes as a named Function
+        ``(h, g, a, lba, uba, lbx, ubx, x, lam_x, lam_a) -> (kkt, primal)`` (``h`` the
+        diagonal; ``primal`` the largest constraint violation)."""
+        n, m = self.n_var, self.n_con
+        sym = ca.SX.sym
+        h, g, x, lx, lbx, ubx = (sym(k, n) for k in ("h", "g", "x", "lam_x", "lbx", "ubx"))
+        A, lba, uba, la = sym("a", m, n), sym("lba", m), sym("uba", m), sym("lam_a", m)
+        stat, prim, comp = kkt_parts(ca.diag(h), g, A, lba, uba, lbx, ubx, x, lx, la)
+        k = ca.fmax(ca.fmax(stat, prim), comp)
+        names = ["h", "g", "a", "lba", "uba", "lbx", "ubx", "x", "lam_x", "lam_a"]
+        return ca.Function(
+            "mpc_qp_kkt",
+            [h, g, A, lba, uba, lbx, ubx, x, lx, la],
+            [k, prim],
+            names,
+            ["kkt", "primal"],
+        )
+
     def solve(self, data: dict, warm: dict | None = None) -> tuple[QPResult, dict]:
         """Solve with ``data`` (:meth:`data`); ``warm`` is the dict returned last time.
-        Returns ``(result, warm_for_next)``."""
+        Returns ``(result, warm_for_next)``.
+
+        A solution is taken only when its solver reports success, it is finite and its KKT
+        residual (:func:`kkt_residual`, the compiled step's check) is at most ``kkt_tol``:
+        a warm start can mislead daqp into a "successful" point that violates a constraint.
+        The order of tries: ``solver`` warm-started, ``solver`` cold (when warm), then
+        ``fallback`` cold. ``result.success`` is False when none passes; ``result.retried``
+        says a warm solve failed the check and a cold one was made."""
         args = {k: data[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")}
+        tries = []
         if warm is not None:
             w = self.shift(warm)
-            args.update(x0=w["x"], lam_x0=w["lam_x"], lam_a0=w["lam_a"])
-        S = self.solver_fn
+            tries.append(
+                (self.solver_fn, {"x0": w["x"], "lam_x0": w["lam_x"], "lam_a0": w["lam_a"]})
+            )
+        tries.append((self.solver_fn, {}))
+        if self.fallback is not None:
+            tries.append((None, {}))  # the fallback's Function, built only when needed
         tic = time.perf_counter()
-        sol = S(**args)
-        st = S.stats()
-        w = np.array(sol["x"]).ravel()
-        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
-        if not ok and self.fallback_fn is not None:
-            S = self.fallback_fn
-            sol = S(**{k: args[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")})
+        best = None
+        for i, (S, start) in enumerate(tries):
+            S = self.fallback_fn if S is None else S
+            sol = S(**args, **start)
             st = S.stats()
             w = np.array(sol["x"]).ravel()
-            ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+            la, lx = np.array(sol["lam_a"]).ravel(), np.array(sol["lam_x"]).ravel()
+            kkt = prim = math.inf
+            if np.all(np.isfinite(w)) and np.all(np.isfinite(la)) and np.all(np.isfinite(lx)):
+                kkt, prim = (float(o) for o in self.kkt_function(*args.values(), w, lx, la))
+            ok = bool(st.get("success", False)) and kkt <= self.kkt_tol
+            cand = (ok, kkt, i, w, lx, la, str(st.get("return_status", "")), prim)
+            if best is None or (prim, kkt) < (best[7], best[1]):  # the least-violating
+                best = cand
+            if ok:
+                best = cand
+                break
         dt = time.perf_counter() - tic
+        ok, kkt, i, w, lx, la, status, prim = best
+        if not ok:
+            status = (
+                f"{status}: no solution passed the KKT check in {len(tries)} tries (the "
+                f"least-violating: residual {kkt:.3g}, constraint violation {prim:.3g})"
+            )
         o = NY * self.n_blocks
         res = QPResult(
             v=data["v_free"][0] + w[:NY],
@@ -398,13 +488,11 @@ class MpcQP:
             slack_force=float(w[-2]),
             slack_torque=float(w[-1]),
             success=ok,
-            status=str(st.get("return_status", "")),
+            status=status,
             solve_s=dt,
             w=w,
+            kkt=kkt,
+            primal=prim,
+            retried=warm is not None and i > 0,
         )
-        nxt = {
-            "x": w,
-            "lam_x": np.array(sol["lam_x"]).ravel(),
-            "lam_a": np.array(sol["lam_a"]).ravel(),
-        }
-        return res, nxt
+        return res, {"x": w, "lam_x": lx, "lam_a": la}

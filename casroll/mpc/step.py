@@ -19,9 +19,9 @@ with :func:`casroll.codegen.compile_functions` (cached by content hash) and call
 through ``Function.buffer()`` (no per-call allocation).
 
 The QP's success is not an output of a ``conic`` call inside a graph; the Function
-computes it instead: ``kkt`` is the largest of the relative stationarity residual
-``|H w + g + A' lam_a + lam_x|``, the bound violations of ``A w`` and ``w`` and the
-complementarity products (each multiplier times the distance to its bound, capped at 1).
+computes it instead: ``kkt`` is :func:`casroll.mpc.qp.kkt_residual` (the relative
+stationarity residual, the bound violations and the complementarity products), the same
+definition the Python path checks.
 :class:`FastStep` takes the solution only when ``kkt <= kkt_tol``; otherwise the caller
 falls back to the Python path (:meth:`MpcQP.solve`, with its qpOASES fallback).
 """
@@ -40,7 +40,7 @@ import numpy as np
 from casroll.codegen.functions import law_functions
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.mpc.maps import affine_maps
-from casroll.mpc.qp import MpcQP
+from casroll.mpc.qp import KKT_TOL, MpcQP, kkt_residual
 from casroll.system import NX
 
 __all__ = [
@@ -177,7 +177,7 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
     v = vf0 + w[:NY]
     law, _ = law_functions(tracker)
     tau, lam, ok = law(x, y, y1, v, p)
-    kkt = _kkt(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a)
+    kkt = kkt_residual(H, g, A, lba, uba, ca.DM(lbx), ca.DM(ubx), w, lam_x, lam_a)
     return ca.Function(
         f"mpc_step_N{qp.N}_{solver}",
         [x, R, xi, s_ref, w_prev, lx_prev, la_prev, warm, p],
@@ -185,24 +185,6 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
         list(STEP_INPUTS),
         list(STEP_OUTPUTS),
     )
-
-
-def _kkt(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
-    """The QP's KKT residual (module docstring), in the graph."""
-    Aw = A @ w
-    stat = H @ w + g + A.T @ lam_a + lam_x
-    scale = 1.0 + ca.norm_inf(g) + ca.norm_inf(A.T @ lam_a)
-    prim = ca.fmax(ca.norm_inf(ca.fmax(lba - Aw, 0)), ca.norm_inf(ca.fmax(Aw - uba, 0)))
-    prim = ca.fmax(prim, ca.norm_inf(ca.fmax(ca.DM(lbx) - w, 0)))
-    one = 1.0
-
-    def comp(lam, lo, hi, z):
-        up = ca.fmax(lam, 0) * ca.fmin(hi - z, one)
-        dn = ca.fmax(-lam, 0) * ca.fmin(z - lo, one)
-        return ca.fmax(ca.norm_inf(up), ca.norm_inf(dn))
-
-    c = ca.fmax(comp(lam_a, lba, uba, Aw), comp(lam_x, ca.DM(lbx), ca.DM(ubx), w))
-    return ca.fmax(ca.fmax(ca.norm_inf(stat) / scale, prim), c / scale)
 
 
 def compile_step(qp: MpcQP, tracker: Tracker, solver: str | None = None):
@@ -249,7 +231,7 @@ class FastStep:
     qp: MpcQP
     tracker: Tracker
     compiled: bool = True
-    kkt_tol: float = 1e-6
+    kkt_tol: float = KKT_TOL
     library: object = field(default=None, repr=False)
 
     @cached_property
