@@ -122,6 +122,8 @@ class RigidEffector:
 
     n = 6
     redundancy = 0
+    #: The path check's least singularity measure (:meth:`check_path`).
+    path_min = PATH_PITCH_MIN
 
     def coordinate_names_for(self, k: int) -> tuple[str, ...]:
         """Names of the coordinates when the arm is arm ``k`` (1 or 2: bodies 1 and 3)."""

@@ -431,6 +431,8 @@ class JointArm:
     # ------------------------------------------------------------------ Arm interface
     n = 6
     redundancy = 0
+    #: The path check's least singularity measure (:meth:`check_path`).
+    path_min = PATH_MIN
 
     @property
     def coordinate_names(self) -> tuple[str, ...]:

@@ -95,6 +95,8 @@ class URDFArm:
     home: tuple | None = None
     posture: tuple | None = None
     name: str = "urdf_arm"
+    #: The path check's least singularity measure (:meth:`check_path`).
+    path_min = PATH_MIN
 
     def __post_init__(self) -> None:
         if not (isinstance(self.name, str) and self.name.isidentifier()):

@@ -38,7 +38,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.checks import RESIDUALS, RunChecks
+from casroll.checks import _ARMS, _SQUEEZE, RESIDUALS, SQUEEZE_MIN, RunChecks
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN
 from casroll.sweep.plant import N_THETA, N_WRENCH, ParametricPlant
@@ -71,12 +71,26 @@ METRICS: dict[str, tuple[float, str]] = {
     "max_res_slip": (-np.inf, "max"),
     "max_res_spin": (-np.inf, "max"),
     "n_cone_fallback": (0.0, "sum"),
+    "min_squeeze_compression": (np.inf, "min"),
+    "t_first_squeeze_lost": (-1.0, "first"),
+    "t_first_off_domain": (-1.0, "first"),
+    "min_arm_margin": (np.inf, "min"),
 }
 _NM = len(METRICS)
 #: Row of ``max_res_gap`` in the metrics; the five residual maxima follow it in
 #: :data:`casroll.checks.RESIDUALS` order.
 _RES0 = list(METRICS).index("max_res_gap")
 assert [m[8:] for m in list(METRICS)[_RES0 : _RES0 + 5]] == list(RESIDUALS)
+#: The state-validity metrics (:attr:`ClosedLoop._validity`'s outputs, in order): the run
+#: checks' squeeze, domain and arm path checks (checked at the final state too).
+VALIDITY = (
+    "min_squeeze_compression",
+    "t_first_squeeze_lost",
+    "t_first_off_domain",
+    "min_arm_margin",
+)
+_VAL0 = list(METRICS).index(VALIDITY[0])
+assert tuple(METRICS)[_VAL0:] == VALIDITY
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,9 +154,11 @@ class ClosedLoop:
         # |cos pitch|: the three bodies' roll-pitch-yaw singularity, as before).
         chart_min, pitch_min = ca.mmin(chart), ca.mmin(ca.vertcat(pitch, arm1, arm2))
         nrm_max = res[1]
+        valid = self._validity(x)
         singular = ca.logic_or(
             ca.logic_or(chart_min < CHART_MIN, pitch_min < PITCH_MIN), nrm_max > NORMAL_MAX
         )
+        singular = ca.logic_or(singular, valid[3] < 1)  # an arm's own path check
         # A state is finite when the sum of its magnitudes is (NaN compares false).
         finite = ca.sum1(ca.fabs(x)) + ca.sum1(ca.fabs(tau)) < 1e300
         vals = [
@@ -160,6 +176,7 @@ class ClosedLoop:
             pitch_min,
             *(res[i] for i in range(len(RESIDUALS))),
             ca.SX(0),  # n_cone_fallback: filled from the law's cone_ok
+            *(valid[i] for i in range(len(VALIDITY))),
         ]
         return ca.Function(
             f"{self.name}_measures",
@@ -175,11 +192,52 @@ class ClosedLoop:
         normal, psi, slip, spin) -- the rows of the run checks' own state Function
         (:attr:`casroll.checks.RunChecks.function`), the quantities
         :class:`~casroll.checks.Tolerances` bound."""
-        rows = RunChecks(self.tracker.system, self.tracker).function
+        rows = self._checks.function
         x = ca.SX.sym("x", NX)
         c = rows(x)
         r = [ca.fmax(c[2 * i], c[2 * i + 1]) for i in range(len(RESIDUALS))]
         return ca.Function(f"{self.name}_residual_norms", [x], [ca.vertcat(*r)], ["x"], ["r"])
+
+    @cached_property
+    def _checks(self) -> RunChecks:
+        """The single-run checks of the nominal system (their rows and bounds are read)."""
+        return RunChecks(self.tracker.system, self.tracker)
+
+    @cached_property
+    def _validity(self) -> ca.Function:
+        """``x -> v`` (:data:`VALIDITY`): the least squeeze compression of the two contacts
+        and whether it is at most ``SQUEEZE_MIN`` (the squeeze no longer presses on a
+        contact), whether a contact lies outside its surface's domain (not a plane's plate:
+        the single run only warns there), and the least of the arms' singularity measures
+        over their path thresholds (``arm.path_min``: 2e-2 for a joint arm's elbow and
+        wrist, 1e-3 for a free effector's ``|cos pitch|`` and a URDF arm's manipulability;
+        below 1 fails) -- from the rows of :attr:`casroll.checks.RunChecks.function` and
+        the bounds of :class:`~casroll.checks.RunChecks`, as a single run checks them."""
+        rc = self._checks
+        x = ca.SX.sym("x", NX)
+        c = rc.function(x)
+        squeeze = ca.fmin(c[_SQUEEZE], c[_SQUEEZE + 1])
+        lo, hi = rc._bounds
+        uv = x[rc._uv_rows.tolist()]
+        off = ca.SX(0)
+        for i in range(4):
+            if rc._soft[i]:
+                continue
+            for j in range(2):
+                z = uv[2 * i + j]
+                if np.isfinite(lo[i, j, 0]):
+                    off = ca.logic_or(off, z < float(lo[i, j, 0]))
+                if np.isfinite(hi[i, j, 0]):
+                    off = ca.logic_or(off, z > float(hi[i, j, 0]))
+        margins, row = [], _ARMS
+        for arm in self.tracker.system.arms:
+            n = len(arm.singularity_measures(ca.SX.sym("th", arm.n))[1])
+            thr = float(getattr(arm, "path_min", PITCH_MIN))
+            margins += [c[row + i] / thr for i in range(n)]
+            row += n
+        arm_margin = ca.mmin(ca.vertcat(*margins)) if margins else ca.SX(np.inf)
+        out = ca.vertcat(squeeze, squeeze <= SQUEEZE_MIN, off, arm_margin)
+        return ca.Function(f"{self.name}_validity", [x], [out], ["x"], ["v"])
 
     def _accumulate(self, m_old, m_new, t, cone_ok):
         out = []
@@ -274,10 +332,17 @@ class ClosedLoop:
         x_end = acc_end[0:NX]
         # The residuals of the final state too (the run checks see every state 0..N).
         m_end = acc_end[NX + 13 :]
+        v_end, t_end = self._validity(x_end), N * float(self.dt)
+        val = []
+        for i, name in enumerate(VALIDITY):
+            a, b = m_end[_VAL0 + i], v_end[i]
+            rule = METRICS[name][1]
+            val.append(ca.fmin(a, b) if rule == "min" else ca.if_else((a < 0) * (b > 0), t_end, a))
         m_end = ca.vertcat(
             m_end[:_RES0],
             ca.fmax(m_end[_RES0 : _RES0 + 5], self._residual_norms(x_end)),
-            m_end[_RES0 + 5 :],
+            m_end[_RES0 + 5 : _VAL0],
+            *val,
         )
         xs = ca.SX.sym("x", NX)
         y = ca.Function("y_of_x", [xs], [self.tracker.output_fn(xs)[0]])

@@ -4,13 +4,16 @@ cases (with the command that re-runs each alone) and figures.
 Classification of a run (first that applies): ``error`` (the run raised: its message is
 kept), ``diverged`` (non-finite state), ``singular`` (a contact reached a chart
 singularity, an Euler angle gimbal lock, or the normals stopped being opposed: the model
-is invalid past that point), ``slip`` (the true plant's least friction-cone margin
+is invalid past that point; an arm's own singularity measure below its path threshold),
+``domain`` (a contact left its surface's domain, not a plane's plate), ``slip`` (the true
+plant's least friction-cone margin
 ``mu_true fn - |Ft|`` or normal force fell below ``[success]`` ``min_cone_margin`` /
 ``min_normal_force``), ``residual`` (a constraint residual -- the largest per-contact
 norm of the gap, normal, psi, slip or spin residual at any state -- above its tolerance in
 :class:`casroll.checks.Tolerances`, ``[checks]`` of the configuration: where the single-run
 :class:`~casroll.simulate.Simulator` raises ``SimulationError``; ranked above ``slip``
-because the forces of such a run are not trustworthy), ``off_target`` (a final error
+because the forces of such a run are not trustworthy), ``squeeze`` (the squeeze stopped
+compressing a contact: ``casroll.checks.SQUEEZE_MIN``), ``off_target`` (a final error
 above its bound), else ``ok``. ``success`` is ``ok``.
 """
 
@@ -22,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.checks import _UNITS, _WHAT, Tolerances
+from casroll.checks import _UNITS, _WHAT, SQUEEZE_MIN, Tolerances
 from casroll.checks import RESIDUALS as _NAMES
 from casroll.sweep.spec import PARAMETERS, SweepSpec
 
@@ -55,9 +58,15 @@ def classify(row: dict, success: dict, tolerances: Tolerances | None = None) -> 
         return "diverged", f"non-finite state by t = {row['t_first_nonfinite']:.4g} s"
     if row["t_first_singular"] >= 0:
         return "singular", (
-            f"singular contact chart or orientation at t = {row['t_first_singular']:.4g} s "
-            f"(least chart regularity {row['min_chart_regularity']:.3g}, normal residual "
-            f"{row['max_res_normal']:.3g})"
+            f"singular contact chart, orientation or arm at t = {row['t_first_singular']:.4g} "
+            f"s (least chart regularity {row['min_chart_regularity']:.3g}, normal residual "
+            f"{row['max_res_normal']:.3g}, least arm measure over its path threshold "
+            f"{row.get('min_arm_margin', math.nan):.3g})"
+        )
+    if row.get("t_first_off_domain", -1.0) >= 0:
+        return "domain", (
+            f"a contact left its surface's domain at t = {row['t_first_off_domain']:.4g} s: "
+            f"keep the contacts on the surfaces (or give the surface a larger domain)"
         )
     over = {n: row[f"max_res_{n}"] / getattr(tol, n) for n in _NAMES}
     if max(over.values()) > 1:
@@ -68,6 +77,13 @@ def classify(row: dict, success: dict, tolerances: Tolerances | None = None) -> 
         return "residual", (
             f"contact constraints violated: {n} ({_WHAT[n]}) reached "
             f"{row[f'max_res_{n}']:.3g}{unit} > {getattr(tol, n):g}{unit} (checks.{n}){more}"
+        )
+    if row.get("t_first_squeeze_lost", -1.0) >= 0:
+        return "squeeze", (
+            f"at t = {row['t_first_squeeze_lost']:.4g} s pushing the effectors towards each "
+            f"other stopped pressing on a contact (least compression "
+            f"{row['min_squeeze_compression']:.3g} per N of squeeze <= {SQUEEZE_MIN:g}): the "
+            f"contacts rolled to where the law's squeeze cannot hold the object"
         )
     margin = min(row["min_cone_margin_1"], row["min_cone_margin_2"])
     if (
@@ -240,6 +256,8 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
         "diverged": "k",
         "error": "tab:orange",
         "residual": "tab:brown",
+        "domain": "tab:olive",
+        "squeeze": "tab:pink",
         "off_target": "tab:blue",
     }
     if len(pair) == 2:

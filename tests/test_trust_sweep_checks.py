@@ -1,0 +1,94 @@
+"""The sweep's compiled loop makes the single run's state checks too (issue 15): a contact
+outside its surface's domain, the squeeze's compression, the arms' path thresholds. A run
+of the loop (virtual machine) from a state the Simulator refuses is classified the way the
+Simulator fails; at a valid state the loop's validity rows pass as the Simulator's do."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casroll import paper_system
+from casroll.checks import SQUEEZE_MIN, RunChecks, SimulationError
+from casroll.control import Tracker
+from casroll.simulate import Simulator
+from casroll.sweep.loop import METRICS, VALIDITY, ClosedLoop
+from casroll.sweep.plant import ParametricPlant
+from casroll.sweep.report import classify
+from casroll.tasks import centering_task
+
+P = Tracker.params()
+SUCCESS = {
+    "min_cone_margin": 0.0,
+    "min_normal_force": 0.0,
+    "max_final_position_error": np.inf,
+    "max_final_angle_error": np.inf,
+    "max_final_contact_error": np.inf,
+}
+
+
+@pytest.fixture(scope="module")
+def setting():
+    system = paper_system()
+    task = centering_task(system)
+    tr = Tracker(system, task.output)
+    return system, task, tr, ClosedLoop(tr, 1e-3, 2)
+
+
+def _state(system, task, u_obj1):
+    x0 = np.array(task.x0)
+    U = x0[18:28].copy()
+    U[2] = u_obj1  # contact 1's polar angle on the ball (its domain: (0, pi))
+    return system.consistent_state(x0[6:9], x0[9:12], U[:5], U[5:])
+
+
+def _loop_row(system, task, cl, x):
+    """One run of the loop from ``x`` (2 steps, virtual machine) as a classified row."""
+    N = cl.n_steps
+    R = task.reference.sample(np.arange(N) * cl.dt)
+    Rh = task.reference.sample(np.arange(N) * cl.dt + cl.dt / 2)
+    R1 = task.reference.sample(np.arange(1, N + 1) * cl.dt)
+    th = ParametricPlant(system).theta_model
+    out = cl.run(x, R, Rh, R1, np.zeros((x.size, N)), P, th, np.zeros(8), 0.8, 1.0)
+    row = dict(zip(METRICS, np.ravel(np.array(out[1])).tolist(), strict=True))
+    row.update(final_position_error=0.0, final_angle_error=0.0, final_contact_error=0.0)
+    row["final_state_finite"] = bool(np.all(np.isfinite(np.array(out[0]))))
+    return row
+
+
+def test_contact_off_its_domain_fails_as_the_simulator(setting):
+    """Contact 1 at u = 3.2 on the ball (past the pole, chart still regular: sin u = 0.06):
+    the Simulator refuses it (domain) and its per-state check raises; the loop's run is
+    classified ``domain``, and its squeeze row equals the run checks' (lost as well)."""
+    system, task, tr, cl = setting
+    x = _state(system, task, 3.2)
+    with pytest.raises(ValueError, match="outside the domain"):
+        Simulator(tr, dt=1e-3, compiled=False).run(x, task.reference, 0.002)
+    rc = RunChecks(system, tr)
+    rc.reset()
+    with pytest.raises(SimulationError, match="outside the domain"):
+        rc.check(x[:, None], [0.0])
+    row = _loop_row(system, task, cl, x)
+    status, msg = classify(row, SUCCESS)
+    assert status == "domain" and "t = 0 s" in msg, msg
+    c = np.ravel(np.array(rc.function(x)))
+    assert row["min_squeeze_compression"] <= min(c[15], c[16]) + 1e-12
+    assert min(c[15], c[16]) <= SQUEEZE_MIN and row["t_first_squeeze_lost"] == 0.0
+
+
+def test_valid_state_passes_both(setting):
+    """Contact 1 at u = 2.6 (inside the domain): the Simulator's checks pass, and so do the
+    loop's validity rows: compression as the run checks' rows, no domain or arm flag (a
+    free effector's |cos pitch| = 1 over its 1e-3 threshold: margin 1000)."""
+    system, task, tr, cl = setting
+    x = _state(system, task, 2.6)
+    rc = RunChecks(system, tr)
+    rc.reset()
+    rc.check(x[:, None], [0.0])
+    v = dict(zip(VALIDITY, np.ravel(np.array(cl._validity(x))).tolist(), strict=True))
+    c = np.ravel(np.array(rc.function(x)))
+    assert v["min_squeeze_compression"] == pytest.approx(min(c[15], c[16]), abs=1e-14)
+    assert v["min_squeeze_compression"] > SQUEEZE_MIN
+    assert v["t_first_squeeze_lost"] == 0.0 and v["t_first_off_domain"] == 0.0
+    cos_pitch = [abs(np.cos(x[4])), abs(np.cos(x[16]))]  # the effectors' pitch angles
+    assert v["min_arm_margin"] == pytest.approx(min(cos_pitch) / 1e-3, rel=1e-12)
