@@ -400,7 +400,7 @@ FAULTS = [
     ),
     Fault(
         "collocation-quadrature",
-        ("ocp/collocation.py",),
+        ("ocp/scheme.py",),
         "return np.array([np.polyint(p)(1.0) for p in self._point_polys], dtype=float)",
         "return np.array([np.polyint(p)(0.9) for p in self._point_polys], dtype=float)",
         ("tests/test_ocp.py", "-k", "collocation or double_integrator"),
