@@ -92,18 +92,19 @@ from casroll.layout import LAMBDA
 from casroll.simulate import SimResult
 
 from . import checks, guess
+from .bounds import NlpBounds
 from .collocation import Collocation, Transcription
 from .compiled import compile_blocks
 from .diagnostics import (
     IterationLog,
     PlanError,
-    state_labels,
     tau_labels,
     violation_unit,
 )
 from .model import PlanningModel
 from .plan import Plan
 from .problem import GraspPlanProblem
+from .solution import PlanReading
 
 __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 
@@ -118,7 +119,7 @@ EVALUATIONS = ("compiled", "vm")
 
 
 @dataclass(frozen=True, eq=False)
-class GraspPlanner:
+class GraspPlanner(NlpBounds, PlanReading):
     """Builds the NLP of one problem once and solves it (cold, or warm-started).
 
     Parameters
@@ -409,85 +410,6 @@ class GraspPlanner:
         return time.perf_counter() - tic
 
     # ------------------------------------------------------------------ bounds
-    @cached_property
-    def _g_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        tr = self.transcription
-        rows = self._path_rows
-        lo_p, hi_p = np.zeros(len(rows)), np.zeros(len(rows))
-        hi_p[["cone" in name for name in rows]] = np.inf
-        tm = np.ones(self.layout.ntau)  # g_end = tau / tau_max
-        n_eq = tr.nres * tr.d + (0 if tr.shared else tr.nx)  # defects and continuity
-        lo_i = np.concatenate([np.zeros(n_eq), np.tile(lo_p, tr.d), -tm])
-        hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
-        return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
-
-    def _x_bounds(self, initial_state=None) -> tuple[np.ndarray, np.ndarray]:
-        """``(lbx, ubx)``; ``initial_state`` (38,) replaces the problem's (fixed) one."""
-        lo, hi = self._x_bounds_base
-        if initial_state is None:
-            return lo, hi
-        lo, hi = lo.copy(), hi.copy()
-        nx = self.layout.nx
-        lo[:nx] = hi[:nx] = initial_state  # X[:, 0] leads the decision vector
-        return lo, hi
-
-    @cached_property
-    def _x_bounds_base(self) -> tuple[np.ndarray, np.ndarray]:
-        pb, tr, Lx = self.problem, self.transcription, self.layout.x
-        N, K = tr.N, tr.N * tr.d
-        lo_z, hi_z = np.full(Lx.size, -np.inf), np.full(Lx.size, np.inf)
-        uL, uH = pb.U_bounds()
-        lo_z[Lx["U"]], hi_z[Lx["U"]] = uL, uH
-        LX, HX = np.tile(lo_z[:, None], (1, N + 1)), np.tile(hi_z[:, None], (1, N + 1))
-        LXc, HXc = np.tile(lo_z[:, None], (1, K)), np.tile(hi_z[:, None], (1, K))
-        x0 = pb.initial_state
-        LX[:, 0] = HX[:, 0] = x0
-        if pb.final_rest:
-            # With an object path the object's rates follow from it (a path that ends at
-            # rest stops the object): fixing them too would duplicate those equations.
-            nu = Lx["nu"]
-            rest = slice(Lx["object_d"].stop, nu.stop) if pb.object_path is not None else nu
-            LX[rest, N] = HX[rest, N] = 0.0
-        if pb.object_path is None and pb.goal_pose is not None:
-            LX[Lx["object"], N] = HX[Lx["object"], N] = pb.goal_pose
-        if pb.object_path is not None:
-            # The path fixes the object pose (module docstring). Radau: at every point (the
-            # nodes are the last points, or follow them by continuity); Legendre: at the
-            # first d - 1 points and at the interval ends.
-            at_end = abs(tr.collocation.points[-1] - 1.0) < 1e-14
-            fixed = np.ones(K, dtype=bool)
-            if not at_end:
-                fixed[tr.d - 1 :: tr.d] = False
-                ends = pb.path_samples(tr.t_nodes(pb.T)[1:])
-                LX[Lx["object"], 1:] = HX[Lx["object"], 1:] = ends
-            pose = pb.path_samples(tr.t_colloc(pb.T)[fixed])
-            LXc[Lx["object"], fixed] = HXc[Lx["object"], fixed] = pose
-        if pb.goal_contacts is not None:
-            idx = Lx.indices(("u2", "v2", "u4", "v4"))
-            LX[idx, N] = HX[idx, N] = pb.goal_contacts
-        LW, HW = np.full((NW, K), -np.inf), np.full((NW, K), np.inf)
-        HW[LAMBDA.indices(("F1z", "F2z")), :] = -pb.fn_min  # fn = -Fz >= fn_min
-        return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
-
-    def parameters(self) -> np.ndarray:
-        """The NLP parameter vector ``P`` (see the module docstring)."""
-        return self._parameters.copy()
-
-    @cached_property
-    def _parameters(self) -> np.ndarray:
-        pb, w = self.problem, self.problem.weights
-        return np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel_for(self.layout.nnu)])
-
-    # ------------------------------------------------------------------ guesses
-    def initial_guess(self) -> np.ndarray:
-        """Default primal guess (:func:`ocp.guess.default_guess`)."""
-        return self._default_guess.copy()
-
-    @cached_property
-    def _default_guess(self) -> np.ndarray:
-        # 0.3-0.7 s (162 consistent states from the charts, in Python): built once.
-        return guess.default_guess(self.problem, self.transcription)
-
     # ------------------------------------------------------------------ solve
     def solve(
         self,
@@ -623,136 +545,6 @@ class GraspPlanner:
                     "path's start: give a state on the path (or a problem with another path)"
                 )
         return x0
-
-    # ------------------------------------------------------------------ results
-    def violations(self, g, lbg, ubg, top: int = 5) -> list[tuple[str, float]]:
-        """The ``top`` most violated constraints as ``(name, violation)``, worst first."""
-        v = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
-        order = np.argsort(-v)[:top]
-        return [(self.constraint_name(int(i)), float(v[i])) for i in order if v[i] > 0]
-
-    def binding(self, g, lbg, ubg, tol: float = 1e-6) -> list[tuple[str, int]]:
-        """Inequality constraints at (or beyond) a bound, grouped by kind: ``(name, count)``.
-
-        Names without the interval and point, most frequent first.
-        """
-        ineq = lbg < ubg
-        at = ineq & ((g <= lbg + tol) | (g >= ubg - tol))
-        counts: dict[str, int] = {}
-        for i in np.flatnonzero(at):
-            name = self.constraint_name(int(i)).split(", interval")[0]
-            counts[name] = counts.get(name, 0) + 1
-        return sorted(counts.items(), key=lambda kv: -kv[1])
-
-    def constraint_name(self, i: int) -> str:
-        """Human name of constraint row ``i``, e.g. 'friction cone at contact 1, interval 12,
-        collocation point 2' (intervals and points counted from 1)."""
-        loc = self.transcription.locate(i)
-        k = loc["interval"] + 1
-        if loc["block"] == "defect":
-            return (
-                f"collocation defect of {state_labels(self.layout)[loc['row']]}, interval {k}, "
-                f"collocation point {loc['point'] + 1}"
-            )
-        if loc["block"] == "continuity":
-            return (
-                f"continuity of {state_labels(self.layout)[loc['row']]} at the end of interval {k}"
-            )
-        tr = self.transcription
-        rows = self._path_rows if loc["block"] == "path" else self._end_rows
-        if (
-            loc["block"] == "path"
-            and tr.ends_moved
-            and loc["point"] == tr.d - 1
-            and loc["row"] in tr.end_rows
-        ):
-            return f"{rows[loc['row']]}, at the end of interval {k}"
-        return f"{rows[loc['row']]}, interval {k}, collocation point {loc['point'] + 1}"
-
-    def _plan(self, sol, status, st, solve_s, setup_s, warm, kind) -> Plan:
-        pb, tr, m = self.problem, self.transcription, self.model
-        V = np.array(sol["x"]).ravel()
-        X, Xc, Lam = tr.unpack(V)
-        K = tr.N * tr.d
-        A = self.accelerations(X, Xc)
-        tau = np.array(m.arm_forces.map(K)(Xc, A, Lam)).T
-        iters = int(st.get("iter_count", -1))
-        if not 0 <= iters <= self.max_iter:  # not set when IPOPT did not start
-            iters = -1
-        terms = self.cost_terms(Xc, A, Lam)
-        over = np.abs(tau) > np.asarray(pb.tau_max) * (1 + 1e-6)
-        if np.any(over) and status == "Solve_Succeeded":
-            k, i = np.argwhere(over)[0]
-            log.warning(
-                "plan exceeds the bound on %s between the points where it is enforced "
-                "(|tau| = %.4g > %.4g at t = %.3f s); refine the grid (N)",
-                tau_labels(self.layout)[i],
-                abs(tau[k, i]),
-                pb.tau_max[i],
-                tr.t_colloc(pb.T)[k],
-            )
-        meta = {
-            "scheme": self.collocation.scheme,
-            "degree": tr.d,
-            "N": tr.N,
-            "T": pb.T,
-            "status": status,
-            "success": status == "Solve_Succeeded",
-            "iterations": iters,
-            "solve_time_s": solve_s,
-            "setup_time_s": setup_s,
-            "warm_start": kind,
-            "warm_solver": warm,
-            "evaluation": self.evaluation_used,
-            "cost": float(sol["f"]),
-            "cost_terms": terms,
-            "torque_bounds_ok_all_points": bool(not np.any(over)),
-            "n_variables": tr.n_var,
-            "n_constraints": tr.n_con,
-            "problem": pb.describe(),
-            "layout": self.layout.describe(),
-        }
-        return Plan(
-            t=tr.t_nodes(pb.T),
-            t_colloc=tr.t_colloc(pb.T),
-            X=X.T,
-            Xc=Xc.T,
-            a=A.T,
-            lam=Lam.T,
-            tau=tau,
-            V=V,
-            lam_x=np.array(sol["lam_x"]).ravel(),
-            lam_g=np.array(sol["lam_g"]).ravel(),
-            meta=meta,
-        )
-
-    def accelerations(self, X, Xc) -> np.ndarray:
-        """``a = nu'`` (nnu, N d) at the collocation points from the ``nu`` polynomials."""
-        tr, c = self.transcription, self.collocation
-        h = self.problem.T / tr.N
-        out = np.empty((self.layout.nnu, tr.N * tr.d))
-        for k in range(tr.N):
-            nu = self.layout.x["nu"]
-            nodes = np.hstack([X[nu, k : k + 1], Xc[nu, k * tr.d : (k + 1) * tr.d]])
-            out[:, k * tr.d : (k + 1) * tr.d] = nodes @ c.C / h
-        return out
-
-    def cost_terms(self, Xc, A, Lam) -> dict[str, float]:
-        """Each cost term integrated with the collocation quadrature."""
-        pb, tr = self.problem, self.transcription
-        W, ell, w = pb.weight, pb.weights.length, pb.weights
-        h = pb.T / tr.N
-        q = np.tile(tr.collocation.B, tr.N) * h
-        fn = -Lam[LAMBDA.indices(("F1z", "F2z"))]
-        mz = Lam[LAMBDA.indices(("M1z", "M2z"))]
-        v2, v4 = self.layout.U.indices(("v2", "v4"))
-        Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
-        return {
-            "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
-            "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),
-            "accel": float(q @ (w.accel_for(self.layout.nnu) @ A**2)),
-            "turn": float(w.turn * q @ (0.5 * (Ud[v2] + Ud[v4])) ** 2),
-        }
 
 
 def solve(
