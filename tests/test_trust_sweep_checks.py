@@ -5,6 +5,7 @@ Simulator fails; at a valid state the loop's validity rows pass as the Simulator
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -92,3 +93,49 @@ def test_valid_state_passes_both(setting):
     assert v["t_first_squeeze_lost"] == 0.0 and v["t_first_off_domain"] == 0.0
     cos_pitch = [abs(np.cos(x[4])), abs(np.cos(x[16]))]  # the effectors' pitch angles
     assert v["min_arm_margin"] == pytest.approx(min(cos_pitch) / 1e-3, rel=1e-12)
+
+
+def test_joint_arms_use_their_own_path_threshold():
+    """Two PUMA-like joint arms: the loop's arm margin is the least of the arms' own
+    measures (|sin theta3|, |sin theta5| from the joint angles, the shoulder distance) over
+    the joint arm's path threshold 2e-2 -- not the pitch threshold 1e-3 -- and it says
+    "fails" exactly where ``JointArm.check_path`` raises, at states with the elbow angle
+    pushed towards its singularity (the measures computed from the joint angles)."""
+    from test_joint_space import _puma_pair
+
+    from casroll.arms import ArmLimitError
+    from casroll.joint_arm import PATH_MIN
+
+    system = _puma_pair()
+    task = centering_task(system)
+    tr = Tracker(system, task.output)
+    cl = ClosedLoop(tr, 1e-3, 1)
+    L = system.layout.x
+    x = np.array(task.x0, float)
+    for arm in system.arms:
+        assert arm.path_min == PATH_MIN == 2e-2
+    for s3 in (None, 0.05, 0.015):  # the state's own, then |sin theta3| of arm 1 set
+        xs = x.copy()
+        if s3 is not None:
+            th = xs[L["arm1"]]
+            th[2] = np.arcsin(s3) if np.sin(th[2]) > 0 else -np.arcsin(s3)
+            xs[L["arm1"]] = th
+        margin = float(np.ravel(np.array(cl._validity(xs)))[3])
+        own = []
+        for k, arm in enumerate(system.arms):
+            th = xs[L[f"arm{k + 1}"]]
+            m = np.ravel(np.array(ca.evalf(arm.singularity_measures(ca.DM(th))[0]), float))
+            assert m[0] == pytest.approx(abs(np.sin(th[2])), rel=1e-12)
+            assert m[1] == pytest.approx(abs(np.sin(th[4])), rel=1e-12)
+            own.append(m)
+        assert margin == pytest.approx(min(np.concatenate(own)) / 2e-2, rel=1e-12)
+        raised = False
+        try:
+            th = xs[L["arm1"]]
+            system.arms[0].check_path(th[None, :], own[0][None, :], [0.0])
+            system.arms[1].check_path(xs[L["arm2"]][None, :], own[1][None, :], [0.0])
+        except ArmLimitError:
+            raised = True
+        assert raised == (margin < 1), (s3, margin)
+        if s3 == 0.015:
+            assert raised and s3 > 1e-3  # the pitch threshold would have let it through
