@@ -45,6 +45,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.loader import DirectFunction
 from casroll.control import NY
 
 __all__ = ["KKT_TOL", "QP_SOLVERS", "MpcQP", "QPResult", "default_blocks", "kkt_residual"]
@@ -436,6 +437,12 @@ class MpcQP:
             ["kkt", "primal"],
         )
 
+    @cached_property
+    def _kkt_direct(self) -> DirectFunction:
+        """:attr:`kkt_function` on preallocated buffers (~0.2 ms a call at N = 10 instead
+        of ~3 ms through casadi's argument conversion)."""
+        return DirectFunction(self.kkt_function)
+
     def solve(self, data: dict, warm: dict | None = None) -> tuple[QPResult, dict]:
         """Solve with ``data`` (:meth:`data`); ``warm`` is the dict returned last time.
         Returns ``(result, warm_for_next)``.
@@ -466,7 +473,7 @@ class MpcQP:
             la, lx = np.array(sol["lam_a"]).ravel(), np.array(sol["lam_x"]).ravel()
             kkt = prim = math.inf
             if np.all(np.isfinite(w)) and np.all(np.isfinite(la)) and np.all(np.isfinite(lx)):
-                kkt, prim = (float(o) for o in self.kkt_function(*args.values(), w, lx, la))
+                kkt, prim = (float(o[0]) for o in self._kkt_direct(*args.values(), w, lx, la))
             ok = bool(st.get("success", False)) and kkt <= self.kkt_tol
             cand = (ok, kkt, i, w, lx, la, str(st.get("return_status", "")), prim)
             if best is None or (prim, kkt) < (best[7], best[1]):  # the least-violating
