@@ -41,7 +41,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from casroll.references import Sampled
-from casroll.system import NX
 
 from .compare import plan_reference
 from .plan import Plan
@@ -240,13 +239,14 @@ class Replanner:
         lo, hi = pl._x_bounds(x0)
         (LX, LXc, LW), (HX, HXc, HW) = tr.unpack(lo), tr.unpack(hi)
         K = tr.N * tr.d
+        obj = self.problem.system.layout.x["object"]
         fixed = np.ones(K, dtype=bool)
         if abs(tr.collocation.points[-1] - 1.0) > 1e-14:
             fixed[tr.d - 1 :: tr.d] = False
-            ends = self.path_at(t_r, x0[6:12], tr.t_nodes(self.window)[1:])
-            LX[6:12, 1:] = HX[6:12, 1:] = ends
-        pose = self.path_at(t_r, x0[6:12], tr.t_colloc(self.window)[fixed])
-        LXc[6:12, fixed] = HXc[6:12, fixed] = pose
+            ends = self.path_at(t_r, x0[obj], tr.t_nodes(self.window)[1:])
+            LX[obj, 1:] = HX[obj, 1:] = ends
+        pose = self.path_at(t_r, x0[obj], tr.t_colloc(self.window)[fixed])
+        LXc[obj, fixed] = HXc[obj, fixed] = pose
         if tr.shared:  # node k >= 1 is the last point of interval k - 1: one variable
             LX[:, 1:], HX[:, 1:] = LXc[:, tr.d - 1 :: tr.d], HXc[:, tr.d - 1 :: tr.d]
         return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
@@ -254,10 +254,15 @@ class Replanner:
     def consistent(self, x_measured) -> np.ndarray:
         """The consistent state nearest the measurement (see the module docstring)."""
         x = np.asarray(x_measured, float)
-        if x.shape != (NX,) or not np.all(np.isfinite(x)):
-            raise ValueError("re-plan: the measured state must be 38 finite numbers")
-        return self.problem.system.consistent_state(
-            x[6:9], x[9:12], x[18:23], x[23:28], nu=x[28:38]
+        system = self.problem.system
+        L = system.layout.x
+        if x.shape != (L.size,) or not np.all(np.isfinite(x)):
+            raise ValueError(
+                f"re-plan: the measured state must be {L.size} finite numbers "
+                f"(system.layout.x), got shape {x.shape}"
+            )
+        return system.consistent_state(
+            x[L["X2"]], x[L["Phi2"]], x[L["contact1"]], x[L["contact2"]], nu=x[L["nu"]]
         )
 
     def _warm(self, x0: np.ndarray) -> dict | None:
@@ -360,5 +365,7 @@ class Replanner:
         ta = np.asarray(ref.t) + t
         off = self._offline.sample(ta)  # the object pose from the task's path
         y, yd, ydd = (np.array(a, float) for a in (ref.y, ref.yd, ref.ydd))
-        y[0:6], yd[0:6], ydd[0:6] = off[0:6], off[10:16], off[20:26]
+        ny = y.shape[0]  # output II: the object pose first (casroll.control.OUTPUT_II)
+        pose = np.arange(self.problem.system.layout.q.size_of("object"))
+        y[pose], yd[pose], ydd[pose] = off[pose], off[ny + pose], off[2 * ny + pose]
         return Sampled(ta, y, yd, ydd)
