@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from casroll.control import Gains, Tracker
+from casroll.defaults import DEFAULTS
 from casroll.files import atomic_write
 from casroll.mpc import (
     IntegralAction,
@@ -54,49 +55,52 @@ CONTROLLERS = ("tracker", "tracker+I", "mpc+replan")
 #: cone -- what the squeeze alone buys, without the QP and the re-planning.
 ABLATION = "tracker+I@mpc_cone"
 
+_MODEL, _CONTROL, _PLAN, _MPC = (DEFAULTS[k] for k in ("model", "control", "plan", "mpc"))
+
 
 @dataclass(frozen=True)
 class Scenario:
-    """Every number of the scenario (defaults: the issue's; ``casroll/config.py [mpc]``)."""
+    """Every number of the scenario (defaults: the issue's, from ``casroll.defaults``:
+    ``[mpc]``, ``[control]``, ``[plan]`` and ``[model]``)."""
 
-    mass: float = 2.0  # true object mass [kg]
-    mass_error: float = -0.2  # model mass = mass (1 + mass_error)
-    mu_model: float = 0.5
-    mu_factor: float = 0.9  # true mu = mu_factor mu_model
-    push_force: tuple = (0.0, 0.0, -5.0)  # N, world axes
-    push_start: float = 1.0
-    push_duration: float = 0.05
-    noise_contact: float = 0.2e-3  # m
-    noise_position: float = 0.5e-3  # m
-    noise_angle: float = 0.5e-3  # rad
-    seed: int = 1
+    mass: float = _MODEL["object_mass"]  # true object mass [kg]
+    mass_error: float = _MPC["mass_error"]  # model mass = mass (1 + mass_error)
+    mu_model: float = _CONTROL["mu"]
+    mu_factor: float = _MPC["mu_factor"]  # true mu = mu_factor mu_model
+    push_force: tuple = tuple(_MPC["push_force"])  # N, world axes
+    push_start: float = _MPC["push_start"]
+    push_duration: float = _MPC["push_duration"]
+    noise_contact: float = _MPC["noise_contact"]  # m
+    noise_position: float = _MPC["noise_position"]  # m
+    noise_angle: float = _MPC["noise_angle"]  # rad
+    seed: int = _MPC["seed"]
     # plan
-    plan_N: int = 40
-    T: float = 3.0
+    plan_N: int = _PLAN["N"]
+    T: float = _PLAN["T"]
     shift: float = 0.2
     move_time: float = 2.0
     # control
-    control_period: float = 1e-3
-    zeta: float = 0.65
-    settling_time: float = 0.5
-    fn_min: float = 1.0
-    cone_margin: float = 0.9  # the paper tracker's design cone (fraction of mu_model)
-    integral_time: float = 0.5  # Ki = Kp / Ti
-    integral_limit: float = 5.0  # largest |Ki xi| [output acceleration units]
+    control_period: float = _MPC["control_period"]
+    zeta: float = _CONTROL["zeta"]
+    settling_time: float = _CONTROL["settling_time"]
+    fn_min: float = _CONTROL["fn_min"]
+    cone_margin: float = _CONTROL["cone_margin"]  # the tracker's design cone (fraction of mu)
+    integral_time: float = _MPC["integral_time"]  # Ki = Kp / Ti
+    integral_limit: float = _MPC["integral_limit"]  # largest |Ki xi| [output acceleration]
     # MPC
-    horizon: int = 10
-    step: float = 0.01
-    mpc_cone_margin: float = 0.5  # the MPC's design cone (fraction of mu_model)
-    margin: float = 0.5  # N, inside the MPC's pyramid
-    mu_torsion: float = 0.02  # m
-    facets: int = 8
-    solver: str = "daqp"
+    horizon: int = _MPC["horizon"]
+    step: float = _MPC["step"]
+    mpc_cone_margin: float = _MPC["cone_margin"]  # the MPC's design cone (fraction of mu)
+    margin: float = _MPC["margin"]  # N, inside the MPC's pyramid
+    mu_torsion: float = _MPC["mu_torsion"]  # m
+    facets: int = _MPC["facets"]
+    solver: str = _MPC["solver"]
     # re-planning
-    replan: bool = True
-    replan_period: float = 0.1
-    replan_window: float = 1.0
-    replan_N: int = 20
-    recovery_time: float = 0.5
+    replan: bool = _MPC["replan"]
+    replan_period: float = _MPC["replan_period"]
+    replan_window: float = _MPC["replan_window"]
+    replan_N: int = _MPC["replan_N"]
+    recovery_time: float = _MPC["recovery_time"]
 
     def __post_init__(self) -> None:
         if not self.mass_error > -1:
