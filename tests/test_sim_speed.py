@@ -19,6 +19,7 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+from test_simulate_compiled import random_states
 
 from casroll import Ellipsoid
 from casroll.checks import max_condition
@@ -35,21 +36,7 @@ from casroll.system import paper_system
 
 def _states(system, n: int, seed: int) -> np.ndarray:
     """(nx, n) consistent states near the paper's grasp with random velocities."""
-    rng = np.random.default_rng(seed)
-    h = 0.5 * math.pi
-    xs = []
-    for _ in range(n):
-        u = rng.uniform(-0.3, 0.3, 6)
-        xs.append(
-            system.consistent_state(
-                rng.normal(0.0, 0.2, 3),
-                rng.uniform(-0.6, 0.6, 3),
-                [*rng.uniform(-0.05, 0.05, 2), h + u[0], h + u[1], h + u[2]],
-                [*rng.uniform(-0.05, 0.05, 2), h + u[3], -h + u[4], -h + u[5]],
-                rng.normal(0.0, 0.3, 10),
-            )
-        )
-    return np.array(xs).T
+    return random_states(system, n, seed, contact_spread=0.05).T
 
 
 def _rpy_forward_dynamics(system) -> ca.Function:

@@ -28,8 +28,9 @@ from casroll.tasks import centering_task, grasp_adaptation_task
 N_STATES = 200
 
 
-def random_states(system, n: int, seed: int = 0) -> np.ndarray:
-    """``n`` consistent states (n, 38) near the paper's grasp, random ``nu``."""
+def random_states(system, n: int, seed: int = 0, contact_spread: float = 0.08) -> np.ndarray:
+    """``n`` consistent states (n, nx) near the paper's grasp, random ``nu``; the effector
+    contact coordinates within ``+-contact_spread`` [m] of the plates' centres."""
     rng = np.random.default_rng(seed)
     h = 0.5 * math.pi
     xs = []
@@ -39,8 +40,8 @@ def random_states(system, n: int, seed: int = 0) -> np.ndarray:
             system.consistent_state(
                 rng.normal(0.0, 0.2, 3),
                 rng.uniform(-0.6, 0.6, 3),
-                [*rng.uniform(-0.08, 0.08, 2), h + u[0], h + u[1], h + u[2]],
-                [*rng.uniform(-0.08, 0.08, 2), h + u[3], -h + u[4], -h + u[5]],
+                [*rng.uniform(-contact_spread, contact_spread, 2), h + u[0], h + u[1], h + u[2]],
+                [*rng.uniform(-contact_spread, contact_spread, 2), h + u[3], -h + u[4], -h + u[5]],
                 rng.normal(0.0, 0.3, 10),
             )
         )
