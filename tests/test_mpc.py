@@ -61,6 +61,29 @@ def random_states(system, task, n, seed=0):
     return xs
 
 
+def scipy_qp(d: dict):
+    """``(f, result)``: the horizon QP of the data ``d`` (``MpcQP.data``: diagonal
+    Hessian ``h``, gradient ``g``, rows ``a w <= uba``, bounds ``w >= lbx``) solved by
+    scipy's trust-constr, an independent solver; ``f`` is its objective."""
+    H, g, A, ub, lb = np.diag(d["h"]), d["g"], d["a"], d["uba"], d["lbx"]
+
+    def f(w):
+        return 0.5 * w @ H @ w + g @ w
+
+    ref = scipy.optimize.minimize(
+        f,
+        np.zeros(lb.size),
+        jac=lambda w: H @ w + g,
+        hess=lambda w: H,
+        constraints=[scipy.optimize.LinearConstraint(A, -np.inf, ub)],
+        bounds=scipy.optimize.Bounds(lb, np.full(lb.size, np.inf)),
+        method="trust-constr",
+        options={"gtol": 1e-11, "xtol": 1e-13, "maxiter": 3000},
+    )
+    assert ref.status in (1, 2), ref.message
+    return f, ref
+
+
 def _maps(F, x):
     return [np.array(m) for m in F(x)]
 
@@ -143,23 +166,8 @@ def test_qp_against_scipy(system, grasp, maps_fn, seed):
     d = qp.data(maps, y, y1, np.zeros(10), R)
     res, _ = qp.solve(d)
     assert res.success
-    H, g, A, ub = np.diag(d["h"]), d["g"], d["a"], d["uba"]
-    lb = d["lbx"]
-
-    def f(w):
-        return 0.5 * w @ H @ w + g @ w
-
-    ref = scipy.optimize.minimize(
-        f,
-        np.zeros(qp.n_var),
-        jac=lambda w: H @ w + g,
-        hess=lambda w: H,
-        constraints=[scipy.optimize.LinearConstraint(A, -np.inf, ub)],
-        bounds=scipy.optimize.Bounds(lb, np.full(lb.size, np.inf)),
-        method="trust-constr",
-        options={"gtol": 1e-11, "xtol": 1e-13, "maxiter": 3000},
-    )
-    assert ref.status in (1, 2), ref.message
+    f, ref = scipy_qp(d)
+    A, ub = d["a"], d["uba"]
     active = np.sum(A @ res.w > ub - 1e-7)
     assert active > 0  # the test is about a constrained QP
     assert abs(f(res.w) - ref.fun) <= 1e-6 * (1 + abs(ref.fun))

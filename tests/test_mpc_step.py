@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.optimize
-from test_mpc import GAINS, LIMITS, _maps, _qp_inputs, random_states
+from test_mpc import GAINS, LIMITS, _maps, _qp_inputs, random_states, scipy_qp
 
 from casroll import paper_system
 from casroll.control import Tracker
@@ -92,23 +91,8 @@ def test_step_against_python_path_and_scipy(system, grasp, seed):
     assert np.abs(out["v"] - res.v).max() < 1e-8 * (1 + np.abs(res.v).max())
     tau = _law(tr, x, out["v"])
     assert np.abs(out["tau"] - tau).max() < 1e-10 * (1 + np.abs(tau).max())
-    H, g, A, ub, lb = np.diag(d["h"]), d["g"], d["a"], d["uba"], d["lbx"]
-    assert np.sum(A @ out["w"] > ub - 1e-7) > 0  # constraints bind
-
-    def f(w):
-        return 0.5 * w @ H @ w + g @ w
-
-    ref = scipy.optimize.minimize(
-        f,
-        np.zeros(qp.n_var),
-        jac=lambda w: H @ w + g,
-        hess=lambda w: H,
-        constraints=[scipy.optimize.LinearConstraint(A, -np.inf, ub)],
-        bounds=scipy.optimize.Bounds(lb, np.full(lb.size, np.inf)),
-        method="trust-constr",
-        options={"gtol": 1e-11, "xtol": 1e-13, "maxiter": 3000},
-    )
-    assert ref.status in (1, 2), ref.message
+    assert np.sum(d["a"] @ out["w"] > d["uba"] - 1e-7) > 0  # constraints bind
+    f, ref = scipy_qp(d)
     assert abs(f(out["w"]) - ref.fun) <= 1e-6 * (1 + abs(ref.fun))
     assert np.abs(out["w"][:10] - ref.x[:10]).max() < 1e-4
 
