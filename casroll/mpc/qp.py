@@ -407,15 +407,22 @@ class MpcQP:
         opts = {"error_on_fail": False, **QP_SOLVERS[name], **extra}
         return ca.conic(f"mpc_qp_{name}", name, {"h": H, "a": A}, opts)
 
+    @cached_property
+    def shift_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(ix, ia)``: the warm start one period on is ``x[ix]``, ``lam_x[ix]`` and
+        ``lam_a[ia]`` (the squeezes and the constraint rows move one step earlier, the last
+        step repeated); :meth:`shift` and the compiled step (:mod:`casroll.mpc.step`)."""
+        N, nr, o = self.n_steps, self.rows_per_step, NY * self.n_blocks
+        ix = np.arange(self.n_var)
+        ix[o : o + N] = np.concatenate([np.arange(o + 1, o + N), [o + N - 1]])
+        L = np.arange(N * nr).reshape(N, nr)
+        ia = np.vstack([L[1:], L[-1:]]).ravel()
+        return ix, ia
+
     def shift(self, warm: dict) -> dict:
         """The warm start for the next period: squeezes and constraint duals one step on."""
-        N, nr, o = self.n_steps, self.rows_per_step, NY * self.n_blocks
-        x, lx, la = warm["x"].copy(), warm["lam_x"].copy(), warm["lam_a"].copy()
-        for a in (x, lx):
-            a[o : o + N] = np.concatenate([a[o + 1 : o + N], a[o + N - 1 : o + N]])
-        L = la.reshape(N, nr)
-        la = np.vstack([L[1:], L[-1:]]).ravel()
-        return {"x": x, "lam_x": lx, "lam_a": la}
+        ix, ia = self.shift_indices
+        return {"x": warm["x"][ix], "lam_x": warm["lam_x"][ix], "lam_a": warm["lam_a"][ia]}
 
     @cached_property
     def kkt_function(self) -> ca.Function:

@@ -70,16 +70,6 @@ def _casadi_dir() -> Path:
     return Path(ca.__file__).resolve().parent
 
 
-def _shift_matrix(qp: MpcQP) -> tuple[np.ndarray, np.ndarray]:
-    """Index maps of :meth:`MpcQP.shift`: ``x_next = x[ix]``, ``lam_a_next = lam_a[ia]``."""
-    N, nr, o = qp.n_steps, qp.rows_per_step, NY * qp.n_blocks
-    ix = np.arange(qp.n_var)
-    ix[o : o + N] = np.concatenate([np.arange(o + 1, o + N), [o + N - 1]])
-    L = np.arange(N * nr).reshape(N, nr)
-    ia = np.vstack([L[1:], L[-1:]]).ravel()
-    return ix, ia
-
-
 def qp_data_function(qp: MpcQP, tracker: Tracker) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
     the measured state ``x`` (output and affine maps included), in SX."""
@@ -154,7 +144,7 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
     warm = ca.MX.sym("warm")
     s_ref = ca.MX.sym("s_ref")
     p = ca.MX.sym("p", N_PARAMS)
-    ix, ia = _shift_matrix(qp)
+    ix, ia = qp.shift_indices
     g, A, lba, uba, vf0, y, y1 = qp_data_function(qp, tracker)(x, R, xi, s_ref)
     H = ca.DM(np.diag(qp._H))
     lbx = np.full(qp.n_var, -np.inf)
