@@ -359,8 +359,8 @@ FAULTS = [
     Fault(
         "sampled-start-derivatives",
         ("casroll/references.py",),
-        "if t < T[0]:",
-        "if t <= T[0]:",
+        "(tt < T[0], 0)",
+        "(tt <= T[0], 0)",
         ("tests/test_references.py",),
         "sampled reference drops y', y'' at its first sample (a bug found and fixed here)",
     ),

@@ -149,38 +149,17 @@ class Sampled:
         return np.asarray(self.y).shape[0]
 
     def at(self, t: float):
-        T = np.asarray(self.t, float)
-        Y, Yd, Ydd = (np.asarray(a, float) for a in (self.y, self.yd, self.ydd))
-        if t < T[0]:
-            return Y[:, 0], Yd[:, 0] * 0, Ydd[:, 0] * 0
-        if t > T[-1]:
-            return Y[:, -1], Yd[:, -1] * 0, Ydd[:, -1] * 0
-        # On the grid's end points too (t = T[0] or T[-1]) the samples' own derivatives.
-        k = min(max(int(np.searchsorted(T, t, side="right")) - 1, 0), T.size - 2)
-        h = T[k + 1] - T[k]
-        s = (t - T[k]) / h
-        h00, h10, h01, h11 = (
-            2 * s**3 - 3 * s**2 + 1,
-            s**3 - 2 * s**2 + s,
-            -2 * s**3 + 3 * s**2,
-            s**3 - s**2,
-        )
-        y = h00 * Y[:, k] + h10 * h * Yd[:, k] + h01 * Y[:, k + 1] + h11 * h * Yd[:, k + 1]
-        # Derivative of the Hermite value keeps y and yd consistent to the grid's order.
-        d00, d10, d01, d11 = (
-            6 * s**2 - 6 * s,
-            3 * s**2 - 4 * s + 1,
-            -6 * s**2 + 6 * s,
-            3 * s**2 - 2 * s,
-        )
-        yd = (d00 * Y[:, k] + d01 * Y[:, k + 1]) / h + d10 * Yd[:, k] + d11 * Yd[:, k + 1]
-        ydd = (1 - s) * Ydd[:, k] + s * Ydd[:, k + 1]
-        return y, yd, ydd
+        """``(y, y', y'')`` at ``t``: cubic Hermite in ``y`` (its derivative for ``y'``),
+        linear in ``y''``, held with zero rates outside the grid (:meth:`sample` at one
+        time)."""
+        r = self.sample([t])[:, 0]
+        n = self.n
+        return r[:n], r[n : 2 * n], r[2 * n :]
 
     def sample(self, t) -> np.ndarray:
         """Stacked ``[y; y'; y'']`` at each time of ``t``: array (3 n, len(t)).
 
-        Vectorised over ``t``; the same values as :meth:`at` at each time.
+        Vectorised over ``t`` (:meth:`at` is this at one time).
         """
         tt = np.ravel(np.asarray(t, float))
         T = np.asarray(self.t, float)
@@ -204,7 +183,7 @@ class Sampled:
         )
         yd = (d00 * Y0 + d01 * Y1) / h + d10 * D0 + d11 * D1
         ydd = (1 - s) * Ydd[:, k] + s * Ydd[:, k + 1]
-        for mask, j in ((tt < T[0], 0), (tt > T[-1], -1)):  # held outside, as in at()
+        for mask, j in ((tt < T[0], 0), (tt > T[-1], -1)):  # held outside the grid, rates zero
             if mask.any():
                 y[:, mask] = Y[:, [j]]
                 yd[:, mask] = 0.0
