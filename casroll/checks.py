@@ -39,6 +39,7 @@ from casroll.system import TwoArmSystem
 
 __all__ = [
     "CHART_MIN",
+    "CHUNK",
     "PITCH_MIN",
     "RunChecks",
     "SimulationError",
@@ -61,6 +62,10 @@ SQUEEZE_MIN = 1e-3
 #: A body turning, or a contact coordinate moving, more than this per step [rad, chart
 #: units] is named as a likely cause of a residual failure (a motion too fast for dt).
 FAST_STEP = 0.02
+#: Steps per rollout chunk of the Simulator. Every state of a chunk is checked; the
+#: decoupling matrix's condition number (an SVD) at each chunk's last state -- and the
+#: sweep's compiled loop checks it at the same states of its runs.
+CHUNK = 100
 
 _CHECKS = DEFAULTS["checks"]
 RESIDUALS = ("gap", "normal", "psi", "slip", "spin")

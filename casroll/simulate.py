@@ -37,6 +37,7 @@ import numpy as np
 from casroll.checks import (
     ARM_MIN,
     CHART_MIN,
+    CHUNK,
     PITCH_MIN,
     RunChecks,
     SimulationError,
@@ -187,7 +188,7 @@ class Simulator:
 
     tracker: Tracker
     dt: float = DEFAULTS["simulate"]["dt"]
-    chunk: int = 100
+    chunk: int = CHUNK
     plant: TwoArmSystem | None = None
     compiled: bool | None = None
     control_rate: float | None = None

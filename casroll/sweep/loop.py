@@ -1,6 +1,7 @@
 """The compiled closed loop of a sweep: one C function runs one whole simulation.
 
-``run(x0, R0, R1, R2, noise, params, theta, push, mu_true, hold) -> (x_end, metrics, y_end)``
+``run(x0, R0, R1, R2, noise, params, theta, push, mu_true, hold) -> (x_end, metrics, y_end,
+decoupling)``
 
 * ``x0`` (38): initial state; ``R0, R1, R2`` (30 x N): the stacked reference
   ``[yd; yd'; yd'']`` at ``t_k``, ``t_k + dt/2``, ``t_k + dt`` (as in
@@ -21,7 +22,11 @@
   negative, the plant's constraint residuals (the largest per-contact norm of each, as
   the run checks of :mod:`casroll.checks` compute them; these also over the final state
   ``x_N``), the chart / pitch regularity and whether the state stayed finite. ``y_end``
-  is the output at ``t_N``.
+  is the output at ``t_N``. ``decoupling`` (ny x ntau K, dense) holds the decoupling
+  matrices ``Lg Lf h`` of the nominal model at ``x0`` and at the states a
+  :class:`~casroll.simulate.Simulator` checks them at -- the last state of every chunk of
+  :data:`casroll.checks.CHUNK` steps, ``x_N`` included -- side by side, for the worker's
+  condition-number check (an SVD: :func:`casroll.checks.max_condition`).
 
 The law is the compiled lean law of :mod:`casroll.codegen` (its fallback squeeze only
 evaluated when needed); the plant is :class:`~casroll.sweep.plant.ParametricPlant`, whose
@@ -38,7 +43,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.checks import _ARMS, _SQUEEZE, RESIDUALS, SQUEEZE_MIN, RunChecks
+from casroll.checks import _ARMS, _SQUEEZE, CHUNK, RESIDUALS, SQUEEZE_MIN, RunChecks
+from casroll.codegen.simulation import decoupling_function
 from casroll.control import N_PARAMS, NY, Tracker
 from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN
 from casroll.sweep.plant import N_THETA, N_WRENCH, ParametricPlant
@@ -106,18 +112,31 @@ class ClosedLoop:
     n_steps : int
         Steps per run.
     variant : ``"continuous"`` or ``"sampled"`` (module docstring).
+    check_every : int
+        Steps between the states whose decoupling matrix is returned (the Simulator's
+        chunk, :data:`casroll.checks.CHUNK`).
     """
 
     tracker: Tracker
     dt: float
     n_steps: int
     variant: str = "continuous"
+    check_every: int = CHUNK
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown loop variant {self.variant!r}; use one of {VARIANTS}")
         if not (self.dt > 0 and self.n_steps >= 1):
             raise ValueError(f"need dt > 0 and n_steps >= 1, got {self.dt}, {self.n_steps}")
+        if not (isinstance(self.check_every, int) and self.check_every >= 1):
+            raise ValueError(f"check_every must be an integer >= 1, got {self.check_every!r}")
+
+    @property
+    def check_steps(self) -> list[int]:
+        """The steps ``k`` whose state ``x_k`` has its decoupling matrix returned: 0, the
+        end of every chunk of ``check_every`` steps, and ``N``."""
+        N, c = int(self.n_steps), int(self.check_every)
+        return [0, *range(c, N, c), N]
 
     @property
     def name(self) -> str:
@@ -328,8 +347,13 @@ class ClosedLoop:
         acc0 = ca.vertcat(x0, 0, ca.DM.zeros(12), init)
         acc = self.step.mapaccum(f"{self.name}_steps", N, [0], [0])
         rep = [ca.repmat(v, 1, N) for v in (p, th, push, mu, hold)]
-        acc_end = acc(acc0, *R, noise, *rep)[:, -1]
+        A = acc(acc0, *R, noise, *rep)
+        acc_end = A[:, -1]
         x_end = acc_end[0:NX]
+        cols = [k - 1 for k in self.check_steps[1:]]  # column j of A: the state x_{j+1}
+        X_check = ca.horzcat(x0, A[0:NX, cols])
+        dec = decoupling_function(self.tracker)
+        D = ca.densify(dec.map(X_check.shape[1])(X_check))
         # The residuals of the final state too (the run checks see every state 0..N).
         m_end = acc_end[NX + 13 :]
         v_end, t_end = self._validity(x_end), N * float(self.dt)
@@ -349,9 +373,9 @@ class ClosedLoop:
         return ca.Function(
             f"{self.name}_run",
             [x0, *R, noise, p, th, push, mu, hold],
-            [x_end, m_end, y(x_end)],
+            [x_end, m_end, y(x_end), D],
             ["x0", "R0", "R1", "R2", "noise", "params", "theta", "push", "mu_true", "hold"],
-            ["x_end", "metrics", "y_end"],
+            ["x_end", "metrics", "y_end", "decoupling"],
         )
 
     @cached_property

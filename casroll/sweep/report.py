@@ -4,7 +4,9 @@ cases (with the command that re-runs each alone) and figures.
 Classification of a run (first that applies): ``error`` (the run raised: its message is
 kept), ``diverged`` (non-finite state), ``singular`` (a contact reached a chart
 singularity, an Euler angle gimbal lock, or the normals stopped being opposed: the model
-is invalid past that point; an arm's own singularity measure below its path threshold),
+is invalid past that point; an arm's own singularity measure below its path threshold;
+the decoupling matrix ``Lg Lf h`` rank-deficient -- ``cond >= cond_max`` -- at one of the
+states a single run checks it at, each chunk's last),
 ``domain`` (a contact left its surface's domain, not a plane's plate), ``slip`` (the true
 plant's least friction-cone margin
 ``mu_true fn - |Ft|`` or normal force fell below ``[success]`` ``min_cone_margin`` /
@@ -62,6 +64,12 @@ def classify(row: dict, success: dict, tolerances: Tolerances | None = None) -> 
             f"s (least chart regularity {row['min_chart_regularity']:.3g}, normal residual "
             f"{row['max_res_normal']:.3g}, least arm measure over its path threshold "
             f"{row.get('min_arm_margin', math.nan):.3g})"
+        )
+    if row.get("t_first_decoupling_singular", -1.0) >= 0:
+        return "singular", (
+            f"decoupling matrix Lg Lf h rank-deficient at t = "
+            f"{row['t_first_decoupling_singular']:.4g} s (largest cond "
+            f"{row['max_cond_decoupling']:.3g}): the outputs cannot be controlled there"
         )
     if row.get("t_first_off_domain", -1.0) >= 0:
         return "domain", (

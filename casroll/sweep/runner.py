@@ -27,7 +27,7 @@ from pathlib import Path
 
 from casroll.sweep.loop import METRICS
 from casroll.sweep.report import classify, summarize, summary_text, write_figures
-from casroll.sweep.runs import Context, RunInput, Setup, evaluate
+from casroll.sweep.runs import DECOUPLING, Context, RunInput, Setup, evaluate
 from casroll.sweep.sampling import Sampler
 from casroll.sweep.spec import PARAMETERS, SweepError, SweepSpec
 from casroll.sweep.store import Store, write_table
@@ -46,6 +46,7 @@ COLUMNS = [
     "control_rate_actual",
     "hold_steps",
     *METRICS,
+    *DECOUPLING,
     "final_position_error",
     "final_angle_error",
     "final_contact_error",
@@ -89,7 +90,13 @@ def _prepare_row(setup: Setup, sampler: Sampler, index: int) -> tuple[dict, RunI
 def _finish(row: dict, spec: SweepSpec) -> dict:
     status, msg = classify(row, spec.success, spec.tolerances)
     if "error" in row:
-        for k in (*METRICS, "final_position_error", "final_angle_error", "final_contact_error"):
+        for k in (
+            *METRICS,
+            *DECOUPLING,
+            "final_position_error",
+            "final_angle_error",
+            "final_contact_error",
+        ):
             row.setdefault(k, float("nan"))
     row["no_slip"] = status not in ("slip", "error", "diverged")
     row["status"], row["message"], row["success"] = status, msg, status == "ok"

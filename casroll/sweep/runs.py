@@ -18,13 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from casroll.checks import max_condition
 from casroll.simulate import reference_layout
 from casroll.sweep.loop import METRICS, ClosedLoop
 from casroll.sweep.plant import theta_of
 from casroll.sweep.sampling import noise_seed
 from casroll.sweep.spec import SweepSpec
 
-__all__ = ["Context", "RunInput", "Setup", "evaluate"]
+__all__ = ["DECOUPLING", "Context", "RunInput", "Setup", "evaluate"]
 
 log = logging.getLogger("casroll.sweep")
 
@@ -141,7 +142,12 @@ class Setup:
             n_steps=N,
             dt=h,
             serialized=serialized,
-            extra={"y_blocks": _y_blocks(self.tracker.layout.y)},
+            extra={
+                "y_blocks": _y_blocks(self.tracker.layout.y),
+                "decoupling_shape": self.tracker.lie.size_out(1),
+                "cond_max": float(self.tracker.cond_max),
+                "check_times": [k * h for k in self.loop.check_steps],
+            },
         )
 
     def inputs(self, index: int, values: dict[str, float]) -> RunInput:
@@ -278,8 +284,30 @@ def _noise(ctx: Context, r: RunInput) -> np.ndarray:
     return r.noise_std[:, None] * rng.standard_normal((r.noise_std.size, ctx.n_steps))
 
 
-def _row(ctx: Context, x_end, metrics, y_end) -> dict:
+#: The decoupling-matrix columns a run adds to the loop's :data:`METRICS` (:func:`_decoupling`).
+DECOUPLING = ("max_cond_decoupling", "t_first_decoupling_singular")
+
+
+def _decoupling(ctx: Context, D) -> dict:
+    """The condition number check of the decoupling matrices ``D`` (ny x ntau K, the run's
+    states at ``ctx.extra['check_times']``), as a single run makes it
+    (:meth:`casroll.control.Tracker.check_decoupling`): the largest condition number and
+    the first of those times where it is not below the tracker's ``cond_max`` (-1: none)."""
+    rows, cols = ctx.extra["decoupling_shape"]
+    Ds = np.ravel(np.asarray(D, float), order="F").reshape(-1, cols, rows)  # (K, col, row)
+    cond = max_condition(Ds)
+    first = -1.0
+    if not cond < ctx.extra["cond_max"]:
+        for t, Dk in zip(ctx.extra["check_times"], Ds, strict=True):
+            if not max_condition(Dk[None]) < ctx.extra["cond_max"]:
+                first = float(t)
+                break
+    return dict(zip(DECOUPLING, (cond, first), strict=True))
+
+
+def _row(ctx: Context, x_end, metrics, y_end, D) -> dict:
     m = dict(zip(METRICS, (float(v) for v in np.ravel(metrics)), strict=True))
+    m.update(_decoupling(ctx, D))
     e = ctx.y_ref_end - np.ravel(y_end)
     b = ctx.extra["y_blocks"]
     m["final_position_error"] = float(np.linalg.norm(e[b["position"]]))
@@ -318,11 +346,11 @@ def evaluate(ctx: Context, batch: list[RunInput], threads: int = 1) -> list[dict
             d.call()
             if d.ret():
                 raise RuntimeError(f"{ctx.name} returned an error status")
-            xe, me, ye = (b.reshape(n, -1).T for b in d.out_np)
+            xe, me, ye, De = (b.reshape(n, -1).T for b in d.out_np)
         except Exception as err:  # recorded per run: the sweep goes on
             return [{"index": r.index, "error": f"{type(err).__name__}: {err}"} for r in batch]
         for j, r in enumerate(batch):
-            out.append({"index": r.index, **_row(ctx, xe[:, j], me[:, j], ye[:, j])})
+            out.append({"index": r.index, **_row(ctx, xe[:, j], me[:, j], ye[:, j], De[:, j])})
         return out
     d = _direct(ctx)
     for r in batch:
@@ -339,8 +367,8 @@ def evaluate(ctx: Context, batch: list[RunInput], threads: int = 1) -> list[dict
                 [r.mu_true],
                 [float(r.hold)],
             ]
-            xe, me, ye = d(*args)
-            out.append({"index": r.index, **_row(ctx, xe, me, ye)})
+            xe, me, ye, De = d.matrices(*args)
+            out.append({"index": r.index, **_row(ctx, xe, me, ye, De)})
         except Exception as err:  # recorded per run: the sweep goes on
             out.append({"index": r.index, "error": f"{type(err).__name__}: {err}"})
     return out
