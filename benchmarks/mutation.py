@@ -406,6 +406,72 @@ FAULTS = [
         ("tests/test_ocp.py", "-k", "collocation or double_integrator"),
         "collocation quadrature weights integrated over [0, 0.9]",
     ),
+    # ------------------------------------------------------------ the online loop, sweeps
+    Fault(
+        "mpc-integral-no-windup",
+        ("casroll/mpc/control.py",),
+        "self.xi = np.clip(xi, -cap, cap)",
+        "self.xi = xi",
+        ("tests/test_mpc.py",),
+        "integral action without its anti-windup clamp",
+    ),
+    Fault(
+        "mpc-pyramid-circumscribed",
+        ("casroll/mpc/qp.py",),
+        "i2=self.mu * cm)",
+        "i2=self.mu)",
+        ("tests/test_mpc.py", "tests/test_mpc_step.py"),
+        "MPC friction pyramid circumscribing the cone (mu instead of mu cos(pi/M)): "
+        "forces outside the true cone accepted",
+    ),
+    Fault(
+        "replan-blend-not-onto-path",
+        ("ocp/replan.py",),
+        "return 10 * s**3 - 15 * s**4 + 6 * s**5",
+        "return 10 * s**3 - 15 * s**4 + 5 * s**5",
+        ("tests/test_mpc_replan.py", "tests/test_replan_check.py"),
+        "re-plan recovery blend that never returns to the offline path (ends at 0)",
+    ),
+    Fault(
+        "sweep-rk4-weights",
+        ("casroll/sweep/loop.py",),
+        "xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)",
+        "xn = x + h / 6 * (k1 + 2 * k2 + k3 + 2 * k4)",
+        ("tests/test_sweep_run.py", "tests/test_sweep_checks.py"),
+        "sweep loop's RK4 with the weights of k3 and k4 swapped",
+    ),
+    Fault(
+        "sweep-hold-every-step",
+        ("casroll/sweep/loop.py",),
+        "update = ca.fmod(k, hold) < 0.5",
+        "update = ca.fmod(k, hold) < hold",
+        ("tests/test_sweep_run.py", "tests/test_sweep.py"),
+        "sampled-data sweep re-evaluating the law at every step (no zero-order hold)",
+    ),
+    Fault(
+        "sweep-decoupling-states",
+        ("casroll/sweep/loop.py",),
+        "cols = [k - 1 for k in self.check_steps[1:]]",
+        "cols = [max(k - 2, 0) for k in self.check_steps[1:]]",
+        ("tests/test_sweep_decoupling.py",),
+        "sweep's decoupling check one step before the states a single run checks",
+    ),
+    Fault(
+        "rollout-sampled-rk4",
+        ("casroll/codegen/rollouts.py",),
+        "xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)",
+        "xs = xs + h / 6 * (k1 + 2 * k2 + k3 + 2 * k4)",
+        ("tests/test_simulate_compiled.py", "tests/test_sim_speed.py"),
+        "sampled-data rollout's RK4 substeps with the weights of k3 and k4 swapped",
+    ),
+    Fault(
+        "hermite-tangent",
+        ("casroll/references.py",),
+        "            s**3 - 2 * s**2 + s,\n",
+        "            s**3 - 2 * s**2 + 0.9 * s,\n",
+        ("tests/test_references.py",),
+        "sampled reference's Hermite interpolation with a wrong start-tangent basis",
+    ),
 ]
 
 
