@@ -429,7 +429,7 @@ FAULTS = [
         ("ocp/replan.py",),
         "return 10 * s**3 - 15 * s**4 + 6 * s**5",
         "return 10 * s**3 - 15 * s**4 + 5 * s**5",
-        ("tests/test_mpc_replan.py", "tests/test_replan_check.py"),
+        ("tests/test_replan_path.py", "tests/test_mpc_replan.py", "tests/test_replan_check.py"),
         "re-plan recovery blend that never returns to the offline path (ends at 0)",
     ),
     Fault(
