@@ -472,6 +472,46 @@ FAULTS = [
         ("tests/test_references.py",),
         "sampled reference's Hermite interpolation with a wrong start-tangent basis",
     ),
+    Fault(
+        "mpc-torsion-rows",
+        ("casroll/mpc/qp.py",),
+        "rows.append(r(i3=sgn / self.mu_torsion, i2=1.0))",
+        "rows.append(r(i3=sgn * self.mu_torsion, i2=1.0))",
+        ("tests/test_mpc_definitions.py", "tests/test_mpc.py", "tests/test_mpc_step.py"),
+        "MPC torsion cone |Mz| <= fn / mu_t instead of mu_t fn",
+    ),
+    Fault(
+        "mpc-push-twice-as-long",
+        ("casroll/mpc/plant.py",),
+        "if self.start <= t < self.start + self.duration - 1e-12:",
+        "if self.start <= t < self.start + 2 * self.duration - 1e-12:",
+        ("tests/test_mpc_definitions.py", "tests/test_mpc.py", "tests/test_mpc_replan.py"),
+        "the scenario's push lasting twice its duration",
+    ),
+    Fault(
+        "mpc-noise-contact-scale",
+        ("casroll/mpc/plant.py",),
+        "scale = 1.0 / np.sqrt(np.maximum(np.diag(G), 1e-24))",
+        "scale = np.sqrt(np.maximum(np.diag(G), 1e-24))",
+        ("tests/test_mpc_definitions.py", "tests/test_mpc.py", "tests/test_mpc_replan.py"),
+        "contact measurement noise in chart units times |x_u| instead of divided by it",
+    ),
+    Fault(
+        "sweep-wilson-z",
+        ("casroll/sweep/report.py",),
+        "Z95 = 1.959963984540054",
+        "Z95 = 1.6448536269514722",
+        ("tests/test_sweep.py",),
+        "success-rate intervals at 90 % labelled 95 %",
+    ),
+    Fault(
+        "max-condition-candidates",
+        ("casroll/checks.py",),
+        "lo, hi = lam[:, 0], lam[:, -1]",
+        "lo, hi = lam[:, 1], lam[:, -1]",
+        ("tests/test_sim_speed.py",),
+        "condition-number screening with the second-smallest Gram eigenvalue",
+    ),
 ]
 
 
