@@ -44,7 +44,7 @@ import casadi as ca
 
 from casroll.geometry import Surface, _inv2, check_name
 
-__all__ = ["Contact", "R_psi", "c2_R_c1"]
+__all__ = ["Contact", "R_psi", "RollingRates", "c2_R_c1"]
 
 
 def R_psi(psi: ca.SX) -> ca.SX:
@@ -57,6 +57,29 @@ def c2_R_c1(psi: ca.SX) -> ca.SX:
     """Orientation (3x3) of contact frame ``c1`` in contact frame ``c2``."""
     c, s = ca.cos(psi), ca.sin(psi)
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(-s, -c, 0), ca.horzcat(0, 0, -1))
+
+
+@dataclass(frozen=True, eq=False)
+class RollingRates:
+    """Pure rolling at one contact and its rates (:meth:`Contact.rolling_rates_sym`), SX.
+
+    Attributes (shapes; all components in the object's contact frame ``c2``)
+    ------------------------------------------------------------------------
+    omega : (3) angular velocity of body 1 relative to body 2 (``omega_z = 0``).
+    Udot : (5) the contact coordinates' rates.
+    tangent : (2) the velocity of the contact point over either surface, ``B2 U2'``
+        (``= R_psi B1 U1'``), along ``e1``, ``e2`` of ``c2``.
+    omega_rate : (3) ``d omega / dt`` (of the components in ``c2``) along the motion at
+        ``U1'' = 0``.
+    frame_rate : (3) the angular velocity of ``c2`` relative to body 2: ``d c2 / dt =
+        c2 [frame_rate]x`` (body 2's curvature form along ``tangent`` and its torsion).
+    """
+
+    omega: ca.SX
+    Udot: ca.SX
+    tangent: ca.SX
+    omega_rate: ca.SX
+    frame_rate: ca.SX
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +143,45 @@ class Contact:
         U2d = _inv2(g2["sqrtG"]) @ tang
         psid = g1["T"] @ U1dot + g2["T"] @ U2d
         return omega, ca.vertcat(U1dot, U2d, psid)
+
+    def rolling_rates_sym(self, U: ca.SX, U1dot: ca.SX) -> RollingRates:
+        """Pure rolling given ``U1dot`` and its first-order rates at ``U1dot' = 0``.
+
+        The quantities of :meth:`rolling_from_effector_sym` and, in closed form from the
+        two charts (no differentiation of the kinematics), how they change along the
+        motion they define: ``omega_rate`` (the rates of the components of ``omega`` in
+        ``c2`` when ``U1''`` = 0) and ``frame_rate`` (the angular velocity of ``c2``
+        relative to body 2, in ``c2``). See :class:`RollingRates`.
+        """
+        g1 = self.effector.symbolic(U[0], U[1])
+        g2 = self.obj.symbolic(U[2], U[3])
+        psi = U[4]
+        Rp = R_psi(psi)
+        H1, B1, H2 = g1["H"], g1["sqrtG"], g2["H"]
+        H1t = Rp @ H1 @ Rp
+        K = H1t + H2
+        tang = Rp @ B1 @ U1dot  # contact-point velocity on both bodies, in c2
+        w = -K @ tang  # = (omega_y, -omega_x)
+        U2d = _inv2(g2["sqrtG"]) @ tang
+        spin2 = g2["T"] @ U2d  # rotation rate of c2 about n on body 2's chart
+        psid = g1["T"] @ U1dot + spin2
+        # Rates along (U1', U2', psi'): dR_psi/dpsi = [[-s, -c], [-c, s]]; the charts'
+        # H and B change by their (u, v) derivatives along the contact's motion.
+        c, s = ca.cos(psi), ca.sin(psi)
+        dRp = psid * ca.vertcat(ca.horzcat(-s, -c), ca.horzcat(-c, s))
+        d1 = self.effector.rates_symbolic(U[0], U[1], U1dot[0], U1dot[1])
+        d2 = self.obj.rates_symbolic(U[2], U[3], U2d[0], U2d[1])
+        dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp + d2["H"]
+        dtang = (dRp @ B1 + Rp @ d1["sqrtG"]) @ U1dot
+        dw = -dK @ tang - K @ dtang
+        H2t = H2 @ tang  # n . d(e_i)/dt on body 2: the normal's tilt rate
+        return RollingRates(
+            omega=ca.vertcat(-w[1], w[0], 0),
+            Udot=ca.vertcat(U1dot, U2d, psid),
+            tangent=tang,
+            omega_rate=ca.vertcat(-dw[1], dw[0], 0),
+            frame_rate=ca.vertcat(H2t[1], -H2t[0], spin2),
+        )
 
     # ------------------------------------------------------------------ Functions
     @cached_property

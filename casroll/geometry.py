@@ -293,6 +293,29 @@ class Surface:
         outs = self.all(u=u, v=v)
         return dict(outs)
 
+    @cached_property
+    def rates(self) -> ca.Function:
+        """``(u, v, ud, vd) -> (H_dot, sqrtG_dot)``: the rates of ``H`` and ``B`` (2x2 each)
+        of a point moving on the chart at ``(u', v') = (ud, vd)`` (their ``(u, v)``
+        derivatives along it; third derivatives of the chart for ``H``)."""
+        s, uv = self._sym, ca.vertcat(self.u, self.v)
+        ud, vd = ca.SX.sym("ud"), ca.SX.sym("vd")
+        d = ca.vertcat(ud, vd)
+        outs = [ca.jtimes(s[k], uv, d) for k in ("H", "sqrtG")]
+        return ca.Function(
+            f"{self.name}_rates",
+            [self.u, self.v, ud, vd],
+            outs,
+            ["u", "v", "ud", "vd"],
+            ["H_dot", "sqrtG_dot"],
+        )
+
+    def rates_symbolic(self, u, v, ud, vd) -> dict[str, ca.SX]:
+        """:attr:`rates` as SX expressions of other symbols (inlined): keys ``H``,
+        ``sqrtG``."""
+        Hd, Bd = self.rates(u, v, ud, vd)
+        return {"H": Hd, "sqrtG": Bd}
+
     def evaluate(self, u: float, v: float) -> dict[str, np.ndarray]:
         """All quantities at a numeric point, as numpy arrays (checks regularity first)."""
         self.check_regular(u, v)

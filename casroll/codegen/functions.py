@@ -140,7 +140,7 @@ def law_functions(tracker: Tracker) -> tuple[ca.Function, ca.Function]:
     return law, cl
 
 
-def forward_dynamics(system: TwoArmSystem) -> ca.Function:
+def forward_dynamics(system: TwoArmSystem, twist_rates: str = "analytic") -> ca.Function:
     """``(x, tau) -> xdot``: the system's motion under given torques, lean (``<system>_fd``).
 
     The same dynamics as :attr:`TwoArmSystem.xdot` (equal to round-off; the tests hold it
@@ -149,13 +149,15 @@ def forward_dynamics(system: TwoArmSystem) -> ca.Function:
     ``nu' = 0``) and a nnu x nnu Cholesky factor, instead of an LU solve of ``Meff`` with the
     Lagrangian terms; with free effectors ``Meff`` and the right-hand side in twist
     coordinates (:func:`casroll.codegen.plant.twist_terms`: the same terms, fewer
-    operations). The plant of sampled-data control and of model-error runs.
+    operations; ``twist_rates``: :data:`casroll.codegen.plant.TWIST_RATES`, ``"ad"`` the
+    previous formulation, for comparison). The plant of sampled-data control and of
+    model-error runs.
     """
     s = system.sym
     x, tau = s.x, s.tau
     kin = system.kinematics
     qdot, Udot = kin.qdot, kin.Udot
-    terms = twist_terms(system)  # free effectors: the same terms in twist coordinates
+    terms = twist_terms(system, twist_rates)  # free effectors: the same terms in twist coordinates
     if terms is None:
         M, E, S1 = system.dynamics.M, system.dynamics.E, kin.S1
         qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))

@@ -31,54 +31,113 @@ Equal to the RPY formulation to round-off (the tests hold it to 1e-12 against
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from casroll.arms import RigidEffector
-from casroll.rigid import W_inv, W_rpy
+from casroll.rigid import RigidBody, W_inv, W_rpy, skew
 from casroll.system import TwoArmSystem
 
-__all__ = ["twist_terms"]
+__all__ = ["TWIST_RATES", "twist_terms"]
+
+#: How :func:`twist_terms` gets the effectors' twist rates: ``"analytic"`` (closed form
+#: from the rolling kinematics, the default) or ``"ad"`` (forward-mode differentiation
+#: of the twist, ``casadi.jtimes``: the previous formulation, kept for comparison).
+TWIST_RATES = ("analytic", "ad")
 
 
-def _skew(a) -> ca.SX:
-    return ca.vertcat(
-        ca.horzcat(0, -a[2], a[1]), ca.horzcat(a[2], 0, -a[0]), ca.horzcat(-a[1], a[0], 0)
-    )
+def _world_inertia(body: RigidBody, R) -> ca.SX:
+    """``R I R^T``: the body's inertia about its centre of mass in world axes (``k I`` for
+    an isotropic ``I = k 1``, exactly so since ``R R^T = 1``)."""
+    I = np.asarray(body.inertia, float)
+    if np.array_equal(I, I[0, 0] * np.eye(3)):
+        return ca.SX(I[0, 0] * ca.DM.eye(3))
+    return R @ ca.DM(body.inertia) @ R.T
 
 
-def twist_terms(system: TwoArmSystem) -> tuple[ca.SX, ca.SX] | None:
+def _spatial_inertia(m: float, Ic, cp) -> ca.SX:
+    """6x6 inertia of a body of mass ``m`` and central inertia ``Ic`` about a point from
+    which its centre of mass is at ``cp`` (world axes; twist ``(v, omega)`` of that point)."""
+    C = skew(cp)
+    return ca.blockcat([[m * ca.SX.eye(3), -m * C], [m * C, Ic - m * C @ C]])
+
+
+def _effector_twist(system, k, w2, w2d, rates):
+    """``(omega, v', omega', G)`` of effector ``k``: its world angular velocity, the rate of
+    its twist ``(v, omega)`` (``v`` of its frame origin) at ``nu' = 0`` and ``G = d omega
+    / d U1'``."""
+    s, L = system.sym, system.layout
+    kin = system.kinematics
+    geo = kin.contacts[k]
+    X2 = system.object_pose(s.q)[0]
+    X2d = s.nu[L.nu["X2d"]]
+    U1d = s.nu[L.nu["U1d" if k == 0 else "U3d"]]
+    C, pc, pa = geo.C_obj, geo.p_obj, geo.p_arm
+    r2, r = pc - X2, pc - pa  # the contact point from the object's and the effector's origin
+    if rates == "ad":
+        w_rel, _ = system.contacts[k].rolling_from_effector_sym(geo.U, U1d)
+        wr = C @ w_rel
+        w = w2 + wr
+        v = X2d + ca.cross(w2, r2) - ca.cross(w, r)
+        qU, qUd = ca.vertcat(s.q, s.U), ca.vertcat(kin.qdot, kin.Udot)
+        rate = ca.jtimes(ca.vertcat(v, w), qU, qUd)  # d(v, omega)/dt at nu' = 0
+        return w, rate[0:3], rate[3:6], ca.jacobian(wr, U1d)
+    # Closed form. omega = w2 + C w_rel with C' = [w2]x C + C [frame_rate]x, so omega' =
+    # w2' + w2 x C w_rel + C (frame_rate x w_rel + w_rel'). v = X2' + w2 x r2 - omega x r,
+    # with r2' = w2 x r2 + C t and r' = omega x r + C t (t: the contact point's velocity
+    # over the surfaces, in c2; the effector origin moves at v, the object's at X2').
+    rr = system.contacts[k].rolling_rates_sym(geo.U, U1d)
+    wr = C @ rr.omega
+    w = w2 + wr
+    v = X2d + ca.cross(w2, r2) - ca.cross(w, r)
+    wd = w2d + ca.cross(w2, wr) + C @ (ca.cross(rr.frame_rate, rr.omega) + rr.omega_rate)
+    Ct = C[:, 0:2] @ rr.tangent
+    vd = ca.cross(w2d, r2) + ca.cross(w2, ca.cross(w2, r2) + Ct)
+    vd -= ca.cross(wd, r) + ca.cross(w, ca.cross(w, r) + Ct)
+    return w, vd, wd, ca.jacobian(wr, U1d)
+
+
+def twist_terms(system: TwoArmSystem, rates: str = "analytic") -> tuple[ca.SX, ca.SX] | None:
     """``(Meff, rhs)`` (SX in ``system.sym.x`` and ``tau``) with ``nu' = Meff^-1 rhs``, in
-    twist coordinates; ``None`` unless both arms are free effectors."""
+    twist coordinates; ``None`` unless both arms are free effectors.
+
+    ``rates`` (:data:`TWIST_RATES`): the effectors' twist rates in closed form
+    (``"analytic"``) or by forward-mode differentiation (``"ad"``, the previous
+    formulation: also the object's terms from its Lagrangian ``M`` and Newton-Euler).
+    """
+    if rates not in TWIST_RATES:
+        raise ValueError(f"twist_terms: rates must be one of {TWIST_RATES}, got {rates!r}")
     if not all(type(arm) is RigidEffector for arm in system.arms):
         return None
     s, L = system.sym, system.layout
-    q, U, nu, tau = s.q, s.U, s.nu, s.tau
+    q, nu, tau = s.q, s.nu, s.tau
     kin = system.kinematics
     X2, P2 = system.object_pose(q)
     X2d, P2d = nu[L.nu["X2d"]], nu[L.nu["Phi2d"]]
     W2 = W_rpy(P2)
     w2 = W2 @ P2d
-    qU, qUd = ca.vertcat(q, U), ca.vertcat(kin.qdot, kin.Udot)
+    w2d = ca.jtimes(w2, P2, P2d)  # the object's angular acceleration at Phi2'' = 0
     gravity = ca.DM(system.gravity)
-    zero = ca.SX.zeros(3)
-    a_obj = system.obj_body.newton_euler(P2, P2d, zero, zero, system.gravity)
-    M_obj = system.obj_body.lagrange_terms(X2, P2, X2d, P2d, system.gravity)[0]
-    S = ca.SX.zeros(6, 6)  # the effectors' spatial inertias about X2 (V_o coordinates)
-    fo = ca.SX.zeros(6)  # their wrenches about X2
+    S = ca.SX.zeros(6, 6)  # spatial inertias about X2 (V_o coordinates)
+    fo = ca.SX.zeros(6)  # wrenches about X2
+    ob = system.obj_body
+    if rates == "ad":
+        zero = ca.SX.zeros(3)
+        a_obj = ob.newton_euler(P2, P2d, zero, zero, system.gravity)
+        M_obj = ob.lagrange_terms(X2, P2, X2d, P2d, system.gravity)[0]
+    else:  # the object as a third body: its twist (X2', w2), rate (0, w2') at nu' = 0
+        R2 = kin.contacts[0].R2
+        co, Io = R2 @ ca.DM(ob.com), _world_inertia(ob, R2)
+        Fo = ob.mass * (ca.cross(w2d, co) + ca.cross(w2, ca.cross(w2, co)) - gravity)
+        To = Io @ w2d + ca.cross(w2, Io @ w2) + ca.cross(co, Fo)
+        S += _spatial_inertia(ob.mass, Io, co)
+        fo -= ca.vertcat(Fo, To)
     cross, uu, ru = [], [], []  # A^T Mt B, B^T Mt B, B^T (wrench) of each effector
     for k in range(2):
         geo, arm = kin.contacts[k], system.arms[k]
-        U1d = nu[L.nu["U1d" if k == 0 else "U3d"]]
-        w_rel, _ = system.contacts[k].rolling_from_effector_sym(geo.U, U1d)
-        wr = geo.C_obj @ w_rel
-        w = w2 + wr
-        v = X2d + ca.cross(w2, geo.p_obj - X2) - ca.cross(w, geo.p_obj - geo.p_arm)
-        twist = ca.vertcat(v, w)
-        rate = ca.jtimes(twist, qU, qUd)  # d(v, omega)/dt at nu' = 0
-        vd, wd = rate[0:3], rate[3:6]
-        G = ca.jacobian(wr, U1d)  # rolling: U1' -> relative angular velocity
+        w, vd, wd, G = _effector_twist(system, k, w2, w2d, rates)
         body, R = arm.body, geo.R_arm
         m, c = body.mass, R @ ca.DM(body.com)
-        Ic = R @ ca.DM(body.inertia) @ R.T
+        Ic = R @ ca.DM(body.inertia) @ R.T if rates == "ad" else _world_inertia(body, R)
         F = m * (vd + ca.cross(wd, c) + ca.cross(w, ca.cross(w, c)) - gravity)
         T = Ic @ wd + ca.cross(w, Ic @ w) + ca.cross(c, F)  # Newton-Euler about p_k
         tk = tau[L.tau[f"arm{k + 1}"]]
@@ -87,19 +146,21 @@ def twist_terms(system: TwoArmSystem) -> tuple[ca.SX, ca.SX] | None:
         fw = W_inv(theta[3:6]).T @ tk[3:6] - T
         d = geo.p_arm - X2
         r = geo.p_obj - geo.p_arm
-        Cp = _skew(c + d)  # the centre of mass seen from X2
-        S += ca.blockcat([[m * ca.SX.eye(3), -m * Cp], [m * Cp, Ic - m * Cp @ Cp]])
+        S += _spatial_inertia(m, Ic, c + d)  # the centre of mass seen from X2
         fo += ca.vertcat(fv, ca.cross(d, fv) + fw)
-        H = _skew(r - c) @ G
+        H = skew(r - c) @ G
         top = m * H
-        bot = Ic @ G + m * _skew(c) @ H
-        cross.append(ca.vertcat(top, _skew(d) @ top + bot))
-        uu.append((_skew(r) @ G).T @ top + G.T @ bot)
+        bot = Ic @ G + m * skew(c) @ H
+        cross.append(ca.vertcat(top, skew(d) @ top + bot))
+        uu.append((skew(r) @ G).T @ top + G.T @ bot)
         ru.append(G.T @ (fw - ca.cross(r, fv)))
     # Assemble in nu = [X2', Phi2', U1', U3']: V_o = diag(I, W2) (X2', Phi2').
     Svv, Svw, Sww = S[0:3, 0:3], S[0:3, 3:6], S[3:6, 3:6]
-    blocks = {("o", "o"): ca.blockcat([[Svv, Svw @ W2], [W2.T @ Svw.T, W2.T @ Sww @ W2]]) + M_obj}
-    parts = {"o": -a_obj + ca.vertcat(fo[0:3], W2.T @ fo[3:6])}
+    blocks = {("o", "o"): ca.blockcat([[Svv, Svw @ W2], [W2.T @ Svw.T, W2.T @ Sww @ W2]])}
+    parts = {"o": ca.vertcat(fo[0:3], W2.T @ fo[3:6])}
+    if rates == "ad":
+        blocks["o", "o"] += M_obj
+        parts["o"] = -a_obj + parts["o"]
     for k, u in enumerate(("U1d", "U3d")):
         C = cross[k]
         blocks["o", u] = ca.vertcat(C[0:3, :], W2.T @ C[3:6, :])
