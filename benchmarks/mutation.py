@@ -335,8 +335,8 @@ FAULTS = [
     Fault(
         "plant-field-uses-model",
         ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/simulate.py"),
-        "fd = forward_dynamics(system) if _uses_plant_dynamics(plant, spec) else None",
-        "fd = forward_dynamics(tr.system) if _uses_plant_dynamics(plant, spec) else None",
+        "fd = forward_dynamics(system, twist_rates) if _uses_plant_dynamics(",
+        "fd = forward_dynamics(tr.system, twist_rates) if _uses_plant_dynamics(",
         ("tests/test_simulate.py", "-k", "plant"),
         "Simulator(plant=...): the compiled rollout integrates the model, not the plant",
     ),

@@ -102,6 +102,11 @@ class Surface:
         Where the chart is regular (informative; used in error messages and plots).
     params : dict
         The numeric parameters of a built-in (radius, ...), for reproducibility.
+    constant_curvature : bool
+        Declares the curvature form ``H`` constant over the chart (plane, sphere,
+        cylinder): its rates (:attr:`rates`) are then exactly zero instead of a
+        third-derivative expression that only evaluates to round-off. Checked on
+        construction at sample points of the chart (a ``ValueError`` if ``H`` varies).
 
     Examples
     --------
@@ -118,6 +123,7 @@ class Surface:
     flip_normal: bool = False
     domain: tuple[tuple[float, float], tuple[float, float]] | None = None
     params: dict = field(default_factory=dict)
+    constant_curvature: bool = False
 
     def __post_init__(self) -> None:
         check_name(self.name, "Surface")
@@ -161,6 +167,39 @@ class Surface:
                     f"needs two independent coordinates (this is a curve, not a surface)"
                 )
         object.__setattr__(self, "chart", chart)
+        if self.constant_curvature:
+            self._check_constant_curvature()
+
+    def _check_constant_curvature(self) -> None:
+        """``H`` must not change along the chart where it is regular (sample points)."""
+        grid = (0.37, 0.81, 1.23, 1.94, 2.61)
+        if self.domain is not None:
+            (a, b), (c, d) = self.domain
+            lo_u, hi_u = (a, b) if math.isfinite(a) and math.isfinite(b) else (0.0, math.pi)
+            lo_v, hi_v = (c, d) if math.isfinite(c) and math.isfinite(d) else (0.0, math.pi)
+            us = [lo_u + (hi_u - lo_u) * (g / math.pi) for g in grid]
+            vs = [lo_v + (hi_v - lo_v) * (g / math.pi) for g in grid]
+        else:
+            us = vs = list(grid)
+        H = ca.Function("H", [self.u, self.v], [self._sym["H"]])
+        dH = ca.Function(
+            "dH",
+            [self.u, self.v],
+            [ca.jacobian(self._sym["H"], self.u), ca.jacobian(self._sym["H"], self.v)],
+        )
+        for u in us:
+            for v in vs:
+                h = np.array(H(u, v), float)
+                if not np.all(np.isfinite(h)):
+                    continue
+                d = np.concatenate([np.ravel(np.array(x, float)) for x in dH(u, v)])
+                scale = 1.0 + float(np.abs(h).max())
+                if np.all(np.isfinite(d)) and np.abs(d).max() > 1e-9 * scale:
+                    raise ValueError(
+                        f"Surface {self.name!r}: constant_curvature=True but the curvature "
+                        f"form H varies (|dH| = {np.abs(d).max():.3g} at (u, v) = ({u:.3g}, "
+                        f"{v:.3g})); leave constant_curvature False for this chart"
+                    )
 
     # ------------------------------------------------------------------ symbolic core
     @cached_property
@@ -302,6 +341,8 @@ class Surface:
         ud, vd = ca.SX.sym("ud"), ca.SX.sym("vd")
         d = ca.vertcat(ud, vd)
         outs = [ca.jtimes(s[k], uv, d) for k in ("H", "sqrtG")]
+        if self.constant_curvature:  # declared and checked: exactly zero
+            outs[0] = ca.SX.zeros(2, 2)
         return ca.Function(
             f"{self.name}_rates",
             [self.u, self.v, ud, vd],
@@ -382,7 +423,7 @@ def _syms() -> tuple[ca.SX, ca.SX]:
 def Plane() -> Surface:
     """The plane ``(u, v) -> (u, v, 0)`` with normal ``+z`` (the paper's flat effector)."""
     u, v = _syms()
-    return Surface(ca.vertcat(u, v, 0), u, v, "plane", params={})
+    return Surface(ca.vertcat(u, v, 0), u, v, "plane", params={}, constant_curvature=True)
 
 
 def Sphere(radius: float) -> Surface:
@@ -392,7 +433,13 @@ def Sphere(radius: float) -> Surface:
     r = float(radius)
     f = ca.vertcat(r * ca.sin(u) * ca.cos(v), r * ca.sin(u) * ca.sin(v), r * ca.cos(u))
     return Surface(
-        f, u, v, "sphere", domain=((0.0, math.pi), (-math.inf, math.inf)), params={"radius": r}
+        f,
+        u,
+        v,
+        "sphere",
+        domain=((0.0, math.pi), (-math.inf, math.inf)),
+        params={"radius": r},
+        constant_curvature=True,
     )
 
 
@@ -418,7 +465,7 @@ def Cylinder(radius: float) -> Surface:
     u, v = _syms()
     r = float(radius)
     f = ca.vertcat(r * ca.cos(u), r * ca.sin(u), v)
-    return Surface(f, u, v, "cylinder", params={"radius": r})
+    return Surface(f, u, v, "cylinder", params={"radius": r}, constant_curvature=True)
 
 
 def Torus(R: float, r: float) -> Surface:

@@ -219,6 +219,7 @@ def simulator_library(
     cc: str | None = None,
     flags: dict[str, str] | None = None,
     checks: ca.Function | None = None,
+    twist_rates: str = "analytic",
 ) -> tuple[CompiledLibrary, dict[str, str]]:
     """The compiled simulator Functions (generated on a cold cache), and their names.
 
@@ -228,6 +229,8 @@ def simulator_library(
     ``state_checks`` and ``state_checks@<chunk>`` (its map over a chunk). Raises
     :class:`~casroll.codegen.errors.CompilerError` when a build is needed and there is
     no working compiler (the simulator then falls back to the SX virtual machine).
+    ``twist_rates`` selects the plant's formulation (:func:`forward_dynamics`; ``"ad"``
+    the previous one, for comparison).
     """
     tic = time.perf_counter()
     tr = lean_tracker(tracker)
@@ -240,7 +243,7 @@ def simulator_library(
         "residuals": system.residuals,
         "singularity_measures": system.singularity_measures,
     }
-    fd = forward_dynamics(system) if _uses_plant_dynamics(plant, spec) else None
+    fd = forward_dynamics(system, twist_rates) if _uses_plant_dynamics(plant, spec) else None
     if fd is not None:
         fns["plant_dynamics"] = fd
     if plant is not None:
