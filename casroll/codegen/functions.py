@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from casroll.codegen.plant import twist_terms
+from casroll.codegen.plant import TWIST_RATES, twist_accelerations, twist_terms
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
 from casroll.control import OUTPUT_I, Tracker
 from casroll.defaults import DEFAULTS
@@ -153,18 +153,24 @@ def forward_dynamics(system: TwoArmSystem, twist_rates: str = "analytic") -> ca.
     previous formulation, for comparison). The plant of sampled-data control and of
     model-error runs.
     """
+    if twist_rates not in TWIST_RATES:
+        raise ValueError(
+            f"forward_dynamics: twist_rates must be one of {TWIST_RATES}, got {twist_rates!r}"
+        )
     s = system.sym
     x, tau = s.x, s.tau
     kin = system.kinematics
     qdot, Udot = kin.qdot, kin.Udot
-    terms = twist_terms(system, twist_rates)  # free effectors: the same terms in twist coordinates
-    if terms is None:
+    if twist_rates == "ad":  # the previous formulation: Meff and rhs in nu, 10x10 Cholesky
+        terms = twist_terms(system, twist_rates)
+        nud = None if terms is None else spd_solve(*terms)
+    else:  # free effectors: solved in twist coordinates (block elimination)
+        nud = twist_accelerations(system)
+    if nud is None:
         M, E, S1 = system.dynamics.M, system.dynamics.E, kin.S1
         qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
         a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
         nud = reduced_solve(S1, M, E @ tau - a0)
-    else:
-        nud = spd_solve(*terms)  # Meff nu' = rhs, Meff = S1^T M S1
     return cse_function(
         f"{system.name}_fd", [x, tau], [ca.vertcat(qdot, Udot, nud)], ["x", "tau"], ["xdot"]
     )

@@ -30,14 +30,17 @@ Equal to the RPY formulation to round-off (the tests hold it to 1e-12 against
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
 from casroll.arms import RigidEffector
 from casroll.rigid import RigidBody, W_inv, W_rpy, skew
+from casroll.symbolic import spd_solve
 from casroll.system import TwoArmSystem
 
-__all__ = ["TWIST_RATES", "twist_terms"]
+__all__ = ["TWIST_RATES", "twist_accelerations", "twist_terms"]
 
 #: How :func:`twist_terms` gets the effectors' twist rates: ``"analytic"`` (closed form
 #: from the rolling kinematics, the default) or ``"ad"`` (forward-mode differentiation
@@ -96,18 +99,20 @@ def _effector_twist(system, k, w2, w2d, rates):
     return w, vd, wd, ca.jacobian(wr, U1d)
 
 
-def twist_terms(system: TwoArmSystem, rates: str = "analytic") -> tuple[ca.SX, ca.SX] | None:
-    """``(Meff, rhs)`` (SX in ``system.sym.x`` and ``tau``) with ``nu' = Meff^-1 rhs``, in
-    twist coordinates; ``None`` unless both arms are free effectors.
+@dataclass(frozen=True)
+class _Blocks:
+    """The twist form's pieces: ``Ms xi' = r`` in ``xi = (V_o, U1', U3')``."""
 
-    ``rates`` (:data:`TWIST_RATES`): the effectors' twist rates in closed form
-    (``"analytic"``) or by forward-mode differentiation (``"ad"``, the previous
-    formulation: also the object's terms from its Lagrangian ``M`` and Newton-Euler).
-    """
-    if rates not in TWIST_RATES:
-        raise ValueError(f"twist_terms: rates must be one of {TWIST_RATES}, got {rates!r}")
-    if not all(type(arm) is RigidEffector for arm in system.arms):
-        return None
+    S: ca.SX  # 6x6 spatial inertia of the bodies about X2 (V_o coordinates)
+    fo: ca.SX  # 6: their wrenches about X2
+    cross: list  # 6x2 per effector: A^T Mt B
+    uu: list  # 2x2 per effector: B^T Mt B
+    ru: list  # 2 per effector: B^T (wrench)
+    W2: ca.SX  # V_o = diag(I, W2) (X2', Phi2')
+    obj: tuple | None  # "ad": the object's (M, a0) in (X2, Phi2) coordinates
+
+
+def _blocks(system: TwoArmSystem, rates: str) -> _Blocks:
     s, L = system.sym, system.layout
     q, nu, tau = s.q, s.nu, s.tau
     kin = system.kinematics
@@ -120,10 +125,12 @@ def twist_terms(system: TwoArmSystem, rates: str = "analytic") -> tuple[ca.SX, c
     S = ca.SX.zeros(6, 6)  # spatial inertias about X2 (V_o coordinates)
     fo = ca.SX.zeros(6)  # wrenches about X2
     ob = system.obj_body
+    obj = None
     if rates == "ad":
         zero = ca.SX.zeros(3)
         a_obj = ob.newton_euler(P2, P2d, zero, zero, system.gravity)
         M_obj = ob.lagrange_terms(X2, P2, X2d, P2d, system.gravity)[0]
+        obj = (M_obj, a_obj)
     else:  # the object as a third body: its twist (X2', w2), rate (0, w2') at nu' = 0
         R2 = kin.contacts[0].R2
         co, Io = R2 @ ca.DM(ob.com), _world_inertia(ob, R2)
@@ -154,31 +161,95 @@ def twist_terms(system: TwoArmSystem, rates: str = "analytic") -> tuple[ca.SX, c
         cross.append(ca.vertcat(top, skew(d) @ top + bot))
         uu.append((skew(r) @ G).T @ top + G.T @ bot)
         ru.append(G.T @ (fw - ca.cross(r, fv)))
+    return _Blocks(S, fo, cross, uu, ru, W2, obj)
+
+
+def _check(system: TwoArmSystem, rates: str, what: str) -> bool:
+    if rates not in TWIST_RATES:
+        raise ValueError(f"{what}: rates must be one of {TWIST_RATES}, got {rates!r}")
+    return all(type(arm) is RigidEffector for arm in system.arms)
+
+
+def twist_terms(system: TwoArmSystem, rates: str = "analytic") -> tuple[ca.SX, ca.SX] | None:
+    """``(Meff, rhs)`` (SX in ``system.sym.x`` and ``tau``) with ``nu' = Meff^-1 rhs``, from
+    the twist form; ``None`` unless both arms are free effectors.
+
+    ``rates`` (:data:`TWIST_RATES`): the effectors' twist rates in closed form
+    (``"analytic"``) or by forward-mode differentiation (``"ad"``, the previous
+    formulation: also the object's terms from its Lagrangian ``M`` and Newton-Euler).
+    """
+    if not _check(system, rates, "twist_terms"):
+        return None
+    L = system.layout
+    b = _blocks(system, rates)
+    W2, S, fo = b.W2, b.S, b.fo
     # Assemble in nu = [X2', Phi2', U1', U3']: V_o = diag(I, W2) (X2', Phi2').
     Svv, Svw, Sww = S[0:3, 0:3], S[0:3, 3:6], S[3:6, 3:6]
     blocks = {("o", "o"): ca.blockcat([[Svv, Svw @ W2], [W2.T @ Svw.T, W2.T @ Sww @ W2]])}
     parts = {"o": ca.vertcat(fo[0:3], W2.T @ fo[3:6])}
-    if rates == "ad":
-        blocks["o", "o"] += M_obj
-        parts["o"] = -a_obj + parts["o"]
+    if b.obj is not None:
+        blocks["o", "o"] += b.obj[0]
+        parts["o"] = -b.obj[1] + parts["o"]
     for k, u in enumerate(("U1d", "U3d")):
-        C = cross[k]
+        C = b.cross[k]
         blocks["o", u] = ca.vertcat(C[0:3, :], W2.T @ C[3:6, :])
-        blocks[u, u] = uu[k]
-        parts[u] = ru[k]
+        blocks[u, u] = b.uu[k]
+        parts[u] = b.ru[k]
     index = {"o": [*_rows(L.nu["X2d"]), *_rows(L.nu["Phi2d"])]}
     index.update(U1d=_rows(L.nu["U1d"]), U3d=_rows(L.nu["U3d"]))
     Meff, rhs = ca.SX(L.nnu, L.nnu), ca.SX(L.nnu, 1)
-    for (a, b), blk in blocks.items():
+    for (a, c), blk in blocks.items():
         for i, r in enumerate(index[a]):
-            for j, c in enumerate(index[b]):
-                Meff[r, c] = blk[i, j]
-                if a != b:
-                    Meff[c, r] = blk[i, j]
+            for j, cc in enumerate(index[c]):
+                Meff[r, cc] = blk[i, j]
+                if a != c:
+                    Meff[cc, r] = blk[i, j]
     for a, part in parts.items():
         for i, r in enumerate(index[a]):
             rhs[r] = part[i]
     return Meff, rhs
+
+
+def _inv2_spd(D: ca.SX) -> ca.SX:
+    a, b, d = D[0, 0], D[0, 1], D[1, 1]
+    k = 1 / (a * d - b * b)
+    return ca.vertcat(ca.horzcat(d * k, -b * k), ca.horzcat(-b * k, a * k))
+
+
+def twist_accelerations(system: TwoArmSystem, solve: str = "schur") -> ca.SX | None:
+    """``nu'`` (SX in ``system.sym.x`` and ``tau``) solved in twist coordinates
+    ``xi = (V_o, U1', U3')``; ``None`` unless both arms are free effectors."""
+    if not _check(system, "analytic", "twist_accelerations"):
+        return None
+    L = system.layout
+    b = _blocks(system, "analytic")
+    P2 = system.object_pose(system.sym.q)[1]
+    if solve == "schur":
+        A, r = b.S, b.fo
+        Dinv = [_inv2_spd(D) for D in b.uu]
+        for C, Di, ru in zip(b.cross, Dinv, b.ru, strict=True):
+            CD = C @ Di
+            A = A - CD @ C.T
+            r = r - CD @ ru
+        y = spd_solve(A, r)
+        us = [Di @ (ru - C.T @ y) for C, Di, ru in zip(b.cross, Dinv, b.ru, strict=True)]
+    else:
+        Ms = ca.SX(10, 10)
+        Ms[0:2, 0:2] = b.uu[0]
+        Ms[2:4, 2:4] = b.uu[1]
+        Ms[4:10, 4:10] = b.S
+        Ms[4:10, 0:2] = b.cross[0]
+        Ms[0:2, 4:10] = b.cross[0].T
+        Ms[4:10, 2:4] = b.cross[1]
+        Ms[2:4, 4:10] = b.cross[1].T
+        z = spd_solve(Ms, ca.vertcat(b.ru[0], b.ru[1], b.fo))
+        y, us = z[4:10], [z[0:2], z[2:4]]
+    nud = ca.SX(L.nnu, 1)
+    nud[_rows(L.nu["X2d"])] = y[0:3]
+    nud[_rows(L.nu["Phi2d"])] = W_inv(P2) @ y[3:6]  # Phi2'' from V_o' at nu' = 0 rates
+    nud[_rows(L.nu["U1d"])] = us[0]
+    nud[_rows(L.nu["U3d"])] = us[1]
+    return nud
 
 
 def _rows(block: slice) -> list[int]:
