@@ -144,17 +144,18 @@ class Contact:
         psid = g1["T"] @ U1dot + g2["T"] @ U2d
         return omega, ca.vertcat(U1dot, U2d, psid)
 
-    def rolling_rates_sym(self, U: ca.SX, U1dot: ca.SX) -> RollingRates:
+    def rolling_rates_sym(self, U: ca.SX, U1dot: ca.SX, closed_form: bool = False) -> RollingRates:
         """Pure rolling given ``U1dot`` and its first-order rates at ``U1dot' = 0``.
 
         The quantities of :meth:`rolling_from_effector_sym` and, in closed form from the
         two charts (no differentiation of the kinematics), how they change along the
         motion they define: ``omega_rate`` (the rates of the components of ``omega`` in
         ``c2`` when ``U1''`` = 0) and ``frame_rate`` (the angular velocity of ``c2``
-        relative to body 2, in ``c2``). See :class:`RollingRates`.
+        relative to body 2, in ``c2``). See :class:`RollingRates`. ``closed_form``: the
+        surfaces' closed forms where they have them (:meth:`Surface.symbolic`).
         """
-        g1 = self.effector.symbolic(U[0], U[1])
-        g2 = self.obj.symbolic(U[2], U[3])
+        g1 = self.effector.symbolic(U[0], U[1], closed_form)
+        g2 = self.obj.symbolic(U[2], U[3], closed_form)
         psi = U[4]
         Rp = R_psi(psi)
         H1, B1, H2 = g1["H"], g1["sqrtG"], g2["H"]

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 import numbers
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -107,6 +108,12 @@ class Surface:
         cylinder): its rates (:attr:`rates`) are then exactly zero instead of a
         third-derivative expression that only evaluates to round-off. Checked on
         construction at sample points of the chart (a ``ValueError`` if ``H`` varies).
+    closed_form : callable, optional
+        ``(u, v) -> dict`` of some of the quantities of :meth:`symbolic` (e.g. ``p``,
+        ``frame``, ``sqrtG``, ``H``, ``T``) in closed form, cheaper than their derivation;
+        used by ``symbolic(u, v, closed_form=True)`` (the plant's fast path). Checked on
+        construction against the derivation at sample points of the domain (a
+        ``ValueError`` beyond 1e-12 relative).
 
     Examples
     --------
@@ -124,6 +131,7 @@ class Surface:
     domain: tuple[tuple[float, float], tuple[float, float]] | None = None
     params: dict = field(default_factory=dict)
     constant_curvature: bool = False
+    closed_form: Callable[[ca.SX, ca.SX], dict] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         check_name(self.name, "Surface")
@@ -169,9 +177,11 @@ class Surface:
         object.__setattr__(self, "chart", chart)
         if self.constant_curvature:
             self._check_constant_curvature()
+        if self.closed_form is not None:
+            self._check_closed_form()
 
-    def _check_constant_curvature(self) -> None:
-        """``H`` must not change along the chart where it is regular (sample points)."""
+    def _sample_points(self) -> list[tuple[float, float]]:
+        """A 5 x 5 grid inside the domain (or ``(0, pi)`` for an unbounded coordinate)."""
         grid = (0.37, 0.81, 1.23, 1.94, 2.61)
         if self.domain is not None:
             (a, b), (c, d) = self.domain
@@ -181,25 +191,54 @@ class Surface:
             vs = [lo_v + (hi_v - lo_v) * (g / math.pi) for g in grid]
         else:
             us = vs = list(grid)
+        return [(u, v) for u in us for v in vs]
+
+    def _check_closed_form(self) -> None:
+        """The closed forms must equal the derivation (1e-12 relative, sample points)."""
+        closed = self.closed_form(self.u, self.v)
+        unknown = sorted(set(closed) - set(self._sym))
+        if unknown:
+            raise ValueError(
+                f"Surface {self.name!r}: closed_form gives unknown quantities {unknown}; "
+                f"known: {sorted(self._sym)}"
+            )
+        keys = sorted(closed)
+        mine = ca.Function("c", [self.u, self.v], [ca.SX(closed[k]) for k in keys])
+        ref = ca.Function("d", [self.u, self.v], [self._sym[k] for k in keys])
+        for u, v in self._sample_points():
+            for k, a, b in zip(keys, mine(u, v), ref(u, v), strict=True):
+                a, b = np.array(a, float), np.array(b, float)
+                if not np.all(np.isfinite(b)):
+                    continue
+                if a.shape != b.shape or not np.allclose(
+                    a, b, rtol=1e-12, atol=1e-12 * (1.0 + np.abs(b).max())
+                ):
+                    raise ValueError(
+                        f"Surface {self.name!r}: closed_form[{k!r}] differs from the chart's "
+                        f"derivation at (u, v) = ({u:.3g}, {v:.3g}): {a.tolist()} vs "
+                        f"{b.tolist()}"
+                    )
+
+    def _check_constant_curvature(self) -> None:
+        """``H`` must not change along the chart where it is regular (sample points)."""
         H = ca.Function("H", [self.u, self.v], [self._sym["H"]])
         dH = ca.Function(
             "dH",
             [self.u, self.v],
             [ca.jacobian(self._sym["H"], self.u), ca.jacobian(self._sym["H"], self.v)],
         )
-        for u in us:
-            for v in vs:
-                h = np.array(H(u, v), float)
-                if not np.all(np.isfinite(h)):
-                    continue
-                d = np.concatenate([np.ravel(np.array(x, float)) for x in dH(u, v)])
-                scale = 1.0 + float(np.abs(h).max())
-                if np.all(np.isfinite(d)) and np.abs(d).max() > 1e-9 * scale:
-                    raise ValueError(
-                        f"Surface {self.name!r}: constant_curvature=True but the curvature "
-                        f"form H varies (|dH| = {np.abs(d).max():.3g} at (u, v) = ({u:.3g}, "
-                        f"{v:.3g})); leave constant_curvature False for this chart"
-                    )
+        for u, v in self._sample_points():
+            h = np.array(H(u, v), float)
+            if not np.all(np.isfinite(h)):
+                continue
+            d = np.concatenate([np.ravel(np.array(x, float)) for x in dH(u, v)])
+            scale = 1.0 + float(np.abs(h).max())
+            if np.all(np.isfinite(d)) and np.abs(d).max() > 1e-9 * scale:
+                raise ValueError(
+                    f"Surface {self.name!r}: constant_curvature=True but the curvature "
+                    f"form H varies (|dH| = {np.abs(d).max():.3g} at (u, v) = ({u:.3g}, "
+                    f"{v:.3g})); leave constant_curvature False for this chart"
+                )
 
     # ------------------------------------------------------------------ symbolic core
     @cached_property
@@ -327,10 +366,14 @@ class Surface:
         return self._function("all", list(self._sym))
 
     # ------------------------------------------------------------------ helpers
-    def symbolic(self, u: ca.SX, v: ca.SX) -> dict[str, ca.SX]:
-        """All quantities as SX expressions of other symbols ``u``, ``v`` (inlined)."""
-        outs = self.all(u=u, v=v)
-        return dict(outs)
+    def symbolic(self, u: ca.SX, v: ca.SX, closed_form: bool = False) -> dict[str, ca.SX]:
+        """All quantities as SX expressions of other symbols ``u``, ``v`` (inlined); with
+        ``closed_form`` those the surface has in closed form from it (equal to round-off,
+        fewer operations; checked on construction)."""
+        outs = dict(self.all(u=u, v=v))
+        if closed_form and self.closed_form is not None:
+            outs.update({k: ca.SX(e) for k, e in self.closed_form(u, v).items()})
+        return outs
 
     @cached_property
     def rates(self) -> ca.Function:
@@ -440,7 +483,31 @@ def Sphere(radius: float) -> Surface:
         domain=((0.0, math.pi), (-math.inf, math.inf)),
         params={"radius": r},
         constant_curvature=True,
+        closed_form=_SphereClosedForm(r),
     )
+
+
+@dataclass(frozen=True)
+class _SphereClosedForm:
+    """The sphere chart's frame, metric factor, curvature and torsion forms in closed form
+    (on its domain ``0 < u < pi``): ``e1 = x_u / r``, ``n = p / r``, ``e2 = (-sin v, cos v,
+    0)``, ``B = diag(r, r sin u)``, ``H = -I / r``, ``T = [0, cos u]``."""
+
+    radius: float
+
+    def __call__(self, u, v) -> dict:
+        r = self.radius
+        su, cu, sv, cv = ca.sin(u), ca.cos(u), ca.sin(v), ca.cos(v)
+        e1 = ca.vertcat(cu * cv, cu * sv, -su)
+        n = ca.vertcat(su * cv, su * sv, cu)
+        e2 = ca.vertcat(-sv, cv, 0)
+        return {
+            "p": ca.vertcat(r * su * cv, r * su * sv, r * cu),
+            "frame": ca.horzcat(e1, e2, n),
+            "sqrtG": ca.vertcat(ca.horzcat(r, 0), ca.horzcat(0, r * su)),
+            "H": ca.SX(-1.0 / r * ca.DM.eye(2)),
+            "T": ca.horzcat(0, cu),
+        }
 
 
 def Ellipsoid(a: float, b: float, c: float) -> Surface:

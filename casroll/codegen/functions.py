@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from casroll.codegen.plant import TWIST_RATES, twist_accelerations, twist_terms
+from casroll.codegen.plant import TWIST_RATES, twist_state_rates, twist_terms
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
 from casroll.control import OUTPUT_I, Tracker
 from casroll.defaults import DEFAULTS
@@ -164,8 +164,11 @@ def forward_dynamics(system: TwoArmSystem, twist_rates: str = "analytic") -> ca.
     if twist_rates == "ad":  # the previous formulation: Meff and rhs in nu, 10x10 Cholesky
         terms = twist_terms(system, twist_rates)
         nud = None if terms is None else spd_solve(*terms)
-    else:  # free effectors: solved in twist coordinates (block elimination)
-        nud = twist_accelerations(system)
+    else:  # free effectors: solved in twist coordinates, closed-form kinematics
+        rates = twist_state_rates(system)
+        nud = None
+        if rates is not None:
+            qdot, Udot, nud = rates
     if nud is None:
         M, E, S1 = system.dynamics.M, system.dynamics.E, kin.S1
         qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))

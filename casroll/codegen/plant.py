@@ -36,11 +36,11 @@ import casadi as ca
 import numpy as np
 
 from casroll.arms import RigidEffector
-from casroll.rigid import RigidBody, W_inv, W_rpy, skew
+from casroll.rigid import RigidBody, W_inv, W_rpy, rot_rpy, skew
 from casroll.symbolic import spd_solve
-from casroll.system import TwoArmSystem
+from casroll.system import ContactFrames, TwoArmSystem
 
-__all__ = ["TWIST_RATES", "twist_accelerations", "twist_terms"]
+__all__ = ["TWIST_RATES", "twist_state_rates", "twist_terms"]
 
 #: How :func:`twist_terms` gets the effectors' twist rates: ``"analytic"`` (closed form
 #: from the rolling kinematics, the default) or ``"ad"`` (forward-mode differentiation
@@ -64,31 +64,48 @@ def _spatial_inertia(m: float, Ic, cp) -> ca.SX:
     return ca.blockcat([[m * ca.SX.eye(3), -m * C], [m * C, Ic - m * C @ C]])
 
 
-def _effector_twist(system, k, w2, w2d, rates):
-    """``(omega, v', omega', G)`` of effector ``k``: its world angular velocity, the rate of
-    its twist ``(v, omega)`` (``v`` of its frame origin) at ``nu' = 0`` and ``G = d omega
-    / d U1'``."""
+def _frames(system: TwoArmSystem, k: int, closed: bool) -> ContactFrames:
+    """World quantities at contact ``k``: the kinematics' (``closed`` False) or the same
+    from the surfaces' closed forms where they have them."""
+    if not closed:
+        return system.kinematics.contacts[k]
+    s, L = system.sym, system.layout
+    Uc = s.U[L.U[f"contact{k + 1}"]]
+    X2, P2 = system.object_pose(s.q)
+    pa, Ra = system.arms[k].effector_pose(system.arm_coordinates(s.q, k + 1))
+    R2 = rot_rpy(P2)
+    eff = system.effector1 if k == 0 else system.effector2
+    so = system.obj.symbolic(Uc[2], Uc[3], closed_form=True)
+    se = eff.symbolic(Uc[0], Uc[1], closed_form=True)
+    return ContactFrames(
+        Uc, pa, Ra, X2, R2, X2 + R2 @ so["p"], R2 @ so["frame"], pa + Ra @ se["p"], Ra @ se["frame"]
+    )
+
+
+def _effector_twist(system, k, geo, w2, w2d, rates):
+    """``(v, omega, v', omega', G, U')`` of effector ``k`` (contact frames ``geo``): its
+    world twist ``(v, omega)`` (``v`` of its frame origin), the twist's rate at ``nu' =
+    0``, ``G = d omega / d U1'`` and the contact's coordinate rates."""
     s, L = system.sym, system.layout
     kin = system.kinematics
-    geo = kin.contacts[k]
     X2 = system.object_pose(s.q)[0]
     X2d = s.nu[L.nu["X2d"]]
     U1d = s.nu[L.nu["U1d" if k == 0 else "U3d"]]
     C, pc, pa = geo.C_obj, geo.p_obj, geo.p_arm
     r2, r = pc - X2, pc - pa  # the contact point from the object's and the effector's origin
     if rates == "ad":
-        w_rel, _ = system.contacts[k].rolling_from_effector_sym(geo.U, U1d)
+        w_rel, Ud = system.contacts[k].rolling_from_effector_sym(geo.U, U1d)
         wr = C @ w_rel
         w = w2 + wr
         v = X2d + ca.cross(w2, r2) - ca.cross(w, r)
         qU, qUd = ca.vertcat(s.q, s.U), ca.vertcat(kin.qdot, kin.Udot)
         rate = ca.jtimes(ca.vertcat(v, w), qU, qUd)  # d(v, omega)/dt at nu' = 0
-        return w, rate[0:3], rate[3:6], ca.jacobian(wr, U1d)
+        return v, w, rate[0:3], rate[3:6], ca.jacobian(wr, U1d), Ud
     # Closed form. omega = w2 + C w_rel with C' = [w2]x C + C [frame_rate]x, so omega' =
     # w2' + w2 x C w_rel + C (frame_rate x w_rel + w_rel'). v = X2' + w2 x r2 - omega x r,
     # with r2' = w2 x r2 + C t and r' = omega x r + C t (t: the contact point's velocity
     # over the surfaces, in c2; the effector origin moves at v, the object's at X2').
-    rr = system.contacts[k].rolling_rates_sym(geo.U, U1d)
+    rr = system.contacts[k].rolling_rates_sym(geo.U, U1d, closed_form=True)
     wr = C @ rr.omega
     w = w2 + wr
     v = X2d + ca.cross(w2, r2) - ca.cross(w, r)
@@ -96,7 +113,7 @@ def _effector_twist(system, k, w2, w2d, rates):
     Ct = C[:, 0:2] @ rr.tangent
     vd = ca.cross(w2d, r2) + ca.cross(w2, ca.cross(w2, r2) + Ct)
     vd -= ca.cross(wd, r) + ca.cross(w, ca.cross(w, r) + Ct)
-    return w, vd, wd, ca.jacobian(wr, U1d)
+    return v, w, vd, wd, ca.jacobian(wr, U1d), rr.Udot
 
 
 @dataclass(frozen=True)
@@ -110,12 +127,14 @@ class _Blocks:
     ru: list  # 2 per effector: B^T (wrench)
     W2: ca.SX  # V_o = diag(I, W2) (X2', Phi2')
     obj: tuple | None  # "ad": the object's (M, a0) in (X2, Phi2) coordinates
+    twists: list  # (v, omega) per effector
+    Udot: list  # the contact coordinates' rates, per contact
 
 
 def _blocks(system: TwoArmSystem, rates: str) -> _Blocks:
     s, L = system.sym, system.layout
     q, nu, tau = s.q, s.nu, s.tau
-    kin = system.kinematics
+    frames = [_frames(system, k, rates == "analytic") for k in range(2)]
     X2, P2 = system.object_pose(q)
     X2d, P2d = nu[L.nu["X2d"]], nu[L.nu["Phi2d"]]
     W2 = W_rpy(P2)
@@ -132,16 +151,18 @@ def _blocks(system: TwoArmSystem, rates: str) -> _Blocks:
         M_obj = ob.lagrange_terms(X2, P2, X2d, P2d, system.gravity)[0]
         obj = (M_obj, a_obj)
     else:  # the object as a third body: its twist (X2', w2), rate (0, w2') at nu' = 0
-        R2 = kin.contacts[0].R2
+        R2 = frames[0].R2
         co, Io = R2 @ ca.DM(ob.com), _world_inertia(ob, R2)
         Fo = ob.mass * (ca.cross(w2d, co) + ca.cross(w2, ca.cross(w2, co)) - gravity)
         To = Io @ w2d + ca.cross(w2, Io @ w2) + ca.cross(co, Fo)
         S += _spatial_inertia(ob.mass, Io, co)
         fo -= ca.vertcat(Fo, To)
-    cross, uu, ru = [], [], []  # A^T Mt B, B^T Mt B, B^T (wrench) of each effector
+    cross, uu, ru, twists, Udot = [], [], [], [], []
     for k in range(2):
-        geo, arm = kin.contacts[k], system.arms[k]
-        w, vd, wd, G = _effector_twist(system, k, w2, w2d, rates)
+        geo, arm = frames[k], system.arms[k]
+        v, w, vd, wd, G, Ud = _effector_twist(system, k, geo, w2, w2d, rates)
+        twists.append((v, w))
+        Udot.append(Ud)
         body, R = arm.body, geo.R_arm
         m, c = body.mass, R @ ca.DM(body.com)
         Ic = R @ ca.DM(body.inertia) @ R.T if rates == "ad" else _world_inertia(body, R)
@@ -161,7 +182,7 @@ def _blocks(system: TwoArmSystem, rates: str) -> _Blocks:
         cross.append(ca.vertcat(top, skew(d) @ top + bot))
         uu.append((skew(r) @ G).T @ top + G.T @ bot)
         ru.append(G.T @ (fw - ca.cross(r, fv)))
-    return _Blocks(S, fo, cross, uu, ru, W2, obj)
+    return _Blocks(S, fo, cross, uu, ru, W2, obj, twists, Udot)
 
 
 def _check(system: TwoArmSystem, rates: str, what: str) -> bool:
@@ -216,40 +237,41 @@ def _inv2_spd(D: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(d * k, -b * k), ca.horzcat(-b * k, a * k))
 
 
-def twist_accelerations(system: TwoArmSystem, solve: str = "schur") -> ca.SX | None:
-    """``nu'`` (SX in ``system.sym.x`` and ``tau``) solved in twist coordinates
-    ``xi = (V_o, U1', U3')``; ``None`` unless both arms are free effectors."""
-    if not _check(system, "analytic", "twist_accelerations"):
+def twist_state_rates(system: TwoArmSystem) -> tuple[ca.SX, ca.SX, ca.SX] | None:
+    """``(q', U', nu')`` (SX in ``system.sym.x`` and ``tau``): the state's rates, with
+    ``nu'`` solved in twist coordinates ``xi = (V_o, U1', U3')`` and the kinematics from
+    the effectors' twists and the surfaces' closed forms; ``None`` unless both arms are
+    free effectors.
+
+    ``Ms xi' = r`` is solved by eliminating each effector's 2 x 2 rolling block in closed
+    form and a Cholesky factor of the 6 x 6 Schur complement (the two rolling blocks do
+    not couple); then ``Phi2'' = W(Phi2)^-1`` of the object's angular part (the twist
+    rates are those at ``nu' = 0``, so ``xi' - (0, W' Phi2', 0, 0) = diag(I, W, I) nu'``).
+    """
+    if not _check(system, "analytic", "twist_state_rates"):
         return None
-    L = system.layout
+    s, L = system.sym, system.layout
     b = _blocks(system, "analytic")
-    P2 = system.object_pose(system.sym.q)[1]
-    if solve == "schur":
-        A, r = b.S, b.fo
-        Dinv = [_inv2_spd(D) for D in b.uu]
-        for C, Di, ru in zip(b.cross, Dinv, b.ru, strict=True):
-            CD = C @ Di
-            A = A - CD @ C.T
-            r = r - CD @ ru
-        y = spd_solve(A, r)
-        us = [Di @ (ru - C.T @ y) for C, Di, ru in zip(b.cross, Dinv, b.ru, strict=True)]
-    else:
-        Ms = ca.SX(10, 10)
-        Ms[0:2, 0:2] = b.uu[0]
-        Ms[2:4, 2:4] = b.uu[1]
-        Ms[4:10, 4:10] = b.S
-        Ms[4:10, 0:2] = b.cross[0]
-        Ms[0:2, 4:10] = b.cross[0].T
-        Ms[4:10, 2:4] = b.cross[1]
-        Ms[2:4, 4:10] = b.cross[1].T
-        z = spd_solve(Ms, ca.vertcat(b.ru[0], b.ru[1], b.fo))
-        y, us = z[4:10], [z[0:2], z[2:4]]
+    A, r = b.S, b.fo
+    Dinv = [_inv2_spd(D) for D in b.uu]
+    for C, Di, ru in zip(b.cross, Dinv, b.ru, strict=True):
+        CD = C @ Di
+        A = A - CD @ C.T
+        r = r - CD @ ru
+    y = spd_solve(A, r)
+    P2 = system.object_pose(s.q)[1]
     nud = ca.SX(L.nnu, 1)
     nud[_rows(L.nu["X2d"])] = y[0:3]
-    nud[_rows(L.nu["Phi2d"])] = W_inv(P2) @ y[3:6]  # Phi2'' from V_o' at nu' = 0 rates
-    nud[_rows(L.nu["U1d"])] = us[0]
-    nud[_rows(L.nu["U3d"])] = us[1]
-    return nud
+    nud[_rows(L.nu["Phi2d"])] = W_inv(P2) @ y[3:6]
+    for k, u in enumerate(("U1d", "U3d")):
+        nud[_rows(L.nu[u])] = Dinv[k] @ (b.ru[k] - b.cross[k].T @ y)
+    qdot = ca.SX(L.nq, 1)
+    qdot[_rows(L.q["X2"])] = s.nu[L.nu["X2d"]]
+    qdot[_rows(L.q["Phi2"])] = s.nu[L.nu["Phi2d"]]
+    for k, (v, w) in enumerate(b.twists):
+        theta = system.arm_coordinates(s.q, k + 1)
+        qdot[_rows(L.q[f"arm{k + 1}"])] = system.arms[k].coordinate_rates(theta, v, w)
+    return qdot, ca.vertcat(*b.Udot), nud
 
 
 def _rows(block: slice) -> list[int]:
