@@ -109,7 +109,7 @@ class Surface:
         third-derivative expression that only evaluates to round-off. Checked on
         construction at sample points of the chart (a ``ValueError`` if ``H`` varies).
     closed_form : callable, optional
-        ``(u, v) -> dict`` of some of the quantities of :meth:`symbolic` (e.g. ``p``,
+        ``(u, v, flip_normal) -> dict`` of some of the quantities of :meth:`symbolic` (e.g. ``p``,
         ``frame``, ``sqrtG``, ``H``, ``T``) in closed form, cheaper than their derivation;
         used by ``symbolic(u, v, closed_form=True)`` (the plant's fast path). Checked on
         construction against the derivation at sample points of the domain (a
@@ -131,7 +131,7 @@ class Surface:
     domain: tuple[tuple[float, float], tuple[float, float]] | None = None
     params: dict = field(default_factory=dict)
     constant_curvature: bool = False
-    closed_form: Callable[[ca.SX, ca.SX], dict] | None = field(default=None, repr=False)
+    closed_form: Callable[[ca.SX, ca.SX, bool], dict] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         check_name(self.name, "Surface")
@@ -195,7 +195,7 @@ class Surface:
 
     def _check_closed_form(self) -> None:
         """The closed forms must equal the derivation (1e-12 relative, sample points)."""
-        closed = self.closed_form(self.u, self.v)
+        closed = self.closed_form(self.u, self.v, self.flip_normal)
         unknown = sorted(set(closed) - set(self._sym))
         if unknown:
             raise ValueError(
@@ -372,7 +372,8 @@ class Surface:
         fewer operations; checked on construction)."""
         outs = dict(self.all(u=u, v=v))
         if closed_form and self.closed_form is not None:
-            outs.update({k: ca.SX(e) for k, e in self.closed_form(u, v).items()})
+            closed = self.closed_form(u, v, self.flip_normal)
+            outs.update({k: ca.SX(e) for k, e in closed.items()})
         return outs
 
     @cached_property
@@ -490,23 +491,24 @@ def Sphere(radius: float) -> Surface:
 @dataclass(frozen=True)
 class _SphereClosedForm:
     """The sphere chart's frame, metric factor, curvature and torsion forms in closed form
-    (on its domain ``0 < u < pi``): ``e1 = x_u / r``, ``n = p / r``, ``e2 = (-sin v, cos v,
-    0)``, ``B = diag(r, r sin u)``, ``H = -I / r``, ``T = [0, cos u]``."""
+    (on its domain ``0 < u < pi``; ``s = -1`` with a flipped normal, else 1): ``e1 = x_u /
+    r``, ``n = s p / r``, ``e2 = s (-sin v, cos v, 0)``, ``B = diag(r, s r sin u)``,
+    ``H = -s I / r``, ``T = s [0, cos u]``."""
 
     radius: float
 
-    def __call__(self, u, v) -> dict:
-        r = self.radius
+    def __call__(self, u, v, flip_normal: bool) -> dict:
+        r, sg = self.radius, -1.0 if flip_normal else 1.0
         su, cu, sv, cv = ca.sin(u), ca.cos(u), ca.sin(v), ca.cos(v)
         e1 = ca.vertcat(cu * cv, cu * sv, -su)
         n = ca.vertcat(su * cv, su * sv, cu)
         e2 = ca.vertcat(-sv, cv, 0)
         return {
             "p": ca.vertcat(r * su * cv, r * su * sv, r * cu),
-            "frame": ca.horzcat(e1, e2, n),
-            "sqrtG": ca.vertcat(ca.horzcat(r, 0), ca.horzcat(0, r * su)),
-            "H": ca.SX(-1.0 / r * ca.DM.eye(2)),
-            "T": ca.horzcat(0, cu),
+            "frame": ca.horzcat(e1, sg * e2, sg * n),
+            "sqrtG": ca.vertcat(ca.horzcat(r, 0), ca.horzcat(0, sg * r * su)),
+            "H": ca.SX(-sg / r * ca.DM.eye(2)),
+            "T": ca.horzcat(0, sg * cu),
         }
 
 
