@@ -206,7 +206,7 @@ class Surface:
         mine = ca.Function("c", [self.u, self.v], [ca.SX(closed[k]) for k in keys])
         ref = ca.Function("d", [self.u, self.v], [self._sym[k] for k in keys])
         for u, v in self._sample_points():
-            for k, a, b in zip(keys, mine(u, v), ref(u, v), strict=True):
+            for k, a, b in zip(keys, mine.call([u, v]), ref.call([u, v]), strict=True):
                 a, b = np.array(a, float), np.array(b, float)
                 if not np.all(np.isfinite(b)):
                     continue
