@@ -6,11 +6,12 @@ Side by side, the SX virtual machine and the compiled path of: the control law p
 (from Python through a casadi call and through ``Function.buffer()``; the compiled law
 also in a tight C loop at the default flags and with FMA contraction), the 3 s centering
 task (1 kHz) through ``Simulator.run`` with the continuous law and with sampled-data
-control at 1 kHz, the rollouts alone (no checks), and the builds (the simulator's cold
+control at 1 kHz, the rollouts alone (no checks; the sampled-data one also with the
+previous plant, its twist rates by forward-mode AD), and the builds (the simulator's cold
 build in an empty cache, its warm load, the controller's ``codegen.build``). Everything
 is built in a temporary cache (the user's cache and the repository are not touched).
 Times are the best of several repeats on a machine that may be shared: the C loop also
-reports CPU time.
+reports CPU time. BLAS/OpenMP threads are pinned to 1 unless set.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import casadi as ca
 import numpy as np
@@ -207,7 +211,8 @@ def main() -> None:
         )
     )
 
-    def rollout_time(s: Simulator, stages, roll=None) -> tuple[float, float]:
+    def rollout_go(s: Simulator, stages, roll=None):
+        """One 3 s rollout alone: the chunk calls with the references sampled before."""
         h, n = s.spec.step, s.chunk
         calls = []
         x = task.x0
@@ -220,44 +225,81 @@ def main() -> None:
             for R in calls:
                 roll(x, *R, p)
 
-        return best_times(go, 1, reps)
+        return go
 
+    def interleaved(gos, repeats) -> list[tuple[float, float]]:
+        """Best wall and CPU time of each of ``gos``, timed in turn in every repeat (the
+        variants see the same load)."""
+        for go in gos:
+            go()
+        best = [(float("inf"), float("inf")) for _ in gos]
+        for _ in range(repeats):
+            for i, go in enumerate(gos):
+                tic, cpu0 = time.perf_counter(), time.process_time()
+                go()
+                wall, cpu = time.perf_counter() - tic, time.process_time() - cpu0
+                best[i] = (min(best[i][0], wall), min(best[i][1], cpu))
+        return best
+
+    # The compiled rollouts, interleaved with the same rollouts built with the previous
+    # flags (-O2, the controller's) and, for sampled data, with the previous plant (the
+    # effectors' twist rates by forward-mode AD, a 10 x 10 Cholesky in RPY rates).
+    from casroll.codegen.functions import forward_dynamics
+    from casroll.codegen.simulation import ROLLOUT_FLAGS, SIM_FLAGS, simulator_library
+
+    old_flags = {**SIM_FLAGS, "rollout": codegen.DEFAULT_FLAGS["control"]}
+
+    def rollout_of(spec, **kw):
+        lib, names = simulator_library(tracker, None, spec, **kw)
+        f = codegen.DirectFunction(lib.external(names["rollout"]))
+        return lambda *a: f.matrices(*a)[0]
+
+    c3, c1 = (0, 0.5, 1), (0,)
+    many = 4 * reps
+    cont = interleaved(
+        [rollout_go(sim, c3), rollout_go(sim, c3, rollout_of(sim.spec, flags=old_flags))], many
+    )
+    samp = interleaved(
+        [
+            rollout_go(zoh, c1),
+            rollout_go(zoh, c1, rollout_of(zoh.spec, flags=old_flags)),
+            rollout_go(zoh, c1, rollout_of(zoh.spec, twist_rates="ad")),
+        ],
+        many,
+    )
+    note = "30 chunk calls, references sampled before"
     rows.append(
         (
             "3 s rollout alone, continuous law",
-            ms_rt(rollout_time(vm, (0, 0.5, 1))),
-            ms_rt(rollout_time(sim, (0, 0.5, 1))),
-            "30 chunk calls, references sampled before",
+            ms_rt(best_times(rollout_go(vm, c3), 1, reps)),
+            ms_rt(cont[0]),
+            note,
         )
     )
     rows.append(
         (
             "3 s rollout alone, 1 kHz sampled data",
-            ms_rt(rollout_time(vm_zoh, (0,))),
-            ms_rt(rollout_time(zoh, (0,))),
-            "30 chunk calls, references sampled before",
+            ms_rt(best_times(rollout_go(vm_zoh, c1), 1, reps)),
+            ms_rt(samp[0]),
+            note,
         )
     )
-    # The same rollouts compiled with the previous flags (-O2, the controller's), same run.
-    from casroll.codegen.simulation import ROLLOUT_FLAGS, SIM_FLAGS, simulator_library
-
-    old_flags = {**SIM_FLAGS, "rollout": codegen.DEFAULT_FLAGS["control"]}
-    for label, s, stages in (
-        ("continuous law", sim, (0, 0.5, 1)),
-        ("1 kHz sampled data", zoh, (0,)),
-    ):
-        lib, names = simulator_library(tracker, None, s.spec, flags=old_flags)
-        fast = codegen.DirectFunction(lib.external(names["rollout"]))
-
-        rows.append(
-            (
-                f"3 s rollout alone, {label}, -O2",
-                "",
-                ms_rt(rollout_time(s, stages, lambda *a, f=fast: f.matrices(*a)[0])),
-                f"before: {codegen.DEFAULT_FLAGS['control'].split()[0]}; rows above "
-                f"{ROLLOUT_FLAGS.split()[0]} {ROLLOUT_FLAGS.split()[1]}",
-            )
+    flags_note = (
+        f"before: {codegen.DEFAULT_FLAGS['control'].split()[0]}; rows above "
+        f"{ROLLOUT_FLAGS.split()[0]} {ROLLOUT_FLAGS.split()[1]}; interleaved"
+    )
+    rows.append(("3 s rollout alone, continuous law, -O2", "", ms_rt(cont[1]), flags_note))
+    rows.append(("3 s rollout alone, 1 kHz sampled data, -O2", "", ms_rt(samp[1]), flags_note))
+    n_new = forward_dynamics(tracker.system).n_instructions()
+    n_old = forward_dynamics(tracker.system, "ad").n_instructions()
+    rows.append(
+        (
+            "3 s rollout alone, 1 kHz sampled data, previous plant",
+            "",
+            ms_rt(samp[2]),
+            f"plant {n_old} SX instructions (twist rates by AD), rows above {n_new}; interleaved",
         )
+    )
     for label, s in c_rollout.items():
         rows.append((f"3 s rollout, C program, {label}", "", ms_rt(s), "examples/c main.c"))
 

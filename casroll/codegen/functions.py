@@ -147,11 +147,12 @@ def forward_dynamics(system: TwoArmSystem, twist_rates: str = "analytic") -> ca.
     to 1e-12) evaluated as the lean law's closed loop does: ``nu' = (S1^T M S1)^-1 S1^T
     (E tau - a0)`` with ``a0 = M S1' nu + V + G`` by Newton-Euler (the inverse dynamics at
     ``nu' = 0``) and a nnu x nnu Cholesky factor, instead of an LU solve of ``Meff`` with the
-    Lagrangian terms; with free effectors ``Meff`` and the right-hand side in twist
-    coordinates (:func:`casroll.codegen.plant.twist_terms`: the same terms, fewer
-    operations; ``twist_rates``: :data:`casroll.codegen.plant.TWIST_RATES`, ``"ad"`` the
-    previous formulation, for comparison). The plant of sampled-data control and of
-    model-error runs.
+    Lagrangian terms. With free effectors the whole state rate in twist coordinates
+    (:func:`casroll.codegen.plant.twist_state_rates`: closed-form twist rates and
+    geometry, a block solve; the same quantities, fewer operations); ``twist_rates="ad"``
+    (:data:`casroll.codegen.plant.TWIST_RATES`) is the previous formulation
+    (:func:`~casroll.codegen.plant.twist_terms` with AD twist rates and a 10 x 10
+    Cholesky), for comparison. The plant of sampled-data control and of model-error runs.
     """
     if twist_rates not in TWIST_RATES:
         raise ValueError(

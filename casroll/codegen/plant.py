@@ -4,28 +4,50 @@
 - M S1' nu - V - G)`` with ``Meff = S1^T M S1``. When both arms are
 :class:`~casroll.arms.RigidEffector` (the paper's set-up), the effector rows of ``M``,
 ``S1`` and ``S1' nu`` are in roll-pitch-yaw rates, and ``W(Phi)``, its inverse and their
-time derivatives cancel in every product. :func:`twist_terms` forms the same ``Meff``
-and right-hand side from each effector's world twist ``(v, omega)`` of its frame origin
-instead (the expressions the kinematics already build before mapping them to RPY rates):
+time derivatives cancel in every product. This module forms the same equations from each
+body's world twist instead:
 
 * each effector's twist is ``(v, omega) = A_k V_o + B_k u_k``: ``V_o = (X2', omega2)``
   the object's twist at its origin, ``A_k`` the transfer from ``X2`` to the effector's
   origin ``p_k``, ``B_k = [[r]x G_k; G_k]`` the rolling (``G_k`` maps the contact rate
   ``u_k = U1'`` or ``U3'`` to the relative angular velocity, ``r = contact - p_k``); so
-  ``Meff`` is assembled from the effectors' spatial inertias moved to ``X2`` (a parallel
-  axis shift), their 6 x 2 couplings ``A_k^T Mt_k B_k`` and 2 x 2 blocks ``B_k^T Mt_k B_k``,
-  then ``V_o = diag(I, W(Phi2)) (X2', Phi2')`` (the object's own ``M``, ``V + G`` as in
-  the RPY form: its rates are entries of ``nu``);
-* ``S1' nu`` becomes each effector's twist rate at ``nu' = 0`` (``d(v, omega)/dt`` along
-  ``(q', U')``) and ``M S1' nu + V + G`` its Newton-Euler wrench about ``p_k``;
+  the mass matrix in ``xi = (V_o, U1', U3')`` is assembled from the bodies' spatial
+  inertias moved to ``X2`` (a parallel axis shift; the object is the third body), the
+  effectors' 6 x 2 couplings ``A_k^T Mt_k B_k`` and 2 x 2 blocks ``B_k^T Mt_k B_k``;
+* ``S1' nu`` becomes each body's twist rate at ``nu' = 0`` and ``M S1' nu + V + G`` its
+  Newton-Euler wrench (about ``p_k``, the object's about ``X2``);
 * an effector's generalised force ``tau_k`` (conjugate to its pose and RPY rates) is the
   world wrench ``(f, W^-T tau_Phi)``; wrenches enter the right-hand side moved to ``X2``
   (object rows) and to the contact point (``G_k^T`` of the moment, rolling rows).
 
-The same quantities, fewer operations: 3.2k instead of 4.1k SX instructions for the
-paper's plant, about 1.25x faster sampled-data rollouts (four evaluations per period).
-Equal to the RPY formulation to round-off (the tests hold it to 1e-12 against
-:attr:`TwoArmSystem.xdot`). Other arms (joint arms, URDF chains) keep the general form.
+**Twist rates in closed form** (``rates="analytic"``, the default). With ``C`` the object's
+contact frame, ``w_rel`` the relative angular velocity in it, ``t`` the contact point's
+velocity over the surfaces (in ``C``), ``r2 = contact - X2`` and ``r = contact - p_k``::
+
+    omega' = w2' + w2 x C w_rel + C (frame_rate x w_rel + w_rel')
+    v'     = w2' x r2 + w2 x (w2 x r2 + C t) - omega' x r - omega x (omega x r + C t)
+
+(``C' = [w2]x C + C [frame_rate]x``; ``r2' = w2 x r2 + C t``; ``r' = omega x r + C t``
+since the effector origin moves at ``v``), where ``frame_rate`` (the object's curvature
+form along ``t`` and its torsion form) and ``w_rel'`` (from the charts' ``H``, ``B`` and
+their rates, ``R_psi'``) are :meth:`casroll.contact.Contact.rolling_rates_sym`. Surfaces
+declared ``constant_curvature`` (plane, sphere, cylinder) have ``H' = 0`` exactly, and
+the sphere's frame, metric factor, curvature and torsion forms are in closed form
+(:attr:`casroll.geometry.Surface.closed_form`); the plant then builds its own
+kinematics (``q'`` from the twists, ``U'`` from the rolling) from them.
+``rates="ad"`` is the previous formulation (the twist rates by ``casadi.jtimes`` of the
+twist, the object by its Lagrangian ``M`` and Newton-Euler, ``Meff`` in RPY rates and a
+10 x 10 Cholesky), kept for comparison (``benchmarks/bench_codegen.py``).
+
+**Solve** (:func:`twist_state_rates`): ``Ms xi' = r`` with the effectors' 2 x 2 rolling
+blocks eliminated in closed form (they do not couple) and a Cholesky factor of the 6 x 6
+Schur complement; ``Phi2'' = W(Phi2)^-1`` of the object's angular part.
+
+Paper plant: 2050 SX instructions (49 divisions) against 3174 (159) for the previous
+form; the 3 s sampled-data rollout at 1 kHz about 1.2x faster (four plant evaluations
+per period; numbers: ``generated/README.md``). Equal to :attr:`TwoArmSystem.xdot` to
+round-off (the tests hold it to 1e-12). Other arms (joint arms, URDF chains) keep the
+general form.
 """
 
 from __future__ import annotations
