@@ -406,6 +406,31 @@ FAULTS = [
         ("tests/test_ocp.py", "-k", "collocation or double_integrator"),
         "collocation quadrature weights integrated over [0, 0.9]",
     ),
+    # ------------------------------------------------------------ issue 12, the plant
+    Fault(
+        "twist-frame-rate-sign",
+        ("casroll/contact.py", "casroll/contact/*.py"),
+        "frame_rate=ca.vertcat(H2t[1], -H2t[0], spin2),",
+        "frame_rate=ca.vertcat(H2t[1], H2t[0], spin2),",
+        ("tests/test_twist_rates.py",),
+        "closed-form twist rates: the contact frame's tilt rate with a wrong sign",
+    ),
+    Fault(
+        "twist-rate-object-curvature",
+        ("casroll/contact.py", "casroll/contact/*.py"),
+        'dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp + d2["H"]',
+        'dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp',
+        ("tests/test_twist_rates.py",),
+        "closed-form twist rates without the object's curvature rate",
+    ),
+    Fault(
+        "plant-schur-sign",
+        ("casroll/codegen/plant.py", "casroll/codegen/*.py"),
+        "        A = A - CD @ C.T",
+        "        A = A + CD @ C.T",
+        ("tests/test_sim_speed.py", "-k", "twist"),
+        "the plant's block solve adds the rolling blocks' Schur term",
+    ),
 ]
 
 
