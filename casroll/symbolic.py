@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["gram", "reduced_solve", "spd_solve"]
+__all__ = ["gram", "ldl_solve", "reduced_solve", "spd_solve"]
 
 
 def gram(A: ca.SX, B: ca.SX | None = None) -> ca.SX:
@@ -32,6 +32,41 @@ def spd_solve(G: ca.SX, rhs: ca.SX) -> ca.SX:
     two triangular solves."""
     R = ca.chol(G)
     return ca.solve(R, ca.solve(R.T, rhs))
+
+
+def ldl_solve(G: ca.SX, rhs: ca.SX) -> ca.SX:
+    """``G^-1 rhs`` (one column) for a symmetric positive definite ``G``: ``G = L D L^T``
+    with a unit lower triangular ``L``, no square roots and one reciprocal per pivot (the
+    plant's 6 x 6 solve: fewer and cheaper operations on the critical path than
+    :func:`spd_solve`; the same values to round-off)."""
+    n = G.shape[0]
+    if G.shape != (n, n) or rhs.shape != (n, 1):
+        raise ValueError(f"ldl_solve: need G (n x n) and rhs (n x 1), got {G.shape}, {rhs.shape}")
+    L = [[None] * n for _ in range(n)]
+    d, inv = [None] * n, [None] * n
+    for j in range(n):
+        dj = G[j, j]
+        for k in range(j):
+            dj = dj - L[j][k] * L[j][k] * d[k]
+        d[j], inv[j] = dj, 1 / dj
+        for i in range(j + 1, n):
+            a = G[i, j]
+            for k in range(j):
+                a = a - L[i][k] * L[j][k] * d[k]
+            L[i][j] = a * inv[j]
+    z = []
+    for i in range(n):  # L z = rhs
+        zi = rhs[i]
+        for k in range(i):
+            zi = zi - L[i][k] * z[k]
+        z.append(zi)
+    y = [None] * n
+    for i in reversed(range(n)):  # L^T y = D^-1 z
+        yi = z[i] * inv[i]
+        for k in range(i + 1, n):
+            yi = yi - L[k][i] * y[k]
+        y[i] = yi
+    return ca.vertcat(*y)
 
 
 def reduced_solve(S1: ca.SX, M: ca.SX, f: ca.SX) -> ca.SX:

@@ -197,3 +197,22 @@ def test_wrong_declarations_are_refused():
     with pytest.raises(ValueError, match="unknown quantities"):
         Surface(s.chart, s.u, s.v, "sphere", closed_form=lambda u, v, f: {"K": u})
     assert Plane().constant_curvature
+
+
+def test_ldl_solve_equals_a_dense_solve():
+    from casroll.symbolic import ldl_solve
+
+    A, b = ca.SX.sym("A", 6, 6), ca.SX.sym("b", 6)
+    F = ca.Function("ldl", [A, b], [ldl_solve(A, b)])
+    rng = np.random.default_rng(2)
+    for cond in (1e1, 1e6, 1e10):
+        Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        G = Q @ np.diag(np.geomspace(1.0, 1.0 / cond, 6)) @ Q.T
+        r = rng.normal(size=6)
+        want = np.linalg.solve(G, r)
+        got = np.ravel(np.array(F(G, r)))
+        np.testing.assert_allclose(
+            got, want, rtol=cond * 1e-14, atol=cond * 1e-14 * np.abs(want).max()
+        )
+    with pytest.raises(ValueError, match="ldl_solve: need G"):
+        ldl_solve(ca.SX.sym("G", 3, 3), ca.SX.sym("r", 2))

@@ -40,10 +40,11 @@ twist, the object by its Lagrangian ``M`` and Newton-Euler, ``Meff`` in RPY rate
 10 x 10 Cholesky), kept for comparison (``benchmarks/bench_codegen.py``).
 
 **Solve** (:func:`twist_state_rates`): ``Ms xi' = r`` with the effectors' 2 x 2 rolling
-blocks eliminated in closed form (they do not couple) and a Cholesky factor of the 6 x 6
-Schur complement; ``Phi2'' = W(Phi2)^-1`` of the object's angular part.
+blocks eliminated in closed form (they do not couple) and an ``L D L^T`` factor of the
+6 x 6 Schur complement (no square roots, one reciprocal per pivot); ``Phi2'' =
+W(Phi2)^-1`` of the object's angular part.
 
-Paper plant: 2050 SX instructions (49 divisions) against 3174 (159) for the previous
+Paper plant: 2058 SX instructions (43 divisions) against 3174 (159) for the previous
 form; the 3 s sampled-data rollout at 1 kHz about 1.2x faster (four plant evaluations
 per period; numbers: ``generated/README.md``). Equal to :attr:`TwoArmSystem.xdot` to
 round-off (the tests hold it to 1e-12). Other arms (joint arms, URDF chains) keep the
@@ -59,7 +60,7 @@ import numpy as np
 
 from casroll.arms import RigidEffector
 from casroll.rigid import RigidBody, W_inv, W_rpy, rot_rpy, skew
-from casroll.symbolic import spd_solve
+from casroll.symbolic import ldl_solve
 from casroll.system import ContactFrames, TwoArmSystem
 
 __all__ = ["TWIST_RATES", "twist_state_rates", "twist_terms"]
@@ -266,7 +267,7 @@ def twist_state_rates(system: TwoArmSystem) -> tuple[ca.SX, ca.SX, ca.SX] | None
     free effectors.
 
     ``Ms xi' = r`` is solved by eliminating each effector's 2 x 2 rolling block in closed
-    form and a Cholesky factor of the 6 x 6 Schur complement (the two rolling blocks do
+    form and an ``L D L^T`` factor of the 6 x 6 Schur complement (the two rolling blocks do
     not couple); then ``Phi2'' = W(Phi2)^-1`` of the object's angular part (the twist
     rates are those at ``nu' = 0``, so ``xi' - (0, W' Phi2', 0, 0) = diag(I, W, I) nu'``).
     """
@@ -280,7 +281,7 @@ def twist_state_rates(system: TwoArmSystem) -> tuple[ca.SX, ca.SX, ca.SX] | None
         CD = C @ Di
         A = A - CD @ C.T
         r = r - CD @ ru
-    y = spd_solve(A, r)
+    y = ldl_solve(A, r)
     P2 = system.object_pose(s.q)[1]
     nud = ca.SX(L.nnu, 1)
     nud[_rows(L.nu["X2d"])] = y[0:3]
