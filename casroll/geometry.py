@@ -55,6 +55,10 @@ __all__ = [
 SINGULAR_TOL = 1e-9
 
 
+#: Declarations (constant curvature, closed forms) already checked, by chart and options.
+_CHECKED: set = set()
+
+
 def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
     return ca.vertcat(
         a[1] * b[2] - a[2] * b[1],
@@ -175,23 +179,44 @@ class Surface:
                     f"needs two independent coordinates (this is a curve, not a surface)"
                 )
         object.__setattr__(self, "chart", chart)
-        if self.constant_curvature:
-            self._check_constant_curvature()
-        if self.closed_form is not None:
-            self._check_closed_form()
+        if self.constant_curvature or self.closed_form is not None:
+            # The same chart and declarations were checked before (the built-ins are made
+            # many times per process): checked once.
+            key = (str(self.chart), str(self.u), str(self.v), self.flip_normal, self.domain)
+            key += (self.constant_curvature, self.closed_form)
+            try:
+                known = key in _CHECKED
+            except TypeError:  # an unhashable closed form: check every time
+                key, known = None, False
+            if not known:
+                if self.constant_curvature:
+                    self._check_constant_curvature()
+                if self.closed_form is not None:
+                    self._check_closed_form()
+                if key is not None:
+                    _CHECKED.add(key)
 
-    def _sample_points(self) -> list[tuple[float, float]]:
+    def _sample_points(self) -> tuple[np.ndarray, np.ndarray]:
         """A 5 x 5 grid inside the domain (or ``(0, pi)`` for an unbounded coordinate)."""
-        grid = (0.37, 0.81, 1.23, 1.94, 2.61)
+        grid = np.array([0.37, 0.81, 1.23, 1.94, 2.61])
+        us = vs = grid
         if self.domain is not None:
             (a, b), (c, d) = self.domain
             lo_u, hi_u = (a, b) if math.isfinite(a) and math.isfinite(b) else (0.0, math.pi)
             lo_v, hi_v = (c, d) if math.isfinite(c) and math.isfinite(d) else (0.0, math.pi)
-            us = [lo_u + (hi_u - lo_u) * (g / math.pi) for g in grid]
-            vs = [lo_v + (hi_v - lo_v) * (g / math.pi) for g in grid]
-        else:
-            us = vs = list(grid)
-        return [(u, v) for u in us for v in vs]
+            us = lo_u + (hi_u - lo_u) * grid / math.pi
+            vs = lo_v + (hi_v - lo_v) * grid / math.pi
+        U, V = np.meshgrid(us, vs, indexing="ij")
+        return U.ravel(), V.ravel()
+
+    def _at_samples(self, exprs: list) -> list[np.ndarray]:
+        """Each SX expression of ``(u, v)``, flattened, at the sample points: (points, n)."""
+        flat = [ca.vec(ca.SX(e)) for e in exprs]
+        F = ca.Function("samples", [self.u, self.v], flat)
+        us, vs = self._sample_points()
+        out = F.map(len(us))(us[None, :], vs[None, :])
+        out = [out] if len(flat) == 1 else list(out)
+        return [np.array(o, float).T for o in out]
 
     def _check_closed_form(self) -> None:
         """The closed forms must equal the derivation (1e-12 relative, sample points)."""
@@ -203,42 +228,41 @@ class Surface:
                 f"known: {sorted(self._sym)}"
             )
         keys = sorted(closed)
-        mine = ca.Function("c", [self.u, self.v], [ca.SX(closed[k]) for k in keys])
-        ref = ca.Function("d", [self.u, self.v], [self._sym[k] for k in keys])
-        for u, v in self._sample_points():
-            for k, a, b in zip(keys, mine.call([u, v]), ref.call([u, v]), strict=True):
-                a, b = np.array(a, float), np.array(b, float)
-                if not np.all(np.isfinite(b)):
-                    continue
-                if a.shape != b.shape or not np.allclose(
-                    a, b, rtol=1e-12, atol=1e-12 * (1.0 + np.abs(b).max())
-                ):
-                    raise ValueError(
-                        f"Surface {self.name!r}: closed_form[{k!r}] differs from the chart's "
-                        f"derivation at (u, v) = ({u:.3g}, {v:.3g}): {a.tolist()} vs "
-                        f"{b.tolist()}"
-                    )
+        for k in keys:
+            if ca.SX(closed[k]).shape != self._sym[k].shape:
+                raise ValueError(
+                    f"Surface {self.name!r}: closed_form[{k!r}] has shape "
+                    f"{ca.SX(closed[k]).shape}, the chart's {self._sym[k].shape}"
+                )
+        vals = self._at_samples([closed[k] for k in keys] + [self._sym[k] for k in keys])
+        us, vs = self._sample_points()
+        for k, a, b in zip(keys, vals[: len(keys)], vals[len(keys) :], strict=True):
+            ok = np.all(np.isfinite(b), axis=1)  # regular points of the chart
+            tol = 1e-12 * (1.0 + np.abs(b).max(axis=1, keepdims=True))
+            bad = ok & np.any(np.abs(a - b) > tol + 1e-12 * np.abs(b), axis=1)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                raise ValueError(
+                    f"Surface {self.name!r}: closed_form[{k!r}] differs from the chart's "
+                    f"derivation at (u, v) = ({us[i]:.3g}, {vs[i]:.3g}): {a[i].tolist()} "
+                    f"vs {b[i].tolist()}"
+                )
 
     def _check_constant_curvature(self) -> None:
         """``H`` must not change along the chart where it is regular (sample points)."""
-        H = ca.Function("H", [self.u, self.v], [self._sym["H"]])
-        dH = ca.Function(
-            "dH",
-            [self.u, self.v],
-            [ca.jacobian(self._sym["H"], self.u), ca.jacobian(self._sym["H"], self.v)],
-        )
-        for u, v in self._sample_points():
-            h = np.array(H(u, v), float)
-            if not np.all(np.isfinite(h)):
-                continue
-            d = np.concatenate([np.ravel(np.array(x, float)) for x in dH(u, v)])
-            scale = 1.0 + float(np.abs(h).max())
-            if np.all(np.isfinite(d)) and np.abs(d).max() > 1e-9 * scale:
-                raise ValueError(
-                    f"Surface {self.name!r}: constant_curvature=True but the curvature "
-                    f"form H varies (|dH| = {np.abs(d).max():.3g} at (u, v) = ({u:.3g}, "
-                    f"{v:.3g})); leave constant_curvature False for this chart"
-                )
+        H = self._sym["H"]
+        h, du, dv = self._at_samples([H, ca.jacobian(H, self.u), ca.jacobian(H, self.v)])
+        d = np.abs(np.hstack([du, dv])).max(axis=1)
+        ok = np.all(np.isfinite(h), axis=1) & np.isfinite(d)
+        bad = ok & (d > 1e-9 * (1.0 + np.abs(h).max(axis=1)))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            us, vs = self._sample_points()
+            raise ValueError(
+                f"Surface {self.name!r}: constant_curvature=True but the curvature "
+                f"form H varies (|dH| = {d[i]:.3g} at (u, v) = ({us[i]:.3g}, "
+                f"{vs[i]:.3g})); leave constant_curvature False for this chart"
+            )
 
     # ------------------------------------------------------------------ symbolic core
     @cached_property
