@@ -45,7 +45,7 @@ blocks eliminated in closed form (they do not couple) and an ``L D L^T`` factor 
 W(Phi2)^-1`` of the object's angular part.
 
 Paper plant: 2058 SX instructions (43 divisions) against 3174 (159) for the previous
-form; the 3 s sampled-data rollout at 1 kHz about 1.2x faster (four plant evaluations
+form; the 3 s sampled-data rollout at 1 kHz about 1.35x faster (four plant evaluations
 per period; numbers: ``generated/README.md``). Equal to :attr:`TwoArmSystem.xdot` to
 round-off (the tests hold it to 1e-12). Other arms (joint arms, URDF chains) keep the
 general form.
