@@ -335,8 +335,8 @@ FAULTS = [
     Fault(
         "plant-field-uses-model",
         ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/simulate.py"),
-        "fd = forward_dynamics(system) if _uses_plant_dynamics(plant, spec) else None",
-        "fd = forward_dynamics(tr.system) if _uses_plant_dynamics(plant, spec) else None",
+        "fd = forward_dynamics(system, twist_rates) if _uses_plant_dynamics(",
+        "fd = forward_dynamics(tr.system, twist_rates) if _uses_plant_dynamics(",
         ("tests/test_simulate.py", "-k", "plant"),
         "Simulator(plant=...): the compiled rollout integrates the model, not the plant",
     ),
@@ -405,6 +405,31 @@ FAULTS = [
         "return np.array([np.polyint(p)(0.9) for p in self._point_polys], dtype=float)",
         ("tests/test_ocp.py", "-k", "collocation or double_integrator"),
         "collocation quadrature weights integrated over [0, 0.9]",
+    ),
+    # ------------------------------------------------------------ issue 12, the plant
+    Fault(
+        "twist-frame-rate-sign",
+        ("casroll/contact.py", "casroll/contact/*.py"),
+        "frame_rate=ca.vertcat(H2t[1], -H2t[0], spin2),",
+        "frame_rate=ca.vertcat(H2t[1], H2t[0], spin2),",
+        ("tests/test_twist_rates.py",),
+        "closed-form twist rates: the contact frame's tilt rate with a wrong sign",
+    ),
+    Fault(
+        "twist-rate-object-curvature",
+        ("casroll/contact.py", "casroll/contact/*.py"),
+        'dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp + d2["H"]',
+        'dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp',
+        ("tests/test_twist_rates.py",),
+        "closed-form twist rates without the object's curvature rate",
+    ),
+    Fault(
+        "plant-schur-sign",
+        ("casroll/codegen/plant.py", "casroll/codegen/*.py"),
+        "        A = A - CD @ C.T",
+        "        A = A + CD @ C.T",
+        ("tests/test_sim_speed.py", "-k", "twist"),
+        "the plant's block solve adds the rolling blocks' Schur term",
     ),
     # ------------------------------------------------------------ the online loop, sweeps
     Fault(

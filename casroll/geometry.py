@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 import numbers
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -52,6 +53,10 @@ __all__ = [
 #: Below this value of ``|x_u x x_v|`` (relative to ``|x_u| |x_v|`` and to the chart
 #: scale) a point is reported as a singular point of the chart.
 SINGULAR_TOL = 1e-9
+
+
+#: Declarations (constant curvature, closed forms) already checked, by chart and options.
+_CHECKED: set = set()
 
 
 def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
@@ -102,6 +107,17 @@ class Surface:
         Where the chart is regular (informative; used in error messages and plots).
     params : dict
         The numeric parameters of a built-in (radius, ...), for reproducibility.
+    constant_curvature : bool
+        Declares the curvature form ``H`` constant over the chart (plane, sphere,
+        cylinder): its rates (:attr:`rates`) are then exactly zero instead of a
+        third-derivative expression that only evaluates to round-off. Checked on
+        construction at sample points of the chart (a ``ValueError`` if ``H`` varies).
+    closed_form : callable, optional
+        ``(u, v, flip_normal) -> dict`` of some of the quantities of :meth:`symbolic` (e.g. ``p``,
+        ``frame``, ``sqrtG``, ``H``, ``T``) in closed form, cheaper than their derivation;
+        used by ``symbolic(u, v, closed_form=True)`` (the plant's fast path). Checked on
+        construction against the derivation at sample points of the domain (a
+        ``ValueError`` beyond 1e-12 relative).
 
     Examples
     --------
@@ -118,6 +134,8 @@ class Surface:
     flip_normal: bool = False
     domain: tuple[tuple[float, float], tuple[float, float]] | None = None
     params: dict = field(default_factory=dict)
+    constant_curvature: bool = False
+    closed_form: Callable[[ca.SX, ca.SX, bool], dict] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         check_name(self.name, "Surface")
@@ -161,6 +179,90 @@ class Surface:
                     f"needs two independent coordinates (this is a curve, not a surface)"
                 )
         object.__setattr__(self, "chart", chart)
+        if self.constant_curvature or self.closed_form is not None:
+            # The same chart and declarations were checked before (the built-ins are made
+            # many times per process): checked once.
+            key = (str(self.chart), str(self.u), str(self.v), self.flip_normal, self.domain)
+            key += (self.constant_curvature, self.closed_form)
+            try:
+                known = key in _CHECKED
+            except TypeError:  # an unhashable closed form: check every time
+                key, known = None, False
+            if not known:
+                if self.constant_curvature:
+                    self._check_constant_curvature()
+                if self.closed_form is not None:
+                    self._check_closed_form()
+                if key is not None:
+                    _CHECKED.add(key)
+
+    def _sample_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """A 5 x 5 grid inside the domain (or ``(0, pi)`` for an unbounded coordinate)."""
+        grid = np.array([0.37, 0.81, 1.23, 1.94, 2.61])
+        us = vs = grid
+        if self.domain is not None:
+            (a, b), (c, d) = self.domain
+            lo_u, hi_u = (a, b) if math.isfinite(a) and math.isfinite(b) else (0.0, math.pi)
+            lo_v, hi_v = (c, d) if math.isfinite(c) and math.isfinite(d) else (0.0, math.pi)
+            us = lo_u + (hi_u - lo_u) * grid / math.pi
+            vs = lo_v + (hi_v - lo_v) * grid / math.pi
+        U, V = np.meshgrid(us, vs, indexing="ij")
+        return U.ravel(), V.ravel()
+
+    def _at_samples(self, exprs: list) -> list[np.ndarray]:
+        """Each SX expression of ``(u, v)``, flattened, at the sample points: (points, n)."""
+        flat = [ca.vec(ca.SX(e)) for e in exprs]
+        F = ca.Function("samples", [self.u, self.v], flat)
+        us, vs = self._sample_points()
+        out = F.map(len(us))(us[None, :], vs[None, :])
+        out = [out] if len(flat) == 1 else list(out)
+        return [np.array(o, float).T for o in out]
+
+    def _check_closed_form(self) -> None:
+        """The closed forms must equal the derivation (1e-12 relative, sample points)."""
+        closed = self.closed_form(self.u, self.v, self.flip_normal)
+        unknown = sorted(set(closed) - set(self._sym))
+        if unknown:
+            raise ValueError(
+                f"Surface {self.name!r}: closed_form gives unknown quantities {unknown}; "
+                f"known: {sorted(self._sym)}"
+            )
+        keys = sorted(closed)
+        for k in keys:
+            if ca.SX(closed[k]).shape != self._sym[k].shape:
+                raise ValueError(
+                    f"Surface {self.name!r}: closed_form[{k!r}] has shape "
+                    f"{ca.SX(closed[k]).shape}, the chart's {self._sym[k].shape}"
+                )
+        vals = self._at_samples([closed[k] for k in keys] + [self._sym[k] for k in keys])
+        us, vs = self._sample_points()
+        for k, a, b in zip(keys, vals[: len(keys)], vals[len(keys) :], strict=True):
+            ok = np.all(np.isfinite(b), axis=1)  # regular points of the chart
+            tol = 1e-12 * (1.0 + np.abs(b).max(axis=1, keepdims=True))
+            bad = ok & np.any(np.abs(a - b) > tol + 1e-12 * np.abs(b), axis=1)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                raise ValueError(
+                    f"Surface {self.name!r}: closed_form[{k!r}] differs from the chart's "
+                    f"derivation at (u, v) = ({us[i]:.3g}, {vs[i]:.3g}): {a[i].tolist()} "
+                    f"vs {b[i].tolist()}"
+                )
+
+    def _check_constant_curvature(self) -> None:
+        """``H`` must not change along the chart where it is regular (sample points)."""
+        H = self._sym["H"]
+        h, du, dv = self._at_samples([H, ca.jacobian(H, self.u), ca.jacobian(H, self.v)])
+        d = np.abs(np.hstack([du, dv])).max(axis=1)
+        ok = np.all(np.isfinite(h), axis=1) & np.isfinite(d)
+        bad = ok & (d > 1e-9 * (1.0 + np.abs(h).max(axis=1)))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            us, vs = self._sample_points()
+            raise ValueError(
+                f"Surface {self.name!r}: constant_curvature=True but the curvature "
+                f"form H varies (|dH| = {d[i]:.3g} at (u, v) = ({us[i]:.3g}, "
+                f"{vs[i]:.3g})); leave constant_curvature False for this chart"
+            )
 
     # ------------------------------------------------------------------ symbolic core
     @cached_property
@@ -288,10 +390,40 @@ class Surface:
         return self._function("all", list(self._sym))
 
     # ------------------------------------------------------------------ helpers
-    def symbolic(self, u: ca.SX, v: ca.SX) -> dict[str, ca.SX]:
-        """All quantities as SX expressions of other symbols ``u``, ``v`` (inlined)."""
-        outs = self.all(u=u, v=v)
-        return dict(outs)
+    def symbolic(self, u: ca.SX, v: ca.SX, closed_form: bool = False) -> dict[str, ca.SX]:
+        """All quantities as SX expressions of other symbols ``u``, ``v`` (inlined); with
+        ``closed_form`` those the surface has in closed form from it (equal to round-off,
+        fewer operations; checked on construction)."""
+        outs = dict(self.all(u=u, v=v))
+        if closed_form and self.closed_form is not None:
+            closed = self.closed_form(u, v, self.flip_normal)
+            outs.update({k: ca.SX(e) for k, e in closed.items()})
+        return outs
+
+    @cached_property
+    def rates(self) -> ca.Function:
+        """``(u, v, ud, vd) -> (H_dot, sqrtG_dot)``: the rates of ``H`` and ``B`` (2x2 each)
+        of a point moving on the chart at ``(u', v') = (ud, vd)`` (their ``(u, v)``
+        derivatives along it; third derivatives of the chart for ``H``)."""
+        s, uv = self._sym, ca.vertcat(self.u, self.v)
+        ud, vd = ca.SX.sym("ud"), ca.SX.sym("vd")
+        d = ca.vertcat(ud, vd)
+        outs = [ca.jtimes(s[k], uv, d) for k in ("H", "sqrtG")]
+        if self.constant_curvature:  # declared and checked: exactly zero
+            outs[0] = ca.SX.zeros(2, 2)
+        return ca.Function(
+            f"{self.name}_rates",
+            [self.u, self.v, ud, vd],
+            outs,
+            ["u", "v", "ud", "vd"],
+            ["H_dot", "sqrtG_dot"],
+        )
+
+    def rates_symbolic(self, u, v, ud, vd) -> dict[str, ca.SX]:
+        """:attr:`rates` as SX expressions of other symbols (inlined): keys ``H``,
+        ``sqrtG``."""
+        Hd, Bd = self.rates(u, v, ud, vd)
+        return {"H": Hd, "sqrtG": Bd}
 
     def evaluate(self, u: float, v: float) -> dict[str, np.ndarray]:
         """All quantities at a numeric point, as numpy arrays (checks regularity first)."""
@@ -359,7 +491,7 @@ def _syms() -> tuple[ca.SX, ca.SX]:
 def Plane() -> Surface:
     """The plane ``(u, v) -> (u, v, 0)`` with normal ``+z`` (the paper's flat effector)."""
     u, v = _syms()
-    return Surface(ca.vertcat(u, v, 0), u, v, "plane", params={})
+    return Surface(ca.vertcat(u, v, 0), u, v, "plane", params={}, constant_curvature=True)
 
 
 def Sphere(radius: float) -> Surface:
@@ -369,8 +501,39 @@ def Sphere(radius: float) -> Surface:
     r = float(radius)
     f = ca.vertcat(r * ca.sin(u) * ca.cos(v), r * ca.sin(u) * ca.sin(v), r * ca.cos(u))
     return Surface(
-        f, u, v, "sphere", domain=((0.0, math.pi), (-math.inf, math.inf)), params={"radius": r}
+        f,
+        u,
+        v,
+        "sphere",
+        domain=((0.0, math.pi), (-math.inf, math.inf)),
+        params={"radius": r},
+        constant_curvature=True,
+        closed_form=_SphereClosedForm(r),
     )
+
+
+@dataclass(frozen=True)
+class _SphereClosedForm:
+    """The sphere chart's frame, metric factor, curvature and torsion forms in closed form
+    (on its domain ``0 < u < pi``; ``s = -1`` with a flipped normal, else 1): ``e1 = x_u /
+    r``, ``n = s p / r``, ``e2 = s (-sin v, cos v, 0)``, ``B = diag(r, s r sin u)``,
+    ``H = -s I / r``, ``T = s [0, cos u]``."""
+
+    radius: float
+
+    def __call__(self, u, v, flip_normal: bool) -> dict:
+        r, sg = self.radius, -1.0 if flip_normal else 1.0
+        su, cu, sv, cv = ca.sin(u), ca.cos(u), ca.sin(v), ca.cos(v)
+        e1 = ca.vertcat(cu * cv, cu * sv, -su)
+        n = ca.vertcat(su * cv, su * sv, cu)
+        e2 = ca.vertcat(-sv, cv, 0)
+        return {
+            "p": ca.vertcat(r * su * cv, r * su * sv, r * cu),
+            "frame": ca.horzcat(e1, sg * e2, sg * n),
+            "sqrtG": ca.vertcat(ca.horzcat(r, 0), ca.horzcat(0, sg * r * su)),
+            "H": ca.SX(-sg / r * ca.DM.eye(2)),
+            "T": ca.horzcat(0, sg * cu),
+        }
 
 
 def Ellipsoid(a: float, b: float, c: float) -> Surface:
@@ -395,7 +558,7 @@ def Cylinder(radius: float) -> Surface:
     u, v = _syms()
     r = float(radius)
     f = ca.vertcat(r * ca.cos(u), r * ca.sin(u), v)
-    return Surface(f, u, v, "cylinder", params={"radius": r})
+    return Surface(f, u, v, "cylinder", params={"radius": r}, constant_curvature=True)
 
 
 def Torus(R: float, r: float) -> Surface:

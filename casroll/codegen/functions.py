@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from casroll.codegen.plant import twist_terms
+from casroll.codegen.plant import TWIST_RATES, twist_state_rates, twist_terms
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
 from casroll.control import OUTPUT_I, Tracker
 from casroll.defaults import DEFAULTS
@@ -140,29 +140,41 @@ def law_functions(tracker: Tracker) -> tuple[ca.Function, ca.Function]:
     return law, cl
 
 
-def forward_dynamics(system: TwoArmSystem) -> ca.Function:
+def forward_dynamics(system: TwoArmSystem, twist_rates: str = "analytic") -> ca.Function:
     """``(x, tau) -> xdot``: the system's motion under given torques, lean (``<system>_fd``).
 
     The same dynamics as :attr:`TwoArmSystem.xdot` (equal to round-off; the tests hold it
     to 1e-12) evaluated as the lean law's closed loop does: ``nu' = (S1^T M S1)^-1 S1^T
     (E tau - a0)`` with ``a0 = M S1' nu + V + G`` by Newton-Euler (the inverse dynamics at
     ``nu' = 0``) and a nnu x nnu Cholesky factor, instead of an LU solve of ``Meff`` with the
-    Lagrangian terms; with free effectors ``Meff`` and the right-hand side in twist
-    coordinates (:func:`casroll.codegen.plant.twist_terms`: the same terms, fewer
-    operations). The plant of sampled-data control and of model-error runs.
+    Lagrangian terms. With free effectors the whole state rate in twist coordinates
+    (:func:`casroll.codegen.plant.twist_state_rates`: closed-form twist rates and
+    geometry, a block solve; the same quantities, fewer operations); ``twist_rates="ad"``
+    (:data:`casroll.codegen.plant.TWIST_RATES`) is the previous formulation
+    (:func:`~casroll.codegen.plant.twist_terms` with AD twist rates and a 10 x 10
+    Cholesky), for comparison. The plant of sampled-data control and of model-error runs.
     """
+    if twist_rates not in TWIST_RATES:
+        raise ValueError(
+            f"forward_dynamics: twist_rates must be one of {TWIST_RATES}, got {twist_rates!r}"
+        )
     s = system.sym
     x, tau = s.x, s.tau
     kin = system.kinematics
     qdot, Udot = kin.qdot, kin.Udot
-    terms = twist_terms(system)  # free effectors: the same terms in twist coordinates
-    if terms is None:
+    if twist_rates == "ad":  # the previous formulation: Meff and rhs in nu, 10x10 Cholesky
+        terms = twist_terms(system, twist_rates)
+        nud = None if terms is None else spd_solve(*terms)
+    else:  # free effectors: solved in twist coordinates, closed-form kinematics
+        rates = twist_state_rates(system)
+        nud = None
+        if rates is not None:
+            qdot, Udot, nud = rates
+    if nud is None:
         M, E, S1 = system.dynamics.M, system.dynamics.E, kin.S1
         qdd_free = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, ca.SX.zeros(system.layout.nnu)))
         a0, _ = Tracker(system)._inverse_dynamics(qdot, qdd_free)  # M S1' nu + V + G
         nud = reduced_solve(S1, M, E @ tau - a0)
-    else:
-        nud = spd_solve(*terms)  # Meff nu' = rhs, Meff = S1^T M S1
     return cse_function(
         f"{system.name}_fd", [x, tau], [ca.vertcat(qdot, Udot, nud)], ["x", "tau"], ["xdot"]
     )
