@@ -50,13 +50,21 @@ def maps_fn(grasp):
 
 def random_states(system, task, n, seed=0):
     rng = np.random.default_rng(seed)
+    X, Uv = system.layout.x, system.layout.U
+    c1, c2 = X["contact1"], X["contact2"]
+    U0 = X["U"].start
     xs = []
     for _ in range(n):
-        U = np.array(task.x0[18:28])
-        U[[2, 7]] += rng.uniform(0.0, 0.5, 2)  # contacts rolled below the equator
-        U[[0, 1, 5, 6]] += rng.uniform(-0.03, 0.03, 4)
-        x = system.consistent_state(task.x0[6:9], rng.uniform(-0.2, 0.2, 3), U[:5], U[5:])
-        x[28:38] = rng.normal(0, 0.1, 10)
+        U = np.array(task.x0[X["U"]])
+        U[Uv.indices(("u2", "u4"))] += rng.uniform(0.0, 0.5, 2)  # rolled below the equator
+        U[Uv.indices(("u1", "v1", "u3", "v3"))] += rng.uniform(-0.03, 0.03, 4)
+        x = system.consistent_state(
+            task.x0[X["X2"]],
+            rng.uniform(-0.2, 0.2, 3),
+            U[c1.start - U0 : c1.stop - U0],
+            U[c2.start - U0 : c2.stop - U0],
+        )
+        x[X["nu"]] = rng.normal(0, 0.1, X.size_of("nu"))
         xs.append(x)
     return xs
 
