@@ -126,6 +126,17 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "replan_window": 1.0,  # s
         "replan_N": 20,  # intervals of the re-planned window
         "recovery_time": 0.5,  # s, the window's path returns to the task's path
+        # The window's IPOPT (ocp.replan.Replanner). What is handed over is decided by the
+        # plan check (every row and bound of the window NLP to replan_feas_tol), not by
+        # IPOPT's optimality tol: a looser tol costs a stated suboptimality (bench_mpc).
+        "replan_tol": 1e-5,  # IPOPT tol of a window
+        "replan_constr_viol_tol": 1e-8,  # IPOPT constr_viol_tol (absolute, unscaled rows)
+        "replan_mu_init": 1e-6,  # IPOPT mu_init of the warm re-solves
+        "replan_max_iter": 30,  # IPOPT iterations per re-plan
+        "replan_feas_tol": 1e-6,  # the plan check: largest violation handed over
+        "replan_scheme": "radau",  # collocation of the window: radau | legendre
+        "replan_degree": 3,  # collocation degree of the window
+        "replan_tail": "integrate",  # warm start past the previous window: integrate | repeat
         "controllers": "tracker,tracker+I,mpc+replan",  # + tracker+I@mpc_cone (ablation)
     },
 }

@@ -37,17 +37,27 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
+import casadi as ca
 import numpy as np
 
-from casroll.references import Sampled
+from casroll.codegen.loader import DirectFunction
+from casroll.defaults import DEFAULTS
+from casroll.references import Quintic, Sampled
 
 from .compare import plan_reference
 from .plan import Plan
 from .problem import GraspPlanProblem
+from .scheme import Collocation
 from .solve import GraspPlanner
 
-__all__ = ["ACCEPTED", "ReplanStats", "Replanner", "check_period"]
+__all__ = ["ACCEPTED", "TAILS", "ReplanStats", "Replanner", "check_period"]
+
+_MPC = DEFAULTS["mpc"]
+#: How the warm start fills the intervals past the previous window's end
+#: (:meth:`Replanner._warm`): integrated forward from its end, or its last interval repeated.
+TAILS = ("integrate", "repeat")
 
 #: IPOPT statuses whose point may be handed over -- after the plan check
 #: (:meth:`Replanner.check`): converged, acceptable, or stopped at the iteration cap.
@@ -130,11 +140,24 @@ class Replanner:
         acceptable level) is handed over only if it passes the plan check; otherwise it
         fails and the last plan is kept.
     tol : float
-        IPOPT's tolerance of the re-plans.
+        IPOPT's (optimality) tolerance of the re-plans. Looser than the offline planner's
+        1e-8 by default: what is handed over is decided by the plan check (``feas_tol``
+        on every row and bound), not by ``tol``; the price is a small suboptimality of
+        the window's cost (:meth:`optimum` measures it; ``benchmarks/bench_mpc.py``).
     feas_tol : float
         The plan check: the largest violation of any row of the window NLP (collocation
         defects, continuity, friction and torsion cones, torque and contact bounds) and of
         the variable bounds a plan may have to be handed over.
+    constr_viol_tol : float
+        IPOPT's ``constr_viol_tol`` (absolute, on the rows as scaled in the NLP): below
+        ``feas_tol`` so that a converged window passes the check.
+    collocation : Collocation, optional
+        Scheme and degree of the window (default ``[mpc] replan_scheme``,
+        ``replan_degree``: Radau IIA of degree 3, the offline plan's).
+    tail : str
+        The warm start past the previous window's end: ``"integrate"`` (its end state
+        integrated forward with its last acceleration held) or ``"repeat"`` (its last
+        interval repeated); see :meth:`_warm`.
     """
 
     problem: GraspPlanProblem
@@ -144,10 +167,13 @@ class Replanner:
     window: float = 1.0
     N: int = 20
     recovery_time: float = 0.5
-    warm_mu_init: float = 1e-5
-    max_iter: int = 30
-    tol: float = 1e-6
-    feas_tol: float = 1e-6
+    warm_mu_init: float = _MPC["replan_mu_init"]
+    max_iter: int = _MPC["replan_max_iter"]
+    tol: float = _MPC["replan_tol"]
+    feas_tol: float = _MPC["replan_feas_tol"]
+    constr_viol_tol: float = _MPC["replan_constr_viol_tol"]
+    collocation: Collocation | None = None
+    tail: str = _MPC["replan_tail"]
     stats: ReplanStats = field(default_factory=ReplanStats)
 
     def __post_init__(self) -> None:
@@ -168,6 +194,18 @@ class Replanner:
                 f"Replanner: the re-plan period {self.period} s is longer than the window "
                 f"{self.window} s"
             )
+        for name in ("tol", "feas_tol", "constr_viol_tol", "warm_mu_init"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"Replanner: {name} must be a finite number > 0, got {v!r}")
+        if self.tail not in TAILS:
+            raise ValueError(f"Replanner: tail must be one of {TAILS}, got {self.tail!r}")
+        if self.collocation is None:
+            self.collocation = Collocation(_MPC["replan_degree"], _MPC["replan_scheme"])
+        if not isinstance(self.collocation, Collocation):
+            raise ValueError(
+                f"Replanner: collocation must be an ocp.Collocation, got {self.collocation!r}"
+            )
         pb = self.problem
         self.window_problem = replace(
             pb,
@@ -177,18 +215,23 @@ class Replanner:
             goal_contacts=None,
             name=f"{pb.name}_window",
         )
-        self.planner = GraspPlanner(
-            self.window_problem,
-            quiet=True,
-            warm_mu_init=self.warm_mu_init,
-            max_iter=self.max_iter,
-            tol=self.tol,
-        )
+        self.planner = self._window_planner(self.tol, self.max_iter)
         self._offline = plan_reference(self.plan, pb.system, dt=self.control_period)
         h = self.window / self.N
         m = self.period / h
         self._shift = int(round(m)) if abs(m - round(m)) < 1e-9 else 0
         self.reset()
+
+    def _window_planner(self, tol: float, max_iter: int) -> GraspPlanner:
+        return GraspPlanner(
+            self.window_problem,
+            self.collocation,
+            quiet=True,
+            warm_mu_init=self.warm_mu_init,
+            max_iter=max_iter,
+            tol=tol,
+            ipopt_options={"constr_viol_tol": self.constr_viol_tol},
+        )
 
     # ------------------------------------------------------------------ set-up
     def setup(self) -> float:
@@ -221,13 +264,22 @@ class Replanner:
             (log.warning if self.stats.failed == 1 else log.info)("%s", msg)
             return self.reference, -1
 
+    def _path(self, t) -> np.ndarray:
+        """The task's object path (6, len(t)) at absolute times ``t`` (vectorised for a
+        quintic :class:`~ocp.problem.PosePath`, else called per time)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        path = self.problem.object_path
+        quintic = getattr(path, "quintic", None)
+        if isinstance(quintic, Quintic):
+            return quintic.sample(t)[:6]
+        return np.array([np.asarray(path(s), float).ravel() for s in t]).T
+
     def path_at(self, t_r: float, pose_measured, tau) -> np.ndarray:
         """The window's object path (6, len(tau)) at window times ``tau``: the task's path
         from ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
         tau = np.asarray(tau, float)
-        path = self.problem.object_path
-        base = np.array([np.asarray(path(t_r + s), float).ravel() for s in tau]).T
-        off = np.asarray(pose_measured, float) - np.asarray(path(t_r), float).ravel()
+        base = self._path(t_r + tau)
+        off = np.asarray(pose_measured, float) - self._path(t_r)[:, 0]
         return base + off[:, None] * (1.0 - _blend(tau / self.recovery_time))[None, :]
 
     def bounds(self, t_r: float, x0) -> tuple[np.ndarray, np.ndarray]:
@@ -266,12 +318,20 @@ class Replanner:
         )
 
     def _warm(self, x0: np.ndarray) -> dict | None:
-        """The warm start at re-plan time ``t`` from the measured (consistent) ``x0``: the
-        previous window moved on by the re-plan period (whole intervals, primal and
-        dual; the intervals past its end repeat its last one), the first interval's
-        points moved by the measured offset, fading out along the interval. (The largest
-        defects of this guess are in the repeated tail, ~0.9; the offline plan's states
-        there were no better, ~0.6, for the window's contacts differ from it.)"""
+        """The warm start from the measured (consistent) ``x0``: the previous window moved
+        on by the re-plan period (whole intervals ``m``, primal and dual), its states
+        moved by the measured offset ``x0 - X_0``, blended out over ``recovery_time`` as
+        the window's object path is (a jump within the first interval instead left
+        defects ~offset / h there, 0.02-0.05, the largest of the guess).
+
+        The ``m`` intervals past the previous window's end (:attr:`tail`): ``"integrate"``
+        integrates the previous window's end state forward (``q' = S1 nu``, ``U' = S2
+        nu``, ``nu' = a`` with its last acceleration held; RK4 between the collocation
+        points) and holds its last contact forces, so that the tail nearly satisfies the
+        collocation defects and continuity; ``"repeat"`` repeats its last interval (the
+        states jump back: defects ~0.7-0.9 there, the largest of the guess). The tail's
+        multipliers repeat the last interval's either way.
+        """
         prev = self.last
         if prev is None:
             return None
@@ -279,14 +339,18 @@ class Replanner:
         m = self._shift
         tr = self.planner.transcription
         d = tr.d
+        X, Xc, W = tr.unpack(V)
         if m == 0:
-            X, Xc, W = tr.unpack(V)
             lam_x0 = lx
         else:
-            X, Xc, W = tr.unpack(V)
-            Xc = np.hstack([Xc[:, m * d :], np.repeat(Xc[:, -d:], m, axis=1)])
-            W = np.hstack([W[:, m * d :], np.repeat(W[:, -d:], m, axis=1)])
-            X = np.hstack([X[:, m:], np.repeat(X[:, -1:], m, axis=1)])
+            if self.tail == "integrate":
+                tX, tXc, tW = self._tail(X[:, -1], prev.a[-1], W[:, -1], m)
+            else:
+                tX, tXc = np.repeat(X[:, -1:], m, axis=1), np.repeat(Xc[:, -d:], m, axis=1)
+                tW = np.repeat(W[:, -d:], m, axis=1)
+            Xc = np.hstack([Xc[:, m * d :], tXc])
+            W = np.hstack([W[:, m * d :], tW])
+            X = np.hstack([X[:, m:], tX])
             LX, LXc, LW = tr.unpack(lx)
             LXc = np.hstack([LXc[:, m * d :], np.repeat(LXc[:, -d:], m, axis=1)])
             LW = np.hstack([LW[:, m * d :], np.repeat(LW[:, -d:], m, axis=1)])
@@ -294,13 +358,65 @@ class Replanner:
             lam_x0 = tr.pack(LX, LXc, LW)
             G = lg.reshape(tr.N, -1)
             lg = np.vstack([G[m:], np.repeat(G[-1:], m, axis=0)]).ravel()
+        # The measured offset, blended out as the window's object path blends it out
+        # (over recovery_time): a smooth correction, not a jump within the first interval.
         off0 = np.asarray(x0, float) - X[:, 0]
-        fade = 1.0 - np.asarray(self.planner.collocation.points[:d], float)
-        Xc[:, :d] += off0[:, None] * fade[None, :]
+        fade_c = 1.0 - _blend(tr.t_colloc(self.window) / self.recovery_time)
+        fade_n = 1.0 - _blend(tr.t_nodes(self.window) / self.recovery_time)
+        Xc += off0[:, None] * fade_c[None, :]
+        X += off0[:, None] * fade_n[None, :]
         X[:, 0] = x0
         if tr.shared:  # node k >= 1 is the last point of interval k - 1
             X[:, 1:] = Xc[:, d - 1 :: d]
         return {"x0": tr.pack(X, Xc, W), "lam_x0": lam_x0, "lam_g0": lg}
+
+    def _tail(self, x_end, a_end, w_end, m: int):
+        """``m`` intervals after a window's end state ``x_end``: ``(X (nx, m), Xc (nx, m d),
+        W (nw, m d))``, integrated forward with the acceleration ``a_end`` held (RK4 from
+        point to point, two steps each) and the forces ``w_end`` held."""
+        h = self.window / self.N
+        d = self.collocation.d
+        pts = np.asarray(self.collocation.points, float)
+        f = self._rates
+        a = np.asarray(a_end, float)
+        times = sorted({float(j + s) for j in range(m) for s in (*pts, 1.0)})
+        x, tau = np.asarray(x_end, float).copy(), 0.0
+        at = {}
+        for tk in times:
+            sub = 2
+            dt = (tk - tau) * h / sub
+            for _ in range(sub):
+                k1 = f(x, a)
+                k2 = f(x + 0.5 * dt * k1, a)
+                k3 = f(x + 0.5 * dt * k2, a)
+                k4 = f(x + dt * k3, a)
+                x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            tau = tk
+            at[round(tk, 12)] = x.copy()
+        Xc = np.stack([at[round(j + s, 12)] for j in range(m) for s in pts], axis=1)
+        X = np.stack([at[round(j + 1.0, 12)] for j in range(m)], axis=1)
+        W = np.repeat(np.asarray(w_end, float)[:, None], m * d, axis=1)
+        return X, Xc, W
+
+    @cached_property
+    def _rates(self):
+        """``(x, a) -> x'`` of the planning model (compiled read-out), on numpy arrays."""
+        fn = DirectFunction(self.planner.readout["rates"])
+
+        def rates(x, a):
+            fn.in_np[0][:] = x
+            fn.in_np[1][:] = a
+            fn.call()
+            return fn.out_np[0].copy()
+
+        return rates
+
+    @cached_property
+    def _g(self) -> ca.Function:
+        """The window NLP's constraints alone ``(V, P) -> g`` (the planner's compiled
+        per-interval Functions; the Jacobian is not evaluated)."""
+        nlp = self.planner._nlp["nlp"]
+        return ca.Function("window_g", [nlp["x"], nlp["p"]], [nlp["g"]], ["x", "p"], ["g"])
 
     def check(self, V, lbx, ubx) -> tuple[str, float] | None:
         """The plan check of a window solution ``V``: None if every row of the window NLP
@@ -309,7 +425,7 @@ class Replanner:
         pl = self.planner
         if not np.all(np.isfinite(V)):
             return ("a finite solution", math.inf)
-        g = np.array(pl._nlp["derivatives"]["jac_g"](V, pl.parameters())[0]).ravel()
+        g = np.array(self._g(V, pl.parameters())).ravel()
         lbg, ubg = pl._g_bounds
         worst = pl.violations(g, lbg, ubg, top=1)
         xv = np.maximum(lbx - V, 0) + np.maximum(V - ubx, 0)
@@ -320,9 +436,9 @@ class Replanner:
             return worst[0]
         return None
 
-    def replan(self, t: float, x_measured) -> Sampled:
-        """One re-plan from the measured state at time ``t``; returns the new reference
-        (absolute time) or raises (PlanError, ValueError)."""
+    def window_args(self, t: float, x_measured) -> tuple[dict, bool]:
+        """The window NLP's solver arguments at re-plan time ``t`` from the measurement
+        (bounds, parameters, the warm start), and whether it is warm (a previous window)."""
         pl = self.planner
         x0 = self.consistent(x_measured)
         lbx, ubx = self.bounds(t, x0)
@@ -330,20 +446,49 @@ class Replanner:
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": pl.parameters()}
         warm = self._warm(x0)
         if warm is None:
-            S, _, setup_s = pl.solver
             args["x0"] = np.clip(pl.initial_guess(), lbx, ubx)
-            kind = "default guess"
-        else:
-            S, _, setup_s = pl.warm_solver
-            args.update(warm)
-            args["x0"] = np.clip(args["x0"], lbx, ubx)
-            kind = "previous window (shifted)"
+            return args, False
+        args.update(warm)
+        args["x0"] = np.clip(args["x0"], lbx, ubx)
+        return args, True
+
+    def optimum(self, t: float, x_measured, tol: float = 1e-8, max_iter: int = 200) -> Plan:
+        """The window at ``t`` solved to IPOPT's ``tol`` (default the offline planner's
+        1e-8), warm from the last accepted window if it is this one (primal and dual),
+        else from the shifted previous window: the reference the re-plans' suboptimality
+        is measured against (:attr:`tol` is looser). Raises RuntimeError if IPOPT fails."""
+        key = (tol, max_iter)
+        if getattr(self, "_tight", (None, None))[0] != key:
+            self._tight = (key, self._window_planner(tol, max_iter))
+        pl = self._tight[1]
+        args, warm = self.window_args(t, x_measured)
+        last = self.last
+        if last is not None and last.meta.get("replan_t") == t:
+            args.update(x0=last.V, lam_x0=last.lam_x, lam_g0=last.lam_g)
+            warm = True
+        S = pl.warm_solver[0] if warm else pl.solver[0]
+        sol = S(**args)
+        st = S.stats()
+        status = st.get("return_status", "unknown")
+        if status != "Solve_Succeeded":
+            raise RuntimeError(f"the tol-{tol:g} window solve returned {status}")
+        return pl._plan(sol, status, st, 0.0, 0.0, warm, "optimum")
+
+    def replan(self, t: float, x_measured) -> Sampled:
+        """One re-plan from the measured state at time ``t``; returns the new reference
+        (absolute time) or raises (PlanError, ValueError)."""
+        pl = self.planner
+        args, warm = self.window_args(t, x_measured)
+        lbx, ubx = args["lbx"], args["ubx"]
+        S, _, setup_s = pl.warm_solver if warm else pl.solver
+        kind = "previous window (shifted)" if warm else "default guess"
         tic = time.perf_counter()
         sol = S(**args)
         solve_s = time.perf_counter() - tic
         st = S.stats()
         status = st.get("return_status", "unknown")
-        plan = pl._plan(sol, status, st, solve_s, setup_s, warm is not None, kind)
+        plan = pl._plan(sol, status, st, solve_s, setup_s, warm, kind)
+        plan.meta["replan_t"] = t
         self.stats.solve_s.append(solve_s)
         self.stats.iterations.append(plan.meta["iterations"])
         if status not in ACCEPTED:
@@ -361,10 +506,45 @@ class Replanner:
             self.stats.suboptimal += 1
         self.last = plan
         self.stats.ok += 1
-        ref = plan_reference(plan, self.problem.system, dt=self.control_period)
-        ta = np.asarray(ref.t) + t
+        return self.reference_of(plan, t)
+
+    @cached_property
+    def _grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The reference's window times (every control period on ``[0, window]``), their
+        intervals and the state polynomial's basis and its time derivative there: the
+        same for every window, built once (``Plan.state`` rebuilds them per call)."""
+        dt, T, N = self.control_period, self.window, self.N
+        t = np.arange(0.0, T + 0.5 * dt, dt)
+        t[-1] = min(t[-1], T)
+        tn = self.planner.transcription.t_nodes(T)
+        h = T / N
+        k = np.clip(np.ceil((t - tn[0]) / h - 1e-9).astype(int) - 1, 0, N - 1)
+        s = np.clip((t - tn[k]) / h, 0.0, 1.0)
+        c = self.collocation
+        return t, k, c.basis(s), c.basis(s, 1) / h
+
+    @cached_property
+    def _output(self) -> DirectFunction:
+        """Output II (y, y', y'') mapped over the reference grid, on numpy buffers."""
+        return DirectFunction(self.planner.mapped_readout("output_ii", self._grid[0].size))
+
+    def reference_of(self, plan: Plan, t: float) -> Sampled:
+        """The output reference handed over for the window ``plan`` solved at ``t``
+        (absolute time): the contact outputs from ``plan`` (as
+        :func:`ocp.compare.plan_reference` samples them, on the precomputed grid with the
+        compiled output function), the object pose from the task's offline path."""
+        tw, k, B0, B1 = self._grid
+        nodes = plan._nodes()[k]
+        Z = np.einsum("mj,mjn->mn", B0, nodes)
+        A = np.einsum("mj,mjn->mn", B1, nodes)[:, plan.block("nu")]
+        f = self._output
+        n = tw.size
+        f.in_np[0].reshape(n, -1)[:] = Z  # column-major (38, n): row-major (n, 38)
+        f.in_np[1].reshape(n, -1)[:] = A
+        f.call()
+        y, yd, ydd = (o.reshape(n, -1).T.copy() for o in f.out_np)
+        ta = tw + t
         off = self._offline.sample(ta)  # the object pose from the task's path
-        y, yd, ydd = (np.array(a, float) for a in (ref.y, ref.yd, ref.ydd))
         ny = y.shape[0]  # output II: the object pose first (casroll.control.OUTPUT_II)
         pose = np.arange(self.problem.system.layout.q.size_of("object"))
         y[pose], yd[pose], ydd[pose] = off[pose], off[ny + pose], off[2 * ny + pose]

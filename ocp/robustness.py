@@ -43,7 +43,8 @@ from casroll.system import paper_system
 
 from .compare import plan_reference
 from .problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
-from .replan import Replanner, check_period
+from .replan import TAILS, Replanner, check_period
+from .scheme import Collocation
 from .solve import GraspPlanner
 
 __all__ = ["ABLATION", "CONTROLLERS", "Scenario", "plot_scenario", "run_scenario", "summary_table"]
@@ -101,6 +102,14 @@ class Scenario:
     replan_window: float = _MPC["replan_window"]
     replan_N: int = _MPC["replan_N"]
     recovery_time: float = _MPC["recovery_time"]
+    replan_tol: float = _MPC["replan_tol"]
+    replan_constr_viol_tol: float = _MPC["replan_constr_viol_tol"]
+    replan_mu_init: float = _MPC["replan_mu_init"]
+    replan_max_iter: int = _MPC["replan_max_iter"]
+    replan_feas_tol: float = _MPC["replan_feas_tol"]
+    replan_scheme: str = _MPC["replan_scheme"]
+    replan_degree: int = _MPC["replan_degree"]
+    replan_tail: str = _MPC["replan_tail"]
 
     def __post_init__(self) -> None:
         if not self.mass_error > -1:
@@ -108,6 +117,14 @@ class Scenario:
         if not (self.mass > 0 and self.mu_model > 0 and self.mu_factor > 0):
             raise ValueError("mass, mu_model and mu_factor must be positive")
         check_period(self.replan_period, self.control_period)
+        Collocation(self.replan_degree, self.replan_scheme)  # ValueError if unknown
+        if self.replan_tail not in TAILS:
+            raise ValueError(f"replan_tail must be one of {TAILS}, got {self.replan_tail!r}")
+        for name in ("replan_tol", "replan_constr_viol_tol", "replan_mu_init", "replan_feas_tol"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.replan_max_iter < 1:
+            raise ValueError(f"replan_max_iter must be >= 1, got {self.replan_max_iter}")
         if self.horizon * self.step > self.T:
             raise ValueError(
                 f"MPC horizon {self.horizon} x {self.step} s is longer than the plan ({self.T} s)"
@@ -207,6 +224,13 @@ def run_scenario(
                     sc.replan_window,
                     sc.replan_N,
                     sc.recovery_time,
+                    warm_mu_init=sc.replan_mu_init,
+                    max_iter=sc.replan_max_iter,
+                    tol=sc.replan_tol,
+                    feas_tol=sc.replan_feas_tol,
+                    constr_viol_tol=sc.replan_constr_viol_tol,
+                    collocation=Collocation(sc.replan_degree, sc.replan_scheme),
+                    tail=sc.replan_tail,
                 )
                 timings["replan_setup_s"] = source.setup()
             ctrl = MpcController(tracker, source, qp, p_mpc, ia, compiled=compiled)

@@ -4,8 +4,8 @@ terms and accelerations, and the names of constraint rows (violated, binding).
 :class:`PlanReading` is a base class of :class:`~ocp.solve.GraspPlanner` (its methods are
 the planner's: ``planner.violations(...)``, ``planner.constraint_name(i)``, ...). It reads
 only these attributes of the planner: ``problem``, ``collocation``, ``transcription``,
-``model``, ``layout``, ``max_iter``, ``evaluation_used`` and the row names ``_path_rows``
-and ``_end_rows``.
+``model``, ``layout``, ``max_iter``, ``evaluation_used``, the row names ``_path_rows``
+and ``_end_rows`` and ``mapped_readout`` (the model's pointwise Functions, mapped).
 """
 
 from __future__ import annotations
@@ -72,12 +72,12 @@ class PlanReading:
         return f"{rows[loc['row']]}, interval {k}, collocation point {loc['point'] + 1}"
 
     def _plan(self, sol, status, st, solve_s, setup_s, warm, kind) -> Plan:
-        pb, tr, m = self.problem, self.transcription, self.model
+        pb, tr = self.problem, self.transcription
         V = np.array(sol["x"]).ravel()
         X, Xc, Lam = tr.unpack(V)
         K = tr.N * tr.d
         A = self.accelerations(X, Xc)
-        tau = np.array(m.arm_forces.map(K)(Xc, A, Lam)).T
+        tau = np.array(self.mapped_readout("arm_forces", K)(Xc, A, Lam)).T
         iters = int(st.get("iter_count", -1))
         if not 0 <= iters <= self.max_iter:  # not set when IPOPT did not start
             iters = -1
@@ -132,12 +132,12 @@ class PlanReading:
         """``a = nu'`` (nnu, N d) at the collocation points from the ``nu`` polynomials."""
         tr, c = self.transcription, self.collocation
         h = self.problem.T / tr.N
-        out = np.empty((self.layout.nnu, tr.N * tr.d))
-        for k in range(tr.N):
-            nu = self.layout.x["nu"]
-            nodes = np.hstack([X[nu, k : k + 1], Xc[nu, k * tr.d : (k + 1) * tr.d]])
-            out[:, k * tr.d : (k + 1) * tr.d] = nodes @ c.C / h
-        return out
+        nu = self.layout.x["nu"]
+        d = tr.d
+        nodes = np.concatenate(  # (nnu, N, d + 1): [X_k, Xc_k1 .. Xc_kd] of every interval
+            [X[nu, : tr.N, None], Xc[nu].reshape(-1, tr.N, d)], axis=2
+        )
+        return np.einsum("ikj,jr->ikr", nodes, c.C / h).reshape(-1, tr.N * d)
 
     def cost_terms(self, Xc, A, Lam) -> dict[str, float]:
         """Each cost term integrated with the collocation quadrature."""
@@ -148,7 +148,7 @@ class PlanReading:
         fn = -Lam[LAMBDA.indices(("F1z", "F2z"))]
         mz = Lam[LAMBDA.indices(("M1z", "M2z"))]
         v2, v4 = self.layout.U.indices(("v2", "v4"))
-        Ud = np.array(self.model.contact_rates.map(Xc.shape[1])(Xc))
+        Ud = np.array(self.mapped_readout("contact_rates", Xc.shape[1])(Xc))
         return {
             "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
             "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),

@@ -298,6 +298,36 @@ class GraspPlanner(NlpBounds, PlanReading):
             return self._set_used("vm (no compiled code)", tr.blocks)
         return self._set_used("compiled", built.functions, built)
 
+    @cached_property
+    def readout(self) -> dict[str, ca.Function]:
+        """The pointwise model Functions that read a solution (``arm_forces``,
+        ``contact_rates``, ``output_ii``, ``rates`` of :class:`~ocp.model.PlanningModel`), compiled
+        like :attr:`blocks` (one small library, ~1 s of gcc once, then cached) when the
+        evaluation is compiled, else the SX Functions: the plan's torques and cost terms
+        and the re-plan's reference are evaluated with them (2-3x faster than the VM)."""
+        m = self.model
+        fns = {
+            "arm_forces": m.arm_forces,
+            "contact_rates": m.contact_rates,
+            "output_ii": m.output_ii,
+            "rates": m.rates,
+        }
+        if self.evaluation_used != "compiled":
+            return fns
+        name = re.sub(r"\W", "_", f"{self.problem.system.name}_plan_readout")
+        try:
+            return compile_blocks(fns, name, quiet=self.quiet).functions
+        except CodegenError as err:
+            log.warning("planner: cannot compile the read-out functions (%s); using the VM", err)
+            return fns
+
+    def mapped_readout(self, role: str, n: int) -> ca.Function:
+        """:attr:`readout` ``[role]`` mapped over ``n`` points (built once per ``n``)."""
+        maps = self.__dict__.setdefault("_readout_maps", {})
+        if (role, n) not in maps:
+            maps[role, n] = self.readout[role].map(n)
+        return maps[role, n]
+
     def _set_used(self, mode: str, functions: dict, built=None) -> dict:
         object.__setattr__(self, "_evaluation_used", mode)
         object.__setattr__(self, "_compiled", built)

@@ -36,7 +36,9 @@ def test_replan_warm_equals_cold(small):
     solve of the same window problem, starts at the measured (projected) state, keeps its
     cones, and hands the task's object path with the re-planned contacts."""
     problem, plan = small
-    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=100)
+    # tol 1e-8 (the offline planner's): both solves at the optimum (the default, looser
+    # window tol is tested in test_replan_speed.py against this optimum)
+    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=100, tol=1e-8)
     rp.reset()
     x1 = plan.state([0.05])[0].copy()
     x1[6:9] += [0.4e-3, -0.3e-3, 0.2e-3]
@@ -46,7 +48,7 @@ def test_replan_warm_equals_cold(small):
     ref2 = rp.replan(0.1, x2)  # warm from the shifted previous window
     warm = rp.last
     assert warm.meta["warm_solver"]
-    rp2 = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=200)
+    rp2 = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=200, tol=1e-8)
     rp2.reset()
     rp2.replan(0.1, x2)  # cold, same window
     cold = rp2.last
