@@ -10,8 +10,12 @@ Prints one table: per-call wall and CPU times (median and 90th percentile) of
   Python path (numpy data, ``conic`` called with numpy arrays) and through the compiled
   step (:mod:`casroll.mpc.step`: the whole period in C, daqp linked in, called through
   ``Function.buffer()``), and the compiled step's C call alone;
-* one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window):
-  the whole re-plan and IPOPT's share of it.
+* one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window,
+  then the plan check), 19 along the plan with 0.5 mm noise on the measured object
+  position: the whole re-plan, IPOPT's share and the Python outside it, for the default
+  window (Radau 3), the settings before issue 13's speed work, the old warm-start tail,
+  and Radau degrees 2 and 1 (with how far their handed-over contact points are from
+  degree 3's); the defaults' cost against the same windows solved to tol 1e-8.
 
 Run: ``python3 benchmarks/bench_mpc.py [--quick]``. BLAS/OpenMP threads are pinned to one
 (``OMP_NUM_THREADS=1`` unless set: on 2 shared cores MUMPS' threads otherwise spin, wall
@@ -40,6 +44,7 @@ from casroll.mpc.qp import MAP_SHAPES
 from casroll.ocp.compare import plan_reference
 from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.replan import Replanner
+from casroll.ocp.scheme import Collocation
 from casroll.ocp.solve import GraspPlanner
 
 
@@ -78,6 +83,7 @@ def quiet_stdout():
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--replan-only", action="store_true", help="only the re-plan rows")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     with quiet_stdout():
@@ -102,6 +108,8 @@ def measure(args) -> list:
     system = paper_system()
     problem = grasp_adaptation_problem(system, N=40)
     plan = GraspPlanner(problem, quiet=True).solve()
+    if args.replan_only:
+        return replan_rows(problem, plan, args.quick)
     ref = plan_reference(plan, system, dt=1e-3)
     tr = Tracker(system, problem_output())
     g = Gains()
@@ -182,32 +190,100 @@ def measure(args) -> list:
                 trig = mc._step._buf[1]
                 rows.append((f"  compiled step N={N}: the C call alone", stats(*timed(trig, n))))
     # re-planning at N = 20
-    rp = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20)
-    rp.setup()
-    rng = np.random.default_rng(0)
-    wall, cpu, its, failed = [], [], [], 0
-    times = np.arange(0.1, 1.0 if args.quick else 2.0, 0.1)
-    for t in times:
-        xm = plan.state([t])[0].copy()
-        xm[6:9] += rng.normal(0, 0.5e-3, 3)
-        t0, c0 = time.perf_counter(), time.process_time()
-        try:
-            rp.replan(t, xm)
-            its.append(rp.last.meta["iterations"])
-        except Exception as err:
-            failed += 1
-            print("re-plan failed:", err, file=sys.stderr)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    rows.append(
-        (
-            f"re-plan N=20 (IPOPT warm, checked; median {np.median(its):.0f} iterations, "
-            f"{failed} failed), all in",
-            stats(wall, cpu),
+    rows.extend(replan_rows(problem, plan, args.quick))
+    return rows
+
+
+#: The re-plan rows: label, Replanner keywords. "old" is the setting before issue 13's
+#: speed work (tol 1e-6, mu_init 1e-5, the last interval repeated past the window's end).
+REPLAN_CONFIGS = (
+    ("Radau 3 (defaults)", {}),
+    (
+        "Radau 3, old settings (tol 1e-6, mu 1e-5, tail repeat)",
+        dict(tol=1e-6, warm_mu_init=1e-5, tail="repeat"),
+    ),
+    ("Radau 3, tail repeat", dict(tail="repeat")),
+    ("Radau 2", dict(collocation=Collocation(2))),
+    ("Radau 1", dict(collocation=Collocation(1))),
+)
+
+
+def replan_rows(problem, plan, quick: bool) -> list:
+    """One re-plan of the grasp at N = 20 (window 1 s, period 0.1 s, warm from the
+    previous window, then the plan check) at 19 times along the plan with 0.5 mm noise
+    on the measured object position, per :data:`REPLAN_CONFIGS`: the whole re-plan, the
+    IPOPT call alone, and the Python outside it. For the defaults also the suboptimality
+    (the window's cost against the same window solved to tol 1e-8); for degrees 2 and 1
+    the distance on the object between their handed-over contact points and degree 3's
+    (over the re-plan period that is used, and over the whole window)."""
+    from casroll.ocp.compare import _locus_points
+
+    rows = _Rows()
+    times = np.arange(0.1, 1.0 if quick else 2.0, 0.1)
+    system = problem.system
+    refs = {}
+    for label, kw in REPLAN_CONFIGS:
+        rp = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20, **kw)
+        rp.setup()
+        rng = np.random.default_rng(0)
+        wall, cpu, its, failed, out, subopt, got = [], [], [], 0, [], [], {}
+        for t in times:
+            xm = plan.state([t])[0].copy()
+            xm[6:9] += rng.normal(0, 0.5e-3, 3)
+            n_solve = len(rp.stats.solve_s)
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                got[round(t, 6)] = rp.replan(t, xm)
+                its.append(rp.last.meta["iterations"])
+            except Exception as err:
+                failed += 1
+                print(f"{label}: re-plan at {t:.1f} s failed: {err}", file=sys.stderr)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+            out.append(wall[-1] - sum(rp.stats.solve_s[n_solve:]))
+            if not kw and rp.last is not None and rp.last.meta.get("replan_t") == t:
+                best = rp.optimum(t, xm)
+                subopt.append((rp.last.cost - best.cost) / abs(best.cost))
+        refs[label] = got
+        n_it = f"{np.median(its):.0f} ({min(its)}-{max(its)})" if its else "-"
+        rows.append(
+            (
+                f"re-plan N=20 {label}: all in ({n_it} iterations, {failed} failed "
+                f"of {len(times)})",
+                stats(wall, cpu),
+            )
         )
-    )
-    ipopt = np.array(rp.stats.solve_s)
-    rows.append(("  re-plan N=20: the IPOPT call alone", stats(ipopt, ipopt)))
+        ipopt = np.array(rp.stats.solve_s)
+        rows.append((f"  {label}: the IPOPT call alone", stats(ipopt, ipopt)))
+        rows.append((f"  {label}: Python outside IPOPT", stats(out, out)))
+        if subopt:
+            rows.append(
+                (
+                    f"  {label}: cost above the tol-1e-8 optimum, relative: median "
+                    f"{np.median(subopt):.1e}, max {np.max(subopt):.1e}",
+                    "",
+                )
+            )
+    base = refs[REPLAN_CONFIGS[0][0]]
+    for label, _ in REPLAN_CONFIGS[3:]:
+        used, whole = 0.0, 0.0
+        for t, ref in refs[label].items():
+            if t not in base:
+                continue
+            y, y3 = np.asarray(ref.y), np.asarray(base[t].y)
+            for rows_uv in ((6, 7), (8, 9)):  # (u2, v2), (u4, v4): on the object
+                p = _locus_points(system.obj, y[list(rows_uv)].T)
+                p3 = _locus_points(system.obj, y3[list(rows_uv)].T)
+                dist = np.linalg.norm(p - p3, axis=1) * 1e3
+                used = max(used, dist[:101].max())
+                whole = max(whole, dist.max())
+        rows.append(
+            (
+                f"  {label} vs Radau 3: handed-over contact points on the object differ "
+                f"by max {used:.3f} mm (first 0.1 s), {whole:.3f} mm (whole window)",
+                "",
+            )
+        )
     return rows
 
 

@@ -1,7 +1,8 @@
 """Benchmark of the contact-trajectory planner (issues #6, #12): prints one table.
 
     python3 benchmarks/bench_ocp.py [--N 40] [--degree 3] [--scheme radau] [--repeats 3]
-                                    [--cold-cache] [--no-vm] [--fatrop-N 10]
+                                    [--cold-cache] [--no-vm] [--fatrop-N 40]
+                                    [--fatrop-ad-N 0]
 
 The paper-sized plan: grasp adaptation of the paper set-up (2 kg ball, 1 kg plates; the
 contacts roll from the equator while the ball moves 0.2 m in 2 s; T = 3 s), N = 40
@@ -16,10 +17,12 @@ intervals of degree-3 Radau collocation. All rows come from this one run:
   at N = 20 (the horizon of issue 13's MPC).
 * IPOPT, VM: the same Functions in CasADi's SX virtual machine (``evaluation="vm"``).
 * fatrop (bundled with CasADi 3.8), on the same NLP with separate node states (its
-  stage structure), through CasADi's fatrop interface: that interface takes no
-  user-supplied derivative Functions, so CasADi differentiates the NLP's MX graph itself
-  (in the VM); its setup and evaluations grow with N, hence a smaller ``--fatrop-N``.
-  Its own time in the Riccati-based linear algebra is printed apart.
+  stage structure), cold from the default guess, at ``--fatrop-N`` (default 40) with the
+  planner's compiled derivatives handed over through nlpsol's ``cache``
+  (:mod:`ocp.fatrop`): time, iterations, evaluation time and its optimum against IPOPT's
+  on the same problem. ``--fatrop-ad-N 10`` adds the former row, CasADi differentiating
+  the NLP's MX graph itself (in the VM; its setup and evaluations grow with N). Its own
+  time in the Riccati-based linear algebra is printed apart (per iteration).
 
 Times are wall clock (median of ``--repeats`` solves) and CPU time of this process;
 ``eval`` is the CPU time in the NLP's function evaluations (CasADi's solver stats). A
@@ -192,34 +195,39 @@ def breakdown(problem, collocation) -> list[str]:
 
 
 # ---------------------------------------------------------------------- fatrop
-def fatrop_rows(problem, collocation, rows, notes) -> None:
-    """fatrop on the same NLP (stage layout), CasADi's own derivatives; see the docstring."""
+def fatrop_rows(problem, collocation, rows, notes, derivatives, ipopt_cost) -> None:
+    """fatrop on the same NLP (stage layout); see the docstring. ``derivatives``:
+    ``"planner"`` (the planner's compiled ones, through nlpsol's cache) or ``"ad"``."""
     from casroll.ocp.fatrop import FatropPlanner
 
+    label = f"fatrop ({derivatives} derivatives) N={problem.N}"
     fp = setup_row(
-        f"fatrop N={problem.N}: setup",
-        lambda: FatropPlanner(problem, collocation),
+        f"{label}: setup",
+        lambda: FatropPlanner(problem, collocation, derivatives=derivatives),
         rows,
         key=None,
     )
     plan, w, c = timed(fp.solve)
+    st = fp.stats
+    evals = sum(v for k, v in st.items() if k.startswith("eval_") and k.endswith("_time"))
     rows.append(
         {
-            "name": f"fatrop N={problem.N}: cold solve",
+            "name": f"{label}: cold solve",
             "wall": w,
             "cpu": c,
-            "eval": None,
+            "eval": evals,
             "iter": plan.meta["iterations"],
             "cost": plan.cost,
             "key": None,
         }
     )
-    st = fp.stats
-    evals = sum(v for k, v in st.items() if k.startswith("eval_") and k.endswith("_time"))
+    its = max(plan.meta["iterations"], 1)
+    sd = st.get("compute_sd_time", float("nan"))
     notes.append(
-        f"fatrop N={problem.N}: {st.get('compute_sd_time', float('nan')):.2f} s in its own "
-        f"linear algebra (compute_sd_time), {evals:.2f} s in CasADi-generated evaluations; "
-        f"status {plan.meta['status']}"
+        f"{label}: {sd:.2f} s in its own linear algebra (compute_sd_time, "
+        f"{1e3 * sd / its:.0f} ms per iteration), {evals:.2f} s in evaluations; status "
+        f"{plan.meta['status']}; cost {plan.cost:.8g}, relative to IPOPT's "
+        f"{(plan.cost - ipopt_cost) / abs(ipopt_cost):+.1e}"
     )
 
 
@@ -231,7 +239,15 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=3, help="solves per row (median)")
     ap.add_argument("--cold-cache", action="store_true", help="also time a cold build")
     ap.add_argument("--no-vm", action="store_true", help="skip the SX VM rows")
-    ap.add_argument("--fatrop-N", type=int, default=10, help="fatrop's N (0: no fatrop row)")
+    ap.add_argument(
+        "--fatrop-N", type=int, default=40, help="fatrop's N, compiled derivatives (0: no row)"
+    )
+    ap.add_argument(
+        "--fatrop-ad-N",
+        type=int,
+        default=0,
+        help="fatrop's N with CasADi's own derivatives (the former row; 0: none, e.g. 10)",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     load0 = os.getloadavg()[0]
@@ -281,14 +297,19 @@ def main(argv=None) -> None:
             key=None,
         )
         vm = solve_rows("IPOPT VM", vm_pl, args.repeats, rows)
-    if args.fatrop_N > 0:
-        fp_problem = grasp_adaptation_problem(system, N=args.fatrop_N)
-        try:
-            fatrop_rows(fp_problem, colloc, rows, notes)
-        except (RuntimeError, ImportError) as err:
-            notes.append(f"fatrop: failed ({str(err).splitlines()[0]})")
+    for fN, how in ((args.fatrop_N, "planner"), (args.fatrop_ad_N, "ad")):
+        if fN <= 0:
+            continue
+        fp_problem = grasp_adaptation_problem(system, N=fN)
         ip = GraspPlanner(fp_problem, colloc, quiet=True).solve()
-        notes.append(f"IPOPT at N={args.fatrop_N} for fatrop's row: cost {ip.cost:.8g}")
+        notes.append(
+            f"IPOPT at N={fN} for fatrop's row: cost {ip.cost:.8g}, "
+            f"{ip.meta['iterations']} iterations"
+        )
+        try:
+            fatrop_rows(fp_problem, colloc, rows, notes, how, ip.cost)
+        except (RuntimeError, ImportError) as err:
+            notes.append(f"fatrop ({how}): failed ({str(err).splitlines()[0]})")
 
     tr = planner.transcription
     print(

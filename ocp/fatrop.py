@@ -11,12 +11,23 @@ the gap-closing rows), which has the same optimum as the planner's default layou
 :class:`FatropPlanner` permutes the variables and constraints of that NLP into fatrop's
 order and reuses the planner's bounds, guess and post-processing.
 
-CasADi's fatrop interface takes no user-supplied derivative Functions (unlike IPOPT's
-``grad_f``/``jac_g``/``hess_lag``): it differentiates the NLP's MX graph itself, so the
-evaluations run in the virtual machine through CasADi's MX algorithmic differentiation,
-and its setup grows with ``N``. That is the comparison ``benchmarks/bench_ocp.py`` makes
-(fatrop's own linear-algebra time is reported apart). Radau only (with Legendre the object
-path at the interval end couples a stage's rows to the next node).
+Derivatives. CasADi's fatrop interface has no ``jac_g``/``grad_f``/``hess_lag`` options
+(as IPOPT's has), but ``nlpsol``'s ``cache`` option prepopulates the Functions it would
+otherwise build by differentiating the NLP's MX graph: ``nlp_f``, ``nlp_g``,
+``nlp_grad_f``, ``nlp_jac_g`` and ``nlp_hess_l`` (the gradient of the Lagrangian and its
+full symmetric Hessian). With ``derivatives="planner"`` (the default) they are the
+planner's derivatives, assembled from its per-interval Functions -- compiled C
+(:mod:`ocp.compiled`) when a compiler works, as for IPOPT -- and permuted into the stage
+order: the same Hessian IPOPT uses (the torque rows' curvature left out, see
+``GraspPlanner.torque_curvature``), and CasADi's setup no longer grows with ``N``. ``derivatives="ad"`` is the former path: CasADi
+differentiates the MX graph itself and evaluates in its virtual machine.
+
+Measured (issue 13, cold solve of the paper-sized window, quiet 2-vCPU Xeon): the same
+optimum as IPOPT's (relative 3e-8), 30 iterations, ~3 s, of which the evaluations take
+~0.15 s: the rest is fatrop's Riccati recursion, ~95 ms per iteration with ``nu = 138``
+controls per stage, because the bundled ``libblasfeo`` is BLASFEO's GENERIC target (4x4
+C kernels, no AVX). Radau only (with Legendre the object path at the interval end
+couples a stage's rows to the next node).
 """
 
 from __future__ import annotations
@@ -31,7 +42,10 @@ from .collocation import Collocation
 from .plan import Plan
 from .problem import GraspPlanProblem
 
-__all__ = ["FatropPlanner"]
+__all__ = ["DERIVATIVES", "FatropPlanner"]
+
+#: How fatrop gets the NLP's derivatives (:class:`FatropPlanner`).
+DERIVATIVES = ("planner", "ad")
 
 
 class FatropPlanner:
@@ -41,6 +55,14 @@ class FatropPlanner:
     ----------
     problem, collocation : as :class:`~ocp.solve.GraspPlanner` (Radau only).
     tol, max_iter : fatrop's tolerance and iteration limit.
+    derivatives : str
+        ``"planner"`` (default): the planner's derivative Functions (``jac_g``,
+        ``grad_f``, ``hess_lag``, assembled from its per-interval Functions) handed to
+        fatrop through ``nlpsol``'s ``cache`` (module docstring); ``"ad"``: CasADi
+        differentiates the NLP's MX graph itself (in the VM; setup grows with ``N``).
+    evaluation : str
+        The planner's per-interval Functions: ``"compiled"`` (default; the SX virtual
+        machine if no C compiler works) or ``"vm"`` (see ``GraspPlanner.evaluation``).
     """
 
     def __init__(
@@ -49,15 +71,24 @@ class FatropPlanner:
         collocation: Collocation | None = None,
         tol: float = 1e-8,
         max_iter: int = 500,
+        derivatives: str = "planner",
+        evaluation: str = "compiled",
     ) -> None:
         from .solve import GraspPlanner  # (ocp.solve does not import this module)
 
         collocation = collocation or Collocation()
         if collocation.scheme != "radau":
             raise ValueError("FatropPlanner: Radau collocation only (see the module docstring)")
+        if derivatives not in DERIVATIVES:
+            raise ValueError(
+                f"FatropPlanner: derivatives must be one of {DERIVATIVES}, got {derivatives!r}"
+            )
+        if derivatives == "ad":
+            evaluation = "vm"  # CasADi's own derivatives of the SX graph
         self.planner = GraspPlanner(
-            problem, collocation, quiet=True, evaluation="vm", share_nodes=False
+            problem, collocation, quiet=True, evaluation=evaluation, share_nodes=False
         )
+        self.derivatives = derivatives
         self.tol, self.max_iter = tol, max_iter
         self.stats: dict = {}
 
@@ -100,7 +131,42 @@ class FatropPlanner:
             "print_time": False,
         }
         nlp = {"x": Vf, "p": P, "f": J, "g": g[cperm.tolist()]}
+        if self.derivatives == "planner":
+            opts["cache"] = self._cache(Vf, P)
         return ca.nlpsol(f"{pb.name}_fatrop", "fatrop", nlp, opts)
+
+    def _cache(self, Vf: ca.MX, P: ca.MX) -> dict[str, ca.Function]:
+        """The Functions fatrop's ``nlpsol`` would derive, from the planner's compiled
+        derivatives in the stage order (``Vf``: the permuted decision vector)."""
+        pl = self.planner
+        tr = pl.transcription
+        perm, cperm = self._order
+        d = pl._nlp["derivatives"]
+        V = Vf[np.argsort(perm).tolist()]
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", tr.n_con)  # in fatrop's row order
+        g, J = d["jac_g"](V, P)
+        g, J = g[cperm.tolist()], J[cperm.tolist(), :][:, perm.tolist()]
+        f, grad = d["grad_f"](V, P)
+        grad = grad[perm.tolist()]
+        lam_nlp = lam_g[np.argsort(cperm).tolist()]
+        Hu = d["hess_lag"](V, P, lam_f, lam_nlp)  # upper triangle, NLP order
+        H = Hu + Hu.T - ca.diag(ca.diag(Hu))
+        H = H[perm.tolist(), :][:, perm.tolist()]
+        xp = ["x", "p"]
+        return {
+            "nlp_f": ca.Function("nlp_f", [Vf, P], [f], xp, ["f"]),
+            "nlp_g": ca.Function("nlp_g", [Vf, P], [g], xp, ["g"]),
+            "nlp_grad_f": ca.Function("nlp_grad_f", [Vf, P], [grad], xp, ["grad_f_x"]),
+            "nlp_jac_g": ca.Function("nlp_jac_g", [Vf, P], [g, J], xp, ["g", "jac_g_x"]),
+            "nlp_hess_l": ca.Function(
+                "nlp_hess_l",
+                [Vf, P, lam_f, lam_g],
+                [lam_f * grad + ca.mtimes(J.T, lam_g), H],
+                [*xp, "lam_f", "lam_g"],
+                ["grad_gamma_x", "hess_gamma_x_x"],
+            ),
+        }
 
     def setup(self) -> float:
         tic = time.perf_counter()
@@ -138,4 +204,6 @@ class FatropPlanner:
         status = "Solve_Succeeded" if st.get("success") else f"fatrop {st.get('return_status')}"
         plan = pl._plan(back, status, st, solve_s, 0.0, False, "default guess")
         plan.meta["solver"] = "fatrop"
+        plan.meta["fatrop_derivatives"] = self.derivatives
+        plan.meta["evaluation"] = self.planner.evaluation_used
         return plan
