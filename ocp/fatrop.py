@@ -19,8 +19,9 @@ full symmetric Hessian). With ``derivatives="planner"`` (the default) they are t
 planner's derivatives, assembled from its per-interval Functions -- compiled C
 (:mod:`ocp.compiled`) when a compiler works, as for IPOPT -- and permuted into the stage
 order: the same Hessian IPOPT uses (the torque rows' curvature left out, see
-``GraspPlanner.torque_curvature``), and CasADi's setup no longer grows with ``N``. ``derivatives="ad"`` is the former path: CasADi
-differentiates the MX graph itself and evaluates in its virtual machine.
+``GraspPlanner.torque_curvature``), and CasADi's setup no longer grows with ``N``.
+``derivatives="ad"`` is the former path: CasADi differentiates the MX graph itself and
+evaluates in its virtual machine.
 
 Measured (issue 13, cold solve of the paper-sized window, quiet 2-vCPU Xeon): the same
 optimum as IPOPT's (relative 3e-8), 30 iterations, ~3 s, of which the evaluations take
