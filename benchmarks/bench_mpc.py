@@ -13,9 +13,10 @@ Prints one table: per-call wall and CPU times (median and 90th percentile) of
 * one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window,
   then the plan check), 19 along the plan with 0.5 mm noise on the measured object
   position: the whole re-plan, IPOPT's share and the Python outside it, for the default
-  window (Radau 3), the settings before issue 13's speed work, the old warm-start tail,
-  and Radau degrees 2 and 1 (with how far their handed-over contact points are from
-  degree 3's); the defaults' cost against the same windows solved to tol 1e-8.
+  window (Radau 2), Radau 3 (the offline plan's degree), the settings before issue 13's
+  speed work, the old warm-start tail and Radau 1 (with how far the handed-over contact
+  points are from degree 3's); the cost against the same windows solved to tol 1e-8.
+  ``--replan-only``: only these rows.
 
 Run: ``python3 benchmarks/bench_mpc.py [--quick]``. BLAS/OpenMP threads are pinned to one
 (``OMP_NUM_THREADS=1`` unless set: on 2 shared cores MUMPS' threads otherwise spin, wall
@@ -197,25 +198,29 @@ def measure(args) -> list:
 #: The re-plan rows: label, Replanner keywords. "old" is the setting before issue 13's
 #: speed work (tol 1e-6, mu_init 1e-5, the last interval repeated past the window's end).
 REPLAN_CONFIGS = (
-    ("Radau 3 (defaults)", {}),
+    ("Radau 2 (defaults)", {}),
+    ("Radau 3", dict(collocation=Collocation(3))),
     (
         "Radau 3, old settings (tol 1e-6, mu 1e-5, tail repeat)",
-        dict(tol=1e-6, warm_mu_init=1e-5, tail="repeat"),
+        dict(collocation=Collocation(3), tol=1e-6, warm_mu_init=1e-5, tail="repeat"),
     ),
-    ("Radau 3, tail repeat", dict(tail="repeat")),
-    ("Radau 2", dict(collocation=Collocation(2))),
+    ("Radau 2, tail repeat", dict(tail="repeat")),
     ("Radau 1", dict(collocation=Collocation(1))),
 )
+#: Configurations whose cost is compared with the tol-1e-8 optimum of the same windows.
+SUBOPTIMALITY = ("Radau 2 (defaults)", "Radau 3")
+#: The reference the other degrees' handed-over contact points are compared with.
+BASE = "Radau 3"
 
 
 def replan_rows(problem, plan, quick: bool) -> list:
     """One re-plan of the grasp at N = 20 (window 1 s, period 0.1 s, warm from the
     previous window, then the plan check) at 19 times along the plan with 0.5 mm noise
     on the measured object position, per :data:`REPLAN_CONFIGS`: the whole re-plan, the
-    IPOPT call alone, and the Python outside it. For the defaults also the suboptimality
-    (the window's cost against the same window solved to tol 1e-8); for degrees 2 and 1
-    the distance on the object between their handed-over contact points and degree 3's
-    (over the re-plan period that is used, and over the whole window)."""
+    IPOPT call alone, and the Python outside it. For :data:`SUBOPTIMALITY` also the
+    window's cost against the same window solved to tol 1e-8; for degrees 2 and 1 the
+    distance on the object between their handed-over contact points and degree 3's (over
+    the re-plan period that is used, and over the whole window)."""
     from casroll.ocp.compare import _locus_points
 
     rows = _Rows()
@@ -241,7 +246,7 @@ def replan_rows(problem, plan, quick: bool) -> list:
             wall.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
             out.append(wall[-1] - sum(rp.stats.solve_s[n_solve:]))
-            if not kw and rp.last is not None and rp.last.meta.get("replan_t") == t:
+            if label in SUBOPTIMALITY and rp.last is not None and rp.last.meta.get("replan_t") == t:
                 best = rp.optimum(t, xm)
                 subopt.append((rp.last.cost - best.cost) / abs(best.cost))
         refs[label] = got
@@ -264,8 +269,8 @@ def replan_rows(problem, plan, quick: bool) -> list:
                     "",
                 )
             )
-    base = refs[REPLAN_CONFIGS[0][0]]
-    for label, _ in REPLAN_CONFIGS[3:]:
+    base = refs[BASE]
+    for label in ("Radau 2 (defaults)", "Radau 1"):
         used, whole = 0.0, 0.0
         for t, ref in refs[label].items():
             if t not in base:
@@ -279,7 +284,7 @@ def replan_rows(problem, plan, quick: bool) -> list:
                 whole = max(whole, dist.max())
         rows.append(
             (
-                f"  {label} vs Radau 3: handed-over contact points on the object differ "
+                f"  {label} vs {BASE}: handed-over contact points on the object differ "
                 f"by max {used:.3f} mm (first 0.1 s), {whole:.3f} mm (whole window)",
                 "",
             )

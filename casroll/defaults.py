@@ -135,7 +135,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "replan_max_iter": 30,  # IPOPT iterations per re-plan
         "replan_feas_tol": 1e-6,  # the plan check: largest violation handed over
         "replan_scheme": "radau",  # collocation of the window: radau | legendre
-        "replan_degree": 3,  # collocation degree of the window
+        # collocation degree of the window: 2 re-plans in ~0.6x the time of 3 and hands over
+        # contact points within 0.06 mm of degree 3's; the scenario meets its target with
+        # either (docs/MPC.md, benchmarks/bench_mpc.py)
+        "replan_degree": 2,
         "replan_tail": "integrate",  # warm start past the previous window: integrate | repeat
         "controllers": "tracker,tracker+I,mpc+replan",  # + tracker+I@mpc_cone (ablation)
     },

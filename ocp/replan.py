@@ -153,7 +153,9 @@ class Replanner:
         ``feas_tol`` so that a converged window passes the check.
     collocation : Collocation, optional
         Scheme and degree of the window (default ``[mpc] replan_scheme``,
-        ``replan_degree``: Radau IIA of degree 3, the offline plan's).
+        ``replan_degree``: Radau IIA of degree 2, where the offline plan has 3: ~0.6x the
+        time per re-plan, handed-over contact points within 0.06 mm of a degree-3
+        window's; ``benchmarks/bench_mpc.py``).
     tail : str
         The warm start past the previous window's end: ``"integrate"`` (its end state
         integrated forward with its last acceleration held) or ``"repeat"`` (its last
