@@ -200,7 +200,7 @@ def fatrop_rows(problem, collocation, rows, notes, derivatives, ipopt_cost) -> N
     ``"planner"`` (the planner's compiled ones, through nlpsol's cache) or ``"ad"``."""
     from casroll.ocp.fatrop import FatropPlanner
 
-    label = f"fatrop ({derivatives} derivatives) N={problem.N}"
+    label = f"fatrop N={problem.N} ({derivatives} derivatives)"
     fp = setup_row(
         f"{label}: setup",
         lambda: FatropPlanner(problem, collocation, derivatives=derivatives),
@@ -319,8 +319,9 @@ def main(argv=None) -> None:
         f"{tr.blocks['jac'].n_instructions()}, Hessian {tr.blocks['hess'].n_instructions()}); "
         f"evaluation: {ev}"
     )
+    w = max(36, *(len(r["name"]) for r in rows))
     head = (
-        f"{'step':36s} {'wall [s]':>9s} {'cpu [s]':>9s} {'eval [s]':>9s} {'iter':>5s} "
+        f"{'step':{w}s} {'wall [s]':>9s} {'cpu [s]':>9s} {'eval [s]':>9s} {'iter':>5s} "
         f"{'cost':>12s}  target"
     )
     print(head)
@@ -336,7 +337,7 @@ def main(argv=None) -> None:
         it = "" if r["iter"] is None else r["iter"]
         cost = "" if r["cost"] is None else f"{r['cost']:.8g}"
         times = f"{r['wall']:9.3f} {r['cpu']:9.3f} {e:>9s}"
-        print(f"{r['name']:36s} {times} {it:>5} {cost:>12s}  {verdict}")
+        print(f"{r['name']:{w}s} {times} {it:>5} {cost:>12s}  {verdict}")
     if vm is not None:
         rel = abs(compiled.cost - vm.cost) / abs(vm.cost)
         print(f"\ncompiled vs VM optimum: relative cost difference {rel:.1e} (<= 1e-6 required)")
