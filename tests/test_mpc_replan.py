@@ -92,6 +92,10 @@ def test_cli_mpc_bad_input(tmp_path):
         "mpc.horizon=1000",
         "mpc.solver=cplex",
         "mpc.facets=2",
+        "mpc.replan_tail=nope",
+        "mpc.replan_degree=0",
+        "mpc.replan_scheme=lobatto",
+        "mpc.replan_tol=-1",
     ):
         assert main(["mpc", "-q", "--out", str(out), "--set", bad]) == 2
         assert not out.exists()

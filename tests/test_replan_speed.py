@@ -93,3 +93,15 @@ def test_integrated_tail_has_smaller_defects(windows):
         f, (0, m * h), prev.X[-1], rtol=1e-11, atol=1e-12, t_eval=h * np.arange(1, m + 1)
     )
     assert np.abs(X - sol.y).max() < 1e-7
+
+
+def test_replanner_bad_settings(windows):
+    rp, _, _ = windows
+    for kw, msg in (
+        ({"tail": "extrapolate"}, "tail must be one of"),
+        ({"tol": 0.0}, "tol must be a finite number > 0"),
+        ({"feas_tol": float("nan")}, "feas_tol must be a finite number > 0"),
+        ({"collocation": 2}, "collocation must be an ocp.Collocation"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            Replanner(rp.problem, rp.plan, 1e-3, period=0.05, window=0.3, N=6, **kw)
