@@ -124,3 +124,24 @@ def test_cli_mpc_quick_run(tmp_path):
     assert [r["controller"] for r in summary["rows"]] == ["tracker", "tracker+I", "mpc+replan"]
     assert (out / "mpc_robustness.png").stat().st_size > 0
     assert "| mpc+replan |" in (out / "table.md").read_text()
+
+
+def test_window_path_blends_back_onto_the_task_path(small):
+    """The window's object path starts at the measured pose and is the task's path again
+    from recovery_time on (the quintic blend 10 s^3 - 15 s^4 + 6 s^5 reaches 1), with
+    zero slope at both ends."""
+    problem, plan = small
+    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, recovery_time=0.2)
+    t_r = 0.1
+    task = np.asarray(problem.object_path(t_r), float).ravel()
+    measured = task + np.array([1e-3, -2e-3, 0.5e-3, 1e-3, 0.0, -1e-3])
+    tau = np.array([0.0, 1e-6, 0.1, 0.2 - 1e-6, 0.2, 0.25, 0.3])
+    path = rp.path_at(t_r, measured, tau)
+    base = np.array([np.asarray(problem.object_path(t_r + s), float).ravel() for s in tau]).T
+    off = measured - task
+    assert np.abs(path[:, 0] - measured).max() < 1e-15
+    assert np.abs(path[:, 4:] - base[:, 4:]).max() < 1e-15  # offset gone from 0.2 s on
+    assert np.abs(path[:, 2] - (base[:, 2] + 0.5 * off)).max() < 1e-12  # half-way: 1/2
+    # flat ends: the offset's weight moves by O(tau^3) near both ends
+    assert np.abs(path[:, 1] - base[:, 1] - off).max() < 1e-12
+    assert np.abs(path[:, 3] - base[:, 3]).max() < 1e-12
