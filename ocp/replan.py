@@ -243,6 +243,9 @@ class Replanner:
         tic = time.perf_counter()
         self.planner.setup()
         self.planner.warm_solver  # noqa: B018
+        # the check's g, the reference's output II and the tail's rates (compiled read-out:
+        # ~1 s of gcc on a cold cache, so not in the first re-plan)
+        self._g, self._output, self._rates  # noqa: B018
         return time.perf_counter() - tic
 
     def reset(self) -> None:
