@@ -259,8 +259,8 @@ def replan_rows(problem, plan, quick: bool) -> list:
             )
         )
         ipopt = np.array(rp.stats.solve_s)
-        rows.append((f"  {label}: the IPOPT call alone", stats(ipopt, ipopt)))
-        rows.append((f"  {label}: Python outside IPOPT", stats(out, out)))
+        rows.append((f"  {label}: the IPOPT call alone (wall, both columns)", stats(ipopt, ipopt)))
+        rows.append((f"  {label}: Python outside IPOPT (wall, both columns)", stats(out, out)))
         if subopt:
             rows.append(
                 (
