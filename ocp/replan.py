@@ -83,6 +83,16 @@ def check_period(period: float, control_period: float, what: str = "re-plan peri
     return int(n)
 
 
+def _path_samples(path, t) -> np.ndarray:
+    """An object path (6, len(t)) at times ``t``: vectorised for a quintic
+    :class:`~ocp.problem.PosePath` (``Quintic.sample``), else called per time."""
+    t = np.atleast_1d(np.asarray(t, float))
+    quintic = getattr(path, "quintic", None)
+    if isinstance(quintic, Quintic):
+        return quintic.sample(t)[:6]
+    return np.array([np.asarray(path(s), float).ravel() for s in t]).T
+
+
 def _blend(s):
     s = np.clip(s, 0.0, 1.0)
     return 10 * s**3 - 15 * s**4 + 6 * s**5
@@ -271,22 +281,13 @@ class Replanner:
             (log.warning if self.stats.failed == 1 else log.info)("%s", msg)
             return self.reference, -1
 
-    def _path(self, t) -> np.ndarray:
-        """The task's object path (6, len(t)) at absolute times ``t`` (vectorised for a
-        quintic :class:`~ocp.problem.PosePath`, else called per time)."""
-        t = np.atleast_1d(np.asarray(t, float))
-        path = self.problem.object_path
-        quintic = getattr(path, "quintic", None)
-        if isinstance(quintic, Quintic):
-            return quintic.sample(t)[:6]
-        return np.array([np.asarray(path(s), float).ravel() for s in t]).T
-
     def path_at(self, t_r: float, pose_measured, tau) -> np.ndarray:
         """The window's object path (6, len(tau)) at window times ``tau``: the task's path
         from ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
         tau = np.asarray(tau, float)
-        base = self._path(t_r + tau)
-        off = np.asarray(pose_measured, float) - self._path(t_r)[:, 0]
+        path = self.problem.object_path
+        base = _path_samples(path, t_r + tau)
+        off = np.asarray(pose_measured, float) - _path_samples(path, t_r)[:, 0]
         return base + off[:, None] * (1.0 - _blend(tau / self.recovery_time))[None, :]
 
     def bounds(self, t_r: float, x0) -> tuple[np.ndarray, np.ndarray]:
