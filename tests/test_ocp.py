@@ -468,7 +468,9 @@ def test_schemes_and_hessian_options_agree(system):
     Hessian (with the torque rows' curvature) gives the same plan as the default."""
     pb = grasp_adaptation_problem(system, N=20)
     radau = GraspPlanner(pb, Collocation(3, "radau"), quiet=True).solve()
-    legendre = GraspPlanner(pb, Collocation(3, "legendre"), quiet=True).solve()
+    # The variants in CasADi's VM (compiled = VM: tests/test_ocp_compiled.py): their own
+    # compiled blocks cost ~45 s of a cold CI run.
+    legendre = GraspPlanner(pb, Collocation(3, "legendre"), quiet=True, evaluation="vm").solve()
     assert_allclose(legendre.cost, radau.cost, rtol=2e-4)
     assert_allclose(legendre.X[-1, 18:28], radau.X[-1, 18:28], atol=2e-3)
     # Legendre: the object path holds at the interval ends (end_rows), not only inside.
@@ -476,7 +478,7 @@ def test_schemes_and_hessian_options_agree(system):
     assert_allclose(legendre.X[:, 6:12], pose, atol=1e-9)
     small = static_hold_problem(system, T=1.0, N=5)
     a = GraspPlanner(small, quiet=True).solve()
-    b = GraspPlanner(small, quiet=True, torque_curvature=True).solve()
+    b = GraspPlanner(small, quiet=True, torque_curvature=True, evaluation="vm").solve()
     assert_allclose(b.cost, a.cost, rtol=1e-8)
     assert_allclose(b.V, a.V, atol=1e-6)
 

@@ -226,7 +226,9 @@ def test_planner_bounds_ur5_joint_torques_and_they_drive_the_forward_dynamics():
     system = scenes.ur5_pair()
     pb = grasp_adaptation_problem(system, N=10)
     assert pb.tau_max == system.arm1.torque_limits + system.arm2.torque_limits
-    plan = GraspPlanner(pb, quiet=True).solve()
+    # In CasADi's VM: 2.7 s, where compiling the UR5 pair's planner blocks cold took ~110 s
+    # of CI (compiled = VM is held on the paper model, tests/test_ocp_compiled.py).
+    plan = GraspPlanner(pb, quiet=True, evaluation="vm").solve()
     assert plan.success
     assert np.all(np.abs(plan.tau) <= np.array(pb.tau_max) * (1 + 1e-6))
     L = system.layout
