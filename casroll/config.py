@@ -211,6 +211,11 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
             f"simulate.control_rate must be 0 (continuous law) or a rate in Hz, "
             f"got {s['control_rate']}"
         )
+    if s["control_rate"] > 0 and s["method"] != "rk4":
+        raise ConfigError(
+            f"simulate.control_rate = {s['control_rate']:g} Hz (sampled-data control) needs "
+            f"simulate.method = 'rk4', got {s['method']!r}: drop one of the two"
+        )
     try:
         step = 1.0 / s["control_rate"] if s["control_rate"] > 0 else s["dt"]
         if s["control_rate"] > 0:

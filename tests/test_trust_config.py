@@ -136,3 +136,19 @@ def test_coarse_step_warns_at_the_run_not_at_validation(caplog):
     with caplog.at_level(logging.WARNING, logger="casroll"):
         load_config(overrides=["control.settling_time=0.01"])  # |lambda| dt = 0.6
     assert not caplog.records
+
+
+def test_sampled_data_with_cvodes_is_bad_input(tmp_path, capsys):
+    """A control rate (sampled data) with CVODES is a configuration conflict: refused at
+    validation (exit 2, nothing written), not after the run started (it was exit 1 with
+    an INCOMPLETE folder)."""
+    sets = ["simulate.method=cvodes", "simulate.control_rate=500"]
+    with pytest.raises(ConfigError, match=r"control_rate = 500 Hz .* needs simulate.method"):
+        load_config(overrides=sets)
+    out = tmp_path / "run"
+    args = ["simulate", "centering", "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 2
+    assert "needs simulate.method = 'rk4'" in capsys.readouterr().err
+    assert not out.exists()
