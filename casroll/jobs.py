@@ -29,6 +29,27 @@ log = logging.getLogger(__name__)
 TASKS = ("centering", "grasp_adaptation")
 
 
+def _warn_outside_cone(name: str, res, mu: float) -> None:
+    """A WARNING when a contact's force left its friction cone (``mu fn - |Ft| < 0``) or
+    pulled (``fn < 0``): the model holds the contacts rolling by assumption, so from that
+    time on the motion is not what a grasp with this ``mu`` would do (the numbers are the
+    forces no-slip rolling needs)."""
+    fm = force_measures(res.lam, mu)
+    for k in range(fm["cone_margin"].shape[1]):
+        bad = np.nonzero((fm["cone_margin"][:, k] < 0) | (fm["normal"][:, k] < 0))[0]
+        if bad.size:
+            log.warning(
+                "%s: contact %d leaves its friction cone at t = %.4g s (least margin %.3g N, "
+                "mu = %g): the model keeps it rolling without slip, so the motion from then "
+                "on is not what a real grasp would do",
+                name,
+                k + 1,
+                float(res.t[bad[0]]),
+                float(fm["cone_margin"][:, k].min()),
+                mu,
+            )
+
+
 def make_task(system, name: str, cfg: dict) -> Task:
     """One of the paper's tasks with the parameters of ``cfg``."""
     if name == "centering":
@@ -113,6 +134,7 @@ def simulate_task(
             >= cfg["control"]["fn_min"] - 1e-9
         )
     )
+    _warn_outside_cone(name, res, cfg["control"]["mu"])
     summary["arms"] = arm_summary(system, res)
     for line in arm_lines(summary["arms"]):
         log.info("%s: %s", name, line)
