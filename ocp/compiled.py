@@ -44,6 +44,11 @@ log = logging.getLogger("ocp.compiled")  # the same logger under either import n
 #: against 70 / 114 ms in the SX VM, loaded machine). ``-march=native`` with
 #: ``-ffp-contract=off``: host vector instructions, no FMA contraction (equal to the VM).
 BLOCK_FLAGS = "-O1 -march=native -ffp-contract=off"
+#: ``GraspPlanner(evaluation="auto")`` compiles the per-interval Functions only up to this
+#: many SX instructions in all: the paper's model has 0.2M (~10 s of gcc, once); a UR5
+#: pair 1.0M (~110 s); a Panda + UR5 5.5M (73 MB of C for the Hessian block alone: gcc
+#: did not finish in 8 min and took 8 GB). Larger ones run in the VM unless asked.
+AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS = 600_000
 
 
 @dataclass(frozen=True)

@@ -65,11 +65,9 @@ re-solve's 0.4-0.5 s was fixed cost:
 * CasADi's ``nlp_grad`` after every solve (f, g and the multipliers recomputed by
   automatic differentiation of the NLP's MX graph, in the VM): off, IPOPT's own values
   are returned (``no_nlp_grad``);
-* Python: the default guess (0.3-0.7 s, 162 consistent states from the charts), bounds
-  and parameters were rebuilt on every solve: now built once (:meth:`GraspPlanner.setup`).
+* Python: the default guess, bounds and parameters are built once (:meth:`setup`).
 
-Now a cold solve takes 0.75-0.85 s of CPU (MUMPS 0.56, evaluations 0.07) and a warm
-re-solve 0.12-0.15 s (MUMPS analysis 0.06, one factorization, evaluations 0.006).
+Now a cold solve takes ~0.75 s of CPU and a warm re-solve ~0.12 s (README).
 
 The solver objects are built once per planner (one IPOPT instance for cold starts, one
 with the warm-start options) and reused; :meth:`GraspPlanner.replan` re-solves from a new
@@ -94,7 +92,7 @@ from casroll.simulate import SimResult
 from . import checks, guess
 from .bounds import NlpBounds
 from .collocation import Collocation, Transcription
-from .compiled import compile_blocks
+from .compiled import AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS, compile_blocks
 from .diagnostics import (
     IterationLog,
     PlanError,
@@ -115,7 +113,7 @@ NW = LAMBDA.size
 #: The fixed head of the parameter part p of the NLP parameters (then w_accel, nnu).
 P_HEAD = ("mu", "w_force", "w_moment", "w_turn")
 #: How the per-interval Functions are evaluated (``GraspPlanner.evaluation``).
-EVALUATIONS = ("compiled", "vm")
+EVALUATIONS = ("auto", "compiled", "vm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,10 +146,13 @@ class GraspPlanner(NlpBounds, PlanReading):
         (about where a converged cold solve ends: one or two iterations when the problem
         is unchanged; raise it, e.g. to 1e-4, after larger changes of the parameters).
     evaluation : str
-        ``"compiled"`` (default): the per-interval Functions run as C compiled once and
-        cached by content hash (:mod:`ocp.compiled`); without a working C compiler the
-        planner logs a warning and falls back to ``"vm"``: the same Functions in CasADi's
-        SX virtual machine (same results to round-off, ~10x slower evaluations).
+        ``"compiled"``: the per-interval Functions run as C compiled once and cached by
+        content hash (:mod:`ocp.compiled`); without a working C compiler the planner logs
+        a warning and falls back to ``"vm"``: the same Functions in CasADi's SX virtual
+        machine (same results to round-off, ~10x slower evaluations). ``"auto"``
+        (default): compiled when they are small enough to compile in seconds to a couple
+        of minutes (:data:`ocp.compiled.AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS`; the paper's
+        model is), else the VM with a logged message.
     share_nodes : bool
         Radau: identify each node state with the interval's last collocation state
         (default; fewer variables). ``False`` keeps the node states as variables with
@@ -176,7 +177,7 @@ class GraspPlanner(NlpBounds, PlanReading):
     ipopt_options: dict = field(default_factory=dict)
     torque_curvature: bool = False
     warm_mu_init: float = 1e-9
-    evaluation: str = "compiled"
+    evaluation: str = "auto"
     share_nodes: bool = True
 
     def __post_init__(self) -> None:
@@ -280,12 +281,23 @@ class GraspPlanner(NlpBounds, PlanReading):
         """The per-interval Functions the NLP evaluates, by role (compiled or SX).
 
         ``transcription.blocks`` compiled to C (:func:`ocp.compiled.compile_blocks`) when
-        :attr:`evaluation` is ``"compiled"`` and a compiler works, else the SX Functions
+        :attr:`evaluation` asks for it and a compiler works, else the SX Functions
         themselves; :attr:`evaluation_used` says which.
         """
         tr = self.transcription
         if self.evaluation == "vm":
             return self._set_used("vm", tr.blocks)
+        size = sum(f.n_instructions() for f in tr.blocks.values())
+        if self.evaluation == "auto" and size > AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS:
+            log.info(
+                "planner: evaluating the per-interval functions in CasADi's SX virtual "
+                "machine: they have %d instructions (> %d), too large to compile without "
+                "being asked (minutes of gcc or more); GraspPlanner(evaluation='compiled') "
+                "compiles them once",
+                size,
+                AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS,
+            )
+            return self._set_used("vm (too large to compile)", tr.blocks)
         name = re.sub(r"\W", "_", f"{self.problem.system.name}_plan")
         try:
             built = compile_blocks(tr.blocks, name, quiet=self.quiet)
