@@ -29,12 +29,12 @@ log = logging.getLogger(__name__)
 TASKS = ("centering", "grasp_adaptation")
 
 
-def _warn_outside_cone(name: str, res, mu: float) -> None:
+def _warn_outside_cone(name: str, t, fm: dict, mu: float) -> None:
     """A WARNING when a contact's force left its friction cone (``mu fn - |Ft| < 0``) or
     pulled (``fn < 0``): the model holds the contacts rolling by assumption, so from that
     time on the motion is not what a grasp with this ``mu`` would do (the numbers are the
-    forces no-slip rolling needs)."""
-    fm = force_measures(res.lam, mu)
+    forces no-slip rolling needs). ``fm``: :func:`casroll.forces.force_measures` at the
+    times ``t``."""
     for k in range(fm["cone_margin"].shape[1]):
         bad = np.nonzero((fm["cone_margin"][:, k] < 0) | (fm["normal"][:, k] < 0))[0]
         if bad.size:
@@ -44,7 +44,7 @@ def _warn_outside_cone(name: str, res, mu: float) -> None:
                 "on is not what a real grasp would do",
                 name,
                 k + 1,
-                float(res.t[bad[0]]),
+                float(t[bad[0]]),
                 float(fm["cone_margin"][:, k].min()),
                 mu,
             )
@@ -128,13 +128,11 @@ def simulate_task(
     summary = plots.summarize(res, cfg["control"]["mu"])
     summary["task"] = name
     summary["data"] = data.name
+    fm = force_measures(res.lam, cfg["control"]["mu"])
     summary["normal_force_above_min"] = bool(
-        np.all(
-            force_measures(res.lam, cfg["control"]["mu"])["normal"]
-            >= cfg["control"]["fn_min"] - 1e-9
-        )
+        np.all(fm["normal"] >= cfg["control"]["fn_min"] - 1e-9)
     )
-    _warn_outside_cone(name, res, cfg["control"]["mu"])
+    _warn_outside_cone(name, res.t, fm, cfg["control"]["mu"])
     summary["arms"] = arm_summary(system, res)
     for line in arm_lines(summary["arms"]):
         log.info("%s: %s", name, line)

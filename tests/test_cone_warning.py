@@ -8,34 +8,33 @@ from __future__ import annotations
 
 import logging
 import re
-from types import SimpleNamespace
 
 import numpy as np
 
 from casroll.cli import main
+from casroll.forces import force_measures
 
 
-def _run(tmp_path, caplog, monkeypatch, sets):
+def _run(tmp_path, caplog, monkeypatch, mu, sets=()):
     """The CLI run's saved forces, then the job's check on them (the CLI's own handlers
     do not propagate to pytest's capture)."""
     from casroll.jobs import _warn_outside_cone
 
     out = tmp_path / "run"
-    args = ["simulate", "centering", "-q", "--out", str(out)]
+    args = ["simulate", "centering", "-q", "--out", str(out), "--set", f"control.mu={mu}"]
     for s in sets:
         args += ["--set", s]
     assert main(args) == 0
     d = np.load(out / "centering.npz")
-    mu = float(next(s for s in sets + ["control.mu=0.5"] if s.startswith("control.mu"))[11:])
     monkeypatch.setattr(logging.getLogger("casroll"), "propagate", True)
     with caplog.at_level(logging.WARNING, logger="casroll.jobs"):
-        _warn_outside_cone("centering", SimpleNamespace(t=d["t"], lam=d["lam"]), mu)
+        _warn_outside_cone("centering", d["t"], force_measures(d["lam"], mu), mu)
     return d, [r.getMessage() for r in caplog.records if "friction cone" in r.getMessage()]
 
 
 def test_too_little_friction_warns_with_the_least_margin(tmp_path, caplog, monkeypatch):
     mu = 0.01
-    d, msgs = _run(tmp_path, caplog, monkeypatch, [f"control.mu={mu}", "simulate.T=0.1"])
+    d, msgs = _run(tmp_path, caplog, monkeypatch, mu, ["simulate.T=0.1"])
     assert len(msgs) == 2, msgs
     lam = d["lam"]
     for k, msg in enumerate(msgs):
@@ -47,5 +46,5 @@ def test_too_little_friction_warns_with_the_least_margin(tmp_path, caplog, monke
 
 
 def test_paper_task_does_not_warn(tmp_path, caplog, monkeypatch):
-    _, msgs = _run(tmp_path, caplog, monkeypatch, ["simulate.T=0.5"])
+    _, msgs = _run(tmp_path, caplog, monkeypatch, 0.5, ["simulate.T=0.5"])
     assert msgs == []
