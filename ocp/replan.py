@@ -410,14 +410,7 @@ class Replanner:
     def _rates(self):
         """``(x, a) -> x'`` of the planning model (compiled read-out), on numpy arrays."""
         fn = DirectFunction(self.planner.readout["rates"])
-
-        def rates(x, a):
-            fn.in_np[0][:] = x
-            fn.in_np[1][:] = a
-            fn.call()
-            return fn.out_np[0].copy()
-
-        return rates
+        return lambda x, a: fn(x, a)[0]
 
     @cached_property
     def _g(self) -> ca.Function:
