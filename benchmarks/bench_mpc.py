@@ -13,9 +13,11 @@ Prints one table: per-call wall and CPU times (median and 90th percentile) of
 * one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window,
   then the plan check), 19 along the plan with 0.5 mm noise on the measured object
   position: the whole re-plan, IPOPT's share and the Python outside it, for the default
-  window (Radau 2), Radau 3 (the offline plan's degree), the settings before issue 13's
-  speed work, the old warm-start tail and Radau 1 (with how far the handed-over contact
-  points are from degree 3's); the cost against the same windows solved to tol 1e-8.
+  window (Radau 2, the effectors' poses eliminated: ``ocp.reduced``), the same window
+  with all 38 states (the default before), the reduced window with MUMPS' METIS
+  ordering, Radau 3 (the offline plan's degree), the settings before issue 13's speed
+  work and Radau 1 (with how far the handed-over contact points are from degree 3's);
+  the cost against the same windows solved to tol 1e-8, all interleaved.
   ``--replan-only``: only these rows.
 
 Run: ``python3 benchmarks/bench_mpc.py [--quick]``. BLAS/OpenMP threads are pinned to one
@@ -198,79 +200,103 @@ def measure(args) -> list:
 #: The re-plan rows: label, Replanner keywords. "old" is the setting before issue 13's
 #: speed work (tol 1e-6, mu_init 1e-5, the last interval repeated past the window's end).
 REPLAN_CONFIGS = (
-    ("Radau 2 (defaults)", {}),
-    ("Radau 3", dict(collocation=Collocation(3))),
+    ("Radau 2 (defaults: reduced window)", {}),
+    ("Radau 2, full window (reduced='off')", dict(reduced="off")),
+    ("Radau 2, reduced, METIS ordering", dict(reduced_pivot_order=5)),
+    ("Radau 3 (reduced)", dict(collocation=Collocation(3))),
     (
-        "Radau 3, old settings (tol 1e-6, mu 1e-5, tail repeat)",
-        dict(collocation=Collocation(3), tol=1e-6, warm_mu_init=1e-5, tail="repeat"),
+        "Radau 3, full, settings before issue 13's speed work",
+        dict(collocation=Collocation(3), tol=1e-6, warm_mu_init=1e-5, tail="repeat", reduced="off"),
     ),
-    ("Radau 2, tail repeat", dict(tail="repeat")),
-    ("Radau 1", dict(collocation=Collocation(1))),
+    ("Radau 1 (reduced)", dict(collocation=Collocation(1))),
 )
 #: Configurations whose cost is compared with the tol-1e-8 optimum of the same windows.
-SUBOPTIMALITY = ("Radau 2 (defaults)", "Radau 3")
+SUBOPTIMALITY = ("Radau 2 (defaults: reduced window)", "Radau 3 (reduced)")
 #: The reference the other degrees' handed-over contact points are compared with.
-BASE = "Radau 3"
+BASE = "Radau 3 (reduced)"
+#: Pairs whose handed-over references are compared (the same NLP, two formulations).
+SAME = (("Radau 2 (defaults: reduced window)", "Radau 2, full window (reduced='off')"),)
 
 
 def replan_rows(problem, plan, quick: bool) -> list:
     """One re-plan of the grasp at N = 20 (window 1 s, period 0.1 s, warm from the
     previous window, then the plan check) at 19 times along the plan with 0.5 mm noise
-    on the measured object position, per :data:`REPLAN_CONFIGS`: the whole re-plan, the
-    IPOPT call alone, and the Python outside it. For :data:`SUBOPTIMALITY` also the
-    window's cost against the same window solved to tol 1e-8; for degrees 2 and 1 the
-    distance on the object between their handed-over contact points and degree 3's (over
-    the re-plan period that is used, and over the whole window)."""
+    on the measured object position, per :data:`REPLAN_CONFIGS`, the configurations
+    interleaved (each time step re-planned by all of them in turn, so that a change of
+    the host's load hits all rows alike): the whole re-plan, the IPOPT call alone, and
+    the Python outside it. For :data:`SUBOPTIMALITY` also the window's cost against the
+    same window solved to tol 1e-8 (the full window); for degrees 2 and 1 the distance on
+    the object between their handed-over contact points and degree 3's (over the re-plan
+    period that is used, and over the whole window); for :data:`SAME` the largest
+    difference of the handed-over references."""
     from casroll.ocp.compare import _locus_points
 
     rows = _Rows()
     times = np.arange(0.1, 1.0 if quick else 2.0, 0.1)
     system = problem.system
-    refs = {}
+    labels = [label for label, _ in REPLAN_CONFIGS]
+    rps = {}
     for label, kw in REPLAN_CONFIGS:
-        rp = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20, **kw)
-        rp.setup()
-        rng = np.random.default_rng(0)
-        wall, cpu, its, failed, out, subopt, got = [], [], [], 0, [], [], {}
-        for t in times:
-            xm = plan.state([t])[0].copy()
-            xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        rps[label] = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20, **kw)
+        rps[label].setup()
+    rec = {
+        label: {"wall": [], "cpu": [], "its": [], "failed": 0, "out": [], "sub": []}
+        for label in labels
+    }
+    refs = {label: {} for label in labels}
+    rng = np.random.default_rng(0)
+    for t in times:
+        xm = plan.state([t])[0].copy()
+        xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        for label in labels:
+            rp, r = rps[label], rec[label]
             n_solve = len(rp.stats.solve_s)
             t0, c0 = time.perf_counter(), time.process_time()
             try:
-                got[round(t, 6)] = rp.replan(t, xm)
-                its.append(rp.last.meta["iterations"])
+                refs[label][round(t, 6)] = rp.replan(t, xm)
+                r["its"].append(rp.last.meta["iterations"])
             except Exception as err:
-                failed += 1
+                r["failed"] += 1
                 print(f"{label}: re-plan at {t:.1f} s failed: {err}", file=sys.stderr)
-            wall.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-            out.append(wall[-1] - sum(rp.stats.solve_s[n_solve:]))
+            r["wall"].append(time.perf_counter() - t0)
+            r["cpu"].append(time.process_time() - c0)
+            r["out"].append(r["wall"][-1] - sum(rp.stats.solve_s[n_solve:]))
             if label in SUBOPTIMALITY and rp.last is not None and rp.last.meta.get("replan_t") == t:
                 best = rp.optimum(t, xm)
-                subopt.append((rp.last.cost - best.cost) / abs(best.cost))
-        refs[label] = got
+                r["sub"].append((rp.last.cost - best.cost) / abs(best.cost))
+    for label in labels:
+        rp, r = rps[label], rec[label]
+        its = r["its"]
         n_it = f"{np.median(its):.0f} ({min(its)}-{max(its)})" if its else "-"
         rows.append(
             (
-                f"re-plan N=20 {label}: all in ({n_it} iterations, {failed} failed "
+                f"re-plan N=20 {label}: all in ({n_it} iterations, {r['failed']} failed "
                 f"of {len(times)})",
-                stats(wall, cpu),
+                stats(r["wall"], r["cpu"]),
             )
         )
         ipopt = np.array(rp.stats.solve_s)
         rows.append((f"  {label}: the IPOPT call alone (wall, both columns)", stats(ipopt, ipopt)))
-        rows.append((f"  {label}: Python outside IPOPT (wall, both columns)", stats(out, out)))
-        if subopt:
+        rows.append(
+            (f"  {label}: Python outside IPOPT (wall, both columns)", stats(r["out"], r["out"]))
+        )
+        if r["sub"]:
             rows.append(
                 (
                     f"  {label}: cost above the tol-1e-8 optimum, relative: median "
-                    f"{np.median(subopt):.1e}, max {np.max(subopt):.1e}",
+                    f"{np.median(r['sub']):.1e}, max {np.max(r['sub']):.1e}",
                     "",
                 )
             )
+    for a, b in SAME:
+        diff = max(
+            float(np.abs(np.asarray(refs[a][t].y) - np.asarray(refs[b][t].y)).max())
+            for t in refs[a]
+            if t in refs[b]
+        )
+        rows.append((f"  {a} vs {b}: handed-over references differ by max {diff:.1e}", ""))
     base = refs[BASE]
-    for label in ("Radau 2 (defaults)", "Radau 1"):
+    for label in ("Radau 2 (defaults: reduced window)", "Radau 1 (reduced)"):
         used, whole = 0.0, 0.0
         for t, ref in refs[label].items():
             if t not in base:

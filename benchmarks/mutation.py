@@ -471,6 +471,31 @@ FAULTS = [
         "re-plan recovery blend that never returns to the offline path (ends at 0)",
     ),
     Fault(
+        "reduced-lift-effector-offset",
+        ("ocp/reduced.py",),
+        '            pa = X2 + R2 @ so["p"] - Ra @ se["p"]',
+        '            pa = X2 + R2 @ so["p"] + Ra @ se["p"]',
+        ("tests/test_replan_reduced.py",),
+        "reduced window's effector position with the effector's contact point added, not "
+        "subtracted (wrong wherever the effector's chart point is off its origin)",
+    ),
+    Fault(
+        "reduced-row-map-shift",
+        ("ocp/reduced.py",),
+        "                rows += [base + r * nres + i for i in range(nres) if i not in drop]",
+        "                rows += [base + r * nres + i for i in range(nres) if i + 1 not in drop]",
+        ("tests/test_replan_reduced.py",),
+        "reduced window's bounds taken from the wrong rows of the full window",
+    ),
+    Fault(
+        "reduced-psi-sign",
+        ("ocp/reduced.py",),
+        '            Ra = R2 @ so["frame"] @ c2_R_c1(Uc[4]) @ se["frame"].T',
+        '            Ra = R2 @ so["frame"] @ c2_R_c1(-Uc[4]) @ se["frame"].T',
+        ("tests/test_replan_reduced.py",),
+        "reduced window's effector orientation with psi of the wrong sign",
+    ),
+    Fault(
         "sweep-rk4-weights",
         ("casroll/sweep/loop.py",),
         "xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)",

@@ -140,6 +140,12 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         # either (docs/MPC.md, benchmarks/bench_mpc.py)
         "replan_degree": 2,
         "replan_tail": "integrate",  # warm start past the previous window: integrate | repeat
+        # the window without the effectors' poses (ocp.reduced; same solution, ~half the
+        # time): auto (when both arms are free effectors) | on | off
+        "replan_reduced": "auto",
+        # MUMPS' ordering of the reduced window (IPOPT mumps_pivot_order): PORD; METIS (the
+        # planner's 5) took 1.4x as long there, AMD / QAMD 1.2x (benchmarks/bench_mpc.py)
+        "replan_reduced_pivot_order": 4,
         "controllers": "tracker,tracker+I,mpc+replan",  # + tracker+I@mpc_cone (ablation)
     },
 }

@@ -78,7 +78,7 @@ from casroll.joint_arm_terms import (
 )
 from casroll.joint_arm_terms import finite as _finite
 from casroll.layout import TWIST
-from casroll.rigid import RigidBody, rot_rpy, rpy_from_matrix
+from casroll.rigid import RigidBody, rot_rpy, rpy_from_matrix, rpy_of
 
 __all__ = ["PATH_MIN", "SINGULAR_TOL", "JointArm"]
 
@@ -97,15 +97,6 @@ def _rz(a):
 def _ry(a):
     c, s = ca.cos(a), ca.sin(a)
     return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
-
-
-def _rpy_of(R):
-    """Roll-pitch-yaw angles (3,) of an SX rotation matrix (inverse of ``rot_rpy``)."""
-    return ca.vertcat(
-        ca.atan2(R[2, 1], R[2, 2]),
-        ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2)),
-        ca.atan2(R[1, 0], R[0, 0]),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,7 +269,7 @@ class JointArm:
         """``theta (6) [rad] -> (X (3) [m], Phi (3) [rad])``: forward kinematics."""
         th = self._sym["theta"]
         p6, R6 = self.link_frames(th)[-1]
-        return ca.Function(f"{self.name}_fk", [th], [p6, _rpy_of(R6)], ["theta"], ["X", "Phi"])
+        return ca.Function(f"{self.name}_fk", [th], [p6, rpy_of(R6)], ["theta"], ["X", "Phi"])
 
     @cached_property
     def jacobian(self) -> ca.Function:

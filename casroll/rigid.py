@@ -27,6 +27,7 @@ __all__ = [
     "W_rpy",
     "rot_rpy",
     "rpy_from_matrix",
+    "rpy_of",
     "skew",
 ]
 
@@ -52,6 +53,16 @@ def rot_rpy(Phi):
         ca.horzcat(cp * ct, cp * st * sz - sp * cz, cp * st * cz + sp * sz),
         ca.horzcat(sp * ct, sp * st * sz + cp * cz, sp * st * cz - cp * sz),
         ca.horzcat(-st, ct * sz, ct * cz),
+    )
+
+
+def rpy_of(R):
+    """Roll-pitch-yaw angles (3,) of an SX rotation matrix (inverse of :func:`rot_rpy`;
+    pitch in ``[-pi/2, pi/2]``, roll and yaw in ``(-pi, pi]``)."""
+    return ca.vertcat(
+        ca.atan2(R[2, 1], R[2, 2]),
+        ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2)),
+        ca.atan2(R[1, 0], R[0, 0]),
     )
 
 

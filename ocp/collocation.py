@@ -507,6 +507,32 @@ class Transcription:
 
         return {"g": ca.vec(G), "J": ca.sum2(J), "grad": grad, "jac": jac, "hess": hess}
 
+    def nlp(self, T, n_p: int, functions=None) -> dict:
+        """``{"nlp": {x, p, f, g}, "derivatives": {grad_f, jac_g, hess_lag}}`` of the whole
+        problem over ``V`` (MX, :attr:`n_var`) and the parameters ``P`` (``n_p``): what
+        ``casadi.nlpsol`` takes as the problem and as its derivative options, assembled
+        from the per-interval ``functions`` (:meth:`derivatives`)."""
+        V = ca.MX.sym("V", self.n_var)
+        P = ca.MX.sym("P", n_p)
+        d = self.derivatives(V, T, None, P, functions=functions)
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.n_con)
+        fns = {
+            "grad_f": ca.Function(
+                "nlp_grad_f", [V, P], [d["J"], d["grad"]], ["x", "p"], ["f", "grad_f_x"]
+            ),
+            "jac_g": ca.Function(
+                "nlp_jac_g", [V, P], [d["g"], d["jac"]], ["x", "p"], ["g", "jac_g_x"]
+            ),
+            "hess_lag": ca.Function(
+                "nlp_hess_l",
+                [V, P, lam_f, lam_g],
+                [d["hess"](lam_f, lam_g)],
+                ["x", "p", "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            ),
+        }
+        return {"nlp": {"x": V, "p": P, "f": d["J"], "g": d["g"]}, "derivatives": fns}
+
     def build(self, V, T, R=None, p=None, t0: float = 0.0):
         """Symbolic constraints and cost: ``(g (N n_g_interval,), J)``.
 

@@ -31,10 +31,10 @@ from pathlib import Path
 
 import casadi as ca
 
-from casroll.codegen import cached_library
+from casroll.codegen import CodegenError, cached_library
 from casroll.codegen.manifest import function_hashes
 
-__all__ = ["BLOCK_FLAGS", "CompiledBlocks", "compile_blocks"]
+__all__ = ["BLOCK_FLAGS", "CompiledBlocks", "compile_blocks", "evaluated_blocks"]
 
 log = logging.getLogger("ocp.compiled")  # the same logger under either import name
 
@@ -122,3 +122,41 @@ def compile_blocks(
             lib.library,
         )
     return CompiledBlocks(out, Path(lib.library), lib.cache_hit, seconds, dict(lib.timings))
+
+
+def evaluated_blocks(
+    blocks: Mapping[str, ca.Function], name: str, evaluation: str, quiet: bool = False
+) -> tuple[dict[str, ca.Function], str, CompiledBlocks | None]:
+    """``(functions, mode, built)``: the per-interval Functions ``blocks`` as a planner
+    evaluates them (``evaluation``: ``"compiled"``, ``"auto"`` or ``"vm"``).
+
+    ``"vm"`` keeps the SX Functions; ``"auto"`` compiles them (:func:`compile_blocks`)
+    only up to :data:`AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS` in all, else keeps them with a
+    logged message; ``"compiled"`` always compiles. A compiler that fails or is missing
+    keeps the SX Functions with a warning (same results, slower). ``mode`` is
+    ``"compiled"``, ``"vm"``, ``"vm (too large to compile)"`` or ``"vm (no compiled
+    code)"``; ``built`` the :class:`CompiledBlocks` when compiled.
+    """
+    if evaluation == "vm":
+        return dict(blocks), "vm", None
+    size = sum(f.n_instructions() for f in blocks.values())
+    if evaluation == "auto" and size > AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS:
+        log.info(
+            "planner: evaluating the per-interval functions in CasADi's SX virtual "
+            "machine: they have %d instructions (> %d), too large to compile without "
+            "being asked (minutes of gcc or more); GraspPlanner(evaluation='compiled') "
+            "compiles them once",
+            size,
+            AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS,
+        )
+        return dict(blocks), "vm (too large to compile)", None
+    try:
+        built = compile_blocks(blocks, name, quiet=quiet)
+    except CodegenError as err:
+        log.warning(
+            "planner: cannot compile the per-interval functions (%s); evaluating them "
+            "in CasADi's SX virtual machine instead (same results, slower)",
+            err,
+        )
+        return dict(blocks), "vm (no compiled code)", None
+    return built.functions, "compiled", built

@@ -51,6 +51,7 @@ from casroll.references import Quintic, Sampled
 from .compare import plan_reference
 from .plan import Plan
 from .problem import GraspPlanProblem
+from .reduced import REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
 
@@ -172,6 +173,13 @@ class Replanner:
         The warm start past the previous window's end: ``"integrate"`` (its end state
         integrated forward with its last acceleration held) or ``"repeat"`` (its last
         interval repeated); see :meth:`_warm`.
+    reduced : str
+        ``"auto"`` (default ``[mpc] replan_reduced``): solve the window without the
+        effectors' poses (:class:`~ocp.reduced.ReducedWindow`: the same solution, ~half
+        the time) when both arms are free effectors, else the full window; ``"on"``
+        insists (ValueError for other arms); ``"off"`` always the full window.
+    reduced_pivot_order : int
+        MUMPS' ordering of the reduced window (``[mpc] replan_reduced_pivot_order``).
     """
 
     problem: GraspPlanProblem
@@ -188,6 +196,8 @@ class Replanner:
     constr_viol_tol: float = _MPC["replan_constr_viol_tol"]
     collocation: Collocation | None = None
     tail: str = _MPC["replan_tail"]
+    reduced: str = _MPC["replan_reduced"]
+    reduced_pivot_order: int = _MPC["replan_reduced_pivot_order"]
     stats: ReplanStats = field(default_factory=ReplanStats)
 
     def __post_init__(self) -> None:
@@ -214,6 +224,8 @@ class Replanner:
                 raise ValueError(f"Replanner: {name} must be a finite number > 0, got {v!r}")
         if self.tail not in TAILS:
             raise ValueError(f"Replanner: tail must be one of {TAILS}, got {self.tail!r}")
+        if self.reduced not in REDUCED:
+            raise ValueError(f"Replanner: reduced must be one of {REDUCED}, got {self.reduced!r}")
         if self.collocation is None:
             self.collocation = Collocation(_MPC["replan_degree"], _MPC["replan_scheme"])
         if not isinstance(self.collocation, Collocation):
@@ -230,6 +242,8 @@ class Replanner:
             name=f"{pb.name}_window",
         )
         self.planner = self._window_planner(self.tol, self.max_iter)
+        use = self.reduced == "on" or (self.reduced == "auto" and reducible(pb.system))
+        self.window_nlp = ReducedWindow(self.planner, self.reduced_pivot_order) if use else None
         self._offline = plan_reference(self.plan, pb.system, dt=self.control_period)
         h = self.window / self.N
         m = self.period / h
@@ -253,6 +267,8 @@ class Replanner:
         tic = time.perf_counter()
         self.planner.setup()
         self.planner.warm_solver  # noqa: B018
+        if self.window_nlp is not None:
+            self.window_nlp.setup()
         # the check's g, the reference's output II and the tail's rates (compiled read-out:
         # ~1 s of gcc on a cold cache, so not in the first re-plan)
         self._g, self._output, self._rates  # noqa: B018
@@ -420,12 +436,20 @@ class Replanner:
         return ca.Function("window_g", [nlp["x"], nlp["p"]], [nlp["g"]], ["x", "p"], ["g"])
 
     def check(self, V, lbx, ubx) -> tuple[str, float] | None:
-        """The plan check of a window solution ``V``: None if every row of the window NLP
-        (collocation defects, continuity, cones, torque and contact bounds) and every
-        variable bound holds to ``feas_tol``, else the worst ``(name, violation)``."""
+        """The plan check of a window solution ``V`` (the full window's layout): None if
+        every row of the NLP the window is solved as (collocation defects, continuity,
+        cones, torque and contact bounds; with :attr:`window_nlp` the reduced NLP's rows,
+        :meth:`ocp.reduced.ReducedWindow.check`: the effectors' poses are not collocated
+        there) and every variable bound holds to ``feas_tol``, else the worst
+        ``(name, violation)``."""
         pl = self.planner
         if not np.all(np.isfinite(V)):
             return ("a finite solution", math.inf)
+        rw = self.window_nlp
+        if rw is not None:
+            iv = rw.var_index
+            V, lbx, ubx = (np.asarray(a, float)[iv] for a in (V, lbx, ubx))
+            return rw.check(V, lbx, ubx, pl.parameters(), self.feas_tol)
         g = np.array(self._g(V, pl.parameters())).ravel()
         lbg, ubg = pl._g_bounds
         worst = pl.violations(g, lbg, ubg, top=1)
@@ -481,15 +505,22 @@ class Replanner:
         pl = self.planner
         args, warm = self.window_args(t, x_measured)
         lbx, ubx = args["lbx"], args["ubx"]
-        S, _, setup_s = pl.warm_solver if warm else pl.solver
         kind = "previous window (shifted)" if warm else "default guess"
-        tic = time.perf_counter()
-        sol = S(**args)
-        solve_s = time.perf_counter() - tic
-        st = S.stats()
+        red = self.window_nlp
+        if red is None:
+            S, _, setup_s = pl.warm_solver if warm else pl.solver
+            tic = time.perf_counter()
+            sol = S(**args)
+            solve_s = time.perf_counter() - tic
+            st = S.stats()
+        else:
+            setup_s = (red.warm_solver if warm else red.solver)[1]
+            solved = red.solve(args, warm)
+            sol, st, solve_s = solved.sol, solved.stats, solved.solve_s
         status = st.get("return_status", "unknown")
         plan = pl._plan(sol, status, st, solve_s, setup_s, warm, kind)
         plan.meta["replan_t"] = t
+        plan.meta["window_nlp"] = "full" if red is None else "reduced (ocp.reduced)"
         self.stats.solve_s.append(solve_s)
         self.stats.iterations.append(plan.meta["iterations"])
         if status not in ACCEPTED:

@@ -43,6 +43,7 @@ from casroll.system import paper_system
 
 from .compare import plan_reference
 from .problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
+from .reduced import PIVOT_ORDERS, REDUCED
 from .replan import TAILS, Replanner, check_period
 from .scheme import Collocation
 from .solve import GraspPlanner
@@ -110,6 +111,8 @@ class Scenario:
     replan_scheme: str = _MPC["replan_scheme"]
     replan_degree: int = _MPC["replan_degree"]
     replan_tail: str = _MPC["replan_tail"]
+    replan_reduced: str = _MPC["replan_reduced"]
+    replan_reduced_pivot_order: int = _MPC["replan_reduced_pivot_order"]
 
     def __post_init__(self) -> None:
         if not self.mass_error > -1:
@@ -120,6 +123,15 @@ class Scenario:
         Collocation(self.replan_degree, self.replan_scheme)  # ValueError if unknown
         if self.replan_tail not in TAILS:
             raise ValueError(f"replan_tail must be one of {TAILS}, got {self.replan_tail!r}")
+        if self.replan_reduced not in REDUCED:
+            raise ValueError(
+                f"replan_reduced must be one of {REDUCED}, got {self.replan_reduced!r}"
+            )
+        if self.replan_reduced_pivot_order not in PIVOT_ORDERS:
+            raise ValueError(
+                f"replan_reduced_pivot_order must be one of {PIVOT_ORDERS} (MUMPS orderings), "
+                f"got {self.replan_reduced_pivot_order!r}"
+            )
         for name in ("replan_tol", "replan_constr_viol_tol", "replan_mu_init", "replan_feas_tol"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -231,6 +243,8 @@ def run_scenario(
                     constr_viol_tol=sc.replan_constr_viol_tol,
                     collocation=Collocation(sc.replan_degree, sc.replan_scheme),
                     tail=sc.replan_tail,
+                    reduced=sc.replan_reduced,
+                    reduced_pivot_order=sc.replan_reduced_pivot_order,
                 )
                 timings["replan_setup_s"] = source.setup()
             ctrl = MpcController(tracker, source, qp, p_mpc, ia, compiled=compiled)

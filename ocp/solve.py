@@ -92,7 +92,7 @@ from casroll.simulate import SimResult
 from . import checks, guess
 from .bounds import NlpBounds
 from .collocation import Collocation, Transcription
-from .compiled import AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS, compile_blocks
+from .compiled import compile_blocks, evaluated_blocks
 from .diagnostics import (
     IterationLog,
     PlanError,
@@ -284,31 +284,11 @@ class GraspPlanner(NlpBounds, PlanReading):
         :attr:`evaluation` asks for it and a compiler works, else the SX Functions
         themselves; :attr:`evaluation_used` says which.
         """
-        tr = self.transcription
-        if self.evaluation == "vm":
-            return self._set_used("vm", tr.blocks)
-        size = sum(f.n_instructions() for f in tr.blocks.values())
-        if self.evaluation == "auto" and size > AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS:
-            log.info(
-                "planner: evaluating the per-interval functions in CasADi's SX virtual "
-                "machine: they have %d instructions (> %d), too large to compile without "
-                "being asked (minutes of gcc or more); GraspPlanner(evaluation='compiled') "
-                "compiles them once",
-                size,
-                AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS,
-            )
-            return self._set_used("vm (too large to compile)", tr.blocks)
         name = re.sub(r"\W", "_", f"{self.problem.system.name}_plan")
-        try:
-            built = compile_blocks(tr.blocks, name, quiet=self.quiet)
-        except CodegenError as err:
-            log.warning(
-                "planner: cannot compile the per-interval functions (%s); evaluating them "
-                "in CasADi's SX virtual machine instead (same results, slower)",
-                err,
-            )
-            return self._set_used("vm (no compiled code)", tr.blocks)
-        return self._set_used("compiled", built.functions, built)
+        functions, mode, built = evaluated_blocks(
+            self.transcription.blocks, name, self.evaluation, self.quiet
+        )
+        return self._set_used(mode, functions, built)
 
     @cached_property
     def readout(self) -> dict[str, ca.Function]:
@@ -354,29 +334,12 @@ class GraspPlanner(NlpBounds, PlanReading):
     @cached_property
     def _nlp(self) -> dict:
         """The NLP and its derivative Functions (assembled from the per-interval ones)."""
-        tr = self.transcription
-        V = ca.MX.sym("V", tr.n_var)
-        P = ca.MX.sym("P", self.n_p)
-        d = tr.derivatives(V, self.problem.T, None, P, functions=self.blocks)
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", tr.n_con)
-        fns = {
-            "grad_f": ca.Function(
-                "nlp_grad_f", [V, P], [d["J"], d["grad"]], ["x", "p"], ["f", "grad_f_x"]
-            ),
-            "jac_g": ca.Function(
-                "nlp_jac_g", [V, P], [d["g"], d["jac"]], ["x", "p"], ["g", "jac_g_x"]
-            ),
-            "hess_lag": ca.Function(
-                "nlp_hess_l",
-                [V, P, lam_f, lam_g],
-                [d["hess"](lam_f, lam_g)],
-                ["x", "p", "lam_f", "lam_g"],
-                ["triu_hess_gamma_x_x"],
-            ),
-        }
-        return {"nlp": {"x": V, "p": P, "f": d["J"], "g": d["g"]}, "derivatives": fns}
+        return self.transcription.nlp(self.problem.T, self.n_p, self.blocks)
 
-    def _options(self, warm: bool, callback) -> dict:
+    def _options(self, warm: bool, callback, derivatives: dict | None = None) -> dict:
+        """nlpsol options of a cold or warm solve; ``derivatives`` replaces the NLP's
+        derivative Functions (those of another transcription of the same problem:
+        :class:`ocp.reduced.ReducedWindow`)."""
         ip = {
             "max_iter": self.max_iter,
             "tol": self.tol,
@@ -404,7 +367,8 @@ class GraspPlanner(NlpBounds, PlanReading):
         # (in the virtual machine, and impossible through the compiled interval Function).
         no_grad = {"no_nlp_grad": True, "calc_f": False, "calc_g": False}
         no_grad.update(calc_lam_x=False, calc_lam_p=False)
-        opts = {"ipopt": ip, "print_time": False, **no_grad, **self._nlp["derivatives"]}
+        fns = self._nlp["derivatives"] if derivatives is None else derivatives
+        opts = {"ipopt": ip, "print_time": False, **no_grad, **fns}
         if callback is not None:
             opts["iteration_callback"] = callback
         return opts

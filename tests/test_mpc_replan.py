@@ -93,6 +93,8 @@ def test_cli_mpc_bad_input(tmp_path):
         "mpc.solver=cplex",
         "mpc.facets=2",
         "mpc.replan_tail=nope",
+        "mpc.replan_reduced=nope",
+        "mpc.replan_reduced_pivot_order=1",
         "mpc.replan_degree=0",
         "mpc.replan_scheme=lobatto",
         "mpc.replan_tol=-1",

@@ -29,10 +29,11 @@ def test_default_compiles_the_paper_model(problem):
 
 
 def test_too_large_runs_in_the_vm_unless_asked(problem, monkeypatch, caplog):
-    solve = sys.modules[GraspPlanner.__module__]
-    monkeypatch.setattr(solve, "AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS", 1000)
-    monkeypatch.setattr(logging.getLogger("ocp.solve"), "propagate", True)
-    with caplog.at_level(logging.INFO, logger="ocp.solve"):
+    # the policy lives in ocp.compiled (under the name the planner imported it by)
+    comp = sys.modules[GraspPlanner.__module__.rsplit(".", 1)[0] + ".compiled"]
+    monkeypatch.setattr(comp, "AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS", 1000)
+    monkeypatch.setattr(logging.getLogger("ocp.compiled"), "propagate", True)
+    with caplog.at_level(logging.INFO, logger="ocp.compiled"):
         pl = GraspPlanner(problem)
         assert pl.evaluation_used == "vm (too large to compile)"
     assert any("too large to compile" in r.getMessage() for r in caplog.records)

@@ -1,6 +1,6 @@
-"""The re-plan's plan check (ocp.replan.Replanner.check): a converged window passes; a
-window with a moved collocation state or a force outside its friction cone is refused,
-named, and never handed to the controller."""
+"""The re-plan's plan check of the full window (ocp.replan.Replanner.check): a converged
+window passes; a window with a moved collocation state or a force outside its friction
+cone is refused, named, and never handed to the controller."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ def window():
     system = paper_system()
     problem = grasp_adaptation_problem(system, shift=0.05, move_time=0.5, T=0.6, N=12)
     plan = GraspPlanner(problem, quiet=True).solve()
-    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=100)
+    # the full window's check (the reduced window's: tests/test_replan_reduced.py)
+    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=100, reduced="off")
     x = plan.state([0.05])[0]
     rp.replan(0.05, x)
     return rp, rp.bounds(0.05, rp.consistent(x))

@@ -1,0 +1,343 @@
+"""The re-plan window without the effectors' poses (issue 13, re-plan speed).
+
+With free effectors (:class:`casroll.arms.RigidEffector`, the paper's set-up) the
+effectors' poses are holonomic: the object pose and the contact coordinates fix them (the
+contact points coincide, the normals are opposed and ``psi`` is the angle between the
+contact frames: :func:`casroll.states.consistent_state` solves the same relations
+numerically). :class:`~ocp.solve.GraspPlanner` keeps them as 12 of its 38 states, with
+their collocation defects. :class:`ReducedWindow` transcribes the same problem without
+them: the state of a collocation point is ``[object pose, U, nu]`` (26), and wherever the
+point function reads an effector pose -- the arms' inverse dynamics behind the torque
+bounds -- it is :meth:`ReducedWindow.lift` of that state, in closed form (SX). At N = 20,
+Radau 2 the window NLP has 1386 variables and 1200 rows instead of 1878 and 1680, and
+IPOPT's KKT factorisation costs about half (``benchmarks/bench_mpc.py``).
+
+What it returns is the full window's layout: the variables of the reduced NLP where they
+are, the effector poses from the lift at every node and collocation point (unwrapped in
+time from the window's initial state), their bound multipliers and the multipliers of
+their defect rows zero. The two NLPs have the same solution wherever no torque bound binds
+(the effector poses then enter nothing else): to ~1e-11 on the paper's task, measured
+against the full window from the same start (``tests/test_replan_reduced.py``). The full
+NLP's effector defects at the lifted poses are the degree-2 collocation's truncation error
+of an exact trajectory (up to ~6e-6 rad), so a reduced window's plan check
+(:meth:`ReducedWindow.check`) is on the reduced NLP's rows -- every defect of the object,
+the contacts and the velocities, the object's Newton-Euler rows, every cone, torque and
+contact bound -- and its variable bounds, named as the full window's rows are.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.arms import RigidEffector
+from casroll.contact import c2_R_c1
+from casroll.defaults import DEFAULTS
+from casroll.rigid import rot_rpy, rpy_of
+
+from . import checks
+from .collocation import Transcription
+from .compiled import evaluated_blocks
+from .solve import GraspPlanner
+
+__all__ = ["PIVOT_ORDERS", "REDUCED", "ReducedSolve", "ReducedWindow", "reducible"]
+
+#: ``Replanner(reduced=...)``: the reduced window when the arms allow it, always (an error
+#: if they do not), never.
+REDUCED = ("auto", "on", "off")
+#: MUMPS' orderings IPOPT accepts (``mumps_pivot_order``; 1 is a user permutation).
+PIVOT_ORDERS = (0, 2, 3, 4, 5, 6, 7)
+#: The lifted initial effector poses must match the window's initial state to this [m, rad].
+LIFT_TOL = 1e-6
+#: Contact residuals (gap [m], normals, psi) of every lifted state at most this: the lift
+#: is checked against ``TwoArmSystem.residuals`` (another formulation) on every expand.
+CONTACT_TOL = 1e-9
+
+
+def reducible(system) -> bool:
+    """Whether :class:`ReducedWindow` applies: both arms free effectors (closed-form poses)."""
+    return all(isinstance(arm, RigidEffector) for arm in system.arms)
+
+
+@dataclass(frozen=True)
+class ReducedSolve:
+    """One solve of a :class:`ReducedWindow`: ``sol`` in the full window's layout (``x``,
+    ``lam_x``, ``lam_g``, ``f``), IPOPT's ``stats``, the time of the IPOPT call alone
+    [s], and the reduced NLP's solution ``V``."""
+
+    sol: dict
+    stats: dict
+    solve_s: float
+    V: np.ndarray
+
+
+@dataclass(eq=False)
+class ReducedWindow:
+    """The window NLP of ``planner`` (a :class:`~ocp.solve.GraspPlanner` of the window
+    problem) without the effectors' poses (module docstring). The planner keeps the
+    problem's bounds, parameters, IPOPT options and row names; this class only
+    transcribes, solves and translates."""
+
+    planner: GraspPlanner
+    #: MUMPS' ordering (IPOPT ``mumps_pivot_order``) unless the planner's
+    #: ``ipopt_options`` set one: ``[mpc] replan_reduced_pivot_order``.
+    pivot_order: int = DEFAULTS["mpc"]["replan_reduced_pivot_order"]
+
+    def __post_init__(self) -> None:
+        if self.pivot_order not in PIVOT_ORDERS:
+            raise ValueError(
+                f"reduced window: pivot_order must be one of {PIVOT_ORDERS} (MUMPS ICNTL(7): "
+                f"0 AMD, 2 AMF, 3 SCOTCH, 4 PORD, 5 METIS, 6 QAMD, 7 automatic), got "
+                f"{self.pivot_order!r}"
+            )
+        system = self.planner.problem.system
+        if not reducible(system):
+            kinds = ", ".join(type(a).__name__ for a in system.arms)
+            raise ValueError(
+                f"the reduced re-plan window needs free effectors (RigidEffector) on both "
+                f"arms, whose poses follow from the contacts in closed form; these arms are "
+                f"{kinds}: use reduced='auto' or 'off'"
+            )
+        Lx = system.layout.x
+        nx = Lx.size
+        self.arm_states = np.concatenate([np.arange(nx)[Lx["arm1"]], np.arange(nx)[Lx["arm2"]]])
+        self.keep = np.setdiff1d(np.arange(nx), self.arm_states)
+        # the arms' roll-pitch-yaw rows (unwrapped in time by expand)
+        self._angles = np.concatenate([np.arange(nx)[Lx[f"arm{k}"]][3:6] for k in (1, 2)])
+
+    # ------------------------------------------------------------------ model
+    @cached_property
+    def lift(self) -> ca.Function:
+        """``z (26) -> x (38)``: the reduced state with both effectors' poses from the
+        contact geometry (as :func:`casroll.states.consistent_state`, in SX)."""
+        system = self.planner.problem.system
+        Lx = system.layout.x
+        zr = ca.SX.sym("z", self.keep.size)
+        parts = [None] * Lx.size
+        for i, k in enumerate(self.keep):
+            parts[int(k)] = zr[i]
+        x = ca.vertcat(*[parts[i] if parts[i] is not None else 0 for i in range(Lx.size)])
+        X2, R2 = x[Lx["X2"]], rot_rpy(x[Lx["Phi2"]])
+        for k, eff in enumerate((system.effector1, system.effector2)):
+            Uc = x[Lx[f"contact{k + 1}"]]
+            so = system.obj.symbolic(Uc[2], Uc[3], closed_form=True)
+            se = eff.symbolic(Uc[0], Uc[1], closed_form=True)
+            Ra = R2 @ so["frame"] @ c2_R_c1(Uc[4]) @ se["frame"].T
+            pa = X2 + R2 @ so["p"] - Ra @ se["p"]
+            theta = ca.vertcat(pa, rpy_of(Ra))
+            for i, j in enumerate(np.arange(Lx.size)[Lx[f"arm{k + 1}"]]):
+                parts[int(j)] = theta[i]
+        out = ca.vertcat(*parts)
+        return ca.Function(f"{system.name}_lift", [zr], [out], ["z"], ["x"])
+
+    @cached_property
+    def point(self) -> ca.Function:
+        """The planner's point function on the reduced state: ``(z, zp, lam, t, r, p) ->
+        (res, L, g, tau)`` with ``z, zp`` (26) and the defects of the object and the
+        contact coordinates only (the effectors' rows dropped)."""
+        P = self.planner.point
+        zr = ca.SX.sym("z", self.keep.size)
+        zpr = ca.SX.sym("zp", self.keep.size)
+        lam, t, r, p = (P.sx_in(i) for i in (2, 3, 4, 5))
+        nx = P.size1_in(0)
+        zp = ca.SX.zeros(nx, 1)
+        zp[self.keep.tolist()] = zpr
+        res, L, g, tau = P(self.lift(zr), zp, lam, t, r, p)
+        Lx = self.planner.layout.x
+        qU = np.arange(Lx["q"].start, Lx["U"].stop)  # the rows of res (planner.point)
+        rows = [i for i, k in enumerate(qU) if k not in set(self.arm_states.tolist())]
+        return ca.Function(
+            f"{P.name()}_reduced",
+            [zr, zpr, lam, t, r, p],
+            [res[rows], L, g, tau],
+            ["z", "zp", "lam", "t", "r", "p"],
+            ["res", "L", "g", "tau"],
+        )
+
+    @cached_property
+    def transcription(self) -> Transcription:
+        full = self.planner.transcription
+        return Transcription(
+            self.point,
+            full.N,
+            full.collocation,
+            full.parallelization,
+            no_curvature_end=full.no_curvature_end,
+            share_nodes=full.share_nodes,
+        )
+
+    # ------------------------------------------------------------------ index maps
+    @cached_property
+    def var_index(self) -> np.ndarray:
+        """``V_reduced = V_full[var_index]``."""
+        full, red = self.planner.transcription, self.transcription
+        X, Xc, W = full.unpack(np.arange(full.n_var, dtype=float))
+        return np.rint(red.pack(X[self.keep], Xc[self.keep], W)).astype(int)
+
+    @cached_property
+    def row_index(self) -> np.ndarray:
+        """``g_reduced = g_full[row_index]``: every row but the effectors' defects."""
+        full, red = self.planner.transcription, self.transcription
+        nI, d, nres = full.n_g_interval, full.d, full.nres
+        drop = set(self.arm_states.tolist())
+        rows = []
+        for k in range(full.N):
+            base = k * nI
+            for r in range(d):
+                rows += [base + r * nres + i for i in range(nres) if i not in drop]
+            rows += list(range(base + nres * d, base + nI))
+        rows = np.asarray(rows, dtype=int)
+        if rows.size != red.n_con:  # the two transcriptions' row layouts disagree
+            raise RuntimeError(
+                f"reduced window: {rows.size} rows mapped, the reduced NLP has {red.n_con}"
+            )
+        return rows
+
+    # ------------------------------------------------------------------ NLP
+    @cached_property
+    def _built(self) -> tuple[dict, str]:
+        pl = self.planner
+        name = re.sub(r"\W", "_", f"{pl.problem.system.name}_plan_reduced")
+        functions, mode, _ = evaluated_blocks(
+            self.transcription.blocks, name, pl.evaluation, pl.quiet
+        )
+        return self.transcription.nlp(pl.problem.T, pl.n_p, functions), mode
+
+    @property
+    def evaluation_used(self) -> str:
+        return self._built[1]
+
+    def _solver(self, warm: bool) -> tuple[ca.Function, float]:
+        tic = time.perf_counter()
+        nlp = self._built[0]
+        opts = self.planner._options(warm, None, nlp["derivatives"])
+        if "mumps_pivot_order" not in self.planner.ipopt_options:  # the user's wins
+            opts["ipopt"]["mumps_pivot_order"] = self.pivot_order
+        name = f"{self.planner.problem.name}_reduced_{'warm' if warm else 'cold'}"
+        return checks.nlpsol(name, nlp["nlp"], opts), time.perf_counter() - tic
+
+    @cached_property
+    def solver(self) -> tuple[ca.Function, float]:
+        """``(nlpsol, setup time [s])`` for cold starts."""
+        return self._solver(False)
+
+    @cached_property
+    def warm_solver(self) -> tuple[ca.Function, float]:
+        """Same NLP with the planner's warm-start settings."""
+        return self._solver(True)
+
+    @cached_property
+    def _g(self) -> ca.Function:
+        nlp = self._built[0]["nlp"]
+        return ca.Function("window_g_reduced", [nlp["x"], nlp["p"]], [nlp["g"]])
+
+    def setup(self) -> float:
+        """Build (or load) the compiled blocks and both solvers now [s]."""
+        tic = time.perf_counter()
+        self.solver, self.warm_solver, self._g, self.lift_map, self._contact_residuals  # noqa: B018
+        return time.perf_counter() - tic
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, args: dict, warm: bool) -> ReducedSolve:
+        """Solve the window from the full window's solver arguments ``args`` (bounds,
+        parameters, initial point and, warm, multipliers)."""
+        iv, ig = self.var_index, self.row_index
+        red = {"p": args["p"], "lbx": args["lbx"][iv], "ubx": args["ubx"][iv]}
+        red["lbg"], red["ubg"] = args["lbg"][ig], args["ubg"][ig]
+        red["x0"] = args["x0"][iv]
+        if warm:
+            red["lam_x0"], red["lam_g0"] = args["lam_x0"][iv], args["lam_g0"][ig]
+        S = (self.warm_solver if warm else self.solver)[0]
+        tic = time.perf_counter()
+        sol = S(**red)
+        solve_s = time.perf_counter() - tic
+        V = np.array(sol["x"]).ravel()
+        x_init = args["lbx"][: self.lift.size1_out(0)]  # node 0 (fixed): V starts with X_0
+        full = {
+            "x": self.expand(V, x_init),
+            "lam_x": self._scatter(np.array(sol["lam_x"]).ravel(), iv, args["lbx"].size),
+            "lam_g": self._scatter(np.array(sol["lam_g"]).ravel(), ig, args["lbg"].size),
+            "f": sol["f"],
+        }
+        return ReducedSolve(full, S.stats(), solve_s, V)
+
+    @staticmethod
+    def _scatter(values, index, n) -> np.ndarray:
+        out = np.zeros(n)
+        out[index] = values
+        return out
+
+    @cached_property
+    def lift_map(self) -> ca.Function:
+        """:attr:`lift` mapped over every node and collocation point of the window."""
+        tr = self.transcription
+        return self.lift.map(tr.n_nodes + tr.N * tr.d)
+
+    @cached_property
+    def _contact_residuals(self) -> ca.Function:
+        """``TwoArmSystem.residuals`` (gap, normal, psi) over the points of :attr:`lift_map`."""
+        R = self.planner.problem.system.residuals
+        x = ca.SX.sym("x", R.size1_in(0))
+        gap, normal, psi = R(x)[:3]
+        tr = self.transcription
+        F = ca.Function("contact", [x], [ca.vertcat(gap, normal, psi)])
+        return F.map(tr.n_nodes + tr.N * tr.d)
+
+    def expand(self, V, x_init) -> np.ndarray:
+        """The full window's decision vector of a reduced one ``V``: the effector poses
+        lifted at every node and collocation point, their angles unwrapped in time from
+        the window's initial state ``x_init`` (38). RuntimeError if the lifted initial
+        poses do not match ``x_init`` (an inconsistent initial state)."""
+        red, full = self.transcription, self.planner.transcription
+        X, Xc, W = red.unpack(V)
+        n0 = red.n_nodes
+        Z = np.array(self.lift_map(np.hstack([X[:, :n0], Xc])))
+        x_init = np.asarray(x_init, float)
+        ang = self._angles
+        diff = Z[self.arm_states, 0] - x_init[self.arm_states]
+        is_angle = np.isin(self.arm_states, ang)
+        diff[is_angle] = (diff[is_angle] + math.pi) % (2 * math.pi) - math.pi
+        if not np.all(np.abs(diff) <= LIFT_TOL):
+            i = int(np.argmax(np.abs(diff)))
+            raise RuntimeError(
+                f"reduced window: the effector pose lifted from the initial state differs "
+                f"from the state's own by {abs(diff[i]):.3g} in entry "
+                f"{int(self.arm_states[i])}: the initial state is not consistent"
+            )
+        worst = float(np.abs(np.array(self._contact_residuals(Z))).max())
+        if not worst <= CONTACT_TOL:
+            raise RuntimeError(
+                f"reduced window: a lifted state misses its contacts by {worst:.3g} "
+                f"(TwoArmSystem.residuals; > {CONTACT_TOL:g}): the lift is wrong here"
+            )
+        # time order: the nodes (only X_0 when shared), then the collocation points
+        order = np.argsort(np.concatenate([red.t_nodes(1.0)[:n0], red.t_colloc(1.0)]))
+        seq = np.vstack([x_init[ang], Z[ang][:, order].T])
+        Z[np.ix_(ang, order)] = np.unwrap(seq, axis=0)[1:].T
+        return full.pack(Z[:, :n0], Z[:, n0:], W)  # shared nodes: the collocation values
+
+    def check(self, V, lbx, ubx, p, feas_tol: float) -> tuple[str, float] | None:
+        """The plan check of a reduced solution ``V`` (with its bounds and parameters
+        ``p``): None if every row of the reduced NLP and every variable bound holds to
+        ``feas_tol``, else the worst ``(name, violation)`` (rows named as the full window's,
+        :meth:`GraspPlanner.constraint_name`; variables by their full-window index)."""
+        pl = self.planner
+        V = np.asarray(V, float)
+        if not np.all(np.isfinite(V)):
+            return ("a finite solution", math.inf)
+        g = np.array(self._g(V, p)).ravel()
+        lbg, ubg = (b[self.row_index] for b in pl._g_bounds)
+        vg = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
+        vx = np.maximum(lbx - V, 0) + np.maximum(V - ubx, 0)
+        i, j = int(np.argmax(vg)), int(np.argmax(vx))
+        if max(vg[i], vx[j]) <= feas_tol:
+            return None
+        if vx[j] > vg[i]:
+            return (f"variable bound {int(self.var_index[j])}", float(vx[j]))
+        return (pl.constraint_name(int(self.row_index[i])), float(vg[i]))

@@ -1,0 +1,150 @@
+"""The reduced re-plan window (ocp.reduced.ReducedWindow): the effectors' poses eliminated.
+
+Checked against independent references:
+
+* the closed-form lift against ``TwoArmSystem.consistent_state`` (numpy, the numerical
+  path through ``Surface.evaluate`` and ``rpy_from_matrix``) at random contact points;
+* a reduced window against the full 38-state window NLP solved from the same start (a
+  second formulation of the same problem): the same solution to round-off;
+* its plan check against hand-made violations of a defect, a cone and a bound;
+* the refusals (arms that are not free effectors, bad options, an inconsistent start).
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from casroll import paper_system
+from casroll.arms import RigidEffector
+from casroll.layout import LAMBDA
+from casroll.ocp.problem import grasp_adaptation_problem
+from casroll.ocp.reduced import ReducedWindow, reducible
+from casroll.ocp.replan import Replanner
+from casroll.ocp.solve import GraspPlanner
+
+
+def _wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+@pytest.fixture(scope="module")
+def setup():
+    system = paper_system()
+    problem = grasp_adaptation_problem(system, shift=0.05, move_time=0.5, T=0.6, N=12)
+    plan = GraspPlanner(problem, quiet=True).solve()
+    kw = {"period": 0.05, "window": 0.3, "N": 6, "max_iter": 100, "tol": 1e-8}
+    full = Replanner(problem, plan, 1e-3, reduced="off", **kw)
+    red = Replanner(problem, plan, 1e-3, reduced="auto", **kw)
+    return system, plan, full, red
+
+
+def test_lift_is_the_contact_geometry(setup):
+    system, plan, _, red = setup
+    rw = red.window_nlp
+    assert isinstance(rw, ReducedWindow) and reducible(system)
+    L = system.layout.x
+    rng = np.random.default_rng(3)
+    x_plan = plan.state([0.3])[0]
+    for _ in range(5):
+        Uc1 = x_plan[L["contact1"]] + rng.normal(0, 0.05, 5)
+        Uc2 = x_plan[L["contact2"]] + rng.normal(0, 0.05, 5)
+        Phi2 = x_plan[L["Phi2"]] + rng.normal(0, 0.3, 3)
+        X2 = rng.normal(0, 0.2, 3)
+        x = system.consistent_state(X2, Phi2, Uc1, Uc2, nu=rng.normal(0, 1, system.layout.nnu))
+        z = np.array(rw.lift(x[rw.keep])).ravel()
+        d = z - x
+        d[rw._angles] = _wrap(d[rw._angles])
+        assert np.abs(d).max() < 1e-12
+        res = system.consistency(z)
+        assert res["gap"] < 1e-12 and res["normal"] < 1e-12 and res["psi"] < 1e-12
+
+
+def test_reduced_window_equals_the_full_window(setup):
+    system, plan, full, red = setup
+    assert full.window_nlp is None
+    rng = np.random.default_rng(0)
+    rw = red.window_nlp
+    for t in (0.05, 0.1, 0.15, 0.2):
+        xm = plan.state([t])[0].copy()
+        xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        ref_f, ref_r = full.replan(t, xm), red.replan(t, xm)
+        assert red.last.meta["window_nlp"].startswith("reduced")
+        assert full.last.meta["window_nlp"] == "full"
+        Vf, Vr = full.last.V, red.last.V
+        # the shared variables: one solution; the effector poses: the full window's
+        # collocation of them against their exact values
+        assert np.abs(Vf[rw.var_index] - Vr[rw.var_index]).max() < 1e-7
+        arm = np.setdiff1d(np.arange(Vf.size), rw.var_index)
+        assert 0 < np.abs(Vf[arm] - Vr[arm]).max() < 1e-4
+        assert abs(full.last.cost - red.last.cost) < 1e-9 * abs(full.last.cost)
+        assert np.abs(np.asarray(ref_f.y) - np.asarray(ref_r.y)).max() < 1e-8
+        assert np.abs(full.last.tau - red.last.tau).max() < 1e-3  # N: poses differ ~1e-6
+    # the effector poses handed over are consistent with the contacts at every point
+    for xk in red.last.Xc[::3]:
+        assert system.consistency(xk)["gap"] < 1e-12
+    # the initial node is the measured (consistent) state itself
+    assert np.allclose(red.last.X[0], red.consistent(xm), atol=1e-12)
+
+
+def test_reduced_check_names_the_full_rows(setup):
+    """Replanner.check of a reduced window: the reduced NLP's rows and bounds, named as the
+    full window's; the effector defects (not collocated there) are not checked."""
+    system, plan, _, red = setup
+    t = 0.05
+    xm = plan.state([t])[0]
+    red.reset()
+    red.replan(t, xm)
+    lbx, ubx = red.bounds(t, red.consistent(xm))
+    V = red.last.V
+    assert red.check(V, lbx, ubx) is None
+    tr = red.planner.transcription  # the full window's layout
+    X, Xc, W = tr.unpack(V)
+    Xc2 = Xc.copy()
+    Xc2[system.layout.x.index("u2"), 4] += 1e-3  # a contact coordinate, interval 3
+    name, viol = red.check(tr.pack(X, Xc2, W), lbx, ubx)
+    assert name.startswith("collocation defect of u2") and viol > 1e-5
+    Xc3 = Xc.copy()
+    Xc3[red.window_nlp.arm_states[0], 4] += 1e-3  # an effector pose: not a row here
+    assert red.check(tr.pack(X, Xc3, W), lbx, ubx) is None
+    W2 = W.copy()
+    W2[LAMBDA.indices(("F1x",))[0], 7] += 50.0
+    name, viol = red.check(tr.pack(X, Xc, W2), lbx, ubx)
+    assert viol > 1.0 and "interval" in name
+    lbx2 = lbx.copy()
+    i = int(red.window_nlp.var_index[3])
+    lbx2[i] = V[i] + 0.5  # a bound moved past the solution (the rows still hold)
+    name, viol = red.check(V, lbx2, ubx)
+    assert name == f"variable bound {i}" and abs(viol - 0.5) < 1e-12
+    assert red.check(np.full_like(V, np.nan), lbx, ubx)[1] == np.inf
+
+
+def test_inconsistent_start_is_refused(setup):
+    _, plan, _, red = setup
+    rw = red.window_nlp
+    x = red.consistent(plan.state([0.05])[0])
+    red_V = np.zeros(rw.transcription.n_var)
+    red_V[: rw.keep.size] = x[rw.keep]
+    x_bad = x.copy()
+    x_bad[rw.arm_states[0]] += 1e-3  # effector 1 moved off its contact
+    with pytest.raises(RuntimeError, match="not consistent"):
+        rw.expand(red_V, x_bad)
+
+
+def test_refusals():
+    free = RigidEffector(body=None)
+    other = SimpleNamespace(name="ur5")
+    assert reducible(SimpleNamespace(arms=(free, free)))
+    assert not reducible(SimpleNamespace(arms=(free, other)))
+    planner = SimpleNamespace(problem=SimpleNamespace(system=SimpleNamespace(arms=(free, other))))
+    with pytest.raises(ValueError, match="free effectors"):
+        ReducedWindow(planner)
+
+
+def test_bad_reduced_option(setup):
+    _, plan, full, _ = setup
+    with pytest.raises(ValueError, match="reduced must be one of"):
+        Replanner(full.problem, plan, 1e-3, period=0.05, window=0.3, N=6, reduced="yes")
