@@ -18,7 +18,9 @@ path, and every ``period`` s (a whole number of control periods) it
    re-plan period (whole intervals when ``period`` is a multiple of the interval, else
    the previous solution as it is; the intervals past its end integrated forward from
    its end state), with the window settings of ``[mpc] replan_*`` (Radau 2, tol 1e-5,
-   mu_init 1e-6: a stated suboptimality, the hand-over decided by the plan check);
+   mu_init 1e-6: a stated suboptimality, the hand-over decided by the plan check) -- with
+   free effectors the window is solved without their poses (:mod:`ocp.reduced`: the
+   same solution, about half the time), in the full window's layout everywhere else;
 4. hands the new output reference to the controller, in absolute time, sampled every
    control period: the contact outputs (the grasp: where the contacts go on the object)
    from the window plan, the object pose from the task's offline path. The object keeps
