@@ -53,6 +53,7 @@ __all__ = [
     "default_tau_max",
     "effector_bounds",
     "grasp_adaptation_problem",
+    "sample_path",
     "static_hold_problem",
 ]
 
@@ -168,6 +169,11 @@ class PosePath:
 
     def __call__(self, t: float) -> np.ndarray:
         return self.quintic.at(float(t))[0]
+
+    def sample(self, t) -> np.ndarray:
+        """The pose at each time of ``t``: array (6, len(t)) (vectorised; the same values
+        as calling the path at each time)."""
+        return self.quintic.sample(t)[:6]
 
     def derivatives(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(pose, pose', pose'')`` (6 each) at ``t``."""
@@ -342,10 +348,9 @@ class GraspPlanProblem:
 
     def path_samples(self, t) -> np.ndarray:
         """Object path at times ``t`` (K,): array (6, K); zeros without a path."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.object_path is None:
-            return np.zeros((6, t.size))
-        return np.stack([np.asarray(self.object_path(tk), float).ravel() for tk in t], axis=1)
+            return np.zeros((6, np.size(t)))
+        return sample_path(self.object_path, t)
 
     def describe(self) -> dict:
         """A JSON-able summary (stored with every plan)."""
@@ -468,12 +473,25 @@ def static_hold_problem(
     )
 
 
+def sample_path(path, t) -> np.ndarray:
+    """An object path ``t -> pose (6)`` at the times ``t``: array (6, len(t)); vectorised
+    through the path's own ``sample(t)`` when it has one (:class:`PosePath`), else one
+    call per time (any callable)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    if hasattr(path, "sample"):
+        return np.asarray(path.sample(t), float).reshape(6, t.size)
+    return np.stack([np.asarray(path(tk), float).ravel() for tk in t], axis=1)
+
+
 @dataclass(frozen=True)
 class _ConstantPose:
     pose: tuple
 
     def __call__(self, t: float) -> np.ndarray:
         return np.array(self.pose, dtype=float)
+
+    def sample(self, t) -> np.ndarray:
+        return np.repeat(np.array(self.pose, dtype=float)[:, None], np.size(t), axis=1)
 
     def derivatives(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.array(self.pose, dtype=float), np.zeros(6), np.zeros(6)

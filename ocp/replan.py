@@ -48,11 +48,11 @@ import numpy as np
 
 from casroll.codegen.loader import DirectFunction
 from casroll.defaults import DEFAULTS
-from casroll.references import Quintic, Sampled
+from casroll.references import Sampled
 
 from .compare import plan_reference
 from .plan import Plan
-from .problem import GraspPlanProblem
+from .problem import GraspPlanProblem, sample_path
 from .reduced import REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
@@ -84,16 +84,6 @@ def check_period(period: float, control_period: float, what: str = "re-plan peri
             f"use e.g. {max(1, n) * control_period:g} s"
         )
     return int(n)
-
-
-def _path_samples(path, t) -> np.ndarray:
-    """An object path (6, len(t)) at times ``t``: vectorised for a quintic
-    :class:`~ocp.problem.PosePath` (``Quintic.sample``), else called per time."""
-    t = np.atleast_1d(np.asarray(t, float))
-    quintic = getattr(path, "quintic", None)
-    if isinstance(quintic, Quintic):
-        return quintic.sample(t)[:6]
-    return np.array([np.asarray(path(s), float).ravel() for s in t]).T
 
 
 def _blend(s):
@@ -304,8 +294,8 @@ class Replanner:
         from ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
         tau = np.asarray(tau, float)
         path = self.problem.object_path
-        base = _path_samples(path, t_r + tau)
-        off = np.asarray(pose_measured, float) - _path_samples(path, t_r)[:, 0]
+        base = sample_path(path, t_r + tau)
+        off = np.asarray(pose_measured, float) - sample_path(path, t_r)[:, 0]
         return base + off[:, None] * (1.0 - _blend(tau / self.recovery_time))[None, :]
 
     def bounds(self, t_r: float, x0) -> tuple[np.ndarray, np.ndarray]:

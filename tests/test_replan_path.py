@@ -47,3 +47,18 @@ def test_window_path_blends_from_the_measurement_back_onto_the_path():
     # half-way the blend is exactly half
     mid = Replanner.path_at(rp, t_r, measured, [T / 2]) - _path(t_r + T / 2)[:, None]
     assert np.allclose(mid[:, 0], off / 2, atol=1e-15)
+
+
+def test_sample_path_is_the_path_at_each_time():
+    """ocp.problem.sample_path: vectorised through PosePath.sample, the same numbers as
+    calling the path per time (the planner's bounds and the re-plan windows use it)."""
+    from casroll.ocp.problem import PosePath, _ConstantPose, sample_path
+
+    path = PosePath((0.0, 0.1, 0.2, 0.0, 0.1, -0.3), (0.05, 0.1, 0.25, 0.2, 0.1, 0.3), 0.2, 1.1)
+    t = np.linspace(-0.5, 2.0, 97)
+    per_time = np.stack([path(s) for s in t], axis=1)
+    assert np.array_equal(sample_path(path, t), per_time)
+    assert sample_path(path, 0.5).shape == (6, 1)
+    assert np.array_equal(sample_path(_path, t), np.stack([_path(s) for s in t], axis=1))
+    c = _ConstantPose((1.0, 2.0, 3.0, 0.1, 0.2, 0.3))
+    assert np.array_equal(sample_path(c, t), np.repeat(np.array(c.pose)[:, None], t.size, 1))
