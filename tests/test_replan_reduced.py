@@ -13,6 +13,7 @@ Checked against independent references:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -148,3 +149,31 @@ def test_bad_reduced_option(setup):
     _, plan, full, _ = setup
     with pytest.raises(ValueError, match="reduced must be one of"):
         Replanner(full.problem, plan, 1e-3, period=0.05, window=0.3, N=6, reduced="yes")
+
+
+def test_binding_torque_bound_reads_the_exact_poses():
+    """Where a torque bound binds, the effector poses matter: the reduced window reads the
+    exact (lifted) ones, the full window its collocated ones, so the two differ by that
+    collocation error only (measured: 1.2e-4 in the shared variables, 2.3e-6 in cost), and
+    the reduced window keeps the bound at its points with the exact poses."""
+    system = paper_system()
+    base = grasp_adaptation_problem(system, shift=0.05, move_time=0.5, T=0.6, N=12)
+    i, cap = 2, 19.0  # arm 1's z force: 19.5 N unconstrained
+    tau_max = list(base.tau_max)
+    tau_max[i] = cap
+    problem = replace(base, tau_max=tuple(tau_max))
+    plan = GraspPlanner(problem, quiet=True).solve()
+    kw = {"period": 0.05, "window": 0.3, "N": 6, "max_iter": 100, "tol": 1e-8}
+    full = Replanner(problem, plan, 1e-3, reduced="off", **kw)
+    red = Replanner(problem, plan, 1e-3, reduced="on", **kw)
+    x = plan.state([0.05])[0]
+    full.replan(0.05, x)
+    red.replan(0.05, x)
+    a, b = full.last, red.last
+    d = red.collocation.d
+    enforced = np.abs(b.tau[d - 1 :: d, i])  # g_end: the last point of every interval
+    assert np.sum(enforced > cap * (1 - 1e-6)) >= 1  # the bound binds
+    assert np.all(enforced <= cap * (1 + 1e-6))
+    iv = red.window_nlp.var_index
+    assert np.abs(a.V[iv] - b.V[iv]).max() < 1e-3
+    assert abs(a.cost - b.cost) < 1e-5 * abs(a.cost)
