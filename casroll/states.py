@@ -60,6 +60,12 @@ def residual_function(system) -> ca.Function:
     )
 
 
+def _point_frame(srf, u: float, v: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(p (3,), frame (3, 3))`` of a surface at a chart point, checked regular first."""
+    srf.check_regular(u, v)
+    return np.array(srf.point(u, v), float).ravel(), np.array(srf.frame(u, v), float)
+
+
 def consistent_state(system, X2, Phi2, Uc1, Uc2, nu=None, guess=None) -> np.ndarray:
     """:meth:`TwoArmSystem.consistent_state`: a state with both contacts touching."""
     L = system.layout
@@ -74,11 +80,11 @@ def consistent_state(system, X2, Phi2, Uc1, Uc2, nu=None, guess=None) -> np.ndar
     thetas = []
     for k, eff in enumerate((system.effector1, system.effector2)):
         Uc = U[L.U[f"contact{k + 1}"]]
-        so, se = system.obj.evaluate(Uc[2], Uc[3]), eff.evaluate(Uc[0], Uc[1])
-        pc = X2 + R2 @ so["p"].ravel()
-        Ceff = R2 @ so["frame"] @ np.array(c2_R_c1(Uc[4]))
-        Ra = Ceff @ se["frame"].T
-        pa = pc - Ra @ se["p"].ravel()
+        so, se = _point_frame(system.obj, Uc[2], Uc[3]), _point_frame(eff, Uc[0], Uc[1])
+        pc = X2 + R2 @ so[0]
+        Ceff = R2 @ so[1] @ np.array(c2_R_c1(Uc[4]))
+        Ra = Ceff @ se[1].T
+        pa = pc - Ra @ se[0]
         g = None if guess is None else guess[k]
         thetas.append(system.arms[k].inverse_kinematics(pa, Ra, g))
     q = np.zeros(L.nq)

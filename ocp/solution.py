@@ -10,7 +10,9 @@ and ``_end_rows`` and ``mapped_readout`` (the model's pointwise Functions, mappe
 
 from __future__ import annotations
 
+import copy
 import logging
+from functools import cached_property
 
 import numpy as np
 
@@ -111,8 +113,8 @@ class PlanReading:
             "torque_bounds_ok_all_points": bool(not np.any(over)),
             "n_variables": tr.n_var,
             "n_constraints": tr.n_con,
-            "problem": pb.describe(),
-            "layout": self.layout.describe(),
+            "problem": copy.deepcopy(self._described[0]),
+            "layout": copy.deepcopy(self._described[1]),
         }
         return Plan(
             t=tr.t_nodes(pb.T),
@@ -127,6 +129,12 @@ class PlanReading:
             lam_g=np.array(sol["lam_g"]).ravel(),
             meta=meta,
         )
+
+    @cached_property
+    def _described(self) -> tuple[dict, dict]:
+        """The problem's and the layout's JSON summaries (both frozen: computed once; each
+        plan's meta gets a copy)."""
+        return self.problem.describe(), self.layout.describe()
 
     def accelerations(self, X, Xc) -> np.ndarray:
         """``a = nu'`` (nnu, N d) at the collocation points from the ``nu`` polynomials."""
