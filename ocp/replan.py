@@ -98,18 +98,22 @@ class ReplanStats:
     ok: int = 0
     failed: int = 0
     suboptimal: int = 0  # handed over at the iteration cap / acceptable level, checked
-    solve_s: list = field(default_factory=list)
+    solve_s: list = field(default_factory=list)  # the IPOPT call alone [s]
+    total_s: list = field(default_factory=list)  # the whole re-plan, all in [s]
     iterations: list = field(default_factory=list)
     messages: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
         s = np.array(self.solve_s) if self.solve_s else np.array([np.nan])
+        a = np.array(self.total_s) if self.total_s else np.array([np.nan])
         return {
             "replans_ok": self.ok,
             "replans_failed": self.failed,
             "replans_suboptimal": self.suboptimal,
-            "replan_ms_median": float(1e3 * np.median(s)),
+            "replan_ms_median": float(1e3 * np.median(s)),  # IPOPT alone
             "replan_ms_max": float(1e3 * np.max(s)),
+            "replan_all_in_ms_median": float(1e3 * np.median(a)),
+            "replan_all_in_ms_max": float(1e3 * np.max(a)),
             "replan_iterations_median": float(np.median(self.iterations))
             if self.iterations
             else None,
@@ -279,10 +283,13 @@ class Replanner:
         self._k += 1
         if k == 0 or k % self.every:
             return self.reference, 0
+        tic = time.perf_counter()
         try:
             self.reference = self.replan(t, x_measured)
+            self.stats.total_s.append(time.perf_counter() - tic)
             return self.reference, 1
         except Exception as err:
+            self.stats.total_s.append(time.perf_counter() - tic)
             self.stats.failed += 1
             msg = f"re-plan at t = {t:.3f} s failed ({err}); keeping the last good plan"
             self.stats.messages.append(msg)
