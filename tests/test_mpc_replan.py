@@ -78,7 +78,7 @@ def test_failed_replan_keeps_last_plan(small, caplog):
     assert all(r is rp._offline for r, _ in refs)  # the last good plan (the offline one)
     assert rp.stats.failed == 2
     assert len(rp.stats.total_s) == 2 and len(rp.stats.solve_s) == 2  # failures timed too
-    assert all(a >= s for a, s in zip(rp.stats.total_s, rp.stats.solve_s))
+    assert all(a >= s for a, s in zip(rp.stats.total_s, rp.stats.solve_s, strict=True))
     d = rp.stats.as_dict()
     assert d["replan_all_in_ms_median"] >= d["replan_ms_median"] > 0
     assert len([r for r in caplog.records if "keeping the last good plan" in r.getMessage()]) == 1
