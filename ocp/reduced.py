@@ -19,8 +19,9 @@ their defect rows zero. The two NLPs have the same solution wherever no torque b
 (the effector poses then enter nothing else): to ~1e-10 on the paper's task, measured
 against the full window from the same start (``tests/test_replan_reduced.py``). Where one
 binds, the reduced window reads the exact poses and the full window its collocated ones,
-and the two differ by that collocation error (a 19 N cap on arm 1's z force: 1.2e-4 in
-the shared variables, 2.3e-6 in cost, relative). The full
+and the two differ by that collocation error (a 19 N cap on arm 1's z force, poses
+~4e-5 apart: 1.8e-3 N in the forces, 4.6e-5 in cost, relative; the full window's plan,
+read with the exact poses, exceeds the cap by 1.6e-4 N, the reduced one keeps it). The full
 NLP's effector defects at the lifted poses are the degree-2 collocation's truncation error
 of an exact trajectory (up to ~6e-6 rad), so a reduced window's plan check
 (:meth:`ReducedWindow.check`) is on the reduced NLP's rows -- every defect of the object,

@@ -13,7 +13,6 @@ Checked against independent references:
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -22,6 +21,7 @@ import pytest
 from casroll import paper_system
 from casroll.arms import RigidEffector
 from casroll.layout import LAMBDA
+from casroll.ocp.diagnostics import tau_labels
 from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.reduced import ReducedWindow, reducible
 from casroll.ocp.replan import Replanner
@@ -151,21 +151,27 @@ def test_bad_reduced_option(setup):
         Replanner(full.problem, plan, 1e-3, period=0.05, window=0.3, N=6, reduced="yes")
 
 
-def test_binding_torque_bound_reads_the_exact_poses():
+def test_binding_torque_bound_reads_the_exact_poses(setup):
     """Where a torque bound binds, the effector poses matter: the reduced window reads the
     exact (lifted) ones, the full window its collocated ones, so the two differ by that
-    collocation error only (measured: 1.2e-4 in the shared variables, 2.3e-6 in cost), and
-    the reduced window keeps the bound at its points with the exact poses."""
-    system = paper_system()
-    base = grasp_adaptation_problem(system, shift=0.05, move_time=0.5, T=0.6, N=12)
-    i, cap = 2, 19.0  # arm 1's z force: 19.5 N unconstrained
-    tau_max = list(base.tau_max)
-    tau_max[i] = cap
-    problem = replace(base, tau_max=tuple(tau_max))
-    plan = GraspPlanner(problem, quiet=True).solve()
+    collocation error, and the reduced window keeps the bound at its points with the exact
+    poses while the full window, read with them, exceeds it by that error. The cap (19 N on
+    arm 1's z force, 19.5 N unconstrained) is set on the rows' bounds (the rows are
+    tau / tau_max), so the compiled functions of the other tests serve."""
+    _, plan, proto, _ = setup
+    problem = proto.problem
+    i, cap = 2, 19.0
     kw = {"period": 0.05, "window": 0.3, "N": 6, "max_iter": 100, "tol": 1e-8}
     full = Replanner(problem, plan, 1e-3, reduced="off", **kw)
     red = Replanner(problem, plan, 1e-3, reduced="on", **kw)
+    label = f"torque bound on {tau_labels(problem.system.layout)[i]},"
+    for rp in (full, red):
+        pl = rp.planner
+        lbg, ubg = (b.copy() for b in pl._g_bounds)
+        rows = [k for k in range(lbg.size) if pl.constraint_name(k).startswith(label)]
+        assert len(rows) == pl.transcription.N
+        ubg[rows], lbg[rows] = cap / problem.tau_max[i], -cap / problem.tau_max[i]
+        pl.__dict__["_g_bounds"] = (lbg, ubg)
     x = plan.state([0.05])[0]
     full.replan(0.05, x)
     red.replan(0.05, x)
@@ -175,5 +181,15 @@ def test_binding_torque_bound_reads_the_exact_poses():
     assert np.sum(enforced > cap * (1 - 1e-6)) >= 1  # the bound binds
     assert np.all(enforced <= cap * (1 + 1e-6))
     iv = red.window_nlp.var_index
-    assert np.abs(a.V[iv] - b.V[iv]).max() < 1e-3
-    assert abs(a.cost - b.cost) < 1e-5 * abs(a.cost)
+    # measured: 1.8e-3 (N, on forces of ~10 N) and 4.6e-5: the bound binds on poses that
+    # differ by ~4e-5 between the two windows
+    assert np.abs(a.V[iv] - b.V[iv]).max() < 5e-3
+    assert abs(a.cost - b.cost) < 2e-4 * abs(a.cost)
+    # the full window read with the exact poses: over the cap by its pose error only
+    # (measured 1.6e-4 N), where the reduced window keeps it
+    tr = full.planner.transcription
+    X, Xc, W = tr.unpack(red.window_nlp.expand(a.V[iv], a.X[0]))
+    A = full.planner.accelerations(X, Xc)
+    tau = np.array(full.planner.mapped_readout("arm_forces", Xc.shape[1])(Xc, A, W)).T
+    over = np.abs(tau[d - 1 :: d, i]).max() - cap
+    assert 0 < over < 1e-3
