@@ -112,8 +112,8 @@ class ReducedWindow:
         nx = Lx.size
         self.arm_states = np.concatenate([np.arange(nx)[Lx["arm1"]], np.arange(nx)[Lx["arm2"]]])
         self.keep = np.setdiff1d(np.arange(nx), self.arm_states)
-        # the arms' roll-pitch-yaw rows (unwrapped in time by expand)
-        self._angles = np.concatenate([np.arange(nx)[Lx[f"arm{k}"]][3:6] for k in (1, 2)])
+        # the effectors' roll-pitch-yaw rows, by their unit (unwrapped in time by expand)
+        self._angles = np.array([j for j in self.arm_states if Lx.units[j] == "rad"])
 
     # ------------------------------------------------------------------ model
     @cached_property
