@@ -490,8 +490,8 @@ FAULTS = [
     Fault(
         "reduced-psi-sign",
         ("ocp/reduced.py",),
-        '            Ra = R2 @ so["frame"] @ c2_R_c1(Uc[4]) @ se["frame"].T',
-        '            Ra = R2 @ so["frame"] @ c2_R_c1(-Uc[4]) @ se["frame"].T',
+        '            Ra = R2 @ so["frame"] @ c2_R_c1(psi) @ se["frame"].T',
+        '            Ra = R2 @ so["frame"] @ c2_R_c1(-psi) @ se["frame"].T',
         ("tests/test_replan_reduced.py",),
         "reduced window's effector orientation with psi of the wrong sign",
     ),

@@ -128,11 +128,15 @@ class ReducedWindow:
             parts[int(k)] = zr[i]
         x = ca.vertcat(*[parts[i] if parts[i] is not None else 0 for i in range(Lx.size)])
         X2, R2 = x[Lx["X2"]], rot_rpy(x[Lx["Phi2"]])
-        for k, eff in enumerate((system.effector1, system.effector2)):
-            Uc = x[Lx[f"contact{k + 1}"]]
-            so = system.obj.symbolic(Uc[2], Uc[3], closed_form=True)
-            se = eff.symbolic(Uc[0], Uc[1], closed_form=True)
-            Ra = R2 @ so["frame"] @ c2_R_c1(Uc[4]) @ se["frame"].T
+        # contact k: the effector's chart point, the object's, the angle between the frames
+        blocks = (("U1", "U2", "psi1"), ("U3", "U4", "psi2"))
+        for k, (eff, (b_eff, b_obj, b_psi)) in enumerate(
+            zip((system.effector1, system.effector2), blocks, strict=True)
+        ):
+            ue, uo, psi = x[Lx[b_eff]], x[Lx[b_obj]], x[Lx[b_psi]]
+            so = system.obj.symbolic(uo[0], uo[1], closed_form=True)
+            se = eff.symbolic(ue[0], ue[1], closed_form=True)
+            Ra = R2 @ so["frame"] @ c2_R_c1(psi) @ se["frame"].T
             pa = X2 + R2 @ so["p"] - Ra @ se["p"]
             theta = ca.vertcat(pa, rpy_of(Ra))
             for i, j in enumerate(np.arange(Lx.size)[Lx[f"arm{k + 1}"]]):
