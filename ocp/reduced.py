@@ -23,10 +23,12 @@ and the two differ by that collocation error (a 19 N cap on arm 1's z force, pos
 ~4e-5 apart: 1.8e-3 N in the forces, 4.6e-5 in cost, relative; the full window's plan,
 read with the exact poses, exceeds the cap by 1.6e-4 N, the reduced one keeps it). The full
 NLP's effector defects at the lifted poses are the degree-2 collocation's truncation error
-of an exact trajectory (up to ~6e-6 rad), so a reduced window's plan check
-(:meth:`ReducedWindow.check`) is on the reduced NLP's rows -- every defect of the object,
-the contacts and the velocities, the object's Newton-Euler rows, every cone, torque and
-contact bound -- and its variable bounds, named as the full window's rows are.
+of an exact trajectory (rate residuals of 6e-6 rad/s on a benchmark window, up to 2e-3
+rad/s on a small test window), so a reduced window's plan check
+(:meth:`ReducedWindow.check`) is on the reduced NLP's rows -- every collocation defect
+(the object pose and the contact coordinates; the velocities' rates are the
+accelerations), the object's Newton-Euler rows, every cone, torque and contact bound --
+and its variable bounds, named as the full window's rows are.
 """
 
 from __future__ import annotations
