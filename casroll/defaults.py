@@ -141,7 +141,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "replan_degree": 2,
         "replan_tail": "integrate",  # warm start past the previous window: integrate | repeat
         # the window without the effectors' poses (ocp.reduced; same solution, ~half the
-        # time): auto (when both arms are free effectors) | on | off
+        # time): auto (when both arms' coordinates are closed-form: free effectors,
+        # JointArm) | on | off
         "replan_reduced": "auto",
         # MUMPS' ordering of the reduced window (IPOPT mumps_pivot_order): PORD; METIS (the
         # planner's 5) took 1.4x as long there, AMD / QAMD 1.2x (benchmarks/bench_mpc.py)

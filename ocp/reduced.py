@@ -10,7 +10,10 @@ them: the state of a collocation point is ``[object pose, U, nu]`` (26), and whe
 point function reads an effector pose -- the arms' inverse dynamics behind the torque
 bounds -- it is :meth:`ReducedWindow.lift` of that state, in closed form (SX). At N = 20,
 Radau 2 the window NLP has 1386 variables and 1200 rows instead of 1878 and 1680, and
-IPOPT's KKT factorisation costs about half (``benchmarks/bench_mpc.py``).
+IPOPT's KKT factorisation costs about half (``benchmarks/bench_mpc.py``). PUMA-like
+:class:`~casroll.joint_arm.JointArm` s reduce the same way: their joint angles are the
+closed-form inverse kinematics of the lifted effector pose (:func:`arm_coordinates_sym`;
+the arm's chosen branch). URDF arms do not (numerical IK): ``reducible`` says which.
 
 What it returns is the full window's layout: the variables of the reduced NLP where they
 are, the effector poses from the lift at every node and collocation point (unwrapped in
@@ -45,6 +48,7 @@ import numpy as np
 from casroll.arms import RigidEffector
 from casroll.contact import c2_R_c1
 from casroll.defaults import DEFAULTS
+from casroll.joint_arm import JointArm
 from casroll.rigid import rot_rpy, rpy_of
 
 from . import checks
@@ -66,9 +70,26 @@ LIFT_TOL = 1e-6
 CONTACT_TOL = 1e-9
 
 
+#: Arms whose coordinates follow from the effector pose in closed form (SX): the free
+#: effector (the pose itself) and the PUMA-like :class:`~casroll.joint_arm.JointArm` (its
+#: closed-form inverse kinematics on the arm's chosen branch). URDF arms' IK is numerical.
+CLOSED_FORM_ARMS = (RigidEffector, JointArm)
+
+
 def reducible(system) -> bool:
-    """Whether :class:`ReducedWindow` applies: both arms free effectors (closed-form poses)."""
-    return all(isinstance(arm, RigidEffector) for arm in system.arms)
+    """Whether :class:`ReducedWindow` applies: both arms in :data:`CLOSED_FORM_ARMS`."""
+    return all(isinstance(arm, CLOSED_FORM_ARMS) for arm in system.arms)
+
+
+def arm_coordinates_sym(arm, p, R) -> ca.SX:
+    """The coordinates (SX) of ``arm`` placing its effector frame at ``(p, R)``: the pose
+    ``[p, rpy(R)]`` of a free effector, the closed-form IK of a ``JointArm`` (its branch)."""
+    pose = (p, rpy_of(R))
+    if isinstance(arm, JointArm):
+        return arm.ik(*pose)
+    if isinstance(arm, RigidEffector):
+        return ca.vertcat(*pose)
+    raise ValueError(f"{type(arm).__name__}: no closed-form inverse kinematics")
 
 
 @dataclass(frozen=True)
@@ -106,9 +127,9 @@ class ReducedWindow:
         if not reducible(system):
             kinds = ", ".join(type(a).__name__ for a in system.arms)
             raise ValueError(
-                f"the reduced re-plan window needs free effectors (RigidEffector) on both "
-                f"arms, whose poses follow from the contacts in closed form; these arms are "
-                f"{kinds}: use reduced='auto' or 'off'"
+                f"the reduced re-plan window needs arms whose coordinates follow from the "
+                f"contacts in closed form (RigidEffector, JointArm); these arms are {kinds}: "
+                f"use reduced='auto' or 'off'"
             )
         Lx = system.layout.x
         nx = Lx.size
@@ -140,7 +161,7 @@ class ReducedWindow:
             se = eff.symbolic(ue[0], ue[1], closed_form=True)
             Ra = R2 @ so["frame"] @ c2_R_c1(psi) @ se["frame"].T
             pa = X2 + R2 @ so["p"] - Ra @ se["p"]
-            theta = ca.vertcat(pa, rpy_of(Ra))
+            theta = arm_coordinates_sym(system.arms[k], pa, Ra)
             for i, j in enumerate(np.arange(Lx.size)[Lx[f"arm{k + 1}"]]):
                 parts[int(j)] = theta[i]
         out = ca.vertcat(*parts)

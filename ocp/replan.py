@@ -19,7 +19,8 @@ path, and every ``period`` s (a whole number of control periods) it
    the previous solution as it is; the intervals past its end integrated forward from
    its end state), with the window settings of ``[mpc] replan_*`` (Radau 2, tol 1e-5,
    mu_init 1e-6: a stated suboptimality, the hand-over decided by the plan check) -- with
-   free effectors the window is solved without their poses (:mod:`ocp.reduced`: the
+   free effectors or JointArms the window is solved without the arms' coordinates
+   (:mod:`ocp.reduced`: the
    same solution, about half the time), in the full window's layout everywhere else;
 4. hands the new output reference to the controller, in absolute time, sampled every
    control period: the contact outputs (the grasp: where the contacts go on the object)
@@ -172,7 +173,8 @@ class Replanner:
     reduced : str
         ``"auto"`` (default ``[mpc] replan_reduced``): solve the window without the
         effectors' poses (:class:`~ocp.reduced.ReducedWindow`: the same solution, ~half
-        the time) when both arms are free effectors, else the full window; ``"on"``
+        the time) when both arms' coordinates follow from the contacts in closed form
+        (free effectors, ``JointArm``), else the full window; ``"on"``
         insists (ValueError for other arms); ``"off"`` always the full window.
     reduced_pivot_order : int
         MUMPS' ordering of the reduced window (``[mpc] replan_reduced_pivot_order``).

@@ -141,7 +141,7 @@ def test_refusals():
     assert reducible(SimpleNamespace(arms=(free, free)))
     assert not reducible(SimpleNamespace(arms=(free, other)))
     planner = SimpleNamespace(problem=SimpleNamespace(system=SimpleNamespace(arms=(free, other))))
-    with pytest.raises(ValueError, match="free effectors"):
+    with pytest.raises(ValueError, match="closed form"):
         ReducedWindow(planner)
 
 
@@ -193,3 +193,41 @@ def test_binding_torque_bound_reads_the_exact_poses(setup):
     tau = np.array(full.planner.mapped_readout("arm_forces", Xc.shape[1])(Xc, A, W)).T
     over = np.abs(tau[d - 1 :: d, i]).max() - cap
     assert 0 < over < 1e-3
+
+
+def test_joint_arms_reduce_to_the_same_window():
+    """PUMA-like JointArms: the lift is their closed-form IK (the arms' branch), checked
+    against consistent_state (numerical check_pose path); one window equals the full
+    window's (both in the SX VM here: the blocks are over the auto-compile size)."""
+    from casroll import scenes
+
+    system = scenes.arms_system("puma")
+    assert reducible(system)
+    problem = grasp_adaptation_problem(system, shift=0.05, move_time=0.5, T=0.6, N=12)
+    plan = GraspPlanner(problem, quiet=True).solve()
+    kw = {"period": 0.05, "window": 0.3, "N": 6, "max_iter": 100, "tol": 1e-8}
+    full = Replanner(problem, plan, 1e-3, reduced="off", **kw)
+    red = Replanner(problem, plan, 1e-3, reduced="auto", **kw)
+    rw = red.window_nlp
+    L = system.layout.x
+    x0 = plan.state([0.2])[0]
+    rng = np.random.default_rng(5)
+    for _ in range(3):  # near the plan: inside the arms' workspace, on their branch
+        x = system.consistent_state(
+            x0[L["X2"]] + rng.normal(0, 0.01, 3),
+            x0[L["Phi2"]] + rng.normal(0, 0.05, 3),
+            x0[L["contact1"]] + rng.normal(0, 0.02, 5),
+            x0[L["contact2"]] + rng.normal(0, 0.02, 5),
+        )
+        z = np.array(rw.lift(x[rw.keep])).ravel()
+        d = z - x
+        d[rw._angles] = _wrap(d[rw._angles])
+        assert np.abs(d).max() < 1e-10
+    xm = plan.state([0.05])[0]
+    full.replan(0.05, xm)
+    red.replan(0.05, xm)
+    a, b = full.last, red.last
+    assert np.abs(a.V[rw.var_index] - b.V[rw.var_index]).max() < 1e-6  # measured 4e-9
+    assert abs(a.cost - b.cost) < 1e-9 * abs(a.cost)
+    for xk in b.Xc[::4]:
+        assert system.consistency(xk)["gap"] < 1e-12
