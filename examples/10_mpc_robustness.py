@@ -44,7 +44,9 @@ log = logging.getLogger("examples.09")
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=Path(tempfile.gettempdir()) / "casroll-runs" / "09_mpc"
+        "--out",
+        type=Path,
+        default=Path(tempfile.gettempdir()) / "casroll-runs" / "10_mpc_robustness",
     )
     parser.add_argument("--quick", action="store_true", help="a 0.6 s version (for a smoke test)")
     args = parser.parse_args(argv)
