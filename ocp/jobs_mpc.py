@@ -18,6 +18,7 @@ from casroll.config import ConfigError, build_system
 from casroll.files import atomic_write
 from casroll.progress import Steps
 
+from .reduced import reducible
 from .robustness import (
     ABLATION,
     CONTROLLERS,
@@ -83,6 +84,16 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
         )
     except (ValueError, TypeError) as err:
         raise ConfigError(f"[mpc]: {err}") from None
+    if sc.replan_reduced == "on" and sc.replan and "mpc+replan" in which:
+        system = build_system(cfg)  # only then: the arms' kinds decide
+        if not reducible(system):
+            kinds = ", ".join(type(a).__name__ for a in system.arms)
+            raise ConfigError(
+                f"mpc.replan_reduced = 'on' needs arms whose coordinates follow from the "
+                f"contacts in closed form (model.arms = free or puma); model.arms = "
+                f"{cfg['model']['arms']} has {kinds}: use 'auto' (the full window for them) "
+                f"or 'off'"
+            )
     return sc, which
 
 

@@ -105,6 +105,12 @@ def test_cli_mpc_bad_input(tmp_path):
     ):
         assert main(["mpc", "-q", "--out", str(out), "--set", bad]) == 2
         assert not out.exists()
+    # the reduced window insisted on for arms without closed-form coordinates: refused
+    # before any planning (URDF arms need casroll[urdf], part of the test extra)
+    pytest.importorskip("adam")
+    sets = ["--set", "model.arms=ur5", "--set", "mpc.replan_reduced=on"]
+    assert main(["mpc", "-q", "--out", str(out), *sets]) == 2
+    assert not out.exists()
 
 
 @pytest.mark.slow
