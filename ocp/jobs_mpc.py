@@ -18,7 +18,7 @@ from casroll.config import ConfigError, build_system
 from casroll.files import atomic_write
 from casroll.progress import Steps
 
-from .reduced import reducible
+from .reduced import require_reducible
 from .robustness import (
     ABLATION,
     CONTROLLERS,
@@ -86,14 +86,13 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
         raise ConfigError(f"[mpc]: {err}") from None
     if sc.replan_reduced == "on" and sc.replan and "mpc+replan" in which:
         system = build_system(cfg)  # only then: the arms' kinds decide
-        if not reducible(system):
-            kinds = ", ".join(type(a).__name__ for a in system.arms)
+        try:
+            require_reducible(system)
+        except ValueError as err:
             raise ConfigError(
-                f"mpc.replan_reduced = 'on' needs arms whose coordinates follow from the "
-                f"contacts in closed form (model.arms = free or puma); model.arms = "
-                f"{cfg['model']['arms']} has {kinds}: use 'auto' (the full window for them) "
-                f"or 'off'"
-            )
+                f"mpc.replan_reduced = 'on' with model.arms = {cfg['model']['arms']}: {err} "
+                f"(model.arms = free or puma); use 'auto' (the full window for them) or 'off'"
+            ) from None
     return sc, which
 
 

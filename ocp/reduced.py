@@ -56,7 +56,14 @@ from .collocation import Transcription
 from .compiled import evaluated_blocks
 from .solve import GraspPlanner
 
-__all__ = ["PIVOT_ORDERS", "REDUCED", "ReducedSolve", "ReducedWindow", "reducible"]
+__all__ = [
+    "PIVOT_ORDERS",
+    "REDUCED",
+    "ReducedSolve",
+    "ReducedWindow",
+    "reducible",
+    "require_reducible",
+]
 
 #: ``Replanner(reduced=...)``: the reduced window when the arms allow it, always (an error
 #: if they do not), never.
@@ -81,6 +88,16 @@ def reducible(system) -> bool:
     return all(isinstance(arm, CLOSED_FORM_ARMS) for arm in system.arms)
 
 
+def require_reducible(system) -> None:
+    """ValueError naming the arms' kinds unless :func:`reducible` (``system``)."""
+    if not reducible(system):
+        kinds = ", ".join(type(a).__name__ for a in system.arms)
+        raise ValueError(
+            f"the reduced re-plan window needs arms whose coordinates follow from the "
+            f"contacts in closed form (RigidEffector, JointArm); these arms are {kinds}"
+        )
+
+
 def arm_coordinates_sym(arm, p, R) -> ca.SX:
     """The coordinates (SX) of ``arm`` placing its effector frame at ``(p, R)``: the pose
     ``[p, rpy(R)]`` of a free effector, the closed-form IK of a ``JointArm`` (its branch)."""
@@ -95,13 +112,12 @@ def arm_coordinates_sym(arm, p, R) -> ca.SX:
 @dataclass(frozen=True)
 class ReducedSolve:
     """One solve of a :class:`ReducedWindow`: ``sol`` in the full window's layout (``x``,
-    ``lam_x``, ``lam_g``, ``f``), IPOPT's ``stats``, the time of the IPOPT call alone
-    [s], and the reduced NLP's solution ``V``."""
+    ``lam_x``, ``lam_g``, ``f``), IPOPT's ``stats`` and the time of the IPOPT call alone
+    [s]."""
 
     sol: dict
     stats: dict
     solve_s: float
-    V: np.ndarray
 
 
 @dataclass(eq=False)
@@ -124,13 +140,10 @@ class ReducedWindow:
                 f"{self.pivot_order!r}"
             )
         system = self.planner.problem.system
-        if not reducible(system):
-            kinds = ", ".join(type(a).__name__ for a in system.arms)
-            raise ValueError(
-                f"the reduced re-plan window needs arms whose coordinates follow from the "
-                f"contacts in closed form (RigidEffector, JointArm); these arms are {kinds}: "
-                f"use reduced='auto' or 'off'"
-            )
+        try:
+            require_reducible(system)
+        except ValueError as err:
+            raise ValueError(f"{err}: use reduced='auto' or 'off'") from None
         Lx = system.layout.x
         nx = Lx.size
         self.arm_states = np.concatenate([np.arange(nx)[Lx["arm1"]], np.arange(nx)[Lx["arm2"]]])
@@ -296,7 +309,7 @@ class ReducedWindow:
             "lam_g": self._scatter(np.array(sol["lam_g"]).ravel(), ig, args["lbg"].size),
             "f": sol["f"],
         }
-        return ReducedSolve(full, S.stats(), solve_s, V)
+        return ReducedSolve(full, S.stats(), solve_s)
 
     @staticmethod
     def _scatter(values, index, n) -> np.ndarray:
@@ -319,6 +332,13 @@ class ReducedWindow:
         tr = self.transcription
         F = ca.Function("contact", [x], [ca.vertcat(gap, normal, psi)])
         return F.map(tr.n_nodes + tr.N * tr.d)
+
+    @cached_property
+    def _time_order(self) -> np.ndarray:
+        """The points of :attr:`lift_map` (the nodes -- only ``X_0`` when shared -- then
+        the collocation points) in time order."""
+        red = self.transcription
+        return np.argsort(np.concatenate([red.t_nodes(1.0)[: red.n_nodes], red.t_colloc(1.0)]))
 
     def expand(self, V, x_init) -> np.ndarray:
         """The full window's decision vector of a reduced one ``V``: the effector poses
@@ -347,8 +367,7 @@ class ReducedWindow:
                 f"reduced window: a lifted state misses its contacts by {worst:.3g} "
                 f"(TwoArmSystem.residuals; > {CONTACT_TOL:g}): the lift is wrong here"
             )
-        # time order: the nodes (only X_0 when shared), then the collocation points
-        order = np.argsort(np.concatenate([red.t_nodes(1.0)[:n0], red.t_colloc(1.0)]))
+        order = self._time_order
         seq = np.vstack([x_init[ang], Z[ang][:, order].T])
         Z[np.ix_(ang, order)] = np.unwrap(seq, axis=0)[1:].T
         return full.pack(Z[:, :n0], Z[:, n0:], W)  # shared nodes: the collocation values
@@ -364,11 +383,6 @@ class ReducedWindow:
             return ("a finite solution", math.inf)
         g = np.array(self._g(V, p)).ravel()
         lbg, ubg = (b[self.row_index] for b in pl._g_bounds)
-        vg = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
-        vx = np.maximum(lbx - V, 0) + np.maximum(V - ubx, 0)
-        i, j = int(np.argmax(vg)), int(np.argmax(vx))
-        if max(vg[i], vx[j]) <= feas_tol:
-            return None
-        if vx[j] > vg[i]:
-            return (f"variable bound {int(self.var_index[j])}", float(vx[j]))
-        return (pl.constraint_name(int(self.row_index[i])), float(vg[i]))
+        return pl.worst_violation(
+            g, lbg, ubg, V, lbx, ubx, feas_tol, rows=self.row_index, variables=self.var_index
+        )

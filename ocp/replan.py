@@ -264,12 +264,13 @@ class Replanner:
         """Build the window NLP and its solvers now (else at the first re-plan) [s]."""
         tic = time.perf_counter()
         self.planner.setup()
-        self.planner.warm_solver  # noqa: B018
-        if self.window_nlp is not None:
+        if self.window_nlp is None:  # the full window's solvers and its check's g
+            self.planner.warm_solver, self._g  # noqa: B018
+        else:
             self.window_nlp.setup()
-        # the check's g, the reference's output II and the tail's rates (compiled read-out:
-        # ~1 s of gcc on a cold cache, so not in the first re-plan)
-        self._g, self._output, self._rates  # noqa: B018
+        # the reference's output II and the tail's rates (compiled read-out: ~1 s of gcc
+        # on a cold cache, so not in the first re-plan)
+        self._output, self._rates  # noqa: B018
         return time.perf_counter() - tic
 
     def reset(self) -> None:
@@ -453,14 +454,7 @@ class Replanner:
             return rw.check(V, lbx, ubx, pl.parameters(), self.feas_tol)
         g = np.array(self._g(V, pl.parameters())).ravel()
         lbg, ubg = pl._g_bounds
-        worst = pl.violations(g, lbg, ubg, top=1)
-        xv = np.maximum(lbx - V, 0) + np.maximum(V - ubx, 0)
-        i = int(np.argmax(xv))
-        if xv[i] > self.feas_tol and (not worst or xv[i] > worst[0][1]):
-            return (f"variable bound {i}", float(xv[i]))
-        if worst and worst[0][1] > self.feas_tol:
-            return worst[0]
-        return None
+        return pl.worst_violation(g, lbg, ubg, np.asarray(V, float), lbx, ubx, self.feas_tol)
 
     def window_args(self, t: float, x_measured) -> tuple[dict, bool]:
         """The window NLP's solver arguments at re-plan time ``t`` from the measurement

@@ -35,6 +35,24 @@ class PlanReading:
         order = np.argsort(-v)[:top]
         return [(self.constraint_name(int(i)), float(v[i])) for i in order if v[i] > 0]
 
+    def worst_violation(
+        self, g, lbg, ubg, V, lbx, ubx, tol: float, rows=None, variables=None
+    ) -> tuple[str, float] | None:
+        """The plan check's verdict: None if every row ``g`` holds within ``[lbg, ubg]``
+        and every variable ``V`` within ``[lbx, ubx]`` to ``tol``, else the worst
+        ``(name, violation)`` (a variable bound only if worse than every row). ``rows`` /
+        ``variables`` give the full window's index of each entry when ``g`` / ``V`` are a
+        subset of its rows / variables (:class:`ocp.reduced.ReducedWindow`), for the names."""
+        vg = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
+        vx = np.maximum(lbx - V, 0) + np.maximum(V - ubx, 0)
+        i, j = int(np.argmax(vg)), int(np.argmax(vx))
+        if max(vg[i], vx[j]) <= tol:
+            return None
+        if vx[j] > vg[i]:
+            k = j if variables is None else int(variables[j])
+            return (f"variable bound {k}", float(vx[j]))
+        return (self.constraint_name(i if rows is None else int(rows[i])), float(vg[i]))
+
     def binding(self, g, lbg, ubg, tol: float = 1e-6) -> list[tuple[str, int]]:
         """Inequality constraints at (or beyond) a bound, grouped by kind: ``(name, count)``.
 
