@@ -73,9 +73,9 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
 
     from casroll import codegen
-    from casroll.control import OUTPUT_I, Tracker, least_bad_squeeze
-    from casroll.simulate import Simulator, reference_layout
-    from casroll.tasks import centering_task
+    from casroll.control.law import OUTPUT_I, Tracker, least_bad_squeeze
+    from casroll.scenario.tasks import centering_task
+    from casroll.sim.simulator import Simulator, reference_layout
 
     reps = 2 if args.quick else 5
     rows: list[tuple[str, str, str, str]] = []  # what, SX VM, compiled, note

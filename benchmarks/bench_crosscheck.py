@@ -34,12 +34,12 @@ from pathlib import Path
 import numpy as np
 
 import casroll as cr
-from casroll.control import Tracker
+from casroll.control.law import Tracker
 from casroll.crosscheck.job import crosscheck
 from casroll.crosscheck.scene import ContactSettings
-from casroll.recording import check_model, load_recording
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.io.recording import check_model, load_recording
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 BASE = ContactSettings()
 SETTINGS = {

@@ -18,11 +18,11 @@ import gc
 import os
 import time
 
-from casroll.control import Tracker
-from casroll.defaults import DEFAULTS
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.base.defaults import DEFAULTS
+from casroll.control.law import Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 

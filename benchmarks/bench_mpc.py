@@ -41,7 +41,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from casroll import paper_system
-from casroll.control import Gains, Tracker
+from casroll.control.law import Gains, Tracker
 from casroll.mpc import MpcController, MpcQP, TrackerController, TruePlant, run_episode
 from casroll.mpc.qp import MAP_SHAPES
 from casroll.ocp.compare import plan_reference
@@ -319,7 +319,7 @@ def replan_rows(problem, plan, quick: bool) -> list:
 
 
 def problem_output():
-    from casroll.control import OUTPUT_II
+    from casroll.control.law import OUTPUT_II
 
     return OUTPUT_II
 

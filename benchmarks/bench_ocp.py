@@ -49,8 +49,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.model.system import paper_system
 from casroll.ocp import Collocation, GraspPlanner, grasp_adaptation_problem
-from casroll.system import paper_system
 
 TARGETS = {"setup": 2.0, "cold": 1.0, "warm": 0.2}
 

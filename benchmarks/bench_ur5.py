@@ -1,4 +1,4 @@
-"""Benchmark: the control law of the two-UR5 model (casroll.scenes.ur5_pair, output I).
+"""Benchmark: the control law of the two-UR5 model (casroll.arms.scenes.ur5_pair, output I).
 
 Prints one table: symbolic build time, SX instructions of the law (SX VM and the compiled
 core), cold code generation + compile time (a fresh cache and folder; wall and the
@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from casroll import codegen, scenes
-from casroll.control import OUTPUT_I, Tracker
-from casroll.simulate import reference_layout
-from casroll.tasks import centering_task
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.sim.simulator import reference_layout
 
 C_BENCH = r"""
 #include <stdio.h>

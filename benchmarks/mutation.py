@@ -86,7 +86,7 @@ FAULTS = [
     # ------------------------------------------------------------ issue 16, the eight
     Fault(
         "christoffel-diag",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "second = {ij: Ginv @ val for ij, val in first.items()}",
         "second = {ij: ca.diag(1 / ca.diag(G)) @ val for ij, val in first.items()}",
         ("tests/test_geometry.py",),
@@ -94,7 +94,7 @@ FAULTS = [
     ),
     Fault(
         "cone-margin-abs-fn",
-        ("casroll/forces.py",),
+        ("casroll/control/forces.py",),
         '"cone_margin": mu * fn - ft',
         '"cone_margin": mu * np.abs(fn) - ft',
         ("tests/test_forces.py",),
@@ -113,7 +113,7 @@ FAULTS = [
     ),
     Fault(
         "plant-records-law-forces",
-        ("casroll/simulate.py", "casroll/simulate/*.py"),
+        ("casroll/sim/simulator.py", "casroll/simulate/*.py"),
         "if self.plant is not None:  # the true forces, not those the law predicts",
         "if False:  # the true forces, not those the law predicts",
         ("tests/test_simulate.py", "-k", "plant"),
@@ -121,7 +121,7 @@ FAULTS = [
     ),
     Fault(
         "L12-sign",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "ca.horzcat(ca.dot(n, xuu), ca.dot(n, xuv)),\n"
         "            ca.horzcat(ca.dot(n, xuv), ca.dot(n, xvv)),",
         "ca.horzcat(ca.dot(n, xuu), -ca.dot(n, xuv)),\n"
@@ -131,7 +131,7 @@ FAULTS = [
     ),
     Fault(
         "L12-sign-in-contact",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "ca.horzcat(ca.dot(n, xuu), ca.dot(n, xuv)),\n"
         "            ca.horzcat(ca.dot(n, xuv), ca.dot(n, xvv)),",
         "ca.horzcat(ca.dot(n, xuu), -ca.dot(n, xuv)),\n"
@@ -141,7 +141,7 @@ FAULTS = [
     ),
     Fault(
         "twist-sign",
-        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/squeeze.py", "casroll/control/law.py", "casroll/control/*.py"),
         "z_t = -(e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (",
         "z_t = (e_t[im[0]] * lam0[im[0]] + e_t[im[1]] * lam0[im[1]]) / (",
         ("tests/test_internal_forces.py",),
@@ -149,7 +149,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-search-direction",
-        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/squeeze.py", "casroll/control/law.py", "casroll/control/*.py"),
         "left = worst(c_) < worst(d_)",
         "left = worst(c_) > worst(d_)",
         ("tests/test_internal_forces.py",),
@@ -157,7 +157,7 @@ FAULTS = [
     ),
     Fault(
         "chunk-checks-last-state",
-        ("casroll/simulate.py", "casroll/simulate/*.py"),
+        ("casroll/sim/simulator.py", "casroll/simulate/*.py"),
         "self.checks.check(Xc[:, :m], steps * h, x)",
         "self.checks.check(Xc[:, m - 1 : m], steps[-1:] * h, Xc[:, m - 2])",
         ("tests/test_simulate.py", "-k", "pole"),
@@ -166,7 +166,7 @@ FAULTS = [
     # ------------------------------------------------------------ geometry
     Fault(
         "frame-left-handed",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "e2 = _cross(n, e1)",
         "e2 = _cross(e1, n)",
         ("tests/test_geometry.py",),
@@ -174,7 +174,7 @@ FAULTS = [
     ),
     Fault(
         "curvature-form-transposed",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "H = Binv.T @ L @ Binv",
         "H = Binv @ L @ Binv.T",
         ("tests/test_geometry.py", "tests/test_contact.py"),
@@ -182,7 +182,7 @@ FAULTS = [
     ),
     Fault(
         "gauss-without-g12",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "gauss = (L[0, 0] * L[1, 1] - L[0, 1] ** 2) / (g11 * g22 - g12**2)",
         "gauss = (L[0, 0] * L[1, 1] - L[0, 1] ** 2) / (g11 * g22)",
         ("tests/test_geometry.py",),
@@ -190,7 +190,7 @@ FAULTS = [
     ),
     Fault(
         "torsion-swapped",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "T = ca.horzcat(ca.dot(e2, ca.jacobian(e1, u)), ca.dot(e2, ca.jacobian(e1, v)))",
         "T = ca.horzcat(ca.dot(e2, ca.jacobian(e1, v)), ca.dot(e2, ca.jacobian(e1, u)))",
         ("tests/test_geometry.py",),
@@ -198,7 +198,7 @@ FAULTS = [
     ),
     Fault(
         "mean-curvature-trace",
-        ("casroll/geometry.py", "casroll/geometry/*.py"),
+        ("casroll/model/geometry.py", "casroll/geometry/*.py"),
         "mean = 0.5 * ca.trace(Ginv @ L)",
         "mean = 0.5 * (L[0, 0] / g11 + L[1, 1] / g22)",
         ("tests/test_geometry.py",),
@@ -207,7 +207,7 @@ FAULTS = [
     # ------------------------------------------------------------ contact
     Fault(
         "contact-spin-sign",
-        ("casroll/contact.py",),
+        ("casroll/model/contact.py",),
         'psid = g1["T"] @ U1d + g2["T"] @ U2d - omega[2]',
         'psid = g1["T"] @ U1d + g2["T"] @ U2d + omega[2]',
         ("tests/test_contact.py",),
@@ -215,7 +215,7 @@ FAULTS = [
     ),
     Fault(
         "contact-slip-sign",
-        ("casroll/contact.py",),
+        ("casroll/model/contact.py",),
         'U2d = _inv2(g2["sqrtG"]) @ Kinv @ (-w + H1t @ Vt)',
         'U2d = _inv2(g2["sqrtG"]) @ Kinv @ (-w - H1t @ Vt)',
         ("tests/test_contact.py",),
@@ -223,7 +223,7 @@ FAULTS = [
     ),
     Fault(
         "contact-second-order-args",
-        ("casroll/contact.py",),
+        ("casroll/model/contact.py",),
         "Udd = ca.jtimes(Ud, ca.vertcat(U, V, w), ca.vertcat(Ud, Vd, wd))",
         "Udd = ca.jtimes(Ud, ca.vertcat(U, V, w), ca.vertcat(Ud, wd, Vd))",
         ("tests/test_contact.py",),
@@ -231,7 +231,7 @@ FAULTS = [
     ),
     Fault(
         "rolling-curvature-sign",
-        ("casroll/contact.py",),
+        ("casroll/model/contact.py",),
         'w = -(H1t + g2["H"]) @ tang  # = (omega_y, -omega_x)',
         'w = (H1t + g2["H"]) @ tang  # = (omega_y, -omega_x)',
         ("tests/test_contact.py",),
@@ -240,7 +240,7 @@ FAULTS = [
     # ------------------------------------------------------------ system
     Fault(
         "effector-velocity-sign",
-        ("casroll/system.py", "casroll/system/*.py"),
+        ("casroll/model/system.py", "casroll/system/*.py"),
         "va = X2d + ca.cross(w2, pc - X2) - ca.cross(wa, pc - geo.p_arm)",
         "va = X2d + ca.cross(w2, pc - X2) + ca.cross(wa, pc - geo.p_arm)",
         ("tests/test_system.py", "-k", "kinematic"),
@@ -248,7 +248,7 @@ FAULTS = [
     ),
     Fault(
         "S1dot-misses-U",
-        ("casroll/system.py", "casroll/system/*.py"),
+        ("casroll/model/system.py", "casroll/system/*.py"),
         "S1dnu = ca.jtimes(S1 @ nu, ca.vertcat(q, U), ca.vertcat(qd, S2 @ nu))",
         "S1dnu = ca.jtimes(S1 @ nu, q, qd)",
         ("tests/test_system.py", "-k", "forces"),
@@ -256,7 +256,7 @@ FAULTS = [
     ),
     Fault(
         "contact-force-sign",
-        ("casroll/system.py", "casroll/system/*.py"),
+        ("casroll/model/system.py", "casroll/system/*.py"),
         "lam = ca.solve(A @ A.T, A @ r)",
         "lam = -ca.solve(A @ A.T, A @ r)",
         ("tests/test_system.py", "-k", "forces"),
@@ -264,7 +264,7 @@ FAULTS = [
     ),
     Fault(
         "spin-row",
-        ("casroll/system.py", "casroll/system/*.py"),
+        ("casroll/model/system.py", "casroll/system/*.py"),
         "rows += [Vrel, wrel[2]]",
         "rows += [Vrel, wrel[1]]",
         ("tests/test_system.py", "-k", "kinematic or forces"),
@@ -273,7 +273,7 @@ FAULTS = [
     # ------------------------------------------------------------ rigid bodies
     Fault(
         "newton-euler-gyroscopic",
-        ("casroll/rigid.py",),
+        ("casroll/model/rigid.py",),
         "tb = Ib @ wdb + ca.cross(wb, Ib @ wb) + ca.cross(c, Fb)",
         "tb = Ib @ wdb - ca.cross(wb, Ib @ wb) + ca.cross(c, Fb)",
         ("tests/test_rigid.py", "tests/test_control.py"),
@@ -282,7 +282,7 @@ FAULTS = [
     # ------------------------------------------------------------ control
     Fault(
         "gains-kd",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/law.py", "casroll/control/*.py"),
         "np.full(ny, 2.0 * self.zeta * self.wn)",
         "np.full(ny, self.zeta * self.wn)",
         ("tests/test_control.py",),
@@ -290,7 +290,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-fn-min-bound",
-        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/squeeze.py", "casroll/control/law.py", "casroll/control/*.py"),
         "lower.append((fn_min - fa) / fb)",
         "lower.append((fn_min + fa) / fb)",
         ("tests/test_internal_forces.py",),
@@ -298,7 +298,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-cone-mu",
-        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/squeeze.py", "casroll/control/law.py", "casroll/control/*.py"),
         "c = ca.dot(ta, ta) - mu**2 * fa**2",
         "c = ca.dot(ta, ta) - mu * fa**2",
         ("tests/test_internal_forces.py",),
@@ -306,7 +306,7 @@ FAULTS = [
     ),
     Fault(
         "lean-S1dot-misses-U",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/law.py", "casroll/control/*.py"),
         "qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))",
         "qdd0 = ca.jtimes(qdot, ca.vertcat(x[0:18], x[28:38]), ca.vertcat(qdot, nud0))",
         ("tests/test_control.py", "-k", "error_dynamics or error_follows"),
@@ -314,7 +314,7 @@ FAULTS = [
     ),
     Fault(
         "lie-Lf2h",
-        ("casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/law.py", "casroll/control/*.py"),
         "Lf2h = ca.jtimes(Lfh, x, f)\n        # Affine",
         "Lf2h = ca.jtimes(Lfh, x, f) * 1.01\n        # Affine",
         ("tests/test_control.py", "-k", "second_derivative"),
@@ -322,7 +322,7 @@ FAULTS = [
     ),
     Fault(
         "squeeze-not-internal",
-        ("casroll/squeeze.py", "casroll/control.py", "casroll/control/*.py"),
+        ("casroll/control/squeeze.py", "casroll/control/law.py", "casroll/control/*.py"),
         "e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ (-d), 0)",
         "e_s = ca.vertcat(geo[0].C_obj.T @ d, 0, geo[1].C_obj.T @ d, 0)",
         ("tests/test_internal_forces.py",),
@@ -331,7 +331,7 @@ FAULTS = [
     # ------------------------------------------------------------ simulate
     Fault(
         "rk4-stage",
-        ("casroll/simulate.py", "casroll/simulate/*.py", "casroll/codegen/*.py"),
+        ("casroll/sim/simulator.py", "casroll/simulate/*.py", "casroll/codegen/*.py"),
         "k3 = f(x + h / 2 * k2, r[1])",
         "k3 = f(x + h / 2 * k2, r[2])",
         ("tests/test_simulate.py", "-k", "cvodes"),
@@ -339,7 +339,7 @@ FAULTS = [
     ),
     Fault(
         "rk4-half-step-reference",
-        ("casroll/simulate.py", "casroll/simulate/*.py"),
+        ("casroll/sim/simulator.py", "casroll/simulate/*.py"),
         "stages = (0.0, 0.5, 1.0) if self.control_rate is None else (0.0,)",
         "stages = (0.0, 1.0, 1.0) if self.control_rate is None else (0.0,)",
         ("tests/test_simulate.py", "-k", "cvodes"),
@@ -347,7 +347,7 @@ FAULTS = [
     ),
     Fault(
         "plant-field-uses-model",
-        ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/simulate.py"),
+        ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/sim/simulator.py"),
         "fd = forward_dynamics(system, twist_rates) if _uses_plant_dynamics(",
         "fd = forward_dynamics(tr.system, twist_rates) if _uses_plant_dynamics(",
         ("tests/test_simulate.py", "-k", "plant"),
@@ -355,7 +355,7 @@ FAULTS = [
     ),
     Fault(
         "plant-field-uses-model-vm",
-        ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/simulate.py"),
+        ("casroll/codegen/simulation.py", "casroll/codegen/*.py", "casroll/sim/simulator.py"),
         "[forward_dynamics(plant)(x, tau)],",
         "[forward_dynamics(tracker.system)(x, tau)],",
         ("tests/test_mutation_plant_vm.py",),
@@ -363,7 +363,7 @@ FAULTS = [
     ),
     Fault(
         "quintic-acceleration",
-        ("casroll/references.py",),
+        ("casroll/control/references.py",),
         "60 * s * (1 + s * (-3 + 2 * s)),",
         "60 * s * (1 + s * (-3 + 5 / 3 * s)),",
         ("tests/test_references.py",),
@@ -371,7 +371,7 @@ FAULTS = [
     ),
     Fault(
         "sampled-start-derivatives",
-        ("casroll/references.py",),
+        ("casroll/control/references.py",),
         "(tt < T[0], 0)",
         "(tt <= T[0], 0)",
         ("tests/test_references.py",),
@@ -379,7 +379,7 @@ FAULTS = [
     ),
     Fault(
         "cone-ok-is-finite-mask",
-        ("casroll/simulate.py", "casroll/simulate/*.py"),
+        ("casroll/sim/simulator.py", "casroll/simulate/*.py"),
         "cone_ok=ok.ravel(),",
         "cone_ok=np.isfinite(ok.ravel()).astype(float),",
         ("tests/test_cone_ok_recorded.py",),
@@ -388,7 +388,7 @@ FAULTS = [
     # ------------------------------------------------------------ forces
     Fault(
         "tangential-wrong-component",
-        ("casroll/forces.py",),
+        ("casroll/control/forces.py",),
         'np.linalg.norm(lam[..., LAMBDA[f"Ft{k}"]], axis=-1)',
         'np.linalg.norm(lam[..., LAMBDA[f"Ft{k}"].start + np.array([0, 2])], axis=-1)',
         ("tests/test_forces.py",),
@@ -422,7 +422,7 @@ FAULTS = [
     # ------------------------------------------------------------ issue 12, the plant
     Fault(
         "twist-frame-rate-sign",
-        ("casroll/contact.py", "casroll/contact/*.py"),
+        ("casroll/model/contact.py", "casroll/contact/*.py"),
         "frame_rate=ca.vertcat(H2t[1], -H2t[0], spin2),",
         "frame_rate=ca.vertcat(H2t[1], H2t[0], spin2),",
         ("tests/test_twist_rates.py",),
@@ -430,7 +430,7 @@ FAULTS = [
     ),
     Fault(
         "twist-rate-object-curvature",
-        ("casroll/contact.py", "casroll/contact/*.py"),
+        ("casroll/model/contact.py", "casroll/contact/*.py"),
         'dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp + d2["H"]',
         'dK = dRp @ H1 @ Rp + Rp @ d1["H"] @ Rp + Rp @ H1 @ dRp',
         ("tests/test_twist_rates.py",),
@@ -529,7 +529,7 @@ FAULTS = [
     ),
     Fault(
         "hermite-tangent",
-        ("casroll/references.py",),
+        ("casroll/control/references.py",),
         "            s**3 - 2 * s**2 + s,\n",
         "            s**3 - 2 * s**2 + 0.9 * s,\n",
         ("tests/test_references.py",),
@@ -569,7 +569,7 @@ FAULTS = [
     ),
     Fault(
         "max-condition-candidates",
-        ("casroll/checks.py",),
+        ("casroll/sim/checks.py",),
         "lo, hi = lam[:, 0], lam[:, -1]",
         "lo, hi = lam[:, 1], lam[:, -1]",
         ("tests/test_sim_speed.py",),

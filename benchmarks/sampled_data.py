@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from casroll.control import Tracker
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.control.law import Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 RATES = (500.0, 1000.0, 2000.0)
 

@@ -2,6 +2,6 @@
 
 import sys
 
-from casroll.cli import main
+from casroll.cli.main import main
 
 sys.exit(main())

@@ -32,12 +32,12 @@ import math
 import tempfile
 from pathlib import Path
 
-from casroll.control import Gains, Tracker
-from casroll.jobs import write_json
-from casroll.plots import describe, paper_figures, summarize
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task
+from casroll.cli.jobs import write_json
+from casroll.control.law import Gains, Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task
+from casroll.show.plots import describe, paper_figures, summarize
+from casroll.sim.simulator import Simulator
 
 log = logging.getLogger("casroll.examples.02")
 

@@ -31,13 +31,13 @@ import logging
 import tempfile
 from pathlib import Path
 
-from casroll.control import Gains, Tracker
-from casroll.forces import force_measures
-from casroll.jobs import write_json
-from casroll.plots import describe, paper_figures, summarize
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import grasp_adaptation_task
+from casroll.cli.jobs import write_json
+from casroll.control.forces import force_measures
+from casroll.control.law import Gains, Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import grasp_adaptation_task
+from casroll.show.plots import describe, paper_figures, summarize
+from casroll.sim.simulator import Simulator
 
 log = logging.getLogger("casroll.examples.03")
 

@@ -39,11 +39,11 @@ import math
 import tempfile
 from pathlib import Path
 
-from casroll.control import OUTPUT_II, Gains, Tracker
+from casroll.control.law import OUTPUT_II, Gains, Tracker
+from casroll.model.system import paper_system
 from casroll.ocp import Collocation, GraspPlanner, Plan, grasp_adaptation_problem
 from casroll.ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
-from casroll.simulate import Simulator, atomic_write
-from casroll.system import paper_system
+from casroll.sim.simulator import Simulator, atomic_write
 
 log = logging.getLogger("casroll.examples.04")
 

@@ -2,17 +2,17 @@
 
 What this shows
 ---------------
-1. Two PUMA-like 6R arms (:class:`casroll.joint_arm.JointArm`: shoulder 0.3 m above the
+1. Two PUMA-like 6R arms (:class:`casroll.arms.joint.JointArm`: shoulder 0.3 m above the
    base, 0.4 m upper arm and forearm, spherical wrist, 0.1 m to the effector plate) on a
    table whose top is at z = 0.3 m, facing each other across the ball
-   (:func:`casroll.scenes.puma_pair`).
+   (:func:`casroll.arms.scenes.puma_pair`).
 2. They are joint-space arms: their joint angles are coordinates of the state
    (``system.layout.x`` names them) and their joint torques the inputs ``tau``.
 3. The centering task's start by the arms' closed-form inverse kinematics.
 4. The paper's feedback-linearising tracker (output I) for the whole task: the contacts
    roll to the plate centres while the ball rises 0.1 m.
 5. The joints along the run and how close each arm came to its elbow, wrist and shoulder
-   singularities (``casroll.arm_report``).
+   singularities (``casroll.show.arm_report``).
 6. The joint torques against time (PNG) and the peak torques (JSON).
 
 Run::
@@ -34,11 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from casroll import scenes
-from casroll.arm_report import arm_summary, plot_joint_torques
-from casroll.control import Gains, Tracker
-from casroll.files import atomic_write
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task
+from casroll.base.files import atomic_write
+from casroll.control.law import Gains, Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.show.arm_report import arm_summary, plot_joint_torques
+from casroll.sim.simulator import Simulator
 
 log = logging.getLogger("casroll.examples.05")
 

@@ -30,11 +30,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from casroll import Cylinder, Ellipsoid, RigidBody, Torus, paper_system
-from casroll.control import Tracker
-from casroll.forces import force_measures
-from casroll.jobs import write_json
-from casroll.simulate import Simulator, atomic_write
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.cli.jobs import write_json
+from casroll.control.forces import force_measures
+from casroll.control.law import Tracker
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator, atomic_write
 
 log = logging.getLogger("examples.06")
 

@@ -2,7 +2,7 @@
 
 What this shows
 ---------------
-1. The scene (:func:`casroll.scenes.ur5_pair`): two UR5s (the URDF shipped in
+1. The scene (:func:`casroll.arms.scenes.ur5_pair`): two UR5s (the URDF shipped in
    ``casroll/data/urdf``) facing each other across the paper's 2 kg ball, bases at
    ``y = +-0.8 m``, ``z = 0.5 m``, each with the paper's 1 kg plate on its flange. The arms'
    joint angles are coordinates of the state, their joint torques the inputs.
@@ -31,11 +31,11 @@ import tempfile
 from pathlib import Path
 
 from casroll import plots, scenes
-from casroll.arm_report import arm_summary, plot_joint_torques
-from casroll.control import Tracker
-from casroll.files import atomic_write
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.base.files import atomic_write
+from casroll.control.law import Tracker
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.show.arm_report import arm_summary, plot_joint_torques
+from casroll.sim.simulator import Simulator
 
 log = logging.getLogger("casroll.examples.09")
 DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "09_ur5_arms"

@@ -28,8 +28,8 @@ import logging
 import tempfile
 from pathlib import Path
 
-from casroll.files import atomic_write
-from casroll.jobs import write_json
+from casroll.base.files import atomic_write
+from casroll.cli.jobs import write_json
 from casroll.ocp.robustness import (
     Scenario,
     plot_scenario,

@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from casroll.layout import LAMBDA
+from casroll.model.layout import LAMBDA
 
 from . import guess
 

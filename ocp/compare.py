@@ -1,11 +1,11 @@
 """Plan -> track -> compare: execute a plan with the output-II tracker under model error.
 
-1. :func:`plan_reference`: the plan as a :class:`~casroll.references.Sampled` reference
+1. :func:`plan_reference`: the plan as a :class:`~casroll.control.references.Sampled` reference
    for output II, ``y = [X2, Phi2, u2, v2, u4, v4]`` (object pose and the contact points
    on the object) with ``y'`` and ``y''`` from the collocation polynomials: ``y`` from the
    state polynomial, ``y' = [nu_obj, (S2 nu)_obj]`` and ``y''`` its derivative along
    ``(q', U', nu') = (S1 nu, S2 nu, a)`` with ``a`` the derivative of the ``nu`` polynomial.
-2. Tracking under model error is ``casroll.simulate.Simulator(tracker, plant=true_system)``:
+2. Tracking under model error is ``casroll.sim.simulator.Simulator(tracker, plant=true_system)``:
    the *true* system's ``xdot`` driven by the tracker's law built on *another* (the
    tracker's) model -- e.g. an object mass 10 % off -- by RK4 (1 kHz by default) in
    compiled ``mapaccum`` chunks; the contact forces reported are the true ones.
@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.defaults import DEFAULTS
-from casroll.layout import LAMBDA, Layout
-from casroll.references import Sampled
-from casroll.simulate import SimResult
-from casroll.system import TwoArmSystem
+from casroll.base.defaults import DEFAULTS
+from casroll.control.references import Sampled
+from casroll.model.layout import LAMBDA, Layout
+from casroll.model.system import TwoArmSystem
+from casroll.sim.simulator import SimResult
 
 from .model import PlanningModel
 from .plan import Plan
@@ -44,7 +44,7 @@ __all__ = [
 
 log = logging.getLogger("ocp.compare")  # the same logger under either import name
 
-#: The contact coordinates' layout (the same in every system: ``casroll.layout``).
+#: The contact coordinates' layout (the same in every system: ``casroll.model.layout``).
 _U = Layout.build(((), ()), ((), ()), ("",) * 10).U
 #: The four contact loci: label, slice of U (block ``U1`` .. ``U4`` of the layout), which
 #: surface ("effector1", "obj", ...).

@@ -12,7 +12,7 @@ import re
 import casadi as ca
 import numpy as np
 
-from casroll.layout import Layout
+from casroll.model.layout import Layout
 
 from .plan import Plan
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from casroll.layout import LAMBDA
-from casroll.simulate import SimResult
+from casroll.model.layout import LAMBDA
+from casroll.sim.simulator import SimResult
 
 from .collocation import Transcription
 from .plan import Plan

@@ -1,6 +1,6 @@
 """Planning jobs for the ``casroll`` CLI: plan, compare, and plan -> track -> compare.
 
-The configuration is the CLI's (``casroll.config``): ``[plan]`` gives the transcription
+The configuration is the CLI's (``casroll.scenario.config``): ``[plan]`` gives the transcription
 (``N``, ``degree``, ``scheme``), the horizon ``T`` and the relative ``mass_error`` of the
 model the planner and the tracker believe; ``[grasp_adaptation]`` the object motion
 (``shift`` along x over ``move_time``); ``[control]`` friction, least normal force and
@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.config import build_system
-from casroll.control import OUTPUT_II, Tracker
-from casroll.files import InputError
-from casroll.identity import definition_changes, model_definition, model_hash
-from casroll.jobs import law_params, write_json
-from casroll.progress import Steps
-from casroll.simulate import Simulator, Tolerances
+from casroll.base.files import InputError, write_json
+from casroll.base.progress import Steps
+from casroll.control.law import OUTPUT_II, Tracker
+from casroll.model.identity import definition_changes, model_definition, model_hash
+from casroll.scenario.config import build_system
+from casroll.scenario.tasks import law_params
+from casroll.sim.simulator import Simulator, Tolerances
 
 from .collocation import Collocation
 from .compare import compare, perturbed_state, plan_reference, plot_comparison
@@ -60,7 +60,7 @@ def load_plan_for(
 
     Raises
     ------
-    casroll.files.InputError
+    casroll.base.files.InputError
         Not a readable plan file; a plan that did not converge or holds non-finite
         values; or (:class:`~ocp.plan.PlanModelError`) a plan made for another model,
         unless ``allow_model_mismatch``.

@@ -1,6 +1,6 @@
 """The ``casroll mpc`` job: the robustness scenario of issue 13 from the configuration.
 
-``[mpc]`` (``casroll/config.py``) holds the scenario's numbers; the true object mass is
+``[mpc]`` (``casroll/scenario/config.py``) holds the scenario's numbers; the true object mass is
 ``model.object_mass``, the model's friction ``control.mu`` (the true one ``mu_factor``
 times it), the gains and the least normal force ``[control]``, the plan's grid ``plan.N``
 and horizon ``plan.T``, the object's motion ``[grasp_adaptation]``. Writes ``table.md``
@@ -14,9 +14,9 @@ import logging
 from dataclasses import fields
 from pathlib import Path
 
-from casroll.config import ConfigError, build_system
-from casroll.files import atomic_write
-from casroll.progress import Steps
+from casroll.base.files import atomic_write
+from casroll.base.progress import Steps
+from casroll.scenario.config import ConfigError, build_system
 
 from .reduced import require_reducible
 from .robustness import (

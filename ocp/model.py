@@ -31,16 +31,16 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.control import OUTPUT_II, Tracker
-from casroll.layout import LAMBDA, Layout
-from casroll.system import TwoArmSystem
+from casroll.control.law import OUTPUT_II, Tracker
+from casroll.model.layout import LAMBDA, Layout
+from casroll.model.system import TwoArmSystem
 
 __all__ = ["PlanningModel"]
 
 
 @dataclass(frozen=True, eq=False)
 class PlanningModel:
-    """Symbolic pieces of the planner for one :class:`~casroll.system.TwoArmSystem`.
+    """Symbolic pieces of the planner for one :class:`~casroll.model.system.TwoArmSystem`.
 
     Named Functions (shapes in brackets, from :attr:`layout`):
 

@@ -14,13 +14,13 @@ Layout (``N`` intervals, ``d`` collocation points each, ``K = N d``)
 * ``meta``: JSON-able facts (scheme, degree, N, T, IPOPT status, iterations, times,
   cost, the problem's description with the planning model's definition and hash:
   ``meta["problem"]["model"]``, ``meta["problem"]["model_hash"]``, see
-  :mod:`casroll.identity`).
+  :mod:`casroll.model.identity`).
 
 A plan remembers the model it was made for: :meth:`Plan.model_changes` lists how another
 model differs from it and :meth:`Plan.check_model` refuses one that does
 (:class:`PlanModelError`). :meth:`Plan.load` reads only what :meth:`Plan.save` wrote: a
 missing, truncated or foreign file, or arrays of inconsistent shapes, raise
-:class:`~casroll.files.InputError` with a one-line message.
+:class:`~casroll.base.files.InputError` with a one-line message.
 
 Between the points the state is the collocation polynomial of its interval
 (:meth:`Plan.state`; an interval owns its end time, so derivatives are left-continuous);
@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.files import InputError, load_npz, save_npz
-from casroll.identity import definition_changes, model_definition, model_hash
-from casroll.layout import LAMBDA
+from casroll.base.files import InputError, load_npz, save_npz
+from casroll.model.identity import definition_changes, model_definition, model_hash
+from casroll.model.layout import LAMBDA
 
 from .collocation import Collocation
 
@@ -109,7 +109,7 @@ class Plan:
 
     @property
     def model_definition(self) -> dict | None:
-        """Definition of the model the plan was made for (:mod:`casroll.identity`), or
+        """Definition of the model the plan was made for (:mod:`casroll.model.identity`), or
         ``None`` for plans made before plans recorded it."""
         return self.meta.get("problem", {}).get("model")
 
@@ -178,7 +178,7 @@ class Plan:
         before layouts were stored have the paper's 38-state layout)."""
         blocks = self.meta.get("layout", {}).get("x", {}).get("blocks")
         if blocks is None:
-            from casroll.system import paper_system
+            from casroll.model.system import paper_system
 
             return paper_system().layout.x[name]
         if name not in blocks:
@@ -210,7 +210,7 @@ class Plan:
 
         Raises
         ------
-        casroll.files.InputError
+        casroll.base.files.InputError
             Not a plan file (missing, folder, truncated, damaged, another kind of
             ``.npz``), a plan of a newer format, or arrays whose shapes do not fit.
         """

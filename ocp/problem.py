@@ -33,12 +33,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from casroll.defaults import DEFAULTS
-from casroll.identity import model_definition, model_hash
-from casroll.layout import Layout
-from casroll.references import Quintic
-from casroll.system import NNU, TwoArmSystem
-from casroll.tasks import EQUATOR_U, START_X2
+from casroll.base.defaults import DEFAULTS
+from casroll.control.references import Quintic
+from casroll.model.identity import model_definition, model_hash
+from casroll.model.layout import Layout
+from casroll.model.system import NNU, TwoArmSystem
+from casroll.scenario.tasks import EQUATOR_U, START_X2
 
 from .checks import real
 
@@ -204,7 +204,7 @@ class GraspPlanProblem:
     X2_0, Phi2_0 : (3,)
         Initial object position [m] and roll-pitch-yaw angles [rad].
     U0 : (10,)
-        Initial contact coordinates ``[U1, U2, psi1, U3, U4, psi2]`` (``casroll.system``).
+        Initial contact coordinates ``[U1, U2, psi1, U3, U4, psi2]`` (``casroll.model.system``).
         The initial state is ``system.consistent_state(X2_0, Phi2_0, U0[contact1],
         U0[contact2])`` at rest.
     object_path : callable ``t -> (6,)``, optional

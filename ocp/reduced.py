@@ -1,9 +1,9 @@
 """The re-plan window without the effectors' poses (issue 13, re-plan speed).
 
-With free effectors (:class:`casroll.arms.RigidEffector`, the paper's set-up) the
+With free effectors (:class:`casroll.model.effector.RigidEffector`, the paper's set-up) the
 effectors' poses are holonomic: the object pose and the contact coordinates fix them (the
 contact points coincide, the normals are opposed and ``psi`` is the angle between the
-contact frames: :func:`casroll.states.consistent_state` solves the same relations
+contact frames: :func:`casroll.model.states.consistent_state` solves the same relations
 numerically). :class:`~ocp.solve.GraspPlanner` keeps them as 12 of its 38 states, with
 their collocation defects. :class:`ReducedWindow` transcribes the same problem without
 them: the state of a collocation point is ``[object pose, U, nu]`` (26), and wherever the
@@ -11,7 +11,7 @@ point function reads an effector pose -- the arms' inverse dynamics behind the t
 bounds -- it is :meth:`ReducedWindow.lift` of that state, in closed form (SX). At N = 20,
 Radau 2 the window NLP has 1386 variables and 1200 rows instead of 1878 and 1680, and
 IPOPT's KKT factorisation costs about half (``benchmarks/bench_mpc.py``). PUMA-like
-:class:`~casroll.joint_arm.JointArm` s reduce the same way: their joint angles are the
+:class:`~casroll.arms.joint.JointArm` s reduce the same way: their joint angles are the
 closed-form inverse kinematics of the lifted effector pose (:func:`arm_coordinates_sym`;
 the arm's chosen branch). URDF arms do not (numerical IK): ``reducible`` says which.
 
@@ -45,11 +45,11 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.arms import RigidEffector
-from casroll.contact import c2_R_c1
-from casroll.defaults import DEFAULTS
-from casroll.joint_arm import JointArm
-from casroll.rigid import rot_rpy, rpy_of
+from casroll.arms.joint import JointArm
+from casroll.base.defaults import DEFAULTS
+from casroll.model.contact import c2_R_c1
+from casroll.model.effector import RigidEffector
+from casroll.model.rigid import rot_rpy, rpy_of
 
 from . import checks
 from .collocation import Transcription
@@ -78,7 +78,7 @@ CONTACT_TOL = 1e-9
 
 
 #: Arms whose coordinates follow from the effector pose in closed form (SX): the free
-#: effector (the pose itself) and the PUMA-like :class:`~casroll.joint_arm.JointArm` (its
+#: effector (the pose itself) and the PUMA-like :class:`~casroll.arms.joint.JointArm` (its
 #: closed-form inverse kinematics on the arm's chosen branch). URDF arms' IK is numerical.
 CLOSED_FORM_ARMS = (RigidEffector, JointArm)
 
@@ -155,7 +155,7 @@ class ReducedWindow:
     @cached_property
     def lift(self) -> ca.Function:
         """``z (26) -> x (38)``: the reduced state with both effectors' poses from the
-        contact geometry (as :func:`casroll.states.consistent_state`, in SX)."""
+        contact geometry (as :func:`casroll.model.states.consistent_state`, in SX)."""
         system = self.planner.problem.system
         Lx = system.layout.x
         zr = ca.SX.sym("z", self.keep.size)

@@ -47,9 +47,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.base.defaults import DEFAULTS
 from casroll.codegen.loader import DirectFunction
-from casroll.defaults import DEFAULTS
-from casroll.references import Sampled
+from casroll.control.references import Sampled
 
 from .compare import plan_reference
 from .plan import Plan
@@ -572,7 +572,7 @@ class Replanner:
         y, yd, ydd = (o.reshape(n, -1).T.copy() for o in f.out_np)
         ta = tw + t
         off = self._offline.sample(ta)  # the object pose from the task's path
-        ny = y.shape[0]  # output II: the object pose first (casroll.control.OUTPUT_II)
+        ny = y.shape[0]  # output II: the object pose first (casroll.control.law.OUTPUT_II)
         pose = np.arange(self.problem.system.layout.q.size_of("object"))
         y[pose], yd[pose], ydd[pose] = off[pose], off[ny + pose], off[2 * ny + pose]
         return Sampled(ta, y, yd, ydd)

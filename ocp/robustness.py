@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.control import Gains, Tracker
-from casroll.defaults import DEFAULTS
-from casroll.files import atomic_write
+from casroll.base.defaults import DEFAULTS
+from casroll.base.files import atomic_write
+from casroll.control.law import Gains, Tracker
+from casroll.model.system import paper_system
 from casroll.mpc import (
     IntegralAction,
     MeasurementNoise,
@@ -39,7 +40,6 @@ from casroll.mpc import (
     TruePlant,
     run_episode,
 )
-from casroll.system import paper_system
 
 from .compare import plan_reference
 from .problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
@@ -62,7 +62,7 @@ _MODEL, _CONTROL, _PLAN, _MPC = (DEFAULTS[k] for k in ("model", "control", "plan
 
 @dataclass(frozen=True)
 class Scenario:
-    """Every number of the scenario (defaults: the issue's, from ``casroll.defaults``:
+    """Every number of the scenario (defaults: the issue's, from ``casroll.base.defaults``:
     ``[mpc]``, ``[control]``, ``[plan]`` and ``[model]``)."""
 
     mass: float = _MODEL["object_mass"]  # true object mass [kg]
@@ -163,8 +163,8 @@ def run_scenario(
     """Plan offline on the model, then run each controller of ``which`` on the true plant.
 
     ``make_system(mass, name)`` builds the model and the true system (default: the paper's
-    set-up, :func:`casroll.system.paper_system`); ``steps`` an optional progress reporter
-    (``casroll.progress.Steps``)."""
+    set-up, :func:`casroll.model.system.paper_system`); ``steps`` an optional progress reporter
+    (``casroll.base.progress.Steps``)."""
     for w in which:
         if w not in (*CONTROLLERS, ABLATION):
             raise ValueError(f"unknown controller {w!r}; use any of {(*CONTROLLERS, ABLATION)}")
@@ -261,7 +261,7 @@ def run_scenario(
 
 
 def problem_output():
-    from casroll.control import OUTPUT_II
+    from casroll.control.law import OUTPUT_II
 
     return OUTPUT_II
 

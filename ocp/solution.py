@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from casroll.layout import LAMBDA
+from casroll.model.layout import LAMBDA
 
 from .diagnostics import state_labels, tau_labels
 from .plan import Plan

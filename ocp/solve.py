@@ -86,8 +86,8 @@ import casadi as ca
 import numpy as np
 
 from casroll.codegen import CodegenError
-from casroll.layout import LAMBDA
-from casroll.simulate import SimResult
+from casroll.model.layout import LAMBDA
+from casroll.sim.simulator import SimResult
 
 from . import checks, guess
 from .bounds import NlpBounds
@@ -198,7 +198,7 @@ class GraspPlanner(NlpBounds, PlanReading):
 
     @property
     def layout(self):
-        """The planned system's layout (:class:`casroll.layout.Layout`)."""
+        """The planned system's layout (:class:`casroll.model.layout.Layout`)."""
         return self.problem.system.layout
 
     @property

@@ -12,7 +12,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from casroll.contact import c2_R_c1
+from casroll.model.contact import c2_R_c1
 
 
 def skew(w):
@@ -226,7 +226,7 @@ def newton_euler_residuals(system, xs, tau, lam, h):
     one. Body motions by finite differences of the poses in ``q`` (:func:`body_motion_fd`),
     the forces: gravity, the contact forces ``lam`` (and their reaction on the effectors),
     and the arms' generalised forces ``tau = [f, W^T m]`` at each effector frame origin
-    (``casroll.arms``; only rigid effectors). Returns ``{body: (force_res, moment_res)}``
+    (``casroll.model.effector``; only rigid effectors). Returns ``{body: (force_res, moment_res)}``
     [N, N m] (zero for the true motion) and a force scale.
     """
     xs = np.asarray(xs, float)
@@ -347,7 +347,7 @@ def pd_impulse_l1(kp, kd, n=200001):
 def model_error_bound(model_tracker, plant, res, kp, kd):
     """``(d, bound)`` (K, 10): the model-mismatch acceleration along the run ``res`` and
     the bound on ``|y_ref - y|`` it implies (see above)."""
-    from casroll.control import Tracker
+    from casroll.control.law import Tracker
 
     plant_tracker = Tracker(plant, model_tracker.output)
     K = len(res.t)
@@ -370,7 +370,7 @@ def effector_locus_bound(system, t, X_sim, X_plan, k):
     effector (contact ``k`` = 0 or 1), from the rolling kinematics.
 
     Pure rolling of a plane (``B1 = I``) on the object: ``U1' = R_psi(psi) w`` with
-    ``w = B2 U2'`` the contact-point velocity on the object (``casroll.contact``: equal
+    ``w = B2 U2'`` the contact-point velocity on the object (``casroll.model.contact``: equal
     speeds on both bodies). So ``U1_s - U1_p = dU1(0) + int R(psi_s) w_s - R(psi_p) w_p``,
     and ``|R(a) - R(b)| = 2 |sin((a - b) / 2)|``: the effector locus error is at most the
     initial one plus ``int |w_s - w_p| + 2 |sin(dpsi / 2)| |w_p| dt`` -- the drift of these

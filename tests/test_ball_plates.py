@@ -1,7 +1,7 @@
 """The ball between two moving plates: casroll's model against the closed form.
 
 Plate 1 touches the ball (radius r) on its +y side, plate 2 on its -y side (the paper's
-set-up, ``casroll.tasks``). The plates slide along world z by ``z1(t)`` and ``z2(t)``
+set-up, ``casroll.scenario.tasks``). The plates slide along world z by ``z1(t)`` and ``z2(t)``
 without turning. Rolling without slip at both contacts gives, for the centre velocity
 ``v`` and the angular velocity ``w``::
 
@@ -28,7 +28,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 import casroll as cr
-from casroll.tasks import EQUATOR_U, START_X2
+from casroll.scenario.tasks import EQUATOR_U, START_X2
 
 R, M, G = 0.1, 2.0, 9.81
 
@@ -109,7 +109,7 @@ def test_ball_between_moving_plates_forces_follow_newton_euler(system, t):
     a, alpha = (zdd[0] + zdd[1]) / 2, (zdd[0] - zdd[1]) / (2 * R)
     assert_allclose(qdd_n[8], a, atol=1e-9)  # the centre follows the plates' mean
     assert_allclose(qdd_n[9], alpha, atol=1e-9)  # and turns about x
-    # World forces on the ball: contact frames at the equator (casroll.tasks): on the
+    # World forces on the ball: contact frames at the equator (casroll.scenario.tasks): on the
     # object e1 = -z, n = +y (contact 1) and n = -y (contact 2).
     F1z, F2z = -lam_n[0], -lam_n[4]
     assert_allclose(F1z + F2z, M * (a + G), rtol=1e-10)

@@ -12,10 +12,10 @@ import pytest
 from numpy.testing import assert_allclose
 from oracles import locus_error_bounds
 
-from casroll.cli import main
-from casroll.config import ConfigError, build_system, load_config
-from casroll.control import OUTPUT_II, Gains, Tracker
-from casroll.simulate import SimResult
+from casroll.cli.main import main
+from casroll.control.law import OUTPUT_II, Gains, Tracker
+from casroll.scenario.config import ConfigError, build_system, load_config
+from casroll.sim.simulator import SimResult
 from ocp import Plan
 
 
@@ -124,7 +124,7 @@ def test_simulate_command_writes_data_figures_and_a_summary_that_agree(tmp_path)
 
 def test_console_script_help_runs():
     proc = subprocess.run(
-        [sys.executable, "-m", "casroll.cli", "--help"],
+        [sys.executable, "-m", "casroll.cli.main", "--help"],
         capture_output=True,
         text=True,
         check=False,
@@ -181,8 +181,8 @@ def test_animation_writes_a_gif(tmp_path):
     from PIL import Image
 
     from casroll import paper_system
-    from casroll.animate import animate
-    from casroll.tasks import centering_task
+    from casroll.scenario.tasks import centering_task
+    from casroll.show.animate import animate
 
     system = paper_system()
     x0 = centering_task(system).x0

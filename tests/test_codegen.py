@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 
 from casroll import codegen
-from casroll.control import OUTPUT_I, Tracker
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task
+from casroll.sim.simulator import Simulator
 
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLE = REPO / "examples" / "c"
@@ -53,7 +53,7 @@ def compiled(tmp_path_factory) -> codegen.CompiledModel:
 @pytest.fixture
 def codegen_log(caplog):
     """``caplog`` of ``casroll.codegen`` at INFO, also when the ``casroll`` logger does not
-    propagate (``casroll.progress.setup_logging``, e.g. run by the CLI tests)."""
+    propagate (``casroll.base.progress.setup_logging``, e.g. run by the CLI tests)."""
     lg = logging.getLogger("casroll.codegen")
     level = lg.level
     lg.addHandler(caplog.handler)
@@ -178,10 +178,10 @@ def test_lean_law_equals_the_reference_law(tracker, law_inputs):
 
 def test_lean_law_with_a_joint_space_arm_equals_the_reference_law():
     """The lean formulation's general path (an arm with J != I, through its terms)."""
-    from casroll.geometry import Plane, Sphere
-    from casroll.joint_arm import JointArm
-    from casroll.rigid import RigidBody
-    from casroll.system import TwoArmSystem
+    from casroll.arms.joint import JointArm
+    from casroll.model.geometry import Plane, Sphere
+    from casroll.model.rigid import RigidBody
+    from casroll.model.system import TwoArmSystem
 
     arms = [
         JointArm.puma_like((0.0, s * 0.6, 0.3), (0.0, 0.0, -s * math.pi / 2), name=f"j{s + 1}")

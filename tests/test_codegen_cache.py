@@ -187,9 +187,9 @@ def test_concurrent_builds_of_different_models_into_one_folder_get_their_own_law
         """
         import sys, numpy as np
         from casroll import codegen
-        from casroll.control import OUTPUT_I, Tracker
-        from casroll.system import paper_system
-        from casroll.tasks import centering_task
+        from casroll.control.law import OUTPUT_I, Tracker
+        from casroll.model.system import paper_system
+        from casroll.scenario.tasks import centering_task
         mass = float(sys.argv[1])
         tr = Tracker(paper_system(object_mass=mass), OUTPUT_I)
         cm = codegen.build(tr, sys.argv[2], flags="-O0")
@@ -312,7 +312,7 @@ def _running(pid: int) -> bool:
 
 
 def test_python_m_casroll_codegen_maps_ctrl_c_to_130(monkeypatch):
-    from casroll import jobs_codegen
+    from casroll.cli import codegen as jobs_codegen
 
     def interrupted(**kw):
         raise KeyboardInterrupt
@@ -341,8 +341,8 @@ def test_the_stamp_records_the_flags_the_compiler_was_given(tmp_path, monkeypatc
 
 
 def test_config_codegen_flags_default_to_the_documented_flags():
-    from casroll.config import DEFAULTS, load_config
-    from casroll.jobs_codegen import codegen_flags
+    from casroll.cli.codegen import codegen_flags
+    from casroll.scenario.config import DEFAULTS, load_config
 
     assert DEFAULTS["codegen"]["flags"] == ""  # no second copy of the defaults
     assert codegen_flags(load_config(None, [])) is None  # -> codegen.DEFAULT_FLAGS

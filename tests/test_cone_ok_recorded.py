@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 import casroll as cr
-from casroll.control import Tracker
-from casroll.simulate import Simulator
-from casroll.tasks import grasp_adaptation_task
+from casroll.control.law import Tracker
+from casroll.scenario.tasks import grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 HALF_PI = np.pi / 2
 

@@ -11,14 +11,14 @@ import re
 
 import numpy as np
 
-from casroll.cli import main
-from casroll.forces import force_measures
+from casroll.cli.main import main
+from casroll.control.forces import force_measures
 
 
 def _run(tmp_path, caplog, monkeypatch, mu, sets=()):
     """The CLI run's saved forces, then the job's check on them (the CLI's own handlers
     do not propagate to pytest's capture)."""
-    from casroll.jobs import _warn_outside_cone
+    from casroll.cli.jobs import _warn_outside_cone
 
     out = tmp_path / "run"
     args = ["simulate", "centering", "-q", "--out", str(out), "--set", f"control.mu={mu}"]
@@ -27,7 +27,7 @@ def _run(tmp_path, caplog, monkeypatch, mu, sets=()):
     assert main(args) == 0
     d = np.load(out / "centering.npz")
     monkeypatch.setattr(logging.getLogger("casroll"), "propagate", True)
-    with caplog.at_level(logging.WARNING, logger="casroll.jobs"):
+    with caplog.at_level(logging.WARNING, logger="casroll.cli.jobs"):
         _warn_outside_cone("centering", d["t"], force_measures(d["lam"], mu), mu)
     return d, [r.getMessage() for r in caplog.records if "friction cone" in r.getMessage()]
 

@@ -17,11 +17,11 @@ import pytest
 from numpy.testing import assert_allclose
 from oracles import newton_euler_residuals
 
-from casroll.control import N_PARAMS, OUTPUT_I, OUTPUT_II, Gains, Output, Tracker
-from casroll.plots import step_metrics
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.control.law import N_PARAMS, OUTPUT_I, OUTPUT_II, Gains, Output, Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.show.plots import step_metrics
+from casroll.sim.simulator import Simulator
 
 HALF_PI = 0.5 * math.pi
 #: Horizon of the closed-loop runs here: the steps settle (2 %) within 0.5 s.
@@ -312,7 +312,7 @@ def test_decoupling_condition_grows_at_the_sphere_pole(system, trackers):
 
 def test_check_decoupling_warns_then_raises_near_the_pole(system, trackers, caplog):
     x = _near_pole(system, 1e-6)
-    with caplog.at_level(logging.WARNING, logger="casroll.control"):
+    with caplog.at_level(logging.WARNING, logger="casroll.control.law"):
         c = trackers["II"].check_decoupling(x, t=0.25)
     assert c > 1e6
     assert "badly conditioned at t = 0.25 s" in caplog.text

@@ -19,16 +19,16 @@ import pytest
 from numpy.testing import assert_allclose
 
 import casroll as cr
-from casroll.cli import main
-from casroll.control import OUTPUT_II, Tracker
+from casroll.base.extras import MissingExtraError
+from casroll.cli.main import main
+from casroll.control.law import OUTPUT_II, Tracker
 from casroll.crosscheck.job import CrosscheckError, crosscheck, crosscheck_job
 from casroll.crosscheck.replay import build_scene, hermite5, replay
 from casroll.crosscheck.scene import ContactSettings, SceneError, geom_for
-from casroll.extras import MissingExtraError
-from casroll.recording import RecordingError, check_model, load_recording
-from casroll.rigid import rot_rpy
-from casroll.simulate import Simulator
-from casroll.tasks import grasp_adaptation_task
+from casroll.io.recording import RecordingError, check_model, load_recording
+from casroll.model.rigid import rot_rpy
+from casroll.scenario.tasks import grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -163,7 +163,7 @@ def test_a_diverging_mujoco_run_is_reported_with_time_and_quantity(system, run_p
     assert rp.diverged["value"] > rp.diverged["limit"]
     assert 0 < rp.diverged["t"] < rec.T
     assert rp.diverged["message"].startswith(f"MuJoCo diverged at t = {rp.diverged['t']:.4g} s")
-    from casroll.config import load_config
+    from casroll.scenario.config import load_config
 
     cfg = load_config(overrides=["crosscheck.friction=0.05", "crosscheck.dt=2.5e-4"])
     with pytest.raises(CrosscheckError, match=r"MuJoCo diverged at t = .* object position"):

@@ -18,12 +18,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 import casroll as cr
-from casroll.cli import main
-from casroll.control import OUTPUT_I, Tracker
-from casroll.export import export, read_csv
-from casroll.recording import load_recording
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task
+from casroll.cli.main import main
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.io.export import export, read_csv
+from casroll.io.recording import load_recording
+from casroll.scenario.tasks import centering_task
+from casroll.sim.simulator import Simulator
 
 
 @pytest.fixture(scope="module")

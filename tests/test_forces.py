@@ -1,4 +1,4 @@
-"""Contact-force measures (casroll.forces) on hand-made forces.
+"""Contact-force measures (casroll.control.forces) on hand-made forces.
 
 ``force_measures`` is the oracle of every "inside the friction cone" assertion of the suite,
 so it is checked here on forces whose answer is known by construction: a pushing contact
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.forces import force_measures
+from casroll.control.forces import force_measures
 
 
 def _lam(c1, c2):

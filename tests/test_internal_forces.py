@@ -1,7 +1,7 @@
 """The law's choice of the internal (grasp) forces, against an independent oracle.
 
 The lean and the reference formulation of the law share the twist and squeeze steps
-(``casroll.control``), so their agreement cannot show a bug there. The oracle here uses
+(``casroll.control.law``), so their agreement cannot show a bug there. The oracle here uses
 none of the law's code: the internal forces are the null space of the grasp map, built in
 numpy from the object's chart and the state (``tests/oracles.py``), and the law's
 ``lambda`` is judged by what the module docstring promises:
@@ -25,8 +25,8 @@ from numpy.testing import assert_allclose
 from oracles import contact_violations, grasp_map, internal_forces, squeeze_direction
 from scipy.optimize import brentq
 
-from casroll.control import OUTPUT_I, OUTPUT_II, Tracker
-from casroll.system import paper_system
+from casroll.control.law import OUTPUT_I, OUTPUT_II, Tracker
+from casroll.model.system import paper_system
 
 N_STATES = 40
 
@@ -51,7 +51,7 @@ def _random_states(system, n, seed):
     return np.array(xs)
 
 
-#: Named law parameters (``casroll.layout``: ``[Kp, Kd, fn_min, mu, cone_margin]``).
+#: Named law parameters (``casroll.model.layout``: ``[Kp, Kd, fn_min, mu, cone_margin]``).
 _P = Tracker(paper_system()).layout.params
 I_FN_MIN, I_MU, I_MARGIN = _P.indices(("fn_min", "mu", "cone_margin"))
 

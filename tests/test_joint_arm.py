@@ -1,4 +1,4 @@
-"""Tests of the 6R arm (casroll.joint_arm): kinematics, IK and its operational-space form.
+"""Tests of the 6R arm (casroll.arms.joint): kinematics, IK and its operational-space form.
 
 The arm in the two-arm system (joint space) is tested in ``tests/test_joint_space.py``.
 
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.joint_arm import JointArm
-from casroll.rigid import RigidBody, rot_rpy
+from casroll.arms.joint import JointArm
+from casroll.model.rigid import RigidBody, rot_rpy
 
 G0 = (0.0, 0.0, -9.81)
 BRANCHES = [(True, False), (True, True), (False, False), (False, True)]

@@ -1,4 +1,4 @@
-"""Joint-space arms in the two-arm system: two PUMA-like JointArms (casroll.joint_arm).
+"""Joint-space arms in the two-arm system: two PUMA-like JointArms (casroll.arms.joint).
 
 The arms' coordinates in ``q`` are their joint angles and ``tau`` their joint torques.
 Oracles: the joint-space model of ``tests/test_joint_arm.py`` (geometric Jacobians,
@@ -17,14 +17,14 @@ import pytest
 from numpy.testing import assert_allclose
 from test_joint_arm import JointModel
 
-from casroll.checks import SimulationError
-from casroll.control import OUTPUT_I, Tracker
-from casroll.geometry import Plane, Sphere
-from casroll.joint_arm import PATH_MIN, JointArm
-from casroll.rigid import RigidBody, rot_rpy
-from casroll.simulate import Simulator
-from casroll.system import TwoArmSystem
-from casroll.tasks import centering_task
+from casroll.arms.joint import PATH_MIN, JointArm
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.model.geometry import Plane, Sphere
+from casroll.model.rigid import RigidBody, rot_rpy
+from casroll.model.system import TwoArmSystem
+from casroll.scenario.tasks import centering_task
+from casroll.sim.checks import SimulationError
+from casroll.sim.simulator import Simulator
 
 
 def _np(v):

@@ -1,4 +1,4 @@
-"""Named layouts (casroll.layout): every block of every vector, checked against the
+"""Named layouts (casroll.model.layout): every block of every vector, checked against the
 system's own symbols and Functions (not against the layout's numbers)."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casroll.control import OUTPUT_I, OUTPUT_II, Tracker
-from casroll.layout import LAMBDA, Layout, vector
-from casroll.system import paper_system
+from casroll.control.law import OUTPUT_I, OUTPUT_II, Tracker
+from casroll.model.layout import LAMBDA, Layout, vector
+from casroll.model.system import paper_system
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,7 @@ def test_names_labels_and_lookups(system):
 
 def test_lambda_layout_is_the_contact_force_function(system):
     """Contact forces: F1z < 0 for the squeeze at the equator (the law's own forces)."""
-    from casroll.tasks import grasp_adaptation_task
+    from casroll.scenario.tasks import grasp_adaptation_task
 
     task = grasp_adaptation_task(system)
     tr = Tracker(system, OUTPUT_II)
@@ -73,8 +73,8 @@ def test_law_parameters_are_named(system):
 
 
 def test_results_carry_the_names(system, tmp_path):
-    from casroll.simulate import SimResult, Simulator
-    from casroll.tasks import centering_task
+    from casroll.scenario.tasks import centering_task
+    from casroll.sim.simulator import SimResult, Simulator
 
     task = centering_task(system, T=0.02)
     tr = Tracker(system, OUTPUT_I)

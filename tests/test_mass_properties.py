@@ -1,6 +1,6 @@
 """Issue 10, class 4: mass properties follow the object and effectors the user gives.
 
-Independent references: the closed forms of casroll.rigid against (a) the divergence
+Independent references: the closed forms of casroll.model.rigid against (a) the divergence
 theorem over casroll's own surface charts (volume, first and second moments of the solid
 from surface integrals with the chart's normal, Gauss-Legendre x trapezoid quadrature),
 (b) Gauss-Legendre quadrature over the solid in its natural coordinates for the plate and
@@ -19,12 +19,12 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 import casroll as cr
-from casroll.arms import RigidEffector
-from casroll.config import ConfigError, build_system, load_config
-from casroll.rigid import RigidBody
-from casroll.solids import builtin_kind, effector_body, object_body, outward
-from casroll.system import TwoArmSystem, paper_system
-from casroll.tasks import centering_task
+from casroll.model.effector import RigidEffector
+from casroll.model.rigid import RigidBody
+from casroll.model.solids import builtin_kind, effector_body, object_body, outward
+from casroll.model.system import TwoArmSystem, paper_system
+from casroll.scenario.config import ConfigError, build_system, load_config
+from casroll.scenario.tasks import centering_task
 
 
 def _inertia(S, V, c):

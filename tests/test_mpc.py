@@ -11,7 +11,8 @@ import scipy.linalg
 import scipy.optimize
 
 from casroll import paper_system
-from casroll.control import Gains, Tracker
+from casroll.control.law import Gains, Tracker
+from casroll.control.references import Quintic, Sampled
 from casroll.mpc import (
     IntegralAction,
     MeasurementNoise,
@@ -26,8 +27,7 @@ from casroll.mpc import (
     run_episode,
 )
 from casroll.mpc.qp import MAP_SHAPES, default_blocks
-from casroll.references import Quintic, Sampled
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
 
 GAINS = Gains()
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.control import Gains
+from casroll.control.law import Gains
 from casroll.mpc import MeasurementNoise, MpcQP, Push
 from casroll.mpc.plant import noisy
-from casroll.tasks import grasp_adaptation_task
+from casroll.scenario.tasks import grasp_adaptation_task
 
 MU, MU_T, FN_MIN, M = 0.5, 0.05, 1.0, 8
 

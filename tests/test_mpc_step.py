@@ -9,12 +9,12 @@ import pytest
 from test_mpc import GAINS, LIMITS, _maps, _qp_inputs, random_states, scipy_qp
 
 from casroll import paper_system
-from casroll.control import Tracker
+from casroll.control.law import Tracker
 from casroll.mpc import MpcController, MpcQP, TrackerController, TruePlant, affine_maps, run_episode
 from casroll.mpc.qp import MAP_SHAPES
 from casroll.mpc.step import STEP_OUTPUTS as STEP_NAMES
 from casroll.mpc.step import FastStep, qp_data_function, step_function
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
 
 P = Tracker.params()
 

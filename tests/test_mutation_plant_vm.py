@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.control import Tracker
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import grasp_adaptation_task
+from casroll.control.law import Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 
 @pytest.mark.parametrize("method", ["rk4", "cvodes"])

@@ -24,7 +24,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import minimize, minimize_scalar
 
-from casroll.system import paper_system
+from casroll.model.system import paper_system
 from ocp import (
     Collocation,
     GraspPlanner,
@@ -324,7 +324,7 @@ def test_warm_start_from_plan_and_from_simulation(system):
     assert from_other.meta["warm_start"] == "plan (interpolated)"
     assert_allclose(from_other.cost, cold.cost, rtol=1e-6)
     # From a simulated trajectory (SimResult): the planned states and forces, resampled.
-    from casroll.simulate import SimResult
+    from casroll.sim.simulator import SimResult
 
     t = np.linspace(0, 2.0, 41)
     sim = SimResult(
@@ -413,8 +413,8 @@ def test_plan_track_compare_with_model_error(tmp_path):
     """
     from oracles import locus_error_bounds
 
-    from casroll.control import OUTPUT_II, Gains, Tracker
-    from casroll.simulate import Simulator
+    from casroll.control.law import OUTPUT_II, Gains, Tracker
+    from casroll.sim.simulator import Simulator
     from ocp.compare import compare, perturbed_state, plan_reference
 
     model = paper_system(object_mass=2.2, name="model")

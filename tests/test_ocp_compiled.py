@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.system import paper_system
+from casroll.model.system import paper_system
 from ocp import GraspPlanner, grasp_adaptation_problem, static_hold_problem
 
 

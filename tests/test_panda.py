@@ -1,4 +1,4 @@
-"""A redundant arm: the 7-joint Panda (casroll.panda) on side 1, a UR5 on side 2.
+"""A redundant arm: the 7-joint Panda (casroll.arms.panda) on side 1, a UR5 on side 2.
 
 Checks: the stock URDF loads (the prismatic fingers are off the chain), the self-motion
 direction spans null(J), the constraint and rolling maps stay exact with the extra
@@ -15,12 +15,12 @@ from numpy.testing import assert_allclose
 
 pytest.importorskip("adam.casadi")
 
-from casroll import scenes
-from casroll.control import OUTPUT_II, Tracker
-from casroll.panda import PANDA_HOME
-from casroll.simulate import Simulator
-from casroll.tasks import grasp_adaptation_task
-from casroll.urdf_arm import URDFArm, URDFError, data_file
+from casroll.arms import scenes
+from casroll.arms.panda import PANDA_HOME
+from casroll.arms.urdf import URDFArm, URDFError, data_file
+from casroll.control.law import OUTPUT_II, Tracker
+from casroll.scenario.tasks import grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 
 def _np(v):

@@ -1,10 +1,10 @@
-"""The Panda's centering task (casroll.panda): the run that used to cross panda_joint5's
+"""The Panda's centering task (casroll.arms.panda): the run that used to cross panda_joint5's
 lower limit at t = 0.108 s (home elbow branch, posture = panda_joint1) now passes the
 contacts' step and its overshoot peak (t = 0.34 s) within the joint limits.
 
 With the paper's 2 kg ball the wrist joint 6 needs 21.7 N m (limit 12 N m): the squeeze
 peaks at 169 N and the Panda's wrist offset (0.088 m between joint 6's axis and the flange
-axis) turns the normal force alone into 14.9 N m (casroll.panda). With a 1 kg ball the
+axis) turns the normal force alone into 14.9 N m (casroll.arms.panda). With a 1 kg ball the
 whole run stays inside the torque limits.
 """
 
@@ -15,11 +15,11 @@ import pytest
 
 pytest.importorskip("adam.casadi")
 
-from casroll import scenes
-from casroll.arm_report import arm_lines, arm_summary
-from casroll.control import Tracker
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task
+from casroll.arms import scenes
+from casroll.control.law import Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.show.arm_report import arm_lines, arm_summary
+from casroll.sim.simulator import Simulator
 
 
 @pytest.fixture(scope="module")

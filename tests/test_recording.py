@@ -1,4 +1,4 @@
-"""Reading runs and plans back (casroll.recording), against ocp's own Plan and bad files."""
+"""Reading runs and plans back (casroll.io.recording), against ocp's own Plan and bad files."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.files import save_npz
+from casroll.base.files import save_npz
+from casroll.io.recording import RecordingError, load_recording, plan_state
 from casroll.ocp.collocation import Collocation
 from casroll.ocp.plan import Plan
-from casroll.recording import RecordingError, load_recording, plan_state
 
 
 @pytest.mark.parametrize("scheme", ["radau", "legendre"])

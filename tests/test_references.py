@@ -1,4 +1,4 @@
-"""Reference trajectories (casroll.references) against closed forms and finite differences.
+"""Reference trajectories (casroll.control.references) against closed forms and finite differences.
 
 The law feeds ``y_ref''`` forward, so a wrong derivative of a reference would not show in
 the error-dynamics tests (they use the reference's own ``y''``): it is checked here.
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.references import Quintic, Sampled
+from casroll.control.references import Quintic, Sampled
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.layout import LAMBDA
+from casroll.model.layout import LAMBDA
 from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.replan import Replanner
 from casroll.ocp.solve import GraspPlanner

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.arms import RigidEffector
-from casroll.layout import LAMBDA
+from casroll.model.effector import RigidEffector
+from casroll.model.layout import LAMBDA
 from casroll.ocp.diagnostics import tau_labels
 from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.reduced import ReducedWindow, reducible
@@ -199,7 +199,7 @@ def test_joint_arms_reduce_to_the_same_window():
     """PUMA-like JointArms: the lift is their closed-form IK (the arms' branch), checked
     against consistent_state (numerical check_pose path); one window equals the full
     window's (both in the SX VM here: the blocks are over the auto-compile size)."""
-    from casroll import scenes
+    from casroll.arms import scenes
 
     system = scenes.arms_system("puma")
     assert reducible(system)

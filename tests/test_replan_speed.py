@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from casroll import paper_system
-from casroll.defaults import DEFAULTS
+from casroll.base.defaults import DEFAULTS
 from casroll.ocp.compare import plan_reference
 from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.replan import Replanner

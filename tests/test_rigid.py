@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.rigid import RigidBody, W_inv, W_rpy, rot_rpy, rpy_from_matrix
+from casroll.model.rigid import RigidBody, W_inv, W_rpy, rot_rpy, rpy_from_matrix
 
 
 @pytest.mark.parametrize("seed", range(5))

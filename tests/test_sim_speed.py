@@ -22,16 +22,16 @@ import pytest
 from test_simulate_compiled import random_states
 
 from casroll import Ellipsoid
-from casroll.checks import max_condition
 from casroll.codegen.functions import forward_dynamics
 from casroll.codegen.plant import twist_terms
-from casroll.control import OUTPUT_I, Gains, Tracker
-from casroll.preflight import zoh_gain_check, zoh_poles
-from casroll.references import Quintic
-from casroll.rigid import RigidBody
-from casroll.simulate import Simulator
-from casroll.symbolic import gram
-from casroll.system import paper_system
+from casroll.control.law import OUTPUT_I, Gains, Tracker
+from casroll.control.preflight import zoh_gain_check, zoh_poles
+from casroll.control.references import Quintic
+from casroll.model.rigid import RigidBody
+from casroll.model.symbolic import gram
+from casroll.model.system import paper_system
+from casroll.sim.checks import max_condition
+from casroll.sim.simulator import Simulator
 
 
 def _states(system, n: int, seed: int) -> np.ndarray:

@@ -20,13 +20,13 @@ from matplotlib.figure import Figure
 from numpy.testing import assert_allclose, assert_array_equal
 from oracles import newton_euler_residuals
 
-from casroll.control import Gains, Tracker
-from casroll.forces import force_measures
-from casroll.plots import paper_figures, summarize
-from casroll.references import Quintic, Sampled
-from casroll.simulate import SimResult, SimulationError, Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.control.forces import force_measures
+from casroll.control.law import Gains, Tracker
+from casroll.control.references import Quintic, Sampled
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.show.plots import paper_figures, summarize
+from casroll.sim.simulator import SimResult, SimulationError, Simulator
 
 MU = 0.5  # real friction coefficient; the law keeps |Ft| <= 0.9 MU fn
 FN_MIN = 1.0  # default Tracker.params fn_min [N]
@@ -289,7 +289,7 @@ def test_figure_write_is_atomic(tmp_path, monkeypatch, centering):
 
 
 def test_atomic_write_gives_the_usual_permissions(tmp_path):
-    from casroll.simulate import atomic_write
+    from casroll.sim.simulator import atomic_write
 
     umask = os.umask(0)
     os.umask(umask)

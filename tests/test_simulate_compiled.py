@@ -19,11 +19,11 @@ import pytest
 
 from casroll import codegen
 from casroll.codegen.functions import forward_dynamics
-from casroll.control import OUTPUT_I, Tracker
-from casroll.references import Quintic, Sampled
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.control.references import Quintic, Sampled
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 N_STATES = 200
 
@@ -214,7 +214,7 @@ def test_no_compiler_falls_back_to_the_vm_with_a_warning(tmp_path, monkeypatch, 
     monkeypatch.delenv("CC", raising=False)
     tr = Tracker(paper_system(), OUTPUT_I)
     task = centering_task(tr.system)
-    with caplog.at_level(logging.WARNING, logger="casroll.simulate"):
+    with caplog.at_level(logging.WARNING, logger="casroll.sim.simulator"):
         res = Simulator(tr, chunk=10).run(task.x0, task.reference, 0.02, every=1)
     assert not res.meta["compiled"] and "SX virtual machine" in caplog.text
     assert "no C compiler" in caplog.text
@@ -247,10 +247,10 @@ def test_cold_build_says_so_and_a_warm_cache_loads_without_generating(
 
 
 def test_a_large_model_is_not_compiled_unasked(tracker, monkeypatch, caplog):
-    import casroll.simulate as simulate
+    import casroll.sim.simulator as simulate
 
     monkeypatch.setattr(simulate, "AUTO_COMPILE_MAX_INSTRUCTIONS", 1000)
-    with caplog.at_level(logging.INFO, logger="casroll.simulate"):
+    with caplog.at_level(logging.INFO, logger="casroll.sim.simulator"):
         assert not Simulator(tracker, chunk=9).uses_compiled_code
     assert "too large to compile without being asked" in caplog.text
     assert "compiled=True" in caplog.text

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casroll.checks import Tolerances
-from casroll.cli import main
+from casroll.cli.main import main
+from casroll.sim.checks import Tolerances
 from casroll.sweep import PARAMETERS, SweepError, load_sweep
 from casroll.sweep.report import classify, wilson
 from casroll.sweep.sampling import Sampler

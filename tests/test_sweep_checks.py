@@ -1,4 +1,4 @@
-"""A sweep applies the run checks of casroll.checks: a run whose contact residual (gap,
+"""A sweep applies the run checks of casroll.sim.checks: a run whose contact residual (gap,
 slip, ...) exceeds the Tolerances is a failed run, where the single-run Simulator raises
 SimulationError; with looser [checks] both go through and their residuals agree."""
 
@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casroll.checks import SimulationError
-from casroll.jobs import law_params
-from casroll.simulate import Simulator
+from casroll.cli.jobs import law_params
+from casroll.sim.checks import SimulationError
+from casroll.sim.simulator import Simulator
 from casroll.sweep import load_sweep, run_sweep
 from casroll.sweep.runs import Setup
 

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.control import Tracker
+from casroll.control.law import Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.sim.plants import ParametricPlant
 from casroll.sweep.loop import METRICS, ClosedLoop
-from casroll.sweep.plant import ParametricPlant
 from casroll.sweep.report import classify
 from casroll.sweep.runs import _decoupling
-from casroll.tasks import centering_task
 
 P = Tracker.params()
 SUCCESS = {

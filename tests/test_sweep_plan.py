@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.control import OUTPUT_II, Tracker
-from casroll.forces import force_measures
-from casroll.jobs import law_params
-from casroll.simulate import Simulator
+from casroll.cli.jobs import law_params
+from casroll.control.forces import force_measures
+from casroll.control.law import OUTPUT_II, Tracker
+from casroll.sim.simulator import Simulator
 from casroll.sweep import load_sweep, run_sweep
 from ocp.compare import plan_reference
 from ocp.plan import Plan

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.rigid import RigidBody, rot_rpy
-from casroll.sweep.plant import ParametricPlant, theta_of
-from casroll.tasks import centering_task
+from casroll.model.rigid import RigidBody, rot_rpy
+from casroll.scenario.tasks import centering_task
+from casroll.sim.plants import ParametricPlant, theta_of
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.control import Tracker
-from casroll.forces import force_measures
-from casroll.jobs import law_params
-from casroll.simulate import Simulator
+from casroll.cli.jobs import law_params
+from casroll.control.forces import force_measures
+from casroll.control.law import Tracker
+from casroll.sim.simulator import Simulator
 from casroll.sweep import load_sweep, rerun, run_sweep
 from casroll.sweep.runs import Setup
 from casroll.sweep.sampling import Sampler

@@ -1,4 +1,4 @@
-"""Tests of the two-arm rolling system (casroll.system), issue #3.
+"""Tests of the two-arm rolling system (casroll.model.system), issue #3.
 
 Every check runs on the paper's set-up (a ball between two flat effectors) and, with no
 code change, on two non-spherical pairs: a triaxial ellipsoid between planes (non-orthogonal
@@ -20,9 +20,9 @@ import pytest
 from numpy.testing import assert_allclose
 from oracles import D2_5, newton_euler_residuals, rk4_flow
 
-from casroll.geometry import Cylinder, Ellipsoid
-from casroll.rigid import RigidBody, W_rpy, rot_rpy
-from casroll.system import NLAM, NNU, NQ, NTAU, NU, NX, paper_system
+from casroll.model.geometry import Cylinder, Ellipsoid
+from casroll.model.rigid import RigidBody, W_rpy, rot_rpy
+from casroll.model.system import NLAM, NNU, NQ, NTAU, NU, NX, paper_system
 
 G0 = 9.81
 T_END = 5.0

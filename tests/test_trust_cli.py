@@ -20,8 +20,8 @@ from cli_run import (
     wait_for_line,
 )
 
-from casroll.config import load_config
-from casroll.results import MARKER, SUMMARY
+from casroll.io.folders import MARKER, SUMMARY
+from casroll.scenario.config import load_config
 
 SHORT = ["-q", "--no-figures", "--set", "simulate.T=0.05"]
 
@@ -103,7 +103,7 @@ def test_garbage_or_truncated_plan_files_are_bad_input_and_write_nothing(tmp_pat
         p = run_cli(["compare", paths[name], "--out", out, "-q"], tmp_path)
         assert p.returncode == 2, p.stderr
         assert_clean_error(p.stderr, str(paths[name]), expect[name])
-    from casroll.cli import main  # ... and every kind in-process (fast)
+    from casroll.cli.main import main  # ... and every kind in-process (fast)
 
     for name, path in paths.items():
         assert main(["compare", str(path), "--out", str(out), "-q"]) == 2, name
@@ -116,7 +116,7 @@ def test_a_failed_write_is_one_line_exit_1_and_removes_the_runs_files(tmp_path):
     out = tmp_path / "run"
     code = f"""
 import errno, os, sys
-import casroll.files as files
+import casroll.base.files as files
 real, calls = files.atomic_write, []
 def full(path, write):
     calls.append(path)
@@ -124,7 +124,7 @@ def full(path, write):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
     return real(path, write)
 files.atomic_write = full  # save_npz and write_text call it through the module
-from casroll.cli import main
+from casroll.cli.main import main
 sys.exit(main(["simulate", "centering", "--out", {str(out)!r}, *{SHORT!r}]))
 """
     p = run_python(code, tmp_path)
@@ -226,9 +226,9 @@ def test_a_complete_run_writes_its_summary_last_and_no_marker(tmp_path):
     summary = json.loads((out / SUMMARY).read_text())
     assert summary["centering"]["data"] == "centering.npz"
     # the run records the model it was made with
-    from casroll.config import build_system
-    from casroll.identity import model_hash
-    from casroll.simulate import SimResult
+    from casroll.model.identity import model_hash
+    from casroll.scenario.config import build_system
+    from casroll.sim.simulator import SimResult
 
     meta = SimResult.load(out / "centering.npz").meta
     assert meta["model_hash"] == model_hash(build_system(load_config()))
@@ -262,11 +262,11 @@ def test_a_failed_computation_keeps_finished_results_marked(tmp_path):
     out = tmp_path / "run"
     code = f"""
 import sys
-import casroll.plots as plots
+import casroll.show.plots as plots
 def boom(*a, **k):
     raise RuntimeError("summary failed on purpose")
 plots.summarize = boom
-from casroll.cli import main
+from casroll.cli.main import main
 sys.exit(main(["simulate", "centering", "--out", {str(out)!r}, *{SHORT!r}]))
 """
     p = run_python(code, tmp_path)

@@ -12,14 +12,14 @@ import logging
 
 import pytest
 
-from casroll.checks import Tolerances
-from casroll.cli import main
-from casroll.config import DEFAULTS, ConfigError, load_config
-from casroll.control import Gains, Tracker
-from casroll.defaults import DEFAULTS as REGISTRY
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.base.defaults import DEFAULTS as REGISTRY
+from casroll.cli.main import main
+from casroll.control.law import Gains, Tracker
+from casroll.model.system import paper_system
+from casroll.scenario.config import DEFAULTS, ConfigError, load_config
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.checks import Tolerances
+from casroll.sim.simulator import Simulator
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,5 @@
-"""casroll.files (atomic writes, load_npz), casroll.results (run folders) and
-casroll.identity (model definitions and hashes), at the API level."""
+"""casroll.base.files (atomic writes, load_npz), casroll.io.folders (run folders) and
+casroll.model.identity (model definitions and hashes), at the API level."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from casroll import Sphere, Surface, paper_system
-from casroll.files import (
+from casroll.base.files import (
     InputError,
     UnwritableFolderError,
     atomic_write,
@@ -20,12 +20,12 @@ from casroll.files import (
     writable_dir,
     write_json,
 )
-from casroll.identity import definition_changes, model_definition, model_hash
-from casroll.results import MARKER, SUMMARY, ResultsFolder
+from casroll.io.folders import MARKER, SUMMARY, ResultsFolder
+from casroll.model.identity import definition_changes, model_definition, model_hash
 
 
 def test_simulate_still_exports_the_file_helpers():
-    import casroll.simulate as sim
+    import casroll.sim.simulator as sim
 
     assert sim.atomic_write is atomic_write and sim.save_npz is save_npz
 

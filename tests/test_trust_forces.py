@@ -1,7 +1,7 @@
 """Issue 10, class 3: ``cone_ok = 1`` only where the law's forces are right.
 
 The law's flag is checked against the forces it outputs, measured independently by
-``casroll.forces.force_measures`` (fn = -Fz, |Ft|): over many random states, references
+``casroll.control.forces.force_measures`` (fn = -Fz, |Ft|): over many random states, references
 and parameters, ``cone_ok = 1`` implies fn >= fn_min and |Ft| <= mu fn at both contacts.
 An object normal that points into the body is refused at build time (a built-in solid)
 or before the run (any chart); the law evaluated there anyway says ``cone_ok = 0``.
@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 import casroll as cr
-from casroll.arms import RigidEffector
-from casroll.control import Tracker
-from casroll.forces import force_measures
-from casroll.rigid import RigidBody
-from casroll.simulate import Simulator
-from casroll.system import TwoArmSystem, paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.control.forces import force_measures
+from casroll.control.law import Tracker
+from casroll.model.effector import RigidEffector
+from casroll.model.rigid import RigidBody
+from casroll.model.system import TwoArmSystem, paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 
 def _flipped_ball_system():

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import casroll as cr
-from casroll.control import OUTPUT_I, Tracker
-from casroll.references import Quintic
-from casroll.simulate import SimulationError, Simulator
-from casroll.tasks import START_X2, centering_task, grasp_adaptation_task
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.control.references import Quintic
+from casroll.scenario.tasks import START_X2, centering_task, grasp_adaptation_task
+from casroll.sim.simulator import SimulationError, Simulator
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,9 @@ import pytest
 from test_mpc import GAINS, LIMITS, _qp_inputs, random_states
 
 from casroll import paper_system
-from casroll.control import Tracker
+from casroll.control.law import Tracker
 from casroll.mpc import MpcQP, affine_maps
-from casroll.tasks import grasp_adaptation_task
+from casroll.scenario.tasks import grasp_adaptation_task
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def test_controller_python_path_flags_unchecked_failure(caplog):
     fallback: every period is flagged qp_failed, counted, logged once per episode, and the
     command is the least-violating try (finite)."""
     from casroll.mpc import MpcController, TruePlant, run_episode
-    from casroll.tasks import centering_task
+    from casroll.scenario.tasks import centering_task
 
     system = paper_system()
     task = centering_task(system, offset1=(0.01, -0.005), offset3=(-0.005, 0.01), lift=0.02)

@@ -20,7 +20,7 @@ from cli_run import cli_env, wait_for_line
 from casroll import paper_system
 from casroll.ocp import GraspPlanner, GraspPlanProblem, Weights, static_hold_problem
 from casroll.ocp.problem import grasp_adaptation_problem
-from casroll.tasks import EQUATOR_U
+from casroll.scenario.tasks import EQUATOR_U
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +113,7 @@ def test_ctrl_c_inside_ipopt_raises_keyboard_interrupt(tmp_path):
     code = """
 import logging, sys
 logging.basicConfig(level=logging.INFO, stream=sys.stderr)
-from casroll.config import load_config
+from casroll.scenario.config import load_config
 from casroll.ocp import GraspPlanner, PlanError
 from casroll.ocp.jobs import planning_model
 from casroll.ocp.problem import grasp_adaptation_problem

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from casroll.checks import SimulationError, Tolerances
-from casroll.control import Gains, Tracker
-from casroll.defaults import DEFAULTS
-from casroll.preflight import check_params, rk4_amplification, rk4_error, rk4_gain_check
-from casroll.references import Quintic
-from casroll.simulate import Simulator
-from casroll.system import paper_system
-from casroll.tasks import centering_task, grasp_adaptation_task
+from casroll.base.defaults import DEFAULTS
+from casroll.control.law import Gains, Tracker
+from casroll.control.preflight import check_params, rk4_amplification, rk4_error, rk4_gain_check
+from casroll.control.references import Quintic
+from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.checks import SimulationError, Tolerances
+from casroll.sim.simulator import Simulator
 
 TOL = DEFAULTS["checks"]
 RESIDUALS = ("gap", "normal", "psi", "slip", "spin")
@@ -321,7 +321,7 @@ def test_sampled_data_poles_against_scipy_zoh_discretisation():
     state feedback v = -kp e - kd e' (an independent formulation)."""
     from scipy.signal import cont2discrete
 
-    from casroll.preflight import zoh_poles
+    from casroll.control.preflight import zoh_poles
 
     A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
     for kp, kd, T in ((151.5, 16.0, 1e-3), (1.515e4, 160.0, 1e-2), (1.515e4, 160.0, 2e-2)):

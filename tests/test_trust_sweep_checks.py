@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.checks import SQUEEZE_MIN, RunChecks, SimulationError
-from casroll.control import Tracker
-from casroll.simulate import Simulator
+from casroll.control.law import Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.sim.checks import SQUEEZE_MIN, RunChecks, SimulationError
+from casroll.sim.plants import ParametricPlant
+from casroll.sim.simulator import Simulator
 from casroll.sweep.loop import METRICS, VALIDITY, ClosedLoop
-from casroll.sweep.plant import ParametricPlant
 from casroll.sweep.report import classify
-from casroll.tasks import centering_task
 
 P = Tracker.params()
 SUCCESS = {
@@ -103,8 +103,8 @@ def test_joint_arms_use_their_own_path_threshold():
     pushed towards its singularity (the measures computed from the joint angles)."""
     from test_joint_space import _puma_pair
 
-    from casroll.arms import ArmLimitError
-    from casroll.joint_arm import PATH_MIN
+    from casroll.arms.joint import PATH_MIN
+    from casroll.model.effector import ArmLimitError
 
     system = _puma_pair()
     task = centering_task(system)

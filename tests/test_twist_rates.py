@@ -25,8 +25,8 @@ from test_simulate_compiled import random_states
 from casroll import Ellipsoid, Plane, Sphere, Surface, Torus
 from casroll.codegen import plant
 from casroll.codegen.functions import forward_dynamics
-from casroll.contact import Contact
-from casroll.system import paper_system
+from casroll.model.contact import Contact
+from casroll.model.system import paper_system
 
 
 def _rk4(f, y, h, n):
@@ -200,7 +200,7 @@ def test_wrong_declarations_are_refused():
 
 
 def test_ldl_solve_equals_a_dense_solve():
-    from casroll.symbolic import ldl_solve
+    from casroll.model.symbolic import ldl_solve
 
     A, b = ca.SX.sym("A", 6, 6), ca.SX.sym("b", 6)
     F = ca.Function("ldl", [A, b], [ldl_solve(A, b)])

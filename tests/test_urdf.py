@@ -1,4 +1,4 @@
-"""URDF arms (casroll.urdf_arm, adam-robotics) and the two-UR5 scene (casroll.scenes).
+"""URDF arms (casroll.arms.urdf, adam-robotics) and the two-UR5 scene (casroll.arms.scenes).
 
 Independent references: casroll's own joint-space terms of JointArm (written out as a
 URDF), the UR5's published DH parameters, conservation of energy of the passive system,
@@ -16,13 +16,13 @@ from numpy.testing import assert_allclose
 
 pytest.importorskip("adam.casadi")
 
-from casroll import scenes
-from casroll.checks import SimulationError
-from casroll.control import OUTPUT_I, Tracker
-from casroll.joint_arm import JointArm
-from casroll.simulate import Simulator
-from casroll.tasks import centering_task
-from casroll.urdf_arm import URDFArm, URDFError, data_file
+from casroll.arms import scenes
+from casroll.arms.joint import JointArm
+from casroll.arms.urdf import URDFArm, URDFError, data_file
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.sim.checks import SimulationError
+from casroll.sim.simulator import Simulator
 
 G0 = (0.0, 0.0, -9.81)
 

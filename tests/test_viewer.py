@@ -14,12 +14,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 import casroll as cr
-from casroll.cli import main
-from casroll.control import OUTPUT_II, Tracker
-from casroll.recording import load_recording
-from casroll.rigid import rot_rpy
-from casroll.simulate import Simulator
-from casroll.tasks import grasp_adaptation_task
+from casroll.cli.main import main
+from casroll.control.law import OUTPUT_II, Tracker
+from casroll.io.recording import load_recording
+from casroll.model.rigid import rot_rpy
+from casroll.scenario.tasks import grasp_adaptation_task
+from casroll.sim.simulator import Simulator
 
 pytest.importorskip("meshcat")
 umsgpack = pytest.importorskip("umsgpack")
@@ -29,7 +29,7 @@ FRAMES = 25
 
 @pytest.fixture(scope="module")
 def html(tmp_path_factory):
-    from casroll.viewer import write_html
+    from casroll.show.viewer import write_html
 
     system = cr.paper_system()
     task = grasp_adaptation_task(system)

@@ -47,7 +47,7 @@ into its own package). How the cache stays right (content keys, checks under the
 verified libraries, no compiler on a hit): :mod:`casroll.codegen.compiler`.
 Measurements (flags, per-call times): ``generated/README.md``; the benchmark is
 ``benchmarks/bench_codegen.py``. The CLI jobs (``casroll codegen``, ``casroll bench``,
-``python -m casroll.codegen``) are in :mod:`casroll.jobs_codegen`.
+``python -m casroll.codegen``) are in :mod:`casroll.cli.codegen`.
 """
 
 from casroll.codegen.compiler import (

@@ -1,8 +1,8 @@
 """``python -m casroll.codegen``: regenerate (and compile) the default model (a front end:
-the job lives in :mod:`casroll.jobs_codegen`)."""
+the job lives in :mod:`casroll.cli.codegen`)."""
 
 import sys
 
-from casroll.jobs_codegen import main
+from casroll.cli.codegen import main
 
 sys.exit(main())

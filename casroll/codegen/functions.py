@@ -1,4 +1,4 @@
-"""The controller's Function set: what is generated for a :class:`~casroll.control.Tracker`.
+"""The controller's Function set: what is generated for a :class:`~casroll.control.law.Tracker`.
 
 For a tracker (``model = "<system>_out<output>"``, e.g. ``paper_outI``),
 :func:`controller_functions` collects these named ``casadi.Function``, by source group:
@@ -19,7 +19,7 @@ For a tracker (``model = "<system>_out<output>"``, e.g. ``paper_outI``),
 (groups ``control``: law, closed loop, RK4 step, rollout; ``dynamics``: f, g; ``forces``:
 contact forces.) The law is that of ``Tracker(..., lean=True)``: the same law as the
 reference formulation to round-off with 7.9k instead of 39k SX instructions (see
-``casroll.control``). Its *least-bad squeeze* fallback (a 40-step golden-section search,
+``casroll.control.law``). Its *least-bad squeeze* fallback (a 40-step golden-section search,
 3.2k instructions, needed only when no squeeze fits both friction cones) is a
 ``Function.conditional`` in the generated code: evaluated only when ``cone_ok = 0``. The
 compiled law is bitwise the SX Function ``Tracker(..., lean=True).law`` (same operations
@@ -30,13 +30,13 @@ from __future__ import annotations
 
 import casadi as ca
 
+from casroll.base.defaults import DEFAULTS
 from casroll.codegen.plant import TWIST_RATES, twist_state_rates, twist_terms
 from casroll.codegen.rollouts import rk4_step_function, rollout_function
-from casroll.control import OUTPUT_I, Tracker
-from casroll.defaults import DEFAULTS
-from casroll.squeeze import least_bad_squeeze
-from casroll.symbolic import reduced_solve, spd_solve
-from casroll.system import TwoArmSystem, paper_system
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.control.squeeze import least_bad_squeeze
+from casroll.model.symbolic import reduced_solve, spd_solve
+from casroll.model.system import TwoArmSystem, paper_system
 
 __all__ = [
     "DEFAULT_DT",
@@ -56,7 +56,7 @@ __all__ = [
 
 #: The source groups of the controller, in order.
 GROUPS = ("control", "dynamics", "forces")
-#: The committed model: 3 s at 1 kHz (the simulation defaults of casroll.defaults).
+#: The committed model: 3 s at 1 kHz (the simulation defaults of casroll.base.defaults).
 DEFAULT_DT = DEFAULTS["simulate"]["dt"]
 DEFAULT_STEPS = round(DEFAULTS["simulate"]["T"] / DEFAULT_DT)
 #: Input names of the law and the closed loop.

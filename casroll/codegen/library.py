@@ -29,7 +29,7 @@ from pathlib import Path
 
 import casadi as ca
 
-import casroll
+from casroll.base.version import __version__
 from casroll.codegen.compiler import compile_sources, locked, resolve_flags
 from casroll.codegen.errors import CodegenError
 from casroll.codegen.loader import CompiledLibrary, load_library
@@ -139,7 +139,7 @@ def cached_library(
         "format": MANIFEST_FORMAT,
         "codegen_options": CODEGEN_OPTIONS,
         "casadi_version": ca.__version__,
-        "casroll_version": casroll.__version__,
+        "casroll_version": __version__,
     }
     root = Path(cache_dir) if cache_dir is not None else cache_root() / "functions"
     folder = root / f"{name}-{sha256(canonical(spec))[:16]}"

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import casadi as ca
 
-import casroll
+from casroll.base.version import __version__
 from casroll.codegen.errors import CodegenError
-from casroll.identity import flatten
+from casroll.model.identity import flatten
 
 __all__ = [
     "CODEGEN_OPTIONS",
@@ -96,7 +96,7 @@ def make_manifest(
         "groups": {g: [F.name() for F in fs] for g, fs in groups.items()},
         "codegen_options": CODEGEN_OPTIONS,
         "casadi_version": ca.__version__,
-        "casroll_version": casroll.__version__,
+        "casroll_version": __version__,
     }
     if src_hash is None:
         return body

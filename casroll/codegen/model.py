@@ -37,8 +37,8 @@ from casroll.codegen.loader import CompiledLibrary, load_library
 from casroll.codegen.manifest import canonical, read_stamp, sha256
 from casroll.codegen.paths import REPO_GENERATED, cache_root, source_checkout
 from casroll.codegen.sources import Generated, generate_sources
-from casroll.control import OUTPUT_I, Tracker
-from casroll.system import paper_system
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.model.system import paper_system
 
 __all__ = [
     "CompiledModel",
@@ -196,7 +196,7 @@ def example_input(
     """The input file of ``examples/c`` (``main.c``, ``bench_law.c``): plain numbers.
 
     ``x0`` (nx), ``params`` (nparams), ``dt`` and one line ``start goal t0 t1`` per output
-    of a :class:`~casroll.references.Quintic` reference (ny lines); ``#`` starts a comment.
+    of a :class:`~casroll.control.references.Quintic` reference (ny lines); ``#`` starts a comment.
     ``layout`` (default: the paper model's, 38 / 23 / 10) gives the sizes and names.
     """
     lay = Tracker(paper_system(), OUTPUT_I).layout if layout is None else layout

@@ -2,7 +2,7 @@
 
 :func:`casroll.codegen.functions.forward_dynamics` evaluates ``nu' = Meff^-1 S1^T (E tau
 - M S1' nu - V - G)`` with ``Meff = S1^T M S1``. When both arms are
-:class:`~casroll.arms.RigidEffector` (the paper's set-up), the effector rows of ``M``,
+:class:`~casroll.model.effector.RigidEffector` (the paper's set-up), the effector rows of ``M``,
 ``S1`` and ``S1' nu`` are in roll-pitch-yaw rates, and ``W(Phi)``, its inverse and their
 time derivatives cancel in every product. This module forms the same equations from each
 body's world twist instead:
@@ -30,10 +30,10 @@ velocity over the surfaces (in ``C``), ``r2 = contact - X2`` and ``r = contact -
 (``C' = [w2]x C + C [frame_rate]x``; ``r2' = w2 x r2 + C t``; ``r' = omega x r + C t``
 since the effector origin moves at ``v``), where ``frame_rate`` (the object's curvature
 form along ``t`` and its torsion form) and ``w_rel'`` (from the charts' ``H``, ``B`` and
-their rates, ``R_psi'``) are :meth:`casroll.contact.Contact.rolling_rates_sym`. Surfaces
+their rates, ``R_psi'``) are :meth:`casroll.model.contact.Contact.rolling_rates_sym`. Surfaces
 declared ``constant_curvature`` (plane, sphere, cylinder) have ``H' = 0`` exactly, and
 the sphere's frame, metric factor, curvature and torsion forms are in closed form
-(:attr:`casroll.geometry.Surface.closed_form`); the plant then builds its own
+(:attr:`casroll.model.geometry.Surface.closed_form`); the plant then builds its own
 kinematics (``q'`` from the twists, ``U'`` from the rolling) from them.
 ``rates="ad"`` is the previous formulation (the twist rates by ``casadi.jtimes`` of the
 twist, the object by its Lagrangian ``M`` and Newton-Euler, ``Meff`` in RPY rates and a
@@ -58,10 +58,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from casroll.arms import RigidEffector
-from casroll.rigid import RigidBody, W_inv, W_rpy, rot_rpy, skew
-from casroll.symbolic import ldl_solve
-from casroll.system import ContactFrames, TwoArmSystem
+from casroll.model.effector import RigidEffector
+from casroll.model.rigid import RigidBody, W_inv, W_rpy, rot_rpy, skew
+from casroll.model.symbolic import ldl_solve
+from casroll.model.system import ContactFrames, TwoArmSystem
 
 __all__ = ["TWIST_RATES", "twist_state_rates", "twist_terms"]
 

@@ -2,7 +2,7 @@
 
 :func:`simulator_library` returns, generated, compiled and cached in the per-user cache
 (``<cache>/simulators/sim_<model>-<key>``), the Functions that
-:class:`~casroll.simulate.Simulator` evaluates, with the same inputs and outputs as their
+:class:`~casroll.sim.simulator.Simulator` evaluates, with the same inputs and outputs as their
 SX counterparts:
 
 ============================  ==========================================================
@@ -47,8 +47,8 @@ from casroll.codegen.loader import CompiledLibrary
 from casroll.codegen.manifest import sha256
 from casroll.codegen.paths import cache_root
 from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
-from casroll.control import Tracker
-from casroll.system import TwoArmSystem
+from casroll.control.law import Tracker
+from casroll.model.system import TwoArmSystem
 
 __all__ = [
     "AUTO_COMPILE_MAX_INSTRUCTIONS",
@@ -225,7 +225,7 @@ def simulator_library(
 
     Returns ``(library, names)`` with ``names`` mapping the roles of the module docstring
     (``rollout``, ``law``, ``output``, ...) to the library's Function names; with
-    ``checks`` (the per-state check Function ``x -> c`` of :mod:`casroll.checks`) also
+    ``checks`` (the per-state check Function ``x -> c`` of :mod:`casroll.sim.checks`) also
     ``state_checks`` and ``state_checks@<chunk>`` (its map over a chunk). Raises
     :class:`~casroll.codegen.errors.CompilerError` when a build is needed and there is
     no working compiler (the simulator then falls back to the SX virtual machine).

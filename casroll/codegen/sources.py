@@ -21,7 +21,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from casroll import files
+from casroll.base import files
+from casroll.base.files import atomic_write
 from casroll.codegen.errors import CodegenError, OutputDirError
 from casroll.codegen.manifest import (
     CODEGEN_OPTIONS,
@@ -33,7 +34,6 @@ from casroll.codegen.manifest import (
     read_manifest,
     sha256,
 )
-from casroll.files import atomic_write
 
 __all__ = ["Generated", "c_sources", "generate_sources", "writable_dir", "write_text"]
 

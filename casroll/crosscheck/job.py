@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.config import ConfigError, build_system
+from casroll.base.files import atomic_write, save_npz
+from casroll.base.progress import Steps
 from casroll.crosscheck.replay import replay
 from casroll.crosscheck.report import Targets, compare, plot_comparison
 from casroll.crosscheck.scene import ContactSettings
-from casroll.files import atomic_write, save_npz
-from casroll.progress import Steps
-from casroll.recording import Recording, check_model, load_recording
-from casroll.system import TwoArmSystem
+from casroll.io.recording import Recording, check_model, load_recording
+from casroll.model.system import TwoArmSystem
+from casroll.scenario.config import ConfigError, build_system
 
 __all__ = ["CrosscheckError", "crosscheck", "crosscheck_job", "settings_from_config"]
 

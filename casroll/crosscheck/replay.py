@@ -31,9 +31,9 @@ import casadi as ca
 import numpy as np
 
 from casroll.crosscheck.scene import ContactSettings, Geom, geom_for, scene_xml
-from casroll.recording import Recording, effector_motion
-from casroll.rigid import W_rpy, rot_rpy
-from casroll.system import TwoArmSystem
+from casroll.io.recording import Recording, effector_motion
+from casroll.model.rigid import W_rpy, rot_rpy
+from casroll.model.system import TwoArmSystem
 
 __all__ = ["DIVERGE_ANGLE", "DIVERGE_POSITION", "Replay", "build_scene", "replay", "require_mujoco"]
 
@@ -46,8 +46,8 @@ DIVERGE_ANGLE = 0.2
 
 
 def require_mujoco():
-    """mujoco, or :class:`~casroll.extras.MissingExtraError` naming casroll[mujoco]."""
-    from casroll.extras import require
+    """mujoco, or :class:`~casroll.base.extras.MissingExtraError` naming casroll[mujoco]."""
+    from casroll.base.extras import require
 
     return require("mujoco", "mujoco", "the MuJoCo cross-check")
 

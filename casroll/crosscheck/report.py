@@ -31,12 +31,12 @@ import casadi as ca
 import numpy as np
 from matplotlib.figure import Figure
 
+from casroll.base.files import atomic_write
 from casroll.crosscheck.replay import Replay
 from casroll.crosscheck.scene import ContactSettings
-from casroll.files import atomic_write
-from casroll.recording import Recording
-from casroll.rigid import rot_rpy
-from casroll.system import TwoArmSystem
+from casroll.io.recording import Recording
+from casroll.model.rigid import rot_rpy
+from casroll.model.system import TwoArmSystem
 
 __all__ = ["Comparison", "Targets", "chart_coordinates", "compare", "plot_comparison"]
 

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from casroll.config import ConfigError
-from casroll.geometry import Surface
-from casroll.system import TwoArmSystem
+from casroll.model.geometry import Surface
+from casroll.model.system import TwoArmSystem
+from casroll.scenario.config import ConfigError
 
 __all__ = ["ContactSettings", "Geom", "SceneError", "geom_for", "scene_xml"]
 

@@ -26,12 +26,12 @@ from typing import Protocol
 import numpy as np
 
 from casroll.codegen.functions import law_functions
-from casroll.control import N_PARAMS, NY, Tracker
+from casroll.control.law import N_PARAMS, NY, Tracker
+from casroll.model.system import NX
 from casroll.mpc.maps import affine_maps
 from casroll.mpc.plant import compiled_or_vm
 from casroll.mpc.qp import MAP_SHAPES, MpcQP
 from casroll.mpc.step import C_SOLVERS, FastStep
-from casroll.system import NX
 
 __all__ = [
     "Command",

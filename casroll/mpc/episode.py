@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from casroll.control import NY
-from casroll.forces import force_measures
+from casroll.control.forces import force_measures
+from casroll.control.law import NY
+from casroll.model.system import NX
 from casroll.mpc.plant import MeasurementNoise, Push, TruePlant, noisy
-from casroll.system import NX
 
 __all__ = ["Episode", "run_episode"]
 

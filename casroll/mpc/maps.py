@@ -3,7 +3,7 @@
 Under casroll's law the outputs obey ``y'' = v`` with ``v = yd'' + Kd (yd' - y') + Kp (yd -
 y)``; passing ``(yd, yd', yd'') = (y, y', v)`` commands any ``v``. At a state ``x`` the
 lean law's forces and torques before the squeeze (the minimum-norm motion part plus the
-least-torsion twist, :mod:`casroll.control` steps 1-2) are affine in ``v``, and the squeeze
+least-torsion twist, :mod:`casroll.control.law` steps 1-2) are affine in ``v``, and the squeeze
 ``s`` adds ``s e_s`` / ``s t_s``::
 
     lambda(v, s) = lam_c + Lv v + s e_s        (8)
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from casroll.control import N_PARAMS, NY, Tracker
+from casroll.control.law import N_PARAMS, NY, Tracker
 
 __all__ = ["MAP_OUTPUTS", "affine_maps"]
 

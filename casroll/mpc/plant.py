@@ -1,6 +1,6 @@
 """The true plant of an MPC episode: sampled-data steps, a push, measurement noise.
 
-:class:`TruePlant` integrates the *true* system (:class:`casroll.sweep.plant.ParametricPlant`:
+:class:`TruePlant` integrates the *true* system (:class:`casroll.sim.plants.ParametricPlant`:
 the model's geometry and arms, the object's true mass properties, an external wrench) over
 one control period with the torques held (zero-order hold), by ``substeps`` RK4 steps; its
 ``step`` and ``forces`` Functions are compiled (cached by content) when a C compiler works.
@@ -18,9 +18,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.rigid import RigidBody
-from casroll.sweep.plant import N_WRENCH, ParametricPlant, theta_of
-from casroll.system import NX, TwoArmSystem
+from casroll.model.rigid import RigidBody
+from casroll.model.system import NX, TwoArmSystem
+from casroll.sim.plants import N_WRENCH, ParametricPlant, theta_of
 
 __all__ = ["MeasurementNoise", "Push", "TruePlant"]
 

@@ -46,7 +46,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.codegen.loader import DirectFunction
-from casroll.control import NY
+from casroll.control.law import NY
 
 __all__ = ["KKT_TOL", "QP_SOLVERS", "MpcQP", "QPResult", "default_blocks", "kkt_residual"]
 

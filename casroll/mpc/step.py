@@ -38,10 +38,10 @@ import casadi as ca
 import numpy as np
 
 from casroll.codegen.functions import law_functions
-from casroll.control import N_PARAMS, NY, Tracker
+from casroll.control.law import N_PARAMS, NY, Tracker
+from casroll.model.system import NX
 from casroll.mpc.maps import affine_maps
 from casroll.mpc.qp import KKT_TOL, MpcQP, kkt_residual
-from casroll.system import NX
 
 __all__ = [
     "C_SOLVERS",

@@ -36,8 +36,8 @@ def sweep_job(
         if dask is not None:
             raise SweepError("--run re-runs one run here; drop --dask")
         row, trace = rerun(spec, run, out)
-        from casroll.jobs import write_json
-        from casroll.simulate import save_npz
+        from casroll.base.files import write_json
+        from casroll.sim.simulator import save_npz
 
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / f"run-{run}.json", row)

@@ -5,31 +5,31 @@ decoupling)``
 
 * ``x0`` (38): initial state; ``R0, R1, R2`` (30 x N): the stacked reference
   ``[yd; yd'; yd'']`` at ``t_k``, ``t_k + dt/2``, ``t_k + dt`` (as in
-  :func:`casroll.simulate.rk4_step_function`); ``noise`` (38 x N): added to the state the
+  :func:`casroll.sim.simulator.rk4_step_function`); ``noise`` (38 x N): added to the state the
   law sees at step ``k`` (measurement noise; the plant integrates the true state);
   ``params`` (22): the law's parameters; ``theta`` (7): the true object's mass properties
-  (:mod:`casroll.sweep.plant`); ``push`` (8) = ``[F (3), T (3), t_on, t_off]``: a wrench on
+  (:mod:`casroll.sim.plants`); ``push`` (8) = ``[F (3), T (3), t_on, t_off]``: a wrench on
   the object, applied on the steps whose start lies in ``[t_on, t_off)`` (to the step
   grid); ``mu_true``: the real friction coefficient; ``hold``: the control period in steps
   (sampled-data variant only).
 * Two variants: ``"continuous"`` re-evaluates the law at every RK4 stage (the loop of
-  :class:`~casroll.simulate.Simulator`); ``"sampled"`` evaluates it every ``hold`` steps at
+  :class:`~casroll.sim.simulator.Simulator`); ``"sampled"`` evaluates it every ``hold`` steps at
   the sample and holds ``tau`` (zero-order hold; the law is skipped in between by a
   ``Function.conditional``).
 * ``metrics`` (:data:`METRICS`) are running minima / maxima over the steps ``0..N-1`` at the
   step start, on the *true* plant: contact forces of the plant with the applied ``tau``,
   the friction-cone margin ``mu_true fn - |Ft|`` per contact, the first time it went
   negative, the plant's constraint residuals (the largest per-contact norm of each, as
-  the run checks of :mod:`casroll.checks` compute them; these also over the final state
+  the run checks of :mod:`casroll.sim.checks` compute them; these also over the final state
   ``x_N``), the chart / pitch regularity and whether the state stayed finite. ``y_end``
   is the output at ``t_N``. ``decoupling`` (ny x ntau K, dense) holds the decoupling
   matrices ``Lg Lf h`` of the nominal model at ``x0`` and at the states a
-  :class:`~casroll.simulate.Simulator` checks them at -- the last state of every chunk of
-  :data:`casroll.checks.CHUNK` steps, ``x_N`` included -- side by side, for the worker's
-  condition-number check (an SVD: :func:`casroll.checks.max_condition`).
+  :class:`~casroll.sim.simulator.Simulator` checks them at -- the last state of every chunk of
+  :data:`casroll.sim.checks.CHUNK` steps, ``x_N`` included -- side by side, for the worker's
+  condition-number check (an SVD: :func:`casroll.sim.checks.max_condition`).
 
 The law is the compiled lean law of :mod:`casroll.codegen` (its fallback squeeze only
-evaluated when needed); the plant is :class:`~casroll.sweep.plant.ParametricPlant`, whose
+evaluated when needed); the plant is :class:`~casroll.sim.plants.ParametricPlant`, whose
 object mass, inertia and push are inputs: one compilation serves every run of a sweep.
 """
 
@@ -43,12 +43,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.checks import _ARMS, _SQUEEZE, CHUNK, RESIDUALS, SQUEEZE_MIN, RunChecks
 from casroll.codegen.simulation import decoupling_function
-from casroll.control import N_PARAMS, NY, Tracker
-from casroll.simulate import CHART_MIN, NORMAL_MAX, PITCH_MIN
-from casroll.sweep.plant import N_THETA, N_WRENCH, ParametricPlant
-from casroll.system import NX
+from casroll.control.law import N_PARAMS, NY, Tracker
+from casroll.model.system import NX
+from casroll.sim.checks import _ARMS, _SQUEEZE, CHUNK, RESIDUALS, SQUEEZE_MIN, RunChecks
+from casroll.sim.plants import N_THETA, N_WRENCH, ParametricPlant
+from casroll.sim.simulator import CHART_MIN, NORMAL_MAX, PITCH_MIN
 
 __all__ = ["METRICS", "N_PUSH", "VARIANTS", "ClosedLoop", "compile_function"]
 
@@ -84,7 +84,7 @@ METRICS: dict[str, tuple[float, str]] = {
 }
 _NM = len(METRICS)
 #: Row of ``max_res_gap`` in the metrics; the five residual maxima follow it in
-#: :data:`casroll.checks.RESIDUALS` order.
+#: :data:`casroll.sim.checks.RESIDUALS` order.
 _RES0 = list(METRICS).index("max_res_gap")
 assert [m[8:] for m in list(METRICS)[_RES0 : _RES0 + 5]] == list(RESIDUALS)
 #: The state-validity metrics (:attr:`ClosedLoop._validity`'s outputs, in order): the run
@@ -114,7 +114,7 @@ class ClosedLoop:
     variant : ``"continuous"`` or ``"sampled"`` (module docstring).
     check_every : int
         Steps between the states whose decoupling matrix is returned (the Simulator's
-        chunk, :data:`casroll.checks.CHUNK`).
+        chunk, :data:`casroll.sim.checks.CHUNK`).
     """
 
     tracker: Tracker
@@ -209,8 +209,8 @@ class ClosedLoop:
     def _residual_norms(self) -> ca.Function:
         """``x -> r`` (5): the largest per-contact Euclidean norm of each residual (gap,
         normal, psi, slip, spin) -- the rows of the run checks' own state Function
-        (:attr:`casroll.checks.RunChecks.function`), the quantities
-        :class:`~casroll.checks.Tolerances` bound."""
+        (:attr:`casroll.sim.checks.RunChecks.function`), the quantities
+        :class:`~casroll.sim.checks.Tolerances` bound."""
         rows = self._checks.function
         x = ca.SX.sym("x", NX)
         c = rows(x)
@@ -230,8 +230,8 @@ class ClosedLoop:
         the single run only warns there), and the least of the arms' singularity measures
         over their path thresholds (``arm.path_min``: 2e-2 for a joint arm's elbow and
         wrist, 1e-3 for a free effector's ``|cos pitch|`` and a URDF arm's manipulability;
-        below 1 fails) -- from the rows of :attr:`casroll.checks.RunChecks.function` and
-        the bounds of :class:`~casroll.checks.RunChecks`, as a single run checks them."""
+        below 1 fails) -- from the rows of :attr:`casroll.sim.checks.RunChecks.function` and
+        the bounds of :class:`~casroll.sim.checks.RunChecks`, as a single run checks them."""
         rc = self._checks
         x = ca.SX.sym("x", NX)
         c = rc.function(x)
@@ -392,12 +392,12 @@ class ClosedLoop:
     def trace(self, ctx, ri) -> dict[str, np.ndarray]:
         """One run's trajectory in the CasADi virtual machine (seconds; for inspection):
         ``t`` (N+1), ``x`` (N+1, 38) and the applied ``tau`` (N, 12) at the step starts."""
-        from casroll.sweep.runs import _noise
+        from casroll.sweep.sampling import measurement_noise
 
         args = [
             ri.x0,
             *ctx.R,
-            _noise(ctx, ri),
+            measurement_noise(ri.noise_std, ri.noise_seed, ctx.n_steps),
             ctx.params,
             ri.theta,
             ri.push,

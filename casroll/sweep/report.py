@@ -12,10 +12,10 @@ plant's least friction-cone margin
 ``mu_true fn - |Ft|`` or normal force fell below ``[success]`` ``min_cone_margin`` /
 ``min_normal_force``), ``residual`` (a constraint residual -- the largest per-contact
 norm of the gap, normal, psi, slip or spin residual at any state -- above its tolerance in
-:class:`casroll.checks.Tolerances`, ``[checks]`` of the configuration: where the single-run
-:class:`~casroll.simulate.Simulator` raises ``SimulationError``; ranked above ``slip``
+:class:`casroll.sim.checks.Tolerances`, ``[checks]`` of the configuration: where the single-run
+:class:`~casroll.sim.simulator.Simulator` raises ``SimulationError``; ranked above ``slip``
 because the forces of such a run are not trustworthy), ``squeeze`` (the squeeze stopped
-compressing a contact: ``casroll.checks.SQUEEZE_MIN``), ``off_target`` (a final error
+compressing a contact: ``casroll.sim.checks.SQUEEZE_MIN``), ``off_target`` (a final error
 above its bound), else ``ok``. ``success`` is ``ok``.
 """
 
@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.checks import _UNITS, _WHAT, SQUEEZE_MIN, Tolerances
-from casroll.checks import RESIDUALS as _NAMES
+from casroll.sim.checks import _UNITS, _WHAT, SQUEEZE_MIN, Tolerances
+from casroll.sim.checks import RESIDUALS as _NAMES
 from casroll.sweep.spec import PARAMETERS, SweepSpec
 
 __all__ = ["classify", "summarize", "wilson", "write_figures"]
@@ -244,7 +244,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from casroll.simulate import atomic_write
+    from casroll.sim.simulator import atomic_write
 
     files = []
 

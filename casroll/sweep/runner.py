@@ -336,7 +336,7 @@ def run_sweep(
     summary = summarize(spec, rows, out)
     summary["timings_s"] = timings
     summary["executor"] = {"kind": executor, "workers": workers, "batch": batch, "threads": threads}
-    from casroll.jobs import write_json
+    from casroll.base.files import write_json
 
     write_json(out / "summary.json", summary)
     (out / "summary.txt").write_text(summary_text(summary) + "\n")

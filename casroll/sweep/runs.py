@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.checks import max_condition
-from casroll.simulate import reference_layout
+from casroll.sim.checks import max_condition
+from casroll.sim.plants import theta_of
+from casroll.sim.simulator import reference_layout
 from casroll.sweep.loop import METRICS, ClosedLoop
-from casroll.sweep.plant import theta_of
-from casroll.sweep.sampling import noise_seed
+from casroll.sweep.sampling import measurement_noise, noise_seed
 from casroll.sweep.spec import SweepSpec
 
 __all__ = ["DECOUPLING", "Context", "RunInput", "Setup", "evaluate"]
@@ -67,19 +67,19 @@ class Setup:
 
     @cached_property
     def model(self):
-        from casroll.config import build_system
+        from casroll.scenario.config import build_system
 
         return build_system(self.cfg)
 
     @cached_property
     def _task(self) -> tuple:
         """``(output, x0, reference, T)`` of the nominal task."""
-        from casroll.jobs import make_task
+        from casroll.scenario.tasks import make_task
 
         if self.spec.task != "plan":
             t = make_task(self.model, self.spec.task, self.cfg)
             return t.output, t.x0, t.reference, t.T
-        from casroll.control import OUTPUT_II
+        from casroll.control.law import OUTPUT_II
         from ocp.compare import plan_reference
         from ocp.plan import Plan
 
@@ -111,7 +111,7 @@ class Setup:
 
     @cached_property
     def tracker(self):
-        from casroll.control import Tracker
+        from casroll.control.law import Tracker
 
         return Tracker(self.model, self._task[0])
 
@@ -121,7 +121,7 @@ class Setup:
 
     @cached_property
     def law_params(self) -> np.ndarray:
-        from casroll.jobs import law_params
+        from casroll.scenario.tasks import law_params
 
         return law_params(self.cfg, self.tracker)
 
@@ -278,10 +278,7 @@ def _mapped(ctx: Context, batch: int, threads: int):
 
 
 def _noise(ctx: Context, r: RunInput) -> np.ndarray:
-    if not np.any(r.noise_std):
-        return np.zeros((r.noise_std.size, ctx.n_steps))
-    rng = np.random.default_rng(r.noise_seed)
-    return r.noise_std[:, None] * rng.standard_normal((r.noise_std.size, ctx.n_steps))
+    return measurement_noise(r.noise_std, r.noise_seed, ctx.n_steps)
 
 
 #: The decoupling-matrix columns a run adds to the loop's :data:`METRICS` (:func:`_decoupling`).
@@ -291,7 +288,7 @@ DECOUPLING = ("max_cond_decoupling", "t_first_decoupling_singular")
 def _decoupling(ctx: Context, D) -> dict:
     """The condition number check of the decoupling matrices ``D`` (ny x ntau K, the run's
     states at ``ctx.extra['check_times']``), as a single run makes it
-    (:meth:`casroll.control.Tracker.check_decoupling`): the largest condition number and
+    (:meth:`casroll.control.law.Tracker.check_decoupling`): the largest condition number and
     the first of those times where it is not below the tracker's ``cond_max`` (-1: none)."""
     rows, cols = ctx.extra["decoupling_shape"]
     Ds = np.ravel(np.asarray(D, float), order="F").reshape(-1, cols, rows)  # (K, col, row)

@@ -27,7 +27,7 @@ import numpy as np
 
 from casroll.sweep.spec import PARAMETERS, SweepSpec, _grid_values
 
-__all__ = ["LHS_KEY", "Sampler", "noise_seed"]
+__all__ = ["LHS_KEY", "Sampler", "measurement_noise", "noise_seed"]
 
 LHS_KEY = 0x4C4853  # "LHS"
 _EPS = 1e-15
@@ -104,3 +104,13 @@ class Sampler:
                     v = _normal(w, a["mean"], a["std"])
             vals[d.name] = float(v)
         return vals
+
+
+def measurement_noise(std: np.ndarray, seed: int, n_steps: int) -> np.ndarray:
+    """A run's measurement noise: ``std[:, None]`` times standard normals of generator
+    ``seed``, one column per control step (zeros when every ``std`` is 0)."""
+    std = np.asarray(std, float)
+    if not np.any(std):
+        return np.zeros((std.size, n_steps))
+    rng = np.random.default_rng(seed)
+    return std[:, None] * rng.standard_normal((std.size, n_steps))

@@ -1,7 +1,7 @@
 """What a sweep declares, read from TOML and validated before anything runs.
 
 A sweep file holds the sweep's own tables and, optionally, the usual run configuration
-(``[model]``, ``[control]``, ``[simulate]``, ``[centering]``, ... of ``casroll.config``)::
+(``[model]``, ``[control]``, ``[simulate]``, ``[centering]``, ... of ``casroll.scenario.config``)::
 
     [sweep]
     task = "centering"        # centering | grasp_adaptation | plan
@@ -33,7 +33,7 @@ A sweep file holds the sweep's own tables and, optionally, the usual run configu
     worst = 10
 
 Every error names the table and key, says what is allowed, and is raised before any run
-starts (:class:`SweepError`, a :class:`~casroll.config.ConfigError`: exit status 2).
+starts (:class:`SweepError`, a :class:`~casroll.scenario.config.ConfigError`: exit status 2).
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from casroll.checks import Tolerances
-from casroll.config import ConfigError, load_config
+from casroll.scenario.config import ConfigError, load_config
+from casroll.sim.checks import Tolerances
 
 __all__ = [
     "CONTROLLERS",
@@ -218,7 +218,7 @@ class SweepSpec:
     def tolerances(self) -> Tolerances:
         """The run checks' tolerances (``[checks]`` of the run configuration, defaults
         ``DEFAULTS['checks']``): a run whose residual exceeds one has failed, as the
-        single-run :class:`~casroll.simulate.Simulator` raises there."""
+        single-run :class:`~casroll.sim.simulator.Simulator` raises there."""
         names = {f.name for f in fields(Tolerances)}
         return Tolerances(**{k: v for k, v in self.config["checks"].items() if k in names})
 
@@ -476,7 +476,7 @@ def load_sweep(
             raise SweepError(
                 "[success] max_residual: the residual bounds are the run checks' tolerances, "
                 "one per quantity: set them in [checks] (gap, normal, psi, slip, spin; "
-                "defaults in casroll.defaults DEFAULTS['checks'])"
+                "defaults in casroll.base.defaults DEFAULTS['checks'])"
             )
         _known("[success]", {k: v}, _SUCCESS)
         succ[k] = _num(f"[success] {k}", v) if not (isinstance(v, float) and v == math.inf) else v

@@ -21,7 +21,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from casroll.simulate import atomic_write
+from casroll.sim.simulator import atomic_write
 from casroll.sweep.spec import SweepError, SweepSpec
 
 __all__ = ["Store", "read_table", "write_table"]

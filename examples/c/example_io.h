@@ -38,7 +38,7 @@ static int read_input(const char *path, example_input_t *in) {
   return 0;
 }
 
-/* [y; y'; y''] (30) of the quintic reference at t, as casroll.references.Quintic.at. */
+/* [y; y'; y''] (30) of the quintic reference at t, as casroll.control.references.Quintic.at. */
 static void reference(const double q[NY][4], double t, double *r) {
   for (int i = 0; i < NY; ++i) {
     double y0 = q[i][0], dy = q[i][1] - q[i][0], t0 = q[i][2], dur = q[i][3] - q[i][2];

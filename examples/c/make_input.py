@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from casroll.codegen import DEFAULT_DT, default_tracker, example_input
-from casroll.tasks import centering_task
+from casroll.scenario.tasks import centering_task
 
 
 def main(out: Path) -> None:

@@ -1,0 +1,594 @@
+"""Input-output linearising control of the two-arm system (paper Sec. VI), with grasp force.
+
+Outputs ``y = h(q, U)`` (as many as independent velocities ``nu``: 10, plus one posture
+output per degree of redundancy of the arms): output I ``[X2, Phi2, U1, U3]`` (contact
+loci on the effectors), output II ``[X2, Phi2, U2, U4]`` (contact loci on the object), or
+any 10-vector of ``(q, U)`` (:class:`Output`); a redundant arm appends its posture outputs
+(:meth:`Arm.posture_output`). Since ``h`` does not depend on ``nu``, ``Lg h = 0`` and::
+
+    y'' = Lf^2 h(x) + Lg Lf h(x) tau,      D = Lg Lf h  (ny x ntau, 10 x 12 for the paper)
+
+Vectors are named by the tracker's :attr:`Tracker.layout` (:mod:`casroll.model.layout`), the
+law parameters too: ``params = [Kp (ny), Kd (ny), fn_min, mu, cone_margin]``.
+
+Control law
+-----------
+``D`` has two more columns than rows: its 2-D null space moves no output and only changes
+the contact (internal) forces. The law resolves the redundancy in three steps, all in
+closed form (no iterative solver: the law is a plain SX expression and can be compiled):
+
+1. Motion: ``tau0 = D^T (D D^T)^-1 (v - Lf^2 h)`` (minimum norm), with the linear outer loop
+   ``v = yd'' + Kd (yd' - y') + Kp (yd - y)``.
+2. Internal forces: ``lambda(tau) = lambda0 + Lambda (tau - tau0)`` is affine in ``tau``.
+   The internal forces span ``null(grasp map)`` (2-D). Basis: the *squeeze* ``e_s`` (the
+   arms push along the line between the contacts with 1 N, equal and opposite) and the
+   *twist* ``e_t`` (the internal force with the most normal moment at contact 1,
+   orthogonalised against ``e_s``). The twist amount cancels the normal moments in the
+   least-squares sense (least torsion).
+3. The squeeze amount ``s`` is the *smallest* that keeps both contacts in compression with
+   ``fn >= fn_min`` and inside the design cone ``|Ft| <= mu_d fn``, ``mu_d = cone_margin
+   mu`` (the design margin: 0.9 by default, a cone inside the real one). Per contact the cone is
+   a quadratic inequality ``a s^2 + b s + c <= 0`` in ``s``, solved exactly: when the
+   squeeze line lies inside the cone (``a < 0``) it holds for all large ``s``; when it
+   lies outside (``a > 0``: contacts below the equator of a ball, say) only on a bounded
+   interval. ``s`` may be negative: the law then squeezes less than the minimum-norm part
+   did -- the least internal force that satisfies the constraints. When the intervals do
+   not intersect no internal force can satisfy both cones; the law then takes the
+   least-bad squeeze (the ``s >= `` normal-force bounds that minimises the worst cone
+   violation, by a fixed 40-step golden-section search) and reports ``cone_ok = 0``.
+   ``cone_ok = 1`` is also checked on the forces themselves: both normal forces
+   ``>= fn_min`` and both inside the cone (to 1e-9 relative), so a contact that pulls or
+   slips is never reported "ok" (e.g. NaN parameters, or an object normal that points
+   into the body, which ``Simulator.run`` refuses up front).
+
+The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 0`` and
+``Lambda tau_e = e`` (an exact least-squares solve, (ny + 8) x ntau).
+
+Lean formulation (the default; ``Tracker(..., lean=False)`` builds the reference one)
+-----------------------------------------------------------------------------------
+The same law, evaluated without the expensive intermediate quantities (no
+``Meff^-1``, no ``D``, ``Lambda`` or ``(A A^T)^-1``): 7.9k SX instructions instead of 39k
+for the paper's model (3.2k of them the fallback squeeze of step 3).
+With ``Jh = dh/d(q, U) [S1; S2]`` (the identity for output I) and the feedback-linearised
+``nu'_0 = Jh^-1 (v - Jh' nu)``, the generalised force that realises it is the inverse
+dynamics ``a = M q''_0 + V + G`` at ``q''_0 = S1 nu'_0 + S1' nu`` (Newton-Euler for rigid
+bodies). Every ``tau`` with ``S1^T E tau = S1^T a`` (i.e. ``D tau = v - Lf^2 h``) satisfies
+``E tau = a + A^T lambda`` with the object rows ``A_obj^T lambda = -a_obj``, so ``tau`` is
+a function of ``lambda``: ``tau(lambda) = E_arm^-1 (a + A^T lambda)_arm``. The step-1
+minimum-norm ``tau0`` is then ``tau(lambda0)`` with ``lambda0 = lambda_p + [e_s e_t] c``,
+``lambda_p`` the least-squares solution of the object's 6 equations (6x6 Cholesky) and
+``c`` a 2x2 least-squares problem; steps 2 and 3 are shared with the reference
+formulation. ``closed_loop`` solves ``S1^T M S1 nu' = S1^T (E tau - M S1' nu - V - G)``
+(nnu x nnu Cholesky, one right-hand side). Both formulations agree to round-off.
+
+Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
+``wn = 4 / (zeta ts)``, ``Kp = wn^2``, ``Kd = 2 zeta wn`` (paper: 0.65, 0.5 s).
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.base.defaults import DEFAULTS
+from casroll.control.squeeze import internal_basis, internal_force, least_bad_squeeze, unit_force
+from casroll.model.layout import LAMBDA, Layout
+from casroll.model.symbolic import gram, reduced_solve, spd_solve
+from casroll.model.system import NNU, TwoArmSystem
+
+#: Former names, importable here as before (the squeeze's Functions moved to
+#: casroll.control.squeeze, the Gram matrix to casroll.model.symbolic).
+_gram, _unit, least_bad_squeeze = gram, unit_force, least_bad_squeeze
+
+__all__ = [
+    "NY",
+    "N_PARAMS",
+    "OUTPUT_I",
+    "OUTPUT_II",
+    "Gains",
+    "LeanLaw",
+    "Output",
+    "Tracker",
+]
+
+log = logging.getLogger(__name__)
+
+#: Outputs and law parameters of the paper's set-up (other systems: ``Tracker.layout``).
+NY = NNU
+#: ``[Kp (10), Kd (10), fn_min, mu, cone_margin]`` for the paper's set-up.
+N_PARAMS = 2 * NY + 3
+
+
+def _finite(v) -> bool:
+    """``v`` is a real number (not a bool) and finite."""
+    return (
+        isinstance(v, (int, float, np.floating, np.integer))
+        and not isinstance(v, bool)
+        and (math.isfinite(v))
+    )
+
+
+@dataclass(frozen=True)
+class Output:
+    """A task output ``y = h(q, U)`` (10 components).
+
+    Parameters
+    ----------
+    name : str
+    h : callable
+        ``h(q, U, layout) -> SX (10,)`` for SX ``q``, ``U`` with the system's layout
+        (:class:`casroll.model.layout.Layout`; a callable of ``(q, U)`` alone is accepted too,
+        with the paper's indices).
+    labels : tuple of str
+        A label (with unit) per component, for plots and reports.
+    """
+
+    name: str
+    h: Callable[..., ca.SX]
+    labels: tuple[str, ...]
+
+    def evaluate(self, q, U, layout: Layout) -> ca.SX:
+        """``h`` at SX ``q``, ``U`` of a system with ``layout``."""
+        try:
+            n = len(inspect.signature(self.h).parameters)
+        except (TypeError, ValueError):  # pragma: no cover - builtins
+            n = 3
+        return self.h(q, U, layout) if n >= 3 else self.h(q, U)
+
+
+_OBJ = ("x2 [m]", "y2 [m]", "z2 [m]", "roll2 [rad]", "pitch2 [rad]", "yaw2 [rad]")
+
+#: Output I: object pose and the contact points on the effectors (paper eq. 58).
+OUTPUT_I = Output(
+    "I",
+    lambda q, U, L: ca.vertcat(q[L.q["object"]], U[L.U["U1"]], U[L.U["U3"]]),
+    (*_OBJ, "u1", "v1", "u3", "v3"),
+)
+#: Output II: object pose and the contact points on the object (paper eq. 59).
+OUTPUT_II = Output(
+    "II",
+    lambda q, U, L: ca.vertcat(q[L.q["object"]], U[L.U["U2"]], U[L.U["U4"]]),
+    (*_OBJ, "u2", "v2", "u4", "v4"),
+)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Outer-loop gains ``Kp``, ``Kd`` (one per output) from damping and 2 % settling time."""
+
+    zeta: float = DEFAULTS["control"]["zeta"]
+    settling_time: float = DEFAULTS["control"]["settling_time"]
+
+    def __post_init__(self) -> None:
+        if not all(_finite(v) and v > 0 for v in (self.zeta, self.settling_time)):
+            raise ValueError(
+                f"Gains: damping and settling time must be positive finite numbers, got "
+                f"zeta={self.zeta!r}, settling_time={self.settling_time!r}"
+            )
+
+    @property
+    def wn(self) -> float:
+        """Natural frequency [rad/s], ``4 / (zeta ts)``."""
+        return 4.0 / (self.zeta * self.settling_time)
+
+    @property
+    def kp(self) -> np.ndarray:
+        """``Kp`` for the paper's 10 outputs (:meth:`vectors` for others)."""
+        return self.vectors(NY)[0]
+
+    @property
+    def kd(self) -> np.ndarray:
+        return self.vectors(NY)[1]
+
+    def vectors(self, ny: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(Kp, Kd)`` for ``ny`` outputs."""
+        return np.full(ny, self.wn**2), np.full(ny, 2.0 * self.zeta * self.wn)
+
+    @property
+    def overshoot(self) -> float:
+        """Step overshoot of the designed error dynamics (fraction)."""
+        z = self.zeta
+        return math.exp(-math.pi * z / math.sqrt(1 - z * z)) if z < 1 else 0.0
+
+
+class _ParamsMethod:
+    """``Tracker.params(...)`` for the paper's 10 outputs, ``tracker.params(...)`` for the
+    tracker's own layout."""
+
+    def __get__(self, obj, owner):
+        ny = NY if obj is None else obj.layout.ny
+
+        def params(
+            gains: Gains | None = None,
+            fn_min: float = DEFAULTS["control"]["fn_min"],
+            mu: float = DEFAULTS["control"]["mu"],
+            cone_margin: float = DEFAULTS["control"]["cone_margin"],
+        ) -> np.ndarray:
+            """The law's parameter vector ``[Kp (ny), Kd (ny), fn_min [N], mu, cone_margin]``.
+
+            The law keeps ``fn >= fn_min`` and ``|Ft| <= cone_margin mu fn``: a design
+            margin inside the real cone (``cone_margin = 1`` puts the squeeze exactly on
+            it). Names and slices: ``Tracker.layout.params``. ``ValueError`` (naming the
+            parameter and its range) unless ``fn_min`` is finite and ``>= 0``, ``mu``
+            finite and ``> 0`` and ``0 < cone_margin <= 1``.
+            """
+            gains = Gains() if gains is None else gains
+            if not isinstance(gains, Gains):
+                raise ValueError(f"gains must be a Gains, got {type(gains).__name__}")
+            for name, v, ok, rng in (
+                ("fn_min", fn_min, lambda v: v >= 0, "a finite number >= 0 [N]"),
+                ("mu", mu, lambda v: v > 0, "a finite number > 0"),
+                ("cone_margin", cone_margin, lambda v: 0 < v <= 1, "a number in (0, 1]"),
+            ):
+                if not (_finite(v) and ok(v)):
+                    raise ValueError(
+                        f"Tracker.params: {name} must be {rng}, got {v!r} (need fn_min >= 0, "
+                        f"mu > 0 and 0 < cone_margin <= 1, all finite)"
+                    )
+            kp, kd = gains.vectors(ny)
+            return np.concatenate([kp, kd, [fn_min, mu, cone_margin]])
+
+        return params
+
+
+@dataclass(frozen=True, eq=False)
+class LeanLaw:
+    """SX of the lean formulation (module docstring), in the inputs ``ins = [x, yd,
+    yd_dot, yd_ddot, params]``. ``tau``, ``lambda`` and the closed-loop ``nu'`` are affine in
+    the squeeze ``s_sq``: ``tau = tau_a + s_sq t_s``, ``lam = lam_a + s_sq e_s``,
+    ``nu' = n_a + s_sq n_s``; ``s_sq = if_else(cone_ok, s_feas, least_bad_squeeze(
+    *fallback))`` with ``fallback = [lam_a, e_s, s_lo, scale, mu_d]``."""
+
+    ins: tuple
+    v: ca.SX
+    tau_a: ca.SX
+    t_s: ca.SX
+    lam_a: ca.SX
+    e_s: ca.SX
+    qdot: ca.SX
+    Udot: ca.SX
+    n_a: ca.SX
+    n_s: ca.SX
+    s_feas: ca.SX
+    cone_ok: ca.SX
+    s_sq: ca.SX
+    fallback: tuple
+    mu_d: ca.SX
+
+    def __getitem__(self, key: str):  # the former dict access
+        return getattr(self, key)
+
+
+@dataclass(frozen=True, eq=False)
+class Tracker:
+    """Feedback-linearising tracker of an :class:`Output` for a :class:`TwoArmSystem`.
+
+    Named Functions (sizes from :attr:`layout`; the paper's: ``x`` 38, ``yd*`` 10 each,
+    ``params`` 23 = ``[Kp, Kd, fn_min, mu, cone_margin]``, ``tau`` 12):
+
+    * ``output``: ``x -> (y, ydot)``
+    * ``lie``: ``x -> (Lfh[ny], LgLfh[ny x ntau], Lf2h[ny])``
+    * ``law``: ``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda[8], cone_ok)``
+    * ``closed_loop``: ``(x, yd, yd_dot, yd_ddot, params) -> xdot``
+    """
+
+    system: TwoArmSystem
+    output: Output = OUTPUT_I
+    #: A warning is logged when cond(D) exceeds this.
+    cond_warn: float = 1e6
+    #: A ValueError is raised (in :meth:`check_decoupling`) beyond this.
+    cond_max: float = 1e10
+    #: Build ``law`` and ``closed_loop`` from the lean formulation (module docstring):
+    #: the same law to round-off with ~5x fewer SX instructions (the default; ``False``
+    #: builds the reference formulation, kept as an independent check).
+    lean: bool = True
+
+    params = _ParamsMethod()
+
+    # ------------------------------------------------------------------ layout
+    @cached_property
+    def layout(self) -> Layout:
+        """The system's layout with the outputs (task outputs, then posture) named."""
+        labels = list(self.output.labels)
+        for k, arm in enumerate(self.system.arms):
+            if arm.redundancy:
+                labels += list(arm.posture_labels(k + 1))
+        names = [str(lab).split()[0] for lab in labels]
+        units = [lab.split("[", 1)[1].rstrip("]") if "[" in lab else "" for lab in labels]
+        return self.system.layout.with_outputs(names, units)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Labels of all outputs (task and posture)."""
+        return self.layout.y.labels
+
+    # ------------------------------------------------------------------ symbolic
+    def _h(self) -> ca.SX:
+        """The output expression ``h(q, U)`` (ny): the task outputs, then the posture
+        outputs of redundant arms; validated."""
+        sys_ = self.system
+        s, L = sys_.sym, sys_.layout
+        h = self.output.evaluate(s.q, s.U, L)
+        if h.shape != (10, 1):
+            raise ValueError(
+                f"output {self.output.name!r}: h(q, U) must be a 10-vector, got {h.shape}"
+            )
+        if ca.depends_on(h, s.nu):
+            raise ValueError(f"output {self.output.name!r}: h may depend on q and U only")
+        extra = [
+            arm.posture_output(sys_.arm_coordinates(s.q, k + 1))
+            for k, arm in enumerate(sys_.arms)
+            if arm.redundancy
+        ]
+        return ca.vertcat(h, *extra)
+
+    @cached_property
+    def _expr(self) -> dict[str, ca.SX]:
+        sys_ = self.system
+        s, L = sys_.sym, sys_.layout
+        x, nu, tau = s.x, s.nu, s.tau
+        h = self._h()
+        f = sys_.f(x)
+        g3 = sys_.g(x)[L.x["nu"], :]
+        Lfh = ca.jtimes(h, x, f)
+        LgLfh = ca.jacobian(Lfh, nu) @ g3
+        Lf2h = ca.jtimes(Lfh, x, f)
+        # Affine contact-force map lambda(tau) = lam_free + Lam tau.
+        lam_fn = sys_.contact_forces
+        lam_tau = lam_fn(x, tau)[0]
+        Lam = ca.jacobian(lam_tau, tau)
+        lam_free = lam_fn(x, ca.SX.zeros(L.ntau))[0]
+        return {
+            "h": h,
+            "Lfh": Lfh,
+            "D": LgLfh,
+            "Lf2h": Lf2h,
+            "Lam": Lam,
+            "lam_free": lam_free,
+        }
+
+    def _internal_basis(self) -> tuple[ca.SX, ca.SX]:
+        """Squeeze and twist directions (:func:`casroll.control.squeeze.internal_basis`)."""
+        return internal_basis(self.system)
+
+    def _params_sym(self):
+        """The parameter symbol and its named parts ``(p, kp, kd, fn_min, mu_d)``."""
+        P = self.layout.params
+        p = ca.SX.sym("params", P.size)
+        mu_d = p[P.index("cone_margin")] * p[P.index("mu")]
+        return p, p[P["Kp"]], p[P["Kd"]], p[P.index("fn_min")], mu_d
+
+    def _ref_sym(self):
+        ny = self.layout.ny
+        return ca.SX.sym("yd", ny), ca.SX.sym("yd_dot", ny), ca.SX.sym("yd_ddot", ny)
+
+    @cached_property
+    def _law_expr(self) -> dict[str, ca.SX]:
+        if self.lean:
+            return self._lean_law_expr()
+        sys_ = self.system
+        s, L = sys_.sym, self.layout
+        x = s.x
+        e = self._expr
+        yd, yd1, yd2 = self._ref_sym()
+        p, kp, kd, fn_min, mu = self._params_sym()
+        y, y1 = e["h"], e["Lfh"]
+        v = yd2 + kd * (yd1 - y1) + kp * (yd - y)
+        D = e["D"]
+        tau0 = D.T @ ca.solve(D @ D.T, v - e["Lf2h"])
+        lam0 = e["lam_free"] + e["Lam"] @ tau0
+        e_s, e_t = self._internal_basis()
+        force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
+        lam_int, cone_ok = force["z_t"] * e_t + force["s_sq"] * e_s, force["cone_ok"]
+        # Torques realising the internal force: D tau_e = 0, Lam tau_e = lam_int.
+        C = ca.vertcat(D, e["Lam"])
+        rhs = ca.vertcat(ca.SX.zeros(L.ny), lam_int)
+        tau_e = ca.solve(C.T @ C, C.T @ rhs)
+        tau = tau0 + tau_e
+        lam = lam0 + lam_int
+        return {
+            "yd": yd,
+            "yd1": yd1,
+            "yd2": yd2,
+            "p": p,
+            "tau": tau,
+            "lam": lam,
+            "cone_ok": cone_ok,
+            "v": v,
+            "x": x,
+        }
+
+    def _internal_force(self, lam0, e_s, e_t, fn_min, mu) -> dict:
+        """Steps 2 and 3 (:func:`casroll.control.squeeze.internal_force`)."""
+        return internal_force(lam0, e_s, e_t, fn_min, mu)
+
+    # ------------------------------------------------------------------ lean formulation
+    def _inverse_dynamics(self, qd, qdd) -> tuple[ca.SX, list]:
+        """``(a[nq], Einv)``: generalised forces ``M qdd + V + G`` along ``(q, qd, qdd)``.
+
+        ``qd`` must be the motion's ``q'`` (``S1 nu``). Each body by its own inverse
+        dynamics (:meth:`Arm.inverse_dynamics`; the object by Newton-Euler). ``Einv[k]`` is
+        arm ``k``'s input map (``None``: the identity), whose solve maps its generalised
+        force to its ``tau``.
+        """
+        sys_ = self.system
+        q = sys_.sym.q
+        _, P2 = sys_.object_pose(q)
+        _, P2d = sys_.object_pose(qd)
+        X2dd, P2dd = sys_.object_pose(qdd)
+        parts, Einv = [], []
+        for k, arm in ((1, sys_.arm1), (2, sys_.arm2)):
+            th, thd, thdd = (sys_.arm_coordinates(v, k) for v in (q, qd, qdd))
+            parts.append(arm.inverse_dynamics(th, thd, thdd, sys_.gravity))
+            Einv.append(arm.input_map(th))
+        obj = sys_.obj_body.newton_euler(P2, P2d, X2dd, P2dd, sys_.gravity)
+        return ca.vertcat(parts[0], obj, parts[1]), Einv
+
+    @cached_property
+    def lean_terms(self) -> LeanLaw:
+        """SX of the lean formulation (:class:`LeanLaw`)."""
+        sys_ = self.system
+        s, L = sys_.sym, self.layout
+        x, q, U, nu = s.x, s.q, s.U, s.nu
+        kin, M, E = sys_.kinematics, sys_.dynamics.M, sys_.dynamics.E
+        qdot, Udot, A, S1 = kin.qdot, kin.Udot, kin.A, kin.S1
+        yd, yd1, yd2 = self._ref_sym()
+        p, kp, kd, fn_min, mu = self._params_sym()
+        h = self._h()
+        qU, qUd = ca.vertcat(q, U), ca.vertcat(qdot, Udot)
+        y1 = ca.jtimes(h, qU, qUd)  # = Lfh = Jh nu
+        v = yd2 + kd * (yd1 - y1) + kp * (yd - h)
+        # Step 1: nu' realising y'' = v and the generalised force a of that motion.
+        nud0 = ca.solve(ca.jacobian(y1, nu), v - ca.jtimes(y1, qU, qUd))
+        qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))  # S1 nu' + S1' nu
+        a, Einv = self._inverse_dynamics(qdot, qdd0)
+        arm_rows = [L.q["arm1"], L.q["arm2"]]
+
+        def arm_tau(f):  # E_arm^-1 f_arm: tau of the arm rows of generalised forces
+            blocks = [f[r, :] for r in arm_rows]
+            return ca.vertcat(
+                *[b if Ei is None else ca.solve(Ei, b) for b, Ei in zip(blocks, Einv, strict=True)]
+            )
+
+        # Object rows: A2^T lam = -a_obj, with null(A2^T) = null(grasp map) = the internal
+        # forces: least-squares lam_p and the twist direction e_t (the projection of the
+        # unit normal moment at contact 1, as in _internal_basis) from one 6x6 Cholesky.
+        obj = L.q["object"]
+        A2 = A[:, obj]
+        sol = spd_solve(gram(A2), ca.horzcat(a[obj], A2[LAMBDA.index("M1z"), :].T))
+        lam_p = -A2 @ sol[:, 0]
+        e_s, _ = self._internal_basis()
+        e_t = unit_force(LAMBDA.index("M1z")) - A2 @ sol[:, 1]
+        e_t = e_t - ca.dot(e_t, e_s) / ca.dot(e_s, e_s) * e_s
+        e_t = e_t / ca.norm_2(e_t)
+        Nb = ca.horzcat(e_s, e_t)
+        T = arm_tau(A.T @ Nb)  # ntau x 2: tau(lam_p + Nb z) = tau_p + T z
+        tau_p = arm_tau(a + A.T @ lam_p)
+        lam0 = lam_p - Nb @ ca.solve(T.T @ T, T.T @ tau_p)  # minimum-norm tau0
+        force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
+        lam_a = force["lam_a"]
+        tau_a, t_s = arm_tau(a + A.T @ lam_a), T[:, 0]
+        # Closed loop: the forward dynamics S1^T M S1 nu' = S1^T (E tau - M S1' nu - V - G),
+        # written as nu' = nud0 + Meff^-1 S1^T (E tau - a) (exact for any tau: the inverse
+        # dynamics a is affine in q'' = S1 nu' + S1' nu).
+        n = reduced_solve(S1, M, ca.horzcat(E @ tau_a - a, E @ t_s))
+        return LeanLaw(
+            ins=(x, yd, yd1, yd2, p),
+            v=v,
+            tau_a=tau_a,
+            t_s=t_s,
+            lam_a=lam_a,
+            e_s=e_s,
+            qdot=qdot,
+            Udot=Udot,
+            n_a=nud0 + n[:, 0],
+            n_s=n[:, 1],
+            s_feas=force["s_feas"],
+            cone_ok=force["cone_ok"],
+            s_sq=force["s_sq"],
+            fallback=force["fallback"],
+            mu_d=mu,
+        )
+
+    @property
+    def _lean(self) -> LeanLaw:
+        """Deprecated alias of :attr:`lean_terms`."""
+        return self.lean_terms
+
+    def _lean_law_expr(self) -> dict[str, ca.SX]:
+        L = self.lean_terms
+        x, yd, yd1, yd2, p = L.ins
+        return {
+            "yd": yd,
+            "yd1": yd1,
+            "yd2": yd2,
+            "p": p,
+            "tau": L.tau_a + L.s_sq * L.t_s,
+            "lam": L.lam_a + L.s_sq * L.e_s,
+            "cone_ok": L.cone_ok,
+            "v": L.v,
+            "x": x,
+        }
+
+    # ------------------------------------------------------------------ Functions
+    def _name(self, label: str) -> str:
+        return f"{self.system.name}_out{self.output.name}_{label}"
+
+    @cached_property
+    def output_fn(self) -> ca.Function:
+        """``x -> (y, ydot)``."""
+        x = self.system.sym.x
+        e = self._expr
+        return ca.Function(self._name("output"), [x], [e["h"], e["Lfh"]], ["x"], ["y", "ydot"])
+
+    @cached_property
+    def lie(self) -> ca.Function:
+        """``x -> (Lfh, LgLfh, Lf2h)``: Lie derivatives (ny, ny x ntau, ny)."""
+        x = self.system.sym.x
+        e = self._expr
+        return ca.Function(
+            self._name("lie"),
+            [x],
+            [e["Lfh"], e["D"], e["Lf2h"]],
+            ["x"],
+            ["Lfh", "LgLfh", "Lf2h"],
+        )
+
+    @cached_property
+    def law(self) -> ca.Function:
+        """``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)``."""
+        L = self._law_expr
+        return ca.Function(
+            self._name("law"),
+            [L["x"], L["yd"], L["yd1"], L["yd2"], L["p"]],
+            [L["tau"], L["lam"], L["cone_ok"]],
+            ["x", "yd", "yd_dot", "yd_ddot", "params"],
+            ["tau", "lambda", "cone_ok"],
+        )
+
+    @cached_property
+    def closed_loop(self) -> ca.Function:
+        """``(x, yd, yd_dot, yd_ddot, params) -> xdot``: the closed-loop vector field."""
+        L = self._law_expr
+        if self.lean:
+            lean = self.lean_terms
+            xdot = ca.vertcat(lean.qdot, lean.Udot, lean.n_a + lean.s_sq * lean.n_s)
+        else:
+            xdot = self.system.xdot(L["x"], L["tau"])
+        return ca.Function(
+            self._name("closed_loop"),
+            [L["x"], L["yd"], L["yd1"], L["yd2"], L["p"]],
+            [xdot],
+            ["x", "yd", "yd_dot", "yd_ddot", "params"],
+            ["xdot"],
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def condition_number(self, x) -> float:
+        """2-norm condition number of the decoupling matrix ``Lg Lf h`` at ``x``."""
+        D = np.array(self.lie(x)[1])
+        sv = np.linalg.svd(D, compute_uv=False)
+        return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+
+    def check_decoupling(self, x, t: float | None = None, cond: float | None = None) -> float:
+        """Condition number of ``Lg Lf h``; warns past ``cond_warn``, raises past ``cond_max``.
+        ``cond``: its value at ``x`` if already evaluated (e.g. in compiled code)."""
+        c = self.condition_number(x) if cond is None else float(cond)
+        when = "" if t is None else f" at t = {t:.4g} s"
+        if not c < self.cond_max:
+            raise ValueError(
+                f"decoupling matrix Lg Lf h is rank-deficient{when} (cond = {c:.3g}): output "
+                f"{self.output.name} cannot be controlled here. Typical causes: a contact at "
+                f"a chart singularity (sphere pole: keep u in (0, pi)), or an output that "
+                f"does not determine nu."
+            )
+        if c > self.cond_warn:
+            log.warning("decoupling matrix badly conditioned%s: cond(Lg Lf h) = %.3g", when, c)
+        return c

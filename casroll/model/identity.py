@@ -1,0 +1,103 @@
+"""What a model is made of, as JSON, and its hash: to tell whether two models are the same.
+
+A plan, a simulation or a compiled library made for one model must not be used silently
+with another. :func:`model_definition` describes a :class:`~casroll.model.system.TwoArmSystem`
+by its physics (the three surfaces with their chart expressions, the object's mass
+properties, the arms and gravity; not the Function-name prefix), :func:`model_hash` is
+the SHA-256 of its canonical JSON, and :func:`definition_changes` lists the differences
+of two definitions in words ("object: Sphere(radius=0.15) (plan) != Sphere(radius=0.1)
+(here)").
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+__all__ = ["definition_changes", "definition_hash", "model_definition", "model_hash"]
+
+#: Bump when the definition's layout changes (older records then compare as different).
+DEFINITION_FORMAT = 1
+
+
+def _surface(s) -> dict:
+    return {
+        "repr": repr(s),
+        "chart": str(s.chart),
+        "flip_normal": bool(getattr(s, "flip_normal", False)),
+    }
+
+
+def model_definition(system) -> dict:
+    """JSON-able description of the physics of ``system`` (a ``TwoArmSystem``)."""
+    b = system.obj_body
+    return {
+        "format": DEFINITION_FORMAT,
+        "effector1": _surface(system.effector1),
+        "object": _surface(system.obj),
+        "effector2": _surface(system.effector2),
+        "object_body": {
+            "mass": float(b.mass),
+            "inertia": [[float(v) for v in row] for row in b.inertia],
+            "com": [float(v) for v in b.com],
+        },
+        "arm1": repr(system.arm1),
+        "arm2": repr(system.arm2),
+        "gravity": [float(v) for v in system.gravity],
+    }
+
+
+def definition_hash(definition: dict) -> str:
+    """SHA-256 (hex) of the canonical JSON of a definition."""
+    text = json.dumps(definition, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def model_hash(system) -> str:
+    """:func:`definition_hash` of :func:`model_definition`."""
+    return definition_hash(model_definition(system))
+
+
+def flatten(d, prefix: str = "") -> dict:
+    """``{"a.b": v}`` for a nested dict ``{"a": {"b": v}}`` (keys joined with dots)."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _rounded(v):
+    if isinstance(v, float):
+        return float(f"{v:.6g}")
+    if isinstance(v, (list, tuple)):
+        return [_rounded(x) for x in v]
+    return v
+
+
+def _short(v, n: int = 80) -> str:
+    s = v if isinstance(v, str) else json.dumps(_rounded(v))
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def definition_changes(a: dict, b: dict, names: tuple[str, str] = ("a", "b")) -> list[str]:
+    """The differences of two definitions, one line each, e.g.
+    ``"object: Sphere(radius=0.15) (plan) != Sphere(radius=0.1) (here)"``.
+
+    A surface whose ``repr`` differs is reported once (not its chart as well).
+    """
+    fa, fb = flatten(a), flatten(b)
+    lines = []
+    for key in sorted(set(fa) | set(fb)):
+        va, vb = fa.get(key, "(none)"), fb.get(key, "(none)")
+        if va == vb:
+            continue
+        surface = key.rsplit(".", 1)[0]
+        if key.endswith(".chart") and fa.get(surface + ".repr") != fb.get(surface + ".repr"):
+            continue
+        label = key.removesuffix(".repr")
+        lines.append(f"{label}: {_short(va)} ({names[0]}) != {_short(vb)} ({names[1]})")
+    return lines

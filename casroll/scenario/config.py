@@ -1,0 +1,334 @@
+"""Run configuration: defaults, TOML files and ``section.key=value`` overrides, validated.
+
+Every key has a default below; a TOML file or a ``--set`` flag may change any of them.
+Unknown sections or keys and values of the wrong type are rejected with a message that
+lists what is allowed, before anything is computed or written.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casroll.base.defaults import DEFAULTS
+from casroll.base.errors import ConfigError
+from casroll.control.law import Gains, Tracker
+from casroll.control.preflight import check_run_args, rk4_gain_check, zoh_gain_check
+from casroll.model import solids
+from casroll.model.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
+from casroll.model.rigid import RigidBody
+from casroll.model.system import TwoArmSystem, paper_system
+from casroll.scenario.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
+
+__all__ = ["DEFAULTS", "ConfigError", "build_system", "load_config", "surface_from_config"]
+
+
+_SURFACES = {
+    "plane": (Plane, 0),
+    "sphere": (Sphere, 1),
+    "ellipsoid": (Ellipsoid, 3),
+    "cylinder": (Cylinder, 1),
+    "torus": (Torus, 2),
+}
+
+
+def _check_value(where: str, default: Any, value: Any) -> Any:
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok:
+            value = float(value)
+            ok = math.isfinite(value)
+    elif isinstance(default, str):
+        ok = isinstance(value, str)
+    elif isinstance(default, list):
+        ok = isinstance(value, list) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        )
+        if ok:
+            value = [float(v) for v in value]
+            bad = [v for v in value if not math.isfinite(v)]
+            if bad:
+                raise ConfigError(
+                    f"{where}: every entry must be a finite number, got {bad[0]} in {value}"
+                )
+    else:  # pragma: no cover - all defaults are of the types above
+        ok = True
+    if not ok:
+        raise ConfigError(
+            f"{where}: expected a value like {default!r} ({type(default).__name__}), got {value!r}"
+        )
+    return value
+
+
+def _merge(cfg: dict, data: dict, origin: str) -> None:
+    for section, table in data.items():
+        if section not in DEFAULTS:
+            raise ConfigError(
+                f"{origin}: unknown section [{section}]; valid sections: {', '.join(DEFAULTS)}"
+            )
+        if not isinstance(table, dict):
+            raise ConfigError(f"{origin}: [{section}] must be a table of keys")
+        for key, value in table.items():
+            if key not in DEFAULTS[section]:
+                raise ConfigError(
+                    f"{origin}: unknown key {section}.{key}; valid keys of [{section}]: "
+                    f"{', '.join(DEFAULTS[section])}"
+                )
+            cfg[section][key] = _check_value(
+                f"{origin}: {section}.{key}", DEFAULTS[section][key], value
+            )
+
+
+def _parse_override(text: str) -> tuple[str, str, Any]:
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"override {text!r}: use section.key=value, e.g. control.mu=0.6")
+    lhs, rhs = text.split("=", 1)
+    section, key = lhs.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {rhs.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = rhs.strip()  # a bare word is a string
+    return section, key, value
+
+
+def load_config(
+    path: str | Path | None = None,
+    overrides: list[str] | None = None,
+    tasks: tuple[str, ...] = TASKS,
+) -> dict:
+    """Defaults, updated by a TOML file and then by ``section.key=value`` overrides.
+
+    ``tasks``: the paper tasks the configuration will run (default both, which every CLI
+    job but ``codegen`` runs); the model's object and effector must be ones they can use.
+    Pass ``()`` for a configuration that runs no task.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, unknown section or key, wrong type, a non-finite number (also
+        inside a list), a value out of range, an object or effector the tasks cannot use,
+        mass properties that cannot be derived, a step RK4 is unstable with.
+    """
+    cfg = copy.deepcopy(DEFAULTS)
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is harmless
+        except FileNotFoundError:
+            raise ConfigError(f"config file {p} does not exist") from None
+        except IsADirectoryError:
+            raise ConfigError(f"config file {p} is a folder, not a TOML file") from None
+        except UnicodeDecodeError as err:
+            raise ConfigError(
+                f"config file {p} is not UTF-8 text (byte {err.start}): TOML files are UTF-8"
+            ) from None
+        except OSError as err:
+            raise ConfigError(f"cannot read config file {p}: {err.strerror or err}") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"config file {p} is not valid TOML: {err}") from None
+        _merge(cfg, data, str(p))
+    for text in overrides or []:
+        section, key, value = _parse_override(text)
+        _merge(cfg, {section: {key: value}}, f"--set {text}")
+    _validate(cfg, tuple(tasks))
+    return cfg
+
+
+def _need(ok: bool, where: str, what: str, value: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{where} must be {what}, got {value!r}")
+
+
+def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
+    m = cfg["model"]
+    for which in ("object", "effector"):
+        if m[which] not in _SURFACES:
+            raise ConfigError(
+                f"model.{which}: unknown surface {m[which]!r}; choose one of {', '.join(_SURFACES)}"
+            )
+    if tasks:
+        _check_task_surfaces(m, tasks)
+    for which in ("object", "effector"):
+        surface_from_config(m[which], m[f"{which}_size"], f"model.{which}")
+    for key in ("object_mass", "effector_mass"):
+        _need(m[key] > 0, f"model.{key}", "positive [kg]", m[key])
+    _need(len(m["gravity"]) == 3, "model.gravity", "3 numbers [m/s^2]", m["gravity"])
+    for key in ("object_inertia", "effector_inertia"):
+        v = sorted(m[key])
+        _need(
+            len(v) in (0, 3) and all(x > 0 for x in v),
+            f"model.{key}",
+            "[] (derived from the solid) or 3 positive principal moments [Ixx, Iyy, Izz] [kg m^2]",
+            m[key],
+        )
+        _need(
+            not v or v[0] + v[1] >= v[2] * (1 - 1e-12),
+            f"model.{key}",
+            "moments a mass distribution can have (the two smaller add up to at least the largest)",
+            m[key],
+        )
+    _need(
+        len(m["plate_size"]) == 3 and all(x > 0 for x in m["plate_size"]),
+        "model.plate_size",
+        "3 positive lengths [lx, ly, thickness] [m]",
+        m["plate_size"],
+    )
+    try:
+        _bodies(cfg, m["object_mass"])
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    from casroll.arms.scenes import ARMS
+
+    if m["arms"] not in ARMS:
+        raise ConfigError(f"model.arms must be one of {', '.join(ARMS)}, got {m['arms']!r}")
+    c = cfg["control"]
+    _need(c["zeta"] > 0, "control.zeta", "positive", c["zeta"])
+    _need(c["settling_time"] > 0, "control.settling_time", "positive [s]", c["settling_time"])
+    _need(c["mu"] > 0, "control.mu", "positive", c["mu"])
+    _need(c["fn_min"] >= 0, "control.fn_min", ">= 0 [N]", c["fn_min"])
+    _need(0 < c["cone_margin"] <= 1, "control.cone_margin", "in (0, 1]", c["cone_margin"])
+    for key, v in cfg["checks"].items():
+        _need(v > 0, f"checks.{key}", "positive", v)
+    s = cfg["simulate"]
+    _need(s["dt"] > 0, "simulate.dt", "positive [s]", s["dt"])
+    _need(s["T"] > 0, "simulate.T", "positive [s]", s["T"])
+    if s["compiled"] not in ("auto", "yes", "no"):
+        raise ConfigError(f"simulate.compiled must be 'auto', 'yes' or 'no', got {s['compiled']!r}")
+    if s["control_rate"] < 0:
+        raise ConfigError(
+            f"simulate.control_rate must be 0 (continuous law) or a rate in Hz, "
+            f"got {s['control_rate']}"
+        )
+    if s["control_rate"] > 0 and s["method"] != "rk4":
+        raise ConfigError(
+            f"simulate.control_rate = {s['control_rate']:g} Hz (sampled-data control) needs "
+            f"simulate.method = 'rk4', got {s['method']!r}: drop one of the two"
+        )
+    try:
+        step = 1.0 / s["control_rate"] if s["control_rate"] > 0 else s["dt"]
+        if s["control_rate"] > 0:
+            n = step / s["dt"]
+            if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
+                raise ValueError(
+                    f"the control period 1/{s['control_rate']:g} Hz = {step:.6g} s must be a "
+                    f"whole number of steps dt = {s['dt']:g} s"
+                )
+        check_run_args(step, s["T"], s["every"], s["method"])
+        if s["method"] == "rk4":  # refuse an unstable step now; warn at the run
+            params = Tracker.params(Gains(c["zeta"], c["settling_time"]), c["fn_min"], c["mu"])
+            if s["control_rate"] > 0:
+                zoh_gain_check(params, 1.0 / s["control_rate"], quiet=True)
+            else:
+                rk4_gain_check(params, s["dt"], quiet=True)
+    except ValueError as err:
+        raise ConfigError(f"simulate: {err}") from None
+    p = cfg["plan"]
+    if p["scheme"] not in ("radau", "legendre"):
+        raise ConfigError(f"plan.scheme must be 'radau' or 'legendre', got {p['scheme']!r}")
+    if p["N"] < 2 or not 1 <= p["degree"] <= 9 or p["T"] <= 0:
+        raise ConfigError("plan: need N >= 2, 1 <= degree <= 9, T > 0")
+    if p["T"] < cfg["grasp_adaptation"]["move_time"]:
+        raise ConfigError("plan.T must be at least grasp_adaptation.move_time")
+    if not -0.9 < p["mass_error"] < 10:
+        raise ConfigError("plan.mass_error is relative: need -0.9 < mass_error < 10")
+    for task, keys in (("centering", ("offset1", "offset3")),):
+        for k in keys:
+            if len(cfg[task][k]) != 2:
+                raise ConfigError(f"{task}.{k} must have 2 components [m]")
+            half = [0.5 * v for v in m["plate_size"][:2]]
+            if m["effector"] == "plane" and any(
+                abs(o) > h for o, h in zip(cfg[task][k], half, strict=True)
+            ):
+                raise ConfigError(
+                    f"{task}.{k} = {cfg[task][k]} puts the contact off the effector's plate "
+                    f"(model.plate_size {m['plate_size'][:2]} m: |offset| <= {half})"
+                )
+    for task in ("centering", "grasp_adaptation"):
+        mt = cfg[task]["move_time"]
+        _need(mt >= 0, f"{task}.move_time", ">= 0 [s]", mt)
+
+
+def _check_task_surfaces(m: dict, tasks: tuple[str, ...]) -> None:
+    names = " and ".join(tasks)
+    for which, usable in (("object", TASK_OBJECTS), ("effector", TASK_EFFECTORS)):
+        if m[which] not in usable:
+            raise ConfigError(
+                f"model.{which} = {m[which]!r} cannot be used by the {names} task"
+                f"{'s' if len(tasks) > 1 else ''}: {TASK_SURFACES_WHY[which]}; usable "
+                f"{which} types: {', '.join(usable)}"
+            )
+
+
+def surface_from_config(kind: str, size: list[float], where: str = "surface") -> Surface:
+    """A built-in surface by name and size list (see ``DEFAULTS['model']``)."""
+    if kind not in _SURFACES:
+        raise ConfigError(
+            f"{where}: unknown surface {kind!r}; choose one of {', '.join(_SURFACES)}"
+        )
+    make, n = _SURFACES[kind]
+    if len(size) != n:
+        raise ConfigError(f"{where}: a {kind} takes {n} size value(s), got {size}")
+    try:
+        return make(*size)
+    except ValueError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def _bodies(cfg: dict, mass: float) -> dict:
+    """The bodies' keyword arguments of :func:`paper_system` for ``cfg['model']``."""
+    m = cfg["model"]
+    out: dict[str, Any] = {"plate": tuple(m["plate_size"])}
+    if m["object_inertia"]:  # explicit; scaled with the mass under a mass error
+        scale = mass / m["object_mass"]
+        out["obj_body"] = RigidBody(mass, np.diag(m["object_inertia"]) * scale)
+    else:
+        obj = surface_from_config(m["object"], m["object_size"], "model.object")
+        out["obj_body"] = solids.object_body(obj, mass)
+    for k in (1, 2):
+        eff = surface_from_config(m["effector"], m["effector_size"], "model.effector")
+        if m["effector_inertia"]:
+            com = (0.0, 0.0, -0.5 * m["plate_size"][2]) if m["effector"] == "plane" else (0, 0, 0)
+            body = RigidBody(m["effector_mass"], np.diag(m["effector_inertia"]), com)
+        else:
+            body = solids.effector_body(eff, m["effector_mass"], out["plate"], f"effector{k}_body")
+        out[f"effector{k}_body"] = body
+    return out
+
+
+def build_system(cfg: dict, object_mass: float | None = None) -> TwoArmSystem:
+    """The two-arm system described by ``cfg['model']`` (object mass may be overridden).
+
+    Mass properties follow the surfaces (:mod:`casroll.model.solids`) unless
+    ``model.object_inertia`` / ``model.effector_inertia`` give them (principal moments
+    about the centre of mass: the object frame's origin, an effector's frame origin or,
+    for a plane, the plate's centre ``thickness/2`` behind the face).
+    """
+    m = cfg["model"]
+    mass = m["object_mass"] if object_mass is None else object_mass
+    kw = {
+        "obj": surface_from_config(m["object"], m["object_size"], "model.object"),
+        "effector1": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+        "effector2": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
+        "gravity": tuple(m["gravity"]),
+    }
+    try:
+        kw.update(_bodies(cfg, mass))
+        if m["arms"] == "free":
+            return paper_system(**kw)
+        from casroll.arms import scenes  # URDF arms need the optional adam-robotics
+
+        # The effector bodies (the plates) become the arms' payloads.
+        return scenes.arms_system(m["arms"], **kw)
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ConfigError(f"model.arms = {m['arms']!r}: {err}") from None
+    except ValueError as err:
+        raise ConfigError(str(err)) from None

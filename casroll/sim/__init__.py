@@ -1,0 +1,14 @@
+"""The simulation layer: closed-loop runs, their checks and results, and the true plants.
+
+* :mod:`~casroll.sim.simulator` -- :class:`Simulator` (compiled chunked rollouts, sampled data);
+* :mod:`~casroll.sim.checks` -- the per-state checks of every run, :class:`SimulationError`;
+* :mod:`~casroll.sim.result` -- :class:`SimResult`;
+* :mod:`~casroll.sim.plants` -- :class:`ParametricPlant`, the true plant with the object's mass
+  properties and a push as inputs (shared by the MPC's plant and the sweeps).
+"""
+
+from casroll.sim.checks import SimulationError, Tolerances
+from casroll.sim.result import SimResult
+from casroll.sim.simulator import Simulator
+
+__all__ = ["SimResult", "SimulationError", "Simulator", "Tolerances"]

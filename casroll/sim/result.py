@@ -1,0 +1,101 @@
+"""The result of a closed-loop run (:class:`SimResult`): arrays on the output grid, the
+constraint residuals and a JSON-able ``meta``; saved atomically to ``.npz``.
+
+Made by :meth:`casroll.sim.simulator.Simulator.run` (also importable from
+``casroll.sim.simulator``) and read back by :meth:`SimResult.load`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from casroll.base.files import save_npz
+
+__all__ = ["SimResult"]
+
+
+@dataclass
+class SimResult:
+    """A closed-loop run on the grid ``t`` (K,). Arrays are indexed ``[k, ...]``.
+
+    Attributes
+    ----------
+    t : (K,) [s]
+    x : (K, nx) state ``[q, U, nu]`` (38 for the paper's set-up)
+    y, ydot : (K, ny) output and its rate
+    y_ref, ydot_ref, yddot_ref : (K, ny) reference
+    tau : (K, ntau) the arms' inputs (joint torques, or the free effectors' forces)
+    lam : (K, 8) contact forces of the arms on the object (see ``casroll.control.forces``)
+    cone_ok : (K,) 1 where the squeeze could satisfy both friction cones
+    residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin)
+    meta : dict of JSON-able facts (output, gains, integrator, wall time, ...); ``layout``
+        names every column (:meth:`casroll.model.layout.Layout.describe`; :meth:`column`)
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    ydot: np.ndarray
+    y_ref: np.ndarray
+    ydot_ref: np.ndarray
+    yddot_ref: np.ndarray
+    tau: np.ndarray
+    lam: np.ndarray
+    cone_ok: np.ndarray
+    residuals: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    def column(self, array: str, name: str) -> np.ndarray:
+        """One named column, e.g. ``column("x", "u1")`` or ``column("tau", "tau[x1]")``.
+
+        ``array`` is ``"x"``, ``"y"``, ``"tau"`` or ``"lam"`` (names in ``meta['layout']``).
+        """
+        key = {"lam": "lambda"}.get(array, array)
+        labels = self.meta.get("layout", {}).get(key, {}).get("labels")
+        if labels is None:
+            raise KeyError(f"this result has no layout for {array!r}")
+        names = [lab.split(" [")[0] for lab in labels]
+        if name not in names:
+            raise KeyError(f"no column {name!r} in {array}; columns: {', '.join(names)}")
+        return getattr(self, array)[:, names.index(name)]
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``y_ref - y`` (K, 10)."""
+        return self.y_ref - self.y
+
+    def max_residuals(self) -> dict[str, float]:
+        return {k: float(np.max(np.abs(v))) for k, v in self.residuals.items()}
+
+    def save(self, path) -> Path:
+        """Write ``.npz`` (arrays and ``meta`` as JSON) atomically; returns the path."""
+        path = Path(path)
+        arrays = {
+            k: getattr(self, k)
+            for k in (
+                "t",
+                "x",
+                "y",
+                "ydot",
+                "y_ref",
+                "ydot_ref",
+                "yddot_ref",
+                "tau",
+                "lam",
+                "cone_ok",
+            )
+        }
+        arrays.update({f"res_{k}": v for k, v in self.residuals.items()})
+        arrays["meta"] = np.array(json.dumps(self.meta))
+        return save_npz(path, arrays)
+
+    @staticmethod
+    def load(path) -> SimResult:
+        with np.load(path, allow_pickle=False) as d:
+            res = {k[4:]: d[k] for k in d.files if k.startswith("res_")}
+            kw = {k: d[k] for k in d.files if not k.startswith("res_") and k != "meta"}
+            return SimResult(**kw, residuals=res, meta=json.loads(str(d["meta"])))
