@@ -25,6 +25,15 @@ parallel) and links ``lib<name>_<key>.so``. The cache:
 * Libraries get mode 0755 (loadable by other users); the compiler writes into a private
   temporary folder that is removed on any exit, Ctrl-C included (KeyboardInterrupt is
   re-raised after the compiler processes are stopped).
+* **Stale leftovers are cleaned.** A process killed outright (``kill -9``, power loss)
+  cannot remove its temporary folder ``build/.compile-<host>-<pid>-XXXX`` nor the
+  half-written stamp files (``.<name>.json.XXXX.json``) of :func:`write_text`. The next
+  build of the folder removes them, under the folder's lock (:func:`clean_stale`): a
+  leftover is stale when its owner process is gone (same host, pid not running) or when
+  it is older than :data:`STALE_AFTER_S`. A live compile's folder is never touched: its
+  owner holds the lock (so no other build cleans meanwhile) and its pid runs. The
+  ``.lock`` files stay: an ``flock`` dies with its process, so a lock file left by a
+  killed process never blocks anyone, and deleting lock files would race.
 """
 
 from __future__ import annotations
@@ -60,6 +69,8 @@ from casroll.codegen.sources import is_writable, writable_dir, write_text
 __all__ = [
     "DEFAULT_FLAGS",
     "FAST_FLAGS",
+    "STALE_AFTER_S",
+    "clean_stale",
     "compile_sources",
     "compiler_request",
     "find_library",
@@ -193,6 +204,101 @@ def locked(directory: Path) -> Iterator[None]:
             finally:
                 _held[key] = 0
                 fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+#: Age [s] after which a leftover temporary of a build folder is stale whoever made it (a
+#: folder of another host sharing the file system, a pid reused since, a stamp's
+#: temporary, a leftover of a casroll that did not name the owner). An hour: far above any
+#: compile (the largest, two UR5s' controller, takes about a minute of CPU per file).
+STALE_AFTER_S = 3600.0
+_TMP_PREFIX = ".compile-"
+
+
+def _host_tag() -> str:
+    """A short file-name-safe tag of this host (in temporary folders' names)."""
+    return sha256(platform.node() or "?")[:8]
+
+
+def _pid_running(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host (a zombie awaiting its parent counts as
+    gone: it will never clean up)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    with contextlib.suppress(OSError):
+        status = Path(f"/proc/{pid}/status").read_text()
+        state = next((ln.split()[1] for ln in status.splitlines() if ln.startswith("State:")), "")
+        return state not in ("Z", "X")
+    return True
+
+
+def _owner(name: str) -> tuple[str, int] | None:
+    """``(host tag, pid)`` of a temporary folder's name ``.compile-<host>-<pid>-XXXX``;
+    None for a name without an owner (made by an older casroll)."""
+    parts = name[len(_TMP_PREFIX) :].split("-")
+    if len(parts) >= 3 and parts[1].isdigit():
+        return parts[0], int(parts[1])
+    return None
+
+
+def _is_stale(path: Path, now: float) -> bool:
+    try:
+        age = now - path.lstat().st_mtime
+    except OSError:
+        return False  # gone meanwhile
+    if age > STALE_AFTER_S:
+        return True
+    if path.name.startswith(_TMP_PREFIX):
+        owner = _owner(path.name)
+        if owner is not None and owner[0] == _host_tag():
+            return not _pid_running(owner[1])
+    return False
+
+
+def clean_stale(build_dir: Path) -> list[Path]:
+    """Remove the stale leftovers of killed builds from ``build_dir``; returns them.
+
+    Call with the folder's lock held (:func:`compile_sources` does). Leftovers are the
+    temporary compile folders ``.compile-*`` and :func:`write_text`'s temporaries of the
+    stamps (``.<name>.json.*.json``); stale: the owner process is gone (same host), or the
+    leftover is older than :data:`STALE_AFTER_S` (module docstring). Nothing else is
+    touched; a leftover that cannot be removed is logged and left.
+    """
+    build_dir = Path(build_dir)
+    now = time.time()
+    removed = []
+    try:
+        entries = list(build_dir.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        n = p.name
+        tmp_dir = n.startswith(_TMP_PREFIX)
+        tmp_stamp = n.startswith(".") and n.endswith(".json") and ".json." in n[1:]
+        if not (tmp_dir or tmp_stamp) or not _is_stale(p, now):
+            continue
+        try:
+            if tmp_dir and p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+        except OSError as err:
+            log.warning("cannot remove the stale build leftover %s: %s", p, err)
+            continue
+        removed.append(p)
+    if removed:
+        log.info(
+            "removed %d stale leftover(s) of killed builds in %s: %s",
+            len(removed),
+            build_dir,
+            ", ".join(p.name for p in removed),
+        )
+    return removed
 
 
 def _run_parallel(jobs: list[tuple[list[str], Path]], n_jobs: int, cc: str) -> None:
@@ -405,7 +511,9 @@ def _compile(out, manifest, build_dir, lib, spec, cc, per_group, jobs) -> Path:
         log.info("%s: library out of date (%s): rebuilding", model, "; ".join(what))
     cmd, cc_path, cc_version = resolve_compiler(cc)  # only now: a cache hit needs none
     tic = time.perf_counter()
-    tmp = Path(tempfile.mkdtemp(dir=build_dir, prefix=".compile-"))
+    clean_stale(build_dir)  # under the lock: no live build of this folder but ours
+    owner = f"{_TMP_PREFIX}{_host_tag()}-{os.getpid()}-"
+    tmp = Path(tempfile.mkdtemp(dir=build_dir, prefix=owner))
     try:
         compile_jobs, objects = [], []
         for g in manifest["groups"]:

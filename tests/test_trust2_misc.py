@@ -1,0 +1,164 @@
+"""Trust, second round: stale build leftovers, ``bench --out``, ``[mpc]`` ranges, one model
+identity rule, the MPC's output hygiene.
+
+Each test here failed before its fix (the commit that added it says how).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import casadi as ca
+import pytest
+from cli_run import cli_env
+
+from casroll import codegen
+from casroll.codegen import compiler
+from casroll.codegen.sources import generate_sources
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+# ====================================================================== item 10
+def _groups() -> dict[str, list[ca.Function]]:
+    x = ca.SX.sym("x", 3)
+    return {
+        "a": [ca.Function("st_F", [x], [ca.sin(x) * 2.0])],
+        "b": [ca.Function("st_G", [x], [ca.cumsum(x)])],
+    }
+
+
+@pytest.fixture
+def sources(tmp_path, monkeypatch) -> Path:
+    monkeypatch.setenv("CASROLL_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "src"
+    generate_sources(_groups(), "st", out)
+    return out
+
+
+def _slow_cc(path: Path, marker: Path) -> Path:
+    """A 'compiler' that writes its output, records its pid and then sleeps (a long
+    compile: the moment to kill the build)."""
+    path.write_text(
+        textwrap.dedent(
+            f"""\
+            #!/bin/sh
+            [ "$1" = "--version" ] && {{ echo "slowcc 1.0"; exit 0; }}
+            while [ $# -gt 0 ]; do [ "$1" = "-o" ] && out="$2"; shift; done
+            echo partial > "$out"
+            echo $$ >> {marker}
+            sleep 60
+            """
+        )
+    )
+    path.chmod(0o755)
+    return path
+
+
+def _start_build(src: Path, cc: Path, tmp_path: Path) -> subprocess.Popen:
+    code = f"from casroll import codegen; codegen.compile_sources({str(src)!r}, flags='-O2')"
+    env = cli_env(tmp_path, CC=str(cc), CASROLL_CACHE=str(tmp_path / "cache"))
+    return subprocess.Popen(
+        [sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+
+
+def _wait_for(marker: Path, proc: subprocess.Popen, n: int = 1) -> list[int]:
+    deadline = time.monotonic() + 120
+    while not (marker.exists() and len(marker.read_text().split()) >= n):
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline, "the slow compiler did not start"
+        time.sleep(0.05)
+    return [int(p) for p in marker.read_text().split()]
+
+
+def _leftovers(build: Path) -> list[str]:
+    return sorted(p.name for p in build.iterdir() if p.name.startswith(".compile-"))
+
+
+def _kill(pids) -> None:
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+
+
+def test_a_build_killed_with_sigkill_leaves_a_folder_the_next_build_removes(
+    sources, tmp_path, caplog
+):
+    """Before: ``build/.compile-*`` of a ``kill -9``-ed compile stayed forever (the next
+    build made its own beside it)."""
+    marker = tmp_path / "cc-started"
+    proc = _start_build(sources, _slow_cc(tmp_path / "slowcc", marker), tmp_path)
+    cc_pids = _wait_for(marker, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    _kill(cc_pids)  # the compilers run in their own process groups: orphans now
+    build = sources / "build"
+    left = _leftovers(build)
+    assert len(left) == 1, left
+    assert compiler._owner(left[0]) == (compiler._host_tag(), proc.pid)
+    (build / left[0] / "partial.o").write_text("x")  # a non-empty folder, as after a real cc
+    caplog.set_level("INFO", logger="casroll.codegen")
+    lib, hit = codegen.compile_sources(sources, flags="-O0")  # the real compiler
+    assert not hit and lib.is_file()
+    assert _leftovers(build) == []
+    assert "stale leftover" in caplog.text and left[0] in caplog.text
+
+
+def test_a_live_compile_keeps_its_folder_and_old_or_orphaned_leftovers_go(sources, tmp_path):
+    """The cleaning never touches a compile that runs (its owner's pid is alive), even if
+    called without the folder's lock; ownerless, other hosts' and stamp leftovers go by
+    age (an hour), orphans of this host at once."""
+    marker = tmp_path / "cc-started"
+    proc = _start_build(sources, _slow_cc(tmp_path / "slowcc", marker), tmp_path)
+    try:
+        _wait_for(marker, proc)
+        build = sources / "build"
+        (live,) = _leftovers(build)
+        host = compiler._host_tag()
+        gone_pid = _ended_pid()
+        planted = {
+            f".compile-{host}-{gone_pid}-abcd": "orphan of this host",
+            ".compile-old12345": "ownerless, old",
+            ".compile-new12345": "ownerless, fresh",
+            f".compile-ffffffff-{gone_pid}-efgh": "another host's, fresh",
+            f".compile-eeeeeeee-{gone_pid}-ijkl": "another host's, old",
+        }
+        for name in planted:
+            (build / name).mkdir()
+        stamp_old = build / ".build.json.x1y2z3.json"
+        stamp_new = build / ".libst_0123.json.a1b2c3.json"
+        for f in (stamp_old, stamp_new):
+            f.write_text("{")
+        old = time.time() - compiler.STALE_AFTER_S - 60
+        for name in (".compile-old12345", f".compile-eeeeeeee-{gone_pid}-ijkl"):
+            os.utime(build / name, (old, old))
+        os.utime(stamp_old, (old, old))
+        removed = {p.name for p in compiler.clean_stale(build)}
+        assert removed == {
+            f".compile-{host}-{gone_pid}-abcd",
+            ".compile-old12345",
+            f".compile-eeeeeeee-{gone_pid}-ijkl",
+            stamp_old.name,
+        }
+        assert live in _leftovers(build) and (build / live).is_dir()  # the running compile
+        assert stamp_new.exists() and (build / ".compile-new12345").is_dir()
+        assert proc.poll() is None  # still compiling
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+        _kill([int(p) for p in marker.read_text().split()] if marker.exists() else [])
+
+
+def _ended_pid() -> int:
+    """The pid of a process that has ended (and been reaped)."""
+    p = subprocess.Popen(["true"])
+    p.wait()
+    return p.pid
