@@ -8,8 +8,6 @@ lists what is allowed, before anything is computed or written.
 from __future__ import annotations
 
 import copy
-import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +15,12 @@ import numpy as np
 
 from casroll.base.defaults import DEFAULTS
 from casroll.base.errors import ConfigError
+from casroll.base.toml import known_keys, like, parse_override, read_toml
 from casroll.control.law import Gains, Tracker
 from casroll.control.preflight import check_run_args, rk4_gain_check, zoh_gain_check
 from casroll.model import solids
 from casroll.model.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
-from casroll.model.rigid import RigidBody
+from casroll.model.rigid import RigidBody, check_inertia
 from casroll.model.system import TwoArmSystem, paper_system
 from casroll.scenario.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
 
@@ -37,67 +36,19 @@ _SURFACES = {
 }
 
 
-def _check_value(where: str, default: Any, value: Any) -> Any:
-    if isinstance(default, bool):
-        ok = isinstance(value, bool)
-    elif isinstance(default, int):
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif isinstance(default, float):
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if ok:
-            value = float(value)
-            ok = math.isfinite(value)
-    elif isinstance(default, str):
-        ok = isinstance(value, str)
-    elif isinstance(default, list):
-        ok = isinstance(value, list) and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-        )
-        if ok:
-            value = [float(v) for v in value]
-            bad = [v for v in value if not math.isfinite(v)]
-            if bad:
-                raise ConfigError(
-                    f"{where}: every entry must be a finite number, got {bad[0]} in {value}"
-                )
-    else:  # pragma: no cover - all defaults are of the types above
-        ok = True
-    if not ok:
-        raise ConfigError(
-            f"{where}: expected a value like {default!r} ({type(default).__name__}), got {value!r}"
-        )
-    return value
-
-
 def _merge(cfg: dict, data: dict, origin: str) -> None:
+    known_keys(origin, data, DEFAULTS, kind="section", prefix="[", suffix="]")
     for section, table in data.items():
-        if section not in DEFAULTS:
-            raise ConfigError(
-                f"{origin}: unknown section [{section}]; valid sections: {', '.join(DEFAULTS)}"
-            )
         if not isinstance(table, dict):
             raise ConfigError(f"{origin}: [{section}] must be a table of keys")
+        known_keys(origin, table, DEFAULTS[section], prefix=f"{section}.")
         for key, value in table.items():
-            if key not in DEFAULTS[section]:
-                raise ConfigError(
-                    f"{origin}: unknown key {section}.{key}; valid keys of [{section}]: "
-                    f"{', '.join(DEFAULTS[section])}"
-                )
-            cfg[section][key] = _check_value(
-                f"{origin}: {section}.{key}", DEFAULTS[section][key], value
-            )
+            cfg[section][key] = like(f"{origin}: {section}.{key}", DEFAULTS[section][key], value)
 
 
 def _parse_override(text: str) -> tuple[str, str, Any]:
-    if "=" not in text or "." not in text.split("=", 1)[0]:
-        raise ConfigError(f"override {text!r}: use section.key=value, e.g. control.mu=0.6")
-    lhs, rhs = text.split("=", 1)
-    section, key = lhs.strip().split(".", 1)
-    try:
-        value = tomllib.loads(f"v = {rhs.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = rhs.strip()  # a bare word is a string
-    return section, key, value
+    keys, value = parse_override(text)
+    return keys[0], ".".join(keys[1:]), value
 
 
 def load_config(
@@ -120,22 +71,7 @@ def load_config(
     """
     cfg = copy.deepcopy(DEFAULTS)
     if path is not None:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is harmless
-        except FileNotFoundError:
-            raise ConfigError(f"config file {p} does not exist") from None
-        except IsADirectoryError:
-            raise ConfigError(f"config file {p} is a folder, not a TOML file") from None
-        except UnicodeDecodeError as err:
-            raise ConfigError(
-                f"config file {p} is not UTF-8 text (byte {err.start}): TOML files are UTF-8"
-            ) from None
-        except OSError as err:
-            raise ConfigError(f"cannot read config file {p}: {err.strerror or err}") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"config file {p} is not valid TOML: {err}") from None
-        _merge(cfg, data, str(p))
+        _merge(cfg, read_toml(path, "config file"), str(Path(path)))
     for text in overrides or []:
         section, key, value = _parse_override(text)
         _merge(cfg, {section: {key: value}}, f"--set {text}")
@@ -170,12 +106,17 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
             "[] (derived from the solid) or 3 positive principal moments [Ixx, Iyy, Izz] [kg m^2]",
             m[key],
         )
-        _need(
-            not v or v[0] + v[1] >= v[2] * (1 - 1e-12),
-            f"model.{key}",
-            "moments a mass distribution can have (the two smaller add up to at least the largest)",
-            m[key],
-        )
+        if v:  # the one rule of possible inertia (RigidBody's, the URDF reader's)
+            try:
+                check_inertia(
+                    np.diag(v),
+                    f"model.{key}",
+                    "give moments with the two smaller adding up to at least the largest "
+                    "(a thin plate's Izz = Ixx + Iyy is the limit), or [] to derive them",
+                    given=m[key],
+                )
+            except ValueError as err:
+                raise ConfigError(str(err)) from None
     _need(
         len(m["plate_size"]) == 3 and all(x > 0 for x in m["plate_size"]),
         "model.plate_size",
@@ -240,6 +181,13 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
         raise ConfigError("plan.T must be at least grasp_adaptation.move_time")
     if not -0.9 < p["mass_error"] < 10:
         raise ConfigError("plan.mass_error is relative: need -0.9 < mass_error < 10")
+    half = 0.5 * min(m["plate_size"][:2]) if m["effector"] == "plane" else float("inf")
+    _need(
+        0 <= p["edge_margin"] < half,
+        "plan.edge_margin",
+        f">= 0 and below half the plate (model.plate_size {m['plate_size'][:2]} m) [m]",
+        p["edge_margin"],
+    )
     for task, keys in (("centering", ("offset1", "offset3")),):
         for k in keys:
             if len(cfg[task][k]) != 2:

@@ -41,11 +41,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from casroll.base.toml import integer, known_keys, number, parse_override, read_toml
 from casroll.scenario.config import ConfigError, load_config
 from casroll.sim.checks import Tolerances
 
@@ -251,23 +251,15 @@ _REPORT = {"map": [], "worst": 10}
 
 
 def _num(where: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise SweepError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
+    return number(where, v, SweepError)
 
 
 def _int(where: str, v: Any, low: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise SweepError(f"{where}: expected an integer >= {low}, got {v!r}")
-    return int(v)
+    return integer(where, v, low, SweepError)
 
 
 def _known(where: str, table: dict, allowed) -> None:
-    bad = [k for k in table if k not in allowed]
-    if bad:
-        raise SweepError(
-            f"{where}: unknown key(s) {', '.join(map(repr, bad))}; valid: {', '.join(allowed)}"
-        )
+    known_keys(where, table, allowed, SweepError)
 
 
 def _check_value(where: str, name: str, v: float) -> None:
@@ -364,17 +356,10 @@ def _apply_overrides(sweep: dict, overrides: list[str]) -> list[str]:
     """Apply ``--set`` overrides of sweep tables (``sweep.runs=10``); return the others."""
     rest = []
     for text in overrides:
-        lhs, _, rhs = text.partition("=")
-        keys = lhs.strip().split(".")
-        if keys[0] not in SWEEP_SECTIONS:
+        if text.partition("=")[0].strip().split(".")[0] not in SWEEP_SECTIONS:
             rest.append(text)
             continue
-        if len(keys) < 2 or not rhs:
-            raise SweepError(f"--set {text!r}: use section.key=value, e.g. sweep.runs=10")
-        try:
-            value = tomllib.loads(f"v = {rhs.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = rhs.strip()
+        keys, value = parse_override(text, "sweep.runs=10", SweepError)
         d = sweep.setdefault(keys[0], {})
         for k in keys[1:-1]:
             d = d.setdefault(k, {})
@@ -394,14 +379,7 @@ def load_sweep(
     if isinstance(path, dict):
         data, source = path, "<dict>"
     else:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise SweepError(f"sweep file {p} does not exist") from None
-        except tomllib.TOMLDecodeError as err:
-            raise SweepError(f"sweep file {p} is not valid TOML: {err}") from None
-        source = str(p)
+        data, source = read_toml(path, "sweep file", SweepError), str(Path(path))
     sweep, run_overrides = _split(data)
     rest = _apply_overrides(sweep, list(overrides or []))
     try:
