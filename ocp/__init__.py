@@ -1,4 +1,4 @@
-"""Optimal planning of contact trajectories (issue #6) for :mod:`casroll`.
+"""Optimal planning of contact trajectories for :mod:`casroll`.
 
 Modules, one idea each:
 

@@ -23,7 +23,7 @@ order: the same Hessian IPOPT uses (the torque rows' curvature left out, see
 ``derivatives="ad"`` is the former path: CasADi differentiates the MX graph itself and
 evaluates in its virtual machine.
 
-Measured (issue 13, cold solve of the paper-sized window, quiet 2-vCPU Xeon): the same
+Measured (cold solve of the paper-sized re-plan window, quiet 2-vCPU Xeon): the same
 optimum as IPOPT's (relative 3e-8), 30 iterations, ~3 s, of which the evaluations take
 ~0.15 s: the rest is fatrop's Riccati recursion, ~95 ms per iteration with ``nu = 138``
 controls per stage, because the bundled ``libblasfeo`` is BLASFEO's GENERIC target (4x4

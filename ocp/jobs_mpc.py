@@ -1,4 +1,4 @@
-"""The ``casroll mpc`` job: the robustness scenario of issue 13 from the configuration.
+"""The ``casroll mpc`` job: the robustness scenario (:mod:`ocp.robustness`) from the configuration.
 
 ``[mpc]`` (``casroll/scenario/config.py``) holds the scenario's numbers; the true object mass is
 ``model.object_mass``, the model's friction ``control.mu`` (the true one ``mu_factor``

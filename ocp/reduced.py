@@ -1,4 +1,4 @@
-"""The re-plan window without the effectors' poses (issue 13, re-plan speed).
+"""The re-plan window without the effectors' poses (docs/MPC.md, "The reduced window").
 
 With free effectors (:class:`casroll.model.effector.RigidEffector`, the paper's set-up) the
 effectors' poses are holonomic: the object pose and the contact coordinates fix them (the

@@ -1,4 +1,4 @@
-"""Receding-horizon re-planning of the grasp plan in the loop (issue 13, item 3).
+"""Receding-horizon re-planning of the grasp plan in the loop (docs/MPC.md, "Re-planning").
 
 :class:`Replanner` is a reference source for :class:`casroll.mpc.MpcController` (or any
 controller that asks ``update(t, x_measured) -> (reference, event)``). It starts from an

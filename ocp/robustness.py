@@ -1,4 +1,4 @@
-"""The robustness scenario of issue 13: grasp adaptation on the true plant, three ways.
+"""The robustness scenario of ``casroll mpc``: grasp adaptation on the true plant, three ways.
 
 The controller's model has the object's mass ``mass_error`` (-20 %) off, the true friction
 coefficient is ``mu_factor`` (0.9) times the model's, the object is pushed (5 N for 50 ms at

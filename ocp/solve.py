@@ -34,19 +34,19 @@ the path at every collocation point (Radau; the node states are the last points)
 Legendre grid it is fixed at the first ``d - 1`` points and at the interval ends instead
 of the last point (a state path at all ``d`` Gauss points leaves the end an extrapolation
 whose errors ring from interval to interval). Fixed variables leave IPOPT's KKT system:
-as equality rows (before issue #12) the path made every MUMPS factorization ~1.8x dearer
+as equality rows (as it was imposed before) the path made every MUMPS factorization ~1.8x dearer
 for the same optimum.
 
 NLP parameters ``P = p (4 + nnu) = [mu, w_force, w_moment, w_turn, w_accel (nnu)]`` and the
 bounds change without a rebuild.
 
-IPOPT settings (issue #6): ``constr_mult_init_max = 0`` (the default least-squares
+IPOPT settings: ``constr_mult_init_max = 0`` (the default least-squares
 multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order = 5``
 (METIS) and ``mumps_permuting_scaling = 0`` (>10x faster per iteration), and only
 ``Solve_Succeeded`` counts: "solved to acceptable level" stopped early at a worse cost, so
 ``acceptable_iter`` is set beyond ``max_iter``.
 
-Evaluation and fixed cost per solve (issue #12, measured with IPOPT's timing statistics
+Evaluation and fixed cost per solve (measured with IPOPT's timing statistics
 on the paper-sized plan, N = 40, CPU times on a loaded machine): the four per-interval
 Functions run as compiled C (:mod:`ocp.compiled`; ``evaluation="vm"`` keeps CasADi's SX
 virtual machine, the automatic fallback without a compiler): 0.07-0.09 s of function

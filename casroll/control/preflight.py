@@ -247,7 +247,7 @@ def check_initial_error(y0, yref0, labels: tuple[str, ...]) -> None:
 
     Angles that differ by whole turns are the same orientation, but the law tracks the
     angle itself: it would turn the object round ``k`` times in about one settling time,
-    a motion no fixed step follows (the issue's +100 pi yaw). Refused (``ValueError``) at
+    a motion no fixed step follows (e.g. a yaw 100 pi off). Refused (``ValueError``) at
     a whole turn or more; more than half a turn logs a warning (the law turns the long
     way round).
     """

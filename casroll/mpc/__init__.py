@@ -1,4 +1,4 @@
-"""Closing the loop online: force-aware MPC and integral action on the outputs (issue 13).
+"""Closing the loop online: force-aware MPC and integral action on the outputs (docs/MPC.md).
 
 Modules, one idea each:
 
