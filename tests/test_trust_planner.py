@@ -12,6 +12,7 @@ import math
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -106,17 +107,29 @@ def test_an_initial_state_outside_the_planners_bounds_is_an_error(system):
     static_hold_problem(system, N=4, alpha_max=0.0)
 
 
-@pytest.mark.slow
-def test_ctrl_c_inside_ipopt_raises_keyboard_interrupt(tmp_path):
-    """CasADi catches the KeyboardInterrupt inside IPOPT and returns
-    NonIpopt_Exception_Thrown; before, that surfaced as a PlanError ("planning failed")."""
-    code = """
-import logging, sys
-logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+#: The planner's subprocess of the Ctrl-C test: at IPOPT's first iteration its log handler
+#: says so and then holds the solve inside the iteration callback until SIGINT arrives (or
+#: ``HOLD_S`` pass), so the plan cannot finish before the signal, however loaded the machine
+#: (before, the test sent SIGINT when the line appeared and raced the rest of the solve).
+_CTRL_C_PLANNER = """
+import logging, sys, time
 from casroll.scenario.config import load_config
 from casroll.ocp import GraspPlanner, PlanError
 from casroll.ocp.jobs import planning_model
 from casroll.ocp.problem import grasp_adaptation_problem
+
+class HoldAtFirstIteration(logging.Handler):
+    def emit(self, record):
+        text = record.getMessage()
+        print(text, file=sys.stderr, flush=True)
+        if text.startswith("IPOPT iter   1"):
+            print("HOLDING inside the iteration callback", file=sys.stderr, flush=True)
+            deadline = time.monotonic() + HOLD_S
+            while time.monotonic() < deadline:  # SIGINT raises KeyboardInterrupt in here
+                time.sleep(0.01)
+            print("no SIGINT came", file=sys.stderr, flush=True)
+
+logging.basicConfig(level=logging.INFO, handlers=[HoldAtFirstIteration()])
 planner = GraspPlanner(grasp_adaptation_problem(planning_model(load_config())), log_every=1)
 planner.setup()
 try:
@@ -128,6 +141,19 @@ except PlanError as err:
 else:
     print("solved", flush=True)
 """
+
+
+@pytest.mark.slow
+def test_ctrl_c_inside_ipopt_raises_keyboard_interrupt(tmp_path):
+    """CasADi catches the KeyboardInterrupt inside IPOPT and returns
+    NonIpopt_Exception_Thrown; before, that surfaced as a PlanError ("planning failed").
+
+    Deterministic: the solve waits inside IPOPT's iteration callback (where Python runs the
+    SIGINT handler) until the signal comes. The 5 s pause before the signal stands for a
+    loaded machine: the former test, which let the solve run on after the line, printed
+    "solved" whenever the rest of the plan took less than that (2.9-3.9 s here, measured
+    from iteration 1 to the end of the solve), and failed with the same pause."""
+    code = f"HOLD_S = 240.0\n{_CTRL_C_PLANNER}"
     proc = subprocess.Popen(
         [sys.executable, "-c", code],
         env=cli_env(tmp_path),
@@ -135,7 +161,9 @@ else:
         stderr=subprocess.PIPE,
         text=True,
     )
-    wait_for_line(proc, "IPOPT iter   1")  # IPOPT is running
+    wait_for_line(proc, "HOLDING inside the iteration callback")  # IPOPT is running
+    time.sleep(5.0)  # a loaded machine: the signal comes late
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=300)
+    assert "no SIGINT came" not in err, err
     assert "KeyboardInterrupt: planning 'grasp_adaptation' interrupted" in out, out + err
