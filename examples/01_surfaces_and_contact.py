@@ -15,7 +15,8 @@ Run::
 
     python3 examples/01_surfaces_and_contact.py [--out DIR]
 
-The PNG goes to ``DIR`` (default: a folder under the system temp directory).
+The numbers go to stdout, the PNG to a new folder under ``<tmp>/casroll-runs`` (its path
+is printed at the end; ``--out DIR``: a new or empty folder instead, as the CLI's).
 Units: metres, radians, seconds.
 """
 
@@ -24,7 +25,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -35,43 +35,44 @@ matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt
 
 from casroll import Contact, Ellipsoid, Plane, Sphere, Torus
+from casroll.base.files import InputError
+from casroll.io.folders import ResultsFolder, default_base
 
-log = logging.getLogger("casroll.examples.01")
+NAME = "01_surfaces_and_contact"
+#: Every run makes a new folder ``<DEFAULT_OUT>/01_surfaces_and_contact-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "01_surfaces_and_contact"
 
-
-def parse_args(argv=None) -> argparse.Namespace:
+def parse_args(argv=None) -> tuple[argparse.Namespace, argparse.ArgumentParser]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
-    return parser.parse_args(argv)
+    return parser.parse_args(argv), parser
 
 
 def report_curvatures() -> None:
     """Step 1: surfaces and their curvature at one chart point."""
     surfaces = [Sphere(0.1), Ellipsoid(0.12, 0.2, 0.15), Torus(0.3, 0.1)]
     u, v = 1.0, 0.5  # chart coordinates [rad]
-    log.info("Curvature at (u, v) = (%.2f, %.2f); paper sign: convex => negative", u, v)
-    log.info("%-32s %14s %12s %24s", "surface", "gauss [1/m^2]", "mean [1/m]", "principal [1/m]")
+    print(f"Curvature at (u, v) = ({u:.2f}, {v:.2f}); paper sign: convex => negative")
+    print(f"{'surface':<32s} {'gauss [1/m^2]':>14s} {'mean [1/m]':>12s} {'principal [1/m]':>24s}")
     for s in surfaces:
         q = s.evaluate(u, v)  # checks the chart is regular there, then evaluates everything
         # H is the curvature form in the contact frame; its eigenvalues are the principal
         # curvatures (with the paper's sign), det(H) = gauss, trace(H)/2 = mean.
         k1, k2 = np.linalg.eigvalsh(np.array(q["H"], dtype=float))
         label = s.name + "(" + ", ".join(f"{k}={x:g}" for k, x in s.params.items()) + ")"
-        log.info(
-            "%-32s %14.4f %12.4f %11.4f, %11.4f",
-            label,
-            q["gauss"].item(),
-            q["mean"].item(),
-            k1,
-            k2,
+        print(
+            f"{label:<32s} {q['gauss'].item():14.4f} {q['mean'].item():12.4f} "
+            f"{k1:11.4f}, {k2:11.4f}"
         )
     # The same numbers come from the named Function directly, also symbolically.
     K, Hm = Sphere(0.1).curvature(u=u, v=v).values()
-    log.info("Sphere(0.1).curvature -> gauss = %.1f 1/m^2, mean = %.1f 1/m", float(K), float(Hm))
+    print(f"Sphere(0.1).curvature -> gauss = {float(K):.1f} 1/m^2, mean = {float(Hm):.1f} 1/m")
 
 
 def roll_sphere_on_plane(rho: float, radius: float, period: float, n_out: int):
@@ -96,7 +97,7 @@ def roll_sphere_on_plane(rho: float, radius: float, period: float, n_out: int):
     omegas = np.array(w_fun(Us.T, grid.reshape(1, -1))).T
     # Keep clear of the singular chart points: the kinematics blow up like csc(u2) there.
     if np.min(np.sin(Us[:, 2])) < 0.1:
-        log.warning("the contact came close to a pole of the sphere chart")
+        print("warning: the contact came close to a pole of the sphere chart")
     return grid, Us, omegas
 
 
@@ -127,9 +128,12 @@ def plot_traces(grid, Us, rho: float, path: Path) -> None:
 
 
 def main(argv=None) -> Path:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    args, parser = parse_args(argv)
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
 
     report_curvatures()
 
@@ -137,19 +141,10 @@ def main(argv=None) -> Path:
     grid, Us, omegas = roll_sphere_on_plane(rho, radius, period, n_out=401)
 
     # A short table of the contact coordinates along the loop.
-    log.info(
-        "\n%6s %9s %9s %9s %9s %9s %9s %9s",
-        "t [s]",
-        "u1 [m]",
-        "v1 [m]",
-        "u2 [rad]",
-        "v2 [rad]",
-        "psi [rad]",
-        "wx [1/s]",
-        "wy [1/s]",
-    )
+    heads = ("u1 [m]", "v1 [m]", "u2 [rad]", "v2 [rad]", "psi [rad]", "wx [1/s]", "wy [1/s]")
+    print(f"\n{'t [s]':>6s} " + " ".join(f"{h:>9s}" for h in heads))
     for k in range(0, len(grid), 50):
-        log.info("%6.2f %9.4f %9.4f %9.4f %9.4f %9.4f %9.4f %9.4f", grid[k], *Us[k], *omegas[k, :2])
+        print(f"{grid[k]:6.2f} " + " ".join(f"{v:9.4f}" for v in (*Us[k], *omegas[k, :2])))
     gap_plane = np.hypot(*(Us[-1, :2] - Us[0, :2]))
     gap_sphere = rho * math.acos(
         np.clip(
@@ -159,17 +154,26 @@ def main(argv=None) -> Path:
             1,
         )
     )
-    log.info(
-        "after one loop: contact back on the plane within %.1e m, but %.1f mm away "
-        "from its start on the sphere, and psi turned by %.3f rad (nonholonomy)",
-        gap_plane,
-        gap_sphere * 1e3,
-        Us[-1, 4] - Us[0, 4],
+    psi_turn = Us[-1, 4] - Us[0, 4]
+    print(
+        f"after one loop: contact back on the plane within {gap_plane:.1e} m, but "
+        f"{gap_sphere * 1e3:.1f} mm away from its start on the sphere, and psi turned by "
+        f"{psi_turn:.3f} rad (nonholonomy)"
     )
 
-    path = args.out / "contact_traces.png"
+    path = folder.path / "contact_traces.png"
     plot_traces(grid, Us, rho, path)
-    log.info("wrote %s", path)
+    folder.finish(
+        {
+            "example": NAME,
+            "loop_gap_on_plane_m": float(gap_plane),
+            "loop_gap_on_sphere_m": float(gap_sphere),
+            "psi_turn_rad": float(psi_turn),
+            "files": [path.name],
+        }
+    )
+    print(f"wrote {path}")
+    print(f"results in {folder.path}")
     return path
 
 

@@ -20,7 +20,8 @@ Run::
 
     python3 examples/03_grasp_adaptation.py [--out DIR] [--dt 1e-3]
 
-Files go to ``DIR`` (default: a folder under the system temp directory).
+The numbers go to stdout, the files to a new folder under ``<tmp>/casroll-runs`` (its
+path is printed at the end; ``--out DIR``: a new or empty folder instead, as the CLI's).
 Units: metres, radians, seconds, newtons.
 """
 
@@ -28,66 +29,69 @@ from __future__ import annotations
 
 import argparse
 import logging
-import tempfile
 from pathlib import Path
 
-from casroll.cli.jobs import write_json
+from casroll.base.files import InputError, write_json
 from casroll.control.forces import force_measures
 from casroll.control.law import Gains, Tracker
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.model.system import paper_system
 from casroll.scenario.tasks import grasp_adaptation_task
 from casroll.show.plots import describe, paper_figures, summarize
 from casroll.sim.simulator import Simulator
 
-log = logging.getLogger("casroll.examples.03")
-
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "03_grasp_adaptation"
+NAME = "03_grasp_adaptation"
+#: Every run makes a new folder ``<DEFAULT_OUT>/03_grasp_adaptation-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 MU = 0.5  # real friction coefficient of the contacts (the law designs for 0.9 mu)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def parse_args(argv=None) -> tuple[argparse.Namespace, argparse.ArgumentParser]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
     parser.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
-    return parser.parse_args(argv)
+    return parser.parse_args(argv), parser
 
 
 def main(argv=None) -> dict:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    args, parser = parse_args(argv)
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
+    out = folder.path
 
     # Step 1: the paper's system (ball radius 0.1 m, 2 kg; 1 kg flat effectors).
     system = paper_system()
+    X = system.layout.x  # the state's names: x[X.index("u1")], x[X["U1"]], X.labels
 
     # Step 2: the task -- initial state, reference (step of u2, u4; quintic shift) and T.
     task = grasp_adaptation_task(system)
-    log.info(
-        "task %r: %s (output %s, T = %g s)", task.name, task.description, task.output.name, task.T
-    )
+    print(f"task {task.name!r}: {task.description} (output {task.output.name}, T = {task.T:g} s)")
 
     # Step 3: the tracker with the paper's gains (damping 0.65, 2 % settling time 0.5 s)
     # and the default grasp-force parameters (fn_min = 1 N, design mu = 0.9 * 0.5).
     gains = Gains(zeta=0.65, settling_time=0.5)
     tracker = Tracker(system, task.output)
     params = Tracker.params(gains, fn_min=1.0, mu=MU)
-    log.info(
-        "gains: wn = %.3f rad/s, Kp = %.2f, Kd = %.3f; designed overshoot %.2f %%",
-        gains.wn,
-        gains.kp[0],
-        gains.kd[0],
-        100 * gains.overshoot,
+    print(
+        f"gains: wn = {gains.wn:.3f} rad/s, Kp = {gains.kp[0]:.2f}, Kd = {gains.kd[0]:.3f}; "
+        f"designed overshoot {100 * gains.overshoot:.2f} %"
     )
 
     # The decoupling matrix Lg Lf h (10 x 12) must have full row rank along the way.
-    log.info("cond(Lg Lf h) at the start: %.3g", tracker.check_decoupling(task.x0))
+    print(f"cond(Lg Lf h) at the start: {tracker.check_decoupling(task.x0):.3g}")
 
     # Step 4: simulate, keeping every step (fine grid for overshoot and settling time).
     sim = Simulator(tracker, dt=args.dt)
     result = sim.run(task.x0, task.reference, task.T, params=params, every=1)
-    log.info("simulated %.1f s in %.2f s of wall time", result.t[-1], result.meta["wall_time_s"])
+    print(f"simulated {result.t[-1]:.1f} s in {result.meta['wall_time_s']:.2f} s of wall time")
 
     # Step 5: the numbers -- step response of the contact outputs, forces, residuals.
     summary = summarize(result, mu=MU)
@@ -97,39 +101,37 @@ def main(argv=None) -> dict:
         "wn": gains.wn,
     }
     for line in describe(summary):
-        log.info("%s", line)
+        print(line)
 
     # The grasp: on the equator the squeeze alone holds the ball (fn >= m g / (2 mu));
     # below it the effectors carry part of the weight, so the law squeezes less.
-    fm = force_measures(result.lam, MU)["normal"]
-    log.info("normal force at the start %.2f / %.2f N, at the end %.2f / %.2f N", *fm[0], *fm[-1])
+    fn = force_measures(result.lam, MU)["normal"]
+    print(
+        f"normal force at the start {fn[0, 0]:.2f} / {fn[0, 1]:.2f} N, "
+        f"at the end {fn[-1, 0]:.2f} / {fn[-1, 1]:.2f} N"
+    )
 
     # The zero dynamics: the contact points on the effectors are not controlled; they
     # move while the ball rolls and come to rest somewhere (Lagrange stable).
-    U0, U1 = result.x[0, 18:28], result.x[-1, 18:28]
-    log.info(
-        "contact on effector 1 (u1, v1) (%.3f, %.3f) -> (%.3f, %.3f) m, "
-        "on effector 2 (u3, v3) (%.3f, %.3f) -> (%.3f, %.3f) m",
-        U0[0],
-        U0[1],
-        U1[0],
-        U1[1],
-        U0[5],
-        U0[6],
-        U1[5],
-        U1[6],
+    on_plates = X.indices(["u1", "v1", "u3", "v3"])
+    a, b = result.x[0, on_plates], result.x[-1, on_plates]
+    print(
+        f"contact on effector 1 (u1, v1) ({a[0]:.3f}, {a[1]:.3f}) -> ({b[0]:.3f}, {b[1]:.3f}) m, "
+        f"on effector 2 (u3, v3) ({a[2]:.3f}, {a[3]:.3f}) -> ({b[2]:.3f}, {b[3]:.3f}) m"
     )
-    if abs(result.x[:, [18, 19, 23, 24]]).max() > 0.1:
-        log.warning("a contact left the 0.2 x 0.2 m effector plate")
+    if abs(result.x[:, on_plates]).max() > 0.1:
+        print("warning: a contact left the 0.2 x 0.2 m effector plate")
 
     # Step 6: figures (Figs. 10, 11a, 11b, forces, errors), the run and the summary.
-    figs = paper_figures(result, args.out, mu=MU, prefix="grasp_adaptation_")
+    figs = paper_figures(result, out, mu=MU, prefix="grasp_adaptation_")
     for name, path in figs.items():
-        log.info("figure %-18s %s", name, path)
-    npz = result.save(args.out / "grasp_adaptation.npz")
-    summary_path = args.out / "grasp_adaptation_summary.json"
-    write_json(summary_path, summary)
-    log.info("run saved to %s, summary to %s", npz, summary_path)
+        print(f"figure {name:<18s} {path}")
+    npz = result.save(out / "grasp_adaptation.npz")
+    summary_path = write_json(out / "grasp_adaptation_summary.json", summary)
+    print(f"run saved to {npz}, summary to {summary_path}")
+    files = [Path(f).name for f in figs.values()] + [npz.name, summary_path.name]
+    folder.finish({"example": NAME, "files": files})  # summary.json last: the run is complete
+    print(f"results in {out}")
     return summary
 
 

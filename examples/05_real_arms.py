@@ -19,79 +19,81 @@ Run::
 
     python3 examples/05_real_arms.py [--out DIR] [--dt 1e-3]
 
-Files go to ``DIR`` (default: a folder under the system temp directory).
+The numbers go to stdout, the files to a new folder under ``<tmp>/casroll-runs`` (its
+path is printed at the end; ``--out DIR``: a new or empty folder instead, as the CLI's).
 Units: metres, radians, seconds, newtons, newton metres.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from casroll import scenes
-from casroll.base.files import atomic_write
+from casroll.base.files import InputError, write_json
 from casroll.control.law import Gains, Tracker
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.scenario.tasks import centering_task
 from casroll.show.arm_report import arm_summary, plot_joint_torques
 from casroll.sim.simulator import Simulator
 
-log = logging.getLogger("casroll.examples.05")
-
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "05_real_arms"
+NAME = "05_real_arms"
+#: Every run makes a new folder ``<DEFAULT_OUT>/05_real_arms-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 MU = 0.5  # real friction coefficient of the contacts (the law designs for 0.9 mu)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def parse_args(argv=None) -> tuple[argparse.Namespace, argparse.ArgumentParser]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
     parser.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
-    return parser.parse_args(argv)
+    return parser.parse_args(argv), parser
 
 
 def main(argv=None) -> dict:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    args, parser = parse_args(argv)
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
+    out = folder.path
 
     # Steps 1-2: the arms and the two-arm system (the paper's ball and plates otherwise).
     system = scenes.puma_pair(name="real_arms")
     L = system.layout
     arm1 = system.arm1
-    log.info(
-        "arms: d1 %.2f m, a2 %.2f m, a3 %.2f m, d6 %.2f m, reach %.2f m, %.1f kg each",
-        arm1.d1,
-        arm1.a2,
-        arm1.a3,
-        arm1.d6,
-        arm1.reach,
-        arm1.total_mass,
+    print(
+        f"arms: d1 {arm1.d1:.2f} m, a2 {arm1.a2:.2f} m, a3 {arm1.a3:.2f} m, "
+        f"d6 {arm1.d6:.2f} m, reach {arm1.reach:.2f} m, {arm1.total_mass:.1f} kg each"
     )
-    log.info("state layout: %s", ", ".join(L.x.names[: L.x.size_of("q")]))
+    print(f"state layout: {', '.join(L.x.names[: L.x.size_of('q')])}")
 
     # Step 3: the task, its start in joint space (closed-form IK in consistent_state).
     task = centering_task(system)
     for k in (1, 2):
         theta = task.x0[L.x[f"arm{k}"]]
-        log.info("arm %d start: theta = %s rad", k, np.array2string(theta, precision=3))
+        print(f"arm {k} start: theta = {np.array2string(theta, precision=3)} rad")
 
     # Step 4: the tracker (paper gains: damping 0.65, 2 % settling time 0.5 s) and the run.
     tracker = Tracker(system, task.output)
     params = tracker.params(Gains(zeta=0.65, settling_time=0.5), fn_min=1.0, mu=MU)
-    log.info("cond(Lg Lf h) at the start: %.3g", tracker.check_decoupling(task.x0))
+    print(f"cond(Lg Lf h) at the start: {tracker.check_decoupling(task.x0):.3g}")
     result = Simulator(tracker, dt=args.dt).run(
         task.x0, task.reference, task.T, params=params, every=10
     )
-    log.info("simulated %.1f s in %.2f s of wall time", result.t[-1], result.meta["wall_time_s"])
+    print(f"simulated {result.t[-1]:.1f} s in {result.meta['wall_time_s']:.2f} s of wall time")
     residuals = result.max_residuals()
-    log.info("max residuals: %s", ", ".join(f"{k} {v:.1e}" for k, v in residuals.items()))
-    log.info("max |tracking error| at the end: %.2e", float(np.abs(result.error[-1]).max()))
+    print(f"max residuals: {', '.join(f'{k} {v:.1e}' for k, v in residuals.items())}")
+    print(f"max |tracking error| at the end: {float(np.abs(result.error[-1]).max()):.2e}")
 
     # Steps 5-6: joints, singularity measures, torques; figure and numbers.
     summary = {
@@ -104,17 +106,15 @@ def main(argv=None) -> dict:
     for k in (1, 2):
         theta = result.x[:, L.x[f"arm{k}"]]
         summary[f"arm{k}"]["joint_range_rad"] = np.ptp(theta, axis=0).tolist()
-        log.info(
-            "arm %d: peak |tau| = %s N m (joints 1..6); smallest measures %s",
-            k,
-            np.array2string(np.array(summary[f"arm{k}"]["peak_abs_tau"]), precision=2),
-            {n: round(v, 3) for n, v in summary[f"arm{k}"]["min_measures"].items()},
-        )
-    png = plot_joint_torques(system, result, args.out / "joint_torques.png")
-    json_path = args.out / "peak_joint_torques.json"
-    text = json.dumps(summary, indent=2)
-    atomic_write(json_path, lambda tmp: Path(tmp).write_text(text))
-    log.info("wrote %s and %s", png, json_path)
+        peak = np.array2string(np.array(summary[f"arm{k}"]["peak_abs_tau"]), precision=2)
+        measures = ", ".join(f"{n} {v:.3f}" for n, v in summary[f"arm{k}"]["min_measures"].items())
+        print(f"arm {k}: peak |tau| = {peak} N m (joints 1..6); smallest measures: {measures}")
+    png = plot_joint_torques(system, result, out / "joint_torques.png")
+    json_path = write_json(out / "peak_joint_torques.json", summary)
+    files = [png.name, json_path.name]
+    folder.finish({"example": NAME, "files": files})  # summary.json last: the run is complete
+    print(f"wrote {png} and {json_path}")
+    print(f"results in {out}")
     return summary
 
 

@@ -15,7 +15,7 @@ from casroll.control.law import OUTPUT_I, Tracker
 from casroll.scenario.config import ConfigError, build_system
 from casroll.sim.simulator import reference_layout
 
-__all__ = ["bench_table", "codegen_flags", "codegen_job", "main"]
+__all__ = ["bench_table", "codegen_flags", "codegen_job", "codegen_lines", "main"]
 
 log = logging.getLogger("casroll.codegen")
 
@@ -60,6 +60,38 @@ def codegen_job(cfg: dict, out: Path | None = None, steps=None) -> dict:
         "flags": cm.build.get("flags"),
         **cm.timings,
     }
+
+
+def codegen_lines(info: dict) -> list[str]:
+    """The facts of a build (:func:`codegen_job`'s dict) as readable lines for the log.
+
+    One line per fact, numbers as plain numbers (seconds with two decimals), the flags
+    one source group per entry::
+
+        paper_outI: library /.../libpaper_outI_2596ba06f4c1b577.so (cache hit)
+          sources  /.../generated/paper_outI
+          hash     3e85b75d99d7b2ec...
+          flags    control: -O2 ..., dynamics: -O0, forces: -O0
+          times    generate 0.45 s, compile 0.01 s
+    """
+    state = "cache hit" if info.get("cache_hit") else "compiled now"
+    lines = [f"{info.get('model', '?')}: library {info.get('library', '?')} ({state})"]
+    if info.get("sources"):
+        lines.append(f"  sources  {info['sources']}")
+    if info.get("hash"):
+        lines.append(f"  hash     {info['hash']}")
+    flags = info.get("flags")
+    if isinstance(flags, dict):
+        flags = ", ".join(f"{group}: {f}" for group, f in flags.items())
+    lines.append(f"  flags    {flags if flags else 'the defaults'}")
+    times = [
+        f"{k.removesuffix('_s')} {float(v):.2f} s"
+        for k, v in info.items()
+        if k.endswith("_s") and isinstance(v, (int, float))
+    ]
+    if times:
+        lines.append(f"  times    {', '.join(times)}")
+    return lines
 
 
 def _time_per_call(fn, n: int) -> float:

@@ -115,11 +115,12 @@ def _cmd_demo(ctx: Context) -> dict:
 
 
 def _cmd_codegen(ctx: Context) -> None:
-    from casroll.cli.codegen import codegen_job
+    from casroll.cli.codegen import codegen_job, codegen_lines
 
     out = Path(ctx.args.out) if ctx.args.out is not None else None
     info = codegen_job(ctx.cfg, out, ctx.steps)
-    log.info("%s", info)
+    for line in codegen_lines(info):
+        log.info("%s", line)
     ctx.output = info.get("library", "")
     return None
 
