@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from casroll.base.files import InputError, load_npz, save_npz
-from casroll.model.identity import definition_changes, model_definition, model_hash
+from casroll.model.identity import recorded_model_changes
 from casroll.model.layout import LAMBDA
 
 from .collocation import Collocation
@@ -119,15 +119,12 @@ class Plan:
 
     def model_changes(self, system) -> list[str]:
         """How ``system`` differs from the plan's model, one line per difference (empty:
-        the same model)."""
-        if self.model_definition is None:
+        the same model): :func:`casroll.model.identity.recorded_model_changes`, the rule
+        ``casroll crosscheck`` and ``export`` apply to plan files too."""
+        changes = recorded_model_changes(self.model_definition, system, ("plan", "this model"))
+        if changes is None:
             return ["the plan records no model (it was made before plans recorded theirs)"]
-        if self.model_hash == model_hash(system):
-            return []
-        changes = definition_changes(
-            self.model_definition, model_definition(system), ("plan", "this model")
-        )
-        return changes or ["the model hashes differ"]
+        return changes
 
     def check_model(self, system, where: str = "this plan") -> None:
         """Raise :class:`PlanModelError` unless ``system`` is the plan's model."""

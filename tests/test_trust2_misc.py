@@ -162,3 +162,77 @@ def _ended_pid() -> int:
     p = subprocess.Popen(["true"])
     p.wait()
     return p.pid
+
+
+# ====================================================================== item 17
+@pytest.fixture(scope="module")
+def plan10(tmp_path_factory) -> Path:
+    """A valid plan of the default model on a coarse grid (``plan.N = 10``)."""
+    from casroll.cli.main import main
+
+    out = tmp_path_factory.mktemp("plan10") / "p"
+    assert main(["plan", "--set", "plan.N=10", "--out", str(out), "-q"]) == 0
+    return out / "plan.npz"
+
+
+def test_one_identity_rule_for_compare_crosscheck_and_export(plan10, tmp_path):
+    """Before: ``crosscheck`` and ``export`` refused this plan ('its states break this
+    model's contacts (0.000352 m contact gap)': a residual test on the collocation points)
+    while ``compare`` accepted it (its recorded definition); now all three ask the
+    recorded definition (``casroll.model.identity.recorded_model_changes``)."""
+    from casroll.cli.main import main
+    from casroll.io.recording import GAP_TOL, load_recording, model_mismatch
+    from casroll.ocp import Plan
+    from casroll.ocp.jobs import planning_model
+    from casroll.scenario.config import build_system, load_config
+
+    cfg = load_config(overrides=["plan.N=10"])
+    rec = load_recording(plan10)
+    system = build_system(cfg, object_mass=rec.object_mass)
+    # The reason for the old refusal, measured independently: the plan's states meet the
+    # contacts only to the collocation's accuracy (between the nodes, at its points).
+    res = system.residuals.map(rec.t.size)(rec.x.T)
+    gap = float(abs(res[system.residuals.name_out().index("gap")]).full().max())
+    assert gap > GAP_TOL
+    plan = Plan.load(plan10)
+    assert plan.model_changes(planning_model(cfg)) == []  # compare's rule
+    assert model_mismatch(rec, system) is None  # crosscheck's and export's rule
+    out = tmp_path / "export"
+    assert main(["export", str(plan10), "--set", "plan.N=10", "--out", str(out), "-q"]) == 0
+    assert (out / "summary.json").is_file()
+    # Another model: both rules refuse it and name the same difference.
+    other = load_config(overrides=["plan.N=10", "model.object_size=[0.11]"])
+    changes = plan.model_changes(planning_model(other))
+    why = model_mismatch(rec, build_system(other, object_mass=rec.object_mass))
+    assert changes and changes[0].startswith("object: Sphere(radius=0.1) (plan) != ")
+    assert why is not None and why.startswith("object: Sphere(radius=0.1) (file) != ")
+    bad = tmp_path / "bad"
+    args = ["--set", "model.object_size=[0.11]", "--out", str(bad)]
+    assert main(["export", str(plan10), *args]) == 2 and not bad.exists()
+    assert main(["crosscheck", str(plan10), *args]) == 2 and not bad.exists()
+
+
+def test_a_plan_without_its_model_is_refused_by_every_consumer(plan10, tmp_path):
+    """A plan file that records no model: ``compare`` refused it, ``crosscheck`` and
+    ``export`` judged it by the residual test (which cannot tell for plans)."""
+    import json
+
+    import numpy as np
+
+    from casroll.io.recording import load_recording, model_mismatch
+    from casroll.ocp import Plan
+    from casroll.ocp.jobs import planning_model
+    from casroll.scenario.config import build_system, load_config
+
+    with np.load(plan10) as d:
+        arrays = {k: d[k] for k in d.files}
+    meta = json.loads(str(arrays["meta"]))
+    del meta["problem"]["model"], meta["problem"]["model_hash"]
+    arrays["meta"] = np.array(json.dumps(meta))
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    cfg = load_config(overrides=["plan.N=10"])
+    assert "records no model" in Plan.load(old).model_changes(planning_model(cfg))[0]
+    rec = load_recording(old)
+    why = model_mismatch(rec, build_system(cfg, object_mass=rec.object_mass))
+    assert why is not None and "records no model" in why

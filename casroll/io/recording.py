@@ -13,11 +13,18 @@ kind into one :class:`Recording` on a time grid:
   the points (as ``Plan.state``; both written again here from the file's arrays so that
   the library does not import the planner, and tested against it).
 
-:func:`check_model` says whether a recording was made with a given model: its states
-must satisfy the model's contact constraints (gap, normals, slip) and its contact forces
-must follow from its states and arm inputs by the model's dynamics
-(``TwoArmSystem.contact_forces``). A run of a 0.11 m ball checked against the default
-0.1 m model fails the first test (1 cm gap), a run with another mass the second.
+:func:`check_model` says whether a recording was made with a given model, by the one
+identity rule of :func:`casroll.model.identity.recorded_model_changes` (the rule
+``casroll compare`` applies through ``Plan.check_model``): a file that records its model's
+definition (plans, runs of ``casroll simulate``) was made with the model exactly when the
+definitions agree; the differences are named. A file that records none is judged by its
+numbers if it is a run -- its states must satisfy the model's contact constraints (gap,
+normals, slip) to 1e-5 and its contact forces must follow from its states and arm inputs
+by the model's dynamics (``TwoArmSystem.contact_forces``): a run of a 0.11 m ball checked
+against the default 0.1 m model fails the first test (1 cm gap), a run with another mass
+the second -- and refused if it is a plan (a plan satisfies the constraints only to its
+collocation's accuracy, so its numbers cannot tell: a valid ``plan.N = 10`` plan is 3.5e-4
+m off in gap between its points, which refused it before).
 
 Layout: ``t`` (K,) [s], ``x`` (K, 38) ``[q, U, nu]``, ``tau`` (K, 12) arm generalised
 forces, ``lam`` (K, 8) contact forces of the arms on the object (``casroll.model.system``).
@@ -227,16 +234,24 @@ def plan_state(path, t) -> np.ndarray:
 def model_mismatch(rec: Recording, system: TwoArmSystem) -> str | None:
     """Why ``rec`` was not made with ``system`` (None if it was; see module docstring).
 
-    A file that records its model's definition (a plan: ``meta["problem"]["model"]``,
-    :mod:`casroll.model.identity`) is compared by it first, and the differences are named.
+    A file that records its model's definition (a plan: ``meta["problem"]["model"]``, a
+    run of ``casroll simulate``: ``meta["model"]``) is judged by it alone
+    (:func:`casroll.model.identity.recorded_model_changes`); the differences are named.
     """
-    from casroll.model.identity import definition_changes, model_definition
+    from casroll.model.identity import recorded_model_changes
 
     recorded = (rec.meta.get("problem") or {}).get("model") or rec.meta.get("model")
-    if isinstance(recorded, dict):
-        changes = definition_changes(recorded, model_definition(system), ("file", "here"))
-        if changes:
-            return "; ".join(changes[:3]) + ("; ..." if len(changes) > 3 else "")
+    changes = recorded_model_changes(recorded, system, ("file", "here"))
+    if changes is not None:
+        if not changes:
+            return None
+        return "; ".join(changes[:3]) + ("; ..." if len(changes) > 3 else "")
+    if rec.kind == "plan":
+        return (
+            "the plan records no model (it was made before plans recorded theirs), and a "
+            "plan's states cannot tell (they meet the contacts only to the collocation's "
+            "accuracy); plan again"
+        )
     K = rec.t.size
     res = system.residuals.map(K)(rec.x.T)
     names = system.residuals.name_out()

@@ -7,6 +7,18 @@ properties, the arms and gravity; not the Function-name prefix), :func:`model_ha
 the SHA-256 of its canonical JSON, and :func:`definition_changes` lists the differences
 of two definitions in words ("object: Sphere(radius=0.15) (plan) != Sphere(radius=0.1)
 (here)").
+
+**The one identity rule** (:func:`recorded_model_changes`), used by every consumer of a
+saved plan or run (``Plan.model_changes`` / ``check_model`` for ``casroll compare``,
+``casroll.io.recording.model_mismatch`` / ``check_model`` for ``crosscheck`` and
+``export``): a file that records its model's definition was made with ``system`` exactly
+when that definition is ``system``'s (equal hashes; else the differences are named). The
+file's numbers are not asked: a plan satisfies the model's contact constraints only to
+its collocation's accuracy (3.5e-4 m of gap between the points of a valid ``plan.N = 10``
+plan), so a residual test refused plans of this very model. Only a file that records no
+model (a run saved through the API, files from before models were recorded) leaves the
+question open (``None``); :mod:`casroll.io.recording` then tests a run by its physics and
+refuses a plan, as ``Plan.check_model`` does.
 """
 
 from __future__ import annotations
@@ -14,7 +26,13 @@ from __future__ import annotations
 import hashlib
 import json
 
-__all__ = ["definition_changes", "definition_hash", "model_definition", "model_hash"]
+__all__ = [
+    "definition_changes",
+    "definition_hash",
+    "model_definition",
+    "model_hash",
+    "recorded_model_changes",
+]
 
 #: Bump when the definition's layout changes (older records then compare as different).
 DEFINITION_FORMAT = 1
@@ -101,3 +119,18 @@ def definition_changes(a: dict, b: dict, names: tuple[str, str] = ("a", "b")) ->
         label = key.removesuffix(".repr")
         lines.append(f"{label}: {_short(va)} ({names[0]}) != {_short(vb)} ({names[1]})")
     return lines
+
+
+def recorded_model_changes(
+    recorded: dict | None, system, names: tuple[str, str] = ("file", "here")
+) -> list[str] | None:
+    """How ``system`` differs from a file's recorded model definition: ``[]`` the same
+    model, one line per difference otherwise, ``None`` when the file records no
+    definition (the module docstring's one identity rule: the definition decides, by its
+    hash; the differences are named by :func:`definition_changes`)."""
+    if not isinstance(recorded, dict):
+        return None
+    here = model_definition(system)
+    if definition_hash(recorded) == definition_hash(here):
+        return []
+    return definition_changes(recorded, here, names) or ["the model hashes differ"]
