@@ -1,7 +1,7 @@
 """A solved (or last-iterate) plan: arrays on the collocation grid, evaluation, save/load.
 
 Layout (``N`` intervals, ``d`` collocation points each, ``K = N d``)
-----------------------------------------------------------------
+--------------------------------------------------------------------
 * ``t`` (N + 1,): node times [s]; ``t_colloc`` (K,): collocation times, interval-major.
 * ``X`` (N + 1, nx): node states ``z = [q, U, nu]`` (the system's layout, 38 for the
   paper's set-up, named in ``meta['layout']``); ``Xc`` (K, nx): states at the collocation

@@ -23,8 +23,8 @@ normals, slip) to 1e-5 and its contact forces must follow from its states and ar
 by the model's dynamics (``TwoArmSystem.contact_forces``): a run of a 0.11 m ball checked
 against the default 0.1 m model fails the first test (1 cm gap), a run with another mass
 the second -- and refused if it is a plan (a plan satisfies the constraints only to its
-collocation's accuracy, so its numbers cannot tell: a valid ``plan.N = 10`` plan is 3.5e-4
-m off in gap between its points, which refused it before).
+collocation's accuracy, so its numbers cannot tell: a valid ``plan.N = 10`` plan is 3.4e-4
+m off in gap at its collocation points, which refused it before).
 
 Layout: ``t`` (K,) [s], ``x`` (K, 38) ``[q, U, nu]``, ``tau`` (K, 12) arm generalised
 forces, ``lam`` (K, 8) contact forces of the arms on the object (``casroll.model.system``).
@@ -49,6 +49,7 @@ __all__ = [
     "effector_motion",
     "load_recording",
     "model_mismatch",
+    "plan_state",
 ]
 
 #: Largest contact-constraint residual (gap [m], normals, slip [m/s]) of a recording that

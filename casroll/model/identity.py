@@ -14,11 +14,11 @@ saved plan or run (``Plan.model_changes`` / ``check_model`` for ``casroll compar
 ``export``): a file that records its model's definition was made with ``system`` exactly
 when that definition is ``system``'s (equal hashes; else the differences are named). The
 file's numbers are not asked: a plan satisfies the model's contact constraints only to
-its collocation's accuracy (3.5e-4 m of gap between the points of a valid ``plan.N = 10``
-plan), so a residual test refused plans of this very model. Only a file that records no
-model (a run saved through the API, files from before models were recorded) leaves the
-question open (``None``); :mod:`casroll.io.recording` then tests a run by its physics and
-refuses a plan, as ``Plan.check_model`` does.
+its collocation's accuracy (3.4e-4 m of gap at the collocation points of a valid
+``plan.N = 10`` plan), so a residual test refused plans of this very model. Only a file
+that records no model (a run saved through the API, files from before models were
+recorded) leaves the question open (``None``); :mod:`casroll.io.recording` then tests a
+run by its physics and refuses a plan, as ``Plan.check_model`` does.
 """
 
 from __future__ import annotations
