@@ -15,7 +15,11 @@ def test_newton_euler_equals_the_lagrangian_terms(seed):
     """M q'' + V + G (Lagrange, symbolic derivatives of T and P) equals Newton-Euler."""
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(3, 3))
-    body = RigidBody(1.7, A @ A.T + np.eye(3) * 0.1, com=tuple(rng.normal(0, 0.05, 3)))
+    # Unit point masses at A's columns (plus a ball): a tensor a mass distribution has.
+    S = A @ A.T
+    body = RigidBody(
+        1.7, np.trace(S) * np.eye(3) - S + np.eye(3) * 0.1, com=tuple(rng.normal(0, 0.05, 3))
+    )
     g = (0.0, 0.0, -9.81)
     X, P, Xd, Pd, Xdd, Pdd = (rng.normal(size=3) for _ in range(6))
     P[1] = np.clip(P[1], -1.2, 1.2)

@@ -60,7 +60,8 @@ def _general_system():
     bodies = []
     for _ in range(2):
         A = rng.normal(size=(3, 3))
-        inertia = 1e-3 * (A @ A.T + 3 * np.eye(3))
+        S = A @ A.T  # unit point masses at A's columns plus a ball: a possible tensor
+        inertia = 1e-3 * (np.trace(S) * np.eye(3) - S + 3 * np.eye(3))
         bodies.append(RigidBody(1.3, tuple(map(tuple, inertia)), tuple(rng.normal(0, 0.01, 3))))
     return paper_system(
         obj=Ellipsoid(0.12, 0.1, 0.09),

@@ -19,10 +19,16 @@ tip (the frame the effector surface is given in). Reducing the tree also avoids 
 adam 0.5.0, whose prismatic joints break ``M``, bias and gravity even when they are not
 actuated; a prismatic joint *on* the chain is rejected.
 
-Bad input raises :class:`URDFError` naming the file, the frame or the joint: a missing or
-malformed file, an unknown link, a chain with fewer than 6 revolute joints (the effector
-could not move in 6 DOF). Numerical IK (:meth:`URDFArm.inverse_kinematics`) reports an
-unreachable pose with its residual and the nearest joint limit.
+Bad input raises :class:`URDFError` naming the file, the link or the joint and the fix: a
+missing or malformed file, an unknown link (the root, the tip, a joint's parent), a chain
+with fewer than 6 revolute joints (the effector could not move in 6 DOF), joint limits
+with ``lower >= upper`` or NaN, and on the chain's links an ``<inertial>`` no body can
+have (a mass that is not positive and finite, an inertia that is not symmetric positive
+definite or breaks the triangle inequality of its principal moments: the rule of
+:func:`casroll.model.rigid.check_inertia`, the same as :class:`RigidBody`'s);
+:mod:`casroll.arms.urdf_chain` lists them all. Numerical IK
+(:meth:`URDFArm.inverse_kinematics`) reports an unreachable pose with its residual and the
+nearest joint limit.
 """
 
 from __future__ import annotations

@@ -1,10 +1,17 @@
 """Reading a URDF for :class:`~casroll.arms.urdf.URDFArm`: the chain from ``root`` to ``tip``.
 
-:func:`parse_chain` validates the file (missing, malformed, unknown links, prismatic joints
-on the chain, fewer than 6 revolute joints: :class:`URDFError` naming the file, the frame or
-the joint) and writes the reduced URDF adam is given: the chain's links (inertials only) and
-joints, the payload and the effector frame. :func:`data_file` finds the URDFs shipped in
-``casroll/data/urdf``.
+:func:`parse_chain` validates the file and writes the reduced URDF adam is given: the
+chain's links (inertials only) and joints, the payload and the effector frame. Bad input
+is a :class:`URDFError` naming the file, the link or the joint and the fix: a missing or
+malformed file; an unknown root or tip; a joint naming a parent link the file does not
+declare, a link with two parents, a loop; a prismatic joint on the chain; fewer than 6
+revolute joints; a joint limit that is not a number, NaN, or with ``lower >= upper``
+(also in ``joint_limits``); a negative or NaN effort; a non-finite ``<origin>``; and on
+every link of the chain an ``<inertial>`` whose mass is not a positive finite number
+(``0`` with zero inertia is a massless frame, dropped) or whose inertia fails the rule of
+:func:`casroll.model.rigid.check_inertia` (symmetric positive definite, principal moments
+satisfying the triangle inequality). Links off the chain are not modelled and not read.
+:func:`data_file` finds the URDFs shipped in ``casroll/data/urdf``.
 """
 
 from __future__ import annotations
@@ -15,6 +22,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+
+from casroll.model.rigid import check_inertia
 
 __all__ = ["URDFError", "data_file", "joint_origin", "parse_chain"]
 
@@ -43,6 +52,8 @@ def _floats(text: str | None, n: int, where: str) -> np.ndarray:
         raise URDFError(f"{where}: not {n} numbers: {text!r}") from None
     if v.shape != (n,):
         raise URDFError(f"{where}: expected {n} numbers, got {text!r}")
+    if not np.all(np.isfinite(v)):
+        raise URDFError(f"{where}: every number must be finite, got {text!r}")
     return v
 
 
@@ -59,8 +70,8 @@ def joint_origin(el, where):
 
 
 def parse_chain(arm) -> dict:
-    """Parse ``arm.urdf`` for the chain ``arm.root -> arm.tip`` (a :class:`URDFArm`'s
-    fields): ``{"joints": names, "info": (name, lower, upper, effort) per joint, "reduced":
+    """Parse ``arm.urdf`` for the chain ``arm.root -> arm.tip`` (fields of a
+    :class:`~casroll.arms.urdf.URDFArm`): ``{"joints": names, "info": (name, lower, upper, effort) per joint, "reduced":
     the reduced URDF text, "frame": the effector link's name}``."""
     path = arm.urdf
     if not path.is_file():
@@ -79,13 +90,23 @@ def parse_chain(arm) -> dict:
             raise URDFError(
                 f"URDF file {path} has no link {frame!r}; links: {', '.join(sorted(links))}"
             )
-    parent_joint = {}
+    parent_joint: dict = {}
     for j in joints:
         c, p = j.find("child"), j.find("parent")
-        if c is None or p is None:
-            raise URDFError(f"URDF file {path}: joint {j.get('name')!r} lacks parent/child")
-        parent_joint[c.get("link")] = j
-    chain, link = [], arm.tip
+        if c is None or p is None or c.get("link") is None or p.get("link") is None:
+            raise URDFError(
+                f"URDF file {path}: joint {j.get('name')!r} lacks parent/child "
+                f"(<parent link=...> and <child link=...>)"
+            )
+        child = c.get("link")
+        if child in parent_joint:
+            raise URDFError(
+                f"URDF file {path}: link {child!r} is the child of two joints "
+                f"({parent_joint[child].get('name')!r}, {j.get('name')!r}); a URDF is a tree, "
+                f"each link has at most one parent joint: remove or rename one"
+            )
+        parent_joint[child] = j
+    chain, link, seen = [], arm.tip, set()
     while link != arm.root:
         j = parent_joint.get(link)
         if j is None:
@@ -93,23 +114,29 @@ def parse_chain(arm) -> dict:
                 f"URDF file {path}: link {arm.tip!r} is not below {arm.root!r} "
                 f"(no chain from {arm.root!r} to {arm.tip!r})"
             )
+        seen.add(link)
         chain.append(j)
         link = j.find("parent").get("link")
+        if link not in links:
+            raise URDFError(
+                f"URDF file {path}: joint {j.get('name')!r} names the parent link {link!r}, "
+                f"which the file does not declare; add <link name={link!r}> or fix the "
+                f"joint's <parent link=...> (links: {', '.join(sorted(links))})"
+            )
+        if link in seen:
+            raise URDFError(
+                f"URDF file {path}: the joints above {arm.tip!r} form a loop through link "
+                f"{link!r} and never reach {arm.root!r}; a URDF is a tree: fix the joints' "
+                f"<parent>/<child>"
+            )
     chain.reverse()
     moving, info = [], []
     for j in chain:
         kind = j.get("type")
+        joint_origin(j, f"URDF file {path}: joint {j.get('name')!r} <origin>")
         if kind in ("revolute", "continuous"):
             moving.append(j.get("name"))
-            lim = j.find("limit")
-            lo = (
-                -math.inf
-                if kind == "continuous" or lim is None
-                else float(lim.get("lower", "-inf"))
-            )
-            hi = math.inf if kind == "continuous" or lim is None else float(lim.get("upper", "inf"))
-            effort = None if lim is None or lim.get("effort") is None else float(lim.get("effort"))
-            info.append((j.get("name"), lo, hi, effort))
+            info.append((j.get("name"), *_limits(j, kind, path)))
         elif kind != "fixed":
             raise URDFError(
                 f"URDF file {path}: joint {j.get('name')!r} on the chain {arm.root!r} -> "
@@ -122,17 +149,23 @@ def parse_chain(arm) -> dict:
             f"revolute joints ({', '.join(moving) or 'none'}): it cannot move its effector "
             f"in 6 DOF; the two-arm system needs at least 6"
         )
-    if arm.joint_limits:
-        names = [i[0] for i in info]
-        for jn in arm.joint_limits:
-            if jn not in names:
-                raise URDFError(f"joint_limits: no joint {jn!r} on the chain; joints: {names}")
-        info = [(n, *(arm.joint_limits.get(n, (lo, hi))), e) for n, lo, hi, e in info]
+    names = [i[0] for i in info]
+    given = {}
+    for jn, val in (arm.joint_limits or {}).items():
+        if jn not in names:
+            raise URDFError(f"joint_limits: no joint {jn!r} on the chain; joints: {names}")
+        given[jn] = _ordered(val, f"URDFArm {arm.name}: joint_limits[{jn!r}]", jn, path)
+    info = [
+        (n, *given[n], e)
+        if n in given
+        else (n, *_ordered((lo, hi), f"URDF file {path}: joint {n!r} <limit>", n, path), e)
+        for n, lo, hi, e in info
+    ]
     # The reduced URDF: the chain's links and joints, payload and effector frame.
     keep = {arm.root} | {j.find("child").get("link") for j in chain}
     out = ET.Element("robot", {"name": robot.get("name", "robot")})
     for ln in [arm.root] + [j.find("child").get("link") for j in chain]:
-        out.append(_strip_link(links[ln]))
+        out.append(_strip_link(links[ln], path))
     for j in chain:
         out.append(_strip_joint(j))
     eff = f"{arm.name}_effector"
@@ -176,14 +209,119 @@ def parse_chain(arm) -> dict:
     }
 
 
-def _strip_link(link: ET.Element) -> ET.Element:
-    """A copy of a URDF link with its inertial only (no visual or collision meshes)."""
-    out = ET.Element("link", {"name": link.get("name")})
+def _limits(joint: ET.Element, kind: str, path) -> tuple[float, float, float | None]:
+    """``(lower, upper, effort)`` of a revolute or continuous joint (``-inf, inf`` when
+    continuous or not given; effort ``None`` when not given), checked to be numbers, the
+    effort finite and ``>= 0``."""
+    name = joint.get("name")
+    where = f"URDF file {path}: joint {name!r}"
+    lim = joint.find("limit")
+    if lim is None:
+        return -math.inf, math.inf, None
+    vals = {}
+    for key in ("lower", "upper", "effort"):
+        text = lim.get(key)
+        if text is None:
+            vals[key] = None
+            continue
+        try:
+            vals[key] = float(text)
+        except ValueError:
+            raise URDFError(
+                f"{where}: <limit {key}={text!r}> is not a number; give it in "
+                f"{'N m' if key == 'effort' else 'rad'}"
+            ) from None
+    effort = vals["effort"]
+    if effort is not None and not (math.isfinite(effort) and effort >= 0):
+        raise URDFError(
+            f"{where}: <limit effort={effort!r}> must be a finite torque limit >= 0 [N m]; "
+            f"fix it in the joint's <limit>"
+        )
+    if kind == "continuous":
+        return -math.inf, math.inf, effort
+    lo = -math.inf if vals["lower"] is None else vals["lower"]
+    hi = math.inf if vals["upper"] is None else vals["upper"]
+    return lo, hi, effort  # their order is checked after joint_limits (which may fix it)
+
+
+def _ordered(val, where: str, name: str, path=None) -> tuple[float, float]:
+    """A joint's ``(lower, upper)`` [rad]: two numbers, not NaN, ``lower < upper``."""
+    try:
+        lo, hi = (float(x) for x in val)
+    except (TypeError, ValueError):
+        raise URDFError(f"{where}: need (lower, upper) in rad, got {val!r}") from None
+    if math.isnan(lo) or math.isnan(hi):
+        raise URDFError(f"{where}: the limits must be numbers, got ({lo!r}, {hi!r}) rad")
+    if not lo < hi:
+        what = "equals" if lo == hi else "is above"
+        raise URDFError(
+            f"{where}: the lower limit {lo:g} rad {what} the upper limit {hi:g} rad, so joint "
+            f"{name!r} cannot move; give lower < upper (swap them if reversed), or "
+            f"URDFArm(joint_limits={{{name!r}: (lower, upper)}}) to override the file"
+        )
+    return lo, hi
+
+
+_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _strip_link(link: ET.Element, path="URDF") -> ET.Element:
+    """A copy of a URDF link with its inertial only (no visual or collision meshes), the
+    inertial checked (module docstring); a massless link (mass 0 and zero inertia) gets
+    none."""
+    name = link.get("name")
+    out = ET.Element("link", {"name": name})
     inert = link.find("inertial")
-    if inert is not None:
-        m = inert.find("mass")
-        if m is not None and float(m.get("value", "0")) > 0:
-            out.append(inert)
+    if inert is None:
+        return out
+    where = f"URDF file {path}: link {name!r}"
+    joint_origin(inert, f"{where}: <inertial> <origin>")
+    m_el, i_el = inert.find("mass"), inert.find("inertia")
+    if m_el is None or m_el.get("value") is None:
+        raise URDFError(
+            f"{where}: <inertial> has no <mass value=...>; give the link's mass [kg] (or "
+            f"drop the <inertial> of a massless frame)"
+        )
+    try:
+        m = float(m_el.get("value"))
+    except ValueError:
+        text = m_el.get("value")
+        raise URDFError(f"{where}: <mass value={text!r}> is not a number [kg]") from None
+    if not (math.isfinite(m) and m >= 0):
+        raise URDFError(
+            f"{where}: mass {m!r} kg must be a positive finite number (a massless frame: 0 "
+            f"with zero inertia); fix the link's <mass value=...>"
+        )
+    missing = [k for k in _INERTIA_KEYS if i_el is None or i_el.get(k) is None]
+    if missing:
+        raise URDFError(
+            f"{where}: <inertial> needs <inertia ixx= ixy= ixz= iyy= iyz= izz=> [kg m^2]; "
+            f"missing: {', '.join(missing)}"
+        )
+    try:
+        ixx, ixy, ixz, iyy, iyz, izz = (float(i_el.get(k)) for k in _INERTIA_KEYS)
+    except ValueError:
+        raise URDFError(
+            f"{where}: <inertia> entries must be numbers, got {dict(i_el.attrib)!r}"
+        ) from None
+    inertia = ((ixx, ixy, ixz), (ixy, iyy, iyz), (ixz, iyz, izz))
+    if m == 0:
+        if any(x != 0 for x in (ixx, ixy, ixz, iyy, iyz, izz)):
+            raise URDFError(
+                f"{where}: mass 0 with a nonzero <inertia> (the inertia is the mass's second "
+                f"moment, so a massless link has none); give the link's mass, or zero inertia"
+            )
+        return out
+    try:
+        check_inertia(
+            inertia,
+            f"{where}: <inertia> (about its centre of mass [kg m^2])",
+            "fix the link's <inertial> (a CAD export's units or axes?)",
+            given=" ".join(f"{k}={i_el.get(k)}" for k in _INERTIA_KEYS),
+        )
+    except ValueError as err:
+        raise URDFError(str(err)) from None
+    out.append(inert)
     return out
 
 

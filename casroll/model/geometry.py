@@ -430,22 +430,43 @@ class Surface:
         self.check_regular(u, v)
         return {k: np.array(val) for k, val in self.all(u=u, v=v).items()}
 
-    def check_regular(self, u: float, v: float) -> None:
-        """Raise ``ValueError`` if the chart is singular (or undefined) at ``(u, v)``.
+    @cached_property
+    def _check_fn(self) -> ca.Function:
+        """``(u, v) -> [p; xu; xv; vec(H); T^T]`` (15): what :meth:`check_regular` reads."""
+        s = self._sym
+        out = ca.vertcat(s["p"], s["xu"], s["xv"], ca.vec(s["H"]), ca.vec(s["T"]))
+        return ca.Function(f"{self.name}_check", [self.u, self.v], [out], ["u", "v"], ["c"])
 
-        The message says which coordinate degenerates and why, e.g. at a pole of the
-        sphere chart ``x_v`` vanishes so ``v`` is no coordinate there.
+    def check_regular(self, u: float, v: float) -> None:
+        """Raise ``ValueError`` if the chart is singular or undefined at ``(u, v)``.
+
+        The message names the surface and the point and says what is wrong: a point or a
+        derivative of the chart that is not finite there (NaN or inf: e.g. the square
+        root of a negative number in a user's chart), or which coordinate degenerates
+        and why (at a pole of the sphere chart ``x_v`` vanishes so ``v`` is no
+        coordinate there), or curvature and torsion forms (second derivatives) that are
+        not finite at a regular point.
         """
-        s = self.basis(u=u, v=v)
-        xu = np.ravel(np.array(s["xu"], dtype=float))
-        xv = np.ravel(np.array(s["xv"], dtype=float))
-        nu, nv = float(np.linalg.norm(xu)), float(np.linalg.norm(xv))
-        area = float(np.linalg.norm(np.cross(xu, xv)))
+        c = np.array(self._check_fn(u, v), dtype=float).ravel()
+        p, xu, xv, H, T = c[0:3], c[3:6], c[6:9], c[9:13].reshape(2, 2).T, c[13:15]
         where = f"(u, v) = ({u:.6g}, {v:.6g})"
-        if not (np.all(np.isfinite(xu)) and np.all(np.isfinite(xv))):
-            raise ValueError(f"Surface {self.name!r}: the chart is not defined at {where}")
-        scale = max(nu, nv, 1e-300)
         dom = f"; the chart is regular on {self.domain}" if self.domain else ""
+        for val, what in ((p, "its point f(u, v)"), (xu, "x_u = df/du"), (xv, "x_v = df/dv")):
+            if not np.all(np.isfinite(val)):
+                raise ValueError(
+                    f"Surface {self.name!r}: the chart is not defined at {where}: {what} = "
+                    f"{val.tolist()} is not finite (e.g. the square root or logarithm of a "
+                    f"negative number in the chart); use contact coordinates where the chart "
+                    f"is defined{dom}"
+                )
+        nu, nv = float(np.linalg.norm(xu)), float(np.linalg.norm(xv))
+        cross = (
+            xu[1] * xv[2] - xu[2] * xv[1],
+            xu[2] * xv[0] - xu[0] * xv[2],
+            xu[0] * xv[1] - xu[1] * xv[0],
+        )
+        area = math.sqrt(sum(x * x for x in cross))
+        scale = max(nu, nv, 1e-300)
         if nv <= SINGULAR_TOL * scale or (nu == 0 and nv == 0):
             raise ValueError(
                 f"Surface {self.name!r}: singular chart at {where}: x_v = df/dv vanishes "
@@ -461,6 +482,14 @@ class Surface:
                 f"Surface {self.name!r}: singular chart at {where}: x_u and x_v are parallel "
                 f"(|x_u x x_v| = {area:.3g}), so the normal is undefined{dom}"
             )
+        for a, what in ((H, "curvature form H"), (T, "torsion form T")):
+            if not np.all(np.isfinite(a)):
+                raise ValueError(
+                    f"Surface {self.name!r}: the chart's second derivatives are not finite at "
+                    f"{where}: its {what} = {a.tolist()} (e.g. the square root of a quantity "
+                    f"that vanishes there); use contact coordinates where the chart is smooth"
+                    f"{dom}"
+                )
 
     def regularity(self, u: ca.SX, v: ca.SX) -> ca.SX:
         """``sin`` of the angle between ``x_u`` and ``x_v`` times their relative size.

@@ -21,18 +21,60 @@ import casadi as ca
 import numpy as np
 
 __all__ = [
+    "INERTIA_RTOL",
     "PITCH_LIMIT",
     "RigidBody",
     "W_inv",
     "W_rpy",
+    "check_inertia",
     "rot_rpy",
     "rpy_from_matrix",
     "rpy_of",
     "skew",
 ]
 
-#: |cos(pitch)| below this is reported as the RPY singularity.
+#: ``|cos(pitch)|`` below this is reported as the RPY singularity.
 PITCH_LIMIT = 1e-6
+#: The triangle inequality of the principal moments holds to this relative round-off
+#: (a body whose mass lies in a plane, e.g. a thin plate, has ``Izz = Ixx + Iyy``).
+INERTIA_RTOL = 1e-12
+
+
+def check_inertia(inertia, where: str, fix: str = "", given=None) -> np.ndarray:
+    """The one rule for an inertia tensor about the centre of mass [kg m^2]; returns it
+    as a float (3, 3) array, else ``ValueError`` whose message starts with ``where``.
+
+    It must be a finite symmetric 3x3 matrix (to 1e-9 of its largest entry), positive
+    definite, and its principal moments ``I1 <= I2 <= I3`` (eigenvalues) must satisfy the
+    triangle inequality ``I1 + I2 >= I3`` (to :data:`INERTIA_RTOL`): ``I1 + I2 - I3 = 2
+    int z^2 dm`` along the principal axis of ``I3``, so no mass distribution violates it. ``fix`` is
+    appended to the message (how to correct the input where it came from); ``given`` is
+    the value the message quotes (default the matrix).
+    """
+    tail = f"; {fix}" if fix else ""
+    try:
+        I = np.asarray(inertia, dtype=float)
+    except (TypeError, ValueError):
+        msg = f"{where} must be a 3x3 matrix of numbers, got {inertia!r}{tail}"
+        raise ValueError(msg) from None
+    if I.shape != (3, 3) or not np.all(np.isfinite(I)):
+        raise ValueError(f"{where} must be a finite 3x3 matrix [kg m^2], got {I.tolist()!r}{tail}")
+    if np.abs(I - I.T).max() > 1e-9 * np.abs(I).max():
+        raise ValueError(f"{where} must be symmetric, got {I.tolist()!r}{tail}")
+    e = np.linalg.eigvalsh(0.5 * (I + I.T))  # ascending
+    shown = I.tolist() if given is None else given
+    if e[0] <= 0:
+        raise ValueError(
+            f"{where} must be positive definite (every principal moment > 0), got "
+            f"{shown!r} with principal moments {[float(f'{x:.6g}') for x in e]}{tail}"
+        )
+    if e[0] + e[1] < e[2] * (1 - INERTIA_RTOL):
+        raise ValueError(
+            f"{where} must be moments a mass distribution can have (the two smaller "
+            f"principal moments add up to at least the largest), got {shown!r}: "
+            f"{e[0]:.6g} + {e[1]:.6g} < {e[2]:.6g}{tail}"
+        )
+    return I
 
 
 def skew(w):
@@ -114,8 +156,9 @@ class RigidBody:
     mass : float
         [kg], positive.
     inertia : array (3, 3)
-        Inertia tensor about the centre of mass, in body axes [kg m^2]; symmetric positive
-        definite.
+        Inertia tensor about the centre of mass, in body axes [kg m^2]: symmetric positive
+        definite, its principal moments satisfying the triangle inequality
+        (:func:`check_inertia`, the one rule the config and the URDF reader share).
     com : array (3,)
         Centre of mass in the body frame [m] (the body frame origin is the point whose
         position ``X`` is a coordinate).
@@ -131,25 +174,17 @@ class RigidBody:
             raise ValueError(f"RigidBody: mass must be positive and finite [kg], got {m!r}")
         object.__setattr__(self, "mass", float(m))
         try:
-            I = np.asarray(self.inertia, dtype=float)
             com = np.asarray(self.com, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(
-                f"RigidBody: inertia (3x3) and com (3) must be numbers, got {self.inertia!r}, "
-                f"{self.com!r}"
-            ) from None
-        if (
-            I.shape != (3, 3)
-            or not np.all(np.isfinite(I))
-            or not np.allclose(I, I.T)
-            or np.linalg.eigvalsh(I).min() <= 0
-        ):
-            raise ValueError(
-                f"RigidBody: inertia must be a finite symmetric positive definite 3x3 "
-                f"[kg m^2], got {I.tolist()!r}"
-            )
-        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            com = None
+        if com is None or com.shape != (3,) or not np.all(np.isfinite(com)):
             raise ValueError(f"RigidBody: com must be a finite 3-vector [m], got {self.com!r}")
+        I = check_inertia(
+            self.inertia,
+            "RigidBody: inertia (about the centre of mass [kg m^2])",
+            "the closed forms RigidBody.box / solid_sphere / solid_ellipsoid / solid_cylinder / "
+            "solid_torus give consistent ones",
+        )
         object.__setattr__(self, "inertia", tuple(map(tuple, I.tolist())))
         object.__setattr__(self, "com", tuple(float(c) for c in com))
 
