@@ -71,8 +71,9 @@ def joint_origin(el, where):
 
 def parse_chain(arm) -> dict:
     """Parse ``arm.urdf`` for the chain ``arm.root -> arm.tip`` (fields of a
-    :class:`~casroll.arms.urdf.URDFArm`): ``{"joints": names, "info": (name, lower, upper, effort) per joint, "reduced":
-    the reduced URDF text, "frame": the effector link's name}``."""
+    :class:`~casroll.arms.urdf.URDFArm`): ``{"joints": names, "info": (name, lower, upper,
+    effort) per joint, "reduced": the reduced URDF text, "frame": the effector link's
+    name}``."""
     path = arm.urdf
     if not path.is_file():
         raise URDFError(f"URDF file {path} does not exist")
