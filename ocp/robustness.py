@@ -19,6 +19,7 @@ normal force, QP and re-plan counts); :func:`plot_scenario` draws them side by s
 from __future__ import annotations
 
 import logging
+import math
 import time
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
@@ -31,6 +32,7 @@ from casroll.base.files import atomic_write
 from casroll.control.law import Gains, Tracker
 from casroll.model.system import paper_system
 from casroll.mpc import (
+    QP_SOLVERS,
     IntegralAction,
     MeasurementNoise,
     MpcController,
@@ -40,12 +42,13 @@ from casroll.mpc import (
     TruePlant,
     run_episode,
 )
+from casroll.scenario.config import MPC_RANGES, check_mpc_values
 
 from .compare import plan_reference
 from .problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
 from .reduced import PIVOT_ORDERS, REDUCED
 from .replan import TAILS, Replanner, check_period
-from .scheme import Collocation
+from .scheme import SCHEMES, Collocation
 from .solve import GraspPlanner
 
 __all__ = ["ABLATION", "CONTROLLERS", "Scenario", "plot_scenario", "run_scenario", "summary_table"]
@@ -58,6 +61,8 @@ CONTROLLERS = ("tracker", "tracker+I", "mpc+replan")
 ABLATION = "tracker+I@mpc_cone"
 
 _MODEL, _CONTROL, _PLAN, _MPC = (DEFAULTS[k] for k in ("model", "control", "plan", "mpc"))
+#: The scenario's field of an ``[mpc]`` key where the two names differ.
+_FIELD = {"cone_margin": "mpc_cone_margin"}
 
 
 @dataclass(frozen=True)
@@ -115,11 +120,30 @@ class Scenario:
     replan_reduced_pivot_order: int = _MPC["replan_reduced_pivot_order"]
 
     def __post_init__(self) -> None:
-        if not self.mass_error > -1:
-            raise ValueError(f"mass_error must be > -1, got {self.mass_error}")
-        if not (self.mass > 0 and self.mu_model > 0 and self.mu_factor > 0):
-            raise ValueError("mass, mu_model and mu_factor must be positive")
+        values = {key: getattr(self, _FIELD.get(key, key)) for key in MPC_RANGES}
+        check_mpc_values(values, {key: _FIELD.get(key, key) for key in MPC_RANGES})
+        for name in ("mass", "mu_model"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.solver not in QP_SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(QP_SOLVERS)}, got {self.solver!r}")
+        if self.replan_scheme not in SCHEMES:
+            raise ValueError(
+                f"replan_scheme must be one of {', '.join(SCHEMES)}, got {self.replan_scheme!r}"
+            )
         check_period(self.replan_period, self.control_period)
+        check_period(self.T, self.control_period, "the episode (plan T)")
+        if self.replan and self.replan_period > self.replan_window:
+            raise ValueError(
+                f"replan_period {self.replan_period:g} s is longer than the re-planned window "
+                f"(replan_window {self.replan_window:g} s)"
+            )
+        if self.push_duration > 0 and any(self.push_force) and self.push_start >= self.T:
+            raise ValueError(
+                f"push_start {self.push_start:g} s is not within the episode (plan T "
+                f"{self.T:g} s): the push would never act; for no push set push_force to "
+                f"zeros or push_duration = 0"
+            )
         Collocation(self.replan_degree, self.replan_scheme)  # ValueError if unknown
         if self.replan_tail not in TAILS:
             raise ValueError(f"replan_tail must be one of {TAILS}, got {self.replan_tail!r}")
@@ -132,11 +156,6 @@ class Scenario:
                 f"replan_reduced_pivot_order must be one of {PIVOT_ORDERS} (MUMPS orderings), "
                 f"got {self.replan_reduced_pivot_order!r}"
             )
-        for name in ("replan_tol", "replan_constr_viol_tol", "replan_mu_init", "replan_feas_tol"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.replan_max_iter < 1:
-            raise ValueError(f"replan_max_iter must be >= 1, got {self.replan_max_iter}")
         if self.horizon * self.step > self.T:
             raise ValueError(
                 f"MPC horizon {self.horizon} x {self.step} s is longer than the plan ({self.T} s)"

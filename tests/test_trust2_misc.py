@@ -168,7 +168,7 @@ def _ended_pid() -> int:
 @pytest.fixture(scope="module")
 def plan10(tmp_path_factory) -> Path:
     """A valid plan of the default model on a coarse grid (``plan.N = 10``)."""
-    from casroll.cli.main import main
+    from casroll.cli.driver import main
 
     out = tmp_path_factory.mktemp("plan10") / "p"
     assert main(["plan", "--set", "plan.N=10", "--out", str(out), "-q"]) == 0
@@ -180,7 +180,7 @@ def test_one_identity_rule_for_compare_crosscheck_and_export(plan10, tmp_path):
     model's contacts (0.000352 m contact gap)': a residual test on the collocation points)
     while ``compare`` accepted it (its recorded definition); now all three ask the
     recorded definition (``casroll.model.identity.recorded_model_changes``)."""
-    from casroll.cli.main import main
+    from casroll.cli.driver import main
     from casroll.io.recording import GAP_TOL, load_recording, model_mismatch
     from casroll.ocp import Plan
     from casroll.ocp.jobs import planning_model
@@ -236,3 +236,91 @@ def test_a_plan_without_its_model_is_refused_by_every_consumer(plan10, tmp_path)
     rec = load_recording(old)
     why = model_mismatch(rec, build_system(cfg, object_mass=rec.object_mass))
     assert why is not None and "records no model" in why
+
+
+# ====================================================================== item 16
+_BAD_MPC = {
+    "mass_error": -1.0,
+    "mu_factor": 0.0,
+    "push_force": "[1.0, 2.0]",
+    "push_start": -0.5,
+    "push_duration": -0.1,
+    "noise_contact": -1e-4,
+    "noise_position": -1e-4,
+    "noise_angle": -1e-4,
+    "seed": -1,
+    "control_period": 0.0,
+    "integral_time": 0.0,
+    "integral_limit": -1.0,
+    "horizon": 0,
+    "step": -0.01,
+    "cone_margin": 1.5,
+    "margin": -0.5,
+    "mu_torsion": 0.0,
+    "facets": 2,
+    "replan_period": -0.1,
+    "replan_window": 0.0,
+    "replan_N": 1,
+    "recovery_time": 0.0,
+    "replan_tol": 0.0,
+    "replan_constr_viol_tol": -1e-8,
+    "replan_mu_init": 0.0,
+    "replan_max_iter": 0,
+    "replan_feas_tol": 0.0,
+    "replan_degree": 10,
+}
+
+
+def test_every_numeric_mpc_key_has_its_range_checked_at_load():
+    """Before, 12 of these loaded and failed only inside ``casroll mpc`` (after the plan:
+    exit 1) or were taken silently (``cone_margin = 1.5``: a design cone wider than the
+    model's friction); the others were refused by the scenario with messages that did not
+    always name the key (``mass, mu_model and mu_factor must be positive``)."""
+    from casroll.base.defaults import DEFAULTS
+    from casroll.base.errors import ConfigError
+    from casroll.scenario.config import MPC_RANGES, load_config
+
+    numeric = {k for k, v in DEFAULTS["mpc"].items() if not isinstance(v, (str, bool))}
+    numeric.discard("replan_reduced_pivot_order")  # a choice (MUMPS orderings): the scenario's
+    assert numeric == set(MPC_RANGES) == set(_BAD_MPC)
+    for key, value in _BAD_MPC.items():
+        with pytest.raises(ConfigError, match=rf"^mpc\.{key} must be .*, got "):
+            load_config(overrides=[f"mpc.{key}={value}"])
+    load_config(overrides=["mpc.noise_contact=0.0", "mpc.seed=0", "mpc.cone_margin=1.0"])
+
+
+def test_relations_of_mpc_keys_are_checked_before_planning():
+    from casroll.base.errors import ConfigError
+    from casroll.ocp.jobs_mpc import scenario_from_config
+    from casroll.ocp.robustness import Scenario
+    from casroll.scenario.config import load_config
+
+    for sets, fragment in (
+        (["mpc.control_period=0.007", "mpc.replan_period=0.105"], "the episode (plan T) 3 s"),
+        (["mpc.replan_period=0.5", "mpc.replan_window=0.2"], "replan_period 0.5 s is longer"),
+        (["mpc.push_start=3.0"], "the push would never act"),
+        (['mpc.solver="nope"'], "solver must be one of daqp"),
+    ):
+        with pytest.raises(ConfigError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+            scenario_from_config(load_config(overrides=sets))
+    scenario_from_config(load_config(overrides=["mpc.push_start=3.0", "mpc.push_duration=0"]))
+    with pytest.raises(ValueError, match=r"^mpc_cone_margin must be in \(0, 1\]"):
+        Scenario(mpc_cone_margin=2.0)  # the API names its own field
+    with pytest.raises(ValueError, match=r"^seed must be an integer >= 0"):
+        Scenario(seed=-1)
+
+
+@pytest.mark.parametrize(
+    ("setting", "key"), [("mpc.noise_contact=-1e-4", "noise_contact"), ("mpc.seed=-1", "seed")]
+)
+def test_casroll_mpc_refuses_bad_mpc_values_before_planning(tmp_path, setting, key):
+    """Before: exit 1 after the offline plan (``MeasurementNoise.contact must be >= 0`` /
+    numpy's ``expected non-negative integer``), its results folder marked INCOMPLETE."""
+    from cli_run import assert_clean_error, run_cli
+
+    out = tmp_path / "mpc"
+    p = run_cli(["mpc", "--set", setting, "--out", out], tmp_path, timeout=300)
+    assert p.returncode == 2, p.stderr
+    assert_clean_error(p.stderr, f"mpc.{key} must be")
+    assert not out.exists() and not (tmp_path / "casroll-runs").exists()
+    assert "offline plan" not in p.stderr  # refused before the plan

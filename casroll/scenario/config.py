@@ -8,6 +8,8 @@ lists what is allowed, before anything is computed or written.
 from __future__ import annotations
 
 import copy
+import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +26,15 @@ from casroll.model.rigid import RigidBody, check_inertia
 from casroll.model.system import TwoArmSystem, paper_system
 from casroll.scenario.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
 
-__all__ = ["DEFAULTS", "ConfigError", "build_system", "load_config", "surface_from_config"]
+__all__ = [
+    "DEFAULTS",
+    "MPC_RANGES",
+    "ConfigError",
+    "build_system",
+    "check_mpc_values",
+    "load_config",
+    "surface_from_config",
+]
 
 
 _SURFACES = {
@@ -203,6 +213,84 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     for task in ("centering", "grasp_adaptation"):
         mt = cfg[task]["move_time"]
         _need(mt >= 0, f"{task}.move_time", ">= 0 [s]", mt)
+    check_mpc_values(cfg["mpc"])
+
+
+def _real(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _positive(v: Any) -> bool:
+    return _real(v) and v > 0
+
+
+def _at_least_zero(v: Any) -> bool:
+    return _real(v) and v >= 0
+
+
+def _integer(low: int, high: float = math.inf) -> Callable[[Any], bool]:
+    def ok(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
+
+    return ok
+
+
+#: The range of every numeric ``[mpc]`` key (the robustness scenario,
+#: ``ocp.robustness.Scenario``, checks its fields with the same table). The choices of the
+#: string keys (``solver``, ``replan_scheme``, ``replan_tail``, ``replan_reduced``,
+#: ``controllers``), ``replan_reduced_pivot_order`` and the relations between keys and
+#: other sections (``replan_period`` a whole number of ``control_period``, ``plan.T`` too;
+#: the horizon within the plan; the push within the episode) are checked by the scenario
+#: (``casroll mpc`` does so before any folder or planning).
+MPC_RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "mass_error": (
+        lambda v: _real(v) and v > -1,
+        "> -1 (the model's object mass is model.object_mass (1 + mass_error))",
+    ),
+    "mu_factor": (_positive, "positive (the true friction is mu_factor control.mu)"),
+    "push_force": (
+        lambda v: len(v) == 3 and all(_real(x) for x in v),
+        "3 finite numbers [N] (world axes)",
+    ),
+    "push_start": (_at_least_zero, ">= 0 [s]"),
+    "push_duration": (_at_least_zero, ">= 0 [s]"),
+    "noise_contact": (_at_least_zero, "a standard deviation >= 0 [m]"),
+    "noise_position": (_at_least_zero, "a standard deviation >= 0 [m]"),
+    "noise_angle": (_at_least_zero, "a standard deviation >= 0 [rad]"),
+    "seed": (_integer(0), "an integer >= 0 (the seed of numpy's random generator)"),
+    "control_period": (_positive, "positive [s]"),
+    "integral_time": (_positive, "positive [s] (Ki = Kp / integral_time)"),
+    "integral_limit": (_positive, "positive (the largest |Ki xi|, output acceleration units)"),
+    "horizon": (_integer(1), "an integer >= 1 (MPC steps)"),
+    "step": (_positive, "positive [s]"),
+    "cone_margin": (
+        lambda v: _real(v) and 0 < v <= 1,
+        "in (0, 1] (the MPC's design cone, a fraction of control.mu)",
+    ),
+    "margin": (_at_least_zero, ">= 0 [N]"),
+    "mu_torsion": (_positive, "positive [m]"),
+    "facets": (_integer(3), "an integer >= 3 (sides of the friction pyramid)"),
+    "replan_period": (_positive, "positive [s]"),
+    "replan_window": (_positive, "positive [s]"),
+    "replan_N": (_integer(2), "an integer >= 2"),
+    "recovery_time": (_positive, "positive [s]"),
+    "replan_tol": (_positive, "positive"),
+    "replan_constr_viol_tol": (_positive, "positive"),
+    "replan_mu_init": (_positive, "positive"),
+    "replan_max_iter": (_integer(1), "an integer >= 1"),
+    "replan_feas_tol": (_positive, "positive"),
+    "replan_degree": (_integer(1, 9), "an integer in 1..9"),
+}
+
+
+def check_mpc_values(values: Mapping[str, Any], names: Mapping[str, str] | None = None) -> None:
+    """Raise :class:`ConfigError` (one line naming the key) unless every numeric ``[mpc]``
+    key in ``values`` is in its range (:data:`MPC_RANGES`). ``names`` maps a key to the
+    name shown (default ``mpc.<key>``)."""
+    for key, (ok, what) in MPC_RANGES.items():
+        if key in values and not ok(values[key]):
+            name = (names or {}).get(key, f"mpc.{key}")
+            raise ConfigError(f"{name} must be {what}, got {values[key]!r}")
 
 
 def _check_task_surfaces(m: dict, tasks: tuple[str, ...]) -> None:
