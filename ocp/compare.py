@@ -10,8 +10,10 @@
    tracker's) model -- e.g. an object mass 10 % off -- by RK4 (1 kHz by default) in
    compiled ``mapaccum`` chunks; the contact forces reported are the true ones.
 3. :func:`compare`: planned vs tracked contact loci ``U1 .. U4`` (distance on each body's
-   surface [m], and chart coordinates), force margins along the way, as a
-   :class:`Comparison` with a JSON-able summary; :func:`plot_comparison` draws the figures.
+   surface [m], and chart coordinates), force margins along the way, how close each
+   effector contact came to its plate's edge (plan and tracked), as a :class:`Comparison`
+   with a JSON-able summary; :func:`plot_comparison` draws the figures (the plates' edges
+   on the effectors' loci).
 
 Arrays are indexed ``[k, ...]`` over the simulation time grid (like ``SimResult``).
 """
@@ -28,6 +30,7 @@ from casroll.base.defaults import DEFAULTS
 from casroll.control.references import Sampled
 from casroll.model.layout import LAMBDA, Layout
 from casroll.model.system import TwoArmSystem
+from casroll.sim.checks import plate_edges, plate_margins
 from casroll.sim.simulator import SimResult
 
 from .model import PlanningModel
@@ -145,7 +148,12 @@ def compare(
     Summary keys: per locus ``max_mm`` and ``rms_mm`` (distance on the body surface),
     ``max_chart`` (largest chart-coordinate error), and overall ``min_fn_N``,
     ``min_cone_margin_N``, ``fn_ok`` (``fn >= fn_min`` everywhere), ``cone_ok`` (inside
-    the cone ``|Ft| <= mu fn`` everywhere) for the simulation and for the plan.
+    the cone ``|Ft| <= mu fn`` everywhere) for the simulation and for the plan; ``plate``:
+    per effector contact on a plate (:func:`casroll.sim.checks.plate_edges` of ``system``)
+    its ``edges_m`` and, for the ``plan`` (at its nodes and collocation points) and the
+    ``tracked`` run, the coordinate that came closest to an edge
+    (:func:`casroll.sim.checks.plate_margins`: ``margin_mm`` inside it, negative off the
+    plate), and ``min_plate_margin_mm`` of the tracked run (None without plates).
     """
     t, L = np.asarray(sim.t), system.layout
     U_plan = plan.state(t)[:, L.x["U"]]
@@ -160,6 +168,15 @@ def compare(
             "rms_mm": float(1e3 * np.sqrt(np.mean(e**2))),
             "max_chart": float(np.abs(U_sim[:, sl] - U_plan[:, sl]).max()),
         }
+    edges = plate_edges(system)
+    t_pts = np.concatenate([plan.t, plan.t_colloc])
+    U_pts = np.vstack([plan.X, plan.Xc])[:, L.x["U"]]
+    on_plan, on_sim = plate_margins(edges, U_pts, t_pts), plate_margins(edges, U_sim, t)
+    summ["plate"] = {
+        label: {"edges_m": edges[label], "plan": on_plan[label], "tracked": on_sim[label]}
+        for label in edges
+    }
+    summ["min_plate_margin_mm"] = min((v["margin_mm"] for v in on_sim.values()), default=None)
     fn_s, mg_s = _fn_margin(sim.lam, mu)
     fn_p, mg_p = _fn_margin(plan.forces(t), mu)
     fn_pc, mg_pc = _fn_margin(plan.lam, mu)  # at the collocation points themselves
@@ -189,6 +206,28 @@ def compare(
 
 
 # ---------------------------------------------------------------------- figures
+def draw_plate_edges(ax, edges, whole: bool = False) -> None:
+    """The edges ``[[u_lo, u_hi], [v_lo, v_hi]]`` [m] of a plate on the loci axes ``ax``,
+    dotted: ``whole`` the plate's outline, else only the edges within reach of the loci
+    drawn so far (a quarter of the view beyond it; the view keeps the loci's scale)."""
+    (u0, u1), (v0, v1) = edges
+    kw = {"color": "k", "lw": 1.0, "ls": ":", "label": "plate edge"}
+    if whole:
+        ax.plot([u0, u1, u1, u0, u0], [v0, v0, v1, v1, v0], **kw)
+        return
+    ax.autoscale_view()
+    xlim, ylim = ax.get_xlim(), ax.get_ylim()
+    pad_x, pad_y = 0.25 * (xlim[1] - xlim[0]), 0.25 * (ylim[1] - ylim[0])
+    for x in (u0, u1):
+        if xlim[0] - pad_x <= x <= xlim[1] + pad_x:
+            ax.axvline(x, **kw)
+            kw["label"] = None
+    for y in (v0, v1):
+        if ylim[0] - pad_y <= y <= ylim[1] + pad_y:
+            ax.axhline(y, **kw)
+            kw["label"] = None
+
+
 def _axis_labels(system: TwoArmSystem, surf: str, block: str) -> tuple[str, str]:
     s = getattr(system, surf)
     lu, lv = system.layout.U.labels_of(block)
@@ -196,8 +235,10 @@ def _axis_labels(system: TwoArmSystem, surf: str, block: str) -> tuple[str, str]
 
 
 def plot_comparison(cmp: Comparison, system: TwoArmSystem, out_dir) -> list[Path]:
-    """Write ``loci.png`` (planned dashed vs tracked solid, per locus), ``locus_error.png``
-    and ``forces.png`` (normal force and cone margin, plan vs simulation) to ``out_dir``."""
+    """Write ``loci.png`` (planned dashed vs tracked solid, per locus; the effectors' plate
+    edges dotted, with the least distance of the tracked contact inside them),
+    ``locus_error.png`` and ``forces.png`` (normal force and cone margin, plan vs
+    simulation) to ``out_dir``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -207,14 +248,21 @@ def plot_comparison(cmp: Comparison, system: TwoArmSystem, out_dir) -> list[Path
     out.mkdir(parents=True, exist_ok=True)
     paths = []
 
+    edges = plate_edges(system)
     fig, axes = plt.subplots(2, 2, figsize=(10, 8.5))
     for ax, (label, _, surf), block in zip(axes.T.ravel(), LOCI, _BLOCKS, strict=True):
         iu, iv = system.layout.U.indices(system.layout.U.names_of(block))
         ax.plot(cmp.U_plan[:, iu], cmp.U_plan[:, iv], "--", lw=2, label="planned")
         ax.plot(cmp.U_sim[:, iu], cmp.U_sim[:, iv], "-", lw=1.2, label="tracked")
         ax.plot(cmp.U_plan[0, iu], cmp.U_plan[0, iv], "ko", ms=4, label="start")
+        title = label
+        if label in edges:
+            draw_plate_edges(ax, edges[label])
+            m = cmp.summary.get("plate", {}).get(label, {}).get("tracked")
+            if m is not None:
+                title += f": {m['coordinate']} {m['margin_mm']:.1f} mm inside the edge"
         xl, yl = _axis_labels(system, surf, block)
-        ax.set(xlabel=xl, ylabel=yl, title=label)
+        ax.set(xlabel=xl, ylabel=yl, title=title)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Contact loci: plan (dashed) vs tracked with 10 % mass error (solid)")

@@ -1,8 +1,10 @@
 """Planning jobs for the ``casroll`` CLI: plan, compare, and plan -> track -> compare.
 
 The configuration is the CLI's (``casroll.scenario.config``): ``[plan]`` gives the transcription
-(``N``, ``degree``, ``scheme``), the horizon ``T`` and the relative ``mass_error`` of the
-model the planner and the tracker believe; ``[grasp_adaptation]`` the object motion
+(``N``, ``degree``, ``scheme``), the horizon ``T``, the relative ``mass_error`` of the
+model the planner and the tracker believe and the ``edge_margin`` [m] the plan keeps the
+effector contacts inside their plates (the tracked contact must stay on them: a contact
+off its plate stops the run, ``checks.plate_overhang``); ``[grasp_adaptation]`` the object motion
 (``shift`` along x over ``move_time``); ``[control]`` friction, least normal force and
 gains; ``[simulate]`` the RK4 step. The plant that is simulated is the configured model.
 
@@ -28,6 +30,7 @@ from casroll.control.law import OUTPUT_II, Tracker
 from casroll.model.identity import definition_changes, model_definition, model_hash
 from casroll.scenario.config import build_system
 from casroll.scenario.tasks import law_params
+from casroll.sim.checks import plate_edges, plate_margins
 from casroll.sim.simulator import Simulator, Tolerances
 
 from .collocation import Collocation
@@ -105,6 +108,7 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
         N=p["N"],
         mu=c["mu"],
         fn_min=c["fn_min"],
+        edge_margin=p["edge_margin"],
     )
     planner = GraspPlanner(problem, Collocation(p["degree"], p["scheme"]), quiet=False)
     with steps(f"plan: setup (N = {p['N']}, {p['scheme']} degree {p['degree']})"):
@@ -136,6 +140,13 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
             "final_normal_force_N": plan.fn[-1].tolist(),
             "model_object_mass_kg": model.obj_body.mass,
             "model_hash": model_hash(model),
+            "edge_margin_m": p["edge_margin"],
+            # the plan's closest approach to each plate's edge, at its nodes and points
+            "plate": plate_margins(
+                plate_edges(model),
+                np.vstack([plan.X, plan.Xc])[:, model.layout.x["U"]],
+                np.concatenate([plan.t, plan.t_colloc]),
+            ),
         },
     )
     log.info(
@@ -203,6 +214,18 @@ def compare_job(
     write_json(out / "compare_summary.json", summary)
     for label, s in cmp.summary["loci"].items():
         log.info("%-24s max %.2f mm, RMS %.2f mm", label, s["max_mm"], s["rms_mm"])
+    for label, s in cmp.summary["plate"].items():
+        for who in ("plan", "tracked"):
+            m = s[who]
+            log.info(
+                "%-24s %-7s closest to the plate's edge %+.3g m: %s = %+.4f m, %.1f mm inside",
+                label,
+                who,
+                m["edge_m"],
+                m["coordinate"],
+                m["value_m"],
+                m["margin_mm"],
+            )
     return summary
 
 

@@ -47,12 +47,14 @@ _C = DEFAULTS["control"]
 __all__ = [
     "DEFAULT_TAU_MAX",
     "FREE_EFFECTOR_TAU_MAX",
+    "PAPER_HALF_WIDTH",
     "GraspPlanProblem",
     "PosePath",
     "Weights",
     "default_tau_max",
     "effector_bounds",
     "grasp_adaptation_problem",
+    "plate_bounds",
     "sample_path",
     "static_hold_problem",
 ]
@@ -388,16 +390,69 @@ class GraspPlanProblem:
 
 
 # ---------------------------------------------------------------------- factories
-def effector_bounds(half_width: float) -> tuple[tuple, tuple]:
-    """``U_lower, U_upper`` keeping the contacts on flat effectors ``2 half_width`` wide.
+#: Half the width [m] of the paper's effector plates: the grasp adaptation's bound on the
+#: effector contacts of an effector without a plate of its own (not a plane with a domain).
+PAPER_HALF_WIDTH = 0.1
+
+
+def _margin(edge_margin: float, half: float, what: str) -> float:
+    """``edge_margin`` checked against the half width ``half`` [m] it is taken from."""
+    real("edge_margin [m]", edge_margin, 0.0)
+    if not edge_margin < half:
+        raise ValueError(
+            f"edge_margin = {edge_margin:g} m leaves no room on "
+            f"{what} ({2 * half:g} m wide): use a margin below {half:g} m"
+        )
+    return float(edge_margin)
+
+
+def effector_bounds(half_width: float, margin: float = 0.0) -> tuple[tuple, tuple]:
+    """``U_lower, U_upper`` keeping the contacts on flat effectors ``2 half_width`` wide,
+    ``margin`` [m] inside their edges.
 
     ``U1 = (u1, v1)`` and ``U3 = (u3, v3)`` are plane coordinates [m] on the effectors; the
     other coordinates are left free.
     """
+    real("effector_bounds: half_width [m]", half_width, 0.0, open_lo=True)
+    h = float(half_width) - _margin(margin, float(half_width), "the effectors")
     U = _U_LAYOUT
     lo, hi = np.full(U.size, -np.inf), np.full(U.size, np.inf)
     idx = U.indices(("u1", "v1", "u3", "v3"))
-    lo[idx], hi[idx] = -half_width, half_width
+    lo[idx], hi[idx] = -h, h
+    return tuple(lo), tuple(hi)
+
+
+def plate_bounds(
+    system: TwoArmSystem, margin: float = DEFAULTS["plan"]["edge_margin"]
+) -> tuple[tuple, tuple]:
+    """``U_lower, U_upper`` keeping each effector contact ``margin`` [m] inside its plate.
+
+    A plane effector's plate is its surface's ``domain`` (``paper_system``'s ``plate``,
+    ``model.plate_size``: +-0.1 m on the paper's); an effector without one (a cylinder, a
+    torus, a plane without a domain) keeps ``+-PAPER_HALF_WIDTH`` on its chart
+    coordinates, without the margin (the grasp adaptation's bound before the margin).
+    The tracked contact under model error wanders off the plan by millimetres
+    (``DEFAULTS['plan']['edge_margin']``), and a contact past the plate's edge stops a
+    run (:class:`casroll.sim.checks.Tolerances`' ``plate_overhang``).
+    """
+    from casroll.model.solids import builtin_kind
+
+    lo, hi = np.full(_U_LAYOUT.size, -np.inf), np.full(_U_LAYOUT.size, np.inf)
+    for k, block in ((1, ("u1", "v1")), (2, ("u3", "v3"))):
+        eff = getattr(system, f"effector{k}")
+        idx = _U_LAYOUT.indices(block)
+        dom = eff.domain
+        plate = (
+            builtin_kind(eff) == "plane"
+            and dom is not None
+            and all(np.isfinite(b).all() for b in dom)
+        )
+        if not plate:
+            lo[idx], hi[idx] = -PAPER_HALF_WIDTH, PAPER_HALF_WIDTH
+            continue
+        for i, (a, b) in zip(idx, dom, strict=True):
+            m = _margin(margin, 0.5 * (float(b) - float(a)), f"effector {k}'s plate")
+            lo[i], hi[i] = float(a) + m, float(b) - m
     return tuple(lo), tuple(hi)
 
 
@@ -409,21 +464,34 @@ def grasp_adaptation_problem(
     N: int = DEFAULTS["plan"]["N"],
     mu: float = _C["mu"],
     fn_min: float = _C["fn_min"],
-    effector_half_width: float | None = 0.1,
+    effector_half_width: float | str | None = "plate",
+    edge_margin: float = DEFAULTS["plan"]["edge_margin"],
     **kw,
 ) -> GraspPlanProblem:
     """Grasp adaptation: the contacts start on the equator and roll where the squeeze is
     least while the object moves ``shift`` [m] along world x (a quintic over ``move_time``
     s, then held until ``T``); final contact locations free, at rest at ``T``.
 
-    ``effector_half_width`` [m] keeps the contact points on the effector plates (the
-    paper set-up's plates are 0.2 m wide); ``None`` lets them roll anywhere on the planes.
+    ``effector_half_width`` keeps the contact points on the effector plates,
+    ``edge_margin`` [m] inside their edges: ``"plate"`` (default) each plane effector's
+    own plate (:func:`plate_bounds`; the paper set-up's plates are 0.2 m wide), a number
+    [m] square plates ``2 effector_half_width`` wide (:func:`effector_bounds`), ``None``
+    lets them roll anywhere on the planes (no margin). Explicit ``U_lower``/``U_upper``
+    replace these bounds.
     """
     X2 = np.array(START_X2)
     start = np.concatenate([X2, np.zeros(3)])
     path = PosePath(start, start + np.array([shift, 0, 0, 0, 0, 0]), 0.0, move_time)
     if effector_half_width is not None and "U_lower" not in kw and "U_upper" not in kw:
-        kw["U_lower"], kw["U_upper"] = effector_bounds(effector_half_width)
+        if isinstance(effector_half_width, str):
+            if effector_half_width != "plate":
+                raise ValueError(
+                    f"grasp_adaptation_problem: effector_half_width must be 'plate', a "
+                    f"half width [m] or None, got {effector_half_width!r}"
+                )
+            kw["U_lower"], kw["U_upper"] = plate_bounds(system, edge_margin)
+        else:
+            kw["U_lower"], kw["U_upper"] = effector_bounds(effector_half_width, edge_margin)
     return GraspPlanProblem(
         system=system,
         T=T,

@@ -26,7 +26,7 @@ from casroll.control.references import Quintic, Sampled
 from casroll.model.system import paper_system
 from casroll.scenario.tasks import centering_task, grasp_adaptation_task
 from casroll.show.plots import paper_figures, summarize
-from casroll.sim.simulator import SimResult, SimulationError, Simulator
+from casroll.sim.simulator import SimResult, SimulationError, Simulator, Tolerances
 
 MU = 0.5  # real friction coefficient; the law keeps |Ft| <= 0.9 MU fn
 FN_MIN = 1.0  # default Tracker.params fn_min [N]
@@ -35,6 +35,11 @@ U2_COLS, U4_COLS, U1_COLS, U3_COLS = [20, 21], [25, 26], [18, 19], [23, 24]
 
 
 # ---------------------------------------------------------------------- fixtures
+#: The pole tests roll a contact past the 0.2 m plate on its way to the ball's pole: the
+#: opt-out (a warning, not an error, off the plate) lets them reach the pole.
+PLATE_WARNS = Tolerances(plate_overhang=math.inf)
+
+
 @pytest.fixture(scope="module")
 def system():
     return paper_system()
@@ -235,13 +240,14 @@ def test_reference_onto_the_sphere_pole_raises(system, grasp):
     goal[6] = math.pi
     t1 = np.where(np.arange(10) == 6, 0.5, 0.0)
     ref = Quintic.make(start, goal, 0.0, t1)
+    sim = Simulator(sim.tracker, dt=1e-3, tolerances=PLATE_WARNS)
     with pytest.raises(SimulationError, match=r"U2 \(object, contact 1\) reached a singular point"):
         sim.run(task.x0, ref, 0.6)
 
 
 def test_step_through_the_pole_raises(system):
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
-    sim = Simulator(Tracker(system, task.output), dt=1e-3)
+    sim = Simulator(Tracker(system, task.output), dt=1e-3, tolerances=PLATE_WARNS)
     with pytest.raises(SimulationError, match="singular"):
         sim.run(task.x0, task.reference, task.T)
 
@@ -422,6 +428,7 @@ def test_pole_crossed_inside_a_chunk_is_reported_at_its_time(pole_crossing, chun
     if chunk > 1:
         assert 10 < (t_cross / dt) % chunk < chunk - 10  # in the middle of a chunk
     with pytest.raises(SimulationError) as err:
-        Simulator(tracker, dt=dt, chunk=chunk).run(task.x0, task.reference, task.T)
+        sim = Simulator(tracker, dt=dt, chunk=chunk, tolerances=PLATE_WARNS)
+        sim.run(task.x0, task.reference, task.T)
     t_rep = _reported_time(err.value)
     assert t_cross - 0.5 * dt <= t_rep <= t_cross + dt + 1e-12, (t_rep, t_cross)

@@ -13,7 +13,7 @@ import casroll as cr
 from casroll.control.law import OUTPUT_I, Tracker
 from casroll.control.references import Quintic
 from casroll.scenario.tasks import START_X2, centering_task, grasp_adaptation_task
-from casroll.sim.simulator import SimulationError, Simulator
+from casroll.sim.simulator import SimulationError, Simulator, Tolerances
 
 
 @pytest.fixture(scope="module")
@@ -25,9 +25,11 @@ def setup():
 
 def test_contact_off_the_plate_at_the_start_warns(setup, caplog):
     """Used to run silently with the contact 0.3 m out on a 0.2 m plate (the config refuses
-    such an offset; the API warns, as the plane itself stays regular)."""
+    such an offset; the API refuses it too -- tests/test_trust2_plate.py -- and only warns
+    with the opt-out plate_overhang = inf, as the plane itself stays regular)."""
     system, _, sim = setup
     task = centering_task(system, offset1=(0.3, 0.0))
+    sim = Simulator(sim.tracker, tolerances=Tolerances(plate_overhang=math.inf))
     with caplog.at_level(logging.WARNING, logger="casroll"):
         res = sim.run(task.x0, task.reference, 0.05)
     assert any(
@@ -41,11 +43,13 @@ def test_contact_off_the_plate_at_the_start_warns(setup, caplog):
 
 
 def test_contact_rolling_off_the_plate_warns_with_the_time(setup, caplog):
-    """lower = 1.2 rolls the ball 0.12 m along the 0.2 m plate: past its edge at 0.18 s."""
+    """lower = 1.2 rolls the ball 0.12 m along the 0.2 m plate: past its edge at 0.18 s
+    (an error by default, tests/test_trust2_plate.py; a warning with the opt-out)."""
     system = setup[0]
     task = grasp_adaptation_task(system, lower=1.2)
+    sim = Simulator(Tracker(system, task.output), tolerances=Tolerances(plate_overhang=math.inf))
     with caplog.at_level(logging.WARNING, logger="casroll"):
-        res = Simulator(Tracker(system, task.output)).run(task.x0, task.reference, 0.4)
+        res = sim.run(task.x0, task.reference, 0.4)
     msgs = [r.getMessage() for r in caplog.records if "left at" in r.getMessage()]
     assert len(msgs) == 2  # once per contact
     assert "U1 (effector 1) left at t = 0.18" in msgs[0]

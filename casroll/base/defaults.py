@@ -63,6 +63,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         # held outer loop is unstable with; warn when its poles differ from the
         # continuous design by more than this per decay time (0.6 % at 1 kHz, paper gains).
         "zoh_error_warn": 0.05,
+        # m: a contact this far past its plane effector's plate edge stops the run (a lost
+        # grasp); a length larger than the plate (e.g. 1) lets the run go on with a warning
+        "plate_overhang": 1e-4,
     },
     "centering": {
         "offset1": [0.04, -0.03],  # m, initial contact on effector 1
@@ -81,6 +84,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "scheme": "radau",  # radau | legendre
         "T": 3.0,  # s (the object moves for grasp_adaptation.move_time, then holds)
         "mass_error": 0.1,  # relative error of the tracker's object mass
+        # m, the plan keeps the effector contacts this far inside the plates' edges: the
+        # tracked contact (mass_error, perturbed start) wanders up to ~5 mm past the plan's
+        "edge_margin": 0.01,
     },
     "codegen": {
         "flags": "",  # "" = casroll.codegen.DEFAULT_FLAGS (per source group)

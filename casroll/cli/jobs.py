@@ -96,7 +96,7 @@ def simulate_task(
     )
     _warn_outside_cone(name, res.t, fm, cfg["control"]["mu"])
     summary["arms"] = arm_summary(system, res)
-    for line in arm_lines(summary["arms"]):
+    for line in arm_lines(summary["arms"]) + plots.plate_lines(summary["plate"]):
         log.info("%s: %s", name, line)
     files = []
     if figures:

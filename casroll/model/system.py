@@ -659,15 +659,16 @@ def paper_system(
         if body is None:
             m = defaults["effector_mass"] if effector_mass is None else effector_mass
             body = solids.effector_body(eff, m, plate, arg=f"effector{k + 1}_body")
-            if solids.builtin_kind(eff) == "plane" and eff.domain is None:
-                # The contact must stay on the plate's face.
-                lx, ly = 0.5 * float(plate[0]), 0.5 * float(plate[1])
-                eff = dataclasses.replace(eff, domain=((-lx, lx), (-ly, ly)))
         elif effector_mass is not None and effector_mass != body.mass:
             raise ValueError(
                 f"paper_system: effector_mass = {effector_mass} kg contradicts "
                 f"effector{k + 1}_body.mass = {body.mass} kg; give one of them"
             )
+        if solids.builtin_kind(eff) == "plane" and eff.domain is None:
+            # The contact must stay on the plate's face (also with a body given, as the
+            # configuration's are: its plane effectors had no plate to check).
+            lx, ly = 0.5 * float(plate[0]), 0.5 * float(plate[1])
+            eff = dataclasses.replace(eff, domain=((-lx, lx), (-ly, ly)))
         effectors.append(eff)
         bodies.append(body)
     return TwoArmSystem(

@@ -28,6 +28,7 @@ from matplotlib.figure import Figure
 
 from casroll.base.defaults import DEFAULTS
 from casroll.control.forces import force_measures
+from casroll.sim.checks import plate_margins
 from casroll.sim.simulator import SimResult, atomic_write
 
 _MU = DEFAULTS["control"]["mu"]  # the real friction coefficient
@@ -36,6 +37,7 @@ __all__ = [
     "PAPER_UNITS",
     "describe",
     "paper_figures",
+    "plate_lines",
     "plot_contact_coordinates",
     "plot_effector_loci",
     "plot_forces",
@@ -180,7 +182,10 @@ def summarize(result: SimResult, mu: float = _MU) -> dict:
     ``steps`` (for each output whose reference is a constant different from its initial
     value: ``start``, ``goal`` and :func:`step_metrics`), ``min_normal_force`` [N] and
     ``min_cone_margin`` [N] (``mu fn - |Ft|`` with the real friction coefficient ``mu``)
-    per contact, ``cone_ok_min``, ``max_residuals`` and the run's ``meta``.
+    per contact, ``cone_ok_min``, ``max_residuals``, ``plate`` (per effector contact on a
+    plate, ``meta['plates']``: the coordinate that came closest to its edge and
+    ``margin_mm`` inside it, :func:`casroll.sim.checks.plate_margins`; empty without
+    plates) and the run's ``meta``.
     """
     names = _output_names(result)
     err = result.error[-1]
@@ -206,8 +211,33 @@ def summarize(result: SimResult, mu: float = _MU) -> dict:
         "cone_ok_min": float(np.min(result.cone_ok)),
         "max_residuals": result.max_residuals(),
         "max_cond_decoupling": result.meta.get("max_cond_decoupling"),
+        "plate": _plate_summary(result),
         "meta": result.meta,
     }
+
+
+def _plate_summary(result: SimResult) -> dict:
+    """:func:`casroll.sim.checks.plate_margins` of the run's effector contacts against the
+    plates it recorded (``meta['plates']``; ``{}`` without)."""
+    plates = result.meta.get("plates") or {}
+    if not plates:
+        return {}
+    coords = {n: _coordinate(result, n) for n in ("u1", "v1", "u3", "v3")}
+    return plate_margins(plates, coords, result.t)
+
+
+def plate_lines(plate: dict) -> list[str]:
+    """One line per effector contact of a ``plate`` summary (:func:`summarize`,
+    :func:`casroll.sim.checks.plate_margins`): its closest approach to the plate's edge."""
+    return [
+        f"{label}: closest to the plate's edge at t = {m['t_s']:.3g} s, {m['coordinate']} = "
+        f"{m['value_m']:+.4f} m, "
+        f"{m['margin_mm']:.1f} mm inside the plate's edge {m['edge_m']:+.3g} m"
+        if m["margin_mm"] >= 0
+        else f"{label}: off the plate at t = {m['t_s']:.3g} s, {m['coordinate']} = "
+        f"{m['value_m']:+.4f} m, {-m['margin_mm']:.1f} mm past its edge {m['edge_m']:+.3g} m"
+        for label, m in plate.items()
+    ]
 
 
 def describe(summary: dict) -> list[str]:
@@ -225,12 +255,17 @@ def describe(summary: dict) -> list[str]:
         f"{cm[1]:.3f} N; cone_ok {summary['cone_ok_min']:.0f}",
         "max residuals: " + ", ".join(f"{k} {v:.1e}" for k, v in summary["max_residuals"].items()),
     ]
-    return lines
+    return lines + plate_lines(summary.get("plate") or {})
 
 
 # ---------------------------------------------------------------------- figures
 def plot_effector_loci(result: SimResult, path, units: Mapping[str, str] = PAPER_UNITS) -> Path:
-    """Contact loci on the two effectors, ``v1`` vs ``u1`` and ``v3`` vs ``u3`` (Fig. 7)."""
+    """Contact loci on the two effectors, ``v1`` vs ``u1`` and ``v3`` vs ``u3`` (Fig. 7),
+    with the plates' edges the run recorded (``meta['plates']``) dotted."""
+    from casroll.ocp.compare import draw_plate_edges
+
+    plates = result.meta.get("plates") or {}
+    margins = _plate_summary(result)
     fig = Figure(figsize=(10, 4.6), layout="constrained")
     axes = fig.subplots(1, 2)
     for ax, block in zip(axes, ("U1", "U3"), strict=True):
@@ -245,7 +280,13 @@ def plot_effector_loci(result: SimResult, path, units: Mapping[str, str] = PAPER
             ax.plot(ur[-1], vr[-1], "+", color="k", ms=14, mew=2, label="reference (goal)")
         ax.set_xlabel(f"{un} [{unit}]")
         ax.set_ylabel(f"{vn} [{unit}]")
-        ax.set_title(f"Contact point on {_WHERE[block]} ({block})")
+        title = f"Contact point on {_WHERE[block]} ({block})"
+        label = f"{block} ({_WHERE[block]})"
+        if label in plates:
+            draw_plate_edges(ax, plates[label], whole=True)
+            m = margins[label]
+            title += f"\n{m['coordinate']} {m['margin_mm']:.1f} mm inside the plate's edge"
+        ax.set_title(title)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True)
         ax.legend(loc="best", fontsize="small")

@@ -9,11 +9,16 @@ squeeze's compression of each contact -- plus the surfaces' domains and a joint 
 singularity measures, and raises :class:`SimulationError` at the *earliest* state that
 fails, naming the time, the quantity, its value, the tolerance and the likely cause (time
 step too large for the gains, a motion too fast for the step, a chart singularity,
-integration drift). A contact past a plane effector's plate (its domain) only warns.
+integration drift). A contact past a plane effector's plate (its domain) by more than
+``Tolerances.plate_overhang`` stops the run too (a contact off its effector is a lost
+grasp); past the plate by 1e-3 of its width it warns, once per contact -- all it does
+with ``plate_overhang = inf`` (``checks.plate_overhang`` of a configuration: any length
+longer than the plate, e.g. 1 m).
 
 :meth:`RunChecks.check_grasp` refuses an initial state where squeezing along the line
 between the contacts does not press on both (an object normal that points into the body
-fails here), both contacts at one point, or a contact outside its surface's domain.
+fails here), both contacts at one point, or a contact outside its surface's domain (off
+a plane effector's plate by more than ``plate_overhang``).
 The checks of the input before a run are in :mod:`casroll.control.preflight`.
 """
 
@@ -21,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 
@@ -45,6 +50,8 @@ __all__ = [
     "SimulationError",
     "Tolerances",
     "max_condition",
+    "plate_edges",
+    "plate_margins",
 ]
 
 log = logging.getLogger(__name__)
@@ -78,17 +85,80 @@ _WHAT = {
     "spin": "relative spin",
 }
 #: Rows of U holding U1, U2, U3, U4 (two each); in the state offset by the U block.
-_U_IN_U = np.array(
-    Layout.build(((), ()), ((), ()), ("",) * 10).U.indices(
-        ("u1", "v1", "u2", "v2", "u3", "v3", "u4", "v4")
-    )
-)
+_U_LAYOUT = Layout.build(((), ()), ((), ()), ("",) * 10).U
+_U_IN_U = np.array(_U_LAYOUT.indices(("u1", "v1", "u2", "v2", "u3", "v3", "u4", "v4")))
 _CONTACT_POINTS = (
     "U1 (effector 1)",
     "U2 (object, contact 1)",
     "U3 (effector 2)",
     "U4 (object, contact 2)",
 )
+#: Names of the coordinates of U1 .. U4, in the order of ``_U_IN_U``.
+_UV_NAMES = ("u1", "v1", "u2", "v2", "u3", "v3", "u4", "v4")
+#: The effector contacts: label, surface attribute, coordinate names.
+_EFFECTOR_CONTACTS = (
+    (_CONTACT_POINTS[0], "effector1", ("u1", "v1")),
+    (_CONTACT_POINTS[2], "effector2", ("u3", "v3")),
+)
+
+
+def _is_plate(surface) -> bool:
+    """A plane with a bounded domain: a plate's face (the chart stays regular past it)."""
+    dom = surface.domain
+    return (
+        builtin_kind(surface) == "plane"
+        and dom is not None
+        and all(math.isfinite(float(b)) for pair in dom for b in pair)
+    )
+
+
+def plate_edges(system: TwoArmSystem) -> dict[str, list[list[float]]]:
+    """The plate of each plane effector of ``system``: contact label (``"U1 (effector
+    1)"``, ``"U3 (effector 2)"``) -> ``[[u_lo, u_hi], [v_lo, v_hi]]`` [m], its surface's
+    domain (``paper_system``'s ``plate``); effectors without a plate are left out."""
+    out = {}
+    for label, attr, _ in _EFFECTOR_CONTACTS:
+        srf = getattr(system, attr)
+        if _is_plate(srf):
+            out[label] = [[float(b) for b in pair] for pair in srf.domain]
+    return out
+
+
+def plate_margins(edges: dict, U, t) -> dict[str, dict]:
+    """How close each effector contact of ``edges`` (:func:`plate_edges`) came to its
+    plate's edge along contact coordinates ``U`` at times ``t`` (K,): ``U`` is (K, 10) (the
+    state's ``U`` block) or a mapping of coordinate names (``"u1"``, ``"v1"``, ...) to
+    (K,) arrays.
+
+    Per contact label: ``coordinate`` (e.g. ``"v3"``), its ``value_m`` and the
+    ``edge_m`` it came closest to (or went furthest past), at ``t_s``, and
+    ``margin_mm``, the distance inside that edge [mm] (negative: off the plate).
+    """
+    if not isinstance(U, Mapping):
+        U = np.atleast_2d(np.asarray(U, float))
+        U = {n: U[:, _U_LAYOUT.index(n)] for _, _, names in _EFFECTOR_CONTACTS for n in names}
+    t = np.atleast_1d(np.asarray(t, float))
+    out = {}
+    for label, _, names in _EFFECTOR_CONTACTS:
+        if label not in edges:
+            continue
+        best = None
+        for name, (lo, hi) in zip(names, edges[label], strict=True):
+            c = np.asarray(U[name], float)
+            inside = np.minimum(c - lo, hi - c)
+            k = int(np.argmin(inside))
+            if best is None or inside[k] < best[0]:
+                edge = lo if c[k] - lo < hi - c[k] else hi
+                best = (float(inside[k]), name, float(c[k]), float(edge), float(t[k]))
+        m, name, value, edge, tk = best
+        out[label] = {
+            "coordinate": name,
+            "value_m": value,
+            "edge_m": edge,
+            "t_s": tk,
+            "margin_mm": 1e3 * m,
+        }
+    return out
 
 
 class SimulationError(RuntimeError):
@@ -110,7 +180,10 @@ class Tolerances:
     at any state of the run. ``rk4_error_warn``: the RK4 error estimate on the designed
     error dynamics (:func:`casroll.control.preflight.rk4_error`) above which the run warns;
     ``zoh_error_warn``: the same for sampled-data control
-    (:func:`casroll.control.preflight.zoh_gain_check`).
+    (:func:`casroll.control.preflight.zoh_gain_check`). ``plate_overhang`` [m]: how far a
+    contact may pass its plane effector's plate edge (the surface's domain) before the
+    run stops with :class:`SimulationError` (an initial state that far off is refused,
+    ``ValueError``); ``math.inf`` only warns (once per contact, ``meta['warnings']``).
     """
 
     gap: float = _CHECKS["gap"]
@@ -120,12 +193,15 @@ class Tolerances:
     spin: float = _CHECKS["spin"]
     rk4_error_warn: float = _CHECKS["rk4_error_warn"]
     zoh_error_warn: float = _CHECKS["zoh_error_warn"]
+    plate_overhang: float = _CHECKS["plate_overhang"]
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            object.__setattr__(
-                self, f.name, finite_positive(f"tolerance {f.name}", getattr(self, f.name))
-            )
+            v = getattr(self, f.name)
+            if f.name == "plate_overhang" and isinstance(v, (int, float)) and v == math.inf:
+                object.__setattr__(self, f.name, math.inf)  # the opt-out: only warn
+                continue
+            object.__setattr__(self, f.name, finite_positive(f"tolerance {f.name}", v))
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -271,6 +347,42 @@ class RunChecks:
         uv = X[self._uv_rows].reshape(4, 2, -1)
         return ((uv < lo) | (uv > hi)).any(axis=1)
 
+    @cached_property
+    def _plate_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (4, 2, 1) past which a contact is off its plate: a plane's
+        plate widened by ``tolerances.plate_overhang``; unbounded elsewhere."""
+        lo, hi = self._domains
+        over = self.tolerances.plate_overhang
+        soft = self._soft[:, None]
+        lo = np.where(soft, lo - over, -np.inf)
+        hi = np.where(soft, hi + over, np.inf)
+        return lo[:, :, None], hi[:, :, None]
+
+    def _off_plate(self, X) -> np.ndarray:
+        """(4, K) True where a contact point lies off its plate by more than
+        ``tolerances.plate_overhang`` (never with ``plate_overhang = inf``)."""
+        lo, hi = self._plate_limits
+        uv = X[self._uv_rows].reshape(4, 2, -1)
+        return ((uv < lo) | (uv > hi)).any(axis=1)
+
+    def _plate_message(self, x, i: int, when: str) -> str:
+        """One line: which coordinate of contact ``i`` is off its plate, by how much."""
+        uv = x[self._uv_rows].reshape(4, 2)[i]
+        lo, hi = self._domains
+        over = np.maximum(lo[i] - uv, uv - hi[i])  # > 0 past an edge
+        j = int(np.argmax(over))
+        name = _UV_NAMES[2 * i + j]
+        edge = lo[i, j] if uv[j] < lo[i, j] else hi[i, j]
+        tol = self.tolerances.plate_overhang
+        return (
+            f"contact {_CONTACT_POINTS[i]} {when}: {name} = {uv[j]:.4g} m is "
+            f"{1e3 * over[j]:.3g} mm past the plate's edge {name} = {edge:+.4g} m (more than "
+            f"checks.plate_overhang = {tol:g} m); a contact off its effector is a lost "
+            f"grasp. Keep the contacts on the plate (plan with a margin, plan.edge_margin; a "
+            f"gentler reference; a larger model.plate_size), or let the run go on with a "
+            f"warning: checks.plate_overhang = 1 (Tolerances(plate_overhang=math.inf))."
+        )
+
     def _warn_soft(self, X, t, when: str | None = None, outside=None) -> None:
         """Log (once per contact and run) a contact past a plane's plate; record it.
         ``outside``: :meth:`_outside` of ``X`` if already evaluated."""
@@ -333,6 +445,13 @@ class RunChecks:
     def check_grasp(self, x0) -> None:
         """Refuse a state where squeezing along the contacts' line fails to compress one."""
         x0 = np.asarray(x0, float)
+        off = self._off_plate(x0[:, None])[:, 0]
+        if off.any():
+            raise ValueError(
+                self._plate_message(
+                    x0, int(np.argmax(off)), "is off its plate at the initial state"
+                )
+            )
         self._warn_soft(x0[:, None], [0.0], "at the initial state")
         outside = self._outside(x0[:, None])[:, 0] & ~self._soft
         if outside.any():
@@ -433,6 +552,7 @@ class RunChecks:
     def _check_finite(self, X, t, prev=None) -> None:
         C = self._rows(X)
         outside = self._outside(X)
+        off = self._off_plate(X)
         peaks = C[:10].reshape(5, -1).max(axis=1)  # per residual, both contacts
         for n, v in zip(RESIDUALS, peaks.tolist(), strict=True):
             self.max_seen[n] = max(self.max_seen.get(n, 0.0), v)
@@ -442,17 +562,20 @@ class RunChecks:
             and not (C[10:15] < lower).any()
             and not (C[_SQUEEZE : _SQUEEZE + 2] <= SQUEEZE_MIN).any()
             and not outside.any()
+            and not off.any()
         )
         if not fine or self._arm_failures(X, t, prev, C) is not None:
-            self._diagnose(X, t, C, outside, prev)  # the earliest failure, named
+            self._diagnose(X, t, C, outside, prev, off)  # the earliest failure, named
         try:
             self.tracker.check_decoupling(X[:, -1], t[-1], cond=self._condition(X[:, -1]))
         except ValueError as err:
             raise SimulationError(str(err)) from None
 
-    def _diagnose(self, X, t, C, outside, prev) -> None:
+    def _diagnose(self, X, t, C, outside, prev, off=None) -> None:
         """Raise at the earliest state of ``X`` that fails a check (rows ``C``); only warn
-        for a contact past a plane's plate."""
+        for a contact past a plane's plate by less than ``plate_overhang``. ``off``:
+        :meth:`_off_plate` of ``X`` if already evaluated."""
+        off = self._off_plate(X) if off is None else off
         tol = self.tolerances
         K = X.shape[1]
         res = {n: C[2 * i : 2 * i + 2] for i, n in enumerate(RESIDUALS)}
@@ -463,10 +586,12 @@ class RunChecks:
             "squeeze": (squeeze <= SQUEEZE_MIN).any(axis=0),
             "residual": np.zeros(K, bool),
             "domain": (outside & ~self._soft[:, None]).any(axis=0),
+            "plate": off.any(axis=0),
         }
         for n in RESIDUALS:
             bad["residual"] |= (res[n] > getattr(tol, n)).any(axis=0)
-        self._warn_soft(X, t, outside=outside)
+        # a contact that goes off its plate by more than plate_overhang is an error below
+        self._warn_soft(X, t, outside=outside & ~off.any(axis=1)[:, None])
         arm = self._arm_failures(X, t, prev, C)
         firsts = [int(np.argmax(b)) for b in bad.values() if b.any()]
         if arm is not None:
@@ -496,6 +621,11 @@ class RunChecks:
             if bad["domain"][k]:
                 i = int(np.argmax(self._outside(X[:, k : k + 1])[:, 0] & ~self._soft))
                 raise SimulationError(self._domain_message(X[:, k], i, f"left at t = {t[k]:.4g} s"))
+            if bad["plate"][k]:
+                i = int(np.argmax(off[:, k]))
+                raise SimulationError(
+                    self._plate_message(X[:, k], i, f"went off its plate at t = {t[k]:.4g} s")
+                )
             if bad["residual"][k]:
                 raise SimulationError(self._residual_message(X[:, k], t[k], res, k))
             c = int(np.argmin(squeeze[:, k]))

@@ -15,7 +15,8 @@ state, the time step against the gains) and :mod:`casroll.sim.checks` checks *ev
 integrator produced --
 each chunk of the rollout, whichever Function made it, and the CVODES states -- for the
 contact residuals (gap, normal, psi, slip, spin against ``Simulator.tolerances``), chart,
-Euler-angle and arm singularities and the squeeze; a failure raises
+Euler-angle and arm singularities, the squeeze and the surfaces' domains (a contact off
+its plane effector's plate by more than ``Tolerances.plate_overhang``); a failure raises
 :class:`~casroll.sim.checks.SimulationError` naming the time, the value and the likely cause.
 
 The result (:class:`SimResult`) holds ``t, x, y, y_ref, tau, lambda`` and the constraint
@@ -68,6 +69,7 @@ from casroll.sim.checks import (
     SimulationError,
     Tolerances,
     max_condition,
+    plate_edges,
 )
 from casroll.sim.checks import NORMAL_FLIP as NORMAL_MAX
 from casroll.sim.result import SimResult
@@ -478,6 +480,9 @@ class Simulator:
             res.meta["rk4_error_estimate"] = checks.rk4_info["error"]
         if checks.events:
             res.meta["warnings"] = list(checks.events)
+        plates = plate_edges(self.system)
+        if plates:  # the effectors' plates the contacts were checked against [m]
+            res.meta["plates"] = plates
         return res
 
     def _run_rk4(self, x0, ref, n_steps, every, p, check):
