@@ -2,6 +2,6 @@
 
 import sys
 
-from casroll.cli.main import main
+from casroll.cli.driver import main
 
 sys.exit(main())

@@ -12,7 +12,7 @@ import pytest
 from numpy.testing import assert_allclose
 from oracles import locus_error_bounds
 
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.control.law import OUTPUT_II, Gains, Tracker
 from casroll.scenario.config import ConfigError, build_system, load_config
 from casroll.sim.simulator import SimResult
@@ -124,7 +124,7 @@ def test_simulate_command_writes_data_figures_and_a_summary_that_agree(tmp_path)
 
 def test_console_script_help_runs():
     proc = subprocess.run(
-        [sys.executable, "-m", "casroll.cli.main", "--help"],
+        [sys.executable, "-m", "casroll.cli.driver", "--help"],
         capture_output=True,
         text=True,
         check=False,

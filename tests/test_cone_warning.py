@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.control.forces import force_measures
 
 

@@ -20,7 +20,7 @@ from numpy.testing import assert_allclose
 
 import casroll as cr
 from casroll.base.extras import MissingExtraError
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.control.law import OUTPUT_II, Tracker
 from casroll.crosscheck.job import CrosscheckError, crosscheck, crosscheck_job
 from casroll.crosscheck.replay import build_scene, hermite5, replay

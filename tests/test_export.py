@@ -18,7 +18,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 import casroll as cr
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.control.law import OUTPUT_I, Tracker
 from casroll.io.export import export, read_csv
 from casroll.io.recording import load_recording

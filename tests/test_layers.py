@@ -55,10 +55,10 @@ def _append(path: Path, text: str) -> None:
 
 def test_a_planted_upward_import_is_reported(tmp_path):
     root = _tree(tmp_path)
-    _append(root / "casroll/model/geometry.py", "def _f():\n    from casroll.cli.main import main\n")
+    _append(root / "casroll/model/geometry.py", "def _f():\n    from casroll.cli.driver import main\n")
     found = violations(root)
     (v,) = [line for line in found if not line.startswith("import cycle")]
-    assert "casroll/model/geometry.py" in v and "casroll.cli.main (cli), a layer above" in v
+    assert "casroll/model/geometry.py" in v and "casroll.cli.driver (cli), a layer above" in v
     # the CLI imports the model, so the planted import closes a cycle too
     assert any("casroll.model.geometry" in line for line in found if "cycle" in line)
 

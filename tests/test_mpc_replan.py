@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from casroll import paper_system
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.replan import Replanner, check_period
 from casroll.ocp.solve import GraspPlanner

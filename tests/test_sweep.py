@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.sim.checks import Tolerances
 from casroll.sweep import PARAMETERS, SweepError, load_sweep
 from casroll.sweep.report import classify, wilson

@@ -103,7 +103,7 @@ def test_garbage_or_truncated_plan_files_are_bad_input_and_write_nothing(tmp_pat
         p = run_cli(["compare", paths[name], "--out", out, "-q"], tmp_path)
         assert p.returncode == 2, p.stderr
         assert_clean_error(p.stderr, str(paths[name]), expect[name])
-    from casroll.cli.main import main  # ... and every kind in-process (fast)
+    from casroll.cli.driver import main  # ... and every kind in-process (fast)
 
     for name, path in paths.items():
         assert main(["compare", str(path), "--out", str(out), "-q"]) == 2, name
@@ -124,7 +124,7 @@ def full(path, write):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
     return real(path, write)
 files.atomic_write = full  # save_npz and write_text call it through the module
-from casroll.cli.main import main
+from casroll.cli.driver import main
 sys.exit(main(["simulate", "centering", "--out", {str(out)!r}, *{SHORT!r}]))
 """
     p = run_python(code, tmp_path)
@@ -266,7 +266,7 @@ import casroll.show.plots as plots
 def boom(*a, **k):
     raise RuntimeError("summary failed on purpose")
 plots.summarize = boom
-from casroll.cli.main import main
+from casroll.cli.driver import main
 sys.exit(main(["simulate", "centering", "--out", {str(out)!r}, *{SHORT!r}]))
 """
     p = run_python(code, tmp_path)

@@ -13,7 +13,7 @@ import logging
 import pytest
 
 from casroll.base.defaults import DEFAULTS as REGISTRY
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.control.law import Gains, Tracker
 from casroll.model.system import paper_system
 from casroll.scenario.config import DEFAULTS, ConfigError, load_config

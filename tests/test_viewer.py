@@ -14,7 +14,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 import casroll as cr
-from casroll.cli.main import main
+from casroll.cli.driver import main
 from casroll.control.law import OUTPUT_II, Tracker
 from casroll.io.recording import load_recording
 from casroll.model.rigid import rot_rpy

@@ -1,6 +1,6 @@
 """The command line: ``casroll demo | simulate | codegen | plan | compare | mpc | sweep | ...``.
 
-* :mod:`~casroll.cli.main` -- the driver: parser, results folders, exit statuses, signals;
+* :mod:`~casroll.cli.driver` -- the driver: parser, results folders, exit statuses, signals;
 * :mod:`~casroll.cli.commands` -- one command each, with its options and input checks;
 * :mod:`~casroll.cli.jobs` -- the simulate and demo jobs (figures, animation, summary);
 * :mod:`~casroll.cli.codegen` -- the codegen job and ``python -m casroll.codegen``.
@@ -8,6 +8,6 @@
 The library never imports this package.
 """
 
-from casroll.cli.main import COMMANDS, Command, Context, exit_status, main
+from casroll.cli.driver import COMMANDS, Command, Context, exit_status, main
 
 __all__ = ["COMMANDS", "Command", "Context", "exit_status", "main"]

@@ -57,7 +57,7 @@ from casroll.scenario.config import ConfigError, load_config
 
 __all__ = ["COMMANDS", "Command", "Context", "exit_status", "main"]
 
-log = logging.getLogger("casroll.cli.main")
+log = logging.getLogger("casroll.cli.driver")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
@@ -275,6 +275,12 @@ def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
             )
         ctx = Context(args, cfg, steps, folder.path if folder else None, inputs)
         summary = cmd.run(ctx)
+        # A signal whose exception a library swallowed (a C call that checks for signals and
+        # clears the error) still stops the run: it was seen, so the run is not finished.
+        if seen["signal"] == signal.SIGTERM:
+            raise Terminated
+        if seen["signal"] == signal.SIGINT:
+            raise KeyboardInterrupt
         if folder is not None:
             folder.finish(summary if summary is not None else command_summary(ctx))
             log.info("results in %s", folder.path)
