@@ -324,3 +324,45 @@ def test_casroll_mpc_refuses_bad_mpc_values_before_planning(tmp_path, setting, k
     assert_clean_error(p.stderr, f"mpc.{key} must be")
     assert not out.exists() and not (tmp_path / "casroll-runs").exists()
     assert "offline plan" not in p.stderr  # refused before the plan
+
+
+# ====================================================================== item 11
+def test_bench_out_writes_the_table_and_its_numbers(tmp_path):
+    """Before: ``casroll bench --out DIR`` printed the table and wrote nothing (DIR was not
+    even made): ``--out`` was silently ignored."""
+    import json
+
+    from cli_run import run_cli
+
+    out = tmp_path / "bench"
+    p = run_cli(["bench", "--out", out, "-q"], tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr
+    table = p.stdout.strip()
+    assert (out / "bench.txt").read_text().strip() == table
+    summary = json.loads((out / "summary.json").read_text())
+    rows = summary["bench"]
+    assert [r["path"] for r in rows] == [
+        "SX VM, reference law",
+        "SX VM, lean law",
+        "casadi.external",
+        "buffer() call",
+    ]
+    printed = [float(line.split()[-1]) for line in table.splitlines()[1:]]
+    assert printed == [round(r["us_per_call"], 2) for r in rows]
+    assert all(r["us_per_call"] > 0 for r in rows)
+    assert not (out / "INCOMPLETE").exists() and sorted(os.listdir(out)) == [
+        "bench.txt",
+        "summary.json",
+    ]
+
+
+def test_bench_out_into_a_used_folder_is_refused_before_measuring(tmp_path):
+    from cli_run import assert_clean_error, run_cli
+
+    used = tmp_path / "used"
+    used.mkdir()
+    (used / "keep.txt").write_text("mine")
+    p = run_cli(["bench", "--out", used], tmp_path, timeout=600)
+    assert p.returncode == 2, p.stderr
+    assert_clean_error(p.stderr, f"results folder {used} is in use")
+    assert sorted(os.listdir(used)) == ["keep.txt"] and p.stdout == ""

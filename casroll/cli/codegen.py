@@ -15,7 +15,15 @@ from casroll.control.law import OUTPUT_I, Tracker
 from casroll.scenario.config import ConfigError, build_system
 from casroll.sim.simulator import reference_layout
 
-__all__ = ["bench_table", "codegen_flags", "codegen_job", "codegen_lines", "main"]
+__all__ = [
+    "bench_rows",
+    "bench_table",
+    "codegen_flags",
+    "codegen_job",
+    "codegen_lines",
+    "format_bench",
+    "main",
+]
 
 log = logging.getLogger("casroll.codegen")
 
@@ -104,6 +112,18 @@ def _time_per_call(fn, n: int) -> float:
 
 def bench_table(cfg: dict, steps=None) -> str:
     """A quick timing table of the law's call paths (``casroll bench``)."""
+    return format_bench(bench_rows(cfg, steps))
+
+
+def format_bench(rows: list[tuple[str, float]]) -> str:
+    """The table of :func:`bench_rows` (microseconds per call)."""
+    lines = [f"{'control law path':28s} {'us/call':>10s}"]
+    lines += [f"{name:28s} {1e6 * t:10.2f}" for name, t in rows]
+    return "\n".join(lines)
+
+
+def bench_rows(cfg: dict, steps=None) -> list[tuple[str, float]]:
+    """``(path, seconds per call)`` of the law's call paths, measured."""
     info = codegen_job(cfg, None, steps)
     tracker = _cfg_tracker(cfg)[0]
     cm = codegen.load(info["sources"], flags=codegen_flags(cfg))
@@ -121,9 +141,7 @@ def bench_table(cfg: dict, steps=None) -> str:
         ("casadi.external", _time_per_call(lambda: ext(*args), 2000)),
         ("buffer() call", _time_per_call(d.call, 20000)),
     ]
-    lines = [f"{'control law path':28s} {'us/call':>10s}"]
-    lines += [f"{name:28s} {1e6 * t:10.2f}" for name, t in rows]
-    return "\n".join(lines)
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from casroll.base.files import atomic_write
 from casroll.base.progress import Steps
 from casroll.io.folders import ResultsFolder
 
@@ -185,9 +187,28 @@ def _cmd_export(ctx: Context) -> dict:
 
 
 def _cmd_bench(ctx: Context) -> None:
-    from casroll.cli.codegen import bench_table
+    """The table on stdout; with ``--out DIR`` also ``DIR/bench.txt`` and ``summary.json``
+    (the rows in microseconds per call). DIR is claimed first, as every command's results
+    folder (new or empty, else exit 2 before anything is measured); a bench that fails or
+    is interrupted leaves nothing there."""
+    from casroll.cli.codegen import bench_rows, format_bench
 
-    ctx.output = bench_table(ctx.cfg, ctx.steps)
+    folder = None
+    if ctx.args.out is not None:
+        line = shlex.join(["casroll", *getattr(ctx.args, "argv", ["bench"])])
+        folder = ResultsFolder.claim(ctx.args.out, "bench", line)
+    try:
+        rows = bench_rows(ctx.cfg, ctx.steps)
+        ctx.output = format_bench(rows)
+        if folder is not None:
+            atomic_write(folder.path / "bench.txt", lambda t: Path(t).write_text(ctx.output + "\n"))
+            us = [{"path": name, "us_per_call": 1e6 * t} for name, t in rows]
+            folder.finish(command_summary(ctx, bench=us))
+            log.info("results in %s", folder.path)
+    except BaseException:
+        if folder is not None:
+            folder.discard()
+        raise
     return None
 
 
@@ -332,7 +353,14 @@ COMMANDS: list[Command] = [
         config=False,  # validates its own file, --config and --set (sweep tables too)
         out_help="sweep folder: a new one, or the same sweep's to resume (default: new)",
     ),
-    Command("bench", "timing table of the controller paths", _cmd_bench, results=False),
+    Command(
+        "bench",
+        "timing table of the controller paths",
+        _cmd_bench,
+        results=False,  # a folder only with --out (claimed by the command)
+        out_help="also write the table (bench.txt) and summary.json to DIR: a new or empty "
+        "folder (default: print the table only)",
+    ),
     Command(
         "mpc",
         "robustness scenario: tracker, +integral, MPC + re-planning",
