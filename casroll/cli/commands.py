@@ -1,6 +1,6 @@
 """The ``casroll`` subcommands (the CLI's command table): what each does, its own
 options and the inputs it checks before a results folder exists. The driver -- parsing,
-results folders, exit statuses, signals -- is :mod:`casroll.cli.main`. No physics here.
+results folders, exit statuses, signals -- is :mod:`casroll.cli.driver`. No physics here.
 
 Adding a subcommand: write ``_cmd_x(ctx) -> dict | None`` (the summary written to
 ``summary.json``; ``None`` for commands without a results folder), optionally a
@@ -25,7 +25,7 @@ from casroll.io.folders import ResultsFolder
 
 __all__ = ["COMMANDS", "Command", "Context", "command_summary"]
 
-log = logging.getLogger("casroll.cli.main")
+log = logging.getLogger("casroll.cli.driver")
 
 
 # ====================================================================== commands
@@ -245,8 +245,9 @@ def _cmd_sweep(ctx: Context) -> None:
             ctx.steps.console if ctx.steps.enabled else None,
         )
     except KeyboardInterrupt:
-        if fresh and not any(out.iterdir()):
+        if fresh and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
+        if not (out / "sweep.json").is_file():  # stopped before its first run: nothing kept
             raise
         raise KeyboardInterrupt(
             f"finished runs are kept in {out}; resume with the same command and --out {out}"
@@ -300,6 +301,9 @@ def _args_compare(p):
     )
 
 
+#: The subcommands, in the order ``casroll --help`` lists them.
+#:
+#: :meta hide-value:
 COMMANDS: list[Command] = [
     Command(
         "demo",

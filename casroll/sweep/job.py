@@ -6,8 +6,9 @@ import json
 import logging
 from pathlib import Path
 
-from casroll.sweep.runner import rerun, run_sweep
+from casroll.sweep.runner import SweepRunError, check_executor, rerun, run_sweep
 from casroll.sweep.spec import SweepError, load_sweep
+from casroll.sweep.store import check_rerun_folder
 
 __all__ = ["sweep_job"]
 
@@ -35,6 +36,7 @@ def sweep_job(
     if run is not None:
         if dask is not None:
             raise SweepError("--run re-runs one run here; drop --dask")
+        check_rerun_folder(out, spec)
         row, trace = rerun(spec, run, out)
         from casroll.base.files import write_json
         from casroll.sim.simulator import save_npz
@@ -46,10 +48,19 @@ def sweep_job(
             files.append(save_npz(out / f"run-{run}.npz", trace))
         log.info("run %d: %s %s", run, row["status"], row["message"])
         return {"row": row, "files": [str(f) for f in files]}
+    if dask is not None:
+        check_executor(dask)  # a malformed address is bad input, before anything runs
     executor = dask if dask is not None else ("serial" if workers == 1 else "processes")
-    res = run_sweep(
-        spec, out, executor=executor, workers=workers, progress=console, figures=figures
-    )
+    try:
+        res = run_sweep(
+            spec, out, executor=executor, workers=workers, progress=console, figures=figures
+        )
+    except MemoryError:
+        raise SweepRunError(
+            f"out of memory while running the sweep into {out} (finished runs, if any, are "
+            f"kept there): fewer workers (--workers), smaller batches ([execution] batch) or "
+            f"a shorter task (simulate.T); then run it again with the same --out to resume"
+        ) from None
     s = res.summary
     lo, hi = s["success_ci95_wilson"]
     log.info(

@@ -54,7 +54,9 @@ __all__ = ["METRICS", "N_PUSH", "VARIANTS", "ClosedLoop", "compile_function"]
 
 log = logging.getLogger("casroll.sweep")
 
+#: Length of the loop's ``push`` input: ``[F (3), T (3), t_on, t_off]``.
 N_PUSH = N_WRENCH + 2
+#: The loop's variants: the law at every RK4 stage, or held over a control period.
 VARIANTS = ("continuous", "sampled")
 
 #: Running metrics: name -> (initial value, "min" | "max" | "first" | "sum").

@@ -1,10 +1,16 @@
 """Running a sweep: serial, local processes or a Dask cluster, one code path.
 
-``run_sweep(spec, out)`` opens (or resumes) the results folder, connects the executor
-(before anything is compiled, so an unreachable scheduler fails fast), compiles the
-closed loop once (content-keyed cache), draws every pending run's inputs in this process,
-sends batches of runs to the workers, keeps each finished batch on disk atomically and
-finally writes ``runs.csv``, ``summary.json``/``summary.txt`` and the figures.
+``run_sweep(spec, out)`` first checks everything it can before it writes anything: the
+executor's address (its syntax, then whether a Dask scheduler answers there, with a
+timeout), the task (a plan file must be a plan for the sweep's model), and it compiles the
+closed loop once (content-keyed cache; a cache folder that cannot be written is named with
+its variable). Only then does it claim the results folder (:class:`~casroll.sweep.store.Store`:
+locked, refused when it holds anything else) and run: it draws the pending runs' inputs in
+this process batch by batch, as the workers take them (never the whole list at once),
+keeps each finished batch on disk atomically and finally writes ``runs.csv``,
+``summary.json``/``summary.txt`` and the figures. A sweep that stops before its first run
+is on disk leaves the folder as it found it; one that stops later (Ctrl-C, a worker that
+died) keeps its finished runs, and the same call resumes it.
 
 Executors (``executor=``): ``"serial"`` (this process), ``"processes"`` (a spawn-started
 ``ProcessPoolExecutor``), or a Dask address (``"local"`` starts a ``LocalCluster``;
@@ -20,8 +26,13 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import re
+import shutil
+import socket
+import struct
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,10 +43,19 @@ from casroll.sweep.sampling import Sampler
 from casroll.sweep.spec import PARAMETERS, SweepError, SweepSpec
 from casroll.sweep.store import Store, write_table
 
-__all__ = ["COLUMNS", "SweepResult", "rerun", "run_sweep"]
+__all__ = [
+    "COLUMNS",
+    "CONNECT_TIMEOUT_S",
+    "SweepResult",
+    "SweepRunError",
+    "check_executor",
+    "rerun",
+    "run_sweep",
+]
 
 log = logging.getLogger("casroll.sweep")
 
+#: The columns of a sweep's table ``runs.csv``, in order.
 COLUMNS = [
     "index",
     "seed",
@@ -106,6 +126,123 @@ def _finish(row: dict, spec: SweepSpec) -> dict:
 
 
 # ---------------------------------------------------------------------- executors
+class SweepRunError(RuntimeError):
+    """The sweep stopped after it started (a worker died, the cluster failed): exit status
+    1; the finished runs are kept and the same call resumes."""
+
+
+#: Seconds to wait for a Dask scheduler to connect and answer its handshake.
+CONNECT_TIMEOUT_S = 10.0
+#: Protocols a Dask scheduler address may use (``host:port`` alone is tcp).
+_PROTOCOLS = ("tcp", "tls", "ws", "wss")
+_ADDRESS = re.compile(r"^(?:(?P<proto>[A-Za-z][A-Za-z0-9+.-]*)://)?(?P<rest>.*)$")
+
+
+def check_executor(executor: str) -> tuple[str, str, int] | None:
+    """``None`` for ``"serial"``, ``"processes"`` and ``"local"``; else the Dask address
+    as ``(protocol, host, port)``.
+
+    Raises
+    ------
+    SweepError
+        A malformed address (no host, no or a non-numeric port, an unknown protocol).
+    """
+    if executor in ("serial", "processes", "local"):
+        return None
+    eg = "use --dask local or --dask tcp://HOST:PORT (e.g. tcp://scheduler:8786)"
+    m = _ADDRESS.match(str(executor).strip())
+    proto, rest = (m["proto"] or "tcp").lower(), m["rest"]
+    if proto not in _PROTOCOLS:
+        raise SweepError(
+            f"--dask {executor!r}: unknown protocol {proto + '://'!r} (a Dask scheduler "
+            f"listens on {', '.join(p + '://' for p in _PROTOCOLS)}): {eg}"
+        )
+    if rest.startswith("["):  # [IPv6]:port
+        host, _, port = rest[1:].partition("]")
+        port = port[1:] if port.startswith(":") else ""
+    else:
+        host, _, port = rest.rpartition(":") if ":" in rest else (rest, "", "")
+    if not host:
+        raise SweepError(f"--dask {executor!r}: no scheduler host in the address: {eg}")
+    if "/" in host or any(c.isspace() for c in host):
+        raise SweepError(f"--dask {executor!r}: {host!r} is not a host name: {eg}")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        why = "no port" if not port else f"port {port!r} is not a number from 1 to 65535"
+        raise SweepError(f"--dask {executor!r}: {why}: {eg}")
+    return proto, host, int(port)
+
+
+def _recv(sock: socket.socket, n: int, deadline: float) -> bytes:
+    data = b""
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        sock.settimeout(left)
+        try:
+            chunk = sock.recv(n - len(data))
+        except TimeoutError:
+            break
+        if not chunk:
+            break
+        data += chunk
+    return data
+
+
+def _probe_scheduler(address: str, host: str, port: int, timeout: float) -> None:
+    """Check that a Dask scheduler answers at ``host:port`` (plain tcp) within ``timeout``
+    seconds: it sends its handshake (an 8-byte frame length, then the frames) as soon as
+    it accepts a connection, before the client says anything. A server that accepts and
+    stays silent is asked for ``HTTP`` once, to name the usual mistake (the dashboard's
+    port for the scheduler's).
+
+    Raises
+    ------
+    SweepError
+        Nothing listens there, the connection times out, or what answers is not a Dask
+        scheduler.
+    """
+    start = "Start one ('dask scheduler', then 'dask worker ADDRESS') or use --dask local"
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except TimeoutError:
+        raise SweepError(
+            f"cannot reach the Dask scheduler at {address!r}: no connection within "
+            f"{timeout:g} s. {start}"
+        ) from None
+    except OSError as err:
+        raise SweepError(
+            f"cannot reach the Dask scheduler at {address!r}: {err.strerror or err}. {start}"
+        ) from None
+    with sock:
+        head = _recv(sock, 8, time.monotonic() + timeout)
+        http = head.startswith(b"HTTP/")
+        if not head:
+            try:
+                sock.sendall(b"GET / HTTP/1.0\r\n\r\n")
+                http = _recv(sock, 5, time.monotonic() + 2.0) == b"HTTP/"
+            except OSError:
+                http = False
+        if http:
+            raise SweepError(
+                f"{address!r} is an HTTP server, not a Dask scheduler (the dashboard? It "
+                f"listens on :8787 by default, the scheduler on :8786): give the "
+                f"scheduler's address, e.g. tcp://{host}:8786"
+            )
+        if len(head) < 8:
+            raise SweepError(
+                f"{address!r} accepts connections but did not answer as a Dask scheduler "
+                f"within {timeout:g} s (no handshake): is the address the scheduler's "
+                f"(default port 8786)? {start}"
+            )
+        (n,) = struct.unpack("<Q", head)
+        if not 0 < n < 1 << 26:  # a handshake is a few hundred bytes
+            raise SweepError(
+                f"{address!r} answered, but not as a Dask scheduler (a first frame of {n} "
+                f"bytes): give the scheduler's address (default port 8786)"
+            )
+
+
 _CTX: Context | None = None
 
 
@@ -121,17 +258,18 @@ def _evaluate_global(batch: list[RunInput], threads: int) -> list[dict]:
 
 
 class _Serial:
+    """Evaluates each batch when it is submitted, in this process."""
+
     def __init__(self, ctx):
         self.ctx = ctx
 
     def submit(self, batch, threads):
-        return (batch, threads)  # evaluated one by one in as_completed (kept as it goes)
+        f = cf.Future()
+        f.set_result(evaluate(self.ctx, batch, threads))
+        return f
 
-    def as_completed(self, futures):
-        for batch, threads in futures:
-            f = cf.Future()
-            f.set_result(evaluate(self.ctx, batch, threads))
-            yield f
+    def wait(self, futures):
+        return list(futures)
 
     def close(self):
         pass
@@ -149,15 +287,15 @@ class _Processes:
     def submit(self, batch, threads):
         return self.pool.submit(_evaluate_global, batch, threads)
 
-    def as_completed(self, futures):
-        return cf.as_completed(futures)
+    def wait(self, futures):
+        return cf.wait(futures, return_when=cf.FIRST_COMPLETED).done
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _Dask:
-    def __init__(self, address: str, workers: int):
+    def __init__(self, address: str, workers: int, parsed: tuple[str, str, int] | None):
         # distributed logs every scheduler, nanny and worker start at INFO, in this process
         # and in the workers it spawns (its logging is configured when it is imported):
         # WARNING unless the user set DASK_LOGGING__DISTRIBUTED (or imported it already).
@@ -169,6 +307,18 @@ class _Dask:
                 "--dask needs the dask distributed package: pip install 'casroll[dask]'"
             ) from None
         self.cluster = None
+        if parsed is not None:
+            proto, host, port = parsed
+            if proto == "tcp":
+                _probe_scheduler(address, host, port, CONNECT_TIMEOUT_S)
+            else:  # the server waits for the client's TLS / websocket handshake
+                try:
+                    socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+                except OSError as err:
+                    raise SweepError(
+                        f"cannot reach the Dask scheduler at {address!r}: "
+                        f"{err.strerror or err or 'timed out'}"
+                    ) from None
         try:
             if address == "local":
                 self.cluster = LocalCluster(
@@ -180,13 +330,14 @@ class _Dask:
                 )
                 self.client = Client(self.cluster)
             else:
-                self.client = Client(address, timeout="5s")
-        except (OSError, TimeoutError) as err:
+                self.client = Client(address, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+        except (OSError, TimeoutError, ValueError, MemoryError) as err:
             if self.cluster is not None:
                 self.cluster.close()
             raise SweepError(
-                f"cannot reach the Dask scheduler at {address!r}: {err}. Start one "
-                f"('dask scheduler' and 'dask worker ADDRESS') or use --dask local"
+                f"cannot reach the Dask scheduler at {address!r}: {type(err).__name__}: "
+                f"{err}. Start one ('dask scheduler' and 'dask worker ADDRESS') or use "
+                f"--dask local"
             ) from None
         self.ctx = None
 
@@ -196,10 +347,10 @@ class _Dask:
     def submit(self, batch, threads):
         return self.client.submit(evaluate, self.ctx, batch, threads, pure=False)
 
-    def as_completed(self, futures):
-        from distributed import as_completed
+    def wait(self, futures):
+        from distributed import wait
 
-        return as_completed(futures)
+        return wait(list(futures), return_when="FIRST_COMPLETED").done
 
     def close(self):
         self.client.close()
@@ -239,6 +390,70 @@ def _progress(console, total: int, done: int):
     return bar, task
 
 
+def _compile(setup: Setup) -> Path:
+    """The compiled loop; a cache folder that cannot be written is bad input that names
+    the folder and the variable that moves it (the sweep always compiles into the
+    per-user cache, :func:`casroll.codegen.paths.cache_root`)."""
+    from casroll.base.files import UnwritableFolderError, writable_dir
+    from casroll.codegen.errors import OutputDirError
+    from casroll.codegen.paths import CACHE_ENV, cache_root
+
+    try:
+        return setup.loop.compile()
+    except OutputDirError as err:
+        root = cache_root()
+        try:
+            writable_dir(root / "functions")
+            why = str(err)
+        except UnwritableFolderError as e:
+            why = str(e)
+        now = os.environ.get(CACHE_ENV)
+        where = f"{CACHE_ENV}={now}" if now else f"{CACHE_ENV} is not set: the default"
+        raise SweepError(
+            f"the sweep compiles its closed loop into the per-user cache {root} ({where}), "
+            f"which cannot be written: {why.rstrip('.')}. Set {CACHE_ENV} to a writable "
+            f"folder (e.g. {CACHE_ENV}=$HOME/.cache/casroll)"
+        ) from None
+
+
+def _batches(
+    setup: Setup, sampler: Sampler, pending: list[int], batch: int, store: Store
+) -> Iterator[tuple[dict, list[RunInput]]]:
+    """The pending runs' inputs, ``batch`` runs at a time, drawn only when asked for (the
+    driver never holds every run's inputs); runs whose inputs cannot be made are kept as
+    ``error`` rows on the way."""
+    good: list[tuple[dict, RunInput]] = []
+    failed: list[dict] = []
+    for k in pending:
+        row, ri = _prepare_row(setup, sampler, k)
+        if ri is None:
+            failed.append(_finish(row, setup.spec))
+            continue
+        good.append((row, ri))
+        if len(good) == batch:
+            store.add(failed)
+            failed = []
+            yield {r["index"]: r for r, _ in good}, [ri for _, ri in good]
+            good = []
+    store.add(failed)
+    if good:
+        yield {r["index"]: r for r, _ in good}, [ri for _, ri in good]
+
+
+def _worker_failure(err: BaseException, store: Store, total: int, out: Path) -> SweepRunError:
+    if isinstance(err, cf.process.BrokenProcessPool):
+        what = "a worker process died (killed, or out of memory)"
+    else:
+        what = f"the executor failed ({type(err).__name__}: {err})"
+    n = len(store.rows)
+    if n:
+        return SweepRunError(
+            f"{what} after {n} of {total} runs; the finished runs are kept in {out}: run the "
+            f"same sweep with --out {out} to resume it"
+        )
+    return SweepRunError(f"{what} before any run finished; nothing was kept: run the sweep again")
+
+
 def run_sweep(
     spec: SweepSpec,
     out: str | Path,
@@ -266,7 +481,11 @@ def run_sweep(
     Raises
     ------
     SweepError
-        Bad input (results folder of another sweep, unreachable scheduler), before any run.
+        Bad input (a malformed or unreachable scheduler, a plan for another model, an
+        unwritable compile cache, a results folder in use or of another sweep), before
+        anything is written.
+    SweepRunError
+        A worker or the cluster failed: the finished runs are kept; the same call resumes.
     KeyboardInterrupt
         Interrupted: the finished runs are on disk; the same call resumes.
     """
@@ -276,75 +495,125 @@ def run_sweep(
     batch = batch or ex["batch"]
     threads = threads or ex["threads"]
     tic = time.perf_counter()
-    dask = None
-    if executor not in ("serial", "processes"):
-        dask = _Dask(executor, workers)  # connect first: fail before writing or compiling
+    parsed = check_executor(executor)
+    plan_dir = None
+    if spec.task == "plan" and spec.plan is None:  # made here, moved in once claimed
+        plan_dir = Path(tempfile.mkdtemp(prefix="casroll-sweep-plan-"))
+    setup = Setup(spec, plan_dir)
     timings = {}
+    dask = None
     try:
-        store = Store(out, spec).open()
-        pending = store.pending(range(spec.runs))
-        if len(store.rows):
-            log.info("resuming %s: %d of %d runs already done", out, len(store.rows), spec.runs)
-        setup = Setup(spec, out)
+        setup.validate()
+        if executor not in ("serial", "processes"):
+            dask = _Dask(executor, workers, parsed)  # fail before compiling or writing
         t0 = time.perf_counter()
-        lib = setup.loop.compile()
+        lib = _compile(setup)
         timings["compile_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         ctx = setup.context(lib, serialized=setup.loop.run.serialize() if dask else None)
-        sampler = Sampler(spec)
-        prepared = [_prepare_row(setup, sampler, i) for i in pending]
         timings["prepare_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        failed_early = [_finish(r, spec) for r, ri in prepared if ri is None]
-        store.add(failed_early)
-        todo = [(r, ri) for r, ri in prepared if ri is not None]
-        base = {r["index"]: r for r, _ in todo}
-        if dask is not None:
-            dask.start(ctx)
-            pool = dask
-        elif executor == "serial" or workers == 1:
-            pool = _Serial(ctx)
-        else:
-            pool = _Processes(ctx, workers)
-        bar = None
-        if progress is not None:
-            bar, task = _progress(progress, spec.runs, len(store.rows))
-            bar.start()
+        store = Store(out, spec).open()
         try:
-            batches = [[ri for _, ri in todo[i : i + batch]] for i in range(0, len(todo), batch)]
-            futures = [pool.submit(b, threads) for b in batches]
-            for fut in pool.as_completed(futures):
-                rows = [_finish({**base[r["index"]], **r}, spec) for r in fut.result()]
-                store.add(rows)
-                if bar is not None:
-                    done = list(store.rows.values())
-                    rate = sum(bool(r["success"]) for r in done) / len(done)
-                    bar.update(task, completed=len(done), rate=f"{100 * rate:.1f} %")
-                if on_part is not None:
-                    on_part(len(store.rows))
-        finally:
-            if bar is not None:
-                bar.stop()
-            pool.close()
-            dask = None
-        timings["run_s"] = time.perf_counter() - t0
+            if plan_dir is not None:
+                for f in sorted(plan_dir.iterdir()):
+                    store.adopt(f)
+            args = (executor, workers, batch, threads, progress, on_part)
+            rows = _run(spec, setup, ctx, store, out, dask, timings, *args)
+            summary = summarize(spec, rows, out)
+            summary["timings_s"] = timings
+            summary["executor"] = {
+                "kind": executor,
+                "workers": workers,
+                "batch": batch,
+                "threads": threads,
+            }
+            from casroll.base.files import write_json
+
+            write_json(out / "summary.json", summary)
+            (out / "summary.txt").write_text(summary_text(summary) + "\n")
+            files = [out / "runs.csv", out / "summary.json", out / "summary.txt"]
+            if figures:
+                files += write_figures(spec, rows, out)
+        except BaseException:
+            store.close(discard=True)
+            raise
+        store.close()
     finally:
         if dask is not None:
             dask.close()
-    rows = store.table()
-    write_table(out / "runs.csv", rows, COLUMNS)
-    summary = summarize(spec, rows, out)
-    summary["timings_s"] = timings
-    summary["executor"] = {"kind": executor, "workers": workers, "batch": batch, "threads": threads}
-    from casroll.base.files import write_json
-
-    write_json(out / "summary.json", summary)
-    (out / "summary.txt").write_text(summary_text(summary) + "\n")
-    files = [out / "runs.csv", out / "summary.json", out / "summary.txt"]
-    if figures:
-        files += write_figures(spec, rows, out)
+        if plan_dir is not None:
+            shutil.rmtree(plan_dir, ignore_errors=True)
     timings["total_s"] = time.perf_counter() - tic
     return SweepResult(out, rows, summary, files, timings)
+
+
+def _run(
+    spec: SweepSpec,
+    setup: Setup,
+    ctx: Context,
+    store: Store,
+    out: Path,
+    dask: _Dask | None,
+    timings: dict,
+    executor: str,
+    workers: int,
+    batch: int,
+    threads: int,
+    progress,
+    on_part: Callable[[int], None] | None,
+) -> list[dict]:
+    """The runs still missing from ``store``, at most ``2 workers`` batches in flight;
+    returns the whole table (also written to ``runs.csv``)."""
+    pending = store.pending(range(spec.runs))
+    if len(store.rows):
+        log.info("resuming %s: %d of %d runs already done", out, len(store.rows), spec.runs)
+    t0 = time.perf_counter()
+    if dask is not None:
+        dask.start(ctx)
+        pool = dask
+    elif executor == "serial" or workers == 1:
+        pool = _Serial(ctx)
+    else:
+        pool = _Processes(ctx, workers)
+    bar = None
+    if progress is not None:
+        bar, task = _progress(progress, spec.runs, len(store.rows))
+        bar.start()
+    window = 1 if isinstance(pool, _Serial) else 2 * workers
+    todo = _batches(setup, Sampler(spec), pending, batch, store)
+    inflight: dict = {}
+    try:
+        while True:
+            while len(inflight) < window:
+                nxt = next(todo, None)
+                if nxt is None:
+                    break
+                base, runs = nxt
+                inflight[pool.submit(runs, threads)] = base
+            if not inflight:
+                break
+            for fut in pool.wait(inflight):
+                base = inflight.pop(fut)
+                try:
+                    result = fut.result()
+                except Exception as err:
+                    raise _worker_failure(err, store, spec.runs, out) from None
+                store.add([_finish({**base[r["index"]], **r}, spec) for r in result])
+                if bar is not None:
+                    n = len(store.rows)
+                    rate = f"{100 * store.successes / n:.1f} %"
+                    bar.update(task, completed=n, rate=rate)
+                if on_part is not None:
+                    on_part(len(store.rows))
+    finally:
+        if bar is not None:
+            bar.stop()
+        if pool is not dask:
+            pool.close()
+    timings["run_s"] = time.perf_counter() - t0
+    rows = store.table()
+    write_table(out / "runs.csv", rows, COLUMNS)
+    return rows
 
 
 def rerun(spec: SweepSpec, index: int, out: str | Path | None = None, trace: bool = True):

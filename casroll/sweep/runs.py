@@ -23,7 +23,7 @@ from casroll.sim.plants import theta_of
 from casroll.sim.simulator import reference_layout
 from casroll.sweep.loop import METRICS, ClosedLoop
 from casroll.sweep.sampling import measurement_noise, noise_seed
-from casroll.sweep.spec import SweepSpec
+from casroll.sweep.spec import SweepError, SweepSpec
 
 __all__ = ["DECOUPLING", "Context", "RunInput", "Setup", "evaluate"]
 
@@ -80,22 +80,56 @@ class Setup:
             t = make_task(self.model, self.spec.task, self.cfg)
             return t.output, t.x0, t.reference, t.T
         from casroll.control.law import OUTPUT_II
-        from ocp.compare import plan_reference
-        from ocp.plan import Plan
+        from casroll.ocp.compare import plan_reference
 
-        path = self.spec.plan
-        if path is None:
+        if self.spec.plan is not None:
+            plan = self.plan
+        else:
             import copy
 
-            from ocp.jobs import plan_job
+            from casroll.ocp.jobs import plan_job
+            from casroll.ocp.plan import Plan
 
             cfg = copy.deepcopy(self.cfg)
             cfg["plan"]["mass_error"] = 0.0  # the plan of the nominal model
             out = self.out if self.out is not None else Path.cwd()
-            path = plan_job(cfg, out)
-        plan = Plan.load(path)
+            plan = Plan.load(plan_job(cfg, out))
         ref = plan_reference(plan, self.model, dt=self.dt)
         return OUTPUT_II, np.array(plan.X[0], float), ref, float(plan.T)
+
+    @cached_property
+    def plan(self):
+        """The plan file of ``task = "plan"`` (``[sweep] plan``), read and checked as
+        ``casroll compare`` checks its plan (:func:`casroll.ocp.jobs.load_plan_for`: a
+        readable, converged, finite plan) and made for this sweep's nominal model, the
+        model its law uses (the model errors are the sweep's parameters).
+
+        Raises
+        ------
+        casroll.base.files.InputError
+            Not a usable plan file, or (:class:`SweepError`) a plan for another model.
+        """
+        from casroll.ocp.jobs import load_plan_for
+
+        path = Path(self.spec.plan)
+        plan, changes = load_plan_for(path, self.model, allow_model_mismatch=True, warn=False)
+        if changes:
+            raise SweepError(
+                f"[sweep] plan {path} was made for another model: {'; '.join(changes)}. The "
+                f"sweep tracks it with the law of its configured model and varies the true "
+                f"plant ([parameters] mass_error, ...): plan with the sweep's model "
+                f"('casroll plan --set plan.mass_error=0' and the sweep's [model]), or leave "
+                f"[sweep] plan out and the sweep makes the plan"
+            )
+        return plan
+
+    def validate(self) -> None:
+        """Check what can be checked before the results folder is claimed: the plan file
+        of ``task = "plan"`` (:attr:`plan`) and the task's duration against the step
+        (a plan the sweep makes itself is checked when it is made)."""
+        if self.spec.task == "plan" and self.spec.plan is None:
+            return
+        _ = self.n_steps
 
     @property
     def dt(self) -> float:
@@ -281,7 +315,7 @@ def _noise(ctx: Context, r: RunInput) -> np.ndarray:
     return measurement_noise(r.noise_std, r.noise_seed, ctx.n_steps)
 
 
-#: The decoupling-matrix columns a run adds to the loop's :data:`METRICS` (:func:`_decoupling`).
+#: The decoupling-matrix columns a run adds to the loop's :data:`METRICS` (``_decoupling``).
 DECOUPLING = ("max_cond_decoupling", "t_first_decoupling_singular")
 
 

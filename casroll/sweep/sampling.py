@@ -18,7 +18,7 @@ seed is recorded in the table.
 
 from __future__ import annotations
 
-import itertools
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from statistics import NormalDist
@@ -29,7 +29,8 @@ from casroll.sweep.spec import PARAMETERS, SweepSpec, _grid_values
 
 __all__ = ["LHS_KEY", "Sampler", "measurement_noise", "noise_seed"]
 
-LHS_KEY = 0x4C4853  # "LHS"
+#: The Latin hypercube's key in ``SeedSequence([seed, LHS_KEY, j])`` ("LHS" in ASCII).
+LHS_KEY = 0x4C4853
 _EPS = 1e-15
 _STD = NormalDist()
 
@@ -61,9 +62,17 @@ class Sampler:
     def _grid(self) -> list[tuple[str, list[float]]]:
         return [(d.name, _grid_values(d)) for d in self.spec.parameters if d.dist == "grid"]
 
-    @cached_property
-    def _points(self) -> list[tuple[float, ...]]:
-        return list(itertools.product(*[v for _, v in self._grid]))
+    def _point(self, index: int) -> tuple[float, ...]:
+        """Grid point ``index mod G`` of the Cartesian product (the order of
+        ``itertools.product``: the last parameter varying fastest), without building the
+        product."""
+        sizes = [len(v) for _, v in self._grid]
+        rest = index % math.prod(sizes)
+        digits = []
+        for n in reversed(sizes):
+            rest, r = divmod(rest, n)
+            digits.append(r)
+        return tuple(v[i] for (_, v), i in zip(self._grid, reversed(digits), strict=True))
 
     @cached_property
     def _perms(self) -> dict[str, np.ndarray]:
@@ -82,7 +91,7 @@ class Sampler:
         vals = {n: p.default for n, p in PARAMETERS.items()}
         vals.update(spec.fixed)
         if self._grid:
-            point = self._points[index % len(self._points)]
+            point = self._point(index)
             vals.update({n: v for (n, _), v in zip(self._grid, point, strict=True)})
         rng = np.random.default_rng(np.random.SeedSequence([spec.seed, index]))
         for d in spec.parameters:

@@ -52,6 +52,7 @@ from casroll.sim.checks import Tolerances
 __all__ = [
     "CONTROLLERS",
     "DISTRIBUTIONS",
+    "MAX_RUNS",
     "PARAMETERS",
     "TASKS",
     "Distribution",
@@ -61,10 +62,15 @@ __all__ = [
     "load_sweep",
 ]
 
+#: The tasks a sweep can run (``plan``: track an optimal grasp-adaptation plan).
 TASKS = ("centering", "grasp_adaptation", "plan")
 #: Controller variants a sweep can close the loop with (integral action, MPC: later).
 CONTROLLERS = ("tracker",)
 SWEEP_SECTIONS = ("sweep", "parameters", "fixed", "success", "execution", "report")
+#: The most runs one sweep holds (``[sweep] runs`` and a grid's points): the driver keeps
+#: every finished row in memory (about 7 kB each: 0.7 GB at the maximum) to write the
+#: table and the summary. A larger study is several sweeps with different seeds.
+MAX_RUNS = 100_000
 
 
 class SweepError(ConfigError):
@@ -299,6 +305,11 @@ def _distribution(name: str, table: Any) -> Distribution:
             out[k] = [_num(f"{where} values", x) for x in v]
         elif k == "num":
             out[k] = _int(f"{where} num", v, 1)
+            if out[k] > MAX_RUNS:
+                raise SweepError(
+                    f"{where} num = {out[k]}: a grid of more than {MAX_RUNS} points cannot "
+                    f"be swept ({MAX_RUNS} runs at most: MAX_RUNS in casroll.sweep.spec)"
+                )
         else:
             out[k] = _num(f"{where} {k}", v)
     if dist == "grid":
@@ -421,12 +432,24 @@ def load_sweep(
             raise SweepError(f"[fixed] {name} is also varied in [parameters.{name}]")
         fixed[name] = _num(f"[fixed] {name}", v)
         _check_value("[fixed]", name, fixed[name])
-    grid = math.prod(len(_grid_values(d)) for d in dists if d.dist == "grid")
+    grid = math.prod(_grid_size(d) for d in dists if d.dist == "grid")
     has_grid = any(d.dist == "grid" for d in dists)
+    if grid > MAX_RUNS:
+        raise SweepError(
+            f"[parameters]: the grid has {grid} points, more than the {MAX_RUNS} runs a sweep "
+            f"holds (MAX_RUNS in casroll.sweep.spec): use fewer grid values, or draw some "
+            f"parameters (uniform, lhs) instead"
+        )
     if "runs" in s:
         runs = _int("[sweep] runs", s["runs"], 1) if s["runs"] != 0 else 0
         if runs == 0:
             raise SweepError("[sweep] runs must be at least 1 (got 0): nothing to run")
+        if runs > MAX_RUNS:
+            raise SweepError(
+                f"[sweep] runs = {runs} is more than the {MAX_RUNS} runs a sweep holds (its "
+                f"rows stay in the driver's memory until the table is written; MAX_RUNS in "
+                f"casroll.sweep.spec): split the study into sweeps with different seeds"
+            )
         if has_grid and runs % grid:
             raise SweepError(
                 f"[sweep] runs = {runs} is not a multiple of the grid's {grid} points "
@@ -495,6 +518,11 @@ def load_sweep(
         plan=plan,
         source=source,
     )
+
+
+def _grid_size(d: Distribution) -> int:
+    """The number of values of a grid parameter (without building them)."""
+    return len(d.args["values"]) if "values" in d.args else int(d.args["num"])
 
 
 def _grid_values(d: Distribution) -> list[float]:
