@@ -247,7 +247,7 @@ def replan_rows(problem, plan, quick: bool) -> list:
     rng = np.random.default_rng(0)
     for t in times:
         xm = plan.state([t])[0].copy()
-        xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        xm[system.layout.x["X2"]] += rng.normal(0, 0.5e-3, 3)  # the object's position
         for label in labels:
             rp, r = rps[label], rec[label]
             n_solve = len(rp.stats.solve_s)

@@ -138,7 +138,7 @@ def env(**values):
 def moved_start(problem):
     """The problem's initial state with both contacts 0.02 rad lower on the ball."""
     U0 = np.array(problem.U0)
-    U0[[2, 7]] += 0.02
+    U0[problem.system.layout.U.indices(("u2", "u4"))] += 0.02  # the polar angles on the ball
     return replace(problem, U0=tuple(U0)).initial_state
 
 

@@ -116,7 +116,7 @@ def main() -> None:
     rows = {}  # name -> list of (ms, passed, worst)
     for t in np.arange(0.1, 1.0, 0.1):
         xm = plan.state([t])[0].copy()
-        xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        xm[system.layout.x["X2"]] += rng.normal(0, 0.5e-3, 3)  # the object's position
         x0 = rp.consistent(xm)
         lbx, ubx = rp.bounds(t, x0)
         warm = rp._warm(x0)

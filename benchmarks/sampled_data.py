@@ -31,12 +31,15 @@ def gaps(task, tr, rate, cont) -> dict[str, float]:
     k = np.round(run.t / cont.t[1]).astype(int)
     dy = np.abs(run.y - cont.y[k])
     dl = np.abs(run.lam - cont.lam[k])
-    loci_range = np.max(np.ptp(cont.y[:, 6:], axis=0))
+    Y = tr.layout.y  # the outputs: object pose (x2 .. yaw2), then four contact coordinates
+    pos, rot = Y.indices(("x2", "y2", "z2")), Y.indices(("roll2", "pitch2", "yaw2"))
+    loci = [i for i in range(Y.size) if i not in pos + rot]
+    loci_range = np.max(np.ptp(cont.y[:, loci], axis=0))
     return {
-        "loci_milli": 1e3 * dy[:, 6:].max(),
-        "loci_rel": dy[:, 6:].max() / loci_range,
-        "pos_mm": 1e3 * dy[:, 0:3].max(),
-        "rot_mrad": 1e3 * dy[:, 3:6].max(),
+        "loci_milli": 1e3 * dy[:, loci].max(),
+        "loci_rel": dy[:, loci].max() / loci_range,
+        "pos_mm": 1e3 * dy[:, pos].max(),
+        "rot_mrad": 1e3 * dy[:, rot].max(),
         "force_N": dl.max(),
         "force_rel": dl.max() / np.abs(cont.lam).max(),
         "force_rms_N": float(np.sqrt(np.mean(dl**2))),

@@ -26,98 +26,96 @@ Run::
 
     python3 examples/04_plan_track_compare.py [--out DIR] [--N 40]
 
-Files go to ``DIR`` (default: a folder under the system temp directory).
+The numbers go to stdout, the files to a new folder under ``<tmp>/casroll-runs`` (its
+path is printed at the end; ``--out DIR``: a new or empty folder instead, as the CLI's).
 Units: metres, radians, seconds, newtons.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
-import tempfile
 from pathlib import Path
 
+from casroll.base.files import InputError
 from casroll.control.law import OUTPUT_II, Gains, Tracker
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.model.system import paper_system
 from casroll.ocp import Collocation, GraspPlanner, Plan, grasp_adaptation_problem
 from casroll.ocp.compare import compare, perturbed_state, plan_reference, plot_comparison
-from casroll.sim.simulator import Simulator, atomic_write
+from casroll.sim.simulator import Simulator
 
-log = logging.getLogger("casroll.examples.04")
-
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "04_plan_track_compare"
+NAME = "04_plan_track_compare"
+#: Every run makes a new folder ``<DEFAULT_OUT>/04_plan_track_compare-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 MU = 0.5  # friction coefficient of both contacts
 FN_MIN = 1.0  # least normal force [N]
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def parse_args(argv=None) -> tuple[argparse.Namespace, argparse.ArgumentParser]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default: {DEFAULT_OUT})"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
     parser.add_argument("--N", type=int, default=40, help="collocation intervals (default 40)")
     parser.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
-    return parser.parse_args(argv)
+    return parser.parse_args(argv), parser
 
 
 def main(argv=None) -> dict:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    args, parser = parse_args(argv)
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
+    out = folder.path
 
     # Step 1: the believed model (planner and controller) and the true plant.
     model = paper_system(object_mass=2.2, name="model")
     plant = paper_system(object_mass=2.0, name="plant")
+    X = model.layout.x  # the state's names: x[X.index("u2")], x[X["U2"]], X.labels
 
     # Step 2: the problem -- path of the ball, contacts free (on the plates), friction.
     problem = grasp_adaptation_problem(model, N=args.N, mu=MU, fn_min=FN_MIN)
-    log.info(
-        "problem %r: T = %g s, N = %d, mu = %g, fn_min = %g N, weight %.2f N",
-        problem.name,
-        problem.T,
-        problem.N,
-        problem.mu,
-        problem.fn_min,
-        problem.weight,
+    print(
+        f"problem {problem.name!r}: T = {problem.T:g} s, N = {problem.N:d}, mu = {problem.mu:g}, "
+        f"fn_min = {problem.fn_min:g} N, weight {problem.weight:.2f} N"
     )
 
     # Step 3: transcribe and solve (IPOPT progress goes to the log every 5 iterations).
     planner = GraspPlanner(problem, Collocation(3, "radau"), log_every=5)
-    log.info("setup (model, per-interval derivatives, NLP): %.2f s", planner.setup())
+    print(f"setup (model, per-interval derivatives, NLP): {planner.setup():.2f} s")
     plan = planner.solve()
-    alpha = plan.X[-1, [20, 25]] - 0.5 * math.pi  # final polar angles below the equator
+    polar = X.indices(["u2", "u4"])  # the contacts' polar angles on the ball
+    alpha = plan.X[-1, polar] - 0.5 * math.pi  # final polar angles below the equator
     alpha_star = math.atan(1 / MU)
     fn_star = problem.weight / (2 * math.sqrt(1 + MU**2))
-    log.info(
-        "plan: %d iterations, %.2f s; cost %.5g (%s)",
-        plan.meta["iterations"],
-        plan.meta["solve_time_s"],
-        plan.cost,
-        ", ".join(f"{k} {v:.3g}" for k, v in plan.meta["cost_terms"].items()),
+    terms = ", ".join(f"{k} {v:.3g}" for k, v in plan.meta["cost_terms"].items())
+    print(
+        f"plan: {plan.meta['iterations']} iterations, {plan.meta['solve_time_s']:.2f} s; "
+        f"cost {plan.cost:.5g} ({terms})"
     )
     # At rest at a polar angle a the least normal force is W / (2 (sin a + mu cos a)),
     # smallest at a* = atan(1/mu); rolling 0.1 m on a plate turns the ball by 1.0 rad.
     fn_at_end = problem.weight / (2 * (math.sin(alpha.mean()) + MU * math.cos(alpha.mean())))
-    log.info(
-        "contacts end %.3f / %.3f rad below the equator (free optimum atan(1/mu) = %.3f rad;"
-        " the 0.1 m plates allow 1.0 rad of rolling)",
-        *alpha,
-        alpha_star,
+    print(
+        f"contacts end {alpha[0]:.3f} / {alpha[1]:.3f} rad below the equator (free optimum "
+        f"atan(1/mu) = {alpha_star:.3f} rad; the 0.1 m plates allow 1.0 rad of rolling)"
     )
-    log.info(
-        "normal force %.2f -> %.2f N; static optimum at that angle %.2f N, free optimum %.2f N",
-        plan.fn[0].mean(),
-        plan.fn[-1].mean(),
-        fn_at_end,
-        fn_star,
+    print(
+        f"normal force {plan.fn[0].mean():.2f} -> {plan.fn[-1].mean():.2f} N; static optimum "
+        f"at that angle {fn_at_end:.2f} N, free optimum {fn_star:.2f} N"
     )
 
     # Step 4: save and reload (the .npz holds the arrays and the JSON metadata).
-    plan_path = plan.save(args.out / "plan.npz")
+    plan_path = plan.save(out / "plan.npz")
     plan = Plan.load(plan_path)
-    log.info("plan saved to %s", plan_path)
+    print(f"plan saved to {plan_path}")
 
     # Step 5: the output-II reference sampled at the simulation rate.
     reference = plan_reference(plan, model, dt=args.dt)
@@ -128,23 +126,19 @@ def main(argv=None) -> dict:
     params = Tracker.params(Gains(zeta=0.65, settling_time=0.5), fn_min=FN_MIN, mu=MU)
     x0 = perturbed_state(plant, plan)
     sim = Simulator(tracker, dt=args.dt, plant=plant).run(x0, reference, plan.T, params)
-    log.info("tracked %.1f s in %.2f s of wall time", sim.t[-1], sim.meta["wall_time_s"])
+    print(f"tracked {sim.t[-1]:.1f} s in {sim.meta['wall_time_s']:.2f} s of wall time")
 
     # Step 7: compare, plot, summarise.
     cmp = compare(plan, sim, plant, mu=MU, fn_min=FN_MIN)
     for label, s in cmp.summary["loci"].items():
-        log.info("%-24s max %.2f mm, RMS %.2f mm", label, s["max_mm"], s["rms_mm"])
+        print(f"{label:<24s} max {s['max_mm']:.2f} mm, RMS {s['rms_mm']:.2f} mm")
     s = cmp.summary["sim"]
-    log.info(
-        "true forces: min fn %.2f N (>= %g: %s), min cone margin %.3f N (inside: %s)",
-        s["min_fn_N"],
-        FN_MIN,
-        s["fn_ok"],
-        s["min_cone_margin_N"],
-        s["cone_ok"],
+    print(
+        f"true forces: min fn {s['min_fn_N']:.2f} N (>= {FN_MIN:g}: {s['fn_ok']}), "
+        f"min cone margin {s['min_cone_margin_N']:.3f} N (inside: {s['cone_ok']})"
     )
-    for path in plot_comparison(cmp, plant, args.out):
-        log.info("figure %s", path)
+    for path in plot_comparison(cmp, plant, out):
+        print(f"figure {path}")
     summary = {
         "plan": {
             k: plan.meta[k]
@@ -160,10 +154,10 @@ def main(argv=None) -> dict:
         },
         "comparison": cmp.summary,
     }
-    sim.save(args.out / "tracked.npz")
-    text = json.dumps(summary, indent=2, allow_nan=True)
-    atomic_write(args.out / "summary.json", lambda tmp: Path(tmp).write_text(text))
-    log.info("summary written to %s", args.out / "summary.json")
+    sim.save(out / "tracked.npz")
+    path = folder.finish(summary)  # summary.json last: the run is complete
+    print(f"summary written to {path}")
+    print(f"results in {out}")
     return summary
 
 

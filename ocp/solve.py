@@ -27,7 +27,7 @@ per-interval SX derivatives (``Transcription.derivatives``) and passed to IPOPT 
 the Hessian (see ``GraspPlanner.torque_curvature``).
 
 Simple bounds carry the linear conditions: the initial state
-(``X[:, 0] = x0``), ``fn_k >= fn_min`` (``lam[2], lam[6] <= -fn_min``), the bounds on
+(``X[:, 0] = x0``), ``fn_k >= fn_min`` (``lambda``: ``F1z, F2z <= -fn_min``), the bounds on
 ``U`` at every node and collocation point, the goal at ``T`` (``nu = 0``, object pose,
 object contact points) and the object path: the object pose ``[X2, Phi2]`` is fixed to
 the path at every collocation point (Radau; the node states are the last points). On a

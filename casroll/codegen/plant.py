@@ -59,6 +59,7 @@ import casadi as ca
 import numpy as np
 
 from casroll.model.effector import RigidEffector
+from casroll.model.layout import TWIST
 from casroll.model.rigid import RigidBody, W_inv, W_rpy, rot_rpy, skew
 from casroll.model.symbolic import ldl_solve
 from casroll.model.system import ContactFrames, TwoArmSystem
@@ -284,8 +285,8 @@ def twist_state_rates(system: TwoArmSystem) -> tuple[ca.SX, ca.SX, ca.SX] | None
     y = ldl_solve(A, r)
     P2 = system.object_pose(s.q)[1]
     nud = ca.SX(L.nnu, 1)
-    nud[_rows(L.nu["X2d"])] = y[0:3]
-    nud[_rows(L.nu["Phi2d"])] = W_inv(P2) @ y[3:6]
+    nud[_rows(L.nu["X2d"])] = y[TWIST["v"]]  # y: the object's twist rate [v'; w']
+    nud[_rows(L.nu["Phi2d"])] = W_inv(P2) @ y[TWIST["w"]]
     for k, u in enumerate(("U1d", "U3d")):
         nud[_rows(L.nu[u])] = Dinv[k] @ (b.ru[k] - b.cross[k].T @ y)
     qdot = ca.SX(L.nq, 1)

@@ -167,8 +167,8 @@ def compare(
 
     # casroll's forces inside MuJoCo's elliptic cone? (a contact outside it must slip)
     mu, mut = settings.friction, settings.torsional
-    ftc = np.hypot(lam[:, [0, 4]], lam[:, [1, 5]])
-    mzc = np.abs(lam[:, [3, 7]])
+    ftc = np.hypot(lam[:, Lam.indices(("F1x", "F2x"))], lam[:, Lam.indices(("F1y", "F2y"))])
+    mzc = np.abs(lam[:, i_mz])
     cone_use = np.sqrt((ftc / mu) ** 2 + (mzc / mut if mut > 0 else np.inf * mzc) ** 2)
     cone_use = cone_use / np.maximum(fn, 1e-12)
 

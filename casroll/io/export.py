@@ -47,6 +47,7 @@ import numpy as np
 
 from casroll.base.files import atomic_write
 from casroll.io.recording import Recording, effector_motion
+from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy, rot_rpy
 from casroll.model.system import TwoArmSystem
 
@@ -116,6 +117,8 @@ def _quat(R: np.ndarray) -> np.ndarray:
 def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarray]:
     K = rec.t.size
     x, tau, lam = rec.x, rec.tau, rec.lam
+    L = system.layout
+    P, PHI = ARM_POSE["X"], ARM_POSE["Phi"]  # a pose's position and roll-pitch-yaw
     mot = effector_motion(system, rec)
     cols: list[Column] = [Column("t", "s", "time")]
     data: list[np.ndarray] = [rec.t]
@@ -127,12 +130,13 @@ def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarr
             data.append(values[:, i])
 
     R = {}
-    for b, label in ((0, "effector1"), (1, "object"), (2, "effector2")):
-        o = 6 * b
-        phi = x[:, o + 3 : o + 6]
+    # the bodies' poses: the object's, and a free effector's coordinates (its pose)
+    for block, label in (("arm1", "effector1"), ("object", "object"), ("arm2", "effector2")):
+        pose, rates = x[:, L.x[block]], mot["qd"][:, L.q[block]]
+        phi = pose[:, PHI]
         R[label] = _rot_all(phi)
-        w = np.einsum("kij,kj->ki", _W_all(phi), mot["qd"][:, o + 3 : o + 6])
-        add([f"{label}.position.{c}" for c in "xyz"], "m", "frame origin, world", x[:, o : o + 3])
+        w = np.einsum("kij,kj->ki", _W_all(phi), rates[:, PHI])
+        add([f"{label}.position.{c}" for c in "xyz"], "m", "frame origin, world", pose[:, P])
         add(
             [f"{label}.orientation.{c}" for c in ("qx", "qy", "qz", "qw")],
             "1",
@@ -144,56 +148,60 @@ def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarr
             [f"{label}.linear_velocity.{c}" for c in "xyz"],
             "m/s",
             "velocity of the frame origin, world",
-            mot["qd"][:, o : o + 3],
+            rates[:, P],
         )
         add([f"{label}.angular_velocity.{c}" for c in "xyz"], "rad/s", "world", w)
-    for k, (arm, o) in enumerate(((system.arm1, 0), (system.arm2, 12)), start=1):
-        t6 = tau[:, 6 * (k - 1) : 6 * k]
+    for k, arm in enumerate((system.arm1, system.arm2), start=1):
+        t6, pose = tau[:, L.tau[f"arm{k}"]], x[:, L.x[f"arm{k}"]]
         ik = getattr(arm, "ik", None)
         if ik is None:  # a rigid effector: tau is a wrench in RPY coordinates
+            force, gen_torque = tau[:, L.tau[f"arm{k}_force"]], tau[:, L.tau[f"arm{k}_torque"]]
             torque = np.linalg.solve(
-                np.transpose(_W_all(x[:, o + 3 : o + 6]), (0, 2, 1)), t6[:, 3:, None]
+                np.transpose(_W_all(pose[:, PHI]), (0, 2, 1)), gen_torque[:, :, None]
             )[:, :, 0]
-            add([f"arm{k}.force.{c}" for c in "xyz"], "N", "arm force at the origin", t6[:, :3])
+            add([f"arm{k}.force.{c}" for c in "xyz"], "N", "arm force at the origin", force)
             add([f"arm{k}.torque.{c}" for c in "xyz"], "N m", "about the frame origin", torque)
             units = ["N"] * 3 + ["N m"] * 3
             for i in range(6):
                 add([f"arm{k}.tau.{i}"], units[i], "generalised force conjugate to q", t6[:, i])
         else:  # a joint arm: tau are joint torques
-            theta = np.array(ik.map(K)(x[:, o : o + 3].T, x[:, o + 3 : o + 6].T)).T
+            theta = np.array(ik.map(K)(pose[:, P].T, pose[:, PHI].T)).T
             add([f"arm{k}.joint.{i + 1}" for i in range(6)], "rad", "joint angle", theta)
             add([f"arm{k}.tau.{i}" for i in range(6)], "N m", "joint torque", t6)
     effs = (system.effector1, system.effector2)
     for k in range(2):
-        U = x[:, 18 + 5 * k : 23 + 5 * k]
+        # contact k + 1: U1 (effector 1) and U2 (object), psi1; U3, U4, psi2
+        ue, uo = x[:, L.x[f"U{2 * k + 1}"]], x[:, L.x[f"U{2 * k + 2}"]]
+        psi = x[:, L.x.index(f"psi{k + 1}")]
         eff_label = "effector1" if k == 0 else "effector2"
         c = f"contact{k + 1}"
-        add([f"{c}.effector.u", f"{c}.effector.v"], "chart", effs[k].name, U[:, 0:2])
-        add([f"{c}.object.u", f"{c}.object.v"], "chart", system.obj.name, U[:, 2:4])
-        add([f"{c}.psi"], "rad", "contact angle", U[:, 4])
-        pe = _map(effs[k].point, U[:, 0], U[:, 1])[0].T
-        po = _map(system.obj.point, U[:, 2], U[:, 3])[0].T
-        frame = _map(system.obj.frame, U[:, 2], U[:, 3])[0].T.reshape(K, 3, 3).transpose(0, 2, 1)
+        add([f"{c}.effector.u", f"{c}.effector.v"], "chart", effs[k].name, ue)
+        add([f"{c}.object.u", f"{c}.object.v"], "chart", system.obj.name, uo)
+        add([f"{c}.psi"], "rad", "contact angle", psi)
+        pe = _map(effs[k].point, ue[:, 0], ue[:, 1])[0].T
+        po = _map(system.obj.point, uo[:, 0], uo[:, 1])[0].T
+        frame = _map(system.obj.frame, uo[:, 0], uo[:, 1])[0].T.reshape(K, 3, 3).transpose(0, 2, 1)
         C = np.einsum("kij,kjl->kil", R["object"], frame)
-        pw = x[:, 6:9] + np.einsum("kij,kj->ki", R["object"], po)
+        pw = x[:, L.x["X2"]] + np.einsum("kij,kj->ki", R["object"], po)
         add([f"{c}.point_effector.{a}" for a in "xyz"], "m", f"in the {eff_label} frame", pe)
         add([f"{c}.point_object.{a}" for a in "xyz"], "m", "in the object frame", po)
         add([f"{c}.point_world.{a}" for a in "xyz"], "m", "world", pw)
         add([f"{c}.normal_world.{a}" for a in "xyz"], "1", "object's outward normal", C[:, :, 2])
-        L = lam[:, 4 * k : 4 * k + 4]
+        # the force [Fx, Fy, Fz]: the blocks Ft (tangential) and Fn (normal), consecutive
+        F = lam[:, L.lam[f"Ft{k + 1}"].start : L.lam[f"Fn{k + 1}"].stop]
         add(
             [f"{c}.force.{a}" for a in ("Fx", "Fy", "Fz")],
             "N",
             "in the object contact frame",
-            L[:, :3],
+            F,
         )
-        add([f"{c}.force.Mz"], "N m", "moment about the normal", L[:, 3])
-        add([f"{c}.normal_force"], "N", "fn = -Fz, > 0 pushes", -L[:, 2])
+        add([f"{c}.force.Mz"], "N m", "moment about the normal", lam[:, L.lam.index(f"M{k + 1}z")])
+        add([f"{c}.normal_force"], "N", "fn = -Fz, > 0 pushes", -lam[:, L.lam.index(f"F{k + 1}z")])
         add(
             [f"{c}.force_world.{a}" for a in "xyz"],
             "N",
             "on the object, world",
-            np.einsum("kij,kj->ki", C, L[:, :3]),
+            np.einsum("kij,kj->ki", C, F),
         )
     return cols, np.stack(data, axis=1)
 

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casroll.model.system import NLAM, NQ, NTAU, NX, TwoArmSystem
+from casroll.model.system import NLAM, NTAU, NX, TwoArmSystem
 from casroll.scenario.config import ConfigError
 
 __all__ = [
@@ -290,8 +290,9 @@ def effector_motion(system: TwoArmSystem, rec: Recording) -> dict[str, np.ndarra
     (``TwoArmSystem.contact_forces``).
     """
     K = rec.t.size
-    q, U, nu = rec.x[:, :NQ], rec.x[:, NQ:28], rec.x[:, 28:]
-    S1 = np.array(system.S1.map(K)(q.T, U.T)).reshape(NQ, K, -1).transpose(1, 0, 2)
+    X = system.layout.x
+    q, U, nu = rec.x[:, X["q"]], rec.x[:, X["U"]], rec.x[:, X["nu"]]
+    S1 = np.array(system.S1.map(K)(q.T, U.T)).reshape(q.shape[1], K, -1).transpose(1, 0, 2)
     qd = np.einsum("kij,kj->ki", S1, nu)
     qdd = np.array(system.contact_forces.map(K)(rec.x.T, rec.tau.T)[1]).T
     return {"q": q, "qd": qd, "qdd": qdd}

@@ -142,6 +142,8 @@ def scene_commands(
 
     root = MPath(("meshcat", "casroll"))
     x, K = rec.x, rec.t.size
+    X, LAM = system.layout.x, system.layout.lam
+    position, rpy = x[:, X["X2"]], x[:, X["Phi2"]]  # the object's pose
     idx = np.unique(np.linspace(0, K - 1, max(2, int(frames))).round().astype(int))
     cmds: list = []
 
@@ -151,9 +153,9 @@ def scene_commands(
             cmds.append(commands.SetTransform(T, root.append(path)))
 
     uv = {
-        "effector1": x[:, 18:20],
-        "object": np.vstack([x[:, 20:22], x[:, 25:27]]),
-        "effector2": x[:, 23:25],
+        "effector1": x[:, X["U1"]],
+        "object": np.vstack([x[:, X["U2"]], x[:, X["U4"]]]),
+        "effector2": x[:, X["U3"]],
     }
     surf = {"object": system.obj, "effector1": system.effector1, "effector2": system.effector2}
     for name, s in surf.items():
@@ -164,10 +166,10 @@ def scene_commands(
         obj(f"{name}/surface", _mesh(g, s, ranges, 40 if name == "object" else 16), mat)
     # Loci in body frames (children of the bodies) and the object's path in the world.
     loci = (
-        ("object/locus1", system.obj, x[:, 20:22], _CONTACT_COLORS[0]),
-        ("object/locus2", system.obj, x[:, 25:27], _CONTACT_COLORS[1]),
-        ("effector1/locus", system.effector1, x[:, 18:20], _CONTACT_COLORS[0]),
-        ("effector2/locus", system.effector2, x[:, 23:25], _CONTACT_COLORS[1]),
+        ("object/locus1", system.obj, x[:, X["U2"]], _CONTACT_COLORS[0]),
+        ("object/locus2", system.obj, x[:, X["U4"]], _CONTACT_COLORS[1]),
+        ("effector1/locus", system.effector1, x[:, X["U1"]], _CONTACT_COLORS[0]),
+        ("effector2/locus", system.effector2, x[:, X["U3"]], _CONTACT_COLORS[1]),
     )
     for path, s, w, col in loci:
         pts = np.array(s.point.map(K)(w[:, 0], w[:, 1]))  # (3, K)
@@ -175,19 +177,20 @@ def scene_commands(
         obj(f"{path}_points", g.PointsGeometry(pts), g.PointsMaterial(size=0.004, color=col))
     obj(
         "object_path",
-        g.Line(g.PointsGeometry(x[:, 6:9].T), g.LineBasicMaterial(color=0x000000)),
+        g.Line(g.PointsGeometry(position.T), g.LineBasicMaterial(color=0x000000)),
     )
     # Contact points and force arrows (unit length along y, scaled per frame).
-    R2 = [_rot(x[k, 9:12]) for k in range(K)]
+    R2 = [_rot(rpy[k]) for k in range(K)]
     fw = np.zeros((K, 2, 3))
     pw = np.zeros((K, 2, 3))
     for c in range(2):
-        u = x[:, 20 + 5 * c : 22 + 5 * c]
+        u = x[:, X[f"U{2 * c + 2}"]]  # the contact point on the object: U2, U4
+        force = rec.lam[:, LAM.indices([f"F{c + 1}{a}" for a in "xyz"])]  # contact frame
         po = np.array(system.obj.point.map(K)(u[:, 0], u[:, 1])).T
         fr = np.array(system.obj.frame.map(K)(u[:, 0], u[:, 1])).T.reshape(K, 3, 3)
         for k in range(K):
-            pw[k, c] = x[k, 6:9] + R2[k] @ po[k]
-            fw[k, c] = R2[k] @ fr[k].T @ rec.lam[k, 4 * c : 4 * c + 3]
+            pw[k, c] = position[k] + R2[k] @ po[k]
+            fw[k, c] = R2[k] @ fr[k].T @ force[k]
         col = _CONTACT_COLORS[c]
         obj(f"contact{c + 1}", g.Sphere(0.006), g.MeshLambertMaterial(color=col))
         shaft = g.Cylinder(1.0, 0.0035)
@@ -198,6 +201,18 @@ def scene_commands(
             _pose(np.eye(3), [0, 0.5, 0]),
         )
     fmax = float(np.linalg.norm(fw, axis=2).max()) or 1.0
+    # The bodies' frames: the effectors' by the arms' forward kinematics (a free
+    # effector's coordinates are its pose; a joint arm's are its joint angles).
+    p1, R1, p3, R3 = (np.array(v) for v in system.effector_poses.map(K)(x[:, X["q"]].T))
+
+    def stack(R):  # (3, 3 K) of the map -> (K, 3, 3)
+        return R.reshape(3, K, 3).transpose(1, 0, 2)
+
+    frames = {
+        "effector1": (stack(R1), p1.T),
+        "object": (R2, position),
+        "effector2": (stack(R3), p3.T),
+    }
     scale = arrow_length / fmax
     duration = max(rec.T, 1e-9)
     anim = animation.Animation(default_framerate=max(1, round((len(idx) - 1) / duration)))
@@ -206,9 +221,8 @@ def scene_commands(
         def at(path, frame=i):
             return animation.AnimationFrameVisualizer(anim, root.append(path), frame)
 
-        for b, name in ((0, "effector1"), (1, "object"), (2, "effector2")):
-            o = 6 * b
-            at(name).set_transform(_pose(_rot(x[k, o + 3 : o + 6]), x[k, o : o + 3]))
+        for name, (R, p) in frames.items():
+            at(name).set_transform(_pose(R[k], p[k]))
         for c in range(2):
             at(f"contact{c + 1}").set_transform(_pose(np.eye(3), pw[k, c]))
             f = fw[k, c]
@@ -219,12 +233,12 @@ def scene_commands(
             a.set_property("scale", "vector3", [1.0, max(scale * n, 1e-6), 1.0])
     # The scene centred on the object's mean position (meshcat's camera orbits the
     # origin); camera from the +x side, a little from -y and above (as the GIF's view).
-    centre = x[:, 6:9].mean(axis=0)
+    centre = position.mean(axis=0)
     cmds.insert(0, commands.SetTransform(_pose(np.eye(3), -centre), root))
     for hidden in ("Grid", "Axes"):
         cmds.append(commands.SetProperty("visible", False, MPath((hidden,))))
     cam = MPath(("Cameras", "default", "rotated", "<object>"))
-    d = 0.25 + 0.5 * float(np.ptp(x[:, 6:9], axis=0).max())
+    d = 0.25 + 0.5 * float(np.ptp(position, axis=0).max())
     view = np.array([0.88, -0.41, 0.21])  # world direction from the centre to the camera
     # meshcat's camera frame is three.js' (y up): world (x, y, z) = local (x, -z, y).
     cmds.append(commands.SetProperty("position", list(d * view[[0, 2, 1]] * [1, 1, -1]), cam))
