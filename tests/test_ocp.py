@@ -24,6 +24,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import minimize, minimize_scalar
 
+from casroll.base.defaults import DEFAULTS
 from casroll.model.system import paper_system
 from ocp import (
     Collocation,
@@ -407,8 +408,9 @@ def test_plan_track_compare_with_model_error(tmp_path):
     controlled output II) from the linear error dynamics e'' + Kd e' + Kp e = -d driven by
     the model-mismatch acceleration d (plant and model Lie derivatives along the run), on
     the effectors (uncontrolled) from the rolling kinematics, which feed their drift only
-    by the errors on the ball. Measured: 2.8 mm on the ball (bound 3.2-3.3 mm), 2.3 / 5.1 mm
-    on the effectors (bounds 5.0 / 5.9 mm). The true contact forces keep fn >= fn_min and
+    by the errors on the ball. Measured: 2.8 mm on the ball (bound 3.2-3.3 mm), 2.3 / 5.0 mm
+    on the effectors (bounds 4.8 / 5.7 mm; 2.3 / 5.1 and 5.0 / 5.9 with the plan that went
+    to the plates' edges, before plan.edge_margin). The true contact forces keep fn >= fn_min and
     stay inside the friction cone (mu = 0.5) all along.
     """
     from oracles import locus_error_bounds
@@ -422,9 +424,12 @@ def test_plan_track_compare_with_model_error(tmp_path):
     pb = grasp_adaptation_problem(model, N=40, mu=MU, fn_min=1.0)
     planner = GraspPlanner(pb, quiet=True)
     plan = planner.solve()
-    # The plan: contacts roll below the equator, limited by the 0.1 m plates.
-    assert plan.X[-1, 20] - HALF_PI > 0.9
-    assert np.abs(plan.X[:, [18, 19, 23, 24]]).max() <= 0.1 + 1e-9
+    # The plan: contacts roll below the equator until the planner's bound, edge_margin
+    # inside the 0.1 m plates, stops them (0.9 rad below; 1.0 rad at the edge itself).
+    bound = 0.1 - DEFAULTS["plan"]["edge_margin"]
+    assert plan.X[-1, 20] - HALF_PI > 0.85
+    on_plates = np.abs(plan.X[:, [18, 19, 23, 24]]).max()
+    assert bound - 1e-6 < on_plates <= bound + 1e-8  # the bound, active (IPOPT's 1e-8)
     tracker = Tracker(model, OUTPUT_II)
     ref = plan_reference(plan, model, dt=1e-3)
     # The reference reproduces the plan's output at the collocation points.
