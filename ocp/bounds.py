@@ -3,9 +3,10 @@
 :class:`NlpBounds` is a base class of :class:`~ocp.solve.GraspPlanner`: constraint bounds
 (``_g_bounds``), variable bounds (``_x_bounds``: the initial state, the goal, the object
 path, ``fn >= fn_min``, the contact coordinates' bounds; see :mod:`ocp.solve`), the NLP
-parameters (:meth:`parameters`) and the default primal guess (:meth:`initial_guess`),
-each built once per planner and reused by every solve and re-plan. It reads the
-planner's ``problem``, ``transcription``, ``layout`` and ``_path_rows``.
+parameters (:meth:`NlpBounds.parameters`) and the default primal guess
+(:meth:`NlpBounds.initial_guess`), each built once per planner and reused by every solve
+and re-plan. It reads the planner's ``problem``, ``transcription``, ``layout`` and
+``_path_rows``.
 """
 
 from __future__ import annotations

@@ -395,7 +395,7 @@ class Transcription:
         ``interval``: ``(x0, x1, Xc, Wc, t0, h, Rc, p) -> (g, J)`` (:attr:`interval`);
         ``jac``: ``(zi, t0, h, Rc, p) -> nonzeros of dg/dzi``; ``grad``: ``-> (J, dJ/dzi)``;
         ``hess``: ``(zi, t0, h, Rc, p, lam_f, lam_g) -> nonzeros of the upper triangle of the
-        Hessian of lam_f J + lam_g' g`` (see :attr:`_flat` for ``zi``). Their names are
+        Hessian of lam_f J + lam_g' g`` (see ``_flat`` for ``zi``). Their names are
         ``<point>_interval[_jac|_grad|_hess]``.
         """
         fl = self._flat

@@ -34,7 +34,13 @@ import casadi as ca
 from casroll.codegen import CodegenError, cached_library
 from casroll.codegen.manifest import function_hashes
 
-__all__ = ["BLOCK_FLAGS", "CompiledBlocks", "compile_blocks", "evaluated_blocks"]
+__all__ = [
+    "AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS",
+    "BLOCK_FLAGS",
+    "CompiledBlocks",
+    "compile_blocks",
+    "evaluated_blocks",
+]
 
 log = logging.getLogger("ocp.compiled")  # the same logger under either import name
 
@@ -82,7 +88,7 @@ def compile_blocks(
 
     Parameters
     ----------
-    blocks : e.g. :attr:`Transcription.blocks`; distinct Function names.
+    blocks : e.g. :attr:`~casroll.ocp.collocation.Transcription.blocks`; distinct Function names.
     name : C identifier naming the files and the cache folder (e.g. ``paper_plan``).
     flags : compiler flags (default :data:`BLOCK_FLAGS`).
     cache_dir : cache root (default ``<per-user cache>/functions``).

@@ -80,8 +80,11 @@ _PAPER = Layout.build(
     (tuple(f"{c}3" for c in ("x", "y", "z", "roll", "pitch", "yaw")), ("m",) * 3 + ("rad",) * 3),
     ("m", "m", "rad", "rad", "rad") * 2,
 )
+#: Names of the state's elements, paper's set-up.
 STATE_LABELS = state_labels(_PAPER)
+#: Names of the arm inputs' elements, paper's set-up.
 TAU_LABELS = tau_labels(_PAPER)
+#: Names of a pose's coordinates (position, roll-pitch-yaw).
 POSE_LABELS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 

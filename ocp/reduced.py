@@ -57,10 +57,12 @@ from .compiled import evaluated_blocks
 from .solve import GraspPlanner
 
 __all__ = [
+    "CLOSED_FORM_ARMS",
     "PIVOT_ORDERS",
     "REDUCED",
     "ReducedSolve",
     "ReducedWindow",
+    "arm_coordinates_sym",
     "reducible",
     "require_reducible",
 ]

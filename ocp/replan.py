@@ -7,7 +7,7 @@ path, and every ``period`` s (a whole number of control periods) it
 
 1. projects the measured state onto a consistent one (object pose and contact
    coordinates as measured, effector poses from the contact geometry, velocities as
-   measured: :meth:`TwoArmSystem.consistent_state`);
+   measured: :meth:`~casroll.model.system.TwoArmSystem.consistent_state`);
 2. re-solves the planning problem over a *window* of ``window`` s (``N`` intervals)
    starting at the measured state: the same constraints (rolling kinematics, the object's
    Newton-Euler equations, friction and torsion cones, torque and contact bounds) and
@@ -62,7 +62,7 @@ __all__ = ["ACCEPTED", "TAILS", "ReplanStats", "Replanner", "check_period"]
 
 _MPC = DEFAULTS["mpc"]
 #: How the warm start fills the intervals past the previous window's end
-#: (:meth:`Replanner._warm`): integrated forward from its end, or its last interval repeated.
+#: (``Replanner._warm``): integrated forward from its end, or its last interval repeated.
 TAILS = ("integrate", "repeat")
 
 #: IPOPT statuses whose point may be handed over -- after the plan check
@@ -169,7 +169,7 @@ class Replanner:
     tail : str
         The warm start past the previous window's end: ``"integrate"`` (its end state
         integrated forward with its last acceleration held) or ``"repeat"`` (its last
-        interval repeated); see :meth:`_warm`.
+        interval repeated); see ``_warm``.
     reduced : str
         ``"auto"`` (default ``[mpc] replan_reduced``): solve the window without the
         effectors' poses (:class:`~ocp.reduced.ReducedWindow`: the same solution, ~half
@@ -440,7 +440,7 @@ class Replanner:
     def check(self, V, lbx, ubx) -> tuple[str, float] | None:
         """The plan check of a window solution ``V`` (the full window's layout): None if
         every row of the NLP the window is solved as (collocation defects, continuity,
-        cones, torque and contact bounds; with :attr:`window_nlp` the reduced NLP's rows,
+        cones, torque and contact bounds; with ``window_nlp`` (set up) the reduced NLP's rows,
         :meth:`ocp.reduced.ReducedWindow.check`: the effectors' poses are not collocated
         there) and every variable bound holds to ``feas_tol``, else the worst
         ``(name, violation)``."""

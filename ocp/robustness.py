@@ -51,10 +51,20 @@ from .replan import TAILS, Replanner, check_period
 from .scheme import SCHEMES, Collocation
 from .solve import GraspPlanner
 
-__all__ = ["ABLATION", "CONTROLLERS", "Scenario", "plot_scenario", "run_scenario", "summary_table"]
+__all__ = [
+    "ABLATION",
+    "CONTROLLERS",
+    "Scenario",
+    "ScenarioResult",
+    "plot_scenario",
+    "run_scenario",
+    "summary_table",
+]
 
 log = logging.getLogger(__name__)
 
+#: The controllers a scenario compares: the tracker, with integral action, and the MPC
+#: with re-planning.
 CONTROLLERS = ("tracker", "tracker+I", "mpc+replan")
 #: An ablation: the tracker with integral action and the MPC's (more conservative) design
 #: cone -- what the squeeze alone buys, without the QP and the re-planning.
@@ -168,6 +178,9 @@ class Scenario:
 
 @dataclass
 class ScenarioResult:
+    """What :func:`run_scenario` returns: the episodes by controller name, one summary row
+    each, the object's goal position, the re-planner's statistics and the timings [s]."""
+
     scenario: Scenario
     episodes: dict
     rows: list

@@ -25,6 +25,7 @@ import numpy as np
 
 __all__ = ["SCHEMES", "Collocation"]
 
+#: The collocation schemes (Gauss-Legendre, Radau IIA points).
 SCHEMES = ("legendre", "radau")
 
 

@@ -65,7 +65,7 @@ re-solve's 0.4-0.5 s was fixed cost:
 * CasADi's ``nlp_grad`` after every solve (f, g and the multipliers recomputed by
   automatic differentiation of the NLP's MX graph, in the VM): off, IPOPT's own values
   are returned (``no_nlp_grad``);
-* Python: the default guess, bounds and parameters are built once (:meth:`setup`).
+* Python: the default guess, bounds and parameters are built once (:meth:`GraspPlanner.setup`).
 
 Now a cold solve takes ~0.75 s of CPU and a warm re-solve ~0.12 s (README).
 

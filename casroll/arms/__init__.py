@@ -1,7 +1,8 @@
 """Joint-space arms and the named scenes that place them.
 
 * :mod:`~casroll.arms.joint` -- :class:`JointArm`, a PUMA-like 6R arm with closed-form IK;
-* :mod:`~casroll.arms.urdf` -- :class:`URDFArm`, any fixed-base URDF chain (adam-robotics);
+* :mod:`~casroll.arms.urdf` -- :class:`~casroll.arms.urdf.URDFArm`, any fixed-base URDF chain
+  (adam-robotics);
 * :mod:`~casroll.arms.urdf_chain` -- reading and validating a URDF chain;
 * :mod:`~casroll.arms.panda` -- the Franka Panda (7 joints, a posture output);
 * :mod:`~casroll.arms.scenes` -- two arms holding the paper's ball (UR5 pair, Panda + UR5, ...).

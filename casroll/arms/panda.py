@@ -47,6 +47,7 @@ __all__ = ["PANDA_BASE_Y", "PANDA_BASE_Z", "PANDA_HOME", "PANDA_POSTURE", "panda
 
 #: The Panda's base: distance from the ball's vertical line [m] and height [m].
 PANDA_BASE_Y = 0.5
+#: The Panda's base: height [m].
 PANDA_BASE_Z = 0.5
 #: A start of the numerical IK near the scene's configurations.
 PANDA_HOME = (0.254, -1.157, -2.42, -2.504, 2.394, 1.814, -0.716)

@@ -28,6 +28,7 @@ PLATE = RigidBody.box(1.0, 0.2, 0.2, PLATE_THICKNESS, com=(0.0, 0.0, -PLATE_THIC
 
 #: UR5 bases: height [m] (level with the ball) and distance from its vertical line [m].
 UR5_BASE_Z = 0.5
+#: UR5 bases: distance from the ball's vertical line [m].
 UR5_BASE_Y = 0.8
 #: A start of the numerical IK near the scene's configurations (elbow up, wrist down).
 UR5_HOME = (0.3, -2.8, -1.4, -1.5, -1.3, -0.2)

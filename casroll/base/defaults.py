@@ -16,6 +16,9 @@ from typing import Any
 
 __all__ = ["DEFAULTS"]
 
+#: The registry: section -> key -> default value (the run configuration's shape).
+#:
+#: :meta hide-value:
 DEFAULTS: dict[str, dict[str, Any]] = {
     "model": {
         "object": "sphere",  # sphere | ellipsoid (the paper tasks); also torus via the API

@@ -18,25 +18,24 @@ Rooms (one module per job)
 
 Stable public API
 -----------------
-``compile_functions(functions, name, *, cache_dir=None, flags=None, cc=None, jobs=None)
--> CompiledLibrary``
+``compile_functions(functions, name, *, cache_dir, flags, cc, jobs) -> CompiledLibrary``
     Generate, compile and load any set of casadi Functions (a sequence: one C file; a
-    mapping of group name to sequence: one file per group, compiled in parallel). Cached
-    in ``<cache>/functions/<name>-<key>`` by the serialized Functions, the options and
-    versions; the library inside by flags and compiler. A warm cache loads without code
-    generation and without a compiler.
+    mapping of group name to sequence: one file per group, compiled in parallel; the
+    keywords default to None). Cached in ``<cache>/functions/<name>-<key>`` by the
+    serialized Functions, the options and versions; the library inside by flags and
+    compiler. A warm cache loads without code generation and without a compiler.
 ``CompiledLibrary``
     ``.external(name) -> casadi.Function`` (same inputs and outputs as the original),
     ``.fast(name) -> DirectFunction`` (``casadi.Function.buffer()`` on preallocated numpy
     arrays: ``in_np``, ``out_np``, ``call()``; ``fn(*args)`` for convenience),
     ``.names``, ``.library``, ``.directory``, ``.manifest``, ``.build`` (flags and compiler
     actually used, the library's size and SHA-256), ``.cache_hit``, ``.timings``.
-``generate(tracker=None, out_dir=None, dt, n_steps) -> Generated``,
-``compile_sources(out_dir, cc=None, flags=None, jobs=None) -> (library, cache_hit)``,
-``load(out_dir=None) -> CompiledModel``, ``build(tracker=None, out_dir=None, ...) ->
-CompiledModel``
+``generate``, ``compile_sources``, ``load``, ``build``
     The controller of a tracker as separate steps (``build`` = all three under one
-    lock). ``CompiledModel`` is a ``CompiledLibrary`` that also takes short names
+    lock): ``generate(tracker=None, out_dir=None, dt, n_steps) -> Generated``,
+    ``compile_sources(out_dir, cc=None, flags=None, jobs=None) -> (library, cache_hit)``,
+    ``load(out_dir=None) -> CompiledModel``, ``build(tracker=None, out_dir=None, ...) ->
+    CompiledModel``. ``CompiledModel`` is a ``CompiledLibrary`` that also takes short names
     (``"law"``, ``"rollout"``, ``"f"``) and keeps ``.direct`` and ``.model``/``.out_dir``.
 ``CodegenError`` (``CompilerError``, ``OutputDirError``)
     Every failure: one message that says what is wrong and what to do.

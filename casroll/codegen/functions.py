@@ -9,7 +9,7 @@ For a tracker (``model = "<system>_out<output>"``, e.g. ``paper_outI``),
 ``<model>_closed_loop``    same inputs ``-> xdot[38]``
 ``<model>_rk4_step``       ``(x, r0, r1, r2 [30 each], params) -> x_next``: one RK4 step of
                            ``dt`` (``r = [yd; yd'; yd'']`` at ``t, t + dt/2, t + dt``), the
-                           formula of :attr:`Simulator.rk4_step`
+                           formula of :meth:`~casroll.sim.simulator.Simulator.rk4_step`
 ``<model>_rollout``        ``(x0, R0, R1, R2 [30 x N each], params[22]) -> X[38 x N]``: ``N``
                            closed-loop RK4 steps (a ``mapaccum``), a whole simulation in C
 ``<system>_f``, ``_g``,    the system's drift, input matrix and contact forces
@@ -58,6 +58,7 @@ __all__ = [
 GROUPS = ("control", "dynamics", "forces")
 #: The committed model: 3 s at 1 kHz (the simulation defaults of casroll.base.defaults).
 DEFAULT_DT = DEFAULTS["simulate"]["dt"]
+#: Steps of the committed model's rollout (``T / dt``).
 DEFAULT_STEPS = round(DEFAULTS["simulate"]["T"] / DEFAULT_DT)
 #: Input names of the law and the closed loop.
 NAMES_IN = ["x", "yd", "yd_dot", "yd_ddot", "params"]

@@ -143,8 +143,9 @@ def load(out_dir: str | Path | None = None, cc: str | None = None, flags=None) -
     """The compiled model of ``out_dir`` (default :func:`default_model_dir`), loaded.
 
     Needs no compiler and writes nothing. Without ``flags``: the build with the default
-    flags, else the folder's latest build. Raises :class:`CodegenError` if there is no
-    valid build (missing, stale or corrupt library).
+    flags, else the folder's latest build. Raises
+    :class:`~casroll.codegen.errors.CodegenError` if there is no valid build (missing,
+    stale or corrupt library).
     """
     out = default_model_dir() if out_dir is None else out_dir
     return load_library(out, cc, flags, cls=CompiledModel)

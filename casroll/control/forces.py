@@ -29,9 +29,9 @@ def force_measures(lam, mu: float, mu_torsion: float | None = None) -> dict[str,
 
     Returns
     -------
-    dict with arrays (..., 2): ``normal`` = fn [N], ``tangential`` = |Ft| [N],
-    ``cone_margin`` = mu fn - |Ft| [N], ``moment`` = |Mz| [N m] and, with ``mu_torsion``,
-    ``torsion_margin`` = mu_torsion fn - |Mz| [N m].
+    dict with arrays (..., 2): ``normal`` = fn [N], ``tangential`` = ``|Ft|`` [N],
+    ``cone_margin`` = ``mu fn - |Ft|`` [N], ``moment`` = ``|Mz|`` [N m] and, with
+    ``mu_torsion``, ``torsion_margin`` = ``mu_torsion fn - |Mz|`` [N m].
     """
     lam = np.asarray(lam, dtype=float)
     if lam.shape[-1] != LAMBDA.size:

@@ -4,7 +4,8 @@ Outputs ``y = h(q, U)`` (as many as independent velocities ``nu``: 10, plus one 
 output per degree of redundancy of the arms): output I ``[X2, Phi2, U1, U3]`` (contact
 loci on the effectors), output II ``[X2, Phi2, U2, U4]`` (contact loci on the object), or
 any 10-vector of ``(q, U)`` (:class:`Output`); a redundant arm appends its posture outputs
-(:meth:`Arm.posture_output`). Since ``h`` does not depend on ``nu``, ``Lg h = 0`` and::
+(:meth:`~casroll.arms.urdf.URDFArm.posture_output`). Since ``h`` does not depend on ``nu``,
+``Lg h = 0`` and::
 
     y'' = Lf^2 h(x) + Lg Lf h(x) tau,      D = Lg Lf h  (ny x ntau, 10 x 12 for the paper)
 
@@ -45,7 +46,7 @@ The torques that realise an internal force ``e`` are ``tau_e`` with ``D tau_e = 
 ``Lambda tau_e = e`` (an exact least-squares solve, (ny + 8) x ntau).
 
 Lean formulation (the default; ``Tracker(..., lean=False)`` builds the reference one)
------------------------------------------------------------------------------------
+-------------------------------------------------------------------------------------
 The same law, evaluated without the expensive intermediate quantities (no
 ``Meff^-1``, no ``D``, ``Lambda`` or ``(A A^T)^-1``): 7.9k SX instructions instead of 39k
 for the paper's model (3.2k of them the fallback squeeze of step 3).

@@ -1,8 +1,8 @@
 """Reference trajectories for the outputs: quintic (minimum-jerk) moves, steps, samples.
 
 A reference gives ``(y, y', y'')`` (10 each) at a time ``t`` [s], numerically
-(:meth:`at`, vectorised over a time grid by :meth:`sample`) and, for the adaptive
-integrator, symbolically (:meth:`sym`).
+(:meth:`Quintic.at`, vectorised over a time grid by :meth:`Quintic.sample`) and, for the
+adaptive integrator, symbolically (:meth:`Quintic.sym`).
 """
 
 from __future__ import annotations

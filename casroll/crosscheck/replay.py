@@ -42,6 +42,7 @@ log = logging.getLogger(__name__)
 #: Object position [m] and orientation [rad] errors beyond which the MuJoCo run is
 #: reported as diverged (the grasp is lost) and stopped.
 DIVERGE_POSITION = 0.02
+#: The orientation error [rad] beyond which the MuJoCo run is reported as diverged.
 DIVERGE_ANGLE = 0.2
 
 

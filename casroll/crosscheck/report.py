@@ -1,7 +1,7 @@
 """Compare MuJoCo's replay with casroll's recording: errors over time, a summary, figures.
 
 Quantities (per recorded sample; contact ``k`` = 1, 2)
-----------------------------------------------------
+------------------------------------------------------
 * object pose: position error ``|X2_mj - X2|`` [m] and the angle of ``R2^T R2_mj`` [rad];
 * contact loci: MuJoCo's contact point (the midpoint of the penetration) in MuJoCo's
   object frame against casroll's chart point ``U2`` / ``U4``, and in MuJoCo's effector

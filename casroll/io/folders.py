@@ -32,7 +32,9 @@ from casroll.base.files import InputError, UnwritableFolderError, write_json
 
 __all__ = ["MARKER", "SUMMARY", "ResultsFolder", "default_base"]
 
+#: The file that marks a results folder as not finished (removed when its job completes).
 MARKER = "INCOMPLETE"
+#: A results folder's summary, written last by :meth:`ResultsFolder.finish`.
 SUMMARY = "summary.json"
 
 

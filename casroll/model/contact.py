@@ -8,7 +8,7 @@ with ``(u1, v1)`` the contact point in the chart of body 1's surface, ``(u2, v2)
 chart of body 2's, and ``psi`` the angle of contact.
 
 Frames and signs (see ``casroll.model.geometry`` for the per-surface frame ``[e1 e2 n]``)
-------------------------------------------------------------------------------------
+-----------------------------------------------------------------------------------------
 * ``c1``, ``c2``: the contact frames of body 1 and body 2 at the contact point. Their
   normals are opposite, so the map between them is a reflection in the tangent plane::
 
@@ -63,8 +63,10 @@ def c2_R_c1(psi: ca.SX) -> ca.SX:
 class RollingRates:
     """Pure rolling at one contact and its rates (:meth:`Contact.rolling_rates_sym`), SX.
 
-    Attributes (shapes; all components in the object's contact frame ``c2``)
-    ------------------------------------------------------------------------
+    Shapes first; all components are in the object's contact frame ``c2``.
+
+    Attributes
+    ----------
     omega : (3) angular velocity of body 1 relative to body 2 (``omega_z = 0``).
     Udot : (5) the contact coordinates' rates.
     tangent : (2) the velocity of the contact point over either surface, ``B2 U2'``

@@ -45,7 +45,7 @@ __all__ = ["PATH_PITCH_MIN", "Arm", "ArmLimitError", "RigidEffector"]
 _X, _PHI = ARM_POSE["X"], ARM_POSE["Phi"]
 _PITCH = ARM_POSE.index("pitch")
 
-#: A free effector whose |cos pitch| falls below this along a simulation stops it.
+#: A free effector whose ``|cos pitch|`` falls below this along a simulation stops it.
 PATH_PITCH_MIN = 1e-3
 
 

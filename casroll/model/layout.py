@@ -17,7 +17,7 @@ documented vector layouts.)
 The vectors (``n1``, ``n3`` the coordinates of arm 1 and arm 2, ``r1``, ``r3`` their
 degrees of redundancy -- 6 and 0 for the paper's free effectors):
 
-=========  ============================================================================
+========== ============================================================================
 ``q``      ``[arm1 (n1), X2 (3), Phi2 (3), arm2 (n3)]``; block ``object`` = X2 + Phi2
 ``U``      ``[u1, v1, u2, v2, psi1, u3, v3, u4, v4, psi2]``; blocks ``U1..U4``,
            ``contact1`` (0:5), ``contact2`` (5:10)
@@ -33,7 +33,7 @@ degrees of redundancy -- 6 and 0 for the paper's free effectors):
 ``params`` ``[Kp (ny), Kd (ny), fn_min, mu, cone_margin]``: the law keeps
            ``fn >= fn_min`` and ``|Ft| <= cone_margin mu fn`` (the design margin
            ``cone_margin`` inside the real cone of friction coefficient ``mu``)
-=========  ============================================================================
+========== ============================================================================
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ __all__ = ["check_state", "consistent_state", "residual_function"]
 
 
 def residual_function(system) -> ca.Function:
-    """:attr:`TwoArmSystem.residuals`: the consistency residuals as a Function of ``x``."""
+    """The consistency residuals as a Function of ``x``
+    (:attr:`~casroll.model.system.TwoArmSystem.residuals`)."""
     s = system.sym
     q, U, nu = s.q, s.U, s.nu
     qd = system.kinematics.S1 @ nu
@@ -67,7 +68,8 @@ def _point_frame(srf, u: float, v: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def consistent_state(system, X2, Phi2, Uc1, Uc2, nu=None, guess=None) -> np.ndarray:
-    """:meth:`TwoArmSystem.consistent_state`: a state with both contacts touching."""
+    """A state with both contacts touching
+    (:meth:`~casroll.model.system.TwoArmSystem.consistent_state`)."""
     L = system.layout
     X2 = np.asarray(X2, float).reshape(3)
     Phi2 = np.asarray(Phi2, float).reshape(3)
@@ -99,7 +101,8 @@ def consistent_state(system, X2, Phi2, Uc1, Uc2, nu=None, guess=None) -> np.ndar
 
 
 def check_state(system, x, tol: float = 1e-8) -> None:
-    """:meth:`TwoArmSystem.check_state`: ``ValueError`` naming why ``x`` is not consistent."""
+    """``ValueError`` naming why ``x`` is not consistent
+    (:meth:`~casroll.model.system.TwoArmSystem.check_state`)."""
     L = system.layout
     x = np.asarray(x, dtype=float)
     if x.shape != (L.nx,):

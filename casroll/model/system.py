@@ -117,10 +117,10 @@ class Symbols:
 
 @dataclass(frozen=True, eq=False)
 class ContactFrames:
-    """World quantities at one contact, SX in the system's ``q`` and ``U``.
+    """World quantities at one contact, SX in the system's ``q`` and ``U`` (shapes first).
 
-    Attributes (shapes)
-    -------------------
+    Attributes
+    ----------
     U : (5) this contact's ``[u_eff, v_eff, u_obj, v_obj, psi]``.
     p_arm, R_arm : (3), (3x3) the effector frame (origin, rotation) by the arm's FK.
     X2, R2 : (3), (3x3) the object frame.
@@ -561,7 +561,7 @@ class TwoArmSystem:
         The object pose ``(X2, Phi2)`` and the contact coordinates ``Uc1`` (``U`` block
         ``contact1``), ``Uc2`` (``contact2``) are chosen; the effector frames follow, and
         each arm's coordinates by its inverse kinematics (closed form for the free
-        effector and :class:`JointArm`, numerical for URDF arms, started from
+        effector and :class:`~casroll.arms.joint.JointArm`, numerical for URDF arms, started from
         ``guess[k]`` if given). ``nu`` defaults to 0.
 
         Raises
@@ -610,15 +610,15 @@ def paper_system(
     plane object, a user chart) pass ``obj_body`` / ``effector1_body`` /
     ``effector2_body``; a mass given with a body must equal the body's.
 
+    ``arm1``, ``arm2`` replace the free effectors by other arms (e.g. URDF arms:
+    :mod:`casroll.arms.scenes`); the effectors' surfaces stay those given here.
+
     Raises
     ------
     ValueError
         ``radius`` together with ``obj``; a mass that contradicts a given body; mass
         properties that cannot be derived; a sphere/ellipsoid/torus object whose normal
         points into it; a non-finite gravity vector.
-
-    ``arm1``, ``arm2`` replace the free effectors by other arms (e.g. URDF arms:
-    :mod:`casroll.arms.scenes`); the effectors' surfaces stay those given here.
     """
     defaults = DEFAULTS["model"]
     check_name(name, "paper_system")

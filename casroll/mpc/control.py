@@ -39,6 +39,7 @@ __all__ = [
     "MpcController",
     "ReferenceSource",
     "TrackerController",
+    "check_horizon",
     "check_measurement",
 ]
 

@@ -48,7 +48,15 @@ import numpy as np
 from casroll.codegen.loader import DirectFunction
 from casroll.control.law import NY
 
-__all__ = ["KKT_TOL", "QP_SOLVERS", "MpcQP", "QPResult", "default_blocks", "kkt_residual"]
+__all__ = [
+    "KKT_TOL",
+    "QP_SOLVERS",
+    "MpcQP",
+    "QPResult",
+    "default_blocks",
+    "kkt_parts",
+    "kkt_residual",
+]
 
 #: Largest KKT residual (:func:`kkt_residual`) a QP solution is taken with, on both the
 #: compiled step (:class:`casroll.mpc.step.FastStep`) and the Python path (:meth:`MpcQP.solve`).

@@ -39,6 +39,7 @@ __all__ = [
 TASKS = ("centering", "grasp_adaptation")
 #: Built-in surfaces the tasks can use (both tasks place the contacts alike).
 TASK_OBJECTS = ("sphere", "ellipsoid")
+#: Built-in effector surfaces the tasks can use.
 TASK_EFFECTORS = ("plane", "cylinder", "torus")
 TASK_SURFACES_WHY = {
     "object": (
@@ -195,7 +196,8 @@ def make_task(system, name: str, cfg: dict) -> Task:
 
 
 def simulator_options(cfg: dict) -> dict:
-    """``compiled`` and ``control_rate`` of :class:`Simulator` from ``cfg["simulate"]``."""
+    """``compiled`` and ``control_rate`` of :class:`~casroll.sim.simulator.Simulator` from
+    ``cfg["simulate"]``."""
     s = cfg["simulate"]
     rate = float(s.get("control_rate", 0.0))
     compiled = {"auto": None, "yes": True, "no": False}[s.get("compiled", "auto")]

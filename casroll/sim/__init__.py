@@ -3,8 +3,9 @@
 * :mod:`~casroll.sim.simulator` -- :class:`Simulator` (compiled chunked rollouts, sampled data);
 * :mod:`~casroll.sim.checks` -- the per-state checks of every run, :class:`SimulationError`;
 * :mod:`~casroll.sim.result` -- :class:`SimResult`;
-* :mod:`~casroll.sim.plants` -- :class:`ParametricPlant`, the true plant with the object's mass
-  properties and a push as inputs (shared by the MPC's plant and the sweeps).
+* :mod:`~casroll.sim.plants` -- :class:`~casroll.sim.plants.ParametricPlant`, the true plant
+  with the object's mass properties and a push as inputs (shared by the MPC's plant and the
+  sweeps).
 """
 
 from casroll.sim.checks import SimulationError, Tolerances

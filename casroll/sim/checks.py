@@ -305,7 +305,7 @@ class RunChecks:
 
     @cached_property
     def function(self) -> ca.Function:
-        """The per-state check Function ``x -> c`` (:func:`_state_check_function`)."""
+        """The per-state check Function ``x -> c`` (``_state_check_function``)."""
         return _state_check_function(self.system)
 
     @cached_property

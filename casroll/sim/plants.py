@@ -36,6 +36,7 @@ from casroll.model.system import NX, TwoArmSystem
 
 __all__ = ["N_THETA", "N_WRENCH", "ParametricPlant", "theta_of"]
 
+#: Lengths of ``theta`` (mass, inertia tensor) and ``wrench`` (force, torque).
 N_THETA, N_WRENCH = 7, 6
 
 

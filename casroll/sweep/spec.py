@@ -63,6 +63,7 @@ __all__ = [
 ]
 
 #: The tasks a sweep can run (``plan``: track an optimal grasp-adaptation plan).
+#: The tasks a sweep can run (``plan``: track an optimal grasp-adaptation plan).
 TASKS = ("centering", "grasp_adaptation", "plan")
 #: Controller variants a sweep can close the loop with (integral action, MPC: later).
 CONTROLLERS = ("tracker",)
