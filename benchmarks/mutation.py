@@ -651,6 +651,40 @@ FAULTS = [
         ("tests/test_trust2_export.py",),
         "exported generalised forces of a rigid effector labelled N m, N m, N m, N, N, N",
     ),
+    # ------------------------------------------------------------ trust round 2: MPC, integral
+    Fault(
+        "mpc-sensitivity-integral-sign",
+        ("casroll/mpc/qp.py",),
+        "                xi = xi - h * y\n",
+        "                xi = xi + h * y\n",
+        ("tests/test_trust2_mpc_integral.py",),
+        "MPC sensitivities with the integral of the error's response of the wrong sign "
+        "(invisible at ki = 0)",
+    ),
+    Fault(
+        "mpc-fast-step-integrates-through-violation",
+        ("casroll/mpc/control.py",),
+        "freeze=(not ok) or violated)",
+        "freeze=not ok)",
+        ("tests/test_trust2_mpc_integral.py",),
+        "compiled MPC step: the integral winds up through an infeasible QP",
+    ),
+    Fault(
+        "mpc-python-integrates-through-violation",
+        ("casroll/mpc/control.py",),
+        "freeze=(not ok) or res.violated or failed)",
+        "freeze=(not ok) or failed)",
+        ("tests/test_trust2_mpc_integral.py",),
+        "Python MPC path: the integral winds up through an infeasible QP",
+    ),
+    Fault(
+        "mpc-fast-step-integral-error-sign",
+        ("casroll/mpc/control.py",),
+        'self.integral.update(dt, R[:NY, 0] - out["y"]',
+        'self.integral.update(dt, out["y"] - R[:NY, 0]',
+        ("tests/test_trust2_mpc_integral.py",),
+        "compiled MPC step: the integral of y - r instead of r - y",
+    ),
     # ------------------------------------------------------------ trust round 2: model inputs
     Fault(
         "inertia-triangle-unchecked",
