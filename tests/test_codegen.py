@@ -108,9 +108,13 @@ def assert_close(actual, expected, rtol: float = 1e-12) -> None:
 def test_regeneration_is_byte_identical_to_the_committed_tree(tmp_path):
     gen = codegen.generate(out_dir=tmp_path / "paper_outI")
     committed = codegen.default_model_dir()
-    names = sorted(p.name for p in committed.iterdir() if p.is_file())
+    # (the folder's ".lock" of a build is no generated file)
+    names = sorted(p.name for p in committed.iterdir() if p.is_file() and p.name != ".lock")
     assert names == sorted(p.name for p in gen.out_dir.iterdir() if p.is_file())
-    assert "manifest.json" in names and len(names) == 7
+    assert "manifest.json" in names and len(names) == 11  # 6 CasADi C, 4 standalone
+    assert {"CMakeLists.txt", "paper_outI_layout.h", "paper_outI_rt.h", "paper_outI_rt.c"} < set(
+        names
+    )
     for name in names:
         assert (gen.out_dir / name).read_bytes() == (committed / name).read_bytes(), (
             f"{name} differs from the committed copy: regenerate with "
@@ -123,7 +127,9 @@ def test_manifest_records_hashes_versions_options_and_flags(compiled):
     assert m["model"] == "paper_outI" and len(m["hash"]) == 64
     assert m["casadi_version"] == ca.__version__
     assert set(m["functions"]) == set(compiled.names)
-    assert set(m["sources"]) == {f"paper_outI_{g}{e}" for g in codegen.GROUPS for e in (".c", ".h")}
+    c_files = {f"paper_outI_{g}{e}" for g in codegen.GROUPS for e in (".c", ".h")}
+    standalone = {"CMakeLists.txt", "paper_outI_layout.h", "paper_outI_rt.h", "paper_outI_rt.c"}
+    assert set(m["sources"]) == c_files | standalone  # every file of the folder, hashed
     assert m["codegen_options"] == {"with_header": True}
     assert "flags" not in m and "compiler" not in m  # those of a build are in its stamp
     assert compiled.build["flags"] == codegen.DEFAULT_FLAGS and compiled.build["compiler"]

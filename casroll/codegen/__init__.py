@@ -8,6 +8,8 @@ Rooms (one module per job)
 :mod:`~.rollouts`              the RK4 step and rollout builders (SX or MX)
 :mod:`~.manifest`              hashes, ``manifest.json`` and build stamps, change logs
 :mod:`~.sources`               the *generate* step: C sources + manifest in a folder
+:mod:`~.standalone`            a controller's CMake project, layout header and
+                               allocation-free C wrapper (built without Python)
 :mod:`~.compiler`              the *build* step: compiler driver, folder lock, cache
 :mod:`~.loader`                the *load* step: ``casadi.external`` and buffer()-based calls
 :mod:`~.library`               :func:`compile_functions`: any Functions, cached by content

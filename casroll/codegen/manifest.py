@@ -2,10 +2,12 @@
 
 A *manifest* (``manifest.json`` next to the sources) describes generated sources: the
 name, the Functions by source group with the SHA-256 of each serialized Function, the
-SHA-256 of every source file, the code-generator options, the casadi and casroll
-versions, a free-form ``definition`` (e.g. the model's masses) and ``hash``, the SHA-256
-of all of these. It says nothing about compiling: the flags and the compiler actually
-used are in the *build stamp* next to each library (see :mod:`casroll.codegen.compiler`).
+SHA-256 of every source file (``sources``: the CasADi C of each group and, for a
+controller, the files that build it without Python, :mod:`casroll.codegen.standalone`),
+the code-generator options, the casadi and casroll versions, a free-form ``definition``
+(e.g. the model's masses) and ``hash``, the SHA-256 of all of these. It says nothing
+about compiling: the flags and the compiler actually used are in the *build stamp* next
+to each library (see :mod:`casroll.codegen.compiler`).
 
 Every read of a manifest or stamp is checked for its JSON shape
 (:func:`read_manifest`, :func:`read_stamp`): a hand-edited or foreign file gives a

@@ -37,6 +37,7 @@ from casroll.codegen.loader import CompiledLibrary, load_library
 from casroll.codegen.manifest import canonical, read_stamp, sha256
 from casroll.codegen.paths import REPO_GENERATED, cache_root, source_checkout
 from casroll.codegen.sources import Generated, generate_sources
+from casroll.codegen.standalone import standalone_files
 from casroll.control.law import OUTPUT_I, Tracker
 from casroll.model.system import paper_system
 
@@ -111,6 +112,10 @@ def generate(
 ) -> Generated:
     """Write the C sources and ``manifest.json`` of ``tracker``'s controller to ``out_dir``.
 
+    Beside the CasADi C: ``CMakeLists.txt``, ``<model>_layout.h`` and the real-time
+    wrapper ``<model>_rt.h/.c`` (:mod:`casroll.codegen.standalone`), so that the folder
+    builds without Python (``examples/c``).
+
     Parameters
     ----------
     tracker : Tracker, optional
@@ -129,7 +134,9 @@ def generate(
     tic = time.perf_counter()
     functions = controller_functions(tracker, dt, n_steps)
     definition = model_definition(tracker, dt, n_steps)
-    gen = generate_sources(functions, model_name(tracker), out, definition)
+    name = model_name(tracker)
+    extra = standalone_files(name, functions, tracker.layout, tracker.system.name, dt, n_steps)
+    gen = generate_sources(functions, name, out, definition, extra)
     return Generated(gen.out_dir, gen.manifest, gen.changed, time.perf_counter() - tic)
 
 

@@ -111,11 +111,21 @@ def _check_groups(groups: Mapping[str, Sequence[ca.Function]]) -> None:
             raise ValueError(f"source group names must be identifiers, got {g!r}")
 
 
+def _check_extra(extra: Mapping[str, str], c_names: set[str]) -> None:
+    for n, text in extra.items():
+        if not isinstance(text, str) or Path(n).name != n or n in c_names | {"manifest.json"}:
+            raise ValueError(
+                f"extra file {n!r}: need a plain file name (not a generated C source or "
+                f"manifest.json) and its text"
+            )
+
+
 def generate_sources(
     groups: Mapping[str, Sequence[ca.Function]],
     name: str,
     out_dir: Path,
     definition: dict | None = None,
+    extra: Mapping[str, str] | None = None,
 ) -> Generated:
     """Write the C sources of ``groups`` and their manifest to ``out_dir`` (if changed).
 
@@ -130,45 +140,66 @@ def generate_sources(
         when something must be written: an up-to-date read-only folder is fine).
     definition : dict, optional
         JSON-able facts recorded in the manifest (what the Functions are made of).
+    extra : mapping of file name to text, optional
+        Further files written beside the C (a model's ``CMakeLists.txt``, layout header
+        and real-time wrapper, :mod:`casroll.codegen.standalone`), listed under the
+        manifest's ``sources`` like the C. They are not compiled by
+        :func:`~casroll.codegen.compiler.compile_sources` (it compiles the groups' ``.c``).
 
     Every changed manifest field is logged (e.g. ``definition.obj_body.mass: 2.0 -> 2.5``
-    and the Functions whose hash changed).
+    and the Functions whose hash changed). When only the extra files are missing or
+    differ, the C on disk (intact, of the same Functions) is kept and not generated again.
     """
     tic = time.perf_counter()
     _check_groups(groups)
     out = Path(out_dir)
     definition = {} if definition is None else definition
+    extra = dict(extra or {})
+    c_names = {f"{name}_{g}{e}" for g in groups for e in (".c", ".h")}
+    _check_extra(extra, c_names)
     try:
         old = read_manifest(out / "manifest.json")
     except CodegenError as err:
         log.warning("%s; generating it again", err)
         old = None
     fn_hash = function_hashes([F for g in groups.values() for F in g])
+    texts: dict[str, str] | None = None
+    reuse = False
     if old is not None:
-        # The sources are a function of the Functions, the options and the versions: when
-        # none of these changed and the files on disk are intact, skip the C generation.
+        # The C is a function of the Functions, the options and the versions: when none of
+        # these changed and the C files on disk are intact, the C need not be generated.
         partial = make_manifest(name, groups, definition, None, fn_hash)
         same = {k: v for k, v in old.items() if k not in ("sources", "hash")} == partial
-        if same and all(file_hash(out / n) == h for n, h in old["sources"].items()):
-            log.info("%s: sources in %s are up to date (hash %s)", name, out, old["hash"][:12])
-            return Generated(out, old, [], time.perf_counter() - tic)
-    sources = c_sources(groups, name)
-    src_hash = {n: sha256(text) for n, text in sources.items()}
+        old_src = old["sources"]
+        if same and all(n in old_src and file_hash(out / n) == old_src[n] for n in c_names):
+            texts, reuse = dict(extra), True
+            src_hash = {n: old_src[n] for n in c_names}
+    if texts is None:
+        texts = {**c_sources(groups, name), **extra}
+        src_hash = {}
+    src_hash.update({n: sha256(text) for n, text in texts.items()})
+    intact = reuse and all(file_hash(out / n) == src_hash[n] for n in extra)
+    if intact and src_hash == old["sources"]:
+        log.info("%s: sources in %s are up to date (hash %s)", name, out, old["hash"][:12])
+        return Generated(out, old, [], time.perf_counter() - tic)
     manifest = make_manifest(name, groups, definition, src_hash, fn_hash)
     changed = [] if old is None else changes(old, manifest)
-    stale = [n for n, h in src_hash.items() if file_hash(out / n) != h]
+    stale = [n for n in texts if file_hash(out / n) != src_hash[n]]
+    model_changed = [c for c in changed if not c.startswith(("sources.", "hash:"))]
     if old is None:
-        log.info("%s: no manifest in %s: generating %d files", name, out, len(sources))
-    elif changed:
+        log.info("%s: no manifest in %s: generating %d files", name, out, len(src_hash))
+    elif model_changed:
         log.info("%s: model changed (%s): regenerating", name, "; ".join(changed))
+    elif changed:
+        log.info("%s: files added or changed (%s): rewriting", name, "; ".join(changed))
     elif stale:
         log.info("%s: sources missing or modified on disk (%s): rewriting", name, stale)
     if old is None or changed or stale:
         writable_dir(out)
         for n in stale:
-            write_text(out / n, sources[n])
+            write_text(out / n, texts[n])
         if old is not None:
-            for n in set(old.get("sources", {})) - set(sources):
+            for n in set(old.get("sources", {})) - set(src_hash):
                 (out / n).unlink(missing_ok=True)
         write_text(out / "manifest.json", json_text(manifest))
     else:

@@ -1,7 +1,9 @@
-# C examples on the generated controller (generated/paper_outI, committed).
+# C examples on the generated controller (generated/paper_outI, committed), with make
+# alone (no CMake; CMakeLists.txt beside this file builds the same with CMake).
 #
-#   make                       build controller_demo and bench_law in build/
+#   make                       build controller_demo, rt_loop and bench_law in build/
 #   make run                   closed loop of the centering task (centering.txt)
+#   make rt                    the fixed-rate real-time loop (3 s at 1 kHz)
 #   make bench                 time the control law in a tight C loop
 #   make BUILD=/tmp/x CC=clang CFLAGS="-O3"     out-of-tree, another compiler/flags
 #
@@ -14,28 +16,39 @@ BUILD ?= $(HERE)build
 CFLAGS ?= -O2 -fno-semantic-interposition -march=native -ffp-contract=off
 LDLIBS = -lm
 INPUT ?= $(HERE)centering.txt
+MODEL = paper_outI
+GROUPS = control dynamics forces rt
+OBJS = $(GROUPS:%=$(BUILD)/$(MODEL)_%.o)
+HEADERS = $(wildcard $(GEN)/*.h) $(HERE)example_io.h
+PROGRAMS = $(BUILD)/controller_demo $(BUILD)/rt_loop $(BUILD)/bench_law
 
-all: $(BUILD)/controller_demo $(BUILD)/bench_law
+all: $(PROGRAMS)
 
 $(BUILD):
 	mkdir -p $@
 
-$(BUILD)/paper_outI_control.o: $(GEN)/paper_outI_control.c | $(BUILD)
-	$(CC) $(CFLAGS) -c $< -o $@
+$(BUILD)/$(MODEL)_%.o: $(GEN)/$(MODEL)_%.c $(wildcard $(GEN)/*.h) | $(BUILD)
+	$(CC) $(CFLAGS) -fPIC -I$(GEN) -c $< -o $@
 
-$(BUILD)/controller_demo: $(HERE)main.c $(HERE)example_io.h $(BUILD)/paper_outI_control.o
-	$(CC) $(CFLAGS) -I$(GEN) $(filter %.c %.o,$^) -o $@ $(LDLIBS)
+$(BUILD)/lib$(MODEL).a: $(OBJS)
+	$(AR) rcs $@ $^
 
-$(BUILD)/bench_law: $(HERE)bench_law.c $(HERE)example_io.h $(BUILD)/paper_outI_control.o
-	$(CC) $(CFLAGS) -I$(GEN) $(filter %.c %.o,$^) -o $@ $(LDLIBS)
+$(BUILD)/controller_demo: $(HERE)main.c $(HEADERS) $(BUILD)/lib$(MODEL).a
+	$(CC) $(CFLAGS) -I$(GEN) $(HERE)main.c $(BUILD)/lib$(MODEL).a -o $@ $(LDLIBS)
+
+$(BUILD)/%: $(HERE)%.c $(HEADERS) $(BUILD)/lib$(MODEL).a
+	$(CC) $(CFLAGS) -I$(GEN) $< $(BUILD)/lib$(MODEL).a -o $@ $(LDLIBS)
 
 run: $(BUILD)/controller_demo
 	$(BUILD)/controller_demo $(INPUT)
+
+rt: $(BUILD)/rt_loop
+	$(BUILD)/rt_loop $(INPUT)
 
 bench: $(BUILD)/bench_law
 	$(BUILD)/bench_law $(INPUT)
 
 clean:
-	rm -f $(BUILD)/controller_demo $(BUILD)/bench_law $(BUILD)/paper_outI_control.o
+	rm -f $(PROGRAMS) $(OBJS) $(BUILD)/lib$(MODEL).a
 
-.PHONY: all run bench clean
+.PHONY: all run rt bench clean

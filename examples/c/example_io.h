@@ -1,4 +1,7 @@
-/* Shared by the C examples: read the input file, evaluate the quintic reference. */
+/* Shared by the C examples: read the input file, evaluate the quintic reference.
+ *
+ * Sizes and indices come from paper_outI_layout.h (generated with the code): no literals.
+ */
 #ifndef CASROLL_EXAMPLE_IO_H
 #define CASROLL_EXAMPLE_IO_H
 
@@ -6,7 +9,17 @@
 #include <stdio.h>
 #include <stdlib.h>
 
-enum { NX = 38, NY = 10, NP = 23, NR = 3 * NY, NIN = NX + NP + 1 + 4 * NY };
+#include "paper_outI_layout.h"
+
+enum {
+  NX = PAPER_OUTI_NX,     /* state */
+  NY = PAPER_OUTI_NY,     /* outputs (and each of yd, yd_dot, yd_ddot) */
+  NP = PAPER_OUTI_NP,     /* law parameters */
+  NTAU = PAPER_OUTI_NTAU, /* inputs */
+  NLAM = PAPER_OUTI_NLAM, /* contact forces */
+  NR = PAPER_OUTI_NREF,   /* stacked reference r = [yd; yd_dot; yd_ddot] */
+  NIN = NX + NP + 1 + 4 * NY
+};
 
 /* The input file (casroll.codegen.example_input): x0, params, dt, reference. */
 typedef struct {
@@ -38,13 +51,17 @@ static int read_input(const char *path, example_input_t *in) {
   return 0;
 }
 
-/* [y; y'; y''] (30) of the quintic reference at t, as casroll.control.references.Quintic.at. */
-static void reference(const double q[NY][4], double t, double *r) {
+/* r = [yd; yd'; yd''] (NR) of the input's quintic reference at t, as
+ * casroll.control.references.Quintic.at. No allocation: callable in a real-time loop. */
+static void reference(const example_input_t *in, double t, double *r) {
+  const double(*q)[4] = in->q;
+  double *y = r + PAPER_OUTI_REF_YD_OFFSET, *yd = r + PAPER_OUTI_REF_YD_DOT_OFFSET;
+  double *ydd = r + PAPER_OUTI_REF_YD_DDOT_OFFSET;
   for (int i = 0; i < NY; ++i) {
     double y0 = q[i][0], dy = q[i][1] - q[i][0], t0 = q[i][2], dur = q[i][3] - q[i][2];
     if (dur <= 0) { /* a step at t0 */
-      r[i] = y0 + dy * (t >= t0 ? 1.0 : 0.0);
-      r[NY + i] = r[2 * NY + i] = 0.0;
+      y[i] = y0 + dy * (t >= t0 ? 1.0 : 0.0);
+      yd[i] = ydd[i] = 0.0;
       continue;
     }
     double s = fmin(fmax((t - t0) / dur, 0.0), 1.0);
@@ -52,10 +69,17 @@ static void reference(const double q[NY][4], double t, double *r) {
     double db = 30 * (s * s) - 60 * pow(s, 3) + 30 * pow(s, 4);
     double ddb = 60 * s - 180 * (s * s) + 120 * pow(s, 3);
     int inside = t > t0 && t < q[i][3];
-    r[i] = y0 + dy * b;
-    r[NY + i] = inside ? dy * db / dur : 0.0;
-    r[2 * NY + i] = inside ? dy * ddb / (dur * dur) : 0.0;
+    y[i] = y0 + dy * b;
+    yd[i] = inside ? dy * db / dur : 0.0;
+    ydd[i] = inside ? dy * ddb / (dur * dur) : 0.0;
   }
+}
+
+/* One "key: values" line, %.17g (the tests and benchmarks parse these). */
+static void print_vector(const char *key, const double *v, int n) {
+  printf("%s:", key);
+  for (int i = 0; i < n; ++i) printf(" %.17g", v[i]);
+  printf("\n");
 }
 
 #endif
