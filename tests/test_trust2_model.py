@@ -210,6 +210,19 @@ def _arm(f: Path, **kw) -> URDFArm:
             r"link 'link2': <inertial> <origin>: every number must be finite",
         ),
     ],
+    ids=[
+        "negative-mass",
+        "nan-mass",
+        "mass-not-a-number",
+        "no-mass",
+        "negative-ixx",
+        "triangle",
+        "large-ixy",
+        "no-iyz",
+        "inf-izz",
+        "zero-mass-with-inertia",
+        "nan-inertial-origin",
+    ],
 )
 def test_urdf_inertials_no_body_can_have_are_refused_naming_file_and_link(tmp_path, edit, match):
     """Before the fix these were accepted: a negative, NaN or zero mass dropped the link's
@@ -296,6 +309,17 @@ def test_urdf_massless_frames_and_links_off_the_chain(tmp_path):
             {},
             r"the joints above 'link6' form a loop through link 'link6' and never reach 'base'",
         ),
+    ],
+    ids=[
+        "undeclared-parent",
+        "lower-above-upper",
+        "lower-equals-upper",
+        "nan-limit",
+        "limit-not-a-number",
+        "negative-effort",
+        "nan-joint-origin",
+        "two-parents",
+        "loop",
     ],
 )
 def test_urdf_structure_and_limits_are_one_line_errors(tmp_path, edit, kw, match):
