@@ -242,6 +242,8 @@ def _integer(low: int, high: float = math.inf) -> Callable[[Any], bool]:
 #: other sections (``replan_period`` a whole number of ``control_period``, ``plan.T`` too;
 #: the horizon within the plan; the push within the episode) are checked by the scenario
 #: (``casroll mpc`` does so before any folder or planning).
+#:
+#: :meta hide-value:
 MPC_RANGES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "mass_error": (
         lambda v: _real(v) and v > -1,

@@ -56,7 +56,6 @@ __all__ = [
 log = logging.getLogger("casroll.sweep")
 
 #: The columns of a sweep's table ``runs.csv``, in order.
-#: The columns of a sweep's table ``runs.csv``, in order.
 COLUMNS = [
     "index",
     "seed",

@@ -63,7 +63,6 @@ __all__ = [
 ]
 
 #: The tasks a sweep can run (``plan``: track an optimal grasp-adaptation plan).
-#: The tasks a sweep can run (``plan``: track an optimal grasp-adaptation plan).
 TASKS = ("centering", "grasp_adaptation", "plan")
 #: Controller variants a sweep can close the loop with (integral action, MPC: later).
 CONTROLLERS = ("tracker",)
@@ -97,6 +96,8 @@ def _p(name, default, unit, doc, low=-math.inf, high=math.inf, closed_low=False)
 
 #: Every parameter a sweep can vary. Model errors follow example 07's convention: the
 #: model (what the law believes) is the truth times ``1 + error``.
+#:
+#: :meta hide-value:
 PARAMETERS: dict[str, Parameter] = dict(
     [
         _p(
