@@ -59,14 +59,46 @@ NOT_REALTIME = ("rollout",)
 
 #: C99 keywords and ``m`` (the work struct): names a wrapper's parameter may not take.
 _RESERVED = frozenset(
-    " ".join(
-        (
-            "auto break case char const continue default do double else enum extern float",
-            "for goto if inline int long register restrict return short signed sizeof static",
-            "struct switch typedef union unsigned void volatile while _Bool _Complex",
-            "_Imaginary m",
-        )
-    ).split(" ")
+    {
+        "auto",
+        "break",
+        "case",
+        "char",
+        "const",
+        "continue",
+        "default",
+        "do",
+        "double",
+        "else",
+        "enum",
+        "extern",
+        "float",
+        "for",
+        "goto",
+        "if",
+        "inline",
+        "int",
+        "long",
+        "register",
+        "restrict",
+        "return",
+        "short",
+        "signed",
+        "sizeof",
+        "static",
+        "struct",
+        "switch",
+        "typedef",
+        "union",
+        "unsigned",
+        "void",
+        "volatile",
+        "while",
+        "_Bool",
+        "_Complex",
+        "_Imaginary",
+        "m",
+    }
 )
 
 #: How to regenerate, for the files' head comments (two lines, indented by the caller).
