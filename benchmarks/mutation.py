@@ -685,6 +685,39 @@ FAULTS = [
         ("tests/test_trust2_mpc_integral.py",),
         "compiled MPC step: the integral of y - r instead of r - y",
     ),
+    # ------------------------------------------------------------ trust round 2: planner costs
+    Fault(
+        "ocp-cost-terms-moment-without-length",
+        ("ocp/solution.py",),
+        "np.sum((mz / (W * ell)) ** 2, axis=0)",
+        "np.sum((mz / W) ** 2, axis=0)",
+        ("tests/test_trust2_costs.py",),
+        "plan's reported moment term without the length scale (the objective has it)",
+    ),
+    Fault(
+        "ocp-cost-terms-turn-difference",
+        ("ocp/solution.py",),
+        "(0.5 * (Ud[v2] + Ud[v4])) ** 2",
+        "(0.5 * (Ud[v2] - Ud[v4])) ** 2",
+        ("tests/test_trust2_costs.py",),
+        "plan's reported turn term from the contacts' differential turn (~0 at the optimum)",
+    ),
+    Fault(
+        "ocp-cost-terms-quadrature-without-h",
+        ("ocp/solution.py",),
+        "q = np.tile(tr.collocation.B, tr.N) * h",
+        "q = np.tile(tr.collocation.B, tr.N)",
+        ("tests/test_trust2_costs.py",),
+        "plan's reported cost terms integrated with the weights of [0, 1] per interval",
+    ),
+    Fault(
+        "ocp-objective-turn-difference",
+        ("ocp/solve.py", "ocp/*.py"),
+        'turn = 0.5 * (Ud[lay.U.index("v2")] + Ud[lay.U.index("v4")])',
+        'turn = 0.5 * (Ud[lay.U.index("v2")] - Ud[lay.U.index("v4")])',
+        ("tests/test_trust2_costs.py",),
+        "planner's objective penalises the contacts' differential turn, not the common one",
+    ),
     # ------------------------------------------------------------ trust round 2: model inputs
     Fault(
         "inertia-triangle-unchecked",
