@@ -227,3 +227,21 @@ def test_every_residual_row_against_its_own_tolerance(setting, vm_simulator, kin
     bad.reset()
     with pytest.raises(SimulationError, match=rf"{kind} \(.*\) at contact {k} is "):
         bad.check(x0[:, None], [0.0])
+
+
+def test_a_loosened_normal_tolerance_is_not_called_a_flipped_chart(setting):
+    """With ``checks.normal`` loosened to 1e-2, a normal residual of 2e-3 is within it: a
+    state whose gap fails there is reported as the gap, not as normals that "stopped being
+    opposed" (that diagnosis fired at 1e-3 whatever the tolerance); past the tolerance the
+    flip is still named."""
+    system, tr, x0 = setting
+    x, _ = planted(x0, "normal", 2, 2e-3)
+    pa = x[ARM[2]][:3].copy()
+    x[12:15] = pa + 2e-6 * np.array([0.0, 0.0, 1.0])  # and a gap of 2e-6 at contact 2
+    rc = RunChecks(system, tr, Tolerances(normal=1e-2))
+    rc.reset()
+    with pytest.raises(SimulationError, match=r"gap \(.*\) at contact 2 is 2e-06 m > 1e-06"):
+        rc.check(x[:, None], [0.5])
+    x, _ = planted(x0, "normal", 2, 2e-2)
+    with pytest.raises(SimulationError, match="contact normals stopped being opposed"):
+        rc.check(x[:, None], [0.5])

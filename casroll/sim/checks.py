@@ -62,7 +62,8 @@ CHART_MIN = 1e-3
 PITCH_MIN = 1e-3
 #: |sin| of a joint arm's elbow or wrist angle below this stops the simulation.
 ARM_MIN = 2e-2
-#: A normal residual above this means a chart's normal flipped (a contact crossed a pole).
+#: A normal residual above this (and above ``Tolerances.normal``) means a chart's normal
+#: flipped (a contact crossed a pole).
 NORMAL_FLIP = 1e-3
 #: The squeeze must compress each contact by at least this (N per N of squeeze).
 SQUEEZE_MIN = 1e-3
@@ -605,7 +606,7 @@ class RunChecks:
                     f"their chart at t = {t[k]:.4g} s (regularity {chart[i, k]:.2g}); e.g. a "
                     f"sphere pole. Keep the reference away from it or use another chart."
                 )
-            if res["normal"][:, k].max() > NORMAL_FLIP:
+            if res["normal"][:, k].max() > max(NORMAL_FLIP, tol.normal):
                 raise SimulationError(
                     f"contact normals stopped being opposed at t = {t[k]:.4g} s (residual "
                     f"{res['normal'][:, k].max():.2g}): a contact passed through a singular "
