@@ -12,15 +12,16 @@ from which the geometry is derived symbolically. This tutorial runs the paper's 
    needs a squeeze whose line leaves the design friction cone: the law reports it
    (``cone_ok = 0``) instead of failing silently. Planning the motion (``ocp/``) avoids it.
 
-Run: ``python3 examples/06_other_surfaces.py [--out DIR]``; writes a figure of the normal
-forces and a JSON table of the key numbers.
+Run: ``python3 examples/06_other_surfaces.py [--out DIR]``; prints the key numbers and
+writes a figure of the normal forces and a JSON table into a new folder under
+``<tmp>/casroll-runs`` (its path is printed at the end; ``--out DIR``: a new or empty
+folder instead, as the CLI's).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -30,13 +31,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from casroll import Cylinder, Ellipsoid, RigidBody, Torus, paper_system
-from casroll.cli.jobs import write_json
+from casroll.base.files import InputError, atomic_write
 from casroll.control.forces import force_measures
 from casroll.control.law import Tracker
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.scenario.tasks import centering_task, grasp_adaptation_task
-from casroll.sim.simulator import Simulator, atomic_write
+from casroll.sim.simulator import Simulator
 
-log = logging.getLogger("examples.06")
+NAME = "06_other_surfaces"
+#: Every run makes a new folder ``<DEFAULT_OUT>/06_other_surfaces-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 
 
 def ellipsoid_system():
@@ -46,15 +50,20 @@ def ellipsoid_system():
     return paper_system(obj=Ellipsoid(a, b, c), obj_body=RigidBody(m, inertia), name="ellipsoid")
 
 
-def main(argv=None) -> None:
+def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(tempfile.gettempdir()) / "casroll-runs" / "06_other_surfaces",
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
 
     # Step 1: the systems -- only the surfaces (and the object's inertia) change.
     cases = [
@@ -92,7 +101,14 @@ def main(argv=None) -> None:
             "cone_ok_everywhere": bool(np.all(res.cone_ok > 0.5)),
             "wall_time_s": res.meta["wall_time_s"],
         }
-        log.info("%-34s %s", label, table[label])
+        r = table[label]
+        print(
+            f"{label:<34s} final error {r['final_error_max']:.1e}, residual "
+            f"{r['max_constraint_residual']:.1e}, fn {r['min_normal_force_N']:.2f} .. "
+            f"{r['max_normal_force_N']:.2f} N, min cone margin {r['min_cone_margin_N']:+.3f} N, "
+            f"cone_ok {'everywhere' if r['cone_ok_everywhere'] else 'NOT everywhere'}, "
+            f"{r['wall_time_s']:.2f} s"
+        )
         # Step 5: plot both normal forces.
         for k in range(2):
             ax.plot(res.t, fm["normal"][:, k], label=f"contact {k + 1}")
@@ -105,11 +121,13 @@ def main(argv=None) -> None:
         ax.legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    png = args.out / "normal_forces.png"
+    png = folder.path / "normal_forces.png"
     atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    write_json(args.out / "summary.json", table)
-    log.info("wrote %s and %s", png, args.out / "summary.json")
+    plt.close(fig)
+    path = folder.finish(table)  # summary.json last: the run is complete
+    print(f"wrote {png} and {path}")
+    print(f"results in {folder.path}")
+    return table
 
 
 if __name__ == "__main__":

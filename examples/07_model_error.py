@@ -11,14 +11,15 @@ For each case the grasp-adaptation task runs on the true plant
 * the largest deviation of the contact points on the ball from their goal,
 * the least true normal force and friction-cone margin: does the grasp hold?
 
-Run: ``python3 examples/07_model_error.py [--out DIR]``; writes a figure and a JSON table.
+Run: ``python3 examples/07_model_error.py [--out DIR]``; prints one line per case and
+writes a figure and a JSON table into a new folder under ``<tmp>/casroll-runs`` (its path
+is printed at the end; ``--out DIR``: a new or empty folder instead, as the CLI's).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -28,13 +29,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from casroll import paper_system
-from casroll.cli.jobs import write_json
+from casroll.base.files import InputError, atomic_write
 from casroll.control.forces import force_measures
 from casroll.control.law import Tracker
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.scenario.tasks import grasp_adaptation_task
-from casroll.sim.simulator import Simulator, atomic_write
+from casroll.sim.simulator import Simulator
 
-log = logging.getLogger("examples.07")
+NAME = "07_model_error"
+#: Every run makes a new folder ``<DEFAULT_OUT>/07_model_error-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 
 MASS = 2.0  # kg, the true ball
 MU_DESIGN = 0.5  # the friction coefficient the law is told
@@ -54,11 +58,13 @@ def run_case(mass_error: float, mu_true: float) -> dict:
     # Step 4: what a user cares about -- tracking and whether the grasp holds for real.
     fm = force_measures(res.lam, mu_true)
     late = res.t >= 2.5
+    Y = tracker.layout.y  # the outputs' names (output II: x2 .. yaw2, u2, v2, u4, v4)
+    on_ball = Y.indices(["u2", "v2", "u4", "v4"])
     return {
         "mass_error": mass_error,
         "mu_true": mu_true,
-        "height_error_mm": float(1e3 * np.abs(res.error[late, 2]).max()),
-        "object_contact_error_rad": float(np.abs(res.error[late, 6:10]).max()),
+        "height_error_mm": float(1e3 * np.abs(res.error[late, Y.index("z2")]).max()),
+        "object_contact_error_rad": float(np.abs(res.error[late][:, on_ball]).max()),
         "min_normal_force_N": float(fm["normal"].min()),
         "min_cone_margin_N": float(fm["cone_margin"].min()),
         "grasp_holds": bool(fm["cone_margin"].min() >= -1e-9 and fm["normal"].min() > 0),
@@ -69,26 +75,28 @@ def run_case(mass_error: float, mu_true: float) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=Path(tempfile.gettempdir()) / "casroll-runs" / "07_model_error"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
 
     # Sweep 1: object mass off, friction as designed.
     mass_cases = [run_case(e, MU_DESIGN) for e in (-0.2, -0.1, 0.0, 0.1, 0.2, 0.3)]
     # Sweep 2: correct mass, the real surface slipperier than the law assumes.
     mu_cases = [run_case(0.0, mu) for mu in (0.5, 0.45, 0.4, 0.35)]
     for c in mass_cases + mu_cases:
-        log.info(
-            "mass error %+4.0f %%, mu %.2f: height error %.2f mm, contact error %.3f rad, "
-            "min fn %.2f N, min cone margin %+.3f N -> grasp %s",
-            100 * c["mass_error"],
-            c["mu_true"],
-            c["height_error_mm"],
-            c["object_contact_error_rad"],
-            c["min_normal_force_N"],
-            c["min_cone_margin_N"],
-            "holds" if c["grasp_holds"] else "SLIPS",
+        print(
+            f"mass error {100 * c['mass_error']:+4.0f} %, mu {c['mu_true']:.2f}: height error "
+            f"{c['height_error_mm']:.2f} mm, contact error {c['object_contact_error_rad']:.3f} "
+            f"rad, min fn {c['min_normal_force_N']:.2f} N, min cone margin "
+            f"{c['min_cone_margin_N']:+.3f} N -> grasp {'holds' if c['grasp_holds'] else 'SLIPS'}"
         )
 
     # Step 5: one figure with both sweeps.
@@ -107,13 +115,13 @@ def main(argv=None) -> dict:
     a2.set_title("friction overestimated")
     a2.legend()
     fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    png = args.out / "model_error.png"
+    png = folder.path / "model_error.png"
     atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
     table = {"mass_sweep": mass_cases, "friction_sweep": mu_cases}
-    write_json(args.out / "summary.json", table)
-    log.info("wrote %s and %s", png, args.out / "summary.json")
+    path = folder.finish(table)  # summary.json last: the run is complete
+    print(f"wrote {png} and {path}")
+    print(f"results in {folder.path}")
     return table
 
 

@@ -19,49 +19,56 @@ Run::
 
     python3 examples/09_ur5_arms.py [--out DIR] [--T 3.0]
 
-Needs ``pip install 'casroll[urdf]'``. Units: metres, radians, seconds, newtons.
+Needs ``pip install 'casroll[urdf]'``. The numbers go to stdout, the files to a new
+folder under ``<tmp>/casroll-runs`` (its path is printed at the end; ``--out DIR``: a new
+or empty folder instead, as the CLI's). Units: metres, radians, seconds, newtons.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import tempfile
 from pathlib import Path
 
 from casroll import plots, scenes
-from casroll.base.files import atomic_write
+from casroll.base.files import InputError
 from casroll.control.law import Tracker
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.scenario.tasks import centering_task, grasp_adaptation_task
 from casroll.show.arm_report import arm_summary, plot_joint_torques
 from casroll.sim.simulator import Simulator
 
-log = logging.getLogger("casroll.examples.09")
-DEFAULT_OUT = Path(tempfile.gettempdir()) / "casroll-runs" / "09_ur5_arms"
+NAME = "09_ur5_arms"
+#: Every run makes a new folder ``<DEFAULT_OUT>/09_ur5_arms-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 MU = 0.5
 
 
 def main(argv=None) -> dict:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
+    )
     ap.add_argument("--T", type=float, default=3.0, help="duration of each task [s]")
     args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        ap.error(str(err))
+    out = folder.path
     system = scenes.ur5_pair()
     L = system.layout
-    log.info("state: %d entries (%s ...)", L.nx, ", ".join(L.x.names[:6]))
+    print(f"state: {L.nx} entries ({', '.join(L.x.names[:6])} ...)")
     summary = {}
     for make in (centering_task, grasp_adaptation_task):
         task = make(system, T=args.T)
         for k in (1, 2):
-            log.info(
-                "%s: arm %d starts at theta = %s rad",
-                task.name,
-                k,
-                [round(v, 3) for v in task.x0[L.x[f"arm{k}"]]],
-            )
+            theta = ", ".join(f"{v:.3f}" for v in task.x0[L.x[f"arm{k}"]])
+            print(f"{task.name}: arm {k} starts at theta = [{theta}] rad")
         tracker = Tracker(system, task.output)
         res = Simulator(tracker, dt=1e-3).run(
             task.x0, task.reference, task.T, params=tracker.params(mu=MU)
@@ -69,28 +76,23 @@ def main(argv=None) -> dict:
         info = arm_summary(system, res)
         info["max_residuals"] = res.max_residuals()
         info["max_final_error"] = float(abs(res.error[-1]).max())
-        figs = plots.paper_figures(res, args.out, MU, prefix=f"{task.name}_")
-        png = plot_joint_torques(system, res, args.out / f"{task.name}_joint_torques.png")
+        figs = plots.paper_figures(res, out, MU, prefix=f"{task.name}_")
+        png = plot_joint_torques(system, res, out / f"{task.name}_joint_torques.png")
         info["files"] = [Path(f).name for f in figs.values()] + [png.name]
         summary[task.name] = info
         for k in (1, 2):
             a = info[f"arm{k}"]
-            log.info(
-                "%s arm %d: peak |tau| / limit = %.2f, min manipulability %.3f",
-                task.name,
-                k,
-                a["peak_over_limit"],
-                a["min_measures"]["manipulability"],
+            print(
+                f"{task.name} arm {k}: peak |tau| / limit = {a['peak_over_limit']:.2f}, "
+                f"min manipulability {a['min_measures']['manipulability']:.3f}"
             )
-        log.info(
-            "%s: max cond(Lg Lf h) = %.3g, residuals %s",
-            task.name,
-            info["max_cond_decoupling"],
-            info["max_residuals"],
+        residuals = ", ".join(f"{n} {v:.1e}" for n, v in info["max_residuals"].items())
+        print(
+            f"{task.name}: max cond(Lg Lf h) = {info['max_cond_decoupling']:.3g}, "
+            f"residuals {residuals}"
         )
-    text = json.dumps(summary, indent=2)
-    atomic_write(args.out / "summary.json", lambda tmp: Path(tmp).write_text(text))
-    log.info("wrote %s", args.out)
+    folder.finish(summary)  # summary.json last: the run is complete
+    print(f"results in {out}")
     return summary
 
 

@@ -1,4 +1,4 @@
-"""Tutorial 9: closing the loop online -- integral action, force-aware MPC, re-planning.
+"""Tutorial 10: closing the loop online -- integral action, force-aware MPC, re-planning.
 
 Example 07 showed the paper's tracker losing the grasp when the model's object mass is
 20 % low. Here the same grasp adaptation runs on the *true* plant with everything a real
@@ -17,19 +17,20 @@ period over a 0.1 s horizon with friction pyramids, normal-force, torsion and to
 bounds on the law's affine force maps -- with integral action, re-planning the grasp every
 0.1 s from the measured state.
 
-Run: ``python3 examples/10_mpc_robustness.py [--out DIR] [--quick]``; writes a figure, a
-Markdown table and a JSON summary. ``casroll mpc`` is the same job from the command line.
+Run: ``python3 examples/10_mpc_robustness.py [--out DIR] [--quick]``; prints the table and
+writes a figure, the Markdown table and a JSON summary into a new folder under
+``<tmp>/casroll-runs`` (its path is printed at the end; ``--out DIR``: a new or empty
+folder instead, as the CLI's). ``casroll mpc`` is the same job from the command line.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import tempfile
 from pathlib import Path
 
-from casroll.base.files import atomic_write
-from casroll.cli.jobs import write_json
+from casroll.base.files import InputError, atomic_write
+from casroll.io.folders import ResultsFolder, default_base
 from casroll.ocp.robustness import (
     Scenario,
     plot_scenario,
@@ -38,7 +39,9 @@ from casroll.ocp.robustness import (
     summary_table,
 )
 
-log = logging.getLogger("examples.09")
+NAME = "10_mpc_robustness"
+#: Every run makes a new folder ``<DEFAULT_OUT>/10_mpc_robustness-<date>-<time>-<id>``.
+DEFAULT_OUT = default_base()
 
 
 def main(argv=None) -> dict:
@@ -46,11 +49,17 @@ def main(argv=None) -> dict:
     parser.add_argument(
         "--out",
         type=Path,
-        default=Path(tempfile.gettempdir()) / "casroll-runs" / "10_mpc_robustness",
+        default=None,
+        help=f"a new or empty output folder (default: a new folder under {DEFAULT_OUT})",
     )
     parser.add_argument("--quick", action="store_true", help="a 0.6 s version (for a smoke test)")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
+    try:  # a new folder; --out: a new or empty one (never an earlier run's)
+        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+    except InputError as err:
+        parser.error(str(err))
+    out = folder.path
 
     # Step 1: the scenario (every number has a default: the issue's).
     sc = Scenario()
@@ -68,21 +77,20 @@ def main(argv=None) -> dict:
     res = run_scenario(sc)
     # Step 3: the table and the figure side by side.
     table = summary_table(res.rows)
-    log.info("true mu = %.3g; goal %s\n%s", sc.mu_true, res.goal, table)
+    goal = ", ".join(f"{v:.4g}" for v in res.goal)
+    print(f"true mu = {sc.mu_true:.3g}; goal [{goal}] m\n{table}")
     for r in res.rows:
         if r["slip"]:
-            log.info(
-                "%s slips: for %.3f s in total, by up to %.3f N (mu_true fn - |Ft| < 0)",
-                r["controller"],
-                r["slip_time_s"],
-                r["worst_cone_violation_N"],
+            print(
+                f"{r['controller']} slips: for {r['slip_time_s']:.3f} s in total, by up to "
+                f"{r['worst_cone_violation_N']:.3f} N (mu_true fn - |Ft| < 0)"
             )
-    args.out.mkdir(parents=True, exist_ok=True)
-    png = plot_scenario(res, args.out / "mpc_robustness.png")
-    atomic_write(args.out / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
+    png = plot_scenario(res, out / "mpc_robustness.png")
+    atomic_write(out / "summary.md", lambda tmp: Path(tmp).write_text(table + "\n"))
     summary = scenario_json(res)
-    write_json(args.out / "summary.json", summary)
-    log.info("wrote %s, summary.md and summary.json", png)
+    folder.finish(summary)  # summary.json last: the run is complete
+    print(f"wrote {png}, summary.md and summary.json")
+    print(f"results in {out}")
     return summary
 
 

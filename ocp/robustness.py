@@ -221,7 +221,7 @@ def run_scenario(
         plan = GraspPlanner(problem, quiet=True).solve()
     timings = {"offline_plan_s": time.perf_counter() - tic}
     ref = plan_reference(plan, model, dt=sc.control_period)
-    goal = plan.X[-1, 6:9]
+    goal = plan.X[-1, model.layout.x["X2"]]  # the object's final position
     tracker = Tracker(model, problem_output())
     gains = Gains(sc.zeta, sc.settling_time)
     p_paper = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.cone_margin)
@@ -336,9 +336,9 @@ def plot_scenario(res: ScenarioResult, path) -> Path:
         t = ep.t[:-1]
         m = ep.margins(sc.mu_true).min(axis=1)
         axes[0].plot(t, m, lw=1, label=name)
-        err = 1e3 * np.linalg.norm(ep.x[:-1, 6:9] - ep_ref_position(ep), axis=1)
+        err = 1e3 * np.linalg.norm(ep.x[:-1, ep.layout.x["X2"]] - ep_ref_position(ep), axis=1)
         axes[1].plot(t, err, lw=1, label=name)
-        axes[2].plot(t, -ep.lam[:, [2, 6]].min(axis=1) * 0 + -ep.lam[:, 2], lw=1, label=f"{name}")
+        axes[2].plot(t, -ep.lam[:, ep.layout.lam.index("F1z")], lw=1, label=f"{name}")
     axes[0].axhline(0, color="k", lw=0.8, ls="--")
     axes[0].set(
         xlabel="t [s]",
@@ -361,7 +361,7 @@ def plot_scenario(res: ScenarioResult, path) -> Path:
 
 def ep_ref_position(ep) -> np.ndarray:
     """The reference object position the episode's controller tracked (K, 3)."""
-    return ep.y_ref[:, 0:3]
+    return ep.y_ref[:, ep.layout.y.indices(("x2", "y2", "z2"))]
 
 
 def scenario_json(res: ScenarioResult) -> dict:

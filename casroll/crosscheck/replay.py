@@ -32,6 +32,7 @@ import numpy as np
 
 from casroll.crosscheck.scene import ContactSettings, Geom, geom_for, scene_xml
 from casroll.io.recording import Recording, effector_motion
+from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy, rot_rpy
 from casroll.model.system import TwoArmSystem
 
@@ -124,7 +125,11 @@ def hermite3(t: np.ndarray, y: np.ndarray, s: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------- the scene
 def _joint_order(q6: np.ndarray) -> np.ndarray:
     """casroll's ``[X, roll, pitch, yaw]`` -> the joints' ``[X, yaw, pitch, roll]``."""
-    return q6[..., [0, 1, 2, 5, 4, 3]]
+    return q6[..., _JOINT_ORDER]
+
+
+#: A pose's entries in the order of the MuJoCo scene's joints.
+_JOINT_ORDER = ARM_POSE.indices(("x", "y", "z", "yaw", "pitch", "roll"))
 
 
 def _within(inner: slice, outer: slice) -> slice:

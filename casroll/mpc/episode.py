@@ -17,6 +17,7 @@ import numpy as np
 
 from casroll.control.forces import force_measures
 from casroll.control.law import NY
+from casroll.model.layout import Layout
 from casroll.model.system import NX
 from casroll.mpc.plant import MeasurementNoise, Push, TruePlant, noisy
 
@@ -43,6 +44,9 @@ class Episode:
     replanned: np.ndarray
     solve_s: np.ndarray
     wall_s: np.ndarray
+    #: The names of ``x``, ``tau``, ``lam`` and ``y_ref`` (the controller's tracker's layout,
+    #: its outputs named; the plant's for a controller without a tracker).
+    layout: Layout
     meta: dict = field(default_factory=dict)
 
     def margins(self, mu: float) -> np.ndarray:
@@ -55,7 +59,7 @@ class Episode:
         m = fm["cone_margin"]
         period = float(self.t[1] - self.t[0])
         slipping = (m < 0).any(axis=1)
-        err = np.asarray(self.x[-1, 6:9]) - np.asarray(goal_position, float)
+        err = np.asarray(self.x[-1, self.layout.x["X2"]]) - np.asarray(goal_position, float)
         return {
             "controller": self.name,
             "slip": bool(slipping.any()),
@@ -102,6 +106,7 @@ def run_episode(
     plant.system.check_state(x, tol=1e-7)
     if hasattr(controller, "reset"):
         controller.reset()
+    tracker = getattr(controller, "tracker", None)  # its layout names the outputs
     X, XM = np.empty((n + 1, NX)), np.empty((n, NX))
     TAU, LAM, YR = np.empty((n, 12)), np.empty((n, 8)), np.empty((n, NY))
     ok, viol, fail = np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool)
@@ -140,5 +145,6 @@ def run_episode(
         replanned=rep,
         solve_s=solve,
         wall_s=wall,
+        layout=tracker.layout if tracker is not None else plant.system.layout,
         meta={"period": period, "T": T, "wall_time_s": wall_total},
     )
