@@ -160,3 +160,41 @@ def test_an_object_offset_is_reported_at_its_size(agreeing):
     assert compare(system, rec, rp, SETTINGS, tight).summary["status"] == "outside targets"
     ok = Targets(position=1e-3 * p0 * 1.001)
     assert compare(system, rec, rp, SETTINGS, ok).summary["status"] == "agrees"
+
+
+def test_a_recording_with_effector_1_moved_in_its_plate_is_replayed_3mm_off(agreeing):
+    """End to end through MuJoCo: the recording's effector 1 moved 3 mm along its own
+    plate (its frame's x axis, world) at every sample. MuJoCo drives it there; the ball
+    still touches the plate at the same world point, so the plate point touched is 3 mm
+    from the recorded U1: effector 1's loci error is 3 mm (to the agreeing replay's loci
+    error plus 1 %: the recorded rates are left as they were), the object's figures stay
+    at the agreeing replay's; "outside targets: contact_loci"."""
+    from casroll.crosscheck.replay import replay
+
+    system, rec, _, base = agreeing
+    x = rec.x.copy()
+    R1 = np.stack([_rpy_R(phi) for phi in x[:, 3:6]])
+    x[:, 0:3] += 3e-3 * R1[:, :, 0]
+    moved = dataclasses.replace(rec, x=x)
+    rp2 = replay(system, moved, SETTINGS)
+    cmp = compare(system, moved, rp2, SETTINGS)
+    e0 = _metric(base, "contact_loci_error_mm", "all")
+    got = _metric(cmp, "contact_loci_error_mm", "effector1")
+    assert abs(got - 3.0) <= e0 + 0.03, (got, e0)
+    for key in ("object_contact1", "object_contact2", "effector2"):
+        assert _metric(cmp, "contact_loci_error_mm", key) <= 2 * e0 + 1e-3, key
+    assert (
+        _metric(cmp, "object_position_error_mm")
+        <= 2 * _metric(base, "object_position_error_mm") + 1e-3
+    )
+    assert cmp.summary["status"] == "outside targets"
+    assert cmp.summary["verdict"].endswith("beyond the targets: contact_loci")
+
+
+def _rpy_R(phi):
+    r, p, y = phi
+    cr_, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rx = np.array([[1, 0, 0], [0, cr_, -sr], [0, sr, cr_]])
+    return Rz @ Ry @ Rx
