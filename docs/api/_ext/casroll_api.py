@@ -55,6 +55,29 @@ def public_modules(package: ModuleType) -> list[str]:
     return named + [m for m in found if m not in named]
 
 
+def _public_home(modname: str) -> bool:
+    """Whether a module is documented on some layer's page (a public casroll module)."""
+    parts = modname.split(".")
+    return len(parts) >= 3 and parts[0] == "casroll" and not any(p.startswith("_") for p in parts)
+
+
+def own_members(modname: str) -> list[str] | None:
+    """A module's ``__all__`` less the classes and functions it re-exports from another
+    documented module (each object is documented once, where it is defined); None for a
+    module without ``__all__`` (autodoc then takes what the module defines)."""
+    module = importlib.import_module(modname)
+    if not hasattr(module, "__all__"):
+        return None
+    out = []
+    for name in module.__all__:
+        obj = getattr(module, name, None)
+        home = getattr(obj, "__module__", None)
+        reexport = (inspect.isclass(obj) or inspect.isroutine(obj)) and home != modname
+        if not (reexport and isinstance(home, str) and _public_home(home)):
+            out.append(name)
+    return out
+
+
 class LayerDirective(SphinxDirective):
     """``.. casroll-layer:: PACKAGE``: a layer's docstring, ``__all__`` and modules.
 
@@ -83,7 +106,12 @@ class LayerDirective(SphinxDirective):
             for module in public_modules(package):
                 title = f"``{module}``"
                 lines += [title, "-" * len(title), "", f".. automodule:: {module}"]
-                lines += ["   :members:", "   :undoc-members:", "   :show-inheritance:", ""]
+                members = own_members(module)
+                if members is None:
+                    lines.append("   :members:")
+                elif members:
+                    lines.append(f"   :members: {', '.join(members)}")
+                lines += ["   :undoc-members:", "   :show-inheritance:", ""]
         content = StringList(lines, source=f"<casroll-layer {name}>")
         holder = nodes.section()
         holder.document = self.state.document
