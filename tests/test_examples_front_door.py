@@ -24,6 +24,7 @@ import tokenize
 from pathlib import Path
 
 import pytest
+from cli_run import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -344,3 +345,43 @@ def test_the_notebook_extra_installs_what_opens_and_runs_the_notebook():
         elif isinstance(node, ast.ImportFrom):
             imported.add(node.module.split(".")[0])
     assert "casroll" in imported and imported - {"casroll", "ocp"} <= base | extra, imported
+
+
+# ---------------------------------------------------------------------- casroll codegen
+def test_codegen_lines_are_readable():
+    """The build facts as lines: one per fact, numbers as numbers, no dict reprs."""
+    from casroll.cli.codegen import codegen_lines
+
+    info = {
+        "model": "paper_outI",
+        "library": "/x/libpaper_outI_2596.so",
+        "sources": "/x",
+        "hash": "3e85b75d99d7" + "0" * 52,
+        "cache_hit": False,
+        "flags": {"control": "-O2", "dynamics": "-O0"},
+        "generate_s": 0.4545962549999558,
+        "compile_s": 4.346122932000071,
+    }
+    lines = codegen_lines(info)
+    assert lines == [
+        "paper_outI: library /x/libpaper_outI_2596.so (compiled now)",
+        "  sources  /x",
+        f"  hash     {info['hash']}",
+        "  flags    control: -O2, dynamics: -O0",
+        "  times    generate 0.45 s, compile 4.35 s",
+    ]
+    assert codegen_lines({**info, "cache_hit": True, "flags": None})[0].endswith("(cache hit)")
+
+
+@pytest.mark.slow
+def test_casroll_codegen_logs_lines_not_a_dict(tmp_path):
+    """``casroll codegen --out DIR`` twice: compiled, then a cache hit; the logged hash is
+    the manifest's; nothing of the log is a Python dict repr."""
+    out = tmp_path / "gen"
+    procs = [run_cli(["codegen", "--out", out], tmp_path) for _ in range(2)]
+    manifest = json.loads((out / "manifest.json").read_text())
+    for proc, state in zip(procs, ("compiled now", "cache hit"), strict=True):
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert "{'" not in proc.stderr and "': " not in proc.stderr, proc.stderr
+        assert f"library {proc.stdout.strip()} ({state})" in proc.stderr
+        assert f"hash     {manifest['hash']}" in proc.stderr
