@@ -99,22 +99,35 @@ class ReplanStats:
     ok: int = 0
     failed: int = 0
     suboptimal: int = 0  # handed over at the iteration cap / acceptable level, checked
-    solve_s: list = field(default_factory=list)  # the IPOPT call alone [s]
-    total_s: list = field(default_factory=list)  # the whole re-plan, all in [s]
+    solve_s: list = field(default_factory=list)  # the IPOPT call alone [s], wall clock
+    total_s: list = field(default_factory=list)  # the whole re-plan, all in [s], wall clock
+    # The same spans in CPU time of the process (time.process_time: every thread, so more
+    # than the wall time where MUMPS or BLAS run threads, less when the machine is shared).
+    # For the reduced window the solve's span is its solve call (the lift of the
+    # solution to the full layout included, well under a millisecond).
+    solve_cpu_s: list = field(default_factory=list)
+    total_cpu_s: list = field(default_factory=list)
     iterations: list = field(default_factory=list)
     messages: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        s = np.array(self.solve_s) if self.solve_s else np.array([np.nan])
-        a = np.array(self.total_s) if self.total_s else np.array([np.nan])
+        def ms(values) -> np.ndarray:
+            return 1e3 * np.array(values) if values else np.array([np.nan])
+
+        s, a = ms(self.solve_s), ms(self.total_s)
+        sc, ac = ms(self.solve_cpu_s), ms(self.total_cpu_s)
         return {
             "replans_ok": self.ok,
             "replans_failed": self.failed,
             "replans_suboptimal": self.suboptimal,
-            "replan_ms_median": float(1e3 * np.median(s)),  # IPOPT alone
-            "replan_ms_max": float(1e3 * np.max(s)),
-            "replan_all_in_ms_median": float(1e3 * np.median(a)),
-            "replan_all_in_ms_max": float(1e3 * np.max(a)),
+            "replan_ms_median": float(np.median(s)),  # IPOPT alone, wall clock
+            "replan_ms_max": float(np.max(s)),
+            "replan_all_in_ms_median": float(np.median(a)),
+            "replan_all_in_ms_max": float(np.max(a)),
+            "replan_cpu_ms_median": float(np.median(sc)),  # IPOPT alone, CPU time
+            "replan_cpu_ms_max": float(np.max(sc)),
+            "replan_all_in_cpu_ms_median": float(np.median(ac)),
+            "replan_all_in_cpu_ms_max": float(np.max(ac)),
             "replan_iterations_median": float(np.median(self.iterations))
             if self.iterations
             else None,
@@ -286,13 +299,15 @@ class Replanner:
         self._k += 1
         if k == 0 or k % self.every:
             return self.reference, 0
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         try:
             self.reference = self.replan(t, x_measured)
             self.stats.total_s.append(time.perf_counter() - tic)
+            self.stats.total_cpu_s.append(time.process_time() - cpu)
             return self.reference, 1
         except Exception as err:
             self.stats.total_s.append(time.perf_counter() - tic)
+            self.stats.total_cpu_s.append(time.process_time() - cpu)
             self.stats.failed += 1
             msg = f"re-plan at t = {t:.3f} s failed ({err}); keeping the last good plan"
             self.stats.messages.append(msg)
@@ -504,19 +519,22 @@ class Replanner:
         red = self.window_nlp
         if red is None:
             S, _, setup_s = pl.warm_solver if warm else pl.solver
-            tic = time.perf_counter()
+            tic, cpu = time.perf_counter(), time.process_time()
             sol = S(**args)
-            solve_s = time.perf_counter() - tic
+            solve_s, solve_cpu_s = time.perf_counter() - tic, time.process_time() - cpu
             st = S.stats()
         else:
             setup_s = (red.warm_solver if warm else red.solver)[1]
+            cpu = time.process_time()
             solved = red.solve(args, warm)
+            solve_cpu_s = time.process_time() - cpu
             sol, st, solve_s = solved.sol, solved.stats, solved.solve_s
         status = st.get("return_status", "unknown")
         plan = pl._plan(sol, status, st, solve_s, setup_s, warm, kind)
         plan.meta["replan_t"] = t
         plan.meta["window_nlp"] = "full" if red is None else "reduced (ocp.reduced)"
         self.stats.solve_s.append(solve_s)
+        self.stats.solve_cpu_s.append(solve_cpu_s)
         self.stats.iterations.append(plan.meta["iterations"])
         if status not in ACCEPTED:
             raise RuntimeError(

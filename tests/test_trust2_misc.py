@@ -7,6 +7,7 @@ Each test here failed before its fix (the commit that added it says how).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import subprocess
@@ -16,6 +17,7 @@ import time
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 import pytest
 from cli_run import cli_env
 
@@ -366,3 +368,181 @@ def test_bench_out_into_a_used_folder_is_refused_before_measuring(tmp_path):
     assert p.returncode == 2, p.stderr
     assert_clean_error(p.stderr, f"results folder {used} is in use")
     assert sorted(os.listdir(used)) == ["keep.txt"] and p.stdout == ""
+
+
+# ====================================================================== item 20
+def _qp(**kw):
+    from casroll.control.law import Gains
+    from casroll.mpc import MpcQP
+
+    g = Gains()
+    return MpcQP(5, 0.01, g.kp, g.kd, mu=0.35, fn_min=5.0, mu_torsion=0.02, **kw)
+
+
+def test_building_the_qpoases_fallback_prints_nothing(capfd, caplog):
+    """Before: every qpOASES solver built printed its 10-line licence banner on stdout
+    (whatever ``printLevel``), into ``casroll mpc``'s output."""
+    caplog.set_level("DEBUG", logger="casroll.mpc.qp")
+    qp = _qp(solver="qpoases")
+    qp.prepare()
+    out, err = capfd.readouterr()
+    assert out == "" and "qpOASES" not in err
+    assert "qpOASES -- An Implementation of the Online Active Set Strategy" in caplog.text
+
+
+def test_nothing_is_built_inside_a_control_period(monkeypatch):
+    """Before: the controllers built their law functions in their first period (22 s of
+    compiling in a cold cache, counted in ``controller_ms_max``), the MPC's Python path its
+    solver at its first period and the qpOASES fallback at the first period that needed it
+    (385 ms warm, 8.2 s cold). Now the controllers' ``reset`` (before the loop) builds
+    them. Here every QP try fails the (impossible) KKT check, so each MPC period runs daqp
+    and the fallback."""
+    from casroll import paper_system
+    from casroll.control.law import Tracker
+    from casroll.mpc import MpcController, MpcQP, TrackerController, TruePlant, run_episode
+    from casroll.mpc import control as mpc_control
+    from casroll.scenario.tasks import centering_task
+
+    builds, where = [], {"in_period": False}
+    real_conic, real_fns = MpcQP._conic, mpc_control.compiled_or_vm
+
+    def conic(self, name, extra):
+        builds.append((name, where["in_period"]))
+        return real_conic(self, name, extra)
+
+    def fns(functions, tag, compiled):
+        builds.append((tag, where["in_period"]))
+        return real_fns(functions, tag, compiled)
+
+    def in_period(cls):
+        real = cls.__call__
+
+        def call(self, *args):
+            where["in_period"] = True
+            try:
+                return real(self, *args)
+            finally:
+                where["in_period"] = False
+
+        monkeypatch.setattr(cls, "__call__", call)
+
+    monkeypatch.setattr(MpcQP, "_conic", conic)
+    monkeypatch.setattr(mpc_control, "compiled_or_vm", fns)
+    in_period(MpcController)
+    in_period(TrackerController)
+    system = paper_system()
+    task = centering_task(system, offset1=(0.01, -0.005), offset3=(-0.005, 0.01), lift=0.02)
+    tr = Tracker(system, task.output)
+    p = Tracker.params()
+    plant = TruePlant(system, 1e-3, compiled=False)
+    tc = TrackerController(tr, task.reference, p, compiled=False)
+    run_episode(tc, plant, task.x0, 0.002)
+    mc = MpcController(tr, task.reference, _qp(kkt_tol=1e-300), p, compiled=False, fast=False)
+    ep = run_episode(mc, plant, task.x0, 0.003)
+    assert ep.qp_failed.all()  # the fallback was tried in every period
+    assert sorted(builds) == [
+        ("daqp", False),
+        ("mpc_law", False),
+        ("mpc_law_maps", False),
+        ("qpoases", False),
+    ]
+    row = ep.summary(0.5, ep.x[-1, 6:9])
+    assert row["controller_setup_ms"] >= 0 and "controller_ms_max" in row
+
+
+def test_slip_is_judged_at_every_integrator_step():
+    """Before: the summary judged the forces at the control samples only, so a slip
+    inside a period (here at the end of its second RK4 step) was not seen."""
+    from casroll import paper_system
+    from casroll.control.forces import force_measures
+    from casroll.mpc import Episode
+
+    K, s, mu = 4, 2, 0.5
+    inside = np.array([0.0, 0.0, -10.0, 0.0, 0.0, 0.0, -10.0, 0.0])  # fn 10 N, no Ft
+    lam = np.tile(inside, (K, 1))
+    steps = np.tile(inside, (K, s, 1))
+    steps[2, 1, 0] = 6.0  # contact 1 at the end of period 2: |Ft| 6 N > mu fn = 5 N
+    assert force_measures(steps[2, 1][None], mu)["cone_margin"][0, 0] == pytest.approx(-1.0)
+    system = paper_system()
+    period = 1e-3
+    ep = Episode(
+        name="synthetic",
+        t=np.arange(K + 1) * period,
+        x=np.zeros((K + 1, 38)),
+        x_measured=np.zeros((K, 38)),
+        tau=np.zeros((K, 12)),
+        lam=lam,
+        y_ref=np.zeros((K, 10)),
+        cone_ok=np.ones(K, bool),
+        qp_violated=np.zeros(K, bool),
+        qp_failed=np.zeros(K, bool),
+        qp_binding=np.zeros(K, bool),
+        replanned=np.zeros(K, int),
+        solve_s=np.zeros(K),
+        wall_s=np.zeros(K),
+        layout=system.layout,
+        lam_steps=steps,
+    )
+    row = ep.summary(mu, np.zeros(3))
+    assert row["slip"] and row["min_cone_margin_N"] == pytest.approx(-1.0)
+    # one RK4 step (h = period / 2) slips: the second of period 2 (its end is outside)
+    assert row["slip_time_s"] == pytest.approx(period / s)
+    at_samples = ep.margins(mu)
+    assert (at_samples > 0).all()  # what the control samples alone showed
+
+
+def test_the_episode_records_the_forces_of_every_rk4_step():
+    """The forces at the end of each RK4 step (2 per period here) are those of an
+    independent integration with half the period (one RK4 step each), the torques held."""
+    from casroll import paper_system
+    from casroll.control.law import Tracker
+    from casroll.mpc import TrackerController, TruePlant, run_episode
+    from casroll.scenario.tasks import centering_task
+
+    system = paper_system()
+    task = centering_task(system, offset1=(0.01, -0.005), offset3=(-0.005, 0.01), lift=0.02)
+    tr = Tracker(system, task.output)
+    plant = TruePlant(system, 2e-3, substeps=2, compiled=False)
+    ep = run_episode(
+        TrackerController(tr, task.reference, Tracker.params(), compiled=False),
+        plant,
+        task.x0,
+        0.01,
+    )
+    half = TruePlant(system, 1e-3, compiled=False)
+    w = np.zeros(6)
+    for k in range(ep.tau.shape[0]):
+        mid = half.step(ep.x[k], ep.tau[k], w)
+        end = half.step(mid, ep.tau[k], w)
+        assert np.abs(end - ep.x[k + 1]).max() < 1e-12
+        for j, state in enumerate((mid, end)):
+            lam = half.forces(state, ep.tau[k], w)
+            assert np.abs(lam - ep.lam_steps[k, j]).max() <= 1e-9 * np.abs(lam).max()
+    assert ep.forces_along().shape == (5, 3, 8)
+
+
+@pytest.mark.slow
+def test_replans_record_their_cpu_time(tmp_path):
+    """Before: ``ReplanStats`` and the summary had wall-clock times only."""
+    from casroll import paper_system
+    from casroll.ocp.problem import grasp_adaptation_problem
+    from casroll.ocp.replan import Replanner
+    from casroll.ocp.solve import GraspPlanner
+
+    problem = grasp_adaptation_problem(paper_system(), shift=0.05, move_time=0.5, T=0.6, N=12)
+    plan = GraspPlanner(problem, quiet=True).solve()
+    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6)
+    rp.setup()
+    rp.reset()
+    x = plan.state([0.0])[0]
+    for k in range(101):  # re-plans at t = 0.05 and 0.1
+        rp.update(1e-3 * k, plan.state([1e-3 * k])[0] if k else x)
+    st = rp.stats
+    assert st.ok + st.failed == 2
+    assert len(st.total_cpu_s) == len(st.total_s) == 2
+    assert len(st.solve_cpu_s) == len(st.solve_s) >= st.ok
+    assert all(0 < c < math.inf for c in st.total_cpu_s + st.solve_cpu_s)
+    d = st.as_dict()
+    assert d["replan_all_in_cpu_ms_median"] == pytest.approx(1e3 * np.median(st.total_cpu_s))
+    assert d["replan_all_in_cpu_ms_max"] == pytest.approx(1e3 * max(st.total_cpu_s))
+    assert d["replan_cpu_ms_median"] == pytest.approx(1e3 * np.median(st.solve_cpu_s))

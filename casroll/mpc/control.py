@@ -191,8 +191,11 @@ class TrackerController:
         self._f = _LawFunctions(self.tracker, self.compiled)
 
     def reset(self) -> None:
+        """Before an episode: the integral cleared and the law's functions built (compiled
+        or loaded), so that the first period does not hold that one-off build."""
         if self.integral is not None:
             self.integral.reset()
+        self._f.fns  # noqa: B018 - cached
 
     def current_reference(self, t: float) -> np.ndarray:
         return self.reference.at(t)[0]
@@ -294,6 +297,11 @@ class MpcController:
         return step
 
     def reset(self) -> None:
+        """Before an episode: the state cleared, and everything a period may need built
+        (the compiled step; the Python path's law, output and maps and its solver,
+        fallback solver and KKT check, :meth:`MpcQP.prepare`), so that no period's time
+        holds a one-off build (in a cold cache the Python path's functions took 17 s to
+        compile in the first period that needed them)."""
         self._warm = None
         self._logged = False
         self._ref = None
@@ -301,6 +309,8 @@ class MpcController:
         self.retried_steps = 0
         if self._step is not None:
             self._step.reset()
+        self._f.fns  # noqa: B018 - the Python path serves every period the step refuses
+        self.qp.prepare()
         self.infeasible_steps = self.failed_steps = 0
         if self.integral is not None:
             self.integral.reset()

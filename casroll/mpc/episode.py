@@ -48,23 +48,40 @@ class Episode:
     #: its outputs named; the plant's for a controller without a tracker).
     layout: Layout
     meta: dict = field(default_factory=dict)
+    #: The true contact forces (K, substeps, 8) at the end of every RK4 step of each period
+    #: (the torques held; ``lam`` holds them at the periods' starts), or None.
+    lam_steps: np.ndarray | None = None
 
     def margins(self, mu: float) -> np.ndarray:
-        """``mu fn - |Ft|`` (K, 2) [N] of the true forces."""
+        """``mu fn - |Ft|`` (K, 2) [N] of the true forces at the control samples."""
         return force_measures(self.lam, mu)["cone_margin"]
 
+    def forces_along(self) -> np.ndarray:
+        """The true contact forces at every node of the integrator, (K, substeps + 1, 8):
+        each period's start (``lam``), then the end of each of its RK4 steps."""
+        if self.lam_steps is None:
+            return self.lam[:, None, :]
+        return np.concatenate([self.lam[:, None, :], self.lam_steps], axis=1)
+
     def summary(self, mu_true: float, goal_position) -> dict:
-        """The row of the robustness table (JSON-able)."""
-        fm = force_measures(self.lam, mu_true)
-        m = fm["cone_margin"]
+        """The row of the robustness table (JSON-able).
+
+        The forces are judged at every step of the integrator (:meth:`forces_along`), not
+        only at the control samples: an RK4 step slips when its start or its end is
+        outside the true cone, and ``slip_time_s`` adds up the steps that slip."""
+        along = self.forces_along()
+        K, nodes = along.shape[:2]
+        fm = force_measures(along.reshape(K * nodes, -1), mu_true)
+        m = fm["cone_margin"].reshape(K, nodes, -1)
         period = float(self.t[1] - self.t[0])
-        slipping = (m < 0).any(axis=1)
+        out = (m < 0).any(axis=2)  # (K, nodes)
+        slipping = out[:, :-1] | out[:, 1:] if nodes > 1 else out
         err = np.asarray(self.x[-1, self.layout.x["X2"]]) - np.asarray(goal_position, float)
         return {
             "controller": self.name,
             "slip": bool(slipping.any()),
             "min_cone_margin_N": float(m.min()),
-            "slip_time_s": float(slipping.sum() * period),
+            "slip_time_s": float(slipping.sum() * period / slipping.shape[1]),
             "worst_cone_violation_N": float(max(0.0, -m.min())),
             "min_normal_force_N": float(fm["normal"].min()),
             "peak_normal_force_N": float(fm["normal"].max()),
@@ -77,6 +94,8 @@ class Episode:
             "replans_failed": int((self.replanned == -1).sum()),
             "controller_ms_median": float(1e3 * np.median(self.wall_s)),
             "controller_ms_max": float(1e3 * self.wall_s.max()),
+            # the controller's one-off build before the first period (not in the above)
+            "controller_setup_ms": float(1e3 * self.meta.get("controller_setup_s", 0.0)),
         }
 
 
@@ -104,11 +123,14 @@ def run_episode(
     rng = np.random.default_rng(noise.seed)
     x = np.asarray(x0, float).copy()
     plant.system.check_state(x, tol=1e-7)
+    tic = time.perf_counter()
     if hasattr(controller, "reset"):
-        controller.reset()
+        controller.reset()  # builds what its periods need (MpcController: the QP solvers)
+    setup_s = time.perf_counter() - tic
     tracker = getattr(controller, "tracker", None)  # its layout names the outputs
     X, XM = np.empty((n + 1, NX)), np.empty((n, NX))
     TAU, LAM, YR = np.empty((n, 12)), np.empty((n, 8)), np.empty((n, NY))
+    LAMS = np.empty((n, plant.substeps, 8))
     ok, viol, fail = np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool)
     bind = np.zeros(n, bool)
     rep, solve, wall = np.zeros(n, int), np.zeros(n), np.zeros(n)
@@ -121,7 +143,8 @@ def run_episode(
         cmd = controller(t, xm, period)
         w = push.wrench(t)
         LAM[k] = plant.forces(x, cmd.tau, w)
-        x = plant.step(x, cmd.tau, w)
+        x, along = plant.step_forces(x, cmd.tau, w)
+        LAMS[k] = along.T
         if not np.all(np.isfinite(x)):
             raise ValueError(f"{name}: the true state became non-finite by t = {t + period:.4g} s")
         X[k + 1], XM[k], TAU[k] = x, xm, cmd.tau
@@ -146,5 +169,11 @@ def run_episode(
         solve_s=solve,
         wall_s=wall,
         layout=tracker.layout if tracker is not None else plant.system.layout,
-        meta={"period": period, "T": T, "wall_time_s": wall_total},
+        meta={
+            "period": period,
+            "T": T,
+            "wall_time_s": wall_total,
+            "controller_setup_s": setup_s,
+        },
+        lam_steps=LAMS,
     )

@@ -129,14 +129,22 @@ class TruePlant:
         f = pp.xdot
         h = self.period / self.substeps
         xk = x
+        along = []  # the contact forces at the end of every RK4 step, the torques held
         for _ in range(self.substeps):
             k1 = f(xk, tau, th, w)
             k2 = f(xk + 0.5 * h * k1, tau, th, w)
             k3 = f(xk + 0.5 * h * k2, tau, th, w)
             k4 = f(xk + h * k3, tau, th, w)
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            along.append(pp.contact_forces(xk, tau, th, w))
         name = f"{self.system.name}_true_plant"
-        step = ca.Function(f"{name}_step", [x, tau, w], [xk], ["x", "tau", "wrench"], ["x_next"])
+        step = ca.Function(
+            f"{name}_step",
+            [x, tau, w],
+            [xk, ca.horzcat(*along)],
+            ["x", "tau", "wrench"],
+            ["x_next", "lam_steps"],
+        )
         lam = pp.contact_forces(x, tau, th, w)
         forces = ca.Function(f"{name}_forces", [x, tau, w], [lam], ["x", "tau", "wrench"], ["lam"])
         return {"step": step, "forces": forces}
@@ -149,6 +157,14 @@ class TruePlant:
 
     def step(self, x, tau, wrench) -> np.ndarray:
         return self.functions[self._sx["step"].name()](x, tau, wrench)[0]
+
+    def step_forces(self, x, tau, wrench) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_next, lam_steps)``: the state one period on and the contact forces (8,
+        ``substeps``) at the end of each RK4 step of the period, the torques and the
+        wrench held (the forces at its start are :meth:`forces`): what a slip between the
+        control samples shows in."""
+        x_next, lam = self.functions[self._sx["step"].name()](x, tau, wrench)
+        return x_next, lam.reshape(8, self.substeps, order="F")
 
     def forces(self, x, tau, wrench) -> np.ndarray:
         return self.functions[self._sx["forces"].name()](x, tau, wrench)[0]

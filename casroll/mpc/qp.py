@@ -37,6 +37,9 @@ warm-started with the previous primal and dual solution shifted by one step.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -57,6 +60,8 @@ __all__ = [
     "kkt_parts",
     "kkt_residual",
 ]
+
+log = logging.getLogger(__name__)
 
 #: Largest KKT residual (:func:`kkt_residual`) a QP solution is taken with, on both the
 #: compiled step (:class:`casroll.mpc.step.FastStep`) and the Python path (:meth:`MpcQP.solve`).
@@ -410,10 +415,29 @@ class MpcQP:
         return None if self.fallback is None else self._conic(self.fallback, {})
 
     def _conic(self, name: str, extra: dict) -> ca.Function:
+        """The ``conic`` solver ``name`` of this QP's sparsity, built quietly: qpOASES prints
+        its licence banner on stdout whenever one is made, whatever its ``printLevel``
+        (CasADi routes it through Python's ``sys.stdout``); it is logged at DEBUG."""
         H = ca.Sparsity.diag(self.n_var)
         A = ca.Sparsity.dense(self.n_con, self.n_var)
         opts = {"error_on_fail": False, **QP_SOLVERS[name], **extra}
-        return ca.conic(f"mpc_qp_{name}", name, {"h": H, "a": A}, opts)
+        said = io.StringIO()
+        with contextlib.redirect_stdout(said):
+            S = ca.conic(f"mpc_qp_{name}", name, {"h": H, "a": A}, opts)
+        if said.getvalue().strip():
+            log.debug("%s printed while being built: %s", name, " ".join(said.getvalue().split()))
+        return S
+
+    def prepare(self) -> float:
+        """Build everything :meth:`solve` may need -- the solver, the fallback solver and
+        the KKT check -- now rather than inside a control period (the fallback was built
+        at its first use: 385 ms warm, 8.2 s cold on a loaded machine, counted in that
+        period's controller time). Returns the seconds it took (next to none once built)."""
+        tic = time.perf_counter()
+        self.solver_fn  # noqa: B018 - cached
+        self.fallback_fn  # noqa: B018
+        self._kkt_direct  # noqa: B018
+        return time.perf_counter() - tic
 
     @cached_property
     def shift_indices(self) -> tuple[np.ndarray, np.ndarray]:
