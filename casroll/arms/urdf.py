@@ -117,6 +117,59 @@ class URDFArm:
         if self.home is not None and len(self.home) != self.n:
             raise URDFError(f"URDFArm {self.name}: home needs {self.n} joint angles")
 
+    def definition(self) -> dict:
+        """What this arm is made of, JSON-able, for the model's identity
+        (:func:`casroll.model.identity.model_definition`): the parsed chain (every joint's
+        type, origin, axis and effective limits, every link's inertial, and their SHA-256
+        ``chain_sha256``), the base pose, the effector offset, the payload, the IK start and
+        the posture weights. The URDF's path, layout and comments are not part of it: the
+        same chain read from another file, reformatted, is the same arm; a link's mass
+        edited in place is another."""
+        c = self._chain["content"]
+        b = self.payload
+        return {
+            "kind": "URDFArm",
+            "name": self.name,
+            "root": self.root,
+            "tip": self.tip,
+            "chain_sha256": c["sha256"],
+            "joints": c["joints"],
+            "links": c["links"],
+            "base_position": list(self.base_position),
+            "base_rpy": list(self.base_rpy),
+            "effector_xyz": list(self.effector_xyz),
+            "effector_rpy": list(self.effector_rpy),
+            "payload": None
+            if b is None
+            else {
+                "mass": float(b.mass),
+                "inertia": [[float(v) for v in row] for row in b.inertia],
+                "com": [float(v) for v in b.com],
+            },
+            "home": None if self.home is None else [float(v) for v in self.home],
+            "posture": None if self.posture is None else [float(v) for v in self.posture],
+        }
+
+    def __repr__(self) -> str:
+        fields = ", ".join(
+            f"{k}={getattr(self, k)!r}"
+            for k in (
+                "urdf",
+                "tip",
+                "root",
+                "base_position",
+                "base_rpy",
+                "payload",
+                "effector_xyz",
+                "effector_rpy",
+                "joint_limits",
+                "home",
+                "posture",
+                "name",
+            )
+        )
+        return f"URDFArm({fields}, chain_sha256={self._chain['content']['sha256']!r})"
+
     # ------------------------------------------------------------------ the URDF
     @cached_property
     def _chain(self) -> dict:

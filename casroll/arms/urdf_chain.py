@@ -10,13 +10,20 @@ revolute joints; a joint limit that is not a number, NaN, or with ``lower >= upp
 every link of the chain an ``<inertial>`` whose mass is not a positive finite number
 (``0`` with zero inertia is a massless frame, dropped) or whose inertia fails the rule of
 :func:`casroll.model.rigid.check_inertia` (symmetric positive definite, principal moments
-satisfying the triangle inequality). Links off the chain are not modelled and not read.
+satisfying the triangle inequality). Links off the chain are not modelled and not read;
+those that carry mass are named, with their total mass, in one warning per model (logger
+``casroll.arms.urdf_chain``). The parsed chain (``"content"``: joints, origins, axes,
+effective limits, inertials, and its SHA-256) is what the arm's identity is made of, not
+the file's path.
 :func:`data_file` finds the URDFs shipped in ``casroll/data/urdf``.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
+import logging
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -26,6 +33,8 @@ import numpy as np
 from casroll.model.rigid import check_inertia
 
 __all__ = ["URDFError", "data_file", "joint_origin", "parse_chain"]
+
+log = logging.getLogger(__name__)
 
 _DATA = Path(__file__).resolve().parent.parent / "data" / "urdf"
 
@@ -202,12 +211,110 @@ def parse_chain(arm) -> dict:
             "rpy": " ".join(map(repr, arm.effector_rpy)),
         },
     )
+    content = _chain_content(path, chain, info, [links[ln] for ln in sorted(keep)])
+    _warn_dropped(path, arm, robot, keep, content["sha256"])
     return {
         "joints": tuple(moving),
         "info": tuple(info),
         "reduced": ET.tostring(out, encoding="unicode"),
         "frame": eff,
+        "content": content,
     }
+
+
+def _num(x: float) -> float | str:
+    """A number for a JSON definition: ``-0.0`` as ``0.0``, infinities as strings."""
+    x = float(x)
+    return x + 0.0 if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+
+def _chain_content(path, chain: list, info: list, links: list) -> dict:
+    """What the chain is made of, parsed (independent of the file's path, layout, comments
+    and number spelling): every joint's type, parent, child, origin, axis and (effective)
+    limits, every link's inertial, and the SHA-256 of that content (key ``sha256``)."""
+    limits = {n: (lo, hi, e) for n, lo, hi, e in info}
+    joints = {}
+    for j in chain:
+        name = j.get("name")
+        xyz, rpy = joint_origin(j, f"URDF file {path}: joint {name!r} <origin>")
+        d = {
+            "type": j.get("type"),
+            "parent": j.find("parent").get("link"),
+            "child": j.find("child").get("link"),
+            "origin": [_num(v) for v in (*xyz, *rpy)],
+        }
+        if name in limits:
+            ax = j.find("axis")
+            axis = _floats(
+                "1 0 0" if ax is None else ax.get("xyz", "1 0 0"),
+                3,
+                f"URDF file {path}: joint {name!r} <axis xyz>",
+            )
+            if not np.linalg.norm(axis) > 0:
+                raise URDFError(
+                    f"URDF file {path}: joint {name!r} has the zero <axis xyz=...>; give "
+                    f"the joint's rotation axis (a nonzero vector, e.g. '0 0 1')"
+                )
+            lo, hi, e = limits[name]
+            d["axis"] = [_num(v) for v in axis]
+            d["limit"] = [_num(lo), _num(hi), None if e is None else _num(e)]
+        joints[name] = d
+    masses = {}
+    for link in links:
+        inert = link.find("inertial")
+        m_el = None if inert is None else inert.find("mass")
+        m = 0.0 if m_el is None else float(m_el.get("value"))
+        if m == 0:  # a massless frame (checked by _strip_link)
+            masses[link.get("name")] = "massless"
+            continue
+        xyz, rpy = joint_origin(inert, "inertial")
+        i_el = inert.find("inertia")
+        masses[link.get("name")] = {
+            "mass": _num(m),
+            "origin": [_num(v) for v in (*xyz, *rpy)],
+            "inertia": [_num(float(i_el.get(k))) for k in _INERTIA_KEYS],
+        }
+    body = {"joints": joints, "links": masses}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return {**body, "sha256": hashlib.sha256(text.encode()).hexdigest()}
+
+
+#: The (file, root, tip, content) whose dropped links were already reported.
+_REPORTED: set = set()
+
+
+def _warn_dropped(path, arm, robot: ET.Element, keep: set, sha: str) -> None:
+    """Log a warning, once per model, naming the links off the chain that carry mass (they
+    are not modelled) and their total mass."""
+    key = (str(path), arm.root, arm.tip, sha)
+    if key in _REPORTED:
+        return
+    _REPORTED.add(key)
+    dropped = []
+    for link in robot.findall("link"):
+        if link.get("name") in keep:
+            continue
+        m_el = link.find("inertial/mass")
+        try:
+            m = float(m_el.get("value")) if m_el is not None else 0.0
+        except (TypeError, ValueError):
+            m = math.nan  # off the chain: not read, but still reported
+        if m != 0:
+            dropped.append((link.get("name"), m))
+    if dropped:
+        total = sum(m for _, m in dropped)
+        names = ", ".join(f"{n} ({m:g} kg)" for n, m in dropped)
+        log.warning(
+            "URDF file %s: %d link(s) off the chain %r -> %r carry mass and are not "
+            "modelled: %s, %g kg in all; to carry them, give their mass as the arm's "
+            "payload (URDFArm(payload=...), [model.armK.payload])",
+            path,
+            len(dropped),
+            arm.root,
+            arm.tip,
+            names,
+            total,
+        )
 
 
 def _limits(joint: ET.Element, kind: str, path) -> tuple[float, float, float | None]:

@@ -46,6 +46,13 @@ def _surface(s) -> dict:
     }
 
 
+def _arm(arm) -> dict | str:
+    """An arm's definition: its own ``definition()`` where it has one (a URDF arm: the
+    parsed chain's content, not the file's path), else its ``repr``."""
+    definition = getattr(arm, "definition", None)
+    return definition() if callable(definition) else repr(arm)
+
+
 def model_definition(system) -> dict:
     """JSON-able description of the physics of ``system`` (a ``TwoArmSystem``)."""
     b = system.obj_body
@@ -59,8 +66,8 @@ def model_definition(system) -> dict:
             "inertia": [[float(v) for v in row] for row in b.inertia],
             "com": [float(v) for v in b.com],
         },
-        "arm1": repr(system.arm1),
-        "arm2": repr(system.arm2),
+        "arm1": _arm(system.arm1),
+        "arm2": _arm(system.arm2),
         "gravity": [float(v) for v in system.gravity],
     }
 
@@ -107,12 +114,24 @@ def definition_changes(a: dict, b: dict, names: tuple[str, str] = ("a", "b")) ->
 
     A surface whose ``repr`` differs is reported once (not its chart as well).
     """
-    fa, fb = flatten(a), flatten(b)
     lines = []
+    # An entry recorded in another form (an arm's repr in older records, a definition
+    # here) is one difference, not one per key of the new form.
+    reshaped = {k for k in set(a) & set(b) if isinstance(a[k], dict) != isinstance(b[k], dict)}
+    for k in sorted(reshaped):
+        lines.append(f"{k}: {_short(a[k])} ({names[0]}) != {_short(b[k])} ({names[1]})")
+    fa = flatten({k: v for k, v in a.items() if k not in reshaped})
+    fb = flatten({k: v for k, v in b.items() if k not in reshaped})
     for key in sorted(set(fa) | set(fb)):
         va, vb = fa.get(key, "(none)"), fb.get(key, "(none)")
         if va == vb:
             continue
+        if key.endswith(".chain_sha256") and any(
+            k.startswith(key.rsplit(".", 1)[0] + ".") and fa.get(k) != fb.get(k)
+            for k in set(fa) | set(fb)
+            if not k.endswith(".chain_sha256")
+        ):
+            continue  # the content's hash: its changed entries are named instead
         surface = key.rsplit(".", 1)[0]
         if key.endswith(".chart") and fa.get(surface + ".repr") != fb.get(surface + ".repr"):
             continue
