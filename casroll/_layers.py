@@ -38,6 +38,7 @@ LAYERS: tuple[str, ...] = (
     "io",  # saved results: results folders, recordings, export
     "show",  # figures, animations, the 3-D viewer, the arms' report
     "crosscheck",  # MuJoCo replay of saved runs and plans
+    "mujoco",  # MuJoCo as the plant: the law (and estimator) in MuJoCo's closed loop
     "sweep",  # Monte Carlo sweeps (serial, processes, Dask)
     "cli",  # the command line and its jobs
 )

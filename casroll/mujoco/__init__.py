@@ -1,0 +1,8 @@
+"""MuJoCo as the plant: casroll's law (and estimator) in MuJoCo's closed loop.
+
+:mod:`casroll.mujoco.scene` builds the plant with ``mujoco.MjSpec`` (free effectors, a
+free object); :mod:`casroll.mujoco.state` turns MuJoCo's bodies into casroll states;
+:mod:`casroll.mujoco.loop` runs the law at the control rate with MuJoCo stepping the
+plant and measures each contact's slip, normal force and loss at every step;
+:mod:`casroll.mujoco.compare` compares the loop with casroll's own closed loop.
+"""

@@ -1,0 +1,180 @@
+"""casroll's state ``x = [q, U, nu]`` from body poses and twists (MuJoCo's, or measured).
+
+* ``q``: each body's frame origin and roll-pitch-yaw angles (``R = Rz Ry Rx``), each angle
+  unwrapped to the branch nearest the previous state's (a whole turn is the same pose but
+  not the same output).
+* ``U``: for each contact, the chart points on the effector and on the object where the
+  two surfaces face each other -- the normals opposed and the separation along them:
+  ``n_obj . e_i = 0`` and ``(p_eff - p_obj) . e_i = 0`` for the effector's tangents
+  ``e_1, e_2`` (4 equations in ``(u_eff, v_eff, u_obj, v_obj)``, Newton from the previous
+  solution, the Jacobian symbolic). For convex bodies this is the closest (or deepest)
+  point pair, which is where MuJoCo's contact sits. ``psi`` from the two contact frames:
+  ``C_obj^T C_eff = c2_R_c1(psi)``.
+* ``nu``: the least-squares solution of ``q' = S1(q, U) nu`` (the measured rates of all
+  18 coordinates; exact when the bodies roll without slip).
+
+The state so built is consistent up to MuJoCo's penetration (the ``gap`` residual, ~1 um)
+and its slip (``slip``): :attr:`TwoArmSystem.residuals` of it measure both.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.model.system import TwoArmSystem
+
+__all__ = [
+    "ContactFit",
+    "StateReader",
+    "rpy_near",
+    "twist_to_rpy_rates",
+    "world_twist_rates",
+]
+
+#: Newton iterations of the contact-coordinate fit, and its tolerance [m or rad].
+NEWTON_ITERATIONS = 20
+NEWTON_TOL = 1e-13
+
+
+def rpy_near(R: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
+    """Roll-pitch-yaw of ``R`` (``Rz(yaw) Ry(pitch) Rx(roll)``), each angle the 2 pi
+    branch nearest ``prev``; ``ValueError`` at pitch +-pi/2."""
+    cth = math.hypot(R[0, 0], R[1, 0])
+    if cth < 1e-9:
+        raise ValueError("a body's pitch is +-pi/2 (roll-pitch-yaw gimbal lock)")
+    phi = np.array(
+        [math.atan2(R[2, 1], R[2, 2]), math.atan2(-R[2, 0], cth), math.atan2(R[1, 0], R[0, 0])]
+    )
+    if prev is not None:
+        phi = phi + 2 * np.pi * np.round((prev - phi) / (2 * np.pi))
+    return phi
+
+
+def _W(phi: np.ndarray) -> np.ndarray:
+    """``W(Phi)`` (world angular velocity = W Phi'), numerically."""
+    th, ps = phi[1], phi[2]
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    return np.array([[ct * cp, -sp, 0.0], [ct * sp, cp, 0.0], [-st, 0.0, 1.0]])
+
+
+def twist_to_rpy_rates(phi: np.ndarray, w_world: np.ndarray) -> np.ndarray:
+    """``Phi' = W(Phi)^-1 w`` for a world angular velocity ``w``."""
+    return np.linalg.solve(_W(phi), w_world)
+
+
+@dataclass(frozen=True)
+class ContactFit:
+    """The fit at one contact: chart points ``uv`` (4: effector u, v, object u, v), ``psi``,
+    the signed ``gap`` along the object's normal [m] (< 0: penetration), ``iterations``."""
+
+    uv: np.ndarray
+    psi: float
+    gap: float
+    iterations: int
+
+
+@dataclass(frozen=True, eq=False)
+class StateReader:
+    """Builds casroll states from body poses and twists (module docstring)."""
+
+    system: TwoArmSystem
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @cached_property
+    def _fit_fns(self) -> tuple[ca.Function, ca.Function]:
+        out = []
+        sysm = self.system
+        for k, eff in enumerate((sysm.effector1, sysm.effector2)):
+            w = ca.SX.sym("w", 4)
+            pa, Ra = ca.SX.sym("pa", 3), ca.SX.sym("Ra", 3, 3)
+            X2, R2 = ca.SX.sym("X2", 3), ca.SX.sym("R2", 3, 3)
+            se, so = eff.symbolic(w[0], w[1]), sysm.obj.symbolic(w[2], w[3])
+            Ce, Co = Ra @ se["frame"], R2 @ so["frame"]
+            pe, po = pa + Ra @ se["p"], X2 + R2 @ so["p"]
+            no = Co[:, 2]
+            d = pe - po
+            res = ca.vertcat(
+                ca.dot(no, Ce[:, 0]), ca.dot(no, Ce[:, 1]), ca.dot(d, Ce[:, 0]), ca.dot(d, Ce[:, 1])
+            )
+            M = Co.T @ Ce
+            out.append(
+                ca.Function(
+                    f"{sysm.name}_contact_fit{k + 1}",
+                    [w, pa, Ra, X2, R2],
+                    [res, ca.jacobian(res, w), M, ca.dot(d, no)],
+                    ["w", "pa", "Ra", "X2", "R2"],
+                    ["res", "J", "M", "gap"],
+                )
+            )
+        return out[0], out[1]
+
+    def fit_contact(self, k: int, pa, Ra, X2, R2, guess: np.ndarray, psi_prev: float) -> ContactFit:
+        """The chart points and ``psi`` of contact ``k`` (0, 1) for the given body frames."""
+        fn = self._fit_fns[k]
+        w = np.array(guess, float)
+        it = 0
+        while it < NEWTON_ITERATIONS:
+            it += 1
+            res, J, _, _ = fn(w, pa, Ra, X2, R2)
+            step = np.linalg.solve(np.array(J), np.ravel(np.array(res)))
+            w = w - step
+            if np.max(np.abs(step)) < NEWTON_TOL:
+                break
+        else:
+            raise ValueError(
+                f"contact {k + 1}: the contact coordinates did not converge from the bodies' "
+                f"poses (last step {np.max(np.abs(step)):.3g}); the bodies may have separated"
+            )
+        res, _, M, gap = fn(w, pa, Ra, X2, R2)
+        M = np.array(M)
+        if M[2, 2] > -0.5:
+            raise ValueError(
+                f"contact {k + 1}: the surfaces do not face each other (normals at "
+                f"{math.degrees(math.acos(max(-1.0, min(1.0, -M[2, 2])))):.3g} deg from opposed)"
+            )
+        psi = math.atan2(-M[1, 0], M[0, 0])
+        psi += 2 * np.pi * round((psi_prev - psi) / (2 * np.pi))
+        return ContactFit(w, psi, float(gap), it)
+
+    @cached_property
+    def _S1(self) -> ca.Function:
+        return self.system.S1
+
+    def state(self, poses, twists, prev: np.ndarray) -> tuple[np.ndarray, list[ContactFit]]:
+        """``(x, fits)`` from ``poses`` = three ``(p (3), R (3x3))`` (effector 1, object,
+        effector 2: frame origins and rotations, world) and ``twists`` = three ``(v, w)``
+        (origin velocity, world angular velocity); ``prev`` is the previous state (for the
+        angle branches and the Newton start)."""
+        sysm = self.system
+        L = sysm.layout
+        blocks = ("arm1", "object", "arm2")
+        q, qd = np.zeros(L.nq), np.zeros(L.nq)
+        qprev = prev[L.x["q"]]
+        for b, (p, R), (v, w) in zip(blocks, poses, twists, strict=True):
+            sl = L.q[b]
+            phi = rpy_near(np.asarray(R), qprev[sl][3:6])
+            q[sl] = np.concatenate([p, phi])
+            qd[sl] = np.concatenate([v, twist_to_rpy_rates(phi, np.asarray(w))])
+        U = np.zeros(L.nU)
+        Uprev = prev[L.x["U"]]
+        fits = []
+        (pa1, Ra1), (X2, R2), (pa3, Ra3) = poses
+        for k, (pa, Ra) in enumerate(((pa1, Ra1), (pa3, Ra3))):
+            sl = L.U[f"contact{k + 1}"]
+            g = Uprev[sl]
+            fit = self.fit_contact(k, pa, Ra, X2, R2, g[:4], float(g[4]))
+            U[sl] = np.concatenate([fit.uv, [fit.psi]])
+            fits.append(fit)
+        S1 = np.array(self._S1(q, U))
+        nu = np.linalg.lstsq(S1, qd, rcond=None)[0]
+        return np.concatenate([q, U, nu]), fits
+
+
+def world_twist_rates(phi: np.ndarray, phid: np.ndarray) -> np.ndarray:
+    """``W(Phi) Phi'`` as numbers (the world angular velocity of RPY rates)."""
+    return _W(np.asarray(phi, float)) @ np.asarray(phid, float)
