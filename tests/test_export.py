@@ -100,6 +100,42 @@ def test_round_trip_is_exact_and_csv_equals_json(exported):
 
 def test_exported_quantities_are_consistent_with_each_other(exported):
     _res, csv_path, _ = exported
+    _check_consistent(csv_path, object_mass=2.0)
+
+
+@pytest.fixture(scope="module")
+def exported_puma(tmp_path_factory):
+    """A run of two PUMA-like joint-space arms: their coordinates are joint angles, so the
+    effector frames must come from the arms' kinematics (they were read as poses)."""
+    import math
+
+    from casroll.arms.joint import JointArm
+
+    arm1 = JointArm.puma_like((0.0, 0.6, 0.3), (0.0, 0.0, -math.pi / 2), wrist_flip=True, name="a1")
+    arm2 = JointArm.puma_like((0.0, -0.6, 0.3), (0.0, 0.0, math.pi / 2), wrist_flip=True, name="a2")
+    system = cr.TwoArmSystem(
+        cr.Plane(), cr.Sphere(0.1), cr.Plane(), cr.RigidBody.solid_sphere(2.0, 0.1), arm1, arm2
+    )
+    task = centering_task(system)
+    res = Simulator(Tracker(system, OUTPUT_I), dt=1e-3).run(task.x0, task.reference, 0.3, every=2)
+    folder = tmp_path_factory.mktemp("export_puma")
+    csv_path, _ = export(system, load_recording(res.save(folder / "puma.npz")), folder)
+    return system, res, csv_path
+
+
+def test_joint_arm_runs_export_their_effector_frames_and_joint_angles(exported_puma):
+    system, res, csv_path = exported_puma
+    d, units = _plain_csv(csv_path)
+    L = system.layout
+    for k in (1, 2):
+        theta = res.x[:, L.x[f"arm{k}"]]
+        for i in range(theta.shape[1]):
+            assert np.array_equal(d[f"arm{k}.joint.{i + 1}"], theta[:, i])
+            assert units[f"arm{k}.joint.{i + 1}"] == "rad"
+    _check_consistent(csv_path, object_mass=2.0)
+
+
+def _check_consistent(csv_path, object_mass):
     d, _ = _plain_csv(csv_path)
     K = d["t"].size
     for b in ("effector1", "object", "effector2"):
@@ -133,7 +169,7 @@ def test_exported_quantities_are_consistent_with_each_other(exported):
     F = sum(np.stack([d[f"contact{k}.force_world.{c}"] for c in "xyz"], 1) for k in (1, 2))
     V = np.stack([d[f"object.linear_velocity.{c}"] for c in "xyz"], 1)
     A = np.gradient(V, d["t"], axis=0)
-    assert_allclose((F / 2.0 + [0, 0, -9.81])[3:-3], A[3:-3], atol=0.02)
+    assert_allclose((F / object_mass + [0, 0, -9.81])[3:-3], A[3:-3], atol=0.02)
 
 
 def test_cli_export_and_bad_input(exported, tmp_path):

@@ -47,6 +47,7 @@ import numpy as np
 
 from casroll.base.files import atomic_write
 from casroll.io.recording import Recording, effector_motion
+from casroll.model.effector import RigidEffector
 from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy, rot_rpy
 from casroll.model.system import TwoArmSystem
@@ -114,6 +115,30 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
+def _effector_frames(arm, theta: np.ndarray, thetad: np.ndarray):
+    """``(p (K, 3), R (K, 3, 3), v (K, 3), w (K, 3))`` of an arm's effector frame along
+    coordinates ``theta`` and their rates, by the arm's own FK and twist map."""
+    th, thd = ca.SX.sym("theta", arm.n), ca.SX.sym("thetad", arm.n)
+    p, Rm = arm.effector_pose(th)
+    v, w = arm.effector_twist(th, thd)
+    K = theta.shape[0]
+    f = ca.Function("frames", [th, thd], [p, ca.reshape(Rm, 9, 1), v, w]).map(K)
+    P, Rf, V, W = (np.array(a).T for a in f(theta.T, thetad.T))
+    # each row holds one R column-major (CasADi's order): R[k] = row.reshape(3, 3).T
+    return P, Rf.reshape(K, 3, 3).transpose(0, 2, 1), V, W
+
+
+def _rpy(Rk: np.ndarray) -> np.ndarray:
+    """Roll-pitch-yaw of one rotation matrix (R = Rz Ry Rx)."""
+    return np.array(
+        [
+            np.arctan2(Rk[2, 1], Rk[2, 2]),
+            np.arctan2(-Rk[2, 0], np.hypot(Rk[0, 0], Rk[1, 0])),
+            np.arctan2(Rk[1, 0], Rk[0, 0]),
+        ]
+    )
+
+
 def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarray]:
     K = rec.t.size
     x, tau, lam = rec.x, rec.tau, rec.lam
@@ -130,13 +155,20 @@ def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarr
             data.append(values[:, i])
 
     R = {}
-    # the bodies' poses: the object's, and a free effector's coordinates (its pose)
+    # the bodies' frames: the object's from its pose coordinates, each effector's from its
+    # arm's kinematics (a free effector's coordinates are its pose; a joint arm's are joint
+    # angles, its effector frame and twist come from its FK and Jacobian)
     for block, label in (("arm1", "effector1"), ("object", "object"), ("arm2", "effector2")):
-        pose, rates = x[:, L.x[block]], mot["qd"][:, L.q[block]]
-        phi = pose[:, PHI]
-        R[label] = _rot_all(phi)
-        w = np.einsum("kij,kj->ki", _W_all(phi), rates[:, PHI])
-        add([f"{label}.position.{c}" for c in "xyz"], "m", "frame origin, world", pose[:, P])
+        coords, rates = x[:, L.x[block]], mot["qd"][:, L.q[block]]
+        arm = None if block == "object" else system.arms[int(block[-1]) - 1]
+        if arm is None or isinstance(arm, RigidEffector):  # its coordinates are its pose
+            pos, phi, vel = coords[:, P], coords[:, PHI], rates[:, P]
+            R[label] = _rot_all(phi)
+            w = np.einsum("kij,kj->ki", _W_all(phi), rates[:, PHI])
+        else:
+            pos, R[label], vel, w = _effector_frames(arm, coords, rates)
+            phi = np.array([_rpy(Rk) for Rk in R[label]])
+        add([f"{label}.position.{c}" for c in "xyz"], "m", "frame origin, world", pos)
         add(
             [f"{label}.orientation.{c}" for c in ("qx", "qy", "qz", "qw")],
             "1",
@@ -148,13 +180,12 @@ def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarr
             [f"{label}.linear_velocity.{c}" for c in "xyz"],
             "m/s",
             "velocity of the frame origin, world",
-            rates[:, P],
+            vel,
         )
         add([f"{label}.angular_velocity.{c}" for c in "xyz"], "rad/s", "world", w)
     for k, arm in enumerate((system.arm1, system.arm2), start=1):
         t6, pose = tau[:, L.tau[f"arm{k}"]], x[:, L.x[f"arm{k}"]]
-        ik = getattr(arm, "ik", None)
-        if ik is None:  # a rigid effector: tau is a wrench in RPY coordinates
+        if isinstance(arm, RigidEffector):  # tau is a wrench in RPY coordinates
             force, gen_torque = tau[:, L.tau[f"arm{k}_force"]], tau[:, L.tau[f"arm{k}_torque"]]
             torque = np.linalg.solve(
                 np.transpose(_W_all(pose[:, PHI]), (0, 2, 1)), gen_torque[:, :, None]
@@ -164,10 +195,10 @@ def _table(system: TwoArmSystem, rec: Recording) -> tuple[list[Column], np.ndarr
             units = ["N"] * 3 + ["N m"] * 3
             for i in range(6):
                 add([f"arm{k}.tau.{i}"], units[i], "generalised force conjugate to q", t6[:, i])
-        else:  # a joint arm: tau are joint torques
-            theta = np.array(ik.map(K)(pose[:, P].T, pose[:, PHI].T)).T
-            add([f"arm{k}.joint.{i + 1}" for i in range(6)], "rad", "joint angle", theta)
-            add([f"arm{k}.tau.{i}" for i in range(6)], "N m", "joint torque", t6)
+        else:  # a joint arm: its coordinates are the joint angles, tau the joint torques
+            n = pose.shape[1]
+            add([f"arm{k}.joint.{i + 1}" for i in range(n)], "rad", "joint angle", pose)
+            add([f"arm{k}.tau.{i}" for i in range(t6.shape[1])], "N m", "joint torque", t6)
     effs = (system.effector1, system.effector2)
     for k in range(2):
         # contact k + 1: U1 (effector 1) and U2 (object), psi1; U3, U4, psi2
