@@ -13,6 +13,8 @@ Rooms (one module per job)
 :mod:`~.compiler`              the *build* step: compiler driver, folder lock, cache
 :mod:`~.loader`                the *load* step: ``casadi.external`` and buffer()-based calls
 :mod:`~.library`               :func:`compile_functions`: any Functions, cached by content
+:mod:`~.fastlaw`               :func:`compiled_law`: a tracker's law for numeric calls,
+                               compiled (``tracker.law`` is the SX Function: the VM)
 :mod:`~.model`                 a tracker's controller: :func:`generate`, :func:`build`,
                                :func:`load` (the committed ``generated/paper_outI``)
 :mod:`~.paths`                 the per-user cache and the repository's ``generated/``
@@ -39,6 +41,9 @@ Stable public API
     ``load(out_dir=None) -> CompiledModel``, ``build(tracker=None, out_dir=None, ...) ->
     CompiledModel``. ``CompiledModel`` is a ``CompiledLibrary`` that also takes short names
     (``"law"``, ``"rollout"``, ``"f"``) and keeps ``.direct`` and ``.model``/``.out_dir``.
+``compiled_law(tracker, evaluation="auto") -> CompiledLaw``
+    The tracker's law for numeric calls as compiled C (about 1 us per call instead of
+    the SX VM's 112 us); ``.path`` says ``"compiled"`` or ``"vm"`` (no compiler, or asked).
 ``CodegenError`` (``CompilerError``, ``OutputDirError``)
     Every failure: one message that says what is wrong and what to do.
 
@@ -59,6 +64,7 @@ from casroll.codegen.compiler import (
     resolve_compiler,
 )
 from casroll.codegen.errors import CodegenError, CompilerError, OutputDirError
+from casroll.codegen.fastlaw import CompiledLaw, compiled_law
 from casroll.codegen.functions import (
     DEFAULT_DT,
     DEFAULT_STEPS,
@@ -95,6 +101,7 @@ __all__ = [
     "MANIFEST_FORMAT",
     "REPO_GENERATED",
     "CodegenError",
+    "CompiledLaw",
     "CompiledLibrary",
     "CompiledModel",
     "CompilerError",
@@ -106,6 +113,7 @@ __all__ = [
     "cached_library",
     "compile_functions",
     "compile_sources",
+    "compiled_law",
     "controller_functions",
     "default_model_dir",
     "default_tracker",

@@ -1,0 +1,127 @@
+"""The fast paths a new user meets (issue 27): the compiled law by default, cache keys
+free of install paths, one simulator build for a mass sweep.
+
+No timing is asserted here: what is checked is *which* path runs and that the paths give
+the same numbers (the compiled law against the SX virtual machine on random consistent
+states, both the feasible squeeze and the least-bad fallback).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casroll.codegen import CompilerError, compiled_law, resolve_compiler
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.model.system import paper_system
+
+
+def _has_compiler() -> bool:
+    try:
+        resolve_compiler(None)
+    except CompilerError:
+        return False
+    return True
+
+
+needs_cc = pytest.mark.skipif(not _has_compiler(), reason="no C compiler")
+
+
+@pytest.fixture(scope="module")
+def tracker():
+    return Tracker(paper_system(), OUTPUT_I)
+
+
+def _states(system, n: int, seed: int) -> np.ndarray:
+    """``n`` consistent states near the paper's grasp with random velocities."""
+    rng = np.random.default_rng(seed)
+    h = 0.5 * math.pi
+    xs = []
+    for _ in range(n):
+        u = rng.uniform(-0.3, 0.3, 6)
+        xs.append(
+            system.consistent_state(
+                rng.normal(0.0, 0.2, 3),
+                rng.uniform(-0.6, 0.6, 3),
+                [*rng.uniform(-0.08, 0.08, 2), h + u[0], h + u[1], h + u[2]],
+                [*rng.uniform(-0.08, 0.08, 2), h + u[3], -h + u[4], -h + u[5]],
+                rng.normal(0.0, 0.3, 10),
+            )
+        )
+    return np.array(xs)
+
+
+def _close(a, b, tol: float = 1e-12) -> None:
+    a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+    np.testing.assert_allclose(a, b, rtol=tol, atol=tol * max(1.0, float(np.max(np.abs(b)))))
+
+
+@needs_cc
+def test_the_default_law_is_compiled_and_equals_the_vm(tracker):
+    law = compiled_law(tracker)
+    assert law.path == "compiled"
+    assert law.function.class_name() == "External"  # generated C, not the SX Function
+    vm = compiled_law(tracker, "vm")
+    assert vm.path == "vm" and vm.function is tracker.law
+    rng = np.random.default_rng(3)
+    seen_ok = set()
+    for k, x in enumerate(_states(tracker.system, 12, seed=11)):
+        y, y1 = (np.array(a).ravel() for a in tracker.output_fn(x))
+        yd = y + rng.normal(0.0, 0.01, y.size)
+        yd1 = y1 + rng.normal(0.0, 0.05, y.size)
+        yd2 = rng.normal(0.0, 0.5, y.size)
+        # every third state with a small friction coefficient: the least-bad squeeze
+        p = tracker.params(mu=0.05 if k % 3 == 0 else 0.8)
+        want = [np.array(o).ravel() for o in tracker.law(x, yd, yd1, yd2, p)]  # SX VM
+        tau, lam, ok = law(x, yd, yd1, yd2, p)
+        _close(tau, want[0])
+        _close(lam, want[1])
+        assert ok == want[2][0]
+        for got, w in zip(vm(x, yd, yd1, yd2, p), want, strict=True):
+            _close(got, w)
+        seen_ok.add(ok)
+    assert seen_ok == {0.0, 1.0}  # both branches of the squeeze were compared
+
+
+@needs_cc
+def test_a_second_call_loads_the_cached_law(tracker, tmp_path, caplog):
+    with caplog.at_level(logging.INFO, logger="casroll.codegen"):
+        first = compiled_law(tracker, cache_dir=tmp_path)
+    assert "compiled the control law" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="casroll.codegen"):
+        again = compiled_law(tracker, cache_dir=tmp_path)
+    assert "compil" not in caplog.text  # nothing built
+    assert again.source == first.source
+
+
+def test_without_a_compiler_auto_falls_back_to_the_vm(tracker, tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with caplog.at_level(logging.WARNING, logger="casroll.codegen"):
+        law = compiled_law(tracker, cache_dir=tmp_path / "cache")
+    assert law.path == "vm" and law.function is tracker.law
+    assert "virtual machine" in caplog.text and "no-such-cc" in caplog.text
+    with pytest.raises(CompilerError, match="no-such-cc"):
+        compiled_law(tracker, "compiled", cache_dir=tmp_path / "cache")
+
+
+def test_bad_arguments_are_clear_errors(tracker):
+    with pytest.raises(ValueError, match="evaluation must be one of auto, compiled, vm"):
+        compiled_law(tracker, "fast")
+    with pytest.raises(TypeError, match="need a Tracker"):
+        compiled_law(tracker.law)
+    vm = compiled_law(tracker, "vm")
+    x = _states(tracker.system, 1, seed=1)[0]
+    with pytest.raises(ValueError, match="needs 38x1 values"):
+        vm(x[:-1], np.zeros(10), np.zeros(10), np.zeros(10), tracker.params())
+
+
+def test_tracker_law_stays_the_sx_function_for_graphs(tracker):
+    # other code embeds tracker.law in SX/MX graphs: it is untouched by the fast path
+    assert isinstance(tracker.law, ca.Function) and tracker.law.class_name() == "SXFunction"
+    mx = [ca.MX.sym(n, tracker.law.size1_in(i)) for i, n in enumerate(tracker.law.name_in())]
+    assert tracker.law(*mx)[0].shape == (12, 1)
