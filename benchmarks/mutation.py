@@ -784,6 +784,64 @@ FAULTS = [
         ("tests/test_trust2_model.py", "-k", "zoh"),
         "held-loop stability judged on the first pole of each pair (the slow one when overdamped)",
     ),
+    # ------------------------------------------------------------ sweeps: sampling, flags
+    Fault(
+        "sweep-lhs-shared-permutation",
+        ("casroll/sweep/sampling.py",),
+        "np.random.SeedSequence([self.spec.seed, LHS_KEY, j])",
+        "np.random.SeedSequence([self.spec.seed, LHS_KEY])",
+        ("tests/test_trust2_sweep.py", "-k", "hypercube_parameters_are_independent"),
+        "every Latin-hypercube parameter on the same permutation of the strata (correlated)",
+    ),
+    Fault(
+        "sweep-noise-seed-not-per-run",
+        ("casroll/sweep/sampling.py",),
+        "np.random.SeedSequence([seed, index, 1])",
+        "np.random.SeedSequence([seed, 1])",
+        ("tests/test_trust2_sweep.py", "-k", "own_reproducible_noise"),
+        "the same measurement noise in every run of a sweep (its seed without the run index)",
+    ),
+    Fault(
+        "sweep-noise-unseeded",
+        ("casroll/sweep/sampling.py",),
+        "    rng = np.random.default_rng(seed)\n    return std[:, None]",
+        "    rng = np.random.default_rng()\n    return std[:, None]",
+        ("tests/test_trust2_sweep.py", "-k", "own_reproducible_noise"),
+        "measurement noise from a fresh generator: a run's noise not reproducible",
+    ),
+    Fault(
+        "sweep-cone-margins-swapped",
+        ("casroll/sweep/loop.py",),
+        "            margin[0],\n            margin[1],\n",
+        "            margin[1],\n            margin[0],\n",
+        ("tests/test_trust2_sweep.py", "-k", "one_contact_alone"),
+        "the sweep table's per-contact cone margins in each other's columns",
+    ),
+    Fault(
+        "sweep-slip-names-other-contact",
+        ("casroll/sweep/report.py",),
+        'which = 1 if row["min_cone_margin_1"] <= row["min_cone_margin_2"] else 2',
+        'which = 2 if row["min_cone_margin_1"] <= row["min_cone_margin_2"] else 1',
+        ("tests/test_trust2_sweep.py", "-k", "one_contact_alone"),
+        "a slip's message naming the contact that held",
+    ),
+    Fault(
+        "sweep-tension-unflagged",
+        ("casroll/sweep/report.py",),
+        'or row["min_normal_force"] <= success["min_normal_force"]',
+        'or row["max_normal_force"] <= success["min_normal_force"]',
+        ("tests/test_trust2_sweep.py", "-k", "in_tension"),
+        "the normal-force bound checked on the largest normal force: a contact in tension "
+        "passes when its cone bound is loose",
+    ),
+    Fault(
+        "sweep-folder-shared-lock",
+        ("casroll/sweep/store.py",),
+        "fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)",
+        "fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)",
+        ("tests/test_trust2_sweep.py", "-k", "claimed_by_one_sweep or killed_sweep"),
+        "a sweep's folder locked shared: two sweeps write one folder at once",
+    ),
 ]
 
 

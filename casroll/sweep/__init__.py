@@ -9,14 +9,16 @@ serves every run) serially, in local processes or on a Dask cluster, resumably, 
 writes the table, a summary with Wilson intervals, the worst cases and figures.
 """
 
-from casroll.sweep.runner import COLUMNS, SweepResult, rerun, run_sweep
-from casroll.sweep.spec import PARAMETERS, SweepError, SweepSpec, load_sweep
+from casroll.sweep.runner import COLUMNS, SweepResult, SweepRunError, rerun, run_sweep
+from casroll.sweep.spec import MAX_RUNS, PARAMETERS, SweepError, SweepSpec, load_sweep
 
 __all__ = [
     "COLUMNS",
+    "MAX_RUNS",
     "PARAMETERS",
     "SweepError",
     "SweepResult",
+    "SweepRunError",
     "SweepSpec",
     "load_sweep",
     "rerun",

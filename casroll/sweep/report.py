@@ -104,9 +104,19 @@ def classify(row: dict, success: dict, tolerances: Tolerances | None = None) -> 
             if row["t_first_slip"] >= 0
             else ""
         )
+        fn = row["min_normal_force"]
+        tension = (
+            " (a contact in tension: the effector pulls on the object, which a contact cannot do)"
+            if fn < 0
+            else (
+                f" <= [success] min_normal_force {success['min_normal_force']:g} N"
+                if fn <= success["min_normal_force"]
+                else ""
+            )
+        )
         return "slip", (
             f"friction cone margin {margin:.4g} N at contact {which}{when}; least normal "
-            f"force {row['min_normal_force']:.4g} N"
+            f"force {fn:.4g} N{tension}"
         )
     for k, label in (
         ("final_position_error", "m"),
