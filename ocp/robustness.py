@@ -216,6 +216,10 @@ def run_scenario(
         N=sc.plan_N,
         mu=sc.mu_model,
         fn_min=sc.fn_min,
+        # The scenario's plan (docs/MPC.md's numbers) uses the plates to their edges: its
+        # episodes stay >= 3 mm inside them (largest |v| 0.0969 m, tracker+I; 0.0875 m with
+        # the planner's default 10 mm margin, which changes every row a little).
+        edge_margin=0.0,
     )
     with steps("mpc: offline plan (IPOPT)") if steps is not None else nullcontext():
         plan = GraspPlanner(problem, quiet=True).solve()
