@@ -32,6 +32,7 @@ LAYERS: tuple[str, ...] = (
     "control",  # the law, the squeeze, references, force measures, preflight checks
     "codegen",  # generate, build and load C (the law, rollouts, plants)
     "sim",  # the simulator, its checks and results, the parametric true plant
+    "estimator",  # state estimation from a robot's sensing (EKF on the rolling model)
     "mpc",  # force-aware MPC realised by the law, the online true plant, episodes
     "scenario",  # a system, a task and law parameters from a validated configuration
     "ocp",  # the planner: problem, collocation, IPOPT, plans, re-planning

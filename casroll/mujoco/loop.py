@@ -188,9 +188,15 @@ def _quat(mj, R: np.ndarray) -> np.ndarray:
 
 
 def _mat(mj, quat: np.ndarray) -> np.ndarray:
-    R = np.empty(9)
-    mj.mju_quat2Mat(R, np.ascontiguousarray(quat, float))
-    return R.reshape(3, 3)
+    """The rotation of a unit quaternion ``(w, x, y, z)`` (``mj`` unused; numpy)."""
+    w, x, y, z = np.asarray(quat, float) / np.linalg.norm(quat)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _W_T_inv(phi: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -305,7 +311,8 @@ class MujocoLoop:
         x_prev = x0
         lost = None
         last = K - 1
-        view = PlantView(model, data, names, qadr, vadr, x0)
+        view = PlantView(model, data, names, qadr, vadr, x0, np.zeros(L.ntau), gid, obj_geom)
+        on_step = getattr(state_source, "on_step", None)
         tic = time.perf_counter()
         cpu0 = time.process_time()
         s = 0
@@ -338,6 +345,7 @@ class MujocoLoop:
             law.call()
             tau = law.out_np[0].copy()
             taus[k], oks[k] = tau, law.out_np[2][0]
+            view.tau = tau
             if k == N:
                 lams[k] = self._lam_from_contacts(mj, model, data, x, gid, obj_geom, f6)
                 break
@@ -351,6 +359,8 @@ class MujocoLoop:
                 data.xfrc_applied[b, 3:] = torque
             for j in range(nsub):
                 mj.mj_step(model, data)
+                if on_step is not None:
+                    on_step(view)
                 if j == 0:
                     lams[k] = self._lam_from_contacts(mj, model, data, x, gid, obj_geom, f6)
                 self._log_step(mj, model, data, s, log_, gid, obj_geom, f6, cs)
@@ -499,8 +509,13 @@ class MujocoLoop:
 @dataclass(eq=False)
 class PlantView:
     """What a state source may read: MuJoCo's ``model`` and ``data`` (an estimator reads
-    only its sensors from them), the bodies' names and joint addresses, and ``x_true``
-    (the true reconstructed state, for error reports only)."""
+    only its sensors from them), the bodies' names and joint addresses, ``x_true`` (the
+    true reconstructed state, for error reports only), ``tau`` (the law's wrench held over
+    the last period), the contact pairs' geoms (``pair_of_geom``: effector geom id ->
+    contact index, ``object_geom``).
+
+    A state source may have ``on_step(view)``: it is called after every MuJoCo step (a
+    sensor sampling faster than the control rate)."""
 
     model: object
     data: object
@@ -508,6 +523,9 @@ class PlantView:
     qadr: list
     vadr: list
     x_true: np.ndarray
+    tau: np.ndarray
+    pair_of_geom: dict
+    object_geom: int
 
 
 def _rot(phi) -> np.ndarray:

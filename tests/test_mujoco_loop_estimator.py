@@ -1,0 +1,126 @@
+"""The estimator in the MuJoCo loop (issue 24, stage 2): an EKF on casroll's rolling model
+from effector poses/twists and tactile pads (0.5 mm noise, 1 ms latency).
+
+Independent references: central finite differences of the measurement map and of the
+process step (the symbolic Jacobians and the observability rank against them), MuJoCo's
+true state (the estimation error), casroll's own closed loop (tracking with the estimate).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from casroll.control.law import Tracker
+from casroll.estimator.ekf import RollingEKF, observability
+from casroll.model.system import paper_system
+from casroll.mujoco.compare import casroll_loop, compare_loops
+from casroll.mujoco.loop import MujocoLoop, _rot
+from casroll.mujoco.sensors import EstimatorSource, SensorSettings, TactilePads
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+from casroll.sim.simulator import Simulator
+
+
+def _fd(f, x, h=1e-6):
+    return np.array([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(x.size)]).T
+
+
+def _trajectory(make, T=0.02):
+    system = paper_system()
+    task = make(system)
+    tracker = Tracker(system, task.output)
+    sim = Simulator(tracker, dt=2.5e-4, control_rate=1000.0, compiled=False)
+    return system, sim.run(task.x0, task.reference, T, every=1)
+
+
+@pytest.mark.parametrize("make", [centering_task, grasp_adaptation_task])
+def test_observability_rank_against_finite_differences(make):
+    """Rank and null space of the observability matrix over a 10 ms window: the symbolic
+    Jacobians (measurement map, exact RK4 step) against central differences of the maps.
+    Both tasks: rank 35 of 38; the weakest direction turns the object about the line
+    through the contacts (yaw2/roll2 with the object's chart coordinates)."""
+    system, run = _trajectory(make)
+    ekf = RollingEKF(system, 1e-3)
+    xs, taus = run.x[5:16], run.tau[5:16]
+
+    def fd(x, tau):
+        H = _fd(lambda v: np.ravel(np.array(ekf.measure(v)[0])), x)
+        F = _fd(lambda v: np.ravel(np.array(ekf.process(v, tau)[0])), x)
+        return H, F
+
+    sym = observability(ekf, xs, taus, window=10)
+    num = observability(ekf, xs, taus, window=10, jacobians=fd)
+    assert sym["rank"] == num["rank"] == [35]
+    s, n = np.array(sym["sv"]), np.array(num["sv"])
+    assert np.allclose(s[:35], n[:35], rtol=1e-5)
+    # the symbolic measurement Jacobian itself, entry by entry
+    x = xs[3]
+    H = np.array(ekf.measure(x)[1])
+    Hfd = _fd(lambda v: np.ravel(np.array(ekf.measure(v)[0])), x)
+    assert np.max(np.abs(H - Hfd)) < 1e-6 * max(1.0, np.max(np.abs(H)))
+    null = np.abs(np.array(sym["null"]))
+    L = system.layout
+    assert null[L.x.indices(("v2", "v4"))].min() > 0.5  # the object's chart, both contacts
+
+
+def test_estimator_in_the_loop_meets_the_targets():
+    """Centering, 0.3 s: the law reads the EKF's estimate (never MuJoCo's object state).
+    Error under 0.5 mm and 5 mrad at every step, tracking within 1 mm of casroll's loop."""
+    system = paper_system()
+    task = centering_task(system)
+    tracker = Tracker(system, task.output)
+    ekf = RollingEKF(system, 1e-3, latency=1e-3)
+    pads = TactilePads(system, 1e-4, SensorSettings(noise=5e-4, latency=1e-3, seed=1))
+    source = EstimatorSource(ekf, pads, task.x0)
+    T = 0.3
+    run = MujocoLoop(tracker).run(task.x0, task.reference, T, state_source=source)
+    assert run.lost is None
+    L = system.layout
+    x, xh = run.result.x, run.x_law
+    pos = np.linalg.norm(x[:, L.x["X2"]] - xh[:, L.x["X2"]], axis=1)
+    ang = [
+        np.arccos(np.clip((np.trace(_rot(a).T @ _rot(b)) - 1) / 2, -1, 1))
+        for a, b in zip(x[:, L.x["Phi2"]], xh[:, L.x["Phi2"]], strict=True)
+    ]
+    assert pos.max() < 5e-4 and max(ang) < 5e-3
+    assert pos.max() < 5e-5  # measured 10 um, 0.18 mrad
+    # the estimate is not the truth copied: it differs, by more than round-off
+    assert pos.max() > 1e-8
+    ref = casroll_loop(tracker, task.x0, task.reference, T, 1000.0, compiled=False)
+    cmp = compare_loops(system, run, ref)
+    assert cmp["object_position_mm"] < 1.0
+    assert max(cmp["loci_mm"]) < 1.0
+
+
+def test_tactile_pads_correct_a_wrong_start():
+    """The filter starts with the object 1.4 mm off (inconsistent with the contacts): the
+    tactile pads and the contact conditions pull it back within 0.05 mm in 5 ms; with 10x
+    the tactile noise the early estimate is worse (the pads' readings are used)."""
+    system = paper_system()
+    task = centering_task(system)
+    tracker = Tracker(system, task.output)
+    L = system.layout
+    X2 = L.x["X2"]
+    early = []
+    for noise in (5e-4, 5e-3):
+        xh = task.x0.copy()
+        xh[X2] += [1e-3, 0.0, 1e-3]
+        P0 = np.full(L.nx, 1e-12)
+        P0[X2], P0[L.x["U"]] = 1e-6, 1e-4
+        pads = TactilePads(system, 1e-4, SensorSettings(noise=noise, seed=2))
+        src = EstimatorSource(RollingEKF(system, 1e-3), pads, xh, P0)
+        run = MujocoLoop(tracker).run(task.x0, task.reference, 0.03, state_source=src)
+        err = np.linalg.norm(run.result.x[:, X2] - run.x_law[:, X2], axis=1)
+        if noise == 5e-4:
+            assert err[5:].max() < 5e-5  # measured 5 um
+        early.append(err[:10].max())
+    assert early[1] > 3 * early[0]  # measured 7.0 mm against 0.56 mm (the first update)
+
+
+def test_bad_sensor_settings_refused():
+    with pytest.raises(ValueError, match="noise must be >= 0"):
+        SensorSettings(noise=-1.0)
+    with pytest.raises(ValueError, match="latency must be >= 0"):
+        SensorSettings(latency=float("nan"))
