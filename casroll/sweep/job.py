@@ -8,7 +8,7 @@ from pathlib import Path
 
 from casroll.sweep.runner import SweepRunError, check_executor, rerun, run_sweep
 from casroll.sweep.spec import SweepError, load_sweep
-from casroll.sweep.store import check_rerun_folder
+from casroll.sweep.store import check_folder
 
 __all__ = ["sweep_job"]
 
@@ -36,7 +36,7 @@ def sweep_job(
     if run is not None:
         if dask is not None:
             raise SweepError("--run re-runs one run here; drop --dask")
-        check_rerun_folder(out, spec)
+        check_folder(out, spec)
         row, trace = rerun(spec, run, out)
         from casroll.base.files import write_json
         from casroll.sim.simulator import save_npz

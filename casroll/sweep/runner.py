@@ -41,7 +41,7 @@ from casroll.sweep.report import classify, summarize, summary_text, write_figure
 from casroll.sweep.runs import DECOUPLING, Context, RunInput, Setup, evaluate
 from casroll.sweep.sampling import Sampler
 from casroll.sweep.spec import PARAMETERS, SweepError, SweepSpec
-from casroll.sweep.store import Store, write_table
+from casroll.sweep.store import Store, check_folder, write_table
 
 __all__ = [
     "COLUMNS",
@@ -496,6 +496,7 @@ def run_sweep(
     threads = threads or ex["threads"]
     tic = time.perf_counter()
     parsed = check_executor(executor)
+    check_folder(out, spec)  # a folder that will be refused: before compiling for nothing
     plan_dir = None
     if spec.task == "plan" and spec.plan is None:  # made here, moved in once claimed
         plan_dir = Path(tempfile.mkdtemp(prefix="casroll-sweep-plan-"))

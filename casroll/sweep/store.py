@@ -46,7 +46,7 @@ from pathlib import Path
 from casroll.base.files import UnwritableFolderError, atomic_write
 from casroll.sweep.spec import SweepError, SweepSpec
 
-__all__ = ["LOCK", "META", "Store", "check_rerun_folder", "read_table", "write_table"]
+__all__ = ["LOCK", "META", "Store", "check_folder", "read_table", "write_table"]
 
 log = logging.getLogger("casroll.sweep")
 
@@ -180,7 +180,7 @@ class Store:
         root = self.root
         ident = {"hash": self.spec.hash(), **self.spec.identity()}
         meta = root / META
-        names = sorted(n for n in os.listdir(root) if n != LOCK)
+        names = sorted(n for n in os.listdir(root) if n != LOCK and not _RERUN.match(n))
         if META in names:
             try:
                 old = json.loads(meta.read_text())
@@ -297,10 +297,11 @@ class Store:
 _RERUN = re.compile(r"^run-\d+\.(json|npz)$")
 
 
-def check_rerun_folder(root: Path, spec: SweepSpec) -> None:
-    """``--run K --out DIR`` writes ``run-K.json`` (and ``.npz``) into DIR: a new or empty
-    folder, one holding only such files, or this sweep's own folder; anything else is
-    refused (:class:`SweepError`) as :meth:`Store.open` refuses it."""
+def check_folder(root: Path, spec: SweepSpec) -> None:
+    """Refuse (:class:`SweepError`) a folder :meth:`Store.open` would refuse, without
+    claiming it: checked before the loop is compiled, and for ``--run K --out DIR``, which
+    writes ``run-K.json`` (and ``.npz``) into DIR. A new or empty folder, one holding only
+    such files, or this sweep's own folder passes."""
     root = Path(root)
     if root.exists() and not root.is_dir():
         raise SweepError(f"--out {root} is a file, not a folder. Choose a folder.")
@@ -321,6 +322,9 @@ def check_rerun_folder(root: Path, spec: SweepSpec) -> None:
             else f"it already holds {len(names)} file(s): {shown}"
         )
         raise _in_use(root, what)
+
+
+check_rerun_folder = check_folder  # the name of the --run check
 
 
 def _cell(v) -> str:
