@@ -49,6 +49,8 @@ __all__ = [
     "MujocoLoop",
     "MujocoLoopError",
     "MujocoRun",
+    "PlantView",
+    "loop_contact_settings",
     "require_mujoco",
 ]
 
