@@ -110,6 +110,17 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "target_loci": 2e-3,  # m
         "target_normal_force": 0.05,  # relative
     },
+    "mujoco": {  # casroll mujoco: MuJoCo as the plant (casroll.mujoco.run; docs/mujoco_loop.md)
+        "estimator": True,  # the law reads the EKF's estimate (False: MuJoCo's true state)
+        "tactile_noise": 5e-4,  # m, standard deviation per axis of the tactile pads
+        "latency": 1e-3,  # s, tactile delay (a whole number of MuJoCo steps, 0.1 ms)
+        "seed": 0,  # of the tactile noise
+        "object_mass_scale": 1.0,  # the plant's object mass and inertia / the model's
+        "friction_scale": 1.0,  # MuJoCo's friction / control.mu
+        "control_rate": 1000.0,  # Hz, zero-order hold (a whole number of MuJoCo steps)
+        "skip": 0.01,  # s, start-up the normal-force comparison leaves out
+        "compare": True,  # also run casroll's own closed loop and compare
+    },
     "mpc": {  # casroll mpc: the robustness scenario (ocp.robustness.Scenario)
         "mass_error": -0.2,  # the model's object mass = model.object_mass (1 + mass_error)
         "mu_factor": 0.9,  # true mu = mu_factor * control.mu

@@ -224,6 +224,26 @@ def _cmd_mpc(ctx: Context) -> dict:
     return command_summary(ctx, mpc=mpc_job(ctx.cfg, ctx.out, ctx.steps))
 
 
+def _prepare_mujoco(args, cfg) -> Any:
+    from casroll.cli.mujoco_job import prepare
+
+    return prepare(args, cfg)  # missing extra, bad options, a scene MuJoCo cannot hold: 2
+
+
+def _cmd_mujoco(ctx: Context) -> dict:
+    """Exit 1 (results kept, marked INCOMPLETE) when a contact was lost in MuJoCo."""
+    from casroll.cli.mujoco_job import mujoco_job
+
+    s = mujoco_job(ctx.cfg, ctx.out, ctx.steps, prepared=ctx.inputs)
+    return command_summary(ctx, **{ctx.args.task: s})
+
+
+def _args_mujoco(p):
+    from casroll.cli.mujoco_job import add_arguments
+
+    add_arguments(p)
+
+
 def _cmd_sweep(ctx: Context) -> None:
     """A sweep keeps its own folder: resumable with the same ``--out``; another sweep's
     folder is refused (``casroll.sweep.store``). Without ``--out``: a new unique folder."""
@@ -370,5 +390,12 @@ COMMANDS: list[Command] = [
         "robustness scenario: tracker, +integral, MPC + re-planning",
         _cmd_mpc,
         prepare=_prepare_mpc,
+    ),
+    Command(
+        "mujoco",
+        "a paper task with MuJoCo as the plant (casroll[mujoco])",
+        _cmd_mujoco,
+        _args_mujoco,
+        prepare=_prepare_mujoco,
     ),
 ]

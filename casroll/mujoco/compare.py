@@ -119,14 +119,15 @@ def compare_loops(
     checks = {
         "object_position": (out["object_position_mm"], targets.object_mm),
         "contact_loci": (max(out["loci_mm"]), targets.loci_mm),
-        "normal_force": (
-            max(v for v in out["normal_force_rel"] if v is not None),
+        "normal_force": (  # None: the run ended within the start-up (``skip``)
+            max((v for v in out["normal_force_rel"] if v is not None), default=None),
             targets.normal_force_rel,
         ),
         "slip_distance": (max(out["slip_distance_mm"]), targets.slip_mm),
     }
     out["checks"] = {
-        n: {"value": v, "target": t, "ok": bool(v <= t)} for n, (v, t) in checks.items()
+        n: {"value": v, "target": t, "ok": v is not None and bool(v <= t)}
+        for n, (v, t) in checks.items()
     }
     out["checks"]["no_contact_lost"] = {
         "value": run.lost is None,

@@ -32,6 +32,7 @@ __all__ = [
     "ConfigError",
     "build_system",
     "check_mpc_values",
+    "check_mujoco_values",
     "load_config",
     "surface_from_config",
 ]
@@ -214,6 +215,32 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
         mt = cfg[task]["move_time"]
         _need(mt >= 0, f"{task}.move_time", ">= 0 [s]", mt)
     check_mpc_values(cfg["mpc"])
+    check_mujoco_values(cfg["mujoco"])
+
+
+def check_mujoco_values(m: Mapping[str, Any]) -> None:
+    """``[mujoco]`` (``casroll mujoco``): ranges, and times that are whole numbers of
+    MuJoCo's 0.1 ms step (the tactile ring buffer and the zero-order hold count steps)."""
+    step = 1e-4
+    for key, ok, what in (
+        ("tactile_noise", _at_least_zero, ">= 0 [m]"),
+        ("latency", lambda v: _at_least_zero(v) and v <= 1.0, "in [0, 1] [s]"),
+        ("seed", _integer(0), "an integer >= 0"),
+        ("object_mass_scale", _positive, "a number > 0 (the plant's mass / the model's)"),
+        ("friction_scale", _positive, "a number > 0 (MuJoCo's friction / control.mu)"),
+        ("control_rate", lambda v: _positive(v) and v <= 1e4, "a rate in (0, 10000] [Hz]"),
+        ("skip", _at_least_zero, ">= 0 [s]"),
+    ):
+        _need(ok(m[key]), f"mujoco.{key}", what, m[key])
+    for key, n in (
+        ("latency", m["latency"] / step),
+        ("control_rate", 1 / m["control_rate"] / step),
+    ):
+        if abs(n - round(n)) > 1e-6 * max(1.0, n):
+            raise ConfigError(
+                f"mujoco.{key} = {m[key]!r} must make a whole number of MuJoCo steps of "
+                f"{step:g} s (latency a multiple of 0.1 ms; control period 1/rate likewise)"
+            )
 
 
 def _real(v: Any) -> bool:
