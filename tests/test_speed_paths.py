@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 import math
+import re
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -91,7 +93,9 @@ def test_the_default_law_is_compiled_and_equals_the_vm(tracker):
 def test_a_second_call_loads_the_cached_law(tracker, tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="casroll.codegen"):
         first = compiled_law(tracker, cache_dir=tmp_path)
-    assert "compiled the control law" in caplog.text
+    assert "compiling the control law of paper_outI" in caplog.text
+    # the cold build states its measured time, and that it is cached
+    assert re.search(r"law_paper_outI: built in [0-9.]+ s .*compiler CPU.*cached in", caplog.text)
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="casroll.codegen"):
         again = compiled_law(tracker, cache_dir=tmp_path)
@@ -125,3 +129,41 @@ def test_tracker_law_stays_the_sx_function_for_graphs(tracker):
     assert isinstance(tracker.law, ca.Function) and tracker.law.class_name() == "SXFunction"
     mx = [ca.MX.sym(n, tracker.law.size1_in(i)) for i, n in enumerate(tracker.law.name_in())]
     assert tracker.law(*mx)[0].shape == (12, 1)
+
+
+# ---------------------------------------------------------------- the MPC step's cache key
+def _fake_casadi(root, header: bytes = b"/* daqp api */\n"):
+    (root / "include" / "daqp").mkdir(parents=True)
+    (root / "include" / "daqp" / "api.h").write_bytes(header)
+    (root / "include" / "daqp" / "types.h").write_bytes(b"typedef double c_float;\n")
+    (root / "libdaqpstat.a").write_bytes(b"!<arch>\nnot really an archive\n")
+    return root
+
+
+def test_the_mpc_step_key_holds_no_install_path(tmp_path, monkeypatch):
+    from casroll.mpc import step
+
+    monkeypatch.setenv("CASROLL_CACHE", str(tmp_path / "cache"))
+    z = ca.SX.sym("x")
+    F = ca.Function("mpc_step_stub", [z], [2 * z])
+    a = _fake_casadi(tmp_path / "venv_a" / "casadi")
+    b = _fake_casadi(tmp_path / "other" / "site-packages" / "casadi")
+    da, db = step.solver_dependencies("daqp", a), step.solver_dependencies("daqp", b)
+    assert step.step_key(F, "daqp", da) == step.step_key(F, "daqp", db)
+    # the compiler sees the same (content-addressed) copy: same flags, same library key
+    assert (da.flags, da.link) == (db.flags, db.link)
+    assert str(a) not in da.flags + da.link and str(b) not in db.flags + db.link
+    copy = Path(da.link).parent
+    assert (copy / "include" / "daqp" / "api.h").read_bytes() == b"/* daqp api */\n"
+    # the default is the imported CasADi's folder, whatever its path
+    monkeypatch.setattr(step, "_casadi_dir", lambda: b)
+    assert step.solver_dependencies("daqp") == db
+    # a header that differs is another key, and another copy
+    c = _fake_casadi(tmp_path / "venv_c" / "casadi", header=b"/* daqp api, patched */\n")
+    dc = step.solver_dependencies("daqp", c)
+    assert step.step_key(F, "daqp", dc) != step.step_key(F, "daqp", da)
+    assert dc.flags != da.flags
+    # qrqp compiles against nothing of CasADi's folder
+    assert step.solver_dependencies("qrqp", a).link == ""
+    with pytest.raises(FileNotFoundError, match="use solver='qrqp'"):
+        step.solver_dependencies("daqp", tmp_path / "empty")

@@ -28,8 +28,12 @@ falls back to the Python path (:meth:`MpcQP.solve`, with its qpOASES fallback).
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -47,9 +51,12 @@ __all__ = [
     "C_SOLVERS",
     "STEP_OUTPUTS",
     "FastStep",
+    "SolverDependencies",
     "compile_step",
     "qp_data_function",
+    "solver_dependencies",
     "step_function",
+    "step_key",
 ]
 
 log = logging.getLogger(__name__)
@@ -179,34 +186,115 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
 
 def compile_step(qp: MpcQP, tracker: Tracker, solver: str | None = None):
     """The step's library (:func:`casroll.codegen.compile_functions`, cached by content),
-    daqp linked statically from CasADi's folder. Returns the ``CompiledLibrary``."""
-    from casroll.codegen import cached_library
-    from casroll.codegen.manifest import function_hashes
+    daqp linked statically from CasADi's folder. Returns the ``CompiledLibrary``.
 
+    The cache key (:func:`step_key`) holds CasADi's version and the content of the
+    headers and the static library the C uses, never CasADi's install path: another
+    interpreter (a venv) with the same CasADi loads the same library. The compiler reads
+    those files from a content-addressed copy in the per-user cache
+    (:func:`solver_dependencies`).
+    """
+    from casroll.codegen import cached_library
+
+    solver = solver or qp.solver
     F = step_function(qp, tracker, solver)
-    cdir = _casadi_dir()
-    flags = f"{STEP_FLAGS} -I{cdir / 'include'}"
-    link = _link_flags(solver or qp.solver, cdir)
-    key = {"functions": function_hashes([F]), "link": link}
+    deps = solver_dependencies(solver)
     lib = cached_library(
-        f"mpc_step_{solver or qp.solver}",
-        key,
+        f"mpc_step_{solver}",
+        step_key(F, solver, deps),
         lambda: {"functions": [F]},
-        flags=flags,
-        definition={"link": link},  # the manifest's link inputs (the compiler adds them)
+        flags=deps.flags,
+        definition={"link": deps.link},  # the manifest's link inputs (the compiler adds them)
+        cold_message=(
+            f"compiling the MPC period of {F.name()} (first use of this MPC structure; "
+            f"measured 20-80 s on a 2-core machine; cached)"
+        ),
     )
     return lib, F
 
 
-def _link_flags(solver: str, cdir: Path) -> str:
+@dataclass(frozen=True)
+class SolverDependencies:
+    """What the step's C needs from CasADi's folder, as a content-addressed copy.
+
+    ``digest``: SHA-256 of the files' names and bytes (daqp's headers and
+    ``libdaqpstat.a``; nothing for qrqp); ``flags`` and ``link``: the compiler and linker
+    arguments, pointing into ``<cache>/casadi_deps/<solver>-<casadi version>-<digest>``.
+    """
+
+    solver: str
+    digest: str
+    flags: str
+    link: str
+
+
+def _dependency_files(solver: str, cdir: Path) -> list[tuple[str, Path]]:
+    """``(relative name, path)`` of the files the step's C uses from ``cdir``."""
     if solver == "daqp":
         lib = cdir / "libdaqpstat.a"
         if not lib.is_file():
             raise FileNotFoundError(f"daqp's static library {lib} is missing: use solver='qrqp'")
-        return str(lib)
+        heads = sorted((cdir / "include" / "daqp").glob("*.h"))
+        if not heads:
+            raise FileNotFoundError(
+                f"daqp's headers are missing from {cdir / 'include' / 'daqp'}: use solver='qrqp'"
+            )
+        return [(f"include/daqp/{h.name}", h) for h in heads] + [("libdaqpstat.a", lib)]
     if solver == "qrqp":
-        return ""
+        return []
     raise ValueError(f"the MPC step generates C with daqp or qrqp, not {solver!r}")
+
+
+def solver_dependencies(solver: str, cdir: Path | None = None) -> SolverDependencies:
+    """The step's files from CasADi's folder ``cdir`` (default: the imported CasADi's),
+    copied once into the per-user cache under their content hash (:class:`SolverDependencies`)."""
+    from casroll.codegen.manifest import sha256
+    from casroll.codegen.paths import cache_root
+
+    files = _dependency_files(solver, _casadi_dir() if cdir is None else Path(cdir))
+    h = hashlib.sha256()
+    for rel, path in files:
+        h.update(rel.encode() + b"\0" + sha256(path.read_bytes()).encode() + b"\0")
+    digest = h.hexdigest()
+    if not files:
+        return SolverDependencies(solver, digest, STEP_FLAGS, "")
+    dest = cache_root() / "casadi_deps" / f"{solver}-{ca.__version__}-{digest[:16]}"
+    if not (dest / "complete").is_file():
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=dest.parent, prefix=f".{dest.name}-"))
+        try:
+            for rel, path in files:
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(path, tmp / rel)
+            (tmp / "complete").write_text(digest + "\n")
+            try:
+                os.rename(tmp, dest)
+            except OSError:  # another process made it meanwhile
+                if not (dest / "complete").is_file():
+                    raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    link = str(dest / "libdaqpstat.a") if solver == "daqp" else ""
+    return SolverDependencies(solver, digest, f"{STEP_FLAGS} -I{dest / 'include'}", link)
+
+
+def step_key(F: ca.Function, solver: str, deps: SolverDependencies) -> dict:
+    """The step library's cache key: the Function, the solver, CasADi's version and the
+    content of the files it compiles against (no install path)."""
+    from casroll.codegen.manifest import function_hashes
+
+    return {
+        "functions": function_hashes([F]),
+        "solver": solver,
+        "casadi_version": ca.__version__,
+        "dependencies": deps.digest,
+    }
+
+
+def _link_flags(solver: str, cdir: Path) -> str:
+    """Former helper: the static library to link, from ``cdir`` itself."""
+    files = _dependency_files(solver, cdir)
+    return str(files[-1][1]) if files else ""
 
 
 @dataclass(eq=False)
