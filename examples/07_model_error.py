@@ -44,8 +44,10 @@ MASS = 2.0  # kg, the true ball
 MU_DESIGN = 0.5  # the friction coefficient the law is told
 
 
-def run_case(mass_error: float, mu_true: float) -> dict:
-    """Grasp adaptation with a model mass ``MASS (1 + mass_error)`` on the true plant."""
+def simulate(mass_error: float):
+    """Grasp adaptation with a model mass ``MASS (1 + mass_error)`` on the true plant:
+    ``(tracker, result)``. Each model mass is its own controller, hence its own compiled
+    simulator (cached: a second run of this example compiles nothing)."""
     # Step 1: the controller's model and the true plant differ only in the ball's mass.
     model = paper_system(object_mass=MASS * (1 + mass_error), name="model")
     plant = paper_system(object_mass=MASS, name="plant")
@@ -54,7 +56,20 @@ def run_case(mass_error: float, mu_true: float) -> dict:
     # Step 3: the law on the model, closed around the plant.
     tracker = Tracker(model, task.output)
     sim = Simulator(tracker, dt=1e-3, plant=plant)
-    res = sim.run(task.x0, task.reference, task.T, params=Tracker.params(mu=MU_DESIGN))
+    return tracker, sim.run(task.x0, task.reference, task.T, params=Tracker.params(mu=MU_DESIGN))
+
+
+#: Runs by model mass error: the real friction coefficient does not enter the closed loop
+#: (only the law's design value does), so the friction sweep reuses one run.
+_RUNS: dict[float, tuple] = {}
+
+
+def run_case(mass_error: float, mu_true: float) -> dict:
+    """The measures of the run with model mass error ``mass_error``, judged against the
+    real friction coefficient ``mu_true``."""
+    if mass_error not in _RUNS:
+        _RUNS[mass_error] = simulate(mass_error)
+    tracker, res = _RUNS[mass_error]
     # Step 4: what a user cares about -- tracking and whether the grasp holds for real.
     fm = force_measures(res.lam, mu_true)
     late = res.t >= 2.5

@@ -26,7 +26,6 @@ of ``Tracker(..., lean=True)``, equal to the reference formulation to round-off.
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
 import casadi as ca
@@ -148,7 +147,6 @@ def compiled_law(
         return CompiledLaw(tracker, tracker.law, "vm", "requested (evaluation='vm')")
     tr = lean_tracker(tracker)
     m = model_name(tr)
-    tic = time.perf_counter()
     root = Path(cache_dir) if cache_dir is not None else cache_root() / "laws"
     key = {"recipe": _recipe(), "law": sha256(tr.law.serialize())}
 
@@ -165,8 +163,9 @@ def compiled_law(
             cc=cc,
             jobs=1,
             cold_message=(
-                f"compiling the control law of {m} (first numeric use of this law; measured "
-                f"5-10 s for the paper's model; cached in {root})"
+                f"compiling the control law of {m} (first numeric use of this law, once: "
+                f"measured 2 s of compiler CPU for the paper's model, 6-9 s wall on a loaded "
+                f"2-core machine; cached in {root})"
             ),
         )
     except CompilerError as err:
@@ -174,11 +173,4 @@ def compiled_law(
             raise
         log.warning("%s: the law of %s runs on the SX virtual machine (slow)", err, m)
         return CompiledLaw(tracker, tracker.law, "vm", f"no compiled law: {err}")
-    if not lib.cache_hit:
-        log.info(
-            "%s: compiled the control law in %.1f s (cached in %s)",
-            m,
-            time.perf_counter() - tic,
-            lib.directory,
-        )
     return CompiledLaw(tracker, lib.external(f"{m}_law"), "compiled", str(lib.library))

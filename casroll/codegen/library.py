@@ -23,6 +23,7 @@ build the Functions it would generate).
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -130,7 +131,9 @@ def cached_library(
     code-generator options and the casadi and casroll versions it names the folder
     ``<cache_dir>/<name>-<16 hex>``. ``make`` is called only when that folder holds no
     valid build for these flags and compiler. ``cold_message`` is logged (INFO) before a
-    cold build. See :func:`compile_functions` for the other parameters.
+    cold build, and after it one line with the measured time (wall, and the compiler's
+    CPU time: the two differ on a loaded machine). See :func:`compile_functions` for the
+    other parameters.
     """
     if not name.isidentifier():
         raise ValueError(f"name must be a C identifier (letters, digits, _), got {name!r}")
@@ -154,10 +157,25 @@ def cached_library(
             return hit
         if cold_message:
             log.info("%s", cold_message)
+        children = os.times()
         groups = {g: list(fs) for g, fs in make().items()}
         gen = generate_sources(groups, name, folder, {"key": spec, **(definition or {})})
         generate_s = time.perf_counter() - tic
         lib, _ = compile_sources(folder, cc, flags, jobs, expect_hash=gen.manifest["hash"])
+        after = os.times()
+        cpu = (after.children_user + after.children_system) - (
+            children.children_user + children.children_system
+        )
+        log.info(
+            "%s: built in %.1f s (generating %.1f s, compiling %.1f s wall, %.1f s compiler "
+            "CPU); cached in %s: later runs load it at once",
+            name,
+            time.perf_counter() - tic,
+            generate_s,
+            time.perf_counter() - tic - generate_s,
+            cpu,
+            folder,
+        )
     return CompiledLibrary(
         name,
         folder,

@@ -271,8 +271,10 @@ def simulator_library(
         flags=flags or SIM_FLAGS,
         cc=cc,
         cold_message=(
-            f"compiling the simulator of {name} ({mode}, first run for this model: "
-            f"about 10 s; cached in {root})"
+            f"compiling the simulator of {name} ({mode}: the rollout with its per-state "
+            f"checks, and the law, outputs and Lie derivatives for the results; once per "
+            f"model and step, cached in {root}): measured 7 s of compiler CPU for the "
+            f"paper's model, 10-40 s wall on a loaded 2-core machine"
         ),
     )
     m = model_name(tr)

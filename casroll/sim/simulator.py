@@ -251,6 +251,12 @@ class Simulator:
         return self.tracker.system if self.plant is None else self.plant
 
     @cached_property
+    def _plates(self) -> dict[str, list[list[float]]]:
+        """The effectors' plates (:func:`~casroll.sim.checks.plate_edges`), found once: the
+        search compares the surfaces' charts symbolically (about 10 ms, formerly per run)."""
+        return plate_edges(self.system)
+
+    @cached_property
     def checks(self) -> RunChecks:
         """The checks run on every state (:class:`~casroll.sim.checks.RunChecks`), evaluating
         the simulator's own (compiled or SX) residuals and singularity measures."""
@@ -480,9 +486,9 @@ class Simulator:
             res.meta["rk4_error_estimate"] = checks.rk4_info["error"]
         if checks.events:
             res.meta["warnings"] = list(checks.events)
-        plates = plate_edges(self.system)
+        plates = self._plates
         if plates:  # the effectors' plates the contacts were checked against [m]
-            res.meta["plates"] = plates
+            res.meta["plates"] = {k: [list(b) for b in v] for k, v in plates.items()}
         return res
 
     def _run_rk4(self, x0, ref, n_steps, every, p, check):

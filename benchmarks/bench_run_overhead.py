@@ -1,0 +1,84 @@
+"""``Simulator.run``'s cost beyond its rollout (issue 27), sampled data and continuous law.
+
+Per round, interleaved in one process: the 3 s centering through ``Simulator.run`` (the
+compiled path, warm cache), the same with the plates searched on every run as before
+(``--compare-old``), and the rollout alone (the compiled chunks, no checks, no results).
+CPU and wall time, best and median; prints the CPU model.
+``python3 benchmarks/bench_run_overhead.py [--rounds 15] [--continuous]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+import casroll as cr
+from casroll.control.law import OUTPUT_I, Tracker
+from casroll.scenario.tasks import centering_task
+from casroll.sim.checks import plate_edges
+from casroll.sim.simulator import Simulator
+
+
+class _OldPlates(Simulator):
+    """The former run: the plates searched on every run."""
+
+    @property
+    def _plates(self):
+        return plate_edges(self.system)
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--continuous", action="store_true", help="the continuous law")
+    a = ap.parse_args()
+    system = cr.paper_system()
+    task = centering_task(system)
+    tr = Tracker(system, OUTPUT_I)
+    rate = None if a.continuous else 1000.0
+    new = Simulator(tr, dt=1e-3, control_rate=rate)
+    old = _OldPlates(tr, dt=1e-3, control_rate=rate)
+    p = tr.params()
+    n = round(task.T / new.spec.step)
+    ra, rb = new.run(task.x0, task.reference, task.T), old.run(task.x0, task.reference, task.T)
+    assert np.array_equal(ra.x, rb.x) and ra.meta["plates"] == rb.meta["plates"]
+    cases = {
+        "Simulator.run": lambda: new.run(task.x0, task.reference, task.T),
+        "Simulator.run, plates per run (before)": lambda: old.run(task.x0, task.reference, task.T),
+        "rollout alone": lambda: new._run_rk4(task.x0, task.reference, n, 1, p, False),
+    }
+    wall = {k: [] for k in cases}
+    cpu = {k: [] for k in cases}
+    for _ in range(a.rounds):
+        for k, f in cases.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            f()
+            wall[k].append(1e3 * (time.perf_counter() - t0))
+            cpu[k].append(1e3 * (time.process_time() - c0))
+    mode = "continuous law" if rate is None else "1 kHz sampled-data law"
+    print(f"CPU: {cpu_model()}; 3 s centering, {mode}; {a.rounds} interleaved rounds; ms")
+    print(f"{'case':40s} {'wall best':>9s} {'wall med':>9s} {'CPU best':>9s} {'CPU med':>9s}")
+    for k in cases:
+        w, c = wall[k], cpu[k]
+        print(
+            f"{k:40s} {min(w):9.2f} {statistics.median(w):9.2f} {min(c):9.2f} "
+            f"{statistics.median(c):9.2f}  ({task.T / (min(c) / 1e3):.0f}x real time, CPU)"
+        )
+
+
+if __name__ == "__main__":
+    main()
