@@ -167,3 +167,21 @@ def test_the_mpc_step_key_holds_no_install_path(tmp_path, monkeypatch):
     assert step.solver_dependencies("qrqp", a).link == ""
     with pytest.raises(FileNotFoundError, match="use solver='qrqp'"):
         step.solver_dependencies("daqp", tmp_path / "empty")
+
+
+# ---------------------------------------------------------------- Simulator.run's fixed cost
+def test_the_plates_are_found_once_per_simulator(tracker, monkeypatch):
+    from casroll.scenario.tasks import centering_task
+    from casroll.sim import simulator as simmod
+
+    calls = []
+    real = simmod.plate_edges
+    monkeypatch.setattr(simmod, "plate_edges", lambda s: calls.append(s) or real(s))
+    task = centering_task(tracker.system)
+    sim = simmod.Simulator(tracker, dt=1e-3, compiled=False)
+    a = sim.run(task.x0, task.reference, 0.01)
+    b = sim.run(task.x0, task.reference, 0.01)
+    assert len(calls) == 1  # formerly once per run: a symbolic comparison of the charts
+    assert a.meta["plates"] == b.meta["plates"] == real(tracker.system)
+    a.meta["plates"]["U1 (effector 1)"][0][0] = 99.0  # one result's meta is its own
+    assert sim.run(task.x0, task.reference, 0.01).meta["plates"] == real(tracker.system)
