@@ -1,0 +1,168 @@
+"""Time casroll's law in MuJoCo's loop per control period (issue 24): MuJoCo's steps, the
+law, the estimator, and the real-time factor.
+
+    python3 benchmarks/bench_mujoco_loop.py [--T 0.3] [--task centering]
+
+The loop is :class:`casroll.mujoco.loop.MujocoLoop` as ``casroll mujoco`` runs it (free
+effectors, 1 kHz, MuJoCo dt 0.1 ms = 10 steps per period, the EKF on the tactile pads and
+the effectors' sensing). The phases are timed inside the real loop: MuJoCo's ``mj_step``
+and the law's call through thin timing wrappers of the loop's ``mujoco`` module and its
+``DirectFunction``; the estimator as the state source's call (predict + update) plus the
+tactile pads' sampling after every MuJoCo step. Wall and CPU time (``time.thread_time``),
+medians over the control periods. The real-time factor is simulated time / wall time of
+the whole loop (with the state reading and the logging of every step). The UR5 pair is
+not timed: the MuJoCo plant refuses joint-space arms (not built yet).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from collections import defaultdict
+
+import numpy as np
+
+import casroll.mujoco.loop as loop_mod
+from casroll.codegen.loader import DirectFunction
+from casroll.control.law import Tracker
+from casroll.estimator.ekf import RollingEKF
+from casroll.model.system import paper_system
+from casroll.mujoco.loop import LoopSettings, MujocoLoop
+from casroll.mujoco.sensors import EstimatorSource, SensorSettings, TactilePads
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
+
+TIMES: dict[str, list[tuple[float, float]]] = defaultdict(list)
+
+
+def _timed(name, fn):
+    def call(*a, **k):
+        w, c = time.perf_counter(), time.thread_time()
+        out = fn(*a, **k)
+        TIMES[name].append((time.perf_counter() - w, time.thread_time() - c))
+        return out
+
+    return call
+
+
+class _TimedMujoco:
+    """The ``mujoco`` module with ``mj_step`` timed."""
+
+    def __init__(self, mj):
+        self._mj = mj
+        self.mj_step = _timed("mujoco", mj.mj_step)
+
+    def __getattr__(self, name):
+        return getattr(self._mj, name)
+
+
+class _TimedLaw(DirectFunction):
+    """The loop's law (its ``call`` is the buffer's trigger, bound per instance)."""
+
+    def __init__(self, *a, **k) -> None:
+        super().__init__(*a, **k)
+        self.call = _timed("law", self.call)
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def per_period(name: str, n_periods: int, per: int) -> tuple[float, float]:
+    """Median over periods of the summed wall and CPU time of ``per`` calls per period."""
+    a = np.array(TIMES[name][: n_periods * per]).reshape(n_periods, per, 2).sum(axis=1)
+    return float(np.median(a[:, 0])), float(np.median(a[:, 1]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--T", type=float, default=0.3, help="simulated seconds per task")
+    ap.add_argument("--task", choices=["centering", "grasp_adaptation", "both"], default="both")
+    a = ap.parse_args()
+    mj = loop_mod.require_mujoco()
+    timed = _TimedMujoco(mj)
+    loop_mod.require_mujoco = lambda: timed
+    loop_mod.DirectFunction = _TimedLaw
+    system = paper_system()
+    tasks = {"centering": centering_task, "grasp_adaptation": grasp_adaptation_task}
+    names = list(tasks) if a.task == "both" else [a.task]
+    rows = []
+    for name in names:
+        task = tasks[name](system)
+        tracker = Tracker(system, task.output)
+        for state in ("estimator", "true state"):
+            TIMES.clear()
+            source = None
+            if state == "estimator":
+                pads = TactilePads(system, 1e-4, SensorSettings(5e-4, 1e-3, 0))
+                est = EstimatorSource(RollingEKF(system, 1e-3, 1e-3), pads, task.x0)
+                source = _Source(_timed("ekf", est.__call__), _timed("pads", est.on_step))
+            run = MujocoLoop(tracker, LoopSettings()).run(
+                task.x0, task.reference, a.T, state_source=source
+            )
+            assert run.lost is None, run.lost
+            N = run.result.t.size - 1  # periods with MuJoCo steps
+            row = {"task": name, "state": state}
+            row["mujoco"] = per_period("mujoco", N, 10)
+            row["law"] = per_period("law", N, 1)
+            if state == "estimator":
+                ekf = np.array(TIMES["ekf"][1 : N + 1])  # the first call starts the filter
+                pads = per_period("pads", N, 10)
+                row["estimator"] = (
+                    float(np.median(ekf[:, 0])) + pads[0],
+                    float(np.median(ekf[:, 1])) + pads[1],
+                )
+            else:
+                row["estimator"] = None
+            meta = run.result.meta
+            row["period_wall"] = meta["wall_time_s"] / N
+            row["period_cpu"] = meta["cpu_time_s"] / N
+            row["rtf"] = meta["real_time_factor"]
+            rows.append(row)
+    print(f"CPU: {cpu_model()}; {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f}")
+    print(f"free effectors (the paper's plates), {a.T:g} s per run, 1 kHz, MuJoCo dt 0.1 ms")
+    print("per control period, medians, wall / CPU [ms]; rtf = simulated / wall time")
+    head = (
+        f"{'task':<17}{'state':<12}{'MuJoCo 10 steps':>17}{'law':>15}{'estimator':>17}"
+        f"{'all (mean)':>17}{'rtf':>8}"
+    )
+    print(head)
+    print("-" * len(head))
+
+    def fmt(v):
+        return "-" if v is None else f"{1e3 * v[0]:.3f}/{1e3 * v[1]:.3f}"
+
+    for r in rows:
+        print(
+            f"{r['task']:<17}{r['state']:<12}{fmt(r['mujoco']):>17}{fmt(r['law']):>15}"
+            f"{fmt(r['estimator']):>17}{fmt((r['period_wall'], r['period_cpu'])):>17}"
+            f"{r['rtf']:>8.3f}"
+        )
+    print(
+        "all: the whole period (mean over the run) -- also the state read from MuJoCo (Newton "
+        "fit of the charts) and the per-step contact log, in Python"
+    )
+    print("UR5 pair: not timed (the MuJoCo plant drives free effectors only)")
+
+
+class _Source:
+    """The estimator source with its call and its per-step sampling timed."""
+
+    def __init__(self, call, on_step):
+        self._call = call
+        self.on_step = on_step
+
+    def __call__(self, k, t, view):
+        return self._call(k, t, view)
+
+
+if __name__ == "__main__":
+    main()
