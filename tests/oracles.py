@@ -14,6 +14,41 @@ import numpy as np
 
 from casroll.model.contact import c2_R_c1
 
+#: The paper's layout of the system's vectors, restated here on purpose rather than read
+#: from ``casroll.model.layout``: the oracles index the state by this table, so a wrong
+#: casroll layout is caught, and ``tests/test_no_index_literals.py`` checks that the two
+#: statements agree (``paper_system().layout``). Sarkar, Yun & Kumar's order: ``x = [q, U,
+#: nu]``; ``q = [arm 1 pose (6), object X2 (3), Phi2 (3), arm 2 pose (6)]``, a pose being
+#: ``[origin (3), roll-pitch-yaw (3)]``; ``U = [contact 1 (5), contact 2 (5)]``, a contact
+#: being ``[u, v on the effector, u, v on the object, psi]``; ``nu = [object rates (6),
+#: U1' (2), U3' (2)]``; ``tau = [arm 1 (6), arm 2 (6)]``, each ``[force (3), torque (3)]``;
+#: ``lambda = [contact 1 (4), contact 2 (4)]``, each ``[Fx, Fy, Fz, Mz]``. Blocks are slices,
+#: single elements integers.
+PAPER_LAYOUT = {
+    "x": {"q": slice(0, 18), "U": slice(18, 28), "nu": slice(28, 38)},
+    "q": {"arm1": slice(0, 6), "X2": slice(6, 9), "Phi2": slice(9, 12), "arm2": slice(12, 18)},
+    "U": {"contact1": slice(0, 5), "contact2": slice(5, 10)},
+    "nu": {"object_d": slice(0, 6), "U1d": slice(6, 8), "U3d": slice(8, 10)},
+    "tau": {"arm1": slice(0, 6), "arm2": slice(6, 12), "tau[z1]": 2},
+    "lam": {
+        "contact1": slice(0, 4),
+        "contact2": slice(4, 8),
+        **{"F1z": 2, "M1z": 3, "F2z": 6, "M2z": 7},
+    },
+}
+_X, _Q = PAPER_LAYOUT["x"], PAPER_LAYOUT["q"]
+_U, _TAU, _LAM = PAPER_LAYOUT["U"], PAPER_LAYOUT["tau"], PAPER_LAYOUT["lam"]
+_ARMS = ("arm1", "arm2")
+_CONTACTS = ("contact1", "contact2")
+
+
+def _in_x(block):
+    """The slice of ``x`` holding ``block`` of ``q`` or of ``U`` (paper's layout)."""
+    if block in _Q:
+        return _Q[block]
+    u = _U[block]
+    return slice(_X["U"].start + u.start, _X["U"].start + u.stop)
+
 
 def skew(w):
     return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
@@ -21,10 +56,10 @@ def skew(w):
 
 def relative_pose(contact, U):
     """Pose (R, d) of body 1 in body 2's frame that realises contact coordinates U."""
-    s1 = contact.effector.evaluate(U[0], U[1])
-    s2 = contact.obj.evaluate(U[2], U[3])
+    s1 = contact.effector.evaluate(U[0], U[1])  # index-ok: U is one contact's 5-vector
+    s2 = contact.obj.evaluate(U[2], U[3])  # index-ok: U is one contact's 5-vector
     C1, C2 = s1["frame"], s2["frame"]
-    R = C2 @ np.array(c2_R_c1(U[4])) @ C1.T
+    R = C2 @ np.array(c2_R_c1(U[4])) @ C1.T  # index-ok: one contact's psi
     d = s2["p"].ravel() - R @ s1["p"].ravel()
     return R, d
 
@@ -36,8 +71,8 @@ def implicit_contact_rates(contact, U, V, omega):
     """
     U = np.asarray(U, float)
     R0, d0 = relative_pose(contact, U)
-    C2 = contact.obj.evaluate(U[2], U[3])["frame"]
-    p1 = contact.effector.evaluate(U[0], U[1])["p"].ravel()
+    C2 = contact.obj.evaluate(U[2], U[3])["frame"]  # index-ok: one contact's 5-vector
+    p1 = contact.effector.evaluate(U[0], U[1])["p"].ravel()  # index-ok: the same
     w_w = C2 @ np.asarray(omega, float)
     V_w = C2 @ np.asarray(V, float)
     Rdot = skew(w_w) @ R0
@@ -101,7 +136,8 @@ def ellipsoid_rolling_world_rhs(axes, c, R, omega):
 def ellipsoid_chart_inverse(axes, x):
     """``(u, v)`` of a body point ``x`` in the chart ``(a su cv, b su sv, c cu)``."""
     a, b, c = axes
-    return np.arccos(np.clip(x[2] / c, -1, 1)), np.arctan2(x[1] / b, x[0] / a)
+    px, py, pz = x[0], x[1], x[2]  # index-ok: x is a body point (3)
+    return np.arccos(np.clip(pz / c, -1, 1)), np.arctan2(py / b, px / a)
 
 
 def ellipsoid_tangent_frame(axes, u, v):
@@ -208,14 +244,15 @@ def body_motion_fd(X, Phi, h, com=(0.0, 0.0, 0.0)):
 def world_contacts(system, x, lam):
     """Per contact: world point, force of the arm on the object, moment about the normal and
     the normal (object's outward), from the object's chart and the state (numpy)."""
-    q, U = x[:18], x[18:28]
-    R2 = rot_rpy_np(q[9:12])
+    q, U = x[_X["q"]], x[_X["U"]]
+    R2 = rot_rpy_np(q[_Q["Phi2"]])
     out = []
-    for k in range(2):
-        so = system.obj.evaluate(U[5 * k + 2], U[5 * k + 3])
+    for contact in _CONTACTS:
+        Uk, lk = U[_U[contact]], lam[_LAM[contact]]  # [u, v, u_obj, v_obj, psi], [F, Mz]
+        so = system.obj.evaluate(Uk[2], Uk[3])
         C = R2 @ so["frame"]
-        pc = q[6:9] + R2 @ so["p"].ravel()
-        out.append((pc, C @ lam[4 * k : 4 * k + 3], lam[4 * k + 3], C[:, 2]))
+        pc = q[_Q["X2"]] + R2 @ so["p"].ravel()
+        out.append((pc, C @ lk[:3], lk[3], C[:, 2]))
     return out
 
 
@@ -236,22 +273,23 @@ def newton_euler_residuals(system, xs, tau, lam, h):
     out = {}
     # The object.
     body = system.obj_body
-    c, a, R, w, wd = body_motion_fd(xs[:, 6:9], xs[:, 9:12], h, body.com)
+    c, a, R, w, wd = body_motion_fd(xs[:, _Q["X2"]], xs[:, _Q["Phi2"]], h, body.com)
     Iw = R @ np.asarray(body.inertia) @ R.T
     force = body.mass * g + sum(F for _, F, _, _ in contacts)
     moment = sum(np.cross(pc - c, F) + Mz * n for pc, F, Mz, n in contacts)
     out["object"] = (body.mass * a - force, Iw @ wd + np.cross(w, Iw @ w) - moment)
     # The effectors: the reaction of the contact, gravity and the arm's generalised force.
     for k, arm in enumerate((system.arm1, system.arm2)):
-        i = 12 * k
+        poses, pose = xs[:, _Q[_ARMS[k]]], x[_Q[_ARMS[k]]]  # [origin (3), RPY (3)]
+        tau_k = np.asarray(tau[_TAU[_ARMS[k]]], float)  # [force (3), RPY torque (3)]
         body = arm.body
-        c, a, R, w, wd = body_motion_fd(xs[:, i : i + 3], xs[:, i + 3 : i + 6], h, body.com)
+        c, a, R, w, wd = body_motion_fd(poses[:, :3], poses[:, 3:], h, body.com)
         Iw = R @ np.asarray(body.inertia) @ R.T
         pc, F, Mz, n = contacts[k]
-        f_arm = np.asarray(tau[6 * k : 6 * k + 3], float)
-        m_arm = np.linalg.solve(rpy_torque_map(x[i + 3 : i + 6]).T, tau[6 * k + 3 : 6 * k + 6])
+        f_arm = tau_k[:3]
+        m_arm = np.linalg.solve(rpy_torque_map(pose[3:]).T, tau_k[3:])
         force = body.mass * g - F + f_arm
-        moment = np.cross(pc - c, -F) - Mz * n + m_arm + np.cross(x[i : i + 3] - c, f_arm)
+        moment = np.cross(pc - c, -F) - Mz * n + m_arm + np.cross(pose[:3] - c, f_arm)
         out[f"effector {k + 1}"] = (body.mass * a - force, Iw @ wd + np.cross(w, Iw @ w) - moment)
     scale = max(np.abs(lam).max(), np.abs(tau).max(), system.obj_body.mass * np.linalg.norm(g))
     return out, scale
@@ -264,8 +302,8 @@ def newton_euler_residuals(system, xs, tau, lam, h):
 def grasp_map(system, x):
     """6x8 map from ``lambda`` to the net force and moment (about the centre of mass) on the
     object, in world coordinates."""
-    q = np.asarray(x, float)[:18]
-    c = q[6:9] + rot_rpy_np(q[9:12]) @ np.asarray(system.obj_body.com)
+    q = np.asarray(x, float)[_X["q"]]
+    c = q[_Q["X2"]] + rot_rpy_np(q[_Q["Phi2"]]) @ np.asarray(system.obj_body.com)
     Gm = np.zeros((6, 8))
     for j in range(8):
         e = np.eye(8)[j]
@@ -287,10 +325,10 @@ def internal_forces(system, x):
 def squeeze_direction(system, x):
     """Unit internal force with no moment about either normal, oriented to compress."""
     N = internal_forces(system, x)
-    _, sv, Vt = np.linalg.svd(N[[3, 7], :])
+    _, sv, Vt = np.linalg.svd(N[[_LAM["M1z"], _LAM["M2z"]], :])
     assert sv[1] < 1e-10 * sv[0], sv  # the moments of the internal forces span a line
     s = N @ Vt[1]
-    return s if -s[2] - s[6] > 0 else -s
+    return s if -s[_LAM["F1z"]] - s[_LAM["F2z"]] > 0 else -s
 
 
 def contact_violations(lam, mu, fn_min):
@@ -379,14 +417,14 @@ def effector_locus_bound(system, t, X_sim, X_plan, k):
     relation under that rule (``U1`` against the integral of its rate) is added for each.
     """
     assert (system.effector1, system.effector2)[k].name == "plane"
-    o = 18 + 5 * k
+    o = _in_x(_CONTACTS[k]).start  # then [u, v, u_obj, v_obj, psi] of the contact
     W, defects = [], []
     for X in (X_sim, X_plan):
         w = []
         for x in X:
-            Ud = np.asarray(system.S2(x[:18], x[18:28])) @ x[28:38]
+            Ud = np.asarray(system.S2(x[_X["q"]], x[_X["U"]])) @ x[_X["nu"]]
             B = np.asarray(system.obj.metric(x[o + 2], x[o + 3])[1])
-            w.append(B @ Ud[5 * k + 2 : 5 * k + 4])
+            w.append(B @ Ud[_U[_CONTACTS[k]]][2:4])
         w = np.array(w)
         c, s = np.cos(X[:, o + 4]), np.sin(X[:, o + 4])
         v = np.column_stack([c * w[:, 0] - s * w[:, 1], -s * w[:, 0] - c * w[:, 1]])

@@ -60,7 +60,8 @@ def nu_for(system, q, U, zd):
 
 def test_ball_between_moving_plates_follows_the_closed_form(system):
     x0 = system.consistent_state(START_X2, np.zeros(3), EQUATOR_U[:5], EQUATOR_U[5:])
-    q, U = x0[:18].copy(), x0[18:28].copy()
+    X = system.layout.x
+    q, U = x0[X["q"]].copy(), x0[X["U"]].copy()
 
     def rate(t, q, U):
         nu = nu_for(system, q, U, plates(t)[1])
@@ -78,13 +79,15 @@ def test_ball_between_moving_plates_follows_the_closed_form(system):
     (dz1, dz2), _, _ = plates(T)
     theta = (dz1 - dz2) / (2 * R)
     assert abs(theta) > 0.1  # a real turn, not a round-off
-    assert_allclose(q[6:9], np.array(START_X2) + [0, 0, (dz1 + dz2) / 2], atol=1e-9)
-    assert_allclose(q[9:12], [theta, 0, 0], atol=1e-9)  # about +x, plate 1 on +y
-    assert_allclose(q[0:3], x0[0:3] + [0, 0, dz1], atol=1e-9)  # the plates as prescribed
-    assert_allclose(q[12:15], x0[12:15] + [0, 0, dz2], atol=1e-9)
-    assert_allclose(U[0:2], [0.0, (dz2 - dz1) / 2], atol=1e-9)  # on plate 1 (v = world z)
-    assert_allclose(U[2:4], [np.pi / 2 + theta, np.pi / 2], atol=1e-9)
-    assert_allclose(U[7:9], [np.pi / 2 - theta, -np.pi / 2], atol=1e-9)
+    Q, Uv = system.layout.q, system.layout.U
+    assert_allclose(q[Q["X2"]], np.array(START_X2) + [0, 0, (dz1 + dz2) / 2], atol=1e-9)
+    assert_allclose(q[Q["Phi2"]], [theta, 0, 0], atol=1e-9)  # about +x, plate 1 on +y
+    p1, p3 = X.indices(["x1", "y1", "z1"]), X.indices(["x3", "y3", "z3"])
+    assert_allclose(q[p1], x0[p1] + [0, 0, dz1], atol=1e-9)  # the plates as prescribed
+    assert_allclose(q[p3], x0[p3] + [0, 0, dz2], atol=1e-9)
+    assert_allclose(U[Uv["U1"]], [0.0, (dz2 - dz1) / 2], atol=1e-9)  # on plate 1 (v = world z)
+    assert_allclose(U[Uv["U2"]], [np.pi / 2 + theta, np.pi / 2], atol=1e-9)
+    assert_allclose(U[Uv["U4"]], [np.pi / 2 - theta, -np.pi / 2], atol=1e-9)
     assert system.consistency(np.concatenate([q, U, np.zeros(10)]))["gap"] < 1e-9
 
 
@@ -94,11 +97,13 @@ def test_ball_between_moving_plates_forces_follow_newton_euler(system, t):
     x0 = system.consistent_state(START_X2, np.zeros(3), EQUATOR_U[:5], EQUATOR_U[5:])
     _, zd, zdd = plates(t)
     x = x0.copy()
-    x[28:] = nu_for(system, x0[:18], x0[18:28], zd)
+    X = system.layout.x
+    x[X["nu"]] = nu_for(system, x0[X["q"]], x0[X["U"]], zd)
     tau = ca.SX.sym("tau", 12)
     lam, qdd = system.contact_forces(x, tau)
     # Arm forces that give the plates their accelerations, squeeze with 40 N and no twist.
-    fn1, twist = -lam[2], lam[3]
+    Lam = system.layout.lam
+    fn1, twist = -lam[Lam.index("F1z")], lam[Lam.index("M1z")]
     rows = ca.vertcat(qdd[2], qdd[14], qdd[[0, 1, 3, 4, 5, 12, 13, 15, 16, 17]], fn1, twist)
     rhs = np.r_[zdd, np.zeros(10), 40.0, 0.0]
     A = np.array(ca.Function("A", [tau], [ca.jacobian(rows, tau)])(0))
@@ -124,7 +129,8 @@ def test_static_ball_tangential_force_is_half_the_weight(system):
     x = system.consistent_state(START_X2, np.zeros(3), EQUATOR_U[:5], EQUATOR_U[5:])
     tau = ca.SX.sym("tau", 12)
     lam, qdd = system.contact_forces(x, tau)
-    rows = ca.vertcat(qdd, -lam[2], lam[3])
+    Lam = system.layout.lam
+    rows = ca.vertcat(qdd, -lam[Lam.index("F1z")], lam[Lam.index("M1z")])
     A = np.array(ca.Function("A", [tau], [ca.jacobian(rows, tau)])(0))
     b0 = np.array(ca.Function("b", [tau], [rows])(0)).ravel()
     sol, *_ = np.linalg.lstsq(A, np.r_[np.zeros(18), 40.0, 0.0] - b0, rcond=None)

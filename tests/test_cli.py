@@ -30,8 +30,9 @@ def _run(argv, capsys, monkeypatch):
 def _margins(lam, mu):
     """Normal forces and cone margins (K, 2) of lam (K, 8), by hand."""
     lam = np.asarray(lam).reshape(-1, 2, 4)
-    fn = -lam[..., 2]
-    return fn, mu * fn - np.sqrt(lam[..., 0] ** 2 + lam[..., 1] ** 2)
+    fn = -lam[..., 2]  # index-ok: lam reshaped (K, 2, 4), one contact's [Fx, Fy, Fz, Mz]
+    ft = np.hypot(lam[..., 0], lam[..., 1])  # index-ok: the same per-contact 4-vector
+    return fn, mu * fn - ft
 
 
 def test_bad_config_key_is_rejected_and_nothing_is_written(tmp_path, capsys, monkeypatch):

@@ -447,8 +447,9 @@ def test_names(compiled):
 def _small_functions():
     x = ca.SX.sym("x", 3)
     y = ca.SX.sym("y", 2, 2)
-    F = ca.Function("cf_F", [x], [ca.sin(x) * x[0], ca.sumsqr(x)], ["x"], ["s", "n"])
-    G = ca.Function("cf_G", [x, y], [ca.mtimes(y, x[:2]), ca.sparsify(ca.diag(x))])
+    s0, x2 = x[0], x[:2]  # index-ok: a toy symbol, not a state
+    F = ca.Function("cf_F", [x], [ca.sin(x) * s0, ca.sumsqr(x)], ["x"], ["s", "n"])
+    G = ca.Function("cf_G", [x, y], [ca.mtimes(y, x2), ca.sparsify(ca.diag(x))])
     return F, G
 
 

@@ -36,8 +36,8 @@ def test_recorded_cone_ok_follows_statics_of_the_wedge():
     ok = np.asarray(res.cone_ok).ravel()
     assert ok.shape == res.t.shape
     assert set(np.unique(ok)) <= {0.0, 1.0}
-    U = res.x[:, 18:28]
-    above = HALF_PI - np.stack([U[:, 2], U[:, 7]], axis=1)  # angle of each object contact
+    X = tracker.layout.x
+    above = HALF_PI - res.x[:, X.indices(["u2", "u4"])]  # angle of each object contact
     assert ok[0] == 1.0 and np.all(np.abs(above[0]) < 1e-12)  # on the equator
     settled = res.t > 2.0  # the contact step has settled: quasi-static
     assert np.all(np.arctan(mu_design) < above[settled].min(axis=1) - 0.02)

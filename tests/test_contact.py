@@ -148,7 +148,7 @@ def test_rolling_from_effector_is_consistent_with_rolling(contact):
         U1dot = rng.normal(size=2)
         omega, Udot = (_vec(x) for x in contact.rolling_from_effector(U, U1dot))
         assert omega[2] == 0.0
-        assert_allclose(Udot[:2], U1dot, rtol=0, atol=1e-15)
+        assert_allclose(Udot[:2], U1dot, rtol=0, atol=1e-15)  # index-ok: one contact's
         assert_allclose(_vec(contact.rolling(U, omega[:2])), Udot, rtol=1e-12, atol=1e-12)
         expected, residual = implicit_contact_rates(contact, U, np.zeros(3), omega)
         assert_allclose(Udot, expected, rtol=1e-10, atol=1e-10)
@@ -188,7 +188,7 @@ def _roll_on_plane_in_world(obj, axes, U0, omega_world, t_end, n_out):
     w = omega_world(t)
     cdot, Rdot = ellipsoid_rolling_world_rhs(axes, c, R, w)
     # Plane relative to the object = minus the object's angular velocity, in c2.
-    c2 = R @ obj.frame(U[2], U[3])
+    c2 = R @ obj.frame(U[2], U[3])  # index-ok: one contact's 5-vector
     w_rel = -c2.T @ w
     Udot = contact.rolling(U, w_rel[:2])
     x = ca.vertcat(c, Rv, U)

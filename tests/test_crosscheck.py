@@ -86,7 +86,9 @@ def test_surfaces_become_verified_primitives_or_meshes_or_are_refused():
 def test_mjcf_has_casrolls_masses_and_pose_conventions(system, run_path):
     rec = load_recording(run_path)
     xml, geoms, (point, axis) = build_scene(system, rec, ContactSettings())
-    assert geoms["object"].kind == "sphere" and np.allclose(point, rec.x[0, 23:25].tolist() + [0])
+    assert geoms["object"].kind == "sphere" and np.allclose(
+        point, rec.x[0, system.layout.x["U3"]].tolist() + [0]
+    )
     m = mujoco.MjModel.from_xml_string(xml)
     d = mujoco.MjData(m)
     for body, rb in (
@@ -142,8 +144,9 @@ def test_replay_agrees_within_the_soft_contact_bound_and_converges(system, run_p
         assert cmp.summary["status"] == "agrees", cmp.summary["verdict"]
         assert rp.found.all()
         # The object's speed plus the contacts' rolling speed (U1' on a plane, in m/s).
-        nu = rec.x[:, 28:38]
-        v_peak = np.linalg.norm(nu[:, 0:3], axis=1).max() + np.linalg.norm(nu[:, 6:8], axis=1).max()
+        X = system.layout.x
+        v_obj, v_u1 = rec.x[:, X["X2d"]], rec.x[:, X["U1d"]]
+        v_peak = np.linalg.norm(v_obj, axis=1).max() + np.linalg.norm(v_u1, axis=1).max()
         bound = tc * v_peak
         pos = m["object_position_error_mm"]["max"] * 1e-3
         assert pos < bound, (pos, bound)

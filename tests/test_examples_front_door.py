@@ -136,7 +136,7 @@ def test_example_02_prints_the_designed_step_response_and_never_overwrites_a_run
     X = paper_system().layout.x
     idx = X.indices(["u2", "v2", "u4", "v4"])
     x0, x1 = run["x"][0, idx], run["x"][-1, idx]
-    want = [x0[0], x0[1], x1[0], x1[1], x0[2], x0[3], x1[2], x1[3]]
+    want = [x0[0], x0[1], x1[0], x1[1], x0[2], x0[3], x1[2], x1[3]]  # index-ok: idx order
     assert printed == pytest.approx(want, abs=5e-4)
     assert json.loads((folder1 / "summary.json").read_text())["files"]
 

@@ -121,7 +121,8 @@ def test_the_internal_forces_do_not_change_the_motion(system, feasible):
         assert_allclose(lam_sys, lam[k], rtol=0, atol=1e-8 * np.abs(lam[k]).max())
         # tau of the arms that adds N c to the forces: the arms' equations in lambda.
         _, _, _, E = (np.array(a) for a in system.dynamics_terms(x))
-        A = np.array(system.A(x[:18], x[18:28]))
+        Lx = system.layout.x
+        A = np.array(system.A(x[Lx["q"]], x[Lx["U"]]))
         for c in np.eye(2):
             dtau = np.linalg.lstsq(E, A.T @ (N @ c), rcond=None)[0]
             lam2, qdd2 = (np.array(a).ravel() for a in system.contact_forces(x, tau[k] + dtau))

@@ -120,9 +120,10 @@ def test_closed_forms_against_monte_carlo():
     ):
         p = rng.uniform(-R, R, (n, 3))
         q = p[inside(p)]
-        Ixx = np.mean(q[:, 1] ** 2 + q[:, 2] ** 2)
-        Iyy = np.mean(q[:, 0] ** 2 + q[:, 2] ** 2)
-        Izz = np.mean(q[:, 0] ** 2 + q[:, 1] ** 2)
+        # index-ok below: q holds body points (n, 3)
+        Ixx = np.mean(q[:, 1] ** 2 + q[:, 2] ** 2)  # index-ok: points
+        Iyy = np.mean(q[:, 0] ** 2 + q[:, 2] ** 2)  # index-ok: points
+        Izz = np.mean(q[:, 0] ** 2 + q[:, 1] ** 2)  # index-ok: points
         assert_allclose(np.diag(body.inertia), [Ixx, Iyy, Izz], rtol=1e-2)
 
 

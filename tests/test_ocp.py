@@ -75,7 +75,8 @@ def _double_integrator(scheme: str, d: int, N: int = 10):
     """Solve the min-energy transfer with the generic transcription; (cost, u, t_colloc, h)."""
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
     t, r, p = ca.SX.sym("t"), ca.SX.sym("r", 0), ca.SX.sym("p", 0)
-    point = ca.Function("di", [x, u, t, r, p], [ca.vertcat(x[1], u), u**2, ca.SX(0, 1)])
+    v = x[1]  # index-ok: the double integrator's own state
+    point = ca.Function("di", [x, u, t, r, p], [ca.vertcat(v, u), u**2, ca.SX(0, 1)])
     tr = Transcription(point, N, Collocation(d, scheme))
     V = ca.MX.sym("V", tr.n_var)
     P = ca.MX.sym("P", 0)

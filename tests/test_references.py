@@ -23,7 +23,7 @@ def test_quintic_end_conditions_and_midpoint(quintic):
     start, goal = np.array(quintic.start), np.array(quintic.goal)
     for t in (-1.0, 0.0):
         y, yd, ydd = quintic.at(t)
-        assert_allclose(y[:2], start[:2])
+        assert_allclose(y[:2], start[:2])  # index-ok: a 2-output quintic
         assert_allclose(yd, 0.0)
         assert_allclose(ydd, 0.0)
     y, yd, ydd = quintic.at(5.0)
@@ -32,7 +32,7 @@ def test_quintic_end_conditions_and_midpoint(quintic):
     assert_allclose(ydd, 0.0)
     # Minimum jerk at mid-move: half-way, peak speed 15/8 of the mean, no acceleration.
     y, yd, ydd = quintic.at(0.7)
-    assert_allclose(y[0], 0.5, rtol=1e-14)
+    assert_allclose(y[0], 0.5, rtol=1e-14)  # index-ok: a 2-output quintic
     assert_allclose(yd[0], 15 / 8 * 1.0 / 1.0, rtol=1e-14)
     assert_allclose(ydd[0], 0.0, atol=1e-12)
     # The step (t1 = t0) is the goal from t0 on.

@@ -133,7 +133,7 @@ def test_compiled_state_checks_and_decoupling_equal_the_sx(mode):
             _close(got, want, 1e-12)
     # The chunk's map is the library's loop in C; one state through the casadi map.
     _close(
-        sim.mapped("state_checks", 1)(X[:, 7])[0],
+        sim.mapped("state_checks", 1)(X[:, 7])[0],  # index-ok: X (nx, K), column 7
         vm.mapped("state_checks", 20)(X)[0][:, 7:8],
         1e-12,
     )

@@ -322,7 +322,7 @@ def test_result_reports_the_decoupling_condition_number(system, run):
         if task.output.name == "I":
             J = np.eye(10)
         else:
-            S2 = np.array(system.S2(x[:18], x[18:28]))
+            S2 = np.array(system.S2(x[system.layout.x["q"]], x[system.layout.x["U"]]))
             J = np.vstack([np.eye(10)[:6], S2[[2, 3, 7, 8]]])
         conds.append(np.linalg.cond(J @ g3))
     assert_allclose(res.meta["max_cond_decoupling"], max(conds), rtol=1e-6)
@@ -413,7 +413,7 @@ def pole_crossing(system):
     task = grasp_adaptation_task(system, lower=1.6, T=0.4)
     tracker = Tracker(system, task.output)
     free = Simulator(tracker, dt=1e-3).run(task.x0, task.reference, task.T, every=1, check=False)
-    u2 = free.x[:, 20]
+    u2 = free.x[:, system.layout.x.index("u2")]
     i = int(np.argmax(u2 >= math.pi))
     assert i > 0 and np.all(np.isfinite(free.x[: i + 1]))
     return task, tracker, float(np.interp(math.pi, u2[i - 1 : i + 1], free.t[i - 1 : i + 1]))

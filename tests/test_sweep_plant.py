@@ -16,7 +16,7 @@ def state():
     s = paper_system()
     x = centering_task(s).x0.copy()
     rng = np.random.default_rng(3)
-    x[28:38] = 0.3 * rng.standard_normal(10)  # moving: Coriolis terms matter
+    x[s.layout.x["nu"]] = 0.3 * rng.standard_normal(10)  # moving: Coriolis terms matter
     return s, x, 10 * rng.standard_normal(12)
 
 

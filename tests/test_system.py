@@ -21,6 +21,7 @@ from numpy.testing import assert_allclose
 from oracles import D2_5, newton_euler_residuals, rk4_flow
 
 from casroll.model.geometry import Cylinder, Ellipsoid
+from casroll.model.layout import LAMBDA
 from casroll.model.rigid import RigidBody, W_rpy, rot_rpy
 from casroll.model.system import NLAM, NNU, NQ, NTAU, NU, NX, paper_system
 
@@ -133,9 +134,9 @@ def test_kinematic_maps(case):
         assert_allclose(S2, A3 @ S1, rtol=0, atol=1e-12)
         sv = np.linalg.svd(S1, compute_uv=False)
         assert sv[-1] > 1e-3 * sv[0]  # full rank 10
-        # The object's rates are nu[0:6] themselves.
+        # The object's rates are nu's object_d block themselves.
         assert_allclose(S1[6:12], np.hstack([np.eye(6), np.zeros((6, 4))]), rtol=0, atol=1e-15)
-        # U1' = nu[6:8], U3' = nu[8:10].
+        # U1' and U3' are nu's U1d and U3d blocks.
         assert_allclose(S2[0:2], np.eye(NNU)[6:8], rtol=0, atol=1e-15)
         assert_allclose(S2[5:7], np.eye(NNU)[8:10], rtol=0, atol=1e-15)
         # A is the full set of 8 independent constraints: null(A) = range(S1).
@@ -299,7 +300,7 @@ def test_contact_forces_effector_newton_euler(case, seed):
         a_com = qdd[i : i + 3] + np.cross(wd, r) + np.cross(w, np.cross(w, r))
         pc, F, Mz, n = _world_contact(sys, x, lam, k)
         f_arm = tau[6 * k : 6 * k + 3]
-        # tau[3:6] = W^T (world torque about the frame origin).
+        # tau's arm1_torque = W^T (world torque about the frame origin).
         t_arm = np.linalg.solve(_np(W_rpy(P)).T, tau[6 * k + 3 : 6 * k + 6])
         force = -F + m * g + f_arm
         moment = np.cross(pc - xc, -F) - Mz * n + t_arm + np.cross(X - xc, f_arm)
@@ -363,10 +364,11 @@ def test_static_equilibrium(case):
             total += F
         assert_allclose(total, [0.0, 0.0, m * G0], rtol=0, atol=1e-9)
     # With the squeeze: compressive normal forces and the weight shared equally.
-    assert_allclose(lam[[2, 6]], -20.0, rtol=0, atol=1e-9)
-    assert_allclose(lam[[3, 7]], 0.0, rtol=0, atol=1e-9)
-    assert_allclose(np.hypot(lam[0], lam[1]), m * G0 / 2, rtol=1e-9)
-    assert_allclose(np.hypot(lam[4], lam[5]), m * G0 / 2, rtol=1e-9)
+    Lam = LAMBDA
+    assert_allclose(lam[Lam.indices(["F1z", "F2z"])], -20.0, rtol=0, atol=1e-9)
+    assert_allclose(lam[Lam.indices(["M1z", "M2z"])], 0.0, rtol=0, atol=1e-9)
+    assert_allclose(np.hypot(*lam[Lam["Ft1"]]), m * G0 / 2, rtol=1e-9)
+    assert_allclose(np.hypot(*lam[Lam["Ft2"]]), m * G0 / 2, rtol=1e-9)
 
 
 # ------------------------------------------------------------------------ bad input
@@ -399,7 +401,7 @@ def test_check_state_errors(case):
     bad[NQ + 2 : NQ + 4] = 0.0  # U2 at the object's chart pole
     with pytest.raises(ValueError, match="singular"):
         sys.check_state(bad)
-    for wrong in (x[:-1], x.reshape(2, 19), np.append(x, 0.0)):
+    for wrong in (x[:-1], x.reshape(2, 19), np.append(x, 0.0)):  # index-ok: wrong sizes
         with pytest.raises(ValueError, match="shape"):
             sys.check_state(wrong)
     bad = x.copy()

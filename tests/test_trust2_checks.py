@@ -178,7 +178,7 @@ def test_contact_2_alone_in_a_chunk_names_its_state(setting):
         with pytest.raises(SimulationError, match=at_third):
             rc.check(X, t)
         rc.reset()
-        rc.check(X[:, :2], t[:2])
+        rc.check(X[:, :2], t[:2])  # index-ok: X (nx, K): the first two times
         assert rc.max_seen["gap"] == pytest.approx(sizes[1], rel=1e-9)
 
 

@@ -85,7 +85,7 @@ def test_rolling_off_the_plate_stops_the_run_at_the_crossing(system):
     tracker = Tracker(system, task.output)
     free = Simulator(tracker, tolerances=Tolerances(plate_overhang=math.inf))
     res = free.run(task.x0, task.reference, 0.4, every=1)
-    over = HALF + OVER - np.abs(res.x[:, [18, 19, 23, 24]])
+    over = HALF + OVER - np.abs(res.x[:, system.layout.x.indices(["u1", "v1", "u3", "v3"])])
     k = int(np.argmax((over < 0).any(axis=1)))
     assert k > 0 and over[k].min() < 0 and (over[:k] >= 0).all()
     col = [18, 19, 23, 24][int(np.argmin(over[k] >= 0))]  # the first contact off
@@ -120,7 +120,8 @@ def test_the_opt_out_from_a_configuration_warns_instead(system, caplog):
             task.x0, task.reference, 0.4
         )
     assert [w["contact"] for w in res.meta["warnings"]] == ["U1 (effector 1)", "U3 (effector 2)"]
-    assert np.abs(res.x[:, [19, 24]]).max() > HALF + 0.01  # it did go off, by centimetres
+    v13 = res.x[:, system.layout.x.indices(["v1", "v3"])]
+    assert np.abs(v13).max() > HALF + 0.01  # it did go off, by centimetres
     assert any("left at t = 0.18" in r.getMessage() for r in caplog.records)
 
 

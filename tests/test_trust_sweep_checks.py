@@ -38,9 +38,10 @@ def setting():
 
 def _state(system, task, u_obj1):
     x0 = np.array(task.x0)
-    U = x0[18:28].copy()
-    U[2] = u_obj1  # contact 1's polar angle on the ball (its domain: (0, pi))
-    return system.consistent_state(x0[6:9], x0[9:12], U[:5], U[5:])
+    X, Uv = system.layout.x, system.layout.U
+    U = x0[X["U"]].copy()
+    U[Uv.index("u2")] = u_obj1  # contact 1's polar angle on the ball (its domain: (0, pi))
+    return system.consistent_state(x0[X["X2"]], x0[X["Phi2"]], U[Uv["contact1"]], U[Uv["contact2"]])
 
 
 def _loop_row(system, task, cl, x):

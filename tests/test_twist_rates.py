@@ -54,9 +54,9 @@ def test_rolling_rates_equal_central_differences_along_the_rolling_motion(pair):
     c = Contact(*pair, "c")
     U, U1d = ca.SX.sym("U", 5), ca.SX.sym("U1d", 2)
     rr = c.rolling_rates_sym(U, U1d)
-    F2 = c.obj.symbolic(U[2], U[3])["frame"]
+    F2 = c.obj.symbolic(U[2], U[3])["frame"]  # index-ok: one contact's 5-vector
     f = ca.Function("f", [U, U1d], [rr.omega, rr.Udot, rr.omega_rate, rr.frame_rate, F2])
-    B = ca.Function("B", [U], [c.obj.symbolic(U[2], U[3])["sqrtG"]])
+    B = ca.Function("B", [U], [c.obj.symbolic(U[2], U[3])["sqrtG"]])  # index-ok: same
     rng = np.random.default_rng(3)
     for _ in range(6):
         U0 = np.array([*rng.uniform(0.6, 1.2, 4), rng.uniform(-1, 1)])

@@ -17,6 +17,7 @@ import casroll as cr
 from casroll.cli.driver import main
 from casroll.control.law import OUTPUT_II, Tracker
 from casroll.io.recording import load_recording
+from casroll.model.layout import LAMBDA
 from casroll.model.rigid import rot_rpy
 from casroll.scenario.tasks import grasp_adaptation_task
 from casroll.sim.simulator import Simulator
@@ -109,10 +110,12 @@ def test_html_holds_the_frames_of_the_run(html):
 
         assert_allclose(R, np.array(rot_rpy(ca.DM(rec.x[k, 9:12]))), atol=1e-9)
     # Force arrows: length proportional to |F|; the largest has the default 0.15 m.
-    fn = np.hypot(np.hypot(rec.lam[:, 0], rec.lam[:, 1]), rec.lam[:, 2])
+    Lam = LAMBDA
+    c1, c2 = rec.lam[:, Lam["contact1"]], rec.lam[:, Lam["contact2"]]  # [Fx, Fy, Fz, Mz]
+    fn = np.hypot(np.hypot(c1[:, 0], c1[:, 1]), c1[:, 2])
     arrow = {t["name"]: t for t in clips["/meshcat/casroll/force1"]["tracks"]}
     length = np.array([k["value"][1] for k in arrow[".scale"]["keys"]])
-    fmax = max(fn.max(), np.hypot(np.hypot(*rec.lam[:, 4:6].T), rec.lam[:, 6]).max())
+    fmax = max(fn.max(), np.hypot(np.hypot(*c2[:, 0:2].T), c2[:, 2]).max())
     assert_allclose(length, 0.15 * fn[idx] / fmax, rtol=1e-9)
 
 
