@@ -40,10 +40,11 @@ from __future__ import annotations
 
 import math
 
-from casroll.arms.urdf import URDFArm, data_file
+from casroll.arms.spec import ArmSpec, resolve_urdf
+from casroll.arms.urdf import URDFArm
 from casroll.model.rigid import RigidBody
 
-__all__ = ["PANDA_BASE_Y", "PANDA_BASE_Z", "PANDA_HOME", "PANDA_POSTURE", "panda"]
+__all__ = ["PANDA_BASE_Y", "PANDA_BASE_Z", "PANDA_HOME", "PANDA_POSTURE", "panda", "panda_spec"]
 
 #: The Panda's base: distance from the ball's vertical line [m] and height [m].
 PANDA_BASE_Y = 0.5
@@ -55,21 +56,38 @@ PANDA_HOME = (0.254, -1.157, -2.42, -2.504, 2.394, 1.814, -0.716)
 PANDA_POSTURE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 
 
-def panda(side: int, plate: RigidBody, name: str | None = None, **kw) -> URDFArm:
-    """A Panda on side ``side`` (+1: ``y = +PANDA_BASE_Y``, arm 1) carrying ``plate`` on
-    its flange (the effector frame 1 cm out along the flange axis)."""
+def panda_spec(side: int, name: str | None = None) -> ArmSpec:
+    """The Panda of :func:`panda` as a spec (the payload: the system's effector body)."""
     yaw = 0.0 if side > 0 else math.pi
-    return URDFArm(
-        data_file("panda.urdf"),
+    return ArmSpec(
+        "casroll:panda.urdf",
         tip="panda_link8",
         root="panda_link0",
         base_position=(0.0, side * PANDA_BASE_Y, PANDA_BASE_Z),
         base_rpy=(0.0, 0.0, yaw),
-        payload=plate,
         effector_xyz=(0.0, 0.0, 0.01),
         effector_rpy=(0.0, 0.0, math.pi / 2),
-        home=kw.pop("home", PANDA_HOME),
-        posture=kw.pop("posture", PANDA_POSTURE),
+        home=PANDA_HOME,
+        posture=PANDA_POSTURE,
         name=name or ("panda_1" if side > 0 else "panda_2"),
+    )
+
+
+def panda(side: int, plate: RigidBody, name: str | None = None, **kw) -> URDFArm:
+    """A Panda on side ``side`` (+1: ``y = +PANDA_BASE_Y``, arm 1) carrying ``plate`` on
+    its flange (the effector frame 1 cm out along the flange axis)."""
+    s = panda_spec(side, name)
+    return URDFArm(
+        resolve_urdf(s.urdf),
+        tip=s.tip,
+        root=s.root,
+        base_position=s.base_position,
+        base_rpy=s.base_rpy,
+        payload=plate,
+        effector_xyz=s.effector_xyz,
+        effector_rpy=s.effector_rpy,
+        home=kw.pop("home", s.home),
+        posture=kw.pop("posture", s.posture),
+        name=s.name,
         **kw,
     )

@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 
 from casroll.arms.joint import JointArm
-from casroll.arms.urdf import URDFArm, data_file
+from casroll.arms.spec import ArmSpec, resolve_urdf
+from casroll.arms.urdf import URDFArm
 from casroll.model.rigid import RigidBody
 from casroll.model.system import TwoArmSystem, paper_system
 
@@ -34,19 +35,36 @@ UR5_BASE_Y = 0.8
 UR5_HOME = (0.3, -2.8, -1.4, -1.5, -1.3, -0.2)
 
 
-def ur5(side: int, plate: RigidBody = PLATE, name: str | None = None, **kw) -> URDFArm:
-    """One UR5 of the pair: ``side`` +1 sits at ``y = +UR5_BASE_Y`` (arm 1), -1 at ``-y``."""
+def ur5_spec(side: int, name: str | None = None) -> ArmSpec:
+    """One UR5 of the pair as a spec: ``side`` +1 sits at ``y = +UR5_BASE_Y`` (arm 1), -1
+    at ``-y``, facing the ball; the payload is the system's effector body (the plate)."""
     yaw = -math.pi / 2 if side > 0 else math.pi / 2
-    return URDFArm(
-        data_file("ur5_robot.urdf"),
+    return ArmSpec(
+        "casroll:ur5_robot.urdf",
         tip="tool0",
         root="base_link",
         base_position=(0.0, side * UR5_BASE_Y, UR5_BASE_Z),
         base_rpy=(0.0, 0.0, yaw + math.pi),
-        payload=plate,
         effector_xyz=(0.0, 0.0, PLATE_THICKNESS),
-        home=kw.pop("home", UR5_HOME),
+        home=UR5_HOME,
         name=name or ("ur5_1" if side > 0 else "ur5_2"),
+    )
+
+
+def ur5(side: int, plate: RigidBody = PLATE, name: str | None = None, **kw) -> URDFArm:
+    """One UR5 of the pair (:func:`ur5_spec`) carrying ``plate``; keywords go to
+    :class:`~casroll.arms.urdf.URDFArm` (``home``, ``joint_limits``, ...)."""
+    s = ur5_spec(side, name)
+    return URDFArm(
+        resolve_urdf(s.urdf),
+        tip=s.tip,
+        root=s.root,
+        base_position=s.base_position,
+        base_rpy=s.base_rpy,
+        payload=plate,
+        effector_xyz=s.effector_xyz,
+        home=kw.pop("home", s.home),
+        name=s.name,
         **kw,
     )
 
@@ -98,8 +116,18 @@ def panda_ur5(name: str = "panda_ur5", **kw) -> TwoArmSystem:
     return paper_system(name=name, arm1=panda(+1, p1), arm2=ur5(-1, p2), **kw)
 
 
-#: ``model.arms`` choices of the configuration (:func:`arms_system`).
-ARMS = ("free", "puma", "ur5", "panda")
+#: ``model.arms`` choices of the configuration (:func:`arms_system`; ``scene``: the arms
+#: of ``[model.arm1]`` and ``[model.arm2]`` tables, :func:`scene_system`).
+ARMS = ("free", "puma", "ur5", "panda", "scene")
+
+
+def scene_system(spec1: ArmSpec, spec2: ArmSpec, name: str = "scene", **kw) -> TwoArmSystem:
+    """The system of two :class:`~casroll.arms.spec.ArmSpec` (a scene of your own); keywords
+    go to :func:`~casroll.model.system.paper_system`. A spec whose payload is the effector's
+    body carries ``effector1_body`` / ``effector2_body`` of ``kw`` (default: the paper's
+    plate of ``effector_mass``), as :func:`ur5_pair` does."""
+    p1, p2 = _payloads(kw)
+    return paper_system(name=name, arm1=spec1.arm(p1), arm2=spec2.arm(p2), **kw)
 
 
 def arms_system(arms: str, **kw) -> TwoArmSystem:
@@ -113,7 +141,21 @@ def arms_system(arms: str, **kw) -> TwoArmSystem:
         return panda_ur5(**kw)
     if arms == "free":
         return paper_system(**kw)
+    if arms == "scene":
+        raise ValueError(
+            "model.arms = 'scene' takes its arms from [model.arm1] and [model.arm2] "
+            "tables: use scene_system(spec1, spec2, ...)"
+        )
     raise ValueError(f"unknown arms {arms!r}; choose one of {', '.join(ARMS)}")
 
 
-__all__ += ["PLATE_THICKNESS", "UR5_BASE_Y", "UR5_BASE_Z", "UR5_HOME", "plate", "ur5"]
+__all__ += [
+    "PLATE_THICKNESS",
+    "UR5_BASE_Y",
+    "UR5_BASE_Z",
+    "UR5_HOME",
+    "plate",
+    "scene_system",
+    "ur5",
+    "ur5_spec",
+]

@@ -321,6 +321,38 @@ def _args_compare(p):
     )
 
 
+def _args_scene(p: argparse.ArgumentParser) -> None:
+    from casroll.arms.spec import SCENES
+
+    p.add_argument(
+        "name",
+        nargs="?",
+        help=f"a shipped scene: {', '.join(SCENES)} (none: list them). Copy one to start "
+        f"your own: casroll scene ur5 > my_scene.toml",
+    )
+
+
+def _cmd_scene(ctx: Context) -> None:
+    """A shipped scene file on stdout (``casroll/data/scenes/NAME.toml``: the
+    ``[model.arm1]`` / ``[model.arm2]`` tables of a named scene), or the list of them."""
+    from casroll.arms.spec import SCENES, scene_text
+    from casroll.base.errors import ConfigError
+
+    for opt in ("config", "out"):
+        if getattr(ctx.args, opt, None) is not None:
+            raise ConfigError(
+                f"casroll scene takes no --{opt}: it prints the scene on stdout; redirect it "
+                f"(casroll scene ur5 > my_scene.toml)"
+            )
+    if ctx.args.overrides:
+        raise ConfigError("casroll scene takes no --set: edit the printed file instead")
+    if ctx.args.name is None:
+        ctx.output = "\n".join(f"{n}  (casroll scene {n} > my_scene.toml)" for n in SCENES)
+        return None
+    ctx.output = scene_text(ctx.args.name).rstrip("\n")
+    return None
+
+
 #: The subcommands, in the order ``casroll --help`` lists them.
 #:
 #: :meta hide-value:
@@ -397,5 +429,14 @@ COMMANDS: list[Command] = [
         _cmd_mujoco,
         _args_mujoco,
         prepare=_prepare_mujoco,
+    ),
+    Command(
+        "scene",
+        "print a shipped scene file (two arms from URDFs) to copy and edit",
+        _cmd_scene,
+        _args_scene,
+        results=False,
+        config=False,
+        out_help="(not used: the scene is printed on stdout)",
     ),
 ]

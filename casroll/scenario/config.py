@@ -47,11 +47,47 @@ _SURFACES = {
 }
 
 
-def _merge(cfg: dict, data: dict, origin: str) -> None:
+#: The ``[model]`` tables of a scene's arms (``model.arms = "scene"``,
+#: :mod:`casroll.arms.spec`).
+ARM_TABLES = ("arm1", "arm2")
+
+
+def _merge_arm(cfg: dict, arms: dict, key: str, value: Any, origin: str, base: Path) -> None:
+    """``[model.armK]`` (a table from a file) or ``model.armK.sub.key`` (an override) into
+    ``arms`` (raw tables and the folder their relative ``urdf`` starts from)."""
+    name, _, sub = key.partition(".")
+    if not sub:
+        if not isinstance(value, dict):
+            raise ConfigError(
+                f"{origin}: model.{name} must be a table ([model.{name}] with urdf, tip, ...)"
+            )
+        arms[name] = (copy.deepcopy(value), base)
+        return
+    table, _ = arms.setdefault(name, ({}, base))
+    *path, last = sub.split(".")
+    for k in path:
+        table = table.setdefault(k, {})
+        if not isinstance(table, dict):
+            raise ConfigError(
+                f"{origin}: model.{name}.{k} is {table!r}, not a table: give "
+                f"[model.{name}.{k}] as a table in the file to set its keys"
+            )
+    if last == "urdf" and isinstance(value, str) and not value.startswith("casroll:"):
+        value = str(Path(value).expanduser().resolve())  # an override: from the cwd
+    table[last] = value
+
+
+def _merge(
+    cfg: dict, data: dict, origin: str, arms: dict | None = None, base: Path | None = None
+) -> None:
     known_keys(origin, data, DEFAULTS, kind="section", prefix="[", suffix="]")
     for section, table in data.items():
         if not isinstance(table, dict):
             raise ConfigError(f"{origin}: [{section}] must be a table of keys")
+        if section == "model" and arms is not None:
+            for key in [k for k in table if k.partition(".")[0] in ARM_TABLES]:
+                _merge_arm(cfg, arms, key, table[key], origin, base or Path.cwd())
+            table = {k: v for k, v in table.items() if k.partition(".")[0] not in ARM_TABLES}
         known_keys(origin, table, DEFAULTS[section], prefix=f"{section}.")
         for key, value in table.items():
             cfg[section][key] = like(f"{origin}: {section}.{key}", DEFAULTS[section][key], value)
@@ -81,13 +117,46 @@ def load_config(
         mass properties that cannot be derived, a step RK4 is unstable with.
     """
     cfg = copy.deepcopy(DEFAULTS)
+    arms: dict = {}  # [model.arm1] / [model.arm2]: raw tables, the folder of their urdf
     if path is not None:
-        _merge(cfg, read_toml(path, "config file"), str(Path(path)))
+        base = Path(path).expanduser().resolve().parent
+        _merge(cfg, read_toml(path, "config file"), str(Path(path)), arms, base)
     for text in overrides or []:
         section, key, value = _parse_override(text)
-        _merge(cfg, {section: {key: value}}, f"--set {text}")
+        _merge(cfg, {section: {key: value}}, f"--set {text}", arms)
+    _validate_arms(cfg, arms)
     _validate(cfg, tuple(tasks))
     return cfg
+
+
+def _validate_arms(cfg: dict, arms: dict) -> None:
+    """``model.arms = "scene"`` with both arm tables, each a valid
+    :class:`~casroll.arms.spec.ArmSpec`; stored in ``cfg["model"]`` with the ``urdf``
+    resolved (an absolute path, or ``casroll:NAME``)."""
+    m = cfg["model"]
+    if arms and m["arms"] != "scene":
+        given = ", ".join(f"[model.{k}]" for k in sorted(arms))
+        raise ConfigError(
+            f"{given} given with model.arms = {m['arms']!r}: a scene's arm tables need "
+            f'model.arms = "scene" (or drop the tables to use the named arms)'
+        )
+    if m["arms"] != "scene":
+        return
+    missing = [k for k in ARM_TABLES if k not in arms]
+    if missing:
+        raise ConfigError(
+            f'model.arms = "scene" needs the tables [model.arm1] and [model.arm2]; missing: '
+            f"{', '.join(f'[model.{k}]' for k in missing)} (start from 'casroll scene ur5')"
+        )
+    from casroll.arms.spec import spec_from_table
+
+    for k in ARM_TABLES:
+        table, base = arms[k]
+        spec = spec_from_table(table, f"model.{k}", base, f"{k}")
+        stored = copy.deepcopy(table)
+        if not str(table["urdf"]).startswith("casroll:"):
+            stored["urdf"] = str(spec.urdf)
+        m[k] = stored
 
 
 def _need(ok: bool, where: str, what: str, value: Any) -> None:
@@ -390,6 +459,12 @@ def build_system(cfg: dict, object_mass: float | None = None) -> TwoArmSystem:
         if m["arms"] == "free":
             return paper_system(**kw)
         from casroll.arms import scenes  # URDF arms need the optional adam-robotics
+
+        if m["arms"] == "scene":  # [model.arm1] / [model.arm2] (load_config checked them)
+            from casroll.arms.spec import spec_from_table
+
+            specs = [spec_from_table(m[k], f"model.{k}", None, k) for k in ARM_TABLES]
+            return scenes.scene_system(*specs, **kw)
 
         # The effector bodies (the plates) become the arms' payloads.
         return scenes.arms_system(m["arms"], **kw)
