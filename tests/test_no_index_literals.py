@@ -282,7 +282,6 @@ REMAINING = {
     "tests/test_system.py": 5,
     "tests/test_trust2_checks.py": 2,
     "tests/test_trust2_crosscheck.py": 2,
-    "tests/test_trust2_export.py": 16,
     "tests/test_trust2_misc.py": 1,
     "tests/test_trust2_plate.py": 1,
     "tests/test_trust_sim.py": 3,

@@ -39,7 +39,8 @@ from casroll.scenario.tasks import centering_task
 from casroll.sim.simulator import Simulator
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "export.md"
-BODIES = {"effector1": slice(0, 6), "object": slice(6, 12), "effector2": slice(12, 18)}
+#: The exported body of each block of ``q`` (the object is checked on its own).
+BODIES = {"effector1": "arm1", "object": "object", "effector2": "arm2"}
 TURN = np.array([0.15, -0.1, 0.25])
 
 
@@ -47,12 +48,13 @@ TURN = np.array([0.15, -0.1, 0.25])
 def turning(tmp_path_factory):
     """(system, result, columns, json document) of 0.4 s, sampled every 1 ms."""
     system = cr.paper_system()
+    L = system.layout
     x0 = centering_task(system).x0
-    y0 = np.concatenate([x0[6:9], np.zeros(3), [0.04, -0.03], [-0.03, 0.04]])
-    y1 = np.concatenate([x0[6:9] + [0.01, 0.0, 0.02], TURN, np.zeros(4)])
+    y0 = np.concatenate([x0[L.x["X2"]], np.zeros(3), [0.04, -0.03], [-0.03, 0.04]])
+    y1 = np.concatenate([x0[L.x["X2"]] + [0.01, 0.0, 0.02], TURN, np.zeros(4)])
     ref = Quintic.make(y0, y1, 0.0, np.array([0.3] * 6 + [0.0] * 4))
     res = Simulator(Tracker(system, OUTPUT_I), dt=1e-3).run(x0, ref, 0.4, every=1)
-    assert np.allclose(res.x[-1, 9:12], TURN, atol=1e-3)  # the object did turn
+    assert np.allclose(res.x[-1, L.x["Phi2"]], TURN, atol=1e-3)  # the object did turn
     folder = tmp_path_factory.mktemp("export2")
     csv_path, json_path = export(system, load_recording(res.save(folder / "turn.npz")), folder)
     return system, res, read_csv(csv_path), json.loads(json_path.read_text())
@@ -128,33 +130,34 @@ def test_every_column_has_the_unit_the_docs_give(turning):
 
 
 def test_converted_columns_equal_the_runs_arrays_converted_independently(turning):
-    _, res, c, _ = turning
+    system, res, c, _ = turning
+    L = system.layout
     x, tau, t = res.x, res.tau, res.t
     K = t.size
     assert np.array_equal(c["t"], t)
     # The object's twist: X2' and Phi2' are in the state.
-    assert np.abs(_vec(c, "object.linear_velocity") - x[:, 28:31]).max() < 1e-13
-    w_obj = np.einsum("kij,kj->ki", _W(x[:, 9:12]), x[:, 31:34])
+    assert np.abs(_vec(c, "object.linear_velocity") - x[:, L.x["X2d"]]).max() < 1e-13
+    w_obj = np.einsum("kij,kj->ki", _W(x[:, L.x["Phi2"]]), x[:, L.x["Phi2d"]])
     assert np.abs(_vec(c, "object.angular_velocity") - w_obj).max() < 1e-12
     assert np.abs(w_obj).max() > 0.5  # a real turn, not W(0) = I
     for k, body in ((1, "effector1"), (2, "effector2")):
-        q = x[:, BODIES[body]]
+        pose = x[:, L.x[BODIES[body]]]  # [origin (3), roll-pitch-yaw (3)]
         # Effector twist from central differences of the state's pose (O(h^2)).
-        qd = np.gradient(q, t, axis=0)
-        w = np.einsum("kij,kj->ki", _W(q[:, 3:]), qd[:, 3:])
+        pose_d = np.gradient(pose, t, axis=0)
+        w = np.einsum("kij,kj->ki", _W(pose[:, 3:]), pose_d[:, 3:])
         scale = np.abs(w).max()
         assert np.abs(_vec(c, f"{body}.angular_velocity") - w)[2:-2].max() < 1e-3 * scale
         v = _vec(c, f"{body}.linear_velocity")
-        assert np.abs(v - qd[:, :3])[2:-2].max() < 1e-3 * np.abs(v).max()
+        assert np.abs(v - pose_d[:, :3])[2:-2].max() < 1e-3 * np.abs(v).max()
         # The wrench: force as it is, torque from tau_rpy = W^T M.
-        t6 = tau[:, 6 * (k - 1) : 6 * k]
+        t6 = tau[:, L.tau[f"arm{k}"]]
         assert np.array_equal(_vec(c, f"arm{k}.force"), t6[:, :3])
         M = _vec(c, f"arm{k}.torque")
-        back = np.einsum("kji,kj->ki", _W(q[:, 3:]), M)
+        back = np.einsum("kji,kj->ki", _W(pose[:, 3:]), M)
         assert np.abs(back - t6[:, 3:]).max() < 1e-12 * (1 + np.abs(t6[:, 3:]).max())
         assert np.abs(M - t6[:, 3:]).max() > 1e-2 * np.abs(M).max()  # W != I here
         rpy = _vec(c, f"{body}.rpy", ("roll", "pitch", "yaw"))
-        assert np.array_equal(rpy, q[:, 3:])
+        assert np.array_equal(rpy, pose[:, 3:])
     assert K == 401
 
 
@@ -196,7 +199,8 @@ def test_power_of_the_arms_is_the_rate_of_the_systems_energy(turning):
     dE = np.gradient(E, t)
     assert np.abs(dE - P)[2:-2].max() < 1e-3 * np.abs(P).max()
     # The same power from the run's generalised forces and its coordinates' rates.
-    qd = np.gradient(res.x[:, :18], res.t, axis=0)
-    Pg = np.sum(res.tau[:, :6] * qd[:, 0:6], 1) + np.sum(res.tau[:, 6:12] * qd[:, 12:18], 1)
+    L = system.layout
+    qd = np.gradient(res.x[:, L.x["q"]], res.t, axis=0)
+    Pg = sum(np.sum(res.tau[:, L.tau[arm]] * qd[:, L.q[arm]], 1) for arm in ("arm1", "arm2"))
     assert np.abs(Pg - P)[2:-2].max() < 1e-3 * np.abs(P).max()
     assert math.isfinite(float(P.sum()))
