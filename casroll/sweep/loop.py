@@ -228,28 +228,29 @@ class ClosedLoop:
     def _validity(self) -> ca.Function:
         """``x -> v`` (:data:`VALIDITY`): the least squeeze compression of the two contacts
         and whether it is at most ``SQUEEZE_MIN`` (the squeeze no longer presses on a
-        contact), whether a contact lies outside its surface's domain (not a plane's plate:
-        the single run only warns there), and the least of the arms' singularity measures
-        over their path thresholds (``arm.path_min``: 2e-2 for a joint arm's elbow and
-        wrist, 1e-3 for a free effector's ``|cos pitch|`` and a URDF arm's manipulability;
-        below 1 fails) -- from the rows of :attr:`casroll.sim.checks.RunChecks.function` and
-        the bounds of :class:`~casroll.sim.checks.RunChecks`, as a single run checks them."""
+        contact), whether a contact lies outside its surface's domain (on a plane, off
+        its plate by more than ``Tolerances.plate_overhang``, as a single run stops
+        there), and the least of the arms' singularity measures over their path
+        thresholds (``arm.path_min``: 2e-2 for a joint arm's elbow and wrist, 1e-3 for a
+        free effector's ``|cos pitch|`` and a URDF arm's manipulability; below 1 fails)
+        -- from the rows of :attr:`casroll.sim.checks.RunChecks.function` and the bounds
+        of :class:`~casroll.sim.checks.RunChecks`, as a single run checks them."""
         rc = self._checks
         x = ca.SX.sym("x", NX)
         c = rc.function(x)
         squeeze = ca.fmin(c[_SQUEEZE], c[_SQUEEZE + 1])
         lo, hi = rc._bounds
+        plo, phi = rc._plate_limits  # a plane's plate: off by more than plate_overhang
         uv = x[rc._uv_rows.tolist()]
         off = ca.SX(0)
         for i in range(4):
-            if rc._soft[i]:
-                continue
+            a, b = (plo, phi) if rc._soft[i] else (lo, hi)
             for j in range(2):
                 z = uv[2 * i + j]
-                if np.isfinite(lo[i, j, 0]):
-                    off = ca.logic_or(off, z < float(lo[i, j, 0]))
-                if np.isfinite(hi[i, j, 0]):
-                    off = ca.logic_or(off, z > float(hi[i, j, 0]))
+                if np.isfinite(a[i, j, 0]):
+                    off = ca.logic_or(off, z < float(a[i, j, 0]))
+                if np.isfinite(b[i, j, 0]):
+                    off = ca.logic_or(off, z > float(b[i, j, 0]))
         margins, row = [], _ARMS
         for arm in self.tracker.system.arms:
             n = len(arm.singularity_measures(ca.SX.sym("th", arm.n))[1])
