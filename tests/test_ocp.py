@@ -256,13 +256,14 @@ def static_plan(system) -> Plan:
     return _static_plan(system)
 
 
-def test_planner_finds_static_optimum(static_plan):
+def test_planner_finds_static_optimum(system, static_plan):
     """Object held still for 4 s, contacts free to roll on the ball from the equator: the
     plan settles at a* = atan(1/mu) below the equator with fn* = W / (2 sqrt(1 + mu^2))."""
     plan = static_plan
     W = plan.meta["problem"]["object_mass"] * 9.81
     a_star, fn_star, _ = _ball_optimum(W, MU)
-    alpha_end = plan.X[-1, [20, 25]] - HALF_PI  # u2, u4 below the equator
+    u24 = system.layout.x.indices(["u2", "u4"])
+    alpha_end = plan.X[-1, u24] - HALF_PI  # u2, u4 below the equator
     assert_allclose(alpha_end, a_star, rtol=1e-2)
     assert_allclose(plan.fn[-1], fn_star, rtol=1e-2)
     # It is much tighter than 1 %: the last interval is static and exact.
@@ -279,7 +280,8 @@ def test_planner_fixed_polar_angle(system):
     plan = _static_plan(system, alpha_max=a)
     W = plan.meta["problem"]["object_mass"] * 9.81
     _, _, fn_of = _ball_optimum(W, MU)
-    assert_allclose(plan.X[-1, [20, 25]] - HALF_PI, a, atol=1e-6)
+    u24 = system.layout.x.indices(["u2", "u4"])
+    assert_allclose(plan.X[-1, u24] - HALF_PI, a, atol=1e-6)
     assert_allclose(plan.fn[-1], fn_of(a), rtol=1e-5)
     assert plan.fn.min() >= 1.0 - 1e-6
     assert plan.cone_margin().min() >= -1e-6
@@ -428,13 +430,14 @@ def test_plan_track_compare_with_model_error(tmp_path):
     # The plan: contacts roll below the equator until the planner's bound, edge_margin
     # inside the 0.1 m plates, stops them (0.9 rad below; 1.0 rad at the edge itself).
     bound = 0.1 - DEFAULTS["plan"]["edge_margin"]
-    assert plan.X[-1, 20] - HALF_PI > 0.85
-    on_plates = np.abs(plan.X[:, [18, 19, 23, 24]]).max()
+    Lx = model.layout.x
+    assert plan.X[-1, Lx.index("u2")] - HALF_PI > 0.85
+    on_plates = np.abs(plan.X[:, Lx.indices(["u1", "v1", "u3", "v3"])]).max()
     assert bound - 1e-6 < on_plates <= bound + 1e-8  # the bound, active (IPOPT's 1e-8)
     tracker = Tracker(model, OUTPUT_II)
     ref = plan_reference(plan, model, dt=1e-3)
     # The reference reproduces the plan's output at the collocation points.
-    y_plan = np.hstack([plan.Xc[:, 6:12], plan.Xc[:, [20, 21, 25, 26]]])
+    y_plan = np.hstack([plan.Xc[:, Lx[b]] for b in ("object", "U2", "U4")])
     assert_allclose(ref.sample(plan.t_colloc)[:10].T, y_plan, atol=1e-6)
     sim = Simulator(tracker, dt=1e-3, plant=true).run(
         perturbed_state(true, plan), ref, plan.T, tracker.params(fn_min=1.0, mu=MU)
@@ -459,10 +462,11 @@ def test_plan_track_compare_with_model_error(tmp_path):
     # -4.3 mm) and the object contacts sit ~0.03 rad (3 mm) off the plan; both settle
     # within the 0.5 s design settling time.
     e_end = sim.error[-1]
-    assert e_end[2] < -1e-3  # higher, not lower
-    assert_allclose(e_end[[2, 6, 8]], -d[-1, [2, 6, 8]] / g.kp[0], rtol=1e-4)
+    z2, u2, u4 = tracker.layout.y.indices(["z2", "u2", "u4"])
+    assert e_end[z2] < -1e-3  # higher, not lower
+    assert_allclose(e_end[[z2, u2, u4]], -d[-1, [z2, u2, u4]] / g.kp[0], rtol=1e-4)
     i1 = np.searchsorted(sim.t, 1.5)
-    assert_allclose(sim.error[i1:, 6], e_end[6], atol=2e-3)
+    assert_allclose(sim.error[i1:, u2], e_end[u2], atol=2e-3)
     # The tracked run (a real SimResult of the true plant) warm-starts the planner.
     again = planner.solve(warm_start=sim)
     assert again.meta["warm_start"] == "simulation (interpolated)"
@@ -478,10 +482,11 @@ def test_schemes_and_hessian_options_agree(system):
     # compiled blocks cost ~45 s of a cold CI run.
     legendre = GraspPlanner(pb, Collocation(3, "legendre"), quiet=True, evaluation="vm").solve()
     assert_allclose(legendre.cost, radau.cost, rtol=2e-4)
-    assert_allclose(legendre.X[-1, 18:28], radau.X[-1, 18:28], atol=2e-3)
+    Lx = system.layout.x
+    assert_allclose(legendre.X[-1, Lx["U"]], radau.X[-1, Lx["U"]], atol=2e-3)
     # Legendre: the object path holds at the interval ends (end_rows), not only inside.
     pose = np.stack([pb.object_path(t) for t in legendre.t])
-    assert_allclose(legendre.X[:, 6:12], pose, atol=1e-9)
+    assert_allclose(legendre.X[:, Lx["object"]], pose, atol=1e-9)
     small = static_hold_problem(system, T=1.0, N=5)
     a = GraspPlanner(small, quiet=True).solve()
     b = GraspPlanner(small, quiet=True, torque_curvature=True, evaluation="vm").solve()
