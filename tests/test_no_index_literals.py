@@ -270,7 +270,6 @@ REMAINING = {
     "tests/test_layout.py": 1,
     "tests/test_mpc.py": 6,
     "tests/test_mpc_replan.py": 1,
-    "tests/test_ocp_compiled.py": 7,
     "tests/test_replan_check.py": 1,
     "tests/test_replan_reduced.py": 1,
     "tests/test_simulate.py": 7,

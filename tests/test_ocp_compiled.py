@@ -112,7 +112,7 @@ def test_replan_from_a_new_initial_state_matches_a_cold_plan(system, planner):
     first = planner.solve()
     pb = planner.problem
     U0 = np.array(pb.U0)
-    U0[[2, 7]] += 0.02
+    U0[system.layout.U.indices(["u2", "u4"])] += 0.02
     moved = replace(pb, U0=tuple(U0))
     x0 = moved.initial_state
     again = planner.replan(x0, first)
@@ -121,7 +121,8 @@ def test_replan_from_a_new_initial_state_matches_a_cold_plan(system, planner):
     ref = GraspPlanner(moved, quiet=True).solve()
     assert_allclose(again.cost, ref.cost, rtol=1e-6)
     assert abs(again.cost - first.cost) > 1e-4 * first.cost  # it did re-plan
-    assert np.max(np.abs(again.X[:, 18:28] - first.X[:, 18:28])) > 0.01
+    U = system.layout.x["U"]
+    assert np.max(np.abs(again.X[:, U] - first.X[:, U])) > 0.01
     # The planner's own problem is untouched: a plain solve starts at its state again.
     assert_allclose(planner.solve(warm_start=first).X[0], pb.initial_state, atol=1e-12)
 
@@ -129,13 +130,14 @@ def test_replan_from_a_new_initial_state_matches_a_cold_plan(system, planner):
 def test_initial_state_is_checked(planner):
     x0 = planner.problem.initial_state
     with pytest.raises(ValueError, match="38 finite numbers"):
-        planner.solve(initial_state=x0[:10])
+        planner.solve(initial_state=x0[:10])  # index-ok: too short a state, not a block
     bad = x0.copy()
     bad[0] += 0.01  # effector 1 moved off the ball
     with pytest.raises(ValueError, match="contact points are apart"):
         planner.solve(initial_state=bad)
+    Lx = planner.problem.system.layout.x
     off = planner.problem.system.consistent_state(
-        x0[6:9] + [0.0, 0.0, 0.01], x0[9:12], x0[18:23], x0[23:28]
+        x0[Lx["X2"]] + [0.0, 0.0, 0.01], x0[Lx["Phi2"]], x0[Lx["contact1"]], x0[Lx["contact2"]]
     )
     with pytest.raises(ValueError, match="object path's start"):
         planner.solve(initial_state=off)
