@@ -272,7 +272,6 @@ REMAINING = {
     "tests/test_mpc_replan.py": 1,
     "tests/test_replan_check.py": 1,
     "tests/test_replan_reduced.py": 1,
-    "tests/test_simulate.py": 7,
     "tests/test_simulate_compiled.py": 3,
     "tests/test_speed_paths.py": 1,
     "tests/test_sweep_plant.py": 1,

@@ -31,7 +31,6 @@ from casroll.sim.simulator import SimResult, SimulationError, Simulator, Toleran
 MU = 0.5  # real friction coefficient; the law keeps |Ft| <= 0.9 MU fn
 FN_MIN = 1.0  # default Tracker.params fn_min [N]
 RESIDUAL_NAMES = ("gap", "normal", "psi", "slip", "spin")
-U2_COLS, U4_COLS, U1_COLS, U3_COLS = [20, 21], [25, 26], [18, 19], [23, 24]
 
 
 # ---------------------------------------------------------------------- fixtures
@@ -116,29 +115,29 @@ def test_static_grasp_normal_force_closed_form(request, system, which, alpha, k)
     assert_allclose(fn, m * g / 2 * math.cos(beta) / math.sin(alpha + beta), rtol=1e-6)
 
 
-def test_centering_zero_dynamics_bounded_and_settled(centering):
+def test_centering_zero_dynamics_bounded_and_settled(system, centering):
     res = centering[2]
-    for cols in (U2_COLS, U4_COLS):
-        U = res.x[:, cols]
-        assert np.all(np.isfinite(U))
-        u = U[:, 0]
+    for block in ("U2", "U4"):
+        uv = res.x[:, system.layout.x[block]]  # a contact point (u, v) on the ball
+        assert np.all(np.isfinite(uv))
+        u = uv[:, 0]
         assert np.min(np.minimum(u, math.pi - u)) > 0.5  # far from the chart poles 0, pi
-        assert np.ptp(U[:, 1]) < 1.0
+        assert np.ptp(uv[:, 1]) < 1.0
         # Rolling is nonholonomic: centred on the effectors, the points on the ball drifted.
-        assert np.max(np.abs(U[-1] - U[0])) > 0.1
+        assert np.max(np.abs(uv[-1] - uv[0])) > 0.1
         # ... and settled: their rate over the last 0.1 s is nil.
-        rate = np.abs(U[-1] - U[-11]) / (res.t[-1] - res.t[-11])
+        rate = np.abs(uv[-1] - uv[-11]) / (res.t[-1] - res.t[-11])
         assert np.max(rate) < 1e-6
 
 
-def test_grasp_zero_dynamics_bounded_and_settled(grasp):
+def test_grasp_zero_dynamics_bounded_and_settled(system, grasp):
     res = grasp[2]
-    for cols in (U1_COLS, U3_COLS):
-        U = res.x[:, cols]
-        assert np.all(np.isfinite(U))
-        assert np.max(np.abs(U)) < 0.1  # on the 0.2 x 0.2 m effector plate
-        assert np.max(np.abs(U[-1] - U[0])) > 0.01
-        rate = np.abs(U[-1] - U[-11]) / (res.t[-1] - res.t[-11])
+    for block in ("U1", "U3"):
+        uv = res.x[:, system.layout.x[block]]  # a contact point (u, v) on its plate
+        assert np.all(np.isfinite(uv))
+        assert np.max(np.abs(uv)) < 0.1  # on the 0.2 x 0.2 m effector plate
+        assert np.max(np.abs(uv[-1] - uv[0])) > 0.01
+        rate = np.abs(uv[-1] - uv[-11]) / (res.t[-1] - res.t[-11])
         assert np.max(rate) < 1e-6
 
 
@@ -194,17 +193,19 @@ def test_save_is_atomic(tmp_path, monkeypatch, grasp):
 # ---------------------------------------------------------------------- error paths
 def test_inconsistent_initial_state_raises(centering):
     task, sim, _ = centering
+    Lx = sim.tracker.system.layout.x
     x0 = task.x0.copy()
-    x0[2] += 1e-3  # lift effector 1 off the ball by 1 mm
+    x0[Lx.index("z1")] += 1e-3  # lift effector 1 off the ball by 1 mm
     with pytest.raises(
         ValueError, match=r"inconsistent state: effector and object contact points are apart"
     ):
         sim.run(x0, task.reference, 0.01)
     x0 = task.x0.copy()
-    x0[30] = 0.1  # nu holds the independent velocities: any nu is consistent
+    x0[Lx.index("z2'")] = 0.1  # nu holds the independent velocities: any nu is consistent
     sim.tracker.system.check_state(x0)
     x0 = task.x0.copy()
-    x0[20] += 0.01  # contact coordinate on the ball no longer where the effector touches
+    # the contact coordinate on the ball no longer where the effector touches
+    x0[Lx.index("u2")] += 0.01
     with pytest.raises(ValueError, match="inconsistent state"):
         sim.run(x0, task.reference, 0.01)
     with pytest.raises(ValueError, match="shape"):
