@@ -268,14 +268,16 @@ def test_integral_action_removes_offset_closed_form(system):
     plant = TruePlant(model, 1e-3, body=system.obj_body, compiled=False)
     T = 2.5
     pd = run_episode(TrackerController(tr, ref, p, compiled=False), plant, x0, T)
-    e_pd = pd.x[:, 8] - x0[8]
+    z2 = model.layout.x.index("z2")
+    e_pd = pd.x[:, z2] - x0[z2]
     e_ss = e_pd[-1]
     assert e_ss < -1e-4  # the object sags
     assert abs(e_pd[-1] - e_pd[-200]) < 1e-3 * abs(e_ss)  # settled
     ia = IntegralAction.from_time(GAINS.kp, 0.5, 50.0)
     pid = run_episode(TrackerController(tr, ref, p, ia, compiled=False), plant, x0, T)
-    e = pid.x[:, 8] - x0[8]
-    kp, kd, ki = GAINS.kp[2], GAINS.kd[2], ia.ki[2]
+    e = pid.x[:, z2] - x0[z2]
+    y = tr.layout.y.index("z2")  # the height's output
+    kp, kd, ki = GAINS.kp[y], GAINS.kd[y], ia.ki[y]
     cf = _closed_form(kp, kd, ki, kp * e_ss, pid.t)
     assert np.abs(e - cf).max() < 0.05 * np.abs(cf).max()
     assert abs(e[-1]) < 0.05 * abs(e_ss)
@@ -295,8 +297,9 @@ def test_integral_anti_windup():
 def test_bad_inputs(system, grasp):
     task, tr = grasp
     x = task.x0.copy()
-    x[20] = np.nan
-    with pytest.raises(ValueError, match=r"non-finite entries at indices \[20\]"):
+    u2 = system.layout.x.index("u2")
+    x[u2] = np.nan
+    with pytest.raises(ValueError, match=rf"non-finite entries at indices \[{u2}\]"):
         check_measurement(0.1, x)
     qp = MpcQP(20, 0.01, GAINS.kp, GAINS.kd)
     short = Sampled(np.array([0.0, 0.1]), np.zeros((10, 2)), np.zeros((10, 2)), np.zeros((10, 2)))
@@ -327,7 +330,7 @@ def test_nan_measurement_stops_with_message(system, grasp, caplog):
     task, tr = grasp
     ctrl = TrackerController(tr, task.reference, Tracker.params(), compiled=False)
     x = task.x0.copy()
-    x[30] = np.inf
+    x[system.layout.x.index("z2'")] = np.inf
     with pytest.raises(ValueError, match=r"measured state at t = 0\.5 s"):
         ctrl(0.5, x, 1e-3)
 

@@ -268,7 +268,6 @@ REMAINING = {
     "tests/test_codegen.py": 2,
     "tests/test_control.py": 4,
     "tests/test_layout.py": 1,
-    "tests/test_mpc.py": 6,
     "tests/test_mpc_replan.py": 1,
     "tests/test_replan_check.py": 1,
     "tests/test_replan_reduced.py": 1,
