@@ -221,10 +221,11 @@ def _forces_case(case, seed):
 def _world_contact(sys, x, lam, k):
     """World contact point, force (of arm k on the object), moment about the normal, normal."""
     q, U = x[:NQ], x[NQ : NQ + NU]
-    R2 = _np(rot_rpy(q[9:12]))
+    Lq = sys.layout.q
+    R2 = _np(rot_rpy(q[Lq["Phi2"]]))
     so = sys.obj.evaluate(U[5 * k + 2], U[5 * k + 3])
     C = R2 @ so["frame"]
-    pc = q[6:9] + R2 @ so["p"].ravel()
+    pc = q[Lq["X2"]] + R2 @ so["p"].ravel()
     return pc, C @ lam[4 * k : 4 * k + 3], lam[4 * k + 3], C[:, 2]
 
 
@@ -268,7 +269,8 @@ def test_contact_forces_object_newton_euler(case, seed):
     body = sys.obj_body
     m, g = body.mass, np.array(sys.gravity)
     assert_allclose(body.com, 0.0)  # object frame origin = COM
-    X2, P2 = q[6:9], q[9:12]
+    Lq = sys.layout.q
+    X2, P2 = q[Lq["X2"]], q[Lq["Phi2"]]
     R2 = _np(rot_rpy(P2))
     force, moment = m * g, np.zeros(3)
     for k in range(2):
@@ -276,8 +278,9 @@ def test_contact_forces_object_newton_euler(case, seed):
         force = force + F
         moment = moment + np.cross(pc - X2, F) + Mz * n
     fscale = max(np.abs(lam).max(), m * G0)
-    assert_allclose(m * qdd[6:9], force, rtol=0, atol=1e-9 * fscale)
-    _, _, euler = _angular(P2, qd[9:12], qdd[9:12], R2, np.array(body.inertia))
+    assert_allclose(m * qdd[Lq["X2"]], force, rtol=0, atol=1e-9 * fscale)
+    Phi2 = Lq["Phi2"]
+    _, _, euler = _angular(P2, qd[Phi2], qdd[Phi2], R2, np.array(body.inertia))
     assert_allclose(euler, moment, rtol=0, atol=1e-9 * fscale * 0.1)
 
 
