@@ -129,11 +129,17 @@ def test_step_metrics_of_the_designed_response():
 
 # ---------------------------------------------------------------------- outputs, Lie
 def test_output_validation(system):
-    bad_shape = Output("bad", lambda q, U: q[0:9], tuple("abcdefghi"))
+    Lq, LU = system.layout.q, system.layout.U
+    nine = slice(Lq["arm1"].start, Lq["X2"].stop)  # arm 1's pose and X2: one output short
+    bad_shape = Output("bad", lambda q, U: q[nine], tuple("abcdefghi"))
     with pytest.raises(ValueError, match="10-vector"):
         _ = Tracker(system, bad_shape).lie
     uses_nu = Output(
-        "nu", lambda q, U: ca.vertcat(q[6:12], U[0:2], U[5:6], system.sym["nu"][0]), ()
+        "nu",
+        lambda q, U: ca.vertcat(
+            q[Lq["object"]], U[LU["U1"]], U[LU.index("u3")], system.sym["nu"][0]
+        ),
+        (),
     )
     with pytest.raises(ValueError, match="q and U only"):
         _ = Tracker(system, uses_nu).lie

@@ -266,7 +266,6 @@ def test_a_planted_old_line_fails_the_tree_check_with_file_and_line():
 #: the change that added this check; each is a plain literal into x, q, U, nu, tau, lam or y.
 REMAINING = {
     "tests/test_codegen.py": 2,
-    "tests/test_control.py": 4,
     "tests/test_layout.py": 1,
     "tests/test_mpc_replan.py": 1,
     "tests/test_replan_check.py": 1,
@@ -279,7 +278,6 @@ REMAINING = {
     "tests/test_trust2_crosscheck.py": 2,
     "tests/test_trust2_misc.py": 1,
     "tests/test_trust2_plate.py": 1,
-    "tests/test_trust_sim.py": 3,
     "tests/test_trust_sweep_checks.py": 2,
     "tests/test_viewer.py": 2,
 }
