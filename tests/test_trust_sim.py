@@ -109,7 +109,7 @@ def test_yaw_plus_100_pi_is_refused(system, centering):
     """The issue's +100 pi yaw: a consistent state, but 50 turns from the reference."""
     task, sim = centering
     x0 = task.x0.copy()
-    x0[11] += 100 * math.pi
+    x0[system.layout.x.index("yaw2")] += 100 * math.pi
     system.check_state(x0)  # the state itself is consistent (RPY is periodic)
     with pytest.raises(ValueError, match=r"yaw2 \[rad\] = 314\.159 is .* \(50 turns\)"):
         sim.run(x0, task.reference, 0.5)
@@ -120,15 +120,17 @@ def test_yaw_plus_100_pi_with_a_matching_reference_is_the_nominal_run(centering)
     reference shifted by the same 50 turns, the run equals the nominal one to round-off."""
     task, sim = centering
     ref = task.reference
+    yaw_y = sim.tracker.layout.y.index("yaw2")  # the object's yaw among the outputs
+    yaw_x = sim.tracker.system.layout.x.index("yaw2")  # and in the state
     start, goal = np.array(ref.start), np.array(ref.goal)
-    start[5] += 100 * math.pi
-    goal[5] += 100 * math.pi
+    start[yaw_y] += 100 * math.pi
+    goal[yaw_y] += 100 * math.pi
     shifted = Quintic(tuple(start), tuple(goal), ref.t0, ref.t1)
     x0 = task.x0.copy()
-    x0[11] += 100 * math.pi
+    x0[yaw_x] += 100 * math.pi
     a = sim.run(x0, shifted, 0.3)
     b = sim.run(task.x0, ref, 0.3)
-    a.x[:, 11] -= 100 * math.pi
+    a.x[:, yaw_x] -= 100 * math.pi
     assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
 
 
