@@ -270,7 +270,6 @@ REMAINING = {
     "tests/test_mpc_replan.py": 1,
     "tests/test_replan_check.py": 1,
     "tests/test_replan_reduced.py": 1,
-    "tests/test_simulate_compiled.py": 3,
     "tests/test_speed_paths.py": 1,
     "tests/test_sweep_plant.py": 1,
     "tests/test_sweep_run.py": 3,

@@ -202,7 +202,11 @@ def test_paper_tasks_at_1khz_against_the_continuous_law(system, make, loci_rel, 
     cont = Simulator(tr).run(task.x0, task.reference, task.T, every=1)
     zoh = Simulator(tr, control_rate=1000.0).run(task.x0, task.reference, task.T, every=1)
     assert zoh.meta["compiled"] and zoh.x.shape == cont.x.shape
-    loci = np.max(np.abs(zoh.y[:, 6:] - cont.y[:, 6:])) / np.max(np.ptp(cont.y[:, 6:], axis=0))
+    # the outputs: the object's pose, then the four contact loci
+    loci = slice(system.layout.q.size_of("object"), None)
+    loci = np.max(np.abs(zoh.y[:, loci] - cont.y[:, loci])) / np.max(
+        np.ptp(cont.y[:, loci], axis=0)
+    )
     force = np.max(np.abs(zoh.lam - cont.lam)) / np.max(np.abs(cont.lam))
     assert loci < loci_rel and force < force_rel, (loci, force)
     assert np.all(zoh.cone_ok == 1) and np.max(np.abs(zoh.error[-1])) < 1e-3
