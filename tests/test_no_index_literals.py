@@ -273,12 +273,10 @@ REMAINING = {
     "tests/test_speed_paths.py": 1,
     "tests/test_sweep_plant.py": 1,
     "tests/test_sweep_run.py": 3,
-    "tests/test_trust2_checks.py": 2,
     "tests/test_trust2_crosscheck.py": 2,
     "tests/test_trust2_misc.py": 1,
     "tests/test_trust2_plate.py": 1,
     "tests/test_trust_sweep_checks.py": 2,
-    "tests/test_viewer.py": 2,
 }
 
 

@@ -51,7 +51,7 @@ def setting():
     tr = Tracker(system, task.output)
     x0 = np.array(task.x0, float)
     assert max(system.consistency(x0).values()) < 1e-15
-    assert np.all(x0[9:12] == 0)  # the object level: omega = Phi2'
+    assert np.all(x0[system.layout.x["Phi2"]] == 0)  # the object level: omega = Phi2'
     return system, tr, x0
 
 
@@ -237,7 +237,8 @@ def test_a_loosened_normal_tolerance_is_not_called_a_flipped_chart(setting):
     system, tr, x0 = setting
     x, _ = planted(x0, "normal", 2, 2e-3)
     pa = x[ARM[2]][:3].copy()
-    x[12:15] = pa + 2e-6 * np.array([0.0, 0.0, 1.0])  # and a gap of 2e-6 at contact 2
+    # and a gap of 2e-6 at contact 2
+    x[ARM[2].start : ARM[2].start + 3] = pa + 2e-6 * np.array([0.0, 0.0, 1.0])
     rc = RunChecks(system, tr, Tolerances(normal=1e-2))
     rc.reset()
     with pytest.raises(SimulationError, match=r"gap \(.*\) at contact 2 is 2e-06 m > 1e-06"):

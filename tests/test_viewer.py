@@ -95,7 +95,8 @@ def test_html_holds_the_frames_of_the_run(html):
     idx = np.unique(np.linspace(0, rec.t.size - 1, FRAMES).round().astype(int))
     pos = np.array([k["value"] for k in tracks[".position"]["keys"]])
     assert pos.shape == (FRAMES, 3)
-    assert_allclose(pos, rec.x[idx, 6:9], atol=1e-12)
+    Lx = cr.paper_system().layout.x  # the system the fixture ran
+    assert_allclose(pos, rec.x[idx, Lx["X2"]], atol=1e-12)
     quat = np.array([k["value"] for k in tracks[".quaternion"]["keys"]])  # x y z w
     for q, k in zip(quat, idx, strict=True):
         x, y, z, w = q
@@ -108,7 +109,7 @@ def test_html_holds_the_frames_of_the_run(html):
         )
         import casadi as ca
 
-        assert_allclose(R, np.array(rot_rpy(ca.DM(rec.x[k, 9:12]))), atol=1e-9)
+        assert_allclose(R, np.array(rot_rpy(ca.DM(rec.x[k, Lx["Phi2"]]))), atol=1e-9)
     # Force arrows: length proportional to |F|; the largest has the default 0.15 m.
     Lam = LAMBDA
     c1, c2 = rec.lam[:, Lam["contact1"]], rec.lam[:, Lam["contact2"]]  # [Fx, Fy, Fz, Mz]
