@@ -276,7 +276,6 @@ REMAINING = {
     "tests/test_trust2_crosscheck.py": 2,
     "tests/test_trust2_misc.py": 1,
     "tests/test_trust2_plate.py": 1,
-    "tests/test_trust_sweep_checks.py": 2,
 }
 
 

@@ -92,7 +92,8 @@ def test_valid_state_passes_both(setting):
     assert v["min_squeeze_compression"] == pytest.approx(min(c[15], c[16]), abs=1e-14)
     assert v["min_squeeze_compression"] > SQUEEZE_MIN
     assert v["t_first_squeeze_lost"] == 0.0 and v["t_first_off_domain"] == 0.0
-    cos_pitch = [abs(np.cos(x[4])), abs(np.cos(x[16]))]  # the effectors' pitch angles
+    pitch = x[system.layout.x.indices(["pitch1", "pitch3"])]  # the effectors' pitch angles
+    cos_pitch = list(np.abs(np.cos(pitch)))
     assert v["min_arm_margin"] == pytest.approx(min(cos_pitch) / 1e-3, rel=1e-12)
 
 
