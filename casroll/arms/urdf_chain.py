@@ -95,6 +95,15 @@ def parse_chain(arm) -> dict:
         raise URDFError(f"URDF file {path}: the root element is <{robot.tag}>, not <robot>")
     links = {lk.get("name"): lk for lk in robot.findall("link")}
     joints = robot.findall("joint")
+    for tag, elements in (("link", robot.findall("link")), ("joint", joints)):
+        names = [el.get("name") for el in elements]
+        twice = sorted({n for n in names if names.count(n) > 1}, key=str)
+        if twice:  # a dict would keep the last silently; URDF names are unique
+            raise URDFError(
+                f"URDF file {path}: {len(twice)} {tag} name(s) declared more than once: "
+                f"{', '.join(map(repr, twice))}; each <{tag} name=...> must be unique: "
+                f"remove or rename the copies"
+            )
     for frame in (arm.root, arm.tip):
         if frame not in links:
             raise URDFError(
