@@ -201,7 +201,7 @@ def test_lean_law_with_a_joint_space_arm_equals_the_reference_law():
     x0 = centering_task(sys_).x0
     for _ in range(3):
         x = x0.copy()
-        x[28:] = rng.normal(0, 0.2, 10)
+        x[sys_.layout.x["nu"]] = rng.normal(0, 0.2, 10)
         y, yd = (np.array(a).ravel() for a in ref.output_fn(x))
         args = [x, y + 0.01, yd + 0.1, rng.normal(0, 1, 10), ref.params()]
         for a, b in zip(lean.law(*args), ref.law(*args), strict=True):
@@ -260,7 +260,8 @@ def test_compiled_rollout_equals_the_python_simulator(compiled, tracker, centeri
     X = compiled.direct("rollout")(task.x0, *R, tracker.params())[0]
     assert X.shape == (38, N) and res.x.shape == (N + 1, 38)
     assert_close(X.T, res.x[1:], 1e-10)
-    assert abs(res.x[-1, 8] - 0.6) < 1e-3  # the object was lifted by 0.1 m
+    z2 = tracker.system.layout.x.index("z2")
+    assert abs(res.x[-1, z2] - 0.6) < 1e-3  # the object was lifted by 0.1 m
 
 
 # ---------------------------------------------------------------------- the C example

@@ -205,7 +205,8 @@ def test_sampled_data_loop_equals_a_python_zero_order_hold(tmp_path):
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         got = min(row["min_cone_margin_1"], row["min_cone_margin_2"])
         assert got == pytest.approx(margin, abs=1e-9)
-        yN = np.concatenate([x[6:12], x[18:20], x[23:25]])
+        Lx = setup.tracker.system.layout.x
+        yN = np.concatenate([x[Lx["object"]], x[Lx["U1"]], x[Lx["U3"]]])
         assert row["final_position_error"] == pytest.approx(
             np.linalg.norm(ctx.y_ref_end[:3] - yN[:3]), abs=1e-12
         )
