@@ -6,6 +6,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from oracles import PAPER_LAYOUT
 
 from casroll.control.law import OUTPUT_I, OUTPUT_II, Tracker
 from casroll.model.layout import LAMBDA, Layout, vector
@@ -82,7 +83,8 @@ def test_results_carry_the_names(system, tmp_path):
     back = SimResult.load(res.save(tmp_path / "r.npz"))
     assert back.meta["layout"]["x"]["labels"] == list(system.layout.x.labels)
     assert np.array_equal(back.column("x", "u1"), res.x[:, system.layout.x.index("u1")])
-    assert np.array_equal(back.column("tau", "tau[z1]"), res.tau[:, 2])
+    z1 = PAPER_LAYOUT["tau"]["tau[z1]"]  # stated apart from the layout that names it
+    assert np.array_equal(back.column("tau", "tau[z1]"), res.tau[:, z1])
     with pytest.raises(KeyError, match="no column 'u9'"):
         back.column("x", "u9")
 

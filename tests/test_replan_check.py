@@ -37,7 +37,8 @@ def test_moved_state_is_a_defect(window):
     tr = rp.planner.transcription
     X, Xc, W = tr.unpack(rp.last.V)
     Xc = Xc.copy()
-    Xc[20, 4] += 1e-3  # a contact coordinate at interval 2, point 2
+    u2 = rp.problem.system.layout.x.index("u2")
+    Xc[u2, 4] += 1e-3  # index-ok: Xc is (nx, K): u2 at interval 2, point 2
     name, viol = rp.check(tr.pack(X, Xc, W), lbx, ubx)
     assert "collocation defect" in name and viol > 1e-5
 

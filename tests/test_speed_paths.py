@@ -121,7 +121,8 @@ def test_bad_arguments_are_clear_errors(tracker):
     vm = compiled_law(tracker, "vm")
     x = _states(tracker.system, 1, seed=1)[0]
     with pytest.raises(ValueError, match="needs 38x1 values"):
-        vm(x[:-1], np.zeros(10), np.zeros(10), np.zeros(10), tracker.params())
+        short = x[:-1]  # index-ok: a state one entry short, not a block
+        vm(short, np.zeros(10), np.zeros(10), np.zeros(10), tracker.params())
 
 
 def test_tracker_law_stays_the_sx_function_for_graphs(tracker):

@@ -41,7 +41,7 @@ def test_push_obeys_newtons_law_for_the_ball(state):
     s, x, tau = state
     pp = ParametricPlant(s)
     th = theta_of(RigidBody.solid_sphere(2.4, 0.1))
-    R2 = np.array(rot_rpy(x[9:12]))
+    R2 = np.array(rot_rpy(x[s.layout.x["Phi2"]]))
     for F in (np.zeros(3), np.array([3.0, -7.0, 12.0])):
         w = np.concatenate([F, [0.4, -0.2, 0.3]])
         xd, lam = (np.array(v).ravel() for v in pp.dynamics(x, tau, th, w))
