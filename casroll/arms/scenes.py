@@ -15,12 +15,21 @@ from __future__ import annotations
 import math
 
 from casroll.arms.joint import JointArm
-from casroll.arms.spec import ArmSpec, resolve_urdf
+from casroll.arms.spec import SCENES, ArmSpec, resolve_urdf
 from casroll.arms.urdf import URDFArm
+from casroll.base.errors import ConfigError
 from casroll.model.rigid import RigidBody
 from casroll.model.system import TwoArmSystem, paper_system
 
-__all__ = ["ARMS", "PLATE", "arms_system", "panda_ur5", "puma_pair", "ur5_pair"]
+__all__ = [
+    "ARMS",
+    "PLATE",
+    "arms_system",
+    "named_specs",
+    "panda_ur5",
+    "puma_pair",
+    "ur5_pair",
+]
 
 #: The plate's thickness [m]: the effector frame sits this far out along the flange's z.
 PLATE_THICKNESS = 0.01
@@ -159,3 +168,16 @@ __all__ += [
     "ur5",
     "ur5_spec",
 ]
+
+
+def named_specs(name: str) -> tuple[ArmSpec, ArmSpec]:
+    """The two arms of a named URDF scene as specs: ``ur5``
+    (:func:`ur5_pair`) or ``panda``
+    (:func:`panda_ur5`); their payload is :data:`~casroll.arms.spec.EFFECTOR`."""
+    if name == "ur5":
+        return ur5_spec(+1), ur5_spec(-1)
+    if name == "panda":
+        from casroll.arms.panda import panda_spec
+
+        return panda_spec(+1), ur5_spec(-1)
+    raise ConfigError(f"no named URDF scene {name!r}; named: {', '.join(SCENES)}")

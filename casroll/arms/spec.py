@@ -2,9 +2,9 @@
 
 A spec says which URDF chain an arm is and where it stands; :meth:`ArmSpec.arm` builds the
 :class:`~casroll.arms.urdf.URDFArm`. The named URDF scenes are specs
-(:func:`named_specs`), and the files ``casroll/data/scenes/*.toml`` (printed by ``casroll
-scene NAME``) are the same specs as configuration tables, so a copy of one is the start of
-a scene of your own::
+(:func:`casroll.arms.scenes.named_specs`), and the files ``casroll/data/scenes/*.toml``
+(printed by ``casroll scene NAME``) are the same specs as configuration tables, so a copy
+of one is the start of a scene of your own::
 
     [model]
     arms = "scene"
@@ -46,7 +46,6 @@ __all__ = [
     "EFFECTOR",
     "SCENES",
     "ArmSpec",
-    "named_specs",
     "payload_from_table",
     "scene_file",
     "scene_text",
@@ -290,18 +289,3 @@ def scene_file(name: str) -> Path:
 def scene_text(name: str) -> str:
     """The text of a shipped scene file (what ``casroll scene NAME`` prints)."""
     return scene_file(name).read_text(encoding="utf-8")
-
-
-def named_specs(name: str) -> tuple[ArmSpec, ArmSpec]:
-    """The two arms of a named URDF scene as specs: ``ur5``
-    (:func:`~casroll.arms.scenes.ur5_pair`) or ``panda``
-    (:func:`~casroll.arms.scenes.panda_ur5`); their payload is :data:`EFFECTOR`."""
-    from casroll.arms import scenes
-
-    if name == "ur5":
-        return scenes.ur5_spec(+1), scenes.ur5_spec(-1)
-    if name == "panda":
-        from casroll.arms.panda import panda_spec
-
-        return panda_spec(+1), scenes.ur5_spec(-1)
-    raise ConfigError(f"no named URDF scene {name!r}; named: {', '.join(SCENES)}")
