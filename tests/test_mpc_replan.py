@@ -56,7 +56,8 @@ def test_replan_warm_equals_cold(small):
     assert np.abs(warm.X - cold.X).max() < 1e-4
     x0 = rp.consistent(x2)
     assert np.abs(warm.X[0] - x0).max() < 1e-12
-    assert np.abs(x0[6:12] - x2[6:12]).max() < 1e-12  # measured pose kept
+    pose = problem.system.layout.x["object"]
+    assert np.abs(x0[pose] - x2[pose]).max() < 1e-12  # measured pose kept
     assert warm.cone_margin().min() > -1e-6
     # the reference: the task's object path, the window's contacts, absolute time
     off = rp._offline.sample(ref2.t)

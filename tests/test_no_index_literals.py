@@ -265,10 +265,7 @@ def test_a_planted_old_line_fails_the_tree_check_with_file_and_line():
 #: file fails, and a count above the real one must be lowered). Not done for lack of time in
 #: the change that added this check; each is a plain literal into x, q, U, nu, tau, lam or y.
 REMAINING = {
-    "tests/test_mpc_replan.py": 1,
-    "tests/test_replan_reduced.py": 1,
     "tests/test_trust2_crosscheck.py": 2,
-    "tests/test_trust2_misc.py": 1,
     "tests/test_trust2_plate.py": 1,
 }
 

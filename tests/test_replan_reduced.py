@@ -71,7 +71,7 @@ def test_reduced_window_equals_the_full_window(setup):
     rw = red.window_nlp
     for t in (0.05, 0.1, 0.15, 0.2):
         xm = plan.state([t])[0].copy()
-        xm[6:9] += rng.normal(0, 0.5e-3, 3)
+        xm[system.layout.x["X2"]] += rng.normal(0, 0.5e-3, 3)
         ref_f, ref_r = full.replan(t, xm), red.replan(t, xm)
         assert red.last.meta["window_nlp"].startswith("reduced")
         assert full.last.meta["window_nlp"] == "full"

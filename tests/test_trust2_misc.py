@@ -446,7 +446,7 @@ def test_nothing_is_built_inside_a_control_period(monkeypatch):
         ("mpc_law_maps", False),
         ("qpoases", False),
     ]
-    row = ep.summary(0.5, ep.x[-1, 6:9])
+    row = ep.summary(0.5, ep.x[-1, system.layout.x["X2"]])
     assert row["controller_setup_ms"] >= 0 and "controller_ms_max" in row
 
 
