@@ -262,12 +262,10 @@ def test_a_planted_old_line_fails_the_tree_check_with_file_and_line():
 
 
 #: Hits not yet replaced, per file (a ratchet: a file may only go down; a new hit or a new
-#: file fails, and a count above the real one must be lowered). Not done for lack of time in
-#: the change that added this check; each is a plain literal into x, q, U, nu, tau, lam or y.
-REMAINING = {
-    "tests/test_trust2_crosscheck.py": 2,
-    "tests/test_trust2_plate.py": 1,
-}
+#: file fails, and a count above the real one must be lowered). Empty: every hit of the
+#: change that added this check has been replaced by a layout look-up or carries an
+#: ``# index-ok`` pragma; keep it empty (a new literal reads the layout instead).
+REMAINING: dict[str, int] = {}
 
 
 def test_no_index_literal_into_a_system_vector_outside_the_layout():

@@ -173,8 +173,9 @@ def test_a_recording_with_effector_1_moved_in_its_plate_is_replayed_3mm_off(agre
 
     system, rec, _, base = agreeing
     x = rec.x.copy()
-    R1 = np.stack([_rpy_R(phi) for phi in x[:, 3:6]])
-    x[:, 0:3] += 3e-3 * R1[:, :, 0]
+    Lx = system.layout.x
+    R1 = np.stack([_rpy_R(phi) for phi in x[:, Lx.indices(["roll1", "pitch1", "yaw1"])]])
+    x[:, Lx.indices(["x1", "y1", "z1"])] += 3e-3 * R1[:, :, 0]
     moved = dataclasses.replace(rec, x=x)
     rp2 = replay(system, moved, SETTINGS)
     cmp = compare(system, moved, rp2, SETTINGS)

@@ -229,7 +229,7 @@ def test_plan_with_the_margin_stays_on_the_plates_and_the_edge_plan_stops(
     plan = Plan.load(plan_dir / "plan.npz")
     X = np.vstack([plan.X, plan.Xc])  # nodes and collocation points
     bound = HALF - MARGIN
-    on = np.abs(X[:, [18, 19, 23, 24]]).max()
+    on = max(np.abs(X[:, plan.block(b)]).max() for b in ("U1", "U3"))  # the plate (u, v)
     assert bound - 1e-6 < on <= bound + 1e-8  # active, held to IPOPT's bound relaxation
     ps = json.loads((plan_dir / "plan_summary.json").read_text())
     assert ps["edge_margin_m"] == MARGIN
