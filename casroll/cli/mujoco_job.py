@@ -30,6 +30,8 @@ OPTIONS = {
     "friction_scale": "friction_scale",
     "seed": "seed",
 }
+#: The options that set the tactile pads (read by the estimator only).
+PAD_OPTIONS = ("tactile_noise", "latency", "seed")
 
 
 class GraspLostError(RuntimeError):
@@ -71,7 +73,7 @@ def prepare(args: argparse.Namespace, cfg: dict):
     """The options into ``cfg['mujoco']``, checked; the task prepared (bad input: exit 2)."""
     from casroll.mujoco.loop import require_mujoco
     from casroll.mujoco.run import prepare_task
-    from casroll.scenario.config import check_mujoco_values
+    from casroll.scenario.config import ConfigError, check_mujoco_values
 
     require_mujoco()  # a missing extra is reported before any work
     m = cfg["mujoco"]
@@ -82,6 +84,13 @@ def prepare(args: argparse.Namespace, cfg: dict):
         if v is not None:
             m[key] = v
     names = {k: f"--{k.replace('_', '-')}" for k in OPTIONS}
+    unused = [names[k] for k in PAD_OPTIONS if getattr(args, k, None) is not None]
+    if not m["estimator"] and unused:  # they set the tactile pads, which only the EKF reads
+        raise ConfigError(
+            f"{', '.join(unused)} set(s) the tactile pads of the estimator, which the law does "
+            f"not read with --true-state (mujoco.estimator = false): drop {', '.join(unused)} "
+            f"or use --estimator"
+        )
     try:
         check_mujoco_values(m)
     except Exception as err:  # name the option, not the key, when the option set it

@@ -182,21 +182,57 @@ class RollingEKF:
     # ------------------------------------------------------------------ filtering
     def start(self, x0, P0) -> None:
         """Start from the estimate ``x0`` with covariance ``P0`` (nx x nx, or its diagonal)."""
-        self.x = np.asarray(x0, float).copy()
+        n = self.system.layout.x.size
+        x0 = np.asarray(x0, float).ravel()
         P0 = np.asarray(P0, float)
-        self.P = np.diag(P0) if P0.ndim == 1 else P0.copy()
+        if x0.size != n or not np.all(np.isfinite(x0)):
+            raise ValueError(
+                f"RollingEKF.start: x0 must be {n} finite numbers (the system's state), got "
+                f"{x0.size} with {int(np.sum(~np.isfinite(x0)))} non-finite"
+            )
+        P = np.diag(P0) if P0.ndim == 1 else P0.copy()
+        if P.shape != (n, n) or not np.all(np.isfinite(P)):
+            raise ValueError(
+                f"RollingEKF.start: P0 must be {n} finite variances or a finite {n} x {n} "
+                f"covariance, got shape {P0.shape}"
+            )
+        if np.any(np.linalg.eigvalsh(0.5 * (P + P.T)) < -1e-12 * max(1.0, np.abs(P).max())):
+            raise ValueError(
+                "RollingEKF.start: P0 must be a covariance (symmetric, no negative variance)"
+            )
+        self.x, self.P = x0.copy(), P
+
+    def _started(self, what: str) -> None:
+        if self.x is None:
+            raise RuntimeError(f"RollingEKF.{what} before start(x0, P0): start the filter first")
 
     def predict(self, tau) -> None:
-        xn, F = self.process(self.x, np.asarray(tau, float))
+        self._started("predict")
+        tau = np.asarray(tau, float).ravel()
+        nu = self.system.layout.tau.size
+        if tau.size != nu or not np.all(np.isfinite(tau)):
+            raise ValueError(
+                f"RollingEKF.predict: tau must be {nu} finite numbers (the held input), got "
+                f"{tau.size} with {int(np.sum(~np.isfinite(tau)))} non-finite"
+            )
+        xn, F = self.process(self.x, tau)
         F = np.array(F)
         self.x = np.ravel(np.array(xn))
         self.P = F @ self.P @ F.T + self.Q
 
     def update(self, z) -> np.ndarray:
         """Correct by the measurement ``z``; returns the normalised innovation squared."""
+        self._started("update")
         zh, H = self.measure(self.x)
         H = np.array(H)
-        r = np.asarray(z, float) - np.ravel(np.array(zh))
+        z = np.asarray(z, float).ravel()
+        if z.size != H.shape[0] or not np.all(np.isfinite(z)):
+            raise ValueError(
+                f"RollingEKF.update: z must be {H.shape[0]} finite numbers "
+                f"(measurement_layout), got {z.size} with {int(np.sum(~np.isfinite(z)))} "
+                f"non-finite"
+            )
+        r = z - np.ravel(np.array(zh))
         S = H @ self.P @ H.T + self.R
         K = np.linalg.solve(S, H @ self.P).T
         self.x = self.x + K @ r

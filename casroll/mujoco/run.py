@@ -50,7 +50,7 @@ from casroll.mujoco.loop import (
 )
 from casroll.mujoco.scene import PlantModel, build_spec
 from casroll.mujoco.sensors import EstimatorSource, SensorSettings, TactilePads
-from casroll.scenario.config import build_system
+from casroll.scenario.config import ConfigError, build_system
 from casroll.scenario.tasks import TASKS, Task, law_params, make_task, simulator_options
 from casroll.sim.result import SimResult
 
@@ -198,6 +198,20 @@ def prepare_task(cfg: dict, name: str, options: MujocoOptions | None = None) -> 
                 f"{' or '.join(repr(v) for v in ok)}"
             )
     options = options or options_from_config(cfg)
+    T, rate = float(cfg["simulate"]["T"]), options.control_rate
+    periods = round(T * rate)
+    if periods < 1 or abs(periods / rate - T) > 1e-9:  # the loop's rule, before any work
+        raise ConfigError(
+            f"casroll mujoco: simulate.T = {T:g} s must be a whole number (>= 1) of control "
+            f"periods 1/mujoco.control_rate = {1.0 / rate:g} s; change simulate.T or "
+            f"mujoco.control_rate"
+        )
+    if options.estimator and options.latency >= T:
+        raise ConfigError(
+            f"casroll mujoco: mujoco.latency = {options.latency:g} s is not shorter than "
+            f"simulate.T = {T:g} s: no tactile reading that old arrives within the run (the "
+            f"pads would repeat their first one); give a latency below T"
+        )
     system = build_system(cfg)
     task = make_task(system, name, cfg)
     tracker = Tracker(system, task.output)
@@ -326,8 +340,10 @@ def run_task(
         task=name,
         model=model_definition(system),  # the model the law was made with
         model_hash=model_hash(system),
-        plant_model={"object_mass_scale": opt.object_mass_scale,
-                     "friction_scale": opt.friction_scale},
+        plant_model={
+            "object_mass_scale": opt.object_mass_scale,
+            "friction_scale": opt.friction_scale,
+        },
         sensors=(
             {"tactile_noise": opt.tactile_noise, "latency": opt.latency, "seed": opt.seed}
             if opt.estimator
@@ -348,8 +364,12 @@ def run_task(
                 params=pt.params,
                 compiled=compiled,
             )
-            ref.meta.update(task=name, model=model_definition(system),
-                            model_hash=model_hash(system), plant="casroll")
+            ref.meta.update(
+                task=name,
+                model=model_definition(system),
+                model_hash=model_hash(system),
+                plant="casroll",
+            )
         cmp = compare_loops(system, run, ref, skip=opt.skip)
     est = estimation_errors(system, run.result.x, run.x_law) if opt.estimator else None
     out = MujocoTaskRun(name, system, run, ref, cmp, est, {})

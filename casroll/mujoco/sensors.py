@@ -44,6 +44,10 @@ class SensorSettings:
             raise ValueError(f"SensorSettings: noise must be >= 0 [m], got {self.noise!r}")
         if not (math.isfinite(self.latency) and self.latency >= 0):
             raise ValueError(f"SensorSettings: latency must be >= 0 [s], got {self.latency!r}")
+        if isinstance(self.seed, bool) or not (
+            isinstance(self.seed, (int, np.integer)) and self.seed >= 0
+        ):
+            raise ValueError(f"SensorSettings: seed must be an integer >= 0, got {self.seed!r}")
 
 
 def _chart_inverse(surface, name: str) -> ca.Function:
@@ -65,6 +69,8 @@ class TactilePads:
     settings: SensorSettings = field(default_factory=SensorSettings)
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"TactilePads: dt must be MuJoCo's step > 0 [s], got {self.dt!r}")
         self.delay = int(round(self.settings.latency / self.dt))
         # the newest sample is one MuJoCo step old (contacts are those at a step's start)
         self.buffer: deque = deque(maxlen=max(self.delay, 1))
