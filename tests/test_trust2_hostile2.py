@@ -115,7 +115,7 @@ def _started(system, x0):
         ),
         # were accepted silently
         (
-            lambda s, x: RollingEKF(s, 1e-3).start(x[:5], np.zeros(5)),
+            lambda s, x: RollingEKF(s, 1e-3).start(x[:5], np.zeros(5)),  # index-ok: too short
             r"x0 must be 38 finite numbers \(the system's state\), got 5",
         ),
         (
