@@ -163,3 +163,18 @@ def test_tactile_pads_inputs_checked_by_name(paper, make, match):
     with pytest.raises(ValueError, match=match):
         make(paper[0], SensorSettings, TactilePads)
     TactilePads(paper[0], 1e-4, SensorSettings(seed=np.int64(3)))  # numpy integers are fine
+
+
+# ------------------------------------------------------ a posture for an arm without one
+def test_posture_on_a_six_joint_scene_arm_is_refused():
+    """``posture`` weights a redundant arm's self-motion output; on a UR5 it was accepted
+    and silently dropped (the run's numbers equal those without it)."""
+    from casroll.arms.spec import scene_file
+    from casroll.base.errors import ConfigError
+    from casroll.scenario.config import load_config
+
+    path = scene_file("ur5")
+    with pytest.raises(ConfigError, match=r"^model.arm1.posture: the chain has 6 joints") as e:
+        load_config(path, overrides=["model.arm1.posture=[1,1,1,1,1,1]"])
+    assert "\n" not in str(e.value)
+    load_config(scene_file("panda"))  # a 7-joint arm's posture is still taken

@@ -260,7 +260,7 @@ def spec_from_table(table: Any, where: str, base: Path | None, name: str) -> Arm
     spec = ArmSpec(**kw)
     try:  # read the URDF and check the chain, home and posture now (no adam yet)
         arm = spec.arm(None)
-        if spec.posture is not None:
+        if spec.posture is not None and arm.redundancy >= 1:
             arm.posture_weights()
     except ValueError as err:
         msg = str(err)
@@ -276,6 +276,11 @@ def spec_from_table(table: Any, where: str, base: Path | None, name: str) -> Arm
                 key = k
                 break
         raise ConfigError(f"{where}.{key}: {msg}") from None
+    if spec.posture is not None and arm.redundancy < 1:  # was dropped silently
+        raise ConfigError(
+            f"{where}.posture: the chain has {arm.n} joints and no redundancy, so there is no "
+            f"posture output to weight (a 7-joint arm has one): drop posture"
+        )
     return spec
 
 
