@@ -57,6 +57,7 @@ from casroll.sim.result import SimResult
 __all__ = [
     "MujocoOptions",
     "MujocoTaskRun",
+    "PreparedTask",
     "check_scene",
     "estimation_errors",
     "options_from_config",
