@@ -55,7 +55,9 @@ def _append(path: Path, text: str) -> None:
 
 def test_a_planted_upward_import_is_reported(tmp_path):
     root = _tree(tmp_path)
-    _append(root / "casroll/model/geometry.py", "def _f():\n    from casroll.cli.driver import main\n")
+    _append(
+        root / "casroll/model/geometry.py", "def _f():\n    from casroll.cli.driver import main\n"
+    )
     found = violations(root)
     (v,) = [line for line in found if not line.startswith("import cycle")]
     assert "casroll/model/geometry.py" in v and "casroll.cli.driver (cli), a layer above" in v
@@ -95,8 +97,8 @@ def test_names_of_the_modules_that_became_packages():
     from casroll.arms import JointArm, RigidEffector
     from casroll.cli import exit_status, main
     from casroll.control import OUTPUT_I, Tracker
-    from casroll.control.law import Tracker as T2
+    from casroll.control.law import Tracker as LawTracker
 
-    assert Tracker is T2 and callable(main) and callable(exit_status)
+    assert Tracker is LawTracker and callable(main) and callable(exit_status)
     assert RigidEffector.__module__ == "casroll.model.effector"
     assert JointArm.__module__ == "casroll.arms.joint" and OUTPUT_I is not None

@@ -139,7 +139,9 @@ def test_simulator_arguments_are_typed(setup):
         Simulator("tracker")
     with pytest.raises(ValueError, match=r"tolerances must be a casroll\.sim\.checks\.Tolerances"):
         Simulator(sim.tracker, tolerances={"gap": 1e-6})
-    with pytest.raises(ValueError, match=r"reference must be a casroll\.control\.references\.Quintic"):
+    with pytest.raises(
+        ValueError, match=r"reference must be a casroll\.control\.references\.Quintic"
+    ):
         sim.run(task.x0, np.zeros(10), 0.1)
     with pytest.raises(ValueError, match=r"reference has non-finite entries"):
         sim.run(task.x0, Quintic.make(np.full(10, np.nan), np.zeros(10)), 0.1)
