@@ -10,27 +10,16 @@ model. ``python3 benchmarks/bench_law_paths.py [--rounds 15]``.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
 import numpy as np
+from _machine import cpu_model  # benchmarks/_machine.py (scripts run from benchmarks/)
 
 import casroll as cr
 from casroll.codegen import compiled_law
 from casroll.control.law import OUTPUT_I, Tracker
 from casroll.scenario.tasks import centering_task
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> None:

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 from collections import defaultdict
 
 import numpy as np
+from _machine import cpu_model  # benchmarks/_machine.py (scripts run from benchmarks/)
 
 import casroll.mujoco.loop as loop_mod
 from casroll.codegen.loader import DirectFunction
@@ -63,17 +63,6 @@ class _TimedLaw(DirectFunction):
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
         self.call = _timed("law", self.call)
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def per_period(name: str, n_periods: int, per: int) -> tuple[float, float]:

@@ -14,6 +14,7 @@ import statistics
 import time
 
 import numpy as np
+from _machine import cpu_model  # benchmarks/_machine.py (scripts run from benchmarks/)
 
 import casroll as cr
 from casroll.control.law import OUTPUT_I, Tracker
@@ -28,17 +29,6 @@ class _OldPlates(Simulator):
     @property
     def _plates(self):
         return plate_edges(self.system)
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 def main() -> None:

@@ -62,7 +62,7 @@ def main(argv=None) -> dict:
     logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress: stderr
     args, parser = parse_args(argv)
     try:  # a new folder; --out: a new or empty one (never an earlier run's)
-        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+        folder = ResultsFolder.open(args.out, NAME)
     except InputError as err:
         parser.error(str(err))
     out = folder.path

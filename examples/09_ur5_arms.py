@@ -56,7 +56,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--T", type=float, default=3.0, help="duration of each task [s]")
     args = ap.parse_args(argv)
     try:  # a new folder; --out: a new or empty one (never an earlier run's)
-        folder = ResultsFolder.claim(args.out, NAME) if args.out else ResultsFolder.new(NAME)
+        folder = ResultsFolder.open(args.out, NAME)
     except InputError as err:
         ap.error(str(err))
     out = folder.path

@@ -108,6 +108,14 @@ class ResultsFolder:
             ) from None
 
     @classmethod
+    def open(cls, out, command: str, command_line: str = "") -> ResultsFolder:
+        """``--out`` claimed (:meth:`claim`: a new or empty folder) when given, else a new
+        folder (:meth:`new`): never an earlier run's folder."""
+        if out:
+            return cls.claim(out, command, command_line)
+        return cls.new(command, command_line=command_line)
+
+    @classmethod
     def claim(cls, path, command: str, command_line: str = "") -> ResultsFolder:
         """The folder given with ``--out``: made if new; if it exists it must be empty.
 
