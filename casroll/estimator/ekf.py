@@ -25,10 +25,20 @@ the contacts on them put the contact points and normals in the world, which fix 
 object's position and all of its orientation but the turn about the line through the two
 contacts (for a ball, that turn changes no measured quantity and no force: the filter
 carries it by the rolling kinematics, dead reckoning).
+
+Evaluation (``evaluation``): the filter's numeric calls of :attr:`~RollingEKF.process` and
+:attr:`~RollingEKF.measure` run as generated C (``casroll.codegen.compile_functions``,
+cached by content in the per-user cache, built once: measured 37 s of compiler CPU for the
+paper's model at ``-O1``) through ``Function.buffer()``. ``"auto"`` (default) falls back
+to CasADi's virtual machine, with a warning, when no C compiler works; ``"compiled"``
+raises instead; ``"vm"`` uses the virtual machine. The compiled and VM paths give the same
+numbers (measured bitwise; ``tests/test_estimator_compiled.py`` asserts 1e-12). The
+process step: 0.22 ms compiled against 1.25 ms in the VM (CPU, the paper's model).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -36,9 +46,27 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.errors import CompilerError
+from casroll.codegen.library import compile_functions
+from casroll.codegen.loader import DirectFunction
 from casroll.model.system import TwoArmSystem
 
-__all__ = ["EKFNoise", "RollingEKF", "measurement_layout", "observability"]
+__all__ = [
+    "EKF_FLAGS",
+    "EVALUATIONS",
+    "EKFNoise",
+    "RollingEKF",
+    "measurement_layout",
+    "observability",
+]
+
+log = logging.getLogger("casroll.estimator")
+
+#: The choices of :class:`RollingEKF`'s ``evaluation``.
+EVALUATIONS = ("auto", "compiled", "vm")
+#: Flags of the filter's library: ``-O1`` (the process step is 327 k SX instructions:
+#: 37 s of compiler CPU at -O1, 0.22 ms per call); no contraction, as the VM rounds.
+EKF_FLAGS = "-O1 -fno-semantic-interposition -ffp-contract=off"
 
 
 @dataclass(frozen=True)
@@ -85,14 +113,21 @@ def measurement_layout(system: TwoArmSystem) -> dict[str, slice]:
 @dataclass(eq=False)
 class RollingEKF:
     """The filter (module docstring). ``period`` [s] of the control loop, ``latency`` [s]
-    of the tactile pads."""
+    of the tactile pads; ``evaluation`` of the numeric calls, one of :data:`EVALUATIONS`
+    (module docstring; the library is built or loaded at the first :meth:`start`)."""
 
     system: TwoArmSystem
     period: float
     latency: float = 1e-3
     noise: EKFNoise = field(default_factory=EKFNoise)
+    evaluation: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.evaluation not in EVALUATIONS:
+            raise ValueError(
+                f"RollingEKF: evaluation must be one of {', '.join(EVALUATIONS)}, got "
+                f"{self.evaluation!r}"
+            )
         if not (math.isfinite(self.period) and self.period > 0):
             raise ValueError(f"RollingEKF: period must be > 0 [s], got {self.period!r}")
         if not (math.isfinite(self.latency) and self.latency >= 0):
@@ -157,6 +192,37 @@ class RollingEKF:
         return ca.Function(f"{s.name}_ekf_measure", [x], [z, ca.jacobian(z, x)], ["x"], ["z", "H"])
 
     @cached_property
+    def numeric(self) -> tuple[DirectFunction, DirectFunction, str, str]:
+        """``(process, measure, path, source)``: the two Functions for numeric calls
+        (buffer()-based), ``path`` ``"compiled"`` or ``"vm"`` and where they come from."""
+        vm = (DirectFunction(self.process), DirectFunction(self.measure))
+        if self.evaluation == "vm":
+            return (*vm, "vm", "requested (evaluation='vm')")
+        try:
+            lib = compile_functions(
+                {"process": [self.process], "measure": [self.measure]},
+                f"ekf_{self.system.name}",
+                flags=EKF_FLAGS,
+                jobs=1,
+            )
+        except CompilerError as err:
+            if self.evaluation == "compiled":
+                raise
+            log.warning("%s: the EKF runs on CasADi's virtual machine (slow)", err)
+            return (*vm, "vm", f"no compiled filter: {err}")
+        return (
+            lib.fast(self.process.name()),
+            lib.fast(self.measure.name()),
+            "compiled",
+            str(lib.library),
+        )
+
+    @property
+    def path(self) -> str:
+        """``"compiled"`` or ``"vm"``: how the filter's numeric calls are evaluated."""
+        return self.numeric[2]
+
+    @cached_property
     def R(self) -> np.ndarray:
         """Measurement covariance (diagonal)."""
         L = self.system.layout
@@ -200,6 +266,7 @@ class RollingEKF:
             raise ValueError(
                 "RollingEKF.start: P0 must be a covariance (symmetric, no negative variance)"
             )
+        _ = self.numeric  # build or load the compiled filter now, not in the first period
         self.x, self.P = x0.copy(), P
 
     def _started(self, what: str) -> None:
@@ -215,16 +282,22 @@ class RollingEKF:
                 f"RollingEKF.predict: tau must be {nu} finite numbers (the held input), got "
                 f"{tau.size} with {int(np.sum(~np.isfinite(tau)))} non-finite"
             )
-        xn, F = self.process(self.x, tau)
-        F = np.array(F)
-        self.x = np.ravel(np.array(xn))
+        proc = self.numeric[0]
+        proc.in_np[0][:] = self.x
+        proc.in_np[1][:] = tau
+        proc.call()
+        F = _dense(proc, 1)
+        self.x = proc.out_np[0].copy()
         self.P = F @ self.P @ F.T + self.Q
 
     def update(self, z) -> np.ndarray:
         """Correct by the measurement ``z``; returns the normalised innovation squared."""
         self._started("update")
-        zh, H = self.measure(self.x)
-        H = np.array(H)
+        meas = self.numeric[1]
+        meas.in_np[0][:] = self.x
+        meas.call()
+        zh = meas.out_np[0].copy()
+        H = _dense(meas, 1)
         z = np.asarray(z, float).ravel()
         if z.size != H.shape[0] or not np.all(np.isfinite(z)):
             raise ValueError(
@@ -232,7 +305,7 @@ class RollingEKF:
                 f"(measurement_layout), got {z.size} with {int(np.sum(~np.isfinite(z)))} "
                 f"non-finite"
             )
-        r = z - np.ravel(np.array(zh))
+        r = z - zh
         S = H @ self.P @ H.T + self.R
         K = np.linalg.solve(S, H @ self.P).T
         self.x = self.x + K @ r
@@ -240,6 +313,22 @@ class RollingEKF:
         self.P = IKH @ self.P @ IKH.T + K @ self.R @ K.T  # Joseph form
         self.P = 0.5 * (self.P + self.P.T)
         return float(r @ np.linalg.solve(S, r))
+
+
+def _dense(fn: DirectFunction, j: int) -> np.ndarray:
+    """Output ``j`` of ``fn`` (after its call) as a dense matrix (a new array)."""
+    nrow, ncol, colind, row = fn.sparsity_out[j]
+    out = np.zeros((nrow, ncol))
+    if colind is None:
+        out[:] = fn.out_np[j].reshape(ncol, nrow).T
+        return out
+    flat = getattr(fn, "_casroll_flat", {}).get(j)
+    if flat is None:  # row-major positions of the nonzeros (column-major order), once
+        cols = np.repeat(np.arange(ncol), np.diff(colind))
+        flat = row * ncol + cols
+        fn.__dict__.setdefault("_casroll_flat", {})[j] = flat
+    out.flat[flat] = fn.out_np[j]
+    return out
 
 
 def observability(
