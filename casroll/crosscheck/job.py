@@ -1,6 +1,7 @@
 """``casroll crosscheck RUN.npz`` (or ``PLAN.npz``): the job behind the CLI command.
 
-Reads the recording, checks that it was made with the configured model, writes the MJCF
+Reads the recording, checks that it was made with the configured model and that its motion
+follows from its forces (:mod:`casroll.crosscheck.motion`), writes the MJCF
 (``crosscheck_scene.xml``), replays it in MuJoCo, and writes ``crosscheck_summary.json``,
 ``crosscheck.npz`` (the error series) and two figures into the results folder. A plan is
 checked against the model it was planned with (its recorded object mass).
@@ -19,6 +20,7 @@ import numpy as np
 
 from casroll.base.files import atomic_write, save_npz
 from casroll.base.progress import Steps
+from casroll.crosscheck.motion import check_motion
 from casroll.crosscheck.replay import replay
 from casroll.crosscheck.report import Targets, compare, plot_comparison
 from casroll.crosscheck.scene import ContactSettings
@@ -64,7 +66,12 @@ def crosscheck(
     settings: ContactSettings | None = None,
     targets: Targets | None = None,
 ):
-    """Replay ``rec`` in MuJoCo and compare: returns ``(Replay, Comparison)``."""
+    """Replay ``rec`` in MuJoCo and compare: returns ``(Replay, Comparison)``.
+
+    Raises :class:`~casroll.io.recording.RecordingError` when the recorded motion does not
+    follow from the recorded forces (:func:`casroll.crosscheck.motion.check_motion`).
+    """
+    check_motion(system, rec)
     settings = settings or ContactSettings()
     targets = targets or Targets()
     rp = replay(system, rec, settings)
@@ -87,6 +94,7 @@ def prepare(cfg: dict, path: Path) -> tuple[TwoArmSystem, Recording, ContactSett
     rec = load_recording(path)
     system = _system_for(cfg, rec)
     check_model(rec, system)
+    check_motion(system, rec)
     T = cfg["crosscheck"]["T"]
     if T > 0:
         rec = rec.head(T)

@@ -6,17 +6,20 @@ are free, pushed by the recorded arm wrench). Prescribing both effectors fully w
 over-constrain the grasp: the squeeze and the twist, which casroll sets with its spare
 inputs, would then be decided by MuJoCo's penetration instead of by the arm forces.
 
-Prescribed joints: before every step their positions and velocities are set to casroll's
-(interpolated by quintic Hermite polynomials through ``q, q', q''`` at the recorded
-samples) and ``qfrc_applied = armature * q''`` gives them casroll's acceleration within the
-step; their large armature keeps the contact from pushing them. The arm wrench of effector
-2 (``tau`` block ``arm2``: the force on the frame origin and the RPY generalised torque, cubic
-Hermite in time) is applied as a world force and torque at the effector's centre of mass
-(``xfrc_applied``).
+Prescribed joints: before every step their positions and velocities are set to the
+recording's (interpolated by quintic Hermite polynomials through ``q, q', q''`` at the
+recorded samples: a cubic Hermite polynomial through ``q, q'`` at both ends of each
+interval, whose ``q''`` is the recorded trajectory's own acceleration -- not the model's
+answer for the recorded forces) and ``qfrc_applied = armature * q''`` gives them that
+acceleration within the step; their large armature keeps the contact from pushing them.
+The arm wrench of effector 2 (``tau`` block ``arm2``: the force on the frame origin and
+the RPY generalised torque, cubic Hermite in time) is applied as a world force
+and torque at the effector's centre of mass (``xfrc_applied``).
 
 Each step is ``mj_step1`` (positions, velocities, contacts at ``t_n``) and ``mj_step2``
 (forces, integration). Contacts, poses and contact forces (``mj_contactForce``) are
-recorded at the recording's sample times; the slip of the material points at each contact
+recorded at the recording's sample times, and the object's pose also halfway between
+consecutive samples (``t_between``); the slip of the material points at each contact
 (creep) is integrated at every step.
 """
 
@@ -30,13 +33,22 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from casroll.crosscheck.motion import recorded_motion
 from casroll.crosscheck.scene import ContactSettings, Geom, geom_for, scene_xml
-from casroll.io.recording import Recording, effector_motion
+from casroll.io.recording import Recording
 from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy, rot_rpy
 from casroll.model.system import TwoArmSystem
 
-__all__ = ["DIVERGE_ANGLE", "DIVERGE_POSITION", "Replay", "build_scene", "replay", "require_mujoco"]
+__all__ = [
+    "DIVERGE_ANGLE",
+    "DIVERGE_POSITION",
+    "Replay",
+    "build_scene",
+    "hermite3_rates",
+    "replay",
+    "require_mujoco",
+]
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +79,9 @@ class Replay:
     the contact normal [N m], ``penetration`` (K, 2) [m], ``creep`` and ``spin_creep``
     (K, 2) accumulated slip [m] and relative spin [rad]. ``diverged`` is None or a dict
     ``{t, quantity, value, limit, message}``; ``meta`` holds the scene and timing facts.
+    Between the samples: ``t_between`` (J,) the MuJoCo step times halfway between
+    consecutive samples, ``obj_pos_between`` (J, 3) and ``obj_R_between`` (J, 3, 3) the
+    object's pose there (NaN where MuJoCo did not get there).
     """
 
     t: np.ndarray
@@ -87,6 +102,9 @@ class Replay:
     diverged: dict | None = None
     meta: dict = field(default_factory=dict)
     xml: str = ""
+    t_between: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    obj_pos_between: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    obj_R_between: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
 
 
 # ---------------------------------------------------------------------- interpolation
@@ -108,6 +126,26 @@ def hermite5(t: np.ndarray, y, yd, ydd, s: np.ndarray) -> np.ndarray:
     pos = c0 + r * (c1 + r * (c2 + r * (c3 + r * (c4 + r * c5))))
     vel = c1 + r * (2 * c2 + r * (3 * c3 + r * (4 * c4 + r * 5 * c5)))
     acc = 2 * c2 + r * (6 * c3 + r * (12 * c4 + r * 20 * c5))
+    return pos, vel / h, acc / (h * h)
+
+
+def hermite3_rates(t: np.ndarray, y, yd, s: np.ndarray) -> np.ndarray:
+    """Cubic Hermite interpolation through ``(y, y')`` (K, n) at the samples, at ``s``.
+
+    Returns ``(y, y', y'')`` at ``s`` (m, n) each: on each interval the one cubic with the
+    recorded positions and rates at both ends, so its acceleration is the recorded
+    motion's own (linear within an interval, free to jump at a sample, as it does where a
+    zero-order-hold controller changes its input); exact for cubics.
+    """
+    k = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
+    h = (t[k + 1] - t[k])[:, None]
+    r = ((s - t[k])[:, None]) / h
+    p0, v0, p1, v1 = y[k], yd[k] * h, y[k + 1], yd[k + 1] * h
+    c2 = 3 * (p1 - p0) - 2 * v0 - v1
+    c3 = -2 * (p1 - p0) + v0 + v1
+    pos = p0 + r * (v0 + r * (c2 + r * c3))
+    vel = v0 + r * (2 * c2 + r * 3 * c3)
+    acc = 2 * c2 + r * 6 * c3
     return pos, vel / h, acc / (h * h)
 
 
@@ -190,14 +228,14 @@ def replay(
     ts = t0 + dt * np.arange(n_steps + 1)
     sample_step = np.clip(np.round((rec.t - t0) / dt).astype(int), 0, n_steps)
 
-    mot = effector_motion(system, rec)
+    mot = recorded_motion(system, rec)
     L = system.layout
     Q, X, Tau = L.q, L.x, L.tau
     # The effectors' poses (q's arm blocks), stacked as tau is (arm1, arm2), so that tau's
     # blocks index these columns too: a free effector's coordinates and inputs match.
     cols = np.r_[Q["arm1"], Q["arm2"]]
     E = Tau
-    q, qd, qdd = hermite5(rec.t, mot["q"][:, cols], mot["qd"][:, cols], mot["qdd"][:, cols], ts)
+    q, qd, qdd = hermite3_rates(rec.t, mot["q"][:, cols], mot["qd"][:, cols], ts)
     wrench = hermite3(rec.t, rec.tau[:, Tau["arm2"]], ts)  # arm 2's [force, RPY torque]
     f2, t2 = (_within(Tau[b], Tau["arm2"]) for b in ("arm2_force", "arm2_torque"))
     # world torque about the origin, from arm 2's RPY generalised torque at its angles
@@ -226,6 +264,15 @@ def replay(
     data.qvel[ov + 3 : ov + 6] = R2.T @ w2
 
     K = rec.t.size
+    # Halfway between consecutive samples (when a MuJoCo step lies strictly between).
+    mid = (sample_step[:-1] + sample_step[1:]) // 2
+    mid = np.unique(mid[(mid > sample_step[:-1]) & (mid < sample_step[1:])])
+    between = {
+        "t_between": ts[mid],
+        "obj_pos_between": np.full((mid.size, 3), np.nan),
+        "obj_R_between": np.full((mid.size, 3, 3), np.nan),
+    }
+    next_mid = 0
     out = {
         "obj_pos": np.full((K, 3), np.nan),
         "obj_R": np.full((K, 3, 3), np.nan),
@@ -259,7 +306,7 @@ def replay(
     # zero penetration and so at zero contact force. Only a recording that starts in
     # equilibrium (at rest, no acceleration) is held at its first pose under its first arm
     # wrench (the object free, as after); a step reference does not start in equilibrium.
-    at_rest = max(abs(rec.x[0, X["nu"]]).max(), abs(mot["qdd"][0]).max()) < 1e-9
+    at_rest = max(abs(rec.x[0, X["nu"]]).max(), 1e-3 * abs(qdd[0]).max()) < 1e-9
     settle_steps = int(np.ceil(settings.settle / dt)) if at_rest else 0
     for _ in range(settle_steps):
         data.qpos[qadr] = qj[0]
@@ -303,6 +350,10 @@ def replay(
         lever = R3 @ com2  # origin -> centre of mass
         data.xfrc_applied[b2, :3] = F
         data.xfrc_applied[b2, 3:] = torque_origin[n] - np.cross(lever, F)
+        if next_mid < mid.size and mid[next_mid] == n:  # the object between samples
+            between["obj_pos_between"][next_mid] = data.xpos[bid["object"]]
+            between["obj_R_between"][next_mid] = data.xmat[bid["object"]].reshape(3, 3)
+            next_mid += 1
         j0 = next_sample
         while next_sample < K and sample_step[next_sample] == n:  # kinematics of t_n
             j = next_sample
@@ -366,4 +417,4 @@ def replay(
         "geoms": {k: g.note for k, g in geoms.items()},
         "effector2_free_axis": {"point_m": p_free.tolist(), "direction": n_free.tolist()},
     }
-    return Replay(t=rec.t.copy(), diverged=diverged, meta=meta, xml=xml, **out)
+    return Replay(t=rec.t.copy(), diverged=diverged, meta=meta, xml=xml, **out, **between)

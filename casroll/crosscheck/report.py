@@ -2,7 +2,10 @@
 
 Quantities (per recorded sample; contact ``k`` = 1, 2)
 ------------------------------------------------------
-* object pose: position error ``|X2_mj - X2|`` [m] and the angle of ``R2^T R2_mj`` [rad];
+* object pose: position error ``|X2_mj - X2|`` [m] and the angle of ``R2^T R2_mj`` [rad],
+  also halfway between consecutive samples (the recording interpolated there by the cubic
+  Hermite polynomials through its poses and rates that drive the effectors); the position
+  target applies to the larger of the two;
 * contact loci: MuJoCo's contact point (the midpoint of the penetration) in MuJoCo's
   object frame against casroll's chart point ``U2`` / ``U4``, and in MuJoCo's effector
   frame against ``U1`` / ``U3`` [m]; MuJoCo's loci are also mapped back to chart
@@ -32,7 +35,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from casroll.base.files import atomic_write
-from casroll.crosscheck.replay import Replay
+from casroll.crosscheck.motion import recorded_motion
+from casroll.crosscheck.replay import Replay, hermite3_rates
 from casroll.crosscheck.scene import ContactSettings
 from casroll.io.recording import Recording
 from casroll.model.rigid import rot_rpy
@@ -163,6 +167,7 @@ def compare(
     ft_err = np.where(loaded, ft_err, np.nan)
     mz_err = np.where(loaded, np.abs(lam_mj[:, i_mz] - lam[:, i_mz]), np.nan)
     loci_obj, loci_eff = np.stack(loci_obj, 1), np.stack(loci_eff, 1)
+    pos_b, ang_b, t_b = _between_errors(system, rec, rp)
     missing = (~rp.found & loaded & (fn > 0)).sum(0)
 
     # casroll's forces inside MuJoCo's elliptic cone? (a contact outside it must slip)
@@ -175,6 +180,9 @@ def compare(
     series = {
         "object_position_error_m": pos_err,
         "object_orientation_error_rad": ang_err,
+        "t_between": t_b,
+        "object_position_error_between_m": pos_b,
+        "object_orientation_error_between_rad": ang_b,
         "loci_error_object_m": loci_obj,
         "loci_error_effector_m": loci_eff,
         "normal_force_N": fn,
@@ -197,6 +205,8 @@ def compare(
     metrics = {
         "object_position_error_mm": _stat(pos_err, t, 1e3),
         "object_orientation_error_mrad": _stat(ang_err, t, 1e3),
+        "object_position_error_between_samples_mm": _stat(pos_b, t_b, 1e3),
+        "object_orientation_error_between_samples_mrad": _stat(ang_b, t_b, 1e3),
         "contact_loci_error_mm": {
             "object_contact1": _stat(loci_obj[:, 0], t, 1e3),
             "object_contact2": _stat(loci_obj[:, 1], t, 1e3),
@@ -220,7 +230,13 @@ def compare(
         "casroll_cone_use_max": float(_rowmax(cone_use).max()),
     }
     checks = {
-        "object_position": (metrics["object_position_error_mm"]["max"], targets.position * 1e3),
+        "object_position": (
+            _larger(
+                metrics["object_position_error_mm"]["max"],
+                metrics["object_position_error_between_samples_mm"]["max"],
+            ),
+            targets.position * 1e3,
+        ),
         "contact_loci": (metrics["contact_loci_error_mm"]["all"]["max"], targets.loci * 1e3),
         "normal_force": (metrics["normal_force_error_rel"]["all"]["max"], targets.normal_force),
     }
@@ -274,6 +290,26 @@ def compare(
     }
     summary["settings"]["solimp"] = list(settings.solimp)
     return Comparison(t=t, series=series, summary=summary)
+
+
+def _between_errors(system: TwoArmSystem, rec: Recording, rp: Replay):
+    """Object position [m] and orientation [rad] errors at ``rp.t_between``, and those times."""
+    tb = np.asarray(rp.t_between, float)
+    if tb.size == 0:
+        return np.zeros(0), np.zeros(0), tb
+    Q = system.layout.q
+    mot = recorded_motion(system, rec)
+    cols = np.r_[np.arange(mot["q"].shape[1])[Q["X2"]], np.arange(mot["q"].shape[1])[Q["Phi2"]]]
+    y, _, _ = hermite3_rates(rec.t, mot["q"][:, cols], mot["qd"][:, cols], tb)
+    pos = np.linalg.norm(rp.obj_pos_between - y[:, :3], axis=1)
+    cosang = (np.einsum("kij,kij->k", _rotations(y[:, 3:]), rp.obj_R_between) - 1) / 2
+    return pos, np.arccos(np.clip(cosang, -1, 1)), tb
+
+
+def _larger(a: float | None, b: float | None) -> float | None:
+    """The larger of two figures that may be missing (None)."""
+    vals = [v for v in (a, b) if v is not None]
+    return max(vals) if vals else None
 
 
 def _rowmax(a: np.ndarray) -> np.ndarray:
