@@ -1,38 +1,25 @@
-"""A sweep with joint-space arms is refused before anything runs (the compiled loop's true
-plant and force metrics are the free effectors'): it used to fail mid-sweep with an
-internal KeyError (puma, ur5) or a slice error (panda)."""
+"""A sweep with joint-space arms is accepted (issue 26, item 3): it was refused while the
+compiled loop modelled the free effectors only (before that it failed mid-sweep with an
+internal KeyError for puma and ur5, a slice error for panda). The loop and its numbers:
+``tests/test_sweep_joint_arms.py``."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
 
 import pytest
 
 from casroll.sweep import load_sweep
-from casroll.sweep.spec import SweepError
+from casroll.sweep.runs import Setup
 
 SWEEP = {"sweep": {"task": "centering", "runs": 2, "seed": 1}}
 
 
 @pytest.mark.parametrize("arms", ["ur5", "puma", "panda"])
-def test_joint_arms_refused(arms):
-    with pytest.raises(SweepError, match=f"model.arms = '{arms}'.*model.arms=free"):
-        load_sweep(SWEEP, overrides=[f"model.arms={arms}"])
+def test_joint_arms_accepted_and_sized_by_their_layout(arms):
+    spec = load_sweep(SWEEP, overrides=[f"model.arms={arms}"])
+    assert spec.config["model"]["arms"] == arms
+    setup = Setup(spec)
+    L = setup.model.layout
+    loop = setup.loop  # built symbolically (not compiled): the system's own sizes
+    assert (loop.nx, loop.ntau) == (L.nx, L.ntau)
+    assert loop.plant.xdot.size1_in(0) == L.nx and loop.plant.xdot.size1_in(1) == L.ntau
     assert load_sweep(SWEEP).config["model"]["arms"] == "free"
-
-
-def test_cli_exit_status_2(tmp_path):
-    f = tmp_path / "s.toml"
-    f.write_text('[sweep]\ntask = "centering"\nruns = 2\nseed = 1\n')
-    out = tmp_path / "out"
-    r = subprocess.run(
-        [sys.executable, "-m", "casroll", "sweep", str(f), "--out", str(out)]
-        + ["--workers", "1", "--set", "model.arms=puma"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 2, r.stderr
-    assert r.stderr.count("\n") == 1 and "model.arms=free" in r.stderr
-    assert not out.exists()

@@ -11,10 +11,11 @@ the object's rigid-body terms by those of a body whose mass and inertia are symb
   mass and a torque [N m] about it, both in world axes (a push).
 
 Dynamics (the same equations as :class:`~casroll.model.system.TwoArmSystem`, written in the
-lean form of :mod:`casroll.control.law`): with ``q' = S1 nu``, ``U' = S2 nu`` and the bias
-``b = M S1' nu + V + G`` (the object's rows by Newton-Euler on the symbolic body)::
+lean form of :mod:`casroll.control.law`; any arms, every size from ``system.layout``): with
+``q' = S1 nu``, ``U' = S2 nu`` and the bias ``b = M S1' nu + V + G`` (the object's rows by
+Newton-Euler on the symbolic body)::
 
-    S1^T M S1 nu' = S1^T (E tau + Q_w - b)                     (10x10 Cholesky)
+    S1^T M S1 nu' = S1^T (E tau + Q_w - b)                     (nnu x nnu Cholesky)
     lambda = (A A^T)^-1 A (E tau + Q_w - b - M S1 nu')         (8x8 Cholesky)
 
 with ``Q_w = [0; F; W(Phi2)^T (T + (R2 c) x F); 0]`` the generalised force of the push.
@@ -32,7 +33,7 @@ import numpy as np
 
 from casroll.model.rigid import RigidBody, W_rpy, rot_rpy
 from casroll.model.symbolic import gram, reduced_solve, spd_solve
-from casroll.model.system import NX, TwoArmSystem
+from casroll.model.system import TwoArmSystem
 
 __all__ = ["N_THETA", "N_WRENCH", "ParametricPlant", "theta_of"]
 
@@ -105,11 +106,11 @@ class ParametricPlant:
     @cached_property
     def _expr(self) -> dict:
         s = self.system
-        x = ca.SX.sym("x", NX)
-        tau = ca.SX.sym("tau", 12)
+        L = s.layout  # the system's own sizes (joint-space arms: their joints and torques)
+        x = ca.SX.sym("x", L.nx)
+        tau = ca.SX.sym("tau", L.ntau)
         th = ca.SX.sym("theta", N_THETA)
         wr = ca.SX.sym("wrench", N_WRENCH)
-        L = s.layout
         Q, P = L.q, L.pose  # the object's pose: in q, and on its own (X2, Phi2)
         q, U, nu = x[L.x["q"]], x[L.x["U"]], x[L.x["nu"]]
         S1, S2 = s.S1(q, U), s.S2(q, U)
@@ -158,7 +159,7 @@ class ParametricPlant:
 
     @cached_property
     def xdot(self) -> ca.Function:
-        """``(x, tau, theta, wrench) -> xdot`` (38) of the true plant."""
+        """``(x, tau, theta, wrench) -> xdot`` (nx) of the true plant."""
         return self._fn("xdot", "xdot")
 
     @cached_property

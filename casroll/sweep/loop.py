@@ -43,9 +43,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.arms.joint import JointArm
+from casroll.arms.urdf import URDFArm
 from casroll.codegen.simulation import decoupling_function
 from casroll.control.law import N_PARAMS, NY, Tracker
-from casroll.model.system import NX
 from casroll.sim.checks import _ARMS, _SQUEEZE, CHUNK, RESIDUALS, SQUEEZE_MIN, RunChecks
 from casroll.sim.plants import N_THETA, N_WRENCH, ParametricPlant
 from casroll.sim.simulator import CHART_MIN, NORMAL_MAX, PITCH_MIN
@@ -83,6 +84,7 @@ METRICS: dict[str, tuple[float, str]] = {
     "t_first_squeeze_lost": (-1.0, "first"),
     "t_first_off_domain": (-1.0, "first"),
     "min_arm_margin": (np.inf, "min"),
+    "min_joint_limit_margin": (np.inf, "min"),
 }
 _NM = len(METRICS)
 #: Row of ``max_res_gap`` in the metrics; the five residual maxima follow it in
@@ -96,6 +98,7 @@ VALIDITY = (
     "t_first_squeeze_lost",
     "t_first_off_domain",
     "min_arm_margin",
+    "min_joint_limit_margin",
 )
 _VAL0 = list(METRICS).index(VALIDITY[0])
 assert tuple(METRICS)[_VAL0:] == VALIDITY
@@ -141,6 +144,16 @@ class ClosedLoop:
         return [0, *range(c, N, c), N]
 
     @property
+    def nx(self) -> int:
+        """The state's length (``system.layout.nx``: 38 for two 6-DOF arms)."""
+        return self.tracker.system.layout.nx
+
+    @property
+    def ntau(self) -> int:
+        """The input's length (``system.layout.ntau``: 12 for two 6-DOF arms)."""
+        return self.tracker.system.layout.ntau
+
+    @property
     def name(self) -> str:
         return f"{self.tracker.system.name}_out{self.tracker.output.name}_sweep_{self.variant}"
 
@@ -159,8 +172,8 @@ class ClosedLoop:
     def _measures(self) -> ca.Function:
         """``(x, tau, theta, wrench, mu_true, cone_ok) -> (m (NM,))`` per-step values."""
         s = self.tracker.system
-        x = ca.SX.sym("x", NX)
-        tau = ca.SX.sym("tau", 12)
+        x = ca.SX.sym("x", self.nx)
+        tau = ca.SX.sym("tau", self.ntau)
         th = ca.SX.sym("theta", N_THETA)
         wr = ca.SX.sym("wrench", N_WRENCH)
         mu = ca.SX.sym("mu_true")
@@ -180,6 +193,7 @@ class ClosedLoop:
             ca.logic_or(chart_min < CHART_MIN, pitch_min < PITCH_MIN), nrm_max > NORMAL_MAX
         )
         singular = ca.logic_or(singular, valid[3] < 1)  # an arm's own path check
+        singular = ca.logic_or(singular, valid[4] < 0)  # a joint past its limit
         # A state is finite when the sum of its magnitudes is (NaN compares false).
         finite = ca.sum1(ca.fabs(x)) + ca.sum1(ca.fabs(tau)) < 1e300
         vals = [
@@ -188,8 +202,7 @@ class ClosedLoop:
             ca.mmin(fn),
             ca.mmax(fn),
             ca.mmax(ft),
-            ca.fmax(ca.norm_2(tau[Tau["arm1_force"]]), ca.norm_2(tau[Tau["arm2_force"]])),
-            ca.fmax(ca.norm_2(tau[Tau["arm1_torque"]]), ca.norm_2(tau[Tau["arm2_torque"]])),
+            *_peak_arm_inputs(Tau, tau, lam, Lam),
             ca.mmin(margin) < 0,  # "first" entries: the event flag
             singular,
             ca.logic_not(finite),
@@ -214,7 +227,7 @@ class ClosedLoop:
         (:attr:`casroll.sim.checks.RunChecks.function`), the quantities
         :class:`~casroll.sim.checks.Tolerances` bound."""
         rows = self._checks.function
-        x = ca.SX.sym("x", NX)
+        x = ca.SX.sym("x", self.nx)
         c = rows(x)
         r = [ca.fmax(c[2 * i], c[2 * i + 1]) for i in range(len(RESIDUALS))]
         return ca.Function(f"{self.name}_residual_norms", [x], [ca.vertcat(*r)], ["x"], ["r"])
@@ -236,7 +249,7 @@ class ClosedLoop:
         -- from the rows of :attr:`casroll.sim.checks.RunChecks.function` and the bounds
         of :class:`~casroll.sim.checks.RunChecks`, as a single run checks them."""
         rc = self._checks
-        x = ca.SX.sym("x", NX)
+        x = ca.SX.sym("x", self.nx)
         c = rc.function(x)
         squeeze = ca.fmin(c[_SQUEEZE], c[_SQUEEZE + 1])
         lo, hi = rc._bounds
@@ -251,14 +264,19 @@ class ClosedLoop:
                     off = ca.logic_or(off, z < float(a[i, j, 0]))
                 if np.isfinite(b[i, j, 0]):
                     off = ca.logic_or(off, z > float(b[i, j, 0]))
-        margins, row = [], _ARMS
-        for arm in self.tracker.system.arms:
+        margins, limits, row = [], [], _ARMS
+        Lx = self.tracker.system.layout.x
+        for k, arm in enumerate(self.tracker.system.arms):
             n = len(arm.singularity_measures(ca.SX.sym("th", arm.n))[1])
             thr = float(getattr(arm, "path_min", PITCH_MIN))
-            margins += [c[row + i] / thr for i in range(n)]
+            theta = x[Lx[f"arm{k + 1}"]]
+            branch = _branch_kept(arm, theta)  # 0 where a joint arm left its IK branch
+            margins += [c[row + i] / thr * branch[i] for i in range(n)]
+            limits += _joint_limit_margins(arm, theta)
             row += n
         arm_margin = ca.mmin(ca.vertcat(*margins)) if margins else ca.SX(np.inf)
-        out = ca.vertcat(squeeze, squeeze <= SQUEEZE_MIN, off, arm_margin)
+        limit_margin = ca.mmin(ca.vertcat(*limits)) if limits else ca.SX(np.inf)
+        out = ca.vertcat(squeeze, squeeze <= SQUEEZE_MIN, off, arm_margin, limit_margin)
         return ca.Function(f"{self.name}_validity", [x], [out], ["x"], ["v"])
 
     def _accumulate(self, m_old, m_new, t, cone_ok):
@@ -279,9 +297,10 @@ class ClosedLoop:
     def step(self) -> ca.Function:
         """One step: ``(acc, r0, r1, r2, noise, params, theta, push, mu_true, hold) -> acc``.
 
-        ``acc = [x (38); k; tau_held (12); metrics]``.
+        ``acc = [x (nx); k; tau_held (ntau); metrics]``.
         """
-        na = NX + 1 + 12 + _NM
+        NX, NT = self.nx, self.ntau
+        na = NX + 1 + NT + _NM
         acc = ca.MX.sym("acc", na)
         r = [ca.MX.sym(f"r{i}", 3 * NY) for i in range(3)]
         n = ca.MX.sym("noise", NX)
@@ -291,7 +310,7 @@ class ClosedLoop:
         mu = ca.MX.sym("mu_true")
         hold = ca.MX.sym("hold")
         x, k = acc[0:NX], acc[NX]
-        tau_held, m = acc[NX + 1 : NX + 13], acc[NX + 13 :]
+        tau_held, m = acc[NX + 1 : NX + 1 + NT], acc[NX + 1 + NT :]
         h = float(self.dt)
         t = k * h
         on = (t >= push[6] - h / 2) * (t < push[7] - h / 2)
@@ -311,7 +330,7 @@ class ClosedLoop:
         else:
             xs, rs, ps, ts = (
                 ca.SX.sym(nm, d)
-                for nm, d in (("x", NX), ("r", 3 * NY), ("p", N_PARAMS), ("tau", 12))
+                for nm, d in (("x", NX), ("r", 3 * NY), ("p", N_PARAMS), ("tau", NT))
             )
             keep = ca.Function("hold_tau", [xs, rs, ps, ts], [ts, ca.SX(1)])
             lo = law(xs, rs[0:NY], rs[NY : 2 * NY], rs[2 * NY :], ps)
@@ -325,6 +344,15 @@ class ClosedLoop:
             k4 = xdot(x + h * k3, tau_applied, th, w)
         xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         mk = self._measures(x, tau_applied, th, w, mu)
+        crossed = self._det_flip(x, xn)  # a URDF arm's det J changed sign over the step
+        i_sing, i_arm = list(METRICS).index("t_first_singular"), _VAL0 + 3
+        mk = ca.vertcat(
+            mk[:i_sing],
+            ca.logic_or(mk[i_sing], crossed),
+            mk[i_sing + 1 : i_arm],
+            ca.if_else(crossed, 0, mk[i_arm]),
+            mk[i_arm + 1 :],
+        )
         m_next = self._accumulate(m, mk, t, ok)
         return ca.Function(
             f"{self.name}_step",
@@ -338,6 +366,7 @@ class ClosedLoop:
     def run(self) -> ca.Function:
         """The whole run (module docstring), a ``mapaccum`` of :attr:`step`."""
         N = int(self.n_steps)
+        NX, NT = self.nx, self.ntau
         x0 = ca.MX.sym("x0", NX)
         R = [ca.MX.sym(f"R{i}", 3 * NY, N) for i in range(3)]
         noise = ca.MX.sym("noise", NX, N)
@@ -347,7 +376,7 @@ class ClosedLoop:
         mu = ca.MX.sym("mu_true")
         hold = ca.MX.sym("hold")
         init = ca.DM([v for v, _ in METRICS.values()])
-        acc0 = ca.vertcat(x0, 0, ca.DM.zeros(12), init)
+        acc0 = ca.vertcat(x0, 0, ca.DM.zeros(NT), init)
         acc = self.step.mapaccum(f"{self.name}_steps", N, [0], [0])
         rep = [ca.repmat(v, 1, N) for v in (p, th, push, mu, hold)]
         A = acc(acc0, *R, noise, *rep)
@@ -358,7 +387,7 @@ class ClosedLoop:
         dec = decoupling_function(self.tracker)
         D = ca.densify(dec.map(X_check.shape[1])(X_check))
         # The residuals of the final state too (the run checks see every state 0..N).
-        m_end = acc_end[NX + 13 :]
+        m_end = acc_end[NX + 1 + NT :]
         v_end, t_end = self._validity(x_end), N * float(self.dt)
         val = []
         for i, name in enumerate(VALIDITY):
@@ -387,14 +416,14 @@ class ClosedLoop:
         N = int(self.n_steps)
         ins = self.run.mx_in()
         init = ca.DM([v for v, _ in METRICS.values()])
-        acc0 = ca.vertcat(ins[0], 0, ca.DM.zeros(12), init)
+        acc0 = ca.vertcat(ins[0], 0, ca.DM.zeros(self.ntau), init)
         acc = self.step.mapaccum(f"{self.name}_trace_steps", N, [0], [0])
         rep = [ca.repmat(v, 1, N) for v in ins[5:]]
         return ca.Function(f"{self.name}_trace", ins, [acc(acc0, *ins[1:5], *rep)])
 
     def trace(self, ctx, ri) -> dict[str, np.ndarray]:
         """One run's trajectory in the CasADi virtual machine (seconds; for inspection):
-        ``t`` (N+1), ``x`` (N+1, 38) and the applied ``tau`` (N, 12) at the step starts."""
+        ``t`` (N+1), ``x`` (N+1, nx) and the applied ``tau`` (N, ntau) at the step starts."""
         from casroll.sweep.sampling import measurement_noise
 
         args = [
@@ -408,13 +437,83 @@ class ClosedLoop:
             float(ri.hold),
         ]
         A = np.array(self.trace_function(*args))
+        NX, NT = self.nx, self.ntau
         X = np.vstack([ri.x0, A[0:NX].T])
-        return {"t": np.arange(self.n_steps + 1) * self.dt, "x": X, "tau": A[NX + 1 : NX + 13].T}
+        return {
+            "t": np.arange(self.n_steps + 1) * self.dt,
+            "x": X,
+            "tau": A[NX + 1 : NX + 1 + NT].T,
+        }
+
+    @cached_property
+    def _det_flip(self) -> ca.Function:
+        """``(x, x_next) -> crossed``: 1 where a 6-joint URDF arm's ``det J`` has another sign
+        at ``x_next`` than at ``x`` (a step across a singularity, as
+        :meth:`casroll.arms.urdf.URDFArm.check_path` checks consecutive states); 0 for the
+        other arms, whose branch is a function of the state (:func:`_branch_kept`)."""
+        x, xn = ca.SX.sym("x", self.nx), ca.SX.sym("x_next", self.nx)
+        Lx = self.tracker.system.layout.x
+        out = ca.SX(0)
+        for k, arm in enumerate(self.tracker.system.arms):
+            if isinstance(arm, URDFArm) and arm.n == 6:
+                b = Lx[f"arm{k + 1}"]
+                d0, d1 = ca.det(arm.jacobian(x[b])), ca.det(arm.jacobian(xn[b]))
+                out = ca.logic_or(out, ca.sign(d0) != ca.sign(d1))
+        return ca.Function(f"{self.name}_det_flip", [x, xn], [out], ["x", "x_next"], ["crossed"])
 
     # ------------------------------------------------------------------ compiling
     def compile(self, cc: str | None = None) -> Path:
         """Generate C for :attr:`run`, compile it (cached by content); the library path."""
         return compile_function(self.run, cc)
+
+
+def _peak_arm_inputs(Tau, tau, lam, Lam) -> list:
+    """``(peak_arm_force, peak_arm_torque)`` of one step: for free effectors the norms of
+    each effector's applied force [N] and torque [N m] (the larger of the two arms); for
+    joint-space arms, which apply joint torques only, the larger contact force norm
+    ``|(Fn, Ft)|`` of the two effectors on the object [N] and the largest ``|tau_i|`` of any
+    joint [N m] (``casroll.show.arm_report.arm_summary``'s ``peak_abs_tau``)."""
+    force, torque = [], []
+    for k in (1, 2):
+        if f"arm{k}_force" in Tau:
+            force.append(ca.norm_2(tau[Tau[f"arm{k}_force"]]))
+            torque.append(ca.norm_2(tau[Tau[f"arm{k}_torque"]]))
+        else:
+            f = ca.vertcat(lam[Lam[f"Fn{k}"]], lam[Lam[f"Ft{k}"]])
+            force.append(ca.norm_2(f))
+            torque.append(ca.mmax(ca.fabs(tau[Tau[f"arm{k}"]])))
+    return [ca.fmax(force[0], force[1]), ca.fmax(torque[0], torque[1])]
+
+
+def _branch_kept(arm, theta) -> list:
+    """Per singularity measure of ``arm``: 1 where the state is on the arm's IK branch, 0
+    where it left it (a :class:`~casroll.arms.joint.JointArm`'s ``sin theta3`` or ``sin
+    theta5`` of the other sign: the step jumped across the elbow or wrist singularity, as
+    :meth:`JointArm.check_path <casroll.arms.joint.JointArm.check_path>` sets the measure
+    to 0 there); all 1 for other arms."""
+    n = len(arm.singularity_measures(ca.SX.sym("th", arm.n))[1])
+    if not isinstance(arm, JointArm):
+        return [ca.SX(1)] * n
+    s3, s5 = ca.sin(theta[2]), ca.sin(theta[4])
+    elbow_off = s3 < 0 if arm.elbow_up else s3 > 0
+    wrist_off = s5 > 0 if arm.wrist_flip else s5 < 0
+    return [1 - elbow_off, 1 - wrist_off, ca.SX(1)]
+
+
+def _joint_limit_margins(arm, theta) -> list:
+    """The distance [rad] of each limited joint of ``arm`` to its nearer limit (negative
+    past it: :meth:`URDFArm.check_path <casroll.arms.urdf.URDFArm.check_path>`'s joint-limit
+    failure); none for arms without joint limits (free effectors, the PUMA)."""
+    lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
+    if lo is None or hi is None:
+        return []
+    out = []
+    for j, (a, b) in enumerate(zip(np.asarray(lo, float), np.asarray(hi, float), strict=True)):
+        if np.isfinite(a):
+            out.append(theta[j] - float(a))
+        if np.isfinite(b):
+            out.append(float(b) - theta[j])
+    return out
 
 
 def compile_function(fn: ca.Function, cc: str | None = None) -> Path:

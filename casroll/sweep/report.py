@@ -58,9 +58,23 @@ def classify(row: dict, success: dict, tolerances: Tolerances | None = None) -> 
         return "error", row["error"]
     if row["t_first_nonfinite"] >= 0 or not row["final_state_finite"]:
         return "diverged", f"non-finite state by t = {row['t_first_nonfinite']:.4g} s"
-    if row["t_first_singular"] >= 0:
+    limit = row.get("min_joint_limit_margin", math.inf)
+    if row["t_first_singular"] >= 0 or limit < 0:
+        t = row["t_first_singular"]
+        if limit < 0:  # an arm's joint crossed its limit (URDFArm.check_path's failure)
+            return "singular", (
+                f"an arm's joint crossed its limit by t = {t:.4g} s (least distance to a "
+                f"joint limit {limit:.3g} rad; least arm measure over its path threshold "
+                f"{row.get('min_arm_margin', math.nan):.3g})"
+            )
+        if row.get("min_arm_margin", math.inf) < 1:
+            return "singular", (
+                f"an arm reached a singularity at t = {t:.4g} s (least arm measure over its "
+                f"path threshold {row['min_arm_margin']:.3g}, below 1; or it stepped across "
+                f"one: its branch changed)"
+            )
         return "singular", (
-            f"singular contact chart, orientation or arm at t = {row['t_first_singular']:.4g} "
+            f"singular contact chart, orientation or arm at t = {t:.4g} "
             f"s (least chart regularity {row['min_chart_regularity']:.3g}, normal residual "
             f"{row['max_res_normal']:.3g}, least arm measure over its path threshold "
             f"{row.get('min_arm_margin', math.nan):.3g})"

@@ -499,13 +499,6 @@ def load_sweep(
         if n not in PARAMETERS:
             raise _unknown_parameter("[report] map", n)
     rep["worst"] = _int("[report] worst", rep["worst"], 0)
-    arms = cfg["model"]["arms"]
-    if arms != "free":
-        raise SweepError(
-            f"model.arms = {arms!r}: the sweep's compiled loop models the paper's free "
-            f"effectors only (its true plant and force metrics); sweep with model.arms=free, "
-            f"or run the joint-space arms one at a time with 'casroll simulate'"
-        )
     return SweepSpec(
         task=task,
         controller=controller,
