@@ -150,6 +150,9 @@ def test_replay_agrees_within_the_soft_contact_bound_and_converges(system, run_p
         bound = tc * v_peak
         pos = m["object_position_error_mm"]["max"] * 1e-3
         assert pos < bound, (pos, bound)
+        between = m["object_position_error_between_samples_mm"]["max"] * 1e-3
+        assert rp.t_between.size == rec.t.size - 1 and between < bound, (between, bound)
+        assert cmp.summary["checks"]["object_position"]["value"] == 1e3 * max(pos, between)
         assert m["contact_loci_error_mm"]["all"]["max"] * 1e-3 < bound + 1e-6
         assert m["normal_force_error_rel"]["all"]["max"] < 2 * tc / 0.5  # tc vs 0.5 s moves
         assert max(m["creep_mm"]) * 1e-3 < bound
@@ -212,3 +215,77 @@ def test_cli_crosscheck_writes_the_report(run_path, tmp_path):
     for f in s["files"]:
         assert (out / f).is_file()
     assert mujoco.MjModel.from_xml_path(str(out / "crosscheck_scene.xml")).nbody == 5
+
+
+# ---------------------------------------------------------------------- tampered copies
+def _copy_with_forces(system, rec, tau, path):
+    """``rec`` with arm inputs ``tau`` and the contact forces the model gives for them
+    (``TwoArmSystem.contact_forces``), so that the file passes the model check; no model
+    recorded (judged by its numbers)."""
+    lam = np.array(system.contact_forces.map(rec.t.size)(rec.x.T, tau.T)[0]).T
+    np.savez(path, t=rec.t, x=rec.x, tau=tau, lam=lam)
+    return path
+
+
+@pytest.fixture(scope="module")
+def tampered(system, run_path, tmp_path_factory):
+    """Copies of 0.2 s of the grasp adaptation: the object's mass x0.9 / x1.1 (the run made
+    with that mass, forces recomputed under the configured model) and arm 2's normal
+    force x0.9 / x1.1 (the same motion, forces recomputed)."""
+    d = tmp_path_factory.mktemp("tampered")
+    out = {}
+    for s in (0.9, 1.1):
+        other = cr.paper_system(object_mass=s * system.obj_body.mass)
+        task = grasp_adaptation_task(other)
+        res = Simulator(Tracker(other, OUTPUT_II), dt=1e-3).run(task.x0, task.reference, 0.2)
+        rec = load_recording(res.save(d / f"m{s}.npz"))
+        out[f"mass x{s}"] = _copy_with_forces(system, rec, rec.tau, d / f"mass{s}.npz")
+    rec = load_recording(run_path).head(0.2)
+    L = system.layout
+    K = rec.t.size
+    R3 = np.array(system.effector_poses.map(K)(rec.x[:, L.x["q"]].T)[3]).T.reshape(K, 3, 3)
+    n3 = R3.transpose(0, 2, 1)[:, :, 2]  # effector 2's plate normal, world
+    ia = np.arange(L.tau.size)[L.tau["arm2_force"]]
+    for s in (0.9, 1.1):
+        tau = rec.tau.copy()
+        fn = np.einsum("ki,ki->k", tau[:, ia], n3)
+        tau[:, ia] += (s - 1) * fn[:, None] * n3
+        out[f"arm 2 normal force x{s}"] = _copy_with_forces(system, rec, tau, d / f"fn{s}.npz")
+    return out
+
+
+def test_a_clean_run_follows_from_its_forces(system, run_path):
+    """The object's recorded acceleration (finite differences of the recorded rates)
+    against F/m of the recorded forces: finite-difference error only, 60x below the
+    tolerance; the same for the effectors away from their first sample."""
+    from casroll.crosscheck.motion import MOTION_TOL, motion_mismatch, motion_residuals
+
+    rec = load_recording(run_path)
+    assert motion_mismatch(system, rec) is None
+    res = motion_residuals(system, rec)
+    assert np.abs(res["object"]).max() < MOTION_TOL * 9.81 / 20
+    # gravity alone would be 9.81 m/s^2 off: the check sees forces, not just their balance
+    assert np.abs(res["arm2"][5:-5, :3]).max() < 0.02
+
+
+@pytest.mark.parametrize(
+    "name", ["mass x0.9", "mass x1.1", "arm 2 normal force x0.9", "arm 2 normal force x1.1"]
+)
+def test_a_copy_whose_motion_does_not_follow_from_its_forces_is_refused(
+    system, tampered, name, tmp_path
+):
+    """Each copy passes the model check (its forces are the model's for its states and arm
+    inputs) and was reported as agreeing before; now it is refused (exit 2, no folder)
+    saying its motion does not follow from its forces, by far more than the tolerance."""
+    from casroll.crosscheck.motion import MOTION_TOL, motion_residuals
+
+    path = tampered[name]
+    rec = load_recording(path)
+    check_model(rec, system)  # the old check lets it through
+    err = np.linalg.norm(motion_residuals(system, rec)["object"][:, :3], axis=1).max()
+    assert err > 20 * MOTION_TOL * 9.81, err
+    with pytest.raises(RecordingError, match=r"motion does not follow from its forces"):
+        crosscheck(system, rec, ContactSettings(dt=2.5e-4))
+    out = tmp_path / "cc"
+    assert main(["crosscheck", str(path), "--out", str(out), "-q"]) == 2
+    assert not out.exists()
