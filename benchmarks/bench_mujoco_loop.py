@@ -1,7 +1,7 @@
 """Time casroll's law in MuJoCo's loop per control period (issue 24): MuJoCo's steps, the
 law, the estimator, and the real-time factor.
 
-    python3 benchmarks/bench_mujoco_loop.py [--T 0.3] [--task centering]
+    python3 benchmarks/bench_mujoco_loop.py [--T 0.3] [--task centering] [--evaluation both]
 
 The loop is :class:`casroll.mujoco.loop.MujocoLoop` as ``casroll mujoco`` runs it (free
 effectors, 1 kHz, MuJoCo dt 0.1 ms = 10 steps per period, the EKF on the tactile pads and
@@ -9,9 +9,12 @@ the effectors' sensing). The phases are timed inside the real loop: MuJoCo's ``m
 and the law's call through thin timing wrappers of the loop's ``mujoco`` module and its
 ``DirectFunction``; the estimator as the state source's call (predict + update) plus the
 tactile pads' sampling after every MuJoCo step. Wall and CPU time (``time.thread_time``),
-medians over the control periods. The real-time factor is simulated time / wall time of
-the whole loop (with the state reading and the logging of every step). The UR5 pair is
-not timed: the MuJoCo plant refuses joint-space arms (not built yet).
+medians over the control periods. ``--evaluation``: the EKF's (:class:`RollingEKF`):
+``compiled`` (generated C, the default ``auto``), ``vm`` (CasADi's virtual machine), or
+``both``, interleaved per task (vm, compiled, true state) on the same loaded machine.
+The real-time factor is simulated time / wall time of the whole loop (with the state
+reading and the logging of every step). The UR5 pair is not
+timed: the MuJoCo plant refuses joint-space arms (not built yet).
 """
 
 from __future__ import annotations
@@ -75,6 +78,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--T", type=float, default=0.3, help="simulated seconds per task")
     ap.add_argument("--task", choices=["centering", "grasp_adaptation", "both"], default="both")
+    ap.add_argument(
+        "--evaluation",
+        choices=["auto", "compiled", "vm", "both"],
+        default="both",
+        help="the EKF's evaluation (both: the VM and compiled, interleaved)",
+    )
     a = ap.parse_args()
     mj = loop_mod.require_mujoco()
     timed = _TimedMujoco(mj)
@@ -87,12 +96,14 @@ def main() -> None:
     for name in names:
         task = tasks[name](system)
         tracker = Tracker(system, task.output)
-        for state in ("estimator", "true state"):
+        evals = ["vm", "compiled"] if a.evaluation == "both" else [a.evaluation]
+        for state in [f"EKF {e}" for e in evals] + ["true state"]:
             TIMES.clear()
             source = None
-            if state == "estimator":
+            if state.startswith("EKF"):
                 pads = TactilePads(system, 1e-4, SensorSettings(5e-4, 1e-3, 0))
-                est = EstimatorSource(RollingEKF(system, 1e-3, 1e-3), pads, task.x0)
+                ekf = RollingEKF(system, 1e-3, 1e-3, evaluation=state.split()[1])
+                est = EstimatorSource(ekf, pads, task.x0)
                 source = _Source(_timed("ekf", est.__call__), _timed("pads", est.on_step))
             run = MujocoLoop(tracker, LoopSettings()).run(
                 task.x0, task.reference, a.T, state_source=source
@@ -102,7 +113,7 @@ def main() -> None:
             row = {"task": name, "state": state}
             row["mujoco"] = per_period("mujoco", N, 10)
             row["law"] = per_period("law", N, 1)
-            if state == "estimator":
+            if state.startswith("EKF"):
                 ekf = np.array(TIMES["ekf"][1 : N + 1])  # the first call starts the filter
                 pads = per_period("pads", N, 10)
                 row["estimator"] = (
@@ -120,7 +131,7 @@ def main() -> None:
     print(f"free effectors (the paper's plates), {a.T:g} s per run, 1 kHz, MuJoCo dt 0.1 ms")
     print("per control period, medians, wall / CPU [ms]; rtf = simulated / wall time")
     head = (
-        f"{'task':<17}{'state':<12}{'MuJoCo 10 steps':>17}{'law':>15}{'estimator':>17}"
+        f"{'task':<17}{'state':<14}{'MuJoCo 10 steps':>17}{'law':>15}{'estimator':>17}"
         f"{'all (mean)':>17}{'rtf':>8}"
     )
     print(head)
@@ -131,7 +142,7 @@ def main() -> None:
 
     for r in rows:
         print(
-            f"{r['task']:<17}{r['state']:<12}{fmt(r['mujoco']):>17}{fmt(r['law']):>15}"
+            f"{r['task']:<17}{r['state']:<14}{fmt(r['mujoco']):>17}{fmt(r['law']):>15}"
             f"{fmt(r['estimator']):>17}{fmt((r['period_wall'], r['period_cpu'])):>17}"
             f"{r['rtf']:>8.3f}"
         )

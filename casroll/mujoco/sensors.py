@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.loader import DirectFunction
 from casroll.estimator.ekf import RollingEKF
 from casroll.model.system import TwoArmSystem
 from casroll.mujoco.loop import PlantView, _mat
@@ -56,7 +57,7 @@ def _chart_inverse(surface, name: str) -> ca.Function:
     s = surface.symbolic(uv[0], uv[1])
     d = s["p"] - p
     res = ca.vertcat(ca.dot(d, s["xu"]), ca.dot(d, s["xv"]))
-    return ca.Function(name, [uv, p], [res, ca.jacobian(res, uv)])
+    return ca.Function(name, [uv, p], [res, ca.densify(ca.jacobian(res, uv))])
 
 
 @dataclass(eq=False)
@@ -77,6 +78,8 @@ class TactilePads:
         self.rng = np.random.default_rng(self.settings.seed)
         effs = (self.system.effector1, self.system.effector2)
         self.inverse = [_chart_inverse(e, f"tactile_chart{k + 1}") for k, e in enumerate(effs)]
+        # buffer() calls of the Newton's Function (no DM conversion per iteration)
+        self._direct = [DirectFunction(f) for f in self.inverse]
         self.uv = None
 
     def sample(self, view: PlantView) -> None:
@@ -108,9 +111,13 @@ class TactilePads:
             if reading[k] is None:
                 raise ValueError(f"tactile pad {k + 1} reports no contact")
             uv = np.array(guess[2 * k : 2 * k + 2], float)
+            fn = self._direct[k]
+            fn.in_np[1][:] = reading[k]
             for _ in range(20):
-                r, J = self.inverse[k](uv, reading[k])
-                step = np.linalg.solve(np.array(J), np.ravel(np.array(r)))
+                fn.in_np[0][:] = uv
+                fn.call()
+                r, J = fn.out_np[0], fn.out_np[1].reshape(2, 2).T  # J dense, column-major
+                step = np.linalg.solve(J, r)
                 uv = uv - step
                 if np.max(np.abs(step)) < 1e-14:
                     break
@@ -124,7 +131,10 @@ class EstimatorSource:
 
     ``x0``: the filter's initial estimate (the true initial state by default: a robot
     that has grasped the object knows where it put it, up to ``P0``); ``P0``: its
-    covariance (diagonal, default from ``p0_position`` [m] and ``p0_angle`` [rad]).
+    covariance (diagonal, default 1e-12 for every entry). ``keep_covariance``: keep the
+    filter's covariance after every update in :attr:`covariances` (the consistency check's
+    input, ``tests/test_estimator_compiled.py``); :attr:`nis` holds the normalised
+    innovations squared.
     """
 
     ekf: RollingEKF
@@ -132,6 +142,8 @@ class EstimatorSource:
     x0: np.ndarray
     P0: np.ndarray | None = None
     nis: list = field(default_factory=list)
+    keep_covariance: bool = False
+    covariances: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.P0 is None:
@@ -169,4 +181,6 @@ class EstimatorSource:
         else:
             self.ekf.predict(view.tau)
         self.nis.append(self.ekf.update(self.measurement(view)))
+        if self.keep_covariance:
+            self.covariances.append(self.ekf.P.copy())
         return self.ekf.x.copy()
