@@ -3,9 +3,10 @@
 ``run(x0, R0, R1, R2, noise, params, theta, push, mu_true, hold) -> (x_end, metrics, y_end,
 decoupling)``
 
-* ``x0`` (38): initial state; ``R0, R1, R2`` (30 x N): the stacked reference
-  ``[yd; yd'; yd'']`` at ``t_k``, ``t_k + dt/2``, ``t_k + dt`` (as in
-  :func:`casroll.sim.simulator.rk4_step_function`); ``noise`` (38 x N): added to the state the
+* ``x0`` (nx = ``system.layout.nx``: 38 for two 6-joint arms): initial state; ``R0, R1,
+  R2`` (30 x N): the stacked reference ``[yd; yd'; yd'']`` at ``t_k``, ``t_k + dt/2``,
+  ``t_k + dt`` (as in
+  :func:`casroll.sim.simulator.rk4_step_function`); ``noise`` (nx x N): added to the state the
   law sees at step ``k`` (measurement noise; the plant integrates the true state);
   ``params`` (22): the law's parameters; ``theta`` (7): the true object's mass properties
   (:mod:`casroll.sim.plants`); ``push`` (8) = ``[F (3), T (3), t_on, t_off]``: a wrench on
