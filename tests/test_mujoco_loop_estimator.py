@@ -124,3 +124,67 @@ def test_bad_sensor_settings_refused():
         SensorSettings(noise=-1.0)
     with pytest.raises(ValueError, match="latency must be >= 0"):
         SensorSettings(latency=float("nan"))
+
+
+def _mujoco_nees(system, task, tracker, noise, seed, tactile=5e-4, T=0.05):
+    """One MuJoCo run with the EKF: (NEES per period, estimation error per period)."""
+    L = system.layout
+    rng = np.random.default_rng(100 + seed)
+    P0 = np.full(L.nx, 1e-12)
+    xh = task.x0 + np.sqrt(P0) * rng.normal(size=L.nx)
+    pads = TactilePads(system, 1e-4, SensorSettings(noise=tactile, latency=1e-3, seed=seed))
+    src = EstimatorSource(RollingEKF(system, 1e-3, noise=noise), pads, xh, P0, keep_covariance=True)
+    run = MujocoLoop(tracker).run(task.x0, task.reference, T, state_source=src)
+    assert run.lost is None
+    e = run.result.x - run.x_law
+    nees = np.array([ek @ np.linalg.solve(P, ek) for ek, P in zip(e, src.covariances, strict=True)])
+    return nees, e, run
+
+
+def test_nees_on_mujoco_measured_model_bias():
+    """What holds on MuJoCo (centering, 50 ms, 3 seeds; docs/mujoco_loop.md):
+
+    * MuJoCo's true state violates the gap condition by up to ~1.5 um (soft contact), not
+      the 0.1 um the pseudo-measurement assumes; its one-period process residuals are
+      ~1e-6 (q, U) and ~1e-5 (nu), against the default 1e-7: ``MUJOCO_NOISE`` is matched;
+    * the matched noises bring the mean NEES down by > 100x (measured 8.9e4 -> 120);
+    * it stays above the chi-square band: the error left is a deterministic bias (MuJoCo's
+      soft contact against the rigid model: the same error with the tactile noise off),
+      which no white process noise describes."""
+    from scipy import stats
+
+    from casroll.estimator.ekf import MUJOCO_NOISE, EKFNoise
+
+    system = paper_system()
+    L = system.layout
+    task = centering_task(system)
+    tracker = Tracker(system, task.output)
+    ekf = RollingEKF(system, 1e-3)
+    # the measurement behind MUJOCO_NOISE: the true state's residuals and process residuals
+    run = MujocoLoop(tracker).run(task.x0, task.reference, 0.05)
+    x, tau = run.result.x, run.result.tau
+    gap = np.array([np.ravel(np.array(system.residuals(xk)[0])) for xk in x])
+    assert 1e-6 < np.abs(gap[5:]).max() < 3e-6  # measured 1.5 um
+    assert np.abs(gap[5:]).max() < MUJOCO_NOISE.constraint * 2
+    step = [np.ravel(np.array(ekf.process(x[k], tau[k])[0])) for k in range(5, 50)]
+    d = x[6:51] - np.array(step)
+    rms = np.sqrt(np.mean(d**2, axis=0))
+    for blk, sd in (("q", MUJOCO_NOISE.process_q), ("U", MUJOCO_NOISE.process_U)):
+        assert 0.3 * sd < rms[L.x[blk]].max() < 2 * sd
+    nu_sd = MUJOCO_NOISE.process_nu * 1e-3
+    assert 0.3 * nu_sd < rms[L.x["nu"]].max() < 2 * nu_sd
+    # NEES: default against matched, 3 seeds
+    hi = stats.chi2.ppf(0.975, 3 * L.nx) / 3
+    mean = {}
+    for name, noise in (("default", EKFNoise()), ("matched", MUJOCO_NOISE)):
+        runs = [_mujoco_nees(system, task, tracker, noise, s)[0] for s in range(3)]
+        mean[name] = np.mean(runs, axis=0)[5:].mean()
+    assert mean["matched"] < mean["default"] / 100
+    assert mean["matched"] > hi  # the gap left (docs/mujoco_loop.md)
+    # the error is a bias: the same with the tactile noise off
+    _, e_on, _ = _mujoco_nees(system, task, tracker, MUJOCO_NOISE, 0)
+    _, e_off, _ = _mujoco_nees(system, task, tracker, MUJOCO_NOISE, 0, tactile=0.0)
+    X2 = L.x["X2"]
+    big = np.abs(e_on[:, X2]).max()
+    assert big > 5e-6
+    assert np.abs(e_on[:, X2] - e_off[:, X2]).max() < 0.1 * big

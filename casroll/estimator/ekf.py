@@ -54,6 +54,7 @@ from casroll.model.system import TwoArmSystem
 __all__ = [
     "EKF_FLAGS",
     "EVALUATIONS",
+    "MUJOCO_NOISE",
     "EKFNoise",
     "RollingEKF",
     "measurement_layout",
@@ -95,6 +96,17 @@ class EKFNoise:
         for k, v in self.__dict__.items():
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"EKFNoise: {k} must be a standard deviation > 0, got {v!r}")
+
+
+#: The noises matched to MuJoCo's plant (``docs/mujoco_loop.md``, measured along the
+#: centering task with MuJoCo's true state, 1 kHz): its gap residual reaches 1.5 um (soft
+#: contact penetration; the default assumes 0.1 um), its one-period process residuals
+#: reach 1.4 um / 1.4 urad (``q``), 1.7e-6 (``U``) and 1.7e-5 per period (``nu``).
+#: ``constraint`` applies to all 16 contact conditions (normal and psi: 0 in MuJoCo's
+#: true state; the larger variance costs little). Not the default: with these the error
+#: left is MuJoCo's deterministic soft-contact bias, and the estimate's error grows
+#: (the pads' 0.5 mm readings weigh more).
+MUJOCO_NOISE = EKFNoise(process_q=1.5e-6, process_U=2e-6, process_nu=2e-2, constraint=1.5e-6)
 
 
 def measurement_layout(system: TwoArmSystem) -> dict[str, slice]:
