@@ -1,0 +1,590 @@
+"""The robustness scenario of ``casroll mpc`` over a declared family of conditions (issue 25).
+
+:func:`ocp.robustness.run_scenario` is one tuned case (model mass 20 % low, friction 10 %
+low, a 5 N downward push, one noise seed). A family draws many cases and runs every
+controller of the scenario on each: the same offline plan (made on the draw's wrong model),
+the same true plant, push and noise for all controllers of a draw. Parameters (``[parameters]``
+of the family file, each a distribution of :mod:`casroll.sweep.sampling`: ``grid``,
+``uniform``, ``normal``, ``lhs``, ``choice``; run ``k`` is drawn alone from ``seed`` and
+``k``, exactly as a sweep's):
+
+* ``mass_error``: the model's object mass is the true mass times ``1 + e`` (the
+  scenario's convention; the true ball stays 2 kg);
+* ``friction_error``: the TRUE friction coefficient is the model's (``control.mu``) times
+  ``1 + e`` (the scenario's ``mu_factor = 1 + e``; -0.1 is the tuned case);
+* ``push_force`` [N] and ``push_angle`` [deg]: a push ``P (cos a, 0, sin a)`` in world
+  axes, i.e. in the x-z plane, the plane free of the contact normals (the paper's plates
+  face each other along world y) and containing the vertical (-90 deg: straight down, the
+  tuned push; 0: along the object's motion);
+* the measurement noise seed of run ``k`` is :func:`casroll.sweep.sampling.noise_seed`.
+
+Every other scenario number is a field of :class:`ocp.robustness.Scenario`, set in
+``[scenario]`` (e.g. ``T``, ``push_start``). A run of a controller succeeds when its least
+cone margin over every RK4 step (true forces, true mu) is at least ``[success]
+min_cone_margin`` (0 N: no slip) and its least normal force above ``min_normal_force`` (0 N:
+no contact lost), and the episode finished (a run that raises is ``error``).
+
+Why a dedicated driver and not ``casroll sweep``'s runner: a sweep run is one call of a
+compiled closed loop of the tracker (no Python per step); the scenario's controllers are a
+Python loop of periods (the MPC's QP, the re-planner's IPOPT) with an offline plan per
+model. What is shared: the distributions and their seeded draws (:class:`Sampler`), the
+noise seeds and the Wilson interval (:func:`casroll.sweep.report.wilson`).
+
+Compiled code: the plan's, re-planner's and MPC step's C is generated for the model, whose
+object mass is the draw's, so every distinct ``mass_error`` compiles (about 2 minutes on a
+loaded machine, cached by content afterwards): a ``grid`` of a few mass errors pays that a
+few times, a continuous draw pays it every run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import logging
+import math
+import os
+import shlex
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, fields
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from casroll.base.files import atomic_write, write_json, write_text
+from casroll.base.toml import integer, known_keys, number, read_toml
+from casroll.scenario.config import ConfigError
+from casroll.sweep.report import wilson
+from casroll.sweep.sampling import Sampler, noise_seed
+from casroll.sweep.spec import DISTRIBUTIONS, MAX_RUNS, Distribution, _grid_values
+from ocp.robustness import ABLATION, CONTROLLERS, Scenario, run_scenario
+
+__all__ = [
+    "FAMILY_PARAMETERS",
+    "FamilyError",
+    "FamilySpec",
+    "classify_row",
+    "draw",
+    "load_family",
+    "main",
+    "run_draw",
+    "run_family",
+    "scenario_of",
+    "summarize_family",
+]
+
+log = logging.getLogger(__name__)
+
+
+class FamilyError(ConfigError):
+    """A family declaration is invalid (exit status 2, before any run)."""
+
+
+#: The family's parameters: default (the tuned scenario's), allowed open/closed range, meaning.
+FAMILY_PARAMETERS: dict[str, tuple[float, float, float, bool, str]] = {
+    "mass_error": (-0.2, -1.0, math.inf, False, "model object mass = true mass (1 + e)"),
+    "friction_error": (-0.1, -1.0, math.inf, False, "true mu = control.mu (1 + e)"),
+    "push_force": (5.0, 0.0, math.inf, True, "push magnitude [N]"),
+    "push_angle": (-90.0, -360.0, 360.0, True, "push direction in the x-z plane [deg from +x]"),
+}
+_SECTIONS = ("family", "parameters", "scenario", "success", "execution", "report")
+_SUCCESS = {"min_cone_margin": 0.0, "min_normal_force": 0.0}
+#: Row fields that are timings (differ between two runs of the same draw).
+TIMING_FIELDS = ("controller_ms_median", "controller_ms_max", "controller_setup_ms")
+
+
+@dataclass(frozen=True)
+class FamilySpec:
+    """A validated family: what to run (``execution`` and ``report`` never change a row)."""
+
+    runs: int
+    seed: int
+    controllers: tuple[str, ...]
+    parameters: tuple[Distribution, ...]
+    scenario: dict
+    success: dict
+    execution: dict
+    report: dict
+    source: str = ""
+
+    @property
+    def fixed(self) -> dict:  # the Sampler's interface: nothing held off its default
+        return {}
+
+    @property
+    def varied(self) -> tuple[str, ...]:
+        return tuple(d.name for d in self.parameters)
+
+
+def _distribution(name: str, table: Any) -> Distribution:
+    where = f"[parameters.{name}]"
+    if name not in FAMILY_PARAMETERS:
+        raise FamilyError(
+            f"[parameters]: unknown parameter {name!r}; valid: {', '.join(FAMILY_PARAMETERS)}"
+        )
+    if not isinstance(table, dict):
+        raise FamilyError(f'{where} must be a table, e.g. {{ dist = "lhs", low = 0, high = 1 }}')
+    dist = table.get("dist")
+    if dist not in DISTRIBUTIONS:
+        raise FamilyError(f"{where}: dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+    req, opt = DISTRIBUTIONS[dist]
+    args = {k: v for k, v in table.items() if k != "dist"}
+    known_keys(where, args, (*req, *opt), FamilyError)
+    missing = [k for k in req if k not in args]
+    if missing:
+        raise FamilyError(f"{where}: dist = {dist!r} needs {', '.join(missing)}")
+    out: dict[str, Any] = {}
+    for k, v in args.items():
+        if k == "values":
+            if not isinstance(v, list) or not v:
+                raise FamilyError(f"{where}: values must be a non-empty list of numbers")
+            out[k] = [number(f"{where} values", x, FamilyError) for x in v]
+        elif k == "num":
+            out[k] = integer(f"{where} num", v, 1, FamilyError)
+        else:
+            out[k] = number(f"{where} {k}", v, FamilyError)
+    if dist == "grid" and ("values" in out) == all(k in out for k in ("low", "high", "num")):
+        raise FamilyError(f"{where}: a grid takes either values = [...] or low, high, num")
+    if dist == "grid" and "values" not in out and not all(k in out for k in ("low", "high", "num")):
+        raise FamilyError(f"{where}: a grid without values needs low, high and num")
+    if dist in ("normal", "lhs") and "std" in out and not out["std"] > 0:
+        raise FamilyError(f"{where}: std must be positive, got {out['std']}")
+    uni, nor = {"low", "high"} & set(out), {"mean", "std"} & set(out)
+    if dist == "lhs" and ((uni and nor) or (uni != {"low", "high"} and nor != {"mean", "std"})):
+        raise FamilyError(f"{where}: lhs takes low and high, or mean and std")
+    if dist == "normal" and not ("low" in out and "high" in out):
+        raise FamilyError(f"{where}: a normal draw needs its truncation low and high")
+    if "low" in out and "high" in out and not out["low"] < out["high"]:
+        raise FamilyError(f"{where}: need low < high, got low={out['low']}, high={out['high']}")
+    _, lo, hi, closed, doc = FAMILY_PARAMETERS[name]
+    for v in [*out.get("values", []), *(out[k] for k in ("low", "high") if k in out)]:
+        if not ((v >= lo if closed else v > lo) and v <= hi):
+            raise FamilyError(
+                f"{where}: {name} ({doc}) must be {'>=' if closed else '>'} {lo:g}"
+                f"{f' and <= {hi:g}' if math.isfinite(hi) else ''}, got {v:g}"
+            )
+    return Distribution(name, dist, out)
+
+
+def load_family(path: str | Path | dict, overrides: dict | None = None) -> FamilySpec:
+    """Read and validate a family file (or a dict of its tables); ``overrides`` replaces
+    whole tables' keys (``{"family": {"runs": 4}}``). Every draw's scenario is built (and so
+    checked) here, before anything runs."""
+    if isinstance(path, dict):
+        data, source = json.loads(json.dumps(path)), "<dict>"
+    else:
+        data, source = read_toml(path, "family file", FamilyError), str(Path(path))
+    for section, table in (overrides or {}).items():
+        data.setdefault(section, {}).update(table)
+    known_keys("family file", data, _SECTIONS, FamilyError)
+    f = data.get("family")
+    if not isinstance(f, dict):
+        raise FamilyError(f"{source}: no [family] table (it says runs, seed, controllers)")
+    known_keys("[family]", f, ("runs", "seed", "controllers"), FamilyError)
+    seed = integer("[family] seed", f.get("seed", 0), 0, FamilyError)
+    names = f.get("controllers", list(CONTROLLERS))
+    if isinstance(names, str):
+        names = [w.strip() for w in names.split(",") if w.strip()]
+    bad = [w for w in names if w not in (*CONTROLLERS, ABLATION)] if isinstance(names, list) else 1
+    if bad or not names:
+        raise FamilyError(
+            f"[family] controllers: unknown {bad if isinstance(bad, list) else names!r}; use a "
+            f"list (or comma-separated string) of {', '.join((*CONTROLLERS, ABLATION))}"
+        )
+    params = data.get("parameters", {})
+    if not isinstance(params, dict) or not params:
+        raise FamilyError("[parameters] must hold one table per varied parameter")
+    dists = tuple(_distribution(n, t) for n, t in params.items())
+    grid = math.prod(len(_grid_values(d)) for d in dists if d.dist == "grid")
+    if "runs" not in f:
+        raise FamilyError("[family] runs is missing (how many draws)")
+    runs = integer("[family] runs", f["runs"], 1, FamilyError)
+    if runs > MAX_RUNS:
+        raise FamilyError(f"[family] runs = {runs} is more than {MAX_RUNS}")
+    if runs % grid:
+        raise FamilyError(
+            f"[family] runs = {runs} is not a multiple of the grid's {grid} points (each grid "
+            f"point gets runs / {grid} draws of the other parameters)"
+        )
+    sc = data.get("scenario", {})
+    allowed = {fl.name for fl in fields(Scenario)} - {
+        "mass_error",
+        "mu_factor",
+        "push_force",
+        "seed",
+    }
+    if not isinstance(sc, dict):
+        raise FamilyError("[scenario] must be a table of ocp.robustness.Scenario fields")
+    for k in sc:
+        if k not in allowed:
+            raise FamilyError(
+                f"[scenario] {k}: not a settable field (mass_error, friction, push and seed are "
+                f"the family's [parameters]); valid: {', '.join(sorted(allowed))}"
+            )
+    succ = dict(_SUCCESS)
+    for k, v in data.get("success", {}).items():
+        known_keys("[success]", {k: v}, _SUCCESS, FamilyError)
+        succ[k] = number(f"[success] {k}", v, FamilyError)
+    ex = {"workers": 1}
+    for k, v in data.get("execution", {}).items():
+        known_keys("[execution]", {k: v}, ex, FamilyError)
+        ex[k] = integer(f"[execution] {k}", v, 0, FamilyError)
+    rep = {"map": ["mass_error", "friction_error"], "bins": 4}
+    for k, v in data.get("report", {}).items():
+        known_keys("[report]", {k: v}, rep, FamilyError)
+        rep[k] = v
+    if not (
+        isinstance(rep["map"], list)
+        and len(rep["map"]) == 2
+        and all(n in FAMILY_PARAMETERS for n in rep["map"])
+    ):
+        raise FamilyError(
+            f"[report] map takes two of {', '.join(FAMILY_PARAMETERS)}, e.g. "
+            f'map = ["mass_error", "friction_error"]'
+        )
+    rep["bins"] = integer("[report] bins", rep["bins"], 1, FamilyError)
+    spec = FamilySpec(runs, seed, tuple(names), dists, dict(sc), succ, ex, rep, source)
+    for k in range(runs):  # every draw's scenario is valid, or nothing runs
+        try:
+            scenario_of(spec, k)
+        except (ValueError, TypeError) as err:
+            raise FamilyError(f"run {k}: {err}") from None
+    return spec
+
+
+def draw(spec: FamilySpec, index: int) -> dict[str, float]:
+    """The family parameters of run ``index`` (defaults where not varied) and its noise seed."""
+    vals = Sampler(spec).values(index)  # type: ignore[arg-type]  (duck-typed spec)
+    # Only the varied ones come from the Sampler (its defaults are the sweep's, e.g. a 0
+    # mass error); the others are the tuned scenario's (FAMILY_PARAMETERS).
+    out = {
+        n: float(vals[n]) if n in spec.varied else FAMILY_PARAMETERS[n][0]
+        for n in FAMILY_PARAMETERS
+    }
+    out["noise_seed"] = noise_seed(spec.seed, index)
+    return out
+
+
+def scenario_of(spec: FamilySpec, index: int) -> Scenario:
+    """The :class:`Scenario` of run ``index``."""
+    d = draw(spec, index)
+    a = math.radians(d["push_angle"])
+    kw = dict(spec.scenario)
+    if "push_force" in kw:  # pragma: no cover - refused by load_family
+        raise ValueError("push_force is a family parameter")
+    return Scenario(
+        **kw,
+        mass_error=d["mass_error"],
+        mu_factor=1.0 + d["friction_error"],
+        push_force=(d["push_force"] * math.cos(a), 0.0, d["push_force"] * math.sin(a)),
+        seed=int(d["noise_seed"]),
+    )
+
+
+def classify_row(row: dict, success: dict) -> str:
+    """``ok``, ``slip`` (least cone margin below the bound), ``contact_lost`` (least normal
+    force at or below its bound) or ``error`` (the episode raised)."""
+    if row.get("error"):
+        return "error"
+    if not row["min_normal_force_N"] > success["min_normal_force"]:
+        return "contact_lost"
+    if row["min_cone_margin_N"] < success["min_cone_margin"]:
+        return "slip"
+    return "ok"
+
+
+def run_draw(spec: FamilySpec, index: int, compiled: bool | None = None) -> list[dict]:
+    """Run every controller of the family on draw ``index``: one row per controller (the
+    draw's parameters, the scenario's summary row, ``status``, ``success``, timings)."""
+    d = draw(spec, index)
+    sc = scenario_of(spec, index)
+    tic, cpu = time.perf_counter(), time.process_time()
+    try:
+        res = run_scenario(sc, spec.controllers, compiled=compiled)
+        rows = [dict(r) for r in res.rows]
+    except Exception as err:  # isolate the controller that raised; the others keep rows
+        log.warning("run %d: %s; running its controllers one at a time", index, err)
+        rows = []
+        for name in spec.controllers:
+            try:
+                rows += [dict(r) for r in run_scenario(sc, (name,), compiled=compiled).rows]
+            except Exception as one:  # a row with the message, the family goes on
+                rows.append({"controller": name, "error": f"{type(one).__name__}: {one}"})
+    wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
+    out = []
+    for r in rows:
+        status = classify_row(r, spec.success)
+        out.append(
+            {
+                "run": index,
+                **d,
+                "mu_true": sc.mu_true,
+                **r,
+                "status": status,
+                "success": status == "ok",
+                "draw_wall_s": wall,
+                "draw_cpu_s": cpu,
+            }
+        )
+    return out
+
+
+def _worker(args: tuple) -> list[dict]:
+    spec, index = args
+    logging.getLogger("ocp").setLevel(logging.ERROR)
+    logging.getLogger("casroll").setLevel(logging.ERROR)
+    return run_draw(spec, index)
+
+
+def run_family(
+    spec: FamilySpec, indices: list[int] | None = None, workers: int | None = None, progress=None
+) -> list[dict]:
+    """Every row of the runs ``indices`` (default all), in run order; ``workers`` local
+    processes (default ``[execution] workers``; 1: serial, in this process)."""
+    idx = list(range(spec.runs)) if indices is None else list(indices)
+    n = spec.execution["workers"] if workers is None else workers
+    n = (os.cpu_count() or 1) if n == 0 else n
+    rows: list[dict] = []
+    if n <= 1:
+        for k in idx:
+            rows += run_draw(spec, k)
+            if progress:
+                progress(k, rows)
+    else:
+        with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
+            for k, r in zip(idx, pool.map(_worker, [(spec, k) for k in idx]), strict=True):
+                rows += r
+                if progress:
+                    progress(k, rows)
+    return sorted(rows, key=lambda r: (r["run"], spec.controllers.index(r["controller"])))
+
+
+def _edges(values: list[float], grid: list[float] | None, bins: int) -> list[tuple]:
+    if grid is not None:
+        return [(v, v) for v in sorted(set(grid))]
+    lo, hi = min(values), max(values)
+    e = np.linspace(lo, hi, bins + 1)
+    return [(float(e[i]), float(e[i + 1])) for i in range(bins)]
+
+
+def _cells(spec: FamilySpec, rows: list[dict], name: str) -> list[tuple]:
+    d = {x.name: x for x in spec.parameters}.get(name)
+    grid = _grid_values(d) if d is not None and d.dist in ("grid", "choice") else None
+    if d is not None and d.dist == "choice":
+        grid = d.args["values"]
+    vals = [r[name] for r in rows]
+    if not vals:
+        return []
+    if d is None:
+        return [(vals[0], vals[0])]
+    return _edges(vals, grid, spec.report["bins"])
+
+
+def _inside(v: float, cell: tuple, last: bool) -> bool:
+    lo, hi = cell
+    if lo == hi:
+        return v == lo
+    return lo <= v < hi or (last and v == hi)
+
+
+def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dict:
+    """Per controller: successes, rate and 95 % Wilson interval, counts by status, the least
+    margin; the map (success counts per cell of ``[report] map``), and every failing run with
+    its parameters (``rerun``: the command prefix that re-runs one draw, ``--run K`` added)."""
+    out: dict[str, Any] = {"runs": spec.runs, "seed": spec.seed, "controllers": {}}
+    a, b = spec.report["map"]
+    ca, cb = _cells(spec, rows, a), _cells(spec, rows, b)
+    for name in spec.controllers:
+        rs = [r for r in rows if r["controller"] == name]
+        k, n = sum(r["success"] for r in rs), len(rs)
+        lo, hi = wilson(k, n)
+        margins = [r["min_cone_margin_N"] for r in rs if not r.get("error")]
+        status: dict[str, int] = {}
+        for r in rs:
+            status[r["status"]] = status.get(r["status"], 0) + 1
+        grid = []
+        for i, xa in enumerate(ca):
+            line = []
+            for j, xb in enumerate(cb):
+                cell = [
+                    r
+                    for r in rs
+                    if _inside(r[a], xa, i == len(ca) - 1) and _inside(r[b], xb, j == len(cb) - 1)
+                ]
+                s = sum(r["success"] for r in cell)
+                line.append({"success": s, "n": len(cell)})
+            grid.append(line)
+        out["controllers"][name] = {
+            "success": k,
+            "n": n,
+            "rate": k / n if n else math.nan,
+            "wilson95": [lo, hi],
+            "status": status,
+            "min_cone_margin_N": min(margins) if margins else math.nan,
+            "median_cone_margin_N": float(np.median(margins)) if margins else math.nan,
+            "map": grid,
+            "failing": [
+                {
+                    "run": r["run"],
+                    "status": r["status"],
+                    **{p: r[p] for p in FAMILY_PARAMETERS},
+                    "min_cone_margin_N": r.get("min_cone_margin_N"),
+                    "rerun": f"{rerun} --run {r['run']}" if rerun else "",
+                }
+                for r in rs
+                if not r["success"]
+            ],
+        }
+    out["map"] = {"axes": [a, b], "cells": [ca, cb]}
+    wall = {r["run"]: r["draw_wall_s"] for r in rows}
+    cpu = {r["run"]: r["draw_cpu_s"] for r in rows}
+    out["timings"] = {
+        "draws": len(wall),
+        "wall_s_total": float(sum(wall.values())),
+        "cpu_s_total": float(sum(cpu.values())),
+        "cpu_s_median_per_draw": float(np.median(list(cpu.values()))) if cpu else math.nan,
+    }
+    return out
+
+
+def _cell_label(cell: tuple, pct: bool) -> str:
+    f = (lambda v: f"{100 * v:+.0f} %") if pct else (lambda v: f"{v:.3g}")
+    return f(cell[0]) if cell[0] == cell[1] else f"{f(cell[0])} .. {f(cell[1])}"
+
+
+def summary_markdown(summary: dict) -> str:
+    """The rates table and, per controller, the map as Markdown."""
+    lines = [
+        "| controller | success | rate | 95 % Wilson | by status | least margin [N] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, c in summary["controllers"].items():
+        st = ", ".join(f"{k} {v}" for k, v in sorted(c["status"].items()))
+        lines.append(
+            f"| {name} | {c['success']} / {c['n']} | {c['rate']:.2f} | "
+            f"{c['wilson95'][0]:.2f} - {c['wilson95'][1]:.2f} | {st} | "
+            f"{c['min_cone_margin_N']:+.3f} |"
+        )
+    a, b = summary["map"]["axes"]
+    ca, cb = summary["map"]["cells"]
+    pa, pb = a.endswith("error"), b.endswith("error")
+    for name, c in summary["controllers"].items():
+        lines += ["", f"{name}: successes / draws, {a} (rows) x {b} (columns)", ""]
+        head = " | ".join(_cell_label(x, pb) for x in cb)
+        lines.append(f"| {a} \\ {b} | {head} |")
+        lines.append("|---" * (len(cb) + 1) + "|")
+        for xa, line in zip(ca, c["map"], strict=True):
+            cells = " | ".join(f"{e['success']}/{e['n']}" if e["n"] else "-" for e in line)
+            lines.append(f"| {_cell_label(xa, pa)} | {cells} |")
+    return "\n".join(lines)
+
+
+def plot_family(summary: dict, path) -> Path:
+    """One panel per controller: the success rate of each map cell (colour; text k/n)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summary["controllers"])
+    a, b = summary["map"]["axes"]
+    ca, cb = summary["map"]["cells"]
+    fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 4.2), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        m = summary["controllers"][name]["map"]
+        rate = np.array([[e["success"] / e["n"] if e["n"] else np.nan for e in ln] for ln in m])
+        im = ax.imshow(rate, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+        for i, ln in enumerate(m):
+            for j, e in enumerate(ln):
+                ax.text(j, i, f"{e['success']}/{e['n']}", ha="center", va="center", fontsize=8)
+        ax.set_xticks(range(len(cb)), [_cell_label(x, b.endswith("error")) for x in cb], fontsize=7)
+        ax.set_yticks(range(len(ca)), [_cell_label(x, a.endswith("error")) for x in ca], fontsize=7)
+        c = summary["controllers"][name]
+        ax.set(
+            xlabel=b,
+            ylabel=a,
+            title=f"{name}: {c['success']}/{c['n']} "
+            f"[{c['wilson95'][0]:.2f}, {c['wilson95'][1]:.2f}]",
+        )
+    fig.colorbar(im, ax=axes[0].tolist(), label="success rate (no slip, no contact lost)")
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    return path
+
+
+def _csv(rows: list[dict]) -> str:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, keys, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: repr(v) if isinstance(v, float) else v for k, v in r.items()})
+    return buf.getvalue()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python3 -m casroll.sweep.family FILE --out DIR [--runs N] [--run K] [--workers W]``:
+    run the family, write ``runs.csv``, ``summary.json``, ``summary.md``, ``family_map.png``
+    into ``DIR`` (a new or empty folder). Exit 2 on bad input, 1 on a failed run, 130 on
+    Ctrl-C (nothing is written then)."""
+    ap = argparse.ArgumentParser(prog="python3 -m casroll.sweep.family")
+    ap.add_argument("file")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--runs", type=int, help="override [family] runs")
+    ap.add_argument("--run", type=int, help="run this draw alone (its rows)")
+    ap.add_argument("--workers", type=int)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        spec = load_family(args.file, {"family": {"runs": args.runs}} if args.runs else None)
+        if args.run is not None and not 0 <= args.run < spec.runs:
+            raise FamilyError(f"--run {args.run}: the family has runs 0..{spec.runs - 1}")
+        out = Path(args.out)
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise FamilyError(f"--out {out}: not a new or empty folder")
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    idx = [args.run] if args.run is not None else None
+    done = []
+
+    def progress(k, rows):
+        done.append(k)
+        print(f"run {k} done ({len(done)} of {len(idx or range(spec.runs))})", flush=True)
+
+    try:
+        rows = run_family(spec, idx, args.workers, progress)
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
+    except BrokenProcessPool:
+        print(
+            "error: a worker process died (killed, or out of memory); nothing written",
+            file=sys.stderr,
+        )
+        return 1
+    rerun = shlex.join(["python3", "-m", "casroll.sweep.family", args.file, "--out", "RERUN"])
+    if args.runs:
+        rerun += f" --runs {args.runs}"
+    summary = summarize_family(spec, rows, rerun)
+    summary["spec"] = {**asdict(spec), "parameters": [asdict(d) for d in spec.parameters]}
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "runs.csv", _csv(rows))
+    write_json(out / "summary.json", summary)
+    write_text(out / "summary.md", summary_markdown(summary) + "\n")
+    plot_family(summary, out / "family_map.png")
+    print(summary_markdown(summary))
+    return 0 if not any(r["status"] == "error" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
