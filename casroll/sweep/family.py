@@ -383,6 +383,8 @@ def _cells(spec: FamilySpec, rows: list[dict], name: str) -> list[tuple]:
         return []
     if d is None:
         return [(vals[0], vals[0])]
+    if grid is None and "low" in d.args and "high" in d.args:  # the declared range
+        vals = [*vals, d.args["low"], d.args["high"]]
     return _edges(vals, grid, spec.report["bins"])
 
 
@@ -418,7 +420,10 @@ def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dic
                     if _inside(r[a], xa, i == len(ca) - 1) and _inside(r[b], xb, j == len(cb) - 1)
                 ]
                 s = sum(r["success"] for r in cell)
-                line.append({"success": s, "n": len(cell)})
+                least = [r["min_cone_margin_N"] for r in cell if not r.get("error")]
+                line.append(
+                    {"success": s, "n": len(cell), "min_cone_margin_N": min(least, default=None)}
+                )
             grid.append(line)
         out["controllers"][name] = {
             "success": k,
@@ -454,8 +459,16 @@ def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dic
 
 
 def _cell_label(cell: tuple, pct: bool) -> str:
-    f = (lambda v: f"{100 * v:+.0f} %") if pct else (lambda v: f"{v:.3g}")
-    return f(cell[0]) if cell[0] == cell[1] else f"{f(cell[0])} .. {f(cell[1])}"
+    f = (lambda v: f"{100 * v:+.0f}") if pct else (lambda v: f"{v:.3g}")
+    unit = " %" if pct else ""
+    return f(cell[0]) + unit if cell[0] == cell[1] else f"{f(cell[0])}..{f(cell[1])}{unit}"
+
+
+def _cell_text(e: dict) -> str:
+    if not e["n"]:
+        return "-"
+    m = e.get("min_cone_margin_N")
+    return f"{e['success']}/{e['n']}" + ("" if m is None else f" ({m:+.2f} N)")
 
 
 def summary_markdown(summary: dict) -> str:
@@ -475,12 +488,16 @@ def summary_markdown(summary: dict) -> str:
     ca, cb = summary["map"]["cells"]
     pa, pb = a.endswith("error"), b.endswith("error")
     for name, c in summary["controllers"].items():
-        lines += ["", f"{name}: successes / draws, {a} (rows) x {b} (columns)", ""]
+        lines += [
+            "",
+            f"{name}: successes / draws (least cone margin), {a} (rows) x {b} (columns)",
+            "",
+        ]
         head = " | ".join(_cell_label(x, pb) for x in cb)
         lines.append(f"| {a} \\ {b} | {head} |")
         lines.append("|---" * (len(cb) + 1) + "|")
         for xa, line in zip(ca, c["map"], strict=True):
-            cells = " | ".join(f"{e['success']}/{e['n']}" if e["n"] else "-" for e in line)
+            cells = " | ".join(_cell_text(e) for e in line)
             lines.append(f"| {_cell_label(xa, pa)} | {cells} |")
     return "\n".join(lines)
 
@@ -495,14 +512,20 @@ def plot_family(summary: dict, path) -> Path:
     names = list(summary["controllers"])
     a, b = summary["map"]["axes"]
     ca, cb = summary["map"]["cells"]
-    fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 4.2), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(names), figsize=(4.4 * len(names) + 1, 4.0), squeeze=False, layout="constrained"
+    )
     for ax, name in zip(axes[0], names, strict=True):
         m = summary["controllers"][name]["map"]
         rate = np.array([[e["success"] / e["n"] if e["n"] else np.nan for e in ln] for ln in m])
         im = ax.imshow(rate, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
         for i, ln in enumerate(m):
             for j, e in enumerate(ln):
-                ax.text(j, i, f"{e['success']}/{e['n']}", ha="center", va="center", fontsize=8)
+                if not e["n"]:
+                    continue
+                m = e.get("min_cone_margin_N")
+                text = f"{e['success']}/{e['n']}" + ("" if m is None else f"\n{m:+.2f} N")
+                ax.text(j, i, text, ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(cb)), [_cell_label(x, b.endswith("error")) for x in cb], fontsize=7)
         ax.set_yticks(range(len(ca)), [_cell_label(x, a.endswith("error")) for x in ca], fontsize=7)
         c = summary["controllers"][name]
