@@ -10,6 +10,7 @@ to every worker once; :func:`evaluate` runs a batch there.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 from dataclasses import dataclass, field
@@ -166,12 +167,18 @@ class Setup:
         R = [np.asarray(ref.sample(t + dt), float) for dt in (0.0, h / 2, h)]
         iy = reference_layout(self.tracker.layout)[0]
         y_ref_end = np.asarray(ref.sample(np.array([N * h])), float)[iy, 0]
+        R = tuple(np.ascontiguousarray(r) for r in R)
+        params = np.asarray(self.law_params, float)
+        # The loaded Functions keep the reference and the law parameters in their buffers
+        # (set once, shared by every run), so the cache key holds them too: two sweeps of one
+        # library with other references (another plan) must not share a loaded Function.
+        shared = hashlib.sha256(b"".join(a.tobytes() for a in (*R, params))).hexdigest()[:16]
         return Context(
-            key=library.name + str(library.stat().st_mtime_ns),
+            key=f"{library.name}{library.stat().st_mtime_ns}-{shared}",
             library=str(library),
             name=self.loop.run.name(),
-            R=tuple(np.ascontiguousarray(r) for r in R),
-            params=np.asarray(self.law_params, float),
+            R=R,
+            params=params,
             y_ref_end=y_ref_end,
             n_steps=N,
             dt=h,
