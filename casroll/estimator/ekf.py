@@ -33,7 +33,9 @@ paper's model at ``-O1``) through ``Function.buffer()``. ``"auto"`` (default) fa
 to CasADi's virtual machine, with a warning, when no C compiler works; ``"compiled"``
 raises instead; ``"vm"`` uses the virtual machine. The compiled and VM paths give the same
 numbers (measured bitwise; ``tests/test_estimator_compiled.py`` asserts 1e-12). The
-process step: 0.22 ms compiled against 1.25 ms in the VM (CPU, the paper's model).
+process step: 0.19-0.22 ms compiled against 1.25 ms in the VM (CPU, the paper's model,
+called back to back); inside the MuJoCo loop its 3.7 MB of code is evicted between periods
+and it measures 1.0-1.9 ms against the VM's 1.37 ms (``docs/mujoco_loop.md``).
 """
 
 from __future__ import annotations
