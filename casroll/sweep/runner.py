@@ -590,7 +590,10 @@ def _run(
                 if nxt is None:
                     break
                 base, runs = nxt
-                inflight[pool.submit(runs, threads)] = base
+                try:  # a pool whose worker died refuses new work: the same message
+                    inflight[pool.submit(runs, threads)] = base
+                except cf.process.BrokenProcessPool as err:
+                    raise _worker_failure(err, store, spec.runs, out) from None
             if not inflight:
                 break
             for fut in pool.wait(inflight):
