@@ -54,7 +54,7 @@ def test_compiled_filter_equals_the_virtual_machine(system):
     (relative to their size) over 25 steps; the compiled filter is really compiled."""
     task = centering_task(system)
     tau = np.zeros(system.layout.ntau)
-    comp = RollingEKF(system, 1e-3, evaluation="auto")
+    comp = RollingEKF(system, 1e-3, evaluation="compiled")
     vm = RollingEKF(system, 1e-3, evaluation="vm")
     a, b = _steps(comp, task.x0, tau), _steps(vm, task.x0, tau)
     if comp.path != "compiled":

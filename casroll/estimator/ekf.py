@@ -29,13 +29,15 @@ carries it by the rolling kinematics, dead reckoning).
 Evaluation (``evaluation``): the filter's numeric calls of :attr:`~RollingEKF.process` and
 :attr:`~RollingEKF.measure` run as generated C (``casroll.codegen.compile_functions``,
 cached by content in the per-user cache, built once: measured 37 s of compiler CPU for the
-paper's model at ``-O1``) through ``Function.buffer()``. ``"auto"`` (default) falls back
-to CasADi's virtual machine, with a warning, when no C compiler works; ``"compiled"``
-raises instead; ``"vm"`` uses the virtual machine. The compiled and VM paths give the same
-numbers (measured bitwise; ``tests/test_estimator_compiled.py`` asserts 1e-12). The
-process step: 0.19-0.22 ms compiled against 1.25 ms in the VM (CPU, the paper's model,
-called back to back); inside the MuJoCo loop its 3.7 MB of code is evicted between periods
-and it measures 1.0-1.9 ms against the VM's 1.37 ms (``docs/mujoco_loop.md``).
+paper's model at ``-O1``) through ``Function.buffer()``. ``"auto"`` falls back to CasADi's
+virtual machine, with a warning, when no C compiler works; ``"compiled"`` raises instead;
+``"vm"`` (the default, since the compiled step is no faster inside the MuJoCo loop as
+measured below, and its first build costs 45-90 s) uses the virtual machine. The compiled
+and VM paths give the same numbers (measured bitwise; ``tests/test_estimator_compiled.py``
+asserts 1e-12). The process step: 0.19-0.22 ms compiled against 1.25 ms in the VM (CPU, the
+paper's model, called back to back); inside the MuJoCo loop its 3.7 MB of code is evicted
+between periods and it measures 1.0-1.9 ms against the VM's 1.37 ms
+(``docs/mujoco_loop.md``).
 """
 
 from __future__ import annotations
@@ -134,7 +136,7 @@ class RollingEKF:
     period: float
     latency: float = 1e-3
     noise: EKFNoise = field(default_factory=EKFNoise)
-    evaluation: str = "auto"
+    evaluation: str = "vm"
 
     def __post_init__(self) -> None:
         if self.evaluation not in EVALUATIONS:
