@@ -272,9 +272,14 @@ SWEEPS = sorted((EXAMPLES / "sweeps").glob("*.toml"))
 
 def test_the_sweep_files_load_and_example_08_runs_the_shipped_one():
     from casroll.sweep import load_sweep
+    from casroll.sweep.family import load_family
 
-    assert [p.name for p in SWEEPS] == ["centering_quick.toml", "grasp_map.toml"]
+    names = [p.name for p in SWEEPS]
+    assert names == ["centering_quick.toml", "grasp_map.toml", "mpc_family.toml"]
     for path in SWEEPS:
+        if path.name == "mpc_family.toml":  # the online loop's family: casroll.sweep.family
+            assert load_family(path).runs > 0
+            continue
         spec = load_sweep(path)
         assert spec.runs > 0 and spec.parameters
     grid = load_sweep(EXAMPLES / "sweeps" / "grasp_map.toml")
