@@ -111,6 +111,7 @@ def test_wilson_interval_is_the_closed_form(k, n):
             "success": i < k,
             "status": "ok" if i < k else "slip",
             "min_cone_margin_N": 0.1 if i < k else -0.1,
+            "final_object_error_mm": 0.05,
             "mass_error": -0.2,
             "friction_error": -0.1,
             "push_force": 5.0,

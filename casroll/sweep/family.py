@@ -433,6 +433,11 @@ def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dic
             "status": status,
             "min_cone_margin_N": min(margins) if margins else math.nan,
             "median_cone_margin_N": float(np.median(margins)) if margins else math.nan,
+            # not part of success (the issue's criterion is the grasp): the task's end
+            "final_error_over_1mm": sum(
+                1 for r in rs if not r.get("error") and r.get("final_object_error_mm", 0.0) > 1.0
+            ),
+            "replans_failed": sum(int(r.get("replans_failed") or 0) for r in rs),
             "map": grid,
             "failing": [
                 {
@@ -474,15 +479,17 @@ def _cell_text(e: dict) -> str:
 def summary_markdown(summary: dict) -> str:
     """The rates table and, per controller, the map as Markdown."""
     lines = [
-        "| controller | success | rate | 95 % Wilson | by status | least margin [N] |",
-        "|---|---|---|---|---|---|",
+        "| controller | success | rate | 95 % Wilson | by status | least margin [N] "
+        "| final error > 1 mm | re-plans failed |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, c in summary["controllers"].items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(c["status"].items()))
         lines.append(
             f"| {name} | {c['success']} / {c['n']} | {c['rate']:.2f} | "
             f"{c['wilson95'][0]:.2f} - {c['wilson95'][1]:.2f} | {st} | "
-            f"{c['min_cone_margin_N']:+.3f} |"
+            f"{c['min_cone_margin_N']:+.3f} | {c['final_error_over_1mm']} | "
+            f"{c['replans_failed']} |"
         )
     a, b = summary["map"]["axes"]
     ca, cb = summary["map"]["cells"]
