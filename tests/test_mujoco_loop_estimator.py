@@ -167,7 +167,7 @@ def test_nees_on_mujoco_measured_model_bias():
     assert 1e-6 < np.abs(gap[5:]).max() < 3e-6  # measured 1.5 um
     assert np.abs(gap[5:]).max() < MUJOCO_NOISE.constraint * 2
     step = [np.ravel(np.array(ekf.process(x[k], tau[k])[0])) for k in range(5, 50)]
-    d = x[6:51] - np.array(step)
+    d = x[6:51] - np.array(step)  # index-ok: time rows k + 1 for k = 5..49
     rms = np.sqrt(np.mean(d**2, axis=0))
     for blk, sd in (("q", MUJOCO_NOISE.process_q), ("U", MUJOCO_NOISE.process_U)):
         assert 0.3 * sd < rms[L.x[blk]].max() < 2 * sd

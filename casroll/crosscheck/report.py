@@ -301,8 +301,9 @@ def _between_errors(system: TwoArmSystem, rec: Recording, rp: Replay):
     mot = recorded_motion(system, rec)
     cols = np.r_[np.arange(mot["q"].shape[1])[Q["X2"]], np.arange(mot["q"].shape[1])[Q["Phi2"]]]
     y, _, _ = hermite3_rates(rec.t, mot["q"][:, cols], mot["qd"][:, cols], tb)
-    pos = np.linalg.norm(rp.obj_pos_between - y[:, :3], axis=1)
-    cosang = (np.einsum("kij,kij->k", _rotations(y[:, 3:]), rp.obj_R_between) - 1) / 2
+    n = Q["X2"].stop - Q["X2"].start  # y holds the object's position, then its angles
+    pos = np.linalg.norm(rp.obj_pos_between - y[:, :n], axis=1)
+    cosang = (np.einsum("kij,kij->k", _rotations(y[:, n:]), rp.obj_R_between) - 1) / 2
     return pos, np.arccos(np.clip(cosang, -1, 1)), tb
 
 
