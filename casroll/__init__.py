@@ -4,9 +4,10 @@ The package's folders are its layers, each importing only those before it (the o
 ``casroll._layers.LAYERS``, held by ``tests/test_layers.py``): ``base`` (defaults, files,
 logging) -> ``model`` (surfaces, contact, rigid bodies, the system) -> ``arms`` (joint-space
 arms, scenes) -> ``control`` (the law) -> ``codegen`` -> ``sim`` (simulator, checks, true
-plants) -> ``mpc`` -> ``scenario`` (a system and task from a configuration) -> ``ocp``
-(the planner) -> ``io`` (saved results) -> ``show`` (figures, viewer) -> ``crosscheck``
-(MuJoCo) -> ``sweep`` -> ``cli``. The names below are the front door.
+plants) -> ``estimator`` (the EKF from a robot's sensing) -> ``mpc`` -> ``scenario`` (a
+system and task from a configuration) -> ``ocp`` (the planner) -> ``io`` (saved results) ->
+``show`` (figures, viewer) -> ``crosscheck`` (MuJoCo replay) -> ``mujoco`` (MuJoCo as the
+plant, the law in its loop) -> ``sweep`` -> ``cli``. The names below are the front door.
 """
 
 from casroll import _moved
