@@ -62,7 +62,12 @@ from casroll.base.toml import integer, known_keys, number, read_toml
 from casroll.scenario.config import ConfigError
 from casroll.sweep.report import wilson
 from casroll.sweep.sampling import Sampler, noise_seed
-from casroll.sweep.spec import DISTRIBUTIONS, MAX_RUNS, Distribution, _grid_values
+from casroll.sweep.spec import (
+    MAX_RUNS,
+    Distribution,
+    _grid_values,
+    distribution_args,
+)
 from ocp.robustness import ABLATION, CONTROLLERS, Scenario, run_scenario
 
 __all__ = [
@@ -128,27 +133,7 @@ def _distribution(name: str, table: Any) -> Distribution:
         raise FamilyError(
             f"[parameters]: unknown parameter {name!r}; valid: {', '.join(FAMILY_PARAMETERS)}"
         )
-    if not isinstance(table, dict):
-        raise FamilyError(f'{where} must be a table, e.g. {{ dist = "lhs", low = 0, high = 1 }}')
-    dist = table.get("dist")
-    if dist not in DISTRIBUTIONS:
-        raise FamilyError(f"{where}: dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
-    req, opt = DISTRIBUTIONS[dist]
-    args = {k: v for k, v in table.items() if k != "dist"}
-    known_keys(where, args, (*req, *opt), FamilyError)
-    missing = [k for k in req if k not in args]
-    if missing:
-        raise FamilyError(f"{where}: dist = {dist!r} needs {', '.join(missing)}")
-    out: dict[str, Any] = {}
-    for k, v in args.items():
-        if k == "values":
-            if not isinstance(v, list) or not v:
-                raise FamilyError(f"{where}: values must be a non-empty list of numbers")
-            out[k] = [number(f"{where} values", x, FamilyError) for x in v]
-        elif k == "num":
-            out[k] = integer(f"{where} num", v, 1, FamilyError)
-        else:
-            out[k] = number(f"{where} {k}", v, FamilyError)
+    dist, out = distribution_args(where, table, FamilyError, "lhs")
     if dist == "grid" and ("values" in out) == all(k in out for k in ("low", "high", "num")):
         raise FamilyError(f"{where}: a grid takes either values = [...] or low, high, num")
     if dist == "grid" and "values" not in out and not all(k in out for k in ("low", "high", "num")):

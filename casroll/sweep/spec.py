@@ -59,6 +59,7 @@ __all__ = [
     "Parameter",
     "SweepError",
     "SweepSpec",
+    "distribution_args",
     "load_sweep",
 ]
 
@@ -284,36 +285,47 @@ def _unknown_parameter(where: str, name: str) -> SweepError:
     )
 
 
-def _distribution(name: str, table: Any) -> Distribution:
-    where = f"[parameters.{name}]"
-    if name not in PARAMETERS:
-        raise _unknown_parameter("[parameters]", name)
+def distribution_args(
+    where: str, table: Any, error: type = SweepError, example: str = "uniform"
+) -> tuple[str, dict[str, Any]]:
+    """``(dist, args)`` of one ``[parameters.NAME]`` table: a table, a known ``dist``, its
+    required and optional keys only, numbers finite, ``values`` a non-empty list of numbers,
+    ``num`` an integer >= 1 (the checks every declaration of draws shares; the sweep spec
+    and the online loop's family add their own)."""
     if not isinstance(table, dict):
-        raise SweepError(f'{where} must be a table, e.g. {{ dist = "uniform", low = 0, high = 1 }}')
+        raise error(f'{where} must be a table, e.g. {{ dist = "{example}", low = 0, high = 1 }}')
     dist = table.get("dist")
     if dist not in DISTRIBUTIONS:
-        raise SweepError(f"{where}: dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+        raise error(f"{where}: dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
     req, opt = DISTRIBUTIONS[dist]
     args = {k: v for k, v in table.items() if k != "dist"}
-    _known(where, args, (*req, *opt))
+    known_keys(where, args, (*req, *opt), error)
     missing = [k for k in req if k not in args]
     if missing:
-        raise SweepError(f"{where}: dist = {dist!r} needs {', '.join(missing)}")
+        raise error(f"{where}: dist = {dist!r} needs {', '.join(missing)}")
     out: dict[str, Any] = {}
     for k, v in args.items():
         if k == "values":
             if not isinstance(v, list) or not v:
-                raise SweepError(f"{where}: values must be a non-empty list of numbers")
-            out[k] = [_num(f"{where} values", x) for x in v]
+                raise error(f"{where}: values must be a non-empty list of numbers")
+            out[k] = [number(f"{where} values", x, error) for x in v]
         elif k == "num":
-            out[k] = _int(f"{where} num", v, 1)
-            if out[k] > MAX_RUNS:
-                raise SweepError(
-                    f"{where} num = {out[k]}: a grid of more than {MAX_RUNS} points cannot "
-                    f"be swept ({MAX_RUNS} runs at most: MAX_RUNS in casroll.sweep.spec)"
-                )
+            out[k] = integer(f"{where} num", v, 1, error)
         else:
-            out[k] = _num(f"{where} {k}", v)
+            out[k] = number(f"{where} {k}", v, error)
+    return dist, out
+
+
+def _distribution(name: str, table: Any) -> Distribution:
+    where = f"[parameters.{name}]"
+    if name not in PARAMETERS:
+        raise _unknown_parameter("[parameters]", name)
+    dist, out = distribution_args(where, table, SweepError)
+    if out.get("num", 0) > MAX_RUNS:
+        raise SweepError(
+            f"{where} num = {out['num']}: a grid of more than {MAX_RUNS} points cannot "
+            f"be swept ({MAX_RUNS} runs at most: MAX_RUNS in casroll.sweep.spec)"
+        )
     if dist == "grid":
         if ("values" in out) == any(k in out for k in ("low", "high", "num")):
             raise SweepError(f"{where}: a grid takes either values = [...] or low, high, num")
