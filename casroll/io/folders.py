@@ -30,7 +30,7 @@ from pathlib import Path
 
 from casroll.base.files import InputError, UnwritableFolderError, write_json
 
-__all__ = ["MARKER", "SUMMARY", "ResultsFolder", "default_base"]
+__all__ = ["MARKER", "SUMMARY", "ResultsFolder", "check_out_path", "default_base"]
 
 #: The file that marks a results folder as not finished (removed when its job completes).
 MARKER = "INCOMPLETE"
@@ -66,6 +66,26 @@ def _marker_text(command: str) -> str:
         f"command: {command}\n"
         f"started: {time.strftime('%Y-%m-%d %H:%M:%S')} (process {os.getpid()})\n"
     )
+
+
+def check_out_path(path, error: type = InputError) -> tuple[Path, Path]:
+    """``--out`` as a path that names a folder or can become one: not empty, not a file,
+    and not under a file; raises ``error`` (one line) otherwise. Returns the path and its
+    top-most ancestor that does not exist yet (the path itself when its parent exists)."""
+    if not str(path).strip():
+        raise error("--out needs a folder name (it was empty).")
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise error(f"--out {path} is a file, not a folder. Choose a folder.")
+    top = path
+    while not top.parent.exists() and top.parent != top:
+        top = top.parent
+    if not top.parent.is_dir():
+        raise error(
+            f"cannot create the results folder {path}: {top.parent} is a file, not a "
+            f"folder. Choose another with --out DIR."
+        )
+    return path, top
 
 
 @dataclass
@@ -125,19 +145,7 @@ class ResultsFolder:
             The path is a file, the folder holds files or another run claimed it; or
             (``UnwritableFolderError``) it cannot be made or written to.
         """
-        if not str(path).strip():
-            raise InputError("--out needs a folder name (it was empty).")
-        path = Path(path)
-        if path.exists() and not path.is_dir():
-            raise InputError(f"--out {path} is a file, not a folder. Choose a folder.")
-        top = path
-        while not top.parent.exists() and top.parent != top:
-            top = top.parent
-        if not top.parent.is_dir():
-            raise InputError(
-                f"cannot create the results folder {path}: {top.parent} is a file, not a "
-                f"folder. Choose another with --out DIR."
-            )
+        path, top = check_out_path(path)
         created: Path | None = None
         try:
             if not path.exists():

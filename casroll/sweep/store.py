@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from casroll.base.files import UnwritableFolderError, atomic_write
+from casroll.io.folders import check_out_path
 from casroll.sweep.spec import SweepError, SweepSpec
 
 __all__ = ["LOCK", "META", "Store", "check_folder", "read_table", "write_table"]
@@ -113,18 +114,7 @@ class Store:
 
     def _make(self) -> None:
         root = self.root
-        if not str(root).strip():
-            raise SweepError("--out needs a folder name (it was empty).")
-        if root.exists() and not root.is_dir():
-            raise SweepError(f"--out {root} is a file, not a folder. Choose a folder.")
-        top = root
-        while not top.parent.exists() and top.parent != top:
-            top = top.parent
-        if not top.parent.is_dir():
-            raise SweepError(
-                f"cannot create the results folder {root}: {top.parent} is a file, not a "
-                f"folder. Choose another with --out DIR."
-            )
+        _, top = check_out_path(root, SweepError)
         try:
             if not root.exists():
                 root.parent.mkdir(parents=True, exist_ok=True)
