@@ -183,7 +183,7 @@ class Store:
                 ) from None
             if old_hash != ident["hash"]:
                 raise SweepError(
-                    f"{root} holds results of another sweep (hash {old_hash} != "
+                    f"results folder {root} holds results of another sweep (hash {old_hash} != "
                     f"{ident['hash']}): choose another --out folder, or delete it"
                 )
             return
