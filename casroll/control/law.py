@@ -80,7 +80,9 @@ import numpy as np
 
 from casroll.base.defaults import DEFAULTS
 from casroll.control.squeeze import internal_basis, internal_force, least_bad_squeeze, unit_force
+from casroll.model.effector import RigidEffector
 from casroll.model.layout import LAMBDA, Layout
+from casroll.model.rigid import RigidBody, W_rpy, rot_rpy
 from casroll.model.symbolic import gram, reduced_solve, spd_solve
 from casroll.model.system import NNU, TwoArmSystem
 
@@ -114,6 +116,34 @@ def _finite(v) -> bool:
         and not isinstance(v, bool)
         and (math.isfinite(v))
     )
+
+
+def _world_inertia(body: RigidBody, R) -> ca.SX:
+    """``R I R^T``: the body's central inertia in world axes (``k I`` for an isotropic
+    ``I = k 1``, exactly so since ``R R^T = 1``)."""
+    I = np.asarray(body.inertia, float)
+    if np.array_equal(I, I[0, 0] * np.eye(3)):
+        return ca.SX(I[0, 0] * ca.DM.eye(3))
+    return R @ ca.DM(I) @ R.T
+
+
+def _newton_euler(body: RigidBody, Ic, c, vd, wd, w, gravity) -> tuple[ca.SX, ca.SX]:
+    """``(F, T)``: the wrench (world axes, about the frame origin) that gives a body whose
+    centre of mass is at ``c`` from its origin the twist rate ``(vd, wd)`` at angular
+    velocity ``w`` (``vd`` the origin's acceleration)."""
+    F = body.mass * (vd + ca.cross(wd, c) + ca.cross(w, ca.cross(w, c)) - gravity)
+    return F, Ic @ wd + ca.cross(w, Ic @ w) + ca.cross(c, F)
+
+
+def _adj3(S: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(adj(S), 1 / det(S))`` of a symmetric 3x3 ``S``: ``S^-1 = adj(S) / det(S)``."""
+    a, b, c, d, e, f = S[0, 0], S[0, 1], S[0, 2], S[1, 1], S[1, 2], S[2, 2]
+    A11, A12, A13 = d * f - e * e, c * e - b * f, b * e - c * d
+    A22, A23, A33 = a * f - c * c, b * c - a * e, a * d - b * b
+    adj = ca.vertcat(
+        ca.horzcat(A11, A12, A13), ca.horzcat(A12, A22, A23), ca.horzcat(A13, A23, A33)
+    )
+    return adj, 1 / (a * A11 + b * A12 + c * A13)
 
 
 @dataclass(frozen=True)
@@ -290,6 +320,12 @@ class Tracker:
     #: the same law to round-off with ~5x fewer SX instructions (the default; ``False``
     #: builds the reference formulation, kept as an independent check).
     lean: bool = True
+    #: With free effectors (:class:`~casroll.model.effector.RigidEffector` arms, the
+    #: paper's set-up), evaluate the lean law in twist coordinates with the surfaces'
+    #: closed forms (module docstring; the same law to round-off, about half the
+    #: operations). ``False`` keeps the generalised-coordinate lean formulation, the
+    #: reference the tests compare it with.
+    twist: bool = True
 
     params = _ParamsMethod()
 
@@ -434,7 +470,13 @@ class Tracker:
 
     @cached_property
     def lean_terms(self) -> LeanLaw:
-        """SX of the lean formulation (:class:`LeanLaw`)."""
+        """SX of the lean formulation (:class:`LeanLaw`): in twist coordinates when
+        :attr:`twist` and both arms are free effectors, else in generalised coordinates."""
+        if self.twist and all(type(arm) is RigidEffector for arm in self.system.arms):
+            return self._twist_terms()
+        return self._generalised_terms()
+
+    def _generalised_terms(self) -> LeanLaw:
         sys_ = self.system
         s, L = sys_.sym, self.layout
         x, q, U, nu = s.x, s.q, s.U, s.nu
@@ -486,6 +528,157 @@ class Tracker:
             tau_a=tau_a,
             t_s=t_s,
             lam_a=lam_a,
+            e_s=e_s,
+            qdot=qdot,
+            Udot=Udot,
+            n_a=nud0 + n[:, 0],
+            n_s=n[:, 1],
+            s_feas=force["s_feas"],
+            cone_ok=force["cone_ok"],
+            s_sq=force["s_sq"],
+            fallback=force["fallback"],
+            mu_d=mu,
+        )
+
+    def _twist_terms(self) -> LeanLaw:
+        """The lean law with free effectors, in twist coordinates (module docstring)."""
+        sys_ = self.system
+        s, L = sys_.sym, self.layout
+        x, q, U, nu = s.x, s.q, s.U, s.nu
+        yd, yd1, yd2 = self._ref_sym()
+        p, kp, kd, fn_min, mu = self._params_sym()
+        grav = ca.DM(sys_.gravity)
+        X2, P2 = sys_.object_pose(q)
+        X2d, P2d = nu[L.nu["X2d"]], nu[L.nu["Phi2d"]]
+        R2, W2 = rot_rpy(P2), W_rpy(P2)
+        w2 = W2 @ P2d
+        w2d = ca.jtimes(w2, P2, P2d)  # the object's angular acceleration at Phi2'' = 0
+        # Kinematics from the surfaces' closed forms: per contact the frame C (object's
+        # chart), the contact point pc, the effector's twist (v, w), its rate at nu' = 0
+        # (vd, wd) and G = d w / d U1' (as in casroll.codegen.plant).
+        qdot = ca.SX(L.nq, 1)
+        qdot[L.q["X2"]], qdot[L.q["Phi2"]] = X2d, P2d
+        c_ = []
+        for k in range(2):
+            Uc = U[L.U[f"contact{k + 1}"]]
+            th = sys_.arm_coordinates(q, k + 1)
+            pa, Ra = sys_.arms[k].effector_pose(th)
+            so = sys_.obj.symbolic(Uc[2], Uc[3], closed_form=True)
+            C, pc = R2 @ so["frame"], X2 + R2 @ so["p"]
+            Ukd = nu[L.nu["U1d" if k == 0 else "U3d"]]
+            rr = sys_.contacts[k].rolling_rates_sym(Uc, Ukd, closed_form=True)
+            r2, r = pc - X2, pc - pa
+            wr = C @ rr.omega
+            w = w2 + wr
+            v = X2d + ca.cross(w2, r2) - ca.cross(w, r)
+            wd = w2d + ca.cross(w2, wr) + C @ (ca.cross(rr.frame_rate, rr.omega) + rr.omega_rate)
+            Ct = C[:, 0:2] @ rr.tangent
+            vd = ca.cross(w2d, r2) + ca.cross(w2, ca.cross(w2, r2) + Ct)
+            vd = vd - ca.cross(wd, r) - ca.cross(w, ca.cross(w, r) + Ct)
+            Wk = W_rpy(th[3:6])  # index-ok: the free effector's RPY angles (ARM_POSE)
+            qdot[L.q[f"arm{k + 1}"]] = sys_.arms[k].coordinate_rates(th, v, w)
+            c_.append(
+                {
+                    "C": C,
+                    "pc": pc,
+                    "r2": r2,
+                    "r": r,
+                    "w": w,
+                    "vd": vd,
+                    "wd": wd,
+                    "Ra": Ra,
+                    "G": ca.jacobian(wr, Ukd),
+                    "Udot": rr.Udot,
+                    "W": Wk,
+                }
+            )
+        Udot = ca.vertcat(c_[0]["Udot"], c_[1]["Udot"])
+        h = self._h()
+        qU, qUd = ca.vertcat(q, U), ca.vertcat(qdot, Udot)
+        y1 = ca.jtimes(h, qU, qUd)  # = Lfh = Jh nu
+        v = yd2 + kd * (yd1 - y1) + kp * (yd - h)
+        nud0 = ca.solve(ca.jacobian(y1, nu), v - ca.jtimes(y1, qU, qUd))
+        # Step 1: each body's twist rate at nu' = nud0 and its Newton-Euler wrench (world
+        # axes; the effectors' about their origins, the object's about X2).
+        X2dd, alpha = nud0[L.nu["X2d"]], W2 @ nud0[L.nu["Phi2d"]]
+        ob = sys_.obj_body
+        co = R2 @ ca.DM(ob.com)
+        Fo, To = _newton_euler(ob, _world_inertia(ob, R2), co, X2dd, w2d + alpha, w2, grav)
+        a = ca.SX(L.nq, 1)
+        a[L.q["X2"]], a[L.q["Phi2"]] = Fo, W2.T @ To
+        for k, c in enumerate(c_):
+            Gu = c["G"] @ nud0[L.nu["U1d" if k == 0 else "U3d"]]
+            wk = c["wd"] + alpha + Gu
+            vk = c["vd"] + X2dd + ca.cross(alpha, c["r2"]) - ca.cross(alpha + Gu, c["r"])
+            body = sys_.arms[k].body
+            cb = c["Ra"] @ ca.DM(body.com)
+            c["F"], c["T"] = _newton_euler(
+                body, _world_inertia(body, c["Ra"]), cb, vk, wk, c["w"], grav
+            )
+            a[L.q[f"arm{k + 1}"]] = ca.vertcat(c["F"], c["W"].T @ c["T"])
+        # Object rows: the grasp map Gm (6x8; per contact the force columns [C; [r2]x C],
+        # the normal-moment column [0; n]) balances the object's wrench, Gm lam = (Fo, To).
+        # Its Gram Gm Gm^T = [[2 I, -[R]x], [[R]x, K]] (C C^T = I, R = r2_1 + r2_2) is
+        # solved by the 3x3 Schur complement S = K + [R]x^2 / 2 = -[d]x^2 / 2 + n1 n1^T
+        # + n2 n2^T with d = pc1 - pc2 (one reciprocal).
+        n1, n2 = c_[0]["C"][:, 2], c_[1]["C"][:, 2]
+        R = c_[0]["r2"] + c_[1]["r2"]
+        d = c_[0]["pc"] - c_[1]["pc"]
+        dd = ca.dot(d, d)
+        S = 0.5 * (dd * ca.SX.eye(3) - d @ d.T) + n1 @ n1.T + n2 @ n2.T
+        Sadj, Sdet_inv = _adj3(S)
+
+        def gram_solve(top, bot):  # (Gm Gm^T)^-1 [top; bot] -> (z_f, z_m)
+            z_m = Sadj @ (bot - 0.5 * ca.cross(R, top)) * Sdet_inv
+            return 0.5 * (top + ca.cross(R, z_m)), z_m
+
+        def gm_t(z_f, z_m):  # Gm^T z (8)
+            out = []
+            for c, n in zip(c_, (n1, n2), strict=True):
+                out += [c["C"].T @ (z_f + ca.cross(z_m, c["r2"])), ca.dot(n, z_m)]
+            return ca.vertcat(*out)
+
+        lam_p = gm_t(*gram_solve(Fo, To))
+        e_t = unit_force(LAMBDA.index("M1z")) - gm_t(*gram_solve(ca.SX.zeros(3), n1))
+        # Squeeze e_s: the arms push along the line between the contacts with 1 N.
+        u = -d * (1 / ca.norm_2(d))
+        e_s = ca.vertcat(c_[0]["C"].T @ u, 0, c_[1]["C"].T @ (-u), 0)
+        e_t = e_t - 0.5 * ca.dot(e_t, e_s) * e_s  # |e_s|^2 = 2
+        e_t = e_t * (1 / ca.norm_2(e_t))
+
+        def arm_tau(lam, wrench=None, f_world=None):  # E^-1 (a + A^T lam) of the arms
+            parts = []
+            for k, c in enumerate(c_):
+                lk = lam[LAMBDA.size // 2 * k : LAMBDA.size // 2 * (k + 1)]
+                f = c["C"] @ lk[0:3] if f_world is None else f_world[k]  # index-ok: per contact
+                m = ca.cross(c["r"], f) + c["C"][:, 2] * lk[3]  # index-ok: Mz of the contact
+                if wrench is not None:
+                    f, m = f + c["F"], m + c["T"]
+                parts.append(ca.vertcat(f, c["W"].T @ m))
+            return ca.vertcat(*parts)
+
+        t_s = arm_tau(e_s, f_world=(u, -u))  # C C^T u = u
+        T = ca.horzcat(t_s, arm_tau(e_t))  # ntau x 2: tau(lam_p + Nb z) = tau_p + T z
+        tau_p = arm_tau(lam_p, wrench=True)
+        TT = gram(T)
+        k_ = 1 / (TT[0, 0] * TT[1, 1] - TT[0, 1] ** 2)
+        Ttp = T.T @ tau_p
+        cc = ca.vertcat(
+            TT[1, 1] * Ttp[0] - TT[0, 1] * Ttp[1], TT[0, 0] * Ttp[1] - TT[0, 1] * Ttp[0]
+        )
+        cc = cc * k_  # (T^T T)^-1 T^T tau_p: the minimum-norm tau0 = tau_p - T cc
+        lam0 = lam_p - e_s * cc[0] - e_t * cc[1]
+        force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
+        tau_a = tau_p - T @ cc + force["z_t"] * T[:, 1]  # tau(lam_a), lam_a = lam0 + z_t e_t
+        # Closed loop as in the generalised formulation.
+        kin, M, E = sys_.kinematics, sys_.dynamics.M, sys_.dynamics.E
+        n = reduced_solve(kin.S1, M, ca.horzcat(E @ tau_a - a, E @ t_s))
+        return LeanLaw(
+            ins=(x, yd, yd1, yd2, p),
+            v=v,
+            tau_a=tau_a,
+            t_s=t_s,
+            lam_a=force["lam_a"],
             e_s=e_s,
             qdot=qdot,
             Udot=Udot,
