@@ -1,0 +1,449 @@
+"""A simulator of the global two-arm system: quaternion attitudes and chart switching.
+
+:class:`GlobalSimulator` integrates :class:`~casroll.model.global_system.GlobalSystem`
+with classical RK4 under a sampled-data wrench input (a law evaluated every control
+period, its wrench held in between), and after every step
+
+1. **projects** the three quaternions back to unit length (``R(Q)`` does not depend on
+   the scale, so the projection changes no physical quantity; the drift it removes,
+   ``max | |Q|^2 - 1 |`` before it, is recorded as ``unit_drift``: RK4's local error,
+   ``O(dt^5)`` per step). A projection rather than a Baumgarte term because it is exact
+   at every step and leaves the flow on ``|Q| = 1`` as it is; a planner that cannot
+   project adds ``|Q|^2 = 1`` as a constraint at its nodes instead.
+2. **switches charts** (:mod:`casroll.model.atlas`): each of the four contact points
+   (effector 1, the object at contact 1, effector 2, the object at contact 2) moves to
+   another chart of its surface's atlas when its chart's regularity falls below the
+   atlas' ``switch_below``; ``U``, ``psi`` and an effector's chart rate in ``nu`` are
+   re-expressed, the configuration and the speeds are untouched. The world contact
+   point, normal and contact force before and after each switch are compared
+   (``GlobalRun.switches``: their largest differences).
+3. **checks** every state: the contact residuals of
+   :attr:`~casroll.model.global_system.GlobalSystem.residuals` against the run checks'
+   tolerances (:class:`~casroll.sim.checks.Tolerances`), the charts' regularity against
+   :data:`~casroll.sim.checks.CHART_MIN`, finiteness; a failure raises
+   :class:`~casroll.sim.checks.SimulationError` naming the time and the quantity.
+
+Along the run it integrates (with the same RK4 stages) the work of the effector wrenches
+and the external force and torque impulses, so that ``energy - work``, ``P - impulse``
+and ``L - angular impulse`` are constant up to RK4's error: the energy and momentum
+balances of ``GlobalRun``, checks with a closed form (with no wrench and no gravity,
+energy and both momenta are conserved).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.model.atlas import Atlas, atlas_for
+from casroll.model.attitude import rpy_from_quat
+from casroll.model.global_system import GlobalSystem
+from casroll.model.layout import Layout
+from casroll.model.system import TwoArmSystem
+from casroll.sim.checks import CHART_MIN, SimulationError, Tolerances
+
+__all__ = ["SURFACES", "GlobalRun", "GlobalSimulator", "Switch", "squeeze_law"]
+
+#: The four contact points, in the order of a chart assignment ``(i1, i2, i3, i4)``:
+#: ``(atlas key, U block)``.
+SURFACES = (("effector1", "U1"), ("obj", "U2"), ("effector2", "U3"), ("obj", "U4"))
+#: The angle of contact and the chart rate in ``nu`` that go with each contact point.
+_PSI = ("psi1", "psi1", "psi2", "psi2")
+_RATE = ("U1d", None, "U3d", None)
+_NAMES = ("effector 1", "object at contact 1", "effector 2", "object at contact 2")
+_RESIDUALS = ("gap", "normal", "psi", "slip", "spin")
+
+
+@dataclass(frozen=True)
+class Switch:
+    """One chart switch: time [s], which contact point, charts ``i -> j``, where (the old
+    and new ``(u, v)``), and the largest change across it of the world contact point [m],
+    the object's contact normal, the contact force in the world [N] and of the state
+    derivative's configuration and speed rows (``xdot`` of ``q`` and ``nu``)."""
+
+    t: float
+    surface: str
+    i: int
+    j: int
+    uv_old: tuple[float, float]
+    uv_new: tuple[float, float]
+    jump_point: float
+    jump_normal: float
+    jump_force: float
+    jump_rates: float
+
+
+@dataclass(frozen=True)
+class GlobalRun:
+    """The result of :meth:`GlobalSimulator.run` (``K`` steps, ``K + 1`` states).
+
+    Attributes
+    ----------
+    t : (K+1,) [s]; x : (K+1, 41) states (unit quaternions); tau : (K, 12) held wrenches
+    charts : (K+1, 4) the chart of each contact point (:data:`SURFACES` order)
+    switches : tuple of :class:`Switch`
+    residuals : dict name -> (K+1,) largest per-contact norm of each contact residual
+    unit_drift : (K,) ``max | |Q|^2 - 1 |`` after each step, before the projection
+    energy : (K+1,) kinetic + potential [J]; work : (K+1,) work of the wrenches [J]
+    momentum, impulse : (K+1, 3) linear momentum and the external force's impulse
+    angular, angular_impulse : (K+1, 3) angular momentum about the world origin and the
+        external torque's impulse
+    lam : (K, 8) contact forces at the start of each step (object's contact frames)
+    layout : the global system's :class:`~casroll.model.layout.Layout`
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    charts: np.ndarray
+    switches: tuple[Switch, ...]
+    residuals: dict
+    unit_drift: np.ndarray
+    energy: np.ndarray
+    work: np.ndarray
+    momentum: np.ndarray
+    impulse: np.ndarray
+    angular: np.ndarray
+    angular_impulse: np.ndarray
+    lam: np.ndarray
+    layout: Layout
+
+    def object_rpy(self) -> np.ndarray:
+        """(K+1, 3) the object's roll-pitch-yaw angles, for reading (not unique at pitch
+        +-pi/2, where one pair is given)."""
+        Q = self.x[:, self.layout.x["Q2"]]
+        return np.array([rpy_from_quat(q) for q in Q])
+
+    def balances(self) -> dict[str, float]:
+        """The largest drift of ``energy - work`` [J], ``P - impulse`` [kg m/s] and
+        ``L - angular impulse`` [kg m^2/s] from their initial values."""
+        e = self.energy - self.work
+        p = self.momentum - self.impulse
+        a = self.angular - self.angular_impulse
+        return {
+            "energy": float(np.abs(e - e[0]).max()),
+            "momentum": float(np.abs(p - p[0]).max()),
+            "angular_momentum": float(np.abs(a - a[0]).max()),
+        }
+
+
+Law = Callable[[float, np.ndarray, GlobalSystem], np.ndarray]
+
+
+def squeeze_law(force: float) -> Law:
+    """A law that presses the effectors together along the line between the contact
+    points with ``force`` [N] (zero net force and torque on the three bodies: the two
+    forces are opposite and on one line), recomputed at every control sample."""
+    if not (isinstance(force, (int, float)) and math.isfinite(force) and force >= 0):
+        raise ValueError(f"squeeze_law: force must be a finite number >= 0 [N], got {force!r}")
+
+    def law(t: float, x: np.ndarray, gsys: GlobalSystem) -> np.ndarray:
+        L = gsys.layout
+        p1, _, p2, _ = (np.array(a, float) for a in gsys.contact_world(x))
+        p1, p2 = p1.ravel(), p2.ravel()
+        d = p2 - p1
+        n = float(np.linalg.norm(d))
+        if n < 1e-12:
+            raise SimulationError(f"squeeze_law: both contacts at one point at t = {t:.4g} s")
+        F1 = force * d / n
+        tau = np.zeros(L.ntau)
+        for k, b, p, F in ((1, 1, p1, F1), (2, 3, p2, -F1)):
+            X = x[L.x[f"X{b}"]]
+            tau[L.tau[f"arm{k}_force"]] = F
+            tau[L.tau[f"arm{k}_torque"]] = np.cross(p - X, F)
+        return tau
+
+    return law
+
+
+class GlobalSimulator:
+    """RK4 with projection and chart switching for the global system (module doc).
+
+    Parameters
+    ----------
+    system : TwoArmSystem
+        An RPY system with free effectors; its surfaces, bodies and gravity are used.
+    atlases : mapping, optional
+        ``{"effector1": Atlas, "obj": Atlas, "effector2": Atlas}``; each atlas' chart 0
+        must be the system's surface. Missing keys: :func:`~casroll.model.atlas.atlas_for`.
+    dt : float
+        RK4 step [s].
+    tolerances : Tolerances, optional
+        The run checks' tolerances (default: ``DEFAULTS['checks']``).
+    """
+
+    def __init__(
+        self,
+        system: TwoArmSystem,
+        atlases: Mapping[str, Atlas] | None = None,
+        dt: float = 1e-3,
+        tolerances: Tolerances | None = None,
+    ) -> None:
+        if not isinstance(system, TwoArmSystem):
+            raise TypeError(f"GlobalSimulator: system must be a TwoArmSystem, got {system!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"GlobalSimulator: dt must be a positive number [s], got {dt!r}")
+        self.system = system
+        self.dt = float(dt)
+        self.tolerances = tolerances if tolerances is not None else Tolerances()
+        given = dict(atlases or {})
+        unknown = sorted(set(given) - {"effector1", "obj", "effector2"})
+        if unknown:
+            raise ValueError(
+                f"GlobalSimulator: unknown atlas keys {unknown}; use effector1, obj, effector2"
+            )
+        surf = {"effector1": system.effector1, "obj": system.obj, "effector2": system.effector2}
+        self.atlases: dict[str, Atlas] = {}
+        for key, s in surf.items():
+            a = given.get(key) or atlas_for(s)
+            if a.charts[0] is not s:
+                p0 = np.array(a.charts[0].point(0.7, 0.3), float).ravel()
+                p1 = np.array(s.point(0.7, 0.3), float).ravel()
+                if a.charts[0].name != s.name or np.abs(p0 - p1).max() > 1e-12:
+                    raise ValueError(
+                        f"GlobalSimulator: the {key} atlas' chart 0 must be the system's "
+                        f"{key} surface ({s!r}), got {a.charts[0]!r}"
+                    )
+            self.atlases[key] = a
+        self._systems: dict[tuple[int, ...], GlobalSystem] = {}
+        self._steps: dict[tuple[int, ...], ca.Function] = {}
+
+    # ------------------------------------------------------------------ systems
+    def system_for(self, charts: tuple[int, int, int, int] = (0, 0, 0, 0)) -> GlobalSystem:
+        """The global system with the charts ``charts`` (:data:`SURFACES` order), cached."""
+        charts = tuple(int(c) for c in charts)
+        if charts not in self._systems:
+            a = self.atlases
+            e1 = a["effector1"].charts[charts[0]]
+            o1 = a["obj"].charts[charts[1]]
+            e2 = a["effector2"].charts[charts[2]]
+            o2 = a["obj"].charts[charts[3]]
+            name = f"{self.system.name}_quat_" + "".join(str(c) for c in charts)
+            self._systems[charts] = GlobalSystem.of(self.system, (o1, o2), (e1, e2), name)
+        return self._systems[charts]
+
+    @cached_property
+    def layout(self) -> Layout:
+        return self.system_for().layout
+
+    def _step(self, charts: tuple[int, ...]) -> ca.Function:
+        """``(x, tau, h) -> (x_next, integrals (7))``: one RK4 step and the RK4 integrals
+        of ``[power, force (3), torque (3)]``."""
+        if charts not in self._steps:
+            g = self.system_for(charts)
+            L = g.layout
+            x, tau, h = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau), ca.SX.sym("h")
+
+            def rate(z):
+                p, F, T = g.external(z, tau)
+                return g.xdot(z, tau), ca.vertcat(p, F, T)
+
+            k1, j1 = rate(x)
+            k2, j2 = rate(x + 0.5 * h * k1)
+            k3, j3 = rate(x + 0.5 * h * k2)
+            k4, j4 = rate(x + h * k3)
+            xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            ints = h / 6 * (j1 + 2 * j2 + 2 * j3 + j4)
+            self._steps[charts] = ca.Function(
+                f"{g.name}_rk4", [x, tau, h], [xn, ints], ["x", "tau", "h"], ["x_next", "ints"]
+            )
+        return self._steps[charts]
+
+    # ------------------------------------------------------------------ switching
+    def switch(
+        self, x: np.ndarray, charts: tuple[int, ...], t: float = 0.0, tau=None
+    ) -> tuple[np.ndarray, tuple[int, ...], list[Switch]]:
+        """Move every contact point whose chart is near a singular point to a better chart
+        (:meth:`Atlas.choose`, :meth:`Atlas.switch`); returns the new state, charts and
+        the switches made (with the jumps across each, ``tau`` held: zero if None)."""
+        L = self.layout
+        x = np.array(x, float)
+        tau = np.zeros(L.ntau) if tau is None else np.asarray(tau, float)
+        charts = tuple(charts)
+        events = []
+        for s, ((key, blk), psi_b, rate_b, label) in enumerate(
+            zip(SURFACES, _PSI, _RATE, _NAMES, strict=True)
+        ):
+            atlas = self.atlases[key]
+            u, v = x[L.x[blk]]
+            i = charts[s]
+            j = atlas.choose(i, u, v)
+            if j == i:
+                continue
+            before = self._observe(x, charts, tau)
+            psi = float(x[L.x[psi_b]][0])
+            rate = None if rate_b is None else x[L.x[rate_b]]
+            uj, vj, psij, ratej = atlas.switch(i, j, u, v, psi, rate)
+            x[L.x[blk]] = (uj, vj)
+            x[L.x[psi_b]] = math.remainder(psij, 2 * math.pi)
+            if rate_b is not None:
+                x[L.x[rate_b]] = ratej
+            charts = tuple(j if k == s else c for k, c in enumerate(charts))
+            after = self._observe(x, charts, tau)
+            events.append(
+                Switch(
+                    float(t),
+                    label,
+                    i,
+                    j,
+                    (float(u), float(v)),
+                    (float(uj), float(vj)),
+                    *(float(np.abs(a - b).max()) for a, b in zip(before, after, strict=True)),
+                )
+            )
+        return x, charts, events
+
+    def _observe(self, x, charts, tau) -> tuple[np.ndarray, ...]:
+        """World contact points, object normals, world contact forces and the physical
+        rows of ``xdot`` (configuration and speeds) at ``x``: what a switch must keep."""
+        g = self.system_for(charts)
+        L = g.layout
+        p1, C1, p2, C2 = (np.array(a, float) for a in g.contact_world(x))
+        lam = np.array(g.contact_forces(x, tau)[0], float).ravel()
+        F = []
+        for k, C in ((1, C1), (2, C2)):
+            f = lam[L.lam[f"contact{k}"]]
+            F.append(C @ f[:3])  # index-ok: a contact's (Fx, Fy, Fz, Mz)
+            F.append(f[3:] * C[:, 2])  # index-ok: the normal moment as a world vector
+        xd = np.array(g.xdot(x, tau), float).ravel()
+        rates = np.concatenate([xd[L.x["q"]], xd[L.x["nu"]]])
+        # an effector's chart rate changes with its chart: compare its tangent velocity
+        for blk in ("U1d", "U3d"):
+            rates[L.nq + L.nu[blk].start : L.nq + L.nu[blk].stop] = 0.0
+        return (
+            np.concatenate([p1.ravel(), p2.ravel()]),
+            np.concatenate([C1[:, 2], C2[:, 2]]),
+            np.concatenate(F),
+            rates,
+        )
+
+    # ------------------------------------------------------------------ run
+    def run(
+        self,
+        x0,
+        t_end: float,
+        law: Law | None = None,
+        control_period: float | None = None,
+        charts: tuple[int, int, int, int] = (0, 0, 0, 0),
+    ) -> GlobalRun:
+        """Integrate from the state ``x0`` (in the charts ``charts``) for ``t_end`` seconds.
+
+        ``law(t, x, system) -> tau`` (12) is evaluated every ``control_period`` (default
+        ``dt``; a multiple of it) and held; ``None``: no wrench. Raises
+        :class:`~casroll.sim.checks.SimulationError` at the first state that fails a check.
+        """
+        if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > 0):
+            raise ValueError(
+                f"GlobalSimulator.run: t_end must be a positive time [s], got {t_end!r}"
+            )
+        period = self.dt if control_period is None else float(control_period)
+        hold = round(period / self.dt)
+        if hold < 1 or abs(hold * self.dt - period) > 1e-9 * period:
+            raise ValueError(
+                f"GlobalSimulator.run: control_period {period:g} s must be a multiple of dt "
+                f"{self.dt:g} s"
+            )
+        L = self.layout
+        x = L.x.check(x0, "x0")
+        charts = tuple(int(c) for c in charts)
+        g0 = self.system_for(charts)
+        res0 = g0.consistency(x)
+        bad = {k: v for k, v in res0.items() if k != "unit" and v > 1e-8}
+        if bad:
+            raise ValueError(
+                f"GlobalSimulator.run: x0 is not a consistent state ({bad}); build it with "
+                f"GlobalSystem.consistent_state or GlobalSystem.from_rpy"
+            )
+        x = g0.normalize(x)
+        n = int(round(t_end / self.dt))
+        xs, taus, chs, lams, drift = [x], [], [charts], [], []
+        events: list[Switch] = []
+        ints = [np.zeros(7)]
+        tau = np.zeros(L.ntau)
+        x, charts, ev = self.switch(x, charts, 0.0, tau)
+        xs[0], chs[0] = x, charts
+        events += ev
+        for k in range(n):
+            t = k * self.dt
+            g = self.system_for(charts)
+            if k % hold == 0:
+                tau = np.zeros(L.ntau) if law is None else np.asarray(law(t, x, g), float)
+                if tau.shape != (L.ntau,) or not np.all(np.isfinite(tau)):
+                    raise SimulationError(
+                        f"the law gave {tau!r} at t = {t:.4g} s; it must return {L.ntau} "
+                        f"finite numbers (tau: {', '.join(L.tau.names)})"
+                    )
+            lams.append(np.array(g.contact_forces(x, tau)[0], float).ravel())
+            xn, dI = (np.array(a, float).ravel() for a in self._step(charts)(x, tau, self.dt))
+            if not np.all(np.isfinite(xn)):
+                raise SimulationError(f"the state is not finite at t = {t + self.dt:.4g} s")
+            drift.append(
+                max(abs(float(xn[L.x[f"Q{b}"]] @ xn[L.x[f"Q{b}"]]) - 1) for b in (1, 2, 3))
+            )
+            x = g.normalize(xn)
+            x, charts, ev = self.switch(x, charts, t + self.dt, tau)
+            events += ev
+            self._check(x, charts, t + self.dt)
+            xs.append(x)
+            chs.append(charts)
+            taus.append(tau)
+            ints.append(ints[-1] + dI)
+        return self._result(np.array(xs), np.array(taus), np.array(chs), events, np.array(ints),
+                            np.array(lams), np.array(drift))  # fmt: skip
+
+    def _check(self, x, charts, t) -> None:
+        g = self.system_for(charts)
+        reg = np.array(g.singularity_measures(x)[0], float).ravel()
+        if reg.min() < CHART_MIN:
+            s = int(np.argmin(reg))
+            raise SimulationError(
+                f"{_NAMES[s]}: its chart's regularity {reg[s]:.3g} < {CHART_MIN:g} at t = "
+                f"{t:.4g} s (a singular chart point the atlas did not avoid: give its "
+                f"surface an atlas that covers it)"
+            )
+        res = g.residuals(x)
+        tol = self.tolerances
+        for name, r in zip(_RESIDUALS, res, strict=False):
+            r = np.array(r, float).reshape(2, -1)
+            worst = float(np.linalg.norm(r, axis=1).max())
+            if worst > getattr(tol, name):
+                raise SimulationError(
+                    f"contact residual {name} = {worst:.3g} > {getattr(tol, name):g} at t = "
+                    f"{t:.4g} s (integration drift: a smaller dt)"
+                )
+
+    def _result(self, X, taus, chs, events, ints, lams, drift) -> GlobalRun:
+        K = X.shape[0]
+        res = {n: np.zeros(K) for n in _RESIDUALS}
+        energy = np.zeros(K)
+        P, Lm = np.zeros((K, 3)), np.zeros((K, 3))
+        for k in range(K):
+            g = self.system_for(tuple(chs[k]))
+            out = g.residuals(X[k])
+            for name, r in zip(_RESIDUALS, out, strict=False):
+                res[name][k] = np.linalg.norm(np.array(r, float).reshape(2, -1), axis=1).max()
+            energy[k] = sum(float(e) for e in g.energy(X[k]))
+            p, a = g.momenta(X[k])
+            P[k], Lm[k] = np.array(p, float).ravel(), np.array(a, float).ravel()
+        return GlobalRun(
+            t=np.arange(K) * self.dt,
+            x=X,
+            tau=taus.reshape(-1, self.layout.ntau),
+            charts=chs,
+            switches=tuple(events),
+            residuals=res,
+            unit_drift=drift,
+            energy=energy,
+            work=ints[:, 0],
+            momentum=P,
+            impulse=ints[:, 1:4],
+            angular=Lm,
+            angular_impulse=ints[:, 4:7],
+            lam=lams.reshape(-1, 8),
+            layout=self.layout,
+        )
