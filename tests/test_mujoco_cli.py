@@ -114,7 +114,6 @@ def test_saved_run_exports(centering_run, tmp_path):
 @pytest.mark.parametrize(
     "extra, words",
     [
-        (["--set", "model.arms=ur5"], "joint-space arms"),
         (
             ["--set", "model.object=ellipsoid", "--set", "model.object_size=[0.12,0.1,0.09]"],
             "model.object = 'ellipsoid' is not supported",

@@ -25,7 +25,7 @@ from casroll.mujoco.loop import MujocoRun, _rot
 from casroll.sim.result import SimResult
 from casroll.sim.simulator import Simulator
 
-__all__ = ["LoopTargets", "casroll_loop", "compare_loops"]
+__all__ = ["JOINT_ARM_TARGETS", "LoopTargets", "casroll_loop", "compare_loops", "loop_targets"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,18 @@ class LoopTargets:
     loci_mm: float = 1.0
     normal_force_rel: float = 0.02
     slip_mm: float = 0.1
+
+
+#: The targets with joint-space arms (twice the free effectors': object 1 mm, loci 2 mm,
+#: normal force 4 %, slip 0.2 mm).
+JOINT_ARM_TARGETS = LoopTargets(1.0, 2.0, 0.04, 0.2)
+
+
+def loop_targets(system: TwoArmSystem) -> LoopTargets:
+    """:class:`LoopTargets` for ``system``: the free effectors' or, when an arm is a
+    joint-space arm, :data:`JOINT_ARM_TARGETS`."""
+    free = all(hasattr(getattr(a, "body", None), "inertia") for a in system.arms)
+    return LoopTargets() if free else JOINT_ARM_TARGETS
 
 
 def casroll_loop(
@@ -75,8 +87,9 @@ def compare_loops(
     targets: LoopTargets | None = None,
 ) -> dict:
     """Differences of the MuJoCo loop from casroll's (module docstring) and the checks
-    against ``targets``: ``{metric: value, ..., "checks": {name: {value, target, ok}}}``."""
-    targets = targets or LoopTargets()
+    against ``targets`` (default :func:`loop_targets`): ``{metric: value, ..., "checks":
+    {name: {value, target, ok}}}``."""
+    targets = targets or loop_targets(system)
     L = system.layout
     mr = run.result
     K = min(mr.t.size, ref.t.size)

@@ -39,8 +39,8 @@ from casroll.base.files import atomic_write, save_npz
 from casroll.codegen.loader import DirectFunction
 from casroll.control.law import Tracker
 from casroll.crosscheck.scene import ContactSettings
-from casroll.mujoco.scene import PlantModel, build_model, plant_body
-from casroll.mujoco.state import StateReader, world_twist_rates
+from casroll.mujoco.scene import PlantDrive, PlantModel, build_model, plant_body
+from casroll.mujoco.state import StateReader
 from casroll.sim.result import SimResult
 
 __all__ = [
@@ -266,27 +266,13 @@ class MujocoLoop:
         model, _, geoms = build_model(sysm, loci, cs, self.settings.plant)
         data = mj.MjData(model)
         names = ("effector1", "object", "effector2")
-        jnt = [model.joint(n) for n in names]
-        qadr = [int(j.qposadr[0]) for j in jnt]
-        vadr = [int(j.dofadr[0]) for j in jnt]
-        bid = [model.body(n).id for n in names]
-        blocks = ("arm1", "object", "arm2")
-        # Initial state: casroll's x0 (q' = S1 nu).
-        q0 = x0[X["q"]]
-        qd0 = np.array(sysm.S1(q0, x0[X["U"]])) @ x0[X["nu"]]
-        for b, qa, va in zip(blocks, qadr, vadr, strict=True):
-            sl = L.q[b]
-            pos, phi = q0[sl][:3], q0[sl][3:]
-            R = _rot(phi)
-            data.qpos[qa : qa + 3] = pos
-            data.qpos[qa + 3 : qa + 7] = _quat(mj, R)
-            w = world_twist_rates(phi, qd0[sl][3:])
-            data.qvel[va : va + 3] = qd0[sl][:3]
-            data.qvel[va + 3 : va + 6] = R.T @ w
+        # free effectors or joint-space arms: how the bodies are read and driven
+        drive = PlantDrive(model, sysm)
+        qadr, vadr, bid = drive.qadr, drive.vadr, drive.bid
+        drive.set_state(mj, data, x0)  # casroll's x0 (q' = S1 nu)
         mj.mj_forward(model, data)
         gid = {model.geom(f"effector{k}").id: k - 1 for k in (1, 2)}
         obj_geom = model.geom("object").id
-        coms = [np.asarray(sysm.arms[k].body.com, float) for k in range(2)]
 
         reader = StateReader(sysm)
         law = DirectFunction(tr.law)
@@ -314,18 +300,15 @@ class MujocoLoop:
         lost = None
         last = K - 1
         view = PlantView(model, data, names, qadr, vadr, x0, np.zeros(L.ntau), gid, obj_geom)
+        view.drive = drive
         on_step = getattr(state_source, "on_step", None)
         tic = time.perf_counter()
         cpu0 = time.process_time()
         s = 0
 
         def read_state(prev):
-            poses, twists = [], []
-            for qa, va in zip(qadr, vadr, strict=True):
-                Rb = _mat(mj, data.qpos[qa + 3 : qa + 7])
-                poses.append((data.qpos[qa : qa + 3].copy(), Rb))
-                twists.append((data.qvel[va : va + 3].copy(), Rb @ data.qvel[va + 3 : va + 6]))
-            return reader.state(poses, twists, prev)
+            poses, twists, joints = drive.read(mj, data)
+            return reader.state(poses, twists, prev, joints)
 
         for k in range(K):
             try:
@@ -351,14 +334,7 @@ class MujocoLoop:
             if k == N:
                 lams[k] = self._lam_from_contacts(mj, model, data, x, gid, obj_geom, f6)
                 break
-            for e, (blk, b) in enumerate((("arm1", bid[0]), ("arm2", bid[2]))):
-                tb = tau[L.tau[blk]]
-                Fw, g = tb[:3], tb[3:6]
-                phi = x[L.q[blk]][3:6]  # the effector's own (measured) angles
-                Rb = data.xmat[b].reshape(3, 3)
-                torque = _W_T_inv(phi, g) - np.cross(Rb @ coms[e], Fw)
-                data.xfrc_applied[b, :3] = Fw
-                data.xfrc_applied[b, 3:] = torque
+            drive.apply(data, tau, x)  # held for the period (zero-order hold)
             for j in range(nsub):
                 mj.mj_step(model, data)
                 if on_step is not None:
@@ -528,6 +504,9 @@ class PlantView:
     tau: np.ndarray
     pair_of_geom: dict
     object_geom: int
+    #: How the bodies are read and driven (:class:`~casroll.mujoco.scene.PlantDrive`:
+    #: an arm's encoders, :meth:`~casroll.mujoco.scene.PlantDrive.arm_measurement`).
+    drive: object = None
 
 
 def _rot(phi) -> np.ndarray:

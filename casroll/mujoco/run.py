@@ -39,7 +39,7 @@ from casroll.crosscheck.scene import SceneError
 from casroll.estimator.ekf import EKFNoise, RollingEKF
 from casroll.model.identity import model_definition, model_hash
 from casroll.model.system import TwoArmSystem
-from casroll.mujoco.compare import _points, casroll_loop, compare_loops
+from casroll.mujoco.compare import _points, casroll_loop, compare_loops, loop_targets
 from casroll.mujoco.loop import (
     LoopSettings,
     MujocoLoop,
@@ -143,17 +143,12 @@ def check_scene(
     system: TwoArmSystem, task: Task, options: MujocoOptions | None = None, mu: float = 0.5
 ) -> None:
     """Refuse (:class:`~casroll.crosscheck.scene.SceneError`, a ConfigError: exit 2) a
-    scene MuJoCo's plant cannot represent faithfully -- a joint-space arm, a surface with
-    no verified primitive that is not convex where the contacts move -- by building the
-    plant's spec for the task's start (nothing is run)."""
+    scene MuJoCo's plant cannot represent faithfully -- an arm that is neither a free
+    effector nor a URDF or PUMA-like joint arm, a surface with no verified primitive that
+    is not convex where the contacts move -- by building the plant's spec for the task's
+    start (nothing is run)."""
     require_mujoco()
     options = options or MujocoOptions()
-    for k, arm in enumerate(system.arms):
-        if not hasattr(getattr(arm, "body", None), "inertia"):
-            raise SceneError(
-                f"casroll mujoco: arm {k + 1} is a joint-space arm ({type(arm).__name__}); "
-                f"the MuJoCo plant drives free effectors only (model.arms = 'free')"
-            )
     X = system.layout.x
     x0 = task.x0
     loci = {
@@ -183,11 +178,6 @@ def prepare_task(cfg: dict, name: str, options: MujocoOptions | None = None) -> 
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
     require_mujoco()
-    if cfg["model"]["arms"] != "free":
-        raise SceneError(
-            f"casroll mujoco: model.arms = {cfg['model']['arms']!r} are joint-space arms; "
-            f"the MuJoCo plant drives free effectors only (model.arms = 'free')"
-        )
     m = cfg["model"]
     for which, ok in (("object", SUPPORTED_OBJECTS), ("effector", SUPPORTED_EFFECTORS)):
         if m[which] not in ok:
@@ -371,7 +361,7 @@ def run_task(
                 model_hash=model_hash(system),
                 plant="casroll",
             )
-        cmp = compare_loops(system, run, ref, skip=opt.skip)
+        cmp = compare_loops(system, run, ref, skip=opt.skip, targets=loop_targets(system))
     est = estimation_errors(system, run.result.x, run.x_law) if opt.estimator else None
     out = MujocoTaskRun(name, system, run, ref, cmp, est, {})
     out.summary = task_summary(out)

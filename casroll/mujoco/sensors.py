@@ -3,6 +3,7 @@
 Sensors (all from MuJoCo, nothing of the object's state):
 
 * the free effectors' poses and twists (a robot's joint encoders and kinematics), exact;
+  a joint-space arm's joint angles and rates (its encoders), exact;
 * a tactile pad on each effector: MuJoCo's contact point (the mean of the pair's contact
   points) in the effector's frame, with Gaussian noise of ``noise`` [m] per axis, turned
   into the effector chart's coordinates (Newton on the chart, symbolic Jacobian), and
@@ -158,7 +159,12 @@ class EstimatorSource:
         d = view.data
         xh = self.ekf.x
         poses, rates = [], []
-        for blk, name in (("arm1", "effector1"), ("arm2", "effector2")):
+        for k, (blk, name) in enumerate((("arm1", "effector1"), ("arm2", "effector2"))):
+            if view.drive is not None:  # joint angles and rates, or a free effector's pose
+                c, r = view.drive.arm_measurement(d, k, xh[L.q[blk]])
+                poses += [*c]
+                rates += [*r]
+                continue
             j = view.names.index(name)
             qa, va = view.qadr[j], view.vadr[j]
             R = _mat(None, d.qpos[qa + 3 : qa + 7])

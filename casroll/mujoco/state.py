@@ -11,7 +11,9 @@
   point pair, which is where MuJoCo's contact sits. ``psi`` from the two contact frames:
   ``C_obj^T C_eff = c2_R_c1(psi)``.
 * ``nu``: the least-squares solution of ``q' = S1(q, U) nu`` (the measured rates of all
-  18 coordinates; exact when the bodies roll without slip).
+  the coordinates; exact when the bodies roll without slip).
+* A joint-space arm's coordinates are its joint angles and rates as measured; its
+  effector frame's pose (the plant's kinematics of those angles) enters the contact fit.
 
 The state so built is consistent up to MuJoCo's penetration (the ``gap`` residual, ~1 um)
 and its slip (``slip``): :attr:`TwoArmSystem.residuals` of it measure both.
@@ -145,18 +147,27 @@ class StateReader:
     def _S1(self) -> ca.Function:
         return self.system.S1
 
-    def state(self, poses, twists, prev: np.ndarray) -> tuple[np.ndarray, list[ContactFit]]:
+    def state(
+        self, poses, twists, prev: np.ndarray, joints=None
+    ) -> tuple[np.ndarray, list[ContactFit]]:
         """``(x, fits)`` from ``poses`` = three ``(p (3), R (3x3))`` (effector 1, object,
         effector 2: frame origins and rotations, world) and ``twists`` = three ``(v, w)``
         (origin velocity, world angular velocity); ``prev`` is the previous state (for the
-        angle branches and the Newton start)."""
+        angle branches and the Newton start). ``joints`` (optional): per block ``(theta,
+        theta')`` of a joint-space arm (its coordinates and rates: the effector's pose
+        serves the contact fit only, its twist may be None), None for a free body."""
         sysm = self.system
         L = sysm.layout
         blocks = ("arm1", "object", "arm2")
         q, qd = np.zeros(L.nq), np.zeros(L.nq)
         qprev = prev[L.x["q"]]
-        for b, (p, R), (v, w) in zip(blocks, poses, twists, strict=True):
+        joints = joints or (None, None, None)
+        for b, (p, R), tw, jt in zip(blocks, poses, twists, joints, strict=True):
             sl = L.q[b]
+            if jt is not None:
+                q[sl], qd[sl] = jt
+                continue
+            v, w = tw
             phi = rpy_near(np.asarray(R), qprev[sl][3:6])
             q[sl] = np.concatenate([p, phi])
             qd[sl] = np.concatenate([v, twist_to_rpy_rates(phi, np.asarray(w))])
