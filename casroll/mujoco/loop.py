@@ -45,6 +45,7 @@ from casroll.sim.result import SimResult
 
 __all__ = [
     "ContactLog",
+    "ContactLostError",
     "LoopSettings",
     "MujocoLoop",
     "MujocoLoopError",
@@ -59,6 +60,16 @@ log = logging.getLogger(__name__)
 
 class MujocoLoopError(RuntimeError):
     """MuJoCo's state became unstable or non-finite, or the contacts could not be read."""
+
+
+class ContactLostError(ValueError):
+    """A state source's sensor lost contact ``contact`` (1 or 2): raised by a state source
+    (a tactile pad that reports no contact); the loop stops there and records it as a lost
+    contact (:attr:`MujocoRun.lost`), keeping the periods before."""
+
+    def __init__(self, contact: int, message: str) -> None:
+        super().__init__(message)
+        self.contact = int(contact)
 
 
 def require_mujoco():
@@ -77,16 +88,23 @@ def loop_contact_settings(mu: float) -> ContactSettings:
 class LoopSettings:
     """control_rate [Hz] (the period must be a whole number of MuJoCo steps);
     contact : MuJoCo's settings (None: :func:`loop_contact_settings` with the law's mu);
-    plant : how MuJoCo's plant differs from the model (:class:`PlantModel`)."""
+    plant : how MuJoCo's plant differs from the model (:class:`PlantModel`);
+    lost_after [s] : a contact MuJoCo does not report is lost once it has been missing
+    this long (0: at the first MuJoCo step without it; shorter dropouts are counted in
+    the :class:`ContactLog`, ``steps_lost``)."""
 
     control_rate: float = 1000.0
     contact: ContactSettings | None = None
     plant: PlantModel = field(default_factory=PlantModel)
+    lost_after: float = 0.0
 
     def __post_init__(self) -> None:
         r = self.control_rate
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise ValueError(f"LoopSettings: control_rate must be a rate > 0 [Hz], got {r!r}")
+        a = self.lost_after
+        if not (isinstance(a, (int, float)) and math.isfinite(a) and a >= 0):
+            raise ValueError(f"LoopSettings: lost_after must be >= 0 [s], got {a!r}")
 
     def substeps(self, dt: float) -> int:
         n = (1.0 / self.control_rate) / dt
@@ -235,13 +253,22 @@ class MujocoLoop:
         params=None,
         loci: dict | None = None,
         state_source: Callable | None = None,
+        controller: Callable | None = None,
+        object_wrench: Callable | None = None,
     ) -> MujocoRun:
         """Run ``T`` seconds from ``x0`` (a consistent casroll state) tracking
         ``reference``.
 
         ``state_source(k, t, plant)`` (optional) returns the state the law reads at control
         step ``k``; ``plant`` is a :class:`PlantView` (the MuJoCo model and data and the
-        true reconstructed state). Default: the true reconstructed state.
+        true reconstructed state). Default: the true reconstructed state. A state source
+        that raises :class:`ContactLostError` stops the run there (recorded in ``lost``).
+
+        ``controller(k, t, x)`` (optional) returns ``(tau, cone_ok)`` for the state the law
+        reads, instead of the tracker's law at ``reference`` (then only recorded as
+        ``y_ref``); it is called for the periods only, the last sample repeats the held
+        command. ``object_wrench(t)`` (optional): a world force and torque (6) [N, N m] on
+        the object's centre of mass, held over the period that starts at ``t`` (a push).
         """
         mj = require_mujoco()
         tr = self.tracker
@@ -302,6 +329,8 @@ class MujocoLoop:
         view = PlantView(model, data, names, qadr, vadr, x0, np.zeros(L.ntau), gid, obj_geom)
         view.drive = drive
         on_step = getattr(state_source, "on_step", None)
+        lost_after = float(self.settings.lost_after)
+        hold, away = lost_after - 0.5 * cs.dt, [None, None]
         tic = time.perf_counter()
         cpu0 = time.process_time()
         s = 0
@@ -320,21 +349,37 @@ class MujocoLoop:
             xs[k] = x
             x_prev = x
             view.x_true = x
-            xl = x if state_source is None else np.asarray(state_source(k, ts[k], view), float)
+            try:
+                xl = x if state_source is None else np.asarray(state_source(k, ts[k], view), float)
+            except ContactLostError as err:
+                if k == 0:
+                    raise MujocoLoopError(f"at the start (t = 0): {err}") from None
+                msg = f"contact {err.contact} lost at t = {ts[k]:.4g} s ({err})"
+                lost = {"t": float(ts[k]), "contact": err.contact, "message": msg}
+                last = k - 1
+                break
             xlaw[k] = xl
-            law.in_np[0][:] = xl
-            law.in_np[1][:] = R[:ny, k]
-            law.in_np[2][:] = R[ny : 2 * ny, k]
-            law.in_np[3][:] = R[2 * ny :, k]
-            law.in_np[4][:] = p
-            law.call()
-            tau = law.out_np[0].copy()
-            taus[k], oks[k] = tau, law.out_np[2][0]
+            if controller is None:
+                law.in_np[0][:] = xl
+                law.in_np[1][:] = R[:ny, k]
+                law.in_np[2][:] = R[ny : 2 * ny, k]
+                law.in_np[3][:] = R[2 * ny :, k]
+                law.in_np[4][:] = p
+                law.call()
+                tau, ok = law.out_np[0].copy(), law.out_np[2][0]
+            elif k < N:
+                tau, ok = controller(k, float(ts[k]), xl)
+                tau = np.asarray(tau, float)
+            else:
+                tau, ok = taus[k - 1], oks[k - 1]
+            taus[k], oks[k] = tau, ok
             view.tau = tau
             if k == N:
                 lams[k] = self._lam_from_contacts(mj, model, data, x, gid, obj_geom, f6)
                 break
             drive.apply(data, tau, x)  # held for the period (zero-order hold)
+            if object_wrench is not None:
+                data.xfrc_applied[bid[1]] = np.asarray(object_wrench(float(ts[k])), float)
             for j in range(nsub):
                 mj.mj_step(model, data)
                 if on_step is not None:
@@ -350,15 +395,23 @@ class MujocoLoop:
                         f"MuJoCo's state became unstable at t = {(s - 1) * cs.dt:.4g} s "
                         f"(bad accelerations or non-finite state)"
                     )
-                missing = [c for c in range(2) if not log_["found"][s - 1, c]]
+                for c in range(2):  # the step since which each contact is missing
+                    if log_["found"][s - 1, c]:
+                        away[c] = None
+                    elif away[c] is None:
+                        away[c] = s - 1
+                missing = [
+                    c for c in range(2) if away[c] is not None and (s - away[c]) * cs.dt >= hold
+                ]
                 if missing and lost is None:
                     c = missing[0] + 1
-                    tl = (s - 1) * cs.dt
+                    tl = away[c - 1] * cs.dt
+                    since = f" for {1e3 * lost_after:g} ms" if lost_after > 0 else ""
                     lost = {
                         "t": float(tl),
                         "contact": c,
                         "message": f"contact {c} lost at t = {tl:.4g} s (MuJoCo reports no "
-                        f"contact between effector {c} and the object)",
+                        f"contact between effector {c} and the object{since})",
                     }
             if lost is not None:
                 last = k

@@ -26,7 +26,7 @@ import numpy as np
 from casroll.codegen.loader import DirectFunction
 from casroll.estimator.ekf import RollingEKF
 from casroll.model.system import TwoArmSystem
-from casroll.mujoco.loop import PlantView, _mat
+from casroll.mujoco.loop import ContactLostError, PlantView, _mat
 from casroll.mujoco.state import rpy_near, twist_to_rpy_rates
 
 __all__ = ["EstimatorSource", "SensorSettings", "TactilePads"]
@@ -35,17 +35,24 @@ __all__ = ["EstimatorSource", "SensorSettings", "TactilePads"]
 @dataclass(frozen=True)
 class SensorSettings:
     """noise : tactile noise, standard deviation per axis [m]; latency : tactile delay [s];
-    seed : of the noise."""
+    seed : of the noise; hold [s] : a pad that reports no contact repeats its last reading
+    for up to this long (a dropout of MuJoCo's soft contact shorter than the loop's
+    ``LoopSettings.lost_after``), then reports the contact lost (0: at once)."""
 
     noise: float = 5e-4
     latency: float = 1e-3
     seed: int = 0
+    hold: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.noise) and self.noise >= 0):
             raise ValueError(f"SensorSettings: noise must be >= 0 [m], got {self.noise!r}")
         if not (math.isfinite(self.latency) and self.latency >= 0):
             raise ValueError(f"SensorSettings: latency must be >= 0 [s], got {self.latency!r}")
+        if not (
+            isinstance(self.hold, (int, float)) and math.isfinite(self.hold) and self.hold >= 0
+        ):
+            raise ValueError(f"SensorSettings: hold must be >= 0 [s], got {self.hold!r}")
         if isinstance(self.seed, bool) or not (
             isinstance(self.seed, (int, np.integer)) and self.seed >= 0
         ):
@@ -82,6 +89,8 @@ class TactilePads:
         # buffer() calls of the Newton's Function (no DM conversion per iteration)
         self._direct = [DirectFunction(f) for f in self.inverse]
         self.uv = None
+        self._last: list = [None, None]  # each pad's last reading and the steps since
+        self._missing = [0, 0]
 
     def sample(self, view: PlantView) -> None:
         d = view.data
@@ -95,22 +104,28 @@ class TactilePads:
         reading = []
         for k, name in enumerate(("effector1", "effector2")):
             if not pts[k]:
-                reading.append(None)
+                self._missing[k] += 1
+                held = self._missing[k] * self.dt <= self.settings.hold + 0.5 * self.dt
+                reading.append(self._last[k] if held else None)
                 continue
+            self._missing[k] = 0
             b = view.model.body(name).id
             R = d.xmat[b].reshape(3, 3)
             local = R.T @ (np.mean(pts[k], axis=0) - d.xpos[b])
             local = local + self.rng.normal(scale=self.settings.noise, size=3)
+            self._last[k] = local
             reading.append(local)
         self.buffer.append(reading)
 
     def read(self, guess: np.ndarray) -> np.ndarray:
-        """(4,) ``[U1, U3]`` of the delayed reading (a missing contact: ValueError)."""
+        """(4,) ``[U1, U3]`` of the delayed reading (a missing contact:
+        :class:`~casroll.mujoco.loop.ContactLostError`, which the loop records as a lost
+        contact)."""
         reading = self.buffer[0]
         out = np.zeros(4)
         for k in range(2):
             if reading[k] is None:
-                raise ValueError(f"tactile pad {k + 1} reports no contact")
+                raise ContactLostError(k + 1, f"tactile pad {k + 1} reports no contact")
             uv = np.array(guess[2 * k : 2 * k + 2], float)
             fn = self._direct[k]
             fn.in_np[1][:] = reading[k]
