@@ -616,50 +616,51 @@ class Tracker:
                 body, _world_inertia(body, c["Ra"]), cb, vk, wk, c["w"], grav
             )
             a[L.q[f"arm{k + 1}"]] = ca.vertcat(c["F"], c["W"].T @ c["T"])
-        # Object rows: the grasp map Gm (6x8; per contact the force columns [C; [r2]x C],
-        # the normal-moment column [0; n]) balances the object's wrench, Gm lam = (Fo, To).
-        # Its Gram Gm Gm^T = [[2 I, -[R]x], [[R]x, K]] (C C^T = I, R = r2_1 + r2_2) is
-        # solved by the 3x3 Schur complement S = K + [R]x^2 / 2 = -[d]x^2 / 2 + n1 n1^T
-        # + n2 n2^T with d = pc1 - pc2 (one reciprocal).
+        # Object rows: the contact forces (world axes: f_k at pc_k and normal moments m_k
+        # n_k on the object) balance its wrench, f_1 + f_2 = Fo and r2_1 x f_1 + r2_2 x f_2
+        # + m_1 n_1 + m_2 n_2 = To. With d = pc_1 - pc_2 and f_2 = Fo - f_1 the moments
+        # read d x f_1 + m_1 n_1 + m_2 n_2 = Mo = To - r2_2 x Fo: its part along d fixes
+        # (m_1, m_2) ~ (n_1.d, n_2.d), the rest f_1 = Q x d / |d|^2. Any particular
+        # solution serves (the minimum-norm tau0 below is the same over lam + null), so
+        # no Gram matrix is solved.
         n1, n2 = c_[0]["C"][:, 2], c_[1]["C"][:, 2]
-        R = c_[0]["r2"] + c_[1]["r2"]
         d = c_[0]["pc"] - c_[1]["pc"]
-        dd = ca.dot(d, d)
-        S = 0.5 * (dd * ca.SX.eye(3) - d @ d.T) + n1 @ n1.T + n2 @ n2.T
-        Sadj, Sdet_inv = _adj3(S)
+        dd_inv = 1 / ca.dot(d, d)
+        a1, a2 = ca.dot(n1, d), ca.dot(n2, d)
+        Mo = To - ca.cross(c_[1]["r2"], Fo)
+        km = ca.dot(Mo, d) / (a1 * a1 + a2 * a2)
+        mp1, mp2 = km * a1, km * a2
+        fp1 = ca.cross(Mo - mp1 * n1 - mp2 * n2, d) * dd_inv
+        fp2 = Fo - fp1
+        # The internal forces (null space of the grasp map), world axes: the squeeze (u at
+        # contact 1, -u at 2, u = -d / |d|) and the twist (moments (n_2.d, -n_1.d) with
+        # the forces +-f_t, f_t = d x (m_1 n_1 + m_2 n_2) / |d|^2, that cancel their moment
+        # off d), normalised, its sign that of its M1z component (the projection of the
+        # unit normal moment at contact 1, as in the generalised formulation); the two
+        # are orthogonal in lambda coordinates (f_t . u = 0).
+        u = -d * ca.sqrt(dd_inv)
+        ft = ca.cross(d, a2 * n1 - a1 * n2) * dd_inv
+        kt = a2 / ca.sqrt(a2 * a2 * (2 * ca.dot(ft, ft) + a1 * a1 + a2 * a2))
+        ft, mt1, mt2 = kt * ft, kt * a2, -kt * a1
 
-        def gram_solve(top, bot):  # (Gm Gm^T)^-1 [top; bot] -> (z_f, z_m)
-            z_m = Sadj @ (bot - 0.5 * ca.cross(R, top)) * Sdet_inv
-            return 0.5 * (top + ca.cross(R, z_m)), z_m
+        def to_lam(f1, m1, f2, m2):  # world forces -> lambda coordinates
+            return ca.vertcat(c_[0]["C"].T @ f1, m1, c_[1]["C"].T @ f2, m2)
 
-        def gm_t(z_f, z_m):  # Gm^T z (8)
-            out = []
-            for c, n in zip(c_, (n1, n2), strict=True):
-                out += [c["C"].T @ (z_f + ca.cross(z_m, c["r2"])), ca.dot(n, z_m)]
-            return ca.vertcat(*out)
+        e_s = to_lam(u, 0, -u, 0)
+        e_t = to_lam(ft, mt1, -ft, mt2)
 
-        lam_p = gm_t(*gram_solve(Fo, To))
-        e_t = unit_force(LAMBDA.index("M1z")) - gm_t(*gram_solve(ca.SX.zeros(3), n1))
-        # Squeeze e_s: the arms push along the line between the contacts with 1 N.
-        u = -d * (1 / ca.norm_2(d))
-        e_s = ca.vertcat(c_[0]["C"].T @ u, 0, c_[1]["C"].T @ (-u), 0)
-        e_t = e_t - 0.5 * ca.dot(e_t, e_s) * e_s  # |e_s|^2 = 2
-        e_t = e_t * (1 / ca.norm_2(e_t))
-
-        def arm_tau(lam, wrench=None, f_world=None):  # E^-1 (a + A^T lam) of the arms
+        def arm_tau(f1, m1, f2, m2, wrench=False):  # E^-1 (a + A^T lam) of the arms
             parts = []
-            for k, c in enumerate(c_):
-                lk = lam[LAMBDA.size // 2 * k : LAMBDA.size // 2 * (k + 1)]
-                f = c["C"] @ lk[0:3] if f_world is None else f_world[k]  # index-ok: per contact
-                m = ca.cross(c["r"], f) + c["C"][:, 2] * lk[3]  # index-ok: Mz of the contact
-                if wrench is not None:
-                    f, m = f + c["F"], m + c["T"]
-                parts.append(ca.vertcat(f, c["W"].T @ m))
+            for c, f, m in ((c_[0], f1, m1), (c_[1], f2, m2)):
+                tq = ca.cross(c["r"], f) + c["C"][:, 2] * m
+                if wrench:
+                    f, tq = f + c["F"], tq + c["T"]
+                parts.append(ca.vertcat(f, c["W"].T @ tq))
             return ca.vertcat(*parts)
 
-        t_s = arm_tau(e_s, f_world=(u, -u))  # C C^T u = u
-        T = ca.horzcat(t_s, arm_tau(e_t))  # ntau x 2: tau(lam_p + Nb z) = tau_p + T z
-        tau_p = arm_tau(lam_p, wrench=True)
+        t_s = arm_tau(u, 0, -u, 0)
+        T = ca.horzcat(t_s, arm_tau(ft, mt1, -ft, mt2))  # tau(lam_p + Nb z) = tau_p + T z
+        tau_p = arm_tau(fp1, mp1, fp2, mp2, wrench=True)
         TT = gram(T)
         k_ = 1 / (TT[0, 0] * TT[1, 1] - TT[0, 1] ** 2)
         Ttp = T.T @ tau_p
@@ -667,7 +668,8 @@ class Tracker:
             TT[1, 1] * Ttp[0] - TT[0, 1] * Ttp[1], TT[0, 0] * Ttp[1] - TT[0, 1] * Ttp[0]
         )
         cc = cc * k_  # (T^T T)^-1 T^T tau_p: the minimum-norm tau0 = tau_p - T cc
-        lam0 = lam_p - e_s * cc[0] - e_t * cc[1]
+        f0 = fp1 - u * cc[0] - ft * cc[1]
+        lam0 = to_lam(f0, mp1 - mt1 * cc[1], Fo - f0, mp2 - mt2 * cc[1])
         force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
         tau_a = tau_p - T @ cc + force["z_t"] * T[:, 1]  # tau(lam_a), lam_a = lam0 + z_t e_t
         # Closed loop as in the generalised formulation.
