@@ -5,6 +5,8 @@
 * :mod:`~casroll.control.references` -- reference trajectories (quintic, sampled);
 * :mod:`~casroll.control.forces` -- force measures: normal force, cone and torsion margins;
 * :mod:`~casroll.control.preflight` -- checks of a law's parameters and step before a run.
+* :mod:`~casroll.control.baselines` -- standard arm controllers to compare against: gravity
+  compensation and a computed-torque joint-space PD, for one arm or a system's two.
 """
 
 from casroll.control.law import (
