@@ -118,21 +118,33 @@ def _finite(v) -> bool:
     )
 
 
-def _world_inertia(body: RigidBody, R) -> ca.SX:
-    """``R I R^T``: the body's central inertia in world axes (``k I`` for an isotropic
-    ``I = k 1``, exactly so since ``R R^T = 1``)."""
+def _world_inertia(body: RigidBody, R) -> Callable[[ca.SX], ca.SX]:
+    """``w -> R I R^T w``: the body's central inertia in world axes applied to a vector,
+    in the fewest operations its form allows: ``k w`` for an isotropic ``I = k 1``,
+    ``a w + (b - a) e (e . w)`` for an inertia symmetric about a body axis (``e`` that
+    column of ``R``), else ``R (I (R^T w))``."""
     I = np.asarray(body.inertia, float)
-    if np.array_equal(I, I[0, 0] * np.eye(3)):
-        return ca.SX(I[0, 0] * ca.DM.eye(3))
-    return R @ ca.DM(I) @ R.T
+    dg = np.diag(I)
+    if np.array_equal(I, np.diag(dg)):
+        for j in range(3):
+            o = [i for i in range(3) if i != j]
+            if dg[o[0]] == dg[o[1]]:
+                a, b = float(dg[o[0]]), float(dg[j])
+                if a == b:
+                    return lambda w: a * w
+                e = R[:, j]
+                return lambda w: a * w + (b - a) * ca.dot(e, w) * e
+    Ib = ca.DM(I)
+    return lambda w: R @ (Ib @ (R.T @ w))
 
 
 def _newton_euler(body: RigidBody, Ic, c, vd, wd, w, gravity) -> tuple[ca.SX, ca.SX]:
     """``(F, T)``: the wrench (world axes, about the frame origin) that gives a body whose
     centre of mass is at ``c`` from its origin the twist rate ``(vd, wd)`` at angular
-    velocity ``w`` (``vd`` the origin's acceleration)."""
+    velocity ``w`` (``vd`` the origin's acceleration); ``Ic`` applies its central inertia
+    in world axes (:func:`_world_inertia`)."""
     F = body.mass * (vd + ca.cross(wd, c) + ca.cross(w, ca.cross(w, c)) - gravity)
-    return F, Ic @ wd + ca.cross(w, Ic @ w) + ca.cross(c, F)
+    return F, Ic(wd) + ca.cross(w, Ic(w)) + ca.cross(c, F)
 
 
 def _adj3(S: ca.SX) -> tuple[ca.SX, ca.SX]:
