@@ -1,6 +1,8 @@
 """The model layer: surfaces, contact kinematics, rigid bodies and the constrained system.
 
 * :mod:`~casroll.model.geometry` -- surfaces and their charts (metric, curvature, torsion);
+* :mod:`~casroll.model.user_chart` -- a chart written as text, parsed safely; its solid's
+  mass properties;
 * :mod:`~casroll.model.contact` -- Montana's rolling kinematics of one contact;
 * :mod:`~casroll.model.rigid` -- rotations, ``W(Phi)``, :class:`RigidBody` (Lagrangian M, V, G);
 * :mod:`~casroll.model.solids` -- mass properties of the solids the built-in surfaces bound;

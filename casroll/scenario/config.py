@@ -24,7 +24,14 @@ from casroll.model import solids
 from casroll.model.geometry import Cylinder, Ellipsoid, Plane, Sphere, Surface, Torus
 from casroll.model.rigid import RigidBody, check_inertia
 from casroll.model.system import TwoArmSystem, paper_system
-from casroll.scenario.tasks import TASK_EFFECTORS, TASK_OBJECTS, TASK_SURFACES_WHY, TASKS
+from casroll.model.user_chart import UserChart, solid_body
+from casroll.scenario.tasks import (
+    EQUATOR_U,
+    TASK_EFFECTORS,
+    TASK_OBJECTS,
+    TASK_SURFACES_WHY,
+    TASKS,
+)
 
 __all__ = [
     "DEFAULTS",
@@ -34,6 +41,8 @@ __all__ = [
     "check_mpc_values",
     "check_mujoco_values",
     "load_config",
+    "object_chart",
+    "object_surface",
     "surface_from_config",
 ]
 
@@ -77,6 +86,29 @@ def _merge_arm(cfg: dict, arms: dict, key: str, value: Any, origin: str, base: P
     table[last] = value
 
 
+#: The keys of an object chart's table (``[model.object]``, :func:`object_chart`).
+CHART_KEYS = ("chart", "parameters", "domain", "flip_normal", "name")
+
+
+def _merge_chart(cfg: dict, key: str, value: Any, origin: str) -> None:
+    """``[model.object]`` (a chart table from a file) or ``model.object.key`` (an override
+    of one of its keys) into ``cfg["model"]["object"]``."""
+    m = cfg["model"]
+    _, _, sub = key.partition(".")
+    if not sub:
+        m["object"] = copy.deepcopy(value)
+        return
+    if not isinstance(m["object"], dict):
+        m["object"] = {}
+    table = m["object"]
+    *path, last = sub.split(".")
+    for k in path:
+        table = table.setdefault(k, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{origin}: model.object.{k} is not a table")
+    table[last] = value
+
+
 def _merge(
     cfg: dict, data: dict, origin: str, arms: dict | None = None, base: Path | None = None
 ) -> None:
@@ -88,6 +120,13 @@ def _merge(
             for key in [k for k in table if k.partition(".")[0] in ARM_TABLES]:
                 _merge_arm(cfg, arms, key, table[key], origin, base or Path.cwd())
             table = {k: v for k, v in table.items() if k.partition(".")[0] not in ARM_TABLES}
+        if section == "model":  # [model.object] as a table: a chart (object_chart)
+            chart = [k for k in table if k.startswith("object.")]
+            if isinstance(table.get("object"), dict):
+                chart.insert(0, "object")
+            for key in chart:
+                _merge_chart(cfg, key, table[key], origin)
+            table = {k: v for k, v in table.items() if k not in chart}
         known_keys(origin, table, DEFAULTS[section], prefix=f"{section}.")
         for key, value in table.items():
             cfg[section][key] = like(f"{origin}: {section}.{key}", DEFAULTS[section][key], value)
@@ -164,17 +203,91 @@ def _need(ok: bool, where: str, what: str, value: Any) -> None:
         raise ConfigError(f"{where} must be {what}, got {value!r}")
 
 
+def object_chart(m: Mapping[str, Any]) -> UserChart | None:
+    """The object's chart when ``m = cfg["model"]`` gives it as a table (``[model.object]``
+    with ``chart``, ``parameters``, ``domain``, ``flip_normal``, ``name``), else None.
+
+    Raises
+    ------
+    ConfigError
+        An unknown key, or a chart :class:`~casroll.model.user_chart.UserChart` refuses
+        (one line naming the key and the fix).
+    """
+    table = m["object"]
+    if not isinstance(table, dict):
+        return None
+    known_keys("model.object", table, CHART_KEYS, prefix="model.object.")
+    if "chart" not in table:
+        raise ConfigError(
+            'model.object: a chart table needs chart = ["x(u, v)", "y(u, v)", "z(u, v)"] '
+            '(or model.object = "sphere" for a built-in)'
+        )
+    kw = {k: table[k] for k in ("parameters", "domain", "flip_normal", "name") if k in table}
+    try:
+        return UserChart(
+            tuple(table["chart"]) if isinstance(table["chart"], list) else table["chart"],
+            where="model.object",
+            **kw,
+        )
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
+def object_surface(m: Mapping[str, Any]) -> Surface:
+    """The object's surface of ``m = cfg["model"]``: a built-in by name and
+    ``object_size``, or the chart of a ``[model.object]`` table (:func:`object_chart`)."""
+    chart = object_chart(m)
+    if chart is not None:
+        return chart.surface
+    return surface_from_config(m["object"], m["object_size"], "model.object")
+
+
+def _task_start_points() -> list[tuple[float, float]]:
+    """The object chart points where the paper tasks start their contacts (1, 2)."""
+    from casroll.model.layout import ARM_POSE, POSE_UNITS, Layout
+
+    arms = [(tuple(f"{n}_arm{k}" for n in ARM_POSE.names), POSE_UNITS) for k in (1, 2)]
+    U = Layout.build(*arms, ("",) * len(EQUATOR_U)).U
+    start = np.asarray(EQUATOR_U, float)
+    return [tuple(float(x) for x in start[U[b]]) for b in ("U2", "U4")]
+
+
+def _check_chart_start(chart: UserChart, tasks: tuple[str, ...]) -> None:
+    """The paper tasks put the contacts at fixed object chart points: regular there."""
+    names = " and ".join(tasks)
+    for k, (u, v) in enumerate(_task_start_points(), start=1):
+        try:
+            chart.check_regular(u, v)
+        except ValueError as err:
+            raise ConfigError(
+                f"{err}; the {names} task{'s' if len(tasks) > 1 else ''} start contact {k} "
+                f"at the object chart's (u, v) = ({u:.6g}, {v:.6g}), the +-y sides of the "
+                f"built-in sphere chart: write the chart so that it is regular there, like "
+                f"that one (r sin u cos v, r sin u sin v, r cos u)"
+            ) from None
+
+
 def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     m = cfg["model"]
-    for which in ("object", "effector"):
-        if m[which] not in _SURFACES:
+    chart = object_chart(m)
+    for which in ("object", "effector") if chart is None else ("effector",):
+        if not isinstance(m[which], str) or m[which] not in _SURFACES:
             raise ConfigError(
                 f"model.{which}: unknown surface {m[which]!r}; choose one of {', '.join(_SURFACES)}"
+                + (
+                    " (or give the object as a [model.object] chart table)"
+                    if which == "object"
+                    else ""
+                )
             )
     if tasks:
         _check_task_surfaces(m, tasks)
-    for which in ("object", "effector"):
-        surface_from_config(m[which], m[f"{which}_size"], f"model.{which}")
+        if chart is not None:
+            _check_chart_start(chart, tasks)
+    if chart is not None:
+        m["object"] = chart.table()  # normalised: numbers for the domain
+    object_surface(m)
+    surface_from_config(m["effector"], m["effector_size"], "model.effector")
     for key in ("object_mass", "effector_mass"):
         _need(m[key] > 0, f"model.{key}", "positive [kg]", m[key])
     _need(len(m["gravity"]) == 3, "model.gravity", "3 numbers [m/s^2]", m["gravity"])
@@ -394,6 +507,8 @@ def check_mpc_values(values: Mapping[str, Any], names: Mapping[str, str] | None 
 def _check_task_surfaces(m: dict, tasks: tuple[str, ...]) -> None:
     names = " and ".join(tasks)
     for which, usable in (("object", TASK_OBJECTS), ("effector", TASK_EFFECTORS)):
+        if which == "object" and isinstance(m["object"], dict):
+            continue  # a chart: judged by its start points (_check_chart_start)
         if m[which] not in usable:
             raise ConfigError(
                 f"model.{which} = {m[which]!r} cannot be used by the {names} task"
@@ -424,6 +539,8 @@ def _bodies(cfg: dict, mass: float) -> dict:
     if m["object_inertia"]:  # explicit; scaled with the mass under a mass error
         scale = mass / m["object_mass"]
         out["obj_body"] = RigidBody(mass, np.diag(m["object_inertia"]) * scale)
+    elif (chart := object_chart(m)) is not None:  # the solid the closed chart bounds
+        out["obj_body"] = solid_body(chart, mass)
     else:
         obj = surface_from_config(m["object"], m["object_size"], "model.object")
         out["obj_body"] = solids.object_body(obj, mass)
@@ -449,7 +566,7 @@ def build_system(cfg: dict, object_mass: float | None = None) -> TwoArmSystem:
     m = cfg["model"]
     mass = m["object_mass"] if object_mass is None else object_mass
     kw = {
-        "obj": surface_from_config(m["object"], m["object_size"], "model.object"),
+        "obj": object_surface(m),
         "effector1": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
         "effector2": surface_from_config(m["effector"], m["effector_size"], "model.effector"),
         "gravity": tuple(m["gravity"]),
