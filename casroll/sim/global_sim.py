@@ -41,13 +41,21 @@ import casadi as ca
 import numpy as np
 
 from casroll.model.atlas import Atlas, atlas_for
-from casroll.model.attitude import rpy_from_quat
+from casroll.model.attitude import quat_from_matrix, quat_rotation, rpy_from_quat
 from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import Layout
 from casroll.model.system import TwoArmSystem
 from casroll.sim.checks import CHART_MIN, SimulationError, Tolerances
 
-__all__ = ["SURFACES", "GlobalRun", "GlobalSimulator", "Switch", "squeeze_law"]
+__all__ = [
+    "SURFACES",
+    "GlobalRun",
+    "GlobalSimulator",
+    "Switch",
+    "TumbleReference",
+    "squeeze_law",
+    "tumble_motion",
+]
 
 #: The four contact points, in the order of a chart assignment ``(i1, i2, i3, i4)``:
 #: ``(atlas key, U block)``.
@@ -447,3 +455,156 @@ class GlobalSimulator:
             lam=lams.reshape(-1, 8),
             layout=self.layout,
         )
+
+
+# ---------------------------------------------------------------------- a demonstration
+def _rot(axis: int, a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+@dataclass(frozen=True)
+class TumbleReference:
+    """An exact rolling motion of a ball between two parallel plates that both pitches
+    the ball through +-pi/2 and rolls each contact over a pole of the sphere chart twice.
+
+    The contacts lie on the world y axis through the ball's centre ``centre``. In a frame
+    turning about that axis at ``pitch_rate`` [rad/s] the ball turns about the world x
+    axis by ``phi(t) = -amplitude sin(pi t / period)`` relative to the plates, which
+    translate along the turning z axis by ``+-radius phi``; every constraint (touching,
+    opposite normals, no slip, no spin) holds exactly along it. The ball starts with the
+    contacts at polar angle ``u0`` from the chart's poles (``amplitude = 2 u0`` crosses
+    each pole at ``period / 6`` and ``5 period / 6``). Poses are world ``(X, R)``.
+    """
+
+    centre: tuple[float, float, float]
+    radius: float
+    pitch_rate: float
+    amplitude: float
+    period: float
+    R2_0: tuple
+    X1_0: tuple
+    R1_0: tuple
+    X3_0: tuple
+    R3_0: tuple
+
+    def phi(self, t: float) -> tuple[float, float]:
+        """``(phi, phi')`` [rad, rad/s] of the relative rolling at ``t``."""
+        w = math.pi / self.period
+        return -self.amplitude * math.sin(w * t), -self.amplitude * w * math.cos(w * t)
+
+    def poses(self, t: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``{"effector1": (X, R), "object": ..., "effector2": ...}`` at ``t``."""
+        c = np.array(self.centre)
+        ph, _ = self.phi(t)
+        Rr = _rot(1, self.pitch_rate * t)
+        ez = np.array([0.0, 0.0, 1.0])
+        out = {"object": (c, Rr @ _rot(0, ph) @ np.array(self.R2_0))}
+        for key, X0, R0, sgn in (
+            ("effector1", self.X1_0, self.R1_0, 1.0),
+            ("effector2", self.X3_0, self.R3_0, -1.0),
+        ):
+            out[key] = (
+                c + Rr @ (np.array(X0) - c + sgn * self.radius * ph * ez),
+                Rr @ np.array(R0),
+            )
+        return out
+
+    def twists(self, t: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``{key: (v, w)}``: world velocity of each frame origin and world angular velocity."""
+        c = np.array(self.centre)
+        _, phd = self.phi(t)
+        Rr = _rot(1, self.pitch_rate * t)
+        wy = np.array([0.0, self.pitch_rate, 0.0])
+        ez, ex = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+        P = self.poses(t)
+        out = {"object": (np.zeros(3), wy + Rr @ (phd * ex))}
+        for key, sgn in (("effector1", 1.0), ("effector2", -1.0)):
+            X = P[key][0]
+            out[key] = (np.cross(wy, X - c) + Rr @ (sgn * self.radius * phd * ez), wy)
+        return out
+
+
+def tumble_motion(
+    sim: GlobalSimulator,
+    pitch_rate: float = 1.2,
+    period: float = 2.0,
+    u0: float = 0.6,
+    squeeze: float = 20.0,
+    gains: tuple[float, float, float, float] = (2000.0, 120.0, 20.0, 0.6),
+) -> tuple[np.ndarray, Law, TumbleReference]:
+    """The demonstration the RPY system cannot run (:class:`TumbleReference`) for the
+    paper's ball between two plates: ``(x0, law, reference)``.
+
+    ``x0`` is the reference's state at ``t = 0`` (speeds by least squares on ``xi = S1
+    nu``, exact as the reference rolls); ``law`` a PD on each effector's pose and twist
+    towards the reference (``gains = (kp [N/m], kd [N s/m], kr [N m/rad], kw [N m s/rad])``,
+    the attitude error the rotation vector of ``R_ref R^T``), plus ``squeeze`` [N] along the
+    line between the contacts (:func:`squeeze_law`).
+    """
+    g = sim.system_for()
+    L = g.layout
+    r = float(g.obj1.params.get("radius", 0.0))
+    if g.obj1.name != "sphere" or r <= 0:
+        raise ValueError("tumble_motion: the object must be the built-in sphere")
+    c = np.array([0.0, 0.0, 0.5])
+    R2_0 = _rot(0, -(math.pi / 2 - u0))
+    Q2 = quat_from_matrix(R2_0)
+    Uc1 = [0.0, 0.0, u0, math.pi / 2, math.pi / 2]
+    Uc2 = [0.0, 0.0, math.pi - u0, -math.pi / 2, -math.pi / 2]
+    x = g.consistent_state(c, Q2, Uc1, Uc2)
+    # start each plate's contact 0.06 m along the direction the contact will move
+    ez = np.array([0.0, 0.0, 1.0])
+    for k, b, sgn in ((1, 1, 1.0), (2, 3, -1.0)):
+        R = np.array(quat_rotation(x[L.x[f"Q{b}"]]))
+        d = R.T @ ez
+        Uc = Uc1 if k == 1 else Uc2
+        Uc[0], Uc[1] = -sgn * r * u0 * d[0], -sgn * r * u0 * d[1]  # index-ok: plate (x, y)
+    x = g.consistent_state(c, Q2, Uc1, Uc2)
+    pose = {b: (x[L.x[f"X{b}"]], np.array(quat_rotation(x[L.x[f"Q{b}"]]))) for b in (1, 3)}
+    ref = TumbleReference(
+        tuple(c), r, float(pitch_rate), 2.0 * u0, float(period), _tup(R2_0),
+        tuple(pose[1][0]), _tup(pose[1][1]), tuple(pose[3][0]), _tup(pose[3][1]),
+    )  # fmt: skip
+    tw = ref.twists(0.0)
+    Sp = g.speeds
+    xi = np.zeros(18)
+    for key, b in (("effector1", 1), ("object", 2), ("effector2", 3)):
+        v, w = tw[key]
+        R = np.array(quat_rotation(x[L.x[f"Q{b}"]]))
+        xi[Sp[f"v{b}"]], xi[Sp[f"w{b}"]] = v, R.T @ w
+    S1 = np.array(g.S1(x[L.x["q"]], x[L.x["U"]]), float)
+    nu, *_ = np.linalg.lstsq(S1, xi, rcond=None)
+    x[L.x["nu"]] = nu
+    press = squeeze_law(squeeze)
+    kp, kd, kr, kw = gains
+
+    def law(t: float, x: np.ndarray, gsys: GlobalSystem) -> np.ndarray:
+        tau = press(t, x, gsys)
+        P, T = ref.poses(t), ref.twists(t)
+        Sx = np.array(gsys.S1(x[L.x["q"]], x[L.x["U"]]), float) @ x[L.x["nu"]]
+        for k, b, key in ((1, 1, "effector1"), (2, 3, "effector2")):
+            X, Rk = x[L.x[f"X{b}"]], np.array(quat_rotation(x[L.x[f"Q{b}"]]))
+            v, w = Sx[Sp[f"v{b}"]], Rk @ Sx[Sp[f"w{b}"]]
+            Xr, Rr = P[key]
+            vr, wr = T[key]
+            E = Rr @ Rk.T
+            qe = quat_from_matrix(E, sign_of=[1.0, 0.0, 0.0, 0.0])
+            rotvec = 2.0 * math.atan2(np.linalg.norm(qe[1:]), qe[0]) * _unit(qe[1:])
+            tau[L.tau[f"arm{k}_force"]] += kp * (Xr - X) + kd * (vr - v)
+            tau[L.tau[f"arm{k}_torque"]] += kr * rotvec + kw * (wr - w)
+        return tau
+
+    return x, law, ref
+
+
+def _tup(R: np.ndarray) -> tuple:
+    return tuple(map(tuple, np.asarray(R, float).tolist()))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-300 else np.zeros(3)
