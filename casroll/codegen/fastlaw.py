@@ -25,13 +25,23 @@ of ``Tracker(..., lean=True)``, equal to the reference formulation to round-off.
 
 from __future__ import annotations
 
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
 import logging
+import os
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from casroll.codegen.compiler import DEFAULT_FLAGS
+from casroll.codegen.compiler import FAST_FLAGS, compiler_request, locked, resolve_compiler
 from casroll.codegen.errors import CompilerError
 from casroll.codegen.functions import law_functions, lean_tracker, model_name
 from casroll.codegen.library import cached_library
@@ -40,29 +50,40 @@ from casroll.codegen.manifest import sha256
 from casroll.codegen.paths import cache_root
 from casroll.control.law import Tracker
 
-__all__ = ["EVALUATIONS", "LAW_FLAGS", "CompiledLaw", "compiled_law"]
+__all__ = ["ENTRIES", "EVALUATIONS", "LAW_FLAGS", "CompiledLaw", "compiled_law"]
 
 log = logging.getLogger("casroll.codegen")
 
 #: The choices of :func:`compiled_law`'s ``evaluation``.
 EVALUATIONS = ("auto", "compiled", "vm")
-#: Flags of the law-only library: those of the controller's hot path.
-LAW_FLAGS = DEFAULT_FLAGS["control"]
+#: Flags of the law-only library: those of the controller's hot path, and
+#: ``-fno-thread-jumps``: gcc's jump threading duplicates the generated code's input
+#: null checks and then pairs only some ``sin``/``cos`` of one angle into one ``sincos``
+#: call (8 of the paper law's 15); without it all 15 are paired (the same values:
+#: glibc's ``sincos`` is its ``sin`` and ``cos``), about 8 % faster.
+LAW_FLAGS = FAST_FLAGS + " -fno-thread-jumps"
+#: The choices of :func:`compiled_law`'s ``entry``: how Python reaches the compiled law.
+ENTRIES = ("auto", "extension", "buffer")
 _RECIPE = ("functions.py", "fastlaw.py")
+_ENTRY_FLAGS = "-O2 -fPIC -shared"
 
 
 class CompiledLaw:
     """The law ``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)`` for numbers.
 
     Calling it returns numpy arrays ``tau`` (ntau,), ``lambda`` (8,) and ``cone_ok`` (a
-    float, 1.0 or 0.0): the outputs of ``tracker.law``, as copies. Inputs are array-likes
-    of the layout's sizes (``ValueError`` otherwise). Not thread-safe (one set of
-    buffers): make one per thread.
+    float, 1.0 or 0.0): the outputs of ``tracker.law``, new arrays on every call. Inputs
+    are array-likes of the layout's sizes (``ValueError`` otherwise); float64 vectors of
+    the right sizes are read in place, anything else is converted first.
 
     Attributes
     ----------
     path : str
         ``"compiled"`` or ``"vm"``: how a call is evaluated.
+    entry : str
+        How Python reaches it: ``"extension"`` (a small CPython extension module that
+        calls the compiled law directly, module docstring) or ``"buffer"``
+        (``casadi.Function.buffer()`` on preallocated numpy arrays; the VM always).
     function : casadi.Function
         What is evaluated: the compiled law as ``casadi.external`` (usable in MX graphs)
         or, on the VM, ``tracker.law`` itself.
@@ -71,7 +92,12 @@ class CompiledLaw:
     direct : DirectFunction
         The buffers (``direct.in_np``, ``direct.out_np``, ``direct.call()``) for a loop
         that wants no copies.
+
+    The extension entry is safe to call from several threads (it holds the GIL for the
+    call); the buffer entry is not (one set of buffers: make one per thread).
     """
+
+    entry = "buffer"
 
     def __init__(self, tracker: Tracker, function: ca.Function, path: str, source: str):
         self.tracker = tracker
@@ -98,15 +124,256 @@ class CompiledLaw:
             and yd_ddot.shape == n[3]
             and params.shape == n[4]
         ):  # the common case: vectors of the right sizes
-            b[0][:], b[1][:], b[2][:], b[3][:], b[4][:] = x, yd, yd_dot, yd_ddot, params
+            b[0][...], b[1][...], b[2][...], b[3][...], b[4][...] = x, yd, yd_dot, yd_ddot, params
             self._eval()
         else:  # converts and checks sizes (ValueError naming the input)
             self.direct._evaluate((x, yd, yd_dot, yd_ddot, params), squeeze=True)
         tau, lam, ok = self._out
         return tau.copy(), lam.copy(), float(ok[0])
 
+    def _convert(self, i: int, a) -> np.ndarray:
+        """Input ``i`` as a contiguous float64 vector of its size (the extension entry's
+        conversion of anything but such a vector); ``ValueError`` naming the input."""
+        n = self._sizes[i][0]
+        v = np.asarray(a, dtype=float)
+        if v.size != n:
+            raise ValueError(
+                f"{self.function.name()}: input {self.direct.name_in[i]!r} needs {n}x1 "
+                f"values, got shape {v.shape}"
+            )
+        return np.ascontiguousarray(v.reshape(-1, order="F") if v.ndim == 2 else v.ravel())
+
     def __repr__(self) -> str:
-        return f"CompiledLaw({self.function.name()!r}, path={self.path!r}, source={self.source!r})"
+        return (
+            f"CompiledLaw({self.function.name()!r}, path={self.path!r}, entry={self.entry!r}, "
+            f"source={self.source!r})"
+        )
+
+
+# ---------------------------------------------------------------- the extension entry
+#: The CPython extension behind ``entry="extension"``: ``bind(library, convert)`` loads
+#: the generated law from its library (dlopen) and allocates its work arrays once;
+#: ``call(x, yd, yd_dot, yd_ddot, params)`` reads float64 vectors of the right sizes in
+#: place (anything else through ``convert``), evaluates the law into two new arrays and
+#: returns ``(tau, lambda, cone_ok)``.
+_ENTRY_C = r"""/* casroll: a CPython entry point to one generated law (casroll.codegen.fastlaw). */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+#include <dlfcn.h>
+
+typedef long long int casadi_int;
+typedef int (*eval_t)(const double**, double**, casadi_int*, double*, int);
+typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+
+static const npy_intp N_IN[5] = {@N_IN@};
+static const npy_intp N_OUT[2] = {@N_OUT@};
+static eval_t law_eval = NULL;
+static const double** law_arg = NULL;
+static double** law_res = NULL;
+static casadi_int* law_iw = NULL;
+static double* law_w = NULL;
+static PyObject* law_convert = NULL;
+static void* law_handle = NULL;
+
+static PyObject* bind(PyObject* self, PyObject* args) {
+  const char* path; PyObject* conv;
+  if (!PyArg_ParseTuple(args, "sO", &path, &conv)) return NULL;
+  if (law_eval) { Py_INCREF(Py_None); return Py_None; }
+  void* h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+  if (!h) { PyErr_Format(PyExc_OSError, "cannot load %s: %s", path, dlerror()); return NULL; }
+  eval_t f = (eval_t)dlsym(h, "@NAME@");
+  work_t wk = (work_t)dlsym(h, "@NAME@_work");
+  if (!f || !wk) { PyErr_Format(PyExc_OSError, "%s has no function @NAME@", path); return NULL; }
+  casadi_int na, nr, niw, nw;
+  if (wk(&na, &nr, &niw, &nw)) {
+    PyErr_SetString(PyExc_RuntimeError, "@NAME@_work failed");
+    return NULL;
+  }
+  law_arg = (const double**)PyMem_RawCalloc(na + 5, sizeof(double*));
+  law_res = (double**)PyMem_RawCalloc(nr + 3, sizeof(double*));
+  law_iw = (casadi_int*)PyMem_RawCalloc(niw + 1, sizeof(casadi_int));
+  law_w = (double*)PyMem_RawCalloc(nw + 1, sizeof(double));
+  if (!law_arg || !law_res || !law_iw || !law_w) return PyErr_NoMemory();
+  Py_INCREF(conv); law_convert = conv; law_handle = h; law_eval = f;
+  Py_INCREF(Py_None); return Py_None;
+}
+
+static PyObject* call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  PyObject* tmp[5] = {NULL, NULL, NULL, NULL, NULL};
+  PyObject *tau = NULL, *lam = NULL, *out = NULL;
+  double ok = 0.0;
+  int i;
+  if (nargs != 5) {
+    PyErr_Format(PyExc_TypeError,
+                 "the law takes 5 inputs (x, yd, yd_dot, yd_ddot, params), got %zd", nargs);
+    return NULL;
+  }
+  if (!law_eval) { PyErr_SetString(PyExc_RuntimeError, "law not bound"); return NULL; }
+  for (i = 0; i < 5; i++) {
+    PyObject* o = args[i];
+    if (!(PyArray_CheckExact(o) && PyArray_TYPE((PyArrayObject*)o) == NPY_DOUBLE
+          && PyArray_NDIM((PyArrayObject*)o) == 1 && PyArray_DIM((PyArrayObject*)o, 0) == N_IN[i]
+          && PyArray_ISCARRAY_RO((PyArrayObject*)o) && PyArray_ISNOTSWAPPED((PyArrayObject*)o))) {
+      tmp[i] = PyObject_CallFunction(law_convert, "nO", (Py_ssize_t)i, o);
+      if (!tmp[i]) goto fail;
+      o = tmp[i];
+    }
+    law_arg[i] = (const double*)PyArray_DATA((PyArrayObject*)o);
+  }
+  tau = PyArray_SimpleNew(1, (npy_intp*)&N_OUT[0], NPY_DOUBLE);
+  lam = PyArray_SimpleNew(1, (npy_intp*)&N_OUT[1], NPY_DOUBLE);
+  if (!tau || !lam) goto fail;
+  law_res[0] = (double*)PyArray_DATA((PyArrayObject*)tau);
+  law_res[1] = (double*)PyArray_DATA((PyArrayObject*)lam);
+  law_res[2] = &ok;
+  if (law_eval(law_arg, law_res, law_iw, law_w, 0)) {
+    PyErr_SetString(PyExc_RuntimeError, "@NAME@ returned an error status");
+    goto fail;
+  }
+  out = PyTuple_New(3);
+  if (!out) goto fail;
+  PyTuple_SET_ITEM(out, 0, tau);
+  PyTuple_SET_ITEM(out, 1, lam);
+  PyTuple_SET_ITEM(out, 2, PyFloat_FromDouble(ok));
+  for (i = 0; i < 5; i++) Py_XDECREF(tmp[i]);
+  return out;
+fail:
+  for (i = 0; i < 5; i++) Py_XDECREF(tmp[i]);
+  Py_XDECREF(tau); Py_XDECREF(lam);
+  return NULL;
+}
+
+static PyMethodDef methods[] = {
+  {"bind", bind, METH_VARARGS, "bind(library, convert): load the law from the library."},
+  {"call", (PyCFunction)(void(*)(void))call, METH_FASTCALL,
+   "call(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)"},
+  {NULL, NULL, 0, NULL}
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "@MODULE@", NULL, -1, methods};
+
+PyMODINIT_FUNC PyInit_@MODULE@(void) {
+  import_array();
+  return PyModule_Create(&module);
+}
+"""
+
+#: Extension modules loaded in this process, by file.
+_loaded: dict[str, object] = {}
+#: Per module, the subclass of CompiledLaw whose ``__call__`` is the module's ``call``.
+_classes: dict[str, type] = {}
+
+
+def _entry_source(function: ca.Function, module: str) -> str:
+    n_in = ",".join(str(function.nnz_in(i)) for i in range(function.n_in()))
+    n_out = ",".join(str(function.nnz_out(i)) for i in range(2))
+    return (
+        _ENTRY_C.replace("@N_IN@", n_in)
+        .replace("@N_OUT@", n_out)
+        .replace("@NAME@", function.name())
+        .replace("@MODULE@", module)
+    )
+
+
+def _entry_module(lib, name: str, function: ca.Function, cc: str | None, root: Path):
+    """The extension module of the compiled law ``name`` of ``lib``: loaded from the
+    cache, else built (a second, once per law and interpreter). ``CompilerError`` when
+    it cannot be built (no C compiler, no Python headers)."""
+    if function.n_in() != 5 or function.n_out() != 3:
+        raise CompilerError(f"{name}: not a law (5 inputs, 3 outputs)")
+    include = sysconfig.get_paths().get("include") or ""
+    if not Path(include, "Python.h").is_file():
+        raise CompilerError(
+            f"no Python.h in {include!r} (install the Python development headers, e.g. "
+            f"'apt-get install python3-dev')"
+        )
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    key = {
+        "template": hashlib.sha256(_ENTRY_C.encode()).hexdigest(),
+        "function": name,
+        "library": str(lib.library),  # its name holds its content key: one module per law
+        "sizes": [function.nnz_in(i) for i in range(5)] + [function.nnz_out(i) for i in range(2)],
+        "python": sys.implementation.cache_tag,
+        "suffix": suffix,
+        "numpy": np.__version__,
+        "cc": compiler_request(cc),
+        "flags": _ENTRY_FLAGS,
+    }
+    module = "_casroll_law_" + sha256(json.dumps(key, sort_keys=True))[:16]
+    folder = root / "entries"
+    path = folder / (module + suffix)
+    stamp = folder / (module + ".json")
+    if str(path) not in _loaded:
+        folder.mkdir(parents=True, exist_ok=True)
+        with locked(folder):
+            if not _stamp_ok(path, stamp):
+                _build_entry(path, stamp, _entry_source(function, module), include, cc, name)
+            loader = importlib.machinery.ExtensionFileLoader(module, str(path))
+            spec = importlib.util.spec_from_file_location(module, str(path), loader=loader)
+            mod = importlib.util.module_from_spec(spec)
+            loader.exec_module(mod)
+        _loaded[str(path)] = mod
+    return _loaded[str(path)]
+
+
+def _stamp_ok(path: Path, stamp: Path) -> bool:
+    try:
+        rec = json.loads(stamp.read_text())
+        return path.stat().st_size == rec["size"] and sha256(path.read_bytes()) == rec["sha256"]
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def _build_entry(path: Path, stamp: Path, source: str, include: str, cc, name: str) -> None:
+    cmd, _, _ = resolve_compiler(cc)
+    tic, cpu = time.perf_counter(), _children_cpu()
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".entry-") as tmp:
+        src, out = Path(tmp, "entry.c"), Path(tmp, path.name)
+        src.write_text(source)
+        args = [*cmd, *_ENTRY_FLAGS.split(), f"-I{include}", f"-I{np.get_include()}"]
+        args += [str(src), "-o", str(out), "-ldl"]
+        run = subprocess.run(args, capture_output=True, text=True, check=False, timeout=300)
+        if run.returncode != 0:
+            tail = (run.stderr or run.stdout).strip().splitlines()[-3:]
+            raise CompilerError(f"building the Python entry of {name} failed: {' '.join(tail)}")
+        os.chmod(out, 0o755)
+        os.replace(out, path)
+    data = path.read_bytes()
+    stamp.write_text(json.dumps({"size": len(data), "sha256": sha256(data)}))
+    log.info(
+        "%s: Python entry built in %.1f s (%.1f s compiler CPU), cached in %s",
+        name,
+        time.perf_counter() - tic,
+        _children_cpu() - cpu,
+        path.parent,
+    )
+
+
+def _children_cpu() -> float:
+    t = os.times()
+    return t.children_user + t.children_system
+
+
+def _with_entry(law: CompiledLaw, mod) -> CompiledLaw:
+    """``law`` evaluated through the extension module ``mod`` (its class's ``__call__``
+    is the module's ``call``: no Python frame per call)."""
+    cls = _classes.get(mod.__name__)
+    if cls is None:
+        cls = type(
+            "CompiledLaw",
+            (CompiledLaw,),
+            {
+                "__call__": staticmethod(mod.call),
+                "entry": "extension",
+                "__doc__": CompiledLaw.__doc__,
+            },
+        )
+        _classes[mod.__name__] = cls
+    mod.bind(law.source, law._convert)
+    law.__class__ = cls
+    return law
 
 
 def _recipe() -> str:
@@ -120,6 +387,7 @@ def compiled_law(
     *,
     cache_dir: str | Path | None = None,
     cc: str | None = None,
+    entry: str = "auto",
 ) -> CompiledLaw:
     """``tracker``'s law for numeric calls: compiled C by default (module docstring).
 
@@ -136,6 +404,11 @@ def compiled_law(
         Root of the law-only libraries (default ``<per-user cache>/laws``).
     cc : str, optional
         The C compiler (default ``$CC``, else ``cc``/``gcc``); needed only to build.
+    entry : {"auto", "extension", "buffer"}
+        How Python calls the compiled law: ``"auto"``, the extension module when it
+        can be built (needs the Python headers; else the buffer, logged);
+        ``"extension"``: it or :class:`~casroll.codegen.errors.CompilerError`;
+        ``"buffer"``: ``casadi.Function.buffer()``. The same numbers bitwise.
     """
     if not isinstance(tracker, Tracker):
         raise TypeError(f"compiled_law: need a Tracker, got {type(tracker).__name__}")
@@ -143,6 +416,8 @@ def compiled_law(
         raise ValueError(
             f"compiled_law: evaluation must be one of {', '.join(EVALUATIONS)}, got {evaluation!r}"
         )
+    if entry not in ENTRIES:
+        raise ValueError(f"compiled_law: entry must be one of {', '.join(ENTRIES)}, got {entry!r}")
     if evaluation == "vm":
         return CompiledLaw(tracker, tracker.law, "vm", "requested (evaluation='vm')")
     tr = lean_tracker(tracker)
@@ -173,4 +448,16 @@ def compiled_law(
             raise
         log.warning("%s: the law of %s runs on the SX virtual machine (slow)", err, m)
         return CompiledLaw(tracker, tracker.law, "vm", f"no compiled law: {err}")
-    return CompiledLaw(tracker, lib.external(f"{m}_law"), "compiled", str(lib.library))
+    law = CompiledLaw(tracker, lib.external(f"{m}_law"), "compiled", str(lib.library))
+    if entry == "buffer":
+        return law
+    try:
+        mod = _entry_module(lib, f"{m}_law", law.function, cc, root)
+    except (CompilerError, OSError, ImportError) as err:
+        if entry == "extension":
+            if isinstance(err, CompilerError):
+                raise
+            raise CompilerError(f"the Python entry of {m}_law: {err}") from None
+        log.info("%s: the law of %s is called through casadi's buffer() instead", err, m)
+        return law
+    return _with_entry(law, mod)
