@@ -169,7 +169,7 @@ def tumble():
 
 
 def test_tumble_pitches_through_half_pi_and_crosses_the_poles(tumble):
-    rpy, sim, run, ref = tumble
+    rpy, sim, run, _ = tumble
     L = run.layout
     R = np.array([np.array(quat_rotation(q)) for q in run.x[:, L.x["Q2"]]])
     a = R[:, :, 0]  # the object's body x axis in the world

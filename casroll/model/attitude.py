@@ -80,18 +80,18 @@ def quat_rotation(Q):
     )
 
 
-def quat_multiply(p, q):
-    """Hamilton product ``p (x) q`` of two quaternions (4 each, scalar first)."""
-    p, q = _np_or_sx(p), _np_or_sx(q)
-    pw, pv = p[0], p[1:4]
-    qw, qv = q[0], q[1:4]
-    return ca.vertcat(pw * qw - ca.dot(pv, qv), pw * qv + qw * pv + ca.cross(pv, qv))
+def quat_multiply(a, b):
+    """Hamilton product ``a (x) b`` of two quaternions (4 each, scalar first)."""
+    a, b = _np_or_sx(a), _np_or_sx(b)
+    aw, av = a[0], a[1:4]
+    bw, bv = b[0], b[1:4]
+    return ca.vertcat(aw * bw - ca.dot(av, bv), aw * bv + bw * av + ca.cross(av, bv))
 
 
-def quat_conj(q):
+def quat_conj(a):
     """Conjugate ``[w, -v]`` (the inverse rotation of a unit quaternion)."""
-    q = _np_or_sx(q)
-    return ca.vertcat(q[0], -q[1:4])
+    a = _np_or_sx(a)
+    return ca.vertcat(a[0], -a[1:4])
 
 
 def quat_rate(Q, w_body):
