@@ -2,19 +2,21 @@
 law, the estimator, and the real-time factor.
 
     python3 benchmarks/bench_mujoco_loop.py [--T 0.3] [--task centering] [--evaluation both]
+        [--arms free|ur5|both]
 
 The loop is :class:`casroll.mujoco.loop.MujocoLoop` as ``casroll mujoco`` runs it (free
-effectors, 1 kHz, MuJoCo dt 0.1 ms = 10 steps per period, the EKF on the tactile pads and
-the effectors' sensing). The phases are timed inside the real loop: MuJoCo's ``mj_step``
-and the law's call through thin timing wrappers of the loop's ``mujoco`` module and its
-``DirectFunction``; the estimator as the state source's call (predict + update) plus the
-tactile pads' sampling after every MuJoCo step. Wall and CPU time (``time.thread_time``),
-medians over the control periods. ``--evaluation``: the EKF's (:class:`RollingEKF`):
-``compiled`` (generated C, the default ``auto``), ``vm`` (CasADi's virtual machine), or
-``both``, interleaved per task (vm, compiled, true state) on the same loaded machine.
-The real-time factor is simulated time / wall time of the whole loop (with the state
-reading and the logging of every step). The UR5 pair is not
-timed: the MuJoCo plant refuses joint-space arms (not built yet).
+effectors or two UR5s from the shipped URDF, 1 kHz, MuJoCo dt 0.1 ms = 10 steps per
+period, the EKF on the tactile pads and the effectors' or joints' sensing). The phases
+are timed inside the real loop: MuJoCo's ``mj_step`` and the law's call through thin
+timing wrappers of the loop's ``mujoco`` module and its ``DirectFunction``; the estimator
+as the state source's call (predict + update) plus the tactile pads' sampling after every
+MuJoCo step. Wall and CPU time (``time.thread_time``), medians over the control periods.
+``--evaluation``: the EKF's (:class:`RollingEKF`): ``compiled`` (generated C, the default
+``auto``), ``vm`` (CasADi's virtual machine), or ``both``, interleaved per task (vm,
+compiled, true state) on the same loaded machine. The real-time factor is simulated time
+/ wall time of the whole loop (with the state reading and the logging of every step).
+The UR5 pair's EKF runs in the VM only (its process step is 743 k SX instructions, a
+long compile; ``--evaluation`` applies to the free effectors).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from _machine import cpu_model  # benchmarks/_machine.py (scripts run from benchmarks/)
 
 import casroll.mujoco.loop as loop_mod
+from casroll.arms.scenes import ur5_pair
 from casroll.codegen.loader import DirectFunction
 from casroll.control.law import Tracker
 from casroll.estimator.ekf import RollingEKF
@@ -84,19 +87,30 @@ def main() -> None:
         default="both",
         help="the EKF's evaluation (both: the VM and compiled, interleaved)",
     )
+    ap.add_argument(
+        "--arms",
+        choices=["free", "ur5", "both"],
+        default="both",
+        help="free effectors, two UR5s (joint torques), or both (interleaved per task)",
+    )
     a = ap.parse_args()
     mj = loop_mod.require_mujoco()
     timed = _TimedMujoco(mj)
     loop_mod.require_mujoco = lambda: timed
     loop_mod.DirectFunction = _TimedLaw
-    system = paper_system()
+    systems = {}
+    if a.arms in ("free", "both"):
+        systems["free"] = paper_system()
+    if a.arms in ("ur5", "both"):
+        systems["UR5"] = ur5_pair()
     tasks = {"centering": centering_task, "grasp_adaptation": grasp_adaptation_task}
     names = list(tasks) if a.task == "both" else [a.task]
     rows = []
-    for name in names:
+    for name, (arms, system) in ((n, s) for n in names for s in systems.items()):
         task = tasks[name](system)
         tracker = Tracker(system, task.output)
         evals = ["vm", "compiled"] if a.evaluation == "both" else [a.evaluation]
+        evals = evals if arms == "free" else ["vm"]
         for state in [f"EKF {e}" for e in evals] + ["true state"]:
             TIMES.clear()
             source = None
@@ -110,7 +124,7 @@ def main() -> None:
             )
             assert run.lost is None, run.lost
             N = run.result.t.size - 1  # periods with MuJoCo steps
-            row = {"task": name, "state": state}
+            row = {"task": name, "arms": arms, "state": state}
             row["mujoco"] = per_period("mujoco", N, 10)
             row["law"] = per_period("law", N, 1)
             if state.startswith("EKF"):
@@ -128,10 +142,13 @@ def main() -> None:
             row["rtf"] = meta["real_time_factor"]
             rows.append(row)
     print(f"CPU: {cpu_model()}; {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f}")
-    print(f"free effectors (the paper's plates), {a.T:g} s per run, 1 kHz, MuJoCo dt 0.1 ms")
+    print(
+        f"free effectors (the paper's plates) / two UR5s carrying them, {a.T:g} s per run, "
+        f"1 kHz, MuJoCo dt 0.1 ms"
+    )
     print("per control period, medians, wall / CPU [ms]; rtf = simulated / wall time")
     head = (
-        f"{'task':<17}{'state':<14}{'MuJoCo 10 steps':>17}{'law':>15}{'estimator':>17}"
+        f"{'task':<17}{'arms':<6}{'state':<14}{'MuJoCo 10 steps':>17}{'law':>15}{'estimator':>17}"
         f"{'all (mean)':>17}{'rtf':>8}"
     )
     print(head)
@@ -142,7 +159,7 @@ def main() -> None:
 
     for r in rows:
         print(
-            f"{r['task']:<17}{r['state']:<14}{fmt(r['mujoco']):>17}{fmt(r['law']):>15}"
+            f"{r['task']:<17}{r['arms']:<6}{r['state']:<14}{fmt(r['mujoco']):>17}{fmt(r['law']):>15}"
             f"{fmt(r['estimator']):>17}{fmt((r['period_wall'], r['period_cpu'])):>17}"
             f"{r['rtf']:>8.3f}"
         )
@@ -150,7 +167,8 @@ def main() -> None:
         "all: the whole period (mean over the run) -- also the state read from MuJoCo (Newton "
         "fit of the charts) and the per-step contact log, in Python"
     )
-    print("UR5 pair: not timed (the MuJoCo plant drives free effectors only)")
+    if "UR5" in systems:
+        print("UR5: the law's joint torques on MuJoCo's motors; the EKF in CasADi's VM")
 
 
 class _Source:

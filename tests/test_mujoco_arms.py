@@ -184,10 +184,10 @@ def test_two_ur5s_in_mujoco_follow_casroll_s_loop(ur5_loops, task):
     assert max(c["loci_mm"]) < 2.0 and max(c["normal_force_rel"]) < 0.04
     assert 0 < max(c["slip_distance_mm"]) < 0.2 and run.lost is None
     assert run.contacts.found[1:].all()  # MuJoCo holds both contacts at every step
-    fn = -run.result.lam[:, [2, 6]]
+    L = system.layout
+    fn = -run.result.lam[:, [L.lam.index("F1z"), L.lam.index("F2z")]]
     assert fn[-1].min() > 1.0  # a squeeze, not a touch
     # the joint torques the plant got are the law's (recorded), finite and moving
-    L = system.layout
     assert np.all(np.isfinite(run.result.tau))
     assert np.ptp(run.result.tau[:, L.tau["arm1"]], axis=0).max() > 1e-3
 

@@ -1,14 +1,14 @@
-"""casroll's scene as a MuJoCo *plant* (``mujoco.MjSpec``): free effectors, a free object.
+"""casroll's scene as a MuJoCo *plant* (``mujoco.MjSpec``): the arms, a free object.
 
 Unlike the replay's scene (:mod:`casroll.crosscheck.scene`, where the effectors are
-prescribed), every body here is free and MuJoCo integrates all of them:
+prescribed), every body here moves and MuJoCo integrates all of them:
 
 * ``object``: a free joint; mass, centre of mass and inertia of the *plant's* object
   (:class:`PlantModel`: the model's by default, or scaled -- the plant may differ from
   the controller's model).
 * ``effector1``, ``effector2``: free joints with the effectors' rigid bodies
   (``RigidEffector.body``), driven only by ``xfrc_applied`` (the law's wrenches) and
-  gravity. Joint-space arms are refused (:class:`SceneError`).
+  gravity; or the effector frames at the end of joint-space arms (below).
 
 MuJoCo's body frames are casroll's body frames (free-joint ``qpos`` is the frame origin and
 its orientation; the inertial frame carries the centre of mass). The geoms are the
@@ -20,15 +20,15 @@ other collision is off, with the friction and ``solref``/``solimp`` of
 Joint-space arms (:class:`~casroll.arms.urdf.URDFArm`, :class:`~casroll.arms.joint.JointArm`)
 become a kinematic tree instead of a free effector: the chain casroll's model is made of
 (the URDF arm's reduced URDF -- the links and joints from ``root`` to ``tip``, the payload
-and the effector frame --, or the PUMA-like arm's own URDF, :meth:`JointArm.to_urdf`), one
-MuJoCo body per link (``armK_<link>``; the last, the effector frame, is ``effectorK``),
-the root welded to the world at the arm's base pose, a hinge per revolute joint (its
-origin and axis), fixed joints welded, every link's inertial as given (rotated by its
-``<origin rpy>``), and a torque motor per hinge (gear 1, no control range). No joint
-limits, damping, armature or friction: casroll's arm model (adam's ``M`` and bias, or the
-closed form) has none, so the plant has none (``docs/mujoco_loop.md``).
-:class:`PlantDrive` reads the bodies' states and applies the law's inputs, for both kinds
-of arm.
+and the effector frame --, or the PUMA-like arm's own URDF,
+:meth:`~casroll.arms.joint.JointArm.to_urdf`), one MuJoCo body per link (``armK_<link>``;
+the last, the effector frame, is ``effectorK``), the root welded to the world at the
+arm's base pose, a hinge per revolute joint (its origin and axis), fixed joints welded,
+every link's inertial as given (rotated by its ``<origin rpy>``), and a torque motor per
+hinge (gear 1, no control range). No joint limits, damping, armature or friction:
+casroll's arm model (adam's ``M`` and bias, or the closed form) has none, so the plant
+has none (``docs/mujoco_loop.md``). :class:`PlantDrive` reads the bodies' states and
+applies the law's inputs, for both kinds of arm.
 """
 
 from __future__ import annotations
