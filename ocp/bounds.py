@@ -18,6 +18,7 @@ import numpy as np
 from casroll.model.layout import LAMBDA
 
 from . import guess
+from .terms import term_bounds
 
 __all__ = ["NlpBounds"]
 
@@ -31,6 +32,9 @@ class NlpBounds:
         rows = self._path_rows
         lo_p, hi_p = np.zeros(len(rows)), np.zeros(len(rows))
         hi_p[["cone" in name for name in rows]] = np.inf
+        lo_u, hi_u = term_bounds(self.problem)  # the user's constraints: the last rows
+        if lo_u.size:
+            lo_p[-lo_u.size :], hi_p[-hi_u.size :] = lo_u, hi_u
         tm = np.ones(self.layout.ntau)  # g_end = tau / tau_max
         n_eq = tr.nres * tr.d + (0 if tr.shared else tr.nx)  # defects and continuity
         lo_i = np.concatenate([np.zeros(n_eq), np.tile(lo_p, tr.d), -tm])

@@ -41,6 +41,7 @@ from casroll.model.system import NNU, TwoArmSystem
 from casroll.scenario.tasks import EQUATOR_U, START_X2
 
 from .checks import real
+from .terms import check_terms
 
 _C = DEFAULTS["control"]
 
@@ -235,6 +236,10 @@ class GraspPlanProblem:
         object contact points on a sphere are kept 0.05 rad away from its chart poles).
     weights : Weights
     name : str
+    costs : tuple of ocp.terms.CostTerm
+        Extra running cost terms, functions of the named point (:mod:`ocp.terms`).
+    constraints : tuple of ocp.terms.Constraint
+        Extra constraints at every collocation point, functions of the named point.
     """
 
     system: TwoArmSystem
@@ -255,6 +260,8 @@ class GraspPlanProblem:
     U_upper: tuple | None = None
     weights: Weights = field(default_factory=Weights)
     name: str = "grasp_plan"
+    costs: tuple = ()
+    constraints: tuple = ()
 
     def __post_init__(self) -> None:
         real("GraspPlanProblem: horizon T", self.T, 0.0, open_lo=True)
@@ -295,6 +302,12 @@ class GraspPlanProblem:
                     f"object_path(0) = {p0} differs from the initial object pose {start}"
                 )
         self.initial_state  # noqa: B018  (validates the initial configuration early)
+        for what in ("costs", "constraints"):
+            val = getattr(self, what)
+            if not isinstance(val, (tuple, list)):
+                raise ValueError(f"GraspPlanProblem: {what} must be a tuple of terms, got {val!r}")
+            object.__setattr__(self, what, tuple(val))
+        check_terms(self)  # shapes, names, bounds and finiteness of the user's terms
 
     def _check_start_in_bounds(self) -> None:
         """The initial contact coordinates must lie inside the planner's own ``U`` bounds.
@@ -386,6 +399,11 @@ class GraspPlanProblem:
                 [float(v) if np.isfinite(v) else None for v in b] for b in self.U_bounds()
             ],
             "weights": self.weights.as_dict(),
+            "user_costs": [{"name": c.name, "weight": c.weight} for c in self.costs],
+            "user_constraints": [
+                {"name": c.name, "lower": list(c.lower), "upper": list(c.upper)}
+                for c in self.constraints
+            ],
         }
 
 

@@ -20,6 +20,7 @@ from casroll.model.layout import LAMBDA
 
 from .diagnostics import state_labels, tau_labels
 from .plan import Plan
+from .terms import cost_values
 
 __all__ = ["PlanReading"]
 
@@ -180,4 +181,5 @@ class PlanReading:
             "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),
             "accel": float(q @ (w.accel_for(self.layout.nnu) @ A**2)),
             "turn": float(w.turn * q @ (0.5 * (Ud[v2] + Ud[v4])) ** 2),
+            **cost_values(self, Xc, A, Lam, q),  # the user's cost terms (ocp.terms)
         }

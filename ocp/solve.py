@@ -103,6 +103,7 @@ from .model import PlanningModel
 from .plan import Plan
 from .problem import GraspPlanProblem
 from .solution import PlanReading
+from .terms import term_rows, terms_function
 
 __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 
@@ -217,7 +218,7 @@ class GraspPlanner(NlpBounds, PlanReading):
         rows += ["friction cone at contact 1", "friction cone at contact 2"]
         if pb.mu_torsion is not None:
             rows += ["torsion cone at contact 1", "torsion cone at contact 2"]
-        return rows
+        return rows + term_rows(pb)  # the user's constraints (ocp.terms), last
 
     @property
     def _end_rows(self) -> list[str]:
@@ -254,6 +255,9 @@ class GraspPlanner(NlpBounds, PlanReading):
         g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
+        if pb.costs or pb.constraints:  # the user's terms of the named point (ocp.terms)
+            L_user, g_user, _ = terms_function(pb)(z, a, lam, t)
+            L, g = L + L_user, [*g, g_user]
         qU = slice(lay.x["q"].start, lay.x["U"].stop)
         res = zp[qU] - m.rates(z, a)[qU]  # q' = S1 nu, U' = S2 nu
         return ca.Function(
