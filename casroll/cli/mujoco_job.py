@@ -1,8 +1,8 @@
 """``casroll mujoco TASK``: a paper task with MuJoCo as the plant (the job behind the command).
 
 :func:`prepare` applies the command's options to ``cfg['mujoco']``, validates them, builds
-the system and the task and checks the scene (a joint-space arm, a surface MuJoCo cannot
-represent, a missing ``mujoco`` package: exit 2, before any folder exists);
+the system and the task and checks the scene (an arm with no kinematic tree, a surface
+MuJoCo cannot represent, a missing ``mujoco`` package: exit 2, before any folder exists);
 :func:`mujoco_job` runs :func:`casroll.mujoco.run.run_task` and writes ``<task>.npz``,
 ``<task>_contacts.npz``, ``<task>_casroll.npz`` and ``<task>_summary.json``. A lost contact
 raises :class:`GraspLostError` *after* writing them (exit 1, the folder marked INCOMPLETE).
