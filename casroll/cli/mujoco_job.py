@@ -6,6 +6,12 @@ MuJoCo cannot represent, a missing ``mujoco`` package: exit 2, before any folder
 :func:`mujoco_job` runs :func:`casroll.mujoco.run.run_task` and writes ``<task>.npz``,
 ``<task>_contacts.npz``, ``<task>_casroll.npz`` and ``<task>_summary.json``. A lost contact
 raises :class:`GraspLostError` *after* writing them (exit 1, the folder marked INCOMPLETE).
+
+``casroll mujoco robustness``: the robustness scenario of ``casroll mpc`` (``[mpc]``) with
+MuJoCo as the true plant for its controllers (:func:`casroll.mujoco.robust.run_robustness`);
+writes the runs (``robustness_<controller>*.npz``), ``robustness_table.md`` and
+``robustness_summary.json``; a grasp lost by any controller raises :class:`GraspLostError`
+after all of them ran and everything was written (exit 1, marked INCOMPLETE).
 """
 
 from __future__ import annotations
@@ -18,7 +24,14 @@ from pathlib import Path
 from casroll.base.files import atomic_write
 from casroll.base.progress import Steps
 
-__all__ = ["GraspLostError", "add_arguments", "mujoco_job", "prepare", "summary_lines"]
+__all__ = [
+    "GraspLostError",
+    "add_arguments",
+    "mujoco_job",
+    "prepare",
+    "robustness_job",
+    "summary_lines",
+]
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +45,10 @@ OPTIONS = {
 }
 #: The options that set the tactile pads (read by the estimator only).
 PAD_OPTIONS = ("tactile_noise", "latency", "seed")
+#: The options the robustness scenario sets itself (``[mpc]``: mass_error, mu_factor).
+PLANT_OPTIONS = ("object_mass_scale", "friction_scale")
+#: The command's tasks: the two paper tasks and the robustness scenario.
+TASK_CHOICES = ("centering", "grasp_adaptation", "robustness")
 
 
 class GraspLostError(RuntimeError):
@@ -39,7 +56,13 @@ class GraspLostError(RuntimeError):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("task", choices=["centering", "grasp_adaptation"])
+    p.add_argument(
+        "task",
+        choices=TASK_CHOICES,
+        help="a paper task, or robustness: casroll mpc's scenario ([mpc]) on the MuJoCo plant "
+        "(there the controllers read MuJoCo's state with the scenario's noise unless "
+        "--estimator)",
+    )
     state = p.add_mutually_exclusive_group()
     state.add_argument(
         "--estimator",
@@ -76,6 +99,8 @@ def prepare(args: argparse.Namespace, cfg: dict):
     from casroll.scenario.config import ConfigError, check_mujoco_values
 
     require_mujoco()  # a missing extra is reported before any work
+    if args.task == "robustness":
+        return _prepare_robustness(args, cfg)
     m = cfg["mujoco"]
     if args.estimator is not None:
         m["estimator"] = bool(args.estimator)
@@ -100,6 +125,86 @@ def prepare(args: argparse.Namespace, cfg: dict):
                 text = text.replace(f"mujoco.{key}", flag)
         raise type(err)(text) from None
     return prepare_task(cfg, args.task)
+
+
+def _prepare_robustness(args: argparse.Namespace, cfg: dict):
+    """``casroll mujoco robustness``: the scenario of ``cfg['mpc']`` and the sensors,
+    checked (bad input: ConfigError, exit 2)."""
+    from casroll.mujoco.run import SUPPORTED_EFFECTORS, SUPPORTED_OBJECTS
+    from casroll.mujoco.sensors import SensorSettings
+    from casroll.scenario.config import ConfigError, check_mujoco_values
+    from ocp.jobs_mpc import scenario_from_config
+
+    given = [k for k in OPTIONS if getattr(args, k, None) is not None]
+    plant = [f"--{k.replace('_', '-')}" for k in given if k in PLANT_OPTIONS]
+    if plant:
+        raise ConfigError(
+            f"casroll mujoco robustness: {', '.join(plant)} not used: the scenario sets the "
+            f"plant's error (mpc.mass_error, mpc.mu_factor); drop {', '.join(plant)}"
+        )
+    pads = [f"--{k.replace('_', '-')}" for k in given if k in PAD_OPTIONS]
+    estimator = bool(args.estimator)  # robustness: the true state unless --estimator
+    if pads and not estimator:
+        raise ConfigError(
+            f"{', '.join(pads)} set(s) the tactile pads of the estimator, which the "
+            f"controllers read only with --estimator: drop {', '.join(pads)} or add --estimator"
+        )
+    m = cfg["mujoco"]
+    for k in given:
+        m[k] = getattr(args, k)
+    check_mujoco_values(m)
+    mdl = cfg["model"]
+    if mdl["arms"] != "free":
+        raise ConfigError(
+            f"casroll mujoco robustness: model.arms = {mdl['arms']!r}; the scenario on the "
+            f"MuJoCo plant drives free effectors (model.arms = 'free')"
+        )
+    for which, ok in (("object", SUPPORTED_OBJECTS), ("effector", SUPPORTED_EFFECTORS)):
+        if mdl[which] not in ok:
+            raise ConfigError(
+                f"casroll mujoco robustness: model.{which} = {mdl[which]!r} is not supported "
+                f"by the MuJoCo plant; use model.{which} = {' or '.join(map(repr, ok))}"
+            )
+    sc, which = scenario_from_config(cfg)  # ConfigError on a bad [mpc]
+    sensors = SensorSettings(m["tactile_noise"], m["latency"], m["seed"], hold=sc.control_period)
+    return {"scenario": sc, "which": which, "estimator": estimator, "sensors": sensors}
+
+
+def robustness_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) -> dict:
+    """Run the prepared robustness scenario on the MuJoCo plant; write the runs, the table
+    and ``robustness_summary.json``; returns the summary (raises :class:`GraspLostError`
+    after writing when a controller lost the grasp)."""
+    from casroll.mujoco.robust import robustness_table, run_robustness
+    from casroll.scenario.config import build_system
+
+    def make_system(mass, name):
+        return build_system(cfg, object_mass=mass)
+
+    p = prepared
+    res = run_robustness(
+        p["scenario"],
+        p["which"],
+        estimator=p["estimator"],
+        sensors=p["sensors"],
+        make_system=make_system,
+        steps=steps,
+    )
+    out = Path(out)
+    files = [q.name for q in res.save(out)]
+    summary = res.summary()
+    summary["files"] = [*files, "robustness_summary.json"]
+    text = json.dumps(summary, indent=2, sort_keys=True, allow_nan=False)
+    atomic_write(out / "robustness_summary.json", lambda t: Path(t).write_text(text + "\n"))
+    log.info(
+        "robustness scenario on the MuJoCo plant (true mu %.3g, the controllers read the %s):\n%s",
+        p["scenario"].mu_true,
+        res.state,
+        robustness_table(res.rows),
+    )
+    if res.lost:
+        which = "; ".join(f"{n}: {lost['message']}" for n, lost in res.lost)
+        raise GraspLostError(f"robustness: the grasp was lost ({which})")
+    return summary
 
 
 def summary_lines(s: dict) -> list[str]:
@@ -139,6 +244,8 @@ def mujoco_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) 
     summary (raises :class:`GraspLostError` after writing when a contact was lost)."""
     from casroll.mujoco.run import run_task
 
+    if isinstance(prepared, dict) and "scenario" in prepared:
+        return robustness_job(cfg, out, steps, prepared)
     steps = steps or Steps(enabled=False)
     out = Path(out)
     tr = run_task(prepared=prepared, steps=steps)

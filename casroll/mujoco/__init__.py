@@ -4,5 +4,7 @@
 free object); :mod:`casroll.mujoco.state` turns MuJoCo's bodies into casroll states;
 :mod:`casroll.mujoco.loop` runs the law at the control rate with MuJoCo stepping the
 plant and measures each contact's slip, normal force and loss at every step;
-:mod:`casroll.mujoco.compare` compares the loop with casroll's own closed loop.
+:mod:`casroll.mujoco.compare` compares the loop with casroll's own closed loop;
+:mod:`casroll.mujoco.robust` runs the robustness scenario of ``casroll mpc`` (its three
+controllers, model error, a push, noise) with MuJoCo as the true plant.
 """
