@@ -24,6 +24,8 @@ from numpy.testing import assert_allclose
 
 from casroll.model.attitude import quat_from_rpy, quat_multiply, quat_rotation
 from casroll.model.global_system import GlobalSystem
+from casroll.model.layout import ARM_POSE
+from casroll.model.rigid import W_rpy
 from casroll.model.system import paper_system
 from casroll.sim.global_sim import GlobalSimulator, tumble_motion
 
@@ -233,3 +235,36 @@ def test_free_motion_conserves_energy_and_momenta():
     E, P, Lm = run.energy, run.momentum, run.angular
     assert np.abs(E - E[0]).max() < 1e-9 * abs(E[0])
     assert np.abs(P - P[0]).max() < 1e-9 and np.abs(Lm - Lm[0]).max() < 1e-9
+
+
+def test_the_rpy_system_cannot_run_the_tumble(tumble):
+    """The same law and RK4 step on the RPY system (one chart per surface, the law's wrench
+    mapped to its generalised forces): the run leaves the run tolerances when the contacts
+    reach the sphere chart's poles (t = period / 6), long before the pitch crossing."""
+    rpy, sim, run, _ = tumble
+    g = sim.system_for()
+    L, Lr = g.layout, rpy.layout
+    _, law, _ = tumble_motion(sim)
+    xr, dt, tol = g.to_rpy(rpy, run.x[0]), sim.dt, sim.tolerances
+    failed_at = None
+    for k in range(int(0.5 / dt)):
+        xg = g.from_rpy(rpy, xr)
+        tg = law(k * dt, xg, g)
+        tr = np.zeros(Lr.ntau)
+        for a in (1, 2):
+            W = np.array(W_rpy(xr[Lr.x[f"arm{a}"]][ARM_POSE["Phi"]]))
+            tr[Lr.tau[f"arm{a}_force"]] = tg[L.tau[f"arm{a}_force"]]
+            tr[Lr.tau[f"arm{a}_torque"]] = W.T @ tg[L.tau[f"arm{a}_torque"]]
+        k1 = np.array(rpy.xdot(xr, tr)).ravel()
+        k2 = np.array(rpy.xdot(xr + dt / 2 * k1, tr)).ravel()
+        k3 = np.array(rpy.xdot(xr + dt / 2 * k2, tr)).ravel()
+        k4 = np.array(rpy.xdot(xr + dt * k3, tr)).ravel()
+        xr = xr + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        res = rpy.consistency(xr) if np.all(np.isfinite(xr)) else {"gap": math.inf}
+        if any(v > getattr(tol, n) for n, v in res.items()):
+            failed_at = (k + 1) * dt
+            break
+    assert failed_at is not None and abs(failed_at - 2.0 / 6) < 0.03
+    # the global run went on through the same instant within its tolerances
+    i = int(round(failed_at / dt))
+    assert max(run.residuals[n][i] / getattr(tol, n) for n in run.residuals) < 1e-2

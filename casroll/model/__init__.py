@@ -11,7 +11,11 @@
 * :mod:`~casroll.model.effector` -- the arm interface (:class:`Arm`) and the free effector;
 * :mod:`~casroll.model.states` -- consistent states, residuals, state checks;
 * :mod:`~casroll.model.system` -- :class:`TwoArmSystem` (A, S1, S2, f, g, forces);
-* :mod:`~casroll.model.identity` -- a model's definition and its hash.
+* :mod:`~casroll.model.identity` -- a model's definition and its hash;
+* :mod:`~casroll.model.attitude` -- quaternions and rigid bodies in twist coordinates;
+* :mod:`~casroll.model.atlas` -- several charts of one surface and switching a contact;
+* :mod:`~casroll.model.global_system` -- the system with quaternion attitudes
+  (:class:`~casroll.model.global_system.GlobalSystem`).
 """
 
 from casroll.model.contact import Contact

@@ -10,7 +10,7 @@ the same Montana kinematics on one chart per surface; which chart of an atlas
 chart assignment; the global simulator switches between them).
 
 Vector layout (:attr:`GlobalSystem.layout`, every block named)
--------------------------------------------------------------
+--------------------------------------------------------------
 ::
 
     q   = [X1 (3), Q1 (4), X2 (3), Q2 (4), X3 (3), Q3 (4)]     poses (21); blocks arm1,

@@ -5,7 +5,9 @@
 * :mod:`~casroll.sim.result` -- :class:`SimResult`;
 * :mod:`~casroll.sim.plants` -- :class:`~casroll.sim.plants.ParametricPlant`, the true plant
   with the object's mass properties and a push as inputs (shared by the MPC's plant and the
-  sweeps).
+  sweeps);
+* :mod:`~casroll.sim.global_sim` -- :class:`~casroll.sim.global_sim.GlobalSimulator`, RK4 of the
+  quaternion system with chart switching (no law of its own yet).
 """
 
 from casroll.sim.checks import SimulationError, Tolerances
