@@ -96,7 +96,8 @@ class NlpBounds:
     @cached_property
     def _parameters(self) -> np.ndarray:
         pb, w = self.problem, self.problem.weights
-        return np.concatenate([[pb.mu, w.force, w.moment, w.turn], w.accel_for(self.layout.nnu)])
+        head = [pb.mu, w.force, w.moment, w.turn]
+        return np.concatenate([head, w.accel_for(self.layout.nnu), self.model.theta])
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self) -> np.ndarray:

@@ -13,8 +13,10 @@ Only these per-interval Functions are compiled, never the expanded NLP (at N = 2
 174 MB of C that gcc did not finish in 25 min): the C (5 MB for the paper's model, Radau
 degree 3) does not depend on ``N``, and a warm cache loads it without a compiler. A
 changed model, problem structure (object path, torsion cones, torque curvature) or
-collocation scheme changes the Functions and so the key; weights, friction, the path
-samples and the horizon are NLP parameters or bounds and share one library.
+collocation scheme changes the Functions and so the key; weights, friction, the object's
+mass and inertia (:class:`ocp.model.PlanningModel`), the path samples and the horizon are
+NLP parameters or bounds and share one library: a model that differs only in its object's
+mass properties loads the library built for another (a cache hit, no compiler).
 
 The generated C performs the SX Functions' operations in their order (``-ffp-contract=off``:
 no fused multiply-adds), so it agrees with the SX virtual machine to round-off

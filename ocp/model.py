@@ -20,7 +20,17 @@ the contact forces ``lambda`` as free variables and ties them together with the 
 [N m] of the arms on the object in the object's contact frames (outward normal ``z``), so
 the compressive normal force is ``fn_k = -F_kz``.
 
-All Functions take ``z`` (nx), ``a`` (nnu) and ``lam`` (8).
+All Functions take ``z`` (nx), ``a`` (nnu) and ``lam`` (8); ``newton_euler`` also the
+object's mass properties ``theta = [m, Ixx, Iyy, Izz, Ixy, Ixz, Iyz]`` (7; kg, kg m^2 about
+the centre of mass in body axes, :func:`casroll.sim.plants.theta_of`).
+
+The object's mass and inertia are an *input* (``parametric=True``, the default): its
+Newton-Euler rows are those of :class:`casroll.sim.plants.ParametricPlant` (the same
+equations on a symbolic body; the object's rows of ``M q'' + V + G`` involve no other
+body), so the generated C of the planner does not contain them and one compiled library
+serves every object mass. ``parametric=False`` keeps the model's numbers as constants
+(the former build; ``theta`` is then ignored): the reference the parametric build is
+checked against.
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ import numpy as np
 from casroll.control.law import OUTPUT_II, Tracker
 from casroll.model.layout import LAMBDA, Layout
 from casroll.model.system import TwoArmSystem
+from casroll.sim.plants import N_THETA, ParametricPlant, theta_of
 
 __all__ = ["PlanningModel"]
 
@@ -45,7 +56,8 @@ class PlanningModel:
     Named Functions (shapes in brackets, from :attr:`layout`):
 
     * ``rates``: ``(z[nx], a[nnu]) -> zdot[nx]`` = ``[S1 nu; S2 nu; a]``
-    * ``newton_euler``: ``(z, a, lam[8]) -> r[6]`` object residual [N, generalised N m]
+    * ``newton_euler``: ``(z, a, lam[8], theta[7]) -> r[6]`` object residual [N,
+      generalised N m] of an object of mass properties ``theta``
     * ``arm_forces``: ``(z, a, lam) -> tau[ntau]`` inverse dynamics of the arms
     * ``output_ii``: ``(z, a) -> (y, yd, ydd)``: ``y = [X2, Phi2, u2, v2, u4, v4]`` (plus
       the posture outputs of redundant arms) and its first two time derivatives along
@@ -54,6 +66,20 @@ class PlanningModel:
     """
 
     system: TwoArmSystem
+    #: The object's mass properties as the input ``theta`` (module docstring).
+    parametric: bool = True
+
+    @property
+    def theta(self) -> np.ndarray:
+        """``theta`` (7) of the system's own object (the value of the input for this model)."""
+        return theta_of(self.system.obj_body)
+
+    def weight_of(self, theta) -> ca.SX | float:
+        """The object's weight ``m |g|`` [N] for the mass properties ``theta`` (SX when
+        :attr:`parametric`, else the model's :attr:`weight`)."""
+        if not self.parametric:
+            return self.weight
+        return theta[0] * float(np.linalg.norm(self.system.gravity))
 
     @property
     def layout(self) -> Layout:
@@ -69,6 +95,7 @@ class PlanningModel:
             "nu": s.nu,
             "a": ca.SX.sym("a", L.nnu),
             "lam": ca.SX.sym("lam", LAMBDA.size),
+            "theta": ca.SX.sym("theta", N_THETA),
         }
 
     @cached_property
@@ -82,7 +109,15 @@ class PlanningModel:
         qdd = S1 @ a + dyn.S1dnu
         M, V, G, A = dyn.M, dyn.V, dyn.G, kin.A
         r = M @ qdd + V + G + A.T @ lam
-        ne = r[L.q["object"]]
+        obj = L.q["object"]
+        if self.parametric:  # the object's rows on the symbolic body (ParametricPlant's)
+            _, P2 = sys_.object_pose(q)
+            _, P2d = sys_.object_pose(S1 @ nu)
+            X2dd, P2dd = sys_.object_pose(qdd)
+            ne_obj = ParametricPlant(sys_)._object_newton_euler
+            ne = ne_obj(P2, P2d, X2dd, P2dd, s["theta"]) + (A.T @ lam)[obj]
+        else:
+            ne = r[obj]
         taus = []
         for k, arm in enumerate(sys_.arms):
             rk = r[L.q[f"arm{k + 1}"]]
@@ -114,7 +149,7 @@ class PlanningModel:
 
     @cached_property
     def newton_euler(self) -> ca.Function:
-        return self._fn("newton_euler", ["x", "a", "lam"], ["ne"])
+        return self._fn("newton_euler", ["x", "a", "lam", "theta"], ["ne"])
 
     @cached_property
     def arm_forces(self) -> ca.Function:

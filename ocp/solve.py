@@ -37,8 +37,10 @@ whose errors ring from interval to interval). Fixed variables leave IPOPT's KKT 
 as equality rows (as it was imposed before) the path made every MUMPS factorization ~1.8x dearer
 for the same optimum.
 
-NLP parameters ``P = p (4 + nnu) = [mu, w_force, w_moment, w_turn, w_accel (nnu)]`` and the
-bounds change without a rebuild.
+NLP parameters ``P = p (4 + nnu + 7) = [mu, w_force, w_moment, w_turn, w_accel (nnu),
+theta (7)]`` and the bounds change without a rebuild; ``theta`` are the object's mass and
+inertia (:class:`~ocp.model.PlanningModel`), so a model that differs only in them shares the
+compiled per-interval Functions (and ``W = theta_0 |g|`` scales the rows as before).
 
 IPOPT settings: ``constr_mult_init_max = 0`` (the default least-squares
 multiplier initialisation stalls this problem), MUMPS with ``mumps_pivot_order = 5``
@@ -87,6 +89,7 @@ import numpy as np
 
 from casroll.codegen import CodegenError
 from casroll.model.layout import LAMBDA
+from casroll.sim.plants import N_THETA
 from casroll.sim.simulator import SimResult
 
 from . import checks, guess
@@ -204,8 +207,9 @@ class GraspPlanner(NlpBounds, PlanReading):
 
     @property
     def n_p(self) -> int:
-        """Length of the parameter part ``p = [mu, w_force, w_moment, w_turn, w_accel]``."""
-        return len(P_HEAD) + self.layout.nnu
+        """Length of the parameter part ``p = [mu, w_force, w_moment, w_turn, w_accel,
+        theta]`` (``theta``: the object's mass properties, :class:`~ocp.model.PlanningModel`)."""
+        return len(P_HEAD) + self.layout.nnu + N_THETA
 
     @cached_property
     def _path_rows(self) -> list[str]:
@@ -238,8 +242,9 @@ class GraspPlanner(NlpBounds, PlanReading):
         r = ca.SX.sym("r", 0)  # no point data: the object path is a bound (module docstring)
         p = ca.SX.sym("p", self.n_p)
         mu, w_force, w_moment, w_turn = (p[i] for i in range(len(P_HEAD)))
-        w_accel = p[len(P_HEAD) :]
-        W = pb.weight
+        w_accel = p[len(P_HEAD) : len(P_HEAD) + lay.nnu]
+        theta = p[len(P_HEAD) + lay.nnu :]  # the object's mass properties: an input
+        W = m.weight_of(theta)
         ell = pb.weights.length
         fn = -lam[LAMBDA.indices(("F1z", "F2z"))]
         ft2 = ca.vertcat(ca.sumsqr(lam[LAMBDA["Ft1"]]), ca.sumsqr(lam[LAMBDA["Ft2"]]))
@@ -252,7 +257,7 @@ class GraspPlanner(NlpBounds, PlanReading):
             + ca.dot(w_accel, a**2)
             + w_turn * turn**2
         )
-        g = [m.newton_euler(z, a, lam) / W, (mu**2 * fn**2 - ft2) / W**2]
+        g = [m.newton_euler(z, a, lam, theta) / W, (mu**2 * fn**2 - ft2) / W**2]
         if pb.mu_torsion is not None:
             g.append((pb.mu_torsion**2 * fn**2 - mz**2) / (W * ell) ** 2)
         if pb.costs or pb.constraints:  # the user's terms of the named point (ocp.terms)

@@ -47,9 +47,9 @@ def _law(tr, x, v):
     return np.array(tr.law(x, y, y1, v, P)[0]).ravel()
 
 
-def _cold(F, qp, x, R, xi):
+def _cold(F, qp, x, R, xi, theta=()):
     z = np.zeros
-    out = F(x, R, xi, 0.0, z(qp.n_var), z(qp.n_var), z(qp.n_con), 0.0, P)
+    out = F(x, R, xi, 0.0, z(qp.n_var), z(qp.n_var), z(qp.n_con), 0.0, P, *theta)
     return [np.array(o).ravel() for o in out]
 
 
@@ -138,19 +138,23 @@ def test_compiled_step_is_the_function(system):
     task, tr = _centering(system)
     qp = _tracker_qp()
     fast = FastStep(qp, tr, compiled=True)
-    F = step_function(qp, tr)
+    F = step_function(qp, tr, parametric=True)  # what FastStep compiles (theta an input)
+    flat = Tracker(system, task.output, twist=False)
     binding = 0
     for seed, x in enumerate(random_states(system, task, 3, seed=50)):
         _, _, _, R = _qp_inputs(system, task, tr, affine_maps(tr), x, qp, 60.0, seed)
         fast.reset()
         c = {k: np.array(v) for k, v in fast(x, R, np.zeros(10), P).items()}
-        vm = dict(zip(STEP_NAMES, _cold(F, qp, x, R, np.zeros(10)), strict=True))
+        vm = dict(zip(STEP_NAMES, _cold(F, qp, x, R, np.zeros(10), (fast.theta,)), strict=True))
         _, res, tau = _python_period(qp, tr, x, R, np.zeros(10))
         assert c["ok"] and res.success
         for k in ("tau", "v", "w"):
             assert np.abs(c[k] - vm[k]).max() < 1e-10 * (1 + np.abs(vm[k]).max()), k
         assert np.abs(c["v"] - res.v).max() < 1e-8 * (1 + np.abs(res.v).max())
-        tau = _law(tr, x, c["v"])  # the law at the step's own command (tau amplifies v)
+        # the law at the step's own command (tau amplifies v), in the step's formulation:
+        # the generalised lean law (theta an input); the twist-coordinate law's least-bad
+        # squeeze search lands ~2e-8 away where the cones bind
+        tau = _law(flat, x, c["v"])
         assert np.abs(c["tau"] - tau).max() < 1e-10 * (1 + np.abs(tau).max())
         binding += int(np.abs(res.w[:10]).max() > 1e-6)
         again = fast(x, R, np.zeros(10), P)  # warm start from the shifted solution

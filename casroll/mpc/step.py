@@ -18,6 +18,14 @@ statically), so :func:`compile_step` compiles the whole period into one shared l
 with :func:`casroll.codegen.compile_functions` (cached by content hash) and calls it
 through ``Function.buffer()`` (no per-call allocation).
 
+The object's mass and inertia are an input: ``theta = [m, Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``
+(:func:`casroll.sim.plants.theta_of`) enters the affine maps and the law through the
+object's Newton-Euler rows (:class:`casroll.mpc.maps.ParametricTracker`), so the step of a
+model that differs only in its object's mass properties is the same Function and loads the
+same library (``parametric=False`` builds the former step, the model's numbers compiled in:
+the reference the parametric step is checked against). :class:`FastStep` passes the model's
+``theta`` unless given another (an online estimate, or the model of another draw).
+
 The QP's success is not an output of a ``conic`` call inside a graph; the Function
 computes it instead: ``kkt`` is :func:`casroll.mpc.qp.kkt_residual` (the relative
 stationarity residual, the bound violations and the complementarity products), the same
@@ -41,22 +49,27 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.codegen.functions import law_functions
+from casroll.codegen.functions import NAMES_IN, cse_function, law_functions, model_name
 from casroll.control.law import N_PARAMS, NY, Tracker
+from casroll.control.squeeze import least_bad_squeeze
 from casroll.model.system import NX
-from casroll.mpc.maps import affine_maps
+from casroll.mpc.maps import ParametricTracker, affine_maps, parametric_affine_maps
 from casroll.mpc.qp import KKT_TOL, MpcQP, kkt_residual
+from casroll.sim.plants import N_THETA, theta_of
 
 __all__ = [
     "C_SOLVERS",
+    "PARAMETRIC_STEP_INPUTS",
     "STEP_OUTPUTS",
     "FastStep",
     "SolverDependencies",
     "compile_step",
+    "parametric_law",
     "qp_data_function",
     "solver_dependencies",
     "step_function",
     "step_key",
+    "step_name",
 ]
 
 log = logging.getLogger(__name__)
@@ -64,6 +77,8 @@ log = logging.getLogger(__name__)
 #: Output names of :func:`step_function`, in order.
 STEP_OUTPUTS = ("tau", "lambda", "cone_ok", "v", "w", "lam_x", "lam_a", "kkt", "v_free0", "y")
 STEP_INPUTS = ("x", "R", "xi", "s_ref", "w_prev", "lam_x_prev", "lam_a_prev", "warm", "p")
+#: Inputs of the parametric step (the object's mass properties last).
+PARAMETRIC_STEP_INPUTS = (*STEP_INPUTS, "theta")
 
 #: conic plugins whose solve CasADi generates as C that links here (daqp: CasADi's
 #: bundled static library; qrqp: CasADi's own C). qpOASES, OSQP, HiGHS, proxqp do not.
@@ -77,15 +92,46 @@ def _casadi_dir() -> Path:
     return Path(ca.__file__).resolve().parent
 
 
-def qp_data_function(qp: MpcQP, tracker: Tracker) -> ca.Function:
+def parametric_law(tracker: Tracker) -> ca.Function:
+    """``(x, yd, yd_dot, yd_ddot, params, theta) -> (tau, lambda, cone_ok)``: the lean law
+    (:func:`casroll.codegen.functions.law_functions`) with the object's mass properties an
+    input (:class:`~casroll.mpc.maps.ParametricTracker`), the least-bad squeeze in a
+    ``Function.conditional`` as there; equal to the law of the model with that ``theta``
+    to round-off."""
+    pt = ParametricTracker.of(tracker)
+    m, L = model_name(pt), pt.lean_terms
+    ins = [*L.ins, pt.theta]
+    lam_a, e_s, s_lo, scale, mu_d = L.fallback
+    outs = [L.tau_a, L.t_s, L.lam_a, L.e_s, L.s_feas, L.cone_ok, lam_a, e_s, s_lo, scale, mu_d]
+    core = cse_function(f"{m}_law_theta_core", ins, outs)
+    fallback = ca.Function.conditional(f"{m}_least_bad_squeeze", least_bad_squeeze())
+    names = [*NAMES_IN, "theta"]
+    mx = [ca.MX.sym(n, e.shape[0]) for n, e in zip(names, ins, strict=True)]
+    tau_a, t_s, lam_a, e_s, s_feas, ok, *fb = core(*mx)
+    s_sq = ca.if_else(ok, s_feas, fallback(1 - ok, *fb))
+    return ca.Function(
+        f"{m}_law_theta",
+        mx,
+        [tau_a + s_sq * t_s, lam_a + s_sq * e_s, ok],
+        names,
+        ["tau", "lambda", "cone_ok"],
+    )
+
+
+def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
-    the measured state ``x`` (output and affine maps included), in SX."""
+    the measured state ``x`` (output and affine maps included), in SX; ``parametric``: with
+    the object's mass properties the last input ``theta`` (7)."""
     x = ca.SX.sym("x", NX)
     R = ca.SX.sym("R", 3 * NY, qp.N)
     xi = ca.SX.sym("xi", NY)
     s_ref = ca.SX.sym("s_ref")
+    theta = ca.SX.sym("theta", N_THETA)
     y, y1 = tracker.output_fn(x)
-    lam_c, Lv, e_s, tau_c, Tv, t_s = affine_maps(tracker)(x)
+    if parametric:
+        lam_c, Lv, e_s, tau_c, Tv, t_s = parametric_affine_maps(tracker)(x, theta)
+    else:
+        lam_c, Lv, e_s, tau_c, Tv, t_s = affine_maps(tracker)(x)
     Wl, ubf = qp._rows
     tmax = np.array(qp.tau_max)
     Di = ca.DM(np.diag(1.0 / tmax))
@@ -129,18 +175,24 @@ def qp_data_function(qp: MpcQP, tracker: Tracker) -> ca.Function:
     A = ca.densify(ca.vertcat(*A_rows))
     g = ca.vertcat(ca.SX.zeros(NY * nb), ca.repmat(-2.0 * qp.eps_s * s_ref, ns, 1), qp.rho, qp.rho)
     outs = [g, A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
+    ins, names = [x, R, xi, s_ref], ["x", "R", "xi", "s_ref"]
+    if parametric:
+        ins, names = [*ins, theta], [*names, "theta"]
     return ca.Function(
-        f"mpc_qp_data_N{qp.N}",
-        [x, R, xi, s_ref],
+        f"mpc_qp_data_N{qp.N}{'_theta' if parametric else ''}",
+        ins,
         outs,
-        ["x", "R", "xi", "s_ref"],
+        names,
         ["g", "a", "lba", "uba", "v_free0", "y", "ydot"],
     )
 
 
-def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.Function:
+def step_function(
+    qp: MpcQP, tracker: Tracker, solver: str | None = None, parametric: bool = False
+) -> ca.Function:
     """The whole control period (module docstring) as one MX Function, ``solver`` (default
-    ``qp.solver``) the conic plugin inside."""
+    ``qp.solver``) the conic plugin inside; ``parametric``: the object's mass properties
+    the last input ``theta`` (:data:`PARAMETRIC_STEP_INPUTS`), named ``..._theta``."""
     solver = solver or qp.solver
     x = ca.MX.sym("x", NX)
     R = ca.MX.sym("R", 3 * NY, qp.N)
@@ -151,8 +203,10 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
     warm = ca.MX.sym("warm")
     s_ref = ca.MX.sym("s_ref")
     p = ca.MX.sym("p", N_PARAMS)
+    theta = ca.MX.sym("theta", N_THETA)
     ix, ia = qp.shift_indices
-    g, A, lba, uba, vf0, y, y1 = qp_data_function(qp, tracker)(x, R, xi, s_ref)
+    extra = [theta] if parametric else []
+    g, A, lba, uba, vf0, y, y1 = qp_data_function(qp, tracker, parametric)(x, R, xi, s_ref, *extra)
     H = ca.DM(np.diag(qp._H))
     lbx = np.full(qp.n_var, -np.inf)
     lbx[-2:] = 0.0
@@ -172,21 +226,28 @@ def step_function(qp: MpcQP, tracker: Tracker, solver: str | None = None) -> ca.
     )
     w, lam_x, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
     v = vf0 + w[:NY]
-    law, _ = law_functions(tracker)
-    tau, lam, ok = law(x, y, y1, v, p)
+    law = parametric_law(tracker) if parametric else law_functions(tracker)[0]
+    tau, lam, ok = law(x, y, y1, v, p, *extra)
     kkt = kkt_residual(H, g, A, lba, uba, ca.DM(lbx), ca.DM(ubx), w, lam_x, lam_a)
     return ca.Function(
-        f"mpc_step_N{qp.N}_{solver}",
-        [x, R, xi, s_ref, w_prev, lx_prev, la_prev, warm, p],
+        step_name(qp, solver, parametric),
+        [x, R, xi, s_ref, w_prev, lx_prev, la_prev, warm, p, *extra],
         [tau, lam, ok, v, w, lam_x, lam_a, kkt, vf0, y],
-        list(STEP_INPUTS),
+        list(PARAMETRIC_STEP_INPUTS if parametric else STEP_INPUTS),
         list(STEP_OUTPUTS),
     )
 
 
-def compile_step(qp: MpcQP, tracker: Tracker, solver: str | None = None):
+def step_name(qp: MpcQP, solver: str | None = None, parametric: bool = False) -> str:
+    """The name of :func:`step_function`'s Function (and of its C function)."""
+    return f"mpc_step_N{qp.N}_{solver or qp.solver}{'_theta' if parametric else ''}"
+
+
+def compile_step(qp: MpcQP, tracker: Tracker, solver: str | None = None, parametric: bool = True):
     """The step's library (:func:`casroll.codegen.compile_functions`, cached by content),
-    daqp linked statically from CasADi's folder. Returns the ``CompiledLibrary``.
+    daqp linked statically from CasADi's folder. Returns the ``CompiledLibrary`` and the
+    Function. ``parametric`` (default): the object's mass properties an input, so one
+    library serves every object mass of the model (the key holds no mass).
 
     The cache key (:func:`step_key`) holds CasADi's version and the content of the
     headers and the static library the C uses, never CasADi's install path: another
@@ -197,7 +258,7 @@ def compile_step(qp: MpcQP, tracker: Tracker, solver: str | None = None):
     from casroll.codegen import cached_library
 
     solver = solver or qp.solver
-    F = step_function(qp, tracker, solver)
+    F = step_function(qp, tracker, solver, parametric)
     deps = solver_dependencies(solver)
     lib = cached_library(
         f"mpc_step_{solver}",
@@ -303,7 +364,9 @@ class FastStep:
     kept in its own input buffers (no per-call allocation besides the outputs' views).
 
     ``compiled=False`` runs the same Function in CasADi's virtual machine (slower, for the
-    tests and where no C compiler works).
+    tests and where no C compiler works). ``theta``: the object's mass properties the step
+    uses (default: the tracker's model, :func:`casroll.sim.plants.theta_of`); a call may
+    pass others.
     """
 
     qp: MpcQP
@@ -311,14 +374,19 @@ class FastStep:
     compiled: bool = True
     kkt_tol: float = KKT_TOL
     library: object = field(default=None, repr=False)
+    theta: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        theta = theta_of(self.tracker.system.obj_body) if self.theta is None else self.theta
+        self.theta = _checked_theta(theta)
 
     @cached_property
     def function(self) -> ca.Function:
         if self.compiled:
             lib, _ = compile_step(self.qp, self.tracker)
             self.library = lib
-            return lib.external(f"mpc_step_N{self.qp.N}_{self.qp.solver}")
-        return step_function(self.qp, self.tracker)
+            return lib.external(step_name(self.qp, parametric=True))
+        return step_function(self.qp, self.tracker, parametric=True)
 
     @cached_property
     def _buf(self):
@@ -330,8 +398,9 @@ class FastStep:
             buf.set_arg(i, memoryview(a))
         for i, a in enumerate(outs):
             buf.set_res(i, memoryview(a))
-        names = {n: a for n, a in zip(STEP_INPUTS, ins, strict=True)}
+        names = {n: a for n, a in zip(PARAMETRIC_STEP_INPUTS, ins, strict=True)}
         names.update({n: a for n, a in zip(STEP_OUTPUTS, outs, strict=True)})
+        names["theta"][:] = self.theta
         return buf, trigger, names
 
     def reset(self) -> None:
@@ -339,13 +408,16 @@ class FastStep:
         b["warm"][0] = 0.0
         b["s_ref"][0] = 0.0
 
-    def __call__(self, x, R, xi, p, s_ref: float | None = None) -> dict:
+    def __call__(self, x, R, xi, p, s_ref: float | None = None, theta=None) -> dict:
         """One period: a dict of the outputs (views of the buffers: copy to keep) plus
         ``ok`` (the QP's KKT residual below ``kkt_tol``) and ``retried`` (a warm solve
         failed the check and was redone cold). ``s_ref`` (the squeeze of the regularising
-        term) defaults to the last accepted solution's. On success the solution is the
-        next call's warm start; otherwise the next call starts cold."""
+        term) defaults to the last accepted solution's; ``theta`` (the object's mass
+        properties, 7) to the last given (at first :attr:`theta`). On success the solution
+        is the next call's warm start; otherwise the next call starts cold."""
         _, trigger, b = self._buf
+        if theta is not None:
+            b["theta"][:] = _checked_theta(theta)
         b["x"][:] = x
         b["R"][:] = np.ravel(R, order="F")
         b["xi"][:] = xi
@@ -372,3 +444,14 @@ class FastStep:
     def _accept(self, b) -> bool:
         kkt = float(b["kkt"][0])
         return math.isfinite(kkt) and kkt <= self.kkt_tol and bool(np.isfinite(b["w"]).all())
+
+
+def _checked_theta(theta) -> np.ndarray:
+    """``theta`` as 7 floats: a positive mass and a finite inertia, else ValueError."""
+    th = np.asarray(theta, dtype=float).ravel()
+    if th.shape != (N_THETA,) or not np.all(np.isfinite(th)) or not th[0] > 0:
+        raise ValueError(
+            f"MPC step: theta must be {N_THETA} finite numbers [m, Ixx, Iyy, Izz, Ixy, Ixz, "
+            f"Iyz] with a positive mass m [kg], got {theta!r}"
+        )
+    return th
