@@ -3,6 +3,7 @@
 Modules, one idea each:
 
 * :mod:`ocp.problem` -- what to plan (:class:`GraspPlanProblem`, cost weights, factories);
+* :mod:`ocp.terms` -- user-defined cost terms and constraints of the named point;
 * :mod:`ocp.collocation` -- generic direct collocation (points, matrices, transcription);
 * :mod:`ocp.model` -- rolling kinematics, object Newton-Euler, inverse dynamics (SX);
 * :mod:`ocp.solve` -- the NLP and IPOPT (:class:`GraspPlanner`, :func:`solve`);
