@@ -66,7 +66,17 @@ def _np_or_sx(Q):
 
 
 def quat_rotation(Q):
-    """Rotation matrix (3x3, body to world) of a quaternion ``Q`` (4), any scale ``|Q| > 0``."""
+    """Rotation matrix (3x3, body to world) of a quaternion ``Q`` (4), any scale ``|Q| > 0``
+    (SX in, SX out; numbers give a numpy array)."""
+    if not isinstance(Q, (ca.SX, ca.MX)):
+        w, x, y, z = np.asarray(Q, float).reshape(4)
+        return np.array(
+            [
+                [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+            ]
+        ) / (w * w + x * x + y * y + z * z)
     Q = _np_or_sx(Q)
     w, x, y, z = Q[0], Q[1], Q[2], Q[3]
     n2 = w * w + x * x + y * y + z * z

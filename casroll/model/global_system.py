@@ -284,6 +284,11 @@ class GlobalSystem:
         return Layout(q, U, nu, tau, LAMBDA, y, _params(y))
 
     @cached_property
+    def state_layout(self) -> Vector:
+        """``layout.x``, built once (the layout builds it on every access)."""
+        return self.layout.x
+
+    @cached_property
     def speeds(self) -> Vector:
         """The layout of the generalised speeds ``xi`` (18): blocks ``v1, w1, v2, w2, v3,
         w3`` and ``body1..body3``."""
@@ -644,7 +649,7 @@ class GlobalSystem:
         """``x`` with its three quaternions scaled to unit length (no physical change:
         ``R(Q)`` does not depend on the scale)."""
         x = np.array(x, float)
-        X = self.layout.x
+        X = self.state_layout
         for b in (1, 2, 3):
             x[X[f"Q{b}"]] = normalized(x[X[f"Q{b}"]])
         return x
@@ -708,23 +713,23 @@ class GlobalSystem:
         """This system's state as the RPY system's (numbers); ``ValueError`` where a body
         has pitch +-pi/2 (roll-pitch-yaw is singular there; this system is not)."""
         self._check_rpy(rpy)
-        Lr, L = rpy.layout, self.layout
+        Lr, X = rpy.layout, self.state_layout
         x = np.asarray(x, float)
         xr = np.zeros(Lr.nx)
         names = {1: "effector 1", 2: "object", 3: "effector 2"}
         Phis = {}
         for b in (1, 2, 3):
-            R = np.array(quat_rotation(x[L.x[f"Q{b}"]]), float)
+            R = np.array(quat_rotation(x[X[f"Q{b}"]]), float)
             Phis[b] = rpy_from_matrix(R, names[b])
         for k, b in ((1, 1), (2, 3)):
-            xr[Lr.x[f"arm{k}"]] = np.concatenate([x[L.x[f"X{b}"]], Phis[b]])
-        xr[Lr.x["X2"]], xr[Lr.x["Phi2"]] = x[L.x["X2"]], Phis[2]
-        xr[Lr.x["U"]] = x[L.x["U"]]
+            xr[Lr.x[f"arm{k}"]] = np.concatenate([x[X[f"X{b}"]], Phis[b]])
+        xr[Lr.x["X2"]], xr[Lr.x["Phi2"]] = x[X["X2"]], Phis[2]
+        xr[Lr.x["U"]] = x[X["U"]]
         if abs(math.cos(Phis[2][1])) < PITCH_LIMIT:  # pragma: no cover - caught above
             raise ValueError("object: pitch +-pi/2, the roll-pitch-yaw singularity")
-        xr[Lr.x["X2d"]] = x[L.x["X2d"]]
-        xr[Lr.x["Phi2d"]] = np.array(rpy_rate_from_body(Phis[2], x[L.x["w2"]]), float).ravel()
-        xr[Lr.x["U1d"]], xr[Lr.x["U3d"]] = x[L.x["U1d"]], x[L.x["U3d"]]
+        xr[Lr.x["X2d"]] = x[X["X2d"]]
+        xr[Lr.x["Phi2d"]] = np.array(rpy_rate_from_body(Phis[2], x[X["w2"]]), float).ravel()
+        xr[Lr.x["U1d"]], xr[Lr.x["U3d"]] = x[X["U1d"]], x[X["U3d"]]
         return xr
 
 

@@ -151,7 +151,7 @@ def squeeze_law(force: float) -> Law:
         raise ValueError(f"squeeze_law: force must be a finite number >= 0 [N], got {force!r}")
 
     def law(t: float, x: np.ndarray, gsys: GlobalSystem) -> np.ndarray:
-        L = gsys.layout
+        L, LX = gsys.layout, gsys.state_layout
         p1, _, p2, _ = (np.array(a, float) for a in gsys.contact_world(x))
         p1, p2 = p1.ravel(), p2.ravel()
         d = p2 - p1
@@ -161,7 +161,7 @@ def squeeze_law(force: float) -> Law:
         F1 = force * d / n
         tau = np.zeros(L.ntau)
         for k, b, p, F in ((1, 1, p1, F1), (2, 3, p2, -F1)):
-            X = x[L.x[f"X{b}"]]
+            X = x[LX[f"X{b}"]]
             tau[L.tau[f"arm{k}_force"]] = F
             tau[L.tau[f"arm{k}_torque"]] = np.cross(p - X, F)
         return tau
@@ -269,7 +269,7 @@ class GlobalSimulator:
         """Move every contact point whose chart is near a singular point to a better chart
         (:meth:`Atlas.choose`, :meth:`Atlas.switch`); returns the new state, charts and
         the switches made (with the jumps across each, ``tau`` held: zero if None)."""
-        L = self.layout
+        L, LX = self.layout, self.system_for().state_layout
         x = np.array(x, float)
         tau = np.zeros(L.ntau) if tau is None else np.asarray(tau, float)
         charts = tuple(charts)
@@ -278,19 +278,19 @@ class GlobalSimulator:
             zip(SURFACES, _PSI, _RATE, _NAMES, strict=True)
         ):
             atlas = self.atlases[key]
-            u, v = x[L.x[blk]]
+            u, v = x[LX[blk]]
             i = charts[s]
             j = atlas.choose(i, u, v)
             if j == i:
                 continue
             before = self._observe(x, charts, tau)
-            psi = float(x[L.x[psi_b]][0])
-            rate = None if rate_b is None else x[L.x[rate_b]]
+            psi = float(x[LX[psi_b]][0])
+            rate = None if rate_b is None else x[LX[rate_b]]
             uj, vj, psij, ratej = atlas.switch(i, j, u, v, psi, rate)
-            x[L.x[blk]] = (uj, vj)
-            x[L.x[psi_b]] = math.remainder(psij, 2 * math.pi)
+            x[LX[blk]] = (uj, vj)
+            x[LX[psi_b]] = math.remainder(psij, 2 * math.pi)
             if rate_b is not None:
-                x[L.x[rate_b]] = ratej
+                x[LX[rate_b]] = ratej
             charts = tuple(j if k == s else c for k, c in enumerate(charts))
             after = self._observe(x, charts, tau)
             events.append(
@@ -310,7 +310,7 @@ class GlobalSimulator:
         """World contact points, object normals, world contact forces and the physical
         rows of ``xdot`` (configuration and speeds) at ``x``: what a switch must keep."""
         g = self.system_for(charts)
-        L = g.layout
+        L, LX = g.layout, g.state_layout
         p1, C1, p2, C2 = (np.array(a, float) for a in g.contact_world(x))
         lam = np.array(g.contact_forces(x, tau)[0], float).ravel()
         F = []
@@ -319,7 +319,7 @@ class GlobalSimulator:
             F.append(C @ f[:3])  # index-ok: a contact's (Fx, Fy, Fz, Mz)
             F.append(f[3:] * C[:, 2])  # index-ok: the normal moment as a world vector
         xd = np.array(g.xdot(x, tau), float).ravel()
-        rates = np.concatenate([xd[L.x["q"]], xd[L.x["nu"]]])
+        rates = np.concatenate([xd[LX["q"]], xd[LX["nu"]]])
         # an effector's chart rate changes with its chart: compare its tangent velocity
         for blk in ("U1d", "U3d"):
             rates[L.nq + L.nu[blk].start : L.nq + L.nu[blk].stop] = 0.0
@@ -356,8 +356,8 @@ class GlobalSimulator:
                 f"GlobalSimulator.run: control_period {period:g} s must be a multiple of dt "
                 f"{self.dt:g} s"
             )
-        L = self.layout
-        x = L.x.check(x0, "x0")
+        L, LX = self.layout, self.system_for().state_layout
+        x = LX.check(x0, "x0")
         charts = tuple(int(c) for c in charts)
         g0 = self.system_for(charts)
         res0 = g0.consistency(x)
@@ -390,9 +390,7 @@ class GlobalSimulator:
             xn, dI = (np.array(a, float).ravel() for a in self._step(charts)(x, tau, self.dt))
             if not np.all(np.isfinite(xn)):
                 raise SimulationError(f"the state is not finite at t = {t + self.dt:.4g} s")
-            drift.append(
-                max(abs(float(xn[L.x[f"Q{b}"]] @ xn[L.x[f"Q{b}"]]) - 1) for b in (1, 2, 3))
-            )
+            drift.append(max(abs(float(xn[LX[f"Q{b}"]] @ xn[LX[f"Q{b}"]]) - 1) for b in (1, 2, 3)))
             x = g.normalize(xn)
             x, charts, ev = self.switch(x, charts, t + self.dt, tau)
             events += ev
@@ -546,7 +544,7 @@ def tumble_motion(
     line between the contacts (:func:`squeeze_law`).
     """
     g = sim.system_for()
-    L = g.layout
+    L, LX = g.layout, g.state_layout
     r = float(g.obj1.params.get("radius", 0.0))
     if g.obj1.name != "sphere" or r <= 0:
         raise ValueError("tumble_motion: the object must be the built-in sphere")
@@ -559,12 +557,12 @@ def tumble_motion(
     # start each plate's contact 0.06 m along the direction the contact will move
     ez = np.array([0.0, 0.0, 1.0])
     for k, b, sgn in ((1, 1, 1.0), (2, 3, -1.0)):
-        R = np.array(quat_rotation(x[L.x[f"Q{b}"]]))
+        R = np.array(quat_rotation(x[LX[f"Q{b}"]]))
         d = R.T @ ez
         Uc = Uc1 if k == 1 else Uc2
         Uc[0], Uc[1] = -sgn * r * u0 * d[0], -sgn * r * u0 * d[1]  # index-ok: plate (x, y)
     x = g.consistent_state(c, Q2, Uc1, Uc2)
-    pose = {b: (x[L.x[f"X{b}"]], np.array(quat_rotation(x[L.x[f"Q{b}"]]))) for b in (1, 3)}
+    pose = {b: (x[LX[f"X{b}"]], np.array(quat_rotation(x[LX[f"Q{b}"]]))) for b in (1, 3)}
     ref = TumbleReference(
         tuple(c), r, float(pitch_rate), 2.0 * u0, float(period), _tup(R2_0),
         tuple(pose[1][0]), _tup(pose[1][1]), tuple(pose[3][0]), _tup(pose[3][1]),
@@ -574,20 +572,20 @@ def tumble_motion(
     xi = np.zeros(18)
     for key, b in (("effector1", 1), ("object", 2), ("effector2", 3)):
         v, w = tw[key]
-        R = np.array(quat_rotation(x[L.x[f"Q{b}"]]))
+        R = np.array(quat_rotation(x[LX[f"Q{b}"]]))
         xi[Sp[f"v{b}"]], xi[Sp[f"w{b}"]] = v, R.T @ w
-    S1 = np.array(g.S1(x[L.x["q"]], x[L.x["U"]]), float)
+    S1 = np.array(g.S1(x[LX["q"]], x[LX["U"]]), float)
     nu, *_ = np.linalg.lstsq(S1, xi, rcond=None)
-    x[L.x["nu"]] = nu
+    x[LX["nu"]] = nu
     press = squeeze_law(squeeze)
     kp, kd, kr, kw = gains
 
     def law(t: float, x: np.ndarray, gsys: GlobalSystem) -> np.ndarray:
         tau = press(t, x, gsys)
         P, T = ref.poses(t), ref.twists(t)
-        Sx = np.array(gsys.S1(x[L.x["q"]], x[L.x["U"]]), float) @ x[L.x["nu"]]
+        Sx = np.array(gsys.S1(x[LX["q"]], x[LX["U"]]), float) @ x[LX["nu"]]
         for k, b, key in ((1, 1, "effector1"), (2, 3, "effector2")):
-            X, Rk = x[L.x[f"X{b}"]], np.array(quat_rotation(x[L.x[f"Q{b}"]]))
+            X, Rk = x[LX[f"X{b}"]], np.array(quat_rotation(x[LX[f"Q{b}"]]))
             v, w = Sx[Sp[f"v{b}"]], Rk @ Sx[Sp[f"w{b}"]]
             Xr, Rr = P[key]
             vr, wr = T[key]
