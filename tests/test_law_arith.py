@@ -8,8 +8,9 @@ independent reference here (its own kinematics, constraint matrix, 6x6 Cholesky 
 projector). On random consistent states with moving contacts the two agree to 1e-12
 wherever the squeeze is feasible; where it falls back to the golden-section search, to
 the search's resolution. Also: the operation counts that the cut is about, the general
-inertia branches (a non-axisymmetric effector, an ellipsoid object without closed forms)
-and the compiled entries (extension and buffer) against the SX virtual machine, bitwise.
+inertia branches (a non-axisymmetric effector, an ellipsoid object without closed forms),
+joint arms (two PUMA-like arms, two UR5s) and the compiled entries (extension and
+buffer) against the SX virtual machine, bitwise.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from casroll.codegen.functions import cse_function
 from casroll.control.law import OUTPUT_I, OUTPUT_II, Tracker
 from casroll.model.rigid import RigidBody
 from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task
 
 N = 40
 OPS = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
@@ -159,6 +161,38 @@ def test_general_inertias_and_surfaces():
     for got, want in zip((np.array(v) for v in new.law.map(n)(*args)), b, strict=True):
         _close(got, want)
     _close(new.closed_loop.map(n)(*args), old.closed_loop.map(n)(*args))
+
+
+@pytest.mark.parametrize("scene", ["puma_pair", "ur5_pair"])
+def test_joint_arms(scene):
+    """Joint arms in the twist form: theta' and theta'' from the effector's twist and its
+    rate through the arm's Jacobian, its own inverse dynamics, torques ``J^T`` of the
+    contact wrench; against the generalised law at the task's configuration with random
+    velocities and references."""
+    from casroll.arms import scenes
+
+    system = getattr(scenes, scene)()
+    new, old = Tracker(system, OUTPUT_I), Tracker(system, OUTPUT_I, twist=False)
+    assert sum(_counts(_core(new)).values()) < sum(_counts(_core(old)).values())
+    x0 = np.asarray(centering_task(system).x0, float)
+    rng = np.random.default_rng(12)
+    p = new.params()
+    for _ in range(3):
+        x = x0.copy()
+        x[system.layout.x["nu"]] = rng.normal(0.0, 0.2, system.layout.nnu)
+        y, y1 = (np.array(a).ravel() for a in new.output_fn(x))
+        args = (
+            x,
+            y + rng.normal(0, 0.01, y.size),
+            y1 + rng.normal(0, 0.05, y.size),
+            rng.normal(0, 0.5, y.size),
+            p,
+        )
+        want = [np.array(v) for v in old.law(*args)]
+        assert want[2] == 1
+        for got, w in zip((np.array(v) for v in new.law(*args)), want, strict=True):
+            _close(got, w)
+        _close(new.closed_loop(*args), old.closed_loop(*args))
 
 
 def test_compiled_entries_equal_the_vm_bitwise(system, pair):

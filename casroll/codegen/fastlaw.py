@@ -2,9 +2,9 @@
 
 ``tracker.law`` is the law as an SX ``casadi.Function``: the thing to embed in SX/MX
 graphs, to differentiate, to ``map`` -- and, called on numbers, CasADi's SX virtual
-machine (about 112 us per call of the paper's law through ``Function.__call__``).
-:func:`compiled_law` gives the same law for numeric calls as generated C through
-``casadi.Function.buffer()`` (about 1 us)::
+machine (about 75 us CPU per call of the paper's law through ``Function.__call__``).
+:func:`compiled_law` gives the same law for numeric calls as generated C (about 0.7 us
+per call, numpy in and out)::
 
     law = compiled_law(tracker)          # .path == "compiled" (or "vm", see below)
     tau, lam, ok = law(x, yd, yd_dot, yd_ddot, params)
@@ -15,10 +15,26 @@ casadi/casroll versions, not by any path): loaded at once when cached, else gene
 and compiled once (logged, with the measured time: 6-9 s for the paper's model on a
 loaded 2-core machine) at the flags of the controller's hot path (:data:`LAW_FLAGS`).
 
+**The entry from Python** (``entry``, :data:`ENTRIES`). What a call costs beyond the C
+(paper's law, AMD EPYC, CPU time, load 12; ``benchmarks/bench_law_paths.py``): the bare
+``casadi.Function.buffer()`` trigger on preallocated arrays 0.48 us (of which ~0.07 us
+CasADi's own call: a null function costs that); a ``compiled_law`` call through
+``buffer()`` 2.05 us, since copying five inputs into the buffers and two outputs out of
+them costs about 0.2 us each in numpy; through the **extension entry** (the default)
+0.73 us: a small CPython extension module per compiled law (built once in 0.6 s,
+cached under ``<cache>/laws/entries`` with a size/SHA-256 stamp, keyed by the library,
+the interpreter's ABI tag and numpy's version) that loads the law's library (``dlopen``),
+reads float64 vectors of the right sizes in place (anything else is converted first),
+evaluates the law straight into two new arrays and returns them, with no Python frame
+of its own (the rest: ~0.09 us for calling an instance, ~0.17 us for the two arrays and
+the result tuple). The numbers are bitwise the buffer path's and the SX VM's. Without
+the Python headers (``Python.h``) the buffer entry is used (logged).
+``entry="buffer"`` asks for it.
+
 ``evaluation="auto"`` (the default) falls back to the virtual machine, with a warning,
 when there is no working C compiler; ``"compiled"`` raises
 :class:`~casroll.codegen.errors.CompilerError` instead; ``"vm"`` evaluates ``tracker.law``
-(through ``buffer()`` as well: about 26 us instead of 112 us). The compiled law is the
+(through ``buffer()`` as well: about 10 us instead of 75 us). The compiled law is the
 lean formulation's (:func:`casroll.codegen.functions.law_functions`): bitwise the SX law
 of ``Tracker(..., lean=True)``, equal to the reference formulation to round-off.
 """

@@ -62,6 +62,32 @@ minimum-norm ``tau0`` is then ``tau(lambda0)`` with ``lambda0 = lambda_p + [e_s 
 formulation. ``closed_loop`` solves ``S1^T M S1 nu' = S1^T (E tau - M S1' nu - V - G)``
 (nnu x nnu Cholesky, one right-hand side). Both formulations agree to round-off.
 
+Twist form (the default with non-redundant arms; ``Tracker(..., twist=False)`` keeps
+the generalised coordinates above)
+-------------------------------------------------------------------------------------
+The same lean law evaluated from each body's world twist, with the closed forms the plant uses
+(:mod:`casroll.codegen.plant`): the surfaces' closed-form frames and curvature forms
+(:attr:`~casroll.model.geometry.Surface.closed_form`, ``constant_curvature``) and the
+rolling rates of :meth:`~casroll.model.contact.Contact.rolling_rates_sym` give the
+effectors' twists, their rates at ``nu' = 0`` and ``G = d omega / d U1'``; at ``nu' =
+nu'_0`` every body's twist rate follows without differentiating the kinematics, and
+its Newton-Euler wrench in world axes (inertias applied in closed form: isotropic, or
+symmetric about a body axis) replaces ``a``. The object's balance ``f_1 + f_2 = Fo``,
+``r_1 x f_1 + r_2 x f_2 + m_1 n_1 + m_2 n_2 = To`` is solved by a particular solution
+in closed form (its moment along the contact line ``d`` fixes the normal moments, the
+rest the force ``f_1 = Q x d / |d|^2``) instead of the 6x6 Cholesky: the minimum-norm
+``tau0`` is the same over the whole affine set ``lam_p + null``. The squeeze and twist
+directions are in closed form too (the twist: normal moments ``(n_2.d, -n_1.d)`` with
+the forces that cancel their moment off ``d``; its sign that of its ``M1z`` component,
+as the projection above). A free effector's torque is ``(f, W^T t)`` of its world
+wrench (:class:`~casroll.model.effector.RigidEffector`); a joint arm's ``theta' = J^-1
+(v, w)``, ``theta'' = J^-1 ((v', w') - J' theta')``, its own inverse dynamics and the
+contact wrench through ``J^T``. Paper's law: 1877 SX instructions in the generated core
+(21 divisions, 8 square roots) against 3916 (175, 18); 15 angles, each sin and cos once,
+in both; two UR5s 10.3k (117 divisions) against 14.0k (415), most of it the arms' mass
+matrices and bias forces. Equal to the generalised form to ~1e-15 relative
+(``tests/test_law_arith.py``).
+
 Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
 ``wn = 4 / (zeta ts)``, ``Kp = wn^2``, ``Kd = 2 zeta wn`` (paper: 0.65, 0.5 s).
 """
@@ -81,7 +107,7 @@ import numpy as np
 from casroll.base.defaults import DEFAULTS
 from casroll.control.squeeze import internal_basis, internal_force, least_bad_squeeze, unit_force
 from casroll.model.effector import RigidEffector
-from casroll.model.layout import LAMBDA, Layout
+from casroll.model.layout import ARM_POSE, LAMBDA, Layout
 from casroll.model.rigid import RigidBody, W_rpy, rot_rpy
 from casroll.model.symbolic import gram, reduced_solve, spd_solve
 from casroll.model.system import NNU, TwoArmSystem
@@ -332,11 +358,11 @@ class Tracker:
     #: the same law to round-off with ~5x fewer SX instructions (the default; ``False``
     #: builds the reference formulation, kept as an independent check).
     lean: bool = True
-    #: With free effectors (:class:`~casroll.model.effector.RigidEffector` arms, the
-    #: paper's set-up), evaluate the lean law in twist coordinates with the surfaces'
-    #: closed forms (module docstring; the same law to round-off, about half the
-    #: operations). ``False`` keeps the generalised-coordinate lean formulation, the
-    #: reference the tests compare it with.
+    #: With non-redundant arms (free effectors as in the paper, or joint arms), evaluate
+    #: the lean law in twist coordinates with the surfaces' closed forms (module
+    #: docstring; the same law to round-off, half the operations for the paper's model).
+    #: ``False`` keeps the generalised-coordinate lean formulation, the reference the
+    #: tests compare it with.
     twist: bool = True
 
     params = _ParamsMethod()
@@ -483,8 +509,8 @@ class Tracker:
     @cached_property
     def lean_terms(self) -> LeanLaw:
         """SX of the lean formulation (:class:`LeanLaw`): in twist coordinates when
-        :attr:`twist` and both arms are free effectors, else in generalised coordinates."""
-        if self.twist and all(type(arm) is RigidEffector for arm in self.system.arms):
+        :attr:`twist` and no arm is redundant, else in generalised coordinates."""
+        if self.twist and all(arm.redundancy == 0 for arm in self.system.arms):
             return self._twist_terms()
         return self._generalised_terms()
 
@@ -587,8 +613,18 @@ class Tracker:
             Ct = C[:, 0:2] @ rr.tangent
             vd = ca.cross(w2d, r2) + ca.cross(w2, ca.cross(w2, r2) + Ct)
             vd = vd - ca.cross(wd, r) - ca.cross(w, ca.cross(w, r) + Ct)
-            Wk = W_rpy(th[3:6])  # index-ok: the free effector's RPY angles (ARM_POSE)
-            qdot[L.q[f"arm{k + 1}"]] = sys_.arms[k].coordinate_rates(th, v, w)
+            arm = sys_.arms[k]
+            free = type(arm) is RigidEffector
+            qdot[L.q[f"arm{k + 1}"]] = arm.coordinate_rates(th, v, w)
+            if free:  # its torque is (f, W^T t) of a world wrench (f, t)
+                J = None
+                Wk = W_rpy(th[ARM_POSE["Phi"]])
+            else:  # a joint arm: its Jacobian J(theta) and J' theta' (at theta'' = 0)
+                ws = ca.SX.sym("thd", arm.n)
+                tw = ca.vertcat(*arm.effector_twist(th, ws))
+                thd = qdot[L.q[f"arm{k + 1}"]]
+                J = ca.jacobian(tw, ws)
+                Wk = ca.substitute(ca.jtimes(tw, th, thd), ws, thd)  # J' theta'
             c_.append(
                 {
                     "C": C,
@@ -602,6 +638,8 @@ class Tracker:
                     "G": ca.jacobian(wr, Ukd),
                     "Udot": rr.Udot,
                     "W": Wk,
+                    "J": J,
+                    "th": th,
                 }
             )
         Udot = ca.vertcat(c_[0]["Udot"], c_[1]["Udot"])
@@ -622,12 +660,19 @@ class Tracker:
             Gu = c["G"] @ nud0[L.nu["U1d" if k == 0 else "U3d"]]
             wk = c["wd"] + alpha + Gu
             vk = c["vd"] + X2dd + ca.cross(alpha, c["r2"]) - ca.cross(alpha + Gu, c["r"])
-            body = sys_.arms[k].body
-            cb = c["Ra"] @ ca.DM(body.com)
-            c["F"], c["T"] = _newton_euler(
-                body, _world_inertia(body, c["Ra"]), cb, vk, wk, c["w"], grav
-            )
-            a[L.q[f"arm{k + 1}"]] = ca.vertcat(c["F"], c["W"].T @ c["T"])
+            arm = sys_.arms[k]
+            if c["J"] is None:  # a free effector: its Newton-Euler wrench about its origin
+                body = arm.body
+                cb = c["Ra"] @ ca.DM(body.com)
+                c["F"], c["T"] = _newton_euler(
+                    body, _world_inertia(body, c["Ra"]), cb, vk, wk, c["w"], grav
+                )
+                a[L.q[f"arm{k + 1}"]] = ca.vertcat(c["F"], c["W"].T @ c["T"])
+            else:  # a joint arm: theta'' = J^-1 (twist' - J' theta'), its inverse dynamics
+                thd = qdot[L.q[f"arm{k + 1}"]]
+                thdd = ca.solve(c["J"], ca.vertcat(vk, wk) - c["W"])
+                a[L.q[f"arm{k + 1}"]] = arm.inverse_dynamics(c["th"], thd, thdd, sys_.gravity)
+                c["a"], c["E"] = a[L.q[f"arm{k + 1}"]], arm.input_map(c["th"])
         # Object rows: the contact forces (world axes: f_k at pc_k and normal moments m_k
         # n_k on the object) balance its wrench, f_1 + f_2 = Fo and r2_1 x f_1 + r2_2 x f_2
         # + m_1 n_1 + m_2 n_2 = To. With d = pc_1 - pc_2 and f_2 = Fo - f_1 the moments
@@ -665,9 +710,15 @@ class Tracker:
             parts = []
             for c, f, m in ((c_[0], f1, m1), (c_[1], f2, m2)):
                 tq = ca.cross(c["r"], f) + c["C"][:, 2] * m
+                if c["J"] is None:
+                    if wrench:
+                        f, tq = f + c["F"], tq + c["T"]
+                    parts.append(ca.vertcat(f, c["W"].T @ tq))
+                    continue
+                gf = c["J"].T @ ca.vertcat(f, tq)  # generalised force of the contact wrench
                 if wrench:
-                    f, tq = f + c["F"], tq + c["T"]
-                parts.append(ca.vertcat(f, c["W"].T @ tq))
+                    gf = gf + c["a"]
+                parts.append(gf if c["E"] is None else ca.solve(c["E"], gf))
             return ca.vertcat(*parts)
 
         t_s = arm_tau(u, 0, -u, 0)
