@@ -224,3 +224,54 @@ def test_an_arm_without_a_tree_is_refused_by_name():
     task = centering_task(scenes.ur5_pair())  # same layout and start (arm 1 delegates)
     with pytest.raises(SceneError, match=r"arm 1 \(_Opaque\) is neither a free effector nor a"):
         check_scene(system, task)
+
+
+# ------------------------------------------------------------------ the robot's sensing
+def test_two_ur5s_with_the_estimator_in_the_loop():
+    """The law reads the EKF's estimate from the joint encoders and the tactile pads
+    (0.5 mm, 1 ms): the estimate stays within the issue's 0.5 mm / 5 mrad of MuJoCo's
+    state, and the loop within the doubled targets of casroll's."""
+    from casroll.estimator.ekf import EKFNoise, RollingEKF
+    from casroll.mujoco.run import estimation_errors
+    from casroll.mujoco.sensors import EstimatorSource, SensorSettings, TactilePads
+
+    system = scenes.ur5_pair()
+    task = centering_task(system)
+    tracker = Tracker(system, task.output)
+    pads = TactilePads(system, loop_contact_settings(1.0).dt, SensorSettings(5e-4, 1e-3, 0))
+    ekf = RollingEKF(system, 1e-3, latency=1e-3, noise=EKFNoise(tactile=5e-4))
+    source = EstimatorSource(ekf, pads, task.x0)
+    run = MujocoLoop(tracker).run(task.x0, task.reference, 0.05, state_source=source)
+    assert run.lost is None and run.result.meta["state"] == "estimated"
+    L = system.layout
+    # the encoders the filter read are MuJoCo's joints: the estimate's arm block follows
+    # them, not exactly (measured 29 urad: the default noises weigh the one-period
+    # prediction, 0.1 urad, above the encoders, 1 urad, so the estimate carries the
+    # rolling model's drift from MuJoCo's motion; the same with the contact conditions
+    # at MuJoCo's 1.5 um)
+    arms = np.r_[np.arange(L.nx)[L.x["arm1"]], np.arange(L.nx)[L.x["arm2"]]]
+    d = np.abs(run.x_law[:, arms] - run.result.x[:, arms])
+    assert d[0].max() < 1e-9 and d.max() < 1e-4
+    e = estimation_errors(system, run.result.x, run.x_law)
+    assert 1e-6 < e["object_position_mm"] < 0.5 and e["object_angle_mrad"] < 5
+    assert max(e["contact_points_mm"]) < 0.5
+    ref = casroll_loop(tracker, task.x0, task.reference, 0.05, 1000.0)
+    c = compare_loops(system, run, ref)
+    assert c["ok"], c["checks"]
+
+
+def test_casroll_mujoco_takes_the_ur5_pair(tmp_path):
+    """``casroll mujoco`` with ``model.arms = "ur5"``: runs, and its summary checks the
+    doubled targets."""
+    import json
+
+    from casroll.cli.driver import main
+
+    out = tmp_path / "run"
+    args = ["mujoco", "centering", "--true-state", "--set", "model.arms=ur5"]
+    assert main([*args, "--set", "simulate.T=0.02", "--out", str(out), "-q"]) == 0
+    s = json.loads((out / "centering_summary.json").read_text())
+    checks = s["versus_casroll"]["checks"]
+    assert checks["object_position"]["target"] == 1.0 and checks["contact_loci"]["target"] == 2.0
+    assert s["versus_casroll"]["ok"] and s["contacts"]["lost"] is None
+    assert (out / "centering.npz").is_file() and (out / "centering_casroll.npz").is_file()
