@@ -23,11 +23,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from casroll.model.attitude import quat_from_rpy, quat_multiply, quat_rotation
+from casroll.model.geometry import Ellipsoid
 from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy
 from casroll.model.system import paper_system
-from casroll.sim.global_sim import GlobalSimulator, tumble_motion
+from casroll.sim.global_sim import GlobalSimulator, squeeze_law, tumble_motion
 
 RNG = np.random.default_rng(11)
 
@@ -268,3 +269,36 @@ def test_the_rpy_system_cannot_run_the_tumble(tumble):
     # the global run went on through the same instant within its tolerances
     i = int(round(failed_at / dt))
     assert max(run.residuals[n][i] / getattr(tol, n) for n in run.residuals) < 1e-2
+
+
+def test_ellipsoid_contact_rolls_over_its_chart_pole():
+    """A triaxial ellipsoid (non-orthogonal chart) squeezed between plates, set rolling
+    towards its chart's poles: both contacts switch to the x-polar chart and roll over the
+    poles (body y changes sign at z = +-c); residuals and balances stay at round-off."""
+    rpy = paper_system(gravity=(0.0, 0.0, 0.0), obj=Ellipsoid(0.12, 0.1, 0.09), name="gell")
+    sim = GlobalSimulator(rpy, dt=4e-3)
+    g = sim.system_for()
+    L, LX = g.layout, g.state_layout
+    u0 = 0.6
+    Q2 = quat_from_rpy([-(math.pi / 2 - u0), 0.0, 0.0])
+    uc1 = [0.0, 0.0, u0, math.pi / 2, math.pi / 2]
+    uc2 = [0.0, 0.0, math.pi - u0, -math.pi / 2, -math.pi / 2]
+    nu = np.zeros(L.nnu)
+    nu[L.nu["U1d"]] = nu[L.nu["U3d"]] = (0.0, 0.15)
+    x0 = g.consistent_state([0, 0, 0.5], Q2, uc1, uc2, nu)
+    run = sim.run(x0, 1.2, law=squeeze_law(20.0))
+    assert [s.surface for s in run.switches] == ["object at contact 1", "object at contact 2"]
+    assert max(max(s.jump_point, s.jump_normal, s.jump_force, s.jump_rates)
+               for s in run.switches) < 1e-12  # fmt: skip
+    body = []
+    for i in range(len(run.t)):
+        p = np.array(sim.system_for(tuple(run.charts[i])).contact_world(run.x[i])[0]).ravel()
+        body.append(quat_rotation(run.x[i, LX["Q2"]]).T @ (p - run.x[i, LX["X2"]]))
+    body = np.array(body)
+    flips = np.nonzero(np.sign(body[1:, 1]) != np.sign(body[:-1, 1]))[0]
+    assert len(flips) == 1 and abs(body[flips[0], 2] - 0.09) < 1e-4  # over the +z pole
+    tol = sim.tolerances
+    for name, r in run.residuals.items():
+        assert r.max() < 1e-2 * getattr(tol, name), name
+    b = run.balances()
+    assert b["energy"] < 1e-8 and b["momentum"] < 1e-12 and b["angular_momentum"] < 1e-7
