@@ -25,15 +25,18 @@ lighter object, or with arm 2 pushing 10 % harder, is 0.1-1 m/s^2 off.
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from casroll.io.recording import Recording, RecordingError
+from casroll.model.rigid import rot_rpy
 from casroll.model.system import TwoArmSystem
 
 __all__ = [
     "ANGULAR_LENGTH",
     "MOTION_TOL",
     "check_motion",
+    "effector_wrench",
     "motion_mismatch",
     "motion_residuals",
     "recorded_motion",
@@ -162,3 +165,73 @@ def check_motion(system: TwoArmSystem, rec: Recording, tol: float = MOTION_TOL) 
             f"motion and compares the recorded forces, so they must belong together "
             f"(a run or plan as casroll wrote it)"
         )
+
+
+def _effector_motion(arm, name: str) -> ca.Function:
+    """``(theta, theta', theta'') -> (p, R, v, w, a, alpha)`` of an arm's effector frame
+    (origin position, rotation, twist and its rate, world)."""
+    n = arm.n if hasattr(arm, "n") else len(arm.coordinate_names)
+    th, thd, thdd = (ca.SX.sym(k, n) for k in ("theta", "thetad", "thetadd"))
+    p, R = arm.effector_pose(th)
+    v, w = arm.effector_twist(th, thd)
+    tw = ca.vertcat(v, w)
+    acc = ca.jtimes(tw, th, thd) + ca.jtimes(tw, thd, thdd)
+    return ca.Function(
+        name, [th, thd, thdd], [p, R, v, w, acc[:3], acc[3:]],
+        ["theta", "thetad", "thetadd"], ["p", "R", "v", "w", "a", "alpha"],
+    )  # fmt: skip
+
+
+def effector_wrench(system: TwoArmSystem, rec: Recording, k: int, body) -> dict:
+    """The wrench arm ``k`` (1, 2) exerts on ``body`` (its effector: a free effector's body,
+    a URDF arm's payload; mass properties in the effector frame) for the recorded motion.
+
+    The effector frame's motion is the arm's forward kinematics of the recorded joint
+    motion (:func:`recorded_motion`: ``theta, theta', theta''``; the twist's rate
+    ``d/dt (J theta')`` exact for those), the contact force the recorded ``lambda``; the
+    body's Newton-Euler equations then give the force ``F = m (a_c - g) - F_c`` and the
+    torque about its centre of mass ``T = I w' + w x I w - (p - c) x F_c - M_c n`` (world;
+    ``F_c`` the object's force on the effector at the contact point ``p``, ``M_c n`` its
+    moment about the normal). For a free effector this is its recorded input ``tau`` (a
+    second formulation, checked in ``tests/test_crosscheck_arms.py``).
+
+    Returns ``{"force", "torque", "com", "R"}``: (K, 3) [N], (K, 3) [N m], the centre of
+    mass (K, 3) [m] and the effector frame's rotation (K, 3, 3).
+    """
+    K = rec.t.size
+    L = system.layout
+    X, Lam = L.x, L.lam
+    arm = system.arms[k - 1]
+    mot = recorded_motion(system, rec)
+    block = L.q[f"arm{k}"]
+    f = _effector_motion(arm, f"effector{k}_motion").map(K)
+    p, R, v, w, a, alpha = (
+        np.array(o) for o in f(mot["q"][:, block].T, mot["qd"][:, block].T, mot["qdd"][:, block].T)
+    )
+    p, v, w, a, alpha = (o.T for o in (p, v, w, a, alpha))
+    R = R.reshape(3, K, 3).transpose(1, 0, 2)
+    com = np.asarray(body.com, float)
+    I = np.asarray(body.inertia, float)
+    r = np.einsum("kij,j->ki", R, com)  # origin -> centre of mass
+    a_c = a + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+    # The contact: the object's chart point and frame (its contact k), world.
+    U = rec.x[:, X["U2" if k == 1 else "U4"]]
+    sym = ca.SX.sym("phi", 3)
+    Ro = np.array(ca.Function("R", [sym], [rot_rpy(sym)]).map(K)(rec.x[:, X["Phi2"]].T))
+    Ro = Ro.reshape(3, K, 3).transpose(1, 0, 2)
+    po = np.array(system.obj.point.map(K)(*U.T)).T
+    Cl = np.array(system.obj.frame.map(K)(*U.T)).T.reshape(K, 3, 3).transpose(0, 2, 1)
+    C = np.einsum("kij,kjl->kil", Ro, Cl)
+    point = rec.x[:, X["X2"]] + np.einsum("kij,kj->ki", Ro, po)
+    lam = rec.lam[:, Lam.indices((f"F{k}x", f"F{k}y", f"F{k}z"))]
+    Fc = -np.einsum("kij,kj->ki", C, lam)  # on the effector
+    Mc = -rec.lam[:, Lam.index(f"M{k}z")][:, None] * C[:, :, 2]
+    m = float(body.mass)
+    g = np.asarray(system.gravity, float)
+    force = m * (a_c - g) - Fc
+    Iw = np.einsum("kij,jl,kml->kim", R, I, R)
+    Iw_w = np.einsum("kij,kj->ki", Iw, w)
+    torque = (
+        np.einsum("kij,kj->ki", Iw, alpha) + np.cross(w, Iw_w) - np.cross(point - (p + r), Fc) - Mc
+    )
+    return {"force": force, "torque": torque, "com": p + r, "R": R}

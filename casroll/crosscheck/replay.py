@@ -16,6 +16,13 @@ The arm wrench of effector 2 (``tau`` block ``arm2``: the force on the frame ori
 the RPY generalised torque, cubic Hermite in time) is applied as a world force
 and torque at the effector's centre of mass (``xfrc_applied``).
 
+Joint-space arms (URDF chains, :func:`casroll.crosscheck.scene.arm_chain_xml`): their
+joints are prescribed the same way from the recorded joint motion (arm 1 all of them; arm
+2 all of them too, its payload keeping the slide and hinge along its contact normal), and
+arm 2's payload is pushed by the wrench the arm exerts on it for the recorded motion and
+contact force (:func:`casroll.crosscheck.motion.effector_wrench`). Before the first step
+MuJoCo's effector frames are checked against casroll's forward kinematics.
+
 Each step is ``mj_step1`` (positions, velocities, contacts at ``t_n``) and ``mj_step2``
 (forces, integration). Contacts, poses and contact forces (``mj_contactForce``) are
 recorded at the recording's sample times, and the object's pose also halfway between
@@ -33,8 +40,17 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from casroll.crosscheck.motion import recorded_motion
-from casroll.crosscheck.scene import ContactSettings, Geom, geom_for, scene_xml
+from casroll.crosscheck.motion import effector_wrench, recorded_motion
+from casroll.crosscheck.scene import (
+    FK_TOL,
+    ContactSettings,
+    Geom,
+    SceneError,
+    arm_kind,
+    geom_for,
+    payload_of,
+    scene_xml,
+)
 from casroll.io.recording import Recording
 from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy, rot_rpy
@@ -208,6 +224,30 @@ def build_scene(system: TwoArmSystem, rec: Recording, settings: ContactSettings)
 
 
 # ---------------------------------------------------------------------- replay
+def _check_chain(system: TwoArmSystem, model, data, qadr, qj0, x0) -> None:
+    """MuJoCo's effector frames at the first sample equal casroll's FK (:data:`FK_TOL`)."""
+    mj = require_mujoco()
+    q0 = data.qpos.copy()
+    data.qpos[qadr] = qj0
+    mj.mj_kinematics(model, data)
+    p1, R1, p3, R3 = system.effector_poses(x0[system.layout.x["q"]])
+    for k, (p, R) in enumerate(((p1, R1), (p3, R3)), start=1):
+        p, R = np.array(p, float), np.array(R, float)
+        b = model.body(f"effector{k}").id
+        err = max(
+            np.abs(data.xpos[b] - p.ravel()).max(),
+            np.abs(data.xmat[b].reshape(3, 3) - R).max(),
+        )
+        if not err <= FK_TOL:
+            raise SceneError(
+                f"the MuJoCo chain of arm {k} puts effector {k} {err:.3g} (m or rad) away "
+                f"from casroll's forward kinematics at the first sample (tolerance "
+                f"{FK_TOL:g}); the arm cannot be replayed as written"
+            )
+    data.qpos[:] = q0
+    mj.mj_kinematics(model, data)
+
+
 def replay(
     system: TwoArmSystem,
     rec: Recording,
@@ -231,18 +271,34 @@ def replay(
     mot = recorded_motion(system, rec)
     L = system.layout
     Q, X, Tau = L.q, L.x, L.tau
-    # The effectors' poses (q's arm blocks), stacked as tau is (arm1, arm2), so that tau's
-    # blocks index these columns too: a free effector's coordinates and inputs match.
+    kinds = [arm_kind(arm, f"effector {k + 1}") for k, arm in enumerate(system.arms)]
+    # The arms' coordinates (q's arm blocks), stacked as tau is (arm1, arm2), so that tau's
+    # blocks index these columns too: an arm's coordinates and inputs match.
     cols = np.r_[Q["arm1"], Q["arm2"]]
     E = Tau
     q, qd, qdd = hermite3_rates(rec.t, mot["q"][:, cols], mot["qd"][:, cols], ts)
-    wrench = hermite3(rec.t, rec.tau[:, Tau["arm2"]], ts)  # arm 2's [force, RPY torque]
-    f2, t2 = (_within(Tau[b], Tau["arm2"]) for b in ("arm2_force", "arm2_torque"))
-    # world torque about the origin, from arm 2's RPY generalised torque at its angles
-    torque_origin = _W_T_inv_times(q[:, E["arm2_torque"]], wrench[:, t2])
+    com2 = np.asarray(payload_of(system.arm2, "effector 2").com, float)
+    if kinds[1] == "free":
+        wrench = hermite3(rec.t, rec.tau[:, Tau["arm2"]], ts)  # arm 2's [force, RPY torque]
+        f2, t2 = (_within(Tau[b], Tau["arm2"]) for b in ("arm2_force", "arm2_torque"))
+        # world torque about the origin, from arm 2's RPY generalised torque at its angles
+        torque_origin = _W_T_inv_times(q[:, E["arm2_torque"]], wrench[:, t2])
+    else:  # the arm's wrench on its payload, at the centre of mass; torque about the origin
+        ew = effector_wrench(system, rec, 2, payload_of(system.arm2, "effector 2"))
+        lever = np.einsum("kij,j->ki", ew["R"], com2)
+        wrench = hermite3(
+            rec.t, np.hstack([ew["force"], ew["torque"] + np.cross(lever, ew["force"])]), ts
+        )
+        f2, t2 = slice(0, 3), slice(3, 6)
+        torque_origin = wrench[:, t2]
 
     jid = {n: model.joint(n) for n in ("object", "effector2_normal", "effector2_twist")}
-    names = [f"effector{k}_{a}" for k in (1, 2) for a in ("x", "y", "z", "yaw", "pitch", "roll")]
+    names = []
+    for k, (kind, arm) in enumerate(zip(kinds, system.arms, strict=True), start=1):
+        if kind == "free":
+            names += [f"effector{k}_{a}" for a in ("x", "y", "z", "yaw", "pitch", "roll")]
+        else:
+            names += [f"arm{k}_{j}" for j in arm.joint_names]
     qadr = np.array([model.joint(n).qposadr[0] for n in names])
     vadr = np.array([model.joint(n).dofadr[0] for n in names])
     free_q = [int(jid[n].qposadr[0]) for n in ("effector2_normal", "effector2_twist")]
@@ -250,7 +306,6 @@ def replay(
     bid = {n: model.body(n).id for n in ("object", "effector1", "effector2")}
     gid = {model.geom(f"effector{k}").id: k - 1 for k in (1, 2)}
     obj_geom = model.geom("object").id
-    com2 = np.asarray(system.arm2.body.com, float)
 
     # Initial state: casroll's.
     x0 = rec.x[0]
@@ -293,10 +348,20 @@ def replay(
     f6 = np.zeros(6)
     bad_warnings = [mj.mjtWarning.mjWARN_BADQACC, mj.mjtWarning.mjWARN_BADQPOS]
     bad_warnings.append(mj.mjtWarning.mjWARN_BADQVEL)
-    a1, a2 = E["arm1"], E["arm2"]
-    qj = np.hstack([_joint_order(q[:, a1]), _joint_order(q[:, a2])])
-    qdj = np.hstack([_joint_order(qd[:, a1]), _joint_order(qd[:, a2])])
-    frc = settings.armature * np.hstack([_joint_order(qdd[:, a1]), _joint_order(qdd[:, a2])])
+    blocks = [E["arm1"], E["arm2"]]
+
+    def joints(v: np.ndarray) -> np.ndarray:  # the scene's joint order, arm by arm
+        return np.hstack(
+            [
+                _joint_order(v[:, b]) if kd == "free" else v[:, b]
+                for kd, b in zip(kinds, blocks, strict=True)
+            ]
+        )
+
+    qj, qdj = joints(q), joints(qd)
+    frc = settings.armature * joints(qdd)
+    if "urdf" in kinds:  # the chain as MuJoCo builds it: casroll's FK at the first sample
+        _check_chain(system, model, data, qadr, qj[0], x0)
     b2 = bid["effector2"]
     diverged = None
     next_sample = 0

@@ -25,6 +25,19 @@ becomes a mesh sampled from the chart over the region its contacts cover, *if* t
 is convex there: MuJoCo collides a mesh by its convex hull, so a surface that is not
 convex where it touches cannot be represented and is refused, naming the surface.
 
+Joint-space arms (:class:`~casroll.arms.urdf.URDFArm`: ``ur5``, ``panda``, a scene's
+``[model.armK]``): the arm is its URDF chain (:func:`arm_chain_xml`, from the chain casroll
+itself reads, :attr:`~casroll.arms.urdf.URDFArm.reduced_urdf`): the root link fixed at the
+base pose, one body per link at its joint's ``<origin>``, a hinge about each revolute
+joint's ``<axis>`` named ``armK_<joint>`` (prescribed like the free effectors' joints,
+with the same armature), fixed joints as rigid children, and the effector frame (the
+tip plus the effector offset) holding the body ``effectorK`` with the payload's mass
+properties and the effector's geom. Arm 2's ``effectorK`` again has the slide along and
+the hinge about its contact normal (its internal-force directions, pushed by the wrench
+the arm exerts on the payload). The links carry placeholder masses: their joints are
+prescribed, so their inertia does not act. The chain is checked on the first sample:
+MuJoCo's effector frames must equal casroll's forward kinematics (:data:`FK_TOL`).
+
 Contacts: explicit ``<pair>`` elements between each effector and the object only (all
 other collisions off) with the settings of :class:`ContactSettings`.
 """
@@ -40,7 +53,17 @@ from casroll.model.geometry import Surface
 from casroll.model.system import TwoArmSystem
 from casroll.scenario.config import ConfigError
 
-__all__ = ["ContactSettings", "Geom", "SceneError", "geom_for", "scene_xml"]
+__all__ = [
+    "FK_TOL",
+    "ContactSettings",
+    "Geom",
+    "SceneError",
+    "arm_chain_xml",
+    "arm_kind",
+    "geom_for",
+    "payload_of",
+    "scene_xml",
+]
 
 #: Relative tolerance of the primitive checks (implicit equation and normal).
 _PRIM_TOL = 1e-9
@@ -50,6 +73,11 @@ LOCI_MARGIN = 0.05
 MESH_STEP = 1e-3
 #: Most vertices in a sampled mesh (MuJoCo hulls it; keep compile time reasonable).
 MESH_MAX_VERTICES = 40000
+#: Largest difference [m, and rad as a rotation-matrix entry] between MuJoCo's effector
+#: frames and casroll's forward kinematics at the first sample of a joint-space arm.
+FK_TOL = 1e-9
+#: The placeholder inertial of a link body (prescribed joints: it does not act).
+_PLACEHOLDER = '<inertial pos="0 0 0" mass="1e-6" diaginertia="1e-9 1e-9 1e-9"/>'
 
 
 class SceneError(ConfigError):
@@ -309,14 +337,128 @@ def _prescribed_joints(prefix: str, armature: float) -> str:
     return "".join(out)
 
 
-def _body_of(arm, label: str):
+def arm_kind(arm, label: str) -> str:
+    """``"free"`` for a rigid effector (its pose is its coordinates), ``"urdf"`` for a URDF
+    chain; other arms are refused (:class:`SceneError` naming ``label``)."""
     body = getattr(arm, "body", None)
-    if body is None or not hasattr(body, "inertia"):
+    if body is not None and hasattr(body, "inertia"):
+        return "free"
+    if isinstance(getattr(arm, "reduced_urdf", None), str):
+        return "urdf"
+    raise SceneError(
+        f"cannot write {label} as an MJCF: its arm ({type(arm).__name__}) is neither a rigid "
+        f"effector nor a URDF chain; the cross-check builds free effectors (RigidEffector) "
+        f"and URDF arms (URDFArm: model.arms = ur5, panda or a scene)"
+    )
+
+
+def payload_of(arm, label: str):
+    """The rigid body at the effector frame: a free effector's body, a URDF arm's payload."""
+    if arm_kind(arm, label) == "free":
+        return arm.body
+    if arm.payload is None:
         raise SceneError(
-            f"cannot write {label} as an MJCF: its arm ({type(arm).__name__}) is not a rigid "
-            f"effector; the cross-check models effectors as rigid bodies (RigidEffector)"
+            f"cannot write {label} as an MJCF: its arm {arm.name} carries no payload (payload "
+            f'= "none"), and the cross-check needs a body with mass at the effector (its '
+            f'contact surface); give the arm a payload (payload = "effector" or a table)'
         )
-    return body
+    return arm.payload
+
+
+def _quat(rpy) -> np.ndarray:
+    """Unit quaternion ``(w, x, y, z)`` of ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (URDF's rpy)."""
+    r, p, y = (0.5 * float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def arm_chain_xml(arm, prefix: str, armature: float, effector_body: str) -> str:
+    """The MJCF bodies of a URDF arm's chain (module docstring), with ``effector_body``
+    (an MJCF ``<body>``) inside its effector frame; joints named ``{prefix}_{joint}``."""
+    import xml.etree.ElementTree as ET
+
+    from casroll.arms.urdf_chain import joint_origin
+
+    urdf = ET.fromstring(arm.reduced_urdf)
+    children: dict[str, list] = {}
+    for j in urdf.findall("joint"):
+        children.setdefault(j.find("parent").get("link"), []).append(j)
+    frame = f"{arm.name}_effector"
+
+    def body(link: str, head: str) -> str:
+        inner = "".join(child(j) for j in children.get(link, []))
+        if link == frame:
+            inner += effector_body
+        return f"{head}{_PLACEHOLDER}{inner}</body>"
+
+    def child(j) -> str:
+        xyz, rpy = joint_origin(j, f"{arm.name}: joint {j.get('name')!r}")
+        name = j.find("child").get("link")
+        head = f'<body name="{prefix}_{name}" pos="{_f(xyz)}" quat="{_f(_quat(rpy))}">'
+        if j.get("type") in ("revolute", "continuous"):
+            ax = j.find("axis")
+            axis = (
+                np.array([float(a) for a in ax.get("xyz").split()])
+                if ax is not None
+                else [1.0, 0, 0]
+            )
+            head += (
+                f'<joint name="{prefix}_{j.get("name")}" type="hinge" axis="{_f(axis)}" '
+                f'armature="{armature!r}"/>'
+            )
+        return body(name, head)
+
+    root = (
+        f'<body name="{prefix}_{arm.root}" pos="{_f(arm.base_position)}" '
+        f'quat="{_f(_quat(arm.base_rpy))}">'
+    )
+    return body(arm.root, root)
+
+
+def _effector_bodies(system: TwoArmSystem, xml: dict, s, point, axis) -> tuple[str, str]:
+    """The MJCF of effector 1 and effector 2 (with its carrier or its arm)."""
+    b1, b2 = payload_of(system.arm1, "effector 1"), payload_of(system.arm2, "effector 2")
+    free2 = (
+        f'<joint name="effector2_normal" type="slide" pos="{_f(point)}" axis="{_f(axis)}"/>'
+        f'<joint name="effector2_twist" type="hinge" pos="{_f(point)}" axis="{_f(axis)}"/>'
+    )
+    if arm_kind(system.arm1, "effector 1") == "free":
+        e1 = f"""<body name="effector1">
+      {_prescribed_joints("effector1", s.armature)}
+      {_inertial(b1)}
+      {xml["effector1"]}
+    </body>"""
+    else:
+        inner = f'<body name="effector1">{_inertial(b1)}{xml["effector1"]}</body>'
+        e1 = arm_chain_xml(system.arm1, "arm1", s.armature, inner)
+    if arm_kind(system.arm2, "effector 2") == "free":
+        e2 = f"""<body name="effector2_carrier">
+      {_prescribed_joints("effector2", s.armature)}
+      <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-9 1e-9 1e-9"/>
+      <body name="effector2">
+        {free2}
+        {_inertial(b2)}
+        {xml["effector2"]}
+      </body>
+    </body>"""
+    else:
+        inner = f'<body name="effector2">{free2}{_inertial(b2)}{xml["effector2"]}</body>'
+        e2 = arm_chain_xml(system.arm2, "arm2", s.armature, inner)
+    return e1, e2
 
 
 def scene_xml(
@@ -330,7 +472,6 @@ def scene_xml(
     ``geoms`` maps ``"object"``, ``"effector1"``, ``"effector2"`` to their :class:`Geom`;
     ``free_axis = (point, direction)`` is effector 2's free slide/hinge axis in its frame.
     """
-    b1, b2 = _body_of(system.arm1, "effector 1"), _body_of(system.arm2, "effector 2")
     assets, xml = {}, {}
     for name, g in geoms.items():
         assets[name], xml[name] = _geom_xml(name, g)
@@ -345,6 +486,7 @@ def scene_xml(
         for k in (1, 2)
     )
     asset = "".join(a for a in assets.values() if a)
+    e1, e2 = _effector_bodies(system, xml, s, point, axis)
     return f"""<mujoco model="casroll_crosscheck">
   <compiler angle="radian" inertiafromgeom="false"/>
   <option timestep="{s.dt!r}" gravity="{_f(system.gravity)}" cone="{s.cone}"
@@ -362,21 +504,8 @@ def scene_xml(
       {_inertial(system.obj_body)}
       {xml["object"]}
     </body>
-    <body name="effector1">
-      {_prescribed_joints("effector1", s.armature)}
-      {_inertial(b1)}
-      {xml["effector1"]}
-    </body>
-    <body name="effector2_carrier">
-      {_prescribed_joints("effector2", s.armature)}
-      <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-9 1e-9 1e-9"/>
-      <body name="effector2">
-        <joint name="effector2_normal" type="slide" pos="{_f(point)}" axis="{_f(axis)}"/>
-        <joint name="effector2_twist" type="hinge" pos="{_f(point)}" axis="{_f(axis)}"/>
-        {_inertial(b2)}
-        {xml["effector2"]}
-      </body>
-    </body>
+    {e1}
+    {e2}
   </worldbody>
   <contact>{pairs}</contact>
 </mujoco>
