@@ -32,6 +32,7 @@ naming the key (``model.arm1.base_rpy: ...``), checked through :mod:`casroll.bas
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -270,11 +271,17 @@ def spec_from_table(table: Any, where: str, base: Path | None, name: str) -> Arm
             ("root", (f"no link {spec.root!r}", "revolute joints (")),
             ("home", ("home needs",)),
             ("posture", ("posture needs",)),
-            ("joint_limits", ("joint_limits",)),
+            ("joint_limits", ("joint_limits: ", "joint_limits[")),
         ):
             if any(m in msg for m in marks):
                 key = k
                 break
+        # The URDF's own <limit>: the fix in a scene file is the override table.
+        msg = re.sub(
+            r"URDFArm\(joint_limits=\{'(\w+)': \(lower, upper\)\}\)",
+            lambda m: f"[{where}.joint_limits] {m.group(1)} = [lower, upper]",
+            msg,
+        )
         raise ConfigError(f"{where}.{key}: {msg}") from None
     if spec.posture is not None and arm.redundancy < 1:  # was dropped silently
         raise ConfigError(

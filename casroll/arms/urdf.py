@@ -529,9 +529,11 @@ class URDFArm:
         th, pe, re = best
         if not (pe < IK_TOL and re < IK_TOL):
             raise ArmLimitError(
-                f"arm {self.name!r} cannot reach the effector pose p = {p.round(4).tolist()} m: "
+                f"arm {self.name!r} (URDF file {self.urdf.name}, {self.root} -> {self.tip}) "
+                f"cannot reach the effector pose p = {p.round(4).tolist()} m: "
                 f"IK residual {pe:.3g} m in position, {re:.3g} rad in orientation; nearest "
-                f"joint limit: {self.limit_report(th)}. Move the base or the task."
+                f"joint limit: {self.limit_report(th)}. Move the arm's base (base_position) "
+                f"nearer the pose, or start the task within the arm's reach."
             )
         self.check(th)
         return th
@@ -544,17 +546,24 @@ class URDFArm:
         return float(np.linalg.norm(pf.ravel() - p)), ang
 
     def _newton(self, th, p, R, steps: int = 5) -> np.ndarray:
-        """A few Newton steps on the pose error (world twist) to machine precision."""
-        for _ in range(steps):
+        """A few Newton steps on the pose error (world twist) to machine precision; the
+        best iterate is kept (for a pose out of reach the steps diverge: the report then
+        shows the nearest joint angles IPOPT found, not 1e9 rad)."""
+        best, best_err = th, math.inf
+        for i in range(steps + 1):
             pf, Rf = (np.array(v) for v in self.fk(th))
             dR = R @ Rf.T
             w = 0.5 * np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
             e = np.concatenate([p - pf.ravel(), w])
-            if np.max(np.abs(e)) < 1e-15:
+            err = float(np.max(np.abs(e)))
+            if not err < best_err:
+                break
+            best, best_err = th, err
+            if err < 1e-15 or i == steps:
                 break
             J = np.array(self.jacobian(th))
             th = th + np.linalg.lstsq(J, e, rcond=None)[0]
-        return th
+        return best
 
 
 _MODELS: dict = {}

@@ -157,10 +157,18 @@ def parse_chain(arm) -> dict:
             moving.append(j.get("name"))
             info.append((j.get("name"), *_limits(j, kind, path)))
         elif kind != "fixed":
+            why = (
+                "adam-robotics 0.5 mishandles prismatic joints"
+                if kind == "prismatic"
+                else "an arm is a fixed-base chain of 1-DOF joints; a floating or planar "
+                "joint belongs below a mobile base: start the chain (root) after it"
+                if kind in ("floating", "planar")
+                else "it is not a URDF joint type"
+            )
             raise URDFError(
                 f"URDF file {path}: joint {j.get('name')!r} on the chain {arm.root!r} -> "
                 f"{arm.tip!r} is {kind}; only revolute, continuous and fixed joints are "
-                f"supported (adam-robotics 0.5 mishandles prismatic joints)"
+                f"supported ({why})"
             )
     if len(moving) < 6:
         raise URDFError(

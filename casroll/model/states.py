@@ -12,11 +12,18 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from casroll.base.files import InputError
 from casroll.model.contact import c2_R_c1
 from casroll.model.effector import ArmLimitError
 from casroll.model.rigid import PITCH_LIMIT, W_rpy, rot_rpy
 
-__all__ = ["check_state", "consistent_state", "residual_function"]
+__all__ = ["StartUnreachableError", "check_state", "consistent_state", "residual_function"]
+
+
+class StartUnreachableError(ArmLimitError, InputError):
+    """An arm's IK cannot reach the effector pose of a state being built: the scene (its
+    bases, arms or task) is bad input (the CLI exits 2); the message names the arm, the
+    residual, the nearest joint limit and the fix."""
 
 
 def residual_function(system) -> ca.Function:
@@ -88,7 +95,10 @@ def consistent_state(system, X2, Phi2, Uc1, Uc2, nu=None, guess=None) -> np.ndar
         Ra = Ceff @ se[1].T
         pa = pc - Ra @ se[0]
         g = None if guess is None else guess[k]
-        thetas.append(system.arms[k].inverse_kinematics(pa, Ra, g))
+        try:
+            thetas.append(system.arms[k].inverse_kinematics(pa, Ra, g))
+        except ArmLimitError as err:  # the scene cannot start: bad input, not a failed run
+            raise StartUnreachableError(f"arm {k + 1}: {err}") from None
     q = np.zeros(L.nq)
     q[L.q["arm1"]], q[L.q["X2"]], q[L.q["Phi2"]], q[L.q["arm2"]] = (
         thetas[0],
