@@ -239,7 +239,8 @@ def test_the_scenario_summary_is_the_saved_files(scenario_run):
     goal = np.array(s["goal_position_m"])
     X2 = paper_system().layout.x["X2"]
     err = 1e3 * np.linalg.norm(res.x[-1, X2] - goal)
-    assert row["final_object_error_mm"] == pytest.approx(err, rel=1e-9)
+    assert row["last_object_error_mm"] == pytest.approx(err, rel=1e-9)
+    assert row["final_object_error_mm"] is None  # the run ended with the lost grasp
 
 
 def test_the_cone_margin_agrees_with_casrolls_force_layout(scenario_run):

@@ -298,7 +298,9 @@ def _row(
             )
             for k in range(2)
         ],
-        "final_object_error_mm": float(1e3 * np.linalg.norm(err)),
+        # at T; a run that lost the grasp ended early (None; its last error: below)
+        "final_object_error_mm": None if run.lost else float(1e3 * np.linalg.norm(err)),
+        "last_object_error_mm": float(1e3 * np.linalg.norm(err)),
         "qp_binding_periods": int(p["qp_binding"].sum()),
         "qp_infeasible_periods": int(p["qp_violated"].sum()),
         "replans": int((p["replanned"] == 1).sum()),
