@@ -7,6 +7,9 @@
 * :mod:`~casroll.control.preflight` -- checks of a law's parameters and step before a run.
 * :mod:`~casroll.control.baselines` -- standard arm controllers to compare against: gravity
   compensation and a computed-torque joint-space PD, for one arm or a system's two.
+* :mod:`~casroll.control.global_law` -- a first law of the quaternion system
+  (:class:`~casroll.control.global_law.GlobalTracker`: chart-free outputs, computed
+  acceleration in ``nu``, squeeze by the normal forces' sum).
 """
 
 from casroll.control.law import (

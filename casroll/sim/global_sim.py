@@ -40,6 +40,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.control.global_law import GlobalReference
 from casroll.model.atlas import Atlas, atlas_for
 from casroll.model.attitude import quat_from_matrix, quat_rotation, rpy_from_quat
 from casroll.model.global_system import GlobalSystem
@@ -488,6 +489,8 @@ class TumbleReference:
     R1_0: tuple
     X3_0: tuple
     R3_0: tuple
+    U1_0: tuple = (0.0, 0.0)
+    U3_0: tuple = (0.0, 0.0)
 
     def phi(self, t: float) -> tuple[float, float]:
         """``(phi, phi')`` [rad, rad/s] of the relative rolling at ``t``."""
@@ -524,6 +527,35 @@ class TumbleReference:
             X = P[key][0]
             out[key] = (np.cross(wy, X - c) + Rr @ (sgn * self.radius * phd * ez), wy)
         return out
+
+    def _nu(self, t: float) -> np.ndarray:
+        """The reference's ``nu`` (10): ``[X2', w2 (body), U1', U3']``."""
+        _, phd = self.phi(t)
+        ez = np.array([0.0, 0.0, 1.0])
+        R2 = self.poses(t)["object"][1]
+        w = self.twists(t)["object"][1]
+        d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        return np.concatenate([np.zeros(3), R2.T @ w, -self.radius * phd * d1,
+                               self.radius * phd * d3])  # fmt: skip
+
+    def outputs(self, t: float) -> GlobalReference:
+        """The chart-free outputs of :class:`~casroll.control.global_law.GlobalTracker` along
+        the reference at ``t`` (accelerations by a central difference of the rates)."""
+        ph, _ = self.phi(t)
+        ez = np.array([0.0, 0.0, 1.0])
+        P = self.poses(t)
+        d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        h = 1e-5
+        return GlobalReference(
+            X2=P["object"][0],
+            R2=P["object"][1],
+            U1=np.array(self.U1_0) - self.radius * ph * d1,
+            U3=np.array(self.U3_0) + self.radius * ph * d3,
+            nu=self._nu(t),
+            nud=(self._nu(t + h) - self._nu(t - h)) / (2 * h),
+        )
 
 
 def tumble_motion(
@@ -566,6 +598,7 @@ def tumble_motion(
     ref = TumbleReference(
         tuple(c), r, float(pitch_rate), 2.0 * u0, float(period), _tup(R2_0),
         tuple(pose[1][0]), _tup(pose[1][1]), tuple(pose[3][0]), _tup(pose[3][1]),
+        tuple(Uc1[:2]), tuple(Uc2[:2]),  # index-ok: a contact's plate point
     )  # fmt: skip
     tw = ref.twists(0.0)
     Sp = g.speeds

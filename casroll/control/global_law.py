@@ -1,0 +1,147 @@
+"""A first law for the global (quaternion) system, tracking chart-free outputs.
+
+:class:`GlobalTracker` is the paper's output I (object pose and the effectors' contact
+points) written for :class:`~casroll.model.global_system.GlobalSystem`, with outputs that
+do not depend on the object's chart, so they stay smooth when a contact switches chart:
+
+* the object's position ``X2`` (3) and its attitude, as the body-frame rotation vector
+  ``e_R = log(R2^T R_ref)`` of the attitude error (3; no angle chart, no singular pose);
+* each effector's contact point ``U1``, ``U3`` in the effector's own chart (2 + 2): for
+  an effector whose atlas is one chart (a plane, a cylinder: the built-ins) these never
+  switch either.
+
+Their rates are exactly the independent speeds ``nu = [X2', w2 (body), U1', U3']``, so the
+law is a computed acceleration in ``nu``::
+
+    nu'_des = nu'_ref + Kd (nu_ref - nu) + Kp e
+    e = [X2_ref - X2, e_R, U1_ref - U1, U3_ref - U3]
+
+(the reference's body rates and accelerations turned into the current body frame by
+``R2^T R_ref``), realised by the wrench ``tau`` (12) that solves, with the dynamics
+``nu' = f3 + g3 tau`` and the contact forces ``lambda = lambda0 + Lambda tau``,
+
+    g3 tau = nu'_des - f3,    fn1 + fn2 = 2 fn_target,    M1z = 0
+
+(10 + 2 equations: the two left over directions of the 12 inputs are the internal squeeze
+along the line between the contacts and the internal twist about it; the squeeze is set by
+the sum of the normal forces, the twist by contact 1's normal moment). The law is evaluated
+numerically at each control sample (a sampled-data law for
+:class:`~casroll.sim.global_sim.GlobalSimulator`), from one Function per chart assignment.
+Friction cones are not enforced; the forces are returned for checking.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from casroll.model.attitude import quat_from_matrix, quat_rotation
+from casroll.model.global_system import GlobalSystem
+
+__all__ = ["GlobalReference", "GlobalTracker", "rotation_vector"]
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """``log(R)`` (3,): the axis times the angle in ``[0, pi]`` of a rotation matrix."""
+    q = quat_from_matrix(np.asarray(R, float), sign_of=[1.0, 0.0, 0.0, 0.0])
+    s = float(np.linalg.norm(q[1:]))
+    if s < 1e-300:
+        return np.zeros(3)
+    return 2.0 * math.atan2(s, q[0]) * q[1:] / s
+
+
+@dataclass(frozen=True)
+class GlobalReference:
+    """The outputs' reference at one time: ``X2`` (3), ``R2`` (3x3) the object's attitude,
+    ``U1``, ``U3`` (2 each) the effectors' contact points; ``nu`` (10) and ``nud`` (10)
+    their rates and accelerations in the layout of ``nu`` (the reference's own body frame
+    for the angular parts)."""
+
+    X2: np.ndarray
+    R2: np.ndarray
+    U1: np.ndarray
+    U3: np.ndarray
+    nu: np.ndarray
+    nud: np.ndarray
+
+
+class GlobalTracker:
+    """The computed-acceleration law on the chart-free outputs (module doc).
+
+    Parameters
+    ----------
+    reference : callable ``t -> GlobalReference``
+    kp, kd : float
+        Gains [1/s^2], [1/s] of every output (e.g. ``wn^2`` and ``2 zeta wn``).
+    fn_target : float
+        Each contact's normal force the squeeze aims at [N] (their sum is ``2 fn_target``).
+    """
+
+    def __init__(
+        self,
+        reference: Callable[[float], GlobalReference],
+        kp: float = 150.0,
+        kd: float = 20.0,
+        fn_target: float = 20.0,
+    ) -> None:
+        for label, v in (("kp", kp), ("kd", kd), ("fn_target", fn_target)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"GlobalTracker: {label} must be a positive number, got {v!r}")
+        self.reference = reference
+        self.kp, self.kd, self.fn_target = float(kp), float(kd), float(fn_target)
+        self._terms: dict[str, ca.Function] = {}
+
+    def terms(self, g: GlobalSystem) -> ca.Function:
+        """``x -> (f3 (10), g3 (10 x 12), lambda0 (8), Lambda (8 x 12))`` of a system:
+        ``nu' = f3 + g3 tau`` and ``lambda = lambda0 + Lambda tau`` (cached per system)."""
+        if g.name not in self._terms:
+            s, d = g.sym, g.dynamics
+            lam0 = ca.substitute(d.lam, s.tau, ca.DM.zeros(s.tau.shape))
+            Lam = ca.jacobian(d.lam, s.tau)
+            self._terms[g.name] = ca.Function(
+                f"{g.name}_law_terms",
+                [s.x],
+                [d.f3, d.g3, lam0, Lam],
+                ["x"],
+                ["f3", "g3", "lambda0", "Lambda"],
+            )
+        return self._terms[g.name]
+
+    def errors(self, t: float, x: np.ndarray, g: GlobalSystem) -> tuple[np.ndarray, np.ndarray]:
+        """``(e (10), e_dot (10))``: the output errors (reference minus state) and the
+        speed errors, in the layout of ``nu`` (attitude in the body frame)."""
+        L, X = g.layout, g.state_layout
+        r = self.reference(t)
+        R2 = quat_rotation(x[X["Q2"]])
+        Rb = R2.T @ r.R2  # the reference's body frame in the current one
+        e = np.zeros(L.nnu)
+        e[L.nu["X2d"]] = r.X2 - x[X["X2"]]
+        e[L.nu["w2"]] = rotation_vector(Rb)
+        e[L.nu["U1d"]] = r.U1 - x[X["U1"]]
+        e[L.nu["U3d"]] = r.U3 - x[X["U3"]]
+        nu_ref = np.array(r.nu, float)
+        nu_ref[L.nu["w2"]] = Rb @ r.nu[L.nu["w2"]]
+        return e, nu_ref - x[X["nu"]]
+
+    def __call__(self, t: float, x: np.ndarray, g: GlobalSystem) -> np.ndarray:
+        """The wrench ``tau`` (12) at ``(t, x)`` for the system ``g`` (the law of
+        :class:`~casroll.sim.global_sim.GlobalSimulator`)."""
+        L = g.layout
+        e, ed = self.errors(t, x, g)
+        r = self.reference(t)
+        R2 = quat_rotation(x[g.state_layout["Q2"]])
+        nud_ref = np.array(r.nud, float)
+        nud_ref[L.nu["w2"]] = R2.T @ r.R2 @ r.nud[L.nu["w2"]]
+        nud_des = nud_ref + self.kd * ed + self.kp * e
+        f3, g3, lam0, Lam = (np.array(a, float) for a in self.terms(g)(x))
+        f3, lam0 = f3.ravel(), lam0.ravel()
+        i1, i2, m1 = L.lam.index("F1z"), L.lam.index("F2z"), L.lam.index("M1z")
+        M = np.vstack([g3, Lam[i1] + Lam[i2], Lam[m1]])
+        rhs = np.concatenate(
+            [nud_des - f3, [-2.0 * self.fn_target - lam0[i1] - lam0[i2], -lam0[m1]]]
+        )
+        return np.linalg.solve(M, rhs)
