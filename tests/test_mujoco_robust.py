@@ -274,3 +274,38 @@ def test_bad_robustness_input_is_exit_2_nothing_written(tmp_path, capsys, extra,
     err = capsys.readouterr().err.strip()
     assert words in err and err.count("\n") == 0
     assert not out.exists()
+
+
+def test_a_pad_losing_its_contact_through_the_cli_is_exit_1_with_results_kept(
+    tmp_path, capsys, monkeypatch
+):
+    """``casroll mujoco centering`` (the EKF reads the pads): pad 2 reports no contact
+    from 4 ms on (MuJoCo keeps it). Before, the estimator's ValueError ended the command
+    with exit 1 and nothing written; now exit 1 names contact 2 and the time, the files
+    up to then are kept and the folder is marked."""
+    sample = TactilePads.sample
+
+    def failing(self, view):
+        if view.data.time >= 0.004 - 1e-12:
+            keep = view.pair_of_geom
+            view.pair_of_geom = {g: k for g, k in keep.items() if k != 1}
+            try:
+                return sample(self, view)
+            finally:
+                view.pair_of_geom = keep
+        return sample(self, view)
+
+    monkeypatch.setattr(TactilePads, "sample", failing)
+    out = tmp_path / "run"
+    args = ["mujoco", "centering", "--out", str(out), "--set", "simulate.T=0.02", "-q"]
+    assert main(args) == 1
+    (err,) = [x for x in capsys.readouterr().err.splitlines() if x.startswith("casroll: error")]
+    assert "contact 2 lost at t = " in err and "tactile pad 2 reports no contact" in err
+    assert "marked INCOMPLETE" in err
+    assert (out / "INCOMPLETE").is_file()
+    s = json.loads((out / "centering_summary.json").read_text())
+    lost = s["contacts"]["lost"]
+    assert lost["contact"] == 2 and 0.004 < lost["t"] <= 0.0061
+    res = SimResult.load(out / "centering.npz")
+    assert res.t[-1] == pytest.approx(lost["t"] - 1e-3)
+    assert (out / "centering_casroll.npz").is_file()
