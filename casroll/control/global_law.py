@@ -47,11 +47,12 @@ __all__ = ["GlobalReference", "GlobalTracker", "rotation_vector"]
 
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """``log(R)`` (3,): the axis times the angle in ``[0, pi]`` of a rotation matrix."""
-    q = quat_from_matrix(np.asarray(R, float), sign_of=[1.0, 0.0, 0.0, 0.0])
-    s = float(np.linalg.norm(q[1:]))
+    w, *v = quat_from_matrix(np.asarray(R, float), sign_of=[1.0, 0.0, 0.0, 0.0])
+    v = np.array(v)
+    s = float(np.linalg.norm(v))
     if s < 1e-300:
         return np.zeros(3)
-    return 2.0 * math.atan2(s, q[0]) * q[1:] / s
+    return 2.0 * math.atan2(s, w) * v / s
 
 
 @dataclass(frozen=True)
