@@ -28,6 +28,7 @@ from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import ARM_POSE
 from casroll.model.rigid import W_rpy
 from casroll.model.system import paper_system
+from casroll.sim.checks import SimulationError
 from casroll.sim.global_sim import GlobalSimulator, squeeze_law, tumble_motion
 
 RNG = np.random.default_rng(11)
@@ -302,3 +303,22 @@ def test_ellipsoid_contact_rolls_over_its_chart_pole():
         assert r.max() < 1e-2 * getattr(tol, name), name
     b = run.balances()
     assert b["energy"] < 1e-8 and b["momentum"] < 1e-12 and b["angular_momentum"] < 1e-7
+
+
+def test_a_contact_past_the_plate_edge_stops_the_run():
+    """Rolled fast towards the plate's edge, the run stops there with SimulationError; an
+    initial contact off the plate is refused."""
+    rpy = paper_system(gravity=(0.0, 0.0, 0.0), name="gedge")
+    sim = GlobalSimulator(rpy, dt=4e-3)
+    g = sim.system_for()
+    L = g.layout
+    nu = np.zeros(L.nnu)
+    nu[L.nu["U1d"]] = (1.0, 0.0)  # 1 m/s over a plate 0.2 m wide
+    x0 = g.consistent_state([0, 0, 0.5], [1, 0, 0, 0], [0.0, 0.0, 1.5, 1.5, 1.0],
+                            [0.0, 0.0, 1.6, -1.6, -1.0], nu)  # fmt: skip
+    with pytest.raises(SimulationError, match="past its plate's edge"):
+        sim.run(x0, 0.5)
+    bad = g.consistent_state([0, 0, 0.5], [1, 0, 0, 0], [0.15, 0.0, 1.5, 1.5, 1.0],
+                             [0.0, 0.0, 1.6, -1.6, -1.0])  # fmt: skip
+    with pytest.raises(ValueError, match="x0: effector 1"):
+        sim.run(bad, 0.1)

@@ -20,7 +20,8 @@ period, its wrench held in between), and after every step
 3. **checks** every state: the contact residuals of
    :attr:`~casroll.model.global_system.GlobalSystem.residuals` against the run checks'
    tolerances (:class:`~casroll.sim.checks.Tolerances`), the charts' regularity against
-   :data:`~casroll.sim.checks.CHART_MIN`, finiteness; a failure raises
+   :data:`~casroll.sim.checks.CHART_MIN`, a contact past a plane effector's plate edge
+   (``Tolerances.plate_overhang``), finiteness; a failure raises
    :class:`~casroll.sim.checks.SimulationError` naming the time and the quantity.
 
 Along the run it integrates (with the same RK4 stages) the work of the effector wrenches
@@ -45,6 +46,7 @@ from casroll.model.atlas import Atlas, atlas_for
 from casroll.model.attitude import quat_from_matrix, quat_rotation, rpy_from_quat
 from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import Layout
+from casroll.model.solids import builtin_kind
 from casroll.model.system import TwoArmSystem
 from casroll.sim.checks import CHART_MIN, SimulationError, Tolerances
 
@@ -369,6 +371,10 @@ class GlobalSimulator:
                 f"GlobalSystem.consistent_state or GlobalSystem.from_rpy"
             )
         x = g0.normalize(x)
+        try:
+            self._check_plates(x, g0, 0.0)
+        except SimulationError as err:
+            raise ValueError(f"GlobalSimulator.run: x0: {err}") from None
         n = int(round(t_end / self.dt))
         xs, taus, chs, lams, drift = [x], [], [charts], [], []
         events: list[Switch] = []
@@ -422,6 +428,23 @@ class GlobalSimulator:
                 raise SimulationError(
                     f"contact residual {name} = {worst:.3g} > {getattr(tol, name):g} at t = "
                     f"{t:.4g} s (integration drift: a smaller dt)"
+                )
+        self._check_plates(x, g, t)
+
+    def _check_plates(self, x, g: GlobalSystem, t: float) -> None:
+        """A contact past a plane effector's plate edge (its chart's domain) by more than
+        ``tolerances.plate_overhang`` is a lost grasp: :class:`SimulationError`."""
+        X, over = g.state_layout, self.tolerances.plate_overhang
+        for k, (eff, blk) in enumerate(((g.effector1, "U1"), (g.effector2, "U3"))):
+            if builtin_kind(eff) != "plane" or eff.domain is None:
+                continue
+            (a, b), (c, d) = eff.domain
+            u, v = x[X[blk]]
+            out = max(a - u, u - b, c - v, v - d)
+            if out > over:
+                raise SimulationError(
+                    f"effector {k + 1}: the contact ({u:.4g}, {v:.4g}) m is {out:.3g} m past "
+                    f"its plate's edge at t = {t:.4g} s (plate {eff.domain}; a lost grasp)"
                 )
 
     def _result(self, X, taus, chs, events, ints, lams, drift) -> GlobalRun:
