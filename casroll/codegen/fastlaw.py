@@ -299,6 +299,8 @@ def _entry_module(lib, name: str, function: ca.Function, cc: str | None, root: P
     it cannot be built (no C compiler, no Python headers)."""
     if function.n_in() != 5 or function.n_out() != 3:
         raise CompilerError(f"{name}: not a law (5 inputs, 3 outputs)")
+    if sysconfig.get_config_var("Py_GIL_DISABLED"):
+        raise CompilerError("a free-threaded Python: the entry's work arrays rely on the GIL")
     include = sysconfig.get_paths().get("include") or ""
     if not Path(include, "Python.h").is_file():
         raise CompilerError(
@@ -349,6 +351,8 @@ def _build_entry(path: Path, stamp: Path, source: str, include: str, cc, name: s
         src, out = Path(tmp, "entry.c"), Path(tmp, path.name)
         src.write_text(source)
         args = [*cmd, *_ENTRY_FLAGS.split(), f"-I{include}", f"-I{np.get_include()}"]
+        if sys.platform == "darwin":  # Python's symbols resolve when the module is loaded
+            args += ["-undefined", "dynamic_lookup"]
         args += [str(src), "-o", str(out), "-ldl"]
         run = subprocess.run(args, capture_output=True, text=True, check=False, timeout=300)
         if run.returncode != 0:
