@@ -152,7 +152,9 @@ def test_replay_agrees_within_the_soft_contact_bound_and_converges(system, run_p
         assert pos < bound, (pos, bound)
         between = m["object_position_error_between_samples_mm"]["max"] * 1e-3
         assert rp.t_between.size == rec.t.size - 1 and between < bound, (between, bound)
-        assert cmp.summary["checks"]["object_position"]["value"] == 1e3 * max(pos, between)
+        assert cmp.summary["checks"]["object_position"]["value"] == pytest.approx(
+            1e3 * max(pos, between), rel=1e-12
+        )
         assert m["contact_loci_error_mm"]["all"]["max"] * 1e-3 < bound + 1e-6
         assert m["normal_force_error_rel"]["all"]["max"] < 2 * tc / 0.5  # tc vs 0.5 s moves
         assert max(m["creep_mm"]) * 1e-3 < bound

@@ -1,4 +1,5 @@
-"""The MuJoCo cross-check with joint-space arms (two UR5s from their URDF chain).
+"""The MuJoCo cross-check with joint-space arms (two UR5s from their URDF chain; the
+PUMA-like pair and the Panda + UR5 more briefly).
 
 References: MuJoCo's own forward kinematics of the chain it builds against casroll's
 (adam's) at recorded states; the arm's wrench on its effector (Newton-Euler of the
@@ -174,3 +175,31 @@ def test_cli_crosscheck_of_a_ur5_run(ur5_run, tmp_path):
     assert s["status"] == "agrees" and s["recording"]["T_s"] == pytest.approx(0.1)
     model = mujoco.MjModel.from_xml_path(str(out / "crosscheck_scene.xml"))
     assert model.joint("arm2_wrist_3_joint").type == mujoco.mjtJoint.mjJNT_HINGE
+
+
+@pytest.mark.parametrize("arms", ["puma", "panda"])
+def test_other_joint_arms_replay_within_the_soft_contact_bound(arms, tmp_path):
+    """The PUMA-like pair (its chain from JointArm.to_urdf, link 6 the effector body) and
+    the Panda + UR5 (a 7-joint arm: its recording is longer than the 6-joint layout):
+    0.1 s of centering, MuJoCo's chain checked against casroll's FK, the object within
+    ``tc v_peak``. A recording of other arms is refused naming the sizes."""
+    from casroll.cli.jobs import simulate_task
+
+    over = [f"model.arms={arms}", "simulate.T=0.1", "simulate.compiled=no"]
+    cfg = load_config(overrides=over)
+    simulate_task(cfg, "centering", tmp_path, figures=False, animation=False)
+    path = tmp_path / "centering.npz"
+    rec = load_recording(path)
+    system = build_system(cfg)
+    settings = ContactSettings()
+    _, cmp = crosscheck(system, rec, settings)
+    assert cmp.summary["status"] == "agrees", cmp.summary["verdict"]
+    X = system.layout.x
+    v_peak = np.linalg.norm(rec.x[:, X["X2d"]], axis=1).max()
+    v_peak += np.linalg.norm(rec.x[:, X["U1d"]], axis=1).max()
+    pos = cmp.summary["metrics"]["object_position_error_mm"]["max"] * 1e-3
+    assert pos < settings.time_constant * v_peak
+    if arms == "panda":
+        out = tmp_path / "cc"
+        assert main(["crosscheck", str(path), "--out", str(out), "-q"]) == 2  # free arms
+        assert not out.exists()

@@ -24,7 +24,7 @@ from casroll.crosscheck.motion import check_motion
 from casroll.crosscheck.replay import replay
 from casroll.crosscheck.report import Targets, compare, plot_comparison
 from casroll.crosscheck.scene import ContactSettings
-from casroll.io.recording import Recording, check_model, load_recording
+from casroll.io.recording import Recording, RecordingError, check_model, load_recording
 from casroll.model.system import TwoArmSystem
 from casroll.scenario.config import ConfigError, build_system
 
@@ -93,6 +93,14 @@ def prepare(cfg: dict, path: Path) -> tuple[TwoArmSystem, Recording, ContactSett
     require_mujoco()  # a missing extra is reported before any work
     rec = load_recording(path)
     system = _system_for(cfg, rec)
+    L = system.layout
+    for name, arr, n in (("x", rec.x, L.nx), ("tau", rec.tau, L.ntau)):
+        if arr.shape[1] != n:
+            raise RecordingError(
+                f"{path}: its {name} has {arr.shape[1]} entries, this model's {n} "
+                f"(model.arms = {cfg['model']['arms']!r}): a recording of other arms; give "
+                f"the configuration it was made with"
+            )
     check_model(rec, system)
     check_motion(system, rec)
     T = cfg["crosscheck"]["T"]

@@ -46,6 +46,7 @@ from casroll.crosscheck.scene import (
     ContactSettings,
     Geom,
     SceneError,
+    arm_joint_names,
     arm_kind,
     geom_for,
     payload_of,
@@ -298,7 +299,7 @@ def replay(
         if kind == "free":
             names += [f"effector{k}_{a}" for a in ("x", "y", "z", "yaw", "pitch", "roll")]
         else:
-            names += [f"arm{k}_{j}" for j in arm.joint_names]
+            names += [f"arm{k}_{j}" for j in arm_joint_names(arm)]
     qadr = np.array([model.joint(n).qposadr[0] for n in names])
     vadr = np.array([model.joint(n).dofadr[0] for n in names])
     free_q = [int(jid[n].qposadr[0]) for n in ("effector2_normal", "effector2_twist")]
@@ -360,7 +361,7 @@ def replay(
 
     qj, qdj = joints(q), joints(qd)
     frc = settings.armature * joints(qdd)
-    if "urdf" in kinds:  # the chain as MuJoCo builds it: casroll's FK at the first sample
+    if set(kinds) != {"free"}:  # the chain as MuJoCo builds it: casroll's FK at the first sample
         _check_chain(system, model, data, qadr, qj[0], x0)
     b2 = bid["effector2"]
     diverged = None

@@ -26,9 +26,11 @@ is convex there: MuJoCo collides a mesh by its convex hull, so a surface that is
 convex where it touches cannot be represented and is refused, naming the surface.
 
 Joint-space arms (:class:`~casroll.arms.urdf.URDFArm`: ``ur5``, ``panda``, a scene's
-``[model.armK]``): the arm is its URDF chain (:func:`arm_chain_xml`, from the chain casroll
-itself reads, :attr:`~casroll.arms.urdf.URDFArm.reduced_urdf`): the root link fixed at the
-base pose, one body per link at its joint's ``<origin>``, a hinge about each revolute
+``[model.armK]``; the PUMA-like :class:`~casroll.arms.joint.JointArm`, ``puma``): the arm
+is its URDF chain (:func:`arm_chain_xml`, from the chain casroll itself reads,
+:attr:`~casroll.arms.urdf.URDFArm.reduced_urdf`, or
+:meth:`~casroll.arms.joint.JointArm.to_urdf`, whose link 6 is the effector): the root link
+fixed at the base pose, one body per link at its joint's ``<origin>``, a hinge about each revolute
 joint's ``<axis>`` named ``armK_<joint>`` (prescribed like the free effectors' joints,
 with the same armature), fixed joints as rigid children, and the effector frame (the
 tip plus the effector offset) holding the body ``effectorK`` with the payload's mass
@@ -59,6 +61,7 @@ __all__ = [
     "Geom",
     "SceneError",
     "arm_chain_xml",
+    "arm_joint_names",
     "arm_kind",
     "geom_for",
     "payload_of",
@@ -339,23 +342,38 @@ def _prescribed_joints(prefix: str, armature: float) -> str:
 
 def arm_kind(arm, label: str) -> str:
     """``"free"`` for a rigid effector (its pose is its coordinates), ``"urdf"`` for a URDF
-    chain; other arms are refused (:class:`SceneError` naming ``label``)."""
+    chain, ``"joint"`` for the PUMA-like :class:`~casroll.arms.joint.JointArm` (its chain
+    from :meth:`~casroll.arms.joint.JointArm.to_urdf`); other arms are refused
+    (:class:`SceneError` naming ``label``)."""
     body = getattr(arm, "body", None)
     if body is not None and hasattr(body, "inertia"):
         return "free"
     if isinstance(getattr(arm, "reduced_urdf", None), str):
         return "urdf"
+    if callable(getattr(arm, "to_urdf", None)) and len(getattr(arm, "links", ())) == 6:
+        return "joint"
     raise SceneError(
         f"cannot write {label} as an MJCF: its arm ({type(arm).__name__}) is neither a rigid "
-        f"effector nor a URDF chain; the cross-check builds free effectors (RigidEffector) "
-        f"and URDF arms (URDFArm: model.arms = ur5, panda or a scene)"
+        f"effector nor a joint-space arm with a URDF; the cross-check builds free effectors "
+        f"(RigidEffector), URDF arms (URDFArm: model.arms = ur5, panda or a scene) and the "
+        f"PUMA-like JointArm (model.arms = puma)"
     )
 
 
+def arm_joint_names(arm) -> tuple[str, ...]:
+    """The arm's joints in the order of its coordinates (the URDF's names)."""
+    names = getattr(arm, "joint_names", None)
+    return tuple(names) if names else tuple(f"joint{i + 1}" for i in range(6))
+
+
 def payload_of(arm, label: str):
-    """The rigid body at the effector frame: a free effector's body, a URDF arm's payload."""
-    if arm_kind(arm, label) == "free":
+    """The rigid body at the effector frame: a free effector's body, a URDF arm's payload,
+    a PUMA-like arm's link 6 (it carries the effector; its frame is the effector frame)."""
+    kind = arm_kind(arm, label)
+    if kind == "free":
         return arm.body
+    if kind == "joint":
+        return arm.links[-1]
     if arm.payload is None:
         raise SceneError(
             f"cannot write {label} as an MJCF: its arm {arm.name} carries no payload (payload "
@@ -393,11 +411,17 @@ def arm_chain_xml(arm, prefix: str, armature: float, effector_body: str) -> str:
 
     from casroll.arms.urdf_chain import joint_origin
 
-    urdf = ET.fromstring(arm.reduced_urdf)
+    joint_arm = arm_kind(arm, prefix) == "joint"
+    urdf = ET.fromstring(arm.to_urdf() if joint_arm else arm.reduced_urdf)
     children: dict[str, list] = {}
     for j in urdf.findall("joint"):
         children.setdefault(j.find("parent").get("link"), []).append(j)
-    frame = f"{arm.name}_effector"
+    # The effector frame: a URDF arm's own link; a PUMA-like arm's link 6 (the leaf), whose
+    # mass (link 6 with the effector) moves to the effector body.
+    below = {j.find("child").get("link") for j in urdf.findall("joint")}
+    root = next(lk.get("name") for lk in urdf.findall("link") if lk.get("name") not in below)
+    leaves = [lk.get("name") for lk in urdf.findall("link") if lk.get("name") not in children]
+    frame = leaves[0] if joint_arm else f"{arm.name}_effector"
 
     def body(link: str, head: str) -> str:
         inner = "".join(child(j) for j in children.get(link, []))
@@ -422,11 +446,11 @@ def arm_chain_xml(arm, prefix: str, armature: float, effector_body: str) -> str:
             )
         return body(name, head)
 
-    root = (
-        f'<body name="{prefix}_{arm.root}" pos="{_f(arm.base_position)}" '
+    head = (
+        f'<body name="{prefix}_{root}" pos="{_f(arm.base_position)}" '
         f'quat="{_f(_quat(arm.base_rpy))}">'
     )
-    return body(arm.root, root)
+    return body(root, head)
 
 
 def _effector_bodies(system: TwoArmSystem, xml: dict, s, point, axis) -> tuple[str, str]:

@@ -156,9 +156,20 @@ def load_recording(path) -> Recording:
     return rec
 
 
+def _sizes(meta: dict) -> tuple[int, int, int]:
+    """The sizes of x, tau, lambda the file's layout records (its arms': a 7-joint arm
+    makes x longer), else those of 6-coordinate arms."""
+    try:
+        lay = meta["layout"]
+        return tuple(len(lay[k]["labels"]) for k in ("x", "tau", "lambda"))
+    except (KeyError, TypeError):
+        return NX, NTAU, NLAM
+
+
 def _check_arrays(path, rec: Recording) -> None:
     K = rec.t.shape[0] if rec.t.ndim == 1 else -1
-    for name, arr, n in (("x", rec.x, NX), ("tau", rec.tau, NTAU), ("lam", rec.lam, NLAM)):
+    nx, ntau, nlam = _sizes(rec.meta)
+    for name, arr, n in (("x", rec.x, nx), ("tau", rec.tau, ntau), ("lam", rec.lam, nlam)):
         if arr.shape != (K, n):
             raise _bad(path, f"{name} has shape {arr.shape}, expected ({K}, {n}) for {K} times")
     if K < 2:
