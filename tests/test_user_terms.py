@@ -199,3 +199,24 @@ def test_bad_term_arguments(system):
         Constraint("h", lambda pt: pt["t"], lower=float("nan"))
     with pytest.raises(ValueError, match=r"CostTerm: name must be a non-empty string"):
         CostTerm("", lambda pt: pt["t"])
+
+
+def test_the_reduced_window_carries_the_user_terms(system):
+    """The re-planner's window without the effectors' poses (ocp.reduced) transcribes the
+    planner's point function, user terms included: the same cost and capped squeeze."""
+    from ocp.reduced import ReducedWindow
+
+    W = _pinned(system).weight
+    pull = CostTerm("pull", lambda pt: ((pt["contact1.fn"] - 10 * W) / W) ** 2, 2.0)
+    cap = Constraint("squeeze_cap", lambda pt: pt["contact1.fn"] / W, upper=3.0)
+    pl = GraspPlanner(
+        _pinned(system, costs=(pull,), constraints=(cap,)), quiet=True, evaluation="vm", tol=1e-10
+    )
+    plan = pl.solve()
+    (lbx, ubx), (lbg, ubg) = pl._x_bounds(), pl._g_bounds
+    args = {"p": pl.parameters(), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+    r = ReducedWindow(pl).solve({**args, "x0": pl.initial_guess()}, warm=False)
+    assert r.stats["return_status"] == "Solve_Succeeded"
+    assert float(r.sol["f"]) == pytest.approx(plan.cost, rel=1e-8)
+    lam = pl.transcription.unpack(r.sol["x"])[2]
+    assert_allclose(-lam[system.layout.lam.index("F1z")], 3.0 * W, rtol=1e-5)
