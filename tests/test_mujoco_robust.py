@@ -176,7 +176,15 @@ def test_a_ten_percent_mass_error_moves_the_reported_figure_tenfold(mass_runs):
 def scenario_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("robust") / "run"
     code = main(
-        ["mujoco", "robustness", "--set", "mpc.controllers=tracker", "--out", str(out), *SHORT]
+        [
+            "mujoco",
+            "robustness",
+            "--set",
+            "mpc.controllers=tracker,tracker+I@mpc_cone",
+            "--out",
+            str(out),
+            *SHORT,
+        ]
     )
     return code, out
 
@@ -198,7 +206,7 @@ def test_a_lost_grasp_in_the_scenario_is_exit_1_with_everything_written(scenario
         assert f in names
     s = json.loads((out / "robustness_summary.json").read_text())
     assert set(s["files"]) <= names
-    (row,) = s["rows"]
+    row = s["rows"][0]
     assert row["controller"] == "tracker" and row["lost"]["contact"] in (1, 2)
     assert "contact lost" in (out / "robustness_table.md").read_text()
 
@@ -208,7 +216,7 @@ def test_the_scenario_summary_is_the_saved_files(scenario_run):
     scenario's truth (2 kg, mu 0.45) and the model the scenario's (1.6 kg)."""
     _, out = scenario_run
     s = json.loads((out / "robustness_summary.json").read_text())
-    (row,) = s["rows"]
+    row = s["rows"][0]
     assert s["plant"]["object_mass_kg"] == pytest.approx(2.0)
     assert s["plant"]["model_object_mass_kg"] == pytest.approx(1.6)
     assert s["plant"]["friction"] == pytest.approx(0.45) == s["mu_true"]
@@ -309,3 +317,23 @@ def test_a_pad_losing_its_contact_through_the_cli_is_exit_1_with_results_kept(
     res = SimResult.load(out / "centering.npz")
     assert res.t[-1] == pytest.approx(lost["t"] - 1e-3)
     assert (out / "centering_casroll.npz").is_file()
+
+
+def test_the_conservative_design_cone_holds_where_the_paper_tracker_loses_the_grasp(
+    scenario_run,
+):
+    """The same short scenario (push at 0.1 s): the tracker with integral action and the
+    MPC's design cone (0.5 mu) keeps both contacts on MuJoCo with under 1 mm of slip
+    (measured 4.8 um per contact in 0.4 s; the full 3 s scenario: 20 um) and a cone margin
+    of +1.8 N after the start-up, where the paper tracker loses contact 1 (at 45 ms, after
+    0.75 mm of sliding)."""
+    _, out = scenario_run
+    s = json.loads((out / "robustness_summary.json").read_text())
+    a, abl = s["rows"]
+    assert abl["controller"] == "tracker+I@mpc_cone" and abl["lost"] is None
+    assert abl["T_s"] == pytest.approx(0.4)
+    assert max(abl["slip_distance_mm"]) < 1.0 and min(abl["min_cone_margin_N"]) > 0.1
+    assert abl["dropout_steps"] == [0, 0]
+    assert a["lost"] is not None and a["T_s"] < 0.1
+    with np.load(out / "robustness_tracker_I_mpc_cone_contacts.npz") as c:
+        assert c["found"].all()
