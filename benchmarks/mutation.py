@@ -309,8 +309,17 @@ FAULTS = [
         ("casroll/control/law.py", "casroll/control/*.py"),
         "qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))",
         "qdd0 = ca.jtimes(qdot, ca.vertcat(x[0:18], x[28:38]), ca.vertcat(qdot, nud0))",
-        ("tests/test_control.py", "-k", "error_dynamics or error_follows"),
-        "lean law's q''_0 = S1 nu' + S1' nu without the dependence of S1 on U",
+        ("tests/test_law_arith.py", "-k", "generalised"),
+        "generalised lean law's q''_0 = S1 nu' + S1' nu without the dependence of S1 on U "
+        "(Tracker(twist=False), the twist form's reference)",
+    ),
+    Fault(
+        "twist-law-balance",
+        ("casroll/control/law.py", "casroll/control/*.py"),
+        "fp2 = Fo - fp1",
+        "fp2 = Fo + fp1",
+        ("tests/test_law_arith.py", "-k", "generalised"),
+        "twist-form law: the second contact's force in the object's balance with the wrong sign",
     ),
     Fault(
         "lie-Lf2h",
