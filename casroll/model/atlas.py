@@ -111,7 +111,7 @@ class Atlas:
     switch_below: float = 0.5
     cover_factor: float = 1.2
     name: str = "atlas"
-    _grid: dict = field(default_factory=dict, repr=False, compare=False)
+    _grid: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_name(self.name, "Atlas")
