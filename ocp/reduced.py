@@ -133,6 +133,9 @@ class ReducedWindow:
     #: MUMPS' ordering (IPOPT ``mumps_pivot_order``) unless the planner's
     #: ``ipopt_options`` set one: ``[mpc] replan_reduced_pivot_order``.
     pivot_order: int = DEFAULTS["mpc"]["replan_reduced_pivot_order"]
+    #: IPOPT's iteration callback of the warm solver (e.g. the re-planner's stop at the
+    #: first iterate that passes the plan check); set before the solver is built.
+    warm_callback: ca.Callback | None = None
 
     def __post_init__(self) -> None:
         if self.pivot_order not in PIVOT_ORDERS:
@@ -262,7 +265,8 @@ class ReducedWindow:
     def _solver(self, warm: bool) -> tuple[ca.Function, float]:
         tic = time.perf_counter()
         nlp = self._built[0]
-        opts = self.planner._options(warm, None, nlp["derivatives"])
+        cb = self.warm_callback if warm else None
+        opts = self.planner._options(warm, cb, nlp["derivatives"])
         if "mumps_pivot_order" not in self.planner.ipopt_options:  # the user's wins
             opts["ipopt"]["mumps_pivot_order"] = self.pivot_order
         name = f"{self.planner.problem.name}_reduced_{'warm' if warm else 'cold'}"

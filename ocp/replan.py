@@ -18,7 +18,11 @@ path, and every ``period`` s (a whole number of control periods) it
    re-plan period (whole intervals when ``period`` is a multiple of the interval, else
    the previous solution as it is; the intervals past its end integrated forward from
    its end state), with the window settings of ``[mpc] replan_*`` (Radau 2, tol 1e-5,
-   mu_init 1e-6: a stated suboptimality, the hand-over decided by the plan check) -- with
+   mu_init 1e-6: a stated suboptimality, the hand-over decided by the plan check); with
+   ``stop_at_check`` (the default) a warm re-plan stops at the first IPOPT iterate that
+   passes the plan check instead of iterating on to ``tol`` (:class:`CheckStop`: median 3
+   instead of 5 iterations, the cost within the same 4e-4 of the optimum;
+   ``benchmarks/bench_mpc.py``) -- with
    free effectors or JointArms the window is solved without the arms' coordinates
    (:mod:`ocp.reduced`: the
    same solution, about half the time), in the full window's layout everywhere else;
@@ -58,7 +62,7 @@ from .reduced import REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
 
-__all__ = ["ACCEPTED", "TAILS", "ReplanStats", "Replanner", "check_period"]
+__all__ = ["ACCEPTED", "TAILS", "CheckStop", "ReplanStats", "Replanner", "check_period"]
 
 _MPC = DEFAULTS["mpc"]
 #: How the warm start fills the intervals past the previous window's end
@@ -70,6 +74,65 @@ TAILS = ("integrate", "repeat")
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
 
 log = logging.getLogger(__name__)
+#: The IPOPT status of a solve that :class:`CheckStop` ended (accepted after the check).
+CHECK_STOP_STATUS = "User_Requested_Stop"
+
+
+class CheckStop(ca.Callback):
+    """IPOPT iteration callback that ends a warm re-plan at the first iterate (after at
+    least ``min_iter`` iterations) whose every constraint row is within ``tol`` of its
+    bounds (``lbg``, ``ubg``; IPOPT's iterates keep the variable bounds). What is handed
+    over is still decided by :meth:`Replanner.check` on the returned point; the rows'
+    tolerance here is half the check's, so that a stopped solve passes it.
+
+    :attr:`stopped` says whether the last solve was ended here; :meth:`arm` resets the
+    count before a solve."""
+
+    def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, tol: float, min_iter: int = 1):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.npar = nx, ng, npar
+        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        self.tol, self.min_iter = float(tol), int(min_iter)
+        self.iter, self.stopped = 0, False
+        self._g = ca.nlpsol_out().index("g")
+        self.construct("replan_check_stop", {})
+
+    def arm(self) -> None:
+        self.iter, self.stopped = 0, False
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if n == "lam_p":
+            return ca.Sparsity.dense(self.npar)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        it = self.iter
+        self.iter += 1
+        if it < self.min_iter:
+            return [0]
+        g = np.asarray(arg[self._g]).ravel()
+        ok = bool(np.all(g >= self.lbg - self.tol) and np.all(g <= self.ubg + self.tol))
+        self.stopped = ok
+        return [1 if ok else 0]
 
 
 def check_period(period: float, control_period: float, what: str = "re-plan period") -> int:
@@ -99,6 +162,7 @@ class ReplanStats:
     ok: int = 0
     failed: int = 0
     suboptimal: int = 0  # handed over at the iteration cap / acceptable level, checked
+    stopped_at_check: int = 0  # warm re-plans ended at the first iterate passing the check
     solve_s: list = field(default_factory=list)  # the IPOPT call alone [s], wall clock
     total_s: list = field(default_factory=list)  # the whole re-plan, all in [s], wall clock
     # The same spans in CPU time of the process (time.process_time: every thread, so more
@@ -120,6 +184,7 @@ class ReplanStats:
             "replans_ok": self.ok,
             "replans_failed": self.failed,
             "replans_suboptimal": self.suboptimal,
+            "replans_stopped_at_check": self.stopped_at_check,
             "replan_ms_median": float(np.median(s)),  # IPOPT alone, wall clock
             "replan_ms_max": float(np.max(s)),
             "replan_all_in_ms_median": float(np.median(a)),
@@ -191,6 +256,11 @@ class Replanner:
         insists (ValueError for other arms); ``"off"`` always the full window.
     reduced_pivot_order : int
         MUMPS' ordering of the reduced window (``[mpc] replan_reduced_pivot_order``).
+    stop_at_check : bool
+        End a warm re-plan at the first IPOPT iterate (one at least) whose rows all pass
+        the plan check (:class:`CheckStop`), instead of iterating on to ``tol``: the
+        hand-over is decided by the check either way; fewer iterations, a suboptimality
+        of the same size (``benchmarks/bench_mpc.py``). ``False``: IPOPT to ``tol``.
     """
 
     problem: GraspPlanProblem
@@ -209,6 +279,7 @@ class Replanner:
     tail: str = _MPC["replan_tail"]
     reduced: str = _MPC["replan_reduced"]
     reduced_pivot_order: int = _MPC["replan_reduced_pivot_order"]
+    stop_at_check: bool = True
     stats: ReplanStats = field(default_factory=ReplanStats)
 
     def __post_init__(self) -> None:
@@ -253,8 +324,17 @@ class Replanner:
             name=f"{pb.name}_window",
         )
         self.planner = self._window_planner(self.tol, self.max_iter)
+        if not isinstance(self.stop_at_check, bool):
+            raise ValueError(
+                f"Replanner: stop_at_check must be True or False, got {self.stop_at_check!r}"
+            )
         use = self.reduced == "on" or (self.reduced == "auto" and reducible(pb.system))
         self.window_nlp = ReducedWindow(self.planner, self.reduced_pivot_order) if use else None
+        self._stop = None
+        if self.stop_at_check:
+            self._stop = self._check_stop()
+            if self.window_nlp is not None:
+                self.window_nlp.warm_callback = self._stop
         self._offline = plan_reference(self.plan, pb.system, dt=self.control_period)
         h = self.window / self.N
         m = self.period / h
@@ -272,6 +352,30 @@ class Replanner:
             ipopt_options={"constr_viol_tol": self.constr_viol_tol},
         )
 
+    def _check_stop(self) -> CheckStop:
+        """The :class:`CheckStop` of the NLP the window is solved as (the reduced rows when
+        reduced, else the full window's)."""
+        pl = self.planner
+        lbg, ubg = pl._g_bounds
+        if self.window_nlp is not None:
+            rows = self.window_nlp.row_index
+            lbg, ubg, tr = lbg[rows], ubg[rows], self.window_nlp.transcription
+        else:
+            tr = pl.transcription
+        return CheckStop(tr.n_var, tr.n_con, pl.n_p, lbg, ubg, 0.5 * self.feas_tol)
+
+    @cached_property
+    def _warm_full(self) -> tuple[ca.Function, float]:
+        """The full window's warm solver with the :class:`CheckStop` callback."""
+        from . import checks
+
+        tic = time.perf_counter()
+        pl = self.planner
+        S = checks.nlpsol(
+            f"{self.window_problem.name}_warm_stop", pl._nlp["nlp"], pl._options(True, self._stop)
+        )
+        return S, time.perf_counter() - tic
+
     # ------------------------------------------------------------------ set-up
     def setup(self) -> float:
         """Build the window NLP and its solvers now (else at the first re-plan) [s]."""
@@ -279,6 +383,8 @@ class Replanner:
         self.planner.setup()
         if self.window_nlp is None:  # the full window's solvers and its check's g
             self.planner.warm_solver, self._g  # noqa: B018
+            if self._stop is not None:
+                self._warm_full  # noqa: B018
         else:
             self.window_nlp.setup()
         # the reference's output II and the tail's rates (compiled read-out: ~1 s of gcc
@@ -517,8 +623,12 @@ class Replanner:
         lbx, ubx = args["lbx"], args["ubx"]
         kind = "previous window (shifted)" if warm else "default guess"
         red = self.window_nlp
+        if self._stop is not None:
+            self._stop.arm()
         if red is None:
             S, _, setup_s = pl.warm_solver if warm else pl.solver
+            if warm and self._stop is not None:
+                S, setup_s = self._warm_full
             tic, cpu = time.perf_counter(), time.process_time()
             sol = S(**args)
             solve_s, solve_cpu_s = time.perf_counter() - tic, time.process_time() - cpu
@@ -530,13 +640,17 @@ class Replanner:
             solve_cpu_s = time.process_time() - cpu
             sol, st, solve_s = solved.sol, solved.stats, solved.solve_s
         status = st.get("return_status", "unknown")
+        stopped = warm and self._stop is not None and self._stop.stopped
+        if stopped and status == CHECK_STOP_STATUS:
+            status = "Stopped_At_Check"  # ended by CheckStop: the rows pass (checked below)
         plan = pl._plan(sol, status, st, solve_s, setup_s, warm, kind)
         plan.meta["replan_t"] = t
+        plan.meta["stopped_at_check"] = bool(stopped)
         plan.meta["window_nlp"] = "full" if red is None else "reduced (ocp.reduced)"
         self.stats.solve_s.append(solve_s)
         self.stats.solve_cpu_s.append(solve_cpu_s)
         self.stats.iterations.append(plan.meta["iterations"])
-        if status not in ACCEPTED:
+        if status not in ACCEPTED and status != "Stopped_At_Check":
             raise RuntimeError(
                 f"IPOPT returned {status} after {plan.meta['iterations']} iterations"
             )
@@ -547,8 +661,9 @@ class Replanner:
                 f"iterations ({status}): {worst[0]} violated by {worst[1]:.3g} "
                 f"(> feas_tol {self.feas_tol:g})"
             )
-        if status != "Solve_Succeeded":
+        if status not in ("Solve_Succeeded", "Stopped_At_Check"):
             self.stats.suboptimal += 1
+        self.stats.stopped_at_check += int(stopped)
         self.last = plan
         self.stats.ok += 1
         return self.reference_of(plan, t)

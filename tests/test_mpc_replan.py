@@ -37,8 +37,19 @@ def test_replan_warm_equals_cold(small):
     cones, and hands the task's object path with the re-planned contacts."""
     problem, plan = small
     # tol 1e-8 (the offline planner's): both solves at the optimum (the default, looser
-    # window tol is tested in test_replan_speed.py against this optimum)
-    rp = Replanner(problem, plan, 1e-3, period=0.05, window=0.3, N=6, max_iter=100, tol=1e-8)
+    # window tol and the stop at the first iterate passing the check are tested in
+    # test_replan_speed.py against this optimum)
+    rp = Replanner(
+        problem,
+        plan,
+        1e-3,
+        period=0.05,
+        window=0.3,
+        N=6,
+        max_iter=100,
+        tol=1e-8,
+        stop_at_check=False,
+    )
     rp.reset()
     x1 = plan.state([0.05])[0].copy()
     x1[6:9] += [0.4e-3, -0.3e-3, 0.2e-3]
