@@ -7,6 +7,11 @@ MuJoCo cannot represent, a missing ``mujoco`` package: exit 2, before any folder
 ``<task>_contacts.npz``, ``<task>_casroll.npz`` and ``<task>_summary.json``. A lost contact
 raises :class:`GraspLostError` *after* writing them (exit 1, the folder marked INCOMPLETE).
 
+``casroll mujoco track PLAN.npz``: a saved plan tracked in MuJoCo's loop and on casroll's
+plant (:func:`casroll.mujoco.track.track_plan`; the plan checked against the model, a plan
+for another model refused: exit 2); writes ``track.npz``, ``track_contacts.npz``,
+``track_casroll.npz``, the figures and ``track_summary.json`` (:func:`track_job`).
+
 ``casroll mujoco robustness``: the robustness scenario of ``casroll mpc`` (``[mpc]``) with
 MuJoCo as the true plant for its controllers (:func:`casroll.mujoco.robust.run_robustness`);
 writes the runs (``robustness_<controller>*.npz``), ``robustness_table.md`` and
@@ -31,6 +36,8 @@ __all__ = [
     "prepare",
     "robustness_job",
     "summary_lines",
+    "track_job",
+    "track_lines",
 ]
 
 log = logging.getLogger(__name__)
@@ -47,8 +54,8 @@ OPTIONS = {
 PAD_OPTIONS = ("tactile_noise", "latency", "seed")
 #: The options the robustness scenario sets itself (``[mpc]``: mass_error, mu_factor).
 PLANT_OPTIONS = ("object_mass_scale", "friction_scale")
-#: The command's tasks: the two paper tasks and the robustness scenario.
-TASK_CHOICES = ("centering", "grasp_adaptation", "robustness")
+#: The command's tasks: the two paper tasks, the robustness scenario and plan -> track.
+TASK_CHOICES = ("centering", "grasp_adaptation", "robustness", "track")
 
 
 class GraspLostError(RuntimeError):
@@ -61,7 +68,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=TASK_CHOICES,
         help="a paper task, or robustness: casroll mpc's scenario ([mpc]) on the MuJoCo plant "
         "(there the controllers read MuJoCo's state with the scenario's noise unless "
-        "--estimator)",
+        "--estimator), or track PLAN.npz: a saved plan tracked in MuJoCo's loop and on "
+        "casroll's plant, as casroll compare tracks it",
+    )
+    p.add_argument(
+        "plan",
+        nargs="?",
+        metavar="PLAN.npz",
+        help="with track: a plan written by 'casroll plan' for the configured model",
     )
     state = p.add_mutually_exclusive_group()
     state.add_argument(
@@ -99,6 +113,17 @@ def prepare(args: argparse.Namespace, cfg: dict):
     from casroll.scenario.config import ConfigError, check_mujoco_values
 
     require_mujoco()  # a missing extra is reported before any work
+    plan = getattr(args, "plan", None)
+    if args.task == "track" and plan is None:
+        raise ConfigError(
+            "casroll mujoco track needs the plan to track: casroll mujoco track PLAN.npz "
+            "(a plan written by casroll plan)"
+        )
+    if args.task != "track" and plan is not None:
+        raise ConfigError(
+            f"casroll mujoco {args.task} takes no plan ({plan}); to track a plan use "
+            f"casroll mujoco track {plan}"
+        )
     if args.task == "robustness":
         return _prepare_robustness(args, cfg)
     m = cfg["mujoco"]
@@ -124,6 +149,10 @@ def prepare(args: argparse.Namespace, cfg: dict):
             if getattr(args, key, None) is not None:
                 text = text.replace(f"mujoco.{key}", flag)
         raise type(err)(text) from None
+    if args.task == "track":
+        from casroll.mujoco.track import prepare_track
+
+        return prepare_track(cfg, Path(plan))  # bad file, another model's plan: exit 2
     return prepare_task(cfg, args.task)
 
 
@@ -207,6 +236,54 @@ def robustness_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=No
     return summary
 
 
+def track_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) -> dict:
+    """``casroll mujoco track PLAN.npz``: track the prepared plan in MuJoCo's loop and on
+    casroll's plant (:func:`casroll.mujoco.track.track_plan`); write ``track.npz``,
+    ``track_contacts.npz``, ``track_casroll.npz``, the figures and ``track_summary.json``;
+    returns the summary (raises :class:`GraspLostError` after writing when a contact was
+    lost)."""
+    from casroll.mujoco.track import NAME, plot_track, track_plan
+
+    steps = steps or Steps(enabled=False)
+    out = Path(out)
+    tr = track_plan(prepared=prepared, steps=steps)
+    files = [p.name for p in tr.save(out)]
+    with steps("track: figures"):
+        files += [p.name for p in plot_track(tr, out)]
+    summary = dict(tr.summary)
+    summary["files"] = [*files, f"{NAME}_summary.json"]
+    text = json.dumps(summary, indent=2, sort_keys=True, allow_nan=False)
+    atomic_write(out / f"{NAME}_summary.json", lambda t: Path(t).write_text(text + "\n"))
+    for line in track_lines(summary):
+        log.info("%s", line)
+    if tr.lost is not None:
+        raise GraspLostError(f"track: the grasp was lost: {tr.lost['message']}")
+    return summary
+
+
+def track_lines(s: dict) -> list[str]:
+    """A plan -> track summary as a few readable lines for the log."""
+    lines = [f"track {s['plan']}: {s['T']:g} s, the law reads the {s['state']} state"]
+    for who in ("mujoco", "casroll"):
+        c = s[f"planned_vs_{who}"]
+        if c is not None:
+            loci = " / ".join(f"{v:.3g}" for v in c["loci_max_mm"])
+            lines.append(f"  planned vs tracked ({who}): loci max {loci} mm (U1 / U2 / U3 / U4)")
+    v = s["mujoco_vs_casroll"]
+    if v is not None:
+        rel = [x for x in v["normal_force_rel"] if x is not None]
+        force = f", normal force max {100 * max(rel):.3g} %" if rel else ""
+        lines.append(
+            f"  MuJoCo vs casroll: loci max {max(v['loci_mm']):.3g} mm, object "
+            f"{v['object_position_mm']:.3g} mm / {v['object_angle_mrad']:.3g} mrad{force}"
+        )
+    c = s["contacts"]
+    slip = " / ".join(f"{d:.3g}" for d in c["slip_distance_mm"])
+    lost = "none" if c["lost"] is None else c["lost"]["message"]
+    lines.append(f"  MuJoCo slip distance {slip} mm (contact 1 / 2); contact lost: {lost}")
+    return lines
+
+
 def summary_lines(s: dict) -> list[str]:
     """The summary as a few readable lines for the log."""
     lines = [f"{s['task']}: {s['T']:g} s, the law reads the {s['state']} state"]
@@ -246,6 +323,10 @@ def mujoco_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) 
 
     if isinstance(prepared, dict) and "scenario" in prepared:
         return robustness_job(cfg, out, steps, prepared)
+    from casroll.mujoco.track import PreparedTrack
+
+    if isinstance(prepared, PreparedTrack):
+        return track_job(cfg, out, steps, prepared)
     steps = steps or Steps(enabled=False)
     out = Path(out)
     tr = run_task(prepared=prepared, steps=steps)
