@@ -108,3 +108,24 @@ def test_bad_gains_are_refused(tracked):
     _, _, ref, _ = tracked
     with pytest.raises(ValueError, match="kp"):
         GlobalTracker(ref.outputs, kp=-1.0)
+
+
+def test_cone_squeeze_keeps_the_forces_in_the_cones(tracked):
+    """With gravity the plates hold the 2 kg ball by friction: the "cone" squeeze (the RPY
+    law's internal forces) keeps |Ft| <= mu fn and fn >= fn_min at every sample, through a
+    chart switch; a fixed 1 N squeeze would need |Ft| ~ 10 fn (a slipping grasp)."""
+    sim, x0, ref, _ = tracked
+    L = sim.layout
+    ratios = {}
+    for mode, kw in (("cone", {"fn_min": 1.0, "mu": 0.5}), ("target", {"fn_target": 1.0})):
+        law = GlobalTracker(ref.outputs, kp=400.0, kd=40.0, squeeze=mode, **kw)
+        run = sim.run(x0, 0.6, law=law)
+        fn = -run.lam[:, [L.lam.index("F1z"), L.lam.index("F2z")]]
+        ft = np.stack([np.linalg.norm(run.lam[:, L.lam[f"Ft{k}"]], axis=1) for k in (1, 2)], 1)
+        ratios[mode] = (ft / fn).max()
+        if mode == "cone":
+            assert fn.min() >= 1.0 - 1e-9 and not law.cone_failures
+            assert len(run.switches) == 2
+    assert ratios["cone"] <= 0.5 + 1e-9 and ratios["target"] > 5.0
+    with pytest.raises(ValueError, match="squeeze"):
+        GlobalTracker(ref.outputs, squeeze="min-norm")

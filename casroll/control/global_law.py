@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from casroll.control.squeeze import internal_basis, internal_force
 from casroll.model.attitude import quat_from_matrix, quat_rotation
 from casroll.model.global_system import GlobalSystem
 
@@ -79,7 +80,16 @@ class GlobalTracker:
     kp, kd : float
         Gains [1/s^2], [1/s] of every output (e.g. ``wn^2`` and ``2 zeta wn``).
     fn_target : float
-        Each contact's normal force the squeeze aims at [N] (their sum is ``2 fn_target``).
+        ``squeeze="target"``: each contact's normal force the squeeze aims at [N] (their
+        sum is ``2 fn_target``).
+    squeeze : ``"target"`` or ``"cone"``
+        ``"cone"``: the internal forces of the RPY law (:func:`casroll.control.squeeze.
+        internal_force` on :func:`~casroll.control.squeeze.internal_basis`): the twist
+        cancels the normal moments, the squeeze is the smallest that keeps both contacts at
+        ``fn >= fn_min`` inside the cone ``|Ft| <= mu fn``, or the least-bad one
+        (``cone_failures`` records the times it had to be).
+    fn_min, mu : float
+        The ``"cone"`` squeeze's least normal force [N] and design friction coefficient.
     """
 
     def __init__(
@@ -88,13 +98,23 @@ class GlobalTracker:
         kp: float = 150.0,
         kd: float = 20.0,
         fn_target: float = 20.0,
+        squeeze: str = "target",
+        fn_min: float = 1.0,
+        mu: float = 0.5,
     ) -> None:
-        for label, v in (("kp", kp), ("kd", kd), ("fn_target", fn_target)):
+        for label, v in (("kp", kp), ("kd", kd), ("fn_target", fn_target), ("fn_min", fn_min),
+                         ("mu", mu)):  # fmt: skip
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"GlobalTracker: {label} must be a positive number, got {v!r}")
+        if squeeze not in ("target", "cone"):
+            raise ValueError(f"GlobalTracker: squeeze must be 'target' or 'cone', got {squeeze!r}")
         self.reference = reference
         self.kp, self.kd, self.fn_target = float(kp), float(kd), float(fn_target)
+        self.squeeze, self.fn_min, self.mu = squeeze, float(fn_min), float(mu)
+        #: Times [s] at which the "cone" squeeze found no force inside both cones.
+        self.cone_failures: list[float] = []
         self._terms: dict[str, ca.Function] = {}
+        self._internal: dict[str, ca.Function] = {}
 
     def terms(self, g: GlobalSystem) -> ca.Function:
         """``x -> (f3 (10), g3 (10 x 12), lambda0 (8), Lambda (8 x 12))`` of a system:
@@ -140,9 +160,51 @@ class GlobalTracker:
         nud_des = nud_ref + self.kd * ed + self.kp * e
         f3, g3, lam0, Lam = (np.array(a, float) for a in self.terms(g)(x))
         f3, lam0 = f3.ravel(), lam0.ravel()
+        if self.squeeze == "cone":
+            return self._cone(t, x, g, nud_des - f3, g3, lam0, Lam)
         i1, i2, m1 = L.lam.index("F1z"), L.lam.index("F2z"), L.lam.index("M1z")
         M = np.vstack([g3, Lam[i1] + Lam[i2], Lam[m1]])
         rhs = np.concatenate(
             [nud_des - f3, [-2.0 * self.fn_target - lam0[i1] - lam0[i2], -lam0[m1]]]
         )
         return np.linalg.solve(M, rhs)
+
+    def internal(self, g: GlobalSystem) -> ca.Function:
+        """``(x, lam_p (8), fn_min, mu) -> (z_t, s_sq, cone_ok, e_s (8), e_t (8))``: the
+        RPY law's twist and squeeze on forces ``lam_p`` (cached per system)."""
+        if g.name not in self._internal:
+            s = g.sym
+            lam_p = ca.SX.sym("lam_p", g.layout.nlam)
+            fn_min, mu = ca.SX.sym("fn_min"), ca.SX.sym("mu")
+            e_s, e_t = internal_basis(g)  # reads only g.kinematics.contacts
+            r = internal_force(lam_p, e_s, e_t, fn_min, mu)
+            self._internal[g.name] = ca.Function(
+                f"{g.name}_internal",
+                [s.x, lam_p, fn_min, mu],
+                [r["z_t"], r["s_sq"], r["cone_ok"], e_s, e_t],
+                ["x", "lam_p", "fn_min", "mu"],
+                ["z_t", "s_sq", "cone_ok", "e_s", "e_t"],
+            )
+        return self._internal[g.name]
+
+    def _cone(self, t, x, g, rhs, g3, lam0, Lam) -> np.ndarray:
+        """The minimum-norm wrench for ``g3 tau = rhs`` plus the internal force of
+        :meth:`internal` through the two null-space directions of ``g3``."""
+        tau_p, *_ = np.linalg.lstsq(g3, rhs, rcond=None)
+        N = np.linalg.svd(g3)[2][-2:].T  # 12 x 2: squeeze and twist inputs
+        lam_p = lam0 + Lam @ tau_p
+        z_t, s_sq, ok, e_s, e_t = (
+            np.array(a, float).ravel() for a in self.internal(g)(x, lam_p, self.fn_min, self.mu)
+        )
+        want = z_t[0] * e_t + s_sq[0] * e_s
+        LN = Lam @ N
+        z, *_ = np.linalg.lstsq(LN, want, rcond=None)
+        miss = float(np.abs(LN @ z - want).max())
+        if miss > 1e-8 * (1.0 + float(np.abs(want).max())):
+            raise ValueError(
+                f"GlobalTracker: the inputs' null space does not reach the internal forces "
+                f"(miss {miss:.3g} N at t = {t:.4g} s)"
+            )
+        if not ok[0]:
+            self.cone_failures.append(float(t))
+        return tau_p + N @ z
