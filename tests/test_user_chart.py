@@ -264,3 +264,37 @@ def test_cli_bad_chart_exits_2_and_writes_nothing(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "model.object.chart[0]" in lines[0]
     assert "a call of 'os.system' is not allowed" in lines[0] and not out.exists()
+
+
+def test_crosscheck_takes_the_chart_as_the_builtins_primitive(tmp_path):
+    """MuJoCo's geom for a chart written as a sphere or an ellipsoid is that primitive
+    (semi-axes fitted at the chart's points, then checked); the egg is no quadric and
+    becomes a mesh. A cross-check of the sphere chart's run equals the built-in's."""
+    pytest.importorskip("mujoco")
+    from casroll.cli.jobs import simulate_task
+    from casroll.crosscheck.job import crosscheck
+    from casroll.crosscheck.scene import geom_for
+    from casroll.io.recording import load_recording
+
+    uv = np.array([[1.5, 1.4], [1.7, 1.8]])
+    g = geom_for(UserChart(SPHERE, {"r": 0.1}, DOMAIN).surface, uv, "the object")
+    assert g.kind == "sphere" and g.size[0] == pytest.approx(0.1, rel=1e-14)
+    e = UserChart(ELLIPSOID, {"a": 0.12, "b": 0.1, "c": 0.09}, DOMAIN).surface
+    g = geom_for(e, uv, "the object")
+    assert g.kind == "ellipsoid" and np.allclose(g.size, (0.12, 0.1, 0.09), rtol=1e-12)
+    egg = object_chart(load_config(EGG)["model"]).surface
+    assert geom_for(egg, uv, "the object").kind == "mesh"
+    over = ["simulate.T=0.2", "simulate.compiled=no"]
+    p = _chart_toml(tmp_path, SPHERE, {"r": 0.1})
+    series = []
+    for cfg, name in ((load_config(p, over), "chart"), (load_config(None, over), "builtin")):
+        out = tmp_path / name
+        out.mkdir()
+        simulate_task(cfg, "grasp_adaptation", out, figures=False, animation=False)
+        rec = load_recording(out / "grasp_adaptation.npz")
+        _, cmp = crosscheck(build_system(cfg), rec)
+        assert cmp.summary["status"] == "agrees"
+        series.append(cmp.series)
+    a, b = series
+    assert np.abs(a["object_position_error_m"] - b["object_position_error_m"]).max() < 1e-12
+    assert np.nanmax(np.abs(a["lambda_mujoco"] - b["lambda_mujoco"])) < 1e-8

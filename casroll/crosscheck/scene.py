@@ -18,7 +18,8 @@ Geoms from surfaces (:func:`geom_for`)
 --------------------------------------
 A built-in surface becomes a MuJoCo primitive only after checking, at points of the
 chart, that it *is* that primitive with an outward normal (a chart that merely carries
-the name is not trusted): ``Sphere`` -> sphere, ``Ellipsoid`` -> ellipsoid, ``Cylinder``
+the name is not trusted): ``Sphere`` -> sphere, ``Ellipsoid`` -> ellipsoid (a user's chart
+too when it is one: semi-axes fitted at the chart's points, then checked), ``Cylinder``
 -> cylinder (finite: long enough for the contact loci), ``Plane`` -> a box whose top face
 is the plane (large enough for the loci). Any other chart (a torus, a user's surface)
 becomes a mesh sampled from the chart over the region its contacts cover, *if* the surface
@@ -186,6 +187,21 @@ def _is(points, normals, implicit_grad, value, scale) -> bool:
     return bool(ok_surface and np.all(np.abs(g - normals) <= 1e-7))
 
 
+def _fitted_ellipsoid(points, normals) -> np.ndarray | None:
+    """The semi-axes of the ellipsoid ``sum (x_i / a_i)^2 = 1`` (centred, body axes) through
+    ``points`` by least squares, if it is that ellipsoid there (points and outward normals
+    to :data:`_PRIM_TOL`); else None."""
+    w, *_ = np.linalg.lstsq(points**2, np.ones(len(points)), rcond=None)
+    if not np.all(w > 0):
+        return None
+    # Rounded to 12 digits (far inside the check's tolerance): a chart written with the
+    # numbers of a built-in gets the built-in's geom exactly, not one 1e-17 m off.
+    ax = np.array([float(f"{v:.12g}") for v in 1.0 / np.sqrt(w)])
+    if _is(points, normals, lambda x: x / ax**2, lambda x: ((x / ax) ** 2).sum(1) - 1, 1.0):
+        return ax
+    return None
+
+
 def _primitive(surface: Surface, patch, loci_points) -> Geom | None:
     name, prm = surface.name, surface.params
     p, n = _samples(surface, patch)
@@ -197,6 +213,17 @@ def _primitive(surface: Surface, patch, loci_points) -> Geom | None:
         ax = np.array([prm["a"], prm["b"], prm["c"]])
         if _is(p, n, lambda x: x / ax**2, lambda x: ((x / ax) ** 2).sum(1) - 1, 1.0):
             return Geom("ellipsoid", tuple(ax), note=f"ellipsoid geom {ax.tolist()} m")
+    if name not in ("sphere", "ellipsoid", "cylinder", "plane", "torus"):
+        ax = _fitted_ellipsoid(p, n)  # a user's chart of a ball or an ellipsoid
+        if ax is not None and np.ptp(ax) <= 1e-12 * ax.max():
+            r = float(ax[0])
+            return Geom("sphere", (r,), note=f"sphere geom r = {r:.12g} m (fitted to the chart)")
+        if ax is not None:
+            return Geom(
+                "ellipsoid",
+                tuple(float(v) for v in ax),
+                note=f"ellipsoid geom {ax.tolist()} m (fitted to the chart)",
+            )
     if name == "cylinder" and "radius" in prm:
         r = prm["radius"]
 
