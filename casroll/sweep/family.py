@@ -30,10 +30,11 @@ Python loop of periods (the MPC's QP, the re-planner's IPOPT) with an offline pl
 model. What is shared: the distributions and their seeded draws (:class:`Sampler`), the
 noise seeds and the Wilson interval (:func:`casroll.sweep.report.wilson`).
 
-Compiled code: the plan's, re-planner's and MPC step's C is generated for the model, whose
-object mass is the draw's, so every distinct ``mass_error`` compiles (about 2 minutes on a
-loaded machine, cached by content afterwards): a ``grid`` of a few mass errors pays that a
-few times, a continuous draw pays it every run.
+Compiled code: the plan's, re-planner's and MPC step's C takes the object's mass and inertia
+as inputs (:class:`ocp.model.PlanningModel`, :mod:`casroll.mpc.step`), so one build serves
+every ``mass_error``: a new mass loads them from the cache. What is still generated per
+model mass are the controllers' compiled law and force maps (``mpc_law``,
+``mpc_law_maps``: about 25 s on a loaded machine, cached by content afterwards).
 """
 
 from __future__ import annotations
