@@ -39,8 +39,8 @@ def _trajectory(make, T=0.02):
 def test_observability_rank_against_finite_differences(make):
     """Rank and null space of the observability matrix over a 10 ms window: the symbolic
     Jacobians (measurement map, exact RK4 step) against central differences of the maps.
-    Both tasks: rank 35 of 38; the weakest direction turns the object about the line
-    through the contacts (yaw2/roll2 with the object's chart coordinates)."""
+    Both tasks: rank 35 of 38; the three unobservable directions turn the object about its
+    centre with the contacts' coordinates on it (a ball: no measurement sees it)."""
     system, run = _trajectory(make)
     ekf = RollingEKF(system, 1e-3)
     xs, taus = run.x[5:16], run.tau[5:16]
@@ -60,9 +60,19 @@ def test_observability_rank_against_finite_differences(make):
     H = np.array(ekf.measure(x)[1])
     Hfd = _fd(lambda v: np.ravel(np.array(ekf.measure(v)[0])), x)
     assert np.max(np.abs(H - Hfd)) < 1e-6 * max(1.0, np.max(np.abs(H)))
-    null = np.abs(np.array(sym["null"]))
-    L = system.layout
-    assert null[L.x.indices(("v2", "v4"))].min() > 0.5  # the object's chart, both contacts
+    # The null space (3 directions) as a whole: a single vector inside it turns with
+    # round-off. It lies in the object's attitude and the contacts' coordinates on the
+    # object (a ball turned about its centre under fixed contact points changes no
+    # measurement), and every turn of the object is in it.
+    N = np.array(sym["null_space"])
+    lay = system.layout.x
+    assert N.shape == (3, len(lay.names))
+    block = lambda *bs: [i for b in bs for i in range(len(lay.names))[lay[b]]]  # noqa: E731
+    on_object = block("Phi2", "U2", "psi1", "U4", "psi2")
+    P = N.T @ N  # the orthogonal projector onto the null space
+    assert np.trace(P[np.ix_(on_object, on_object)]) == pytest.approx(3.0, abs=1e-6)
+    assert np.linalg.matrix_rank(N[:, block("Phi2")], tol=1e-3) == 3
+    assert min(P[i, i] for i in lay.indices(("v2", "v4"))) > 0.2  # both contacts' chart
 
 
 def test_estimator_in_the_loop_meets_the_targets():

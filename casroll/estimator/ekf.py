@@ -359,8 +359,11 @@ def observability(
     trajectory: at each sample ``k`` (every ``window``-th), ``O = [H_k; H_{k+1} F_k;
     ...]`` over ``window`` periods, scaled by the measurement noise (``R^-1/2``) so that
     singular values compare information. Returns ``{t_index, rank, cond, sigma_min,
-    sigma_max, null}`` (lists; ``null`` the right singular vector of the smallest value
-    at the first sample, ``sv`` all singular values at the first sample).
+    sigma_max, null, null_space, sv}`` (lists; ``null`` the right singular vector of the
+    smallest value at the first sample, ``null_space`` the right singular vectors of every
+    value below the rank's cut there (rows; the null space as a whole, which is what a
+    test may compare: within it the smallest vector turns with round-off), ``sv`` all
+    singular values at the first sample).
 
     ``exact``: the exact Jacobian of the step (:attr:`RollingEKF.process_exact`; False:
     the filter's second-order ``F``). ``jacobians(x, tau) -> (H, F)`` replaces both (e.g.
@@ -375,7 +378,7 @@ def observability(
     jac = jacobians or symbolic
     first_sv = None
     ranks, conds, smin, smax, idx = [], [], [], [], []
-    null = None
+    null = null_space = None
     for k0 in range(0, xs.shape[0] - window, window):
         rows, Phi = [], np.eye(xs.shape[1])
         for j in range(window):
@@ -391,8 +394,8 @@ def observability(
         smax.append(float(sv[0]))
         idx.append(k0)
         if null is None:
-            null = np.linalg.svd(O)[2][-1]
-            first_sv = sv
+            Vt = np.linalg.svd(O)[2]
+            null, null_space, first_sv = Vt[-1], Vt[ranks[-1] :], sv
     return {
         "t_index": idx,
         "rank": ranks,
@@ -400,5 +403,6 @@ def observability(
         "sigma_min": smin,
         "sigma_max": smax,
         "null": None if null is None else null.tolist(),
+        "null_space": None if null_space is None else null_space.tolist(),
         "sv": None if first_sv is None else first_sv.tolist(),
     }
