@@ -35,7 +35,7 @@ def test_rotation_vector_closed_form():
 def tracked():
     rpy = paper_system(name="glaw")  # gravity on
     sim = GlobalSimulator(rpy, dt=4e-3)
-    x0, _, ref = tumble_motion(sim)
+    x0, _, ref = tumble_motion(sim, pitch_rate=math.pi / 2)  # 180 degrees in 2 s
     law = GlobalTracker(ref.outputs, kp=400.0, kd=40.0, fn_target=20.0)
     return sim, x0, ref, law
 
@@ -102,6 +102,12 @@ def test_tracks_the_tumble_from_a_perturbed_start(tracked):
         assert r.max() < 1e-2 * getattr(tol, name), name
     R = np.array([quat_rotation(q) for q in run.x[:, X["Q2"]]])
     assert R[:, 2, 0].min() < -0.999  # the object's body x axis passed the vertical
+    # the end: the ball turned by 180 degrees about the horizontal contact line (world y),
+    # the contacts back where they started on the plates
+    R_goal = np.diag([-1.0, 1.0, -1.0]) @ quat_rotation(x0[X["Q2"]])
+    assert np.linalg.norm(rotation_vector(R[-1].T @ R_goal)) < 1e-3
+    assert np.abs(run.x[-1, X["U1"]] - x0[X["U1"]]).max() < 1e-3
+    assert np.abs(run.x[-1, X["U3"]] - x0[X["U3"]]).max() < 1e-3
 
 
 def test_bad_gains_are_refused(tracked):
