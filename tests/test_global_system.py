@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import casadi as ca
@@ -22,6 +23,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from casroll.base.files import load_npz
 from casroll.model.attitude import quat_from_rpy, quat_multiply, quat_rotation
 from casroll.model.geometry import Ellipsoid
 from casroll.model.global_system import GlobalSystem
@@ -322,3 +324,12 @@ def test_a_contact_past_the_plate_edge_stops_the_run():
                              [0.0, 0.0, 1.6, -1.6, -1.0])  # fmt: skip
     with pytest.raises(ValueError, match="x0: effector 1"):
         sim.run(bad, 0.1)
+
+
+def test_a_run_saves_and_reads_back(tumble, tmp_path):
+    _, _, run, _ = tumble
+    data = load_npz(run.save(tmp_path / "tumble.npz"), ["x", "charts", "switches", "layout"])
+    assert_allclose(data["x"], run.x, rtol=0, atol=0)
+    assert_allclose(data["residual_gap"], run.residuals["gap"], rtol=0, atol=0)
+    assert data["switches"].shape == (len(run.switches), 8)
+    assert json.loads(str(data["layout"]))["x"]["labels"] == list(run.layout.x.labels)

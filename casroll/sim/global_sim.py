@@ -33,14 +33,17 @@ energy and both momenta are conserved).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from casroll.base.files import save_npz
 from casroll.control.global_law import GlobalReference
 from casroll.model.atlas import Atlas, atlas_for
 from casroll.model.attitude import quat_from_matrix, quat_rotation, rpy_from_quat
@@ -129,6 +132,27 @@ class GlobalRun:
         +-pi/2, where one pair is given)."""
         Q = self.x[:, self.layout.x["Q2"]]
         return np.array([rpy_from_quat(q) for q in Q])
+
+    def save(self, path) -> Path:
+        """Write the run to an ``.npz`` file (atomically): every array above, the residuals
+        as ``residual_<name>``, the switches as ``switches`` (rows ``[t, contact point
+        (SURFACES index), i, j, jumps (4)]``) and the layout's names as JSON in ``layout``
+        (read back with :func:`casroll.base.files.load_npz`)."""
+        rows = [
+            [s.t, _NAMES.index(s.surface), s.i, s.j]
+            + [s.jump_point, s.jump_normal, s.jump_force, s.jump_rates]
+            for s in self.switches
+        ]
+        sw = np.array(rows, float).reshape(-1, 8)
+        arrays = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), np.ndarray)
+        }
+        arrays.update({f"residual_{k}": v for k, v in self.residuals.items()})
+        arrays["switches"] = sw
+        arrays["layout"] = np.array(json.dumps(self.layout.describe()))
+        return save_npz(path, arrays)
 
     def balances(self) -> dict[str, float]:
         """The largest drift of ``energy - work`` [J], ``P - impulse`` [kg m/s] and
