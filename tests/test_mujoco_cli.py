@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from casroll.cli.driver import main
 from casroll.model.rigid import rot_rpy
 from casroll.model.system import paper_system
 from casroll.sim.result import SimResult
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 SHORT = ["--set", "simulate.T=0.05", "--set", "simulate.compiled=no", "-q"]
 
@@ -117,6 +120,10 @@ def test_saved_run_exports(centering_run, tmp_path):
         (
             ["--set", "model.object=ellipsoid", "--set", "model.object_size=[0.12,0.1,0.09]"],
             "model.object = 'ellipsoid' is not supported",
+        ),
+        (
+            ["--config", str(EXAMPLES / "egg_object.toml")],
+            "model.object = a chart table (name 'egg') is not supported",
         ),
         (["--tactile-noise=-1e-3"], "--tactile-noise must be >= 0"),
         (["--latency", "0.00015"], "whole number of MuJoCo steps"),

@@ -172,6 +172,14 @@ class PreparedTask:
     options: MujocoOptions
 
 
+def scene_part_name(value) -> str:
+    """How an error names a ``model.object``/``model.effector`` value: a built-in name as
+    written, a chart table (``[model.object]``) by its ``name`` and not as the whole table."""
+    if isinstance(value, dict):
+        return f"a chart table (name {value.get('name', 'unnamed')!r})"
+    return repr(value)
+
+
 def prepare_task(cfg: dict, name: str, options: MujocoOptions | None = None) -> PreparedTask:
     """Build the system, the task and the law of ``cfg`` and check the scene (bad input
     raises ConfigError, SceneError or MissingExtraError: nothing is run)."""
@@ -180,13 +188,19 @@ def prepare_task(cfg: dict, name: str, options: MujocoOptions | None = None) -> 
     require_mujoco()
     m = cfg["model"]
     for which, ok in (("object", SUPPORTED_OBJECTS), ("effector", SUPPORTED_EFFECTORS)):
+        use = f"use model.{which} = {' or '.join(repr(v) for v in ok)}"
+        if isinstance(m[which], dict):
+            raise SceneError(
+                f"casroll mujoco: model.{which} = {scene_part_name(m[which])} is not "
+                f"supported by the MuJoCo plant yet: a chart surface has no MuJoCo geom "
+                f"(it would need a mesh); {use}"
+            )
         if m[which] not in ok:
             raise SceneError(
                 f"casroll mujoco: model.{which} = {m[which]!r} is not supported by the MuJoCo "
                 f"plant yet: MuJoCo's geom for it reports no contact at the task's start "
                 f"(the contacts start at zero penetration; measured for the ellipsoid object "
-                f"and the cylinder and torus effectors); use model.{which} = "
-                f"{' or '.join(repr(v) for v in ok)}"
+                f"and the cylinder and torus effectors); {use}"
             )
     options = options or options_from_config(cfg)
     T, rate = float(cfg["simulate"]["T"]), options.control_rate
