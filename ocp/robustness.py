@@ -9,7 +9,12 @@ then the true plant (:class:`casroll.mpc.TruePlant`) runs under
 * (a) ``tracker``: the paper's tracker on the offline plan;
 * (b) ``tracker+I``: the same with integral action on the outputs;
 * (c) ``mpc+replan``: the force-aware MPC with integral action, re-planning the grasp every
-  ``replan_period`` s from the measured state (:class:`ocp.replan.Replanner`).
+  ``replan_period`` s from the measured state (:class:`ocp.replan.Replanner`);
+* (d) ``mpc+est`` (:data:`ESTIMATED`, on request): (c) with online estimation of the model's
+  error (:class:`casroll.estimator.model_error.ModelErrorEstimator`: the wrench the wrong
+  mass and the push put on the object, from the measured velocities and the commanded
+  torques) fed to the MPC's force maps, and the robust design cone (every force row
+  tightened by ``est_confidence`` standard deviations of the predicted force's error).
 
 :func:`run_scenario` returns the episodes and one summary table (slip yes/no and for how
 long, smallest cone margin of the TRUE forces with the TRUE mu, final object error, peak
@@ -30,6 +35,7 @@ import numpy as np
 from casroll.base.defaults import DEFAULTS
 from casroll.base.files import atomic_write
 from casroll.control.law import Gains, Tracker
+from casroll.estimator.model_error import ModelErrorEstimator, ModelErrorNoise
 from casroll.model.system import paper_system
 from casroll.mpc import (
     QP_SOLVERS,
@@ -54,6 +60,7 @@ from .solve import GraspPlanner
 __all__ = [
     "ABLATION",
     "CONTROLLERS",
+    "ESTIMATED",
     "Scenario",
     "ScenarioResult",
     "plot_scenario",
@@ -69,6 +76,9 @@ CONTROLLERS = ("tracker", "tracker+I", "mpc+replan")
 #: An ablation: the tracker with integral action and the MPC's (more conservative) design
 #: cone -- what the squeeze alone buys, without the QP and the re-planning.
 ABLATION = "tracker+I@mpc_cone"
+#: (d): the MPC with integral action, re-planning and the online model-error estimator with
+#: the robust design cone (run on request, as the ablation is).
+ESTIMATED = "mpc+est"
 
 _MODEL, _CONTROL, _PLAN, _MPC = (DEFAULTS[k] for k in ("model", "control", "plan", "mpc"))
 #: The scenario's field of an ``[mpc]`` key where the two names differ.
@@ -128,6 +138,9 @@ class Scenario:
     replan_tail: str = _MPC["replan_tail"]
     replan_reduced: str = _MPC["replan_reduced"]
     replan_reduced_pivot_order: int = _MPC["replan_reduced_pivot_order"]
+    # (d): the model-error estimator and the robust cone
+    est_confidence: float = 2.0  # k: rows tightened by k sigma of the force error
+    est_noise: ModelErrorNoise = field(default_factory=ModelErrorNoise)
 
     def __post_init__(self) -> None:
         values = {key: getattr(self, _FIELD.get(key, key)) for key in MPC_RANGES}
@@ -166,6 +179,8 @@ class Scenario:
                 f"replan_reduced_pivot_order must be one of {PIVOT_ORDERS} (MUMPS orderings), "
                 f"got {self.replan_reduced_pivot_order!r}"
             )
+        if not (math.isfinite(self.est_confidence) and self.est_confidence >= 0):
+            raise ValueError(f"est_confidence must be >= 0, got {self.est_confidence!r}")
         if self.horizon * self.step > self.T:
             raise ValueError(
                 f"MPC horizon {self.horizon} x {self.step} s is longer than the plan ({self.T} s)"
@@ -190,16 +205,24 @@ class ScenarioResult:
 
 
 def run_scenario(
-    sc: Scenario, which=CONTROLLERS, compiled: bool | None = None, make_system=None, steps=None
+    sc: Scenario,
+    which=CONTROLLERS,
+    compiled: bool | None = None,
+    make_system=None,
+    steps=None,
+    record: bool = False,
 ) -> ScenarioResult:
     """Plan offline on the model, then run each controller of ``which`` on the true plant.
 
     ``make_system(mass, name)`` builds the model and the true system (default: the paper's
     set-up, :func:`casroll.model.system.paper_system`); ``steps`` an optional progress reporter
-    (``casroll.base.progress.Steps``)."""
+    (``casroll.base.progress.Steps``); ``record``: keep the estimator's per-period read-outs
+    of (d) in its episode's ``meta["estimates"]``."""
     for w in which:
-        if w not in (*CONTROLLERS, ABLATION):
-            raise ValueError(f"unknown controller {w!r}; use any of {(*CONTROLLERS, ABLATION)}")
+        if w not in (*CONTROLLERS, ABLATION, ESTIMATED):
+            raise ValueError(
+                f"unknown controller {w!r}; use any of {(*CONTROLLERS, ABLATION, ESTIMATED)}"
+            )
     tic = time.perf_counter()
     if make_system is None:
 
@@ -254,7 +277,9 @@ def run_scenario(
                 gains.kp,
                 gains.kd,
                 ia.ki,
-                mu=p_mpc[21],
+                # (d) keeps the design cone itself in the rows (it realises the command
+                # with their least squeeze, not the law's): mu of the design cone
+                mu=p_mpc[21] * (sc.mpc_cone_margin if name == ESTIMATED else 1.0),
                 fn_min=sc.fn_min,
                 margin=sc.margin,
                 mu_torsion=sc.mu_torsion,
@@ -263,6 +288,17 @@ def run_scenario(
                 solver=sc.solver,
             )
             source = ref
+            estimator = None
+            if name == ESTIMATED:
+                estimator = ModelErrorEstimator(
+                    model,
+                    sc.control_period,
+                    sc.est_noise,
+                    position=sc.noise_position,
+                    angle=sc.noise_angle,
+                    contact=sc.noise_contact,
+                    compiled=compiled,
+                )
             if sc.replan:
                 source = Replanner(
                     problem,
@@ -283,14 +319,28 @@ def run_scenario(
                     reduced_pivot_order=sc.replan_reduced_pivot_order,
                 )
                 timings["replan_setup_s"] = source.setup()
-            ctrl = MpcController(tracker, source, qp, p_mpc, ia, compiled=compiled)
+            ctrl = MpcController(
+                tracker,
+                source,
+                qp,
+                p_mpc,
+                ia,
+                compiled=compiled,
+                estimator=estimator,
+                confidence=sc.est_confidence,
+                record=record,
+            )
         with steps(f"mpc: episode {name}") if steps is not None else nullcontext():
             ep = run_episode(ctrl, plant, plan.X[0], sc.T, push=push, noise=noise, name=name)
         timings[f"{name}_s"] = time.perf_counter() - t0
         row = ep.summary(sc.mu_true, goal)
-        if name == "mpc+replan" and sc.replan:
+        if name in ("mpc+replan", ESTIMATED) and sc.replan:
             rp = source.stats.as_dict()
             row.update(replans=rp["replans_ok"], replans_failed=rp["replans_failed"])
+        if name == ESTIMATED:
+            ep.meta["estimates"] = ctrl.estimates
+            m_hat, m_sd = ctrl.estimator.mass()
+            row.update(mass_estimate_kg=m_hat, mass_estimate_sd_kg=m_sd)
         episodes[name] = ep
         rows.append(row)
     return ScenarioResult(sc, episodes, rows, goal, rp, timings)

@@ -238,6 +238,20 @@ class MpcController:
         ``Function.buffer()``); a period whose QP does not pass the step's KKT check is
         redone on the Python path (with its fallback solver). None (default): when
         ``compiled`` is not False, the QP's solver generates C and compiling works.
+    estimator : ModelErrorEstimator, optional
+        Online estimation of the model's error
+        (:class:`casroll.estimator.model_error.ModelErrorEstimator`). With it every period
+        runs on the Python path: the estimated force offset ``Lam d_hat`` is added to the
+        force maps, each force row is tightened by ``confidence`` standard deviations of
+        the predicted force's error (the robust design cone), and the command is realised
+        through the maps with the least squeeze that keeps the first step's rows
+        (:meth:`MpcQP.least_squeeze`) instead of the law's own squeeze (which knows only
+        the model).
+    confidence : float
+        ``k`` of the robust cone: a row ``a^T lambda <= u`` is kept as ``a^T lambda_pred
+        <= u - k sqrt(a^T Sigma_lam a)`` (one-sided probability ``Phi(k)``).
+    record : bool
+        Keep the estimator's per-period read-outs in :attr:`estimates` (for checks).
     """
 
     tracker: Tracker
@@ -247,6 +261,9 @@ class MpcController:
     integral: IntegralAction | None = None
     compiled: bool | None = None
     fast: bool | None = None
+    estimator: object | None = None
+    confidence: float = 2.0
+    record: bool = False
     infeasible_steps: int = 0
     failed_steps: int = 0
 
@@ -272,11 +289,23 @@ class MpcController:
         self._xi0 = np.zeros(NY)
         self._s_ref = 0.0  # the last accepted squeeze (the QP's regularising term)
         self.retried_steps = 0
+        if self.estimator is not None:
+            if self.fast:
+                raise ValueError(
+                    "MpcController: the model-error estimator runs on the Python path; "
+                    "use fast=None or False with an estimator"
+                )
+            if not (math.isfinite(self.confidence) and self.confidence >= 0):
+                raise ValueError(f"confidence must be finite and >= 0, got {self.confidence!r}")
+        self._tau_prev = None
+        self.estimates: list[dict] = []
 
     @cached_property
     def _step(self) -> FastStep | None:
         """The compiled whole period, or None (the Python path)."""
         want = self.fast
+        if self.estimator is not None:
+            return None
         if want is None:
             want = self.compiled is not False and self.qp.solver in C_SOLVERS
         if not want:
@@ -307,6 +336,11 @@ class MpcController:
         self._ref = None
         self._s_ref = 0.0
         self.retried_steps = 0
+        self._tau_prev = None
+        self.estimates = []
+        if self.estimator is not None:
+            self.estimator.reset()
+            self.estimator.functions  # noqa: B018 - compiled (or loaded) now
         if self._step is not None:
             self._step.reset()
         self._f.fns  # noqa: B018 - the Python path serves every period the step refuses
@@ -385,7 +419,21 @@ class MpcController:
         qp = self.qp
         R = ref.sample(t + qp.h * np.arange(qp.N))
         xi = self.integral.xi if self.integral is not None else np.zeros(NY)
-        res, warm = qp.solve(qp.data(maps, y, y1, xi, R, self._s_ref), self._warm)
+        est = self.estimator
+        offset = tight = None
+        if est is not None:
+            est.observe(x)
+            tau_lin = self._tau_prev
+            if tau_lin is None:  # the first period: the tracker's torques at this state
+                r0, r1, r2 = R[:NY, 0], R[NY : 2 * NY, 0], R[2 * NY :, 0]
+                tau_lin = self._f.law(x, r0, r1, r2, self.params)[0]
+            offset, cov = est.force_model(x, tau_lin)
+            Wl, _ = qp.force_rows
+            tight = self.confidence * np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Wl, cov, Wl), 0))
+        res, warm = qp.solve(
+            qp.data(maps, y, y1, xi, R, self._s_ref, force_offset=offset, tightening=tight),
+            self._warm,
+        )
         r0 = R[:NY, 0]
         self.retried_steps += int(res.retried)
         failed = not res.success
@@ -414,8 +462,34 @@ class MpcController:
         if res.violated and not failed:
             self.infeasible_steps += 1
             self._log_infeasible(t, res.slack_force, res.slack_torque)
-        tau, _, ok = self._f.law(x, y, y1, v, self.params)
-        ok = bool(ok[0] > 0.5)
+        if est is None:
+            tau, _, ok = self._f.law(x, y, y1, v, self.params)
+            ok = bool(ok[0] > 0.5)
+        else:  # realised through the maps: the least squeeze keeping the corrected rows
+            s_least, ok = qp.least_squeeze(maps, v, offset, tight)
+            s_used = s_least if ok else res.s
+            lam_c, Lv, e_s, tau_c, Tv, t_s = maps
+            tau = tau_c.ravel() + Tv @ v + s_used * t_s.ravel()
+            est.after_command(x, tau)
+            self._tau_prev = tau
+            if self.record:
+                lam_pred = lam_c.ravel() + Lv @ v + s_used * e_s.ravel() + offset
+                m_hat, m_sd = est.mass()
+                self.estimates.append(
+                    {
+                        "t": t,
+                        "wrench": est.wrench,
+                        "wrench_cov": est.wrench_cov,
+                        # the filtered d of the previous period (None in the first)
+                        "posterior": est.posterior,
+                        "mass": m_hat,
+                        "mass_sd": m_sd,
+                        "lam_pred": lam_pred,
+                        "lam_cov": cov,
+                        "tightening": tight,
+                        "squeeze": s_used,
+                    }
+                )
         if self.integral is not None:
             self.integral.update(dt, r0 - y, freeze=(not ok) or res.violated or failed)
         return Command(

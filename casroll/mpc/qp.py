@@ -355,15 +355,39 @@ class MpcQP:
         )
         return d
 
-    def data(self, maps, y, ydot, xi, R, s_ref: float = 0.0) -> dict:
+    @property
+    def force_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Wl, ub)``: the force rows ``Wl lambda <= ub`` of one constrained step (normal
+        force, pyramid facets and torsion rows of each contact, in that order)."""
+        Wl, ub = self._rows
+        return Wl.copy(), ub.copy()
+
+    def data(
+        self, maps, y, ydot, xi, R, s_ref: float = 0.0, force_offset=None, tightening=None
+    ) -> dict:
         """The QP data ``(h, g, a, lba, uba, lbx, ubx)`` at the measured state: ``maps``
         the affine maps (MAP_OUTPUTS order), ``y, y'`` and ``xi`` (10 each), the
-        reference ``R`` (30 x N: ``[r; r'; r'']`` at the step times)."""
+        reference ``R`` (30 x N: ``[r; r'; r'']`` at the step times).
+
+        ``force_offset`` (8): a known offset of the true contact forces from the maps'
+        (the model error's, :class:`casroll.estimator.model_error.ModelErrorEstimator`),
+        added to ``lam_c``; ``tightening`` (one per force row, :attr:`force_rows`, >= 0
+        [N]): each force row's bound lowered by it (the robust design cone)."""
         R = np.asarray(R, float)
         if R.shape != (3 * NY, self.N):
             raise ValueError(f"MPC reference must be (30, {self.N}), got {R.shape}")
         lam_c, Lv, e_s, tau_c, Tv, t_s = (np.asarray(m, float) for m in maps)
         Wl, ubf = self._rows
+        if force_offset is not None:
+            lam_c = lam_c.ravel() + np.asarray(force_offset, float).ravel()
+        if tightening is not None:
+            tightening = np.asarray(tightening, float).ravel()
+            if tightening.shape != ubf.shape or not np.all(tightening >= 0):
+                raise ValueError(
+                    f"MPC tightening must be {ubf.size} numbers >= 0 (one per force row), "
+                    f"got {tightening}"
+                )
+            ubf = ubf - tightening
         tmax = np.array(self.tau_max)
         Cv = np.vstack([Wl @ Lv, Tv / tmax[:, None], -Tv / tmax[:, None]])
         cs = np.concatenate([Wl @ e_s.ravel(), t_s.ravel() / tmax, -t_s.ravel() / tmax])
@@ -404,6 +428,34 @@ class MpcQP:
             "ubx": np.full(self.n_var, np.inf),
             "v_free": vfree,
         }
+
+    def least_squeeze(self, maps, v, force_offset=None, tightening=None) -> tuple[float, bool]:
+        """``(s, ok)``: the least squeeze that keeps the first step's force and torque rows
+        (with ``force_offset`` and ``tightening`` as in :meth:`data`) at the command ``v``
+        -- a one-variable LP, solved exactly: every row ``c0 + c s <= u`` bounds ``s`` from
+        below (``c < 0``) or above (``c > 0``). ``ok`` False when the bounds cross (no
+        squeeze keeps every row: the QP was infeasible), then ``s`` is the largest lower
+        bound."""
+        lam_c, Lv, e_s, tau_c, Tv, t_s = (np.asarray(m, float) for m in maps)
+        Wl, ubf = self._rows
+        lam0 = lam_c.ravel() + Lv @ np.asarray(v, float)
+        if force_offset is not None:
+            lam0 = lam0 + np.asarray(force_offset, float).ravel()
+        if tightening is not None:
+            ubf = ubf - np.asarray(tightening, float).ravel()
+        tmax = np.array(self.tau_max)
+        tau0 = tau_c.ravel() + Tv @ np.asarray(v, float)
+        c0 = np.concatenate([Wl @ lam0, tau0 / tmax, -tau0 / tmax])
+        c = np.concatenate([Wl @ e_s.ravel(), t_s.ravel() / tmax, -t_s.ravel() / tmax])
+        u = np.concatenate([ubf, np.ones(24)]) - c0
+        tiny = 1e-12 * (1 + np.abs(c).max())
+        lo = u[c < -tiny] / c[c < -tiny]
+        hi = u[c > tiny] / c[c > tiny]
+        s_lo = float(lo.max()) if lo.size else -math.inf
+        s_hi = float(hi.min()) if hi.size else math.inf
+        fixed = np.abs(c) <= tiny
+        ok = s_lo <= s_hi and bool(np.all(u[fixed] >= -1e-9))
+        return (s_lo if s_lo > -math.inf else 0.0), ok
 
     @cached_property
     def solver_fn(self) -> ca.Function:

@@ -49,7 +49,7 @@ import os
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, fields
 from multiprocessing import get_context
@@ -69,7 +69,7 @@ from casroll.sweep.spec import (
     _grid_values,
     distribution_args,
 )
-from ocp.robustness import ABLATION, CONTROLLERS, Scenario, run_scenario
+from ocp.robustness import ABLATION, CONTROLLERS, ESTIMATED, Scenario, run_scenario
 
 __all__ = [
     "FAMILY_PARAMETERS",
@@ -177,11 +177,12 @@ def load_family(path: str | Path | dict, overrides: dict | None = None) -> Famil
     names = f.get("controllers", list(CONTROLLERS))
     if isinstance(names, str):
         names = [w.strip() for w in names.split(",") if w.strip()]
-    bad = [w for w in names if w not in (*CONTROLLERS, ABLATION)] if isinstance(names, list) else 1
+    known = (*CONTROLLERS, ESTIMATED, ABLATION)
+    bad = [w for w in names if w not in known] if isinstance(names, list) else 1
     if bad or not names:
         raise FamilyError(
             f"[family] controllers: unknown {bad if isinstance(bad, list) else names!r}; use a "
-            f"list (or comma-separated string) of {', '.join((*CONTROLLERS, ABLATION))}"
+            f"list (or comma-separated string) of {', '.join(known)}"
         )
     params = data.get("parameters", {})
     if not isinstance(params, dict) or not params:
@@ -321,6 +322,24 @@ def run_draw(spec: FamilySpec, index: int, compiled: bool | None = None) -> list
     return out
 
 
+#: The file of finished draws' rows (JSON lines) a running family appends to in ``--out``.
+PARTIAL = "runs.partial.jsonl"
+
+
+def _read_partial(path: Path) -> list[dict]:
+    """The rows of the finished draws in ``path`` (a draw whose rows are incomplete -- the
+    last line cut by a crash -- is dropped and re-run)."""
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return rows
+
+
 def _worker(args: tuple) -> list[dict]:
     spec, index = args
     logging.getLogger("ocp").setLevel(logging.ERROR)
@@ -344,10 +363,16 @@ def run_family(
                 progress(k, rows)
     else:
         with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
-            for k, r in zip(idx, pool.map(_worker, [(spec, k) for k in idx]), strict=True):
-                rows += r
-                if progress:
-                    progress(k, rows)
+            futures = {pool.submit(_worker, (spec, k)): k for k in idx}
+            try:
+                for fut in as_completed(futures):  # as they finish: progress writes them
+                    r = fut.result()
+                    rows += r
+                    if progress:
+                        progress(futures[fut], rows)
+            except BaseException:  # Ctrl-C or a dead worker: do not wait for the others
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     return sorted(rows, key=lambda r: (r["run"], spec.controllers.index(r["controller"])))
 
 
@@ -558,39 +583,69 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, help="override [family] runs")
     ap.add_argument("--run", type=int, help="run this draw alone (its rows)")
     ap.add_argument("--workers", type=int)
+    ap.add_argument("--controllers", help="override [family] controllers (comma-separated)")
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help=f"continue an interrupted run in --out: skip the draws in its {PARTIAL}",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        spec = load_family(args.file, {"family": {"runs": args.runs}} if args.runs else None)
+        over = {"runs": args.runs} if args.runs else {}
+        if args.controllers:
+            over["controllers"] = args.controllers
+        spec = load_family(args.file, {"family": over} if over else None)
         if args.run is not None and not 0 <= args.run < spec.runs:
             raise FamilyError(f"--run {args.run}: the family has runs 0..{spec.runs - 1}")
         out = Path(args.out)
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise FamilyError(f"--out {out}: not a new or empty folder")
+        partial = out / PARTIAL
+        kept = _read_partial(partial) if args.resume else []
+        if args.resume and not partial.is_file():
+            raise FamilyError(f"--resume: {partial} does not exist (nothing to continue)")
+        if not args.resume and out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise FamilyError(f"--out {out}: not a new or empty folder (or continue: --resume)")
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    idx = [args.run] if args.run is not None else None
+    idx = [args.run] if args.run is not None else list(range(spec.runs))
+    count: dict[int, int] = {}
+    for r in kept:
+        count[r["run"]] = count.get(r["run"], 0) + 1
+    kept = [r for r in kept if count[r["run"]] == len(spec.controllers)]  # whole draws only
+    finished = {r["run"] for r in kept}
+    idx = [k for k in idx if k not in finished]
     done = []
+    out.mkdir(parents=True, exist_ok=True)
 
-    def progress(k, rows):
+    def progress(k, rows):  # every finished draw's rows appended at once: kept on a crash
         done.append(k)
-        print(f"run {k} done ({len(done)} of {len(idx or range(spec.runs))})", flush=True)
+        lines = "".join(json.dumps(r, default=float) + "\n" for r in rows if r["run"] == k)
+        with open(partial, "a", encoding="utf-8") as fh:
+            fh.write(lines)
+        print(f"run {k} done ({len(done)} of {len(idx)})", flush=True)
 
     try:
-        rows = run_family(spec, idx, args.workers, progress)
+        rows = kept + run_family(spec, idx, args.workers, progress)
     except KeyboardInterrupt:
-        print("interrupted: nothing written", file=sys.stderr)
+        print(
+            f"interrupted: the finished draws' rows are kept in {partial} (continue with --resume)",
+            file=sys.stderr,
+        )
         return 130
     except BrokenProcessPool:
         print(
-            "error: a worker process died (killed, or out of memory); nothing written",
+            f"error: a worker process died (killed, or out of memory); the finished draws' "
+            f"rows are kept in {partial} (continue with --resume)",
             file=sys.stderr,
         )
         return 1
     rerun = shlex.join(["python3", "-m", "casroll.sweep.family", args.file, "--out", "RERUN"])
     if args.runs:
         rerun += f" --runs {args.runs}"
+    if args.controllers:
+        rerun += f" --controllers {shlex.quote(args.controllers)}"
+    rows = sorted(rows, key=lambda r: (r["run"], spec.controllers.index(r["controller"])))
     summary = summarize_family(spec, rows, rerun)
     summary["spec"] = {**asdict(spec), "parameters": [asdict(d) for d in spec.parameters]}
     out.mkdir(parents=True, exist_ok=True)
@@ -598,6 +653,7 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", summary_markdown(summary) + "\n")
     plot_family(summary, out / "family_map.png")
+    partial.unlink(missing_ok=True)  # every row is in runs.csv now
     print(summary_markdown(summary))
     return 0 if not any(r["status"] == "error" for r in rows) else 1
 
