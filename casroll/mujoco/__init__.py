@@ -6,5 +6,7 @@ free object); :mod:`casroll.mujoco.state` turns MuJoCo's bodies into casroll sta
 plant and measures each contact's slip, normal force and loss at every step;
 :mod:`casroll.mujoco.compare` compares the loop with casroll's own closed loop;
 :mod:`casroll.mujoco.robust` runs the robustness scenario of ``casroll mpc`` (its three
-controllers, model error, a push, noise) with MuJoCo as the true plant.
+controllers, model error, a push, noise) with MuJoCo as the true plant;
+:mod:`casroll.mujoco.track` tracks a planner's plan in MuJoCo's loop beside casroll's own
+tracked loop (plan -> track).
 """

@@ -425,8 +425,9 @@ def plot_track(tr: MujocoTrackRun, out_dir: Path | str) -> list[Path]:
         ax.plot(cm.U_plan[:, iu], cm.U_plan[:, iv], "--", lw=2, label="planned")
         if cc is not None:
             ax.plot(cc.U_sim[:, iu], cc.U_sim[:, iv], "-", lw=1.6, label="tracked, casroll")
-        ax.plot(cm.U_sim[:, iu], cm.U_sim[:, iv], "-", lw=1.0, label="tracked, MuJoCo")
+        ax.plot(cm.U_sim[:, iu], cm.U_sim[:, iv], "-.", lw=1.0, label="tracked, MuJoCo")
         ax.plot(cm.U_plan[0, iu], cm.U_plan[0, iv], "ko", ms=4, label="planned start")
+        ax.plot(cm.U_sim[0, iu], cm.U_sim[0, iv], "kx", ms=6, label="tracked start (perturbed)")
         title = label
         if label in edges:
             draw_plate_edges(ax, edges[label])
