@@ -55,12 +55,12 @@ import numpy as np
 from casroll.model.contact import Contact, c2_R_c1
 from casroll.model.effector import Arm, ArmLimitError
 from casroll.model.geometry import Surface, check_name
-from casroll.model.layout import POSE_UNITS, Layout, vector
+from casroll.model.layout import POSE_UNITS, Layout, Vector, vector
 from casroll.model.rigid import PITCH_LIMIT, RigidBody, W_inv, W_rpy, rot_rpy, skew
 from casroll.model.states import StartUnreachableError
 from casroll.model.system import ContactFrames, Dynamics, Kinematics, Symbols
 
-__all__ = ["ContactSpec", "FixedSupport", "MultiContactSystem", "multi_layout"]
+__all__ = ["ContactSpec", "FixedSupport", "MultiContactSystem", "lambda_vector", "multi_layout"]
 
 _CHART_UNITS = {"plane": ("m", "m"), "cylinder": ("rad", "m")}
 
@@ -178,6 +178,21 @@ def _coordinates(spec: ContactSpec, k: int) -> tuple[tuple[str, ...], tuple[str,
     return tuple(f"arm{k}.{c}" for c in arm.coordinate_names), tuple(arm.coordinate_units)
 
 
+def lambda_vector(K: int) -> Vector:
+    """The contact forces' layout for ``K`` contacts: ``[F{k}x, F{k}y, F{k}z, M{k}z]`` per
+    contact (blocks ``Ft{k}``, ``Fn{k}``, ``Mz{k}``, ``contact{k}``); for ``K = 2``
+    :data:`~casroll.model.layout.LAMBDA`."""
+    parts, groups = [], []
+    for i in range(1, K + 1):
+        parts += [
+            (f"Ft{i}", (f"F{i}x", f"F{i}y"), ("N", "N")),
+            (f"Fn{i}", (f"F{i}z",), ("N",)),
+            (f"Mz{i}", (f"M{i}z",), ("N m",)),
+        ]
+        groups.append((f"contact{i}", f"Ft{i}", f"Mz{i}"))
+    return vector("lambda", parts, groups=groups)
+
+
 def multi_layout(obj: Surface, contacts: Sequence[ContactSpec]) -> Layout:
     """The :class:`~casroll.model.layout.Layout` of a K-contact system (module docstring).
 
@@ -244,16 +259,7 @@ def multi_layout(obj: Surface, contacts: Sequence[ContactSpec]) -> Layout:
         else:
             tau_parts.append((arm, tn, tu))
     tau = vector("tau", tau_parts, groups=tau_groups)
-    lam_parts, lam_groups = [], []
-    for k in range(K):
-        i = k + 1
-        lam_parts += [
-            (f"Ft{i}", (f"F{i}x", f"F{i}y"), ("N", "N")),
-            (f"Fn{i}", (f"F{i}z",), ("N",)),
-            (f"Mz{i}", (f"M{i}z",), ("N m",)),
-        ]
-        lam_groups.append((f"contact{i}", f"Ft{i}", f"Mz{i}"))
-    lam = vector("lambda", lam_parts, groups=lam_groups)
+    lam = lambda_vector(K)
     ny = nu.size
     y0 = vector("y", [("y", (), ())])
     draft = Layout(q, U, nu, tau, lam, y0, y0)

@@ -1,0 +1,343 @@
+"""The internal-force distribution for K contacts: the least internal force that keeps every
+contact inside its design cone and above ``fn_min``, as a small QP.
+
+Given contact forces ``lam0`` (4K, lambda coordinates of
+:class:`~casroll.model.multi.MultiContactSystem`: ``[Fx, Fy, Fz, Mz]`` per contact, the
+effector's force on the object in the object's contact frame, ``fn = -Fz``) that give the
+object the wrench it needs (``G lam0 = w``, ``G`` the grasp map, 6 x 4K), every other
+choice is ``lam0 + N z`` with ``N`` a basis of the internal forces (the null space of
+``G``: ``4K - 6`` directions for K >= 3 contacts in general position, 2 for K = 2). Two
+steps, as :mod:`casroll.control.squeeze` does for two contacts:
+
+1. **Torsion** (closed form): the internal force that cancels the normal moments ``Mz``
+   in the least-squares sense, with the least norm (``z1 = -pinv(N_M) Mz(lam0)``, ``N_M``
+   the ``Mz`` rows of an orthonormal ``N``). With K >= 3 the moments of the internal forces
+   span all K moments, so they cancel exactly; with K = 2 this is the squeeze module's
+   twist step.
+2. **Squeeze** (QP): over the internal forces that carry no normal moment (the point-contact
+   internal forces, ``3K - 6`` directions; the squeeze alone for K = 2), the least total
+   normal force ``sum_k fn_k`` subject to, at every contact, ``fn_k >= fn_min`` and the
+   design cone ``|Ft_k| <= mu_k fn_k`` as a linearised pyramid of ``facets`` faces:
+   inscribed in the cone (``cone="inner"``: every force it allows is inside the true
+   cone) or circumscribed (``cone="outer"``: a relaxation, for bounds). A tiny
+   ``eps/2 |y|^2`` makes the QP strictly convex; it moves no non-degenerate optimum.
+   For K = 2 the least total normal force is the least squeeze, which is what
+   :func:`~casroll.control.squeeze.internal_force` takes with the exact cone: the inner
+   and outer pyramids bracket it.
+
+When no internal force satisfies every constraint, the result says so (``feasible`` is
+False) and carries the least-bad forces: the smallest uniform violation ``t >= 0`` [N] of
+every cone face and normal-force bound (``a_j . Ft - mu fn <= t``, ``fn_min - fn <= t``),
+the analogue of :func:`~casroll.control.squeeze.least_bad_squeeze`. The QP is solved by
+CasADi's ``conic`` (qpOASES by default; any plugin the installed CasADi has), and every
+answer is checked against the constraints it claims to meet.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from casroll.model.multi import lambda_vector
+
+__all__ = ["ForceDistribution", "InternalForceQP", "internal_basis_k", "wrench_forces"]
+
+#: Relative rank tolerance of the grasp map's and the moment map's SVDs.
+RANK_TOL = 1e-10
+
+_SOLVER_OPTIONS: dict[str, dict] = {
+    "qpoases": {"printLevel": "none", "sparse": False},
+    "osqp": {
+        "osqp": {
+            "verbose": False,
+            "eps_abs": 1e-12,
+            "eps_rel": 1e-12,
+            "polish": True,
+            "max_iter": 100000,
+        }
+    },
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "daqp": {},
+    "highs": {"highs": {"output_flag": False}},
+}
+
+
+def _rows(K: int) -> tuple[list[int], list[int], list[slice]]:
+    """Where ``Fz``, ``Mz`` and ``[Fx, Fy]`` of each contact are in lambda
+    (:func:`~casroll.model.multi.lambda_vector`)."""
+    lam = lambda_vector(K)
+    ks = range(1, K + 1)
+    return (
+        [lam.index(f"F{k}z") for k in ks],
+        [lam.index(f"M{k}z") for k in ks],
+        [lam[f"Ft{k}"] for k in ks],
+    )
+
+
+def _null(Mat: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (columns) of the null space of ``Mat`` (relative rank tolerance)."""
+    _, sv, Vt = np.linalg.svd(Mat)
+    tol = RANK_TOL * (sv[0] if sv.size else 1.0)
+    rank = int(np.sum(sv > tol))
+    return Vt[rank:].T
+
+
+def internal_basis_k(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, N2)``: orthonormal bases of the internal forces (null space of the grasp map
+    ``G``, 6 x 4K) and of those among them with no normal moment at any contact."""
+    G = np.asarray(G, float)
+    K = G.shape[1] // 4
+    if G.shape != (6, 4 * K) or K < 2:
+        raise ValueError(f"grasp map must be 6 x 4K with K >= 2 contacts, got {G.shape}")
+    _, mz, _ = _rows(K)
+    S = np.zeros((K, 4 * K))
+    S[np.arange(K), mz] = 1.0
+    return _null(G), _null(np.vstack([G, S]))
+
+
+def wrench_forces(G: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The least-norm contact forces ``lam0`` with ``G lam0 = w`` (the object's wrench: net
+    force and moment about its centre of mass, world); ``ValueError`` if ``w`` is out of
+    the grasp map's range (the contacts cannot give the object that wrench)."""
+    G, w = np.asarray(G, float), np.asarray(w, float).reshape(6)
+    lam0, *_ = np.linalg.lstsq(G, w, rcond=None)
+    res = float(np.linalg.norm(G @ lam0 - w))
+    if res > 1e-9 * (np.linalg.norm(w) + 1.0):
+        raise ValueError(
+            f"the wrench {w.tolist()} is not in the range of the grasp map (residual "
+            f"{res:.3g}): these contacts cannot give the object that wrench"
+        )
+    return lam0
+
+
+@dataclass(frozen=True)
+class ForceDistribution:
+    """The result of :meth:`InternalForceQP.solve`.
+
+    Attributes
+    ----------
+    lam : (4K) the contact forces chosen (``lam0`` plus an internal force).
+    feasible : bool
+        True when every contact has ``fn >= fn_min`` and lies inside its design pyramid
+        (to 1e-9 relative); False: ``lam`` is the least-bad choice.
+    violation : float
+        The largest violation [N] of a pyramid face or of ``fn >= fn_min`` by ``lam``
+        (<= round-off when feasible; the least-bad ``t`` otherwise).
+    lam_a : (4K) ``lam0`` after the torsion step.
+    fn : (K) normal forces [N]; cone_use : (K) ``|Ft| / (mu fn)`` (the true cone's use,
+        <= 1 inside it).
+    status : str
+        ``"optimal"``, ``"least_bad"``.
+    message : str
+        One line saying what was found.
+    """
+
+    lam: np.ndarray
+    feasible: bool
+    violation: float
+    lam_a: np.ndarray
+    fn: np.ndarray
+    cone_use: np.ndarray
+    status: str
+    message: str = field(default="")
+
+
+@dataclass(frozen=True, eq=False)
+class InternalForceQP:
+    """The K-contact internal-force distribution (module docstring) as a reusable QP.
+
+    Parameters
+    ----------
+    K : int
+        Number of contacts (>= 2).
+    facets : int
+        Faces of the linearised friction pyramid (>= 3).
+    cone : str
+        ``"inner"`` (inscribed pyramid, ``mu cos(pi/facets)`` on each face: conservative)
+        or ``"outer"`` (circumscribed: ``mu`` on each face, a relaxation).
+    solver : str
+        A CasADi ``conic`` plugin (``qpoases``, ``osqp``, ``qrqp``, ``daqp``, ``highs``).
+    eps : float
+        Weight of the strictly convex term ``eps/2 |y|^2`` [1/N].
+    """
+
+    K: int
+    facets: int = 8
+    cone: str = "inner"
+    solver: str = "qpoases"
+    eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if isinstance(self.K, bool) or not isinstance(self.K, int) or self.K < 2:
+            raise ValueError(f"InternalForceQP: K must be an integer >= 2, got {self.K!r}")
+        if isinstance(self.facets, bool) or not isinstance(self.facets, int) or self.facets < 3:
+            raise ValueError(
+                f"InternalForceQP: facets must be an integer >= 3, got {self.facets!r}"
+            )
+        if self.cone not in ("inner", "outer"):
+            raise ValueError(f"InternalForceQP: cone must be 'inner' or 'outer', got {self.cone!r}")
+        if self.solver not in _SOLVER_OPTIONS or not ca.has_conic(self.solver):
+            have = [s for s in _SOLVER_OPTIONS if ca.has_conic(s)]
+            raise ValueError(
+                f"InternalForceQP: solver {self.solver!r} is not available; use one of {have}"
+            )
+        if not (isinstance(self.eps, (int, float)) and math.isfinite(self.eps) and self.eps > 0):
+            raise ValueError(f"InternalForceQP: eps must be a finite number > 0, got {self.eps!r}")
+
+    @property
+    def face_normals(self) -> np.ndarray:
+        """``(facets, 2)`` unit normals ``a_j`` of the pyramid's faces in the tangent plane."""
+        th = 2 * np.pi * np.arange(self.facets) / self.facets
+        return np.stack([np.cos(th), np.sin(th)], axis=1)
+
+    @property
+    def face_mu(self) -> float:
+        """Factor on ``mu`` of every face: ``cos(pi / facets)`` inner, 1 outer."""
+        return math.cos(math.pi / self.facets) if self.cone == "inner" else 1.0
+
+    def _conic(self, n_var: int, n_con: int) -> ca.Function:
+        opts = {"error_on_fail": False, **_SOLVER_OPTIONS[self.solver]}
+        said = io.StringIO()  # qpOASES prints its banner on stdout when built
+        with contextlib.redirect_stdout(said):
+            return ca.conic(
+                f"internal_force_{self.solver}",
+                self.solver,
+                {"h": ca.Sparsity.dense(n_var, n_var), "a": ca.Sparsity.dense(n_con, n_var)},
+                opts,
+            )
+
+    @cached_property
+    def _solvers(self) -> dict:
+        return {}
+
+    def _solver(self, n_var: int, n_con: int) -> ca.Function:
+        key = (n_var, n_con)
+        if key not in self._solvers:
+            self._solvers[key] = self._conic(n_var, n_con)
+        return self._solvers[key]
+
+    # ------------------------------------------------------------------ the problem
+    def constraints(self, lam_a: np.ndarray, N2: np.ndarray, fn_min: float, mu) -> tuple:
+        """``(Ay, b, c)``: the rows ``Ay y <= b`` (per contact: the pyramid's faces, then
+        ``fn >= fn_min``) and the objective's gradient ``c`` (``sum fn = const + c . y``) of
+        the squeeze step, for ``lam = lam_a + N2 y``."""
+        K = self.K
+        fz, _, ft = _rows(K)
+        mu = self._mu(mu)
+        a, kf = self.face_normals, self.face_mu
+        rows, rhs = [], []
+        c = np.zeros(N2.shape[1])
+        for k in range(K):
+            fa, fb = -lam_a[fz[k]], -N2[fz[k], :]
+            ta, tb = lam_a[ft[k]], N2[ft[k], :]
+            m = kf * mu[k]
+            rows.append(a @ tb - m * fb[None, :])  # a_j . Ft - m fn <= 0
+            rhs.append(m * fa - a @ ta)
+            rows.append(-fb[None, :])  # fn_min - fn <= 0
+            rhs.append(np.array([fa - fn_min]))
+            c += fb
+        return np.vstack(rows), np.concatenate(rhs), c
+
+    def _mu(self, mu) -> np.ndarray:
+        m = np.broadcast_to(np.asarray(mu, float), (self.K,)).copy()
+        if not np.all(np.isfinite(m)) or np.any(m <= 0):
+            raise ValueError(f"InternalForceQP: mu must be > 0 at every contact, got {m.tolist()}")
+        return m
+
+    # ------------------------------------------------------------------ solving
+    def torsion(self, G: np.ndarray, lam0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(lam_a, N2)``: step 1 (least-squares cancellation of the normal moments by the
+        least internal force) and the basis of the moment-free internal forces."""
+        _, mz, _ = _rows(self.K)
+        N, N2 = internal_basis_k(G)
+        NM = N[mz, :]
+        z1 = -np.linalg.pinv(NM, rcond=RANK_TOL) @ lam0[mz]
+        return lam0 + N @ z1, N2
+
+    def solve(self, G, lam0, fn_min: float, mu) -> ForceDistribution:
+        """The distribution for the grasp map ``G`` (6 x 4K), forces ``lam0`` (4K) with the
+        wrench the object needs, ``fn_min`` [N] and the design friction ``mu`` (a number or
+        one per contact; the design cone's, e.g. ``cone_margin`` times the real one's)."""
+        G = np.asarray(G, float)
+        lam0 = np.asarray(lam0, float).reshape(-1)
+        if G.shape != (6, 4 * self.K) or lam0.shape != (4 * self.K,):
+            raise ValueError(
+                f"InternalForceQP(K={self.K}): G must be 6 x {4 * self.K} and lam0 "
+                f"{4 * self.K} long, got {G.shape} and {lam0.shape}"
+            )
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(lam0))):
+            raise ValueError("InternalForceQP: G and lam0 must be finite")
+        fn_min = float(fn_min)
+        if not (math.isfinite(fn_min) and fn_min >= 0):
+            raise ValueError(f"InternalForceQP: fn_min must be finite and >= 0, got {fn_min!r}")
+        mu = self._mu(mu)
+        lam_a, N2 = self.torsion(G, lam0)
+        Ay, b, c = self.constraints(lam_a, N2, fn_min, mu)
+        scale = float(np.linalg.norm(lam0)) + fn_min + 1.0
+        tol = 1e-9 * scale
+        m = N2.shape[1]
+        if m > 0:
+            y = self._qp(np.eye(m) * self.eps, c, Ay, b)
+            viol = float(np.max(Ay @ y - b)) if y is not None else math.inf
+        else:
+            y, viol = np.zeros(0), float(np.max(-b))
+        if y is not None and viol <= tol:
+            lam = lam_a + N2 @ y
+            return self._result(
+                lam,
+                lam_a,
+                True,
+                viol,
+                mu,
+                "optimal",
+                "every contact inside its design cone with fn >= fn_min",
+            )
+        # Least-bad: min t + eps/2 |y|^2, Ay y - t <= b, t >= 0.
+        H = np.zeros((m + 1, m + 1))
+        H[:m, :m] = np.eye(m) * self.eps
+        H[m, m] = self.eps
+        g = np.zeros(m + 1)
+        g[m] = 1.0
+        A_t = np.hstack([Ay, -np.ones((Ay.shape[0], 1))])
+        yt = self._qp(H, g, A_t, b, lbx=np.r_[np.full(m, -np.inf), 0.0])
+        if yt is None:
+            raise RuntimeError(
+                f"InternalForceQP: the least-bad problem failed with {self.solver} "
+                "(it is always feasible): the QP solver did not converge"
+            )
+        y, t = yt[:m], float(yt[m])
+        lam = lam_a + N2 @ y
+        viol = float(np.max(Ay @ y - b))
+        worst = int(np.argmax(np.max((Ay @ y - b).reshape(self.K, -1), axis=1))) + 1
+        return self._result(
+            lam,
+            lam_a,
+            False,
+            viol,
+            mu,
+            "least_bad",
+            f"no internal force keeps every contact inside its design cone with fn >= "
+            f"fn_min; the least-bad one exceeds them by {t:.4g} N (worst: contact {worst})",
+        )
+
+    def _qp(self, H, g, A, b, lbx=None) -> np.ndarray | None:
+        n, nc = A.shape[1], A.shape[0]
+        S = self._solver(n, nc)
+        lbx = np.full(n, -np.inf) if lbx is None else lbx
+        sol = S(h=H, g=g, a=A, lba=-np.inf, uba=b, lbx=lbx, ubx=np.inf)
+        w = np.array(sol["x"], float).reshape(-1)
+        return w if np.all(np.isfinite(w)) else None
+
+    def _result(self, lam, lam_a, feasible, viol, mu, status, message) -> ForceDistribution:
+        fz, _, ft = _rows(self.K)
+        fn = -lam[fz]
+        tang = np.array([np.linalg.norm(lam[i]) for i in ft])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            use = np.where(fn > 0, tang / (mu * fn), np.inf)
+        return ForceDistribution(lam, feasible, viol, lam_a, fn, use, status, message)
