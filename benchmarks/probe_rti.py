@@ -20,7 +20,15 @@ the sparse KKT matrix and its LU factorization and solve; after each step the wi
 :meth:`Replanner.check` (every NLP row and bound to 1e-6), the same check IPOPT's window
 must pass. IPOPT's warm re-solve of the same window is the reference row.
 
-Run: ``python3 benchmarks/probe_rti.py``. Threads pinned to one. Prints one table.
+Second table (``--ipopt``, the default window of today's re-planner: Radau 2, the
+effectors' poses eliminated, ``ocp.reduced``): real-time iterations as IPOPT's own Newton
+steps. From the same warm start as the re-planner (its previous accepted window, shifted),
+IPOPT is stopped after 1, 2 and 3 iterations and the point gets the plan check; the
+re-planner's default (IPOPT ended at the first iterate passing the check,
+``Replanner.stop_at_check``) and the solve on to IPOPT's tolerance are the reference rows.
+All rows of one window start from the same point; CPU and wall time per window.
+
+Run: ``python3 benchmarks/probe_rti.py [--ipopt]``. Threads pinned to one. Prints one table.
 """
 
 from __future__ import annotations
@@ -105,7 +113,83 @@ def newton(rp: Replanner, V, lg, lx, lbx, ubx, update: bool):
             lg[wg], lx[wx] = 0.0, 0.0
 
 
+def ipopt_rows(problem, plan, times) -> dict:
+    """The second table's rows (module docstring): name -> [(cpu ms, wall ms, passed)]."""
+    from casroll.ocp import checks
+
+    system = problem.system
+    rp = Replanner(problem, plan, 1e-3, period=0.1, window=1.0, N=20)
+    rp.setup()
+    red = rp.window_nlp
+    nlp = red._built[0]
+    solvers = {}
+    for k in (1, 2, 3, None):
+        opts = rp.planner._options(True, None, nlp["derivatives"])
+        opts["ipopt"]["mumps_pivot_order"] = red.pivot_order
+        if k is not None:
+            opts["ipopt"].update(max_iter=k, acceptable_iter=k + 1)
+        name = f"probe_k{k or 0}"
+        solvers[k] = checks.nlpsol(name, nlp["nlp"], opts)
+    iv, ig = red.var_index, red.row_index
+    rows: dict = {}
+    rng = np.random.default_rng(0)
+    for t in times:
+        xm = plan.state([t])[0].copy()
+        xm[system.layout.x["X2"]] += rng.normal(0, 0.5e-3, 3)  # the object's position
+        args, warm = rp.window_args(t, xm)
+        if warm:
+            r = {"p": args["p"], "lbx": args["lbx"][iv], "ubx": args["ubx"][iv]}
+            r.update(lbg=args["lbg"][ig], ubg=args["ubg"][ig], x0=args["x0"][iv])
+            r.update(lam_x0=args["lam_x0"][iv], lam_g0=args["lam_g0"][ig])
+            for k, S in solvers.items():
+                t0, c0 = time.perf_counter(), time.process_time()
+                sol = S(**r)
+                V = red.expand(np.array(sol["x"]).ravel(), args["lbx"][: red.lift.size1_out(0)])
+                ok = rp.check(V, args["lbx"], args["ubx"]) is None
+                label = (
+                    f"IPOPT stopped after {k} iteration{'s' if k > 1 else ''}, then the check"
+                    if k is not None
+                    else "IPOPT on to tol (stop_at_check=False), then the check"
+                )
+                rows.setdefault(label, []).append(
+                    (1e3 * (time.process_time() - c0), 1e3 * (time.perf_counter() - t0), ok)
+                )
+        t0, c0 = time.perf_counter(), time.process_time()
+        rp.replan(t, xm)
+        if warm:
+            its = rp.last.meta["iterations"]
+            rows.setdefault("re-planner default (stop at the check), all in", []).append(
+                (1e3 * (time.process_time() - c0), 1e3 * (time.perf_counter() - t0), True, its)
+            )
+    return rows
+
+
 def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ipopt", action="store_true", help="the second table only")
+    if ap.parse_args().ipopt:
+        logging.basicConfig(level=logging.WARNING)
+        system = paper_system()
+        problem = grasp_adaptation_problem(system, N=40)
+        plan = GraspPlanner(problem, quiet=True).solve()
+        rows = ipopt_rows(problem, plan, np.arange(0.1, 2.0, 0.1))
+        w = max(map(len, rows))
+        print(f"{'path':{w}s} | CPU ms: median p90 | wall ms: median p90 | windows passing")
+        print("-" * (w + 62))
+        for name, vals in rows.items():
+            a = np.array([v[:3] for v in vals], float)
+            its = [v[3] for v in vals if len(v) > 3]
+            extra = (
+                f" (iterations median {np.median(its):.0f}, {min(its)}-{max(its)})" if its else ""
+            )
+            print(
+                f"{name:{w}s} | {np.median(a[:, 0]):7.1f} {np.percentile(a[:, 0], 90):6.1f} | "
+                f"{np.median(a[:, 1]):7.1f} {np.percentile(a[:, 1], 90):6.1f} | "
+                f"{int(a[:, 2].sum()):2d} of {len(a):2d}{extra}"
+            )
+        return
     logging.basicConfig(level=logging.WARNING)
     system = paper_system()
     problem = grasp_adaptation_problem(system, N=40)

@@ -85,8 +85,8 @@ class CheckStop(ca.Callback):
     over is still decided by :meth:`Replanner.check` on the returned point; the rows'
     tolerance here is half the check's, so that a stopped solve passes it.
 
-    :attr:`stopped` says whether the last solve was ended here; :meth:`arm` resets the
-    count before a solve."""
+    ``stopped`` says whether the last solve was ended here; :meth:`arm` resets the count
+    before a solve."""
 
     def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, tol: float, min_iter: int = 1):
         ca.Callback.__init__(self)
