@@ -255,3 +255,45 @@ def test_a_plan_with_a_paper_task_is_refused(plans, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "takes no plan" in err and err.count("\n") == 0
     assert not out.exists()
+
+
+def test_lost_grasp_exit_1_results_kept_and_marked(plans, tmp_path, capsys):
+    """MuJoCo's friction 0.3x the model's: the plates slide off the ball at once; the run
+    stops at the first MuJoCo step without contact 1, exit 1 naming it, files kept."""
+    out = tmp_path / "run"
+    argv = ["mujoco", "track", str(plans["match"]), "--true-state", "--friction-scale", "0.3"]
+    assert main([*argv, "--out", str(out), *SHORT]) == 1
+    err = capsys.readouterr().err
+    assert "the grasp was lost: contact 1 lost at t = " in err and "marked INCOMPLETE" in err
+    assert (out / "INCOMPLETE").is_file() and not (out / "summary.json").exists()
+    s = json.loads((out / "track_summary.json").read_text())
+    lost = s["contacts"]["lost"]
+    assert lost["contact"] == 1
+    with np.load(out / "track_contacts.npz") as d:
+        found, t = d["found"], d["t"]
+    i = int(np.argmin(np.abs(t - lost["t"])))
+    assert not found[i, 0] and found[:i].all()  # contact 1 missing first at the lost step
+    assert SimResult.load(out / "track.npz").t[-1] < s["plan_T"]
+
+
+def test_mujocos_object_is_the_configured_one(plans):
+    """The MuJoCo model the track builds holds the configured 2.0 kg ball (and its
+    inertia, 2/5 m r^2), not the tracker's 2.2 kg: read back from MuJoCo's compiled model."""
+    from casroll.mujoco.loop import loop_contact_settings
+    from casroll.mujoco.scene import build_model
+    from casroll.mujoco.track import prepare_track
+
+    cfg = load_config()
+    p = prepare_track(cfg, plans["match"])
+    assert p.model.obj_body.mass == pytest.approx(2.2) and p.plant.obj_body.mass == 2.0
+    X = p.model.layout.x
+    loci = {
+        "effector1": p.x0[X["U1"]][None],
+        "object": np.vstack([p.x0[X["U2"]], p.x0[X["U4"]]]),
+        "effector2": p.x0[X["U3"]][None],
+    }
+    model = build_model(p.model, loci, loop_contact_settings(0.5), p.plant_model)[0]
+    body = model.body("object")
+    r = cfg["model"]["object_size"][0]
+    assert float(body.mass[0]) == pytest.approx(2.0, rel=1e-12)
+    assert np.allclose(body.inertia, 0.4 * 2.0 * r**2, rtol=1e-9)
