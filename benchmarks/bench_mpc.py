@@ -11,12 +11,13 @@ Prints one table: per-call wall and CPU times (median and 90th percentile) of
   step (:mod:`casroll.mpc.step`: the whole period in C, daqp linked in, called through
   ``Function.buffer()``), and the compiled step's C call alone;
 * one re-plan of the grasp at N = 20 (window 1 s, warm-started from the previous window,
-  then the plan check), 19 along the plan with 0.5 mm noise on the measured object
-  position: the whole re-plan, IPOPT's share and the Python outside it, for the default
-  window (Radau 2, the effectors' poses eliminated: ``ocp.reduced``), the same window
-  with all 38 states (the default before), the reduced window with MUMPS' METIS
-  ordering, Radau 3 (the offline plan's degree), the settings before issue 13's speed
-  work and Radau 1 (with how far the handed-over contact points are from degree 3's);
+  then the plan check), 19 along the plan with 0.5 mm noise on the measured object position:
+  the whole re-plan, IPOPT's share and the Python outside it, for the default window (Radau
+  2, the effectors' poses eliminated: ``ocp.reduced``, a warm solve ended at the first
+  iterate that passes the plan check: ``Replanner.stop_at_check``), the same window solved
+  on to IPOPT's tolerance, the same window with all 38 states, the reduced window with
+  MUMPS' METIS ordering, Radau 3 (the offline plan's degree), the settings before issue 13's
+  speed work and Radau 1 (with how far the handed-over contact points are from degree 3's);
   the cost against the same windows solved to tol 1e-8, all interleaved.
   ``--replan-only``: only these rows.
 
@@ -201,6 +202,7 @@ def measure(args) -> list:
 #: speed work (tol 1e-6, mu_init 1e-5, the last interval repeated past the window's end).
 REPLAN_CONFIGS = (
     ("Radau 2 (defaults: reduced window)", {}),
+    ("Radau 2, reduced, IPOPT on to tol (stop_at_check=False)", dict(stop_at_check=False)),
     ("Radau 2, full window (reduced='off')", dict(reduced="off")),
     ("Radau 2, reduced, METIS ordering", dict(reduced_pivot_order=5)),
     ("Radau 3 (reduced)", dict(collocation=Collocation(3))),
@@ -211,7 +213,11 @@ REPLAN_CONFIGS = (
     ("Radau 1 (reduced)", dict(collocation=Collocation(1))),
 )
 #: Configurations whose cost is compared with the tol-1e-8 optimum of the same windows.
-SUBOPTIMALITY = ("Radau 2 (defaults: reduced window)", "Radau 3 (reduced)")
+SUBOPTIMALITY = (
+    "Radau 2 (defaults: reduced window)",
+    "Radau 2, reduced, IPOPT on to tol (stop_at_check=False)",
+    "Radau 3 (reduced)",
+)
 #: The reference the other degrees' handed-over contact points are compared with.
 BASE = "Radau 3 (reduced)"
 #: Pairs whose handed-over references are compared (the same NLP, two formulations).
