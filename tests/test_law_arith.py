@@ -216,3 +216,23 @@ def test_compiled_entries_equal_the_vm_bitwise(system, pair):
         law(args[0][:-1], *args[1:])  # index-ok: one entry short
     with pytest.raises(TypeError):
         law(*args[:4])
+
+
+def test_without_python_headers_the_buffer_entry(pair, monkeypatch, caplog):
+    """No ``Python.h``: ``entry="auto"`` falls back to the buffer entry (logged, the same
+    numbers), ``entry="extension"`` is a CompilerError naming the missing headers."""
+    import logging
+
+    from casroll.codegen import CompilerError
+
+    tracker = pair["I"][0]
+    paths = dict(sysconfig.get_paths(), include="/nonexistent-include")
+    monkeypatch.setattr(sysconfig, "get_paths", lambda *a, **k: paths)
+    with caplog.at_level(logging.INFO, logger="casroll.codegen"):
+        law = compiled_law(tracker)
+    assert law.path == "compiled" and law.entry == "buffer"
+    assert "Python.h" in caplog.text and "buffer()" in caplog.text
+    with pytest.raises(CompilerError, match=r"Python\.h"):
+        compiled_law(tracker, entry="extension")
+    with pytest.raises(ValueError, match="entry must be one of auto, extension, buffer"):
+        compiled_law(tracker, entry="fast")
