@@ -41,9 +41,11 @@ Stable public API
     ``load(out_dir=None) -> CompiledModel``, ``build(tracker=None, out_dir=None, ...) ->
     CompiledModel``. ``CompiledModel`` is a ``CompiledLibrary`` that also takes short names
     (``"law"``, ``"rollout"``, ``"f"``) and keeps ``.direct`` and ``.model``/``.out_dir``.
-``compiled_law(tracker, evaluation="auto") -> CompiledLaw``
-    The tracker's law for numeric calls as compiled C (about 1 us per call instead of
-    the SX VM's 112 us); ``.path`` says ``"compiled"`` or ``"vm"`` (no compiler, or asked).
+``compiled_law(tracker, evaluation="auto", entry="auto") -> CompiledLaw``
+    The tracker's law for numeric calls as compiled C (about 0.7 us per call through a
+    small compiled Python entry, instead of the SX VM's 75 us); ``.path`` says
+    ``"compiled"`` or ``"vm"`` (no compiler, or asked), ``.entry`` ``"extension"`` or
+    ``"buffer"``.
 ``CodegenError`` (``CompilerError``, ``OutputDirError``)
     Every failure: one message that says what is wrong and what to do.
 
