@@ -51,16 +51,17 @@ OPS = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
 def counts(tracker) -> str:
-    """SX instructions of the law's generated core (without the fallback search) and
-    its divisions, square roots and sin/cos."""
+    """SX instructions of the law's generated core (without the fallback search) and its
+    floating-point operations by kind (squares and doublings counted as multiplications)."""
     L = tracker.lean_terms
     core = cse_function(
         "core", L.ins, [L.tau_a, L.t_s, L.lam_a, L.e_s, L.s_feas, L.cone_ok, *L.fallback]
     )
     c = collections.Counter(OPS.get(core.instruction_id(k)) for k in range(core.n_instructions()))
     return (
-        f"{core.n_instructions()} instr, {c['OP_DIV']} div, {c['OP_SQRT']} sqrt, "
-        f"{c['OP_SIN'] + c['OP_COS']} sin/cos"
+        f"{core.n_instructions()} instr: {c['OP_MUL'] + c['OP_SQ'] + c['OP_TWICE']} mul, "
+        f"{c['OP_ADD'] + c['OP_SUB'] + c['OP_NEG']} add/sub, {c['OP_DIV']} div, "
+        f"{c['OP_SQRT']} sqrt, {c['OP_SIN'] + c['OP_COS']} sin/cos"
     )
 
 
