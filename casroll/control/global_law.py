@@ -83,9 +83,10 @@ class GlobalTracker:
         ``squeeze="target"``: each contact's normal force the squeeze aims at [N] (their
         sum is ``2 fn_target``).
     squeeze : ``"target"`` or ``"cone"``
-        ``"cone"``: the internal forces of the RPY law (:func:`casroll.control.squeeze.
-        internal_force` on :func:`~casroll.control.squeeze.internal_basis`): the twist
-        cancels the normal moments, the squeeze is the smallest that keeps both contacts at
+        ``"cone"``: the internal forces of the RPY law
+        (:func:`~casroll.control.squeeze.internal_force` on
+        :func:`~casroll.control.squeeze.internal_basis`): the twist cancels the normal
+        moments, the squeeze is the smallest that keeps both contacts at
         ``fn >= fn_min`` inside the cone ``|Ft| <= mu fn``, or the least-bad one
         (``cone_failures`` records the times it had to be).
     fn_min, mu : float
