@@ -228,6 +228,7 @@ def test_a_plan_for_another_model_is_refused(plans, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0, err
     assert "was made for another model" in err and "object_body.mass: 2.0 (plan)" in err
+    assert "casroll mujoco track --allow-model-mismatch" in err
     assert not out.exists()
 
 
@@ -297,3 +298,13 @@ def test_mujocos_object_is_the_configured_one(plans):
     r = cfg["model"]["object_size"][0]
     assert float(body.mass[0]) == pytest.approx(2.0, rel=1e-12)
     assert np.allclose(body.inertia, 0.4 * 2.0 * r**2, rtol=1e-9)
+
+
+def test_a_plan_for_another_model_on_purpose(plans, tmp_path):
+    """``--allow-model-mismatch``: tracked, the differences listed in the summary."""
+    out = tmp_path / "run"
+    argv = ["mujoco", "track", str(plans["paper"]), "--allow-model-mismatch", "--true-state"]
+    assert main([*argv, "--out", str(out), *SHORT]) == 0
+    s = json.loads((out / "track_summary.json").read_text())
+    assert any(m.startswith("object_body.mass: 2.0 (plan) != 2.2") for m in s["model_mismatch"])
+    assert s["plan_model_hash"] != s["model_hash"]

@@ -77,6 +77,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="PLAN.npz",
         help="with track: a plan written by 'casroll plan' for the configured model",
     )
+    p.add_argument(
+        "--allow-model-mismatch",
+        action="store_true",
+        help="with track: track a plan made for another model on purpose (the differences "
+        "are listed in the summary); without it such a plan is refused (exit status 2)",
+    )
     state = p.add_mutually_exclusive_group()
     state.add_argument(
         "--estimator",
@@ -124,6 +130,11 @@ def prepare(args: argparse.Namespace, cfg: dict):
             f"casroll mujoco {args.task} takes no plan ({plan}); to track a plan use "
             f"casroll mujoco track {plan}"
         )
+    if args.task != "track" and getattr(args, "allow_model_mismatch", False):
+        raise ConfigError(
+            f"casroll mujoco {args.task}: --allow-model-mismatch is for casroll mujoco track "
+            f"PLAN.npz (a plan made for another model); drop it"
+        )
     if args.task == "robustness":
         return _prepare_robustness(args, cfg)
     m = cfg["mujoco"]
@@ -152,7 +163,8 @@ def prepare(args: argparse.Namespace, cfg: dict):
     if args.task == "track":
         from casroll.mujoco.track import prepare_track
 
-        return prepare_track(cfg, Path(plan))  # bad file, another model's plan: exit 2
+        # bad file, another model's plan (unless --allow-model-mismatch): exit 2
+        return prepare_track(cfg, Path(plan), allow_model_mismatch=args.allow_model_mismatch)
     return prepare_task(cfg, args.task)
 
 

@@ -74,7 +74,7 @@ from casroll.sim.simulator import Simulator, Tolerances
 from ocp.compare import LOCI, Comparison, compare, draw_plate_edges, plan_reference
 from ocp.compare import perturbed_state as _perturbed_state
 from ocp.jobs import load_plan_for, planning_model
-from ocp.plan import Plan
+from ocp.plan import Plan, PlanModelError
 
 __all__ = [
     "NAME",
@@ -89,6 +89,7 @@ __all__ = [
 #: The file stem of a plan -> track run (``track.npz``, ``track_contacts.npz``, ...).
 NAME = "track"
 _BLOCKS = ("U1", "U2", "U3", "U4")
+_MISMATCH_OPTION = "casroll mujoco track --allow-model-mismatch"
 
 
 @dataclass
@@ -146,9 +147,13 @@ def prepare_track(
     options = options or options_from_config(cfg)
     source = "(in memory)" if isinstance(plan, Plan) else str(plan)
     model = planning_model(cfg)
-    plan, mismatch = load_plan_for(
-        plan if isinstance(plan, Plan) else Path(plan), model, allow_model_mismatch
-    )
+    try:
+        plan, mismatch = load_plan_for(
+            plan if isinstance(plan, Plan) else Path(plan), model, allow_model_mismatch
+        )
+    except PlanModelError as err:  # name this command's option, not compare's
+        text = str(err).replace("casroll compare --allow-model-mismatch", _MISMATCH_OPTION)
+        raise PlanModelError(text) from None
     T, rate = float(plan.T), options.control_rate
     periods = round(T * rate)
     if periods < 1 or abs(periods / rate - T) > 1e-9:
