@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from casroll.arms.scenes import puma_pair
 from casroll.base.files import load_npz
 from casroll.model.attitude import quat_from_rpy, quat_multiply, quat_rotation
 from casroll.model.geometry import Ellipsoid
@@ -333,3 +334,11 @@ def test_a_run_saves_and_reads_back(tumble, tmp_path):
     assert_allclose(data["residual_gap"], run.residuals["gap"], rtol=0, atol=0)
     assert data["switches"].shape == (len(run.switches), 8)
     assert json.loads(str(data["layout"]))["x"]["labels"] == list(run.layout.x.labels)
+
+
+def test_joint_space_arms_are_refused():
+    system = puma_pair(name="gpuma")
+    with pytest.raises(ValueError, match="free effectors"):
+        GlobalSystem.of(system)
+    with pytest.raises(ValueError, match="free effectors"):
+        GlobalSimulator(system)

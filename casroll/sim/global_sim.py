@@ -247,6 +247,7 @@ class GlobalSimulator:
             self.atlases[key] = a
         self._systems: dict[tuple[int, ...], GlobalSystem] = {}
         self._steps: dict[tuple[int, ...], ca.Function] = {}
+        self.system_for()  # refuses arms that are not free effectors, at once
 
     # ------------------------------------------------------------------ systems
     def system_for(self, charts: tuple[int, int, int, int] = (0, 0, 0, 0)) -> GlobalSystem:
