@@ -308,3 +308,32 @@ def test_a_plan_for_another_model_on_purpose(plans, tmp_path):
     s = json.loads((out / "track_summary.json").read_text())
     assert any(m.startswith("object_body.mass: 2.0 (plan) != 2.2") for m in s["model_mismatch"])
     assert s["plan_model_hash"] != s["model_hash"]
+
+
+def test_two_ur5s_track_a_plan_in_mujoco(tmp_path):
+    """Joint-space arms: a short grasp-adaptation plan for two UR5s (the shipped URDF),
+    tracked with MuJoCo's state: MuJoCo's loop within the doubled targets of casroll's
+    (measured 4 um loci, 5 um object), both 2-3 mm from the plan (the perturbed start);
+    the tracked run reads back through export."""
+    from casroll.mujoco.run import options_from_config
+    from casroll.mujoco.track import track_plan
+    from casroll.ocp import GraspPlanner
+    from casroll.ocp.jobs import planning_model
+    from ocp.problem import grasp_adaptation_problem
+
+    cfg = load_config(overrides=["model.arms=ur5", "simulate.compiled=no"])
+    c = cfg["control"]
+    prob = grasp_adaptation_problem(
+        planning_model(cfg), shift=0.01, move_time=0.15, T=0.2, N=6, mu=c["mu"],
+        fn_min=c["fn_min"], edge_margin=cfg["plan"]["edge_margin"],
+    )  # fmt: skip
+    plan = GraspPlanner(prob, quiet=True).solve()
+    tr = track_plan(plan, cfg, options_from_config(cfg, estimator=False))
+    s, v = tr.summary, tr.summary["mujoco_vs_casroll"]
+    assert tr.lost is None and v["ok"], v["checks"]
+    assert v["checks"]["contact_loci"]["target"] == 2.0  # the joint-space arms' targets
+    assert max(v["loci_mm"]) < 0.1 and v["object_position_mm"] < 0.1
+    assert min(s["planned_vs_mujoco"]["loci_max_mm"]) > 2.0
+    tr.save(tmp_path)
+    argv = ["export", str(tmp_path / "track.npz"), "--set", "model.arms=ur5"]
+    assert main([*argv, "--out", str(tmp_path / "e"), "-q"]) == 0
