@@ -222,6 +222,19 @@ def test_track_run_exports(ekf_run, tmp_path):
     assert (tmp_path / "e" / "track.csv").is_file()
 
 
+def test_track_run_in_the_viewer(ekf_run, tmp_path):
+    """The 3-D viewer (casroll[viewer]) animates MuJoCo's tracked run as any run."""
+    pytest.importorskip("meshcat")
+    from casroll.io.recording import load_recording
+    from casroll.scenario.config import build_system
+    from casroll.show.viewer import write_html
+
+    rec = load_recording(ekf_run[1] / "track.npz")
+    assert rec.kind == "run"
+    path = write_html(build_system(load_config()), rec, tmp_path / "track_3d")
+    assert path.is_file() and path.stat().st_size > 10_000
+
+
 def test_a_plan_for_another_model_is_refused(plans, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["mujoco", "track", str(plans["paper"]), "--out", str(out)]) == 2
