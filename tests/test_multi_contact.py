@@ -513,3 +513,111 @@ def test_distribution_bad_input():
         qp.solve(np.eye(6, 12), np.zeros(12), 1.0, [0.5, 0.0, 0.5])
     with pytest.raises(ValueError, match="not in the range"):
         wrench_forces(np.eye(6, 12) * np.r_[1, 1, 1, 1, 1, 0][:, None], np.ones(6))
+
+
+@pytest.mark.parametrize("elevation", [-0.3, 0.2])
+def test_symmetric_three_finger_static_optimum(elevation):
+    """Three fingers at azimuths 0, 120, 240 deg and elevation b hold the ball (mass m)
+    still. By symmetry and moment balance each finger's force lies in its meridian plane:
+    the normal force fn inward and ft along the meridian with 3 (ft cos b - fn sin b) = m g,
+    so ft = (m g / 3 + fn sin b) / cos b, and ft <= mu fn gives the least normal force
+    fn* = max(fn_min, m g / (3 (mu cos b - sin b))) (feasible iff mu > tan b). The
+    inscribed and circumscribed pyramids bracket 3 fn*, closing as the facets grow."""
+    sys, dirs, eff = _finger_system(elevation)
+    x = _state(sys, dirs, eff)
+    G = _np(sys.grasp_map(x))
+    m, g = sys.obj_body.mass, 9.81
+    w = np.r_[0.0, 0.0, m * g, 0.0, 0.0, 0.0]
+    mu, fn_min = 0.6, 1.0
+    b = elevation
+    fn_star = max(fn_min, m * g / (3 * (mu * math.cos(b) - math.sin(b))))
+    lam0 = wrench_forces(G, w)
+    sums = {}
+    for cone, nf in itertools.product(("inner", "outer"), (8, 512)):
+        r = InternalForceQP(3, nf, cone).solve(G, lam0, fn_min, mu)
+        assert r.feasible
+        sums[cone, nf] = r.fn.sum()
+        if nf == 512:
+            # per finger only roughly: a pyramid's flat faces let the tangential force
+            # slide along a face at no cost in the objective (the exact cone's curvature
+            # makes its optimum unique), so the forces are near, not at, the symmetric one
+            assert_allclose(r.fn, fn_star, rtol=2e-2)
+    for nf in (8, 512):
+        assert sums["outer", nf] - 1e-9 <= 3 * fn_star <= sums["inner", nf] + 1e-9
+    assert sums["inner", 512] - sums["outer", 512] < 1e-3 * (sums["inner", 8] - sums["outer", 8])
+    assert sums["inner", 512] == pytest.approx(3 * fn_star, rel=1e-4)
+
+
+def test_k2_joint_arms_are_the_two_arm_system():
+    """The PUMA-like pair (joint-space arms): the K-contact system is TwoArmSystem."""
+    from casroll.arms.scenes import puma_pair
+
+    ps = puma_pair()
+    specs = (ContactSpec(ps.effector1, ps.arm1), ContactSpec(ps.effector2, ps.arm2))
+    ms = MultiContactSystem(ps.obj, ps.obj_body, specs, ps.gravity, name="puma")
+    L = ps.layout
+    for v in ("q", "U", "nu", "tau", "lam"):
+        a, b = getattr(L, v), getattr(ms.layout, v)
+        assert a.names == b.names and all(b[n] == slice(i, j) for n, i, j in a.blocks)
+    x0 = _puma_start(ps)
+    rng = np.random.default_rng(0)
+    x = x0 + 1e-3 * rng.normal(size=L.nx)
+    tau = rng.normal(size=L.ntau)
+    for a, b in (
+        (ps.f(x), ms.f(x)),
+        (ps.g(x), ms.g(x)),
+        (ps.contact_forces(x, tau)[0], ms.contact_forces(x, tau)[0]),
+    ):
+        assert np.max(np.abs(_np(a) - _np(b))) <= 1e-12 * (1 + np.max(np.abs(_np(a))))
+
+
+def _puma_start(ps):
+    """The PUMA pair holding the ball at (0, 0, 0.5) on its +-y sides, rolled 0.4 rad."""
+    R2 = rot_rpy_np([0.4, 0.0, 0.0])
+    uc1 = [0.04, -0.03, *_sphere_uv(R2.T @ [0, 1, 0]), math.pi / 2]
+    uc2 = [-0.03, 0.04, *_sphere_uv(R2.T @ [0, -1, 0]), -math.pi / 2]
+    return ps.consistent_state([0.0, 0.0, 0.5], [0.4, 0.0, 0.0], uc1, uc2)
+
+
+def test_k3_joint_arms_on_a_table_conserve_energy():
+    """Two PUMA-like arms (joint torques) roll the ball that rests on a fixed table (the
+    support is contact 3): passive energy along RK4 to 1e-9 relative, falling 16x per
+    halving of the step; the constraints hold to integration error."""
+    from casroll.arms.scenes import puma_pair
+
+    ps = puma_pair()
+    table = FixedSupport((0.0, 0.0, 0.5 - RADIUS), name="table")
+    specs = (
+        ContactSpec(ps.effector1, ps.arm1),
+        ContactSpec(ps.effector2, ps.arm2),
+        ContactSpec(Plane(), table, 0.8),
+    )
+    sys = MultiContactSystem(ps.obj, ps.obj_body, specs, ps.gravity, name="puma_table")
+    L = sys.layout
+    assert (L.nq, L.nnu, L.ntau) == (18, 6, 12) and L.nu["contact3.U_effd"] == slice(0, 2)
+    x0 = _puma_start(ps)
+    R2 = rot_rpy_np([0.4, 0.0, 0.0])
+    Uc = [x0[ps.layout.x["contact1"]], x0[ps.layout.x["contact2"]]]
+    Uc.append([0.0, 0.0, *_sphere_uv(R2.T @ [0, 0, -1]), 0.0])
+    # Passive arms fall under gravity; seed 1 keeps both wrists clear of their singularity
+    # (|sin theta5| > 0.1, asserted below; seeds 0, 2, 3 pass within 1e-2 .. 3e-4 of it,
+    # where a fixed-step RK4 cannot resolve the joint rates).
+    nu = 0.3 * np.random.default_rng(1).normal(size=L.nnu)
+    x = sys.consistent_state([0.0, 0.0, 0.5], [0.4, 0.0, 0.0], Uc, nu=nu)
+    assert max(sys.consistency(x).values()) < 1e-12
+    E0 = sum(float(v) for v in sys.energy(x))
+    drifts = []
+    for h, n in ((5e-4, 500), (2.5e-4, 1000)):
+        X = _passive_run(sys, x, h, n)
+        E = np.array([[float(v) for v in sys.energy(xx)] for xx in X])
+        drifts.append(np.abs(E.sum(axis=1) - E0).max())
+        assert max(sys.consistency(X[-1]).values()) < 1e-6  # integration error (h^4)
+    assert E[:, 0].max() - E[:, 0].min() > 1.0  # [J]: the arms move
+    th = ca.SX.sym("theta", 6)
+    for k in (1, 2):
+        measures, names = ps.arms[k - 1].singularity_measures(th)
+        fn = ca.Function("m", [th], [measures])
+        wrist = names.index("|sin theta5| (wrist)")
+        assert min(float(fn(xx[L.x[f"arm{k}"]])[wrist]) for xx in X) > 0.1
+    assert drifts[1] < 1e-9 * abs(E0)
+    assert 10 < drifts[0] / drifts[1] < 24, drifts

@@ -31,8 +31,8 @@ point, ``U{2k}`` the object's, ``psi{k}``, ``contact{k}``; in ``nu`` ``U{2k-1}d`
 ``lambda`` ``Ft{k}``, ``Fn{k}``, ``Mz{k}``, ``contact{k}``) and per contact
 (``contact{k}.U_eff``, ``contact{k}.U_obj``, ``contact{k}.psi``, ``contact{k}.U_effd``;
 in ``q`` and ``tau`` ``arm{k}``). With ``K = 2`` and no support the state order, the
-names and every Function's numbers are those of :class:`TwoArmSystem` (checked to 1e-12
-in the tests).
+names and every Function's numbers are those of
+:class:`~casroll.model.system.TwoArmSystem` (checked to 1e-12 in the tests).
 
 A support pins the object's motion to rolling on it: its contact's 4 constraints leave
 the object 2 of its 6 velocities, which the support contact's chart rate ``U_eff'``
