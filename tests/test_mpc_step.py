@@ -145,7 +145,8 @@ def test_compiled_step_is_the_function(system):
         _, _, _, R = _qp_inputs(system, task, tr, affine_maps(tr), x, qp, 60.0, seed)
         fast.reset()
         c = {k: np.array(v) for k, v in fast(x, R, np.zeros(10), P).items()}
-        vm = dict(zip(STEP_NAMES, _cold(F, qp, x, R, np.zeros(10), (fast.theta,)), strict=True))
+        cold = _cold(F, qp, x, R, np.zeros(10), (fast.theta, fast.mu))
+        vm = dict(zip(STEP_NAMES, cold, strict=True))
         _, res, tau = _python_period(qp, tr, x, R, np.zeros(10))
         assert c["ok"] and res.success
         for k in ("tau", "v", "w"):

@@ -10,6 +10,8 @@ iterates). A second mass loads the library built for the first (the cache says s
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from test_mpc import GAINS, LIMITS, _qp_inputs, random_states
@@ -220,14 +222,16 @@ def test_step_for_two_masses_equals_the_constant_steps(grasp):
             _, _, _, R = _qp_inputs(tr.system, task, tr, affine_maps(tr), x, qp, 30.0, seed)
             s_ref = 10.0
             for got, want in zip(
-                D(x, R, np.zeros(10), s_ref, th), Dref(x, R, np.zeros(10), s_ref), strict=True
+                D(x, R, np.zeros(10), s_ref, th, qp.mu),
+                Dref(x, R, np.zeros(10), s_ref),
+                strict=True,
             ):
                 got, want = np.array(got).ravel(), np.array(want).ravel()
                 fin = np.isfinite(want)
                 assert np.array_equal(fin, np.isfinite(got))
                 got, want = got[fin], want[fin]
                 assert np.all(np.abs(got - want) <= 1e-10 * (1 + np.abs(want).max(initial=0)))
-            got, want = _cold(F, qp, x, R, (th,)), _cold(ref, qp, x, R)
+            got, want = _cold(F, qp, x, R, (th, qp.mu)), _cold(ref, qp, x, R)
             assert want["kkt"][0] < 1e-6 and got["kkt"][0] < 1e-6
             for k in ("v", "w", "tau", "lambda"):
                 assert np.abs(got[k] - want[k]).max() < 1e-10 * (1 + np.abs(want[k]).max()), k
@@ -236,15 +240,43 @@ def test_step_for_two_masses_equals_the_constant_steps(grasp):
                 qp,
                 x,
                 R,
-                (theta_of(trackers[MASSES[1] if m == MASSES[0] else MASSES[0]].system.obj_body),),
+                (
+                    theta_of(trackers[MASSES[1] if m == MASSES[0] else MASSES[0]].system.obj_body),
+                    qp.mu,
+                ),
             )
             moved = max(moved, np.abs(wrong["lambda"] - want["lambda"]).max())
     assert moved > 0.5  # the other mass's theta gives other forces [N]
 
 
+def test_step_friction_input_equals_the_constant_qp(grasp):
+    """The parametric step's friction coefficient (the QP pyramid's ``mu``) at another value
+    equals the constant step of the QP built with that ``mu`` (QP data and solution to
+    1e-10 relative), and changes the QP's rows from the step's own ``qp.mu``."""
+    task, trackers = grasp
+    tr = trackers[MASSES[0]]
+    flat = Tracker(tr.system, tr.output, twist=False)
+    qp = MpcQP(4, 0.025, GAINS.kp, GAINS.kd, 0.0, **LIMITS)
+    mu2 = 0.8 * qp.mu
+    F = step_function(qp, tr, parametric=True)
+    D = qp_data_function(qp, tr, parametric=True)
+    qp2 = replace(qp, mu=mu2)
+    ref, Dref = step_function(qp2, flat), qp_data_function(qp2, flat)
+    th = theta_of(tr.system.obj_body)
+    x = random_states(tr.system, task, 1, seed=80)[0]
+    _, _, _, R = _qp_inputs(tr.system, task, tr, affine_maps(tr), x, qp, 30.0, 0)
+    A2, A0 = (np.array(D(x, R, np.zeros(10), 10.0, th, m)[1]) for m in (mu2, qp.mu))
+    Aref = np.array(Dref(x, R, np.zeros(10), 10.0)[1])
+    assert np.abs(A2 - Aref).max() <= 1e-10 * (1 + np.abs(Aref).max())
+    assert np.abs(A0 - Aref).max() > 1e-3
+    got, want = _cold(F, qp, x, R, (th, mu2)), _cold(ref, qp2, x, R)
+    for k in ("v", "w", "tau", "lambda"):
+        assert np.abs(got[k] - want[k]).max() < 1e-10 * (1 + np.abs(want[k]).max()), k
+
+
 def test_fast_step_takes_theta_and_rejects_a_bad_one(grasp):
-    """FastStep starts at its model's theta and takes another per call; a bad theta is
-    one clear ValueError."""
+    """FastStep starts at its model's theta and its QP's mu and takes others per call; a
+    bad theta or mu is one clear ValueError."""
     _, trackers = grasp
     qp = MpcQP(4, 0.025, GAINS.kp, GAINS.kd, 0.0, **LIMITS)
     tr = trackers[MASSES[0]]
@@ -252,3 +284,6 @@ def test_fast_step_takes_theta_and_rejects_a_bad_one(grasp):
     assert np.array_equal(fs.theta, theta_of(tr.system.obj_body))
     with pytest.raises(ValueError, match="positive mass"):
         FastStep(qp, tr, compiled=False, theta=[-1.0] + [0.01] * 6)
+    assert fs.mu == qp.mu
+    with pytest.raises(ValueError, match="mu must be one positive"):
+        FastStep(qp, tr, compiled=False, mu="high")

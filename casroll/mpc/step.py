@@ -42,7 +42,7 @@ import math
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -77,8 +77,9 @@ log = logging.getLogger(__name__)
 #: Output names of :func:`step_function`, in order.
 STEP_OUTPUTS = ("tau", "lambda", "cone_ok", "v", "w", "lam_x", "lam_a", "kkt", "v_free0", "y")
 STEP_INPUTS = ("x", "R", "xi", "s_ref", "w_prev", "lam_x_prev", "lam_a_prev", "warm", "p")
-#: Inputs of the parametric step (the object's mass properties last).
-PARAMETRIC_STEP_INPUTS = (*STEP_INPUTS, "theta")
+#: Inputs of the parametric step: then the object's mass properties and the QP's friction
+#: coefficient.
+PARAMETRIC_STEP_INPUTS = (*STEP_INPUTS, "theta", "mu")
 
 #: conic plugins whose solve CasADi generates as C that links here (daqp: CasADi's
 #: bundled static library; qrqp: CasADi's own C). qpOASES, OSQP, HiGHS, proxqp do not.
@@ -121,21 +122,24 @@ def parametric_law(tracker: Tracker) -> ca.Function:
 def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
     the measured state ``x`` (output and affine maps included), in SX; ``parametric``: with
-    the object's mass properties the last input ``theta`` (7)."""
+    the object's mass properties ``theta`` (7) and the friction coefficient ``mu`` of the
+    QP's pyramid (``qp.mu`` compiled in otherwise) the last inputs."""
     x = ca.SX.sym("x", NX)
     R = ca.SX.sym("R", 3 * NY, qp.N)
     xi = ca.SX.sym("xi", NY)
     s_ref = ca.SX.sym("s_ref")
     theta = ca.SX.sym("theta", N_THETA)
+    mu = ca.SX.sym("mu")
     y, y1 = tracker.output_fn(x)
     if parametric:
         lam_c, Lv, e_s, tau_c, Tv, t_s = parametric_affine_maps(tracker)(x, theta)
+        Wl, ubf = _rows_of_mu(qp, mu)
     else:
         lam_c, Lv, e_s, tau_c, Tv, t_s = affine_maps(tracker)(x)
-    Wl, ubf = qp._rows
+        Wl, ubf = qp._rows
+        Wl = ca.DM(Wl)
     tmax = np.array(qp.tau_max)
     Di = ca.DM(np.diag(1.0 / tmax))
-    Wl = ca.DM(Wl)
     Cv = ca.vertcat(Wl @ Lv, Di @ Tv, -(Di @ Tv))
     cs = ca.vertcat(Wl @ e_s, Di @ t_s, -(Di @ t_s))
     c0 = ca.vertcat(Wl @ lam_c, Di @ tau_c, -(Di @ tau_c))
@@ -177,7 +181,7 @@ def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> c
     outs = [g, A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
     ins, names = [x, R, xi, s_ref], ["x", "R", "xi", "s_ref"]
     if parametric:
-        ins, names = [*ins, theta], [*names, "theta"]
+        ins, names = [*ins, theta, mu], [*names, "theta", "mu"]
     return ca.Function(
         f"mpc_qp_data_N{qp.N}{'_theta' if parametric else ''}",
         ins,
@@ -187,12 +191,36 @@ def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> c
     )
 
 
+def _rows_of_mu(qp: MpcQP, mu: ca.SX) -> tuple[ca.SX, np.ndarray]:
+    """The QP's force rows ``Wl`` (SX in the friction coefficient ``mu``) and their bounds:
+    :attr:`MpcQP._rows` is affine in ``qp.mu`` (the pyramid's facets ``mu cos(pi/M)``), so
+    ``Wl(mu) = Wl(mu0) + (mu - mu0) dWl`` exactly; checked at a third coefficient, and the
+    bounds must not depend on it (ValueError otherwise: a rows change not affine in mu)."""
+    mu0 = float(qp.mu)
+    (W0, u0), (W1, u1), (W2, u2) = (
+        replace(qp, mu=mu0 * f)._rows if f != 1.0 else qp._rows for f in (1.0, 1.5, 2.0)
+    )
+    dW = (W1 - W0) / (0.5 * mu0)
+    scale = 1.0 + np.abs(W0).max()
+    if not (
+        np.array_equal(u0, u1)
+        and np.array_equal(u0, u2)
+        and np.abs(W0 + mu0 * dW - W2).max() <= 1e-12 * scale
+    ):
+        raise ValueError(
+            "MPC step: the QP's force rows are not affine in mu with mu-free bounds; "
+            "build the step with parametric=False"
+        )
+    return ca.DM(W0) + (mu - mu0) * ca.DM(dW), u0
+
+
 def step_function(
     qp: MpcQP, tracker: Tracker, solver: str | None = None, parametric: bool = False
 ) -> ca.Function:
     """The whole control period (module docstring) as one MX Function, ``solver`` (default
     ``qp.solver``) the conic plugin inside; ``parametric``: the object's mass properties
-    the last input ``theta`` (:data:`PARAMETRIC_STEP_INPUTS`), named ``..._theta``."""
+    ``theta`` and the QP's friction coefficient ``mu`` the last inputs
+    (:data:`PARAMETRIC_STEP_INPUTS`), named ``..._theta``."""
     solver = solver or qp.solver
     x = ca.MX.sym("x", NX)
     R = ca.MX.sym("R", 3 * NY, qp.N)
@@ -204,8 +232,9 @@ def step_function(
     s_ref = ca.MX.sym("s_ref")
     p = ca.MX.sym("p", N_PARAMS)
     theta = ca.MX.sym("theta", N_THETA)
+    mu = ca.MX.sym("mu")
     ix, ia = qp.shift_indices
-    extra = [theta] if parametric else []
+    extra = [theta, mu] if parametric else []
     g, A, lba, uba, vf0, y, y1 = qp_data_function(qp, tracker, parametric)(x, R, xi, s_ref, *extra)
     H = ca.DM(np.diag(qp._H))
     lbx = np.full(qp.n_var, -np.inf)
@@ -227,7 +256,7 @@ def step_function(
     w, lam_x, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
     v = vf0 + w[:NY]
     law = parametric_law(tracker) if parametric else law_functions(tracker)[0]
-    tau, lam, ok = law(x, y, y1, v, p, *extra)
+    tau, lam, ok = law(x, y, y1, v, p, *extra[:1])
     kkt = kkt_residual(H, g, A, lba, uba, ca.DM(lbx), ca.DM(ubx), w, lam_x, lam_a)
     return ca.Function(
         step_name(qp, solver, parametric),
@@ -365,8 +394,8 @@ class FastStep:
 
     ``compiled=False`` runs the same Function in CasADi's virtual machine (slower, for the
     tests and where no C compiler works). ``theta``: the object's mass properties the step
-    uses (default: the tracker's model, :func:`casroll.sim.plants.theta_of`); a call may
-    pass others.
+    uses (default: the tracker's model, :func:`casroll.sim.plants.theta_of`), ``mu`` the
+    friction coefficient of the QP's pyramid (default ``qp.mu``); a call may pass others.
     """
 
     qp: MpcQP
@@ -375,10 +404,12 @@ class FastStep:
     kkt_tol: float = KKT_TOL
     library: object = field(default=None, repr=False)
     theta: np.ndarray | None = None
+    mu: float | None = None
 
     def __post_init__(self) -> None:
         theta = theta_of(self.tracker.system.obj_body) if self.theta is None else self.theta
         self.theta = _checked_theta(theta)
+        self.mu = _checked_mu(self.qp.mu if self.mu is None else self.mu)
 
     @cached_property
     def function(self) -> ca.Function:
@@ -401,6 +432,7 @@ class FastStep:
         names = {n: a for n, a in zip(PARAMETRIC_STEP_INPUTS, ins, strict=True)}
         names.update({n: a for n, a in zip(STEP_OUTPUTS, outs, strict=True)})
         names["theta"][:] = self.theta
+        names["mu"][:] = self.mu
         return buf, trigger, names
 
     def reset(self) -> None:
@@ -408,16 +440,21 @@ class FastStep:
         b["warm"][0] = 0.0
         b["s_ref"][0] = 0.0
 
-    def __call__(self, x, R, xi, p, s_ref: float | None = None, theta=None) -> dict:
+    def __call__(
+        self, x, R, xi, p, s_ref: float | None = None, theta=None, mu: float | None = None
+    ) -> dict:
         """One period: a dict of the outputs (views of the buffers: copy to keep) plus
         ``ok`` (the QP's KKT residual below ``kkt_tol``) and ``retried`` (a warm solve
         failed the check and was redone cold). ``s_ref`` (the squeeze of the regularising
         term) defaults to the last accepted solution's; ``theta`` (the object's mass
-        properties, 7) to the last given (at first :attr:`theta`). On success the solution
-        is the next call's warm start; otherwise the next call starts cold."""
+        properties, 7) and ``mu`` (the QP's friction coefficient) to the last given (at
+        first :attr:`theta`, :attr:`mu`). On success the solution is the next call's warm
+        start; otherwise the next call starts cold."""
         _, trigger, b = self._buf
         if theta is not None:
             b["theta"][:] = _checked_theta(theta)
+        if mu is not None:
+            b["mu"][0] = _checked_mu(mu)
         b["x"][:] = x
         b["R"][:] = np.ravel(R, order="F")
         b["xi"][:] = xi
@@ -455,3 +492,14 @@ def _checked_theta(theta) -> np.ndarray:
             f"Iyz] with a positive mass m [kg], got {theta!r}"
         )
     return th
+
+
+def _checked_mu(mu) -> float:
+    """``mu`` as a positive finite float, else ValueError."""
+    try:
+        m = float(np.asarray(mu, dtype=float).ravel()[0]) if np.size(mu) == 1 else math.nan
+    except (TypeError, ValueError):
+        m = math.nan
+    if not (math.isfinite(m) and m > 0):
+        raise ValueError(f"MPC step: mu must be one positive finite number, got {mu!r}")
+    return m
