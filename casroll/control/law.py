@@ -86,7 +86,13 @@ contact wrench through ``J^T``. Paper's law: 1877 SX instructions in the generat
 (21 divisions, 8 square roots) against 3916 (175, 18); 15 angles, each sin and cos once,
 in both; two UR5s 10.3k (117 divisions) against 14.0k (415), most of it the arms' mass
 matrices and bias forces. Equal to the generalised form to ~1e-15 relative
-(``tests/test_law_arith.py``).
+(``tests/test_law_arith.py``). With free effectors ``closed_loop`` is the forward
+dynamics in twist coordinates as the plant forms it (:mod:`casroll.codegen.plant`: the
+bodies' spatial inertias about ``X2``, the rolling blocks eliminated in closed form, an
+``L D L^T`` factor of the 6x6 Schur complement) at ``tau_a`` and per unit squeeze along
+``t_s``, instead of ``nu'_0 + Meff^-1 S1^T (E tau - a)``: 3.3k instead of 4.5k SX
+instructions in its generated core, equal to round-off (it still integrates the torques
+the law computed, not the outer loop's ``nu'_0``).
 
 Gains from a damping ratio ``zeta`` and a 2 % settling time ``ts``:
 ``wn = 4 / (zeta ts)``, ``Kp = wn^2``, ``Kd = 2 zeta wn`` (paper: 0.65, 0.5 s).
@@ -108,8 +114,8 @@ from casroll.base.defaults import DEFAULTS
 from casroll.control.squeeze import internal_basis, internal_force, least_bad_squeeze, unit_force
 from casroll.model.effector import RigidEffector
 from casroll.model.layout import ARM_POSE, LAMBDA, Layout
-from casroll.model.rigid import RigidBody, W_rpy, rot_rpy
-from casroll.model.symbolic import gram, reduced_solve, spd_solve
+from casroll.model.rigid import RigidBody, W_inv, W_rpy, rot_rpy, skew
+from casroll.model.symbolic import gram, ldl_solve, reduced_solve, spd_solve
 from casroll.model.system import NNU, TwoArmSystem
 
 #: Former names, importable here as before (the squeeze's Functions moved to
@@ -171,6 +177,82 @@ def _newton_euler(body: RigidBody, Ic, c, vd, wd, w, gravity) -> tuple[ca.SX, ca
     in world axes (:func:`_world_inertia`)."""
     F = body.mass * (vd + ca.cross(wd, c) + ca.cross(w, ca.cross(w, c)) - gravity)
     return F, Ic(wd) + ca.cross(w, Ic(w)) + ca.cross(c, F)
+
+
+def _spatial_inertia(m: float, Ic: ca.SX, cp) -> ca.SX:
+    """6x6 inertia of a body of mass ``m``, central inertia ``Ic`` (world axes, a matrix),
+    about a point from which its centre of mass is at ``cp`` (twist ``(v, omega)``)."""
+    C = skew(cp)
+    return ca.blockcat([[m * ca.SX.eye(3), -m * C], [m * C, Ic - m * C @ C]])
+
+
+def _inertia_matrix(body: RigidBody, R) -> ca.SX:
+    Ic = _world_inertia(body, R)
+    return ca.horzcat(*(Ic(ca.DM.eye(3)[:, j]) for j in range(3)))
+
+
+def _twist_forward(sys_, L, c_, obj, grav, tau_a, t_s) -> tuple[ca.SX, ca.SX]:
+    """``(n_a, n_s)``: the state's ``nu'`` under the torques ``tau_a`` and the rate of
+    change per unit squeeze along ``t_s`` (free effectors), by the forward dynamics in
+    twist coordinates ``xi = (V_o, U1', U3')`` as :mod:`casroll.codegen.plant` forms it
+    (the same mass matrix, bias and input wrenches; the effectors' 2x2 rolling blocks
+    eliminated in closed form, an ``L D L^T`` factor of the 6x6 Schur complement)."""
+    R2, w2, w2d, P2 = obj
+    ob = sys_.obj_body
+    co = R2 @ ca.DM(ob.com)
+    Io = _world_inertia(ob, R2)
+    Fo0, To0 = _newton_euler(ob, Io, co, ca.SX.zeros(3), w2d, w2, grav)
+    S = _spatial_inertia(ob.mass, _inertia_matrix(ob, R2), co)
+    fo_bias = -ca.vertcat(Fo0, To0)
+    fo_a, fo_s = fo_bias, ca.SX.zeros(6)
+    blocks = []
+    for k, c in enumerate(c_):
+        body = sys_.arms[k].body
+        R = c["Ra"]
+        cb = R @ ca.DM(body.com)
+        Icf = _world_inertia(body, R)
+        F0, T0 = _newton_euler(body, Icf, cb, c["vd"], c["wd"], c["w"], grav)
+        Ic = _inertia_matrix(body, R)
+        th = c["th"]
+        Winv_t = W_inv(th[ARM_POSE["Phi"]]).T
+        rows = L.tau[f"arm{k + 1}"]
+        d = c["pa"] - sys_.object_pose(sys_.sym.q)[0]
+        r, G, m = c["r"], c["G"], body.mass
+        S = S + _spatial_inertia(m, Ic, cb + d)
+        H = skew(r - cb) @ G
+        top = m * H
+        bot = Ic @ G + m * skew(cb) @ H
+        cross = ca.vertcat(top, skew(d) @ top + bot)
+        uu = (skew(r) @ G).T @ top + G.T @ bot
+        parts = []
+        for tk, bias in ((tau_a[rows], True), (t_s[rows], False)):
+            fv = tk[ARM_POSE["X"]] - (F0 if bias else 0)
+            fw = Winv_t @ tk[ARM_POSE["Phi"]] - (T0 if bias else 0)
+            parts.append((ca.vertcat(fv, ca.cross(d, fv) + fw), G.T @ (fw - ca.cross(r, fv))))
+        fo_a, fo_s = fo_a + parts[0][0], fo_s + parts[1][0]
+        blocks.append((cross, uu, parts[0][1], parts[1][1]))
+    A = S
+    ra, rs = fo_a, fo_s
+    Dinv = []
+    for cross, uu, ru_a, ru_s in blocks:
+        a_, b_, d_ = uu[0, 0], uu[0, 1], uu[1, 1]
+        k_ = 1 / (a_ * d_ - b_ * b_)
+        Di = ca.vertcat(ca.horzcat(d_ * k_, -b_ * k_), ca.horzcat(-b_ * k_, a_ * k_))
+        Dinv.append(Di)
+        CD = cross @ Di
+        A = A - CD @ cross.T
+        ra, rs = ra - CD @ ru_a, rs - CD @ ru_s
+    outs = []
+    for rhs, j in ((ra, 2), (rs, 3)):
+        y = ldl_solve(A, rhs)
+        nud = ca.SX(L.nnu, 1)
+        nud[L.nu["X2d"]] = y[0:3]  # index-ok: the object's twist rate [v'; w']
+        nud[L.nu["Phi2d"]] = W_inv(P2) @ y[3:6]  # index-ok: its angular part
+        for k, u in enumerate(("U1d", "U3d")):
+            cross = blocks[k][0]
+            nud[L.nu[u]] = Dinv[k] @ (blocks[k][j] - cross.T @ y)
+        outs.append(nud)
+    return outs[0], outs[1]
 
 
 def _adj3(S: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -635,6 +717,7 @@ class Tracker:
                     "vd": vd,
                     "wd": wd,
                     "Ra": Ra,
+                    "pa": pa,
                     "G": ca.jacobian(wr, Ukd),
                     "Udot": rr.Udot,
                     "W": Wk,
@@ -735,9 +818,12 @@ class Tracker:
         lam0 = to_lam(f0, mp1 - mt1 * cc[1], Fo - f0, mp2 - mt2 * cc[1])
         force = self._internal_force(lam0, e_s, e_t, fn_min, mu)
         tau_a = tau_p - T @ cc + force["z_t"] * T[:, 1]  # tau(lam_a), lam_a = lam0 + z_t e_t
-        # Closed loop as in the generalised formulation.
-        kin, M, E = sys_.kinematics, sys_.dynamics.M, sys_.dynamics.E
-        n = reduced_solve(kin.S1, M, ca.horzcat(E @ tau_a - a, E @ t_s))
+        if all(c["J"] is None for c in c_):  # the closed loop's forward dynamics, twists
+            n_a, n_s = _twist_forward(sys_, L, c_, (R2, w2, w2d, P2), grav, tau_a, t_s)
+        else:  # as in the generalised formulation
+            kin, M, E = sys_.kinematics, sys_.dynamics.M, sys_.dynamics.E
+            n = reduced_solve(kin.S1, M, ca.horzcat(E @ tau_a - a, E @ t_s))
+            n_a, n_s = nud0 + n[:, 0], n[:, 1]
         return LeanLaw(
             ins=(x, yd, yd1, yd2, p),
             v=v,
@@ -747,8 +833,8 @@ class Tracker:
             e_s=e_s,
             qdot=qdot,
             Udot=Udot,
-            n_a=nud0 + n[:, 0],
-            n_s=n[:, 1],
+            n_a=n_a,
+            n_s=n_s,
             s_feas=force["s_feas"],
             cone_ok=force["cone_ok"],
             s_sq=force["s_sq"],

@@ -52,7 +52,7 @@ int paper_outI_closed_loop_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define paper_outI_closed_loop_SZ_ARG 16
 #define paper_outI_closed_loop_SZ_RES 12
 #define paper_outI_closed_loop_SZ_IW 0
-#define paper_outI_closed_loop_SZ_W 339
+#define paper_outI_closed_loop_SZ_W 262
 int paper_outI_rk4_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int paper_outI_rk4_step_checkout(void);
 void paper_outI_rk4_step_release(int mem);
@@ -70,7 +70,7 @@ int paper_outI_rk4_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define paper_outI_rk4_step_SZ_ARG 21
 #define paper_outI_rk4_step_SZ_RES 13
 #define paper_outI_rk4_step_SZ_IW 0
-#define paper_outI_rk4_step_SZ_W 589
+#define paper_outI_rk4_step_SZ_W 512
 int paper_outI_rollout(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int paper_outI_rollout_checkout(void);
 void paper_outI_rollout_release(int mem);
@@ -88,7 +88,7 @@ int paper_outI_rollout_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define paper_outI_rollout_SZ_ARG 46
 #define paper_outI_rollout_SZ_RES 18
 #define paper_outI_rollout_SZ_IW 0
-#define paper_outI_rollout_SZ_W 351587
+#define paper_outI_rollout_SZ_W 351510
 void paper_outI_control_casadi_version(int* major, int* minor, int* patch);
 int paper_outI_control_casadi_int_size(void);
 int paper_outI_control_casadi_real_size(void);
