@@ -425,7 +425,7 @@ COMMANDS: list[Command] = [
     ),
     Command(
         "mujoco",
-        "a paper task with MuJoCo as the plant (casroll[mujoco])",
+        "MuJoCo as the plant: a paper task, track PLAN.npz, robustness (casroll[mujoco])",
         _cmd_mujoco,
         _args_mujoco,
         prepare=_prepare_mujoco,
