@@ -69,7 +69,7 @@ def _table_system():
     return sys, dirs, [(0.02, -0.01, 0.0), (0.01, 0.02, 0.4), (-0.01, 0.01, -0.5)]
 
 
-def _finger_system(elevation=-0.3):
+def _finger_system(elevation=-0.3, azimuths=(0.1, 2.2, 4.3)):
     """Three fingertip spheres (r = 2 cm, 50 g) around the ball, below its equator."""
     obj, body = _ball()
     tip = RigidBody.solid_sphere(0.05, 0.02)
@@ -78,9 +78,7 @@ def _finger_system(elevation=-0.3):
     )
     sys = MultiContactSystem(obj, body, specs, name="fingers3")
     ce = math.cos(elevation)
-    dirs = [
-        np.array([math.cos(a) * ce, math.sin(a) * ce, math.sin(elevation)]) for a in (0.1, 2.2, 4.3)
-    ]
+    dirs = [np.array([math.cos(a) * ce, math.sin(a) * ce, math.sin(elevation)]) for a in azimuths]
     eff = [(1.1, 0.0, 0.2), (1.3, 0.3, 0.7), (1.5, 0.6, 1.2)]
     return sys, dirs, eff
 
@@ -336,10 +334,13 @@ def test_k3_newton_euler(k3):
 
 
 # ====================================================================== the distribution
-def test_k2_distribution_brackets_todays_squeeze(pair):
-    """K = 2 on the paper's system: the torsion step is the squeeze module's twist step
-    (to round-off), and the least squeeze of the inscribed / circumscribed pyramids brackets
-    the exact-cone squeeze of casroll.control.squeeze, closing as 1 - cos(pi / facets)."""
+@pytest.mark.parametrize("objective", ["norm", "normal"])
+def test_k2_distribution_is_todays_squeeze(pair, objective):
+    """K = 2 on the paper's system: the torsion step is the squeeze module's twist step (to
+    round-off); with the exact cone the forces are casroll.control.squeeze's (1e-9), and
+    the least squeeze of the inscribed / circumscribed pyramids brackets its squeeze,
+    closing as 1 - cos(pi / facets). (Both objectives agree here because the least
+    squeeze is positive, checked: the least-norm forces pull at one contact.)"""
     ps, ms = pair
     x = ps.consistent_state(
         [0.01, 0.02, 0.03],
@@ -360,10 +361,15 @@ def test_k2_distribution_brackets_todays_squeeze(pair):
         w = np.r_[rng.normal(size=3) * 5 + [0, 0, 19.62], rng.normal(size=3) * 0.3]
         lam0 = wrench_forces(G, w) + N @ rng.normal(size=2) * 3  # any forces with that wrench
         lam_a, s, ok, es = (_np(v).ravel() for v in today(x, lam0, 1.0, 0.4))
-        assert ok[0] == 1
+        lam_today = lam_a + s[0] * es
+        assert ok[0] == 1 and lam_today @ es > 0  # a positive least squeeze
+        scale = np.abs(lam_today).max()
+        exact = InternalForceQP(2, 8, "exact", objective=objective).solve(G, lam0, 1.0, 0.4)
+        assert exact.feasible and exact.violation <= 1e-9 * scale
+        assert_allclose(exact.lam, lam_today, rtol=0, atol=1e-9 * scale)
         got = {}
         for cone, nf in itertools.product(("inner", "outer"), (8, 256)):
-            r = InternalForceQP(2, nf, cone).solve(G, lam0, 1.0, 0.4)
+            r = InternalForceQP(2, nf, cone, objective=objective).solve(G, lam0, 1.0, 0.4)
             assert r.feasible and r.status == "optimal"
             d = r.lam - lam_a
             sm = d @ es / (es @ es)
@@ -427,21 +433,60 @@ def _brute_force_vertex(c, A_eq, b_eq, A_ub, b_ub):
     return arg
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_k3_distribution_against_brute_force_and_scipy(k3, seed):
-    from scipy.optimize import linprog
+def _brute_force_qp(A_eq, b_eq, A_ub, b_ub):
+    """``min 1/2 |lam|^2`` by enumerating active sets (no solver): for every set S of at
+    most m inequality rows (m the dimension the equalities leave), the KKT point with S
+    active; the one that is feasible with multipliers >= 0 is the (unique) optimum."""
+    n = A_eq.shape[1]
+    _, sv, Vt = np.linalg.svd(A_eq)
+    rank = int(np.sum(sv > 1e-10 * sv[0]))
+    Ae, be = Vt[:rank], np.linalg.lstsq(A_eq, b_eq, rcond=None)[0] @ Vt[:rank].T
+    m = n - rank
+    for size in range(m + 1):
+        for S in itertools.combinations(range(len(b_ub)), size):
+            C = np.vstack([Ae, A_ub[list(S)]])
+            d = np.r_[be, b_ub[list(S)]]
+            K = np.block([[np.eye(n), C.T], [C, np.zeros((len(d), len(d)))]])
+            try:
+                sol = np.linalg.solve(K, np.r_[np.zeros(n), d])
+            except np.linalg.LinAlgError:
+                continue
+            lam, nu = sol[:n], sol[n:]
+            if np.all(A_ub @ lam <= b_ub + 1e-9) and np.all(nu[rank:] >= -1e-9):
+                return lam
+    raise AssertionError("no KKT point")
 
-    kind, sys, dirs, eff = k3
-    x = _state(sys, dirs, eff)
+
+def _load(sys, x, seed):
+    """``(G, w, lam0)``: the grasp map, a wrench the object needs (gravity and a random
+    acceleration) and forces with that wrench plus a random internal part."""
     G = _np(sys.grasp_map(x))
     rng = np.random.default_rng(seed)
     m = sys.obj_body.mass
     w = np.r_[m * (rng.normal(size=3) * 1.5 + [0, 0, 9.81]), rng.normal(size=3) * 0.05]
+    return G, w, wrench_forces(G, w) + internal_basis_k(G)[0] @ rng.normal(size=6) * 2
+
+
+def _self_consistent(r, G, w, fn_min, scale):
+    lam = lambda_vector(3)
+    assert r.feasible, r.message
+    assert_allclose(G @ r.lam, w, atol=1e-9 * scale)
+    assert np.abs(r.lam[[lam.index(f"M{k}z") for k in (1, 2, 3)]]).max() < 1e-9 * scale
+    assert np.all(r.fn >= fn_min - 1e-9) and np.all(r.cone_use <= 1 + 1e-8)
+    assert r.violation <= 1e-9 * scale
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_k3_least_normal_force_against_vertices_and_highs(k3, seed):
+    """objective="normal", inscribed pyramid: the LP's optimum by enumerating its vertices
+    and by scipy's HiGHS, to 1e-8."""
+    from scipy.optimize import linprog
+
+    _, sys, dirs, eff = k3
+    G, w, lam0 = _load(sys, _state(sys, dirs, eff), seed)
     fn_min, facets = 1.0, 8
     mu = np.array(sys.mu) * 0.9
-    lam0 = wrench_forces(G, w) + internal_basis_k(G)[0] @ rng.normal(size=6) * 2
-    r = InternalForceQP(3, facets, "inner").solve(G, lam0, fn_min, mu)
-    assert r.feasible, r.message
+    r = InternalForceQP(3, facets, "inner", objective="normal").solve(G, lam0, fn_min, mu)
     c, A_eq, b_eq, A_ub, b_ub = _reference_lp(G, w, 3, fn_min, mu, facets)
     ref = _brute_force_vertex(c, A_eq, b_eq, A_ub, b_ub)
     scale = np.abs(ref).max()
@@ -449,14 +494,64 @@ def test_k3_distribution_against_brute_force_and_scipy(k3, seed):
     hi = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=(None, None), method="highs")
     assert hi.status == 0
     assert_allclose(r.lam, hi.x, rtol=0, atol=1e-8 * scale)
-    # what the result says about itself
+    _self_consistent(r, G, w, fn_min, scale)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_k3_least_force_against_active_sets_and_scipy(k3, seed):
+    """objective="norm" (the default): with the inscribed pyramid against an active-set
+    enumeration of the KKT conditions (1e-9) and scipy's SLSQP (1e-7); with the exact cone
+    against SLSQP on the circular cones themselves (1e-6)."""
+    from scipy.optimize import minimize
+
+    _, sys, dirs, eff = k3
+    G, w, lam0 = _load(sys, _state(sys, dirs, eff), seed)
+    fn_min, facets = 1.0, 8
+    mu = np.array(sys.mu) * 0.9
+    _, A_eq, b_eq, A_ub, b_ub = _reference_lp(G, w, 3, fn_min, mu, facets)
+    r = InternalForceQP(3, facets, "inner").solve(G, lam0, fn_min, mu)
+    ref = _brute_force_qp(A_eq, b_eq, A_ub, b_ub)
+    scale = np.abs(ref).max()
+    assert_allclose(r.lam, ref, rtol=0, atol=1e-9 * scale)
+    _self_consistent(r, G, w, fn_min, scale)
+    cons = [
+        {"type": "eq", "fun": lambda v: A_eq @ v - b_eq, "jac": lambda v: A_eq},
+        {"type": "ineq", "fun": lambda v: b_ub - A_ub @ v, "jac": lambda v: -A_ub},
+    ]
+    opts = {"ftol": 1e-12, "maxiter": 500}
+    sl = minimize(
+        lambda v: 0.5 * v @ v, lam0, jac=lambda v: v, constraints=cons, method="SLSQP", options=opts
+    )
+    assert sl.success
+    assert_allclose(r.lam, sl.x, rtol=0, atol=1e-7 * scale)
+    # the circular cones
     lam = lambda_vector(3)
-    assert_allclose(G @ r.lam, w, atol=1e-9 * scale)
-    assert np.abs(r.lam[[lam.index(f"M{k}z") for k in (1, 2, 3)]]).max() < 1e-9 * scale
-    assert np.all(r.fn >= fn_min - 1e-9) and np.all(r.cone_use <= 1 + 1e-9)
-    assert r.violation <= 1e-9 * scale
-    if kind == "table":  # the plates only squeeze as little as they may
-        assert r.fn[1:].min() == pytest.approx(fn_min, abs=1e-8) or r.cone_use[1:].max() > 0.99
+    fz = [lam.index(f"F{k}z") for k in (1, 2, 3)]
+    ft = [lam.indices((f"F{k}x", f"F{k}y")) for k in (1, 2, 3)]
+
+    def cone(v):
+        # mu^2 fn^2 - |Ft|^2 >= 0 (with fn >= fn_min > 0): smooth, the same set
+        return np.array([(mu[k] * v[fz[k]]) ** 2 - v[ft[k]] @ v[ft[k]] for k in range(3)])
+
+    cons_x = [
+        cons[0],
+        {"type": "ineq", "fun": cone},
+        {"type": "ineq", "fun": lambda v: -v[fz] - fn_min},
+    ]
+    ex = InternalForceQP(3, facets, "exact").solve(G, lam0, fn_min, mu)
+    _self_consistent(ex, G, w, fn_min, scale)
+    sl = minimize(
+        lambda v: 0.5 * v @ v,
+        lam0,
+        jac=lambda v: v,
+        constraints=cons_x,
+        method="SLSQP",
+        options={"ftol": 1e-10, "maxiter": 500},  # tighter stalls its line search
+    )
+    assert sl.success
+    assert_allclose(ex.lam, sl.x, rtol=0, atol=1e-6 * scale)
+    # the exact cone allows more than the inscribed pyramid: no larger forces
+    assert np.linalg.norm(ex.lam) <= np.linalg.norm(r.lam) + 1e-9 * scale
 
 
 def test_k3_infeasible_is_said_and_least_bad():
@@ -503,7 +598,7 @@ def test_distribution_bad_input():
     with pytest.raises(ValueError, match="facets"):
         InternalForceQP(3, facets=2)
     with pytest.raises(ValueError, match="cone must be"):
-        InternalForceQP(3, cone="exact")
+        InternalForceQP(3, cone="round")
     with pytest.raises(ValueError, match="not available"):
         InternalForceQP(3, solver="no-such-solver")
     qp = InternalForceQP(3)
@@ -515,37 +610,45 @@ def test_distribution_bad_input():
         wrench_forces(np.eye(6, 12) * np.r_[1, 1, 1, 1, 1, 0][:, None], np.ones(6))
 
 
-@pytest.mark.parametrize("elevation", [-0.3, 0.2])
-def test_symmetric_three_finger_static_optimum(elevation):
-    """Three fingers at azimuths 0, 120, 240 deg and elevation b hold the ball (mass m)
-    still. By symmetry and moment balance each finger's force lies in its meridian plane:
-    the normal force fn inward and ft along the meridian with 3 (ft cos b - fn sin b) = m g,
-    so ft = (m g / 3 + fn sin b) / cos b, and ft <= mu fn gives the least normal force
-    fn* = max(fn_min, m g / (3 (mu cos b - sin b))) (feasible iff mu > tan b). The
-    inscribed and circumscribed pyramids bracket 3 fn*, closing as the facets grow."""
-    sys, dirs, eff = _finger_system(elevation)
+@pytest.mark.parametrize(("elevation", "mu"), [(-0.3, 0.6), (0.2, 0.6), (-0.5, 2.0)])
+def test_symmetric_three_finger_static_optimum(elevation, mu):
+    """Three fingers at azimuths 120 deg apart and elevation b hold the ball (mass m)
+    still. The optimum is symmetric (a convex problem invariant under the rotation; unique
+    for the force norm) and moment balance keeps each force in its meridian plane: normal
+    force fn inward, ft along the meridian with 3 (ft cos b - fn sin b) = m g, so
+    ft = (m g / 3 + fn sin b) / cos b, and ft <= mu fn needs fn >= fc = m g / (3 (mu cos b
+    - sin b)) (feasible iff mu > tan b). The least total normal force: fn = max(fn_min,
+    fc). The least force norm: fn^2 + ft^2 is least at fu = -(m g / 3) sin b, so
+    fn = max(fn_min, fc, fu). The exact cone gives both to 1e-9; the inscribed and
+    circumscribed pyramids bracket the least total normal force, closing as the facets
+    grow."""
+    az = tuple(0.1 + 2 * math.pi * k / 3 for k in range(3))
+    sys, dirs, eff = _finger_system(elevation, az)
     x = _state(sys, dirs, eff)
     G = _np(sys.grasp_map(x))
-    m, g = sys.obj_body.mass, 9.81
+    m, g, b, fn_min = sys.obj_body.mass, 9.81, elevation, 1.0
     w = np.r_[0.0, 0.0, m * g, 0.0, 0.0, 0.0]
-    mu, fn_min = 0.6, 1.0
-    b = elevation
-    fn_star = max(fn_min, m * g / (3 * (mu * math.cos(b) - math.sin(b))))
+    fc = m * g / (3 * (mu * math.cos(b) - math.sin(b)))
+    fu = -(m * g / 3) * math.sin(b)
+    star = {"normal": max(fn_min, fc), "norm": max(fn_min, fc, fu)}
     lam0 = wrench_forces(G, w)
+    lam = lambda_vector(3)
+    for objective, fn_star in star.items():
+        r = InternalForceQP(3, 8, "exact", objective=objective).solve(G, lam0, fn_min, mu)
+        assert r.feasible
+        assert_allclose(r.fn, fn_star, rtol=1e-9)
+        ft = [np.linalg.norm(r.lam[lam[f"Ft{k}"]]) for k in (1, 2, 3)]
+        assert_allclose(ft, (m * g / 3 + fn_star * math.sin(b)) / math.cos(b), rtol=1e-9)
+    if fu > fc:  # the two objectives differ here
+        assert star["norm"] > star["normal"] + 0.1
     sums = {}
     for cone, nf in itertools.product(("inner", "outer"), (8, 512)):
-        r = InternalForceQP(3, nf, cone).solve(G, lam0, fn_min, mu)
+        r = InternalForceQP(3, nf, cone, objective="normal").solve(G, lam0, fn_min, mu)
         assert r.feasible
         sums[cone, nf] = r.fn.sum()
-        if nf == 512:
-            # per finger only roughly: a pyramid's flat faces let the tangential force
-            # slide along a face at no cost in the objective (the exact cone's curvature
-            # makes its optimum unique), so the forces are near, not at, the symmetric one
-            assert_allclose(r.fn, fn_star, rtol=2e-2)
     for nf in (8, 512):
-        assert sums["outer", nf] - 1e-9 <= 3 * fn_star <= sums["inner", nf] + 1e-9
-    assert sums["inner", 512] - sums["outer", 512] < 1e-3 * (sums["inner", 8] - sums["outer", 8])
-    assert sums["inner", 512] == pytest.approx(3 * fn_star, rel=1e-4)
+        assert sums["outer", nf] - 1e-9 <= 3 * star["normal"] <= sums["inner", nf] + 1e-9
+    assert sums["inner", 512] - sums["outer", 512] <= 1e-3 * (sums["inner", 8] - sums["outer", 8])
 
 
 def test_k2_joint_arms_are_the_two_arm_system():

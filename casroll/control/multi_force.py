@@ -15,15 +15,21 @@ steps, as :mod:`casroll.control.squeeze` does for two contacts:
    span all K moments, so they cancel exactly; with K = 2 this is the squeeze module's
    twist step.
 2. **Squeeze** (QP): over the internal forces that carry no normal moment (the point-contact
-   internal forces, ``3K - 6`` directions; the squeeze alone for K = 2), the least total
-   normal force ``sum_k fn_k`` subject to, at every contact, ``fn_k >= fn_min`` and the
-   design cone ``|Ft_k| <= mu_k fn_k`` as a linearised pyramid of ``facets`` faces:
-   inscribed in the cone (``cone="inner"``: every force it allows is inside the true
-   cone) or circumscribed (``cone="outer"``: a relaxation, for bounds). A tiny
-   ``eps/2 |y|^2`` makes the QP strictly convex; it moves no non-degenerate optimum.
-   For K = 2 the least total normal force is the least squeeze, which is what
-   :func:`~casroll.control.squeeze.internal_force` takes with the exact cone: the inner
-   and outer pyramids bracket it.
+   internal forces, ``3K - 6`` directions; the squeeze alone for K = 2), the least contact
+   forces ``|lam|^2`` (``objective="norm"``, the default: the least internal force in the
+   2-norm, one optimum, continuous in the data) or the least total normal force
+   ``sum_k fn_k`` (``objective="normal"``, an LP made strictly convex by a tiny
+   ``eps/2 |y|^2``; for K >= 3 its optimum need not be unique: a friction cone is flat
+   along its generators) subject to, at every contact, ``fn_k >= fn_min`` and the design
+   cone ``|Ft_k| <= mu_k fn_k``: a linearised pyramid of ``facets`` faces inscribed in
+   the cone (``cone="inner"``: every force it allows is inside the true cone),
+   circumscribed (``cone="outer"``: a relaxation, for bounds), or the circular cone
+   itself (``cone="exact"``) by cutting planes: the circumscribed pyramid, then, at every
+   contact outside its cone, the cone's tangent plane along its tangential force, until
+   every contact is inside to 1e-9 relative. For K = 2 both objectives give the least
+   squeeze that :func:`~casroll.control.squeeze.internal_force` takes with the exact cone
+   whenever that squeeze is positive (the least-norm forces pull at a contact: always for
+   a ball between two contacts); the inner and outer pyramids bracket it.
 
 When no internal force satisfies every constraint, the result says so (``feasible`` is
 False) and carries the least-bad forces: the smallest uniform violation ``t >= 0`` [N] of
@@ -50,6 +56,8 @@ __all__ = ["ForceDistribution", "InternalForceQP", "internal_basis_k", "wrench_f
 
 #: Relative rank tolerance of the grasp map's and the moment map's SVDs.
 RANK_TOL = 1e-10
+
+_OK = "every contact inside its design cone with fn >= fn_min"
 
 _SOLVER_OPTIONS: dict[str, dict] = {
     "qpoases": {"printLevel": "none", "sparse": False},
@@ -136,6 +144,8 @@ class ForceDistribution:
         ``"optimal"``, ``"least_bad"``.
     message : str
         One line saying what was found.
+    cuts : int
+        Rounds of cutting planes (``cone="exact"``; 0 otherwise).
     """
 
     lam: np.ndarray
@@ -146,6 +156,7 @@ class ForceDistribution:
     cone_use: np.ndarray
     status: str
     message: str = field(default="")
+    cuts: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,19 +170,37 @@ class InternalForceQP:
     facets : int
         Faces of the linearised friction pyramid (>= 3).
     cone : str
-        ``"inner"`` (inscribed pyramid, ``mu cos(pi/facets)`` on each face: conservative)
-        or ``"outer"`` (circumscribed: ``mu`` on each face, a relaxation).
+        ``"inner"`` (inscribed pyramid, ``mu cos(pi/facets)`` on each face: conservative),
+        ``"outer"`` (circumscribed: ``mu`` on each face, a relaxation) or ``"exact"`` (the
+        circular cone, by cutting planes: the circumscribed pyramid, then at every contact
+        outside the cone its tangent face along the tangential force, until every
+        contact is inside to 1e-9 relative; at most ``max_cuts`` rounds).
     solver : str
         A CasADi ``conic`` plugin (``qpoases``, ``osqp``, ``qrqp``, ``daqp``, ``highs``).
+    objective : str
+        ``"norm"``: the least contact forces ``|lam|^2`` (the least internal force in the
+        2-norm; strictly convex, one optimum, continuous in the data) or ``"normal"``: the
+        least total normal force ``sum fn`` (an LP plus ``eps/2 |y|^2``; for K = 2 the
+        least squeeze of :mod:`casroll.control.squeeze`; for K >= 3 its optimum need not
+        be unique).
     eps : float
-        Weight of the strictly convex term ``eps/2 |y|^2`` [1/N].
+        Weight of the strictly convex term ``eps/2 |y|^2`` [1/N] of ``"normal"`` and of
+        the least-bad problem.
+    max_cuts : int
+        Rounds of cutting planes allowed for ``cone="exact"``.
+    cut_tol : float
+        ``cone="exact"`` stops when every contact is inside its cone to ``cut_tol`` times
+        ``|lam0| + fn_min + 1`` [N].
     """
 
     K: int
     facets: int = 8
     cone: str = "inner"
     solver: str = "qpoases"
+    objective: str = "norm"
     eps: float = 1e-6
+    max_cuts: int = 200
+    cut_tol: float = 1e-11
 
     def __post_init__(self) -> None:
         if isinstance(self.K, bool) or not isinstance(self.K, int) or self.K < 2:
@@ -180,12 +209,26 @@ class InternalForceQP:
             raise ValueError(
                 f"InternalForceQP: facets must be an integer >= 3, got {self.facets!r}"
             )
-        if self.cone not in ("inner", "outer"):
-            raise ValueError(f"InternalForceQP: cone must be 'inner' or 'outer', got {self.cone!r}")
+        if self.objective not in ("norm", "normal"):
+            raise ValueError(
+                f"InternalForceQP: objective must be 'norm' or 'normal', got {self.objective!r}"
+            )
+        if self.cone not in ("inner", "outer", "exact"):
+            raise ValueError(
+                f"InternalForceQP: cone must be 'inner', 'outer' or 'exact', got {self.cone!r}"
+            )
         if self.solver not in _SOLVER_OPTIONS or not ca.has_conic(self.solver):
             have = [s for s in _SOLVER_OPTIONS if ca.has_conic(s)]
             raise ValueError(
                 f"InternalForceQP: solver {self.solver!r} is not available; use one of {have}"
+            )
+        if (
+            isinstance(self.max_cuts, bool)
+            or not isinstance(self.max_cuts, int)
+            or self.max_cuts < 0
+        ):
+            raise ValueError(
+                f"InternalForceQP: max_cuts must be an integer >= 0, got {self.max_cuts!r}"
             )
         if not (isinstance(self.eps, (int, float)) and math.isfinite(self.eps) and self.eps > 0):
             raise ValueError(f"InternalForceQP: eps must be a finite number > 0, got {self.eps!r}")
@@ -223,26 +266,38 @@ class InternalForceQP:
         return self._solvers[key]
 
     # ------------------------------------------------------------------ the problem
-    def constraints(self, lam_a: np.ndarray, N2: np.ndarray, fn_min: float, mu) -> tuple:
-        """``(Ay, b, c)``: the rows ``Ay y <= b`` (per contact: the pyramid's faces, then
-        ``fn >= fn_min``) and the objective's gradient ``c`` (``sum fn = const + c . y``) of
-        the squeeze step, for ``lam = lam_a + N2 y``."""
+    def initial_faces(self, mu) -> list[np.ndarray]:
+        """Per contact the pyramid's faces as rows ``(a_x, a_y, m)``: ``a . Ft <= m fn``
+        (``m = face_mu mu_k``; for ``cone="exact"`` the circumscribed pyramid, refined by
+        cuts)."""
+        mu = self._mu(mu)
+        kf = 1.0 if self.cone == "exact" else self.face_mu
+        a = self.face_normals
+        return [np.hstack([a, np.full((self.facets, 1), kf * mu[k])]) for k in range(self.K)]
+
+    def constraints(
+        self, lam_a: np.ndarray, N2: np.ndarray, fn_min: float, mu, faces=None
+    ) -> tuple:
+        """``(Ay, b, c, owner)``: the rows ``Ay y <= b`` (per contact: the pyramid's
+        faces, then ``fn >= fn_min``), the objective's gradient ``c`` (``sum fn = const +
+        c . y``) of the squeeze step, for ``lam = lam_a + N2 y``, and the contact (0-based)
+        of each row. ``faces``: :meth:`initial_faces` unless given."""
         K = self.K
         fz, _, ft = _rows(K)
-        mu = self._mu(mu)
-        a, kf = self.face_normals, self.face_mu
-        rows, rhs = [], []
+        faces = self.initial_faces(mu) if faces is None else faces
+        rows, rhs, owner = [], [], []
         c = np.zeros(N2.shape[1])
         for k in range(K):
             fa, fb = -lam_a[fz[k]], -N2[fz[k], :]
             ta, tb = lam_a[ft[k]], N2[ft[k], :]
-            m = kf * mu[k]
-            rows.append(a @ tb - m * fb[None, :])  # a_j . Ft - m fn <= 0
+            a, m = faces[k][:, :2], faces[k][:, 2]
+            rows.append(a @ tb - m[:, None] * fb[None, :])  # a_j . Ft - m fn <= 0
             rhs.append(m * fa - a @ ta)
             rows.append(-fb[None, :])  # fn_min - fn <= 0
             rhs.append(np.array([fa - fn_min]))
+            owner += [k] * (len(m) + 1)
             c += fb
-        return np.vstack(rows), np.concatenate(rhs), c
+        return np.vstack(rows), np.concatenate(rhs), c, np.array(owner)
 
     def _mu(self, mu) -> np.ndarray:
         m = np.broadcast_to(np.asarray(mu, float), (self.K,)).copy()
@@ -259,6 +314,14 @@ class InternalForceQP:
         NM = N[mz, :]
         z1 = -np.linalg.pinv(NM, rcond=RANK_TOL) @ lam0[mz]
         return lam0 + N @ z1, N2
+
+    def cone_violation(self, lam: np.ndarray, fn_min: float, mu) -> np.ndarray:
+        """Per contact ``max(|Ft| - mu fn, fn_min - fn)`` [N] of the true (circular) cone."""
+        fz, _, ft = _rows(self.K)
+        mu = self._mu(mu)
+        fn = -lam[fz]
+        tang = np.array([np.linalg.norm(lam[i]) for i in ft])
+        return np.maximum(tang - mu * fn, fn_min - fn)
 
     def solve(self, G, lam0, fn_min: float, mu) -> ForceDistribution:
         """The distribution for the grasp map ``G`` (6 x 4K), forces ``lam0`` (4K) with the
@@ -278,30 +341,57 @@ class InternalForceQP:
             raise ValueError(f"InternalForceQP: fn_min must be finite and >= 0, got {fn_min!r}")
         mu = self._mu(mu)
         lam_a, N2 = self.torsion(G, lam0)
-        Ay, b, c = self.constraints(lam_a, N2, fn_min, mu)
         scale = float(np.linalg.norm(lam0)) + fn_min + 1.0
         tol = 1e-9 * scale
         m = N2.shape[1]
-        if m > 0:
-            y = self._qp(np.eye(m) * self.eps, c, Ay, b)
-            viol = float(np.max(Ay @ y - b)) if y is not None else math.inf
-        else:
-            y, viol = np.zeros(0), float(np.max(-b))
-        if y is not None and viol <= tol:
+        faces = self.initial_faces(mu)
+        cuts, last = 0, math.inf
+        while True:
+            Ay, b, c, owner = self.constraints(lam_a, N2, fn_min, mu, faces)
+            if m > 0:
+                if self.objective == "norm":  # 1/2 |lam_a + N2 y|^2, N2 orthonormal
+                    y = self._qp(np.eye(m), N2.T @ lam_a, Ay, b)
+                else:
+                    y = self._qp(np.eye(m) * self.eps, c, Ay, b)
+                viol = float(np.max(Ay @ y - b)) if y is not None else math.inf
+            else:
+                y, viol = np.zeros(0), float(np.max(-b))
+            if y is None or viol > tol:
+                break  # infeasible (for "exact": already its relaxation is)
             lam = lam_a + N2 @ y
-            return self._result(
-                lam,
-                lam_a,
-                True,
-                viol,
-                mu,
-                "optimal",
-                "every contact inside its design cone with fn >= fn_min",
-            )
-        # Least-bad: min t + eps/2 |y|^2, Ay y - t <= b, t >= 0.
-        H = np.zeros((m + 1, m + 1))
-        H[:m, :m] = np.eye(m) * self.eps
-        H[m, m] = self.eps
+            if self.cone != "exact":
+                return self._result(lam, lam_a, True, viol, mu, "optimal", _OK, cuts)
+            over = self.cone_violation(lam, fn_min, mu)
+            worst = float(np.max(over))
+            # converged; or at round-off (inside to 1e-9 and a cut no longer halves it)
+            if worst <= self.cut_tol * scale or (worst <= tol and worst > 0.5 * last):
+                return self._result(lam, lam_a, True, float(np.max(over)), mu, "optimal", _OK, cuts)
+            if cuts >= self.max_cuts:
+                raise RuntimeError(
+                    f"InternalForceQP: the exact cone's cutting planes did not converge in "
+                    f"{self.max_cuts} rounds (violation {np.max(over):.3g} N); raise max_cuts "
+                    "or use cone='inner'"
+                )
+            faces = self._cut(faces, lam, over, self.cut_tol * scale)
+            cuts, last = cuts + 1, worst
+        return self._least_bad(Ay, b, owner, lam_a, N2, fn_min, mu, cuts)
+
+    def _cut(self, faces, lam, over, tol) -> list[np.ndarray]:
+        """Add, at every contact outside its cone, the cone's tangent face along its
+        tangential force (a supporting plane of the cone: the relaxation stays one)."""
+        _, _, ft = _rows(self.K)
+        out = list(faces)
+        for k in np.nonzero(over > tol)[0]:
+            t = lam[ft[k]]
+            nt = np.linalg.norm(t)
+            if nt > 0:
+                out[k] = np.vstack([faces[k], [t[0] / nt, t[1] / nt, faces[k][0, 2]]])
+        return out
+
+    def _least_bad(self, Ay, b, owner, lam_a, N2, fn_min, mu, cuts) -> ForceDistribution:
+        """Least-bad: ``min t + eps/2 |(y, t)|^2`` with ``Ay y - t <= b``, ``t >= 0``."""
+        m = N2.shape[1]
+        H = np.eye(m + 1) * self.eps
         g = np.zeros(m + 1)
         g[m] = 1.0
         A_t = np.hstack([Ay, -np.ones((Ay.shape[0], 1))])
@@ -311,20 +401,18 @@ class InternalForceQP:
                 f"InternalForceQP: the least-bad problem failed with {self.solver} "
                 "(it is always feasible): the QP solver did not converge"
             )
-        y, t = yt[:m], float(yt[m])
+        y = yt[:m]
         lam = lam_a + N2 @ y
-        viol = float(np.max(Ay @ y - b))
-        worst = int(np.argmax(np.max((Ay @ y - b).reshape(self.K, -1), axis=1))) + 1
-        return self._result(
-            lam,
-            lam_a,
-            False,
-            viol,
-            mu,
-            "least_bad",
+        r = Ay @ y - b
+        viol = float(np.max(r))
+        if self.cone == "exact":
+            viol = float(np.max(self.cone_violation(lam, fn_min, mu)))
+        worst = int(owner[int(np.argmax(r))]) + 1
+        msg = (
             f"no internal force keeps every contact inside its design cone with fn >= "
-            f"fn_min; the least-bad one exceeds them by {t:.4g} N (worst: contact {worst})",
+            f"fn_min; the least-bad one exceeds them by {viol:.4g} N (worst: contact {worst})"
         )
+        return self._result(lam, lam_a, False, viol, mu, "least_bad", msg, cuts)
 
     def _qp(self, H, g, A, b, lbx=None) -> np.ndarray | None:
         n, nc = A.shape[1], A.shape[0]
@@ -334,10 +422,10 @@ class InternalForceQP:
         w = np.array(sol["x"], float).reshape(-1)
         return w if np.all(np.isfinite(w)) else None
 
-    def _result(self, lam, lam_a, feasible, viol, mu, status, message) -> ForceDistribution:
+    def _result(self, lam, lam_a, feasible, viol, mu, status, message, cuts) -> ForceDistribution:
         fz, _, ft = _rows(self.K)
         fn = -lam[fz]
         tang = np.array([np.linalg.norm(lam[i]) for i in ft])
         with np.errstate(divide="ignore", invalid="ignore"):
             use = np.where(fn > 0, tang / (mu * fn), np.inf)
-        return ForceDistribution(lam, feasible, viol, lam_a, fn, use, status, message)
+        return ForceDistribution(lam, feasible, viol, lam_a, fn, use, status, message, cuts)
