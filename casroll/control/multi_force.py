@@ -26,10 +26,11 @@ steps, as :mod:`casroll.control.squeeze` does for two contacts:
    circumscribed (``cone="outer"``: a relaxation, for bounds), or the circular cone
    itself (``cone="exact"``) by cutting planes: the circumscribed pyramid, then, at every
    contact outside its cone, the cone's tangent plane along its tangential force, until
-   every contact is inside to 1e-9 relative. For K = 2 both objectives give the least
-   squeeze that :func:`~casroll.control.squeeze.internal_force` takes with the exact cone
-   whenever that squeeze is positive (the least-norm forces pull at a contact: always for
-   a ball between two contacts); the inner and outer pyramids bracket it.
+   every contact is inside to ``cut_tol`` relative. For K = 2 the exact cone gives the
+   least squeeze that :func:`~casroll.control.squeeze.internal_force` takes: with
+   ``"normal"`` always, with ``"norm"`` whenever that squeeze is positive (the least-norm
+   forces pull at a contact: always for a ball between two contacts); the inner and outer
+   pyramids bracket it.
 
 When no internal force satisfies every constraint, the result says so (``feasible`` is
 False) and carries the least-bad forces: the smallest uniform violation ``t >= 0`` [N] of
