@@ -322,6 +322,14 @@ FAULTS = [
         "twist-form law: the second contact's force in the object's balance with the wrong sign",
     ),
     Fault(
+        "twist-closed-loop-bias",
+        ("casroll/control/law.py", "casroll/control/*.py"),
+        'fw = Winv_t @ tk[ARM_POSE["Phi"]] - (T0 if bias else 0)',
+        'fw = Winv_t @ tk[ARM_POSE["Phi"]] + (T0 if bias else 0)',
+        ("tests/test_law_arith.py", "-k", "generalised"),
+        "twist-form closed loop: the effectors' inertial torque added instead of subtracted",
+    ),
+    Fault(
         "lie-Lf2h",
         ("casroll/control/law.py", "casroll/control/*.py"),
         "Lf2h = ca.jtimes(Lfh, x, f)\n        # Affine",
