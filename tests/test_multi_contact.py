@@ -724,3 +724,26 @@ def test_k3_joint_arms_on_a_table_conserve_energy():
         assert min(float(fn(xx[L.x[f"arm{k}"]])[wrist]) for xx in X) > 0.1
     assert drifts[1] < 1e-9 * abs(E0)
     assert 10 < drifts[0] / drifts[1] < 24, drifts
+
+
+def test_k3_contact_forces_from_the_constraints_second_derivative(k3):
+    """lambda against the classic multiplier formula lambda = (A M^-1 A^T)^-1 (A M^-1 (E tau
+    - V - G) + A' q'), A' by central differences of A along the motion: the forces that
+    keep d/dt (A q') = 0 (the module solves (A A^T)^-1 A (E tau - V - G - M q'') instead);
+    and q'' keeps the constraint at acceleration level, A q'' + A' q' = 0."""
+    kind, sys, dirs, eff = k3
+    L = sys.layout
+    rng = np.random.default_rng(4)
+    x = _state(sys, dirs, eff, nu=rng.normal(size=L.nnu) * 0.3)
+    tau = rng.normal(size=L.ntau) * (2.0 if kind == "table" else 0.1)
+    lam, qdd = (_np(v).ravel() for v in sys.contact_forces(x, tau))
+    q, U, nu = x[L.x["q"]], x[L.x["U"]], x[L.x["nu"]]
+    qd, Ud = _np(sys.S1(q, U)) @ nu, _np(sys.S2(q, U)) @ nu
+    M, V, G, E = (_np(v) for v in sys.dynamics_terms(x))
+    A = _np(sys.A(q, U))
+    h = 1e-5
+    Adot = (_np(sys.A(q + h * qd, U + h * Ud)) - _np(sys.A(q - h * qd, U - h * Ud))) / (2 * h)
+    rhs = A @ np.linalg.solve(M, E @ tau - V.ravel() - G.ravel()) + Adot @ qd
+    lam_classic = np.linalg.solve(A @ np.linalg.solve(M, A.T), rhs)
+    assert_allclose(lam, lam_classic, rtol=0, atol=1e-6 * np.abs(lam).max())
+    assert np.abs(A @ qdd + Adot @ qd).max() < 1e-6 * max(1.0, np.abs(qdd).max())
