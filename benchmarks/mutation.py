@@ -907,7 +907,7 @@ FAULTS = [
         ("ocp/terms.py",),
         "= -(problem.fn_min + problem.weight)",
         "= problem.fn_min + problem.weight",
-        ("tests/test_user_terms.py", "-k", "bad_user_terms"),
+        ("tests/test_user_terms.py", "-k", "bad_user_terms or start_check"),
         "start-point finiteness check with the contacts in tension (wrong lambda sign)",
     ),
     # model.user_chart: inertia of the solid by the divergence theorem
@@ -941,7 +941,7 @@ FAULTS = [
         ("casroll/mujoco/scene.py",),
         "return RigidBody(m, R @ I @ R.T, xyz)",
         "return RigidBody(m, R.T @ I @ R, xyz)",
-        ("tests/test_mujoco_arms.py", "-k", "mass_matrix"),
+        ("tests/test_mujoco_arms.py", "-k", "mass_matrix or rotated_inertials"),
         "MuJoCo chain: a link's inertia turned by the inverse of its inertial's rpy",
     ),
     Fault(
@@ -982,7 +982,7 @@ FAULTS = [
         ("casroll/mujoco/robust.py",),
         '"min_cone_margin_N": [float(np.min(m[late, k])) for k in range(2)]',
         '"min_cone_margin_N": [float(np.min(m[:, k])) for k in range(2)]',
-        ("tests/test_mujoco_robust.py", "-k", "summary_is_the_saved_files"),
+        ("tests/test_mujoco_robust.py", "-k", "summary_is_the_saved_files or start_up"),
         "robustness row: least cone margin over the start-up too (skip ignored)",
     ),
     # crosscheck.scene / motion: joint-space arms in the replay
@@ -1064,7 +1064,9 @@ FAULTS = [
         ("casroll/model/global_system.py",),
         "Lm += ca.cross(xc, p) + R @ (ca.DM(body.inertia) @ wb)",
         "Lm += ca.cross(xc, p) + ca.DM(body.inertia) @ wb",
-        ("tests/test_global_system.py", "-k", "free_motion"),
+        # the whole file: run alone, the free-motion test draws other velocities from the
+        # module's RNG and its contact leaves the plate (the plate-edge check stops it)
+        ("tests/test_global_system.py",),
         "global momenta: the spin angular momentum left in body axes",
     ),
     # estimator.ekf: observability

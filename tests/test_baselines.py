@@ -214,6 +214,23 @@ def test_system_baselines_act_on_the_layouts_arm_blocks(ur5_pair):
         assert_allclose(tau[L.tau[b]], np.array(own).ravel(), rtol=1e-12, atol=1e-10)
 
 
+@pytest.mark.parametrize(("omega", "zeta"), [(8.0, 0.4), (3.0, 1.0), (5.0, 2.5)])
+def test_pd_gains_place_the_error_poles(omega, zeta):
+    """The roots of s^2 + Kd s + Kp (numpy's polynomial roots) are the poles asked for:
+    underdamped at |s| = omega with -Re(s) / |s| = zeta; critically or overdamped real, at
+    -omega (zeta - sqrt(zeta^2 - 1)) and -omega (zeta + sqrt(zeta^2 - 1))."""
+    kp, kd = pd_gains(4, omega, zeta)
+    for p, d in zip(kp, kd, strict=True):
+        s = np.roots([1.0, d, p])
+        if zeta < 1:
+            assert_allclose(np.abs(s), omega, rtol=1e-12)
+            assert_allclose(-s.real / np.abs(s), zeta, rtol=1e-12)
+        else:
+            r = math.sqrt(zeta * zeta - 1)
+            want = sorted([-omega * (zeta + r), -omega * (zeta - r)])
+            assert_allclose(sorted(s.real), want, rtol=1e-6)  # a double root: ~1e-8
+
+
 def test_bad_baseline_input_is_named():
     with pytest.raises(TypeError, match=r"expected an arm .* got str"):
         gravity_compensation("ur5")

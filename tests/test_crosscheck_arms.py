@@ -86,13 +86,26 @@ def test_a_chain_built_wrong_is_refused(ur5, ur5_run, monkeypatch):
         crosscheck(ur5, rec, ContactSettings())
 
 
-def test_the_arms_wrench_on_its_effector_is_a_free_effectors_input(tmp_path):
-    """For the paper's free effectors the wrench from the effector's Newton-Euler
-    equations (recorded motion and contact force) is the recorded input tau (force; RPY
-    torque as a world torque about the centre of mass): to the finite-difference error of
-    the recorded accelerations (0.17 % of the peak force; without gravity it would be
-    off by m g = 9.81 N)."""
-    system = cr.paper_system()
+#: An effector body with products of inertia and an off-axis centre of mass: the paper's
+#: square plate is symmetric about its normal, so there the inertia's frame cannot matter.
+ASYMMETRIC = cr.model.rigid.RigidBody(
+    1.0,
+    ((0.004, 0.0006, -0.0004), (0.0006, 0.0025, 0.0003), (-0.0004, 0.0003, 0.0062)),
+    (0.004, -0.003, -0.005),
+)
+
+
+@pytest.mark.parametrize("bodies", ["paper", "asymmetric"])
+def test_the_arms_wrench_on_its_effector_is_a_free_effectors_input(tmp_path, bodies):
+    """For free effectors the wrench from the effector's Newton-Euler equations (recorded
+    motion and contact force) is the recorded input tau (force; RPY torque as a world
+    torque about the centre of mass): to the finite-difference error of the recorded
+    accelerations (0.17 % of the peak force; without gravity it would be off by
+    m g = 9.81 N; the torque to 0.16-0.20 % of its peak). The paper's plates, and an
+    asymmetric effector body (its inertia in body axes instead of world axes moves the
+    torque by 13 % of its peak; for the plates, symmetric about their normal, not at all)."""
+    kw = {} if bodies == "paper" else {"effector1_body": ASYMMETRIC, "effector2_body": ASYMMETRIC}
+    system = cr.paper_system(**kw, name=f"wrench_{bodies}")
     task = grasp_adaptation_task(system)
     res = Simulator(Tracker(system, OUTPUT_II), dt=1e-3).run(task.x0, task.reference, 0.3)
     rec = load_recording(res.save(tmp_path / "ga.npz"))
@@ -108,7 +121,8 @@ def test_the_arms_wrench_on_its_effector_is_a_free_effectors_input(tmp_path):
         torque_com = torque - np.cross(w["com"] - origin, F)
         assert np.abs(w["force"] - F).max() < 2e-3 * np.abs(F).max()
         assert np.abs(w["force"] - F)[5:-5].max() < 0.02  # away from the ends
-        assert np.abs(w["torque"] - torque_com).max() < 2e-3 * np.abs(torque_com).max()
+        # measured 0.16 % (paper) and 0.20 % (asymmetric) of the peak torque
+        assert np.abs(w["torque"] - torque_com).max() < 2.5e-3 * np.abs(torque_com).max()
 
 
 def test_replay_agrees_within_the_soft_contact_bound_and_converges(ur5, ur5_run):

@@ -275,3 +275,44 @@ def test_casroll_mujoco_takes_the_ur5_pair(tmp_path):
     assert checks["object_position"]["target"] == 1.0 and checks["contact_loci"]["target"] == 2.0
     assert s["versus_casroll"]["ok"] and s["contacts"]["lost"] is None
     assert (out / "centering.npz").is_file() and (out / "centering_casroll.npz").is_file()
+
+
+def test_rotated_inertials_give_adams_M_and_bias():
+    """The shipped arms' inertials carry no rotation; tests/data/seven_dof_offaxis.urdf's
+    do (rpy on every link, products of inertia), with rotated joint origins, off-axis hinges
+    and a rolled base: the chain MuJoCo builds from it alone (no object, no contact) has
+    adam's M and bias C theta' + G at random states, and the effector frame of casroll's FK."""
+    from pathlib import Path
+
+    from casroll.arms.urdf import URDFArm
+    from casroll.model.rigid import RigidBody
+    from casroll.mujoco.scene import _add_chain
+
+    urdf = Path(__file__).resolve().parent / "data" / "seven_dof_offaxis.urdf"
+    payload = RigidBody(0.9, ((0.004, 3e-4, -2e-4), (3e-4, 0.005, 1e-4), (-2e-4, 1e-4, 0.006)),
+                        (0.01, 0.02, -0.015))  # fmt: skip
+    arm = URDFArm(urdf, "flange", root="base", base_position=(0.2, -0.3, 0.4),
+                  base_rpy=(0.3, -0.2, 1.1), payload=payload, effector_xyz=(0.01, -0.02, 0.03),
+                  effector_rpy=(0.2, 0.1, -0.3), name="offaxis")  # fmt: skip
+    spec = mj.MjSpec()
+    g = (0.0, 0.0, -9.81)
+    spec.option.gravity = np.array(g)
+    _add_chain(mj, spec, 1, arm_chain(arm, 1))
+    model = spec.compile()
+    data = mj.MjData(model)
+    assert model.nv == arm.n == 7
+    M = np.zeros((model.nv, model.nv))
+    rng = np.random.default_rng(5)
+    b = model.body("effector1").id
+    for _ in range(3):
+        th, thd = rng.uniform(-2.5, 2.5, arm.n), rng.normal(size=arm.n)
+        data.qpos[:], data.qvel[:] = th, thd
+        mj.mj_forward(model, data)
+        mj.mj_fullM(model, data, M)
+        Mc, V, G = (_num(a) for a in arm.terms(ca.DM(th), ca.DM(thd), g))
+        assert np.abs(M - Mc).max() <= 1e-9 * np.abs(Mc).max()
+        h = (V + G).ravel()
+        assert np.abs(data.qfrc_bias - h).max() <= 1e-9 * np.abs(h).max()
+        p, R = (_num(a) for a in arm.effector_pose(ca.DM(th)))
+        assert np.abs(data.xpos[b] - p.ravel()).max() <= 1e-12
+        assert np.abs(data.xmat[b].reshape(3, 3) - R).max() <= 1e-12

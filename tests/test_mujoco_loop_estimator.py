@@ -198,3 +198,38 @@ def test_nees_on_mujoco_measured_model_bias():
     big = np.abs(e_on[:, X2]).max()
     assert big > 5e-6
     assert np.abs(e_on[:, X2] - e_off[:, X2]).max() < 0.1 * big
+
+
+def test_observability_of_a_linear_system_is_its_definition():
+    """A time-varying linear system (3 states, 2 measurements with unequal noise, random
+    F_k; the third state never reaches a measurement): the singular values equal those of
+    O = [H; H F_0; H F_1 F_0; H F_2 F_1 F_0] scaled by R^-1/2 built here, rank 2, and the
+    null space is the third state's axis."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(11)
+    window, n = 4, 3
+    H = np.array([[1.0, 0.3, 0.0], [-0.2, 0.7, 0.0]])
+    Fs = []
+    for _ in range(window):
+        F = np.eye(n) + 0.4 * rng.standard_normal((n, n))
+        F[:2, 2] = 0.0  # the third state does not feed the first two
+        Fs.append(F)
+    R = np.diag([4e-6, 2.5e-5])
+    stub = SimpleNamespace(R=R, process_exact=None, process=None, measure=None)
+    xs = np.zeros((window + 1, n))
+    xs[:, 0] = np.arange(window + 1)  # the sample index, read by the Jacobians below
+
+    def jac(x, tau):
+        return H, Fs[int(x[0])]
+
+    out = observability(stub, xs, np.zeros((window + 1, 1)), window=window, jacobians=jac)
+    rows, Phi = [], np.eye(n)
+    for F in Fs:
+        rows.append(np.diag(1 / np.sqrt(np.diag(R))) @ H @ Phi)
+        Phi = F @ Phi
+    sv = np.linalg.svd(np.vstack(rows), compute_uv=False)
+    assert out["rank"] == [2]
+    assert np.allclose(out["sv"][:2], sv[:2], rtol=1e-12)
+    N = np.array(out["null_space"])
+    assert N.shape == (1, n) and abs(abs(N[0, 2]) - 1) < 1e-12

@@ -251,6 +251,24 @@ def test_the_scenario_summary_is_the_saved_files(scenario_run):
     assert row["final_object_error_mm"] is None  # the run ended with the lost grasp
 
 
+def test_the_force_minima_leave_out_the_start_up(scenario_run):
+    """The held run (tracker + I with the design cone): its least normal force and cone
+    margin are those after ``skip_s`` in its forces file (numpy), and leaving the start-up
+    out matters there -- the forces build up from zero, so the minima over the whole run
+    are lower."""
+    _, out = scenario_run
+    s = json.loads((out / "robustness_summary.json").read_text())
+    row = s["rows"][1]
+    assert row["controller"] == "tracker+I@mpc_cone" and row["lost"] is None
+    with np.load(out / "robustness_tracker_I_mpc_cone_forces.npz") as f:
+        t, fn, margin = f["t"], f["normal"], f["cone_margin"]
+    late = t > row["skip_s"]
+    assert late.any() and not late.all()
+    assert row["min_normal_force_N"] == pytest.approx(fn[late].min(axis=0).tolist(), rel=1e-12)
+    assert row["min_cone_margin_N"] == pytest.approx(margin[late].min(axis=0).tolist(), rel=1e-12)
+    assert np.all(margin.min(axis=0) < margin[late].min(axis=0) - 0.1)
+
+
 def test_the_cone_margin_agrees_with_casrolls_force_layout(scenario_run):
     """MuJoCo's forces in casroll's layout (``lam``: on the object's contact frames of the
     state, at the first MuJoCo step of each period) give the same cone margin as the

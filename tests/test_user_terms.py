@@ -192,6 +192,17 @@ def test_bad_user_terms_are_one_line_errors(system, kw, message):
     assert "\n" not in str(err.value)
 
 
+def test_start_check_squeezes_the_object(system):
+    """The finiteness check at the plan's start uses compressive normal forces (fn_min plus
+    the weight, module docstring): a term finite only for fn > 0 is accepted, one finite
+    only in tension is refused naming it."""
+    ok = CostTerm("log_squeeze", lambda pt: ca.log(pt["contact1.fn"] * pt["contact2.fn"]))
+    static_hold_problem(system, T=1.0, N=2, costs=(ok,))  # no error
+    bad = Constraint("tension", lambda pt: ca.sqrt(-pt["contact2.fn"]), upper=1.0)
+    with pytest.raises(ValueError, match=r"constraint 'tension' is nan at the plan's start"):
+        static_hold_problem(system, T=1.0, N=2, constraints=(bad,))
+
+
 def test_bad_term_arguments(system):
     with pytest.raises(ValueError, match=r"cost term 'c': weight must be a finite number >= 0"):
         CostTerm("c", lambda pt: pt["t"], -1.0)
