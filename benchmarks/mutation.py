@@ -22,7 +22,8 @@ file that does not exist yet). Prints one table; the exit status is non-zero
 when any fault is not caught.
 
 Outside the default test run (it takes ~10-30 min on 2 shared cores: each fault rebuilds
-the symbolic model in a fresh pytest process).
+the symbolic model in a fresh pytest process). Results, and what the missed faults taught
+the tests: ``docs/mutation.md``.
 """
 
 from __future__ import annotations
