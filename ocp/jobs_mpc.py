@@ -22,6 +22,7 @@ from .reduced import require_reducible
 from .robustness import (
     ABLATION,
     CONTROLLERS,
+    ESTIMATED,
     Scenario,
     plot_scenario,
     run_scenario,
@@ -58,11 +59,11 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
     if unknown:  # pragma: no cover - DEFAULTS and Scenario are kept in step
         raise ConfigError(f"[mpc]: keys without a scenario field: {sorted(unknown)}")
     which = tuple(w.strip() for w in m["controllers"].split(",") if w.strip())
-    bad = [w for w in which if w not in (*CONTROLLERS, ABLATION)]
+    bad = [w for w in which if w not in (*CONTROLLERS, ESTIMATED, ABLATION)]
     if bad or not which:
         raise ConfigError(
             f"mpc.controllers: unknown {bad or 'empty list'}; use a comma-separated subset of "
-            f"{', '.join((*CONTROLLERS, ABLATION))}"
+            f"{', '.join((*CONTROLLERS, ESTIMATED, ABLATION))}"
         )
     if len(m["push_force"]) != 3:
         raise ConfigError(f"mpc.push_force must have 3 entries [N], got {m['push_force']}")
@@ -84,7 +85,7 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
         )
     except (ValueError, TypeError) as err:
         raise ConfigError(f"[mpc]: {err}") from None
-    if sc.replan_reduced == "on" and sc.replan and "mpc+replan" in which:
+    if sc.replan_reduced == "on" and sc.replan and {"mpc+replan", ESTIMATED} & set(which):
         system = build_system(cfg)  # only then: the arms' kinds decide
         try:
             require_reducible(system)

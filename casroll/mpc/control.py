@@ -482,6 +482,7 @@ class MpcController:
                         "wrench_cov": est.wrench_cov,
                         # the filtered d of the previous period (None in the first)
                         "posterior": est.posterior,
+                        "nis": est.nis[-1] if est.nis else None,
                         "mass": m_hat,
                         "mass_sd": m_sd,
                         "lam_pred": lam_pred,

@@ -1,0 +1,256 @@
+"""The model-error estimator (casroll.estimator.model_error) and what the MPC does with it.
+
+Checked against independent things: the model-error wrench against its closed form (the
+mass error times ``g - a`` plus the push), the filter's wrench Jacobian against a finite
+difference of the model's step under a wrench, the robust cone's least squeeze against an
+LP solver, the filter's covariance against data drawn from its own model (NEES in the
+chi-square band), and -- in a closed loop on the true plant -- the estimate against the
+plant's real mass and push.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+from scipy.stats import chi2
+
+from casroll.estimator.model_error import ModelErrorEstimator, ModelErrorNoise
+from casroll.model.system import paper_system
+from casroll.sim.plants import N_WRENCH, theta_of
+
+
+@pytest.fixture(scope="module")
+def model():
+    return paper_system(object_mass=1.6, name="model")
+
+
+@pytest.fixture(scope="module")
+def est(model):
+    return ModelErrorEstimator(
+        model, 1e-3, position=0.5e-3, angle=0.5e-3, contact=0.2e-3, compiled=False
+    )
+
+
+@pytest.fixture(scope="module")
+def state(model):
+    """A consistent grasp state with some motion, and torques near the grasp's."""
+    from ocp.problem import grasp_adaptation_problem
+
+    pr = grasp_adaptation_problem(model, N=6, T=1.0)
+    x = np.array(pr.initial_state, float)
+    rng = np.random.default_rng(3)
+    L = model.layout.x
+    x[L["nu"]] += 0.05 * rng.standard_normal(model.layout.x.size_of("nu"))
+    tau = np.zeros(model.layout.ntau)
+    tau[model.layout.tau.indices(("tau[y1]",))] = 20.0
+    tau[model.layout.tau.indices(("tau[y3]",))] = -20.0
+    return x, tau
+
+
+def test_truth_is_the_mass_error_times_g_minus_a_plus_the_push(est, state, model):
+    x, tau = state
+    true = paper_system(object_mass=2.0, name="plant").obj_body
+    push = np.array([1.5, 0.0, -4.0, 0.0, 0.0, 0.0])
+    d = est.truth(x, tau, theta_of(true), push)
+    xdot = np.array(est.plant.xdot(x, tau, theta_of(true), push)).ravel()
+    a = xdot[model.layout.x["X2d"]]  # the object's acceleration (its rates are x2', y2', z2')
+    g = np.asarray(model.gravity, float)
+    expect = push[:3] + (2.0 - 1.6) * (g - a)
+    assert np.allclose(d[:3], expect, rtol=0, atol=1e-9 * (1 + np.abs(expect).max()))
+
+
+def test_wrench_jacobian_equals_a_finite_difference_of_the_model_step(est, state):
+    x, tau = state
+    step = est.sx_functions[0]
+    nu0, G, _ = (np.array(o) for o in step(x, tau, est.theta_model))
+    # the model's RK4 step under a wrench, the same integrator, from casroll.mpc.TruePlant
+    from casroll.mpc import TruePlant
+
+    plant = TruePlant(est.system, 1e-3, compiled=False)
+    nu = est.system.layout.x["nu"]
+    for i in range(N_WRENCH):
+        w = np.zeros(N_WRENCH)
+        w[i] = 1.0
+        xp = plant.step(x, tau, w)[nu]
+        xm = plant.step(x, tau, -w)[nu]
+        fd = (xp - xm) / 2
+        assert np.allclose(G[:, i], fd, atol=1e-10 + 1e-6 * np.abs(fd).max())
+    assert np.allclose(nu0.ravel(), plant.step(x, tau, np.zeros(N_WRENCH))[nu], atol=1e-12)
+
+
+def test_least_squeeze_is_the_lp_optimum():
+    from casroll.mpc.qp import MpcQP
+
+    qp = MpcQP(4, 0.01, 1.0, 1.0, mu=0.25, fn_min=1.0, margin=0.5, mu_torsion=0.02)
+    rng = np.random.default_rng(5)
+    Wl, ub = qp.force_rows
+    for _ in range(20):
+        lam_c = rng.normal(0, 3, 8)
+        lam_c[[2, 6]] = [-20, -20]  # index-ok: the two normal forces (Fz, the layout's Fn)
+        e_s = np.array([0, 0.1, -1, 0, 0, -0.1, -1, 0.0]) + rng.normal(0, 0.05, 8)
+        Lv = rng.normal(0, 0.1, (8, 10))
+        tau_c, Tv, t_s = rng.normal(0, 2, 12), rng.normal(0, 0.1, (12, 10)), rng.normal(0, 0.2, 12)
+        v = rng.normal(0, 1, 10)
+        off = rng.normal(0, 1, 8)
+        tight = np.abs(rng.normal(0, 0.3, ub.size))
+        maps = (lam_c, Lv, e_s, tau_c, Tv, t_s)
+        s, ok = qp.least_squeeze(maps, v, off, tight)
+        tmax = np.array(qp.tau_max)
+        lam0 = lam_c + Lv @ v + off
+        tau0 = tau_c + Tv @ v
+        A = np.concatenate([Wl @ e_s, t_s / tmax, -t_s / tmax])[:, None]
+        b = np.concatenate([ub - tight - Wl @ lam0, 1 - tau0 / tmax, 1 + tau0 / tmax])
+        lp = linprog([1.0], A_ub=A, b_ub=b, bounds=[(None, None)], method="highs")
+        assert ok == (lp.status == 0)
+        if ok:
+            assert s == pytest.approx(lp.x[0], abs=1e-7 * (1 + abs(s)))
+
+
+def test_filter_covariance_is_consistent_on_its_own_model(model):
+    """Data drawn from the filter's own process and measurement model: the mean NEES of the
+    wrench over 20 seeded runs lies in its 95 % chi-square band (a check of the algebra)."""
+    noise = ModelErrorNoise()
+    e = ModelErrorEstimator(model, 1e-3, noise)
+    F, Q = e._process
+    rng = np.random.default_rng(11)
+    G = rng.normal(0, 5e-4, (10, N_WRENCH))
+    J = rng.normal(0, 1.0, (10, 14))
+    sx = np.full(14, 3e-4)
+    R = (1e-3 * J * sx) @ (1e-3 * J * sx).T + noise.floor**2 * np.eye(10)
+    Lr = np.linalg.cholesky(R)
+    runs, K = 20, 300
+    total = []
+    for _ in range(runs):
+        e.reset()
+        s = np.linalg.cholesky(e.P) @ rng.standard_normal(12)
+        ne = []
+        for _ in range(K):
+            e._pending = (np.zeros(10), G, J)
+            e._sx = sx
+            z = G @ (s[:6] + s[6:]) + Lr @ rng.standard_normal(10)
+            e.observe(z_as_state(model, z))
+            s = F @ s + np.sqrt(np.diag(Q)) * rng.standard_normal(12)
+            err = (s[:6] + s[6:]) - e.wrench
+            ne.append(err @ np.linalg.solve(e.wrench_cov, err))
+        total.append(np.mean(ne))
+    # time samples of one run are correlated: the band of the run means, not of all samples
+    lo_r, hi_r = chi2.ppf([0.025, 0.975], 6 * runs) / runs
+    m = float(np.mean(total))
+    assert lo_r <= m <= hi_r, (m, lo_r, hi_r)
+
+
+def z_as_state(model, z):
+    x = np.zeros(model.layout.nx)
+    x[model.layout.x["nu"]] = z
+    return x
+
+
+def test_bad_settings_are_refused_in_one_line(model):
+    with pytest.raises(ValueError, match="transient_time must be > 0"):
+        ModelErrorNoise(transient_time=0.0)
+    with pytest.raises(ValueError, match="period must be positive"):
+        ModelErrorEstimator(model, -1.0)
+    with pytest.raises(ValueError, match="position noise must be >= 0"):
+        ModelErrorEstimator(model, 1e-3, position=math.nan)
+
+
+# ---------------------------------------------------------------------- closed loop
+# Short episodes of the robustness scenario (a 1.2 s plan, the push at 0.5 s, the MPC
+# without re-planning, as tests/test_mpc_family.py), the tuned model mass (-20 %).
+SHORT = {"T": 1.2, "move_time": 1.0, "push_start": 0.5, "replan": False}
+SEEDS = (1, 2)
+
+
+@pytest.fixture(scope="module")
+def loops():
+    from ocp.robustness import ESTIMATED, Scenario, run_scenario
+
+    out = []
+    for seed in SEEDS:
+        sc = Scenario(**SHORT, seed=seed)
+        res = run_scenario(sc, (ESTIMATED,), record=True)
+        out.append((sc, res.episodes[ESTIMATED], res.rows[0]))
+    return out
+
+
+def _truth(sc, ep, step=10):
+    """(period indices, true wrench d, the estimate's d and covariance, the true and
+    predicted forces, the predicted forces' covariance) every ``step`` periods."""
+    from casroll.mpc import Push
+
+    model = paper_system(object_mass=sc.mass * (1 + sc.mass_error), name="model")
+    e = ModelErrorEstimator(model, sc.control_period, compiled=False)
+    th = theta_of(paper_system(object_mass=sc.mass, name="plant").obj_body)
+    push = Push(sc.push_force, sc.push_start, sc.push_duration)
+    E = ep.meta["estimates"]
+    ks = np.arange(0, len(E), step)
+    d = np.array([e.truth(ep.x[k], ep.tau[k], th, push.wrench(ep.t[k])) for k in ks])
+    return ks, d, E
+
+
+def test_the_estimate_meets_its_bounds_against_the_plants_mass_and_push(loops):
+    for sc, ep, row in loops:
+        ks, d, E = _truth(sc, ep)
+        dh = np.array([E[k]["wrench"] for k in ks])
+        P = np.array([E[k]["wrench_cov"] for k in ks])
+        err = d - dh
+        sd = np.sqrt(np.einsum("kii->ki", P))
+        # every component within 3 sigma in 98 % of the sampled periods (the push's first
+        # period is not: the prediction cannot know it; 1 sample in 120)
+        assert np.mean(np.abs(err) <= 3 * sd) >= 0.98
+        # the stated bounds: the force 0.5 N (rms over the run); the mass within 0.05 kg
+        # (2.5 %) from t = 0.3 s on (the push moves it: measured 0.043 kg at most) and
+        # within 0.02 kg (1 %) at the end (measured 0.014 kg)
+        assert np.sqrt(np.mean(err[:, :3] ** 2)) <= 0.5
+        m = np.array([E[k]["mass"] for k in range(len(E))])
+        late = np.array([E[k]["t"] for k in range(len(E))]) >= 0.3
+        assert np.abs(m[late] - sc.mass).max() <= 0.05
+        assert abs(m[-1] - sc.mass) <= 0.02
+        assert not row["slip"] and row["min_cone_margin_N"] > 0
+
+
+def test_the_predictions_covariance_is_conservative(loops):
+    """NEES of the prediction the controller uses (one period on), against the truth: its
+    mean over the seeded runs is not above its 95 % band's upper end -- the covariance does
+    not understate the error (it overstates it: the process model allows for a push that
+    may start in any period; measured 0.27, the band's upper end 11.7 for two runs). The
+    filtered estimate of the period just measured is NOT consistent (mean NEES 54: its
+    torque components are over-confident), measured and stated in docs/MPC.md, not
+    asserted."""
+    means, prior = [], []
+    for sc, ep, _ in loops:
+        ks, d, E = _truth(sc, ep)
+        nees, pn = [], []
+        for i, k in enumerate(ks):
+            if k + 1 >= len(E):
+                continue
+            dp, Pp = E[k + 1]["posterior"]  # filtered d of period k
+            e = d[i] - dp
+            nees.append(e @ np.linalg.solve(Pp, e))
+            e = d[i] - E[k]["wrench"]
+            pn.append(e @ np.linalg.solve(E[k]["wrench_cov"], e))
+        means.append(np.mean(nees))
+        prior.append(np.mean(pn))
+    n = len(means)
+    lo, hi = chi2.ppf([0.025, 0.975], 6 * n) / n
+    assert np.mean(prior) <= hi, (prior, means, lo, hi)
+
+
+def test_the_true_forces_lie_inside_the_robust_cones_bound(loops):
+    from casroll.mpc.qp import MpcQP
+
+    for sc, ep, _ in loops:
+        mu = sc.mpc_cone_margin * sc.mu_model  # the design cone of (d)'s rows
+        qp = MpcQP(4, 0.01, 1.0, 1.0, mu=mu, mu_torsion=sc.mu_torsion, facets=sc.facets)
+        Wl, _ = qp.force_rows
+        E = ep.meta["estimates"]
+        z = []
+        for k in range(len(E)):
+            sd = np.sqrt(np.einsum("ij,jk,ik->i", Wl, E[k]["lam_cov"], Wl))
+            z.append(Wl @ (ep.lam[k] - E[k]["lam_pred"]) / sd)
+        z = np.array(z)
+        # the rows are kept with k = 2 sigma: the true force inside in >= Phi(2) = 97.7 %
+        assert np.mean(z <= 2.0) >= 0.977
