@@ -747,3 +747,27 @@ def test_k3_contact_forces_from_the_constraints_second_derivative(k3):
     lam_classic = np.linalg.solve(A @ np.linalg.solve(M, A.T), rhs)
     assert_allclose(lam, lam_classic, rtol=0, atol=1e-6 * np.abs(lam).max())
     assert np.abs(A @ qdd + Adot @ qd).max() < 1e-6 * max(1.0, np.abs(qdd).max())
+
+
+def test_from_two_arm_and_check_state(pair):
+    """A K-contact system from a TwoArmSystem (its contacts first, then more): K = 2 is the
+    same system; check_state names the cause of an inconsistent state."""
+    ps, ms = pair
+    same = MultiContactSystem.from_two_arm(ps, mu=(0.4, 0.6))
+    assert same.mu == (0.4, 0.6) and same.layout.x.names == ms.layout.x.names
+    table = ContactSpec(Plane(), FixedSupport((0.0, 0.0, 0.4), name="table"), 0.8)
+    three = MultiContactSystem.from_two_arm(ps, extra=(table,), name="paper_table")
+    assert three.K == 3 and three.support == 2 and three.layout.nnu == 6
+    sys, dirs, eff = _table_system()
+    x = _state(sys, dirs, eff, nu=np.full(sys.layout.nnu, 0.1))
+    sys.check_state(x)  # consistent: no error
+    with pytest.raises(ValueError, match="shape"):
+        sys.check_state(np.r_[x, 0.0])
+    bad = x.copy()
+    bad[sys.layout.x.index("z2")] += 1e-3  # the ball lifted off the table
+    with pytest.raises(ValueError, match=r"inconsistent state.*gap"):
+        sys.check_state(bad)
+    bad = x.copy()
+    bad[sys.layout.x["contact2.U_obj"]] = [0.0, 0.0]  # a chart pole
+    with pytest.raises(ValueError, match="contact 2 coordinates U_obj"):
+        sys.check_state(bad)

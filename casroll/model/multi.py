@@ -666,6 +666,62 @@ class MultiContactSystem:
         out = self.residuals(x=np.asarray(x, float))
         return {k: float(np.max(np.abs(np.array(v)))) for k, v in out.items()}
 
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def from_two_arm(
+        system, mu: tuple[float, float] = (0.5, 0.5), extra: tuple = (), name: str | None = None
+    ) -> MultiContactSystem:
+        """The K-contact system of a :class:`~casroll.model.system.TwoArmSystem`: its two
+        contacts (friction ``mu``) first, then the contacts ``extra`` (``ContactSpec``)."""
+        specs = (
+            ContactSpec(system.effector1, system.arm1, mu[0]),
+            ContactSpec(system.effector2, system.arm2, mu[1]),
+            *extra,
+        )
+        return MultiContactSystem(
+            system.obj,
+            system.obj_body,
+            specs,
+            system.gravity,
+            system.name if name is None else name,
+        )
+
+    def check_state(self, x, tol: float = 1e-8) -> None:
+        """Raise ``ValueError`` naming the cause if ``x`` is not a consistent state (its
+        size, finiteness, the object's pitch, every arm's limits, every chart point's
+        regularity, then the residuals of :attr:`residuals` against ``tol``)."""
+        L = self.layout
+        x = np.asarray(x, dtype=float)
+        if x.shape != (L.nx,):
+            raise ValueError(
+                f"state must have shape ({L.nx},) = [q({L.nq}), U({L.nU}), nu({L.nnu})], "
+                f"got {x.shape}"
+            )
+        if not np.all(np.isfinite(x)):
+            raise ValueError("state has non-finite entries")
+        X = L.x
+        if abs(np.cos(x[X.index("pitch2")])) < PITCH_LIMIT:
+            raise ValueError("object: pitch is +-pi/2, the roll-pitch-yaw singularity")
+        for k, spec in enumerate(self.contacts):
+            if not spec.fixed:
+                try:
+                    spec.body.check(x[X[f"arm{k + 1}"]])
+                except ArmLimitError as err:
+                    raise ValueError(f"arm {k + 1}: {err}") from None
+            for srf, b in ((spec.effector, "U_eff"), (self.obj, "U_obj")):
+                uv = x[X[f"contact{k + 1}.{b}"]]
+                try:
+                    srf.check_regular(uv[0], uv[1])
+                except ValueError as err:
+                    raise ValueError(f"contact {k + 1} coordinates {b}: {err}") from None
+        bad = {k: v for k, v in self.consistency(x).items() if v > tol}
+        if bad:
+            msg = "; ".join(f"{k} {v:.3g} > {tol:g}" for k, v in bad.items())
+            raise ValueError(
+                f"inconsistent state ({msg}). Build states with "
+                "MultiContactSystem.consistent_state."
+            )
+
     # ------------------------------------------------------------------ states
     def consistent_state(self, X2, Phi2, Uc: Sequence, nu=None, guess=None) -> np.ndarray:
         """A state ``x`` with every contact touching and its normals opposed.
