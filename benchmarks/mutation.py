@@ -1065,9 +1065,7 @@ FAULTS = [
         ("casroll/model/global_system.py",),
         "Lm += ca.cross(xc, p) + R @ (ca.DM(body.inertia) @ wb)",
         "Lm += ca.cross(xc, p) + ca.DM(body.inertia) @ wb",
-        # the whole file: run alone, the free-motion test draws other velocities from the
-        # module's RNG and its contact leaves the plate (the plate-edge check stops it)
-        ("tests/test_global_system.py",),
+        ("tests/test_global_system.py", "-k", "free_motion"),
         "global momenta: the spin angular momentum left in body axes",
     ),
     # estimator.ekf: observability

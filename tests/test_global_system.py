@@ -233,8 +233,11 @@ def test_free_motion_conserves_energy_and_momenta():
     L = g.layout
     uc1 = [0.01, -0.02, 1.3, 1.4, 0.3]
     uc2 = [0.02, 0.01, 1.8, -1.7, -0.2]
-    x0 = g.consistent_state([0, 0, 0.5], quat_from_rpy([0.3, 1.2, -0.5]), uc1, uc2,
-                            0.3 * RNG.normal(size=L.nnu))  # fmt: skip
+    # Its own generator: drawn from the module's, the speeds depend on which tests ran
+    # before (alone or on another pytest-xdist worker), and for many draws a contact
+    # slides off its plate within the 0.3 s (the plate-edge check stops the run).
+    nu0 = 0.3 * np.random.default_rng(1).normal(size=L.nnu)
+    x0 = g.consistent_state([0, 0, 0.5], quat_from_rpy([0.3, 1.2, -0.5]), uc1, uc2, nu0)
     run = sim.run(x0, 0.3)
     assert np.abs(run.work).max() == 0 and np.abs(run.impulse).max() == 0
     E, P, Lm = run.energy, run.momentum, run.angular
