@@ -771,3 +771,35 @@ def test_from_two_arm_and_check_state(pair):
     bad[sys.layout.x["contact2.U_obj"]] = [0.0, 0.0]  # a chart pole
     with pytest.raises(ValueError, match="contact 2 coordinates U_obj"):
         sys.check_state(bad)
+
+
+def test_k3_distribution_function_and_its_generated_c(k3):
+    """The distribution as one casadi Function of the state (qrqp, daqp) gives the numpy
+    QP's forces (1e-9); compiled to C (qrqp, the compile cache) the same numbers; an
+    infeasible grasp gives feasible = 0 rather than a quiet answer."""
+    from casroll.codegen import compile_functions
+    from casroll.control.multi_force import distribution_function
+
+    kind, sys, dirs, eff = k3
+    x = _state(sys, dirs, eff)
+    mu = np.array(sys.mu) * 0.9
+    F = {s: distribution_function(sys, solver=s) for s in ("qrqp", "daqp")}
+    for seed in (0, 1):
+        G, w, lam0 = _load(sys, x, seed)
+        ref = InternalForceQP(3, 8, "inner").solve(G, lam0, 1.0, mu)
+        for f in F.values():
+            lam, viol, ok = (_np(v).ravel() for v in f(x, w, 1.0, mu))
+            assert ok[0] == 1 and viol[0] < 1e-9 * np.abs(ref.lam).max()
+            assert_allclose(lam, ref.lam, rtol=0, atol=1e-9 * np.abs(ref.lam).max())
+    lib = compile_functions([F["qrqp"]], f"multi_force_{kind}")
+    fc = lib.external(F["qrqp"].name())
+    for a, b in zip(fc(x, w, 1.0, mu), F["qrqp"](x, w, 1.0, mu), strict=True):
+        assert np.abs(_np(a) - _np(b)).max() <= 1e-12 * (1 + np.abs(_np(b)).max())
+    # little friction and fingers above the equator: no force exists, and it says so
+    up, udirs, ueff = _finger_system(elevation=0.5)
+    xu = _state(up, udirs, ueff)
+    fu = distribution_function(up)
+    _, viol, ok = (_np(v).ravel() for v in fu(xu, [0, 0, 19.62, 0, 0, 0], 1.0, [0.2] * 3))
+    assert ok[0] == 0 and viol[0] > 1e-3
+    with pytest.raises(ValueError, match="K = 2"):
+        distribution_function(MultiContactSystem.from_two_arm(paper_system(name="p2")))

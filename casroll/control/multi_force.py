@@ -53,7 +53,13 @@ import numpy as np
 
 from casroll.model.multi import lambda_vector
 
-__all__ = ["ForceDistribution", "InternalForceQP", "internal_basis_k", "wrench_forces"]
+__all__ = [
+    "ForceDistribution",
+    "InternalForceQP",
+    "distribution_function",
+    "internal_basis_k",
+    "wrench_forces",
+]
 
 #: Relative rank tolerance of the grasp map's and the moment map's SVDs.
 RANK_TOL = 1e-10
@@ -430,3 +436,91 @@ class InternalForceQP:
         with np.errstate(divide="ignore", invalid="ignore"):
             use = np.where(fn > 0, tang / (mu * fn), np.inf)
         return ForceDistribution(lam, feasible, viol, lam_a, fn, use, status, message, cuts)
+
+
+#: conic plugins that CasADi generates C for (as :mod:`casroll.mpc.step` uses them).
+C_SOLVERS = ("qrqp", "daqp")
+
+
+def distribution_function(system, facets: int = 8, solver: str = "qrqp") -> ca.Function:
+    """The K-contact distribution (K >= 3) as one ``casadi.Function`` that generates C.
+
+    ``(x, w, fn_min, mu[K]) -> (lam[4K], violation, feasible)``: the least contact forces
+    ``|lam|^2`` (:class:`InternalForceQP`'s ``objective="norm"``, ``cone="inner"``) with the
+    object's wrench ``G(x) lam = w``, no normal moment at any contact (for K >= 3 the
+    torsion step cancels them exactly, so this is the same problem written over ``lam``
+    instead of the internal forces: no null space is needed), every inscribed-pyramid
+    face and ``fn >= fn_min``; the grasp map is ``system.grasp_map``'s SX and the QP is
+    CasADi's ``conic`` (``qrqp`` or ``daqp``, which CasADi generates C for).
+    ``violation`` [N] is the largest residual of the equalities and of every inequality
+    at the returned ``lam``; ``feasible`` is 1 when it is below ``1e-9 (|lam| + fn_min +
+    1)``. No least-bad fallback here: an infeasible problem gives ``feasible = 0`` (and
+    forces that violate), for :meth:`InternalForceQP.solve` to handle.
+
+    Raises
+    ------
+    ValueError
+        K = 2 (its torsion cannot cancel both moments: the closed form is
+        :func:`casroll.control.squeeze.internal_force`), or an unknown solver.
+    """
+    K = system.K
+    if K < 3:
+        raise ValueError(
+            "distribution_function: K = 2 cannot cancel both normal moments; use the closed "
+            "form casroll.control.squeeze.internal_force"
+        )
+    if solver not in C_SOLVERS:
+        raise ValueError(
+            f"distribution_function: solver must be one of {C_SOLVERS}, got {solver!r}"
+        )
+    qp = InternalForceQP(K, facets, "inner")
+    n = 4 * K
+    fz, mz, ft = _rows(K)
+    xs = system.sym.x
+    w, fn_min, mu = ca.SX.sym("w", 6), ca.SX.sym("fn_min"), ca.SX.sym("mu", K)
+    G = system.grasp_map(xs)
+    S = np.zeros((K, n))
+    S[np.arange(K), mz] = 1.0
+    rows, ub = [ca.vertcat(G, ca.DM(S))], []
+    a, kf = qp.face_normals, qp.face_mu
+    for k in range(K):
+        for j in range(facets):  # a . Ft - kf mu fn <= 0, fn = -Fz
+            r = ca.SX.zeros(1, n)
+            r[ft[k].start], r[ft[k].start + 1] = a[j, 0], a[j, 1]
+            r[fz[k]] = kf * mu[k]
+            rows.append(r)
+            ub.append(0)
+        r = ca.SX.zeros(1, n)
+        r[fz[k]] = 1.0  # Fz <= -fn_min
+        rows.append(r)
+        ub.append(-fn_min)
+    A = ca.vertcat(*rows)
+    b_eq = ca.vertcat(w, ca.DM.zeros(K))
+    lba = ca.vertcat(b_eq, -ca.inf * ca.DM.ones(len(ub)))
+    uba = ca.vertcat(b_eq, *ub)
+    data = ca.Function("internal_force_data", [xs, w, fn_min, mu], [A, lba, uba])
+    opts = {"error_on_fail": False}
+    if solver == "qrqp":
+        opts.update(print_iter=False, print_header=False, print_info=False, max_iter=200)
+    S_qp = ca.conic(
+        "internal_force_qp",
+        solver,
+        {"h": ca.Sparsity.diag(n), "a": A.sparsity()},
+        opts,
+    )
+    xm, wm = ca.MX.sym("x", xs.numel()), ca.MX.sym("w", 6)
+    fm, mum = ca.MX.sym("fn_min"), ca.MX.sym("mu", K)
+    Am, lbam, ubam = data(xm, wm, fm, mum)
+    sol = S_qp(h=ca.MX.eye(n), g=ca.MX.zeros(n), a=Am, lba=lbam, uba=ubam)
+    lam = sol["x"]
+    r = Am @ lam
+    neq = 6 + K
+    viol = ca.fmax(ca.mmax(ca.fabs(r[:neq] - lbam[:neq])), ca.mmax(r[neq:] - ubam[neq:]))
+    ok = viol <= 1e-9 * (ca.norm_2(lam) + fm + 1)
+    return ca.Function(
+        f"{system.name}_internal_force",
+        [xm, wm, fm, mum],
+        [lam, viol, ok],
+        ["x", "w", "fn_min", "mu"],
+        ["lambda", "violation", "feasible"],
+    )
