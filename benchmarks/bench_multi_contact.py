@@ -8,7 +8,9 @@ beside wall time, the CPU model printed):
   under the ball, three fingertips on it;
 * ``distribution``: today's squeeze (``casroll.control.squeeze``, the SX virtual machine)
   and :class:`~casroll.control.multi_force.InternalForceQP` (numpy and qpOASES) for K = 2
-  and K = 3, with the inscribed pyramid and the exact cone.
+  and K = 3, with the inscribed pyramid and the exact cone; the K = 3 distribution as one
+  Function (:func:`~casroll.control.multi_force.distribution_function`, qrqp) on the
+  virtual machine and compiled to C.
 
     python3 benchmarks/bench_multi_contact.py [--rounds 7] [--calls 200]
 """
@@ -29,7 +31,8 @@ from _machine import cpu_model  # benchmarks/_machine.py (scripts run from bench
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import test_multi_contact as k3
 
-from casroll.control.multi_force import InternalForceQP, wrench_forces
+from casroll.codegen import compile_functions
+from casroll.control.multi_force import InternalForceQP, distribution_function, wrench_forces
 from casroll.control.squeeze import internal_basis, internal_force
 from casroll.model.multi import ContactSpec, MultiContactSystem
 from casroll.model.system import paper_system
@@ -60,6 +63,10 @@ def main() -> None:
     G2, Gf = np.array(ms.grasp_map(x2)), np.array(fingers.grasp_map(xf))
     lam2, lamf = wrench_forces(G2, w), wrench_forces(Gf, w)
     qp = {(K, c): InternalForceQP(K, 8, c) for K in (2, 3) for c in ("inner", "exact")}
+    Fd = distribution_function(fingers, solver="qrqp")
+    Fc = compile_functions([Fd], "bench_multi_force").external(Fd.name())
+    Fdq = distribution_function(fingers, solver="daqp")
+    muf = np.array(fingers.mu)
     rows = {
         "xdot  TwoArmSystem (K = 2)": lambda: ps.xdot(x2, np.zeros(12)),
         "xdot  MultiContactSystem (K = 2)": lambda: ms.xdot(x2, np.zeros(12)),
@@ -70,6 +77,9 @@ def main() -> None:
         "distribution  QP exact (K = 2)": lambda: qp[2, "exact"].solve(G2, lam2, 1.0, 0.4),
         "distribution  QP inner (K = 3 fingers)": lambda: qp[3, "inner"].solve(Gf, lamf, 1.0, 0.5),
         "distribution  QP exact (K = 3 fingers)": lambda: qp[3, "exact"].solve(Gf, lamf, 1.0, 0.5),
+        "distribution  Function qrqp VM (K = 3)": lambda: Fd(xf, w, 1.0, muf),
+        "distribution  Function qrqp C (K = 3)": lambda: Fc(xf, w, 1.0, muf),
+        "distribution  Function daqp VM (K = 3)": lambda: Fdq(xf, w, 1.0, muf),
     }
     for f in rows.values():  # build and warm
         f()
