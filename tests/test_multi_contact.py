@@ -803,3 +803,35 @@ def test_k3_distribution_function_and_its_generated_c(k3):
     assert ok[0] == 0 and viol[0] > 1e-3
     with pytest.raises(ValueError, match="K = 2"):
         distribution_function(MultiContactSystem.from_two_arm(paper_system(name="p2")))
+
+
+def test_tilted_support_in_the_middle():
+    """A ramp (a support tilted 0.3 rad, as contact 2 of 3): the ball rests on it with its
+    centre one radius along the ramp's normal from the contact point (closed form), and
+    the passive system conserves energy while it rolls down (1e-10 relative)."""
+    obj, body = _ball()
+    ramp = FixedSupport((0.1, 0.0, 0.05), (0.3, 0.0, 0.0), name="ramp")
+    n = ramp.rotation[:, 2]
+    specs = (
+        ContactSpec(Plane(), _plate("plate 1"), 0.5),
+        ContactSpec(Plane(), ramp, 0.8),
+        ContactSpec(Plane(), _plate("plate 2"), 0.5),
+    )
+    sys = MultiContactSystem(obj, body, specs, name="ramp3")
+    assert sys.support == 1 and sys.layout.nu["contact2.U_effd"] == slice(0, 2)
+    R2 = rot_rpy_np(PHI2)
+    Uc = [
+        [0.01, 0.0, *_sphere_uv(R2.T @ [0, 1, 0.3]), 0.3],
+        [0.02, 0.01, *_sphere_uv(R2.T @ -n), 0.0],
+        [0.0, 0.01, *_sphere_uv(R2.T @ [0.2, -1, 0.1]), -0.4],
+    ]
+    nu = 0.3 * np.random.default_rng(0).normal(size=sys.layout.nnu)
+    x = sys.consistent_state(None, PHI2, Uc, nu=nu)
+    point = np.asarray(ramp.position) + ramp.rotation @ [0.02, 0.01, 0.0]
+    assert_allclose(x[sys.layout.x["X2"]], point + RADIUS * n, atol=1e-12)
+    assert max(sys.consistency(x).values()) < 1e-12
+    X = _passive_run(sys, x, 2.5e-4, 1000)
+    E = np.array([[float(v) for v in sys.energy(xx)] for xx in X])
+    assert np.abs(E.sum(axis=1) - E[0].sum()).max() < 1e-10 * abs(E[0].sum())
+    assert E[:, 0].max() - E[:, 0].min() > 0.1  # [J]: it rolls
+    assert max(sys.consistency(X[-1]).values()) < 1e-10
