@@ -164,6 +164,11 @@ def test_bad_input():
         ContactSpec(Plane(), "arm")
     with pytest.raises(ValueError, match="position must be 3 finite"):
         FixedSupport(position=(0.0, math.nan, 0.0))
+    with pytest.raises(ValueError, match="gravity must be 3 finite"):
+        MultiContactSystem(obj, body, (plate, plate), gravity=(0.0, "down"))
+    pair = MultiContactSystem(obj, body, (plate, plate))
+    with pytest.raises(ValueError, match=r"X2 .* is needed"):
+        pair.consistent_state(None, PHI2, [[0, 0, 1.4, 1.5, 1.5], [0, 0, 1.7, -1.6, -1.5]])
     sys, dirs, eff = _table_system()
     x = _state(sys, dirs, eff)
     R2 = rot_rpy_np(PHI2)

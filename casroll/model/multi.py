@@ -326,9 +326,15 @@ class MultiContactSystem:
             )
         if n_fixed == len(specs):
             raise ValueError("MultiContactSystem: every contact is fixed; give an arm")
-        g = tuple(float(v) for v in self.gravity)
+        try:
+            g = tuple(float(v) for v in self.gravity)
+        except (TypeError, ValueError):
+            g = ()
         if len(g) != 3 or not all(math.isfinite(v) for v in g):
-            raise ValueError(f"MultiContactSystem: gravity must be 3 finite numbers, got {g!r}")
+            raise ValueError(
+                f"MultiContactSystem: gravity must be 3 finite numbers [m/s^2], got "
+                f"{self.gravity!r}"
+            )
         object.__setattr__(self, "contacts", specs)
         object.__setattr__(self, "gravity", g)
 
@@ -760,6 +766,10 @@ class MultiContactSystem:
                     f"support, on which the object rests at X2 = {X2_s.tolist()}; pass X2=None"
                 )
             X2 = X2_s
+        elif X2 is None:
+            raise ValueError(
+                "consistent_state: X2 (the object's position) is needed: no support fixes it"
+            )
         X2 = np.asarray(X2, float).reshape(3)
         q = np.zeros(L.nq)
         q[L.q["X2"]], q[L.q["Phi2"]] = X2, Phi2
