@@ -32,7 +32,7 @@ the residual of the object's Newton-Euler equations seen through the whole coupl
 system (the velocity change the commanded forces do not explain). Its noise ``v`` is the
 prediction's error from the noisy pose: ``R = h^2 J Sigma_x J^T + r_floor I`` with ``J =
 d nu' / d x`` over the noisy coordinates and ``Sigma_x`` the measurement noise
-(:meth:`ModelErrorEstimator.set_noise`). A linear Kalman filter on ``(b, e)``, because the
+(:meth:`ModelErrorEstimator.sigma_x`). A linear Kalman filter on ``(b, e)``, because the
 problem is linear in them (no linearisation error to hide), the noise is Gaussian and
 known, and the covariance it carries is what the robust cone below needs.
 
@@ -40,7 +40,7 @@ The forces. Under the held torques the contact forces are affine in the wrench t
 true forces are the model's plus ``Lam d`` (``Lam = d lambda / d wrench`` of the model at
 the measured state), and the measured state's noise adds ``-J_l dx``. So the force the
 controller's model predicts is off by ``Lam (d - d_hat) - J_l dx``, a zero-mean Gaussian
-with covariance (:meth:`ModelErrorEstimator.force_covariance`)::
+with covariance (:meth:`ModelErrorEstimator.force_model`)::
 
     Sigma_lam = Lam P_d Lam^T + J_l Sigma_x J_l^T                                         (3)
 
@@ -84,13 +84,12 @@ def noisy_coordinates(system: TwoArmSystem) -> np.ndarray:
 class ModelErrorNoise:
     """The filter's prior and process model of the model error ``d = b + e`` (world axes).
 
-    bias_force, bias_torque : prior deviation of the persistent bias [N, N m] (30 % of a
-        2 kg object's weight is 5.9 N);
-    bias_force_rate, bias_torque_rate : its random walk [N/sqrt(s), N m/sqrt(s)];
-    transient, transient_torque : stationary deviation of the transient wrench [N, N m];
-    transient_time : its correlation time [s];
-    floor : deviation added to every velocity residual [per second units x s] (what the
-        model's RK4 step and the true one differ by beyond ``d``).
+    ``bias_force``, ``bias_torque``: the prior deviation of the persistent bias [N, N m]
+    (30 % of a 2 kg object's weight is 5.9 N). ``bias_force_rate``, ``bias_torque_rate``:
+    its random walk [N/sqrt(s), N m/sqrt(s)]. ``transient``, ``transient_torque``: the
+    stationary deviation of the transient wrench [N, N m]; ``transient_time``: its
+    correlation time [s]. ``floor``: a deviation added to every velocity residual (what
+    the model's RK4 step and the true one differ by beyond ``d``).
     """
 
     bias_force: float = 6.0

@@ -251,7 +251,7 @@ class MpcController:
         ``k`` of the robust cone: a row ``a^T lambda <= u`` is kept as ``a^T lambda_pred
         <= u - k sqrt(a^T Sigma_lam a)`` (one-sided probability ``Phi(k)``).
     record : bool
-        Keep the estimator's per-period read-outs in :attr:`estimates` (for checks).
+        Keep the estimator's per-period read-outs in the list ``estimates`` (for checks).
     """
 
     tracker: Tracker

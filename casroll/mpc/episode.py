@@ -94,6 +94,10 @@ class Episode:
             "replans_failed": int((self.replanned == -1).sum()),
             "controller_ms_median": float(1e3 * np.median(self.wall_s)),
             "controller_ms_max": float(1e3 * self.wall_s.max()),
+            # CPU time of the controller's periods (this process), beside the wall clock
+            "controller_cpu_ms_median": float(
+                1e3 * np.median(self.meta.get("controller_cpu_s", np.full(1, np.nan)))
+            ),
             # the controller's one-off build before the first period (not in the above)
             "controller_setup_ms": float(1e3 * self.meta.get("controller_setup_s", 0.0)),
         }
@@ -134,13 +138,16 @@ def run_episode(
     ok, viol, fail = np.ones(n, bool), np.zeros(n, bool), np.zeros(n, bool)
     bind = np.zeros(n, bool)
     rep, solve, wall = np.zeros(n, int), np.zeros(n), np.zeros(n)
+    cpu = np.zeros(n)  # the controller's CPU time per period (this process)
     X[0] = x
     tic = time.perf_counter()
     ref_of = getattr(controller, "current_reference", None)
     for k in range(n):
         t = k * period
         xm = noisy(plant.system, x, noise, rng)
+        c0 = time.process_time()
         cmd = controller(t, xm, period)
+        cpu[k] = time.process_time() - c0
         w = push.wrench(t)
         LAM[k] = plant.forces(x, cmd.tau, w)
         x, along = plant.step_forces(x, cmd.tau, w)
@@ -174,6 +181,7 @@ def run_episode(
             "T": T,
             "wall_time_s": wall_total,
             "controller_setup_s": setup_s,
+            "controller_cpu_s": cpu,
         },
         lam_steps=LAMS,
     )

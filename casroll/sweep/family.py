@@ -102,7 +102,12 @@ FAMILY_PARAMETERS: dict[str, tuple[float, float, float, bool, str]] = {
 _SECTIONS = ("family", "parameters", "scenario", "success", "execution", "report")
 _SUCCESS = {"min_cone_margin": 0.0, "min_normal_force": 0.0}
 #: Row fields that are timings (differ between two runs of the same draw).
-TIMING_FIELDS = ("controller_ms_median", "controller_ms_max", "controller_setup_ms")
+TIMING_FIELDS = (
+    "controller_ms_median",
+    "controller_ms_max",
+    "controller_setup_ms",
+    "controller_cpu_ms_median",
+)
 
 
 @dataclass(frozen=True)
