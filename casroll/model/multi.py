@@ -58,7 +58,13 @@ from casroll.model.geometry import Surface, check_name
 from casroll.model.layout import POSE_UNITS, Layout, Vector, vector
 from casroll.model.rigid import PITCH_LIMIT, RigidBody, W_inv, W_rpy, rot_rpy, skew
 from casroll.model.states import StartUnreachableError
-from casroll.model.system import ContactFrames, Dynamics, Kinematics, Symbols
+from casroll.model.system import (
+    ContactFrames,
+    Dynamics,
+    Kinematics,
+    Symbols,
+    constrained_dynamics,
+)
 
 __all__ = ["ContactSpec", "FixedSupport", "MultiContactSystem", "lambda_vector", "multi_layout"]
 
@@ -502,10 +508,8 @@ class MultiContactSystem:
     def dynamics(self) -> Dynamics:
         """The dynamic block (:class:`~casroll.model.system.Dynamics`; ``lam`` 4K)."""
         s, L = self.sym, self.layout
-        q, U, nu, tau = s.q, s.U, s.nu, s.tau
-        kin = self.kinematics
-        S1, S2 = kin.S1, kin.S2
-        qd = S1 @ nu
+        q, nu = s.q, s.nu
+        qd = self.kinematics.S1 @ nu
         blocks, E_rows = [], []
         ntau = L.ntau
         col = 0
@@ -528,27 +532,7 @@ class MultiContactSystem:
         V = ca.vertcat(*[b[1] for b in blocks])
         G = ca.vertcat(*[b[2] for b in blocks])
         E = ca.vertcat(*E_rows)
-        S1dnu = ca.jtimes(S1 @ nu, ca.vertcat(q, U), ca.vertcat(qd, S2 @ nu))
-        Meff = S1.T @ M @ S1
-        rhs_f = -S1.T @ (M @ S1dnu + V + G)
-        rhs_g = S1.T @ E
-        sol = ca.solve(Meff, ca.horzcat(rhs_f, rhs_g))
-        f3, g3 = sol[:, 0], sol[:, 1:]
-        nud = f3 + g3 @ tau
-        qdd = S1 @ nud + S1dnu
-        A = kin.A
-        r = E @ tau - V - G - M @ qdd
-        lam = ca.solve(A @ A.T, A @ r)
-        T = 0.0
-        Pot = 0.0
-        for model, th, thd in self._bodies(q, qd):
-            if model is None:
-                Tk = self.obj_body.kinetic(*th, *thd)
-                Pk = self.obj_body.potential(*th, self.gravity)
-            else:
-                Tk, Pk = model.energy(th, thd, self.gravity)
-            T, Pot = T + Tk, Pot + Pk
-        return Dynamics(M, V, G, E, S1dnu, Meff, f3, g3, nud, qdd, lam, T, Pot)
+        return constrained_dynamics(self, qd, M, V, G, E)
 
     # ------------------------------------------------------------------ Functions
     def _fn(self, label, ins, outs, names_in, names_out) -> ca.Function:

@@ -195,6 +195,44 @@ NQ, NU, NNU, NX, NTAU, NLAM = 18, 10, 10, 38, 12, 8
 _CHART_UNITS = {"plane": ("m", "m"), "cylinder": ("rad", "m")}
 
 
+def constrained_dynamics(system, qd: ca.SX, M: ca.SX, V: ca.SX, G: ca.SX, E: ca.SX) -> Dynamics:
+    """The constrained motion of a rolling system from its bodies' Lagrangian terms: with
+    ``q' = S1 nu`` (``qd``, built once by the caller so the expression graph is shared),
+    ``nu' = f3 + g3 tau`` from ``S1^T (M q'' + V + G - E tau) = 0``, and the contact forces
+    ``lam`` as the least-squares multipliers of ``A^T lam = E tau - V - G - M q''``.
+
+    ``system`` is a :class:`TwoArmSystem` or a K-contact system: anything with ``sym``
+    (``q, U, nu, tau``), ``kinematics`` (``S1, S2, A``), ``_bodies(q, qd)``, ``obj_body``
+    and ``gravity``. One place for the solve, so the two systems cannot drift apart."""
+    s = system.sym
+    q, U, nu, tau = s.q, s.U, s.nu, s.tau
+    kin = system.kinematics
+    S1, S2 = kin.S1, kin.S2
+    # S1' nu along the motion: differentiate S1 nu (nu held) along (q', U').
+    S1dnu = ca.jtimes(S1 @ nu, ca.vertcat(q, U), ca.vertcat(qd, S2 @ nu))
+    Meff = S1.T @ M @ S1
+    rhs_f = -S1.T @ (M @ S1dnu + V + G)
+    rhs_g = S1.T @ E
+    sol = ca.solve(Meff, ca.horzcat(rhs_f, rhs_g))
+    f3, g3 = sol[:, 0], sol[:, 1:]
+    nud = f3 + g3 @ tau
+    qdd = S1 @ nud + S1dnu
+    A = kin.A
+    r = E @ tau - V - G - M @ qdd
+    lam = ca.solve(A @ A.T, A @ r)
+    # Energies (for conservation checks).
+    T = 0.0
+    Pot = 0.0
+    for model, th, thd in system._bodies(q, qd):
+        if model is None:
+            Tk = system.obj_body.kinetic(*th, *thd)
+            Pk = system.obj_body.potential(*th, system.gravity)
+        else:
+            Tk, Pk = model.energy(th, thd, system.gravity)
+        T, Pot = T + Tk, Pot + Pk
+    return Dynamics(M, V, G, E, S1dnu, Meff, f3, g3, nud, qdd, lam, T, Pot)
+
+
 def _units(surface: Surface) -> tuple[str, str]:
     return _CHART_UNITS.get(surface.name, ("rad", "rad"))
 
@@ -378,10 +416,8 @@ class TwoArmSystem:
     def dynamics(self) -> Dynamics:
         """The dynamic block (:class:`Dynamics`)."""
         s = self.sym
-        q, U, nu, tau = s.q, s.U, s.nu, s.tau
-        kin = self.kinematics
-        S1, S2 = kin.S1, kin.S2
-        qd = S1 @ nu
+        q, nu = s.q, s.nu
+        qd = self.kinematics.S1 @ nu
         blocks, E_arm = [], []
         for model, th, thd in self._bodies(q, qd):
             if model is None:
@@ -400,29 +436,7 @@ class TwoArmSystem:
             ca.SX.zeros(6, n1 + n3),
             ca.horzcat(ca.SX.zeros(n3, n1), E_arm[1]),
         )
-        # S1' nu along the motion: differentiate S1 nu (nu held) along (q', U').
-        S1dnu = ca.jtimes(S1 @ nu, ca.vertcat(q, U), ca.vertcat(qd, S2 @ nu))
-        Meff = S1.T @ M @ S1
-        rhs_f = -S1.T @ (M @ S1dnu + V + G)
-        rhs_g = S1.T @ E
-        sol = ca.solve(Meff, ca.horzcat(rhs_f, rhs_g))
-        f3, g3 = sol[:, 0], sol[:, 1:]
-        nud = f3 + g3 @ tau
-        qdd = S1 @ nud + S1dnu
-        A = kin.A
-        r = E @ tau - V - G - M @ qdd
-        lam = ca.solve(A @ A.T, A @ r)
-        # Energies (for conservation checks).
-        T = 0.0
-        Pot = 0.0
-        for model, th, thd in self._bodies(q, qd):
-            if model is None:
-                Tk = self.obj_body.kinetic(*th, *thd)
-                Pk = self.obj_body.potential(*th, self.gravity)
-            else:
-                Tk, Pk = model.energy(th, thd, self.gravity)
-            T, Pot = T + Tk, Pot + Pk
-        return Dynamics(M, V, G, E, S1dnu, Meff, f3, g3, nud, qdd, lam, T, Pot)
+        return constrained_dynamics(self, qd, M, V, G, E)
 
     # ------------------------------------------------------------------ Functions
     def _fn(self, label, ins, outs, names_in, names_out) -> ca.Function:
