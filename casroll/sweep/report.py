@@ -156,7 +156,9 @@ def _bins(values: np.ndarray, grid: bool, n: int = 5) -> list[tuple[float, float
 
 def rerun_command(spec: SweepSpec, out: Path, index: int) -> str:
     src = spec.source if spec.source not in ("", "<dict>") else "SWEEP.toml"
-    return shlex.join(["casroll", "sweep", src, "--out", str(out), "--run", str(index)])
+    return shlex.join(
+        ["casroll", "sweep", src, *spec.rerun_args, "--out", str(out), "--run", str(index)]
+    )
 
 
 def summarize(spec: SweepSpec, rows: list[dict], out: Path) -> dict:

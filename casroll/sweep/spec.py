@@ -222,6 +222,9 @@ class SweepSpec:
     config: dict
     plan: str | None = None
     source: str = ""
+    #: The command-line arguments besides the sweep file that made this spec
+    #: (``--config FILE``, ``--set ...``): the re-run commands of the report repeat them.
+    rerun_args: tuple[str, ...] = ()
 
     @property
     def tolerances(self) -> Tolerances:
@@ -238,7 +241,7 @@ class SweepSpec:
     def identity(self) -> dict:
         """Everything that decides the results (not ``execution`` or ``report``)."""
         d = asdict(self)
-        for k in ("execution", "report", "source"):
+        for k in ("execution", "report", "source", "rerun_args"):
             d.pop(k)
         return d
 
@@ -524,6 +527,10 @@ def load_sweep(
         config=cfg,
         plan=plan,
         source=source,
+        rerun_args=(
+            *(("--config", str(config)) if config is not None else ()),
+            *(a for o in overrides or () for a in ("--set", o)),
+        ),
     )
 
 
