@@ -250,7 +250,14 @@ def _fail(err: BaseException, args, folder: ResultsFolder | None, seen: dict) ->
     if folder is not None:
         if code == EXIT_FAILED and not isinstance(err, OSError):
             folder.mark_failed(message)
-            message += f" (finished results kept in {folder.path}, marked INCOMPLETE)"
+            kept = [p for p in folder.path.iterdir() if p != folder.marker]
+            if kept:
+                message += f" (finished results kept in {folder.path}, marked INCOMPLETE)"
+            else:  # the job writes at its end: say so rather than promise results
+                message += (
+                    f" (no results were finished: {folder.path} holds only the marker "
+                    f"INCOMPLETE, which says why)"
+                )
         else:
             folder.discard()
             if code != EXIT_BAD_INPUT:
