@@ -94,6 +94,7 @@ def sim(work):
             "simulate.T=0.05",
             "--set",
             "simulate.every=1",
+            "--no-figures",
             "--out",
             out,
         ],
