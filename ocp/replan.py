@@ -51,6 +51,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.base import interrupts
 from casroll.base.defaults import DEFAULTS
 from casroll.codegen.loader import DirectFunction
 from casroll.control.references import Sampled
@@ -412,6 +413,7 @@ class Replanner:
             self.stats.total_cpu_s.append(time.process_time() - cpu)
             return self.reference, 1
         except Exception as err:
+            interrupts.check()  # a Ctrl-C/SIGTERM that IPOPT turned into its own error
             self.stats.total_s.append(time.perf_counter() - tic)
             self.stats.total_cpu_s.append(time.process_time() - cpu)
             self.stats.failed += 1

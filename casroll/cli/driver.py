@@ -48,7 +48,9 @@ import traceback
 from collections.abc import Iterator
 from pathlib import Path
 
+from casroll.base import interrupts
 from casroll.base.files import InputError
+from casroll.base.interrupts import Terminated
 from casroll.base.progress import Steps, setup_logging
 from casroll.base.version import __version__
 from casroll.cli.commands import COMMANDS, Command, Context, command_summary
@@ -60,10 +62,6 @@ __all__ = ["COMMANDS", "Command", "Context", "exit_status", "main"]
 log = logging.getLogger("casroll.cli.driver")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
-
-
-class Terminated(BaseException):
-    """SIGTERM arrived (raised by the CLI's handler, like KeyboardInterrupt for SIGINT)."""
 
 
 _EPILOG = f"""\
@@ -199,13 +197,16 @@ def _signals() -> Iterator[dict]:
 
     def on_int(signum, frame):
         seen["signal"] = seen["signal"] or signum
+        interrupts.note(signum)
         raise KeyboardInterrupt
 
     def on_term(signum, frame):
         seen["signal"] = seen["signal"] or signum
+        interrupts.note(signum)
         raise Terminated
 
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    interrupts.clear()
     signal.signal(signal.SIGINT, on_int)
     signal.signal(signal.SIGTERM, on_term)
     try:
@@ -213,6 +214,7 @@ def _signals() -> Iterator[dict]:
     finally:
         for s, h in old.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)
+        interrupts.clear()
 
 
 @contextlib.contextmanager

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casroll.base import interrupts
 from casroll.control.forces import force_measures
 from casroll.control.law import NY
 from casroll.model.layout import Layout
@@ -143,6 +144,7 @@ def run_episode(
     tic = time.perf_counter()
     ref_of = getattr(controller, "current_reference", None)
     for k in range(n):
+        interrupts.check()  # a signal a library swallowed in the last period stops here
         t = k * period
         xm = noisy(plant.system, x, noise, rng)
         c0 = time.process_time()
