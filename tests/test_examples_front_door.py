@@ -275,9 +275,14 @@ def test_the_sweep_files_load_and_example_08_runs_the_shipped_one():
     from casroll.sweep.family import load_family
 
     names = [p.name for p in SWEEPS]
-    assert names == ["centering_quick.toml", "grasp_map.toml", "mpc_family.toml"]
+    assert names == [
+        "centering_quick.toml",
+        "grasp_map.toml",
+        "mpc_family.toml",
+        "mpc_family_est.toml",
+    ]
     for path in SWEEPS:
-        if path.name == "mpc_family.toml":  # the online loop's family: casroll.sweep.family
+        if path.name.startswith("mpc_family"):  # the online loop's family: sweep.family
             assert load_family(path).runs > 0
             continue
         spec = load_sweep(path)

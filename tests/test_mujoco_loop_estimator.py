@@ -218,10 +218,10 @@ def test_observability_of_a_linear_system_is_its_definition():
     R = np.diag([4e-6, 2.5e-5])
     stub = SimpleNamespace(R=R, process_exact=None, process=None, measure=None)
     xs = np.zeros((window + 1, n))
-    xs[:, 0] = np.arange(window + 1)  # the sample index, read by the Jacobians below
+    xs[:, 0] = np.arange(window + 1)  # index-ok: a 3-state toy, the sample index
 
     def jac(x, tau):
-        return H, Fs[int(x[0])]
+        return H, Fs[int(x[0])]  # index-ok: the toy's sample index
 
     out = observability(stub, xs, np.zeros((window + 1, 1)), window=window, jacobians=jac)
     rows, Phi = [], np.eye(n)
