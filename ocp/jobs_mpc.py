@@ -101,6 +101,14 @@ def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
     """Run the scenario of ``cfg``; write the table and the figure to ``out``; return the
     summary (JSON-able)."""
     sc, which = scenario_from_config(cfg)
+    arms = cfg["model"]["arms"]
+    if arms != "free" and sc.replan and {"mpc+replan", ESTIMATED} & set(which):
+        log.warning(
+            "model.arms = %s: the MPC's re-planner is not yet reliable with joint-space arms "
+            "(measured on a UR10 pair: its re-plans stop at the iteration limit from 0.5 s "
+            "and the MPC diverges after the push; docs/own_robot.md); read its row with care",
+            arms,
+        )
 
     def make_system(mass, name):
         return build_system(cfg, object_mass=mass)
