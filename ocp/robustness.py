@@ -65,6 +65,7 @@ __all__ = [
     "ScenarioResult",
     "plot_scenario",
     "run_scenario",
+    "scenario_controller",
     "summary_table",
 ]
 
@@ -204,6 +205,104 @@ class ScenarioResult:
     timings: dict = field(default_factory=dict)
 
 
+def scenario_controller(
+    sc: Scenario,
+    name: str,
+    tracker: Tracker,
+    ref,
+    problem,
+    plan,
+    compiled: bool | None = None,
+    record: bool = False,
+    timings: dict | None = None,
+):
+    """The scenario's controller ``name`` (one of :data:`CONTROLLERS`, the ablation or the
+    estimated MPC) for the model of ``tracker``, tracking the offline ``plan`` (its
+    reference ``ref``, its ``problem`` for the re-planner): ``(controller, params,
+    reference source)``. One place, so the scenario on casroll's plant
+    (:func:`run_scenario`) and on MuJoCo's (:mod:`casroll.mujoco.robust`) run the same
+    controllers. ``timings`` receives the re-planner's set-up time."""
+    model = tracker.system
+    gains = Gains(sc.zeta, sc.settling_time)
+    p_paper = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.cone_margin)
+    p_mpc = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.mpc_cone_margin)
+    timings = {} if timings is None else timings
+
+    def integral():
+        return IntegralAction.from_time(gains.kp, sc.integral_time, sc.integral_limit)
+
+    source = ref
+    if name == "tracker":
+        ctrl = TrackerController(tracker, ref, p_paper, compiled=compiled)
+    elif name == "tracker+I":
+        ctrl = TrackerController(tracker, ref, p_paper, integral(), compiled=compiled)
+    elif name == ABLATION:
+        ctrl = TrackerController(tracker, ref, p_mpc, integral(), compiled=compiled)
+    else:
+        ia = integral()
+        qp = MpcQP(
+            sc.horizon,
+            sc.step,
+            gains.kp,
+            gains.kd,
+            ia.ki,
+            # (d) keeps the design cone itself in the rows (it realises the command
+            # with their least squeeze, not the law's): mu of the design cone
+            mu=p_mpc[tracker.layout.params.index("mu")]
+            * (sc.mpc_cone_margin if name == ESTIMATED else 1.0),
+            fn_min=sc.fn_min,
+            margin=sc.margin,
+            mu_torsion=sc.mu_torsion,
+            tau_max=DEFAULT_TAU_MAX,
+            facets=sc.facets,
+            solver=sc.solver,
+        )
+        estimator = None
+        if name == ESTIMATED:
+            estimator = ModelErrorEstimator(
+                model,
+                sc.control_period,
+                sc.est_noise,
+                position=sc.noise_position,
+                angle=sc.noise_angle,
+                contact=sc.noise_contact,
+                compiled=compiled,
+            )
+        if sc.replan:
+            source = Replanner(
+                problem,
+                plan,
+                sc.control_period,
+                sc.replan_period,
+                sc.replan_window,
+                sc.replan_N,
+                sc.recovery_time,
+                warm_mu_init=sc.replan_mu_init,
+                max_iter=sc.replan_max_iter,
+                tol=sc.replan_tol,
+                feas_tol=sc.replan_feas_tol,
+                constr_viol_tol=sc.replan_constr_viol_tol,
+                collocation=Collocation(sc.replan_degree, sc.replan_scheme),
+                tail=sc.replan_tail,
+                reduced=sc.replan_reduced,
+                reduced_pivot_order=sc.replan_reduced_pivot_order,
+            )
+            timings["replan_setup_s"] = source.setup()
+        ctrl = MpcController(
+            tracker,
+            source,
+            qp,
+            p_mpc,
+            ia,
+            compiled=compiled,
+            estimator=estimator,
+            confidence=sc.est_confidence,
+            record=record,
+        )
+    params = p_paper if name in ("tracker", "tracker+I") else p_mpc
+    return ctrl, params, source
+
+
 def run_scenario(
     sc: Scenario,
     which=CONTROLLERS,
@@ -250,86 +349,16 @@ def run_scenario(
     ref = plan_reference(plan, model, dt=sc.control_period)
     goal = plan.X[-1, model.layout.x["X2"]]  # the object's final position
     tracker = Tracker(model, problem_output())
-    gains = Gains(sc.zeta, sc.settling_time)
-    p_paper = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.cone_margin)
-    p_mpc = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.mpc_cone_margin)
     plant = TruePlant(model, sc.control_period, body=true_body, compiled=compiled)
     push = Push(sc.push_force, sc.push_start, sc.push_duration)
     noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
 
-    def integral():
-        return IntegralAction.from_time(gains.kp, sc.integral_time, sc.integral_limit)
-
     episodes, rows, rp = {}, [], {}
     for name in which:
         t0 = time.perf_counter()
-        if name == "tracker":
-            ctrl = TrackerController(tracker, ref, p_paper, compiled=compiled)
-        elif name == "tracker+I":
-            ctrl = TrackerController(tracker, ref, p_paper, integral(), compiled=compiled)
-        elif name == ABLATION:
-            ctrl = TrackerController(tracker, ref, p_mpc, integral(), compiled=compiled)
-        else:
-            ia = integral()
-            qp = MpcQP(
-                sc.horizon,
-                sc.step,
-                gains.kp,
-                gains.kd,
-                ia.ki,
-                # (d) keeps the design cone itself in the rows (it realises the command
-                # with their least squeeze, not the law's): mu of the design cone
-                mu=p_mpc[21] * (sc.mpc_cone_margin if name == ESTIMATED else 1.0),
-                fn_min=sc.fn_min,
-                margin=sc.margin,
-                mu_torsion=sc.mu_torsion,
-                tau_max=DEFAULT_TAU_MAX,
-                facets=sc.facets,
-                solver=sc.solver,
-            )
-            source = ref
-            estimator = None
-            if name == ESTIMATED:
-                estimator = ModelErrorEstimator(
-                    model,
-                    sc.control_period,
-                    sc.est_noise,
-                    position=sc.noise_position,
-                    angle=sc.noise_angle,
-                    contact=sc.noise_contact,
-                    compiled=compiled,
-                )
-            if sc.replan:
-                source = Replanner(
-                    problem,
-                    plan,
-                    sc.control_period,
-                    sc.replan_period,
-                    sc.replan_window,
-                    sc.replan_N,
-                    sc.recovery_time,
-                    warm_mu_init=sc.replan_mu_init,
-                    max_iter=sc.replan_max_iter,
-                    tol=sc.replan_tol,
-                    feas_tol=sc.replan_feas_tol,
-                    constr_viol_tol=sc.replan_constr_viol_tol,
-                    collocation=Collocation(sc.replan_degree, sc.replan_scheme),
-                    tail=sc.replan_tail,
-                    reduced=sc.replan_reduced,
-                    reduced_pivot_order=sc.replan_reduced_pivot_order,
-                )
-                timings["replan_setup_s"] = source.setup()
-            ctrl = MpcController(
-                tracker,
-                source,
-                qp,
-                p_mpc,
-                ia,
-                compiled=compiled,
-                estimator=estimator,
-                confidence=sc.est_confidence,
-                record=record,
-            )
+        ctrl, _, source = scenario_controller(
+            sc, name, tracker, ref, problem, plan, compiled=compiled, record=record, timings=timings
+        )
         with steps(f"mpc: episode {name}") if steps is not None else nullcontext():
             ep = run_episode(ctrl, plant, plan.X[0], sc.T, push=push, noise=noise, name=name)
         timings[f"{name}_s"] = time.perf_counter() - t0

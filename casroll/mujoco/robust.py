@@ -47,17 +47,13 @@ from typing import ClassVar
 import numpy as np
 
 from casroll.base.files import atomic_write, save_npz
-from casroll.control.law import OUTPUT_II, Gains, Tracker
+from casroll.control.law import OUTPUT_II, Tracker
 from casroll.estimator.ekf import EKFNoise, RollingEKF
 from casroll.model.identity import model_definition, model_hash
 from casroll.model.system import paper_system
 from casroll.mpc import (
-    IntegralAction,
     MeasurementNoise,
-    MpcController,
-    MpcQP,
     Push,
-    TrackerController,
 )
 from casroll.mpc.plant import noisy
 from casroll.mujoco.loop import (
@@ -71,10 +67,8 @@ from casroll.mujoco.loop import (
 from casroll.mujoco.scene import PlantModel
 from casroll.mujoco.sensors import EstimatorSource, SensorSettings, TactilePads
 from ocp.compare import plan_reference
-from ocp.problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
-from ocp.replan import Replanner
-from ocp.robustness import ABLATION, CONTROLLERS, Scenario
-from ocp.scheme import Collocation
+from ocp.problem import grasp_adaptation_problem
+from ocp.robustness import ABLATION, CONTROLLERS, Scenario, scenario_controller
 from ocp.solve import GraspPlanner
 
 __all__ = [
@@ -423,10 +417,6 @@ def run_robustness(
     ref = plan_reference(plan, model, dt=sc.control_period)
     goal = plan.X[-1, model.layout.x["X2"]]
     tracker = Tracker(model, OUTPUT_II)
-    gains = Gains(sc.zeta, sc.settling_time)
-    p_paper = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.cone_margin)
-    p_mpc = Tracker.params(gains, sc.fn_min, sc.mu_model, sc.mpc_cone_margin)
-    mu_index = tracker.layout.params.index("mu")
     push = Push(sc.push_force, sc.push_start, sc.push_duration)
     noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
     plant = PlantModel(object_mass_scale=1.0 / (1.0 + sc.mass_error), friction_scale=sc.mu_factor)
@@ -440,62 +430,15 @@ def run_robustness(
     sensors = sensors or SensorSettings(hold=settings.lost_after)
     x0 = plan.X[0]
 
-    def integral():
-        return IntegralAction.from_time(gains.kp, sc.integral_time, sc.integral_limit)
-
     def wrench(t: float) -> np.ndarray:
         return push.wrench(t)
 
     runs, rp = {}, {}
     for name in which:
         t0 = time.perf_counter()
-        source = ref
-        if name == "tracker":
-            ctrl, params = TrackerController(tracker, ref, p_paper, compiled=compiled), p_paper
-        elif name == "tracker+I":
-            ctrl = TrackerController(tracker, ref, p_paper, integral(), compiled=compiled)
-            params = p_paper
-        elif name == ABLATION:
-            ctrl = TrackerController(tracker, ref, p_mpc, integral(), compiled=compiled)
-            params = p_mpc
-        else:
-            ia = integral()
-            qp = MpcQP(
-                sc.horizon,
-                sc.step,
-                gains.kp,
-                gains.kd,
-                ia.ki,
-                mu=p_mpc[mu_index],  # as run_scenario: the model's mu, inside by `margin`
-                fn_min=sc.fn_min,
-                margin=sc.margin,
-                mu_torsion=sc.mu_torsion,
-                tau_max=DEFAULT_TAU_MAX,
-                facets=sc.facets,
-                solver=sc.solver,
-            )
-            if sc.replan:
-                source = Replanner(
-                    problem,
-                    plan,
-                    sc.control_period,
-                    sc.replan_period,
-                    sc.replan_window,
-                    sc.replan_N,
-                    sc.recovery_time,
-                    warm_mu_init=sc.replan_mu_init,
-                    max_iter=sc.replan_max_iter,
-                    tol=sc.replan_tol,
-                    feas_tol=sc.replan_feas_tol,
-                    constr_viol_tol=sc.replan_constr_viol_tol,
-                    collocation=Collocation(sc.replan_degree, sc.replan_scheme),
-                    tail=sc.replan_tail,
-                    reduced=sc.replan_reduced,
-                    reduced_pivot_order=sc.replan_reduced_pivot_order,
-                )
-                timings["replan_setup_s"] = source.setup()
-            ctrl = MpcController(tracker, source, qp, p_mpc, ia, compiled=compiled)
-            params = p_mpc
+        ctrl, params, source = scenario_controller(
+            sc, name, tracker, ref, problem, plan, compiled=compiled, timings=timings
+        )
         t_setup = time.perf_counter()
         ctrl.reset()  # builds what its periods need (as run_episode does)
         timings[f"{name}_controller_setup_s"] = time.perf_counter() - t_setup
