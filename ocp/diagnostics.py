@@ -21,6 +21,7 @@ __all__ = [
     "STATE_LABELS",
     "TAU_LABELS",
     "IterationLog",
+    "NlpIterationCallback",
     "PlanError",
     "state_labels",
     "tau_labels",
@@ -129,20 +130,20 @@ class PlanError(RuntimeError):
         self.binding = binding
 
 
-class IterationLog(ca.Callback):
-    """IPOPT iteration callback: logs cost and largest constraint violation.
+class NlpIterationCallback(ca.Callback):
+    """Base of casroll's IPOPT iteration callbacks (``iteration_callback``): its inputs are
+    the solver's outputs at the iterate (``x``, ``f``, ``g``, ``lam_x``, ``lam_g``,
+    ``lam_p`` sized ``nx``, ``ng``, ``npar``), its one output the stop flag (``ret``,
+    1 stops IPOPT). A subclass gives ``eval``; ``lbg``, ``ubg`` are the rows' bounds."""
 
-    Every ``every``-th iteration at ``level`` (INFO by default), the others at DEBUG.
-    IPOPT itself prints nothing (``print_level = 0``).
-    """
-
-    def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, every: int, level: int) -> None:
+    def __init__(self, name: str, nx: int, ng: int, npar: int, lbg, ubg) -> None:
         ca.Callback.__init__(self)
         self.nx, self.ng, self.npar = nx, ng, npar
-        self.lbg, self.ubg = np.asarray(lbg), np.asarray(ubg)
-        self.every, self.level = max(1, every), level
-        self.iter = 0
-        self.construct("plan_iteration_log", {})
+        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        self._name = name
+
+    def _construct(self) -> None:
+        self.construct(self._name, {})
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -167,6 +168,20 @@ class IterationLog(ca.Callback):
         if n == "lam_p":
             return ca.Sparsity.dense(self.npar)
         return ca.Sparsity(0, 0)
+
+
+class IterationLog(NlpIterationCallback):
+    """IPOPT iteration callback: logs cost and largest constraint violation.
+
+    Every ``every``-th iteration at ``level`` (INFO by default), the others at DEBUG.
+    IPOPT itself prints nothing (``print_level = 0``).
+    """
+
+    def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, every: int, level: int) -> None:
+        super().__init__("plan_iteration_log", nx, ng, npar, lbg, ubg)
+        self.every, self.level = max(1, every), level
+        self.iter = 0
+        self._construct()
 
     def eval(self, arg):
         g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()

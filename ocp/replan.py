@@ -57,6 +57,7 @@ from casroll.codegen.loader import DirectFunction
 from casroll.control.references import Sampled
 
 from .compare import plan_reference
+from .diagnostics import NlpIterationCallback
 from .plan import Plan
 from .problem import GraspPlanProblem, sample_path
 from .reduced import REDUCED, ReducedWindow, reducible
@@ -79,7 +80,7 @@ log = logging.getLogger(__name__)
 CHECK_STOP_STATUS = "User_Requested_Stop"
 
 
-class CheckStop(ca.Callback):
+class CheckStop(NlpIterationCallback):
     """IPOPT iteration callback that ends a warm re-plan at the first iterate (after at
     least ``min_iter`` iterations) whose every constraint row is within ``tol`` of its
     bounds (``lbg``, ``ubg``; IPOPT's iterates keep the variable bounds). What is handed
@@ -90,40 +91,14 @@ class CheckStop(ca.Callback):
     before a solve."""
 
     def __init__(self, nx: int, ng: int, npar: int, lbg, ubg, tol: float, min_iter: int = 1):
-        ca.Callback.__init__(self)
-        self.nx, self.ng, self.npar = nx, ng, npar
-        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        super().__init__("replan_check_stop", nx, ng, npar, lbg, ubg)
         self.tol, self.min_iter = float(tol), int(min_iter)
         self.iter, self.stopped = 0, False
         self._g = ca.nlpsol_out().index("g")
-        self.construct("replan_check_stop", {})
+        self._construct()
 
     def arm(self) -> None:
         self.iter, self.stopped = 0, False
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        n = ca.nlpsol_out(i)
-        if n == "f":
-            return ca.Sparsity.scalar()
-        if n in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx)
-        if n in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng)
-        if n == "lam_p":
-            return ca.Sparsity.dense(self.npar)
-        return ca.Sparsity(0, 0)
 
     def eval(self, arg):
         it = self.iter
