@@ -10,6 +10,7 @@ written).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -261,6 +262,18 @@ def test_bad_path_exit_2_nothing_written(args, words, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert words in err and err.count("\n") == 0, err
     assert not out.exists()
+
+
+def test_a_surface_the_plant_cannot_hold_is_refused_by_name(plans, tmp_path, capsys):
+    """The same check as ``casroll mujoco TASK`` (``run.check_surfaces``): a chart object is
+    named by its table's name, not printed whole."""
+    egg = Path(__file__).resolve().parents[1] / "examples" / "egg_object.toml"
+    out = tmp_path / "run"
+    argv = ["mujoco", "track", str(tmp_path / "missing.npz"), "--config", str(egg)]
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "casroll mujoco track: model.object = a chart table (name 'egg')" in err, err
+    assert err.count("\n") == 0 and not out.exists()
 
 
 def test_a_plan_with_a_paper_task_is_refused(plans, tmp_path, capsys):

@@ -59,6 +59,7 @@ __all__ = [
     "MujocoTaskRun",
     "PreparedTask",
     "check_scene",
+    "check_surfaces",
     "estimation_errors",
     "options_from_config",
     "prepare_task",
@@ -180,28 +181,34 @@ def scene_part_name(value) -> str:
     return repr(value)
 
 
+def check_surfaces(m: dict, command: str) -> None:
+    """Refuse (:class:`~casroll.crosscheck.scene.SceneError`) an object or effector surface
+    of the configuration's ``[model]`` table ``m`` that the MuJoCo plant cannot hold yet;
+    ``command`` names the command in the message."""
+    for which, ok in (("object", SUPPORTED_OBJECTS), ("effector", SUPPORTED_EFFECTORS)):
+        use = f"use model.{which} = {' or '.join(repr(v) for v in ok)}"
+        if isinstance(m[which], dict):
+            raise SceneError(
+                f"{command}: model.{which} = {scene_part_name(m[which])} is not "
+                f"supported by the MuJoCo plant yet: a chart surface has no MuJoCo geom "
+                f"(it would need a mesh); {use}"
+            )
+        if m[which] not in ok:
+            raise SceneError(
+                f"{command}: model.{which} = {m[which]!r} is not supported by the MuJoCo "
+                f"plant yet: MuJoCo's geom for it reports no contact at the task's start "
+                f"(the contacts start at zero penetration; measured for the ellipsoid object "
+                f"and the cylinder and torus effectors); {use}"
+            )
+
+
 def prepare_task(cfg: dict, name: str, options: MujocoOptions | None = None) -> PreparedTask:
     """Build the system, the task and the law of ``cfg`` and check the scene (bad input
     raises ConfigError, SceneError or MissingExtraError: nothing is run)."""
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
     require_mujoco()
-    m = cfg["model"]
-    for which, ok in (("object", SUPPORTED_OBJECTS), ("effector", SUPPORTED_EFFECTORS)):
-        use = f"use model.{which} = {' or '.join(repr(v) for v in ok)}"
-        if isinstance(m[which], dict):
-            raise SceneError(
-                f"casroll mujoco: model.{which} = {scene_part_name(m[which])} is not "
-                f"supported by the MuJoCo plant yet: a chart surface has no MuJoCo geom "
-                f"(it would need a mesh); {use}"
-            )
-        if m[which] not in ok:
-            raise SceneError(
-                f"casroll mujoco: model.{which} = {m[which]!r} is not supported by the MuJoCo "
-                f"plant yet: MuJoCo's geom for it reports no contact at the task's start "
-                f"(the contacts start at zero penetration; measured for the ellipsoid object "
-                f"and the cylinder and torus effectors); {use}"
-            )
+    check_surfaces(cfg["model"], "casroll mujoco")
     options = options or options_from_config(cfg)
     T, rate = float(cfg["simulate"]["T"]), options.control_rate
     periods = round(T * rate)

@@ -45,7 +45,6 @@ from casroll.base.defaults import DEFAULTS
 from casroll.base.progress import Steps
 from casroll.control.law import OUTPUT_II, Tracker
 from casroll.control.references import Sampled
-from casroll.crosscheck.scene import SceneError
 from casroll.estimator.ekf import EKFNoise, RollingEKF
 from casroll.model.identity import definition_changes, model_definition, model_hash
 from casroll.model.system import TwoArmSystem
@@ -58,9 +57,8 @@ from casroll.mujoco.loop import (
     require_mujoco,
 )
 from casroll.mujoco.run import (
-    SUPPORTED_EFFECTORS,
-    SUPPORTED_OBJECTS,
     MujocoOptions,
+    check_surfaces,
     estimation_errors,
     options_from_config,
 )
@@ -136,14 +134,7 @@ def prepare_track(
     number of control periods or a latency not shorter than it (ConfigError)."""
     cfg = copy.deepcopy(DEFAULTS) if cfg is None else cfg
     require_mujoco()
-    m = cfg["model"]
-    for which, ok in (("object", SUPPORTED_OBJECTS), ("effector", SUPPORTED_EFFECTORS)):
-        if m[which] not in ok:
-            raise SceneError(
-                f"casroll mujoco track: model.{which} = {m[which]!r} is not supported by the "
-                f"MuJoCo plant yet (MuJoCo reports no contact at the start); use "
-                f"model.{which} = {' or '.join(repr(v) for v in ok)}"
-            )
+    check_surfaces(cfg["model"], "casroll mujoco track")
     options = options or options_from_config(cfg)
     source = "(in memory)" if isinstance(plan, Plan) else str(plan)
     model = planning_model(cfg)
@@ -167,7 +158,7 @@ def prepare_track(
             f"casroll mujoco track: mujoco.latency = {options.latency:g} s is not shorter "
             f"than the plan's T = {T:g} s; give a latency below T"
         )
-    plant = build_system(cfg, object_mass=m["object_mass"] * options.object_mass_scale)
+    plant = build_system(cfg, object_mass=cfg["model"]["object_mass"] * options.object_mass_scale)
     tracker = Tracker(model, OUTPUT_II)
     params = law_params(cfg, tracker)
     x0 = _perturbed_state(plant, plan)
