@@ -73,7 +73,15 @@ from casroll.model.attitude import (
 from casroll.model.contact import Contact, c2_R_c1
 from casroll.model.effector import RigidEffector
 from casroll.model.geometry import Surface, check_name
-from casroll.model.layout import ARM_POSE, LAMBDA, Layout, Vector, _params, vector
+from casroll.model.layout import (
+    ARM_POSE,
+    LAMBDA,
+    Layout,
+    Vector,
+    _params,
+    contact_vector,
+    vector,
+)
 from casroll.model.rigid import PITCH_LIMIT, RigidBody, W_rpy, rpy_from_matrix
 from casroll.model.system import ContactFrames, TwoArmSystem
 
@@ -245,19 +253,7 @@ class GlobalSystem:
         )
         Uu = (*units(self.effector1), *units(self.obj1), "rad")
         Uu += (*units(self.effector2), *units(self.obj2), "rad")
-        Un = ("u1", "v1", "u2", "v2", "psi1", "u3", "v3", "u4", "v4", "psi2")
-        U = vector(
-            "U",
-            [
-                ("U1", Un[0:2], Uu[0:2]),
-                ("U2", Un[2:4], Uu[2:4]),
-                ("psi1", Un[4:5], Uu[4:5]),
-                ("U3", Un[5:7], Uu[5:7]),
-                ("U4", Un[7:9], Uu[7:9]),
-                ("psi2", Un[9:10], Uu[9:10]),
-            ],
-            groups=[("contact1", "U1", "psi1"), ("contact2", "U3", "psi2")],
-        )
+        U = contact_vector(Uu)
         nu = vector(
             "nu",
             [

@@ -43,7 +43,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ARM_POSE", "LAMBDA", "POSE_UNITS", "TWIST", "Layout", "Vector", "vector"]
+__all__ = [
+    "ARM_POSE",
+    "LAMBDA",
+    "POSE_UNITS",
+    "TWIST",
+    "Layout",
+    "Vector",
+    "contact_vector",
+    "vector",
+]
 
 #: The units of a pose's coordinates (origin, roll-pitch-yaw): a free effector's.
 POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -210,6 +219,25 @@ def _concat(name: str, vectors: Sequence[Vector]) -> Vector:
     return Vector(name, tuple(names), tuple(units), tuple(blocks))
 
 
+def contact_vector(units: Sequence[str]) -> Vector:
+    """The two-contact coordinate vector ``U`` (10): ``U1, U2, psi1`` of contact 1 and
+    ``U3, U4, psi2`` of contact 2 (the paper's order), with their ``units``."""
+    Un = ("u1", "v1", "u2", "v2", "psi1", "u3", "v3", "u4", "v4", "psi2")
+    Uu = tuple(units)
+    return vector(
+        "U",
+        [
+            ("U1", Un[0:2], Uu[0:2]),
+            ("U2", Un[2:4], Uu[2:4]),
+            ("psi1", Un[4:5], Uu[4:5]),
+            ("U3", Un[5:7], Uu[5:7]),
+            ("U4", Un[7:9], Uu[7:9]),
+            ("psi2", Un[9:10], Uu[9:10]),
+        ],
+        groups=[("contact1", "U1", "psi1"), ("contact2", "U3", "psi2")],
+    )
+
+
 @dataclass(frozen=True)
 class Layout:
     """The named layout of a system's vectors (module docstring).
@@ -305,20 +333,8 @@ class Layout:
             ],
             groups=[("object", "X2", "Phi2")],
         )
-        Un = ("u1", "v1", "u2", "v2", "psi1", "u3", "v3", "u4", "v4", "psi2")
         Uu = tuple(U_units)
-        U = vector(
-            "U",
-            [
-                ("U1", Un[0:2], Uu[0:2]),
-                ("U2", Un[2:4], Uu[2:4]),
-                ("psi1", Un[4:5], Uu[4:5]),
-                ("U3", Un[5:7], Uu[5:7]),
-                ("U4", Un[7:9], Uu[7:9]),
-                ("psi2", Un[9:10], Uu[9:10]),
-            ],
-            groups=[("contact1", "U1", "psi1"), ("contact2", "U3", "psi2")],
-        )
+        U = contact_vector(Uu)
         r1, r3 = self_motion
         nu = vector(
             "nu",
