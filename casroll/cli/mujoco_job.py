@@ -62,6 +62,14 @@ class GraspLostError(RuntimeError):
     """A contact was lost in MuJoCo (the results up to then are written)."""
 
 
+def _write_summary(out: Path, name: str, files: list[str], summary: dict) -> None:
+    """``summary`` (with ``files``: the run's files and this one) as strict JSON (a NaN is
+    an error, not a silent ``NaN``) in ``out / name``, atomically."""
+    summary["files"] = [*files, name]
+    text = json.dumps(summary, indent=2, sort_keys=True, allow_nan=False)
+    atomic_write(out / name, lambda t: Path(t).write_text(text + "\n"))
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "task",
@@ -233,9 +241,7 @@ def robustness_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=No
     out = Path(out)
     files = [q.name for q in res.save(out)]
     summary = res.summary()
-    summary["files"] = [*files, "robustness_summary.json"]
-    text = json.dumps(summary, indent=2, sort_keys=True, allow_nan=False)
-    atomic_write(out / "robustness_summary.json", lambda t: Path(t).write_text(text + "\n"))
+    _write_summary(out, "robustness_summary.json", files, summary)
     log.info(
         "robustness scenario on the MuJoCo plant (true mu %.3g, the controllers read the %s):\n%s",
         p["scenario"].mu_true,
@@ -263,9 +269,7 @@ def track_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) -
     with steps("track: figures"):
         files += [p.name for p in plot_track(tr, out)]
     summary = dict(tr.summary)
-    summary["files"] = [*files, f"{NAME}_summary.json"]
-    text = json.dumps(summary, indent=2, sort_keys=True, allow_nan=False)
-    atomic_write(out / f"{NAME}_summary.json", lambda t: Path(t).write_text(text + "\n"))
+    _write_summary(out, f"{NAME}_summary.json", files, summary)
     for line in track_lines(summary):
         log.info("%s", line)
     if tr.lost is not None:
@@ -344,9 +348,7 @@ def mujoco_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) 
     tr = run_task(prepared=prepared, steps=steps)
     files = [p.name for p in tr.save(out)]
     summary = dict(tr.summary)
-    summary["files"] = [*files, f"{tr.name}_summary.json"]
-    text = json.dumps(summary, indent=2, sort_keys=True, allow_nan=False)
-    atomic_write(out / f"{tr.name}_summary.json", lambda t: Path(t).write_text(text + "\n"))
+    _write_summary(out, f"{tr.name}_summary.json", files, summary)
     for line in summary_lines(summary):
         log.info("%s", line)
     if tr.lost is not None:
