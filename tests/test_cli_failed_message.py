@@ -17,7 +17,7 @@ def _message(tmp_path, capsys, write: bool) -> tuple[int, str, ResultsFolder]:
     if write:
         (folder.path / "tracker.npz").write_bytes(b"")
     err = ValueError("mpc+replan: the true state became non-finite by t = 1.373 s")
-    code = _fail(err, argparse.Namespace(verbose=False), folder, {"signal": None})
+    code = _fail(err, argparse.Namespace(verbose=False), folder)  # no signal recorded
     return code, capsys.readouterr().err, folder
 
 

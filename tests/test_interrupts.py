@@ -64,10 +64,9 @@ def test_the_first_signal_counts_and_check_is_quiet_without_one():
 
 
 def test_the_cli_handlers_note_the_signal_and_forget_it_after_the_run():
-    with driver._signals() as seen:
+    with driver._signals():
         with pytest.raises(Terminated):
             os.kill(os.getpid(), signal.SIGTERM)  # the handler runs before the next line
             raise AssertionError("the handler did not raise")
-        assert seen["signal"] == signal.SIGTERM
         assert interrupts.pending() == signal.SIGTERM
     assert interrupts.pending() is None

@@ -187,21 +187,19 @@ def exit_status(
 
 
 @contextlib.contextmanager
-def _signals() -> Iterator[dict]:
-    """Record SIGINT/SIGTERM while a run works (and raise, to stop it) -- in the main
-    thread only; the previous handlers come back afterwards."""
-    seen: dict = {"signal": None}
+def _signals() -> Iterator[None]:
+    """Record SIGINT/SIGTERM while a run works (in :mod:`casroll.base.interrupts`) and
+    raise, to stop it -- in the main thread only; the previous handlers come back
+    afterwards."""
     if threading.current_thread() is not threading.main_thread():
-        yield seen
+        yield
         return
 
     def on_int(signum, frame):
-        seen["signal"] = seen["signal"] or signum
         interrupts.note(signum)
         raise KeyboardInterrupt
 
     def on_term(signum, frame):
-        seen["signal"] = seen["signal"] or signum
         interrupts.note(signum)
         raise Terminated
 
@@ -210,7 +208,7 @@ def _signals() -> Iterator[dict]:
     signal.signal(signal.SIGINT, on_int)
     signal.signal(signal.SIGTERM, on_term)
     try:
-        yield seen
+        yield
     finally:
         for s, h in old.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)
@@ -246,9 +244,9 @@ def _error(message: str) -> None:
 
 
 # ====================================================================== main
-def _fail(err: BaseException, args, folder: ResultsFolder | None, seen: dict) -> int:
+def _fail(err: BaseException, args, folder: ResultsFolder | None) -> int:
     """Report ``err`` (one line), clean up the results folder; returns the exit status."""
-    code, message = exit_status(err, seen["signal"], folder.path if folder else None)
+    code, message = exit_status(err, interrupts.pending(), folder.path if folder else None)
     if folder is not None:
         if code == EXIT_FAILED and not isinstance(err, OSError):
             folder.mark_failed(message)
@@ -270,7 +268,7 @@ def _fail(err: BaseException, args, folder: ResultsFolder | None, seen: dict) ->
     return code
 
 
-def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
+def _run(cmd: Command, args, steps: Steps) -> int:
     folder: ResultsFolder | None = None
     try:
         cfg = load_config(args.config, args.overrides) if cmd.config else {}
@@ -286,10 +284,7 @@ def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
         summary = cmd.run(ctx)
         # A signal whose exception a library swallowed (a C call that checks for signals and
         # clears the error) still stops the run: it was seen, so the run is not finished.
-        if seen["signal"] == signal.SIGTERM:
-            raise Terminated
-        if seen["signal"] == signal.SIGINT:
-            raise KeyboardInterrupt
+        interrupts.check()
         if folder is not None:
             folder.finish(summary if summary is not None else command_summary(ctx))
             log.info("results in %s", folder.path)
@@ -298,10 +293,10 @@ def _run(cmd: Command, args, steps: Steps, seen: dict) -> int:
         while True:  # a second Ctrl-C before the handlers are off must not skip the cleanup
             try:
                 with _no_interrupts():
-                    return _fail(err, args, folder, seen)
+                    return _fail(err, args, folder)
             except (KeyboardInterrupt, Terminated) as again:
                 sig = signal.SIGTERM if isinstance(again, Terminated) else signal.SIGINT
-                seen["signal"] = seen["signal"] or sig
+                interrupts.note(sig)
     if output:
         _print_stdout(output)
     return EXIT_OK
@@ -321,8 +316,8 @@ def main(argv: list[str] | None = None) -> int:
     console = setup_logging(args.quiet, args.verbose)
     steps = Steps(console=console, enabled=not args.quiet)
     try:
-        with _signals() as seen:
-            return _run(cmd, args, steps, seen)
+        with _signals():
+            return _run(cmd, args, steps)
     except KeyboardInterrupt:  # between the handlers' install and the run (rare)
         _error("interrupted (Ctrl-C)")
         return EXIT_INTERRUPTED
