@@ -130,6 +130,8 @@ class ReducedWindow:
     transcribes, solves and translates."""
 
     planner: GraspPlanner
+    #: The window NLP's name (``Plan.meta['window_nlp']``).
+    label = "reduced (ocp.reduced)"
     #: MUMPS' ordering (IPOPT ``mumps_pivot_order``) unless the planner's
     #: ``ipopt_options`` set one: ``[mpc] replan_reduced_pivot_order``.
     pivot_order: int = DEFAULTS["mpc"]["replan_reduced_pivot_order"]
@@ -247,6 +249,11 @@ class ReducedWindow:
                 f"reduced window: {rows.size} rows mapped, the reduced NLP has {red.n_con}"
             )
         return rows
+
+    def g_bounds(self, lbg, ubg) -> tuple[np.ndarray, np.ndarray]:
+        """This NLP's row bounds from the full window's ``(lbg, ubg)``."""
+        ig = self.row_index
+        return np.asarray(lbg)[ig], np.asarray(ubg)[ig]
 
     # ------------------------------------------------------------------ NLP
     @cached_property

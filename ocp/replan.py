@@ -60,6 +60,7 @@ from .compare import plan_reference
 from .diagnostics import NlpIterationCallback
 from .plan import Plan
 from .problem import GraspPlanProblem, sample_path
+from .arms_window import ArmsWindow, arms_window_applies
 from .reduced import REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
@@ -304,8 +305,13 @@ class Replanner:
             raise ValueError(
                 f"Replanner: stop_at_check must be True or False, got {self.stop_at_check!r}"
             )
-        use = self.reduced == "on" or (self.reduced == "auto" and reducible(pb.system))
-        self.window_nlp = ReducedWindow(self.planner, self.reduced_pivot_order) if use else None
+        self.window_nlp = None
+        if self.reduced != "off" and arms_window_applies(pb.system):
+            # joint-space arms without closed-form IK: the joint angles algebraic, tied to
+            # the contacts by forward kinematics (ocp.arms_window)
+            self.window_nlp = ArmsWindow(self.planner, self.reduced_pivot_order)
+        elif self.reduced == "on" or (self.reduced == "auto" and reducible(pb.system)):
+            self.window_nlp = ReducedWindow(self.planner, self.reduced_pivot_order)
         self._stop = None
         if self.stop_at_check:
             self._stop = self._check_stop()
@@ -334,8 +340,8 @@ class Replanner:
         pl = self.planner
         lbg, ubg = pl._g_bounds
         if self.window_nlp is not None:
-            rows = self.window_nlp.row_index
-            lbg, ubg, tr = lbg[rows], ubg[rows], self.window_nlp.transcription
+            lbg, ubg = self.window_nlp.g_bounds(lbg, ubg)
+            tr = self.window_nlp.transcription
         else:
             tr = pl.transcription
         return CheckStop(tr.n_var, tr.n_con, pl.n_p, lbg, ubg, 0.5 * self.feas_tol)
@@ -559,6 +565,10 @@ class Replanner:
         (bounds, parameters, the warm start), and whether it is warm (a previous window)."""
         pl = self.planner
         x0 = self.consistent(x_measured)
+        if isinstance(self.window_nlp, ArmsWindow):  # joint angles a turn off: unwrapped
+            prev = self.last
+            ref = self.plan.state([t])[0] if prev is None else prev.X[min(self._shift, self.N)]
+            x0 = self.window_nlp.unwrap(x0, ref)
         lbx, ubx = self.bounds(t, x0)
         lbg, ubg = pl._g_bounds
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": pl.parameters()}
@@ -623,7 +633,7 @@ class Replanner:
         plan = pl._plan(sol, status, st, solve_s, setup_s, warm, kind)
         plan.meta["replan_t"] = t
         plan.meta["stopped_at_check"] = bool(stopped)
-        plan.meta["window_nlp"] = "full" if red is None else "reduced (ocp.reduced)"
+        plan.meta["window_nlp"] = "full" if red is None else red.label
         self.stats.solve_s.append(solve_s)
         self.stats.solve_cpu_s.append(solve_cpu_s)
         self.stats.iterations.append(plan.meta["iterations"])
