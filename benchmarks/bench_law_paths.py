@@ -8,7 +8,9 @@ and median per call, CPU time beside wall time, the CPU model and load printed):
 * the compiled law of the previous formulation (``Tracker(twist=False)``) and of the
   default one, each as the bare ``buffer()`` trigger on preallocated arrays
   (``law.direct.call()``), through ``compiled_law(..., entry="buffer")`` and through the
-  default ``compiled_law(tracker)`` (the extension entry): numpy in, numpy out;
+  default ``compiled_law(tracker)`` (the extension entry): numpy in, numpy out; the
+  last once with every result dropped (so the entry refills its arrays) and once with
+  the last eight results kept (so it allocates new ones on every call);
 * the generated core's operation counts (SX instructions, divisions, square roots, trig).
 
 ``--steps REV ...`` instead times the law of ``casroll/control/law.py`` at each git
@@ -105,6 +107,8 @@ def paths_table(rounds: int) -> None:
         rows[f"{tag}: bare law.direct.call()"] = (d.call, 20000)
         rows[f"{tag}: compiled_law(.., entry='buffer')"] = (lambda b=buf: b(*args), 20000)
         rows[f"{tag}: compiled_law(tracker)  ({ext.entry})"] = (lambda e=ext: e(*args), 20000)
+        held = collections.deque(maxlen=8)  # every result kept for 8 calls: none refilled
+        rows[f"{tag}: the same, results kept"] = (lambda e=ext, h=held: h.append(e(*args)), 20000)
     res = timed(rows, rounds)
     want = [np.ravel(np.array(a)) for a in new.law(*args)]
     for buf, ext, _ in laws.values():

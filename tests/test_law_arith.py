@@ -9,8 +9,9 @@ projector). On random consistent states with moving contacts the two agree to 1e
 wherever the squeeze is feasible; where it falls back to the golden-section search, to
 the search's resolution. Also: the operation counts that the cut is about, the general
 inertia branches (a non-axisymmetric effector, an ellipsoid object without closed forms),
-joint arms (two PUMA-like arms, two UR5s) and the compiled entries (extension and
-buffer) against the SX virtual machine, bitwise.
+joint arms (two PUMA-like arms, two UR5s) and the compiled entries against the SX
+virtual machine: the buffer entry bitwise, the extension entry (its own vectorised sine
+and cosine) to 1e-12 and, on the fallback branch (libm's sine and cosine), bitwise.
 """
 
 from __future__ import annotations
@@ -195,27 +196,78 @@ def test_joint_arms(scene):
         _close(new.closed_loop(*args), old.closed_loop(*args))
 
 
-def test_compiled_entries_equal_the_vm_bitwise(system, pair):
+def test_compiled_entries_equal_the_vm(system, pair):
     tracker = pair["I"][0]
     law, buf = compiled_law(tracker), compiled_law(tracker, entry="buffer")
     assert law.path == buf.path == "compiled" and buf.entry == "buffer"
     if Path(sysconfig.get_paths()["include"], "Python.h").is_file():
         assert law.entry == "extension"  # the default wherever it can be built
     X = _states(system, 8, seed=11)
+    fallback = 0
     for k in range(X.shape[0]):
         args = [a[:, 0] for a in _inputs(tracker, X[k : k + 1], seed=k, mu=0.05 + 0.1 * k)]
         want = [np.array(v).ravel() for v in tracker.law(*args)]
-        for got in (law(*args), buf(*args)):
+        for g, w in zip(buf(*args), want, strict=True):  # the buffer entry: bitwise
+            np.testing.assert_array_equal(np.ravel(g), w)
+        got = law(*args)  # the extension: its own sin and cos, within 1 ulp of libm's
+        _close(got[0], want[0])
+        _close(got[1], want[1])
+        assert got[2] == want[2][0]
+        if got[2] == 0.0:  # the fallback search: libm's sin and cos, bitwise
             for g, w in zip(got, want, strict=True):
                 np.testing.assert_array_equal(np.ravel(g), w)
-        got = law([*args[0]], *args[1:])  # any array-like is converted
-        np.testing.assert_array_equal(got[0], want[0])
+            fallback += 1
+        again = law([*args[0]], *args[1:])  # any array-like is converted
+        np.testing.assert_array_equal(again[0], got[0])
+    assert 0 < fallback < X.shape[0]  # both branches seen
     tau, lam, ok = law(*args)
     assert tau.shape == (12,) and lam.shape == (8,) and isinstance(ok, float)
     with pytest.raises(ValueError, match="input 'x' needs 38x1 values"):
         law(args[0][:-1], *args[1:])  # index-ok: one entry short
     with pytest.raises(TypeError):
         law(*args[:4])
+
+
+def test_the_extension_refills_only_results_nobody_holds(system, pair):
+    """The extension entry fills a result it returned before again only when no caller
+    holds its tuple or arrays (nor a view or a weak reference of them): every result a
+    caller keeps keeps its values, a dropped one is reused."""
+    import weakref
+
+    tracker = pair["I"][0]
+    law = compiled_law(tracker)
+    X = _states(system, 6, seed=5)
+    sets = [[a[:, 0] for a in _inputs(tracker, X[k : k + 1], seed=k, mu=0.8)] for k in range(6)]
+    want = [[np.array(v).ravel() for v in tracker.law(*a)] for a in sets]
+
+    def same(got, w):
+        for g, v in zip(got, w, strict=True):
+            _close(np.ravel(g), v)
+
+    kept = [law(*a) for a in sets]  # more results than the pool holds, all kept
+    for _ in range(3):
+        for a, w in zip(sets, want, strict=True):
+            got = law(*a)  # the previous result still held while this one is made
+            same(got, w)
+    for got, w in zip(kept, want, strict=True):
+        same(got, w)
+    view = law(*sets[0])[0][2:]  # a view pins its result
+    wr_tau = law(*sets[1])
+    ref = weakref.ref(wr_tau[1])  # so does a weak reference
+    del wr_tau
+    for _ in range(3):
+        for a in sets[2:]:
+            law(*a)
+    _close(view, want[0][0][2:])
+    if ref() is not None:
+        _close(ref(), want[1][1])
+    if law.entry == "extension":  # a dropped result is filled again
+        first = law(*sets[3])
+        ident = id(first[0])
+        del first
+        again = law(*sets[4])
+        assert id(again[0]) == ident
+        same(again, want[4])
 
 
 def test_without_python_headers_the_buffer_entry(pair, monkeypatch, caplog):

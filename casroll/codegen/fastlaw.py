@@ -16,19 +16,35 @@ and compiled once (logged, with the measured time: 6-9 s for the paper's model o
 loaded 2-core machine) at the flags of the controller's hot path (:data:`LAW_FLAGS`).
 
 **The entry from Python** (``entry``, :data:`ENTRIES`). What a call costs beyond the C
-(paper's law, AMD EPYC, CPU time, load 12; ``benchmarks/bench_law_paths.py``): the bare
-``casadi.Function.buffer()`` trigger on preallocated arrays 0.48 us (of which ~0.07 us
-CasADi's own call: a null function costs that); a ``compiled_law`` call through
-``buffer()`` 2.05 us, since copying five inputs into the buffers and two outputs out of
-them costs about 0.2 us each in numpy; through the **extension entry** (the default)
-0.73 us: a small CPython extension module per compiled law (built once in 0.6 s,
-cached under ``<cache>/laws/entries`` with a size/SHA-256 stamp, keyed by the library,
-the interpreter's ABI tag and numpy's version) that loads the law's library (``dlopen``),
-reads float64 vectors of the right sizes in place (anything else is converted first),
-evaluates the law straight into two new arrays and returns them, with no Python frame
-of its own (the rest: ~0.09 us for calling an instance, ~0.17 us for the two arrays and
-the result tuple). The numbers are bitwise the buffer path's and the SX VM's. Without
-the Python headers (``Python.h``) the buffer entry is used (logged).
+(paper's law, AMD EPYC, CPU time; ``benchmarks/bench_law_paths.py``, the figures of its
+docstring): the bare ``casadi.Function.buffer()`` trigger on preallocated arrays about
+0.5 us (of which ~0.07 us CasADi's own call: a null function costs that); a
+``compiled_law`` call through ``buffer()`` about 2 us, since copying five inputs into the
+buffers and two outputs out of them costs about 0.2 us each in numpy; through the
+**extension entry** (the default) less than the bare trigger: a small CPython extension
+module per compiled law (built once, about 1.6 s of compiler CPU, cached under
+``<cache>/laws/entries`` with a size/SHA-256 stamp, keyed by the law's source, the
+interpreter's ABI tag and numpy's version) that
+
+* compiles the generated law into itself at ``-O3`` (IEEE arithmetic still), without
+  casadi's checks of its arguments for NULL (it passes every one);
+* computes the sines and cosines of the law's angles (15 for the paper's model) in one
+  loop the compiler vectorises (three-part Cody-Waite reduction, Cephes' polynomials:
+  within one unit in the last place of libm's) instead of 15 ``sincos`` calls, a third
+  of the law's time;
+* reads float64 vectors of the right sizes in place (anything else is converted first),
+  evaluates the law straight into two arrays and returns them, with no Python frame of
+  its own;
+* fills a result again instead of allocating one (two arrays and a tuple cost a third of
+  the law) when no caller holds it any more: it keeps its last four results, and one
+  whose tuple and arrays nobody else references (no view, no weak reference, size and
+  flags unchanged) cannot be told from a new one.
+
+Its numbers equal the SX VM's to round-off (1,000 random states: 5e-14 relative, the
+tests hold 1e-12) and, whenever the cone check fails (``cone_ok == 0``), bitwise: the
+fallback search's comparisons can turn on the last bit of an input, so that branch is
+evaluated again with libm's sine and cosine. The buffer entry is bitwise the VM
+everywhere. Without the Python headers (``Python.h``) the buffer entry is used (logged).
 ``entry="buffer"`` asks for it.
 
 ``evaluation="auto"`` (the default) falls back to the virtual machine, with a warning,
@@ -47,6 +63,7 @@ import importlib.util
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
 import sysconfig
@@ -81,14 +98,24 @@ LAW_FLAGS = FAST_FLAGS + " -fno-thread-jumps"
 #: The choices of :func:`compiled_law`'s ``entry``: how Python reaches the compiled law.
 ENTRIES = ("auto", "extension", "buffer")
 _RECIPE = ("functions.py", "fastlaw.py")
-_ENTRY_FLAGS = "-O2 -fPIC -shared"
+#: Flags of the extension entry, which compiles the generated law into itself: the law
+#: library's with ``-O3`` (IEEE arithmetic still: no ``-ffast-math``, no contraction, so
+#: the same numbers bitwise).
+_ENTRY_FLAGS = LAW_FLAGS.replace("-O2", "-O3") + " -fPIC -shared"
+#: What the entry drops from the generated law: the checks of its input and output
+#: pointers for NULL (casadi's convention for an absent argument), since the entry passes
+#: every one. Only done when no call inside the law passes a NULL one itself.
+_NULL_IN = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
+_NULL_OUT = re.compile(r"if \(res\[\d+\]!=0\) ")
+_PASSES_NULL = re.compile(r"\b(?:arg|res)\d*\[\d+\]=0;")
 
 
 class CompiledLaw:
     """The law ``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)`` for numbers.
 
     Calling it returns numpy arrays ``tau`` (ntau,), ``lambda`` (8,) and ``cone_ok`` (a
-    float, 1.0 or 0.0): the outputs of ``tracker.law``, new arrays on every call. Inputs
+    float, 1.0 or 0.0): the outputs of ``tracker.law``, arrays no other caller holds (new
+    ones, or on the extension entry a result its caller has let go of). Inputs
     are array-likes of the layout's sizes (``ValueError`` otherwise); float64 vectors of
     the right sizes are read in place, anything else is converted first.
 
@@ -167,21 +194,61 @@ class CompiledLaw:
 
 
 # ---------------------------------------------------------------- the extension entry
-#: The CPython extension behind ``entry="extension"``: ``bind(library, convert)`` loads
-#: the generated law from its library (dlopen) and allocates its work arrays once;
-#: ``call(x, yd, yd_dot, yd_ddot, params)`` reads float64 vectors of the right sizes in
-#: place (anything else through ``convert``), evaluates the law into two new arrays and
-#: returns ``(tau, lambda, cone_ok)``.
+#: The CPython extension behind ``entry="extension"``: the generated law compiled into
+#: it (``law.c``, see :func:`_law_source`); ``bind(convert)`` allocates its work arrays
+#: once; ``call(x, yd, yd_dot, yd_ddot, params)`` reads float64 vectors of the right
+#: sizes in place (anything else through ``convert``), computes the sines and cosines of
+#: the law's angles in one vectorised loop, evaluates the law into two arrays (new ones,
+#: or a result no caller holds any more) and returns ``(tau, lambda, cone_ok)``.
 _ENTRY_C = r"""/* casroll: a CPython entry point to one generated law (casroll.codegen.fastlaw). */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
-#include <dlfcn.h>
 
-typedef long long int casadi_int;
-typedef int (*eval_t)(const double**, double**, casadi_int*, double*, int);
-typedef int (*work_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+/* sin and cos of the N_TRIG angles the law takes them of, filled before each call */
+#define N_TRIG @N_TRIG@
+static double law_ang[N_TRIG], law_sin[N_TRIG], law_cos[N_TRIG];
+static const int TRIG_IN[N_TRIG] = {@TRIG_IN@};
+static const int TRIG_NZ[N_TRIG] = {@TRIG_NZ@};
+static const int N_ANGLES = @N_ANGLES@;
+
+/* sin and cos of n angles (n a multiple of 8) in a loop the compiler vectorises: the
+   angle reduced by pi/2 in three parts (Cody-Waite: q*P1 and q*P2 exact for |q| < 2^20;
+   q rounded to the nearest integer by adding and subtracting 1.5*2^52, exact under IEEE
+   arithmetic, which the flags keep), Cephes' minimax polynomials on [-pi/4, pi/4]. Within
+   one unit in the last place of libm's for |x| <= 1e5; libm's sin and cos beyond that and
+   for NaN and inf. */
+static void law_sincos(const double* restrict x, double* restrict s, double* restrict c,
+                       int n) {
+  int k;
+  for (k = 0; k < n; k++) {
+    double a = x[k];
+    double q = (a * 6.36619772367581382433e-01 + 0x1.8p52) - 0x1.8p52;
+    double r = ((a - q * 0x1.921fb544p+0) - q * 0x1.0b4611a6p-34) - q * 0x1.3198a2e037073p-69;
+    double z = r * r;
+    double ps = r + r * z * (((((1.58962301576546568060e-10 * z - 2.50507477628578072866e-8)
+        * z + 2.75573136213857245213e-6) * z - 1.98412698295895385996e-4) * z
+        + 8.33333333332211858878e-3) * z - 1.66666666666666307295e-1);
+    double pc = 1.0 - 0.5 * z + z * z * (((((-1.13585365213876817300e-11 * z
+        + 2.08757008419747316778e-9) * z - 2.75573141792967388112e-7) * z
+        + 2.48015872888517045348e-5) * z - 1.38888888888730564116e-3) * z
+        + 4.16666666666665929218e-2);
+    int qi = (int)q;  /* only its two lowest bits are used (|x| > 1e5 is redone below) */
+    int odd = qi & 1, b1 = (qi >> 1) & 1;
+    double ss = odd ? pc : ps, cc = odd ? ps : pc;
+    s[k] = b1 ? -ss : ss;
+    c[k] = (odd ^ b1) ? -cc : cc;
+  }
+  for (k = 0; k < n; k++)
+    if (!(fabs(x[k]) <= 1e5)) { s[k] = sin(x[k]); c[k] = cos(x[k]); }
+}
+
+/* the generated law: input checks dropped, its angles' sin and cos read from law_sin and
+   law_cos (casroll.codegen.fastlaw._law_source) */
+#include "law.c"
+
+typedef int (*eval_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 
 static const npy_intp N_IN[5] = {@N_IN@};
 static const npy_intp N_OUT[2] = {@N_OUT@};
@@ -191,19 +258,13 @@ static double** law_res = NULL;
 static casadi_int* law_iw = NULL;
 static double* law_w = NULL;
 static PyObject* law_convert = NULL;
-static void* law_handle = NULL;
 
 static PyObject* bind(PyObject* self, PyObject* args) {
-  const char* path; PyObject* conv;
-  if (!PyArg_ParseTuple(args, "sO", &path, &conv)) return NULL;
+  PyObject* conv;
+  if (!PyArg_ParseTuple(args, "O", &conv)) return NULL;
   if (law_eval) { Py_INCREF(Py_None); return Py_None; }
-  void* h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-  if (!h) { PyErr_Format(PyExc_OSError, "cannot load %s: %s", path, dlerror()); return NULL; }
-  eval_t f = (eval_t)dlsym(h, "@NAME@");
-  work_t wk = (work_t)dlsym(h, "@NAME@_work");
-  if (!f || !wk) { PyErr_Format(PyExc_OSError, "%s has no function @NAME@", path); return NULL; }
   casadi_int na, nr, niw, nw;
-  if (wk(&na, &nr, &niw, &nw)) {
+  if (@NAME@_work(&na, &nr, &niw, &nw)) {
     PyErr_SetString(PyExc_RuntimeError, "@NAME@_work failed");
     return NULL;
   }
@@ -212,13 +273,43 @@ static PyObject* bind(PyObject* self, PyObject* args) {
   law_iw = (casadi_int*)PyMem_RawCalloc(niw + 1, sizeof(casadi_int));
   law_w = (double*)PyMem_RawCalloc(nw + 1, sizeof(double));
   if (!law_arg || !law_res || !law_iw || !law_w) return PyErr_NoMemory();
-  Py_INCREF(conv); law_convert = conv; law_handle = h; law_eval = f;
+  Py_INCREF(conv); law_convert = conv; law_eval = @NAME@;
   Py_INCREF(Py_None); return Py_None;
+}
+
+/* Results a caller has let go of are filled again instead of allocating new ones: the
+   last POOL result tuples are kept, and one whose tuple and arrays nobody else holds
+   (reference count 1, no weak reference, unchanged size, flags and ownership) cannot be
+   told from a new one by any caller. Allocating the two arrays and the tuple costs
+   about as much as a third of the law itself. */
+#define POOL 4
+static PyObject* pool[POOL];
+static int pool_next = 0;
+
+static int intact(PyObject* o, npy_intp n) {
+  PyArrayObject* a = (PyArrayObject*)o;
+  const int want = NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_OWNDATA | NPY_ARRAY_WRITEABLE
+                   | NPY_ARRAY_ALIGNED;
+  return Py_REFCNT(o) == 1 && PyArray_CheckExact(o)
+         && ((PyArrayObject_fields*)a)->weakreflist == NULL && PyArray_BASE(a) == NULL
+         && PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == n && PyArray_TYPE(a) == NPY_DOUBLE
+         && (PyArray_FLAGS(a) & want) == want && PyArray_ISNOTSWAPPED(a);
+}
+
+static PyObject* reusable(void) {
+  int i;
+  for (i = 0; i < POOL; i++) {
+    PyObject* t = pool[i];
+    if (t && Py_REFCNT(t) == 1 && intact(PyTuple_GET_ITEM(t, 0), N_OUT[0])
+        && intact(PyTuple_GET_ITEM(t, 1), N_OUT[1]))
+      return t;
+  }
+  return NULL;
 }
 
 static PyObject* call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   PyObject* tmp[5] = {NULL, NULL, NULL, NULL, NULL};
-  PyObject *tau = NULL, *lam = NULL, *out = NULL;
+  PyObject *tau = NULL, *lam = NULL, *out = NULL, *f = NULL;
   double ok = 0.0;
   int i;
   if (nargs != 5) {
@@ -238,31 +329,64 @@ static PyObject* call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
     }
     law_arg[i] = (const double*)PyArray_DATA((PyArrayObject*)o);
   }
-  tau = PyArray_SimpleNew(1, (npy_intp*)&N_OUT[0], NPY_DOUBLE);
-  lam = PyArray_SimpleNew(1, (npy_intp*)&N_OUT[1], NPY_DOUBLE);
-  if (!tau || !lam) goto fail;
-  law_res[0] = (double*)PyArray_DATA((PyArrayObject*)tau);
-  law_res[1] = (double*)PyArray_DATA((PyArrayObject*)lam);
+  if (N_ANGLES) {
+    for (i = 0; i < N_ANGLES; i++) law_ang[i] = law_arg[TRIG_IN[i]][TRIG_NZ[i]];
+    law_sincos(law_ang, law_sin, law_cos, N_TRIG);
+  }
+  out = reusable();
+  if (out) {
+    law_res[0] = (double*)PyArray_DATA((PyArrayObject*)PyTuple_GET_ITEM(out, 0));
+    law_res[1] = (double*)PyArray_DATA((PyArrayObject*)PyTuple_GET_ITEM(out, 1));
+  } else {
+    tau = PyArray_SimpleNew(1, (npy_intp*)&N_OUT[0], NPY_DOUBLE);
+    lam = PyArray_SimpleNew(1, (npy_intp*)&N_OUT[1], NPY_DOUBLE);
+    if (!tau || !lam) goto fail;
+    law_res[0] = (double*)PyArray_DATA((PyArrayObject*)tau);
+    law_res[1] = (double*)PyArray_DATA((PyArrayObject*)lam);
+  }
   law_res[2] = &ok;
   if (law_eval(law_arg, law_res, law_iw, law_w, 0)) {
     PyErr_SetString(PyExc_RuntimeError, "@NAME@ returned an error status");
     goto fail;
   }
-  out = PyTuple_New(3);
-  if (!out) goto fail;
-  PyTuple_SET_ITEM(out, 0, tau);
-  PyTuple_SET_ITEM(out, 1, lam);
-  PyTuple_SET_ITEM(out, 2, PyFloat_FromDouble(ok));
+  if (N_ANGLES && ok == 0.0) {
+    /* the fallback search: its comparisons can turn on the last bit of an input, so it
+       is evaluated again with libm's sin and cos, the values of the other entries */
+    for (i = 0; i < N_ANGLES; i++) { law_sin[i] = sin(law_ang[i]); law_cos[i] = cos(law_ang[i]); }
+    if (law_eval(law_arg, law_res, law_iw, law_w, 0)) {
+      PyErr_SetString(PyExc_RuntimeError, "@NAME@ returned an error status");
+      goto fail;
+    }
+  }
+  f = PyFloat_FromDouble(ok);
+  if (!f) goto fail;
+  if (out) {  /* a kept result: only its flag is new */
+    PyObject* old = PyTuple_GET_ITEM(out, 2);
+    PyTuple_SET_ITEM(out, 2, f);
+    Py_DECREF(old);
+    Py_INCREF(out);
+  } else {
+    out = PyTuple_New(3);
+    if (!out) goto fail;
+    PyTuple_SET_ITEM(out, 0, tau);
+    PyTuple_SET_ITEM(out, 1, lam);
+    PyTuple_SET_ITEM(out, 2, f);
+    Py_XDECREF(pool[pool_next]);
+    Py_INCREF(out);
+    pool[pool_next] = out;
+    pool_next = (pool_next + 1) % POOL;
+  }
   for (i = 0; i < 5; i++) Py_XDECREF(tmp[i]);
   return out;
 fail:
   for (i = 0; i < 5; i++) Py_XDECREF(tmp[i]);
-  Py_XDECREF(tau); Py_XDECREF(lam);
+  if (!out) { Py_XDECREF(tau); Py_XDECREF(lam); }
+  Py_XDECREF(f);
   return NULL;
 }
 
 static PyMethodDef methods[] = {
-  {"bind", bind, METH_VARARGS, "bind(library, convert): load the law from the library."},
+  {"bind", bind, METH_VARARGS, "bind(convert): allocate the law's work arrays."},
   {"call", (PyCFunction)(void(*)(void))call, METH_FASTCALL,
    "call(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)"},
   {NULL, NULL, 0, NULL}
@@ -282,11 +406,17 @@ _loaded: dict[str, object] = {}
 _classes: dict[str, type] = {}
 
 
-def _entry_source(function: ca.Function, module: str) -> str:
+def _entry_source(function: ca.Function, module: str, angles: list[tuple[int, int]]) -> str:
     n_in = ",".join(str(function.nnz_in(i)) for i in range(function.n_in()))
     n_out = ",".join(str(function.nnz_out(i)) for i in range(2))
+    n_trig = 8 * max(1, -(-len(angles) // 8))
+    pad = [(0, 0)] * (n_trig - len(angles))
     return (
-        _ENTRY_C.replace("@N_IN@", n_in)
+        _ENTRY_C.replace("@N_TRIG@", str(n_trig))
+        .replace("@N_ANGLES@", str(len(angles)))
+        .replace("@TRIG_IN@", ",".join(str(i) for i, _ in angles + pad))
+        .replace("@TRIG_NZ@", ",".join(str(j) for _, j in angles + pad))
+        .replace("@N_IN@", n_in)
         .replace("@N_OUT@", n_out)
         .replace("@NAME@", function.name())
         .replace("@MODULE@", module)
@@ -308,16 +438,19 @@ def _entry_module(lib, name: str, function: ca.Function, cc: str | None, root: P
             f"'apt-get install python3-dev')"
         )
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    law_c, angles = _law_source(lib)
     key = {
         "template": hashlib.sha256(_ENTRY_C.encode()).hexdigest(),
         "function": name,
-        "library": str(lib.library),  # its name holds its content key: one module per law
+        "library": lib.library.name,  # it holds the library's content key
         "sizes": [function.nnz_in(i) for i in range(5)] + [function.nnz_out(i) for i in range(2)],
         "python": sys.implementation.cache_tag,
         "suffix": suffix,
         "numpy": np.__version__,
         "cc": compiler_request(cc),
         "flags": _ENTRY_FLAGS,
+        "law_source": sha256(law_c),
+        "angles": angles,
     }
     module = "_casroll_law_" + sha256(json.dumps(key, sort_keys=True))[:16]
     folder = root / "entries"
@@ -327,7 +460,9 @@ def _entry_module(lib, name: str, function: ca.Function, cc: str | None, root: P
         folder.mkdir(parents=True, exist_ok=True)
         with locked(folder):
             if not _stamp_ok(path, stamp):
-                _build_entry(path, stamp, _entry_source(function, module), include, cc, name)
+                _build_entry(
+                    path, stamp, _entry_source(function, module, angles), law_c, include, cc, name
+                )
             loader = importlib.machinery.ExtensionFileLoader(module, str(path))
             spec = importlib.util.spec_from_file_location(module, str(path), loader=loader)
             mod = importlib.util.module_from_spec(spec)
@@ -344,16 +479,85 @@ def _stamp_ok(path: Path, stamp: Path) -> bool:
         return False
 
 
-def _build_entry(path: Path, stamp: Path, source: str, include: str, cc, name: str) -> None:
+def _law_source(lib) -> tuple[str, list[tuple[int, int]]]:
+    """The generated C of the law library ``lib`` as the entry compiles it, and the
+    angles ``(input, element)`` whose sine and cosine it reads from ``law_sin`` and
+    ``law_cos``.
+
+    Two rewrites of casadi's C, each made only where its conditions are checked in the
+    text (else the text is kept): the NULL checks of arguments dropped (``_NULL_IN``)
+    when no call inside passes a NULL one; then, in the law's SX core when the law calls
+    it with its own five inputs, every ``sin``/``cos`` of an input element replaced by
+    the entry's vectorised ones (:func:`_hoist_trig`).
+    """
+    srcs = [f for f in lib.manifest["sources"] if f.endswith(".c")]
+    if len(srcs) != 1:
+        raise CompilerError(f"{lib.name}: expected one C source, found {srcs}")
+    text = (Path(lib.directory) / srcs[0]).read_text()
+    if _PASSES_NULL.search(text):
+        return text, []
+    text = _NULL_OUT.sub("", _NULL_IN.sub(r"arg[\1][\2]", text))
+    return _hoist_trig(text)
+
+
+_CORE_CALL = re.compile(r"/\* #\d+: \{[^}\n]*\} = (\w+)\(@0, @1, @2, @3, @4\) \*/")
+_LOAD = re.compile(r"  (a\d+)=arg\[(\d)\]\[(\d+)\];")
+_TRIG = re.compile(r"  (a\d+)=(sin|cos)\((a\d+)\);")
+_ASSIGN = re.compile(r"  (a\d+)=[^;]*;")
+_OTHER = re.compile(r"  (?:casadi_real a\d+(?:, a\d+)*;|res\[\d+\]\[\d+\]=a\d+;|return 0;)")
+
+
+def _hoist_trig(text: str) -> tuple[str, list[tuple[int, int]]]:
+    """``text`` with the ``sin``/``cos`` of input elements in the law's SX core read
+    from ``law_sin[k]``/``law_cos[k]``, and the elements ``(input, nz)`` by ``k``.
+
+    Checked in the text, else returned unchanged: the law calls one SX core once, with
+    its own five inputs (``@0..@4 = input[0..4][0]``), and the core's body is
+    straight-line casadi SX code (declarations, ``aN=...;`` assignments, output stores),
+    so that a variable holds an input element from its load to its next assignment.
+    """
+    calls = _CORE_CALL.findall(text)
+    if len(calls) != 1 or not all(f"/* #{k}: @{k} = input[{k}][0] */" in text for k in range(5)):
+        return text, []
+    pat = r"/\* " + re.escape(calls[0]) + r":\([^\n]*\*/\nstatic int (casadi_f\d+)\("
+    head = re.search(pat, text)
+    if head is None or text.count(head.group(1) + "(") != 2:  # its definition, one call
+        return text, []
+    start = text.index("{\n", head.end()) + 2
+    end = text.index("\n}\n", start)
+    held: dict[str, tuple[int, int]] = {}
+    slots: dict[tuple[int, int], int] = {}
+    lines = []
+    for line in text[start:end].split("\n"):
+        if m := _TRIG.fullmatch(line):
+            out, fn, arg = m.groups()
+            if arg in held:
+                k = slots.setdefault(held[arg], len(slots))
+                line = f"  {out}=law_{fn}[{k}];"
+            held.pop(out, None)
+        elif m := _LOAD.fullmatch(line):
+            held[m.group(1)] = (int(m.group(2)), int(m.group(3)))
+        elif m := _ASSIGN.fullmatch(line):
+            held.pop(m.group(1), None)
+        elif not _OTHER.fullmatch(line):
+            return text, []  # not the straight-line code this reads
+        lines.append(line)
+    return text[:start] + "\n".join(lines) + text[end:], list(slots)
+
+
+def _build_entry(
+    path: Path, stamp: Path, source: str, law_c: str, include: str, cc, name: str
+) -> None:
     cmd, _, _ = resolve_compiler(cc)
     tic, cpu = time.perf_counter(), _children_cpu()
     with tempfile.TemporaryDirectory(dir=path.parent, prefix=".entry-") as tmp:
         src, out = Path(tmp, "entry.c"), Path(tmp, path.name)
         src.write_text(source)
+        Path(tmp, "law.c").write_text(law_c)
         args = [*cmd, *_ENTRY_FLAGS.split(), f"-I{include}", f"-I{np.get_include()}"]
         if sys.platform == "darwin":  # Python's symbols resolve when the module is loaded
             args += ["-undefined", "dynamic_lookup"]
-        args += [str(src), "-o", str(out), "-ldl"]
+        args += [str(src), "-o", str(out), "-lm"]
         run = subprocess.run(args, capture_output=True, text=True, check=False, timeout=300)
         if run.returncode != 0:
             tail = (run.stderr or run.stdout).strip().splitlines()[-3:]
@@ -391,7 +595,7 @@ def _with_entry(law: CompiledLaw, mod) -> CompiledLaw:
             },
         )
         _classes[mod.__name__] = cls
-    mod.bind(law.source, law._convert)
+    mod.bind(law._convert)
     law.__class__ = cls
     return law
 
