@@ -280,6 +280,8 @@ def test_the_sweep_files_load_and_example_08_runs_the_shipped_one():
         "grasp_map.toml",
         "mpc_family.toml",
         "mpc_family_est.toml",
+        "mpc_family_mujoco.toml",
+        "mpc_family_mujoco_ekf.toml",
     ]
     for path in SWEEPS:
         if path.name.startswith("mpc_family"):  # the online loop's family: sweep.family

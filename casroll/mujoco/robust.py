@@ -3,8 +3,10 @@
 :func:`run_robustness` takes :class:`ocp.robustness.Scenario` (the controller's model has
 the object's mass ``mass_error`` off, the true friction is ``mu_factor`` times the model's,
 a push, measurement noise), plans the grasp adaptation offline on the *model*, and runs
-each controller of ``which`` -- (a) ``tracker``, (b) ``tracker+I``, (c) ``mpc+replan`` (and
-the ablation ``tracker+I@mpc_cone``), built as :func:`ocp.robustness.run_scenario` builds
+each controller of ``which`` -- (a) ``tracker``, (b) ``tracker+I``, (c) ``mpc+replan``, (d)
+``mpc+est`` (c with the online model-error estimator and the robust design cone,
+:class:`casroll.estimator.model_error.ModelErrorEstimator`; its row adds the estimated mass)
+and the ablation ``tracker+I@mpc_cone``, built as :func:`ocp.robustness.run_scenario` builds
 them -- in MuJoCo's loop (:class:`~casroll.mujoco.loop.MujocoLoop`) instead of casroll's
 own true plant:
 
@@ -68,7 +70,7 @@ from casroll.mujoco.scene import PlantModel
 from casroll.mujoco.sensors import EstimatorSource, SensorSettings, TactilePads
 from ocp.compare import plan_reference
 from ocp.problem import grasp_adaptation_problem
-from ocp.robustness import ABLATION, CONTROLLERS, Scenario, scenario_controller
+from ocp.robustness import ABLATION, CONTROLLERS, ESTIMATED, Scenario, scenario_controller
 from ocp.solve import GraspPlanner
 
 __all__ = [
@@ -87,6 +89,7 @@ FILE_STEMS = {
     "tracker": "tracker",
     "tracker+I": "tracker_I",
     "mpc+replan": "mpc_replan",
+    ESTIMATED: "mpc_est",
     ABLATION: "tracker_I_mpc_cone",
 }
 
@@ -477,9 +480,12 @@ def run_robustness(
         forces = rec.forces()
         periods = driven.arrays()
         row = _row(name, run, forces, periods, goal, model.layout.x["X2"], skip)
-        if name == "mpc+replan" and sc.replan:
+        if name in ("mpc+replan", ESTIMATED) and sc.replan:
             rp = source.stats.as_dict()
             row.update(replans=rp["replans_ok"], replans_failed=rp["replans_failed"])
+        if name == ESTIMATED:  # what the estimator made of the model's mass at the end
+            m_hat, m_sd = ctrl.estimator.mass()
+            row.update(mass_estimate_kg=float(m_hat), mass_estimate_sd_kg=float(m_sd))
         runs[name] = RobustnessRun(name, run, forces, periods, row)
         if run.lost is not None:
             log.warning("%s: %s", name, run.lost["message"])

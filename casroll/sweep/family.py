@@ -24,6 +24,10 @@ cone margin over every RK4 step (true forces, true mu) is at least ``[success]
 min_cone_margin`` (0 N: no slip) and its least normal force above ``min_normal_force`` (0 N:
 no contact lost), and the episode finished (a run that raises is ``error``).
 
+``[family] plant = "mujoco"`` runs the same draws with MuJoCo as the true plant, slip
+measured by MuJoCo (``[mujoco]`` and its ``[success]`` keys:
+:mod:`casroll.sweep.mujoco_family`).
+
 Why a dedicated driver and not ``casroll sweep``'s runner: a sweep run is one call of a
 compiled closed loop of the tracker (no Python per step); the scenario's controllers are a
 Python loop of periods (the MPC's QP, the re-planner's IPOPT) with an offline plan per
@@ -51,7 +55,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -99,7 +103,9 @@ FAMILY_PARAMETERS: dict[str, tuple[float, float, float, bool, str]] = {
     "push_force": (5.0, 0.0, math.inf, True, "push magnitude [N]"),
     "push_angle": (-90.0, -360.0, 360.0, True, "push direction in the x-z plane [deg from +x]"),
 }
-_SECTIONS = ("family", "parameters", "scenario", "success", "execution", "report")
+_SECTIONS = ("family", "parameters", "scenario", "success", "execution", "report", "mujoco")
+#: ``[family] plant``: casroll's rigid rolling plant, or MuJoCo (casroll.sweep.mujoco_family).
+PLANTS = ("ideal", "mujoco")
 _SUCCESS = {"min_cone_margin": 0.0, "min_normal_force": 0.0}
 #: Row fields that are timings (differ between two runs of the same draw).
 TIMING_FIELDS = (
@@ -123,6 +129,8 @@ class FamilySpec:
     execution: dict
     report: dict
     source: str = ""
+    plant: str = "ideal"
+    mujoco: dict = field(default_factory=dict)
 
     @property
     def fixed(self) -> dict:  # the Sampler's interface: nothing held off its default
@@ -177,7 +185,17 @@ def load_family(path: str | Path | dict, overrides: dict | None = None) -> Famil
     f = data.get("family")
     if not isinstance(f, dict):
         raise FamilyError(f"{source}: no [family] table (it says runs, seed, controllers)")
-    known_keys("[family]", f, ("runs", "seed", "controllers"), FamilyError)
+    known_keys("[family]", f, ("runs", "seed", "controllers", "plant"), FamilyError)
+    plant = f.get("plant", "ideal")
+    if plant not in PLANTS:
+        raise FamilyError(f"[family] plant = {plant!r}; use one of {', '.join(PLANTS)}")
+    mj: dict = {}
+    if plant == "mujoco":
+        from casroll.sweep.mujoco_family import MUJOCO_SUCCESS, check_mujoco_table
+
+        mj = check_mujoco_table(data.get("mujoco", {}), FamilyError)
+    elif "mujoco" in data:
+        raise FamilyError('[mujoco] is for [family] plant = "mujoco"; drop it or set the plant')
     seed = integer("[family] seed", f.get("seed", 0), 0, FamilyError)
     names = f.get("controllers", list(CONTROLLERS))
     if isinstance(names, str):
@@ -219,9 +237,9 @@ def load_family(path: str | Path | dict, overrides: dict | None = None) -> Famil
                 f"[scenario] {k}: not a settable field (mass_error, friction, push and seed are "
                 f"the family's [parameters]); valid: {', '.join(sorted(allowed))}"
             )
-    succ = dict(_SUCCESS)
+    succ = dict(_SUCCESS if plant == "ideal" else MUJOCO_SUCCESS)
     for k, v in data.get("success", {}).items():
-        known_keys("[success]", {k: v}, _SUCCESS, FamilyError)
+        known_keys(f"[success] (plant {plant})", {k: v}, succ, FamilyError)
         succ[k] = number(f"[success] {k}", v, FamilyError)
     ex = {"workers": 1}
     for k, v in data.get("execution", {}).items():
@@ -241,7 +259,7 @@ def load_family(path: str | Path | dict, overrides: dict | None = None) -> Famil
             f'map = ["mass_error", "friction_error"]'
         )
     rep["bins"] = integer("[report] bins", rep["bins"], 1, FamilyError)
-    spec = FamilySpec(runs, seed, tuple(names), dists, dict(sc), succ, ex, rep, source)
+    spec = FamilySpec(runs, seed, tuple(names), dists, dict(sc), succ, ex, rep, source, plant, mj)
     for k in range(runs):  # every draw's scenario is valid, or nothing runs
         try:
             scenario_of(spec, k)
@@ -296,22 +314,35 @@ def run_draw(spec: FamilySpec, index: int, compiled: bool | None = None) -> list
     draw's parameters, the scenario's summary row, ``status``, ``success``, timings)."""
     d = draw(spec, index)
     sc = scenario_of(spec, index)
+    if spec.plant == "mujoco":
+        from casroll.sweep.mujoco_family import classify_mujoco_row, mujoco_rows
+
+        def rows_of(which):
+            return mujoco_rows(sc, which, spec.mujoco, compiled=compiled)
+
+    else:
+
+        def rows_of(which):
+            return [dict(r) for r in run_scenario(sc, which, compiled=compiled).rows]
+
     tic, cpu = time.perf_counter(), time.process_time()
     try:
-        res = run_scenario(sc, spec.controllers, compiled=compiled)
-        rows = [dict(r) for r in res.rows]
+        rows = rows_of(spec.controllers)
     except Exception as err:  # isolate the controller that raised; the others keep rows
         log.warning("run %d: %s; running its controllers one at a time", index, err)
         rows = []
         for name in spec.controllers:
             try:
-                rows += [dict(r) for r in run_scenario(sc, (name,), compiled=compiled).rows]
+                rows += rows_of((name,))
             except Exception as one:  # a row with the message, the family goes on
                 rows.append({"controller": name, "error": f"{type(one).__name__}: {one}"})
     wall, cpu = time.perf_counter() - tic, time.process_time() - cpu
     out = []
     for r in rows:
-        status = classify_row(r, spec.success)
+        if spec.plant == "mujoco":
+            status, r["why"] = classify_mujoco_row(r, spec.success)
+        else:
+            status = classify_row(r, spec.success)
         out.append(
             {
                 "run": index,
@@ -451,7 +482,7 @@ def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dic
             "median_cone_margin_N": float(np.median(margins)) if margins else math.nan,
             # not part of success (the issue's criterion is the grasp): the task's end
             "final_error_over_1mm": sum(
-                1 for r in rs if not r.get("error") and r.get("final_object_error_mm", 0.0) > 1.0
+                1 for r in rs if not r.get("error") and (r.get("final_object_error_mm") or 0) > 1
             ),
             "replans_failed": sum(int(r.get("replans_failed") or 0) for r in rs),
             "map": grid,
@@ -461,6 +492,7 @@ def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dic
                     "status": r["status"],
                     **{p: r[p] for p in FAMILY_PARAMETERS},
                     "min_cone_margin_N": r.get("min_cone_margin_N"),
+                    **({"why": r["why"]} if "why" in r else {}),
                     "rerun": f"{rerun} --run {r['run']}" if rerun else "",
                 }
                 for r in rs
@@ -594,6 +626,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help=f"continue an interrupted run in --out: skip the draws in its {PARTIAL}",
     )
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help=f"run nothing: write the summary of the finished draws in --out's {PARTIAL} "
+        "(a family stopped early; --resume continues it)",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -605,10 +643,12 @@ def main(argv: list[str] | None = None) -> int:
             raise FamilyError(f"--run {args.run}: the family has runs 0..{spec.runs - 1}")
         out = Path(args.out)
         partial = out / PARTIAL
-        kept = _read_partial(partial) if args.resume else []
-        if args.resume and not partial.is_file():
-            raise FamilyError(f"--resume: {partial} does not exist (nothing to continue)")
-        if not args.resume and out.exists() and (not out.is_dir() or any(out.iterdir())):
+        kept = _read_partial(partial) if args.resume or args.report else []
+        if (args.resume or args.report) and not partial.is_file():
+            flag = "--report" if args.report else "--resume"
+            raise FamilyError(f"{flag}: {partial} does not exist (nothing to continue)")
+        fresh = not (args.resume or args.report)
+        if fresh and out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise FamilyError(f"--out {out}: not a new or empty folder (or continue: --resume)")
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -619,7 +659,7 @@ def main(argv: list[str] | None = None) -> int:
         count[r["run"]] = count.get(r["run"], 0) + 1
     kept = [r for r in kept if count[r["run"]] == len(spec.controllers)]  # whole draws only
     finished = {r["run"] for r in kept}
-    idx = [k for k in idx if k not in finished]
+    idx = [k for k in idx if k not in finished and not args.report]
     done = []
     out.mkdir(parents=True, exist_ok=True)
 
@@ -658,7 +698,8 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", summary_markdown(summary) + "\n")
     plot_family(summary, out / "family_map.png")
-    partial.unlink(missing_ok=True)  # every row is in runs.csv now
+    if not args.report:
+        partial.unlink(missing_ok=True)  # every row is in runs.csv now
     print(summary_markdown(summary))
     return 0 if not any(r["status"] == "error" for r in rows) else 1
 
