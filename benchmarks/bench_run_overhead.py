@@ -1,8 +1,9 @@
 """``Simulator.run``'s cost beyond its rollout (issue 27), sampled data and continuous law.
 
 Per round, interleaved in one process: the 3 s centering through ``Simulator.run`` (the
-compiled path, warm cache), the same with the plates searched on every run as before
-(``--compare-old``), and the rollout alone (the compiled chunks, no checks, no results).
+compiled path, warm cache), the same with its checks made chunk by chunk as before (one
+batch per chunk of 100 steps instead of ten), the same with the plates searched on every
+run as before, and the rollout alone (the compiled chunks, no checks, no results).
 CPU and wall time, best and median; prints the CPU model.
 ``python3 benchmarks/bench_run_overhead.py [--rounds 15] [--continuous]``.
 """
@@ -19,6 +20,7 @@ from _machine import cpu_model  # benchmarks/_machine.py (scripts run from bench
 import casroll as cr
 from casroll.control.law import OUTPUT_I, Tracker
 from casroll.scenario.tasks import centering_task
+from casroll.sim import simulator as sim_module
 from casroll.sim.checks import plate_edges
 from casroll.sim.simulator import Simulator
 
@@ -29,6 +31,16 @@ class _OldPlates(Simulator):
     @property
     def _plates(self):
         return plate_edges(self.system)
+
+
+def _per_chunk(run):
+    """``run()`` with the checks made one chunk at a time (the former order and calls)."""
+    keep = sim_module._CheckBatch.BATCH_STEPS
+    sim_module._CheckBatch.BATCH_STEPS = 1
+    try:
+        return run()
+    finally:
+        sim_module._CheckBatch.BATCH_STEPS = keep
 
 
 def main() -> None:
@@ -48,6 +60,9 @@ def main() -> None:
     assert np.array_equal(ra.x, rb.x) and ra.meta["plates"] == rb.meta["plates"]
     cases = {
         "Simulator.run": lambda: new.run(task.x0, task.reference, task.T),
+        "Simulator.run, checks per chunk (before)": lambda: _per_chunk(
+            lambda: new.run(task.x0, task.reference, task.T)
+        ),
         "Simulator.run, plates per run (before)": lambda: old.run(task.x0, task.reference, task.T),
         "rollout alone": lambda: new._run_rk4(task.x0, task.reference, n, 1, p, False),
     }
@@ -61,11 +76,11 @@ def main() -> None:
             cpu[k].append(1e3 * (time.process_time() - c0))
     mode = "continuous law" if rate is None else "1 kHz sampled-data law"
     print(f"CPU: {cpu_model()}; 3 s centering, {mode}; {a.rounds} interleaved rounds; ms")
-    print(f"{'case':40s} {'wall best':>9s} {'wall med':>9s} {'CPU best':>9s} {'CPU med':>9s}")
+    print(f"{'case':42s} {'wall best':>9s} {'wall med':>9s} {'CPU best':>9s} {'CPU med':>9s}")
     for k in cases:
         w, c = wall[k], cpu[k]
         print(
-            f"{k:40s} {min(w):9.2f} {statistics.median(w):9.2f} {min(c):9.2f} "
+            f"{k:42s} {min(w):9.2f} {statistics.median(w):9.2f} {min(c):9.2f} "
             f"{statistics.median(c):9.2f}  ({task.T / (min(c) / 1e3):.0f}x real time, CPU)"
         )
 

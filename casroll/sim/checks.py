@@ -432,11 +432,20 @@ class RunChecks:
     def _condition(self, x) -> float | None:
         """cond(Lg Lf h) at ``x`` from the simulator's (compiled) ``decoupling``; None:
         the tracker evaluates it."""
+        return self._conditions(np.asarray(x, float).reshape(self._nx, 1))[0]
+
+    def _conditions(self, X) -> list[float | None]:
+        """cond(Lg Lf h) at each column of ``X`` (nx, m): one mapped evaluation of the
+        simulator's (compiled) ``decoupling`` and one batched SVD; None each: the tracker
+        evaluates it."""
+        m = X.shape[1]
         if self.evaluate is None:
-            return None
-        D = self.evaluate("decoupling", 1)(x)[0]
+            return [None] * m
+        ny = self.tracker.layout.ny
+        D = self.evaluate("decoupling", m)(X)[0].reshape(ny, m, -1).transpose(1, 0, 2)
         sv = np.linalg.svd(D, compute_uv=False)
-        return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+        big, small = sv[:, 0].tolist(), sv[:, -1].tolist()
+        return [a / b if b > 0 else math.inf for a, b in zip(big, small, strict=True)]
 
     def reset(self) -> None:
         self.max_seen = dict.fromkeys(RESIDUALS, 0.0)
@@ -488,16 +497,24 @@ class RunChecks:
         return ca.Function("contact_points", [q, U], [geo[0].p_obj, geo[1].p_obj])
 
     # ---------------------------------------------------------------- during the run
-    def check(self, X, t, prev=None) -> None:
+    def check(self, X, t, prev=None, ends=None) -> None:
         """Check every column of ``X`` (nx, K) at times ``t`` (K,); raise at the first
         failure. ``prev``: the state before ``X[:, 0]`` (an arm's step across a singularity
-        is seen against it)."""
+        is seen against it). ``ends``: the columns that end a chunk, where the decoupling
+        matrix is checked too (default: the last); a batch of chunks is checked as each
+        chunk on its own would be, in order, with the same result."""
         X = np.asarray(X, float).reshape(self._nx, -1)
         t = np.atleast_1d(np.asarray(t, float))
+        K = X.shape[1]
         finite = np.all(np.isfinite(X), axis=0)
-        n_ok = X.shape[1] if finite.all() else int(np.argmin(finite))
+        n_ok = K if finite.all() else int(np.argmin(finite))
+        ends = [K - 1] if ends is None else [int(e) for e in ends]
         if n_ok:
-            self._check_finite(X[:, :n_ok], t[:n_ok], prev)
+            # a chunk that diverges has its decoupling checked at its last finite state
+            fin = [e for e in ends if e < n_ok]
+            if n_ok < K and (not fin or fin[-1] != n_ok - 1):
+                fin.append(n_ok - 1)
+            self._check_finite(X[:, :n_ok], t[:n_ok], prev, fin)
         if n_ok < X.shape[1]:
             hint = "".join(self._arm_hints(X[:, n_ok - 1])) if n_ok else ""
             raise SimulationError(
@@ -550,7 +567,11 @@ class RunChecks:
         lower = np.array([CHART_MIN] * 4 + [PITCH_MIN])[:, None]
         return upper, lower
 
-    def _check_finite(self, X, t, prev=None) -> None:
+    def _check_finite(self, X, t, prev=None, ends=None) -> None:
+        """Check the finite states ``X`` and the decoupling at ``ends`` (default the last
+        state): all at once when nothing fails, else chunk by chunk (the states of a
+        chunk, then its last state's decoupling) for the first failure."""
+        ends = [X.shape[1] - 1] if ends is None else ends
         C = self._rows(X)
         outside = self._outside(X)
         off = self._off_plate(X)
@@ -565,10 +586,25 @@ class RunChecks:
             and not outside.any()
             and not off.any()
         )
-        if not fine or self._arm_failures(X, t, prev, C) is not None:
-            self._diagnose(X, t, C, outside, prev, off)  # the earliest failure, named
+        conds = self._conditions(X[:, ends])
+        if fine and self._arm_failures(X, t, prev, C) is None:
+            for e, c in zip(ends, conds, strict=True):
+                self._check_decoupling(X[:, e], t[e], c)
+            return
+        start = 0
+        for e, c in zip(ends, conds, strict=True):  # the earliest failure, named
+            seg = slice(start, e + 1)
+            before = prev if start == 0 else X[:, start - 1]
+            self._diagnose(X[:, seg], t[seg], C[:, seg], outside[:, seg], before, off[:, seg])
+            self._check_decoupling(X[:, e], t[e], c)
+            start = e + 1
+        if start < X.shape[1]:
+            rest, before = slice(start, None), prev if start == 0 else X[:, start - 1]
+            self._diagnose(X[:, rest], t[rest], C[:, rest], outside[:, rest], before, off[:, rest])
+
+    def _check_decoupling(self, x, tk: float, cond: float | None) -> None:
         try:
-            self.tracker.check_decoupling(X[:, -1], t[-1], cond=self._condition(X[:, -1]))
+            self.tracker.check_decoupling(x, tk, cond=cond)
         except ValueError as err:
             raise SimulationError(str(err)) from None
 

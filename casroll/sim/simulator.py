@@ -153,6 +153,38 @@ class _ChunkReferences:
         return not np.any((self.bad >= i) & (self.bad < i + m))
 
 
+class _CheckBatch:
+    """Rollout chunks checked together, :data:`BATCH_STEPS` states at a time: each
+    chunk's states and its last state's decoupling, in order, as if checked one chunk at
+    a time (:meth:`RunChecks.check` with ``ends``), for a tenth of the calls. A failure
+    is found after the rollout has gone at most a batch past it; the error is the same."""
+
+    BATCH_STEPS = 1000
+
+    def __init__(self, checks: RunChecks, h: float, x0: np.ndarray) -> None:
+        self.checks, self.h, self.prev = checks, h, x0
+        self.blocks: list[np.ndarray] = []
+        self.steps: list[np.ndarray] = []
+        self.size = 0
+
+    def add(self, X: np.ndarray, steps: np.ndarray) -> None:
+        self.blocks.append(X)
+        self.steps.append(steps)
+        self.size += X.shape[1]
+        if self.size >= self.BATCH_STEPS:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.blocks:
+            return
+        X = self.blocks[0] if len(self.blocks) == 1 else np.hstack(self.blocks)
+        steps = np.concatenate(self.steps)
+        ends = np.cumsum([b.shape[1] for b in self.blocks]) - 1
+        self.blocks, self.steps, self.size = [], [], 0
+        self.checks.check(X, steps * self.h, self.prev, ends)
+        self.prev = X[:, -1]
+
+
 @dataclass(frozen=True, eq=False)
 class Simulator:
     """Closed-loop simulator for one tracker.
@@ -499,22 +531,27 @@ class Simulator:
         stages = (0.0, 0.5, 1.0) if self.control_rate is None else (0.0,)
         n = self.chunk
         refs = _ChunkReferences(ref, h, n, stages, n_steps)
+        batch = _CheckBatch(self.checks, h, x0) if check else None
         for k in range(0, n_steps, n):
             m = min(n, n_steps - k)
             Rs = refs.chunk(k)
             if not refs.finite(k, m):
+                if batch is not None:
+                    batch.flush()  # the states before it first
                 t = (k + np.arange(n)) * h
                 raise ValueError(
                     f"the reference is not finite between t = {t[0]:.4g} s and {t[m - 1] + h:.4g} s"
                 )
             Xc = roll(x, *Rs, p)
             steps = k + 1 + np.arange(m)
-            if check:
-                self.checks.check(Xc[:, :m], steps * h, x)
+            if batch is not None:
+                batch.add(Xc[:, :m], steps)
             keep = (steps % every == 0) | (steps == n_steps)
             ts.append(steps[keep] * h)
             xs.append(Xc[:, :m][:, keep].T)
             x = Xc[:, m - 1]
+        if batch is not None:
+            batch.flush()
         return np.concatenate(ts), np.concatenate(xs)
 
     def _run_cvodes(self, x0, ref, n_steps, every, p, check):
