@@ -81,6 +81,16 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "shift": 0.2,  # m sideways
         "move_time": 2.0,  # s
     },
+    # casroll simulate reorient: the ball turned by rolling alone between the plates
+    # (ocp.global_plan; docs/global_motion.md), planned over the quaternion system, tracked
+    "task": {
+        "rotation": [0.0, 1.0, 0.0, 180.0],  # world axis [x, y, z] and angle [deg]; y: the plates' normal
+        "rolls": 8,  # straight rolls of the plan's first guess
+        "speed": 1.5,  # rad/s, the guess' rolling speed (sets the horizon)
+        "seed": 0,  # of the guess' random starts
+        "intervals_per_roll": 6,  # collocation intervals per roll
+        "dt": 2e-3,  # s, RK4 step of the tracked run
+    },
     "plan": {
         "N": 40,
         "degree": 3,

@@ -94,6 +94,10 @@ def _cmd_simulate(ctx: Context) -> dict:
     from casroll.cli.jobs import simulate_task
 
     a = ctx.args
+    if a.task == "reorient":  # planned over the quaternion system, then tracked
+        from casroll.ocp.jobs_reorient import reorient_task
+
+        return command_summary(ctx, reorient=reorient_task(ctx.cfg, ctx.out, ctx.steps))
     s = simulate_task(
         ctx.cfg, a.task, ctx.out, ctx.steps, figures=not a.no_figures, animation=a.animation
     )
@@ -304,7 +308,7 @@ def _args_demo(p):
 
 
 def _args_simulate(p):
-    p.add_argument("task", choices=["centering", "grasp_adaptation"])
+    p.add_argument("task", choices=["centering", "grasp_adaptation", "reorient"])
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--animation", action="store_true", help="also write a GIF animation")
     _args_viewer(p)
