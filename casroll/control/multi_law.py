@@ -341,8 +341,10 @@ class MultiTracker:
         return tuple(itertools.combinations(range(self.K), 2))
 
     def _qp_data(self) -> ca.Function:
-        """``(x, p, v-inputs) -> (H, g, Aq, ub, lam_p, E, scale)`` of the squeeze QP in the
-        pair weights ``w``: ``min 1/2 |lam_p + E w|^2`` with ``Aq w <= ub``."""
+        """``(x, yd, yd_dot, yd_ddot, params) -> (H, g, A, ub, scale, lam_p, E, tau_p, T)``:
+        the squeeze QP in the pair weights ``w`` (``min 1/2 |lam_p + E w|^2`` with ``A w <=
+        ub``) and the affine maps ``lam = lam_p + E w``, ``tau = tau_p + T w`` (one SX
+        Function: the law's terms computed once)."""
         T = self.terms
         K, nf = self.K, self.facets
         lam_v = lambda_vector(K)
@@ -363,12 +365,14 @@ class MultiTracker:
             H = H + 1e-12 * ca.SX.eye(len(self.pairs))
         g = E.T @ lp
         scale = ca.norm_2(lp) + T.fn_min + 1.0
+        tau_p = self._arm_tau(T.a + T.A.T @ lp)
+        Tw = self._arm_tau(T.A.T @ E)
         return ca.Function(
-            "qp_data",
+            f"{self.system.name}_law_data",
             [*T.ins],
-            [H, g, ca.vertcat(*rows), ca.vertcat(*ub), scale],
+            [H, g, ca.vertcat(*rows), ca.vertcat(*ub), scale, lp, E, tau_p, Tw],
             ["x", "yd", "yd_dot", "yd_ddot", "params"],
-            ["H", "g", "A", "ub", "scale"],
+            ["H", "g", "A", "ub", "scale", "lam_p", "E", "tau_p", "T"],
         )
 
     def _conic(self, name: str, n: int, m: int) -> ca.Function:
@@ -455,7 +459,7 @@ class MultiTracker:
             ["w"],
         )
         ins = [ca.MX.sym(nm, T.ins[i].numel()) for i, nm in enumerate(names_in)]
-        H, g, Aq, ub, scale = data(*ins)
+        H, g, Aq, ub, scale, lam_p, E, tau_p, Tw = data(*ins)
         w = qp(h=H, g=g, a=Aq, lba=-ca.inf, uba=ub)["x"]
         ok = ca.mmax(Aq @ w - ub) <= 1e-9 * scale
         w_ok = ca.MX.sym("w_ok", n)
@@ -465,8 +469,13 @@ class MultiTracker:
         )
         choose = ca.Function.conditional(f"{sys_.name}_choose_w", [f_ok], f_bad)
         w_use = choose(1 - ok, H, g, Aq, ub, w)
-        post = self._post_function()
-        tau, lam, cone_ok, xdot = post(*ins, w_use, ok)
+        P = self.params_vector
+        p = ins[4]
+        mu_d = p[P.index("cone_margin")] * p[P["mu"]]
+        tau, lam, cone_ok = self._post_function()(
+            lam_p, E, tau_p, Tw, w_use, ok, p[P.index("fn_min")], mu_d
+        )
+        xdot = sys_.xdot(ins[0], tau)
         law = ca.Function(
             self._name("law"), ins, [tau, lam, cone_ok], names_in, ["tau", "lambda", "cone_ok"]
         )
@@ -474,25 +483,30 @@ class MultiTracker:
         return law, cl
 
     def _post_function(self) -> ca.Function:
-        """SX ``(ins, w, qp_ok) -> (tau, lambda, cone_ok, xdot)``."""
-        T = self.terms
-        sys_ = self.system
-        K = self.K
-        n = len(self.pairs)
+        """SX ``(lam_p, E, tau_p, T, w, qp_ok, fn_min, mu_d) -> (tau, lambda, cone_ok)``:
+        the forces and torques of the weights ``w``, and ``cone_ok`` checked on the forces."""
+        K, n = self.K, len(self.pairs)
+        ntau = self.system.layout.ntau
+        lam_p, E = ca.SX.sym("lam_p", 4 * K), ca.SX.sym("E", 4 * K, n)
+        tau_p, Tw = ca.SX.sym("tau_p", ntau), ca.SX.sym("T", ntau, n)
         w, qp_ok = ca.SX.sym("w", n), ca.SX.sym("qp_ok")
-        lam = T.lam_p + T.E @ w
-        tau = self._arm_tau(T.a + T.A.T @ lam)
+        fn_min, mu_d = ca.SX.sym("fn_min"), ca.SX.sym("mu_d", K)
+        lam = lam_p + E @ w
+        tau = tau_p + Tw @ w
         lam_v = lambda_vector(K)
         kf = math.cos(math.pi / self.facets)
         ang = 2 * np.pi * np.arange(self.facets) / self.facets
-        tol = 1e-9 * (ca.norm_2(lam) + T.fn_min + 1.0)
+        tol = 1e-9 * (ca.norm_2(lam) + fn_min + 1.0)
         ok = qp_ok
         for k in range(K):
             ft, fz = lam[lam_v[f"Ft{k + 1}"]], lam[lam_v.index(f"F{k + 1}z")]
             fn = -fz
-            ok = ca.logic_and(ok, fn >= T.fn_min - tol)
+            ok = ca.logic_and(ok, fn >= fn_min - tol)
             for th in ang:
                 face = math.cos(th) * ft[0] + math.sin(th) * ft[1]
-                ok = ca.logic_and(ok, face <= kf * T.mu_d[k] * fn + tol)
-        xdot = sys_.xdot(T.ins[0], tau)
-        return ca.Function("law_post", [*T.ins, w, qp_ok], [tau, lam, ok, xdot])
+                ok = ca.logic_and(ok, face <= kf * mu_d[k] * fn + tol)
+        return ca.Function(
+            f"{self.system.name}_law_post",
+            [lam_p, E, tau_p, Tw, w, qp_ok, fn_min, mu_d],
+            [tau, lam, ok],
+        )
