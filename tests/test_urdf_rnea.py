@@ -337,3 +337,37 @@ def test_each_urdf_feature_matters_to_the_comparison(arm, drop):
         - bad.rnea(q, qd, np.zeros(arm.n), GRAVITY)
     ).max()
     assert max(dM, dh) > 1e-4
+
+
+def _adam_tau(arm, q, qd, qdd):
+    """``M theta'' + h`` from adam's CRBA and bias (what ``inverse_dynamics`` was)."""
+    M = _np(arm.mass_matrix(q))
+    return M @ qdd + _np(arm.bias_function(tuple(GRAVITY))(q, qd)[0]).ravel()
+
+
+def test_casroll_rnea_matches_adam_and_the_reference_to_1e_12(arm, ref):
+    """``inverse_dynamics`` is casroll's own recursive Newton-Euler
+    (:mod:`casroll.arms.rnea`: fixed joints composed, bodies lumped per moving link,
+    closed-form rotations about coordinate axes, Rodrigues off them); on this off-axis
+    chain it equals adam's ``M theta'' + h`` and the numpy reference to 1e-12, and so on the
+    UR5 (the law's arm), in fewer operations than adam's terms."""
+    from casroll import scenes
+
+    for q, qd, qdd in _states(arm.n, 20, seed=5):
+        tau = _np(arm.inverse_dynamics(q, qd, qdd, tuple(GRAVITY))).ravel()
+        want = _adam_tau(arm, q, qd, qdd)
+        scale = max(1.0, np.abs(want).max())
+        assert_allclose(tau, want, rtol=0, atol=1e-12 * scale)
+        assert_allclose(tau, ref.rnea(q, qd, qdd, GRAVITY), rtol=0, atol=1e-12 * scale)
+    ur5 = scenes.ur5_pair().arms[0]
+    for q, qd, qdd in _states(ur5.n, 20, seed=6):
+        tau = _np(ur5.inverse_dynamics(q, qd, qdd, tuple(GRAVITY))).ravel()
+        want = _adam_tau(ur5, q, qd, qdd)
+        assert_allclose(tau, want, rtol=0, atol=1e-12 * max(1.0, np.abs(want).max()))
+    import casadi as ca
+
+    th, thd, thdd = (ca.SX.sym(n, ur5.n) for n in ("q", "qd", "qdd"))
+    ours = ca.Function("a", [th, thd, thdd], [ca.cse(ur5.inverse_dynamics(th, thd, thdd, GRAVITY))])
+    M, h = ur5.mass_matrix(th), ur5.bias_function(tuple(GRAVITY))(th, thd)[0]
+    adams = ca.Function("b", [th, thd, thdd], [ca.cse(M @ thdd + h)])
+    assert ours.n_instructions() < 0.4 * adams.n_instructions()

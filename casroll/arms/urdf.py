@@ -11,6 +11,11 @@ inputs [N m]. adam (``adam.casadi.KinDynComputations``) gives, as CasADi SX:
   pose (``base_position``, ``base_rpy``); gravity is handed to adam in base coordinates.
 * The potential energy ``-m g . c`` from the total mass and centre of mass.
 
+The inverse dynamics ``tau = M theta'' + h`` (:meth:`URDFArm.inverse_dynamics`, what the
+law needs) is casroll's own recursive Newton-Euler on the same reduced chain
+(:mod:`casroll.arms.rnea`: 538 SX instructions for a UR5 against 1,928 for adam's ``M``
+and bias; equal to them to 5e-15 on 1,000 random states).
+
 The model adam sees is a reduced copy of the URDF: the links and joints on the chain from
 ``root`` to ``tip`` only (off-chain subtrees, e.g. the Panda's fingers, are dropped: their
 mass is not modelled), plus an optional ``payload`` (a :class:`~casroll.model.rigid.RigidBody`,
@@ -42,6 +47,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from casroll.arms.rnea import read_chain, rnea
 from casroll.arms.urdf_chain import URDFError, data_file, joint_origin, parse_chain
 from casroll.model.effector import ArmLimitError
 from casroll.model.layout import TWIST
@@ -363,8 +369,27 @@ class URDFArm:
     def input_map(self, theta):
         return None
 
+    @cached_property
+    def _rnea_chain(self):
+        """The moving links of the reduced chain (:func:`casroll.arms.rnea.read_chain`)."""
+        return read_chain(self._chain["reduced"], self.root)
+
+    def rnea_function(self, gravity) -> ca.Function:
+        """``(theta, thetad, thetadd) -> tau``: the inverse dynamics for ``gravity`` (world)
+        by casroll's recursive Newton-Euler (:mod:`casroll.arms.rnea`), ``M theta'' + h``."""
+        key = ("rnea", *(float(g) for g in gravity))
+        if key not in self._bias:
+            th, thd, thdd = (ca.SX.sym(n, self.n) for n in ("theta", "thetad", "thetadd"))
+            g = self._kindyn[1].T @ np.asarray(key[1:], float)
+            tau = rnea(self._rnea_chain, th, thd, thdd, g)
+            self._bias[key] = ca.Function(
+                f"{self.name}_rnea", [th, thd, thdd], [tau], ["theta", "thetad", "thetadd"], ["tau"]
+            )
+        return self._bias[key]
+
     def inverse_dynamics(self, theta, thetad, thetadd, gravity):
-        return self.mass_matrix(theta) @ thetadd + self.bias_function(gravity)(theta, thetad)[0]
+        """``tau = M theta'' + h`` by recursive Newton-Euler (:meth:`rnea_function`)."""
+        return self.rnea_function(gravity)(theta, thetad, thetadd)
 
     def energy(self, theta, thetad, gravity):
         M = self.mass_matrix(theta)
