@@ -18,7 +18,7 @@ import numpy as np
 from casroll.model.layout import LAMBDA
 
 from . import guess
-from .terms import term_bounds
+from .terms import single_time_rows, term_bounds
 
 __all__ = ["NlpBounds"]
 
@@ -39,7 +39,11 @@ class NlpBounds:
         n_eq = tr.nres * tr.d + (0 if tr.shared else tr.nx)  # defects and continuity
         lo_i = np.concatenate([np.zeros(n_eq), np.tile(lo_p, tr.d), -tm])
         hi_i = np.concatenate([np.zeros(n_eq), np.tile(hi_p, tr.d), tm])
-        return np.tile(lo_i, tr.N), np.tile(hi_i, tr.N)
+        _, lo_s, hi_s = single_time_rows(self.problem, tr)  # rows at one time, last
+        return (
+            np.concatenate([np.tile(lo_i, tr.N), lo_s]),
+            np.concatenate([np.tile(hi_i, tr.N), hi_s]),
+        )
 
     def _x_bounds(self, initial_state=None) -> tuple[np.ndarray, np.ndarray]:
         """``(lbx, ubx)``; ``initial_state`` (38,) replaces the problem's (fixed) one."""

@@ -86,6 +86,12 @@ class FatropPlanner:
             )
         if derivatives == "ad":
             evaluation = "vm"  # CasADi's own derivatives of the SX graph
+        single = [t.name for t in (*problem.costs, *problem.constraints) if t.at is not None]
+        if single:
+            raise ValueError(
+                f"FatropPlanner: the problem has terms at one time ({', '.join(single)}), "
+                "which fatrop's stage structure does not hold: solve it with GraspPlanner"
+            )
         self.planner = GraspPlanner(
             problem, collocation, quiet=True, evaluation=evaluation, share_nodes=False
         )

@@ -399,9 +399,17 @@ class GraspPlanProblem:
                 [float(v) if np.isfinite(v) else None for v in b] for b in self.U_bounds()
             ],
             "weights": self.weights.as_dict(),
-            "user_costs": [{"name": c.name, "weight": c.weight} for c in self.costs],
+            "user_costs": [
+                {"name": c.name, "weight": c.weight, **({"at": c.at} if c.at is not None else {})}
+                for c in self.costs
+            ],
             "user_constraints": [
-                {"name": c.name, "lower": list(c.lower), "upper": list(c.upper)}
+                {
+                    "name": c.name,
+                    "lower": list(c.lower),
+                    "upper": list(c.upper),
+                    **({"at": c.at} if c.at is not None else {}),
+                }
                 for c in self.constraints
             ],
         }

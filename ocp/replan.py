@@ -292,6 +292,12 @@ class Replanner:
                 f"Replanner: collocation must be an ocp.Collocation, got {self.collocation!r}"
             )
         pb = self.problem
+        single = [t.name for t in (*pb.costs, *pb.constraints) if t.at is not None]
+        if single:
+            raise ValueError(
+                f"Replanner: the problem has terms at one time ({', '.join(single)}); a "
+                "re-plan window cannot hold them: re-plan a problem without them"
+            )
         self.window_problem = replace(
             pb,
             T=self.window,

@@ -20,7 +20,7 @@ from casroll.model.layout import LAMBDA
 
 from .diagnostics import state_labels, tau_labels
 from .plan import Plan
-from .terms import cost_values
+from .terms import cost_values, single_cost_values, single_time_rows
 
 __all__ = ["PlanReading"]
 
@@ -70,6 +70,9 @@ class PlanReading:
     def constraint_name(self, i: int) -> str:
         """Human name of constraint row ``i``, e.g. 'friction cone at contact 1, interval 12,
         collocation point 2' (intervals and points counted from 1)."""
+        n_con = self.transcription.n_con
+        if i >= n_con:  # the user's constraints at one time (ocp.terms), last
+            return single_time_rows(self.problem, self.transcription)[0][i - n_con]
         loc = self.transcription.locate(i)
         k = loc["interval"] + 1
         if loc["block"] == "defect":
@@ -102,7 +105,7 @@ class PlanReading:
         iters = int(st.get("iter_count", -1))
         if not 0 <= iters <= self.max_iter:  # not set when IPOPT did not start
             iters = -1
-        terms = self.cost_terms(Xc, A, Lam)
+        terms = {**self.cost_terms(Xc, A, Lam), **single_cost_values(self, V)}
         over = np.abs(tau) > np.asarray(pb.tau_max) * (1 + 1e-6)
         if np.any(over) and status == "Solve_Succeeded":
             k, i = np.argwhere(over)[0]
@@ -131,7 +134,7 @@ class PlanReading:
             "cost_terms": terms,
             "torque_bounds_ok_all_points": bool(not np.any(over)),
             "n_variables": tr.n_var,
-            "n_constraints": tr.n_con,
+            "n_constraints": int(self._g_bounds[0].size),
             "problem": json.loads(self._described[0]),
             "layout": json.loads(self._described[1]),
         }

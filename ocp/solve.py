@@ -106,7 +106,7 @@ from .model import PlanningModel
 from .plan import Plan
 from .problem import GraspPlanProblem
 from .solution import PlanReading
-from .terms import term_rows, terms_function
+from .terms import single_time_nlp, term_rows, terms_function
 
 __all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
 
@@ -459,7 +459,7 @@ class GraspPlanner(NlpBounds, PlanReading):
         elif isinstance(warm_start, Plan):
             same = (
                 warm_start.V.size == tr.n_var
-                and warm_start.lam_g.size == tr.n_con
+                and warm_start.lam_g.size == self._g_bounds[0].size
                 and warm_start.meta.get("scheme") == self.collocation.scheme
                 and int(warm_start.meta.get("degree", -1)) == tr.d
                 and warm_start.N == tr.N
