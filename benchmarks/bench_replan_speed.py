@@ -47,6 +47,22 @@ VARIANTS = (
     ("METIS ordering", {"reduced_pivot_order": 5}, {}),
     ("AMD ordering", {"reduced_pivot_order": 0}, {}),
     ("spral", {}, {"linear_solver": "spral"}),
+    (
+        "IPOPT's acceptable-level stop at the check's rows (no Python callback)",
+        {"stop_at_check": False},
+        {
+            "acceptable_iter": 1,
+            "acceptable_tol": 1e20,
+            "acceptable_dual_inf_tol": 1e20,
+            "acceptable_compl_inf_tol": 1e20,
+            "acceptable_obj_change_tol": 1e20,
+            "acceptable_constr_viol_tol": 5e-7,
+        },
+    ),
+    ("mu_strategy adaptive", {}, {"mu_strategy": "adaptive"}),
+    ("warm mu_init 1e-8", {"warm_mu_init": 1e-8}, {}),
+    ("bound_relax_factor 0", {}, {"bound_relax_factor": 0.0}),
+    ("max_soc 0 (no second-order corrections)", {}, {"max_soc": 0}),
     ("IPOPT max_iter 0 (the call's fixed cost)", {}, {"max_iter": 0}),
 )
 

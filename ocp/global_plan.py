@@ -216,14 +216,22 @@ def rolling_path(
     g += [ca.dot(d, ca.DM(e1)) + shift[0], ca.dot(d, ca.DM(e2)) + shift[1]]
     lb += [0.0, 0.0]
     ub += [0.0, 0.0]
-    g.append(ca.dot(Q, ca.DM(qg)) ** 2)
-    lb.append(1.0 - 1e-12)
-    ub.append(2.0)
+    qc = ca.DM([qg[0], -qg[1], -qg[2], -qg[3]])
+    g.append(_qmul(qc, Q)[1:])  # the vector part of the error: Q = +-qg (one rotation)
+    lb += [0.0] * 3
+    ub += [0.0] * 3
     solver = ca.nlpsol(
         "rolling_path",
         "ipopt",
         {"x": ca.vec(th), "f": ca.sumsqr(th), "g": ca.vertcat(*g)},
-        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 400},
+        {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 400,
+            "ipopt.tol": 1e-10,
+            "ipopt.constr_viol_tol": 1e-11,
+        },
     )
     rng = np.random.default_rng(seed)
     best = None
@@ -242,7 +250,7 @@ def rolling_path(
         )
     comps = best[1]
     vecs = comps[:, :1] * e1[None, :] + comps[:, 1:] * e2[None, :]
-    vecs = vecs[np.linalg.norm(vecs, axis=1) > 1e-6]
+    vecs = vecs[np.linalg.norm(vecs, axis=1) > 1e-9]
     dur = np.maximum(np.linalg.norm(vecs, axis=1) / float(speed), 0.5)
     return RollingPath(vecs, np.concatenate([[0.0], np.cumsum(dur)]), R0, n, float(radius))
 
@@ -276,7 +284,11 @@ class GlobalPlanProblem:
         tried when ``rolls`` find no path)
     hold_centre : bool
         Keep the object's centre at its start all along (a kinematic plate-ball problem,
-        with ``w_force = w_effort = 0``: the minimum-effort rolling of Jurdjevic's).
+        with ``w_force = w_effort = 0``; module doc: the minimum-effort rolling of Jurdjevic's).
+    rest : bool
+        Start and end at rest (``nu = 0``); ``False`` leaves the speeds free at both ends
+        (with ``hold_centre`` and only ``w_roll``: the kinematic plate-ball problem, whose
+        speeds are its controls).
     """
 
     system: TwoArmSystem
@@ -298,6 +310,7 @@ class GlobalPlanProblem:
     speed: float = 1.5
     seed: int = 0
     hold_centre: bool = False
+    rest: bool = True
     name: str = "reorient"
 
     def __post_init__(self) -> None:
@@ -405,7 +418,9 @@ class GlobalPlanProblem:
 class GlobalPlanner:
     """Builds and solves the collocation NLP of a :class:`GlobalPlanProblem`.
 
-    ``evaluation``: ``"auto"``, ``"compiled"`` or ``"vm"`` as :class:`ocp.solve.GraspPlanner`.
+    ``evaluation``: ``"auto"``, ``"compiled"`` or ``"vm"`` as :class:`ocp.solve.GraspPlanner`;
+    ``object_chart``: the object's chart (an index into its atlas) instead of the one the
+    first pass chooses.
     """
 
     problem: GlobalPlanProblem
@@ -415,6 +430,7 @@ class GlobalPlanner:
     evaluation: str = "auto"
     quiet: bool = True
     ipopt_options: dict = field(default_factory=dict)
+    object_chart: int | None = None
 
     # ------------------------------------------------------------------ charts
     @cached_property
@@ -436,7 +452,7 @@ class GlobalPlanner:
                     p = R.T @ (sgn * pb.radius * path.normal)
                     w = min(w, self.atlas.regularity(i, *self.atlas.locate(i, p)))
             worst.append(w)
-        best = int(np.argmax(worst))
+        best = int(np.argmax(worst)) if self.object_chart is None else int(self.object_chart)
         if worst[best] < pb.reg_min:
             raise PlanError(
                 f"the rolling path comes within regularity {worst[best]:.3g} of a pole of "
@@ -461,6 +477,12 @@ class GlobalPlanner:
     def layout(self):
         return self.gsys.layout
 
+    @cached_property
+    def force_scale(self) -> float:
+        """``W`` [N]: the object's weight ``m |g|`` (``m`` times 9.81 m/s^2 without gravity)."""
+        g = float(np.linalg.norm(self.gsys.gravity))
+        return float(self.gsys.obj_body.mass * (g if g > 0 else 9.81))
+
     # ------------------------------------------------------------------ point
     @cached_property
     def point(self) -> ca.Function:
@@ -479,7 +501,7 @@ class GlobalPlanner:
         res = zp[qU] - ca.vertcat(kin.Sq @ nu, kin.S2 @ nu)
         xid = kin.S1 @ a + dyn.S1dnu
         rows = dyn.M @ xid + dyn.V + dyn.G + kin.A.T @ lam
-        W = float(g.obj_body.mass * np.linalg.norm(g.gravity))
+        W = self.force_scale
         ne = rows[Sp["body2"]] / W
         fn = -lam[LAMBDA.indices(("F1z", "F2z"))]
         ft2 = ca.vertcat(ca.sumsqr(lam[LAMBDA["Ft1"]]), ca.sumsqr(lam[LAMBDA["Ft2"]]))
@@ -639,7 +661,7 @@ class GlobalPlanner:
             ne = P(z, zps, lam, 0, ca.DM.zeros(0, 1), pr)[2][0:6]  # index-ok: the NE rows
             f = ca.Function("ne", [z, zps, lam], [ne, ca.jacobian(ne, lam)])
             object.__setattr__(self, "_ne_fn", f)
-        W = float(self.gsys.obj_body.mass * np.linalg.norm(self.gsys.gravity))
+        W = self.force_scale
         nom = np.zeros(8)
         nom[LAMBDA.indices(("F1z", "F2z"))] = -1.2 * W / self.problem.mu
         r0, J = (np.array(a, float) for a in self._ne_fn(x, zp, nom))
@@ -670,6 +692,8 @@ class GlobalPlanner:
             arr_lo[X["X2"]], arr_hi[X["X2"]] = x2 - box, x2 + box
         x0 = self.start
         lo[:, 0] = hi[:, 0] = x0
+        if not pb.rest:
+            lo[X["nu"], 0], hi[X["nu"], 0] = -np.inf, np.inf
         # the goal at T
         R2T = pb.rotation @ quat_rotation(x0[X["Q2"]])
         self.initial_guess  # noqa: B018  (sets the guess' end state)
@@ -679,8 +703,9 @@ class GlobalPlanner:
         for j in range(4):
             if j != keep:
                 lo[iq + j, N] = hi[iq + j, N] = qg[j]
-        for sl, val in ((X["nu"], 0.0), (X["X2"], np.asarray(pb.X2_0))):
-            lo[sl, N] = hi[sl, N] = val
+        lo[X["X2"], N] = hi[X["X2"], N] = np.asarray(pb.X2_0)
+        if pb.rest:
+            lo[X["nu"], N] = hi[X["nu"], N] = 0.0
         U1T, U3T = self.targets
         lo[X["U1"], N] = hi[X["U1"], N] = U1T
         lo[X["U3"], N] = hi[X["U3"], N] = U3T

@@ -40,7 +40,15 @@ from .plan import Plan
 from .problem import grasp_adaptation_problem
 from .solve import GraspPlanner
 
-__all__ = ["compare_job", "load_plan_for", "plan_job", "plan_track_compare", "planning_model"]
+__all__ = [
+    "compare_job",
+    "compare_simulator",
+    "grasp_planner",
+    "load_plan_for",
+    "plan_job",
+    "plan_track_compare",
+    "planning_model",
+]
 
 log = logging.getLogger("ocp.jobs")  # the same logger under either import name
 
@@ -87,6 +95,38 @@ def load_plan_for(
     return plan, changes
 
 
+def grasp_planner(cfg: dict) -> GraspPlanner:
+    """The grasp-adaptation planner of ``cfg`` (not yet set up): what :func:`plan_job`
+    solves (and :mod:`casroll.cli.prebuild` builds ahead of it)."""
+    p, g, c = cfg["plan"], cfg["grasp_adaptation"], cfg["control"]
+    problem = grasp_adaptation_problem(
+        _model(cfg),
+        shift=g["shift"],
+        move_time=g["move_time"],
+        T=p["T"],
+        N=p["N"],
+        mu=c["mu"],
+        fn_min=c["fn_min"],
+        edge_margin=p["edge_margin"],
+    )
+    return GraspPlanner(problem, Collocation(p["degree"], p["scheme"]), quiet=False)
+
+
+def compare_simulator(cfg: dict):
+    """``(model, plant, tracker, simulator)`` of :func:`compare_job`: the tracker on the
+    planning model, simulated on the configured plant (model error)."""
+    model = planning_model(cfg)
+    plant = build_system(cfg)
+    tracker = Tracker(model, OUTPUT_II)
+    tol = Tolerances(**cfg["checks"])
+    return (
+        model,
+        plant,
+        tracker,
+        Simulator(tracker, dt=cfg["simulate"]["dt"], plant=plant, tolerances=tol),
+    )
+
+
 def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
     """Solve the grasp-adaptation plan of ``cfg``; write ``plan.npz`` and its summary.
 
@@ -98,19 +138,9 @@ def plan_job(cfg: dict, out: Path, steps: Steps | None = None) -> Path:
     """
     steps = steps or Steps(enabled=False)
     out = Path(out)
-    p, g, c = cfg["plan"], cfg["grasp_adaptation"], cfg["control"]
-    model = _model(cfg)
-    problem = grasp_adaptation_problem(
-        model,
-        shift=g["shift"],
-        move_time=g["move_time"],
-        T=p["T"],
-        N=p["N"],
-        mu=c["mu"],
-        fn_min=c["fn_min"],
-        edge_margin=p["edge_margin"],
-    )
-    planner = GraspPlanner(problem, Collocation(p["degree"], p["scheme"]), quiet=False)
+    p = cfg["plan"]
+    planner = grasp_planner(cfg)
+    model = planner.problem.system
     with steps(f"plan: setup (N = {p['N']}, {p['scheme']} degree {p['degree']})"):
         planner.setup()
     with steps("plan: IPOPT"):
@@ -172,16 +202,12 @@ def compare_job(
     steps = steps or Steps(enabled=False)
     out = Path(out)
     c = cfg["control"]
-    model = planning_model(cfg)
+    model, plant, tracker, sim = compare_simulator(cfg)
     plan, mismatch = load_plan_for(plan_path, model, allow_model_mismatch)
-    plant = build_system(cfg)
-    tracker = Tracker(model, OUTPUT_II)
     dt = cfg["simulate"]["dt"]
     with steps("compare: track the plan (model error)"):
         reference = plan_reference(plan, model, dt=dt)
         x0 = perturbed_state(plant, plan)
-        tol = Tolerances(**cfg["checks"])
-        sim = Simulator(tracker, dt=dt, plant=plant, tolerances=tol)
         sim = sim.run(x0, reference, plan.T, law_params(cfg, tracker))
     sim.meta.update(
         model=model_definition(plant),  # the simulated plant; the tracker's model below

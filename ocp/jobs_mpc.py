@@ -25,12 +25,13 @@ from .robustness import (
     ESTIMATED,
     Scenario,
     plot_scenario,
+    prepare_scenario,
     run_scenario,
     scenario_json,
     summary_table,
 )
 
-__all__ = ["mpc_job", "scenario_from_config"]
+__all__ = ["mpc_job", "prepare_job", "scenario_from_config"]
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,23 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
     return sc, which
 
 
+def _systems(cfg: dict):
+    """The scenario's ``make_system(mass, name)``: the configured model with that mass."""
+
+    def make_system(mass, name):
+        return build_system(cfg, object_mass=mass)
+
+    return make_system
+
+
+def prepare_job(cfg: dict) -> None:
+    """Build (or load) every compiled library :func:`mpc_job` of ``cfg`` needs, without
+    running an episode (:func:`ocp.robustness.prepare_scenario`; ``casroll.cli.prebuild``
+    runs it in a second process while the command starts)."""
+    sc, which = scenario_from_config(cfg)
+    prepare_scenario(sc, which, make_system=_systems(cfg))
+
+
 def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
     """Run the scenario of ``cfg``; write the table and the figure to ``out``; return the
     summary (JSON-able)."""
@@ -110,10 +128,7 @@ def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
             arms,
         )
 
-    def make_system(mass, name):
-        return build_system(cfg, object_mass=mass)
-
-    res = run_scenario(sc, which, make_system=make_system, steps=steps)
+    res = run_scenario(sc, which, make_system=_systems(cfg), steps=steps)
     table = summary_table(res.rows)
     summary = scenario_json(res)
     atomic_write(out / "table.md", lambda tmp: Path(tmp).write_text(table + "\n"))

@@ -27,7 +27,7 @@ import logging
 import math
 import time
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +64,7 @@ __all__ = [
     "Scenario",
     "ScenarioResult",
     "plot_scenario",
+    "prepare_scenario",
     "run_scenario",
     "scenario_controller",
     "summary_table",
@@ -303,26 +304,17 @@ def scenario_controller(
     return ctrl, params, source
 
 
-def run_scenario(
-    sc: Scenario,
-    which=CONTROLLERS,
-    compiled: bool | None = None,
-    make_system=None,
-    steps=None,
-    record: bool = False,
-) -> ScenarioResult:
-    """Plan offline on the model, then run each controller of ``which`` on the true plant.
-
-    ``make_system(mass, name)`` builds the model and the true system (default: the paper's
-    set-up, :func:`casroll.model.system.paper_system`); ``steps`` an optional progress reporter
-    (``casroll.base.progress.Steps``); ``record``: keep the estimator's per-period read-outs
-    of (d) in its episode's ``meta["estimates"]``."""
+def _check_controllers(which) -> None:
     for w in which:
         if w not in (*CONTROLLERS, ABLATION, ESTIMATED):
             raise ValueError(
                 f"unknown controller {w!r}; use any of {(*CONTROLLERS, ABLATION, ESTIMATED)}"
             )
-    tic = time.perf_counter()
+
+
+def _scenario_problem(sc: Scenario, make_system=None):
+    """``(model, true object body, offline problem)`` of the scenario (see
+    :func:`run_scenario`)."""
     if make_system is None:
 
         def make_system(mass, name):
@@ -343,6 +335,53 @@ def run_scenario(
         # the planner's default 10 mm margin, which changes every row a little).
         edge_margin=0.0,
     )
+    return model, true_body, problem
+
+
+def prepare_scenario(
+    sc: Scenario, which=CONTROLLERS, compiled: bool | None = None, make_system=None
+) -> None:
+    """Build (or load) the compiled libraries :func:`run_scenario` with the same arguments
+    needs, without running an episode (``casroll.cli.prebuild`` runs it in a second
+    process while the command starts): the true plant's step, then each controller of
+    ``which`` as :func:`scenario_controller` makes it and its ``reset`` builds it (the
+    law, the MPC's step and maps, the re-planner's window), those that need the offline
+    plan after solving it (the planner's library is the command's own first build: this
+    waits for it on the cache's lock)."""
+    _check_controllers(which)
+    model, true_body, problem = _scenario_problem(sc, make_system)
+    tracker = Tracker(model, problem_output())
+    TruePlant(model, sc.control_period, body=true_body, compiled=compiled).functions  # noqa: B018
+    if sc.replan and {"mpc+replan", ESTIMATED} & set(which):
+        # The re-planner's window is needed before the MPC's step; its libraries do not
+        # depend on the plan it starts from, so a plan solved in the SX VM (~2 s, no wait
+        # for the command's compile of the planner's functions) serves to build them.
+        plan = GraspPlanner(problem, quiet=True, evaluation="vm").solve()
+        ref = plan_reference(plan, model, dt=sc.control_period)
+        name = "mpc+replan" if "mpc+replan" in which else ESTIMATED
+        scenario_controller(sc, name, tracker, ref, problem, plan, compiled=compiled)  # setup
+    alone = replace(sc, replan=False)  # the controllers' own functions need no plan
+    for name in which:
+        scenario_controller(alone, name, tracker, None, problem, None, compiled=compiled)[0].reset()
+
+
+def run_scenario(
+    sc: Scenario,
+    which=CONTROLLERS,
+    compiled: bool | None = None,
+    make_system=None,
+    steps=None,
+    record: bool = False,
+) -> ScenarioResult:
+    """Plan offline on the model, then run each controller of ``which`` on the true plant.
+
+    ``make_system(mass, name)`` builds the model and the true system (default: the paper's
+    set-up, :func:`casroll.model.system.paper_system`); ``steps`` an optional progress reporter
+    (``casroll.base.progress.Steps``); ``record``: keep the estimator's per-period read-outs
+    of (d) in its episode's ``meta["estimates"]``."""
+    _check_controllers(which)
+    tic = time.perf_counter()
+    model, true_body, problem = _scenario_problem(sc, make_system)
     with steps("mpc: offline plan (IPOPT)") if steps is not None else nullcontext():
         plan = GraspPlanner(problem, quiet=True).solve()
     timings = {"offline_plan_s": time.perf_counter() - tic}

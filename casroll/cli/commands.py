@@ -107,15 +107,17 @@ def _cmd_simulate(ctx: Context) -> dict:
 
 def _cmd_demo(ctx: Context) -> dict:
     from casroll.cli.jobs import TASKS, simulate_task
+    from casroll.cli.prebuild import prebuild
     from casroll.ocp.jobs import plan_track_compare
 
-    parts = {
-        name: simulate_task(
-            ctx.cfg, name, ctx.out, ctx.steps, figures=True, animation=not ctx.args.no_animation
-        )
-        for name in TASKS
-    }
-    parts["plan_track_compare"] = plan_track_compare(ctx.cfg, ctx.out, ctx.steps)
+    with prebuild(ctx.cfg, "demo"):  # first use: the later libraries built meanwhile
+        parts = {
+            name: simulate_task(
+                ctx.cfg, name, ctx.out, ctx.steps, figures=True, animation=not ctx.args.no_animation
+            )
+            for name in TASKS
+        }
+        parts["plan_track_compare"] = plan_track_compare(ctx.cfg, ctx.out, ctx.steps)
     _viewer(ctx, [ctx.out / f"{name}.npz" for name in TASKS] + [ctx.out / "tracked.npz"])
     return command_summary(ctx, **parts)
 
@@ -223,9 +225,12 @@ def _prepare_mpc(args, cfg) -> Any:
 
 
 def _cmd_mpc(ctx: Context) -> dict:
+    from casroll.cli.prebuild import prebuild
     from casroll.ocp.jobs_mpc import mpc_job
 
-    return command_summary(ctx, mpc=mpc_job(ctx.cfg, ctx.out, ctx.steps))
+    with prebuild(ctx.cfg, "mpc"):  # first use: the later libraries built meanwhile
+        summary = mpc_job(ctx.cfg, ctx.out, ctx.steps)
+    return command_summary(ctx, mpc=summary)
 
 
 def _prepare_mujoco(args, cfg) -> Any:

@@ -22,7 +22,15 @@ from casroll.show import plots
 from casroll.show.arm_report import arm_lines, arm_summary, plot_joint_torques
 from casroll.sim.simulator import Simulator, Tolerances
 
-__all__ = ["TASKS", "law_params", "make_task", "simulate_task", "simulator_options", "write_json"]
+__all__ = [
+    "TASKS",
+    "law_params",
+    "make_task",
+    "simulate_task",
+    "simulator_options",
+    "task_simulator",
+    "write_json",
+]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +56,23 @@ def _warn_outside_cone(name: str, t, fm: dict, mu: float) -> None:
             )
 
 
+def task_simulator(cfg: dict, name: str):
+    """``(system, task, tracker, simulator)`` of the paper task ``name`` under ``cfg``: what
+    :func:`simulate_task` runs (and :mod:`casroll.cli.prebuild` builds ahead of it: the
+    same Functions, so the same compiled library)."""
+    system = build_system(cfg)
+    task = make_task(system, name, cfg)
+    tracker = Tracker(system, task.output)
+    _ = tracker.closed_loop
+    sim = Simulator(
+        tracker,
+        dt=cfg["simulate"]["dt"],
+        tolerances=Tolerances(**cfg["checks"]),
+        **simulator_options(cfg),
+    )
+    return system, task, tracker, sim
+
+
 def simulate_task(
     cfg: dict,
     name: str,
@@ -63,16 +88,7 @@ def simulate_task(
     steps = steps or Steps(enabled=False)
     out = Path(out)
     with steps(f"{name}: symbolic model"):
-        system = build_system(cfg)
-        task = make_task(system, name, cfg)
-        tracker = Tracker(system, task.output)
-        _ = tracker.closed_loop
-    sim = Simulator(
-        tracker,
-        dt=cfg["simulate"]["dt"],
-        tolerances=Tolerances(**cfg["checks"]),
-        **simulator_options(cfg),
-    )
+        system, task, tracker, sim = task_simulator(cfg, name)
     p = law_params(cfg, tracker)
     with steps(f"{name}: closed-loop simulation ({task.T:g} s)"):
         res = sim.run(
