@@ -5,36 +5,44 @@ and lifts them in closed form (a free effector's pose, a PUMA-like arm's closed-
 inverse kinematics). A URDF arm has no closed-form inverse kinematics, and the full
 window keeps its joint angles as differential states with collocation defects
 ``theta' = J(theta)^-1 (v, w)``: their Jacobian and Hessian through the Jacobian's
-inverse make the per-interval blocks 0.8-1.0 million SX instructions for a UR5 or UR10
-pair (too large to compile without being asked, so they ran in CasADi's virtual
-machine), and a collocated ``theta`` drifts off the contacts by the truncation error.
+inverse make the per-interval blocks 0.76 million SX instructions for a UR5 or UR10 pair
+(too large to compile without being asked: they ran in CasADi's virtual machine, 5.3 s
+per re-plan of a UR10 pair), and a collocated ``theta`` drifts off the contacts by the
+truncation error.
 
 :class:`ArmsWindow` transcribes the same window with the state of a collocation point
 ``[object pose, U, nu]`` (26, as the reduced window) and the joint angles of both arms
 *algebraic* variables of every collocation point (beside the contact forces), tied to the
 effector pose the contacts imply by forward kinematics, one row block per point::
 
-    p_k(theta_k) - p_k(z) = 0,     vee(R_k(z)^T R_k(theta_k) - R_k(theta_k)^T R_k(z)) / 2 = 0
+    p_k(theta_k) - p_k(z) = 0,     vee(R_k(z)^T R_k(theta_k) - R_k(theta_k)^T R_k(z)) / 2 = 0,
+    trace(R_k(z)^T R_k(theta_k)) - 1 >= 0
 
-(3 + 3 rows per arm; ``(p_k(z), R_k(z))`` the effector frame placed by the contact
-geometry, as :attr:`ReducedWindow.lift` places a free effector; ``vee`` of the skew part
-is zero exactly when the two frames agree, near agreement the rotation error's axis times
-its sine). The joint angles enter nothing but these rows and the arms' inverse dynamics
+(3 + 3 + 1 rows per arm; ``(p_k(z), R_k(z))`` the effector frame placed by the contact
+geometry, as :attr:`~ocp.reduced.ReducedWindow.lift` places a free effector). The
+orientation rows vanish where the two frames agree and also where they differ by a half
+turn; the branch row excludes the half turn (a warm start through a joint a turn off
+landed there once). The joint angles enter nothing but these rows and the arms' torques
 behind the torque bounds (the object's rates, the rolling kinematics, the object's
 Newton-Euler rows and the cones do not read them), so the solution is the reduced
-window's: the effectors on the contacts exactly at every collocation point, the joint
-angles the numerical inverse kinematics there (on the branch the warm start holds). At
-N = 20, Radau 2 a UR5 pair's window has 40 x 12 = 480 joint-angle variables and as many
-forward-kinematics rows in place of the full window's 480 joint-angle states and defects;
-its per-interval blocks are small enough to compile (``benchmarks/bench_ur5.py``:
-instructions, compile time and the re-plan's time).
+window's: the effectors on the contacts at every collocation point, the joint angles
+the numerical inverse kinematics there (on the branch the warm start holds). The torque
+rows are each arm's recursive Newton-Euler along the effector motion plus its Jacobian's
+transpose times its wrench (:attr:`ArmsWindow.arm_torques`, the planner's torques by
+another formulation), differentiated apart from the other rows
+(``Transcription(split_end_jacobian=True)``). A UR5 pair's per-interval blocks have
+0.24 million SX instructions (the Jacobian 0.17 million), compiled once (about 4 min of
+gcc on a loaded 2-core machine) and cached; measured re-plan times are in
+``benchmarks/bench_ur5_replan.py``.
 
 What it returns is the full window's layout (as the reduced window): the object pose,
 contact coordinates and velocities where they are, the joint angles from the algebraic
 variables at every collocation point (node 0 the window's initial state), the multipliers
 of the full window's rows where they exist (the joint angles' defects: zero), and the
 plan check (:meth:`ArmsWindow.check`) is on this NLP's rows, the forward-kinematics rows
-named ``forward kinematics of arm k (position|orientation)``.
+named ``forward kinematics of arm k (position|orientation ...)`` and ``orientation
+branch of arm k``. The measured state is projected by Newton's method on the same rows
+from the previous window's joint angles (:meth:`ArmsWindow.consistent`).
 """
 
 from __future__ import annotations
@@ -48,12 +56,23 @@ import casadi as ca
 import numpy as np
 
 from casroll.model.contact import c2_R_c1
+from casroll.model.layout import LAMBDA
 from casroll.model.rigid import rot_rpy
 
+from .collocation import Transcription
 from .compiled import evaluated_blocks
 from .reduced import PIVOT_ORDERS, ReducedWindow, reducible
 
-__all__ = ["FK_ROWS", "ArmsWindow", "arms_window_applies", "effector_targets"]
+__all__ = [
+    "CONTACT_TOL",
+    "FK_ROWS",
+    "INIT_TOL",
+    "NEWTON_STEPS",
+    "NEWTON_TOL",
+    "ArmsWindow",
+    "arms_window_applies",
+    "effector_targets",
+]
 
 #: The forward-kinematics rows per arm and collocation point (position, orientation).
 FK_ROWS = ("position x", "position y", "position z", "orientation x", "orientation y",
@@ -61,6 +80,10 @@ FK_ROWS = ("position x", "position y", "position z", "orientation x", "orientati
 #: The window's initial joint angles must place the effectors on the contacts to this
 #: [m, rad] (the consistent initial state's IK).
 INIT_TOL = 1e-6
+#: Newton's method on the FK rows (:meth:`ArmsWindow.consistent`): steps and tolerance
+#: [m, rad] on every row.
+NEWTON_STEPS = 8
+NEWTON_TOL = 1e-12
 #: Contact residuals (gap [m], normals, psi) of every expanded state at most this
 #: (``TwoArmSystem.residuals``, another formulation than the FK rows).
 CONTACT_TOL = 1e-6
@@ -145,6 +168,39 @@ class ArmsWindow(ReducedWindow):
         self.keep = np.setdiff1d(np.arange(nx), self.arm_states)
         self.n_lam = pl.transcription.nw
 
+    def consistent(self, x_measured, reference, fallback) -> np.ndarray:
+        """The consistent state nearest the measurement ``x_measured`` (the object pose,
+        the contact coordinates and the velocities as measured; each arm's joint angles
+        putting its effector on the contacts), by Newton's method on the FK rows from the
+        joint angles of ``reference`` (the previous window's state at this time; a few
+        steps, ~1 ms); ``fallback(x_measured)`` (the system's ``consistent_state``: IPOPT
+        from the arms' home angles, then Newton; ~0.1 s) if Newton does not converge to
+        :data:`NEWTON_TOL` on the branch. Either way the joint angles are then moved by
+        whole turns to the nearest of ``reference`` (:meth:`unwrap`)."""
+        x = np.array(x_measured, float)
+        ref = np.asarray(reference, float)
+        z, th = x[self.keep], ref[self.arm_states].copy()
+        F = self._newton_fk
+        for _ in range(NEWTON_STEPS):
+            r, b, J = (np.array(a) for a in F(z, th))
+            r = r.ravel()
+            if np.abs(r).max() <= NEWTON_TOL:
+                break
+            th = th - np.linalg.solve(J, r)
+        ok = np.all(np.isfinite(th)) and np.abs(r).max() <= NEWTON_TOL and np.all(b > 0)
+        if not ok:
+            return self.unwrap(fallback(x_measured), ref)
+        x[self.arm_states] = th
+        return self.unwrap(x, ref)
+
+    @cached_property
+    def _newton_fk(self) -> ca.Function:
+        """``(z, theta) -> (r, branch, dr/dtheta)`` of :attr:`fk_residual`."""
+        F = self.fk_residual
+        z, th = F.sx_in(0), F.sx_in(1)
+        r, b = F(z, th)
+        return ca.Function("fk_newton", [z, th], [r, b, ca.jacobian(r, th)])
+
     def unwrap(self, x0, reference) -> np.ndarray:
         """``x0`` with each arm's revolute joint angles moved by whole turns to the nearest
         of ``reference`` (the same effector pose): the numerical IK of a measured state may
@@ -213,7 +269,9 @@ class ArmsWindow(ReducedWindow):
         nx = P.size1_in(0)
         zp = ca.SX.zeros(nx, 1)
         zp[self.keep.tolist()] = zpr
-        res, L, g, tau = P(self._assemble(zr, th), zp, lam, t, r, p)
+        res, L, g, _ = P(self._assemble(zr, th), zp, lam, t, r, p)
+        a = zpr[self._nu_in_keep]  # nu' = a, as the planner reads it
+        tau = self.arm_torques(zr, th, a, lam) / ca.DM(self.planner.problem.tau_max)
         Lx = self.planner.layout.x
         qU = np.arange(Lx["q"].start, Lx["U"].stop)  # the rows of res (planner.point)
         drop = set(self.arm_states.tolist())
@@ -227,6 +285,80 @@ class ArmsWindow(ReducedWindow):
             [res_r, L, ca.vertcat(g, *self.fk_residual(zr, th)), tau],
             ["z", "zp", "w", "t", "r", "p"],
             ["res", "L", "g", "tau"],
+        )
+
+    @cached_property
+    def _nu_in_keep(self) -> list[int]:
+        Lx = self.planner.layout.x
+        nu = set(np.arange(Lx.size)[Lx["nu"]].tolist())
+        return [i for i, k in enumerate(self.keep) if int(k) in nu]
+
+    @cached_property
+    def arm_torques(self) -> ca.Function:
+        """``(z (26), theta (12), a (10), lam (8)) -> tau (12)``: the arms' joint torques,
+        each arm's inverse dynamics (recursive Newton-Euler) along the effector motion the
+        contacts imply, plus its Jacobian's transpose times its wrench on the object::
+
+            theta' = J^-1 V,   theta'' = J^-1 (V' - J' theta'),
+            tau = RNEA(theta, theta', theta'') + J^T [F; M + (p_c - p) x F]
+
+        with ``V = (v, w)`` the twist of the effector frame placed by the contacts
+        (:func:`effector_targets`) along the window's state rates, ``F``, ``M`` the arm's
+        force and normal moment on the object at its contact point ``p_c`` (world axes).
+        The same torques as the planner's (:attr:`ocp.model.PlanningModel.arm_forces`, from
+        the whole system's ``M q'' + V + G + A^T lambda``) with 0.6 times the SX
+        instructions and 0.7 times those of the Jacobian; ``tests/test_arms_window.py``
+        holds the two to 1e-12."""
+        system = self.planner.problem.system
+        m = self.planner.model
+        Lx = system.layout.x
+        zr, th = ca.SX.sym("z", self.keep.size), ca.SX.sym("theta", self.arm_states.size)
+        a, lam = ca.SX.sym("a", Lx.size_of("nu")), ca.SX.sym("lam", self.n_lam)
+        x = self._assemble(zr, th)
+        zdot = m.rates(x, a)[self.keep.tolist()]  # object, contact and velocity rates
+        if ca.depends_on(zdot, th):  # pragma: no cover - a model change
+            raise RuntimeError("arms window: the object's and contacts' rates read the arms")
+        R2 = rot_rpy(x[Lx["Phi2"]])
+        gravity = np.asarray(system.gravity, float).ravel()
+        taus = []
+        for k, (pa, Ra) in enumerate(effector_targets(system, x)):
+            arm = system.arms[k]
+            thk = x[Lx[f"arm{k + 1}"]]
+            v = ca.jtimes(pa, zr, zdot)
+            w = 2.0 * _vee_skew(ca.jtimes(Ra, zr, zdot) @ Ra.T)  # vee(R' R^T)
+            V = ca.vertcat(v, w)
+            J = arm.jacobian(thk)
+            thd = ca.solve(J, V)
+            s = ca.SX.sym("s", arm.n)
+            Jd_thd = ca.substitute(ca.jtimes(J @ s, thk, s), s, thd)
+            thdd = ca.solve(J, ca.jtimes(V, zr, zdot) - Jd_thd)
+            uo = x[Lx[("U2", "U4")[k]]]
+            so = system.obj.symbolic(uo[0], uo[1], closed_form=True)
+            C = R2 @ so["frame"]  # the object's contact frame (outward normal z)
+            pc = x[Lx["X2"]] + R2 @ so["p"]
+            F = C @ lam[LAMBDA.indices((f"F{k + 1}x", f"F{k + 1}y", f"F{k + 1}z"))]
+            M = C[:, 2] * lam[LAMBDA.index(f"M{k + 1}z")]
+            wrench = ca.vertcat(F, M + ca.cross(pc - pa, F))
+            taus.append(arm.inverse_dynamics(thk, thd, thdd, gravity) + J.T @ wrench)
+        return ca.Function(
+            f"{system.name}_arm_torques",
+            [zr, th, a, lam],
+            [ca.vertcat(*taus)],
+            ["z", "theta", "a", "lam"],
+            ["tau"],
+        )
+
+    @cached_property
+    def transcription(self) -> Transcription:
+        full = self.planner.transcription
+        return Transcription(
+            self.point,
+            full.N,
+            full.collocation,
+            full.parallelization,
+            no_curvature_end=full.no_curvature_end,
+            share_nodes=full.share_nodes,
+            split_end_jacobian=True,  # the torque rows' reverse sweeps (module docstring)
         )
 
     # ------------------------------------------------------------------ index maps
@@ -274,7 +406,8 @@ class ArmsWindow(ReducedWindow):
         return lo, hi
 
     def g_bounds(self, lbg, ubg) -> tuple[np.ndarray, np.ndarray]:
-        """This NLP's row bounds from the full window's (the FK rows: :attr:`_fk_bounds`)."""
+        """This NLP's row bounds from the full window's (the FK rows' pose rows equalities,
+        their branch rows ``>= 0``)."""
         ig = self.row_index
         fk = ig < 0
         lo, hi = np.zeros(ig.size), np.zeros(ig.size)

@@ -107,6 +107,9 @@ class Transcription:
         ``X[:, k]`` is ``l_0(1) = (-1)^d``: the path errors then ring from interval to
         interval without decay. The data ``r`` of the last point is then sampled at the
         interval end (:meth:`t_data`).
+    split_end_jacobian : bool
+        Differentiate the ``g_end`` rows apart from the other rows of the interval (the
+        same Jacobian and sparsity; see the attribute's comment).
     """
 
     point: ca.Function
@@ -116,6 +119,11 @@ class Transcription:
     no_curvature_end: bool = False
     share_nodes: bool = True
     end_rows: tuple[int, ...] = ()
+    # The g_end rows differentiated apart (the same Jacobian, nonzero for nonzero): when a
+    # few end rows read every variable of the interval (an arm's inverse dynamics), one
+    # Jacobian of all rows needs a sweep per variable for them; apart, a reverse sweep per
+    # end row (a UR5 pair's re-plan window: 0.23M instead of 0.37M SX instructions).
+    split_end_jacobian: bool = False
 
     def __post_init__(self) -> None:
         if self.point.n_in() not in (5, 6) or self.point.n_out() not in (3, 4):
@@ -367,7 +375,10 @@ class Transcription:
         mask = np.ones(g.numel())
         if self.no_curvature_end and self.ne:
             mask[-self.ne :] = 0.0
-        jac = ca.jacobian(g, zi)
+        if self.split_end_jacobian and self.ne:
+            jac = ca.vertcat(ca.jacobian(g[: -self.ne], zi), ca.jacobian(g[-self.ne :], zi))
+        else:
+            jac = ca.jacobian(g, zi)
         grad = ca.gradient(J, zi)
         lag = lam_f * J + ca.dot(ca.DM(mask) * lam_g, g)
         hess = ca.triu(ca.hessian(lag, zi)[0])

@@ -18,6 +18,7 @@ from casroll.base.files import atomic_write
 from casroll.base.progress import Steps
 from casroll.scenario.config import ConfigError, build_system
 
+from .arms_window import arms_window_applies
 from .reduced import require_reducible
 from .robustness import (
     ABLATION,
@@ -89,11 +90,13 @@ def scenario_from_config(cfg: dict) -> tuple[Scenario, tuple[str, ...]]:
     if sc.replan_reduced == "on" and sc.replan and {"mpc+replan", ESTIMATED} & set(which):
         system = build_system(cfg)  # only then: the arms' kinds decide
         try:
-            require_reducible(system)
+            if not arms_window_applies(system):  # URDF arms: ocp.arms_window
+                require_reducible(system)
         except ValueError as err:
             raise ConfigError(
-                f"mpc.replan_reduced = 'on' with model.arms = {cfg['model']['arms']}: {err} "
-                f"(model.arms = free or puma); use 'auto' (the full window for them) or 'off'"
+                f"mpc.replan_reduced = 'on' with model.arms = {cfg['model']['arms']}: {err}, "
+                f"nor non-redundant joint-space arms (ocp.arms_window); use 'auto' (the full "
+                f"window for them) or 'off'"
             ) from None
     return sc, which
 
@@ -119,14 +122,6 @@ def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
     """Run the scenario of ``cfg``; write the table and the figure to ``out``; return the
     summary (JSON-able)."""
     sc, which = scenario_from_config(cfg)
-    arms = cfg["model"]["arms"]
-    if arms != "free" and sc.replan and {"mpc+replan", ESTIMATED} & set(which):
-        log.warning(
-            "model.arms = %s: the MPC's re-planner is not yet reliable with joint-space arms "
-            "(measured on a UR10 pair: its re-plans stop at the iteration limit from 0.5 s "
-            "and the MPC diverges after the push; docs/own_robot.md); read its row with care",
-            arms,
-        )
 
     res = run_scenario(sc, which, make_system=_systems(cfg), steps=steps)
     table = summary_table(res.rows)

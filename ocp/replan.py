@@ -25,7 +25,9 @@ path, and every ``period`` s (a whole number of control periods) it
    ``benchmarks/bench_mpc.py``) -- with
    free effectors or JointArms the window is solved without the arms' coordinates
    (:mod:`ocp.reduced`: the
-   same solution, about half the time), in the full window's layout everywhere else;
+   same solution, about half the time), with URDF arms with their joint angles algebraic
+   and tied to the contacts by forward kinematics (:mod:`ocp.arms_window`: compiled, where
+   the full window was too large to compile), in the full window's layout everywhere else;
 4. hands the new output reference to the controller, in absolute time, sampled every
    control period: the contact outputs (the grasp: where the contacts go on the object)
    from the window plan, the object pose from the task's offline path. The object keeps
@@ -56,11 +58,11 @@ from casroll.base.defaults import DEFAULTS
 from casroll.codegen.loader import DirectFunction
 from casroll.control.references import Sampled
 
+from .arms_window import ArmsWindow, arms_window_applies
 from .compare import plan_reference
 from .diagnostics import NlpIterationCallback
 from .plan import Plan
 from .problem import GraspPlanProblem, sample_path
-from .arms_window import ArmsWindow, arms_window_applies
 from .reduced import REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
@@ -229,8 +231,10 @@ class Replanner:
         ``"auto"`` (default ``[mpc] replan_reduced``): solve the window without the
         effectors' poses (:class:`~ocp.reduced.ReducedWindow`: the same solution, ~half
         the time) when both arms' coordinates follow from the contacts in closed form
-        (free effectors, ``JointArm``), else the full window; ``"on"``
-        insists (ValueError for other arms); ``"off"`` always the full window.
+        (free effectors, ``JointArm``), with the joint angles algebraic and tied to the
+        contacts by forward kinematics (:class:`~ocp.arms_window.ArmsWindow`) for other
+        non-redundant arms (URDF arms), else the full window; ``"on"`` insists
+        (ValueError for redundant URDF arms); ``"off"`` always the full window.
     reduced_pivot_order : int
         MUMPS' ordering of the reduced window (``[mpc] replan_reduced_pivot_order``).
     stop_at_check : bool
@@ -368,9 +372,13 @@ class Replanner:
     def setup(self) -> float:
         """Build the window NLP and its solvers now (else at the first re-plan) [s]."""
         tic = time.perf_counter()
-        self.planner.setup()
+        pl = self.planner
+        if type(self.window_nlp) is ReducedWindow:  # the full window is not solved: its
+            pl._x_bounds_base, pl._parameters, pl._default_guess  # noqa: B018 - blocks are
+        else:  # not compiled (12 s of compiler CPU on a cold cache, the paper's model)
+            pl.setup()
         if self.window_nlp is None:  # the full window's solvers and its check's g
-            self.planner.warm_solver, self._g  # noqa: B018
+            pl.warm_solver, self._g  # noqa: B018
             if self._stop is not None:
                 self._warm_full  # noqa: B018
         else:
@@ -441,17 +449,24 @@ class Replanner:
 
     def consistent(self, x_measured) -> np.ndarray:
         """The consistent state nearest the measurement (see the module docstring)."""
-        x = np.asarray(x_measured, float)
+        x = self._check_measured(x_measured)
         system = self.problem.system
         L = system.layout.x
-        if x.shape != (L.size,) or not np.all(np.isfinite(x)):
-            raise ValueError(
-                f"re-plan: the measured state must be {L.size} finite numbers "
-                f"(system.layout.x), got shape {x.shape}"
-            )
         return system.consistent_state(
             x[L["X2"]], x[L["Phi2"]], x[L["contact1"]], x[L["contact2"]], nu=x[L["nu"]]
         )
+
+    def _check_measured(self, x_measured) -> np.ndarray:
+        """The measured state as an array; ValueError unless it has the layout's size and
+        finite entries."""
+        x = np.asarray(x_measured, float)
+        n = self.problem.system.layout.x.size
+        if x.shape != (n,) or not np.all(np.isfinite(x)):
+            raise ValueError(
+                f"re-plan: the measured state must be {n} finite numbers "
+                f"(system.layout.x), got shape {x.shape}"
+            )
+        return x
 
     def _warm(self, x0: np.ndarray) -> dict | None:
         """The warm start from the measured (consistent) ``x0``: the previous window moved
@@ -570,11 +585,13 @@ class Replanner:
         """The window NLP's solver arguments at re-plan time ``t`` from the measurement
         (bounds, parameters, the warm start), and whether it is warm (a previous window)."""
         pl = self.planner
-        x0 = self.consistent(x_measured)
-        if isinstance(self.window_nlp, ArmsWindow):  # joint angles a turn off: unwrapped
+        if isinstance(self.window_nlp, ArmsWindow):  # the arms' IK from the last window's
             prev = self.last
             ref = self.plan.state([t])[0] if prev is None else prev.X[min(self._shift, self.N)]
-            x0 = self.window_nlp.unwrap(x0, ref)
+            self._check_measured(x_measured)
+            x0 = self.window_nlp.consistent(x_measured, ref, self.consistent)
+        else:
+            x0 = self.consistent(x_measured)
         lbx, ubx = self.bounds(t, x0)
         lbg, ubg = pl._g_bounds
         args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "p": pl.parameters()}

@@ -51,7 +51,7 @@ from casroll.mpc import (
 from casroll.scenario.config import MPC_RANGES, check_mpc_values
 
 from .compare import plan_reference
-from .problem import DEFAULT_TAU_MAX, grasp_adaptation_problem
+from .problem import grasp_adaptation_problem
 from .reduced import PIVOT_ORDERS, REDUCED
 from .replan import TAILS, Replanner, check_period
 from .scheme import SCHEMES, Collocation
@@ -254,7 +254,7 @@ def scenario_controller(
             fn_min=sc.fn_min,
             margin=sc.margin,
             mu_torsion=sc.mu_torsion,
-            tau_max=DEFAULT_TAU_MAX,
+            tau_max=problem.tau_max,  # the arms' own limits (URDF efforts), as the plan's
             facets=sc.facets,
             solver=sc.solver,
         )
