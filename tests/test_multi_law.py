@@ -3,7 +3,8 @@ the two K-contact tasks (casroll.scenario.multi_tasks).
 
 References, none of them the module under test:
 * K = 2: today's two-contact law (:class:`casroll.control.law.Tracker`, its default
-  twist-coordinate formulation) on the paper's system;
+  twist-coordinate formulation) on the paper's system, and today's simulator
+  (:class:`casroll.sim.simulator.Simulator`) on the paper's two tasks;
 * the symmetric three-finger grasp of a ball under gravity: its static optimum in closed
   form (derived in tests/test_multi_contact.py), here with the inscribed pyramid whose
   face lies along the meridian (``mu cos(pi/8)``), and the fingertips' own torques;
@@ -36,8 +37,10 @@ from casroll.control.multi_law import MultiTracker, contact_output
 from casroll.model.multi import MultiContactSystem, lambda_vector
 from casroll.model.system import paper_system
 from casroll.scenario.multi_tasks import table_task, three_finger_task
+from casroll.scenario.tasks import centering_task, grasp_adaptation_task
 from casroll.sim.checks import Tolerances
 from casroll.sim.multi_sim import MultiSimulator, reference_function
+from casroll.sim.simulator import Simulator
 
 DT = 2e-3
 
@@ -95,6 +98,25 @@ def test_k2_is_todays_law(output, where):
             assert _rel(a[0], b[0]) < tol and _rel(a[1], b[1]) < tol, (mu, a[2][0])
             seen.add(int(a[2][0]))
     assert seen == {0, 1}  # both branches were compared
+
+
+@pytest.mark.parametrize("task_name", ["centering", "grasp_adaptation"])
+def test_k2_runs_the_paper_tasks_as_today(task_name):
+    """The paper's two tasks (1 s of each, RK4, dt = 1 ms): the K-contact simulator with
+    the K-contact law on the paper's pair gives today's Simulator's states to 1e-13 and
+    torques to 1e-10 N at every step."""
+    ps = paper_system(name="paper")
+    ms = MultiContactSystem.from_two_arm(ps)
+    task = (centering_task if task_name == "centering" else grasp_adaptation_task)(ps)
+    where = "eff" if task.output.name == "I" else "obj"
+    t = ca.SX.sym("t")
+    ref = ca.Function("paper_ref", [t], list(task.reference.sym(t)))
+    a = Simulator(Tracker(ps, task.output), dt=1e-3).run(task.x0, task.reference, 1.0, every=1)
+    mt = MultiTracker(ms, contact_output(ms, where))
+    b = MultiSimulator(mt, ref).run(task.x0, 1.0, 1e-3, mt.params(), every=1)
+    assert a.x.shape == b.x.shape
+    assert np.max(np.abs(a.x - b.x)) < 1e-13
+    assert np.max(np.abs(a.tau - b.tau)) < 1e-10
 
 
 # ====================================================================== K = 3, static
