@@ -263,6 +263,9 @@ class ReducedWindow:
         functions, mode, _ = evaluated_blocks(
             self.transcription.blocks, name, pl.evaluation, pl.quiet
         )
+        # The planner's read-out (the plan's torques, the reference) follows this NLP's
+        # mode: its own full blocks need not be built (nor compiled) for it.
+        pl.__dict__.setdefault("_evaluation_used", mode)
         return self.transcription.nlp(pl.problem.T, pl.n_p, functions), mode
 
     @property

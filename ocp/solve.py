@@ -336,8 +336,11 @@ class GraspPlanner(NlpBounds, PlanReading):
 
     @property
     def evaluation_used(self) -> str:
-        """``"compiled"``, ``"vm"`` or ``"vm (no compiled code)"`` (after the build)."""
-        self.blocks  # noqa: B018
+        """``"compiled"``, ``"vm"`` or ``"vm (no compiled code)"`` (after the build; or, for
+        a planner whose NLP is solved as another transcription's, the mode of that one's
+        blocks, set there: :class:`ocp.reduced.ReducedWindow`)."""
+        if "_evaluation_used" not in self.__dict__:
+            self.blocks  # noqa: B018
         return self._evaluation_used
 
     @cached_property

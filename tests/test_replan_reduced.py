@@ -91,6 +91,19 @@ def test_reduced_window_equals_the_full_window(setup):
     assert np.allclose(red.last.X[0], red.consistent(xm), atol=1e-12)
 
 
+def test_the_reduced_window_builds_no_full_window_blocks(setup):
+    """Solved as the reduced NLP, the window's planner reads its plans (torques, the
+    reference) in the reduced NLP's evaluation mode: the full window's per-interval
+    Functions are never built (on a cold cache, 12 s of compiler CPU for the paper's model)."""
+    _, _, full, red = setup
+    red.setup()
+    assert red.last is not None  # re-planned above
+    assert "blocks" not in red.planner.__dict__
+    assert red.planner.evaluation_used == red.window_nlp.evaluation_used
+    assert red.last.meta["evaluation"] == red.window_nlp.evaluation_used
+    assert "blocks" in full.planner.__dict__  # the full window's own, for comparison
+
+
 def test_reduced_check_names_the_full_rows(setup):
     """Replanner.check of a reduced window: the reduced NLP's rows and bounds, named as the
     full window's; the effector defects (not collocated there) are not checked."""
