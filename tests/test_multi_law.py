@@ -194,6 +194,44 @@ def test_distribution_is_the_internal_force_qp(which):
         assert_allclose(lam_plant, lam, rtol=0, atol=1e-10 * (1 + np.max(np.abs(lam))))
 
 
+def test_joint_arms_on_a_table():
+    """Two PUMA-like arms (joint torques) and the table under the ball: the plant's
+    multipliers at the law's joint torques are the law's forces, and those are
+    InternalForceQP's for the wrench the law gives the ball."""
+    from test_multi_contact import RADIUS, _puma_start
+
+    from casroll.arms.scenes import puma_pair
+    from casroll.model.geometry import Plane
+    from casroll.model.multi import ContactSpec, FixedSupport
+
+    ps = puma_pair()
+    table = FixedSupport((0.0, 0.0, 0.5 - RADIUS), name="table")
+    specs = (
+        ContactSpec(ps.effector1, ps.arm1),
+        ContactSpec(ps.effector2, ps.arm2),
+        ContactSpec(Plane(), table, 0.8),
+    )
+    sys_ = MultiContactSystem(ps.obj, ps.obj_body, specs, ps.gravity, name="puma_table")
+    x0 = _puma_start(ps)
+    R2 = rot_rpy_np([0.4, 0.0, 0.0])
+    Uc = [x0[ps.layout.x["contact1"]], x0[ps.layout.x["contact2"]]]
+    Uc.append([0.0, 0.0, *_sphere_uv(R2.T @ [0, 0, -1]), 0.0])
+    nu = 0.1 * np.random.default_rng(1).normal(size=sys_.layout.nnu)
+    x = sys_.consistent_state([0.0, 0.0, 0.5], [0.4, 0.0, 0.0], Uc, nu=nu)
+    tr = MultiTracker(sys_)
+    assert tr.ny == 6  # the ball's point on the table and the two effectors' points
+    rng = np.random.default_rng(2)
+    tau, lam, ok = (_np(v) for v in tr.law(x, *_random_inputs(tr, x, rng), tr.params(fn_min=1.0)))
+    assert ok[0] == 1
+    assert_allclose(_np(sys_.contact_forces(x, tau)[0]), lam, rtol=0, atol=1e-10)
+    G = np.array(sys_.grasp_map(x), float)
+    ref = InternalForceQP(3, 8, "inner").solve(
+        G, wrench_forces(G, G @ lam), 1.0, 0.9 * np.array(sys_.mu)
+    )
+    assert ref.feasible
+    assert_allclose(lam, ref.lam, rtol=0, atol=1e-8 * (1 + np.max(np.abs(lam))))
+
+
 def test_infeasible_grasp_is_flagged_with_the_least_bad_forces():
     """Fingers above the equator with mu below tan(b): no force holds the ball; cone_ok =
     0 and the forces violate the pyramid by InternalForceQP's least uniform violation."""
