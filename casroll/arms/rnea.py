@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["ChainLink", "read_chain", "rnea"]
+__all__ = ["Chain", "ChainLink", "kinematics", "read_chain", "rnea"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,9 +120,27 @@ def _lump(parts: list[tuple[float, np.ndarray, np.ndarray]]):
     return m, c, inertia
 
 
-def read_chain(urdf_text: str, root: str) -> tuple[ChainLink, ...]:
-    """The moving links of the chain from ``root`` in ``urdf_text`` (a serial chain:
-    every link has at most one child joint there), root to tip."""
+@dataclass(frozen=True, eq=False)
+class Chain:
+    """A serial chain read by :func:`read_chain`.
+
+    Attributes
+    ----------
+    links : tuple of ChainLink
+        The moving links, root to tip.
+    tip_R, tip_p : numpy arrays (3, 3), (3,)
+        The chain's last frame (the effector frame of a reduced URDF) in the last moving
+        link's frame.
+    """
+
+    links: tuple[ChainLink, ...]
+    tip_R: np.ndarray
+    tip_p: np.ndarray
+
+
+def read_chain(urdf_text: str, root: str) -> Chain:
+    """The chain from ``root`` in ``urdf_text`` (a serial chain: every link has at most
+    one child joint there), root to tip: its moving links and its last frame."""
     robot = ET.fromstring(urdf_text)
     links = {lk.get("name"): lk for lk in robot.findall("link")}
     child_joint = {j.find("parent").get("link"): j for j in robot.findall("joint")}
@@ -148,7 +166,7 @@ def read_chain(urdf_text: str, root: str) -> tuple[ChainLink, ...]:
             parts.append((m, p + R @ c, R @ inertia @ R.T))
     if pending is not None:
         out.append(ChainLink(*pending[1:], *_lump(parts), name=pending[0]))
-    return tuple(out)
+    return Chain(tuple(out), R, p)
 
 
 def _rotation(axis: np.ndarray, c, s) -> ca.SX:
@@ -167,9 +185,10 @@ def _rotation(axis: np.ndarray, c, s) -> ca.SX:
     return ca.DM.eye(3) + s * K + (1 - c) * (K @ K)
 
 
-def rnea(chain: tuple[ChainLink, ...], theta, thetad, thetadd, gravity_base) -> ca.SX:
+def rnea(chain: Chain, theta, thetad, thetadd, gravity_base) -> ca.SX:
     """``tau`` (n) of the chain at ``theta, theta', theta''`` with gravity
     ``gravity_base`` (3, in the root's axes) as SX (module docstring)."""
+    chain = chain.links
     w, wd = ca.SX.zeros(3), ca.SX.zeros(3)  # the previous link's, in its axes
     vd = ca.SX(-ca.DM(np.asarray(gravity_base, float).reshape(3)))  # its origin's, with -g
     Rs, F, N = [], [], []
@@ -200,3 +219,30 @@ def rnea(chain: tuple[ChainLink, ...], theta, thetad, thetadd, gravity_base) -> 
         f = F[i] + f
         tau[i] = ca.dot(ca.DM(lk.axis), m)
     return ca.vertcat(*tau)
+
+
+def kinematics(chain: Chain, theta, thetad, base_R, base_p) -> tuple[ca.SX, ...]:
+    """``(p, R, J, J' theta')`` of the chain's last frame in the world, the root at
+    ``(base_R, base_p)``: its origin and axes, the geometric Jacobian ``[v; w] = J theta'``
+    (``[z_i x (p - o_i); z_i]``) and the velocity product ``J' theta'``: the frame's
+    acceleration ``[a; alpha]`` at ``theta'' = 0``, by one outward recursion."""
+    R, o = ca.DM(base_R), ca.DM(np.asarray(base_p, float).reshape(3))
+    w, al, acc = ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3)  # of the previous link
+    zs, os_ = [], []
+    for i, lk in enumerate(chain.links):
+        d = R @ ca.DM(lk.p)  # o_i - o_{i-1}, fixed in the previous link
+        acc = acc + ca.cross(al, d) + ca.cross(w, ca.cross(w, d))
+        o = o + d
+        R0 = R @ ca.DM(lk.R)
+        z = R0 @ ca.DM(lk.axis)
+        R = R0 @ _rotation(lk.axis, ca.cos(theta[i]), ca.sin(theta[i]))
+        wz = z * thetad[i]
+        al = al + ca.cross(w, wz)
+        w = w + wz
+        zs.append(z)
+        os_.append(o)
+    d = R @ ca.DM(chain.tip_p)
+    p = o + d
+    acc = acc + ca.cross(al, d) + ca.cross(w, ca.cross(w, d))
+    J = ca.horzcat(*(ca.vertcat(ca.cross(z, p - oi), z) for z, oi in zip(zs, os_, strict=True)))
+    return p, R @ ca.DM(chain.tip_R), J, ca.vertcat(acc, al)

@@ -14,7 +14,9 @@ inputs [N m]. adam (``adam.casadi.KinDynComputations``) gives, as CasADi SX:
 The inverse dynamics ``tau = M theta'' + h`` (:meth:`URDFArm.inverse_dynamics`, what the
 law needs) is casroll's own recursive Newton-Euler on the same reduced chain
 (:mod:`casroll.arms.rnea`: 538 SX instructions for a UR5 against 1,928 for adam's ``M``
-and bias; equal to them to 5e-15 on 1,000 random states).
+and bias; equal to them to 5e-15 on 1,000 random states), and so are FK, the Jacobian and
+``J' theta'`` (:meth:`URDFArm.twist_rate`: one outward recursion, 518 instructions against
+1,743 for adam's FK and Jacobian with ``J'`` by differentiation; equal to 8e-15).
 
 The model adam sees is a reduced copy of the URDF: the links and joints on the chain from
 ``root`` to ``tip`` only (off-chain subtrees, e.g. the Panda's fingers, are dropped: their
@@ -47,7 +49,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casroll.arms.rnea import read_chain, rnea
+from casroll.arms.rnea import kinematics, read_chain, rnea
 from casroll.arms.urdf_chain import URDFError, data_file, joint_origin, parse_chain
 from casroll.model.effector import ArmLimitError
 from casroll.model.layout import TWIST
@@ -255,16 +257,12 @@ class URDFArm:
         m = self._model((0.0, 0.0, 0.0))
         th = ca.SX.sym("theta", self.n)
         H = ca.SX.eye(4)
-        frame = self._chain["frame"]
-        T = m.forward_kinematics_fun(frame)(H, th)
-        J = m.jacobian_fun(frame)(H, th)[:, 6:]
         M = m.mass_matrix_fun()(H, th)[6:, 6:]
-        RB = ca.DM(self._kindyn[1])
-        pB = ca.DM(self.base_position)
-        Jw = ca.vertcat(RB @ J[TWIST["v"], :], RB @ J[TWIST["w"], :])
-        fk = ca.Function(
-            f"{self.name}_fk", [th], [pB + RB @ T[0:3, 3], RB @ T[0:3, 0:3]], ["theta"], ["p", "R"]
+        # FK and Jacobian: the chain's own recursion (equal to adam's to round-off)
+        p, R, Jw, _ = kinematics(
+            self._rnea_chain, th, ca.SX.zeros(self.n), self._kindyn[1], self.base_position
         )
+        fk = ca.Function(f"{self.name}_fk", [th], [p, R], ["theta"], ["p", "R"])
         jac = ca.Function(f"{self.name}_jacobian", [th], [Jw], ["theta"], ["J"])
         mass = ca.Function(f"{self.name}_mass_matrix", [th], [M], ["theta"], ["M"])
         return {"fk": fk, "jacobian": jac, "M": mass, "total_mass": m.get_total_mass()}
@@ -310,6 +308,15 @@ class URDFArm:
     def effector_twist(self, theta, thetad):
         t = self.jacobian(theta) @ thetad
         return t[TWIST["v"]], t[TWIST["w"]]
+
+    def twist_rate(self, theta, thetad) -> tuple:
+        """``(J, J' theta')``: the Jacobian and the effector's acceleration ``[a; alpha]``
+        at ``theta'' = 0``, from the chain's recursion (:func:`casroll.arms.rnea.kinematics`)
+        instead of differentiating ``J``."""
+        _, _, J, Jd = kinematics(
+            self._rnea_chain, theta, thetad, self._kindyn[1], self.base_position
+        )
+        return J, Jd
 
     @cached_property
     def _null(self) -> ca.Function:

@@ -701,6 +701,8 @@ class Tracker:
             if free:  # its torque is (f, W^T t) of a world wrench (f, t)
                 J = None
                 Wk = W_rpy(th[ARM_POSE["Phi"]])
+            elif hasattr(arm, "twist_rate"):  # the arm's own J and J' theta' (a recursion)
+                J, Wk = arm.twist_rate(th, qdot[L.q[f"arm{k + 1}"]])
             else:  # a joint arm: its Jacobian J(theta) and J' theta' (at theta'' = 0)
                 ws = ca.SX.sym("thd", arm.n)
                 tw = ca.vertcat(*arm.effector_twist(th, ws))
