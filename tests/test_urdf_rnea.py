@@ -371,3 +371,27 @@ def test_casroll_rnea_matches_adam_and_the_reference_to_1e_12(arm, ref):
     M, h = ur5.mass_matrix(th), ur5.bias_function(tuple(GRAVITY))(th, thd)[0]
     adams = ca.Function("b", [th, thd, thdd], [ca.cse(M @ thdd + h)])
     assert ours.n_instructions() < 0.4 * adams.n_instructions()
+
+
+def test_twist_rate_is_the_derivative_of_the_jacobian(arm, ref):
+    """``twist_rate``: J equals the reference's Jacobian and ``J' theta'`` the central
+    difference of ``J(theta + s theta') theta'`` in ``s`` (the chain's recursion against
+    the reference's FK differentiated), and adam's Jacobian differentiated by CasADi."""
+    import casadi as ca
+
+    th, thd = ca.SX.sym("th", arm.n), ca.SX.sym("thd", arm.n)
+    J_s, Jd_s = arm.twist_rate(th, thd)
+    rate = ca.Function("rate", [th, thd], [J_s, Jd_s])
+    m = arm._model((0.0, 0.0, 0.0))
+    Ja = m.jacobian_fun(arm._chain["frame"])(ca.SX.eye(4), th)[:, 6:]
+    RB = ca.DM(arm._kindyn[1])
+    tw = ca.vertcat(RB @ Ja[0:3, :], RB @ Ja[3:6, :]) @ thd
+    adam_rate = ca.Function("adam_rate", [th, thd], [ca.jtimes(tw, th, thd)])
+    h = 1e-6
+    for q, qd, _ in _states(arm.n, 8, seed=9):
+        J, Jd = (_np(v) for v in rate(q, qd))
+        assert_allclose(J, ref.jacobian(q), rtol=0, atol=1e-12)
+        fd = (ref.jacobian(q + h * qd) - ref.jacobian(q - h * qd)) @ qd / (2 * h)
+        assert_allclose(Jd.ravel(), fd, rtol=0, atol=1e-7 * max(1.0, np.abs(fd).max()))
+        want = _np(adam_rate(q, qd)).ravel()
+        assert_allclose(Jd.ravel(), want, rtol=0, atol=1e-12 * max(1.0, np.abs(want).max()))
