@@ -289,6 +289,12 @@ class Simulator:
         return plate_edges(self.system)
 
     @cached_property
+    def _arm_measure_names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The simulated system's ``arm_measure_names``, found once (the property builds
+        the arms' symbolic singularity measures on every call)."""
+        return self.system.arm_measure_names
+
+    @cached_property
     def checks(self) -> RunChecks:
         """The checks run on every state (:class:`~casroll.sim.checks.RunChecks`), evaluating
         the simulator's own (compiled or SX) residuals and singularity measures."""
@@ -604,7 +610,7 @@ class Simulator:
         cond = max_condition(D)  # inf at a non-finite state (an unchecked run that diverged)
         sm = self.mapped("singularity_measures", K)(X.T)
         arms = {}
-        for k, names in enumerate(plant.arm_measure_names):
+        for k, names in enumerate(self._arm_measure_names):
             vals = np.array(sm[3 + k])
             arms[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
         meta = {
