@@ -7,7 +7,11 @@
 * the contact points and their loci: the whole locus on each body drawn in that body's
   frame (so it moves with the body), the object's path in the world;
 * the contact force of each arm on the object as an arrow ending at the contact point
-  (length proportional to the force; the largest is ``arrow_length``).
+  (length proportional to the force; the largest is ``arrow_length``);
+* a URDF arm's links (:mod:`casroll.show.arm_geometry`): their visual boxes, cylinders
+  and spheres (readable STL/OBJ meshes as their bounding boxes; other meshes skipped with
+  a logged note) and every link's frame as a small triad, posed by the chain at the run's
+  joint angles.
 
 The file is laid out like meshcat's own ``Visualizer.static_html()`` -- meshcat's viewer
 script inlined and the scene as base64 msgpack commands (``set_object``,
@@ -33,6 +37,7 @@ from casroll.model.geometry import Surface
 from casroll.model.rigid import rot_rpy
 from casroll.model.system import TwoArmSystem
 from casroll.show.animate import surface_grid
+from casroll.show.arm_geometry import arm_drawing
 
 __all__ = ["require_meshcat", "scene_commands", "write_html"]
 
@@ -40,6 +45,9 @@ log = logging.getLogger(__name__)
 
 _COLORS = {"object": 0xB0B0B0, "effector1": 0x1F77B4, "effector2": 0xFF7F0E}
 _CONTACT_COLORS = (0x1F77B4, 0xFF7F0E)
+_ARM_COLOR = 0x8C8C8C
+#: Length [m] of the axis triad drawn at every link of a URDF arm.
+LINK_TRIAD = 0.05
 
 _TEMPLATE = """<!DOCTYPE html>
 <html>
@@ -213,6 +221,7 @@ def scene_commands(
         "object": (R2, position),
         "effector2": (stack(R3), p3.T),
     }
+    arm_links = _arm_objects(system, x, obj, g)
     scale = arrow_length / fmax
     duration = max(rec.T, 1e-9)
     anim = animation.Animation(default_framerate=max(1, round((len(idx) - 1) / duration)))
@@ -223,6 +232,8 @@ def scene_commands(
 
         for name, (R, p) in frames.items():
             at(name).set_transform(_pose(R[k], p[k]))
+        for path, poses in arm_links.items():
+            at(path).set_transform(poses[k])
         for c in range(2):
             at(f"contact{c + 1}").set_transform(_pose(np.eye(3), pw[k, c]))
             f = fw[k, c]
@@ -245,6 +256,40 @@ def scene_commands(
     cmds.append(commands.SetAnimation(anim, play=True, repetitions=1000))
     del mc
     return [c.lower() for c in cmds]
+
+
+def _link_path(arm: str, link: str) -> str:
+    return f"{arm}/{link.replace('/', '_')}"
+
+
+def _arm_objects(system, x, obj, g) -> dict[str, np.ndarray]:
+    """Add the URDF arms' links (module docstring) to the scene; returns ``{path: (K, 4,
+    4) link poses}`` for the animation."""
+    X = system.layout.x
+    out: dict[str, np.ndarray] = {}
+    for k, arm in enumerate(system.arms, start=1):
+        drawing = arm_drawing(arm)
+        if drawing is None:
+            continue
+        for note in drawing.notes:
+            log.info("viewer: %s", note)
+        theta = x[:, X[f"arm{k}"]]
+        poses = [drawing.link_poses(th) for th in theta]
+        mat = g.MeshLambertMaterial(color=_ARM_COLOR, opacity=0.9, transparent=True)
+        for link in drawing.links:
+            path = _link_path(f"arm{k}", link)
+            out[path] = np.array([P[link] for P in poses])
+            obj(f"{path}/frame", g.triad(LINK_TRIAD), None)
+        for i, s in enumerate(drawing.shapes):
+            if s.kind == "box":
+                geom, T = g.Box(list(s.size)), s.origin
+            elif s.kind == "sphere":
+                geom, T = g.Sphere(s.size[0]), s.origin
+            else:  # a URDF cylinder is along z, meshcat's along y
+                R = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # y -> z
+                geom, T = g.Cylinder(s.size[1], s.size[0]), s.origin @ _pose(R, np.zeros(3))
+            obj(f"{_link_path(f'arm{k}', s.link)}/shape{i}", geom, mat, T)
+    return out
 
 
 def write_html(
