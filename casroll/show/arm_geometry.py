@@ -12,9 +12,10 @@
 * the links' frames as small axis triads, drawn for every link (so an arm whose URDF
   has no usable visual geometry is still seen, as its chain of frames), and the links
   in world axes at joint angles ``theta`` by :meth:`ArmDrawing.link_poses`: the chain's
-  joint origins and axes (the parsed chain of :meth:`~casroll.arms.urdf.URDFArm.definition`) composed in
-  numpy from the arm's base pose, independently of the arm's own forward kinematics
-  (adam), which ``tests/test_viewer_arms.py`` holds them to.
+  joint origins and axes (the parsed chain of
+  :meth:`~casroll.arms.urdf.URDFArm.definition`) composed in numpy from the arm's base
+  pose, independently of adam's forward kinematics, which ``tests/test_viewer_arms.py``
+  holds them to.
 """
 
 from __future__ import annotations
