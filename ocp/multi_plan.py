@@ -182,8 +182,9 @@ def plan_multi(
         lbg.append(np.broadcast_to(lo, e.shape[0]).astype(float))
         ubg.append(np.broadcast_to(hi, e.shape[0]).astype(float))
 
-    add(X[:, 0] - x0, 0.0, 0.0)
-    add(X[:, 1:] - X[:, :N] - 0.5 * h * (XD[:, 1:] + XD[:, :N]), 0.0, 0.0)  # trapezoidal
+    add(X[:, 0] - x0, 0.0, 0.0)  # index-ok: node 0 (columns are nodes)
+    defect = X[:, 1:] - X[:, :N] - 0.5 * h * (XD[:, 1:] + XD[:, :N])  # index-ok: nodes
+    add(defect, 0.0, 0.0)  # the trapezoidal rule
     goal = np.r_[np.asarray(X2_goal, float).ravel(), np.asarray(Phi2_goal, float).ravel()]
     add(X[obj_rows, N] - goal, 0.0, 0.0)
     add(X[nu_rows, N], 0.0, 0.0)
