@@ -3,7 +3,10 @@
 Per round, interleaved in one process: the 3 s centering through ``Simulator.run`` (the
 compiled path, warm cache), the same with its checks made chunk by chunk as before (one
 batch per chunk of 100 steps instead of ten), the same with the plates searched on every
-run as before, and the rollout alone (the compiled chunks, no checks, no results).
+run as before, and the rollout alone (the compiled chunks, no checks, no results); then
+the run's parts on their own: the checks of its 3000 states (batched as in a run) and the
+assembly of its result (the law, outputs, residuals, decoupling and its condition number,
+singularity measures on the 301 stored states).
 CPU and wall time, best and median; prints the CPU model.
 ``python3 benchmarks/bench_run_overhead.py [--rounds 15] [--continuous]``.
 """
@@ -43,6 +46,18 @@ def _per_chunk(run):
         sim_module._CheckBatch.BATCH_STEPS = keep
 
 
+def _checks(sim, t, X, x0) -> None:
+    """The checks ``Simulator.run`` makes on the states ``X`` (K, nx) of a run, batched."""
+    batch = sim_module._CheckBatch(sim.checks, sim.spec.step, x0)
+    sim.checks.reset()
+    k = 1
+    while k < len(t):
+        m = min(sim.chunk, len(t) - k)
+        batch.add(X[k : k + m].T, np.arange(k, k + m))
+        k += m
+    batch.flush()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=15)
@@ -58,6 +73,8 @@ def main() -> None:
     n = round(task.T / new.spec.step)
     ra, rb = new.run(task.x0, task.reference, task.T), old.run(task.x0, task.reference, task.T)
     assert np.array_equal(ra.x, rb.x) and ra.meta["plates"] == rb.meta["plates"]
+    t_all, X_all = new._run_rk4(task.x0, task.reference, n, 1, p, False)
+    t_kept, X_kept = ra.t, ra.x
     cases = {
         "Simulator.run": lambda: new.run(task.x0, task.reference, task.T),
         "Simulator.run, checks per chunk (before)": lambda: _per_chunk(
@@ -65,6 +82,10 @@ def main() -> None:
         ),
         "Simulator.run, plates per run (before)": lambda: old.run(task.x0, task.reference, task.T),
         "rollout alone": lambda: new._run_rk4(task.x0, task.reference, n, 1, p, False),
+        "  its states' checks alone (batched)": lambda: _checks(new, t_all, X_all, task.x0),
+        "  its result alone (every 10th state)": lambda: new._result(
+            t_kept, X_kept, task.reference, p, "rk4", 1.0
+        ),
     }
     wall = {k: [] for k in cases}
     cpu = {k: [] for k in cases}
@@ -79,9 +100,10 @@ def main() -> None:
     print(f"{'case':42s} {'wall best':>9s} {'wall med':>9s} {'CPU best':>9s} {'CPU med':>9s}")
     for k in cases:
         w, c = wall[k], cpu[k]
+        rt = "" if k.startswith(" ") else f"  ({task.T / (min(c) / 1e3):.0f}x real time, CPU)"
         print(
             f"{k:42s} {min(w):9.2f} {statistics.median(w):9.2f} {min(c):9.2f} "
-            f"{statistics.median(c):9.2f}  ({task.T / (min(c) / 1e3):.0f}x real time, CPU)"
+            f"{statistics.median(c):9.2f}{rt}"
         )
 
 
