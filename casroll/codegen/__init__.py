@@ -42,8 +42,9 @@ Stable public API
     CompiledModel``. ``CompiledModel`` is a ``CompiledLibrary`` that also takes short names
     (``"law"``, ``"rollout"``, ``"f"``) and keeps ``.direct`` and ``.model``/``.out_dir``.
 ``compiled_law(tracker, evaluation="auto", entry="auto") -> CompiledLaw``
-    The tracker's law for numeric calls as compiled C (about 0.7 us per call through a
-    small compiled Python entry, instead of the SX VM's 75 us); ``.path`` says
+    The tracker's law for numeric calls as compiled C (about 0.43 us CPU per call for
+    the paper's model through a small compiled Python entry, instead of the SX VM's
+    75 us; :mod:`~.fastlaw`); ``.path`` says
     ``"compiled"`` or ``"vm"`` (no compiler, or asked), ``.entry`` ``"extension"`` or
     ``"buffer"``.
 ``CodegenError`` (``CompilerError``, ``OutputDirError``)

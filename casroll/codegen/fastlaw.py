@@ -3,8 +3,8 @@
 ``tracker.law`` is the law as an SX ``casadi.Function``: the thing to embed in SX/MX
 graphs, to differentiate, to ``map`` -- and, called on numbers, CasADi's SX virtual
 machine (about 75 us CPU per call of the paper's law through ``Function.__call__``).
-:func:`compiled_law` gives the same law for numeric calls as generated C (about 0.7 us
-per call, numpy in and out)::
+:func:`compiled_law` gives the same law for numeric calls as generated C (about 0.43 us
+CPU per call of the paper's law, numpy in and out)::
 
     law = compiled_law(tracker)          # .path == "compiled" (or "vm", see below)
     tau, lam, ok = law(x, yd, yd_dot, yd_ddot, params)
