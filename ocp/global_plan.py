@@ -28,7 +28,7 @@ part of effector 2's follows: five independent rows, not six).
 
 **Unit quaternions**: ``|Q|^2 = 1`` is imposed at the first node only (the initial state);
 the flow keeps it (``Q' . Q = 0``) and the collocation polynomial keeps it to its
-truncation error, which :attr:`GlobalPlan.unit_drift` reports. No projection is needed
+truncation error, which :func:`ocp.jobs_reorient.planner_unit_drift` reports. No projection is needed
 because ``R(Q)`` is exact at any scale (:func:`~casroll.model.attitude.quat_rotation`):
 a drifted ``Q`` is still an exact attitude. Imposing ``|Q| = 1`` at every point as well
 would duplicate a condition the defects already hold (a rank-deficient Jacobian).
@@ -88,6 +88,7 @@ __all__ = [
     "plan_reorientation",
     "rolling_path",
     "track_plan",
+    "wrench_at",
 ]
 
 log = logging.getLogger("ocp.global_plan")
@@ -264,7 +265,7 @@ class GlobalPlanProblem:
     ----------
     system : TwoArmSystem
         The RPY system with free plane effectors (the paper's set-up); its global variant
-        is planned (:meth:`GlobalSystem.of`).
+        is planned (:meth:`~casroll.model.global_system.GlobalSystem.of`).
     rotation : (3, 3)
         The object's rotation to make, world frame (``R2(T) = rotation R2(0)``).
     X2_0, U1_0, U3_0 : start position of the object [m], the plates' start contact points [m]
@@ -617,7 +618,7 @@ class GlobalPlanner:
         return out
 
     def guess_states(self, times) -> np.ndarray:
-        """:meth:`guess_state` at ``times`` (any order), continuous in time: the object's
+        """:meth:`GlobalPlanner.guess_state` at ``times`` (any order), continuous in time: the object's
         quaternion on one sheet (``Q`` and ``-Q`` are one attitude), ``v`` and ``psi``
         unwrapped."""
         times = np.asarray(times, float)
@@ -914,6 +915,16 @@ def track_plan(
         raise ValueError(f"track_plan: cone_margin must be in (0, 1], got {cone_margin!r}")
     law = GlobalTracker(ref, kp=kp, kd=kd, squeeze="cone", fn_min=fn_min,
                         mu=cone_margin * pb.mu)  # fmt: skip
-    c = planner.chart
+    c = int(plan.meta.get("chart", planner.chart))  # the chart the plan was made in
     run = sim.run(plan.X[0], plan.T + settle, law, charts=(0, c, 0, c))
     return run, law
+
+
+def wrench_at(plan: Plan, t: float) -> np.ndarray:
+    """The plan's plate wrenches (12) at ``t`` [s] by the polynomial of degree ``d - 1``
+    through the interval's collocation points (as :meth:`~ocp.plan.Plan.forces`); an open-loop law
+    for :class:`~casroll.sim.global_sim.GlobalSimulator` replays a plan with it."""
+    c = plan.collocation
+    k, s, _ = plan._locate(t)
+    taus = plan.tau.reshape(plan.N, c.d, -1)
+    return np.einsum("mj,mjn->mn", c.point_basis(s), taus[k])[0]

@@ -35,7 +35,7 @@ from casroll.scenario.config import build_system
 
 from .global_plan import GlobalPlanner, GlobalPlanProblem, axis_angle_matrix, track_plan
 
-__all__ = ["reorient_summary", "reorient_task"]
+__all__ = ["planner_unit_drift", "reorient_summary", "reorient_task"]
 
 log = logging.getLogger(__name__)
 

@@ -63,13 +63,18 @@ import numpy as np
 from casroll.model.system import TwoArmSystem
 from casroll.sim.plants import N_THETA, N_WRENCH, ParametricPlant, theta_of
 
-__all__ = ["ModelErrorEstimator", "ModelErrorNoise", "noisy_coordinates"]
+__all__ = ["IDENTIFIED_FLOOR", "ModelErrorEstimator", "ModelErrorNoise", "noisy_coordinates"]
 
 log = logging.getLogger("casroll.estimator")
 
-#: Flags of the estimator's library: ``-O1`` (the step is 375 k SX instructions; ``-O2``
-#: had not finished after 3 min of compiler CPU on a loaded machine).
-MODEL_ERROR_FLAGS = "-O1 -fno-semantic-interposition -ffp-contract=off"
+#: Flags of the estimator's library, per file: ``-O2`` for the per-period step and forces
+#: (42 k and 13 k SX instructions), ``-O1`` for the noise Jacobians (253 k, refreshed every
+#: few periods; ``-O2`` had not finished a 375 k step after 3 min of compiler CPU).
+MODEL_ERROR_FLAGS = {
+    "step": "-O2 -fno-semantic-interposition -ffp-contract=off",
+    "forces": "-O2 -fno-semantic-interposition -ffp-contract=off",
+    "noise": "-O1 -fno-semantic-interposition -ffp-contract=off",
+}
 #: Blocks of the state measured with noise (``casroll.mpc.plant.noisy``).
 _NOISY = ("X2", "Phi2", "U1", "U2", "U3", "U4")
 
@@ -80,6 +85,12 @@ def noisy_coordinates(system: TwoArmSystem) -> np.ndarray:
     return np.concatenate([np.arange(L[b].start, L[b].stop) for b in _NOISY])
 
 
+#: The identified floor of the velocity residual per component of ``nu`` [m/s, rad/s]
+#: (:class:`ModelErrorNoise`): seeds 11-13 of the short robustness scenario, 1128 periods
+#: outside the push, the maximum-likelihood fit rounded up to two digits.
+IDENTIFIED_FLOOR = (4.3e-7, 6.9e-7, 8.5e-7, 9.8e-7, 9.9e-7, 8.9e-6, 4.4e-6, 1.3e-7, 6.0e-6, 2.0e-7)
+
+
 @dataclass(frozen=True)
 class ModelErrorNoise:
     """The filter's prior and process model of the model error ``d = b + e`` (world axes).
@@ -88,8 +99,18 @@ class ModelErrorNoise:
     (30 % of a 2 kg object's weight is 5.9 N). ``bias_force_rate``, ``bias_torque_rate``:
     its random walk [N/sqrt(s), N m/sqrt(s)]. ``transient``, ``transient_torque``: the
     stationary deviation of the transient wrench [N, N m]; ``transient_time``: its
-    correlation time [s]. ``floor``: a deviation added to every velocity residual (what
-    the model's RK4 step and the true one differ by beyond ``d``).
+    correlation time [s]. ``floor``: the deviation of the velocity residual beyond what
+    the pose noise explains (2), per component of ``nu`` (10 numbers; one number: the
+    same for all), what the model's one RK4 step and the true motion over the period
+    differ by beyond ``d``.
+
+    The default ``floor`` is identified (:data:`IDENTIFIED_FLOOR`): a maximum-likelihood
+    fit of ``R = diag(a) h^2 J Sigma_x J^T diag(a) + diag(floor^2)`` to the true residuals
+    ``z - G d`` (``d`` the plant's real model-error wrench) of seeded closed loops of the
+    robustness scenario (seeds 11-13; the checks use others) gave ``a`` = 0.96-1.23 (the
+    pose-noise model holds) and floors from 1.3e-7 to 8.8e-6 m/s or rad/s per component
+    (the former single 1e-6 understated three components by 4-9x: the filtered estimate's
+    NEES was 54).
     """
 
     bias_force: float = 6.0
@@ -99,12 +120,32 @@ class ModelErrorNoise:
     transient: float = 4.0
     transient_torque: float = 0.05
     transient_time: float = 0.02
-    floor: float = 1e-6
+    floor: float | tuple = field(default_factory=lambda: IDENTIFIED_FLOOR)
 
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"ModelErrorNoise: {k} must be > 0 and finite, got {v!r}")
+            vals = v if k == "floor" and isinstance(v, (tuple, list, np.ndarray)) else (v,)
+            ok = len(vals) in (1, 10) if k == "floor" else True
+            for e in vals:
+                ok = ok and isinstance(e, (int, float)) and math.isfinite(e) and e > 0
+            if not ok:
+                what = "one number or 10 numbers, each" if k == "floor" else ""
+                raise ValueError(
+                    f"ModelErrorNoise: {k} must be {what} > 0 and finite, got {v!r}".replace(
+                        "be  >", "be >"
+                    )
+                )
+        if isinstance(self.floor, (list, np.ndarray)):
+            object.__setattr__(self, "floor", tuple(float(e) for e in self.floor))
+
+    def floor2(self, n: int) -> np.ndarray:
+        """The squared floor per velocity component (``n`` of them)."""
+        f = np.asarray(self.floor, float).ravel()
+        if f.size == 1:
+            f = np.full(n, f[0])
+        if f.size != n:
+            raise ValueError(f"ModelErrorNoise: floor has {f.size} numbers, the model's nu {n}")
+        return f**2
 
 
 @dataclass(eq=False)
@@ -124,6 +165,11 @@ class ModelErrorEstimator:
         coordinates [m along the surfaces] (``casroll.mpc.MeasurementNoise``'s).
     compiled : bool or None
         The model's functions as generated C (None: try, else CasADi's VM with a log line).
+    refresh : int
+        The noise Jacobians ``J``, ``J_l`` and the deviations ``Sigma_x`` are evaluated every
+        ``refresh`` periods (at the first :meth:`force_model` and then every ``refresh``
+        calls) and held in between: they only scale the noise, and they change with the
+        configuration, slowly; the step and the forces are evaluated every period.
     """
 
     system: TwoArmSystem
@@ -133,8 +179,14 @@ class ModelErrorEstimator:
     angle: float = 0.0
     contact: float = 0.0
     compiled: bool | None = None
+    refresh: int = 10
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.refresh, (int, np.integer)) and self.refresh >= 1):
+            raise ValueError(
+                f"ModelErrorEstimator: refresh must be a whole number of periods >= 1, "
+                f"got {self.refresh!r}"
+            )
         if not (math.isfinite(self.period) and self.period > 0):
             raise ValueError(f"ModelErrorEstimator: period must be positive, got {self.period!r}")
         for name in ("position", "angle", "contact"):
@@ -152,59 +204,78 @@ class ModelErrorEstimator:
 
     @cached_property
     def sx_functions(self) -> list[ca.Function]:
-        """``<name>_model_error_step (x, tau, theta) -> (nu_next, G, J)`` and
-        ``<name>_model_error_forces (x, tau, theta) -> (lam, Lam, J_l)`` (module
-        docstring: one RK4 step without the wrench, its wrench Jacobian ``G``, the noisy
-        coordinates' Jacobian of ``nu'``; the forces, ``d lambda / d wrench``, ``d lambda /
-        d x`` over the noisy coordinates). The mass properties are an input: one library
-        for every model mass."""
+        """``<name>_model_error_step (x, tau, theta) -> (nu_next, G)``,
+        ``<name>_model_error_forces (x, tau, theta) -> (lam, Lam)`` and
+        ``<name>_model_error_noise (x, tau, theta) -> (J, J_l)`` (module docstring): one RK4
+        step without the wrench and its wrench Jacobian ``G``; the forces and ``d lambda /
+        d wrench``; the noisy coordinates' Jacobians of ``nu'`` and of ``lambda``. The mass
+        properties are an input: one library for every model mass.
+
+        ``G`` is the RK4 weighting of the stages' input matrices, ``h/6 (B_1 + 2 B_2 + 2
+        B_3 + B_4)`` with ``B_i = d nu' / d wrench`` at the stage states: the exact
+        Jacobian of the step less its ``O(h^2)`` terms (the stages' dependence on the wrench
+        through the state), 1.8e-4 of ``|G|`` at h = 1 ms on a moving grasp (checked
+        against a central difference of the model's RK4 step), for 42 k instead of 260 k
+        SX instructions. ``J`` and ``J_l`` only scale the noise (2), (3); they are
+        refreshed every ``refresh`` periods."""
         pp, L = self.plant, self.system.layout
         x = ca.SX.sym("x", L.nx)
         tau = ca.SX.sym("tau", L.ntau)
         th = ca.SX.sym("theta", N_THETA)
         w = ca.SX.sym("wrench", N_WRENCH)
         h = self.period
-        f = pp.xdot
-        k1 = f(x, tau, th, w)
-        k2 = f(x + 0.5 * h * k1, tau, th, w)
-        k3 = f(x + 0.5 * h * k2, tau, th, w)
-        k4 = f(x + h * k3, tau, th, w)
-        xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         nu = L.x["nu"]
-        nun = xn[nu]
         zero = ca.DM.zeros(N_WRENCH)
-        G = ca.substitute(ca.jacobian(nun, w), w, zero)
-        nud = ca.substitute(k1[nu], w, zero)
-        J = ca.jacobian(nud, x)[:, self._cols.tolist()]
+        fx = pp.xdot(x, tau, th, w)
+        f0 = ca.Function("f0", [x, tau, th], [ca.substitute(fx, w, zero)])
+        B = ca.Function("B", [x, tau, th], [ca.substitute(ca.jacobian(fx[nu], w), w, zero)])
+        k1 = f0(x, tau, th)
+        x2 = x + 0.5 * h * k1
+        k2 = f0(x2, tau, th)
+        x3 = x + 0.5 * h * k2
+        k3 = f0(x3, tau, th)
+        x4 = x + h * k3
+        k4 = f0(x4, tau, th)
+        nun = (x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))[nu]
+        G = h / 6 * (B(x, tau, th) + 2 * B(x2, tau, th) + 2 * B(x3, tau, th) + B(x4, tau, th))
+        cols = self._cols.tolist()
+        J = ca.substitute(ca.jacobian(fx[nu], x)[:, cols], w, zero)
         lam = pp.contact_forces(x, tau, th, w)
         Lam = ca.substitute(ca.jacobian(lam, w), w, zero)
-        Jl = ca.substitute(ca.jacobian(lam, x)[:, self._cols.tolist()], w, zero)
+        Jl = ca.substitute(ca.jacobian(lam, x)[:, cols], w, zero)
         name = self.system.name
         step = ca.Function(
             f"{name}_model_error_step",
             [x, tau, th],
-            [ca.substitute(nun, w, zero), G, J],
+            [nun, G],
             ["x", "tau", "theta"],
-            ["nu_next", "G", "J"],
+            ["nu_next", "G"],
         )
         forces = ca.Function(
             f"{name}_model_error_forces",
             [x, tau, th],
-            [ca.substitute(lam, w, zero), Lam, Jl],
+            [ca.substitute(lam, w, zero), Lam],
             ["x", "tau", "theta"],
-            ["lam", "Lam", "J_l"],
+            ["lam", "Lam"],
         )
-        return [step, forces]
+        noise = ca.Function(
+            f"{name}_model_error_noise",
+            [x, tau, th],
+            [J, Jl],
+            ["x", "tau", "theta"],
+            ["J", "J_l"],
+        )
+        return [step, forces, noise]
 
     @cached_property
     def functions(self) -> dict:
-        """The two Functions as numpy callables (compiled when possible)."""
+        """The three Functions as numpy callables (compiled when possible)."""
         fs = self.sx_functions
         if self.compiled is not False:
             try:
                 from casroll.codegen import compile_functions
 
-                groups = {"step": [fs[0]], "forces": [fs[1]]}  # two files, in parallel
+                groups = {"step": [fs[0]], "forces": [fs[1]], "noise": [fs[2]]}  # in parallel
                 lib = compile_functions(groups, "model_error", flags=MODEL_ERROR_FLAGS)
                 return {F.name(): _direct(lib.fast(F.name()), F) for F in fs}
             except Exception as err:
@@ -225,7 +296,8 @@ class ModelErrorEstimator:
         self.s = np.zeros(2 * N_WRENCH)
         self.P = np.diag(sd**2)
         self._pending = None
-        self._sx_at = None
+        self._noise_terms = None
+        self._periods = 0
         #: ``(d, cov)`` of the period the last :meth:`observe` measured (the filtered
         #: estimate; :attr:`wrench` is the prediction for the next period).
         self.posterior: tuple[np.ndarray, np.ndarray] | None = None
@@ -254,27 +326,45 @@ class ModelErrorEstimator:
             out.append(self.contact / np.sqrt(np.maximum(np.diag(G), 1e-24)))
         return np.concatenate(out)
 
+    def noise_terms(self, x, tau) -> tuple[np.ndarray, np.ndarray]:
+        """``(J Sigma_x^(1/2), J_l Sigma_x^(1/2))`` (10 x 18, 8 x 18): the noise Jacobians
+        scaled by the deviations of the noisy coordinates, evaluated at the measured state
+        ``x`` and torques ``tau`` every ``refresh`` calls (counted here) and held in
+        between."""
+        if self._noise_terms is None or self._periods % self.refresh == 0:
+            x = np.asarray(x, float)
+            J, Jl = self._call(2, x, np.asarray(tau, float))
+            sx = self.sigma_x(x)
+            nv, nl = self.system.layout.x.size_of("nu"), Jl.size // sx.size
+            self._noise_terms = (
+                J.reshape(nv, -1, order="F") * sx,
+                Jl.reshape(nl, -1, order="F") * sx,
+            )
+        self._periods += 1
+        return self._noise_terms
+
     def after_command(self, x, tau) -> None:
         """Record the period's measured state and held torques: the next :meth:`observe`
-        compares the measured velocities with the model's prediction from them."""
-        nu_next, G, J = self._call(0, np.asarray(x, float), np.asarray(tau, float))
+        compares the measured velocities with the model's prediction from them (the noise
+        Jacobian held from the last :meth:`noise_terms`)."""
+        nu_next, G = self._call(0, np.asarray(x, float), np.asarray(tau, float))
         nv = G.size // N_WRENCH
-        self._pending = (nu_next, G.reshape(nv, N_WRENCH, order="F"), J.reshape(nv, -1, order="F"))
-        x = np.asarray(x, float)
-        last = self._sx_at
-        self._sx = last[1] if last is not None and np.array_equal(last[0], x) else self.sigma_x(x)
+        Js = self._noise_terms[0] if self._noise_terms is not None else None
+        if Js is None:
+            Js = self.noise_terms(x, tau)[0]
+        self._pending = (nu_next, G.reshape(nv, N_WRENCH, order="F"), Js)
 
     def observe(self, x) -> None:
         """The Kalman update with the measured state ``x`` one period after
         :meth:`after_command` (nothing before the first command), then the prediction."""
         if self._pending is None:
             return
-        nu_pred, G, J = self._pending
+        nu_pred, G, Js = self._pending
         self._pending = None
         nu = np.asarray(x, float)[self.system.layout.x["nu"]]
         z = nu - nu_pred
         h = self.period
-        R = (h * J * self._sx) @ (h * J * self._sx).T + self.noise.floor**2 * np.eye(len(z))
+        R = (h * Js) @ (h * Js).T + np.diag(self.noise.floor2(len(z)))
         H = np.hstack([G, G])
         S = H @ self.P @ H.T + R
         innov = z - H @ self.s
@@ -289,6 +379,49 @@ class ModelErrorEstimator:
         F, Q = self._process
         self.s = F @ self.s
         self.P = F @ self.P @ F.T + Q
+
+    def kalman_function(self) -> ca.Function:
+        """``<name>_model_error_kf (s, P, nu, nu_pred, G, J_s, floor2, f, q) -> (s_next,
+        P_next, nis, d_post, P_post)``: :meth:`observe` as a casadi Function (the Kalman
+        update with the measured velocities ``nu`` against the prediction ``nu_pred``,
+        ``G`` and the scaled noise Jacobian ``J_s`` of :meth:`after_command`, then the
+        prediction), for the compiled period (:mod:`casroll.mpc.est_step`). The noise
+        settings are inputs (:meth:`kalman_settings`: the squared floor, the diagonal of the
+        transition ``F`` and of ``Q``), so one library serves every :class:`ModelErrorNoise`;
+        ``d_post``, ``P_post`` the filtered wrench and its covariance (``posterior``),
+        ``nis`` the innovation's NIS."""
+        n, ns = N_WRENCH, 2 * N_WRENCH
+        nv = self.system.layout.x.size_of("nu")
+        nc = len(self._cols)
+        s, P = ca.SX.sym("s", ns), ca.SX.sym("P", ns, ns)
+        nu, nu_pred = ca.SX.sym("nu", nv), ca.SX.sym("nu_pred", nv)
+        G, Js = ca.SX.sym("G", nv, n), ca.SX.sym("J_s", nv, nc)
+        fl2, fd, qd = ca.SX.sym("floor2", nv), ca.SX.sym("f", ns), ca.SX.sym("q", ns)
+        h = self.period
+        R = (h * Js) @ (h * Js).T + ca.diag(fl2)
+        H = ca.horzcat(G, G)
+        S = H @ P @ H.T + R
+        innov = nu - nu_pred - H @ s
+        K = ca.solve(S, H @ P).T
+        s1 = s + K @ innov
+        IKH = ca.DM.eye(ns) - K @ H
+        P1 = IKH @ P @ IKH.T + K @ R @ K.T
+        nis = innov.T @ ca.solve(S, innov)
+        T = ca.DM(np.hstack([np.eye(n), np.eye(n)]))
+        F = ca.diag(fd)
+        return ca.Function(
+            f"{self.system.name}_model_error_kf",
+            [s, P, nu, nu_pred, G, Js, fl2, fd, qd],
+            [F @ s1, F @ P1 @ F.T + ca.diag(qd), nis, T @ s1, T @ P1 @ T.T],
+            ["s", "P", "nu", "nu_pred", "G", "J_s", "floor2", "f", "q"],
+            ["s_next", "P_next", "nis", "d_post", "P_post"],
+        )
+
+    def kalman_settings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(floor2, f, q)``: the inputs of :meth:`kalman_function` for ``noise``."""
+        F, Q = self._process
+        nv = self.system.layout.x.size_of("nu")
+        return self.noise.floor2(nv), np.diag(F).copy(), np.diag(Q).copy()
 
     # ------------------------------------------------------------------ read-outs
     @property
@@ -318,17 +451,15 @@ class ModelErrorEstimator:
         var = float(u @ self.P[:3, :3] @ u)
         return float(self.theta_model[0]) + dm, math.sqrt(var)
 
-    def force_model(self, x, tau) -> tuple[np.ndarray, np.ndarray]:
+    def force_model(self, x, tau, terms=None) -> tuple[np.ndarray, np.ndarray]:
         """``(Lam d_hat, Sigma_lam)`` at the measured state ``x`` and torques ``tau``: the
         offset of the true contact forces from the model's and the covariance (3) of the
-        force the corrected model predicts."""
-        _, Lam, Jl = self._call(1, np.asarray(x, float), np.asarray(tau, float))
+        force the corrected model predicts. ``terms``: this period's :meth:`noise_terms`
+        when already taken (else they are taken here)."""
+        _, Jls = self.noise_terms(x, tau) if terms is None else terms
+        _, Lam = self._call(1, np.asarray(x, float), np.asarray(tau, float))
         Lam = Lam.reshape(-1, N_WRENCH, order="F")
-        x = np.asarray(x, float)
-        sx = self.sigma_x(x)
-        self._sx_at = (x.copy(), sx)  # the same period's after_command reuses it
-        Jl = Jl.reshape(Lam.shape[0], -1, order="F") * sx
-        return Lam @ self.wrench, Lam @ self.wrench_cov @ Lam.T + Jl @ Jl.T
+        return Lam @ self.wrench, Lam @ self.wrench_cov @ Lam.T + Jls @ Jls.T
 
     # ------------------------------------------------------------------ truth
     def truth(self, x, tau, theta_true, wrench) -> np.ndarray:

@@ -25,13 +25,13 @@ from typing import Protocol
 
 import numpy as np
 
-from casroll.codegen.functions import law_functions
 from casroll.control.law import N_PARAMS, NY, Tracker
 from casroll.model.system import NX
-from casroll.mpc.maps import affine_maps
+from casroll.mpc.maps import parametric_affine_maps
 from casroll.mpc.plant import compiled_or_vm
 from casroll.mpc.qp import MAP_SHAPES, MpcQP
-from casroll.mpc.step import C_SOLVERS, FastStep
+from casroll.mpc.step import C_SOLVERS, FastStep, parametric_law
+from casroll.sim.plants import theta_of
 
 __all__ = [
     "Command",
@@ -150,28 +150,38 @@ def _duration(reference) -> float:
 
 @dataclass(eq=False)
 class _LawFunctions:
+    """The law, the output and (``with_maps``) the affine maps of ``tracker``'s model, with
+    the object's mass properties an input (:func:`casroll.mpc.step.parametric_law`,
+    :func:`casroll.mpc.maps.parametric_affine_maps`), called with the model's: one library
+    for every model mass (a family of model masses compiled a library per mass before, ~25
+    s each on a loaded machine)."""
+
     tracker: Tracker
     compiled: bool | None = None
     with_maps: bool = False
 
     @cached_property
+    def theta(self) -> np.ndarray:
+        return theta_of(self.tracker.system.obj_body)
+
+    @cached_property
     def fns(self) -> dict:
-        law, _ = law_functions(self.tracker)
+        law = parametric_law(self.tracker)
         out = self.tracker.output_fn
-        fs = [law, out] + ([affine_maps(self.tracker)] if self.with_maps else [])
+        fs = [law, out] + ([parametric_affine_maps(self.tracker)] if self.with_maps else [])
         tag = "mpc_law_maps" if self.with_maps else "mpc_law"
         f = compiled_or_vm(fs, tag, self.compiled)
         self._names = [F.name() for F in fs]
         return f
 
     def law(self, x, yd, yd1, yd2, p):
-        return self.fns[self._names[0]](x, yd, yd1, yd2, p)
+        return self.fns[self._names[0]](x, yd, yd1, yd2, p, self.theta)
 
     def output(self, x):
         return self.fns[self._names[1]](x)
 
     def maps(self, x):
-        return self.fns[self._names[2]](x)
+        return self.fns[self._names[2]](x, self.theta)
 
 
 @dataclass(eq=False)
@@ -240,8 +250,10 @@ class MpcController:
         ``compiled`` is not False, the QP's solver generates C and compiling works.
     estimator : ModelErrorEstimator, optional
         Online estimation of the model's error
-        (:class:`casroll.estimator.model_error.ModelErrorEstimator`). With it every period
-        runs on the Python path: the estimated force offset ``Lam d_hat`` is added to the
+        (:class:`casroll.estimator.model_error.ModelErrorEstimator`). With it a period runs
+        as one compiled C function (:mod:`casroll.mpc.est_step`; the first period and a
+        period whose QP fails the check on the Python path): the estimated force offset
+        ``Lam d_hat`` is added to the
         force maps, each force row is tightened by ``confidence`` standard deviations of
         the predicted force's error (the robust design cone), and the command is realised
         through the maps with the least squeeze that keeps the first step's rows
@@ -289,23 +301,18 @@ class MpcController:
         self._xi0 = np.zeros(NY)
         self._s_ref = 0.0  # the last accepted squeeze (the QP's regularising term)
         self.retried_steps = 0
-        if self.estimator is not None:
-            if self.fast:
-                raise ValueError(
-                    "MpcController: the model-error estimator runs on the Python path; "
-                    "use fast=None or False with an estimator"
-                )
-            if not (math.isfinite(self.confidence) and self.confidence >= 0):
-                raise ValueError(f"confidence must be finite and >= 0, got {self.confidence!r}")
+        if self.estimator is not None and not (
+            math.isfinite(self.confidence) and self.confidence >= 0
+        ):
+            raise ValueError(f"confidence must be finite and >= 0, got {self.confidence!r}")
         self._tau_prev = None
         self.estimates: list[dict] = []
 
     @cached_property
-    def _step(self) -> FastStep | None:
-        """The compiled whole period, or None (the Python path)."""
+    def _step(self):
+        """The compiled whole period (:class:`~casroll.mpc.step.FastStep`; with an estimator
+        :class:`~casroll.mpc.est_step.FastEstimatedStep`), or None (the Python path)."""
         want = self.fast
-        if self.estimator is not None:
-            return None
         if want is None:
             want = self.compiled is not False and self.qp.solver in C_SOLVERS
         if not want:
@@ -315,7 +322,12 @@ class MpcController:
                 f"MpcController(fast=True) needs a QP solver that generates C "
                 f"({', '.join(C_SOLVERS)}), got {self.qp.solver!r}"
             )
-        step = FastStep(self.qp, self.tracker)
+        if self.estimator is not None:
+            from casroll.mpc.est_step import FastEstimatedStep
+
+            step = FastEstimatedStep(self.qp, self.tracker, self.estimator, self.confidence)
+        else:
+            step = FastStep(self.qp, self.tracker)
         try:
             step.function  # noqa: B018 - compile (or load) now
         except Exception as err:
@@ -360,6 +372,8 @@ class MpcController:
         ref, event = self.source.update(t, x)
         self._ref = ref
         step = self._step
+        if self.estimator is not None:
+            return self._estimated_period(tic, t, x, dt, ref, event, step)
         if step is not None:
             R = ref.sample(t + self._horizon)
             xi = self.integral.xi if self.integral is not None else self._xi0
@@ -372,6 +386,65 @@ class MpcController:
                 return self._finish(tic, t, dt, out, R, event, solve_s)
             self._warm = None  # the Python path below, cold
         return self._python_period(tic, t, x, dt, ref, event)
+
+    def _estimated_period(self, tic, t, x, dt, ref, event, step) -> Command:
+        """A period of (d): the compiled (d) step when it exists and the filter has a
+        pending prediction (from the second period on), else the Python path; a C period
+        whose QP fails the KKT check is redone there, with the same noise terms."""
+        est = self.estimator
+        if step is None or est._pending is None or self._tau_prev is None:
+            return self._python_period(tic, t, x, dt, ref, event)
+        qp = self.qp
+        R = ref.sample(t + self._horizon)
+        xi = self.integral.xi if self.integral is not None else self._xi0
+        terms = est.noise_terms(x, self._tau_prev)
+        t0 = time.perf_counter()
+        out = step(x, R, xi, self._s_ref, self._tau_prev, terms)
+        solve_s = time.perf_counter() - t0
+        self.retried_steps += int(out["retried"])
+        if not out["ok"]:
+            self._warm = None  # the Python path below, cold
+            return self._python_period(tic, t, x, dt, ref, event, terms)
+        w = out["w"]
+        nb = NY * qp.n_blocks
+        self._s_ref = float(w[nb])
+        slack_f, slack_t = float(w[-2]), float(w[-1])
+        violated = slack_f > 1e-6 or slack_t > 1e-6
+        if violated:
+            self.infeasible_steps += 1
+            self._log_infeasible(t, slack_f, slack_t)
+        ok = bool(out["cone_ok"][0] > 0.5)
+        tau, v = out["tau"].copy(), out["v"].copy()
+        self._tau_prev = tau
+        if self.record:
+            m_hat, m_sd = est.mass()
+            self.estimates.append(
+                {
+                    "t": t,
+                    "wrench": est.wrench,
+                    "wrench_cov": est.wrench_cov,
+                    "posterior": est.posterior,
+                    "nis": est.nis[-1],
+                    "mass": m_hat,
+                    "mass_sd": m_sd,
+                    "lam_pred": out["lambda_pred"].copy(),
+                    "lam_cov": out["lam_cov"].reshape(8, 8, order="F").copy(),
+                    "tightening": out["tightening"].copy(),
+                    "squeeze": float(out["squeeze"][0]),
+                }
+            )
+        if self.integral is not None:
+            self.integral.update(dt, R[:NY, 0] - out["y"], freeze=(not ok) or violated)
+        return Command(
+            tau,
+            ok,
+            v=v,
+            qp_violated=violated,
+            qp_binding=bool(np.abs(w[:nb]).max() > 1e-9 * (1 + np.abs(v).max())),
+            replanned=event,
+            solve_s=solve_s,
+            wall_s=time.perf_counter() - tic,
+        )
 
     def _finish(self, tic, t, dt, out, R, event, solve_s) -> Command:
         """A period of the compiled step (its QP passed the KKT check)."""
@@ -411,8 +484,9 @@ class MpcController:
             )
             self._logged = True
 
-    def _python_period(self, tic, t, x, dt, ref, event) -> Command:
-        """A period on the Python path: numpy QP data, ``conic`` (with its fallback)."""
+    def _python_period(self, tic, t, x, dt, ref, event, terms=None) -> Command:
+        """A period on the Python path: numpy QP data, ``conic`` (with its fallback);
+        ``terms``: the estimator's noise terms when a compiled period already took them."""
         y, y1 = self._f.output(x)
         maps = self._f.maps(x)
         maps = [m.reshape(sh, order="F") for m, sh in zip(maps, MAP_SHAPES, strict=True)]
@@ -427,7 +501,7 @@ class MpcController:
             if tau_lin is None:  # the first period: the tracker's torques at this state
                 r0, r1, r2 = R[:NY, 0], R[NY : 2 * NY, 0], R[2 * NY :, 0]
                 tau_lin = self._f.law(x, r0, r1, r2, self.params)[0]
-            offset, cov = est.force_model(x, tau_lin)
+            offset, cov = est.force_model(x, tau_lin, terms)
             Wl, _ = qp.force_rows
             tight = self.confidence * np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Wl, cov, Wl), 0))
         res, warm = qp.solve(

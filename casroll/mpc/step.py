@@ -53,7 +53,12 @@ from casroll.codegen.functions import NAMES_IN, cse_function, law_functions, mod
 from casroll.control.law import N_PARAMS, NY, Tracker
 from casroll.control.squeeze import least_bad_squeeze
 from casroll.model.system import NX
-from casroll.mpc.maps import ParametricTracker, affine_maps, parametric_affine_maps
+from casroll.mpc.maps import (
+    MAP_OUTPUTS,
+    ParametricTracker,
+    affine_maps,
+    parametric_affine_maps,
+)
 from casroll.mpc.qp import KKT_TOL, MpcQP, kkt_residual
 from casroll.sim.plants import N_THETA, theta_of
 
@@ -119,11 +124,18 @@ def parametric_law(tracker: Tracker) -> ca.Function:
     )
 
 
-def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> ca.Function:
+def qp_data_function(
+    qp: MpcQP, tracker: Tracker, parametric: bool = False, estimated: bool = False
+) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
     the measured state ``x`` (output and affine maps included), in SX; ``parametric``: with
     the object's mass properties ``theta`` (7) and the friction coefficient ``mu`` of the
-    QP's pyramid (``qp.mu`` compiled in otherwise) the last inputs."""
+    QP's pyramid (``qp.mu`` compiled in otherwise) the last inputs; ``estimated`` (with
+    ``parametric``): then the force offset ``force_offset`` (8) and the rows' ``tightening``
+    (one per force row) as in :meth:`MpcQP.data`, and the affine maps (``lam_c, Lv, e_s,
+    tau_c, Tv, t_s``, without the offset) and the force rows ``Wl`` as further outputs."""
+    if estimated and not parametric:
+        raise ValueError("qp_data_function: estimated=True needs parametric=True")
     x = ca.SX.sym("x", NX)
     R = ca.SX.sym("R", 3 * NY, qp.N)
     xi = ca.SX.sym("xi", NY)
@@ -131,9 +143,16 @@ def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> c
     theta = ca.SX.sym("theta", N_THETA)
     mu = ca.SX.sym("mu")
     y, y1 = tracker.output_fn(x)
+    maps = None
     if parametric:
         lam_c, Lv, e_s, tau_c, Tv, t_s = parametric_affine_maps(tracker)(x, theta)
+        maps = [lam_c, Lv, e_s, tau_c, Tv, t_s]
         Wl, ubf = _rows_of_mu(qp, mu)
+        if estimated:
+            offset = ca.SX.sym("force_offset", 8)
+            tight = ca.SX.sym("tightening", Wl.shape[0])
+            lam_c = lam_c + offset
+            ubf = ca.DM(ubf) - tight
     else:
         lam_c, Lv, e_s, tau_c, Tv, t_s = affine_maps(tracker)(x)
         Wl, ubf = qp._rows
@@ -143,14 +162,21 @@ def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> c
     Cv = ca.vertcat(Wl @ Lv, Di @ Tv, -(Di @ Tv))
     cs = ca.vertcat(Wl @ e_s, Di @ t_s, -(Di @ t_s))
     c0 = ca.vertcat(Wl @ lam_c, Di @ tau_c, -(Di @ tau_c))
-    ub = np.concatenate([ubf, np.ones(24)])
-    lb = np.full(ub.size, -np.inf)
+    if estimated:
+        ub = ca.vertcat(ubf, ca.DM.ones(24))
+        lb = np.full(ub.shape[0], -np.inf)
+    else:
+        ub = np.concatenate([ubf, np.ones(24)])
+        lb = np.full(ub.size, -np.inf)
     if qp.v_max is not None:
         vm = np.array(qp.v_max)
         Cv = ca.vertcat(Cv, ca.DM.eye(NY))
         cs = ca.vertcat(cs, ca.DM.zeros(NY))
         c0 = ca.vertcat(c0, ca.DM.zeros(NY))
-        ub, lb = np.concatenate([ub, vm]), np.concatenate([lb, -vm])
+        if estimated:
+            ub, lb = ca.vertcat(ub, ca.DM(vm)), np.concatenate([lb, -vm])
+        else:
+            ub, lb = np.concatenate([ub, vm]), np.concatenate([lb, -vm])
     nf = Wl.shape[0]
     # the free response (MpcQP.free_response)
     kp, kd, ki = (ca.DM(np.array(g)) for g in (qp.kp, qp.kd, qp.ki))
@@ -174,20 +200,24 @@ def qp_data_function(qp: MpcQP, tracker: Tracker, parametric: bool = False) -> c
         sl[nf : nf + 24, 1] = -1.0
         A_rows.append(ca.horzcat(*cols, S, ca.DM(sl)))
         shift = Cv @ vfree[int(k)]
-        uba.append(ca.DM(ub) - c0 - shift)
+        uba.append((ub if estimated else ca.DM(ub)) - c0 - shift)
         lba.append(ca.DM(lb) - c0 - shift)
     A = ca.densify(ca.vertcat(*A_rows))
     g = ca.vertcat(ca.SX.zeros(NY * nb), ca.repmat(-2.0 * qp.eps_s * s_ref, ns, 1), qp.rho, qp.rho)
     outs = [g, A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
     ins, names = [x, R, xi, s_ref], ["x", "R", "xi", "s_ref"]
+    out_names = ["g", "a", "lba", "uba", "v_free0", "y", "ydot"]
     if parametric:
         ins, names = [*ins, theta, mu], [*names, "theta", "mu"]
+    if estimated:
+        ins, names = [*ins, offset, tight], [*names, "force_offset", "tightening"]
+        outs, out_names = [*outs, *maps, Wl], [*out_names, *MAP_OUTPUTS, "Wl"]
     return ca.Function(
-        f"mpc_qp_data_N{qp.N}{'_theta' if parametric else ''}",
+        f"mpc_qp_data_N{qp.N}{'_theta' if parametric else ''}{'_est' if estimated else ''}",
         ins,
         outs,
         names,
-        ["g", "a", "lba", "uba", "v_free0", "y", "ydot"],
+        out_names,
     )
 
 

@@ -396,6 +396,17 @@ def _validate(cfg: dict, tasks: tuple[str, ...]) -> None:
     for task in ("centering", "grasp_adaptation"):
         mt = cfg[task]["move_time"]
         _need(mt >= 0, f"{task}.move_time", ">= 0 [s]", mt)
+    r = cfg["task"]  # casroll simulate reorient (ocp.jobs_reorient)
+    _need(
+        len(r["rotation"]) == 4 and any(v != 0 for v in r["rotation"][:3]),
+        "task.rotation",
+        "[ax, ay, az, angle_deg]: a non-zero world axis and an angle in degrees",
+        r["rotation"],
+    )
+    for key in ("rolls", "intervals_per_roll"):
+        _need(isinstance(r[key], int) and r[key] >= 1, f"task.{key}", "an integer >= 1", r[key])
+    for key in ("speed", "dt"):
+        _need(r[key] > 0, f"task.{key}", "positive", r[key])
     check_mpc_values(cfg["mpc"])
     check_mujoco_values(cfg["mujoco"])
 

@@ -1,0 +1,209 @@
+"""Benchmark of row (d)'s control period against row (c)'s, interleaved in one run.
+
+The robustness scenario's short closed loop (the tuned model mass, 1.2 s, the push at
+0.5 s, measurement noise, no re-planning: the re-plans are the same for (c) and (d) and
+timed in ``bench_mpc.py --replan-only``) runs in the order (c), (d), (c), (d), ... on the
+true plant, the periods through the compiled steps: (c) ``casroll.mpc.step.FastStep``, (d)
+``casroll.mpc.est_step.FastEstimatedStep`` (the model-error filter, the robust cone, the
+QP and the least squeeze in one C function) plus the estimator's noise Jacobians (C, every
+``refresh`` periods). Prints one table, per control period, median / 90th percentile /
+max, wall and CPU time of this process:
+
+* the controller's whole period from Python (``Episode.wall_s`` /
+  ``controller_cpu_s``: measurement check, reference, the C calls, the bookkeeping);
+* the C calls alone: the step's ``Function.buffer()`` trigger(s) of the period, and for
+  (d) also the noise Jacobians' call in the periods that refresh them (timed inside the
+  loop, where the code and data are cold between periods, not back to back);
+* each step's C call back to back (``--hot`` times, (c) and (d) alternating; the code and
+  data hot in the caches: the floor of the in-loop numbers);
+* (d) on the Python path, once, for the ratio (numpy filter and QP data, ``conic``).
+
+Run: ``python3 benchmarks/bench_mpc_est.py [--repeats 2] [--duration 1.2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+class Clock:
+    """Wall and CPU time of the wrapped calls, summed per control period."""
+
+    def __init__(self) -> None:
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+        self._w = self._c = 0.0
+
+    def wrap(self, fn):
+        def timed(*a, **k):
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                self._w += time.perf_counter() - t0
+                self._c += time.process_time() - c0
+
+        return timed
+
+    def close_period(self) -> None:
+        self.wall.append(self._w)
+        self.cpu.append(self._c)
+        self._w = self._c = 0.0
+
+
+def setup(seed: int = 1):
+    from casroll.control.law import Tracker
+    from casroll.mpc import TruePlant
+    from ocp.compare import plan_reference
+    from ocp.robustness import Scenario, _scenario_problem, problem_output
+    from ocp.solve import GraspPlanner
+
+    sc = Scenario(T=1.2, move_time=1.0, push_start=0.5, replan=False, seed=seed)
+    model, true_body, problem = _scenario_problem(sc)
+    plan = GraspPlanner(problem, quiet=True).solve()
+    ref = plan_reference(plan, model, dt=sc.control_period)
+    tracker = Tracker(model, problem_output())
+    plant = TruePlant(model, sc.control_period, body=true_body)
+    return sc, problem, plan, ref, tracker, plant
+
+
+def instrumented(env, name: str, fast: bool = True):
+    """The scenario's controller ``name`` with its C calls timed (a :class:`Clock`)."""
+    from ocp.robustness import scenario_controller
+
+    sc, problem, plan, ref, tracker, _ = env
+    ctrl, _, _ = scenario_controller(sc, name, tracker, ref, problem, plan)
+    ctrl.fast = fast
+    clock = Clock()
+    if not fast:
+        return ctrl, clock
+    step = ctrl._step
+    buf, trigger, names = step._buf
+    step.__dict__["_buf"] = (buf, clock.wrap(trigger), names)
+    if ctrl.estimator is not None:
+        est = ctrl.estimator
+        fns = est.functions
+        noise = est.sx_functions[2].name()
+        fns[noise] = clock.wrap(fns[noise])
+    call = ctrl.__call__
+
+    def period(*a, **k):
+        try:
+            return call(*a, **k)
+        finally:
+            clock.close_period()
+
+    ctrl.__dict__["_period"] = period
+    return ctrl, clock
+
+
+class _Timed:
+    """A controller whose calls close the clock's period (``run_episode`` calls ``ctrl``)."""
+
+    def __init__(self, ctrl) -> None:
+        self.ctrl = ctrl
+
+    def __getattr__(self, k):
+        return getattr(self.ctrl, k)
+
+    def __call__(self, *a, **k):
+        return self.ctrl.__dict__["_period"](*a, **k)
+
+
+def row(label: str, wall, cpu) -> str:
+    w, c = np.array(wall) * 1e3, np.array(cpu) * 1e3
+    q = (
+        np.median(w),
+        np.percentile(w, 90),
+        w.max(),
+        np.median(c),
+        np.percentile(c, 90),
+        c.max(),
+    )
+    return f"| {label} | " + " | ".join(f"{v:.3f}" for v in q) + " |"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=2, help="(c), (d) pairs, interleaved")
+    ap.add_argument("--duration", type=float, default=1.2, help="episode length [s]")
+    ap.add_argument("--hot", type=int, default=2000, help="back-to-back C calls of each step")
+    args = ap.parse_args(argv)
+    from casroll.mpc import MeasurementNoise, Push, run_episode
+    from ocp.robustness import ESTIMATED
+
+    env = setup()
+    sc, _, plan, _, _, plant = env
+    push = Push(sc.push_force, sc.push_start, sc.push_duration)
+    res: dict[str, dict] = {}
+    last: dict[str, object] = {}
+    order = [("mpc+replan", "(c) MPC, compiled step"), (ESTIMATED, "(d) MPC + estimator, compiled")]
+    for _ in range(args.repeats):
+        for name, label in order:
+            ctrl, clock = instrumented(env, name)
+            noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
+            ep = run_episode(_Timed(ctrl), plant, plan.X[0], args.duration, push=push, noise=noise)
+            r = res.setdefault(label, {"all_w": [], "all_c": [], "c_w": [], "c_c": [], "rows": []})
+            r["all_w"] += list(ep.wall_s[1:])
+            r["all_c"] += list(ep.meta["controller_cpu_s"][1:])
+            r["c_w"] += clock.wall[1:]
+            r["c_c"] += clock.cpu[1:]
+            r["rows"].append(ep.summary(sc.mu_true, plan.X[-1, ctrl.tracker.system.layout.x["X2"]]))
+            last[label] = ctrl._step._buf[1]
+    # the C calls back to back, (c) and (d) alternating, from the episodes' last inputs
+    hot = {label: ([], []) for label in last}
+    for _ in range(args.hot):
+        for label, trig in last.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            trig()
+            hot[label][0].append(time.perf_counter() - t0)
+            hot[label][1].append(time.process_time() - c0)
+    ctrl, _ = instrumented(env, ESTIMATED, fast=False)
+    noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
+    ep = run_episode(ctrl, plant, plan.X[0], min(args.duration, 0.3), push=push, noise=noise)
+    py = (ep.wall_s[1:], ep.meta["controller_cpu_s"][1:])
+
+    load = os.getloadavg()
+    print(
+        f"\nbench_mpc_est: {cpu_model()}, {os.cpu_count()} CPUs, load average "
+        f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}; {args.repeats} interleaved "
+        f"(c), (d) pairs of {args.duration:g} s at 1 kHz; ms per control period"
+    )
+    print("| path | wall median | wall p90 | wall max | CPU median | CPU p90 | CPU max |")
+    print("|---|---|---|---|---|---|---|")
+    for label, r in res.items():
+        print(row(f"{label}: period from Python, all in", r["all_w"], r["all_c"]))
+        print(row(f"{label}: its C calls alone", r["c_w"], r["c_c"]))
+    for label, (w, c) in hot.items():
+        print(row(f"{label}: its step's C call back to back ({args.hot}x)", w, c))
+    print(row("(d) on the Python path, all in (0.3 s)", *py))
+    for label, r in res.items():
+        for s in r["rows"]:
+            print(
+                f"{label}: slip {s['slip']}, least margin {s['min_cone_margin_N']:+.3f} N, "
+                f"final error {s['final_object_error_mm']:.3f} mm, QP binding "
+                f"{s['qp_binding_periods']} periods"
+            )
+
+
+if __name__ == "__main__":
+    main()
