@@ -43,7 +43,7 @@ from casroll.base.version import __version__
 from casroll.codegen.manifest import canonical, sha256
 from casroll.codegen.paths import cache_root
 
-__all__ = ["ENV", "JOBS", "build", "marker_path", "prebuild"]
+__all__ = ["ENV", "JOBS", "JOIN_S", "build", "marker_path", "prebuild"]
 
 log = logging.getLogger(__name__)
 
