@@ -325,7 +325,7 @@ class ArmsWindow(ReducedWindow):
             arm = system.arms[k]
             thk = x[Lx[f"arm{k + 1}"]]
             v = ca.jtimes(pa, zr, zdot)
-            w = 2.0 * _vee_skew(ca.jtimes(Ra, zr, zdot) @ Ra.T)  # vee(R' R^T)
+            w = _vee_skew(ca.jtimes(Ra, zr, zdot) @ Ra.T)  # vee(R' R^T): R' R^T is skew
             V = ca.vertcat(v, w)
             J = arm.jacobian(thk)
             thd = ca.solve(J, V)
@@ -441,6 +441,9 @@ class ArmsWindow(ReducedWindow):
         name = re.sub(r"\W", "_", f"{pl.problem.system.name}_plan_arms")
         evaluation = "vm" if self.evaluation == "vm" or pl.evaluation == "vm" else "compiled"
         functions, mode, _ = evaluated_blocks(self.transcription.blocks, name, evaluation, pl.quiet)
+        # The planner's read-out (the plan's torques, the reference, the tail's rates)
+        # follows this NLP's mode: the full window's blocks need not be built for it.
+        pl.__dict__.setdefault("_evaluation_used", mode)
         return self.transcription.nlp(pl.problem.T, pl.n_p, functions), mode
 
     def setup(self) -> float:
@@ -517,7 +520,7 @@ class ArmsWindow(ReducedWindow):
         out = np.zeros(full.n_var)
         out[self.var_index] = np.asarray(V, float)
         X, Xc, W = full.unpack(out)
-        X[self.arm_states, 0] = x_init[self.arm_states]
+        X[self.arm_states, 0] = x_init[self.arm_states]  # index-ok: node 0 (a time index)
         worst = float(np.abs(np.array(self._contact_residuals(Xc))).max())
         if not worst <= CONTACT_TOL:
             raise RuntimeError(
