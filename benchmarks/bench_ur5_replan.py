@@ -60,7 +60,7 @@ def main(argv=None) -> None:
         system, shift=0.2, move_time=2.0, T=3.0, N=20, edge_margin=0.0
     )
     t0, c0 = time.perf_counter(), time.process_time()
-    plan = GraspPlanner(problem, quiet=True).solve()
+    plan = GraspPlanner(problem, quiet=True, evaluation="vm").solve()  # not measured
     rows.append(
         (
             f"offline plan N=20 ({plan.meta['status']})",
