@@ -11,14 +11,17 @@ pieces, the flags and the compiler) and returns Functions of the same signatures
 (``casadi.external``, or an MX Function stacking the pieces' externals), which
 :meth:`~ocp.collocation.Transcription.derivatives` takes in place of the SX ones.
 
-A UR5 pair's blocks (1.1M SX instructions, 25 MB of C) took about 110 s of gcc CPU as
-four files at ``-O1`` (measured on an idle machine: Jacobian 40 s, Hessian 65 s,
-interval 6 s), the Hessian's file alone longer than the rest; two processes could not
-share it. Now the Hessian is compiled as 3 pieces at ``-O1`` and the Jacobian at ``-Og``
-(half its CPU time, nearly as fast), so the estimated gcc CPU is about 95 s, about 50 s
-per process on two cores. ``benchmarks/bench_planner_compile.py`` builds both with an
-empty cache and times their calls; the build log states the measured wall time, compiler
-CPU time, files and processes.
+A UR5 pair's blocks took about 110 s of gcc CPU as four files at ``-O1`` (1.1M SX
+instructions then; measured on an idle machine: Jacobian 40 s, Hessian 65 s, interval
+6 s), the Hessian's file alone longer than the rest, so two processes could not share
+it. Now the Hessian is compiled as pieces at ``-O1`` and the Jacobian at ``-Og``:
+``benchmarks/bench_planner_compile.py`` (empty temporary cache, AMD EPYC, 2 CPUs shared
+with other jobs at load 15-25) measured for a UR5 pair's 0.88M instructions 5 files, 81 s
+of compiler CPU in two processes (about 41 s each: the wall time on two idle cores, plus
+3-5 s of code generation, which took 57 s of this process at that load), and mapped calls
+over N = 20 of 7.1 ms (Jacobian) and 18.1 ms (Hessian) of CPU against 37 and 50 ms in the
+SX VM, equal to it to round-off. The build log states the measured wall time, compiler
+CPU time, files, processes and flags.
 
 Only these per-interval Functions are compiled, never the expanded NLP (at N = 20 that was
 174 MB of C that gcc did not finish in 25 min): the C (5 MB for the paper's model, Radau
