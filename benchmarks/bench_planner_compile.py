@@ -142,8 +142,8 @@ def main(argv=None) -> None:
                 )
         # One cold solve each way (the compiled planner loads the default build).
         os.environ["CASROLL_CACHE"] = str(Path(tmp) / "cache-default")
-        cp = GraspPlanner(problem, quiet=True, evaluation="auto")
-        for tag, pl in (("compiled (auto)", cp), ("vm", vm)):
+        cp = GraspPlanner(problem, quiet=True, evaluation="compiled")
+        for tag, pl in (("compiled", cp), ("vm", vm)):
             pl.setup()
             c, t = time.process_time(), time.perf_counter()
             plan = pl.solve()
