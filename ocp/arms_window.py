@@ -31,7 +31,7 @@ rows are each arm's recursive Newton-Euler along the effector motion plus its Ja
 transpose times its wrench (:attr:`ArmsWindow.arm_torques`, the planner's torques by
 another formulation), differentiated apart from the other rows
 (``Transcription(split_end_jacobian=True)``). A UR5 pair's per-interval blocks have
-0.24 million SX instructions (the Jacobian 0.17 million), compiled once (about 4 min of
+0.20 million SX instructions (the full window's 0.60 million), compiled once (4-10 min of
 gcc on a loaded 2-core machine) and cached; measured re-plan times are in
 ``benchmarks/bench_ur5_replan.py``.
 
@@ -80,9 +80,9 @@ FK_ROWS = ("position x", "position y", "position z", "orientation x", "orientati
 #: The window's initial joint angles must place the effectors on the contacts to this
 #: [m, rad] (the consistent initial state's IK).
 INIT_TOL = 1e-6
-#: Newton's method on the FK rows (:meth:`ArmsWindow.consistent`): steps and tolerance
-#: [m, rad] on every row.
+#: Newton's method on the FK rows (:meth:`ArmsWindow.consistent`): at most this many steps.
 NEWTON_STEPS = 8
+#: ... until every FK row is within this [m, rad].
 NEWTON_TOL = 1e-12
 #: Contact residuals (gap [m], normals, psi) of every expanded state at most this
 #: (``TwoArmSystem.residuals``, another formulation than the FK rows).
