@@ -373,7 +373,7 @@ class Replanner:
         """Build the window NLP and its solvers now (else at the first re-plan) [s]."""
         tic = time.perf_counter()
         pl = self.planner
-        if type(self.window_nlp) is ReducedWindow:  # the full window is not solved: its
+        if isinstance(self.window_nlp, ReducedWindow):  # ArmsWindow too; the full window: its
             pl._x_bounds_base, pl._parameters, pl._default_guess  # noqa: B018 - blocks are
         else:  # not compiled (12 s of compiler CPU on a cold cache, the paper's model)
             pl.setup()

@@ -117,10 +117,11 @@ def test_cli_mpc_bad_input(tmp_path):
     ):
         assert main(["mpc", "-q", "--out", str(out), "--set", bad]) == 2
         assert not out.exists()
-    # the reduced window insisted on for arms without closed-form coordinates: refused
-    # before any planning (URDF arms need casroll[urdf], part of the test extra)
+    # the reduced window insisted on for a redundant arm (the Panda: neither closed-form
+    # coordinates nor the arms' window, ocp.arms_window): refused before any planning
+    # (URDF arms need casroll[urdf], part of the test extra)
     pytest.importorskip("adam")
-    sets = ["--set", "model.arms=ur5", "--set", "mpc.replan_reduced=on"]
+    sets = ["--set", "model.arms=panda", "--set", "mpc.replan_reduced=on"]
     assert main(["mpc", "-q", "--out", str(out), *sets]) == 2
     assert not out.exists()
 
