@@ -20,8 +20,12 @@ with other jobs at load 15-25) measured for a UR5 pair's 0.88M instructions 5 fi
 of compiler CPU in two processes (about 41 s each: the wall time on two idle cores, plus
 3-5 s of code generation, which took 57 s of this process at that load), and mapped calls
 over N = 20 of 7.1 ms (Jacobian) and 18.1 ms (Hessian) of CPU against 37 and 50 ms in the
-SX VM, equal to it to round-off. The build log states the measured wall time, compiler
-CPU time, files, processes and flags.
+SX VM, equal to it to round-off. A second run at load 7-14: 200 s wall, 73 s of compiler
+CPU, 7.7 s of code generation; Jacobian 9.9 ms, Hessian 48 ms (the VM 37 and 50 ms: the
+Hessian pieces' speed varied 18-48 ms between the runs, not settled); a cold plan at
+N = 20 took 1.30 s of CPU compiled against 2.04 s in the VM (15 iterations, the same cost
+1.59390438 both ways). The build log states the measured wall time, compiler CPU time,
+files, processes and flags.
 
 Only these per-interval Functions are compiled, never the expanded NLP (at N = 20 that was
 174 MB of C that gcc did not finish in 25 min): the C (5 MB for the paper's model, Radau
