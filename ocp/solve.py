@@ -346,7 +346,8 @@ class GraspPlanner(NlpBounds, PlanReading):
     @cached_property
     def _nlp(self) -> dict:
         """The NLP and its derivative Functions (assembled from the per-interval ones)."""
-        return self.transcription.nlp(self.problem.T, self.n_p, self.blocks)
+        base = self.transcription.nlp(self.problem.T, self.n_p, self.blocks)
+        return single_time_nlp(self, base)  # the user's terms at one time (ocp.terms)
 
     def _options(self, warm: bool, callback, derivatives: dict | None = None) -> dict:
         """nlpsol options of a cold or warm solve; ``derivatives`` replaces the NLP's
