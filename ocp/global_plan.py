@@ -28,8 +28,9 @@ part of effector 2's follows: five independent rows, not six).
 
 **Unit quaternions**: ``|Q|^2 = 1`` is imposed at the first node only (the initial state);
 the flow keeps it (``Q' . Q = 0``) and the collocation polynomial keeps it to its
-truncation error, which :func:`ocp.jobs_reorient.planner_unit_drift` reports. No projection is needed
-because ``R(Q)`` is exact at any scale (:func:`~casroll.model.attitude.quat_rotation`):
+truncation error, which :func:`ocp.jobs_reorient.planner_unit_drift` reports. No projection
+is needed because ``R(Q)`` is exact at any scale
+(:func:`~casroll.model.attitude.quat_rotation`):
 a drifted ``Q`` is still an exact attitude. Imposing ``|Q| = 1`` at every point as well
 would duplicate a condition the defects already hold (a rank-deficient Jacobian).
 
@@ -618,8 +619,8 @@ class GlobalPlanner:
         return out
 
     def guess_states(self, times) -> np.ndarray:
-        """:meth:`GlobalPlanner.guess_state` at ``times`` (any order), continuous in time: the object's
-        quaternion on one sheet (``Q`` and ``-Q`` are one attitude), ``v`` and ``psi``
+        """:meth:`GlobalPlanner.guess_state` at ``times`` (any order), continuous in time: the
+        object's quaternion on one sheet (``Q`` and ``-Q`` are one attitude), ``v`` and ``psi``
         unwrapped."""
         times = np.asarray(times, float)
         order = np.argsort(times, kind="stable")

@@ -84,7 +84,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     # casroll simulate reorient: the ball turned by rolling alone between the plates
     # (ocp.global_plan; docs/global_motion.md), planned over the quaternion system, tracked
     "task": {
-        "rotation": [0.0, 1.0, 0.0, 180.0],  # world axis [x, y, z] and angle [deg]; y: the plates' normal
+        # world axis [x, y, z] and angle [deg]; y is the plates' normal
+        "rotation": [0.0, 1.0, 0.0, 180.0],
         "rolls": 8,  # straight rolls of the plan's first guess
         "speed": 1.5,  # rad/s, the guess' rolling speed (sets the horizon)
         "seed": 0,  # of the guess' random starts
