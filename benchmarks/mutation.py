@@ -159,8 +159,8 @@ FAULTS = [
     Fault(
         "chunk-checks-last-state",
         ("casroll/sim/simulator.py", "casroll/simulate/*.py"),
-        "self.checks.check(Xc[:, :m], steps * h, x)",
-        "self.checks.check(Xc[:, m - 1 : m], steps[-1:] * h, Xc[:, m - 2])",
+        "self.checks.check(X, steps * self.h, self.prev, ends)",
+        "self.checks.check(X[:, ends], steps[ends] * self.h, self.prev, np.arange(len(ends)))",
         ("tests/test_simulate.py", "-k", "pole"),
         "singularity check applied only to the last state of each chunk",
     ),
@@ -307,7 +307,7 @@ FAULTS = [
     ),
     Fault(
         "lean-S1dot-misses-U",
-        ("casroll/control/law.py", "casroll/control/*.py"),
+        ("casroll/control/law.py",),
         "qdd0 = ca.jtimes(qdot, x, ca.vertcat(qdot, Udot, nud0))",
         "qdd0 = ca.jtimes(qdot, ca.vertcat(x[0:18], x[28:38]), ca.vertcat(qdot, nud0))",
         ("tests/test_law_arith.py", "-k", "generalised"),
@@ -682,8 +682,10 @@ FAULTS = [
     Fault(
         "mpc-fast-step-integrates-through-violation",
         ("casroll/mpc/control.py",),
-        "freeze=(not ok) or violated)",
-        "freeze=not ok)",
+        'ok = bool(out["cone_ok"][0] > 0.5)\n        if self.integral is not None:\n'
+        '            self.integral.update(dt, R[:NY, 0] - out["y"], freeze=(not ok) or violated)',
+        'ok = bool(out["cone_ok"][0] > 0.5)\n        if self.integral is not None:\n'
+        '            self.integral.update(dt, R[:NY, 0] - out["y"], freeze=not ok)',
         ("tests/test_trust2_mpc_integral.py",),
         "compiled MPC step: the integral winds up through an infeasible QP",
     ),
@@ -698,8 +700,10 @@ FAULTS = [
     Fault(
         "mpc-fast-step-integral-error-sign",
         ("casroll/mpc/control.py",),
-        'self.integral.update(dt, R[:NY, 0] - out["y"]',
-        'self.integral.update(dt, out["y"] - R[:NY, 0]',
+        'ok = bool(out["cone_ok"][0] > 0.5)\n        if self.integral is not None:\n'
+        '            self.integral.update(dt, R[:NY, 0] - out["y"]',
+        'ok = bool(out["cone_ok"][0] > 0.5)\n        if self.integral is not None:\n'
+        '            self.integral.update(dt, out["y"] - R[:NY, 0]',
         ("tests/test_trust2_mpc_integral.py",),
         "compiled MPC step: the integral of y - r instead of r - y",
     ),

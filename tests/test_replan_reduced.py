@@ -95,9 +95,12 @@ def test_the_reduced_window_builds_no_full_window_blocks(setup):
     """Solved as the reduced NLP, the window's planner reads its plans (torques, the
     reference) in the reduced NLP's evaluation mode: the full window's per-interval
     Functions are never built (on a cold cache, 12 s of compiler CPU for the paper's model)."""
-    _, _, full, red = setup
+    _, plan, full, red = setup
     red.setup()
-    assert red.last is not None  # re-planned above
+    for r in (full, red):  # no earlier test may have re-planned in this process (xdist)
+        if r.last is None:
+            r.replan(0.05, plan.state([0.05])[0])
+    assert red.last is not None
     assert "blocks" not in red.planner.__dict__
     assert red.planner.evaluation_used == red.window_nlp.evaluation_used
     assert red.last.meta["evaluation"] == red.window_nlp.evaluation_used
