@@ -72,3 +72,26 @@ def test_resume_without_rows_is_refused(tmp_path, stand_in, capsys):
     assert fam.main([str(FAMILY), "--out", str(out), "--resume"]) == 2
     assert "nothing to continue" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_report_of_rows_from_fewer_controllers(tmp_path, stand_in, capsys):
+    """``--report`` on the rows of a family run with ``--controllers`` a subset: without the
+    same subset no draw is whole, which is one line and exit 2 (it was a matplotlib
+    traceback); with it, the summary counts exactly the draws that ran, and runs nothing."""
+    calls, _ = stand_in
+    spec = fam.load_family(FAMILY)
+    common = {"min_cone_margin_N": 1.0, "min_normal_force_N": 5.0, "status": "ok"}
+    common |= {"final_object_error_mm": 0.1, "success": True}
+    common |= {"draw_wall_s": 0.0, "draw_cpu_s": 0.0}
+    rows = [{"run": k, **fam.draw(spec, k), "controller": "tracker", **common} for k in (0, 2)]
+    part = tmp_path / "part"
+    part.mkdir()
+    (part / fam.PARTIAL).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert fam.main([str(FAMILY), "--out", str(part), "--report"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--controllers" in err[0] and "no draw" in err[0]
+    assert fam.main([str(FAMILY), "--out", str(part), "--report", "--controllers", "tracker"]) == 0
+    assert calls == []
+    summary = json.loads((part / "summary.json").read_text())
+    assert summary["controllers"]["tracker"]["n"] == 2
+    assert (part / fam.PARTIAL).exists()  # kept for --resume

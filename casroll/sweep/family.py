@@ -564,7 +564,10 @@ def plot_family(summary: dict, path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = list(summary["controllers"])
+    # a controller with no finished draw (a family stopped early, --report) has no panel
+    names = [n for n, c in summary["controllers"].items() if c["n"]] or list(
+        summary["controllers"]
+    )[:1]
     a, b = summary["map"]["axes"]
     ca, cb = summary["map"]["cells"]
     fig, axes = plt.subplots(
@@ -659,6 +662,13 @@ def main(argv: list[str] | None = None) -> int:
         count[r["run"]] = count.get(r["run"], 0) + 1
     kept = [r for r in kept if count[r["run"]] == len(spec.controllers)]  # whole draws only
     finished = {r["run"] for r in kept}
+    if args.report and not kept:
+        print(
+            f"error: --report: no draw in {partial} has a row of each of the controllers "
+            f"{', '.join(spec.controllers)}; pass --controllers as the run was started",
+            file=sys.stderr,
+        )
+        return 2
     idx = [k for k in idx if k not in finished and not args.report]
     done = []
     out.mkdir(parents=True, exist_ok=True)
