@@ -417,21 +417,13 @@ class MpcController:
         tau, v = out["tau"].copy(), out["v"].copy()
         self._tau_prev = tau
         if self.record:
-            m_hat, m_sd = est.mass()
-            self.estimates.append(
-                {
-                    "t": t,
-                    "wrench": est.wrench,
-                    "wrench_cov": est.wrench_cov,
-                    "posterior": est.posterior,
-                    "nis": est.nis[-1],
-                    "mass": m_hat,
-                    "mass_sd": m_sd,
-                    "lam_pred": out["lambda_pred"].copy(),
-                    "lam_cov": out["lam_cov"].reshape(8, 8, order="F").copy(),
-                    "tightening": out["tightening"].copy(),
-                    "squeeze": float(out["squeeze"][0]),
-                }
+            self._record_estimate(
+                t,
+                est,
+                out["lambda_pred"].copy(),
+                out["lam_cov"].reshape(8, 8, order="F").copy(),
+                out["tightening"].copy(),
+                float(out["squeeze"][0]),
             )
         if self.integral is not None:
             self.integral.update(dt, R[:NY, 0] - out["y"], freeze=(not ok) or violated)
@@ -444,6 +436,26 @@ class MpcController:
             replanned=event,
             solve_s=solve_s,
             wall_s=time.perf_counter() - tic,
+        )
+
+    def _record_estimate(self, t, est, lam_pred, lam_cov, tightening, squeeze) -> None:
+        """One period's estimator read-out in ``self.estimates`` (either path of row (d))."""
+        m_hat, m_sd = est.mass()
+        self.estimates.append(
+            {
+                "t": t,
+                "wrench": est.wrench,
+                "wrench_cov": est.wrench_cov,
+                # the filtered d of the previous period (None in the first)
+                "posterior": est.posterior,
+                "nis": est.nis[-1] if est.nis else None,
+                "mass": m_hat,
+                "mass_sd": m_sd,
+                "lam_pred": lam_pred,
+                "lam_cov": lam_cov,
+                "tightening": tightening,
+                "squeeze": squeeze,
+            }
         )
 
     def _finish(self, tic, t, dt, out, R, event, solve_s) -> Command:
@@ -548,23 +560,7 @@ class MpcController:
             self._tau_prev = tau
             if self.record:
                 lam_pred = lam_c.ravel() + Lv @ v + s_used * e_s.ravel() + offset
-                m_hat, m_sd = est.mass()
-                self.estimates.append(
-                    {
-                        "t": t,
-                        "wrench": est.wrench,
-                        "wrench_cov": est.wrench_cov,
-                        # the filtered d of the previous period (None in the first)
-                        "posterior": est.posterior,
-                        "nis": est.nis[-1] if est.nis else None,
-                        "mass": m_hat,
-                        "mass_sd": m_sd,
-                        "lam_pred": lam_pred,
-                        "lam_cov": cov,
-                        "tightening": tight,
-                        "squeeze": s_used,
-                    }
-                )
+                self._record_estimate(t, est, lam_pred, cov, tight, s_used)
         if self.integral is not None:
             self.integral.update(dt, r0 - y, freeze=(not ok) or res.violated or failed)
         return Command(
