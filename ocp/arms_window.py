@@ -59,7 +59,6 @@ from casroll.model.contact import c2_R_c1
 from casroll.model.layout import LAMBDA
 from casroll.model.rigid import rot_rpy
 
-from .collocation import Transcription
 from .compiled import evaluated_blocks
 from .reduced import PIVOT_ORDERS, ReducedWindow, reducible
 
@@ -348,18 +347,8 @@ class ArmsWindow(ReducedWindow):
             ["tau"],
         )
 
-    @cached_property
-    def transcription(self) -> Transcription:
-        full = self.planner.transcription
-        return Transcription(
-            self.point,
-            full.N,
-            full.collocation,
-            full.parallelization,
-            no_curvature_end=full.no_curvature_end,
-            share_nodes=full.share_nodes,
-            split_end_jacobian=True,  # the torque rows' reverse sweeps (module docstring)
-        )
+    #: the torque rows' Jacobian differentiated apart (their reverse sweeps: module docstring)
+    split_end_jacobian = True
 
     # ------------------------------------------------------------------ index maps
     @cached_property

@@ -211,6 +211,10 @@ class ReducedWindow:
             ["res", "L", "g", "tau"],
         )
 
+    #: the window transcription's ``split_end_jacobian`` (the rows at the interval end
+    #: differentiated apart); off here
+    split_end_jacobian = False
+
     @cached_property
     def transcription(self) -> Transcription:
         full = self.planner.transcription
@@ -221,6 +225,7 @@ class ReducedWindow:
             full.parallelization,
             no_curvature_end=full.no_curvature_end,
             share_nodes=full.share_nodes,
+            split_end_jacobian=self.split_end_jacobian,
         )
 
     # ------------------------------------------------------------------ index maps
