@@ -79,6 +79,7 @@ from .collocation import Collocation, Transcription
 from .compiled import evaluated_blocks
 from .diagnostics import PlanError
 from .plan import Plan
+from .solve import ipopt_options
 
 __all__ = [
     "GlobalPlanProblem",
@@ -756,17 +757,7 @@ class GlobalPlanner:
         tr = self.transcription
         tic = time.perf_counter()
         nlp = tr.nlp(self.T, len(P_NAMES), self.blocks)
-        ip = {
-            "max_iter": self.max_iter,
-            "tol": self.tol,
-            "constr_mult_init_max": 0.0,
-            "mumps_pivot_order": 5,
-            "mumps_permuting_scaling": 0,
-            "mumps_pivtol": 1e-4,
-            "acceptable_iter": self.max_iter + 1,
-            "print_level": 0,
-            "sb": "yes",
-        }
+        ip = ipopt_options(self.max_iter, self.tol)
         ip.update(self.ipopt_options)
         opts = {"ipopt": ip, "print_time": False, "no_nlp_grad": True, **nlp["derivatives"]}
         opts.update(calc_f=False, calc_g=False, calc_lam_x=False, calc_lam_p=False)

@@ -108,7 +108,7 @@ from .problem import GraspPlanProblem
 from .solution import PlanReading
 from .terms import single_time_nlp, term_rows, terms_function
 
-__all__ = ["NW", "GraspPlanner", "PlanError", "solve"]
+__all__ = ["NW", "GraspPlanner", "PlanError", "ipopt_options", "solve"]
 
 log = logging.getLogger("ocp.solve")  # the same logger under either import name
 
@@ -353,17 +353,7 @@ class GraspPlanner(NlpBounds, PlanReading):
         """nlpsol options of a cold or warm solve; ``derivatives`` replaces the NLP's
         derivative Functions (those of another transcription of the same problem:
         :class:`ocp.reduced.ReducedWindow`)."""
-        ip = {
-            "max_iter": self.max_iter,
-            "tol": self.tol,
-            "constr_mult_init_max": 0.0,
-            "mumps_pivot_order": 5,
-            "mumps_permuting_scaling": 0,
-            "mumps_pivtol": 1e-4,
-            "acceptable_iter": self.max_iter + 1,
-            "print_level": 0,
-            "sb": "yes",
-        }
+        ip = ipopt_options(self.max_iter, self.tol)
         if warm:
             ip.update(
                 {
@@ -564,6 +554,23 @@ class GraspPlanner(NlpBounds, PlanReading):
                     "path's start: give a state on the path (or a problem with another path)"
                 )
         return x0
+
+
+def ipopt_options(max_iter: int, tol: float) -> dict:
+    """The planners' IPOPT options of a cold solve: no initial constraint multipliers,
+    MUMPS with AMF ordering, no permuting scaling and pivtol 1e-4, no acceptable-level stop
+    before ``max_iter``, silent."""
+    return {
+        "max_iter": max_iter,
+        "tol": tol,
+        "constr_mult_init_max": 0.0,
+        "mumps_pivot_order": 5,
+        "mumps_permuting_scaling": 0,
+        "mumps_pivtol": 1e-4,
+        "acceptable_iter": max_iter + 1,
+        "print_level": 0,
+        "sb": "yes",
+    }
 
 
 def solve(
