@@ -14,6 +14,8 @@ draw without the push holds under the MPC with the model-error estimator.
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -227,3 +229,88 @@ def test_report_summarizes_the_finished_draws_without_running(tmp_path, monkeypa
     capsys.readouterr()
     assert fam.main([str(path), "--out", str(tmp_path / "none"), "--report"]) == 2
     assert "--report" in capsys.readouterr().err
+
+
+# A family run as a process with 2 workers, its draws replaced by a stand-in (module level,
+# so that the spawned workers, which import this script as their main module, have it too):
+# draw 0 finishes at once, every other draw takes a minute.
+_DRIVER = """
+import sys, time
+import casroll.sweep.family as fam
+
+def run_draw(spec, index, compiled=None):
+    if index:
+        time.sleep(60)
+    return [{"run": index, **fam.draw(spec, index), "controller": c, "min_cone_margin_N": 1.0,
+             "min_normal_force_N": 5.0, "final_object_error_mm": 0.1, "status": "ok",
+             "success": True, "draw_wall_s": 0.0, "draw_cpu_s": 0.0} for c in spec.controllers]
+
+fam.run_draw = run_draw
+if __name__ == "__main__":
+    sys.exit(fam.main(sys.argv[1:]))
+"""
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the processes from /proc")
+def test_ctrl_c_stops_a_family_with_workers_at_once(tmp_path):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it) while 2 workers run
+    minute-long draws: exit 130 within seconds, the finished draw's rows kept, no worker
+    left. (Before, the workers took the interrupt as a draw's error, ran on and took the
+    draws queued to them, and the pool's exit waited: minutes.)"""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    driver = tmp_path / "driver.py"
+    driver.write_text(_DRIVER)
+    family = Path(__file__).resolve().parents[1] / "examples" / "sweeps" / "mpc_family.toml"
+    out = tmp_path / "out"
+    args = [str(family), "--out", str(out), "--runs", "5", "--workers", "2"]
+    proc = subprocess.Popen(
+        [sys.executable, str(driver), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        line = proc.stdout.readline()  # the first draw's line: the workers are running
+        assert line.startswith("run 0 done"), line + proc.stderr.read()
+        workers = _children(proc.pid)
+        assert workers
+        tic = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        rc = proc.wait(timeout=30)
+        took = time.monotonic() - tic
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc == 130 and took < 10, (rc, took)
+    assert "--resume" in proc.stderr.read()
+    kept = [json.loads(s) for s in (out / fam.PARTIAL).read_text().splitlines()]
+    assert {r["run"] for r in kept} == {0}
+    time.sleep(0.2)
+    assert not [p for p in workers if _alive(p)]

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -259,8 +260,9 @@ class Layout:
     y: Vector
     params: Vector
 
-    @property
+    @cached_property
     def x(self) -> Vector:
+        # built once per layout (a frozen Vector): hot loops read ``layout.x[...]`` per step
         return _concat("x", (self.q, self.U, self.nu))
 
     @property

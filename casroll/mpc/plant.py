@@ -18,6 +18,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.loader import DirectFunction
 from casroll.model.rigid import RigidBody
 from casroll.model.system import NX, TwoArmSystem
 from casroll.sim.plants import N_WRENCH, ParametricPlant, theta_of
@@ -204,6 +205,20 @@ def _vm(F: ca.Function):
     return call
 
 
+_METRICS: dict[int, tuple] = {}
+
+
+def _metric(srf, uv: np.ndarray) -> np.ndarray:
+    """``srf.metric(u, v)``'s ``G`` (2x2) through the same Function on preallocated
+    buffers (the same numbers; a measurement per control period called it four times)."""
+    fn = srf.metric
+    entry = _METRICS.get(id(fn))
+    if entry is None or entry[0] is not fn:
+        entry = _METRICS[id(fn)] = (fn, DirectFunction(fn))
+    direct = entry[1]
+    return direct.matrices(uv[0], uv[1])[0]
+
+
 def noisy(system: TwoArmSystem, x: np.ndarray, noise: MeasurementNoise, rng) -> np.ndarray:
     """The measurement of the true state ``x`` (``system.layout.x``) under ``noise``."""
     if not noise.active:
@@ -220,7 +235,7 @@ def noisy(system: TwoArmSystem, x: np.ndarray, noise: MeasurementNoise, rng) -> 
             (system.obj, L["U4"]),
         )
         for srf, uv in charts:
-            G = np.array(srf.metric(*x[uv])[0])
+            G = _metric(srf, x[uv])
             scale = 1.0 / np.sqrt(np.maximum(np.diag(G), 1e-24))
             xm[uv] += noise.contact * scale * rng.standard_normal(2)
     return xm

@@ -29,6 +29,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import ClassVar
 
@@ -513,6 +514,11 @@ class MujocoLoop:
                 if cs.condim >= 4:
                     log_["spin_speed"][s, k] = max(log_["spin_speed"][s, k], abs(v[3]))
 
+    @cached_property
+    def _obj_frame(self) -> DirectFunction:
+        # the object's frame Function on preallocated buffers (the same numbers)
+        return DirectFunction(self.tracker.system.obj.frame)
+
     def _lam_from_contacts(self, mj, model, data, x, gid, obj_geom, f6) -> np.ndarray:
         """MuJoCo's contact forces in the layout of casroll's ``lambda`` (object contact
         frames of ``x``)."""
@@ -531,7 +537,7 @@ class MujocoLoop:
             fw = sign * (frame.T @ f6[:3])
             mz = sign * f6[3] * frame[0]
             uo = U[L.U["U2" if k == 0 else "U4"]]
-            C = R2 @ np.array(sysm.obj.frame(uo[0], uo[1]))
+            C = R2 @ self._obj_frame.matrices(uo[0], uo[1])[0]
             lam[4 * k : 4 * k + 3] += C.T @ fw
             lam[4 * k + 3] += float(C[:, 2] @ mz)
         return lam

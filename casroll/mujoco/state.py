@@ -28,6 +28,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from casroll.codegen.loader import DirectFunction
 from casroll.model.system import TwoArmSystem
 
 __all__ = [
@@ -115,15 +116,29 @@ class StateReader:
             )
         return out[0], out[1]
 
+    @cached_property
+    def _fit_direct(self) -> tuple[DirectFunction, DirectFunction]:
+        # the same SX functions on preallocated buffers: the same numbers, without the
+        # DM conversions of a casadi call (4 inputs, 4 outputs, ~8 calls a state)
+        return tuple(DirectFunction(f) for f in self._fit_fns)
+
     def fit_contact(self, k: int, pa, Ra, X2, R2, guess: np.ndarray, psi_prev: float) -> ContactFit:
         """The chart points and ``psi`` of contact ``k`` (0, 1) for the given body frames."""
-        fn = self._fit_fns[k]
+        fn = self._fit_direct[k]
+        ins = fn.in_np
+        ins[1][:] = np.ravel(pa)
+        ins[2][:] = np.ravel(np.asarray(Ra, float), order="F")
+        ins[3][:] = np.ravel(X2)
+        ins[4][:] = np.ravel(np.asarray(R2, float), order="F")
+        outs = fn.out_np
+        res_, gap_ = outs[0], outs[3]
         w = np.array(guess, float)
         it = 0
         while it < NEWTON_ITERATIONS:
             it += 1
-            res, J, _, _ = fn(w, pa, Ra, X2, R2)
-            step = np.linalg.solve(np.array(J), np.ravel(np.array(res)))
+            ins[0][:] = w
+            fn.call()
+            step = np.linalg.solve(_dense(fn, 1), res_.copy())
             w = w - step
             if np.max(np.abs(step)) < NEWTON_TOL:
                 break
@@ -132,8 +147,9 @@ class StateReader:
                 f"contact {k + 1}: the contact coordinates did not converge from the bodies' "
                 f"poses (last step {np.max(np.abs(step)):.3g}); the bodies may have separated"
             )
-        res, _, M, gap = fn(w, pa, Ra, X2, R2)
-        M = np.array(M)
+        ins[0][:] = w
+        fn.call()
+        M, gap = _dense(fn, 2), float(gap_[0])
         if M[2, 2] > -0.5:
             raise ValueError(
                 f"contact {k + 1}: the surfaces do not face each other (normals at "
@@ -141,11 +157,11 @@ class StateReader:
             )
         psi = math.atan2(-M[1, 0], M[0, 0])
         psi += 2 * np.pi * round((psi_prev - psi) / (2 * np.pi))
-        return ContactFit(w, psi, float(gap), it)
+        return ContactFit(w, psi, gap, it)
 
     @cached_property
-    def _S1(self) -> ca.Function:
-        return self.system.S1
+    def _S1(self) -> DirectFunction:
+        return DirectFunction(self.system.S1)
 
     def state(
         self, poses, twists, prev: np.ndarray, joints=None
@@ -181,9 +197,21 @@ class StateReader:
             fit = self.fit_contact(k, pa, Ra, X2, R2, g[:4], float(g[4]))
             U[sl] = np.concatenate([fit.uv, [fit.psi]])
             fits.append(fit)
-        S1 = np.array(self._S1(q, U))
+        S1 = self._S1.matrices(q, U)[0]
         nu = np.linalg.lstsq(S1, qd, rcond=None)[0]
         return np.concatenate([q, U, nu]), fits
+
+
+def _dense(fn: DirectFunction, j: int) -> np.ndarray:
+    """Output ``j`` of the last call of ``fn`` as a dense matrix (a copy)."""
+    nrow, ncol, colind, row = fn.sparsity_out[j]
+    buf = fn.out_np[j]
+    if colind is None:
+        return buf.reshape(ncol, nrow).T.copy()
+    out = np.zeros((nrow, ncol))
+    for c in range(ncol):
+        out[row[colind[c] : colind[c + 1]], c] = buf[colind[c] : colind[c + 1]]
+    return out
 
 
 def world_twist_rates(phi: np.ndarray, phid: np.ndarray) -> np.ndarray:

@@ -51,6 +51,7 @@ import logging
 import math
 import os
 import shlex
+import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -383,6 +384,29 @@ def _worker(args: tuple) -> list[dict]:
     return run_draw(spec, index)
 
 
+def _quiet_worker() -> None:
+    """A worker process ignores Ctrl-C (SIGINT reaches the whole process group): the
+    parent stops the pool. An interrupted worker finished its draw's other controllers
+    (the interrupt caught as one controller's error) and the draws queued to it, and the
+    pool's exit waited for them: a family took minutes to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop ``pool`` now: the queued draws cancelled, the running workers terminated and
+    joined (their draws' rows are lost; the finished draws' are written)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(5)
+        if p.is_alive():
+            p.kill()
+            p.join()
+
+
 def run_family(
     spec: FamilySpec, indices: list[int] | None = None, workers: int | None = None, progress=None
 ) -> list[dict]:
@@ -398,17 +422,18 @@ def run_family(
             if progress:
                 progress(k, rows)
     else:
-        with ProcessPoolExecutor(n, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_worker, (spec, k)): k for k in idx}
-            try:
-                for fut in as_completed(futures):  # as they finish: progress writes them
-                    r = fut.result()
-                    rows += r
-                    if progress:
-                        progress(futures[fut], rows)
-            except BaseException:  # Ctrl-C or a dead worker: do not wait for the others
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+        pool = ProcessPoolExecutor(n, mp_context=get_context("spawn"), initializer=_quiet_worker)
+        futures = {pool.submit(_worker, (spec, k)): k for k in idx}
+        try:
+            for fut in as_completed(futures):  # as they finish: progress writes them
+                r = fut.result()
+                rows += r
+                if progress:
+                    progress(futures[fut], rows)
+        except BaseException:  # Ctrl-C or a dead worker: do not wait for the others
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
     return sorted(rows, key=lambda r: (r["run"], spec.controllers.index(r["controller"])))
 
 
