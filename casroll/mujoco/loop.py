@@ -177,13 +177,17 @@ class MujocoRun:
     ``cone_ok`` the law's flag, ``residuals`` those of the reconstructed states (``gap``:
     MuJoCo's penetration, ``slip``). ``x_law``: the states the law read (= ``x`` with the
     true state). ``contacts``: per MuJoCo step (:class:`ContactLog`). ``lost``: None or
-    ``{t, contact, message}``.
+    ``{t, contact, message}``. ``forces``: per MuJoCo step S, from the same read-out of
+    MuJoCo's contact forces as ``contacts``: ``time`` (S,) [s] MuJoCo's clock after the
+    step, ``tangential`` (S, 2, 3) [N] each pair's tangential force (world, summed over
+    the pair's contacts), ``torsion`` (S, 2) [N m] its normal moment (signed, summed).
     """
 
     result: SimResult
     contacts: ContactLog
     x_law: np.ndarray
     lost: dict | None = None
+    forces: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         out = {"contacts": self.contacts.summary(), "lost": self.lost}
@@ -321,6 +325,7 @@ class MujocoLoop:
             "spin_speed": np.zeros((S, 2)),
             "penetration": np.zeros((S, 2)),
         }
+        fx = {"time": np.zeros(S), "tangential": np.zeros((S, 2, 3)), "torsion": np.zeros((S, 2))}
         f6 = np.zeros(6)
         bad = [mj.mjtWarning.mjWARN_BADQACC, mj.mjtWarning.mjWARN_BADQPOS]
         bad.append(mj.mjtWarning.mjWARN_BADQVEL)
@@ -387,7 +392,7 @@ class MujocoLoop:
                     on_step(view)
                 if j == 0:
                     lams[k] = self._lam_from_contacts(mj, model, data, x, gid, obj_geom, f6)
-                self._log_step(mj, model, data, s, log_, gid, obj_geom, f6, cs)
+                self._log_step(mj, model, data, s, log_, gid, obj_geom, f6, cs, fx)
                 s += 1
                 if any(data.warning[w].number > 0 for w in bad) or not np.all(
                     np.isfinite(data.qpos)
@@ -485,7 +490,7 @@ class MujocoLoop:
         )
         contacts = ContactLog(t=cs.dt * np.arange(s), **{k: v[s_keep] for k, v in log_.items()})
         result.meta["contacts"] = contacts.summary()
-        return MujocoRun(result, contacts, xlaw, lost)
+        return MujocoRun(result, contacts, xlaw, lost, {k: v[s_keep] for k, v in fx.items()})
 
     # ------------------------------------------------------------------ measuring
     @staticmethod
@@ -497,7 +502,8 @@ class MujocoLoop:
             return gid[g2], -1.0
         return None, 0.0
 
-    def _log_step(self, mj, model, data, s, log_, gid, obj_geom, f6, cs) -> None:
+    def _log_step(self, mj, model, data, s, log_, gid, obj_geom, f6, cs, fx) -> None:
+        fx["time"][s] = data.time
         for i in range(data.ncon):
             c = data.contact[i]
             k, _ = self._pair(c, gid, obj_geom)
@@ -506,6 +512,9 @@ class MujocoLoop:
             mj.mj_contactForce(model, data, i, f6)
             log_["found"][s, k] = True
             log_["normal_force"][s, k] += f6[0]
+            frame = c.frame.reshape(3, 3)
+            fx["tangential"][s, k] += f6[1] * frame[1] + f6[2] * frame[2]
+            fx["torsion"][s, k] += f6[3]
             log_["penetration"][s, k] = max(log_["penetration"][s, k], -float(c.dist))
             a = int(c.efc_address)
             if a >= 0:

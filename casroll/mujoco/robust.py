@@ -127,49 +127,34 @@ class StepForces:
 
 
 class _Recorder:
-    """The state the controller reads, and MuJoCo's contact forces at every step.
-
-    ``inner`` (an :class:`~casroll.mujoco.sensors.EstimatorSource`) or, without it, the
-    true reconstructed state with ``noise`` (drawn as ``casroll mpc`` draws it)."""
+    """The state the controller reads: ``inner`` (an
+    :class:`~casroll.mujoco.sensors.EstimatorSource`, its sensors sampled every MuJoCo
+    step) or, without it, the true reconstructed state with ``noise`` (drawn as ``casroll
+    mpc`` draws it). MuJoCo's contact forces per step are the loop's read-out
+    (:attr:`MujocoRun.forces <casroll.mujoco.loop.MujocoRun>`, :meth:`forces`)."""
 
     def __init__(self, system, mu: float, noise: MeasurementNoise, inner=None) -> None:
-        self.mj = require_mujoco()
+        require_mujoco()
         self.system, self.mu, self.noise, self.inner = system, float(mu), noise, inner
         self.rng = np.random.default_rng(noise.seed)
-        self.rows: list[tuple] = []
-        self.f6 = np.zeros(6)
-
-    def on_step(self, view: PlantView) -> None:
-        if self.inner is not None:
-            self.inner.on_step(view)
-        d = view.data
-        fn, ft, mz = np.zeros(2), np.zeros((2, 3)), np.zeros(2)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if view.object_geom not in (g1, g2):
-                continue
-            k = view.pair_of_geom.get(g1 if g2 == view.object_geom else g2)
-            if k is None:
-                continue
-            self.mj.mj_contactForce(view.model, d, i, self.f6)
-            frame = c.frame.reshape(3, 3)
-            fn[k] += self.f6[0]
-            ft[k] += self.f6[1] * frame[1] + self.f6[2] * frame[2]
-            mz[k] += self.f6[3]
-        self.rows.append((float(d.time), fn, np.linalg.norm(ft, axis=1), np.abs(mz)))
+        if inner is not None and hasattr(inner, "on_step"):
+            self.on_step = inner.on_step
 
     def __call__(self, k: int, t: float, view: PlantView) -> np.ndarray:
         if self.inner is not None:
             return self.inner(k, t, view)
         return noisy(self.system, view.x_true, self.noise, self.rng)
 
-    def forces(self) -> StepForces:
-        if not self.rows:
-            z = np.zeros((0, 2))
-            return StepForces(np.zeros(0), z, z, z, self.mu)
-        t, fn, ft, mz = (np.array(a) for a in zip(*self.rows, strict=True))
-        return StepForces(t, fn, ft, mz, self.mu)
+    def forces(self, run: MujocoRun) -> StepForces:
+        """MuJoCo's forces per step of ``run`` (normal: the contact log's)."""
+        f = run.forces
+        return StepForces(
+            f["time"],
+            run.contacts.normal_force,
+            np.linalg.norm(f["tangential"], axis=2),
+            np.abs(f["torsion"]),
+            self.mu,
+        )
 
 
 class _Driven:
@@ -477,7 +462,7 @@ def run_robustness(
             state=_state_name(estimator),
             push={"force_N": list(push.force), "start_s": push.start, "duration_s": push.duration},
         )
-        forces = rec.forces()
+        forces = rec.forces(run)
         periods = driven.arrays()
         row = _row(name, run, forces, periods, goal, model.layout.x["X2"], skip)
         if name in ("mpc+replan", ESTIMATED) and sc.replan:
