@@ -223,34 +223,16 @@ class ModelErrorEstimator:
         tau = ca.SX.sym("tau", L.ntau)
         th = ca.SX.sym("theta", N_THETA)
         w = ca.SX.sym("wrench", N_WRENCH)
-        h = self.period
         nu = L.x["nu"]
         zero = ca.DM.zeros(N_WRENCH)
         fx = pp.xdot(x, tau, th, w)
-        f0 = ca.Function("f0", [x, tau, th], [ca.substitute(fx, w, zero)])
-        B = ca.Function("B", [x, tau, th], [ca.substitute(ca.jacobian(fx[nu], w), w, zero)])
-        k1 = f0(x, tau, th)
-        x2 = x + 0.5 * h * k1
-        k2 = f0(x2, tau, th)
-        x3 = x + 0.5 * h * k2
-        k3 = f0(x3, tau, th)
-        x4 = x + h * k3
-        k4 = f0(x4, tau, th)
-        nun = (x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))[nu]
-        G = h / 6 * (B(x, tau, th) + 2 * B(x2, tau, th) + 2 * B(x3, tau, th) + B(x4, tau, th))
+        step = self.step_function()
         cols = self._cols.tolist()
         J = ca.substitute(ca.jacobian(fx[nu], x)[:, cols], w, zero)
         lam = pp.contact_forces(x, tau, th, w)
         Lam = ca.substitute(ca.jacobian(lam, w), w, zero)
         Jl = ca.substitute(ca.jacobian(lam, x)[:, cols], w, zero)
         name = self.system.name
-        step = ca.Function(
-            f"{name}_model_error_step",
-            [x, tau, th],
-            [nun, G],
-            ["x", "tau", "theta"],
-            ["nu_next", "G"],
-        )
         forces = ca.Function(
             f"{name}_model_error_forces",
             [x, tau, th],
@@ -266,6 +248,46 @@ class ModelErrorEstimator:
             ["J", "J_l"],
         )
         return [step, forces, noise]
+
+    def step_function(self, sym=ca.SX) -> ca.Function:
+        """``<name>_model_error_step (x, tau, theta) -> (nu_next, G)`` of
+        :attr:`sx_functions`. ``sym=ca.MX``: the same step as an MX graph calling the
+        stage's SX functions (the right-hand side without the wrench and its input matrix)
+        four times each, for :mod:`casroll.mpc.est_step`: its generated C holds each
+        stage's code once instead of four inlined copies (equal to round-off)."""
+        pp, L = self.plant, self.system.layout
+        xs, taus = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau)
+        ths, w = ca.SX.sym("theta", N_THETA), ca.SX.sym("wrench", N_WRENCH)
+        nu = L.x["nu"]
+        zero = ca.DM.zeros(N_WRENCH)
+        fx = pp.xdot(xs, taus, ths, w)
+        name = self.system.name
+        ins = [xs, taus, ths]
+        f0 = ca.Function(f"{name}_model_error_rhs", ins, [ca.substitute(fx, w, zero)])
+        B = ca.Function(
+            f"{name}_model_error_input", ins, [ca.substitute(ca.jacobian(fx[nu], w), w, zero)]
+        )
+        if sym is ca.SX:
+            x, tau, th = xs, taus, ths
+        else:
+            x, tau, th = sym.sym("x", L.nx), sym.sym("tau", L.ntau), sym.sym("theta", N_THETA)
+        h = self.period
+        k1 = f0(x, tau, th)
+        x2 = x + 0.5 * h * k1
+        k2 = f0(x2, tau, th)
+        x3 = x + 0.5 * h * k2
+        k3 = f0(x3, tau, th)
+        x4 = x + h * k3
+        k4 = f0(x4, tau, th)
+        nun = (x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))[nu]
+        G = h / 6 * (B(x, tau, th) + 2 * B(x2, tau, th) + 2 * B(x3, tau, th) + B(x4, tau, th))
+        return ca.Function(
+            f"{name}_model_error_step",
+            [x, tau, th],
+            [nun, G],
+            ["x", "tau", "theta"],
+            ["nu_next", "G"],
+        )
 
     @cached_property
     def functions(self) -> dict:
@@ -380,7 +402,7 @@ class ModelErrorEstimator:
         self.s = F @ self.s
         self.P = F @ self.P @ F.T + Q
 
-    def kalman_function(self) -> ca.Function:
+    def kalman_function(self, sym=ca.SX) -> ca.Function:
         """``<name>_model_error_kf (s, P, nu, nu_pred, G, J_s, floor2, f, q) -> (s_next,
         P_next, nis, d_post, P_post)``: :meth:`observe` as a casadi Function (the Kalman
         update with the measured velocities ``nu`` against the prediction ``nu_pred``,
@@ -389,24 +411,28 @@ class ModelErrorEstimator:
         settings are inputs (:meth:`kalman_settings`: the squared floor, the diagonal of the
         transition ``F`` and of ``Q``), so one library serves every :class:`ModelErrorNoise`;
         ``d_post``, ``P_post`` the filtered wrench and its covariance (``posterior``),
-        ``nis`` the innovation's NIS."""
+        ``nis`` the innovation's NIS. ``sym=ca.MX``: the same filter as an MX graph (its
+        generated C: loops over the dense matrices and one QR solve, a few kB of code
+        instead of 35 k inlined SX instructions; equal to round-off)."""
         n, ns = N_WRENCH, 2 * N_WRENCH
         nv = self.system.layout.x.size_of("nu")
         nc = len(self._cols)
-        s, P = ca.SX.sym("s", ns), ca.SX.sym("P", ns, ns)
-        nu, nu_pred = ca.SX.sym("nu", nv), ca.SX.sym("nu_pred", nv)
-        G, Js = ca.SX.sym("G", nv, n), ca.SX.sym("J_s", nv, nc)
-        fl2, fd, qd = ca.SX.sym("floor2", nv), ca.SX.sym("f", ns), ca.SX.sym("q", ns)
+        s, P = sym.sym("s", ns), sym.sym("P", ns, ns)
+        nu, nu_pred = sym.sym("nu", nv), sym.sym("nu_pred", nv)
+        G, Js = sym.sym("G", nv, n), sym.sym("J_s", nv, nc)
+        fl2, fd, qd = sym.sym("floor2", nv), sym.sym("f", ns), sym.sym("q", ns)
         h = self.period
         R = (h * Js) @ (h * Js).T + ca.diag(fl2)
         H = ca.horzcat(G, G)
-        S = H @ P @ H.T + R
+        HP = H @ P
+        S = HP @ H.T + R
         innov = nu - nu_pred - H @ s
-        K = ca.solve(S, H @ P).T
+        Si = ca.solve(S, ca.horzcat(HP, innov))  # one factorisation of S for K and the NIS
+        K = Si[:, :ns].T
         s1 = s + K @ innov
         IKH = ca.DM.eye(ns) - K @ H
         P1 = IKH @ P @ IKH.T + K @ R @ K.T
-        nis = innov.T @ ca.solve(S, innov)
+        nis = innov.T @ Si[:, ns]
         T = ca.DM(np.hstack([np.eye(n), np.eye(n)]))
         F = ca.diag(fd)
         return ca.Function(

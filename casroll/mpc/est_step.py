@@ -174,9 +174,12 @@ def estimated_step_function(
     nu_pred, G, Js = sym("nu_pred", nv), sym("G", nv, N_WRENCH), sym("J_s", nv, nc)
     Jls, tau_lin = sym("J_ls", 8, nc), sym("tau_lin", L.ntau)
     fl2, fd, qd = sym("floor2", nv), sym("f", ns), sym("q", ns)
-    step_fn, forces_fn, _ = estimator.sx_functions
+    # the filter and the model's step as MX graphs (loops, the RK4 stage's code once): a
+    # third of the library's code of their inlined SX, the period's C evicted less
+    _, forces_fn, _ = estimator.sx_functions
+    step_fn = estimator.step_function(ca.MX)
     # 1. the filter
-    kf = estimator.kalman_function()
+    kf = estimator.kalman_function(ca.MX)
     s1, P1, nis, d_post, P_post = kf(s, P, x[L.x["nu"]], nu_pred, G, Js, fl2, fd, qd)
     T = ca.DM(np.hstack([np.eye(N_WRENCH), np.eye(N_WRENCH)]))
     d_hat, P_d = T @ s1, T @ P1 @ T.T
