@@ -54,7 +54,6 @@ from casroll.model.rigid import rot_rpy, rpy_of
 from . import checks
 from .collocation import Transcription
 from .compiled import evaluated_blocks
-from .solve import GraspPlanner
 
 __all__ = [
     "CLOSED_FORM_ARMS",
@@ -129,7 +128,9 @@ class ReducedWindow:
     problem's bounds, parameters, IPOPT options and row names; this class only
     transcribes, solves and translates."""
 
-    planner: GraspPlanner
+    #: (annotated by its documented name: ``ocp.solve`` imports this module lazily, for
+    #: the planner's default formulation, so this one does not import it)
+    planner: casroll.ocp.solve.GraspPlanner  # noqa: F821
     #: The window NLP's name (``Plan.meta['window_nlp']``).
     label = "reduced (ocp.reduced)"
     #: MUMPS' ordering (IPOPT ``mumps_pivot_order``) unless the planner's
@@ -138,6 +139,9 @@ class ReducedWindow:
     #: IPOPT's iteration callback of the warm solver (e.g. the re-planner's stop at the
     #: first iterate that passes the plan check); set before the solver is built.
     warm_callback: ca.Callback | None = None
+    #: IPOPT's iteration callback of the cold solver (the planner's progress log,
+    #: :class:`~ocp.diagnostics.IterationLog`); set before the solver is built.
+    cold_callback: ca.Callback | None = None
 
     def __post_init__(self) -> None:
         if self.pivot_order not in PIVOT_ORDERS:
@@ -265,12 +269,13 @@ class ReducedWindow:
     def _built(self) -> tuple[dict, str]:
         pl = self.planner
         name = re.sub(r"\W", "_", f"{pl.problem.system.name}_plan_reduced")
-        functions, mode, _ = evaluated_blocks(
+        functions, mode, built = evaluated_blocks(
             self.transcription.blocks, name, pl.evaluation, pl.quiet
         )
         # The planner's read-out (the plan's torques, the reference) follows this NLP's
         # mode: its own full blocks need not be built (nor compiled) for it.
         pl.__dict__.setdefault("_evaluation_used", mode)
+        pl.__dict__.setdefault("_compiled", built)  # the library (GraspPlanner.blocks')
         return self.transcription.nlp(pl.problem.T, pl.n_p, functions), mode
 
     @property
@@ -280,7 +285,7 @@ class ReducedWindow:
     def _solver(self, warm: bool) -> tuple[ca.Function, float]:
         tic = time.perf_counter()
         nlp = self._built[0]
-        cb = self.warm_callback if warm else None
+        cb = self.warm_callback if warm else self.cold_callback
         opts = self.planner._options(warm, cb, nlp["derivatives"])
         if "mumps_pivot_order" not in self.planner.ipopt_options:  # the user's wins
             opts["ipopt"]["mumps_pivot_order"] = self.pivot_order
@@ -397,7 +402,8 @@ class ReducedWindow:
         """The plan check of a reduced solution ``V`` (with its bounds and parameters
         ``p``): None if every row of the reduced NLP and every variable bound holds to
         ``feas_tol``, else the worst ``(name, violation)`` (rows named as the full window's,
-        :meth:`GraspPlanner.constraint_name`; variables by their full-window index)."""
+        :meth:`~ocp.solve.GraspPlanner.constraint_name`; variables by their full-window
+        index)."""
         pl = self.planner
         V = np.asarray(V, float)
         if not np.all(np.isfinite(V)):

@@ -342,6 +342,7 @@ class Replanner:
             max_iter=max_iter,
             tol=tol,
             ipopt_options={"constr_viol_tol": self.constr_viol_tol},
+            formulation="full",  # the window's own reduced NLP: window_nlp
         )
 
     def _check_stop(self) -> CheckStop:

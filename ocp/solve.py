@@ -69,7 +69,10 @@ re-solve's 0.4-0.5 s was fixed cost:
   are returned (``no_nlp_grad``);
 * Python: the default guess, bounds and parameters are built once (:meth:`GraspPlanner.setup`).
 
-Now a cold solve takes ~0.75 s of CPU and a warm re-solve ~0.12 s (README).
+Now a cold solve of this (full) NLP takes ~0.7 s of CPU and a warm re-solve ~0.12 s; the
+reduced NLP the planner solves by default (``formulation``, :class:`ocp.reduced.ReducedWindow`:
+the free effectors' poses eliminated, 26 states a point instead of 38) 0.26 s and 0.03 s,
+to the same optimum (``benchmarks/bench_plan40.py``, README).
 
 The solver objects are built once per planner (one IPOPT instance for cold starts, one
 with the warm-start options) and reused; :meth:`GraspPlanner.replan` re-solves from a new
@@ -108,7 +111,7 @@ from .problem import GraspPlanProblem
 from .solution import PlanReading
 from .terms import single_time_nlp, term_rows, terms_function
 
-__all__ = ["NW", "GraspPlanner", "PlanError", "ipopt_options", "solve"]
+__all__ = ["FORMULATIONS", "NW", "GraspPlanner", "PlanError", "ipopt_options", "solve"]
 
 log = logging.getLogger("ocp.solve")  # the same logger under either import name
 
@@ -118,6 +121,10 @@ NW = LAMBDA.size
 P_HEAD = ("mu", "w_force", "w_moment", "w_turn")
 #: How the per-interval Functions are evaluated (``GraspPlanner.evaluation``).
 EVALUATIONS = ("auto", "compiled", "vm")
+#: Which NLP :meth:`GraspPlanner.solve` solves (``GraspPlanner.formulation``): the reduced
+#: one when the problem allows it, else the full one with a logged reason; the reduced one
+#: (an error if the problem does not allow it); the full one.
+FORMULATIONS = ("auto", "reduced", "full")
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,6 +168,22 @@ class GraspPlanner(NlpBounds, PlanReading):
         Radau: identify each node state with the interval's last collocation state
         (default; fewer variables). ``False`` keeps the node states as variables with
         continuity constraints (the same optimum; the stage layout of :mod:`ocp.fatrop`).
+    formulation : str
+        The NLP :meth:`solve` solves (:data:`FORMULATIONS`). ``"auto"`` (default): the
+        reduced NLP of :class:`ocp.reduced.ReducedWindow` (the effectors' poses eliminated,
+        lifted in closed form afterwards: 26 states a point instead of 38) when the arms
+        allow it (:func:`ocp.reduced.reducible`) and the problem has no terms at one time
+        (``at=``), else the full NLP with a logged reason; ``"reduced"`` insists (a
+        ValueError naming what prevents it); ``"full"`` keeps the effectors' poses as
+        collocated states. The plan comes back in the full NLP's layout either way
+        (``plan.meta["nlp"]`` says which was solved). Both have the same optimum
+        (``benchmarks/bench_plan40.py``): the cost agrees to round-off and the variables
+        they share to IPOPT's tolerance; the effectors' poses differ by the full NLP's
+        collocation error of their kinematics (~1e-6 on the paper's plan; they enter the
+        problem only through the torque rows). Where a torque bound binds, the reduced NLP
+        bounds the torques at the exact poses and the full one at its collocated ones.
+        The solvers' attributes (:attr:`solver`, :attr:`warm_solver`, ``_nlp``) are the
+        full NLP's; the reduced one is :attr:`reduced`.
 
     Notes
     -----
@@ -183,12 +206,17 @@ class GraspPlanner(NlpBounds, PlanReading):
     warm_mu_init: float = 1e-9
     evaluation: str = "auto"
     share_nodes: bool = True
+    formulation: str = "auto"
 
     def __post_init__(self) -> None:
         checks.check_planner(self)  # bad settings fail here, before IPOPT is called
         if self.evaluation not in EVALUATIONS:
             raise ValueError(
                 f"GraspPlanner: evaluation must be one of {EVALUATIONS}, got {self.evaluation!r}"
+            )
+        if self.formulation not in FORMULATIONS:
+            raise ValueError(
+                f"GraspPlanner: formulation must be one of {FORMULATIONS}, got {self.formulation!r}"
             )
         if not isinstance(self.share_nodes, bool):
             raise ValueError(
@@ -408,11 +436,65 @@ class GraspPlanner(NlpBounds, PlanReading):
         """Same NLP with IPOPT's warm-start settings (primal and dual initial point)."""
         return self._make_solver(True)
 
+    def reduced_unavailable(self) -> str | None:
+        """Why :meth:`solve` cannot solve the reduced NLP (None: it can)."""
+        from .reduced import reducible
+        from .terms import single_time_terms
+
+        if not reducible(self.problem.system):
+            kinds = ", ".join(type(a).__name__ for a in self.problem.system.arms)
+            return f"the arms ({kinds}) have no closed-form inverse kinematics"
+        if self.collocation.scheme != "radau" or not self.share_nodes:
+            return (
+                f"{self.collocation.scheme} collocation with share_nodes={self.share_nodes} "
+                "(the reduced NLP is transcribed for Radau with shared nodes)"
+            )
+        single = single_time_terms(self.problem)
+        if single:
+            names = ", ".join(term.name for term in single)
+            return f"the problem has terms at one time ({names})"
+        return None
+
+    @cached_property
+    def reduced(self):
+        """The :class:`ocp.reduced.ReducedWindow` :meth:`solve` solves, or None when it
+        solves the full NLP (:attr:`formulation`; the reason is logged once)."""
+        if self.formulation == "full":
+            return None
+        why = self.reduced_unavailable()
+        if why is not None:
+            if self.formulation == "reduced":
+                raise ValueError(
+                    f"GraspPlanner: formulation='reduced' is not possible: {why}; use "
+                    "formulation='auto' or 'full'"
+                )
+            log.info("planner %s: the full NLP (%s)", self.problem.name, why)
+            return None
+        from .reduced import ReducedWindow
+
+        rw = ReducedWindow(self)
+        if not self.quiet:  # the progress log of cold solves, on the reduced NLP's rows
+            lbg, ubg = rw.g_bounds(*self._g_bounds)
+            tr = rw.transcription
+            rw.cold_callback = IterationLog(
+                tr.n_var, tr.n_con, self.n_p, lbg, ubg, self.log_every, logging.INFO
+            )
+        return rw
+
+    @property
+    def nlp_used(self) -> str:
+        """``"reduced"`` or ``"full"``: the NLP :meth:`solve` solves."""
+        return "full" if self.reduced is None else "reduced"
+
     def setup(self) -> float:
-        """Build the model, the NLP, its compiled functions (or load them from the cache),
-        the cold solver, the bounds and the default guess now; returns the time [s]."""
+        """Build the model, the NLP :meth:`solve` solves, its compiled functions (or load
+        them from the cache), its solvers, the bounds and the default guess now; returns
+        the time [s]."""
         tic = time.perf_counter()
-        self.solver  # noqa: B018
+        if self.reduced is not None:
+            self.reduced.setup()
+        else:
+            self.solver  # noqa: B018
         self._x_bounds_base  # noqa: B018
         self._parameters  # noqa: B018
         self._default_guess  # noqa: B018
@@ -472,15 +554,24 @@ class GraspPlanner(NlpBounds, PlanReading):
             args["x0"] = np.asarray(warm_start, float).ravel()
             kind = "vector"
         args["x0"] = np.clip(args["x0"], lbx, ubx)
-        S, cb, setup_s = self.warm_solver if warm else self.solver
-        if cb is not None:
-            cb.iter = 0
+        red = self.reduced
+        if red is None:
+            S, cb, setup_s = self.warm_solver if warm else self.solver
+            if cb is not None:
+                cb.iter = 0
+            nlp_tr = tr
+        else:
+            setup_s = (red.warm_solver if warm else red.solver)[1]
+            nlp_tr = red.transcription
+            if red.cold_callback is not None:
+                red.cold_callback.iter = 0
         if not self.quiet:
             log.info(
-                "planning %s: %d variables, %d constraints, %s N=%d d=%d; start: %s",
+                "planning %s: %d variables, %d constraints (%s NLP), %s N=%d d=%d; start: %s",
                 self.problem.name,
-                tr.n_var,
-                tr.n_con,
+                nlp_tr.n_var,
+                nlp_tr.n_con,
+                self.nlp_used,
                 self.collocation.scheme,
                 tr.N,
                 tr.d,
@@ -488,16 +579,23 @@ class GraspPlanner(NlpBounds, PlanReading):
             )
         tic = time.perf_counter()
         with checks.interrupt_guard() as ctrl_c:
-            sol = S(**args)
+            if red is None:
+                sol = S(**args)
+            else:
+                solved = red.solve(args, warm)
         if ctrl_c.interrupted:  # CasADi turned the KeyboardInterrupt into a failed solve
             raise KeyboardInterrupt(f"planning {self.problem.name!r} interrupted")
         solve_s = time.perf_counter() - tic
-        st = S.stats()
+        if red is None:
+            st = S.stats()
+        else:
+            sol, st = solved.sol, solved.stats
         status = st.get("return_status", "unknown")
         plan = self._plan(sol, status, st, solve_s, setup_s, warm, kind)
         plan.meta["initial_state"] = "problem" if initial_state is None else "given"
+        plan.meta["nlp"] = self.nlp_used
         if status != "Solve_Succeeded":
-            g_val = np.array(sol["g"]).ravel()
+            g_val = self._g_of(sol, args["p"])
             viol = self.violations(g_val, lbg, ubg)
             worst = viol[0] if viol else ("none", 0.0)
             msg = (
@@ -524,6 +622,18 @@ class GraspPlanner(NlpBounds, PlanReading):
                 plan.cost,
             )
         return plan
+
+    def _g_of(self, sol: dict, P) -> np.ndarray:
+        """The full NLP's rows of a solution (failure messages): IPOPT's own ``g``, or for
+        the reduced NLP its rows where the full NLP has them and 0 in the effectors'
+        defect rows (the reduced NLP has none: its effector poses are exact)."""
+        if self.reduced is None:
+            return np.array(sol["g"]).ravel()
+        red = self.reduced
+        V = np.asarray(sol["x"], float).ravel()[red.var_index]
+        g = np.zeros(self._g_bounds[0].size)
+        g[red.row_index] = np.array(red._g(V, P)).ravel()
+        return g
 
     def replan(self, initial_state, previous: Plan) -> Plan:
         """Re-solve from a new ``initial_state`` (38,), warm-started from ``previous``.

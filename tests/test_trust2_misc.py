@@ -188,14 +188,27 @@ def test_one_identity_rule_for_compare_crosscheck_and_export(plan10, tmp_path):
     from casroll.ocp.jobs import planning_model
     from casroll.scenario.config import build_system, load_config
 
+    from dataclasses import replace
+
+    from casroll.ocp.jobs import grasp_planner
+
     cfg = load_config(overrides=["plan.N=10"])
     rec = load_recording(plan10)
     system = build_system(cfg, object_mass=rec.object_mass)
-    # The reason for the old refusal, measured independently: the plan's states meet the
-    # contacts only to the collocation's accuracy (between the nodes, at its points).
-    res = system.residuals.map(rec.t.size)(rec.x.T)
-    gap = float(abs(res[system.residuals.name_out().index("gap")]).full().max())
-    assert gap > GAP_TOL
+
+    def gap_of(r) -> float:
+        res = system.residuals.map(r.t.size)(r.x.T)
+        return float(abs(res[system.residuals.name_out().index("gap")]).full().max())
+
+    # The reason for the old refusal, measured independently: a plan of the full NLP
+    # (effectors' poses collocated) meets the contacts only to the collocation's accuracy
+    # (between the nodes, at its points); the default (reduced NLP) plan lifts the poses
+    # from the contacts, exactly at its points -- the residual test would pass it.
+    full = replace(grasp_planner(cfg), formulation="full", quiet=True).solve()
+    rec_full = load_recording(full.save(tmp_path / "full.npz"))
+    assert gap_of(rec_full) > GAP_TOL
+    assert model_mismatch(rec_full, system) is None  # the recorded definition: accepted
+    assert gap_of(rec) < 1e-12
     plan = Plan.load(plan10)
     assert plan.model_changes(planning_model(cfg)) == []  # compare's rule
     assert model_mismatch(rec, system) is None  # crosscheck's and export's rule
