@@ -15,3 +15,43 @@ from pathlib import Path
 os.environ.setdefault(
     "CASROLL_CACHE", str(Path(tempfile.gettempdir()) / f"casroll-test-cache-{os.getuid()}")
 )
+
+
+#: The slowest test files, heaviest first (their measured wall time on 2 workers, a
+#: quiet machine: the global planner's plans and the API reference's Sphinx build lead).
+#: ``.ci/run`` gives each worker whole files (``--dist loadfile``) in collection order
+#: (``--no-loadscope-reorder``), so these start first and no long file is left to run
+#: alone at the end; a module's fixtures are built once, on one worker. Every other file
+#: follows in its usual order.
+SLOW_FIRST = (
+    "test_global_plan.py",
+    "test_trust2_sweep.py",
+    "test_api_docs.py",
+    "test_examples_front_door.py",
+    "test_est_step.py",
+    "test_mpc_family.py",
+    "test_sweep_run.py",
+    "test_model_error.py",
+    "test_mpc_replan.py",
+    "test_ocp.py",
+    "test_mpc.py",
+    "test_crosscheck.py",
+    "test_trust_cli.py",
+    "test_mujoco_family.py",
+    "test_cli.py",
+    "test_trust_imports.py",
+    "test_global_law.py",
+    "test_replan_reduced.py",
+    "test_c_build.py",
+    "test_mpc_arms_run.py",
+    "test_trust2_plate.py",
+    "test_trust_long.py",
+    "test_arms_window.py",
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """The files of :data:`SLOW_FIRST` first, in its order (a stable sort: the tests of
+    a file and all other files keep their order)."""
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))

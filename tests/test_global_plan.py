@@ -193,35 +193,37 @@ def test_jurdjevic_minimum_effort_rolling_is_an_elastica():
     contact path an Euler elastica (Jurdjevic 1993): constant speed, and a curvature that is
     an affine function of position, ``kappa = c0 + c1 u + c2 v`` (the spatial costate's
     normal part is the curvature; its rate is linear in the velocity). Tolerances at
-    N = 32 Radau intervals, degree 3, at the collocation points after the first interval
-    (whose node speeds are free): the fit's residual under 3 % of the curvature's range
-    (measured 2.0 %; 8 % at N = 16: it falls as h^2), the speed constant to 0.2 %
-    (measured 0.05 %). 0.5 m plates, so that no plate bound is active."""
+    N = 16 Radau intervals, degree 3, at the collocation points after the first interval
+    (whose node speeds are free), from the discretisation error's convergence: the fit's
+    residual falls as h^2 (measured 7.7 % of the curvature's range at N = 16, 2.0 % at
+    N = 32), so under 12 % (the 3 % this test asked at N = 32, times 4); the speed's
+    spread falls faster (0.42 % at N = 16, 0.057 % at N = 32): constant to 1 %. 0.5 m
+    plates, so that no plate bound is active."""
     rpy = paper_system(gravity=(0.0, 0.0, 0.0), plate=(0.5, 0.5, 0.01))
     pb = GlobalPlanProblem(
         rpy,
         axis_angle_matrix([0, 1, 0], 1.0),
         U1_T=(0.03, 0.02),
         rolls=4,
-        intervals_per_roll=8,
+        intervals_per_roll=4,
         weights={"w_force": 1e-6, "w_effort": 0.0, "w_accel": 0.0, "w_roll": 1.0},
         hold_centre=True,
         rest=False,
     )
     pl = GlobalPlanner(pb, evaluation="vm")
     plan = pl.solve()
-    assert plan.N == 32
+    assert plan.N == 16
     g = pl.gsys
     X, L = g.state_layout, g.layout
     d = plan.collocation.d
     xc, acc = plan.Xc[d:], plan.a[d:, L.nu["U1d"]]
     p, v = xc[:, X["U1"]], xc[:, X["U1d"]]
     sp = np.linalg.norm(v, axis=1)
-    assert np.ptp(sp) / sp.mean() < 2e-3
+    assert np.ptp(sp) / sp.mean() < 1e-2
     kap = (v[:, 0] * acc[:, 1] - v[:, 1] * acc[:, 0]) / sp**3
     A = np.column_stack([np.ones(len(p)), p])
     coef, *_ = np.linalg.lstsq(A, kap, rcond=None)
-    assert np.abs(kap - A @ coef).max() < 0.03 * np.ptp(kap)
+    assert np.abs(kap - A @ coef).max() < 0.12 * np.ptp(kap)
     # a curve, not a line or a circle: the affine fit has something to fit
     assert np.ptp(kap) > 0.5 * np.abs(kap).max()
     # the ball rolled about its fixed centre
