@@ -1,20 +1,33 @@
-"""The global (quaternion) system's step against the roll-pitch-yaw system's, side by side.
+"""The global (quaternion) law and simulator against the roll-pitch-yaw ones, side by side.
 
-One table (interleaved rounds: every round times every row once; median per call, CPU
-time beside wall time, the CPU model printed), for the paper's set-up with free effectors:
+One table (one process, interleaved rounds: every round times every row once; median per
+call or per step, CPU time beside wall time, the CPU model and the load printed), for the
+paper's set-up with free effectors:
 
-* ``xdot``: the state derivative on CasADi's virtual machine, RPY and global;
-* ``RK4 step``: one classical RK4 step as one SX Function (four ``xdot`` inlined);
-* ``GlobalSimulator step``: a whole step of the global simulator (law, RK4, projection,
-  chart test, residual check), from a 0.4 s run of the tumble demonstration.
+* **the law per call**: the RPY paper law in C (``compiled_law(tracker)``: the extension
+  entry, the default, and the ``buffer()`` entry); the global law in C (the library
+  :class:`~casroll.sim.global_sim.GlobalSimulator` compiles and binds: numpy in and out
+  through the ``buffer()`` arrays, and the bare ``buffer()`` trigger), on the SX virtual
+  machine, and the numeric Python law; a whole ``GlobalTracker`` call (the tumble
+  reference evaluated in Python, then the law in C);
+* **the simulator per step**: the RPY ``Simulator.run`` (compiled chunks, law in the loop)
+  on the centering task at ``dt = 1 ms``; ``GlobalSimulator.run`` (compiled step) on the
+  tumble with no law, with the compiled ``GlobalTracker`` (``squeeze="cone"``) and, for
+  reference, the step on the virtual machine (``compiled="no"``);
+* the compiled global step alone (the bare ``buffer()`` trigger: RK4, projection,
+  forces, residuals, regularity, energy and momenta in one C call);
+* ``xdot`` and one RK4 step of both systems on the virtual machine (the formulation's own
+  cost, as before);
+* the ratios of the issue's speed bound (global / RPY, at most 1.3).
 
-    python3 benchmarks/bench_global_step.py [--rounds 7] [--calls 200]
+    python3 benchmarks/bench_global_step.py [--rounds 5] [--calls 2000]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
@@ -22,9 +35,14 @@ import casadi as ca
 import numpy as np
 from _machine import cpu_model  # benchmarks/_machine.py (scripts run from benchmarks/)
 
+from casroll.codegen import compiled_law
+from casroll.control.global_law import GlobalTracker
+from casroll.control.law import OUTPUT_I, Tracker
 from casroll.model.global_system import GlobalSystem
 from casroll.model.system import paper_system
+from casroll.scenario.tasks import centering_task
 from casroll.sim.global_sim import GlobalSimulator, tumble_motion
+from casroll.sim.simulator import Simulator
 
 
 def _rk4(system) -> ca.Function:
@@ -39,50 +57,106 @@ def _rk4(system) -> ca.Function:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rounds", type=int, default=7)
-    ap.add_argument("--calls", type=int, default=200)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--calls", type=int, default=2000, help="law calls per round and row")
     args = ap.parse_args()
+    n = args.calls
+    # ---- the RPY paper law and simulator
     rpy = paper_system(name="bench_rpy")
+    tracker = Tracker(rpy, OUTPUT_I)
+    task = centering_task(rpy)
+    law_ext = compiled_law(tracker)
+    law_buf = compiled_law(tracker, entry="buffer")
+    assert law_ext.path == "compiled" and law_buf.path == "compiled"
+    yd, yd1, yd2 = (np.asarray(a, float).ravel() for a in task.reference.at(0.0))
+    pr = np.asarray(Tracker.params(), float)
+    xr = np.asarray(task.x0, float)
+    rsim = Simulator(tracker, dt=1e-3)
+    rsim.run(task.x0, task.reference, task.T)  # builds / loads the compiled loop
+    r_steps = round(task.T / 1e-3)
+    # ---- the global law and simulator (the tumble with gravity, the "cone" squeeze)
+    gsim = GlobalSimulator(paper_system(name="bench_glob"), dt=2e-3, compiled="yes")
+    x0, _, ref = tumble_motion(gsim, pitch_rate=math.pi / 2)
+    gtr = GlobalTracker(ref.outputs, kp=400.0, kd=40.0, squeeze="cone", fn_min=1.0, mu=0.45)
+    g_steps = round(0.4 / gsim.dt)
+    gsim.run(x0, 0.4, law=gtr)  # compiles / loads the law and the steps it visits
+    assert gtr.path == "compiled"
+    gvm = GlobalSimulator(paper_system(name="bench_glob"), dt=2e-3, compiled="no")
+    gvm.run(x0, 0.02)
+    g = gsim.system_for()
+    ev = gtr.evaluator(g)
+    D = ev.direct  # the DirectFunction behind the bound evaluator
+    gyd, gyd1, gyd2 = gtr.reference_inputs(0.3)
+    gp = gtr.params
+    for b, a in zip(D.in_np, (x0, gyd, gyd1, gyd2, gp), strict=True):
+        b[:] = a
+    S = gsim.fast_step((0, 0, 0, 0))  # the compiled step, bare trigger on its buffers
+    S.in_np[0][:], S.in_np[1][:], S.in_np[2][0] = x0, ev(x0, gyd, gyd1, gyd2, gp)[0], gsim.dt
+    gpy = GlobalTracker(ref.outputs, kp=400.0, kd=40.0, squeeze="cone", fn_min=1.0, mu=0.45,
+                        evaluation="python")  # fmt: skip
+    gvmlaw = gtr.law_function(g)
+    # ---- the formulations on the VM
     glob = GlobalSystem.of(rpy)
     rng = np.random.default_rng(0)
-    x = rpy.consistent_state(
+    xs = rpy.consistent_state(
         [0, 0, 0.5], [0.1, -0.2, 0.3], [0.03, -0.02, 1.4, 1.5, math.pi / 2],
         [0.01, 0.02, 1.7, -1.6, -math.pi / 2], 0.3 * rng.normal(size=rpy.layout.nnu),
     )  # fmt: skip
-    xg, tau = glob.from_rpy(rpy, x), np.zeros(rpy.layout.ntau)
+    xg, tau0 = glob.from_rpy(rpy, xs), np.zeros(rpy.layout.ntau)
     Fr, Fg = _rk4(rpy), _rk4(glob)
-    sim = GlobalSimulator(paper_system(gravity=(0.0, 0.0, 0.0), name="bench_free"), dt=4e-3)
-    x0, law, _ = tumble_motion(sim)
-    sim.run(x0, 0.1, law=law)  # builds the chart assignments the run visits
-    steps = round(0.4 / sim.dt)
+
     rows = {
-        "xdot, RPY": (lambda: rpy.xdot(x, tau), args.calls),
-        "xdot, global": (lambda: glob.xdot(xg, tau), args.calls),
-        "RK4 step, RPY": (lambda: Fr(x, tau, 1e-3), args.calls),
-        "RK4 step, global": (lambda: Fg(xg, tau, 1e-3), args.calls),
-        "GlobalSimulator step": (lambda: sim.run(x0, 0.4, law=law), 1),
-    }
-    per = {"GlobalSimulator step": steps}
+        "law: RPY, C (extension entry)": (lambda: law_ext(xr, yd, yd1, yd2, pr), n, 1),
+        "law: RPY, C (buffer entry)": (lambda: law_buf(xr, yd, yd1, yd2, pr), n, 1),
+        "law: global, C (buffer, numpy)": (lambda: ev(x0, gyd, gyd1, gyd2, gp), n, 1),
+        "law: global, C (bare trigger)": (D.call, n, 1),
+        "law: global, SX VM": (lambda: gvmlaw(x0, gyd, gyd1, gyd2, gp), n // 20, 1),
+        "law: global, Python": (lambda: gpy.python(0.3, x0, g), n // 20, 1),
+        "GlobalTracker call (ref + C)": (lambda: gtr(0.3, x0, g), n // 10, 1),
+        "step: global, C (bare trigger)": (S.call, n // 10, 1),
+        "sim: RPY Simulator.run": (
+            lambda: rsim.run(task.x0, task.reference, task.T), 1, r_steps),
+        "sim: global, no law": (lambda: gsim.run(x0, 0.4), 1, g_steps),
+        "sim: global, GlobalTracker": (lambda: gsim.run(x0, 0.4, law=gtr), 1, g_steps),
+        "sim: global, no law, VM step": (lambda: gvm.run(x0, 0.1), 1, g_steps // 4),
+        "xdot, RPY (VM)": (lambda: rpy.xdot(xs, tau0), n // 20, 1),
+        "xdot, global (VM)": (lambda: glob.xdot(xg, tau0), n // 20, 1),
+        "RK4 step, RPY (VM)": (lambda: Fr(xs, tau0, 1e-3), n // 20, 1),
+        "RK4 step, global (VM)": (lambda: Fg(xg, tau0, 1e-3), n // 20, 1),
+    }  # fmt: skip
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in rows}
+    load0 = os.getloadavg()[0]
     for _ in range(args.rounds):
-        for name, (fn, n) in rows.items():
+        for name, (fn, calls, per) in rows.items():
             c0, w0 = time.process_time(), time.perf_counter()
-            for _ in range(n):
+            for _ in range(calls):
                 fn()
-            k = n * per.get(name, 1)
+            k = calls * per
             times[name].append(((time.process_time() - c0) / k, (time.perf_counter() - w0) / k))
-    print(f"CPU: {cpu_model()}; {args.rounds} interleaved rounds; medians per call")
-    print(f"{'row':24s} {'CPU [us]':>10s} {'wall [us]':>10s} {'SX instr.':>10s}")
-    instr = {
-        "xdot, RPY": rpy.xdot.n_instructions(),
-        "xdot, global": glob.xdot.n_instructions(),
-        "RK4 step, RPY": Fr.n_instructions(),
-        "RK4 step, global": Fg.n_instructions(),
-    }
-    for name, t in times.items():
-        cpu = statistics.median(a for a, _ in t) * 1e6
-        wall = statistics.median(b for _, b in t) * 1e6
-        print(f"{name:24s} {cpu:10.1f} {wall:10.1f} {instr.get(name, ''):>10}")
+    med = {k: (statistics.median(a for a, _ in t), statistics.median(b for _, b in t))
+           for k, t in times.items()}  # fmt: skip
+    print(
+        f"CPU: {cpu_model()}; load {load0:.1f} -> {os.getloadavg()[0]:.1f}; "
+        f"{args.rounds} interleaved rounds; medians per call (law) or per step (sim)"
+    )
+    print(f"{'row':34s} {'CPU [us]':>10s} {'wall [us]':>10s}")
+    for name, (c, w) in med.items():
+        print(f"{name:34s} {c * 1e6:10.2f} {w * 1e6:10.2f}")
+    print(f"SX instructions: global law {gvmlaw.n_instructions()}, RPY law "
+          f"{tracker.law.n_instructions()}; global step "
+          f"{gsim.step_function((0, 0, 0, 0)).n_instructions()}")  # fmt: skip
+    print("ratios global / RPY (CPU; the bound is 1.3):")
+    for label, a, b in (
+        ("law in C, numpy in/out (buffer vs extension)", "law: global, C (buffer, numpy)",
+         "law: RPY, C (extension entry)"),
+        ("law in C, numpy in/out (buffer vs buffer)", "law: global, C (buffer, numpy)",
+         "law: RPY, C (buffer entry)"),
+        ("simulator per step, no law", "sim: global, no law", "sim: RPY Simulator.run"),
+        ("simulator per step, with the law", "sim: global, GlobalTracker",
+         "sim: RPY Simulator.run"),
+    ):  # fmt: skip
+        r = med[a][0] / med[b][0]
+        print(f"  {label:48s} {r:8.2f}  {'met' if r <= 1.3 else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -33,7 +33,9 @@ energy and both momenta are conserved).
 
 from __future__ import annotations
 
+import itertools
 import json
+import logging
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
@@ -44,7 +46,11 @@ import casadi as ca
 import numpy as np
 
 from casroll.base.files import save_npz
-from casroll.control.global_law import GlobalReference
+from casroll.codegen.compiler import FAST_FLAGS
+from casroll.codegen.errors import CodegenError
+from casroll.codegen.library import compile_functions
+from casroll.codegen.loader import DirectFunction
+from casroll.control.global_law import GlobalReference, GlobalTracker
 from casroll.model.atlas import Atlas, atlas_for
 from casroll.model.attitude import quat_from_matrix, quat_rotation, rpy_from_quat
 from casroll.model.global_system import GlobalSystem
@@ -54,6 +60,9 @@ from casroll.model.system import TwoArmSystem
 from casroll.sim.checks import CHART_MIN, SimulationError, Tolerances
 
 __all__ = [
+    "AUTO_COMPILE_STEPS",
+    "COMPILED",
+    "STEP_FLAGS",
     "SURFACES",
     "GlobalRun",
     "GlobalSimulator",
@@ -62,6 +71,21 @@ __all__ = [
     "squeeze_law",
     "tumble_motion",
 ]
+
+log = logging.getLogger("casroll.sim")
+
+#: The choices of :class:`GlobalSimulator`'s ``compiled``.
+COMPILED = ("auto", "yes", "no")
+#: ``compiled="auto"`` compiles a run's step and law when the run has at least this many
+#: steps: a cold build of the step costs 20-25 s of compiler CPU per chart assignment
+#: (loaded 2-core machine) and saves about 0.4 ms CPU per step, the law's library about
+#: 80 us per call, so a shorter run does not pay the build back. A run on a warm cache
+#: is no cheaper to start than one on the virtual machine, so "yes" is the setting for
+#: repeated short runs.
+AUTO_COMPILE_STEPS = 2000
+#: Flags of the compiled step (``-O1``: the step is 60k SX instructions of straight-line
+#: code, where ``-O2`` costs the compiler several times as long for little).
+STEP_FLAGS = FAST_FLAGS.replace("-O2", "-O1")
 
 #: The four contact points, in the order of a chart assignment ``(i1, i2, i3, i4)``:
 #: ``(atlas key, U block)``.
@@ -210,6 +234,19 @@ class GlobalSimulator:
         RK4 step [s].
     tolerances : Tolerances, optional
         The run checks' tolerances (default: ``DEFAULTS['checks']``).
+    compiled : ``"auto"``, ``"yes"`` or ``"no"``
+        ``"yes"``: evaluate each step as generated C (:meth:`step_function`: the RK4
+        step, the projection, the contact forces, the residuals, the charts' regularity,
+        the energy and the momenta of the new state in one call), compiled once per chart
+        assignment through :func:`casroll.codegen.compile_functions` and cached by
+        content; and compile the law of a :class:`~casroll.control.global_law.GlobalTracker`
+        run with it (every chart assignment of the atlases in one library), unless the
+        tracker asks for ``"vm"`` or ``"python"``; a failing compiler raises.
+        ``"auto"`` (the default): the same for a run of at least
+        :data:`AUTO_COMPILE_STEPS` steps, with a fallback to the SX virtual machine (and a
+        warning) when there is no working C compiler; a shorter run on the virtual
+        machine, the tracker's law too (its SX Function: the same numbers to round-off).
+        ``"no"``: the virtual machine.
     """
 
     def __init__(
@@ -218,7 +255,13 @@ class GlobalSimulator:
         atlases: Mapping[str, Atlas] | None = None,
         dt: float = 1e-3,
         tolerances: Tolerances | None = None,
+        compiled: str = "auto",
     ) -> None:
+        if compiled not in COMPILED:
+            raise ValueError(
+                f"GlobalSimulator: compiled must be one of {COMPILED}, got {compiled!r}"
+            )
+        self.compiled = compiled
         if not isinstance(system, TwoArmSystem):
             raise TypeError(f"GlobalSimulator: system must be a TwoArmSystem, got {system!r}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
@@ -247,6 +290,10 @@ class GlobalSimulator:
             self.atlases[key] = a
         self._systems: dict[tuple[int, ...], GlobalSystem] = {}
         self._steps: dict[tuple[int, ...], ca.Function] = {}
+        self._fast: dict[tuple[int, ...], object] = {}
+        self._plates: dict[str, list] = {}
+        #: Compiled libraries built or loaded by this simulator (name -> CompiledLibrary).
+        self.libraries: dict[str, object] = {}
         self.system_for()  # refuses arms that are not free effectors, at once
 
     # ------------------------------------------------------------------ systems
@@ -289,6 +336,106 @@ class GlobalSimulator:
                 f"{g.name}_rk4", [x, tau, h], [xn, ints], ["x", "tau", "h"], ["x_next", "ints"]
             )
         return self._steps[charts]
+
+    def assignments(self) -> list[tuple[int, int, int, int]]:
+        """Every chart assignment the atlases allow (:data:`SURFACES` order)."""
+        n = [len(self.atlases[key].charts) for key, _ in SURFACES]
+        return [tuple(c) for c in itertools.product(*(range(k) for k in n))]
+
+    def step_function(self, charts: tuple[int, ...]) -> ca.Function:
+        """One step and everything its checks read, as one SX Function (what the compiled
+        run evaluates): ``(x, tau, h) -> (x_next, ints (7), lambda (8), drift, residuals
+        (5), chart (4), energy, P (3), L (3))``: the RK4 step of :meth:`_step` with its
+        integrals, the contact forces at ``(x, tau)``, ``max | |Q|^2 - 1 |`` of the step's
+        end before the projection, and of the projected ``x_next``: the largest per-contact
+        norm of each contact residual (``gap, normal, psi, slip, spin``), the regularity of
+        the four charts in use, the energy and the momenta (as
+        :meth:`GlobalSystem.energy` and :meth:`GlobalSystem.momenta`)."""
+        g = self.system_for(charts)
+        L, X = g.layout, g.state_layout
+        x, tau, h = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau), ca.SX.sym("h")
+        xn, ints = self._step(charts)(x, tau, h)
+        lam = g.contact_forces(x, tau)[0]
+        quats = [xn[X[f"Q{b}"]] for b in (1, 2, 3)]
+        n2 = [ca.dot(Q, Q) for Q in quats]
+        drift = ca.fmax(ca.fmax(ca.fabs(n2[0] - 1), ca.fabs(n2[1] - 1)), ca.fabs(n2[2] - 1))
+        xp = ca.SX(xn)
+        for b, Q, m in zip((1, 2, 3), quats, n2, strict=True):
+            xp[X[f"Q{b}"]] = Q / ca.sqrt(m)
+        res = g.residuals(xp)
+        worst = []
+        for r in res[: len(_RESIDUALS)]:
+            m_ = r.numel() // 2
+            worst.append(ca.fmax(ca.norm_2(r[:m_]), ca.norm_2(r[m_:])))
+        reg = g.singularity_measures(xp)[0]
+        kin, pot = g.energy(xp)
+        P, Lm = g.momenta(xp)
+        return ca.Function(
+            _content_name("global_step", charts),
+            [x, tau, h],
+            [xp, ints, lam, drift, ca.vertcat(*worst), reg, kin + pot, P, Lm],
+            ["x", "tau", "h"],
+            ["x_next", "ints", "lambda", "drift", "residuals", "chart", "energy", "P", "L"],
+        )
+
+    def _use_compiler(self, steps: int | None = None) -> bool:
+        if self.compiled == "auto" and steps is not None:
+            return steps >= AUTO_COMPILE_STEPS
+        return self.compiled != "no"
+
+    def _compile(self, functions, name: str, flags: str):
+        """``compile_functions`` under the simulator's ``compiled`` setting: the library,
+        or None for the virtual machine (``"auto"`` without a working compiler)."""
+        try:
+            lib = compile_functions(functions, name, flags=flags)
+        except CodegenError as err:
+            if self.compiled == "yes":
+                raise
+            log.warning("GlobalSimulator: %s; using the SX virtual machine", err)
+            return None
+        self.libraries[name] = lib
+        return lib
+
+    def fast_step(self, charts: tuple[int, ...], steps: int | None = None):
+        """The :meth:`step_function` of ``charts`` on preallocated buffers
+        (:class:`~casroll.codegen.loader.DirectFunction`): compiled (cached) or the VM
+        (``compiled``; ``steps``: the run's length, for ``"auto"``). A compiled step, once
+        loaded, serves every later run."""
+        charts = tuple(int(c) for c in charts)
+        fast = self._fast.get(charts)
+        if fast is None or (not fast[1] and self._use_compiler(steps)):
+            F = self.step_function(charts) if fast is None else fast[0].function
+            lib = self._compile([F], F.name(), STEP_FLAGS) if self._use_compiler(steps) else None
+            self._fast[charts] = (
+                (lib.fast(F.name()), True) if lib is not None else (DirectFunction(F), False)
+            )
+        return self._fast[charts][0]
+
+    def compile_law(self, tracker: GlobalTracker, steps: int | None = None) -> bool:
+        """Compile ``tracker``'s law for every chart assignment (one library,
+        :func:`casroll.codegen.compile_functions`, cached by content) and bind it; False
+        (the tracker stays on the virtual machine) when ``compiled`` is ``"no"``, or
+        ``"auto"`` with no compiler or a run of fewer than :data:`AUTO_COMPILE_STEPS`
+        ``steps``."""
+        systems = [self.system_for(c) for c in self.assignments()]
+        if all(tracker.bound(g) for g in systems):
+            return True
+        if not self._use_compiler(steps):
+            return False
+        # named by the chart assignment, not the system, so that systems of the same
+        # physics share one cached library (the cache is keyed by content)
+        fns = []
+        for c, g in zip(self.assignments(), systems, strict=True):
+            F = tracker.law_function(g)
+            args = F.sx_in()
+            fns.append(ca.Function(_content_name(f"global_law_{tracker.squeeze}", c), args,
+                                   F.call(args), F.name_in(), F.name_out()))  # fmt: skip
+        lib = self._compile(fns, f"global_law_{tracker.squeeze}", FAST_FLAGS)
+        if lib is None:
+            return False
+        tracker.bind({g.name: _buffer_call(lib.fast(F.name())) for g, F in zip(systems, fns,
+                     strict=True)}, str(lib.library))  # fmt: skip
+        return True
 
     # ------------------------------------------------------------------ switching
     def switch(
@@ -401,6 +548,14 @@ class GlobalSimulator:
         except SimulationError as err:
             raise ValueError(f"GlobalSimulator.run: x0: {err}") from None
         n = int(round(t_end / self.dt))
+        wants_c = isinstance(law, GlobalTracker) and law.evaluation in ("auto", "compiled")
+        if wants_c and not self.compile_law(law, n) and law.evaluation == "compiled":
+            raise ValueError(
+                "GlobalSimulator.run: the tracker asks for evaluation='compiled' but the "
+                f"simulator does not compile it (compiled={self.compiled!r}, a run of {n} "
+                f"steps, or no C compiler: see the warning); use compiled='yes' or the "
+                f"tracker's evaluation='auto'"
+            )
         xs, taus, chs, lams, drift = [x], [], [charts], [], []
         events: list[Switch] = []
         ints = [np.zeros(7)]
@@ -408,9 +563,20 @@ class GlobalSimulator:
         x, charts, ev = self.switch(x, charts, 0.0, tau)
         xs[0], chs[0] = x, charts
         events += ev
+        g0 = self.system_for(charts)
+        obs = [self._observe_state(x, g0)]
+        tol = self.tolerances
+        limits = np.array([getattr(tol, name) for name in _RESIDUALS])
+        switch_below = np.array(
+            [self.atlases[key].switch_below if len(self.atlases[key].charts) > 1 else -np.inf
+             for key, _ in SURFACES]
+        )  # fmt: skip
+        step = None
         for k in range(n):
             t = k * self.dt
-            g = self.system_for(charts)
+            if step is None:
+                g, step = self.system_for(charts), self.fast_step(charts, n)
+                b_in, b_out, call = step.in_np, step.out_np, step.call
             if k % hold == 0:
                 tau = np.zeros(L.ntau) if law is None else np.asarray(law(t, x, g), float)
                 if tau.shape != (L.ntau,) or not np.all(np.isfinite(tau)):
@@ -418,21 +584,64 @@ class GlobalSimulator:
                         f"the law gave {tau!r} at t = {t:.4g} s; it must return {L.ntau} "
                         f"finite numbers (tau: {', '.join(L.tau.names)})"
                     )
-            lams.append(np.array(g.contact_forces(x, tau)[0], float).ravel())
-            xn, dI = (np.array(a, float).ravel() for a in self._step(charts)(x, tau, self.dt))
+            b_in[0][:], b_in[1][:], b_in[2][0] = x, tau, self.dt
+            call()
+            xn, dI, lam, dr, res, reg, en, P, Lm = (a.copy() for a in b_out)
+            lams.append(lam)
             if not np.all(np.isfinite(xn)):
                 raise SimulationError(f"the state is not finite at t = {t + self.dt:.4g} s")
-            drift.append(max(abs(float(xn[LX[f"Q{b}"]] @ xn[LX[f"Q{b}"]]) - 1) for b in (1, 2, 3)))
-            x = g.normalize(xn)
-            x, charts, ev = self.switch(x, charts, t + self.dt, tau)
-            events += ev
-            self._check(x, charts, t + self.dt)
+            drift.append(float(dr[0]))
+            x = xn
+            if not np.all(reg >= switch_below):  # a chart near its singular points (or NaN)
+                x, charts, ev = self.switch(x, charts, t + self.dt, tau)
+                if ev:
+                    events += ev
+                    step = None
+                    g1 = self.system_for(charts)
+                    self._check(x, charts, t + self.dt)
+                    obs.append(self._observe_state(x, g1))
+                else:
+                    self._fast_check(x, g, t + self.dt, res, reg, limits)
+                    obs.append((res, float(en[0]), P, Lm))
+            else:
+                self._fast_check(x, g, t + self.dt, res, reg, limits)
+                obs.append((res, float(en[0]), P, Lm))
             xs.append(x)
             chs.append(charts)
             taus.append(tau)
             ints.append(ints[-1] + dI)
         return self._result(np.array(xs), np.array(taus), np.array(chs), events, np.array(ints),
-                            np.array(lams), np.array(drift))  # fmt: skip
+                            np.array(lams), np.array(drift), obs)  # fmt: skip
+
+    def _observe_state(self, x, g: GlobalSystem) -> tuple:
+        """``(residuals (5), energy, P, L)`` of a state on the virtual machine (the run's
+        first state and the states after a chart switch)."""
+        out = g.residuals(x)
+        res = np.array(
+            [np.linalg.norm(np.array(r, float).reshape(2, -1), axis=1).max()
+             for r in out[: len(_RESIDUALS)]]
+        )  # fmt: skip
+        energy = sum(float(e) for e in g.energy(x))
+        p, a = g.momenta(x)
+        return res, energy, np.array(p, float).ravel(), np.array(a, float).ravel()
+
+    def _fast_check(self, x, g: GlobalSystem, t: float, res, reg, limits) -> None:
+        """:meth:`_check` on the compiled step's outputs (same messages)."""
+        if not reg.min() >= CHART_MIN:
+            s = int(np.nanargmin(np.where(np.isfinite(reg), reg, -np.inf)))
+            raise SimulationError(
+                f"{_NAMES[s]}: its chart's regularity {reg[s]:.3g} < {CHART_MIN:g} at t = "
+                f"{t:.4g} s (a singular chart point the atlas did not avoid: give its "
+                f"surface an atlas that covers it)"
+            )
+        if not np.all(res <= limits):
+            i = int(np.argmax(np.where(res <= limits, -np.inf, res / limits)))
+            name = _RESIDUALS[i]
+            raise SimulationError(
+                f"contact residual {name} = {res[i]:.3g} > {limits[i]:g} at t = "
+                f"{t:.4g} s (integration drift: a smaller dt)"
+            )
+        self._check_plates(x, g, t)
 
     def _check(self, x, charts, t) -> None:
         g = self.system_for(charts)
@@ -460,31 +669,29 @@ class GlobalSimulator:
         """A contact past a plane effector's plate edge (its chart's domain) by more than
         ``tolerances.plate_overhang`` is a lost grasp: :class:`SimulationError`."""
         X, over = g.state_layout, self.tolerances.plate_overhang
-        for k, (eff, blk) in enumerate(((g.effector1, "U1"), (g.effector2, "U3"))):
-            if builtin_kind(eff) != "plane" or eff.domain is None:
-                continue
-            (a, b), (c, d) = eff.domain
+        if g.name not in self._plates:  # builtin_kind builds a surface: once per system
+            self._plates[g.name] = [
+                (k, blk, eff.domain)
+                for k, (eff, blk) in enumerate(((g.effector1, "U1"), (g.effector2, "U3")))
+                if eff.domain is not None and builtin_kind(eff) == "plane"
+            ]
+        for k, blk, domain in self._plates[g.name]:
+            (a, b), (c, d) = domain
             u, v = x[X[blk]]
             out = max(a - u, u - b, c - v, v - d)
             if out > over:
                 raise SimulationError(
                     f"effector {k + 1}: the contact ({u:.4g}, {v:.4g}) m is {out:.3g} m past "
-                    f"its plate's edge at t = {t:.4g} s (plate {eff.domain}; a lost grasp)"
+                    f"its plate's edge at t = {t:.4g} s (plate {domain}; a lost grasp)"
                 )
 
-    def _result(self, X, taus, chs, events, ints, lams, drift) -> GlobalRun:
+    def _result(self, X, taus, chs, events, ints, lams, drift, obs) -> GlobalRun:
         K = X.shape[0]
-        res = {n: np.zeros(K) for n in _RESIDUALS}
-        energy = np.zeros(K)
-        P, Lm = np.zeros((K, 3)), np.zeros((K, 3))
-        for k in range(K):
-            g = self.system_for(tuple(chs[k]))
-            out = g.residuals(X[k])
-            for name, r in zip(_RESIDUALS, out, strict=False):
-                res[name][k] = np.linalg.norm(np.array(r, float).reshape(2, -1), axis=1).max()
-            energy[k] = sum(float(e) for e in g.energy(X[k]))
-            p, a = g.momenta(X[k])
-            P[k], Lm[k] = np.array(p, float).ravel(), np.array(a, float).ravel()
+        R = np.array([o[0] for o in obs]).reshape(K, len(_RESIDUALS))
+        res = {n: R[:, i] for i, n in enumerate(_RESIDUALS)}
+        energy = np.array([o[1] for o in obs], float)
+        P = np.array([o[2] for o in obs]).reshape(K, 3)
+        Lm = np.array([o[3] for o in obs]).reshape(K, 3)
         return GlobalRun(
             t=np.arange(K) * self.dt,
             x=X,
@@ -678,6 +885,27 @@ def tumble_motion(
         return tau
 
     return x, law, ref
+
+
+def _content_name(prefix: str, charts) -> str:
+    """A Function's name from what it computes (``prefix`` and the chart assignment), not
+    from the system's name: the compile cache is keyed by content, so systems of the
+    same physics share one library."""
+    return f"{prefix}_" + "".join(str(int(c)) for c in charts)
+
+
+def _buffer_call(D: DirectFunction) -> Callable:
+    """``(x, yd, yd_dot, yd_ddot, params) -> (tau, lambda, cone_ok)`` on the buffers of
+    ``D`` (vectors of the right sizes; copies out); ``.direct`` is ``D``."""
+    bi, bo, call = D.in_np, D.out_np, D.call
+
+    def ev(x, yd, yd1, yd2, p, _keep=D):  # D owns the buffers: keep it alive
+        bi[0][:], bi[1][:], bi[2][:], bi[3][:], bi[4][:] = x, yd, yd1, yd2, p
+        call()
+        return bo[0].copy(), bo[1].copy(), float(bo[2][0])
+
+    ev.direct = D  # the buffers, for a caller that wants no copies
+    return ev
 
 
 def _tup(R: np.ndarray) -> tuple:
