@@ -124,6 +124,7 @@ def cached_library(
     jobs: int | None = None,
     definition: dict | None = None,
     cold_message: str | None = None,
+    rewrite: Callable[[str, str], str] | None = None,
 ) -> CompiledLibrary:
     """The library of the Functions ``make()`` returns, cached under ``key``.
 
@@ -132,8 +133,9 @@ def cached_library(
     ``<cache_dir>/<name>-<16 hex>``. ``make`` is called only when that folder holds no
     valid build for these flags and compiler. ``cold_message`` is logged (INFO) before a
     cold build, and after it one line with the measured time (wall, and the compiler's
-    CPU time: the two differ on a loaded machine). See :func:`compile_functions` for the
-    other parameters.
+    CPU time: the two differ on a loaded machine). ``rewrite(file_name, text)`` is applied
+    to each generated C file (:func:`~casroll.codegen.sources.generate_sources`; ``key``
+    must determine it too). See :func:`compile_functions` for the other parameters.
     """
     if not name.isidentifier():
         raise ValueError(f"name must be a C identifier (letters, digits, _), got {name!r}")
@@ -159,7 +161,9 @@ def cached_library(
             log.info("%s", cold_message)
         children = os.times()
         groups = {g: list(fs) for g, fs in make().items()}
-        gen = generate_sources(groups, name, folder, {"key": spec, **(definition or {})})
+        gen = generate_sources(
+            groups, name, folder, {"key": spec, **(definition or {})}, rewrite=rewrite
+        )
         generate_s = time.perf_counter() - tic
         lib, _ = compile_sources(folder, cc, flags, jobs, expect_hash=gen.manifest["hash"])
         after = os.times()

@@ -17,6 +17,13 @@ SX counterparts:
 ``contact_forces``            the plant's (model-error runs only)
 ============================  ==========================================================
 
+In the rollout the law's (or closed loop's) core and the plant's dynamics take the sines
+and cosines of their angles from one vectorised loop
+(:func:`~casroll.codegen.trig.hoist_trig`; ``trig="libm"`` keeps libm's calls): on the
+paper's model about a fifth less time per step, the states equal to round-off (a 3 s
+run: 7e-16 continuous, 6e-15 at 1 kHz); the steps where the law's cone check fails (the
+fallback squeeze, whose search turns on the last bit of the state) use libm's, bitwise.
+
 The cache key hashes the serialized SX Functions the compiled ones are made from (the
 tracker's law and closed loop, the plant's dynamics, the checks), the step, chunk and
 control period, and the source of the modules that build the generated set, so a changed
@@ -26,6 +33,7 @@ Functions are generated on a warm start).
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +55,7 @@ from casroll.codegen.loader import CompiledLibrary
 from casroll.codegen.manifest import sha256
 from casroll.codegen.paths import cache_root
 from casroll.codegen.rollouts import rk4_step_function, rollout_function, zoh_step_function
+from casroll.codegen.trig import hoist_trig
 from casroll.control.law import Tracker
 from casroll.model.system import TwoArmSystem
 
@@ -79,7 +88,8 @@ SIM_FLAGS = {"rollout": ROLLOUT_FLAGS, "results": "-O1"}
 #: instructions of the simulated vector field): the paper's has 10k, and its cold build
 #: takes ~10 s; a 68k joint-arm model would take minutes, for runs the VM does in seconds.
 AUTO_COMPILE_MAX_INSTRUCTIONS = 40_000
-_RECIPE = ("functions.py", "plant.py", "rollouts.py", "simulation.py")
+log = logging.getLogger("casroll.codegen")
+_RECIPE = ("functions.py", "plant.py", "rollouts.py", "simulation.py", "trig.py")
 
 
 @dataclass(frozen=True)
@@ -205,6 +215,18 @@ def field_size(tracker: Tracker, plant: TwoArmSystem | None, spec: SimulatorSpec
     return tr.law.n_instructions() + system.xdot.n_instructions()
 
 
+def _hoisted_names(
+    tracker: Tracker, system: TwoArmSystem, spec: SimulatorSpec, plant: TwoArmSystem | None
+) -> set[str]:
+    """The SX Functions of the rollout whose sines and cosines :func:`hoist_trig` computes
+    in one loop: the law's (or closed loop's) core and the plant's dynamics."""
+    m = model_name(tracker)
+    names = {f"{m}_closed_loop_core", f"{m}_law_core"}
+    if _uses_plant_dynamics(plant, spec):
+        names.add(f"{system.name}_fd")
+    return names
+
+
 def _recipe() -> str:
     here = Path(__file__).resolve().parent
     return sha256("".join((here / f).read_text() for f in _RECIPE))
@@ -220,6 +242,7 @@ def simulator_library(
     flags: dict[str, str] | None = None,
     checks: ca.Function | None = None,
     twist_rates: str = "analytic",
+    trig: str = "hoisted",
 ) -> tuple[CompiledLibrary, dict[str, str]]:
     """The compiled simulator Functions (generated on a cold cache), and their names.
 
@@ -230,8 +253,14 @@ def simulator_library(
     :class:`~casroll.codegen.errors.CompilerError` when a build is needed and there is
     no working compiler (the simulator then falls back to the SX virtual machine).
     ``twist_rates`` selects the plant's formulation (:func:`forward_dynamics`; ``"ad"``
-    the previous one, for comparison).
+    the previous one, for comparison). ``trig``: ``"hoisted"`` (default) computes the
+    sines and cosines of the rollout's law and plant dynamics in one vectorised loop
+    (:func:`~casroll.codegen.trig.hoist_trig`: about a fifth less time per step on the
+    paper's model, states equal to round-off); ``"libm"`` keeps casadi's calls (the
+    previous rollout, for comparison).
     """
+    if trig not in ("hoisted", "libm"):
+        raise ValueError(f"simulator_library: trig must be 'hoisted' or 'libm', got {trig!r}")
     tic = time.perf_counter()
     tr = lean_tracker(tracker)
     system = tr.system if plant is None else plant
@@ -263,10 +292,24 @@ def simulator_library(
         if spec.control_period is None
         else (f"sampled-data law at {1 / spec.control_period:g} Hz")
     )
+    hoisted = _hoisted_names(tr, system, spec, plant) if trig == "hoisted" else set()
+    key["hoist_trig"] = sorted(hoisted)
+
+    def rewrite(file_name: str, text: str) -> str:
+        """The rollout's law core and plant dynamics with their sines and cosines in one
+        vectorised loop (:func:`~casroll.codegen.trig.hoist_trig`); the checks and the
+        results' Functions as generated (bitwise the SX virtual machine's)."""
+        if not hoisted or not file_name.endswith("_rollout.c"):
+            return text
+        new, done = hoist_trig(text, hoisted)
+        log.debug("%s: sines and cosines hoisted in %s", file_name, done)
+        return new
+
     lib = cached_library(
         name,
         key,
         lambda: simulator_functions(tr, plant, spec, fd, checks),
+        rewrite=rewrite,
         cache_dir=root,
         flags=flags or SIM_FLAGS,
         cc=cc,

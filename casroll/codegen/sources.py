@@ -15,7 +15,7 @@ import logging
 import os
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,6 +126,7 @@ def generate_sources(
     out_dir: Path,
     definition: dict | None = None,
     extra: Mapping[str, str] | None = None,
+    rewrite: Callable[[str, str], str] | None = None,
 ) -> Generated:
     """Write the C sources of ``groups`` and their manifest to ``out_dir`` (if changed).
 
@@ -145,6 +146,10 @@ def generate_sources(
         and real-time wrapper, :mod:`casroll.codegen.standalone`), listed under the
         manifest's ``sources`` like the C. They are not compiled by
         :func:`~casroll.codegen.compiler.compile_sources` (it compiles the groups' ``.c``).
+    rewrite : callable, optional
+        ``rewrite(file_name, text) -> text``: applied to each generated C file before it
+        is written and hashed (the simulator's rollout: :mod:`casroll.codegen.trig`). It
+        must be a function of the text alone, and part of the caller's cache key.
 
     Every changed manifest field is logged (e.g. ``definition.obj_body.mass: 2.0 -> 2.5``
     and the Functions whose hash changed). When only the extra files are missing or
@@ -175,7 +180,10 @@ def generate_sources(
             texts, reuse = dict(extra), True
             src_hash = {n: old_src[n] for n in c_names}
     if texts is None:
-        texts = {**c_sources(groups, name), **extra}
+        texts = c_sources(groups, name)
+        if rewrite is not None:
+            texts = {n: rewrite(n, text) for n, text in texts.items()}
+        texts.update(extra)
         src_hash = {}
     src_hash.update({n: sha256(text) for n, text in texts.items()})
     intact = reuse and all(file_hash(out / n) == src_hash[n] for n in extra)

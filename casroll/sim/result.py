@@ -8,6 +8,7 @@ Made by :meth:`casroll.sim.simulator.Simulator.run` (also importable from
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,7 +16,106 @@ import numpy as np
 
 from casroll.base.files import save_npz
 
-__all__ = ["SimResult"]
+__all__ = ["LazyMeta", "SimResult"]
+
+
+class LazyMeta(dict):
+    """A ``meta`` dict whose costlier entries are computed on first use.
+
+    ``LazyMeta(values, lazy={key: function})``: each ``function()`` is called (once) the
+    first time its key is read in any way -- ``meta[key]``, ``get``, ``in``, iteration,
+    ``items``, ``len``, ``dict(meta)``, ``json.dumps``, ``==``, copies --, and its value
+    stored like any other; until then nothing is computed. An entry set before it is read
+    replaces the function. (``Simulator.run`` defers the decoupling matrix's condition
+    number over the stored states so: about 2 ms of a 3 s run, read by few callers.)
+    """
+
+    def __init__(self, values=(), lazy: dict[str, Callable[[], object]] | None = None):
+        super().__init__(values)
+        self._lazy = dict(lazy or {})
+
+    def _force(self, key=None) -> None:
+        keys = list(self._lazy) if key is None else [key] if key in self._lazy else []
+        for k in keys:
+            fn = self._lazy.pop(k)
+            super().__setitem__(k, fn())
+
+    def __missing__(self, key):
+        if key in self._lazy:
+            self._force(key)
+            return super().__getitem__(key)
+        raise KeyError(key)
+
+    def __setitem__(self, key, value) -> None:
+        self._lazy.pop(key, None)
+        super().__setitem__(key, value)
+
+    def __delitem__(self, key) -> None:
+        if key in self._lazy:  # never computed, so not stored either
+            del self._lazy[key]
+            return
+        super().__delitem__(key)
+
+    def __contains__(self, key) -> bool:
+        return key in self._lazy or super().__contains__(key)
+
+    def get(self, key, default=None):
+        """The value of ``key`` (computed first if deferred), else ``default``."""
+        self._force(key)
+        return super().get(key, default)
+
+    def pop(self, key, *default):
+        """Remove ``key`` and return its value (computed first if deferred)."""
+        self._force(key)
+        return super().pop(key, *default)
+
+    def setdefault(self, key, default=None):
+        """As ``dict.setdefault``, a deferred value computed first."""
+        self._force(key)
+        return super().setdefault(key, default)
+
+    def __iter__(self):
+        self._force()
+        return super().__iter__()
+
+    def __len__(self) -> int:
+        return super().__len__() + sum(k not in dict.keys(self) for k in self._lazy)
+
+    def keys(self):
+        """The keys, every deferred value computed first."""
+        self._force()
+        return super().keys()
+
+    def items(self):
+        """The items, every deferred value computed first."""
+        self._force()
+        return super().items()
+
+    def values(self):
+        """The values, every deferred value computed first."""
+        self._force()
+        return super().values()
+
+    def copy(self) -> dict:
+        """A plain ``dict`` of every entry, deferred ones computed."""
+        self._force()
+        return dict(super().items())
+
+    def __eq__(self, other) -> bool:
+        self._force()
+        if isinstance(other, LazyMeta):
+            other._force()
+        return dict.__eq__(self, other)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        self._force()
+        return dict.__repr__(self)
+
+    def __reduce__(self):
+        self._force()
+        return (dict, (dict(super().items()),))
 
 
 @dataclass

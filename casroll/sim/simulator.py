@@ -72,7 +72,7 @@ from casroll.sim.checks import (
     plate_edges,
 )
 from casroll.sim.checks import NORMAL_FLIP as NORMAL_MAX
-from casroll.sim.result import SimResult
+from casroll.sim.result import LazyMeta, SimResult
 
 __all__ = [
     "SimResult",
@@ -149,6 +149,8 @@ class _ChunkReferences:
     def finite(self, k: int, m: int) -> bool:
         """Whether the ``m`` steps from step ``k`` (sampled by :meth:`chunk`) have a finite
         reference at every stage."""
+        if not self.bad.size:
+            return True
         i = k - self.start
         return not np.any((self.bad >= i) & (self.bad < i + m))
 
@@ -497,13 +499,8 @@ class Simulator:
         checks.check_grasp(x0)
         checks.rk4_info = None
         if method == "rk4":
-            tol = self.tolerances
             try:
-                if self.control_rate is None:
-                    checks.rk4_info = rk4_gain_check(p, self.dt, labels, tol.rk4_error_warn)
-                else:
-                    period = self.spec.control_period
-                    checks.rk4_info = zoh_gain_check(p, period, labels, tol.zoh_error_warn)
+                checks.rk4_info = self._gain_check(p, labels)
             except ValueError as err:
                 if check:
                     raise
@@ -529,6 +526,29 @@ class Simulator:
             res.meta["plates"] = {k: [list(b) for b in v] for k, v in plates.items()}
         return res
 
+    @cached_property
+    def _gain_infos(self) -> dict:
+        return {}
+
+    def _gain_check(self, p: np.ndarray, labels: tuple[str, ...]) -> dict:
+        """:func:`rk4_gain_check` (or :func:`zoh_gain_check`) of the parameters ``p``,
+        remembered per parameter vector when it neither raises nor warns (an eigenvalue
+        scan of the error dynamics, about 0.4-0.7 ms: it depends on ``p`` and the step
+        only); a step that warns is checked, and warns, on every run."""
+        key = p.tobytes()
+        info = self._gain_infos.get(key)
+        if info is not None:
+            return dict(info)
+        tol = self.tolerances
+        if self.control_rate is None:
+            info, limit = rk4_gain_check(p, self.dt, labels, tol.rk4_error_warn), tol.rk4_error_warn
+        else:
+            period = self.spec.control_period
+            info, limit = zoh_gain_check(p, period, labels, tol.zoh_error_warn), tol.zoh_error_warn
+        if not info["error"] > limit and len(self._gain_infos) < 64:
+            self._gain_infos[key] = dict(info)
+        return info
+
     def _run_rk4(self, x0, ref, n_steps, every, p, check):
         h = self.spec.step  # dt, or the control period
         ts, xs = [np.zeros(1)], [x0[None, :]]
@@ -548,13 +568,17 @@ class Simulator:
                 raise ValueError(
                     f"the reference is not finite between t = {t[0]:.4g} s and {t[m - 1] + h:.4g} s"
                 )
-            Xc = roll(x, *Rs, p)
-            steps = k + 1 + np.arange(m)
+            Xc = roll(x, *Rs, p)[:, :m]
+            steps = np.arange(k + 1, k + 1 + m)
             if batch is not None:
-                batch.add(Xc[:, :m], steps)
-            keep = (steps % every == 0) | (steps == n_steps)
+                batch.add(Xc, steps)
+            # the steps kept: every every-th, and the last one
+            keep = slice((-(k + 1)) % every, m, every)
             ts.append(steps[keep] * h)
-            xs.append(Xc[:, :m][:, keep].T)
+            xs.append(Xc[:, keep].T)
+            if k + m == n_steps and n_steps % every:
+                ts.append(steps[-1:] * h)
+                xs.append(Xc[:, -1:].T)
             x = Xc[:, m - 1]
         if batch is not None:
             batch.flush()
@@ -606,15 +630,19 @@ class Simulator:
         res = self.mapped("residuals", K)(X.T)
         names = fns["residuals"].name_out()
         residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-        D = self.mapped("decoupling", K)(X.T)[0].reshape(L.ny, K, -1).transpose(1, 0, 2)
-        cond = max_condition(D)  # inf at a non-finite state (an unchecked run that diverged)
+
+        X_kept = X.copy()  # the states as recorded, whatever is later done to res.x
+
+        def cond() -> float:  # inf at a non-finite state (an unchecked run that diverged)
+            D = self.mapped("decoupling", K)(X_kept.T)[0]
+            return max_condition(D.reshape(L.ny, K, -1).transpose(1, 0, 2))
+
         sm = self.mapped("singularity_measures", K)(X.T)
         arms = {}
         for k, names in enumerate(self._arm_measure_names):
             vals = np.array(sm[3 + k])
             arms[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
         meta = {
-            "max_cond_decoupling": cond,
             "min_arm_measures": arms,
             "output": tr.output.name,
             "labels": list(L.y.labels),
@@ -647,5 +675,7 @@ class Simulator:
             lam=lam,
             cone_ok=ok.ravel(),
             residuals=residuals,
-            meta=meta,
+            # computed when first read (the decoupling matrix at every stored state, a
+            # batched eigenvalue bound and an SVD: about 2 ms of a 3 s run)
+            meta=LazyMeta(meta, lazy={"max_cond_decoupling": cond}),
         )
