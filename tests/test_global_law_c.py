@@ -224,3 +224,21 @@ def test_bad_evaluation_is_refused(scene):
         GlobalTracker(ref.outputs, evaluation="C")
     with pytest.raises(ValueError, match="compiled must be one of"):
         GlobalSimulator(paper_system(name="glawc_bad"), compiled="maybe")
+
+
+def test_auto_keeps_a_short_run_on_the_virtual_machine(scene):
+    """compiled="auto" builds nothing for a run shorter than AUTO_COMPILE_STEPS (a cold
+    build would not pay back): the tracker's law stays on the virtual machine, with the
+    same wrenches as the compiled one to round-off."""
+    from casroll.sim.global_sim import AUTO_COMPILE_STEPS
+
+    sim_c, x0, ref = scene[5], scene[1], scene[2]
+    sim = GlobalSimulator(paper_system(name="glawc"), dt=4e-3)
+    assert sim.compiled == "auto" and AUTO_COMPILE_STEPS > 3
+    law = GlobalTracker(ref.outputs, kp=400.0, kd=40.0, squeeze="cone", fn_min=1.0, mu=0.45)
+    run = sim.run(x0, 0.012, law=law)
+    assert sim.libraries == {} and law.path == "vm"
+    compiled = scene[3]
+    for k in range(len(run.t) - 1):
+        got = compiled(float(run.t[k]), run.x[k], sim_c.system_for())
+        assert np.abs(got - run.tau[k]).max() < 1e-12 * np.abs(got).max()

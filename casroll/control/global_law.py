@@ -31,7 +31,7 @@ the sum of the normal forces, the twist by contact 1's normal moment; or, with
 The law as one SX Function per chart assignment, :func:`global_law_function` (about 1.6k
 SX instructions with the ``"target"`` squeeze, 4.7k with ``"cone"``, 3.2k of them its
 fallback search, for the paper's set-up), is what a call evaluates by default, as generated
-C once the simulator has compiled it (:attr:`GlobalTracker.evaluation`); it is built in
+C once the simulator has compiled it (:class:`GlobalTracker`'s ``evaluation``); it is built in
 twist coordinates as the RPY lean law (:mod:`casroll.control.law`), without the system's
 ``f3``, ``g3`` and ``Lambda``. The numeric law (:meth:`GlobalTracker.python`: numpy solves on
 those four matrices of the system) stays as the independent formulation it is checked

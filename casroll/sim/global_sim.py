@@ -345,7 +345,7 @@ class GlobalSimulator:
     def step_function(self, charts: tuple[int, ...]) -> ca.Function:
         """One step and everything its checks read, as one SX Function (what the compiled
         run evaluates): ``(x, tau, h) -> (x_next, ints (7), lambda (8), drift, residuals
-        (5), chart (4), energy, P (3), L (3))``: the RK4 step of :meth:`_step` with its
+        (5), chart (4), energy, P (3), L (3))``: the classical RK4 step with its
         integrals, the contact forces at ``(x, tau)``, ``max | |Q|^2 - 1 |`` of the step's
         end before the projection, and of the projected ``x_next``: the largest per-contact
         norm of each contact residual (``gap, normal, psi, slip, spin``), the regularity of
