@@ -1,16 +1,22 @@
-"""Variants of one re-plan at N = 20, measured interleaved (docs/MPC.md, "Re-plans near 20 ms").
+"""Variants of one re-plan at N = 20, measured interleaved (docs/MPC.md, "Re-plans in 20 ms").
 
 The re-plans of ``bench_mpc.py --replan-only`` (the grasp window, 1 s, N = 20, period
 0.1 s, warm from the previous window, then the 1e-6 plan check; 19 re-plans along the
 offline plan with 0.5 mm noise on the measured object position), for each variant in
 :data:`VARIANTS` (a :class:`~ocp.replan.Replanner` with keywords and IPOPT options set
 on its window planner), each time step re-planned by every variant in turn so that the
-host's load hits all rows alike. Per variant: IPOPT's iterations, the windows refused,
-the re-plan all in and the IPOPT call alone, in CPU time and wall time (median and 90th
-percentile over the warm re-plans: the first, cold window is left out), and the largest
-difference of its handed-over output reference from the default's (the same windows).
+host's load hits all rows alike. Per variant: the iterations (IPOPT's, or the Newton
+steps of :mod:`ocp.window_newton`), the windows refused, the warm windows solved by the
+Newton steps (the rest fell back to IPOPT), the re-plan all in and the window solve alone
+(Newton steps and any IPOPT fallback, or the IPOPT call), in CPU time and wall time (median
+and 90th percentile over the warm re-plans: the first, cold window is left out), and the
+largest difference of its handed-over output reference from the default's (the same
+windows).
 
-``--only LABEL,...`` runs some variants (the default is always run: it is the reference).
+Without options the default (Newton steps) and IPOPT's warm solve (``newton=False``, the
+default before) are run; ``--all`` adds the IPOPT variants measured before the Newton
+steps; ``--only LABEL,...`` runs some variants (the default is always run: it is the
+reference).
 Run: ``python3 benchmarks/bench_replan_speed.py``. BLAS/OpenMP threads pinned to one.
 """
 
@@ -36,17 +42,21 @@ from casroll.ocp.problem import grasp_adaptation_problem
 from casroll.ocp.replan import Replanner
 from casroll.ocp.solve import GraspPlanner
 
-#: label, Replanner keywords, IPOPT options added to the window planner's.
+#: No Newton steps: IPOPT alone (the IPOPT variants below are of its warm solve).
+IP = {"newton": False}
+#: label, Replanner keywords, IPOPT options added to the window planner's. The first two
+#: are run by default; ``--all`` adds the IPOPT variants measured before the Newton steps.
 VARIANTS = (
-    ("default", {}, {}),
+    ("default (Newton steps on the fixed KKT pattern, IPOPT fallback)", {}, {}),
+    ("IPOPT, stop at the check (newton=False: the default before)", IP, {}),
     ("IPOPT on to tol (stop_at_check=False)", {"stop_at_check": False}, {}),
-    ("nlp_scaling_method none", {}, {"nlp_scaling_method": "none"}),
-    ("mumps_scaling 0 (none)", {}, {"mumps_scaling": 0}),
-    ("mumps_pivtol 1e-6", {}, {"mumps_pivtol": 1e-6}),
-    ("mumps_permuting_scaling 7 (auto)", {}, {"mumps_permuting_scaling": 7}),
-    ("METIS ordering", {"reduced_pivot_order": 5}, {}),
-    ("AMD ordering", {"reduced_pivot_order": 0}, {}),
-    ("spral", {}, {"linear_solver": "spral"}),
+    ("nlp_scaling_method none", IP, {"nlp_scaling_method": "none"}),
+    ("mumps_scaling 0 (none)", IP, {"mumps_scaling": 0}),
+    ("mumps_pivtol 1e-6", IP, {"mumps_pivtol": 1e-6}),
+    ("mumps_permuting_scaling 7 (auto)", IP, {"mumps_permuting_scaling": 7}),
+    ("METIS ordering", {**IP, "reduced_pivot_order": 5}, {}),
+    ("AMD ordering", {**IP, "reduced_pivot_order": 0}, {}),
+    ("spral", IP, {"linear_solver": "spral"}),
     (
         "IPOPT's acceptable-level stop at the check's rows (no Python callback)",
         {"stop_at_check": False},
@@ -59,12 +69,14 @@ VARIANTS = (
             "acceptable_constr_viol_tol": 5e-7,
         },
     ),
-    ("mu_strategy adaptive", {}, {"mu_strategy": "adaptive"}),
-    ("warm mu_init 1e-8", {"warm_mu_init": 1e-8}, {}),
-    ("bound_relax_factor 0", {}, {"bound_relax_factor": 0.0}),
-    ("max_soc 0 (no second-order corrections)", {}, {"max_soc": 0}),
-    ("IPOPT max_iter 0 (the call's fixed cost)", {}, {"max_iter": 0}),
+    ("mu_strategy adaptive", IP, {"mu_strategy": "adaptive"}),
+    ("warm mu_init 1e-8", {**IP, "warm_mu_init": 1e-8}, {}),
+    ("bound_relax_factor 0", IP, {"bound_relax_factor": 0.0}),
+    ("max_soc 0 (no second-order corrections)", IP, {"max_soc": 0}),
+    ("IPOPT max_iter 0 (the call's fixed cost)", IP, {"max_iter": 0}),
 )
+#: Variants run without ``--only`` / ``--all``.
+DEFAULT_RUN = 2
 
 
 def q(values) -> str:
@@ -99,7 +111,10 @@ def measure(variants, times) -> list[tuple]:
         rp.planner.ipopt_options.update(ip)
         rp.setup()
         rps[label] = rp
-    rec = {v[0]: {"wall": [], "cpu": [], "its": [], "failed": 0, "refs": {}} for v in variants}
+    rec = {
+        v[0]: {"wall": [], "cpu": [], "its": [], "failed": 0, "refs": {}, "newton": 0}
+        for v in variants
+    }
     rng = np.random.default_rng(0)
     for i, t in enumerate(times):
         xm = plan.state([t])[0].copy()
@@ -121,6 +136,7 @@ def measure(variants, times) -> list[tuple]:
             if ok:
                 r["its"].append(rp.last.meta["iterations"])
                 r["refs"][i] = np.asarray(ref.y)
+                r["newton"] += rp.last.meta.get("warm_method") == "newton"
     out = []
     base = rec[variants[0][0]]["refs"]
     for label, _, _ in variants:
@@ -135,6 +151,7 @@ def measure(variants, times) -> list[tuple]:
                 label,
                 n_it,
                 f"{r['failed']}/{len(times)}",
+                f"{r['newton']}/{len(times) - 1}",
                 q(r["cpu"]),
                 q(r["wall"]),
                 q(rp.stats.solve_cpu_s[warm]),
@@ -149,9 +166,10 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="", help="comma-separated variant labels (prefixes)")
     ap.add_argument("--quick", action="store_true", help="9 re-plans instead of 19")
+    ap.add_argument("--all", action="store_true", help="every variant in VARIANTS")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
-    variants = list(VARIANTS)
+    variants = list(VARIANTS if args.all else VARIANTS[:DEFAULT_RUN])
     if args.only:
         want = [w.strip() for w in args.only.split(",") if w.strip()]
         variants = [VARIANTS[0]] + [
@@ -167,13 +185,13 @@ def main(argv=None) -> None:
         f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f}; ms median p90"
     )
     head = (
-        f"{'variant':{w}s} | {'iterations':>11s} | failed | all in CPU    | all in wall   "
-        f"| IPOPT CPU     | IPOPT wall    | ref. vs default"
+        f"{'variant':{w}s} | {'iterations':>11s} | failed | Newton | all in CPU    | all in wall   "
+        f"| solve CPU     | solve wall    | ref. vs default"
     )
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r[0]:{w}s} | {r[1]:>11s} | {r[2]:>6s} | " + " | ".join(r[3:]))
+        print(f"{r[0]:{w}s} | {r[1]:>11s} | {r[2]:>6s} | {r[3]:>6s} | " + " | ".join(r[4:]))
 
 
 if __name__ == "__main__":

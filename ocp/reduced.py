@@ -54,9 +54,11 @@ from casroll.model.rigid import rot_rpy, rpy_of
 from . import checks
 from .collocation import Transcription
 from .compiled import evaluated_blocks
+from .window_newton import WindowNewton
 
 __all__ = [
     "CLOSED_FORM_ARMS",
+    "NEWTON_STATUS",
     "PIVOT_ORDERS",
     "REDUCED",
     "ReducedSolve",
@@ -73,6 +75,9 @@ REDUCED = ("auto", "on", "off")
 PIVOT_ORDERS = (0, 2, 3, 4, 5, 6, 7)
 #: The lifted initial effector poses must match the window's initial state to this [m, rad].
 LIFT_TOL = 1e-6
+#: The ``return_status`` of a warm solve that :attr:`ReducedWindow.newton` ended (every row
+#: within its stop's tolerance; the plan check decides the hand-over).
+NEWTON_STATUS = "Newton_Stopped_At_Check"
 #: Contact residuals (gap [m], normals, psi) of every lifted state at most this: the lift
 #: is checked against ``TwoArmSystem.residuals`` (another formulation) on every expand.
 CONTACT_TOL = 1e-9
@@ -139,6 +144,11 @@ class ReducedWindow:
     #: IPOPT's iteration callback of the warm solver (e.g. the re-planner's stop at the
     #: first iterate that passes the plan check); set before the solver is built.
     warm_callback: ca.Callback | None = None
+    #: Warm solves by Newton steps on a fixed KKT pattern
+    #: (:class:`~ocp.window_newton.WindowNewton`), IPOPT's warm solve from the same start as
+    #: the fallback when its iterate does not pass its stop; None: IPOPT alone
+    #: (:meth:`use_newton` sets it).
+    newton: WindowNewton | None = None
     #: IPOPT's iteration callback of the cold solver (the planner's progress log,
     #: :class:`~ocp.diagnostics.IterationLog`); set before the solver is built.
     cold_callback: ca.Callback | None = None
@@ -307,10 +317,24 @@ class ReducedWindow:
         nlp = self._built[0]["nlp"]
         return ca.Function("window_g_reduced", [nlp["x"], nlp["p"]], [nlp["g"]])
 
-    def setup(self) -> float:
-        """Build (or load) the compiled blocks and both solvers now [s]."""
+    def use_newton(self, mu: float, tol: float, max_iter: int) -> WindowNewton:
+        """Warm solves by :class:`~ocp.window_newton.WindowNewton` on this NLP's derivatives
+        (barrier parameter ``mu``, the stop's row tolerance ``tol``, ``max_iter`` steps),
+        IPOPT's warm solve as the fallback; returns it (:attr:`newton`)."""
+        self.newton = WindowNewton(self._built[0]["derivatives"], mu, tol, max_iter)
+        return self.newton
+
+    def setup(self, lbx=None, ubx=None) -> float:
+        """Build (or load) the compiled blocks and both solvers now [s]; with the full
+        window's variable bounds ``lbx``, ``ubx`` (which variables are fixed) also the
+        Newton steps' KKT pattern and its symbolic factorisation (:attr:`newton`)."""
         tic = time.perf_counter()
         self.solver, self.warm_solver, self._g, self.lift_map, self._contact_residuals  # noqa: B018
+        if self.newton is not None:
+            self.newton.setup()
+            if lbx is not None:
+                iv = self.var_index
+                self.newton.prepare(np.asarray(lbx)[iv] == np.asarray(ubx)[iv])
         return time.perf_counter() - tic
 
     # ------------------------------------------------------------------ solve
@@ -325,7 +349,19 @@ class ReducedWindow:
             red["lam_x0"], red["lam_g0"] = args["lam_x0"][iv], args["lam_g0"][ig]
         S = (self.warm_solver if warm else self.solver)[0]
         tic = time.perf_counter()
-        sol = S(**red)
+        sol, stats = None, None
+        if warm and self.newton is not None:
+            res = self.newton.solve(**red)
+            if res.passed:
+                sol = {"x": res.x, "lam_x": res.lam_x, "lam_g": res.lam_g, "f": res.f}
+                stats = {"return_status": NEWTON_STATUS, "iter_count": res.iterations}
+            else:
+                fallback = f"Newton steps: {res.reason}; IPOPT from the same start"
+        if sol is None:
+            sol = S(**red)
+            stats = S.stats()
+            if warm and self.newton is not None:
+                stats = {**stats, "newton_fallback": fallback}
         solve_s = time.perf_counter() - tic
         V = np.array(sol["x"]).ravel()
         x_init = args["lbx"][: self.lift.size1_out(0)]  # node 0 (fixed): V starts with X_0
@@ -335,7 +371,7 @@ class ReducedWindow:
             "lam_g": self._scatter(np.array(sol["lam_g"]).ravel(), ig, args["lbg"].size),
             "f": sol["f"],
         }
-        return ReducedSolve(full, S.stats(), solve_s)
+        return ReducedSolve(full, stats, solve_s)
 
     @staticmethod
     def _scatter(values, index, n) -> np.ndarray:

@@ -63,11 +63,19 @@ from .compare import plan_reference
 from .diagnostics import NlpIterationCallback
 from .plan import Plan
 from .problem import GraspPlanProblem, sample_path
-from .reduced import REDUCED, ReducedWindow, reducible
+from .reduced import NEWTON_STATUS, REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
 
-__all__ = ["ACCEPTED", "TAILS", "CheckStop", "ReplanStats", "Replanner", "check_period"]
+__all__ = [
+    "ACCEPTED",
+    "NEWTON_MAX_ITER",
+    "TAILS",
+    "CheckStop",
+    "ReplanStats",
+    "Replanner",
+    "check_period",
+]
 
 _MPC = DEFAULTS["mpc"]
 #: How the warm start fills the intervals past the previous window's end
@@ -77,6 +85,11 @@ TAILS = ("integrate", "repeat")
 #: IPOPT statuses whose point may be handed over -- after the plan check
 #: (:meth:`Replanner.check`): converged, acceptable, or stopped at the iteration cap.
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded")
+
+#: Newton steps of a warm re-plan (:attr:`Replanner.newton`) before IPOPT takes over from
+#: the same start (the steps cost ~40 % less than IPOPT's: a window IPOPT solves in k
+#: iterations takes k or k - 1 of them, measured).
+NEWTON_MAX_ITER = 10
 
 log = logging.getLogger(__name__)
 #: The IPOPT status of a solve that :class:`CheckStop` ended (accepted after the check).
@@ -114,6 +127,23 @@ class CheckStop(NlpIterationCallback):
         return [1 if ok else 0]
 
 
+def _has_qdldl() -> bool:
+    """Whether QDLDL (the optional ``replan`` extra: ``qdldl``, ``scipy``) is installed for
+    the Newton steps; a WARNING (once per process) naming the fix if not."""
+    try:
+        import qdldl  # noqa: F401
+        import scipy.sparse  # noqa: F401
+    except ImportError:
+        if not getattr(_has_qdldl, "warned", False):
+            _has_qdldl.warned = True
+            log.warning(
+                "qdldl is not installed: warm re-plans are solved by IPOPT alone (pip "
+                "install 'casroll[replan]' for the Newton steps, about 30 %% faster)"
+            )
+        return False
+    return True
+
+
 def check_period(period: float, control_period: float, what: str = "re-plan period") -> int:
     """The number of control periods in ``period``; ValueError unless it is a whole number."""
     if not (math.isfinite(period) and period > 0 and control_period > 0):
@@ -142,6 +172,8 @@ class ReplanStats:
     failed: int = 0
     suboptimal: int = 0  # handed over at the iteration cap / acceptable level, checked
     stopped_at_check: int = 0  # warm re-plans ended at the first iterate passing the check
+    newton: int = 0  # warm re-plans solved by Newton steps (ocp.window_newton)
+    newton_fallback: int = 0  # ... whose Newton steps did not pass: IPOPT solved them
     solve_s: list = field(default_factory=list)  # the IPOPT call alone [s], wall clock
     total_s: list = field(default_factory=list)  # the whole re-plan, all in [s], wall clock
     # The same spans in CPU time of the process (time.process_time: every thread, so more
@@ -164,6 +196,8 @@ class ReplanStats:
             "replans_failed": self.failed,
             "replans_suboptimal": self.suboptimal,
             "replans_stopped_at_check": self.stopped_at_check,
+            "replans_newton": self.newton,
+            "replans_newton_fallback": self.newton_fallback,
             "replan_ms_median": float(np.median(s)),  # IPOPT alone, wall clock
             "replan_ms_max": float(np.max(s)),
             "replan_all_in_ms_median": float(np.median(a)),
@@ -242,6 +276,14 @@ class Replanner:
         the plan check (:class:`CheckStop`), instead of iterating on to ``tol``: the
         hand-over is decided by the check either way; fewer iterations, a suboptimality
         of the same size (``benchmarks/bench_mpc.py``). ``False``: IPOPT to ``tol``.
+    newton : bool
+        With ``stop_at_check`` and the reduced window (free effectors, JointArms): solve a
+        warm window by primal-dual Newton steps on a fixed KKT pattern
+        (:class:`~ocp.window_newton.WindowNewton`: IPOPT's warm iteration and stop without
+        IPOPT's per-call set-up, a once-analysed LDL^T factorisation), IPOPT's warm solve
+        from the same start as the fallback when the steps do not reach the stop in
+        :data:`NEWTON_MAX_ITER`; the plan check decides the hand-over either way
+        (``benchmarks/bench_replan_speed.py``). ``False``: IPOPT alone.
     """
 
     problem: GraspPlanProblem
@@ -261,6 +303,7 @@ class Replanner:
     reduced: str = _MPC["replan_reduced"]
     reduced_pivot_order: int = _MPC["replan_reduced_pivot_order"]
     stop_at_check: bool = True
+    newton: bool = True
     stats: ReplanStats = field(default_factory=ReplanStats)
 
     def __post_init__(self) -> None:
@@ -322,11 +365,15 @@ class Replanner:
             self.window_nlp = ArmsWindow(self.planner, self.reduced_pivot_order)
         elif self.reduced == "on" or (self.reduced == "auto" and reducible(pb.system)):
             self.window_nlp = ReducedWindow(self.planner, self.reduced_pivot_order)
+        if not isinstance(self.newton, bool):
+            raise ValueError(f"Replanner: newton must be True or False, got {self.newton!r}")
         self._stop = None
         if self.stop_at_check:
             self._stop = self._check_stop()
             if self.window_nlp is not None:
                 self.window_nlp.warm_callback = self._stop
+            if self.newton and type(self.window_nlp) is ReducedWindow and _has_qdldl():
+                self.window_nlp.use_newton(self.warm_mu_init, 0.5 * self.feas_tol, NEWTON_MAX_ITER)
         self._offline = plan_reference(self.plan, pb.system, dt=self.control_period)
         h = self.window / self.N
         m = self.period / h
@@ -382,6 +429,9 @@ class Replanner:
             pl.warm_solver, self._g  # noqa: B018
             if self._stop is not None:
                 self._warm_full  # noqa: B018
+        elif self.window_nlp.newton is not None:  # also the Newton steps' KKT pattern
+            x0 = self.consistent(self.plan.state([0.0])[0])
+            self.window_nlp.setup(*self.bounds(0.0, x0))
         else:
             self.window_nlp.setup()
         # the reference's output II and the tail's rates (compiled read-out: ~1 s of gcc
@@ -654,10 +704,17 @@ class Replanner:
         stopped = warm and self._stop is not None and self._stop.stopped
         if stopped and status == CHECK_STOP_STATUS:
             status = "Stopped_At_Check"  # ended by CheckStop: the rows pass (checked below)
+        by_newton = status == NEWTON_STATUS
+        if by_newton:  # WindowNewton's stop: the same rule as CheckStop's
+            status, stopped = "Stopped_At_Check", True
         plan = pl._plan(sol, status, st, solve_s, setup_s, warm, kind)
         plan.meta["replan_t"] = t
         plan.meta["stopped_at_check"] = bool(stopped)
         plan.meta["window_nlp"] = "full" if red is None else red.label
+        plan.meta["warm_method"] = "newton" if by_newton else "ipopt"
+        if "newton_fallback" in st:
+            plan.meta["newton_fallback"] = st["newton_fallback"]
+            self.stats.newton_fallback += 1
         self.stats.solve_s.append(solve_s)
         self.stats.solve_cpu_s.append(solve_cpu_s)
         self.stats.iterations.append(plan.meta["iterations"])
@@ -675,6 +732,7 @@ class Replanner:
         if status not in ("Solve_Succeeded", "Stopped_At_Check"):
             self.stats.suboptimal += 1
         self.stats.stopped_at_check += int(stopped)
+        self.stats.newton += int(by_newton)
         self.last = plan
         self.stats.ok += 1
         return self.reference_of(plan, t)

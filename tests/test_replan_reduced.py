@@ -39,7 +39,9 @@ def setup():
     plan = GraspPlanner(problem, quiet=True).solve()
     kw = {"period": 0.05, "window": 0.3, "N": 6, "max_iter": 100, "tol": 1e-8}
     full = Replanner(problem, plan, 1e-3, reduced="off", **kw)
-    red = Replanner(problem, plan, 1e-3, reduced="auto", **kw)
+    # IPOPT in both (newton=False): the two formulations' iterates then stop at the same
+    # point; the Newton steps against IPOPT on the reduced window: tests/test_replan_newton.py
+    red = Replanner(problem, plan, 1e-3, reduced="auto", newton=False, **kw)
     return system, plan, full, red
 
 

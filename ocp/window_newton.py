@@ -1,0 +1,477 @@
+"""Warm re-plans by primal-dual Newton steps on a fixed KKT pattern (docs/MPC.md, "Re-plans
+in 20 ms: warm Newton steps on a fixed KKT pattern").
+
+:class:`WindowNewton` takes the place of IPOPT's warm re-solve of a re-plan window
+(:class:`~ocp.reduced.ReducedWindow`) with the same iteration IPOPT makes from a warm start:
+primal-dual interior-point Newton steps on the barrier problem at the warm barrier
+parameter (``warm_mu_init``), inequality rows through slacks, variable bounds and slack
+bounds through their bound multipliers, fraction-to-the-boundary steps -- and the same
+stop, at the first iterate (one at least) whose every row is within half the plan check's
+tolerance of its bounds (:class:`~ocp.replan.CheckStop`'s rule). What it does without:
+
+* no IPOPT call, so nothing of IPOPT's per-call set-up (its algorithm objects, MUMPS'
+  symbolic analysis, the first evaluations: ~5 ms of CPU per warm window, measured);
+* the KKT matrix ``[[W + Sigma_x + delta_w I, J^T], [J, -D]]`` (the free variables, every
+  row; ``D`` is the inverse slack weight of an inequality row, ``delta_c`` of an equality
+  row) has the same sparsity pattern in every re-plan, so its pattern, its map from the
+  derivatives' nonzeros and its symbolic LDL^T factorisation (CasADi's ``ldl`` linear
+  solver, no pivoting, a fill-reducing ordering) are built once; a step costs one numeric
+  factorisation (~2.4 ms of CPU against MUMPS' 4-5 ms inside IPOPT, measured on this
+  window), its inertia (the number of negative pivots; ``delta_w`` raised until it is the
+  number of rows, as IPOPT's inertia correction does) and two or three solves of
+  iterative refinement against the unregularised system.
+
+There is no line search: a window whose iterate does not pass the stop within
+``max_iter`` steps (or leaves the finite numbers) is handed back unsolved, and the caller
+solves it with IPOPT from the same warm start (:meth:`ocp.reduced.ReducedWindow.solve`).
+What is handed over is still decided by the plan check on the returned point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from casroll.codegen.loader import DirectFunction
+
+__all__ = ["NewtonResult", "WindowNewton"]
+
+#: Fraction to the boundary (IPOPT's ``tau_min``): a step keeps this share of every slack.
+TAU = 0.99
+#: The warm start's push into the bounds (IPOPT's ``warm_start_bound_push`` /
+#: ``warm_start_mult_bound_push`` of the re-planner's warm solves; ``bound_frac`` 1e-3).
+BOUND_PUSH, BOUND_FRAC, MULT_PUSH = 1e-9, 1e-3, 1e-9
+#: Regularisation of the equality rows in the factorised matrix (removed again by the
+#: iterative refinement against the unregularised system).
+DELTA_C = 1e-6
+#: A shift of the free variables' diagonal always in the factorised matrix (a variable
+#: with neither curvature nor a bound would otherwise give a zero pivot before the rows
+#: that fix it; removed again by the iterative refinement).
+DELTA_W_MIN = 1e-8
+#: The first Hessian shift tried when the inertia is wrong, and its growth per retry.
+DELTA_W0, DELTA_W_GROWTH, DELTA_W_TRIES = 1e-4, 10.0, 6
+#: Steps of iterative refinement at most, and the relative residual that ends them.
+REFINE_STEPS, REFINE_TOL = 10, 1e-12
+#: After a Newton step whose rows are violated by at most this, one correction step
+#: through the same factorisation (the rows' residual only: a chord step) before the next
+#: Newton step.
+CORRECT_BELOW = 1e-3
+#: IPOPT's ``kappa_sigma``: bound multipliers kept within [mu / (k s), k mu / s].
+KAPPA_SIGMA = 1e10
+
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """One :meth:`WindowNewton.solve`: the point ``x``, its multipliers ``lam_x``,
+    ``lam_g`` (CasADi's signs: positive at an upper bound), the cost ``f``, the number of
+    Newton steps, whether the stop's rule was met (``passed``) and, if not, why."""
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    f: float
+    iterations: int
+    #: Correction steps through the last factorisation (``CORRECT_BELOW``).
+    corrections: int
+    passed: bool
+    reason: str = ""
+    #: Hessian shifts used by the inertia correction (0.0 when none was needed).
+    delta_w: tuple = ()
+
+
+@dataclass(eq=False)
+class _Pattern:
+    """The KKT pattern of one set of free variables (built once, reused every re-plan):
+    the upper triangle of the symmetric matrix in CSC (``upper``, its values rewritten
+    in place), the map from the sources (the derivatives' nonzeros and the diagonals) to
+    its nonzeros, and QDLDL's solver (its ordering and symbolic factorisation, made at
+    the first numeric values)."""
+
+    free: np.ndarray  # the free variables' indices
+    hsel: np.ndarray  # the Hessian's nonzeros with both indices free
+    jsel: np.ndarray  # the Jacobian's nonzeros in free columns
+    scatter: object  # scipy.sparse (nnz U x sources): U's nonzeros from the sources
+    upper: object  # scipy.sparse.csc_matrix, the upper triangle
+    eq_diag: np.ndarray  # positions in U's nonzeros of the rows' diagonal
+    x_diag: np.ndarray  # ... and of the free variables' diagonal
+    full: object  # scipy.sparse.csc_matrix, the whole symmetric matrix (the residuals)
+    full_src: np.ndarray  # its nonzeros' positions in ``upper``'s
+    solver: object = None  # qdldl.Solver (set by WindowNewton.pattern)
+
+
+class WindowNewton:
+    """Warm primal-dual Newton steps on an NLP given by its derivative Functions
+    (module docstring).
+
+    Parameters
+    ----------
+    derivatives : dict
+        ``jac_g (x, p) -> (g, J)``, ``grad_f (x, p) -> (f, grad f)``, ``hess_lag (x, p,
+        lam_f, lam_g) -> triu(H)``: the Functions IPOPT is given
+        (:meth:`ocp.collocation.Transcription.nlp`).
+    mu : float
+        The barrier parameter (the re-planner's ``warm_mu_init``).
+    tol : float
+        The stop: every row within ``tol`` of its bounds (half the plan check's tolerance).
+    max_iter : int
+        Newton steps at most.
+    """
+
+    def __init__(self, derivatives: dict, mu: float, tol: float, max_iter: int = 5) -> None:
+        for name, v in (("mu", mu), ("tol", tol)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"WindowNewton: {name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+            raise ValueError(f"WindowNewton: max_iter must be an integer >= 1, got {max_iter!r}")
+        self.mu, self.tol, self.max_iter = float(mu), float(tol), int(max_iter)
+        self._fns = derivatives
+        jac = derivatives["jac_g"]
+        self.n, self.m = jac.size1_in(0), jac.size1_out(0)
+        Js = jac.sparsity_out(1)
+        self._jr, self._jc = (np.asarray(a, dtype=np.int64) for a in Js.get_triplet())
+        Hs = derivatives["hess_lag"].sparsity_out(0)
+        self._hr, self._hc = (np.asarray(a, dtype=np.int64) for a in Hs.get_triplet())
+        self._patterns: dict[bytes, _Pattern] = {}
+
+    @cached_property
+    def _jac(self) -> DirectFunction:
+        return DirectFunction(self._fns["jac_g"])
+
+    @cached_property
+    def _grad(self) -> DirectFunction:
+        return DirectFunction(self._fns["grad_f"])
+
+    @cached_property
+    def _hess(self) -> DirectFunction:
+        return DirectFunction(self._fns["hess_lag"])
+
+    def setup(self) -> None:
+        """Bind the derivative Functions' buffers now (else at the first solve)."""
+        self._jac, self._grad, self._hess  # noqa: B018
+
+    # ------------------------------------------------------------------ the pattern
+    def prepare(self, fixed: np.ndarray) -> None:
+        """Build the KKT pattern for the variables ``fixed`` (a mask), its ordering and
+        symbolic factorisation now, so that the first warm solve pays none of it."""
+        self._pattern(~np.asarray(fixed, bool))
+
+    def _pattern(self, free_mask: np.ndarray) -> _Pattern:
+        """The KKT pattern, its scatter map and its symbolically factorised linear solver
+        for the free variables ``free_mask`` (cached: the same in every re-plan)."""
+        key = np.packbits(free_mask).tobytes()
+        pat = self._patterns.get(key)
+        if pat is None:
+            import qdldl
+
+            pat = self._patterns[key] = self._build_pattern(free_mask)
+            # QDLDL's ordering and symbolic factorisation, on a stand-in matrix of the same
+            # pattern (unit diagonal, minus one on the rows: quasi-definite)
+            U = pat.upper
+            U.data[:] = 0.0
+            U.data[pat.x_diag] = 1.0
+            U.data[pat.eq_diag] = -1.0
+            pat.solver = qdldl.Solver(U, upper=True)
+        return pat
+
+    def _build_pattern(self, free_mask: np.ndarray) -> _Pattern:
+        import scipy.sparse as sp
+
+        free = np.flatnonzero(free_mask)
+        nf, m = free.size, self.m
+        pos = np.full(self.n, -1, dtype=np.int64)
+        pos[free] = np.arange(nf)
+        hr, hc, jr, jc = self._hr, self._hc, self._jr, self._jc
+        hsel = np.flatnonzero((pos[hr] >= 0) & (pos[hc] >= 0))
+        jsel = np.flatnonzero(pos[jc] >= 0)
+        a, b = pos[hr[hsel]], pos[hc[hsel]]
+        nh, nj = hsel.size, jsel.size
+        diag = np.arange(nf)
+        cdiag = nf + np.arange(m)
+        # the upper triangle: H's (min, max), the diagonals, J^T's (column, n_f + row)
+        rows = np.concatenate([np.minimum(a, b), diag, pos[jc[jsel]], cdiag])
+        cols = np.concatenate([np.maximum(a, b), diag, nf + jr[jsel], cdiag])
+        src = np.arange(nh + nf + nj + m)
+        nk = nf + m
+        keys = cols * nk + rows  # column-major order: CSC's nonzero order
+        uniq, inv = np.unique(keys, return_inverse=True)
+        scatter = sp.csr_matrix((np.ones(src.size), (inv, src)), shape=(uniq.size, src.size))
+        r_u, c_u = uniq % nk, uniq // nk
+        indptr = np.searchsorted(c_u, np.arange(nk + 1))
+        upper = sp.csc_matrix((np.zeros(uniq.size), r_u, indptr), shape=(nk, nk))
+        eq_diag = np.searchsorted(uniq, cdiag * nk + cdiag)
+        x_diag = np.searchsorted(uniq, diag * nk + diag)
+        # the whole symmetric matrix: each upper nonzero, and its mirror off the diagonal
+        k = np.arange(uniq.size)
+        off = r_u != c_u
+        fr, fc = np.concatenate([r_u, c_u[off]]), np.concatenate([c_u, r_u[off]])
+        fk = np.concatenate([k, k[off]])
+        order = np.lexsort((fr, fc))
+        fr, fc, full_src = fr[order], fc[order], fk[order]
+        full = sp.csc_matrix(
+            (np.zeros(fr.size), fr, np.searchsorted(fc, np.arange(nk + 1))), shape=(nk, nk)
+        )
+        return _Pattern(free, hsel, jsel, scatter, upper, eq_diag, x_diag, full, full_src)
+
+    # ------------------------------------------------------------------ the iteration
+    def solve(self, x0, lam_x0, lam_g0, lbx, ubx, lbg, ubg, p) -> NewtonResult:
+        """Newton steps from the warm point ``(x0, lam_x0, lam_g0)`` until every row is
+        within ``tol`` of ``[lbg, ubg]`` (after one step at least) or ``max_iter`` steps;
+        variables fixed by ``lbx == ubx`` stay fixed."""
+        mu, m = self.mu, self.m
+        lbx, ubx = np.asarray(lbx, float), np.asarray(ubx, float)
+        lbg, ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        fixed = lbx == ubx
+        pat = self._pattern(~fixed)
+        free = pat.free
+        nf = free.size
+        # the free variables' bounds, the inequality rows (slacks) and their bounds
+        xl, xu = lbx[free], ubx[free]
+        hl, hu = np.isfinite(xl), np.isfinite(xu)
+        eq = lbg == ubg
+        ineq = np.flatnonzero(~eq)
+        sl, su = lbg[ineq], ubg[ineq]
+        gl, gu = np.isfinite(sl), np.isfinite(su)
+        x = np.clip(np.asarray(x0, float), lbx, ubx)
+        x[fixed] = lbx[fixed]
+        xf = _push(x[free], xl, xu, hl, hu)
+        x[free] = xf
+        lx = np.asarray(lam_x0, float)[free]
+        zl = np.where(hl, np.maximum(-lx, MULT_PUSH), 0.0)
+        zu = np.where(hu, np.maximum(lx, MULT_PUSH), 0.0)
+        y = np.array(lam_g0, float)
+        J, G, Hf = self._jac, self._grad, self._hess
+        J.in_np[0][:] = x
+        J.in_np[1][:] = p
+        J.call()
+        s = _push(J.out_np[0][ineq].copy(), sl, su, gl, gu)
+        yi = y[ineq]
+        vl = np.where(gl, np.maximum(-yi, MULT_PUSH), 0.0)
+        vu = np.where(gu, np.maximum(yi, MULT_PUSH), 0.0)
+        G.in_np[1][:] = p
+        Hf.in_np[1][:] = p
+        Hf.in_np[2][:] = 1.0
+        tol = self.tol
+        k, shifts, corrections = 0, [], 0
+        sig_s = None  # the slacks' weights of the last factorisation (None: none yet)
+        corrected = False  # the last factorisation's correction step taken
+        while True:
+            J.in_np[0][:] = x
+            J.call()
+            g, Jnz = J.out_np[0], J.out_np[1]
+            G.in_np[0][:] = x
+            G.call()
+            f, gf = float(G.out_np[0][0]), G.out_np[1]
+            if not (np.all(np.isfinite(g)) and math.isfinite(f)):
+                return self._result(
+                    x,
+                    zl,
+                    zu,
+                    y,
+                    f,
+                    gf,
+                    Jnz,
+                    free,
+                    fixed,
+                    k,
+                    corrections,
+                    False,
+                    "a non-finite iterate",
+                    shifts,
+                )
+            viol = float(np.max(np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)))
+            if k >= 1 and viol <= tol:
+                return self._result(
+                    x, zl, zu, y, f, gf, Jnz, free, fixed, k, corrections, True, "", shifts
+                )
+            if sig_s is not None and not corrected and viol <= CORRECT_BELOW:
+                # the rows' residual through the last factorisation (a chord step: the
+                # stationarity and the bound multipliers kept), then the check again
+                corrected = True
+                r = lbg - g
+                r[ineq] = s - g[ineq]
+                sol = self._refined(np.concatenate([np.zeros(nf), r]))
+                if sol is not None:
+                    dx, dy = sol[:nf], sol[nf:]
+                    ds = dy[ineq] / sig_s
+                    a = min(
+                        _max_step(_gap(xf, xl, hl), dx, hl),
+                        _max_step(_gap(xu, xf, hu), -dx, hu),
+                        _max_step(_gap(s, sl, gl), ds, gl),
+                        _max_step(_gap(su, s, gu), -ds, gu),
+                    )
+                    if a == 1.0:
+                        xf = xf + dx
+                        x[free] = xf
+                        s, y = s + ds, y + dy
+                        corrections += 1
+                        continue
+            if k >= self.max_iter:
+                return self._result(
+                    x,
+                    zl,
+                    zu,
+                    y,
+                    f,
+                    gf,
+                    Jnz,
+                    free,
+                    fixed,
+                    k,
+                    corrections,
+                    False,
+                    f"a row violated by {viol:.3g} after {k} steps",
+                    shifts,
+                )
+            Hf.in_np[0][:] = x
+            Hf.in_np[3][:] = y
+            Hf.call()
+            # barrier terms: the variables' and the slacks' primal-dual weights
+            dl, du = _gap(xf, xl, hl), _gap(xu, xf, hu)
+            sdl, sdu = _gap(s, sl, gl), _gap(su, s, gu)
+            sig_x = zl / dl + zu / du
+            sig_s = vl / sdl + vu / sdu
+            bs = np.where(gl, mu / sdl, 0.0) - np.where(gu, mu / sdu, 0.0)
+            dvec = np.full(m, DELTA_C)
+            dvec[ineq] = 1.0 / sig_s
+            rhs = np.empty(nf + m)
+            rhs[:nf] = -(gf[free] - np.where(hl, mu / dl, 0.0) + np.where(hu, mu / du, 0.0))
+            r = lbg - g  # equality rows: lbg == ubg
+            r[ineq] = -(g[ineq] - s) + bs / sig_s
+            rhs[nf:] = r
+            src = np.concatenate(
+                [Hf.out_np[0][pat.hsel], sig_x + DELTA_W_MIN, Jnz[pat.jsel], -dvec]
+            )
+            dw = self._factorise(pat, src, nf, eq)
+            sol = None if dw is None else self._refined(rhs)
+            if sol is None:
+                return self._result(
+                    x,
+                    zl,
+                    zu,
+                    y,
+                    f,
+                    gf,
+                    Jnz,
+                    free,
+                    fixed,
+                    k,
+                    corrections,
+                    False,
+                    "the KKT matrix's inertia could not be corrected",
+                    shifts,
+                )
+            shifts.append(dw)
+            corrected = False
+            dx, yp = sol[:nf], sol[nf:]
+            ds = (yp[ineq] + bs) / sig_s
+            dzl = np.where(hl, mu / dl - zl - zl / dl * dx, 0.0)
+            dzu = np.where(hu, mu / du - zu + zu / du * dx, 0.0)
+            dvl = np.where(gl, mu / sdl - vl - vl / sdl * ds, 0.0)
+            dvu = np.where(gu, mu / sdu - vu + vu / sdu * ds, 0.0)
+            ap = min(
+                _max_step(dl, dx, hl),
+                _max_step(du, -dx, hu),
+                _max_step(sdl, ds, gl),
+                _max_step(sdu, -ds, gu),
+            )
+            ad = min(
+                _max_step(zl, dzl, hl),
+                _max_step(zu, dzu, hu),
+                _max_step(vl, dvl, gl),
+                _max_step(vu, dvu, gu),
+            )
+            xf = xf + ap * dx
+            x[free] = xf
+            s = s + ap * ds
+            y = y + ap * (yp - y)
+            zl, zu = zl + ad * dzl, zu + ad * dzu
+            vl, vu = vl + ad * dvl, vu + ad * dvu
+            # IPOPT's safeguard of the bound multipliers against the new slacks
+            zl = _kappa(zl, _gap(xf, xl, hl), hl, mu)
+            zu = _kappa(zu, _gap(xu, xf, hu), hu, mu)
+            vl = _kappa(vl, _gap(s, sl, gl), gl, mu)
+            vu = _kappa(vu, _gap(su, s, gu), gu, mu)
+            k += 1
+
+    def _factorise(self, pat: _Pattern, src, nf: int, eq) -> float | None:
+        """Factorise the KKT matrix of the sources ``src`` with its inertia corrected
+        (``delta_w`` raised until there is one negative pivot per row); the shift used, or
+        None. Keeps the matrix without the regularisations :data:`DELTA_C`,
+        :data:`DELTA_W_MIN` for :meth:`_refined`."""
+        nh = pat.hsel.size
+        dw = 0.0
+        U = pat.upper
+        for attempt in range(DELTA_W_TRIES + 1):
+            if attempt:
+                step = DELTA_W0 if attempt == 1 else dw * (DELTA_W_GROWTH - 1.0)
+                dw += step
+                src = src.copy()
+                src[nh : nh + nf] += step
+            U.data[:] = pat.scatter @ src
+            try:
+                pat.solver.update(U, upper=True)
+            except (ValueError, RuntimeError):  # a zero pivot: QDLDL's "not quasi-definite"
+                continue
+            if int(np.count_nonzero(pat.solver.factors()[1] < 0)) == self.m:
+                break
+        else:
+            return None
+        vals = U.data.copy()
+        vals[pat.eq_diag[eq]] += DELTA_C  # the regularisations removed (not delta_w)
+        vals[pat.x_diag] -= DELTA_W_MIN
+        pat.full.data[:] = vals[pat.full_src]
+        self._last = (pat.solver.solve, pat.full)
+        return dw
+
+    def _refined(self, rhs) -> np.ndarray | None:
+        """The solution of the last factorised system (without the regularisations) by
+        iterative refinement; None if not finite."""
+        solve, K0 = self._last
+        sol = solve(rhs)
+        scale = max(1.0, float(np.abs(rhs).max()))
+        for _ in range(REFINE_STEPS):
+            res = rhs - K0 @ sol
+            if not np.abs(res).max() > REFINE_TOL * scale:
+                break
+            sol = sol + solve(res)
+        return sol if np.all(np.isfinite(sol)) else None
+
+    def _result(self, x, zl, zu, y, f, gf, Jnz, free, fixed, k, nc, passed, reason, shifts):
+        lam_x = np.zeros(self.n)
+        lam_x[free] = zu - zl
+        # a fixed variable's multiplier: minus its Lagrangian gradient (IPOPT's, for
+        # variables it treats as parameters)
+        jty = np.bincount(self._jc, weights=Jnz * y[self._jr], minlength=self.n)
+        lam_x[fixed] = -(gf[fixed] + jty[fixed])
+        return NewtonResult(x.copy(), lam_x, y.copy(), f, k, nc, passed, reason, tuple(shifts))
+
+
+def _push(v, lo, hi, has_lo, has_hi) -> np.ndarray:
+    """``v`` moved strictly inside its finite bounds (IPOPT's warm-start bound push)."""
+    lo0, hi0 = np.where(has_lo, lo, 0.0), np.where(has_hi, hi, 0.0)
+    width = np.where(has_lo & has_hi, hi0 - lo0, np.inf)
+    pl = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(lo0)), BOUND_FRAC * width)
+    pu = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(hi0)), BOUND_FRAC * width)
+    v = np.where(has_lo, np.maximum(v, lo0 + pl), v)
+    return np.where(has_hi, np.minimum(v, hi0 - pu), v)
+
+
+def _gap(hi, lo, has) -> np.ndarray:
+    """``hi - lo`` where ``has`` (a finite bound), else 1."""
+    return np.where(has, hi - lo, 1.0)
+
+
+def _max_step(slack, step, has, tau: float = TAU) -> float:
+    """The largest ``a <= 1`` with ``slack + a step >= (1 - tau) slack`` where ``has``."""
+    neg = has & (step < 0)
+    if not np.any(neg):
+        return 1.0
+    return float(min(1.0, np.min(-tau * slack[neg] / step[neg])))
+
+
+def _kappa(z, slack, has, mu) -> np.ndarray:
+    lo, hi = mu / (KAPPA_SIGMA * slack), KAPPA_SIGMA * mu / slack
+    return np.where(has, np.clip(z, lo, hi), 0.0)
