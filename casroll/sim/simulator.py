@@ -179,7 +179,14 @@ class _CheckBatch:
     def flush(self) -> None:
         if not self.blocks:
             return
-        X = self.blocks[0] if len(self.blocks) == 1 else np.hstack(self.blocks)
+        if len(self.blocks) == 1:
+            X = self.blocks[0]
+        else:  # Fortran order: the compiled checks read the states column by column
+            X = np.empty((self.blocks[0].shape[0], self.size), order="F")
+            j = 0
+            for b in self.blocks:
+                X[:, j : j + b.shape[1]] = b
+                j += b.shape[1]
         steps = np.concatenate(self.steps)
         ends = np.cumsum([b.shape[1] for b in self.blocks]) - 1
         self.blocks, self.steps, self.size = [], [], 0
@@ -439,7 +446,33 @@ class Simulator:
             roll = self.rollout
             return lambda *args: np.array(roll(*args))
         fast = DirectFunction(self.rollout)
-        return lambda *args: fast.matrices(*args)[0]
+        nx, n = fast.sparsity_out[0][:2]
+        buf = fast.out_np[0].reshape(n, nx)
+
+        # each input's buffer as its (ncol, nrow) transpose: a (nrow, ncol) block of any
+        # layout is copied in with one assignment
+        ins = [b.reshape(s[1], s[0]) for b, s in zip(fast.in_np, fast.sparsity_in, strict=True)]
+        shapes = [(s[0], s[1]) for s in fast.sparsity_in]
+        sizes = [b.size for b in ins]
+
+        def call(*args) -> np.ndarray:  # X (nx, n), Fortran order: a copy of the buffer
+            if len(args) == len(ins) and all(
+                type(a) is np.ndarray and (a.shape == s or (a.ndim == 1 and a.size == m))
+                for a, s, m in zip(args, shapes, sizes, strict=True)
+            ):  # the run's vectors and (nrow, ncol) blocks: one copy each, in place
+                for a, b, flat in zip(args, ins, fast.in_np, strict=True):
+                    if a.ndim == 1:  # the nonzeros in casadi's (column-major) order
+                        flat[:] = a
+                    else:
+                        b[...] = a.T
+                fast.call()
+                if fast.ret():
+                    raise CodegenError(f"{fast.name} returned an error status")
+            else:  # anything else: converted and checked (ValueError naming the input)
+                fast.matrices(*args)
+            return buf.copy().T
+
+        return call
 
     # ------------------------------------------------------------------ running
     def run(
