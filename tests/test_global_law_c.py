@@ -242,3 +242,22 @@ def test_auto_keeps_a_short_run_on_the_virtual_machine(scene):
     for k in range(len(run.t) - 1):
         got = compiled(float(run.t[k]), run.x[k], sim_c.system_for())
         assert np.abs(got - run.tau[k]).max() < 1e-12 * np.abs(got).max()
+
+
+def test_chunked_closed_loop_equals_the_step_by_step_loop(scene, monkeypatch):
+    """The compiled closed loop in chunks (the law and the step under mapaccum, checks
+    vectorised per chunk) gives the step-by-step loop's run bitwise (chunks of 3 steps
+    here, so that 8 steps take two chunks and a tail)."""
+    import casroll.sim.global_sim as gs
+
+    short, law = scene[6], scene[3]
+    x1 = short.x[0]
+    monkeypatch.setattr(gs, "CHUNK", 3)
+    sim = GlobalSimulator(paper_system(name="glawc"), dt=4e-3, compiled="yes")
+    run = sim.run(x1, 0.032, law=law)
+    assert sim.chunk((0, 0, 0, 0), law, 8) is not None  # the chunks were used
+    for name in ("x", "tau", "lam", "energy", "unit_drift", "momentum"):
+        assert np.array_equal(getattr(run, name), getattr(short, name)), name
+    for k, v in run.residuals.items():
+        assert np.array_equal(v, short.residuals[k]), k
+    assert np.abs(run.work - short.work).max() < 1e-15

@@ -61,6 +61,7 @@ from casroll.sim.checks import CHART_MIN, SimulationError, Tolerances
 
 __all__ = [
     "AUTO_COMPILE_STEPS",
+    "CHUNK",
     "COMPILED",
     "STEP_FLAGS",
     "SURFACES",
@@ -83,6 +84,8 @@ COMPILED = ("auto", "yes", "no")
 #: is no cheaper to start than one on the virtual machine, so "yes" is the setting for
 #: repeated short runs.
 AUTO_COMPILE_STEPS = 2000
+#: Steps per call of the compiled closed loop (:meth:`GlobalSimulator.chunk`).
+CHUNK = 50
 #: Flags of the compiled step (``-O1``: the step is 60k SX instructions of straight-line
 #: code, where ``-O2`` costs the compiler several times as long for little).
 STEP_FLAGS = FAST_FLAGS.replace("-O2", "-O1")
@@ -292,6 +295,7 @@ class GlobalSimulator:
         self._steps: dict[tuple[int, ...], ca.Function] = {}
         self._fast: dict[tuple[int, ...], object] = {}
         self._plates: dict[str, list] = {}
+        self._chunks: dict[tuple, object] = {}
         #: Compiled libraries built or loaded by this simulator (name -> CompiledLibrary).
         self.libraries: dict[str, object] = {}
         self.system_for()  # refuses arms that are not free effectors, at once
@@ -437,6 +441,40 @@ class GlobalSimulator:
                      strict=True)}, str(lib.library))  # fmt: skip
         return True
 
+    def chunk(self, charts: tuple[int, ...], tracker: GlobalTracker | None, steps: int):
+        """``CHUNK`` steps of the closed loop in one call, over the compiled step and the
+        tracker's compiled law (``None``: no wrench): an MX Function of the two compiled
+        Functions under ``mapaccum`` (no further code to generate or compile), on
+        preallocated buffers (:class:`~casroll.codegen.loader.DirectFunction`). Inputs:
+        ``x``, then with a tracker ``yd``, ``yd_dot``, ``yd_ddot`` (one column per step),
+        ``params`` and ``h`` (repeated per step); outputs those of :meth:`step_function`
+        (one column per step), then the wrench and ``cone_ok``. None when the step or the
+        law is not compiled (the loop then goes step by step)."""
+        charts = tuple(int(c) for c in charts)
+        key = (charts, None if tracker is None else id(tracker))
+        if key in self._chunks:
+            return self._chunks[key]
+        self._chunks[key] = None
+        fast = self.fast_step(charts, steps)
+        g = self.system_for(charts)
+        ev = None if tracker is None else tracker.evaluator(g)
+        if not self._fast[charts][1] or (tracker is not None and ev is None):
+            return None
+        L = g.layout
+        x, h = ca.MX.sym("x", L.nx), ca.MX.sym("h")
+        ins = [x]
+        if tracker is None:
+            tau, ok = ca.MX.zeros(L.ntau), ca.MX(1.0)
+        else:
+            law = ev.direct.function
+            refs = [ca.MX.sym(law.name_in(i), law.size1_in(i)) for i in (1, 2, 3, 4)]
+            tau, _, ok = law(x, *refs)
+            ins += refs
+        outs = fast.function(x, tau, h)
+        F = ca.Function("global_closed_loop", [*ins, h], [*outs, tau, ok])
+        self._chunks[key] = DirectFunction(F.mapaccum("global_chunk", CHUNK))
+        return self._chunks[key]
+
     # ------------------------------------------------------------------ switching
     def switch(
         self, x: np.ndarray, charts: tuple[int, ...], t: float = 0.0, tau=None
@@ -572,12 +610,25 @@ class GlobalSimulator:
              for key, _ in SURFACES]
         )  # fmt: skip
         step = None
-        for k in range(n):
+        chunked = hold == 1 and (law is None or (isinstance(law, GlobalTracker)
+                                                 and law.path == "compiled"))  # fmt: skip
+        k = 0
+        while k < n:
+            if chunked and n - k >= CHUNK:
+                C = self.chunk(charts, law, n)
+                if C is not None:
+                    k, x, charts, done = self._run_chunk(
+                        C, law, k, x, charts, limits, switch_below,
+                        (xs, taus, chs, lams, drift, obs, ints, events),
+                    )  # fmt: skip
+                    step = None if done else step
+                    continue
             t = k * self.dt
+            k += 1
             if step is None:
                 g, step = self.system_for(charts), self.fast_step(charts, n)
                 b_in, b_out, call = step.in_np, step.out_np, step.call
-            if k % hold == 0:
+            if (k - 1) % hold == 0:
                 tau = np.zeros(L.ntau) if law is None else np.asarray(law(t, x, g), float)
                 if tau.shape != (L.ntau,) or not np.all(np.isfinite(tau)):
                     raise SimulationError(
@@ -612,6 +663,84 @@ class GlobalSimulator:
             ints.append(ints[-1] + dI)
         return self._result(np.array(xs), np.array(taus), np.array(chs), events, np.array(ints),
                             np.array(lams), np.array(drift), obs)  # fmt: skip
+
+    def _run_chunk(self, C, law, k, x, charts, limits, switch_below, rec):
+        """One call of the compiled closed loop from step ``k``: the steps up to the first
+        that needs a chart switch (or fails a check) are taken in bulk with vectorised
+        checks; that step is taken as in the step-by-step loop (switch, or the check's
+        error). Returns ``(k, x, charts, switched)``."""
+        xs, taus, chs, lams, drift, obs, ints, events = rec
+        g = self.system_for(charts)
+        L, dt, K = g.layout, self.dt, CHUNK
+        b_in, b_out = C.in_np, C.out_np
+        b_in[0][:] = x
+        if law is not None:
+            yd, yd1, yd2 = (np.empty((K, n)) for n in (b_in[1].size // K, L.nnu, L.nnu))
+            for i in range(K):
+                yd[i], yd1[i], yd2[i] = law.reference_inputs((k + i) * dt)
+            b_in[1][:], b_in[2][:], b_in[3][:] = yd.ravel(), yd1.ravel(), yd2.ravel()
+            b_in[4][:] = np.tile(law.params, K)
+        b_in[-1][:] = dt
+        C.call()
+        X, I, LAM, DR, RES, REG, EN, P, LM, TAU, OK = (
+            a.reshape(K, -1).copy() for a in b_out
+        )  # copies: the next call overwrites the buffers
+        good = (
+            np.isfinite(X).all(axis=1)
+            & np.isfinite(TAU).all(axis=1)
+            & (switch_below <= REG).all(axis=1)
+            & (REG >= CHART_MIN).all(axis=1)
+            & (limits >= RES).all(axis=1)
+            & self._plates_ok(X, g)
+        )
+        m = K if good.all() else int(np.argmin(good))  # steps taken in bulk
+        if m:
+            xs.extend(X[:m])
+            taus.extend(TAU[:m])
+            chs.extend([charts] * m)
+            lams.extend(LAM[:m])
+            drift.extend(DR[:m, 0].tolist())
+            obs.extend(zip(RES[:m], EN[:m, 0].tolist(), P[:m], LM[:m], strict=True))
+            ints.extend(ints[-1] + np.cumsum(I[:m], axis=0))
+            if law is not None and law.squeeze == "cone":
+                law.cone_failures.extend(float((k + i) * dt) for i in range(m) if not OK[i, 0])
+        if m == K:
+            return k + K, X[K - 1].copy(), charts, False
+        # step m: as the step-by-step loop takes it
+        t, xn, tau = (k + m) * dt, X[m].copy(), TAU[m].copy()
+        if law is not None and law.squeeze == "cone" and not OK[m, 0]:
+            law.cone_failures.append(float(t))
+        if not np.all(np.isfinite(tau)):
+            raise SimulationError(
+                f"the law gave {tau!r} at t = {t:.4g} s; it must return {L.ntau} finite numbers"
+            )
+        if not np.all(np.isfinite(xn)):
+            raise SimulationError(f"the state is not finite at t = {t + dt:.4g} s")
+        lams.append(LAM[m])
+        drift.append(float(DR[m, 0]))
+        x, charts2, ev = self.switch(xn, charts, t + dt, tau)
+        if ev:
+            events += ev
+            self._check(x, charts2, t + dt)
+            obs.append(self._observe_state(x, self.system_for(charts2)))
+        else:
+            self._fast_check(x, g, t + dt, RES[m], REG[m], limits)
+            obs.append((RES[m], float(EN[m, 0]), P[m], LM[m]))
+        xs.append(x)
+        chs.append(charts2)
+        taus.append(tau)
+        ints.append(ints[-1] + I[m])
+        return k + m + 1, x, charts2, True
+
+    def _plates_ok(self, X, g: GlobalSystem) -> np.ndarray:
+        """Per row of states ``X``: every contact within its plate's edge (as
+        :meth:`_check_plates`, which gives the error)."""
+        Xl, over = g.state_layout, self.tolerances.plate_overhang
+        ok = np.ones(X.shape[0], bool)
+        for _, blk, ((a, b), (c, d)) in self._plate_domains(g):
+            u, v = X[:, Xl[blk]].T
+            ok &= np.max([a - u, u - b, c - v, v - d], axis=0) <= over
+        return ok
 
     def _observe_state(self, x, g: GlobalSystem) -> tuple:
         """``(residuals (5), energy, P, L)`` of a state on the virtual machine (the run's
@@ -665,17 +794,22 @@ class GlobalSimulator:
                 )
         self._check_plates(x, g, t)
 
-    def _check_plates(self, x, g: GlobalSystem, t: float) -> None:
-        """A contact past a plane effector's plate edge (its chart's domain) by more than
-        ``tolerances.plate_overhang`` is a lost grasp: :class:`SimulationError`."""
-        X, over = g.state_layout, self.tolerances.plate_overhang
-        if g.name not in self._plates:  # builtin_kind builds a surface: once per system
+    def _plate_domains(self, g: GlobalSystem) -> list:
+        """``[(k, U block, domain)]`` of the plane effectors with a plate edge (cached:
+        ``builtin_kind`` builds a surface)."""
+        if g.name not in self._plates:
             self._plates[g.name] = [
                 (k, blk, eff.domain)
                 for k, (eff, blk) in enumerate(((g.effector1, "U1"), (g.effector2, "U3")))
                 if eff.domain is not None and builtin_kind(eff) == "plane"
             ]
-        for k, blk, domain in self._plates[g.name]:
+        return self._plates[g.name]
+
+    def _check_plates(self, x, g: GlobalSystem, t: float) -> None:
+        """A contact past a plane effector's plate edge (its chart's domain) by more than
+        ``tolerances.plate_overhang`` is a lost grasp: :class:`SimulationError`."""
+        X, over = g.state_layout, self.tolerances.plate_overhang
+        for k, blk, domain in self._plate_domains(g):
             (a, b), (c, d) = domain
             u, v = x[X[blk]]
             out = max(a - u, u - b, c - v, v - d)
