@@ -45,6 +45,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: Control periods whose reference windows :class:`MpcController` samples in one call.
+WINDOW_BLOCK = 64
+
 
 def check_measurement(t: float, x) -> np.ndarray:
     """The measured state as a (38,) float array; ValueError if it is not finite."""
@@ -121,7 +124,7 @@ class IntegralAction:
             return
         xi = self.xi + dt * error
         cap = np.where(self.ki > 0, self.limit / np.where(self.ki > 0, self.ki, 1.0), 0.0)
-        self.xi = np.clip(xi, -cap, cap)
+        self.xi = np.minimum(np.maximum(xi, -cap), cap)  # np.clip's values, fewer calls
 
 
 class ReferenceSource(Protocol):
@@ -307,6 +310,31 @@ class MpcController:
             raise ValueError(f"confidence must be finite and >= 0, got {self.confidence!r}")
         self._tau_prev = None
         self.estimates: list[dict] = []
+        self._windows = None
+
+    def _window(self, ref, t: float, dt: float, event: int = 0) -> np.ndarray:
+        """The reference over the horizon from ``t``: ``R = ref.sample(t + h k)`` (3 NY x
+        N), column-major. While the periods follow their grid ``t_i = t_0 + i dt`` (to
+        1e-9 dt) and the reference is the same, the windows of ``WINDOW_BLOCK`` periods
+        are sampled in one vectorised call and read per period (the sampling was about a
+        third of a compiled period's Python time); the same numbers up to the rounding of
+        the times ``t_0 + i dt``. A new reference (``event`` != 0 or another object) or a
+        period off the grid samples afresh."""
+        c = self._windows
+        if c is not None and c[0] is ref and event == 0 and c[2] == dt:
+            _, t0, _, block = c
+            i = round((t - t0) / dt)
+            on_grid = abs(t - (t0 + i * dt)) <= 1e-9 * dt
+            if on_grid and 0 <= i < len(block):
+                return block[i]
+            if not (on_grid and i == len(block)):  # off the block's grid: this period alone
+                return ref.sample(t + self._horizon)
+        times = (t + dt * np.arange(WINDOW_BLOCK))[:, None] + self._horizon[None, :]
+        S = ref.sample(times.ravel())  # (3 NY, block N), period-major columns
+        n = S.shape[0]
+        block = S.reshape(n, WINDOW_BLOCK, -1).transpose(1, 2, 0).copy().transpose(0, 2, 1)
+        self._windows = (ref, t, dt, block)
+        return block[0]
 
     @cached_property
     def _step(self):
@@ -350,6 +378,7 @@ class MpcController:
         self.retried_steps = 0
         self._tau_prev = None
         self.estimates = []
+        self._windows = None
         if self.estimator is not None:
             self.estimator.reset()
             self.estimator.functions  # noqa: B018 - compiled (or loaded) now
@@ -375,7 +404,7 @@ class MpcController:
         if self.estimator is not None:
             return self._estimated_period(tic, t, x, dt, ref, event, step)
         if step is not None:
-            R = ref.sample(t + self._horizon)
+            R = self._window(ref, t, dt, event)
             xi = self.integral.xi if self.integral is not None else self._xi0
             t0 = time.perf_counter()
             out = step(x, R, xi, self.params, self._s_ref)
@@ -395,7 +424,7 @@ class MpcController:
         if step is None or est._pending is None or self._tau_prev is None:
             return self._python_period(tic, t, x, dt, ref, event)
         qp = self.qp
-        R = ref.sample(t + self._horizon)
+        R = self._window(ref, t, dt, event)
         xi = self.integral.xi if self.integral is not None else self._xi0
         terms = est.noise_terms(x, self._tau_prev)
         t0 = time.perf_counter()
@@ -503,7 +532,7 @@ class MpcController:
         maps = self._f.maps(x)
         maps = [m.reshape(sh, order="F") for m, sh in zip(maps, MAP_SHAPES, strict=True)]
         qp = self.qp
-        R = ref.sample(t + qp.h * np.arange(qp.N))
+        R = self._window(ref, t, dt, event)
         xi = self.integral.xi if self.integral is not None else np.zeros(NY)
         est = self.estimator
         offset = tight = None

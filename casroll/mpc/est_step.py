@@ -193,7 +193,7 @@ def estimated_step_function(
     # 3. the QP
     g, A, lba, uba, vf0, y, _, *rest = data(x, R, xi, s_ref, theta, mu, offset, tight)
     maps = rest[:6]
-    H = ca.DM(np.diag(qp._H))
+    H = ca.DM(ca.Sparsity.diag(qp.n_var), np.asarray(qp._H, float))  # diagonal: no dense copy
     lbx = np.full(qp.n_var, -np.inf)
     lbx[-2:] = 0.0
     ubx = np.full(qp.n_var, np.inf)
