@@ -660,9 +660,9 @@ class GlobalSimulator:
             xs.append(x)
             chs.append(charts)
             taus.append(tau)
-            ints.append(ints[-1] + dI)
-        return self._result(np.array(xs), np.array(taus), np.array(chs), events, np.array(ints),
-                            np.array(lams), np.array(drift), obs)  # fmt: skip
+            ints.append(_last(ints) + dI)
+        return self._result(_rows(xs, L.nx), _rows(taus, L.ntau), np.array(chs), events,
+                            _rows(ints, 7), lams, np.array(drift), obs)  # fmt: skip
 
     def _run_chunk(self, C, law, k, x, charts, limits, switch_below, rec):
         """One call of the compiled closed loop from step ``k``: the steps up to the first
@@ -695,13 +695,13 @@ class GlobalSimulator:
         )
         m = K if good.all() else int(np.argmin(good))  # steps taken in bulk
         if m:
-            xs.extend(X[:m])
-            taus.extend(TAU[:m])
+            xs.append(X[:m])  # blocks of rows: stacked once at the end
+            taus.append(TAU[:m])
             chs.extend([charts] * m)
-            lams.extend(LAM[:m])
+            lams.append(LAM[:m])
             drift.extend(DR[:m, 0].tolist())
-            obs.extend(zip(RES[:m], EN[:m, 0].tolist(), P[:m], LM[:m], strict=True))
-            ints.extend(ints[-1] + np.cumsum(I[:m], axis=0))
+            obs.append((RES[:m], EN[:m, 0], P[:m], LM[:m]))
+            ints.append(_last(ints) + np.cumsum(I[:m], axis=0))
             if law is not None and law.squeeze == "cone":
                 law.cone_failures.extend(float((k + i) * dt) for i in range(m) if not OK[i, 0])
         if m == K:
@@ -729,7 +729,7 @@ class GlobalSimulator:
         xs.append(x)
         chs.append(charts2)
         taus.append(tau)
-        ints.append(ints[-1] + I[m])
+        ints.append(_last(ints) + I[m])
         return k + m + 1, x, charts2, True
 
     def _plates_ok(self, X, g: GlobalSystem) -> np.ndarray:
@@ -821,11 +821,12 @@ class GlobalSimulator:
 
     def _result(self, X, taus, chs, events, ints, lams, drift, obs) -> GlobalRun:
         K = X.shape[0]
-        R = np.array([o[0] for o in obs]).reshape(K, len(_RESIDUALS))
+        R = _rows([o[0] for o in obs], len(_RESIDUALS))
         res = {n: R[:, i] for i, n in enumerate(_RESIDUALS)}
-        energy = np.array([o[1] for o in obs], float)
-        P = np.array([o[2] for o in obs]).reshape(K, 3)
-        Lm = np.array([o[3] for o in obs]).reshape(K, 3)
+        energy = np.hstack([o[1] for o in obs]).astype(float)
+        P = _rows([o[2] for o in obs], 3)
+        Lm = _rows([o[3] for o in obs], 3)
+        lams = _rows(lams, 8) if len(lams) else np.zeros((0, 8))
         return GlobalRun(
             t=np.arange(K) * self.dt,
             x=X,
@@ -1019,6 +1020,19 @@ def tumble_motion(
         return tau
 
     return x, law, ref
+
+
+def _rows(parts: list, n: int) -> np.ndarray:
+    """Rows (``n``,) and blocks of rows (``m x n``) stacked into one ``(K, n)`` array."""
+    if not parts:
+        return np.zeros((0, n))
+    return np.vstack([np.asarray(p, float).reshape(-1, n) for p in parts])
+
+
+def _last(rows: list) -> np.ndarray:
+    """The last row of a list of rows and blocks of rows."""
+    r = rows[-1]
+    return r if r.ndim == 1 else r[-1]
 
 
 def _content_name(prefix: str, charts) -> str:
