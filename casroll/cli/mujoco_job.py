@@ -17,6 +17,12 @@ MuJoCo as the true plant for its controllers (:func:`casroll.mujoco.robust.run_r
 writes the runs (``robustness_<controller>*.npz``), ``robustness_table.md`` and
 ``robustness_summary.json``; a grasp lost by any controller raises :class:`GraspLostError`
 after all of them ran and everything was written (exit 1, marked INCOMPLETE).
+
+``casroll mujoco three_finger`` and ``casroll mujoco table``: the K-contact tasks of
+:mod:`casroll.scenario.multi_tasks` in MuJoCo's loop and in casroll's
+(:func:`casroll.mujoco.multi.run_multi_task`, :func:`multi_job`), the law reading the
+state rebuilt from MuJoCo's bodies; writes ``<task>.npz``, ``<task>_contacts.npz``,
+``<task>_casroll.npz`` and ``<task>_summary.json``; a lost contact: exit 1 after writing.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ __all__ = [
     "GraspLostError",
     "add_arguments",
     "mujoco_job",
+    "multi_job",
     "prepare",
     "robustness_job",
     "summary_lines",
@@ -54,8 +61,11 @@ OPTIONS = {
 PAD_OPTIONS = ("tactile_noise", "latency", "seed")
 #: The options the robustness scenario sets itself (``[mpc]``: mass_error, mu_factor).
 PLANT_OPTIONS = ("object_mass_scale", "friction_scale")
-#: The command's tasks: the two paper tasks, the robustness scenario and plan -> track.
-TASK_CHOICES = ("centering", "grasp_adaptation", "robustness", "track")
+#: The command's tasks: the two paper tasks, the robustness scenario and plan -> track, and
+#: the K-contact tasks (casroll.scenario.multi_tasks: three fingertips, plates on a table).
+TASK_CHOICES = ("centering", "grasp_adaptation", "robustness", "track", "three_finger", "table")
+#: The K-contact tasks (casroll.mujoco.multi.run_multi_task).
+MULTI_TASK_CHOICES = ("three_finger", "table")
 
 
 class GraspLostError(RuntimeError):
@@ -77,7 +87,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="a paper task, or robustness: casroll mpc's scenario ([mpc]) on the MuJoCo plant "
         "(there the controllers read MuJoCo's state with the scenario's noise unless "
         "--estimator), or track PLAN.npz: a saved plan tracked in MuJoCo's loop and on "
-        "casroll's plant, as casroll compare tracks it",
+        "casroll's plant, as casroll compare tracks it, or three_finger / table: a K-contact "
+        "task (three fingertips; two plates and a table), the law reading MuJoCo's state",
     )
     p.add_argument(
         "plan",
@@ -145,6 +156,8 @@ def prepare(args: argparse.Namespace, cfg: dict):
         )
     if args.task == "robustness":
         return _prepare_robustness(args, cfg)
+    if args.task in MULTI_TASK_CHOICES:
+        return _prepare_multi(args, cfg)
     m = cfg["mujoco"]
     if args.estimator is not None:
         m["estimator"] = bool(args.estimator)
@@ -174,6 +187,87 @@ def prepare(args: argparse.Namespace, cfg: dict):
         # bad file, another model's plan (unless --allow-model-mismatch): exit 2
         return prepare_track(cfg, Path(plan), allow_model_mismatch=args.allow_model_mismatch)
     return prepare_task(cfg, args.task)
+
+
+def _prepare_multi(args: argparse.Namespace, cfg: dict) -> dict:
+    """``casroll mujoco three_finger | table``: a K-contact task (its own system, from
+    casroll.scenario.multi_tasks), the law reading the state rebuilt from MuJoCo's bodies;
+    the plant's error and the control rate from ``[mujoco]``, the length ``simulate.T``
+    (bad input: ConfigError, exit 2)."""
+    from casroll.base.defaults import DEFAULTS
+    from casroll.mujoco.loop import LoopSettings
+    from casroll.mujoco.scene import PlantModel
+    from casroll.scenario.config import ConfigError, check_mujoco_values
+
+    given = [k for k in OPTIONS if getattr(args, k, None) is not None]
+    unused = (["--estimator"] if args.estimator else []) + [
+        f"--{k.replace('_', '-')}" for k in given if k in PAD_OPTIONS
+    ]
+    if unused:
+        raise ConfigError(
+            f"casroll mujoco {args.task}: {', '.join(unused)} not used: the K-contact law reads "
+            f"the state rebuilt from MuJoCo's bodies (no K-contact estimator yet); drop "
+            f"{', '.join(unused)}"
+        )
+    changed = sorted(k for k, v in cfg["model"].items() if v != DEFAULTS["model"].get(k))
+    if changed:
+        raise ConfigError(
+            f"casroll mujoco {args.task}: model.{changed[0]} is not used: the K-contact task "
+            f"builds its own system (casroll.scenario.multi_tasks); drop the [model] settings"
+        )
+    m = cfg["mujoco"]
+    for k in given:
+        m[k] = getattr(args, k)
+    check_mujoco_values(m)
+    T = cfg["simulate"]["T"]
+    plant = PlantModel(m["object_mass_scale"], m["friction_scale"])
+    settings = LoopSettings(control_rate=m["control_rate"], plant=plant)
+    period = 1.0 / settings.control_rate
+    if abs(T / period - round(T / period)) > 1e-6 or round(T / period) < 1:
+        raise ConfigError(
+            f"simulate.T = {T!r} s must be a positive whole number of control periods "
+            f"(1/mujoco.control_rate = {period:g} s)"
+        )
+    return {"multi": args.task, "T": float(T), "settings": settings, "skip": m["skip"]}
+
+
+def multi_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) -> dict:
+    """``casroll mujoco three_finger | table``: the prepared K-contact task in MuJoCo's loop
+    and in casroll's (:func:`casroll.mujoco.multi.run_multi_task`); writes ``<task>.npz``,
+    ``<task>_contacts.npz``, ``<task>_casroll.npz`` and ``<task>_summary.json``; returns
+    the summary (raises :class:`GraspLostError` after writing when a contact was lost)."""
+    from casroll.mujoco.multi import run_multi_task
+
+    steps = steps or Steps(enabled=False)
+    p = prepared
+    with steps(f"{p['multi']}: MuJoCo's loop and casroll's"):
+        tr = run_multi_task(p["multi"], p["T"], p["settings"], p["skip"])
+    out = Path(out)
+    files = [q.name for q in tr.save(out)]
+    summary = dict(tr.summary)
+    _write_summary(out, f"{tr.name}_summary.json", files, summary)
+    v = summary["versus_casroll"]
+    rel = [x for x in v["normal_force_rel"] if x is not None]
+    force = f", normal force max {100 * max(rel):.3g} %" if rel else ""
+    slip = " / ".join(f"{d:.3g}" for d in summary["contacts"]["slip_distance_mm"])
+    log.info(
+        "%s: %g s, %d contacts, the law reads MuJoCo's state\n  vs casroll's loop: object "
+        "%.4g mm / %.4g mrad, loci max %.4g mm%s\n  MuJoCo slip distance %s mm; checks %s",
+        tr.name,
+        summary["T"],
+        summary["K"],
+        v["object_position_mm"],
+        v["object_angle_mrad"],
+        max(max(c) for c in v["loci_mm"]),
+        force,
+        slip,
+        "all met"
+        if v["ok"]
+        else "missed: " + ", ".join(k for k, c in v["checks"].items() if not c["ok"]),
+    )
+    if tr.lost is not None:
+        raise GraspLostError(f"{tr.name}: the grasp was lost: {tr.lost['message']}")
+    return summary
 
 
 def _prepare_robustness(args: argparse.Namespace, cfg: dict):
@@ -339,6 +433,8 @@ def mujoco_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) 
 
     if isinstance(prepared, dict) and "scenario" in prepared:
         return robustness_job(cfg, out, steps, prepared)
+    if isinstance(prepared, dict) and "multi" in prepared:
+        return multi_job(cfg, out, steps, prepared)
     from casroll.mujoco.track import PreparedTrack
 
     if isinstance(prepared, PreparedTrack):
