@@ -1,4 +1,4 @@
-"""Variants of one re-plan at N = 20, measured interleaved (docs/MPC.md, "Re-plans in 20 ms").
+"""Variants of one re-plan at N = 20, measured interleaved (docs/MPC.md, "Re-plans by Newton").
 
 The re-plans of ``bench_mpc.py --replan-only`` (the grasp window, 1 s, N = 20, period
 0.1 s, warm from the previous window, then the 1e-6 plan check; 19 re-plans along the

@@ -321,7 +321,7 @@ class ReducedWindow:
         """Warm solves by :class:`~ocp.window_newton.WindowNewton` on this NLP's derivatives
         (barrier parameter ``mu``, the stop's row tolerance ``tol``, ``max_iter`` steps),
         IPOPT's warm solve as the fallback; returns it (:attr:`newton`)."""
-        self.newton = WindowNewton(self._built[0]["derivatives"], mu, tol, max_iter)
+        self.newton = WindowNewton(self._built[0]["derivatives"], mu, tol, max_iter, self._g)
         return self.newton
 
     def setup(self, lbx=None, ubx=None) -> float:

@@ -1,5 +1,5 @@
 """Warm re-plans by primal-dual Newton steps on a fixed KKT pattern (docs/MPC.md, "Re-plans
-in 20 ms: warm Newton steps on a fixed KKT pattern").
+by Newton steps on a fixed KKT pattern").
 
 :class:`WindowNewton` takes the place of IPOPT's warm re-solve of a re-plan window
 (:class:`~ocp.reduced.ReducedWindow`) with the same iteration IPOPT makes from a warm start:
@@ -12,14 +12,23 @@ tolerance of its bounds (:class:`~ocp.replan.CheckStop`'s rule). What it does wi
 * no IPOPT call, so nothing of IPOPT's per-call set-up (its algorithm objects, MUMPS'
   symbolic analysis, the first evaluations: ~5 ms of CPU per warm window, measured);
 * the KKT matrix ``[[W + Sigma_x + delta_w I, J^T], [J, -D]]`` (the free variables, every
-  row; ``D`` is the inverse slack weight of an inequality row, ``delta_c`` of an equality
+  row; ``D`` is the inverse slack weight of an inequality row, ``DELTA_C`` of an equality
   row) has the same sparsity pattern in every re-plan, so its pattern, its map from the
-  derivatives' nonzeros and its symbolic LDL^T factorisation (CasADi's ``ldl`` linear
-  solver, no pivoting, a fill-reducing ordering) are built once; a step costs one numeric
-  factorisation (~2.4 ms of CPU against MUMPS' 4-5 ms inside IPOPT, measured on this
-  window), its inertia (the number of negative pivots; ``delta_w`` raised until it is the
-  number of rows, as IPOPT's inertia correction does) and two or three solves of
-  iterative refinement against the unregularised system.
+  derivatives' nonzeros and its ordering and symbolic LDL^T factorisation (QDLDL: no
+  pivoting, AMD ordering; PyPI's ``qdldl``) are built once; a step costs one numeric
+  factorisation (1.7-1.9 ms of CPU against 5-6 ms for MUMPS on the same matrix, its
+  analysis included, measured on the N = 20 window), its inertia (the number of negative
+  pivots; ``delta_w`` raised until it is the number of rows, as IPOPT's inertia
+  correction does) and a few solves of iterative refinement against the matrix without
+  the regularisations.
+
+Two cheap extra solves through the same factorisation: on the first step from the warm
+start, when the fraction to the boundary cuts it short (friction cones near their bounds
+on the central path, where the linearised complementarity overshoots), Mehrotra's
+second-order correction of the complementarity targets, the longer of the two steps
+taken; and, once the rows' violation is below ``CORRECT_BELOW``, one chord step on the
+rows' residual before the next Newton step (which usually makes the stop: on the
+benchmark's windows 2-3 Newton steps instead of IPOPT's 3).
 
 There is no line search: a window whose iterate does not pass the stop within
 ``max_iter`` steps (or leaves the finite numbers) is handed back unsolved, and the caller
@@ -32,6 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -118,16 +128,20 @@ class WindowNewton:
         The stop: every row within ``tol`` of its bounds (half the plan check's tolerance).
     max_iter : int
         Newton steps at most.
+    rows : casadi.Function, optional
+        ``(x, p) -> g`` alone (the stop's checks need no Jacobian); default ``jac_g``.
     """
 
-    def __init__(self, derivatives: dict, mu: float, tol: float, max_iter: int = 5) -> None:
+    def __init__(
+        self, derivatives: dict, mu: float, tol: float, max_iter: int = 5, rows=None
+    ) -> None:
         for name, v in (("mu", mu), ("tol", tol)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"WindowNewton: {name} must be a finite number > 0, got {v!r}")
         if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
             raise ValueError(f"WindowNewton: max_iter must be an integer >= 1, got {max_iter!r}")
         self.mu, self.tol, self.max_iter = float(mu), float(tol), int(max_iter)
-        self._fns = derivatives
+        self._fns = {**derivatives, "rows": derivatives["jac_g"] if rows is None else rows}
         jac = derivatives["jac_g"]
         self.n, self.m = jac.size1_in(0), jac.size1_out(0)
         Js = jac.sparsity_out(1)
@@ -141,6 +155,10 @@ class WindowNewton:
         return DirectFunction(self._fns["jac_g"])
 
     @cached_property
+    def _rows(self) -> DirectFunction:
+        return DirectFunction(self._fns["rows"])
+
+    @cached_property
     def _grad(self) -> DirectFunction:
         return DirectFunction(self._fns["grad_f"])
 
@@ -150,7 +168,7 @@ class WindowNewton:
 
     def setup(self) -> None:
         """Bind the derivative Functions' buffers now (else at the first solve)."""
-        self._jac, self._grad, self._hess  # noqa: B018
+        self._jac, self._grad, self._hess, self._rows  # noqa: B018
 
     # ------------------------------------------------------------------ the pattern
     def prepare(self, fixed: np.ndarray) -> None:
@@ -242,11 +260,13 @@ class WindowNewton:
         zl = np.where(hl, np.maximum(-lx, MULT_PUSH), 0.0)
         zu = np.where(hu, np.maximum(lx, MULT_PUSH), 0.0)
         y = np.array(lam_g0, float)
-        J, G, Hf = self._jac, self._grad, self._hess
-        J.in_np[0][:] = x
+        J, G, Hf, R = self._jac, self._grad, self._hess, self._rows
+        R.in_np[0][:] = x
+        R.in_np[1][:] = p
+        R.call()
+        s = _push(R.out_np[0][ineq].copy(), sl, su, gl, gu)
         J.in_np[1][:] = p
-        J.call()
-        s = _push(J.out_np[0][ineq].copy(), sl, su, gl, gu)
+        Jnz = None  # the Jacobian's nonzeros at the last step's point
         yi = y[ineq]
         vl = np.where(gl, np.maximum(-yi, MULT_PUSH), 0.0)
         vu = np.where(gu, np.maximum(yi, MULT_PUSH), 0.0)
@@ -258,9 +278,9 @@ class WindowNewton:
         sig_s = None  # the slacks' weights of the last factorisation (None: none yet)
         corrected = False  # the last factorisation's correction step taken
         while True:
-            J.in_np[0][:] = x
-            J.call()
-            g, Jnz = J.out_np[0], J.out_np[1]
+            R.in_np[0][:] = x
+            R.call()
+            g = R.out_np[0]
             G.in_np[0][:] = x
             G.call()
             f, gf = float(G.out_np[0][0]), G.out_np[1]
@@ -325,6 +345,9 @@ class WindowNewton:
                     f"a row violated by {viol:.3g} after {k} steps",
                     shifts,
                 )
+            J.in_np[0][:] = x
+            J.call()
+            Jnz = J.out_np[1]
             Hf.in_np[0][:] = x
             Hf.in_np[3][:] = y
             Hf.call()
@@ -333,20 +356,34 @@ class WindowNewton:
             sdl, sdu = _gap(s, sl, gl), _gap(su, s, gu)
             sig_x = zl / dl + zu / du
             sig_s = vl / sdl + vu / sdu
-            bs = np.where(gl, mu / sdl, 0.0) - np.where(gu, mu / sdu, 0.0)
             dvec = np.full(m, DELTA_C)
             dvec[ineq] = 1.0 / sig_s
-            rhs = np.empty(nf + m)
-            rhs[:nf] = -(gf[free] - np.where(hl, mu / dl, 0.0) + np.where(hu, mu / du, 0.0))
-            r = lbg - g  # equality rows: lbg == ubg
-            r[ineq] = -(g[ineq] - s) + bs / sig_s
-            rhs[nf:] = r
             src = np.concatenate(
                 [Hf.out_np[0][pat.hsel], sig_x + DELTA_W_MIN, Jnz[pat.jsel], -dvec]
             )
             dw = self._factorise(pat, src, nf, eq)
-            sol = None if dw is None else self._refined(rhs)
-            if sol is None:
+            step = None
+
+            c = SimpleNamespace(
+                gf=gf[free], g=g, lbg=lbg, s=s, ineq=ineq, sig_s=sig_s, nf=nf, m=m,
+                dl=dl, du=du, sdl=sdl, sdu=sdu, zl=zl, zu=zu, vl=vl, vu=vu,
+                hl=hl, hu=hu, gl=gl, gu=gu,
+            )  # fmt: skip
+            if dw is not None:
+                step = self._direction(c, mu, mu, mu, mu)
+            if step is not None and step[0] < 1.0 and k == 0:
+                # the first step from the warm start, cut short by the fraction to the
+                # boundary (cones near their bounds on the central path, where the linearised
+                # complementarity overshoots): Mehrotra's second-order correction of the
+                # complementarity targets (the product of the step's own slack and
+                # multiplier changes), through the same matrix; the longer step is taken
+                _, _, dx, _, ds, dzl, dzu, dvl, dvu = step
+                second = self._direction(
+                    c, mu - dx * dzl, mu + dx * dzu, mu - ds * dvl, mu + ds * dvu
+                )
+                if second is not None and second[0] > step[0]:
+                    step = second
+            if step is None:
                 return self._result(
                     x,
                     zl,
@@ -365,24 +402,7 @@ class WindowNewton:
                 )
             shifts.append(dw)
             corrected = False
-            dx, yp = sol[:nf], sol[nf:]
-            ds = (yp[ineq] + bs) / sig_s
-            dzl = np.where(hl, mu / dl - zl - zl / dl * dx, 0.0)
-            dzu = np.where(hu, mu / du - zu + zu / du * dx, 0.0)
-            dvl = np.where(gl, mu / sdl - vl - vl / sdl * ds, 0.0)
-            dvu = np.where(gu, mu / sdu - vu + vu / sdu * ds, 0.0)
-            ap = min(
-                _max_step(dl, dx, hl),
-                _max_step(du, -dx, hu),
-                _max_step(sdl, ds, gl),
-                _max_step(sdu, -ds, gu),
-            )
-            ad = min(
-                _max_step(zl, dzl, hl),
-                _max_step(zu, dzu, hu),
-                _max_step(vl, dvl, gl),
-                _max_step(vu, dvu, gu),
-            )
+            ap, ad, dx, yp, ds, dzl, dzu, dvl, dvu = step
             xf = xf + ap * dx
             x[free] = xf
             s = s + ap * ds
@@ -395,6 +415,44 @@ class WindowNewton:
             vl = _kappa(vl, _gap(s, sl, gl), gl, mu)
             vu = _kappa(vu, _gap(su, s, gu), gu, mu)
             k += 1
+
+    def _direction(self, c, mxl, mxu, msl, msu):
+        """The Newton step through the last factorisation for the complementarity targets
+        ``(x - l) z_l = mxl``, ``(u - x) z_u = mxu`` and the slacks' ``msl``, ``msu``, with
+        its largest primal and dual step lengths: ``(a_p, a_d, dx, y+, ds, dz_l, dz_u, dv_l,
+        dv_u)``, or None."""
+        nf, ineq, sig_s = c.nf, c.ineq, c.sig_s
+        hl, hu, gl, gu = c.hl, c.hu, c.gl, c.gu
+        dl, du, sdl, sdu = c.dl, c.du, c.sdl, c.sdu
+        bs = np.where(gl, msl / sdl, 0.0) - np.where(gu, msu / sdu, 0.0)
+        rhs = np.empty(nf + c.m)
+        rhs[:nf] = -(c.gf - np.where(hl, mxl / dl, 0.0) + np.where(hu, mxu / du, 0.0))
+        r = c.lbg - c.g  # equality rows: lbg == ubg
+        r[ineq] = c.s - c.g[ineq] + bs / sig_s
+        rhs[nf:] = r
+        sol = self._refined(rhs)
+        if sol is None:
+            return None
+        dx, yp = sol[:nf], sol[nf:]
+        ds = (yp[ineq] + bs) / sig_s
+        zl, zu, vl, vu = c.zl, c.zu, c.vl, c.vu
+        dzl = np.where(hl, mxl / dl - zl - zl / dl * dx, 0.0)
+        dzu = np.where(hu, mxu / du - zu + zu / du * dx, 0.0)
+        dvl = np.where(gl, msl / sdl - vl - vl / sdl * ds, 0.0)
+        dvu = np.where(gu, msu / sdu - vu + vu / sdu * ds, 0.0)
+        ap = min(
+            _max_step(dl, dx, hl),
+            _max_step(du, -dx, hu),
+            _max_step(sdl, ds, gl),
+            _max_step(sdu, -ds, gu),
+        )
+        ad = min(
+            _max_step(zl, dzl, hl),
+            _max_step(zu, dzu, hu),
+            _max_step(vl, dvl, gl),
+            _max_step(vu, dvu, gu),
+        )
+        return ap, ad, dx, yp, ds, dzl, dzu, dvl, dvu
 
     def _factorise(self, pat: _Pattern, src, nf: int, eq) -> float | None:
         """Factorise the KKT matrix of the sources ``src`` with its inertia corrected
@@ -443,9 +501,11 @@ class WindowNewton:
         lam_x = np.zeros(self.n)
         lam_x[free] = zu - zl
         # a fixed variable's multiplier: minus its Lagrangian gradient (IPOPT's, for
-        # variables it treats as parameters)
-        jty = np.bincount(self._jc, weights=Jnz * y[self._jr], minlength=self.n)
-        lam_x[fixed] = -(gf[fixed] + jty[fixed])
+        # variables it treats as parameters), with the Jacobian of the last step's point
+        # (the next window's warm start reads only the free variables')
+        if Jnz is not None:
+            jty = np.bincount(self._jc, weights=Jnz * y[self._jr], minlength=self.n)
+            lam_x[fixed] = -(gf[fixed] + jty[fixed])
         return NewtonResult(x.copy(), lam_x, y.copy(), f, k, nc, passed, reason, tuple(shifts))
 
 
