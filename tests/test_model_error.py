@@ -83,6 +83,35 @@ def test_wrench_jacobian_equals_a_finite_difference_of_the_model_step(est, state
     assert np.allclose(nu0.ravel(), plant.step(x, tau, np.zeros(N_WRENCH))[nu], atol=1e-12)
 
 
+def test_second_order_noise_term_matches_monte_carlo(est, state):
+    """(2a)'s second-order term against draws of the pose noise: the covariance of ``f(x +
+    dx) - f(x) - J dx`` (``f`` the model's accelerations, ``J`` the noise function's exact
+    Jacobian) over 1000 draws equals ``M M^T`` of the curvature function (second
+    differences), and its mean ``mean``, within the draws' sampling error."""
+    x, tau = state
+    L = est.system.layout.x
+    sx = est.sigma_x(x)
+    mean, M = est.curvature(x, tau, sx)
+    J = est._call(2, x, tau)[0].reshape(L.size_of("nu"), -1, order="F")
+    n = 1000
+    f = est.plant.xdot
+    dx = sx[:, None] * np.random.default_rng(7).standard_normal((sx.size, n))
+    X = np.repeat(np.asarray(x, float)[:, None], n, axis=1)
+    X[est._cols] += dx
+    th = np.repeat(est.theta_model[:, None], n, axis=1)
+    w0 = np.zeros((N_WRENCH, n))
+    nu = np.array(f.map(n)(X, np.repeat(tau[:, None], n, axis=1), th, w0))[L["nu"]]
+    nu0 = np.array(f(x, tau, est.theta_model, w0[:, 0])).ravel()[L["nu"]]
+    q = (nu - nu0[:, None] - J @ dx).T
+    C = M @ M.T
+    # whitened by C's own scale: the sample covariance within 25 % (Frobenius), the mean
+    # within 4 standard errors
+    Ch = np.cov(q.T)
+    se = np.sqrt(np.diag(C) / len(q))
+    assert np.linalg.norm(Ch - C) <= 0.25 * np.linalg.norm(C), (np.linalg.norm(Ch - C), C)
+    assert np.all(np.abs(q.mean(0) - mean) <= 4 * se + 1e-3 * np.abs(mean).max())
+
+
 def test_least_squeeze_is_the_lp_optimum():
     from casroll.mpc.qp import MpcQP
 
@@ -152,6 +181,8 @@ def z_as_state(model, z):
 def test_bad_settings_are_refused_in_one_line(model):
     with pytest.raises(ValueError, match="transient_time must be > 0"):
         ModelErrorNoise(transient_time=0.0)
+    with pytest.raises(ValueError, match="curvature must be >= 0"):
+        ModelErrorNoise(curvature=-1.0)
     with pytest.raises(ValueError, match="period must be positive"):
         ModelErrorEstimator(model, -1.0)
     with pytest.raises(ValueError, match="position noise must be >= 0"):
@@ -213,18 +244,19 @@ def test_the_estimate_meets_its_bounds_against_the_plants_mass_and_push(loops):
         assert not row["slip"] and row["min_cone_margin_N"] > 0
 
 
-def test_the_prediction_is_conservative_and_the_filtered_nees_lower(loops):
-    """NEES against the truth (the plant's real model-error wrench), every 10th period.
+def test_the_prediction_is_conservative_and_the_filtered_nees_in_its_band(loops):
+    """NEES against the truth (the plant's real model-error wrench), every 10th period of
+    both runs, no period excluded (n = 240 samples, 6 degrees of freedom).
 
-    The filtered estimate of the period just measured (its covariance from the identified
-    per-component floor, ``ModelErrorNoise.floor``, fitted on seeds 11-13, not these):
-    measured mean NEES 21.9 (median 11.2) over both runs, where the chi-square 95 % band of
-    the mean of 240 samples is 5.6 - 6.4; with the former single floor of 1e-6 it was 54.
-    Asserted: below half of that.
+    The filtered estimate of the period just measured, its covariance from (2a) -- the pose
+    noise's linear and second-order terms, and the floor identified on seeds 11-13, not
+    these: measured mean NEES 6.08 (median 4.67) where the chi-square 95 % band of the mean
+    of 240 samples is 5.57 - 6.45 (over all 2398 periods: 5.73). With the linear term and
+    a diagonal floor alone it was 21.9.
 
     The prediction the controller's cone uses (one period on) keeps the transient's process
     noise, the allowance for a push that may start in any period: its mean NEES is below
-    the band (measured 0.27 before), so it does not understate the error."""
+    the band (measured 0.28), so it does not understate the error."""
     post, prior = [], []
     for sc, ep, _ in loops:
         ks, d, E = _truth(sc, ep)
@@ -237,10 +269,10 @@ def test_the_prediction_is_conservative_and_the_filtered_nees_lower(loops):
             e = d[i] - E[k]["wrench"]
             prior.append(e @ np.linalg.solve(E[k]["wrench_cov"], e))
     n = len(post)
+    assert n == 240  # every 10th period of two 1200-period runs: none left out
     lo, hi = chi2.ppf([0.025, 0.975], 6 * n) / n
     assert np.mean(prior) <= lo, (np.mean(prior), lo)
-    # measured with the identified floor: mean 21.9 (median 11.2) -- not yet in the band
-    assert np.mean(post) < 54.6 / 2, (np.mean(post), np.median(post), lo, hi, n)
+    assert lo <= np.mean(post) <= hi, (np.mean(post), np.median(post), lo, hi, n)
 
 
 def test_the_true_forces_lie_inside_the_robust_cones_bound(loops):

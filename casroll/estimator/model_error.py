@@ -30,11 +30,23 @@ RK4 step of the model from the measured state gives ``nu_pred(x, tau, d)``, affi
 
 the residual of the object's Newton-Euler equations seen through the whole coupled
 system (the velocity change the commanded forces do not explain). Its noise ``v`` is the
-prediction's error from the noisy pose: ``R = h^2 J Sigma_x J^T + r_floor I`` with ``J =
-d nu' / d x`` over the noisy coordinates and ``Sigma_x`` the measurement noise
-(:meth:`ModelErrorEstimator.sigma_x`). A linear Kalman filter on ``(b, e)``, because the
-problem is linear in them (no linearisation error to hide), the noise is Gaussian and
-known, and the covariance it carries is what the robust cone below needs.
+prediction's error from the noisy pose ``dx`` (deviations ``Sigma_x``,
+:meth:`ModelErrorEstimator.sigma_x`), to second order ``-h J dx + h/2 dx' (d2f) dx`` (``f
+= nu'``, ``J = d f / d x`` over the noisy coordinates), and a floor::
+
+    R = h^2 (J Sigma_x J^T + c^2 M M^T) + diag(floor^2)                                  (2a)
+
+``M M^T = 1/2 sum_ab E_ab E_ab^T`` the covariance of the second-order term for Gaussian
+``dx`` (``E_ab = sigma_a sigma_b d2f / dx_a dx_b``, from second differences of ``f``:
+:attr:`ModelErrorEstimator.curvature_function`), ``c = 1`` (``ModelErrorNoise.curvature``).
+The second-order term is small beside the linear one in every component of ``v`` (5 - 15 %
+of its deviation) but not along ``G``: the linear term's weak directions are where the
+residual measures ``d`` (without it the filtered estimate's NEES was 22 against a band of
+5.6 - 6.4). ``J`` and ``M`` are taken at the previous period's measured state, whose noise
+is independent of the residual's (:meth:`ModelErrorEstimator.noise_terms`). A linear
+Kalman filter on ``(b, e)``, because the problem is linear in them (no linearisation error
+to hide), the noise's covariance is known, and the covariance it carries is what the
+robust cone below needs.
 
 The forces. Under the held torques the contact forces are affine in the wrench too: the
 true forces are the model's plus ``Lam d`` (``Lam = d lambda / d wrench`` of the model at
@@ -63,7 +75,13 @@ import numpy as np
 from casroll.model.system import TwoArmSystem
 from casroll.sim.plants import N_THETA, N_WRENCH, ParametricPlant, theta_of
 
-__all__ = ["IDENTIFIED_FLOOR", "ModelErrorEstimator", "ModelErrorNoise", "noisy_coordinates"]
+__all__ = [
+    "IDENTIFIED_CURVATURE",
+    "IDENTIFIED_FLOOR",
+    "ModelErrorEstimator",
+    "ModelErrorNoise",
+    "noisy_coordinates",
+]
 
 log = logging.getLogger("casroll.estimator")
 
@@ -74,6 +92,7 @@ MODEL_ERROR_FLAGS = {
     "step": "-O2 -fno-semantic-interposition -ffp-contract=off",
     "forces": "-O2 -fno-semantic-interposition -ffp-contract=off",
     "noise": "-O1 -fno-semantic-interposition -ffp-contract=off",
+    "curvature": "-O2 -fno-semantic-interposition -ffp-contract=off",
 }
 #: Blocks of the state measured with noise (``casroll.mpc.plant.noisy``).
 _NOISY = ("X2", "Phi2", "U1", "U2", "U3", "U4")
@@ -86,9 +105,15 @@ def noisy_coordinates(system: TwoArmSystem) -> np.ndarray:
 
 
 #: The identified floor of the velocity residual per component of ``nu`` [m/s, rad/s]
-#: (:class:`ModelErrorNoise`): seeds 11-13 of the short robustness scenario, 1128 periods
-#: outside the push, the maximum-likelihood fit rounded up to two digits.
-IDENTIFIED_FLOOR = (4.3e-7, 6.9e-7, 8.5e-7, 9.8e-7, 9.9e-7, 8.9e-6, 4.4e-6, 1.3e-7, 6.0e-6, 2.0e-7)
+#: (:class:`ModelErrorNoise`): seeds 11-13 of the short robustness scenario, 1650 periods
+#: (every second one) outside the push's window (0.5 - 0.6 s), the maximum-likelihood fit
+#: of (2a) with ``c = 1``, rounded up to two digits (the six components fitted to zero
+#: are held at 1e-8).
+IDENTIFIED_FLOOR = (1e-8, 5.1e-7, 1e-8, 1.1e-7, 4.2e-5, 8.6e-6, 1e-8, 1e-8, 1e-8, 1e-8)
+#: The scale of the second-order pose-noise term's deviation (:class:`ModelErrorNoise`'s
+#: ``curvature``): 1, its Gaussian covariance as derived (a fit of the scale with the floors
+#: on seeds 11-13 gave 0.8 - 1.0 at nearly the same likelihood).
+IDENTIFIED_CURVATURE = 1.0
 
 
 @dataclass(frozen=True)
@@ -100,17 +125,19 @@ class ModelErrorNoise:
     its random walk [N/sqrt(s), N m/sqrt(s)]. ``transient``, ``transient_torque``: the
     stationary deviation of the transient wrench [N, N m]; ``transient_time``: its
     correlation time [s]. ``floor``: the deviation of the velocity residual beyond what
-    the pose noise explains (2), per component of ``nu`` (10 numbers; one number: the
+    the pose noise explains (2a), per component of ``nu`` (10 numbers; one number: the
     same for all), what the model's one RK4 step and the true motion over the period
-    differ by beyond ``d``.
+    differ by beyond ``d``. ``curvature``: the scale ``c`` of the pose noise's
+    second-order term in (2a) (0: the linear term only).
 
-    The default ``floor`` is identified (:data:`IDENTIFIED_FLOOR`): a maximum-likelihood
-    fit of ``R = diag(a) h^2 J Sigma_x J^T diag(a) + diag(floor^2)`` to the true residuals
+    The defaults of ``floor`` and ``curvature`` are identified (:data:`IDENTIFIED_FLOOR`,
+    :data:`IDENTIFIED_CURVATURE`): a maximum-likelihood fit of (2a) to the true residuals
     ``z - G d`` (``d`` the plant's real model-error wrench) of seeded closed loops of the
-    robustness scenario (seeds 11-13; the checks use others) gave ``a`` = 0.96-1.23 (the
-    pose-noise model holds) and floors from 1.3e-7 to 8.8e-6 m/s or rad/s per component
-    (the former single 1e-6 understated three components by 4-9x: the filtered estimate's
-    NEES was 54).
+    robustness scenario (seeds 11-13; the checks use others), with ``J`` and ``M`` taken
+    as the filter takes them, gave floors from 0 to 4.2e-5 m/s or rad/s per component
+    (the largest in the object's pitch and yaw rates) with ``c = 1``. Without the
+    second-order term (a diagonal floor alone, fitted the same way) the filtered
+    estimate's NEES was 22 on the held-out seeds; with it, in its band.
     """
 
     bias_force: float = 6.0
@@ -121,15 +148,21 @@ class ModelErrorNoise:
     transient_torque: float = 0.05
     transient_time: float = 0.02
     floor: float | tuple = field(default_factory=lambda: IDENTIFIED_FLOOR)
+    curvature: float = IDENTIFIED_CURVATURE
 
     def __post_init__(self) -> None:
         for k, v in self.__dict__.items():
             vals = v if k == "floor" and isinstance(v, (tuple, list, np.ndarray)) else (v,)
             ok = len(vals) in (1, 10) if k == "floor" else True
+            low = 0.0 if k == "curvature" else math.ulp(0.0)  # curvature 0: the linear term only
             for e in vals:
-                ok = ok and isinstance(e, (int, float)) and math.isfinite(e) and e > 0
+                ok = ok and isinstance(e, (int, float)) and math.isfinite(e) and e >= low
             if not ok:
                 what = "one number or 10 numbers, each" if k == "floor" else ""
+                if k == "curvature":
+                    raise ValueError(
+                        f"ModelErrorNoise: curvature must be >= 0 and finite, got {v!r}"
+                    )
                 raise ValueError(
                     f"ModelErrorNoise: {k} must be {what} > 0 and finite, got {v!r}".replace(
                         "be  >", "be >"
@@ -195,6 +228,12 @@ class ModelErrorEstimator:
                 raise ValueError(f"ModelErrorEstimator: {name} noise must be >= 0, got {v!r}")
         self.theta_model = theta_of(self.system.obj_body)
         self._cols = noisy_coordinates(self.system)
+        nv = self.system.layout.x.size_of("nu")
+        if len(self._cols) < nv:  # noise_terms' factor has the noisy coordinates' width
+            raise ValueError(
+                f"ModelErrorEstimator: {len(self._cols)} noisy coordinates for {nv} velocities; "
+                f"the noise factor needs at least as many"
+            )
         self.reset()
 
     # ------------------------------------------------------------------ functions
@@ -290,14 +329,97 @@ class ModelErrorEstimator:
         )
 
     @cached_property
+    def _acc_function(self) -> ca.Function:
+        """The model's accelerations ``f = nu'`` without the wrench (SX)."""
+        pp, L = self.plant, self.system.layout
+        xs, taus = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau)
+        ths = ca.SX.sym("theta", N_THETA)
+        return ca.Function(
+            f"{self.system.name}_model_error_acc",
+            [xs, taus, ths],
+            [pp.xdot(xs, taus, ths, ca.DM.zeros(N_WRENCH))[L.x["nu"]]],
+        )
+
+    @cached_property
+    def secant_function(self) -> ca.Function:
+        """``<name>_model_error_secant (x, tau, theta, sigma) -> J_sigma``: the linear term
+        of (2a), ``J Sigma_x^(1/2)``, as central differences of the accelerations at steps
+        of one deviation along each noisy coordinate, ``(f(x + s_a) - f(x - s_a)) / 2``
+        (equal to ``J sigma_a`` to third order; 28 evaluations of ``f``, a tenth of the
+        noise function's cost, so it is taken every period: :meth:`noise_terms`)."""
+        L = self.system.layout
+        nc = len(self._cols)
+        sel = np.zeros((L.nx, nc))
+        sel[self._cols, np.arange(nc)] = 1.0
+        pat = np.hstack([np.eye(nc), -np.eye(nc)])
+        x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
+        th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
+        pts = ca.repmat(x, 1, 2 * nc) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
+        Y = self._acc_function.map(2 * nc)(pts, ca.repmat(tau, 1, 2 * nc), ca.repmat(th, 1, 2 * nc))
+        return ca.Function(
+            f"{self.system.name}_model_error_secant",
+            [x, tau, th, sd],
+            [(Y[:, :nc] - Y[:, nc:]) / 2],
+            ["x", "tau", "theta", "sigma"],
+            ["J_sigma"],
+        )
+
+    @cached_property
+    def curvature_function(self) -> ca.Function:
+        """``<name>_model_error_curvature (x, tau, theta, sigma) -> (mean, M)``: the pose
+        noise's second-order effect on the accelerations ``f = nu'`` (module docstring,
+        (2a)), from second differences of ``f`` at steps of one deviation ``sigma_a`` along
+        each noisy coordinate (``sigma``, :meth:`sigma_x`): ``E_ab = f(x + s_a + s_b) -
+        f(x + s_a) - f(x + s_b) + f(x)`` (``s_a = sigma_a e_a``), ``E_aa = f(x + s_a) + f(x
+        - s_a) - 2 f(x)``, i.e. ``sigma_a sigma_b d2f / dx_a dx_b``. ``mean = 1/2 sum_a
+        E_aa`` is the expected value of the quadratic term ``1/2 dx' (d2f) dx`` under the
+        noise, ``M = [E_aa / sqrt(2) | E_ab, a < b]`` (10 x 105) its covariance's factor,
+        ``M M^T = 1/2 sum_ab E_ab E_ab^T`` (Gaussian ``dx``). An MX graph calling the
+        model's right-hand side on the 120 points (one copy of its code in C)."""
+        L = self.system.layout
+        acc = self._acc_function
+        nc = len(self._cols)
+        pairs = [(a, b) for a in range(nc) for b in range(a)]
+        # the points' offsets in units of sigma: 0, +e_a, -e_a, e_a + e_b (a > b)
+        pat = np.zeros((nc, 1 + 2 * nc + len(pairs)))
+        for a in range(nc):
+            pat[a, 1 + a], pat[a, 1 + nc + a] = 1.0, -1.0
+        for j, (a, b) in enumerate(pairs):
+            pat[a, 1 + 2 * nc + j] = pat[b, 1 + 2 * nc + j] = 1.0
+        sel = np.zeros((L.nx, nc))
+        sel[self._cols, np.arange(nc)] = 1.0
+        # the second differences as one linear map of the 120 values
+        npt = pat.shape[1]
+        dmat = np.zeros((npt, nc + len(pairs)))
+        for a in range(nc):
+            dmat[[0, 1 + a, 1 + nc + a], a] = np.array([-2.0, 1.0, 1.0]) / math.sqrt(2.0)
+        for j, (a, b) in enumerate(pairs):
+            dmat[[0, 1 + 2 * nc + j, 1 + a, 1 + b], nc + j] = [1.0, 1.0, -1.0, -1.0]
+        x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
+        th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
+        pts = ca.repmat(x, 1, npt) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
+        Y = acc.map(npt)(pts, ca.repmat(tau, 1, npt), ca.repmat(th, 1, npt))
+        M = Y @ ca.DM(dmat)
+        mean = M[:, :nc] @ ca.DM.ones(nc) / math.sqrt(2.0)
+        return ca.Function(
+            f"{self.system.name}_model_error_curvature",
+            [x, tau, th, sd],
+            [mean, M],
+            ["x", "tau", "theta", "sigma"],
+            ["mean", "M"],
+        )
+
+    @cached_property
     def functions(self) -> dict:
-        """The three Functions as numpy callables (compiled when possible)."""
-        fs = self.sx_functions
+        """The Functions as numpy callables (compiled when possible): the three of
+        :attr:`sx_functions`, :attr:`curvature_function` and :attr:`secant_function`."""
+        fs = [*self.sx_functions, self.curvature_function, self.secant_function]
         if self.compiled is not False:
             try:
                 from casroll.codegen import compile_functions
 
                 groups = {"step": [fs[0]], "forces": [fs[1]], "noise": [fs[2]]}  # in parallel
+                groups["curvature"] = [fs[3], fs[4]]
                 lib = compile_functions(groups, "model_error", flags=MODEL_ERROR_FLAGS)
                 return {F.name(): _direct(lib.fast(F.name()), F) for F in fs}
             except Exception as err:
@@ -305,6 +427,16 @@ class ModelErrorEstimator:
                     raise
                 log.warning("model error estimator: compiling failed (%s); using the VM", err)
         return {F.name(): _vm(F) for F in fs}
+
+    def secant(self, x, tau, sigma) -> np.ndarray:
+        """``J Sigma_x^(1/2)`` (10 x 14) of :attr:`secant_function` at ``x``, ``tau``."""
+        (J,) = self.functions[self.secant_function.name()](x, tau, self.theta_model, sigma)
+        return J.reshape(-1, len(self._cols), order="F")
+
+    def curvature(self, x, tau, sigma) -> tuple[np.ndarray, np.ndarray]:
+        """``(mean, M)`` of :attr:`curvature_function` at ``x``, ``tau`` (``M`` 10 x 105)."""
+        mean, M = self.functions[self.curvature_function.name()](x, tau, self.theta_model, sigma)
+        return mean, M.reshape(mean.size, -1, order="F")
 
     def _call(self, which: int, x, tau):
         return self.functions[self.sx_functions[which].name()](x, tau, self.theta_model)
@@ -319,6 +451,8 @@ class ModelErrorEstimator:
         self.P = np.diag(sd**2)
         self._pending = None
         self._noise_terms = None
+        self._held = None
+        self._x_last = None
         self._periods = 0
         #: ``(d, cov)`` of the period the last :meth:`observe` measured (the filtered
         #: estimate; :attr:`wrench` is the prediction for the next period).
@@ -349,19 +483,42 @@ class ModelErrorEstimator:
         return np.concatenate(out)
 
     def noise_terms(self, x, tau) -> tuple[np.ndarray, np.ndarray]:
-        """``(J Sigma_x^(1/2), J_l Sigma_x^(1/2))`` (10 x 18, 8 x 18): the noise Jacobians
-        scaled by the deviations of the noisy coordinates, evaluated at the measured state
-        ``x`` and torques ``tau`` every ``refresh`` calls (counted here) and held in
-        between."""
-        if self._noise_terms is None or self._periods % self.refresh == 0:
-            x = np.asarray(x, float)
-            J, Jl = self._call(2, x, np.asarray(tau, float))
-            sx = self.sigma_x(x)
-            nv, nl = self.system.layout.x.size_of("nu"), Jl.size // sx.size
-            self._noise_terms = (
-                J.reshape(nv, -1, order="F") * sx,
-                Jl.reshape(nl, -1, order="F") * sx,
+        """``(J_s, J_l Sigma_x^(1/2))`` (10 x 14, 8 x 14) at the torques ``tau`` and the
+        measured state of the previous call (the first call: ``x``), whose noise is
+        independent of the residual's that they weigh (at ``x`` itself the filtered NEES
+        was 8.9 instead of in its band). ``J_s`` is a factor of the pose noise's covariance
+        in the accelerations, ``J_s J_s^T = J Sigma_x J^T + c^2 M M^T`` (module docstring,
+        (2a); ``c`` the noise's ``curvature``; its columns past the first 10 are zero), so
+        that ``R = h^2 J_s J_s^T + diag(floor^2)``: its linear term (:meth:`secant`) is
+        taken every call, the second-order one ``M`` (:meth:`curvature`), the force
+        Jacobian ``J_l`` and the deviations of the noisy coordinates (:meth:`sigma_x`, which
+        scale both) every ``refresh`` calls (counted here) and held in between (a linear
+        term held too: the NEES 5.9 in the first period held, 7.5 in the tenth)."""
+        x_now = np.array(x, float)
+        # at the previous call's state: its noise is not this period's (J at the state
+        # whose noise enters the residual weighs the residual by its own noise)
+        xr = self._x_last if self._x_last is not None else x_now
+        tau = np.asarray(tau, float)
+        nv = self.system.layout.x.size_of("nu")
+        if self._held is None or self._periods % self.refresh == 0:
+            sx = self.sigma_x(xr)
+            _, Jl = self._call(2, xr, tau)
+            _, M = self.curvature(xr, tau, sx)
+            self._held = (
+                self.noise.curvature**2 * (M @ M.T),
+                Jl.reshape(-1, sx.size, order="F") * sx,
+                sx,
             )
+        Js = self.secant(xr, tau, self._held[2])
+        cov = Js @ Js.T + self._held[0]
+        fac = np.zeros_like(Js)
+        try:
+            fac[:, :nv] = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:  # singular (no pose noise): any square root
+            lam, V = np.linalg.eigh(cov)
+            fac[:, :nv] = V * np.sqrt(np.maximum(lam, 0.0))
+        self._noise_terms = (fac, self._held[1])
+        self._x_last = x_now
         self._periods += 1
         return self._noise_terms
 

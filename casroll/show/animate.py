@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.animation import PillowWriter
 
 from casroll.model.geometry import Surface
 from casroll.model.rigid import rot_rpy
@@ -121,10 +121,16 @@ def animate(
         ax.view_init(elev=12, azim=-25)
         ax.legend(loc="upper left", fontsize=7)
 
-    anim = FuncAnimation(fig, draw, frames=len(idx))
-
     def write(tmp):
-        anim.save(tmp, writer=PillowWriter(fps=fps))
+        # Each frame drawn once, as it is written: FuncAnimation.save also redraws the
+        # figure after every frame (draw_idle on the Agg canvas), twice the CPU for the
+        # same frames (casroll demo's largest own cost on a first run).
+        writer = PillowWriter(fps=fps)
+        dpi = plt.rcParams["savefig.dpi"]
+        with writer.saving(fig, tmp, fig.dpi if dpi == "figure" else dpi):
+            for k in range(len(idx)):
+                draw(k)
+                writer.grab_frame()
 
     atomic_write(path.with_suffix(".gif"), write)
     plt.close(fig)
