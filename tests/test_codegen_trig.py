@@ -20,11 +20,12 @@ N = 12  # angles: not a multiple of 8 (the loop is padded)
 
 
 def _trig_function() -> ca.Function:
-    x = ca.SX.sym("x", N)
-    y = ca.SX.sym("y", 2)
-    out = ca.vertcat(*[ca.sin(x[i]) for i in range(N)], *[ca.cos(x[i]) for i in range(N)])
-    mixed = ca.sin(x[0]) * ca.cos(x[1]) + y[0] * ca.sin(x[2] + y[1])  # sin of a non-input
-    return ca.Function("trig_probe", [x, y], [out, mixed], ["x", "y"], ["sc", "mixed"])
+    a = ca.SX.sym("a", N)
+    b = ca.vertsplit(ca.SX.sym("b", 2))
+    a0, a1, a2 = ca.vertsplit(a)[:3]
+    out = ca.vertcat(*[ca.sin(a[i]) for i in range(N)], *[ca.cos(a[i]) for i in range(N)])
+    mixed = ca.sin(a0) * ca.cos(a1) + b[0] * ca.sin(a2 + b[-1])  # sin of a non-input
+    return ca.Function("trig_probe", [a, ca.vertcat(*b)], [out, mixed], ["a", "b"], ["sc", "mixed"])
 
 
 @pytest.fixture(scope="module")

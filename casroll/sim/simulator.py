@@ -610,8 +610,8 @@ class Simulator:
             ts.append(steps[keep] * h)
             xs.append(Xc[:, keep].T)
             if k + m == n_steps and n_steps % every:
-                ts.append(steps[-1:] * h)
-                xs.append(Xc[:, -1:].T)
+                ts.append(steps[m - 1 :] * h)
+                xs.append(Xc[:, m - 1 :].T)
             x = Xc[:, m - 1]
         if batch is not None:
             batch.flush()
