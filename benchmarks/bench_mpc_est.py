@@ -11,11 +11,14 @@ max, wall and CPU time of this process:
 
 * the controller's whole period from Python (``Episode.wall_s`` /
   ``controller_cpu_s``: measurement check, reference, the C calls, the bookkeeping);
-* the C calls alone: the step's ``Function.buffer()`` trigger(s) of the period, and for
-  (d) also the noise Jacobians' call in the periods that refresh them (timed inside the
-  loop, where the code and data are cold between periods, not back to back);
+* the step's C call(s) alone: its ``Function.buffer()`` trigger(s) of the period (timed
+  inside the loop, where the code and data are cold between periods, not back to back);
+* for (d) the noise Jacobians' compiled call, over the periods that refresh them (every
+  ``refresh``-th);
+* the rest of the period: all in less those C calls (the Python of the period);
 * each step's C call back to back (``--hot`` times, (c) and (d) alternating; the code and
-  data hot in the caches: the floor of the in-loop numbers);
+  data hot in the caches: the floor of the in-loop numbers), and each after 16 MB of
+  other data written (the caches cold, as after a period of the plant: the ceiling);
 * (d) on the Python path, once, for the ratio (numpy filter and QP data, ``conic``).
 
 Run: ``python3 benchmarks/bench_mpc_est.py [--repeats 2] [--duration 1.2]``.
@@ -51,7 +54,9 @@ class Clock:
     def __init__(self) -> None:
         self.wall: list[float] = []
         self.cpu: list[float] = []
+        self.calls: list[int] = []
         self._w = self._c = 0.0
+        self._n = 0
 
     def wrap(self, fn):
         def timed(*a, **k):
@@ -61,13 +66,16 @@ class Clock:
             finally:
                 self._w += time.perf_counter() - t0
                 self._c += time.process_time() - c0
+                self._n += 1
 
         return timed
 
     def close_period(self) -> None:
         self.wall.append(self._w)
         self.cpu.append(self._c)
+        self.calls.append(self._n)
         self._w = self._c = 0.0
+        self._n = 0
 
 
 def setup(seed: int = 1):
@@ -87,15 +95,16 @@ def setup(seed: int = 1):
 
 
 def instrumented(env, name: str, fast: bool = True):
-    """The scenario's controller ``name`` with its C calls timed (a :class:`Clock`)."""
+    """The scenario's controller ``name`` with its step's C calls and (with an estimator)
+    its noise Jacobians' call timed (two :class:`Clock`)."""
     from ocp.robustness import scenario_controller
 
     sc, problem, plan, ref, tracker, _ = env
     ctrl, _, _ = scenario_controller(sc, name, tracker, ref, problem, plan)
     ctrl.fast = fast
-    clock = Clock()
+    clock, noise_clock = Clock(), Clock()
     if not fast:
-        return ctrl, clock
+        return ctrl, (clock, noise_clock)
     step = ctrl._step
     buf, trigger, names = step._buf
     step.__dict__["_buf"] = (buf, clock.wrap(trigger), names)
@@ -103,7 +112,7 @@ def instrumented(env, name: str, fast: bool = True):
         est = ctrl.estimator
         fns = est.functions
         noise = est.sx_functions[2].name()
-        fns[noise] = clock.wrap(fns[noise])
+        fns[noise] = noise_clock.wrap(fns[noise])
     call = ctrl.__call__
 
     def period(*a, **k):
@@ -111,9 +120,10 @@ def instrumented(env, name: str, fast: bool = True):
             return call(*a, **k)
         finally:
             clock.close_period()
+            noise_clock.close_period()
 
     ctrl.__dict__["_period"] = period
-    return ctrl, clock
+    return ctrl, (clock, noise_clock)
 
 
 class _Timed:
@@ -142,6 +152,24 @@ def row(label: str, wall, cpu) -> str:
     return f"| {label} | " + " | ".join(f"{v:.3f}" for v in q) + " |"
 
 
+def cold_and_hot(triggers: dict, n: int) -> dict:
+    """Each trigger ``n`` times, the steps alternating: back to back (the second of two
+    calls) and after 16 MB of other data written (the caches cold); ``(wall, cpu)`` lists
+    per label and kind."""
+    junk = np.zeros(2 << 20)
+    out = {(label, kind): ([], []) for label in triggers for kind in ("hot", "cold")}
+    for _ in range(n):
+        for label, trig in triggers.items():
+            for kind in ("cold", "hot"):
+                if kind == "cold":
+                    junk += 1.0
+                t0, c0 = time.perf_counter(), time.process_time()
+                trig()
+                out[label, kind][0].append(time.perf_counter() - t0)
+                out[label, kind][1].append(time.process_time() - c0)
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=2, help="(c), (d) pairs, interleaved")
@@ -156,27 +184,32 @@ def main(argv=None) -> None:
     push = Push(sc.push_force, sc.push_start, sc.push_duration)
     res: dict[str, dict] = {}
     last: dict[str, object] = {}
+    keep = []  # the controllers whose buffers the back-to-back triggers use
     order = [("mpc+replan", "(c) MPC, compiled step"), (ESTIMATED, "(d) MPC + estimator, compiled")]
     for _ in range(args.repeats):
         for name, label in order:
-            ctrl, clock = instrumented(env, name)
+            ctrl, (clock, nclock) = instrumented(env, name)
             noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
             ep = run_episode(_Timed(ctrl), plant, plan.X[0], args.duration, push=push, noise=noise)
-            r = res.setdefault(label, {"all_w": [], "all_c": [], "c_w": [], "c_c": [], "rows": []})
-            r["all_w"] += list(ep.wall_s[1:])
-            r["all_c"] += list(ep.meta["controller_cpu_s"][1:])
-            r["c_w"] += clock.wall[1:]
-            r["c_c"] += clock.cpu[1:]
+            keys = ("all_w", "all_c", "c_w", "c_c", "py_w", "py_c", "n_w", "n_c", "rows")
+            r = res.setdefault(label, {k: [] for k in keys})
+            aw, ac = ep.wall_s[1:], ep.meta["controller_cpu_s"][1:]
+            cw, cc = np.array(clock.wall[1:]), np.array(clock.cpu[1:])
+            nw, nc = np.array(nclock.wall[1:]), np.array(nclock.cpu[1:])
+            r["all_w"] += list(aw)
+            r["all_c"] += list(ac)
+            r["c_w"] += list(cw)
+            r["c_c"] += list(cc)
+            r["py_w"] += list(aw - cw - nw)
+            r["py_c"] += list(ac - cc - nc)
+            refresh = np.array(nclock.calls[1:]) > 0
+            r["n_w"] += list(nw[refresh])
+            r["n_c"] += list(nc[refresh])
             r["rows"].append(ep.summary(sc.mu_true, plan.X[-1, ctrl.tracker.system.layout.x["X2"]]))
             last[label] = ctrl._step._buf[1]
-    # the C calls back to back, (c) and (d) alternating, from the episodes' last inputs
-    hot = {label: ([], []) for label in last}
-    for _ in range(args.hot):
-        for label, trig in last.items():
-            t0, c0 = time.perf_counter(), time.process_time()
-            trig()
-            hot[label][0].append(time.perf_counter() - t0)
-            hot[label][1].append(time.process_time() - c0)
+            keep.append(ctrl)
+    # the C calls back to back and cold, (c) and (d) alternating, from the last inputs
+    hc = cold_and_hot(last, args.hot)
     ctrl, _ = instrumented(env, ESTIMATED, fast=False)
     noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
     ep = run_episode(ctrl, plant, plan.X[0], min(args.duration, 0.3), push=push, noise=noise)
@@ -192,9 +225,16 @@ def main(argv=None) -> None:
     print("|---|---|---|---|---|---|---|")
     for label, r in res.items():
         print(row(f"{label}: period from Python, all in", r["all_w"], r["all_c"]))
-        print(row(f"{label}: its C calls alone", r["c_w"], r["c_c"]))
-    for label, (w, c) in hot.items():
-        print(row(f"{label}: its step's C call back to back ({args.hot}x)", w, c))
+        print(row(f"{label}: its step's C call(s) in the loop", r["c_w"], r["c_c"]))
+        if r["n_w"]:
+            n = len(r["n_w"])
+            print(
+                row(f"{label}: noise Jacobians' C call ({n} refresh periods)", r["n_w"], r["n_c"])
+            )
+        print(row(f"{label}: the rest of the period (Python)", r["py_w"], r["py_c"]))
+    for label in last:
+        print(row(f"{label}: its step's C call back to back ({args.hot}x)", *hc[label, "hot"]))
+        print(row(f"{label}: its step's C call, caches cold ({args.hot}x)", *hc[label, "cold"]))
     print(row("(d) on the Python path, all in (0.3 s)", *py))
     for label, r in res.items():
         for s in r["rows"]:

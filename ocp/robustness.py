@@ -432,6 +432,7 @@ _COLUMNS = (
     ("qp_infeasible_periods", "QP infeasible periods", "{}"),
     ("replans", "re-plans", "{}"),
     ("controller_ms_median", "controller [ms/period]", "{:.3f}"),
+    ("controller_cpu_ms_median", "controller CPU [ms/period]", "{:.3f}"),
 )
 
 

@@ -75,6 +75,7 @@ class Episode:
         fm = force_measures(along.reshape(K * nodes, -1), mu_true)
         m = fm["cone_margin"].reshape(K, nodes, -1)
         period = float(self.t[1] - self.t[0])
+        cpu = self.meta.get("controller_cpu_s", np.full(1, np.nan))
         out = (m < 0).any(axis=2)  # (K, nodes)
         slipping = out[:, :-1] | out[:, 1:] if nodes > 1 else out
         err = np.asarray(self.x[-1, self.layout.x["X2"]]) - np.asarray(goal_position, float)
@@ -94,11 +95,11 @@ class Episode:
             "replans": int((self.replanned == 1).sum()),
             "replans_failed": int((self.replanned == -1).sum()),
             "controller_ms_median": float(1e3 * np.median(self.wall_s)),
+            "controller_ms_p90": float(1e3 * np.percentile(self.wall_s, 90)),
             "controller_ms_max": float(1e3 * self.wall_s.max()),
             # CPU time of the controller's periods (this process), beside the wall clock
-            "controller_cpu_ms_median": float(
-                1e3 * np.median(self.meta.get("controller_cpu_s", np.full(1, np.nan)))
-            ),
+            "controller_cpu_ms_median": float(1e3 * np.median(cpu)),
+            "controller_cpu_ms_p90": float(1e3 * np.percentile(cpu, 90)),
             # the controller's one-off build before the first period (not in the above)
             "controller_setup_ms": float(1e3 * self.meta.get("controller_setup_s", 0.0)),
         }

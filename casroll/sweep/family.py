@@ -111,9 +111,11 @@ _SUCCESS = {"min_cone_margin": 0.0, "min_normal_force": 0.0}
 #: Row fields that are timings (differ between two runs of the same draw).
 TIMING_FIELDS = (
     "controller_ms_median",
+    "controller_ms_p90",
     "controller_ms_max",
     "controller_setup_ms",
     "controller_cpu_ms_median",
+    "controller_cpu_ms_p90",
 )
 
 
