@@ -11,9 +11,12 @@ paper's set-up with free effectors:
   machine, and the numeric Python law; a whole ``GlobalTracker`` call (the tumble
   reference evaluated in Python, then the law in C);
 * **the simulator per step**: the RPY ``Simulator.run`` (compiled chunks, law in the loop)
-  on the centering task at ``dt = 1 ms``; ``GlobalSimulator.run`` (compiled step) on the
-  tumble with no law, with the compiled ``GlobalTracker`` (``squeeze="cone"``) and, for
-  reference, the step on the virtual machine (``compiled="no"``);
+  on the centering task at ``dt = 1 ms``; ``GlobalSimulator.run`` (compiled chunks of the
+  step and the law) on the tumble (2 s at ``dt = 1 ms``: 2,000 steps; with no law 0.5 s,
+  before the ball, which nothing holds, leaves the plates) with no law, with the
+  compiled ``GlobalTracker`` (``squeeze="cone"``) on the tumble's reference (Python per
+  sample) and on a held reference (the start's outputs: the reference costs almost
+  nothing), and, for reference, the step on the virtual machine (``compiled="no"``);
 * the compiled global step alone (the bare ``buffer()`` trigger: RK4, projection,
   forces, residuals, regularity, energy and momenta in one C call);
 * ``xdot`` and one RK4 step of both systems on the virtual machine (the formulation's own
@@ -26,6 +29,7 @@ paper's set-up with free effectors:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import statistics
@@ -75,13 +79,19 @@ def main() -> None:
     rsim.run(task.x0, task.reference, task.T)  # builds / loads the compiled loop
     r_steps = round(task.T / 1e-3)
     # ---- the global law and simulator (the tumble with gravity, the "cone" squeeze)
-    gsim = GlobalSimulator(paper_system(name="bench_glob"), dt=2e-3, compiled="yes")
+    gsim = GlobalSimulator(paper_system(name="bench_glob"), dt=1e-3, compiled="yes")
     x0, _, ref = tumble_motion(gsim, pitch_rate=math.pi / 2)
     gtr = GlobalTracker(ref.outputs, kp=400.0, kd=40.0, squeeze="cone", fn_min=1.0, mu=0.45)
-    g_steps = round(0.4 / gsim.dt)
-    gsim.run(x0, 0.4, law=gtr)  # compiles / loads the law and the steps it visits
+    T_g = 2.0  # the tumble's whole turn: 2,000 steps at dt = 1 ms, as many as the RPY run
+    g_steps = round(T_g / gsim.dt)
+    gsim.run(x0, T_g, law=gtr)  # compiles / loads the law and the steps it visits
+    r0 = ref.outputs(0.0)
+    hold_ref = dataclasses.replace(r0, nu=np.zeros_like(r0.nu), nud=np.zeros_like(r0.nud))
+    gtr_c = GlobalTracker(lambda t: hold_ref, kp=400.0, kd=40.0, squeeze="cone", fn_min=1.0,
+                          mu=0.45)  # fmt: skip
+    gsim.run(x0, T_g, law=gtr_c)
     assert gtr.path == "compiled"
-    gvm = GlobalSimulator(paper_system(name="bench_glob"), dt=2e-3, compiled="no")
+    gvm = GlobalSimulator(paper_system(name="bench_glob"), dt=1e-3, compiled="no")
     gvm.run(x0, 0.02)
     g = gsim.system_for()
     ev = gtr.evaluator(g)
@@ -116,9 +126,10 @@ def main() -> None:
         "step: global, C (bare trigger)": (S.call, n // 10, 1),
         "sim: RPY Simulator.run": (
             lambda: rsim.run(task.x0, task.reference, task.T), 1, r_steps),
-        "sim: global, no law": (lambda: gsim.run(x0, 0.4), 1, g_steps),
-        "sim: global, GlobalTracker": (lambda: gsim.run(x0, 0.4, law=gtr), 1, g_steps),
-        "sim: global, no law, VM step": (lambda: gvm.run(x0, 0.1), 1, g_steps // 4),
+        "sim: global, no law": (lambda: gsim.run(x0, 0.5), 1, 500),
+        "sim: global, GlobalTracker": (lambda: gsim.run(x0, T_g, law=gtr), 1, g_steps),
+        "sim: global, tracker, held ref.": (lambda: gsim.run(x0, T_g, law=gtr_c), 1, g_steps),
+        "sim: global, no law, VM step": (lambda: gvm.run(x0, 0.1), 1, 100),
         "xdot, RPY (VM)": (lambda: rpy.xdot(xs, tau0), n // 20, 1),
         "xdot, global (VM)": (lambda: glob.xdot(xg, tau0), n // 20, 1),
         "RK4 step, RPY (VM)": (lambda: Fr(xs, tau0, 1e-3), n // 20, 1),
@@ -153,6 +164,8 @@ def main() -> None:
          "law: RPY, C (buffer entry)"),
         ("simulator per step, no law", "sim: global, no law", "sim: RPY Simulator.run"),
         ("simulator per step, with the law", "sim: global, GlobalTracker",
+         "sim: RPY Simulator.run"),
+        ("simulator per step, with the law, held reference", "sim: global, tracker, held ref.",
          "sim: RPY Simulator.run"),
     ):  # fmt: skip
         r = med[a][0] / med[b][0]
