@@ -48,6 +48,7 @@ import numpy as np
 from casroll.base.files import save_npz
 from casroll.codegen.compiler import FAST_FLAGS
 from casroll.codegen.errors import CodegenError
+from casroll.codegen.functions import cse_function
 from casroll.codegen.library import compile_functions
 from casroll.codegen.loader import DirectFunction
 from casroll.control.global_law import GlobalReference, GlobalTracker
@@ -86,7 +87,7 @@ COMPILED = ("auto", "yes", "no")
 AUTO_COMPILE_STEPS = 2000
 #: Steps per call of the compiled closed loop (:meth:`GlobalSimulator.chunk`).
 CHUNK = 50
-#: Flags of the compiled step (``-O1``: the step is 60k SX instructions of straight-line
+#: Flags of the compiled step (``-O1``: the step is 40-70k SX instructions of straight-line
 #: code, where ``-O2`` costs the compiler several times as long for little).
 STEP_FLAGS = FAST_FLAGS.replace("-O2", "-O1")
 
@@ -409,7 +410,11 @@ class GlobalSimulator:
         fast = self._fast.get(charts)
         if fast is None or (not fast[1] and self._use_compiler(steps)):
             F = self.step_function(charts) if fast is None else fast[0].function
-            lib = self._compile([F], F.name(), STEP_FLAGS) if self._use_compiler(steps) else None
+            lib = None
+            if self._use_compiler(steps):  # shared subexpressions: 42.6k instead of 70.7k
+                args = F.sx_in()  # instructions for the paper's set-up, the same values
+                Fc = cse_function(F.name(), args, F.call(args), F.name_in(), F.name_out())
+                lib = self._compile([Fc], F.name(), STEP_FLAGS)
             self._fast[charts] = (
                 (lib.fast(F.name()), True) if lib is not None else (DirectFunction(F), False)
             )
