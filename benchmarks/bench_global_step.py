@@ -155,7 +155,8 @@ def main() -> None:
         print(f"{name:34s} {c * 1e6:10.2f} {w * 1e6:10.2f}")
     print(f"SX instructions: global law {gvmlaw.n_instructions()}, RPY law "
           f"{tracker.law.n_instructions()}; global step "
-          f"{gsim.step_function((0, 0, 0, 0)).n_instructions()}")  # fmt: skip
+          f"{gsim.step_function((0, 0, 0, 0)).n_instructions()} (compiled after "
+          f"common-subexpression elimination)")  # fmt: skip
     print("ratios global / RPY (CPU; the bound is 1.3):")
     for label, a, b in (
         ("law in C, numpy in/out (buffer vs extension)", "law: global, C (buffer, numpy)",
