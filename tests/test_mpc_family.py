@@ -27,12 +27,12 @@ from casroll.sweep.report import Z95
 from casroll.sweep.sampling import noise_seed
 from ocp.robustness import Scenario, run_scenario
 
-# Short episodes: a 1.2 s plan, the push at 0.5 s, the MPC without re-planning (the
+# Short episodes: a 0.8 s plan, the push at 0.3 s, the MPC without re-planning (the
 # re-planner's own tests are tests/test_mpc_replan.py); the tuned model mass (-20 %).
 SHORT = {
-    "T": 1.2,
-    "move_time": 1.0,
-    "push_start": 0.5,
+    "T": 0.8,
+    "move_time": 0.6,
+    "push_start": 0.3,
     "replan": False,
 }
 
