@@ -287,10 +287,15 @@ def compile_blocks(
 
 
 def evaluated_blocks(
-    blocks: Mapping[str, ca.Function], name: str, evaluation: str, quiet: bool = False
+    blocks: Mapping[str, ca.Function],
+    name: str,
+    evaluation: str,
+    quiet: bool = False,
+    flags: str | None = None,
 ) -> tuple[dict[str, ca.Function], str, CompiledBlocks | None]:
     """``(functions, mode, built)``: the per-interval Functions ``blocks`` as a planner
-    evaluates them (``evaluation``: ``"compiled"``, ``"auto"`` or ``"vm"``).
+    evaluates them (``evaluation``: ``"compiled"``, ``"auto"`` or ``"vm"``; ``flags`` those
+    of :func:`compile_blocks`).
 
     ``"vm"`` keeps the SX Functions; ``"auto"`` compiles them (:func:`compile_blocks`)
     only up to :data:`AUTO_COMPILE_MAX_BLOCK_INSTRUCTIONS` in all, else keeps them with a
@@ -313,7 +318,7 @@ def evaluated_blocks(
         )
         return dict(blocks), "vm (too large to compile)", None
     try:
-        built = compile_blocks(blocks, name, quiet=quiet)
+        built = compile_blocks(blocks, name, flags=flags, quiet=quiet)
     except CodegenError as err:
         log.warning(
             "planner: cannot compile the per-interval functions (%s); evaluating them "

@@ -24,6 +24,7 @@ from .robustness import (
     ABLATION,
     CONTROLLERS,
     ESTIMATED,
+    PREPARE_PARTS,
     Scenario,
     plot_scenario,
     prepare_scenario,
@@ -110,12 +111,12 @@ def _systems(cfg: dict):
     return make_system
 
 
-def prepare_job(cfg: dict) -> None:
+def prepare_job(cfg: dict, parts=PREPARE_PARTS) -> None:
     """Build (or load) every compiled library :func:`mpc_job` of ``cfg`` needs, without
-    running an episode (:func:`ocp.robustness.prepare_scenario`; ``casroll.cli.prebuild``
-    runs it in a second process while the command starts)."""
+    running an episode (:func:`ocp.robustness.prepare_scenario` with its ``parts``;
+    ``casroll.cli.prebuild`` runs it in a second process while the command starts)."""
     sc, which = scenario_from_config(cfg)
-    prepare_scenario(sc, which, make_system=_systems(cfg))
+    prepare_scenario(sc, which, make_system=_systems(cfg), parts=parts)
 
 
 def mpc_job(cfg: dict, out: Path, steps: Steps | None = None) -> dict:

@@ -152,6 +152,10 @@ class ReducedWindow:
     #: IPOPT's iteration callback of the cold solver (the planner's progress log,
     #: :class:`~ocp.diagnostics.IterationLog`); set before the solver is built.
     cold_callback: ca.Callback | None = None
+    #: Compiler flags of every file of this NLP's library (None: per role,
+    #: :data:`ocp.compiled.ROLE_FLAGS`); the planner's own reduced NLP sets
+    #: :data:`ocp.solve.REDUCED_PLAN_FLAGS`.
+    compile_flags: str | None = None
 
     def __post_init__(self) -> None:
         if self.pivot_order not in PIVOT_ORDERS:
@@ -280,7 +284,7 @@ class ReducedWindow:
         pl = self.planner
         name = re.sub(r"\W", "_", f"{pl.problem.system.name}_plan_reduced")
         functions, mode, built = evaluated_blocks(
-            self.transcription.blocks, name, pl.evaluation, pl.quiet
+            self.transcription.blocks, name, pl.evaluation, pl.quiet, self.compile_flags
         )
         # The planner's read-out (the plan's torques, the reference) follows this NLP's
         # mode: its own full blocks need not be built (nor compiled) for it.

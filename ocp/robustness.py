@@ -61,6 +61,7 @@ __all__ = [
     "ABLATION",
     "CONTROLLERS",
     "ESTIMATED",
+    "PREPARE_PARTS",
     "Scenario",
     "ScenarioResult",
     "plot_scenario",
@@ -338,31 +339,50 @@ def _scenario_problem(sc: Scenario, make_system=None):
     return model, true_body, problem
 
 
+#: What :func:`prepare_scenario` builds, in its default order.
+PREPARE_PARTS = ("plant", "window", "controllers")
+
+
 def prepare_scenario(
-    sc: Scenario, which=CONTROLLERS, compiled: bool | None = None, make_system=None
+    sc: Scenario,
+    which=CONTROLLERS,
+    compiled: bool | None = None,
+    make_system=None,
+    parts=PREPARE_PARTS,
 ) -> None:
     """Build (or load) the compiled libraries :func:`run_scenario` with the same arguments
     needs, without running an episode (``casroll.cli.prebuild`` runs it in a second
-    process while the command starts): the true plant's step, then each controller of
-    ``which`` as :func:`scenario_controller` makes it and its ``reset`` builds it (the
-    law, the MPC's step and maps, the re-planner's window), those that need the offline
-    plan after solving it (the planner's library is the command's own first build: this
-    waits for it on the cache's lock)."""
+    process while the command starts), the ``parts`` of :data:`PREPARE_PARTS` in the
+    order given: the true plant's step; the re-planner's window (from a plan solved in
+    the SX VM); each controller of ``which`` as :func:`scenario_controller` makes it and
+    its ``reset`` builds it (the law, the MPC's step and maps)."""
     _check_controllers(which)
+    bad = [p for p in parts if p not in PREPARE_PARTS]
+    if bad:
+        raise ValueError(f"prepare_scenario: parts must be among {PREPARE_PARTS}, got {bad}")
     model, true_body, problem = _scenario_problem(sc, make_system)
     tracker = Tracker(model, problem_output())
-    TruePlant(model, sc.control_period, body=true_body, compiled=compiled).functions  # noqa: B018
-    if sc.replan and {"mpc+replan", ESTIMATED} & set(which):
-        # The re-planner's window is needed before the MPC's step; its libraries do not
-        # depend on the plan it starts from, so a plan solved in the SX VM (~2 s, no wait
-        # for the command's compile of the planner's functions) serves to build them.
-        plan = GraspPlanner(problem, quiet=True, evaluation="vm").solve()
-        ref = plan_reference(plan, model, dt=sc.control_period)
-        name = "mpc+replan" if "mpc+replan" in which else ESTIMATED
-        scenario_controller(sc, name, tracker, ref, problem, plan, compiled=compiled)  # setup
-    alone = replace(sc, replan=False)  # the controllers' own functions need no plan
-    for name in which:
-        scenario_controller(alone, name, tracker, None, problem, None, compiled=compiled)[0].reset()
+    for part in parts:
+        _prepare_part(sc, which, compiled, model, true_body, problem, tracker, part)
+
+
+def _prepare_part(sc, which, compiled, model, true_body, problem, tracker, part) -> None:
+    if part == "plant":
+        TruePlant(model, sc.control_period, body=true_body, compiled=compiled).functions  # noqa: B018
+    elif part == "window":
+        if sc.replan and {"mpc+replan", ESTIMATED} & set(which):
+            # The window's libraries do not depend on the plan it starts from, so a plan
+            # solved in the SX VM (~2 s, no wait for the command's compile of the
+            # planner's functions) serves to build them.
+            plan = GraspPlanner(problem, quiet=True, evaluation="vm").solve()
+            ref = plan_reference(plan, model, dt=sc.control_period)
+            name = "mpc+replan" if "mpc+replan" in which else ESTIMATED
+            scenario_controller(sc, name, tracker, ref, problem, plan, compiled=compiled)
+    else:
+        alone = replace(sc, replan=False)  # the controllers' own functions need no plan
+        for name in which:
+            ctrl = scenario_controller(alone, name, tracker, None, problem, None, compiled=compiled)
+            ctrl[0].reset()
 
 
 def run_scenario(

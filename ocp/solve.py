@@ -111,7 +111,15 @@ from .problem import GraspPlanProblem
 from .solution import PlanReading
 from .terms import single_time_nlp, term_rows, terms_function
 
-__all__ = ["FORMULATIONS", "NW", "GraspPlanner", "PlanError", "ipopt_options", "solve"]
+__all__ = [
+    "FORMULATIONS",
+    "NW",
+    "REDUCED_PLAN_FLAGS",
+    "GraspPlanner",
+    "PlanError",
+    "ipopt_options",
+    "solve",
+]
 
 log = logging.getLogger("ocp.solve")  # the same logger under either import name
 
@@ -121,6 +129,13 @@ NW = LAMBDA.size
 P_HEAD = ("mu", "w_force", "w_moment", "w_turn")
 #: How the per-interval Functions are evaluated (``GraspPlanner.evaluation``).
 EVALUATIONS = ("auto", "compiled", "vm")
+#: Compiler flags of the reduced NLP's library when the planner solves it: ``-Og`` for
+#: every block. Measured on the paper's blocks (Radau 3; AMD EPYC, gcc 12, CPU): the
+#: Hessian block compiles in 2.1 s at ``-Og`` and 26.2 s at ``-O1`` (the per-role default,
+#: :data:`ocp.compiled.ROLE_FLAGS`), the library in 6.1 s against 30.6 s, while a cold
+#: plan at N = 40 spent 0.048 s in its evaluations against 0.047 s (0.255 / 0.262 s in
+#: all, interleaved; warm 0.006 s either way) and the plan is the same to the last bit.
+REDUCED_PLAN_FLAGS = "-Og -march=native -ffp-contract=off"
 #: Which NLP :meth:`GraspPlanner.solve` solves (``GraspPlanner.formulation``): the reduced
 #: one when the problem allows it, else the full one with a logged reason; the reduced one
 #: (an error if the problem does not allow it); the full one.
@@ -472,7 +487,7 @@ class GraspPlanner(NlpBounds, PlanReading):
             return None
         from .reduced import ReducedWindow
 
-        rw = ReducedWindow(self)
+        rw = ReducedWindow(self, compile_flags=REDUCED_PLAN_FLAGS)
         if not self.quiet:  # the progress log of cold solves, on the reduced NLP's rows
             lbg, ubg = rw.g_bounds(*self._g_bounds)
             tr = rw.transcription

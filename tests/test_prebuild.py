@@ -95,3 +95,19 @@ def test_a_failed_job_is_logged_the_others_built_and_no_marker(cache, monkeypatc
 def test_unknown_job_kind_is_refused():
     with pytest.raises(ValueError, match="unknown job"):
         pb.build({}, "rocket", "")
+
+
+def test_the_mpc_worker_builds_the_scenario_parts_in_its_order(monkeypatch):
+    """``casroll mpc``'s worker asks ``prepare_job`` for the parts in JOBS' order (the
+    longest builds first), and ``prepare_scenario`` refuses a part it does not know
+    before building anything."""
+    from casroll.ocp import jobs_mpc, robustness
+
+    got = []
+    monkeypatch.setattr(jobs_mpc, "prepare_job", lambda cfg, parts: got.append(parts))
+    ((kind, arg),) = pb.JOBS["mpc"]
+    pb.build({}, kind, arg)
+    assert got == [("controllers", "window", "plant")]
+    assert set(got[0]) == set(robustness.PREPARE_PARTS)
+    with pytest.raises(ValueError, match="parts must be among"):
+        robustness.prepare_scenario(robustness.Scenario(), parts=("plant", "rocket"))

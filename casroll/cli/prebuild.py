@@ -50,12 +50,16 @@ log = logging.getLogger(__name__)
 #: The environment variable that turns the worker off (``0``).
 ENV = "CASROLL_PREBUILD"
 
-#: What each command's worker builds, in the order the command needs it: ``(kind,
-#: argument)``. The command builds its first library itself (the worker would start
-#: later than it).
+#: What each command's worker builds: ``(kind, argument)``. The command builds its first
+#: library itself (the worker would start later than it). The demo's worker builds in the
+#: order the command needs them (it is done long before the command needs the last one);
+#: ``casroll mpc``'s builds the longest first (the controllers' law, the MPC's compiled
+#: period -- the largest single build -- and its force maps, then the re-planner's
+#: window), while the command compiles the planner's functions and then the true plant
+#: itself (the worker's last part, loaded from the cache by then).
 JOBS: dict[str, tuple[tuple[str, str], ...]] = {
     "demo": (("task", "grasp_adaptation"), ("planner", ""), ("compare", "")),
-    "mpc": (("scenario", ""),),
+    "mpc": (("scenario", "controllers,window,plant"),),
 }
 
 #: Seconds the command waits for a worker still running when the command is done (it
@@ -94,8 +98,9 @@ def build(cfg: dict, kind: str, arg: str) -> None:
         compare_simulator(cfg)[3].uses_compiled_code  # noqa: B018
     elif kind == "scenario":
         from casroll.ocp.jobs_mpc import prepare_job
+        from casroll.ocp.robustness import PREPARE_PARTS
 
-        prepare_job(cfg)
+        prepare_job(cfg, tuple(arg.split(",")) if arg else PREPARE_PARTS)
     else:
         raise ValueError(f"prebuild: unknown job {kind!r}")
 
