@@ -511,3 +511,25 @@ def test_example_04_runs(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(json.dumps(summary))
     assert summary["comparison"]["sim"]["cone_ok"] and summary["comparison"]["sim"]["fn_ok"]
+
+
+def test_formulation_reduced_by_default_full_with_a_reason_or_an_error(system, caplog):
+    """The planner solves the reduced NLP by default; a term at one time (``at=``) keeps
+    the full NLP with a logged reason, ``formulation="reduced"`` then refuses, and an
+    unknown formulation is refused at once (nothing is built or solved here)."""
+    from dataclasses import replace
+
+    from ocp.terms import CostTerm
+
+    pb = static_hold_problem(system, T=1.0, N=4)
+    assert GraspPlanner(pb, quiet=True).nlp_used == "reduced"
+    assert GraspPlanner(pb, quiet=True, formulation="full").nlp_used == "full"
+    pull = CostTerm("pull", lambda pt: pt["contact1.fn"] ** 2, 0.1, at=0.5)
+    at = replace(pb, costs=(pull,))
+    with caplog.at_level(logging.INFO, logger="ocp.solve"):
+        assert GraspPlanner(at, quiet=True).nlp_used == "full"
+    assert any("full NLP" in r.message and "pull" in r.message for r in caplog.records)
+    with pytest.raises(ValueError, match=r"formulation='reduced' is not possible.*pull"):
+        GraspPlanner(at, quiet=True, formulation="reduced").reduced  # noqa: B018
+    with pytest.raises(ValueError, match="formulation must be one of"):
+        GraspPlanner(pb, formulation="condensed")
