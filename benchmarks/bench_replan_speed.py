@@ -9,9 +9,11 @@ host's load hits all rows alike. Per variant: the iterations (IPOPT's, or the Ne
 steps of :mod:`ocp.window_newton`), the windows refused, the warm windows solved by the
 Newton steps (the rest fell back to IPOPT), the re-plan all in and the window solve alone
 (Newton steps and any IPOPT fallback, or the IPOPT call), in CPU time and wall time (median
-and 90th percentile over the warm re-plans: the first, cold window is left out), and the
-largest difference of its handed-over output reference from the default's (the same
-windows).
+and 90th percentile over the warm re-plans: the first, cold window is left out), the CPU
+time of the re-plan outside its window solve (the all in less the solve, per re-plan: the
+projection of the measurement, the bounds, the warm start, the plan's read-out, the check
+and the reference), and the largest difference of its handed-over output reference from
+the default's (the same windows).
 
 Without options the default (Newton steps) and IPOPT's warm solve (``newton=False``, the
 default before) are run; ``--all`` adds the IPOPT variants measured before the Newton
@@ -112,7 +114,7 @@ def measure(variants, times) -> list[tuple]:
         rp.setup()
         rps[label] = rp
     rec = {
-        v[0]: {"wall": [], "cpu": [], "its": [], "failed": 0, "refs": {}, "newton": 0}
+        v[0]: {"wall": [], "cpu": [], "out": [], "its": [], "failed": 0, "refs": {}, "newton": 0}
         for v in variants
     }
     rng = np.random.default_rng(0)
@@ -121,6 +123,7 @@ def measure(variants, times) -> list[tuple]:
         xm[system.layout.x["X2"]] += rng.normal(0, 0.5e-3, 3)  # the object's position
         for label, _, _ in variants:
             rp, r = rps[label], rec[label]
+            n_solves = len(rp.stats.solve_cpu_s)
             t0, c0 = time.perf_counter(), time.process_time()
             try:
                 ref = rp.replan(t, xm)
@@ -133,6 +136,8 @@ def measure(variants, times) -> list[tuple]:
                 continue  # the cold first window
             r["wall"].append(wall)
             r["cpu"].append(cpu)
+            if len(rp.stats.solve_cpu_s) > n_solves:  # the window was solved
+                r["out"].append(cpu - rp.stats.solve_cpu_s[-1])
             if ok:
                 r["its"].append(rp.last.meta["iterations"])
                 r["refs"][i] = np.asarray(ref.y)
@@ -156,6 +161,7 @@ def measure(variants, times) -> list[tuple]:
                 q(r["wall"]),
                 q(rp.stats.solve_cpu_s[warm]),
                 q(rp.stats.solve_s[warm]),
+                q(r["out"]),
                 diff,
             )
         )
@@ -186,7 +192,7 @@ def main(argv=None) -> None:
     )
     head = (
         f"{'variant':{w}s} | {'iterations':>11s} | failed | Newton | all in CPU    | all in wall   "
-        f"| solve CPU     | solve wall    | ref. vs default"
+        f"| solve CPU     | solve wall    | outside CPU   | ref. vs default"
     )
     print(head)
     print("-" * len(head))

@@ -47,9 +47,11 @@ import numpy as np
 
 from casroll.arms.joint import JointArm
 from casroll.base.defaults import DEFAULTS
+from casroll.codegen.loader import DirectFunction
 from casroll.model.contact import c2_R_c1
 from casroll.model.effector import RigidEffector
-from casroll.model.rigid import rot_rpy, rpy_of
+from casroll.model.geometry import SINGULAR_TOL
+from casroll.model.rigid import PITCH_LIMIT, rot_rpy, rpy_of
 
 from . import checks
 from .collocation import Transcription
@@ -81,6 +83,11 @@ NEWTON_STATUS = "Newton_Stopped_At_Check"
 #: Contact residuals (gap [m], normals, psi) of every lifted state at most this: the lift
 #: is checked against ``TwoArmSystem.residuals`` (another formulation) on every expand.
 CONTACT_TOL = 1e-9
+#: :meth:`ReducedWindow.lift_measured` hands a state over only when each of
+#: ``consistent_state``'s checks (chart regularity, pitch away from +-pi/2) holds with this
+#: margin (a factor on their thresholds); closer to a threshold the caller takes
+#: ``consistent_state`` itself, with its checks and messages.
+MEASURED_MARGIN = 10.0
 
 
 #: Arms whose coordinates follow from the effector pose in closed form (SX): the free
@@ -206,6 +213,68 @@ class ReducedWindow:
         return ca.Function(f"{system.name}_lift", [zr], [out], ["z"], ["x"])
 
     @cached_property
+    def _measured(self) -> DirectFunction | None:
+        """``x (38) -> (lift(x[keep]), the four chart points' regularity data (15 each,
+        :meth:`~casroll.model.geometry.Surface.check_regular`'s), |cos pitch| of the object
+        and of both effectors)`` on numpy buffers; None unless both arms are free effectors
+        (a JointArm's IK has limits of its own: ``consistent_state`` checks them)."""
+        system = self.planner.problem.system
+        if not all(isinstance(a, RigidEffector) for a in system.arms):
+            return None
+        Lx = system.layout.x
+        x = ca.SX.sym("x", Lx.size)
+        full = self.lift(x[self.keep.tolist()])
+        charts = (
+            (system.effector1, "U1"),
+            (system.obj, "U2"),
+            (system.effector2, "U3"),
+            (system.obj, "U4"),
+        )
+        reg = [srf._check_fn(x[Lx[b]][0], x[Lx[b]][1]) for srf, b in charts]
+        pitch = [ca.fabs(ca.cos(x[Lx["Phi2"]][1]))]
+        pitch += [system.arms[k].singularity_measures(full[Lx[f"arm{k + 1}"]])[0] for k in (0, 1)]
+        fn = ca.Function(
+            f"{system.name}_lift_measured",
+            [x],
+            [ca.densify(full), ca.densify(ca.horzcat(*reg)), ca.densify(ca.vertcat(*pitch))],
+            ["x"],
+            ["x_lifted", "charts", "cos_pitch"],
+        )
+        return DirectFunction(fn)
+
+    def lift_measured(self, x) -> np.ndarray | None:
+        """The consistent state of a measured ``x`` (38, finite) by the lift: the object
+        pose, the contact coordinates and the velocities as measured, the effector poses
+        from the contact geometry -- :meth:`TwoArmSystem.consistent_state
+        <casroll.model.system.TwoArmSystem.consistent_state>`'s state to round-off, in
+        one call on numpy buffers -- or None where that function's checks (a regular chart
+        at each contact point, no pitch at +-pi/2) do not hold with
+        :data:`MEASURED_MARGIN` to spare, or the arms are not free effectors: the caller
+        then takes ``consistent_state`` (its checks, its messages)."""
+        f = self._measured
+        if f is None:
+            return None
+        f.in_np[0][:] = x
+        f.call()
+        full, c, cp = f.out_np
+        c = c.reshape(-1, 15)  # per chart point: p, x_u, x_v, vec(H), T (Surface._check_fn)
+        if not (np.all(np.isfinite(full)) and np.all(np.isfinite(c))):
+            return None
+        xu, xv = c[:, 3:6], c[:, 6:9]
+        nu, nv = np.linalg.norm(xu, axis=1), np.linalg.norm(xv, axis=1)
+        area = np.linalg.norm(np.cross(xu, xv), axis=1)
+        tol = MEASURED_MARGIN * SINGULAR_TOL
+        scale = np.maximum(np.maximum(nu, nv), 1e-300)
+        if not (
+            np.all(nu > tol * scale)
+            and np.all(nv > tol * scale)
+            and np.all(area > tol * nu * nv)
+            and np.all(cp > MEASURED_MARGIN * PITCH_LIMIT)
+        ):
+            return None
+        return full.copy()
+
+    @cached_property
     def point(self) -> ca.Function:
         """The planner's point function on the reduced state: ``(z, zp, lam, t, r, p) ->
         (res, L, g, tau)`` with ``z, zp`` (26) and the defects of the object and the
@@ -321,6 +390,16 @@ class ReducedWindow:
         nlp = self._built[0]["nlp"]
         return ca.Function("window_g_reduced", [nlp["x"], nlp["p"]], [nlp["g"]])
 
+    @cached_property
+    def _g_direct(self) -> DirectFunction:
+        """:attr:`_g` on numpy buffers (the plan check's rows)."""
+        return DirectFunction(self._g)
+
+    @cached_property
+    def _check_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The plan check's row bounds: the planner's rows of this NLP (constant)."""
+        return tuple(b[self.row_index] for b in self.planner._g_bounds)
+
     def use_newton(self, mu: float, tol: float, max_iter: int) -> WindowNewton:
         """Warm solves by :class:`~ocp.window_newton.WindowNewton` on this NLP's derivatives
         (barrier parameter ``mu``, the stop's row tolerance ``tol``, ``max_iter`` steps),
@@ -333,7 +412,8 @@ class ReducedWindow:
         window's variable bounds ``lbx``, ``ubx`` (which variables are fixed) also the
         Newton steps' KKT pattern and its symbolic factorisation (:attr:`newton`)."""
         tic = time.perf_counter()
-        self.solver, self.warm_solver, self._g, self.lift_map, self._contact_residuals  # noqa: B018
+        self.solver, self.warm_solver, self._g, self._lift_points, self._g_direct  # noqa: B018
+        self._measured  # noqa: B018
         if self.newton is not None:
             self.newton.setup()
             if lbx is not None:
@@ -400,6 +480,19 @@ class ReducedWindow:
         return F.map(tr.n_nodes + tr.N * tr.d)
 
     @cached_property
+    def _lift_points(self) -> DirectFunction:
+        """:attr:`lift_map` and :attr:`_contact_residuals` of its output in one Function,
+        on numpy buffers: ``Zr (26, points) -> (Z (38, points), residuals)``."""
+        tr = self.transcription
+        n = tr.n_nodes + tr.N * tr.d
+        zr = ca.SX.sym("z", self.keep.size, n)
+        Z = self.lift_map(zr)
+        F = ca.Function(
+            "lift_points", [zr], [ca.densify(Z), ca.densify(self._contact_residuals(Z))]
+        )
+        return DirectFunction(F)
+
+    @cached_property
     def _time_order(self) -> np.ndarray:
         """The points of :attr:`lift_map` (the nodes -- only ``X_0`` when shared -- then
         the collocation points) in time order."""
@@ -414,7 +507,13 @@ class ReducedWindow:
         red, full = self.transcription, self.planner.transcription
         X, Xc, W = red.unpack(V)
         n0 = red.n_nodes
-        Z = np.array(self.lift_map(np.hstack([X[:, :n0], Xc])))
+        f = self._lift_points
+        npts = n0 + Xc.shape[1]
+        zin = f.in_np[0].reshape(npts, -1)  # column-major (26, points)
+        zin[:n0] = X[:, :n0].T
+        zin[n0:] = Xc.T
+        f.call()
+        Z = f.out_np[0].reshape(npts, -1).T.copy()
         x_init = np.asarray(x_init, float)
         ang = self._angles
         diff = Z[self.arm_states, 0] - x_init[self.arm_states]
@@ -427,7 +526,7 @@ class ReducedWindow:
                 f"from the state's own by {abs(diff[i]):.3g} in entry "
                 f"{int(self.arm_states[i])}: the initial state is not consistent"
             )
-        worst = float(np.abs(np.array(self._contact_residuals(Z))).max())
+        worst = float(np.abs(f.out_np[1]).max())
         if not worst <= CONTACT_TOL:
             raise RuntimeError(
                 f"reduced window: a lifted state misses its contacts by {worst:.3g} "
@@ -448,8 +547,12 @@ class ReducedWindow:
         V = np.asarray(V, float)
         if not np.all(np.isfinite(V)):
             return ("a finite solution", math.inf)
-        g = np.array(self._g(V, p)).ravel()
-        lbg, ubg = (b[self.row_index] for b in pl._g_bounds)
+        f = self._g_direct
+        f.in_np[0][:] = V
+        f.in_np[1][:] = p
+        f.call()
+        g = f.out_np[0]
+        lbg, ubg = self._check_bounds
         return pl.worst_violation(
             g, lbg, ubg, V, lbx, ubx, feas_tol, rows=self.row_index, variables=self.var_index
         )

@@ -44,6 +44,7 @@ INFO) and returns ``event = -1``; the controller never stops.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -62,7 +63,7 @@ from .arms_window import ArmsWindow, arms_window_applies
 from .compare import plan_reference
 from .diagnostics import NlpIterationCallback
 from .plan import Plan
-from .problem import GraspPlanProblem, sample_path
+from .problem import GraspPlanProblem, PosePath, sample_path
 from .reduced import NEWTON_STATUS, REDUCED, ReducedWindow, reducible
 from .scheme import Collocation
 from .solve import GraspPlanner
@@ -157,6 +158,17 @@ def check_period(period: float, control_period: float, what: str = "re-plan peri
             f"use e.g. {max(1, n) * control_period:g} s"
         )
     return int(n)
+
+
+@functools.lru_cache(maxsize=16)
+def _path_sampler(path):
+    """``t -> (6, len(t))`` of an object path: a :class:`~ocp.problem.PosePath`'s quintic
+    built once (``PosePath.sample`` rebuilds it per call; the same numbers), else
+    :func:`~ocp.problem.sample_path`."""
+    if isinstance(path, PosePath):
+        quintic = path.quintic
+        return lambda t: quintic.sample(t)[:6]
+    return lambda t: sample_path(path, t)
 
 
 def _blend(s):
@@ -473,14 +485,36 @@ class Replanner:
         from ``t_r`` plus the measured offset, blended out over ``recovery_time``."""
         tau = np.asarray(tau, float)
         path = self.problem.object_path
-        base = sample_path(path, t_r + tau)
-        off = np.asarray(pose_measured, float) - sample_path(path, t_r)[:, 0]
+        try:
+            sampler = _path_sampler(path)
+        except TypeError:  # an unhashable path object
+            sampler = functools.partial(sample_path, path)
+        both = sampler(np.concatenate([[t_r], t_r + tau]))  # t_r and the window: one call
+        base = both[:, 1:]
+        off = np.asarray(pose_measured, float) - both[:, 0]
         return base + off[:, None] * (1.0 - _blend(tau / self.recovery_time))[None, :]
 
     def bounds(self, t_r: float, x0) -> tuple[np.ndarray, np.ndarray]:
         """``(lbx, ubx)`` of the window NLP: the initial state ``x0`` and the object pose
         fixed to the window's path (as the planner fixes it: every Radau point; Legendre:
         the first ``d - 1`` points and the interval ends)."""
+        pl = self.planner
+        tr = pl.transcription
+        if tr.shared and abs(tr.collocation.points[-1] - 1.0) <= 1e-14:
+            # Radau with shared nodes: the initial state and the object pose at every
+            # collocation point written into the base bounds at their variables (the same
+            # vectors as :meth:`_bounds_packed`'s unpacking, fixing and packing:
+            # tests/test_replan_newton.py)
+            lo, hi = pl._x_bounds(x0)
+            at, tc = self._pose_vars
+            pose = self.path_at(t_r, x0[self.problem.system.layout.x["object"]], tc)
+            lo[at] = hi[at] = pose
+            return lo, hi
+        return self._bounds_packed(t_r, x0)
+
+    def _bounds_packed(self, t_r: float, x0) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`bounds` for any scheme: the bounds unpacked by node and point, the
+        initial state and the path's poses set, packed again."""
         pl = self.planner
         tr = pl.transcription
         lo, hi = pl._x_bounds(x0)
@@ -498,9 +532,22 @@ class Replanner:
             LX[:, 1:], HX[:, 1:] = LXc[:, tr.d - 1 :: tr.d], HXc[:, tr.d - 1 :: tr.d]
         return tr.pack(LX, LXc, LW, merge="max"), tr.pack(HX, HXc, HW, merge="min")
 
+    @cached_property
+    def _pose_vars(self) -> tuple[np.ndarray, np.ndarray]:
+        """The window NLP's variables of the object pose at the collocation points
+        ``(6, N d)`` and the points' window times (Radau: every point fixed to the path)."""
+        tr = self.planner.transcription
+        _, Xc, _ = tr.unpack(np.arange(tr.n_var, dtype=float))
+        obj = self.problem.system.layout.x["object"]
+        return np.rint(Xc[obj]).astype(int), tr.t_colloc(self.window)
+
     def consistent(self, x_measured) -> np.ndarray:
         """The consistent state nearest the measurement (see the module docstring)."""
         x = self._check_measured(x_measured)
+        if type(self.window_nlp) is ReducedWindow:  # by the window's lift, in one call
+            lifted = self.window_nlp.lift_measured(x)
+            if lifted is not None:
+                return lifted
         system = self.problem.system
         L = system.layout.x
         return system.consistent_state(
@@ -563,14 +610,22 @@ class Replanner:
         # The measured offset, blended out as the window's object path blends it out
         # (over recovery_time): a smooth correction, not a jump within the first interval.
         off0 = np.asarray(x0, float) - X[:, 0]
-        fade_c = 1.0 - _blend(tr.t_colloc(self.window) / self.recovery_time)
-        fade_n = 1.0 - _blend(tr.t_nodes(self.window) / self.recovery_time)
+        fade_c, fade_n = self._fades
         Xc += off0[:, None] * fade_c[None, :]
         X += off0[:, None] * fade_n[None, :]
         X[:, 0] = x0
         if tr.shared:  # node k >= 1 is the last point of interval k - 1
             X[:, 1:] = Xc[:, d - 1 :: d]
         return {"x0": tr.pack(X, Xc, W), "lam_x0": lam_x0, "lam_g0": lg}
+
+    @cached_property
+    def _fades(self) -> tuple[np.ndarray, np.ndarray]:
+        """The measured offset's weights at the window's collocation points and nodes
+        (``1 - blend(t / recovery_time)``: the same in every window)."""
+        tr = self.planner.transcription
+        fade_c = 1.0 - _blend(tr.t_colloc(self.window) / self.recovery_time)
+        fade_n = 1.0 - _blend(tr.t_nodes(self.window) / self.recovery_time)
+        return fade_c, fade_n
 
     def _tail(self, x_end, a_end, w_end, m: int):
         """``m`` intervals after a window's end state ``x_end``: ``(X (nx, m), Xc (nx, m d),
@@ -604,7 +659,16 @@ class Replanner:
     def _rates(self):
         """``(x, a) -> x'`` of the planning model (compiled read-out), on numpy arrays."""
         fn = DirectFunction(self.planner.readout["rates"])
-        return lambda x, a: fn(x, a)[0]
+        x_in, a_in = fn.in_np
+        out, call = fn.out_np[0], fn.call
+
+        def rates(x, a, fn=fn) -> np.ndarray:  # on fn's buffers (fn kept alive with them)
+            x_in[:] = x
+            a_in[:] = a
+            call()
+            return out.copy()
+
+        return rates
 
     @cached_property
     def _g(self) -> ca.Function:
@@ -765,7 +829,8 @@ class Replanner:
         tw, k, B0, B1 = self._grid
         nodes = plan._nodes()[k]
         Z = np.einsum("mj,mjn->mn", B0, nodes)
-        A = np.einsum("mj,mjn->mn", B1, nodes)[:, plan.block("nu")]
+        nu = plan.block("nu")
+        A = np.einsum("mj,mjn->mn", B1, nodes[:, :, nu])
         f = self._output
         n = tw.size
         f.in_np[0].reshape(n, -1)[:] = Z  # column-major (38, n): row-major (n, 38)
@@ -773,8 +838,17 @@ class Replanner:
         f.call()
         y, yd, ydd = (o.reshape(n, -1).T.copy() for o in f.out_np)
         ta = tw + t
-        off = self._offline.sample(ta)  # the object pose from the task's path
-        ny = y.shape[0]  # output II: the object pose first (casroll.control.law.OUTPUT_II)
-        pose = np.arange(self.problem.system.layout.q.size_of("object"))
-        y[pose], yd[pose], ydd[pose] = off[pose], off[ny + pose], off[2 * ny + pose]
+        pose, offline = self._offline_pose
+        off = offline.sample(ta)  # the object pose from the task's path
+        npose = pose.size
+        y[pose], yd[pose], ydd[pose] = off[:npose], off[npose : 2 * npose], off[2 * npose :]
         return Sampled(ta, y, yd, ydd)
+
+    @cached_property
+    def _offline_pose(self) -> tuple[np.ndarray, Sampled]:
+        """The rows of the object pose in output II (first: casroll.control.law.OUTPUT_II)
+        and the offline reference of those rows alone (the same interpolation, 6 of its
+        rows: the re-plan's reference takes only these from it)."""
+        pose = np.arange(self.problem.system.layout.q.size_of("object"))
+        off = self._offline
+        return pose, Sampled(off.t, off.y[pose], off.yd[pose], off.ydd[pose])

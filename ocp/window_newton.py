@@ -264,6 +264,7 @@ class WindowNewton:
         R.in_np[0][:] = x
         R.in_np[1][:] = p
         R.call()
+        g_fresh = True  # R's buffers hold the rows at x (the loop's first check reads them)
         s = _push(R.out_np[0][ineq].copy(), sl, su, gl, gu)
         J.in_np[1][:] = p
         Jnz = None  # the Jacobian's nonzeros at the last step's point
@@ -277,9 +278,13 @@ class WindowNewton:
         k, shifts, corrections = 0, [], 0
         sig_s = None  # the slacks' weights of the last factorisation (None: none yet)
         corrected = False  # the last factorisation's correction step taken
+        # the four bounds' masks stacked once: a step length is one reduction over them
+        has_all = np.concatenate([hl, hu, gl, gu])
         while True:
-            R.in_np[0][:] = x
-            R.call()
+            if not g_fresh:
+                R.in_np[0][:] = x
+                R.call()
+            g_fresh = False
             g = R.out_np[0]
             G.in_np[0][:] = x
             G.call()
@@ -316,11 +321,12 @@ class WindowNewton:
                 if sol is not None:
                     dx, dy = sol[:nf], sol[nf:]
                     ds = dy[ineq] / sig_s
-                    a = min(
-                        _max_step(_gap(xf, xl, hl), dx, hl),
-                        _max_step(_gap(xu, xf, hu), -dx, hu),
-                        _max_step(_gap(s, sl, gl), ds, gl),
-                        _max_step(_gap(su, s, gu), -ds, gu),
+                    a = _max_step(
+                        np.concatenate(
+                            [_gap(xf, xl, hl), _gap(xu, xf, hu), _gap(s, sl, gl), _gap(su, s, gu)]
+                        ),
+                        np.concatenate([dx, -dx, ds, -ds]),
+                        has_all,
                     )
                     if a == 1.0:
                         xf = xf + dx
@@ -367,7 +373,9 @@ class WindowNewton:
             c = SimpleNamespace(
                 gf=gf[free], g=g, lbg=lbg, s=s, ineq=ineq, sig_s=sig_s, nf=nf, m=m,
                 dl=dl, du=du, sdl=sdl, sdu=sdu, zl=zl, zu=zu, vl=vl, vu=vu,
-                hl=hl, hu=hu, gl=gl, gu=gu,
+                hl=hl, hu=hu, gl=gl, gu=gu, has_all=has_all,
+                slack_p=np.concatenate([dl, du, sdl, sdu]),
+                slack_d=np.concatenate([zl, zu, vl, vu]),
             )  # fmt: skip
             if dw is not None:
                 step = self._direction(c, mu, mu, mu, mu)
@@ -440,18 +448,10 @@ class WindowNewton:
         dzu = np.where(hu, mxu / du - zu + zu / du * dx, 0.0)
         dvl = np.where(gl, msl / sdl - vl - vl / sdl * ds, 0.0)
         dvu = np.where(gu, msu / sdu - vu + vu / sdu * ds, 0.0)
-        ap = min(
-            _max_step(dl, dx, hl),
-            _max_step(du, -dx, hu),
-            _max_step(sdl, ds, gl),
-            _max_step(sdu, -ds, gu),
-        )
-        ad = min(
-            _max_step(zl, dzl, hl),
-            _max_step(zu, dzu, hu),
-            _max_step(vl, dvl, gl),
-            _max_step(vu, dvu, gu),
-        )
+        # the largest steps over the four bounds at once (the least of the four ratios)
+        has = c.has_all
+        ap = _max_step(c.slack_p, np.concatenate([dx, -dx, ds, -ds]), has)
+        ad = _max_step(c.slack_d, np.concatenate([dzl, dzu, dvl, dvu]), has)
         return ap, ad, dx, yp, ds, dzl, dzu, dvl, dvu
 
     def _factorise(self, pat: _Pattern, src, nf: int, eq) -> float | None:

@@ -175,3 +175,34 @@ def test_replanner_refuses_a_bad_newton_flag(windows):
     rp, _ = windows
     with pytest.raises(ValueError, match="newton must be True or False"):
         Replanner(rp.problem, rp.plan, 1e-3, period=0.05, window=0.3, N=6, newton="yes")
+
+
+def test_measured_state_by_the_lift_is_consistent_state(windows):
+    """The re-planner's projection of a measurement through the window's lift (one call)
+    is TwoArmSystem.consistent_state's state to round-off; at the object's pitch +-pi/2 the
+    lift hands over to consistent_state, which refuses it with its own message."""
+    rp, x2 = windows
+    system = rp.problem.system
+    L = system.layout.x
+    xm = x2 + np.random.default_rng(3).normal(0.0, 1e-3, x2.size)  # noise on every entry
+    lifted = rp.window_nlp.lift_measured(xm)
+    ref = system.consistent_state(
+        xm[L["X2"]], xm[L["Phi2"]], xm[L["contact1"]], xm[L["contact2"]], nu=xm[L["nu"]]
+    )
+    assert lifted is not None and np.abs(lifted - ref).max() < 1e-12
+    assert np.array_equal(rp.consistent(xm), lifted)
+    bad = xm.copy()
+    bad[L["Phi2"]] = [0.1, 0.5 * np.pi, 0.0]
+    assert rp.window_nlp.lift_measured(bad) is None
+    with pytest.raises(ValueError, match="pitch"):
+        rp.consistent(bad)
+
+
+def test_window_bounds_by_index_are_the_packed_ones(windows):
+    """Replanner.bounds (the initial state and the path's poses written at their variables)
+    against the bounds unpacked by node and point, set and packed again."""
+    rp, x2 = windows
+    x0 = rp.consistent(x2)
+    for t in (0.1, 0.37):
+        fast, packed = rp.bounds(t, x0), rp._bounds_packed(t, x0)
+        assert all(np.array_equal(a, b) for a, b in zip(fast, packed, strict=True))
