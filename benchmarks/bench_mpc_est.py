@@ -4,21 +4,25 @@ The robustness scenario's short closed loop (the tuned model mass, 1.2 s, the pu
 0.5 s, measurement noise, no re-planning: the re-plans are the same for (c) and (d) and
 timed in ``bench_mpc.py --replan-only``) runs in the order (c), (d), (c), (d), ... on the
 true plant, the periods through the compiled steps: (c) ``casroll.mpc.step.FastStep``, (d)
-``casroll.mpc.est_step.FastEstimatedStep`` (the model-error filter, the robust cone, the
-QP and the least squeeze in one C function) plus the estimator's noise Jacobians (C, every
-``refresh`` periods). Prints one table, per control period, median / 90th percentile /
-max, wall and CPU time of this process:
+``casroll.mpc.est_step.FastEstimatedStep`` (the model-error filter, the pose noise's
+covariance for the next update, the robust cone, the QP and the least squeeze in one C
+function) plus the estimator's held noise terms (the force Jacobian and the second-order
+term, C calls every ``refresh`` periods). Prints one table, per control period, median /
+90th percentile / max, wall and CPU time of this process:
 
 * the controller's whole period from Python (``Episode.wall_s`` /
   ``controller_cpu_s``: measurement check, reference, the C calls, the bookkeeping);
 * the step's C call(s) alone: its ``Function.buffer()`` trigger(s) of the period (timed
   inside the loop, where the code and data are cold between periods, not back to back);
-* for (d) the noise Jacobians' compiled call, over the periods that refresh them (every
-  ``refresh``-th);
+* for (d) the held noise terms' compiled calls (the noise Jacobians and the curvature),
+  over the periods that refresh them (every ``refresh``-th);
 * the rest of the period: all in less those C calls (the Python of the period);
 * each step's C call back to back (``--hot`` times, (c) and (d) alternating; the code and
   data hot in the caches: the floor of the in-loop numbers), and each after 16 MB of
   other data written (the caches cold, as after a period of the plant: the ceiling);
+* for (d) the pose noise's covariance as a call beside the C period (the estimator's
+  compiled secant from Python and the numpy assembly, ``ModelErrorEstimator.noise_cov``),
+  back to back and cold, the alternative to computing it inside the period;
 * (d) on the Python path, once, for the ratio (numpy filter and QP data, ``conic``).
 
 Run: ``python3 benchmarks/bench_mpc_est.py [--repeats 2] [--duration 1.2]``.
@@ -111,8 +115,8 @@ def instrumented(env, name: str, fast: bool = True):
     if ctrl.estimator is not None:
         est = ctrl.estimator
         fns = est.functions
-        noise = est.sx_functions[2].name()
-        fns[noise] = noise_clock.wrap(fns[noise])
+        for name in (est.sx_functions[2].name(), est.curvature_function.name()):
+            fns[name] = noise_clock.wrap(fns[name])
     call = ctrl.__call__
 
     def period(*a, **k):
@@ -209,6 +213,9 @@ def main(argv=None) -> None:
             last[label] = ctrl._step._buf[1]
             keep.append(ctrl)
     # the C calls back to back and cold, (c) and (d) alternating, from the last inputs
+    est = keep[-1].estimator
+    inputs = est.noise_inputs(ep.x_measured[-1], keep[-1]._tau_prev)
+    last["(d) pose-noise covariance beside the period"] = lambda: est.noise_cov(inputs)
     hc = cold_and_hot(last, args.hot)
     ctrl, _ = instrumented(env, ESTIMATED, fast=False)
     noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
@@ -229,12 +236,13 @@ def main(argv=None) -> None:
         if r["n_w"]:
             n = len(r["n_w"])
             print(
-                row(f"{label}: noise Jacobians' C call ({n} refresh periods)", r["n_w"], r["n_c"])
+                row(f"{label}: held noise terms' C calls ({n} refresh periods)", r["n_w"], r["n_c"])
             )
         print(row(f"{label}: the rest of the period (Python)", r["py_w"], r["py_c"]))
     for label in last:
-        print(row(f"{label}: its step's C call back to back ({args.hot}x)", *hc[label, "hot"]))
-        print(row(f"{label}: its step's C call, caches cold ({args.hot}x)", *hc[label, "cold"]))
+        what = "its step's C call" if label in res else "from Python"
+        print(row(f"{label}: {what} back to back ({args.hot}x)", *hc[label, "hot"]))
+        print(row(f"{label}: {what}, caches cold ({args.hot}x)", *hc[label, "cold"]))
     print(row("(d) on the Python path, all in (0.3 s)", *py))
     for label, r in res.items():
         for s in r["rows"]:

@@ -91,16 +91,23 @@ def test_one_period_in_the_virtual_machine_equals_the_c_one(setup, loops):
     x = ep.x_measured[-1]
     R = ctrl._ref.sample(ep.t[-1] + ctrl._horizon)
     xi = ctrl.integral.xi
-    terms = est.noise_terms(x, ctrl._tau_prev)
+    inputs = est.noise_inputs(x, ctrl._tau_prev)
     outs = []
     for compiled in (True, False):
         e = copy.deepcopy(est)
         e.__dict__.pop("functions", None)  # the copy loads its own library
         step = FastEstimatedStep(ctrl.qp, ctrl.tracker, e, ctrl.confidence, compiled=compiled)
         step.reset()
-        o = step(x, R, xi, ctrl._s_ref, ctrl._tau_prev, terms)
+        o = step(x, R, xi, ctrl._s_ref, ctrl._tau_prev, inputs)
         assert o["ok"]
         outs.append({k: np.array(v, float).copy() for k, v in o.items() if k not in ("ok",)})
-    for k in ("tau", "s_next", "P_next", "tightening", "force_offset", "nu_next", "G_next"):
+    keys = ("tau", "s_next", "P_next", "tightening", "force_offset", "nu_next", "G_next")
+    for k in (*keys, "acc_cov_next"):
         a, b = outs[0][k], outs[1][k]
         assert np.abs(a - b).max() <= 1e-10 * (1 + np.abs(a).max()), k
+    # the next update's pose-noise covariance computed in C equals the Python path's (the
+    # estimator's compiled secant and numpy), and is a covariance
+    C = est.noise_cov(inputs)
+    Cc = outs[0]["acc_cov_next"].reshape(C.shape, order="F")
+    assert np.abs(Cc - C).max() <= 1e-10 * np.abs(C).max()
+    assert np.linalg.eigvalsh(0.5 * (Cc + Cc.T)).min() >= -1e-12 * np.abs(C).max()

@@ -159,7 +159,7 @@ def test_filter_covariance_is_consistent_on_its_own_model(model):
         s = np.linalg.cholesky(e.P) @ rng.standard_normal(12)
         ne = []
         for _ in range(K):
-            e._pending = (np.zeros(10), G, J * sx)
+            e._pending = (np.zeros(10), G, (J * sx) @ (J * sx).T)  # its covariance
             z = G @ (s[:6] + s[6:]) + Lr @ rng.standard_normal(10)
             e.observe(z_as_state(model, z))
             s = F @ s + np.sqrt(np.diag(Q)) * rng.standard_normal(12)

@@ -228,12 +228,6 @@ class ModelErrorEstimator:
                 raise ValueError(f"ModelErrorEstimator: {name} noise must be >= 0, got {v!r}")
         self.theta_model = theta_of(self.system.obj_body)
         self._cols = noisy_coordinates(self.system)
-        nv = self.system.layout.x.size_of("nu")
-        if len(self._cols) < nv:  # noise_terms' factor has the noisy coordinates' width
-            raise ValueError(
-                f"ModelErrorEstimator: {len(self._cols)} noisy coordinates for {nv} velocities; "
-                f"the noise factor needs at least as many"
-            )
         self.reset()
 
     # ------------------------------------------------------------------ functions
@@ -346,7 +340,8 @@ class ModelErrorEstimator:
         of (2a), ``J Sigma_x^(1/2)``, as central differences of the accelerations at steps
         of one deviation along each noisy coordinate, ``(f(x + s_a) - f(x - s_a)) / 2``
         (equal to ``J sigma_a`` to third order; 28 evaluations of ``f``, a tenth of the
-        noise function's cost, so it is taken every period: :meth:`noise_terms`)."""
+        noise function's cost, so it is taken every period: :meth:`noise_terms`, and
+        inside row (d)'s compiled period through :attr:`noise_cov_function`)."""
         L = self.system.layout
         nc = len(self._cols)
         sel = np.zeros((L.nx, nc))
@@ -362,6 +357,29 @@ class ModelErrorEstimator:
             [(Y[:, :nc] - Y[:, nc:]) / 2],
             ["x", "tau", "theta", "sigma"],
             ["J_sigma"],
+        )
+
+    @cached_property
+    def noise_cov_function(self) -> ca.Function:
+        """``<name>_model_error_noise_cov (x, tau, theta, sigma, curv_cov) -> acc_cov``: the
+        pose noise's covariance in the accelerations, (2a) without ``h^2`` and the floor,
+        ``J Sigma_x J^T + c^2 M M^T`` = ``J_sigma J_sigma^T + curv_cov``, with ``J_sigma``
+        of :attr:`secant_function` at ``x``, ``tau`` and the held second-order term
+        ``curv_cov = c^2 M M^T`` (:meth:`noise_inputs`). An MX graph: the per-period part of
+        :meth:`noise_terms`, composed into row (d)'s compiled period
+        (:mod:`casroll.mpc.est_step`)."""
+        L = self.system.layout
+        nc, nv = len(self._cols), L.x.size_of("nu")
+        x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
+        th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
+        cc = ca.MX.sym("curv_cov", nv, nv)
+        Js = self.secant_function(x, tau, th, sd)
+        return ca.Function(
+            f"{self.system.name}_model_error_noise_cov",
+            [x, tau, th, sd, cc],
+            [Js @ Js.T + cc],
+            ["x", "tau", "theta", "sigma", "curv_cov"],
+            ["acc_cov"],
         )
 
     @cached_property
@@ -482,24 +500,23 @@ class ModelErrorEstimator:
             out.append(self.contact / np.sqrt(np.maximum(np.diag(G), 1e-24)))
         return np.concatenate(out)
 
-    def noise_terms(self, x, tau) -> tuple[np.ndarray, np.ndarray]:
-        """``(J_s, J_l Sigma_x^(1/2))`` (10 x 14, 8 x 14) at the torques ``tau`` and the
-        measured state of the previous call (the first call: ``x``), whose noise is
-        independent of the residual's that they weigh (at ``x`` itself the filtered NEES
-        was 8.9 instead of in its band). ``J_s`` is a factor of the pose noise's covariance
-        in the accelerations, ``J_s J_s^T = J Sigma_x J^T + c^2 M M^T`` (module docstring,
-        (2a); ``c`` the noise's ``curvature``; its columns past the first 10 are zero), so
-        that ``R = h^2 J_s J_s^T + diag(floor^2)``: its linear term (:meth:`secant`) is
-        taken every call, the second-order one ``M`` (:meth:`curvature`), the force
-        Jacobian ``J_l`` and the deviations of the noisy coordinates (:meth:`sigma_x`, which
-        scale both) every ``refresh`` calls (counted here) and held in between (a linear
-        term held too: the NEES 5.9 in the first period held, 7.5 in the tenth)."""
+    def noise_inputs(self, x, tau) -> tuple:
+        """``(x_r, tau, sigma, curv_cov, J_ls)``: what this period's noise terms are taken
+        from, at the torques ``tau`` and the measured state of the previous call ``x_r``
+        (the first call: ``x``), whose noise is independent of the residual's that they
+        weigh (at ``x`` itself the filtered NEES was 8.9 instead of in its band). The
+        deviations of the noisy coordinates ``sigma`` (:meth:`sigma_x`), the second-order
+        term ``curv_cov = c^2 M M^T`` (:meth:`curvature`; ``c`` the noise's ``curvature``)
+        and the force Jacobian's ``J_ls = J_l Sigma_x^(1/2)`` (8 x 14) are evaluated every
+        ``refresh`` calls (counted here) and held in between; the linear term, which is
+        not held (held, the NEES was 5.9 in the first period, 7.5 in the tenth), is
+        :attr:`noise_cov_function`'s, evaluated by :meth:`noise_terms` (the Python path)
+        or inside row (d)'s compiled period. Advances the call count and the state."""
         x_now = np.array(x, float)
         # at the previous call's state: its noise is not this period's (J at the state
         # whose noise enters the residual weighs the residual by its own noise)
         xr = self._x_last if self._x_last is not None else x_now
-        tau = np.asarray(tau, float)
-        nv = self.system.layout.x.size_of("nu")
+        tau = np.array(tau, float)
         if self._held is None or self._periods % self.refresh == 0:
             sx = self.sigma_x(xr)
             _, Jl = self._call(2, xr, tau)
@@ -509,41 +526,49 @@ class ModelErrorEstimator:
                 Jl.reshape(-1, sx.size, order="F") * sx,
                 sx,
             )
-        Js = self.secant(xr, tau, self._held[2])
-        cov = Js @ Js.T + self._held[0]
-        fac = np.zeros_like(Js)
-        try:
-            fac[:, :nv] = np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:  # singular (no pose noise): any square root
-            lam, V = np.linalg.eigh(cov)
-            fac[:, :nv] = V * np.sqrt(np.maximum(lam, 0.0))
-        self._noise_terms = (fac, self._held[1])
         self._x_last = x_now
         self._periods += 1
+        curv_cov, Jls, sx = self._held
+        return xr, tau, sx, curv_cov, Jls
+
+    def noise_cov(self, inputs) -> np.ndarray:
+        """:attr:`noise_cov_function` (numpy, the secant compiled) from :meth:`noise_inputs`'
+        ``inputs``: ``acc_cov`` (10 x 10)."""
+        xr, tau, sx, curv_cov, _ = inputs
+        Js = self.secant(xr, tau, sx)
+        return Js @ Js.T + curv_cov
+
+    def noise_terms(self, x, tau) -> tuple[np.ndarray, np.ndarray]:
+        """``(acc_cov, J_l Sigma_x^(1/2))`` (10 x 10, 8 x 14) of :meth:`noise_inputs` at
+        ``x``, ``tau``: ``acc_cov = J Sigma_x J^T + c^2 M M^T`` the pose noise's covariance
+        in the accelerations (:meth:`noise_cov`; module docstring, (2a)), so that ``R = h^2
+        acc_cov + diag(floor^2)``."""
+        inputs = self.noise_inputs(x, tau)
+        self._noise_terms = (self.noise_cov(inputs), inputs[4])
         return self._noise_terms
 
     def after_command(self, x, tau) -> None:
         """Record the period's measured state and held torques: the next :meth:`observe`
-        compares the measured velocities with the model's prediction from them (the noise
-        Jacobian held from the last :meth:`noise_terms`)."""
+        compares the measured velocities with the model's prediction from them (the pose
+        noise's covariance from the last :meth:`noise_terms`)."""
         nu_next, G = self._call(0, np.asarray(x, float), np.asarray(tau, float))
         nv = G.size // N_WRENCH
-        Js = self._noise_terms[0] if self._noise_terms is not None else None
-        if Js is None:
-            Js = self.noise_terms(x, tau)[0]
-        self._pending = (nu_next, G.reshape(nv, N_WRENCH, order="F"), Js)
+        C = self._noise_terms[0] if self._noise_terms is not None else None
+        if C is None:
+            C = self.noise_terms(x, tau)[0]
+        self._pending = (nu_next, G.reshape(nv, N_WRENCH, order="F"), C)
 
     def observe(self, x) -> None:
         """The Kalman update with the measured state ``x`` one period after
         :meth:`after_command` (nothing before the first command), then the prediction."""
         if self._pending is None:
             return
-        nu_pred, G, Js = self._pending
+        nu_pred, G, C = self._pending
         self._pending = None
         nu = np.asarray(x, float)[self.system.layout.x["nu"]]
         z = nu - nu_pred
         h = self.period
-        R = (h * Js) @ (h * Js).T + np.diag(self.noise.floor2(len(z)))
+        R = h**2 * C + np.diag(self.noise.floor2(len(z)))
         H = np.hstack([G, G])
         S = H @ self.P @ H.T + R
         innov = z - H @ self.s
@@ -560,10 +585,10 @@ class ModelErrorEstimator:
         self.P = F @ self.P @ F.T + Q
 
     def kalman_function(self, sym=ca.SX) -> ca.Function:
-        """``<name>_model_error_kf (s, P, nu, nu_pred, G, J_s, floor2, f, q) -> (s_next,
+        """``<name>_model_error_kf (s, P, nu, nu_pred, G, acc_cov, floor2, f, q) -> (s_next,
         P_next, nis, d_post, P_post)``: :meth:`observe` as a casadi Function (the Kalman
         update with the measured velocities ``nu`` against the prediction ``nu_pred``,
-        ``G`` and the scaled noise Jacobian ``J_s`` of :meth:`after_command`, then the
+        ``G`` and the pose noise's covariance ``acc_cov`` of :meth:`after_command`, then the
         prediction), for the compiled period (:mod:`casroll.mpc.est_step`). The noise
         settings are inputs (:meth:`kalman_settings`: the squared floor, the diagonal of the
         transition ``F`` and of ``Q``), so one library serves every :class:`ModelErrorNoise`;
@@ -573,13 +598,12 @@ class ModelErrorEstimator:
         instead of 35 k inlined SX instructions; equal to round-off)."""
         n, ns = N_WRENCH, 2 * N_WRENCH
         nv = self.system.layout.x.size_of("nu")
-        nc = len(self._cols)
         s, P = sym.sym("s", ns), sym.sym("P", ns, ns)
         nu, nu_pred = sym.sym("nu", nv), sym.sym("nu_pred", nv)
-        G, Js = sym.sym("G", nv, n), sym.sym("J_s", nv, nc)
+        G, C = sym.sym("G", nv, n), sym.sym("acc_cov", nv, nv)
         fl2, fd, qd = sym.sym("floor2", nv), sym.sym("f", ns), sym.sym("q", ns)
         h = self.period
-        R = (h * Js) @ (h * Js).T + ca.diag(fl2)
+        R = h**2 * C + ca.diag(fl2)
         H = ca.horzcat(G, G)
         HP = H @ P
         S = HP @ H.T + R
@@ -594,9 +618,9 @@ class ModelErrorEstimator:
         F = ca.diag(fd)
         return ca.Function(
             f"{self.system.name}_model_error_kf",
-            [s, P, nu, nu_pred, G, Js, fl2, fd, qd],
+            [s, P, nu, nu_pred, G, C, fl2, fd, qd],
             [F @ s1, F @ P1 @ F.T + ca.diag(qd), nis, T @ s1, T @ P1 @ T.T],
-            ["s", "P", "nu", "nu_pred", "G", "J_s", "floor2", "f", "q"],
+            ["s", "P", "nu", "nu_pred", "G", "acc_cov", "floor2", "f", "q"],
             ["s_next", "P_next", "nis", "d_post", "P_post"],
         )
 

@@ -426,13 +426,14 @@ class MpcController:
         qp = self.qp
         R = self._window(ref, t, dt, event)
         xi = self.integral.xi if self.integral is not None else self._xi0
-        terms = est.noise_terms(x, self._tau_prev)
+        inputs = est.noise_inputs(x, self._tau_prev)
         t0 = time.perf_counter()
-        out = step(x, R, xi, self._s_ref, self._tau_prev, terms)
+        out = step(x, R, xi, self._s_ref, self._tau_prev, inputs)
         solve_s = time.perf_counter() - t0
         self.retried_steps += int(out["retried"])
         if not out["ok"]:
-            self._warm = None  # the Python path below, cold
+            self._warm = None  # the Python path below, cold, with the same noise inputs
+            est._noise_terms = terms = (est.noise_cov(inputs), inputs[4])
             return self._python_period(tic, t, x, dt, ref, event, terms)
         w = out["w"]
         nb = NY * qp.n_blocks

@@ -23,17 +23,24 @@ path, ``MpcController._python_period``):
 :func:`estimated_step_function` is the same five in one MX graph::
 
     x, R, xi, s_ref, w_prev, lam_x_prev, lam_a_prev, warm, theta, mu,
-    s, P, nu_pred, G, J_s, J_ls, tau_lin, floor2, f, q
+    s, P, nu_pred, G, acc_cov, J_ls, tau_lin, floor2, f, q, x_noise, sigma, curv_cov
       -> the filter's update and prediction         ModelErrorEstimator.kalman_function
+      -> the next update's pose-noise covariance    acc_cov_next (noise_cov_function)
       -> forces and Lam at (x, tau_lin)             offset, Sigma_lam, tightening
       -> QP data with the offset and tightening     casroll.mpc.step.qp_data_function
       -> the QP (conic, daqp), warm-started         kkt: the QP's KKT residual
       -> v, the least squeeze, tau                  s_used, lambda_pred, cone_ok
       -> the model's step at (x, tau)               nu_next, G_next (the next update's)
 
-The noise Jacobians ``J_s``, ``J_ls`` (the estimator's ``noise_terms``, evaluated every
-``refresh`` periods) stay outside: the largest part of the estimator's instructions, they
-are the estimator's own compiled call when due. The filter's noise settings (``floor2``,
+The update weighs the residual by ``acc_cov``, the pose noise's covariance in the
+accelerations that the previous period computed (``acc_cov_next``: the linear term by
+central differences at ``x_noise``, the previous period's measured state, and ``tau_lin``,
+plus the held second-order term ``curv_cov``,
+:attr:`~casroll.estimator.model_error.ModelErrorEstimator.noise_cov_function`). What is
+held over ``refresh`` periods -- ``sigma``, ``curv_cov`` and the force Jacobian's
+``J_ls`` (:meth:`~casroll.estimator.model_error.ModelErrorEstimator.noise_inputs`) --
+stays outside: the largest part of the estimator's instructions, it is the estimator's
+own compiled call when due. The filter's noise settings (``floor2``,
 ``f``, ``q``: :meth:`~casroll.estimator.model_error.ModelErrorEstimator.kalman_settings`)
 are inputs, so one library serves every
 :class:`~casroll.estimator.model_error.ModelErrorNoise`. The object's mass properties
@@ -94,12 +101,15 @@ EST_STEP_INPUTS = (
     "P",
     "nu_pred",
     "G",
-    "J_s",
+    "acc_cov",
     "J_ls",
     "tau_lin",
     "floor2",
     "f",
     "q",
+    "x_noise",
+    "sigma",
+    "curv_cov",
 )
 #: Output names of :func:`estimated_step_function`, in order.
 EST_STEP_OUTPUTS = (
@@ -124,6 +134,7 @@ EST_STEP_OUTPUTS = (
     "squeeze",
     "nu_next",
     "G_next",
+    "acc_cov_next",
 )
 
 
@@ -171,16 +182,19 @@ def estimated_step_function(
     theta, mu = sym("theta", N_THETA), sym("mu")
     ns = 2 * N_WRENCH
     s, P = sym("s", ns), sym("P", ns, ns)
-    nu_pred, G, Js = sym("nu_pred", nv), sym("G", nv, N_WRENCH), sym("J_s", nv, nc)
+    nu_pred, G, C = sym("nu_pred", nv), sym("G", nv, N_WRENCH), sym("acc_cov", nv, nv)
     Jls, tau_lin = sym("J_ls", 8, nc), sym("tau_lin", L.ntau)
     fl2, fd, qd = sym("floor2", nv), sym("f", ns), sym("q", ns)
+    x_n, sd, cc = sym("x_noise", NX), sym("sigma", nc), sym("curv_cov", nv, nv)
     # the filter and the model's step as MX graphs (loops, the RK4 stage's code once): a
     # third of the library's code of their inlined SX, the period's C evicted less
     _, forces_fn, _ = estimator.sx_functions
     step_fn = estimator.step_function(ca.MX)
     # 1. the filter
     kf = estimator.kalman_function(ca.MX)
-    s1, P1, nis, d_post, P_post = kf(s, P, x[L.x["nu"]], nu_pred, G, Js, fl2, fd, qd)
+    s1, P1, nis, d_post, P_post = kf(s, P, x[L.x["nu"]], nu_pred, G, C, fl2, fd, qd)
+    # the next update's pose-noise covariance, at the previous period's measured state
+    C_next = estimator.noise_cov_function(x_n, tau_lin, theta, sd, cc)
     T = ca.DM(np.hstack([np.eye(N_WRENCH), np.eye(N_WRENCH)]))
     d_hat, P_d = T @ s1, T @ P1 @ T.T
     # 2. the force model and the robust cone
@@ -224,9 +238,9 @@ def estimated_step_function(
     # 5. the model's step for the next update
     nu_next, G_next = step_fn(x, tau, theta)
     ins = [x, R, xi, s_ref, w_prev, lx_prev, la_prev, warm, theta, mu]
-    ins += [s, P, nu_pred, G, Js, Jls, tau_lin, fl2, fd, qd]
+    ins += [s, P, nu_pred, G, C, Jls, tau_lin, fl2, fd, qd, x_n, sd, cc]
     outs = [tau, lam_pred, ok, v, w, lam_x, lam_a, kkt, vf0, y]
-    outs += [s1, P1, nis, d_post, P_post, offset, cov, tight, s_used, nu_next, G_next]
+    outs += [s1, P1, nis, d_post, P_post, offset, cov, tight, s_used, nu_next, G_next, C_next]
     return ca.Function(
         estimated_step_name(qp, solver), ins, outs, list(EST_STEP_INPUTS), list(EST_STEP_OUTPUTS)
     )
@@ -313,17 +327,19 @@ class FastEstimatedStep:
         b["warm"][0] = 0.0
         b["s_ref"][0] = 0.0
 
-    def __call__(self, x, R, xi, s_ref: float, tau_lin, terms) -> dict:
+    def __call__(self, x, R, xi, s_ref: float, tau_lin, inputs) -> dict:
         """One period from the estimator's state (its pending prediction must exist: the
-        first period runs on the Python path). ``terms``: this period's noise terms
-        (``ModelErrorEstimator.noise_terms``). Returns the outputs (views of the buffers)
+        first period runs on the Python path). ``inputs``: this period's noise inputs
+        (:meth:`~casroll.estimator.model_error.ModelErrorEstimator.noise_inputs` at
+        ``tau_lin``). Returns the outputs (views of the buffers)
         plus ``ok`` and ``retried`` as :class:`casroll.mpc.step.FastStep`; on success the
         estimator's state is advanced as
         :meth:`~casroll.estimator.model_error.ModelErrorEstimator.observe` and
         :meth:`~casroll.estimator.model_error.ModelErrorEstimator.after_command` would
         have."""
         est = self.estimator
-        nu_pred, G, Js = est._pending
+        nu_pred, G, C = est._pending
+        x_n, _, sd, cc, Jls = inputs
         _, trigger, b = self._buf
         b["x"][:] = x
         b["R"][:] = np.ravel(R, order="F")
@@ -333,9 +349,12 @@ class FastEstimatedStep:
         b["P"][:] = np.ravel(est.P, order="F")
         b["nu_pred"][:] = nu_pred
         b["G"][:] = np.ravel(G, order="F")
-        b["J_s"][:] = np.ravel(Js, order="F")
-        b["J_ls"][:] = np.ravel(terms[1], order="F")
+        b["acc_cov"][:] = np.ravel(C, order="F")
+        b["J_ls"][:] = np.ravel(Jls, order="F")
         b["tau_lin"][:] = tau_lin
+        b["x_noise"][:] = x_n
+        b["sigma"][:] = sd
+        b["curv_cov"][:] = np.ravel(cc, order="F")
         trigger()
         self.c_calls += 1
         ok = self._accept(b)
@@ -357,10 +376,12 @@ class FastEstimatedStep:
             est.nis.append(float(b["nis"][0]))
             est.updates += 1
             nv = b["nu_next"].size
+            C_next = b["acc_cov_next"].reshape(nv, nv, order="F").copy()
+            est._noise_terms = (C_next, Jls)
             est._pending = (
                 b["nu_next"].copy(),
                 b["G_next"].reshape(nv, N_WRENCH, order="F").copy(),
-                terms[0],
+                C_next,
             )
         else:
             b["warm"][0] = 0.0
