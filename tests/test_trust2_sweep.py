@@ -275,24 +275,28 @@ class _Server:
 @pytest.mark.parametrize(
     ("http", "says"),
     [
-        (False, "accepts connections but did not answer as a Dask scheduler within 10 s"),
+        (False, "accepts connections but did not answer as a Dask scheduler within 1 s"),
         (True, "is an HTTP server, not a Dask scheduler (the dashboard?"),
     ],
 )
-def test_a_dask_address_that_is_not_a_scheduler(tmp_path, http, says):
+def test_a_dask_address_that_is_not_a_scheduler(tmp_path, http, says, monkeypatch, capsys):
     """Before: a server that accepts and never answers hung the sweep forever; an HTTP
     port (the dashboard's 8787 typed for 8786) gave 'out of memory (try a smaller problem
-    ...)'."""
+    ...)'. The command runs in this process with the probe's connection timeout at 1 s
+    instead of its 10 s (the silent server is only recognised once it has passed)."""
     pytest.importorskip("distributed")
+    import casroll.sweep.runner as runner
+    from casroll.cli.driver import main
+
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 1.0)
     server = _Server(http)
     try:
         out = tmp_path / "R"
         address = f"tcp://127.0.0.1:{server.port}"
-        p = run_cli(
-            ["sweep", _toml(tmp_path), "--out", out, "--dask", address, "-q"], tmp_path, timeout=120
-        )
-        assert p.returncode == 2, p.stderr
-        assert_clean_error(p.stderr, repr(address), says)
+        code = main(["sweep", str(_toml(tmp_path)), "--out", str(out), "--dask", address, "-q"])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert_clean_error(err, repr(address), says)
         assert not out.exists()
     finally:
         server.close()
