@@ -18,17 +18,17 @@ os.environ.setdefault(
 
 
 #: The slowest test files, heaviest first (ranked by their slowest tests in the last full
-#: CI run, 478 s on 2 workers: the global planner's plans, the sweep's Dask probes and the
-#: API reference's Sphinx build lead).
+#: CI run, 478 s on 2 workers: the global planner's plans and the API reference's Sphinx
+#: build lead).
 #: ``.ci/run`` gives each worker whole files (``--dist loadfile``) in collection order
 #: (``--no-loadscope-reorder``), so these start first and no long file is left to run
 #: alone at the end; a module's fixtures are built once, on one worker. Every other file
 #: follows in its usual order.
 SLOW_FIRST = (
     "test_global_plan.py",
-    "test_trust2_sweep.py",
     "test_api_docs.py",
     "test_examples_front_door.py",
+    "test_trust2_sweep.py",
     "test_est_step.py",
     "test_mpc_family.py",
     "test_sweep_run.py",
