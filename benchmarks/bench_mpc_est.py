@@ -14,7 +14,7 @@ term, C calls every ``refresh`` periods). Prints one table, per control period, 
   ``controller_cpu_s``: measurement check, reference, the C calls, the bookkeeping);
 * the step's C call(s) alone: its ``Function.buffer()`` trigger(s) of the period (timed
   inside the loop, where the code and data are cold between periods, not back to back);
-* for (d) the held noise terms' compiled calls (the noise Jacobians and the curvature),
+* for (d) the held noise terms' compiled calls (the force Jacobian and the curvature),
   over the periods that refresh them (every ``refresh``-th);
 * the rest of the period: all in less those C calls (the Python of the period);
 * each step's C call back to back (``--hot`` times, (c) and (d) alternating; the code and
@@ -115,8 +115,8 @@ def instrumented(env, name: str, fast: bool = True):
     if ctrl.estimator is not None:
         est = ctrl.estimator
         fns = est.functions
-        for name in (est.sx_functions[2].name(), est.curvature_function.name()):
-            fns[name] = noise_clock.wrap(fns[name])
+        fns[est.curvature_function.name()] = noise_clock.wrap(fns[est.curvature_function.name()])
+        est.__dict__["force_noise"] = noise_clock.wrap(est.force_noise)
     call = ctrl.__call__
 
     def period(*a, **k):

@@ -92,7 +92,11 @@ def test_second_order_noise_term_matches_monte_carlo(est, state):
     L = est.system.layout.x
     sx = est.sigma_x(x)
     mean, M = est.curvature(x, tau, sx)
-    J = est._call(2, x, tau)[0].reshape(L.size_of("nu"), -1, order="F")
+    J, Jl = est._call(2, x, tau)
+    J = J.reshape(L.size_of("nu"), -1, order="F")
+    # the loop's force Jacobian alone (its own Function) is the noise function's J_l
+    Jl = Jl.reshape(-1, J.shape[1], order="F")
+    assert np.abs(est.force_noise(x, tau) - Jl).max() <= 1e-10 * (1 + np.abs(Jl).max())
     n = 1000
     f = est.plant.xdot
     dx = sx[:, None] * np.random.default_rng(7).standard_normal((sx.size, n))

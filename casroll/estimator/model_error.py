@@ -94,6 +94,9 @@ MODEL_ERROR_FLAGS = {
     "noise": "-O1 -fno-semantic-interposition -ffp-contract=off",
     "curvature": "-O2 -fno-semantic-interposition -ffp-contract=off",
 }
+#: Flags of the force Jacobian's library (:attr:`ModelErrorEstimator.force_noise_function`,
+#: 130 k SX instructions, refreshed every few periods).
+FORCE_NOISE_FLAGS = "-O1 -fno-semantic-interposition -ffp-contract=off"
 #: Blocks of the state measured with noise (``casroll.mpc.plant.noisy``).
 _NOISY = ("X2", "Phi2", "U1", "U2", "U3", "U4")
 
@@ -199,10 +202,11 @@ class ModelErrorEstimator:
     compiled : bool or None
         The model's functions as generated C (None: try, else CasADi's VM with a log line).
     refresh : int
-        The noise Jacobians ``J``, ``J_l`` and the deviations ``Sigma_x`` are evaluated every
-        ``refresh`` periods (at the first :meth:`force_model` and then every ``refresh``
-        calls) and held in between: they only scale the noise, and they change with the
-        configuration, slowly; the step and the forces are evaluated every period.
+        The force Jacobian ``J_l``, the second-order term and the deviations ``Sigma_x`` are
+        evaluated every ``refresh`` periods (at the first :meth:`force_model` and then
+        every ``refresh`` calls) and held in between: they only scale the noise, and they
+        change with the configuration, slowly; the step, the forces and the noise's linear
+        term are evaluated every period.
     """
 
     system: TwoArmSystem
@@ -360,6 +364,48 @@ class ModelErrorEstimator:
         )
 
     @cached_property
+    def force_noise_function(self) -> ca.Function:
+        """``<name>_model_error_force_noise (x, tau, theta) -> J_l``: the force Jacobian of
+        the noise function (:attr:`sx_functions`) alone, what the loop's refresh needs
+        (:meth:`noise_inputs`): 130 k SX instructions instead of 253 k with ``J``, which the
+        loop does not use (its linear term is :attr:`secant_function`'s)."""
+        pp, L = self.plant, self.system.layout
+        x = ca.SX.sym("x", L.nx)
+        tau = ca.SX.sym("tau", L.ntau)
+        th = ca.SX.sym("theta", N_THETA)
+        w = ca.SX.sym("wrench", N_WRENCH)
+        lam = pp.contact_forces(x, tau, th, w)
+        Jl = ca.substitute(ca.jacobian(lam, x)[:, self._cols.tolist()], w, ca.DM.zeros(N_WRENCH))
+        return ca.Function(
+            f"{self.system.name}_model_error_force_noise",
+            [x, tau, th],
+            [Jl],
+            ["x", "tau", "theta"],
+            ["J_l"],
+        )
+
+    @cached_property
+    def force_noise(self):
+        """:attr:`force_noise_function` as a numpy callable ``(x, tau) -> J_l`` (8 x 14),
+        compiled in a library of its own when possible (else CasADi's VM)."""
+        F = self.force_noise_function
+        call = _vm(F)
+        if self.compiled is not False:
+            try:
+                from casroll.codegen import compile_functions
+
+                lib = compile_functions(
+                    {"force_noise": [F]}, "model_error_jl", flags={"force_noise": FORCE_NOISE_FLAGS}
+                )
+                call = _direct(lib.fast(F.name()), F)
+            except Exception as err:
+                if self.compiled:
+                    raise
+                log.warning("model error estimator: compiling failed (%s); using the VM", err)
+        th = self.theta_model
+        return lambda x, tau: call(x, tau, th)[0].reshape(-1, len(self._cols), order="F")
+
+    @cached_property
     def noise_cov_function(self) -> ca.Function:
         """``<name>_model_error_noise_cov (x, tau, theta, sigma, curv_cov) -> acc_cov``: the
         pose noise's covariance in the accelerations, (2a) without ``h^2`` and the floor,
@@ -439,11 +485,13 @@ class ModelErrorEstimator:
                 groups = {"step": [fs[0]], "forces": [fs[1]], "noise": [fs[2]]}  # in parallel
                 groups["curvature"] = [fs[3], fs[4]]
                 lib = compile_functions(groups, "model_error", flags=MODEL_ERROR_FLAGS)
+                self.force_noise  # noqa: B018 - the loop's force Jacobian, its own library
                 return {F.name(): _direct(lib.fast(F.name()), F) for F in fs}
             except Exception as err:
                 if self.compiled:
                     raise
                 log.warning("model error estimator: compiling failed (%s); using the VM", err)
+        self.force_noise  # noqa: B018
         return {F.name(): _vm(F) for F in fs}
 
     def secant(self, x, tau, sigma) -> np.ndarray:
@@ -519,11 +567,11 @@ class ModelErrorEstimator:
         tau = np.array(tau, float)
         if self._held is None or self._periods % self.refresh == 0:
             sx = self.sigma_x(xr)
-            _, Jl = self._call(2, xr, tau)
+            Jl = self.force_noise(xr, tau)
             _, M = self.curvature(xr, tau, sx)
             self._held = (
                 self.noise.curvature**2 * (M @ M.T),
-                Jl.reshape(-1, sx.size, order="F") * sx,
+                Jl * sx,
                 sx,
             )
         self._x_last = x_now
