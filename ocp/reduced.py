@@ -60,6 +60,7 @@ from .window_newton import WindowNewton
 
 __all__ = [
     "CLOSED_FORM_ARMS",
+    "MEASURED_MARGIN",
     "NEWTON_STATUS",
     "PIVOT_ORDERS",
     "REDUCED",
