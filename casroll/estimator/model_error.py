@@ -300,7 +300,7 @@ class ModelErrorEstimator:
         fx = pp.xdot(xs, taus, ths, w)
         name = self.system.name
         ins = [xs, taus, ths]
-        f0 = ca.Function(f"{name}_model_error_rhs", ins, [ca.substitute(fx, w, zero)])
+        f0 = self._rhs_function
         B = ca.Function(
             f"{name}_model_error_input", ins, [ca.substitute(ca.jacobian(fx[nu], w), w, zero)]
         )
@@ -327,6 +327,21 @@ class ModelErrorEstimator:
         )
 
     @cached_property
+    def _rhs_function(self) -> ca.Function:
+        """The model's right-hand side ``x'`` without the wrench (SX), one object: the MX
+        step and :attr:`noise_cov_function` call the same, so a library holding both holds
+        its code once."""
+        pp, L = self.plant, self.system.layout
+        xs, taus = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau)
+        ths, w = ca.SX.sym("theta", N_THETA), ca.SX.sym("wrench", N_WRENCH)
+        fx = pp.xdot(xs, taus, ths, w)
+        return ca.Function(
+            f"{self.system.name}_model_error_rhs",
+            [xs, taus, ths],
+            [ca.substitute(fx, w, ca.DM.zeros(N_WRENCH))],
+        )
+
+    @cached_property
     def _acc_function(self) -> ca.Function:
         """The model's accelerations ``f = nu'`` without the wrench (SX)."""
         pp, L = self.plant, self.system.layout
@@ -348,20 +363,29 @@ class ModelErrorEstimator:
         inside row (d)'s compiled period through :attr:`noise_cov_function`)."""
         L = self.system.layout
         nc = len(self._cols)
-        sel = np.zeros((L.nx, nc))
-        sel[self._cols, np.arange(nc)] = 1.0
-        pat = np.hstack([np.eye(nc), -np.eye(nc)])
         x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
         th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
-        pts = ca.repmat(x, 1, 2 * nc) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
-        Y = self._acc_function.map(2 * nc)(pts, ca.repmat(tau, 1, 2 * nc), ca.repmat(th, 1, 2 * nc))
         return ca.Function(
             f"{self.system.name}_model_error_secant",
             [x, tau, th, sd],
-            [(Y[:, :nc] - Y[:, nc:]) / 2],
+            [self._secant(self._acc_function, x, tau, th, sd)],
             ["x", "tau", "theta", "sigma"],
             ["J_sigma"],
         )
+
+    def _secant(self, f, x, tau, th, sd, rows=None):
+        """:attr:`secant_function`'s central differences of ``f`` (its rows ``rows``) at
+        the MX symbols ``x``, ``tau``, ``th``, ``sd``."""
+        L = self.system.layout
+        nc = len(self._cols)
+        sel = np.zeros((L.nx, nc))
+        sel[self._cols, np.arange(nc)] = 1.0
+        pat = np.hstack([np.eye(nc), -np.eye(nc)])
+        pts = ca.repmat(x, 1, 2 * nc) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
+        Y = f.map(2 * nc)(pts, ca.repmat(tau, 1, 2 * nc), ca.repmat(th, 1, 2 * nc))
+        if rows is not None:
+            Y = Y[rows, :]
+        return (Y[:, :nc] - Y[:, nc:]) / 2
 
     @cached_property
     def force_noise_function(self) -> ca.Function:
@@ -413,13 +437,16 @@ class ModelErrorEstimator:
         of :attr:`secant_function` at ``x``, ``tau`` and the held second-order term
         ``curv_cov = c^2 M M^T`` (:meth:`noise_inputs`). An MX graph: the per-period part of
         :meth:`noise_terms`, composed into row (d)'s compiled period
-        (:mod:`casroll.mpc.est_step`)."""
+        (:mod:`casroll.mpc.est_step`). Its secant maps the model's right-hand side (the
+        function the MX step calls, :meth:`step_function`) and keeps the velocities' rows,
+        so that the period's library holds that code once (the same differences as
+        :attr:`secant_function`'s, to round-off)."""
         L = self.system.layout
         nc, nv = len(self._cols), L.x.size_of("nu")
         x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
         th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
         cc = ca.MX.sym("curv_cov", nv, nv)
-        Js = self.secant_function(x, tau, th, sd)
+        Js = self._secant(self._rhs_function, x, tau, th, sd, rows=L.x["nu"])
         return ca.Function(
             f"{self.system.name}_model_error_noise_cov",
             [x, tau, th, sd, cc],
