@@ -182,15 +182,13 @@ def test_one_identity_rule_for_compare_crosscheck_and_export(plan10, tmp_path):
     model's contacts (0.000352 m contact gap)': a residual test on the collocation points)
     while ``compare`` accepted it (its recorded definition); now all three ask the
     recorded definition (``casroll.model.identity.recorded_model_changes``)."""
+    from dataclasses import replace
+
     from casroll.cli.driver import main
     from casroll.io.recording import GAP_TOL, load_recording, model_mismatch
     from casroll.ocp import Plan
-    from casroll.ocp.jobs import planning_model
+    from casroll.ocp.jobs import grasp_planner, planning_model
     from casroll.scenario.config import build_system, load_config
-
-    from dataclasses import replace
-
-    from casroll.ocp.jobs import grasp_planner
 
     cfg = load_config(overrides=["plan.N=10"])
     rec = load_recording(plan10)

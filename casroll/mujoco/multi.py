@@ -736,9 +736,10 @@ def run_multi_task(
 ) -> MultiTaskRun:
     """The task ``name`` (:data:`MULTI_TASKS`:
     :func:`~casroll.scenario.multi_tasks.three_finger_task`,
-    :func:`~casroll.scenario.multi_tasks.table_task` with their defaults) in MuJoCo's loop and in casroll's for ``T`` seconds (default the task's
-    ``t_final``), the geoms sized for the contact points casroll's run covers; compared
-    by :func:`compare_multi` (``skip``: the start-up [s] the normal forces skip)."""
+    :func:`~casroll.scenario.multi_tasks.table_task` with their defaults) in MuJoCo's loop
+    and in casroll's for ``T`` seconds (default the task's ``t_final``), the geoms sized for
+    the contact points casroll's run covers; compared by :func:`compare_multi`
+    (``skip``: the start-up [s] the normal forces skip)."""
     from casroll.scenario.multi_tasks import table_task, three_finger_task
 
     if name not in MULTI_TASKS:
