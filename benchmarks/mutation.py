@@ -317,8 +317,8 @@ FAULTS = [
     Fault(
         "twist-law-balance",
         ("casroll/control/law.py", "casroll/control/*.py"),
-        "fp2 = Fo - fp1",
-        "fp2 = Fo + fp1",
+        "        fp2 = Fo - fp1",  # the method's indentation: global_law.py has it at 4
+        "        fp2 = Fo + fp1",
         ("tests/test_law_arith.py", "-k", "generalised"),
         "twist-form law: the second contact's force in the object's balance with the wrong sign",
     ),
@@ -466,7 +466,7 @@ FAULTS = [
     Fault(
         "mpc-integral-no-windup",
         ("casroll/mpc/control.py",),
-        "self.xi = np.clip(xi, -cap, cap)",
+        "self.xi = np.minimum(np.maximum(xi, -cap), cap)",
         "self.xi = xi",
         ("tests/test_mpc.py",),
         "integral action without its anti-windup clamp",
@@ -968,9 +968,9 @@ FAULTS = [
     # mujoco.robust: the robustness scenario on the MuJoCo plant
     Fault(
         "mujoco-robust-tangential-one-axis",
-        ("casroll/mujoco/robust.py",),
-        "ft[k] += self.f6[1] * frame[1] + self.f6[2] * frame[2]",
-        "ft[k] += self.f6[1] * frame[1]",
+        ("casroll/mujoco/loop.py",),
+        'fx["tangential"][s, k] += f6[1] * frame[1] + f6[2] * frame[2]',
+        'fx["tangential"][s, k] += f6[1] * frame[1]',
         ("tests/test_mujoco_robust.py", "-k", "cone_margin_agrees"),
         "robustness forces: |Ft| from one tangential axis of MuJoCo's contact frame",
     ),

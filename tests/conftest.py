@@ -9,8 +9,12 @@ each model once. An explicit ``CASROLL_CACHE`` is respected.
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
+import warnings
 from pathlib import Path
+
+import pytest
 
 os.environ.setdefault(
     "CASROLL_CACHE", str(Path(tempfile.gettempdir()) / f"casroll-test-cache-{os.getuid()}")
@@ -56,3 +60,18 @@ def pytest_collection_modifyitems(config, items) -> None:
     a file and all other files keep their order)."""
     rank = {name: i for i, name in enumerate(SLOW_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_kept(request):
+    """A test that leaves SIGINT or SIGTERM handled otherwise than it found them is named in
+    a warning, and the handler it found is put back: a later test in the same worker (and
+    the subprocesses it starts, which inherit an ignored signal) must not run with Ctrl-C
+    ignored."""
+    found = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for s, handler in found.items():
+        now = signal.getsignal(s)
+        if now is not handler:
+            warnings.warn(f"{request.node.nodeid} left {s.name} as {now!r}; restored", stacklevel=1)
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)

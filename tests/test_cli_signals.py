@@ -12,6 +12,8 @@ import dataclasses
 import os
 import signal
 
+import pytest
+
 from casroll.cli import driver as cli_main
 from casroll.cli.driver import EXIT_INTERRUPTED
 from casroll.io.folders import SUMMARY
@@ -27,7 +29,17 @@ def _swallowing_run(ctx):
     return {"done": True}
 
 
-def test_a_swallowed_interrupt_still_stops_the_run(tmp_path, monkeypatch, capsys):
+@pytest.fixture
+def default_sigint():
+    """The interpreter's own SIGINT handler while the test runs (an earlier test in the same
+    worker process may have left another one: the CLI restores what it found, which is what
+    the test checks), the previous one back afterwards."""
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, prev)
+
+
+def test_a_swallowed_interrupt_still_stops_the_run(tmp_path, monkeypatch, capsys, default_sigint):
     commands = [
         dataclasses.replace(c, run=_swallowing_run, prepare=None) if c.name == "simulate" else c
         for c in cli_main.COMMANDS

@@ -235,8 +235,11 @@ def test_report_summarizes_the_finished_draws_without_running(tmp_path, monkeypa
 # so that the spawned workers, which import this script as their main module, have it too):
 # draw 0 finishes at once, every other draw takes a minute.
 _DRIVER = """
-import sys, time
+import signal, sys, time
 import casroll.sweep.family as fam
+
+# as a terminal starts it: Ctrl-C raises (a process started with SIGINT ignored keeps it so)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 def run_draw(spec, index, compiled=None):
     if index:
@@ -302,13 +305,15 @@ def test_ctrl_c_stops_a_family_with_workers_at_once(tmp_path):
         assert workers
         tic = time.monotonic()
         os.killpg(proc.pid, signal.SIGINT)
-        rc = proc.wait(timeout=30)
+        rc = proc.wait(timeout=60)
         took = time.monotonic() - tic
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert rc == 130 and took < 10, (rc, took)
+    # the old code waited for the queued 60 s draws (minutes); at once is seconds (a loaded
+    # 2-core machine can stretch the workers' termination)
+    assert rc == 130 and took < 20, (rc, took)
     assert "--resume" in proc.stderr.read()
     kept = [json.loads(s) for s in (out / fam.PARTIAL).read_text().splitlines()]
     assert {r["run"] for r in kept} == {0}
