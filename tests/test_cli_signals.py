@@ -31,9 +31,10 @@ def _swallowing_run(ctx):
 
 @pytest.fixture
 def default_sigint():
-    """The interpreter's own SIGINT handler while the test runs (an earlier test in the same
-    worker process may have left another one: the CLI restores what it found, which is what
-    the test checks), the previous one back afterwards."""
+    """The interpreter's own SIGINT handler while the test runs (pytest started with SIGINT
+    ignored, as a background job of a non-interactive shell is, keeps it ignored; the CLI
+    restores what it found, which is what the test checks), the previous one back
+    afterwards."""
     prev = signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
     signal.signal(signal.SIGINT, prev)

@@ -238,7 +238,8 @@ _DRIVER = """
 import signal, sys, time
 import casroll.sweep.family as fam
 
-# as a terminal starts it: Ctrl-C raises (a process started with SIGINT ignored keeps it so)
+# as a terminal starts it: Ctrl-C raises (a process started with SIGINT ignored, e.g. from a
+# background job of a non-interactive shell, keeps it ignored)
 signal.signal(signal.SIGINT, signal.default_int_handler)
 
 def run_draw(spec, index, compiled=None):

@@ -112,7 +112,10 @@ def test_an_initial_state_outside_the_planners_bounds_is_an_error(system):
 #: ``HOLD_S`` pass), so the plan cannot finish before the signal, however loaded the machine
 #: (before, the test sent SIGINT when the line appeared and raced the rest of the solve).
 _CTRL_C_PLANNER = """
-import logging, sys, time
+import logging, signal, sys, time
+# as a terminal starts it: Ctrl-C raises (a process started with SIGINT ignored, e.g. from a
+# background job of a non-interactive shell, keeps it ignored, and the planner respects that)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from casroll.scenario.config import load_config
 from casroll.ocp import GraspPlanner, PlanError
 from casroll.ocp.jobs import planning_model
