@@ -81,6 +81,7 @@ from casroll.codegen.library import cached_library
 from casroll.codegen.loader import DirectFunction
 from casroll.codegen.manifest import sha256
 from casroll.codegen.paths import cache_root
+from casroll.codegen.trig import SINCOS_C
 from casroll.control.law import Tracker
 
 __all__ = ["ENTRIES", "EVALUATIONS", "LAW_FLAGS", "CompiledLaw", "compiled_law"]
@@ -213,37 +214,7 @@ static const int TRIG_IN[N_TRIG] = {@TRIG_IN@};
 static const int TRIG_NZ[N_TRIG] = {@TRIG_NZ@};
 static const int N_ANGLES = @N_ANGLES@;
 
-/* sin and cos of n angles (n a multiple of 8) in a loop the compiler vectorises: the
-   angle reduced by pi/2 in three parts (Cody-Waite: q*P1 and q*P2 exact for |q| < 2^20;
-   q rounded to the nearest integer by adding and subtracting 1.5*2^52, exact under IEEE
-   arithmetic, which the flags keep), Cephes' minimax polynomials on [-pi/4, pi/4]. Within
-   one unit in the last place of libm's for |x| <= 1e5; libm's sin and cos beyond that and
-   for NaN and inf. */
-static void law_sincos(const double* restrict x, double* restrict s, double* restrict c,
-                       int n) {
-  int k;
-  for (k = 0; k < n; k++) {
-    double a = x[k];
-    double q = (a * 6.36619772367581382433e-01 + 0x1.8p52) - 0x1.8p52;
-    double r = ((a - q * 0x1.921fb544p+0) - q * 0x1.0b4611a6p-34) - q * 0x1.3198a2e037073p-69;
-    double z = r * r;
-    double ps = r + r * z * (((((1.58962301576546568060e-10 * z - 2.50507477628578072866e-8)
-        * z + 2.75573136213857245213e-6) * z - 1.98412698295895385996e-4) * z
-        + 8.33333333332211858878e-3) * z - 1.66666666666666307295e-1);
-    double pc = 1.0 - 0.5 * z + z * z * (((((-1.13585365213876817300e-11 * z
-        + 2.08757008419747316778e-9) * z - 2.75573141792967388112e-7) * z
-        + 2.48015872888517045348e-5) * z - 1.38888888888730564116e-3) * z
-        + 4.16666666666665929218e-2);
-    int qi = (int)q;  /* only its two lowest bits are used (|x| > 1e5 is redone below) */
-    int odd = qi & 1, b1 = (qi >> 1) & 1;
-    double ss = odd ? pc : ps, cc = odd ? ps : pc;
-    s[k] = b1 ? -ss : ss;
-    c[k] = (odd ^ b1) ? -cc : cc;
-  }
-  for (k = 0; k < n; k++)
-    if (!(fabs(x[k]) <= 1e5)) { s[k] = sin(x[k]); c[k] = cos(x[k]); }
-}
-
+@SINCOS@
 /* the generated law: input checks dropped, its angles' sin and cos read from law_sin and
    law_cos (casroll.codegen.fastlaw._law_source) */
 #include "law.c"
@@ -331,7 +302,7 @@ static PyObject* call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   }
   if (N_ANGLES) {
     for (i = 0; i < N_ANGLES; i++) law_ang[i] = law_arg[TRIG_IN[i]][TRIG_NZ[i]];
-    law_sincos(law_ang, law_sin, law_cos, N_TRIG);
+    casroll_sincos(law_ang, law_sin, law_cos, N_TRIG);
   }
   out = reusable();
   if (out) {
@@ -398,7 +369,7 @@ PyMODINIT_FUNC PyInit_@MODULE@(void) {
   import_array();
   return PyModule_Create(&module);
 }
-"""
+""".replace("@SINCOS@", SINCOS_C)
 
 #: Extension modules loaded in this process, by file.
 _loaded: dict[str, object] = {}

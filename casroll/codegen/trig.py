@@ -28,8 +28,13 @@ from collections.abc import Collection
 
 __all__ = ["SINCOS_C", "hoist_trig"]
 
-#: sin and cos of ``n`` angles (``n`` a multiple of 8) in a loop the compiler vectorises:
-#: the law extension's (:mod:`casroll.codegen.fastlaw`), as a static function of the file.
+#: sin and cos of ``n`` angles (``n`` a multiple of 8) in a loop the compiler vectorises, as
+#: a static C function: the one definition that the law extension
+#: (:mod:`casroll.codegen.fastlaw`) and the rewritten rollout both compile. The reduction:
+#: ``q*P1`` and ``q*P2`` are exact for ``|q| < 2^20``, ``q`` is rounded to the nearest integer
+#: by adding and subtracting ``1.5*2^52`` (exact under IEEE arithmetic, which the flags
+#: keep), and only the two lowest bits of ``(int)q`` are used (``|x| > 1e5`` is redone with
+#: libm).
 SINCOS_C = r"""/* casroll: sin and cos of n angles (n a multiple of 8) in one vectorised loop: the
    angle reduced by pi/2 in three parts (Cody-Waite), Cephes' minimax polynomials on
    [-pi/4, pi/4]; within one unit in the last place of libm's for |x| <= 1e5, libm's
@@ -59,14 +64,19 @@ static void casroll_sincos(const double* restrict x, double* restrict s, double*
     if (!(fabs(x[k]) <= 1e5)) { s[k] = sin(x[k]); c[k] = cos(x[k]); }
 }
 
-/* Set by each evaluation of a law core: whether its cone check failed (the fallback
-   squeeze ran). The other rewritten functions (the plant's dynamics under that law's
+"""
+
+#: The fallback flag the rewritten functions share, placed after :data:`SINCOS_C`.
+_FALLBACK_C = (
+    "/* Set by each evaluation of a law core: whether its cone check failed (the fallback\n"
+    r"""   squeeze ran). The other rewritten functions (the plant's dynamics under that law's
    torques) then take libm's sines and cosines too, so that a step of the fallback
    regime is bitwise the generated code's (its search turns on the last bit of the
    state). One per thread. */
 static _Thread_local int casroll_fallback = 0;
 
 """
+)
 
 _HEAD = re.compile(
     r"/\* (\w+):\([^\n]*\*/\nstatic int (casadi_f\d+)\(const casadi_real\*\* arg, "
@@ -188,5 +198,5 @@ def hoist_trig(text: str, names: Collection[str] | None = None) -> tuple[str, di
         first = m.start() if first is None else min(first, m.start())
         done[label] = len(angles)
     if first is not None:
-        text = text[:first] + SINCOS_C + text[first:]
+        text = text[:first] + SINCOS_C + _FALLBACK_C + text[first:]
     return text, done
