@@ -280,6 +280,12 @@ class WindowNewton:
         corrected = False  # the last factorisation's correction step taken
         # the four bounds' masks stacked once: a step length is one reduction over them
         has_all = np.concatenate([hl, hu, gl, gu])
+
+        def done(passed: bool, reason: str):  # the result at the loop's current point
+            return self._result(
+                x, zl, zu, y, f, gf, Jnz, free, fixed, k, corrections, passed, reason, shifts
+            )
+
         while True:
             if not g_fresh:
                 R.in_np[0][:] = x
@@ -290,27 +296,10 @@ class WindowNewton:
             G.call()
             f, gf = float(G.out_np[0][0]), G.out_np[1]
             if not (np.all(np.isfinite(g)) and math.isfinite(f)):
-                return self._result(
-                    x,
-                    zl,
-                    zu,
-                    y,
-                    f,
-                    gf,
-                    Jnz,
-                    free,
-                    fixed,
-                    k,
-                    corrections,
-                    False,
-                    "a non-finite iterate",
-                    shifts,
-                )
+                return done(False, "a non-finite iterate")
             viol = float(np.max(np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)))
             if k >= 1 and viol <= tol:
-                return self._result(
-                    x, zl, zu, y, f, gf, Jnz, free, fixed, k, corrections, True, "", shifts
-                )
+                return done(True, "")
             if sig_s is not None and not corrected and viol <= CORRECT_BELOW:
                 # the rows' residual through the last factorisation (a chord step: the
                 # stationarity and the bound multipliers kept), then the check again
@@ -335,22 +324,7 @@ class WindowNewton:
                         corrections += 1
                         continue
             if k >= self.max_iter:
-                return self._result(
-                    x,
-                    zl,
-                    zu,
-                    y,
-                    f,
-                    gf,
-                    Jnz,
-                    free,
-                    fixed,
-                    k,
-                    corrections,
-                    False,
-                    f"a row violated by {viol:.3g} after {k} steps",
-                    shifts,
-                )
+                return done(False, f"a row violated by {viol:.3g} after {k} steps")
             J.in_np[0][:] = x
             J.call()
             Jnz = J.out_np[1]
@@ -392,22 +366,7 @@ class WindowNewton:
                 if second is not None and second[0] > step[0]:
                     step = second
             if step is None:
-                return self._result(
-                    x,
-                    zl,
-                    zu,
-                    y,
-                    f,
-                    gf,
-                    Jnz,
-                    free,
-                    fixed,
-                    k,
-                    corrections,
-                    False,
-                    "the KKT matrix's inertia could not be corrected",
-                    shifts,
-                )
+                return done(False, "the KKT matrix's inertia could not be corrected")
             shifts.append(dw)
             corrected = False
             ap, ad, dx, yp, ds, dzl, dzu, dvl, dvu = step
