@@ -68,6 +68,7 @@ from casroll.mujoco.scene import (
     PlantModel,
     _add_geom,
     _inertial,
+    _new_spec,
     _quat_mat,
     _quat_of,
     _rpy_matrix,
@@ -148,23 +149,7 @@ def build_multi_model(
         what = spec.body.name if spec.fixed else f"effector {k + 1}"
         geoms[_body_name(k)] = geom_for(spec.effector, loci[_body_name(k)], what)
     s = settings
-    spec_ = mj.MjSpec()
-    spec_.modelname = f"casroll_mujoco_{system.name}"
-    o = spec_.option
-    o.timestep = float(s.dt)
-    o.gravity = np.asarray(system.gravity, float)
-    o.cone = mj.mjtCone.mjCONE_ELLIPTIC if s.cone == "elliptic" else mj.mjtCone.mjCONE_PYRAMIDAL
-    o.impratio = float(s.impratio)
-    o.solver = mj.mjtSolver.mjSOL_NEWTON
-    o.iterations = int(s.iterations)
-    o.tolerance = float(s.tolerance)
-    o.noslip_iterations = int(s.noslip_iterations)
-    o.ccd_tolerance = float(s.ccd_tolerance)
-    o.ccd_iterations = int(s.ccd_iterations)
-    o.integrator = mj.mjtIntegrator.mjINT_EULER
-    o.jacobian = mj.mjtJacobian.mjJAC_DENSE
-    if not s.warmstart:
-        o.disableflags |= int(mj.mjtDisableBit.mjDSBL_WARMSTART)
+    spec_ = _new_spec(mj, settings, system.gravity, f"casroll_mujoco_{system.name}")
     b = spec_.worldbody.add_body()
     b.name = "object"
     b.add_freejoint().name = "object"

@@ -327,6 +327,31 @@ def _add_geom(mj, spec, body_spec, name: str, g: Geom) -> None:
         geom.size = size
 
 
+def _new_spec(mj, settings, gravity, name: str):
+    """An empty ``mujoco.MjSpec`` named ``name`` with the loop's options: ``settings``'
+    step, cone, solver tolerances and warm start, Newton's solver, Euler's integrator, a
+    dense Jacobian, ``gravity``. Every casroll scene (two contacts or K) starts from it."""
+    spec = mj.MjSpec()
+    spec.modelname = name
+    s = settings
+    o = spec.option
+    o.timestep = float(s.dt)
+    o.gravity = np.asarray(gravity, float)
+    o.cone = mj.mjtCone.mjCONE_ELLIPTIC if s.cone == "elliptic" else mj.mjtCone.mjCONE_PYRAMIDAL
+    o.impratio = float(s.impratio)
+    o.solver = mj.mjtSolver.mjSOL_NEWTON
+    o.iterations = int(s.iterations)
+    o.tolerance = float(s.tolerance)
+    o.noslip_iterations = int(s.noslip_iterations)
+    o.ccd_tolerance = float(s.ccd_tolerance)
+    o.ccd_iterations = int(s.ccd_iterations)
+    o.integrator = mj.mjtIntegrator.mjINT_EULER
+    o.jacobian = mj.mjtJacobian.mjJAC_DENSE
+    if not s.warmstart:
+        o.disableflags |= int(mj.mjtDisableBit.mjDSBL_WARMSTART)
+    return spec
+
+
 def build_spec(
     system: TwoArmSystem,
     loci: dict[str, np.ndarray],
@@ -360,23 +385,7 @@ def build_spec(
     what = {"effector1": "effector 1", "object": "the object", "effector2": "effector 2"}
     geoms = {k: geom_for(surf[k], loci[k], what[k]) for k in BODIES}
     s = settings
-    spec = mj.MjSpec()
-    spec.modelname = "casroll_mujoco_loop"
-    o = spec.option
-    o.timestep = float(s.dt)
-    o.gravity = np.asarray(system.gravity, float)
-    o.cone = mj.mjtCone.mjCONE_ELLIPTIC if s.cone == "elliptic" else mj.mjtCone.mjCONE_PYRAMIDAL
-    o.impratio = float(s.impratio)
-    o.solver = mj.mjtSolver.mjSOL_NEWTON
-    o.iterations = int(s.iterations)
-    o.tolerance = float(s.tolerance)
-    o.noslip_iterations = int(s.noslip_iterations)
-    o.ccd_tolerance = float(s.ccd_tolerance)
-    o.ccd_iterations = int(s.ccd_iterations)
-    o.integrator = mj.mjtIntegrator.mjINT_EULER
-    o.jacobian = mj.mjtJacobian.mjJAC_DENSE
-    if not s.warmstart:
-        o.disableflags |= int(mj.mjtDisableBit.mjDSBL_WARMSTART)
+    spec = _new_spec(mj, settings, system.gravity, "casroll_mujoco_loop")
     for name in BODIES:
         if chains.get(name) is not None:  # a joint-space arm: its chain ends at the effector
             b = _add_chain(mj, spec, int(name[-1]), chains[name])
