@@ -52,6 +52,8 @@ __all__ = [
     "MujocoLoopError",
     "MujocoRun",
     "PlantView",
+    "contact_pair",
+    "log_contact_step",
     "loop_contact_settings",
     "require_mujoco",
 ]
@@ -495,33 +497,10 @@ class MujocoLoop:
     # ------------------------------------------------------------------ measuring
     @staticmethod
     def _pair(c, gid, obj_geom):
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if g2 == obj_geom and g1 in gid:
-            return gid[g1], 1.0
-        if g1 == obj_geom and g2 in gid:
-            return gid[g2], -1.0
-        return None, 0.0
+        return contact_pair(c, gid, obj_geom)
 
     def _log_step(self, mj, model, data, s, log_, gid, obj_geom, f6, cs, fx) -> None:
-        fx["time"][s] = data.time
-        for i in range(data.ncon):
-            c = data.contact[i]
-            k, _ = self._pair(c, gid, obj_geom)
-            if k is None:
-                continue
-            mj.mj_contactForce(model, data, i, f6)
-            log_["found"][s, k] = True
-            log_["normal_force"][s, k] += f6[0]
-            frame = c.frame.reshape(3, 3)
-            fx["tangential"][s, k] += f6[1] * frame[1] + f6[2] * frame[2]
-            fx["torsion"][s, k] += f6[3]
-            log_["penetration"][s, k] = max(log_["penetration"][s, k], -float(c.dist))
-            a = int(c.efc_address)
-            if a >= 0:
-                v = data.efc_vel[a : a + 4]
-                log_["slip_speed"][s, k] = max(log_["slip_speed"][s, k], math.hypot(v[1], v[2]))
-                if cs.condim >= 4:
-                    log_["spin_speed"][s, k] = max(log_["spin_speed"][s, k], abs(v[3]))
+        log_contact_step(mj, model, data, s, log_, gid, obj_geom, f6, cs, fx)
 
     @cached_property
     def _obj_frame(self) -> DirectFunction:
@@ -550,6 +529,45 @@ class MujocoLoop:
             lam[4 * k : 4 * k + 3] += C.T @ fw
             lam[4 * k + 3] += float(C[:, 2] @ mz)
         return lam
+
+
+def contact_pair(c, gid, obj_geom) -> tuple[int | None, float]:
+    """``(k, sign)`` of a MuJoCo contact ``c``: the 0-based index of the effector geom
+    (``gid``: geom id -> index) touching the object geom ``obj_geom``, and the sign that
+    turns MuJoCo's contact force into the effector's force on the object; ``(None, 0)`` for
+    any other pair."""
+    g1, g2 = int(c.geom1), int(c.geom2)
+    if g2 == obj_geom and g1 in gid:
+        return gid[g1], 1.0
+    if g1 == obj_geom and g2 in gid:
+        return gid[g2], -1.0
+    return None, 0.0
+
+
+def log_contact_step(mj, model, data, s, log_, gid, obj_geom, f6, cs, fx) -> None:
+    """Record MuJoCo step ``s`` of every effector-object contact in ``log_`` (the arrays of
+    a :class:`ContactLog`: found, normal force, slip and spin speed, penetration) and
+    ``fx`` (``time``, each pair's world ``tangential`` force and ``torsion``), summed over
+    each pair's contacts (``f6`` a scratch buffer of 6, ``cs`` the contact settings)."""
+    fx["time"][s] = data.time
+    for i in range(data.ncon):
+        c = data.contact[i]
+        k, _ = contact_pair(c, gid, obj_geom)
+        if k is None:
+            continue
+        mj.mj_contactForce(model, data, i, f6)
+        log_["found"][s, k] = True
+        log_["normal_force"][s, k] += f6[0]
+        frame = c.frame.reshape(3, 3)
+        fx["tangential"][s, k] += f6[1] * frame[1] + f6[2] * frame[2]
+        fx["torsion"][s, k] += f6[3]
+        log_["penetration"][s, k] = max(log_["penetration"][s, k], -float(c.dist))
+        a = int(c.efc_address)
+        if a >= 0:
+            v = data.efc_vel[a : a + 4]
+            log_["slip_speed"][s, k] = max(log_["slip_speed"][s, k], math.hypot(v[1], v[2]))
+            if cs.condim >= 4:
+                log_["spin_speed"][s, k] = max(log_["spin_speed"][s, k], abs(v[3]))
 
 
 @dataclass(eq=False)

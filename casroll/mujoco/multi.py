@@ -73,7 +73,13 @@ from casroll.mujoco.scene import (
     _quat_of,
     _rpy_matrix,
 )
-from casroll.mujoco.state import _W, _dense, rpy_near, twist_to_rpy_rates
+from casroll.mujoco.state import (
+    _W,
+    contact_fit_function,
+    rpy_near,
+    solve_contact_fit,
+    twist_to_rpy_rates,
+)
 from casroll.sim.multi_sim import MultiSimResult, MultiSimulator
 
 __all__ = [
@@ -89,11 +95,6 @@ __all__ = [
     "plant_object",
     "run_multi_task",
 ]
-
-#: Newton iterations of the contact-coordinate fit, and its tolerance [m or rad] (as
-#: :mod:`casroll.mujoco.state`).
-NEWTON_ITERATIONS = 20
-NEWTON_TOL = 1e-13
 
 
 def _body_name(k: int) -> str:
@@ -200,25 +201,12 @@ class MultiStateReader:
     @cached_property
     def _fits(self) -> tuple[DirectFunction, ...]:
         sysm = self.system
-        out = []
-        for k, spec in enumerate(sysm.contacts):
-            w = ca.SX.sym("w", 4)
-            pa, Ra = ca.SX.sym("pa", 3), ca.SX.sym("Ra", 3, 3)
-            X2, R2 = ca.SX.sym("X2", 3), ca.SX.sym("R2", 3, 3)
-            se, so = spec.effector.symbolic(w[0], w[1]), sysm.obj.symbolic(w[2], w[3])
-            Ce, Co = Ra @ se["frame"], R2 @ so["frame"]
-            d = pa + Ra @ se["p"] - (X2 + R2 @ so["p"])
-            no = Co[:, 2]
-            res = ca.vertcat(
-                ca.dot(no, Ce[:, 0]), ca.dot(no, Ce[:, 1]), ca.dot(d, Ce[:, 0]), ca.dot(d, Ce[:, 1])
+        return tuple(
+            DirectFunction(
+                contact_fit_function(spec.effector, sysm.obj, f"{sysm.name}_contact_fit{k + 1}")
             )
-            f = ca.Function(
-                f"{sysm.name}_contact_fit{k + 1}",
-                [w, pa, Ra, X2, R2],
-                [res, ca.jacobian(res, w), Co.T @ Ce, ca.dot(d, no)],
-            )
-            out.append(DirectFunction(f))
-        return tuple(out)
+            for k, spec in enumerate(sysm.contacts)
+        )
 
     @cached_property
     def _S1(self) -> DirectFunction:
@@ -226,34 +214,8 @@ class MultiStateReader:
 
     def fit(self, k: int, pa, Ra, X2, R2, guess, psi_prev: float) -> tuple[np.ndarray, float]:
         """``(uv (4), psi)`` of contact ``k`` (0-based) for the given body frames."""
-        fn = self._fits[k]
-        ins = fn.in_np
-        ins[1][:] = np.ravel(pa)
-        ins[2][:] = np.ravel(np.asarray(Ra, float), order="F")
-        ins[3][:] = np.ravel(X2)
-        ins[4][:] = np.ravel(np.asarray(R2, float), order="F")
-        w = np.array(guess, float)
-        step = np.zeros(4)
-        for _ in range(NEWTON_ITERATIONS):
-            ins[0][:] = w
-            fn.call()
-            step = np.linalg.solve(_dense(fn, 1), fn.out_np[0].copy())
-            w = w - step
-            if np.max(np.abs(step)) < NEWTON_TOL:
-                break
-        else:
-            raise ValueError(
-                f"contact {k + 1}: the contact coordinates did not converge from the bodies' "
-                f"poses (last step {np.max(np.abs(step)):.3g}); the bodies may have separated"
-            )
-        ins[0][:] = w
-        fn.call()
-        M = _dense(fn, 2)
-        if M[2, 2] > -0.5:
-            raise ValueError(f"contact {k + 1}: the surfaces do not face each other")
-        psi = math.atan2(-M[1, 0], M[0, 0])
-        psi += 2 * np.pi * round((psi_prev - psi) / (2 * np.pi))
-        return w, psi
+        fit = solve_contact_fit(self._fits[k], k, pa, Ra, X2, R2, guess, psi_prev)
+        return fit.uv, fit.psi
 
     def state(self, obj, effectors, prev: np.ndarray) -> np.ndarray:
         """The state from ``obj`` = ``(p, R, v, w)`` of the object (frame origin, rotation,

@@ -29,12 +29,15 @@ import casadi as ca
 import numpy as np
 
 from casroll.codegen.loader import DirectFunction
+from casroll.model.geometry import Surface
 from casroll.model.system import TwoArmSystem
 
 __all__ = [
     "ContactFit",
     "StateReader",
+    "contact_fit_function",
     "rpy_near",
+    "solve_contact_fit",
     "twist_to_rpy_rates",
     "world_twist_rates",
 ]
@@ -81,6 +84,76 @@ class ContactFit:
     iterations: int
 
 
+def contact_fit_function(effector: Surface, obj: Surface, name: str) -> ca.Function:
+    """The contact fit's equations for an effector surface and an object surface (the
+    charts in use): ``(w (4), pa, Ra, X2, R2) -> (res (4), J (4x4), M (3x3), gap)`` with
+    ``w = (u_eff, v_eff, u_obj, v_obj)``, the effector's and the object's frame origin and
+    rotation (world); ``res`` = ``n_obj . e_i`` and ``(p_eff - p_obj) . e_i`` for the
+    effector's tangents ``e_1, e_2``, ``J`` its Jacobian in ``w``, ``M = C_obj^T C_eff``,
+    ``gap`` the separation along the object's normal [m]. Shared by every state reader
+    (two contacts, K contacts, the global system's charts)."""
+    w = ca.SX.sym("w", 4)
+    pa, Ra = ca.SX.sym("pa", 3), ca.SX.sym("Ra", 3, 3)
+    X2, R2 = ca.SX.sym("X2", 3), ca.SX.sym("R2", 3, 3)
+    se, so = effector.symbolic(w[0], w[1]), obj.symbolic(w[2], w[3])
+    Ce, Co = Ra @ se["frame"], R2 @ so["frame"]
+    pe, po = pa + Ra @ se["p"], X2 + R2 @ so["p"]
+    no = Co[:, 2]
+    d = pe - po
+    res = ca.vertcat(
+        ca.dot(no, Ce[:, 0]), ca.dot(no, Ce[:, 1]), ca.dot(d, Ce[:, 0]), ca.dot(d, Ce[:, 1])
+    )
+    return ca.Function(
+        name,
+        [w, pa, Ra, X2, R2],
+        [res, ca.jacobian(res, w), Co.T @ Ce, ca.dot(d, no)],
+        ["w", "pa", "Ra", "X2", "R2"],
+        ["res", "J", "M", "gap"],
+    )
+
+
+def solve_contact_fit(
+    fn: DirectFunction, k: int, pa, Ra, X2, R2, guess: np.ndarray, psi_prev: float
+) -> ContactFit:
+    """Newton on :func:`contact_fit_function`'s equations (``fn`` on buffers) from
+    ``guess`` (4), then ``psi`` from ``M`` on the 2 pi branch nearest ``psi_prev``.
+    ``ValueError`` (naming contact ``k + 1``) when Newton does not converge or the
+    surfaces do not face each other."""
+    ins = fn.in_np
+    ins[1][:] = np.ravel(pa)
+    ins[2][:] = np.ravel(np.asarray(Ra, float), order="F")
+    ins[3][:] = np.ravel(X2)
+    ins[4][:] = np.ravel(np.asarray(R2, float), order="F")
+    outs = fn.out_np
+    res_, gap_ = outs[0], outs[3]
+    w = np.array(guess, float)
+    it = 0
+    while it < NEWTON_ITERATIONS:
+        it += 1
+        ins[0][:] = w
+        fn.call()
+        step = np.linalg.solve(_dense(fn, 1), res_.copy())
+        w = w - step
+        if np.max(np.abs(step)) < NEWTON_TOL:
+            break
+    else:
+        raise ValueError(
+            f"contact {k + 1}: the contact coordinates did not converge from the bodies' "
+            f"poses (last step {np.max(np.abs(step)):.3g}); the bodies may have separated"
+        )
+    ins[0][:] = w
+    fn.call()
+    M, gap = _dense(fn, 2), float(gap_[0])
+    if M[2, 2] > -0.5:
+        raise ValueError(
+            f"contact {k + 1}: the surfaces do not face each other (normals at "
+            f"{math.degrees(math.acos(max(-1.0, min(1.0, -M[2, 2])))):.3g} deg from opposed)"
+        )
+    psi = math.atan2(-M[1, 0], M[0, 0])
+    psi += 2 * np.pi * round((psi_prev - psi) / (2 * np.pi))
+    return ContactFit(w, psi, gap, it)
+
+
 @dataclass(frozen=True, eq=False)
 class StateReader:
     """Builds casroll states from body poses and twists (module docstring)."""
@@ -90,31 +163,11 @@ class StateReader:
 
     @cached_property
     def _fit_fns(self) -> tuple[ca.Function, ca.Function]:
-        out = []
         sysm = self.system
-        for k, eff in enumerate((sysm.effector1, sysm.effector2)):
-            w = ca.SX.sym("w", 4)
-            pa, Ra = ca.SX.sym("pa", 3), ca.SX.sym("Ra", 3, 3)
-            X2, R2 = ca.SX.sym("X2", 3), ca.SX.sym("R2", 3, 3)
-            se, so = eff.symbolic(w[0], w[1]), sysm.obj.symbolic(w[2], w[3])
-            Ce, Co = Ra @ se["frame"], R2 @ so["frame"]
-            pe, po = pa + Ra @ se["p"], X2 + R2 @ so["p"]
-            no = Co[:, 2]
-            d = pe - po
-            res = ca.vertcat(
-                ca.dot(no, Ce[:, 0]), ca.dot(no, Ce[:, 1]), ca.dot(d, Ce[:, 0]), ca.dot(d, Ce[:, 1])
-            )
-            M = Co.T @ Ce
-            out.append(
-                ca.Function(
-                    f"{sysm.name}_contact_fit{k + 1}",
-                    [w, pa, Ra, X2, R2],
-                    [res, ca.jacobian(res, w), M, ca.dot(d, no)],
-                    ["w", "pa", "Ra", "X2", "R2"],
-                    ["res", "J", "M", "gap"],
-                )
-            )
-        return out[0], out[1]
+        return tuple(
+            contact_fit_function(eff, sysm.obj, f"{sysm.name}_contact_fit{k + 1}")
+            for k, eff in enumerate((sysm.effector1, sysm.effector2))
+        )
 
     @cached_property
     def _fit_direct(self) -> tuple[DirectFunction, DirectFunction]:
@@ -124,40 +177,7 @@ class StateReader:
 
     def fit_contact(self, k: int, pa, Ra, X2, R2, guess: np.ndarray, psi_prev: float) -> ContactFit:
         """The chart points and ``psi`` of contact ``k`` (0, 1) for the given body frames."""
-        fn = self._fit_direct[k]
-        ins = fn.in_np
-        ins[1][:] = np.ravel(pa)
-        ins[2][:] = np.ravel(np.asarray(Ra, float), order="F")
-        ins[3][:] = np.ravel(X2)
-        ins[4][:] = np.ravel(np.asarray(R2, float), order="F")
-        outs = fn.out_np
-        res_, gap_ = outs[0], outs[3]
-        w = np.array(guess, float)
-        it = 0
-        while it < NEWTON_ITERATIONS:
-            it += 1
-            ins[0][:] = w
-            fn.call()
-            step = np.linalg.solve(_dense(fn, 1), res_.copy())
-            w = w - step
-            if np.max(np.abs(step)) < NEWTON_TOL:
-                break
-        else:
-            raise ValueError(
-                f"contact {k + 1}: the contact coordinates did not converge from the bodies' "
-                f"poses (last step {np.max(np.abs(step)):.3g}); the bodies may have separated"
-            )
-        ins[0][:] = w
-        fn.call()
-        M, gap = _dense(fn, 2), float(gap_[0])
-        if M[2, 2] > -0.5:
-            raise ValueError(
-                f"contact {k + 1}: the surfaces do not face each other (normals at "
-                f"{math.degrees(math.acos(max(-1.0, min(1.0, -M[2, 2])))):.3g} deg from opposed)"
-            )
-        psi = math.atan2(-M[1, 0], M[0, 0])
-        psi += 2 * np.pi * round((psi_prev - psi) / (2 * np.pi))
-        return ContactFit(w, psi, gap, it)
+        return solve_contact_fit(self._fit_direct[k], k, pa, Ra, X2, R2, guess, psi_prev)
 
     @cached_property
     def _S1(self) -> DirectFunction:
