@@ -44,12 +44,14 @@ model mass are the controllers' compiled law and force maps (``mpc_law``,
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
 import io
 import json
 import logging
 import math
 import os
+import re
 import shlex
 import signal
 import sys
@@ -81,9 +83,11 @@ __all__ = [
     "FamilyError",
     "FamilySpec",
     "classify_row",
+    "combine_folders",
     "draw",
     "load_family",
     "main",
+    "read_rows",
     "run_draw",
     "run_family",
     "scenario_of",
@@ -379,6 +383,116 @@ def _read_partial(path: Path) -> list[dict]:
     return rows
 
 
+#: The table of every row a finished family writes in ``--out`` (read_rows reads it).
+RUNS_CSV = "runs.csv"
+_NONFINITE = {"nan": "NaN", "inf": "Infinity"}
+
+
+def _value(text: str) -> Any:
+    """A cell of ``runs.csv`` as ``_csv`` wrote it: floats as their ``repr`` (exact),
+    lists, ints, bools and ``None`` (an empty cell) as their ``str``, strings as they are."""
+    if text == "":
+        return None
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        pass
+    try:
+        return float(text)  # nan, inf, -inf
+    except ValueError:
+        pass
+    if text.startswith("["):  # a list holding nan or inf
+        try:
+            return json.loads(re.sub(r"\b(nan|inf)\b", lambda m: _NONFINITE[m[1]], text))
+        except json.JSONDecodeError:
+            pass
+    return text
+
+
+def read_rows(folder: str | Path) -> list[dict]:
+    """Every row of the family run in ``folder``: its ``runs.partial.jsonl`` if it has one (a
+    family stopped early, or reported with ``--report``), else its ``runs.csv``; a
+    :class:`FamilyError` if it has neither."""
+    folder = Path(folder)
+    if (folder / PARTIAL).is_file():
+        return _read_partial(folder / PARTIAL)
+    if not (folder / RUNS_CSV).is_file():
+        raise FamilyError(
+            f"--from {folder}: no {PARTIAL} or {RUNS_CSV} there (not a family's --out)"
+        )
+    with open(folder / RUNS_CSV, encoding="utf-8", newline="") as fh:
+        return [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def combine_folders(
+    spec: FamilySpec, folders: list[Path], rerun: str = "", default: tuple[str, ...] = ()
+) -> tuple[list[dict], dict[str, str], list[dict]]:
+    """The rows of ``spec``'s controllers from the families run into ``folders`` (each
+    controller's from exactly one folder; of a folder, the draws with a row of each of its
+    controllers, as ``--report`` keeps them), checked to be ``spec``'s draws. Returns the
+    rows in run order, each controller's re-run prefix (``rerun`` with the folder's
+    ``--controllers`` unless they are ``default``, the family file's) and each folder's
+    timings. A :class:`FamilyError` names a folder whose rows are of another family, a
+    controller found in two folders or in none."""
+    owner: dict[str, Path] = {}
+    rows: list[dict] = []
+    again: dict[str, str] = {}
+    timings: list[dict] = []
+    for folder in folders:
+        rs = read_rows(folder)
+        ran: list[str] = []  # the folder's controllers, in the order they ran
+        for r in rs:
+            if r["controller"] not in ran:
+                ran.append(r["controller"])
+        count: dict[int, int] = {}
+        for r in rs:
+            count[r["run"]] = count.get(r["run"], 0) + 1
+        rs = [r for r in rs if count[r["run"]] == len(ran)]  # whole draws only
+        for r in rs:
+            if not 0 <= r["run"] < spec.runs:
+                raise FamilyError(
+                    f"--from {folder}: run {r['run']} is not one of 0..{spec.runs - 1}"
+                )
+            if (r.get("plant") or "ideal") != spec.plant:
+                raise FamilyError(
+                    f"--from {folder}: run {r['run']} ran on the {r.get('plant') or 'ideal'} "
+                    f"plant, {spec.source or 'the family'} on the {spec.plant} one"
+                )
+            d = draw(spec, r["run"])
+            bad = [n for n in d if r.get(n) != d[n]]
+            if bad:
+                raise FamilyError(
+                    f"--from {folder}: run {r['run']}'s {bad[0]} is {r.get(bad[0])!r}, draw "
+                    f"{r['run']} of {spec.source or 'the family'} has {d[bad[0]]!r}: rows of "
+                    f"another family file, seed or --runs"
+                )
+        mine = [c for c in spec.controllers if c in ran]
+        for c in mine:
+            if c in owner:
+                raise FamilyError(
+                    f"--from {folder}: {c} has rows in --from {owner[c]} too; give each "
+                    f"controller's folder once (or leave it out of --controllers)"
+                )
+            owner[c] = folder
+            flag = (
+                ""
+                if tuple(ran) == tuple(default)
+                else f" --controllers {shlex.quote(','.join(ran))}"
+            )
+            again[c] = f"{rerun}{flag}" if rerun else ""
+        if mine:
+            rows += [r for r in rs if r["controller"] in mine]
+            timings.append({"folder": str(folder), "controllers": ran, **_timings(rs)})
+    missing = [c for c in spec.controllers if c not in owner]
+    if missing:
+        raise FamilyError(
+            f"--from: no whole draw of {', '.join(missing)} in {', '.join(map(str, folders))}; "
+            f"add the folder it ran in, or pass --controllers without it"
+        )
+    rows.sort(key=lambda r: (r["run"], spec.controllers.index(r["controller"])))
+    return rows, again, timings
+
+
 def _worker(args: tuple) -> list[dict]:
     spec, index = args
     logging.getLogger("ocp").setLevel(logging.ERROR)
@@ -469,15 +583,40 @@ def _inside(v: float, cell: tuple, last: bool) -> bool:
     return lo <= v < hi or (last and v == hi)
 
 
-def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dict:
+def _timings(rows: list[dict]) -> dict:
+    """Wall and CPU time of the draws of ``rows`` (one figure per draw: its controllers ran
+    together)."""
+    wall = {r["run"]: r["draw_wall_s"] for r in rows}
+    cpu = {r["run"]: r["draw_cpu_s"] for r in rows}
+    return {
+        "draws": len(wall),
+        "wall_s_total": float(sum(wall.values())),
+        "cpu_s_total": float(sum(cpu.values())),
+        "cpu_s_median_per_draw": float(np.median(list(cpu.values()))) if cpu else math.nan,
+    }
+
+
+#: Per-controller extremes of a MuJoCo family's rows (the summary's key: the row's key, max).
+_MUJOCO_EXTREMES = {
+    "max_cone_use": "max_cone_use",
+    "max_slip_distance_mm": "slip_distance_mm",
+    "max_slip_speed_mm_s": "max_slip_speed_mm_s",
+    "max_dropout_steps": "dropout_steps",
+}
+
+
+def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str | dict[str, str] = "") -> dict:
     """Per controller: successes, rate and 95 % Wilson interval, counts by status, the least
-    margin; the map (success counts per cell of ``[report] map``), and every failing run with
-    its parameters (``rerun``: the command prefix that re-runs one draw, ``--run K`` added)."""
+    margin (on the MuJoCo plant also the largest cone use, slip distance and speed and steps
+    without contact); the map (success counts per cell of ``[report] map``), and every
+    failing run with its parameters (``rerun``: the command prefix that re-runs one draw,
+    ``--run K`` added; a dict: one per controller)."""
     out: dict[str, Any] = {"runs": spec.runs, "seed": spec.seed, "controllers": {}}
     a, b = spec.report["map"]
     ca, cb = _cells(spec, rows, a), _cells(spec, rows, b)
     for name in spec.controllers:
         rs = [r for r in rows if r["controller"] == name]
+        again = rerun.get(name, "") if isinstance(rerun, dict) else rerun
         k, n = sum(r["success"] for r in rs), len(rs)
         lo, hi = wilson(k, n)
         margins = [r["min_cone_margin_N"] for r in rs if not r.get("error")]
@@ -520,21 +659,19 @@ def summarize_family(spec: FamilySpec, rows: list[dict], rerun: str = "") -> dic
                     **{p: r[p] for p in FAMILY_PARAMETERS},
                     "min_cone_margin_N": r.get("min_cone_margin_N"),
                     **({"why": r["why"]} if "why" in r else {}),
-                    "rerun": f"{rerun} --run {r['run']}" if rerun else "",
+                    "rerun": f"{again} --run {r['run']}" if again else "",
                 }
                 for r in rs
                 if not r["success"]
             ],
         }
+        if spec.plant == "mujoco":
+            ran = [r for r in rs if not r.get("error")]
+            for key, col in _MUJOCO_EXTREMES.items():
+                vals = [r[col] for r in ran if r.get(col) is not None]
+                out["controllers"][name][key] = max(vals, default=math.nan)
     out["map"] = {"axes": [a, b], "cells": [ca, cb]}
-    wall = {r["run"]: r["draw_wall_s"] for r in rows}
-    cpu = {r["run"]: r["draw_cpu_s"] for r in rows}
-    out["timings"] = {
-        "draws": len(wall),
-        "wall_s_total": float(sum(wall.values())),
-        "cpu_s_total": float(sum(cpu.values())),
-        "cpu_s_median_per_draw": float(np.median(list(cpu.values()))) if cpu else math.nan,
-    }
+    out["timings"] = _timings(rows)
     return out
 
 
@@ -642,8 +779,11 @@ def _csv(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """``python3 -m casroll.sweep.family FILE --out DIR [--runs N] [--run K] [--workers W]``:
     run the family, write ``runs.csv``, ``summary.json``, ``summary.md``, ``family_map.png``
-    into ``DIR`` (a new or empty folder). Exit 2 on bad input, 1 on a failed run, 130 on
-    Ctrl-C (nothing is written then)."""
+    into ``DIR`` (a new or empty folder). ``--report`` writes them from the finished draws in
+    ``DIR`` and runs nothing; ``--report --from DIR1 --from DIR2 ...`` from the families run
+    into those folders (e.g. each with its own ``--controllers``: :func:`combine_folders`),
+    ``--controllers`` naming which of theirs to report. Exit 2 on bad input, 1 on a failed
+    run, 130 on Ctrl-C (nothing is written then)."""
     ap = argparse.ArgumentParser(prog="python3 -m casroll.sweep.family")
     ap.add_argument("file")
     ap.add_argument("--out", required=True)
@@ -662,8 +802,21 @@ def main(argv: list[str] | None = None) -> int:
         help=f"run nothing: write the summary of the finished draws in --out's {PARTIAL} "
         "(a family stopped early; --resume continues it)",
     )
+    ap.add_argument(
+        "--from",
+        dest="sources",
+        action="append",
+        metavar="DIR",
+        help="with --report: the rows of a family run into DIR (its --out); repeat it for "
+        "controllers run separately into several folders: one report of them all, in a new "
+        "--out",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    rerun = shlex.join(["python3", "-m", "casroll.sweep.family", args.file, "--out", "RERUN"])
+    if args.runs:
+        rerun += f" --runs {args.runs}"
+    combined = None
     try:
         over = {"runs": args.runs} if args.runs else {}
         if args.controllers:
@@ -673,8 +826,19 @@ def main(argv: list[str] | None = None) -> int:
             raise FamilyError(f"--run {args.run}: the family has runs 0..{spec.runs - 1}")
         out = Path(args.out)
         partial = out / PARTIAL
-        kept = _read_partial(partial) if args.resume or args.report else []
-        if (args.resume or args.report) and not partial.is_file():
+        if args.sources:
+            if not args.report or args.resume or args.run is not None:
+                raise FamilyError(
+                    "--from DIR reports families already run: pass it with --report (and "
+                    "without --resume or --run)"
+                )
+            if out.exists() and (not out.is_dir() or any(out.iterdir())):
+                raise FamilyError(f"--out {out}: the combined report needs a new or empty folder")
+            combined = combine_folders(
+                spec, [Path(d) for d in args.sources], rerun, load_family(args.file).controllers
+            )
+        kept = _read_partial(partial) if (args.resume or args.report) and not combined else []
+        if (args.resume or args.report) and not combined and not partial.is_file():
             flag = "--report" if args.report else "--resume"
             raise FamilyError(f"{flag}: {partial} does not exist (nothing to continue)")
         fresh = not (args.resume or args.report)
@@ -683,6 +847,8 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if combined is not None:
+        return _report(spec, out, *combined)
     idx = [args.run] if args.run is not None else list(range(spec.runs))
     count: dict[int, int] = {}
     for r in kept:
@@ -722,21 +888,37 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
-    rerun = shlex.join(["python3", "-m", "casroll.sweep.family", args.file, "--out", "RERUN"])
-    if args.runs:
-        rerun += f" --runs {args.runs}"
     if args.controllers:
         rerun += f" --controllers {shlex.quote(args.controllers)}"
     rows = sorted(rows, key=lambda r: (r["run"], spec.controllers.index(r["controller"])))
+    code = _report(spec, out, rows, rerun)
+    if not args.report:
+        partial.unlink(missing_ok=True)  # every row is in runs.csv now
+    return code
+
+
+def _report(
+    spec: FamilySpec,
+    out: Path,
+    rows: list[dict],
+    rerun: str | dict[str, str],
+    folders: list[dict] | None = None,
+) -> int:
+    """Write ``rows``' table, summary and map into ``out``; ``folders``: the timings of the
+    folders a combined report read (:func:`combine_folders`). Exit 1 if a run raised."""
     summary = summarize_family(spec, rows, rerun)
+    if folders is not None:
+        summary["timings"] = {
+            "folders": folders,
+            "wall_s_total": float(sum(f["wall_s_total"] for f in folders)),
+            "cpu_s_total": float(sum(f["cpu_s_total"] for f in folders)),
+        }
     summary["spec"] = {**asdict(spec), "parameters": [asdict(d) for d in spec.parameters]}
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "runs.csv", _csv(rows))
+    write_text(out / RUNS_CSV, _csv(rows))
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", summary_markdown(summary) + "\n")
     plot_family(summary, out / "family_map.png")
-    if not args.report:
-        partial.unlink(missing_ok=True)  # every row is in runs.csv now
     print(summary_markdown(summary))
     return 0 if not any(r["status"] == "error" for r in rows) else 1
 
