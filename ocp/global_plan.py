@@ -69,7 +69,7 @@ import numpy as np
 
 from casroll.control.global_law import GlobalReference
 from casroll.model.atlas import Atlas, atlas_for
-from casroll.model.attitude import quat_from_matrix, quat_rotation
+from casroll.model.attitude import quat_from_matrix, quat_rotation, quat_rotations
 from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import LAMBDA
 from casroll.model.system import TwoArmSystem
@@ -880,6 +880,29 @@ class PlanReference:
             nud=xd[X["nu"]],
         )
 
+    def many(self, ts) -> GlobalReference:
+        """The reference at the times ``ts`` (K,), each field stacked along a first axis
+        (``X2`` (K, 3), ``R2`` (K, 3, 3), ...): the state polynomial evaluated once for all
+        of them (what a chunk of the closed loop samples,
+        :meth:`~casroll.control.global_law.GlobalTracker.reference_chunk`); the same
+        numbers as a call per time."""
+        X = self.layout
+        T = self.plan.T
+        t = np.asarray(ts, float).ravel()
+        tt = np.minimum(np.maximum(t, 0.0), T)
+        x = self.plan.state(tt)
+        xd = self.plan.state(tt, 1)
+        xd[t >= T] = 0.0
+        R2 = quat_rotations(x[:, X["Q2"]])
+        return GlobalReference(
+            X2=x[:, X["X2"]],
+            R2=R2,
+            U1=x[:, X["U1"]],
+            U3=x[:, X["U3"]],
+            nu=x[:, X["nu"]],
+            nud=xd[:, X["nu"]],
+        )
+
 
 def track_plan(
     plan: Plan,
@@ -902,7 +925,7 @@ def track_plan(
 
     pb = planner.problem
     sim = GlobalSimulator(pb.system, dt=dt, tolerances=tolerances)
-    ref = PlanReference(plan, planner.gsys.state_layout)
+    ref = PlanReference(plan, planner.gsys.state_layout)  # vectorised per chunk (many)
     if not 0 < cone_margin <= 1:
         raise ValueError(f"track_plan: cone_margin must be in (0, 1], got {cone_margin!r}")
     law = GlobalTracker(ref, kp=kp, kd=kd, squeeze="cone", fn_min=fn_min,

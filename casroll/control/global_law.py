@@ -51,7 +51,13 @@ import numpy as np
 
 from casroll.control.law import _newton_euler, _world_inertia
 from casroll.control.squeeze import internal_basis, internal_force
-from casroll.model.attitude import quat_conj, quat_from_matrix, quat_multiply, quat_rotation
+from casroll.model.attitude import (
+    quat_conj,
+    quat_from_matrices,
+    quat_from_matrix,
+    quat_multiply,
+    quat_rotation,
+)
 from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import LAMBDA, Vector, vector
 from casroll.model.symbolic import gram
@@ -120,12 +126,18 @@ class GlobalReference:
     nud: np.ndarray
 
 
+_REF_FIELDS = ("X2", "R2", "U1", "U3", "nu", "nud")
+_REF_SHAPES = {"X2": (3,), "R2": (3, 3), "U1": (2,), "U3": (2,), "nu": (10,), "nud": (10,)}
+
+
 class GlobalTracker:
     """The computed-acceleration law on the chart-free outputs (module doc).
 
     Parameters
     ----------
     reference : callable ``t -> GlobalReference``
+        With a method ``many(ts)`` as well (the stacked outputs at many times), a chunk
+        of the closed loop samples it once (:meth:`reference_chunk`).
     kp, kd : float
         Gains [1/s^2], [1/s] of every output (e.g. ``wn^2`` and ``2 zeta wn``).
     fn_target : float
@@ -231,6 +243,39 @@ class GlobalTracker:
         yd[GLOBAL_REF["U1"]] = r.U1
         yd[GLOBAL_REF["U3"]] = r.U3
         return yd, np.asarray(r.nu, float), np.asarray(r.nud, float)
+
+    def reference_chunk(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(yd (K, 11), yd_dot (K, 10), yd_ddot (K, 10))``: :meth:`reference_inputs` at
+        the times ``ts`` (K,), one row per time, for a whole chunk of the closed loop.
+
+        A reference with a method ``many(ts)`` (a :class:`GlobalReference` whose fields are
+        stacked along a first axis of length K: ``X2`` (K, 3), ``R2`` (K, 3, 3), ...) is
+        evaluated once for all the times (vectorised); another is called per time. The
+        attitudes are turned into quaternions at once (:func:`quat_from_matrices`)."""
+        ts = np.asarray(ts, float).ravel()
+        K = ts.size
+        many = getattr(self.reference, "many", None)
+        if many is not None:
+            r = many(ts)
+            X2, R2, U1, U3, nu, nud = (np.asarray(getattr(r, f), float) for f in _REF_FIELDS)
+        else:
+            rs = [self.reference(t) for t in ts]
+            X2, R2, U1, U3, nu, nud = (
+                np.array([getattr(r, f) for r in rs], float).reshape(K, *_REF_SHAPES[f])
+                for f in _REF_FIELDS
+            )
+        for f, a in zip(_REF_FIELDS, (X2, R2, U1, U3, nu, nud), strict=True):
+            if a.shape != (K, *_REF_SHAPES[f]):
+                raise ValueError(
+                    f"GlobalTracker: the reference's {f} at {K} times has shape {a.shape}; "
+                    f"it must be {(K, *_REF_SHAPES[f])}"
+                )
+        yd = np.empty((K, GLOBAL_REF.size))
+        yd[:, GLOBAL_REF["X2"]] = X2
+        yd[:, GLOBAL_REF["Q2"]] = quat_from_matrices(R2)
+        yd[:, GLOBAL_REF["U1"]] = U1
+        yd[:, GLOBAL_REF["U3"]] = U3
+        return yd, nu, nud
 
     def terms(self, g: GlobalSystem) -> ca.Function:
         """``x -> (f3 (10), g3 (10 x 12), lambda0 (8), Lambda (8 x 12))`` of a system:

@@ -45,11 +45,13 @@ __all__ = [
     "body_rate_from_rpy",
     "normalized",
     "quat_conj",
+    "quat_from_matrices",
     "quat_from_matrix",
     "quat_from_rpy",
     "quat_multiply",
     "quat_rate",
     "quat_rotation",
+    "quat_rotations",
     "rpy_from_quat",
     "rpy_rate_from_body",
     "twist_energy",
@@ -88,6 +90,21 @@ def quat_rotation(Q):
         )
         / n2
     )
+
+
+def quat_rotations(Q) -> np.ndarray:
+    """:func:`quat_rotation` of each row of ``Q`` (K, 4): (K, 3, 3), the same operations,
+    vectorised."""
+    w, x, y, z = np.asarray(Q, float).reshape(-1, 4).T
+    R = np.stack(
+        [
+            np.stack([w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z], -1),
+        ],
+        1,
+    )
+    return R / (w * w + x * x + y * y + z * z)[:, None, None]
 
 
 def quat_multiply(a, b):
@@ -177,6 +194,56 @@ def quat_from_matrix(R, sign_of=None) -> np.ndarray:
     q = q / np.linalg.norm(q)
     if sign_of is not None and float(np.dot(q, np.asarray(sign_of, float))) < 0:
         q = -q
+    return q
+
+
+def quat_from_matrices(R, sign_of=None) -> np.ndarray:
+    """:func:`quat_from_matrix` of a stack of rotation matrices ``R`` (K, 3, 3): (K, 4),
+    the same method and operations row by row, vectorised (no Python loop).
+
+    Raises ``ValueError`` naming the first matrix that is not a rotation (to 1e-9).
+    """
+    R = np.asarray(R, float)
+    if R.ndim != 3 or R.shape[1:] != (3, 3) or not np.all(np.isfinite(R)):
+        raise ValueError(
+            f"quat_from_matrices: need finite rotation matrices (K, 3, 3), got shape {R.shape}"
+        )
+    K = R.shape[0]
+    orth = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2)) if K else np.zeros(0)
+    bad = (orth > 1e-9) | (np.linalg.det(R) < 0) if K else np.zeros(0, bool)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(
+            f"quat_from_matrices: matrix {i} is not a rotation matrix (R R^T != I or det < 0): "
+            f"{R[i]!r}"
+        )
+    t = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
+    d = np.stack([t, R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
+    k = np.argmax(d, axis=1)
+    q = np.empty((K, 4))
+    rows = k == 0
+    if rows.any():
+        Rk = R[rows]
+        w = 0.5 * np.sqrt(np.maximum(1.0 + t[rows], 0.0))
+        q[rows] = np.stack([w, (Rk[:, 2, 1] - Rk[:, 1, 2]) / (4 * w),
+                            (Rk[:, 0, 2] - Rk[:, 2, 0]) / (4 * w),
+                            (Rk[:, 1, 0] - Rk[:, 0, 1]) / (4 * w)], axis=1)  # fmt: skip
+    for i in range(3):
+        rows = k == i + 1
+        if not rows.any():
+            continue
+        Rk = R[rows]
+        j, m = (i + 1) % 3, (i + 2) % 3
+        s = np.sqrt(np.maximum(1.0 + Rk[:, i, i] - Rk[:, j, j] - Rk[:, m, m], 0.0))
+        v = np.empty((Rk.shape[0], 3))
+        v[:, i] = 0.5 * s
+        v[:, j] = (Rk[:, j, i] + Rk[:, i, j]) / (2 * s)
+        v[:, m] = (Rk[:, m, i] + Rk[:, i, m]) / (2 * s)
+        q[rows, 0] = (Rk[:, m, j] - Rk[:, j, m]) / (2 * s)  # index-ok: a quaternion's scalar part
+        q[rows, 1:] = v  # index-ok: its vector part
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    if sign_of is not None:
+        q[q @ np.asarray(sign_of, float) < 0] *= -1.0
     return q
 
 

@@ -490,14 +490,11 @@ class GlobalSystem:
         s, d = self.sym, self.dynamics
         return self._fn("energy", [s.x], [d.kinetic, d.potential], ["x"], ["kinetic", "potential"])
 
-    @cached_property
-    def momenta(self) -> ca.Function:
-        """``x -> (P (3), L (3))``: total linear momentum [kg m/s] and angular momentum
-        about the world origin [kg m^2/s] of the three bodies."""
-        s, Sp = self.sym, self.speeds
-        xi = self.kinematics.S1 @ s.nu
+    def momenta_of(self, q, xi) -> tuple[ca.SX, ca.SX]:
+        """``(P (3), L (3))`` of :attr:`momenta` for SX poses ``q`` and speeds ``xi`` (18)."""
+        Sp = self.speeds
         P, Lm = ca.SX.zeros(3), ca.SX.zeros(3)
-        for b, (body, (X, Q)) in enumerate(zip(self.bodies, self.poses(s.q), strict=True), start=1):
+        for b, (body, (X, Q)) in enumerate(zip(self.bodies, self.poses(q), strict=True), start=1):
             R = quat_rotation(Q)
             wb = xi[Sp[f"w{b}"]]
             xc = X + R @ ca.DM(body.com)
@@ -505,20 +502,33 @@ class GlobalSystem:
             p = body.mass * vc
             P += p
             Lm += ca.cross(xc, p) + R @ (ca.DM(body.inertia) @ wb)
-        return self._fn("momenta", [s.x], [P, Lm], ["x"], ["P", "L"])
+        return P, Lm
+
+    def energy_of(self, q, xi) -> tuple[ca.SX, ca.SX]:
+        """``(kinetic, potential)`` of :attr:`energy` for SX poses ``q`` and speeds ``xi``."""
+        Sp = self.speeds
+        T, Pot = 0.0, 0.0
+        for b, (body, (X, Q)) in enumerate(zip(self.bodies, self.poses(q), strict=True), start=1):
+            Tk, Pk = twist_energy(body, X, Q, xi[Sp[f"v{b}"]], xi[Sp[f"w{b}"]], self.gravity)
+            T, Pot = T + Tk, Pot + Pk
+        return T, Pot
 
     @cached_property
-    def external(self) -> ca.Function:
-        """``(x, tau) -> (power, force (3), torque (3))``: the power of the effector wrenches
-        [W] (gravity's is in the potential energy) and the total external force [N] and
-        torque about the world origin [N m], gravity included (the rates of
-        :attr:`energy`'s sum, and of :attr:`momenta`)."""
-        s, Sp, L = self.sym, self.speeds, self.layout
-        xi = self.kinematics.S1 @ s.nu
-        poses = self.poses(s.q)
+    def momenta(self) -> ca.Function:
+        """``x -> (P (3), L (3))``: total linear momentum [kg m/s] and angular momentum
+        about the world origin [kg m^2/s] of the three bodies."""
+        s = self.sym
+        P, Lm = self.momenta_of(s.q, self.kinematics.S1 @ s.nu)
+        return self._fn("momenta", [s.x], [P, Lm], ["x"], ["P", "L"])
+
+    def external_of(self, q, tau, xi) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``(power, force (3), torque (3))`` of :attr:`external` for SX poses ``q``,
+        wrenches ``tau`` and speeds ``xi``."""
+        Sp, L = self.speeds, self.layout
+        poses = self.poses(q)
         power, F, T = 0.0, ca.SX.zeros(3), ca.SX.zeros(3)
         for k, b in ((1, 1), (2, 3)):
-            Fk, Tk = s.tau[L.tau[f"arm{k}_force"]], s.tau[L.tau[f"arm{k}_torque"]]
+            Fk, Tk = tau[L.tau[f"arm{k}_force"]], tau[L.tau[f"arm{k}_torque"]]
             X, Q = poses[b - 1]
             w = quat_rotation(Q) @ xi[Sp[f"w{b}"]]
             power += ca.dot(Fk, xi[Sp[f"v{b}"]]) + ca.dot(Tk, w)
@@ -529,17 +539,23 @@ class GlobalSystem:
             xc = X + quat_rotation(Q) @ ca.DM(body.com)
             F += body.mass * gw
             T += ca.cross(xc, body.mass * gw)
+        return power, F, T
+
+    @cached_property
+    def external(self) -> ca.Function:
+        """``(x, tau) -> (power, force (3), torque (3))``: the power of the effector wrenches
+        [W] (gravity's is in the potential energy) and the total external force [N] and
+        torque about the world origin [N m], gravity included (the rates of
+        :attr:`energy`'s sum, and of :attr:`momenta`)."""
+        s = self.sym
+        power, F, T = self.external_of(s.q, s.tau, self.kinematics.S1 @ s.nu)
         return self._fn(
             "external", [s.x, s.tau], [power, F, T], ["x", "tau"], ["power", "force", "torque"]
         )
 
-    @cached_property
-    def residuals(self) -> ca.Function:
-        """``x -> (gap[6], normal[6], psi[4], slip[6], spin[2], unit[3])``: as
-        :attr:`TwoArmSystem.residuals`, plus ``|Q|^2 - 1`` of the three quaternions."""
-        s, Sp = self.sym, self.speeds
-        q, U, nu = s.q, s.U, s.nu
-        xi = self.kinematics.S1 @ nu
+    def residuals_of(self, q, U, xi) -> list[ca.SX]:
+        """The outputs of :attr:`residuals` for SX ``q``, ``U`` and speeds ``xi`` (18)."""
+        Sp = self.speeds
         poses = self.poses(q)
         R2 = quat_rotation(poses[1][1])
         w2 = R2 @ xi[Sp["w2"]]
@@ -563,7 +579,14 @@ class GlobalSystem:
             slip.append(va - vo)
             spin.append(ca.dot(wa - w2, Co[:, 2]))
         unit = ca.vertcat(*(ca.dot(Q, Q) - 1 for _, Q in poses))
-        outs = [ca.vertcat(*v) for v in (gap, nrm, psi, slip, spin)] + [unit]
+        return [ca.vertcat(*v) for v in (gap, nrm, psi, slip, spin)] + [unit]
+
+    @cached_property
+    def residuals(self) -> ca.Function:
+        """``x -> (gap[6], normal[6], psi[4], slip[6], spin[2], unit[3])``: as
+        :attr:`TwoArmSystem.residuals`, plus ``|Q|^2 - 1`` of the three quaternions."""
+        s = self.sym
+        outs = self.residuals_of(s.q, s.U, self.kinematics.S1 @ s.nu)
         return self._fn(
             "residuals", [s.x], outs, ["x"], ["gap", "normal", "psi", "slip", "spin", "unit"]
         )

@@ -49,6 +49,7 @@ from casroll.base.files import save_npz
 from casroll.codegen.compiler import FAST_FLAGS
 from casroll.codegen.errors import CodegenError
 from casroll.codegen.functions import cse_function
+from casroll.codegen.global_plant import global_plant_function
 from casroll.codegen.library import compile_functions
 from casroll.codegen.loader import DirectFunction
 from casroll.control.global_law import GlobalReference, GlobalTracker
@@ -63,7 +64,9 @@ from casroll.sim.checks import CHART_MIN, SimulationError, Tolerances
 __all__ = [
     "AUTO_COMPILE_STEPS",
     "CHUNK",
+    "CHUNK_TAIL",
     "COMPILED",
+    "PLANTS",
     "STEP_FLAGS",
     "SURFACES",
     "GlobalRun",
@@ -78,6 +81,10 @@ log = logging.getLogger("casroll.sim")
 
 #: The choices of :class:`GlobalSimulator`'s ``compiled``.
 COMPILED = ("auto", "yes", "no")
+#: The formulations of :meth:`GlobalSimulator.step_function`: ``"lean"`` (twist
+#: coordinates, :mod:`casroll.codegen.global_plant`; what a run evaluates) and
+#: ``"general"`` (the system's general dynamics, kept for comparison).
+PLANTS = ("lean", "general")
 #: ``compiled="auto"`` compiles a run's step and law when the run has at least this many
 #: steps: a cold build of the step costs 20-25 s of compiler CPU per chart assignment
 #: (loaded 2-core machine) and saves about 0.4 ms CPU per step, the law's library about
@@ -85,8 +92,14 @@ COMPILED = ("auto", "yes", "no")
 #: is no cheaper to start than one on the virtual machine, so "yes" is the setting for
 #: repeated short runs.
 AUTO_COMPILE_STEPS = 2000
-#: Steps per call of the compiled closed loop (:meth:`GlobalSimulator.chunk`).
-CHUNK = 50
+#: Steps per call of the compiled closed loop (:meth:`GlobalSimulator.chunk`): the
+#: Python around a call (the reference for the chunk, the vectorised checks, the record)
+#: costs about as much as 50 compiled steps, so 200 steps make it a fifth of the run; a
+#: chunk interrupted by a chart switch recomputes the rest from the switch (a few per run).
+CHUNK = 200
+#: The run's last steps go as one chunk (computing ``CHUNK`` steps, keeping those
+#: needed) when at least this many are left, else step by step.
+CHUNK_TAIL = 20
 #: Flags of the compiled step (``-O1``: the step is 40-70k SX instructions of straight-line
 #: code, where ``-O2`` costs the compiler several times as long for little).
 STEP_FLAGS = FAST_FLAGS.replace("-O2", "-O1")
@@ -293,8 +306,9 @@ class GlobalSimulator:
                     )
             self.atlases[key] = a
         self._systems: dict[tuple[int, ...], GlobalSystem] = {}
-        self._steps: dict[tuple[int, ...], ca.Function] = {}
+        self._steps: dict[tuple, ca.Function] = {}
         self._fast: dict[tuple[int, ...], object] = {}
+        self._observers: dict[tuple[int, ...], tuple] = {}
         self._plates: dict[str, list] = {}
         self._chunks: dict[tuple, object] = {}
         #: Compiled libraries built or loaded by this simulator (name -> CompiledLibrary).
@@ -319,35 +333,49 @@ class GlobalSimulator:
     def layout(self) -> Layout:
         return self.system_for().layout
 
-    def _step(self, charts: tuple[int, ...]) -> ca.Function:
-        """``(x, tau, h) -> (x_next, integrals (7))``: one RK4 step and the RK4 integrals
-        of ``[power, force (3), torque (3)]``."""
-        if charts not in self._steps:
+    def _step(self, charts: tuple[int, ...], plant: str = "lean") -> ca.Function:
+        """``(x, tau, h) -> (x_next, integrals (7), lambda (8))``: one RK4 step, the RK4
+        integrals of ``[power, force (3), torque (3)]`` and the contact forces at ``(x,
+        tau)``; ``plant``: :data:`PLANTS`."""
+        key = (charts, plant)
+        if key not in self._steps:
             g = self.system_for(charts)
-            L = g.layout
+            L, X = g.layout, g.state_layout
             x, tau, h = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau), ca.SX.sym("h")
+            if plant == "lean":
+                P = global_plant_function(g)
 
-            def rate(z):
-                p, F, T = g.external(z, tau)
-                return g.xdot(z, tau), ca.vertcat(p, F, T)
+                def rate(z):
+                    xd, lam, xi = P(z, tau)
+                    return xd, ca.vertcat(*g.external_of(z[X["q"]], tau, xi)), lam
 
-            k1, j1 = rate(x)
-            k2, j2 = rate(x + 0.5 * h * k1)
-            k3, j3 = rate(x + 0.5 * h * k2)
-            k4, j4 = rate(x + h * k3)
+            else:
+
+                def rate(z):
+                    p, F, T = g.external(z, tau)
+                    return g.xdot(z, tau), ca.vertcat(p, F, T), g.contact_forces(z, tau)[0]
+
+            k1, j1, lam = rate(x)
+            k2, j2, _ = rate(x + 0.5 * h * k1)
+            k3, j3, _ = rate(x + 0.5 * h * k2)
+            k4, j4, _ = rate(x + h * k3)
             xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             ints = h / 6 * (j1 + 2 * j2 + 2 * j3 + j4)
-            self._steps[charts] = ca.Function(
-                f"{g.name}_rk4", [x, tau, h], [xn, ints], ["x", "tau", "h"], ["x_next", "ints"]
+            self._steps[key] = ca.Function(
+                f"{g.name}_rk4_{plant}",
+                [x, tau, h],
+                [xn, ints, lam],
+                ["x", "tau", "h"],
+                ["x_next", "ints", "lambda"],
             )
-        return self._steps[charts]
+        return self._steps[key]
 
     def assignments(self) -> list[tuple[int, int, int, int]]:
         """Every chart assignment the atlases allow (:data:`SURFACES` order)."""
         n = [len(self.atlases[key].charts) for key, _ in SURFACES]
         return [tuple(c) for c in itertools.product(*(range(k) for k in n))]
 
-    def step_function(self, charts: tuple[int, ...]) -> ca.Function:
+    def step_function(self, charts: tuple[int, ...], plant: str = "lean") -> ca.Function:
         """One step and everything its checks read, as one SX Function (what the compiled
         run evaluates): ``(x, tau, h) -> (x_next, ints (7), lambda (8), drift, residuals
         (5), chart (4), energy, P (3), L (3))``: the classical RK4 step with its
@@ -355,33 +383,69 @@ class GlobalSimulator:
         end before the projection, and of the projected ``x_next``: the largest per-contact
         norm of each contact residual (``gap, normal, psi, slip, spin``), the regularity of
         the four charts in use, the energy and the momenta (as
-        :meth:`GlobalSystem.energy` and :meth:`GlobalSystem.momenta`)."""
+        :meth:`GlobalSystem.energy` and :meth:`GlobalSystem.momenta`).
+
+        ``plant`` (:data:`PLANTS`): ``"lean"`` (the default, what a run evaluates) the
+        state's rate, the contact forces and the speeds of the residuals, energy and
+        momenta from :func:`casroll.codegen.global_plant.global_plant` (twist coordinates,
+        the surfaces' closed forms); ``"general"`` the same from the system's general
+        kinematics and dynamics (:attr:`GlobalSystem.xdot`, ``contact_forces``,
+        ``S1 nu``), the previous formulation, kept for comparison. The two agree to
+        round-off."""
+        if plant not in PLANTS:
+            raise ValueError(f"step_function: plant must be one of {PLANTS}, got {plant!r}")
         g = self.system_for(charts)
         L, X = g.layout, g.state_layout
         x, tau, h = ca.SX.sym("x", L.nx), ca.SX.sym("tau", L.ntau), ca.SX.sym("h")
-        xn, ints = self._step(charts)(x, tau, h)
-        lam = g.contact_forces(x, tau)[0]
+        xn, ints, lam = self._step(charts, plant)(x, tau, h)
         quats = [xn[X[f"Q{b}"]] for b in (1, 2, 3)]
         n2 = [ca.dot(Q, Q) for Q in quats]
         drift = ca.fmax(ca.fmax(ca.fabs(n2[0] - 1), ca.fabs(n2[1] - 1)), ca.fabs(n2[2] - 1))
         xp = ca.SX(xn)
         for b, Q, m in zip((1, 2, 3), quats, n2, strict=True):
             xp[X[f"Q{b}"]] = Q / ca.sqrt(m)
-        res = g.residuals(xp)
-        worst = []
-        for r in res[: len(_RESIDUALS)]:
-            m_ = r.numel() // 2
-            worst.append(ca.fmax(ca.norm_2(r[:m_]), ca.norm_2(r[m_:])))
-        reg = g.singularity_measures(xp)[0]
-        kin, pot = g.energy(xp)
-        P, Lm = g.momenta(xp)
+        name = "global_step" if plant == "lean" else f"global_step_{plant}"
         return ca.Function(
-            _content_name("global_step", charts),
+            _content_name(name, charts),
             [x, tau, h],
-            [xp, ints, lam, drift, ca.vertcat(*worst), reg, kin + pot, P, Lm],
+            [xp, ints, lam, drift, *self._state_outputs(g, xp, plant)],
             ["x", "tau", "h"],
             ["x_next", "ints", "lambda", "drift", "residuals", "chart", "energy", "P", "L"],
         )
+
+    @staticmethod
+    def _state_outputs(g: GlobalSystem, x, plant: str = "lean") -> list:
+        """``[residuals (5), chart (4), energy, P (3), L (3)]`` of the SX state ``x``: the
+        largest per-contact norm of each contact residual, the charts' regularity, the
+        energy and the momenta, with the speeds ``S1 nu`` from ``plant``."""
+        L, X = g.layout, g.state_layout
+        q, U = x[X["q"]], x[X["U"]]
+        if plant == "lean":
+            xi = global_plant_function(g)(x, ca.DM.zeros(L.ntau))[2]
+        else:
+            xi = g.S1(q, U) @ x[X["nu"]]
+        worst = []
+        for r in g.residuals_of(q, U, xi)[: len(_RESIDUALS)]:
+            m_ = r.numel() // 2
+            worst.append(ca.fmax(ca.norm_2(r[:m_]), ca.norm_2(r[m_:])))
+        kin, pot = g.energy_of(q, xi)
+        P, Lm = g.momenta_of(q, xi)
+        return [ca.vertcat(*worst), g.singularity_measures(x)[0], kin + pot, P, Lm]
+
+    def _observer(self, charts: tuple[int, ...]) -> ca.Function:
+        """``x -> (residuals (5), chart (4), energy, P (3), L (3))`` (:meth:`_state_outputs`)
+        and ``(x, tau) -> (xdot, lambda)`` of the lean plant, on the virtual machine, for
+        the states around a chart switch (cached per assignment)."""
+        charts = tuple(int(c) for c in charts)
+        if charts not in self._observers:
+            g = self.system_for(charts)
+            s = g.sym
+            F = ca.Function(
+                f"{g.name}_observe", [s.x], self._state_outputs(g, s.x),
+                ["x"], ["residuals", "chart", "energy", "P", "L"],
+            )  # fmt: skip
+            self._observers[charts] = (F, global_plant_function(g))
+        return self._observers[charts]
 
     def _use_compiler(self, steps: int | None = None) -> bool:
         if self.compiled == "auto" and steps is not None:
@@ -530,13 +594,12 @@ class GlobalSimulator:
         g = self.system_for(charts)
         L, LX = g.layout, g.state_layout
         p1, C1, p2, C2 = (np.array(a, float) for a in g.contact_world(x))
-        lam = np.array(g.contact_forces(x, tau)[0], float).ravel()
+        xd, lam, _ = (np.array(a, float).ravel() for a in self._observer(charts)[1](x, tau))
         F = []
         for k, C in ((1, C1), (2, C2)):
             f = lam[L.lam[f"contact{k}"]]
             F.append(C @ f[:3])  # index-ok: a contact's (Fx, Fy, Fz, Mz)
             F.append(f[3:] * C[:, 2])  # index-ok: the normal moment as a world vector
-        xd = np.array(g.xdot(x, tau), float).ravel()
         rates = np.concatenate([xd[LX["q"]], xd[LX["nu"]]])
         # an effector's chart rate changes with its chart: compare its tangent velocity
         for blk in ("U1d", "U3d"):
@@ -606,8 +669,7 @@ class GlobalSimulator:
         x, charts, ev = self.switch(x, charts, 0.0, tau)
         xs[0], chs[0] = x, charts
         events += ev
-        g0 = self.system_for(charts)
-        obs = [self._observe_state(x, g0)]
+        obs = [self._observe_state(x, charts)[0]]
         tol = self.tolerances
         limits = np.array([getattr(tol, name) for name in _RESIDUALS])
         switch_below = np.array(
@@ -619,11 +681,11 @@ class GlobalSimulator:
                                                  and law.path == "compiled"))  # fmt: skip
         k = 0
         while k < n:
-            if chunked and n - k >= CHUNK:
+            if chunked and n - k >= min(CHUNK, CHUNK_TAIL):
                 C = self.chunk(charts, law, n)
                 if C is not None:
                     k, x, charts, done = self._run_chunk(
-                        C, law, k, x, charts, limits, switch_below,
+                        C, law, k, min(CHUNK, n - k), x, charts, limits, switch_below,
                         (xs, taus, chs, lams, drift, obs, ints, events),
                     )  # fmt: skip
                     step = None if done else step
@@ -653,9 +715,7 @@ class GlobalSimulator:
                 if ev:
                     events += ev
                     step = None
-                    g1 = self.system_for(charts)
-                    self._check(x, charts, t + self.dt)
-                    obs.append(self._observe_state(x, g1))
+                    obs.append(self._check(x, charts, t + self.dt))
                 else:
                     self._fast_check(x, g, t + self.dt, res, reg, limits)
                     obs.append((res, float(en[0]), P, Lm))
@@ -669,20 +729,22 @@ class GlobalSimulator:
         return self._result(_rows(xs, L.nx), _rows(taus, L.ntau), np.array(chs), events,
                             _rows(ints, 7), lams, np.array(drift), obs)  # fmt: skip
 
-    def _run_chunk(self, C, law, k, x, charts, limits, switch_below, rec):
-        """One call of the compiled closed loop from step ``k``: the steps up to the first
-        that needs a chart switch (or fails a check) are taken in bulk with vectorised
-        checks; that step is taken as in the step-by-step loop (switch, or the check's
-        error). Returns ``(k, x, charts, switched)``."""
+    def _run_chunk(self, C, law, k, need, x, charts, limits, switch_below, rec):
+        """One call of the compiled closed loop from step ``k`` for the next ``need <=
+        CHUNK`` steps (the run's last chunk computes ``CHUNK`` steps and keeps ``need``,
+        the reference held at its last time for the rest): the steps up to the first that
+        needs a chart switch (or fails a check) are taken in bulk with vectorised checks;
+        that step is taken as in the step-by-step loop (switch, or the check's error).
+        Returns ``(k, x, charts, switched)``."""
         xs, taus, chs, lams, drift, obs, ints, events = rec
         g = self.system_for(charts)
         L, dt, K = g.layout, self.dt, CHUNK
         b_in, b_out = C.in_np, C.out_np
         b_in[0][:] = x
         if law is not None:
-            yd, yd1, yd2 = (np.empty((K, n)) for n in (b_in[1].size // K, L.nnu, L.nnu))
-            for i in range(K):
-                yd[i], yd1[i], yd2[i] = law.reference_inputs((k + i) * dt)
+            ts = np.arange(k, k + K) * dt
+            ts[need:] = ts[need - 1]  # past the run's end: computed, not kept
+            yd, yd1, yd2 = law.reference_chunk(ts)
             b_in[1][:], b_in[2][:], b_in[3][:] = yd.ravel(), yd1.ravel(), yd2.ravel()
             b_in[4][:] = np.tile(law.params, K)
         b_in[-1][:] = dt
@@ -690,6 +752,9 @@ class GlobalSimulator:
         X, I, LAM, DR, RES, REG, EN, P, LM, TAU, OK = (
             a.reshape(K, -1).copy() for a in b_out
         )  # copies: the next call overwrites the buffers
+        X, I, LAM, DR, RES, REG, EN, P, LM, TAU, OK = (
+            a[:need] for a in (X, I, LAM, DR, RES, REG, EN, P, LM, TAU, OK)
+        )
         good = (
             np.isfinite(X).all(axis=1)
             & np.isfinite(TAU).all(axis=1)
@@ -698,7 +763,7 @@ class GlobalSimulator:
             & (limits >= RES).all(axis=1)
             & self._plates_ok(X, g)
         )
-        m = K if good.all() else int(np.argmin(good))  # steps taken in bulk
+        m = need if good.all() else int(np.argmin(good))  # steps taken in bulk
         if m:
             xs.append(X[:m])  # blocks of rows: stacked once at the end
             taus.append(TAU[:m])
@@ -709,8 +774,8 @@ class GlobalSimulator:
             ints.append(_last(ints) + np.cumsum(I[:m], axis=0))
             if law is not None and law.squeeze == "cone":
                 law.cone_failures.extend(float((k + i) * dt) for i in range(m) if not OK[i, 0])
-        if m == K:
-            return k + K, X[K - 1].copy(), charts, False
+        if m == need:
+            return k + need, X[need - 1].copy(), charts, False
         # step m: as the step-by-step loop takes it
         t, xn, tau = (k + m) * dt, X[m].copy(), TAU[m].copy()
         if law is not None and law.squeeze == "cone" and not OK[m, 0]:
@@ -726,8 +791,7 @@ class GlobalSimulator:
         x, charts2, ev = self.switch(xn, charts, t + dt, tau)
         if ev:
             events += ev
-            self._check(x, charts2, t + dt)
-            obs.append(self._observe_state(x, self.system_for(charts2)))
+            obs.append(self._check(x, charts2, t + dt))
         else:
             self._fast_check(x, g, t + dt, RES[m], REG[m], limits)
             obs.append((RES[m], float(EN[m, 0]), P[m], LM[m]))
@@ -747,17 +811,11 @@ class GlobalSimulator:
             ok &= np.max([a - u, u - b, c - v, v - d], axis=0) <= over
         return ok
 
-    def _observe_state(self, x, g: GlobalSystem) -> tuple:
-        """``(residuals (5), energy, P, L)`` of a state on the virtual machine (the run's
-        first state and the states after a chart switch)."""
-        out = g.residuals(x)
-        res = np.array(
-            [np.linalg.norm(np.array(r, float).reshape(2, -1), axis=1).max()
-             for r in out[: len(_RESIDUALS)]]
-        )  # fmt: skip
-        energy = sum(float(e) for e in g.energy(x))
-        p, a = g.momenta(x)
-        return res, energy, np.array(p, float).ravel(), np.array(a, float).ravel()
+    def _observe_state(self, x, charts) -> tuple:
+        """``((residuals (5), energy, P, L), chart (4))`` of a state on the virtual machine
+        (:meth:`_observer`: the run's first state and the states after a chart switch)."""
+        res, reg, en, p, a = (np.array(v, float).ravel() for v in self._observer(charts)[0](x))
+        return (res, float(en[0]), p, a), reg
 
     def _fast_check(self, x, g: GlobalSystem, t: float, res, reg, limits) -> None:
         """:meth:`_check` on the compiled step's outputs (same messages)."""
@@ -777,27 +835,13 @@ class GlobalSimulator:
             )
         self._check_plates(x, g, t)
 
-    def _check(self, x, charts, t) -> None:
-        g = self.system_for(charts)
-        reg = np.array(g.singularity_measures(x)[0], float).ravel()
-        if reg.min() < CHART_MIN:
-            s = int(np.argmin(reg))
-            raise SimulationError(
-                f"{_NAMES[s]}: its chart's regularity {reg[s]:.3g} < {CHART_MIN:g} at t = "
-                f"{t:.4g} s (a singular chart point the atlas did not avoid: give its "
-                f"surface an atlas that covers it)"
-            )
-        res = g.residuals(x)
-        tol = self.tolerances
-        for name, r in zip(_RESIDUALS, res, strict=False):
-            r = np.array(r, float).reshape(2, -1)
-            worst = float(np.linalg.norm(r, axis=1).max())
-            if worst > getattr(tol, name):
-                raise SimulationError(
-                    f"contact residual {name} = {worst:.3g} > {getattr(tol, name):g} at t = "
-                    f"{t:.4g} s (integration drift: a smaller dt)"
-                )
-        self._check_plates(x, g, t)
+    def _check(self, x, charts, t) -> tuple:
+        """The checks of a state on the virtual machine (:meth:`_observe_state`, then
+        :meth:`_fast_check`); returns its observation ``(residuals, energy, P, L)``."""
+        obs, reg = self._observe_state(x, charts)
+        limits = np.array([getattr(self.tolerances, name) for name in _RESIDUALS])
+        self._fast_check(x, self.system_for(charts), t, obs[0], reg, limits)
+        return obs
 
     def _plate_domains(self, g: GlobalSystem) -> list:
         """``[(k, U block, domain)]`` of the plane effectors with a plate edge (cached:
@@ -934,6 +978,49 @@ class TumbleReference:
         return np.concatenate([np.zeros(3), R2.T @ w, -self.radius * phd * d1,
                                self.radius * phd * d3])  # fmt: skip
 
+    def _nu_many(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(nu (K, 10), R2 (K, 3, 3), phi (K,))``: :meth:`_nu`, the object's attitude of
+        :meth:`poses` and :meth:`phi` at the times ``ts``, vectorised (the same operations,
+        numpy's sines and cosines for :mod:`math`'s)."""
+        w = math.pi / self.period
+        ph = -self.amplitude * np.sin(w * ts)
+        phd = -self.amplitude * w * np.cos(w * ts)
+        Rr = _rots(1, self.pitch_rate * ts)
+        R2 = Rr @ _rots(0, ph) @ np.array(self.R2_0)
+        ez, ex = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+        wo = np.array([0.0, self.pitch_rate, 0.0]) + (Rr @ (phd[:, None] * ex)[:, :, None])[:, :, 0]
+        d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        nu = np.concatenate(
+            [np.zeros((len(ts), 3)), np.einsum("kji,kj->ki", R2, wo),
+             -self.radius * phd[:, None] * d1, self.radius * phd[:, None] * d3], axis=1,
+        )  # fmt: skip
+        return nu, R2, ph
+
+    def many(self, ts) -> GlobalReference:
+        """:meth:`outputs` at the times ``ts`` (K,), each field stacked along a first axis
+        (``X2`` (K, 3), ``R2`` (K, 3, 3), ...): what a chunk of the closed loop samples
+        (:meth:`GlobalTracker.reference_chunk`), the same numbers vectorised."""
+        ts = np.asarray(ts, float).ravel()
+        h = 1e-5
+        nu, R2, ph = self._nu_many(ts)
+        nu_p, nu_m = self._nu_many(ts + h)[0], self._nu_many(ts - h)[0]
+        ez = np.array([0.0, 0.0, 1.0])
+        d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
+        return GlobalReference(
+            X2=np.tile(np.array(self.centre), (ts.size, 1)),
+            R2=R2,
+            U1=np.array(self.U1_0) - self.radius * ph[:, None] * d1,
+            U3=np.array(self.U3_0) + self.radius * ph[:, None] * d3,
+            nu=nu,
+            nud=(nu_p - nu_m) / (2 * h),
+        )
+
+    def __call__(self, t: float) -> GlobalReference:
+        """:meth:`outputs` (a reference for :class:`GlobalTracker`, with :meth:`many`)."""
+        return self.outputs(t)
+
     def outputs(self, t: float) -> GlobalReference:
         """The chart-free outputs of :class:`~casroll.control.global_law.GlobalTracker` along
         the reference at ``t`` (accelerations by a central difference of the rates)."""
@@ -1025,6 +1112,17 @@ def tumble_motion(
         return tau
 
     return x, law, ref
+
+
+def _rots(axis: int, angles) -> np.ndarray:
+    """:func:`_rot` of each angle: (K, 3, 3) (the same numbers)."""
+    a = np.asarray(angles, float).ravel()
+    c, s = np.cos(a), np.sin(a)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.zeros((a.size, 3, 3))
+    R[:, axis, axis] = 1.0
+    R[:, i, i], R[:, i, j], R[:, j, i], R[:, j, j] = c, -s, s, c
+    return R
 
 
 def _rows(parts: list, n: int) -> np.ndarray:
