@@ -35,7 +35,7 @@ from casroll.scenario.config import build_system
 
 from .global_plan import GlobalPlanner, GlobalPlanProblem, axis_angle_matrix, track_plan
 
-__all__ = ["planner_unit_drift", "reorient_summary", "reorient_task"]
+__all__ = ["planner_unit_drift", "reorient_problem", "reorient_summary", "reorient_task"]
 
 log = logging.getLogger(__name__)
 
@@ -114,11 +114,10 @@ def planner_unit_drift(plan, planner: GlobalPlanner) -> float:
     return worst
 
 
-def reorient_task(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
-    """Plan and track ``cfg["task"]``'s reorientation; write the files of the module doc
-    into ``out``; returns the summary."""
-    steps = steps or Steps(enabled=False)
-    out = Path(out)
+def reorient_problem(cfg: dict) -> GlobalPlanProblem:
+    """The reorientation problem of ``cfg`` (``[task]``, ``control.mu``, ``control.fn_min``,
+    ``plan.edge_margin``) for its ball between two plates held by free effectors
+    (:class:`~casroll.base.errors.ConfigError` for another set-up)."""
     t = cfg["task"]
     system = build_system(cfg)
     if (
@@ -131,7 +130,7 @@ def reorient_task(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
             "(model.effector = 'plane') held by free effectors (model.arms = 'free')"
         )
     c = cfg["control"]
-    problem = GlobalPlanProblem(
+    return GlobalPlanProblem(
         system,
         _rotation(cfg),
         mu=c["mu"],
@@ -142,6 +141,15 @@ def reorient_task(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
         intervals_per_roll=int(t["intervals_per_roll"]),
         edge_margin=cfg["plan"]["edge_margin"],
     )
+
+
+def reorient_task(cfg: dict, out: Path, steps: Steps | None = None) -> dict:
+    """Plan and track ``cfg["task"]``'s reorientation; write the files of the module doc
+    into ``out``; returns the summary."""
+    steps = steps or Steps(enabled=False)
+    out = Path(out)
+    t, c = cfg["task"], cfg["control"]
+    problem = reorient_problem(cfg)
     planner = GlobalPlanner(problem, evaluation="auto")
     with steps("reorient: the rolling path and the plan"):
         plan = planner.solve()

@@ -18,6 +18,14 @@ writes the runs (``robustness_<controller>*.npz``), ``robustness_table.md`` and
 ``robustness_summary.json``; a grasp lost by any controller raises :class:`GraspLostError`
 after all of them ran and everything was written (exit 1, marked INCOMPLETE).
 
+``casroll mujoco reorient [PLAN.npz]``: a reorientation by rolling (the global system's
+``reorient_plan.npz`` of ``casroll simulate reorient``, or planned here from ``[task]``)
+tracked by the global law with MuJoCo as the plant and in casroll's global simulator
+(:func:`casroll.mujoco.global_loop.run_reorient`, :func:`reorient_job`); writes
+``reorient_mujoco.npz``, ``reorient_mujoco_contacts.npz``, ``reorient_global.npz``
+(``reorient_plan.npz`` when planned here) and ``reorient_mujoco_summary.json``; a lost
+contact: exit 1 after writing.
+
 ``casroll mujoco three_finger`` and ``casroll mujoco table``: the K-contact tasks of
 :mod:`casroll.scenario.multi_tasks` in MuJoCo's loop and in casroll's
 (:func:`casroll.mujoco.multi.run_multi_task`, :func:`multi_job`), the law reading the
@@ -41,6 +49,8 @@ __all__ = [
     "mujoco_job",
     "multi_job",
     "prepare",
+    "reorient_job",
+    "reorient_lines",
     "robustness_job",
     "summary_lines",
     "track_job",
@@ -63,7 +73,15 @@ PAD_OPTIONS = ("tactile_noise", "latency", "seed")
 PLANT_OPTIONS = ("object_mass_scale", "friction_scale")
 #: The command's tasks: the two paper tasks, the robustness scenario and plan -> track, and
 #: the K-contact tasks (casroll.scenario.multi_tasks: three fingertips, plates on a table).
-TASK_CHOICES = ("centering", "grasp_adaptation", "robustness", "track", "three_finger", "table")
+TASK_CHOICES = (
+    "centering",
+    "grasp_adaptation",
+    "robustness",
+    "track",
+    "three_finger",
+    "table",
+    "reorient",
+)
 #: The K-contact tasks (casroll.mujoco.multi.run_multi_task).
 MULTI_TASK_CHOICES = ("three_finger", "table")
 
@@ -88,13 +106,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(there the controllers read MuJoCo's state with the scenario's noise unless "
         "--estimator), or track PLAN.npz: a saved plan tracked in MuJoCo's loop and on "
         "casroll's plant, as casroll compare tracks it, or three_finger / table: a K-contact "
-        "task (three fingertips; two plates and a table), the law reading MuJoCo's state",
+        "task (three fingertips; two plates and a table), the law reading MuJoCo's state, "
+        "or reorient [PLAN.npz]: a reorientation by rolling (casroll simulate reorient's "
+        "reorient_plan.npz, or planned from [task]) tracked by the global law in MuJoCo",
     )
     p.add_argument(
         "plan",
         nargs="?",
         metavar="PLAN.npz",
-        help="with track: a plan written by 'casroll plan' for the configured model",
+        help="with track: a plan written by 'casroll plan' for the configured model; with "
+        "reorient (optional): a reorient_plan.npz of 'casroll simulate reorient'",
     )
     p.add_argument(
         "--allow-model-mismatch",
@@ -144,6 +165,8 @@ def prepare(args: argparse.Namespace, cfg: dict):
             "casroll mujoco track needs the plan to track: casroll mujoco track PLAN.npz "
             "(a plan written by casroll plan)"
         )
+    if args.task == "reorient":
+        return _prepare_reorient(args, cfg)
     if args.task != "track" and plan is not None:
         raise ConfigError(
             f"casroll mujoco {args.task} takes no plan ({plan}); to track a plan use "
@@ -229,6 +252,148 @@ def _prepare_multi(args: argparse.Namespace, cfg: dict) -> dict:
             f"(1/mujoco.control_rate = {period:g} s)"
         )
     return {"multi": args.task, "T": float(T), "settings": settings, "skip": m["skip"]}
+
+
+def _prepare_reorient(args: argparse.Namespace, cfg: dict) -> dict:
+    """``casroll mujoco reorient [PLAN.npz]``: the plan (loaded and checked against the
+    configured ball and plates, or None: planned by the job from ``[task]``), the plant's
+    error and the control rate from ``[mujoco]`` (bad input: exit 2, nothing written)."""
+    import numpy as np
+
+    from casroll.base.files import InputError
+    from casroll.model.global_system import GlobalSystem
+    from casroll.mujoco.loop import LoopSettings
+    from casroll.mujoco.scene import PlantModel
+    from casroll.scenario.config import ConfigError, check_mujoco_values
+    from ocp.jobs_reorient import reorient_problem
+    from ocp.plan import Plan
+
+    if getattr(args, "allow_model_mismatch", False):
+        raise ConfigError(
+            "casroll mujoco reorient: --allow-model-mismatch is for casroll mujoco track "
+            "PLAN.npz; a reorientation plan must be the configured ball's: drop it"
+        )
+    given = [k for k in OPTIONS if getattr(args, k, None) is not None]
+    unused = (["--estimator"] if args.estimator else []) + [
+        f"--{k.replace('_', '-')}" for k in given if k in PAD_OPTIONS
+    ]
+    if unused:
+        raise ConfigError(
+            f"casroll mujoco reorient: {', '.join(unused)} not used: the global law reads the "
+            f"state rebuilt from MuJoCo's bodies (no estimator of the global system yet); "
+            f"drop {', '.join(unused)}"
+        )
+    m = cfg["mujoco"]
+    for k in given:
+        m[k] = getattr(args, k)
+    check_mujoco_values(m)
+    problem = reorient_problem(cfg)  # the configured set-up (ConfigError for another)
+    plan = None
+    if args.plan is not None:
+        where = f"casroll mujoco reorient: {args.plan}"
+        plan = Plan.load(Path(args.plan))  # InputError: not a plan file
+        if not plan.meta.get("global"):
+            raise InputError(
+                f"{where} is a plan of the roll-pitch-yaw system (casroll plan); track it with "
+                f"casroll mujoco track {args.plan}, or give the reorient_plan.npz of casroll "
+                f"simulate reorient"
+            )
+        if not plan.success or not all(
+            np.all(np.isfinite(getattr(plan, k))) for k in ("X", "Xc", "tau")
+        ):
+            raise InputError(f"{where} did not converge or holds non-finite values: plan again")
+        from casroll.model.atlas import atlas_for
+
+        chart = int(plan.meta.get("chart", 0))
+        atlas = atlas_for(problem.system.obj)
+        if not 0 <= chart < len(atlas.charts):
+            raise InputError(f"{where}: the plan's chart {chart} is not one of the ball's atlas")
+        c = atlas.charts[chart]
+        g = GlobalSystem.of(problem.system, obj_charts=(c, c))
+        x0 = plan.X[0]
+        if x0.size != g.layout.nx:
+            raise InputError(
+                f"{where}: its states have {x0.size} entries, the global system's {g.layout.nx}"
+            )
+        res = {k: v for k, v in g.consistency(x0).items() if k != "unit"}
+        worst = max(res, key=res.get)
+        if res[worst] > 1e-8:
+            raise InputError(
+                f"{where} was made for another model: its start is not a consistent state of "
+                f"the configured ball and plates (residual {worst} = {res[worst]:.3g}); plan "
+                f"again for this model (casroll simulate reorient)"
+            )
+    plant = PlantModel(m["object_mass_scale"], m["friction_scale"])
+    settings = LoopSettings(control_rate=m["control_rate"], plant=plant)
+    return {
+        "reorient": True,
+        "plan": plan,
+        "plan_file": None if args.plan is None else str(args.plan),
+        "problem": problem,
+        "settings": settings,
+        "skip": m["skip"],
+    }
+
+
+def reorient_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) -> dict:
+    """``casroll mujoco reorient``: plan (unless a plan was given), then track the plan in
+    MuJoCo's loop and in casroll's global simulator
+    (:func:`casroll.mujoco.global_loop.run_reorient`); write the files (module doc) and
+    ``reorient_mujoco_summary.json``; returns the summary (raises :class:`GraspLostError`
+    after writing when a contact was lost)."""
+    from casroll.mujoco.global_loop import run_reorient
+    from ocp.global_plan import GlobalPlanner
+
+    steps = steps or Steps(enabled=False)
+    out = Path(out)
+    p = prepared
+    plan, files = p["plan"], []
+    if plan is None:
+        with steps("reorient: the rolling path and the plan"):
+            plan = GlobalPlanner(p["problem"], evaluation="auto").solve()
+        files.append(plan.save(out / "reorient_plan.npz").name)
+    with steps(f"reorient: MuJoCo's loop and casroll's global simulator ({plan.T:.3g} s plan)"):
+        tr = run_reorient(
+            plan,
+            p["problem"].system,
+            p["settings"],
+            fn_min=cfg["control"]["fn_min"],
+            cone_margin=cfg["control"]["cone_margin"],
+            skip=p["skip"],
+        )
+    files += [q.name for q in tr.save(out)]
+    summary = dict(tr.summary)
+    summary["plan"]["file"] = p["plan_file"] or "reorient_plan.npz"
+    _write_summary(out, "reorient_mujoco_summary.json", files, summary)
+    for line in reorient_lines(summary):
+        log.info("%s", line)
+    if tr.lost is not None:
+        raise GraspLostError(f"reorient: the grasp was lost: {tr.lost['message']}")
+    return summary
+
+
+def reorient_lines(s: dict) -> list[str]:
+    """A reorientation's MuJoCo summary as a few readable lines for the log."""
+    v, m, g = s["mujoco_vs_global"], s["mujoco"], s["global"]
+    rel = [x for x in v["normal_force_rel"] if x is not None]
+    force = f", normal force max {100 * max(rel):.3g} %" if rel else ""
+    cone = m["least_cone_margin_N"]
+    return [
+        f"reorient {s['plan']['file']}: {s['T']:g} s, the global law reads MuJoCo's state",
+        f"  MuJoCo: attitude error {m['attitude_error_mrad']:.3g} mrad, contacts "
+        f"{m['contact_error_mm'][0]:.3g} / {m['contact_error_mm'][1]:.3g} mm from their "
+        f"targets, least cone margin {'-' if cone is None else f'{cone:+.3g}'} N, "
+        f"{len(m['chart_switches'])} chart switches",
+        f"  global simulator: attitude error {g['attitude_error_mrad']:.3g} mrad, contacts "
+        f"{g['contact_error_mm'][0]:.3g} / {g['contact_error_mm'][1]:.3g} mm, least cone "
+        f"margin {g['least_cone_margin_N']:+.3g} N, {len(g['chart_switches'])} chart switches",
+        f"  MuJoCo vs global: object {v['object_position_mm']:.3g} mm / "
+        f"{v['object_angle_mrad']:.3g} mrad, loci max {max(v['loci_mm']):.3g} mm{force}, "
+        f"slip {' / '.join(f'{d:.3g}' for d in v['slip_distance_mm'])} mm; checks "
+        + ("all met" if v["ok"] else "missed: " + ", ".join(
+            k for k, c in v["checks"].items() if not c["ok"])),
+        f"  {s['cpu_time_s']:.3g} s CPU ({s['wall_time_s']:.3g} s wall) in MuJoCo's loop",
+    ]  # fmt: skip
 
 
 def multi_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) -> dict:
@@ -435,6 +600,8 @@ def mujoco_job(cfg: dict, out: Path, steps: Steps | None = None, prepared=None) 
         return robustness_job(cfg, out, steps, prepared)
     if isinstance(prepared, dict) and "multi" in prepared:
         return multi_job(cfg, out, steps, prepared)
+    if isinstance(prepared, dict) and "reorient" in prepared:
+        return reorient_job(cfg, out, steps, prepared)
     from casroll.mujoco.track import PreparedTrack
 
     if isinstance(prepared, PreparedTrack):

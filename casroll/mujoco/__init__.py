@@ -8,5 +8,6 @@ plant and measures each contact's slip, normal force and loss at every step;
 :mod:`casroll.mujoco.robust` runs the robustness scenario of ``casroll mpc`` (its three
 controllers, model error, a push, noise) with MuJoCo as the true plant;
 :mod:`casroll.mujoco.track` tracks a planner's plan in MuJoCo's loop beside casroll's own
-tracked loop (plan -> track).
+tracked loop (plan -> track); :mod:`casroll.mujoco.global_loop` runs the global
+(quaternion) system's law with MuJoCo as the plant, the reorientations by rolling.
 """
