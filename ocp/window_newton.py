@@ -38,6 +38,7 @@ What is handed over is still decided by the plan check on the returned point.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -48,6 +49,8 @@ import numpy as np
 from casroll.codegen.loader import DirectFunction
 
 __all__ = ["NewtonResult", "WindowNewton"]
+
+log = logging.getLogger("ocp.window_newton")
 
 #: Fraction to the boundary (IPOPT's ``tau_min``): a step keeps this share of every slack.
 TAU = 0.99
@@ -109,7 +112,12 @@ class _Pattern:
     x_diag: np.ndarray  # ... and of the free variables' diagonal
     full: object  # scipy.sparse.csc_matrix, the whole symmetric matrix (the residuals)
     full_src: np.ndarray  # its nonzeros' positions in ``upper``'s
+    src_u: np.ndarray  # each source's nonzero in ``upper``
     solver: object = None  # qdldl.Solver (set by WindowNewton.pattern)
+    #: the compiled assembly, factorisation and refined solves (ocp.kkt_ldl.KKTKernel;
+    #: None: QDLDL and numpy do them)
+    kernel: object = None
+    reg_key: bytes = b""  # the equality rows the kernel's regularisations were set for
 
 
 class WindowNewton:
@@ -130,10 +138,22 @@ class WindowNewton:
         Newton steps at most.
     rows : casadi.Function, optional
         ``(x, p) -> g`` alone (the stop's checks need no Jacobian); default ``jac_g``.
+    kernel : bool
+        Assemble, factorise and solve the KKT systems in the compiled kernel
+        (:class:`~ocp.kkt_ldl.KKTKernel`, on QDLDL's ordering); False, or no C compiler:
+        QDLDL's numeric factorisation and numpy.
     """
 
+    _warned = False  # the missing kernel logged once per process
+
     def __init__(
-        self, derivatives: dict, mu: float, tol: float, max_iter: int = 5, rows=None
+        self,
+        derivatives: dict,
+        mu: float,
+        tol: float,
+        max_iter: int = 5,
+        rows=None,
+        kernel: bool = True,
     ) -> None:
         for name, v in (("mu", mu), ("tol", tol)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -141,6 +161,7 @@ class WindowNewton:
         if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
             raise ValueError(f"WindowNewton: max_iter must be an integer >= 1, got {max_iter!r}")
         self.mu, self.tol, self.max_iter = float(mu), float(tol), int(max_iter)
+        self.kernel = bool(kernel)
         self._fns = {**derivatives, "rows": derivatives["jac_g"] if rows is None else rows}
         jac = derivatives["jac_g"]
         self.n, self.m = jac.size1_in(0), jac.size1_out(0)
@@ -192,7 +213,32 @@ class WindowNewton:
             U.data[pat.x_diag] = 1.0
             U.data[pat.eq_diag] = -1.0
             pat.solver = qdldl.Solver(U, upper=True)
+            if self.kernel:
+                pat.kernel = self._kernel(pat)
         return pat
+
+    def _kernel(self, pat: _Pattern):
+        """The compiled kernel of ``pat`` on QDLDL's ordering, or None (logged once)
+        without a C compiler."""
+        from casroll.codegen.errors import CompilerError
+
+        from .kkt_ldl import KKTKernel, kernel_library
+
+        try:
+            lib = kernel_library()
+        except CompilerError as exc:
+            if not WindowNewton._warned:
+                WindowNewton._warned = True
+                log.warning("the KKT kernel is not compiled (%s): QDLDL factorises", exc)
+            return None
+        nh, nf, nj = pat.hsel.size, pat.free.size, pat.jsel.size
+        hmap = np.full(self._hr.size, -1, dtype=np.int64)
+        hmap[pat.hsel] = pat.src_u[:nh]
+        jmap = np.full(self._jr.size, -1, dtype=np.int64)
+        jmap[pat.jsel] = pat.src_u[nh + nf : nh + nf + nj]
+        sources = (hmap, pat.src_u[nh : nh + nf], jmap, pat.src_u[nh + nf + nj :])
+        perm = np.asarray(pat.solver.factors()[2])
+        return KKTKernel(pat.full, pat.full_src, perm, sources, np.zeros(nf + self.m), lib)
 
     def _build_pattern(self, free_mask: np.ndarray) -> _Pattern:
         import scipy.sparse as sp
@@ -231,7 +277,7 @@ class WindowNewton:
         full = sp.csc_matrix(
             (np.zeros(fr.size), fr, np.searchsorted(fc, np.arange(nk + 1))), shape=(nk, nk)
         )
-        return _Pattern(free, hsel, jsel, scatter, upper, eq_diag, x_diag, full, full_src)
+        return _Pattern(free, hsel, jsel, scatter, upper, eq_diag, x_diag, full, full_src, inv)
 
     # ------------------------------------------------------------------ the iteration
     def solve(self, x0, lam_x0, lam_g0, lbx, ubx, lbg, ubg, p) -> NewtonResult:
@@ -338,10 +384,7 @@ class WindowNewton:
             sig_s = vl / sdl + vu / sdu
             dvec = np.full(m, DELTA_C)
             dvec[ineq] = 1.0 / sig_s
-            src = np.concatenate(
-                [Hf.out_np[0][pat.hsel], sig_x + DELTA_W_MIN, Jnz[pat.jsel], -dvec]
-            )
-            dw = self._factorise(pat, src, nf, eq)
+            dw = self._factorise(pat, Hf.out_np[0], sig_x, Jnz, dvec, eq)
             step = None
 
             c = SimpleNamespace(
@@ -413,11 +456,38 @@ class WindowNewton:
         ad = _max_step(c.slack_d, np.concatenate([dzl, dzu, dvl, dvu]), has)
         return ap, ad, dx, yp, ds, dzl, dzu, dvl, dvu
 
-    def _factorise(self, pat: _Pattern, src, nf: int, eq) -> float | None:
-        """Factorise the KKT matrix of the sources ``src`` with its inertia corrected
-        (``delta_w`` raised until there is one negative pivot per row); the shift used, or
-        None. Keeps the matrix without the regularisations :data:`DELTA_C`,
-        :data:`DELTA_W_MIN` for :meth:`_refined`."""
+    def _factorise(self, pat: _Pattern, H, sig_x, Jnz, dvec, eq) -> float | None:
+        """Factorise the KKT matrix of the Hessian's nonzeros ``H``, the barrier weights
+        ``sig_x``, the Jacobian's nonzeros ``Jnz`` and the rows' ``dvec`` with its inertia
+        corrected (``delta_w`` raised until there is one negative pivot per row); the
+        shift used, or None. Keeps the matrix without the regularisations
+        :data:`DELTA_C`, :data:`DELTA_W_MIN` for :meth:`_refined`."""
+        K = pat.kernel
+        if K is None:
+            src = np.concatenate([H[pat.hsel], sig_x + DELTA_W_MIN, Jnz[pat.jsel], -dvec])
+            return self._factorise_qdldl(pat, src, sig_x.size, eq)
+        key = np.packbits(eq).tobytes()
+        if key != pat.reg_key:  # the regularisations the refinement removes
+            reg = np.zeros(K.n)
+            reg[: sig_x.size] = DELTA_W_MIN
+            reg[sig_x.size :][eq] = -DELTA_C
+            K.set_reg(reg)
+            pat.reg_key = key
+        xd = sig_x + DELTA_W_MIN
+        cd = -dvec
+        dw = 0.0
+        for attempt in range(DELTA_W_TRIES + 1):
+            if attempt:
+                step = DELTA_W0 if attempt == 1 else dw * (DELTA_W_GROWTH - 1.0)
+                dw += step
+                xd = xd + step
+            if K.factorise(H, xd, Jnz, cd) == self.m:  # -1: a zero pivot
+                self._last = K
+                return dw
+        return None
+
+    def _factorise_qdldl(self, pat: _Pattern, src, nf: int, eq) -> float | None:
+        """:meth:`_factorise` by QDLDL on the sources ``src`` (no compiled kernel)."""
         nh = pat.hsel.size
         dw = 0.0
         U = pat.upper
@@ -446,6 +516,8 @@ class WindowNewton:
     def _refined(self, rhs) -> np.ndarray | None:
         """The solution of the last factorised system (without the regularisations) by
         iterative refinement; None if not finite."""
+        if not isinstance(self._last, tuple):  # the compiled kernel
+            return self._last.solve(rhs, REFINE_STEPS, REFINE_TOL)
         solve, K0 = self._last
         sol = solve(rhs)
         scale = max(1.0, float(np.abs(rhs).max()))

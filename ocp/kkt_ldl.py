@@ -1,0 +1,358 @@
+"""The re-plan window's KKT matrix assembled, factorised and solved in one compiled kernel.
+
+:class:`~ocp.window_newton.WindowNewton` factorises a KKT matrix of the same sparsity
+pattern in every step of every re-plan. :class:`KKTKernel` makes everything that does not
+depend on the numbers once -- the fill-reducing ordering (AMD, read from QDLDL's symbolic
+factorisation of the same pattern), the elimination tree, the pattern of every row of the
+factor ``L`` and where each of its entries is stored -- and leaves to a small C library
+(compiled once per machine, cached with the other compiled code) what does:
+
+* the assembly: the Hessian's and the Jacobian's nonzeros, the variables' diagonal and the
+  rows' diagonal written straight into the permuted matrix's nonzeros (each source added
+  in the order of the numpy scatter it replaces: the same values, bitwise);
+* the numeric LDL^T factorisation (no pivoting), row by row along the precomputed row
+  patterns (QDLDL's algorithm without its per-call elimination-tree traversal), with the
+  count of negative pivots (the inertia) made as it goes; a zero or non-finite pivot ends
+  it;
+* solves with iterative refinement against the matrix without the regularisations that
+  make the pivots safe, in the permuted space.
+
+It replaces QDLDL's numeric factorisation, its ``factors()`` read-out of the inertia (a
+scipy matrix built per call), the numpy scatter and the Python refinement loop. Without a
+C compiler :class:`~ocp.window_newton.WindowNewton` keeps QDLDL for all of it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import logging
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from casroll.codegen.compiler import compiler_request, host_id, locked, resolve_compiler
+from casroll.codegen.errors import CompilerError
+from casroll.codegen.paths import cache_root
+
+__all__ = ["KERNEL_FLAGS", "KKTKernel", "kernel_library"]
+
+log = logging.getLogger("ocp.kkt_ldl")
+
+#: Compile flags of the kernel (IEEE arithmetic: no ``-ffast-math``, no FMA contraction).
+KERNEL_FLAGS = "-O3 -march=native -ffp-contract=off -fPIC -shared"
+
+_C = r"""
+#include <math.h>
+#include <string.h>
+
+/* The permuted upper triangle's values from the sources: Ax = 0, then each source added
+   at its position (-1: not in the matrix), in the order H, x-diagonal, J, row diagonal. */
+static void assemble(int nnz, double *Ax, int nh, const double *H, const int *hmap,
+                     int nf, const double *xd, const int *xmap, int nj, const double *J,
+                     const int *jmap, int m, const double *cd, const int *cmap) {
+    int k;
+    memset(Ax, 0, sizeof(double) * (size_t)nnz);
+    for (k = 0; k < nh; k++) if (hmap[k] >= 0) Ax[hmap[k]] += H[k];
+    for (k = 0; k < nf; k++) Ax[xmap[k]] += xd[k];
+    for (k = 0; k < nj; k++) if (jmap[k] >= 0) Ax[jmap[k]] += J[k];
+    for (k = 0; k < m; k++) Ax[cmap[k]] += cd[k];
+}
+
+/* Up-looking LDL^T of the permuted upper CSC matrix (Ap, Ai, Ax) along the row patterns
+   (Rp, Rj: the columns of row k of L, increasing; Rpos: where L(k, j) is stored in L's
+   columns Lp, Li, Lx). Returns the number of negative pivots, or -1 for a zero or
+   non-finite pivot. y: n doubles of work, zero on entry and on exit. */
+static int factor(int n, const int *Ap, const int *Ai, const double *Ax, const int *Lp,
+                  const int *Li, double *Lx, const int *Rp, const int *Rj, const int *Rpos,
+                  double *D, double *Dinv, double *y) {
+    int k, p, t, neg = 0;
+    for (k = 0; k < n; k++) {
+        for (p = Ap[k]; p < Ap[k + 1]; p++) y[Ai[p]] += Ax[p];
+        double d = y[k];
+        y[k] = 0.0;
+        for (t = Rp[k]; t < Rp[k + 1]; t++) {
+            int j = Rj[t], end = Rpos[t];
+            double yj = y[j];
+            y[j] = 0.0;
+            for (p = Lp[j]; p < end; p++) y[Li[p]] -= Lx[p] * yj;
+            double l = yj * Dinv[j];
+            Lx[end] = l;
+            d -= l * yj;
+        }
+        if (!(d != 0.0) || !isfinite(d)) {
+            for (t = Rp[k]; t < Rp[k + 1]; t++) y[Rj[t]] = 0.0;
+            for (t = k + 1; t < n; t++) y[t] = 0.0;
+            return -1;
+        }
+        D[k] = d;
+        Dinv[k] = 1.0 / d;
+        neg += d < 0.0;
+    }
+    return neg;
+}
+
+int kkt_factor(int n, int nnz, const int *Ap, const int *Ai, double *Ax, const int *Lp,
+               const int *Li, double *Lx, const int *Rp, const int *Rj, const int *Rpos,
+               double *D, double *Dinv, double *y, int nh, const double *H,
+               const int *hmap, int nf, const double *xd, const int *xmap, int nj,
+               const double *J, const int *jmap, int m, const double *cd, const int *cmap) {
+    assemble(nnz, Ax, nh, H, hmap, nf, xd, xmap, nj, J, jmap, m, cd, cmap);
+    return factor(n, Ap, Ai, Ax, Lp, Li, Lx, Rp, Rj, Rpos, D, Dinv, y);
+}
+
+/* z = (L D L^T)^-1 z in place. */
+static void ldl_solve(int n, const int *Lp, const int *Li, const double *Lx,
+                      const double *Dinv, double *z) {
+    int j, p;
+    for (j = 0; j < n; j++) {
+        double zj = z[j];
+        for (p = Lp[j]; p < Lp[j + 1]; p++) z[Li[p]] -= Lx[p] * zj;
+    }
+    for (j = 0; j < n; j++) z[j] *= Dinv[j];
+    for (j = n - 1; j >= 0; j--) {
+        double zj = z[j];
+        for (p = Lp[j]; p < Lp[j + 1]; p++) zj -= Lx[p] * z[Li[p]];
+        z[j] = zj;
+    }
+}
+
+/* The solution of (K - diag(reg)) x = b, K the factorised permuted matrix (upper CSC
+   Ap, Ai, Ax, symmetric), by iterative refinement from the factorisation: at most
+   `steps` corrections, until max|residual| <= tol * max(1, max|b|). b and x in the
+   original order (perm: permuted index -> original). Work: w (3 n). Returns 0, or 1 if
+   x is not finite. */
+int kkt_solve(int n, const int *Ap, const int *Ai, const double *Ax, const double *reg,
+              const int *Lp, const int *Li, const double *Lx, const double *Dinv,
+              const int *perm, const double *b, double *x, double *w, int steps,
+              double tol) {
+    double *bp = w, *xp = w + n, *r = w + 2 * n;
+    double scale = 1.0;
+    int i, j, p, s;
+    for (i = 0; i < n; i++) {
+        bp[i] = b[perm[i]];
+        xp[i] = bp[i];
+        if (fabs(bp[i]) > scale) scale = fabs(bp[i]);
+    }
+    ldl_solve(n, Lp, Li, Lx, Dinv, xp);
+    for (s = 0; s < steps; s++) {
+        /* r = bp - (K - diag(reg)) xp */
+        for (i = 0; i < n; i++) r[i] = bp[i] + reg[i] * xp[i];
+        for (j = 0; j < n; j++) {
+            double xj = xp[j], acc = 0.0;
+            for (p = Ap[j]; p < Ap[j + 1]; p++) {
+                int row = Ai[p];
+                double a = Ax[p];
+                r[row] -= a * xj;
+                if (row != j) acc += a * xp[row];
+            }
+            r[j] -= acc;
+        }
+        double big = 0.0;
+        for (i = 0; i < n; i++) if (!(fabs(r[i]) <= big)) big = fabs(r[i]);
+        if (!(big > tol * scale)) break;
+        ldl_solve(n, Lp, Li, Lx, Dinv, r);
+        for (i = 0; i < n; i++) xp[i] += r[i];
+    }
+    int bad = 0;
+    for (i = 0; i < n; i++) {
+        x[perm[i]] = xp[i];
+        bad |= !isfinite(xp[i]);
+    }
+    return bad;
+}
+"""
+
+_loaded: dict[str, ctypes.CDLL] = {}
+
+
+def kernel_library(cc: str | None = None) -> ctypes.CDLL:
+    """The compiled kernel (built once per machine and compiler, cached under the
+    casroll cache's ``kkt`` folder; about a second of compiler). ``CompilerError`` when
+    there is no working C compiler."""
+    key = {
+        "source": hashlib.sha256(_C.encode()).hexdigest(),
+        "flags": KERNEL_FLAGS,
+        "cc": compiler_request(cc),
+        "host": host_id({"kernel": KERNEL_FLAGS}),
+    }
+    tag = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    folder = cache_root() / "kkt"
+    path = folder / f"kkt_ldl_{tag}.so"
+    if str(path) in _loaded:
+        return _loaded[str(path)]
+    folder.mkdir(parents=True, exist_ok=True)
+    with locked(folder):
+        if not path.is_file():
+            _build(path, cc)
+        lib = ctypes.CDLL(str(path))
+    _declare(lib)
+    _loaded[str(path)] = lib
+    return lib
+
+
+def _build(path: Path, cc: str | None) -> None:
+    cmd, _, _ = resolve_compiler(cc)
+    tic = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".kkt-") as tmp:
+        src, out = Path(tmp, "kkt_ldl.c"), Path(tmp, path.name)
+        src.write_text(_C)
+        args = [*cmd, *KERNEL_FLAGS.split(), str(src), "-o", str(out), "-lm"]
+        run = subprocess.run(args, capture_output=True, text=True, check=False, timeout=300)
+        if run.returncode != 0:
+            tail = (run.stderr or run.stdout).strip().splitlines()[-3:]
+            raise CompilerError(f"building the KKT kernel failed: {' '.join(tail)}")
+        os.replace(out, path)
+    log.info("KKT kernel built in %.1f s, cached in %s", time.perf_counter() - tic, path.parent)
+
+
+_I = ctypes.c_int
+_P = ctypes.c_void_p
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    lib.kkt_factor.restype = _I
+    lib.kkt_factor.argtypes = [_I, _I] + [_P] * 12 + [_I, _P, _P, _I, _P, _P, _I, _P, _P]
+    lib.kkt_factor.argtypes += [_I, _P, _P]
+    lib.kkt_solve.restype = _I
+    lib.kkt_solve.argtypes = [_I] + [_P] * 12 + [_I, ctypes.c_double]
+
+
+def _i32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.intc)
+
+
+class KKTKernel:
+    """The factorisation and the solves of one KKT pattern (module docstring).
+
+    Parameters
+    ----------
+    full : scipy.sparse.csc_matrix
+        The whole symmetric pattern (both triangles), its nonzeros numbered by
+        ``full_src`` (the index of each in the upper triangle's nonzeros).
+    full_src : numpy.ndarray
+        As above.
+    perm : numpy.ndarray
+        The fill-reducing ordering (position in the factorised matrix -> original index).
+    sources : tuple of numpy.ndarray
+        The upper triangle's nonzero fed by each source, in the order ``(Hessian
+        nonzeros, free variables' diagonal, Jacobian nonzeros, rows' diagonal)``, ``-1``
+        for a Hessian or Jacobian nonzero not in the matrix.
+    reg : numpy.ndarray
+        Per original index, the regularisation the refinement removes from the diagonal.
+    lib : ctypes.CDLL
+        :func:`kernel_library`.
+    """
+
+    def __init__(self, full, full_src, perm, sources, reg, lib) -> None:
+        import scipy.sparse as sp
+
+        n = full.shape[0]
+        perm = np.asarray(perm, dtype=np.int64)
+        nu = int(np.max(full_src)) + 1
+        # the permuted upper triangle, its nonzeros numbered by the original upper's
+        F = sp.csc_matrix((full_src + 1.0, full.indices, full.indptr), shape=full.shape)
+        T = sp.triu(F[perm][:, perm]).tocsc()
+        T.sort_indices()
+        if T.nnz != nu:
+            raise RuntimeError(f"KKT kernel: {T.nnz} permuted nonzeros, {nu} expected")
+        u_to_ax = np.empty(nu, dtype=np.int64)
+        u_to_ax[np.rint(T.data).astype(np.int64) - 1] = np.arange(nu)
+        self.n, self.nnz = n, nu
+        self.Ap, self.Ai = _i32(T.indptr), _i32(T.indices)
+        self.Ax = np.zeros(nu)
+        self.maps = [
+            _i32(np.where(np.asarray(s) >= 0, u_to_ax[np.maximum(s, 0)], -1)) for s in sources
+        ]
+        self.nh, self.nf, self.nj, self.m = (np.asarray(s).size for s in sources)
+        self.perm = _i32(perm)
+        self.reg = np.ascontiguousarray(np.asarray(reg, float)[perm])
+        self._symbolic()
+        self.D, self.Dinv = np.zeros(n), np.zeros(n)
+        self.y, self.w = np.zeros(n), np.zeros(3 * n)
+        self.lib = lib
+        self._xd, self._cd = np.zeros(self.nf), np.zeros(self.m)
+        self.sol = np.zeros(n)
+
+    def _symbolic(self) -> None:
+        """The elimination tree, the row patterns of ``L`` and its column storage."""
+        n, Ap, Ai = self.n, self.Ap.tolist(), self.Ai.tolist()
+        parent, ancestor = [-1] * n, [-1] * n
+        for k in range(n):
+            for p in range(Ap[k], Ap[k + 1]):
+                i = Ai[p]
+                while i != -1 and i < k:
+                    nxt = ancestor[i]
+                    ancestor[i] = k
+                    if nxt == -1:
+                        parent[i] = k
+                    i = nxt
+        mark = [-1] * n
+        rows: list[list[int]] = []
+        for k in range(n):
+            mark[k] = k
+            pat = []
+            for p in range(Ap[k], Ap[k + 1]):
+                i = Ai[p]
+                while i != -1 and i < k and mark[i] != k:
+                    pat.append(i)
+                    mark[i] = k
+                    i = parent[i]
+            pat.sort()
+            rows.append(pat)
+        counts = np.zeros(n, dtype=np.int64)
+        Rj = np.fromiter((j for pat in rows for j in pat), dtype=np.int64)
+        np.add.at(counts, Rj, 1)
+        Lp = np.concatenate([[0], np.cumsum(counts)])
+        Rp = np.concatenate([[0], np.cumsum([len(pat) for pat in rows])])
+        # entry t of row k goes to the next free place of its column (rows in order)
+        Rpos = np.empty(Rj.size, dtype=np.int64)
+        Li = np.empty(int(Lp[-1]), dtype=np.int64)
+        Rk = np.repeat(np.arange(n), np.diff(Rp))
+        order = np.argsort(Rj, kind="stable")  # by column, rows increasing within one
+        Rpos[order] = np.arange(Rj.size)
+        Li[np.arange(Rj.size)] = Rk[order]
+        self.Lp, self.Li, self.Lx = _i32(Lp), _i32(Li), np.zeros(int(Lp[-1]))
+        self.Rp, self.Rj, self.Rpos = _i32(Rp), _i32(Rj), _i32(Rpos)
+        self.L_nnz = int(Lp[-1])
+
+    def set_reg(self, reg) -> None:
+        """The regularisation (per original index) that :meth:`solve` removes."""
+        self.reg[:] = np.asarray(reg, float)[self.perm]
+
+    def factorise(self, H, xdiag, J, cdiag) -> int:
+        """Assemble from the Hessian's nonzeros ``H``, the free variables' diagonal
+        ``xdiag``, the Jacobian's nonzeros ``J`` and the rows' diagonal ``cdiag`` and
+        factorise: the number of negative pivots, or -1 (a zero or non-finite pivot)."""
+        np.copyto(self._xd, xdiag)
+        np.copyto(self._cd, cdiag)
+        H, J = np.ascontiguousarray(H, float), np.ascontiguousarray(J, float)
+        hm, xm, jm, cm = self.maps
+        d = _ptr
+        return self.lib.kkt_factor(
+            self.n, self.nnz, d(self.Ap), d(self.Ai), d(self.Ax), d(self.Lp), d(self.Li),
+            d(self.Lx), d(self.Rp), d(self.Rj), d(self.Rpos), d(self.D), d(self.Dinv),
+            d(self.y), self.nh, d(H), d(hm), self.nf, d(self._xd), d(xm), self.nj, d(J),
+            d(jm), self.m, d(self._cd), d(cm),
+        )  # fmt: skip
+
+    def solve(self, rhs, steps: int, tol: float) -> np.ndarray | None:
+        """The refined solution of the last factorised matrix without ``reg`` (a new
+        array), or None if it is not finite."""
+        rhs = np.ascontiguousarray(rhs, float)
+        x = np.empty(self.n)
+        d = _ptr
+        bad = self.lib.kkt_solve(
+            self.n, d(self.Ap), d(self.Ai), d(self.Ax), d(self.reg), d(self.Lp), d(self.Li),
+            d(self.Lx), d(self.Dinv), d(self.perm), d(rhs), d(x), d(self.w), steps, tol,
+        )  # fmt: skip
+        return None if bad else x
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
