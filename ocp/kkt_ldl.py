@@ -66,11 +66,12 @@ static void assemble(int nnz, double *Ax, int nh, const double *H, const int *hm
 
 /* Up-looking LDL^T of the permuted upper CSC matrix (Ap, Ai, Ax) along the row patterns
    (Rp, Rj: the columns of row k of L, increasing; Rpos: where L(k, j) is stored in L's
-   columns Lp, Li, Lx). Returns the number of negative pivots, or -1 for a zero or
-   non-finite pivot. y: n doubles of work, zero on entry and on exit. */
+   columns Lp, Li, Lx). Returns the number of negative pivots; -1 for a zero or
+   non-finite pivot; -2 as soon as there are more than max_neg negative pivots (the
+   inertia is wrong whatever follows). y: n doubles of work, zero on entry and on exit. */
 static int factor(int n, const int *Ap, const int *Ai, const double *Ax, const int *Lp,
                   const int *Li, double *Lx, const int *Rp, const int *Rj, const int *Rpos,
-                  double *D, double *Dinv, double *y) {
+                  double *D, double *Dinv, double *y, int max_neg) {
     int k, p, t, neg = 0;
     for (k = 0; k < n; k++) {
         for (p = Ap[k]; p < Ap[k + 1]; p++) y[Ai[p]] += Ax[p];
@@ -85,14 +86,12 @@ static int factor(int n, const int *Ap, const int *Ai, const double *Ax, const i
             Lx[end] = l;
             d -= l * yj;
         }
-        if (!(d != 0.0) || !isfinite(d)) {
-            for (t = Rp[k]; t < Rp[k + 1]; t++) y[Rj[t]] = 0.0;
-            for (t = k + 1; t < n; t++) y[t] = 0.0;
-            return -1;
-        }
+        /* y is zero again here: every entry of row k's pattern was read and cleared */
+        if (!(d != 0.0) || !isfinite(d)) return -1;
         D[k] = d;
         Dinv[k] = 1.0 / d;
         neg += d < 0.0;
+        if (neg > max_neg) return -2;
     }
     return neg;
 }
@@ -101,9 +100,10 @@ int kkt_factor(int n, int nnz, const int *Ap, const int *Ai, double *Ax, const i
                const int *Li, double *Lx, const int *Rp, const int *Rj, const int *Rpos,
                double *D, double *Dinv, double *y, int nh, const double *H,
                const int *hmap, int nf, const double *xd, const int *xmap, int nj,
-               const double *J, const int *jmap, int m, const double *cd, const int *cmap) {
+               const double *J, const int *jmap, int m, const double *cd, const int *cmap,
+               int max_neg) {
     assemble(nnz, Ax, nh, H, hmap, nf, xd, xmap, nj, J, jmap, m, cd, cmap);
-    return factor(n, Ap, Ai, Ax, Lp, Li, Lx, Rp, Rj, Rpos, D, Dinv, y);
+    return factor(n, Ap, Ai, Ax, Lp, Li, Lx, Rp, Rj, Rpos, D, Dinv, y, max_neg);
 }
 
 /* z = (L D L^T)^-1 z in place. */
@@ -218,7 +218,7 @@ _P = ctypes.c_void_p
 def _declare(lib: ctypes.CDLL) -> None:
     lib.kkt_factor.restype = _I
     lib.kkt_factor.argtypes = [_I, _I] + [_P] * 12 + [_I, _P, _P, _I, _P, _P, _I, _P, _P]
-    lib.kkt_factor.argtypes += [_I, _P, _P]
+    lib.kkt_factor.argtypes += [_I, _P, _P, _I]
     lib.kkt_solve.restype = _I
     lib.kkt_solve.argtypes = [_I] + [_P] * 12 + [_I, ctypes.c_double]
 
@@ -277,7 +277,20 @@ class KKTKernel:
         self.y, self.w = np.zeros(n), np.zeros(3 * n)
         self.lib = lib
         self._xd, self._cd = np.zeros(self.nf), np.zeros(self.m)
-        self.sol = np.zeros(n)
+        # the fixed buffers' addresses, once (``ndarray.ctypes`` costs microseconds a call)
+        d = _ptr
+        hm, xm, jm, cm = self.maps
+        self._f_head = (
+            n, nu, d(self.Ap), d(self.Ai), d(self.Ax), d(self.Lp), d(self.Li), d(self.Lx),
+            d(self.Rp), d(self.Rj), d(self.Rpos), d(self.D), d(self.Dinv), d(self.y), self.nh,
+        )  # fmt: skip
+        self._f_mid = (d(hm), self.nf, d(self._xd), d(xm), self.nj)
+        self._f_tail = (d(jm), self.m, d(self._cd), d(cm))
+        self._s_head = (
+            n, d(self.Ap), d(self.Ai), d(self.Ax), d(self.reg), d(self.Lp), d(self.Li),
+            d(self.Lx), d(self.Dinv), d(self.perm),
+        )  # fmt: skip
+        self._w = d(self.w)
 
     def _symbolic(self) -> None:
         """The elimination tree, the row patterns of ``L`` and its column storage."""
@@ -325,32 +338,25 @@ class KKTKernel:
         """The regularisation (per original index) that :meth:`solve` removes."""
         self.reg[:] = np.asarray(reg, float)[self.perm]
 
-    def factorise(self, H, xdiag, J, cdiag) -> int:
+    def factorise(self, H, xdiag, J, cdiag, max_neg: int | None = None) -> int:
         """Assemble from the Hessian's nonzeros ``H``, the free variables' diagonal
         ``xdiag``, the Jacobian's nonzeros ``J`` and the rows' diagonal ``cdiag`` and
-        factorise: the number of negative pivots, or -1 (a zero or non-finite pivot)."""
+        factorise: the number of negative pivots; -1 for a zero or non-finite pivot; -2
+        once there are more than ``max_neg`` negative pivots (default: no limit)."""
         np.copyto(self._xd, xdiag)
         np.copyto(self._cd, cdiag)
         H, J = np.ascontiguousarray(H, float), np.ascontiguousarray(J, float)
-        hm, xm, jm, cm = self.maps
-        d = _ptr
+        lim = self.n if max_neg is None else int(max_neg)
         return self.lib.kkt_factor(
-            self.n, self.nnz, d(self.Ap), d(self.Ai), d(self.Ax), d(self.Lp), d(self.Li),
-            d(self.Lx), d(self.Rp), d(self.Rj), d(self.Rpos), d(self.D), d(self.Dinv),
-            d(self.y), self.nh, d(H), d(hm), self.nf, d(self._xd), d(xm), self.nj, d(J),
-            d(jm), self.m, d(self._cd), d(cm),
-        )  # fmt: skip
+            *self._f_head, H.ctypes.data, *self._f_mid, J.ctypes.data, *self._f_tail, lim
+        )
 
     def solve(self, rhs, steps: int, tol: float) -> np.ndarray | None:
         """The refined solution of the last factorised matrix without ``reg`` (a new
         array), or None if it is not finite."""
         rhs = np.ascontiguousarray(rhs, float)
         x = np.empty(self.n)
-        d = _ptr
-        bad = self.lib.kkt_solve(
-            self.n, d(self.Ap), d(self.Ai), d(self.Ax), d(self.reg), d(self.Lp), d(self.Li),
-            d(self.Lx), d(self.Dinv), d(self.perm), d(rhs), d(x), d(self.w), steps, tol,
-        )  # fmt: skip
+        bad = self.lib.kkt_solve(*self._s_head, rhs.ctypes.data, x.ctypes.data, self._w, steps, tol)
         return None if bad else x
 
 

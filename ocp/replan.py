@@ -213,10 +213,12 @@ class ReplanStats:
             "replan_ms_median": float(np.median(s)),  # IPOPT alone, wall clock
             "replan_ms_max": float(np.max(s)),
             "replan_all_in_ms_median": float(np.median(a)),
+            "replan_all_in_ms_p90": float(np.percentile(a, 90)),
             "replan_all_in_ms_max": float(np.max(a)),
             "replan_cpu_ms_median": float(np.median(sc)),  # IPOPT alone, CPU time
             "replan_cpu_ms_max": float(np.max(sc)),
             "replan_all_in_cpu_ms_median": float(np.median(ac)),
+            "replan_all_in_cpu_ms_p90": float(np.percentile(ac, 90)),
             "replan_all_in_cpu_ms_max": float(np.max(ac)),
             "replan_iterations_median": float(np.median(self.iterations))
             if self.iterations

@@ -481,7 +481,8 @@ class WindowNewton:
                 step = DELTA_W0 if attempt == 1 else dw * (DELTA_W_GROWTH - 1.0)
                 dw += step
                 xd = xd + step
-            if K.factorise(H, xd, Jnz, cd) == self.m:  # -1: a zero pivot
+            # -1: a zero pivot; -2: more negative pivots than rows (ended early)
+            if K.factorise(H, xd, Jnz, cd, self.m) == self.m:
                 self._last = K
                 return dw
         return None

@@ -4,7 +4,8 @@ A small NLP's KKT pattern as :class:`~ocp.window_newton.WindowNewton` builds it 
 variable, equality and inequality rows), filled with random values: the kernel's
 assembly equals the numpy scatter it replaces (bitwise), its count of negative pivots is
 the count of negative eigenvalues of the dense matrix (numpy's ``eigvalsh``), its solve
-is numpy's dense solve, its refinement removes the regularisation it is told of, a zero
+is numpy's dense solve (also after an early end at a limit on the negative pivots),
+its refinement removes the regularisation it is told of, a zero
 pivot is reported; and a Newton solve through the kernel equals the one through QDLDL.
 """
 
@@ -78,6 +79,9 @@ def test_assembly_inertia_and_solve_against_dense(pattern):
         # the permuted nonzeros are the scatter's values, bitwise
         assert np.array_equal(np.sort(K.Ax), np.sort(U.data))
         assert neg == int(np.sum(np.linalg.eigvalsh(Kd) < 0))
+        # the early end once the negative pivots exceed a limit, the count at the limit
+        assert K.factorise(H, xd, J, cd, neg - 1) == -2
+        assert K.factorise(H, xd, J, cd, neg) == neg
         b = rng.normal(size=Kd.shape[0])
         x = K.solve(b, 0, 1e-12)
         ref = np.linalg.solve(Kd, b)
