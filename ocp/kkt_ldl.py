@@ -96,13 +96,108 @@ static int factor(int n, const int *Ap, const int *Ai, const double *Ax, const i
     return neg;
 }
 
+/* The supernodal form (sn != NULL): the columns of L in supernodes (consecutive columns
+   with one row structure), each a dense column-major panel of X (its rows: the block's
+   own columns, then the rows below); left-looking, the updates from earlier supernodes
+   as dense column operations scattered through precomputed local row indices. sn packs
+   the symbolic data: a header of offsets into sn itself (KKTKernel._supernodes). */
+typedef struct {
+    int ns;
+    const int *c0, *sz, *nr, *off, *sptr, *pT, *pa, *prel, *rel, *pmap, *srow, *sroff, *pb;
+} sn_t;
+
+static sn_t sn_unpack(const int *h) {
+    sn_t S;
+    S.ns = h[0];
+    S.c0 = h + h[2]; S.sz = h + h[3]; S.nr = h + h[4]; S.off = h + h[5];
+    S.sptr = h + h[6]; S.pT = h + h[7]; S.pa = h + h[8]; S.pb = h + h[9];
+    S.prel = h + h[10]; S.rel = h + h[11]; S.pmap = h + h[12]; S.srow = h + h[13];
+    S.sroff = h + h[14];
+    return S;
+}
+
+static int sn_numeric(const sn_t *S, int nA, const double *Ax, double *X, int nX, double *D,
+                      double *Dinv, double *tmp, int max_neg) {
+    int p, s, q, i, j, t, neg = 0;
+    memset(X, 0, sizeof(double) * (size_t)nX);
+    for (p = 0; p < nA; p++) X[S->pmap[p]] += Ax[p];
+    for (s = 0; s < S->ns; s++) {
+        int c0 = S->c0[s], w = S->sz[s], nr = S->nr[s];
+        double *F = X + S->off[s];
+        for (q = S->sptr[s]; q < S->sptr[s + 1]; q++) {
+            int T = S->pT[q], a = S->pa[q], m2 = S->pb[q] - a;
+            const double *LT = X + S->off[T];
+            int wT = S->sz[T], nrT = S->nr[T], cT = S->c0[T], m1 = nrT - a;
+            const int *rl = S->rel + S->prel[q];
+            for (j = 0; j < m2; j++) {
+                for (i = j; i < m1; i++) tmp[i] = 0.0;
+                for (t = 0; t < wT; t++) {
+                    const double *Lt = LT + (size_t)t * nrT + a;
+                    double f = Lt[j] * D[cT + t];
+                    for (i = j; i < m1; i++) tmp[i] += Lt[i] * f;
+                }
+                double *Fc = F + (size_t)rl[j] * nr;
+                for (i = j; i < m1; i++) Fc[rl[i]] -= tmp[i];
+            }
+        }
+        for (j = 0; j < w; j++) {
+            double *Fj = F + (size_t)j * nr;
+            for (t = 0; t < j; t++) {
+                const double *Ft = F + (size_t)t * nr;
+                double f = Ft[j] * D[c0 + t];
+                for (i = j; i < nr; i++) Fj[i] -= Ft[i] * f;
+            }
+            double d = Fj[j];
+            if (!(d != 0.0) || !isfinite(d)) return -1;
+            D[c0 + j] = d;
+            Dinv[c0 + j] = 1.0 / d;
+            neg += d < 0.0;
+            if (neg > max_neg) return -2;
+            for (i = j + 1; i < nr; i++) Fj[i] *= Dinv[c0 + j];
+        }
+    }
+    return neg;
+}
+
+static void sn_solve(const sn_t *S, const double *X, const double *Dinv, int n, double *z) {
+    int s, i, j;
+    for (s = 0; s < S->ns; s++) {
+        int c0 = S->c0[s], w = S->sz[s], nr = S->nr[s];
+        const double *L = X + S->off[s];
+        const int *rows = S->srow + S->sroff[s];
+        for (j = 0; j < w; j++) {
+            const double *Lj = L + (size_t)j * nr;
+            double zj = z[c0 + j];
+            for (i = j + 1; i < w; i++) z[c0 + i] -= Lj[i] * zj; /* the block's own rows */
+            for (i = w; i < nr; i++) z[rows[i]] -= Lj[i] * zj;
+        }
+    }
+    for (i = 0; i < n; i++) z[i] *= Dinv[i];
+    for (s = S->ns - 1; s >= 0; s--) {
+        int c0 = S->c0[s], w = S->sz[s], nr = S->nr[s];
+        const double *L = X + S->off[s];
+        const int *rows = S->srow + S->sroff[s];
+        for (j = w - 1; j >= 0; j--) {
+            const double *Lj = L + (size_t)j * nr;
+            double acc = z[c0 + j];
+            for (i = j + 1; i < w; i++) acc -= Lj[i] * z[c0 + i];
+            for (i = w; i < nr; i++) acc -= Lj[i] * z[rows[i]];
+            z[c0 + j] = acc;
+        }
+    }
+}
+
 int kkt_factor(int n, int nnz, const int *Ap, const int *Ai, double *Ax, const int *Lp,
                const int *Li, double *Lx, const int *Rp, const int *Rj, const int *Rpos,
                double *D, double *Dinv, double *y, int nh, const double *H,
                const int *hmap, int nf, const double *xd, const int *xmap, int nj,
                const double *J, const int *jmap, int m, const double *cd, const int *cmap,
-               int max_neg) {
+               int max_neg, const int *sn, double *X, int nX) {
     assemble(nnz, Ax, nh, H, hmap, nf, xd, xmap, nj, J, jmap, m, cd, cmap);
+    if (sn) {
+        sn_t S = sn_unpack(sn);
+        return sn_numeric(&S, nnz, Ax, X, nX, D, Dinv, y, max_neg);
+    }
     return factor(n, Ap, Ai, Ax, Lp, Li, Lx, Rp, Rj, Rpos, D, Dinv, y, max_neg);
 }
 
@@ -130,8 +225,10 @@ static void ldl_solve(int n, const int *Lp, const int *Li, const double *Lx,
 int kkt_solve(int n, const int *Ap, const int *Ai, const double *Ax, const double *reg,
               const int *Lp, const int *Li, const double *Lx, const double *Dinv,
               const int *perm, const double *b, double *x, double *w, int steps,
-              double tol) {
+              double tol, const int *sn, const double *X) {
     double *bp = w, *xp = w + n, *r = w + 2 * n;
+    sn_t S;
+    if (sn) S = sn_unpack(sn);
     double scale = 1.0;
     int i, j, p, s;
     for (i = 0; i < n; i++) {
@@ -139,7 +236,8 @@ int kkt_solve(int n, const int *Ap, const int *Ai, const double *Ax, const doubl
         xp[i] = bp[i];
         if (fabs(bp[i]) > scale) scale = fabs(bp[i]);
     }
-    ldl_solve(n, Lp, Li, Lx, Dinv, xp);
+    if (sn) sn_solve(&S, X, Dinv, n, xp);
+    else ldl_solve(n, Lp, Li, Lx, Dinv, xp);
     for (s = 0; s < steps; s++) {
         /* r = bp - (K - diag(reg)) xp */
         for (i = 0; i < n; i++) r[i] = bp[i] + reg[i] * xp[i];
@@ -156,7 +254,8 @@ int kkt_solve(int n, const int *Ap, const int *Ai, const double *Ax, const doubl
         double big = 0.0;
         for (i = 0; i < n; i++) if (!(fabs(r[i]) <= big)) big = fabs(r[i]);
         if (!(big > tol * scale)) break;
-        ldl_solve(n, Lp, Li, Lx, Dinv, r);
+        if (sn) sn_solve(&S, X, Dinv, n, r);
+        else ldl_solve(n, Lp, Li, Lx, Dinv, r);
         for (i = 0; i < n; i++) xp[i] += r[i];
     }
     int bad = 0;
@@ -218,9 +317,9 @@ _P = ctypes.c_void_p
 def _declare(lib: ctypes.CDLL) -> None:
     lib.kkt_factor.restype = _I
     lib.kkt_factor.argtypes = [_I, _I] + [_P] * 12 + [_I, _P, _P, _I, _P, _P, _I, _P, _P]
-    lib.kkt_factor.argtypes += [_I, _P, _P, _I]
+    lib.kkt_factor.argtypes += [_I, _P, _P, _I, _P, _P, _I]
     lib.kkt_solve.restype = _I
-    lib.kkt_solve.argtypes = [_I] + [_P] * 12 + [_I, ctypes.c_double]
+    lib.kkt_solve.argtypes = [_I] + [_P] * 12 + [_I, ctypes.c_double, _P, _P]
 
 
 def _i32(a) -> np.ndarray:
@@ -247,9 +346,12 @@ class KKTKernel:
         Per original index, the regularisation the refinement removes from the diagonal.
     lib : ctypes.CDLL
         :func:`kernel_library`.
+    supernodal : bool
+        The supernodal factorisation and solves (dense panels of consecutive columns
+        with one row structure); False: row by row (the scalar up-looking form).
     """
 
-    def __init__(self, full, full_src, perm, sources, reg, lib) -> None:
+    def __init__(self, full, full_src, perm, sources, reg, lib, supernodal: bool = True) -> None:
         import scipy.sparse as sp
 
         n = full.shape[0]
@@ -273,8 +375,12 @@ class KKTKernel:
         self.perm = _i32(perm)
         self.reg = np.ascontiguousarray(np.asarray(reg, float)[perm])
         self._symbolic()
+        self.supernodal = bool(supernodal)
+        self._sn, self.X = self._supernodes() if self.supernodal else (None, np.zeros(1))
         self.D, self.Dinv = np.zeros(n), np.zeros(n)
         self.y, self.w = np.zeros(n), np.zeros(3 * n)
+        if self.supernodal:
+            self.y = np.zeros(max(n, self._sn_max_rows))
         self.lib = lib
         self._xd, self._cd = np.zeros(self.nf), np.zeros(self.m)
         # the fixed buffers' addresses, once (``ndarray.ctypes`` costs microseconds a call)
@@ -285,12 +391,15 @@ class KKTKernel:
             d(self.Rp), d(self.Rj), d(self.Rpos), d(self.D), d(self.Dinv), d(self.y), self.nh,
         )  # fmt: skip
         self._f_mid = (d(hm), self.nf, d(self._xd), d(xm), self.nj)
+        sn = d(self._sn) if self._sn is not None else None
         self._f_tail = (d(jm), self.m, d(self._cd), d(cm))
+        self._f_sn = (sn, d(self.X), int(self.X.size))
         self._s_head = (
             n, d(self.Ap), d(self.Ai), d(self.Ax), d(self.reg), d(self.Lp), d(self.Li),
             d(self.Lx), d(self.Dinv), d(self.perm),
         )  # fmt: skip
         self._w = d(self.w)
+        self._s_sn = (sn, d(self.X))
 
     def _symbolic(self) -> None:
         """The elimination tree, the row patterns of ``L`` and its column storage."""
@@ -334,6 +443,70 @@ class KKTKernel:
         self.Rp, self.Rj, self.Rpos = _i32(Rp), _i32(Rj), _i32(Rpos)
         self.L_nnz = int(Lp[-1])
 
+    def _supernodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The supernodes of ``L`` (fundamental: column ``j`` joins ``j + 1`` when its
+        first row below the diagonal is ``j + 1`` and it has one entry more), their
+        panels' places, the map of the matrix's nonzeros into them and, per supernode,
+        the earlier ones that update it with the local rows they reach: packed in one int
+        array for the C (``sn_unpack``), and the panels' storage."""
+        n, Lp, Li = self.n, self.Lp.astype(np.int64), self.Li.astype(np.int64)
+        cnt = np.diff(Lp)
+        nxt = np.where(cnt > 0, Li[np.minimum(Lp[:-1], max(Li.size - 1, 0))], -1)
+        join = np.zeros(n, bool)
+        join[:-1] = (cnt[:-1] > 0) & (nxt[:-1] == np.arange(1, n)) & (cnt[:-1] == cnt[1:] + 1)
+        c0 = np.flatnonzero(np.r_[True, ~join[:-1]])
+        c1 = np.r_[c0[1:], n]
+        sz = c1 - c0
+        ns = c0.size
+        rows = [np.r_[np.arange(a, b), Li[Lp[b - 1] : Lp[b]]] for a, b in zip(c0, c1, strict=True)]
+        nr = np.array([r.size for r in rows], dtype=np.int64)
+        off = np.r_[0, np.cumsum(nr * sz)]
+        sn_of = np.repeat(np.arange(ns), sz)
+        # the permuted upper triangle's entry (i, k), i <= k, is L's (k, i): column i
+        Ap, Ai = self.Ap.astype(np.int64), self.Ai.astype(np.int64)
+        kcol = np.repeat(np.arange(n), np.diff(Ap))
+        pmap = np.empty(Ai.size, dtype=np.int64)
+        for p, (i, k) in enumerate(zip(Ai.tolist(), kcol.tolist(), strict=True)):
+            S = sn_of[i]
+            loc = int(np.searchsorted(rows[S], k))
+            pmap[p] = off[S] + (i - c0[S]) * nr[S] + loc
+        # the updates: supernode T's rows below its block, grouped by the supernode whose
+        # columns they are; each group updates that supernode's panel
+        by_target: list[list[tuple]] = [[] for _ in range(ns)]
+        for T in range(ns):
+            r = rows[T]
+            a = int(sz[T])
+            while a < r.size:
+                S = int(sn_of[r[a]])
+                b = a + int(np.searchsorted(r[a:], c1[S]))
+                rel = np.searchsorted(rows[S], r[a:])
+                if not np.array_equal(rows[S][np.minimum(rel, nr[S] - 1)], r[a:]):
+                    raise RuntimeError("KKT kernel: a supernode's rows outside its target's")
+                by_target[S].append((T, a, b, rel))
+                a = b
+        pairs = [q for lst in by_target for q in lst]
+        sptr = np.r_[0, np.cumsum([len(lst) for lst in by_target])]
+        rel_all = np.concatenate([q[3] for q in pairs]) if pairs else np.zeros(0, np.int64)
+        prel = np.r_[0, np.cumsum([q[3].size for q in pairs])][: len(pairs)]
+        srow = np.concatenate(rows)
+        sroff = np.r_[0, np.cumsum(nr)][:ns]
+        # the C's order (sn_unpack): c0, sz, nr, off, sptr, pT, pa, pb, prel, rel, pmap,
+        # srow, sroff
+        parts = [
+            c0, sz, nr, off[:ns], sptr,
+            np.array([q[0] for q in pairs], dtype=np.int64),
+            np.array([q[1] for q in pairs], dtype=np.int64),
+            np.array([q[2] for q in pairs], dtype=np.int64),
+            prel, rel_all, pmap, srow, sroff,
+        ]  # fmt: skip
+        offsets = np.r_[0, np.cumsum([a.size for a in parts])][: len(parts)] + 15
+        if offsets[-1] + parts[-1].size >= 2**31 or off[-1] >= 2**31:
+            raise RuntimeError("KKT kernel: the supernodal data exceed 32-bit indices")
+        header = np.r_[ns, len(pairs), offsets].astype(np.int64)
+        self._sn_max_rows = int(nr.max()) if ns else 0
+        self.n_supernodes = ns
+        return _i32(np.concatenate([header, *parts])), np.zeros(int(off[-1]))
+
     def set_reg(self, reg) -> None:
         """The regularisation (per original index) that :meth:`solve` removes."""
         self.reg[:] = np.asarray(reg, float)[self.perm]
@@ -348,15 +521,18 @@ class KKTKernel:
         H, J = np.ascontiguousarray(H, float), np.ascontiguousarray(J, float)
         lim = self.n if max_neg is None else int(max_neg)
         return self.lib.kkt_factor(
-            *self._f_head, H.ctypes.data, *self._f_mid, J.ctypes.data, *self._f_tail, lim
-        )
+            *self._f_head, H.ctypes.data, *self._f_mid, J.ctypes.data, *self._f_tail, lim,
+            *self._f_sn,
+        )  # fmt: skip
 
     def solve(self, rhs, steps: int, tol: float) -> np.ndarray | None:
         """The refined solution of the last factorised matrix without ``reg`` (a new
         array), or None if it is not finite."""
         rhs = np.ascontiguousarray(rhs, float)
         x = np.empty(self.n)
-        bad = self.lib.kkt_solve(*self._s_head, rhs.ctypes.data, x.ctypes.data, self._w, steps, tol)
+        bad = self.lib.kkt_solve(
+            *self._s_head, rhs.ctypes.data, x.ctypes.data, self._w, steps, tol, *self._s_sn
+        )
         return None if bad else x
 
 

@@ -217,9 +217,9 @@ class WindowNewton:
                 pat.kernel = self._kernel(pat)
         return pat
 
-    def _kernel(self, pat: _Pattern):
-        """The compiled kernel of ``pat`` on QDLDL's ordering, or None (logged once)
-        without a C compiler."""
+    def _kernel(self, pat: _Pattern, supernodal: bool = True):
+        """The compiled kernel of ``pat`` on QDLDL's ordering (``supernodal``: its
+        factorisation's form), or None (logged once) without a C compiler."""
         from casroll.codegen.errors import CompilerError
 
         from .kkt_ldl import KKTKernel, kernel_library
@@ -238,7 +238,8 @@ class WindowNewton:
         jmap[pat.jsel] = pat.src_u[nh + nf : nh + nf + nj]
         sources = (hmap, pat.src_u[nh : nh + nf], jmap, pat.src_u[nh + nf + nj :])
         perm = np.asarray(pat.solver.factors()[2])
-        return KKTKernel(pat.full, pat.full_src, perm, sources, np.zeros(nf + self.m), lib)
+        reg = np.zeros(nf + self.m)
+        return KKTKernel(pat.full, pat.full_src, perm, sources, reg, lib, supernodal)
 
     def _build_pattern(self, free_mask: np.ndarray) -> _Pattern:
         import scipy.sparse as sp

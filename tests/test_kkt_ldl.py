@@ -1,6 +1,6 @@
 """The compiled KKT kernel (ocp.kkt_ldl.KKTKernel) against dense linear algebra.
 
-A small NLP's KKT pattern as :class:`~ocp.window_newton.WindowNewton` builds it (a fixed
+A small NLP's KKT pattern (with supernodes of several columns) as :class:`~ocp.window_newton.WindowNewton` builds it (a fixed
 variable, equality and inequality rows), filled with random values: the kernel's
 assembly equals the numpy scatter it replaces (bitwise), its count of negative pivots is
 the count of negative eigenvalues of the dense matrix (numpy's ``eigvalsh``), its solve
@@ -48,6 +48,7 @@ def pattern():
     fixed[3] = True
     pat = wn._pattern(~fixed)
     assert pat.kernel is not None, "no compiled kernel (a C compiler is needed)"
+    assert pat.kernel.n_supernodes < pat.kernel.n  # some supernodes hold several columns
     return wn, pat
 
 
@@ -68,9 +69,12 @@ def _dense(wn, pat, H, xd, J, cd) -> np.ndarray:
     return K + np.triu(K, 1).T, U
 
 
-def test_assembly_inertia_and_solve_against_dense(pattern):
+@pytest.mark.parametrize("supernodal", [True, False])
+def test_assembly_inertia_and_solve_against_dense(pattern, supernodal):
+    """Both forms of the factorisation: supernodal (the default) and row by row."""
     wn, pat = pattern
-    K = pat.kernel
+    K = pat.kernel if supernodal else wn._kernel(pat, supernodal=False)
+    assert K.supernodal == supernodal
     rng = np.random.default_rng(7)
     for trial in range(6):  # indefinite Hessian blocks too: the inertia varies
         H, xd, J, cd = _values(wn, pat, rng, scale_h=0.3 + trial)
