@@ -120,3 +120,17 @@ def test_cli_bad_input_exit_2_nothing_written(tmp_path, capsys, extra, words):
     err = capsys.readouterr().err.strip()
     assert words in err and err.count("\n") == 0, err
     assert not out.exists()
+
+
+def test_the_reference_sampled_on_the_control_grid_is_the_reference(loops):
+    from casroll.mujoco.global_loop import _OnGrid
+
+    sim, _, _, _ = loops
+    _, _, ref = tumble_motion(sim, pitch_rate=math.pi / 2)
+    ts = 1e-3 * np.arange(61)
+    grid = _OnGrid(ref, ts)  # sampled at once (TumbleReference.many)
+    assert grid.rows is not None
+    for t in (0.0, 0.017, 0.041, 0.06, 0.0415):  # the last one off the grid: a call
+        a, b = grid(t), ref(t)
+        for f in ("X2", "R2", "U1", "U3", "nu", "nud"):
+            assert np.abs(np.asarray(getattr(a, f)) - np.asarray(getattr(b, f))).max() < 1e-12

@@ -23,10 +23,13 @@ period (:class:`GlobalStateReader`):
 Every control period (1 kHz, zero-order hold) the law's world wrench on each plate
 (``tau = [F1, T1, F3, T3]``: a world force through the plate frame's origin and the world
 torque about it) is applied at the plate's centre of mass as ``(F, T - (R c) x F)``, and
-MuJoCo steps ``period / dt`` times; every MuJoCo step is measured as in the two-contact
-loop (:class:`~casroll.mujoco.loop.ContactLog`, :func:`~casroll.mujoco.loop.log_contact_step`:
-found, normal force, slip and spin speed, penetration, the tangential force). A contact
-MuJoCo stops reporting ends the run (``lost``).
+MuJoCo steps ``period / dt`` times (the law's reference is sampled once for the whole
+control grid when it can be, :meth:`~ocp.global_plan.PlanReference.many`: a plan's
+polynomial per call was three quarters of a period's CPU); every MuJoCo step is measured
+as in the two-contact loop (:class:`~casroll.mujoco.loop.ContactLog`,
+:func:`~casroll.mujoco.loop.log_contact_step`: found, normal force, slip and spin speed,
+penetration, the tangential force). A contact MuJoCo stops reporting ends the run
+(``lost``).
 
 :func:`global_casroll_loop` is casroll's own loop of the same law
 (:class:`~casroll.sim.global_sim.GlobalSimulator`, RK4 at a quarter of the control
@@ -38,6 +41,7 @@ reorientation plan (:mod:`ocp.global_plan`) both ways (``casroll mujoco reorient
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -48,7 +52,7 @@ import numpy as np
 
 from casroll.base.files import save_npz
 from casroll.codegen.loader import DirectFunction
-from casroll.control.global_law import GlobalTracker, rotation_vector
+from casroll.control.global_law import GlobalReference, GlobalTracker, rotation_vector
 from casroll.model.attitude import quat_rotation
 from casroll.model.layout import LAMBDA
 from casroll.mujoco.compare import LoopTargets
@@ -141,6 +145,26 @@ class GlobalStateReader:
         (:meth:`~casroll.sim.global_sim.GlobalSimulator.switch`): ``(x, charts, switches)``."""
         x = self.state(bodies, prev, charts)
         return self.sim.switch(x, charts, t, tau)
+
+
+class _OnGrid:
+    """A reference sampled once at the control times ``ts`` (its ``many(ts)`` when it has
+    one, e.g. :meth:`~ocp.global_plan.PlanReference.many`: the plan's polynomial evaluated
+    for all the times at once, the same numbers as a call per time) and served at those
+    times; any other time, or a reference without ``many``, is the reference's own call."""
+
+    def __init__(self, reference, ts: np.ndarray) -> None:
+        self.reference, self.ts = reference, np.asarray(ts, float)
+        many = getattr(reference, "many", None)
+        self.rows = None if many is None else many(self.ts)
+        self.period = float(self.ts[1] - self.ts[0]) if self.ts.size > 1 else 1.0
+
+    def __call__(self, t: float) -> GlobalReference:
+        i = int(round(t / self.period))
+        r = self.rows
+        if r is None or not (0 <= i < self.ts.size and abs(self.ts[i] - t) <= 1e-12):
+            return self.reference(t)
+        return GlobalReference(r.X2[i], r.R2[i], r.U1[i], r.U3[i], r.nu[i], r.nud[i])
 
 
 def _bodies(data, drive: PlantDrive) -> list[tuple]:
@@ -291,6 +315,8 @@ class GlobalMujocoLoop:
         steps = N * max(1, int(round(period / sim.dt)))  # the simulator's steps of this run
         sim.compile_law(tr, steps)  # the law in C for a long run (the simulator's rule)
         ts = period * np.arange(N + 1)
+        tr = copy.copy(tr)  # the same law (bound evaluators, cone_failures): the reference
+        tr.reference = _OnGrid(tr.reference, ts)  # sampled once on the control grid
         n = N + 1
         xs = np.full((n, L.nx), np.nan)
         taus = np.full((n, L.ntau), np.nan)
