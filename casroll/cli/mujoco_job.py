@@ -392,7 +392,9 @@ def reorient_lines(s: dict) -> list[str]:
         f"slip {' / '.join(f'{d:.3g}' for d in v['slip_distance_mm'])} mm; checks "
         + ("all met" if v["ok"] else "missed: " + ", ".join(
             k for k, c in v["checks"].items() if not c["ok"])),
-        f"  {s['cpu_time_s']:.3g} s CPU ({s['wall_time_s']:.3g} s wall) in MuJoCo's loop",
+        f"  {s['cpu_time_s']:.3g} s CPU ({s['wall_time_s']:.3g} s wall) in MuJoCo's loop, "
+        f"{s['global_cpu_time_s']:.3g} s CPU ({s['global_wall_time_s']:.3g} s wall) in the "
+        f"global simulator",
     ]  # fmt: skip
 
 

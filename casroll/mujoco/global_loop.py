@@ -647,7 +647,9 @@ def run_reorient(
         "effector2": U3,
     }
     tr_ref = tracker()
+    tic, cpu0 = time.perf_counter(), time.process_time()
     ref = global_casroll_loop(sim, tr_ref, x0, T, settings.control_rate, charts)
+    ref_wall, ref_cpu = time.perf_counter() - tic, time.process_time() - cpu0
     run = loop.run(x0, T, mu, charts, loci)
     cmp = compare_global(sim, run, ref, skip)
     R_goal = np.asarray(pb["rotation"], float) @ np.asarray(quat_rotation(x0[X["Q2"]]), float)
@@ -702,5 +704,8 @@ def run_reorient(
         "wall_time_s": wall,
         "cpu_time_s": run.meta["cpu_time_s"],
         "real_time_factor": run.meta["T"] / wall if wall > 0 else None,
+        # casroll's global simulator on the same plan (its law's build included if cold)
+        "global_wall_time_s": ref_wall,
+        "global_cpu_time_s": ref_cpu,
     }
     return ReorientMujocoRun(run, ref, cmp, summary)
