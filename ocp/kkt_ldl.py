@@ -220,8 +220,8 @@ static void ldl_solve(int n, const int *Lp, const int *Li, const double *Lx,
 /* The solution of (K - diag(reg)) x = b, K the factorised permuted matrix (upper CSC
    Ap, Ai, Ax, symmetric), by iterative refinement from the factorisation: at most
    `steps` corrections, until max|residual| <= tol * max(1, max|b|). b and x in the
-   original order (perm: permuted index -> original). Work: w (3 n). Returns 0, or 1 if
-   x is not finite. */
+   original order (perm: permuted index -> original). Work: w (3 n). Returns the number
+   of corrections made, or -1 if x is not finite. */
 int kkt_solve(int n, const int *Ap, const int *Ai, const double *Ax, const double *reg,
               const int *Lp, const int *Li, const double *Lx, const double *Dinv,
               const int *perm, const double *b, double *x, double *w, int steps,
@@ -263,7 +263,83 @@ int kkt_solve(int n, const int *Ap, const int *Ai, const double *Ax, const doubl
         x[perm[i]] = xp[i];
         bad |= !isfinite(xp[i]);
     }
-    return bad;
+    return bad ? -1 : s;
+}
+
+/* The interior-point direction's vector algebra around the solve (ocp.window_newton's
+   _direction, the same operations in the same order as its numpy form): the right-hand
+   side for the complementarity targets (mxl, mxu, msl, msu; NULL: the scalar mu), then,
+   from the solution, the slacks' and bound multipliers' steps and the largest primal
+   and dual step lengths within the fraction to the boundary tau. */
+#define TGT(a, i) ((a) ? (a)[i] : mu)
+
+void ipm_rhs(int nf, int ni, int m, const long long *ineq, const unsigned char *hl,
+             const unsigned char *hu, const unsigned char *gl, const unsigned char *gu,
+             const double *gf, const double *g, const double *lbg, const double *s,
+             const double *sig_s, const double *dl, const double *du, const double *sdl,
+             const double *sdu, const double *mxl, const double *mxu, const double *msl,
+             const double *msu, double mu, double *rhs, double *bs) {
+    int i;
+    for (i = 0; i < ni; i++) {
+        double a = gl[i] ? TGT(msl, i) / sdl[i] : 0.0;
+        double b = gu[i] ? TGT(msu, i) / sdu[i] : 0.0;
+        bs[i] = a - b;
+    }
+    for (i = 0; i < nf; i++) {
+        double a = hl[i] ? TGT(mxl, i) / dl[i] : 0.0;
+        double b = hu[i] ? TGT(mxu, i) / du[i] : 0.0;
+        rhs[i] = -((gf[i] - a) + b);
+    }
+    double *r = rhs + nf;
+    for (i = 0; i < m; i++) r[i] = lbg[i] - g[i];
+    for (i = 0; i < ni; i++) {
+        long long k = ineq[i];
+        r[k] = (s[i] - g[k]) + bs[i] / sig_s[i];
+    }
+}
+
+static void least_ratio(double *a, int n, const unsigned char *has, const double *slack,
+                        const double *step, int neg_step, double tau) {
+    int i;
+    for (i = 0; i < n; i++) {
+        double st = neg_step ? -step[i] : step[i];
+        if (has[i] && st < 0.0) {
+            double q = (-tau * slack[i]) / st;
+            if (q < *a) *a = q;
+        }
+    }
+}
+
+void ipm_post(int nf, int ni, const long long *ineq, const unsigned char *hl,
+              const unsigned char *hu, const unsigned char *gl, const unsigned char *gu,
+              const double *sol, const double *bs, const double *sig_s, const double *dl,
+              const double *du, const double *sdl, const double *sdu, const double *zl,
+              const double *zu, const double *vl, const double *vu, const double *mxl,
+              const double *mxu, const double *msl, const double *msu, double mu,
+              double tau, double *ds, double *dzl, double *dzu, double *dvl, double *dvu,
+              double *steps) {
+    int i;
+    const double *dx = sol, *yp = sol + nf;
+    for (i = 0; i < ni; i++) ds[i] = (yp[ineq[i]] + bs[i]) / sig_s[i];
+    for (i = 0; i < nf; i++) {
+        dzl[i] = hl[i] ? (TGT(mxl, i) / dl[i] - zl[i]) - zl[i] / dl[i] * dx[i] : 0.0;
+        dzu[i] = hu[i] ? (TGT(mxu, i) / du[i] - zu[i]) + zu[i] / du[i] * dx[i] : 0.0;
+    }
+    for (i = 0; i < ni; i++) {
+        dvl[i] = gl[i] ? (TGT(msl, i) / sdl[i] - vl[i]) - vl[i] / sdl[i] * ds[i] : 0.0;
+        dvu[i] = gu[i] ? (TGT(msu, i) / sdu[i] - vu[i]) + vu[i] / sdu[i] * ds[i] : 0.0;
+    }
+    double ap = 1.0, ad = 1.0;
+    least_ratio(&ap, nf, hl, dl, dx, 0, tau);
+    least_ratio(&ap, nf, hu, du, dx, 1, tau);
+    least_ratio(&ap, ni, gl, sdl, ds, 0, tau);
+    least_ratio(&ap, ni, gu, sdu, ds, 1, tau);
+    least_ratio(&ad, nf, hl, zl, dzl, 0, tau);
+    least_ratio(&ad, nf, hu, zu, dzu, 0, tau);
+    least_ratio(&ad, ni, gl, vl, dvl, 0, tau);
+    least_ratio(&ad, ni, gu, vu, dvu, 0, tau);
+    steps[0] = ap;
+    steps[1] = ad;
 }
 """
 
@@ -318,6 +394,10 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.kkt_factor.restype = _I
     lib.kkt_factor.argtypes = [_I, _I] + [_P] * 12 + [_I, _P, _P, _I, _P, _P, _I, _P, _P]
     lib.kkt_factor.argtypes += [_I, _P, _P, _I, _P, _P, _I]
+    lib.ipm_rhs.restype = None
+    lib.ipm_rhs.argtypes = [_I, _I, _I] + [_P] * 18 + [ctypes.c_double, _P, _P]
+    lib.ipm_post.restype = None
+    lib.ipm_post.argtypes = [_I, _I] + [_P] * 20 + [ctypes.c_double] * 2 + [_P] * 6
     lib.kkt_solve.restype = _I
     lib.kkt_solve.argtypes = [_I] + [_P] * 12 + [_I, ctypes.c_double, _P, _P]
 
@@ -399,6 +479,8 @@ class KKTKernel:
             d(self.Lx), d(self.Dinv), d(self.perm),
         )  # fmt: skip
         self._w = d(self.w)
+        #: the refinement's corrections in the last :meth:`solve`
+        self.corrections = 0
         self._s_sn = (sn, d(self.X))
 
     def _symbolic(self) -> None:
@@ -533,7 +615,8 @@ class KKTKernel:
         bad = self.lib.kkt_solve(
             *self._s_head, rhs.ctypes.data, x.ctypes.data, self._w, steps, tol, *self._s_sn
         )
-        return None if bad else x
+        self.corrections = bad
+        return None if bad < 0 else x
 
 
 def _ptr(a: np.ndarray) -> int:

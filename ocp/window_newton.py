@@ -391,9 +391,7 @@ class WindowNewton:
             c = SimpleNamespace(
                 gf=gf[free], g=g, lbg=lbg, s=s, ineq=ineq, sig_s=sig_s, nf=nf, m=m,
                 dl=dl, du=du, sdl=sdl, sdu=sdu, zl=zl, zu=zu, vl=vl, vu=vu,
-                hl=hl, hu=hu, gl=gl, gu=gu, has_all=has_all,
-                slack_p=np.concatenate([dl, du, sdl, sdu]),
-                slack_d=np.concatenate([zl, zu, vl, vu]),
+                hl=hl, hu=hu, gl=gl, gu=gu, has_all=has_all, ptrs=None,
             )  # fmt: skip
             if dw is not None:
                 step = self._direction(c, mu, mu, mu, mu)
@@ -432,6 +430,13 @@ class WindowNewton:
         ``(x - l) z_l = mxl``, ``(u - x) z_u = mxu`` and the slacks' ``msl``, ``msu``, with
         its largest primal and dual step lengths: ``(a_p, a_d, dx, y+, ds, dz_l, dz_u, dv_l,
         dv_u)``, or None."""
+        if not isinstance(self._last, tuple):  # the compiled kernel: its vector algebra too
+            return self._direction_kernel(c, self._last, mxl, mxu, msl, msu)
+        return self._direction_numpy(c, mxl, mxu, msl, msu, self._refined)
+
+    @staticmethod
+    def _direction_numpy(c, mxl, mxu, msl, msu, solve):
+        """:meth:`_direction` in numpy, the system solved by ``solve(rhs)``."""
         nf, ineq, sig_s = c.nf, c.ineq, c.sig_s
         hl, hu, gl, gu = c.hl, c.hu, c.gl, c.gu
         dl, du, sdl, sdu = c.dl, c.du, c.sdl, c.sdu
@@ -441,7 +446,7 @@ class WindowNewton:
         r = c.lbg - c.g  # equality rows: lbg == ubg
         r[ineq] = c.s - c.g[ineq] + bs / sig_s
         rhs[nf:] = r
-        sol = self._refined(rhs)
+        sol = solve(rhs)
         if sol is None:
             return None
         dx, yp = sol[:nf], sol[nf:]
@@ -453,9 +458,49 @@ class WindowNewton:
         dvu = np.where(gu, msu / sdu - vu + vu / sdu * ds, 0.0)
         # the largest steps over the four bounds at once (the least of the four ratios)
         has = c.has_all
-        ap = _max_step(c.slack_p, np.concatenate([dx, -dx, ds, -ds]), has)
-        ad = _max_step(c.slack_d, np.concatenate([dzl, dzu, dvl, dvu]), has)
+        slack_p = np.concatenate([dl, du, sdl, sdu])
+        slack_d = np.concatenate([zl, zu, vl, vu])
+        ap = _max_step(slack_p, np.concatenate([dx, -dx, ds, -ds]), has)
+        ad = _max_step(slack_d, np.concatenate([dzl, dzu, dvl, dvu]), has)
         return ap, ad, dx, yp, ds, dzl, dzu, dvl, dvu
+
+    def _direction_kernel(self, c, K, mxl, mxu, msl, msu):
+        """:meth:`_direction` with its vector algebra in the kernel's C (``ipm_rhs``,
+        ``ipm_post``: the numpy form's operations in its order, so the same numbers)."""
+        nf, ni, m = c.nf, c.ineq.size, c.m
+        if c.ptrs is None:  # the step's arrays' addresses, once for its directions
+            arr = [c.ineq, c.hl, c.hu, c.gl, c.gu, c.gf, c.g, c.lbg, c.s, c.sig_s]
+            arr += [c.dl, c.du, c.sdl, c.sdu, c.zl, c.zu, c.vl, c.vu]
+            arr = [np.ascontiguousarray(a) for a in arr]
+            c.keep = arr  # the arrays stay alive while their addresses are used
+            c.ptrs = [a.ctypes.data for a in arr]
+        P = c.ptrs
+        tg = []
+        for t, size in ((mxl, nf), (mxu, nf), (msl, ni), (msu, ni)):
+            if np.ndim(t) == 0:
+                t = None if t == self.mu else np.full(size, float(t))
+            else:
+                t = np.ascontiguousarray(t, float)
+            tg.append(t)
+        tp = [None if t is None else t.ctypes.data for t in tg]
+        rhs, bs = np.empty(nf + m), np.empty(ni)
+        lib = K.lib
+        lib.ipm_rhs(nf, ni, m, *P[:14], *tp, self.mu, rhs.ctypes.data, bs.ctypes.data)
+        sol = K.solve(rhs, REFINE_STEPS, REFINE_TOL)
+        if sol is None:
+            return None
+        out = np.empty(2 * nf + 3 * ni + 2)
+        ds, dzl, dzu = out[:ni], out[ni : ni + nf], out[ni + nf : ni + 2 * nf]
+        dvl = out[ni + 2 * nf : 2 * ni + 2 * nf]
+        dvu = out[2 * ni + 2 * nf : 3 * ni + 2 * nf]
+        steps = out[3 * ni + 2 * nf :]
+        o = out.ctypes.data
+        lib.ipm_post(
+            nf, ni, *P[:5], sol.ctypes.data, bs.ctypes.data, P[9], *P[10:18], *tp,
+            self.mu, TAU, o, o + 8 * ni, o + 8 * (ni + nf), o + 8 * (ni + 2 * nf),
+            o + 8 * (2 * ni + 2 * nf), o + 8 * (3 * ni + 2 * nf),
+        )  # fmt: skip
+        return float(steps[0]), float(steps[1]), sol[:nf], sol[nf:], ds, dzl, dzu, dvl, dvu
 
     def _factorise(self, pat: _Pattern, H, sig_x, Jnz, dvec, eq) -> float | None:
         """Factorise the KKT matrix of the Hessian's nonzeros ``H``, the barrier weights

@@ -1,12 +1,14 @@
 """The compiled KKT kernel (ocp.kkt_ldl.KKTKernel) against dense linear algebra.
 
-A small NLP's KKT pattern (with supernodes of several columns) as :class:`~ocp.window_newton.WindowNewton` builds it (a fixed
-variable, equality and inequality rows), filled with random values: the kernel's
-assembly equals the numpy scatter it replaces (bitwise), its count of negative pivots is
-the count of negative eigenvalues of the dense matrix (numpy's ``eigvalsh``), its solve
-is numpy's dense solve (also after an early end at a limit on the negative pivots),
-its refinement removes the regularisation it is told of, a zero
-pivot is reported; and a Newton solve through the kernel equals the one through QDLDL.
+A small NLP's KKT pattern (with supernodes of several columns) as
+:class:`~ocp.window_newton.WindowNewton` builds it (a fixed variable, equality and
+inequality rows), filled with random values: the kernel's assembly equals the numpy
+scatter it replaces (bitwise); its count of negative pivots is the count of negative
+eigenvalues of the dense matrix (numpy's ``eigvalsh``), also when it ends early at a
+limit; its solve is numpy's dense solve, in both forms (supernodal and row by row); its
+refinement removes the regularisation it is told of; a zero pivot is reported; the
+direction's vector algebra in C equals the numpy form bitwise; and a Newton solve through
+the kernel equals the one through QDLDL.
 """
 
 from __future__ import annotations
@@ -153,3 +155,40 @@ def test_newton_solve_through_the_kernel_equals_qdldl():
     assert a.iterations == b.iterations and a.corrections == b.corrections
     assert np.abs(a.x - b.x).max() < 1e-9
     assert np.abs(a.lam_g - b.lam_g).max() < 1e-7
+
+
+def test_direction_in_c_equals_numpy(pattern):
+    """The direction's vector algebra in the kernel's C (ipm_rhs, ipm_post) against the
+    numpy form on the same system solve: the same numbers to the last bit, for the
+    scalar barrier targets and for per-entry ones (the second-order correction's)."""
+    from types import SimpleNamespace
+
+    from casroll.ocp.window_newton import REFINE_STEPS, REFINE_TOL
+
+    wn, pat = pattern
+    K = pat.kernel
+    rng = np.random.default_rng(3)
+    H, xd, J, cd = _values(wn, pat, rng)
+    assert K.factorise(H, xd, J, cd) >= 0
+    nf, m = pat.free.size, wn.m
+    ineq = np.array([6, 7])  # the NLP's inequality rows (one with an infinite bound)
+    ni = ineq.size
+    hl, hu = rng.random(nf) < 0.7, rng.random(nf) < 0.5
+    gl, gu = np.array([False, True]), np.array([True, True])
+    pos = lambda k: rng.uniform(1e-6, 1.0, k)  # noqa: E731
+    dl, du = np.where(hl, pos(nf), 1.0), np.where(hu, pos(nf), 1.0)
+    sdl, sdu = np.where(gl, pos(ni), 1.0), np.where(gu, pos(ni), 1.0)
+    c = SimpleNamespace(
+        gf=rng.normal(size=nf), g=rng.normal(size=m), lbg=rng.normal(size=m),
+        s=rng.normal(size=ni), ineq=ineq, sig_s=pos(ni), nf=nf, m=m, dl=dl, du=du,
+        sdl=sdl, sdu=sdu, zl=np.where(hl, pos(nf), 0.0), zu=np.where(hu, pos(nf), 0.0),
+        vl=np.where(gl, pos(ni), 0.0), vu=np.where(gu, pos(ni), 0.0), hl=hl, hu=hu,
+        gl=gl, gu=gu, has_all=np.concatenate([hl, hu, gl, gu]), ptrs=None,
+    )  # fmt: skip
+    mu = wn.mu
+    for targets in ((mu, mu, mu, mu), (pos(nf), pos(nf), pos(ni), pos(ni))):
+        ref = wn._direction_numpy(c, *targets, lambda r: K.solve(r, REFINE_STEPS, REFINE_TOL))
+        got = wn._direction_kernel(c, K, *targets)
+        assert ref[0] < 1.0 and ref[1] < 1.0  # the fraction to the boundary cuts both
+        for a, b in zip(ref, got, strict=True):
+            assert np.array_equal(np.asarray(a), np.asarray(b))
