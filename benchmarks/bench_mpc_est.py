@@ -2,20 +2,25 @@
 
 The robustness scenario's short closed loop (the tuned model mass, 1.2 s, the push at
 0.5 s, measurement noise, no re-planning: the re-plans are the same for (c) and (d) and
-timed in ``bench_mpc.py --replan-only``) runs in the order (c), (d), (c), (d), ... on the
-true plant, the periods through the compiled steps: (c) ``casroll.mpc.step.FastStep``, (d)
-``casroll.mpc.est_step.FastEstimatedStep`` (the model-error filter, the pose noise's
-covariance for the next update, the robust cone, the QP and the least squeeze in one C
-function) plus the estimator's held noise terms (the force Jacobian and the second-order
-term, C calls every ``refresh`` periods). Prints one table, per control period, median /
-90th percentile / max, wall and CPU time of this process:
+timed in ``bench_mpc.py --replan-only``) runs in the order (c), (d) before, (d) after, (c),
+... on the true plant, the periods through the compiled steps: (c)
+``casroll.mpc.step.FastStep``, (d) ``casroll.mpc.est_step.FastEstimatedStep`` (the
+model-error filter, the pose noise's covariance for the next update, the robust cone, the
+QP and the least squeeze in one C function) plus the estimator's held noise terms (the
+force Jacobian and the second-order term, C calls every ``refresh`` periods). (d) "before"
+is the former period (``estimated_step_function(lean=False)``, its library from the cache
+or built once), "after" the lean one, the default; their torques and filter states are
+compared over the run (the same numbers: equal bitwise). Prints one table, per control
+period, median / 90th percentile of wall and CPU time, and the CPU time's mean over all
+periods and maximum (this process):
 
 * the controller's whole period from Python (``Episode.wall_s`` /
   ``controller_cpu_s``: measurement check, reference, the C calls, the bookkeeping);
 * the step's C call(s) alone: its ``Function.buffer()`` trigger(s) of the period (timed
   inside the loop, where the code and data are cold between periods, not back to back);
 * for (d) the held noise terms' compiled calls (the force Jacobian and the curvature),
-  over the periods that refresh them (every ``refresh``-th);
+  over the periods that refresh them (every ``refresh``-th), and the C per period with
+  them, over all periods (the step's call plus, every ``refresh``-th, the held terms);
 * the rest of the period: all in less those C calls (the Python of the period);
 * each step's C call back to back (``--hot`` times, (c) and (d) alternating; the code and
   data hot in the caches: the floor of the in-loop numbers), and each after 16 MB of
@@ -25,7 +30,7 @@ term, C calls every ``refresh`` periods). Prints one table, per control period, 
   back to back and cold, the alternative to computing it inside the period;
 * (d) on the Python path, once, for the ratio (numpy filter and QP data, ``conic``).
 
-Run: ``python3 benchmarks/bench_mpc_est.py [--repeats 2] [--duration 1.2]``.
+Run: ``python3 benchmarks/bench_mpc_est.py [--repeats 2] [--duration 1.2] [--no-before]``.
 """
 
 from __future__ import annotations
@@ -98,9 +103,12 @@ def setup(seed: int = 1):
     return sc, problem, plan, ref, tracker, plant
 
 
-def instrumented(env, name: str, fast: bool = True):
+def instrumented(env, name: str, fast: bool = True, lean: bool = True):
     """The scenario's controller ``name`` with its step's C calls and (with an estimator)
-    its noise Jacobians' call timed (two :class:`Clock`)."""
+    its noise Jacobians' call timed (two :class:`Clock`); ``lean=False``: (d)'s former
+    period (``casroll.mpc.est_step.estimated_step_function(lean=False)``, its library
+    loaded from the cache or built), the "before"."""
+    from casroll.mpc.est_step import FastEstimatedStep
     from ocp.robustness import scenario_controller
 
     sc, problem, plan, ref, tracker, _ = env
@@ -109,6 +117,10 @@ def instrumented(env, name: str, fast: bool = True):
     clock, noise_clock = Clock(), Clock()
     if not fast:
         return ctrl, (clock, noise_clock)
+    if ctrl.estimator is not None and not lean:
+        step = FastEstimatedStep(ctrl.qp, ctrl.tracker, ctrl.estimator, ctrl.confidence, lean=False)
+        step.function  # noqa: B018 - load (or build) now
+        ctrl.__dict__["_step"] = step
     step = ctrl._step
     buf, trigger, names = step._buf
     step.__dict__["_buf"] = (buf, clock.wrap(trigger), names)
@@ -148,9 +160,9 @@ def row(label: str, wall, cpu) -> str:
     q = (
         np.median(w),
         np.percentile(w, 90),
-        w.max(),
         np.median(c),
         np.percentile(c, 90),
+        c.mean(),
         c.max(),
     )
     return f"| {label} | " + " | ".join(f"{v:.3f}" for v in q) + " |"
@@ -179,6 +191,9 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=2, help="(c), (d) pairs, interleaved")
     ap.add_argument("--duration", type=float, default=1.2, help="episode length [s]")
     ap.add_argument("--hot", type=int, default=2000, help="back-to-back C calls of each step")
+    ap.add_argument(
+        "--no-before", action="store_true", help="without (d)'s former period (the before)"
+    )
     args = ap.parse_args(argv)
     from casroll.mpc import MeasurementNoise, Push, run_episode
     from ocp.robustness import ESTIMATED
@@ -189,14 +204,21 @@ def main(argv=None) -> None:
     res: dict[str, dict] = {}
     last: dict[str, object] = {}
     keep = []  # the controllers whose buffers the back-to-back triggers use
-    order = [("mpc+replan", "(c) MPC, compiled step"), (ESTIMATED, "(d) MPC + estimator, compiled")]
+    order = [
+        ("mpc+replan", "(c) MPC, compiled step", True),
+        (ESTIMATED, "(d) before: the former period", False),
+        (ESTIMATED, "(d) after: the lean period", True),
+    ]
+    if args.no_before:
+        order.pop(1)
+    runs: dict[str, list] = {}  # (d)'s torques and final filter state per run
     for _ in range(args.repeats):
-        for name, label in order:
-            ctrl, (clock, nclock) = instrumented(env, name)
+        for name, label, lean in order:
+            ctrl, (clock, nclock) = instrumented(env, name, lean=lean)
             noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
             ep = run_episode(_Timed(ctrl), plant, plan.X[0], args.duration, push=push, noise=noise)
-            keys = ("all_w", "all_c", "c_w", "c_c", "py_w", "py_c", "n_w", "n_c", "rows")
-            r = res.setdefault(label, {k: [] for k in keys})
+            keys = ("all_w", "all_c", "c_w", "c_c", "py_w", "py_c", "n_w", "n_c", "cn_w", "cn_c")
+            r = res.setdefault(label, {k: [] for k in (*keys, "rows")})
             aw, ac = ep.wall_s[1:], ep.meta["controller_cpu_s"][1:]
             cw, cc = np.array(clock.wall[1:]), np.array(clock.cpu[1:])
             nw, nc = np.array(nclock.wall[1:]), np.array(nclock.cpu[1:])
@@ -209,6 +231,11 @@ def main(argv=None) -> None:
             refresh = np.array(nclock.calls[1:]) > 0
             r["n_w"] += list(nw[refresh])
             r["n_c"] += list(nc[refresh])
+            r["cn_w"] += list(cw + nw)
+            r["cn_c"] += list(cc + nc)
+            if ctrl.estimator is not None:
+                est = ctrl.estimator
+                runs.setdefault(label, []).append((np.array(ep.tau), est.s.copy(), est.P.copy()))
             r["rows"].append(ep.summary(sc.mu_true, plan.X[-1, ctrl.tracker.system.layout.x["X2"]]))
             last[label] = ctrl._step._buf[1]
             keep.append(ctrl)
@@ -228,7 +255,7 @@ def main(argv=None) -> None:
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}; {args.repeats} interleaved "
         f"(c), (d) pairs of {args.duration:g} s at 1 kHz; ms per control period"
     )
-    print("| path | wall median | wall p90 | wall max | CPU median | CPU p90 | CPU max |")
+    print("| path | wall median | wall p90 | CPU median | CPU p90 | CPU mean | CPU max |")
     print("|---|---|---|---|---|---|---|")
     for label, r in res.items():
         print(row(f"{label}: period from Python, all in", r["all_w"], r["all_c"]))
@@ -238,12 +265,26 @@ def main(argv=None) -> None:
             print(
                 row(f"{label}: held noise terms' C calls ({n} refresh periods)", r["n_w"], r["n_c"])
             )
+            print(row(f"{label}: C per period, refreshes included", r["cn_w"], r["cn_c"]))
         print(row(f"{label}: the rest of the period (Python)", r["py_w"], r["py_c"]))
     for label in last:
         what = "its step's C call" if label in res else "from Python"
         print(row(f"{label}: {what} back to back ({args.hot}x)", *hc[label, "hot"]))
         print(row(f"{label}: {what}, caches cold ({args.hot}x)", *hc[label, "cold"]))
     print(row("(d) on the Python path, all in (0.3 s)", *py))
+    ref_runs = runs.get(order[1][1]) if not args.no_before else None
+    if ref_runs:
+        for label, rr in runs.items():
+            if label == order[1][1]:
+                continue
+            for (tau_a, s_a, P_a), (tau_b, s_b, P_b) in zip(ref_runs, rr, strict=False):
+                dt = np.abs(tau_a - tau_b).max()
+                ds = max(np.abs(s_a - s_b).max(), np.abs(P_a - P_b).max())
+                print(
+                    f"{label} against {order[1][1]}: torques max |diff| {dt:.3g} N/N m over "
+                    f"{len(tau_a)} periods (scale {np.abs(tau_a).max():.3g}), the filter's "
+                    f"final state and covariance max |diff| {ds:.3g}"
+                )
     for label, r in res.items():
         for s in r["rows"]:
             print(

@@ -44,6 +44,27 @@ def _controller(setup, fast):
     return ctrl
 
 
+SNAPSHOT_EVERY = 29  # C periods between the inputs and outputs kept for the former graph
+
+
+def _snapshots(ctrl, keep: list):
+    """Wrap the compiled period's trigger: every ``SNAPSHOT_EVERY``-th call's inputs and
+    outputs copied into ``keep``."""
+    step = ctrl._step
+    buf, trigger, names = step._buf
+    F = step.function
+    count = [0]
+
+    def kept():
+        ins = [names[n].copy() for n in F.name_in()]
+        trigger()
+        if count[0] % SNAPSHOT_EVERY == 0:
+            keep.append((ins, {n: names[n].copy() for n in F.name_out()}))
+        count[0] += 1
+
+    step.__dict__["_buf"] = (buf, kept, names)
+
+
 @pytest.fixture(scope="module")
 def loops(setup):
     from casroll.mpc import MeasurementNoise, Push, run_episode
@@ -52,9 +73,13 @@ def loops(setup):
     out = {}
     for fast in (False, True):
         ctrl = _controller(setup, fast)
+        keep: list = []
+        if fast:
+            _snapshots(ctrl, keep)
         noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
         push = Push(sc.push_force, 0.1, sc.push_duration)
         ep = run_episode(ctrl, plant, plan.X[0], DURATION, push=push, noise=noise)
+        ctrl.snapshots = keep
         out[fast] = (ep, ctrl)
     return out
 
@@ -111,3 +136,31 @@ def test_one_period_in_the_virtual_machine_equals_the_c_one(setup, loops):
     Cc = outs[0]["acc_cov_next"].reshape(C.shape, order="F")
     assert np.abs(Cc - C).max() <= 1e-10 * np.abs(C).max()
     assert np.linalg.eigvalsh(0.5 * (Cc + Cc.T)).min() >= -1e-12 * np.abs(C).max()
+
+
+def test_the_lean_period_equals_the_former_graph(setup, loops):
+    """The compiled lean period (the default: the secant along the coordinates the
+    accelerations depend on, the forces' wrench Jacobian alone, the QP matrix's zeros not
+    stored, the KKT residual without transposed copies) against the former graph
+    (``lean=False``) in CasADi's virtual machine, from the inputs of every 29th period of
+    the closed loop above (the push included): every output equal (the same operations on
+    the same numbers; measured bitwise equal, asserted to 1e-12 relative)."""
+    import casadi as ca
+
+    from casroll.mpc.est_step import estimated_step_function
+
+    _, ctrl = loops[True]
+    assert ctrl._step.lean and len(ctrl.snapshots) >= 10
+    old = estimated_step_function(
+        ctrl.qp, ctrl.tracker, ctrl.estimator, ctrl.confidence, lean=False
+    )
+    lean = ctrl._step.function
+    assert lean.sparsity_out("w").size1() == old.sparsity_out("w").size1()
+    worst = 0.0
+    for ins, outs in ctrl.snapshots:
+        ref = old.call([ca.DM(old.sparsity_in(i), a) for i, a in enumerate(ins)])
+        for j, name in enumerate(old.name_out()):
+            a = np.array(ca.densify(ref[j])).ravel(order="F")
+            b = outs[name]
+            worst = max(worst, np.abs(a - b).max() / (1 + np.abs(a).max()))
+    assert worst <= 1e-12, worst

@@ -373,19 +373,40 @@ class ModelErrorEstimator:
             ["J_sigma"],
         )
 
-    def _secant(self, f, x, tau, th, sd, rows=None):
+    def _secant(self, f, x, tau, th, sd, rows=None, coords=None):
         """:attr:`secant_function`'s central differences of ``f`` (its rows ``rows``) at
-        the MX symbols ``x``, ``tau``, ``th``, ``sd``."""
+        the MX symbols ``x``, ``tau``, ``th``, ``sd``; ``coords`` (indices into the noisy
+        coordinates): evaluated along those alone, the other columns structural zeros."""
         L = self.system.layout
         nc = len(self._cols)
-        sel = np.zeros((L.nx, nc))
-        sel[self._cols, np.arange(nc)] = 1.0
-        pat = np.hstack([np.eye(nc), -np.eye(nc)])
-        pts = ca.repmat(x, 1, 2 * nc) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
-        Y = f.map(2 * nc)(pts, ca.repmat(tau, 1, 2 * nc), ca.repmat(th, 1, 2 * nc))
+        use = np.arange(nc) if coords is None else np.asarray(coords, int)
+        nd = len(use)
+        sel = np.zeros((L.nx, nd))
+        sel[self._cols[use], np.arange(nd)] = 1.0
+        pat = np.hstack([np.eye(nd), -np.eye(nd)])
+        sdu = sd if coords is None else sd[use.tolist()]
+        pts = ca.repmat(x, 1, 2 * nd) + ca.DM(sel) @ (ca.diag(sdu) @ ca.DM(pat))
+        Y = f.map(2 * nd)(pts, ca.repmat(tau, 1, 2 * nd), ca.repmat(th, 1, 2 * nd))
         if rows is not None:
             Y = Y[rows, :]
-        return (Y[:, :nc] - Y[:, nc:]) / 2
+        J = (Y[:, :nd] - Y[:, nd:]) / 2
+        if coords is None:
+            return J
+        cols = {int(a): J[:, k] for k, a in enumerate(use)}
+        zero = type(J)(J.shape[0], 1)
+        return ca.horzcat(*[cols.get(a, zero) for a in range(nc)])
+
+    @cached_property
+    def _acc_dependent(self) -> np.ndarray:
+        """Indices into the noisy coordinates (:func:`noisy_coordinates`) on which the
+        model's accelerations depend at all (the structure of the right-hand side's
+        Jacobian; the contacts' coordinates on the effectors do not enter them): along the
+        others the secant's central difference is an exact zero (both evaluations the same
+        operations on the same numbers)."""
+        L = self.system.layout
+        sp = self._rhs_function.sparsity_jac(0, 0)
+        D = np.array(ca.DM(sp, 1))[L.x["nu"], :]
+        return np.array([a for a, c in enumerate(self._cols) if D[:, c].any()], int)
 
     @cached_property
     def force_noise_function(self) -> ca.Function:
@@ -441,18 +462,51 @@ class ModelErrorEstimator:
         function the MX step calls, :meth:`step_function`) and keeps the velocities' rows,
         so that the period's library holds that code once (the same differences as
         :attr:`secant_function`'s, to round-off)."""
+        return self._noise_cov(lean=False)
+
+    @cached_property
+    def noise_cov_lean_function(self) -> ca.Function:
+        """:attr:`noise_cov_function` with the secant's evaluations only along the noisy
+        coordinates the accelerations depend on (10 of 14 in the paper's system: 20
+        evaluations of the right-hand side instead of 28); the other columns of
+        ``J_sigma`` are zeros, which their central differences are exactly, so the
+        covariance is the same bitwise. Row (d)'s compiled period uses it."""
+        return self._noise_cov(lean=True)
+
+    def _noise_cov(self, lean: bool) -> ca.Function:
         L = self.system.layout
         nc, nv = len(self._cols), L.x.size_of("nu")
         x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
         th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
         cc = ca.MX.sym("curv_cov", nv, nv)
-        Js = self._secant(self._rhs_function, x, tau, th, sd, rows=L.x["nu"])
+        coords = self._acc_dependent if lean else None
+        Js = self._secant(self._rhs_function, x, tau, th, sd, rows=L.x["nu"], coords=coords)
+        if lean:
+            Js = ca.densify(Js)
         return ca.Function(
-            f"{self.system.name}_model_error_noise_cov",
+            f"{self.system.name}_model_error_noise_cov{'_lean' if lean else ''}",
             [x, tau, th, sd, cc],
             [Js @ Js.T + cc],
             ["x", "tau", "theta", "sigma", "curv_cov"],
             ["acc_cov"],
+        )
+
+    @cached_property
+    def force_map_function(self) -> ca.Function:
+        """``<name>_model_error_force_map (x, tau, theta) -> Lam``: the forces' wrench
+        Jacobian of :attr:`sx_functions`' forces alone (the same expression; the forces
+        themselves, which row (d)'s compiled period does not use, left out of its code)."""
+        _, forces, _ = self.sx_functions
+        x = ca.SX.sym("x", forces.sparsity_in(0))
+        tau = ca.SX.sym("tau", forces.sparsity_in(1))
+        th = ca.SX.sym("theta", forces.sparsity_in(2))
+        _, Lam = forces(x, tau, th)
+        return ca.Function(
+            f"{self.system.name}_model_error_force_map",
+            [x, tau, th],
+            [Lam],
+            ["x", "tau", "theta"],
+            ["Lam"],
         )
 
     @cached_property

@@ -53,6 +53,20 @@ statically as for the MPC step) and calls it through ``Function.buffer()``; a so
 KKT residual exceeds ``kkt_tol`` is redone cold, then the period falls back to the Python
 path, from the same filter state (the outputs are copied into the estimator only on
 success). Checked against the Python path to 1e-10 (``tests/test_est_step.py``).
+
+The lean period (``lean=True``, the default) computes the same numbers from less work and
+less code: the pose noise's secant only along the noisy coordinates the accelerations
+depend on (:attr:`~casroll.estimator.model_error.ModelErrorEstimator.noise_cov_lean_function`:
+20 evaluations of the right-hand side instead of 28; along the contacts' coordinates on
+the effectors the central difference is an exact zero), the forces' wrench Jacobian
+without the forces themselves
+(:attr:`~casroll.estimator.model_error.ModelErrorEstimator.force_map_function`), the QP's
+constraint matrix without its constant zeros (``qp_data_function(sparse_a=True)``: 7,360
+of 13,110 entries), and the KKT residual's two products with it from the blocks it is made
+of (``_qp_products``) instead of two transposed copies of the matrix and three products
+with it. Its outputs equal the former graph's (``lean=False``) bitwise on the recorded
+periods of a closed loop, but for the KKT residual's own rounding (a check, not an output
+the loop uses); ``tests/test_est_step.py`` holds the two to each other.
 """
 
 from __future__ import annotations
@@ -162,13 +176,59 @@ def _least_squeeze(qp: MpcQP, maps, v, offset, tight, Wl, ubf):
     return ca.if_else(s_lo > -ca.inf, s_lo, 0.0), ok
 
 
+def _qp_products(qp: MpcQP, maps, Wl, w, lam_a):
+    """``A w`` and ``A' lam_a`` of the QP's constraint matrix from the blocks it is made of
+    (:func:`casroll.mpc.step.qp_data_function`: the rows of step ``i`` are ``[alpha_i0 Cv,
+    ..., alpha_i(nb-1) Cv, cs at the step's squeeze, the slacks]`` with ``Cv = [Wl Lv; Di
+    Tv; -Di Tv]``, ``cs = [Wl e_s; Di t_s; -Di t_s]``, ``Di = diag(1 / tau_max)``): a few
+    products of the maps with 5 columns instead of two of the 230 x 57 matrix, for the KKT
+    residual (:func:`casroll.mpc.qp.kkt_parts`; the same sums in another order: the
+    residual to round-off)."""
+    _, Lv, e_s, _, Tv, t_s = maps
+    alpha = qp._sensitivity[qp.steps]
+    nb, ns = qp.n_blocks, qp.n_steps
+    nf = Wl.shape[0]
+    Di = ca.DM(np.diag(1.0 / np.array(qp.tau_max)))
+    blocks = [w[NY * b : NY * (b + 1)] for b in range(nb)]
+    sq = w[NY * nb : NY * nb + ns].T
+    slack_f, slack_t = w[NY * nb + ns], w[NY * nb + ns + 1]
+    cols = []
+    for i in range(ns):  # the commands step i sees
+        terms = [ca.DM(alpha[i, b]) * blocks[b] for b in range(nb) if np.any(alpha[i, b])]
+        cols.append(sum(terms[1:], terms[0]))
+    U = ca.horzcat(*cols)
+    F = Wl @ (Lv @ U + e_s @ sq) - slack_f
+    Tq = Di @ (Tv @ U + t_s @ sq)
+    Aw = ca.vec(ca.vertcat(F, Tq - slack_t, -Tq - slack_t))
+    Lm = ca.reshape(lam_a, nf + 24, ns)
+    Lf, Lt = Lm[:nf, :], Di @ (Lm[nf : nf + 12, :] - Lm[nf + 12 : nf + 24, :])
+    Gc = Lv.T @ (Wl.T @ Lf) + Tv.T @ Lt  # Cv' lam of each step
+    Atl = []
+    for b in range(nb):
+        terms = [ca.DM(alpha[i, b]) * Gc[:, i] for i in range(ns) if np.any(alpha[i, b])]
+        Atl.append(sum(terms[1:], terms[0]) if terms else ca.MX.zeros(NY))
+    Atl.append((e_s.T @ (Wl.T @ Lf) + t_s.T @ Lt).T)
+    Atl += [-ca.sum1(ca.vec(Lf)), -ca.sum1(ca.vec(Lm[nf : nf + 24, :]))]
+    return Aw, ca.vertcat(*Atl)
+
+
 def estimated_step_function(
-    qp: MpcQP, tracker: Tracker, estimator, confidence: float, solver: str | None = None
+    qp: MpcQP,
+    tracker: Tracker,
+    estimator,
+    confidence: float,
+    solver: str | None = None,
+    lean: bool = True,
 ) -> ca.Function:
     """Row (d)'s whole period (module docstring) as one MX Function; ``estimator`` the
     :class:`~casroll.estimator.model_error.ModelErrorEstimator` of ``tracker``'s model,
     ``confidence`` the ``k`` of the robust cone, ``solver`` (default ``qp.solver``) the
-    conic plugin inside."""
+    conic plugin inside.
+
+    ``lean`` (default): the same numbers from less work and less code (module docstring,
+    "the lean period"); ``lean=False`` the former graph, kept as the reference the lean
+    one is checked against (equal bitwise in CasADi's virtual machine,
+    ``tests/test_est_step.py``) and as the "before" of ``benchmarks/bench_mpc_est.py``."""
     solver = solver or qp.solver
     if not (math.isfinite(confidence) and confidence >= 0):
         raise ValueError(f"confidence must be finite and >= 0, got {confidence!r}")
@@ -194,25 +254,30 @@ def estimated_step_function(
     kf = estimator.kalman_function(ca.MX)
     s1, P1, nis, d_post, P_post = kf(s, P, x[L.x["nu"]], nu_pred, G, C, fl2, fd, qd)
     # the next update's pose-noise covariance, at the previous period's measured state
-    C_next = estimator.noise_cov_function(x_n, tau_lin, theta, sd, cc)
+    noise_cov = estimator.noise_cov_lean_function if lean else estimator.noise_cov_function
+    C_next = noise_cov(x_n, tau_lin, theta, sd, cc)
     T = ca.DM(np.hstack([np.eye(N_WRENCH), np.eye(N_WRENCH)]))
     d_hat, P_d = T @ s1, T @ P1 @ T.T
     # 2. the force model and the robust cone
-    _, Lam = forces_fn(x, tau_lin, theta)
+    if lean:
+        Lam = estimator.force_map_function(x, tau_lin, theta)
+    else:
+        _, Lam = forces_fn(x, tau_lin, theta)
     offset = Lam @ d_hat
     cov = Lam @ P_d @ Lam.T + Jls @ Jls.T
-    data = qp_data_function(qp, tracker, parametric=True, estimated=True)
+    data = qp_data_function(qp, tracker, parametric=True, estimated=True, sparse_a=lean)
     Wl, _ = _rows_of_mu(qp, mu)  # the force rows of the pyramid of mu, as in the data
     tight = confidence * ca.sqrt(ca.fmax(ca.diag(Wl @ cov @ Wl.T), 0))
     # 3. the QP
     g, A, lba, uba, vf0, y, _, *rest = data(x, R, xi, s_ref, theta, mu, offset, tight)
+    a_sparsity = data.sparsity_out(1) if lean else None  # lean: the zeros not stored
     maps = rest[:6]
     H = ca.DM(ca.Sparsity.diag(qp.n_var), np.asarray(qp._H, float))  # diagonal: no dense copy
     lbx = np.full(qp.n_var, -np.inf)
     lbx[-2:] = 0.0
     ubx = np.full(qp.n_var, np.inf)
     ix, ia = qp.shift_indices
-    S = qp._conic(solver, qp.solver_options if solver == qp.solver else {})
+    S = qp._conic(solver, qp.solver_options if solver == qp.solver else {}, a_sparsity)
     sol = S(
         h=H,
         g=g,
@@ -226,7 +291,9 @@ def estimated_step_function(
         lam_a0=warm * la_prev[ia.tolist()],
     )
     w, lam_x, lam_a = sol["x"], sol["lam_x"], sol["lam_a"]
-    kkt = kkt_residual(H, g, A, lba, uba, ca.DM(lbx), ca.DM(ubx), w, lam_x, lam_a)
+    # lean: the KKT residual's products with A from its blocks (A itself only to the solver)
+    products = _qp_products(qp, maps, Wl, w, lam_a) if lean and qp.v_max is None else lean
+    kkt = kkt_residual(H, g, A, lba, uba, ca.DM(lbx), ca.DM(ubx), w, lam_x, lam_a, products)
     # 4. the command, the least squeeze, the torques
     v = vf0 + w[:NY]
     _, ubf = qp.force_rows
@@ -247,17 +314,22 @@ def estimated_step_function(
 
 
 def compile_estimated_step(
-    qp: MpcQP, tracker: Tracker, estimator, confidence: float, solver: str | None = None
+    qp: MpcQP,
+    tracker: Tracker,
+    estimator,
+    confidence: float,
+    solver: str | None = None,
+    lean: bool = True,
 ):
     """The (d) period's library (:func:`casroll.codegen.cached_library`, cached by content;
     daqp linked statically from the per-user copy of CasADi's files, as
-    :func:`casroll.mpc.step.compile_step`). Returns the ``CompiledLibrary`` and the
-    Function."""
+    :func:`casroll.mpc.step.compile_step`; ``lean`` as :func:`estimated_step_function`).
+    Returns the ``CompiledLibrary`` and the Function."""
     from casroll.codegen import cached_library
     from casroll.mpc.step import step_key
 
     solver = solver or qp.solver
-    F = estimated_step_function(qp, tracker, estimator, confidence, solver)
+    F = estimated_step_function(qp, tracker, estimator, confidence, solver, lean)
     deps = solver_dependencies(solver)
     lib = cached_library(
         f"mpc_est_step_{solver}",
@@ -279,7 +351,8 @@ class FastEstimatedStep:
     previous solution is kept in its own input buffers, the filter's state is the
     estimator's (copied in before a call, out after a call whose QP passed the check).
 
-    ``compiled=False`` runs the same Function in CasADi's virtual machine (the tests)."""
+    ``compiled=False`` runs the same Function in CasADi's virtual machine (the tests);
+    ``lean=False`` the former graph (:func:`estimated_step_function`)."""
 
     qp: MpcQP
     tracker: Tracker
@@ -290,6 +363,7 @@ class FastEstimatedStep:
     library: object = field(default=None, repr=False)
     theta: np.ndarray | None = None
     mu: float | None = None
+    lean: bool = True
 
     def __post_init__(self) -> None:
         th = self.estimator.theta_model if self.theta is None else self.theta
@@ -299,11 +373,12 @@ class FastEstimatedStep:
 
     @cached_property
     def function(self) -> ca.Function:
+        args = (self.qp, self.tracker, self.estimator, self.confidence, None, self.lean)
         if self.compiled:
-            lib, _ = compile_estimated_step(self.qp, self.tracker, self.estimator, self.confidence)
+            lib, _ = compile_estimated_step(*args)
             self.library = lib
             return lib.external(estimated_step_name(self.qp))
-        return estimated_step_function(self.qp, self.tracker, self.estimator, self.confidence)
+        return estimated_step_function(*args)
 
     @cached_property
     def _buf(self):

@@ -90,13 +90,13 @@ QP_SOLVERS: dict[str, dict] = {
 MAP_SHAPES = ((8, 1), (8, NY), (8, 1), (12, 1), (12, NY), (12, 1))
 
 
-def kkt_residual(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
+def kkt_residual(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a, lean=False):
     """The KKT residual of a QP solution (:func:`kkt_parts`: the largest of its three)."""
-    stat, prim, comp = kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a)
+    stat, prim, comp = kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a, lean)
     return ca.fmax(ca.fmax(stat, prim), comp)
 
 
-def kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
+def kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a, lean=False):
     """The parts ``(stationarity, primal, complementarity)`` of the KKT residual of a QP
     solution ``(w, lam_x, lam_a)`` of
     ``min 1/2 w'Hw + g'w  s.t.  lba <= A w <= uba, lbx <= w <= ubx`` (casadi ``conic``'s
@@ -104,10 +104,26 @@ def kkt_parts(H, g, A, lba, uba, lbx, ubx, w, lam_x, lam_a):
     ``|H w + g + A' lam_a + lam_x|``, the bound violations of ``A w`` and ``w`` and the
     complementarity products (each multiplier times the distance to its bound, capped at 1,
     relative). Written in casadi operations: it is evaluated in the compiled step's graph (MX)
-    and, through :attr:`MpcQP.kkt_function`, on the Python path -- one definition for both."""
-    Aw = A @ w
-    stat = H @ w + g + A.T @ lam_a + lam_x
-    scale = 1.0 + ca.norm_inf(g) + ca.norm_inf(A.T @ lam_a)
+    and, through :attr:`MpcQP.kkt_function`, on the Python path -- one definition for both.
+
+    ``lean``: ``A' lam_a`` formed once, as ``(lam_a' A)'``, the same sums in the same order
+    (equal bitwise), without the transposed copy of ``A`` an MX graph otherwise makes for
+    each of its two uses; or ``lean = (Aw, Atl)``, the two products ``A w`` and ``A'
+    lam_a`` computed by the caller (row (d)'s compiled period, from the blocks ``A`` is made
+    of: :mod:`casroll.mpc.est_step`), ``A`` then unused."""
+    given = isinstance(lean, tuple)
+    if given:
+        Aw, Atl = lean
+    elif lean:
+        Aw, Atl = A @ w, (lam_a.T @ A).T
+    else:
+        Aw = A @ w
+    if given or lean:
+        stat = H @ w + g + Atl + lam_x
+        scale = 1.0 + ca.norm_inf(g) + ca.norm_inf(Atl)
+    else:
+        stat = H @ w + g + A.T @ lam_a + lam_x
+        scale = 1.0 + ca.norm_inf(g) + ca.norm_inf(A.T @ lam_a)
     prim = ca.fmax(ca.norm_inf(ca.fmax(lba - Aw, 0)), ca.norm_inf(ca.fmax(Aw - uba, 0)))
     prim = ca.fmax(prim, ca.norm_inf(ca.fmax(lbx - w, 0)))
     prim = ca.fmax(prim, ca.norm_inf(ca.fmax(w - ubx, 0)))
@@ -466,16 +482,18 @@ class MpcQP:
     def fallback_fn(self) -> ca.Function | None:
         return None if self.fallback is None else self._conic(self.fallback, {})
 
-    def _conic(self, name: str, extra: dict) -> ca.Function:
-        """The ``conic`` solver ``name`` of this QP's sparsity, built quietly: qpOASES prints
-        its licence banner on stdout whenever one is made, whatever its ``printLevel``
-        (CasADi routes it through Python's ``sys.stdout``); it is logged at DEBUG."""
+    def _conic(self, name: str, extra: dict, a_sparsity: ca.Sparsity | None = None) -> ca.Function:
+        """The ``conic`` solver ``name`` of this QP's sparsity (``a_sparsity``: of ``A``,
+        default dense), built quietly: qpOASES prints its licence banner on stdout whenever
+        one is made, whatever its ``printLevel`` (CasADi routes it through Python's
+        ``sys.stdout``); it is logged at DEBUG."""
         H = ca.Sparsity.diag(self.n_var)
-        A = ca.Sparsity.dense(self.n_con, self.n_var)
+        A = ca.Sparsity.dense(self.n_con, self.n_var) if a_sparsity is None else a_sparsity
         opts = {"error_on_fail": False, **QP_SOLVERS[name], **extra}
         said = io.StringIO()
+        tag = "" if a_sparsity is None else "_sparse_a"
         with contextlib.redirect_stdout(said):
-            S = ca.conic(f"mpc_qp_{name}", name, {"h": H, "a": A}, opts)
+            S = ca.conic(f"mpc_qp_{name}{tag}", name, {"h": H, "a": A}, opts)
         if said.getvalue().strip():
             log.debug("%s printed while being built: %s", name, " ".join(said.getvalue().split()))
         return S

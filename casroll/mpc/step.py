@@ -125,7 +125,11 @@ def parametric_law(tracker: Tracker) -> ca.Function:
 
 
 def qp_data_function(
-    qp: MpcQP, tracker: Tracker, parametric: bool = False, estimated: bool = False
+    qp: MpcQP,
+    tracker: Tracker,
+    parametric: bool = False,
+    estimated: bool = False,
+    sparse_a: bool = False,
 ) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
     the measured state ``x`` (output and affine maps included), in SX; ``parametric``: with
@@ -133,7 +137,13 @@ def qp_data_function(
     QP's pyramid (``qp.mu`` compiled in otherwise) the last inputs; ``estimated`` (with
     ``parametric``): then the force offset ``force_offset`` (8) and the rows' ``tightening``
     (one per force row) as in :meth:`MpcQP.data`, and the affine maps (``lam_c, Lv, e_s,
-    tau_c, Tv, t_s``, without the offset) and the force rows ``Wl`` as further outputs."""
+    tau_c, Tv, t_s``, without the offset) and the force rows ``Wl`` as further outputs.
+
+    ``sparse_a``: ``a`` with its constant zeros left out of its sparsity (the blocks of the
+    commands a step does not depend on, the slacks' zeros; 7,360 of 13,110 entries stay in
+    the robustness scenario's QP), the same expressions otherwise: the generated C writes
+    only those, the solver is given the same dense matrix, and products with it skip the
+    zeros (row (d)'s compiled period)."""
     if estimated and not parametric:
         raise ValueError("qp_data_function: estimated=True needs parametric=True")
     x = ca.SX.sym("x", NX)
@@ -202,8 +212,9 @@ def qp_data_function(
         shift = Cv @ vfree[int(k)]
         uba.append((ub if estimated else ca.DM(ub)) - c0 - shift)
         lba.append(ca.DM(lb) - c0 - shift)
-    A = ca.densify(ca.vertcat(*A_rows))
     g = ca.vertcat(ca.SX.zeros(NY * nb), ca.repmat(-2.0 * qp.eps_s * s_ref, ns, 1), qp.rho, qp.rho)
+    A = ca.vertcat(*A_rows)
+    A = ca.sparsify(A) if sparse_a else ca.densify(A)
     outs = [g, A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
     ins, names = [x, R, xi, s_ref], ["x", "R", "xi", "s_ref"]
     out_names = ["g", "a", "lba", "uba", "v_free0", "y", "ydot"]
@@ -212,13 +223,9 @@ def qp_data_function(
     if estimated:
         ins, names = [*ins, offset, tight], [*names, "force_offset", "tightening"]
         outs, out_names = [*outs, *maps, Wl], [*out_names, *MAP_OUTPUTS, "Wl"]
-    return ca.Function(
-        f"mpc_qp_data_N{qp.N}{'_theta' if parametric else ''}{'_est' if estimated else ''}",
-        ins,
-        outs,
-        names,
-        out_names,
-    )
+    tag = f"{'_theta' if parametric else ''}{'_est' if estimated else ''}"
+    tag += "_sparse_a" if sparse_a else ""
+    return ca.Function(f"mpc_qp_data_N{qp.N}{tag}", ins, outs, names, out_names)
 
 
 def _rows_of_mu(qp: MpcQP, mu: ca.SX) -> tuple[ca.SX, np.ndarray]:
