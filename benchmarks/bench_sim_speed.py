@@ -6,22 +6,31 @@ The paper's 3 s centering at dt = 1 ms, the continuous law (RK4 on the closed lo
 the 1 kHz sampled-data law (law once per period, torques held, RK4 plant), compiled,
 warm cache. Per mode, interleaved rounds of
 
-* ``run, before``: the previous ``Simulator.run`` rebuilt in this process -- the rollout
-  with libm's sines and cosines (``simulator_library(..., trig="libm")``), the decoupling
-  matrix's condition number over the stored states computed in the run, the RK4 / ZOH
-  gain scan on every run;
-* ``run``: ``Simulator.run`` as it is (``max_cond_decoupling`` deferred until read);
-* ``run + max_cond read``: the same, reading ``meta["max_cond_decoupling"]``;
-* ``rollout alone`` (before / after): the compiled chunks of the run, nothing else.
+* ``run, before``: the previous ``Simulator.run`` rebuilt in this process -- the per-state
+  checks with libm's sines and cosines (``simulator_library(..., trig="rollout")``), the
+  decoupling matrix's condition number at every chunk's end by an SVD, the stored
+  states' residuals and the arms' least singularity measures computed in the run;
+* ``run``: ``Simulator.run`` as it is (the per-state checks take their sines and
+  cosines from one vectorised loop; a condition number far below ``cond_warn`` cleared
+  by a Gram-matrix bound, the SVD only where it does not clear; the read-outs above
+  computed when first read);
+* ``run + read-outs read``: the same, reading ``residuals``, ``meta["min_arm_measures"]``
+  and ``meta["max_cond_decoupling"]``;
+* ``checks alone`` (before / after): the checks of the run's 3000 states, batched as in a
+  run;
+* ``rollout alone``: the compiled chunks of the run, nothing else (the same code in
+  both libraries).
 
 CPU time (``time.process_time``) and wall time, best and median [ms], x real time from
-the CPU best; the CPU model and the load average. The states of both runs are compared
-(the largest difference is printed: round-off of the sines and cosines).
+the CPU best and median; the CPU model and the load average. The states of both runs are
+compared (the same rollout: 0) and so are the maxima of the residuals the checks saw
+(absolute; round-off of the checks' sines and cosines).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import time
@@ -35,30 +44,66 @@ from casroll.codegen.simulation import simulator_library
 from casroll.control.law import OUTPUT_I, Tracker
 from casroll.model.system import paper_system
 from casroll.scenario.tasks import centering_task
+from casroll.sim import simulator as sim_module
+from casroll.sim.checks import RunChecks
 from casroll.sim.simulator import Simulator
 
 
+class _SvdChecks(RunChecks):
+    """The previous decoupling check: the SVD of every chunk end's matrix."""
+
+    def _conditions(self, X):
+        m = X.shape[1]
+        ny = self.tracker.layout.ny
+        D = self.evaluate("decoupling", m)(X)[0].reshape(ny, m, -1).transpose(1, 0, 2)
+        sv = np.linalg.svd(D, compute_uv=False)
+        big, small = sv[:, 0].tolist(), sv[:, -1].tolist()
+        return [a / b if b > 0 else math.inf for a, b in zip(big, small, strict=True)]
+
+
 class _Before(Simulator):
-    """The previous run: libm's sines and cosines in the rollout, the condition number
-    computed in the run, the gain scan on every run."""
+    """The previous run: libm's sines and cosines in the per-state checks, an SVD per
+    chunk end, the stored states' residuals and arm measures computed in the run."""
 
     @cached_property
     def _compiled(self):
         try:
             return simulator_library(
-                self.tracker, self.plant, self.spec, checks=self.checks.function, trig="libm"
+                self.tracker,
+                self.plant,
+                self.spec,
+                checks=self.checks.function,
+                trig="rollout",
             )
         except CodegenError:
             return None
 
-    def _gain_check(self, p, labels):
-        self._gain_infos.clear()
-        return super()._gain_check(p, labels)
+    @cached_property
+    def checks(self) -> RunChecks:
+        return _SvdChecks(
+            self.system, self.tracker, self.tolerances, self.spec.step, evaluate=self.mapped
+        )
 
     def run(self, *args, **kw):
         res = super().run(*args, **kw)
-        _ = res.meta["max_cond_decoupling"]
+        _ = res.residuals["gap"], res.meta["min_arm_measures"]
         return res
+
+
+def _read_all(res):
+    return res.residuals["gap"], res.meta["min_arm_measures"], res.meta["max_cond_decoupling"]
+
+
+def _checks(sim, t, X, x0) -> None:
+    """The checks ``Simulator.run`` makes on the states ``X`` (K, nx) of a run, batched."""
+    batch = sim_module._CheckBatch(sim.checks, sim.spec.step, x0)
+    sim.checks.reset()
+    k = 1
+    while k < len(t):
+        m = min(sim.chunk, len(t) - k)
+        batch.add(X[k : k + m].T, np.arange(k, k + m))
+        k += m
+    batch.flush()
 
 
 def _table(system, task, rate, rounds: int) -> list[tuple[str, list[float], list[float]]]:
@@ -66,20 +111,19 @@ def _table(system, task, rate, rounds: int) -> list[tuple[str, list[float], list
     new = Simulator(tr, dt=1e-3, control_rate=rate, compiled=True)
     old = _Before(tr, dt=1e-3, control_rate=rate, compiled=True)
     p = tr.params()
-    n = round(task.T / new.spec.step)
-    a, b = new.run(task.x0, task.reference, task.T), old.run(task.x0, task.reference, task.T)
+    x0, ref, T = task.x0, task.reference, task.T
+    n = round(T / new.spec.step)
+    a, b = new.run(x0, ref, T), old.run(x0, ref, T)
     diff = float(np.max(np.abs(a.x - b.x)))
-    cond = abs(a.meta["max_cond_decoupling"] / b.meta["max_cond_decoupling"] - 1)
-
-    def read_cond():
-        return new.run(task.x0, task.reference, task.T).meta["max_cond_decoupling"]
-
+    seen = max(abs(v - b.meta["max_residuals"][k]) for k, v in a.meta["max_residuals"].items())
+    t_all, X_all = new._run_rk4(x0, ref, n, 1, p, False)
     cases = {
-        "run, before": lambda: old.run(task.x0, task.reference, task.T),
-        "run": lambda: new.run(task.x0, task.reference, task.T),
-        "run + max_cond read": read_cond,
-        "rollout alone, before": lambda: old._run_rk4(task.x0, task.reference, n, 10, p, False),
-        "rollout alone": lambda: new._run_rk4(task.x0, task.reference, n, 10, p, False),
+        "run, before": lambda: old.run(x0, ref, T),
+        "run": lambda: new.run(x0, ref, T),
+        "run + read-outs read": lambda: _read_all(new.run(x0, ref, T)),
+        "checks alone, before": lambda: _checks(old, t_all, X_all, x0),
+        "checks alone": lambda: _checks(new, t_all, X_all, x0),
+        "rollout alone": lambda: new._run_rk4(x0, ref, n, 10, p, False),
     }
     wall = {k: [] for k in cases}
     cpu = {k: [] for k in cases}
@@ -90,8 +134,8 @@ def _table(system, task, rate, rounds: int) -> list[tuple[str, list[float], list
             wall[k].append(1e3 * (time.perf_counter() - t0))
             cpu[k].append(1e3 * (time.process_time() - c0))
     print(
-        f"  (states after vs before: largest difference {diff:.2g}; max cond(LgLfh) "
-        f"relative difference {cond:.2g})"
+        f"  (states after vs before: largest difference {diff:.2g}; the residual maxima the "
+        f"checks saw (1e-16 to 4e-11): largest difference {seen:.2g})"
     )
     return [(k, wall[k], cpu[k]) for k in cases]
 
@@ -114,7 +158,11 @@ def main() -> None:
             f"{'CPU med':>9s} {'x real time (CPU best / med)':>30s}"
         )
         for k, w, c in rows:
-            rt = f"{task.T / (min(c) / 1e3):.0f}x / {task.T / (statistics.median(c) / 1e3):.0f}x"
+            if k.startswith("checks"):
+                rt = ""
+            else:
+                best, med = min(c) / 1e3, statistics.median(c) / 1e3
+                rt = f"{task.T / best:.0f}x / {task.T / med:.0f}x"
             print(
                 f"  {k:24s} {min(w):9.2f} {statistics.median(w):9.2f} {min(c):9.2f} "
                 f"{statistics.median(c):9.2f} {rt:>30s}"

@@ -52,6 +52,19 @@ def test_the_generated_text_is_rewritten_only_where_it_reads_inputs():
     assert hoist_trig(text, {"other"}) == (text, {})
 
 
+def test_a_plain_function_never_reads_the_fallback_flag():
+    """A read-out named ``plain`` (the simulator's per-state checks) takes the loop's
+    values also after a law core in its fallback; the others follow the flag."""
+    F = _trig_function()
+    text = next(t for n, t in c_sources({"g": [F]}, "probe").items() if n.endswith(".c"))
+    follows, _ = hoist_trig(text)
+    plain, done = hoist_trig(text, None, {"trig_probe"})
+    assert done == {"trig_probe": N}
+    assert "if (mem || casroll_fallback) {" in follows
+    assert "if (mem) {" in plain and "if (mem || casroll_fallback)" not in plain
+    assert plain.replace("if (mem) {", "if (mem || casroll_fallback) {") == follows
+
+
 def test_a_body_it_cannot_read_is_left_as_generated():
     F = _trig_function()
     text = next(t for n, t in c_sources({"g": [F]}, "probe").items() if n.endswith(".c"))

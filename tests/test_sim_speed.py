@@ -6,7 +6,8 @@ Each speed-up is checked against an independent formulation:
   ``TwoArmSystem.xdot`` (Lagrangian terms, an LU solve of ``Meff``) and against the RPY
   form it replaces (``S1^T M S1``, ``S1' nu`` by differentiating ``S1 nu``), also with a
   non-spherical object and effectors of general inertia and offset centres of mass;
-* ``max_condition`` against the SVD of every matrix;
+* ``max_condition`` against the SVD of every matrix, and the run checks' condition
+  bounds (an SVD only where they do not clear a matrix) against it too;
 * the compiled per-state checks and decoupling matrix against their SX Functions;
 * ``Quintic.sample`` against a scalar evaluation of the quintic per time and component;
 * the vectorised sampled-data stability scan against the scalar loop it replaces.
@@ -30,7 +31,7 @@ from casroll.control.references import Quintic
 from casroll.model.rigid import RigidBody
 from casroll.model.symbolic import gram
 from casroll.model.system import paper_system
-from casroll.sim.checks import max_condition
+from casroll.sim.checks import _condition_bounds, max_condition
 from casroll.sim.simulator import Simulator
 
 
@@ -117,6 +118,35 @@ def test_max_condition_is_the_svd_maximum():
             D[int(rng.integers(K)), 0, 0] = np.nan
         got, want = max_condition(D), svd_max(D)
         assert got == want or (math.isinf(got) and math.isinf(want)), (trial, got, want)
+
+
+def test_condition_bounds_hold_and_leave_the_rest_to_the_svd():
+    """Where ``_condition_bounds`` clears a matrix its bound is at least the SVD's
+    condition number (and below the limit); everything near or past the limit --
+    ill-conditioned, rank-deficient, non-finite -- is left (NaN) for the exact SVD."""
+    rng = np.random.default_rng(5)
+    clear = 1e4
+    cleared = 0
+    for trial in range(60):
+        D = rng.normal(size=(int(rng.integers(1, 40)), 10, 12))
+        for k in range(0, D.shape[0], 3):  # condition numbers from 1 to 1e12
+            U, s, Vt = np.linalg.svd(D[k], full_matrices=False)
+            s = s[0] * np.logspace(0, -rng.uniform(0, 12), 10)
+            D[k] = U @ np.diag(s) @ Vt
+        if trial % 5 == 0:
+            D[-1, 3] = 0.0  # rank-deficient
+        sv = np.linalg.svd(D, compute_uv=False)
+        with np.errstate(divide="ignore"):
+            exact = sv[:, 0] / sv[:, -1]
+        got = _condition_bounds(D, clear)
+        ok = ~np.isnan(got)
+        cleared += int(ok.sum())
+        assert np.all(got[ok] >= exact[ok]) and np.all(got[ok] < clear)
+        assert np.all(np.isnan(got[exact > clear]))
+        if trial % 7 == 0:
+            D[0, 0, 0] = np.nan
+            assert np.all(np.isnan(_condition_bounds(D, clear)))
+    assert cleared > 300  # the common case is cleared without an SVD
 
 
 @pytest.mark.parametrize("mode", ["continuous", "sampled"])

@@ -63,6 +63,26 @@ def run(request):
     return request.getfixturevalue(request.param)
 
 
+def test_residuals_and_arm_measures_are_read_when_first_asked_for(system, centering):
+    """A run's stored residuals and the arms' least singularity measures are evaluated on
+    first read, once (``Simulator.run`` does not need them: its checks have held every
+    state), and equal the model's SX Functions on ``res.x``."""
+    task, sim, _ = centering
+    res = sim.run(task.x0, task.reference, 0.2, every=5)
+    names = ["gap", "normal", "psi", "slip", "spin"]
+    assert not set(dict.keys(res.residuals)) and "min_arm_measures" not in dict.keys(res.meta)
+    assert res.meta["max_residuals"]["gap"] > 0  # the run's checks saw every state
+    assert list(res.residuals) == names and set(dict.keys(res.residuals)) == set(names)
+    for i, name in enumerate(names):
+        want = np.stack([np.ravel(np.array(system.residuals(x)[i])) for x in res.x])
+        assert_allclose(res.residuals[name], want, rtol=0, atol=1e-13)
+    sm = [system.singularity_measures(x) for x in res.x]
+    for k in (1, 2):
+        want = min(float(np.min(np.array(s[2 + k]))) for s in sm)
+        got = min(res.meta["min_arm_measures"][f"arm{k}"].values())
+        assert got == pytest.approx(want, rel=1e-12)
+
+
 # ---------------------------------------------------------------------- the tasks
 def test_result_layout(run):
     task, sim, res = run

@@ -23,6 +23,8 @@ and cosines of their angles from one vectorised loop
 paper's model about a fifth less time per step, the states equal to round-off (a 3 s
 run: 7e-16 continuous, 6e-15 at 1 kHz); the steps where the law's cone check fails (the
 fallback squeeze, whose search turns on the last bit of the state) use libm's, bitwise.
+The per-state checks (``state_checks``, evaluated on every state of a run) take theirs
+from the same loop (their values equal to round-off, fed to no law).
 
 The cache key hashes the serialized SX Functions the compiled ones are made from (the
 tracker's law and closed loop, the plant's dynamics, the checks), the step, chunk and
@@ -62,6 +64,7 @@ from casroll.model.system import TwoArmSystem
 __all__ = [
     "AUTO_COMPILE_MAX_INSTRUCTIONS",
     "ROLLOUT_FLAGS",
+    "TRIG_MODES",
     "SimulatorSpec",
     "decoupling_function",
     "field_size",
@@ -227,6 +230,10 @@ def _hoisted_names(
     return names
 
 
+#: ``trig`` of :func:`simulator_library`: whose sines and cosines are computed in one loop.
+TRIG_MODES = ("hoisted", "rollout", "libm")
+
+
 def _recipe() -> str:
     here = Path(__file__).resolve().parent
     return sha256("".join((here / f).read_text() for f in _RECIPE))
@@ -253,14 +260,18 @@ def simulator_library(
     :class:`~casroll.codegen.errors.CompilerError` when a build is needed and there is
     no working compiler (the simulator then falls back to the SX virtual machine).
     ``twist_rates`` selects the plant's formulation (:func:`forward_dynamics`; ``"ad"``
-    the previous one, for comparison). ``trig``: ``"hoisted"`` (default) computes the
-    sines and cosines of the rollout's law and plant dynamics in one vectorised loop
+    the previous one, for comparison). ``trig`` (:data:`TRIG_MODES`): ``"hoisted"``
+    (default) computes the sines and cosines of the rollout's law and plant dynamics and
+    of the per-state ``checks`` in one vectorised loop
     (:func:`~casroll.codegen.trig.hoist_trig`: about a fifth less time per step on the
-    paper's model, states equal to round-off); ``"libm"`` keeps casadi's calls (the
-    previous rollout, for comparison).
+    paper's model, states equal to round-off; the checks of a state about a third less
+    time, their values equal to round-off); ``"rollout"`` the law and plant only (the
+    previous library); ``"libm"`` keeps casadi's calls everywhere (for comparison).
     """
-    if trig not in ("hoisted", "libm"):
-        raise ValueError(f"simulator_library: trig must be 'hoisted' or 'libm', got {trig!r}")
+    if trig not in TRIG_MODES:
+        raise ValueError(
+            f"simulator_library: trig must be one of {', '.join(TRIG_MODES)}, got {trig!r}"
+        )
     tic = time.perf_counter()
     tr = lean_tracker(tracker)
     system = tr.system if plant is None else plant
@@ -292,16 +303,20 @@ def simulator_library(
         if spec.control_period is None
         else (f"sampled-data law at {1 / spec.control_period:g} Hz")
     )
-    hoisted = _hoisted_names(tr, system, spec, plant) if trig == "hoisted" else set()
+    hoisted = _hoisted_names(tr, system, spec, plant) if trig != "libm" else set()
+    # the per-state checks (every state of a run: 30 libm calls each otherwise), their
+    # values fed to no law: the loop's sines and cosines always
+    plain = {checks.name()} if checks is not None and trig == "hoisted" else set()
+    hoisted |= plain
     key["hoist_trig"] = sorted(hoisted)
 
     def rewrite(file_name: str, text: str) -> str:
-        """The rollout's law core and plant dynamics with their sines and cosines in one
-        vectorised loop (:func:`~casroll.codegen.trig.hoist_trig`); the checks and the
-        results' Functions as generated (bitwise the SX virtual machine's)."""
+        """The rollout's law core, plant dynamics and per-state checks with their sines
+        and cosines in one vectorised loop (:func:`~casroll.codegen.trig.hoist_trig`);
+        the results' Functions as generated (bitwise the SX virtual machine's)."""
         if not hoisted or not file_name.endswith("_rollout.c"):
             return text
-        new, done = hoist_trig(text, hoisted)
+        new, done = hoist_trig(text, hoisted, plain)
         log.debug("%s: sines and cosines hoisted in %s", file_name, done)
         return new
 

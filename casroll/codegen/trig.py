@@ -117,15 +117,16 @@ def _rewrite_body(body: str) -> tuple[str, list[tuple[int, int]]] | None:
     return "\n".join(lines), list(slots)
 
 
-def _prologue(angles: list[tuple[int, int]], core: bool) -> str:
+def _prologue(angles: list[tuple[int, int]], core: bool, plain: bool = False) -> str:
     """The statements that fill ``sc_s``/``sc_c`` with the sines and cosines of
     ``angles``: libm's on a law core's second evaluation (``mem``) or, for the other
-    functions, after a law core in its fallback; else :data:`SINCOS_C`'s loop."""
+    functions, after a law core in its fallback (not for a ``plain`` one, whose values
+    feed no law); else :data:`SINCOS_C`'s loop."""
     n = len(angles)
     nt = 8 * -(-n // 8)
     ins = ", ".join(str(i) for i, _ in angles)
     nzs = ", ".join(str(j) for _, j in angles)
-    libm = "mem" if core else "mem || casroll_fallback"
+    libm = "mem" if core or plain else "mem || casroll_fallback"
     return (
         f"  casadi_real sc_x[{nt}], sc_s[{nt}], sc_c[{nt}];\n"
         f"  static const int sc_in[{n}] = {{{ins}}}, sc_nz[{n}] = {{{nzs}}};\n"
@@ -166,12 +167,16 @@ def _retry_calls(text: str, fname: str) -> str | None:
     return text
 
 
-def hoist_trig(text: str, names: Collection[str] | None = None) -> tuple[str, dict[str, int]]:
+def hoist_trig(
+    text: str, names: Collection[str] | None = None, plain: Collection[str] = ()
+) -> tuple[str, dict[str, int]]:
     """``text`` (a CasADi-generated C file) with the sines and cosines of input elements
     of its straight-line SX functions (those named in ``names``; default all) computed
     in one vectorised loop (module docstring), and the rewritten functions' names with
     their number of angles. Functions that do not pass the checks are left as generated;
-    a file with none is returned unchanged."""
+    a file with none is returned unchanged. The functions named in ``plain`` (read-outs
+    whose values feed no law, e.g. a simulator's per-state checks) take the loop's values
+    always, also after a law core in its fallback."""
     done: dict[str, int] = {}
     pos, first = 0, None
     while m := _HEAD.search(text, pos):
@@ -188,7 +193,8 @@ def hoist_trig(text: str, names: Collection[str] | None = None) -> tuple[str, di
         decl = re.match(r"(?:  casadi_real a\d+(?:, a\d+)*;\n)*", text[start:end] + "\n")
         cut = decl.end() if decl else 0
         core = label.endswith("_core")
-        new = text[:start] + body[:cut] + _prologue(angles, core) + body[cut:] + text[end:]
+        prologue = _prologue(angles, core, label in plain)
+        new = text[:start] + body[:cut] + prologue + body[cut:] + text[end:]
         if core:
             new = _retry_calls(new, fname)
             if new is None:

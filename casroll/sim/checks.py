@@ -246,6 +246,38 @@ def _state_check_function(system: TwoArmSystem) -> ca.Function:
     return ca.Function(f"{system.name}_state_checks", [x], [ca.cse(out)], ["x"], ["checks"])
 
 
+#: A decoupling matrix whose condition number is bounded below this fraction of the
+#: tracker's ``cond_warn`` is cleared without an SVD (:func:`_condition_bounds`).
+COND_CLEAR = 1e-2
+
+
+def _condition_bounds(D: np.ndarray, clear: float) -> np.ndarray:
+    """Per matrix of ``D`` (m, r, c), r <= c: an upper bound on its 2-norm condition number
+    where that bound is below ``clear``, NaN elsewhere (to be computed exactly).
+
+    With the Gram matrix ``G = D D^T``, ``cond(D)^2 = cond_2(G) <= tr(G) tr(G^-1)``. The
+    bound is used only below ``clear`` (at most 1e4 for the default ``cond_warn``), where
+    ``G`` is conditioned to 1e8 at worst and ``G^-1`` accurate to a relative 1e-7: the
+    bound is doubled to cover that; a singular or non-finite ``G`` goes to the SVD."""
+    D = np.asarray(D, float)
+    if D.shape[1] > D.shape[2]:
+        D = D.transpose(0, 2, 1)
+    out = np.full(D.shape[0], np.nan)
+    if D.shape[0] == 0 or not np.all(np.isfinite(D)):
+        return out
+    G = D @ D.transpose(0, 2, 1)
+    try:
+        Gi = np.linalg.inv(G)
+    except np.linalg.LinAlgError:
+        return out
+    tr, tri = np.trace(G, axis1=1, axis2=2), np.trace(Gi, axis1=1, axis2=2)
+    with np.errstate(invalid="ignore", over="ignore"):
+        bound = 2.0 * np.sqrt(tr * tri)
+    ok = np.isfinite(bound) & (tri > 0) & (bound < clear)
+    out[ok] = bound[ok]
+    return out
+
+
 def max_condition(D) -> float:
     """``max_k cond_2(D[k])`` of matrices ``D`` (K, m, n); inf if one is non-finite or
     rank-deficient. The value is that of ``numpy.linalg.svd`` on the maximising matrix:
@@ -435,17 +467,23 @@ class RunChecks:
         return self._conditions(np.asarray(x, float).reshape(self._nx, 1))[0]
 
     def _conditions(self, X) -> list[float | None]:
-        """cond(Lg Lf h) at each column of ``X`` (nx, m): one mapped evaluation of the
-        simulator's (compiled) ``decoupling`` and one batched SVD; None each: the tracker
-        evaluates it."""
+        """cond(Lg Lf h) at each column of ``X`` (nx, m), or a bound on it far below the
+        tracker's ``cond_warn`` (where the check decides nothing): one mapped evaluation
+        of the simulator's (compiled) ``decoupling``, then :func:`_condition_bounds` and
+        an SVD of the matrices it does not clear; None each: the tracker evaluates it."""
         m = X.shape[1]
         if self.evaluate is None:
             return [None] * m
         ny = self.tracker.layout.ny
         D = self.evaluate("decoupling", m)(X)[0].reshape(ny, m, -1).transpose(1, 0, 2)
-        sv = np.linalg.svd(D, compute_uv=False)
-        big, small = sv[:, 0].tolist(), sv[:, -1].tolist()
-        return [a / b if b > 0 else math.inf for a, b in zip(big, small, strict=True)]
+        out = _condition_bounds(D, COND_CLEAR * self.tracker.cond_warn)
+        todo = np.nonzero(np.isnan(out))[0]
+        if todo.size:
+            sv = np.linalg.svd(D[todo], compute_uv=False)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                exact = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
+            out[todo] = np.where(np.isnan(exact), math.inf, exact)  # non-finite D: inf
+        return out.tolist()
 
     def reset(self) -> None:
         self.max_seen = dict.fromkeys(RESIDUALS, 0.0)

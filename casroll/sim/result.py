@@ -27,7 +27,9 @@ class LazyMeta(dict):
     ``items``, ``len``, ``dict(meta)``, ``json.dumps``, ``==``, copies --, and its value
     stored like any other; until then nothing is computed. An entry set before it is read
     replaces the function. (``Simulator.run`` defers the decoupling matrix's condition
-    number over the stored states so: about 2 ms of a 3 s run, read by few callers.)
+    number over the stored states so -- about 2 ms of a 3 s run, read by few callers --,
+    the arms' least singularity measures, and the stored states' residuals: a result's
+    ``residuals`` is one of these, evaluated for all five on the first read.)
     """
 
     def __init__(self, values=(), lazy: dict[str, Callable[[], object]] | None = None):
@@ -131,7 +133,9 @@ class SimResult:
     tau : (K, ntau) the arms' inputs (joint torques, or the free effectors' forces)
     lam : (K, 8) contact forces of the arms on the object (see ``casroll.control.forces``)
     cone_ok : (K,) 1 where the squeeze could satisfy both friction cones
-    residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin)
+    residuals : dict of (K, n) consistency residuals (gap, normal, psi, slip, spin); from
+        ``Simulator.run`` evaluated when first read (its checks have held every state of
+        the run to the tolerances already)
     meta : dict of JSON-able facts (output, gains, integrator, wall time, ...); ``layout``
         names every column (:meth:`casroll.model.layout.Layout.describe`; :meth:`column`)
     """

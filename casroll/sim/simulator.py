@@ -660,23 +660,24 @@ class Simulator:
         plant = self.system
         if self.plant is not None:  # the true forces, not those the law predicts
             lam = np.array(self.mapped("contact_forces", K)(X.T, tau.T)[0]).T
-        res = self.mapped("residuals", K)(X.T)
-        names = fns["residuals"].name_out()
-        residuals = {n: np.array(r).T for n, r in zip(names, res, strict=True)}
-
         X_kept = X.copy()  # the states as recorded, whatever is later done to res.x
+        residuals = _lazy_residuals(
+            self.mapped("residuals", K), fns["residuals"].name_out(), X_kept
+        )
 
         def cond() -> float:  # inf at a non-finite state (an unchecked run that diverged)
             D = self.mapped("decoupling", K)(X_kept.T)[0]
             return max_condition(D.reshape(L.ny, K, -1).transpose(1, 0, 2))
 
-        sm = self.mapped("singularity_measures", K)(X.T)
-        arms = {}
-        for k, names in enumerate(self._arm_measure_names):
-            vals = np.array(sm[3 + k])
-            arms[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
+        def arms() -> dict:  # the least of each arm's singularity measures on the grid
+            sm = self.mapped("singularity_measures", K)(X_kept.T)
+            out = {}
+            for k, names in enumerate(self._arm_measure_names):
+                vals = np.array(sm[3 + k])
+                out[f"arm{k + 1}"] = {n: float(vals[i].min()) for i, n in enumerate(names)}
+            return out
+
         meta = {
-            "min_arm_measures": arms,
             "output": tr.output.name,
             "labels": list(L.y.labels),
             "layout": L.describe(),
@@ -709,6 +710,23 @@ class Simulator:
             cone_ok=ok.ravel(),
             residuals=residuals,
             # computed when first read (the decoupling matrix at every stored state, a
-            # batched eigenvalue bound and an SVD: about 2 ms of a 3 s run)
-            meta=LazyMeta(meta, lazy={"max_cond_decoupling": cond}),
+            # batched eigenvalue bound and an SVD: about 2 ms of a 3 s run; the arms'
+            # singularity measures on the stored states)
+            meta=LazyMeta(meta, lazy={"min_arm_measures": arms, "max_cond_decoupling": cond}),
         )
+
+
+def _lazy_residuals(evaluate, names, X: np.ndarray) -> LazyMeta:
+    """The consistency residuals (``names``: gap, normal, ...) of the stored states ``X``
+    (K, nx) as a dict computed on first use (one mapped evaluation for all of them): the
+    run's checks have already held every state to its tolerances; these are the
+    read-out, which few callers use (saved files, plots)."""
+    done: dict[str, np.ndarray] = {}
+
+    def one(name: str) -> np.ndarray:
+        if not done:
+            vals = evaluate(X.T)
+            done.update({n: np.array(r).T for n, r in zip(names, vals, strict=True)})
+        return done[name]
+
+    return LazyMeta({}, lazy={n: (lambda n=n: one(n)) for n in names})
