@@ -67,7 +67,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from casroll.control.global_law import GlobalReference
+from casroll.control.global_law import GlobalReference, GlobalReferences
 from casroll.model.atlas import Atlas, atlas_for
 from casroll.model.attitude import quat_from_matrix, quat_rotation, quat_rotations
 from casroll.model.global_system import GlobalSystem
@@ -880,12 +880,13 @@ class PlanReference:
             nud=xd[X["nu"]],
         )
 
-    def many(self, ts) -> GlobalReference:
+    def many(self, ts) -> GlobalReferences:
         """The reference at the times ``ts`` (K,), each field stacked along a first axis
-        (``X2`` (K, 3), ``R2`` (K, 3, 3), ...): the state polynomial evaluated once for all
-        of them (what a chunk of the closed loop samples,
-        :meth:`~casroll.control.global_law.GlobalTracker.reference_chunk`); the same
-        numbers as a call per time."""
+        (``X2`` (K, 3), ``R2`` (K, 3, 3), ..., ``Q2`` (K, 4) the plan's quaternions): the
+        state polynomial evaluated once for all of them (what a chunk of the closed loop
+        samples, :meth:`~casroll.control.global_law.GlobalTracker.reference_chunk`); the
+        same numbers as a call per time (the attitude as the plan's quaternion rather than
+        through ``R2``: the same rotation to round-off)."""
         X = self.layout
         T = self.plan.T
         t = np.asarray(ts, float).ravel()
@@ -894,13 +895,14 @@ class PlanReference:
         xd = self.plan.state(tt, 1)
         xd[t >= T] = 0.0
         R2 = quat_rotations(x[:, X["Q2"]])
-        return GlobalReference(
+        return GlobalReferences(
             X2=x[:, X["X2"]],
             R2=R2,
             U1=x[:, X["U1"]],
             U3=x[:, X["U3"]],
             nu=x[:, X["nu"]],
             nud=xd[:, X["nu"]],
+            Q2=x[:, X["Q2"]],
         )
 
 

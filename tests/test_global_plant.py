@@ -7,7 +7,8 @@
   length as in RK4's stages, under random wrenches: 1e-12 relative;
 * the simulator's step on it against the step on the general dynamics (every output);
 * :meth:`GlobalTracker.reference_chunk` (a reference's ``many`` and the per-time loop)
-  against :meth:`GlobalTracker.reference_inputs` per time, and ``quat_from_matrices``,
+  against :meth:`GlobalTracker.reference_inputs` per time; the tumble's closed-form
+  ``many`` against its rotation matrices and twists; ``quat_from_matrices``,
   ``quat_rotations`` against their one-matrix forms: the same numbers.
 """
 
@@ -19,7 +20,7 @@ import numpy as np
 import pytest
 
 from casroll.codegen.global_plant import global_plant_function
-from casroll.control.global_law import GlobalTracker
+from casroll.control.global_law import GLOBAL_REF, GlobalTracker
 from casroll.model.attitude import (
     quat_from_matrices,
     quat_from_matrix,
@@ -95,10 +96,19 @@ def test_reference_chunks_equal_the_per_time_reference(sim):
     ts = np.arange(0, 40) * 0.05
     rows = [GlobalTracker(ref).reference_inputs(t) for t in ts]
     per_time = [np.array([r[i] for r in rows]) for i in range(3)]
+    Qb = GLOBAL_REF["Q2"]
     for tracker in (GlobalTracker(ref), GlobalTracker(ref.outputs)):  # many / a loop
         for a, b in zip(tracker.reference_chunk(ts), per_time, strict=True):
             assert a.shape == b.shape
+            if a.shape[1] == GLOBAL_REF.size:  # the attitude: the same rotation
+                assert np.abs(quat_rotations(a[:, Qb]) - quat_rotations(b[:, Qb])).max() < 1e-15
+                a, b = np.delete(a, np.r_[Qb], axis=1), np.delete(b, np.r_[Qb], axis=1)
             assert np.abs(a - b).max() <= 1e-14 * np.abs(b).max()
+    # the closed form of many() against the reference's matrices (poses, twists)
+    r = ref.many(ts)
+    assert np.abs(r.R2 - np.array([ref.poses(t)["object"][1] for t in ts])).max() < 1e-14
+    assert np.abs(r.nu - np.array([ref._nu(t) for t in ts])).max() < 1e-14
+    assert np.abs(quat_rotations(r.Q2) - r.R2).max() < 1e-15
     rng = np.random.default_rng(5)
     Q = rng.normal(size=(50, 4))
     R = quat_rotations(Q)

@@ -68,6 +68,7 @@ __all__ = [
     "GLOBAL_REF",
     "SQUEEZES",
     "GlobalReference",
+    "GlobalReferences",
     "GlobalTracker",
     "global_law_function",
     "rotation_vector",
@@ -126,8 +127,20 @@ class GlobalReference:
     nud: np.ndarray
 
 
-_REF_FIELDS = ("X2", "R2", "U1", "U3", "nu", "nud")
-_REF_SHAPES = {"X2": (3,), "R2": (3, 3), "U1": (2,), "U3": (2,), "nu": (10,), "nud": (10,)}
+@dataclass(frozen=True)
+class GlobalReferences(GlobalReference):
+    """The outputs' reference at K times, as a reference's ``many(ts)`` gives it
+    (:meth:`GlobalTracker.reference_chunk`): every field of :class:`GlobalReference`
+    stacked along a first axis (``X2`` (K, 3), ``R2`` (K, 3, 3), ...), and optionally
+    ``Q2`` (K, 4) the attitudes as quaternions (any scale), which the law then takes
+    instead of converting ``R2`` (where the reference has them: a plan's state)."""
+
+    Q2: np.ndarray | None = None
+
+
+_REF_FIELDS = ("X2", "R2", "U1", "U3", "nu", "nud", "Q2")
+_REF_SHAPES = {"X2": (3,), "R2": (3, 3), "U1": (2,), "U3": (2,), "nu": (10,), "nud": (10,),
+               "Q2": (4,)}  # fmt: skip
 
 
 class GlobalTracker:
@@ -248,31 +261,36 @@ class GlobalTracker:
         """``(yd (K, 11), yd_dot (K, 10), yd_ddot (K, 10))``: :meth:`reference_inputs` at
         the times ``ts`` (K,), one row per time, for a whole chunk of the closed loop.
 
-        A reference with a method ``many(ts)`` (a :class:`GlobalReference` whose fields are
-        stacked along a first axis of length K: ``X2`` (K, 3), ``R2`` (K, 3, 3), ...) is
-        evaluated once for all the times (vectorised); another is called per time. The
-        attitudes are turned into quaternions at once (:func:`quat_from_matrices`)."""
+        A reference with a method ``many(ts)`` (a :class:`GlobalReferences`: the fields
+        stacked along a first axis of length K) is evaluated once for all the times
+        (vectorised); another is called per time. The attitudes are turned into
+        quaternions at once (:func:`~casroll.model.attitude.quat_from_matrices`), unless
+        ``many`` gives them (``Q2``)."""
         ts = np.asarray(ts, float).ravel()
         K = ts.size
         many = getattr(self.reference, "many", None)
         if many is not None:
             r = many(ts)
-            X2, R2, U1, U3, nu, nud = (np.asarray(getattr(r, f), float) for f in _REF_FIELDS)
+            got = {f: getattr(r, f, None) for f in _REF_FIELDS}
         else:
             rs = [self.reference(t) for t in ts]
-            X2, R2, U1, U3, nu, nud = (
-                np.array([getattr(r, f) for r in rs], float).reshape(K, *_REF_SHAPES[f])
-                for f in _REF_FIELDS
-            )
-        for f, a in zip(_REF_FIELDS, (X2, R2, U1, U3, nu, nud), strict=True):
+            got = {f: [getattr(r, f) for r in rs] for f in _REF_FIELDS[:-1]}
+            got["Q2"] = None
+        if got["Q2"] is not None:  # the attitude as quaternions: R2 is not needed
+            got.pop("R2")
+        else:
+            got.pop("Q2")
+        for f, a in got.items():
+            a = got[f] = np.asarray(a, float)
             if a.shape != (K, *_REF_SHAPES[f]):
                 raise ValueError(
                     f"GlobalTracker: the reference's {f} at {K} times has shape {a.shape}; "
                     f"it must be {(K, *_REF_SHAPES[f])}"
                 )
         yd = np.empty((K, GLOBAL_REF.size))
-        yd[:, GLOBAL_REF["X2"]] = X2
-        yd[:, GLOBAL_REF["Q2"]] = quat_from_matrices(R2)
+        yd[:, GLOBAL_REF["X2"]] = got["X2"]
+        yd[:, GLOBAL_REF["Q2"]] = got["Q2"] if "Q2" in got else quat_from_matrices(got["R2"])
+        U1, U3, nu, nud = (got[f] for f in ("U1", "U3", "nu", "nud"))
         yd[:, GLOBAL_REF["U1"]] = U1
         yd[:, GLOBAL_REF["U3"]] = U3
         return yd, nu, nud

@@ -200,10 +200,20 @@ class Atlas:
                     best, best_r = j, r
         return best
 
+    @cached_property
+    def _frame_fns(self) -> tuple[ca.Function, ...]:
+        """Per chart ``(u, v) -> (frame (3x3), [x_u, x_v] (3x2))`` (one call)."""
+        out = []
+        for k, c in enumerate(self.charts):
+            s = c._sym
+            out.append(ca.Function(f"{self.name}_frames{k}", [c.u, c.v],
+                                   [s["frame"], ca.horzcat(s["xu"], s["xv"])]))  # fmt: skip
+        return tuple(out)
+
     def _frames(self, i: int, u: float, v: float) -> tuple[np.ndarray, np.ndarray]:
-        c = self.charts[i]
-        s = c.evaluate(u, v)
-        return s["frame"], np.column_stack([s["xu"].ravel(), s["xv"].ravel()])
+        self.charts[i].check_regular(u, v)  # as Surface.evaluate: a clear error there
+        F, J = self._frame_fns[i](u, v)
+        return np.array(F, float), np.array(J, float)
 
     def switch(
         self, i: int, j: int, u: float, v: float, psi: float, rate: Sequence[float] | None = None

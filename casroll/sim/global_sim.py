@@ -49,12 +49,12 @@ from casroll.base.files import save_npz
 from casroll.codegen.compiler import FAST_FLAGS
 from casroll.codegen.errors import CodegenError
 from casroll.codegen.functions import cse_function
-from casroll.codegen.global_plant import global_plant_function
+from casroll.codegen.global_plant import global_plant, global_plant_function
 from casroll.codegen.library import compile_functions
 from casroll.codegen.loader import DirectFunction
-from casroll.control.global_law import GlobalReference, GlobalTracker
+from casroll.control.global_law import GlobalReference, GlobalReferences, GlobalTracker
 from casroll.model.atlas import Atlas, atlas_for
-from casroll.model.attitude import quat_from_matrix, quat_rotation, rpy_from_quat
+from casroll.model.attitude import quat_from_matrix, quat_rotation, quat_rotations, rpy_from_quat
 from casroll.model.global_system import GlobalSystem
 from casroll.model.layout import Layout
 from casroll.model.solids import builtin_kind
@@ -86,9 +86,10 @@ COMPILED = ("auto", "yes", "no")
 #: ``"general"`` (the system's general dynamics, kept for comparison).
 PLANTS = ("lean", "general")
 #: ``compiled="auto"`` compiles a run's step and law when the run has at least this many
-#: steps: a cold build of the step costs 20-25 s of compiler CPU per chart assignment
-#: (loaded 2-core machine) and saves about 0.4 ms CPU per step, the law's library about
-#: 80 us per call, so a shorter run does not pay the build back. A run on a warm cache
+#: steps: a cold build of the step takes about 36 s wall per chart assignment (``-O2``,
+#: 10.4k instructions, loaded 2-core machine; the general dynamics' step took 20-25 s of
+#: compiler CPU) and saves about 0.1 ms CPU per step, the law's library about 80 us per
+#: call, so a shorter run does not pay the build back. A run on a warm cache
 #: is no cheaper to start than one on the virtual machine, so "yes" is the setting for
 #: repeated short runs.
 AUTO_COMPILE_STEPS = 2000
@@ -100,9 +101,10 @@ CHUNK = 200
 #: The run's last steps go as one chunk (computing ``CHUNK`` steps, keeping those
 #: needed) when at least this many are left, else step by step.
 CHUNK_TAIL = 20
-#: Flags of the compiled step (``-O1``: the step is 40-70k SX instructions of straight-line
-#: code, where ``-O2`` costs the compiler several times as long for little).
-STEP_FLAGS = FAST_FLAGS.replace("-O2", "-O1")
+#: Flags of the compiled step: the fast flags (``-O2``; the lean step is 10-11k SX
+#: instructions, its call 2.2 us at ``-O2`` against 2.8 us at ``-O1``, ``-O3`` no faster;
+#: the general dynamics' step, 42.6k, was compiled at ``-O1``).
+STEP_FLAGS = FAST_FLAGS
 
 #: The four contact points, in the order of a chart assignment ``(i1, i2, i3, i4)``:
 #: ``(atlas key, U block)``.
@@ -434,8 +436,9 @@ class GlobalSimulator:
 
     def _observer(self, charts: tuple[int, ...]) -> ca.Function:
         """``x -> (residuals (5), chart (4), energy, P (3), L (3))`` (:meth:`_state_outputs`)
-        and ``(x, tau) -> (xdot, lambda)`` of the lean plant, on the virtual machine, for
-        the states around a chart switch (cached per assignment)."""
+        and ``(x, tau) -> (p1, C1, p2, C2, xdot, lambda)`` (``contact_world`` and the lean
+        plant), on the virtual machine, for the states around a chart switch (cached per
+        assignment)."""
         charts = tuple(int(c) for c in charts)
         if charts not in self._observers:
             g = self.system_for(charts)
@@ -444,7 +447,13 @@ class GlobalSimulator:
                 f"{g.name}_observe", [s.x], self._state_outputs(g, s.x),
                 ["x"], ["residuals", "chart", "energy", "P", "L"],
             )  # fmt: skip
-            self._observers[charts] = (F, global_plant_function(g))
+            P = global_plant(g)
+            cw = g.contact_world(s.x)
+            J = ca.Function(
+                f"{g.name}_observe_switch", [s.x, s.tau], [*cw, P.xdot, P.lam],
+                ["x", "tau"], ["p1", "C1", "p2", "C2", "xdot", "lambda"],
+            )  # fmt: skip
+            self._observers[charts] = (F, J)
         return self._observers[charts]
 
     def _use_compiler(self, steps: int | None = None) -> bool:
@@ -475,7 +484,7 @@ class GlobalSimulator:
         if fast is None or (not fast[1] and self._use_compiler(steps)):
             F = self.step_function(charts) if fast is None else fast[0].function
             lib = None
-            if self._use_compiler(steps):  # shared subexpressions: 42.6k instead of 70.7k
+            if self._use_compiler(steps):  # shared subexpressions: 10.4k instead of 13.0k
                 args = F.sx_in()  # instructions for the paper's set-up, the same values
                 Fc = cse_function(F.name(), args, F.call(args), F.name_in(), F.name_out())
                 lib = self._compile([Fc], F.name(), STEP_FLAGS)
@@ -555,7 +564,7 @@ class GlobalSimulator:
         x = np.array(x, float)
         tau = np.zeros(L.ntau) if tau is None else np.asarray(tau, float)
         charts = tuple(charts)
-        events = []
+        events, after = [], None
         for s, ((key, blk), psi_b, rate_b, label) in enumerate(
             zip(SURFACES, _PSI, _RATE, _NAMES, strict=True)
         ):
@@ -565,7 +574,8 @@ class GlobalSimulator:
             j = atlas.choose(i, u, v)
             if j == i:
                 continue
-            before = self._observe(x, charts, tau)
+            # the state after the previous switch of this step is this one's before
+            before = after if events else self._observe(x, charts, tau)
             psi = float(x[LX[psi_b]][0])
             rate = None if rate_b is None else x[LX[rate_b]]
             uj, vj, psij, ratej = atlas.switch(i, j, u, v, psi, rate)
@@ -593,8 +603,8 @@ class GlobalSimulator:
         rows of ``xdot`` (configuration and speeds) at ``x``: what a switch must keep."""
         g = self.system_for(charts)
         L, LX = g.layout, g.state_layout
-        p1, C1, p2, C2 = (np.array(a, float) for a in g.contact_world(x))
-        xd, lam, _ = (np.array(a, float).ravel() for a in self._observer(charts)[1](x, tau))
+        p1, C1, p2, C2, xd, lam = (np.array(a, float) for a in self._observer(charts)[1](x, tau))
+        xd, lam = xd.ravel(), lam.ravel()
         F = []
         for k, C in ((1, C1), (2, C2)):
             f = lam[L.lam[f"contact{k}"]]
@@ -679,6 +689,9 @@ class GlobalSimulator:
         step = None
         chunked = hold == 1 and (law is None or (isinstance(law, GlobalTracker)
                                                  and law.path == "compiled"))  # fmt: skip
+        pre = None  # a vectorised reference (many): sampled for the whole run at once
+        if chunked and law is not None and getattr(law.reference, "many", None) is not None:
+            pre = law.reference_chunk(np.arange(n) * self.dt)
         k = 0
         while k < n:
             if chunked and n - k >= min(CHUNK, CHUNK_TAIL):
@@ -686,7 +699,7 @@ class GlobalSimulator:
                 if C is not None:
                     k, x, charts, done = self._run_chunk(
                         C, law, k, min(CHUNK, n - k), x, charts, limits, switch_below,
-                        (xs, taus, chs, lams, drift, obs, ints, events),
+                        (xs, taus, chs, lams, drift, obs, ints, events), pre,
                     )  # fmt: skip
                     step = None if done else step
                     continue
@@ -729,12 +742,13 @@ class GlobalSimulator:
         return self._result(_rows(xs, L.nx), _rows(taus, L.ntau), np.array(chs), events,
                             _rows(ints, 7), lams, np.array(drift), obs)  # fmt: skip
 
-    def _run_chunk(self, C, law, k, need, x, charts, limits, switch_below, rec):
+    def _run_chunk(self, C, law, k, need, x, charts, limits, switch_below, rec, pre=None):
         """One call of the compiled closed loop from step ``k`` for the next ``need <=
         CHUNK`` steps (the run's last chunk computes ``CHUNK`` steps and keeps ``need``,
         the reference held at its last time for the rest): the steps up to the first that
         needs a chart switch (or fails a check) are taken in bulk with vectorised checks;
         that step is taken as in the step-by-step loop (switch, or the check's error).
+        ``pre``: the reference inputs of the whole run (rows per step), if sampled at once.
         Returns ``(k, x, charts, switched)``."""
         xs, taus, chs, lams, drift, obs, ints, events = rec
         g = self.system_for(charts)
@@ -742,9 +756,13 @@ class GlobalSimulator:
         b_in, b_out = C.in_np, C.out_np
         b_in[0][:] = x
         if law is not None:
-            ts = np.arange(k, k + K) * dt
-            ts[need:] = ts[need - 1]  # past the run's end: computed, not kept
-            yd, yd1, yd2 = law.reference_chunk(ts)
+            if pre is not None:
+                rows = np.minimum(np.arange(k, k + K), k + need - 1)  # held past the end
+                yd, yd1, yd2 = (a[rows] for a in pre)
+            else:
+                ts = np.arange(k, k + K) * dt
+                ts[need:] = ts[need - 1]  # past the run's end: computed, not kept
+                yd, yd1, yd2 = law.reference_chunk(ts)
             b_in[1][:], b_in[2][:], b_in[3][:] = yd.ravel(), yd1.ravel(), yd2.ravel()
             b_in[4][:] = np.tile(law.params, K)
         b_in[-1][:] = dt
@@ -978,43 +996,44 @@ class TumbleReference:
         return np.concatenate([np.zeros(3), R2.T @ w, -self.radius * phd * d1,
                                self.radius * phd * d3])  # fmt: skip
 
-    def _nu_many(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(nu (K, 10), R2 (K, 3, 3), phi (K,))``: :meth:`_nu`, the object's attitude of
-        :meth:`poses` and :meth:`phi` at the times ``ts``, vectorised (the same operations,
-        numpy's sines and cosines for :mod:`math`'s)."""
-        w = math.pi / self.period
-        ph = -self.amplitude * np.sin(w * ts)
-        phd = -self.amplitude * w * np.cos(w * ts)
-        Rr = _rots(1, self.pitch_rate * ts)
-        R2 = Rr @ _rots(0, ph) @ np.array(self.R2_0)
-        ez, ex = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
-        wo = np.array([0.0, self.pitch_rate, 0.0]) + (Rr @ (phd[:, None] * ex)[:, :, None])[:, :, 0]
-        d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
-        d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
-        nu = np.concatenate(
-            [np.zeros((len(ts), 3)), np.einsum("kji,kj->ki", R2, wo),
-             -self.radius * phd[:, None] * d1, self.radius * phd[:, None] * d3], axis=1,
-        )  # fmt: skip
-        return nu, R2, ph
-
-    def many(self, ts) -> GlobalReference:
+    def many(self, ts) -> GlobalReferences:
         """:meth:`outputs` at the times ``ts`` (K,), each field stacked along a first axis
-        (``X2`` (K, 3), ``R2`` (K, 3, 3), ...): what a chunk of the closed loop samples
-        (:meth:`GlobalTracker.reference_chunk`), the same numbers vectorised."""
+        (``X2`` (K, 3), ``R2`` (K, 3, 3), ..., ``Q2`` (K, 4)): what a chunk of the closed
+        loop samples (:meth:`GlobalTracker.reference_chunk`), vectorised and in closed form:
+        the attitude ``Q2 = q_y(pitch_rate t) q_x(phi) Q2_0`` (the turn about the world y
+        axis, the rolling about x, the start), its body rates ``R2_0^T (phi', pitch_rate
+        cos phi, -pitch_rate sin phi)`` (the turn about y commutes with nothing but leaves
+        the y axis fixed); the accelerations by the central difference of :meth:`outputs`.
+        The same numbers as :meth:`poses` and :meth:`twists` to round-off (tested)."""
         ts = np.asarray(ts, float).ravel()
-        h = 1e-5
-        nu, R2, ph = self._nu_many(ts)
-        nu_p, nu_m = self._nu_many(ts + h)[0], self._nu_many(ts - h)[0]
+        K, h = ts.size, 1e-5
+        w = math.pi / self.period
+        t3 = np.concatenate([ts, ts + h, ts - h])
+        ph3 = -self.amplitude * np.sin(w * t3)
+        phd3 = -self.amplitude * w * np.cos(w * t3)
+        pr = self.pitch_rate
+        wb = np.stack([phd3, pr * np.cos(ph3), -pr * np.sin(ph3)], 1) @ np.array(self.R2_0)
         ez = np.array([0.0, 0.0, 1.0])
         d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
         d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
-        return GlobalReference(
-            X2=np.tile(np.array(self.centre), (ts.size, 1)),
-            R2=R2,
+        nu3 = np.concatenate(
+            [np.zeros((3 * K, 3)), wb, -self.radius * phd3[:, None] * d1,
+             self.radius * phd3[:, None] * d3], axis=1,
+        )  # fmt: skip
+        ph = ph3[:K]
+        a, b = 0.5 * pr * ts, 0.5 * ph
+        z = np.zeros(K)
+        qy = np.stack([np.cos(a), z, np.sin(a), z], 1)
+        qx = np.stack([np.cos(b), np.sin(b), z, z], 1)
+        Q2 = _qmul(_qmul(qy, qx), quat_from_matrix(np.array(self.R2_0))[None, :])
+        return GlobalReferences(
+            X2=np.tile(np.array(self.centre), (K, 1)),
+            R2=quat_rotations(Q2),
             U1=np.array(self.U1_0) - self.radius * ph[:, None] * d1,
             U3=np.array(self.U3_0) + self.radius * ph[:, None] * d3,
-            nu=nu,
-            nud=(nu_p - nu_m) / (2 * h),
+            nu=nu3[:K],
+            nud=(nu3[K : 2 * K] - nu3[2 * K :]) / (2 * h),
+            Q2=Q2,
         )
 
     def __call__(self, t: float) -> GlobalReference:
@@ -1023,21 +1042,10 @@ class TumbleReference:
 
     def outputs(self, t: float) -> GlobalReference:
         """The chart-free outputs of :class:`~casroll.control.global_law.GlobalTracker` along
-        the reference at ``t`` (accelerations by a central difference of the rates)."""
-        ph, _ = self.phi(t)
-        ez = np.array([0.0, 0.0, 1.0])
-        P = self.poses(t)
-        d1 = (np.array(self.R1_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
-        d3 = (np.array(self.R3_0).T @ ez)[:2]  # index-ok: a plate point's (x, y)
-        h = 1e-5
-        return GlobalReference(
-            X2=P["object"][0],
-            R2=P["object"][1],
-            U1=np.array(self.U1_0) - self.radius * ph * d1,
-            U3=np.array(self.U3_0) + self.radius * ph * d3,
-            nu=self._nu(t),
-            nud=(self._nu(t + h) - self._nu(t - h)) / (2 * h),
-        )
+        the reference at ``t`` (:meth:`many` at one time; accelerations by a central
+        difference of the rates)."""
+        r = self.many([float(t)])
+        return GlobalReference(*(getattr(r, f.name)[0] for f in fields(GlobalReference)))
 
 
 def tumble_motion(
@@ -1114,15 +1122,11 @@ def tumble_motion(
     return x, law, ref
 
 
-def _rots(axis: int, angles) -> np.ndarray:
-    """:func:`_rot` of each angle: (K, 3, 3) (the same numbers)."""
-    a = np.asarray(angles, float).ravel()
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.zeros((a.size, 3, 3))
-    R[:, axis, axis] = 1.0
-    R[:, i, i], R[:, i, j], R[:, j, i], R[:, j, j] = c, -s, s, c
-    return R
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of the rows of ``a`` and ``b`` (K, 4) (or (1, 4))."""
+    aw, av, bw, bv = a[:, :1], a[:, 1:], b[:, :1], b[:, 1:]  # index-ok: quaternion parts
+    w = aw * bw - np.sum(av * bv, axis=1, keepdims=True)
+    return np.concatenate([w, aw * bv + bw * av + np.cross(av, bv)], axis=1)
 
 
 def _rows(parts: list, n: int) -> np.ndarray:
