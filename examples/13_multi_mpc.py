@@ -10,7 +10,11 @@ seed) over the mass error [0, 30 %], the friction error [0, 20 %] and the sidewa
 [0, 3] N instead, and counts successes (no slip at any RK4 node, final object position
 within 1 mm) per controller with 95 % Wilson intervals.
 
-Run: ``python3 examples/13_multi_mpc.py [--family N] [--seed S] [--T SECONDS] [--json FILE]``.
+With ``--replan`` the scenario adds the MPC tracking a plan re-solved every 0.1 s from the
+measured state (``ocp.multi_replan.MultiReplanner``).
+
+Run: ``python3 examples/13_multi_mpc.py [--family N] [--seed S] [--T SECONDS] [--json FILE]
+[--replan]``.
 Exit status: 0 done, 2 bad input (one line on stderr), 1 a failed computation, 130
 interrupted.
 """
@@ -46,6 +50,7 @@ COLUMNS = (
     ("peak_normal_force_N", "{:.2f}"),
     ("qp_binding_periods", "{}"),
     ("qp_infeasible_periods", "{}"),
+    ("replans", "{}"),
     ("controller_cpu_ms_median", "{:.3f}"),
 )
 
@@ -110,6 +115,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="the family's seed")
     parser.add_argument("--T", type=float, default=1.5, help="episode length [s]")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    parser.add_argument(
+        "--replan",
+        action="store_true",
+        help="add a row: the MPC tracking a plan re-solved every 0.1 s (ocp.multi_replan)",
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     try:
@@ -137,7 +147,12 @@ def main(argv=None) -> int:
                     f"margin {s['least_margin_N']:+.3f} N, median {s['median_margin_N']:+.3f} N"
                 )
         else:
-            result = {"rows": run_multi_scenario(scn)}
+            extra = None
+            if args.replan:
+                from ocp.multi_replan import replanning_mpc
+
+                extra = {"mpc+replan": replanning_mpc}
+            result = {"rows": run_multi_scenario(scn, extra=extra)}
             print(table(result["rows"]))
     except SimulationError as err:
         print(f"13_multi_mpc: failed: {err}", file=sys.stderr)

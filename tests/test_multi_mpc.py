@@ -277,3 +277,34 @@ def test_integral_action_clamps():
     with pytest.raises(ValueError, match="ki must be"):
         MultiIntegralAction(np.array([-1.0]), 1.0)
     assert ca.DM(ia.xi).numel() == 3
+
+
+def test_replanner(task):
+    """ocp.multi_replan: a re-plan from an exact state hands over the plan's contact rows
+    (at ``t - t0``) with the task's object rows; the projection of an exact state is itself;
+    a re-plan that fails keeps the last reference (event -1); off-grid periods refused."""
+    from ocp.multi_plan import plan_multi
+    from ocp.multi_replan import MultiReplanner
+
+    tr, sys_ = task.tracker, task.system
+    src = MultiReplanner(tr, task.reference, task.X2_goal, task.Phi2_goal, 1.0, 1e-3, N=4)
+    L = sys_.layout.x
+    np.testing.assert_allclose(src._consistent(task.x0), task.x0, atol=1e-9)
+    ref, event = src.update(0.0, task.x0)
+    assert event == 1 and src.stats["replans"] == 1
+    plan = plan_multi(
+        sys_, task.x0, task.X2_goal, task.Phi2_goal, 1.0, N=4, cone_margin=0.5, smooth=1e-2
+    )
+    pr = plan.reference(tr)
+    for t in (0.0, 0.37, 0.8):
+        for a, b, c in zip(ref(t), pr(t), task.reference(t), strict=True):
+            np.testing.assert_allclose(_np(a)[6:], _np(b)[6:], atol=1e-9)
+            np.testing.assert_allclose(_np(a)[:6], _np(c)[:6], atol=1e-12)
+    # the next periods keep it; the next re-plan (t = 0.1 s) from an impossible measurement
+    for i in range(1, 100):
+        assert src.update(i * 1e-3, task.x0) == (ref, 0)
+    bad = task.x0.copy()
+    bad[L["Phi2"]] = [0.0, np.pi / 2, 0.0]  # the roll-pitch-yaw singularity
+    assert src.update(0.1, bad) == (ref, -1) and src.stats["failed"] == 1
+    with pytest.raises(ValueError, match="whole number of control"):
+        MultiReplanner(tr, task.reference, task.X2_goal, task.Phi2_goal, 1.0, 1e-3, period=0.0105)

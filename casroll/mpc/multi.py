@@ -705,8 +705,10 @@ class MultiMpcController:
     qp : MultiMpcQP
         The QPs (their tracker is the model; ``kp, kd`` the outer loop's, ``ki`` the
         integral gain).
-    reference : casadi.Function
-        ``t -> (yd, yd_dot, yd_ddot)`` of the tracker's outputs.
+    reference : casadi.Function or reference source
+        ``t -> (yd, yd_dot, yd_ddot)`` of the tracker's outputs, or a source re-planned in
+        the loop (``update(t, x_measured) -> (reference, event)``, ``initial``, ``reset``:
+        :class:`ocp.multi_replan.MultiReplanner`).
     integral : MultiIntegralAction, optional
         Must have the QP's ``ki``.
     compiled : bool, optional
@@ -734,12 +736,16 @@ class MultiMpcController:
             raise ValueError("MultiMpcController: the integral action's ki must equal the QP's ki")
         if self.integral is None and np.any(self.qp.ki):
             raise ValueError("MultiMpcController: the QP has ki > 0 but no integral action")
-        ref = self.reference
+        # a reference source re-planned in the loop (ocp.multi_replan.MultiReplanner):
+        # update(t, x) -> (reference Function, event); its first reference is `initial`
+        self.source = self.reference if hasattr(self.reference, "update") else None
+        ref = self.source.initial if self.source is not None else self.reference
         if not isinstance(ref, ca.Function) or ref.n_out() != 3 or ref.size_out(0) != (ny, 1):
             raise ValueError(
                 f"MultiMpcController: reference must be a casadi.Function t -> (yd, yd_dot, "
-                f"yd_ddot) of {ny} outputs"
+                f"yd_ddot) of {ny} outputs, or a source with update(t, x) and initial"
             )
+        self._ref = ref
         self._times = self.qp.h * np.arange(self.qp.N)
         self.reset_counters()
 
@@ -787,16 +793,19 @@ class MultiMpcController:
         self.reset_counters()
         if self.integral is not None:
             self.integral.reset()
+        if self.source is not None:
+            self.source.reset()
+            self._ref = self.source.initial
         self._step  # noqa: B018
 
     def current_reference(self, t: float) -> np.ndarray:
-        return np.array(self.reference(t)[0]).ravel()
+        return np.array(self._ref(t)[0]).ravel()
 
     def period(self, t: float, x) -> dict:
         """One period's outputs (the :attr:`MultiMpcQP.step` names) without side effects
         on the integral: the compiled step, or the Python path."""
         x = _check_x(t, x, self.tracker.system.layout.nx)
-        R = _window(self.reference, t, self._times)
+        R = _window(self._ref, t, self._times)
         xi = self.integral.xi if self.integral is not None else np.zeros(self.qp.ny)
         fn = self._step
         if fn is not None:
@@ -823,6 +832,9 @@ class MultiMpcController:
 
     def __call__(self, t: float, x, dt: float) -> Command:
         tic = time.perf_counter()
+        event = 0
+        if self.source is not None:
+            self._ref, event = self.source.update(t, _check_x(t, x, self.tracker.system.layout.nx))
         t0 = time.perf_counter()
         out = self.period(t, x)
         solve_s = time.perf_counter() - t0
@@ -842,7 +854,7 @@ class MultiMpcController:
         else:
             self._w_ref = out["w"].copy()
         if self.integral is not None:
-            r = np.array(self.reference(t)[0]).ravel()
+            r = np.array(self._ref(t)[0]).ravel()
             self.integral.update(dt, r - out["y"], freeze=violated)
         v = out["v"]
         return Command(
@@ -852,6 +864,7 @@ class MultiMpcController:
             qp_violated=violated,
             qp_failed=bool(out.get("failed", False)),
             qp_binding=bool(float(np.ravel(out["binding"])[0]) > 1e-6 * (1 + np.abs(v).max())),
+            replanned=event,
             solve_s=solve_s,
             wall_s=time.perf_counter() - tic,
         )

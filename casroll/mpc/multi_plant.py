@@ -197,6 +197,8 @@ class MultiEpisode:
     cpu_s: np.ndarray
     residual_max: dict
     meta: dict = field(default_factory=dict)
+    #: per period: 1 a new plan taken, -1 a re-plan failed (the last plan kept), 0 neither
+    replanned: np.ndarray | None = None
 
     def margins(self, mu) -> np.ndarray:
         """``mu_k fn_k - |Ft_k|`` (n, substeps + 1, K) [N] of the true forces."""
@@ -237,6 +239,10 @@ class MultiEpisode:
             "qp_infeasible_periods": int(self.qp_violated.sum()),
             "qp_failed_periods": int(self.qp_failed.sum()),
             "qp_binding_periods": int(self.qp_binding.sum()),
+            "replans": int((self.replanned == 1).sum()) if self.replanned is not None else 0,
+            "replans_failed": (
+                int((self.replanned == -1).sum()) if self.replanned is not None else 0
+            ),
             "controller_cpu_ms_median": float(1e3 * np.median(self.cpu_s)),
             "controller_cpu_ms_p90": float(1e3 * np.percentile(self.cpu_s, 90)),
             "controller_wall_ms_median": float(1e3 * np.median(self.wall_s)),
@@ -288,7 +294,7 @@ def run_multi_episode(
     TAU, LAM = np.empty((n, L.ntau)), np.empty((n, nodes, 4 * K))
     YR = np.full((n, controller.tracker.ny), np.nan)
     ok, viol, fail, bind = (np.zeros(n, bool) for _ in range(4))
-    wall, cpu = np.zeros(n), np.zeros(n)
+    wall, cpu, rep = np.zeros(n), np.zeros(n), np.zeros(n, int)
     res_max = np.zeros(5 * K)
     X[0] = x
     for k in range(n):
@@ -319,7 +325,7 @@ def run_multi_episode(
             cmd.qp_failed,
             cmd.qp_binding,
         )
-        wall[k] = cmd.wall_s
+        wall[k], rep[k] = cmd.wall_s, cmd.replanned
         YR[k] = controller.current_reference(t)
     return MultiEpisode(
         name=name,
@@ -339,4 +345,5 @@ def run_multi_episode(
             r: float(res_max[i * K : (i + 1) * K].max()) for i, r in enumerate(RESIDUALS)
         },
         meta={"period": period, "T": T, "controller_setup_s": setup_s},
+        replanned=rep,
     )

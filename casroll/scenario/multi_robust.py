@@ -21,7 +21,8 @@ node (:meth:`casroll.mpc.multi_plant.MultiEpisode.summary`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -71,7 +72,6 @@ class MultiScenario:
     h: float = 0.01
     controllers: tuple = ("law", "law+integral", "mpc")
     compiled: bool | None = None
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         def number(name, lo=None, hi=None, lo_open=False):
@@ -180,11 +180,16 @@ def make_controller(scn: MultiScenario, model: MultiTask, name: str):
     raise ValueError(f"make_controller: controller must be one of {CONTROLLERS}, got {name!r}")
 
 
-def run_multi_scenario(scn: MultiScenario, model: MultiTask | None = None) -> list[dict]:
+def run_multi_scenario(
+    scn: MultiScenario,
+    model: MultiTask | None = None,
+    extra: Mapping[str, Callable] | None = None,
+) -> list[dict]:
     """Every controller of ``scn`` on the true plant; one summary row each (the row of
     :meth:`~casroll.mpc.multi_plant.MultiEpisode.summary` plus the scenario's settings).
     ``model`` reuses an already built model task (its tracker's Functions) when it has the
-    scenario's model mass."""
+    scenario's model mass; ``extra`` adds rows of controllers made by ``factory(scn,
+    model)`` (a layer above: ``ocp.multi_replan.replanning_mpc``)."""
     m, true = scn.tasks()
     if model is not None:
         if not math.isclose(model.system.obj_body.mass, m.system.obj_body.mass, rel_tol=1e-12):
@@ -198,8 +203,12 @@ def run_multi_scenario(scn: MultiScenario, model: MultiTask | None = None) -> li
     push = Push(tuple(scn.push), scn.push_start, scn.push_duration)
     noise = MeasurementNoise(scn.noise_contact, scn.noise_position, scn.noise_angle, seed=scn.seed)
     rows = []
-    for name in scn.controllers:
-        ctrl = make_controller(scn, m, name)
+    makers = [
+        (name, lambda s, mm, name=name: make_controller(s, mm, name)) for name in scn.controllers
+    ]
+    makers += list((extra or {}).items())
+    for name, make in makers:
+        ctrl = make(scn, m)
         ep = run_multi_episode(ctrl, plant, true.x0, scn.T, push=push, noise=noise, name=name)
         row = ep.summary(scn.mu_true(m), true.system, true.X2_goal, true.Phi2_goal)
         row["retried_periods"] = int(getattr(ctrl, "retried_steps", 0))
