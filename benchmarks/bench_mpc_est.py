@@ -188,7 +188,7 @@ def cold_and_hot(triggers: dict, n: int) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=2, help="(c), (d) pairs, interleaved")
+    ap.add_argument("--repeats", type=int, default=2, help="rounds of (c), (d) before, (d) after")
     ap.add_argument("--duration", type=float, default=1.2, help="episode length [s]")
     ap.add_argument("--hot", type=int, default=2000, help="back-to-back C calls of each step")
     ap.add_argument(
@@ -253,7 +253,8 @@ def main(argv=None) -> None:
     print(
         f"\nbench_mpc_est: {cpu_model()}, {os.cpu_count()} CPUs, load average "
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}; {args.repeats} interleaved "
-        f"(c), (d) pairs of {args.duration:g} s at 1 kHz; ms per control period"
+        f"rounds of {', '.join(label for _, label, _ in order)}, {args.duration:g} s each at "
+        f"1 kHz; ms per control period; CPU time of this process"
     )
     print("| path | wall median | wall p90 | CPU median | CPU p90 | CPU mean | CPU max |")
     print("|---|---|---|---|---|---|---|")

@@ -5,8 +5,9 @@ compiled path, warm cache), the same with its checks made chunk by chunk as befo
 batch per chunk of 100 steps instead of ten), the same with the plates searched on every
 run as before, and the rollout alone (the compiled chunks, no checks, no results); then
 the run's parts on their own: the checks of its 3000 states (batched as in a run) and the
-assembly of its result (the law, outputs, residuals, decoupling and its condition number,
-singularity measures on the 301 stored states).
+assembly of its result (the law and outputs on the 301 stored states; their residuals,
+singularity measures and the decoupling's condition number are computed when first read,
+which this does not).
 CPU and wall time, best and median; prints the CPU model.
 ``python3 benchmarks/bench_run_overhead.py [--rounds 15] [--continuous]``.
 """

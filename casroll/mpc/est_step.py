@@ -85,6 +85,7 @@ from casroll.mpc.step import (
     _checked_mu,
     _checked_theta,
     _rows_of_mu,
+    assemble_a,
     qp_data_function,
     solver_dependencies,
 )
@@ -265,12 +266,17 @@ def estimated_step_function(
         _, Lam = forces_fn(x, tau_lin, theta)
     offset = Lam @ d_hat
     cov = Lam @ P_d @ Lam.T + Jls @ Jls.T
-    data = qp_data_function(qp, tracker, parametric=True, estimated=True, sparse_a=lean)
+    data = qp_data_function(qp, tracker, parametric=True, estimated=True, a_blocks=lean)
     Wl, _ = _rows_of_mu(qp, mu)  # the force rows of the pyramid of mu, as in the data
     tight = confidence * ca.sqrt(ca.fmax(ca.diag(Wl @ cov @ Wl.T), 0))
     # 3. the QP
-    g, A, lba, uba, vf0, y, _, *rest = data(x, R, xi, s_ref, theta, mu, offset, tight)
-    a_sparsity = data.sparsity_out(1) if lean else None  # lean: the zeros not stored
+    if lean:  # the constraint matrix from its blocks, in MX (its zeros not stored)
+        g, Cv, cs, lba, uba, vf0, y, _, *rest = data(x, R, xi, s_ref, theta, mu, offset, tight)
+        A = assemble_a(qp, Cv, cs)
+        a_sparsity = A.sparsity()
+    else:
+        g, A, lba, uba, vf0, y, _, *rest = data(x, R, xi, s_ref, theta, mu, offset, tight)
+        a_sparsity = None
     maps = rest[:6]
     H = ca.DM(ca.Sparsity.diag(qp.n_var), np.asarray(qp._H, float))  # diagonal: no dense copy
     lbx = np.full(qp.n_var, -np.inf)

@@ -68,6 +68,7 @@ __all__ = [
     "STEP_OUTPUTS",
     "FastStep",
     "SolverDependencies",
+    "assemble_a",
     "compile_step",
     "parametric_law",
     "qp_data_function",
@@ -130,6 +131,7 @@ def qp_data_function(
     parametric: bool = False,
     estimated: bool = False,
     sparse_a: bool = False,
+    a_blocks: bool = False,
 ) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
     the measured state ``x`` (output and affine maps included), in SX; ``parametric``: with
@@ -143,9 +145,15 @@ def qp_data_function(
     commands a step does not depend on, the slacks' zeros; 7,360 of 13,110 entries stay in
     the robustness scenario's QP), the same expressions otherwise: the generated C writes
     only those, the solver is given the same dense matrix, and products with it skip the
-    zeros (row (d)'s compiled period)."""
+    zeros. ``a_blocks`` (with ``estimated``): instead of ``a`` the blocks it is made of,
+    the rows of one step in the commands ``Cv`` and in the squeeze ``cs`` (outputs ``Cv``,
+    ``cs``; the same expressions), from which :func:`assemble_a` builds ``a`` in the
+    caller's MX graph (row (d)'s compiled period): a few products instead of a line of C
+    per entry."""
     if estimated and not parametric:
         raise ValueError("qp_data_function: estimated=True needs parametric=True")
+    if a_blocks and not estimated:
+        raise ValueError("qp_data_function: a_blocks=True needs estimated=True")
     x = ca.SX.sym("x", NX)
     R = ca.SX.sym("R", 3 * NY, qp.N)
     xi = ca.SX.sym("xi", NY)
@@ -213,11 +221,14 @@ def qp_data_function(
         uba.append((ub if estimated else ca.DM(ub)) - c0 - shift)
         lba.append(ca.DM(lb) - c0 - shift)
     g = ca.vertcat(ca.SX.zeros(NY * nb), ca.repmat(-2.0 * qp.eps_s * s_ref, ns, 1), qp.rho, qp.rho)
-    A = ca.vertcat(*A_rows)
-    A = ca.sparsify(A) if sparse_a else ca.densify(A)
-    outs = [g, A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
+    if a_blocks:
+        A, a_names = [ca.densify(Cv), ca.densify(cs)], ["Cv", "cs"]
+    else:
+        A = ca.vertcat(*A_rows)
+        A, a_names = [ca.sparsify(A) if sparse_a else ca.densify(A)], ["a"]
+    outs = [g, *A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
     ins, names = [x, R, xi, s_ref], ["x", "R", "xi", "s_ref"]
-    out_names = ["g", "a", "lba", "uba", "v_free0", "y", "ydot"]
+    out_names = ["g", *a_names, "lba", "uba", "v_free0", "y", "ydot"]
     if parametric:
         ins, names = [*ins, theta, mu], [*names, "theta", "mu"]
     if estimated:
@@ -225,7 +236,39 @@ def qp_data_function(
         outs, out_names = [*outs, *maps, Wl], [*out_names, *MAP_OUTPUTS, "Wl"]
     tag = f"{'_theta' if parametric else ''}{'_est' if estimated else ''}"
     tag += "_sparse_a" if sparse_a else ""
+    tag += "_blocks" if a_blocks else ""
     return ca.Function(f"mpc_qp_data_N{qp.N}{tag}", ins, outs, names, out_names)
+
+
+def assemble_a(qp: MpcQP, Cv, cs):
+    """The QP's constraint matrix ``a`` (:func:`qp_data_function`) from its blocks ``Cv``,
+    ``cs`` (``a_blocks=True``) in an MX graph: the rows of step ``i`` are ``[alpha_i0 Cv,
+    ..., alpha_i(nb-1) Cv, cs at the step's squeeze column, the slacks]`` (``alpha`` the
+    blocks' sensitivity at :attr:`MpcQP.steps`), so column block ``b`` is ``E_b Cv`` with
+    ``E_b`` the constant sparse matrix of the ``alpha_ib`` (``kron(alpha_:b, I)``, a block
+    whose ``alpha`` is zero left out): each entry the one product ``alpha Cv`` of the SX
+    data's, equal bitwise, with the SX data's constant zeros left out of the sparsity."""
+    alpha = np.asarray(qp._sensitivity[qp.steps], float)
+    nb, ns, nr = qp.n_blocks, qp.n_steps, qp.rows_per_step
+    n = Cv.shape[1]
+    nf = nr - 24 - (n if qp.v_max is not None else 0)
+
+    def spread(a):  # (ns nr) x nr: a_i I in the rows of step i, the zeros left out
+        return ca.sparsify(ca.kron(ca.DM(a), ca.DM.eye(nr)))
+
+    cols = []
+    for b in range(nb):
+        a = alpha[:, b, :]
+        if np.all(a == a[:, :1]):  # the same alpha for every output: the block at once
+            cols.append(spread(a[:, 0]) @ Cv)
+        else:
+            cols += [spread(a[:, c]) @ Cv[:, c] for c in range(n)]
+    cols += [spread(np.eye(ns)[:, i]) @ cs for i in range(ns)]
+    sl = np.zeros((nr, 2))
+    sl[:nf, 0] = -1.0
+    sl[nf : nf + 24, 1] = -1.0
+    cols.append(ca.sparsify(ca.DM(np.tile(sl, (ns, 1)))))
+    return ca.horzcat(*cols)
 
 
 def _rows_of_mu(qp: MpcQP, mu: ca.SX) -> tuple[ca.SX, np.ndarray]:
