@@ -9,7 +9,8 @@
 * :meth:`GlobalTracker.reference_chunk` (a reference's ``many`` and the per-time loop)
   against :meth:`GlobalTracker.reference_inputs` per time; the tumble's closed-form
   ``many`` against its rotation matrices and twists; ``quat_from_matrices``,
-  ``quat_rotations`` against their one-matrix forms: the same numbers.
+  ``quat_rotations`` against their one-matrix forms: the same numbers;
+* a long run's chunk compiled as one library against the MX chunk: bitwise.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from casroll.model.attitude import (
     quat_rotations,
 )
 from casroll.model.system import paper_system
-from casroll.sim.global_sim import GlobalSimulator, tumble_motion
+from casroll.sim.global_sim import AUTO_COMPILE_STEPS, GlobalSimulator, tumble_motion
 
 
 @pytest.fixture(scope="module")
@@ -116,3 +117,22 @@ def test_reference_chunks_equal_the_per_time_reference(sim):
     assert np.array_equal(quat_from_matrices(R), np.array([quat_from_matrix(r) for r in R]))
     with pytest.raises(ValueError, match="matrix 3 is not a rotation"):
         quat_from_matrices(np.concatenate([R[:3], 2 * R[3:4]]))
+
+
+def test_the_compiled_chunk_equals_the_mx_chunk():
+    """A long run's chunk (the step and the law as one compiled library, the loop in C)
+    against a short run's (CasADi's MX machine over the compiled step): bitwise, here
+    with no law (the law's fusion is the same construction)."""
+    sim = GlobalSimulator(paper_system(name="gplant_c"), dt=1e-3, compiled="yes")
+    x0, _, _ = tumble_motion(sim)
+    charts = (0, 0, 0, 0)
+    mx, fused = sim.chunk(charts, None, 10), sim.chunk(charts, None, AUTO_COMPILE_STEPS)
+    assert mx is not fused and fused.function.name().startswith("global_loop_free_n")
+    outs = []
+    for C in (mx, fused):
+        C.in_np[0][:] = x0
+        C.in_np[-1][:] = sim.dt
+        C.call()
+        outs.append([a.copy() for a in C.out_np])
+    for a, b in zip(*outs, strict=True):
+        assert np.array_equal(a, b, equal_nan=True)

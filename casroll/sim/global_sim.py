@@ -521,15 +521,23 @@ class GlobalSimulator:
 
     def chunk(self, charts: tuple[int, ...], tracker: GlobalTracker | None, steps: int):
         """``CHUNK`` steps of the closed loop in one call, over the compiled step and the
-        tracker's compiled law (``None``: no wrench): an MX Function of the two compiled
-        Functions under ``mapaccum`` (no further code to generate or compile), on
-        preallocated buffers (:class:`~casroll.codegen.loader.DirectFunction`). Inputs:
-        ``x``, then with a tracker ``yd``, ``yd_dot``, ``yd_ddot`` (one column per step),
-        ``params`` and ``h`` (repeated per step); outputs those of :meth:`step_function`
-        (one column per step), then the wrench and ``cone_ok``. None when the step or the
-        law is not compiled (the loop then goes step by step)."""
+        tracker's compiled law (``None``: no wrench), on preallocated buffers
+        (:class:`~casroll.codegen.loader.DirectFunction`). Inputs: ``x``, then with a
+        tracker ``yd``, ``yd_dot``, ``yd_ddot`` (one column per step), ``params`` and ``h``
+        (repeated per step); outputs those of :meth:`step_function` (one column per step),
+        then the wrench and ``cone_ok``. None when the step or the law is not compiled (the
+        loop then goes step by step).
+
+        For a run of at least :data:`AUTO_COMPILE_STEPS` ``steps``: the law and the step as
+        one SX Function under ``mapaccum``, generated and compiled as one library (the loop
+        in C; cached by content, named by the squeeze and the chart assignment), so a step
+        costs the two Functions' arithmetic alone; a shorter run (or no compiler): an MX
+        Function of the two compiled Functions under ``mapaccum`` (no further code to
+        generate or compile; CasADi's MX machine between them, about 3 us per step). The
+        same operations either way."""
         charts = tuple(int(c) for c in charts)
-        key = (charts, None if tracker is None else id(tracker))
+        fused = steps is not None and steps >= AUTO_COMPILE_STEPS
+        key = (charts, None if tracker is None else id(tracker), fused)
         if key in self._chunks:
             return self._chunks[key]
         self._chunks[key] = None
@@ -538,6 +546,11 @@ class GlobalSimulator:
         ev = None if tracker is None else tracker.evaluator(g)
         if not self._fast[charts][1] or (tracker is not None and ev is None):
             return None
+        if fused:
+            C = self._compiled_chunk(charts, tracker)
+            if C is not None:
+                self._chunks[key] = C
+                return C
         L = g.layout
         x, h = ca.MX.sym("x", L.nx), ca.MX.sym("h")
         ins = [x]
@@ -552,6 +565,30 @@ class GlobalSimulator:
         F = ca.Function("global_closed_loop", [*ins, h], [*outs, tau, ok])
         self._chunks[key] = DirectFunction(F.mapaccum("global_chunk", CHUNK))
         return self._chunks[key]
+
+    def _compiled_chunk(self, charts: tuple[int, ...], tracker: GlobalTracker | None):
+        """:meth:`chunk` as one compiled library: the law (:meth:`GlobalTracker.law_function`)
+        and the step (:meth:`step_function`) expanded into one SX Function, its common
+        subexpressions shared, under ``mapaccum`` of ``CHUNK`` steps; None without a
+        compiler (``"auto"``)."""
+        g = self.system_for(charts)
+        L = g.layout
+        x, h = ca.SX.sym("x", L.nx), ca.SX.sym("h")
+        ins = [x]
+        if tracker is None:
+            tau, ok, label = ca.SX.zeros(L.ntau), ca.SX(1.0), "free"
+        else:
+            law = tracker.law_function(g)
+            refs = [ca.SX.sym(law.name_in(i), law.size1_in(i)) for i in (1, 2, 3, 4)]
+            tau, _, ok = law(x, *refs)
+            ins += refs
+            label = tracker.squeeze
+        outs = self.step_function(charts)(x, tau, h)
+        name = _content_name(f"global_loop_{label}_n{CHUNK}", charts)
+        F = cse_function(f"{name}_step", [*ins, h], [*outs, tau, ok])
+        acc = F.mapaccum(name, CHUNK)
+        lib = self._compile([acc], name, STEP_FLAGS)
+        return None if lib is None else lib.fast(name)
 
     # ------------------------------------------------------------------ switching
     def switch(
