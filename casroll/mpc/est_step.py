@@ -61,12 +61,14 @@ depend on (:attr:`~casroll.estimator.model_error.ModelErrorEstimator.noise_cov_l
 the effectors the central difference is an exact zero), the forces' wrench Jacobian
 without the forces themselves
 (:attr:`~casroll.estimator.model_error.ModelErrorEstimator.force_map_function`), the QP's
-constraint matrix without its constant zeros (``qp_data_function(sparse_a=True)``: 7,360
-of 13,110 entries), and the KKT residual's two products with it from the blocks it is made
-of (``_qp_products``) instead of two transposed copies of the matrix and three products
-with it. Its outputs equal the former graph's (``lean=False``) bitwise on the recorded
-periods of a closed loop, but for the KKT residual's own rounding (a check, not an output
-the loop uses); ``tests/test_est_step.py`` holds the two to each other.
+constraint matrix placed in the MX graph from the rows of one step
+(``qp_data_function(a_blocks=True)``, :func:`casroll.mpc.step.assemble_a`: each entry the
+SX data's one product, its constant zeros left out, 7,360 of 13,110 entries stored), and
+the KKT residual's two products with it from those blocks (``_qp_products``) instead of
+two transposed copies of the matrix and three products with it. Its outputs equal the
+former graph's (``lean=False``) bitwise on the recorded periods of a closed loop, but for
+the KKT residual's own rounding (a check, not an output the loop uses);
+``tests/test_est_step.py`` holds the two to each other.
 """
 
 from __future__ import annotations

@@ -130,7 +130,6 @@ def qp_data_function(
     tracker: Tracker,
     parametric: bool = False,
     estimated: bool = False,
-    sparse_a: bool = False,
     a_blocks: bool = False,
 ) -> ca.Function:
     """``(x, R, xi, s_ref) -> (g, a, lba, uba, v_free0, y, ydot)``: :meth:`MpcQP.data` at
@@ -141,11 +140,7 @@ def qp_data_function(
     (one per force row) as in :meth:`MpcQP.data`, and the affine maps (``lam_c, Lv, e_s,
     tau_c, Tv, t_s``, without the offset) and the force rows ``Wl`` as further outputs.
 
-    ``sparse_a``: ``a`` with its constant zeros left out of its sparsity (the blocks of the
-    commands a step does not depend on, the slacks' zeros; 7,360 of 13,110 entries stay in
-    the robustness scenario's QP), the same expressions otherwise: the generated C writes
-    only those, the solver is given the same dense matrix, and products with it skip the
-    zeros. ``a_blocks`` (with ``estimated``): instead of ``a`` the blocks it is made of,
+    ``a_blocks`` (with ``estimated``): instead of ``a`` the blocks it is made of,
     the rows of one step in the commands ``Cv`` and in the squeeze ``cs`` (outputs ``Cv``,
     ``cs``; the same expressions), from which :func:`assemble_a` builds ``a`` in the
     caller's MX graph (row (d)'s compiled period): a few products instead of a line of C
@@ -224,8 +219,7 @@ def qp_data_function(
     if a_blocks:
         A, a_names = [ca.densify(Cv), ca.densify(cs)], ["Cv", "cs"]
     else:
-        A = ca.vertcat(*A_rows)
-        A, a_names = [ca.sparsify(A) if sparse_a else ca.densify(A)], ["a"]
+        A, a_names = [ca.densify(ca.vertcat(*A_rows))], ["a"]
     outs = [g, *A, ca.vertcat(*lba), ca.vertcat(*uba), vfree[0], y, y1]
     ins, names = [x, R, xi, s_ref], ["x", "R", "xi", "s_ref"]
     out_names = ["g", *a_names, "lba", "uba", "v_free0", "y", "ydot"]
@@ -235,7 +229,6 @@ def qp_data_function(
         ins, names = [*ins, offset, tight], [*names, "force_offset", "tightening"]
         outs, out_names = [*outs, *maps, Wl], [*out_names, *MAP_OUTPUTS, "Wl"]
     tag = f"{'_theta' if parametric else ''}{'_est' if estimated else ''}"
-    tag += "_sparse_a" if sparse_a else ""
     tag += "_blocks" if a_blocks else ""
     return ca.Function(f"mpc_qp_data_N{qp.N}{tag}", ins, outs, names, out_names)
 
