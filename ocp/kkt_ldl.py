@@ -566,19 +566,21 @@ class KKTKernel:
                     raise RuntimeError("KKT kernel: a supernode's rows outside its target's")
                 by_target[S].append((T, a, b, rel))
                 a = b
-        pairs = [q for lst in by_target for q in lst]
+        pairs = [u for lst in by_target for u in lst]
         sptr = np.r_[0, np.cumsum([len(lst) for lst in by_target])]
-        rel_all = np.concatenate([q[3] for q in pairs]) if pairs else np.zeros(0, np.int64)
-        prel = np.r_[0, np.cumsum([q[3].size for q in pairs])][: len(pairs)]
+        cols = zip(*pairs, strict=True) if pairs else ((),) * 4
+        p_t, p_a, p_b, p_rel = (list(col) for col in cols)
+        rel_all = np.concatenate(p_rel) if pairs else np.zeros(0, np.int64)
+        prel = np.r_[0, np.cumsum([u.size for u in p_rel])][: len(pairs)]
         srow = np.concatenate(rows)
         sroff = np.r_[0, np.cumsum(nr)][:ns]
         # the C's order (sn_unpack): c0, sz, nr, off, sptr, pT, pa, pb, prel, rel, pmap,
         # srow, sroff
         parts = [
             c0, sz, nr, off[:ns], sptr,
-            np.array([q[0] for q in pairs], dtype=np.int64),
-            np.array([q[1] for q in pairs], dtype=np.int64),
-            np.array([q[2] for q in pairs], dtype=np.int64),
+            np.array(p_t, dtype=np.int64),
+            np.array(p_a, dtype=np.int64),
+            np.array(p_b, dtype=np.int64),
             prel, rel_all, pmap, srow, sroff,
         ]  # fmt: skip
         offsets = np.r_[0, np.cumsum([a.size for a in parts])][: len(parts)] + 15

@@ -14,13 +14,16 @@ tolerance of its bounds (:class:`~ocp.replan.CheckStop`'s rule). What it does wi
 * the KKT matrix ``[[W + Sigma_x + delta_w I, J^T], [J, -D]]`` (the free variables, every
   row; ``D`` is the inverse slack weight of an inequality row, ``DELTA_C`` of an equality
   row) has the same sparsity pattern in every re-plan, so its pattern, its map from the
-  derivatives' nonzeros and its ordering and symbolic LDL^T factorisation (QDLDL: no
-  pivoting, AMD ordering; PyPI's ``qdldl``) are built once; a step costs one numeric
-  factorisation (1.7-1.9 ms of CPU against 5-6 ms for MUMPS on the same matrix, its
-  analysis included, measured on the N = 20 window), its inertia (the number of negative
-  pivots; ``delta_w`` raised until it is the number of rows, as IPOPT's inertia
-  correction does) and a few solves of iterative refinement against the matrix without
-  the regularisations.
+  derivatives' nonzeros and its ordering and symbolic LDL^T factorisation (no pivoting,
+  the AMD ordering of PyPI's ``qdldl``) are built once; a step costs one numeric
+  factorisation, its inertia (the number of negative pivots; ``delta_w`` raised until it
+  is the number of rows, as IPOPT's inertia correction does) and a few solves of
+  iterative refinement against the matrix without the regularisations. These run in the
+  compiled kernel of :mod:`ocp.kkt_ldl` (the assembly, a supernodal factorisation with
+  the inertia counted as it goes, the refined solves and the direction's vector algebra:
+  0.8-0.9 ms of CPU per factorisation on the N = 20 window, against 1.7-1.9 ms for QDLDL's
+  and 5-6 ms for MUMPS', its analysis included); without a C compiler (or with
+  ``kernel=False``) QDLDL factorises and numpy does the rest.
 
 Two cheap extra solves through the same factorisation: on the first step from the warm
 start, when the fraction to the boundary cuts it short (friction cones near their bounds
@@ -226,7 +229,7 @@ class WindowNewton:
 
         try:
             lib = kernel_library()
-        except CompilerError as exc:
+        except (CompilerError, OSError) as exc:  # no compiler, an unwritable cache
             if not WindowNewton._warned:
                 WindowNewton._warned = True
                 log.warning("the KKT kernel is not compiled (%s): QDLDL factorises", exc)

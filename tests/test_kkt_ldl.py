@@ -192,3 +192,22 @@ def test_direction_in_c_equals_numpy(pattern):
         assert ref[0] < 1.0 and ref[1] < 1.0  # the fraction to the boundary cuts both
         for a, b in zip(ref, got, strict=True):
             assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_without_a_compiler_qdldl_factorises(monkeypatch, caplog):
+    """No working C compiler: the kernel is not built, one warning names why, and the
+    Newton steps run on QDLDL (the same small NLP solved)."""
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setattr(WindowNewton, "_warned", False)
+    wn = WindowNewton(_nlp(), mu=1e-8, tol=1e-9, max_iter=30)
+    fixed = np.zeros(N_V, bool)
+    with caplog.at_level("WARNING", logger="ocp.window_newton"):
+        pat = wn._pattern(~fixed)
+    assert pat.kernel is None
+    assert "KKT kernel is not compiled" in caplog.text and "nonexistent" in caplog.text
+    res = wn.solve(
+        np.linspace(0.1, 0.5, N_V), np.zeros(N_V), np.zeros(N_G), -np.ones(N_V),
+        np.ones(N_V), np.r_[np.zeros(6), -np.inf, 0.0, 0.0], np.r_[np.zeros(6), 1.0, 0.0, 0.0],
+        [0.5],
+    )  # fmt: skip
+    assert res.passed, res.reason
