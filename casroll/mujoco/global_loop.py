@@ -617,8 +617,9 @@ def run_reorient(
     chart, for ``T`` seconds (default the plan's ``T`` plus ``settle``, rounded up to a
     whole number of control periods); compared by :func:`compare_global`. The summary has,
     for either plant, the final attitude error against the plan's goal [mrad], the plates'
-    contact points from their targets (the plan's end) [mm] and the least friction-cone
-    margin ``mu fn - |Ft|`` [N] (MuJoCo's: per MuJoCo step after ``skip``)."""
+    contact points from their targets (the plan's end) [mm], the least friction-cone
+    margin ``mu fn - |Ft|`` [N] and the normal forces' range [N] (MuJoCo's: per MuJoCo
+    step after the start-up ``skip``)."""
     settings = settings or LoopSettings()
     meta = plan.meta
     pb = meta["problem"]
@@ -670,13 +671,13 @@ def run_reorient(
     m = run.cone_margin[late] if late.any() else run.cone_margin
     mj_task = task_numbers(run.x[-1])
     mj_task["least_cone_margin_N"] = float(m.min()) if m.size else None
-    mj_task["normal_force_N"] = [
-        float(run.contacts.normal_force[late].min()) if late.any() else None,
-        float(run.contacts.normal_force.max()),
-    ]
+    fn = run.contacts.normal_force[late] if late.any() else run.contacts.normal_force
+    mj_task["normal_force_N"] = [float(fn.min()), float(fn.max())] if fn.size else None
     mj_task["chart_switches"] = [[s.t, s.surface, s.i, s.j] for s in run.switches]
     g_task = task_numbers(ref.x[-1])
     g_task["least_cone_margin_N"] = _ref_cone_margin(ref, mu)
+    fn_g = -ref.lam[:, LAMBDA.indices(("F1z", "F2z"))]
+    g_task["normal_force_N"] = [float(fn_g.min()), float(fn_g.max())]
     g_task["chart_switches"] = [[s.t, s.surface, s.i, s.j] for s in ref.switches]
     wall = run.meta["wall_time_s"]
     summary = {
