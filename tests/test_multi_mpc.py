@@ -214,7 +214,8 @@ def test_plant_is_the_system_at_the_model_mass(task, state):
     sys_ = task.system
     plant = MultiTruePlant(sys_, 1e-3, substeps=1, compiled=False)
     tau = _np(task.tracker.law(state, *task.reference(0.3), task.params)[0])
-    xn, lam, _ = plant.step(state, tau, np.zeros(6))
+    xn, lam_nodes, _ = plant.step(state, tau, np.zeros(6))
+    lam_start, *_ = lam_nodes  # the forces at the period's start
 
     def f(x):
         return _np(sys_.xdot(x, tau))
@@ -226,7 +227,8 @@ def test_plant_is_the_system_at_the_model_mass(task, state):
     k4 = f(state + h * k3)
     ref = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     np.testing.assert_allclose(xn, ref, atol=1e-12 * (1 + np.abs(ref).max()))
-    np.testing.assert_allclose(lam[0], _np(sys_.contact_forces(state, tau)[0]), atol=1e-10)
+    lam_sys, _ = sys_.contact_forces(state, tau)
+    np.testing.assert_allclose(lam_start, _np(lam_sys), atol=1e-10)
 
 
 def test_bad_input(task):
