@@ -103,11 +103,12 @@ def setup(seed: int = 1):
     return sc, problem, plan, ref, tracker, plant
 
 
-def instrumented(env, name: str, fast: bool = True, lean: bool = True):
+def instrumented(env, name: str, fast: bool = True, lean: bool = True, diag: bool = True):
     """The scenario's controller ``name`` with its step's C calls and (with an estimator)
     its noise Jacobians' call timed (two :class:`Clock`); ``lean=False``: (d)'s former
     period (``casroll.mpc.est_step.estimated_step_function(lean=False)``, its library
-    loaded from the cache or built), the "before"."""
+    loaded from the cache or built), the "before"; ``diag=False``: the first lean period
+    (``lean_rows=False``: the dense force rows, the full ``Wl cov Wl'``), the lean "before"."""
     from casroll.mpc.est_step import FastEstimatedStep
     from ocp.robustness import scenario_controller
 
@@ -117,8 +118,10 @@ def instrumented(env, name: str, fast: bool = True, lean: bool = True):
     clock, noise_clock = Clock(), Clock()
     if not fast:
         return ctrl, (clock, noise_clock)
-    if ctrl.estimator is not None and not lean:
-        step = FastEstimatedStep(ctrl.qp, ctrl.tracker, ctrl.estimator, ctrl.confidence, lean=False)
+    if ctrl.estimator is not None and not (lean and diag):
+        step = FastEstimatedStep(
+            ctrl.qp, ctrl.tracker, ctrl.estimator, ctrl.confidence, lean=lean, lean_rows=diag
+        )
         step.function  # noqa: B018 - load (or build) now
         ctrl.__dict__["_step"] = step
     step = ctrl._step
@@ -194,6 +197,11 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--no-before", action="store_true", help="without (d)'s former period (the before)"
     )
+    ap.add_argument(
+        "--no-lean-before",
+        action="store_true",
+        help="without the first lean period (lean_rows=False)",
+    )
     args = ap.parse_args(argv)
     from casroll.mpc import MeasurementNoise, Push, run_episode
     from ocp.robustness import ESTIMATED
@@ -205,16 +213,19 @@ def main(argv=None) -> None:
     last: dict[str, object] = {}
     keep = []  # the controllers whose buffers the back-to-back triggers use
     order = [
-        ("mpc+replan", "(c) MPC, compiled step", True),
-        (ESTIMATED, "(d) before: the former period", False),
-        (ESTIMATED, "(d) after: the lean period", True),
+        ("mpc+replan", "(c) MPC, compiled step", True, True),
+        (ESTIMATED, "(d) before: the former period", False, True),
+        (ESTIMATED, "(d) before: the first lean period", True, False),
+        (ESTIMATED, "(d) after: the lean period", True, True),
     ]
     if args.no_before:
         order.pop(1)
+    if args.no_lean_before:
+        order.pop(-2)
     runs: dict[str, list] = {}  # (d)'s torques and final filter state per run
     for _ in range(args.repeats):
-        for name, label, lean in order:
-            ctrl, (clock, nclock) = instrumented(env, name, lean=lean)
+        for name, label, lean, diag in order:
+            ctrl, (clock, nclock) = instrumented(env, name, lean=lean, diag=diag)
             noise = MeasurementNoise(sc.noise_contact, sc.noise_position, sc.noise_angle, sc.seed)
             ep = run_episode(_Timed(ctrl), plant, plan.X[0], args.duration, push=push, noise=noise)
             keys = ("all_w", "all_c", "c_w", "c_c", "py_w", "py_c", "n_w", "n_c", "cn_w", "cn_c")
@@ -253,7 +264,7 @@ def main(argv=None) -> None:
     print(
         f"\nbench_mpc_est: {cpu_model()}, {os.cpu_count()} CPUs, load average "
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}; {args.repeats} interleaved "
-        f"rounds of {', '.join(label for _, label, _ in order)}, {args.duration:g} s each at "
+        f"rounds of {', '.join(o[1] for o in order)}, {args.duration:g} s each at "
         f"1 kHz; ms per control period; CPU time of this process"
     )
     print("| path | wall median | wall p90 | CPU median | CPU p90 | CPU mean | CPU max |")

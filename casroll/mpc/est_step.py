@@ -222,6 +222,7 @@ def estimated_step_function(
     confidence: float,
     solver: str | None = None,
     lean: bool = True,
+    lean_rows: bool = True,
 ) -> ca.Function:
     """Row (d)'s whole period (module docstring) as one MX Function; ``estimator`` the
     :class:`~casroll.estimator.model_error.ModelErrorEstimator` of ``tracker``'s model,
@@ -231,7 +232,13 @@ def estimated_step_function(
     ``lean`` (default): the same numbers from less work and less code (module docstring,
     "the lean period"); ``lean=False`` the former graph, kept as the reference the lean
     one is checked against (equal bitwise in CasADi's virtual machine,
-    ``tests/test_est_step.py``) and as the "before" of ``benchmarks/bench_mpc_est.py``."""
+    ``tests/test_est_step.py``) and as the "before" of ``benchmarks/bench_mpc_est.py``.
+    ``lean_rows`` (default, with ``lean``): the pyramid's force rows ``Wl`` without the
+    entries that are zero at every ``mu`` (58 of 176 stored), for the tightening, the least
+    squeeze and the KKT residual's products, and the tightening's row variances as the
+    diagonal of ``Wl cov Wl'`` alone (each row's sum over the same products in the same
+    order, less exact zeros: bitwise the full product's diagonal); ``False``: the dense
+    ``Wl`` and the full 22 x 22 product (the first lean period, kept for the benchmark)."""
     solver = solver or qp.solver
     if not (math.isfinite(confidence) and confidence >= 0):
         raise ValueError(f"confidence must be finite and >= 0, got {confidence!r}")
@@ -269,8 +276,13 @@ def estimated_step_function(
     offset = Lam @ d_hat
     cov = Lam @ P_d @ Lam.T + Jls @ Jls.T
     data = qp_data_function(qp, tracker, parametric=True, estimated=True, a_blocks=lean)
-    Wl, _ = _rows_of_mu(qp, mu)  # the force rows of the pyramid of mu, as in the data
-    tight = confidence * ca.sqrt(ca.fmax(ca.diag(Wl @ cov @ Wl.T), 0))
+    # the force rows of the pyramid of mu, as in the data; lean_rows: without the entries
+    # zero at every mu, and the tightening from the diagonal of Wl cov Wl' alone (both the
+    # same sums in the same order, less the exact zeros)
+    lean_rows = lean and lean_rows
+    Wl, _ = _rows_of_mu(qp, mu, sparse=lean_rows)
+    var_rows = ca.sum2((Wl @ cov) * Wl) if lean_rows else ca.diag(Wl @ cov @ Wl.T)
+    tight = confidence * ca.sqrt(ca.fmax(var_rows, 0))
     # 3. the QP
     if lean:  # the constraint matrix from its blocks, in MX (its zeros not stored)
         g, Cv, cs, lba, uba, vf0, y, _, *rest = data(x, R, xi, s_ref, theta, mu, offset, tight)
@@ -328,16 +340,18 @@ def compile_estimated_step(
     confidence: float,
     solver: str | None = None,
     lean: bool = True,
+    lean_rows: bool = True,
 ):
     """The (d) period's library (:func:`casroll.codegen.cached_library`, cached by content;
     daqp linked statically from the per-user copy of CasADi's files, as
-    :func:`casroll.mpc.step.compile_step`; ``lean`` as :func:`estimated_step_function`).
+    :func:`casroll.mpc.step.compile_step`; ``lean`` and ``lean_rows`` as
+    :func:`estimated_step_function`).
     Returns the ``CompiledLibrary`` and the Function."""
     from casroll.codegen import cached_library
     from casroll.mpc.step import step_key
 
     solver = solver or qp.solver
-    F = estimated_step_function(qp, tracker, estimator, confidence, solver, lean)
+    F = estimated_step_function(qp, tracker, estimator, confidence, solver, lean, lean_rows)
     deps = solver_dependencies(solver)
     lib = cached_library(
         f"mpc_est_step_{solver}",
@@ -360,7 +374,8 @@ class FastEstimatedStep:
     estimator's (copied in before a call, out after a call whose QP passed the check).
 
     ``compiled=False`` runs the same Function in CasADi's virtual machine (the tests);
-    ``lean=False`` the former graph (:func:`estimated_step_function`)."""
+    ``lean=False`` the former graph, ``lean_rows=False`` the first lean period's dense
+    force rows and full ``Wl cov Wl'`` (:func:`estimated_step_function`)."""
 
     qp: MpcQP
     tracker: Tracker
@@ -372,6 +387,7 @@ class FastEstimatedStep:
     theta: np.ndarray | None = None
     mu: float | None = None
     lean: bool = True
+    lean_rows: bool = True
 
     def __post_init__(self) -> None:
         th = self.estimator.theta_model if self.theta is None else self.theta
@@ -382,6 +398,7 @@ class FastEstimatedStep:
     @cached_property
     def function(self) -> ca.Function:
         args = (self.qp, self.tracker, self.estimator, self.confidence, None, self.lean)
+        args += (self.lean_rows,)
         if self.compiled:
             lib, _ = compile_estimated_step(*args)
             self.library = lib

@@ -264,11 +264,13 @@ def assemble_a(qp: MpcQP, Cv, cs):
     return ca.horzcat(*cols)
 
 
-def _rows_of_mu(qp: MpcQP, mu: ca.SX) -> tuple[ca.SX, np.ndarray]:
+def _rows_of_mu(qp: MpcQP, mu: ca.SX, sparse: bool = False) -> tuple[ca.SX, np.ndarray]:
     """The QP's force rows ``Wl`` (SX in the friction coefficient ``mu``) and their bounds:
     :attr:`MpcQP._rows` is affine in ``qp.mu`` (the pyramid's facets ``mu cos(pi/M)``), so
     ``Wl(mu) = Wl(mu0) + (mu - mu0) dWl`` exactly; checked at a third coefficient, and the
-    bounds must not depend on it (ValueError otherwise: a rows change not affine in mu)."""
+    bounds must not depend on it (ValueError otherwise: a rows change not affine in mu).
+    ``sparse``: the entries zero at every ``mu`` (zero in both) not stored, the others the
+    same operations (products with it skip exact zeros only)."""
     mu0 = float(qp.mu)
     (W0, u0), (W1, u1), (W2, u2) = (
         replace(qp, mu=mu0 * f)._rows if f != 1.0 else qp._rows for f in (1.0, 1.5, 2.0)
@@ -284,6 +286,9 @@ def _rows_of_mu(qp: MpcQP, mu: ca.SX) -> tuple[ca.SX, np.ndarray]:
             "MPC step: the QP's force rows are not affine in mu with mu-free bounds; "
             "build the step with parametric=False"
         )
+    if sparse:
+        sp = ca.sparsify(ca.DM(((W0 != 0) | (dW != 0)).astype(float))).sparsity()
+        return ca.project(ca.DM(W0), sp) + (mu - mu0) * ca.project(ca.DM(dW), sp), u0
     return ca.DM(W0) + (mu - mu0) * ca.DM(dW), u0
 
 
