@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from casroll.codegen.loader import DirectFunction
 from casroll.model.layout import LAMBDA
 
 from .diagnostics import state_labels, tau_labels
@@ -101,7 +102,7 @@ class PlanReading:
         X, Xc, Lam = tr.unpack(V)
         K = tr.N * tr.d
         A = self.accelerations(X, Xc)
-        tau = np.array(self.mapped_readout("arm_forces", K)(Xc, A, Lam)).T
+        tau = self._readout_direct("arm_forces", K).matrices(Xc, A, Lam)[0].T
         iters = int(st.get("iter_count", -1))
         if not 0 <= iters <= self.max_iter:  # not set when IPOPT did not start
             iters = -1
@@ -152,6 +153,15 @@ class PlanReading:
             meta=meta,
         )
 
+    def _readout_direct(self, role: str, n: int) -> DirectFunction:
+        """``mapped_readout(role, n)`` on preallocated buffers (built once per ``(role,
+        n)``): the same compiled (or VM) Function, so the same numbers, without casadi's
+        per-call conversion of the arguments (0.3 ms of a re-plan's read-out)."""
+        fns = self.__dict__.setdefault("_readout_direct_fns", {})
+        if (role, n) not in fns:
+            fns[role, n] = DirectFunction(self.mapped_readout(role, n))
+        return fns[role, n]
+
     @cached_property
     def _described(self) -> tuple[str, str]:
         """The problem's and the layout's JSON summaries as JSON text (both frozen:
@@ -179,7 +189,7 @@ class PlanReading:
         fn = -Lam[LAMBDA.indices(("F1z", "F2z"))]
         mz = Lam[LAMBDA.indices(("M1z", "M2z"))]
         v2, v4 = self.layout.U.indices(("v2", "v4"))
-        Ud = np.array(self.mapped_readout("contact_rates", Xc.shape[1])(Xc))
+        Ud = self._readout_direct("contact_rates", Xc.shape[1]).matrices(Xc)[0]
         return {
             "force": float(w.force * q @ np.sum((fn / W) ** 2, axis=0)),
             "moment": float(w.moment * q @ np.sum((mz / (W * ell)) ** 2, axis=0)),
