@@ -2,15 +2,17 @@
 
 The robustness scenario's short closed loop (the tuned model mass, 1.2 s, the push at
 0.5 s, measurement noise, no re-planning: the re-plans are the same for (c) and (d) and
-timed in ``bench_mpc.py --replan-only``) runs in the order (c), (d) before, (d) after, (c),
-... on the true plant, the periods through the compiled steps: (c)
+timed in ``bench_mpc.py --replan-only``) runs in the order (c), (d) before, (d) first lean,
+(d) after, (c), ... on the true plant, the periods through the compiled steps: (c)
 ``casroll.mpc.step.FastStep``, (d) ``casroll.mpc.est_step.FastEstimatedStep`` (the
 model-error filter, the pose noise's covariance for the next update, the robust cone, the
 QP and the least squeeze in one C function) plus the estimator's held noise terms (the
 force Jacobian and the second-order term, C calls every ``refresh`` periods). (d) "before"
 is the former period (``estimated_step_function(lean=False)``, its library from the cache
-or built once), "after" the lean one, the default; their torques and filter states are
-compared over the run (the same numbers: equal bitwise). Prints one table, per control
+or built once), "first lean" the lean period with ``lean_rows=False`` and, as the
+former, the estimator's former curvature (120 points, the dense map), "after" the lean
+one, the default; their torques and filter states are compared over the run (the same
+numbers: equal bitwise). Prints one table, per control
 period, median / 90th percentile of wall and CPU time, and the CPU time's mean over all
 periods and maximum (this process):
 
@@ -103,12 +105,26 @@ def setup(seed: int = 1):
     return sc, problem, plan, ref, tracker, plant
 
 
+def former_curvature(est):
+    """The estimator's former curvature Function (``_curvature(lean=False)``: the 120
+    points and the dense map) compiled with the same flags, as a numpy callable: the held
+    terms of the "before" rows."""
+    from casroll.codegen import compile_functions
+    from casroll.estimator.model_error import MODEL_ERROR_FLAGS, _direct
+
+    F = est._curvature(lean=False)
+    flags = {"curvature": MODEL_ERROR_FLAGS["curvature"]}
+    lib = compile_functions({"curvature": [F]}, "model_error_curvature_full", flags=flags)
+    return _direct(lib.fast(F.name()), F)
+
+
 def instrumented(env, name: str, fast: bool = True, lean: bool = True, diag: bool = True):
     """The scenario's controller ``name`` with its step's C calls and (with an estimator)
     its noise Jacobians' call timed (two :class:`Clock`); ``lean=False``: (d)'s former
     period (``casroll.mpc.est_step.estimated_step_function(lean=False)``, its library
     loaded from the cache or built), the "before"; ``diag=False``: the first lean period
-    (``lean_rows=False``: the dense force rows, the full ``Wl cov Wl'``), the lean "before"."""
+    (``lean_rows=False``: the dense force rows, the full ``Wl cov Wl'``), the lean "before";
+    the two befores' held terms with the former curvature (:func:`former_curvature`)."""
     from casroll.mpc.est_step import FastEstimatedStep
     from ocp.robustness import scenario_controller
 
@@ -130,6 +146,8 @@ def instrumented(env, name: str, fast: bool = True, lean: bool = True, diag: boo
     if ctrl.estimator is not None:
         est = ctrl.estimator
         fns = est.functions
+        if not (lean and diag):  # the before: the former curvature (120 points, dense map)
+            fns[est.curvature_function.name()] = former_curvature(est)
         fns[est.curvature_function.name()] = noise_clock.wrap(fns[est.curvature_function.name()])
         est.__dict__["force_noise"] = noise_clock.wrap(est.force_noise)
     call = ctrl.__call__

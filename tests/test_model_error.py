@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 from scipy.optimize import linprog
@@ -114,6 +115,38 @@ def test_second_order_noise_term_matches_monte_carlo(est, state):
     se = np.sqrt(np.diag(C) / len(q))
     assert np.linalg.norm(Ch - C) <= 0.25 * np.linalg.norm(C), (np.linalg.norm(Ch - C), C)
     assert np.all(np.abs(q.mean(0) - mean) <= 4 * se + 1e-3 * np.abs(mean).max())
+
+
+def test_lean_curvature_equals_the_full_one_bitwise(est, state):
+    """The curvature from the distinct points (those differing only along coordinates the
+    accelerations do not depend on evaluated once) and the sparse map equals the former
+    graph (every point evaluated, the dense map) to the last bit, at the grasp state and
+    at perturbed ones; and it evaluates fewer points."""
+    x, tau = state
+    lean, full = est._curvature(lean=True), est._curvature(lean=False)
+    assert lean.name() == est.curvature_function.name()
+    rng = np.random.default_rng(11)
+    sx = est.sigma_x(x)
+    for k in range(3):
+        xk = np.array(x, float)
+        if k:
+            xk[est._cols] += 2 * sx * rng.standard_normal(sx.size)
+        a, b = lean(xk, tau, est.theta_model, sx), full(xk, tau, est.theta_model, sx)
+        assert np.array_equal(np.array(a[0]), np.array(b[0]))
+        assert np.array_equal(np.array(a[1]), np.array(b[1]))
+        assert np.abs(np.array(a[1])).max() > 0  # not a vacuous zero
+    # the points evaluated: the map's length in each graph
+    assert _map_length(lean) < _map_length(full)
+
+
+def _map_length(F) -> int:
+    """The number of points a curvature Function evaluates (its map node's length)."""
+    for k in range(F.n_instructions()):
+        if F.instruction_id(k) == ca.OP_CALL:
+            fn = F.instruction_MX(k).which_function()
+            if fn.is_a("Map", True):
+                return int(fn.sparsity_out(0).size2())
+    raise AssertionError("no map call in the curvature Function")
 
 
 def test_least_squeeze_is_the_lp_optimum():

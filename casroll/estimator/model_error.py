@@ -520,7 +520,16 @@ class ModelErrorEstimator:
         E_aa`` is the expected value of the quadratic term ``1/2 dx' (d2f) dx`` under the
         noise, ``M = [E_aa / sqrt(2) | E_ab, a < b]`` (10 x 105) its covariance's factor,
         ``M M^T = 1/2 sum_ab E_ab E_ab^T`` (Gaussian ``dx``). An MX graph calling the
-        model's right-hand side on the 120 points (one copy of its code in C)."""
+        model's right-hand side on the points (one copy of its code in C): 66 of the 120 in the
+        paper's system, the points that differ only along coordinates the accelerations do
+        not depend on (the structure of their Jacobian) evaluated once (the same operations on the
+        same numbers: the same values), and the second differences as a sparse map of the
+        120 values (its exact zeros left out: the same sums in the same order), so bitwise
+        the former graph's (``_curvature(lean=False)``, 120 evaluations and the dense map)
+        for finite values."""
+        return self._curvature(lean=True)
+
+    def _curvature(self, lean: bool) -> ca.Function:
         L = self.system.layout
         acc = self._acc_function
         nc = len(self._cols)
@@ -542,12 +551,27 @@ class ModelErrorEstimator:
             dmat[[0, 1 + 2 * nc + j, 1 + a, 1 + b], nc + j] = [1.0, 1.0, -1.0, -1.0]
         x, tau = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
         th, sd = ca.MX.sym("theta", N_THETA), ca.MX.sym("sigma", nc)
-        pts = ca.repmat(x, 1, npt) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
-        Y = acc.map(npt)(pts, ca.repmat(tau, 1, npt), ca.repmat(th, 1, npt))
-        M = Y @ ca.DM(dmat)
+        if lean:
+            # each point's offsets along the coordinates f depends on; the first point of
+            # each (whose own offsets are only along those) evaluated, the others copied
+            dep = np.array(ca.DM(acc.sparsity_jac(0, 0), 1))[:, self._cols].any(axis=0)
+            first: dict[bytes, int] = {}
+            rep = [first.setdefault(np.where(dep, pat[:, p], 0.0).tobytes(), p) for p in range(npt)]
+            evaluated = sorted(first.values())
+            where = {p: k for k, p in enumerate(evaluated)}
+            idx = [where[r] for r in rep]
+            pat_e = pat[:, evaluated]
+            n_e = len(evaluated)
+            pts = ca.repmat(x, 1, n_e) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat_e))
+            Y_e = acc.map(n_e)(pts, ca.repmat(tau, 1, n_e), ca.repmat(th, 1, n_e))
+            M = Y_e[:, idx] @ ca.sparsify(ca.DM(dmat))
+        else:
+            pts = ca.repmat(x, 1, npt) + ca.DM(sel) @ (ca.diag(sd) @ ca.DM(pat))
+            Y = acc.map(npt)(pts, ca.repmat(tau, 1, npt), ca.repmat(th, 1, npt))
+            M = Y @ ca.DM(dmat)
         mean = M[:, :nc] @ ca.DM.ones(nc) / math.sqrt(2.0)
         return ca.Function(
-            f"{self.system.name}_model_error_curvature",
+            f"{self.system.name}_model_error_curvature{'' if lean else '_full'}",
             [x, tau, th, sd],
             [mean, M],
             ["x", "tau", "theta", "sigma"],
