@@ -65,7 +65,9 @@ constraint matrix placed in the MX graph from the rows of one step
 (``qp_data_function(a_blocks=True)``, :func:`casroll.mpc.step.assemble_a`: each entry the
 SX data's one product, its constant zeros left out, 7,360 of 13,110 entries stored), and
 the KKT residual's two products with it from those blocks (``_qp_products``) instead of
-two transposed copies of the matrix and three products with it. Its outputs equal the
+two transposed copies of the matrix and three products with it, and the pyramid's force
+rows without their zeros, the tightening from the diagonal of ``Wl cov Wl'`` alone
+(``lean_rows``). Its outputs equal the
 former graph's (``lean=False``) bitwise on the recorded periods of a closed loop, but for
 the KKT residual's own rounding (a check, not an output the loop uses);
 ``tests/test_est_step.py`` holds the two to each other.
