@@ -117,6 +117,28 @@ def test_second_order_noise_term_matches_monte_carlo(est, state):
     assert np.all(np.abs(q.mean(0) - mean) <= 4 * se + 1e-3 * np.abs(mean).max())
 
 
+def test_lean_force_jacobian_equals_the_general_one(est, state, model):
+    """``force_jacobian="lean"`` (forward derivatives mapped over the noisy coordinates)
+    against the SX Jacobian of the forces at a few states and torques: round-off."""
+    lean = ModelErrorEstimator(model, 1e-3, compiled=False, force_jacobian="lean")
+    assert est.force_jacobian == "general"
+    F, G = lean.force_noise_function, est.force_noise_function
+    assert F.n_instructions() < G.n_instructions()
+    x0, tau0 = state
+    rng = np.random.default_rng(11)
+    nu = model.layout.x["nu"]
+    for _ in range(3):
+        x = np.array(x0, float)
+        x[nu] += 0.1 * rng.standard_normal(model.layout.x.size_of("nu"))
+        tau = tau0 + 5.0 * rng.standard_normal(tau0.size)
+        a = np.array(G(x, tau, est.theta_model))
+        b = np.array(F(x, tau, est.theta_model))
+        assert a.shape == b.shape == (8, len(est._cols))
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
+    with pytest.raises(ValueError, match="force_jacobian must be"):
+        ModelErrorEstimator(model, 1e-3, compiled=False, force_jacobian="fast")
+
+
 def test_lean_curvature_equals_the_full_one_bitwise(est, state):
     """The curvature from the distinct points (those differing only along coordinates the
     accelerations do not depend on evaluated once) and the sparse map equals the former

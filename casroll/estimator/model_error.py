@@ -207,6 +207,12 @@ class ModelErrorEstimator:
         every ``refresh`` calls) and held in between: they only scale the noise, and they
         change with the configuration, slowly; the step, the forces and the noise's linear
         term are evaluated every period.
+    force_jacobian : {"general", "lean"}
+        How :attr:`force_noise_function` forms ``J_l``: ``"general"`` (the default) the SX
+        Jacobian of the contact forces, 130 k instructions of straight-line code;
+        ``"lean"`` one forward derivative of the forces along a seed (29 k instructions)
+        mapped serially over the 14 noisy coordinates in an MX graph: the same numbers to
+        round-off, about a fifth of the code, more operations per call.
     """
 
     system: TwoArmSystem
@@ -217,8 +223,14 @@ class ModelErrorEstimator:
     contact: float = 0.0
     compiled: bool | None = None
     refresh: int = 10
+    force_jacobian: str = "general"
 
     def __post_init__(self) -> None:
+        if self.force_jacobian not in ("general", "lean"):
+            raise ValueError(
+                f"ModelErrorEstimator: force_jacobian must be 'general' or 'lean', "
+                f"got {self.force_jacobian!r}"
+            )
         if not (isinstance(self.refresh, (int, np.integer)) and self.refresh >= 1):
             raise ValueError(
                 f"ModelErrorEstimator: refresh must be a whole number of periods >= 1, "
@@ -413,7 +425,14 @@ class ModelErrorEstimator:
         """``<name>_model_error_force_noise (x, tau, theta) -> J_l``: the force Jacobian of
         the noise function (:attr:`sx_functions`) alone, what the loop's refresh needs
         (:meth:`noise_inputs`): 130 k SX instructions instead of 253 k with ``J``, which the
-        loop does not use (its linear term is :attr:`secant_function`'s)."""
+        loop does not use (its linear term is :attr:`secant_function`'s).
+
+        With ``force_jacobian="lean"`` the same ``J_l`` as an MX graph: the SX function
+        ``<name>_model_error_force_column (x, tau, theta, seed) -> d lambda / d x seed``
+        (one forward derivative) mapped serially over the unit seeds of the noisy
+        coordinates, its code generated once."""
+        if self.force_jacobian == "lean":
+            return self._force_noise_lean()
         pp, L = self.plant, self.system.layout
         x = ca.SX.sym("x", L.nx)
         tau = ca.SX.sym("tau", L.ntau)
@@ -429,6 +448,37 @@ class ModelErrorEstimator:
             ["J_l"],
         )
 
+    def _force_noise_lean(self) -> ca.Function:
+        """:attr:`force_noise_function` by forward derivatives, one column's SX function
+        mapped over the noisy coordinates (``force_jacobian="lean"``)."""
+        pp, L = self.plant, self.system.layout
+        name = self.system.name
+        x = ca.SX.sym("x", L.nx)
+        tau = ca.SX.sym("tau", L.ntau)
+        th = ca.SX.sym("theta", N_THETA)
+        seed = ca.SX.sym("seed", L.nx)
+        lam = pp.contact_forces(x, tau, th, ca.DM.zeros(N_WRENCH))
+        column = ca.Function(
+            f"{name}_model_error_force_column",
+            [x, tau, th, seed],
+            [ca.jtimes(lam, x, seed)],
+            ["x", "tau", "theta", "seed"],
+            ["dlam"],
+        )
+        n = len(self._cols)
+        seeds = np.zeros((L.nx, n))
+        seeds[self._cols, np.arange(n)] = 1.0
+        xm, taum = ca.MX.sym("x", L.nx), ca.MX.sym("tau", L.ntau)
+        thm = ca.MX.sym("theta", N_THETA)
+        Jl = column.map(n, "serial")(xm, taum, thm, ca.DM(seeds))
+        return ca.Function(
+            f"{name}_model_error_force_noise_lean",
+            [xm, taum, thm],
+            [ca.reshape(Jl, lam.numel(), n)],
+            ["x", "tau", "theta"],
+            ["J_l"],
+        )
+
     @cached_property
     def force_noise(self):
         """:attr:`force_noise_function` as a numpy callable ``(x, tau) -> J_l`` (8 x 14),
@@ -440,7 +490,9 @@ class ModelErrorEstimator:
                 from casroll.codegen import compile_functions
 
                 lib = compile_functions(
-                    {"force_noise": [F]}, "model_error_jl", flags={"force_noise": FORCE_NOISE_FLAGS}
+                    {"force_noise": [F]},
+                    "model_error_jl" if self.force_jacobian == "general" else "model_error_jl_lean",
+                    flags={"force_noise": FORCE_NOISE_FLAGS},
                 )
                 call = _direct(lib.fast(F.name()), F)
             except Exception as err:
