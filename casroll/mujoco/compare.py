@@ -79,6 +79,31 @@ def _points(system: TwoArmSystem, x: np.ndarray) -> np.ndarray:
     return out
 
 
+def _judge(out: dict, loci_mm: float, targets: LoopTargets, lost: dict | None) -> dict:
+    """``out`` (a comparison's metrics: ``object_position_mm``, ``normal_force_rel`` per
+    contact, None where the run ended within the start-up, ``slip_distance_mm`` per contact)
+    with its verdict against ``targets``: ``out["checks"]`` ({name: {value, target, ok}}:
+    the object's position, the largest contact-locus difference ``loci_mm``, the normal
+    force, MuJoCo's slip distance, no contact lost) and ``out["ok"]``. One verdict for the
+    two-contact, K-contact and global loops' comparisons."""
+    checks = {
+        "object_position": (out["object_position_mm"], targets.object_mm),
+        "contact_loci": (loci_mm, targets.loci_mm),
+        "normal_force": (
+            max((v for v in out["normal_force_rel"] if v is not None), default=None),
+            targets.normal_force_rel,
+        ),
+        "slip_distance": (max(out["slip_distance_mm"]), targets.slip_mm),
+    }
+    out["checks"] = {
+        n: {"value": v, "target": t, "ok": v is not None and bool(v <= t)}
+        for n, (v, t) in checks.items()
+    }
+    out["checks"]["no_contact_lost"] = {"value": lost is None, "target": True, "ok": lost is None}
+    out["ok"] = all(c["ok"] for c in out["checks"].values())
+    return out
+
+
 def compare_loops(
     system: TwoArmSystem,
     run: MujocoRun,
@@ -129,23 +154,4 @@ def compare_loops(
             "fn_casroll": fn_c,
         },
     }
-    checks = {
-        "object_position": (out["object_position_mm"], targets.object_mm),
-        "contact_loci": (max(out["loci_mm"]), targets.loci_mm),
-        "normal_force": (  # None: the run ended within the start-up (``skip``)
-            max((v for v in out["normal_force_rel"] if v is not None), default=None),
-            targets.normal_force_rel,
-        ),
-        "slip_distance": (max(out["slip_distance_mm"]), targets.slip_mm),
-    }
-    out["checks"] = {
-        n: {"value": v, "target": t, "ok": v is not None and bool(v <= t)}
-        for n, (v, t) in checks.items()
-    }
-    out["checks"]["no_contact_lost"] = {
-        "value": run.lost is None,
-        "target": True,
-        "ok": run.lost is None,
-    }
-    out["ok"] = all(c["ok"] for c in out["checks"].values())
-    return out
+    return _judge(out, max(out["loci_mm"]), targets, run.lost)

@@ -55,7 +55,7 @@ from casroll.codegen.loader import DirectFunction
 from casroll.control.global_law import GlobalReference, GlobalTracker, rotation_vector
 from casroll.model.attitude import quat_rotation
 from casroll.model.layout import LAMBDA
-from casroll.mujoco.compare import LoopTargets
+from casroll.mujoco.compare import LoopTargets, _judge
 from casroll.mujoco.loop import (
     ContactLog,
     LoopSettings,
@@ -540,26 +540,7 @@ def compare_global(
         "contact_lost": run.lost,
         "skip_s": skip,
     }
-    checks = {
-        "object_position": (out["object_position_mm"], targets.object_mm),
-        "contact_loci": (max(out["loci_mm"]), targets.loci_mm),
-        "normal_force": (
-            max((v for v in out["normal_force_rel"] if v is not None), default=None),
-            targets.normal_force_rel,
-        ),
-        "slip_distance": (max(out["slip_distance_mm"]), targets.slip_mm),
-    }
-    out["checks"] = {
-        k: {"value": v, "target": t, "ok": v is not None and bool(v <= t)}
-        for k, (v, t) in checks.items()
-    }
-    out["checks"]["no_contact_lost"] = {
-        "value": run.lost is None,
-        "target": True,
-        "ok": run.lost is None,
-    }
-    out["ok"] = all(c["ok"] for c in out["checks"].values())
-    return out
+    return _judge(out, max(out["loci_mm"]), targets, run.lost)
 
 
 def _ref_cone_margin(ref: GlobalRun, mu: float) -> float:

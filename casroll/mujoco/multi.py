@@ -54,7 +54,7 @@ from casroll.control.multi_law import MultiTracker
 from casroll.crosscheck.scene import ContactSettings, SceneError, geom_for
 from casroll.model.multi import MultiContactSystem, lambda_vector
 from casroll.model.rigid import RigidBody
-from casroll.mujoco.compare import LoopTargets
+from casroll.mujoco.compare import LoopTargets, _judge
 from casroll.mujoco.loop import (
     ContactLog,
     LoopSettings,
@@ -619,26 +619,7 @@ def compare_multi(
         "contact_lost": run.lost,
         "skip_s": skip,
     }
-    checks = {
-        "object_position": (out["object_position_mm"], targets.object_mm),
-        "contact_loci": (float(loci.max() * 1e3), targets.loci_mm),
-        "normal_force": (
-            max((v for v in out["normal_force_rel"] if v is not None), default=None),
-            targets.normal_force_rel,
-        ),
-        "slip_distance": (max(out["slip_distance_mm"]), targets.slip_mm),
-    }
-    out["checks"] = {
-        k: {"value": v, "target": t, "ok": v is not None and bool(v <= t)}
-        for k, (v, t) in checks.items()
-    }
-    out["checks"]["no_contact_lost"] = {
-        "value": run.lost is None,
-        "target": True,
-        "ok": run.lost is None,
-    }
-    out["ok"] = all(c["ok"] for c in out["checks"].values())
-    return out
+    return _judge(out, float(loci.max() * 1e3), targets, run.lost)
 
 
 #: The tasks :func:`run_multi_task` knows (:mod:`casroll.scenario.multi_tasks`).
