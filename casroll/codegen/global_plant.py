@@ -42,7 +42,7 @@ import casadi as ca
 
 from casroll.codegen.plant import _inv2_spd, _spatial_inertia, _world_inertia
 from casroll.model.attitude import quat_multiply, quat_rotation
-from casroll.model.global_system import GlobalSystem
+from casroll.model.global_system import GlobalSystem, _closed_form_contacts
 from casroll.model.layout import TWIST
 from casroll.model.rigid import skew
 from casroll.model.symbolic import ldl_solve
@@ -95,25 +95,9 @@ def global_plant(g: GlobalSystem) -> GlobalPlant:
     S = _spatial_inertia(ob.mass, Io, co)
     fo = -ca.vertcat(Fo, To)
     eff = []
-    for k, (b, obj, body) in enumerate(
-        ((1, g.obj1, g.effector1_body), (3, g.obj2, g.effector2_body))
-    ):
-        Uc = U[L.U[f"contact{k + 1}"]]
-        pa, Ra = q[X[f"X{b}"]], quat_rotation(q[X[f"Q{b}"]])
-        so = obj.symbolic(Uc[2], Uc[3], closed_form=True)  # index-ok: the object's (u, v)
-        C, pc = R2 @ so["frame"], X2 + R2 @ so["p"]
-        Ukd = nu[L.nu["U1d" if k == 0 else "U3d"]]
-        rr = g.contacts[k].rolling_rates_sym(Uc, Ukd, closed_form=True)
-        r2, r = pc - X2, pc - pa
-        wr = C @ rr.omega
-        w = w2 + wr
-        v = X2d + ca.cross(w2, r2) - ca.cross(w, r)
-        # omega' and v' at nu' = 0 (plant._effector_twist with the object's w2' = 0)
-        wd = ca.cross(w2, wr) + C @ (ca.cross(rr.frame_rate, rr.omega) + rr.omega_rate)
-        Ct = C[:, 0:2] @ rr.tangent  # index-ok: the contact frame's tangent columns
-        vd = ca.cross(w2, ca.cross(w2, r2) + Ct)
-        vd = vd - ca.cross(wd, r) - ca.cross(w, ca.cross(w, r) + Ct)
-        G = ca.jacobian(wr, Ukd)
+    for k, kin in enumerate(_closed_form_contacts(g, q, U, nu, X2, R2, w2)):
+        b, body, pa, Ra, r, r2 = kin["b"], kin["body"], kin["pa"], kin["Ra"], kin["r"], kin["r2"]
+        C, w, v, wd, vd, G, rr = (kin[n] for n in ("C", "w", "v", "wd", "vd", "G", "rr"))
         m, c = body.mass, Ra @ ca.DM(body.com)
         Ic = _world_inertia(body, Ra)
         F = m * (vd + ca.cross(wd, c) + ca.cross(w, ca.cross(w, c)) - grav)

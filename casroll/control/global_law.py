@@ -58,7 +58,7 @@ from casroll.model.attitude import (
     quat_multiply,
     quat_rotation,
 )
-from casroll.model.global_system import GlobalSystem
+from casroll.model.global_system import GlobalSystem, _closed_form_contacts
 from casroll.model.layout import LAMBDA, Vector, vector
 from casroll.model.symbolic import gram
 
@@ -449,7 +449,7 @@ def global_law_function(g: GlobalSystem, squeeze: str = "target") -> ca.Function
     """
     if squeeze not in SQUEEZES:
         raise ValueError(f"global_law_function: squeeze must be one of {SQUEEZES}, got {squeeze!r}")
-    s, L, X = g.sym, g.layout, g.state_layout
+    s, L = g.sym, g.layout
     x, q, U, nu = s.x, s.q, s.U, s.nu
     yd = ca.SX.sym("yd", GLOBAL_REF.size)
     yd1, yd2 = ca.SX.sym("yd_dot", L.nnu), ca.SX.sym("yd_ddot", L.nnu)
@@ -475,26 +475,7 @@ def global_law_function(g: GlobalSystem, squeeze: str = "target") -> ca.Function
     nud_ref[L.nu["w2"]] = Rb @ yd2[L.nu["w2"]]
     nud0 = nud_ref + kd * (nu_ref - nu) + kp * e
     # Kinematics from the closed forms, per contact (as the RPY lean law's twist form).
-    c_ = []
-    for k, (b, obj, eff_body) in enumerate(
-        ((1, g.obj1, g.effector1_body), (3, g.obj2, g.effector2_body))
-    ):
-        Uc = U[L.U[f"contact{k + 1}"]]
-        pa, Ra = q[X[f"X{b}"]], quat_rotation(q[X[f"Q{b}"]])
-        so = obj.symbolic(Uc[2], Uc[3], closed_form=True)  # index-ok: the object's (u, v)
-        C, pc = R2 @ so["frame"], X2 + R2 @ so["p"]
-        Ukd = nu[L.nu["U1d" if k == 0 else "U3d"]]
-        rr = g.contacts[k].rolling_rates_sym(Uc, Ukd, closed_form=True)
-        r2, r = pc - X2, pc - pa
-        wr = C @ rr.omega
-        w = w2 + wr
-        wd = ca.cross(w2, wr) + C @ (ca.cross(rr.frame_rate, rr.omega) + rr.omega_rate)
-        Ct = C[:, 0:2] @ rr.tangent  # index-ok: the contact frame's tangent columns
-        vd = ca.cross(w2, ca.cross(w2, r2) + Ct)
-        vd = vd - ca.cross(wd, r) - ca.cross(w, ca.cross(w, r) + Ct)
-        c_.append({"C": C, "pc": pc, "r2": r2, "r": r, "w": w, "vd": vd, "wd": wd, "Ra": Ra,
-                   "G": ca.jacobian(wr, Ukd), "body": eff_body, "Ukd": L.nu["U1d" if k == 0
-                   else "U3d"]})  # fmt: skip
+    c_ = _closed_form_contacts(g, q, U, nu, X2, R2, w2)
     # Step 1: each body's twist rate at nu' = nud0 and its Newton-Euler wrench (world).
     X2dd, alpha = nud0[L.nu["X2d"]], R2 @ nud0[L.nu["w2"]]
     ob = g.obj_body

@@ -763,3 +763,44 @@ class _Sym:
 
     def __getitem__(self, key: str) -> ca.SX:
         return getattr(self, key)
+
+
+def _closed_form_contacts(g: GlobalSystem, q, U, nu, X2, R2, w2) -> list[dict]:
+    """Per contact of ``g`` (effector 1 then effector 2), the closed-form contact
+    kinematics the lean plant (:mod:`casroll.codegen.global_plant`) and the global law
+    (:mod:`casroll.control.global_law`) are built on, at the SX ``q``, ``U``, ``nu``, the
+    object's position ``X2``, attitude ``R2`` and world angular velocity ``w2``: ``b`` the
+    effector's body number, ``body`` its rigid body, ``pa``, ``Ra`` its pose, ``C``, ``pc``
+    the contact frame and point on the object (world), ``r2 = pc - X2``, ``r = pc - pa``,
+    ``Ukd`` the effector-side contact rates' slice of ``nu`` and ``rr`` the rolling rates
+    (:meth:`~casroll.model.contact.Contact.rolling_rates_sym`, closed forms), ``wr`` the
+    relative angular velocity, the effector's world angular velocity ``w`` and its origin's
+    velocity ``v``, and its angular and linear accelerations ``wd``, ``vd`` at ``nu' = 0``
+    with the object's ``w2' = 0``; ``G = d wr / d Ukd``."""
+    L, X = g.layout, g.state_layout
+    out = []
+    for k, (b, obj, body) in enumerate(
+        ((1, g.obj1, g.effector1_body), (3, g.obj2, g.effector2_body))
+    ):
+        Uc = U[L.U[f"contact{k + 1}"]]
+        pa, Ra = q[X[f"X{b}"]], quat_rotation(q[X[f"Q{b}"]])
+        so = obj.symbolic(Uc[2], Uc[3], closed_form=True)  # index-ok: the object's (u, v)
+        C, pc = R2 @ so["frame"], X2 + R2 @ so["p"]
+        Ukd = L.nu["U1d" if k == 0 else "U3d"]
+        rr = g.contacts[k].rolling_rates_sym(Uc, nu[Ukd], closed_form=True)
+        r2, r = pc - X2, pc - pa
+        wr = C @ rr.omega
+        w = w2 + wr
+        v = nu[L.nu["X2d"]] + ca.cross(w2, r2) - ca.cross(w, r)
+        wd = ca.cross(w2, wr) + C @ (ca.cross(rr.frame_rate, rr.omega) + rr.omega_rate)
+        Ct = C[:, 0:2] @ rr.tangent  # index-ok: the contact frame's tangent columns
+        vd = ca.cross(w2, ca.cross(w2, r2) + Ct)
+        vd = vd - ca.cross(wd, r) - ca.cross(w, ca.cross(w, r) + Ct)
+        out.append(
+            {
+                "b": b, "body": body, "pa": pa, "Ra": Ra, "C": C, "pc": pc, "r2": r2, "r": r,
+                "Ukd": Ukd, "rr": rr, "wr": wr, "w": w, "v": v, "wd": wd, "vd": vd,
+                "G": ca.jacobian(wr, nu[Ukd]),
+            }
+        )  # fmt: skip
+    return out
