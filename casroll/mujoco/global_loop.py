@@ -59,10 +59,11 @@ from casroll.mujoco.compare import LoopTargets, _judge
 from casroll.mujoco.loop import (
     ContactLog,
     LoopSettings,
-    MujocoLoopError,
     log_contact_step,
     loop_contact_settings,
+    lost_contact,
     require_mujoco,
+    watch_step,
 )
 from casroll.mujoco.scene import PlantDrive, build_model
 from casroll.mujoco.state import contact_fit_function, solve_contact_fit
@@ -363,30 +364,9 @@ class GlobalMujocoLoop:
                     lams[i] = self._lam(mj, model, data, x, g, gid, obj_geom, f6)
                 log_contact_step(mj, model, data, s, log_, gid, obj_geom, f6, cs, fx)
                 s += 1
-                if any(data.warning[w].number > 0 for w in bad_w) or not np.all(
-                    np.isfinite(data.qpos)
-                ):
-                    raise MujocoLoopError(
-                        f"MuJoCo's state became unstable at t = {(s - 1) * cs.dt:.4g} s "
-                        f"(bad accelerations or non-finite state)"
-                    )
-                for c in range(2):
-                    if log_["found"][s - 1, c]:
-                        away[c] = None
-                    elif away[c] is None:
-                        away[c] = s - 1
-                missing = [
-                    c for c in range(2) if away[c] is not None and (s - away[c]) * cs.dt >= hold
-                ]
-                if missing and lost is None:
-                    c = missing[0]
-                    tl = away[c] * cs.dt
-                    lost = {
-                        "t": float(tl),
-                        "contact": c + 1,
-                        "message": f"contact {c + 1} lost at t = {tl:.4g} s (MuJoCo reports no "
-                        f"contact between effector {c + 1} and the object)",
-                    }
+                c = watch_step(data, bad_w, s, cs.dt, log_["found"][s - 1], away, hold)
+                if c is not None and lost is None:
+                    lost = lost_contact(c, away[c] * cs.dt)
             if lost is not None:
                 last = i
                 break

@@ -396,31 +396,10 @@ class MujocoLoop:
                     lams[k] = self._lam_from_contacts(mj, model, data, x, gid, obj_geom, f6)
                 self._log_step(mj, model, data, s, log_, gid, obj_geom, f6, cs, fx)
                 s += 1
-                if any(data.warning[w].number > 0 for w in bad) or not np.all(
-                    np.isfinite(data.qpos)
-                ):
-                    raise MujocoLoopError(
-                        f"MuJoCo's state became unstable at t = {(s - 1) * cs.dt:.4g} s "
-                        f"(bad accelerations or non-finite state)"
-                    )
-                for c in range(2):  # the step since which each contact is missing
-                    if log_["found"][s - 1, c]:
-                        away[c] = None
-                    elif away[c] is None:
-                        away[c] = s - 1
-                missing = [
-                    c for c in range(2) if away[c] is not None and (s - away[c]) * cs.dt >= hold
-                ]
-                if missing and lost is None:
-                    c = missing[0] + 1
-                    tl = away[c - 1] * cs.dt
+                c = watch_step(data, bad, s, cs.dt, log_["found"][s - 1], away, hold)
+                if c is not None and lost is None:
                     since = f" for {1e3 * lost_after:g} ms" if lost_after > 0 else ""
-                    lost = {
-                        "t": float(tl),
-                        "contact": c,
-                        "message": f"contact {c} lost at t = {tl:.4g} s (MuJoCo reports no "
-                        f"contact between effector {c} and the object{since})",
-                    }
+                    lost = lost_contact(c, away[c] * cs.dt, since)
             if lost is not None:
                 last = k
                 break
@@ -542,6 +521,37 @@ def contact_pair(c, gid, obj_geom) -> tuple[int | None, float]:
     if g1 == obj_geom and g2 in gid:
         return gid[g2], -1.0
     return None, 0.0
+
+
+def watch_step(data, bad, s: int, dt: float, found, away: list, hold: float) -> int | None:
+    """After MuJoCo's step ``s - 1`` (``dt`` [s]): raise :class:`MujocoLoopError` if a
+    warning of ``bad`` was raised or the state is not finite; keep ``away[c]``, the step
+    since which contact ``c`` is missing (None while ``found[c]``); return the first
+    contact missing for ``hold`` seconds or more, else None. The step check of the
+    two-contact, K-contact and global loops."""
+    if any(data.warning[w].number > 0 for w in bad) or not np.all(np.isfinite(data.qpos)):
+        raise MujocoLoopError(
+            f"MuJoCo's state became unstable at t = {(s - 1) * dt:.4g} s "
+            f"(bad accelerations or non-finite state)"
+        )
+    for c in range(len(away)):
+        if found[c]:
+            away[c] = None
+        elif away[c] is None:
+            away[c] = s - 1
+    missing = [c for c in range(len(away)) if away[c] is not None and (s - away[c]) * dt >= hold]
+    return missing[0] if missing else None
+
+
+def lost_contact(c: int, t: float, since: str = "") -> dict:
+    """The record of contact ``c`` (0-based) lost at ``t`` [s] (``since``: how long it had
+    been missing, for the message)."""
+    return {
+        "t": float(t),
+        "contact": c + 1,
+        "message": f"contact {c + 1} lost at t = {t:.4g} s (MuJoCo reports no "
+        f"contact between effector {c + 1} and the object{since})",
+    }
 
 
 def log_contact_step(mj, model, data, s, log_, gid, obj_geom, f6, cs, fx) -> None:

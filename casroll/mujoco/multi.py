@@ -58,10 +58,11 @@ from casroll.mujoco.compare import LoopTargets, _judge
 from casroll.mujoco.loop import (
     ContactLog,
     LoopSettings,
-    MujocoLoopError,
     _rot,
     loop_contact_settings,
+    lost_contact,
     require_mujoco,
+    watch_step,
 )
 from casroll.mujoco.scene import (
     START_GAP,
@@ -419,30 +420,9 @@ class MultiMujocoLoop:
                     lams[i] = self._lam(mj, model, data, x, gid, obj_geom, f6)
                 self._log_step(mj, model, data, s, log_, gid, obj_geom, f6, cs)
                 s += 1
-                if any(data.warning[w].number > 0 for w in bad) or not np.all(
-                    np.isfinite(data.qpos)
-                ):
-                    raise MujocoLoopError(
-                        f"MuJoCo's state became unstable at t = {(s - 1) * cs.dt:.4g} s "
-                        f"(bad accelerations or non-finite state)"
-                    )
-                for c in range(K):
-                    if log_["found"][s - 1, c]:
-                        away[c] = None
-                    elif away[c] is None:
-                        away[c] = s - 1
-                missing = [
-                    c for c in range(K) if away[c] is not None and (s - away[c]) * cs.dt >= hold
-                ]
-                if missing and lost is None:
-                    c = missing[0]
-                    tl = away[c] * cs.dt
-                    lost = {
-                        "t": float(tl),
-                        "contact": c + 1,
-                        "message": f"contact {c + 1} lost at t = {tl:.4g} s (MuJoCo reports no "
-                        f"contact between effector {c + 1} and the object)",
-                    }
+                c = watch_step(data, bad, s, cs.dt, log_["found"][s - 1], away, hold)
+                if c is not None and lost is None:
+                    lost = lost_contact(c, away[c] * cs.dt)
             if lost is not None:
                 last = i
                 break
