@@ -212,6 +212,24 @@ def prepare(args: argparse.Namespace, cfg: dict):
     return prepare_task(cfg, args.task)
 
 
+def _refuse_estimator_options(args: argparse.Namespace, command: str, law: str, why: str):
+    """The options given (of :data:`OPTIONS`) for a loop whose ``law`` reads the state
+    rebuilt from MuJoCo's bodies; ``--estimator`` and the tactile pads' options refused
+    there (ConfigError naming them, ``why`` there is no estimator)."""
+    from casroll.scenario.config import ConfigError
+
+    given = [k for k in OPTIONS if getattr(args, k, None) is not None]
+    unused = (["--estimator"] if args.estimator else []) + [
+        f"--{k.replace('_', '-')}" for k in given if k in PAD_OPTIONS
+    ]
+    if unused:
+        raise ConfigError(
+            f"{command}: {', '.join(unused)} not used: {law} reads the state rebuilt from "
+            f"MuJoCo's bodies ({why}); drop {', '.join(unused)}"
+        )
+    return given
+
+
 def _prepare_multi(args: argparse.Namespace, cfg: dict) -> dict:
     """``casroll mujoco three_finger | table``: a K-contact task (its own system, from
     casroll.scenario.multi_tasks), the law reading the state rebuilt from MuJoCo's bodies;
@@ -222,16 +240,9 @@ def _prepare_multi(args: argparse.Namespace, cfg: dict) -> dict:
     from casroll.mujoco.scene import PlantModel
     from casroll.scenario.config import ConfigError, check_mujoco_values
 
-    given = [k for k in OPTIONS if getattr(args, k, None) is not None]
-    unused = (["--estimator"] if args.estimator else []) + [
-        f"--{k.replace('_', '-')}" for k in given if k in PAD_OPTIONS
-    ]
-    if unused:
-        raise ConfigError(
-            f"casroll mujoco {args.task}: {', '.join(unused)} not used: the K-contact law reads "
-            f"the state rebuilt from MuJoCo's bodies (no K-contact estimator yet); drop "
-            f"{', '.join(unused)}"
-        )
+    given = _refuse_estimator_options(
+        args, f"casroll mujoco {args.task}", "the K-contact law", "no K-contact estimator yet"
+    )
     changed = sorted(k for k, v in cfg["model"].items() if v != DEFAULTS["model"].get(k))
     if changed:
         raise ConfigError(
@@ -273,16 +284,9 @@ def _prepare_reorient(args: argparse.Namespace, cfg: dict) -> dict:
             "casroll mujoco reorient: --allow-model-mismatch is for casroll mujoco track "
             "PLAN.npz; a reorientation plan must be the configured ball's: drop it"
         )
-    given = [k for k in OPTIONS if getattr(args, k, None) is not None]
-    unused = (["--estimator"] if args.estimator else []) + [
-        f"--{k.replace('_', '-')}" for k in given if k in PAD_OPTIONS
-    ]
-    if unused:
-        raise ConfigError(
-            f"casroll mujoco reorient: {', '.join(unused)} not used: the global law reads the "
-            f"state rebuilt from MuJoCo's bodies (no estimator of the global system yet); "
-            f"drop {', '.join(unused)}"
-        )
+    given = _refuse_estimator_options(
+        args, "casroll mujoco reorient", "the global law", "no estimator of the global system yet"
+    )
     m = cfg["mujoco"]
     for k in given:
         m[k] = getattr(args, k)
